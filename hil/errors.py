@@ -1,0 +1,55 @@
+"""The exceptions of hil, one narrow tree::
+
+    HilError                      base; the CLI prints it on one line and exits 2
+     +-- ConfigError              a config/geometry/scenario file or key is wrong
+     +-- FmuError                 an FMU is missing, unusable or does not fill its role
+     |    +-- FmuStepError        an FMU returned Discard/Error or non-finite outputs during a run
+     +-- BuildError               an FMU could not be built (compiler, cmake, sources)
+     +-- KinematicsError          a pose/leg set is unreachable (outside the envelope, FK diverged)
+     +-- CueingError              a cueing algorithm was given bad parameters or input
+"""
+
+from __future__ import annotations
+
+
+class HilError(Exception):
+    """Base class of every error hil raises on purpose."""
+
+
+class ConfigError(HilError, ValueError):
+    """A configuration value is wrong.
+
+    The message names the file, the key path, what was expected and what was found.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, key: str | None = None):
+        self.file = file
+        self.key = key
+        where = ""
+        if file and key:
+            where = f"{file}: {key}: "
+        elif file:
+            where = f"{file}: "
+        elif key:
+            where = f"{key}: "
+        super().__init__(where + message)
+
+
+class FmuError(HilError):
+    """An FMU cannot be used (missing, not an FMU, wrong kind, a role variable missing...)."""
+
+
+class FmuStepError(FmuError):
+    """An FMU failed during a step (Discard, Error, Fatal, or NaN outputs)."""
+
+
+class BuildError(HilError):
+    """An FMU could not be built."""
+
+
+class KinematicsError(HilError, ValueError):
+    """A pose or a set of leg lengths is outside what the platform can reach."""
+
+
+class CueingError(HilError, ValueError):
+    """A cueing algorithm got parameters or input it cannot work with."""
