@@ -1,0 +1,199 @@
+"""The bench configuration: one TOML file (``configs/default.toml`` when none is given).
+
+Tables and their keys are the dataclasses below; unknown keys are errors that suggest the near
+miss, every value is type-checked, and ``--set key.path=value`` overrides a key with a TOML value
+(``--set cueing.algorithm=washout``, ``--set run.duration_s=5``).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from hil import REPO_ROOT
+from hil.config import check_range, from_dict, load_toml, near_miss, to_dict
+from hil.errors import ConfigError
+
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.toml"
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """``[run]``: what to run and how the master steps."""
+
+    #: Scenario name (a file in configs/scenarios/) or a path to a scenario TOML.
+    scenario: str = "double_lane_change"
+    #: Simulated duration, s; 0 = the scenario's own duration.
+    duration_s: float = 0.0
+    #: Master base step, s (vehicle and platform FMUs step at this rate).
+    dt_s: float = 0.001
+    #: Trace sample period, s (a multiple of dt_s).
+    record_period_s: float = 0.01
+    #: Pace the run to the wall clock (``--realtime``).
+    realtime: bool = False
+    #: What to do when a real-time tick misses its deadline.
+    overrun_policy: Literal["continue", "skip", "stop"] = "continue"
+    #: Folder under which each run gets its own folder (``--out`` overrides the whole path).
+    runs_dir: str = "runs"
+
+    def __post_init__(self) -> None:
+        check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
+        check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
+        check_range("record_period_s", self.record_period_s, self.dt_s, 1.0, unit="s")
+        _check_multiple("record_period_s", self.record_period_s, self.dt_s)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """``[vehicle]``: the vehicle FMU."""
+
+    #: "builtin" (fmus/vehicle, built on demand) or a path to a .fmu.
+    fmu: str = "builtin"
+    fmi_version: Literal[2, 3] = 2
+    #: FMU parameter overrides, name -> value.
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PlatformParams:
+    """``[platform]``: the platform FMU and the geometry file shared with the kinematics."""
+
+    fmu: str = "builtin"
+    fmi_version: Literal[2, 3] = 2
+    #: Geometry and limits file (relative paths are relative to the repository root).
+    geometry: str = "configs/platform/moog_6dof2000e.toml"
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CueingParams:
+    """``[cueing]``: which algorithm, its period, and each algorithm's own table."""
+
+    algorithm: str = "mpc"
+    #: Cueing period, s (100 Hz by default; a multiple of run.dt_s).
+    period_s: float = 0.01
+    #: Reference method for the MPC's horizon (passed to the MPC as its ``reference``).
+    mpc: dict[str, Any] = field(default_factory=dict)
+    washout: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_range("period_s", self.period_s, 0.001, 0.1, unit="s")
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """``[link]``: the CAN bus between the bench and the platform node."""
+
+    #: Any python-can interface: "virtual" (default, in-process), "socketcan", "pcan", ...
+    interface: str = "virtual"
+    channel: str = "hil"
+    bitrate: int = 1_000_000
+    #: Setpoint frame rate (two frames per setpoint), Hz; a divisor of 1/run.dt_s.
+    setpoint_rate_hz: float = 1000.0
+    #: CAN log format of the run folder.
+    log_format: Literal["blf", "asc"] = "blf"
+
+    def __post_init__(self) -> None:
+        check_range("bitrate", self.bitrate, 10_000, 8_000_000, unit="bit/s")
+        check_range("setpoint_rate_hz", self.setpoint_rate_hz, 1.0, 10_000.0, unit="Hz")
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """The whole bench configuration."""
+
+    run: RunParams = field(default_factory=RunParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    platform: PlatformParams = field(default_factory=PlatformParams)
+    cueing: CueingParams = field(default_factory=CueingParams)
+    link: LinkParams = field(default_factory=LinkParams)
+    #: ``[node]``: platform-node parameters (hil.platform_node.NodeParams).
+    node: dict[str, Any] = field(default_factory=dict)
+    #: ``[faults]``: fault injection (empty: none).
+    faults: dict[str, Any] = field(default_factory=dict)
+    #: Where the config came from (not a key).
+    source: str = field(default="<defaults>", compare=False)
+
+    def __post_init__(self) -> None:
+        try:
+            _check_multiple("cueing.period_s", self.cueing.period_s, self.run.dt_s)
+            _check_multiple("1/link.setpoint_rate_hz", 1.0 / self.link.setpoint_rate_hz, self.run.dt_s)
+        except ValueError as exc:
+            raise ConfigError(str(exc), file=self.source) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = to_dict(self)
+        d.pop("source", None)
+        return d
+
+    def digest(self) -> str:
+        """SHA-256 of the resolved config (for summary.json)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def _check_multiple(name: str, value: float, base: float) -> None:
+    n = round(value / base)
+    if n < 1 or abs(n * base - value) > 1e-9 * max(1.0, value):
+        raise ValueError(f"{name}: expected a whole multiple of the base step {base} s, found {value}")
+
+
+def parse_set(item: str) -> tuple[list[str], Any]:
+    """``"a.b=value"`` -> (["a", "b"], value), the value read as TOML (a bare word is a string)."""
+    if "=" not in item:
+        raise ConfigError(f"--set expects key.path=value, found {item!r}")
+    key, _, raw = item.partition("=")
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"--set expects key.path=value, found {item!r}")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.split("."), value
+
+
+def apply_sets(data: dict[str, Any], sets: list[str]) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    for item in sets:
+        path, value = parse_set(item)
+        node = data
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item}: {part!r} is not a table")
+        node[path[-1]] = value
+    return data
+
+
+def load_bench_config(path: str | Path | None = None, sets: list[str] | None = None) -> BenchConfig:
+    """Read a bench config (``None``: the built-in default), apply ``--set`` overrides, validate."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    data = load_toml(path)
+    data = apply_sets(data, sets or [])
+    known = {"run", "vehicle", "platform", "cueing", "link", "node", "faults"}
+    for key, value in data.items():
+        if key not in known:
+            raise ConfigError(f"unknown table{near_miss(key, known)}; known tables: {', '.join(sorted(known))}",
+                              file=str(path), key=key)
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"expected a table, found {value!r}", file=str(path), key=key)
+    tables = {k: from_dict({"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
+                            "cueing": CueingParams, "link": LinkParams}[k], v, key=k, file=str(path))
+              if k in ("run", "vehicle", "platform", "cueing", "link") else dict(v)
+              for k, v in data.items()}
+    return BenchConfig(**tables, source=str(path))
+
+
+def resolve_path(p: str, relative_to: Path | None = None) -> Path:
+    """A config path: absolute as is; relative to the config's folder if it exists there, else the repo."""
+    path = Path(p)
+    if path.is_absolute():
+        return path
+    if relative_to is not None and (relative_to / path).exists():
+        return relative_to / path
+    return REPO_ROOT / path
