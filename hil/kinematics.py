@@ -1,0 +1,520 @@
+"""Stewart-platform kinematics: pose <-> leg lengths, leg Jacobian, motion at the driver's head.
+
+Frames and signs (DESIGN.md §2, seed §2.3):
+
+- **Base frame = inertial frame I**: origin at the centre of the base joint plane, x forward,
+  y right, z down.
+- **Platform frame S**: origin at the centre of the platform joint plane. At neutral S is
+  parallel to I and its origin is at ``(0, 0, -neutral_height_m)`` in I (above the base).
+- **Pose** ``(x, y, z, roll, pitch, yaw)`` (order :data:`hil.cueing.base.DOF_NAMES`): the
+  displacement of S's origin from its neutral position, in I axes, m (z down, so heave *up* is
+  ``z < 0``), and the Euler angles (φ, θ, ψ) of S relative to I, rad. As in the seed (eq. 2.15),
+  ``L = Rx(φ) Ry(θ) Rz(ψ)`` maps I vectors into S coordinates; the S -> I rotation returned by
+  :func:`rotation_matrix` is ``L.T``.
+- **Joints**: base joint i at ``r_b (cos α_i, sin α_i, 0)`` in I; platform joint i at
+  ``r_p (cos β_i, sin β_i, 0)`` in S (angles from +x towards +y, i.e. clockwise seen from above).
+  Leg i joins base joint i to platform joint i; its length is
+  ``l_i = |o + R p_i - b_i|`` with ``o = (x, y, z - neutral_height_m)``.
+- **Driver frame D**: parallel to S, origin at ``(0, 0, -head_height_m)`` in S coordinates
+  (above the platform joint plane).
+- **Specific force** ``f = a - g`` with ``g_I = (0, 0, +g)``: at rest ``f = (0, 0, -g)``; a
+  static pitch θ gives ``f_x = +g sin θ``, a static roll φ gives ``f_y = -g cos θ sin φ``
+  (seed eq. 2.28).
+- **Body angular velocity** ``ω = E(φ, θ) η̇`` with ``η = (φ, θ, ψ)`` (seed eq. 2.20–2.22)::
+
+      E = [[1,      0,       -sin θ       ],
+           [0,  cos φ,  sin φ cos θ],
+           [0, -sin φ,  cos φ cos θ]]
+
+The same geometry file (``configs/platform/moog_6dof2000e.toml``) feeds these functions and the
+platform FMU's parameters (:meth:`PlatformConfig.fmu_parameters`). Everything here is a pure
+function except :func:`load_platform`, which reads that file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hil import REPO_ROOT
+from hil.config import check_range, load_toml
+from hil.errors import ConfigError, KinematicsError
+
+#: The default platform file (Moog 6DOF2000E-class hexapod).
+DEFAULT_PLATFORM = REPO_ROOT / "configs" / "platform" / "moog_6dof2000e.toml"
+#: Standard gravity used by the platform FMU and :func:`head_motion`, m/s^2.
+GRAVITY_MPS2 = 9.81
+
+_DOF = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PlatformConfig:
+    """Geometry, leg limits and DOF envelope of a six-leg Stewart platform (SI units).
+
+    Attributes
+    ----------
+    base_joints_m, platform_joints_m : ndarray (6, 3)
+        Base joints in I, platform joints in S, m.
+    base_radius_m, platform_radius_m : float
+        Joint circle radii, m.
+    base_joint_angles_rad, platform_joint_angles_rad : ndarray (6,)
+        Joint angles about the vertical axis from +x towards +y, rad.
+    neutral_height_m : float
+        Platform joint plane above the base joint plane at neutral, m.
+    head_height_m : float
+        Driver's head above the platform joint plane centre, m.
+    len_min_m, len_max_m : float
+        Leg length stroke, m.
+    vel_max_mps, acc_max_mps2 : float
+        Leg velocity and acceleration limits, m/s and m/s^2.
+    servo_bandwidth_hz, servo_damping : float
+        Leg servo natural frequency (Hz) and damping ratio.
+    pos_min, pos_max : ndarray (6,)
+        Single-DOF excursion envelope (x, y, z in m; roll, pitch, yaw in rad).
+    vel_max : ndarray (6,)
+        DOF velocity limits, m/s and rad/s.
+    acc_min, acc_max : ndarray (6,)
+        DOF acceleration limits, m/s^2 and rad/s^2.
+    neutral_leg_len_m : ndarray (6,)
+        Leg lengths at the neutral pose, m.
+    gravity_mps2 : float
+        Gravity used for the head's specific force, m/s^2.
+    source : str
+        File the configuration came from (for messages).
+    """
+
+    base_joints_m: np.ndarray
+    platform_joints_m: np.ndarray
+    base_radius_m: float
+    platform_radius_m: float
+    base_joint_angles_rad: np.ndarray
+    platform_joint_angles_rad: np.ndarray
+    neutral_height_m: float
+    head_height_m: float
+    len_min_m: float
+    len_max_m: float
+    vel_max_mps: float
+    acc_max_mps2: float
+    servo_bandwidth_hz: float
+    servo_damping: float
+    pos_min: np.ndarray
+    pos_max: np.ndarray
+    vel_max: np.ndarray
+    acc_min: np.ndarray
+    acc_max: np.ndarray
+    neutral_leg_len_m: np.ndarray
+    gravity_mps2: float = GRAVITY_MPS2
+    source: str = "<memory>"
+
+    @property
+    def stroke_m(self) -> float:
+        """Leg stroke ``len_max_m - len_min_m``, m."""
+        return self.len_max_m - self.len_min_m
+
+    def fmu_parameters(self) -> dict[str, float]:
+        """The platform FMU's parameter names -> values (SI), from this configuration.
+
+        Returns
+        -------
+        dict
+            ``base_radius_m``, ``platform_radius_m``, ``base_joint_angle_{1..6}_rad``,
+            ``platform_joint_angle_{1..6}_rad``, ``neutral_height_m``, ``head_height_m``,
+            ``leg_len_min_m``, ``leg_len_max_m``, ``leg_vel_max_mps``, ``leg_acc_max_mps2``,
+            ``servo_bandwidth_hz``, ``servo_damping``, ``gravity_mps2``.
+        """
+        p: dict[str, float] = {"base_radius_m": self.base_radius_m,
+                               "platform_radius_m": self.platform_radius_m}
+        for i, a in enumerate(self.base_joint_angles_rad, 1):
+            p[f"base_joint_angle_{i}_rad"] = float(a)
+        for i, a in enumerate(self.platform_joint_angles_rad, 1):
+            p[f"platform_joint_angle_{i}_rad"] = float(a)
+        p.update(neutral_height_m=self.neutral_height_m, head_height_m=self.head_height_m,
+                 leg_len_min_m=self.len_min_m, leg_len_max_m=self.len_max_m,
+                 leg_vel_max_mps=self.vel_max_mps, leg_acc_max_mps2=self.acc_max_mps2,
+                 servo_bandwidth_hz=self.servo_bandwidth_hz, servo_damping=self.servo_damping,
+                 gravity_mps2=self.gravity_mps2)
+        return {k: float(v) for k, v in p.items()}
+
+
+# ---- loading --------------------------------------------------------------------------------
+
+_SCHEMA = {
+    "geometry": ("base_radius_m", "base_joint_angles_deg", "platform_radius_m",
+                 "platform_joint_angles_deg", "neutral_height_m", "head_height_m"),
+    "legs": ("len_min_m", "len_max_m", "vel_max_mps", "acc_max_mps2", "servo_bandwidth_hz",
+             "servo_damping"),
+    "envelope": ("pos_min", "pos_max", "vel_max", "acc_min", "acc_max"),
+}
+_ARRAYS = {"base_joint_angles_deg", "platform_joint_angles_deg", "pos_min", "pos_max", "vel_max",
+           "acc_min", "acc_max"}
+
+
+def _read_tables(data: dict, file: str) -> dict[str, dict[str, object]]:
+    from hil.config import near_miss
+
+    for table in data:
+        if table not in _SCHEMA:
+            raise ConfigError(f"unknown table{near_miss(table, _SCHEMA)}; known tables: "
+                              f"{', '.join(_SCHEMA)}", file=file, key=table)
+    out: dict[str, dict[str, object]] = {}
+    for table, keys in _SCHEMA.items():
+        tab = data.get(table)
+        if not isinstance(tab, dict):
+            raise ConfigError("missing table" if tab is None else f"expected a table, found {tab!r}",
+                              file=file, key=table)
+        for k in tab:
+            if k not in keys:
+                raise ConfigError(f"unknown key{near_miss(k, keys)}; known keys: {', '.join(keys)}",
+                                  file=file, key=f"{table}.{k}")
+        vals: dict[str, object] = {}
+        for k in keys:
+            key = f"{table}.{k}"
+            if k not in tab:
+                raise ConfigError("missing key", file=file, key=key)
+            v = tab[k]
+            if k in _ARRAYS:
+                if not isinstance(v, list) or len(v) != 6:
+                    found = f"{len(v)} values" if isinstance(v, list) else repr(v)
+                    raise ConfigError(f"expected an array of 6 numbers, found {found}", file=file, key=key)
+                vals[k] = np.array([_number(x, file, f"{key}[{i}]") for i, x in enumerate(v)])
+            else:
+                vals[k] = _number(v, file, key)
+        out[table] = vals
+    return out
+
+
+def _number(v: object, file: str, key: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"expected a finite number, found {v!r}", file=file, key=key)
+    return float(v)
+
+
+def _check(file: str, key: str, value: float, lo=None, hi=None, *, lo_open=False, unit="") -> None:
+    try:
+        check_range(key.rsplit(".", 1)[-1], value, lo, hi, lo_open=lo_open, unit=unit)
+    except ValueError as exc:
+        raise ConfigError(str(exc).split(": ", 1)[1], file=file, key=key) from None
+
+
+def load_platform(path: str | Path | None = None) -> PlatformConfig:
+    """Read a platform file (default :data:`DEFAULT_PLATFORM`) into a :class:`PlatformConfig`.
+
+    Angles in the file are in degrees; the result is SI (m, rad).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the key for a missing/unknown key, a wrong count of angles, a
+        non-positive radius or limit, ``len_min_m >= len_max_m``, an envelope that excludes
+        neutral, or a geometry whose neutral legs lie outside the stroke or are singular.
+    """
+    path = Path(path) if path is not None else DEFAULT_PLATFORM
+    file = str(path)
+    t = _read_tables(load_toml(path), file)
+    g, legs, env = t["geometry"], t["legs"], t["envelope"]
+    for k in ("base_radius_m", "platform_radius_m", "neutral_height_m"):
+        _check(file, f"geometry.{k}", g[k], 0.0, lo_open=True, unit="m")
+    _check(file, "geometry.head_height_m", g["head_height_m"], -10.0, 10.0, unit="m")
+    for k, unit in (("len_min_m", "m"), ("vel_max_mps", "m/s"), ("acc_max_mps2", "m/s^2"),
+                    ("servo_bandwidth_hz", "Hz"), ("servo_damping", "")):
+        _check(file, f"legs.{k}", legs[k], 0.0, lo_open=True, unit=unit)
+    if legs["len_max_m"] <= legs["len_min_m"]:
+        raise ConfigError(f"expected len_max_m > len_min_m = {legs['len_min_m']} m, found "
+                          f"{legs['len_max_m']} m", file=file, key="legs.len_max_m")
+    for i, dof in enumerate(_DOF):
+        lo, hi = env["pos_min"][i], env["pos_max"][i]
+        if not lo <= 0.0 <= hi or lo == hi:
+            raise ConfigError(f"{dof}: expected pos_min <= 0 <= pos_max with pos_min < pos_max, found "
+                              f"[{lo}, {hi}]", file=file, key=f"envelope.pos_min[{i}]")
+        if env["vel_max"][i] <= 0:
+            raise ConfigError(f"{dof}: expected > 0, found {env['vel_max'][i]}", file=file,
+                              key=f"envelope.vel_max[{i}]")
+        if not env["acc_min"][i] < 0.0 < env["acc_max"][i]:
+            raise ConfigError(f"{dof}: expected acc_min < 0 < acc_max, found "
+                              f"[{env['acc_min'][i]}, {env['acc_max'][i]}]", file=file,
+                              key=f"envelope.acc_min[{i}]")
+    rot = np.array([1.0, 1.0, 1.0, math.pi / 180, math.pi / 180, math.pi / 180])
+    alpha = np.radians(g["base_joint_angles_deg"])
+    beta = np.radians(g["platform_joint_angles_deg"])
+    base = g["base_radius_m"] * np.column_stack([np.cos(alpha), np.sin(alpha), np.zeros(6)])
+    plat = g["platform_radius_m"] * np.column_stack([np.cos(beta), np.sin(beta), np.zeros(6)])
+    neutral = np.linalg.norm(plat + [0.0, 0.0, -g["neutral_height_m"]] - base, axis=1)
+    for i, ln in enumerate(neutral, 1):
+        if not legs["len_min_m"] <= ln <= legs["len_max_m"]:
+            raise ConfigError(f"geometry cannot reach neutral: leg {i} is {ln:.6f} m at neutral, outside "
+                              f"the stroke [len_min_m, len_max_m] = [{legs['len_min_m']}, "
+                              f"{legs['len_max_m']}] m", file=file, key="geometry")
+    cfg = PlatformConfig(
+        base_joints_m=_frozen(base), platform_joints_m=_frozen(plat),
+        base_radius_m=g["base_radius_m"], platform_radius_m=g["platform_radius_m"],
+        base_joint_angles_rad=_frozen(alpha), platform_joint_angles_rad=_frozen(beta),
+        neutral_height_m=g["neutral_height_m"], head_height_m=g["head_height_m"],
+        len_min_m=legs["len_min_m"], len_max_m=legs["len_max_m"], vel_max_mps=legs["vel_max_mps"],
+        acc_max_mps2=legs["acc_max_mps2"], servo_bandwidth_hz=legs["servo_bandwidth_hz"],
+        servo_damping=legs["servo_damping"],
+        pos_min=_frozen(env["pos_min"] * rot), pos_max=_frozen(env["pos_max"] * rot),
+        vel_max=_frozen(env["vel_max"] * rot), acc_min=_frozen(env["acc_min"] * rot),
+        acc_max=_frozen(env["acc_max"] * rot), neutral_leg_len_m=_frozen(neutral), source=file)
+    cond = np.linalg.cond(leg_jacobian(cfg, np.zeros(6)))
+    if not cond < 1e8:
+        raise ConfigError(f"geometry is singular at neutral (leg Jacobian condition number {cond:.3g}); "
+                          "check the joint angles", file=file, key="geometry")
+    return cfg
+
+
+# ---- rotations ------------------------------------------------------------------------------
+
+def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """S -> I rotation ``R = L.T`` with ``L = Rx(φ) Ry(θ) Rz(ψ)`` (seed eq. 2.15–2.18).
+
+    Parameters
+    ----------
+    roll, pitch, yaw : float or ndarray (n,)
+        Euler angles, rad.
+
+    Returns
+    -------
+    ndarray (3, 3) or (n, 3, 3)
+        ``R @ v_S`` is the S vector ``v_S`` in I coordinates.
+    """
+    return np.swapaxes(_L(np.asarray(roll, float), np.asarray(pitch, float), np.asarray(yaw, float)), -1, -2)
+
+
+def _L(phi, th, psi) -> np.ndarray:
+    """I -> S rotation L (seed eq. 2.18), shape ``phi.shape + (3, 3)``."""
+    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+    return np.stack([
+        np.stack([ct * cp, ct * sp, -st], -1),
+        np.stack([sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct], -1),
+        np.stack([cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct], -1),
+    ], -2)
+
+
+def euler_rate_matrix(roll, pitch) -> np.ndarray:
+    """``E`` with body angular velocity ``ω_S = E η̇`` (seed eq. 2.20–2.22).
+
+    Parameters
+    ----------
+    roll, pitch : float or ndarray (n,)
+        rad.
+
+    Returns
+    -------
+    ndarray (3, 3) or (n, 3, 3)
+    """
+    phi, th = np.asarray(roll, float), np.asarray(pitch, float)
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+    z, o = np.zeros_like(phi), np.ones_like(phi)
+    return np.stack([np.stack([o, z, -st], -1),
+                     np.stack([z, cf, sf * ct], -1),
+                     np.stack([z, -sf, cf * ct], -1)], -2)
+
+
+def _euler_rate_matrix_dot_times_rate(eta, eta_dot) -> np.ndarray:
+    """``Ė η̇`` (the part of ω̇ not proportional to η̈), shape ``(..., 3)``."""
+    phi, th = eta[..., 0], eta[..., 1]
+    dphi, dth, dpsi = eta_dot[..., 0], eta_dot[..., 1], eta_dot[..., 2]
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+    return np.stack([-ct * dth * dpsi,
+                     -sf * dphi * dth + (cf * ct * dphi - sf * st * dth) * dpsi,
+                     -cf * dphi * dth - (sf * ct * dphi + cf * st * dth) * dpsi], -1)
+
+
+# ---- inverse kinematics and Jacobian ----------------------------------------------------------
+
+def _legs(cfg: PlatformConfig, pose: np.ndarray):
+    """Leg vectors ``v`` (..., 6, 3) in I, rotation R (..., 3, 3)."""
+    R = rotation_matrix(pose[..., 3], pose[..., 4], pose[..., 5])
+    o = pose[..., :3] - np.array([0.0, 0.0, cfg.neutral_height_m])
+    v = o[..., None, :] + np.einsum("...jk,ik->...ij", R, cfg.platform_joints_m) - cfg.base_joints_m
+    return v, R
+
+
+def _pose_array(pose, name: str = "pose") -> np.ndarray:
+    p = np.asarray(pose, dtype=float)
+    if p.shape[-1:] != (6,):
+        raise KinematicsError(f"{name}: expected shape (6,) or (n, 6), found {p.shape}")
+    return p
+
+
+def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
+    """Leg lengths for a pose (no limit check).
+
+    Parameters
+    ----------
+    cfg : PlatformConfig
+    pose : array_like (6,) or (n, 6)
+        (x, y, z, roll, pitch, yaw), m and rad, relative to neutral.
+
+    Returns
+    -------
+    ndarray (6,) or (n, 6)
+        Leg lengths, m.
+    """
+    v, _ = _legs(cfg, _pose_array(pose))
+    return np.linalg.norm(v, axis=-1)
+
+
+def inverse_kinematics_checked(cfg: PlatformConfig, pose) -> np.ndarray:
+    """As :func:`inverse_kinematics` for one pose, but raise if a leg leaves the stroke.
+
+    Raises
+    ------
+    KinematicsError
+        Naming the pose, the first leg outside ``[len_min_m, len_max_m]``, its length and the
+        limit it passes (or a non-finite pose).
+    """
+    p = _pose_array(pose)
+    if p.shape != (6,):
+        raise KinematicsError(f"pose: expected shape (6,), found {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise KinematicsError(f"pose is not finite: {p.tolist()}")
+    legs = inverse_kinematics(cfg, p)
+    for i, ln in enumerate(legs, 1):
+        if ln < cfg.len_min_m:
+            raise KinematicsError(f"pose {_fmt(p)} is outside the stroke: leg {i} would be {ln:.6f} m "
+                                  f"< len_min_m {cfg.len_min_m} m")
+        if ln > cfg.len_max_m:
+            raise KinematicsError(f"pose {_fmt(p)} is outside the stroke: leg {i} would be {ln:.6f} m "
+                                  f"> len_max_m {cfg.len_max_m} m")
+    return legs
+
+
+def _fmt(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{n}={v:.6g}" for n, v in zip(_DOF, p)) + ")"
+
+
+def in_workspace(cfg: PlatformConfig, pose) -> bool:
+    """True when the pose is finite and every leg is within ``[len_min_m, len_max_m]``."""
+    p = _pose_array(pose)
+    if not np.all(np.isfinite(p)):
+        return False
+    legs = inverse_kinematics(cfg, p)
+    return bool(np.all((legs >= cfg.len_min_m) & (legs <= cfg.len_max_m)))
+
+
+def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
+    """``J = d legs / d pose`` (analytic), pose order (x, y, z, φ, θ, ψ).
+
+    Row i is ``[u_i, (p_i × Rᵀu_i)ᵀ E(φ, θ)]`` with ``u_i`` the unit vector of leg i in I,
+    ``p_i`` the platform joint in S; ``J @ pose_rate`` gives the leg velocities for Euler-angle
+    rates. Used for forward kinematics, pose rates and linearised leg constraints.
+
+    Parameters
+    ----------
+    pose : array_like (6,) or (n, 6)
+
+    Returns
+    -------
+    ndarray (6, 6) or (n, 6, 6)
+        m/m and m/rad.
+    """
+    p = _pose_array(pose)
+    v, R = _legs(cfg, p)
+    u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    u_S = np.einsum("...kj,...ik->...ij", R, u)            # R^T u_i
+    c = np.cross(cfg.platform_joints_m, u_S)                # p_i x R^T u_i  (S coordinates)
+    E = euler_rate_matrix(p[..., 3], p[..., 4])
+    return np.concatenate([u, np.einsum("...ik,...kj->...ij", c, E)], axis=-1)
+
+
+# ---- forward kinematics ---------------------------------------------------------------------
+
+def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12,
+                       max_iter: int = 50) -> np.ndarray:
+    """Pose from six leg lengths by Newton–Raphson with the analytic Jacobian.
+
+    Parameters
+    ----------
+    legs : array_like (6,)
+        Leg lengths, m, each within ``[len_min_m, len_max_m]``.
+    pose0 : array_like (6,), optional
+        Start pose (default neutral); warm-start from the last pose when tracking.
+    tol : float
+        Convergence when every leg-length residual is ``<= tol`` m.
+    max_iter : int
+        Newton iterations before giving up.
+
+    Returns
+    -------
+    ndarray (6,)
+        Pose (x, y, z, roll, pitch, yaw), m and rad.
+
+    Raises
+    ------
+    KinematicsError
+        Legs not finite or outside the stroke, a singular Jacobian, or no convergence.
+    """
+    lg = np.asarray(legs, dtype=float)
+    if lg.shape != (6,):
+        raise KinematicsError(f"legs: expected shape (6,), found {lg.shape}")
+    if not np.all(np.isfinite(lg)):
+        raise KinematicsError(f"legs are not finite: {lg.tolist()}")
+    for i, ln in enumerate(lg, 1):
+        if not cfg.len_min_m <= ln <= cfg.len_max_m:
+            raise KinematicsError(f"leg {i} length {ln:.6f} m is outside the stroke "
+                                  f"[{cfg.len_min_m}, {cfg.len_max_m}] m")
+    p = np.zeros(6) if pose0 is None else np.array(pose0, dtype=float).reshape(6)
+    for _ in range(max_iter + 1):
+        r = inverse_kinematics(cfg, p) - lg
+        if np.max(np.abs(r)) <= tol:
+            return p
+        try:
+            dp = np.linalg.solve(leg_jacobian(cfg, p), r)
+        except np.linalg.LinAlgError:
+            raise KinematicsError(f"forward kinematics: singular leg Jacobian at pose {_fmt(p)}") from None
+        step = np.max(np.abs(dp))
+        if step > 0.5:                      # keep far starts from jumping across a singularity
+            dp *= 0.5 / step
+        p = p - dp
+    raise KinematicsError(f"forward kinematics did not converge in {max_iter} iterations for legs "
+                          f"{lg.tolist()} (residual {np.max(np.abs(r)):.3g} m)")
+
+
+# ---- motion at the driver's head -------------------------------------------------------------
+
+def head_motion(cfg: PlatformConfig, pose, pose_rate, pose_accel,
+                g_mps2: float = GRAVITY_MPS2) -> tuple[np.ndarray, np.ndarray]:
+    """Specific force and angular velocity at the driver's head, frame D, from a pose trajectory.
+
+    ``ω = E η̇``, ``ω̇ = E η̈ + Ė η̇`` (S = D coordinates); head offset ``r = (0, 0, -head_height_m)``
+    in S; head acceleration in S ``a = L a_o + ω̇ × r + ω × (ω × r)`` (``a_o`` the second
+    derivative of the pose translation, I axes); ``f = a - L g_I`` with ``g_I = (0, 0, +g)``.
+    At neutral and at rest ``f = (0, 0, -g)``; a static pitch θ gives ``f_x = g sin θ``.
+
+    Parameters
+    ----------
+    pose, pose_rate, pose_accel : array_like (6,) or (n, 6)
+        Pose (m, rad), its rate (m/s, Euler rates rad/s) and acceleration (m/s^2, rad/s^2).
+    g_mps2 : float
+        Gravity, m/s^2.
+
+    Returns
+    -------
+    specific_force_D : ndarray (3,) or (n, 3)
+        m/s^2, frame D.
+    omega_D : ndarray (3,) or (n, 3)
+        rad/s, frame D.
+    """
+    p, dp, ddp = (_pose_array(a, n) for a, n in ((pose, "pose"), (pose_rate, "pose_rate"),
+                                                  (pose_accel, "pose_accel")))
+    p, dp, ddp = np.broadcast_arrays(p, dp, ddp)
+    L = _L(p[..., 3], p[..., 4], p[..., 5])
+    E = euler_rate_matrix(p[..., 3], p[..., 4])
+    w = np.einsum("...ij,...j->...i", E, dp[..., 3:])
+    wdot = np.einsum("...ij,...j->...i", E, ddp[..., 3:]) + _euler_rate_matrix_dot_times_rate(p[..., 3:], dp[..., 3:])
+    r = np.broadcast_to(np.array([0.0, 0.0, -cfg.head_height_m]), w.shape)
+    acc = (np.einsum("...ij,...j->...i", L, ddp[..., :3]) + np.cross(wdot, r)
+           + np.cross(w, np.cross(w, r)))
+    g_S = g_mps2 * L[..., :, 2]
+    return acc - g_S, w
