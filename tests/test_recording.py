@@ -1,0 +1,150 @@
+"""Trace recorder: CSV + units sidecar, reproducible bytes, flushed on failure and Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil.errors import HilError
+from hil.master import Execution, FunctionBlock
+from hil.recording import TraceError, TraceExistsError, TraceRecorder, read_trace, units_path
+
+
+def _oscillator_bench(path, n_ticks, fail_at=None, interrupt_at=None, period=1, **kw):
+    """A 1 Hz harmonic oscillator integrated exactly per step (rotation), recorded every tick."""
+    s = {"x": 1.0, "v": 0.0}
+    w = 2 * math.pi
+
+    def step(k, t, h):
+        if k == fail_at:
+            raise RuntimeError("FMU said no")
+        if k == interrupt_at:
+            raise KeyboardInterrupt
+        c, sn = math.cos(w * h), math.sin(w * h)
+        s["x"], s["v"] = c * s["x"] + sn * s["v"] / w, -w * sn * s["x"] + c * s["v"]
+
+    rec = TraceRecorder(path, [("x_m", "m", lambda: s["x"]), ("v_mps", "m/s", lambda: s["v"])],
+                        period_ticks=period, **kw)
+    res = Execution(0.001, [FunctionBlock("osc", 1, step)], observers=[rec]).run(n_ticks)
+    return res, rec
+
+
+def test_trace_round_trip_units_and_physics(tmp_path):
+    path = tmp_path / "trace.csv"
+    res, rec = _oscillator_bench(path, 1000, period=10)
+    assert res.status == "completed"
+    names, units, data = read_trace(path)
+    assert names == ["time_s", "x_m", "v_mps"] and units == ["s", "m", "m/s"]
+    assert data.shape == (101, 3) and rec.rows == 101
+    # rows on the grid t = m * 10 ms, values after the step that reached that time
+    np.testing.assert_array_equal(data[:, 0], [m * 10 * 0.001 for m in range(101)])
+    np.testing.assert_allclose(data[:, 1], np.cos(2 * np.pi * data[:, 0]), atol=1e-12)
+    np.testing.assert_allclose(data[:, 2], -2 * np.pi * np.sin(2 * np.pi * data[:, 0]), atol=1e-11)
+    # the files read with the usual tools too
+    arr = np.genfromtxt(path, delimiter=",", names=True)
+    assert arr.dtype.names == ("time_s", "x_m", "v_mps") and len(arr) == 101
+    assert json.loads(units_path(path).read_text()) == {"time_s": "s", "x_m": "m", "v_mps": "m/s"}
+    assert units_path(path).name == "trace.units.json"
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=True, width=64), min_size=1, max_size=20))
+def test_floats_read_back_bit_identical(tmp_path_factory, values):
+    path = tmp_path_factory.mktemp("t") / "trace.csv"
+    it = iter(values)
+    cur = {"v": 0.0}
+    rec = TraceRecorder(path, [("v", "1", lambda: cur["v"])], record_initial=False)
+    Execution(0.001, [FunctionBlock("feed", 1, lambda k, t, h: cur.__setitem__("v", next(it)))],
+              observers=[rec]).run(len(values))
+    _, _, data = read_trace(path)
+    assert [float(x).hex() for x in data[:, 1]] == [float(x).hex() for x in values]
+
+
+def test_two_identical_runs_give_byte_identical_files(tmp_path):
+    _oscillator_bench(tmp_path / "a.csv", 500)
+    _oscillator_bench(tmp_path / "b.csv", 500)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert (tmp_path / "a.units.json").read_bytes() == (tmp_path / "b.units.json").read_bytes()
+
+
+def test_failed_run_leaves_every_completed_step(tmp_path):
+    path = tmp_path / "trace.csv"
+    res, _ = _oscillator_bench(path, 5000, fail_at=2345, flush_every=1000)
+    assert res.status == "failed" and "FMU said no" in res.reason
+    _, _, data = read_trace(path)
+    # initial row + ticks 0..2344 completed
+    assert data.shape[0] == 1 + 2345
+    assert data[-1, 0] == 2345 * 0.001
+
+
+def test_interrupted_run_leaves_a_flushed_trace(tmp_path):
+    path = tmp_path / "trace.csv"
+    res, _ = _oscillator_bench(path, 5000, interrupt_at=777, flush_every=10_000)
+    assert res.status == "interrupted"
+    _, _, data = read_trace(path)
+    assert data.shape[0] == 1 + 777 and data[-1, 0] == 777 * 0.001
+
+
+def test_continued_run_appends(tmp_path):
+    path = tmp_path / "trace.csv"
+    vals = {"v": 0.0}
+    rec = TraceRecorder(path, [("k", "1", lambda: vals["v"])], period_ticks=2)
+    ex = Execution(0.001, [FunctionBlock("b", 1, lambda k, t, h: vals.__setitem__("v", float(k)))],
+                   observers=[rec])
+    ex.run(4)
+    ex.run(4)
+    _, _, data = read_trace(path)
+    np.testing.assert_array_equal(data[:, 1], [0.0, 1.0, 3.0, 5.0, 7.0])
+
+
+def test_existing_trace_is_never_overwritten_unless_told(tmp_path):
+    path = tmp_path / "trace.csv"
+    path.write_text("precious\n")
+    with pytest.raises(TraceExistsError, match="exists") as info:
+        TraceRecorder(path, [("x", "m", lambda: 0.0)])
+    assert isinstance(info.value, HilError) and isinstance(info.value, FileExistsError)
+    assert path.read_text() == "precious\n"
+    rec = TraceRecorder(path, [("x", "m", lambda: 1.5)], overwrite=True)
+    Execution(0.001, observers=[rec]).run(1)
+    assert read_trace(path)[2].tolist() == [[0.0, 1.5], [0.001, 1.5]]
+
+
+def test_bad_signal_definitions(tmp_path):
+    p = tmp_path / "t.csv"
+    with pytest.raises(TraceError, match="duplicate"):
+        TraceRecorder(p, [("x", "m", float), ("x", "m", float)])
+    with pytest.raises(TraceError, match="duplicate"):
+        TraceRecorder(p, [("time_s", "s", float)])
+    with pytest.raises(TraceError, match="unit"):
+        TraceRecorder(p, [("x", "", float)])
+    with pytest.raises(TraceError, match="commas"):
+        TraceRecorder(p, [("a,b", "m", float)])
+    with pytest.raises(TraceError, match="period_ticks"):
+        TraceRecorder(p, [("x", "m", float)], period_ticks=0)
+
+
+def test_read_trace_errors_name_the_file_and_line(tmp_path):
+    p = tmp_path / "t.csv"
+    with pytest.raises(TraceError, match="not found"):
+        read_trace(p)
+    p.write_text("time_s,x\n0.0,1.0\n")
+    with pytest.raises(TraceError, match="sidecar not found"):
+        read_trace(p)
+    units_path(p).write_text(json.dumps({"time_s": "s", "x": "m"}))
+    p.write_text("time_s,x\n0.0,1.0\n0.1,abc\n")
+    with pytest.raises(TraceError, match=r"line 3, column 'x'.*'abc'"):
+        read_trace(p)
+    p.write_text("time_s,x\n0.0,1.0\n0.1\n")
+    with pytest.raises(TraceError, match="line 3: expected 2 fields, found 1"):
+        read_trace(p)
+    p.write_text("time_s,y\n")
+    with pytest.raises(TraceError, match="do not match"):
+        read_trace(p)
+    p.write_text("time_s,x\n")
+    names, units, data = read_trace(p)
+    assert data.shape == (0, 2) and units == ["s", "m"]
