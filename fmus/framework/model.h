@@ -54,6 +54,7 @@ typedef struct ModelInstance {
     Phase phase;
     int fmiVersion;         /* 2 or 3 */
     double startTime_s;
+    bool dirty;             /* inputs/parameters set since outputs were last computed */
     ModelData d;
 } ModelInstance;
 
