@@ -1,0 +1,393 @@
+"""The run report: PNG plots and one static ``report.html`` from a run folder.
+
+``write_report(run_dir)`` reads ``run_dir/trace.csv`` (with :func:`hil.recording.read_trace`,
+so the units sidecar ``trace.units.json`` is used when present; a bare CSV with a header row
+also works) and ``run_dir/summary.json``, writes ``run_dir/report/*.png`` and
+``run_dir/report.html`` (relative image links, no scripts, opens from disk). Missing columns are
+listed in the report, never an error; an interrupted (even one-row) trace still gives a report.
+
+Trace column names the bench records (SI, axes x forward, y right, z down)
+-------------------------------------------------------------------------
+=====================================================  ==========================================
+column                                                 meaning
+=====================================================  ==========================================
+``time_s``                                             simulation time (first column)
+``felt_vehicle_f_{x,y,z}_mps2``                        felt specific force, vehicle (frame E),
+                                                       nonlinear perception model (seed Figs.
+                                                       3.13-3.15)
+``felt_platform_f_{x,y,z}_mps2``                       same, platform driver (frame D)
+``felt_vehicle_omega_{x,y,z}_radps``                   felt angular velocity, vehicle (Figs.
+                                                       3.16-3.18)
+``felt_platform_omega_{x,y,z}_radps``                  same, platform driver
+``vehicle_f_{x,y,z}_mps2``, ``platform_f_..._mps2``    specific force at the head before
+                                                       perception (optional)
+``vehicle_omega_{x,y,z}_radps``, ``platform_omega_..`` angular velocity at the head (optional)
+``platform_{x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad}``  platform pose (platform FMU / feedback),
+                                                       relative to neutral (seed App. A)
+``setpoint_{x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad}``  pose commanded by the cueing algorithm
+``leg{1..6}_len_m``                                    leg lengths (platform FMU / feedback)
+``leg{1..6}_len_cmd_m``                                leg lengths sent over CAN
+``cueing_solve_ms``                                    cueing step wall time (MPC solve), ms
+``steering_wheel_angle_rad``, ``throttle``, ``brake``  driver inputs to the vehicle FMU
+``speed_mps``                                          vehicle speed
+=====================================================  ==========================================
+
+Limits drawn on the DOF and leg plots come from ``summary.json["limits"]`` when present
+(``{"pos_min": [6], "pos_max": [6], "len_min_m": .., "len_max_m": ..}``, SI), else from the
+platform geometry file named in ``summary.json["config"]["platform"]["geometry"]``, else from
+``configs/platform/moog_6dof2000e.toml``.
+
+``summary.json`` keys shown (all optional): ``status``, ``reason``, ``scenario``, ``cueing``,
+``config_hash``, ``versions``; ``metrics.channels`` = {channel: {rms, nrms, correlation,
+delay_s, ...}} as a table; ``metrics.limit_violations``, ``metrics.false_cues``,
+``metrics.workspace_use``, ``metrics.solve_time_ms`` (p50/p99/max), ``can`` (frame counters,
+bus load), ``node_state``; every other key appears flattened in a last table.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from hil.errors import HilError
+
+AXES = ("x", "y", "z")
+DOF_COLUMNS = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+#: Felt-signal plots: (file stem, title, vehicle column, platform column, unit label).
+FELT_PLOTS = tuple(
+    [(f"felt_f_{a}", f"Felt specific force {a}", f"felt_vehicle_f_{a}_mps2", f"felt_platform_f_{a}_mps2", "m/s²")
+     for a in AXES]
+    + [(f"felt_omega_{a}", f"Felt angular velocity {a}", f"felt_vehicle_omega_{a}_radps",
+        f"felt_platform_omega_{a}_radps", "deg/s") for a in AXES])
+HEAD_PLOTS = tuple(
+    [(f"head_f_{a}", f"Specific force at the head {a}", f"vehicle_f_{a}_mps2", f"platform_f_{a}_mps2", "m/s²")
+     for a in AXES]
+    + [(f"head_omega_{a}", f"Angular velocity at the head {a}", f"vehicle_omega_{a}_radps",
+        f"platform_omega_{a}_radps", "deg/s") for a in AXES])
+LEG_COLUMNS = tuple(f"leg{i}_len_m" for i in range(1, 7))
+LEG_CMD_COLUMNS = tuple(f"leg{i}_len_cmd_m" for i in range(1, 7))
+DRIVER_COLUMNS = ("steering_wheel_angle_rad", "throttle", "brake", "speed_mps")
+
+
+class ReportError(HilError):
+    """A run folder cannot be reported on (no trace, unreadable trace); the message names the file."""
+
+
+# ----------------------------------------------------------------------------------------- input
+
+def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
+    try:
+        from hil.recording import read_trace
+    except ImportError:  # pragma: no cover - recording is part of hil
+        read_trace = None
+    sidecar = path.with_name(path.stem + ".units.json")
+    if read_trace is not None and sidecar.exists():
+        try:
+            names, _units, data = read_trace(path)
+            return names, data
+        except HilError as exc:
+            raise ReportError(str(exc)) from None
+    try:
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    except OSError as exc:
+        raise ReportError(f"{path}: cannot read the trace: {exc}") from None
+    if not lines:
+        raise ReportError(f"{path}: empty trace, expected a header row starting with 'time_s'")
+    names = [n.strip() for n in lines[0].split(",")]
+    if names[0] != "time_s":
+        raise ReportError(f"{path}: line 1: expected the first column 'time_s', found {names[0]!r}")
+    rows = []
+    for i, ln in enumerate(lines[1:], start=2):
+        fields = ln.split(",")
+        if len(fields) != len(names):  # a torn last line of an interrupted run: stop there
+            break
+        try:
+            rows.append([float(f) for f in fields])
+        except ValueError:
+            raise ReportError(f"{path}: line {i}: expected numbers, found {ln[:60]!r}") from None
+    return names, np.array(rows, dtype=float).reshape(len(rows), len(names))
+
+
+def _read_summary(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        return {"summary_error": f"{path.name}: {exc}"}
+    return data if isinstance(data, dict) else {"summary_error": f"{path.name}: not a JSON object"}
+
+
+def _limits(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """pos_min/pos_max (6,) and len_min_m/len_max_m, or {} when nothing can be found."""
+    lim = summary.get("limits")
+    if isinstance(lim, Mapping) and "pos_min" in lim:
+        return dict(lim)
+    try:
+        from hil import REPO_ROOT
+        from hil.kinematics import load_platform
+        geo = (summary.get("config") or {}).get("platform", {}).get("geometry")
+        path = None
+        if geo:
+            path = Path(geo) if Path(geo).is_absolute() else REPO_ROOT / geo
+            if not path.exists():
+                path = None
+        cfg = load_platform(path)
+        return {"pos_min": list(cfg.pos_min), "pos_max": list(cfg.pos_max),
+                "len_min_m": cfg.len_min_m, "len_max_m": cfg.len_max_m,
+                "neutral_leg_len_m": list(cfg.neutral_leg_len_m)}
+    except Exception:  # noqa: BLE001 - limits are decoration; the report must still be written
+        return {}
+
+
+# ----------------------------------------------------------------------------------------- plots
+
+def _figure(nrows: int = 1, height: float = 3.0):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(nrows, 1, figsize=(9.0, height * nrows), sharex=True, squeeze=False)
+    return plt, fig, axes[:, 0]
+
+
+def _save(plt, fig, out: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+
+
+def _deg(unit: str, y: np.ndarray) -> np.ndarray:
+    return np.degrees(y) if unit.startswith("deg") else y
+
+
+def _pair_plot(out: Path, t: np.ndarray, title: str, veh: np.ndarray | None, plat: np.ndarray | None,
+               unit: str) -> None:
+    plt, fig, (ax,) = _figure(1, 3.0)
+    if veh is not None:
+        ax.plot(t, _deg(unit, veh), color="k", lw=1.2, label="vehicle")
+    if plat is not None:
+        ax.plot(t, _deg(unit, plat), color="tab:red", lw=1.0, ls="--", label="platform")
+    ax.set_title(title)
+    ax.set_ylabel(unit)
+    ax.set_xlabel("time (s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    _save(plt, fig, out)
+
+
+def _dof_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: Mapping[str, Any]) -> list[str]:
+    plt, fig, axes = _figure(6, 1.7)
+    drawn = []
+    for i, (ax, dof) in enumerate(zip(axes, DOF_COLUMNS)):
+        is_angle = dof.endswith("_rad")
+        conv = np.degrees if is_angle else (lambda v: v)
+        for prefix, style in (("platform_", dict(color="tab:blue", lw=1.1, label="platform")),
+                              ("setpoint_", dict(color="tab:orange", lw=0.9, ls="--", label="setpoint"))):
+            if prefix + dof in cols:
+                ax.plot(t, conv(cols[prefix + dof]), **style)
+                drawn.append(prefix + dof)
+        if "pos_min" in limits:
+            for v in (limits["pos_min"][i], limits["pos_max"][i]):
+                ax.axhline(conv(float(v)), color="tab:red", lw=0.8, ls=":")
+        ax.set_ylabel(dof.replace("_rad", " (deg)").replace("_m", " (m)"))
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("Platform DOF against the envelope (red dotted)")
+    axes[0].legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("time (s)")
+    _save(plt, fig, out)
+    return drawn
+
+
+def _leg_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: Mapping[str, Any]) -> None:
+    plt, fig, (ax,) = _figure(1, 3.5)
+    colours = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:cyan")
+    for i, c in enumerate(colours):
+        if LEG_COLUMNS[i] in cols:
+            ax.plot(t, cols[LEG_COLUMNS[i]], color=c, lw=1.0, label=f"leg {i + 1}")
+        if LEG_CMD_COLUMNS[i] in cols:
+            ax.plot(t, cols[LEG_CMD_COLUMNS[i]], color=c, lw=0.8, ls="--")
+    if "len_min_m" in limits:
+        for v in (limits["len_min_m"], limits["len_max_m"]):
+            ax.axhline(float(v), color="tab:red", lw=0.8, ls=":")
+    ax.set_title("Leg lengths (solid: measured, dashed: commanded) against the stroke (red dotted)")
+    ax.set_ylabel("m")
+    ax.set_xlabel("time (s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    _save(plt, fig, out)
+
+
+def _solve_plot(out: Path, solve_ms: np.ndarray) -> dict[str, float]:
+    v = solve_ms[np.isfinite(solve_ms)]
+    stats = {"n": int(v.size)}
+    if v.size:
+        stats.update(p50=float(np.percentile(v, 50)), p99=float(np.percentile(v, 99)), max=float(v.max()))
+    plt, fig, (ax,) = _figure(1, 3.0)
+    if v.size:
+        ax.hist(v, bins=min(60, max(5, int(math.sqrt(v.size)))), color="tab:blue")
+        for k, ls in (("p50", "--"), ("p99", ":")):
+            ax.axvline(stats[k], color="k", ls=ls, lw=0.9, label=f"{k} {stats[k]:.3g} ms")
+        ax.legend(fontsize=8)
+    ax.set_title("Cueing solve time per step")
+    ax.set_xlabel("ms")
+    ax.set_ylabel("steps")
+    _save(plt, fig, out)
+    return stats
+
+
+def _driver_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray]) -> None:
+    present = [c for c in DRIVER_COLUMNS if c in cols]
+    plt, fig, axes = _figure(len(present), 1.8)
+    for ax, c in zip(axes, present):
+        y = np.degrees(cols[c]) if c.endswith("_rad") else cols[c]
+        ax.plot(t, y, color="k", lw=1.0)
+        ax.set_ylabel(c.replace("_rad", " (deg)"), fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("Driver inputs and vehicle speed")
+    axes[-1].set_xlabel("time (s)")
+    _save(plt, fig, out)
+
+
+# ------------------------------------------------------------------------------------------ html
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "nan" if not math.isfinite(v) else f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return html.escape(str(v))
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    out = []
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, Mapping) and v:
+            out.extend(_flatten(v, key))
+        else:
+            out.append((key, v))
+    return out
+
+
+def _kv_table(title: str, items: list[tuple[str, Any]]) -> str:
+    if not items:
+        return ""
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in items)
+    return f"<h2>{html.escape(title)}</h2>\n<table>{rows}</table>\n"
+
+
+def _channel_table(channels: Mapping[str, Any]) -> str:
+    if not isinstance(channels, Mapping) or not channels:
+        return ""
+    keys: list[str] = []
+    for m in channels.values():
+        if isinstance(m, Mapping):
+            keys += [k for k in m if k not in keys]
+    head = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
+    body = ""
+    for name, m in channels.items():
+        m = m if isinstance(m, Mapping) else {"value": m}
+        body += f"<tr><td>{html.escape(str(name))}</td>" + "".join(
+            f"<td>{_fmt(m.get(k, ''))}</td>" for k in keys) + "</tr>"
+    return f"<h2>Per-channel metrics (felt signals)</h2>\n<table><tr><th>channel</th>{head}</tr>{body}</table>\n"
+
+
+_CSS = ("body{font-family:sans-serif;max-width:980px;margin:1em auto;color:#222}"
+        "table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #bbb;padding:2px 8px;"
+        "font-size:13px;text-align:left}th{background:#eee}img{max-width:100%;border:1px solid #ddd}"
+        ".bad{color:#b00;font-weight:bold}.ok{color:#070;font-weight:bold}")
+
+
+def write_report(run_dir: str | Path) -> Path:
+    """Write ``run_dir/report.html`` and ``run_dir/report/*.png``; returns the HTML path.
+
+    Raises :class:`ReportError` when ``run_dir/trace.csv`` is missing or unreadable (a missing
+    ``summary.json`` is reported on the page, not raised).
+    """
+    run_dir = Path(run_dir)
+    trace = run_dir / "trace.csv"
+    if not trace.exists():
+        raise ReportError(f"{trace}: no trace in the run folder")
+    names, data = _read_trace(trace)
+    summary = _read_summary(run_dir / "summary.json")
+    cols = {n: data[:, i] for i, n in enumerate(names)}
+    t = cols["time_s"]
+    img_dir = run_dir / "report"
+    img_dir.mkdir(parents=True, exist_ok=True)
+    images: list[tuple[str, str]] = []
+    missing: list[str] = []
+    limits = _limits(summary)
+
+    for group in (FELT_PLOTS, HEAD_PLOTS):
+        for stem, title, vcol, pcol, unit in group:
+            veh, plat = cols.get(vcol), cols.get(pcol)
+            if group is FELT_PLOTS:
+                missing += [c for c in (vcol, pcol) if c not in cols]
+            if veh is None and plat is None:
+                continue
+            _pair_plot(img_dir / f"{stem}.png", t, title, veh, plat, unit)
+            images.append((f"report/{stem}.png", title))
+    dof_cols = [p + d for p in ("platform_", "setpoint_") for d in DOF_COLUMNS]
+    missing += [c for c in dof_cols[:6] if c not in cols]
+    if any(c in cols for c in dof_cols):
+        _dof_plot(img_dir / "platform_dof.png", t, cols, limits)
+        images.append(("report/platform_dof.png", "Platform DOF against limits"))
+    missing += [c for c in LEG_COLUMNS if c not in cols]
+    if any(c in cols for c in LEG_COLUMNS + LEG_CMD_COLUMNS):
+        _leg_plot(img_dir / "leg_lengths.png", t, cols, limits)
+        images.append(("report/leg_lengths.png", "Leg lengths against stroke"))
+    solve_stats: dict[str, float] = {}
+    if "cueing_solve_ms" in cols:
+        solve_stats = _solve_plot(img_dir / "solve_time.png", cols["cueing_solve_ms"])
+        images.append(("report/solve_time.png", "Cueing solve-time histogram"))
+    else:
+        missing.append("cueing_solve_ms")
+    if any(c in cols for c in DRIVER_COLUMNS):
+        _driver_plot(img_dir / "driver.png", t, cols)
+        images.append(("report/driver.png", "Driver inputs"))
+
+    status = str(summary.get("status", "unknown"))
+    css_class = "ok" if status == "completed" else "bad"
+    metrics = summary.get("metrics") if isinstance(summary.get("metrics"), Mapping) else {}
+    parts = [f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>hil run {html.escape(run_dir.name)}"
+             f"</title><style>{_CSS}</style></head><body>",
+             f"<h1>hil run: {html.escape(run_dir.name)}</h1>",
+             f"<p>Status: <span class='{css_class}'>{html.escape(status)}</span>"
+             + (f" — {html.escape(str(summary['reason']))}" if summary.get("reason") else "") + "</p>",
+             f"<p>Trace: {data.shape[0]} rows, {len(names)} columns, t = "
+             + (f"{t[0]:.3f} … {t[-1]:.3f} s" if t.size else "(no rows)") + "</p>"]
+    head = [(k, summary[k]) for k in ("scenario", "cueing", "config_hash", "sim_time_s", "wall_time_s",
+                                      "realtime_factor", "node_state") if k in summary]
+    parts.append(_kv_table("Run", head))
+    parts.append(_channel_table(metrics.get("channels", {})))
+    for key, title in (("limit_violations", "Limit violations (must be 0)"), ("false_cues", "False cues"),
+                       ("workspace_use", "Workspace use (fraction of each limit)"),
+                       ("solve_time_ms", "Solve time (ms)")):
+        if key in metrics:
+            v = metrics[key]
+            parts.append(_kv_table(title, _flatten(v) if isinstance(v, Mapping) else [(key, v)]))
+    if solve_stats and "solve_time_ms" not in metrics:
+        parts.append(_kv_table("Solve time from the trace (ms)", list(solve_stats.items())))
+    if isinstance(summary.get("can"), Mapping):
+        parts.append(_kv_table("CAN link", _flatten(summary["can"])))
+    shown = {"status", "reason", "metrics", "can", "scenario", "cueing", "config_hash", "sim_time_s",
+             "wall_time_s", "realtime_factor", "node_state"}
+    rest = {k: v for k, v in summary.items() if k not in shown}
+    rest_metrics = {k: v for k, v in metrics.items()
+                    if k not in ("channels", "limit_violations", "false_cues", "workspace_use", "solve_time_ms")}
+    parts.append(_kv_table("Other summary values", _flatten(rest) + _flatten(rest_metrics, "metrics")))
+    if not summary:
+        parts.append("<p class='bad'>summary.json missing: no metrics.</p>")
+    for src, title in images:
+        parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
+    if missing:
+        parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
+    parts.append("</body></html>\n")
+    out = run_dir / "report.html"
+    out.write_text("\n".join(p for p in parts if p))
+    return out

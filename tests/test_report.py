@@ -1,0 +1,99 @@
+"""The run report: HTML + PNGs from a synthetic trace and summary, and from a truncated trace."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from hil.report import LEG_COLUMNS, ReportError, write_report
+
+
+def _synthetic_trace(n=400, dt=0.01):
+    t = np.arange(n) * dt
+    cols = {"time_s": t}
+    for a, k in zip("xyz", (1.0, 2.0, 0.5)):
+        cols[f"felt_vehicle_f_{a}_mps2"] = np.sin(k * t)
+        cols[f"felt_platform_f_{a}_mps2"] = 0.8 * np.sin(k * t - 0.1)
+        cols[f"felt_vehicle_omega_{a}_radps"] = 0.1 * np.cos(k * t)
+        cols[f"felt_platform_omega_{a}_radps"] = 0.07 * np.cos(k * t)
+    for d in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad"):
+        cols[f"platform_{d}"] = 0.05 * np.sin(t)
+        cols[f"setpoint_{d}"] = 0.05 * np.sin(t + 0.02)
+    for c in LEG_COLUMNS:
+        cols[c] = 1.2 + 0.05 * np.sin(t)
+    cols["cueing_solve_ms"] = 1.0 + 0.5 * np.abs(np.sin(7 * t))
+    cols["steering_wheel_angle_rad"] = 0.3 * np.sin(t)
+    return cols
+
+
+def _write(run_dir, cols, units=True):
+    names = list(cols)
+    data = np.column_stack([cols[n] for n in names])
+    lines = [",".join(names)] + [",".join(repr(float(v)) for v in row) for row in data]
+    (run_dir / "trace.csv").write_text("\n".join(lines) + "\n")
+    if units:
+        (run_dir / "trace.units.json").write_text(json.dumps({n: "1" for n in names}))
+
+
+SUMMARY = {
+    "status": "completed", "reason": "duration reached", "scenario": "double_lane_change",
+    "metrics": {
+        "channels": {"f_x": {"rms": 0.12, "nrms": 0.2, "correlation": 0.95, "delay_s": 0.03},
+                     "omega_z": {"rms": 0.01, "nrms": 0.4, "correlation": 0.81, "delay_s": 0.05}},
+        "limit_violations": {"legs": 0, "dof": 0},
+        "false_cues": {"f_x": 3},
+        "workspace_use": {"x": 0.41, "roll": 0.2},
+        "solve_time_ms": {"p50": 1.1, "p99": 2.0, "max": 2.6},
+    },
+    "can": {"sent": 10000, "received": 9990, "rejected": 0, "bus_load": 0.31},
+    "node_state": "parked",
+}
+
+
+def test_report_from_full_synthetic_trace(tmp_path):
+    _write(tmp_path, _synthetic_trace())
+    (tmp_path / "summary.json").write_text(json.dumps(SUMMARY))
+    out = write_report(tmp_path)
+    assert out == tmp_path / "report.html"
+    text = out.read_text()
+    pngs = {p.name for p in (tmp_path / "report").glob("*.png")}
+    expected = {f"felt_f_{a}.png" for a in "xyz"} | {f"felt_omega_{a}.png" for a in "xyz"} | {
+        "platform_dof.png", "leg_lengths.png", "solve_time.png", "driver.png"}
+    assert expected <= pngs
+    for p in (tmp_path / "report").glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # every image link is relative and points at an existing file
+    links = re.findall(r"<img src='([^']+)'", text)
+    assert links and all(not l.startswith("/") and (tmp_path / l).exists() for l in links)
+    # the metrics table carries the summary's numbers
+    for needle in ("completed", "duration reached", "0.95", "delay_s", "bus_load", "0.31", "p99", "parked"):
+        assert needle in text
+    assert "Missing trace columns" not in text
+
+
+def test_report_from_truncated_trace_without_units_or_summary(tmp_path):
+    cols = _synthetic_trace(n=3)
+    keep = ["time_s", "felt_vehicle_f_x_mps2", "felt_platform_f_x_mps2", "leg1_len_m"]
+    _write(tmp_path, {k: cols[k] for k in keep}, units=False)
+    with open(tmp_path / "trace.csv", "a") as fh:   # a torn last line of an interrupted run
+        fh.write("0.03,0.1")
+    out = write_report(tmp_path)
+    text = out.read_text()
+    assert (tmp_path / "report" / "felt_f_x.png").exists()
+    assert (tmp_path / "report" / "leg_lengths.png").exists()
+    assert not (tmp_path / "report" / "felt_f_y.png").exists()
+    assert "Missing trace columns" in text and "felt_vehicle_f_y_mps2" in text and "cueing_solve_ms" in text
+    assert "summary.json missing" in text and "3 rows" in text
+
+
+def test_report_with_header_only_trace(tmp_path):
+    (tmp_path / "trace.csv").write_text("time_s,felt_vehicle_f_x_mps2\n")
+    (tmp_path / "summary.json").write_text(json.dumps({"status": "failed", "reason": "FMU error at t=0"}))
+    text = write_report(tmp_path).read_text()
+    assert "failed" in text and "FMU error at t=0" in text and "0 rows" in text
+
+
+def test_report_without_trace_names_the_file(tmp_path):
+    with pytest.raises(ReportError, match="trace.csv"):
+        write_report(tmp_path)
