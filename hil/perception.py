@@ -14,8 +14,8 @@ Transfer functions per axis (s in 1/s, times in s)::
                      = [TL s / ((TL s+1)(TS s+1))]  ->  dead zone  ->  [TA s / (TA s+1)]
                           Block-A (cupula)                              Block-B (adaptation)
     otolith  f -> f̂ :  K(τa s+1) / ((τl s+1)(τs s+1))
-                     = [K / ((τl s+1)(τs s+1))]  ->  dead zone  ->  [τa s + 1]
-                          Block-A (mechanics)                          Block-B (neural, eq. 2.26)
+                     = [K τa / ((τl s+1)(τs s+1))]  ->  dead zone  ->  [s + 1/τa]
+                          Block-A (mechanics, eq. 2.25)                 Block-B (neural, eq. 2.26)
 
 Inputs are the angular velocity ω (rad/s) and the specific force f = a − g (m/s², z down, at
 rest (0, 0, −g)) at the head. The otolith model of the nonlinear form acts on the deviation of
@@ -27,9 +27,13 @@ axis uses a *shifted* (soft-threshold) dead zone on the Block-A output y:
 ``dz(y) = sign(y)·max(|y| − threshold, 0)``. It is continuous, so the otolith's Block-B (a
 backward-difference derivative, gain τa/dt ≈ 1320 at 100 Hz) cannot turn the jump of an
 unshifted dead zone into a spike of hundreds of m/s²; the price is that a supra-threshold
-signal is felt smaller by the threshold. Block-A outputs are in felt units (canal Block-A has
-unit gain between 1/TL and 1/TS, otolith Block-A has DC gain K), so the thresholds of
-Tables 2.1/2.2 apply to them directly.
+signal is felt smaller by the threshold. As in the seed, the thresholds of Tables 2.1/2.2 act
+on the Block-A outputs: the canal Block-A has unit gain between 1/TL and 1/TS, so its threshold
+is in felt rad/s; the otolith Block-A is that of eq. 2.25 (input-matrix entry K·τa/(τl τs),
+DC gain K·τa) followed by eq. 2.26, ``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``, so a sustained
+specific-force change is felt once it exceeds threshold/(K·τa) ≈ 0.03 m/s², and a 0.5 Hz one
+once it exceeds ≈ 1.2 m/s² (an unshifted split with Block-A = K/(...) would feel no lateral
+force at 0.5 Hz below 16 m/s²).
 """
 
 from __future__ import annotations
@@ -89,7 +93,7 @@ class VestibularParams:
         check_range("ta_s", self.ta_s, 1.0, 1000.0, unit="s")
         check_range("tau_l_s", self.tau_l_s, 0.1, 100.0, unit="s")
         check_range("tau_s_s", self.tau_s_s, 0.01, 10.0, unit="s")
-        check_range("tau_a_s", self.tau_a_s, 0.0, 100.0, unit="s")
+        check_range("tau_a_s", self.tau_a_s, 0.0, 100.0, lo_open=True, unit="s")
         check_range("k", self.k, 0.0, 10.0, lo_open=True)
         check_range("g_mps2", self.g_mps2, 9.0, 10.5, unit="m/s^2")
         for i, v in enumerate(self.thresholds_radps):
@@ -195,8 +199,8 @@ class Perception:
     """Nonlinear vestibular model for evaluation, stepped at ``dt_s``.
 
     Block-A and the canal Block-B are discretised exactly (ZOH); the otolith Block-B
-    ``τa s + 1`` uses the backward difference of seed eq. 2.26,
-    ``f̂_k = τa (d_k − d_{k−1})/dt + d_k``. Deterministic.
+    ``s + 1/τa`` uses the backward difference of seed eq. 2.26,
+    ``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``. Deterministic.
 
     Parameters
     ----------
@@ -228,11 +232,11 @@ class Perception:
         ta = params.ta_s
         self._canal_b = _zoh(np.array([[-1 / ta]]), np.array([[1 / ta]]), np.array([[-1.0]]),
                              np.array([[1.0]]), dt_s)
-        # Otolith Block-A: K/((τl s+1)(τs s+1)) = (K/(τl τs)) / (s² + a1 s + a0).
+        # Otolith Block-A (eq. 2.25): K τa/((τl s+1)(τs s+1)) = (K τa/(τl τs)) / (s² + a1 s + a0).
         p = 1 / (params.tau_l_s * params.tau_s_s)
         A = np.array([[-(1 / params.tau_l_s + 1 / params.tau_s_s), 1.0], [-p, 0.0]])
-        self._oto_a = _zoh(A, np.array([[0.0], [params.k * p]]), np.array([[1.0, 0.0]]),
-                           np.zeros((1, 1)), dt_s)
+        b0 = params.k * params.tau_a_s * p
+        self._oto_a = _zoh(A, np.array([[0.0], [b0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)), dt_s)
         # Stack per-axis discrete matrices for vectorised stepping.
         self._ca_A = np.stack([m[0] for m in self._canal_a])          # (3, 2, 2)
         self._ca_B = np.stack([m[1][:, 0] for m in self._canal_a])    # (3, 2)
@@ -278,7 +282,7 @@ class Perception:
         # Otoliths.
         Ao, Bo = self._oto_a[0], self._oto_a[1]
         d = self._zone(self._xo[:, 0], self._th_f)
-        felt_f = self.params.tau_a_s * (d - self._d_prev) / self.dt_s + d
+        felt_f = (d - self._d_prev) / self.dt_s + d / self.params.tau_a_s
         self._d_prev = d
         self._xo = self._xo @ Ao.T + np.outer(f - self._f_rest, Bo[:, 0])
         return felt_f, felt_w

@@ -1,0 +1,279 @@
+"""Offline evaluation of a cueing algorithm, and the motion-cueing metrics (DESIGN.md §3.8).
+
+Data flow of :func:`evaluate`::
+
+    Manoeuvre ──► CueingAlgorithm.step (at its dt_s; preview = true future motion)
+                      │ PlatformSetpoint (pose, rate, accel)
+                      ▼
+                ideal kinematic platform: follows the setpoints exactly; head motion from
+                hil.kinematics.head_motion(cfg, pose, rate, accel), legs from inverse_kinematics
+                      │ platform f, ω at the head            vehicle f, ω at the head
+                      ▼                                            ▼
+                 perception (nonlinear, dead zones)          perception
+                      └────────────► compute_metrics ◄───────────┘
+
+Time alignment: the setpoint returned by step ``k`` is for the end of that period, so it is the
+platform's state at sample ``k + 1``; sample 0 is the neutral pose at rest. An algorithm that
+tracked perfectly would therefore show a delay of one period.
+
+Metric definitions (all plain JSON-able values; ``None`` where undefined):
+
+* per felt channel (``felt_f_x … felt_omega_z``): ``rms_error``; ``nrms_error`` = RMS error /
+  RMS of the vehicle's felt signal, ``None`` when that RMS is negligible (below 5 % of the
+  channel's perception threshold: nothing is felt in the vehicle, so no ratio exists);
+  ``correlation`` (Pearson; 1.0 for two identical constant signals, ``None`` when one is
+  constant and they differ); ``delay_s``, the lag in [−max_lag_s, max_lag_s] maximising the
+  cross-correlation of the mean-removed signals, positive when the platform lags.
+* ``mean_nrms_error``: mean of the defined per-channel ``nrms_error`` values (``None`` if none).
+* ``false_cues``: sample counts over all channels of (a) ``above_threshold``: platform felt
+  signal perceptible (|felt| > 10 % of threshold; felt signals are already past the dead zone,
+  the margin ignores their slowly decaying tails) where the vehicle's is not; (b)
+  ``opposite_sign``: both perceptible with opposite signs; (c) ``tilt_rate``: platform roll or
+  pitch Euler rate above ``tilt_rate_threshold_radps`` (3 °/s) where the vehicle's angular rate
+  about that axis is below it. ``per_channel`` holds (a) and (b) per channel.
+* ``workspace_use``: peak fraction of each DOF position limit (on the side it moved to) and
+  ``leg_stroke``: peak fraction of the stroke from the neutral length to the nearer end.
+  ``velocity_use`` and ``acceleration_use`` the same for the DOF rate and acceleration limits.
+* ``limit_violations``: samples with any DOF position, velocity, acceleration or leg length
+  outside its limit by more than ``tol`` (1e-6 in SI units); ``limit_violations_by_kind``.
+* ``solve_ms``: p50/p99/max of ``PlatformSetpoint.solve_time_s`` in ms; ``status_counts``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from scipy.signal import correlate
+
+from hil.cueing.base import DOF_NAMES, CueingAlgorithm
+from hil.errors import CueingError
+from hil.manoeuvres import Manoeuvre
+from hil.perception import VestibularParams, perceive
+
+__all__ = ["CHANNELS", "Evaluation", "evaluate", "felt_signals", "channel_metrics", "compute_metrics"]
+
+#: Felt channel names, in the order of the columns [felt f (3), felt ω (3)].
+CHANNELS = ("felt_f_x", "felt_f_y", "felt_f_z", "felt_omega_x", "felt_omega_y", "felt_omega_z")
+NEGLIGIBLE_FRACTION = 0.05
+PERCEPTIBLE_FRACTION = 0.1
+
+
+@dataclass
+class Evaluation:
+    """Everything :func:`evaluate` computed; arrays are sampled at the algorithm's ``dt_s``."""
+
+    algorithm: str
+    manoeuvre: str
+    t_s: np.ndarray
+    vehicle_f_mps2: np.ndarray          # (n, 3)
+    vehicle_omega_radps: np.ndarray     # (n, 3)
+    platform_f_mps2: np.ndarray         # (n, 3) at the driver's head, frame D
+    platform_omega_radps: np.ndarray    # (n, 3)
+    poses: np.ndarray                   # (n, 6) m, rad
+    rates: np.ndarray                   # (n, 6)
+    accels: np.ndarray                  # (n, 6)
+    legs_m: np.ndarray                  # (n, 6)
+    felt: dict[str, np.ndarray]         # vehicle_f, vehicle_omega, platform_f, platform_omega (n, 3)
+    statuses: list[str] = field(default_factory=list)
+    solve_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def felt_signals(vehicle_f: np.ndarray, vehicle_omega: np.ndarray, platform_f: np.ndarray,
+                 platform_omega: np.ndarray, dt_s: float,
+                 params: VestibularParams = VestibularParams()) -> dict[str, np.ndarray]:
+    """Felt signals of vehicle and platform through the nonlinear perception model.
+
+    Returns a dict of (n, 3) arrays: ``vehicle_f``, ``vehicle_omega``, ``platform_f``,
+    ``platform_omega`` (felt specific force as deviation from 1 g, m/s²; felt rate, rad/s).
+    """
+    vf, vw = perceive(vehicle_f, vehicle_omega, dt_s, params)
+    pf, pw = perceive(platform_f, platform_omega, dt_s, params)
+    return {"vehicle_f": vf, "vehicle_omega": vw, "platform_f": pf, "platform_omega": pw}
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else 0.0
+
+
+def channel_metrics(vehicle: np.ndarray, platform: np.ndarray, dt_s: float, threshold: float,
+                    max_lag_s: float = 1.0) -> dict[str, float | None]:
+    """RMS error, normalised RMS error, correlation and delay of one felt channel (n,)."""
+    v = np.asarray(vehicle, float)
+    p = np.asarray(platform, float)
+    err = _rms(p - v)
+    v_rms = _rms(v)
+    nrms = err / v_rms if v_rms > NEGLIGIBLE_FRACTION * threshold else None
+    vc, pc = v - v.mean(), p - p.mean()
+    sv, sp = float(np.sqrt(np.sum(vc * vc))), float(np.sqrt(np.sum(pc * pc)))
+    scale = max(np.max(np.abs(v), initial=0.0), np.max(np.abs(p), initial=0.0), 1e-300)
+    if sv > 1e-12 * scale * math.sqrt(len(v)) and sp > 1e-12 * scale * math.sqrt(len(p)):
+        corr = float(np.clip(np.sum(vc * pc) / (sv * sp), -1.0, 1.0))
+        max_lag = min(int(round(max_lag_s / dt_s)), len(v) - 1)
+        xc = correlate(pc, vc, mode="full", method="fft")       # lag l at index l + n - 1
+        mid = len(v) - 1
+        window = xc[mid - max_lag: mid + max_lag + 1]
+        delay = float((int(np.argmax(window)) - max_lag) * dt_s)
+    else:
+        same = np.array_equal(v, p)
+        corr = 1.0 if same else None
+        delay = 0.0 if same else None
+    return {"rms_error": err, "nrms_error": nrms, "correlation": corr, "delay_s": delay}
+
+
+def _peak_fraction(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Peak of x/hi where x > 0 and x/lo where x < 0, per column (lo < 0 < hi)."""
+    pos = np.max(np.maximum(x, 0.0), axis=0) / hi
+    neg = np.max(np.maximum(-x, 0.0), axis=0) / -lo
+    return np.maximum(pos, neg)
+
+
+def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.ndarray,
+                    platform_f: np.ndarray, platform_omega: np.ndarray, poses: np.ndarray, *,
+                    rates: np.ndarray | None = None, accels: np.ndarray | None = None,
+                    platform_cfg: Any = None, legs_m: np.ndarray | None = None,
+                    params: VestibularParams = VestibularParams(),
+                    solve_time_s: Sequence[float] | None = None,
+                    statuses: Sequence[str] | None = None,
+                    felt: Mapping[str, np.ndarray] | None = None,
+                    tilt_rate_threshold_radps: float = math.radians(3.0),
+                    max_lag_s: float = 1.0, tol: float = 1e-6) -> dict[str, Any]:
+    """The metrics of the module docstring from arrays (shared by :func:`evaluate` and the bench).
+
+    Parameters
+    ----------
+    t_s : (n,) uniform time, s
+    vehicle_f, platform_f : (n, 3) specific force at the head (vehicle frame E, platform frame D), m/s²
+    vehicle_omega, platform_omega : (n, 3) angular velocity at the head, rad/s
+    poses : (n, 6) platform pose, m and rad; ``rates``/``accels`` (n, 6) its derivatives
+        (numerical derivatives of ``poses`` when omitted)
+    platform_cfg : hil.kinematics.PlatformConfig or None
+        Limits for workspace use and violations (omitted: those metrics are skipped).
+    legs_m : (n, 6) leg lengths (computed from ``poses`` by inverse kinematics when omitted)
+    felt : precomputed :func:`felt_signals` output (else computed here)
+    """
+    t = np.asarray(t_s, float)
+    n = len(t)
+    arrays = {"vehicle_f": vehicle_f, "vehicle_omega": vehicle_omega, "platform_f": platform_f,
+              "platform_omega": platform_omega}
+    for name, a in arrays.items():
+        if np.shape(a) != (n, 3):
+            raise CueingError(f"compute_metrics: {name} must have shape ({n}, 3), found {np.shape(a)}")
+    poses = np.asarray(poses, float)
+    if poses.shape != (n, 6):
+        raise CueingError(f"compute_metrics: poses must have shape ({n}, 6), found {poses.shape}")
+    if n < 2:
+        raise CueingError(f"compute_metrics: expected at least 2 samples, found {n}")
+    dt = float(t[1] - t[0])
+    if felt is None:
+        felt = felt_signals(vehicle_f, vehicle_omega, platform_f, platform_omega, dt, params)
+    if rates is None:
+        rates = np.gradient(poses, dt, axis=0)
+    if accels is None:
+        accels = np.gradient(rates, dt, axis=0)
+    rates, accels = np.asarray(rates, float), np.asarray(accels, float)
+    thresholds = list(params.thresholds_mps2) + list(params.thresholds_radps)
+    veh = np.hstack([felt["vehicle_f"], felt["vehicle_omega"]])
+    plat = np.hstack([felt["platform_f"], felt["platform_omega"]])
+    metrics: dict[str, Any] = {"channels": {}}
+    per_channel_fc = {}
+    above = opposite = 0
+    for j, name in enumerate(CHANNELS):
+        metrics["channels"][name] = channel_metrics(veh[:, j], plat[:, j], dt, thresholds[j], max_lag_s)
+        eps = PERCEPTIBLE_FRACTION * thresholds[j]
+        pv, pp = np.abs(veh[:, j]) > eps, np.abs(plat[:, j]) > eps
+        a = int(np.sum(pp & ~pv))
+        o = int(np.sum(pp & pv & (np.sign(veh[:, j]) != np.sign(plat[:, j]))))
+        per_channel_fc[name] = {"above_threshold": a, "opposite_sign": o}
+        above, opposite = above + a, opposite + o
+    defined = [c["nrms_error"] for c in metrics["channels"].values() if c["nrms_error"] is not None]
+    metrics["mean_nrms_error"] = float(np.mean(defined)) if defined else None
+    vw = np.asarray(vehicle_omega, float)
+    tilt = int(np.sum(np.any((np.abs(rates[:, 3:5]) > tilt_rate_threshold_radps)
+                             & (np.abs(vw[:, 0:2]) <= tilt_rate_threshold_radps), axis=1)))
+    metrics["false_cues"] = {"above_threshold": above, "opposite_sign": opposite, "tilt_rate": tilt,
+                             "per_channel": per_channel_fc}
+    if platform_cfg is not None:
+        cfg = platform_cfg
+        if legs_m is None:
+            from hil.kinematics import inverse_kinematics
+            legs_m = inverse_kinematics(cfg, poses)
+        legs = np.asarray(legs_m, float)
+        pos_use = _peak_fraction(poses, cfg.pos_min, cfg.pos_max)
+        vel_use = np.max(np.abs(rates), axis=0) / cfg.vel_max
+        acc_use = _peak_fraction(accels, cfg.acc_min, cfg.acc_max)
+        neutral = np.asarray(cfg.neutral_leg_len_m, float)
+        stroke = np.where(legs >= neutral, (legs - neutral) / (cfg.len_max_m - neutral),
+                          (neutral - legs) / (neutral - cfg.len_min_m))
+        metrics["workspace_use"] = {**{d: float(u) for d, u in zip(DOF_NAMES, pos_use)},
+                                    "leg_stroke": float(np.max(stroke))}
+        metrics["velocity_use"] = {d: float(u) for d, u in zip(DOF_NAMES, vel_use)}
+        metrics["acceleration_use"] = {d: float(u) for d, u in zip(DOF_NAMES, acc_use)}
+        kinds = {
+            "position": np.any((poses < cfg.pos_min - tol) | (poses > cfg.pos_max + tol), axis=1),
+            "velocity": np.any(np.abs(rates) > cfg.vel_max + tol, axis=1),
+            "acceleration": np.any((accels < cfg.acc_min - tol) | (accels > cfg.acc_max + tol), axis=1),
+            "leg_length": np.any((legs < cfg.len_min_m - tol) | (legs > cfg.len_max_m + tol), axis=1),
+        }
+        metrics["limit_violations"] = int(np.sum(np.any(np.stack(list(kinds.values())), axis=0)))
+        metrics["limit_violations_by_kind"] = {k: int(np.sum(v)) for k, v in kinds.items()}
+    if solve_time_s is not None and len(solve_time_s):
+        ms = 1e3 * np.asarray(solve_time_s, float)
+        metrics["solve_ms"] = {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+                               "max": float(np.max(ms))}
+    if statuses is not None:
+        metrics["status_counts"] = dict(Counter(statuses))
+    return metrics
+
+
+def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any,
+             params: VestibularParams = VestibularParams(), *, preview_s: float | None = None
+             ) -> Evaluation:
+    """Run ``algorithm`` over ``manoeuvre`` on an ideal kinematic platform and compute metrics.
+
+    Parameters
+    ----------
+    algorithm : CueingAlgorithm
+        Reset first, then stepped once per ``algorithm.dt_s``; ``preview`` is the true future
+        motion over ``preview_s`` (default: the algorithm's ``horizon_s`` if it has one, else 0).
+    manoeuvre : Manoeuvre
+        Sampled at ``algorithm.dt_s`` or an integer fraction of it (then decimated).
+    platform_cfg : hil.kinematics.PlatformConfig
+    """
+    from hil.kinematics import head_motion, inverse_kinematics
+
+    dt = float(algorithm.dt_s)
+    dtm = manoeuvre.dt_s
+    ratio = dt / dtm if dtm > 0 else float("nan")
+    if not (math.isfinite(ratio) and ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
+        raise CueingError(f"evaluate: manoeuvre {manoeuvre.name!r} step {dtm} s must be the cueing "
+                          f"period {dt} s or an integer fraction of it")
+    idx = np.arange(0, len(manoeuvre), int(round(ratio)))
+    n = len(idx)
+    t = idx * dtm
+    motions = [manoeuvre.motion(int(k)) for k in idx]
+    if preview_s is None:
+        preview_s = float(getattr(algorithm, "horizon_s", 0.0))
+    n_prev = int(math.ceil(preview_s / dt - 1e-9)) + 1 if preview_s > 0 else 0
+    algorithm.reset()
+    poses, rates, accels = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+    statuses, solve = [], np.zeros(max(n - 1, 0))
+    for k in range(n - 1):
+        preview = motions[k + 1: k + 1 + n_prev] if n_prev else None
+        sp = algorithm.step(motions[k], preview)
+        poses[k + 1], rates[k + 1], accels[k + 1] = sp.pose, sp.rate, sp.accel
+        statuses.append(sp.status)
+        solve[k] = sp.solve_time_s
+    pf, pw = head_motion(platform_cfg, poses, rates, accels)
+    legs = inverse_kinematics(platform_cfg, poses)
+    vf, vw = manoeuvre.f_mps2[idx], manoeuvre.omega_radps[idx]
+    felt = felt_signals(vf, vw, pf, pw, dt, params)
+    metrics = compute_metrics(t, vf, vw, pf, pw, poses, rates=rates, accels=accels,
+                              platform_cfg=platform_cfg, legs_m=legs, params=params,
+                              solve_time_s=solve, statuses=statuses, felt=felt)
+    return Evaluation(getattr(algorithm, "name", type(algorithm).__name__), manoeuvre.name, t, vf, vw,
+                      pf, pw, poses, rates, accels, legs, felt, statuses, solve, metrics)
