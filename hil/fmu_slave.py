@@ -1,0 +1,726 @@
+"""Co-simulation slaves: :class:`FmuSlave` (an FMI 2 / FMI 3 FMU through fmpy) and :class:`MockSlave`.
+
+Both have the same small interface, so the master and the bench are tested without FMUs::
+
+    slave = FmuSlave("vehicle.fmu", "vehicle", {"mass_kg": 2100.0})   # FMI version from the file
+    u = slave.inputs(["steering_wheel_angle_rad", "throttle"])         # names -> value refs, once
+    y = slave.outputs(["accel_x_mps2", "yaw_rate_radps"])
+    u.set([0.1, 0.3]); slave.do_step(t_s, h_s); values = y.get()       # lists of float, in order
+    snap = slave.get_state(); ...; slave.set_state(snap)               # rollback (if supported)
+    slave.close()                                                      # or ``with FmuSlave(...)``
+
+Failures are :class:`~hil.errors.FmuError` (unusable FMU, unknown or wrong variable, naming the file
+and the variable with near misses) and :class:`~hil.errors.FmuStepError` (``Discard``, ``Error``,
+``Fatal`` or a non-finite value during a run; the message carries the time and the FMU's own log
+messages). A step is never retried here: the caller decides (roll back with ``set_state``, or stop).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import shutil
+import tempfile
+import weakref
+from collections import deque
+from ctypes import byref
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from hil.errors import FmuError, FmuStepError
+
+__all__ = ["FmuSlave", "MockSlave", "InputPort", "OutputPort", "FmuState"]
+
+_STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+_INF = math.inf
+
+
+def _near(name: str, choices: Sequence[str]) -> str:
+    best = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
+    return f" (did you mean {', '.join(repr(b) for b in best)}?)" if best else ""
+
+
+def _nonfinite(owner: str, names: Sequence[str], values: Sequence[float], what: str, t_s: float) -> None:
+    """Raise FmuStepError naming the non-finite values, if any (sum overflow is not an error)."""
+    bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not math.isfinite(v)]
+    if bad:
+        raise FmuStepError(f"{owner}: non-finite {what} at t = {t_s!r} s: {', '.join(bad)}")
+
+
+class FmuState:
+    """An opaque FMU state snapshot (see :meth:`FmuSlave.get_state`); ``time_s`` is its time."""
+
+    __slots__ = ("handle", "time_s", "owner")
+
+    def __init__(self, handle: Any, time_s: float, owner: Any):
+        self.handle = handle
+        self.time_s = time_s
+        self.owner = owner
+
+
+# ------------------------------------------------------------------------------------- FMU ports
+
+class _Group:
+    """One FMI type's value references and ctypes buffers within a port."""
+
+    __slots__ = ("fn", "vrs", "buf", "pos", "n", "conv", "fmi3")
+
+    def __init__(self, fn, vr_type, val_type, vrs, pos, conv, fmi3):
+        self.fn = fn
+        self.n = len(vrs)
+        self.vrs = (vr_type * self.n)(*vrs)
+        self.buf = (val_type * self.n)()
+        self.pos = pos
+        self.conv = conv
+        self.fmi3 = fmi3
+
+
+class InputPort:
+    """Writes a fixed list of input variables in one vectorised call per FMI type.
+
+    Attributes
+    ----------
+    names : list of str
+    units : list of str
+    """
+
+    def __init__(self, slave: "FmuSlave", names: list[str], groups: list[_Group]):
+        self.names = names
+        self.units = [slave.units.get(n, "") for n in names]
+        self._slave = slave
+        self._groups = groups
+        self._single = groups[0] if len(groups) == 1 and groups[0].conv is float else None
+        self._n = len(names)
+
+    def set(self, values: Sequence[float]) -> None:
+        """Set the inputs, in the order of :attr:`names`; non-finite values raise FmuStepError."""
+        if len(values) != self._n:
+            raise FmuError(f"{self._slave.describe()}: expected {self._n} input values for "
+                           f"{self.names}, found {len(values)}")
+        s = sum(values)
+        if not -_INF < s < _INF:
+            _nonfinite(self._slave.describe(), self.names, [float(v) for v in values], "input",
+                       self._slave.time_s)
+        comp = self._slave._component
+        g = self._single
+        if g is not None:
+            g.buf[:] = values
+            if g.fmi3:
+                g.fn(comp, g.vrs, g.n, g.buf, g.n)
+            else:
+                g.fn(comp, g.vrs, g.n, g.buf)
+            return
+        for g in self._groups:
+            g.buf[:] = [g.conv(values[p]) for p in g.pos]
+            if g.fmi3:
+                g.fn(comp, g.vrs, g.n, g.buf, g.n)
+            else:
+                g.fn(comp, g.vrs, g.n, g.buf)
+
+    __call__ = set
+
+
+class OutputPort:
+    """Reads a fixed list of variables in one vectorised call per FMI type (NaN-checked)."""
+
+    def __init__(self, slave: "FmuSlave", names: list[str], groups: list[_Group]):
+        self.names = names
+        self.units = [slave.units.get(n, "") for n in names]
+        self._slave = slave
+        self._groups = groups
+        self._single = groups[0] if len(groups) == 1 and groups[0].conv is float else None
+        self._n = len(names)
+
+    def get(self) -> list[float]:
+        """Current values, in the order of :attr:`names` (booleans and integers as float).
+
+        Raises
+        ------
+        FmuStepError
+            A value is NaN or infinite (named, with the slave's time).
+        """
+        comp = self._slave._component
+        g = self._single
+        if g is not None:
+            if g.fmi3:
+                g.fn(comp, g.vrs, g.n, g.buf, g.n)
+            else:
+                g.fn(comp, g.vrs, g.n, g.buf)
+            out = g.buf[:]
+        else:
+            out = [0.0] * self._n
+            for g in self._groups:
+                if g.fmi3:
+                    g.fn(comp, g.vrs, g.n, g.buf, g.n)
+                else:
+                    g.fn(comp, g.vrs, g.n, g.buf)
+                vals = g.buf[:]
+                for p, v in zip(g.pos, vals):
+                    out[p] = float(v)
+        s = sum(out)
+        if not -_INF < s < _INF:
+            _nonfinite(self._slave.describe(), self.names, out, "output", self._slave.time_s)
+        return out
+
+    __call__ = get
+
+
+# -------------------------------------------------------------------------------------- FmuSlave
+
+class FmuSlave:
+    """One co-simulation instance of an FMI 2.0 or 3.0 FMU, stepped by our master.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The ``.fmu`` file. Its model description decides the FMI version.
+    instance_name : str, optional
+        Instance name (default: the model identifier).
+    parameters : dict of str to float, int or bool, optional
+        Set by name before initialisation; each must have causality ``parameter``.
+    start_time_s : float, optional
+        Start of the experiment, s.
+    logging_on : bool, optional
+        Ask the FMU for debug logging (errors are always captured).
+
+    Attributes
+    ----------
+    fmi_version : str
+        ``"2.0"`` or ``"3.0"``.
+    model_description : fmpy.model_description.ModelDescription
+    variables : dict of str to ModelVariable
+    units : dict of str to str
+        Unit (or declared type's unit) of each variable, ``""`` if none.
+    can_get_set_state : bool
+    time_s : float
+        Time reached by the last successful step.
+    log : collections.deque of (status, category, message)
+        The last 200 messages the FMU logged.
+    """
+
+    def __init__(self, path: str | Path, instance_name: str | None = None,
+                 parameters: Mapping[str, float | int | bool] | None = None, *,
+                 start_time_s: float = 0.0, logging_on: bool = False):
+        import fmpy
+        from fmpy.fmi1 import FMICallException
+
+        self.path = Path(path)
+        self._FMICallException = FMICallException
+        self._component = None
+        self._fmu = None
+        self._closed = False
+        self._states: list[FmuState] = []
+        self.log: deque[tuple[str, str, str]] = deque(maxlen=200)
+        self._n_logged = 0
+        if not self.path.is_file():
+            raise FmuError(f"{self.path}: FMU file not found")
+        try:
+            md = fmpy.read_model_description(str(self.path), validate=False)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions
+            raise FmuError(f"{self.path}: not a readable FMU: {exc}") from None
+        self.model_description = md
+        self.fmi_version = md.fmiVersion
+        if md.fmiVersion not in ("2.0", "3.0"):
+            raise FmuError(f"{self.path}: FMI {md.fmiVersion} is not supported (FMI 2.0 or 3.0 expected)")
+        if md.coSimulation is None:
+            kinds = [k for k in ("modelExchange", "scheduledExecution") if getattr(md, k, None) is not None]
+            what = "Model Exchange only" if kinds == ["modelExchange"] else f"no Co-Simulation interface ({kinds})"
+            raise FmuError(f"{self.path}: {what}; the master needs a Co-Simulation FMU")
+        self.instance_name = instance_name or md.coSimulation.modelIdentifier
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.units = {}
+        for v in md.modelVariables:
+            unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) is not None else None)
+            self.units[v.name] = unit or ""
+        self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.start_time_s = float(start_time_s)
+        self.time_s = self.start_time_s
+        self._logging_on = logging_on
+        self._parameters = dict(parameters or {})
+        self._check_parameters()
+
+        self._tmpdir = tempfile.mkdtemp(prefix=f"hil-{self.path.stem}-")
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self._tmpdir, True)
+        try:
+            fmpy.extract(str(self.path), unzipdir=self._tmpdir)
+            self._instantiate()
+            self._initialize()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- setup
+    def describe(self) -> str:
+        return f"{self.path.name} ({self.instance_name})"
+
+    def _check_parameters(self) -> None:
+        for name, value in self._parameters.items():
+            v = self.variables.get(name)
+            if v is None:
+                raise FmuError(f"{self.path}: parameter {name!r} is not a variable of the FMU"
+                               + _near(name, [n for n, x in self.variables.items() if x.causality == "parameter"]
+                                       or list(self.variables)))
+            if v.causality != "parameter":
+                raise FmuError(f"{self.path}: {name!r} has causality {v.causality!r}, expected "
+                               f"'parameter' to be set before initialisation")
+            if v.variability == "constant":
+                raise FmuError(f"{self.path}: parameter {name!r} is constant and cannot be set")
+            if isinstance(value, bool) != (v.type == "Boolean") or not isinstance(value, (int, float)):
+                raise FmuError(f"{self.path}: parameter {name!r} is {v.type}, found {value!r}")
+            if v.type in ("Integer", "Int32") and not float(value).is_integer():
+                raise FmuError(f"{self.path}: parameter {name!r} is {v.type}, found {value!r}")
+            if v.type in ("Real", "Float64", "Integer", "Int32") and not math.isfinite(float(value)):
+                raise FmuError(f"{self.path}: parameter {name!r} must be finite, found {value!r}")
+            if v.type not in ("Real", "Float64", "Integer", "Int32", "Boolean"):
+                raise FmuError(f"{self.path}: parameter {name!r} has unsupported type {v.type}")
+
+    def _log2(self, env, instance_name, status, category, message) -> None:
+        self._record_log(status, category, message)
+
+    def _log3(self, env, status, category, message) -> None:
+        self._record_log(status, category, message)
+
+    def _record_log(self, status, category, message) -> None:
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        dec = (lambda b: b.decode("utf-8", "replace") if isinstance(b, bytes) else str(b))
+        self.log.append((label, dec(category), dec(message)))
+        self._n_logged += 1
+
+    def _instantiate(self) -> None:
+        md = self.model_description
+        ident = md.coSimulation.modelIdentifier
+        try:
+            if self.fmi_version == "2.0":
+                from fmpy import calloc, free
+                from fmpy import fmi2
+                from fmpy.logging import addLoggerProxy
+
+                fmu = fmi2.FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=ident,
+                                     instanceName=self.instance_name)
+                cb = fmi2.fmi2CallbackFunctions()
+                self._logger_cb = fmi2.fmi2CallbackLoggerTYPE(self._log2)
+                cb.logger = self._logger_cb
+                cb.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(calloc)
+                cb.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(free)
+                addLoggerProxy(byref(cb))
+                self._callbacks = cb
+                self._fmu = fmu
+                fmu.instantiate(callbacks=cb, loggingOn=self._logging_on)
+            else:
+                from fmpy import fmi3
+
+                fmu = fmi3.FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=ident,
+                                     instanceName=self.instance_name)
+                self._fmu = fmu
+                fmu.instantiate(loggingOn=self._logging_on, logMessage=self._log3)
+        except Exception as exc:  # noqa: BLE001
+            raise FmuError(f"{self.path}: cannot instantiate {ident!r}: {exc}{self._messages(0)}") from None
+        self._component = fmu.component
+        self._bind_raw()
+        self._phase = "ok"
+
+    def _bind_raw(self) -> None:
+        fmu = self._fmu
+        if self.fmi_version == "2.0":
+            from fmpy import fmi2
+
+            vr_t = fmi2.fmi2ValueReference
+            self._types = {"Real": (fmu.fmi2GetReal, fmu.fmi2SetReal, fmi2.fmi2Real, float),
+                           "Integer": (fmu.fmi2GetInteger, fmu.fmi2SetInteger, fmi2.fmi2Integer, int),
+                           "Boolean": (fmu.fmi2GetBoolean, fmu.fmi2SetBoolean, fmi2.fmi2Boolean, int)}
+            self._vr_t = vr_t
+            self._raw_step = fmu.fmi2DoStep
+        else:
+            from ctypes import c_bool, c_double
+            from fmpy import fmi3
+
+            self._types = {"Float64": (fmu.fmi3GetFloat64, fmu.fmi3SetFloat64, fmi3.fmi3Float64, float),
+                           "Int32": (fmu.fmi3GetInt32, fmu.fmi3SetInt32, fmi3.fmi3Int32, int),
+                           "Boolean": (fmu.fmi3GetBoolean, fmu.fmi3SetBoolean, fmi3.fmi3Boolean, bool)}
+            self._vr_t = fmi3.fmi3ValueReference
+            self._raw_step = fmu.fmi3DoStep
+            self._flags3 = [c_bool(), c_bool(), c_bool(), c_double()]
+            self._flag_refs3 = [byref(x) for x in self._flags3]
+        self._no_rollback = not self.can_get_set_state
+
+    def _groups(self, names: Sequence[str], setter: bool) -> list[_Group]:
+        by_type: dict[str, tuple[list[int], list[int]]] = {}
+        for p, n in enumerate(names):
+            v = self.variables[n]
+            vrs, pos = by_type.setdefault(v.type, ([], []))
+            vrs.append(v.valueReference)
+            pos.append(p)
+        groups = []
+        fmi3 = self.fmi_version == "3.0"
+        for tname, (vrs, pos) in by_type.items():
+            try:
+                get_fn, set_fn, val_t, conv = self._types[tname]
+            except KeyError:
+                raise FmuError(f"{self.path}: variable {names[pos[0]]!r} has unsupported type {tname}") from None
+            groups.append(_Group(set_fn if setter else get_fn, self._vr_t, val_t, vrs, pos, conv, fmi3))
+        return groups
+
+    def _initialize(self) -> None:
+        fmu = self._fmu
+        mark = self._n_logged
+        try:
+            if self._parameters:
+                names = list(self._parameters)
+                for g in self._groups(names, setter=True):
+                    g.buf[:] = [g.conv(self._parameters[names[p]]) for p in g.pos]
+                    if g.fmi3:
+                        g.fn(self._component, g.vrs, g.n, g.buf, g.n)
+                    else:
+                        g.fn(self._component, g.vrs, g.n, g.buf)
+            if self.fmi_version == "2.0":
+                fmu.setupExperiment(startTime=self.start_time_s)
+                fmu.enterInitializationMode()
+            else:
+                fmu.enterInitializationMode(startTime=self.start_time_s)
+            fmu.exitInitializationMode()
+        except self._FMICallException as exc:
+            self._phase = "error"
+            raise FmuError(f"{self.path}: initialisation of {self.instance_name!r} failed: "
+                           f"{exc}{self._messages(mark)}") from None
+        self.time_s = self.start_time_s
+        self._phase = "ok"
+
+    def _messages(self, mark: int) -> str:
+        new = list(self.log)[-(self._n_logged - mark):] if self._n_logged > mark else []
+        if not new:
+            return ""
+        return "; FMU log: " + " | ".join(f"[{s}] {m}" for s, _, m in new[-5:])
+
+    # -- ports
+    def _resolve(self, names: Sequence[str], what: str, allowed: tuple[str, ...] | None) -> list[str]:
+        if isinstance(names, str):
+            names = [names]
+        names = list(names)
+        if not names:
+            raise FmuError(f"{self.describe()}: expected at least one {what} name")
+        if len(set(names)) != len(names):
+            raise FmuError(f"{self.describe()}: duplicate {what} names in {names}")
+        for n in names:
+            v = self.variables.get(n)
+            if v is None:
+                pool = [x for x, vv in self.variables.items() if allowed is None or vv.causality in allowed]
+                raise FmuError(f"{self.path}: no variable {n!r} ({what}){_near(n, pool or list(self.variables))}")
+            if allowed is not None and v.causality not in allowed:
+                raise FmuError(f"{self.path}: variable {n!r} has causality {v.causality!r}, expected "
+                               f"{' or '.join(repr(a) for a in allowed)} for an {what}")
+        return names
+
+    def inputs(self, names: Sequence[str]) -> InputPort:
+        """A port that sets these ``input`` variables (value references resolved once)."""
+        names = self._resolve(names, "input", ("input",))
+        return InputPort(self, names, self._groups(names, setter=True))
+
+    def outputs(self, names: Sequence[str]) -> OutputPort:
+        """A port that reads these variables (any causality: outputs, locals, parameters...)."""
+        names = self._resolve(names, "output", None)
+        return OutputPort(self, names, self._groups(names, setter=False))
+
+    # -- stepping
+    def do_step(self, t_s: float, h_s: float) -> None:
+        """Advance the FMU from ``t_s`` by ``h_s`` seconds.
+
+        Raises
+        ------
+        FmuStepError
+            ``Discard`` (with the time; the caller may roll back with :meth:`set_state`), ``Error``
+            or ``Fatal`` (with the FMU's logged messages), or an FMI 3 request to terminate.
+        """
+        if self._phase != "ok":
+            raise FmuError(f"{self.describe()}: cannot step: the FMU is {self._phase}")
+        mark = self._n_logged
+        try:
+            if self.fmi_version == "2.0":
+                self._raw_step(self._component, t_s, h_s, self._no_rollback)
+            else:
+                f = self._flag_refs3
+                self._raw_step(self._component, t_s, h_s, self._no_rollback, f[0], f[1], f[2], f[3])
+                if self._flags3[1].value:
+                    self._phase = "terminated by the FMU"
+                    raise FmuStepError(f"{self.describe()}: the FMU asked to terminate the simulation "
+                                       f"in the step from t = {t_s!r} s{self._messages(mark)}")
+        except self._FMICallException as exc:
+            status = exc.status
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            if status == 2:
+                self._phase = "discarded (roll back with set_state, or reset)"
+                last = self._last_successful_time()
+                extra = f"; last successful time {last!r} s" if last is not None else ""
+                raise FmuStepError(f"{self.describe()}: discard in the step from t = {t_s!r} s by "
+                                   f"h = {h_s!r} s{extra}{self._messages(mark)}") from None
+            self._phase = "fatal" if status == 4 else "error"
+            raise FmuStepError(f"{self.describe()}: {label} in the step from t = {t_s!r} s by "
+                               f"h = {h_s!r} s{self._messages(mark) or '; the FMU logged nothing'}") from None
+        self.time_s = t_s + h_s
+
+    def _last_successful_time(self) -> float | None:
+        try:
+            if self.fmi_version == "2.0":
+                from fmpy.fmi2 import fmi2LastSuccessfulTime
+                return float(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
+            return float(self._flags3[3].value)
+        except Exception:  # noqa: BLE001 - optional information
+            return None
+
+    # -- state
+    def _need_state(self) -> None:
+        if not self.can_get_set_state:
+            raise FmuError(f"{self.path}: the FMU does not support getting and setting its state "
+                           f"(canGetAndSetFMUstate is false)")
+        if self._closed:
+            raise FmuError(f"{self.describe()}: closed")
+
+    def get_state(self) -> FmuState:
+        """Snapshot the FMU state (freed on :meth:`free_state` or :meth:`close`)."""
+        self._need_state()
+        h = self._fmu.getFMUstate() if self.fmi_version == "2.0" else self._fmu.getFMUState()
+        st = FmuState(h, self.time_s, self)
+        self._states.append(st)
+        return st
+
+    def set_state(self, state: FmuState) -> None:
+        """Restore a snapshot (also recovers from a ``Discard``)."""
+        self._need_state()
+        if state.owner is not self or state.handle is None:
+            raise FmuError(f"{self.describe()}: state does not belong to this instance or was freed")
+        if self.fmi_version == "2.0":
+            self._fmu.setFMUstate(state.handle)
+        else:
+            self._fmu.setFMUState(state.handle)
+        self.time_s = state.time_s
+        self._phase = "ok"
+
+    def free_state(self, state: FmuState) -> None:
+        if state.handle is None or state.owner is not self:
+            return
+        if not self._closed and self._fmu is not None:
+            if self.fmi_version == "2.0":
+                self._fmu.freeFMUstate(state.handle)
+            else:
+                self._fmu.freeFMUState(state.handle)
+        state.handle = None
+        if state in self._states:
+            self._states.remove(state)
+
+    def reset(self) -> None:
+        """Back to the start: FMI reset, the same parameters, initialisation at ``start_time_s``."""
+        if self._closed:
+            raise FmuError(f"{self.describe()}: closed")
+        if self._phase == "fatal":
+            raise FmuError(f"{self.describe()}: cannot reset after a Fatal error")
+        for st in list(self._states):
+            self.free_state(st)
+        try:
+            self._fmu.reset()
+        except self._FMICallException as exc:
+            raise FmuError(f"{self.describe()}: reset failed: {exc}") from None
+        self._initialize()
+
+    def close(self) -> None:
+        """terminate + freeInstance, remove the extracted files; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        fmu = self._fmu
+        if fmu is not None and getattr(fmu, "component", None):
+            for st in list(self._states):
+                try:
+                    self.free_state(st) if self._phase != "fatal" else None
+                except Exception:  # noqa: BLE001
+                    pass
+            try:
+                if getattr(self, "_phase", "") == "ok":
+                    fmu.terminate()
+            except Exception:  # noqa: BLE001 - still free the instance
+                pass
+            try:
+                fmu.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+        elif fmu is not None:
+            try:
+                fmu.freeLibrary()
+            except Exception:  # noqa: BLE001
+                pass
+        self._fmu = None
+        self._component = None
+        self._states.clear()
+        if hasattr(self, "_finalizer"):
+            self._finalizer()
+
+    def __enter__(self) -> "FmuSlave":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"FmuSlave({str(self.path)!r}, {self.instance_name!r}, fmi {self.fmi_version})"
+
+
+# ------------------------------------------------------------------------------------- MockSlave
+
+class _MockInputPort:
+    def __init__(self, slave: "MockSlave", names: list[str]):
+        self.names = names
+        self.units = [slave.units.get(n, "") for n in names]
+        self._slave = slave
+
+    def set(self, values: Sequence[float]) -> None:
+        if len(values) != len(self.names):
+            raise FmuError(f"{self._slave.describe()}: expected {len(self.names)} input values for "
+                           f"{self.names}, found {len(values)}")
+        vals = [float(v) for v in values]
+        _nonfinite(self._slave.describe(), self.names, vals, "input", self._slave.time_s)
+        self._slave.values.update(zip(self.names, vals))
+
+    __call__ = set
+
+
+class _MockOutputPort:
+    def __init__(self, slave: "MockSlave", names: list[str]):
+        self.names = names
+        self.units = [slave.units.get(n, "") for n in names]
+        self._slave = slave
+
+    def get(self) -> list[float]:
+        v = self._slave.values
+        out = [float(v[n]) for n in self.names]
+        _nonfinite(self._slave.describe(), self.names, out, "output", self._slave.time_s)
+        return out
+
+    __call__ = get
+
+
+class MockSlave:
+    """A pure-Python slave from plain functions, with :class:`FmuSlave`'s interface.
+
+    Parameters
+    ----------
+    step : callable
+        ``step(t_s, h_s, values) -> None | "ok" | "discard" | "error" | ("error", message)``;
+        ``values`` is a dict of every variable (parameters, inputs, outputs and any state the
+        function keeps there); update outputs in place. The statuses map as an FMU's do.
+    inputs, outputs, parameters : dict of str to float
+        Variables and their start values.
+    parameter_values : dict of str to float, optional
+        Values set over the parameters' start values (as ``FmuSlave``'s ``parameters``).
+    instance_name : str
+    init : callable, optional
+        ``init(values)`` at initialisation (after parameters are set), like exitInitializationMode.
+    units : dict of str to str, optional
+    can_get_set_state : bool
+    start_time_s : float
+    """
+
+    def __init__(self, step: Callable[[float, float, dict], Any], *, inputs: Mapping[str, float] = (),
+                 outputs: Mapping[str, float] = (), parameters: Mapping[str, float] | None = None,
+                 instance_name: str = "mock", init: Callable[[dict], Any] | None = None,
+                 units: Mapping[str, str] | None = None, can_get_set_state: bool = True,
+                 start_time_s: float = 0.0, parameter_values: Mapping[str, float] | None = None):
+        self._step = step
+        self._init = init
+        self.instance_name = instance_name
+        self.fmi_version = "mock"
+        self.causality = {**{n: "parameter" for n in dict(parameters or {})},
+                          **{n: "input" for n in dict(inputs)}, **{n: "output" for n in dict(outputs)}}
+        self._start = {**dict(parameters or {}), **dict(inputs), **dict(outputs)}
+        self.units = dict(units or {})
+        self.can_get_set_state = can_get_set_state
+        self.start_time_s = float(start_time_s)
+        self._overrides = dict(parameter_values or {})
+        for n in self._overrides:
+            if self.causality.get(n) != "parameter":
+                raise FmuError(f"{self.describe()}: parameter {n!r} is not a parameter of the mock"
+                               + _near(n, [k for k, c in self.causality.items() if c == "parameter"]))
+        self.log: deque = deque(maxlen=200)
+        self._closed = False
+        self._initialize()
+
+    def describe(self) -> str:
+        return f"mock ({self.instance_name})"
+
+    def _initialize(self) -> None:
+        self.values = copy.deepcopy(self._start)
+        self.values.update(self._overrides)
+        if self._init is not None:
+            self._init(self.values)
+        self.time_s = self.start_time_s
+        self._phase = "ok"
+
+    def _resolve(self, names: Sequence[str], what: str, allowed: tuple[str, ...] | None) -> list[str]:
+        names = [names] if isinstance(names, str) else list(names)
+        for n in names:
+            c = self.causality.get(n)
+            if c is None:
+                raise FmuError(f"{self.describe()}: no variable {n!r} ({what}){_near(n, list(self.causality))}")
+            if allowed is not None and c not in allowed:
+                raise FmuError(f"{self.describe()}: variable {n!r} has causality {c!r}, expected "
+                               f"{' or '.join(repr(a) for a in allowed)} for an {what}")
+        return names
+
+    def inputs(self, names: Sequence[str]) -> _MockInputPort:
+        return _MockInputPort(self, self._resolve(names, "input", ("input",)))
+
+    def outputs(self, names: Sequence[str]) -> _MockOutputPort:
+        return _MockOutputPort(self, self._resolve(names, "output", None))
+
+    def do_step(self, t_s: float, h_s: float) -> None:
+        if self._closed:
+            raise FmuError(f"{self.describe()}: closed")
+        if self._phase != "ok":
+            raise FmuError(f"{self.describe()}: cannot step: the slave is {self._phase}")
+        status = self._step(t_s, h_s, self.values)
+        message = ""
+        if isinstance(status, tuple):
+            status, message = status
+        if status in (None, "ok"):
+            self.time_s = t_s + h_s
+            return
+        if message:
+            self.log.append((status.capitalize(), "mock", message))
+            message = f"; FMU log: [{status.capitalize()}] {message}"
+        if status == "discard":
+            self._phase = "discarded (roll back with set_state, or reset)"
+            raise FmuStepError(f"{self.describe()}: discard in the step from t = {t_s!r} s by "
+                               f"h = {h_s!r} s{message}")
+        if status == "error":
+            self._phase = "error"
+            raise FmuStepError(f"{self.describe()}: Error in the step from t = {t_s!r} s by "
+                               f"h = {h_s!r} s{message or '; the FMU logged nothing'}")
+        raise FmuError(f"{self.describe()}: step function returned {status!r}, expected None, 'ok', "
+                       f"'discard' or 'error'")
+
+    def get_state(self) -> FmuState:
+        if not self.can_get_set_state:
+            raise FmuError(f"{self.describe()}: the slave does not support getting and setting its state")
+        return FmuState(copy.deepcopy(self.values), self.time_s, self)
+
+    def set_state(self, state: FmuState) -> None:
+        if not self.can_get_set_state:
+            raise FmuError(f"{self.describe()}: the slave does not support getting and setting its state")
+        if state.owner is not self or state.handle is None:
+            raise FmuError(f"{self.describe()}: state does not belong to this instance or was freed")
+        self.values = copy.deepcopy(state.handle)
+        self.time_s = state.time_s
+        self._phase = "ok"
+
+    def free_state(self, state: FmuState) -> None:
+        state.handle = None
+
+    def reset(self) -> None:
+        self._initialize()
+
+    def close(self) -> None:
+        self._closed = True
+
+    def __enter__(self) -> "MockSlave":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
