@@ -1,0 +1,570 @@
+"""The CAN link: DBC-encoded frames with an E2E counter and CRC, a python-can bus wrapper, bus load.
+
+The DBC (``hil/data/hil.dbc``) is the contract. Every frame is classic CAN, 8 bytes, little-endian,
+protected AUTOSAR E2E profile-1 style::
+
+    byte 0        CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) over
+                  [E2E_DataID low byte, E2E_DataID high byte, byte 1, ..., byte 7]
+    byte 1 bits 0-3   alive counter, +1 mod 16 per frame of that message
+    bytes 2..7        payload (leg offsets: int16, 1e-5 m = 0.01 mm per bit, from the neutral legs)
+
+(Strict AUTOSAR profile 1 chains the library CRC so that its effective start value is 0x00; this
+link uses the plain SAE J1850 parameters instead, whose published check value is
+``crc8_sae_j1850(b"123456789") == 0x4B``.)
+
+Data flow on the bench side::
+
+    legs_m (6,) --LinkSender.setpoint_frames--> [LegSetpoint123, LegSetpoint456] --CanLink.send--> bus
+    bus --CanLink.drain--> [can.Message] --LinkCodec.decode--> Decoded(values, counter, crc_ok)
+
+Bus load counts every data frame on the wire once (frames this endpoint sent plus frames it
+received) at its worst-case length with bit stuffing, see :func:`frame_bits`.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, NamedTuple, Sequence
+
+import can
+import cantools
+import numpy as np
+
+from hil.errors import ConfigError, HilError
+
+#: The DBC shipped in the package.
+DBC_PATH = Path(__file__).resolve().parent / "data" / "hil.dbc"
+
+#: Mode requests of the ``Command`` frame (DBC value table of ``Request``).
+REQUESTS = ("none", "engage", "park", "estop", "reset")
+#: Node states of the ``PlatformStatus`` frame (DBC value table of ``State``).
+STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
+#: Latched faults, in the order of the ``Fault_*`` bits of ``PlatformStatus``.
+FAULTS = ("crc", "counter", "watchdog", "limit", "estop")
+
+
+class LinkEncodeError(HilError, ValueError):
+    """A value cannot be encoded into its DBC signal (out of range, unknown name, wrong shape)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# CRC-8 SAE J1850
+# ---------------------------------------------------------------------------------------------
+
+def _crc8_table(poly: int) -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+#: 256-entry lookup table of the MSB-first CRC-8 with polynomial 0x1D.
+CRC8_TABLE = _crc8_table(0x1D)
+
+
+def crc8_register(data: bytes | Iterable[int], register: int = 0xFF) -> int:
+    """Run the CRC-8 (poly 0x1D) shift register over ``data`` from ``register`` (no xor-out)."""
+    table = CRC8_TABLE
+    for b in data:
+        register = table[register ^ b]
+    return register
+
+
+def crc8_sae_j1850(data: bytes | Iterable[int]) -> int:
+    """CRC-8 SAE J1850: poly 0x1D, init 0xFF, xor-out 0xFF, not reflected (check 0x4B)."""
+    return crc8_register(data, 0xFF) ^ 0xFF
+
+
+def e2e_crc(data_id: int, data: bytes) -> int:
+    """The E2E CRC of an 8-byte frame: CRC-8 SAE J1850 over the data id (lo, hi) and ``data[1:]``."""
+    return crc8_register(data[1:], crc8_register((data_id & 0xFF, (data_id >> 8) & 0xFF))) ^ 0xFF
+
+
+# ---------------------------------------------------------------------------------------------
+# Frame length on the wire
+# ---------------------------------------------------------------------------------------------
+
+def frame_bits(n_bytes: int, *, extended: bool = False) -> int:
+    """Worst-case length of a classic CAN data frame on the wire, bits (incl. interframe space).
+
+    With ``g`` = 34 bits (11-bit id) or 54 (29-bit id) of stuffable header and CRC, and ``n`` data
+    bytes, the frame is ``g + 8n`` stuffed bits, at most ``floor((g + 8n - 1) / 4)`` stuff bits,
+    plus 13 unstuffed bits (CRC delimiter, ACK slot and delimiter, 7 EOF, 3 interframe space)::
+
+        bits = g + 8n + 13 + floor((g + 8n - 1) / 4)     (Davis et al., Real-Time Syst. 35, 2007)
+
+    An 8-byte standard frame is 135 bits (135 µs at 1 Mbit/s).
+    """
+    if not 0 <= n_bytes <= 8:
+        raise ValueError(f"classic CAN frame: expected 0..8 data bytes, found {n_bytes}")
+    g = 54 if extended else 34
+    return g + 8 * n_bytes + 13 + (g + 8 * n_bytes - 1) // 4
+
+
+def fd_frame_time_s(n_bytes: int, bitrate: float, data_bitrate: float, *, extended: bool = False,
+                    brs: bool = True) -> float:
+    """Worst-case time of a CAN FD data frame on the wire, s (an upper-bound approximation).
+
+    Arbitration phase at ``bitrate``: SOF, id, RRS/SRR, IDE, FDF, res, BRS (17 bits, 36 with a 29-bit
+    id) with dynamic stuffing, then after the data phase 13 bits (CRC and ACK delimiters, ACK, EOF,
+    interframe space). Data phase at ``data_bitrate`` (if ``brs``): ESI, DLC, data with worst-case
+    dynamic stuffing, the 4-bit stuff count and the CRC-17 (≤ 16 bytes) or CRC-21 with one fixed
+    stuff bit per 4 bits.
+    """
+    arb = 36 if extended else 17
+    dyn = 5 + 8 * n_bytes
+    stuff_total = (arb + dyn - 1) // 4
+    stuff_arb = arb // 4
+    crc = 17 if n_bytes <= 16 else 21
+    fixed = 4 + crc + math.ceil((4 + crc) / 4)
+    data_bits = dyn + (stuff_total - stuff_arb) + fixed
+    rate = data_bitrate if brs else bitrate
+    return (arb + stuff_arb + 13) / bitrate + data_bits / rate
+
+
+# ---------------------------------------------------------------------------------------------
+# Codec
+# ---------------------------------------------------------------------------------------------
+
+class Decoded(NamedTuple):
+    """A decoded frame: physical ``values`` (choices as names) and its E2E validity."""
+
+    name: str
+    frame_id: int
+    values: dict
+    counter: int
+    crc_ok: bool
+    length_ok: bool
+
+    @property
+    def ok(self) -> bool:
+        """Length and CRC are right (the counter check is the receiver's, it is stateful)."""
+        return self.crc_ok and self.length_ok
+
+
+_LEG_LAYOUT = struct.Struct("<BBhhh")     # CRC, counter byte, three int16 leg offsets
+
+
+class LinkCodec:
+    """Encoder/decoder of the link's frames, built once from the DBC.
+
+    Parameters
+    ----------
+    neutral_leg_len_m : array_like (6,) or float
+        Neutral leg lengths, m; setpoint and feedback frames carry the offsets from them.
+    dbc_path : path, optional
+        The DBC (default: the packaged ``hil/data/hil.dbc``).
+
+    Notes
+    -----
+    Leg frames (the 1 kHz hot path) use a ``struct`` fast path derived from the DBC and checked
+    against it at load (CRC 0|8, Counter 8|4, three signed little-endian 16-bit signals at bits 16,
+    32, 48, no offset); the range check uses the DBC minimum/maximum as cantools' ``strict=True``
+    does, and ``tests/test_link.py`` checks the fast path is byte-identical to cantools. Other frames
+    go through cantools with ``strict=True``.
+    """
+
+    SETPOINT = ("LegSetpoint123", "LegSetpoint456")
+    FEEDBACK = ("LegFeedback123", "LegFeedback456")
+
+    def __init__(self, neutral_leg_len_m: Sequence[float] | float = 1.2, dbc_path: str | Path | None = None):
+        path = Path(dbc_path) if dbc_path is not None else DBC_PATH
+        try:
+            self.db = cantools.database.load_file(str(path), strict=True)
+        except FileNotFoundError:
+            raise ConfigError("DBC file not found", file=str(path)) from None
+        except Exception as exc:  # cantools raises several parser error types
+            raise ConfigError(f"cannot parse DBC: {exc}", file=str(path)) from None
+        neutral = np.broadcast_to(np.asarray(neutral_leg_len_m, dtype=float), (6,))
+        if not np.all(np.isfinite(neutral)):
+            raise ConfigError(f"neutral_leg_len_m: expected 6 finite lengths, found {neutral}")
+        self.neutral_leg_len_m = tuple(float(x) for x in neutral)
+        self.by_name = {m.name: m for m in self.db.messages}
+        self.by_id = {m.frame_id: m for m in self.db.messages}
+        needed = ("Command", "PlatformStatus") + self.SETPOINT + self.FEEDBACK
+        for name in needed:
+            if name not in self.by_name:
+                raise ConfigError(f"message {name} missing from the DBC", file=str(path))
+        self.data_id = {}
+        for m in self.db.messages:
+            attr = m.dbc.attributes.get("E2E_DataID") if m.dbc is not None else None
+            if attr is None:
+                raise ConfigError(f"message {m.name}: no E2E_DataID attribute", file=str(path))
+            self.data_id[m.frame_id] = int(attr.value)
+        # CRC register after the two data-id bytes, per frame id (saves two table steps per frame)
+        self._crc_seed = {fid: crc8_register((d & 0xFF, d >> 8)) for fid, d in self.data_id.items()}
+        self._leg = {}
+        for group in (self.SETPOINT, self.FEEDBACK):
+            for half, name in enumerate(group):
+                self._leg[name] = self._leg_layout(self.by_name[name], str(path)) + (half,)
+        self.setpoint_ids = tuple(self.by_name[n].frame_id for n in self.SETPOINT)
+        self.feedback_ids = tuple(self.by_name[n].frame_id for n in self.FEEDBACK)
+        self.command_id = self.by_name["Command"].frame_id
+        self.status_id = self.by_name["PlatformStatus"].frame_id
+
+    @staticmethod
+    def _leg_layout(msg, file: str) -> tuple:
+        sigs = msg.signals
+        ok = (msg.length == 8 and len(sigs) == 5 and not msg.is_extended_frame
+              and (sigs[0].name, sigs[0].start, sigs[0].length) == ("CRC", 0, 8)
+              and (sigs[1].name, sigs[1].start, sigs[1].length) == ("Counter", 8, 4))
+        legs = sigs[2:]
+        ok = ok and all(s.start == 16 * (i + 1) and s.length == 16 and s.is_signed
+                        and s.byte_order == "little_endian" and s.offset == 0 and s.unit == "m"
+                        for i, s in enumerate(legs))
+        ok = ok and len({s.scale for s in legs}) == 1
+        if not ok:
+            raise ConfigError(f"message {msg.name}: expected CRC 0|8, Counter 8|4 and three signed "
+                              "little-endian 16-bit leg signals in m at bits 16, 32, 48", file=file)
+        return (msg.frame_id, float(legs[0].scale), float(legs[0].minimum), float(legs[0].maximum),
+                tuple(s.name for s in legs))
+
+    # -- E2E ----------------------------------------------------------------------------------
+
+    def crc(self, frame_id: int, data: bytes) -> int:
+        """The E2E CRC that byte 0 of an 8-byte frame with ``frame_id`` must carry."""
+        reg = self._crc_seed[frame_id]
+        table = CRC8_TABLE
+        for b in data[1:]:
+            reg = table[reg ^ b]
+        return reg ^ 0xFF
+
+    def crc_ok(self, frame_id: int, data: bytes) -> bool:
+        """True if ``data`` is 8 bytes and its byte 0 is the E2E CRC."""
+        return len(data) == 8 and data[0] == self.crc(frame_id, data)
+
+    def _seal(self, frame_id: int, body: bytearray) -> can.Message:
+        body[0] = self.crc(frame_id, body)
+        return can.Message(arbitration_id=frame_id, data=body, is_extended_id=False, dlc=8)
+
+    # -- legs (fast path) -----------------------------------------------------------------------
+
+    def _encode_legs(self, names: tuple[str, str], legs_m, counter: int) -> list[can.Message]:
+        if len(legs_m) != 6:
+            raise LinkEncodeError(f"expected 6 leg lengths, found {len(legs_m)}")
+        counter = int(counter) & 0x0F
+        out = []
+        neutral = self.neutral_leg_len_m
+        for k, name in enumerate(names):
+            fid, scale, lo, hi, sig_names, _ = self._leg[name]
+            raws = []
+            for j in range(3):
+                i = 3 * k + j
+                value = float(legs_m[i]) - neutral[i]
+                if not lo <= value <= hi:   # also rejects NaN
+                    raise LinkEncodeError(f"{name}.{sig_names[j]}: leg {i + 1} = {float(legs_m[i])!r} m is "
+                                          f"{value!r} m from neutral, expected {lo}..{hi} m")
+                raws.append(round(value / scale))
+            body = bytearray(_LEG_LAYOUT.pack(0, counter, *raws))
+            out.append(self._seal(fid, body))
+        return out
+
+    def encode_setpoint(self, legs_m: Sequence[float], counter: int) -> list[can.Message]:
+        """Two setpoint frames (legs 1-3, legs 4-6) with the same alive ``counter``.
+
+        Parameters
+        ----------
+        legs_m : array_like (6,)
+            Commanded leg lengths, m.
+        counter : int
+            Alive counter 0..15 (taken mod 16).
+
+        Raises
+        ------
+        LinkEncodeError
+            A leg is more than the DBC range (±0.32767 m) from neutral, or not finite.
+        """
+        return self._encode_legs(self.SETPOINT, legs_m, counter)
+
+    def encode_feedback(self, legs_m: Sequence[float], counter: int) -> list[can.Message]:
+        """Two feedback frames with the leg lengths ``legs_m`` (6,), m; see :meth:`encode_setpoint`."""
+        return self._encode_legs(self.FEEDBACK, legs_m, counter)
+
+    def unpack_legs(self, msg: can.Message) -> tuple[int, tuple[float, float, float], int, bool]:
+        """Fast decode of a leg frame: ``(half, leg_len_m (3,), counter, crc_ok)``.
+
+        ``half`` is 0 for legs 1-3, 1 for legs 4-6. The caller checks the id is a leg frame and the
+        length is 8.
+        """
+        name = self.by_id[msg.arbitration_id].name
+        fid, scale, _, _, _, half = self._leg[name]
+        data = msg.data
+        crc, b1, r0, r1, r2 = _LEG_LAYOUT.unpack_from(data)
+        n = self.neutral_leg_len_m
+        base = 3 * half
+        legs = (n[base] + r0 * scale, n[base + 1] + r1 * scale, n[base + 2] + r2 * scale)
+        return half, legs, b1 & 0x0F, crc == self.crc(fid, data)
+
+    # -- other frames (cantools, strict) ----------------------------------------------------------
+
+    def _encode_cantools(self, name: str, values: dict, counter: int) -> can.Message:
+        msg = self.by_name[name]
+        try:
+            data = bytearray(msg.encode(dict(values, CRC=0, Counter=int(counter) & 0x0F), strict=True))
+        except Exception as exc:  # cantools EncodeError, KeyError for a missing signal
+            raise LinkEncodeError(f"{name}: {exc}") from None
+        return self._seal(msg.frame_id, data)
+
+    def encode_command(self, request: str | int, counter: int) -> can.Message:
+        """A ``Command`` frame with ``request`` (one of :data:`REQUESTS` or its number)."""
+        if isinstance(request, str):
+            if request not in REQUESTS:
+                raise LinkEncodeError(f"Command.Request: expected one of {', '.join(REQUESTS)}, found {request!r}")
+            request = REQUESTS.index(request)
+        return self._encode_cantools("Command", {"Request": int(request)}, counter)
+
+    def encode_status(self, state: str, faults: Iterable[str], rejected_crc: int, rejected_counter: int,
+                      rejected_other: int, clamped: int, warn_clamped: bool, counter: int) -> can.Message:
+        """A ``PlatformStatus`` frame; counts are sent as their low 8 bits (mod 256)."""
+        if state not in STATES:
+            raise LinkEncodeError(f"PlatformStatus.State: expected one of {', '.join(STATES)}, found {state!r}")
+        faults = set(faults)
+        unknown = faults - set(FAULTS)
+        if unknown:
+            raise LinkEncodeError(f"PlatformStatus: unknown faults {sorted(unknown)}, expected {FAULTS}")
+        values = {"State": STATES.index(state), "Warn_Clamped": int(bool(warn_clamped)),
+                  "RejectedCrc": rejected_crc & 0xFF, "RejectedCounter": rejected_counter & 0xFF,
+                  "RejectedOther": rejected_other & 0xFF, "ClampedSetpoints": clamped & 0xFF}
+        for f in FAULTS:
+            values["Fault_" + f.capitalize()] = int(f in faults)
+        return self._encode_cantools("PlatformStatus", values, counter)
+
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """Decode any frame of the DBC; None for an id the DBC does not know.
+
+        ``values`` holds the DBC's physical values (leg frames: offsets from neutral in m; enums as
+        their names); it is empty if the length is wrong. :meth:`unpack_legs` gives leg lengths.
+        """
+        m = self.by_id.get(msg.arbitration_id)
+        if m is None or msg.is_extended_id:
+            return None
+        data = bytes(msg.data)
+        if len(data) != m.length:
+            return Decoded(m.name, m.frame_id, {}, -1, False, False)
+        values = m.decode(data, decode_choices=True)
+        return Decoded(m.name, m.frame_id, values, data[1] & 0x0F, data[0] == self.crc(m.frame_id, data), True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sender side: alive counters and the setpoint schedule
+# ---------------------------------------------------------------------------------------------
+
+class LinkSender:
+    """The bench's side of the protocol: its own alive counters and the setpoint frame rate.
+
+    Parameters
+    ----------
+    codec : LinkCodec
+    base_dt_s : float
+        The master's base step, s.
+    setpoint_rate_hz : float
+        Setpoint frame-pair rate, Hz; ``1 / (rate * base_dt_s)`` must be a whole number of ticks.
+    """
+
+    def __init__(self, codec: LinkCodec, *, base_dt_s: float = 0.001, setpoint_rate_hz: float = 1000.0):
+        if not (base_dt_s > 0 and setpoint_rate_hz > 0):
+            raise ConfigError(f"expected base_dt_s > 0 and setpoint_rate_hz > 0, found {base_dt_s}, "
+                              f"{setpoint_rate_hz}", key="link.setpoint_rate_hz")
+        ticks = 1.0 / (setpoint_rate_hz * base_dt_s)
+        if ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
+            raise ConfigError(f"expected a rate whose period is a whole number of {base_dt_s} s ticks, "
+                              f"found {setpoint_rate_hz} Hz ({ticks:g} ticks)", key="link.setpoint_rate_hz")
+        self.codec = codec
+        self.period_ticks = int(round(ticks))
+        self.setpoint_counter = 0
+        self.command_counter = 0
+
+    def setpoint_frames(self, tick: int, legs_m: Sequence[float]) -> list[can.Message]:
+        """The two setpoint frames if a setpoint is due at ``tick``, else ``[]``."""
+        if tick % self.period_ticks:
+            return []
+        frames = self.codec.encode_setpoint(legs_m, self.setpoint_counter)
+        self.setpoint_counter = (self.setpoint_counter + 1) & 0x0F
+        return frames
+
+    def command_frame(self, request: str) -> can.Message:
+        """A ``Command`` frame with the next command counter."""
+        frame = self.codec.encode_command(request, self.command_counter)
+        self.command_counter = (self.command_counter + 1) & 0x0F
+        return frame
+
+
+# ---------------------------------------------------------------------------------------------
+# The bus
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class LinkStats:
+    """Counts of one :class:`CanLink` endpoint (bits: every frame on the wire counted once)."""
+
+    frames_sent: int = 0
+    frames_received: int = 0
+    frames_rejected: int = 0
+    send_errors: int = 0
+    bits_on_wire: int = 0
+    wire_time_s: float = 0.0
+
+    def bus_load(self, elapsed_s: float) -> float:
+        """Fraction of ``elapsed_s`` (sim time) the bus was busy with the frames counted here."""
+        return self.wire_time_s / elapsed_s if elapsed_s > 0 else 0.0
+
+    def to_dict(self, elapsed_s: float) -> dict:
+        return {"frames_sent": self.frames_sent, "frames_received": self.frames_received,
+                "frames_rejected": self.frames_rejected, "send_errors": self.send_errors,
+                "bits_on_wire": self.bits_on_wire, "bus_load": self.bus_load(elapsed_s)}
+
+
+class CanLink:
+    """A python-can bus with error counting, draining, bus-load accounting and optional logging.
+
+    Parameters
+    ----------
+    interface, channel : str
+        python-can interface and channel (default: the in-process ``virtual`` bus ``"hil"``).
+    bitrate : int
+        Nominal bit rate, bit/s.
+    fd : bool
+        CAN FD frames (then ``data_bitrate`` sets the data phase rate, default 4× ``bitrate``).
+    log_path : path, optional
+        Log every sent and received frame with a python-can writer chosen by suffix (.blf, .asc, ...).
+    accept_ids : iterable of int, optional
+        Received frames with other ids (and error/remote frames) are counted in ``frames_rejected``
+        and not returned by :meth:`drain`.
+    bus : can.BusABC, optional
+        Use this bus instead of creating one (``interface``/``channel`` are then ignored).
+    **kwargs
+        Passed on to ``can.Bus``.
+
+    Notes
+    -----
+    The virtual bus copies every frame into each receiver's queue (unbounded by default), so call
+    :meth:`drain` every tick. On the virtual bus, timestamps are preserved, so frames carry the
+    sender's sim time.
+    """
+
+    def __init__(self, interface: str = "virtual", channel: str = "hil", bitrate: int = 1_000_000,
+                 fd: bool = False, *, data_bitrate: int | None = None, log_path: str | Path | None = None,
+                 accept_ids: Iterable[int] | None = None, bus: can.BusABC | None = None, **kwargs):
+        if bitrate <= 0:
+            raise ConfigError(f"expected bitrate > 0 bit/s, found {bitrate}", key="link.bitrate")
+        self.bitrate = int(bitrate)
+        self.fd = bool(fd)
+        self.data_bitrate = int(data_bitrate or 4 * bitrate)
+        self.accept_ids = frozenset(accept_ids) if accept_ids is not None else None
+        self.stats = LinkStats()
+        self._own_bus = bus is None
+        if bus is None:
+            opts = dict(kwargs)
+            if interface == "virtual":
+                opts.setdefault("preserve_timestamps", True)
+            if fd:
+                opts["fd"] = True
+                opts.setdefault("data_bitrate", self.data_bitrate)
+            try:
+                bus = can.Bus(interface=interface, channel=channel, bitrate=self.bitrate, **opts)
+            except (can.CanError, ValueError, OSError, ImportError) as exc:
+                raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: {exc}",
+                                  key="link.interface") from None
+        self.bus = bus
+        self._writer = can.Logger(str(log_path)) if log_path is not None else None
+        self.log_path = Path(log_path) if log_path is not None else None
+        self._time_cache: dict[tuple[int, bool, bool], float] = {}
+        self._closed = False
+
+    def frame_time_s(self, msg: can.Message) -> float:
+        """Worst-case wire time of ``msg``, s (classic: :func:`frame_bits` / bitrate)."""
+        key = (len(msg.data), msg.is_extended_id, msg.is_fd)
+        t = self._time_cache.get(key)
+        if t is None:
+            if msg.is_fd:
+                t = fd_frame_time_s(len(msg.data), self.bitrate, self.data_bitrate,
+                                    extended=msg.is_extended_id, brs=msg.bitrate_switch)
+            else:
+                t = frame_bits(min(len(msg.data), 8), extended=msg.is_extended_id) / self.bitrate
+            self._time_cache[key] = t
+        return t
+
+    def _account(self, msg: can.Message) -> None:
+        t = self.frame_time_s(msg)
+        self.stats.wire_time_s += t
+        self.stats.bits_on_wire += int(round(t * self.bitrate))   # nominal-bit equivalents for FD
+
+    def send(self, msg: can.Message, t_s: float | None = None) -> bool:
+        """Send one frame (timestamped ``t_s`` if given); a ``can.CanError`` is counted, not raised."""
+        if t_s is not None:
+            msg.timestamp = t_s
+        if self.fd and not msg.is_fd:
+            msg.is_fd = True
+            msg.bitrate_switch = True
+        try:
+            self.bus.send(msg, timeout=0)
+        except can.CanError:
+            self.stats.send_errors += 1
+            return False
+        self.stats.frames_sent += 1
+        self._account(msg)
+        if self._writer is not None:
+            msg.is_rx = False
+            self._writer.on_message_received(msg)
+        return True
+
+    def send_all(self, msgs: Iterable[can.Message], t_s: float | None = None) -> int:
+        """Send frames in order; the number sent."""
+        return sum(self.send(m, t_s) for m in msgs)
+
+    def drain(self, t_s: float | None = None) -> list[can.Message]:
+        """All frames pending now (``recv(timeout=0)`` until empty), accepted ones returned.
+
+        ``t_s`` restamps received frames with sim time (for logs) when given.
+        """
+        out = []
+        recv = self.bus.recv
+        while True:
+            try:
+                msg = recv(timeout=0)
+            except can.CanError:
+                self.stats.frames_rejected += 1
+                continue
+            if msg is None:
+                return out
+            if t_s is not None:
+                msg.timestamp = t_s
+            if self._writer is not None:
+                self._writer.on_message_received(msg)
+            if msg.is_error_frame or msg.is_remote_frame:
+                self.stats.frames_rejected += 1
+                continue
+            self.stats.frames_received += 1
+            self._account(msg)
+            if self.accept_ids is not None and msg.arbitration_id not in self.accept_ids:
+                self.stats.frames_rejected += 1
+                continue
+            out.append(msg)
+
+    def bus_load(self, elapsed_s: float) -> float:
+        """Bus load over ``elapsed_s`` of sim time: wire time of all counted frames / elapsed."""
+        return self.stats.bus_load(elapsed_s)
+
+    def close(self) -> None:
+        """Flush and close the log, shut the bus down (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._writer is not None:
+                self._writer.stop()
+        finally:
+            if self._own_bus:
+                self.bus.shutdown()
+
+    def __enter__(self) -> "CanLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
