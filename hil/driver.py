@@ -53,11 +53,11 @@ class DriverParams:
     #: Minimum look-ahead distance, m.
     lookahead_min_m: float = 4.0
     #: Look-ahead time T_la: look-ahead distance = T_la * speed, s.
-    lookahead_time_s: float = 0.35
+    lookahead_time_s: float = 0.30
     #: Yaw-rate damping gain K_r: road-wheel angle per yaw-rate error, rad/(rad/s) = s.
     yaw_rate_gain_s: float = 0.06
     #: Understeer feed-forward K_us: extra road-wheel angle per lateral acceleration, rad/(m/s^2).
-    understeer_gain_radpmps2: float = 0.002
+    understeer_gain_radpmps2: float = 0.006
     #: Steering-wheel angle limit (lock), rad (540 deg).
     steering_wheel_max_rad: float = 9.42
     #: Steering-wheel rate limit, rad/s (700 deg/s).

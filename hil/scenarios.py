@@ -27,8 +27,8 @@ outer-side boundaries of sections 1 and 3 (the lane change goes to the left, y <
 the one with section-3 width w + 1 m and a 1 m offset.) Project Chrono's ISO 3888-1 demo instead
 puts the near edge of section 3 3.5 m from the section-1 centre line (a 1.1 m larger swerve); we
 follow the reading of the standard's figure as an offset between same-side cone lines. The
-reference centre line joins the gate centres with half-cosine lateral transitions over sections
-2 and 4.
+reference line joins the gate centres with half-cosine lateral transitions that reach a few metres
+into the gates (see :func:`gate_centre_line`).
 """
 
 from __future__ import annotations
@@ -192,17 +192,23 @@ def iso3888_1_gates(vehicle_width_m: float, entry_m: float = 0.0) -> list[Gate]:
     return [g1, g3, g5]
 
 
-def gate_centre_line(gates: list[Gate], exit_m: float, ds_m: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
-    """Centre line through gate centres, half-cosine transitions between gates; x from 0.
+def gate_centre_line(gates: list[Gate], exit_m: float, lead_out_m: float = 4.0, lead_in_m: float = 6.0,
+                     ds_m: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """Reference line through the gate centres, half-cosine lateral transitions; x from 0.
 
-    Shapes (n,), (n,) in m. Before the first gate and after ``exit_m`` beyond the last gate the line
-    is straight at the first/last gate's centre.
+    Each transition starts ``lead_out_m`` before the end of a gate and ends ``lead_in_m`` after
+    the start of the next, as a driver uses the gates' slack: the footprint of a 4.8 m x 1.9 m car
+    following the default ISO 3888-1 line exactly stays >= 0.14 m inside every cone line, and the
+    peak path curvature is 0.0137 1/m (6.8 m/s^2 at 80 km/h; transitions confined to sections 2 and
+    4 would need 13 m/s^2 on the return). Shapes (n,), (n,) in m; straight before the first gate
+    and for ``exit_m`` after the last.
     """
     x_end = gates[-1].x_end_m + exit_m
     x = np.arange(0.0, x_end + 0.5 * ds_m, ds_m)
     y = np.full_like(x, gates[0].centre_m)
     for a, b in zip(gates, gates[1:]):
-        y += (b.centre_m - a.centre_m) * _half_cosine((x - a.x_end_m) / (b.x_start_m - a.x_end_m))
+        x0, x1 = a.x_end_m - lead_out_m, b.x_start_m + lead_in_m
+        y += (b.centre_m - a.centre_m) * _half_cosine((x - x0) / (x1 - x0))
     return x, y
 
 
