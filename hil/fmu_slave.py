@@ -64,10 +64,11 @@ class FmuState:
 class _Group:
     """One FMI type's value references and ctypes buffers within a port."""
 
-    __slots__ = ("fn", "vrs", "buf", "pos", "n", "conv", "fmi3")
+    __slots__ = ("fn", "fname", "vrs", "buf", "pos", "n", "conv", "fmi3")
 
-    def __init__(self, fn, vr_type, val_type, vrs, pos, conv, fmi3):
-        self.fn = fn
+    def __init__(self, fn, fname, vr_type, val_type, vrs, pos, conv, fmi3):
+        self.fn = fn          # the raw ctypes function: returns the FMI status
+        self.fname = fname
         self.n = len(vrs)
         self.vrs = (vr_type * self.n)(*vrs)
         self.buf = (val_type * self.n)()
@@ -106,17 +107,13 @@ class InputPort:
         g = self._single
         if g is not None:
             g.buf[:] = values
-            if g.fmi3:
-                g.fn(comp, g.vrs, g.n, g.buf, g.n)
-            else:
-                g.fn(comp, g.vrs, g.n, g.buf)
+            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                self._slave._call_failed(g.fname)
             return
         for g in self._groups:
             g.buf[:] = [g.conv(values[p]) for p in g.pos]
-            if g.fmi3:
-                g.fn(comp, g.vrs, g.n, g.buf, g.n)
-            else:
-                g.fn(comp, g.vrs, g.n, g.buf)
+            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                self._slave._call_failed(g.fname)
 
     __call__ = set
 
@@ -143,18 +140,14 @@ class OutputPort:
         comp = self._slave._component
         g = self._single
         if g is not None:
-            if g.fmi3:
-                g.fn(comp, g.vrs, g.n, g.buf, g.n)
-            else:
-                g.fn(comp, g.vrs, g.n, g.buf)
+            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                self._slave._call_failed(g.fname)
             out = g.buf[:]
         else:
             out = [0.0] * self._n
             for g in self._groups:
-                if g.fmi3:
-                    g.fn(comp, g.vrs, g.n, g.buf, g.n)
-                else:
-                    g.fn(comp, g.vrs, g.n, g.buf)
+                if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                    self._slave._call_failed(g.fname)
                 vals = g.buf[:]
                 for p, v in zip(g.pos, vals):
                     out[p] = float(v)
@@ -213,6 +206,7 @@ class FmuSlave:
         self._states: list[FmuState] = []
         self.log: deque[tuple[str, str, str]] = deque(maxlen=200)
         self._n_logged = 0
+        self._mark_step = 0
         if not self.path.is_file():
             raise FmuError(f"{self.path}: FMU file not found")
         try:
@@ -321,28 +315,34 @@ class FmuSlave:
         self._phase = "ok"
 
     def _bind_raw(self) -> None:
-        fmu = self._fmu
+        """Bind the raw ctypes functions (fmpy's wrappers cost ~1 µs more per call)."""
+        fns = self._fmu._functions
         if self.fmi_version == "2.0":
             from fmpy import fmi2
 
-            vr_t = fmi2.fmi2ValueReference
-            self._types = {"Real": (fmu.fmi2GetReal, fmu.fmi2SetReal, fmi2.fmi2Real, float),
-                           "Integer": (fmu.fmi2GetInteger, fmu.fmi2SetInteger, fmi2.fmi2Integer, int),
-                           "Boolean": (fmu.fmi2GetBoolean, fmu.fmi2SetBoolean, fmi2.fmi2Boolean, int)}
-            self._vr_t = vr_t
-            self._raw_step = fmu.fmi2DoStep
+            self._types = {"Real": ("fmi2GetReal", "fmi2SetReal", fmi2.fmi2Real, float),
+                           "Integer": ("fmi2GetInteger", "fmi2SetInteger", fmi2.fmi2Integer, int),
+                           "Boolean": ("fmi2GetBoolean", "fmi2SetBoolean", fmi2.fmi2Boolean, int)}
+            self._vr_t = fmi2.fmi2ValueReference
+            self._raw_step = fns["fmi2DoStep"]
         else:
             from ctypes import c_bool, c_double
             from fmpy import fmi3
 
-            self._types = {"Float64": (fmu.fmi3GetFloat64, fmu.fmi3SetFloat64, fmi3.fmi3Float64, float),
-                           "Int32": (fmu.fmi3GetInt32, fmu.fmi3SetInt32, fmi3.fmi3Int32, int),
-                           "Boolean": (fmu.fmi3GetBoolean, fmu.fmi3SetBoolean, fmi3.fmi3Boolean, bool)}
+            self._types = {"Float64": ("fmi3GetFloat64", "fmi3SetFloat64", fmi3.fmi3Float64, float),
+                           "Int32": ("fmi3GetInt32", "fmi3SetInt32", fmi3.fmi3Int32, int),
+                           "Boolean": ("fmi3GetBoolean", "fmi3SetBoolean", fmi3.fmi3Boolean, bool)}
             self._vr_t = fmi3.fmi3ValueReference
-            self._raw_step = fmu.fmi3DoStep
+            self._raw_step = fns["fmi3DoStep"]
             self._flags3 = [c_bool(), c_bool(), c_bool(), c_double()]
             self._flag_refs3 = [byref(x) for x in self._flags3]
         self._no_rollback = not self.can_get_set_state
+
+    def _call_failed(self, fname: str) -> None:
+        """A get/set call returned Error/Discard/Fatal: raise with the FMU's log."""
+        self._phase = "error"
+        raise FmuStepError(f"{self.describe()}: {fname} failed at t = {self.time_s!r} s"
+                           f"{self._messages(self._mark_step) or '; the FMU logged nothing'}")
 
     def _groups(self, names: Sequence[str], setter: bool) -> list[_Group]:
         by_type: dict[str, tuple[list[int], list[int]]] = {}
@@ -355,10 +355,11 @@ class FmuSlave:
         fmi3 = self.fmi_version == "3.0"
         for tname, (vrs, pos) in by_type.items():
             try:
-                get_fn, set_fn, val_t, conv = self._types[tname]
+                get_name, set_name, val_t, conv = self._types[tname]
             except KeyError:
                 raise FmuError(f"{self.path}: variable {names[pos[0]]!r} has unsupported type {tname}") from None
-            groups.append(_Group(set_fn if setter else get_fn, self._vr_t, val_t, vrs, pos, conv, fmi3))
+            fname = set_name if setter else get_name
+            groups.append(_Group(self._fmu._functions[fname], fname, self._vr_t, val_t, vrs, pos, conv, fmi3))
         return groups
 
     def _initialize(self) -> None:
@@ -369,10 +370,10 @@ class FmuSlave:
                 names = list(self._parameters)
                 for g in self._groups(names, setter=True):
                     g.buf[:] = [g.conv(self._parameters[names[p]]) for p in g.pos]
-                    if g.fmi3:
-                        g.fn(self._component, g.vrs, g.n, g.buf, g.n)
-                    else:
-                        g.fn(self._component, g.vrs, g.n, g.buf)
+                    args = (self._component, g.vrs, g.n, g.buf) + ((g.n,) if g.fmi3 else ())
+                    status = g.fn(*args)
+                    if status > 1:
+                        raise self._FMICallException(g.fname, status)
             if self.fmi_version == "2.0":
                 fmu.setupExperiment(startTime=self.start_time_s)
                 fmu.enterInitializationMode()
@@ -433,29 +434,27 @@ class FmuSlave:
         """
         if self._phase != "ok":
             raise FmuError(f"{self.describe()}: cannot step: the FMU is {self._phase}")
-        mark = self._n_logged
-        try:
-            if self.fmi_version == "2.0":
-                self._raw_step(self._component, t_s, h_s, self._no_rollback)
-            else:
-                f = self._flag_refs3
-                self._raw_step(self._component, t_s, h_s, self._no_rollback, f[0], f[1], f[2], f[3])
-                if self._flags3[1].value:
-                    self._phase = "terminated by the FMU"
-                    raise FmuStepError(f"{self.describe()}: the FMU asked to terminate the simulation "
-                                       f"in the step from t = {t_s!r} s{self._messages(mark)}")
-        except self._FMICallException as exc:
-            status = exc.status
+        mark = self._mark_step = self._n_logged
+        if self.fmi_version == "2.0":
+            status = self._raw_step(self._component, t_s, h_s, self._no_rollback)
+        else:
+            f = self._flag_refs3
+            status = self._raw_step(self._component, t_s, h_s, self._no_rollback, f[0], f[1], f[2], f[3])
+            if status <= 1 and self._flags3[1].value:
+                self._phase = "terminated by the FMU"
+                raise FmuStepError(f"{self.describe()}: the FMU asked to terminate the simulation "
+                                   f"in the step from t = {t_s!r} s{self._messages(mark)}")
+        if status > 1:
             label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
             if status == 2:
                 self._phase = "discarded (roll back with set_state, or reset)"
                 last = self._last_successful_time()
                 extra = f"; last successful time {last!r} s" if last is not None else ""
                 raise FmuStepError(f"{self.describe()}: discard in the step from t = {t_s!r} s by "
-                                   f"h = {h_s!r} s{extra}{self._messages(mark)}") from None
+                                   f"h = {h_s!r} s{extra}{self._messages(mark)}")
             self._phase = "fatal" if status == 4 else "error"
             raise FmuStepError(f"{self.describe()}: {label} in the step from t = {t_s!r} s by "
-                               f"h = {h_s!r} s{self._messages(mark) or '; the FMU logged nothing'}") from None
+                               f"h = {h_s!r} s{self._messages(mark) or '; the FMU logged nothing'}")
         self.time_s = t_s + h_s
 
     def _last_successful_time(self) -> float | None:

@@ -189,6 +189,8 @@ def test_fmu_variable_and_parameter_errors(probe_fmu):
             s.inputs(["u"]).set([math.nan])
         with pytest.raises(FmuError, match="expected 1 input values"):
             s.inputs(["u"]).set([1.0, 2.0])
+        with pytest.raises(FmuStepError, match=r"Set(Integer|Int32) failed.*fail_mode = 5 is outside"):
+            s.inputs(["u", "fail_mode"]).set([0.0, 5])
 
 
 def test_fmu_in_the_master_discard_fails_the_run_with_a_flushed_trace(probe_fmu, tmp_path):

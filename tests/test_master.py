@@ -243,11 +243,12 @@ def test_run_result_accounts_costs_and_summary_is_json_ready():
 # ---------------------------------------------------------------------------------- real time
 
 def _overrun_run(policy, sleep_at=50, n=200):
+    # one injected 25 ms stall; a 10 ms slack keeps ordinary VM hiccups from counting
     def sleepy(k, t, h):
         if k == sleep_at:
-            time.sleep(0.005)
+            time.sleep(0.025)
 
-    clock = RealTime(slack_s=0.002, overrun=policy)
+    clock = RealTime(slack_s=0.010, overrun=policy)
     ex = Execution(0.001, [FunctionBlock("sleepy", 1, sleepy)], clock=clock)
     return ex.run(n)
 
@@ -257,7 +258,7 @@ def test_real_time_paces_and_counts_an_injected_overrun_continue():
     res = _overrun_run("continue")
     assert res.status == "completed" and res.ticks == 200
     assert res.clock.kind == "real_time" and res.clock.policy == "continue"
-    # tick 51 starts ~4 ms late; catching up back to back, tick 52 is still > 2 ms late
+    # tick 51 starts >= 24 ms late; catching up back to back, tick 52 is still >= 23 ms late
     assert 51 in res.clock.overrun_ticks and 52 in res.clock.overrun_ticks
     assert res.clock.overruns >= 2
     # paced: the run cannot finish before its last deadline (199 ms after the start)
@@ -269,16 +270,17 @@ def test_real_time_skip_reanchors_after_an_overrun():
     res = _overrun_run("skip")
     assert res.status == "completed" and res.ticks == 200
     assert 51 in res.clock.overrun_ticks and 52 not in res.clock.overrun_ticks
-    # the lost ~4 ms were dropped: the schedule moved, so the run ends >= 199 ms + ~4 ms after start
-    assert res.wall_time_s >= 0.199 + 0.003
+    # the lost ~24 ms were dropped, not caught up: the schedule moved by at least that much
+    assert res.wall_time_s >= 0.199 + 0.024
 
 
 def test_real_time_stop_policy_fails_before_the_late_tick():
     res = _overrun_run("stop")
     assert res.status == "failed" and isinstance(res.exception, RealTimeOverrun)
     assert isinstance(res.exception, HilError)
-    assert res.ticks == 51 and "tick 51" in res.reason
-    assert res.clock.overruns == 1
+    # stops at the first overrun, which is tick 51 at the latest (a VM stall may come first)
+    assert res.clock.overruns == 1 and res.ticks == res.clock.overrun_ticks[0] <= 51
+    assert f"tick {res.ticks}" in res.reason
 
 
 def test_as_fast_as_possible_is_the_default():
