@@ -196,24 +196,35 @@ def steady_state_yaw_rate_gain(params: BicycleParams, vx_mps: float) -> float:
     return vx / (params.wheelbase_m + understeer_gradient(params) * vx * vx)
 
 
-def derivatives(params: BicycleParams, state: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float, float]:
+def _scalar_rhs(params: BicycleParams):
+    """The right-hand side as a closure over plain floats (fast in the RK4 loop)."""
+    p = params
+    cf, cr, lf, lr = p.cornering_stiffness_front_Npr, p.cornering_stiffness_rear_Npr, p.lf_m, p.lr_m
+    clf, clr, m, iz = p.longitudinal_stiffness_front_N, p.longitudinal_stiffness_rear_N, p.mass_kg, p.yaw_inertia_kgm2
+    cos, sin = math.cos, math.sin
+
+    def rhs(s, delta, sf, sr):
+        vx, vy, r, psi = s[0], s[1], s[2], s[3]
+        den = vx if vx > MIN_SPEED_MPS else MIN_SPEED_MPS
+        fyf = cf * (delta - (vy + lf * r) / den)
+        fyr = -cr * (vy - lr * r) / den
+        ax = (clf * sf + clr * sr - fyf * delta) / m
+        ay = (fyf + fyr) / m
+        c, sn = cos(psi), sin(psi)
+        return (ax + vy * r, ay - vx * r, (lf * fyf - lr * fyr) / iz, r, vx * c - vy * sn, vx * sn + vy * c), ax, ay
+
+    return rhs
+
+
+def derivatives(params: BicycleParams, state, u) -> tuple[np.ndarray, float, float]:
     """Right-hand side of eq. 2.11 + 2.2 at ``state`` (6,) ``(v_x, v_y, r, ψ, X, Y)`` and ``u`` (3,).
 
     Returns ``(d state / dt (6,), a_x, a_y)`` with the body accelerations in m/s^2. Speeds below
     :data:`MIN_SPEED_MPS` are clamped in the slip-angle denominators.
     """
-    p = params
-    vx, vy, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[3])
-    delta, sf, sr = float(u[0]), float(u[1]), float(u[2])
-    den = max(vx, MIN_SPEED_MPS)
-    fyf = p.cornering_stiffness_front_Npr * (delta - (vy + p.lf_m * r) / den)
-    fyr = p.cornering_stiffness_rear_Npr * (-(vy - p.lr_m * r) / den)
-    ax = (p.longitudinal_stiffness_front_N * sf + p.longitudinal_stiffness_rear_N * sr - fyf * delta) / p.mass_kg
-    ay = (fyf + fyr) / p.mass_kg
-    rdot = (p.lf_m * fyf - p.lr_m * fyr) / p.yaw_inertia_kgm2
-    c, s = math.cos(psi), math.sin(psi)
-    xd = np.array([ax + vy * r, ay - vx * r, rdot, r, vx * c - vy * s, vx * s + vy * c])
-    return xd, ax, ay
+    s = tuple(float(v) for v in np.asarray(state, dtype=float).ravel())
+    d, ax, ay = _scalar_rhs(params)(s, float(u[0]), float(u[1]), float(u[2]))
+    return np.array(d), ax, ay
 
 
 @dataclass(frozen=True)
@@ -288,20 +299,51 @@ def simulate(params: BicycleParams, state0, inputs, dt_s: float, n: int) -> Bicy
     if u.shape != (n + 1, 3) or not np.all(np.isfinite(u)):
         raise ValueError(f"inputs: expected finite (3,) or ({n + 1}, 3), found shape {u.shape}")
     x = _as_state(state0)
-    states = np.empty((n + 1, 6))
-    acc = np.empty((n + 1, 2))
+    states: list[tuple[float, ...]] = []
+    acc: list[tuple[float, float]] = []
     h = float(dt_s)
-    for k in range(n + 1):
-        k1, ax, ay = derivatives(params, x, u[k])
-        states[k] = x
-        acc[k] = (ax, ay)
+    p = params
+    cf, cr, lf, lr = p.cornering_stiffness_front_Npr, p.cornering_stiffness_rear_Npr, p.lf_m, p.lr_m
+    clf, clr, m, iz = p.longitudinal_stiffness_front_N, p.longitudinal_stiffness_rear_N, p.mass_kg, p.yaw_inertia_kgm2
+    vmin, cos, sin = MIN_SPEED_MPS, math.cos, math.sin
+
+    def planar(vx, vy, r, delta, sf, sr):  # (dvx, dvy, dr, ax, ay): the (v_x, v_y, r) part of eq. 2.11
+        den = vx if vx > vmin else vmin
+        fyf = cf * (delta - (vy + lf * r) / den)
+        fyr = -cr * (vy - lr * r) / den
+        ax = (clf * sf + clr * sr - fyf * delta) / m
+        ay = (fyf + fyr) / m
+        return ax + vy * r, ay - vx * r, (lf * fyf - lr * fyr) / iz, ax, ay
+
+    vx, vy, r, psi, px, py = (float(v) for v in x)
+    h2, h6 = 0.5 * h, h / 6.0
+    for k, (delta, sf, sr) in enumerate(u.tolist()):
+        a1, b1, c1, ax, ay = planar(vx, vy, r, delta, sf, sr)
+        states.append((vx, vy, r, psi, px, py))
+        acc.append((ax, ay))
         if k == n:
             break
-        k2 = derivatives(params, x + 0.5 * h * k1, u[k])[0]
-        k3 = derivatives(params, x + 0.5 * h * k2, u[k])[0]
-        k4 = derivatives(params, x + h * k3, u[k])[0]
-        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        a2, b2, c2, _, _ = planar(vx + h2 * a1, vy + h2 * b1, r + h2 * c1, delta, sf, sr)
+        a3, b3, c3, _, _ = planar(vx + h2 * a2, vy + h2 * b2, r + h2 * c2, delta, sf, sr)
+        a4, b4, c4, _, _ = planar(vx + h * a3, vy + h * b3, r + h * c3, delta, sf, sr)
+        # heading and position (eq. 2.2) by the same RK4 stages (dψ/dt = r)
+        r2, r3, r4 = r + h2 * c1, r + h2 * c2, r + h * c3
+        q2, q3, q4 = psi + h2 * r, psi + h2 * r2, psi + h * r3
+        vx2, vy2 = vx + h2 * a1, vy + h2 * b1
+        vx3, vy3 = vx + h2 * a2, vy + h2 * b2
+        vx4, vy4 = vx + h * a3, vy + h * b3
+        c_1, s_1, c_2, s_2 = cos(psi), sin(psi), cos(q2), sin(q2)
+        c_3, s_3, c_4, s_4 = cos(q3), sin(q3), cos(q4), sin(q4)
+        px += h6 * ((vx * c_1 - vy * s_1) + 2.0 * (vx2 * c_2 - vy2 * s_2)
+                    + 2.0 * (vx3 * c_3 - vy3 * s_3) + (vx4 * c_4 - vy4 * s_4))
+        py += h6 * ((vx * s_1 + vy * c_1) + 2.0 * (vx2 * s_2 + vy2 * c_2)
+                    + 2.0 * (vx3 * s_3 + vy3 * c_3) + (vx4 * s_4 + vy4 * c_4))
+        psi += h6 * (r + 2.0 * r2 + 2.0 * r3 + r4)
+        vx += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        vy += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        r += h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
     t = np.arange(n + 1) * h
+    states, acc = np.array(states), np.array(acc)
     return BicyclePrediction(t, states[:, 0], states[:, 1], states[:, 2], states[:, 3], states[:, 4],
                              states[:, 5], acc[:, 0], acc[:, 1], u)
 
