@@ -324,3 +324,33 @@ def test_missing_compiler_and_compile_error_are_build_errors(tmp_path, monkeypat
     monkeypatch.setattr(fmus, "_tool_env", lambda: {"PATH": str(empty)})
     with pytest.raises(BuildError, match="pip install cmake"):
         fmus.build(OSC, tmp_path / "out")
+
+
+def test_parallel_ensure_fmu_builds_once(tmp_path, monkeypatch):
+    import threading
+
+    calls = []
+    real = fmus._build_unlocked
+
+    def counting(*args):
+        calls.append(args)
+        return real(*args)
+
+    monkeypatch.setattr(fmus, "_build_unlocked", counting)
+    out = tmp_path / "out"
+    results, errors = [], []
+
+    def worker():
+        try:
+            results.append(fmus.ensure_fmu(OSC, 3, out))
+        except Exception as exc:  # surfaced by the assert below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == [] and len(calls) == 1
+    assert results == [out / "oscillator-fmi3.fmu"] * 3
+    assert validate_fmu(str(results[0])) == []

@@ -102,7 +102,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     return st(hil_reset(COMP));
 }
 
-#define GET_MASK (MASK_INIT | MASK_STEP | MASK_TERMINATED | MASK_ERROR)
+#define GET_MASK (MASK_INSTANTIATED | MASK_INIT | MASK_STEP | MASK_TERMINATED | MASK_ERROR)
 #define SET_MASK (MASK_INSTANTIATED | MASK_INIT | MASK_STEP)
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

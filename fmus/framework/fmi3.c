@@ -148,7 +148,7 @@ fmi3Status fmi3Reset(fmi3Instance instance)
     return st(hil_reset(COMP));
 }
 
-#define GET_MASK (MASK_INIT | MASK_STEP | MASK_TERMINATED | MASK_ERROR)
+#define GET_MASK (MASK_INSTANTIATED | MASK_INIT | MASK_STEP | MASK_TERMINATED | MASK_ERROR)
 #define SET_MASK (MASK_INSTANTIATED | MASK_INIT | MASK_STEP)
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
