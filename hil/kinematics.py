@@ -292,6 +292,12 @@ def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def _L(phi, th, psi) -> np.ndarray:
     """I -> S rotation L (seed eq. 2.18), shape ``phi.shape + (3, 3)``."""
+    if np.ndim(phi) == 0 and np.ndim(th) == 0 and np.ndim(psi) == 0:   # fast path: one pose
+        cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+        cp, sp = math.cos(psi), math.sin(psi)
+        return np.array([[ct * cp, ct * sp, -st],
+                         [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
+                         [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct]])
     cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
     return np.stack([
         np.stack([ct * cp, ct * sp, -st], -1),
@@ -312,6 +318,9 @@ def euler_rate_matrix(roll, pitch) -> np.ndarray:
     -------
     ndarray (3, 3) or (n, 3, 3)
     """
+    if np.ndim(roll) == 0 and np.ndim(pitch) == 0:                      # fast path: one pose
+        cf, sf, ct, st = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
     phi, th = np.asarray(roll, float), np.asarray(pitch, float)
     cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
     z, o = np.zeros_like(phi), np.ones_like(phi)
@@ -334,6 +343,10 @@ def _euler_rate_matrix_dot_times_rate(eta, eta_dot) -> np.ndarray:
 
 def _legs(cfg: PlatformConfig, pose: np.ndarray):
     """Leg vectors ``v`` (..., 6, 3) in I, rotation R (..., 3, 3)."""
+    if pose.ndim == 1:                                                  # fast path: one pose
+        R = _L(float(pose[3]), float(pose[4]), float(pose[5])).T
+        o = pose[:3] - (0.0, 0.0, cfg.neutral_height_m)
+        return (cfg.platform_joints_m @ R.T) + (o - cfg.base_joints_m), R
     R = rotation_matrix(pose[..., 3], pose[..., 4], pose[..., 5])
     o = pose[..., :3] - np.array([0.0, 0.0, cfg.neutral_height_m])
     v = o[..., None, :] + np.einsum("...jk,ik->...ij", R, cfg.platform_joints_m) - cfg.base_joints_m
@@ -362,7 +375,7 @@ def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
         Leg lengths, m.
     """
     v, _ = _legs(cfg, _pose_array(pose))
-    return np.linalg.norm(v, axis=-1)
+    return np.sqrt(np.sum(v * v, axis=-1))
 
 
 def inverse_kinematics_checked(cfg: PlatformConfig, pose) -> np.ndarray:
@@ -422,6 +435,9 @@ def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
     p = _pose_array(pose)
     v, R = _legs(cfg, p)
     u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    if p.ndim == 1:                                                     # fast path: one pose
+        c = np.cross(cfg.platform_joints_m, u @ R)
+        return np.concatenate([u, c @ euler_rate_matrix(float(p[3]), float(p[4]))], axis=-1)
     u_S = np.einsum("...kj,...ik->...ij", R, u)            # R^T u_i
     c = np.cross(cfg.platform_joints_m, u_S)                # p_i x R^T u_i  (S coordinates)
     E = euler_rate_matrix(p[..., 3], p[..., 4])
