@@ -106,7 +106,10 @@ Status model_update_outputs(ModelInstance *comp) { outputs(comp); return OK; }
 @pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
 def probe_fmu(request, tmp_path_factory) -> Path:
     fmus = pytest.importorskip("hil.fmus", reason="hil.fmus (FMU builder) not available yet")
-    if not (fmus.FRAMEWORK_DIR / f"fmi{request.param}.c").exists():
+    import hil
+
+    framework = getattr(fmus, "FRAMEWORK_DIR", hil.REPO_ROOT / "fmus" / "framework")
+    if not (framework / f"fmi{request.param}.c").exists():
         pytest.skip(f"the FMU framework has no FMI {request.param} binding yet")
     root = tmp_path_factory.mktemp(f"probe{request.param}")
     model = root / "probe"
