@@ -121,6 +121,19 @@ def test_fmi3_build_validates():
     assert validate_fmu(str(ensure_fmu("stewart_platform", fmi_version=3))) == []
 
 
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_simulate_one_leg_step_settles_on_forward_kinematics(fmi_version):
+    """fmpy's own simulate_fmu, FMI 2 and 3: leg 1 commanded to 1.3 m; the pose is FK of the legs."""
+    from hil.kinematics import forward_kinematics
+    r = simulate_fmu(str(ensure_fmu("stewart_platform", fmi_version=fmi_version)), stop_time=2.0,
+                     step_size=0.001, output_interval=0.01, start_values={"leg1_len_setpoint_m": 1.3})
+    legs = CFG.neutral_leg_len_m.copy()
+    legs[0] = 1.3
+    np.testing.assert_allclose([r[n][-1] for n in LEN], legs, atol=TOL)
+    np.testing.assert_allclose([r[n][-1] for n in POSE], forward_kinematics(CFG, legs), atol=TOL)
+    assert r["leg1_vel_mps"].max() == pytest.approx(CFG.vel_max_mps, abs=TOL)   # 0.1 m step: saturates
+
+
 def test_parameter_start_values_equal_the_platform_file(fmu_file):
     md = read_model_description(str(fmu_file))
     starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
