@@ -739,7 +739,13 @@ def _build_unlocked(model_dir: Path, dest: Path, fmi_version: int) -> Path:
     with tempfile.TemporaryDirectory(prefix=f".{dest.stem}-", dir=dest.parent) as tmp:
         unzip = Path(tmp) / "fmu"
         spec = write_source_fmu(model_dir, unzip, fmi_version)
-        compile_binary(unzip, spec.name, fmi_version)
+        try:
+            compile_binary(unzip, spec.name, fmi_version)
+        except BuildError as exc:
+            msg = str(exc)  # point compiler messages at the user's files, not the temp copy
+            for f in _model_sources(model_dir):
+                msg = msg.replace(str(unzip / "sources" / f.name), str(f))
+            raise BuildError(msg) from None
         partial = Path(tmp) / dest.name
         create_zip_archive(partial, unzip)
         os.replace(partial, dest)  # atomic on one file system: readers see old or new, never half

@@ -310,8 +310,9 @@ def test_missing_compiler_and_compile_error_are_build_errors(tmp_path, monkeypat
     shutil.copytree(OSC, model)
     (model / "model.c").write_text((model / "model.c").read_text().replace("return OK;\n}\n\nStatus model_do_step",
                                                                         "return OK\n}\n\nStatus model_do_step"))
-    with pytest.raises(BuildError, match=r"(?s)compiling oscillator.*model\.c.*error"):
+    with pytest.raises(BuildError, match=r"(?s)compiling oscillator.*model\.c.*error") as err:
         fmus.build(model, tmp_path / "out")
+    assert f"{model / 'model.c'}:" in str(err.value)  # points at the user's file, not a temp copy
     assert not (tmp_path / "out" / "oscillator.fmu").exists()
     empty = tmp_path / "empty"
     empty.mkdir()
