@@ -153,7 +153,9 @@ def test_bicycle_simulation_converges_to_the_steady_state_and_extrapolates_input
 
 # ---- the FMU -------------------------------------------------------------------------------------
 
-def test_fmu_validates_and_simulates_10_s(fmu):
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_fmu_validates_and_simulates_10_s(fmi_version):
+    fmu = ensure_fmu("vehicle", fmi_version)
     assert validate_fmu(str(fmu)) == []
     res = simulate_fmu(str(fmu), stop_time=10.0, step_size=0.001, output_interval=0.05,
                        start_values={"initial_speed_mps": 15.0},
@@ -205,7 +207,7 @@ def test_understeer_gradient_sign_and_size_match_the_parameters(unzipped):
         vx, r, ay, delta = s["vel_x_mps"], s["yaw_rate_radps"], s["accel_y_mps2"], s["road_wheel_angle_rad"]
         measured.append((delta - p.wheelbase_m * r / vx) / ay)  # δ = L/R + K a_y
     assert all(k > 0 for k in measured)
-    assert measured == pytest.approx([k_lin, k_lin], rel=0.15)
+    assert measured == pytest.approx([k_lin, k_lin], rel=0.05)
 
 
 def test_full_throttle_0_to_100_kmh_is_plausible_for_a_2_1_t_suv(unzipped):
