@@ -340,8 +340,8 @@ def test_other_internal_step_agrees_closely(platform):
     """0.4 ms steps (0.2 ms sub-steps) vs 10 ms steps (0.25 ms sub-steps): same motion."""
     a = _run(platform, 0.0004, SCHEDULE[:1])
     b = _run(platform, 0.01, SCHEDULE[:1])
-    np.testing.assert_allclose(a[:, :6], b[:, :6], atol=2e-4)     # pose, m and rad
-    np.testing.assert_allclose(a[:, 12:18], b[:, 12:18], atol=2e-4)  # legs, m
+    np.testing.assert_allclose(a[:, :6], b[:, :6], atol=1e-4)     # pose, m and rad
+    np.testing.assert_allclose(a[:, 12:18], b[:, 12:18], atol=1e-4)  # legs, m
 
 
 # ---- bad parameters ---------------------------------------------------------------------------
