@@ -6,6 +6,7 @@ inputs (steering-wheel angle, throttle, brake), as a competent human test driver
     lateral:       target point P on the path, look-ahead  l = max(l_min, T_la * v)  ahead of the
                    projection of the rear axle; pure-pursuit curvature  k = 2 sin(alpha) / l
                    (alpha = bearing of P in body axes, > 0 to the right);
+                   |v^2 k| <= a_y,max (the driver's lateral-acceleration comfort limit);
                    road-wheel angle  delta = atan(L k) + K_us a_y,ref + K_r (v k - r)
                    steering wheel    delta_sw = i_s * delta
     longitudinal:  a_dem = a_ref + a_res(v) + K_p e + K_i integral(e),   e = v_ref - v
@@ -51,11 +52,13 @@ class DriverParams:
     #: Distance from the reported position point (CoG) back to the rear axle, m (lr).
     rear_axle_offset_m: float = 1.50
     #: Minimum look-ahead distance, m.
-    lookahead_min_m: float = 4.0
+    lookahead_min_m: float = 6.0
     #: Look-ahead time T_la: look-ahead distance = T_la * speed, s.
     lookahead_time_s: float = 0.30
     #: Yaw-rate damping gain K_r: road-wheel angle per yaw-rate error, rad/(rad/s) = s.
     yaw_rate_gain_s: float = 0.06
+    #: Largest lateral acceleration v^2 k the driver commands (clamps the pure-pursuit curvature), m/s^2.
+    lateral_accel_max_mps2: float = 8.0
     #: Understeer feed-forward K_us: extra road-wheel angle per lateral acceleration, rad/(m/s^2).
     understeer_gain_radpmps2: float = 0.006
     #: Steering-wheel angle limit (lock), rad (540 deg).
@@ -94,7 +97,8 @@ class DriverParams:
     def __post_init__(self) -> None:
         for name in ("steering_ratio", "wheelbase_m", "lookahead_min_m", "steering_wheel_max_rad",
                      "steering_wheel_rate_max_radps", "throttle_accel_mps2", "brake_decel_mps2",
-                     "throttle_rate_max_per_s", "brake_rate_max_per_s", "launch_accel_mps2", "stop_decel_mps2",
+                     "throttle_rate_max_per_s", "brake_rate_max_per_s", "launch_accel_mps2",
+                     "lateral_accel_max_mps2", "stop_decel_mps2",
                      "dt_s"):
             check_range(name, getattr(self, name), 0.0, lo_open=True)
         for name in ("rear_axle_offset_m", "lookahead_time_s", "yaw_rate_gain_s", "speed_kp_per_s",
@@ -358,6 +362,8 @@ class PathFollowingDriver:
         dx, dy = tx - xr, ty - yr
         alpha = math.atan2(-s_ * dx + c * dy, c * dx + s_ * dy)
         kappa = 2.0 * math.sin(alpha) / math.hypot(dx, dy)
+        k_max = p.lateral_accel_max_mps2 / max(v * v, 1e-6)
+        kappa = min(max(kappa, -k_max), k_max)
         delta = (math.atan(p.wheelbase_m * kappa) + p.understeer_gain_radpmps2 * v * v * kappa
                  + p.yaw_rate_gain_s * (v * kappa - r))
         sw_target = min(max(p.steering_ratio * delta, -p.steering_wheel_max_rad), p.steering_wheel_max_rad)
