@@ -355,3 +355,22 @@ def test_parallel_ensure_fmu_builds_once(tmp_path, monkeypatch):
     assert errors == [] and len(calls) == 1
     assert results == [out / "oscillator-fmi3.fmu"] * 3
     assert validate_fmu(str(results[0])) == []
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_boolean_and_int32_access(built, version, tmp_path):
+    s = Slave(built[version], version, tmp_path, force_n=5.0)
+    vr_en, vr_n = s.vr["force_enabled"], s.vr["rk4_steps"]
+    get_b = s.fmu.getBoolean
+    get_i = s.fmu.getInteger if version == 2 else s.fmu.getInt32
+    assert list(get_b([vr_en])) == [True]
+    s.fmu.setBoolean([vr_en], [False])  # tunable: the force is now ignored
+    rows = s.steps(0, 1000, 0.001)
+    assert rows[-1][0] == pytest.approx(float(analytic_x(np.array(1.0), 0.0)), abs=1e-9)
+    assert list(get_i([vr_n])) == [2000]
+    with pytest.raises(FMICallException):
+        (s.fmu.setInteger if version == 2 else s.fmu.setInt32)([vr_n], [0])  # an output
+    with pytest.raises(FMICallException):
+        get_i([s.vr["position_m"]])  # a Float64 read as an integer
+    assert any("position_m" in m and "Float64" in m for m in s.messages)
+    s.close()
