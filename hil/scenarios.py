@@ -466,17 +466,14 @@ class ScenarioSpec:
     kind: Literal["open_loop", "path", "telemetry"] = "open_loop"
     duration_s: float = 10.0
     initial_speed_mps: float = 0.0
-    open_loop: OpenLoopSpec | None = None
-    path: PathSpec | None = None
-    telemetry: TelemetrySpec | None = None
+    open_loop: OpenLoopSpec = field(default_factory=OpenLoopSpec)
+    path: PathSpec = field(default_factory=PathSpec)
+    telemetry: TelemetrySpec = field(default_factory=TelemetrySpec)
     driver: DriverParams = field(default_factory=DriverParams)
 
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, lo_open=True, unit="s")
         check_range("initial_speed_mps", self.initial_speed_mps, 0.0, 100.0, unit="m/s")
-        table = {"open_loop": self.open_loop, "path": self.path, "telemetry": self.telemetry}[self.kind]
-        if table is None:
-            raise ValueError(f"kind = {self.kind!r} needs a [{self.kind}] table")
         if self.kind == "telemetry" and not self.telemetry.csv:
             raise ValueError("telemetry.csv: expected a CSV file name, found nothing")
 
@@ -544,6 +541,9 @@ def load_scenario(path_or_name: str | FsPath) -> Scenario:
     path = scenario_path(path_or_name)
     data = load_toml(path)
     data.setdefault("name", path.stem)
+    kind = data.get("kind", "open_loop")
+    if isinstance(kind, str) and kind in ("open_loop", "path", "telemetry") and kind not in data:
+        raise ConfigError(f"kind = {kind!r} needs a [{kind}] table", file=str(path), key=kind)
     spec = from_dict(ScenarioSpec, data, file=str(path))
     return Scenario(spec, file=str(path))
 
