@@ -1,0 +1,542 @@
+"""The platform node: the guarding receiver between the CAN link and the leg servos.
+
+It behaves like a motion controller's front end. Driven once per master tick::
+
+    frames (CAN, this tick) --> PlatformNode.step(tick, frames) --> legs_cmd_m (6,) --> platform servos
+                                         |
+                                         +--> outbox(): PlatformStatus + LegFeedback frames
+
+States (``PlatformStatus.State``)::
+
+    off --power-up (first step)--> parked --engage--> engaging --caught up--> engaged
+    engaged/engaging --park--> parking --at park pose--> parked      (engage from parking: engaging)
+    any --estop / watchdog / E2E error limit / limit--> fault (latched, ramps to park)
+    fault --reset--> parking/parked   (then an explicit engage is needed)
+
+**Frame checks** (each rejection is counted by reason, see :data:`REJECT_REASONS`): error, remote,
+extended-id or FD frames (``format``); ids the node does not receive (``unknown_id``); not 8 bytes
+(``length``); E2E CRC wrong (``crc``); alive counter: with ``d = (counter - last accepted) mod 16``
+per message, ``d == 0`` is ``repeated`` and ``d > counter_max_delta`` is ``sequence`` (stale or too
+many frames lost; the frame is dropped and the receiver resynchronises to its counter, AUTOSAR
+"wrong sequence"); the first frame after power-up is accepted; a ``Request`` outside the value table
+is ``value``. A setpoint is the pair LegSetpoint123 + LegSetpoint456 with equal counters.
+
+**Motion** (the safety core): every setpoint is clamped into the stroke
+``[len_min + margin, len_max - margin]``; the commanded legs follow the clamped setpoints
+(first-order hold over one setpoint period) through a per-leg limiter that keeps, at every tick,
+``|v| <= vel_max``, ``|Δv| <= acc_max·dt`` and the exact discrete braking distance to both stroke
+ends, so no input sequence can push a leg past its stroke or limits (:func:`limit_step`). Engaging,
+parking and fault ramps use the slower ``ramp_vel_mps``/``ramp_acc_mps2`` where the state allows,
+and never less braking than the full limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import can
+import numpy as np
+
+from hil.config import check_range
+from hil.errors import ConfigError
+from hil.link import FAULTS, REQUESTS, STATES, LinkCodec
+
+#: Reasons a received frame is rejected.
+REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
+
+
+@dataclass(frozen=True)
+class LegLimits:
+    """Leg stroke and rate limits, SI.
+
+    Attributes
+    ----------
+    len_min_m, len_max_m : float
+        Leg length range, m.
+    vel_max_mps : float
+        Leg speed limit, m/s.
+    acc_max_mps2 : float
+        Leg acceleration limit, m/s².
+    neutral_leg_len_m : tuple of 6 float
+        Leg lengths at the neutral pose, m.
+    """
+
+    len_min_m: float = 0.99
+    len_max_m: float = 1.41
+    vel_max_mps: float = 0.6
+    acc_max_mps2: float = 12.0
+    neutral_leg_len_m: tuple[float, ...] = (1.2,) * 6
+
+    def __post_init__(self):
+        check_range("len_min_m", self.len_min_m, 0.0, lo_open=True, unit="m")
+        check_range("len_max_m", self.len_max_m, self.len_min_m, lo_open=True, unit="m")
+        check_range("vel_max_mps", self.vel_max_mps, 0.0, lo_open=True, unit="m/s")
+        check_range("acc_max_mps2", self.acc_max_mps2, 0.0, lo_open=True, unit="m/s^2")
+        if len(self.neutral_leg_len_m) != 6:
+            raise ValueError(f"neutral_leg_len_m: expected 6 lengths, found {len(self.neutral_leg_len_m)}")
+        for i, n in enumerate(self.neutral_leg_len_m):
+            check_range(f"neutral_leg_len_m[{i}]", n, self.len_min_m, self.len_max_m, unit="m")
+
+    @classmethod
+    def from_platform(cls, cfg) -> "LegLimits":
+        """From anything with ``len_min_m, len_max_m, vel_max_mps, acc_max_mps2, neutral_leg_len_m``
+        (e.g. ``hil.kinematics.load_platform()``)."""
+        return cls(float(cfg.len_min_m), float(cfg.len_max_m), float(cfg.vel_max_mps),
+                   float(cfg.acc_max_mps2), tuple(float(x) for x in np.broadcast_to(cfg.neutral_leg_len_m, (6,))))
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """Parameters of the platform node (TOML table ``[node]``, via :func:`hil.config.from_dict`).
+
+    Attributes
+    ----------
+    dt_s : float
+        Node tick, s (the master's base step; ``step`` is called every tick).
+    setpoint_period_s : float
+        Expected setpoint period, s (first-order hold length; a whole number of ticks).
+    watchdog_s : float
+        No valid setpoint pair for this long while engaging/engaged latches ``watchdog``, s.
+    park_offset_m : float
+        Park pose: every leg at neutral + this, m (0: neutral; negative: a low park position).
+    ramp_vel_mps, ramp_acc_mps2 : float
+        Speed and acceleration limits of the engage, park and fault ramps.
+    counter_max_delta : int
+        Largest accepted alive-counter step (1..15); 1 tolerates no lost frame.
+    stroke_margin_m : float
+        Setpoints are clamped into ``[len_min + margin, len_max - margin]``, m.
+    e2e_error_limit : int
+        This many consecutive CRC (counter) failures of a setpoint frame while engaging/engaged
+        latch the ``crc`` (``counter``) fault; 0 never latches (the watchdog still does).
+    latch_limit_fault : bool
+        A setpoint outside the stroke latches ``limit`` (otherwise it is only clamped and counted).
+    engage_tol_m : float
+        Engaging becomes engaged when every leg is within this of the setpoint trajectory, m.
+    status_period_s : float
+        Period of the PlatformStatus and LegFeedback frames, s.
+    """
+
+    dt_s: float = 0.001
+    setpoint_period_s: float = 0.001
+    watchdog_s: float = 0.02
+    park_offset_m: float = 0.0
+    ramp_vel_mps: float = 0.1
+    ramp_acc_mps2: float = 0.5
+    counter_max_delta: int = 2
+    stroke_margin_m: float = 0.005
+    e2e_error_limit: int = 10
+    latch_limit_fault: bool = False
+    engage_tol_m: float = 1e-4
+    status_period_s: float = 0.01
+
+    def __post_init__(self):
+        check_range("dt_s", self.dt_s, 0.0, lo_open=True, unit="s")
+        for name in ("setpoint_period_s", "status_period_s"):
+            ticks = getattr(self, name) / self.dt_s
+            if ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
+                raise ValueError(f"{name}: expected a whole number of dt_s = {self.dt_s} s ticks, "
+                                 f"found {getattr(self, name)} s")
+        check_range("watchdog_s", self.watchdog_s, self.setpoint_period_s, unit="s")
+        check_range("park_offset_m", self.park_offset_m, unit="m")
+        check_range("ramp_vel_mps", self.ramp_vel_mps, 0.0, lo_open=True, unit="m/s")
+        check_range("ramp_acc_mps2", self.ramp_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
+        check_range("counter_max_delta", self.counter_max_delta, 1, 15)
+        check_range("stroke_margin_m", self.stroke_margin_m, 0.0, unit="m")
+        check_range("e2e_error_limit", self.e2e_error_limit, 0)
+        check_range("engage_tol_m", self.engage_tol_m, 0.0, lo_open=True, unit="m")
+
+
+@dataclass
+class NodeStatus:
+    """A snapshot of the node for ``summary.json`` (:meth:`to_dict`)."""
+
+    state: str
+    active_faults: tuple[str, ...]
+    fault_log: tuple[tuple[str, float], ...]
+    frames_accepted: int
+    frames_rejected: dict[str, int]
+    frames_ignored: int
+    setpoints_received: int
+    setpoints_clamped: int
+    commands_refused: int
+
+    def to_dict(self) -> dict:
+        return {"final_state": self.state, "active_faults": list(self.active_faults),
+                "faults": [{"name": n, "t_s": t} for n, t in self.fault_log],
+                "frames_accepted": self.frames_accepted, "frames_rejected": dict(self.frames_rejected),
+                "frames_rejected_total": sum(self.frames_rejected.values()),
+                "frames_ignored": self.frames_ignored, "setpoints_received": self.setpoints_received,
+                "setpoints_clamped": self.setpoints_clamped, "commands_refused": self.commands_refused}
+
+
+# ---------------------------------------------------------------------------------------------
+# The limiter (pure functions)
+# ---------------------------------------------------------------------------------------------
+
+def safe_speed(dist_m: float, acc_mps2: float, dt_s: float) -> float:
+    """Largest speed towards a wall ``dist_m`` away from which the discrete system still stops.
+
+    Moving at ``v`` this tick and braking by ``a·dt`` per tick afterwards travels
+    ``T(v) = (k+1)·v·dt − a·dt²·k(k+1)/2`` with ``k = ceil(v/(a·dt)) − 1`` (convex, piecewise linear);
+    this returns ``T⁻¹(dist)``. Every ``v`` with ``T(v) <= dist`` keeps ``v − a·dt`` admissible at the
+    next tick, which is what makes the stroke unreachable-past for any input.
+    """
+    if dist_m <= 0.0:
+        return 0.0
+    h = acc_mps2 * dt_s * dt_s
+    m = 0.5 * (math.sqrt(1.0 + 8.0 * dist_m / h) - 1.0)
+    k = max(math.ceil(m) - 1, 0)
+    return (dist_m + 0.5 * h * k * (k + 1)) / ((k + 1) * dt_s)
+
+
+def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_prev: float,
+               lo: float, hi: float, vel_max: float, acc_max: float, ramp_vel: float, ramp_acc: float,
+               dt: float) -> float:
+    """One tick of one leg: the new commanded position, m.
+
+    Parameters
+    ----------
+    p, v : float
+        Commanded position (m) and velocity (m/s) of the previous tick.
+    target, target_vel, target_vel_prev : float
+        Target position at this tick (m, inside [lo, hi]), its velocity now and at the previous
+        tick (m/s).
+    lo, hi : float
+        Stroke the leg may never leave, m.
+    vel_max, acc_max : float
+        Hard limits, m/s and m/s²: they bound the result whatever the other arguments are.
+    ramp_vel, ramp_acc : float
+        Limits of the leg's motion *relative to the target* (the engage/park ramp; the hard ones
+        when engaged); honoured when the hard box allows.
+    dt : float
+        Tick, s.
+
+    Notes
+    -----
+    Hard box: ``v' ∈ [v − a·dt, v + a·dt] ∩ [−v_max, v_max] ∩ [−s(p − lo), s(hi − p)]`` with
+    ``s = safe_speed``; it is never empty when the previous step was taken from it, so the leg
+    stays in the stroke for any target. Tracking: the correction ``w = v' − target_vel`` is the
+    time-optimal discrete approach ``sign(e)·s_ramp(|e|)`` to the error ``e`` in the target's frame,
+    bounded by ``ramp_vel`` and by ``ramp_acc·dt`` per tick; within limits the leg follows the target
+    exactly (deadbeat).
+    """
+    eps = 1e-12
+    free = vel_max * (vel_max + acc_max * dt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
+    d_lo, d_hi = p - lo - eps, hi - p - eps
+    s_lo = max(v - acc_max * dt, -vel_max)
+    if d_lo < free:
+        s_lo = max(s_lo, -safe_speed(d_lo, acc_max, dt))
+    s_hi = min(v + acc_max * dt, vel_max)
+    if d_hi < free:
+        s_hi = min(s_hi, safe_speed(d_hi, acc_max, dt))
+    tv = min(max(target_vel, -vel_max), vel_max)
+    tvp = min(max(target_vel_prev, -vel_max), vel_max)
+    e = target - tv * dt - p
+    ae = abs(e)
+    hr = ramp_acc * dt * dt
+    w = ae / dt if ae <= hr else safe_speed(ae, ramp_acc, dt)
+    w = w if e >= 0.0 else -w
+    w_prev = v - tvp
+    w_lo = max(w_prev - ramp_acc * dt, -ramp_vel)
+    w_hi = min(w_prev + ramp_acc * dt, ramp_vel)
+    if w_lo <= w_hi:
+        w = min(max(w, w_lo), w_hi)
+    else:                               # faster than ramp_vel: slow down at ramp_acc
+        w = w_prev - ramp_acc * dt if w_prev > 0.0 else w_prev + ramp_acc * dt
+    vn = min(max(tv + w, s_lo), s_hi)
+    return min(max(p + vn * dt, lo), hi)
+
+
+# ---------------------------------------------------------------------------------------------
+# The node
+# ---------------------------------------------------------------------------------------------
+
+class PlatformNode:
+    """The guarding receiver; see the module docstring for states, checks and the limiter.
+
+    Parameters
+    ----------
+    limits : LegLimits or a platform config
+        Leg limits (a ``hil.kinematics.PlatformConfig`` is converted with ``LegLimits.from_platform``).
+    params : NodeParams
+    codec : LinkCodec, optional
+        Frame codec (default: the packaged DBC around ``limits.neutral_leg_len_m``).
+    """
+
+    def __init__(self, limits, params: NodeParams | None = None, codec: LinkCodec | None = None):
+        self.limits = limits if isinstance(limits, LegLimits) else LegLimits.from_platform(limits)
+        self.params = params or NodeParams()
+        self.codec = codec or LinkCodec(self.limits.neutral_leg_len_m)
+        lim, par = self.limits, self.params
+        self.lo = lim.len_min_m + par.stroke_margin_m
+        self.hi = lim.len_max_m - par.stroke_margin_m
+        if self.lo >= self.hi:
+            raise ConfigError(f"expected stroke_margin_m < half the stroke, found {par.stroke_margin_m} m",
+                              key="node.stroke_margin_m")
+        self.park_m = [n + par.park_offset_m for n in lim.neutral_leg_len_m]
+        if not all(self.lo <= x <= self.hi for x in self.park_m):
+            raise ConfigError(f"park pose {self.park_m} m is outside the clamped stroke [{self.lo}, {self.hi}] m",
+                              key="node.park_offset_m")
+        self.dt = par.dt_s
+        self.wd_ticks = int(round(par.watchdog_s / par.dt_s))
+        self.sp_ticks = int(round(par.setpoint_period_s / par.dt_s))
+        self.status_ticks = int(round(par.status_period_s / par.dt_s))
+        c = self.codec
+        self._setpoint_half = {fid: h for h, fid in enumerate(c.setpoint_ids)}
+        self._own_ids = frozenset((c.status_id,) + c.feedback_ids)
+        self.state = "off"
+        self.p = list(self.park_m)
+        self.v = [0.0] * 6
+        self._tvel_prev = [0.0] * 6
+        self._source = "park"
+        self._tick: int | None = None
+        self._last_counter: dict[int, int] = {}
+        self._bad_run: dict[int, tuple[str, int]] = {}
+        self._pending: list[tuple[int, tuple] | None] = [None, None]
+        self._seg_from = list(self.park_m)
+        self._seg_to = list(self.park_m)
+        self._seg_k0 = 0
+        self._last_valid_tick: int | None = None
+        self._engage_tick = 0
+        self.active_faults: set[str] = set()
+        self.fault_log: list[tuple[str, float]] = []
+        self.rejected = {r: 0 for r in REJECT_REASONS}
+        self.accepted = self.ignored = self.setpoints = self.clamped = self.refused = 0
+        self._clamped_since_status = False
+        self._tx_counter = {c.status_id: 0, c.feedback_ids[0]: 0}   # the feedback pair shares a counter
+        self._outbox: list[can.Message] = []
+
+    # -- public ---------------------------------------------------------------------------------
+
+    def step(self, tick: int, frames: Iterable[can.Message] = (), legs_actual_m: Sequence[float] | None = None
+             ) -> np.ndarray:
+        """Advance the node to ``tick`` after handling ``frames`` received since the last call.
+
+        Parameters
+        ----------
+        tick : int
+            Sim time in ticks of ``params.dt_s``; strictly increasing (a gap is integrated tick by tick).
+        frames : iterable of can.Message
+        legs_actual_m : array_like (6,), optional
+            Measured leg lengths for the feedback frames (default: the commanded ones), m.
+
+        Returns
+        -------
+        legs_cmd_m : ndarray (6,)
+            Commanded leg lengths, m, always inside the clamped stroke and rate limits.
+        """
+        tick = int(tick)
+        if legs_actual_m is not None:
+            legs_actual_m = [float(x) for x in legs_actual_m]
+            if len(legs_actual_m) != 6 or not all(math.isfinite(x) for x in legs_actual_m):
+                raise ValueError(f"PlatformNode.step: legs_actual_m: expected 6 finite lengths in m, "
+                                 f"found {legs_actual_m}")
+        if self._tick is None:
+            self.state = "parked"            # power-up
+            first = tick
+        elif tick <= self._tick:
+            raise ValueError(f"PlatformNode.step: tick must increase, got {tick} after {self._tick}")
+        else:
+            first = self._tick + 1
+        for msg in frames:
+            self._receive(msg, tick)
+        self._supervise(tick)
+        for k in range(first, tick + 1):
+            self._move(k)
+        self._tick = tick
+        if tick % self.status_ticks == 0:
+            self._emit_status(legs_actual_m)
+        return np.array(self.p)
+
+    def outbox(self) -> list[can.Message]:
+        """The status and feedback frames produced since the last call (then emptied)."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    def status(self) -> NodeStatus:
+        """A snapshot of state, faults and counters."""
+        return NodeStatus(self.state, tuple(sorted(self.active_faults)), tuple(self.fault_log), self.accepted,
+                          dict(self.rejected), self.ignored, self.setpoints, self.clamped, self.refused)
+
+    @property
+    def legs_cmd_m(self) -> np.ndarray:
+        """Commanded leg lengths of the last tick, m (6,)."""
+        return np.array(self.p)
+
+    # -- receiving --------------------------------------------------------------------------------
+
+    def _reject(self, reason: str, fid: int | None = None) -> None:
+        self.rejected[reason] += 1
+        if fid in self._setpoint_half and reason in ("crc", "repeated", "sequence"):
+            kind = "crc" if reason == "crc" else "counter"
+            prev, n = self._bad_run.get(fid, (kind, 0))
+            n = n + 1 if prev == kind else 1
+            self._bad_run[fid] = (kind, n)
+            limit = self.params.e2e_error_limit
+            if limit and n >= limit and self.state in ("engaging", "engaged"):
+                self._latch(kind, self._now)
+
+    def _receive(self, msg: can.Message, tick: int) -> None:
+        self._now = tick
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            return self._reject("format")
+        fid = msg.arbitration_id
+        if fid in self._own_ids:
+            self.ignored += 1
+            return None
+        half = self._setpoint_half.get(fid)
+        if half is None and fid != self.codec.command_id:
+            return self._reject("unknown_id")
+        data = bytes(msg.data)
+        if len(data) != 8:
+            return self._reject("length", fid)
+        if data[0] != self.codec.crc(fid, data):
+            return self._reject("crc", fid)
+        counter = data[1] & 0x0F
+        last = self._last_counter.get(fid)
+        if last is not None:
+            d = (counter - last) & 0x0F
+            if d == 0:
+                return self._reject("repeated", fid)
+            if d > self.params.counter_max_delta:
+                self._last_counter[fid] = counter      # resynchronise, drop this frame
+                return self._reject("sequence", fid)
+        if half is None:
+            request = data[2]
+            if request >= len(REQUESTS):
+                self._last_counter[fid] = counter
+                return self._reject("value", fid)
+        self._last_counter[fid] = counter
+        self._bad_run.pop(fid, None)
+        self.accepted += 1
+        if half is None:
+            self._command(REQUESTS[data[2]], tick)
+        else:
+            _, legs, _, _ = self.codec.unpack_legs(msg)
+            self._pending[half] = (counter, legs)
+            a, b = self._pending
+            if a is not None and b is not None and a[0] == b[0]:
+                self._pending = [None, None]
+                self._new_setpoint(a[1] + b[1], tick)
+
+    def _new_setpoint(self, legs: tuple, tick: int) -> None:
+        self.setpoints += 1
+        clamped = [min(max(x, self.lo), self.hi) for x in legs]
+        if clamped != list(legs):
+            self.clamped += 1
+            self._clamped_since_status = True
+            if self.params.latch_limit_fault:
+                self._latch("limit", tick)
+        self._seg_from = self._target(tick - 1)[0]
+        self._seg_to = clamped
+        self._seg_k0 = tick
+        self._last_valid_tick = tick
+
+    def _command(self, request: str, tick: int) -> None:
+        st = self.state
+        if request == "estop":
+            self._latch("estop", tick)
+        elif request == "engage":
+            if st in ("parked", "parking"):
+                self.state = "engaging"
+                self._engage_tick = tick
+            elif st == "fault":
+                self.refused += 1
+        elif request == "park":
+            if st in ("engaging", "engaged"):
+                self.state = "parking"
+        elif request == "reset":
+            if st == "fault":
+                self.active_faults.clear()
+                self._bad_run.clear()
+                self.state = "parking"
+
+    def _latch(self, fault: str, tick: int) -> None:
+        if fault not in self.active_faults:
+            self.active_faults.add(fault)
+            self.fault_log.append((fault, tick * self.dt))
+        self.state = "fault"
+
+    # -- supervising and moving -------------------------------------------------------------------
+
+    def _fresh(self, tick: int) -> bool:
+        return self._last_valid_tick is not None and tick - self._last_valid_tick <= self.wd_ticks
+
+    def _supervise(self, tick: int) -> None:
+        if self.state in ("engaging", "engaged"):
+            ref = max(self._engage_tick, self._last_valid_tick or self._engage_tick)
+            if tick - ref > self.wd_ticks:
+                self._latch("watchdog", tick)
+
+    def _target(self, k: int) -> tuple[list[float], list[float]]:
+        """Setpoint trajectory (first-order hold over one setpoint period) at tick ``k``."""
+        n = self.sp_ticks
+        j = k - self._seg_k0 + 1
+        a, b = self._seg_from, self._seg_to
+        if j >= n:
+            vel = [(y - x) / (n * self.dt) for x, y in zip(a, b)] if j == n else [0.0] * 6
+            return list(b), vel
+        if j <= 0:
+            return list(a), [0.0] * 6
+        f = j / n
+        return [x + (y - x) * f for x, y in zip(a, b)], [(y - x) / (n * self.dt) for x, y in zip(a, b)]
+
+    def _move(self, k: int) -> None:
+        st = self.state
+        lim, par = self.limits, self.params
+        vmax, amax = lim.vel_max_mps, lim.acc_max_mps2
+        rv, ra = min(par.ramp_vel_mps, vmax), min(par.ramp_acc_mps2, amax)
+        if st == "engaged" or (st == "engaging" and self._fresh(k)):
+            source = "setpoint"
+            target, tvel = self._target(k)
+            if st == "engaged":
+                rv, ra = vmax, amax
+        elif st == "engaging":                 # waiting for a first setpoint: hold
+            source = "hold"
+            target, tvel = list(self.p), [0.0] * 6
+        else:                                  # parked, parking, fault: to the park pose
+            source = "park"
+            target, tvel = self.park_m, [0.0] * 6
+        # the target's velocity history counts only while its source is unchanged
+        tvp = self._tvel_prev if source == self._source else tvel
+        self._source = source
+        dt, lo, hi = self.dt, self.lo, self.hi
+        p_old = self.p
+        p_new = [limit_step(p_old[i], self.v[i], target[i], tvel[i], tvp[i], lo, hi, vmax, amax, rv, ra, dt)
+                 for i in range(6)]
+        self._tvel_prev = tvel
+        self.v = [(b - a) / dt for a, b in zip(p_old, p_new)]
+        self.p = p_new
+        tol = par.engage_tol_m
+        if st == "engaging" and self._fresh(k):
+            if all(abs(x - t) <= tol for x, t in zip(p_new, target)) and \
+                    all(abs(v - tv) <= ra * dt + 1e-9 for v, tv in zip(self.v, tvel)):
+                self.state = "engaged"
+        elif st == "parking":
+            if all(abs(x - t) <= 1e-7 for x, t in zip(p_new, target)) and all(abs(v) <= 1e-6 for v in self.v):
+                self.state = "parked"
+
+    # -- sending ----------------------------------------------------------------------------------
+
+    def _next(self, fid: int) -> int:
+        c = self._tx_counter[fid]
+        self._tx_counter[fid] = (c + 1) & 0x0F
+        return c
+
+    def _emit_status(self, legs_actual_m) -> None:
+        c = self.codec
+        r = self.rejected
+        other = r["length"] + r["unknown_id"] + r["format"] + r["value"]
+        self._outbox.append(c.encode_status(self.state, self.active_faults, r["crc"], r["repeated"] + r["sequence"],
+                                            other, self.clamped, self._clamped_since_status,
+                                            self._next(c.status_id)))
+        self._clamped_since_status = False
+        if legs_actual_m is None:
+            legs = self.p
+        else:
+            legs = legs_actual_m
+        n = c.neutral_leg_len_m
+        legs = [n[i] + min(max(legs[i] - n[i], -0.32768), 0.32767) for i in range(6)]   # DBC range
+        self._outbox.extend(c.encode_feedback(legs, self._next(c.feedback_ids[0])))

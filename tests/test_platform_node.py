@@ -1,0 +1,388 @@
+"""hil.platform_node: frame checks, state machine, watchdog, e-stop, and the never-past-the-limits core."""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+from types import SimpleNamespace
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hil.config import from_dict, load_toml
+from hil.errors import ConfigError
+from hil.link import LinkCodec, LinkSender
+from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_step, safe_speed
+from hil import REPO_ROOT
+
+LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
+DT = 1e-3
+TOL_P, TOL_V, TOL_A = 1e-12, 1e-9, 1e-6
+
+
+def make(params: NodeParams | None = None):
+    node = PlatformNode(LIMITS, params or NodeParams())
+    return node, LinkSender(node.codec)
+
+
+def check_motion(legs: np.ndarray, node: PlatformNode, vel=LIMITS.vel_max_mps, acc=LIMITS.acc_max_mps2):
+    """Legs inside the clamped stroke; finite-difference velocity and acceleration within limits."""
+    assert np.all(legs >= node.lo - TOL_P) and np.all(legs <= node.hi + TOL_P)
+    v = np.diff(legs, axis=0) / DT
+    assert np.all(np.abs(v) <= vel + TOL_V), np.abs(v).max()
+    a = np.diff(np.vstack([np.zeros((1, 6)), v]), axis=0) / DT      # starts at rest
+    assert np.all(np.abs(a) <= acc + TOL_A), np.abs(a).max()
+
+
+def run(node, snd, n, setpoint=None, commands=None, start=0, mutate=None):
+    """Step ``n`` ticks; ``setpoint(k)`` legs or None (send nothing); ``commands`` {tick: request}."""
+    commands = commands or {}
+    out = []
+    for k in range(start, start + n):
+        frames = []
+        if k in commands:
+            frames.append(snd.command_frame(commands[k]))
+        if setpoint is not None:
+            legs = setpoint(k)
+            if legs is not None:
+                frames += snd.setpoint_frames(k, legs)
+        if mutate is not None:
+            frames = mutate(k, frames)
+        out.append(node.step(k, frames))
+        node.outbox()
+    return np.array(out)
+
+
+def const(x):
+    return lambda k: [x] * 6
+
+
+# -- the limiter --------------------------------------------------------------------------------
+
+def braking_travel(v: float, a: float, dt: float) -> float:
+    """Distance covered moving at v this tick, then slowing by a*dt per tick to a stop."""
+    d = 0.0
+    while v > 0:
+        d += v * dt
+        v -= a * dt
+    return d
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.floats(0.0, 0.5), st.floats(0.5, 20.0))
+def test_safe_speed_is_the_largest_speed_that_still_stops(dist, acc):
+    v = safe_speed(dist, acc, DT)
+    assert braking_travel(v, acc, DT) <= dist + 1e-12
+    if dist > 1e-9:
+        assert braking_travel(v * (1 + 1e-6) + 1e-9, acc, DT) > dist
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.floats(-0.6, 0.6), st.floats(-1.0, 1.0), st.floats(-5.0, 5.0))
+def test_limit_step_stops_before_the_stroke_end_from_any_admissible_state(v0, target, target_vel):
+    # start at full speed next to the upper end with a target beyond it in the direction of motion
+    lo, hi = 1.0, 1.4
+    p = hi - braking_travel(abs(v0), 12.0, DT) if v0 > 0 else lo + braking_travel(abs(v0), 12.0, DT)
+    v, tvp = v0, target_vel
+    ps = [p - v * DT, p]
+    for _ in range(200):
+        p_new = limit_step(p, v, min(max(target, lo), hi), target_vel, tvp, lo, hi, 0.6, 12.0, 0.1, 0.5, DT)
+        v_new = (p_new - p) / DT
+        assert lo - TOL_P <= p_new <= hi + TOL_P
+        assert abs(v_new) <= 0.6 + TOL_V and abs(v_new - v) / DT <= 12.0 + TOL_A
+        p, v, tvp = p_new, v_new, target_vel
+        ps.append(p)
+
+
+def test_limit_step_tracks_a_feasible_target_exactly():
+    # inside all limits the engaged node reproduces the setpoint (deadbeat, no lag)
+    lo, hi = 1.0, 1.4
+    t = np.arange(500) * DT
+    ref = 1.2 + 0.05 * np.sin(2 * np.pi * 1.0 * t)           # 0.31 m/s, 2 m/s^2
+    v0 = (ref[0] - (1.2 + 0.05 * np.sin(-2 * np.pi * DT))) / DT      # already moving with the target
+    p, v, tvp = ref[0], v0, v0
+    out = []
+    for k in range(1, len(t)):
+        tv = (ref[k] - ref[k - 1]) / DT
+        p_new = limit_step(p, v, ref[k], tv, tvp, lo, hi, 0.6, 12.0, 0.6, 12.0, DT)
+        v, p, tvp = (p_new - p) / DT, p_new, tv
+        out.append(p)
+    assert np.max(np.abs(np.array(out) - ref[1:])) < 1e-12
+
+
+# -- states ------------------------------------------------------------------------------------
+
+def test_power_up_parks_at_the_park_pose_and_needs_an_engage():
+    node, snd = make(NodeParams(park_offset_m=-0.1))
+    assert node.state == "off"
+    legs = run(node, snd, 300, const(1.3))
+    assert node.state == "parked"
+    assert np.allclose(legs, 1.1)                      # park pose, setpoints ignored without engage
+    assert node.status().setpoints_received == 300
+
+
+def test_engage_ramps_to_the_setpoint_with_ramp_limits_then_tracks():
+    node, snd = make()
+    legs = run(node, snd, 3000, const(1.3), commands={5: "engage"})
+    assert node.state == "engaged"
+    assert np.allclose(legs[-1], 1.3, atol=1e-12)
+    check_motion(legs, node, vel=NodeParams().ramp_vel_mps, acc=NodeParams().ramp_acc_mps2)
+    # 0.1 m at 0.1 m/s and 0.5 m/s^2: 1 s cruise + 0.2 s ramps
+    first = int(np.argmax(np.all(np.abs(legs - 1.3) < 1e-9, axis=1)))
+    assert 1195 <= first - 5 <= 1210
+
+
+def test_park_command_ramps_back_and_parks():
+    node, snd = make()
+    legs = run(node, snd, 4000, const(1.25), commands={0: "engage", 2000: "park"})
+    assert node.state == "parked"
+    assert np.allclose(legs[-1], 1.2, atol=1e-9)
+    check_motion(legs, node)
+
+
+def test_rejects_bit_flips_and_counts_them():
+    node, snd = make()
+    run(node, snd, 10, const(1.2), commands={0: "engage"})
+
+    def flip(k, frames):
+        if k == 10:
+            data = bytearray(frames[0].data)
+            data[3] ^= 0x10
+            frames[0] = can.Message(arbitration_id=frames[0].arbitration_id, data=data, is_extended_id=False)
+        return frames
+    before = node.status().setpoints_received
+    run(node, snd, 1, const(1.3), start=10, mutate=flip)
+    s = node.status()
+    assert s.frames_rejected["crc"] == 1
+    assert s.setpoints_received == before            # a half alone is never used
+
+
+def test_rejects_repeated_and_stale_counters_and_resynchronises():
+    node, snd = make(NodeParams(counter_max_delta=2))
+    c = node.codec
+    node.step(0, [c.encode_command("engage", 0)])
+    node.step(1, c.encode_setpoint([1.2] * 6, 3))
+    node.step(2, c.encode_setpoint([1.2] * 6, 3))          # repeated
+    node.step(3, c.encode_setpoint([1.2] * 6, 5))          # +2: allowed (one frame lost)
+    node.step(4, c.encode_setpoint([1.2] * 6, 4))          # -1 == +15: stale
+    node.step(5, c.encode_setpoint([1.2] * 6, 5))          # +1 after resync to 4
+    s = node.status()
+    assert s.frames_rejected["repeated"] == 2 and s.frames_rejected["sequence"] == 2
+    assert s.setpoints_received == 3
+    node.step(6, [c.encode_command("park", 0)])             # repeated command counter
+    assert node.state == "engaged" and node.status().frames_rejected["repeated"] == 3   # park ignored
+
+
+def test_rejects_wrong_length_unknown_id_format_and_value():
+    node, snd = make()
+    c = node.codec
+    good = c.encode_setpoint([1.2] * 6, 0)[0]
+    frames = [can.Message(arbitration_id=0x110, data=bytes(good.data)[:7], is_extended_id=False),
+              can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),
+              can.Message(arbitration_id=0x110, data=bytes(good.data), is_extended_id=True),
+              can.Message(arbitration_id=0x110, is_remote_frame=True, is_extended_id=False),
+              can.Message(is_error_frame=True)]
+    bad_request = bytearray(8)
+    bad_request[2] = 7
+    bad_request[0] = c.crc(c.command_id, bytes(bad_request))
+    frames.append(can.Message(arbitration_id=c.command_id, data=bad_request, is_extended_id=False))
+    frames.append(c.encode_status("parked", (), 0, 0, 0, 0, False, 0))   # own frame echoed: ignored
+    node.step(0, frames)
+    r = node.status().frames_rejected
+    assert (r["length"], r["unknown_id"], r["format"], r["value"]) == (1, 1, 3, 1)
+    assert node.status().frames_ignored == 1 and node.state == "parked"
+
+
+def test_watchdog_latches_and_parks_with_bounded_motion():
+    params = NodeParams(watchdog_s=0.02)
+    node, snd = make(params)
+    sine = lambda k: [1.2 + 0.15 * math.sin(2 * math.pi * 0.8 * k * DT)] * 6
+    legs = run(node, snd, 2500, sine, commands={0: "engage"})
+    assert node.state == "engaged"
+    # the link goes silent at tick 2500 while the legs move at speed
+    legs2 = run(node, snd, 3000, None, start=2500)
+    s = node.status()
+    assert s.state == "fault" and s.active_faults == ("watchdog",)
+    name, t_s = s.fault_log[0]
+    assert name == "watchdog" and t_s == pytest.approx((2499 + 20 + 1) * DT)
+    allw = np.vstack([legs, legs2])
+    check_motion(allw, node)
+    assert np.allclose(legs2[-1], node.park_m, atol=1e-9)       # parked, still in fault
+    # after the fault the legs change speed at no more than ramp_acc (0.5 m/s^2) and, once slowed
+    # down, keep to the park ramp's speed
+    v = np.diff(legs2, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    assert np.abs(a[30:]).max() <= params.ramp_acc_mps2 + TOL_A
+    assert np.abs(v[1500:]).max() <= params.ramp_vel_mps + TOL_V
+
+
+def test_watchdog_while_engaging_without_any_setpoint():
+    node, snd = make()
+    run(node, snd, 40, None, commands={3: "engage"})
+    assert node.state == "fault" and node.status().active_faults == ("watchdog",)
+
+
+def test_estop_latches_reset_then_explicit_engage():
+    node, snd = make()
+    legs = run(node, snd, 2000, const(1.3), commands={0: "engage", 1500: "estop", 1600: "engage"})
+    s = node.status()
+    assert s.state == "fault" and s.active_faults == ("estop",) and s.commands_refused == 1
+    legs2 = run(node, snd, 2000, const(1.3), commands={2000: "reset"}, start=2000)
+    assert node.state == "parked" and node.status().active_faults == ()
+    assert np.allclose(legs2[-1], 1.2, atol=1e-9)                 # no re-engage on its own
+    legs3 = run(node, snd, 2000, const(1.3), commands={4000: "engage"}, start=4000)
+    assert node.state == "engaged" and np.allclose(legs3[-1], 1.3, atol=1e-9)
+    check_motion(np.vstack([legs, legs2, legs3]), node)
+    assert [f for f, _ in node.status().fault_log] == ["estop"]
+
+
+def test_consecutive_crc_errors_latch_the_crc_fault():
+    node, snd = make(NodeParams(e2e_error_limit=5, watchdog_s=0.05))
+    run(node, snd, 100, const(1.2), commands={0: "engage"})
+
+    def corrupt(k, frames):
+        return [can.Message(arbitration_id=f.arbitration_id, data=bytes([f.data[0] ^ 1]) + bytes(f.data[1:]),
+                            is_extended_id=False) for f in frames]
+    run(node, snd, 5, const(1.2), start=100, mutate=corrupt)
+    assert node.state == "fault" and "crc" in node.status().active_faults
+
+
+def test_setpoints_outside_the_stroke_are_clamped_and_optionally_latch():
+    node, snd = make()
+    legs = run(node, snd, 3000, const(1.5), commands={0: "engage"})
+    assert np.allclose(legs[-1], node.hi) and node.status().setpoints_clamped == 3000
+    node, snd = make(NodeParams(latch_limit_fault=True))
+    run(node, snd, 50, const(1.5), commands={0: "engage"})
+    assert node.state == "fault" and node.status().active_faults == ("limit",)
+
+
+def test_random_bit_flips_on_one_percent_of_frames_are_all_detected():
+    node, snd = make()
+    rng = random.Random(1234)
+    injected = []
+
+    def flips(k, frames):
+        out = []
+        for f in frames:
+            if rng.random() < 0.01:
+                data = bytearray(f.data)
+                bit = rng.randrange(64)
+                data[bit // 8] ^= 1 << (bit % 8)
+                f = can.Message(arbitration_id=f.arbitration_id, data=data, is_extended_id=False)
+                injected.append(k)
+            out.append(f)
+        return out
+    sine = lambda k: [1.2 + 0.1 * math.sin(2 * math.pi * 0.5 * k * DT)] * 6
+    legs = run(node, snd, 10000, sine, commands={0: "engage"}, mutate=flips)
+    s = node.status()
+    print(f"bit flips detected {s.frames_rejected['crc']} / injected {len(injected)}")
+    assert len(injected) > 100
+    assert s.frames_rejected["crc"] == len(injected)
+    assert s.state == "engaged" and s.active_faults == ()
+    check_motion(legs, node)
+
+
+# -- the safety core under arbitrary input ------------------------------------------------------
+
+CODEC = LinkCodec((1.2,) * 6)
+IDS = [0x100, 0x110, 0x111, 0x200, 0x210, 0x211, 0x0, 0x7FF, 0x112]
+
+random_frame = st.builds(lambda fid, data: can.Message(arbitration_id=fid, data=data, is_extended_id=False),
+                         st.sampled_from(IDS) | st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
+wild_setpoint = st.tuples(st.lists(st.floats(1.2 - 0.327, 1.2 + 0.327), min_size=6, max_size=6),
+                          st.integers(0, 15)).map(lambda a: CODEC.encode_setpoint(*a))
+command = st.tuples(st.sampled_from(["engage", "engage", "park", "estop", "reset", "none"]),
+                    st.integers(0, 15)).map(lambda a: [CODEC.encode_command(*a)])
+tick_frames = st.lists(st.one_of(random_frame.map(lambda m: [m]), wild_setpoint, command), max_size=4).map(
+    lambda groups: [m for g in groups for m in g])
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.lists(tick_frames, min_size=50, max_size=300), st.booleans())
+def test_no_input_drives_the_legs_past_their_limits(ticks, engage_first):
+    node = PlatformNode(LIMITS, NodeParams(counter_max_delta=15), codec=CODEC)
+    out = []
+    if engage_first:       # engaged at neutral first, so the garbage also hits the engaged state
+        snd = LinkSender(CODEC)
+        for k in range(3):
+            out.append(node.step(k, ([snd.command_frame("engage")] if k == 0 else [])
+                                 + snd.setpoint_frames(k, [1.2] * 6)))
+        assert node.state == "engaged"
+    for k, frames in enumerate(ticks, start=len(out)):
+        out.append(node.step(k, frames))
+        node.outbox()
+    check_motion(np.array(out), node)
+    s = node.status()
+    json.dumps(s.to_dict())
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.lists(st.floats(0.5, 2.0), min_size=6, max_size=6), st.integers(1, 30)),
+                min_size=2, max_size=30))
+def test_wild_valid_setpoints_while_engaged_stay_inside_limits(jumps):
+    # valid CRC and counters, targets jumping anywhere (clamped), held 1..30 ticks each
+    node, snd = make()
+    out = [node.step(0, [snd.command_frame("engage")] + snd.setpoint_frames(0, [1.2] * 6))]
+    assert node.state == "engaged"
+    k = 1
+    for legs, hold in jumps:
+        legs = [min(max(x, 1.2 - 0.32), 1.2 + 0.32) for x in legs]
+        for _ in range(hold):
+            out.append(node.step(k, snd.setpoint_frames(k, legs)))
+            k += 1
+    assert node.state == "engaged"
+    check_motion(np.array(out), node)
+
+
+# -- status frames, parameters -----------------------------------------------------------------
+
+def test_status_and_feedback_frames():
+    node, snd = make()
+    legs = run(node, snd, 30, const(1.2), commands={0: "engage", 25: "estop"})
+    node.step(30, [], legs_actual_m=[1.21] * 6)
+    frames = node.outbox()
+    assert [f.arbitration_id for f in frames] == [0x200, 0x210, 0x211]
+    dec = [node.codec.decode(f) for f in frames]
+    assert all(d.ok for d in dec)
+    assert dec[0].values["State"] == "fault" and dec[0].values["Fault_Estop"] == 1
+    assert dec[0].counter == 3                       # 4th status frame (ticks 0, 10, 20, 30)
+    assert all(abs(x - 1.21) <= 0.5e-5 for f in frames[1:] for x in node.codec.unpack_legs(f)[1])
+    with pytest.raises(ValueError, match="legs_actual_m"):
+        node.step(31, [], legs_actual_m=[float("nan")] * 6)
+    with pytest.raises(ValueError, match="tick"):
+        node.step(30, [])
+
+
+def test_node_status_summary():
+    node, snd = make()
+    run(node, snd, 100, None, commands={0: "engage"})
+    d = node.status().to_dict()
+    assert d["final_state"] == "fault"
+    assert d["faults"] == [{"name": "watchdog", "t_s": pytest.approx(0.021)}]
+    assert set(d["frames_rejected"]) >= {"crc", "repeated", "sequence", "length", "unknown_id"}
+    json.dumps(d)
+
+
+def test_params_from_toml_mapping_and_bad_values():
+    p = from_dict(NodeParams, {"watchdog_s": 0.05, "counter_max_delta": 3}, key="node", file="x.toml")
+    assert p.watchdog_s == 0.05 and p.counter_max_delta == 3
+    with pytest.raises(ConfigError, match="watchdog_s"):
+        from_dict(NodeParams, {"watchdog_sec": 0.05}, key="node", file="x.toml")
+    with pytest.raises(ConfigError, match="counter_max_delta"):
+        from_dict(NodeParams, {"counter_max_delta": 16}, key="node", file="x.toml")
+    with pytest.raises(ConfigError, match="setpoint_period_s"):
+        from_dict(NodeParams, {"setpoint_period_s": 0.0015}, key="node", file="x.toml")
+    with pytest.raises(ConfigError, match="park"):
+        PlatformNode(LIMITS, NodeParams(park_offset_m=-0.3))
+
+
+def test_limits_from_the_platform_file():
+    legs = load_toml(REPO_ROOT / "configs/platform/moog_6dof2000e.toml")["legs"]
+    cfg = SimpleNamespace(neutral_leg_len_m=np.full(6, 1.2), **{k: legs[k] for k in
+                          ("len_min_m", "len_max_m", "vel_max_mps", "acc_max_mps2")})
+    node = PlatformNode(cfg)
+    assert node.limits == LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
+    assert (node.lo, node.hi) == pytest.approx((0.995, 1.405))
