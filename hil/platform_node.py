@@ -223,30 +223,44 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
     exactly (deadbeat).
     """
     eps = 1e-12
-    free = vel_max * (vel_max + acc_max * dt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
-    d_lo, d_hi = p - lo - eps, hi - p - eps
-    s_lo = max(v - acc_max * dt, -vel_max)
-    if d_lo < free:
-        s_lo = max(s_lo, -safe_speed(d_lo, acc_max, dt))
-    s_hi = min(v + acc_max * dt, vel_max)
-    if d_hi < free:
-        s_hi = min(s_hi, safe_speed(d_hi, acc_max, dt))
-    tv = min(max(target_vel, -vel_max), vel_max)
-    tvp = min(max(target_vel_prev, -vel_max), vel_max)
+    adt = acc_max * dt
+    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
+    # hard box [s_lo, s_hi] (if-chains instead of min/max: this runs 6000 times per second)
+    s_lo = v - adt
+    if s_lo < -vel_max:
+        s_lo = -vel_max
+    d = p - lo - eps
+    if d < free:
+        b = -safe_speed(d, acc_max, dt)
+        if b > s_lo:
+            s_lo = b
+    s_hi = v + adt
+    if s_hi > vel_max:
+        s_hi = vel_max
+    d = hi - p - eps
+    if d < free:
+        b = safe_speed(d, acc_max, dt)
+        if b < s_hi:
+            s_hi = b
+    tv = target_vel if -vel_max <= target_vel <= vel_max else math.copysign(vel_max, target_vel)
+    tvp = target_vel_prev if -vel_max <= target_vel_prev <= vel_max else math.copysign(vel_max, target_vel_prev)
     e = target - tv * dt - p
-    ae = abs(e)
-    hr = ramp_acc * dt * dt
-    w = ae / dt if ae <= hr else safe_speed(ae, ramp_acc, dt)
-    w = w if e >= 0.0 else -w
+    ae = e if e >= 0.0 else -e
+    rdt = ramp_acc * dt
+    w = ae / dt if ae <= rdt * dt else safe_speed(ae, ramp_acc, dt)
+    if e < 0.0:
+        w = -w
     w_prev = v - tvp
-    w_lo = max(w_prev - ramp_acc * dt, -ramp_vel)
-    w_hi = min(w_prev + ramp_acc * dt, ramp_vel)
+    w_lo = w_prev - rdt if w_prev - rdt > -ramp_vel else -ramp_vel
+    w_hi = w_prev + rdt if w_prev + rdt < ramp_vel else ramp_vel
     if w_lo <= w_hi:
-        w = min(max(w, w_lo), w_hi)
+        w = w_lo if w < w_lo else (w_hi if w > w_hi else w)
     else:                               # faster than ramp_vel: slow down at ramp_acc
-        w = w_prev - ramp_acc * dt if w_prev > 0.0 else w_prev + ramp_acc * dt
-    vn = min(max(tv + w, s_lo), s_hi)
-    return min(max(p + vn * dt, lo), hi)
+        w = w_prev - rdt if w_prev > 0.0 else w_prev + rdt
+    vn = tv + w
+    vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
+    pn = p + vn * dt
+    return lo if pn < lo else (hi if pn > hi else pn)
 
 
 # ---------------------------------------------------------------------------------------------
