@@ -58,14 +58,18 @@ def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
+        errors: list[ConfigError] = []
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return _coerce(value, arg, key, file)
             except ConfigError as exc:
-                errors.append(str(exc))
+                # A table meant for a dataclass member: its own error (unknown key, near miss) is the
+                # useful one, not "expected X or None".
+                if isinstance(value, Mapping) and dataclasses.is_dataclass(arg):
+                    raise
+                errors.append(exc)
         raise ConfigError(f"expected {' or '.join(_type_name(a) for a in args)}, found {value!r}", file=file, key=key)
     if origin is typing.Literal:
         if value not in args:

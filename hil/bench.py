@@ -1,0 +1,579 @@
+"""The bench: the one place that wires the co-simulation graph.
+
+Data flow within one 1 ms tick (blocks in this order; ``[p]`` = period)::
+
+    driver [cueing]      scenario driver model -> steering, throttle, brake
+    vehicle [1]          vehicle FMU           -> motion at the driver's head (frame E)
+    cueing [10]          MPC / washout         -> platform pose setpoint (end of the period)
+    link_tx [link]       pose (interpolated over the cueing period) -> inverse kinematics
+                         -> six leg lengths -> two DBC frames (counter + CRC) on the CAN bus
+    node [1]             platform node: drains the bus, checks frames, watchdog, clamps and
+                         rate-limits -> leg commands; status frames back on the bus
+    platform [1]         platform FMU          -> pose, legs, motion at the driver's head (frame D)
+    perception [record]  nonlinear vestibular model of vehicle and platform head motion
+    (observer)           trace recorder at the record period
+
+A telemetry scenario replaces ``driver`` and ``vehicle`` by the recorded head motion.
+The bench-side cueing output is interpolated linearly from the previous to the new setpoint over
+the cueing period, so the legs see a smooth 1 kHz setpoint stream (one cueing period of delay).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform as _platform
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+import hil
+from hil import cueing as _cueing
+from hil.bench_config import BenchConfig, resolve_path
+from hil.cueing.base import VehicleMotion
+from hil.errors import ConfigError, FmuError, HilError
+from hil.kinematics import PlatformConfig, inverse_kinematics, load_platform
+from hil.master import AsFastAsPossible, Execution, FunctionBlock, Observer, RealTime
+from hil.perception import Perception, VestibularParams
+from hil.recording import TraceRecorder, read_trace
+
+G_MPS2 = 9.81
+AXES = "xyz"
+#: Vehicle FMU outputs the bench reads (role names, hil.roles.VEHICLE).
+VEHICLE_OUTPUTS = (
+    "head_specific_force_x_mps2", "head_specific_force_y_mps2", "head_specific_force_z_mps2",
+    "head_angular_velocity_x_radps", "head_angular_velocity_y_radps", "head_angular_velocity_z_radps",
+    "roll_rad", "pitch_rad", "yaw_rad", "vel_x_mps", "vel_y_mps", "speed_mps", "yaw_rate_radps",
+    "pos_x_m", "pos_y_m", "road_wheel_angle_rad", "slip_ratio_front", "slip_ratio_rear",
+    "tyre_force_x_front_N", "tyre_force_x_rear_N", "accel_x_mps2", "accel_y_mps2",
+)
+VEHICLE_INPUTS = ("steering_wheel_angle_rad", "throttle", "brake")
+PLATFORM_INPUTS = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
+PLATFORM_OUTPUTS = (
+    "pos_x_m", "pos_y_m", "pos_z_m", "roll_rad", "pitch_rad", "yaw_rad",
+    "vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps", "yaw_rate_radps",
+    *[f"leg{i}_len_m" for i in range(1, 7)], *[f"leg{i}_vel_mps" for i in range(1, 7)],
+    *[f"leg{i}_acc_mps2" for i in range(1, 7)],
+    "head_specific_force_x_mps2", "head_specific_force_y_mps2", "head_specific_force_z_mps2",
+    "head_angular_velocity_x_radps", "head_angular_velocity_y_radps", "head_angular_velocity_z_radps",
+)
+PLATFORM_INT_OUTPUTS = ("limit_flags",)
+POSE_NAMES = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+
+
+def _units(name: str) -> str:
+    for suffix, unit in (("_mps2", "m/s2"), ("_radps", "rad/s"), ("_mps", "m/s"), ("_rad", "rad"),
+                         ("_ms", "ms"), ("_m", "m"), ("_N", "N"), ("_s", "s")):
+        if name.endswith(suffix):
+            return unit
+    return "1"
+
+
+@dataclass
+class BenchState:
+    """Every signal of the current tick (one object, written by the block that owns it)."""
+
+    veh_in: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    veh: np.ndarray = field(default_factory=lambda: np.zeros(len(VEHICLE_OUTPUTS)))
+    motion: VehicleMotion = field(default_factory=VehicleMotion.at_rest)
+    sp_from: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    sp_to: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    sp_tick: int = 0
+    sp_status: str = "ok"
+    solve_ms: float = 0.0
+    pose_cmd: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    legs_sp: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    legs_cmd: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    plat: np.ndarray = field(default_factory=lambda: np.zeros(len(PLATFORM_OUTPUTS)))
+    limit_flags: int = 0
+    felt_veh_f: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    felt_veh_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    felt_plat_f: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    felt_plat_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+    out = {"hil": hil.__version__, "python": _platform.python_version()}
+    for pkg in ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = "missing"
+    return out
+
+
+def _json_safe(obj: Any) -> Any:
+    """Plain JSON values (NaN/inf -> None; numpy scalars/arrays -> Python)."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def new_run_dir(cfg: BenchConfig, out: str | Path | None) -> Path:
+    """The run folder: ``out`` (must not exist or be empty), or a fresh one under ``run.runs_dir``."""
+    if out is not None:
+        path = Path(out)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise ConfigError(f"{path}: the output folder exists and is not empty; nothing was overwritten "
+                              "(choose another --out)")
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    base = Path(cfg.run.runs_dir)
+    stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{Path(cfg.run.scenario).stem}-{cfg.cueing.algorithm}"
+    for i in range(1000):
+        path = base / (stem if i == 0 else f"{stem}-{i}")
+        try:
+            path.mkdir(parents=True)
+            return path
+        except FileExistsError:
+            continue
+    raise ConfigError(f"{base}: cannot create a new run folder")  # pragma: no cover
+
+
+class _Progress(Observer):
+    """A one-line progress display on stderr (simulated time, real-time factor, solve p99)."""
+
+    def __init__(self, bench: "Bench", total_s: float, every_s: float = 0.5):
+        import sys
+        self.bench, self.total_s, self.every_s, self.out = bench, total_s, every_s, sys.stderr
+        self._t0 = self._last = time.perf_counter()
+
+    def step_complete(self, tick: int, t_s: float) -> None:
+        if tick % 100:
+            return
+        now = time.perf_counter()
+        if now - self._last < self.every_s:
+            return
+        self._last = now
+        rtf = t_s / max(now - self._t0, 1e-9)
+        solves = self.bench.solve_ms
+        p99 = float(np.percentile(solves[-2000:], 99)) if solves else 0.0
+        frac = min(1.0, t_s / self.total_s) if self.total_s > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        self.out.write(f"\r[{bar:<30}] {t_s:7.1f}/{self.total_s:.1f} s  RTF {rtf:5.1f}x  "
+                       f"solve p99 {p99:5.2f} ms")
+        self.out.flush()
+
+    def run_finished(self, status: str, reason: str) -> None:
+        self.out.write("\n")
+        self.out.flush()
+
+
+class Bench:
+    """One bench run: builds every component from a :class:`BenchConfig`, runs, writes outputs.
+
+    Parameters
+    ----------
+    cfg : BenchConfig
+    progress : bool
+        Show a progress line on stderr.
+    """
+
+    def __init__(self, cfg: BenchConfig, *, progress: bool = False):
+        from hil.scenarios import load_scenario
+
+        self.cfg = cfg
+        self.progress = progress
+        self.config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
+        self.scenario = load_scenario(cfg.run.scenario if Path(cfg.run.scenario).suffix != ".toml"
+                                      else resolve_path(cfg.run.scenario, self.config_dir))
+        self.platform_cfg: PlatformConfig = load_platform(resolve_path(cfg.platform.geometry, self.config_dir))
+        self.duration_s = cfg.run.duration_s or self.scenario.duration_s
+        if self.duration_s <= 0:
+            raise ConfigError(f"run.duration_s: the scenario {self.scenario.name!r} has no duration; "
+                              "set run.duration_s > 0", file=cfg.source)
+        dt = cfg.run.dt_s
+        self.dt_s = dt
+        self.n_ticks = int(round(self.duration_s / dt))
+        self.cue_ticks = int(round(cfg.cueing.period_s / dt))
+        self.rec_ticks = int(round(cfg.run.record_period_s / dt))
+        self.link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
+        self.telemetry = self.scenario.kind == "telemetry"
+        self.state = BenchState()
+        self.solve_ms: list[float] = []
+        self.statuses: dict[str, int] = {}
+        self.ik_clamped = 0
+        self._closers: list[Callable[[], None]] = []
+        self.vehicle = None
+        self.platform = None
+        self.link = None
+        self.node_link = None
+        self.algorithm = _cueing.create(cfg.cueing.algorithm,
+                                        getattr(cfg.cueing, cfg.cueing.algorithm, None)
+                                        if cfg.cueing.algorithm in ("mpc", "washout") else {},
+                                        self.platform_cfg, cfg.cueing.period_s, file=cfg.source)
+        if getattr(self.algorithm, "needs_preview", False) and not self.telemetry:
+            raise ConfigError("cueing.mpc.reference = 'oracle' needs the true future motion, which only a "
+                              "telemetry scenario has; use 'hold', 'bicycle_hold' or 'bicycle_ramp'",
+                              file=cfg.source, key="cueing.mpc.reference")
+        self._open_fmus()
+
+    # ------------------------------------------------------------------ building
+    def _fmu_path(self, which: str, spec) -> Path:
+        if spec.fmu == "builtin":
+            from hil.fmus import ensure_fmu
+            return ensure_fmu({"vehicle": "vehicle", "platform": "stewart_platform"}[which], spec.fmi_version)
+        path = resolve_path(spec.fmu, self.config_dir)
+        if not path.is_file():
+            raise FmuError(f"{self.cfg.source}: {which}.fmu: FMU file not found: {path}")
+        return path
+
+    def _open_fmus(self) -> None:
+        from hil.fmu_slave import FmuSlave
+
+        cfg = self.cfg
+        if not self.telemetry:
+            params = {"initial_speed_mps": float(self.scenario.initial_speed_mps), **cfg.vehicle.parameters}
+            self.vehicle = FmuSlave(self._fmu_path("vehicle", cfg.vehicle), "vehicle", params)
+            self._closers.append(self.vehicle.close)
+            self._veh_in = self.vehicle.inputs(list(VEHICLE_INPUTS))
+            self._veh_out = self.vehicle.outputs(list(VEHICLE_OUTPUTS))
+            self.state.veh = np.asarray(self._veh_out.get(), float)
+        pparams = {**self.platform_cfg.fmu_parameters(), **cfg.platform.parameters}
+        self.platform = FmuSlave(self._fmu_path("platform", cfg.platform), "platform", pparams)
+        self._closers.append(self.platform.close)
+        self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
+        self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
+        self._plat_int = self.platform.outputs(list(PLATFORM_INT_OUTPUTS))
+        self.state.plat = np.asarray(self._plat_out.get(), float)
+        neutral = np.asarray(self.platform_cfg.neutral_leg_len_m, float)
+        self.state.legs_sp[:] = neutral
+        self.state.legs_cmd[:] = neutral
+        self._legs_from = neutral.copy()
+        self._legs_to = neutral.copy()
+
+    def _open_link(self, run_dir: Path) -> None:
+        from hil.link import CanLink, LinkCodec, LinkSender
+        from hil.platform_node import NodeParams, PlatformNode
+        from hil.config import from_dict
+
+        cfg = self.cfg
+        codec = LinkCodec(self.platform_cfg.neutral_leg_len_m)
+        channel = cfg.link.channel
+        if cfg.link.interface == "virtual":
+            # A private in-process channel per run, so parallel benches never cross-talk.
+            channel = f"{channel}-{id(self):x}"
+        node_params = from_dict(NodeParams, {"dt_s": self.dt_s, "setpoint_period_s": self.link_ticks * self.dt_s,
+                                             **cfg.node}, key="node", file=cfg.source)
+        self.node = PlatformNode(self.platform_cfg, node_params, codec)
+        log_path = run_dir / f"can.{cfg.link.log_format}"
+        self.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate, log_path=log_path)
+        self._closers.append(self.link.close)
+        self.node_link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
+        self._closers.append(self.node_link.close)
+        self.codec = codec
+        self.sender = LinkSender(codec, base_dt_s=self.dt_s, setpoint_rate_hz=cfg.link.setpoint_rate_hz)
+
+    # ------------------------------------------------------------------ blocks
+    def _driver(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        outputs = dict(zip(VEHICLE_OUTPUTS, s.veh.tolist()))
+        cmd = self._driver_model.step(t_s, outputs)
+        s.veh_in[0] = cmd["steering_wheel_angle_rad"]
+        s.veh_in[1] = min(1.0, max(0.0, cmd["throttle"]))
+        s.veh_in[2] = min(1.0, max(0.0, cmd["brake"]))
+
+    def _vehicle_before(self, tick: int, t_s: float) -> None:
+        self._veh_in.set(self.state.veh_in)
+
+    def _vehicle_after(self, tick: int, t_s: float) -> None:
+        self.state.veh = np.asarray(self._veh_out.get(), float)
+
+    def _telemetry(self, tick: int, t_s: float, h: float) -> None:
+        m = self.scenario.motion_at(t_s + h)
+        v = self.state.veh
+        v[0:3] = m.specific_force_mps2
+        v[3:6] = m.angular_velocity_radps
+        self.state.motion = m
+
+    def _motion(self) -> VehicleMotion:
+        if self.telemetry:
+            return self.state.motion
+        v = self.state.veh
+        i = VEHICLE_INDEX
+        return VehicleMotion(v[0:3].copy(), v[3:6].copy(), euler_rad=v[6:9].copy(),
+                             velocity_mps=v[9:11].copy(), road_wheel_angle_rad=float(v[i["road_wheel_angle_rad"]]),
+                             slip_ratio=v[[i["slip_ratio_front"], i["slip_ratio_rear"]]].copy(),
+                             tyre_force_x_N=v[[i["tyre_force_x_front_N"], i["tyre_force_x_rear_N"]]].copy())
+
+    def _cueing(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        preview = None
+        if getattr(self.algorithm, "needs_preview", False):
+            preview = self.scenario.preview(t_s + self.cue_ticks * self.dt_s,
+                                            int(getattr(self.algorithm, "preview_steps", 300)),
+                                            self.cfg.cueing.period_s)
+        sp = self.algorithm.step(self._motion(), preview)
+        s.sp_status = sp.status
+        s.solve_ms = sp.solve_time_s * 1e3
+        self.solve_ms.append(s.solve_ms)
+        key = sp.status.split(":")[0] if sp.status.startswith("fallback") else sp.status
+        self.statuses[sp.status] = self.statuses.get(sp.status, 0) + 1
+        s.sp_from = s.pose_cmd.copy()
+        s.sp_to = np.asarray(sp.pose, float)
+        s.sp_tick = tick
+        # Legs at the new setpoint once per cueing period; the 1 kHz stream interpolates legs.
+        legs = inverse_kinematics(self.platform_cfg, s.sp_to)
+        lo, hi = self.platform_cfg.len_min_m, self.platform_cfg.len_max_m
+        if np.any(legs < lo) or np.any(legs > hi) or not np.all(np.isfinite(legs)):
+            self.ik_clamped += 1
+            legs = np.clip(np.nan_to_num(legs, nan=1.0), lo, hi)
+        self._legs_from = s.legs_sp.copy()
+        self._legs_to = legs
+        del key
+
+    def _link_tx(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
+        s.pose_cmd = s.sp_from + alpha * (s.sp_to - s.sp_from)
+        s.legs_sp = self._legs_from + alpha * (self._legs_to - self._legs_from)
+        if tick == 0:
+            self.link.send(self.sender.command_frame("engage"), t_s)
+        self.link.send_all(self.sender.setpoint_frames(tick // self.link_ticks * 0 + tick, s.legs_sp)
+                           if tick % self.link_ticks == 0 else [], t_s)
+
+    def _node(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        frames = self.node_link.drain(t_s)
+        s.legs_cmd = self.node.step(tick, frames, legs_actual_m=s.plat[LEG_SLICE])
+        out = self.node.outbox()
+        if out:
+            self.node_link.send_all(out, t_s)
+        self._status_frames += len(self.link.drain(t_s))
+
+    def _platform_before(self, tick: int, t_s: float) -> None:
+        self._plat_in.set(self.state.legs_cmd)
+
+    def _platform_after(self, tick: int, t_s: float) -> None:
+        s = self.state
+        s.plat = np.asarray(self._plat_out.get(), float)
+        s.limit_flags = int(self._plat_int.get()[0])
+
+    def _perception(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        v, p = s.veh, s.plat
+        s.felt_veh_f, s.felt_veh_w = self._perc_veh.step(v[0:3], v[3:6])
+        s.felt_plat_f, s.felt_plat_w = self._perc_plat.step(p[HEAD_SLICE], p[HEAD_SLICE.stop:HEAD_SLICE.stop + 3])
+
+    # ------------------------------------------------------------------ recording
+    def _signals(self) -> list[tuple[str, str, Callable[[], float]]]:
+        s = self.state
+        sig: list[tuple[str, str, Callable[[], float]]] = []
+
+        def add(name: str, getter: Callable[[], float], unit: str | None = None) -> None:
+            sig.append((name, unit or _units(name), getter))
+
+        if not self.telemetry:
+            for k, name in enumerate(VEHICLE_INPUTS):
+                add(name, lambda k=k: float(s.veh_in[k]))
+            add("speed_mps", lambda: float(s.veh[VEHICLE_INDEX["speed_mps"]]))
+            add("vehicle_pos_x_m", lambda: float(s.veh[VEHICLE_INDEX["pos_x_m"]]))
+            add("vehicle_pos_y_m", lambda: float(s.veh[VEHICLE_INDEX["pos_y_m"]]))
+        for k, a in enumerate(AXES):
+            add(f"vehicle_f_{a}_mps2", lambda k=k: float(s.veh[k]))
+        for k, a in enumerate(AXES):
+            add(f"vehicle_omega_{a}_radps", lambda k=k: float(s.veh[3 + k]))
+        for k, n in enumerate(POSE_NAMES):
+            add(f"setpoint_{n}", lambda k=k: float(s.pose_cmd[k]))
+        for k, n in enumerate(POSE_NAMES):
+            add(f"platform_{n}", lambda k=k: float(s.plat[k]))
+        for k, n in enumerate(("vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps",
+                               "yaw_rate_radps")):
+            add(f"platform_{n}", lambda k=k: float(s.plat[6 + k]))
+        for i in range(6):
+            add(f"leg{i + 1}_len_cmd_m", lambda i=i: float(s.legs_cmd[i]))
+        for i in range(6):
+            add(f"leg{i + 1}_len_m", lambda i=i: float(s.plat[LEG_SLICE.start + i]))
+        for i in range(6):
+            add(f"leg{i + 1}_vel_mps", lambda i=i: float(s.plat[LEG_SLICE.start + 6 + i]))
+        for i in range(6):
+            add(f"leg{i + 1}_acc_mps2", lambda i=i: float(s.plat[LEG_SLICE.start + 12 + i]))
+        for k, a in enumerate(AXES):
+            add(f"platform_f_{a}_mps2", lambda k=k: float(s.plat[HEAD_SLICE.start + k]))
+        for k, a in enumerate(AXES):
+            add(f"platform_omega_{a}_radps", lambda k=k: float(s.plat[HEAD_SLICE.start + 3 + k]))
+        for k, a in enumerate(AXES):
+            add(f"felt_vehicle_f_{a}_mps2", lambda k=k: float(s.felt_veh_f[k]))
+        for k, a in enumerate(AXES):
+            add(f"felt_platform_f_{a}_mps2", lambda k=k: float(s.felt_plat_f[k]))
+        for k, a in enumerate(AXES):
+            add(f"felt_vehicle_omega_{a}_radps", lambda k=k: float(s.felt_veh_w[k]))
+        for k, a in enumerate(AXES):
+            add(f"felt_platform_omega_{a}_radps", lambda k=k: float(s.felt_plat_w[k]))
+        add("cueing_solve_ms", lambda: float(s.solve_ms), "ms")
+        add("platform_limit_flags", lambda: float(s.limit_flags), "1")
+        add("node_state", lambda: float(NODE_STATES.index(self.node.state)), "1")
+        return sig
+
+    # ------------------------------------------------------------------ running
+    def run(self, run_dir: Path) -> dict[str, Any]:
+        """Run the scenario, write every output into ``run_dir``, return the summary."""
+        import tomli_w
+
+        from hil.master import SlaveBlock
+
+        cfg = self.cfg
+        run_dir = Path(run_dir)
+        (run_dir / "config.toml").write_text(tomli_w.dumps(_json_safe_toml(cfg.to_dict())))
+        self._status_frames = 0
+        result = None
+        summary: dict[str, Any] = {}
+        wall0 = time.perf_counter()
+        try:
+            self._open_link(run_dir)
+            self._perc_veh = Perception(VestibularParams(), cfg.run.record_period_s)
+            self._perc_plat = Perception(VestibularParams(), cfg.run.record_period_s)
+            self._perc_veh.reset(self.state.veh[0:3] if np.all(np.isfinite(self.state.veh[0:3])) else None)
+            self._perc_plat.reset(self.state.plat[HEAD_SLICE])
+            ex = Execution(self.dt_s, clock=(RealTime(overrun=cfg.run.overrun_policy) if cfg.run.realtime
+                                             else AsFastAsPossible()))
+            if self.telemetry:
+                self.state.motion = self.scenario.motion_at(0.0)
+                self._telemetry(0, -self.dt_s, self.dt_s)
+                ex.add_block(FunctionBlock("telemetry", 1, self._telemetry))
+            else:
+                self._driver_model = self.scenario.make_driver()
+                ex.add_block(FunctionBlock("driver", self.cue_ticks, self._driver))
+                ex.add_block(SlaveBlock("vehicle", self.vehicle, 1, before=self._vehicle_before,
+                                        after=self._vehicle_after))
+            self._perc_veh.reset(self.state.veh[0:3])
+            ex.add_block(FunctionBlock("cueing", self.cue_ticks, self._cueing))
+            ex.add_block(FunctionBlock("link_tx", 1, self._link_tx))
+            ex.add_block(FunctionBlock("node", 1, self._node))
+            ex.add_block(SlaveBlock("platform", self.platform, 1, before=self._platform_before,
+                                    after=self._platform_after))
+            ex.add_block(FunctionBlock("perception", self.rec_ticks, self._perception,
+                                       offset_ticks=self.rec_ticks - 1))
+            recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks)
+            ex.add_observer(recorder)
+            if self.progress:
+                ex.add_observer(_Progress(self, self.duration_s))
+            result = ex.run(self.n_ticks)
+        except KeyboardInterrupt:
+            summary = {"status": "interrupted", "reason": "interrupted (Ctrl-C) while setting up"}
+        except HilError as exc:
+            summary = {"status": "failed", "reason": str(exc)}
+        finally:
+            self.close()
+        wall = time.perf_counter() - wall0
+        if result is not None:
+            summary = self._summary(run_dir, result)
+        else:
+            summary = {**summary, "sim_time_s": 0.0, "wall_time_s": wall, "realtime_factor": 0.0}
+        summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": _versions(),
+                        "config_file": cfg.source})
+        (run_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=False) + "\n")
+        try:
+            from hil.report import write_report
+            write_report(run_dir)
+        except Exception as exc:  # noqa: BLE001 - a report problem must not lose the run's data
+            summary.setdefault("warnings", []).append(f"report not written: {exc}")
+            (run_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+        return summary
+
+    def _summary(self, run_dir: Path, result) -> dict[str, Any]:
+        from hil.evaluation import compute_metrics
+
+        cfg = self.cfg
+        summary: dict[str, Any] = {"status": result.status, "reason": result.reason,
+                                   "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
+                                   "realtime_factor": result.realtime_factor}
+        metrics: dict[str, Any] = {}
+        try:
+            names, units, data = read_trace(run_dir / "trace.csv")
+            col = {n: data[:, k] for k, n in enumerate(names)}
+            if data.shape[0] >= 3:
+                def stack(fmt: str, keys=AXES) -> np.ndarray:
+                    return np.column_stack([col[fmt.format(a)] for a in keys])
+                felt = {"vehicle_f": stack("felt_vehicle_f_{}_mps2"), "vehicle_omega": stack("felt_vehicle_omega_{}_radps"),
+                        "platform_f": stack("felt_platform_f_{}_mps2"),
+                        "platform_omega": stack("felt_platform_omega_{}_radps")}
+                rate_names = ("vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps",
+                              "yaw_rate_radps")
+                metrics = compute_metrics(
+                    col["time_s"], stack("vehicle_f_{}_mps2"), stack("vehicle_omega_{}_radps"),
+                    stack("platform_f_{}_mps2"), stack("platform_omega_{}_radps"),
+                    stack("platform_{}", POSE_NAMES), rates=stack("platform_{}", rate_names),
+                    platform_cfg=self.platform_cfg,
+                    legs_m=np.column_stack([col[f"leg{i}_len_m"] for i in range(1, 7)]),
+                    solve_time_s=[x / 1e3 for x in self.solve_ms], statuses=list(self._status_list()),
+                    felt=felt)
+        except HilError as exc:
+            metrics = {"error": str(exc)}
+        summary["metrics"] = metrics
+        solve = np.asarray(self.solve_ms) if self.solve_ms else np.zeros(1)
+        summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
+                             "steps": len(self.solve_ms),
+                             "solve_ms": {"p50": float(np.percentile(solve, 50)),
+                                          "p99": float(np.percentile(solve, 99)), "max": float(solve.max())},
+                             "status_counts": dict(self.statuses), "setpoints_outside_stroke": self.ik_clamped}
+        node = self.node.status().to_dict()
+        elapsed = max(result.sim_time_s, self.dt_s)
+        link = self.link.stats.to_dict(elapsed)
+        nlink = self.node_link.stats.to_dict(elapsed)
+        summary["link"] = {"interface": cfg.link.interface, "bitrate": cfg.link.bitrate,
+                           "setpoint_rate_hz": cfg.link.setpoint_rate_hz,
+                           "frames_sent": link["frames_sent"] + nlink["frames_sent"],
+                           "frames_received": link["frames_received"] + nlink["frames_received"],
+                           "frames_rejected": node["frames_rejected_total"],
+                           "send_errors": link["send_errors"] + nlink["send_errors"],
+                           "bus_load": link["bus_load"] + nlink["bus_load"],
+                           "bench": link, "node": nlink}
+        summary["platform_node"] = node
+        summary["master"] = result.summary()
+        summary["limits"] = {"pos_min": self.platform_cfg.pos_min, "pos_max": self.platform_cfg.pos_max,
+                             "len_min_m": self.platform_cfg.len_min_m, "len_max_m": self.platform_cfg.len_max_m}
+        return summary
+
+    def _status_list(self):
+        for status, n in self.statuses.items():
+            for _ in range(n):
+                yield status
+
+    def close(self) -> None:
+        while self._closers:
+            fn = self._closers.pop()
+            try:
+                fn()
+            except Exception:  # noqa: BLE001 - closing must never hide the run's own outcome
+                pass
+
+
+def _json_safe_toml(d: Any) -> Any:
+    """TOML has no null: drop None values."""
+    if isinstance(d, dict):
+        return {k: _json_safe_toml(v) for k, v in d.items() if v is not None}
+    if isinstance(d, (list, tuple)):
+        return [_json_safe_toml(v) for v in d]
+    return d
+
+
+VEHICLE_INDEX = {n: k for k, n in enumerate(VEHICLE_OUTPUTS)}
+LEG_SLICE = slice(12, 18)
+HEAD_SLICE = slice(30, 33)
+NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
+
+
+def run_bench(cfg: BenchConfig, out: str | Path | None = None, *, progress: bool = False) -> tuple[Path, dict]:
+    """Build the bench from ``cfg``, run it into a new run folder, return (folder, summary)."""
+    bench = Bench(cfg, progress=progress)      # config and FMU errors surface here, before any folder
+    try:
+        run_dir = new_run_dir(cfg, out)
+    except BaseException:
+        bench.close()
+        raise
+    summary = bench.run(run_dir)
+    return run_dir, summary
