@@ -320,7 +320,6 @@ class Bench:
         s.sp_status = sp.status
         s.solve_ms = sp.solve_time_s * 1e3
         self.solve_ms.append(s.solve_ms)
-        key = sp.status.split(":")[0] if sp.status.startswith("fallback") else sp.status
         self.statuses[sp.status] = self.statuses.get(sp.status, 0) + 1
         s.sp_from = s.pose_cmd.copy()
         s.sp_to = np.asarray(sp.pose, float)
@@ -333,7 +332,6 @@ class Bench:
             legs = np.clip(np.nan_to_num(legs, nan=1.0), lo, hi)
         self._legs_from = s.legs_sp.copy()
         self._legs_to = legs
-        del key
 
     def _link_tx(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -342,8 +340,8 @@ class Bench:
         s.legs_sp = self._legs_from + alpha * (self._legs_to - self._legs_from)
         if tick == 0:
             self.link.send(self.sender.command_frame("engage"), t_s)
-        self.link.send_all(self.sender.setpoint_frames(tick // self.link_ticks * 0 + tick, s.legs_sp)
-                           if tick % self.link_ticks == 0 else [], t_s)
+        if tick % self.link_ticks == 0:
+            self.link.send_all(self.sender.setpoint_frames(tick, s.legs_sp), t_s)
 
     def _node(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -526,11 +524,13 @@ class Bench:
         nlink = self.node_link.stats.to_dict(elapsed)
         summary["link"] = {"interface": cfg.link.interface, "bitrate": cfg.link.bitrate,
                            "setpoint_rate_hz": cfg.link.setpoint_rate_hz,
+                           # frames put on the bus (bench setpoints/commands + node status/feedback)
                            "frames_sent": link["frames_sent"] + nlink["frames_sent"],
                            "frames_received": link["frames_received"] + nlink["frames_received"],
                            "frames_rejected": node["frames_rejected_total"],
                            "send_errors": link["send_errors"] + nlink["send_errors"],
-                           "bus_load": link["bus_load"] + nlink["bus_load"],
+                           # the bench endpoint counts every frame on the bus once (sent or received)
+                           "bus_load": link["bus_load"],
                            "bench": link, "node": nlink}
         summary["platform_node"] = node
         summary["master"] = result.summary()

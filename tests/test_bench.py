@@ -1,0 +1,132 @@
+"""End-to-end bench runs: each cueing algorithm, determinism, CAN log, outputs, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from hil.bench import run_bench
+from hil.bench_config import load_bench_config
+from hil.errors import ConfigError
+from hil.link import LinkCodec
+from hil.recording import read_trace
+
+SHORT = ["run.duration_s=2.0"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """One short double-lane-change run per algorithm (2 s), shared by the tests below."""
+    out = {}
+    for algo in ("mpc", "washout"):
+        cfg = load_bench_config(None, SHORT + [f'cueing.algorithm="{algo}"'])
+        run_dir, summary = run_bench(cfg, tmp_path_factory.mktemp(algo) / "run")
+        out[algo] = (run_dir, summary)
+    return out
+
+
+@pytest.mark.parametrize("algo", ["mpc", "washout"])
+def test_end_to_end_run_completes_within_limits(runs, algo):
+    run_dir, s = runs[algo]
+    assert s["status"] == "completed", s["reason"]
+    assert s["sim_time_s"] == pytest.approx(2.0)
+    assert s["cueing"]["algorithm"] == algo
+    assert s["metrics"]["limit_violations"] == 0
+    assert s["link"]["frames_rejected"] == 0
+    assert s["platform_node"]["final_state"] == "engaged"
+    for ch in ("felt_f_x", "felt_f_y", "felt_f_z", "felt_omega_x", "felt_omega_y", "felt_omega_z"):
+        assert {"rms_error", "nrms_error", "correlation", "delay_s"} <= set(s["metrics"]["channels"][ch])
+    for key in ("mean_nrms_error", "false_cues", "workspace_use"):
+        assert key in s["metrics"]
+    assert set(s["cueing"]["solve_ms"]) == {"p50", "p99", "max"}
+    assert set(s["link"]) >= {"frames_sent", "frames_received", "frames_rejected", "bus_load"}
+    for f in ("trace.csv", "trace.units.json", "config.toml", "summary.json", "report.html", "can.blf"):
+        assert (run_dir / f).is_file(), f
+    names, units, data = read_trace(run_dir / "trace.csv")
+    assert names[0] == "time_s" and units[0] == "s"
+    assert data.shape[0] == 201                       # 100 Hz over 2 s plus the initial row
+    assert np.all(np.diff(data[:, 0]) > 0)
+    # The platform really moved (the cue reached the legs through the CAN link).
+    legs = data[:, [names.index(f"leg{i}_len_m") for i in range(1, 7)]]
+    assert np.ptp(legs) > 1e-3
+
+
+def test_legs_stay_inside_stroke_and_rate_limits(runs):
+    from hil.kinematics import load_platform
+    cfg = load_platform()
+    for run_dir, _ in runs.values():
+        names, _, data = read_trace(run_dir / "trace.csv")
+        col = {n: data[:, k] for k, n in enumerate(names)}
+        for i in range(1, 7):
+            assert np.all(col[f"leg{i}_len_m"] >= cfg.len_min_m - 1e-9)
+            assert np.all(col[f"leg{i}_len_m"] <= cfg.len_max_m + 1e-9)
+            assert np.all(np.abs(col[f"leg{i}_vel_mps"]) <= cfg.vel_max_mps + 1e-9)
+            assert np.all(np.abs(col[f"leg{i}_acc_mps2"]) <= cfg.acc_max_mps2 + 1e-9)
+
+
+def test_every_logged_frame_decodes_with_the_dbc(runs):
+    run_dir, s = runs["washout"]
+    codec = LinkCodec()
+    n = 0
+    with can.LogReader(str(run_dir / "can.blf")) as reader:
+        for msg in reader:
+            d = codec.decode(msg)
+            assert d is not None and d.ok, msg
+            n += 1
+    # Every frame on the bus was logged once by the bench endpoint.
+    assert n == s["link"]["frames_sent"]
+    assert n > 2 * 2000          # two setpoint frames per ms over 2 s
+
+
+def test_two_identical_runs_give_identical_traces(runs, tmp_path):
+    cfg = load_bench_config(None, SHORT + ['cueing.algorithm="washout"'])
+    run_dir, _ = run_bench(cfg, tmp_path / "again")
+    a = (runs["washout"][0] / "trace.csv").read_bytes()
+    b = (run_dir / "trace.csv").read_bytes()
+    # The solve-time column is wall-clock time: compare every other column byte for byte.
+    def strip(text: bytes) -> list[list[str]]:
+        rows = [r.split(",") for r in text.decode().splitlines()]
+        k = rows[0].index("cueing_solve_ms")
+        return [r[:k] + r[k + 1:] for r in rows]
+    assert strip(a) == strip(b)
+
+
+def test_an_existing_run_folder_is_never_overwritten(runs):
+    run_dir, _ = runs["washout"]
+    before = (run_dir / "trace.csv").read_bytes()
+    cfg = load_bench_config(None, SHORT + ['cueing.algorithm="washout"'])
+    with pytest.raises(ConfigError, match="not empty"):
+        run_bench(cfg, run_dir)
+    assert (run_dir / "trace.csv").read_bytes() == before
+
+
+def test_summary_json_is_plain_json(runs):
+    run_dir, s = runs["mpc"]
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    assert on_disk["status"] == "completed"
+    assert on_disk["config_hash"] == s["config_hash"]
+    assert on_disk["cueing"]["status_counts"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "cueing.algoritm=mpc"], "did you mean 'algorithm'"),
+    (["--set", "run.dt_s=fast"], "run.dt_s: expected a number"),
+    (["--set", "cueing.algorithm=mcp"], "unknown cueing algorithm"),
+    (["--set", "run.scenario=double_lane_chang"], "did you mean 'double_lane_change'"),
+    (["--set", "vehicle.fmu=missing.fmu"], "FMU file not found"),
+    (["does-not-exist.toml"], "does-not-exist.toml: file not found"),
+])
+def test_cli_bad_input_is_one_clear_line_and_exit_2(tmp_path, args, message):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "hil", "run", *args, "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not out.exists()
