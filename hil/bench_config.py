@@ -57,6 +57,8 @@ class VehicleParams:
     fmi_version: Literal[2, 3] = 2
     #: FMU parameter overrides, name -> value.
     parameters: dict[str, Any] = field(default_factory=dict)
+    #: Role signal -> FMU variable for a third-party FMU (see hil.mapping); empty: our own names.
+    mapping: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,10 @@ class PlatformParams:
     #: Geometry and limits file (relative paths are relative to the repository root).
     geometry: str = "configs/platform/moog_6dof2000e.toml"
     parameters: dict[str, Any] = field(default_factory=dict)
+    #: Role signal -> FMU variable for a third-party FMU (see hil.mapping); empty: our own names.
+    mapping: dict[str, Any] = field(default_factory=dict)
+    #: What the platform FMU takes: six leg-length setpoints ("legs") or a 6-DOF pose ("pose").
+    variant: Literal["legs", "pose"] = "legs"
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("(re)write report.html and plots of a run folder", "hil.bench_cli:main_report"),
     "scenarios": ("list the shipped scenarios", "hil.bench_cli:main_scenarios"),
     "fmus": ("build the FMUs: hil fmus build [--fmi 2|3|both] [--force] [--out DIR]", "hil.cli:main_fmus"),
+    "regress": ("compare a trace with a golden trace: hil regress TRACE GOLDEN [--tolerances FILE]",
+                "hil.regress:main"),
+    "check-fmu": ("check that an FMU can fill a role: hil check-fmu FILE --role vehicle|platform",
+                  "hil.check_fmu:main"),
     "platform-node": ("run the platform node (and platform FMU) as its own process on a CAN bus",
                       "hil.node_cli:main"),
 }
