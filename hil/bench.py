@@ -222,28 +222,16 @@ class Bench:
         self._open_fmus()
 
     # ------------------------------------------------------------------ building
-    def _fmu_path(self, which: str, spec) -> Path:
-        if spec.fmu == "builtin":
-            from hil.fmus import ensure_fmu
-            return ensure_fmu({"vehicle": "vehicle", "platform": "stewart_platform"}[which], spec.fmi_version)
-        path = resolve_path(spec.fmu, self.config_dir)
-        if not path.is_file():
-            raise FmuError(f"{self.cfg.source}: {which}.fmu: FMU file not found: {path}")
-        return path
-
     def _open_fmus(self) -> None:
-        from hil.fmu_slave import FmuSlave
-
         cfg = self.cfg
         if not self.telemetry:
             params = {"initial_speed_mps": float(self.scenario.initial_speed_mps), **cfg.vehicle.parameters}
-            self.vehicle = FmuSlave(self._fmu_path("vehicle", cfg.vehicle), "vehicle", params)
+            self.vehicle = open_slave(cfg, "vehicle", params, self.config_dir)
             self._closers.append(self.vehicle.close)
             self._veh_in = self.vehicle.inputs(list(VEHICLE_INPUTS))
             self._veh_out = self.vehicle.outputs(list(VEHICLE_OUTPUTS))
             self.state.veh = np.asarray(self._veh_out.get(), float)
-        pparams = {**self.platform_cfg.fmu_parameters(), **cfg.platform.parameters}
-        self.platform = FmuSlave(self._fmu_path("platform", cfg.platform), "platform", pparams)
+        self.platform, _ = open_platform_slave(cfg, self.platform_cfg, self.config_dir)
         self._closers.append(self.platform.close)
         self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
         self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
@@ -565,6 +553,32 @@ VEHICLE_INDEX = {n: k for k, n in enumerate(VEHICLE_OUTPUTS)}
 LEG_SLICE = slice(12, 18)
 HEAD_SLICE = slice(30, 33)
 NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
+
+
+def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
+    """The .fmu of the ``vehicle`` or ``platform`` role: built on demand for "builtin", else the path."""
+    spec = getattr(cfg, which)
+    if spec.fmu == "builtin":
+        from hil.fmus import ensure_fmu
+        return ensure_fmu({"vehicle": "vehicle", "platform": "stewart_platform"}[which], spec.fmi_version)
+    path = resolve_path(spec.fmu, config_dir)
+    if not path.is_file():
+        raise FmuError(f"{cfg.source}: {which}.fmu: FMU file not found: {path}")
+    return path
+
+
+def open_slave(cfg: BenchConfig, which: str, parameters: dict[str, Any], config_dir: Path | None):
+    """Instantiate the ``vehicle`` or ``platform`` FMU of ``cfg`` (our names, or through its mapping)."""
+    from hil.fmu_slave import FmuSlave
+
+    return FmuSlave(fmu_file(cfg, which, config_dir), which, parameters)
+
+
+def open_platform_slave(cfg: BenchConfig, platform_cfg: PlatformConfig, config_dir: Path | None):
+    """The platform FMU with its parameters from the geometry file; returns (slave, fmu path)."""
+    params = {**platform_cfg.fmu_parameters(), **cfg.platform.parameters}
+    slave = open_slave(cfg, "platform", params, config_dir)
+    return slave, fmu_file(cfg, "platform", config_dir)
 
 
 def run_bench(cfg: BenchConfig, out: str | Path | None = None, *, progress: bool = False) -> tuple[Path, dict]:

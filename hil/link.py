@@ -533,19 +533,53 @@ class CanLink:
                 continue
             if msg is None:
                 return out
-            if t_s is not None:
-                msg.timestamp = t_s
-            if self._writer is not None:
-                self._writer.on_message_received(msg)
-            if msg.is_error_frame or msg.is_remote_frame:
+            if self.accept_frame(msg, t_s):
+                out.append(msg)
+
+    def accept_frame(self, msg: can.Message, t_s: float | None = None) -> bool:
+        """Log and count a received frame; True if it is a data frame with an accepted id."""
+        if t_s is not None:
+            msg.timestamp = t_s
+        if self._writer is not None:
+            self._writer.on_message_received(msg)
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.stats.frames_rejected += 1
+            return False
+        self.stats.frames_received += 1
+        self._account(msg)
+        if self.accept_ids is not None and msg.arbitration_id not in self.accept_ids:
+            self.stats.frames_rejected += 1
+            return False
+        return True
+
+    def recv_until(self, frame_id: int, timeout_s: float, t_s: float | None = None) -> list[can.Message]:
+        """Every accepted frame up to and including the first one with ``frame_id`` (blocking).
+
+        Used by a lock-stepped bench waiting for a remote node's feedback. Raises
+        :class:`hil.errors.HilError` when ``frame_id`` has not arrived within ``timeout_s`` (wall time).
+        """
+        import time as _time
+
+        out = self.drain(t_s)
+        if any(m.arbitration_id == frame_id for m in out):
+            return out
+        deadline = _time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - _time.monotonic()
+            if remaining <= 0:
+                raise HilError(f"CAN {self.bus.channel_info}: no frame 0x{frame_id:X} within {timeout_s} s "
+                               "(is the platform node running on this bus?)")
+            try:
+                msg = self.bus.recv(timeout=min(remaining, 0.1))
+            except can.CanError:
                 self.stats.frames_rejected += 1
                 continue
-            self.stats.frames_received += 1
-            self._account(msg)
-            if self.accept_ids is not None and msg.arbitration_id not in self.accept_ids:
-                self.stats.frames_rejected += 1
+            if msg is None or not self.accept_frame(msg, t_s):
                 continue
             out.append(msg)
+            if msg.arbitration_id == frame_id:
+                out.extend(self.drain(t_s))
+                return out
 
     def bus_load(self, elapsed_s: float) -> float:
         """Bus load over ``elapsed_s`` of sim time: wire time of all counted frames / elapsed."""

@@ -279,7 +279,9 @@ class PlatformNode:
         Frame codec (default: the packaged DBC around ``limits.neutral_leg_len_m``).
     """
 
-    def __init__(self, limits, params: NodeParams | None = None, codec: LinkCodec | None = None):
+    def __init__(self, limits, params: NodeParams | None = None, codec: LinkCodec | None = None,
+                 *, auto_status: bool = True):
+        self.auto_status = auto_status
         self.limits = limits if isinstance(limits, LegLimits) else LegLimits.from_platform(limits)
         self.params = params or NodeParams()
         self.codec = codec or LinkCodec(self.limits.neutral_leg_len_m)
@@ -360,8 +362,8 @@ class PlatformNode:
         for k in range(first, tick + 1):
             self._move(k)
         self._tick = tick
-        if tick % self.status_ticks == 0:
-            self._emit_status(legs_actual_m)
+        if self.auto_status and tick % self.status_ticks == 0:
+            self.emit_status(legs_actual_m)
         return np.array(self.p)
 
     def outbox(self) -> list[can.Message]:
@@ -539,7 +541,11 @@ class PlatformNode:
         self._tx_counter[fid] = (c + 1) & 0x0F
         return c
 
-    def _emit_status(self, legs_actual_m) -> None:
+    def emit_status(self, legs_actual_m: Sequence[float] | None = None) -> None:
+        """Queue a PlatformStatus and the LegFeedback pair now (``legs_actual_m``: measured legs, m).
+
+        ``step`` does this by itself every ``status_period_s`` unless the node was built with
+        ``auto_status=False`` (a lock-stepped node process reports after stepping its platform)."""
         c = self.codec
         r = self.rejected
         other = r["length"] + r["unknown_id"] + r["format"] + r["value"]

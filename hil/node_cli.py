@@ -1,0 +1,151 @@
+"""``hil platform-node``: the platform node and the platform FMU as a process of their own.
+
+The same :class:`hil.platform_node.PlatformNode` that the bench runs in-process (SIL), here
+behind a python-can bus of any interface, driving the platform FMU, so the bench can drive an
+emulated platform over a real bus exactly as it would real hardware::
+
+    hil platform-node --interface socketcan --channel vcan0            # lock-stepped (default)
+    hil platform-node --interface remote --channel ws://127.0.0.1:54701 --realtime
+
+Lock-step (default): the node advances one setpoint period of simulated time per setpoint pair it
+receives (LegSetpoint123 + LegSetpoint456), steps the platform FMU over it, then answers with a
+PlatformStatus and the LegFeedback pair carrying the legs measured after the step. The bench
+(``[platform] fmu = "remote"``) waits for that feedback before its next tick, so an
+as-fast-as-possible run over a bus is deterministic and gives the in-process trace (to the
+feedback's 10 µm resolution). ``--realtime``: the node ticks on the wall clock at 1 kHz as a
+real motion controller does, processing whatever frames arrived, reporting every
+``node.status_period_s``.
+
+The process ends after ``--max-idle-s`` without any frame (default 10 s), on SIGTERM or Ctrl-C.
+A bench that stops sending trips the node's watchdog first (real-time mode): it parks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+import numpy as np
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="hil platform-node", description=__doc__.split("\n\n")[0])
+    parser.add_argument("config", nargs="?", help="bench config (platform FMU, geometry, [node], [link] bitrate)")
+    parser.add_argument("--interface", required=True, help="python-can interface (socketcan, remote, pcan, ...)")
+    parser.add_argument("--channel", required=True, help="python-can channel (can0, ws://127.0.0.1:54701, ...)")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--realtime", action="store_true", help="tick on the wall clock instead of lock-step")
+    parser.add_argument("--max-idle-s", type=float, default=10.0, help="end after this long without frames")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+
+    from hil.bench_config import load_bench_config
+
+    cfg = load_bench_config(args.config, args.sets)
+    node = NodeProcess(cfg, args.interface, args.channel, realtime=args.realtime)
+    stop = {"flag": False}
+
+    def _term(signum, frame):  # noqa: ARG001
+        stop["flag"] = True
+    signal.signal(signal.SIGTERM, _term)
+    if not args.quiet:
+        print(f"hil platform-node: {args.interface} {args.channel} "
+              f"({'real time' if args.realtime else 'lock-step'}), platform FMU {node.fmu_path.name}",
+              file=sys.stderr, flush=True)
+    try:
+        reason = node.serve(args.max_idle_s, stop)
+    except KeyboardInterrupt:
+        reason = "interrupted"
+    finally:
+        node.close()
+    if not args.quiet:
+        st = node.node.status().to_dict()
+        print(f"hil platform-node: stopped ({reason}); {node.tick} ticks, state {st['final_state']}, "
+              f"rejected {st['frames_rejected_total']}", file=sys.stderr, flush=True)
+    return 0
+
+
+class NodeProcess:
+    """Node + platform FMU on a bus (see the module docstring)."""
+
+    def __init__(self, cfg, interface: str, channel: str, *, realtime: bool = False):
+        from hil.bench import PLATFORM_INPUTS, LEG_SLICE, PLATFORM_OUTPUTS, open_platform_slave
+        from hil.bench_config import resolve_path
+        from hil.config import from_dict
+        from hil.kinematics import load_platform
+        from hil.link import CanLink, LinkCodec
+        from hil.platform_node import NodeParams, PlatformNode
+
+        self.cfg = cfg
+        config_dir = None if cfg.source == "<defaults>" else __import__("pathlib").Path(cfg.source).parent
+        self.platform_cfg = load_platform(resolve_path(cfg.platform.geometry, config_dir))
+        self.dt_s = cfg.run.dt_s
+        self.link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * self.dt_s)))
+        self.realtime = realtime
+        params = {"dt_s": self.dt_s, "setpoint_period_s": self.link_ticks * self.dt_s, **cfg.node}
+        self.node = PlatformNode(self.platform_cfg, from_dict(NodeParams, params, key="node", file=cfg.source),
+                                 LinkCodec(self.platform_cfg.neutral_leg_len_m), auto_status=realtime)
+        self.codec = self.node.codec
+        self.slave, self.fmu_path = open_platform_slave(cfg, self.platform_cfg, config_dir)
+        self._in = self.slave.inputs(list(PLATFORM_INPUTS))
+        self._out = self.slave.outputs(list(PLATFORM_OUTPUTS))
+        self._legs = LEG_SLICE
+        self.legs_actual = np.asarray(self._out.get(), float)[LEG_SLICE]
+        self.link = CanLink(interface, channel, cfg.link.bitrate)
+        self.tick = 0
+
+    def _advance(self, frames) -> None:
+        for j in range(self.link_ticks):
+            legs_cmd = self.node.step(self.tick, frames if j == 0 else (), legs_actual_m=self.legs_actual)
+            self._in.set(legs_cmd)
+            self.slave.do_step(self.tick * self.dt_s, self.dt_s)
+            self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
+            self.tick += 1
+
+    def serve(self, max_idle_s: float, stop: dict) -> str:
+        """Serve until idle, stopped or the bench sent nothing for ``max_idle_s``; the reason."""
+        last = time.monotonic()
+        second_half = self.codec.setpoint_ids[1]
+        if self.realtime:
+            t0 = time.perf_counter()
+            while not stop["flag"]:
+                frames = self.link.drain()
+                if frames:
+                    last = time.monotonic()
+                elif time.monotonic() - last > max_idle_s:
+                    return f"idle for {max_idle_s} s"
+                legs_cmd = self.node.step(self.tick, frames, legs_actual_m=self.legs_actual)
+                self._in.set(legs_cmd)
+                self.slave.do_step(self.tick * self.dt_s, self.dt_s)
+                self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
+                self.link.send_all(self.node.outbox())
+                self.tick += 1
+                delay = t0 + self.tick * self.dt_s - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+            return "stopped"
+        pending: list = []
+        while not stop["flag"]:
+            msg = self.link.bus.recv(timeout=0.2)
+            if msg is None:
+                if time.monotonic() - last > max_idle_s:
+                    return f"idle for {max_idle_s} s"
+                continue
+            last = time.monotonic()
+            if not self.link.accept_frame(msg):
+                continue
+            pending.append(msg)
+            if msg.arbitration_id == second_half:
+                self._advance(pending)
+                pending = []
+                self.node.emit_status(self.legs_actual)
+                self.link.send_all(self.node.outbox())
+        return "stopped"
+
+    def close(self) -> None:
+        try:
+            self.link.close()
+        finally:
+            self.slave.close()
