@@ -36,7 +36,7 @@ from hil import cueing as _cueing
 from hil.bench_config import BenchConfig, resolve_path
 from hil.cueing.base import VehicleMotion
 from hil.errors import ConfigError, FmuError, HilError
-from hil.kinematics import PlatformConfig, inverse_kinematics, load_platform
+from hil.kinematics import PlatformConfig, inverse_kinematics, leg_jacobian, load_platform
 from hil.master import AsFastAsPossible, Execution, FunctionBlock, Observer, RealTime
 from hil.perception import Perception, VestibularParams
 from hil.recording import TraceRecorder, read_trace
@@ -202,10 +202,16 @@ class Bench:
         self.rec_ticks = int(round(cfg.run.record_period_s / dt))
         self.link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
         self.telemetry = self.scenario.kind == "telemetry"
+        #: No platform FMU in this process: the platform answers over the CAN bus (hil platform-node
+        #: lock-stepped, or real hardware in real time).
+        self.remote = cfg.platform.fmu == "remote"
+        self.lockstep = self.remote and not cfg.run.realtime
         self.state = BenchState()
         self.solve_ms: list[float] = []
         self.statuses: dict[str, int] = {}
         self.ik_clamped = 0
+        self.feedback_rejected = 0
+        self._remote_state_index = 0
         self._closers: list[Callable[[], None]] = []
         self.vehicle = None
         self.platform = None
@@ -220,30 +226,48 @@ class Bench:
                               "telemetry scenario has; use 'hold', 'bicycle_hold' or 'bicycle_ramp'",
                               file=cfg.source, key="cueing.mpc.reference")
         self._open_fmus()
+        self._open_link()
 
     # ------------------------------------------------------------------ building
     def _open_fmus(self) -> None:
+        # Role slaves (hil.mapping.open_role_slave): our FMUs come back as plain FmuSlaves; a
+        # third-party FMU is renamed, converted to SI and completed through its [*.mapping] table.
+        from hil.mapping import open_role_slave
+
         cfg = self.cfg
         if not self.telemetry:
-            params = {"initial_speed_mps": float(self.scenario.initial_speed_mps), **cfg.vehicle.parameters}
-            self.vehicle = open_slave(cfg, "vehicle", params, self.config_dir)
+            self.vehicle = open_role_slave(
+                fmu_file(cfg, "vehicle", self.config_dir), "vehicle", cfg.vehicle.mapping,
+                parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
+                default_parameters={"initial_speed_mps": float(self.scenario.initial_speed_mps)})
             self._closers.append(self.vehicle.close)
             self._veh_in = self.vehicle.inputs(list(VEHICLE_INPUTS))
             self._veh_out = self.vehicle.outputs(list(VEHICLE_OUTPUTS))
             self.state.veh = np.asarray(self._veh_out.get(), float)
-        self.platform, _ = open_platform_slave(cfg, self.platform_cfg, self.config_dir)
-        self._closers.append(self.platform.close)
-        self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
-        self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
-        self._plat_int = self.platform.outputs(list(PLATFORM_INT_OUTPUTS))
-        self.state.plat = np.asarray(self._plat_out.get(), float)
         neutral = np.asarray(self.platform_cfg.neutral_leg_len_m, float)
+        if self.remote:
+            from hil.estimation import LegFeedbackPlatform
+            self.feedback_platform = LegFeedbackPlatform(self.platform_cfg, self.dt_s)
+            self._fill_platform(self.feedback_platform.update(neutral), neutral)
+            self.remote_status: dict[str, Any] = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
+            self._fb_half: list[Any] = [None, None]
+        else:
+            self.platform = open_role_slave(
+                fmu_file(cfg, "platform", self.config_dir), "platform", cfg.platform.mapping,
+                parameters=cfg.platform.parameters, instance_name="platform", variant=cfg.platform.variant,
+                platform_cfg=self.platform_cfg, file=cfg.source,
+                default_parameters=self.platform_cfg.fmu_parameters())
+            self._closers.append(self.platform.close)
+            self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
+            self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
+            self._plat_int = self.platform.outputs(list(PLATFORM_INT_OUTPUTS))
+            self.state.plat = np.asarray(self._plat_out.get(), float)
         self.state.legs_sp[:] = neutral
         self.state.legs_cmd[:] = neutral
         self._legs_from = neutral.copy()
         self._legs_to = neutral.copy()
 
-    def _open_link(self, run_dir: Path) -> None:
+    def _open_link(self) -> None:
         from hil.link import CanLink, LinkCodec, LinkSender
         from hil.platform_node import NodeParams, PlatformNode
         from hil.config import from_dict
@@ -251,17 +275,17 @@ class Bench:
         cfg = self.cfg
         codec = LinkCodec(self.platform_cfg.neutral_leg_len_m)
         channel = cfg.link.channel
-        if cfg.link.interface == "virtual":
+        if cfg.link.interface == "virtual" and not self.remote:
             # A private in-process channel per run, so parallel benches never cross-talk.
             channel = f"{channel}-{id(self):x}"
         node_params = from_dict(NodeParams, {"dt_s": self.dt_s, "setpoint_period_s": self.link_ticks * self.dt_s,
                                              **cfg.node}, key="node", file=cfg.source)
         self.node = PlatformNode(self.platform_cfg, node_params, codec)
-        log_path = run_dir / f"can.{cfg.link.log_format}"
-        self.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate, log_path=log_path)
+        self.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
         self._closers.append(self.link.close)
-        self.node_link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
-        self._closers.append(self.node_link.close)
+        if not self.remote:
+            self.node_link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
+            self._closers.append(self.node_link.close)
         self.codec = codec
         self.sender = LinkSender(codec, base_dt_s=self.dt_s, setpoint_rate_hz=cfg.link.setpoint_rate_hz)
 
@@ -330,6 +354,8 @@ class Bench:
             self.link.send(self.sender.command_frame("engage"), t_s)
         if tick % self.link_ticks == 0:
             self.link.send_all(self.sender.setpoint_frames(tick, s.legs_sp), t_s)
+            if self.remote:
+                s.legs_cmd = s.legs_sp          # what was sent is all the bench knows
 
     def _node(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -339,6 +365,53 @@ class Bench:
         if out:
             self.node_link.send_all(out, t_s)
         self._status_frames += len(self.link.drain(t_s))
+
+    def _fill_platform(self, est: dict[str, np.ndarray], legs: np.ndarray) -> None:
+        """The platform signals from a leg-feedback estimate (remote platform)."""
+        p = self.state.plat
+        p[0:6] = est["pose"]
+        p[6:12] = est["rate"]
+        p[LEG_SLICE] = legs
+        jac = leg_jacobian(self.platform_cfg, est["pose"])
+        p[18:24] = jac @ est["rate"]
+        p[24:30] = jac @ est["accel"]          # J̇·ṗ neglected: an estimate, documented
+        p[HEAD_SLICE] = est["f_head"]
+        p[HEAD_SLICE.stop:HEAD_SLICE.stop + 3] = est["omega_head"]
+
+    def _remote_platform(self, tick: int, t_s: float, h: float) -> None:
+        """Read the remote platform's status and leg feedback (lock-step: wait for this tick's)."""
+        codec = self.codec
+        if self.lockstep and tick % self.link_ticks == 0:
+            frames = self.link.recv_until(codec.feedback_ids[1], self.cfg.link.remote_timeout_s, t_s)
+        else:
+            frames = self.link.drain(t_s)
+        for msg in frames:
+            fid = msg.arbitration_id
+            if fid in codec.feedback_ids and len(msg.data) == 8:
+                half, legs, counter, ok = codec.unpack_legs(msg)
+                if not ok:
+                    self.feedback_rejected += 1
+                    continue
+                self._fb_half[half] = (counter, legs)
+                a, b = self._fb_half
+                if a is not None and b is not None and a[0] == b[0]:
+                    measured = np.array(a[1] + b[1])
+                    self._fill_platform(self.feedback_platform.update(measured), measured)
+                    self._fb_half = [None, None]
+            elif fid == codec.status_id:
+                d = codec.decode(msg)
+                if d is None or not d.ok:
+                    self.feedback_rejected += 1
+                    continue
+                v = d.values
+                state = str(v["State"])
+                faults = [name for name in ("Crc", "Counter", "Watchdog", "Limit", "Estop") if int(v[f"Fault_{name}"])]
+                self.remote_status = {"final_state": state, "active_faults": faults,
+                                      "frames_rejected": {"crc": int(v["RejectedCrc"]),
+                                                          "counter": int(v["RejectedCounter"]),
+                                                          "other": int(v["RejectedOther"])}}
+                if state in NODE_STATES:
+                    self._remote_state_index = NODE_STATES.index(state)
 
     def _platform_before(self, tick: int, t_s: float) -> None:
         self._plat_in.set(self.state.legs_cmd)
@@ -401,7 +474,10 @@ class Bench:
             add(f"felt_platform_omega_{a}_radps", lambda k=k: float(s.felt_plat_w[k]))
         add("cueing_solve_ms", lambda: float(s.solve_ms), "ms")
         add("platform_limit_flags", lambda: float(s.limit_flags), "1")
-        add("node_state", lambda: float(NODE_STATES.index(self.node.state)), "1")
+        if self.remote:
+            add("node_state", lambda: float(self._remote_state_index), "1")
+        else:
+            add("node_state", lambda: float(NODE_STATES.index(self.node.state)), "1")
         return sig
 
     # ------------------------------------------------------------------ running
@@ -419,7 +495,7 @@ class Bench:
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
         try:
-            self._open_link(run_dir)
+            self.link.start_log(run_dir / f"can.{cfg.link.log_format}")
             self._perc_veh = Perception(VestibularParams(), cfg.run.record_period_s)
             self._perc_plat = Perception(VestibularParams(), cfg.run.record_period_s)
             self._perc_veh.reset(self.state.veh[0:3] if np.all(np.isfinite(self.state.veh[0:3])) else None)
@@ -438,9 +514,12 @@ class Bench:
             self._perc_veh.reset(self.state.veh[0:3])
             ex.add_block(FunctionBlock("cueing", self.cue_ticks, self._cueing))
             ex.add_block(FunctionBlock("link_tx", 1, self._link_tx))
-            ex.add_block(FunctionBlock("node", 1, self._node))
-            ex.add_block(SlaveBlock("platform", self.platform, 1, before=self._platform_before,
-                                    after=self._platform_after))
+            if self.remote:
+                ex.add_block(FunctionBlock("remote_platform", 1, self._remote_platform))
+            else:
+                ex.add_block(FunctionBlock("node", 1, self._node))
+                ex.add_block(SlaveBlock("platform", self.platform, 1, before=self._platform_before,
+                                        after=self._platform_after))
             ex.add_block(FunctionBlock("perception", self.rec_ticks, self._perception,
                                        offset_ticks=self.rec_ticks - 1))
             recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks)
@@ -506,10 +585,19 @@ class Bench:
                              "solve_ms": {"p50": float(np.percentile(solve, 50)),
                                           "p99": float(np.percentile(solve, 99)), "max": float(solve.max())},
                              "status_counts": dict(self.statuses), "setpoints_outside_stroke": self.ik_clamped}
-        node = self.node.status().to_dict()
         elapsed = max(result.sim_time_s, self.dt_s)
         link = self.link.stats.to_dict(elapsed)
-        nlink = self.node_link.stats.to_dict(elapsed)
+        if self.remote:
+            # What the remote node reported in its last PlatformStatus (its counters are 8-bit).
+            node = {**self.remote_status, "source": "PlatformStatus frames",
+                    "frames_rejected_total": sum(self.remote_status["frames_rejected"].values()),
+                    "faults": [{"name": f.lower(), "t_s": None} for f in self.remote_status.get("active_faults", [])],
+                    "feedback_frames_rejected": self.feedback_rejected,
+                    "fk_failures": self.feedback_platform.fk_failures}
+            nlink = {"frames_sent": 0, "frames_received": 0, "send_errors": 0, "bus_load": 0.0}
+        else:
+            node = self.node.status().to_dict()
+            nlink = self.node_link.stats.to_dict(elapsed)
         summary["link"] = {"interface": cfg.link.interface, "bitrate": cfg.link.bitrate,
                            "setpoint_rate_hz": cfg.link.setpoint_rate_hz,
                            # frames put on the bus (bench setpoints/commands + node status/feedback)

@@ -65,6 +65,8 @@ class VehicleParams:
 class PlatformParams:
     """``[platform]``: the platform FMU and the geometry file shared with the kinematics."""
 
+    #: "builtin" (fmus/stewart_platform), a path to a .fmu, or "remote": no platform FMU in this
+    #: process; the platform (``hil platform-node`` or real hardware) answers on the CAN bus.
     fmu: str = "builtin"
     fmi_version: Literal[2, 3] = 2
     #: Geometry and limits file (relative paths are relative to the repository root).
@@ -103,6 +105,8 @@ class LinkParams:
     setpoint_rate_hz: float = 1000.0
     #: CAN log format of the run folder.
     log_format: Literal["blf", "asc"] = "blf"
+    #: ``platform.fmu = "remote"``, lock-stepped: longest wait for the node's feedback, s (wall time).
+    remote_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         check_range("bitrate", self.bitrate, 10_000, 8_000_000, unit="bit/s")

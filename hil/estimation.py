@@ -72,7 +72,7 @@ class LegFeedbackPlatform:
     the specific force and angular velocity at the driver's head.
     """
 
-    def __init__(self, cfg: PlatformConfig, dt_s: float, bandwidth_hz: float = 25.0):
+    def __init__(self, cfg: PlatformConfig, dt_s: float, bandwidth_hz: float = 15.0):
         self.cfg = cfg
         self.diff = PoseDifferentiator(dt_s, bandwidth_hz)
         self.pose = np.zeros(6)

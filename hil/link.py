@@ -477,6 +477,13 @@ class CanLink:
         self._time_cache: dict[tuple[int, bool, bool], float] = {}
         self._closed = False
 
+    def start_log(self, log_path: str | Path) -> None:
+        """Log every frame sent or received from now on (python-can writer chosen by suffix)."""
+        if self._writer is not None:
+            self._writer.stop()
+        self._writer = can.Logger(str(log_path))
+        self.log_path = Path(log_path)
+
     def frame_time_s(self, msg: can.Message) -> float:
         """Worst-case wire time of ``msg``, s (classic: :func:`frame_bits` / bitrate)."""
         key = (len(msg.data), msg.is_extended_id, msg.is_fd)

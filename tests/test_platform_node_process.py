@@ -1,0 +1,93 @@
+"""``hil platform-node`` in a second process serves the bench over a bus that crosses processes.
+
+The bus is python-can-remote's websocket bridge bound to 127.0.0.1 (loopback only), serving a
+virtual channel; the node process and the bench are its two clients. The lock-stepped run must
+give the in-process trace within the leg-feedback resolution (10 µm).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hil.bench import run_bench
+from hil.bench_config import load_bench_config
+from hil.recording import read_trace
+
+pytest.importorskip("can_remote")
+
+SETS = ["run.duration_s=1.0", 'cueing.algorithm="washout"']
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port: int, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+@pytest.fixture
+def loopback_bus():
+    port = _free_port()
+    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
+                               f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_port(port)
+        yield f"ws://127.0.0.1:{port}"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def test_node_process_serves_the_bench_like_the_in_process_node(loopback_bus, tmp_path):
+    local_dir, local = run_bench(load_bench_config(None, SETS), tmp_path / "local")
+    node = subprocess.Popen([sys.executable, "-m", "hil", "platform-node", "--interface", "remote",
+                             "--channel", loopback_bus, "--max-idle-s", "30"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # The node announces itself on stderr once its bus and platform FMU are up.
+        ready, _, _ = select.select([node.stderr], [], [], 60.0)
+        first = node.stderr.readline() if ready else ""
+        assert "hil platform-node:" in first, (first, node.poll())
+        cfg = load_bench_config(None, SETS + ['platform.fmu="remote"', 'link.interface="remote"',
+                                              f'link.channel="{loopback_bus}"'])
+        remote_dir, remote = run_bench(cfg, tmp_path / "remote")
+    finally:
+        node.terminate()
+        out, err = node.communicate(timeout=20)
+    assert remote["status"] == "completed", remote["reason"]
+    assert remote["platform_node"]["final_state"] == "engaged"
+    assert remote["platform_node"]["frames_rejected_total"] == 0
+    assert remote["metrics"]["limit_violations"] == 0
+    assert "lock-step" in first and "stopped" in err
+
+    names, _, a = read_trace(local_dir / "trace.csv")
+    names_r, _, b = read_trace(remote_dir / "trace.csv")
+    assert names == names_r and a.shape == b.shape
+    col = {n: k for k, n in enumerate(names)}
+    legs = [col[f"leg{i}_len_m"] for i in range(1, 7)]
+    pose = [col[f"platform_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
+    assert np.ptp(a[:, legs]) > 1e-3                                   # the platform moved
+    assert np.max(np.abs(a[:, legs] - b[:, legs])) <= 1e-5             # DBC feedback resolution
+    assert np.max(np.abs(a[:, pose] - b[:, pose])) <= 5e-5
+    # Head motion is estimated from the fed-back legs (filtered derivative): looser.
+    f = [col[f"platform_f_{x}_mps2"] for x in "xyz"]
+    assert np.max(np.abs(a[:, f] - b[:, f])) <= 0.5
+    setpoints = [col[f"setpoint_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
+    assert np.array_equal(a[:, setpoints], b[:, setpoints])
