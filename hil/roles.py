@@ -1,8 +1,24 @@
 """Role contracts: the signals a "vehicle" or a "platform" FMU must (or may) provide.
 
-Declared once here; the bench reads FMUs through these names, ``hil check-fmu`` checks an FMU
-against them, and a config's mapping renames a third-party FMU's variables onto them.
-Our own FMUs (``fmus/vehicle``, ``fmus/stewart_platform``) use exactly these names.
+Declared once here; the bench reads FMUs through these names (``hil.bench``), ``hil check-fmu``
+checks an FMU against them, and a config's ``mapping`` table renames a third-party FMU's
+variables onto them (``hil.mapping``). Our own FMUs (``fmus/vehicle``, ``fmus/stewart_platform``)
+use exactly these names and units.
+
+Each signal is one of
+
+``required``
+    The FMU must provide it (after mapping); without it the FMU cannot fill the role.
+``derivable``
+    Used by the bench, but computed by :mod:`hil.mapping` when the FMU lacks it (for a platform:
+    leg lengths by inverse kinematics of the pose; pose rates, leg velocities and accelerations
+    and the driver-head motion from the pose trajectory; for a vehicle: speed from the velocity).
+``optional``
+    Used when present, otherwise a documented neutral value (0; ``limit_flags`` 0).
+
+The platform role has two variants: ``"legs"`` (six leg-length setpoints in, as our FMU) and
+``"pose"`` (a 6-DOF pose setpoint in; the bench's leg setpoints are turned into a pose by forward
+kinematics). Only the pose is a mandatory platform output (DESIGN.md §3.2, "Role contracts").
 """
 
 from __future__ import annotations
@@ -10,24 +26,62 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+__all__ = ["Signal", "Role", "VEHICLE", "PLATFORM", "PLATFORM_POSE", "ROLES", "POSE_SETPOINTS",
+           "role_for"]
+
+Need = Literal["required", "derivable", "optional"]
+
 
 @dataclass(frozen=True)
 class Signal:
+    """One role signal.
+
+    Attributes
+    ----------
+    name : str
+        Role name (SI unit suffix), e.g. ``"pos_x_m"``.
+    causality : {"input", "output"}
+        Seen from the FMU.
+    unit : str
+        SI unit of the role signal (Modelica-style string, ``"1"`` if dimensionless).
+    description : str
+    need : {"required", "derivable", "optional"}
+    type : {"Real", "Integer"}
+        Value type the bench expects (an Integer role signal accepts FMI Integer/Int32 variables).
+    """
+
     name: str
     causality: Literal["input", "output"]
     unit: str
     description: str
-    required: bool = True
+    need: Need = "required"
+    type: Literal["Real", "Integer"] = "Real"
+
+    @property
+    def required(self) -> bool:
+        return self.need == "required"
 
 
-def _xyz(prefix: str, suffix: str, unit: str, what: str, causality="output", required=True):
-    return [Signal(f"{prefix}_{ax}_{suffix}", causality, unit, f"{what}, {ax} axis", required) for ax in "xyz"]
+def _xyz(prefix: str, suffix: str, unit: str, what: str, need: Need = "required") -> list[Signal]:
+    return [Signal(f"{prefix}_{ax}_{suffix}", "output", unit, f"{what}, {ax} axis", need) for ax in "xyz"]
 
 
 @dataclass(frozen=True)
 class Role:
+    """A named set of signals (a role contract).
+
+    Attributes
+    ----------
+    name : str
+        ``"vehicle"`` or ``"platform"``.
+    variant : str
+        ``""`` for the vehicle, ``"legs"`` or ``"pose"`` for the platform.
+    signals : tuple of Signal
+    """
+
     name: str
     signals: tuple[Signal, ...]
+    variant: str = ""
 
     @property
     def inputs(self) -> list[Signal]:
@@ -38,14 +92,19 @@ class Role:
         return [s for s in self.signals if s.causality == "output"]
 
     def names(self, causality: str | None = None, required_only: bool = False) -> list[str]:
+        """Signal names, optionally of one causality and only the required ones."""
         return [s.name for s in self.signals
                 if (causality is None or s.causality == causality) and (s.required or not required_only)]
 
     def signal(self, name: str) -> Signal:
+        """The signal called ``name`` (KeyError if the role has none)."""
         for s in self.signals:
             if s.name == name:
                 return s
         raise KeyError(name)
+
+    def __contains__(self, name: object) -> bool:
+        return any(s.name == name for s in self.signals)
 
 
 VEHICLE = Role("vehicle", tuple([
@@ -59,30 +118,83 @@ VEHICLE = Role("vehicle", tuple([
     Signal("yaw_rad", "output", "rad", "heading"),
     Signal("vel_x_mps", "output", "m/s", "body longitudinal velocity at the CoG"),
     Signal("vel_y_mps", "output", "m/s", "body lateral velocity at the CoG"),
-    Signal("speed_mps", "output", "m/s", "speed over ground"),
+    Signal("speed_mps", "output", "m/s", "speed over ground (derived: hypot(vel_x, vel_y))", "derivable"),
     Signal("yaw_rate_radps", "output", "rad/s", "yaw rate"),
     Signal("pos_x_m", "output", "m", "inertial X position"),
     Signal("pos_y_m", "output", "m", "inertial Y position"),
-    Signal("road_wheel_angle_rad", "output", "rad", "front road-wheel angle", required=False),
-    Signal("slip_ratio_front", "output", "1", "front longitudinal slip ratio", required=False),
-    Signal("slip_ratio_rear", "output", "1", "rear longitudinal slip ratio", required=False),
-    Signal("tyre_force_x_front_N", "output", "N", "front axle longitudinal tyre force", required=False),
-    Signal("tyre_force_x_rear_N", "output", "N", "rear axle longitudinal tyre force", required=False),
+    Signal("road_wheel_angle_rad", "output", "rad", "front road-wheel angle (0 if absent)", "optional"),
+    Signal("slip_ratio_front", "output", "1", "front longitudinal slip ratio (0 if absent)", "optional"),
+    Signal("slip_ratio_rear", "output", "1", "rear longitudinal slip ratio (0 if absent)", "optional"),
+    Signal("tyre_force_x_front_N", "output", "N", "front axle longitudinal tyre force (0 if absent)",
+           "optional"),
+    Signal("tyre_force_x_rear_N", "output", "N", "rear axle longitudinal tyre force (0 if absent)",
+           "optional"),
+    Signal("accel_x_mps2", "output", "m/s2", "body longitudinal acceleration at the CoG (0 if absent)",
+           "optional"),
+    Signal("accel_y_mps2", "output", "m/s2", "body lateral acceleration at the CoG (0 if absent)",
+           "optional"),
 ]))
 
-PLATFORM = Role("platform", tuple([
-    *[Signal(f"leg{i}_len_setpoint_m", "input", "m", f"leg {i} length setpoint") for i in range(1, 7)],
+_LEG_SETPOINTS = [Signal(f"leg{i}_len_setpoint_m", "input", "m", f"leg {i} length setpoint") for i in range(1, 7)]
+
+#: Pose-setpoint inputs of the "pose" platform variant (x, y, z, roll, pitch, yaw; I axes, z down).
+POSE_SETPOINTS = ("pose_x_setpoint_m", "pose_y_setpoint_m", "pose_z_setpoint_m",
+                  "pose_roll_setpoint_rad", "pose_pitch_setpoint_rad", "pose_yaw_setpoint_rad")
+_POSE_SP_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+_POSE_SP = [Signal(n, "input", u, f"pose setpoint {n[5:].split('_')[0]} (from neutral)")
+            for n, u in zip(POSE_SETPOINTS, _POSE_SP_UNITS)]
+
+_PLATFORM_OUTPUTS = [
     Signal("pos_x_m", "output", "m", "surge of frame S from neutral"),
     Signal("pos_y_m", "output", "m", "sway of frame S from neutral"),
     Signal("pos_z_m", "output", "m", "heave of frame S from neutral (z down)"),
     Signal("roll_rad", "output", "rad", "platform roll"),
     Signal("pitch_rad", "output", "rad", "platform pitch"),
     Signal("yaw_rad", "output", "rad", "platform yaw"),
-    *[Signal(f"leg{i}_len_m", "output", "m", f"leg {i} length", required=False) for i in range(1, 7)],
-    *_xyz("head_specific_force", "mps2", "m/s2", "specific force at the driver's head, frame D", required=False),
-    *_xyz("head_angular_velocity", "radps", "rad/s", "angular velocity of frame D", required=False),
-    Signal("limit_flags", "output", "1", "bitmask: 1 stroke, 2 velocity, 4 acceleration, 8 FK failure",
-           required=False),
-]))
+    *[Signal(n, "output", u, f"{n.rsplit('_', 1)[0].replace('_', ' ')} (derived from the pose trajectory)",
+             "derivable")
+      for n, u in (("vel_x_mps", "m/s"), ("vel_y_mps", "m/s"), ("vel_z_mps", "m/s"),
+                   ("roll_rate_radps", "rad/s"), ("pitch_rate_radps", "rad/s"), ("yaw_rate_radps", "rad/s"))],
+    *[Signal(f"leg{i}_len_m", "output", "m", f"leg {i} length (derived: inverse kinematics of the pose)",
+             "derivable") for i in range(1, 7)],
+    *[Signal(f"leg{i}_vel_mps", "output", "m/s", f"leg {i} velocity (derived from the leg trajectory)",
+             "derivable") for i in range(1, 7)],
+    *[Signal(f"leg{i}_acc_mps2", "output", "m/s2", f"leg {i} acceleration (derived from the leg trajectory)",
+             "derivable") for i in range(1, 7)],
+    *_xyz("head_specific_force", "mps2", "m/s2", "specific force at the driver's head, frame D", "derivable"),
+    *_xyz("head_angular_velocity", "radps", "rad/s", "angular velocity of frame D", "derivable"),
+    # Used, when present, to derive the head motion exactly instead of from the pose trajectory.
+    *[Signal(n, "output", u, f"{n.rsplit('_', 1)[0].replace('_', ' ')} (used to derive head motion)",
+             "optional")
+      for n, u in (("acc_x_mps2", "m/s2"), ("acc_y_mps2", "m/s2"), ("acc_z_mps2", "m/s2"),
+                   ("roll_acc_radps2", "rad/s2"), ("pitch_acc_radps2", "rad/s2"),
+                   ("yaw_acc_radps2", "rad/s2"))],
+    Signal("limit_flags", "output", "1", "bitmask: 1 stroke, 2 velocity, 4 acceleration, 8 FK failure "
+           "(0 if absent)", "optional", "Integer"),
+]
+
+#: Platform role, variant "legs": six leg-length setpoints in (our stewart_platform FMU).
+PLATFORM = Role("platform", tuple(_LEG_SETPOINTS + _PLATFORM_OUTPUTS), "legs")
+#: Platform role, variant "pose": a 6-DOF pose setpoint in.
+PLATFORM_POSE = Role("platform", tuple(_POSE_SP + _PLATFORM_OUTPUTS), "pose")
 
 ROLES = {"vehicle": VEHICLE, "platform": PLATFORM}
+
+
+def role_for(name: str, variant: str = "legs") -> Role:
+    """The role contract ``name`` (``"vehicle"``/``"platform"``), platform ``variant`` legs|pose.
+
+    Raises
+    ------
+    ValueError
+        Unknown role or variant (naming the known ones).
+    """
+    if name == "vehicle":
+        return VEHICLE
+    if name == "platform":
+        if variant == "legs":
+            return PLATFORM
+        if variant == "pose":
+            return PLATFORM_POSE
+        raise ValueError(f"unknown platform variant {variant!r}; expected 'legs' or 'pose'")
+    raise ValueError(f"unknown role {name!r}; expected 'vehicle' or 'platform'")

@@ -1,0 +1,1 @@
+../../../fmus/stewart_platform/model.c
