@@ -1,0 +1,131 @@
+"""Classical washout: filter DC gains, tilt-rate limit, tilt coordination, envelope, bad input."""
+
+import math
+
+import control
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import hil.cueing
+from hil.cueing.base import VehicleMotion
+from hil.cueing.washout import WashoutParams, rotational_filter, translational_filter
+from hil.errors import ConfigError
+from hil.kinematics import head_motion, inverse_kinematics, load_platform
+
+CFG = load_platform()
+G = 9.81
+DT = 0.01
+
+
+def _algo(params=None):
+    return hil.cueing.create("washout", params or {}, CFG, DT)
+
+
+def _motion(f, w=(0.0, 0.0, 0.0)):
+    return VehicleMotion(np.asarray(f, float), np.asarray(w, float))
+
+
+def test_high_pass_channels_have_zero_dc_gain():
+    p = WashoutParams()
+    trans = control.ss(*translational_filter(p.trans_hp_omega_radps[0], p.trans_hp_zeta, p.trans_hp_break_radps))
+    np.testing.assert_allclose(control.dcgain(trans), 0.0, atol=1e-12)       # pos, vel, acc
+    rot = control.ss(*rotational_filter(p.rot_hp_omega_radps[0], p.rot_hp_zeta))
+    np.testing.assert_allclose(control.dcgain(rot), 0.0, atol=1e-12)         # angle, rate
+    # The acceleration output is the published cascade s^2/(s^2+2 zeta wn s+wn^2) * s/(s+wb).
+    s = control.tf("s")
+    wn, z, wb = p.trans_hp_omega_radps[0], p.trans_hp_zeta, p.trans_hp_break_radps
+    ref = s**2 / (s**2 + 2 * z * wn * s + wn**2) * s / (s + wb)
+    for w in (0.1, 1.0, 5.0):
+        assert complex(trans(1j * w)[2, 0]) == pytest.approx(complex(ref(1j * w)), rel=1e-9)
+
+
+def test_rest_gives_neutral_and_gravity_is_removed():
+    algo = _algo()
+    for _ in range(200):
+        sp = algo.step(VehicleMotion.at_rest())
+    assert sp.status == "ok"
+    np.testing.assert_array_equal(sp.pose, np.zeros(6))
+
+
+def test_sustained_acceleration_is_rendered_by_tilt_and_surge_returns():
+    algo = _algo()
+    fx = 1.0                                   # asin(1/9.81) = 5.9 deg, inside the 15 deg limit
+    poses, rates, accels = [], [], []
+    for k in range(6000):
+        sp = algo.step(_motion([fx if k >= 100 else 0.0, 0.0, -G]))
+        poses.append(sp.pose), rates.append(sp.rate), accels.append(sp.accel)
+    f_head, _ = head_motion(CFG, np.array(poses[-1]), np.array(rates[-1]), np.array(accels[-1]))
+    assert f_head[0] == pytest.approx(fx, rel=0.01)
+    assert abs(poses[-1][0]) < 1e-3                       # surge back at neutral
+    assert poses[-1][4] == pytest.approx(math.asin(fx / G), rel=0.01)
+    # Beyond the tilt limit the pitch saturates at it.
+    algo = _algo()
+    for _ in range(3000):
+        sp = algo.step(_motion([4.0, 0.0, -G]))
+    assert sp.pose[4] == pytest.approx(WashoutParams().tilt_angle_limit_rad, rel=1e-6)
+
+
+def test_lateral_tilt_sign():
+    algo = _algo()
+    for _ in range(3000):
+        sp = algo.step(_motion([0.0, 1.0, -G]))
+    f_head, _ = head_motion(CFG, sp.pose, sp.rate, sp.accel)
+    assert sp.pose[3] < 0 and f_head[1] == pytest.approx(1.0, rel=0.01)
+
+
+force = st.floats(-30.0, 30.0, allow_nan=False)
+rate = st.floats(-3.0, 3.0, allow_nan=False)
+segment = st.tuples(st.tuples(force, force, force), st.tuples(rate, rate, rate), st.integers(1, 40),
+                    st.booleans())
+
+
+@settings(max_examples=10, deadline=None, derandomize=True)
+@given(st.lists(segment, min_size=1, max_size=6))
+def test_tilt_rate_never_exceeds_limit(segments):
+    algo = _algo()
+    limit = WashoutParams().tilt_rate_limit_radps
+    prev = np.zeros(6)
+    for f, _, n, _ in segments:
+        for _ in range(n):
+            sp = algo.step(_motion([f[0], f[1], f[2] - G]))      # no rotation: roll/pitch = tilt
+            assert np.all(np.abs(sp.rate[3:5]) <= limit + 1e-12)
+            assert np.all(np.abs(sp.pose[3:5] - prev[3:5]) <= limit * DT + 1e-12)
+            prev = sp.pose
+
+
+@settings(max_examples=10, deadline=None, derandomize=True)
+@given(st.lists(segment, min_size=1, max_size=6))
+def test_setpoints_inside_envelope_for_any_input(segments):
+    algo = _algo({"force_scale": [1.5, 1.5, 1.5], "omega_scale": [1.5, 1.5, 1.5],
+                  "force_limit_mps2": [15.0, 15.0, 15.0], "omega_limit_radps": [3.0, 3.0, 3.0]})
+    for f, w, n, nan in segments:
+        for _ in range(n):
+            fi = [f[0], f[1], f[2] - G] if not nan else [np.nan, 0.0, -G]
+            sp = algo.step(_motion(fi, w))
+            assert np.all(sp.pose >= CFG.pos_min) and np.all(sp.pose <= CFG.pos_max)
+            assert np.all(np.abs(sp.rate) <= CFG.vel_max)
+            assert np.all(sp.accel >= CFG.acc_min) and np.all(sp.accel <= CFG.acc_max)
+            legs = inverse_kinematics(CFG, sp.pose)
+            assert np.all(legs >= CFG.len_min_m) and np.all(legs <= CFG.len_max_m)
+            assert sp.status in ("ok", "clipped", "fallback:nan")
+            assert np.all(np.isfinite(sp.pose))
+
+
+def test_nan_input_holds_last_valid_motion():
+    a, b = _algo(), _algo()
+    for k in range(100):
+        m = _motion([2.0, -1.0, -G], [0.1, 0.0, 0.2])
+        a.step(m), b.step(m)
+    for k in range(50):
+        sa = a.step(_motion([np.nan, 0.0, -G], [0.0, np.inf, 0.0]))
+        sb = b.step(_motion([2.0, -1.0, -G], [0.1, 0.0, 0.2]))
+        assert sa.status == "fallback:nan"
+        np.testing.assert_array_equal(sa.pose, sb.pose)
+
+
+def test_params_errors_name_the_key():
+    with pytest.raises(ConfigError, match="cueing.washout.tilt_rate_limt_radps.*did you mean"):
+        _algo({"tilt_rate_limt_radps": 0.1})
+    with pytest.raises(ConfigError, match="trans_hp_zeta"):
+        _algo({"trans_hp_zeta": -1.0})
