@@ -1,0 +1,160 @@
+"""Metrics identities, evaluate() on an ideal platform, manoeuvres physics, CSV loader errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+import hil.cueing
+from hil.cueing.base import PlatformSetpoint
+from hil.errors import ConfigError
+from hil.evaluation import CHANNELS, channel_metrics, compute_metrics, evaluate
+from hil.kinematics import load_platform
+from hil.manoeuvres import NAMES, load_motion_csv, manoeuvre
+
+CFG = load_platform()
+DT = 0.01
+
+
+def test_identical_signals_give_zero_error_unit_correlation_zero_delay():
+    m = manoeuvre("lane_change")
+    n = len(m)
+    poses = np.zeros((n, 6))
+    met = compute_metrics(m.t_s, m.f_mps2, m.omega_radps, m.f_mps2, m.omega_radps, poses,
+                          platform_cfg=CFG)
+    for name in ("felt_f_y", "felt_omega_z"):
+        c = met["channels"][name]
+        assert c["rms_error"] == 0.0 and c["nrms_error"] == 0.0
+        assert c["correlation"] == pytest.approx(1.0) and c["delay_s"] == 0.0
+    assert met["mean_nrms_error"] == 0.0
+    assert met["false_cues"]["above_threshold"] == 0 and met["false_cues"]["opposite_sign"] == 0
+    assert met["limit_violations"] == 0 and met["workspace_use"]["leg_stroke"] == 0.0
+    # Channels where the vehicle feels nothing have no normalised error.
+    assert met["channels"]["felt_f_x"]["nrms_error"] is None
+
+
+@pytest.mark.parametrize("shift", [7, 23])
+def test_known_shift_gives_known_delay(shift):
+    m = manoeuvre("sine_steer")
+    delayed_f = np.vstack([np.tile(m.f_mps2[0], (shift, 1)), m.f_mps2[:-shift]])
+    delayed_w = np.vstack([np.zeros((shift, 3)), m.omega_radps[:-shift]])
+    met = compute_metrics(m.t_s, m.f_mps2, m.omega_radps, delayed_f, delayed_w, np.zeros((len(m), 6)))
+    for name in ("felt_f_y", "felt_omega_x", "felt_omega_z"):
+        assert met["channels"][name]["delay_s"] == pytest.approx(shift * DT)
+        assert met["channels"][name]["rms_error"] > 0
+
+
+def test_channel_metrics_scaled_and_inverted():
+    t = np.arange(1000) * DT
+    v = np.sin(2 * np.pi * 0.5 * t)
+    half = channel_metrics(v, 0.5 * v, DT, threshold=0.1)
+    assert half["nrms_error"] == pytest.approx(0.5) and half["correlation"] == pytest.approx(1.0)
+    inv = channel_metrics(v, -v, DT, threshold=0.1)
+    assert inv["nrms_error"] == pytest.approx(2.0) and inv["correlation"] == pytest.approx(-1.0)
+
+
+def test_limit_violations_and_workspace_use():
+    n = 10
+    t = np.arange(n) * DT
+    rest = np.tile([0.0, 0.0, -9.81], (n, 1))
+    poses = np.zeros((n, 6))
+    poses[3, 0] = CFG.pos_max[0] * 0.5
+    poses[5, 1] = CFG.pos_min[1] * 1.01                    # outside the sway limit
+    met = compute_metrics(t, rest, np.zeros((n, 3)), rest, np.zeros((n, 3)), poses,
+                          rates=np.zeros((n, 6)), accels=np.zeros((n, 6)), platform_cfg=CFG,
+                          solve_time_s=[0.001] * n, statuses=["ok"] * (n - 1) + ["clipped"])
+    assert met["workspace_use"]["x"] == pytest.approx(0.5)
+    assert met["workspace_use"]["y"] == pytest.approx(1.01)
+    assert met["limit_violations"] == 1 and met["limit_violations_by_kind"]["position"] == 1
+    assert met["solve_ms"]["p99"] == pytest.approx(1.0)
+    assert met["status_counts"] == {"ok": n - 1, "clipped": 1}
+
+
+class _Ideal:
+    """An 'algorithm' that plays back a given pose trajectory (setpoint k = sample k + 1)."""
+
+    name = "playback"
+    dt_s = DT
+
+    def __init__(self, poses, rates, accels):
+        self.p, self.r, self.a = poses, rates, accels
+        self.k = 0
+
+    def reset(self):
+        self.k = 0
+
+    def step(self, motion, preview=None):
+        self.k += 1
+        return PlatformSetpoint(self.p[self.k], self.r[self.k], self.a[self.k])
+
+
+def test_evaluate_pure_surge_platform_reproduces_its_acceleration():
+    n = 800
+    t = np.arange(n) * DT
+    acc = 0.5 * np.sin(2 * np.pi * 0.8 * t)
+    vel = -0.5 / (2 * np.pi * 0.8) * np.cos(2 * np.pi * 0.8 * t) + 0.5 / (2 * np.pi * 0.8)
+    poses, rates, accels = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+    accels[:, 0], rates[:, 0] = acc, vel
+    from hil.manoeuvres import Manoeuvre
+    f = np.tile([0.0, 0.0, -9.81], (n, 1))
+    f[:, 0] = acc
+    man = Manoeuvre("surge", t, f, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 2)))
+    ev = evaluate(_Ideal(poses, rates, accels), man, CFG)
+    np.testing.assert_allclose(ev.platform_f_mps2[:, 0], acc, atol=1e-12)
+    c = ev.metrics["channels"]["felt_f_x"]
+    assert c["rms_error"] == pytest.approx(0.0, abs=1e-9) and c["delay_s"] == 0.0
+
+
+def test_evaluate_washout_on_braking_stays_inside_limits():
+    ev = evaluate(hil.cueing.create("washout", {}, CFG, DT), manoeuvre("braking"), CFG)
+    m = ev.metrics
+    assert m["limit_violations"] == 0
+    assert 0 < m["workspace_use"]["x"] < 1 and 0 < m["workspace_use"]["pitch"] < 1
+    assert m["channels"]["felt_f_x"]["nrms_error"] is not None
+    assert set(m["channels"]) == set(CHANNELS)
+    assert sum(m["status_counts"].values()) == len(ev.t_s) - 1
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_manoeuvres_are_physically_consistent(name):
+    m = manoeuvre(name)
+    np.testing.assert_allclose(m.f_mps2[0], [0.0, 0.0, -9.81], atol=1e-12)
+    np.testing.assert_allclose(m.omega_radps[0], 0.0, atol=1e-12)
+    np.testing.assert_array_equal(m.t_s, np.arange(len(m)) * 0.01)
+    # Lateral force from v * r (roll and pitch modes are small).
+    ay = m.velocity_mps[:, 0] * m.omega_radps[:, 2]
+    assert np.max(np.abs(m.f_mps2[:, 1] - ay)) < 0.05 * max(1.0, np.max(np.abs(ay))) + 0.2
+    assert np.max(np.abs(m.euler_rad[:, :2])) < math.radians(4)
+    assert np.linalg.norm(m.f_mps2, axis=1).min() > 9.0
+    if name == "mixed_drive":
+        assert m.t_s[-1] >= 120.0
+
+
+def _write(tmp_path, text, name="tele.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+HEADER = ("time_s,specific_force_x_mps2,specific_force_y_mps2,specific_force_z_mps2,"
+          "angular_velocity_x_radps,angular_velocity_y_radps,angular_velocity_z_radps\n")
+
+
+def test_load_motion_csv_reads_and_errors(tmp_path):
+    ok = _write(tmp_path, HEADER + "0.0,0,0,-9.81,0,0,0\n0.01,1.0,0,-9.81,0,0,0.1\n")
+    m = load_motion_csv(ok)
+    assert m.f_mps2.shape == (2, 3) and m.omega_radps[1, 2] == 0.1 and m.dt_s == pytest.approx(0.01)
+    assert np.all(np.isnan(m.euler_rad))
+    bad = _write(tmp_path, HEADER.replace("specific_force_y_mps2", "spec_y") + "0,0,0,-9.81,0,0,0\n", "b.csv")
+    with pytest.raises(ConfigError, match=r"b\.csv.*specific_force_y_mps2"):
+        load_motion_csv(bad)
+    nan = _write(tmp_path, HEADER + "0.0,0,0,-9.81,0,0,0\n0.01,nan,0,-9.81,0,0,0\n", "n.csv")
+    with pytest.raises(ConfigError, match=r"n\.csv.*line 3.*specific_force_x_mps2"):
+        load_motion_csv(nan)
+    text = _write(tmp_path, HEADER + "0.0,0,0,-9.81,0,0,0\n0.01,x,0,-9.81,0,0,0\n", "t.csv")
+    with pytest.raises(ConfigError, match="expected a number, found 'x'"):
+        load_motion_csv(text)
+    with pytest.raises(ConfigError, match="not found"):
+        load_motion_csv(tmp_path / "missing.csv")
+    with pytest.raises(ConfigError, match="unknown manoeuvre 'brakin'.*did you mean 'braking'"):
+        manoeuvre("brakin")
