@@ -130,3 +130,57 @@ def test_cli_bad_input_is_one_clear_line_and_exit_2(tmp_path, args, message):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not out.exists()
+
+
+def _write_bad_telemetry(tmp_path: Path) -> Path:
+    csv = tmp_path / "bad.csv"
+    csv.write_text("time_s,specific_force_x_mps2\n0.0,0.0\n0.01,0.1\n")
+    scen = tmp_path / "bad_scenario.toml"
+    scen.write_text(f'description = "bad"\nkind = "telemetry"\nduration_s = 0.01\n'
+                    f'[telemetry]\ncsv = "{csv}"\n')
+    return scen
+
+
+def test_cli_bad_scenario_csv_and_fmu_that_does_not_fill_the_role(tmp_path):
+    from hil.fmus import build
+    scen = _write_bad_telemetry(tmp_path)
+    out = tmp_path / "run1"
+    proc = subprocess.run([sys.executable, "-m", "hil", "run", "--set", f'run.scenario="{scen}"', "--out", str(out),
+                           "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "bad.csv" in proc.stderr and "specific_force_y_mps2" in proc.stderr
+    assert not out.exists()
+    # An FMU that is not a vehicle: the damped oscillator of the framework tests.
+    osc = build(Path(__file__).parent / "fmu_models" / "oscillator", tmp_path / "fmus", 2)
+    out = tmp_path / "run2"
+    proc = subprocess.run([sys.executable, "-m", "hil", "run", "--set", f'vehicle.fmu="{osc}"', "--set",
+                           "run.duration_s=0.1", "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "steering_wheel_angle_rad" in lines[0], proc.stderr
+    assert not out.exists()
+
+
+def test_ctrl_c_leaves_a_readable_trace_and_a_summary_saying_why(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--set", 'cueing.algorithm="washout"',
+                             "--set", 'run.scenario="country_road"', "--out", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out / "trace.csv").exists():
+        time.sleep(0.2)
+    time.sleep(3.0)                       # let it record a few hundred rows
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert "interrupt" in summary["reason"].lower()
+    names, _, data = read_trace(out / "trace.csv")
+    assert 10 < data.shape[0] < 19501 and np.all(np.isfinite(data[:, 0]))
+    assert summary["sim_time_s"] == pytest.approx(data[-1, 0], abs=0.011)
+    assert (out / "can.blf").stat().st_size > 0

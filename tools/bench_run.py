@@ -1,0 +1,94 @@
+#!/usr/bin/env python3
+"""Benchmark the whole bench: real-time factor and per-tick cost breakdown, MPC and washout in one run.
+
+    python tools/bench_run.py [--scenario NAME] [--duration S] [--json PATH]
+
+Runs the built-in default configuration (configs/default.toml: 1 kHz FMUs, 100 Hz cueing, 1 kHz
+setpoint frames over the virtual CAN bus) once with ``cueing.algorithm = "mpc"`` and once with
+``"washout"``, as fast as possible, and reports for each the real-time factor (simulated time /
+wall time of the run loop) and the mean cost per 1 ms tick of each part of the loop, from the
+master's per-block accounting:
+
+    fmu_vehicle, fmu_platform   FMU set + doStep + get (through hil.fmu_slave)
+    cueing                      the algorithm's step (MPC solve) + inverse kinematics, per tick
+    can_tx                      setpoint interpolation, DBC encode + CRC, python-can send, log
+    node                        python-can drain, frame checks, node state machine and limiter
+    perception                  nonlinear vestibular model of vehicle and platform (100 Hz)
+    driver                      driver model (100 Hz)
+    recording_and_master        trace recorder and the master's own loop
+
+Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core.
+Timings depend on the machine and its load: compare the two rows of one run, not across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hil.bench import run_bench  # noqa: E402
+from hil.bench_config import load_bench_config  # noqa: E402
+
+GROUPS = {"fmu_vehicle": ("vehicle",), "fmu_platform": ("platform",), "cueing": ("cueing",),
+          "can_tx": ("link_tx",), "node": ("node",), "perception": ("perception",),
+          "driver": ("driver", "telemetry")}
+
+
+def measure(algorithm: str, scenario: str | None, duration_s: float | None, out: Path) -> dict:
+    sets = [f'cueing.algorithm="{algorithm}"']
+    if scenario:
+        sets.append(f'run.scenario="{scenario}"')
+    if duration_s:
+        sets.append(f"run.duration_s={duration_s}")
+    cfg = load_bench_config(None, sets)
+    _, summary = run_bench(cfg, out / algorithm)
+    master = summary["master"]
+    ticks = max(master["ticks"], 1)
+    costs = master["block_costs"]
+    breakdown = {}
+    for group, blocks in GROUPS.items():
+        breakdown[group] = sum(costs[b]["total_s"] for b in blocks if b in costs) / ticks * 1e6
+    breakdown["recording_and_master"] = master["overhead_us_per_tick"]
+    return {"realtime_factor": summary["realtime_factor"], "sim_time_s": summary["sim_time_s"],
+            "wall_time_s": summary["wall_time_s"], "status": summary["status"], "reason": summary["reason"],
+            "us_per_tick": master["wall_time_s"] / ticks * 1e6,
+            "solve_ms": summary["cueing"]["solve_ms"], "breakdown": breakdown,
+            "mean_nrms_error": summary["metrics"].get("mean_nrms_error"),
+            "limit_violations": summary["metrics"].get("limit_violations")}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", help="scenario (default: the default config's double lane change)")
+    ap.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    ap.add_argument("--json", help="write the results as JSON here")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as tmp:
+        results = {algo: measure(algo, args.scenario, args.duration, Path(tmp)) for algo in ("mpc", "washout")}
+    keys = list(GROUPS) + ["recording_and_master"]
+    print(f"{'':22s}" + "".join(f"{a:>12s}" for a in results))
+    print(f"{'real-time factor':22s}" + "".join(f"{r['realtime_factor']:11.2f}x" for r in results.values()))
+    print(f"{'us per 1 ms tick':22s}" + "".join(f"{r['us_per_tick']:12.1f}" for r in results.values()))
+    for k in keys:
+        print(f"  {k:20s}" + "".join(f"{r['breakdown'][k]:12.1f}" for r in results.values()))
+    print(f"{'solve p99 (ms)':22s}" + "".join(f"{r['solve_ms']['p99']:12.2f}" for r in results.values()))
+    print(f"{'mean NRMS error':22s}" + "".join(f"{r['mean_nrms_error']:12.3f}" if r["mean_nrms_error"] is not None
+                                                else f"{'-':>12s}" for r in results.values()))
+    print(f"{'status':22s}" + "".join(f"{r['status']:>12s}" for r in results.values()))
+    for algo, r in results.items():
+        if r["status"] != "completed":
+            print(f"{algo}: {r['reason']}")
+    print(f"(cpu count {os.cpu_count()}; single-threaded loop)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
