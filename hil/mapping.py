@@ -213,7 +213,7 @@ def _near_misses(name: str, signal: Signal, variables: Mapping[str, Any], declar
     close = difflib.get_close_matches(name, pool, n=3, cutoff=0.55)
     convertible = []
     for n in pool:
-        if n in close:
+        if n in close or not _var_unit(variables[n]):
             continue
         try:
             unit_conversion(_var_unit(variables[n]) or "1", signal.unit, signal.name, declared)
@@ -325,8 +325,10 @@ _LEG_SP = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
 FLAG_FK = 8
 
 
-def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretisation of the state-variable filter ``ω³/(s+ω)³`` with states (y, ẏ, ÿ).
+def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact discretisation of the state-variable filter ``ω³/(s+ω)³`` (states y, ẏ, ÿ) for an
+    input interpolated linearly between samples (first-order hold; a staircase input would make
+    ÿ ripple by about ω³·Δu·h).
 
     Parameters
     ----------
@@ -338,18 +340,20 @@ def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarra
     Returns
     -------
     Ad : ndarray (3, 3)
-    Bd : ndarray (3,)
-        ``q[k+1] = Ad q[k] + Bd u[k+1]``.
+    B0, B1 : ndarray (3,)
+        ``q[k+1] = Ad q[k] + B0 u[k] + B1 u[k+1]``.
     """
     from scipy.linalg import expm
 
     w = 2.0 * math.pi * bandwidth_hz
-    M = np.zeros((4, 4))
+    M = np.zeros((5, 5))
     M[0, 1] = M[1, 2] = 1.0
     M[2, :3] = (-w ** 3, -3.0 * w ** 2, -3.0 * w)
     M[2, 3] = w ** 3
+    M[3, 4] = 1.0
     E = expm(M * h_s)
-    return E[:3, :3], E[:3, 3]
+    g1, g2 = E[:3, 3], E[:3, 4] / h_s
+    return E[:3, :3], g1 - g2, g2
 
 
 class _RoleInputPort:
@@ -529,13 +533,15 @@ class RoleSlave:
         legs = vals[self._col(_LEGS)]
         u = np.concatenate([pose, legs])
         if self._q is None:
-            self._q = np.vstack([u, np.zeros(12), np.zeros(12)])
+            self._q = np.vstack([u, np.zeros(12), np.zeros(12), u])   # row 3: the last input
         elif h_s is not None:
             key = round(h_s, 12)
             if key not in self._svf:
                 self._svf[key] = svf_matrices(self.bandwidth_hz, h_s)
-            Ad, Bd = self._svf[key]
-            self._q = Ad @ self._q + np.outer(Bd, u)
+            Ad, B0, B1 = self._svf[key]
+            q = self._q
+            q[:3] = Ad @ q[:3] + np.outer(B0, q[3]) + np.outer(B1, u)
+            q[3] = u
         q = self._q
         self._fill(_RATE, q[1, :6])
         self._fill(_ACC, q[2, :6])
