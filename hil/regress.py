@@ -31,7 +31,8 @@ Two comparisons, chosen by ``mode``:
 
 Discrete signals (``node_state``, ``platform_limit_flags``, any unit-``"1"`` signal whose golden
 values are all integers, and signals listed under ``[discrete]``) compare exactly: tolerance 0
-in grid mode, ``dy = 0`` in tube mode. ``cueing_solve_ms`` (wall-clock time) is never compared
+in grid mode, ``dy = 0`` in tube mode, where the
+golden state is held between its samples (zero-order hold) instead of interpolated. ``cueing_solve_ms`` (wall-clock time) is never compared
 unless the tolerance file names it under ``[signals]``.
 
 Default tolerances by unit (:data:`UNIT_TOLERANCES`), about 1e-6 of each quantity's full scale on
@@ -406,12 +407,18 @@ def _failure(name, unit, kind, dev, tol_arr, t, y, r) -> SignalFailure | None:
                          float(r[k]), int(fail.sum()), int(dev.size), float(t[int(np.argmax(fail))]))
 
 
-def _envelope(tr: np.ndarray, r: np.ndarray, t: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """min/max of the piecewise-linear r over [t - dt, t + dt] (clipped to the reference span) and
-    the reference value interpolated at t, each shape t.shape."""
+def _envelope(tr: np.ndarray, r: np.ndarray, t: np.ndarray, dt: float,
+              hold: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """min/max of the reference over [t - dt, t + dt] (clipped to the reference span) and the
+    reference at t, each shape t.shape. The reference is piecewise linear, or with ``hold``
+    piecewise constant (a discrete state keeps its value until the next sample)."""
     a = np.clip(t - dt, tr[0], tr[-1])
     b = np.clip(t + dt, tr[0], tr[-1])
-    ra, rb, rt = np.interp(a, tr, r), np.interp(b, tr, r), np.interp(t, tr, r)
+    if hold:
+        held = lambda x: r[np.searchsorted(tr, x, side="right") - 1]
+        ra, rb, rt = held(a), held(b), held(np.clip(t, tr[0], tr[-1]))
+    else:
+        ra, rb, rt = np.interp(a, tr, r), np.interp(b, tr, r), np.interp(t, tr, r)
     lo, hi = np.minimum(ra, rb), np.maximum(ra, rb)
     j0 = np.searchsorted(tr, a, side="left")
     j1 = np.searchsorted(tr, b, side="right")
@@ -486,10 +493,11 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
                 bad = int(np.argmax(~np.isfinite(r)))
                 raise RegressError(f"{ref.source}: {name} is not finite at t={tr[bad]:.6g} s; the tube "
                                    f"comparison needs a finite golden (use grid mode)")
-            lo, hi, rt = _envelope(tr, r, tt, dt)
+            discrete = tol.is_discrete(name, units[name], r)
+            lo, hi, rt = _envelope(tr, r, tt, dt, hold=discrete)
             with np.errstate(invalid="ignore"):
                 dev = np.where(np.isfinite(y), np.maximum(np.maximum(lo - y, y - hi), 0.0), np.inf)
-            if tol.is_discrete(name, units[name], r):
+            if discrete:
                 f = _failure(name, units[name], "exact", dev, np.zeros_like(dev), tt, y, rt)
             else:
                 atol, _ = tol.tolerance(name, units[name])

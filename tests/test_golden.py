@@ -1,0 +1,70 @@
+"""Golden traces: rerun the bench on each tests/golden/NAME.toml and regress against NAME.csv.
+
+A failure prints the table of failing signals. If the change is intended (cueing retuned, a model
+fixed), regenerate with ``python tools/regen_golden.py NAME`` (it prints what changed) and commit
+the new CSV with the change that caused it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.bench_config import load_bench_config
+from hil.recording import read_trace
+from hil.regress import compare_traces, load_tolerances
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+TOLERANCES = GOLDEN / "tolerances.toml"
+CONFIGS = sorted(p for p in GOLDEN.glob("*.toml") if p.name != TOLERANCES.name)
+MAX_BYTES = 200_000
+
+
+def test_golden_set_is_complete():
+    """Every config has its trace and sidecar, every trace its config; the suite covers both
+    cueing algorithms and the telemetry replay."""
+    stems = {p.stem for p in CONFIGS}
+    csvs = {p.stem for p in GOLDEN.glob("*.csv")}
+    units = {p.name[: -len(".units.json")] for p in GOLDEN.glob("*.units.json")}
+    assert stems == csvs == units
+    algorithms = {load_bench_config(p).cueing.algorithm for p in CONFIGS}
+    scenarios = {load_bench_config(p).run.scenario for p in CONFIGS}
+    assert {"mpc", "washout"} <= algorithms and "telemetry_replay" in scenarios and len(scenarios) >= 4
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+def test_golden_matches_its_config(config):
+    """The golden was made from this config: time span and rate as configured, small file, and
+    physically sane first row (platform parked at rest: specific force (0, 0, -g), f = a - g)."""
+    cfg = load_bench_config(config)
+    csv = config.with_suffix(".csv")
+    assert csv.stat().st_size <= MAX_BYTES, f"{csv.name}: raise run.record_period_s or shorten the run"
+    names, units, data = read_trace(csv)
+    t = data[:, 0]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(cfg.run.duration_s, abs=1e-9)
+    assert np.diff(t) == pytest.approx(cfg.run.record_period_s, abs=1e-9)
+    assert json.loads(config.with_suffix(".units.json").read_text()) == dict(zip(names, units))
+    col = dict(zip(names, data[0]))
+    assert (col["platform_f_x_mps2"], col["platform_f_y_mps2"]) == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert col["platform_f_z_mps2"] == pytest.approx(-9.81, abs=1e-9)
+
+
+@pytest.fixture
+def no_report(monkeypatch):
+    """The golden compares the trace; the HTML report (tested in test_report.py) costs ~1.7 s a run."""
+    import hil.report
+    monkeypatch.setattr(hil.report, "write_report", lambda run_dir: None)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+def test_rerun_matches_golden(config, tmp_path, no_report):
+    from hil.bench import run_bench
+
+    run_dir, summary = run_bench(load_bench_config(config), tmp_path / "run")
+    assert summary["status"] == "completed", summary["reason"]
+    result = compare_traces(run_dir / "trace.csv", config.with_suffix(".csv"), load_tolerances(TOLERANCES))
+    assert result.passed, (result.table() + f"\nIf this change is intended: python tools/regen_golden.py "
+                           f"{config.stem}  (prints what changed), then commit tests/golden/{config.stem}.*")

@@ -1,0 +1,320 @@
+"""hil.regress: grid and tube comparison of traces, tolerance files, exit codes, JUnit XML."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hil.errors import ConfigError
+from hil.regress import (RegressError, Tolerances, Trace, compare_traces, load_tolerances, main)
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / "tests" / "golden"
+TOLERANCES = GOLDEN / "tolerances.toml"
+SMOOTH = "platform_pitch_rad"       # a continuous signal that moves (tilt coordination)
+
+
+def write_trace(path: Path, names, units, data) -> Path:
+    """Write a trace in the recorder's format (repr floats, units sidecar)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [",".join(names)] + [",".join(repr(float(v)) for v in row) for row in np.asarray(data)]
+    path.write_text("\n".join(lines) + "\n")
+    path.with_name(path.stem + ".units.json").write_text(json.dumps(dict(zip(names, units))))
+    return path
+
+
+def cli(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hil", "regress", *map(str, args)], capture_output=True,
+                          text=True, timeout=120)
+
+
+#: Base data of the synthetic changes: a committed golden (3 s at 50 Hz), so these tests do not
+#: depend on today's cueing tuning; only test_rerun_passes runs the bench.
+REF = GOLDEN / "accel_brake_washout.csv"
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Two bench runs of the same short config (telemetry replay, washout, 0.5 s at 100 Hz)."""
+    import hil.report
+    from hil.bench import run_bench
+    from hil.bench_config import load_bench_config
+
+    base = tmp_path_factory.mktemp("runs")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(hil.report, "write_report", lambda run_dir: None)   # the trace is what we compare
+    try:
+        out = []
+        for k in range(2):
+            cfg = load_bench_config(GOLDEN / "telemetry_replay_washout.toml",
+                                    ["run.duration_s=0.5", "run.record_period_s=0.01"])
+            run_dir, summary = run_bench(cfg, base / f"run{k}")
+            assert summary["status"] == "completed", summary["reason"]
+            out.append(run_dir / "trace.csv")
+    finally:
+        mp.undo()
+    return out
+
+
+@pytest.fixture(scope="module")
+def golden_trace():
+    from hil.recording import read_trace
+    names, units, data = read_trace(REF)
+    assert data.shape[0] == 151
+    return Trace(names, units, data, str(REF))
+
+
+def modified(tmp_path: Path, tr: Trace, name: str, data: np.ndarray, names=None) -> Path:
+    return write_trace(tmp_path / f"{name}.csv", names or tr.names, tr.units if names is None else
+                       [dict(zip(tr.names, tr.units))[n] for n in names], data)
+
+
+def test_rerun_passes(runs):
+    p = cli(runs[1], runs[0], "--tolerances", TOLERANCES)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert p.stdout.startswith("PASS") and "ignored: cueing_solve_ms" in p.stdout
+    # the wall-clock column really differs between the runs: it is ignored, not equal
+    res = compare_traces(runs[1], runs[0], Tolerances(signals={"cueing_solve_ms": (0.0, 0.0)}))
+    assert [f.name for f in res.failures] == ["cueing_solve_ms"]
+
+
+def test_one_step_shift_fails(tmp_path, golden_trace):
+    tr = golden_trace
+    data = tr.data.copy()
+    data[1:, 1:] = tr.data[:-1, 1:]                 # values one sample late, same time column
+    path = modified(tmp_path, tr, "shifted", data)
+    p = cli(path, REF, "--tolerances", TOLERANCES)
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "FAIL" in p.stdout and SMOOTH in p.stdout
+    res = compare_traces(path, REF, TOLERANCES)
+    k = tr.names.index(SMOOTH)
+    f = next(f for f in res.failures if f.name == SMOOTH)
+    steps = np.abs(np.diff(tr.data[:, k]))
+    # worst deviation of a one-sample delay = the largest one-sample change of the signal
+    assert f.worst_deviation == pytest.approx(steps.max(), rel=1e-12)
+    assert f.time_s == tr.data[f.index, 0]
+
+
+@pytest.mark.parametrize("kind", ["additive", "gain"])
+def test_one_percent_offset_in_one_signal_fails(tmp_path, golden_trace, kind):
+    tr = golden_trace
+    k = tr.names.index(SMOOTH)
+    data = tr.data.copy()
+    r = tr.data[:, k]
+    data[:, k] = r + 0.01 * np.ptp(r) if kind == "additive" else 1.01 * r
+    path = modified(tmp_path, tr, kind, data)
+    p = cli(path, REF, "--tolerances", TOLERANCES)
+    assert p.returncode == 1 and SMOOTH in p.stdout
+    res = compare_traces(path, REF, TOLERANCES)
+    assert [f.name for f in res.failures] == [SMOOTH]
+    f = res.failures[0]
+    expected = 0.01 * np.ptp(r) if kind == "additive" else 0.01 * np.abs(r).max()
+    assert f.worst_deviation == pytest.approx(expected, rel=1e-9)
+    assert f.tolerance == pytest.approx(1e-6 + 1e-6 * abs(f.golden_value))      # unit "rad" row
+    # the same change passes when that signal is ignored or the tolerance is loosened
+    assert main([str(path), str(REF), "--ignore", SMOOTH]) == 0
+    assert compare_traces(path, REF, Tolerances(signals={"platform_*_rad": (0.02 * np.ptp(r), 0.0)})).passed
+
+
+def test_where_and_when(tmp_path, golden_trace):
+    tr = golden_trace
+    k = tr.names.index("platform_x_m")
+    data = tr.data.copy()
+    data[57, k] += 3e-6
+    data[80, k] += 2e-6
+    res = compare_traces(modified(tmp_path, tr, "blip", data), tr)
+    (f,) = res.failures
+    assert (f.index, f.time_s, f.n_failed, f.first_time_s) == (57, tr.data[57, 0], 2, tr.data[57, 0])
+    assert f.worst_deviation == pytest.approx(3e-6, rel=1e-6) and f.unit == "m"
+    table = res.table()
+    assert "platform_x_m" in table and "2/151" in table and "1.14" in table
+
+
+def test_missing_signal_exit_2_names_it(tmp_path, golden_trace):
+    tr = golden_trace
+    keep = [n for n in tr.names if n != "leg3_len_m"]
+    path = modified(tmp_path, tr, "missing", tr.data[:, [tr.names.index(n) for n in keep]], names=keep)
+    p = cli(path, REF)
+    assert p.returncode == 2 and "leg3_len_m" in p.stderr and "missing" in p.stderr
+    assert main([str(path), str(REF), "--ignore", "leg3_len_m"]) == 0
+
+
+def test_golden_from_another_config_exit_2(runs):
+    # same scenario recorded at 50 Hz: the sample period differs
+    p = cli(runs[0], GOLDEN / "telemetry_replay_washout.csv")
+    assert p.returncode == 2 and "sample period" in p.stderr and "50 Hz" in p.stderr
+    # a driven scenario has the driver and vehicle signals the telemetry replay lacks
+    p = cli(GOLDEN / "telemetry_replay_washout.csv", REF, "--tube")
+    assert p.returncode == 2 and "different signals" in p.stderr and "steering_wheel_angle_rad" in p.stderr
+
+
+def test_time_base_and_unreadable_exit_2(tmp_path, golden_trace):
+    tr = golden_trace
+    short = modified(tmp_path, tr, "short", tr.data[:-3])
+    with pytest.raises(RegressError, match="different time base"):
+        compare_traces(short, REF)
+    with pytest.raises(RegressError, match="different time span"):
+        compare_traces(short, REF, mode="tube")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,x\n0.0,oops\n")
+    bad.with_name("bad.units.json").write_text('{"time_s": "s", "x": "m"}')
+    p = cli(bad, REF)
+    assert p.returncode == 2 and str(bad) in p.stderr and "oops" in p.stderr
+    assert main([str(tmp_path / "nope.csv"), str(REF)]) == 2
+
+
+def test_junit_xml_counts_failures(tmp_path, golden_trace):
+    tr = golden_trace
+    data = tr.data.copy()
+    for name in (SMOOTH, "leg2_len_m"):
+        data[:, tr.names.index(name)] *= 1.01
+    path = modified(tmp_path, tr, "two", data)
+    xml = tmp_path / "junit.xml"
+    assert main([str(path), str(REF), "--tolerances", str(TOLERANCES), "--junit", str(xml)]) == 1
+    suite = ET.parse(xml).getroot()
+    assert suite.tag == "testsuite" and suite.get("failures") == "2"
+    cases = suite.findall("testcase")
+    failed = sorted(c.get("name") for c in cases if c.find("failure") is not None)
+    assert failed == sorted([SMOOTH, "leg2_len_m"])
+    assert int(suite.get("tests")) == len(cases) == len(tr.names) - 1
+    assert [c.get("name") for c in cases if c.find("skipped") is not None] == ["cueing_solve_ms"]
+
+
+def test_discrete_signals_compare_exactly(tmp_path, golden_trace):
+    tr = golden_trace
+    data = tr.data.copy()
+    data[40, tr.names.index("node_state")] += 1e-9           # far below any continuous tolerance
+    res = compare_traces(modified(tmp_path, tr, "disc", data), tr)
+    assert [(f.name, f.kind) for f in res.failures] == [("node_state", "exact")]
+    # unit "1" with integer data is discrete; with fractional data (a pedal) it is continuous
+    t = np.arange(5) * 0.01
+    ref = Trace(["time_s", "gear", "pedal"], ["s", "1", "1"], np.column_stack([t, [1, 1, 2, 2, 3], t * 7.3]))
+    test = Trace(ref.names, ref.units, ref.data + [0.0, 1e-9, 1e-9])
+    assert [f.name for f in compare_traces(test, ref).failures] == ["gear"]
+    assert compare_traces(test, ref, Tolerances(signals={"gear": (1e-6, None)})).passed
+
+
+def test_nan_in_test_only_fails(golden_trace):
+    tr = golden_trace
+    data = tr.data.copy()
+    data[10, tr.names.index("platform_y_m")] = np.nan
+    res = compare_traces(Trace(tr.names, tr.units, data), tr)
+    (f,) = res.failures
+    assert f.name == "platform_y_m" and f.index == 10 and f.worst_deviation == np.inf
+    assert compare_traces(Trace(tr.names, tr.units, data), Trace(tr.names, tr.units, data)).passed
+
+
+# ------------------------------------------------------------------------------------------ tube mode
+def _resample(tr: Trace, t_new: np.ndarray, discrete: set[str]) -> np.ndarray:
+    t = tr.data[:, 0]
+    cols = [t_new]
+    for k, n in enumerate(tr.names[1:], 1):
+        if n in discrete:     # zero-order hold keeps integer states integer
+            cols.append(tr.data[np.searchsorted(t, t_new + 1e-12, side="right") - 1, k])
+        else:
+            cols.append(np.interp(t_new, t, tr.data[:, k]))
+    return np.column_stack(cols)
+
+
+def test_tube_passes_resampled_identical_trace(tmp_path, golden_trace):
+    tr = golden_trace
+    t = tr.data[:, 0]
+    t_new = np.concatenate([[t[0]], np.arange(t[0] + 0.0037, t[-1], 0.0071), [t[-1]]])   # ~141 Hz, off-grid
+    path = modified(tmp_path, tr, "resampled", _resample(tr, t_new, {"node_state", "platform_limit_flags"}))
+    assert cli(path, REF, "--tolerances", TOLERANCES, "--tube").returncode == 0
+    with pytest.raises(RegressError, match="sample period"):
+        compare_traces(path, REF)                        # grid mode refuses another time base
+
+
+def test_tube_catches_one_step_shift_and_one_percent_offset(tmp_path, golden_trace):
+    tr = golden_trace
+    k = tr.names.index(SMOOTH)
+    shifted = tr.data.copy()
+    shifted[1:, 1:] = tr.data[:-1, 1:]
+    p = cli(modified(tmp_path, tr, "shift", shifted), REF, "--tolerances", TOLERANCES, "--tube")
+    assert p.returncode == 1 and SMOOTH in p.stdout
+    offset = tr.data.copy()
+    offset[:, k] += 0.01 * np.ptp(tr.data[:, k])
+    res = compare_traces(modified(tmp_path, tr, "off", offset), REF, TOLERANCES, mode="tube")
+    assert [f.name for f in res.failures] == [SMOOTH]
+    assert res.failures[0].tolerance == pytest.approx(0.002 * np.ptp(tr.data[:, k]))
+    assert res.failures[0].worst_deviation == pytest.approx(0.01 * np.ptp(tr.data[:, k]), rel=1e-9)
+
+
+def _sine(t, shift=0.0, offset=0.0):
+    return Trace(["time_s", "roll_rad"], ["s", "rad"], np.column_stack([t, np.cos(np.pi * (t - shift)) + offset]))
+
+
+def test_tube_analytic_sine():
+    """0.5 Hz unit cosine at 100 Hz (zero slope at both ends): dt = 5 ms, dy = 0.004. A 10 ms delay deviates by at most
+    |r'| (h - dt) = pi * 0.005 = 0.0157 > dy; a 1 % offset (0.02) > dy; a 2 ms delay, inside
+    dt, passes; a 0.1 % offset (0.002) passes."""
+    t = np.arange(301) * 0.01
+    ref = _sine(t)
+    res = compare_traces(_sine(t, shift=0.01), ref, mode="tube")
+    (f,) = res.failures
+    assert f.tolerance == pytest.approx(0.004, rel=1e-3)
+    assert f.worst_deviation == pytest.approx(np.pi * 0.005, rel=0.01)
+    assert not compare_traces(_sine(t, offset=0.02), ref, mode="tube").passed
+    assert compare_traces(_sine(t, shift=0.002), ref, mode="tube").passed
+    assert compare_traces(_sine(t, offset=0.002), ref, mode="tube").passed
+    # the same delay passes a tube twice as wide as the delay (fmpy-like looseness is opt-in only)
+    assert compare_traces(_sine(t, shift=0.01), ref, Tolerances(tube_dt_s=0.02), mode="tube").passed
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.lists(st.floats(-5, 5, allow_nan=False), min_size=4, max_size=40),
+       st.lists(st.floats(0, 1), min_size=1, max_size=60))
+def test_tube_contains_any_linear_resampling(values, fractions):
+    """Identity: points of the reference's own piecewise-linear interpolant are always in its tube."""
+    t = np.arange(len(values)) * 0.02
+    ref = Trace(["time_s", "y_m"], ["s", "m"], np.column_stack([t, values]))
+    t_new = np.unique(np.concatenate([[0.0, t[-1]], np.asarray(fractions) * t[-1]]))
+    test = Trace(ref.names, ref.units, np.column_stack([t_new, np.interp(t_new, t, values)]))
+    assert compare_traces(test, ref, mode="tube").passed
+
+
+# ---------------------------------------------------------------------------------------- tolerances
+def test_tolerance_file_precedence(tmp_path):
+    f = tmp_path / "tol.toml"
+    f.write_text('[units."m/s2"]\natol = 0.5\n[signals."leg*_acc_mps2"]\natol = 1e-3\n'
+                 '[signals.leg1_acc_mps2]\nrtol = 0.1\n[ignore]\nsignals = ["felt_*"]\n'
+                 '[discrete]\nsignals = ["mode_flag"]\n[tube]\ndt_s = 0.004\n')
+    tol = load_tolerances(f)
+    assert tol.tolerance("leg1_acc_mps2", "m/s2") == (0.5, 0.1)          # exact name over the glob
+    assert tol.tolerance("leg2_acc_mps2", "m/s2") == (1e-3, 1e-6)        # glob over the unit row
+    assert tol.tolerance("platform_f_x_mps2", "m/s2") == (0.5, 1e-6)     # [units] over the table
+    assert tol.tolerance("x_m", "m") == (1e-6, 1e-6) and tol.tolerance("x", "furlong") == (1e-6, 1e-6)
+    assert tol.with_overrides(atol=2.0).tolerance("leg1_acc_mps2", "m/s2") == (2.0, 0.1)   # flag wins
+    assert tol.is_ignored("felt_vehicle_f_x_mps2") and tol.is_ignored("cueing_solve_ms")
+    assert not Tolerances(signals={"cueing_solve_ms": (1.0, 0.0)}).is_ignored("cueing_solve_ms")
+    assert tol.is_discrete("mode_flag", "m", np.array([0.5])) and tol.tube_dt_s == 0.004
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[signal.x]\natol = 1\n", r"signal: unknown table \(did you mean 'signals'\?\)"),
+    ("[signals.x]\natl = 1\n", r"signals\.x\.atl: unknown key \(did you mean 'atol'\?\)"),
+    ("[signals.x]\natol = -1\n", r"signals\.x\.atol: expected a finite number >= 0, found -1"),
+    ("[ignore]\nsignals = 'x'\n", r"ignore\.signals: expected a list"),
+    ("[tube]\ndt = 0.1\n", r"tube\.dt: unknown key \(did you mean 'dt_s'\?\)"),
+])
+def test_bad_tolerance_file_names_file_and_key(tmp_path, text, match):
+    f = tmp_path / "tol.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=match) as exc:
+        load_tolerances(f)
+    assert str(f) in str(exc.value)
+
+
+def test_bad_tolerance_file_exit_2(tmp_path, capsys):
+    f = tmp_path / "tol.toml"
+    f.write_text("[signals.x]\natol = 'big'\n")
+    assert main([str(REF), str(REF), "--tolerances", str(f)]) == 2
+    assert "signals.x.atol" in capsys.readouterr().err
