@@ -97,7 +97,8 @@ from hil.errors import ConfigError, HilError
 from hil.recording import read_trace
 
 __all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "RegressError", "Trace",
-           "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances", "load_trace",
+           "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances", "load_trace", "config_of",
+           "config_diff",
            "compare_traces", "main"]
 
 #: unit -> (atol, rtol); see the module docstring for the reasoning.
@@ -169,7 +170,7 @@ class Tolerances:
                        tube_rel: float | None = None) -> "Tolerances":
         """A copy with command-line overrides applied (``None`` keeps the current value)."""
         for name, v in (("--atol", atol), ("--rtol", rtol), ("--tube-dt", tube_dt_s), ("--tube-rel", tube_rel)):
-            _check_nonneg(v, name, self.source)
+            _check_nonneg(v, name, None)
         return Tolerances(self.signals, self.units, self.ignore + tuple(ignore), self.discrete,
                           self.tube_dt_s if tube_dt_s is None else tube_dt_s,
                           self.tube_rel if tube_rel is None else tube_rel,
@@ -209,7 +210,7 @@ class Tolerances:
         return float(atol), float(rtol)
 
 
-def _check_nonneg(v: Any, key: str, file: str) -> None:
+def _check_nonneg(v: Any, key: str, file: str | None) -> None:
     if v is None:
         return
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -300,6 +301,8 @@ class RegressionResult:
     ignored: list[str]
     failures: list[SignalFailure]
     n_samples: int
+    #: Hints for a failing comparison (e.g. where the two configs differ).
+    notes: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -318,7 +321,8 @@ class RegressionResult:
                  f"{f.n_failed}/{f.n_samples}", f"{f.first_time_s:.6g}") for f in self.failures]
         widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
         line = lambda r: "  ".join(s.ljust(w) if i < 2 else s.rjust(w) for i, (s, w) in enumerate(zip(r, widths)))
-        return "\n".join([head, line(cols), line(["-" * w for w in widths]), *map(line, rows)])
+        return "\n".join([head, line(cols), line(["-" * w for w in widths]), *map(line, rows),
+                          *(f"note: {n}" for n in self.notes)])
 
     def to_junit_xml(self, path: str | os.PathLike) -> Path:
         """Write a JUnit XML report: one testcase per signal (ignored ones skipped)."""
@@ -343,6 +347,49 @@ class RegressionResult:
 
 
 # ----------------------------------------------------------------------------------------- comparison
+def config_of(trace_path: str | os.PathLike) -> Path | None:
+    """The bench config a trace came from: ``config.toml`` beside a run folder's ``trace.csv``,
+    or ``NAME.toml`` beside a golden ``NAME.csv``; None if there is none."""
+    p = Path(trace_path)
+    for cand in ((p.parent / "config.toml") if p.name == "trace.csv" else None, p.with_suffix(".toml")):
+        if cand is not None and cand.is_file():
+            return cand
+    return None
+
+
+def config_diff(a: str | os.PathLike, b: str | os.PathLike, limit: int = 6) -> list[str]:
+    """Keys where two bench configs differ after defaults are filled in, as ``key: a vs b``
+    (at most ``limit``; ``run.runs_dir`` is not a difference). Unreadable configs give []."""
+    from hil.bench_config import load_bench_config
+
+    def flat(d: dict, prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            if isinstance(v, dict) and v:
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    try:
+        fa, fb = (flat(load_bench_config(x).to_dict()) for x in (a, b))
+    except (HilError, OSError):
+        return []
+    keys = [k for k in sorted(set(fa) | set(fb)) if k != "run.runs_dir" and fa.get(k) != fb.get(k)]
+    lines = [f"{k}: {fa.get(k, '(unset)')!r} vs {fb.get(k, '(unset)')!r}" for k in keys[:limit]]
+    if len(keys) > limit:
+        lines.append(f"... and {len(keys) - limit} more")
+    return lines
+
+
+def _config_notes(test: Trace, ref: Trace) -> list[str]:
+    ca, cb = config_of(test.source), config_of(ref.source)
+    if ca is None or cb is None:
+        return []
+    diff = config_diff(ca, cb)
+    return [f"configs differ ({ca} vs {cb}): " + "; ".join(diff)] if diff else []
+
+
 def _abs_dev(y: np.ndarray, r: np.ndarray) -> np.ndarray:
     """|y - r| with equal non-finite values (both nan, same inf) counted as 0 and others as inf."""
     with np.errstate(invalid="ignore"):
@@ -461,13 +508,18 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
         raise RegressError(f"mode: expected 'grid' or 'tube', found {mode!r}")
     tol = tolerances if isinstance(tolerances, Tolerances) else load_tolerances(tolerances)
     test, ref = load_trace(trace), load_trace(golden)
-    names = _check_compatible(test, ref, tol)
+    try:
+        names = _check_compatible(test, ref, tol)
+        if mode == "grid":
+            _grid_time_base(test, ref)
+    except RegressError as exc:
+        notes = _config_notes(test, ref)
+        raise RegressError("; ".join([str(exc), *notes])) from None
     tcol, rcol = {n: k for k, n in enumerate(test.names)}, {n: k for k, n in enumerate(ref.names)}
     units = dict(zip(ref.names, ref.units))
     tt, tr = test.data[:, 0], ref.data[:, 0]
     failures: list[SignalFailure] = []
     if mode == "grid":
-        _grid_time_base(test, ref)
         for name in names:
             y, r = test.data[:, tcol[name]], ref.data[:, rcol[name]]
             if tol.is_discrete(name, units[name], r):
@@ -506,7 +558,8 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
             if f is not None:
                 failures.append(f)
     ignored = [n for n in ref.names[1:] if tol.is_ignored(n)]
-    return RegressionResult(mode, test.source, ref.source, names, ignored, failures, int(tt.size))
+    notes = _config_notes(test, ref) if failures else []
+    return RegressionResult(mode, test.source, ref.source, names, ignored, failures, int(tt.size), notes)
 
 
 # ---------------------------------------------------------------------------------------------- CLI

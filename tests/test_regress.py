@@ -150,9 +150,12 @@ def test_golden_from_another_config_exit_2(runs):
     # same scenario recorded at 50 Hz: the sample period differs
     p = cli(runs[0], GOLDEN / "telemetry_replay_washout.csv")
     assert p.returncode == 2 and "sample period" in p.stderr and "50 Hz" in p.stderr
+    # ... and says where the run's config.toml and the golden's NAME.toml differ
+    assert "configs differ" in p.stderr and "run.record_period_s: 0.01 vs 0.02" in p.stderr
     # a driven scenario has the driver and vehicle signals the telemetry replay lacks
     p = cli(GOLDEN / "telemetry_replay_washout.csv", REF, "--tube")
     assert p.returncode == 2 and "different signals" in p.stderr and "steering_wheel_angle_rad" in p.stderr
+    assert "run.scenario: 'telemetry_replay' vs 'accel_brake'" in p.stderr
 
 
 def test_time_base_and_unreadable_exit_2(tmp_path, golden_trace):
