@@ -1,0 +1,81 @@
+"""Reference predictors of the MPC: hold, oracle, and the vehicle-driver vestibular filter."""
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from hil.cueing import mpc_model as M
+from hil.cueing import references as R
+from hil.cueing.base import VehicleMotion
+from hil.errors import CueingError
+from hil.perception import VestibularParams
+
+G = 9.81
+H = np.array([0.01] * 10 + [0.05] * 10 + [0.2] * 10)
+
+
+def _motion(f, w):
+    return VehicleMotion(np.asarray(f, float), np.asarray(w, float))
+
+
+def test_hold_repeats_current_motion_with_gravity_removed():
+    u = R.predict_inputs("hold", _motion([1.0, -2.0, -G], [0.1, 0.2, 0.3]), H, 0.01, G)
+    assert u.shape == (30, 6)
+    np.testing.assert_allclose(u, np.tile([0.1, 0.2, 0.3, 1.0, -2.0, 0.0], (30, 1)), atol=1e-15)
+
+
+def test_oracle_samples_preview_at_stage_starts():
+    preview = [_motion([float(i + 1), 0, -G], [0, 0, 0]) for i in range(400)]
+    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
+    starts = np.concatenate([[0], np.cumsum(np.rint(H / 0.01))[:-1]])
+    # preview[i] is i+1 periods ahead and has f_x = i+1: stage k starts `starts[k]` periods ahead
+    np.testing.assert_allclose(u[:, 3], starts)
+
+
+def test_oracle_holds_last_sample_beyond_preview_and_needs_preview():
+    preview = [_motion([5.0, 0, -G], [0, 0, 0])] * 3
+    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
+    assert u[0, 3] == 0.0 and np.all(u[3:, 3] == 5.0)
+    with pytest.raises(CueingError, match="preview"):
+        R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G)
+
+
+def test_unknown_method_is_named():
+    with pytest.raises(CueingError, match="hold"):
+        R.predict_inputs("holdd", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G)
+
+
+def test_reference_outputs_equal_analytic_step_responses():
+    """Held inputs from rest: felt outputs at the node times equal the step responses of the
+    canal and otolith transfer functions (seed eq. 2.30, 2.42) computed independently."""
+    vp = VestibularParams()
+    plant = M.build_plant(vp)
+    ref = R.ReferenceModel(plant, H, 0.01)
+    u = np.array([0.2, 0.0, 0.0, 1.5, 0.0, 0.0])
+    y = ref.outputs(np.tile(u, (len(H), 1)))
+    t_nodes = np.cumsum(H)
+    tl, ts, ta = vp.tl_s[0], vp.ts_s, vp.ta_s
+    canal = signal.lti([tl * ta, 0, 0], np.polymul(np.polymul([ta, 1], [tl, 1]), [ts, 1]))
+    oto = signal.lti([vp.k * vp.tau_a_s, vp.k], np.polymul([vp.tau_l_s, 1], [vp.tau_s_s, 1]))
+    t = np.arange(0, round(t_nodes[-1] / 0.001) + 1) * 0.001
+    idx = np.rint(t_nodes / 0.001).astype(int)
+    _, yc = signal.step(canal, T=t)
+    _, yo = signal.step(oto, T=t)
+    np.testing.assert_allclose(y[:, 0], 0.2 * yc[idx], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(y[:, 3], 1.5 * yo[idx], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(y[:, [1, 2, 4, 5]], 0.0, atol=1e-15)
+
+
+def test_advance_then_outputs_is_consistent_with_one_long_prediction():
+    plant = M.build_plant()
+    ref = R.ReferenceModel(plant, np.full(5, 0.01), 0.01)
+    u = np.array([0.1, -0.2, 0.05, 1.0, 2.0, -0.5])
+    y_all = ref.outputs(np.tile(u, (5, 1)))
+    ref.advance(u)
+    y_after = ref.outputs(np.tile(u, (5, 1)))
+    np.testing.assert_allclose(y_after[:4], y_all[1:], rtol=1e-12, atol=1e-14)
+
+
+def test_motion_is_finite():
+    assert R.motion_is_finite(_motion([0, 0, -G], [0, 0, 0]))
+    assert not R.motion_is_finite(_motion([np.nan, 0, -G], [0, 0, 0]))
