@@ -68,3 +68,32 @@ def test_rerun_matches_golden(config, tmp_path, no_report):
     result = compare_traces(run_dir / "trace.csv", config.with_suffix(".csv"), load_tolerances(TOLERANCES))
     assert result.passed, (result.table() + f"\nIf this change is intended: python tools/regen_golden.py "
                            f"{config.stem}  (prints what changed), then commit tests/golden/{config.stem}.*")
+
+
+def _regen_tool():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("regen_golden", GOLDEN.parents[1] / "tools" / "regen_golden.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_regen_tool_reports_what_changed(tmp_path):
+    """tools/regen_golden.py: "new" for a missing golden, "unchanged" for an identical trace (the
+    wall-clock column aside), and per changed signal its worst deviation and whether it fails."""
+    tool = _regen_tool()
+    src = GOLDEN / "accel_brake_washout.csv"
+    names, units, data = read_trace(src)
+    assert tool.describe_change(src, tmp_path / "missing.csv") == (True, ["new"])
+    k_solve, k_pitch = names.index("cueing_solve_ms"), names.index("platform_pitch_rad")
+    data = data.copy()
+    data[:, k_solve] += 1.0
+    new = tmp_path / "trace.csv"
+    new.write_text("\n".join([",".join(names)] + [",".join(map(repr, map(float, r))) for r in data]) + "\n")
+    (tmp_path / "trace.units.json").write_text(json.dumps(dict(zip(names, units))))
+    assert tool.describe_change(new, src) == (False, ["unchanged"])
+    data[30, k_pitch] += 5e-3
+    new.write_text("\n".join([",".join(names)] + [",".join(map(repr, map(float, r))) for r in data]) + "\n")
+    changed, lines = tool.describe_change(new, src)
+    assert changed and lines[0].startswith("1 of 74 signals changed, 1 beyond")
+    assert "platform_pitch_rad" in lines[1] and "worst 0.005 rad at t=0.6 s" in lines[1] and "FAILS" in lines[1]

@@ -10,9 +10,14 @@ that exceeds the regression tolerance (tests/golden/tolerances.toml), or "new"::
     python tools/regen_golden.py --check           # only report what would change (exit 1 if any)
     python tools/regen_golden.py -j 2              # two bench runs in parallel
 
-A new golden is made by writing its ``NAME.toml`` (``run.scenario``, ``run.duration_s``,
-``run.record_period_s = 0.02``, ``cueing.algorithm``...) and running this tool with NAME. A run
-that does not complete writes nothing (exit 2).
+A new golden: write its ``NAME.toml`` (``run.scenario``, ``run.duration_s``,
+``run.record_period_s = 0.02``, ``cueing.algorithm``...) and run this tool with NAME, or let the
+tool write the config from ``--set`` overrides (``run.record_period_s = 0.02`` unless given)::
+
+    python tools/regen_golden.py --new step_steer_washout --set run.scenario=step_steer \
+        --set cueing.algorithm=washout --set run.duration_s=3
+
+A run that does not complete writes nothing (exit 2).
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+from hil.errors import ConfigError, HilError
 
 GOLDEN_DIR = Path(__file__).resolve().parents[1] / "tests" / "golden"
 TOLERANCES = GOLDEN_DIR / "tolerances.toml"
@@ -39,9 +46,31 @@ def golden_configs(names: list[str] | None = None, golden_dir: Path = GOLDEN_DIR
         p = Path(n) if n.endswith(".toml") else golden_dir / f"{n}.toml"
         if not p.is_file():
             known = ", ".join(q.stem for q in golden_configs(None, golden_dir))
-            raise SystemExit(f"regen_golden: {p}: no such golden config; known: {known}")
+            raise ConfigError(f"no such golden config; known: {known}", file=str(p))
         out.append(p)
     return out
+
+
+def new_config(name: str, sets: list[str], golden_dir: Path = GOLDEN_DIR) -> Path:
+    """Write ``golden_dir/NAME.toml`` from ``--set`` overrides (validated first); refuse to overwrite."""
+    import tomli_w
+
+    from hil.bench_config import apply_sets, load_bench_config
+
+    path = golden_dir / f"{name}.toml"
+    if path.exists():
+        raise ConfigError("exists already; edit it or choose another name", file=str(path))
+    data = apply_sets({"run": {"record_period_s": 0.02}}, sets)
+    text = (f"# Golden trace config {name} (written by tools/regen_golden.py --new). Every key not\n"
+            f"# given takes its default (hil/bench_config.py); only tools/regen_golden.py rewrites {name}.csv.\n\n"
+            + tomli_w.dumps(data))
+    path.write_text(text)
+    try:
+        load_bench_config(path)
+    except Exception:
+        path.unlink()
+        raise
+    return path
 
 
 def run_golden(config: Path, out_dir: Path) -> tuple[Path, dict]:
@@ -99,12 +128,30 @@ def regen_one(config: Path, check: bool = False) -> tuple[str, bool, list[str], 
 
 
 def main(argv: list[str] | None = None) -> int:
+
+    try:
+        return _main(argv)
+    except HilError as exc:
+        print(f"regen_golden: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("names", nargs="*", help="golden names (default: all in tests/golden/)")
     ap.add_argument("--check", action="store_true", help="report what would change, write nothing; "
                     "exit 1 if anything changed")
     ap.add_argument("-j", "--jobs", type=int, default=1, help="bench runs in parallel (processes)")
+    ap.add_argument("--new", metavar="NAME", help="write tests/golden/NAME.toml from the --set overrides, "
+                    "then make its golden")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --new: a config key, e.g. --set run.scenario=step_steer")
     args = ap.parse_args(argv)
+    if args.sets and not args.new:
+        ap.error("--set goes with --new NAME")
+    if args.new:
+        print(f"wrote {new_config(args.new, args.sets)}")
+        args.names = [*args.names, args.new]
     configs = golden_configs(args.names)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
