@@ -31,9 +31,9 @@ Two comparisons, chosen by ``mode``:
 
 Discrete signals (``node_state``, ``platform_limit_flags``, any unit-``"1"`` signal whose golden
 values are all integers, and signals listed under ``[discrete]``) compare exactly: tolerance 0
-in grid mode, ``dy = 0`` in tube mode, where the
-golden state is held between its samples (zero-order hold) instead of interpolated. ``cueing_solve_ms`` (wall-clock time) is never compared
-unless the tolerance file names it under ``[signals]``.
+in grid mode; in tube mode ``dy = 0`` and the golden state is held between its samples
+(zero-order hold) instead of interpolated. ``cueing_solve_ms`` (wall-clock time) is never
+compared unless the tolerance file names it under ``[signals]``.
 
 Default tolerances by unit (:data:`UNIT_TOLERANCES`), about 1e-6 of each quantity's full scale on
 this bench (positions and angles ~1 m / 1 rad, speeds ~10 m/s, specific forces ~10 m/s2): ten
@@ -315,9 +315,11 @@ class RegressionResult:
                 f"{len(self.failures)} failing" + (f"; ignored: {', '.join(self.ignored)}" if self.ignored else ""))
         if self.passed:
             return head
-        cols = ("signal", "unit", "worst dev", "tolerance", "index", "t [s]", "value", "golden", "failing", "first t [s]")
-        rows = [(f.name, f.unit, f"{f.worst_deviation:.4g}", f"{f.tolerance:.4g}" + (" exact" if f.kind == "exact" else ""),
-                 str(f.index), f"{f.time_s:.6g}", f"{f.value:.6g}", f"{f.golden_value:.6g}",
+        cols = ("signal", "unit", "worst dev", "tolerance", "index", "t [s]", "value", "golden", "failing",
+                "first t [s]")
+        rows = [(f.name, f.unit, f"{f.worst_deviation:.4g}",
+                 f"{f.tolerance:.4g}" + (" exact" if f.kind == "exact" else ""), str(f.index),
+                 f"{f.time_s:.6g}", f"{f.value:.6g}", f"{f.golden_value:.6g}",
                  f"{f.n_failed}/{f.n_samples}", f"{f.first_time_s:.6g}") for f in self.failures]
         widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
         line = lambda r: "  ".join(s.ljust(w) if i < 2 else s.rjust(w) for i, (s, w) in enumerate(zip(r, widths)))
