@@ -117,8 +117,8 @@ class MpcParams:
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
         check_range("envelope_margin", self.envelope_margin, 0.0, 0.5, hi_open=True)
-        check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.2, unit="m")
-        check_range("leg_margin_hard_m", self.leg_margin_hard_m, 0.0, 0.2, unit="m")
+        check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
+        check_range("leg_margin_hard_m", self.leg_margin_hard_m, 0.0, 0.5, unit="m")
         check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
         if self.max_iter < 1:
@@ -152,6 +152,7 @@ class MpcCueing:
     fallback_kinds : Counter of fallbacks used (``"tail"``, ``"brake"``).
     last_qp_time_s : wall time of the last PIQP solve alone, s.
     last_z, last_c : solution and linear cost of the last QP (for cross-checks).
+    last_vectors : ``(c, b, h_l, h_u)`` of the last QP.
     """
 
     name = "mpc"
@@ -217,6 +218,7 @@ class MpcCueing:
         self.last_qp_time_s = 0.0
         self.last_z: np.ndarray | None = None
         self.last_c: np.ndarray | None = None
+        self.last_vectors: tuple | None = None
         self.last_status = None
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None
@@ -240,6 +242,7 @@ class MpcCueing:
         self.last_qp_time_s = time.perf_counter() - t_qp
         self.last_status = status
         self.last_c = c
+        self.last_vectors = (c, b, h_l, h_u)
         u = None
         if status == piqp.PIQP_SOLVED:
             z = np.array(self._solver.result.x)

@@ -1,0 +1,233 @@
+"""MPC cueing: plant matrices against the perception transfer functions, discretisation, limits
+for arbitrary references, QP against an independent solver, determinism, tilt coordination,
+parameter errors, forced solver failure and NaN input."""
+
+import math
+
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings, strategies as st
+from scipy.integrate import solve_ivp
+
+from hil.cueing import mpc_model as M
+from hil.cueing import mpc_qp as Q
+from hil.cueing.base import VehicleMotion
+from hil.cueing.mpc import MpcCueing, MpcParams, create, setpoint_violation
+from hil.errors import ConfigError
+from hil.kinematics import inverse_kinematics, load_platform
+from hil.perception import VestibularParams
+
+G = 9.81
+SMALL_GRID = ((10, 0.01), (5, 0.05), (6, 0.2))      # 1.55 s, fast for tests
+TOL = 1e-7
+
+
+@pytest.fixture(scope="module")
+def platform():
+    return load_platform()
+
+
+@pytest.fixture(scope="module")
+def small_mpc(platform):
+    return create({"grid": SMALL_GRID}, platform, 0.01)
+
+
+def _tf_canal(s, tl, ts, ta):
+    return tl * ta * s**2 / ((ta * s + 1) * (tl * s + 1) * (ts * s + 1))
+
+
+def _tf_oto(s, vp):
+    return vp.k * (vp.tau_a_s * s + 1) / ((vp.tau_l_s * s + 1) * (vp.tau_s_s * s + 1))
+
+
+def _freq(a, b, c, s, i_in, i_out):
+    return (c[i_out] @ np.linalg.solve(s * np.eye(a.shape[0]) - a, b[:, i_in]))
+
+
+@pytest.mark.parametrize("w", [0.05, 0.5, 3.0, 20.0])
+def test_plant_frequency_response_equals_perception_transfer_functions(w):
+    vp = VestibularParams()
+    p = M.build_plant(vp)
+    s = 1j * w
+    for axis in range(3):                          # rotation-cue rate -> felt rate, per axis
+        got = _freq(p.a, p.b, p.c, s, M.U_ROT.start + axis, axis)
+        np.testing.assert_allclose(got, _tf_canal(s, vp.tl_s[axis], vp.ts_s, vp.ta_s), rtol=1e-9)
+    for axis in range(3):                          # acceleration -> felt specific force
+        got = _freq(p.a, p.b, p.c, s, axis, 3 + axis)
+        np.testing.assert_allclose(got, _tf_oto(s, vp), rtol=1e-9)
+    # tilt rate: pitch tilt gives f_x = +g theta, roll tilt gives f_y = -g phi (theta = rate / s)
+    got = _freq(p.a, p.b, p.c, s, M.U_TILT.start + 1, 3)
+    np.testing.assert_allclose(got, _tf_oto(s, vp) * G / s, rtol=1e-9)
+    got = _freq(p.a, p.b, p.c, s, M.U_TILT.start, 4)
+    np.testing.assert_allclose(got, -_tf_oto(s, vp) * G / s, rtol=1e-9)
+    # the canals feel the tilt rate too, and there is no cross-coupling between axes
+    np.testing.assert_allclose(_freq(p.a, p.b, p.c, s, M.U_TILT.start, 0),
+                               _tf_canal(s, vp.tl_s[0], vp.ts_s, vp.ta_s), rtol=1e-9)
+    assert abs(_freq(p.a, p.b, p.c, s, 0, 4)) < 1e-12
+
+
+def test_zoh_is_exact_and_euler_converges():
+    p = M.build_plant()
+    u = np.array([1.0, -0.5, 0.3, 0.05, -0.02, 0.01, 0.01, -0.02])
+    h, n = 0.05, 20
+    sol = solve_ivp(lambda t, x: p.a @ x + p.b @ u, (0, h * n), np.zeros(M.NX), method="DOP853",
+                    rtol=1e-12, atol=1e-14, t_eval=np.arange(1, n + 1) * h)
+    ad, bd = M.discretise(p.a, p.b, h, "zoh")
+    x = np.zeros(M.NX)
+    errs = {}
+    for k in range(n):
+        x = ad @ x + bd @ u
+    np.testing.assert_allclose(x, sol.y[:, -1], rtol=1e-8, atol=1e-10)
+    # position under constant acceleration: a t^2 / 2 exactly
+    np.testing.assert_allclose(x[M.POS], 0.5 * u[:3] * (h * n) ** 2, rtol=1e-10)
+    for hh in (0.01, 0.005):
+        ae, be = M.discretise(p.a, p.b, hh, "euler")
+        x = np.zeros(M.NX)
+        for _ in range(round(h * n / hh)):
+            x = ae @ x + be @ u
+        errs[hh] = np.max(np.abs(x - sol.y[:, -1]))
+    assert 0 < errs[0.005] < errs[0.01]             # first order: error halves with the step
+    assert errs[0.01] / errs[0.005] == pytest.approx(2.0, rel=0.1)
+
+
+motions = st.lists(st.tuples(st.floats(-12, 12), st.floats(-12, 12), st.floats(-20, 0),
+                             st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5),
+                             st.integers(1, 40)), min_size=1, max_size=4)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(motions)
+def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
+    """Piecewise-constant vehicle motions (incl. far beyond what a platform can render)."""
+    mpc = small_mpc
+    mpc.reset()
+    w_prev = np.zeros(3)
+    for fx, fy, fz, p, q, r, n in segments:
+        for _ in range(n):
+            spt = mpc.step(VehicleMotion(np.array([fx, fy, fz]), np.array([p, q, r])))
+            assert setpoint_violation(platform, spt, mpc.u_prev[M.U_TILT],
+                                      mpc.params.tilt_rate_max_radps, TOL) is None
+            legs = inverse_kinematics(platform, spt.pose)
+            assert np.all(legs >= platform.len_min_m - TOL) and np.all(legs <= platform.len_max_m + TOL)
+            assert np.all(spt.pose >= platform.pos_min - TOL) and np.all(spt.pose <= platform.pos_max + TOL)
+            assert np.all(np.abs(spt.rate) <= platform.vel_max + TOL)
+            assert np.all(spt.accel >= platform.acc_min - TOL) and np.all(spt.accel <= platform.acc_max + TOL)
+            assert np.all(np.abs(mpc.u_prev[M.U_TILT]) <= mpc.params.tilt_rate_max_radps + TOL)
+            np.testing.assert_allclose((spt.rate[3:] - w_prev) / 0.01, spt.accel[3:], atol=1e-9)
+            w_prev = spt.rate[3:]
+
+
+def test_qp_solution_matches_osqp(platform):
+    mpc = create({"grid": SMALL_GRID, "eps_abs": 1e-9, "eps_rel": 1e-10}, platform, 0.01)
+    for _ in range(50):      # a non-trivial state: sustained braking and a turn
+        mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
+    spt = mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
+    assert spt.status == "ok"
+    qp, z_piqp = mpc.qp, mpc.last_z
+    c, b, h_l, h_u = mpc.last_vectors
+    a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
+    lo = np.concatenate([b, h_l, qp.x_l])
+    hi = np.concatenate([b, h_u, qp.x_u])
+    solver = osqp.OSQP()
+    solver.setup(sp.triu(qp.P).tocsc(), c, a_all, lo, hi, eps_abs=1e-10, eps_rel=1e-10,
+                 max_iter=400000, polishing=True, verbose=False)
+    res = solver.solve()
+    z_osqp = res.x
+    f_p, f_o = Q.objective(qp, z_piqp, c), Q.objective(qp, z_osqp, c)
+    assert abs(f_p - f_o) <= 1e-4 * abs(f_o)
+    iu = qp.iu(0)
+    np.testing.assert_allclose(z_piqp[iu:iu + M.NU], z_osqp[iu:iu + M.NU], atol=1e-4)
+    np.testing.assert_allclose(z_piqp[:qp.iu(0)], z_osqp[:qp.iu(0)], atol=1e-4)
+
+
+def _run(mpc, n=150):
+    out = []
+    for k in range(n):
+        ax = 3.0 * math.sin(0.02 * k)
+        spt = mpc.step(VehicleMotion(np.array([ax, 1.5 * math.cos(0.03 * k), -G]),
+                                     np.array([0.0, 0.02, 0.2 * math.sin(0.01 * k)])))
+        out.append(np.concatenate([spt.pose, spt.rate, spt.accel, [hash(spt.status)]]))
+    return np.array(out)
+
+
+def test_two_runs_identical(platform):
+    a = _run(create({"grid": SMALL_GRID}, platform, 0.01))
+    b = _run(create({"grid": SMALL_GRID}, platform, 0.01))
+    assert np.array_equal(a, b)
+
+
+def test_sustained_acceleration_tilts_nose_up_at_or_below_tilt_rate_limit(small_mpc):
+    mpc = small_mpc
+    mpc.reset()
+    thetas, tilt_rates = [], []
+    for _ in range(600):
+        spt = mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
+        thetas.append(spt.pose[4])
+        tilt_rates.append(mpc.u_prev[M.U_TILT][1])
+    thetas, tilt_rates = np.array(thetas), np.array(tilt_rates)
+    limit = mpc.params.tilt_rate_max_radps
+    assert thetas[-1] > math.radians(5.0)             # f_x = +g sin(theta) cues the acceleration
+    assert np.all(np.abs(tilt_rates) <= limit + 1e-12)
+    assert np.all(np.abs(np.diff(thetas[200:])) / 0.01 <= limit + 1e-6)   # total pitch rate too
+    assert abs(mpc.x[M.POS][0]) < 0.26                # surge alone cannot sustain it: tilt does
+
+
+@pytest.mark.parametrize("params, key", [
+    ({"q_rate": [-1.0, 0.0, 0.0]}, "q_rate[0]"),
+    ({"grid": [[10, 0.015]]}, "grid"),
+    ({"grid": [[0, 0.01]]}, "grid[0]"),
+    ({"grid": [[10, 0.01], [5, 0.025]]}, "grid"),
+    ({"tilt_rate_max_radps": 0.0}, "tilt_rate_max_radps"),
+    ({"tilt_rate_max_radps": 0.9}, "tilt_rate_max_radps"),
+    ({"leg_margin_soft_m": 0.25}, "leg_margin_soft_m"),
+    ({"discretisation": "rk4"}, "discretisation"),
+    ({"q_rat": [1.0, 1.0, 1.0]}, "q_rat"),
+])
+def test_bad_parameters_name_the_key(platform, params, key):
+    with pytest.raises(ConfigError) as exc:
+        create(params, platform, 0.01, file="bench.toml")
+    assert key in str(exc.value)
+    assert "bench.toml" in str(exc.value) or "cueing.mpc" in str(exc.value)
+
+
+def test_forced_solver_failure_falls_back_inside_limits_and_is_counted(platform):
+    mpc = create({"grid": SMALL_GRID, "max_iter": 1}, platform, 0.01)
+    for k in range(200):
+        spt = mpc.step(VehicleMotion(np.array([6.0 * (k < 100), -5.0, -G]), np.array([0.3, 0.0, 0.5])))
+        assert spt.status.startswith("fallback:solver-max_iter")
+        assert setpoint_violation(platform, spt, mpc.u_prev[M.U_TILT], mpc.params.tilt_rate_max_radps, TOL) is None
+    assert mpc.status_counts[spt.status] == 200
+    assert mpc.fallback_kinds["brake"] == 200         # no plan was ever accepted: braking
+
+
+def test_tail_of_previous_plan_is_used_after_a_failure(platform):
+    mpc = create({"grid": SMALL_GRID}, platform, 0.01)
+    for _ in range(30):
+        mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
+    plan = mpc._plan.copy()
+    mpc._solver.settings.max_iter = 1
+    spt = mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
+    assert spt.status.startswith("fallback:solver") and mpc.fallback_kinds["tail"] == 1
+    np.testing.assert_allclose(mpc.u_prev, np.clip(plan[1], mpc._u_lo, mpc._u_hi))
+
+
+def test_nan_motion_holds_last_valid_and_is_flagged(platform):
+    mpc = create({"grid": SMALL_GRID}, platform, 0.01)
+    ref = create({"grid": SMALL_GRID}, platform, 0.01)
+    good = VehicleMotion(np.array([3.0, 0.0, -G]), np.array([0.0, 0.0, 0.1]))
+    bad = VehicleMotion(np.array([np.nan, 0.0, -G]), np.array([0.0, 0.0, 0.1]))
+    for _ in range(20):
+        mpc.step(good), ref.step(good)
+    for _ in range(10):
+        s_bad, s_ref = mpc.step(bad), ref.step(good)
+        assert s_bad.status == "fallback:nan"
+        np.testing.assert_array_equal(s_bad.pose, s_ref.pose)
+        assert np.all(np.isfinite(s_bad.pose))
+
+
+def test_params_from_dict_and_defaults():
+    p = MpcParams.from_dict({"grid": [[10, 0.01], [20, 0.1]], "reference": "oracle"})
+    assert p.grid == ((10, 0.01), (20, 0.1)) and p.stage_lengths().sum() == pytest.approx(2.1)
+    assert MpcParams().stage_lengths().sum() >= 2.0
