@@ -35,7 +35,8 @@ import hil
 from hil import cueing as _cueing
 from hil.bench_config import BenchConfig, resolve_path
 from hil.cueing.base import VehicleMotion
-from hil.errors import ConfigError, FmuError, HilError
+from hil.errors import ConfigError, FmuError, FmuStepError, HilError
+from hil.faults import QP_FAULT_STATUS, FaultInjector, FaultsParams
 from hil.kinematics import PlatformConfig, inverse_kinematics, leg_jacobian, load_platform
 from hil.master import AsFastAsPossible, Execution, FunctionBlock, Observer, RealTime
 from hil.perception import Perception, VestibularParams
@@ -172,6 +173,10 @@ class _Progress(Observer):
         self.out.flush()
 
 
+class _Discard(Exception):
+    """An injected FMU Discard (the step was not taken)."""
+
+
 class Bench:
     """One bench run: builds every component from a :class:`BenchConfig`, runs, writes outputs.
 
@@ -181,6 +186,9 @@ class Bench:
     progress : bool
         Show a progress line on stderr.
     """
+
+    #: After a vehicle-side failure: longest wait for the node to report parked, s (sim time).
+    SAFE_STOP_TIMEOUT_S = 5.0
 
     def __init__(self, cfg: BenchConfig, *, progress: bool = False):
         from hil.scenarios import load_scenario
@@ -211,6 +219,13 @@ class Bench:
         self.statuses: dict[str, int] = {}
         self.ik_clamped = 0
         self.feedback_rejected = 0
+        self.deadline_misses = 0
+        self.cueing_exceptions = 0
+        self._consecutive_exceptions = 0
+        self.safe_stop: dict[str, Any] | None = None
+        self.fmu_retries = {"vehicle": 0, "platform": 0}
+        self._commands: list[str] = []
+        self.execution: Execution | None = None
         self._remote_state_index = 0
         self._closers: list[Callable[[], None]] = []
         self.vehicle = None
@@ -227,19 +242,17 @@ class Bench:
                               file=cfg.source, key="cueing.mpc.reference")
         self._open_fmus()
         self._open_link()
+        self.faults = None
+        fp = FaultsParams.from_table(cfg.faults, cfg.source)
+        if fp.enabled:
+            self.faults = FaultInjector(fp, self.dt_s, codec=self.codec,
+                                        counter_max_delta=self.node.params.counter_max_delta)
 
     # ------------------------------------------------------------------ building
     def _open_fmus(self) -> None:
-        # Role slaves (hil.mapping.open_role_slave): our FMUs come back as plain FmuSlaves; a
-        # third-party FMU is renamed, converted to SI and completed through its [*.mapping] table.
-        from hil.mapping import open_role_slave
-
         cfg = self.cfg
         if not self.telemetry:
-            self.vehicle = open_role_slave(
-                fmu_file(cfg, "vehicle", self.config_dir), "vehicle", cfg.vehicle.mapping,
-                parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
-                default_parameters={"initial_speed_mps": float(self.scenario.initial_speed_mps)})
+            self.vehicle = open_vehicle_slave(cfg, self.config_dir, self.scenario.initial_speed_mps)
             self._closers.append(self.vehicle.close)
             self._veh_in = self.vehicle.inputs(list(VEHICLE_INPUTS))
             self._veh_out = self.vehicle.outputs(list(VEHICLE_OUTPUTS))
@@ -252,11 +265,7 @@ class Bench:
             self.remote_status: dict[str, Any] = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
             self._fb_half: list[Any] = [None, None]
         else:
-            self.platform = open_role_slave(
-                fmu_file(cfg, "platform", self.config_dir), "platform", cfg.platform.mapping,
-                parameters=cfg.platform.parameters, instance_name="platform", variant=cfg.platform.variant,
-                platform_cfg=self.platform_cfg, file=cfg.source,
-                default_parameters=self.platform_cfg.fmu_parameters())
+            self.platform, _ = open_platform_slave(cfg, self.platform_cfg, self.config_dir)
             self._closers.append(self.platform.close)
             self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
             self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
@@ -298,12 +307,6 @@ class Bench:
         s.veh_in[1] = min(1.0, max(0.0, cmd["throttle"]))
         s.veh_in[2] = min(1.0, max(0.0, cmd["brake"]))
 
-    def _vehicle_before(self, tick: int, t_s: float) -> None:
-        self._veh_in.set(self.state.veh_in)
-
-    def _vehicle_after(self, tick: int, t_s: float) -> None:
-        self.state.veh = np.asarray(self._veh_out.get(), float)
-
     def _telemetry(self, tick: int, t_s: float, h: float) -> None:
         m = self.scenario.motion_at(t_s + h)
         v = self.state.veh
@@ -321,27 +324,68 @@ class Bench:
                              slip_ratio=v[[i["slip_ratio_front"], i["slip_ratio_rear"]]].copy(),
                              tyre_force_x_N=v[[i["tyre_force_x_front_N"], i["tyre_force_x_rear_N"]]].copy())
 
+    def _count(self, status: str) -> None:
+        self.statuses[status] = self.statuses.get(status, 0) + 1
+
+    def _hold(self, tick: int, status: str) -> None:
+        """No new setpoint this period: the stream goes on to the last target and stays there."""
+        s = self.state
+        s.sp_status = status
+        self._count(status)
+        s.sp_from = s.pose_cmd.copy()
+        s.sp_tick = tick
+        self._legs_from = s.legs_sp.copy()
+
     def _cueing(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
+        fault = self.faults.cueing_fault(tick) if self.faults is not None else None
+        if self.safe_stop is not None:
+            return
+        if fault == "overrun":                       # the step missed its deadline: hold
+            self.deadline_misses += 1
+            self._hold(tick, "overrun")
+            return
+        if fault in ("qp_infeasible", "qp_status"):
+            inject = getattr(self.algorithm, "inject_solver_status", None)
+            if inject is None:                       # no QP (washout): hold the last setpoint
+                self._hold(tick, f"fallback:{fault}")
+                return
+            inject(QP_FAULT_STATUS[fault])           # the MPC takes its documented fallback
         preview = None
         if getattr(self.algorithm, "needs_preview", False):
             preview = self.scenario.preview(t_s + self.cue_ticks * self.dt_s,
                                             int(getattr(self.algorithm, "preview_steps", 300)),
                                             self.cfg.cueing.period_s)
-        sp = self.algorithm.step(self._motion(), preview)
+        try:
+            if fault == "exception":
+                raise RuntimeError(f"injected cueing exception at t = {t_s:.3f} s")
+            sp = self.algorithm.step(self._motion(), preview)
+            pose = np.asarray(sp.pose, float)
+            if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"non-finite setpoint {pose!r}")
+        except Exception as exc:  # noqa: BLE001 - a failing cueing step must never move the platform
+            self.cueing_exceptions += 1
+            self._consecutive_exceptions += 1
+            self._hold(tick, "fallback:exception")
+            if self._consecutive_exceptions >= 10:
+                self._begin_safe_stop(tick, t_s, f"cueing failed 10 times in a row (last: {exc})")
+            return
+        self._consecutive_exceptions = 0
+        if sp.solve_time_s > self.cfg.cueing.period_s:
+            self.deadline_misses += 1                # counted; the (late) setpoint is still used
         s.sp_status = sp.status
         s.solve_ms = sp.solve_time_s * 1e3
         self.solve_ms.append(s.solve_ms)
-        self.statuses[sp.status] = self.statuses.get(sp.status, 0) + 1
+        self._count(sp.status)
         s.sp_from = s.pose_cmd.copy()
-        s.sp_to = np.asarray(sp.pose, float)
+        s.sp_to = pose
         s.sp_tick = tick
         # Legs at the new setpoint once per cueing period; the 1 kHz stream interpolates legs.
         legs = inverse_kinematics(self.platform_cfg, s.sp_to)
         lo, hi = self.platform_cfg.len_min_m, self.platform_cfg.len_max_m
-        if np.any(legs < lo) or np.any(legs > hi) or not np.all(np.isfinite(legs)):
-            self.ik_clamped += 1
-            legs = np.clip(np.nan_to_num(legs, nan=1.0), lo, hi)
+        if np.any(legs < lo) or np.any(legs > hi):
+            self.ik_clamped += 1                     # the node clamps too; counted here
+            legs = np.clip(legs, lo, hi)
         self._legs_from = s.legs_sp.copy()
         self._legs_to = legs
 
@@ -350,12 +394,108 @@ class Bench:
         alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
         s.pose_cmd = s.sp_from + alpha * (s.sp_to - s.sp_from)
         s.legs_sp = self._legs_from + alpha * (self._legs_to - self._legs_from)
+        frames = []
         if tick == 0:
-            self.link.send(self.sender.command_frame("engage"), t_s)
+            frames.append(self.sender.command_frame("engage"))
+        while self._commands:
+            frames.append(self.sender.command_frame(self._commands.pop(0)))
         if tick % self.link_ticks == 0:
-            self.link.send_all(self.sender.setpoint_frames(tick, s.legs_sp), t_s)
+            frames.extend(self.sender.setpoint_frames(tick, s.legs_sp))
             if self.remote:
                 s.legs_cmd = s.legs_sp          # what was sent is all the bench knows
+        faults = self.faults
+        if faults is None:
+            self.link.send_all(frames, t_s)
+            return
+        for msg in faults.tx_frames(tick, frames):   # every tick: delayed frames come out on time
+            if faults.bus_error(tick):
+                self.link.stats.send_errors += 1     # as a python-can CanError from send: frame lost
+            else:
+                self.link.send(msg, t_s)
+
+    # ------------------------------------------------------------------ FMU steps and faults
+    def _step_fmu(self, slave, name: str, tick: int, t_s: float, h: float, fault: str | None) -> None:
+        """One FMU step with Discard handling: roll back (FMU state) and retry as two half steps once."""
+        snap = None
+        if (fault == "discard" or self.cfg.run.fmu_snapshots) and slave.can_get_set_state:
+            snap = slave.get_state()
+        try:
+            try:
+                if fault == "error":
+                    raise FmuStepError(f"{name}: Error (injected) in the step from t = {t_s!r} s")
+                if fault == "discard":
+                    raise _Discard()
+                slave.do_step(t_s, h)
+            except (FmuStepError, _Discard) as exc:
+                injected = isinstance(exc, _Discard)
+                if not injected and ("discard" not in str(exc) or snap is None):
+                    raise
+                self.fmu_retries[name] += 1
+                if snap is not None:
+                    slave.set_state(snap)
+                again = self.faults.fmu_fault(name, tick, attempt=1) if self.faults is not None else None
+                if again == "discard":
+                    raise FmuStepError(f"{name}: Discard again in the retry (two half steps) from "
+                                       f"t = {t_s!r} s") from None
+                slave.do_step(t_s, h / 2)
+                slave.do_step(t_s + h / 2, h / 2)
+        finally:
+            if snap is not None:
+                slave.free_state(snap)
+
+    def _vehicle_step(self, tick: int, t_s: float, h: float) -> None:
+        if self.safe_stop is not None:
+            return
+        s = self.state
+        fault = self.faults.fmu_fault("vehicle", tick) if self.faults is not None else None
+        try:
+            self._veh_in.set(s.veh_in)
+            self._step_fmu(self.vehicle, "vehicle", tick, t_s, h, fault)
+            out = np.asarray(self._veh_out.get(), float)
+            if fault == "nan":
+                out[:] = np.nan
+            if not np.all(np.isfinite(out)):
+                bad = [n for n, v in zip(VEHICLE_OUTPUTS, out) if not math.isfinite(v)]
+                raise FmuStepError(f"vehicle: non-finite outputs at t = {t_s + h!r} s: {', '.join(bad[:4])}")
+            s.veh = out
+        except FmuStepError as exc:
+            self._begin_safe_stop(tick, t_s, f"vehicle FMU failed: {exc}")
+
+    def _platform_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        fault = self.faults.fmu_fault("platform", tick) if self.faults is not None else None
+        self._plat_in.set(s.legs_cmd)
+        self._step_fmu(self.platform, "platform", tick, t_s, h, fault)   # Error: the run ends at once
+        out = np.asarray(self._plat_out.get(), float)
+        if fault == "nan":
+            out[:] = np.nan
+        if not np.all(np.isfinite(out)):
+            raise FmuStepError(f"platform: non-finite outputs at t = {t_s + h!r} s")
+        s.plat = out
+        s.limit_flags = int(self._plat_int.get()[0])
+
+    def _begin_safe_stop(self, tick: int, t_s: float, reason: str) -> None:
+        """The vehicle side is gone: hold the last setpoint, command park, end once parked."""
+        if self.safe_stop is not None:
+            return
+        s = self.state
+        self.safe_stop = {"tick": tick, "t_s": t_s, "reason": reason}
+        s.sp_from = s.pose_cmd.copy()
+        s.sp_to = s.pose_cmd.copy()
+        s.sp_tick = tick
+        self._legs_from = s.legs_sp.copy()
+        self._legs_to = s.legs_sp.copy()
+        self._commands.append("park")
+
+    def _watch_safe_stop(self, tick: int, t_s: float, state: str) -> None:
+        stop = self.safe_stop
+        if stop is None:
+            return
+        if state == "parked":
+            self.execution.request_stop(f"{stop['reason']}; platform parked at t = {t_s:.3f} s", failed=True)
+        elif t_s - stop["t_s"] > self.SAFE_STOP_TIMEOUT_S:
+            self.execution.request_stop(f"{stop['reason']}; the platform did NOT report parked within "
+                                        f"{self.SAFE_STOP_TIMEOUT_S} s (node state {state})", failed=True)
 
     def _node(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -365,6 +505,7 @@ class Bench:
         if out:
             self.node_link.send_all(out, t_s)
         self._status_frames += len(self.link.drain(t_s))
+        self._watch_safe_stop(tick, t_s, self.node.state)
 
     def _fill_platform(self, est: dict[str, np.ndarray], legs: np.ndarray) -> None:
         """The platform signals from a leg-feedback estimate (remote platform)."""
@@ -412,14 +553,7 @@ class Bench:
                                                           "other": int(v["RejectedOther"])}}
                 if state in NODE_STATES:
                     self._remote_state_index = NODE_STATES.index(state)
-
-    def _platform_before(self, tick: int, t_s: float) -> None:
-        self._plat_in.set(self.state.legs_cmd)
-
-    def _platform_after(self, tick: int, t_s: float) -> None:
-        s = self.state
-        s.plat = np.asarray(self._plat_out.get(), float)
-        s.limit_flags = int(self._plat_int.get()[0])
+        self._watch_safe_stop(tick, t_s, self.remote_status["final_state"])
 
     def _perception(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -485,8 +619,6 @@ class Bench:
         """Run the scenario, write every output into ``run_dir``, return the summary."""
         import tomli_w
 
-        from hil.master import SlaveBlock
-
         cfg = self.cfg
         run_dir = Path(run_dir)
         (run_dir / "config.toml").write_text(tomli_w.dumps(_json_safe_toml(cfg.to_dict())))
@@ -502,6 +634,9 @@ class Bench:
             self._perc_plat.reset(self.state.plat[HEAD_SLICE])
             ex = Execution(self.dt_s, clock=(RealTime(overrun=cfg.run.overrun_policy) if cfg.run.realtime
                                              else AsFastAsPossible()))
+            self.execution = ex
+            if self.faults is not None:
+                ex.add_manipulator(self.faults)
             if self.telemetry:
                 self.state.motion = self.scenario.motion_at(0.0)
                 self._telemetry(0, -self.dt_s, self.dt_s)
@@ -509,8 +644,7 @@ class Bench:
             else:
                 self._driver_model = self.scenario.make_driver()
                 ex.add_block(FunctionBlock("driver", self.cue_ticks, self._driver))
-                ex.add_block(SlaveBlock("vehicle", self.vehicle, 1, before=self._vehicle_before,
-                                        after=self._vehicle_after))
+                ex.add_block(FunctionBlock("vehicle", 1, self._vehicle_step))
             self._perc_veh.reset(self.state.veh[0:3])
             ex.add_block(FunctionBlock("cueing", self.cue_ticks, self._cueing))
             ex.add_block(FunctionBlock("link_tx", 1, self._link_tx))
@@ -518,8 +652,7 @@ class Bench:
                 ex.add_block(FunctionBlock("remote_platform", 1, self._remote_platform))
             else:
                 ex.add_block(FunctionBlock("node", 1, self._node))
-                ex.add_block(SlaveBlock("platform", self.platform, 1, before=self._platform_before,
-                                        after=self._platform_after))
+                ex.add_block(FunctionBlock("platform", 1, self._platform_step))
             ex.add_block(FunctionBlock("perception", self.rec_ticks, self._perception,
                                        offset_ticks=self.rec_ticks - 1))
             recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks)
@@ -584,7 +717,8 @@ class Bench:
                              "steps": len(self.solve_ms),
                              "solve_ms": {"p50": float(np.percentile(solve, 50)),
                                           "p99": float(np.percentile(solve, 99)), "max": float(solve.max())},
-                             "status_counts": dict(self.statuses), "setpoints_outside_stroke": self.ik_clamped}
+                             "status_counts": dict(self.statuses), "setpoints_outside_stroke": self.ik_clamped,
+                             "deadline_misses": self.deadline_misses, "exceptions": self.cueing_exceptions}
         elapsed = max(result.sim_time_s, self.dt_s)
         link = self.link.stats.to_dict(elapsed)
         if self.remote:
@@ -609,6 +743,11 @@ class Bench:
                            "bus_load": link["bus_load"],
                            "bench": link, "node": nlink}
         summary["platform_node"] = node
+        summary["fmu_retries"] = dict(self.fmu_retries)
+        if self.safe_stop is not None:
+            summary["safe_stop"] = dict(self.safe_stop)
+        if self.faults is not None:
+            summary["faults"] = self.faults.summary()
         summary["master"] = result.summary()
         summary["limits"] = {"pos_min": self.platform_cfg.pos_min, "pos_max": self.platform_cfg.pos_max,
                              "len_min_m": self.platform_cfg.len_min_m, "len_max_m": self.platform_cfg.len_max_m}
@@ -655,18 +794,24 @@ def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
     return path
 
 
-def open_slave(cfg: BenchConfig, which: str, parameters: dict[str, Any], config_dir: Path | None):
-    """Instantiate the ``vehicle`` or ``platform`` FMU of ``cfg`` (our names, or through its mapping)."""
-    from hil.fmu_slave import FmuSlave
+def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_mps: float = 0.0):
+    """The vehicle FMU of ``cfg`` by role names (hil.mapping: our FMU as is, a third-party one mapped)."""
+    from hil.mapping import open_role_slave
 
-    return FmuSlave(fmu_file(cfg, which, config_dir), which, parameters)
+    return open_role_slave(fmu_file(cfg, "vehicle", config_dir), "vehicle", cfg.vehicle.mapping,
+                           parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
+                           default_parameters={"initial_speed_mps": float(initial_speed_mps)})
 
 
 def open_platform_slave(cfg: BenchConfig, platform_cfg: PlatformConfig, config_dir: Path | None):
-    """The platform FMU with its parameters from the geometry file; returns (slave, fmu path)."""
-    params = {**platform_cfg.fmu_parameters(), **cfg.platform.parameters}
-    slave = open_slave(cfg, "platform", params, config_dir)
-    return slave, fmu_file(cfg, "platform", config_dir)
+    """The platform FMU by role names, its geometry parameters from the geometry file; (slave, path)."""
+    from hil.mapping import open_role_slave
+
+    path = fmu_file(cfg, "platform", config_dir)
+    slave = open_role_slave(path, "platform", cfg.platform.mapping, parameters=cfg.platform.parameters,
+                            instance_name="platform", variant=cfg.platform.variant, platform_cfg=platform_cfg,
+                            file=cfg.source, default_parameters=platform_cfg.fmu_parameters())
+    return slave, path
 
 
 def run_bench(cfg: BenchConfig, out: str | Path | None = None, *, progress: bool = False) -> tuple[Path, dict]:

@@ -40,6 +40,9 @@ class RunParams:
     overrun_policy: Literal["continue", "skip", "stop"] = "continue"
     #: Folder under which each run gets its own folder (``--out`` overrides the whole path).
     runs_dir: str = "runs"
+    #: Snapshot each FMU's state before every step so that a real ``Discard`` can be rolled back
+    #: and retried (costs a get/free of the FMU state per step; injected discards always work).
+    fmu_snapshots: bool = False
 
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
