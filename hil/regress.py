@@ -28,6 +28,9 @@ Two comparisons, chosen by ``mode``:
       fmpy's ``validate_signal`` band (10 % of range, ±1 % of the span) is far looser.
 
     Both are overridable (``tube_dt_s``, ``tube_rel``, or ``[tube] dt_s/rel`` in the file).
+    Only the test's samples are checked (as csv-compare): a test trace sampled more finely than
+    the golden can leave the tube between golden samples where a signal bends sharply (leg
+    accelerations at 50 Hz), so make the finer trace the golden.
 
 Discrete signals (``node_state``, ``platform_limit_flags``, any unit-``"1"`` signal whose golden
 values are all integers, and signals listed under ``[discrete]``) compare exactly: tolerance 0
