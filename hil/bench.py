@@ -208,6 +208,7 @@ class Bench:
         self.n_ticks = int(round(self.duration_s / dt))
         self.cue_ticks = int(round(cfg.cueing.period_s / dt))
         self.rec_ticks = int(round(cfg.run.record_period_s / dt))
+        self.perc_ticks = int(round(cfg.run.perception_period_s / dt))
         self.link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
         self.telemetry = self.scenario.kind == "telemetry"
         #: No platform FMU in this process: the platform answers over the CAN bus (hil platform-node
@@ -286,7 +287,9 @@ class Bench:
         channel = cfg.link.channel
         if cfg.link.interface == "virtual" and not self.remote:
             # A private in-process channel per run, so parallel benches never cross-talk.
-            channel = f"{channel}-{id(self):x}"
+            # (It must not end in digits: python-can's BLF writer reads trailing digits as a
+            # 16-bit channel number.)
+            channel = f"{channel}-{id(self):x}-sil"
         node_params = from_dict(NodeParams, {"dt_s": self.dt_s, "setpoint_period_s": self.link_ticks * self.dt_s,
                                              **cfg.node}, key="node", file=cfg.source)
         self.node = PlatformNode(self.platform_cfg, node_params, codec)
@@ -628,8 +631,8 @@ class Bench:
         wall0 = time.perf_counter()
         try:
             self.link.start_log(run_dir / f"can.{cfg.link.log_format}")
-            self._perc_veh = Perception(VestibularParams(), cfg.run.record_period_s)
-            self._perc_plat = Perception(VestibularParams(), cfg.run.record_period_s)
+            self._perc_veh = Perception(VestibularParams(), cfg.run.perception_period_s)
+            self._perc_plat = Perception(VestibularParams(), cfg.run.perception_period_s)
             self._perc_veh.reset(self.state.veh[0:3] if np.all(np.isfinite(self.state.veh[0:3])) else None)
             self._perc_plat.reset(self.state.plat[HEAD_SLICE])
             ex = Execution(self.dt_s, clock=(RealTime(overrun=cfg.run.overrun_policy) if cfg.run.realtime
@@ -653,8 +656,8 @@ class Bench:
             else:
                 ex.add_block(FunctionBlock("node", 1, self._node))
                 ex.add_block(FunctionBlock("platform", 1, self._platform_step))
-            ex.add_block(FunctionBlock("perception", self.rec_ticks, self._perception,
-                                       offset_ticks=self.rec_ticks - 1))
+            ex.add_block(FunctionBlock("perception", self.perc_ticks, self._perception,
+                                       offset_ticks=self.perc_ticks - 1))
             recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks)
             ex.add_observer(recorder)
             if self.progress:

@@ -34,6 +34,9 @@ class RunParams:
     dt_s: float = 0.001
     #: Trace sample period, s (a multiple of dt_s).
     record_period_s: float = 0.01
+    #: Step of the nonlinear perception model (felt signals), s: fixed, so the felt signals do not
+    #: depend on the trace rate.
+    perception_period_s: float = 0.01
     #: Pace the run to the wall clock (``--realtime``).
     realtime: bool = False
     #: What to do when a real-time tick misses its deadline.
@@ -49,6 +52,8 @@ class RunParams:
         check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
         check_range("record_period_s", self.record_period_s, self.dt_s, 1.0, unit="s")
         _check_multiple("record_period_s", self.record_period_s, self.dt_s)
+        check_range("perception_period_s", self.perception_period_s, self.dt_s, 0.05, unit="s")
+        _check_multiple("perception_period_s", self.perception_period_s, self.dt_s)
 
 
 @dataclass(frozen=True)

@@ -169,6 +169,9 @@ class Path:
         else:
             lo = max(int(np.searchsorted(s, s_hint_m - window_m)) - 1, 0)
             hi = min(int(np.searchsorted(s, s_hint_m + window_m)) + 1, s.size - 1)
+            # A hint beyond either end still searches the end segment (never an empty window).
+            lo = min(lo, s.size - 2)
+            hi = max(hi, lo + 1)
         x0, y0 = self.x_m[lo:hi], self.y_m[lo:hi]
         dx, dy = self.x_m[lo + 1:hi + 1] - x0, self.y_m[lo + 1:hi + 1] - y0
         seg2 = dx * dx + dy * dy

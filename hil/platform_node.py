@@ -103,6 +103,9 @@ class NodeParams:
         Park pose: every leg at neutral + this, m (0: neutral; negative: a low park position).
     ramp_vel_mps, ramp_acc_mps2 : float
         Speed and acceleration limits of the engage, park and fault ramps.
+    brake_acc_mps2 : float
+        Leg deceleration towards the last setpoint when setpoints go stale while engaged, and of a
+        leg still faster than ``ramp_vel_mps`` when parking or after a fault, m/s².
     counter_max_delta : int
         Largest accepted alive-counter step (1..15); 1 tolerates no lost frame.
     stroke_margin_m : float
@@ -130,6 +133,10 @@ class NodeParams:
     latch_limit_fault: bool = False
     engage_tol_m: float = 1e-4
     status_period_s: float = 0.01
+    #: Leg deceleration when setpoints go stale (none for a setpoint period while engaged): the
+    #: legs come to rest at the last setpoint at this rate instead of the hard limit, so a silent
+    #: link never jolts the platform past its DOF acceleration envelope, m/s².
+    brake_acc_mps2: float = 3.0
 
     def __post_init__(self):
         check_range("dt_s", self.dt_s, 0.0, lo_open=True, unit="s")
@@ -146,6 +153,7 @@ class NodeParams:
         check_range("stroke_margin_m", self.stroke_margin_m, 0.0, unit="m")
         check_range("e2e_error_limit", self.e2e_error_limit, 0)
         check_range("engage_tol_m", self.engage_tol_m, 0.0, lo_open=True, unit="m")
+        check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
 
 
 @dataclass
@@ -509,6 +517,8 @@ class PlatformNode:
             target, tvel = self._target(k)
             if st == "engaged":
                 rv, ra = vmax, amax
+                if k - self._seg_k0 + 1 > self.sp_ticks:     # stale: come to rest gently
+                    ra = min(par.brake_acc_mps2, amax)
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source = "hold"
             target, tvel = list(self.p), [0.0] * 6
@@ -520,8 +530,15 @@ class PlatformNode:
         self._source = source
         dt, lo, hi = self.dt, self.lo, self.hi
         p_old = self.p
-        p_new = [limit_step(p_old[i], self.v[i], target[i], tvel[i], tvp[i], lo, hi, vmax, amax, rv, ra, dt)
-                 for i in range(6)]
+        if source == "park":
+            # A leg still faster than the park ramp (a fault while moving) first slows down at
+            # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp.
+            brake = min(par.brake_acc_mps2, amax)
+            p_new = [limit_step(p_old[i], self.v[i], target[i], 0.0, 0.0, lo, hi, vmax, amax, rv,
+                                brake if abs(self.v[i]) > rv + 1e-9 else ra, dt) for i in range(6)]
+        else:
+            p_new = [limit_step(p_old[i], self.v[i], target[i], tvel[i], tvp[i], lo, hi, vmax, amax, rv, ra, dt)
+                     for i in range(6)]
         self._tvel_prev = tvel
         self.v = [(b - a) / dt for a, b in zip(p_old, p_new)]
         self.p = p_new

@@ -211,11 +211,15 @@ def test_watchdog_latches_and_parks_with_bounded_motion():
     allw = np.vstack([legs, legs2])
     check_motion(allw, node)
     assert np.allclose(legs2[-1], node.park_m, atol=1e-9)       # parked, still in fault
-    # after the fault the legs change speed at no more than ramp_acc (0.5 m/s^2) and, once slowed
-    # down, keep to the park ramp's speed
+    # from the silence on the legs slow down at no more than brake_acc (3 m/s^2, not the 12 m/s^2
+    # hard limit), and once at the park ramp's speed change speed at no more than ramp_acc
     v = np.diff(legs2, axis=0) / DT
     a = np.diff(v, axis=0) / DT
-    assert np.abs(a[30:]).max() <= params.ramp_acc_mps2 + TOL_A
+    assert np.abs(a[1:]).max() <= params.brake_acc_mps2 + TOL_A
+    slow = np.all(np.abs(v[1:]) <= params.ramp_vel_mps + TOL_V, axis=1)
+    first_slow = int(np.argmax(slow))
+    assert slow[first_slow:].all()
+    assert np.abs(a[first_slow + 1:]).max() <= params.ramp_acc_mps2 + TOL_A
     assert np.abs(v[1500:]).max() <= params.ramp_vel_mps + TOL_V
 
 

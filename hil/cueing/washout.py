@@ -18,7 +18,7 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
 * The rotational channel's angle ``s/(s²+2ζr ωr s+ωr²)·ω`` also has zero DC gain.
 * Angular accelerations are backward differences of the rates (the 2nd-order rotational
   high-pass has no proper acceleration output).
-* Output: pose, rate and acceleration are clipped elementwise into the DOF envelope of the
+* Output: pose, rate and acceleration are limited as one consistent trajectory into the DOF envelope of the
   :class:`hil.kinematics.PlatformConfig`; a pose whose legs leave their stroke is pulled towards
   neutral (bisection on a common scale factor) until they fit. Status "ok" or "clipped".
   Filter states are not modified by clipping.
@@ -227,6 +227,9 @@ class WashoutCueing:
         self._rot_rate_prev = np.zeros(3)
         self._last_f = self._f_rest.copy()
         self._last_w = np.zeros(3)
+        self._lim_p = np.zeros(6)              # output limiter: pose, rate, target rate
+        self._lim_v = np.zeros(6)
+        self._lim_tv = np.zeros(6)
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal)."""
@@ -278,25 +281,53 @@ class WashoutCueing:
         pose_rate = np.concatenate([vel_xyz, rate + np.r_[tilt_rate, 0.0]])
         pose_acc = np.concatenate([acc_xyz, rot_acc + np.r_[tilt_acc, 0.0]])
         pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
-        if status == "ok" and not (np.array_equal(pose_c, pose) and np.array_equal(rate_c, pose_rate)
-                                   and np.array_equal(acc_c, pose_acc)):
+        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
             status = "clipped"
         return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
 
+    def _scale_into_legs(self, pose: np.ndarray) -> np.ndarray:
+        """The largest fraction of ``pose`` whose legs are inside the stroke (neutral always is)."""
+        lo, hi = 0.0, 1.0
+        for _ in range(3):
+            scales = np.linspace(lo, hi, 17)
+            ok = self._legs_ok(scales[:, None] * pose)
+            i = int(np.flatnonzero(ok)[-1])
+            lo, hi = scales[i], scales[min(i + 1, 16)]
+        return lo * pose
+
+    #: The output limiter plans to this fraction of the DOF envelope, leaving the platform's servo
+    #: room to follow without crossing the data-sheet limits.
+    LIMIT_MARGIN = 0.98
+
     def _clip(self, pose, rate, acc):
-        pose = np.clip(pose, self._pos_min, self._pos_max)
-        rate = np.clip(rate, -self._vel_max, self._vel_max)
-        acc = np.clip(acc, self._acc_min, self._acc_max)
+        """Bring the filter output into the envelope as a consistent trajectory.
+
+        The legs are checked first: an unreachable target is scaled towards neutral (which is always
+        reachable). Then every DOF goes through the platform node's time-optimal limiter
+        (:func:`hil.platform_node.limit_step`) with the DOF position, velocity and acceleration
+        limits: the output pose changes by at most the velocity limit per second and its velocity by
+        at most the acceleration limit, with braking distance to the position limits; its rate and
+        acceleration are the differences of the limited poses, so the three always agree.
+        """
+        from hil.platform_node import limit_step
+
         if self._ik is not None and not self._legs_ok(pose[None, :])[0]:
-            # Neutral is always reachable: the largest feasible scale on a grid, then refined.
-            lo, hi = 0.0, 1.0
-            for _ in range(3):
-                scales = np.linspace(lo, hi, 17)
-                ok = self._legs_ok(scales[:, None] * pose)
-                i = int(np.flatnonzero(ok)[-1])
-                lo, hi = scales[i], scales[min(i + 1, 16)]
-            pose = lo * pose
-        return pose, rate, acc
+            pose = self._scale_into_legs(pose)
+        m, dt = self.LIMIT_MARGIN, self.dt_s
+        out = np.empty(6)
+        for i in range(6):
+            a = m * min(-self._acc_min[i], self._acc_max[i])
+            v = m * self._vel_max[i]
+            out[i] = limit_step(self._lim_p[i], self._lim_v[i], float(pose[i]), float(rate[i]),
+                                float(self._lim_tv[i]), m * self._pos_min[i], m * self._pos_max[i], v, a, v, a, dt)
+        if self._ik is not None and not self._legs_ok(out[None, :])[0]:
+            # The limited path cut a corner the legs cannot reach: pull it towards neutral (rare;
+            # the rate and acceleration below then come from the pulled pose, clipped to the limits).
+            out = self._scale_into_legs(out)
+        rate_out = np.clip((out - self._lim_p) / dt, -self._vel_max, self._vel_max)
+        acc_out = np.clip((rate_out - self._lim_v) / dt, self._acc_min, self._acc_max)
+        self._lim_p, self._lim_v, self._lim_tv = out, rate_out, np.asarray(rate, float).copy()
+        return out, rate_out, acc_out
 
     def _legs_ok(self, poses: np.ndarray) -> np.ndarray:
         legs = self._ik(self.platform, poses)
