@@ -148,7 +148,12 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, key: str = "", fi
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:
-        raise ConfigError(str(exc), file=file, key=key or None) from None
+        # check_range messages start with the field name: make it part of the key path.
+        msg = str(exc)
+        head, sep, rest = msg.partition(": ")
+        if sep and head.split("[")[0] in fields:
+            raise ConfigError(rest, file=file, key=f"{key}.{head}" if key else head) from None
+        raise ConfigError(msg, file=file, key=key or None) from None
 
 
 def to_dict(obj: Any) -> Any:
