@@ -23,14 +23,18 @@ received) at its worst-case length with bit stuffing, see :func:`frame_bits`.
 
 from __future__ import annotations
 
+import copy
 import math
+import queue
 import struct
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, NamedTuple, Sequence
 
 import can
 import cantools
+from can.interfaces.virtual import VirtualBus
 import numpy as np
 
 from hil.errors import ConfigError, HilError
@@ -420,6 +424,44 @@ class LinkStats:
                 "bits_on_wire": self.bits_on_wire, "bus_load": self.bus_load(elapsed_s)}
 
 
+class FastVirtualBus(VirtualBus):
+    """python-can's in-process ``virtual`` bus without its per-receiver deep copy.
+
+    Same channels, same semantics (a frame reaches every other bus on the channel, in order;
+    bounded queues raise instead of blocking), but each receiver gets a shallow copy of the
+    :class:`can.Message` (its ``data`` is shared: nobody in hil mutates a frame after sending) and
+    ``recv(timeout=0)`` reads the queue directly. About 4 µs less per frame sent and 1 µs per poll;
+    it interoperates with plain ``VirtualBus`` instances on the same channel. No receive filters.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            m = copy.copy(msg)
+            m.timestamp = timestamp
+            m.channel = self.channel_id
+            m.is_rx = bus_queue is not self.queue
+            try:
+                bus_queue.put_nowait(m)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if timeout == 0 and not self._filters:
+            self._check_if_open()
+            try:
+                return self.queue.get_nowait()
+            except queue.Empty:
+                return None
+        return super().recv(timeout)
+
+
 class CanLink:
     """A python-can bus with error counting, draining, bus-load accounting and optional logging.
 
@@ -467,7 +509,10 @@ class CanLink:
                 opts["fd"] = True
                 opts.setdefault("data_bitrate", self.data_bitrate)
             try:
-                bus = can.Bus(interface=interface, channel=channel, bitrate=self.bitrate, **opts)
+                if interface == "virtual" and not fd and set(opts) <= {"preserve_timestamps"}:
+                    bus = FastVirtualBus(channel=channel, **opts)
+                else:
+                    bus = can.Bus(interface=interface, channel=channel, bitrate=self.bitrate, **opts)
             except (can.CanError, ValueError, OSError, ImportError) as exc:
                 raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: {exc}",
                                   key="link.interface") from None

@@ -257,3 +257,24 @@ def test_canlink_log_decodes_with_the_dbc(tmp_path, suffix):
     assert [c for _, _, c, _ in sp] == [k % 16 for k in range(50)]
     assert abs(sp[-1][1][0] - (NEUTRAL[0] + 49e-4)) <= 0.5e-5
     assert logged[-1].timestamp == pytest.approx(0.049, abs=1e-6)
+
+
+def test_fast_virtual_bus_interoperates_with_python_can_virtual_bus():
+    import can
+    from hil.link import FastVirtualBus
+
+    fast = FastVirtualBus(channel="interop-x", preserve_timestamps=True)
+    plain = can.Bus(interface="virtual", channel="interop-x", preserve_timestamps=True)
+    try:
+        sent = can.Message(arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False, timestamp=1.5)
+        fast.send(sent)
+        got = plain.recv(timeout=1.0)
+        assert got is not None and got is not sent
+        assert got.arbitration_id == 0x110 and bytes(got.data) == bytes(range(8)) and got.timestamp == 1.5
+        plain.send(can.Message(arbitration_id=0x200, data=b"\x01" * 8, is_extended_id=False))
+        back = fast.recv(timeout=0)
+        assert back is not None and back.arbitration_id == 0x200 and back.is_rx
+        assert fast.recv(timeout=0) is None
+    finally:
+        fast.shutdown()
+        plain.shutdown()
