@@ -69,7 +69,7 @@ class MpcParams:
     #: Reference method (seed §2.2).
     reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle"] = "hold"
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
-    q_rate: Vec3 = (20.0, 20.0, 20.0)
+    q_rate: Vec3 = (3000.0, 3000.0, 20.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
     q_force: Vec3 = (1.0, 1.0, 1.0)
     #: Input weights: translational acceleration 1/(m/s^2)^2, rotation rate and tilt rate 1/(rad/s)^2.
@@ -79,7 +79,7 @@ class MpcParams:
     #: Input-change weights (same units per change).
     r_acc: Vec3 = (1e-3, 1e-3, 1e-3)
     r_rot: Vec3 = (1e-2, 1e-2, 1e-2)
-    r_tilt: tuple[float, float] = (1.0, 1.0)
+    r_tilt: tuple[float, float] = (30.0, 30.0)
     #: Wash-back weights: position 1/m^2, velocity 1/(m/s)^2, rotation-cue angle 1/rad^2, tilt 1/rad^2.
     w_pos: Vec3 = (2.0, 2.0, 2.0)
     w_vel: Vec3 = (0.5, 0.5, 0.5)
@@ -152,7 +152,7 @@ class MpcCueing:
     fallback_kinds : Counter of fallbacks used (``"tail"``, ``"brake"``).
     last_qp_time_s : wall time of the last PIQP solve alone, s.
     last_z, last_c : solution and linear cost of the last QP (for cross-checks).
-    last_vectors : ``(c, b, h_l, h_u)`` of the last QP.
+    last_vectors : ``(c, b, h_l, h_u)`` of the last QP; last_constant : its cost constant.
     """
 
     name = "mpc"
@@ -219,6 +219,7 @@ class MpcCueing:
         self.last_z: np.ndarray | None = None
         self.last_c: np.ndarray | None = None
         self.last_vectors: tuple | None = None
+        self.last_constant = 0.0
         self.last_status = None
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None
@@ -243,6 +244,7 @@ class MpcCueing:
         self.last_status = status
         self.last_c = c
         self.last_vectors = (c, b, h_l, h_u)
+        self.last_constant = Q.objective_constant(self.qp, y_ref, self.u_prev)
         u = None
         if status == piqp.PIQP_SOLVED:
             z = np.array(self._solver.result.x)

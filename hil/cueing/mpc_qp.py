@@ -78,6 +78,8 @@ class Qp:
     r0: np.ndarray               # (8,) 2R for the u_{-1} term
     rate_rows0: slice            # rows of G holding the first angular-rate-change constraint
     rate_step0: np.ndarray       # (3,) allowed change in the first stage, rad/s
+    q: np.ndarray                # (6,) tracking weights (for the constant of the cost)
+    r: np.ndarray                # (8,) input-change weights
 
     def ix(self, k: int) -> int:
         return k * M.NX
@@ -182,7 +184,8 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
 
     return Qp(P=sp.csc_matrix(P), A=sp.csc_matrix(Aeq), G=sp.csc_matrix(G), x_l=x_l, x_u=x_u,
               c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, n_soft=ns, h_s=h_s,
-              cq_blocks=cq, r0=2.0 * r, rate_rows0=rate_rows0, rate_step0=step * h_s[0])
+              cq_blocks=cq, r0=2.0 * r, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
+              q=np.asarray(weights.q, float), r=r)
 
 
 def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
@@ -214,3 +217,9 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
 def objective(qp: Qp, z: np.ndarray, c: np.ndarray) -> float:
     """``1/2 z'Pz + c'z`` (without the constant terms of the cost)."""
     return float(0.5 * z @ (qp.P @ z) + c @ z)
+
+
+def objective_constant(qp: Qp, y_ref: np.ndarray, u_prev: np.ndarray) -> float:
+    """The constant of the cost left out of ``c``: sum_k w_k |y_ref,k|^2_Q + |u_prev|^2_R."""
+    w = qp.h_s / qp.h_s[0]
+    return float(np.sum(w * np.einsum("kj,j,kj->k", y_ref, qp.q, y_ref)) + u_prev @ (qp.r * u_prev))

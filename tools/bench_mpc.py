@@ -1,0 +1,122 @@
+"""Benchmark of the MPC cueing algorithm: PIQP solve times, and OSQP on the identical QPs.
+
+Runs the default MPC (100 Hz, non-uniform horizon >= 2 s) over a long manoeuvre
+(``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved, reports the PIQP solve
+time (p50/p99/max of the QP solve alone and of the whole step), then re-solves a sample of the
+identical QPs with OSQP at matching accuracy (same eps_abs/eps_rel, polishing on) and reports
+``osqp_time_ratio`` = median OSQP time / median PIQP time on those QPs, and the largest relative
+difference of the objectives. Timings are wall clock on a possibly shared machine: compare ratios.
+
+Usage::
+
+    python tools/bench_mpc.py [--manoeuvre NAME] [--steps N] [--osqp-samples K] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import osqp
+import piqp
+import scipy.sparse as sp
+
+from hil import manoeuvres
+from hil.cueing import mpc_qp as Q
+from hil.cueing.base import VehicleMotion
+from hil.cueing.mpc import create
+
+
+def _pct(a_ms: np.ndarray) -> dict[str, float]:
+    return {"p50": float(np.percentile(a_ms, 50)), "p99": float(np.percentile(a_ms, 99)),
+            "max": float(np.max(a_ms))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--manoeuvre", default="mixed_drive")
+    ap.add_argument("--steps", type=int, default=0, help="limit the number of steps (0: all)")
+    ap.add_argument("--osqp-samples", type=int, default=60)
+    ap.add_argument("--json", dest="json_path")
+    args = ap.parse_args(argv)
+
+    mpc = create({}, None, 0.01)
+    man = manoeuvres.manoeuvre(args.manoeuvre, 0.01)
+    n = len(man.t_s) if args.steps <= 0 else min(args.steps, len(man.t_s))
+    step_s, qp_s, vectors, constants = [], [], [], []
+    for k in range(n):
+        spt = mpc.step(VehicleMotion(man.f_mps2[k], man.omega_radps[k]))
+        step_s.append(spt.solve_time_s)
+        qp_s.append(mpc.last_qp_time_s)
+        vectors.append(mpc.last_vectors)
+        constants.append(mpc.last_constant)
+    qp_ms, step_ms = np.array(qp_s) * 1e3, np.array(step_s) * 1e3
+
+    # identical QPs, PIQP again (fresh solver, same settings) and OSQP at matching accuracy
+    qp, prm = mpc.qp, mpc.params
+    idx = np.linspace(0, n - 1, min(args.osqp_samples, n)).astype(int)
+    a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
+    p_triu = sp.triu(qp.P).tocsc()
+    piqp_t, osqp_t, rel = [], [], []
+    ps = piqp.SparseSolver()
+    ps.settings.eps_abs, ps.settings.eps_rel, ps.settings.max_iter = prm.eps_abs, prm.eps_rel, prm.max_iter
+    c, b, h_l, h_u = vectors[idx[0]]
+    ps.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
+    c, b, h_l, h_u = vectors[idx[0]]
+    lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
+    os_ = osqp.OSQP()
+    os_.setup(p_triu, c, a_all, lo, hi, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel, max_iter=200000,
+              polishing=True, verbose=False)
+    n_osqp_unsolved = 0
+    for i in idx:
+        c, b, h_l, h_u = vectors[i]
+        ps.update(c=c, b=b, h_l=h_l, h_u=h_u)
+        t0 = time.perf_counter()
+        st = ps.solve()
+        piqp_t.append(time.perf_counter() - t0)
+        if st != piqp.PIQP_SOLVED:
+            continue
+        z_p = np.array(ps.result.x)
+        lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
+        os_.update(q=c, l=lo, u=hi)
+        t0 = time.perf_counter()
+        res = os_.solve()
+        osqp_t.append(time.perf_counter() - t0)
+        if res.info.status_val not in (1, 2):           # solved / solved inaccurate
+            n_osqp_unsolved += 1
+            continue
+        k0 = constants[i]      # full cost = objective + constant (>= 0), so the ratio is meaningful
+        f_p, f_o = Q.objective(qp, z_p, c) + k0, Q.objective(qp, res.x, c) + k0
+        rel.append(abs(f_p - f_o) / max(abs(f_o), 1e-12))
+    ratio = float(np.median(osqp_t) / np.median(piqp_t))
+    out = {
+        "solve_ms": _pct(qp_ms),
+        "step_ms": _pct(step_ms),
+        "osqp_time_ratio": ratio,
+        "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
+        "manoeuvre": args.manoeuvre, "steps": n, "stages": int(qp.n_stages),
+        "horizon_s": float(mpc.horizon_s), "variables": int(qp.n_var),
+        "status_counts": dict(mpc.status_counts), "osqp_samples": len(idx),
+        "osqp_unsolved": n_osqp_unsolved,
+        "piqp_resolve_ms_p50": float(np.median(piqp_t) * 1e3),
+        "osqp_ms_p50": float(np.median(osqp_t) * 1e3),
+    }
+    print(f"MPC {args.manoeuvre}: {n} steps, {qp.n_stages} stages over {mpc.horizon_s:.2f} s, "
+          f"{qp.n_var} variables")
+    print("PIQP solve ms  p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["solve_ms"]))
+    print("step ms        p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["step_ms"]))
+    print(f"OSQP/PIQP time ratio {ratio:.1f} (OSQP p50 {out['osqp_ms_p50']:.2f} ms, PIQP "
+          f"{out['piqp_resolve_ms_p50']:.2f} ms, {len(idx)} QPs), objective rel diff "
+          f"{out['objective_rel_diff']:.2e}")
+    print(f"statuses {dict(mpc.status_counts)}")
+    if args.json_path:
+        with open(args.json_path, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
