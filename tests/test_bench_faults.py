@@ -83,23 +83,21 @@ def _no_html_report():
         yield
 
 
-_RUNS: dict[tuple, Run] = {}
-
-
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
     """``bench(*sets, duration_s=2.0, base=BASE, config=None)`` -> :class:`Run` (cached)."""
+    runs: dict[tuple, Run] = {}
 
     def run(*sets: str, duration_s: float | None = 2.0, base: tuple[str, ...] = tuple(BASE),
             config: Path | None = None) -> Run:
         key = (config, base, duration_s, sets)
-        if key not in _RUNS:
+        if key not in runs:
             extra = [] if duration_s is None else [f"run.duration_s={duration_s}"]
             cfg = load_bench_config(config, [*base, *extra, *sets])
             run_dir, summary = run_bench(cfg, tmp_path_factory.mktemp("fault") / "run")
             names, _, data = read_trace(run_dir / "trace.csv")
-            _RUNS[key] = Run(run_dir, summary, {n: data[:, k] for k, n in enumerate(names)})
-        return _RUNS[key]
+            runs[key] = Run(run_dir, summary, {n: data[:, k] for k, n in enumerate(names)})
+        return runs[key]
 
     return run
 
@@ -144,7 +142,8 @@ def assert_rejections_as_expected(r: Run, **counts: int) -> dict[str, int]:
     assert got == exp, f"node rejected {got}, the model receiver expected {exp}"
     assert r.s["faults"]["expected_rejections_total"] == r.s["platform_node"]["frames_rejected_total"]
     for reason in REJECT_REASONS:
-        assert got[reason] == counts.get(reason, 0), f"{reason}: rejected {got[reason]}, expected {counts.get(reason, 0)}"
+        want = counts.get(reason, 0)
+        assert got[reason] == want, f"{reason}: rejected {got[reason]}, expected {want}"
     return got
 
 
@@ -528,6 +527,7 @@ def test_qp_fault_with_the_mpc_takes_its_solver_fallback(bench, kind):
 # The shipped example configs/faults.toml
 # ---------------------------------------------------------------------------------------------
 
+SHIPPED = REPO / "configs" / "faults.toml"
 #: docs/faults.md, "Detection against injection": the shipped link faults over 10 s.
 SHIPPED_INJECTED = {"drop_burst": 24, "corrupt": 126}
 SHIPPED_REJECTED = {"crc": 127, "repeated": 35, "sequence": 4}
@@ -548,10 +548,11 @@ def _check_shipped(r: Run) -> None:
 
 
 def test_shipped_fault_config_with_washout_completes_and_parks_after_the_silence(bench):
-    _check_shipped(bench(base=('cueing.algorithm="washout"',), duration_s=None, config=REPO / "configs" / "faults.toml"))
+    r = bench(base=('cueing.algorithm="washout"',), duration_s=None, config=SHIPPED)
+    _check_shipped(r)
 
 
 def test_shipped_fault_config_as_shipped_with_the_mpc(bench):
-    r = bench(base=(), duration_s=None, config=REPO / "configs" / "faults.toml")
+    r = bench(base=(), duration_s=None, config=SHIPPED)
     assert r.s["cueing"]["algorithm"] == "mpc"
     _check_shipped(r)
