@@ -2,12 +2,13 @@
 
 A real platform (or a third-party FMU) often reports only leg lengths or the pose. The bench then
 needs the pose's rate and acceleration to compute the motion at the driver's head. Twice
-differentiating a 1 kHz signal quantised at 10 µm gives accelerations of ±10 m/s² noise, so
-:class:`PoseDifferentiator` uses a state-variable filter per DOF instead: a critically damped
-second-order low-pass ``ω²/(s² + 2ζω s + ω²)`` whose states are the filtered pose and its rate,
-and whose state derivative is the acceleration; discretised exactly (ZOH). Its cost is a delay of
-about ``2ζ/ω`` (13 ms at the default 25 Hz, ζ = 1; about 0.1 m/s² of acceleration noise from 10 µm leg quantisation) and attenuation above the bandwidth, both
-documented in the run's summary when used.
+differentiating a 1 kHz signal quantised at 10 µm gives accelerations of ±10 m/s² noise, so a
+state-variable filter ``ω³/(s+ω)³`` (:func:`svf_matrices`) is used instead: its states are the
+filtered signal and its first two derivatives, discretised exactly for a linearly interpolated
+input. Its cost is a delay of about ``3/ω`` and attenuation above the bandwidth. The mapping of
+poorer FMUs (:mod:`hil.mapping`, 50 Hz on exact poses) and the leg-feedback estimate of a remote
+platform (:class:`LegFeedbackPlatform`, 25 Hz: 19 ms of delay and about 0.01 m/s² of acceleration
+noise from the feedback's 10 µm leg resolution) share it.
 """
 
 from __future__ import annotations
@@ -15,53 +16,84 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
-
 from hil.errors import KinematicsError
 from hil.kinematics import PlatformConfig, forward_kinematics, head_motion
 
 
+def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact discretisation of the state-variable filter ``ω³/(s+ω)³`` (states y, ẏ, ÿ) for an
+    input interpolated linearly between samples (first-order hold; a staircase input would make
+    ÿ ripple by about ω³·Δu·h).
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        ``ω / 2π``; the filter's group delay at low frequency is ``3/ω``.
+    h_s : float
+        Step, s.
+
+    Returns
+    -------
+    Ad : ndarray (3, 3)
+    B0, B1 : ndarray (3,)
+        ``q[k+1] = Ad q[k] + B0 u[k] + B1 u[k+1]``.
+    """
+    from scipy.linalg import expm
+
+    w = 2.0 * math.pi * bandwidth_hz
+    M = np.zeros((5, 5))
+    M[0, 1] = M[1, 2] = 1.0
+    M[2, :3] = (-w ** 3, -3.0 * w ** 2, -3.0 * w)
+    M[2, 3] = w ** 3
+    M[3, 4] = 1.0
+    E = expm(M * h_s)
+    g1, g2 = E[:3, 3], E[:3, 4] / h_s
+    return E[:3, :3], g1 - g2, g2
+
+
+
 class PoseDifferentiator:
     """Filtered pose, rate and acceleration from a sampled pose (6 DOFs, independent filters).
+
+    The state-variable filter of :func:`svf_matrices` (``ω³/(s+ω)³``, first-order hold), one per
+    DOF, stepped at a fixed period.
 
     Parameters
     ----------
     dt_s : float
         Sample period, s.
     bandwidth_hz : float
-        Natural frequency of the state-variable filter, Hz.
-    damping : float
-        Damping ratio (1 = critically damped, no overshoot).
+        ``ω / 2π``, Hz.
     """
 
-    def __init__(self, dt_s: float, bandwidth_hz: float = 25.0, damping: float = 1.0):
-        if not (dt_s > 0 and bandwidth_hz > 0 and damping > 0):
-            raise ValueError(f"PoseDifferentiator: expected dt_s, bandwidth_hz, damping > 0, found "
-                             f"{dt_s}, {bandwidth_hz}, {damping}")
+    def __init__(self, dt_s: float, bandwidth_hz: float = 25.0):
+        if not (dt_s > 0 and bandwidth_hz > 0):
+            raise ValueError(f"PoseDifferentiator: expected dt_s and bandwidth_hz > 0, found {dt_s}, {bandwidth_hz}")
         if bandwidth_hz * dt_s > 0.25:
             raise ValueError(f"PoseDifferentiator: bandwidth {bandwidth_hz} Hz is too high for a "
                              f"{dt_s} s sample period (keep bandwidth * dt below 0.25)")
-        w = 2 * math.pi * bandwidth_hz
-        A = np.array([[0.0, 1.0], [-w * w, -2 * damping * w]])
-        B = np.array([[0.0], [w * w]])
-        M = expm(np.block([[A, B], [np.zeros((1, 3))]]) * dt_s)
-        self._Ad, self._Bd = M[:2, :2], M[:2, 2]
+        self._Ad, self._B0, self._B1 = svf_matrices(bandwidth_hz, dt_s)
         self.dt_s = dt_s
-        self.x = None          # (2, 6): filtered pose, rate
+        self.q = None          # (3, 6): filtered pose, rate, acceleration
+        self._u = None
 
     def reset(self, pose: np.ndarray | None = None) -> None:
         """Start at rest at ``pose`` (default: the first sample given to :meth:`update`)."""
-        self.x = None if pose is None else np.vstack([np.asarray(pose, float), np.zeros(6)])
+        if pose is None:
+            self.q = self._u = None
+        else:
+            u = np.asarray(pose, float)
+            self.q = np.vstack([u, np.zeros(6), np.zeros(6)])
+            self._u = u.copy()
 
     def update(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One sample in; (filtered pose, rate, acceleration) out, each (6,)."""
         u = np.asarray(pose, float)
-        if self.x is None:
+        if self.q is None:
             self.reset(u)
-        v_prev = self.x[1]
-        self.x = self._Ad @ self.x + np.outer(self._Bd, u)
-        # The filter's mean acceleration over the step (exact for the filter, half a step behind).
-        return self.x[0].copy(), self.x[1].copy(), (self.x[1] - v_prev) / self.dt_s
+        self.q = self._Ad @ self.q + np.outer(self._B0, self._u) + np.outer(self._B1, u)
+        self._u = u.copy()
+        return self.q[0].copy(), self.q[1].copy(), self.q[2].copy()
 
 
 class LegFeedbackPlatform:
@@ -72,7 +104,7 @@ class LegFeedbackPlatform:
     the specific force and angular velocity at the driver's head.
     """
 
-    def __init__(self, cfg: PlatformConfig, dt_s: float, bandwidth_hz: float = 15.0):
+    def __init__(self, cfg: PlatformConfig, dt_s: float, bandwidth_hz: float = 25.0):
         self.cfg = cfg
         self.diff = PoseDifferentiator(dt_s, bandwidth_hz)
         self.pose = np.zeros(6)

@@ -37,6 +37,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hil.estimation import svf_matrices
+
 from hil.errors import ConfigError, FmuError, KinematicsError
 from hil.roles import POSE_SETPOINTS, Role, Signal, role_for
 
@@ -323,37 +325,6 @@ _HEAD = tuple(f"head_specific_force_{a}_mps2" for a in "xyz") + tuple(f"head_ang
                                                                      for a in "xyz")
 _LEG_SP = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
 FLAG_FK = 8
-
-
-def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact discretisation of the state-variable filter ``ω³/(s+ω)³`` (states y, ẏ, ÿ) for an
-    input interpolated linearly between samples (first-order hold; a staircase input would make
-    ÿ ripple by about ω³·Δu·h).
-
-    Parameters
-    ----------
-    bandwidth_hz : float
-        ``ω / 2π``; the filter's group delay at low frequency is ``3/ω``.
-    h_s : float
-        Step, s.
-
-    Returns
-    -------
-    Ad : ndarray (3, 3)
-    B0, B1 : ndarray (3,)
-        ``q[k+1] = Ad q[k] + B0 u[k] + B1 u[k+1]``.
-    """
-    from scipy.linalg import expm
-
-    w = 2.0 * math.pi * bandwidth_hz
-    M = np.zeros((5, 5))
-    M[0, 1] = M[1, 2] = 1.0
-    M[2, :3] = (-w ** 3, -3.0 * w ** 2, -3.0 * w)
-    M[2, 3] = w ** 3
-    M[3, 4] = 1.0
-    E = expm(M * h_s)
-    g1, g2 = E[:3, 3], E[:3, 4] / h_s
-    return E[:3, :3], g1 - g2, g2
 
 
 class _RoleInputPort:
