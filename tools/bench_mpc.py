@@ -3,9 +3,10 @@
 Runs the default MPC (100 Hz, non-uniform horizon >= 2 s) over a long manoeuvre
 (``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved, reports the PIQP solve
 time (p50/p99/max of the QP solve alone and of the whole step), then re-solves a sample of the
-identical QPs with OSQP at matching accuracy (same eps_abs/eps_rel, polishing on) and reports
+identical QPs with OSQP at matching accuracy (``--osqp-eps``, polishing on; checked by the
+objective difference) and reports
 ``osqp_time_ratio`` = median OSQP time / median PIQP time on those QPs, and the largest relative
-difference of the objectives. Timings are wall clock on a possibly shared machine: compare ratios.
+difference of the full objectives (with the cost constant; QPs whose cost is ~0, at rest, skipped). Timings are wall clock on a possibly shared machine: compare ratios.
 
 Usage::
 
@@ -40,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--manoeuvre", default="mixed_drive")
     ap.add_argument("--steps", type=int, default=0, help="limit the number of steps (0: all)")
     ap.add_argument("--osqp-samples", type=int, default=60)
+    ap.add_argument("--osqp-eps", type=float, default=1e-9,
+                    help="OSQP eps_abs = eps_rel (ADMM needs far tighter settings than PIQP's "
+                         "1e-6 to reach the same objective; the relative difference is reported)")
     ap.add_argument("--json", dest="json_path")
     args = ap.parse_args(argv)
 
@@ -60,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     idx = np.linspace(0, n - 1, min(args.osqp_samples, n)).astype(int)
     a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
     p_triu = sp.triu(qp.P).tocsc()
-    piqp_t, osqp_t, rel = [], [], []
+    piqp_t, osqp_t, rel, absd = [], [], [], []
     ps = piqp.SparseSolver()
     ps.settings.eps_abs, ps.settings.eps_rel, ps.settings.max_iter = prm.eps_abs, prm.eps_rel, prm.max_iter
     c, b, h_l, h_u = vectors[idx[0]]
@@ -68,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     c, b, h_l, h_u = vectors[idx[0]]
     lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
     os_ = osqp.OSQP()
-    os_.setup(p_triu, c, a_all, lo, hi, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel, max_iter=200000,
+    os_.setup(p_triu, c, a_all, lo, hi, eps_abs=args.osqp_eps, eps_rel=args.osqp_eps, max_iter=400000,
               polishing=True, verbose=False)
     n_osqp_unsolved = 0
     for i in idx:
@@ -90,13 +94,16 @@ def main(argv: list[str] | None = None) -> int:
             continue
         k0 = constants[i]      # full cost = objective + constant (>= 0), so the ratio is meaningful
         f_p, f_o = Q.objective(qp, z_p, c) + k0, Q.objective(qp, res.x, c) + k0
-        rel.append(abs(f_p - f_o) / max(abs(f_o), 1e-12))
+        absd.append(abs(f_p - f_o))
+        if f_o > 1e-6:                 # at rest the cost is ~0 and a ratio means nothing
+            rel.append(abs(f_p - f_o) / f_o)
     ratio = float(np.median(osqp_t) / np.median(piqp_t))
     out = {
         "solve_ms": _pct(qp_ms),
         "step_ms": _pct(step_ms),
         "osqp_time_ratio": ratio,
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
+        "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
         "manoeuvre": args.manoeuvre, "steps": n, "stages": int(qp.n_stages),
         "horizon_s": float(mpc.horizon_s), "variables": int(qp.n_var),
         "status_counts": dict(mpc.status_counts), "osqp_samples": len(idx),

@@ -88,8 +88,9 @@ class MpcParams:
     #: Soft-limit slack weights (L1 per unit, L2 per unit squared).
     slack_l1: float = 1e3
     slack_l2: float = 1e5
-    #: Tilt-coordination rate limit, rad/s (below the ~3 deg/s tilt-rate perception threshold).
-    tilt_rate_max_radps: float = math.radians(3.0)
+    #: Tilt-coordination rate limit, rad/s: 2.3 deg/s, below the ~3 deg/s tilt-rate threshold with margin
+    #: (a reversing tilt rate then stays sub-threshold in the roll canal, 3.0 deg/s).
+    tilt_rate_max_radps: float = math.radians(2.3)
     #: Soft limits on position, velocity and angles sit this fraction inside the envelope.
     envelope_margin: float = 0.05
     #: Soft (all nodes) and hard (node 1) margins of the linearised leg-length limits, m.
