@@ -513,8 +513,6 @@ def test_qp_fault_with_the_mpc_stays_within_limits(bench, kind):
     assert_safe(r)
 
 
-@pytest.mark.xfail(strict=True, reason="hil.cueing.mpc.MpcCueing has no inject_solver_status(status_name) "
-                   "hook yet, so the bench holds the setpoint as for washout (status 'fallback:qp_*')")
 @pytest.mark.parametrize("kind", sorted(MPC_QP))
 def test_qp_fault_with_the_mpc_takes_its_solver_fallback(bench, kind):
     r = bench(f"faults.cueing.{kind}_at_s=1.2", base=MPC, duration_s=1.5)

@@ -204,7 +204,18 @@ class MpcCueing:
         self._leg_j = np.asarray(self._limits.leg_e)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
+        self._injected_status = None
         self.reset()
+
+    def inject_solver_status(self, status_name: str) -> None:
+        """Fault injection (hil.faults): the next step's QP reports ``piqp.<status_name>``.
+
+        The step then takes the documented fallback exactly as for a real non-solved status.
+        """
+        status = getattr(piqp, status_name, None)
+        if status is None or status == piqp.PIQP_SOLVED:
+            raise ValueError(f"inject_solver_status: expected a non-solved piqp.PIQP_* name, found {status_name!r}")
+        self._injected_status = status
 
     # ------------------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -241,6 +252,8 @@ class MpcCueing:
         self._solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
         t_qp = time.perf_counter()
         status = self._solver.solve()
+        if self._injected_status is not None:
+            status, self._injected_status = self._injected_status, None
         self.last_qp_time_s = time.perf_counter() - t_qp
         self.last_status = status
         self.last_c = c
