@@ -79,3 +79,52 @@ def test_advance_then_outputs_is_consistent_with_one_long_prediction():
 def test_motion_is_finite():
     assert R.motion_is_finite(_motion([0, 0, -G], [0, 0, 0]))
     assert not R.motion_is_finite(_motion([np.nan, 0, -G], [0, 0, 0]))
+
+
+# ---- seed methods 2 and 3: the linear bicycle model -------------------------------------------
+
+from hil.bicycle import BicycleParams, steady_state_yaw_rate_gain  # noqa: E402
+
+predict_inputs = R.predict_inputs
+
+GRID = np.array([0.01] * 10 + [0.05] * 10 + [0.2] * 10)
+
+
+def _cornering(vx=20.0, delta=0.02, r=None, fy=None):
+    """A consistent motion just after a steer step: the model's own instantaneous a_y and r."""
+    from hil.bicycle import lateral_state_space
+    p = BicycleParams.from_vehicle_fmu_defaults()
+    a, b, c, d = lateral_state_space(p, vx)
+    ay0 = float(d[0, 0] * delta) if fy is None else fy
+    return VehicleMotion(np.array([0.0, ay0, -9.81]), np.array([0.0, 0.0, 0.0 if r is None else r]),
+                         euler_rad=np.zeros(3), velocity_mps=np.array([vx, 0.0]), road_wheel_angle_rad=delta)
+
+
+def test_bicycle_hold_converges_to_the_steady_state_cornering_of_the_linear_model():
+    p = BicycleParams.from_vehicle_fmu_defaults()
+    out = predict_inputs("bicycle_hold", _cornering(), GRID, 0.01, 9.81)
+    gain = steady_state_yaw_rate_gain(p, 20.0)
+    assert out[-1, 2] == pytest.approx(0.02 * gain, rel=1e-6)          # r -> δ v/(L + K v²)
+    assert out[-1, 4] == pytest.approx(20.0 * 0.02 * gain, rel=1e-6)   # a_y -> v r
+    assert np.allclose(out[0], predict_inputs("hold", _cornering(), GRID, 0.01, 9.81)[0])
+    held = [0, 1, 3, 5]                                                # channels the model cannot predict
+    assert np.allclose(out[:, held], out[0, held])
+
+
+def test_bicycle_ramp_extrapolates_the_steering_rate():
+    now, before = _cornering(delta=0.02), _cornering(delta=0.019)
+    hold = predict_inputs("bicycle_hold", now, GRID, 0.01, 9.81)
+    ramp = predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, previous=before)
+    assert np.all(np.diff(ramp[:, 2]) > 0)                    # 0.1 rad/s more steer every second
+    assert ramp[-1, 2] > 5 * hold[-1, 2]
+    # without a previous sample the ramp has no rate: it is the held prediction
+    assert np.allclose(predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81), hold)
+
+
+def test_bicycle_methods_hold_without_vehicle_states_or_at_standstill():
+    tel = VehicleMotion(np.array([0.5, 1.0, -9.81]), np.array([0.0, 0.0, 0.1]))   # telemetry: no v, δ
+    slow = _cornering(vx=0.5)
+    for m in (tel, slow):
+        for method in ("bicycle_hold", "bicycle_ramp"):
+            assert np.allclose(predict_inputs(method, m, GRID, 0.01, 9.81),
+                               predict_inputs("hold", m, GRID, 0.01, 9.81))

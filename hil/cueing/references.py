@@ -91,12 +91,71 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     raise CueingError(f"reference: expected one of {', '.join(METHODS)}, found {method!r}")
 
 
+#: Below this forward speed the linear bicycle model (1/v_x terms) is not used: held inputs instead.
+BICYCLE_MIN_SPEED_MPS = 2.0
+
+
 def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.ndarray:
-    try:
-        from hil import bicycle as bike
-    except ImportError:
-        raise CueingError(f"reference {method!r} needs hil.bicycle, which is not available") from None
-    raise CueingError(f"reference {method!r}: not implemented for this hil.bicycle ({bike.__name__})")
+    """Seed methods 2 and 3 with the linear bicycle model at the current forward speed.
+
+    The lateral/yaw model (:func:`hil.bicycle.lateral_state_space`, states v_y and r, input the
+    road-wheel angle δ) is propagated exactly over each stage (matrix exponential of the model
+    augmented with δ and, for ``"bicycle_ramp"``, a constant δ rate from the backward difference
+    over one period). The model predicts the *change* of lateral acceleration and yaw rate from now
+    on; it is added to the measured head signals, so stage 0 equals the held motion and the model's
+    simplifications (CoG instead of head, no roll) do not bias the reference. The longitudinal
+    specific force is held (slip ratios held: the model's f_x is constant) and the channels the
+    model cannot predict (roll and pitch rate, f_z) are held. Without the needed signals (velocity,
+    road-wheel angle; e.g. telemetry) or below :data:`BICYCLE_MIN_SPEED_MPS` the inputs are held.
+    """
+    from scipy.linalg import expm
+
+    from hil import bicycle as bike
+
+    n = len(h_s)
+    u0 = vestibular_input(motion, g_mps2)
+    held = np.tile(u0, (n, 1))
+    v = np.asarray(motion.velocity_mps, float)
+    delta = float(motion.road_wheel_angle_rad)
+    if v.shape != (2,) or not (np.all(np.isfinite(v)) and np.isfinite(delta)) or v[0] < BICYCLE_MIN_SPEED_MPS:
+        return held
+    params = bicycle if bicycle is not None else _default_bicycle()
+    a, b, c, d = bike.lateral_state_space(params, float(v[0]))
+    rate = 0.0
+    if method == "bicycle_ramp" and previous is not None and np.isfinite(previous.road_wheel_angle_rad):
+        rate = (delta - float(previous.road_wheel_angle_rad)) / dt_s
+    # z = (v_y, r, δ), dz/dt = [A, B; 0 0] z + [0, 0, 1] δ̇  (δ̇ constant: an extra input)
+    big = np.zeros((4, 4))
+    big[:2, :2], big[:2, 2:3], big[2, 3] = a, b, 1.0
+    # The yaw-rate state starts from the measured yaw rate (the head turns with the body).
+    z = np.array([v[1], float(motion.angular_velocity_radps[2]), delta, rate])
+    def outputs(zz):
+        y = c @ zz[:2] + d[:, 0] * zz[2]
+        return y[0], y[1]
+    ay0, r0 = outputs(z)
+    out = held.copy()
+    cache: dict[float, np.ndarray] = {}
+    for k in range(n):
+        ay, r = outputs(z)
+        out[k, 2] = u0[2] + (r - r0)          # yaw rate
+        out[k, 4] = u0[4] + (ay - ay0)        # lateral specific force
+        key = round(float(h_s[k]), 12)
+        phi = cache.get(key)
+        if phi is None:
+            phi = cache[key] = expm(big * float(h_s[k]))
+        z = phi @ z
+    return out
+
+
+_BICYCLE_DEFAULT = None
+
+
+def _default_bicycle():
+    global _BICYCLE_DEFAULT
+    if _BICYCLE_DEFAULT is None:
+        from hil.bicycle import BicycleParams
+        _BICYCLE_DEFAULT = BicycleParams.from_vehicle_fmu_defaults()
+    return _BICYCLE_DEFAULT
 
 
 class ReferenceModel:
