@@ -30,11 +30,16 @@ __all__ = ["Problem", "check_fmu", "main"]
 
 @dataclass(frozen=True)
 class Problem:
-    """One finding: ``severity`` "error" (the FMU cannot be used) or "note" (derived, filled)."""
+    """One finding: ``severity`` "error" (the FMU cannot be used) or "note" (derived, filled).
+
+    ``incompatible`` marks errors of the file itself (not FMI 2/3, Model Exchange only, no binary for
+    this machine): bad input, exit code 2, as opposed to a role signal that does not fit (exit 1).
+    """
 
     severity: str
     message: str
     variable: str | None = None
+    incompatible: bool = False
 
     def __str__(self) -> str:
         return f"{self.severity}: {self.message}"
@@ -52,7 +57,7 @@ def _binary_problem(path: Path, md) -> Problem | None:
     srcs = " (it has C sources: rebuild them for this machine, e.g. fmpy.util.compile_platform_binary)" \
         if "c-code" in have else ""
     return Problem("error", f"no binary for this machine ({here}); the FMU has binaries for: "
-                            f"{', '.join(binaries) if binaries else 'none'}{srcs}")
+                            f"{', '.join(binaries) if binaries else 'none'}{srcs}", incompatible=True)
 
 
 def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = None, variant: str = "legs", *,
@@ -110,14 +115,15 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     except Exception as exc:  # noqa: BLE001
         problems.append(Problem("error", f"model description does not validate: {exc}"))
     if md.fmiVersion not in ("2.0", "3.0"):
-        problems.append(Problem("error", f"FMI {md.fmiVersion}: only FMI 2.0 and 3.0 are supported"))
+        problems.append(Problem("error", f"FMI {md.fmiVersion}: only FMI 2.0 and 3.0 are supported",
+                                incompatible=True))
         return problems
     if md.coSimulation is None:
         kinds = [k for k, a in (("Model Exchange", "modelExchange"), ("Scheduled Execution", "scheduledExecution"))
                  if getattr(md, a, None) is not None]
         what = "Model Exchange only" if kinds == ["Model Exchange"] else f"no Co-Simulation interface ({', '.join(kinds) or 'none'})"
         problems.append(Problem("error", f"{what}: the bench needs a Co-Simulation FMU (export it with "
-                                         "Co-Simulation from the tool that made it)"))
+                                         "Co-Simulation from the tool that made it)", incompatible=True))
     else:
         bp = _binary_problem(path, md)
         if bp is not None:
@@ -170,7 +176,9 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The ``hil check-fmu`` command; returns the exit code (0 usable, 1 not usable, 2 usage)."""
+    """The ``hil check-fmu`` command; returns the exit code: 0 usable; 1 a role signal is missing or
+    does not fit, or the smoke run fails; 2 the file is no usable FMU here (unreadable, not FMI 2/3,
+    Model Exchange only, no binary for this machine) or a usage error."""
     parser = argparse.ArgumentParser(prog="hil check-fmu", description="Check that an FMU can fill a bench role.")
     parser.add_argument("file", type=Path, help="the .fmu")
     parser.add_argument("--role", required=True, choices=("vehicle", "platform"))
@@ -211,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     what = f"{args.role} role" + (f" (variant {variant})" if args.role == "platform" else "")
     if errors:
         print(f"{args.file}: cannot fill the {what}: {len(errors)} problem(s)")
-        return 1
+        return 2 if any(p.incompatible for p in errors) else 1
     print(f"{args.file}: OK, fills the {what}")
     return 0
 

@@ -77,7 +77,7 @@ def test_model_exchange_only(tmp_path, capsys):
     with zipfile.ZipFile(path, "w") as z:
         z.writestr("modelDescription.xml", md)
         z.writestr("binaries/linux64/me.so", b"")
-    assert main([str(path), "--role", "platform"]) == 1
+    assert main([str(path), "--role", "platform"]) == 2
     assert "Model Exchange only" in capsys.readouterr().out
 
 
@@ -92,7 +92,7 @@ def test_binary_for_another_platform_only(tmp_path, capsys):
             if name.startswith("binaries/linux64/"):
                 name = name.replace("binaries/linux64/", "binaries/win64/").replace(".so", ".dll")
             zout.writestr(name, zin.read(item.filename))
-    assert main([str(path), "--role", "platform"]) == 1
+    assert main([str(path), "--role", "platform"]) == 2
     out = capsys.readouterr().out
     assert "no binary for this machine (linux64)" in out and "win64" in out
 
