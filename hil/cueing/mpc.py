@@ -9,6 +9,11 @@ Data flow of one :meth:`MpcCueing.step` (every ``dt_s``)::
                       SOLVED: u_0 ──► x_next = A_dt x + B_dt u_0 ──► limit check ──► setpoint
                       otherwise / check fails: fallback (tail of last plan, else braking)
 
+PIQP is set up once per run; each step only the vectors ``c``, ``b``, ``h_l``, ``h_u`` change
+(``SparseSolver.update``), and the status is checked every step. PIQP 0.7's Python interface has no
+warm start (``setup``/``update``/``solve`` only; an interior-point method gains little from one):
+the previous plan serves as the fallback instead.
+
 The plant (:mod:`hil.cueing.mpc_model`) is the linear vestibular model of the driver on the
 platform plus tilt-coordination and position/velocity/Euler-angle monitoring states; the QP
 (:mod:`hil.cueing.mpc_qp`) is sparse multiple shooting over a non-uniform grid, set up once.
