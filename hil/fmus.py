@@ -420,6 +420,18 @@ def _initial(v: Variable) -> str | None:
     return "exact" if v.start is not None else "calculated"
 
 
+def _value_attrs(v: Variable) -> dict[str, str]:
+    """The unit, start, min and max attributes of a variable (FMI 2 type element, FMI 3 variable)."""
+    attrs = {}
+    if v.unit:
+        attrs["unit"] = v.unit
+    for key in ("start", "min", "max"):
+        value = getattr(v, key)
+        if value is not None:
+            attrs[key] = _fmt(value)
+    return attrs
+
+
 def _units(spec: ModelSpec) -> ET.Element:
     root = ET.Element("UnitDefinitions")
     used = sorted({"s"} | {v.unit for v in spec.variables if v.unit})
@@ -477,16 +489,7 @@ def _model_description_fmi2(spec: ModelSpec, c_files: Sequence[str]) -> str:
         if (init := _initial(v)) is not None:
             attrs["initial"] = init
         sv = ET.SubElement(mv, "ScalarVariable", attrs)
-        tattrs = {}
-        if v.unit:
-            tattrs["unit"] = v.unit
-        if v.start is not None:
-            tattrs["start"] = _fmt(v.start)
-        if v.min is not None:
-            tattrs["min"] = _fmt(v.min)
-        if v.max is not None:
-            tattrs["max"] = _fmt(v.max)
-        ET.SubElement(sv, {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[v.type], tattrs)
+        ET.SubElement(sv, {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[v.type], _value_attrs(v))
     ms = ET.SubElement(root, "ModelStructure")
     outputs = spec.by_causality("output")
     if outputs:
@@ -527,14 +530,7 @@ def _model_description_fmi3(spec: ModelSpec) -> str:
             attrs["description"] = v.description
         if (init := _initial(v)) is not None:
             attrs["initial"] = init
-        if v.unit:
-            attrs["unit"] = v.unit
-        if v.start is not None:
-            attrs["start"] = _fmt(v.start)
-        if v.min is not None:
-            attrs["min"] = _fmt(v.min)
-        if v.max is not None:
-            attrs["max"] = _fmt(v.max)
+        attrs.update(_value_attrs(v))
         ET.SubElement(mv, v.type, attrs)
     ms = ET.SubElement(root, "ModelStructure")
     for tag in ("Output", "InitialUnknown"):
