@@ -1,0 +1,95 @@
+"""The bench with no platform FMU (``platform.fmu = "remote"``): it reads the platform's status and
+leg-feedback frames and records the platform's own fault states.
+
+A stand-in for real hardware answers on an in-process virtual bus from a thread: the same
+PlatformNode the bench would use, its legs following the node's commands exactly (an ideal servo),
+reporting after each setpoint pair. At 1.5 s it latches an e-stop, as a real platform would when its
+operator presses the button.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from hil.bench import run_bench
+from hil.bench_config import load_bench_config
+from hil.kinematics import load_platform
+from hil.link import CanLink, LinkCodec
+from hil.platform_node import NodeParams, PlatformNode
+from hil.recording import read_trace
+
+CHANNEL = "hil-remote-test-bus"
+
+
+class FakePlatform(threading.Thread):
+    def __init__(self, estop_tick: int | None):
+        super().__init__(daemon=True)
+        cfg = load_platform()
+        self.codec = LinkCodec(cfg.neutral_leg_len_m)
+        self.node = PlatformNode(cfg, NodeParams(), self.codec, auto_status=False)
+        self.link = CanLink("virtual", CHANNEL)
+        self.estop_tick = estop_tick
+        self.stop = threading.Event()
+        self.tick = 0
+
+    def run(self) -> None:
+        pending = []
+        while not self.stop.is_set():
+            msg = self.link.bus.recv(timeout=0.05)
+            if msg is None:
+                continue
+            pending.append(msg)
+            if msg.arbitration_id != self.codec.setpoint_ids[1]:
+                continue
+            if self.estop_tick is not None and self.tick == self.estop_tick:
+                # the operator's e-stop reaches the node as the next command on the bus
+                pending.append(self.codec.encode_command("estop", 1))
+            legs = self.node.step(self.tick, pending)
+            pending = []
+            self.node.emit_status(legs)
+            self.link.send_all(self.node.outbox())
+            self.tick += 1
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=5)
+        self.link.close()
+
+
+@pytest.mark.parametrize("estop_tick", [None, 1500])
+def test_remote_platform_status_and_fault_states_are_recorded(tmp_path, estop_tick):
+    fake = FakePlatform(estop_tick)
+    fake.start()
+    try:
+        cfg = load_bench_config(None, ["run.duration_s=2.0", 'cueing.algorithm="washout"',
+                                       'run.scenario="accel_brake"', 'platform.fmu="remote"',
+                                       f'link.channel="{CHANNEL}"'])
+        run_dir, s = run_bench(cfg, tmp_path / "run")
+    finally:
+        fake.close()
+    assert s["status"] == "completed", s["reason"]
+    node = s["platform_node"]
+    names, _, data = read_trace(run_dir / "trace.csv")
+    col = {n: data[:, k] for k, n in enumerate(names)}
+    legs = np.column_stack([col[f"leg{i}_len_m"] for i in range(1, 7)])
+    cfg_p = load_platform()
+    assert np.all(legs >= cfg_p.len_min_m) and np.all(legs <= cfg_p.len_max_m)
+    assert np.ptp(legs) > 1e-3                                          # the fed-back legs moved
+    if estop_tick is None:
+        assert node["final_state"] == "engaged" and node["frames_rejected_total"] == 0
+        assert set(col["node_state"][50:]) == {3.0}                    # engaged throughout
+    else:
+        assert node["final_state"] == "fault" and node["active_faults"] == ["Estop"]
+        assert node["faults"] == [{"name": "estop", "t_s": None}]
+        t_fault = col["time_s"][np.argmax(col["node_state"] == 5.0)]
+        assert t_fault == pytest.approx(1.5, abs=0.02)                 # as the platform reported it
+        # the platform parks itself: after braking, the fed-back legs head back to neutral at no
+        # more than the node's park ramp speed (0.1 m/s)
+        k = int(np.argmax(col["time_s"] >= 1.75))
+        speed = np.abs(np.diff(legs[k:], axis=0)) / 0.01
+        assert speed.max() <= 0.1 + 2e-3
+        off = np.abs(legs - np.asarray(cfg_p.neutral_leg_len_m)).max(axis=1)
+        assert off[-1] < off[k] or off[-1] < 1e-4
