@@ -1,0 +1,1 @@
+../thirdparty_platform/stewart_embed.h
