@@ -752,6 +752,11 @@ class Bench:
         if self.faults is not None:
             summary["faults"] = self.faults.summary()
         summary["master"] = result.summary()
+        if cfg.run.realtime:
+            clock = summary["master"]["clock"]
+            summary["realtime"] = {"deadline_misses": clock["overruns"], "policy": clock["policy"],
+                                   "jitter_p50_us": clock["jitter_p50_us"], "jitter_p99_us": clock["jitter_p99_us"],
+                                   "jitter_max_us": clock["jitter_max_us"]}
         summary["limits"] = {"pos_min": self.platform_cfg.pos_min, "pos_max": self.platform_cfg.pos_max,
                              "len_min_m": self.platform_cfg.len_min_m, "len_max_m": self.platform_cfg.len_max_m}
         return summary

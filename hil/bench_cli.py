@@ -29,6 +29,10 @@ def main_run(argv: list[str]) -> int:
     print(f"status: {summary['status']} ({summary.get('reason', '')})")
     print(f"simulated {summary.get('sim_time_s', 0):.2f} s in {summary.get('wall_time_s', 0):.2f} s "
           f"(real-time factor {summary.get('realtime_factor', 0):.1f}x)")
+    if "realtime" in summary:
+        rt = summary["realtime"]
+        print(f"real time: {rt['deadline_misses']} deadline misses (policy {rt['policy']}), "
+              f"jitter p50 {rt['jitter_p50_us']:.0f} us, p99 {rt['jitter_p99_us']:.0f} us")
     if m and "mean_nrms_error" in m:
         cue = summary["cueing"]
         link = summary["link"]

@@ -184,3 +184,16 @@ def test_ctrl_c_leaves_a_readable_trace_and_a_summary_saying_why(tmp_path):
     assert 10 < data.shape[0] < 19501 and np.all(np.isfinite(data[:, 0]))
     assert summary["sim_time_s"] == pytest.approx(data[-1, 0], abs=0.011)
     assert (out / "can.blf").stat().st_size > 0
+
+
+def test_realtime_run_paces_to_the_wall_clock_and_reports_deadline_misses(tmp_path):
+    import time
+    cfg = load_bench_config(None, ["run.duration_s=0.5", 'cueing.algorithm="washout"', "run.realtime=true"])
+    t0 = time.perf_counter()
+    run_dir, s = run_bench(cfg, tmp_path / "rt")
+    wall = time.perf_counter() - t0
+    assert s["status"] == "completed"
+    assert wall >= 0.5                                  # never faster than the wall clock
+    rt = s["realtime"]
+    assert rt["policy"] == "continue" and rt["deadline_misses"] >= 0
+    assert set(rt) >= {"jitter_p50_us", "jitter_p99_us", "jitter_max_us"}
