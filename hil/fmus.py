@@ -420,6 +420,17 @@ def _initial(v: Variable) -> str | None:
     return "exact" if v.start is not None else "calculated"
 
 
+def _common_sections(root: ET.Element, spec: ModelSpec) -> ET.Element:
+    """Unit definitions, log categories and default experiment (FMI 2 and 3 alike); returns the
+    (empty) ModelVariables element that follows them."""
+    root.append(_units(spec))
+    cats = ET.SubElement(root, "LogCategories")
+    ET.SubElement(cats, "Category", name="logEvents", description="Information messages")
+    ET.SubElement(cats, "Category", name="logStatusError", description="Errors")
+    ET.SubElement(root, "DefaultExperiment", _experiment(spec))
+    return ET.SubElement(root, "ModelVariables")
+
+
 def _value_attrs(v: Variable) -> dict[str, str]:
     """The unit, start, min and max attributes of a variable (FMI 2 type element, FMI 3 variable)."""
     attrs = {}
@@ -470,12 +481,7 @@ def _model_description_fmi2(spec: ModelSpec, c_files: Sequence[str]) -> str:
     files = ET.SubElement(cs, "SourceFiles")
     for f in c_files:
         ET.SubElement(files, "File", name=f)
-    root.append(_units(spec))
-    cats = ET.SubElement(root, "LogCategories")
-    ET.SubElement(cats, "Category", name="logEvents", description="Information messages")
-    ET.SubElement(cats, "Category", name="logStatusError", description="Errors")
-    ET.SubElement(root, "DefaultExperiment", _experiment(spec))
-    mv = ET.SubElement(root, "ModelVariables")
+    mv = _common_sections(root, spec)
     sv = ET.SubElement(mv, "ScalarVariable", name="time", valueReference="0", causality="independent",
                        variability="continuous", description="Simulation time")
     ET.SubElement(sv, "Real", unit="s")
@@ -515,12 +521,7 @@ def _model_description_fmi3(spec: ModelSpec) -> str:
         "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
         "mightReturnEarlyFromDoStep": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
         "hasEventMode": "false"})
-    root.append(_units(spec))
-    cats = ET.SubElement(root, "LogCategories")
-    ET.SubElement(cats, "Category", name="logEvents", description="Information messages")
-    ET.SubElement(cats, "Category", name="logStatusError", description="Errors")
-    ET.SubElement(root, "DefaultExperiment", _experiment(spec))
-    mv = ET.SubElement(root, "ModelVariables")
+    mv = _common_sections(root, spec)
     ET.SubElement(mv, "Float64", name="time", valueReference="0", causality="independent",
                   variability="continuous", unit="s", description="Simulation time")
     for v in spec.variables:
