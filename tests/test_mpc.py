@@ -119,28 +119,63 @@ def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
 
 
 def test_qp_solution_matches_osqp(platform):
+    """Every axis group's QP, solved again by OSQP (ADMM, an independent method): same optimum."""
     mpc = create({"grid": SMALL_GRID, "eps_abs": 1e-9, "eps_rel": 1e-10}, platform, 0.01)
     for _ in range(50):      # a non-trivial state: sustained braking and a turn
         mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
     spt = mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
     assert spt.status == "ok"
-    qp, z_piqp = mpc.qp, mpc.last_z
-    c, b, h_l, h_u = mpc.last_vectors
-    a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
-    lo = np.concatenate([b, h_l, qp.x_l])
-    hi = np.concatenate([b, h_u, qp.x_u])
-    solver = osqp.OSQP()
-    solver.setup(sp.triu(qp.P).tocsc(), c, a_all, lo, hi, eps_abs=1e-10, eps_rel=1e-10,
-                 max_iter=400000, polishing=True, verbose=False)
-    res = solver.solve()
-    z_osqp = res.x
-    k0 = mpc.last_constant                         # the full cost is >= 0
-    f_p, f_o = Q.objective(qp, z_piqp, c) + k0, Q.objective(qp, z_osqp, c) + k0
-    assert f_o > 0.0
-    assert abs(f_p - f_o) <= 1e-4 * abs(f_o)
-    iu = qp.iu(0)
-    np.testing.assert_allclose(z_piqp[iu:iu + M.NU], z_osqp[iu:iu + M.NU], atol=1e-4)
-    np.testing.assert_allclose(z_piqp[:qp.iu(0)], z_osqp[:qp.iu(0)], atol=1e-4)
+    assert [s.group.name for s in mpc.subproblems] == ["longitudinal", "lateral", "heave_yaw"]
+    for sub in mpc.subproblems:
+        qp, z_piqp = sub.qp, sub.last_z
+        c, b, h_l, h_u = sub.last_vectors
+        a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
+        lo = np.concatenate([b, h_l, qp.x_l])
+        hi = np.concatenate([b, h_u, qp.x_u])
+        solver = osqp.OSQP()
+        solver.setup(sp.triu(qp.P).tocsc(), c, a_all, lo, hi, eps_abs=1e-10, eps_rel=1e-10,
+                     max_iter=400000, polishing=True, verbose=False)
+        z_osqp = solver.solve().x
+        k0 = sub.cost_constant()                   # the full cost is >= 0
+        f_p, f_o = Q.objective(qp, z_piqp, c) + k0, Q.objective(qp, z_osqp, c) + k0
+        assert f_o > 0.0, sub.group.name
+        assert abs(f_p - f_o) <= 1e-4 * abs(f_o), sub.group.name
+        np.testing.assert_allclose(Q.input_plan(qp, z_piqp)[0], Q.input_plan(qp, z_osqp)[0], atol=1e-4)
+        np.testing.assert_allclose(z_piqp[:qp.iu(0)], z_osqp[:qp.iu(0)], atol=1e-4)
+
+
+def test_plant_separates_into_axis_groups_and_their_discretisation_is_exact():
+    """The group QPs are the full problem only if the plant is block-diagonal in the groups, and
+    a group's own ZOH equals its block of the full plant's ZOH."""
+    p = M.build_plant()
+    groups = M.axis_groups()
+    M.check_separable(p.a, p.b, p.c, groups)
+    ad, bd = M.discretise(p.a, p.b, 0.28, "zoh")
+    for g in groups:
+        ag, bg = M.discretise(p.a[np.ix_(g.states, g.states)], p.b[np.ix_(g.states, g.inputs)], 0.28, "zoh")
+        np.testing.assert_allclose(ag, ad[np.ix_(g.states, g.states)], atol=1e-12)
+        np.testing.assert_allclose(bg, bd[np.ix_(g.states, g.inputs)], atol=1e-12)
+    coupled = p.a.copy()
+    coupled[M.OTO.start, M.ANG.start] = 1.0       # roll feeding the x otolith would couple groups
+    with pytest.raises(ValueError, match="not separable"):
+        M.check_separable(coupled, p.b, p.c, groups)
+
+
+def test_leg_budgets_add_up_to_the_usable_stroke(platform):
+    mpc = create({"grid": SMALL_GRID}, platform, 0.01)
+    share = 0.0
+    for k in range(120):                # sway, surge and heave demands at once use the legs
+        mpc.step(VehicleMotion(np.array([4.0, -5.0, -G - 3.0 * (k < 60)]), np.array([0.2, 0.1, 0.4])))
+        lo, hi = mpc._leg_budgets()
+        np.testing.assert_allclose(hi.sum(axis=0), np.tile(mpc._lim.leg_hi, (len(mpc.h_s), 1)), atol=1e-12)
+        np.testing.assert_allclose(lo.sum(axis=0), np.tile(mpc._lim.leg_lo, (len(mpc.h_s), 1)), atol=1e-12)
+        legs = inverse_kinematics(platform, mpc.x[np.r_[M.POS, M.ANG]])
+        assert np.all(legs >= platform.len_min_m - TOL) and np.all(legs <= platform.len_max_m + TOL)
+        pose = mpc.x[np.r_[M.POS, M.ANG]]
+        lateral = mpc._leg_j[:, [1, 3]] @ pose[[1, 3]]           # sway + roll part of each leg
+        share = max(share, float(np.max(np.maximum(lateral / mpc._lim.leg_hi, lateral / mpc._lim.leg_lo))))
+    # the budgets follow demand: the lateral group takes more than an equal third of some leg's stroke
+    assert share > 1.0 / 3.0 + 0.05, share
 
 
 def _run(mpc, n=150):
@@ -210,7 +245,8 @@ def test_tail_of_previous_plan_is_used_after_a_failure(platform):
     for _ in range(30):
         mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
     plan = mpc._plan.copy()
-    mpc._solver.settings.max_iter = 1
+    for sub in mpc.subproblems:
+        sub.solver.settings.max_iter = 1
     spt = mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
     assert spt.status.startswith("fallback:solver") and mpc.fallback_kinds["tail"] == 1
     np.testing.assert_allclose(mpc.u_prev, np.clip(plan[1], mpc._u_lo, mpc._u_hi))

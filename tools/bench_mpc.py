@@ -1,12 +1,14 @@
 """Benchmark of the MPC cueing algorithm: PIQP solve times, and OSQP on the identical QPs.
 
 Runs the default MPC (100 Hz, non-uniform horizon >= 2 s) over a long manoeuvre
-(``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved, reports the PIQP solve
-time (p50/p99/max of the QP solve alone and of the whole step), then re-solves a sample of the
-identical QPs with OSQP at matching accuracy (``--osqp-eps``, polishing on; checked by the
-objective difference) and reports
-``osqp_time_ratio`` = median OSQP time / median PIQP time on those QPs, and the largest relative
-difference of the full objectives (with the cost constant; QPs whose cost is ~0, at rest, skipped). Timings are wall clock on a possibly shared machine: compare ratios.
+(``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved (one per axis group
+and step), reports the PIQP solve time per step (p50/p99/max of the QP solves alone, all groups,
+and of the whole step), then re-solves a sample of the identical steps' QPs with a fresh PIQP
+and with OSQP at matching accuracy (``--osqp-eps``, polishing on; checked by the objective
+difference) and reports ``osqp_time_ratio`` = median OSQP time / median PIQP time per step on
+those QPs, and the largest relative difference of the full objectives (with the cost constant;
+QPs whose cost is ~0, at rest, skipped). Timings are wall clock on a possibly shared machine:
+compare ratios.
 
 Usage::
 
@@ -55,45 +57,58 @@ def main(argv: list[str] | None = None) -> int:
         spt = mpc.step(VehicleMotion(man.f_mps2[k], man.omega_radps[k]))
         step_s.append(spt.solve_time_s)
         qp_s.append(mpc.last_qp_time_s)
-        vectors.append(mpc.last_vectors)
-        constants.append(mpc.last_constant)
+        vectors.append([sub.last_vectors for sub in mpc.subproblems])
+        constants.append([sub.cost_constant() for sub in mpc.subproblems])
     qp_ms, step_ms = np.array(qp_s) * 1e3, np.array(step_s) * 1e3
 
-    # identical QPs, PIQP again (fresh solver, same settings) and OSQP at matching accuracy
-    qp, prm = mpc.qp, mpc.params
-    idx = np.linspace(0, n - 1, min(args.osqp_samples, n)).astype(int)
-    a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
-    p_triu = sp.triu(qp.P).tocsc()
+    # identical QPs, PIQP again (fresh solvers, same settings) and OSQP at matching accuracy
+    prm = mpc.params
+    idx = [i for i in np.linspace(0, n - 1, min(args.osqp_samples, n)).astype(int)
+           if all(v is not None for v in vectors[i])]
     piqp_t, osqp_t, rel, absd = [], [], [], []
-    ps = piqp.SparseSolver()
-    ps.settings.eps_abs, ps.settings.eps_rel, ps.settings.max_iter = prm.eps_abs, prm.eps_rel, prm.max_iter
-    c, b, h_l, h_u = vectors[idx[0]]
-    ps.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
-    c, b, h_l, h_u = vectors[idx[0]]
-    lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
-    os_ = osqp.OSQP()
-    os_.setup(p_triu, c, a_all, lo, hi, eps_abs=args.osqp_eps, eps_rel=args.osqp_eps, max_iter=400000,
-              polishing=True, verbose=False)
     n_osqp_unsolved = 0
+    solvers = []
+    for g, sub in enumerate(mpc.subproblems):
+        qp = sub.qp
+        ps = piqp.SparseSolver()
+        ps.settings.eps_abs, ps.settings.eps_rel, ps.settings.max_iter = prm.eps_abs, prm.eps_rel, prm.max_iter
+        c, b, h_l, h_u = vectors[idx[0]][g]
+        ps.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
+        a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()
+        os_ = osqp.OSQP()
+        os_.setup(sp.triu(qp.P).tocsc(), c, a_all, np.concatenate([b, h_l, qp.x_l]),
+                  np.concatenate([b, h_u, qp.x_u]), eps_abs=args.osqp_eps, eps_rel=args.osqp_eps,
+                  max_iter=400000, polishing=True, verbose=False)
+        solvers.append((qp, ps, os_))
     for i in idx:
-        c, b, h_l, h_u = vectors[i]
-        ps.update(c=c, b=b, h_l=h_l, h_u=h_u)
-        t0 = time.perf_counter()
-        st = ps.solve()
-        piqp_t.append(time.perf_counter() - t0)
-        if st != piqp.PIQP_SOLVED:
+        t_p = t_o = 0.0
+        f_p = f_o = 0.0
+        ok = True
+        for g, (qp, ps, os_) in enumerate(solvers):
+            c, b, h_l, h_u = vectors[i][g]
+            ps.update(c=c, b=b, h_l=h_l, h_u=h_u)
+            t0 = time.perf_counter()
+            st = ps.solve()
+            t_p += time.perf_counter() - t0
+            if st != piqp.PIQP_SOLVED:
+                ok = False
+                continue
+            z_p = np.array(ps.result.x)
+            os_.update(q=c, l=np.concatenate([b, h_l, qp.x_l]), u=np.concatenate([b, h_u, qp.x_u]))
+            t0 = time.perf_counter()
+            res = os_.solve()
+            t_o += time.perf_counter() - t0
+            if res.info.status_val not in (1, 2):           # solved / solved inaccurate
+                n_osqp_unsolved += 1
+                ok = False
+                continue
+            k0 = constants[i][g]   # full cost = objective + constant (>= 0): the ratio is meaningful
+            f_p += Q.objective(qp, z_p, c) + k0
+            f_o += Q.objective(qp, res.x, c) + k0
+        piqp_t.append(t_p)
+        if not ok:
             continue
-        z_p = np.array(ps.result.x)
-        lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
-        os_.update(q=c, l=lo, u=hi)
-        t0 = time.perf_counter()
-        res = os_.solve()
-        osqp_t.append(time.perf_counter() - t0)
-        if res.info.status_val not in (1, 2):           # solved / solved inaccurate
-            n_osqp_unsolved += 1
-            continue
-        k0 = constants[i]      # full cost = objective + constant (>= 0), so the ratio is meaningful
-        f_p, f_o = Q.objective(qp, z_p, c) + k0, Q.objective(qp, res.x, c) + k0
+        osqp_t.append(t_o)
         absd.append(abs(f_p - f_o))
         if f_o > 1e-6:                 # at rest the cost is ~0 and a ratio means nothing
             rel.append(abs(f_p - f_o) / f_o)
@@ -104,15 +119,16 @@ def main(argv: list[str] | None = None) -> int:
         "osqp_time_ratio": ratio,
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
         "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
-        "manoeuvre": args.manoeuvre, "steps": n, "stages": int(qp.n_stages),
-        "horizon_s": float(mpc.horizon_s), "variables": int(qp.n_var),
+        "manoeuvre": args.manoeuvre, "steps": n, "stages": len(mpc.h_s),
+        "horizon_s": float(mpc.horizon_s), "variables": int(mpc.n_var),
+        "groups": {sub.group.name: int(sub.qp.n_var) for sub in mpc.subproblems},
         "status_counts": dict(mpc.status_counts), "osqp_samples": len(idx),
         "osqp_unsolved": n_osqp_unsolved,
         "piqp_resolve_ms_p50": float(np.median(piqp_t) * 1e3),
         "osqp_ms_p50": float(np.median(osqp_t) * 1e3),
     }
-    print(f"MPC {args.manoeuvre}: {n} steps, {qp.n_stages} stages over {mpc.horizon_s:.2f} s, "
-          f"{qp.n_var} variables")
+    print(f"MPC {args.manoeuvre}: {n} steps, {len(mpc.h_s)} stages over {mpc.horizon_s:.2f} s, "
+          f"{mpc.n_var} variables in {len(mpc.subproblems)} axis-group QPs {out['groups']}")
     print("PIQP solve ms  p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["solve_ms"]))
     print("step ms        p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["step_ms"]))
     print(f"OSQP/PIQP time ratio {ratio:.1f} (OSQP p50 {out['osqp_ms_p50']:.2f} ms, PIQP "

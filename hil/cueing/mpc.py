@@ -3,20 +3,32 @@
 Data flow of one :meth:`MpcCueing.step` (every ``dt_s``)::
 
     vehicle motion ──► references.predict_inputs ──► ReferenceModel.outputs ──► y_ref (N, 6)
-    plant state x, previous input ──────────────┐                                │
+    plant state x, previous input, leg budgets ─┐                                │
                                                  ▼                                ▼
-                      mpc_qp.qp_vectors (c, b, h_l, h_u) ──► PIQP update + solve ──► status?
-                      SOLVED: u_0 ──► x_next = A_dt x + B_dt u_0 ──► limit check ──► setpoint
-                      otherwise / check fails: fallback (tail of last plan, else braking)
-
-PIQP is set up once per run; each step only the vectors ``c``, ``b``, ``h_l``, ``h_u`` change
-(``SparseSolver.update``), and the status is checked every step. PIQP 0.7's Python interface has no
-warm start (``setup``/``update``/``solve`` only; an interior-point method gains little from one):
-the previous plan serves as the fallback instead.
+              per axis group: mpc_qp.qp_vectors (c, b, h_l, h_u) ──► PIQP update + solve ──► status?
+              all SOLVED: u_0 ──► x_next = A_dt x + B_dt u_0 ──► limit check ──► setpoint
+              otherwise / check fails: fallback (tail of last plan, else braking)
 
 The plant (:mod:`hil.cueing.mpc_model`) is the linear vestibular model of the driver on the
-platform plus tilt-coordination and position/velocity/Euler-angle monitoring states; the QP
-(:mod:`hil.cueing.mpc_qp`) is sparse multiple shooting over a non-uniform grid, set up once.
+platform plus tilt-coordination and position/velocity/Euler-angle monitoring states. It separates
+exactly into four axis groups (longitudinal: surge + pitch; lateral: sway + roll; heave; yaw), so
+the MPC solves four small QPs (:mod:`hil.cueing.mpc_qp`, sparse multiple shooting over the same
+non-uniform grid) instead of one large one: the same optimum where the groups do not compete,
+and a fraction of the cost (a sparse LDL factorisation grows with the square of the coupled block
+size). PIQP is set up once per group and run; each step only the vectors ``c``, ``b``, ``h_l``,
+``h_u`` change (``SparseSolver.update``), and every status is checked every step. PIQP 0.7's
+Python interface has no warm start (``setup``/``update``/``solve`` only; an interior-point method
+gains little from one): the previous plan serves as the fallback instead.
+
+**Leg strokes** are what couples the groups: leg ``i``'s linearised length change is the sum of
+each group's part, ``J_i,g · pose_g``. Each group gets a stroke *budget* per leg and node, and the
+budgets add up to the usable stroke (soft limit: stroke minus ``leg_margin_soft_m``), so plans
+that keep to their budgets keep every leg inside its limits together. The budgets follow demand:
+every step, each group's budget is what its part of the previous plan uses at that (time-shifted)
+node plus an equal share of the stroke that plan left unused (or minus an equal share of what it
+overshot); a group that needs more stroke takes the free stroke within a few periods. The exact
+nonlinear leg lengths of the first move are checked after the solve (fallback on violation).
+
 The platform is assumed to follow the setpoints: the plant state advances with the applied input.
 
 Fallback (documented contract, never a setpoint outside a limit): when PIQP does not return
@@ -24,7 +36,8 @@ Fallback (documented contract, never a setpoint outside a limit): when PIQP does
 is used if it still passes the check; otherwise a braking/wash-back input (velocity to zero at the
 acceleration limits, Euler rates towards slow wash-back within the rate and angular-acceleration
 limits). The status is ``"fallback:<reason>"``; :attr:`MpcCueing.status_counts` counts every status.
-A NaN vehicle motion is replaced by the last valid one (status ``"fallback:nan"``).
+Any group's non-solved status is a failed step. A NaN vehicle motion is replaced by the last valid
+one (status ``"fallback:nan"``).
 """
 
 from __future__ import annotations
@@ -67,8 +80,9 @@ class MpcParams:
     """
 
     #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
-    #: and every stage a multiple of it. Default 10 x 10 ms + 10 x 50 ms + 10 x 200 ms = 2.6 s.
-    grid: tuple[tuple[int, float], ...] = ((10, 0.01), (10, 0.05), (10, 0.2))
+    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 3 x 150 ms + 5 x 280 ms
+    #: = 2.03 s in 14 stages: fine where the first moves are decided, coarse for the wash-back.
+    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (3, 0.15), (5, 0.28))
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (seed §2.2).
@@ -98,9 +112,13 @@ class MpcParams:
     tilt_rate_max_radps: float = math.radians(2.3)
     #: Soft limits on position, velocity and angles sit this fraction inside the envelope.
     envelope_margin: float = 0.05
-    #: Soft (all nodes) and hard (node 1) margins of the linearised leg-length limits, m.
+    #: Hard limits on translational and angular accelerations sit this fraction inside the
+    #: envelope: the leg servos lag a commanded acceleration step and briefly overshoot it
+    #: (seen as 5 % on the platform FMU in a sway reversal at the full limit).
+    accel_margin: float = 0.1
+    #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
+    #: linearisation error (the first move is checked on the exact leg lengths).
     leg_margin_soft_m: float = 0.02
-    leg_margin_hard_m: float = 0.005
     #: PIQP settings.
     eps_abs: float = 1e-6
     eps_rel: float = 1e-7
@@ -123,8 +141,8 @@ class MpcParams:
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
         check_range("envelope_margin", self.envelope_margin, 0.0, 0.5, hi_open=True)
+        check_range("accel_margin", self.accel_margin, 0.0, 0.5, hi_open=True)
         check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
-        check_range("leg_margin_hard_m", self.leg_margin_hard_m, 0.0, 0.5, unit="m")
         check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
         if self.max_iter < 1:
@@ -149,16 +167,36 @@ def create(params: Mapping | MpcParams | None, platform=None, dt_s: float = 0.01
     return MpcCueing(p, platform, dt_s, file=file)
 
 
+@dataclass
+class Subproblem:
+    """The QP of one axis group, its PIQP solver and what its last solve saw and returned."""
+
+    group: M.AxisGroup
+    qp: Q.Qp
+    solver: "piqp.SparseSolver"
+    last_vectors: tuple | None = None        # (c, b, h_l, h_u)
+    last_z: np.ndarray | None = None         # solution (None if not solved)
+    last_status: object = None
+    last_time_s: float = 0.0                 # wall time of the PIQP solve alone
+    last_y_ref: np.ndarray | None = None     # (N, ny) references of the last QP
+    last_u_prev: np.ndarray | None = None    # (nu,) previous input of the last QP
+
+    def cost_constant(self) -> float:
+        """The constant of the last QP's cost left out of ``c`` (full cost = objective + this >= 0)."""
+        if self.last_y_ref is None:
+            return 0.0
+        return Q.objective_constant(self.qp, self.last_y_ref, self.last_u_prev)
+
+
 class MpcCueing:
-    """MPC cueing algorithm; owns the plant state, the reference state and the PIQP solver.
+    """MPC cueing algorithm; owns the plant state, the reference state and the PIQP solvers.
 
     Attributes
     ----------
+    subproblems : one :class:`Subproblem` per axis group (QP, solver, last vectors and solution).
     status_counts : Counter of setpoint statuses (``"ok"``, ``"fallback:<reason>"``).
     fallback_kinds : Counter of fallbacks used (``"tail"``, ``"brake"``).
-    last_qp_time_s : wall time of the last PIQP solve alone, s.
-    last_z, last_c : solution and linear cost of the last QP (for cross-checks).
-    last_vectors : ``(c, b, h_l, h_u)`` of the last QP; last_constant : its cost constant.
+    last_qp_time_s : wall time of the last step's PIQP solves alone, s.
     """
 
     name = "mpc"
@@ -180,37 +218,43 @@ class MpcCueing:
                               f"{sorted(set(h.tolist()))}", file=file, key=f"{key}.grid")
         self.h_s = np.rint(ratio) * self.dt_s
         self.horizon_s = float(self.h_s.sum())
+        self._node_t = np.concatenate([[0.0], np.cumsum(self.h_s)])
         self.plant = M.build_plant(params.vestibular)
         self.g_mps2 = params.vestibular.g_mps2
-        self._limits, self._u_lo, self._u_hi = _limits(params, platform, file, key)
-        self._rate_step = np.asarray(self._limits.rate_step_max) * self.dt_s
-
+        lim = _limits(params, platform, file, key)
+        self._lim = lim
+        self._u_lo, self._u_hi = lim.u_lo, lim.u_hi
+        self._rate_step = lim.rate_step * self.dt_s
+        self._leg_j = lim.leg_j
         disc = params.discretisation
-        cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        stages = []
-        for hk in self.h_s:
-            kk = round(float(hk), 12)
-            if kk not in cache:
-                cache[kk] = M.discretise(self.plant.a, self.plant.b, float(hk), disc)
-            stages.append(cache[kk])
-        self._a_dt, self._b_dt = stages[0]
-        self.qp = Q.build_qp(stages, self.h_s, self.plant.c, _weights(params), self._limits)
+        self._a_dt, self._b_dt = M.discretise(self.plant.a, self.plant.b, self.dt_s, disc)
+        self.groups = M.axis_groups()
+        M.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups)
+        weights = _weights(params)
+        self.subproblems: list[Subproblem] = []
+        for g in self.groups:
+            qp = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups))
+            solver = piqp.SparseSolver()
+            s = solver.settings
+            s.eps_abs = params.eps_abs
+            s.eps_rel = params.eps_rel
+            s.max_iter = params.max_iter
+            s.compute_timings = False
+            s.verbose = False
+            c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
+                                          np.zeros(qp.nu))
+            solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
+            self.subproblems.append(Subproblem(g, qp, solver))
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
-        self._solver = piqp.SparseSolver()
-        s = self._solver.settings
-        s.eps_abs = params.eps_abs
-        s.eps_rel = params.eps_rel
-        s.max_iter = params.max_iter
-        s.compute_timings = False
-        s.verbose = False
-        c, b, h_l, h_u = Q.qp_vectors(self.qp, np.zeros(M.NX), np.zeros((len(self.h_s), M.NY)),
-                                      np.zeros(M.NU))
-        self._solver.setup(self.qp.P, c, self.qp.A, b, self.qp.G, h_l, h_u, self.qp.x_l, self.qp.x_u)
-        self._leg_j = np.asarray(self._limits.leg_e)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
         self._injected_status = None
         self.reset()
+
+    @property
+    def n_var(self) -> int:
+        """Decision variables of all the group QPs together."""
+        return sum(sp.qp.n_var for sp in self.subproblems)
 
     def inject_solver_status(self, status_name: str) -> None:
         """Fault injection (hil.faults): the next step's QP reports ``piqp.<status_name>``.
@@ -231,13 +275,12 @@ class MpcCueing:
         self._last_valid: VehicleMotion | None = None
         self._previous: VehicleMotion | None = None
         self._plan: np.ndarray | None = None          # (N, 8) inputs of the last accepted plan
+        self._xplan: np.ndarray | None = None         # (N+1, 26) its states at the nodes
         self._plan_age = 0                            # periods since that plan was computed
         self.last_qp_time_s = 0.0
-        self.last_z: np.ndarray | None = None
-        self.last_c: np.ndarray | None = None
-        self.last_vectors: tuple | None = None
-        self.last_constant = 0.0
         self.last_status = None
+        for sub in self.subproblems:
+            sub.last_vectors, sub.last_z, sub.last_status, sub.last_y_ref = None, None, None, None
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None
              ) -> PlatformSetpoint:
@@ -253,31 +296,47 @@ class MpcCueing:
         inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                   preview=preview, previous=self._previous)
         y_ref = self.ref_model.outputs(inputs)
-        c, b, h_l, h_u = Q.qp_vectors(self.qp, self.x, y_ref, self.u_prev)
-        self._solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
-        t_qp = time.perf_counter()
-        status = self._solver.solve()
-        if self._injected_status is not None:
-            status, self._injected_status = self._injected_status, None
-        self.last_qp_time_s = time.perf_counter() - t_qp
+        leg_lo, leg_hi = self._leg_budgets()
+        n = len(self.h_s)
+        plan = np.empty((n, M.NU))
+        xplan = np.empty((n + 1, M.NX))
+        status = piqp.PIQP_SOLVED
+        self.last_qp_time_s = 0.0
+        for gi, sub in enumerate(self.subproblems):
+            g = sub.group
+            vec = Q.qp_vectors(sub.qp, self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs],
+                               leg_lo[gi], leg_hi[gi])
+            c, b, h_l, h_u = vec
+            sub.solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
+            t_qp = time.perf_counter()
+            st = sub.solver.solve()
+            sub.last_time_s = time.perf_counter() - t_qp
+            self.last_qp_time_s += sub.last_time_s
+            if self._injected_status is not None:
+                st, self._injected_status = self._injected_status, None
+            sub.last_status, sub.last_vectors = st, vec
+            sub.last_y_ref, sub.last_u_prev = y_ref[:, g.outputs], self.u_prev[g.inputs]
+            if st != piqp.PIQP_SOLVED:
+                status = st
+                sub.last_z = None
+                for rest in self.subproblems[gi + 1:]:
+                    rest.last_status, rest.last_vectors, rest.last_z = None, None, None
+                break
+            z = np.array(sub.solver.result.x)
+            sub.last_z = z
+            plan[:, g.inputs] = Q.input_plan(sub.qp, z)
+            xplan[:, g.states] = Q.state_plan(sub.qp, z)
         self.last_status = status
-        self.last_c = c
-        self.last_vectors = (c, b, h_l, h_u)
-        self.last_constant = Q.objective_constant(self.qp, y_ref, self.u_prev)
         u = None
         if status == piqp.PIQP_SOLVED:
-            z = np.array(self._solver.result.x)
-            self.last_z = z
-            plan = z[self.qp.iu(0):self.qp.iu(0) + len(self.h_s) * M.NU].reshape(-1, M.NU)
             cand = np.clip(plan[0], self._u_lo, self._u_hi)
             problem = self._check(cand)
             if problem is None:
                 u = cand
-                self._plan, self._plan_age = plan, 0
+                self._plan, self._xplan, self._plan_age = plan, xplan, 0
             else:
                 reasons.append(f"limit-{problem}")
         else:
-            self.last_z = None
             reasons.append("solver-" + _STATUS_NAMES.get(status, str(status)).removeprefix("PIQP_").lower())
         if u is None:
             u = self._fallback()
@@ -290,6 +349,37 @@ class MpcCueing:
         return setpoint
 
     # ------------------------------------------------------------------------------------------
+    def _leg_budgets(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each group's leg-stroke budget at nodes 1..N: (lower, upper), each (groups, N, 6), m.
+
+        From the pose the last accepted plan predicts for these nodes (its node poses
+        interpolated at the shifted times; the current pose when there is no plan): a group's
+        budget is its own part of the predicted leg-length change plus an equal share of the
+        stroke left free (negative when the prediction exceeds the limit), so the budgets of all
+        groups add up to the usable stroke exactly.
+        """
+        n_g = len(self.subproblems)
+        n = len(self.h_s)
+        if self._xplan is not None:
+            t = self._node_t[1:] + self._plan_age * self.dt_s
+            xp = self._xplan
+            pose = np.empty((n, 6))
+            for j, col in enumerate(list(range(M.POS.start, M.POS.stop)) + list(range(M.ANG.start, M.ANG.stop))):
+                pose[:, j] = np.interp(t, self._node_t, xp[:, col])
+        else:
+            pose = np.tile(np.concatenate([self.x[M.POS], self.x[M.ANG]]), (n, 1))
+        lo = np.empty((n_g, n, 6))
+        hi = np.empty((n_g, n, 6))
+        total = pose @ self._leg_j.T
+        free_hi = (self._lim.leg_hi - total) / n_g
+        free_lo = (total - self._lim.leg_lo) / n_g
+        for gi, sub in enumerate(self.subproblems):
+            d = list(sub.group.dofs)
+            part = pose[:, d] @ self._leg_j[:, d].T
+            hi[gi] = part + free_hi
+            lo[gi] = part - free_lo
+        return lo, hi
+
     def _next_state(self, u: np.ndarray) -> np.ndarray:
         return self._a_dt @ self.x + self._b_dt @ u
 
@@ -394,7 +484,24 @@ def _weights(p: MpcParams) -> Q.QpWeights:
                        slack_l1=p.slack_l1, slack_l2=p.slack_l2)
 
 
-def _limits(p: MpcParams, platform, file, key) -> tuple[Q.QpLimits, np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class _Limits:
+    """The platform envelope as the MPC sees it, on the full plant (split per group later)."""
+
+    u_lo: np.ndarray            # (8,) hard input bounds
+    u_hi: np.ndarray
+    node1_lo: np.ndarray        # (26,) hard state bounds at node 1
+    node1_hi: np.ndarray
+    box_e: np.ndarray           # (9, 26) soft position, velocity and angle rows
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    leg_j: np.ndarray           # (6, 6) leg Jacobian at neutral, legs x pose
+    leg_lo: np.ndarray          # (6,) usable (soft) leg-length change from neutral, m
+    leg_hi: np.ndarray
+    rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
+
+
+def _limits(p: MpcParams, platform, file, key) -> _Limits:
     """QP limits from the platform envelope; raise ConfigError when neutral would be infeasible."""
     from hil.kinematics import inverse_kinematics, leg_jacobian
 
@@ -416,40 +523,59 @@ def _limits(p: MpcParams, platform, file, key) -> tuple[Q.QpLimits, np.ndarray, 
     if not tilt < min(vel_max[3], vel_max[4]):
         raise ConfigError(f"expected < the roll/pitch rate limits {vel_max[3]:.4g}, {vel_max[4]:.4g} rad/s, "
                           f"found {tilt}", file=file, key=f"{key}.tilt_rate_max_radps")
-    u_lo = np.concatenate([acc_min[:3], -(vel_max[3:5] - tilt), [-vel_max[5]], [-tilt, -tilt]])
+    acc_keep = 1.0 - p.accel_margin
+    u_lo = np.concatenate([acc_min[:3] * acc_keep, -(vel_max[3:5] - tilt), [-vel_max[5]], [-tilt, -tilt]])
     u_hi = -u_lo
-    u_hi[:3] = acc_max[:3]
+    u_hi[:3] = acc_max[:3] * acc_keep
     neutral = np.zeros(6)
     l0 = inverse_kinematics(platform, neutral)
     j = leg_jacobian(platform, neutral)
-    for name, m in (("leg_margin_soft_m", p.leg_margin_soft_m), ("leg_margin_hard_m", p.leg_margin_hard_m)):
+    for name, m in (("leg_margin_soft_m", p.leg_margin_soft_m),):
         if not (np.all(platform.len_min_m + m < l0) and np.all(l0 < platform.len_max_m - m)):
             raise ConfigError(f"neutral legs {l0.min():.4f}..{l0.max():.4f} m are not inside the stroke "
                               f"[{platform.len_min_m}, {platform.len_max_m}] m shrunk by {m} m",
                               file=file, key=f"{key}.{name}")
-    leg_e = np.zeros((6, M.NX))
-    leg_e[:, M.POS] = j[:, :3]
-    leg_e[:, M.ANG] = j[:, 3:]
     shrink = 1.0 - p.envelope_margin
-    soft_e = np.zeros((15, M.NX))
-    soft_e[0:3, M.POS] = np.eye(3)
-    soft_e[3:6, M.VEL] = np.eye(3)
-    soft_e[6:9, M.ANG] = np.eye(3)
-    soft_e[9:15] = leg_e
+    box_e = np.zeros((9, M.NX))
+    box_e[0:3, M.POS] = np.eye(3)
+    box_e[3:6, M.VEL] = np.eye(3)
+    box_e[6:9, M.ANG] = np.eye(3)
+    box_lo = np.concatenate([pos_min[:3] * shrink, -vel_max[:3] * shrink, pos_min[3:] * shrink])
+    box_hi = np.concatenate([pos_max[:3] * shrink, vel_max[:3] * shrink, pos_max[3:] * shrink])
     ms = p.leg_margin_soft_m
-    soft_lo = np.concatenate([pos_min[:3] * shrink, -vel_max[:3] * shrink, pos_min[3:] * shrink,
-                              platform.len_min_m + ms - l0])
-    soft_hi = np.concatenate([pos_max[:3] * shrink, vel_max[:3] * shrink, pos_max[3:] * shrink,
-                              platform.len_max_m - ms - l0])
     node1_lo = np.full(M.NX, -np.inf)
     node1_hi = np.full(M.NX, np.inf)
     node1_lo[M.POS], node1_hi[M.POS] = pos_min[:3] + _HARD_INSET, pos_max[:3] - _HARD_INSET
     node1_lo[M.VEL], node1_hi[M.VEL] = -vel_max[:3] + _HARD_INSET, vel_max[:3] - _HARD_INSET
     node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + _HARD_INSET, pos_max[3:] - _HARD_INSET
-    mh = p.leg_margin_hard_m
-    rate_step = 0.999 * np.minimum(-acc_min[3:], acc_max[3:])   # inset: solver tolerance
-    limits = Q.QpLimits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, soft_e=soft_e,
-                        soft_lo=soft_lo, soft_hi=soft_hi, leg_e=leg_e,
-                        leg_lo=platform.len_min_m + mh - l0, leg_hi=platform.len_max_m - mh - l0,
-                        rate_step_max=rate_step)
-    return limits, u_lo, u_hi
+    rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
+    return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
+                   box_lo=box_lo, box_hi=box_hi, leg_j=j, leg_lo=platform.len_min_m + ms - l0,
+                   leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step)
+
+
+def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
+              lim: _Limits, n_groups: int) -> Q.Qp:
+    """The QP of axis group ``g``: its block of the plant, weights and limits."""
+    xs, us, ys = g.states, g.inputs, g.outputs
+    a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
+    cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    stages = []
+    for hk in h_s:
+        kk = round(float(hk), 12)
+        if kk not in cache:
+            cache[kk] = M.discretise(a, b, float(hk), disc)
+        stages.append(cache[kk])
+    w_rows, w_e = M.restrict_rows(weights.w_e, g, "wash-back")
+    b_rows, box_e = M.restrict_rows(lim.box_e, g, "soft limit")
+    r_rows, rate_t = M.restrict_rows(M.rate_matrix(), g, "angular-rate", columns="inputs")
+    leg_e = np.zeros((6, M.NX))
+    leg_e[:, M.POS] = lim.leg_j[:, :3]
+    leg_e[:, M.ANG] = lim.leg_j[:, 3:]
+    gw = Q.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
+                     slack_l1=weights.slack_l1, slack_l2=weights.slack_l2)
+    gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
+                    node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
+                    soft_hi=lim.box_hi[b_rows], leg_e=leg_e[:, xs], leg_lo=lim.leg_lo / n_groups,
+                    leg_hi=lim.leg_hi / n_groups, rate_t=rate_t, rate_step_max=lim.rate_step[r_rows])
+    return Q.build_qp(stages, h_s, c, gw, gl)

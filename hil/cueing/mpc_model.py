@@ -22,6 +22,11 @@ the platform, extended by tilt-coordination and constraint-monitoring states::
 
 The reference model is the same vestibular model driven directly by the vehicle's angular velocity
 and specific force (15 states, inputs ``[w (3) | f + (0, 0, g) (3)]``, same outputs).
+
+The plant separates into four independent axis groups (:func:`axis_groups`): longitudinal (surge
+and pitch, coupled by pitch tilt), lateral (sway and roll, coupled by roll tilt), heave and yaw.
+No state, input or output of one group enters another's equations (:func:`check_separable`
+verifies it on the matrices); on a Stewart platform only the leg strokes couple them.
 """
 
 from __future__ import annotations
@@ -49,6 +54,80 @@ U_ROT = slice(3, 6)
 U_TILT = slice(6, 8)
 NX_REF = 15
 NU_REF = 6
+
+
+@dataclass(frozen=True)
+class AxisGroup:
+    """One independent axis group of the plant: its DOFs and where its variables live.
+
+    ``states``, ``inputs``, ``outputs`` index the full ``x`` (26), ``u`` (8) and ``y`` (6);
+    ``dofs`` the platform DOFs (x y z roll pitch yaw = 0..5) whose pose the group moves.
+    """
+
+    name: str
+    dofs: tuple[int, ...]
+    states: np.ndarray
+    inputs: np.ndarray
+    outputs: np.ndarray
+
+
+def axis_groups() -> list[AxisGroup]:
+    """The axis groups: longitudinal (x, pitch), lateral (y, roll), heave and yaw (z, yaw)."""
+    def idx(*parts) -> np.ndarray:
+        return np.array([i for p in parts for i in (range(p.start, p.stop) if isinstance(p, slice) else [p])])
+
+    # canal of axis a: SCC[3a:3a+3]; otolith of axis a: OTO[2a:2a+2]
+    long_ = AxisGroup("longitudinal", (0, 4),
+                      idx(slice(3, 6), slice(9, 11), TILT.start + 1, POS.start, VEL.start, ANG.start + 1),
+                      idx(U_ACC.start, U_ROT.start + 1, U_TILT.start + 1), idx(1, 3))
+    lat = AxisGroup("lateral", (1, 3),
+                    idx(slice(0, 3), slice(11, 13), TILT.start, POS.start + 1, VEL.start + 1, ANG.start),
+                    idx(U_ACC.start + 1, U_ROT.start, U_TILT.start), idx(0, 4))
+    # heave and yaw are independent of each other too, but so small that one QP for both costs
+    # little more than either (PIQP's per-iteration overhead dominates at this size)
+    heave_yaw = AxisGroup("heave_yaw", (2, 5),
+                          idx(slice(6, 9), slice(13, 15), POS.start + 2, VEL.start + 2, ANG.start + 2),
+                          idx(U_ACC.start + 2, U_ROT.start + 2), idx(2, 5))
+    return [long_, lat, heave_yaw]
+
+
+def check_separable(a: np.ndarray, b: np.ndarray, c: np.ndarray, groups: Sequence[AxisGroup]) -> None:
+    """Raise ValueError unless ``(a, b, c)`` is block-diagonal in ``groups`` (and they cover it)."""
+    for name, dim, parts in (("states", a.shape[0], [g.states for g in groups]),
+                             ("inputs", b.shape[1], [g.inputs for g in groups]),
+                             ("outputs", c.shape[0], [g.outputs for g in groups])):
+        allidx = np.sort(np.concatenate(parts))
+        if not np.array_equal(allidx, np.arange(dim)):
+            raise ValueError(f"axis groups do not partition the plant's {name} (0..{dim - 1})")
+    for g in groups:
+        xs = np.setdiff1d(np.arange(a.shape[0]), g.states)
+        us = np.setdiff1d(np.arange(b.shape[1]), g.inputs)
+        ys = np.setdiff1d(np.arange(c.shape[0]), g.outputs)
+        couplings = (("A", a[np.ix_(g.states, xs)]), ("A", a[np.ix_(xs, g.states)]),
+                     ("B", b[np.ix_(g.states, us)]), ("B", b[np.ix_(xs, g.inputs)]),
+                     ("C", c[np.ix_(g.outputs, xs)]), ("C", c[np.ix_(ys, g.states)]))
+        for mat, block in couplings:
+            if np.any(block != 0.0):
+                raise ValueError(f"the plant is not separable: {mat} couples the {g.name} group to another")
+
+
+def restrict_rows(e: np.ndarray, group: AxisGroup, what: str, columns: str = "states"
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``e`` that act on ``group``'s variables only: (row indices, rows on those columns).
+
+    Raises ValueError when a row mixes variables of two groups (it cannot be split)."""
+    cols = getattr(group, columns)
+    mask = np.zeros(e.shape[1], bool)
+    mask[cols] = True
+    rows = []
+    for i, row in enumerate(e):
+        inside, outside = np.any(row[mask] != 0.0), np.any(row[~mask] != 0.0)
+        if inside and outside:
+            raise ValueError(f"{what} row {i} mixes the {group.name} group with another")
+        if inside:
+            rows.append(i)
+    rows = np.array(rows, dtype=int)
+    return rows, e[np.ix_(rows, cols)] if len(rows) else np.zeros((0, len(cols)))
 
 
 def total_rates(u: np.ndarray) -> np.ndarray:

@@ -1,8 +1,12 @@
-"""The sparse multiple-shooting QP of the MPC cueing algorithm (build once, update vectors).
+"""The sparse multiple-shooting QP of one axis group of the MPC (build once, update vectors).
+
+The MPC plant separates into independent axis groups (:func:`hil.cueing.mpc_model.axis_groups`:
+longitudinal, lateral, heave, yaw), coupled only through the leg strokes; each group gets one QP
+of this form, with its own state, input and output dimensions ``nx``, ``nu``, ``ny``.
 
 Decision vector ``z = [x_0 .. x_N | u_0 .. u_{N-1} | s_1 .. s_N]`` (states at the N+1 grid nodes,
-inputs held over each of the N stages, one slack per soft-limited quantity and node), so the KKT
-system stays banded and the cost of a solve grows linearly with N. In PIQP form::
+inputs held over each of the N stages, ``n_slack`` slacks per node), so the KKT system stays banded
+and the cost of a solve grows linearly with N. In PIQP form::
 
     min 1/2 z'Pz + c'z   s.t.  A z = b,  h_l <= G z <= h_u,  x_l <= z <= x_u
 
@@ -12,12 +16,14 @@ Cost (stage length h_k, first stage h_0, node k ends stage k-1, weights scaled b
   + sum_k (h_k/h_0) |u_k|^2_S + (h_0/h_k) |u_k - u_{k-1}|^2_R            (u_{-1} = applied input)
   + sum_k w1 1's_k + w2 |s_k|^2                                          soft-limit slacks
 
-Equalities: ``x_0 = x_init``, ``x_{k+1} = A_k x_k + B_k u_k``. Inequalities: soft limits
-``lo - s <= E_s x_k <= hi + s`` on position, velocity, Euler angles and linearised leg lengths at
-every node; hard leg limits at node 1; angular-acceleration limits on the change of the total
-Euler rates between stages. Bounds: hard input limits, hard position/velocity/angle limits at node 1,
-slacks >= 0. Only ``c`` (references, previous input), ``b`` (initial state) and ``h_l``/``h_u``
-(previous rates) change from step to step.
+Equalities: ``x_0 = x_init``, ``x_{k+1} = A_k x_k + B_k u_k``. Inequalities at every node 1..N:
+soft box limits ``lo - s <= E_s x_k <= hi + s`` on the group's positions, velocities and Euler
+angles (one slack each), and soft leg-stroke rows ``leg_lo,k - s <= J_g x_k <= leg_hi,k + s`` (the
+group's part of the linearised leg lengths, one slack shared by the six legs) whose bounds are
+the group's stroke budget, set every step (:func:`qp_vectors`); angular-acceleration limits on
+the change of the total Euler rates between stages. Bounds: hard input limits, hard position,
+velocity and angle limits at node 1, slacks >= 0. Only ``c`` (references, previous input), ``b``
+(initial state) and ``h_l``/``h_u`` (previous rates, leg budgets) change from step to step.
 """
 
 from __future__ import annotations
@@ -27,33 +33,32 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from hil.cueing import mpc_model as M
-
 
 @dataclass(frozen=True)
 class QpLimits:
-    """Limits entering the QP, SI, platform order x y z roll pitch yaw where (6,)."""
+    """Limits entering the QP of one group (``nx`` states, ``nu`` inputs), SI units."""
 
-    u_lo: np.ndarray            # (8,) hard input bounds
+    u_lo: np.ndarray            # (nu,) hard input bounds
     u_hi: np.ndarray
-    node1_lo: np.ndarray        # (26,) hard state bounds at node 1 (-inf where free)
+    node1_lo: np.ndarray        # (nx,) hard state bounds at node 1 (-inf where free)
     node1_hi: np.ndarray
-    soft_e: np.ndarray          # (ns, 26) soft-limited quantities E_s x
-    soft_lo: np.ndarray         # (ns,)
+    soft_e: np.ndarray          # (nb, nx) soft box-limited quantities E_s x
+    soft_lo: np.ndarray         # (nb,)
     soft_hi: np.ndarray
-    leg_e: np.ndarray           # (6, 26) linearised leg lengths minus neutral, per state
-    leg_lo: np.ndarray          # (6,) hard bounds at node 1 on leg_e @ x
+    leg_e: np.ndarray           # (6, nx) this group's part of the linearised leg lengths
+    leg_lo: np.ndarray          # (6,) default leg budgets (used until set per step)
     leg_hi: np.ndarray
-    rate_step_max: np.ndarray   # (3,) angular acceleration limit, rad/s^2
+    rate_t: np.ndarray          # (nr, nu) total Euler rates of the group's inputs
+    rate_step_max: np.ndarray   # (nr,) angular acceleration limit, rad/s^2
 
 
 @dataclass(frozen=True)
 class QpWeights:
-    q: np.ndarray               # (6,) tracking weights on y - y_ref
-    w_e: np.ndarray             # (nw, 26) wash-back quantities
+    q: np.ndarray               # (ny,) tracking weights on y - y_ref
+    w_e: np.ndarray             # (nw, nx) wash-back quantities
     w: np.ndarray               # (nw,) wash-back weights
-    s: np.ndarray               # (8,) input weights
-    r: np.ndarray               # (8,) input-change weights
+    s: np.ndarray               # (nu,) input weights
+    r: np.ndarray               # (nu,) input-change weights
     slack_l1: float
     slack_l2: float
 
@@ -71,36 +76,45 @@ class Qp:
     h_l_const: np.ndarray
     h_u_const: np.ndarray
     n_stages: int
-    n_soft: int
+    nx: int
+    nu: int
+    n_slack: int                 # slacks per node
     h_s: np.ndarray              # (N,) stage lengths
     # pieces to assemble the per-step vectors
-    cq_blocks: np.ndarray        # (N, 26, 6): c_x,k = cq_blocks[k-1] @ y_ref,k
-    r0: np.ndarray               # (8,) 2R for the u_{-1} term
+    cq_blocks: np.ndarray        # (N, nx, ny): c_x,k = cq_blocks[k-1] @ y_ref,k
+    r0: np.ndarray               # (nu,) 2R for the u_{-1} term
+    rate_t: np.ndarray           # (nr, nu)
     rate_rows0: slice            # rows of G holding the first angular-rate-change constraint
-    rate_step0: np.ndarray       # (3,) allowed change in the first stage, rad/s
-    q: np.ndarray                # (6,) tracking weights (for the constant of the cost)
-    r: np.ndarray                # (8,) input-change weights
+    rate_step0: np.ndarray       # (nr,) allowed change in the first stage, rad/s
+    leg_rows_hi: np.ndarray      # (N, 6) rows of G whose h_u is the upper leg budget at node k+1
+    leg_rows_lo: np.ndarray      # (N, 6) rows of G whose h_l is the lower leg budget
+    q: np.ndarray                # (ny,) tracking weights (for the constant of the cost)
+    r: np.ndarray                # (nu,) input-change weights
 
     def ix(self, k: int) -> int:
-        return k * M.NX
+        return k * self.nx
 
     def iu(self, k: int) -> int:
-        return (self.n_stages + 1) * M.NX + k * M.NU
+        return (self.n_stages + 1) * self.nx + k * self.nu
 
     def is_(self, k: int) -> int:
-        return (self.n_stages + 1) * M.NX + self.n_stages * M.NU + (k - 1) * self.n_soft
+        return (self.n_stages + 1) * self.nx + self.n_stages * self.nu + (k - 1) * self.n_slack
 
     @property
     def n_var(self) -> int:
-        return (self.n_stages + 1) * M.NX + self.n_stages * (M.NU + self.n_soft)
+        return (self.n_stages + 1) * self.nx + self.n_stages * (self.nu + self.n_slack)
 
 
 def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out: np.ndarray,
              weights: QpWeights, limits: QpLimits) -> Qp:
     """Assemble the QP for the discretised stages ``[(A_k, B_k)]`` with lengths ``h_s`` (N,)."""
     n = len(stages)
-    nx, nu = M.NX, M.NU
-    ns = limits.soft_e.shape[0]
+    nx, nu = stages[0][1].shape
+    ny = c_out.shape[0]
+    nb = limits.soft_e.shape[0]
+    n_leg = limits.leg_e.shape[0]
+    ns = nb + 1                                                # box slacks + one shared leg slack
+    nr = limits.rate_t.shape[0]
     h_s = np.asarray(h_s, float)
     nvar = (n + 1) * nx + n * (nu + ns)
     ix = lambda k: k * nx                                      # noqa: E731
@@ -112,7 +126,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     c = np.zeros(nvar)
     q = np.diag(weights.q)
     hxx = c_out.T @ q @ c_out + weights.w_e.T @ np.diag(weights.w) @ weights.w_e
-    cq = np.zeros((n, nx, M.NY))
+    cq = np.zeros((n, nx, ny))
     for k in range(1, n + 1):
         wk = h_s[k - 1] / h_s[0]
         P[ix(k):ix(k) + nx, ix(k):ix(k) + nx] = 2.0 * wk * hxx
@@ -141,35 +155,44 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
         Aeq[rows, ix(k):ix(k) + nx] = -ak
         Aeq[rows, iu(k):iu(k) + nu] = -bk
 
-    # --- inequalities ---
-    t = M.rate_matrix()
-    n_g = n * 2 * ns + 6 + n * 3
+    # --- inequalities: per node [box upper | legs upper | box lower | legs lower], then rates ---
+    e_rows = np.vstack([limits.soft_e, limits.leg_e])              # (nb + 6, nx)
+    slack_map = np.zeros((nb + n_leg, ns))
+    slack_map[np.arange(nb), np.arange(nb)] = 1.0
+    slack_map[nb:, nb] = 1.0
+    nrow = nb + n_leg
+    n_g = n * 2 * nrow + n * nr
     G = sp.lil_matrix((n_g, nvar))
     h_l = np.full(n_g, -np.inf)
     h_u = np.full(n_g, np.inf)
+    leg_hi_rows = np.zeros((n, n_leg), dtype=int)
+    leg_lo_rows = np.zeros((n, n_leg), dtype=int)
     row = 0
     for k in range(1, n + 1):
-        G[row:row + ns, ix(k):ix(k) + nx] = limits.soft_e
-        G[row:row + ns, is_(k):is_(k) + ns] = -np.eye(ns)
-        h_u[row:row + ns] = limits.soft_hi
-        row += ns
-        G[row:row + ns, ix(k):ix(k) + nx] = limits.soft_e
-        G[row:row + ns, is_(k):is_(k) + ns] = np.eye(ns)
-        h_l[row:row + ns] = limits.soft_lo
-        row += ns
-    G[row:row + 6, ix(1):ix(1) + nx] = limits.leg_e
-    h_l[row:row + 6] = limits.leg_lo
-    h_u[row:row + 6] = limits.leg_hi
-    row += 6
-    rate_rows0 = slice(row, row + 3)
+        G[row:row + nrow, ix(k):ix(k) + nx] = e_rows
+        G[row:row + nrow, is_(k):is_(k) + ns] = -slack_map
+        h_u[row:row + nb] = limits.soft_hi
+        h_u[row + nb:row + nrow] = limits.leg_hi
+        leg_hi_rows[k - 1] = np.arange(row + nb, row + nrow)
+        row += nrow
+        G[row:row + nrow, ix(k):ix(k) + nx] = e_rows
+        G[row:row + nrow, is_(k):is_(k) + ns] = slack_map
+        h_l[row:row + nb] = limits.soft_lo
+        h_l[row + nb:row + nrow] = limits.leg_lo
+        leg_lo_rows[k - 1] = np.arange(row + nb, row + nrow)
+        row += nrow
+    rate_rows0 = slice(row, row + nr)
     step = np.asarray(limits.rate_step_max, float)
+    t = np.asarray(limits.rate_t, float)
     for k in range(n):
-        G[row:row + 3, iu(k):iu(k) + nu] = t
+        if nr == 0:
+            break
+        G[row:row + nr, iu(k):iu(k) + nu] = t
         if k >= 1:
-            G[row:row + 3, iu(k - 1):iu(k - 1) + nu] = -t
-            h_l[row:row + 3] = -step * h_s[k]
-            h_u[row:row + 3] = step * h_s[k]
-        row += 3
+            G[row:row + nr, iu(k - 1):iu(k - 1) + nu] = -t
+            h_l[row:row + nr] = -step * h_s[k]
+            h_u[row:row + nr] = step * h_s[k]
+        row += nr
     assert row == n_g
 
     # --- variable bounds ---
@@ -183,34 +206,43 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     x_l[is_(1):] = 0.0
 
     return Qp(P=sp.csc_matrix(P), A=sp.csc_matrix(Aeq), G=sp.csc_matrix(G), x_l=x_l, x_u=x_u,
-              c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, n_soft=ns, h_s=h_s,
-              cq_blocks=cq, r0=2.0 * r, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
+              c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, nx=nx, nu=nu, n_slack=ns, h_s=h_s,
+              cq_blocks=cq, r0=2.0 * r, rate_t=t, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
+              leg_rows_hi=leg_hi_rows, leg_rows_lo=leg_lo_rows,
               q=np.asarray(weights.q, float), r=r)
 
 
-def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
+def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray,
+               leg_lo: np.ndarray | None = None, leg_hi: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-step vectors ``(c, b, h_l, h_u)``.
 
     Parameters
     ----------
-    x_init : (26,) current plant state.
-    y_ref : (N, 6) reference outputs at nodes 1..N (felt rad/s and m/s^2).
-    u_prev : (8,) input applied in the previous period.
+    x_init : (nx,) current state of the group.
+    y_ref : (N, ny) reference outputs at nodes 1..N (felt rad/s and m/s^2).
+    u_prev : (nu,) input applied in the previous period.
+    leg_lo, leg_hi : (N, 6) this group's leg-stroke budget at nodes 1..N, m (default: the
+        constant budgets of the limits).
     """
-    n, nx = qp.n_stages, M.NX
+    n, nx = qp.n_stages, qp.nx
     c = qp.c_const.copy()
     cx = np.einsum("kij,kj->ki", qp.cq_blocks, y_ref)
     c[nx:(n + 1) * nx] += cx.ravel()
     iu0 = qp.iu(0)
-    c[iu0:iu0 + M.NU] -= qp.r0 * u_prev
+    c[iu0:iu0 + qp.nu] -= qp.r0 * u_prev
     b = np.zeros((n + 1) * nx)
     b[:nx] = x_init
-    w_prev = M.total_rates(u_prev)
     h_l = qp.h_l_const.copy()
     h_u = qp.h_u_const.copy()
-    h_l[qp.rate_rows0] = w_prev - qp.rate_step0
-    h_u[qp.rate_rows0] = w_prev + qp.rate_step0
+    if qp.rate_t.shape[0]:
+        w_prev = qp.rate_t @ u_prev
+        h_l[qp.rate_rows0] = w_prev - qp.rate_step0
+        h_u[qp.rate_rows0] = w_prev + qp.rate_step0
+    if leg_hi is not None:
+        h_u[qp.leg_rows_hi] = leg_hi
+    if leg_lo is not None:
+        h_l[qp.leg_rows_lo] = leg_lo
     return c, b, h_l, h_u
 
 
@@ -223,3 +255,14 @@ def objective_constant(qp: Qp, y_ref: np.ndarray, u_prev: np.ndarray) -> float:
     """The constant of the cost left out of ``c``: sum_k w_k |y_ref,k|^2_Q + |u_prev|^2_R."""
     w = qp.h_s / qp.h_s[0]
     return float(np.sum(w * np.einsum("kj,j,kj->k", y_ref, qp.q, y_ref)) + u_prev @ (qp.r * u_prev))
+
+
+def state_plan(qp: Qp, z: np.ndarray) -> np.ndarray:
+    """(N+1, nx) states at the nodes of a solution ``z``."""
+    return z[:(qp.n_stages + 1) * qp.nx].reshape(-1, qp.nx)
+
+
+def input_plan(qp: Qp, z: np.ndarray) -> np.ndarray:
+    """(N, nu) inputs of the stages of a solution ``z``."""
+    i0 = qp.iu(0)
+    return z[i0:i0 + qp.n_stages * qp.nu].reshape(-1, qp.nu)
