@@ -270,3 +270,34 @@ def test_params_from_dict_and_defaults():
     p = MpcParams.from_dict({"grid": [[10, 0.01], [20, 0.1]], "reference": "oracle"})
     assert p.grid == ((10, 0.01), (20, 0.1)) and p.stage_lengths().sum() == pytest.approx(2.1)
     assert MpcParams().stage_lengths().sum() >= 2.0
+
+
+def test_mirror_legs_share_one_exact_row_per_group(platform):
+    """Merging legs whose group part is the same row (up to sign) keeps the feasible set exactly."""
+    from hil.cueing.mpc import LegRows
+
+    mpc = create({"grid": SMALL_GRID}, platform, 0.01)
+    counts = {s.group.name: len(s.leg_rows.members) for s in mpc.subproblems}
+    assert counts == {"longitudinal": 3, "lateral": 3, "heave_yaw": 2}      # symmetric hexapod
+    rng = np.random.default_rng(3)
+    for sub in mpc.subproblems:
+        legs: LegRows = sub.leg_rows
+        full = mpc._leg_j[:, list(sub.group.dofs)]                         # (6 legs, group DOFs)
+        lo = -rng.uniform(0.01, 0.1, (4, 6))
+        hi = rng.uniform(0.01, 0.1, (4, 6))
+        r_lo, r_hi = legs.bounds(lo, hi)
+        for _ in range(200):
+            pose_g = rng.uniform(-0.15, 0.15, len(sub.group.dofs))
+            x = np.zeros(sub.qp.nx)
+            for d, v in zip(sub.group.dofs, pose_g):       # the group's pose states
+                col = {0: M.POS.start, 1: M.POS.start + 1, 2: M.POS.start + 2,
+                       3: M.ANG.start, 4: M.ANG.start + 1, 5: M.ANG.start + 2}[d]
+                x[list(sub.group.states).index(col)] = v
+            per_leg = full @ pose_g
+            np.testing.assert_allclose(legs.rows @ x, [per_leg[m[0][0]] * m[0][1] for m in legs.members])
+            ok_legs = np.all((per_leg >= lo) & (per_leg <= hi), axis=1)
+            ok_rows = np.all((legs.rows @ x >= r_lo) & (legs.rows @ x <= r_hi), axis=1)
+            np.testing.assert_array_equal(ok_legs, ok_rows)
+    # an asymmetric geometry keeps six rows
+    j = rng.normal(size=(6, 2))
+    assert len(LegRows.of(j).members) == 6

@@ -167,6 +167,55 @@ def create(params: Mapping | MpcParams | None, platform=None, dt_s: float = 0.01
     return MpcCueing(p, platform, dt_s, file=file)
 
 
+@dataclass(frozen=True)
+class LegRows:
+    """A group's distinct leg rows: legs whose part of the leg-length change is the same row, up
+    to its sign, share one QP row whose bounds are the tightest of theirs (exact, not an
+    approximation). A symmetric hexapod has mirror legs: surge/pitch and sway/roll see three
+    distinct rows, heave/yaw two, instead of six each.
+
+    ``rows`` (m, nx); ``members[j]`` the legs of row j with their signs (+1: leg = row, -1: leg =
+    -row).
+    """
+
+    rows: np.ndarray
+    members: tuple[tuple[tuple[int, float], ...], ...]
+
+    @staticmethod
+    def of(leg_e: np.ndarray, rtol: float = 1e-9) -> "LegRows":
+        rows: list[np.ndarray] = []
+        members: list[list[tuple[int, float]]] = []
+        for i, r in enumerate(leg_e):
+            scale = max(float(np.max(np.abs(r))), 1e-300)
+            for j, u in enumerate(rows):
+                for sign in (1.0, -1.0):
+                    if np.all(np.abs(sign * r - u) <= rtol * scale):
+                        members[j].append((i, sign))
+                        break
+                else:
+                    continue
+                break
+            else:
+                rows.append(np.array(r, float))
+                members.append([(i, 1.0)])
+        return LegRows(np.array(rows), tuple(tuple(m) for m in members))
+
+    def bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-leg bounds (N, 6) -> per-row bounds (N, m): the intersection over member legs."""
+        n = lo.shape[0]
+        out_lo = np.full((n, len(self.members)), -np.inf)
+        out_hi = np.full((n, len(self.members)), np.inf)
+        for j, mem in enumerate(self.members):
+            for i, sign in mem:
+                if sign > 0:
+                    np.maximum(out_lo[:, j], lo[:, i], out=out_lo[:, j])
+                    np.minimum(out_hi[:, j], hi[:, i], out=out_hi[:, j])
+                else:
+                    np.maximum(out_lo[:, j], -hi[:, i], out=out_lo[:, j])
+                    np.minimum(out_hi[:, j], -lo[:, i], out=out_hi[:, j])
+        return out_lo, out_hi
+
+
 @dataclass
 class Subproblem:
     """The QP of one axis group, its PIQP solver and what its last solve saw and returned."""
@@ -180,6 +229,7 @@ class Subproblem:
     last_time_s: float = 0.0                 # wall time of the PIQP solve alone
     last_y_ref: np.ndarray | None = None     # (N, ny) references of the last QP
     last_u_prev: np.ndarray | None = None    # (nu,) previous input of the last QP
+    leg_rows: "LegRows | None" = None         # the group's distinct leg rows
 
     def cost_constant(self) -> float:
         """The constant of the last QP's cost left out of ``c`` (full cost = objective + this >= 0)."""
@@ -233,7 +283,7 @@ class MpcCueing:
         weights = _weights(params)
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
-            qp = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups))
+            qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups))
             solver = piqp.SparseSolver()
             s = solver.settings
             s.eps_abs = params.eps_abs
@@ -244,7 +294,7 @@ class MpcCueing:
             c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
-            self.subproblems.append(Subproblem(g, qp, solver))
+            self.subproblems.append(Subproblem(g, qp, solver, leg_rows=leg_rows))
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
@@ -304,8 +354,9 @@ class MpcCueing:
         self.last_qp_time_s = 0.0
         for gi, sub in enumerate(self.subproblems):
             g = sub.group
+            lo_g, hi_g = sub.leg_rows.bounds(leg_lo[gi], leg_hi[gi])
             vec = Q.qp_vectors(sub.qp, self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs],
-                               leg_lo[gi], leg_hi[gi])
+                               lo_g, hi_g)
             c, b, h_l, h_u = vec
             sub.solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
             t_qp = time.perf_counter()
@@ -555,8 +606,8 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
-              lim: _Limits, n_groups: int) -> Q.Qp:
-    """The QP of axis group ``g``: its block of the plant, weights and limits."""
+              lim: _Limits, n_groups: int) -> tuple[Q.Qp, LegRows]:
+    """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
     cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
@@ -572,10 +623,11 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     leg_e = np.zeros((6, M.NX))
     leg_e[:, M.POS] = lim.leg_j[:, :3]
     leg_e[:, M.ANG] = lim.leg_j[:, 3:]
+    legs = LegRows.of(leg_e[:, xs])
+    lo0, hi0 = legs.bounds(np.tile(lim.leg_lo / n_groups, (1, 1)), np.tile(lim.leg_hi / n_groups, (1, 1)))
     gw = Q.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
                      slack_l1=weights.slack_l1, slack_l2=weights.slack_l2)
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
-                    soft_hi=lim.box_hi[b_rows], leg_e=leg_e[:, xs], leg_lo=lim.leg_lo / n_groups,
-                    leg_hi=lim.leg_hi / n_groups, rate_t=rate_t, rate_step_max=lim.rate_step[r_rows])
-    return Q.build_qp(stages, h_s, c, gw, gl)
+                    soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t, rate_step_max=lim.rate_step[r_rows])
+    return Q.build_qp(stages, h_s, c, gw, gl), legs

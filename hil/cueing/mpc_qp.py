@@ -19,7 +19,7 @@ Cost (stage length h_k, first stage h_0, node k ends stage k-1, weights scaled b
 Equalities: ``x_0 = x_init``, ``x_{k+1} = A_k x_k + B_k u_k``. Inequalities at every node 1..N:
 soft box limits ``lo - s <= E_s x_k <= hi + s`` on the group's positions, velocities and Euler
 angles (one slack each), and soft leg-stroke rows ``leg_lo,k - s <= J_g x_k <= leg_hi,k + s`` (the
-group's part of the linearised leg lengths, one slack shared by the six legs) whose bounds are
+group's part of the linearised leg lengths, one slack shared by the legs) whose bounds are
 the group's stroke budget, set every step (:func:`qp_vectors`); angular-acceleration limits on
 the change of the total Euler rates between stages. Bounds: hard input limits, hard position,
 velocity and angle limits at node 1, slacks >= 0. Only ``c`` (references, previous input), ``b``
@@ -45,8 +45,8 @@ class QpLimits:
     soft_e: np.ndarray          # (nb, nx) soft box-limited quantities E_s x
     soft_lo: np.ndarray         # (nb,)
     soft_hi: np.ndarray
-    leg_e: np.ndarray           # (6, nx) this group's part of the linearised leg lengths
-    leg_lo: np.ndarray          # (6,) default leg budgets (used until set per step)
+    leg_e: np.ndarray           # (m, nx) this group's part of the linearised leg lengths (distinct rows)
+    leg_lo: np.ndarray          # (m,) default leg budgets (used until set per step)
     leg_hi: np.ndarray
     rate_t: np.ndarray          # (nr, nu) total Euler rates of the group's inputs
     rate_step_max: np.ndarray   # (nr,) angular acceleration limit, rad/s^2
@@ -86,8 +86,8 @@ class Qp:
     rate_t: np.ndarray           # (nr, nu)
     rate_rows0: slice            # rows of G holding the first angular-rate-change constraint
     rate_step0: np.ndarray       # (nr,) allowed change in the first stage, rad/s
-    leg_rows_hi: np.ndarray      # (N, 6) rows of G whose h_u is the upper leg budget at node k+1
-    leg_rows_lo: np.ndarray      # (N, 6) rows of G whose h_l is the lower leg budget
+    leg_rows_hi: np.ndarray      # (N, m) rows of G whose h_u is the upper leg budget at node k+1
+    leg_rows_lo: np.ndarray      # (N, m) rows of G whose h_l is the lower leg budget
     q: np.ndarray                # (ny,) tracking weights (for the constant of the cost)
     r: np.ndarray                # (nu,) input-change weights
 
@@ -222,7 +222,7 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
     x_init : (nx,) current state of the group.
     y_ref : (N, ny) reference outputs at nodes 1..N (felt rad/s and m/s^2).
     u_prev : (nu,) input applied in the previous period.
-    leg_lo, leg_hi : (N, 6) this group's leg-stroke budget at nodes 1..N, m (default: the
+    leg_lo, leg_hi : (N, m) the budget of the group's m leg rows at nodes 1..N, m (default: the
         constant budgets of the limits).
     """
     n, nx = qp.n_stages, qp.nx
