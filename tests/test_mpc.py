@@ -167,8 +167,12 @@ def test_leg_budgets_add_up_to_the_usable_stroke(platform):
     for k in range(120):                # sway, surge and heave demands at once use the legs
         mpc.step(VehicleMotion(np.array([4.0, -5.0, -G - 3.0 * (k < 60)]), np.array([0.2, 0.1, 0.4])))
         lo, hi = mpc._leg_budgets()
-        np.testing.assert_allclose(hi.sum(axis=0), np.tile(mpc._lim.leg_hi, (len(mpc.h_s), 1)), atol=1e-12)
-        np.testing.assert_allclose(lo.sum(axis=0), np.tile(mpc._lim.leg_lo, (len(mpc.h_s), 1)), atol=1e-12)
+        # budgets add up to the usable stroke, corrected by the linearisation error at the
+        # predicted pose (exact leg lengths minus the neutral Jacobian's)
+        res = mpc._last_leg_residual
+        assert np.all(np.isfinite(res))
+        np.testing.assert_allclose(hi.sum(axis=0), mpc._lim.leg_hi - res, atol=1e-12)
+        np.testing.assert_allclose(lo.sum(axis=0), mpc._lim.leg_lo - res, atol=1e-12)
         legs = inverse_kinematics(platform, mpc.x[np.r_[M.POS, M.ANG]])
         assert np.all(legs >= platform.len_min_m - TOL) and np.all(legs <= platform.len_max_m + TOL)
         pose = mpc.x[np.r_[M.POS, M.ANG]]

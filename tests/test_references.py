@@ -128,3 +128,19 @@ def test_bicycle_methods_hold_without_vehicle_states_or_at_standstill():
         for method in ("bicycle_hold", "bicycle_ramp"):
             assert np.allclose(predict_inputs(method, m, GRID, 0.01, 9.81),
                                predict_inputs("hold", m, GRID, 0.01, 9.81))
+
+
+def test_stacked_outputs_equal_stage_by_stage_simulation():
+    """The precomputed y = Phi x + Gamma u equals simulating the stages one after another."""
+    plant = M.build_plant()
+    h = np.array([0.01, 0.01, 0.05, 0.05, 0.15, 0.28, 0.28])
+    ref = R.ReferenceModel(plant, h, 0.01)
+    rng = np.random.default_rng(7)
+    ref.x = rng.normal(size=M.NX_REF)
+    inputs = rng.normal(size=(len(h), 6))
+    x, expect = ref.x.copy(), []
+    for k, hk in enumerate(h):
+        a, b = M.discretise(plant.a_ref, plant.b_ref, hk)
+        x = a @ x + b @ inputs[k]
+        expect.append(plant.c_ref @ x)
+    np.testing.assert_allclose(ref.outputs(inputs), np.array(expect), rtol=1e-10, atol=1e-12)

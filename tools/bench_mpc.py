@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from hil import manoeuvres
 from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
-from hil.cueing.mpc import create
+from hil.cueing.mpc import create, new_solver
 
 
 def _pct(a_ms: np.ndarray) -> dict[str, float]:
@@ -70,8 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     solvers = []
     for g, sub in enumerate(mpc.subproblems):
         qp = sub.qp
-        ps = piqp.SparseSolver()
-        ps.settings.eps_abs, ps.settings.eps_rel, ps.settings.max_iter = prm.eps_abs, prm.eps_rel, prm.max_iter
+        ps = new_solver(prm)
         c, b, h_l, h_u = vectors[idx[0]][g]
         ps.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
         a_all = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsc()

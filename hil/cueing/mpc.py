@@ -57,9 +57,10 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
+from hil.kinematics import inverse_kinematics
 from hil.perception import VestibularParams
 
-__all__ = ["MpcParams", "MpcCueing", "create", "LIMIT_TOL"]
+__all__ = ["MpcParams", "MpcCueing", "create", "new_solver", "setpoint_violation", "LIMIT_TOL"]
 
 #: Tolerance of the limit check (SI units of each limit).
 LIMIT_TOL = 1e-7
@@ -119,10 +120,17 @@ class MpcParams:
     #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
     #: linearisation error (the first move is checked on the exact leg lengths).
     leg_margin_soft_m: float = 0.02
-    #: PIQP settings.
+    #: PIQP settings. ``kkt_solver``: PIQP's KKT factorisation (``sparse_ldlt_cond`` condenses
+    #: equalities and inequalities into one LDL of the size of z: ~10 % faster here than
+    #: ``sparse_ldlt``). ``check_duality_gap``: PIQP's extra stop test on the duality gap; off, a
+    #: solve stops on the primal/dual residuals (eps_abs, eps_rel) two iterations earlier with the
+    #: objective within ~1e-7 relative (``tools/bench_mpc.py`` reports the difference to OSQP).
     eps_abs: float = 1e-6
     eps_rel: float = 1e-7
     max_iter: int = 100
+    kkt_solver: Literal["sparse_ldlt", "sparse_ldlt_eq_cond", "sparse_ldlt_ineq_cond",
+                        "sparse_ldlt_cond"] = "sparse_ldlt_cond"
+    check_duality_gap: bool = False
     #: Vestibular model of the plant and the references.
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 
@@ -180,6 +188,7 @@ class LegRows:
 
     rows: np.ndarray
     members: tuple[tuple[tuple[int, float], ...], ...]
+    columns: np.ndarray          # (m, w) columns of [lo | -hi] / [hi | -lo] bounding each row
 
     @staticmethod
     def of(leg_e: np.ndarray, rtol: float = 1e-9) -> "LegRows":
@@ -198,22 +207,19 @@ class LegRows:
             else:
                 rows.append(np.array(r, float))
                 members.append([(i, 1.0)])
-        return LegRows(np.array(rows), tuple(tuple(m) for m in members))
+        # row j is bounded below by lo_i (sign +1) or -hi_i (sign -1) of each member leg i: column i
+        # or 6 + i of [lo | -hi]; padded to equal width by repeating a member (max is idempotent)
+        n_leg = leg_e.shape[0]
+        width = max(len(m) for m in members)
+        cols = [[i if sign > 0 else i + n_leg for i, sign in m] for m in members]
+        cols = np.array([c + [c[0]] * (width - len(c)) for c in cols], dtype=int)
+        return LegRows(np.array(rows), tuple(tuple(m) for m in members), cols)
 
     def bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-leg bounds (N, 6) -> per-row bounds (N, m): the intersection over member legs."""
-        n = lo.shape[0]
-        out_lo = np.full((n, len(self.members)), -np.inf)
-        out_hi = np.full((n, len(self.members)), np.inf)
-        for j, mem in enumerate(self.members):
-            for i, sign in mem:
-                if sign > 0:
-                    np.maximum(out_lo[:, j], lo[:, i], out=out_lo[:, j])
-                    np.minimum(out_hi[:, j], hi[:, i], out=out_hi[:, j])
-                else:
-                    np.maximum(out_lo[:, j], -hi[:, i], out=out_lo[:, j])
-                    np.minimum(out_hi[:, j], -lo[:, i], out=out_hi[:, j])
-        return out_lo, out_hi
+        lo_c = np.concatenate([lo, -hi], axis=1)
+        hi_c = np.concatenate([hi, -lo], axis=1)
+        return lo_c[:, self.columns].max(axis=2), hi_c[:, self.columns].min(axis=2)
 
 
 @dataclass
@@ -269,6 +275,7 @@ class MpcCueing:
         self.h_s = np.rint(ratio) * self.dt_s
         self.horizon_s = float(self.h_s.sum())
         self._node_t = np.concatenate([[0.0], np.cumsum(self.h_s)])
+        self._interp: dict[int, np.ndarray] = {}
         self.plant = M.build_plant(params.vestibular)
         self.g_mps2 = params.vestibular.g_mps2
         lim = _limits(params, platform, file, key)
@@ -284,13 +291,7 @@ class MpcCueing:
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
             qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups))
-            solver = piqp.SparseSolver()
-            s = solver.settings
-            s.eps_abs = params.eps_abs
-            s.eps_rel = params.eps_rel
-            s.max_iter = params.max_iter
-            s.compute_timings = False
-            s.verbose = False
+            solver = new_solver(params)
             c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
@@ -408,22 +409,29 @@ class MpcCueing:
         budget is its own part of the predicted leg-length change plus an equal share of the
         stroke left free (negative when the prediction exceeds the limit), so the budgets of all
         groups add up to the usable stroke exactly.
+
+        The QP rows are linear in the pose (leg Jacobian at neutral); at large combined angles
+        the exact leg lengths differ from that by centimetres. The usable stroke at each node is
+        corrected by this difference at the predicted pose (``l(p) - l0 - J0 p``), so the rows
+        bound the exact leg lengths to first order around the predicted motion.
         """
         n_g = len(self.subproblems)
         n = len(self.h_s)
         if self._xplan is not None:
-            t = self._node_t[1:] + self._plan_age * self.dt_s
-            xp = self._xplan
-            pose = np.empty((n, 6))
-            for j, col in enumerate(list(range(M.POS.start, M.POS.stop)) + list(range(M.ANG.start, M.ANG.stop))):
-                pose[:, j] = np.interp(t, self._node_t, xp[:, col])
+            w = self._interp.get(self._plan_age)
+            if w is None:     # linear interpolation in time of the plan's nodes, held beyond
+                w = _interp_matrix(self._node_t, self._node_t[1:] + self._plan_age * self.dt_s)
+                self._interp[self._plan_age] = w
+            pose = w @ self._xplan[:, _POSE_COLS]
         else:
-            pose = np.tile(np.concatenate([self.x[M.POS], self.x[M.ANG]]), (n, 1))
+            pose = np.tile(self.x[_POSE_COLS], (n, 1))
         lo = np.empty((n_g, n, 6))
         hi = np.empty((n_g, n, 6))
         total = pose @ self._leg_j.T
-        free_hi = (self._lim.leg_hi - total) / n_g
-        free_lo = (total - self._lim.leg_lo) / n_g
+        residual = inverse_kinematics(self.platform, pose) - self._lim.l0 - total
+        self._last_leg_residual = residual
+        free_hi = (self._lim.leg_hi - residual - total) / n_g
+        free_lo = (total - self._lim.leg_lo + residual) / n_g
         for gi, sub in enumerate(self.subproblems):
             d = list(sub.group.dofs)
             part = pose[:, d] @ self._leg_j[:, d].T
@@ -489,11 +497,33 @@ class MpcCueing:
         return u
 
 
+#: Columns of the plant state holding the platform pose (x y z roll pitch yaw).
+_POSE_COLS = np.r_[M.POS, M.ANG]
+
+
+def _interp_matrix(t_nodes: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """(len(t_query), len(t_nodes)) matrix W with ``W @ v = np.interp(t_query, t_nodes, v)``."""
+    eye = np.eye(len(t_nodes))
+    return np.column_stack([np.interp(t_query, t_nodes, eye[j]) for j in range(len(t_nodes))])
+
+
+def new_solver(params: MpcParams) -> "piqp.SparseSolver":
+    """A PIQP sparse solver with the settings of ``params`` (the MPC's, and its cross-checks')."""
+    solver = piqp.SparseSolver()
+    s = solver.settings
+    s.eps_abs = params.eps_abs
+    s.eps_rel = params.eps_rel
+    s.max_iter = params.max_iter
+    s.kkt_solver = getattr(piqp.KKTSolver, params.kkt_solver)
+    s.check_duality_gap = params.check_duality_gap
+    s.compute_timings = False
+    s.verbose = False
+    return solver
+
+
 def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarray,
                        tilt_rate_max_radps: float, tol: float = LIMIT_TOL) -> str | None:
     """Name of the first platform limit ``sp`` violates (pose, rate, accel, tilt rate, legs) or None."""
-    from hil.kinematics import inverse_kinematics
-
     if not (np.all(np.isfinite(sp.pose)) and np.all(np.isfinite(sp.rate)) and np.all(np.isfinite(sp.accel))):
         return "nonfinite"
     if np.any(sp.pose < platform.pos_min - tol) or np.any(sp.pose > platform.pos_max + tol):
@@ -547,6 +577,7 @@ class _Limits:
     box_lo: np.ndarray
     box_hi: np.ndarray
     leg_j: np.ndarray           # (6, 6) leg Jacobian at neutral, legs x pose
+    l0: np.ndarray              # (6,) neutral leg lengths, m
     leg_lo: np.ndarray          # (6,) usable (soft) leg-length change from neutral, m
     leg_hi: np.ndarray
     rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
@@ -601,7 +632,7 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
     node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + _HARD_INSET, pos_max[3:] - _HARD_INSET
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
     return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
-                   box_lo=box_lo, box_hi=box_hi, leg_j=j, leg_lo=platform.len_min_m + ms - l0,
+                   box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
                    leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step)
 
 

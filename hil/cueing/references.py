@@ -179,6 +179,18 @@ class ReferenceModel:
             if key not in cache:
                 cache[key] = M.discretise(plant.a_ref, plant.b_ref, float(h), method)
             self._stages.append(cache[key])
+        # the outputs are linear in the state and the held inputs: y = Phi x + Gamma u, stacked
+        n, nx, nu, ny = len(self._stages), M.NX_REF, M.NU_REF, M.NY
+        self._phi = np.zeros((n * ny, nx))
+        self._gamma = np.zeros((n * ny, n * nu))
+        a_pow = np.eye(nx)                       # A_{k-1} ... A_0
+        effect = np.zeros((nx, n * nu))          # d x_k / d u (columns of the stages so far)
+        for k, (a, b) in enumerate(self._stages):
+            a_pow = a @ a_pow
+            effect = a @ effect
+            effect[:, k * nu:(k + 1) * nu] = b
+            self._phi[k * ny:(k + 1) * ny] = self._c @ a_pow
+            self._gamma[k * ny:(k + 1) * ny] = self._c @ effect
         self.x = np.zeros(M.NX_REF)
 
     def reset(self) -> None:
@@ -191,9 +203,5 @@ class ReferenceModel:
 
     def outputs(self, inputs: np.ndarray) -> np.ndarray:
         """Felt outputs (N, 6) at the ends of the N stages for inputs (N, 6) held per stage."""
-        x = self.x
-        out = np.empty((len(self._stages), M.NY))
-        for k, (a, b) in enumerate(self._stages):
-            x = a @ x + b @ inputs[k]
-            out[k] = self._c @ x
-        return out
+        y = self._phi @ self.x + self._gamma @ np.ravel(inputs)
+        return y.reshape(len(self._stages), M.NY)
