@@ -81,9 +81,9 @@ class MpcParams:
     """
 
     #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
-    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 3 x 150 ms + 5 x 280 ms
-    #: = 2.03 s in 14 stages: fine where the first moves are decided, coarse for the wash-back.
-    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (3, 0.15), (5, 0.28))
+    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 4 x 360 ms
+    #: = 2.02 s in 12 stages: fine where the first moves are decided, coarse for the wash-back.
+    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (4, 0.36))
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (seed §2.2).
