@@ -296,6 +296,15 @@ class MpcCueing:
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
             self.subproblems.append(Subproblem(g, qp, solver, leg_rows=leg_rows))
+        # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
+        self._leg_j_groups = np.stack([self._leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
+        # every box limit of a setpoint at once: [pose, rate, accel, tilt rates] (NaN fails)
+        tol, tilt = LIMIT_TOL, params.tilt_rate_max_radps
+        pf = platform
+        self._box_lo = np.concatenate([np.asarray(pf.pos_min) - tol, -np.asarray(pf.vel_max) - tol,
+                                       np.asarray(pf.acc_min) - tol, [-tilt - tol] * 2])
+        self._box_hi = np.concatenate([np.asarray(pf.pos_max) + tol, np.asarray(pf.vel_max) + tol,
+                                       np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
@@ -328,6 +337,7 @@ class MpcCueing:
         self._plan: np.ndarray | None = None          # (N, 8) inputs of the last accepted plan
         self._xplan: np.ndarray | None = None         # (N+1, 26) its states at the nodes
         self._plan_age = 0                            # periods since that plan was computed
+        self._checked = None                          # (u, next state, setpoint) of the last check
         self.last_qp_time_s = 0.0
         self.last_status = None
         for sub in self.subproblems:
@@ -425,18 +435,14 @@ class MpcCueing:
             pose = w @ self._xplan[:, _POSE_COLS]
         else:
             pose = np.tile(self.x[_POSE_COLS], (n, 1))
-        lo = np.empty((n_g, n, 6))
-        hi = np.empty((n_g, n, 6))
         total = pose @ self._leg_j.T
         residual = inverse_kinematics(self.platform, pose) - self._lim.l0 - total
         self._last_leg_residual = residual
         free_hi = (self._lim.leg_hi - residual - total) / n_g
         free_lo = (total - self._lim.leg_lo + residual) / n_g
-        for gi, sub in enumerate(self.subproblems):
-            d = list(sub.group.dofs)
-            part = pose[:, d] @ self._leg_j[:, d].T
-            hi[gi] = part + free_hi
-            lo[gi] = part - free_lo
+        parts = np.einsum("nd,gld->gnl", pose, self._leg_j_groups)     # each group's part
+        hi = parts + free_hi
+        lo = parts - free_lo
         return lo, hi
 
     def _next_state(self, u: np.ndarray) -> np.ndarray:
@@ -451,12 +457,25 @@ class MpcCueing:
 
     def _check(self, u: np.ndarray) -> str | None:
         """Name of the first limit the input ``u`` would violate at the next node, or None."""
-        sp = self._setpoint_of(u, self._next_state(u))
+        x_next = self._next_state(u)
+        sp = self._setpoint_of(u, x_next)
+        self._checked = (u, x_next, sp)
+        v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
+        if np.all(v >= self._box_lo) and np.all(v <= self._box_hi):         # fast path
+            legs = inverse_kinematics(self.platform, sp.pose)
+            pf = self.platform
+            if np.all(legs >= pf.len_min_m - LIMIT_TOL) and np.all(legs <= pf.len_max_m + LIMIT_TOL):
+                return None
         return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
-        x_next = self._next_state(u)
-        sp = self._setpoint_of(u, x_next)
+        checked = self._checked
+        if checked is not None and checked[0] is u:          # computed by _check for this u
+            _, x_next, sp = checked
+        else:
+            x_next = self._next_state(u)
+            sp = self._setpoint_of(u, x_next)
+        self._checked = None
         self.x = x_next
         self.u_prev = u.copy()
         self._plan_age += 1
