@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark the whole bench: real-time factor and per-tick cost breakdown, MPC and washout in one run.
 
-    python tools/bench_run.py [--scenario NAME] [--duration S] [--json PATH]
+    python tools/bench_run.py [--scenario NAME] [--duration S] [--json PATH] [--algorithms mpc,washout]
 
 Runs the built-in default configuration (configs/default.toml: 1 kHz FMUs, 100 Hz cueing, 1 kHz
 setpoint frames over the virtual CAN bus) once with ``cueing.algorithm = "mpc"`` and once with
@@ -16,6 +16,9 @@ master's per-block accounting:
     perception                  nonlinear vestibular model of vehicle and platform (100 Hz)
     driver                      driver model (100 Hz)
     recording_and_master        trace recorder and the master's own loop
+
+``--algorithms washout`` (or ``mpc``) runs only the named ones (the slow MPC run can be skipped while
+working on the rest of the loop); the JSON then holds only those keys.
 
 Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core.
 Timings depend on the machine and its load: compare the two rows of one run, not across runs.
@@ -68,9 +71,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", help="scenario (default: the default config's double lane change)")
     ap.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     ap.add_argument("--json", help="write the results as JSON here")
+    ap.add_argument("--algorithms", default="mpc,washout",
+                    help="comma-separated cueing algorithms to run (default: mpc,washout)")
     args = ap.parse_args(argv)
+    algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    if not algorithms:
+        ap.error("--algorithms: expected at least one algorithm")
     with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as tmp:
-        results = {algo: measure(algo, args.scenario, args.duration, Path(tmp)) for algo in ("mpc", "washout")}
+        results = {algo: measure(algo, args.scenario, args.duration, Path(tmp)) for algo in algorithms}
     keys = list(GROUPS) + ["recording_and_master"]
     print(f"{'':22s}" + "".join(f"{a:>12s}" for a in results))
     print(f"{'real-time factor':22s}" + "".join(f"{r['realtime_factor']:11.2f}x" for r in results.values()))
