@@ -76,7 +76,13 @@ def _units(name: str) -> str:
 
 @dataclass
 class BenchState:
-    """Every signal of the current tick (one object, written by the block that owns it)."""
+    """Every signal of the current tick (one object, written by the block that owns it).
+
+    The 1 kHz blocks keep their vectors as plain lists of float (``veh_in``, ``veh``, ``pose_cmd``,
+    ``legs_sp``, ``legs_cmd``, ``plat`` once the FMUs are open): numpy costs about 1 µs per
+    operation on 3- to 36-element vectors, several times the arithmetic itself. Readers index them
+    (``float(s.veh[k])``) or convert with ``np.asarray``; the defaults below are only placeholders.
+    """
 
     veh_in: np.ndarray = field(default_factory=lambda: np.zeros(3))
     veh: np.ndarray = field(default_factory=lambda: np.zeros(len(VEHICLE_OUTPUTS)))
@@ -257,7 +263,7 @@ class Bench:
             self._closers.append(self.vehicle.close)
             self._veh_in = self.vehicle.inputs(list(VEHICLE_INPUTS))
             self._veh_out = self.vehicle.outputs(list(VEHICLE_OUTPUTS))
-            self.state.veh = np.asarray(self._veh_out.get(), float)
+            self.state.veh = [float(x) for x in self._veh_out.get()]
         neutral = np.asarray(self.platform_cfg.neutral_leg_len_m, float)
         if self.remote:
             from hil.estimation import LegFeedbackPlatform
@@ -271,11 +277,15 @@ class Bench:
             self._plat_in = self.platform.inputs(list(PLATFORM_INPUTS))
             self._plat_out = self.platform.outputs(list(PLATFORM_OUTPUTS))
             self._plat_int = self.platform.outputs(list(PLATFORM_INT_OUTPUTS))
-            self.state.plat = np.asarray(self._plat_out.get(), float)
-        self.state.legs_sp[:] = neutral
-        self.state.legs_cmd[:] = neutral
-        self._legs_from = neutral.copy()
-        self._legs_to = neutral.copy()
+            self.state.plat = [float(x) for x in self._plat_out.get()]
+        self.state.veh_in = [0.0, 0.0, 0.0]
+        self.state.pose_cmd = [0.0] * 6
+        self.state.sp_from = [0.0] * 6
+        self.state.sp_to = [0.0] * 6
+        self.state.legs_sp = neutral.tolist()
+        self.state.legs_cmd = neutral.tolist()
+        self._legs_from = neutral.tolist()
+        self._legs_to = neutral.tolist()
 
     def _open_link(self) -> None:
         from hil.link import CanLink, LinkCodec, LinkSender
@@ -304,15 +314,14 @@ class Bench:
     # ------------------------------------------------------------------ blocks
     def _driver(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
-        outputs = dict(zip(VEHICLE_OUTPUTS, s.veh.tolist()))
+        outputs = dict(zip(VEHICLE_OUTPUTS, s.veh))
         cmd = self._driver_model.step(t_s, outputs)
-        s.veh_in[0] = cmd["steering_wheel_angle_rad"]
-        s.veh_in[1] = min(1.0, max(0.0, cmd["throttle"]))
-        s.veh_in[2] = min(1.0, max(0.0, cmd["brake"]))
+        s.veh_in = [float(cmd["steering_wheel_angle_rad"]), float(min(1.0, max(0.0, cmd["throttle"]))),
+                    float(min(1.0, max(0.0, cmd["brake"])))]
 
     def _telemetry(self, tick: int, t_s: float, h: float) -> None:
         m = self.scenario.motion_at(t_s + h)
-        v = self.state.veh
+        v = self.state.veh                   # stays an ndarray: no vehicle FMU writes it
         v[0:3] = m.specific_force_mps2
         v[3:6] = m.angular_velocity_radps
         self.state.motion = m
@@ -320,7 +329,7 @@ class Bench:
     def _motion(self) -> VehicleMotion:
         if self.telemetry:
             return self.state.motion
-        v = self.state.veh
+        v = np.array(self.state.veh, float)
         i = VEHICLE_INDEX
         return VehicleMotion(v[0:3].copy(), v[3:6].copy(), euler_rad=v[6:9].copy(),
                              velocity_mps=v[9:11].copy(), road_wheel_angle_rad=float(v[i["road_wheel_angle_rad"]]),
@@ -335,9 +344,9 @@ class Bench:
         s = self.state
         s.sp_status = status
         self._count(status)
-        s.sp_from = s.pose_cmd.copy()
+        s.sp_from = list(s.pose_cmd)
         s.sp_tick = tick
-        self._legs_from = s.legs_sp.copy()
+        self._legs_from = list(s.legs_sp)
 
     def _cueing(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -364,7 +373,7 @@ class Bench:
                 raise RuntimeError(f"injected cueing exception at t = {t_s:.3f} s")
             sp = self.algorithm.step(self._motion(), preview)
             pose = np.asarray(sp.pose, float)
-            if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+            if pose.shape != (6,) or not all(map(math.isfinite, pose.tolist())):
                 raise ValueError(f"non-finite setpoint {pose!r}")
         except Exception as exc:  # noqa: BLE001 - a failing cueing step must never move the platform
             self.cueing_exceptions += 1
@@ -380,35 +389,38 @@ class Bench:
         s.solve_ms = sp.solve_time_s * 1e3
         self.solve_ms.append(s.solve_ms)
         self._count(sp.status)
-        s.sp_from = s.pose_cmd.copy()
-        s.sp_to = pose
+        s.sp_from = list(s.pose_cmd)
+        s.sp_to = pose.tolist()
         s.sp_tick = tick
         # Legs at the new setpoint once per cueing period; the 1 kHz stream interpolates legs.
-        legs = inverse_kinematics(self.platform_cfg, s.sp_to)
+        legs = inverse_kinematics(self.platform_cfg, pose).tolist()
         lo, hi = self.platform_cfg.len_min_m, self.platform_cfg.len_max_m
-        if np.any(legs < lo) or np.any(legs > hi):
+        if min(legs) < lo or max(legs) > hi:
             self.ik_clamped += 1                     # the node clamps too; counted here
-            legs = np.clip(legs, lo, hi)
-        self._legs_from = s.legs_sp.copy()
+            legs = [min(max(x, lo), hi) for x in legs]
+        self._legs_from = list(s.legs_sp)
         self._legs_to = legs
 
     def _link_tx(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
         alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
-        s.pose_cmd = s.sp_from + alpha * (s.sp_to - s.sp_from)
-        s.legs_sp = self._legs_from + alpha * (self._legs_to - self._legs_from)
+        # x + alpha*(y - x) per element: the same float operations numpy did on the vectors
+        s.pose_cmd = [x + alpha * (y - x) for x, y in zip(s.sp_from, s.sp_to)]
+        s.legs_sp = legs = [x + alpha * (y - x) for x, y in zip(self._legs_from, self._legs_to)]
         frames = []
         if tick == 0:
             frames.append(self.sender.command_frame("engage"))
         while self._commands:
             frames.append(self.sender.command_frame(self._commands.pop(0)))
         if tick % self.link_ticks == 0:
-            frames.extend(self.sender.setpoint_frames(tick, s.legs_sp))
+            frames.extend(self.sender.setpoint_frames(tick, legs))
             if self.remote:
-                s.legs_cmd = s.legs_sp          # what was sent is all the bench knows
+                s.legs_cmd = legs               # what was sent is all the bench knows
         faults = self.faults
         if faults is None:
-            self.link.send_all(frames, t_s)
+            send = self.link.send
+            for msg in frames:
+                send(msg, t_s)
             return
         for msg in faults.tx_frames(tick, frames):   # every tick: delayed frames come out on time
             if faults.bus_error(tick):
@@ -454,10 +466,11 @@ class Bench:
         try:
             self._veh_in.set(s.veh_in)
             self._step_fmu(self.vehicle, "vehicle", tick, t_s, h, fault)
-            out = np.asarray(self._veh_out.get(), float)
+            out = self._veh_out.get()
             if fault == "nan":
-                out[:] = np.nan
-            if not np.all(np.isfinite(out)):
+                out = [math.nan] * len(out)
+            total = sum(out)                # finite sum <=> all finite (an overflow is re-checked)
+            if not -math.inf < total < math.inf and not all(map(math.isfinite, out)):
                 bad = [n for n, v in zip(VEHICLE_OUTPUTS, out) if not math.isfinite(v)]
                 raise FmuStepError(f"vehicle: non-finite outputs at t = {t_s + h!r} s: {', '.join(bad[:4])}")
             s.veh = out
@@ -469,10 +482,11 @@ class Bench:
         fault = self.faults.fmu_fault("platform", tick) if self.faults is not None else None
         self._plat_in.set(s.legs_cmd)
         self._step_fmu(self.platform, "platform", tick, t_s, h, fault)   # Error: the run ends at once
-        out = np.asarray(self._plat_out.get(), float)
+        out = self._plat_out.get()
         if fault == "nan":
-            out[:] = np.nan
-        if not np.all(np.isfinite(out)):
+            out = [math.nan] * len(out)
+        total = sum(out)                    # finite sum <=> all finite (an overflow is re-checked)
+        if not -math.inf < total < math.inf and not all(map(math.isfinite, out)):
             raise FmuStepError(f"platform: non-finite outputs at t = {t_s + h!r} s")
         s.plat = out
         s.limit_flags = int(self._plat_int.get()[0])
@@ -483,11 +497,11 @@ class Bench:
             return
         s = self.state
         self.safe_stop = {"tick": tick, "t_s": t_s, "reason": reason}
-        s.sp_from = s.pose_cmd.copy()
-        s.sp_to = s.pose_cmd.copy()
+        s.sp_from = list(s.pose_cmd)
+        s.sp_to = list(s.pose_cmd)
         s.sp_tick = tick
-        self._legs_from = s.legs_sp.copy()
-        self._legs_to = s.legs_sp.copy()
+        self._legs_from = list(s.legs_sp)
+        self._legs_to = list(s.legs_sp)
         self._commands.append("park")
 
     def _watch_safe_stop(self, tick: int, t_s: float, state: str) -> None:
@@ -502,13 +516,16 @@ class Bench:
 
     def _node(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
+        node = self.node
         frames = self.node_link.drain(t_s)
-        s.legs_cmd = self.node.step(tick, frames, legs_actual_m=s.plat[LEG_SLICE])
-        out = self.node.outbox()
+        node.step(tick, frames, legs_actual_m=s.plat[LEG_SLICE])
+        s.legs_cmd = node.p                 # the list step() returns as an ndarray copy
+        out = node.outbox()
         if out:
             self.node_link.send_all(out, t_s)
         self._status_frames += len(self.link.drain(t_s))
-        self._watch_safe_stop(tick, t_s, self.node.state)
+        if self.safe_stop is not None:
+            self._watch_safe_stop(tick, t_s, node.state)
 
     def _fill_platform(self, est: dict[str, np.ndarray], legs: np.ndarray) -> None:
         """The platform signals from a leg-feedback estimate (remote platform)."""
