@@ -17,13 +17,22 @@ Data flow on the bench side::
     legs_m (6,) --LinkSender.setpoint_frames--> [LegSetpoint123, LegSetpoint456] --CanLink.send--> bus
     bus --CanLink.drain--> [can.Message] --LinkCodec.decode--> Decoded(values, counter, crc_ok)
 
+Fast paths. cantools and the DBC stay the source of truth: every layout below is read from the
+cantools ``Message``/``Signal`` objects once, when :class:`LinkCodec` loads the DBC, and checked
+against it (``tests/test_link.py`` compares them bit for bit with cantools ``encode``/``decode``).
+The leg frames use one ``struct`` layout, the other frames a :class:`CompiledFrame` (shift and mask
+per signal); ``LinkCodec(..., fast=False)`` encodes and decodes everything with cantools instead.
+:class:`FastVirtualBus` is python-can's virtual bus with a cheaper per-receiver copy, and a
+:class:`CanLink` logging to ``.blf`` appends classic data frames to python-can's ``BLFWriter``
+buffer in one ``struct`` call (byte-identical file; other formats and frames use the writer's own
+``on_message_received``).
+
 Bus load counts every data frame on the wire once (frames this endpoint sent plus frames it
 received) at its worst-case length with bit stuffing, see :func:`frame_bits`.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import queue
 import struct
@@ -136,6 +145,72 @@ def fd_frame_time_s(n_bytes: int, bitrate: float, data_bitrate: float, *, extend
 # Codec
 # ---------------------------------------------------------------------------------------------
 
+class CompiledFrame:
+    """One DBC message compiled into shift-and-mask integer packing, read from cantools once.
+
+    Only messages whose signals are all little-endian integers with scale 1 and offset 0, inside
+    the frame and inside their bit width (``Command``, ``PlatformStatus``), qualify:
+    :meth:`compile` returns None for any other message (it then stays with cantools). :meth:`pack`
+    checks the values as cantools' ``encode(..., strict=True)`` does (every signal present, a number
+    or a choice name, the DBC minimum/maximum unless the raw value is in the value table) and gives
+    the same bytes.
+    """
+
+    __slots__ = ("name", "frame_id", "length", "fields")
+
+    def __init__(self, name: str, frame_id: int, length: int, fields: tuple):
+        self.name = name
+        self.frame_id = frame_id
+        self.length = length
+        #: (signal name, shift, mask, minimum, maximum, choices {raw: name}, names {name: raw})
+        self.fields = fields
+
+    @classmethod
+    def compile(cls, msg) -> "CompiledFrame | None":
+        """The compiled layout of a cantools ``Message``, or None if it does not qualify."""
+        if msg.length > 8 or msg.is_multiplexed() or getattr(msg, "is_container", False):
+            return None
+        fields = []
+        for sig in msg.signals:
+            if (sig.byte_order != "little_endian" or sig.is_float or sig.scale != 1 or sig.offset != 0
+                    or sig.start + sig.length > 8 * msg.length or sig.multiplexer_ids):
+                return None
+            lo_raw, hi_raw = ((-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed
+                              else (0, (1 << sig.length) - 1))
+            lo = sig.minimum if sig.minimum is not None else lo_raw
+            hi = sig.maximum if sig.maximum is not None else hi_raw
+            choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
+            if lo < lo_raw or hi > hi_raw or any(not lo_raw <= k <= hi_raw for k in choices):
+                return None
+            fields.append((sig.name, sig.start, (1 << sig.length) - 1, lo, hi, choices,
+                           {v: k for k, v in choices.items()}))
+        return cls(msg.name, msg.frame_id, msg.length, tuple(fields))
+
+    def pack(self, values: dict) -> bytearray:
+        """The frame bytes for ``values`` (signal name -> number or choice name); LinkEncodeError
+        where cantools' strict encode raises."""
+        word = 0
+        for name, shift, mask, lo, hi, choices, by_name in self.fields:
+            try:
+                v = values[name]
+            except KeyError:
+                raise LinkEncodeError(f"{self.name}: the signal {name} is missing") from None
+            if isinstance(v, str):
+                raw = by_name.get(v)
+                if raw is None:
+                    raise LinkEncodeError(f'{self.name}: invalid value for signal "{name}": "{v}"')
+            elif type(v) is int or isinstance(v, (int, float)):
+                if type(v) is not int and not math.isfinite(v):
+                    raise LinkEncodeError(f'{self.name}: signal "{name}" is not finite: {v!r}')
+                raw = v if type(v) is int else round(v)     # cantools: round() for integer signals
+                if raw not in choices and not (lo - 1e-6 <= v <= hi + 1e-6):
+                    raise LinkEncodeError(f'{self.name}: expected signal "{name}" in {lo}..{hi}, found {v!r}')
+            else:
+                raise LinkEncodeError(f"{self.name}.{name}: expected a number, found {v!r}")
+            word |= (raw & mask) << shift
+        return bytearray(word.to_bytes(self.length, "little"))
+
+
 class Decoded(NamedTuple):
     """A decoded frame: physical ``values`` (choices as names) and its E2E validity."""
 
@@ -164,21 +239,28 @@ class LinkCodec:
         Neutral leg lengths, m; setpoint and feedback frames carry the offsets from them.
     dbc_path : path, optional
         The DBC (default: the packaged ``hil/data/hil.dbc``).
+    fast : bool
+        Use the compiled fast paths (default). False encodes and decodes every frame with cantools
+        (``strict=True``), the reference the fast paths are tested against.
 
     Notes
     -----
     Leg frames (the 1 kHz hot path) use a ``struct`` fast path derived from the DBC and checked
     against it at load (CRC 0|8, Counter 8|4, three signed little-endian 16-bit signals at bits 16,
     32, 48, no offset); the range check uses the DBC minimum/maximum as cantools' ``strict=True``
-    does, and ``tests/test_link.py`` checks the fast path is byte-identical to cantools. Other frames
-    go through cantools with ``strict=True``.
+    does, and ``tests/test_link.py`` checks the fast path is byte-identical to cantools. ``Command``
+    and ``PlatformStatus`` are packed by a :class:`CompiledFrame` built from the DBC (also tested
+    byte for byte against cantools); a message that does not fit either layout uses cantools.
+    :meth:`decode` (any frame, with value names) always uses cantools.
     """
 
     SETPOINT = ("LegSetpoint123", "LegSetpoint456")
     FEEDBACK = ("LegFeedback123", "LegFeedback456")
 
-    def __init__(self, neutral_leg_len_m: Sequence[float] | float = 1.2, dbc_path: str | Path | None = None):
+    def __init__(self, neutral_leg_len_m: Sequence[float] | float = 1.2, dbc_path: str | Path | None = None,
+                 *, fast: bool = True):
         path = Path(dbc_path) if dbc_path is not None else DBC_PATH
+        self.fast = bool(fast)
         try:
             self.db = cantools.database.load_file(str(path), strict=True)
         except FileNotFoundError:
@@ -207,6 +289,14 @@ class LinkCodec:
         for group in (self.SETPOINT, self.FEEDBACK):
             for half, name in enumerate(group):
                 self._leg[name] = self._leg_layout(self.by_name[name], str(path)) + (half,)
+        self._leg_by_id = {v[0]: v for v in self._leg.values()}
+        self._compiled = {}
+        if self.fast:
+            for m in self.db.messages:
+                if m.name not in self._leg:
+                    c = CompiledFrame.compile(m)
+                    if c is not None:
+                        self._compiled[m.name] = c
         self.setpoint_ids = tuple(self.by_name[n].frame_id for n in self.SETPOINT)
         self.feedback_ids = tuple(self.by_name[n].frame_id for n in self.FEEDBACK)
         self.command_id = self.by_name["Command"].frame_id
@@ -226,7 +316,9 @@ class LinkCodec:
         if not ok:
             raise ConfigError(f"message {msg.name}: expected CRC 0|8, Counter 8|4 and three signed "
                               "little-endian 16-bit leg signals in m at bits 16, 32, 48", file=file)
-        return (msg.frame_id, float(legs[0].scale), float(legs[0].minimum), float(legs[0].maximum),
+        # cantools' strict range check allows |scale|*1e-6 beyond the DBC minimum/maximum
+        tol = abs(float(legs[0].scale)) * 1e-6
+        return (msg.frame_id, float(legs[0].scale), float(legs[0].minimum) - tol, float(legs[0].maximum) + tol,
                 tuple(s.name for s in legs))
 
     # -- E2E ----------------------------------------------------------------------------------
@@ -253,20 +345,40 @@ class LinkCodec:
         if len(legs_m) != 6:
             raise LinkEncodeError(f"expected 6 leg lengths, found {len(legs_m)}")
         counter = int(counter) & 0x0F
+        if not self.fast:
+            return self._encode_legs_cantools(names, legs_m, counter)
+        out = []
+        neutral = self.neutral_leg_len_m
+        table = CRC8_TABLE
+        pack = _LEG_LAYOUT.pack
+        for k, name in enumerate(names):
+            fid, scale, lo, hi, sig_names, _ = self._leg[name]
+            i = 3 * k
+            v0 = float(legs_m[i]) - neutral[i]
+            v1 = float(legs_m[i + 1]) - neutral[i + 1]
+            v2 = float(legs_m[i + 2]) - neutral[i + 2]
+            if not (lo <= v0 <= hi and lo <= v1 <= hi and lo <= v2 <= hi):   # also rejects NaN
+                for j, value in enumerate((v0, v1, v2)):
+                    if not lo <= value <= hi:
+                        raise LinkEncodeError(f"{name}.{sig_names[j]}: leg {i + j + 1} = {float(legs_m[i + j])!r} m "
+                                              f"is {value!r} m from neutral, expected {lo:.5f}..{hi:.5f} m")
+            body = pack(0, counter, round(v0 / scale), round(v1 / scale), round(v2 / scale))
+            reg = self._crc_seed[fid]
+            for b in body[1:]:
+                reg = table[reg ^ b]
+            data = bytearray(body)
+            data[0] = reg ^ 0xFF
+            out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False, dlc=8))
+        return out
+
+    def _encode_legs_cantools(self, names: tuple[str, str], legs_m, counter: int) -> list[can.Message]:
+        """The reference path: cantools ``encode(strict=True)`` of the offsets from neutral."""
         out = []
         neutral = self.neutral_leg_len_m
         for k, name in enumerate(names):
-            fid, scale, lo, hi, sig_names, _ = self._leg[name]
-            raws = []
-            for j in range(3):
-                i = 3 * k + j
-                value = float(legs_m[i]) - neutral[i]
-                if not lo <= value <= hi:   # also rejects NaN
-                    raise LinkEncodeError(f"{name}.{sig_names[j]}: leg {i + 1} = {float(legs_m[i])!r} m is "
-                                          f"{value!r} m from neutral, expected {lo}..{hi} m")
-                raws.append(round(value / scale))
-            body = bytearray(_LEG_LAYOUT.pack(0, counter, *raws))
-            out.append(self._seal(fid, body))
+            sig_names = self._leg[name][4]
+            values = {s: float(legs_m[3 * k + j]) - neutral[3 * k + j] for j, s in enumerate(sig_names)}
+            out.append(self._encode_cantools(name, values, counter))
         return out
 
     def encode_setpoint(self, legs_m: Sequence[float], counter: int) -> list[can.Message]:
@@ -296,14 +408,31 @@ class LinkCodec:
         ``half`` is 0 for legs 1-3, 1 for legs 4-6. The caller checks the id is a leg frame and the
         length is 8.
         """
-        name = self.by_id[msg.arbitration_id].name
-        fid, scale, _, _, _, half = self._leg[name]
+        fid, scale, _, _, sig_names, half = self._leg_by_id[msg.arbitration_id]
         data = msg.data
+        if not self.fast:
+            values = self.by_id[fid].decode(bytes(data), decode_choices=False)
+            n = self.neutral_leg_len_m
+            base = 3 * half
+            legs = tuple(n[base + j] + values[sig_names[j]] for j in range(3))
+            return half, legs, data[1] & 0x0F, data[0] == self.crc(fid, data)
         crc, b1, r0, r1, r2 = _LEG_LAYOUT.unpack_from(data)
         n = self.neutral_leg_len_m
         base = 3 * half
         legs = (n[base] + r0 * scale, n[base + 1] + r1 * scale, n[base + 2] + r2 * scale)
         return half, legs, b1 & 0x0F, crc == self.crc(fid, data)
+
+    def leg_lengths(self, frame_id: int, data: bytes) -> tuple[int, tuple[float, float, float]]:
+        """``(half, leg_len_m (3,))`` of the leg frame ``frame_id`` with 8-byte ``data``, no CRC
+        check (the platform node has checked it already); see :meth:`unpack_legs`."""
+        fid, scale, _, _, sig_names, half = self._leg_by_id[frame_id]
+        n = self.neutral_leg_len_m
+        base = 3 * half
+        if not self.fast:
+            values = self.by_id[fid].decode(bytes(data), decode_choices=False)
+            return half, tuple(n[base + j] + values[sig_names[j]] for j in range(3))
+        _, _, r0, r1, r2 = _LEG_LAYOUT.unpack_from(data)
+        return half, (n[base] + r0 * scale, n[base + 1] + r1 * scale, n[base + 2] + r2 * scale)
 
     # -- other frames (cantools, strict) ----------------------------------------------------------
 
@@ -315,13 +444,21 @@ class LinkCodec:
             raise LinkEncodeError(f"{name}: {exc}") from None
         return self._seal(msg.frame_id, data)
 
+    def _encode_frame(self, name: str, values: dict, counter: int) -> can.Message:
+        """Encode a non-leg frame: its :class:`CompiledFrame` if it has one, else cantools."""
+        compiled = self._compiled.get(name)
+        if compiled is None:
+            return self._encode_cantools(name, values, counter)
+        data = compiled.pack(dict(values, CRC=0, Counter=int(counter) & 0x0F))
+        return self._seal(compiled.frame_id, data)
+
     def encode_command(self, request: str | int, counter: int) -> can.Message:
         """A ``Command`` frame with ``request`` (one of :data:`REQUESTS` or its number)."""
         if isinstance(request, str):
             if request not in REQUESTS:
                 raise LinkEncodeError(f"Command.Request: expected one of {', '.join(REQUESTS)}, found {request!r}")
             request = REQUESTS.index(request)
-        return self._encode_cantools("Command", {"Request": int(request)}, counter)
+        return self._encode_frame("Command", {"Request": int(request)}, counter)
 
     def encode_status(self, state: str, faults: Iterable[str], rejected_crc: int, rejected_counter: int,
                       rejected_other: int, clamped: int, warn_clamped: bool, counter: int) -> can.Message:
@@ -337,7 +474,7 @@ class LinkCodec:
                   "RejectedOther": rejected_other & 0xFF, "ClampedSetpoints": clamped & 0xFF}
         for f in FAULTS:
             values["Fault_" + f.capitalize()] = int(f in faults)
-        return self._encode_cantools("PlatformStatus", values, counter)
+        return self._encode_frame("PlatformStatus", values, counter)
 
     def decode(self, msg: can.Message) -> Decoded | None:
         """Decode any frame of the DBC; None for an id the DBC does not know.
@@ -424,27 +561,52 @@ class LinkStats:
                 "bits_on_wire": self.bits_on_wire, "bus_load": self.bus_load(elapsed_s)}
 
 
+_new_message = can.Message.__new__
+
+
+def _copy_message(msg: can.Message) -> can.Message:
+    """A shallow copy of a frame (``data`` shared), like ``copy.copy`` but without its dispatch."""
+    m = _new_message(can.Message)
+    m.timestamp = msg.timestamp
+    m.arbitration_id = msg.arbitration_id
+    m.is_extended_id = msg.is_extended_id
+    m.is_remote_frame = msg.is_remote_frame
+    m.is_error_frame = msg.is_error_frame
+    m.channel = msg.channel
+    m.dlc = msg.dlc
+    m.data = msg.data
+    m.is_fd = msg.is_fd
+    m.is_rx = msg.is_rx
+    m.bitrate_switch = msg.bitrate_switch
+    m.error_state_indicator = msg.error_state_indicator
+    return m
+
+
 class FastVirtualBus(VirtualBus):
     """python-can's in-process ``virtual`` bus without its per-receiver deep copy.
 
     Same channels, same semantics (a frame reaches every other bus on the channel, in order;
     bounded queues raise instead of blocking), but each receiver gets a shallow copy of the
     :class:`can.Message` (its ``data`` is shared: nobody in hil mutates a frame after sending) and
-    ``recv(timeout=0)`` reads the queue directly. About 4 µs less per frame sent and 1 µs per poll;
-    it interoperates with plain ``VirtualBus`` instances on the same channel. No receive filters.
+    ``recv(timeout=0)`` reads the queue directly: an empty queue answers None without raising
+    ``queue.Empty``, and an unbounded one (whose putters never wait, so nobody needs its
+    ``not_full`` notification) is popped without taking its lock. About 5 µs less per frame sent
+    and 1 µs per poll; it interoperates with plain ``VirtualBus`` instances on the same channel.
+    No receive filters.
     """
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         all_sent = True
+        own = self.queue
         for bus_queue in self.channel:
-            if bus_queue is self.queue and not self.receive_own_messages:
+            if bus_queue is own and not self.receive_own_messages:
                 continue
-            m = copy.copy(msg)
+            m = _copy_message(msg)
             m.timestamp = timestamp
             m.channel = self.channel_id
-            m.is_rx = bus_queue is not self.queue
+            m.is_rx = bus_queue is not own
             try:
                 bus_queue.put_nowait(m)
             except queue.Full:
@@ -455,11 +617,78 @@ class FastVirtualBus(VirtualBus):
     def recv(self, timeout: float | None = None) -> can.Message | None:
         if timeout == 0 and not self._filters:
             self._check_if_open()
+            q = self.queue
+            if not q.queue:                  # the deque: empty now (a racing put is seen next poll)
+                return None
+            if q.maxsize <= 0:
+                try:
+                    return q.queue.popleft()
+                except IndexError:
+                    return None
             try:
-                return self.queue.get_nowait()
+                return q.get_nowait()
             except queue.Empty:
                 return None
         return super().recv(timeout)
+
+
+def _fast_blf_logger(writer):
+    """``on_message_received`` for a python-can ``BLFWriter`` that packs classic data frames in one
+    ``struct`` call (the same bytes as the writer's own method); None for any other writer, or a
+    python-can whose BLF internals are not the ones this was written against."""
+    try:
+        from can.io import blf
+        if type(writer) is not blf.BLFWriter or blf.CAN_MSG_STRUCT.format != "<HBBL8s" \
+                or blf.OBJ_HEADER_BASE_STRUCT.format != "<4sHHLL" or blf.OBJ_HEADER_V1_STRUCT.format != "<LHHQ":
+            return None
+        for name in ("_buffer", "_buffer_size", "object_count", "start_timestamp", "stop_timestamp",
+                     "max_container_size", "channel", "_flush"):
+            getattr(writer, name)
+        header_size = blf.OBJ_HEADER_BASE_STRUCT.size + blf.OBJ_HEADER_V1_STRUCT.size
+        obj_size = header_size + blf.CAN_MSG_STRUCT.size          # 16 data bytes: no padding
+        obj_type, one_ns = blf.CAN_MESSAGE, blf.TIME_ONE_NANS
+        ext, remote, tx = blf.CAN_MSG_EXT, blf.REMOTE_FLAG, blf.DIR
+        channel2int = can.util.channel2int
+    except (ImportError, AttributeError):
+        return None
+    if blf.CAN_MSG_STRUCT.size % 4:
+        return None
+    pack = struct.Struct("<4sHHLLLHHQHBBL8s").pack
+    slow = writer.on_message_received
+    channels: dict = {}
+
+    def log(msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_fd:
+            return slow(msg)
+        ch = msg.channel
+        try:
+            channel = channels[ch]
+        except (KeyError, TypeError):
+            c = channel2int(ch)
+            channel = writer.channel if c is None else c + 1
+            try:
+                channels[ch] = channel
+            except TypeError:               # an unhashable channel: not cached
+                pass
+        arb_id = msg.arbitration_id | ext if msg.is_extended_id else msg.arbitration_id
+        flags = remote if msg.is_remote_frame else 0
+        if not msg.is_rx:
+            flags |= tx
+        timestamp = msg.timestamp
+        if timestamp is None:
+            timestamp = writer.stop_timestamp or time.time()
+        if writer.start_timestamp is None:
+            writer.start_timestamp = int(timestamp * 1000) / 1000
+        writer.stop_timestamp = timestamp
+        ts = int((timestamp - writer.start_timestamp) * 1e9)
+        writer._buffer.append(pack(b"LOBJ", header_size, 1, obj_size, obj_type, one_ns, 0, 0,
+                                   ts if ts > 0 else 0, channel, flags, msg.dlc, arb_id, bytes(msg.data)))
+        writer._buffer_size += obj_size
+        writer.object_count += 1
+        if writer._buffer_size >= writer.max_container_size:
+            writer._flush()
+
+    return log
 
 
 class CanLink:
@@ -517,16 +746,24 @@ class CanLink:
                 raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: {exc}",
                                   key="link.interface") from None
         self.bus = bus
-        self._writer = can.Logger(str(log_path)) if log_path is not None else None
-        self.log_path = Path(log_path) if log_path is not None else None
-        self._time_cache: dict[tuple[int, bool, bool], float] = {}
+        self._writer = None
+        self._log = None
+        self.log_path = None
+        self._time_cache: dict[tuple[int, bool, bool], tuple[float, int]] = {}
         self._closed = False
+        if log_path is not None:
+            self.start_log(log_path)
 
-    def start_log(self, log_path: str | Path) -> None:
-        """Log every frame sent or received from now on (python-can writer chosen by suffix)."""
+    def start_log(self, log_path: str | Path, *, fast: bool = True) -> None:
+        """Log every frame sent or received from now on (python-can writer chosen by suffix).
+
+        ``fast`` (default): a ``.blf`` writer gets its classic data frames packed by hil (the same
+        file bytes, see :func:`_fast_blf_logger`); False always calls the writer's own
+        ``on_message_received``."""
         if self._writer is not None:
             self._writer.stop()
         self._writer = can.Logger(str(log_path))
+        self._log = (_fast_blf_logger(self._writer) if fast else None) or self._writer.on_message_received
         self.log_path = Path(log_path)
 
     def frame_time_s(self, msg: can.Message) -> float:
@@ -543,9 +780,14 @@ class CanLink:
         return t
 
     def _account(self, msg: can.Message) -> None:
-        t = self.frame_time_s(msg)
-        self.stats.wire_time_s += t
-        self.stats.bits_on_wire += int(round(t * self.bitrate))   # nominal-bit equivalents for FD
+        key = (len(msg.data), msg.is_extended_id, msg.is_fd)
+        wire = self._time_cache.get(key)
+        if wire is None:
+            t = self.frame_time_s(msg)
+            wire = self._time_cache[key] = (t, int(round(t * self.bitrate)))   # nominal bits for FD
+        stats = self.stats
+        stats.wire_time_s += wire[0]
+        stats.bits_on_wire += wire[1]
 
     def send(self, msg: can.Message, t_s: float | None = None) -> bool:
         """Send one frame (timestamped ``t_s`` if given); a ``can.CanError`` is counted, not raised."""
@@ -561,9 +803,9 @@ class CanLink:
             return False
         self.stats.frames_sent += 1
         self._account(msg)
-        if self._writer is not None:
+        if self._log is not None:
             msg.is_rx = False
-            self._writer.on_message_received(msg)
+            self._log(msg)
         return True
 
     def send_all(self, msgs: Iterable[can.Message], t_s: float | None = None) -> int:
@@ -592,8 +834,8 @@ class CanLink:
         """Log and count a received frame; True if it is a data frame with an accepted id."""
         if t_s is not None:
             msg.timestamp = t_s
-        if self._writer is not None:
-            self._writer.on_message_received(msg)
+        if self._log is not None:
+            self._log(msg)
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.frames_rejected += 1
             return False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import struct
 
 import can
@@ -10,8 +11,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.errors import ConfigError
-from hil.link import (CRC8_TABLE, REQUESTS, STATES, CanLink, LinkCodec, LinkEncodeError, LinkSender,
-                      crc8_sae_j1850, e2e_crc, frame_bits)
+from hil.link import (CRC8_TABLE, FAULTS, REQUESTS, STATES, CanLink, CompiledFrame, LinkCodec, LinkEncodeError,
+                      LinkSender, crc8_sae_j1850, e2e_crc, frame_bits)
 
 NEUTRAL = (1.2, 1.21, 1.19, 1.2, 1.205, 1.195)
 CODEC = LinkCodec(NEUTRAL)
@@ -104,6 +105,77 @@ def test_fast_path_is_byte_identical_to_cantools(offsets, counter):
         ref = bytearray(m.encode(values, strict=True))
         ref[0] = e2e_crc(CODEC.data_id[m.frame_id], bytes(ref))
         assert bytes(f.data) == bytes(ref)
+
+
+REFERENCE = LinkCodec(NEUTRAL, fast=False)      # everything through cantools
+
+
+def test_compiled_frames_are_the_non_leg_messages():
+    assert set(CODEC._compiled) == {"Command", "PlatformStatus"}
+    assert REFERENCE._compiled == {}
+    for m in CODEC.db.messages:              # the leg frames (scale 1e-5) do not qualify
+        assert (CompiledFrame.compile(m) is None) == (m.name in CODEC.SETPOINT + CODEC.FEEDBACK)
+
+
+def _encoded(codec, fn, *args):
+    try:
+        return bytes(fn(codec)(*args).data)
+    except LinkEncodeError:
+        return "error"
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.sampled_from(STATES), st.sets(st.sampled_from(FAULTS)), st.integers(0, 2000), st.integers(0, 2000),
+       st.integers(0, 2000), st.integers(0, 2000), st.booleans(), st.integers(0, 40))
+def test_compiled_status_is_byte_identical_to_cantools(state, faults, crc_n, cnt_n, other_n, clamped, warn, counter):
+    args = (state, faults, crc_n, cnt_n, other_n, clamped, warn, counter)
+    fast = CODEC.encode_status(*args)
+    ref = REFERENCE.encode_status(*args)
+    assert bytes(fast.data) == bytes(ref.data) and fast.arbitration_id == ref.arbitration_id
+    assert CODEC.crc_ok(fast.arbitration_id, bytes(fast.data))
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.one_of(st.integers(-3, 300), st.floats(-2.0, 8.0), st.just(math.nan),
+                 st.sampled_from(REQUESTS + ("x",))),
+       st.integers(0, 40))
+def test_compiled_command_is_byte_identical_to_cantools_or_both_raise(request, counter):
+    fast = _encoded(CODEC, lambda c: c._encode_frame, "Command", {"Request": request}, counter)
+    ref = _encoded(REFERENCE, lambda c: c._encode_frame, "Command", {"Request": request}, counter)
+    assert fast == ref
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.dictionaries(st.sampled_from([s.name for s in CODEC.by_name["PlatformStatus"].signals[2:]]),
+                       st.one_of(st.integers(-2, 300), st.floats(-1.0, 300.0), st.booleans()), min_size=11),
+       st.integers(0, 15))
+def test_compiled_frame_checks_values_as_cantools_strict_does(values, counter):
+    """Any values, in or out of range, as numbers or bools: same bytes, or both raise."""
+    fast = _encoded(CODEC, lambda c: c._encode_frame, "PlatformStatus", values, counter)
+    ref = _encoded(REFERENCE, lambda c: c._encode_frame, "PlatformStatus", values, counter)
+    assert fast == ref
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(legs_strategy, st.integers(0, 40))
+def test_fast_legs_equal_the_cantools_reference_codec(offsets, counter):
+    """Encode (bytes, CRC, counter) and decode (lengths, counter, CRC verdict) of the leg frames."""
+    legs = [n + o for n, o in zip(NEUTRAL, offsets)]
+    for enc in ("encode_setpoint", "encode_feedback"):
+        fast = _encoded(CODEC, lambda c: (lambda *a: getattr(c, enc)(*a)[0]), legs, counter)
+        ref = _encoded(REFERENCE, lambda c: (lambda *a: getattr(c, enc)(*a)[0]), legs, counter)
+        assert fast == ref
+        if fast == "error":
+            continue
+        for f, g in zip(getattr(CODEC, enc)(legs, counter), getattr(REFERENCE, enc)(legs, counter)):
+            assert bytes(f.data) == bytes(g.data)
+            assert CODEC.unpack_legs(f) == REFERENCE.unpack_legs(f)
+            assert CODEC.leg_lengths(f.arbitration_id, f.data) == REFERENCE.leg_lengths(f.arbitration_id, f.data)
+            bad = bytearray(f.data)
+            bad[3] ^= 0x10
+            bad_msg = can.Message(arbitration_id=f.arbitration_id, data=bad, is_extended_id=False)
+            assert CODEC.unpack_legs(bad_msg) == REFERENCE.unpack_legs(bad_msg)
+            assert CODEC.unpack_legs(bad_msg)[3] is False
 
 
 def test_strict_encoding_raises():
@@ -257,6 +329,35 @@ def test_canlink_log_decodes_with_the_dbc(tmp_path, suffix):
     assert [c for _, _, c, _ in sp] == [k % 16 for k in range(50)]
     assert abs(sp[-1][1][0] - (NEUTRAL[0] + 49e-4)) <= 0.5e-5
     assert logged[-1].timestamp == pytest.approx(0.049, abs=1e-6)
+
+
+@pytest.mark.parametrize("max_container_size", [None, 1000])
+def test_fast_blf_logging_writes_the_same_file_as_python_can(tmp_path, max_container_size):
+    """The packed BLF path and BLFWriter.on_message_received give byte-identical files (containers
+    flushed mid-run included), for sent and received, standard, extended and remote frames."""
+    from hil.link import _fast_blf_logger
+
+    frames = []
+    for k in range(300):
+        frames.append(can.Message(timestamp=0.001 * k, arbitration_id=0x110 + k % 3, data=bytes([k % 256] * 8),
+                                  is_extended_id=False, is_rx=bool(k % 2), channel=None if k % 5 else "hil-ab-sil"))
+    frames.append(can.Message(timestamp=0.5, arbitration_id=0x1ABCDE, data=b"\x01\x02", is_extended_id=True,
+                              channel="can1"))
+    frames.append(can.Message(timestamp=0.6, arbitration_id=0x120, is_remote_frame=True, dlc=8, is_extended_id=False))
+    frames.append(can.Message(timestamp=0.7, arbitration_id=0x120, is_error_frame=True, is_extended_id=False))
+    paths = []
+    for fast in (True, False):
+        path = tmp_path / f"log-{fast}.blf"
+        kwargs = {} if max_container_size is None else {"max_container_size": max_container_size}
+        writer = can.BLFWriter(str(path), **kwargs)
+        log = _fast_blf_logger(writer) if fast else writer.on_message_received
+        assert log is not None
+        for m in frames:
+            log(m)
+        writer.stop()
+        paths.append(path)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert _fast_blf_logger(can.Logger(str(tmp_path / "x.asc"))) is None
 
 
 def test_fast_virtual_bus_interoperates_with_python_can_virtual_bus():
