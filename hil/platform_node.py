@@ -271,6 +271,66 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
     return lo if pn < lo else (hi if pn > hi else pn)
 
 
+def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], target_vel: Sequence[float],
+               target_vel_prev: Sequence[float], lo: float, hi: float, vel_max: float, acc_max: float,
+               ramp_vel: float, ramp_acc: float | Sequence[float], dt: float) -> list[float]:
+    """:func:`limit_step` for every leg at once (``ramp_acc`` a float or one per leg): the same
+    arithmetic, operation for operation, with the per-call constants hoisted out of the leg loop
+    (``tests/test_platform_node.py`` checks it equals :func:`limit_step` exactly)."""
+    eps = 1e-12
+    adt = acc_max * dt
+    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt
+    per_leg = not isinstance(ramp_acc, (int, float))
+    rdt = ramp_acc * dt if not per_leg else 0.0
+    ra = ramp_acc
+    out = []
+    for i in range(len(p)):
+        pi = p[i]
+        vi = v[i]
+        s_lo = vi - adt
+        if s_lo < -vel_max:
+            s_lo = -vel_max
+        d = pi - lo - eps
+        if d < free:
+            b = -safe_speed(d, acc_max, dt)
+            if b > s_lo:
+                s_lo = b
+        s_hi = vi + adt
+        if s_hi > vel_max:
+            s_hi = vel_max
+        d = hi - pi - eps
+        if d < free:
+            b = safe_speed(d, acc_max, dt)
+            if b < s_hi:
+                s_hi = b
+        tv = target_vel[i]
+        if not -vel_max <= tv <= vel_max:
+            tv = math.copysign(vel_max, tv)
+        tvp = target_vel_prev[i]
+        if not -vel_max <= tvp <= vel_max:
+            tvp = math.copysign(vel_max, tvp)
+        e = target[i] - tv * dt - pi
+        ae = e if e >= 0.0 else -e
+        if per_leg:
+            ra = ramp_acc[i]
+            rdt = ra * dt
+        w = ae / dt if ae <= rdt * dt else safe_speed(ae, ra, dt)
+        if e < 0.0:
+            w = -w
+        w_prev = vi - tvp
+        w_lo = w_prev - rdt if w_prev - rdt > -ramp_vel else -ramp_vel
+        w_hi = w_prev + rdt if w_prev + rdt < ramp_vel else ramp_vel
+        if w_lo <= w_hi:
+            w = w_lo if w < w_lo else (w_hi if w > w_hi else w)
+        else:
+            w = w_prev - rdt if w_prev > 0.0 else w_prev + rdt
+        vn = tv + w
+        vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
+        pn = pi + vn * dt
+        out.append(lo if pn < lo else (hi if pn > hi else pn))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # The node
 # ---------------------------------------------------------------------------------------------
@@ -331,6 +391,11 @@ class PlatformNode:
         self._clamped_since_status = False
         self._tx_counter = {c.status_id: 0, c.feedback_ids[0]: 0}   # the feedback pair shares a counter
         self._outbox: list[can.Message] = []
+        # per-tick constants (limits and params are frozen)
+        self._counter_max_delta = par.counter_max_delta
+        self._vmax, self._amax = lim.vel_max_mps, lim.acc_max_mps2
+        self._ramp = (min(par.ramp_vel_mps, lim.vel_max_mps), min(par.ramp_acc_mps2, lim.acc_max_mps2))
+        self._brake = min(par.brake_acc_mps2, lim.acc_max_mps2)
 
     # -- public ---------------------------------------------------------------------------------
 
@@ -354,7 +419,9 @@ class PlatformNode:
         tick = int(tick)
         if legs_actual_m is not None:
             legs_actual_m = [float(x) for x in legs_actual_m]
-            if len(legs_actual_m) != 6 or not all(math.isfinite(x) for x in legs_actual_m):
+            total = sum(legs_actual_m)      # finite sum <=> all finite (an overflow is re-checked)
+            if len(legs_actual_m) != 6 or (not -math.inf < total < math.inf
+                                           and not all(map(math.isfinite, legs_actual_m))):
                 raise ValueError(f"PlatformNode.step: legs_actual_m: expected 6 finite lengths in m, "
                                  f"found {legs_actual_m}")
         if self._tick is None:
@@ -411,12 +478,13 @@ class PlatformNode:
             self.ignored += 1
             return None
         half = self._setpoint_half.get(fid)
-        if half is None and fid != self.codec.command_id:
+        codec = self.codec
+        if half is None and fid != codec.command_id:
             return self._reject("unknown_id")
         data = bytes(msg.data)
         if len(data) != 8:
             return self._reject("length", fid)
-        if data[0] != self.codec.crc(fid, data):
+        if data[0] != codec.crc(fid, data):
             return self._reject("crc", fid)
         counter = data[1] & 0x0F
         last = self._last_counter.get(fid)
@@ -424,7 +492,7 @@ class PlatformNode:
             d = (counter - last) & 0x0F
             if d == 0:
                 return self._reject("repeated", fid)
-            if d > self.params.counter_max_delta:
+            if d > self._counter_max_delta:
                 self._last_counter[fid] = counter      # resynchronise, drop this frame
                 return self._reject("sequence", fid)
         if half is None:
@@ -438,7 +506,7 @@ class PlatformNode:
         if half is None:
             self._command(REQUESTS[data[2]], tick)
         else:
-            _, legs, _, _ = self.codec.unpack_legs(msg)
+            _, legs = codec.leg_lengths(fid, data)        # CRC checked above
             self._pending[half] = (counter, legs)
             a, b = self._pending
             if a is not None and b is not None and a[0] == b[0]:
@@ -509,16 +577,15 @@ class PlatformNode:
 
     def _move(self, k: int) -> None:
         st = self.state
-        lim, par = self.limits, self.params
-        vmax, amax = lim.vel_max_mps, lim.acc_max_mps2
-        rv, ra = min(par.ramp_vel_mps, vmax), min(par.ramp_acc_mps2, amax)
+        vmax, amax = self._vmax, self._amax
+        rv, ra = self._ramp
         if st == "engaged" or (st == "engaging" and self._fresh(k)):
             source = "setpoint"
             target, tvel = self._target(k)
             if st == "engaged":
                 rv, ra = vmax, amax
                 if k - self._seg_k0 + 1 > self.sp_ticks:     # stale: come to rest gently
-                    ra = min(par.brake_acc_mps2, amax)
+                    ra = self._brake
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source = "hold"
             target, tvel = list(self.p), [0.0] * 6
@@ -533,16 +600,16 @@ class PlatformNode:
         if source == "park":
             # A leg still faster than the park ramp (a fault while moving) first slows down at
             # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp.
-            brake = min(par.brake_acc_mps2, amax)
-            p_new = [limit_step(p_old[i], self.v[i], target[i], 0.0, 0.0, lo, hi, vmax, amax, rv,
-                                brake if abs(self.v[i]) > rv + 1e-9 else ra, dt) for i in range(6)]
+            brake = self._brake
+            zeros = (0.0,) * 6
+            p_new = limit_legs(p_old, self.v, target, zeros, zeros, lo, hi, vmax, amax, rv,
+                               [brake if abs(x) > rv + 1e-9 else ra for x in self.v], dt)
         else:
-            p_new = [limit_step(p_old[i], self.v[i], target[i], tvel[i], tvp[i], lo, hi, vmax, amax, rv, ra, dt)
-                     for i in range(6)]
+            p_new = limit_legs(p_old, self.v, target, tvel, tvp, lo, hi, vmax, amax, rv, ra, dt)
         self._tvel_prev = tvel
         self.v = [(b - a) / dt for a, b in zip(p_old, p_new)]
         self.p = p_new
-        tol = par.engage_tol_m
+        tol = self.params.engage_tol_m
         if st == "engaging" and self._fresh(k):
             if all(abs(x - t) <= tol for x, t in zip(p_new, target)) and \
                     all(abs(v - tv) <= ra * dt + 1e-9 for v, tv in zip(self.v, tvel)):

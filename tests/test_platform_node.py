@@ -15,7 +15,7 @@ from hypothesis import given, settings, strategies as st
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
 from hil.link import LinkCodec, LinkSender
-from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_step, safe_speed
+from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
 LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
@@ -114,6 +114,25 @@ def test_limit_step_tracks_a_feasible_target_exactly():
 
 
 # -- states ------------------------------------------------------------------------------------
+
+_leg_state = st.tuples(st.floats(0.9, 1.5), st.floats(-0.8, 0.8), st.floats(0.9, 1.5), st.floats(-1.0, 1.0),
+                       st.floats(-1.0, 1.0))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(_leg_state, min_size=6, max_size=6), st.sampled_from([(0.1, 0.5), (0.6, 12.0), (0.6, 3.0)]),
+       st.booleans(), st.lists(st.sampled_from([0.5, 3.0, 12.0]), min_size=6, max_size=6))
+def test_limit_legs_equals_limit_step_per_leg_exactly(legs, ramp, per_leg, ramp_accs):
+    """The node's six-leg limiter is limit_step operation for operation (bit-identical)."""
+    p, v, target, tv, tvp = (list(x) for x in zip(*legs))
+    rv, ra = ramp
+    lo, hi = 0.995, 1.405
+    acc = ramp_accs if per_leg else ra
+    got = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, acc, DT)
+    want = [limit_step(p[i], v[i], target[i], tv[i], tvp[i], lo, hi, 0.6, 12.0, rv,
+                       ramp_accs[i] if per_leg else ra, DT) for i in range(6)]
+    assert got == want
+
 
 def test_power_up_parks_at_the_park_pose_and_needs_an_engage():
     node, snd = make(NodeParams(park_offset_m=-0.1))
