@@ -217,6 +217,7 @@ class Bench:
         self.perc_ticks = int(round(cfg.run.perception_period_s / dt))
         self.link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
         self.telemetry = self.scenario.kind == "telemetry"
+        self._fmu_snapshots = bool(cfg.run.fmu_snapshots)
         #: No platform FMU in this process: the platform answers over the CAN bus (hil platform-node
         #: lock-stepped, or real hardware in real time).
         self.remote = cfg.platform.fmu == "remote"
@@ -431,6 +432,9 @@ class Bench:
     # ------------------------------------------------------------------ FMU steps and faults
     def _step_fmu(self, slave, name: str, tick: int, t_s: float, h: float, fault: str | None) -> None:
         """One FMU step with Discard handling: roll back (FMU state) and retry as two half steps once."""
+        if fault is None and not self._fmu_snapshots:
+            slave.do_step(t_s, h)           # no snapshot: an FmuStepError (even a Discard) propagates
+            return
         snap = None
         if (fault == "discard" or self.cfg.run.fmu_snapshots) and slave.can_get_set_state:
             snap = slave.get_state()
@@ -634,6 +638,29 @@ class Bench:
             add("node_state", lambda: float(NODE_STATES.index(self.node.state)), "1")
         return sig
 
+    def _row(self) -> list:
+        """Every value of :meth:`_signals` at once, in its order (the recorder's ``row``; the
+        recorder checks it against the getters on the first row of the run)."""
+        s = self.state
+        veh, plat = s.veh, s.plat
+        row: list = []                      # extend(), not +=: a list += ndarray would broadcast
+        if not self.telemetry:
+            row.extend(s.veh_in)
+            row.extend((veh[_I_SPEED], veh[_I_POS_X], veh[_I_POS_Y]))
+        row.extend(veh[0:6])                # head specific force, angular velocity
+        row.extend(s.pose_cmd)
+        row.extend(plat[0:12])              # pose, rates
+        row.extend(s.legs_cmd)
+        row.extend(plat[12:36])             # leg lengths, velocities, accelerations; head f, omega
+        row.extend(s.felt_veh_f)
+        row.extend(s.felt_plat_f)
+        row.extend(s.felt_veh_w)
+        row.extend(s.felt_plat_w)
+        row.append(s.solve_ms)
+        row.append(s.limit_flags)
+        row.append(self._remote_state_index if self.remote else NODE_STATES.index(self.node.state))
+        return row
+
     # ------------------------------------------------------------------ running
     def run(self, run_dir: Path) -> dict[str, Any]:
         """Run the scenario, write every output into ``run_dir``, return the summary."""
@@ -675,7 +702,7 @@ class Bench:
                 ex.add_block(FunctionBlock("platform", 1, self._platform_step))
             ex.add_block(FunctionBlock("perception", self.perc_ticks, self._perception,
                                        offset_ticks=self.perc_ticks - 1))
-            recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks)
+            recorder = TraceRecorder(run_dir / "trace.csv", self._signals(), self.rec_ticks, row=self._row)
             ex.add_observer(recorder)
             if self.progress:
                 ex.add_observer(_Progress(self, self.duration_s))
@@ -802,6 +829,7 @@ def _json_safe_toml(d: Any) -> Any:
 
 
 VEHICLE_INDEX = {n: k for k, n in enumerate(VEHICLE_OUTPUTS)}
+_I_SPEED, _I_POS_X, _I_POS_Y = VEHICLE_INDEX["speed_mps"], VEHICLE_INDEX["pos_x_m"], VEHICLE_INDEX["pos_y_m"]
 LEG_SLICE = slice(12, 18)
 HEAD_SLICE = slice(30, 33)
 NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")

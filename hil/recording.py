@@ -72,11 +72,16 @@ class TraceRecorder(Observer):
         Flush to disk every this many rows (and always at the end of a run).
     record_initial : bool
         Record a row at the start time of the first run.
+    row : callable, optional
+        ``row() -> sequence of float``: every signal's value at once, in the order of ``signals``
+        (one call per row instead of one getter call per signal). The first row of each run is
+        checked against the getters (same ``repr`` per value, else :class:`TraceError`); later rows
+        use ``row`` alone.
     """
 
     def __init__(self, path: str | os.PathLike, signals: Sequence[tuple[str, str, Callable[[], float]]],
                  period_ticks: int = 1, *, overwrite: bool = False, flush_every: int = 100,
-                 record_initial: bool = True):
+                 record_initial: bool = True, row: Callable[[], Sequence[float]] | None = None):
         self.path = Path(path)
         self.units_path = units_path(self.path)
         if isinstance(period_ticks, bool) or not isinstance(period_ticks, int) or period_ticks < 1:
@@ -107,6 +112,10 @@ class TraceRecorder(Observer):
         self.overwrite = overwrite
         self.flush_every = flush_every
         self.record_initial = record_initial
+        if row is not None and not callable(row):
+            raise TraceError(f"{self.path}: row: expected a callable, found {row!r}")
+        self._row = row
+        self._row_checked = False
         self.rows = 0
         self._fh = None
         self._opened = False
@@ -136,11 +145,23 @@ class TraceRecorder(Observer):
         self._fh.write(",".join(self.names) + "\n")
         self._opened = True
 
+    def _values(self) -> list[str]:
+        row = self._row
+        if row is None:
+            return [repr(float(g())) for g in self._getters]
+        values = [repr(float(v)) for v in row()]
+        if not self._row_checked:
+            ref = [repr(float(g())) for g in self._getters]
+            if values != ref:
+                bad = next((n, a, b) for n, a, b in zip(self.names[1:], values, ref) if a != b) \
+                    if len(values) == len(ref) else (f"{len(values)} values", "", f"{len(ref)} signals")
+                raise TraceError(f"{self.path}: row() disagrees with the getters: {bad[0]}: {bad[1]} != {bad[2]}")
+            self._row_checked = True
+        return values
+
     def _write_row(self, t_s: float) -> None:
-        values = [repr(float(t_s))]
-        for g in self._getters:
-            values.append(repr(float(g())))
-        self._fh.write(",".join(values) + "\n")
+        values = self._values()
+        self._fh.write(repr(float(t_s)) + "," + ",".join(values) + "\n")
         self.rows += 1
         self._unflushed += 1
         if self._unflushed >= self.flush_every:
@@ -150,6 +171,7 @@ class TraceRecorder(Observer):
     # -- observer interface
     def run_started(self, tick: int, t_s: float) -> None:
         """Open the files on the first run (append on later runs) and record the initial row."""
+        self._row_checked = False
         if self._fh is None:
             first = not self._opened
             if first:

@@ -148,3 +148,30 @@ def test_read_trace_errors_name_the_file_and_line(tmp_path):
     p.write_text("time_s,x\n")
     names, units, data = read_trace(p)
     assert data.shape == (0, 2) and units == ["s", "m"]
+
+
+def test_row_callable_writes_the_same_file_as_the_getters(tmp_path):
+    """``row`` (all values in one call) gives the byte-identical trace; numpy scalars as floats."""
+    s = {"x": 1.0, "v": np.float64(0.25)}
+
+    def step(k, t, h):
+        s["x"], s["v"] = s["x"] * 0.999 + 1e-3 * k, np.float64(s["v"] * 1.001)
+
+    files = []
+    for use_row in (False, True):
+        path = tmp_path / f"trace-{use_row}.csv"
+        rec = TraceRecorder(path, [("x_m", "m", lambda: s["x"]), ("v_mps", "m/s", lambda: s["v"])],
+                            period_ticks=3, row=(lambda: [s["x"], s["v"]]) if use_row else None)
+        s.update(x=1.0, v=np.float64(0.25))
+        assert Execution(0.001, [FunctionBlock("f", 1, step)], observers=[rec]).run(50).status == "completed"
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
+
+
+def test_row_callable_that_disagrees_with_the_getters_fails_the_run(tmp_path):
+    rec = TraceRecorder(tmp_path / "trace.csv", [("x_m", "m", lambda: 1.0), ("v_mps", "m/s", lambda: 2.0)],
+                        row=lambda: [1.0, 2.5])
+    res = Execution(0.001, [FunctionBlock("f", 1, lambda k, t, h: None)], observers=[rec]).run(5)
+    assert res.status == "failed" and "row() disagrees" in res.reason and "v_mps" in res.reason
+    with pytest.raises(TraceError):
+        TraceRecorder(tmp_path / "t2.csv", [("x", "m", float)], row=3)
