@@ -539,8 +539,13 @@ class Execution:
         return self._stop_reason
 
     # -- schedule
+    @staticmethod
+    def _step_fn(b: Block) -> Callable:
+        # a plain FunctionBlock's do_step only forwards to fn: call fn (one Python call less per step)
+        return b.fn if type(b) is FunctionBlock else b.do_step
+
     def _schedule(self) -> tuple[list[list[tuple[Callable, int, float]]], int]:
-        entries = [(b.do_step, i, b.period_ticks * self.dt_s, b.period_ticks, b.offset_ticks)
+        entries = [(self._step_fn(b), i, b.period_ticks * self.dt_s, b.period_ticks, b.offset_ticks)
                    for i, b in enumerate(self.blocks)]
         hyper = 1
         for b in self.blocks:
@@ -672,5 +677,5 @@ class Execution:
 
     def _entries_at(self, k: int) -> list[tuple[Callable, int, float]]:
         dt = self.dt_s
-        return [(b.do_step, i, b.period_ticks * dt) for i, b in enumerate(self.blocks)
+        return [(self._step_fn(b), i, b.period_ticks * dt) for i, b in enumerate(self.blocks)
                 if (k - b.offset_ticks) % b.period_ticks == 0]
