@@ -515,13 +515,17 @@ class PlatformNode:
 
     def _new_setpoint(self, legs: tuple, tick: int) -> None:
         self.setpoints += 1
-        clamped = [min(max(x, self.lo), self.hi) for x in legs]
+        lo, hi = self.lo, self.hi
+        clamped = []
+        for x in legs:                       # min(max(x, lo), hi), NaN included, without the calls
+            m = lo if lo > x else x
+            clamped.append(hi if hi < m else m)
         if clamped != list(legs):
             self.clamped += 1
             self._clamped_since_status = True
             if self.params.latch_limit_fault:
                 self._latch("limit", tick)
-        self._seg_from = self._target(tick - 1)[0]
+        self._seg_from = self._target_pos(tick - 1)
         self._seg_to = clamped
         self._seg_k0 = tick
         self._last_valid_tick = tick
@@ -561,6 +565,17 @@ class PlatformNode:
             ref = max(self._engage_tick, self._last_valid_tick or self._engage_tick)
             if tick - ref > self.wd_ticks:
                 self._latch("watchdog", tick)
+
+    def _target_pos(self, k: int) -> list[float]:
+        """The position part of :meth:`_target` (the same values, without the velocities)."""
+        n = self.sp_ticks
+        j = k - self._seg_k0 + 1
+        if j >= n:
+            return list(self._seg_to)
+        if j <= 0:
+            return list(self._seg_from)
+        f = j / n
+        return [x + (y - x) * f for x, y in zip(self._seg_from, self._seg_to)]
 
     def _target(self, k: int) -> tuple[list[float], list[float]]:
         """Setpoint trajectory (first-order hold over one setpoint period) at tick ``k``."""

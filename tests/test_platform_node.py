@@ -409,3 +409,11 @@ def test_limits_from_the_platform_file():
     node = PlatformNode(cfg)
     assert node.limits == LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
     assert (node.lo, node.hi) == pytest.approx((0.995, 1.405))
+
+
+def test_target_position_equals_the_trajectory_position():
+    """The node's position-only target (used for each new segment) is the full target's position."""
+    node = PlatformNode(LIMITS, NodeParams(setpoint_period_s=0.005))
+    node._seg_from, node._seg_to, node._seg_k0 = [1.1, 1.2, 1.3, 1.0, 1.25, 1.4], [1.3, 1.0, 1.2, 1.1, 1.2, 1.0], 40
+    for k in range(30, 60):
+        assert node._target_pos(k) == node._target(k)[0]
