@@ -57,6 +57,8 @@ REQUESTS = ("none", "engage", "park", "estop", "reset")
 STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
 #: Latched faults, in the order of the ``Fault_*`` bits of ``PlatformStatus``.
 FAULTS = ("crc", "counter", "watchdog", "limit", "estop")
+_FAULT_SET = frozenset(FAULTS)
+_FAULT_SIGNALS = tuple((f, "Fault_" + f.capitalize()) for f in FAULTS)
 
 
 class LinkEncodeError(HilError, ValueError):
@@ -162,7 +164,8 @@ class CompiledFrame:
         self.name = name
         self.frame_id = frame_id
         self.length = length
-        #: (signal name, shift, mask, minimum, maximum, choices {raw: name}, names {name: raw})
+        #: (signal name, shift, mask, minimum, maximum, minimum and maximum with cantools' tolerance,
+        #: choices {raw: name}, names {name: raw})
         self.fields = fields
 
     @classmethod
@@ -182,7 +185,8 @@ class CompiledFrame:
             choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
             if lo < lo_raw or hi > hi_raw or any(not lo_raw <= k <= hi_raw for k in choices):
                 return None
-            fields.append((sig.name, sig.start, (1 << sig.length) - 1, lo, hi, choices,
+            # cantools' strict check allows |scale|*1e-6 (here 1e-6) beyond minimum/maximum
+            fields.append((sig.name, sig.start, (1 << sig.length) - 1, lo, hi, lo - 1e-6, hi + 1e-6, choices,
                            {v: k for k, v in choices.items()}))
         return cls(msg.name, msg.frame_id, msg.length, tuple(fields))
 
@@ -190,20 +194,25 @@ class CompiledFrame:
         """The frame bytes for ``values`` (signal name -> number or choice name); LinkEncodeError
         where cantools' strict encode raises."""
         word = 0
-        for name, shift, mask, lo, hi, choices, by_name in self.fields:
+        for name, shift, mask, lo, hi, lo_t, hi_t, choices, by_name in self.fields:
             try:
                 v = values[name]
             except KeyError:
                 raise LinkEncodeError(f"{self.name}: the signal {name} is missing") from None
+            if type(v) is int:               # the common case: an int in range, or a listed raw value
+                if lo_t <= v <= hi_t or v in choices:
+                    word |= (v & mask) << shift
+                    continue
+                raise LinkEncodeError(f'{self.name}: expected signal "{name}" in {lo}..{hi}, found {v!r}')
             if isinstance(v, str):
                 raw = by_name.get(v)
                 if raw is None:
                     raise LinkEncodeError(f'{self.name}: invalid value for signal "{name}": "{v}"')
-            elif type(v) is int or isinstance(v, (int, float)):
-                if type(v) is not int and not math.isfinite(v):
+            elif isinstance(v, (int, float)):      # bool, float, numpy scalars
+                if not math.isfinite(v):
                     raise LinkEncodeError(f'{self.name}: signal "{name}" is not finite: {v!r}')
-                raw = v if type(v) is int else round(v)     # cantools: round() for integer signals
-                if raw not in choices and not (lo - 1e-6 <= v <= hi + 1e-6):
+                raw = round(v)                      # cantools: round() for integer signals
+                if raw not in choices and not (lo_t <= v <= hi_t):
                     raise LinkEncodeError(f'{self.name}: expected signal "{name}" in {lo}..{hi}, found {v!r}')
             else:
                 raise LinkEncodeError(f"{self.name}.{name}: expected a number, found {v!r}")
@@ -228,6 +237,26 @@ class Decoded(NamedTuple):
 
 
 _LEG_LAYOUT = struct.Struct("<BBhhh")     # CRC, counter byte, three int16 leg offsets
+_new_message = can.Message.__new__
+
+
+def _data_frame(frame_id: int, data: bytearray) -> can.Message:
+    """``can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, dlc=len(data))``,
+    every other field at its python-can default, without the keyword-argument call (~0.4 µs)."""
+    m = _new_message(can.Message)
+    m.timestamp = 0.0
+    m.arbitration_id = frame_id
+    m.is_extended_id = False
+    m.is_remote_frame = False
+    m.is_error_frame = False
+    m.channel = None
+    m.is_fd = False
+    m.is_rx = True
+    m.bitrate_switch = False
+    m.error_state_indicator = False
+    m.data = data
+    m.dlc = len(data)
+    return m
 
 
 class LinkCodec:
@@ -337,7 +366,7 @@ class LinkCodec:
 
     def _seal(self, frame_id: int, body: bytearray) -> can.Message:
         body[0] = self.crc(frame_id, body)
-        return can.Message(arbitration_id=frame_id, data=body, is_extended_id=False, dlc=8)
+        return _data_frame(frame_id, body)
 
     # -- legs (fast path) -----------------------------------------------------------------------
 
@@ -368,7 +397,7 @@ class LinkCodec:
                 reg = table[reg ^ b]
             data = bytearray(body)
             data[0] = reg ^ 0xFF
-            out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False, dlc=8))
+            out.append(_data_frame(fid, data))
         return out
 
     def _encode_legs_cantools(self, names: tuple[str, str], legs_m, counter: int) -> list[can.Message]:
@@ -449,7 +478,10 @@ class LinkCodec:
         compiled = self._compiled.get(name)
         if compiled is None:
             return self._encode_cantools(name, values, counter)
-        data = compiled.pack(dict(values, CRC=0, Counter=int(counter) & 0x0F))
+        values = dict(values)
+        values["CRC"] = 0
+        values["Counter"] = int(counter) & 0x0F
+        data = compiled.pack(values)
         return self._seal(compiled.frame_id, data)
 
     def encode_command(self, request: str | int, counter: int) -> can.Message:
@@ -466,14 +498,13 @@ class LinkCodec:
         if state not in STATES:
             raise LinkEncodeError(f"PlatformStatus.State: expected one of {', '.join(STATES)}, found {state!r}")
         faults = set(faults)
-        unknown = faults - set(FAULTS)
-        if unknown:
-            raise LinkEncodeError(f"PlatformStatus: unknown faults {sorted(unknown)}, expected {FAULTS}")
+        if faults and not faults <= _FAULT_SET:
+            raise LinkEncodeError(f"PlatformStatus: unknown faults {sorted(faults - _FAULT_SET)}, expected {FAULTS}")
         values = {"State": STATES.index(state), "Warn_Clamped": int(bool(warn_clamped)),
                   "RejectedCrc": rejected_crc & 0xFF, "RejectedCounter": rejected_counter & 0xFF,
                   "RejectedOther": rejected_other & 0xFF, "ClampedSetpoints": clamped & 0xFF}
-        for f in FAULTS:
-            values["Fault_" + f.capitalize()] = int(f in faults)
+        for f, signal in _FAULT_SIGNALS:
+            values[signal] = int(f in faults)
         return self._encode_frame("PlatformStatus", values, counter)
 
     def decode(self, msg: can.Message) -> Decoded | None:
@@ -559,9 +590,6 @@ class LinkStats:
         return {"frames_sent": self.frames_sent, "frames_received": self.frames_received,
                 "frames_rejected": self.frames_rejected, "send_errors": self.send_errors,
                 "bits_on_wire": self.bits_on_wire, "bus_load": self.bus_load(elapsed_s)}
-
-
-_new_message = can.Message.__new__
 
 
 def _copy_message(msg: can.Message) -> can.Message:
