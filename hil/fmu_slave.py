@@ -143,6 +143,11 @@ class OutputPort:
             if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
                 self._slave._call_failed(g.fname)
             out = g.buf[:]
+        elif len(self._groups) == 1:        # one integer/boolean group: already in order
+            g = self._groups[0]
+            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                self._slave._call_failed(g.fname)
+            out = [float(v) for v in g.buf]
         else:
             out = [0.0] * self._n
             for g in self._groups:
