@@ -26,6 +26,7 @@ deterministic: the state advances only from the ``t_s`` values it is given.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -137,6 +138,23 @@ class Path:
         self.s_m = np.concatenate([[0.0], np.cumsum(ds)])
         #: Heading of each segment, rad, shape (n-1,).
         self.segment_heading_rad = np.arctan2(np.diff(y), np.diff(x))
+        # Plain-float copies for the per-step scalar look-ups (bisect instead of searchsorted and
+        # np.clip on scalars, ~20 µs less per call); the same values, so the same results.
+        self._s = self.s_m.tolist()
+        self._x = x.tolist()
+        self._y = y.tolist()
+        self._h = self.segment_heading_rad.tolist()
+        # Segment vectors and squared lengths once (the same element-wise differences project()
+        # took per window).
+        self._dx = x[1:] - x[:-1]
+        self._dy = y[1:] - y[:-1]
+        self._seg2 = self._dx * self._dx + self._dy * self._dy
+
+    def _segment(self, s_m: float) -> int:
+        """``clip(searchsorted(s_m, s, side="right") - 1, 0, n - 2)``: the segment containing ``s``."""
+        i = bisect.bisect_right(self._s, s_m) - 1
+        last = len(self._s) - 2
+        return 0 if i < 0 else (last if i > last else i)
 
     @property
     def length_m(self) -> float:
@@ -144,16 +162,14 @@ class Path:
 
     def point(self, s_m: float) -> tuple[float, float]:
         """(x, y) at arc length ``s_m`` (straight extrapolation beyond the ends), m."""
-        s = self.s_m
-        i = int(np.clip(np.searchsorted(s, s_m, side="right") - 1, 0, s.size - 2))
+        s, x, y = self._s, self._x, self._y
+        i = self._segment(s_m)
         u = (s_m - s[i]) / (s[i + 1] - s[i])
-        return (float(self.x_m[i] + u * (self.x_m[i + 1] - self.x_m[i])),
-                float(self.y_m[i] + u * (self.y_m[i + 1] - self.y_m[i])))
+        return (float(x[i] + u * (x[i + 1] - x[i])), float(y[i] + u * (y[i + 1] - y[i])))
 
     def heading(self, s_m: float) -> float:
         """Heading of the segment containing ``s_m``, rad."""
-        i = int(np.clip(np.searchsorted(self.s_m, s_m, side="right") - 1, 0, self.s_m.size - 2))
-        return float(self.segment_heading_rad[i])
+        return float(self._h[self._segment(s_m)])
 
     def project(self, x_m: float, y_m: float, s_hint_m: float | None = None,
                 window_m: float = 30.0) -> tuple[float, float]:
@@ -166,24 +182,26 @@ class Path:
         s = self.s_m
         if s_hint_m is None:
             lo, hi = 0, s.size - 1
-        else:
-            lo = max(int(np.searchsorted(s, s_hint_m - window_m)) - 1, 0)
-            hi = min(int(np.searchsorted(s, s_hint_m + window_m)) + 1, s.size - 1)
+        else:          # bisect_left == searchsorted(side="left") on the same sorted values
+            lo = max(bisect.bisect_left(self._s, s_hint_m - window_m) - 1, 0)
+            hi = min(bisect.bisect_left(self._s, s_hint_m + window_m) + 1, s.size - 1)
             # A hint beyond either end still searches the end segment (never an empty window).
             lo = min(lo, s.size - 2)
             hi = max(hi, lo + 1)
         x0, y0 = self.x_m[lo:hi], self.y_m[lo:hi]
-        dx, dy = self.x_m[lo + 1:hi + 1] - x0, self.y_m[lo + 1:hi + 1] - y0
-        seg2 = dx * dx + dy * dy
-        u = ((x_m - x0) * dx + (y_m - y0) * dy) / seg2
-        # allow extrapolation only on the very first and last segment
-        u_lo = np.zeros_like(u)
-        u_hi = np.ones_like(u)
-        if lo == 0:
-            u_lo[0] = -np.inf
-        if hi == s.size - 1:
-            u_hi[-1] = np.inf
-        u = np.clip(u, u_lo, u_hi)
+        dx, dy, seg2 = self._dx[lo:hi], self._dy[lo:hi], self._seg2[lo:hi]
+        u_raw = ((x_m - x0) * dx + (y_m - y0) * dy) / seg2
+        # allow extrapolation only on the very first and last segment: clip to [0, 1], except
+        # [-inf, 1] for the first segment of the path and [0, inf] for its last one
+        u = np.clip(u_raw, 0.0, 1.0)
+        first, last = lo == 0, hi == s.size - 1
+        if first and last and u.size == 1:
+            u[0] = u_raw[0]
+        else:
+            if first:
+                u[0] = min(u_raw[0], 1.0)
+            if last:
+                u[-1] = max(u_raw[-1], 0.0)
         px, py = x0 + u * dx, y0 + u * dy
         d2 = (x_m - px) ** 2 + (y_m - py) ** 2
         k = int(np.argmin(d2))

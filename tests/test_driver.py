@@ -119,3 +119,61 @@ def test_deterministic():
     a = bicycle_run(sc.make_driver().driver, sc.path, sc.initial_speed_mps, 5.0)
     b = bicycle_run(sc.make_driver().driver, sc.path, sc.initial_speed_mps, 5.0)
     assert np.array_equal(a["sw"], b["sw"]) and np.array_equal(a["thr"], b["thr"])
+
+
+# The numpy-only Path look-ups as they were before the plain-float fast paths: the reference.
+def _ref_point(path, s_m):
+    s = path.s_m
+    i = int(np.clip(np.searchsorted(s, s_m, side="right") - 1, 0, s.size - 2))
+    u = (s_m - s[i]) / (s[i + 1] - s[i])
+    return (float(path.x_m[i] + u * (path.x_m[i + 1] - path.x_m[i])),
+            float(path.y_m[i] + u * (path.y_m[i + 1] - path.y_m[i])))
+
+
+def _ref_heading(path, s_m):
+    i = int(np.clip(np.searchsorted(path.s_m, s_m, side="right") - 1, 0, path.s_m.size - 2))
+    return float(path.segment_heading_rad[i])
+
+
+def _ref_project(path, x_m, y_m, s_hint_m=None, window_m=30.0):
+    s = path.s_m
+    if s_hint_m is None:
+        lo, hi = 0, s.size - 1
+    else:
+        lo = max(int(np.searchsorted(s, s_hint_m - window_m)) - 1, 0)
+        hi = min(int(np.searchsorted(s, s_hint_m + window_m)) + 1, s.size - 1)
+        lo = min(lo, s.size - 2)
+        hi = max(hi, lo + 1)
+    x0, y0 = path.x_m[lo:hi], path.y_m[lo:hi]
+    dx, dy = path.x_m[lo + 1:hi + 1] - x0, path.y_m[lo + 1:hi + 1] - y0
+    seg2 = dx * dx + dy * dy
+    u = ((x_m - x0) * dx + (y_m - y0) * dy) / seg2
+    u_lo = np.zeros_like(u)
+    u_hi = np.ones_like(u)
+    if lo == 0:
+        u_lo[0] = -np.inf
+    if hi == s.size - 1:
+        u_hi[-1] = np.inf
+    u = np.clip(u, u_lo, u_hi)
+    px, py = x0 + u * dx, y0 + u * dy
+    d2 = (x_m - px) ** 2 + (y_m - py) ** 2
+    k = int(np.argmin(d2))
+    s_k = float(s[lo + k] + u[k] * math.sqrt(seg2[k]))
+    cross = dx[k] * (y_m - py[k]) - dy[k] * (x_m - px[k])
+    return s_k, math.copysign(math.sqrt(d2[k]), cross) if cross != 0.0 else 0.0
+
+
+_PATHS = [Path(np.linspace(0.0, 200.0, 801), 3.0 * np.sin(np.linspace(0.0, 200.0, 801) / 15.0)),
+          Path([0.0, 10.0], [0.0, 1.0]),                                    # one segment
+          Path([0.0, 1.0, 3.0, 3.5, 8.0], [0.0, 0.5, 0.2, -1.0, 2.0])]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.sampled_from(range(len(_PATHS))), st.floats(-50.0, 260.0), st.floats(-40.0, 40.0),
+       st.one_of(st.none(), st.floats(-60.0, 280.0)), st.sampled_from([30.0, 2.0, 0.1]))
+def test_path_lookups_equal_the_numpy_reference_exactly(which, x, y, hint, window):
+    path = _PATHS[which]
+    assert path.project(x, y, hint, window) == _ref_project(path, x, y, hint, window)
+    for s_m in (x, y, 0.0, float(path.s_m[-1]), float(path.s_m[1])):
+        assert path.point(s_m) == _ref_point(path, s_m)
+        assert path.heading(s_m) == _ref_heading(path, s_m)
