@@ -18,6 +18,7 @@ messages). A step is never retried here: the caller decides (roll back with ``se
 from __future__ import annotations
 
 import copy
+import ctypes
 import difflib
 import math
 import shutil
@@ -61,12 +62,21 @@ class FmuState:
 
 # ------------------------------------------------------------------------------------- FMU ports
 
+#: A C function returning int, without argtypes: called with ready-made ctypes arguments only.
+_RAW_PROTO = ctypes.CFUNCTYPE(ctypes.c_int)
+
+
 class _Group:
-    """One FMI type's value references and ctypes buffers within a port."""
+    """One FMI type's value references and ctypes buffers within a port.
 
-    __slots__ = ("fn", "fname", "vrs", "buf", "pos", "n", "conv", "fmi3")
+    ``call(*args)`` is the get/set function with its whole argument tuple prebuilt (instance
+    pointer, value references, ``size_t`` counts, buffer): ctypes then converts nothing, which
+    halves the cost of the call (~0.4 µs instead of ~0.8 µs through fmpy's ``argtypes``).
+    """
 
-    def __init__(self, fn, fname, vr_type, val_type, vrs, pos, conv, fmi3):
+    __slots__ = ("fn", "fname", "vrs", "buf", "pos", "n", "conv", "fmi3", "call", "args")
+
+    def __init__(self, fn, fname, vr_type, val_type, vrs, pos, conv, fmi3, component):
         self.fn = fn          # the raw ctypes function: returns the FMI status
         self.fname = fname
         self.n = len(vrs)
@@ -75,6 +85,10 @@ class _Group:
         self.pos = pos
         self.conv = conv
         self.fmi3 = fmi3
+        self.call = _RAW_PROTO(ctypes.cast(fn, ctypes.c_void_p).value)
+        n = ctypes.c_size_t(self.n)
+        handle = component if isinstance(component, int) or component is None else component.value
+        self.args = (ctypes.c_void_p(handle), self.vrs, n, self.buf) + ((n,) if fmi3 else ())
 
 
 class InputPort:
@@ -103,16 +117,17 @@ class InputPort:
         if not -_INF < s < _INF:
             _nonfinite(self._slave.describe(), self.names, [float(v) for v in values], "input",
                        self._slave.time_s)
-        comp = self._slave._component
+        if self._slave._component is None:
+            self._slave._closed_error()
         g = self._single
         if g is not None:
             g.buf[:] = values
-            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+            if g.call(*g.args) > 1:
                 self._slave._call_failed(g.fname)
             return
         for g in self._groups:
             g.buf[:] = [g.conv(values[p]) for p in g.pos]
-            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+            if g.call(*g.args) > 1:
                 self._slave._call_failed(g.fname)
 
     __call__ = set
@@ -137,21 +152,22 @@ class OutputPort:
         FmuStepError
             A value is NaN or infinite (named, with the slave's time).
         """
-        comp = self._slave._component
+        if self._slave._component is None:
+            self._slave._closed_error()
         g = self._single
         if g is not None:
-            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+            if g.call(*g.args) > 1:
                 self._slave._call_failed(g.fname)
             out = g.buf[:]
         elif len(self._groups) == 1:        # one integer/boolean group: already in order
             g = self._groups[0]
-            if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+            if g.call(*g.args) > 1:
                 self._slave._call_failed(g.fname)
             out = [float(v) for v in g.buf]
         else:
             out = [0.0] * self._n
             for g in self._groups:
-                if (g.fn(comp, g.vrs, g.n, g.buf, g.n) if g.fmi3 else g.fn(comp, g.vrs, g.n, g.buf)) > 1:
+                if g.call(*g.args) > 1:
                     self._slave._call_failed(g.fname)
                 vals = g.buf[:]
                 for p, v in zip(g.pos, vals):
@@ -343,6 +359,9 @@ class FmuSlave:
             self._flag_refs3 = [byref(x) for x in self._flags3]
         self._no_rollback = not self.can_get_set_state
 
+    def _closed_error(self) -> None:
+        raise FmuError(f"{self.describe()}: closed (or never instantiated): cannot get or set values")
+
     def _call_failed(self, fname: str) -> None:
         """A get/set call returned Error/Discard/Fatal: raise with the FMU's log."""
         self._phase = "error"
@@ -364,7 +383,8 @@ class FmuSlave:
             except KeyError:
                 raise FmuError(f"{self.path}: variable {names[pos[0]]!r} has unsupported type {tname}") from None
             fname = set_name if setter else get_name
-            groups.append(_Group(self._fmu._functions[fname], fname, self._vr_t, val_t, vrs, pos, conv, fmi3))
+            groups.append(_Group(self._fmu._functions[fname], fname, self._vr_t, val_t, vrs, pos, conv, fmi3,
+                                 self._component))
         return groups
 
     def _initialize(self) -> None:
