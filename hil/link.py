@@ -635,6 +635,12 @@ class FastVirtualBus(VirtualBus):
             m.timestamp = timestamp
             m.channel = self.channel_id
             m.is_rx = bus_queue is not own
+            if type(bus_queue) is queue.Queue and bus_queue.maxsize <= 0:
+                with bus_queue.mutex:        # Queue.put_nowait of an unbounded queue, inlined
+                    bus_queue.queue.append(m)
+                    bus_queue.unfinished_tasks += 1
+                    bus_queue.not_empty.notify()
+                continue
             try:
                 bus_queue.put_nowait(m)
             except queue.Full:
@@ -825,12 +831,18 @@ class CanLink:
             msg.is_fd = True
             msg.bitrate_switch = True
         try:
-            self.bus.send(msg, timeout=0)
+            self.bus.send(msg, 0)
         except can.CanError:
             self.stats.send_errors += 1
             return False
-        self.stats.frames_sent += 1
-        self._account(msg)
+        stats = self.stats
+        stats.frames_sent += 1
+        wire = self._time_cache.get((len(msg.data), msg.is_extended_id, msg.is_fd))
+        if wire is None:
+            self._account(msg)
+        else:                                # _account, inlined
+            stats.wire_time_s += wire[0]
+            stats.bits_on_wire += wire[1]
         if self._log is not None:
             msg.is_rx = False
             self._log(msg)
@@ -847,15 +859,16 @@ class CanLink:
         """
         out = []
         recv = self.bus.recv
+        accept = self.accept_frame
         while True:
             try:
-                msg = recv(timeout=0)
+                msg = recv(0)
             except can.CanError:
                 self.stats.frames_rejected += 1
                 continue
             if msg is None:
                 return out
-            if self.accept_frame(msg, t_s):
+            if accept(msg, t_s):
                 out.append(msg)
 
     def accept_frame(self, msg: can.Message, t_s: float | None = None) -> bool:
@@ -864,11 +877,17 @@ class CanLink:
             msg.timestamp = t_s
         if self._log is not None:
             self._log(msg)
+        stats = self.stats
         if msg.is_error_frame or msg.is_remote_frame:
-            self.stats.frames_rejected += 1
+            stats.frames_rejected += 1
             return False
-        self.stats.frames_received += 1
-        self._account(msg)
+        stats.frames_received += 1
+        wire = self._time_cache.get((len(msg.data), msg.is_extended_id, msg.is_fd))
+        if wire is None:
+            self._account(msg)
+        else:                                # _account, inlined
+            stats.wire_time_s += wire[0]
+            stats.bits_on_wire += wire[1]
         if self.accept_ids is not None and msg.arbitration_id not in self.accept_ids:
             self.stats.frames_rejected += 1
             return False
