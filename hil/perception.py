@@ -269,7 +269,14 @@ class Perception:
         feedthrough in Block-A)."""
         f = np.asarray(f_mps2, float)
         w = np.asarray(omega_radps, float)
-        if f.shape != (3,) or w.shape != (3,) or not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+        if f.shape != (3,) or w.shape != (3,):
+            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
+                              f"found {f!r} and {w!r}")
+        # finite sum <=> all finite (an overflow to inf is re-checked exactly); ~4 µs cheaper
+        # than np.all(np.isfinite(...)) on 3-vectors
+        fl, wl = f.tolist(), w.tolist()
+        total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
+        if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
             raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
                               f"found {f!r} and {w!r}")
         # Canals.
