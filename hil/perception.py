@@ -190,6 +190,20 @@ def dead_zone(y: np.ndarray, threshold: np.ndarray) -> np.ndarray:
     return np.sign(y) * np.maximum(np.abs(y) - threshold, 0.0)
 
 
+def _dz(y: float, threshold: float) -> float:
+    """:func:`dead_zone` of one float, with numpy's semantics: ``sign(±0.0) = +0.0``, NaN kept."""
+    m = abs(y) - threshold
+    if not m > 0.0:
+        if m != m:
+            return m
+        m = 0.0
+    if y > 0.0:
+        return m
+    if y < 0.0:
+        return -1.0 * m
+    return y if y != y else 0.0 * m
+
+
 def _zoh(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float) -> StateSpace:
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), dt_s, method="zoh")
     return Ad, Bd, Cd, Dd
@@ -241,6 +255,14 @@ class Perception:
         self._ca_A = np.stack([m[0] for m in self._canal_a])          # (3, 2, 2)
         self._ca_B = np.stack([m[1][:, 0] for m in self._canal_a])    # (3, 2)
         self._ca_C = np.stack([m[2][0] for m in self._canal_a])       # (3, 2)
+        # The same coefficients as plain floats for the per-sample scalar path of step()
+        self._l_ca_A = self._ca_A.tolist()
+        self._l_ca_B = self._ca_B.tolist()
+        self._l_ca_C = self._ca_C.tolist()
+        Ab, Bb, Cb, Db = self._canal_b
+        self._l_canal_b = (float(Ab[0, 0]), float(Bb[0, 0]), float(Cb[0, 0]), float(Db[0, 0]))
+        self._l_th_omega = self._th_omega.tolist()
+        self._l_th_f = self._th_f.tolist()
         self.reset()
 
     def reset(self, f_mps2: np.ndarray | None = None) -> None:
@@ -266,7 +288,57 @@ class Perception:
         """One sample: specific force (3,) m/s² and angular velocity (3,) rad/s at the head in,
         felt specific force (3,) m/s² (deviation from the 1-g rest) and felt angular velocity
         (3,) rad/s out. The output at sample k depends on inputs up to k − 1 (ZOH, no
-        feedthrough in Block-A)."""
+        feedthrough in Block-A).
+
+        The dead-zone model runs its 3-element arithmetic on plain floats, operation for
+        operation what :meth:`_step_numpy` (the linear model's path) does with numpy — including
+        einsum's sum from +0.0 — and keeps numpy (BLAS) for the otolith state update, whose
+        matrix product plain floats would not reproduce bit for bit; ``tests/test_perception.py``
+        checks the two paths agree exactly."""
+        if not self.use_dead_zone:
+            return self._step_numpy(f_mps2, omega_radps)
+        f = np.asarray(f_mps2, float)
+        w = np.asarray(omega_radps, float)
+        if f.shape != (3,) or w.shape != (3,):
+            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
+                              f"found {f!r} and {w!r}")
+        fl, wl = f.tolist(), w.tolist()
+        total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
+        if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
+            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
+                              f"found {f!r} and {w!r}")
+        # Canals.
+        A, B, C = self._l_ca_A, self._l_ca_B, self._l_ca_C
+        ab, bb, cb, db = self._l_canal_b
+        th = self._l_th_omega
+        xc, xcb = self._xc.tolist(), self._xcb.tolist()
+        felt_w, new_xcb, new_xc = [], [], []
+        for i in range(3):
+            x0, x1 = xc[i]
+            c = C[i]
+            u = _dz(0.0 + c[0] * x0 + c[1] * x1, th[i])        # einsum "ij,ij->i"
+            felt_w.append(cb * xcb[i] + db * u)
+            new_xcb.append(ab * xcb[i] + bb * u)
+            a0, a1 = A[i]
+            bi, wi = B[i], wl[i]
+            new_xc.append([(0.0 + a0[0] * x0 + a0[1] * x1) + bi[0] * wi,      # einsum "ijk,ik->ij"
+                           (0.0 + a1[0] * x0 + a1[1] * x1) + bi[1] * wi])
+        self._xcb = np.array(new_xcb)
+        self._xc = np.array(new_xc)
+        # Otoliths.
+        Ao, Bo = self._oto_a[0], self._oto_a[1]
+        th = self._l_th_f
+        y = self._xo[:, 0].tolist()
+        d = [_dz(y[0], th[0]), _dz(y[1], th[1]), _dz(y[2], th[2])]
+        dp = self._d_prev.tolist()
+        dt, tau_a = self.dt_s, self.params.tau_a_s
+        felt_f = np.array([(d[i] - dp[i]) / dt + d[i] / tau_a for i in range(3)])
+        self._d_prev = np.array(d)
+        self._xo = self._xo @ Ao.T + np.outer(f - self._f_rest, Bo[:, 0])
+        return felt_f, np.array(felt_w)
+
+    def _step_numpy(self, f_mps2: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` on numpy arrays throughout (the linear model's path, and the reference)."""
         f = np.asarray(f_mps2, float)
         w = np.asarray(omega_radps, float)
         if f.shape != (3,) or w.shape != (3,):

@@ -5,6 +5,7 @@ import math
 import control
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from hil.config import from_dict
 from hil.errors import ConfigError, CueingError
@@ -148,3 +149,33 @@ def test_bad_input_and_params():
     with pytest.raises(ConfigError, match="tl_s"):
         from_dict(VestibularParams, {"tl_s": [6.1, 5.3]}, key="perception")
     assert VestibularParams().thresholds_radps[1] == pytest.approx(math.radians(3.6))
+
+
+def _bits(a):
+    return [repr(float(x)) for x in np.ravel(a)]
+
+
+def _compare_paths(f_seq, w_seq, f0=None):
+    fast, ref = Perception(P, 0.01), Perception(P, 0.01)
+    fast.reset(f0)
+    ref.reset(f0)
+    for f, w in zip(f_seq, w_seq):
+        a, b = fast.step(f, w), ref._step_numpy(f, w)
+        assert _bits(a[0]) == _bits(b[0]) and _bits(a[1]) == _bits(b[1])
+        for name in ("_xc", "_xcb", "_xo", "_d_prev"):
+            assert _bits(getattr(fast, name)) == _bits(getattr(ref, name)), name
+
+
+@settings(max_examples=20, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1e-6, 1e-2, 1.0, 30.0]))
+def test_scalar_step_equals_the_numpy_step_bit_for_bit(seed, scale):
+    """The dead-zone model's float path is the numpy path exactly (signs of zero included)."""
+    rng = np.random.default_rng(seed)
+    n = 150
+    f = np.array([0.0, 0.0, -9.81]) + scale * rng.standard_normal((n, 3))
+    w = 0.2 * scale * rng.standard_normal((n, 3))
+    f[: n // 3] = (0.0, -0.0, -9.81)               # at rest first: zeros and signed zeros
+    w[: n // 3] = (-0.0, 0.0, -0.0)
+    w[n // 2: n // 2 + 10, 1] = 0.0
+    _compare_paths(f, w)
+    _compare_paths(f[::-1], -w, f0=f[-1])
