@@ -522,8 +522,8 @@ class Bench:
         s = self.state
         node = self.node
         frames = self.node_link.drain(t_s)
-        node.step(tick, frames, legs_actual_m=s.plat[LEG_SLICE])
-        s.legs_cmd = node.p                 # the list step() returns as an ndarray copy
+        node.advance(tick, frames, legs_actual_m=s.plat[LEG_SLICE])
+        s.legs_cmd = node.p                 # the list step() would return as an ndarray copy
         out = node.outbox()
         if out:
             self.node_link.send_all(out, t_s)

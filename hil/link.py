@@ -618,8 +618,10 @@ class FastVirtualBus(VirtualBus):
     :class:`can.Message` (its ``data`` is shared: nobody in hil mutates a frame after sending) and
     ``recv(timeout=0)`` reads the queue directly: an empty queue answers None without raising
     ``queue.Empty``, and an unbounded one (whose putters never wait, so nobody needs its
-    ``not_full`` notification) is popped without taking its lock. About 5 µs less per frame sent
-    and 1 µs per poll; it interoperates with plain ``VirtualBus`` instances on the same channel.
+    ``not_full`` notification) is popped without taking its lock; ``send`` appends to an unbounded
+    ``queue.Queue`` under its mutex and notifies ``not_empty`` (what ``put_nowait`` does, inlined).
+    About 5 µs less per frame sent and 1 µs per poll; it interoperates with plain ``VirtualBus``
+    instances on the same channel (a blocked ``recv(timeout=...)`` there is woken as before).
     No receive filters.
     """
 

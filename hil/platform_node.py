@@ -416,6 +416,13 @@ class PlatformNode:
         legs_cmd_m : ndarray (6,)
             Commanded leg lengths, m, always inside the clamped stroke and rate limits.
         """
+        self.advance(tick, frames, legs_actual_m)
+        return np.array(self.p)
+
+    def advance(self, tick: int, frames: Iterable[can.Message] = (),
+                legs_actual_m: Sequence[float] | None = None) -> None:
+        """:meth:`step` without building its return array: the commanded legs are then
+        :attr:`p` (a list of 6 floats, m, replaced, never modified in place, by each tick)."""
         tick = int(tick)
         if legs_actual_m is not None:
             legs_actual_m = [float(x) for x in legs_actual_m]
@@ -439,7 +446,6 @@ class PlatformNode:
         self._tick = tick
         if self.auto_status and tick % self.status_ticks == 0:
             self.emit_status(legs_actual_m)
-        return np.array(self.p)
 
     def outbox(self) -> list[can.Message]:
         """The status and feedback frames produced since the last call (then emptied)."""
