@@ -273,10 +273,12 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
 
 def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], target_vel: Sequence[float],
                target_vel_prev: Sequence[float], lo: float, hi: float, vel_max: float, acc_max: float,
-               ramp_vel: float, ramp_acc: float | Sequence[float], dt: float) -> list[float]:
+               ramp_vel: float, ramp_acc: float | Sequence[float], dt: float) -> tuple[list[float], list[float]]:
     """:func:`limit_step` for every leg at once (``ramp_acc`` a float or one per leg): the same
     arithmetic, operation for operation, with the per-call constants hoisted out of the leg loop
-    (``tests/test_platform_node.py`` checks it equals :func:`limit_step` exactly)."""
+    (``tests/test_platform_node.py`` checks it equals :func:`limit_step` exactly).
+
+    Returns the new positions and their finite-difference velocities ``(p_new - p) / dt``."""
     eps = 1e-12
     adt = acc_max * dt
     free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt
@@ -284,6 +286,7 @@ def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], 
     rdt = ramp_acc * dt if not per_leg else 0.0
     ra = ramp_acc
     out = []
+    vel = []
     for i in range(len(p)):
         pi = p[i]
         vi = v[i]
@@ -327,8 +330,10 @@ def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], 
         vn = tv + w
         vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
         pn = pi + vn * dt
-        out.append(lo if pn < lo else (hi if pn > hi else pn))
-    return out
+        pn = lo if pn < lo else (hi if pn > hi else pn)
+        out.append(pn)
+        vel.append((pn - pi) / dt)
+    return out, vel
 
 
 # ---------------------------------------------------------------------------------------------
@@ -623,12 +628,12 @@ class PlatformNode:
             # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp.
             brake = self._brake
             zeros = (0.0,) * 6
-            p_new = limit_legs(p_old, self.v, target, zeros, zeros, lo, hi, vmax, amax, rv,
-                               [brake if abs(x) > rv + 1e-9 else ra for x in self.v], dt)
+            p_new, v_new = limit_legs(p_old, self.v, target, zeros, zeros, lo, hi, vmax, amax, rv,
+                                      [brake if abs(x) > rv + 1e-9 else ra for x in self.v], dt)
         else:
-            p_new = limit_legs(p_old, self.v, target, tvel, tvp, lo, hi, vmax, amax, rv, ra, dt)
+            p_new, v_new = limit_legs(p_old, self.v, target, tvel, tvp, lo, hi, vmax, amax, rv, ra, dt)
         self._tvel_prev = tvel
-        self.v = [(b - a) / dt for a, b in zip(p_old, p_new)]
+        self.v = v_new                       # (p_new - p_old) / dt
         self.p = p_new
         tol = self.params.engage_tol_m
         if st == "engaging" and self._fresh(k):

@@ -128,10 +128,11 @@ def test_limit_legs_equals_limit_step_per_leg_exactly(legs, ramp, per_leg, ramp_
     rv, ra = ramp
     lo, hi = 0.995, 1.405
     acc = ramp_accs if per_leg else ra
-    got = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, acc, DT)
+    got, got_v = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, acc, DT)
     want = [limit_step(p[i], v[i], target[i], tv[i], tvp[i], lo, hi, 0.6, 12.0, rv,
                        ramp_accs[i] if per_leg else ra, DT) for i in range(6)]
     assert got == want
+    assert got_v == [(b - a) / DT for a, b in zip(p, want)]
 
 
 def test_power_up_parks_at_the_park_pose_and_needs_an_engage():
