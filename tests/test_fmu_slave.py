@@ -305,3 +305,16 @@ def test_mock_slave_state_nan_and_errors():
         m.inputs(["gain"])
     m.reset()
     assert m.outputs(["y", "gain"]).get() == [0.0, 0.5]
+
+
+def test_ports_of_a_closed_slave_raise_instead_of_calling_the_fmu(probe_fmu):
+    """Ports call the FMU with prebuilt ctypes arguments; after close they refuse (FmuError)."""
+    s = FmuSlave(probe_fmu, "p", {"gain": 2.0})
+    u, y, mixed = s.inputs(["u"]), s.outputs(["y"]), s.outputs(["positive", "y"])
+    u.set([0.5])
+    s.do_step(0.0, 0.1)
+    assert y.get() == [pytest.approx(0.1, rel=1e-12)] and mixed.get() == [1.0, pytest.approx(0.1, rel=1e-12)]
+    s.close()
+    for call in (lambda: u.set([0.5]), y.get, mixed.get):
+        with pytest.raises(FmuError, match="closed"):
+            call()
