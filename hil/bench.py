@@ -330,12 +330,14 @@ class Bench:
     def _motion(self) -> VehicleMotion:
         if self.telemetry:
             return self.state.motion
-        v = np.array(self.state.veh, float)
+        v = self.state.veh                   # a list of float: fresh arrays from its slices
         i = VEHICLE_INDEX
-        return VehicleMotion(v[0:3].copy(), v[3:6].copy(), euler_rad=v[6:9].copy(),
-                             velocity_mps=v[9:11].copy(), road_wheel_angle_rad=float(v[i["road_wheel_angle_rad"]]),
-                             slip_ratio=v[[i["slip_ratio_front"], i["slip_ratio_rear"]]].copy(),
-                             tyre_force_x_N=v[[i["tyre_force_x_front_N"], i["tyre_force_x_rear_N"]]].copy())
+        return VehicleMotion(np.array(v[0:3], float), np.array(v[3:6], float), euler_rad=np.array(v[6:9], float),
+                             velocity_mps=np.array(v[9:11], float),
+                             road_wheel_angle_rad=float(v[i["road_wheel_angle_rad"]]),
+                             slip_ratio=np.array([v[i["slip_ratio_front"]], v[i["slip_ratio_rear"]]], float),
+                             tyre_force_x_N=np.array([v[i["tyre_force_x_front_N"]], v[i["tyre_force_x_rear_N"]]],
+                                                     float))
 
     def _count(self, status: str) -> None:
         self.statuses[status] = self.statuses.get(status, 0) + 1
