@@ -307,7 +307,9 @@ class RealTime:
             gc.collect()
             gc.freeze()
             gc.disable()
-        self._anchor = time.perf_counter()
+        #: The start tick's deadline, ``time.perf_counter_ns`` (the master's wall time starts here).
+        self.anchor_ns = time.perf_counter_ns()
+        self._anchor = self.anchor_ns * 1e-9
 
     def wait(self, tick: int) -> None:
         pc = time.perf_counter
@@ -610,6 +612,11 @@ class Execution:
             clock.start(start, dt)
             clock_started = True
             wall0 = pc()
+            # A paced run's wall time starts at the clock's anchor (the first deadline), so a run
+            # never looks shorter than its schedule even if this thread is preempted right here.
+            anchor = getattr(clock, "anchor_ns", None) if paced else None
+            if anchor is not None and anchor < wall0:
+                wall0 = anchor
             for k in range(start, end):
                 t = t0 + k * dt
                 if paced:
