@@ -307,7 +307,9 @@ class RealTime:
             gc.collect()
             gc.freeze()
             gc.disable()
-        self._anchor = time.perf_counter()
+        #: The start tick's deadline, ``time.perf_counter_ns`` (the master's wall time starts here).
+        self.anchor_ns = time.perf_counter_ns()
+        self._anchor = self.anchor_ns * 1e-9
 
     def wait(self, tick: int) -> None:
         pc = time.perf_counter
@@ -539,8 +541,13 @@ class Execution:
         return self._stop_reason
 
     # -- schedule
+    @staticmethod
+    def _step_fn(b: Block) -> Callable:
+        # a plain FunctionBlock's do_step only forwards to fn: call fn (one Python call less per step)
+        return b.fn if type(b) is FunctionBlock else b.do_step
+
     def _schedule(self) -> tuple[list[list[tuple[Callable, int, float]]], int]:
-        entries = [(b.do_step, i, b.period_ticks * self.dt_s, b.period_ticks, b.offset_ticks)
+        entries = [(self._step_fn(b), i, b.period_ticks * self.dt_s, b.period_ticks, b.offset_ticks)
                    for i, b in enumerate(self.blocks)]
         hyper = 1
         for b in self.blocks:
@@ -605,6 +612,11 @@ class Execution:
             clock.start(start, dt)
             clock_started = True
             wall0 = pc()
+            # A paced run's wall time starts at the clock's anchor (the first deadline), so a run
+            # never looks shorter than its schedule even if this thread is preempted right here.
+            anchor = getattr(clock, "anchor_ns", None) if paced else None
+            if anchor is not None and anchor < wall0:
+                wall0 = anchor
             for k in range(start, end):
                 t = t0 + k * dt
                 if paced:
@@ -672,5 +684,5 @@ class Execution:
 
     def _entries_at(self, k: int) -> list[tuple[Callable, int, float]]:
         dt = self.dt_s
-        return [(b.do_step, i, b.period_ticks * dt) for i, b in enumerate(self.blocks)
+        return [(self._step_fn(b), i, b.period_ticks * dt) for i, b in enumerate(self.blocks)
                 if (k - b.offset_ticks) % b.period_ticks == 0]

@@ -15,7 +15,7 @@ from hypothesis import given, settings, strategies as st
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
 from hil.link import LinkCodec, LinkSender
-from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_step, safe_speed
+from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
 LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
@@ -114,6 +114,26 @@ def test_limit_step_tracks_a_feasible_target_exactly():
 
 
 # -- states ------------------------------------------------------------------------------------
+
+_leg_state = st.tuples(st.floats(0.9, 1.5), st.floats(-0.8, 0.8), st.floats(0.9, 1.5), st.floats(-1.0, 1.0),
+                       st.floats(-1.0, 1.0))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(_leg_state, min_size=6, max_size=6), st.sampled_from([(0.1, 0.5), (0.6, 12.0), (0.6, 3.0)]),
+       st.booleans(), st.lists(st.sampled_from([0.5, 3.0, 12.0]), min_size=6, max_size=6))
+def test_limit_legs_equals_limit_step_per_leg_exactly(legs, ramp, per_leg, ramp_accs):
+    """The node's six-leg limiter is limit_step operation for operation (bit-identical)."""
+    p, v, target, tv, tvp = (list(x) for x in zip(*legs))
+    rv, ra = ramp
+    lo, hi = 0.995, 1.405
+    acc = ramp_accs if per_leg else ra
+    got, got_v = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, acc, DT)
+    want = [limit_step(p[i], v[i], target[i], tv[i], tvp[i], lo, hi, 0.6, 12.0, rv,
+                       ramp_accs[i] if per_leg else ra, DT) for i in range(6)]
+    assert got == want
+    assert got_v == [(b - a) / DT for a, b in zip(p, want)]
+
 
 def test_power_up_parks_at_the_park_pose_and_needs_an_engage():
     node, snd = make(NodeParams(park_offset_m=-0.1))
@@ -390,3 +410,11 @@ def test_limits_from_the_platform_file():
     node = PlatformNode(cfg)
     assert node.limits == LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
     assert (node.lo, node.hi) == pytest.approx((0.995, 1.405))
+
+
+def test_target_position_equals_the_trajectory_position():
+    """The node's position-only target (used for each new segment) is the full target's position."""
+    node = PlatformNode(LIMITS, NodeParams(setpoint_period_s=0.005))
+    node._seg_from, node._seg_to, node._seg_k0 = [1.1, 1.2, 1.3, 1.0, 1.25, 1.4], [1.3, 1.0, 1.2, 1.1, 1.2, 1.0], 40
+    for k in range(30, 60):
+        assert node._target_pos(k) == node._target(k)[0]
