@@ -229,59 +229,23 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
     time-optimal discrete approach ``sign(e)·s_ramp(|e|)`` to the error ``e`` in the target's frame,
     bounded by ``ramp_vel`` and by ``ramp_acc·dt`` per tick; within limits the leg follows the target
     exactly (deadbeat).
+
+    (:func:`limit_legs` holds the arithmetic, for all legs at once; this is its one-leg form.)
     """
-    eps = 1e-12
-    adt = acc_max * dt
-    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
-    # hard box [s_lo, s_hi] (if-chains instead of min/max: this runs 6000 times per second)
-    s_lo = v - adt
-    if s_lo < -vel_max:
-        s_lo = -vel_max
-    d = p - lo - eps
-    if d < free:
-        b = -safe_speed(d, acc_max, dt)
-        if b > s_lo:
-            s_lo = b
-    s_hi = v + adt
-    if s_hi > vel_max:
-        s_hi = vel_max
-    d = hi - p - eps
-    if d < free:
-        b = safe_speed(d, acc_max, dt)
-        if b < s_hi:
-            s_hi = b
-    tv = target_vel if -vel_max <= target_vel <= vel_max else math.copysign(vel_max, target_vel)
-    tvp = target_vel_prev if -vel_max <= target_vel_prev <= vel_max else math.copysign(vel_max, target_vel_prev)
-    e = target - tv * dt - p
-    ae = e if e >= 0.0 else -e
-    rdt = ramp_acc * dt
-    w = ae / dt if ae <= rdt * dt else safe_speed(ae, ramp_acc, dt)
-    if e < 0.0:
-        w = -w
-    w_prev = v - tvp
-    w_lo = w_prev - rdt if w_prev - rdt > -ramp_vel else -ramp_vel
-    w_hi = w_prev + rdt if w_prev + rdt < ramp_vel else ramp_vel
-    if w_lo <= w_hi:
-        w = w_lo if w < w_lo else (w_hi if w > w_hi else w)
-    else:                               # faster than ramp_vel: slow down at ramp_acc
-        w = w_prev - rdt if w_prev > 0.0 else w_prev + rdt
-    vn = tv + w
-    vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
-    pn = p + vn * dt
-    return lo if pn < lo else (hi if pn > hi else pn)
+    return limit_legs((p,), (v,), (target,), (target_vel,), (target_vel_prev,), lo, hi, vel_max, acc_max,
+                      ramp_vel, ramp_acc, dt)[0][0]
 
 
 def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], target_vel: Sequence[float],
                target_vel_prev: Sequence[float], lo: float, hi: float, vel_max: float, acc_max: float,
                ramp_vel: float, ramp_acc: float | Sequence[float], dt: float) -> tuple[list[float], list[float]]:
-    """:func:`limit_step` for every leg at once (``ramp_acc`` a float or one per leg): the same
-    arithmetic, operation for operation, with the per-call constants hoisted out of the leg loop
-    (``tests/test_platform_node.py`` checks it equals :func:`limit_step` exactly).
+    """:func:`limit_step` for every leg at once (``ramp_acc`` a float or one per leg), with the
+    per-call constants hoisted out of the leg loop (see :func:`limit_step` for the method).
 
     Returns the new positions and their finite-difference velocities ``(p_new - p) / dt``."""
     eps = 1e-12
     adt = acc_max * dt
-    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt
+    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
     per_leg = not isinstance(ramp_acc, (int, float))
     rdt = ramp_acc * dt if not per_leg else 0.0
     ra = ramp_acc
