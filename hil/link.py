@@ -837,14 +837,8 @@ class CanLink:
         except can.CanError:
             self.stats.send_errors += 1
             return False
-        stats = self.stats
-        stats.frames_sent += 1
-        wire = self._time_cache.get((len(msg.data), msg.is_extended_id, msg.is_fd))
-        if wire is None:
-            self._account(msg)
-        else:                                # _account, inlined
-            stats.wire_time_s += wire[0]
-            stats.bits_on_wire += wire[1]
+        self.stats.frames_sent += 1
+        self._account(msg)
         if self._log is not None:
             msg.is_rx = False
             self._log(msg)
@@ -884,12 +878,7 @@ class CanLink:
             stats.frames_rejected += 1
             return False
         stats.frames_received += 1
-        wire = self._time_cache.get((len(msg.data), msg.is_extended_id, msg.is_fd))
-        if wire is None:
-            self._account(msg)
-        else:                                # _account, inlined
-            stats.wire_time_s += wire[0]
-            stats.bits_on_wire += wire[1]
+        self._account(msg)
         if self.accept_ids is not None and msg.arbitration_id not in self.accept_ids:
             self.stats.frames_rejected += 1
             return False

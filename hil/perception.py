@@ -190,6 +190,23 @@ def dead_zone(y: np.ndarray, threshold: np.ndarray) -> np.ndarray:
     return np.sign(y) * np.maximum(np.abs(y) - threshold, 0.0)
 
 
+def _finite_inputs(f_mps2, omega_radps):
+    """``(f, w, f as list, w as list)`` of one perception sample; CueingError unless both are
+    finite (3,) vectors. A finite sum <=> all finite (an overflow to inf is re-checked exactly):
+    ~4 µs cheaper than ``np.all(np.isfinite(...))`` on 3-vectors."""
+    f = np.asarray(f_mps2, float)
+    w = np.asarray(omega_radps, float)
+    if f.shape != (3,) or w.shape != (3,):
+        raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
+                          f"found {f!r} and {w!r}")
+    fl, wl = f.tolist(), w.tolist()
+    total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
+    if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
+        raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
+                          f"found {f!r} and {w!r}")
+    return f, w, fl, wl
+
+
 def _dz(y: float, threshold: float) -> float:
     """:func:`dead_zone` of one float, with numpy's semantics: ``sign(±0.0) = +0.0``, NaN kept."""
     m = abs(y) - threshold
@@ -297,16 +314,7 @@ class Perception:
         checks the two paths agree exactly."""
         if not self.use_dead_zone:
             return self._step_numpy(f_mps2, omega_radps)
-        f = np.asarray(f_mps2, float)
-        w = np.asarray(omega_radps, float)
-        if f.shape != (3,) or w.shape != (3,):
-            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                              f"found {f!r} and {w!r}")
-        fl, wl = f.tolist(), w.tolist()
-        total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
-        if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
-            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                              f"found {f!r} and {w!r}")
+        f, w, fl, wl = _finite_inputs(f_mps2, omega_radps)
         # Canals.
         A, B, C = self._l_ca_A, self._l_ca_B, self._l_ca_C
         ab, bb, cb, db = self._l_canal_b
@@ -339,18 +347,7 @@ class Perception:
 
     def _step_numpy(self, f_mps2: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step` on numpy arrays throughout (the linear model's path, and the reference)."""
-        f = np.asarray(f_mps2, float)
-        w = np.asarray(omega_radps, float)
-        if f.shape != (3,) or w.shape != (3,):
-            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                              f"found {f!r} and {w!r}")
-        # finite sum <=> all finite (an overflow to inf is re-checked exactly); ~4 µs cheaper
-        # than np.all(np.isfinite(...)) on 3-vectors
-        fl, wl = f.tolist(), w.tolist()
-        total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
-        if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
-            raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                              f"found {f!r} and {w!r}")
+        f, w, _, _ = _finite_inputs(f_mps2, omega_radps)
         # Canals.
         ya = np.einsum("ij,ij->i", self._ca_C, self._xc)
         u_b = self._zone(ya, self._th_omega)
