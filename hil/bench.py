@@ -665,7 +665,17 @@ class Bench:
 
     # ------------------------------------------------------------------ running
     def run(self, run_dir: Path) -> dict[str, Any]:
-        """Run the scenario, write every output into ``run_dir``, return the summary."""
+        """Run the scenario, write every output into ``run_dir``, return the summary.
+
+        The run keeps BLAS (numpy/scipy's OpenBLAS) to one thread: the bench is a single-core
+        loop (DESIGN.md §4), and on the small matrices of the MPC a second BLAS thread only
+        adds wake-up latency (a 36x36 LU back-substitution: ~10x slower with two threads)."""
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._run(run_dir)
+
+    def _run(self, run_dir: Path) -> dict[str, Any]:
         import tomli_w
 
         cfg = self.cfg

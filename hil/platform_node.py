@@ -106,6 +106,10 @@ class NodeParams:
     brake_acc_mps2 : float
         Leg deceleration towards the last setpoint when setpoints go stale while engaged, and of a
         leg still faster than ``ramp_vel_mps`` when parking or after a fault, m/s².
+    extrapolate_s : float
+        A setpoint that does not arrive in time (lost or rejected frame) is bridged for up to this
+        long by continuing the last setpoint segment at its velocity; after that the setpoints
+        count as stale and the legs brake to rest (0: brake at once), s.
     counter_max_delta : int
         Largest accepted alive-counter step (1..15); 1 tolerates no lost frame.
     stroke_margin_m : float
@@ -137,6 +141,10 @@ class NodeParams:
     #: legs come to rest at the last setpoint at this rate instead of the hard limit, so a silent
     #: link never jolts the platform past its DOF acceleration envelope, m/s².
     brake_acc_mps2: float = 3.0
+    #: Bridge a lost or rejected setpoint (1 % corrupted frames at 1 kHz: one every ~0.1 s) by
+    #: extrapolating the last segment for up to 3 ms, as motion controllers do: stopping the target
+    #: for one tick and catching up the next jerks the platform past its acceleration envelope.
+    extrapolate_s: float = 0.003
 
     def __post_init__(self):
         check_range("dt_s", self.dt_s, 0.0, lo_open=True, unit="s")
@@ -154,6 +162,7 @@ class NodeParams:
         check_range("e2e_error_limit", self.e2e_error_limit, 0)
         check_range("engage_tol_m", self.engage_tol_m, 0.0, lo_open=True, unit="m")
         check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
+        check_range("extrapolate_s", self.extrapolate_s, 0.0, self.watchdog_s, unit="s")
 
 
 @dataclass
@@ -335,6 +344,7 @@ class PlatformNode:
         self.dt = par.dt_s
         self.wd_ticks = int(round(par.watchdog_s / par.dt_s))
         self.sp_ticks = int(round(par.setpoint_period_s / par.dt_s))
+        self.extrap_ticks = int(round(par.extrapolate_s / par.dt_s))
         self.status_ticks = int(round(par.status_period_s / par.dt_s))
         c = self.codec
         self._setpoint_half = {fid: h for h, fid in enumerate(c.setpoint_ids)}
@@ -543,27 +553,28 @@ class PlatformNode:
 
     def _target_pos(self, k: int) -> list[float]:
         """The position part of :meth:`_target` (the same values, without the velocities)."""
-        n = self.sp_ticks
-        j = k - self._seg_k0 + 1
-        if j >= n:
-            return list(self._seg_to)
-        if j <= 0:
-            return list(self._seg_from)
-        f = j / n
-        return [x + (y - x) * f for x, y in zip(self._seg_from, self._seg_to)]
+        return self._target(k)[0]
 
     def _target(self, k: int) -> tuple[list[float], list[float]]:
-        """Setpoint trajectory (first-order hold over one setpoint period) at tick ``k``."""
+        """Setpoint trajectory at tick ``k``: first-order hold over one setpoint period, then (no
+        new setpoint yet) the same segment extrapolated for up to ``extrap_ticks`` ticks, then
+        held at the extrapolated end with zero velocity."""
         n = self.sp_ticks
         j = k - self._seg_k0 + 1
         a, b = self._seg_from, self._seg_to
-        if j >= n:
-            vel = [(y - x) / (n * self.dt) for x, y in zip(a, b)] if j == n else [0.0] * 6
-            return list(b), vel
         if j <= 0:
             return list(a), [0.0] * 6
-        f = j / n
-        return [x + (y - x) * f for x, y in zip(a, b)], [(y - x) / (n * self.dt) for x, y in zip(a, b)]
+        if j < n:
+            f = j / n
+            return [x + (y - x) * f for x, y in zip(a, b)], [(y - x) / (n * self.dt) for x, y in zip(a, b)]
+        e = j - n
+        if e == 0 or self.extrap_ticks == 0:
+            return list(b), ([(y - x) / (n * self.dt) for x, y in zip(a, b)] if e == 0 else [0.0] * 6)
+        f = min(e, self.extrap_ticks) / n
+        pos = [y + (y - x) * f for x, y in zip(a, b)]
+        if e <= self.extrap_ticks:
+            return pos, [(y - x) / (n * self.dt) for x, y in zip(a, b)]
+        return pos, [0.0] * 6
 
     def _move(self, k: int) -> None:
         st = self.state
@@ -574,8 +585,10 @@ class PlatformNode:
             target, tvel = self._target(k)
             if st == "engaged":
                 rv, ra = vmax, amax
-                if k - self._seg_k0 + 1 > self.sp_ticks:     # stale: come to rest gently
-                    ra = self._brake
+                if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
+                    # stale: come to rest gently, from the legs' own velocity (a new source, so
+                    # the target's velocity drop is not applied at once)
+                    source, ra = "stale", self._brake
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source = "hold"
             target, tvel = list(self.p), [0.0] * 6

@@ -480,4 +480,10 @@ def test_shipped_fault_config_node_absorbs_faults_then_parks_after_silence():
     assert np.allclose(legs[-1], limits.neutral_leg_len_m, atol=1e-9)      # at the park pose
     assert np.all(legs >= limits.len_min_m) and np.all(legs <= limits.len_max_m)
     vel = np.diff(legs, axis=0) / DT
-    assert np.abs(vel[7020:]).max() <= node_params.ramp_vel_mps + 1e-9    # the park ramp is bounded
+    acc = np.diff(vel, axis=0) / DT
+    # from the silence on: the legs slow down at no more than brake_acc (no jolt), and once at the
+    # park ramp's speed stay within it
+    assert np.abs(acc[7000:]).max() <= node_params.brake_acc_mps2 + 1e-6
+    slow = np.flatnonzero(np.all(np.abs(vel[7000:]) <= node_params.ramp_vel_mps + 1e-9, axis=1))
+    first = 7000 + int(slow[0])
+    assert first < 7100 and np.abs(vel[first:]).max() <= node_params.ramp_vel_mps + 1e-9

@@ -118,14 +118,17 @@ def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
             w_prev = spt.rate[3:]
 
 
-def test_qp_solution_matches_osqp(platform):
-    """Every axis group's QP, solved again by OSQP (ADMM, an independent method): same optimum."""
-    mpc = create({"grid": SMALL_GRID, "eps_abs": 1e-9, "eps_rel": 1e-10}, platform, 0.01)
+@pytest.mark.parametrize("hot_start", [False, True])
+def test_qp_solution_matches_osqp(platform, hot_start):
+    """Every axis group's QP, solved again by OSQP (ADMM, an independent method): same optimum,
+    whether PIQP or the active-set hot start solved it."""
+    mpc = create({"grid": SMALL_GRID, "eps_abs": 1e-9, "eps_rel": 1e-10, "hot_start": hot_start}, platform, 0.01)
     for _ in range(50):      # a non-trivial state: sustained braking and a turn
         mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
     spt = mpc.step(VehicleMotion(np.array([-4.0, 3.0, -G]), np.array([0.0, 0.0, 0.3])))
     assert spt.status == "ok"
     assert [s.group.name for s in mpc.subproblems] == ["longitudinal", "lateral", "heave_yaw"]
+    assert {s.last_solver for s in mpc.subproblems} == ({"hot"} if hot_start else {"piqp"})
     for sub in mpc.subproblems:
         qp, z_piqp = sub.qp, sub.last_z
         c, b, h_l, h_u = sub.last_vectors
@@ -251,6 +254,7 @@ def test_tail_of_previous_plan_is_used_after_a_failure(platform):
     plan = mpc._plan.copy()
     for sub in mpc.subproblems:
         sub.solver.settings.max_iter = 1
+        sub.hot = None                 # the hot start would solve this QP without PIQP
     spt = mpc.step(VehicleMotion(np.array([2.0, 0.0, -G]), np.zeros(3)))
     assert spt.status.startswith("fallback:solver") and mpc.fallback_kinds["tail"] == 1
     np.testing.assert_allclose(mpc.u_prev, np.clip(plan[1], mpc._u_lo, mpc._u_hi))

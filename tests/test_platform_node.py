@@ -418,3 +418,29 @@ def test_target_position_equals_the_trajectory_position():
     node._seg_from, node._seg_to, node._seg_k0 = [1.1, 1.2, 1.3, 1.0, 1.25, 1.4], [1.3, 1.0, 1.2, 1.1, 1.2, 1.0], 40
     for k in range(30, 60):
         assert node._target_pos(k) == node._target(k)[0]
+
+
+def test_a_lost_setpoint_is_bridged_by_extrapolation():
+    """A ramp at constant leg speed with single lost frames (and a 3-frame gap): the legs move
+    exactly as without the loss (the node continues the last segment for up to extrapolate_s);
+    a gap longer than that brakes the legs at brake_acc, then the next setpoints are followed."""
+    ramp = lambda k: [1.2 + 0.2 * (k - 200) * DT if k >= 200 else 1.2] * 6     # 0.2 m/s from tick 200
+    node, snd = make()
+    ref = run(node, snd, 800, lambda k: 1.2 if k < 0 else [1.2] * 6 if k < 200 else ramp(k),
+              commands={0: "engage"})
+    assert node.state == "engaged"
+    lost = {400, 450, 451, 452}                           # one lost, then three in a row
+    node, snd = make()
+    got = run(node, snd, 800, lambda k: None if k in lost else ([1.2] * 6 if k < 200 else ramp(k)),
+              commands={0: "engage"})
+    np.testing.assert_allclose(got, ref, atol=1e-12)
+    # four in a row (> 3 ms): the legs brake gently, then catch up; always within the limits
+    lost = set(range(500, 504))
+    node, snd = make()
+    got = run(node, snd, 800, lambda k: None if k in lost else ([1.2] * 6 if k < 200 else ramp(k)),
+              commands={0: "engage"})
+    check_motion(got, node)
+    v = np.diff(got, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    assert np.abs(a[500:502]).max() <= NodeParams().brake_acc_mps2 + TOL_A     # the stale tick brakes
+    assert node.state == "engaged" and abs(got[-1][0] - ramp(799)[0]) < 1e-9

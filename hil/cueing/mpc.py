@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal, Mapping, Sequence
@@ -54,6 +55,7 @@ import piqp
 from hil.config import check_range, from_dict
 from hil.cueing import mpc_model as M
 from hil.cueing import mpc_qp as Q
+from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
@@ -131,6 +133,12 @@ class MpcParams:
     kkt_solver: Literal["sparse_ldlt", "sparse_ldlt_eq_cond", "sparse_ldlt_ineq_cond",
                         "sparse_ldlt_cond"] = "sparse_ldlt_cond"
     check_duality_gap: bool = False
+    #: Active-set hot start (:mod:`hil.cueing.mpc_active`): each group QP is first solved on the
+    #: last step's active set and the result accepted only if it passes the QP's optimality
+    #: conditions (then it is the exact optimum); otherwise PIQP solves it, as with ``false``.
+    hot_start: bool = True
+    #: Active-set changes the hot start may try per group and step before handing over to PIQP.
+    hot_start_max_changes: int = 3
     #: Vestibular model of the plant and the references.
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 
@@ -155,6 +163,8 @@ class MpcParams:
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
         if self.max_iter < 1:
             raise ValueError(f"max_iter: expected >= 1, found {self.max_iter}")
+        if not 0 <= self.hot_start_max_changes <= 100:
+            raise ValueError(f"hot_start_max_changes: expected 0..100, found {self.hot_start_max_changes}")
 
     def stage_lengths(self) -> np.ndarray:
         """(N,) stage lengths, s."""
@@ -224,18 +234,39 @@ class LegRows:
 
 @dataclass
 class Subproblem:
-    """The QP of one axis group, its PIQP solver and what its last solve saw and returned."""
+    """The QP of one axis group, its PIQP solver, its hot start and what its last solve saw
+    and returned."""
 
     group: M.AxisGroup
     qp: Q.Qp
     solver: "piqp.SparseSolver"
-    last_vectors: tuple | None = None        # (c, b, h_l, h_u)
+    hot: "ActiveSetQp | None" = None         # active-set hot start (None: PIQP only)
+    last_data: tuple | None = None           # (x_init, y_ref, u_prev, leg_lo, leg_hi) of the last QP
     last_z: np.ndarray | None = None         # solution (None if not solved)
     last_status: object = None
-    last_time_s: float = 0.0                 # wall time of the PIQP solve alone
-    last_y_ref: np.ndarray | None = None     # (N, ny) references of the last QP
-    last_u_prev: np.ndarray | None = None    # (nu,) previous input of the last QP
+    last_solver: str | None = None           # "hot" or "piqp": who solved the last QP
+    last_time_s: float = 0.0                 # wall time of the QP solve alone (hot start and/or PIQP)
     leg_rows: "LegRows | None" = None         # the group's distinct leg rows
+    _vectors: tuple | None = field(default=None, repr=False)
+
+    @property
+    def last_vectors(self) -> tuple | None:
+        """``(c, b, h_l, h_u)`` of the last QP (:func:`hil.cueing.mpc_qp.qp_vectors`)."""
+        if self._vectors is None and self.last_data is not None:
+            self._vectors = Q.qp_vectors(self.qp, *self.last_data)
+        return self._vectors
+
+    @property
+    def last_y_ref(self) -> np.ndarray | None:
+        return None if self.last_data is None else self.last_data[1]
+
+    @property
+    def last_u_prev(self) -> np.ndarray | None:
+        return None if self.last_data is None else self.last_data[2]
+
+    def clear(self) -> None:
+        """Forget the last QP."""
+        self.last_data, self._vectors, self.last_z, self.last_status, self.last_solver = None, None, None, None, None
 
     def cost_constant(self) -> float:
         """The constant of the last QP's cost left out of ``c`` (full cost = objective + this >= 0)."""
@@ -252,7 +283,8 @@ class MpcCueing:
     subproblems : one :class:`Subproblem` per axis group (QP, solver, last vectors and solution).
     status_counts : Counter of setpoint statuses (``"ok"``, ``"fallback:<reason>"``).
     fallback_kinds : Counter of fallbacks used (``"tail"``, ``"brake"``).
-    last_qp_time_s : wall time of the last step's PIQP solves alone, s.
+    solver_counts : Counter of group QPs solved by the hot start (``"hot"``) and by PIQP (``"piqp"``).
+    last_qp_time_s : wall time of the last step's QP solves alone (hot start and PIQP), s.
     """
 
     name = "mpc"
@@ -295,7 +327,13 @@ class MpcCueing:
             c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
-            self.subproblems.append(Subproblem(g, qp, solver, leg_rows=leg_rows))
+            hot = None
+            if params.hot_start:
+                try:
+                    hot = ActiveSetQp(qp, max_changes=params.hot_start_max_changes)
+                except ValueError as exc:          # ill-conditioned weights: PIQP alone, as documented
+                    warnings.warn(f"MPC {g.name} group: no hot start ({exc})", RuntimeWarning, stacklevel=2)
+            self.subproblems.append(Subproblem(g, qp, solver, hot=hot, leg_rows=leg_rows))
         # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
         self._leg_j_groups = np.stack([self._leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
         # every box limit of a setpoint at once: [pose, rate, accel, tilt rates] (NaN fails)
@@ -308,6 +346,7 @@ class MpcCueing:
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
+        self.solver_counts: Counter[str] = Counter()
         self._injected_status = None
         self.reset()
 
@@ -341,7 +380,9 @@ class MpcCueing:
         self.last_qp_time_s = 0.0
         self.last_status = None
         for sub in self.subproblems:
-            sub.last_vectors, sub.last_z, sub.last_status, sub.last_y_ref = None, None, None, None
+            sub.clear()
+            if sub.hot is not None:
+                sub.hot.reset()
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None
              ) -> PlatformSetpoint:
@@ -366,25 +407,34 @@ class MpcCueing:
         for gi, sub in enumerate(self.subproblems):
             g = sub.group
             lo_g, hi_g = sub.leg_rows.bounds(leg_lo[gi], leg_hi[gi])
-            vec = Q.qp_vectors(sub.qp, self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs],
-                               lo_g, hi_g)
-            c, b, h_l, h_u = vec
-            sub.solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
+            data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g)
+            sub.clear()
+            sub.last_data = data
             t_qp = time.perf_counter()
-            st = sub.solver.solve()
+            z = None
+            if sub.hot is not None and self._injected_status is None:
+                z = sub.hot.solve(*data)
+            if z is not None:
+                st, sub.last_solver = piqp.PIQP_SOLVED, "hot"
+            else:
+                c, b, h_l, h_u = sub.last_vectors
+                sub.solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
+                st, sub.last_solver = sub.solver.solve(), "piqp"
+                if self._injected_status is not None:
+                    st, self._injected_status = self._injected_status, None
+                if st == piqp.PIQP_SOLVED:
+                    z = np.array(sub.solver.result.x)
+                    if sub.hot is not None:
+                        sub.hot.learn(sub.solver.result)
             sub.last_time_s = time.perf_counter() - t_qp
             self.last_qp_time_s += sub.last_time_s
-            if self._injected_status is not None:
-                st, self._injected_status = self._injected_status, None
-            sub.last_status, sub.last_vectors = st, vec
-            sub.last_y_ref, sub.last_u_prev = y_ref[:, g.outputs], self.u_prev[g.inputs]
+            self.solver_counts[sub.last_solver] += 1
+            sub.last_status = st
             if st != piqp.PIQP_SOLVED:
                 status = st
-                sub.last_z = None
                 for rest in self.subproblems[gi + 1:]:
-                    rest.last_status, rest.last_vectors, rest.last_z = None, None, None
+                    rest.clear()
                 break
-            z = np.array(sub.solver.result.x)
             sub.last_z = z
             plan[:, g.inputs] = Q.input_plan(sub.qp, z)
             xplan[:, g.states] = Q.state_plan(sub.qp, z)

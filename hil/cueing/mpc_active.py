@@ -1,0 +1,277 @@
+"""Active-set hot start of a group QP: re-use the last step's active set, verify optimality.
+
+Between two MPC periods (10 ms) the set of constraints that hold with equality at the optimum
+(the *active set*) rarely changes. Given a guess of that set, the optimum is the solution of one
+linear system (the KKT system with the active constraints as equalities), and the guess is right
+exactly when that solution satisfies the remaining KKT conditions: every other constraint holds
+and every multiplier has the right sign. For a convex QP these conditions are *sufficient*: a
+point that passes them is the optimum, however the guess was made. So each period:
+
+1. guess = the active set of the last solve (this module's, or PIQP's duals via :meth:`learn`);
+2. solve the equality-constrained QP of the guess in range-space form: with the Hessian's inverse
+   ``P^-1`` (computed once) and the Schur complement ``S_A = C_A P^-1 C_A'`` of the active rows
+   (Cholesky, cached per active set), ``lam = -S_A^-1 (h_A + C_A P^-1 g)`` and
+   ``w = -P^-1 (g + C_A' lam)``, stationary by construction;
+3. check that the active rows hold with equality, every other row and bound holds, and every
+   multiplier has the right sign; when a check fails, take one primal-dual active-set step
+   (every violated row joins the set, every wrong-signed multiplier leaves it) and go to 2, at
+   most ``max_changes`` times;
+4. no verified optimum: the caller solves the QP with PIQP and hands its duals to :meth:`learn`.
+
+It works in the condensed variables ``w = [u_0 .. u_{N-1} | s_1 .. s_N]`` (inputs and slacks; the
+states follow from ``x = T x_0 + Gamma u``). Constraints on ``w``: the rows of ``G``, the finite
+node-1 state bounds and the bounds of ``w`` itself, all as rows ``lo <= C w <= hi``.
+
+The vectors of a step (gradient and row bounds) are affine in the step's data ``(x_0, y_ref,
+u_prev, leg budgets)``; the map is obtained at set-up by probing :func:`hil.cueing.mpc_qp.qp_vectors`
+(so it cannot drift from the QP PIQP solves) and checked in ``tests/test_mpc_active.py``.
+
+The result is the QP's optimum to round-off, where PIQP's is within its tolerances (the two agree
+to those tolerances; a tight PIQP solve agrees with this to ~1e-9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from hil.cueing import mpc_qp as Q
+
+
+@dataclass
+class HotStats:
+    """How the hot start fared: ``hits`` verified optima (after ``changes`` active-set steps in
+    all), ``misses`` handed to PIQP, ``factorisations`` Schur complements factorised (cache misses)."""
+
+    hits: int = 0
+    misses: int = 0
+    changes: int = 0
+    factorisations: int = 0
+
+    @property
+    def hit_rate(self) -> float:
+        n = self.hits + self.misses
+        return self.hits / n if n else 0.0
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """One active set ``A`` (rows of ``C``) in range-space form: with ``S_A = C_A P^-1 C_A'``,
+    ``lam = -S_A^-1 (h_A + C_A P^-1 grad)`` and ``w = -P^-1 grad - (P^-1 C_A') lam``."""
+
+    act: np.ndarray              # (n_a,) indices of the active rows of C
+    sgn: np.ndarray              # (n_a,) +1 upper, -1 lower
+    h_idx: np.ndarray            # (n_a,) where each active row's bound is in [lo | hi]
+    s_inv: np.ndarray            # (n_a, n_a) S_A^-1
+    pc_t: np.ndarray             # (n_w, n_a) P^-1 C_A'
+
+
+class ActiveSetQp:
+    """The condensed form of one group QP (:class:`hil.cueing.mpc_qp.Qp`) and its active-set
+    hot start (module docstring). ``max_changes``: active-set changes tried per step before
+    giving up; ``cache_size``: active sets whose KKT inverse is kept."""
+
+    #: Absolute tolerance of the primal checks (SI units of the rows) and of the multiplier signs.
+    TOL_PRIMAL = 1e-9
+    TOL_DUAL = 1e-9
+
+    def __init__(self, qp: Q.Qp, *, max_changes: int = 3, cache_size: int = 512):
+        n, nx, nu = qp.n_stages, qp.nx, qp.nu
+        n_x = (n + 1) * nx
+        a = qp.A.toarray()
+        if a.shape[0] != n_x or np.any(a[:, n_x + n * nu:] != 0.0):
+            raise ValueError("ActiveSetQp: expected the dynamics as the only equalities, on states and inputs")
+        t = np.linalg.solve(a[:, :n_x], np.eye(n_x))
+        gam = -t @ a[:, n_x:n_x + n * nu]                # states of the inputs
+        n_w = qp.n_var - n_x
+        z = np.zeros((qp.n_var, n_w))                    # z = Z w + L x_0
+        z[:n_x, :n * nu] = gam
+        z[n_x:, :] = np.eye(n_w)
+        l_z = np.zeros((qp.n_var, nx))
+        l_z[:n_x] = t[:, :nx]
+        p = qp.P.toarray()
+        g = qp.G.toarray()
+        rows1 = np.flatnonzero(np.isfinite(qp.x_l[:n_x]) | np.isfinite(qp.x_u[:n_x]))
+        self.qp = qp
+        self.n_x, self.n_w, self.n_u, self.nx = n_x, n_w, n * nu, nx
+        self.gam, self.t0 = gam, t[:, :nx]
+        p_c = z.T @ p @ z
+        self.p_c = 0.5 * (p_c + p_c.T)
+        self._p_inv = np.linalg.inv(self.p_c)             # P is positive definite (input and slack weights)
+        err = float(np.abs(self.p_c @ self._p_inv - np.eye(n_w)).max())
+        if not err < 1e-8:
+            raise ValueError(f"ActiveSetQp: the condensed Hessian is too ill-conditioned to invert "
+                             f"accurately (|P P^-1 - I| = {err:.1e}); use hot_start = false")
+        self._z_t = np.ascontiguousarray(z.T)
+        self._c_x0 = z.T @ p @ l_z
+        self._c = np.vstack([g @ z, z[rows1], np.eye(n_w)])     # all constraint rows on w
+        self._cp = self._c @ self._p_inv                          # C P^-1
+        self._s_full = self._cp @ self._c.T                       # C P^-1 C'
+        self._pc_full_t = np.ascontiguousarray(self._cp.T)        # P^-1 C'
+        self._g_x0 = np.vstack([g @ l_z, l_z[rows1], np.zeros((n_w, nx))])
+        self._rows1 = rows1
+        self._bound_lo = qp.x_l[n_x:]
+        self._bound_hi = qp.x_u[n_x:]
+        self.n_rows = self._c.shape[0]
+        self.m_g = g.shape[0]
+        self.max_changes = int(max_changes)
+        self.cache_size = int(cache_size)
+        self._cache: dict[bytes, _Entry | None] = {}
+        self.act = np.zeros(self.n_rows, np.int8)       # +1 upper, -1 lower, 0 inactive
+        self.have_guess = False
+        self.stats = HotStats()
+        self.last_changes = 0
+        self._probe()
+
+    # -- the step's vectors ------------------------------------------------------------------------
+    def condensed(self, c: np.ndarray, x_init: np.ndarray, h_l: np.ndarray, h_u: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gradient (n_w,) and row bounds ``lo``, ``hi`` (n_rows,) of the condensed QP for the
+        vectors of :func:`hil.cueing.mpc_qp.qp_vectors` (the reference form)."""
+        x0 = np.asarray(x_init, float)
+        grad = self._z_t @ c + self._c_x0 @ x0
+        shift = self._g_x0 @ x0
+        lo = np.concatenate([h_l, self.qp.x_l[self._rows1], self._bound_lo]) - shift
+        hi = np.concatenate([h_u, self.qp.x_u[self._rows1], self._bound_hi]) - shift
+        return grad, lo, hi
+
+    def _probe(self) -> None:
+        """The affine map from the step's data to ``(grad, lo, hi)``, by probing ``qp_vectors``."""
+        qp = self.qp
+        n, ny = qp.n_stages, qp.cq_blocks.shape[2]
+        m = qp.leg_rows_hi.shape[1]
+        sizes = (self.nx, n * ny, qp.nu, n * m, n * m)
+        self._data_sizes = sizes
+
+        def evaluate(v):
+            x0, y, u, lo, hi = np.split(v, np.cumsum(sizes)[:-1])
+            c, b, h_l, h_u = Q.qp_vectors(qp, x0, y.reshape(n, ny), u, lo.reshape(n, m), hi.reshape(n, m))
+            return self.condensed(c, b[:self.nx], h_l, h_u)
+
+        dim = sum(sizes)
+        base = evaluate(np.zeros(dim))
+        cols = [[], [], []]
+        for i in range(dim):
+            e = np.zeros(dim)
+            e[i] = 1.0
+            for j, (v1, v0) in enumerate(zip(evaluate(e), base)):
+                finite = np.isfinite(v0)
+                if np.any(np.isfinite(v1) != finite):
+                    raise ValueError("ActiveSetQp: a step input makes an infinite bound finite")
+                d = np.zeros_like(v0)
+                d[finite] = v1[finite] - v0[finite]
+                cols[j].append(d)
+        self._base = base
+        self._maps = [np.column_stack(c) for c in cols]
+
+    def vectors(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(grad, lo, hi)`` of a step's data (same arguments as :func:`qp_vectors`)."""
+        v = np.concatenate([x_init, np.ravel(y_ref), u_prev, np.ravel(leg_lo), np.ravel(leg_hi)])
+        return (self._base[0] + self._maps[0] @ v, self._base[1] + self._maps[1] @ v,
+                self._base[2] + self._maps[2] @ v)
+
+    # -- active set ----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the guess (the next :meth:`solve` is a miss)."""
+        self.act = np.zeros(self.n_rows, np.int8)
+        self.have_guess = False
+
+    def learn(self, qp_result, rel: float = 1e-6) -> None:
+        """Take the active set of a PIQP solution of the same QP (its dual variables above
+        ``rel`` times the largest one)."""
+        z_l, z_u = np.asarray(qp_result.z_l), np.asarray(qp_result.z_u)
+        z_bl, z_bu = np.asarray(qp_result.z_bl), np.asarray(qp_result.z_bu)
+        up = np.concatenate([z_u, z_bu[self._rows1], z_bu[self.n_x:]])
+        dn = np.concatenate([z_l, z_bl[self._rows1], z_bl[self.n_x:]])
+        thr = rel * max(1.0, float(up.max(initial=0.0)), float(dn.max(initial=0.0)))
+        act = np.zeros(self.n_rows, np.int8)
+        act[up > thr] = 1
+        act[dn > thr] = -1
+        self.act, self.have_guess = act, True
+
+    def solve(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> np.ndarray | None:
+        """The QP's optimum ``z`` for a step's data (as :func:`qp_vectors`) if the hot start
+        verifies one, else None (the guess is kept; call :meth:`learn` after PIQP)."""
+        self.last_changes = 0
+        if not self.have_guess:
+            self.stats.misses += 1
+            return None
+        grad, lo, hi = self.vectors(x_init, y_ref, u_prev, leg_lo, leg_hi)
+        return self.solve_condensed(grad, lo, hi, x_init)
+
+    def solve_condensed(self, grad, lo, hi, x_init) -> np.ndarray | None:
+        """:meth:`solve` for the condensed vectors (:meth:`condensed` or :meth:`vectors`)."""
+        h_cat = np.concatenate([lo, hi])
+        act = self.act
+        tol_p, tol_d = self.TOL_PRIMAL, self.TOL_DUAL
+        w_free = -(self._p_inv @ grad)                      # the unconstrained optimum
+        cw_free = self._c @ w_free
+        for change in range(self.max_changes + 1):
+            e = self._entry(act)
+            if e is None:
+                break
+            h_a = h_cat[e.h_idx]
+            if e.act.size:
+                lam = e.s_inv @ (cw_free[e.act] - h_a)     # = -S^-1 (h_A + C_A P^-1 grad)
+                w = w_free - e.pc_t @ lam
+            else:
+                lam, w = np.zeros(0), w_free
+            cw = self._c @ w
+            v_hi = cw - hi
+            v_lo = lo - cw
+            worst_hi, worst_lo = float(v_hi.max()), float(v_lo.max())
+            dual = lam * e.sgn
+            if e.act.size:
+                worst_d = float(dual.min())
+                slack = float(np.abs(cw[e.act] - h_a).max())
+            else:
+                worst_d = slack = 0.0
+            if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
+                self.act = act
+                self.stats.hits += 1
+                self.stats.changes += change
+                self.last_changes = change
+                z = np.empty(self.qp.n_var)
+                z[:self.n_x] = self.t0 @ np.asarray(x_init, float) + self.gam @ w[:self.n_u]
+                z[self.n_x:] = w
+                return z
+            if change == self.max_changes or slack > tol_p:
+                break                                      # an inaccurate solve: no guesswork
+            # one primal-dual active-set step (all at once): every violated row becomes active at
+            # the bound it crosses, every wrong-signed multiplier's row inactive (active rows sit
+            # at their bound, so they are never among the violated ones)
+            act = act.copy()
+            act[v_hi > tol_p] = 1
+            act[v_lo > tol_p] = -1
+            act[e.act[dual < -tol_d]] = 0
+        self.stats.misses += 1
+        return None
+
+    def _entry(self, act: np.ndarray) -> _Entry | None:
+        """The maps of an active set (cached), or None if its rows are (near-)dependent."""
+        key = act.tobytes()
+        try:
+            return self._cache[key]
+        except KeyError:
+            pass
+        self.stats.factorisations += 1
+        idx = np.flatnonzero(act)
+        sgn = act[idx].astype(float)
+        entry = None
+        if len(idx) <= self.n_w:
+            s_a = self._s_full[np.ix_(idx, idx)]
+            try:
+                chol = np.linalg.cholesky(s_a)             # S_A > 0 <=> independent active rows
+            except np.linalg.LinAlgError:
+                chol = None
+            d = np.diag(chol) if chol is not None else None
+            if d is not None and (d.size == 0 or d.min() > 1e-7 * d.max()):
+                l_inv = scipy.linalg.solve_triangular(chol, np.eye(len(idx)), lower=True, check_finite=False)
+                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), l_inv.T @ l_inv,
+                               np.ascontiguousarray(self._pc_full_t[:, idx]))
+        if len(self._cache) >= self.cache_size:
+            self._cache.clear()
+        self._cache[key] = entry
+        return entry
