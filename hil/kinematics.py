@@ -374,8 +374,49 @@ def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
     ndarray (6,) or (n, 6)
         Leg lengths, m.
     """
-    v, _ = _legs(cfg, _pose_array(pose))
+    p = _pose_array(pose)
+    if p.ndim == 1:
+        return _leg_lengths_one(cfg, p)
+    if p.ndim == 2:
+        return _leg_lengths_many(cfg, p)
+    v, _ = _legs(cfg, p)
     return np.sqrt(np.sum(v * v, axis=-1))
+
+
+def _leg_lengths_one(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
+    """:func:`inverse_kinematics` of one pose: the leg vectors ``R p_j + o - b_j`` as columns
+    (same arithmetic as :func:`_legs`, fewer temporaries; the loop calls this every period)."""
+    cf, sf = math.cos(p[3]), math.sin(p[3])
+    ct, st = math.cos(p[4]), math.sin(p[4])
+    cp, sp = math.cos(p[5]), math.sin(p[5])
+    r = np.array([[ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+                  [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+                  [-st, sf * ct, cf * ct]])
+    v = r @ cfg.platform_joints_m.T
+    v += (p[:3] - (0.0, 0.0, cfg.neutral_height_m))[:, None]
+    v -= cfg.base_joints_m.T
+    return np.sqrt((v * v).sum(axis=0))
+
+
+def _leg_lengths_many(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
+    """:func:`inverse_kinematics` of ``n`` poses (n, 6) -> (n, 6), rotation matrices built in place."""
+    c, s = np.cos(p[:, 3:6]), np.sin(p[:, 3:6])
+    cf, ct, cp = c[:, 0], c[:, 1], c[:, 2]
+    sf, st, sp = s[:, 0], s[:, 1], s[:, 2]
+    r = np.empty((p.shape[0], 3, 3))
+    r[:, 0, 0] = ct * cp
+    r[:, 0, 1] = sf * st * cp - cf * sp
+    r[:, 0, 2] = cf * st * cp + sf * sp
+    r[:, 1, 0] = ct * sp
+    r[:, 1, 1] = sf * st * sp + cf * cp
+    r[:, 1, 2] = cf * st * sp - sf * cp
+    r[:, 2, 0] = -st
+    r[:, 2, 1] = sf * ct
+    r[:, 2, 2] = cf * ct
+    v = r @ cfg.platform_joints_m.T                     # (n, 3, 6)
+    v += (p[:, :3] - (0.0, 0.0, cfg.neutral_height_m))[:, :, None]
+    v -= cfg.base_joints_m.T
+    return np.sqrt(np.einsum("nij,nij->nj", v, v))
 
 
 def inverse_kinematics_checked(cfg: PlatformConfig, pose) -> np.ndarray:

@@ -275,3 +275,19 @@ def test_fmu_parameters_from_file():
     assert p["platform_joint_angle_6_rad"] == pytest.approx(math.radians(290.0), abs=1e-15)
     assert (p["leg_len_min_m"], p["leg_len_max_m"], p["leg_vel_max_mps"], p["leg_acc_max_mps2"]) == (0.99, 1.41, 0.6, 12.0)
     assert len(p) == 23 and all(isinstance(v, float) for v in p.values())
+
+
+def test_leg_length_fast_paths_equal_the_generic_leg_vectors():
+    """inverse_kinematics' one-pose and many-pose paths agree with the leg vectors of _legs
+    (the form the Jacobian and forward kinematics use) for any pose, including a 3-D batch."""
+    from hil.kinematics import _legs
+    cfg = load_platform()
+    rng = np.random.default_rng(11)
+    poses = rng.normal(scale=[0.1, 0.1, 0.05, 0.3, 0.3, 0.5], size=(2, 7, 6))
+    v, _ = _legs(cfg, poses)
+    want = np.sqrt(np.sum(v * v, axis=-1))
+    np.testing.assert_allclose(inverse_kinematics(cfg, poses), want, rtol=1e-14)
+    np.testing.assert_allclose(inverse_kinematics(cfg, poses[0]), want[0], rtol=1e-14)
+    for i in range(7):
+        v1, _ = _legs(cfg, poses[1, i])
+        np.testing.assert_allclose(inverse_kinematics(cfg, poses[1, i]), np.sqrt(np.sum(v1 * v1, axis=-1)), rtol=1e-14)

@@ -170,6 +170,9 @@ def test_leg_budgets_add_up_to_the_usable_stroke(platform):
     for k in range(120):                # sway, surge and heave demands at once use the legs
         mpc.step(VehicleMotion(np.array([4.0, -5.0, -G - 3.0 * (k < 60)]), np.array([0.2, 0.1, 0.4])))
         lo, hi = mpc._leg_budgets()
+        for sub, (lo_r, hi_r) in zip(mpc.subproblems, mpc._row_budgets(lo, hi)):   # all groups at once
+            want = sub.leg_rows.bounds(lo[mpc.subproblems.index(sub)], hi[mpc.subproblems.index(sub)])
+            assert np.array_equal(lo_r, want[0]) and np.array_equal(hi_r, want[1])
         # budgets add up to the usable stroke, corrected by the linearisation error at the
         # predicted pose (exact leg lengths minus the neutral Jacobian's)
         res = mpc._last_leg_residual

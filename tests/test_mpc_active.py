@@ -65,7 +65,9 @@ def test_step_vectors_are_the_condensed_qp_vectors(platform):
             c, b, h_l, h_u = Q.qp_vectors(qp, x0, y, u, lo, hi)
             want = hot.condensed(c, b[:qp.nx], h_l, h_u)
             got = hot.vectors(x0, y, u, lo, hi)
-            for g_, w_ in zip(got, want):
+            # the gradient passes through P^-1 and back (round-off), the bounds are exact maps
+            np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * np.abs(want[0]).max())
+            for g_, w_ in zip(got[1:], want[1:]):
                 np.testing.assert_allclose(g_, w_, rtol=1e-12, atol=1e-12)
 
 

@@ -334,6 +334,19 @@ class MpcCueing:
                 except ValueError as exc:          # ill-conditioned weights: PIQP alone, as documented
                     warnings.warn(f"MPC {g.name} group: no hot start ({exc})", RuntimeWarning, stacklevel=2)
             self.subproblems.append(Subproblem(g, qp, solver, hot=hot, leg_rows=leg_rows))
+        # all groups' leg rows at once: row r of group g is bounded by the columns _leg_cols[g*m + r]
+        # of the groups' [lo | -hi] side by side (padding repeats a member: max/min are idempotent)
+        m_max = max(len(sub.leg_rows.rows) for sub in self.subproblems)
+        width = max(sub.leg_rows.columns.shape[1] for sub in self.subproblems)
+        table = np.zeros((len(self.subproblems), m_max, width), dtype=int)
+        for gi, sub in enumerate(self.subproblems):
+            cols = sub.leg_rows.columns
+            cols = np.concatenate([cols, np.repeat(cols[:, :1], width - cols.shape[1], axis=1)], axis=1)
+            cols = np.concatenate([cols, np.repeat(cols[:1], m_max - cols.shape[0], axis=0)], axis=0)
+            table[gi] = cols + gi * 12
+        self._leg_cols = table.reshape(-1, width)
+        self._leg_row_slices = [slice(gi * m_max, gi * m_max + len(sub.leg_rows.rows))
+                                for gi, sub in enumerate(self.subproblems)]
         # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
         self._leg_j_groups = np.stack([self._leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
         # every box limit of a setpoint at once: [pose, rate, accel, tilt rates] (NaN fails)
@@ -398,7 +411,7 @@ class MpcCueing:
         inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                   preview=preview, previous=self._previous)
         y_ref = self.ref_model.outputs(inputs)
-        leg_lo, leg_hi = self._leg_budgets()
+        row_bounds = self._row_budgets(*self._leg_budgets())
         n = len(self.h_s)
         plan = np.empty((n, M.NU))
         xplan = np.empty((n + 1, M.NX))
@@ -406,7 +419,7 @@ class MpcCueing:
         self.last_qp_time_s = 0.0
         for gi, sub in enumerate(self.subproblems):
             g = sub.group
-            lo_g, hi_g = sub.leg_rows.bounds(leg_lo[gi], leg_hi[gi])
+            lo_g, hi_g = row_bounds[gi]
             data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g)
             sub.clear()
             sub.last_data = data
@@ -494,6 +507,16 @@ class MpcCueing:
         hi = parts + free_hi
         lo = parts - free_lo
         return lo, hi
+
+    def _row_budgets(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per-leg budgets (groups, N, 6) -> each group's leg-row bounds (N, m_g), as
+        :meth:`LegRows.bounds` for every group at once."""
+        n_g, n = lo.shape[0], lo.shape[1]
+        lo_c = np.concatenate([lo, -hi], axis=2).transpose(1, 0, 2).reshape(n, n_g * 12)
+        hi_c = np.concatenate([hi, -lo], axis=2).transpose(1, 0, 2).reshape(n, n_g * 12)
+        lo_r = lo_c[:, self._leg_cols].max(axis=2)
+        hi_r = hi_c[:, self._leg_cols].min(axis=2)
+        return [(lo_r[:, sl], hi_r[:, sl]) for sl in self._leg_row_slices]
 
     def _next_state(self, u: np.ndarray) -> np.ndarray:
         return self._a_dt @ self.x + self._b_dt @ u

@@ -59,13 +59,20 @@ class HotStats:
 @dataclass(frozen=True)
 class _Entry:
     """One active set ``A`` (rows of ``C``) in range-space form: with ``S_A = C_A P^-1 C_A'``,
-    ``lam = -S_A^-1 (h_A + C_A P^-1 grad)`` and ``w = -P^-1 grad - (P^-1 C_A') lam``."""
+    ``lam = -S_A^-1 (h_A + C_A P^-1 grad)`` and ``w = -P^-1 grad - (P^-1 C_A') lam``.
 
-    act: np.ndarray              # (n_a,) indices of the active rows of C
+    A *reduced* entry holds every slack at its bound (the base set ``B``, the usual case): its
+    rows ``R`` are the other active rows, solved against the base-set optimum with the projected
+    Schur complement; ``q = S_BB^-1 S_BR`` then gives the base rows' multipliers."""
+
+    act: np.ndarray              # (n_a,) indices of the active rows of C (reduced: R, then B)
     sgn: np.ndarray              # (n_a,) +1 upper, -1 lower
     h_idx: np.ndarray            # (n_a,) where each active row's bound is in [lo | hi]
-    s_inv: np.ndarray            # (n_a, n_a) S_A^-1
-    pc_t: np.ndarray             # (n_w, n_a) P^-1 C_A'
+    s_inv: np.ndarray            # S_A^-1, or (reduced) S~_RR^-1
+    pc_t: np.ndarray             # (n_w, n) P^-1 C_A', or (reduced) P~ C_R'
+    reduced: bool = False
+    n_r: int = 0                 # (reduced) number of rows R
+    q: np.ndarray | None = None  # (reduced) (n_B, n_r) S_BB^-1 S_BR
 
 
 class ActiveSetQp:
@@ -107,9 +114,9 @@ class ActiveSetQp:
         self._z_t = np.ascontiguousarray(z.T)
         self._c_x0 = z.T @ p @ l_z
         self._c = np.vstack([g @ z, z[rows1], np.eye(n_w)])     # all constraint rows on w
-        self._cp = self._c @ self._p_inv                          # C P^-1
-        self._s_full = self._cp @ self._c.T                       # C P^-1 C'
-        self._pc_full_t = np.ascontiguousarray(self._cp.T)        # P^-1 C'
+        cp = self._c @ self._p_inv                                # C P^-1
+        self._s_full = cp @ self._c.T                             # C P^-1 C'
+        self._pc_full_t = np.ascontiguousarray(cp.T)              # P^-1 C'
         self._g_x0 = np.vstack([g @ l_z, l_z[rows1], np.zeros((n_w, nx))])
         self._rows1 = rows1
         self._bound_lo = qp.x_l[n_x:]
@@ -165,12 +172,85 @@ class ActiveSetQp:
                 cols[j].append(d)
         self._base = base
         self._maps = [np.column_stack(c) for c in cols]
+        self._compact()
+
+    def _compact(self) -> None:
+        """The fast path's maps: the unconstrained optimum ``w_free = -P^-1 grad`` and its rows
+        ``C w_free`` straight from the data columns the gradient depends on; the row bounds as a
+        dense part (columns that move many rows: the initial state, the previous input) plus a
+        scatter of the columns that set one row each (the leg budgets). Far less memory than the
+        full maps, so the per-step data stay in cache."""
+        g0, lo0, hi0 = self._base
+        j_g, j_lo, j_hi = self._maps
+        cols_g = np.flatnonzero(np.any(j_g != 0.0, axis=0))
+        w_map = -self._p_inv @ j_g[:, cols_g]
+        w0 = -self._p_inv @ g0
+        self._f_cols = cols_g
+        self._f_w, self._f_w0 = w_map, w0
+        self._f_cw, self._f_cw0 = self._c @ w_map, self._c @ w0
+        self._f_bounds = []
+        for base, jac in ((lo0, j_lo), (hi0, j_hi)):
+            nz = jac != 0.0
+            count = nz.sum(axis=0)
+            unit = (count == 1) & (np.abs(jac).sum(axis=0) == 1.0) & (jac.sum(axis=0) == 1.0)
+            u_cols = np.flatnonzero(unit)
+            u_rows = np.argmax(nz[:, u_cols], axis=0) if len(u_cols) else np.zeros(0, int)
+            if len(np.unique(u_rows)) != len(u_rows):        # two columns into one row: keep dense
+                u_cols, u_rows = np.zeros(0, int), np.zeros(0, int)
+            d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
+            self._f_bounds.append((base.copy(), d_cols, np.ascontiguousarray(jac[:, d_cols]), u_rows, u_cols))
+        self._g1 = np.ascontiguousarray(self._c[:self.n_rows - self.n_w])   # rows of G and node-1 bounds
+        del self._maps                                  # what the fast path does not need
+        self._base_set(cols_g)
+
+    def _base_set(self, cols_g: np.ndarray) -> None:
+        """Maps of the base active set B (every slack at its lower bound 0): the optimum with B
+        active, ``w~ = w_free - P^-1 C_B' t`` with ``t = S_BB^-1 (C_B w_free - h_B)``, its rows
+        ``C w~``, and ``t`` itself, all straight from the data; the projected ``P~ = P^-1 - P^-1
+        C_B' S_BB^-1 C_B P^-1`` as ``S~ = C P~ C'`` and ``P~ C'``. An active set containing B then
+        factorises only its other rows (a handful instead of ~60)."""
+        n_s = self.n_w - self.n_u
+        base = self.n_rows - n_s + np.arange(n_s)       # bound rows of the slacks
+        lo0, d_cols, jac, u_rows, _ = self._f_bounds[0]
+        fixed_bound = (not np.any(jac[base] != 0.0) and not np.any(np.isin(u_rows, base))
+                       and np.all(lo0[base] == 0.0) and n_s > 0)
+        self._base = base if fixed_bound else None
+        if self._base is None:
+            return
+        s_bb = self._s_full[np.ix_(base, base)]
+        s_bb_inv = np.linalg.inv(s_bb)
+        s_xb = self._s_full[:, base]
+        pc_b = self._pc_full_t[:, base]
+        h_b = lo0[base]
+        cw_b0, cw_b = self._f_cw0[base], self._f_cw[base]
+        t0 = s_bb_inv @ (cw_b0 - h_b)
+        t_map = s_bb_inv @ cw_b
+        self._b_t0, self._b_t = t0, t_map
+        self._b_w0, self._b_w = self._f_w0 - pc_b @ t0, self._f_w - pc_b @ t_map
+        self._b_cw0, self._b_cw = self._f_cw0 - s_xb @ t0, self._f_cw - s_xb @ t_map
+        self._b_s = self._s_full - s_xb @ s_bb_inv @ s_xb.T              # C P~ C'
+        self._b_pc_t = self._pc_full_t - pc_b @ s_bb_inv @ s_xb.T         # P~ C'
+        self._b_sbb_inv_s_bx = s_bb_inv @ s_xb.T                          # (n_B, n_rows)
+        self._b_mask = np.zeros(self.n_rows, bool)
+        self._b_mask[base] = True
+
+    def _data(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> np.ndarray:
+        return np.concatenate([x_init, np.ravel(y_ref), u_prev, np.ravel(leg_lo), np.ravel(leg_hi)])
+
+    def _bounds(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = []
+        for base, d_cols, jac, u_rows, u_cols in self._f_bounds:
+            b = base + jac @ v[d_cols]
+            b[u_rows] += v[u_cols]
+            out.append(b)
+        return out[0], out[1]
 
     def vectors(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(grad, lo, hi)`` of a step's data (same arguments as :func:`qp_vectors`)."""
-        v = np.concatenate([x_init, np.ravel(y_ref), u_prev, np.ravel(leg_lo), np.ravel(leg_hi)])
-        return (self._base[0] + self._maps[0] @ v, self._base[1] + self._maps[1] @ v,
-                self._base[2] + self._maps[2] @ v)
+        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi)
+        w_free = self._f_w0 + self._f_w @ v[self._f_cols]
+        lo, hi = self._bounds(v)
+        return -(self.p_c @ w_free), lo, hi
 
     # -- active set ----------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -198,34 +278,67 @@ class ActiveSetQp:
         if not self.have_guess:
             self.stats.misses += 1
             return None
-        grad, lo, hi = self.vectors(x_init, y_ref, u_prev, leg_lo, leg_hi)
-        return self.solve_condensed(grad, lo, hi, x_init)
+        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi)
+        lo, hi = self._bounds(v)
+        return self._solve(v[self._f_cols], None, lo, hi, x_init)
 
     def solve_condensed(self, grad, lo, hi, x_init) -> np.ndarray | None:
         """:meth:`solve` for the condensed vectors (:meth:`condensed` or :meth:`vectors`)."""
+        self.last_changes = 0
+        if not self.have_guess:
+            self.stats.misses += 1
+            return None
+        w_free = -(self._p_inv @ grad)
+        return self._solve(None, (w_free, self._c @ w_free), lo, hi, x_init)
+
+    def _solve(self, vg, free, lo, hi, x_init) -> np.ndarray | None:
+        """The active-set loop. ``vg``: the data the gradient depends on (then the unconstrained
+        and base-set optima come from the compact maps, each only when needed), or ``free`` =
+        (unconstrained optimum ``w_free``, its rows ``C w_free``)."""
         h_cat = np.concatenate([lo, hi])
         act = self.act
         tol_p, tol_d = self.TOL_PRIMAL, self.TOL_DUAL
-        w_free = -(self._p_inv @ grad)                      # the unconstrained optimum
-        cw_free = self._c @ w_free
+        based = None                                       # (w~, C w~, t) of the base set
         for change in range(self.max_changes + 1):
             e = self._entry(act)
             if e is None:
                 break
-            h_a = h_cat[e.h_idx]
-            if e.act.size:
-                lam = e.s_inv @ (cw_free[e.act] - h_a)     # = -S^-1 (h_A + C_A P^-1 grad)
-                w = w_free - e.pc_t @ lam
+            if e.reduced:
+                if based is None:
+                    if vg is not None:
+                        based = (self._b_w0 + self._b_w @ vg, self._b_cw0 + self._b_cw @ vg,
+                                 self._b_t0 + self._b_t @ vg)
+                    else:
+                        w_f, cw_f = free
+                        t = np.linalg.solve(self._s_full[np.ix_(self._base, self._base)],
+                                            cw_f[self._base] - h_cat[self._base])
+                        based = (w_f - self._pc_full_t[:, self._base] @ t,
+                                 cw_f - self._s_full[:, self._base] @ t, t)
+                w_b, cw_b, t_b = based
+                if e.n_r:
+                    lam_r = e.s_inv @ (cw_b[e.act[:e.n_r]] - h_cat[e.h_idx[:e.n_r]])
+                    w = w_b - e.pc_t @ lam_r
+                    lam = np.concatenate([lam_r, t_b - e.q @ lam_r])
+                else:
+                    w, lam = w_b, t_b
             else:
-                lam, w = np.zeros(0), w_free
-            cw = self._c @ w
+                if free is None:
+                    w_f = self._f_w0 + self._f_w @ vg
+                    free = (w_f, self._f_cw0 + self._f_cw @ vg)
+                w_f, cw_f = free
+                if e.act.size:
+                    lam = e.s_inv @ (cw_f[e.act] - h_cat[e.h_idx])   # = -S^-1 (h_A + C_A P^-1 grad)
+                    w = w_f - e.pc_t @ lam
+                else:
+                    lam, w = np.zeros(0), w_f
+            cw = np.concatenate([self._g1 @ w, w])
             v_hi = cw - hi
             v_lo = lo - cw
             worst_hi, worst_lo = float(v_hi.max()), float(v_lo.max())
             dual = lam * e.sgn
             if e.act.size:
                 worst_d = float(dual.min())
-                slack = float(np.abs(cw[e.act] - h_a).max())
+                slack = float(np.abs(cw[e.act] - h_cat[e.h_idx]).max())
             else:
                 worst_d = slack = 0.0
             if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
@@ -257,21 +370,44 @@ class ActiveSetQp:
         except KeyError:
             pass
         self.stats.factorisations += 1
-        idx = np.flatnonzero(act)
-        sgn = act[idx].astype(float)
         entry = None
-        if len(idx) <= self.n_w:
-            s_a = self._s_full[np.ix_(idx, idx)]
-            try:
-                chol = np.linalg.cholesky(s_a)             # S_A > 0 <=> independent active rows
-            except np.linalg.LinAlgError:
-                chol = None
-            d = np.diag(chol) if chol is not None else None
-            if d is not None and (d.size == 0 or d.min() > 1e-7 * d.max()):
-                l_inv = scipy.linalg.solve_triangular(chol, np.eye(len(idx)), lower=True, check_finite=False)
-                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), l_inv.T @ l_inv,
+        base = self._base
+        if base is not None and np.all(act[base] == -1):
+            rows = np.flatnonzero((act != 0) & ~self._b_mask)
+            inv = self._chol_inv(self._b_s[np.ix_(rows, rows)]) if len(rows) else np.zeros((0, 0))
+            if inv is not None:
+                idx = np.concatenate([rows, base])
+                sgn = act[idx].astype(float)
+                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
+                               np.ascontiguousarray(self._b_pc_t[:, rows]), True, len(rows),
+                               np.ascontiguousarray(self._b_sbb_inv_s_bx[:, rows]))
+        else:
+            idx = np.flatnonzero(act)
+            sgn = act[idx].astype(float)
+            inv = self._chol_inv(self._s_full[np.ix_(idx, idx)]) if len(idx) <= self.n_w else None
+            if inv is not None:
+                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
                                np.ascontiguousarray(self._pc_full_t[:, idx]))
         if len(self._cache) >= self.cache_size:
             self._cache.clear()
         self._cache[key] = entry
         return entry
+
+    @staticmethod
+    def _chol_inv(s_a: np.ndarray) -> np.ndarray | None:
+        """Inverse of a Schur complement, None unless Cholesky finds it clearly positive definite
+        (i.e. the active rows are independent). Small ones (the usual reduced sets) by LAPACK's
+        inverse, which has the least call overhead; large ones from the Cholesky factor."""
+        n = s_a.shape[0]
+        if n == 0:
+            return np.zeros((0, 0))
+        try:
+            chol = np.linalg.cholesky(s_a)
+        except np.linalg.LinAlgError:
+            return None
+        d = np.diag(chol)
+        if not d.min() > 1e-7 * d.max():
+            return None
+        if n <= 32:
+            return np.linalg.inv(s_a)
+        return scipy.linalg.cho_solve((chol, True), np.eye(n), check_finite=False)
