@@ -778,6 +778,9 @@ class Bench:
                                           "p99": float(np.percentile(solve, 99)), "max": float(solve.max())},
                              "status_counts": dict(self.statuses), "setpoints_outside_stroke": self.ik_clamped,
                              "deadline_misses": self.deadline_misses, "exceptions": self.cueing_exceptions}
+        counts = getattr(self.algorithm, "solver_counts", None)
+        if counts is not None:             # MPC: group QPs solved by the hot start and by PIQP
+            summary["cueing"]["qp_solves"] = {k: int(v) for k, v in sorted(counts.items())}
         elapsed = max(result.sim_time_s, self.dt_s)
         link = self.link.stats.to_dict(elapsed)
         if self.remote:

@@ -553,7 +553,19 @@ class PlatformNode:
 
     def _target_pos(self, k: int) -> list[float]:
         """The position part of :meth:`_target` (the same values, without the velocities)."""
-        return self._target(k)[0]
+        n = self.sp_ticks
+        j = k - self._seg_k0 + 1
+        a, b = self._seg_from, self._seg_to
+        if j <= 0:
+            return list(a)
+        if j < n:
+            f = j / n
+            return [x + (y - x) * f for x, y in zip(a, b)]
+        e = min(j - n, self.extrap_ticks)
+        if e == 0:
+            return list(b)
+        f = e / n
+        return [y + (y - x) * f for x, y in zip(a, b)]
 
     def _target(self, k: int) -> tuple[list[float], list[float]]:
         """Setpoint trajectory at tick ``k``: first-order hold over one setpoint period, then (no

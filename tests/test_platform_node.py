@@ -444,3 +444,10 @@ def test_a_lost_setpoint_is_bridged_by_extrapolation():
     a = np.diff(v, axis=0) / DT
     assert np.abs(a[500:502]).max() <= NodeParams().brake_acc_mps2 + TOL_A     # the stale tick brakes
     assert node.state == "engaged" and abs(got[-1][0] - ramp(799)[0]) < 1e-9
+
+
+def test_target_position_is_the_position_of_the_target_trajectory():
+    node, snd = make(NodeParams(setpoint_period_s=0.004, watchdog_s=0.02, extrapolate_s=0.006))
+    node._seg_from, node._seg_to, node._seg_k0 = [1.1] * 6, [1.3] * 6, 100
+    for k in range(95, 120):
+        assert node._target_pos(k) == node._target(k)[0]

@@ -1,9 +1,11 @@
-"""Benchmark of the MPC cueing algorithm: PIQP solve times, and OSQP on the identical QPs.
+"""Benchmark of the MPC cueing algorithm: QP solve times, and OSQP on the identical QPs.
 
 Runs the default MPC (100 Hz, non-uniform horizon >= 2 s) over a long manoeuvre
 (``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved (one per axis group
-and step), reports the PIQP solve time per step (p50/p99/max of the QP solves alone, all groups,
-and of the whole step), then re-solves a sample of the identical steps' QPs with a fresh PIQP
+and step), reports the QP solve time per step (p50/p99/max of the QP solves alone, all groups:
+the active-set hot start, and PIQP where it hands over; and of the whole step) and how many group
+QPs each solved; then the same run with ``hot_start = false`` (PIQP alone) for comparison; then
+re-solves a sample of the identical steps' QPs with a fresh PIQP
 and with OSQP at matching accuracy (``--osqp-eps``, polishing on; checked by the objective
 difference) and reports ``osqp_time_ratio`` = median OSQP time / median PIQP time per step on
 those QPs, and the largest relative difference of the full objectives (with the cost constant;
@@ -13,6 +15,8 @@ compare ratios.
 Usage::
 
     python tools/bench_mpc.py [--manoeuvre NAME] [--steps N] [--osqp-samples K] [--json PATH]
+
+BLAS is kept to one thread, as in the bench (``hil.bench.Bench.run``).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 import osqp
 import piqp
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 from hil import manoeuvres
 from hil.cueing import mpc_qp as Q
@@ -49,17 +54,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", dest="json_path")
     args = ap.parse_args(argv)
 
-    mpc = create({}, None, 0.01)
+    threadpool_limits(limits=1, user_api="blas")
     man = manoeuvres.manoeuvre(args.manoeuvre, 0.01)
     n = len(man.t_s) if args.steps <= 0 else min(args.steps, len(man.t_s))
+    motions = [VehicleMotion(man.f_mps2[k], man.omega_radps[k]) for k in range(n)]
+    # PIQP alone first (its timings), then the default MPC with the hot start (its QPs kept)
+    piqp_only = create({"hot_start": False}, None, 0.01)
+    piqp_step_s, piqp_qp_s = [], []
+    for m in motions:
+        spt = piqp_only.step(m)
+        piqp_step_s.append(spt.solve_time_s)
+        piqp_qp_s.append(piqp_only.last_qp_time_s)
+    mpc = create({}, None, 0.01)
     step_s, qp_s, vectors, constants = [], [], [], []
-    for k in range(n):
-        spt = mpc.step(VehicleMotion(man.f_mps2[k], man.omega_radps[k]))
+    for m in motions:
+        spt = mpc.step(m)
         step_s.append(spt.solve_time_s)
         qp_s.append(mpc.last_qp_time_s)
-        vectors.append([sub.last_vectors for sub in mpc.subproblems])
-        constants.append([sub.cost_constant() for sub in mpc.subproblems])
     qp_ms, step_ms = np.array(qp_s) * 1e3, np.array(step_s) * 1e3
+    # the QP vectors of the same run, recomputed (outside the timing) for the cross-check
+    check = create({}, None, 0.01)
+    for m in motions:
+        check.step(m)
+        vectors.append([sub.last_vectors for sub in check.subproblems])
+        constants.append([sub.cost_constant() for sub in check.subproblems])
 
     # identical QPs, PIQP again (fresh solvers, same settings) and OSQP at matching accuracy
     prm = mpc.params
@@ -112,9 +130,14 @@ def main(argv: list[str] | None = None) -> int:
         if f_o > 1e-6:                 # at rest the cost is ~0 and a ratio means nothing
             rel.append(abs(f_p - f_o) / f_o)
     ratio = float(np.median(osqp_t) / np.median(piqp_t))
+    counts = dict(mpc.solver_counts)
     out = {
         "solve_ms": _pct(qp_ms),
         "step_ms": _pct(step_ms),
+        "qp_solves": counts,
+        "hot_start_hit_rate": counts.get("hot", 0) / max(1, sum(counts.values())),
+        "piqp_only_solve_ms": _pct(np.array(piqp_qp_s) * 1e3),
+        "piqp_only_step_ms": _pct(np.array(piqp_step_s) * 1e3),
         "osqp_time_ratio": ratio,
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
         "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
@@ -128,8 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"MPC {args.manoeuvre}: {n} steps, {len(mpc.h_s)} stages over {mpc.horizon_s:.2f} s, "
           f"{mpc.n_var} variables in {len(mpc.subproblems)} axis-group QPs {out['groups']}")
-    print("PIQP solve ms  p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["solve_ms"]))
+    print("QP solve ms    p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["solve_ms"])
+          + f"   (group QPs: {counts.get('hot', 0)} hot start, {counts.get('piqp', 0)} PIQP; "
+          f"hit rate {out['hot_start_hit_rate']:.3f})")
     print("step ms        p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["step_ms"]))
+    print("PIQP alone: QP solve ms p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["piqp_only_solve_ms"])
+          + "; step ms p50 {p50:.2f}  p99 {p99:.2f}".format(**out["piqp_only_step_ms"]))
     print(f"OSQP/PIQP time ratio {ratio:.1f} (OSQP p50 {out['osqp_ms_p50']:.2f} ms, PIQP "
           f"{out['piqp_resolve_ms_p50']:.2f} ms, {len(idx)} QPs), objective rel diff "
           f"{out['objective_rel_diff']:.2e}")

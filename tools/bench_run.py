@@ -2,6 +2,7 @@
 """Benchmark the whole bench: real-time factor and per-tick cost breakdown, MPC and washout in one run.
 
     python tools/bench_run.py [--scenario NAME] [--duration S] [--json PATH] [--algorithms mpc,washout]
+                              [--repeat N]
 
 Runs the built-in default configuration (configs/default.toml: 1 kHz FMUs, 100 Hz cueing, 1 kHz
 setpoint frames over the virtual CAN bus) once with ``cueing.algorithm = "mpc"`` and once with
@@ -20,8 +21,13 @@ master's per-block accounting:
 ``--algorithms washout`` (or ``mpc``) runs only the named ones (the slow MPC run can be skipped while
 working on the rest of the loop); the JSON then holds only those keys.
 
-Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core.
-Timings depend on the machine and its load: compare the two rows of one run, not across runs.
+Each algorithm runs ``--repeat`` times (default 3), the algorithms taking turns, and the run with
+the median real-time factor is reported (its breakdown too); the JSON keeps every run's factor
+under ``runs``. Shared VMs change speed by tens of percent from one second to the next: one run
+alone can land anywhere in that range, the median of a few taken in turns is what to compare.
+
+Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core (BLAS is kept
+to one thread during a run, see ``hil.bench.Bench.run``).
 """
 
 from __future__ import annotations
@@ -73,12 +79,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write the results as JSON here")
     ap.add_argument("--algorithms", default="mpc,washout",
                     help="comma-separated cueing algorithms to run (default: mpc,washout)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per algorithm, taken in turns; the median one is reported (default 3)")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat: expected at least 1, found {args.repeat}")
     algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
     if not algorithms:
         ap.error("--algorithms: expected at least one algorithm")
     with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as tmp:
-        results = {algo: measure(algo, args.scenario, args.duration, Path(tmp)) for algo in algorithms}
+        runs: dict[str, list[dict]] = {algo: [] for algo in algorithms}
+        for i in range(args.repeat):
+            for algo in algorithms:
+                runs[algo].append(measure(algo, args.scenario, args.duration, Path(tmp) / str(i)))
+    results = {}
+    for algo, rs in runs.items():
+        ordered = sorted(rs, key=lambda r: r["realtime_factor"])
+        median = dict(ordered[len(ordered) // 2])
+        median["runs"] = [r["realtime_factor"] for r in rs]
+        results[algo] = median
     keys = list(GROUPS) + ["recording_and_master"]
     print(f"{'':22s}" + "".join(f"{a:>12s}" for a in results))
     print(f"{'real-time factor':22s}" + "".join(f"{r['realtime_factor']:11.2f}x" for r in results.values()))
@@ -89,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'mean NRMS error':22s}" + "".join(f"{r['mean_nrms_error']:12.3f}" if r["mean_nrms_error"] is not None
                                                 else f"{'-':>12s}" for r in results.values()))
     print(f"{'status':22s}" + "".join(f"{r['status']:>12s}" for r in results.values()))
+    for algo, r in results.items():
+        print(f"{algo} runs (x real time, in order): " + ", ".join(f"{x:.2f}" for x in r["runs"]))
     for algo, r in results.items():
         if r["status"] != "completed":
             print(f"{algo}: {r['reason']}")

@@ -138,7 +138,7 @@ class MpcParams:
     #: conditions (then it is the exact optimum); otherwise PIQP solves it, as with ``false``.
     hot_start: bool = True
     #: Active-set changes the hot start may try per group and step before handing over to PIQP.
-    hot_start_max_changes: int = 3
+    hot_start_max_changes: int = 5
     #: Vestibular model of the plant and the references.
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 

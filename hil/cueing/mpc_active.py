@@ -84,7 +84,7 @@ class ActiveSetQp:
     TOL_PRIMAL = 1e-9
     TOL_DUAL = 1e-9
 
-    def __init__(self, qp: Q.Qp, *, max_changes: int = 3, cache_size: int = 512):
+    def __init__(self, qp: Q.Qp, *, max_changes: int = 5, cache_size: int = 512):
         n, nx, nu = qp.n_stages, qp.nx, qp.nu
         n_x = (n + 1) * nx
         a = qp.A.toarray()
@@ -195,8 +195,11 @@ class ActiveSetQp:
             unit = (count == 1) & (np.abs(jac).sum(axis=0) == 1.0) & (jac.sum(axis=0) == 1.0)
             u_cols = np.flatnonzero(unit)
             u_rows = np.argmax(nz[:, u_cols], axis=0) if len(u_cols) else np.zeros(0, int)
-            if len(np.unique(u_rows)) != len(u_rows):        # two columns into one row: keep dense
-                u_cols, u_rows = np.zeros(0, int), np.zeros(0, int)
+            # a row fed by two unit columns (roll rotation and roll tilt into one rate row) stays
+            # dense, so the scatter below never writes one row twice
+            rows_u, counts = np.unique(u_rows, return_counts=True)
+            single = np.isin(u_rows, rows_u[counts == 1])
+            u_cols, u_rows = u_cols[single], u_rows[single]
             d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
             self._f_bounds.append((base.copy(), d_cols, np.ascontiguousarray(jac[:, d_cols]), u_rows, u_cols))
         self._g1 = np.ascontiguousarray(self._c[:self.n_rows - self.n_w])   # rows of G and node-1 bounds
