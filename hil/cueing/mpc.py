@@ -5,20 +5,25 @@ Data flow of one :meth:`MpcCueing.step` (every ``dt_s``)::
     vehicle motion ──► references.predict_inputs ──► ReferenceModel.outputs ──► y_ref (N, 6)
     plant state x, previous input, leg budgets ─┐                                │
                                                  ▼                                ▼
-              per axis group: mpc_qp.qp_vectors (c, b, h_l, h_u) ──► PIQP update + solve ──► status?
+              per axis group: hot start on the last active set ──► verified optimum?
+                              no: mpc_qp.qp_vectors (c, b, h_l, h_u) ──► PIQP update + solve ──► status?
               all SOLVED: u_0 ──► x_next = A_dt x + B_dt u_0 ──► limit check ──► setpoint
               otherwise / check fails: fallback (tail of last plan, else braking)
 
 The plant (:mod:`hil.cueing.mpc_model`) is the linear vestibular model of the driver on the
 platform plus tilt-coordination and position/velocity/Euler-angle monitoring states. It separates
-exactly into four axis groups (longitudinal: surge + pitch; lateral: sway + roll; heave; yaw), so
-the MPC solves four small QPs (:mod:`hil.cueing.mpc_qp`, sparse multiple shooting over the same
+exactly into independent axis groups (longitudinal: surge + pitch; lateral: sway + roll; heave
+and yaw, independent too but small enough to share one QP), so the MPC solves three small QPs
+(:mod:`hil.cueing.mpc_qp`, sparse multiple shooting over the same
 non-uniform grid) instead of one large one: the same optimum where the groups do not compete,
 and a fraction of the cost (a sparse LDL factorisation grows with the square of the coupled block
-size). PIQP is set up once per group and run; each step only the vectors ``c``, ``b``, ``h_l``,
-``h_u`` change (``SparseSolver.update``), and every status is checked every step. PIQP 0.7's
-Python interface has no warm start (``setup``/``update``/``solve`` only; an interior-point method
-gains little from one): the previous plan serves as the fallback instead.
+size). PIQP is set up once per group; each step only the vectors ``c``, ``b``, ``h_l``, ``h_u`` change
+(``SparseSolver.update``), and every status is checked every step. PIQP 0.7's Python interface
+has no warm start (``setup``/``update``/``solve`` only; an interior-point method gains little from
+one). The warm start is the **active-set hot start** in front of it (:mod:`hil.cueing.mpc_active`,
+``hot_start``): each group QP is first solved on the active set of the last period and accepted
+only if that solution passes the QP's optimality conditions, so it is the exact optimum; when it
+does not, PIQP solves the QP and its duals give the next guess. ``solver_counts`` counts both.
 
 **Leg strokes** are what couples the groups: leg ``i``'s linearised length change is the sum of
 each group's part, ``J_i,g · pose_g``. Each group gets a stroke *budget* per leg and node, and the

@@ -23,8 +23,9 @@ the platform, extended by tilt-coordination and constraint-monitoring states::
 The reference model is the same vestibular model driven directly by the vehicle's angular velocity
 and specific force (15 states, inputs ``[w (3) | f + (0, 0, g) (3)]``, same outputs).
 
-The plant separates into four independent axis groups (:func:`axis_groups`): longitudinal (surge
-and pitch, coupled by pitch tilt), lateral (sway and roll, coupled by roll tilt), heave and yaw.
+The plant separates into independent axis groups (:func:`axis_groups`): longitudinal (surge and
+pitch, coupled by pitch tilt), lateral (sway and roll, coupled by roll tilt), and heave and yaw
+(independent of each other as well; one group, as one QP for both costs hardly more than either).
 No state, input or output of one group enters another's equations (:func:`check_separable`
 verifies it on the matrices); on a Stewart platform only the leg strokes couple them.
 """

@@ -1,7 +1,7 @@
 """The sparse multiple-shooting QP of one axis group of the MPC (build once, update vectors).
 
 The MPC plant separates into independent axis groups (:func:`hil.cueing.mpc_model.axis_groups`:
-longitudinal, lateral, heave, yaw), coupled only through the leg strokes; each group gets one QP
+longitudinal, lateral, heave + yaw), coupled only through the leg strokes; each group gets one QP
 of this form, with its own state, input and output dimensions ``nx``, ``nu``, ``ny``.
 
 Decision vector ``z = [x_0 .. x_N | u_0 .. u_{N-1} | s_1 .. s_N]`` (states at the N+1 grid nodes,
