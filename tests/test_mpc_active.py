@@ -165,3 +165,27 @@ def test_mpc_with_hot_start_drives_as_the_piqp_only_mpc(platform):
             assert set(mpc.solver_counts) == {"piqp"}
     np.testing.assert_allclose(runs["hot"], runs["piqp"], atol=1e-3)
     assert np.array_equal(runs["hot"], runs["hot2"])
+
+
+def test_base_set_elimination_gives_the_same_solutions_as_the_full_schur_complement(platform):
+    """The reduced path (slack bounds eliminated beforehand) and the full Schur complement of the
+    same active sets give the same optimum, with and without slacks at work (a hard push into the
+    soft limits frees some of them)."""
+    mpc = create({"grid": SMALL_GRID, "hot_start": False}, platform, 0.01)
+    seen_free_slack = False
+    for k in range(90):
+        f = (6.0, -5.5, -G - 4.0 * (k < 40))
+        mpc.step(VehicleMotion(np.array(f), np.array([0.4, -0.3, 0.8])))
+        if k % 10:
+            continue
+        for sub in mpc.subproblems:
+            reduced, full = ActiveSetQp(sub.qp), ActiveSetQp(sub.qp)
+            full._base = None
+            for hot in (reduced, full):
+                hot.learn(sub.solver.result)
+            z_r, z_f = reduced.solve(*sub.last_data), full.solve(*sub.last_data)
+            assert (z_r is None) == (z_f is None), sub.group.name
+            if z_r is not None:
+                np.testing.assert_allclose(z_r, z_f, atol=1e-8)
+                seen_free_slack |= bool(np.any(z_r[reduced.n_x + reduced.n_u:] > 1e-6))
+    assert seen_free_slack

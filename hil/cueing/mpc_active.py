@@ -11,7 +11,9 @@ point that passes them is the optimum, however the guess was made. So each perio
 2. solve the equality-constrained QP of the guess in range-space form: with the Hessian's inverse
    ``P^-1`` (computed once) and the Schur complement ``S_A = C_A P^-1 C_A'`` of the active rows
    (Cholesky, cached per active set), ``lam = -S_A^-1 (h_A + C_A P^-1 g)`` and
-   ``w = -P^-1 (g + C_A' lam)``, stationary by construction;
+   ``w = -P^-1 (g + C_A' lam)``, stationary by construction. The slacks' bounds (``s >= 0``),
+   active at nearly every optimum, are a base set eliminated once at set-up: an active set that
+   contains them factorises only its other rows (a handful, not ~60);
 3. check that the active rows hold with equality, every other row and bound holds, and every
    multiplier has the right sign; when a check fails, take one primal-dual active-set step
    (every violated row joins the set, every wrong-signed multiplier leaves it) and go to 2, at
@@ -77,8 +79,9 @@ class _Entry:
 
 class ActiveSetQp:
     """The condensed form of one group QP (:class:`hil.cueing.mpc_qp.Qp`) and its active-set
-    hot start (module docstring). ``max_changes``: active-set changes tried per step before
-    giving up; ``cache_size``: active sets whose KKT inverse is kept."""
+    hot start (module docstring). ``max_changes``: active-set steps tried per solve before
+    handing over; ``cache_size``: active sets whose factorisation is kept (then the cache starts
+    afresh)."""
 
     #: Absolute tolerance of the primal checks (SI units of the rows) and of the multiplier signs.
     TOL_PRIMAL = 1e-9
@@ -122,7 +125,6 @@ class ActiveSetQp:
         self._bound_lo = qp.x_l[n_x:]
         self._bound_hi = qp.x_u[n_x:]
         self.n_rows = self._c.shape[0]
-        self.m_g = g.shape[0]
         self.max_changes = int(max_changes)
         self.cache_size = int(cache_size)
         self._cache: dict[bytes, _Entry | None] = {}
@@ -150,7 +152,6 @@ class ActiveSetQp:
         n, ny = qp.n_stages, qp.cq_blocks.shape[2]
         m = qp.leg_rows_hi.shape[1]
         sizes = (self.nx, n * ny, qp.nu, n * m, n * m)
-        self._data_sizes = sizes
 
         def evaluate(v):
             x0, y, u, lo, hi = np.split(v, np.cumsum(sizes)[:-1])
@@ -170,7 +171,7 @@ class ActiveSetQp:
                 d = np.zeros_like(v0)
                 d[finite] = v1[finite] - v0[finite]
                 cols[j].append(d)
-        self._base = base
+        self._probe_base = base
         self._maps = [np.column_stack(c) for c in cols]
         self._compact()
 
@@ -180,7 +181,7 @@ class ActiveSetQp:
         dense part (columns that move many rows: the initial state, the previous input) plus a
         scatter of the columns that set one row each (the leg budgets). Far less memory than the
         full maps, so the per-step data stay in cache."""
-        g0, lo0, hi0 = self._base
+        g0, lo0, hi0 = self._probe_base
         j_g, j_lo, j_hi = self._maps
         cols_g = np.flatnonzero(np.any(j_g != 0.0, axis=0))
         w_map = -self._p_inv @ j_g[:, cols_g]
