@@ -72,6 +72,7 @@ class _Entry:
     h_idx: np.ndarray            # (n_a,) where each active row's bound is in [lo | hi]
     s_inv: np.ndarray            # S_A^-1, or (reduced) S~_RR^-1
     pc_t: np.ndarray             # (n_w, n) P^-1 C_A', or (reduced) P~ C_R'
+    s_cols: np.ndarray           # (n_rows, n) S[:, A], or (reduced) S~[:, R]: C w = C w_0 - s_cols lam
     reduced: bool = False
     n_r: int = 0                 # (reduced) number of rows R
     q: np.ndarray | None = None  # (reduced) (n_B, n_r) S_BB^-1 S_BR
@@ -203,7 +204,6 @@ class ActiveSetQp:
             u_cols, u_rows = u_cols[single], u_rows[single]
             d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
             self._f_bounds.append((base.copy(), d_cols, np.ascontiguousarray(jac[:, d_cols]), u_rows, u_cols))
-        self._g1 = np.ascontiguousarray(self._c[:self.n_rows - self.n_w])   # rows of G and node-1 bounds
         del self._maps                                  # what the fast path does not need
         self._base_set(cols_g)
 
@@ -322,9 +322,10 @@ class ActiveSetQp:
                 if e.n_r:
                     lam_r = e.s_inv @ (cw_b[e.act[:e.n_r]] - h_cat[e.h_idx[:e.n_r]])
                     w = w_b - e.pc_t @ lam_r
+                    cw = cw_b - e.s_cols @ lam_r           # = C w (C P~ C_R' = S~[:, R])
                     lam = np.concatenate([lam_r, t_b - e.q @ lam_r])
                 else:
-                    w, lam = w_b, t_b
+                    w, cw, lam = w_b, cw_b, t_b
             else:
                 if free is None:
                     w_f = self._f_w0 + self._f_w @ vg
@@ -333,9 +334,9 @@ class ActiveSetQp:
                 if e.act.size:
                     lam = e.s_inv @ (cw_f[e.act] - h_cat[e.h_idx])   # = -S^-1 (h_A + C_A P^-1 grad)
                     w = w_f - e.pc_t @ lam
+                    cw = cw_f - e.s_cols @ lam             # = C w (C P^-1 C_A' = S[:, A])
                 else:
-                    lam, w = np.zeros(0), w_f
-            cw = np.concatenate([self._g1 @ w, w])
+                    lam, w, cw = np.zeros(0), w_f, cw_f
             v_hi = cw - hi
             v_lo = lo - cw
             worst_hi, worst_lo = float(v_hi.max()), float(v_lo.max())
@@ -383,7 +384,8 @@ class ActiveSetQp:
                 idx = np.concatenate([rows, base])
                 sgn = act[idx].astype(float)
                 entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
-                               np.ascontiguousarray(self._b_pc_t[:, rows]), True, len(rows),
+                               np.ascontiguousarray(self._b_pc_t[:, rows]),
+                               np.ascontiguousarray(self._b_s[:, rows]), True, len(rows),
                                np.ascontiguousarray(self._b_sbb_inv_s_bx[:, rows]))
         else:
             idx = np.flatnonzero(act)
@@ -391,7 +393,8 @@ class ActiveSetQp:
             inv = self._chol_inv(self._s_full[np.ix_(idx, idx)]) if len(idx) <= self.n_w else None
             if inv is not None:
                 entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
-                               np.ascontiguousarray(self._pc_full_t[:, idx]))
+                               np.ascontiguousarray(self._pc_full_t[:, idx]),
+                               np.ascontiguousarray(self._s_full[:, idx]))
         if len(self._cache) >= self.cache_size:
             self._cache.clear()
         self._cache[key] = entry
