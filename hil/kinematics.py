@@ -398,24 +398,47 @@ def _leg_lengths_one(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
     return np.sqrt((v * v).sum(axis=0))
 
 
+#: The nine entries of R (roll phi, pitch theta, yaw psi; R = L^T of seed eq. 2.18) as linear
+#: combinations of the 27 monomials [1, c_phi, s_phi] x [1, c_theta, s_theta] x [1, c_psi, s_psi]:
+#: (R entry a b, monomial (i, j, k), coefficient).
+_R_MONOMIALS = ((0, 0, 0, 1, 1, 1.0), (0, 1, 2, 2, 1, 1.0), (0, 1, 1, 0, 2, -1.0), (0, 2, 1, 2, 1, 1.0),
+                (0, 2, 2, 0, 2, 1.0), (1, 0, 0, 1, 2, 1.0), (1, 1, 2, 2, 2, 1.0), (1, 1, 1, 0, 1, 1.0),
+                (1, 2, 1, 2, 2, 1.0), (1, 2, 2, 0, 1, -1.0), (2, 0, 0, 2, 0, -1.0), (2, 1, 2, 1, 0, 1.0),
+                (2, 2, 1, 1, 0, 1.0))
+_MANY_CACHE: dict[int, tuple] = {}
+
+
+def _many_maps(cfg: PlatformConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(27, 18) map from the trig monomials of a pose to its rotated platform joints ``R p_j``
+    (rows a, columns j), and the (3, 6) offset ``-b_j - (0, 0, neutral height)``; cached per cfg."""
+    hit = _MANY_CACHE.get(id(cfg))
+    if hit is not None and hit[0] is cfg:
+        return hit[1], hit[2]
+    m = np.zeros((27, 3, 3))
+    for a, b, i, j, k, coef in _R_MONOMIALS:
+        m[i * 9 + j * 3 + k, a, b] += coef
+    m2 = np.einsum("mab,jb->maj", m, cfg.platform_joints_m).reshape(27, 18)
+    off = -cfg.base_joints_m.T - np.array([[0.0], [0.0], [cfg.neutral_height_m]])
+    if len(_MANY_CACHE) > 64:
+        _MANY_CACHE.clear()
+    _MANY_CACHE[id(cfg)] = (cfg, m2, off)
+    return m2, off
+
+
 def _leg_lengths_many(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
-    """:func:`inverse_kinematics` of ``n`` poses (n, 6) -> (n, 6), rotation matrices built in place."""
-    c, s = np.cos(p[:, 3:6]), np.sin(p[:, 3:6])
-    cf, ct, cp = c[:, 0], c[:, 1], c[:, 2]
-    sf, st, sp = s[:, 0], s[:, 1], s[:, 2]
-    r = np.empty((p.shape[0], 3, 3))
-    r[:, 0, 0] = ct * cp
-    r[:, 0, 1] = sf * st * cp - cf * sp
-    r[:, 0, 2] = cf * st * cp + sf * sp
-    r[:, 1, 0] = ct * sp
-    r[:, 1, 1] = sf * st * sp + cf * cp
-    r[:, 1, 2] = cf * st * sp - sf * cp
-    r[:, 2, 0] = -st
-    r[:, 2, 1] = sf * ct
-    r[:, 2, 2] = cf * ct
-    v = r @ cfg.platform_joints_m.T                     # (n, 3, 6)
-    v += (p[:, :3] - (0.0, 0.0, cfg.neutral_height_m))[:, :, None]
-    v -= cfg.base_joints_m.T
+    """:func:`inverse_kinematics` of ``n`` poses (n, 6) -> (n, 6): the rotated joints ``R p_j`` of
+    all poses as one product of their trig monomials with a constant matrix (the MPC calls this
+    every period for its predicted poses; same values as :func:`_legs` to round-off)."""
+    n = p.shape[0]
+    m2, off = _many_maps(cfg)
+    cs = np.empty((n, 3, 3))
+    cs[:, :, 0] = 1.0
+    cs[:, :, 1] = np.cos(p[:, 3:6])
+    cs[:, :, 2] = np.sin(p[:, 3:6])
+    t = (cs[:, 0, :, None] * cs[:, 1, None, :]).reshape(n, 9, 1) * cs[:, 2, None, :]
+    v = (t.reshape(n, 27) @ m2).reshape(n, 3, 6)
+    v += p[:, :3, None]
+    v += off
     return np.sqrt(np.einsum("nij,nij->nj", v, v))
 
 

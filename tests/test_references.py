@@ -144,3 +144,6 @@ def test_stacked_outputs_equal_stage_by_stage_simulation():
         x = a @ x + b @ inputs[k]
         expect.append(plant.c_ref @ x)
     np.testing.assert_allclose(ref.outputs(inputs), np.array(expect), rtol=1e-10, atol=1e-12)
+    # one input held over every stage (the "hold" references): the same outputs
+    np.testing.assert_allclose(ref.outputs_held(inputs[0]), ref.outputs(np.tile(inputs[0], (len(h), 1))),
+                               rtol=1e-12, atol=1e-14)

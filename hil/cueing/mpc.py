@@ -361,6 +361,7 @@ class MpcCueing:
                                        np.asarray(pf.acc_min) - tol, [-tilt - tol] * 2])
         self._box_hi = np.concatenate([np.asarray(pf.pos_max) + tol, np.asarray(pf.vel_max) + tol,
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
+        self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
@@ -413,9 +414,12 @@ class MpcCueing:
             reasons.append("nan")
             motion = self._last_valid if self._last_valid is not None else VehicleMotion.at_rest(self.g_mps2)
         p = self.params
-        inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
-                                  preview=preview, previous=self._previous)
-        y_ref = self.ref_model.outputs(inputs)
+        if p.reference == "hold":              # the default: one product, no (N, 6) inputs
+            y_ref = self.ref_model.outputs_held(R.vestibular_input(motion, self.g_mps2))
+        else:
+            inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
+                                      preview=preview, previous=self._previous)
+            y_ref = self.ref_model.outputs(inputs)
         row_bounds = self._row_budgets(*self._leg_budgets())
         n = len(self.h_s)
         plan = np.empty((n, M.NU))
@@ -459,7 +463,7 @@ class MpcCueing:
         self.last_status = status
         u = None
         if status == piqp.PIQP_SOLVED:
-            cand = np.clip(plan[0], self._u_lo, self._u_hi)
+            cand = np.minimum(np.maximum(plan[0], self._u_lo), self._u_hi)     # np.clip, cheaper
             problem = self._check(cand)
             if problem is None:
                 u = cand
@@ -527,11 +531,10 @@ class MpcCueing:
         return self._a_dt @ self.x + self._b_dt @ u
 
     def _setpoint_of(self, u: np.ndarray, x_next: np.ndarray) -> PlatformSetpoint:
-        w = M.total_rates(u)
-        pose = np.concatenate([x_next[M.POS], x_next[M.ANG]])
+        w = _RATE_T @ u                                   # total Euler rates (M.total_rates)
         rate = np.concatenate([x_next[M.VEL], w])
-        accel = np.concatenate([u[M.U_ACC], (w - M.total_rates(self.u_prev)) / self.dt_s])
-        return PlatformSetpoint(pose, rate, accel)
+        accel = np.concatenate([u[M.U_ACC], (w - _RATE_T @ self.u_prev) / self.dt_s])
+        return PlatformSetpoint(x_next[_POSE_COLS], rate, accel)
 
     def _check(self, u: np.ndarray) -> str | None:
         """Name of the first limit the input ``u`` would violate at the next node, or None."""
@@ -539,10 +542,9 @@ class MpcCueing:
         sp = self._setpoint_of(u, x_next)
         self._checked = (u, x_next, sp)
         v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
-        if np.all(v >= self._box_lo) and np.all(v <= self._box_hi):         # fast path
+        if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
             legs = inverse_kinematics(self.platform, sp.pose)
-            pf = self.platform
-            if np.all(legs >= pf.len_min_m - LIMIT_TOL) and np.all(legs <= pf.len_max_m + LIMIT_TOL):
+            if legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol:
                 return None
         return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps)
 
@@ -596,6 +598,8 @@ class MpcCueing:
 
 #: Columns of the plant state holding the platform pose (x y z roll pitch yaw).
 _POSE_COLS = np.r_[M.POS, M.ANG]
+#: Total Euler-angle rates of an input vector: _RATE_T @ u (rotation + tilt rates, rad/s).
+_RATE_T = M.rate_matrix()
 
 
 def _interp_matrix(t_nodes: np.ndarray, t_query: np.ndarray) -> np.ndarray:

@@ -42,6 +42,14 @@ import scipy.linalg
 from hil.cueing import mpc_qp as Q
 
 
+def _index(idx: np.ndarray) -> np.ndarray | slice:
+    """A slice for a contiguous ascending index array (cheaper to apply), else the array."""
+    idx = np.asarray(idx, dtype=int)
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
 @dataclass
 class HotStats:
     """How the hot start fared: ``hits`` verified optima (after ``changes`` active-set steps in
@@ -76,6 +84,9 @@ class _Entry:
     reduced: bool = False
     n_r: int = 0                 # (reduced) number of rows R
     q: np.ndarray | None = None  # (reduced) (n_B, n_r) S_BB^-1 S_BR
+    act_r: np.ndarray | None = None     # (reduced) act[:n_r], h_idx[:n_r], sgn[:n_r]
+    h_idx_r: np.ndarray | None = None
+    sgn_r: np.ndarray | None = None
 
 
 class ActiveSetQp:
@@ -187,23 +198,26 @@ class ActiveSetQp:
         cols_g = np.flatnonzero(np.any(j_g != 0.0, axis=0))
         w_map = -self._p_inv @ j_g[:, cols_g]
         w0 = -self._p_inv @ g0
-        self._f_cols = cols_g
         self._f_w, self._f_w0 = w_map, w0
         self._f_cw, self._f_cw0 = self._c @ w_map, self._c @ w0
-        self._f_bounds = []
-        for base, jac in ((lo0, j_lo), (hi0, j_hi)):
-            nz = jac != 0.0
-            count = nz.sum(axis=0)
-            unit = (count == 1) & (np.abs(jac).sum(axis=0) == 1.0) & (jac.sum(axis=0) == 1.0)
-            u_cols = np.flatnonzero(unit)
-            u_rows = np.argmax(nz[:, u_cols], axis=0) if len(u_cols) else np.zeros(0, int)
-            # a row fed by two unit columns (roll rotation and roll tilt into one rate row) stays
-            # dense, so the scatter below never writes one row twice
-            rows_u, counts = np.unique(u_rows, return_counts=True)
-            single = np.isin(u_rows, rows_u[counts == 1])
-            u_cols, u_rows = u_cols[single], u_rows[single]
-            d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
-            self._f_bounds.append((base.copy(), d_cols, np.ascontiguousarray(jac[:, d_cols]), u_rows, u_cols))
+        # the row bounds [lo | hi] stacked: one dense product and one scatter per step
+        base = np.concatenate([lo0, hi0])
+        jac = np.vstack([j_lo, j_hi])
+        nz = jac != 0.0
+        count = nz.sum(axis=0)
+        unit = (count == 1) & (jac.sum(axis=0) == 1.0) & (np.abs(jac).sum(axis=0) == 1.0)
+        u_cols = np.flatnonzero(unit)
+        u_rows = np.argmax(nz[:, u_cols], axis=0) if len(u_cols) else np.zeros(0, int)
+        # a row fed by two unit columns (roll rotation and roll tilt into one rate row) stays
+        # dense, so the scatter below never writes one row twice
+        rows_u, counts = np.unique(u_rows, return_counts=True)
+        single = np.isin(u_rows, rows_u[counts == 1])
+        u_cols, u_rows = u_cols[single], u_rows[single]
+        d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
+        self._hb = (base, _index(d_cols), np.ascontiguousarray(jac[:, d_cols]), u_rows, _index(u_cols))
+        self._f_cols = _index(cols_g)
+        self._f_all0 = np.concatenate([w0, self._f_cw0])
+        self._f_all = np.vstack([w_map, self._f_cw])
         del self._maps                                  # what the fast path does not need
         self._base_set(cols_g)
 
@@ -215,7 +229,8 @@ class ActiveSetQp:
         factorises only its other rows (a handful instead of ~60)."""
         n_s = self.n_w - self.n_u
         base = self.n_rows - n_s + np.arange(n_s)       # bound rows of the slacks
-        lo0, d_cols, jac, u_rows, _ = self._f_bounds[0]
+        hb0, _, jac, u_rows, _ = self._hb
+        lo0 = hb0[:self.n_rows]
         fixed_bound = (not np.any(jac[base] != 0.0) and not np.any(np.isin(u_rows, base))
                        and np.all(lo0[base] == 0.0) and n_s > 0)
         self._base = base if fixed_bound else None
@@ -232,6 +247,8 @@ class ActiveSetQp:
         self._b_t0, self._b_t = t0, t_map
         self._b_w0, self._b_w = self._f_w0 - pc_b @ t0, self._f_w - pc_b @ t_map
         self._b_cw0, self._b_cw = self._f_cw0 - s_xb @ t0, self._f_cw - s_xb @ t_map
+        self._b_all0 = np.concatenate([self._b_w0, self._b_cw0, t0])     # [w~ | C w~ | t], stacked
+        self._b_all = np.vstack([self._b_w, self._b_cw, t_map])
         self._b_s = self._s_full - s_xb @ s_bb_inv @ s_xb.T              # C P~ C'
         self._b_pc_t = self._pc_full_t - pc_b @ s_bb_inv @ s_xb.T         # P~ C'
         self._b_sbb_inv_s_bx = s_bb_inv @ s_xb.T                          # (n_B, n_rows)
@@ -239,22 +256,22 @@ class ActiveSetQp:
         self._b_mask[base] = True
 
     def _data(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> np.ndarray:
-        return np.concatenate([x_init, np.ravel(y_ref), u_prev, np.ravel(leg_lo), np.ravel(leg_hi)])
+        return np.concatenate([x_init, np.asarray(y_ref).reshape(-1), u_prev, np.asarray(leg_lo).reshape(-1),
+                               np.asarray(leg_hi).reshape(-1)])
 
-    def _bounds(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out = []
-        for base, d_cols, jac, u_rows, u_cols in self._f_bounds:
-            b = base + jac @ v[d_cols]
-            b[u_rows] += v[u_cols]
-            out.append(b)
-        return out[0], out[1]
+    def _bounds(self, v: np.ndarray) -> np.ndarray:
+        """The row bounds ``[lo | hi]`` (2 n_rows,) of a step's data vector ``v``."""
+        base, d_cols, jac, u_rows, u_cols = self._hb
+        hb = base + jac @ v[d_cols]
+        hb[u_rows] += v[u_cols]
+        return hb
 
     def vectors(self, x_init, y_ref, u_prev, leg_lo, leg_hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(grad, lo, hi)`` of a step's data (same arguments as :func:`qp_vectors`)."""
         v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi)
         w_free = self._f_w0 + self._f_w @ v[self._f_cols]
-        lo, hi = self._bounds(v)
-        return -(self.p_c @ w_free), lo, hi
+        hb = self._bounds(v)
+        return -(self.p_c @ w_free), hb[:self.n_rows], hb[self.n_rows:]
 
     # -- active set ----------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -283,8 +300,7 @@ class ActiveSetQp:
             self.stats.misses += 1
             return None
         v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi)
-        lo, hi = self._bounds(v)
-        return self._solve(v[self._f_cols], None, lo, hi, x_init)
+        return self._solve(v[self._f_cols], None, self._bounds(v), x_init)
 
     def solve_condensed(self, grad, lo, hi, x_init) -> np.ndarray | None:
         """:meth:`solve` for the condensed vectors (:meth:`condensed` or :meth:`vectors`)."""
@@ -293,13 +309,14 @@ class ActiveSetQp:
             self.stats.misses += 1
             return None
         w_free = -(self._p_inv @ grad)
-        return self._solve(None, (w_free, self._c @ w_free), lo, hi, x_init)
+        return self._solve(None, (w_free, self._c @ w_free), np.concatenate([lo, hi]), x_init)
 
-    def _solve(self, vg, free, lo, hi, x_init) -> np.ndarray | None:
+    def _solve(self, vg, free, h_cat, x_init) -> np.ndarray | None:
         """The active-set loop. ``vg``: the data the gradient depends on (then the unconstrained
         and base-set optima come from the compact maps, each only when needed), or ``free`` =
-        (unconstrained optimum ``w_free``, its rows ``C w_free``)."""
-        h_cat = np.concatenate([lo, hi])
+        (unconstrained optimum ``w_free``, its rows ``C w_free``); ``h_cat`` = ``[lo | hi]``."""
+        n_w, n_rows = self.n_w, self.n_rows
+        lo, hi = h_cat[:n_rows], h_cat[n_rows:]
         act = self.act
         tol_p, tol_d = self.TOL_PRIMAL, self.TOL_DUAL
         based = None                                       # (w~, C w~, t) of the base set
@@ -307,11 +324,12 @@ class ActiveSetQp:
             e = self._entry(act)
             if e is None:
                 break
+            slack = 0.0
             if e.reduced:
                 if based is None:
                     if vg is not None:
-                        based = (self._b_w0 + self._b_w @ vg, self._b_cw0 + self._b_cw @ vg,
-                                 self._b_t0 + self._b_t @ vg)
+                        b_all = self._b_all0 + self._b_all @ vg
+                        based = (b_all[:n_w], b_all[n_w:n_w + n_rows], b_all[n_w + n_rows:])
                     else:
                         w_f, cw_f = free
                         t = np.linalg.solve(self._s_full[np.ix_(self._base, self._base)],
@@ -320,32 +338,31 @@ class ActiveSetQp:
                                  cw_f - self._s_full[:, self._base] @ t, t)
                 w_b, cw_b, t_b = based
                 if e.n_r:
-                    lam_r = e.s_inv @ (cw_b[e.act[:e.n_r]] - h_cat[e.h_idx[:e.n_r]])
+                    lam_r = e.s_inv @ (cw_b[e.act_r] - h_cat[e.h_idx_r])
                     w = w_b - e.pc_t @ lam_r
                     cw = cw_b - e.s_cols @ lam_r           # = C w (C P~ C_R' = S~[:, R])
-                    lam = np.concatenate([lam_r, t_b - e.q @ lam_r])
+                    lam_b = t_b - e.q @ lam_r
+                    worst_d = min(float((lam_r * e.sgn_r).min()), -float(lam_b.max()))
+                    slack = float(np.abs(cw[e.act_r] - h_cat[e.h_idx_r]).max())
                 else:
-                    w, cw, lam = w_b, cw_b, t_b
+                    w, cw, lam_r, lam_b = w_b, cw_b, None, t_b
+                    worst_d = -float(t_b.max())            # base rows are lower bounds: lam <= 0
             else:
                 if free is None:
-                    w_f = self._f_w0 + self._f_w @ vg
-                    free = (w_f, self._f_cw0 + self._f_cw @ vg)
+                    f_all = self._f_all0 + self._f_all @ vg
+                    free = (f_all[:n_w], f_all[n_w:])
                 w_f, cw_f = free
                 if e.act.size:
                     lam = e.s_inv @ (cw_f[e.act] - h_cat[e.h_idx])   # = -S^-1 (h_A + C_A P^-1 grad)
                     w = w_f - e.pc_t @ lam
                     cw = cw_f - e.s_cols @ lam             # = C w (C P^-1 C_A' = S[:, A])
+                    worst_d = float((lam * e.sgn).min())
+                    slack = float(np.abs(cw[e.act] - h_cat[e.h_idx]).max())
                 else:
-                    lam, w, cw = np.zeros(0), w_f, cw_f
+                    lam, w, cw, worst_d = np.zeros(0), w_f, cw_f, 0.0
             v_hi = cw - hi
             v_lo = lo - cw
             worst_hi, worst_lo = float(v_hi.max()), float(v_lo.max())
-            dual = lam * e.sgn
-            if e.act.size:
-                worst_d = float(dual.min())
-                slack = float(np.abs(cw[e.act] - h_cat[e.h_idx]).max())
-            else:
-                worst_d = slack = 0.0
             if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
                 self.act = act
                 self.stats.hits += 1
@@ -360,10 +377,12 @@ class ActiveSetQp:
             # one primal-dual active-set step (all at once): every violated row becomes active at
             # the bound it crosses, every wrong-signed multiplier's row inactive (active rows sit
             # at their bound, so they are never among the violated ones)
+            if e.reduced:
+                lam = lam_b if lam_r is None else np.concatenate([lam_r, lam_b])
             act = act.copy()
             act[v_hi > tol_p] = 1
             act[v_lo > tol_p] = -1
-            act[e.act[dual < -tol_d]] = 0
+            act[e.act[lam * e.sgn < -tol_d]] = 0
         self.stats.misses += 1
         return None
 
@@ -383,10 +402,11 @@ class ActiveSetQp:
             if inv is not None:
                 idx = np.concatenate([rows, base])
                 sgn = act[idx].astype(float)
-                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
-                               np.ascontiguousarray(self._b_pc_t[:, rows]),
+                h_idx = np.where(sgn > 0, idx + self.n_rows, idx)
+                entry = _Entry(idx, sgn, h_idx, inv, np.ascontiguousarray(self._b_pc_t[:, rows]),
                                np.ascontiguousarray(self._b_s[:, rows]), True, len(rows),
-                               np.ascontiguousarray(self._b_sbb_inv_s_bx[:, rows]))
+                               np.ascontiguousarray(self._b_sbb_inv_s_bx[:, rows]),
+                               idx[:len(rows)].copy(), h_idx[:len(rows)].copy(), sgn[:len(rows)].copy())
         else:
             idx = np.flatnonzero(act)
             sgn = act[idx].astype(float)

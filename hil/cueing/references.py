@@ -45,7 +45,7 @@ def motion_is_finite(motion: VehicleMotion) -> bool:
     """True when the specific force and angular velocity of ``motion`` are finite (3,) vectors."""
     f = np.asarray(motion.specific_force_mps2, dtype=float)
     w = np.asarray(motion.angular_velocity_radps, dtype=float)
-    return f.shape == (3,) and w.shape == (3,) and bool(np.all(np.isfinite(f)) and np.all(np.isfinite(w)))
+    return f.shape == (3,) and w.shape == (3,) and bool(np.isfinite(f).all() and np.isfinite(w).all())
 
 
 def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
@@ -191,6 +191,8 @@ class ReferenceModel:
             effect[:, k * nu:(k + 1) * nu] = b
             self._phi[k * ny:(k + 1) * ny] = self._c @ a_pow
             self._gamma[k * ny:(k + 1) * ny] = self._c @ effect
+        # one input held over the whole horizon ("hold" references): Gamma summed over the stages
+        self._gamma_held = self._gamma.reshape(n * ny, n, nu).sum(axis=1)
         self.x = np.zeros(M.NX_REF)
 
     def reset(self) -> None:
@@ -200,6 +202,11 @@ class ReferenceModel:
         """Step the state one cueing period with the vehicle input ``u`` (6,)."""
         a, b = self._step
         self.x = a @ self.x + b @ u
+
+    def outputs_held(self, u: np.ndarray) -> np.ndarray:
+        """:meth:`outputs` for one input ``u`` (6,) held over every stage (the ``"hold"``
+        references) without building the (N, 6) inputs."""
+        return (self._phi @ self.x + self._gamma_held @ u).reshape(len(self._stages), M.NY)
 
     def outputs(self, inputs: np.ndarray) -> np.ndarray:
         """Felt outputs (N, 6) at the ends of the N stages for inputs (N, 6) held per stage."""
