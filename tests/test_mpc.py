@@ -170,9 +170,12 @@ def test_leg_budgets_add_up_to_the_usable_stroke(platform):
     for k in range(120):                # sway, surge and heave demands at once use the legs
         mpc.step(VehicleMotion(np.array([4.0, -5.0, -G - 3.0 * (k < 60)]), np.array([0.2, 0.1, 0.4])))
         lo, hi = mpc._leg_budgets()
-        for sub, (lo_r, hi_r) in zip(mpc.subproblems, mpc._row_budgets(lo, hi)):   # all groups at once
-            want = sub.leg_rows.bounds(lo[mpc.subproblems.index(sub)], hi[mpc.subproblems.index(sub)])
+        fast = mpc._group_row_budgets()              # the step's form, from the free shares directly
+        for gi, (sub, (lo_r, hi_r)) in enumerate(zip(mpc.subproblems, mpc._row_budgets(lo, hi))):
+            want = sub.leg_rows.bounds(lo[gi], hi[gi])               # all groups at once = one by one
             assert np.array_equal(lo_r, want[0]) and np.array_equal(hi_r, want[1])
+            np.testing.assert_allclose(fast[gi][0], want[0], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(fast[gi][1], want[1], rtol=0, atol=1e-14)
         # budgets add up to the usable stroke, corrected by the linearisation error at the
         # predicted pose (exact leg lengths minus the neutral Jacobian's)
         res = mpc._last_leg_residual

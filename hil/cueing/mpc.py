@@ -350,6 +350,18 @@ class MpcCueing:
             cols = np.concatenate([cols, np.repeat(cols[:1], m_max - cols.shape[0], axis=0)], axis=0)
             table[gi] = cols + gi * 12
         self._leg_cols = table.reshape(-1, width)
+        # the same rows for _group_row_budgets: each row's pose Jacobian (its first member, sign
+        # +1) and which free share bounds it: [free_hi | free_lo] column i for a +1 member i, 6 + i
+        # for a -1 member (upper bound), and the other way round (lower bound)
+        leg_j_groups = np.stack([lim.leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
+        per_leg = table - (np.arange(len(self.subproblems)) * 12)[:, None, None]     # 0..11: i or 6 + i
+        self._row_cols_hi = per_leg.reshape(-1, width)
+        self._row_cols_lo = np.where(per_leg < 6, per_leg + 6, per_leg - 6).reshape(-1, width)
+        first = per_leg[:, :, 0] % 6                                                 # first member: sign +1
+        self._row_j = np.stack([leg_j_groups[gi, first[gi]] for gi in range(len(self.subproblems))]
+                               ).reshape(-1, 6).T.copy()                           # (6, groups * m)
+        self._len_hi_soft = lim.l0 + lim.leg_hi
+        self._len_lo_soft = lim.l0 + lim.leg_lo
         self._leg_row_slices = [slice(gi * m_max, gi * m_max + len(sub.leg_rows.rows))
                                 for gi, sub in enumerate(self.subproblems)]
         # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
@@ -420,7 +432,7 @@ class MpcCueing:
             inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                       preview=preview, previous=self._previous)
             y_ref = self.ref_model.outputs(inputs)
-        row_bounds = self._row_budgets(*self._leg_budgets())
+        row_bounds = self._group_row_budgets()
         n = len(self.h_s)
         plan = np.empty((n, M.NU))
         xplan = np.empty((n + 1, M.NX))
@@ -498,15 +510,7 @@ class MpcCueing:
         bound the exact leg lengths to first order around the predicted motion.
         """
         n_g = len(self.subproblems)
-        n = len(self.h_s)
-        if self._xplan is not None:
-            w = self._interp.get(self._plan_age)
-            if w is None:     # linear interpolation in time of the plan's nodes, held beyond
-                w = _interp_matrix(self._node_t, self._node_t[1:] + self._plan_age * self.dt_s)
-                self._interp[self._plan_age] = w
-            pose = w @ self._xplan[:, _POSE_COLS]
-        else:
-            pose = np.tile(self.x[_POSE_COLS], (n, 1))
+        pose = self._predicted_pose()
         total = pose @ self._leg_j.T
         residual = inverse_kinematics(self.platform, pose) - self._lim.l0 - total
         self._last_leg_residual = residual
@@ -516,6 +520,36 @@ class MpcCueing:
         hi = parts + free_hi
         lo = parts - free_lo
         return lo, hi
+
+    def _predicted_pose(self) -> np.ndarray:
+        """(N, 6) pose the last accepted plan predicts for nodes 1..N (its node poses linearly
+        interpolated at the times shifted by the plan's age, held beyond; the current pose when
+        there is no plan)."""
+        if self._xplan is None:
+            return np.tile(self.x[_POSE_COLS], (len(self.h_s), 1))
+        w = self._interp.get(self._plan_age)
+        if w is None:
+            w = _interp_matrix(self._node_t, self._node_t[1:] + self._plan_age * self.dt_s)
+            self._interp[self._plan_age] = w
+        return w @ self._xplan[:, _POSE_COLS]
+
+    def _group_row_budgets(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``_row_budgets(*_leg_budgets())`` in fewer operations (the form the step uses).
+
+        A row of a group is a leg ``i`` (sign +1) or its mirror (sign -1) with the same part
+        ``rowpart`` of the length change; its upper bound is ``rowpart`` plus the smallest free
+        share of its members (``free_hi`` of a +1 member, ``free_lo`` of a -1 member), its lower
+        bound ``rowpart`` minus the smallest of the others; the free shares are the same for
+        every group: ``(len_max_soft - l(p)) / n_groups`` and ``(l(p) - len_min_soft) / n_groups``."""
+        pose = self._predicted_pose()
+        legs = inverse_kinematics(self.platform, pose)
+        self._last_pose_legs = (pose, legs)
+        free = np.concatenate([self._len_hi_soft - legs, legs - self._len_lo_soft], axis=1)
+        free *= 1.0 / len(self.subproblems)
+        rowpart = pose @ self._row_j                       # (N, groups * m)
+        hi = rowpart + free[:, self._row_cols_hi].min(axis=2)
+        lo = rowpart - free[:, self._row_cols_lo].min(axis=2)
+        return [(lo[:, sl], hi[:, sl]) for sl in self._leg_row_slices]
 
     def _row_budgets(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per-leg budgets (groups, N, 6) -> each group's leg-row bounds (N, m_g), as
