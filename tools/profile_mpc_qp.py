@@ -8,7 +8,8 @@ Runs the MPC (default parameters, or ``--set grid=[[3,0.01],[5,0.2]]`` style ove
 (:func:`hil.cueing.mpc_model.axis_groups`), the QP size, the solve time p50/p99 (ms) and the
 interior-point iterations p50/p99, then the same for the sum over groups and for the whole step
 (references, leg budgets, vectors, limit check). This is where a faster formulation has to start
-(README, "Performance").
+(README, "Performance"). It profiles PIQP, so the active-set hot start is off unless
+``--set hot_start=true`` is given (then the times are the hot start's, the iterations PIQP's last).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         if not _:
             ap.error(f"--set: expected KEY=VALUE, found {item!r}")
         params[key.strip()] = json.loads(value)
+    params.setdefault("hot_start", False)      # PIQP's cost per group QP (the hot start skips it)
     mpc = create(params, None, 0.01)
     man = manoeuvres.manoeuvre(args.manoeuvre, 0.01)
     times, iters, steps = [], [], []
