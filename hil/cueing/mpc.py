@@ -353,19 +353,18 @@ class MpcCueing:
         # the same rows for _group_row_budgets: each row's pose Jacobian (its first member, sign
         # +1) and which free share bounds it: [free_hi | free_lo] column i for a +1 member i, 6 + i
         # for a -1 member (upper bound), and the other way round (lower bound)
-        leg_j_groups = np.stack([lim.leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
+        # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
+        self._leg_j_groups = np.stack([self._leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
         per_leg = table - (np.arange(len(self.subproblems)) * 12)[:, None, None]     # 0..11: i or 6 + i
         self._row_cols_hi = per_leg.reshape(-1, width)
         self._row_cols_lo = np.where(per_leg < 6, per_leg + 6, per_leg - 6).reshape(-1, width)
         first = per_leg[:, :, 0] % 6                                                 # first member: sign +1
-        self._row_j = np.stack([leg_j_groups[gi, first[gi]] for gi in range(len(self.subproblems))]
+        self._row_j = np.stack([self._leg_j_groups[gi, first[gi]] for gi in range(len(self.subproblems))]
                                ).reshape(-1, 6).T.copy()                           # (6, groups * m)
         self._len_hi_soft = lim.l0 + lim.leg_hi
         self._len_lo_soft = lim.l0 + lim.leg_lo
         self._leg_row_slices = [slice(gi * m_max, gi * m_max + len(sub.leg_rows.rows))
                                 for gi, sub in enumerate(self.subproblems)]
-        # the leg Jacobian with the columns of other groups' DOFs zeroed, (groups, 6 legs, 6 DOFs)
-        self._leg_j_groups = np.stack([self._leg_j * np.isin(np.arange(6), g.dofs) for g in self.groups])
         # every box limit of a setpoint at once: [pose, rate, accel, tilt rates] (NaN fails)
         tol, tilt = LIMIT_TOL, params.tilt_rate_max_radps
         pf = platform
