@@ -2,8 +2,8 @@
 
 Where a vehicle's motion becomes a platform setpoint::
 
-    scenario -> vehicle FMU -> hil.cueing (MPC / washout) -> hil.kinematics (inverse)
-             -> hil.link (CAN frames) -> hil.platform_node -> platform FMU
+    scenario -> vehicle FMU -> hil.cueing (MPC / washout) -> hil.platform.kinematics (inverse)
+             -> hil.can.link (CAN frames) -> hil.node.node -> platform FMU
 
 See ``docs/conventions.md`` for units, axes, frames and signs.
 """

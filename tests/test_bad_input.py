@@ -1,6 +1,6 @@
 """The bad-input matrix: every malformed input to ``hil run`` is one clear line and exit code 2.
 
-Each case is run through the real CLI entry point (in-process, ``hil.cli.main``); none may crash,
+Each case is run through the real CLI entry point (in-process, ``hil.cli.main.main``); none may crash,
 hang, or create a run folder. Random bytes as CAN frames into the node are in
 tests/test_platform_node.py (hypothesis), NaN in the vehicle motion in tests/test_mpc.py and
 tests/test_washout.py.
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.cli import main
+from hil.cli.main import main
 
 ME_ONLY_MD = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="me" guid="{00000000-0000-0000-0000-000000000001}">

@@ -11,11 +11,11 @@ import can
 import numpy as np
 import pytest
 
-from hil.bench import run_bench
-from hil.bench_config import load_bench_config
+from hil.bench.bench import run_bench
+from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
-from hil.link import LinkCodec
-from hil.recording import read_trace
+from hil.can.link import LinkCodec
+from hil.analysis.recording import read_trace
 
 SHORT = ["run.duration_s=2.0"]
 
@@ -58,7 +58,7 @@ def test_end_to_end_run_completes_within_limits(runs, algo):
 
 
 def test_legs_stay_inside_stroke_and_rate_limits(runs):
-    from hil.kinematics import load_platform
+    from hil.platform.kinematics import load_platform
     cfg = load_platform()
     for run_dir, _ in runs.values():
         names, _, data = read_trace(run_dir / "trace.csv")
@@ -142,7 +142,7 @@ def _write_bad_telemetry(tmp_path: Path) -> Path:
 
 
 def test_cli_bad_scenario_csv_and_fmu_that_does_not_fill_the_role(tmp_path):
-    from hil.fmus import build
+    from hil.fmi.build import build
     scen = _write_bad_telemetry(tmp_path)
     out = tmp_path / "run1"
     proc = subprocess.run([sys.executable, "-m", "hil", "run", "--set", f'run.scenario="{scen}"', "--out", str(out),

@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-import hil.report
-from hil.bench import NODE_STATES, run_bench
-from hil.bench_config import load_bench_config
-from hil.faults import KINDS
-from hil.kinematics import load_platform
-from hil.platform_node import REJECT_REASONS, NodeParams
-from hil.recording import read_trace
+import hil.analysis.report
+from hil.bench.bench import NODE_STATES, run_bench
+from hil.config.bench import load_bench_config
+from hil.bench.faults import KINDS
+from hil.platform.kinematics import load_platform
+from hil.node.node import REJECT_REASONS, NodeParams
+from hil.analysis.recording import read_trace
 
 REPO = Path(__file__).resolve().parents[1]
 PLATFORM = load_platform()
@@ -79,7 +79,7 @@ class Run:
 @pytest.fixture(scope="module", autouse=True)
 def _no_html_report():
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(hil.report, "write_report", lambda run_dir: run_dir)
+        mp.setattr(hil.analysis.report, "write_report", lambda run_dir: run_dir)
         yield
 
 

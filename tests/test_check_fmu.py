@@ -8,8 +8,8 @@ import zipfile
 import pytest
 
 import hil
-from hil.check_fmu import check_fmu, main
-from hil.fmus import build, ensure_fmu
+from hil.fmi.check import check_fmu, main
+from hil.fmi.build import build, ensure_fmu
 
 MODELS = hil.REPO_ROOT / "tests" / "fmu_models"
 

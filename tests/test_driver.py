@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.config import from_dict
-from hil.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
+from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
 from hil.errors import ConfigError
-from hil.scenarios import load_scenario, profile_travel_time_s
+from hil.scenario.scenarios import load_scenario, profile_travel_time_s
 
 
 def bicycle_run(driver, path, v0, duration_s, dt=0.01, y0=0.0, psi0=0.0):

@@ -1,4 +1,4 @@
-"""Pose rates and accelerations from sampled poses and measured legs (hil.estimation)."""
+"""Pose rates and accelerations from sampled poses and measured legs (hil.platform.estimation)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hil.estimation import LegFeedbackPlatform, PoseDifferentiator
-from hil.kinematics import head_motion, inverse_kinematics, load_platform
+from hil.platform.estimation import LegFeedbackPlatform, PoseDifferentiator
+from hil.platform.kinematics import head_motion, inverse_kinematics, load_platform
 
 DT = 0.001
 

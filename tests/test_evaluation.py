@@ -8,9 +8,9 @@ import pytest
 import hil.cueing
 from hil.cueing.base import PlatformSetpoint
 from hil.errors import ConfigError
-from hil.evaluation import CHANNELS, channel_metrics, compute_metrics, evaluate
-from hil.kinematics import load_platform
-from hil.manoeuvres import NAMES, load_motion_csv, manoeuvre
+from hil.analysis.evaluation import CHANNELS, channel_metrics, compute_metrics, evaluate
+from hil.platform.kinematics import load_platform
+from hil.scenario.manoeuvres import NAMES, load_motion_csv, manoeuvre
 
 CFG = load_platform()
 DT = 0.01
@@ -95,7 +95,7 @@ def test_evaluate_pure_surge_platform_reproduces_its_acceleration():
     vel = -0.5 / (2 * np.pi * 0.8) * np.cos(2 * np.pi * 0.8 * t) + 0.5 / (2 * np.pi * 0.8)
     poses, rates, accels = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
     accels[:, 0], rates[:, 0] = acc, vel
-    from hil.manoeuvres import Manoeuvre
+    from hil.scenario.manoeuvres import Manoeuvre
     f = np.tile([0.0, 0.0, -9.81], (n, 1))
     f[:, 0] = acc
     man = Manoeuvre("surge", t, f, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 2)))

@@ -1,7 +1,7 @@
-"""hil.faults: the [faults] schema and every injector function, on synthetic frames.
+"""hil.bench.faults: the [faults] schema and every injector function, on synthetic frames.
 
-Frames come from hil.link (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
-hil.platform_node.PlatformNode, so "a correct receiver rejects it" is checked against the node.
+Frames come from hil.can.link (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
+hil.node.node.PlatformNode, so "a correct receiver rejects it" is checked against the node.
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil import REPO_ROOT
-from hil.bench_config import load_bench_config
+from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
-from hil.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
-from hil.link import LinkCodec, LinkSender
-from hil.platform_node import LegLimits, NodeParams, PlatformNode
+from hil.bench.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
+from hil.can.link import LinkCodec, LinkSender
+from hil.node.node import LegLimits, NodeParams, PlatformNode
 
 DT = 0.001
 CODEC = LinkCodec(1.2)

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from hil.errors import FmuError, FmuStepError
-from hil.fmu_slave import FmuSlave, MockSlave
-from hil.master import Execution, FunctionBlock, SlaveBlock
-from hil.recording import TraceRecorder, read_trace
+from hil.fmi.slave import FmuSlave, MockSlave
+from hil.cosim.master import Execution, FunctionBlock, SlaveBlock
+from hil.analysis.recording import TraceRecorder, read_trace
 
 # ------------------------------------------------------------------------------- the probe FMU
 # y' = gain*u (exact for piecewise-constant u); fail_mode 1 -> the step returns Discard, 2 -> Error.
@@ -105,7 +105,7 @@ Status model_update_outputs(ModelInstance *comp) { outputs(comp); return OK; }
 
 @pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
 def probe_fmu(request, tmp_path_factory) -> Path:
-    fmus = pytest.importorskip("hil.fmus", reason="hil.fmus (FMU builder) not available yet")
+    fmus = pytest.importorskip("hil.fmi.build", reason="hil.fmi.build (FMU builder) not available yet")
     import hil
 
     framework = getattr(fmus, "FRAMEWORK_DIR", hil.REPO_ROOT / "fmus" / "framework")

@@ -1,4 +1,4 @@
-"""hil.fmus and fmus/framework: build the oscillator test model as FMI 2 and FMI 3 FMUs, validate,
+"""hil.fmi.build and fmus/framework: build the oscillator test model as FMI 2 and FMI 3 FMUs, validate,
 simulate against the analytic damped-oscillator solution, FMU state rollback, source-FMU rebuild,
 error statuses, staleness, malformed variables.toml, missing tools."""
 
@@ -20,7 +20,7 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 import hil
-from hil import fmus
+from hil.fmi import build as fmus
 from hil.errors import BuildError, ConfigError
 
 OSC = hil.REPO_ROOT / "tests" / "fmu_models" / "oscillator"

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.bench_config import load_bench_config
-from hil.recording import read_trace
-from hil.regress import compare_traces, load_tolerances
+from hil.config.bench import load_bench_config
+from hil.analysis.recording import read_trace
+from hil.analysis.regress import compare_traces, load_tolerances
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 TOLERANCES = GOLDEN / "tolerances.toml"
@@ -55,13 +55,13 @@ def test_golden_matches_its_config(config):
 @pytest.fixture
 def no_report(monkeypatch):
     """The golden compares the trace; the HTML report (tested in test_report.py) costs ~1.7 s a run."""
-    import hil.report
-    monkeypatch.setattr(hil.report, "write_report", lambda run_dir: None)
+    import hil.analysis.report
+    monkeypatch.setattr(hil.analysis.report, "write_report", lambda run_dir: None)
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
 def test_rerun_matches_golden(config, tmp_path, no_report):
-    from hil.bench import run_bench
+    from hil.bench.bench import run_bench
 
     run_dir, summary = run_bench(load_bench_config(config), tmp_path / "run")
     assert summary["status"] == "completed", summary["reason"]

@@ -1,4 +1,4 @@
-"""hil.kinematics: identities (IK then FK), Jacobian vs finite differences, head-motion physics
+"""hil.platform.kinematics: identities (IK then FK), Jacobian vs finite differences, head-motion physics
 (seed eq. 2.28), the data-sheet envelope against the leg stroke, and bad-input errors."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import ConfigError, KinematicsError
-from hil.kinematics import (DEFAULT_PLATFORM, euler_rate_matrix, forward_kinematics, head_motion,
+from hil.platform.kinematics import (DEFAULT_PLATFORM, euler_rate_matrix, forward_kinematics, head_motion,
                             in_workspace, inverse_kinematics, inverse_kinematics_checked,
                             leg_jacobian, load_platform, rotation_matrix)
 
@@ -280,7 +280,7 @@ def test_fmu_parameters_from_file():
 def test_leg_length_fast_paths_equal_the_generic_leg_vectors():
     """inverse_kinematics' one-pose and many-pose paths agree with the leg vectors of _legs
     (the form the Jacobian and forward kinematics use) for any pose, including a 3-D batch."""
-    from hil.kinematics import _legs
+    from hil.platform.kinematics import _legs
     cfg = load_platform()
     rng = np.random.default_rng(11)
     poses = rng.normal(scale=[0.1, 0.1, 0.05, 0.3, 0.3, 0.5], size=(2, 7, 6))

@@ -1,4 +1,4 @@
-"""hil.link: CRC, DBC encode/decode, the sender's counters, the python-can wrapper and bus load."""
+"""hil.can.link: CRC, DBC encode/decode, the sender's counters, the python-can wrapper and bus load."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.errors import ConfigError
-from hil.link import (CRC8_TABLE, FAULTS, REQUESTS, STATES, CanLink, CompiledFrame, LinkCodec, LinkEncodeError,
+from hil.can.link import (CRC8_TABLE, FAULTS, REQUESTS, STATES, CanLink, CompiledFrame, LinkCodec, LinkEncodeError,
                       LinkSender, crc8_sae_j1850, e2e_crc, frame_bits)
 
 NEUTRAL = (1.2, 1.21, 1.19, 1.2, 1.205, 1.195)
@@ -335,7 +335,7 @@ def test_canlink_log_decodes_with_the_dbc(tmp_path, suffix):
 def test_fast_blf_logging_writes_the_same_file_as_python_can(tmp_path, max_container_size):
     """The packed BLF path and BLFWriter.on_message_received give byte-identical files (containers
     flushed mid-run included), for sent and received, standard, extended and remote frames."""
-    from hil.link import _fast_blf_logger
+    from hil.can.link import _fast_blf_logger
 
     frames = []
     for k in range(300):
@@ -362,7 +362,7 @@ def test_fast_blf_logging_writes_the_same_file_as_python_can(tmp_path, max_conta
 
 def test_fast_virtual_bus_interoperates_with_python_can_virtual_bus():
     import can
-    from hil.link import FastVirtualBus
+    from hil.can.link import FastVirtualBus
 
     fast = FastVirtualBus(channel="interop-x", preserve_timestamps=True)
     plain = can.Bus(interface="virtual", channel="interop-x", preserve_timestamps=True)

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import ConfigError, HilError
-from hil.master import (AsFastAsPossible, Execution, FunctionBlock, FunctionManipulator,
+from hil.cosim.master import (AsFastAsPossible, Execution, FunctionBlock, FunctionManipulator,
                         FunctionObserver, Observer, RealTime, RealTimeOverrun, SlaveBlock)
 
 

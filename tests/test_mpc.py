@@ -16,7 +16,7 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcCueing, MpcParams, create, setpoint_violation
 from hil.errors import ConfigError
-from hil.kinematics import inverse_kinematics, load_platform
+from hil.platform.kinematics import inverse_kinematics, load_platform
 from hil.perception import VestibularParams
 
 G = 9.81

@@ -6,12 +6,12 @@ import numpy as np
 import piqp
 import pytest
 
-from hil import manoeuvres
+from hil.scenario import manoeuvres
 from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, new_solver
 from hil.cueing.mpc_active import ActiveSetQp
-from hil.kinematics import load_platform
+from hil.platform.kinematics import load_platform
 
 G = 9.81
 SMALL_GRID = ((10, 0.01), (5, 0.05), (6, 0.2))

@@ -1,4 +1,4 @@
-"""The Stewart-platform FMU (fmus/stewart_platform) against hil.kinematics and the leg limits.
+"""The Stewart-platform FMU (fmus/stewart_platform) against hil.platform.kinematics and the leg limits.
 
 The FMU is driven through fmpy's low-level FMU2Slave (one instance per module, rewound with FMU
 state), so these tests check the C model itself, not the bench's slave wrapper.
@@ -20,8 +20,8 @@ from fmpy.validation import validate_fmu
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.fmus import ensure_fmu
-from hil.kinematics import DEFAULT_PLATFORM, head_motion, in_workspace, inverse_kinematics, load_platform
+from hil.fmi.build import ensure_fmu
+from hil.platform.kinematics import DEFAULT_PLATFORM, head_motion, in_workspace, inverse_kinematics, load_platform
 
 CFG = load_platform()
 G = CFG.gravity_mps2
@@ -124,7 +124,7 @@ def test_fmi3_build_validates():
 @pytest.mark.parametrize("fmi_version", [2, 3])
 def test_simulate_one_leg_step_settles_on_forward_kinematics(fmi_version):
     """fmpy's own simulate_fmu, FMI 2 and 3: leg 1 commanded to 1.3 m; the pose is FK of the legs."""
-    from hil.kinematics import forward_kinematics
+    from hil.platform.kinematics import forward_kinematics
     r = simulate_fmu(str(ensure_fmu("stewart_platform", fmi_version=fmi_version)), stop_time=2.0,
                      step_size=0.001, output_interval=0.01, start_values={"leg1_len_setpoint_m": 1.3})
     legs = CFG.neutral_leg_len_m.copy()
@@ -156,7 +156,7 @@ def test_simulate_10_s_at_rest_stays_neutral(fmu_file):
     assert np.all(r["limit_flags"] == 0)
 
 
-# ---- kinematics: FMU forward kinematics vs hil.kinematics inverse kinematics -----------------
+# ---- kinematics: FMU forward kinematics vs hil.platform.kinematics inverse kinematics -----------------
 
 def _pose_strategy(frac: float):
     lo, hi = CFG.pos_min * frac, CFG.pos_max * frac
@@ -206,9 +206,9 @@ def test_static_pitch_gives_seed_eq_2_28(platform):
 
 
 def test_head_motion_in_motion_matches_python(platform):
-    """While moving, the FMU's head outputs equal hil.kinematics.head_motion of its own pose,
+    """While moving, the FMU's head outputs equal hil.platform.kinematics.head_motion of its own pose,
     pose rate and pose acceleration, and the pose rate equals J^-1 times the leg velocities."""
-    from hil.kinematics import leg_jacobian
+    from hil.platform.kinematics import leg_jacobian
     platform.rewind()
     platform.set_legs(inverse_kinematics(CFG, [0.1, -0.08, -0.05, 0.1, 0.15, -0.2]))
     for _ in range(12):

@@ -1,4 +1,4 @@
-"""hil.platform_node: frame checks, state machine, watchdog, e-stop, and the never-past-the-limits core."""
+"""hil.node.node: frame checks, state machine, watchdog, e-stop, and the never-past-the-limits core."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from hypothesis import given, settings, strategies as st
 
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
-from hil.link import LinkCodec, LinkSender
-from hil.platform_node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
+from hil.can.link import LinkCodec, LinkSender
+from hil.node.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
 LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)

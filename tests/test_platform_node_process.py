@@ -16,9 +16,9 @@ import time
 import numpy as np
 import pytest
 
-from hil.bench import run_bench
-from hil.bench_config import load_bench_config
-from hil.recording import read_trace
+from hil.bench.bench import run_bench
+from hil.config.bench import load_bench_config
+from hil.analysis.recording import read_trace
 
 pytest.importorskip("can_remote")
 

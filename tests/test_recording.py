@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import HilError
-from hil.master import Execution, FunctionBlock
-from hil.recording import TraceError, TraceExistsError, TraceRecorder, read_trace, units_path
+from hil.cosim.master import Execution, FunctionBlock
+from hil.analysis.recording import TraceError, TraceExistsError, TraceRecorder, read_trace, units_path
 
 
 def _oscillator_bench(path, n_ticks, fail_at=None, interrupt_at=None, period=1, **kw):

@@ -83,7 +83,7 @@ def test_motion_is_finite():
 
 # ---- seed methods 2 and 3: the linear bicycle model -------------------------------------------
 
-from hil.bicycle import BicycleParams, steady_state_yaw_rate_gain  # noqa: E402
+from hil.scenario.bicycle import BicycleParams, steady_state_yaw_rate_gain  # noqa: E402
 
 predict_inputs = R.predict_inputs
 
@@ -92,7 +92,7 @@ GRID = np.array([0.01] * 10 + [0.05] * 10 + [0.2] * 10)
 
 def _cornering(vx=20.0, delta=0.02, r=None, fy=None):
     """A consistent motion just after a steer step: the model's own instantaneous a_y and r."""
-    from hil.bicycle import lateral_state_space
+    from hil.scenario.bicycle import lateral_state_space
     p = BicycleParams.from_vehicle_fmu_defaults()
     a, b, c, d = lateral_state_space(p, vx)
     ay0 = float(d[0, 0] * delta) if fy is None else fy

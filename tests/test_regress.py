@@ -1,4 +1,4 @@
-"""hil.regress: grid and tube comparison of traces, tolerance files, exit codes, JUnit XML."""
+"""hil.analysis.regress: grid and tube comparison of traces, tolerance files, exit codes, JUnit XML."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.errors import ConfigError
-from hil.regress import (RegressError, Tolerances, Trace, compare_traces, load_tolerances, main)
+from hil.analysis.regress import (RegressError, Tolerances, Trace, compare_traces, load_tolerances, main)
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden"
@@ -43,13 +43,13 @@ REF = GOLDEN / "accel_brake_washout.csv"
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Two bench runs of the same short config (telemetry replay, washout, 0.5 s at 100 Hz)."""
-    import hil.report
-    from hil.bench import run_bench
-    from hil.bench_config import load_bench_config
+    import hil.analysis.report
+    from hil.bench.bench import run_bench
+    from hil.config.bench import load_bench_config
 
     base = tmp_path_factory.mktemp("runs")
     mp = pytest.MonkeyPatch()
-    mp.setattr(hil.report, "write_report", lambda run_dir: None)   # the trace is what we compare
+    mp.setattr(hil.analysis.report, "write_report", lambda run_dir: None)   # the trace is what we compare
     try:
         out = []
         for k in range(2):
@@ -65,7 +65,7 @@ def runs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def golden_trace():
-    from hil.recording import read_trace
+    from hil.analysis.recording import read_trace
     names, units, data = read_trace(REF)
     assert data.shape[0] == 151
     return Trace(names, units, data, str(REF))

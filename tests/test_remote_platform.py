@@ -14,12 +14,12 @@ import threading
 import numpy as np
 import pytest
 
-from hil.bench import run_bench
-from hil.bench_config import load_bench_config
-from hil.kinematics import load_platform
-from hil.link import CanLink, LinkCodec
-from hil.platform_node import NodeParams, PlatformNode
-from hil.recording import read_trace
+from hil.bench.bench import run_bench
+from hil.config.bench import load_bench_config
+from hil.platform.kinematics import load_platform
+from hil.can.link import CanLink, LinkCodec
+from hil.node.node import NodeParams, PlatformNode
+from hil.analysis.recording import read_trace
 
 CHANNEL = "hil-remote-test-bus"
 

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from hil.report import LEG_COLUMNS, ReportError, write_report
+from hil.analysis.report import LEG_COLUMNS, ReportError, write_report
 
 
 def _synthetic_trace(n=400, dt=0.01):

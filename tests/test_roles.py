@@ -1,4 +1,4 @@
-"""hil.roles and hil.mapping: unit conversion, mapping errors, a third-party platform FMU (other
+"""hil.signals and hil.fmi.mapping: unit conversion, mapping errors, a third-party platform FMU (other
 names and units, no head motion) and a pose-setpoint FMU driven through the bench, compared with
 our own platform FMU; FMI 2 vs FMI 3 bench traces."""
 
@@ -11,14 +11,14 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import hil
-from hil.bench import run_bench
-from hil.bench_config import load_bench_config
+from hil.bench.bench import run_bench
+from hil.config.bench import load_bench_config
 from hil.errors import ConfigError, FmuError
-from hil.fmus import build, ensure_fmu
-from hil.kinematics import forward_kinematics, head_motion, inverse_kinematics, load_platform
-from hil.mapping import open_role_slave, svf_matrices, unit_conversion
-from hil.recording import read_trace
-from hil.roles import PLATFORM, PLATFORM_POSE, VEHICLE, role_for
+from hil.fmi.build import build, ensure_fmu
+from hil.platform.kinematics import forward_kinematics, head_motion, inverse_kinematics, load_platform
+from hil.fmi.mapping import open_role_slave, svf_matrices, unit_conversion
+from hil.analysis.recording import read_trace
+from hil.signals import PLATFORM, PLATFORM_POSE, VEHICLE, role_for
 
 MODELS = hil.REPO_ROOT / "tests" / "fmu_models"
 #: The mapping that makes tests/fmu_models/thirdparty_platform fill the platform role.
@@ -44,7 +44,7 @@ def fmus(tmp_path_factory):
 # ---- roles -----------------------------------------------------------------------------------
 
 def test_roles_cover_what_the_bench_reads():
-    from hil.bench import PLATFORM_INPUTS, PLATFORM_INT_OUTPUTS, PLATFORM_OUTPUTS, VEHICLE_INPUTS, VEHICLE_OUTPUTS
+    from hil.bench.bench import PLATFORM_INPUTS, PLATFORM_INT_OUTPUTS, PLATFORM_OUTPUTS, VEHICLE_INPUTS, VEHICLE_OUTPUTS
     assert VEHICLE.names("input") == list(VEHICLE_INPUTS)
     assert set(VEHICLE_OUTPUTS) <= set(VEHICLE.names("output"))
     assert PLATFORM.names("input") == list(PLATFORM_INPUTS)
@@ -93,7 +93,7 @@ def test_conversion_round_trip(x, units):
 
 def test_thirdparty_values_convert_both_ways(fmus):
     """Inputs SI -> mm stroke (read back from the FMU), outputs mm/deg -> SI (against FK)."""
-    from hil.fmu_slave import FmuSlave
+    from hil.fmi.slave import FmuSlave
     cfg = load_platform()
     s = open_role_slave(fmus["thirdparty_platform"], "platform", THIRDPARTY_MAPPING, platform_cfg=cfg)
     try:
@@ -149,7 +149,7 @@ def test_bad_mapping_keys_are_config_errors(fmus):
 
 
 def test_our_fmus_open_as_plain_slaves():
-    from hil.fmu_slave import FmuSlave
+    from hil.fmi.slave import FmuSlave
     cfg = load_platform()
     for path, role, d in ((ensure_fmu("stewart_platform", 2), "platform", cfg.fmu_parameters()),
                           (ensure_fmu("vehicle", 2), "vehicle", {})):

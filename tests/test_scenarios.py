@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hil.errors import ConfigError
-from hil.scenarios import (EXAMPLE_TELEMETRY, SCENARIO_DIR, SignalSpec, Telemetry, example_telemetry_text,
+from hil.scenario.scenarios import (EXAMPLE_TELEMETRY, SCENARIO_DIR, SignalSpec, Telemetry, example_telemetry_text,
                            list_scenarios, load_scenario, profile_travel_time_s)
 
 SHIPPED = {"accel_brake", "step_steer", "sine_steer", "double_lane_change", "slalom", "country_road",
@@ -176,7 +176,7 @@ def test_telemetry_missing_column_suggests_near_miss(tmp_path):
 
 def _vehicle_fmu():
     try:
-        from hil.fmus import ensure_fmu
+        from hil.fmi.build import ensure_fmu
         return ensure_fmu("vehicle")
     except Exception as exc:  # noqa: BLE001 - FMU not buildable here: the kinematic tests still run
         pytest.skip(f"vehicle FMU not available: {exc}")

@@ -1,4 +1,4 @@
-"""The vehicle FMU (fmus/vehicle) against physics, and hil.bicycle (the linear reference model).
+"""The vehicle FMU (fmus/vehicle) against physics, and hil.scenario.bicycle (the linear reference model).
 
 Axes: x forward, y right, z down; positive steering turns right (r > 0, a_y > 0).
 """
@@ -13,10 +13,10 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import hil
-from hil import bicycle
+from hil.scenario import bicycle
 from hil.errors import FmuError
-from hil.fmu_slave import FmuSlave
-from hil.fmus import ensure_fmu
+from hil.fmi.slave import FmuSlave
+from hil.fmi.build import ensure_fmu
 
 fmpy = pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
@@ -104,7 +104,7 @@ def steady_turn(unzipped, speed_mps, swa_rad, duration_s=4.0, params=None):
     return out
 
 
-# ---- hil.bicycle on its own --------------------------------------------------------------------
+# ---- hil.scenario.bicycle on its own --------------------------------------------------------------------
 
 def test_bicycle_defaults_follow_the_fmu_parameters():
     starts = toml_starts()

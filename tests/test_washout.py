@@ -11,7 +11,7 @@ import hil.cueing
 from hil.cueing.base import VehicleMotion
 from hil.cueing.washout import WashoutParams, rotational_filter, translational_filter
 from hil.errors import ConfigError
-from hil.kinematics import head_motion, inverse_kinematics, load_platform
+from hil.platform.kinematics import head_motion, inverse_kinematics, load_platform
 
 CFG = load_platform()
 G = 9.81

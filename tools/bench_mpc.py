@@ -1,7 +1,7 @@
 """Benchmark of the MPC cueing algorithm: QP solve times, and OSQP on the identical QPs.
 
 Runs the default MPC (100 Hz, non-uniform horizon >= 2 s) over a long manoeuvre
-(``hil.manoeuvres`` "mixed_drive" by default), records every QP it solved (one per axis group
+(``hil.scenario.manoeuvres`` "mixed_drive" by default), records every QP it solved (one per axis group
 and step), reports the QP solve time per step (p50/p99/max of the QP solves alone, all groups:
 the active-set hot start, and PIQP where it hands over; and of the whole step) and how many group
 QPs each solved; then the same run with ``hot_start = false`` (PIQP alone) for comparison; then
@@ -16,7 +16,7 @@ Usage::
 
     python tools/bench_mpc.py [--manoeuvre NAME] [--steps N] [--osqp-samples K] [--json PATH]
 
-BLAS is kept to one thread, as in the bench (``hil.bench.Bench.run``).
+BLAS is kept to one thread, as in the bench (``hil.bench.bench.Bench.run``).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import piqp
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-from hil import manoeuvres
+from hil.scenario import manoeuvres
 from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import create, new_solver

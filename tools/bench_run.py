@@ -10,7 +10,7 @@ setpoint frames over the virtual CAN bus) once with ``cueing.algorithm = "mpc"``
 wall time of the run loop) and the mean cost per 1 ms tick of each part of the loop, from the
 master's per-block accounting:
 
-    fmu_vehicle, fmu_platform   FMU set + doStep + get (through hil.fmu_slave)
+    fmu_vehicle, fmu_platform   FMU set + doStep + get (through hil.fmi.slave)
     cueing                      the algorithm's step (MPC solve) + inverse kinematics, per tick
     can_tx                      setpoint interpolation, DBC encode + CRC, python-can send, log
     node                        python-can drain, frame checks, node state machine and limiter
@@ -27,7 +27,7 @@ under ``runs``. Shared VMs change speed by tens of percent from one second to th
 alone can land anywhere in that range, the median of a few taken in turns is what to compare.
 
 Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core (BLAS is kept
-to one thread during a run, see ``hil.bench.Bench.run``).
+to one thread during a run, see ``hil.bench.bench.Bench.run``).
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil.bench import run_bench  # noqa: E402
-from hil.bench_config import load_bench_config  # noqa: E402
+from hil.bench.bench import run_bench  # noqa: E402
+from hil.config.bench import load_bench_config  # noqa: E402
 
 GROUPS = {"fmu_vehicle": ("vehicle",), "fmu_platform": ("platform",), "cueing": ("cueing",),
           "can_tx": ("link_tx",), "node": ("node",), "perception": ("perception",),

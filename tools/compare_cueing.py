@@ -1,6 +1,6 @@
 """Compare cueing algorithms (MPC vs classical washout) offline on the synthetic manoeuvres.
 
-Each algorithm runs on an ideal kinematic platform (:func:`hil.evaluation.evaluate`); the MPC
+Each algorithm runs on an ideal kinematic platform (:func:`hil.analysis.evaluation.evaluate`); the MPC
 gets the true future motion as preview (its reference method decides whether it uses it).
 
     python tools/compare_cueing.py [--manoeuvres accel_step,braking,...] [--algorithms mpc,washout]
@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 import hil.cueing
-from hil.evaluation import CHANNELS, evaluate
-from hil.kinematics import load_platform
-from hil.manoeuvres import NAMES, manoeuvre
+from hil.analysis.evaluation import CHANNELS, evaluate
+from hil.platform.kinematics import load_platform
+from hil.scenario.manoeuvres import NAMES, manoeuvre
 
 DEFAULT_MANOEUVRES = ("accel_step", "accel_ramp", "braking", "sine_steer", "lane_change")
 SHORT = {"felt_f_x": "f_x", "felt_f_y": "f_y", "felt_f_z": "f_z",

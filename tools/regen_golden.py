@@ -55,7 +55,7 @@ def new_config(name: str, sets: list[str], golden_dir: Path = GOLDEN_DIR) -> Pat
     """Write ``golden_dir/NAME.toml`` from ``--set`` overrides (validated first); refuse to overwrite."""
     import tomli_w
 
-    from hil.bench_config import apply_sets, load_bench_config
+    from hil.config.bench import apply_sets, load_bench_config
 
     path = golden_dir / f"{name}.toml"
     if path.exists():
@@ -75,8 +75,8 @@ def new_config(name: str, sets: list[str], golden_dir: Path = GOLDEN_DIR) -> Pat
 
 def run_golden(config: Path, out_dir: Path) -> tuple[Path, dict]:
     """Run the bench on a golden config into ``out_dir`` (created); return (trace.csv, summary)."""
-    from hil.bench import run_bench
-    from hil.bench_config import load_bench_config
+    from hil.bench.bench import run_bench
+    from hil.config.bench import load_bench_config
 
     run_dir, summary = run_bench(load_bench_config(config), out_dir)
     return run_dir / "trace.csv", summary
@@ -84,7 +84,7 @@ def run_golden(config: Path, out_dir: Path) -> tuple[Path, dict]:
 
 def describe_change(new_trace: Path, old_csv: Path) -> tuple[bool, list[str]]:
     """(changed, lines): how the new trace differs from the old golden, per signal."""
-    from hil.regress import RegressError, compare_traces, load_tolerances
+    from hil.analysis.regress import RegressError, compare_traces, load_tolerances
 
     if not old_csv.is_file():
         return True, ["new"]

@@ -51,7 +51,7 @@ def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = N
     """Build the algorithm registered as ``name``.
 
     ``params`` is the algorithm's parameter table (``[cueing.<name>]`` in a config; unknown keys
-    are errors), ``platform`` the :class:`hil.kinematics.PlatformConfig` whose limits it must
+    are errors), ``platform`` the :class:`hil.platform.kinematics.PlatformConfig` whose limits it must
     respect, ``dt_s`` the cueing period.
     """
     return _resolve(name)(params or {}, platform, dt_s, file=file)

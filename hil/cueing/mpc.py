@@ -64,7 +64,7 @@ from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
-from hil.kinematics import inverse_kinematics
+from hil.platform.kinematics import inverse_kinematics
 from hil.perception import VestibularParams
 
 __all__ = ["MpcParams", "MpcCueing", "create", "new_solver", "setpoint_violation", "LIMIT_TOL"]
@@ -185,7 +185,7 @@ def create(params: Mapping | MpcParams | None, platform=None, dt_s: float = 0.01
     """Factory of the registry: ``params`` is the ``[cueing.mpc]`` table (or an :class:`MpcParams`)."""
     p = params if isinstance(params, MpcParams) else MpcParams.from_dict(params, file=file)
     if platform is None:
-        from hil.kinematics import load_platform
+        from hil.platform.kinematics import load_platform
         platform = load_platform()
     return MpcCueing(p, platform, dt_s, file=file)
 
@@ -386,7 +386,7 @@ class MpcCueing:
         return sum(sp.qp.n_var for sp in self.subproblems)
 
     def inject_solver_status(self, status_name: str) -> None:
-        """Fault injection (hil.faults): the next step's QP reports ``piqp.<status_name>``.
+        """Fault injection (hil.bench.faults): the next step's QP reports ``piqp.<status_name>``.
 
         The step then takes the documented fallback exactly as for a real non-solved status.
         """
@@ -719,7 +719,7 @@ class _Limits:
 
 def _limits(p: MpcParams, platform, file, key) -> _Limits:
     """QP limits from the platform envelope; raise ConfigError when neutral would be infeasible."""
-    from hil.kinematics import inverse_kinematics, leg_jacobian
+    from hil.platform.kinematics import inverse_kinematics, leg_jacobian
 
     pos_min, pos_max = np.asarray(platform.pos_min, float), np.asarray(platform.pos_max, float)
     vel_max = np.asarray(platform.vel_max, float)

@@ -6,7 +6,7 @@ Two steps (seed §2.2 a–c):
    (3) m/s^2]`` held over each stage of the (non-uniform) horizon grid, by one of four methods:
 
    * ``"hold"`` (seed method 1, default): the current angular velocity and specific force held;
-   * ``"bicycle_hold"`` (method 2): the linear bicycle model (seed eq. 2.11, :mod:`hil.bicycle`)
+   * ``"bicycle_hold"`` (method 2): the linear bicycle model (seed eq. 2.11, :mod:`hil.scenario.bicycle`)
      simulated with its current inputs held; it predicts f_x, f_y and the yaw rate, the other
      channels (roll/pitch rate, f_z), which it cannot predict, are held;
    * ``"bicycle_ramp"`` (method 3): as method 2 with the inputs extrapolated at their current rate
@@ -66,7 +66,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     h_s : (N,) stage lengths, s.
     preview : future motions at the cueing period (``"oracle"`` only; required there).
     previous : the motion one period ago (``"bicycle_ramp"``; None: no extrapolation).
-    bicycle : :class:`hil.bicycle.BicycleParams` for the bicycle methods.
+    bicycle : :class:`hil.scenario.bicycle.BicycleParams` for the bicycle methods.
     """
     n = len(h_s)
     u0 = vestibular_input(motion, g_mps2)
@@ -98,7 +98,7 @@ BICYCLE_MIN_SPEED_MPS = 2.0
 def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.ndarray:
     """Seed methods 2 and 3 with the linear bicycle model at the current forward speed.
 
-    The lateral/yaw model (:func:`hil.bicycle.lateral_state_space`, states v_y and r, input the
+    The lateral/yaw model (:func:`hil.scenario.bicycle.lateral_state_space`, states v_y and r, input the
     road-wheel angle δ) is propagated exactly over each stage (matrix exponential of the model
     augmented with δ and, for ``"bicycle_ramp"``, a constant δ rate from the backward difference
     over one period). The model predicts the *change* of lateral acceleration and yaw rate from now
@@ -110,7 +110,7 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
     """
     from scipy.linalg import expm
 
-    from hil import bicycle as bike
+    from hil.scenario import bicycle as bike
 
     n = len(h_s)
     u0 = vestibular_input(motion, g_mps2)
@@ -153,7 +153,7 @@ _BICYCLE_DEFAULT = None
 def _default_bicycle():
     global _BICYCLE_DEFAULT
     if _BICYCLE_DEFAULT is None:
-        from hil.bicycle import BicycleParams
+        from hil.scenario.bicycle import BicycleParams
         _BICYCLE_DEFAULT = BicycleParams.from_vehicle_fmu_defaults()
     return _BICYCLE_DEFAULT
 

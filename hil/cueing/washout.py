@@ -19,7 +19,7 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
 * Angular accelerations are backward differences of the rates (the 2nd-order rotational
   high-pass has no proper acceleration output).
 * Output: pose, rate and acceleration are limited as one consistent trajectory into the DOF envelope of the
-  :class:`hil.kinematics.PlatformConfig`; a pose whose legs leave their stroke is pulled towards
+  :class:`hil.platform.kinematics.PlatformConfig`; a pose whose legs leave their stroke is pulled towards
   neutral (bisection on a common scale factor) until they fit. Status "ok" or "clipped".
   Filter states are not modified by clipping.
 * NaN or infinite input: the last valid motion is held, status ``"fallback:nan"``.
@@ -29,7 +29,7 @@ Default filter values (see REFERENCES.md "Perception and cueing parameters"): th
 structure with ζ = 0.707 as in the open-source implementation, but stiffer, since its
 ωn = 1.25 rad/s and ωb = 0.125 rad/s drive a 0.24 m surge envelope far out on any braking (the
 CVS-tuned filters are stiffer still): input scaled by 0.5 and saturated at 2.5 m/s² (2 in
-heave), ωn = 3.5 rad/s, ωb = 0.5 rad/s. On the manoeuvres of :mod:`hil.manoeuvres` the peak use
+heave), ωn = 3.5 rad/s, ωb = 0.5 rad/s. On the manoeuvres of :mod:`hil.scenario.manoeuvres` the peak use
 of any DOF position limit is then ≤ 0.71, of velocity ≤ 0.87, with no clipping. Tilt low-pass
 ωt 1.25 rad/s (REFERENCES.md), ζt 1.0, rate limit 3 °/s, acceleration limit 10 °/s², angle
 limit 15°. Rotational high-pass 2nd order ωr 1.0 rad/s, ζr 1.0 (the quoted 5 rad/s passes
@@ -190,7 +190,7 @@ class WashoutCueing:
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 0 < dt_s <= 0.1):
             raise CueingError(f"washout dt_s: expected a period in (0, 0.1] s, found {dt_s!r}")
         if platform is None:
-            from hil.kinematics import load_platform
+            from hil.platform.kinematics import load_platform
             platform = load_platform()
         self.params = params
         self.platform = platform
@@ -212,7 +212,7 @@ class WashoutCueing:
         self._ik = None
         if hasattr(platform, "len_min_m"):
             try:
-                from hil.kinematics import inverse_kinematics
+                from hil.platform.kinematics import inverse_kinematics
                 self._ik = inverse_kinematics
             except ImportError:  # pragma: no cover - kinematics is part of hil
                 self._ik = None
@@ -304,12 +304,12 @@ class WashoutCueing:
 
         The legs are checked first: an unreachable target is scaled towards neutral (which is always
         reachable). Then every DOF goes through the platform node's time-optimal limiter
-        (:func:`hil.platform_node.limit_step`) with the DOF position, velocity and acceleration
+        (:func:`hil.node.node.limit_step`) with the DOF position, velocity and acceleration
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree.
         """
-        from hil.platform_node import limit_step
+        from hil.node.node import limit_step
 
         if self._ik is not None and not self._legs_ok(pose[None, :])[0]:
             pose = self._scale_into_legs(pose)

@@ -1,6 +1,6 @@
 """The run report: PNG plots and one static ``report.html`` from a run folder.
 
-``write_report(run_dir)`` reads ``run_dir/trace.csv`` (with :func:`hil.recording.read_trace`,
+``write_report(run_dir)`` reads ``run_dir/trace.csv`` (with :func:`hil.analysis.recording.read_trace`,
 so the units sidecar ``trace.units.json`` is used when present; a bare CSV with a header row
 also works) and ``run_dir/summary.json``, writes ``run_dir/report/*.png`` and
 ``run_dir/report.html`` (relative image links, no scripts, opens from disk). Missing columns are
@@ -82,7 +82,7 @@ class ReportError(HilError):
 
 def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     try:
-        from hil.recording import read_trace
+        from hil.analysis.recording import read_trace
     except ImportError:  # pragma: no cover - recording is part of hil
         read_trace = None
     sidecar = path.with_name(path.stem + ".units.json")
@@ -130,7 +130,7 @@ def _limits(summary: Mapping[str, Any]) -> dict[str, Any]:
         return dict(lim)
     try:
         from hil import REPO_ROOT
-        from hil.kinematics import load_platform
+        from hil.platform.kinematics import load_platform
         geo = (summary.get("config") or {}).get("platform", {}).get("geometry")
         path = None
         if geo:

@@ -1,4 +1,4 @@
-"""Map a third-party FMU onto a role (:mod:`hil.roles`): renaming, unit conversion, derived outputs.
+"""Map a third-party FMU onto a role (:mod:`hil.signals`): renaming, unit conversion, derived outputs.
 
 A config's ``[vehicle.mapping]`` / ``[platform.mapping]`` table maps role signals to FMU variables::
 
@@ -9,10 +9,10 @@ A config's ``[vehicle.mapping]`` / ``[platform.mapping]`` table maps role signal
 
 ``value_SI = scale * value_fmu + offset`` (``offset`` in the role's SI unit). Without ``scale``
 the factor comes from the FMU variable's unit (its ``<BaseUnit factor offset>`` in the model
-description when declared, else :func:`hil.fmus.unit_base`'s table, plus ``g`` = 9.80665 m/s² for
+description when declared, else :func:`hil.fmi.build.unit_base`'s table, plus ``g`` = 9.80665 m/s² for
 an acceleration) against the role unit. Role signals not in the table use the same name in the FMU.
 
-:func:`open_role_slave` returns a slave with :class:`~hil.fmu_slave.FmuSlave`'s interface in role
+:func:`open_role_slave` returns a slave with :class:`~hil.fmi.slave.FmuSlave`'s interface in role
 names and SI units: the FmuSlave itself when the FMU already fills the role as is (our FMUs), else
 a :class:`RoleSlave` that converts, and derives what a poorer platform FMU lacks (DESIGN.md §3.2):
 
@@ -20,7 +20,7 @@ a :class:`RoleSlave` that converts, and derives what a poorer platform FMU lacks
 * pose rates, leg velocities and accelerations, pose accelerations from a third-order
   state-variable filter ``ω³/(s+ω)³`` on the pose and leg trajectories (exact ZOH discretisation;
   group delay ``3/ω``, 9.5 ms at the default 50 Hz);
-* the driver-head specific force and angular velocity with :func:`hil.kinematics.head_motion`;
+* the driver-head specific force and angular velocity with :func:`hil.platform.kinematics.head_motion`;
 * ``limit_flags`` 0, vehicle ``speed_mps = hypot(vel_x, vel_y)``, other optional signals 0.
 
 Platform variant ``"pose"``: the bench writes leg-length setpoints; the adapter turns them into a
@@ -37,10 +37,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hil.estimation import svf_matrices
+from hil.platform.estimation import svf_matrices
 
 from hil.errors import ConfigError, FmuError, KinematicsError
-from hil.roles import POSE_SETPOINTS, Role, Signal, role_for
+from hil.signals import POSE_SETPOINTS, Role, Signal, role_for
 
 __all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
            "open_role_slave", "STANDARD_GRAVITY_MPS2"]
@@ -59,7 +59,7 @@ _INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", 
 def _si(unit: str, declared: Mapping[str, tuple[float, float, dict]] | None = None
         ) -> tuple[float, float, dict[str, int]]:
     """(factor, offset, base exponents) of a unit: SI value = factor * value + offset."""
-    from hil.fmus import unit_base
+    from hil.fmi.build import unit_base
 
     if declared and unit in declared:
         return declared[unit]
@@ -407,7 +407,7 @@ class RoleSlave:
         if self.role.name == "platform":
             self.units.update({n: "m" for n in _LEG_SP})
             if platform_cfg is None:
-                from hil.kinematics import load_platform
+                from hil.platform.kinematics import load_platform
                 platform_cfg = load_platform()
         self.platform_cfg = platform_cfg
         self.bandwidth_hz = float(derive_bandwidth_hz)
@@ -455,7 +455,7 @@ class RoleSlave:
 
     def _pose_from_legs(self) -> None:
         """Pose variant: the pose setpoint for the leg setpoints (forward kinematics, warm start)."""
-        from hil.kinematics import forward_kinematics
+        from hil.platform.kinematics import forward_kinematics
 
         if self.variant != "pose":
             self._u_si[: 6] = self._legs_sp
@@ -495,7 +495,7 @@ class RoleSlave:
             self._values[i["speed_mps"]] = math.hypot(self._values[i["vel_x_mps"]], self._values[i["vel_y_mps"]])
 
     def _derive_platform(self, h_s: float | None) -> None:
-        from hil.kinematics import head_motion, inverse_kinematics
+        from hil.platform.kinematics import head_motion, inverse_kinematics
 
         b, cfg, vals = self.bindings, self.platform_cfg, self._values
         pose = vals[self._col(_POSE)]
@@ -565,7 +565,7 @@ class RoleSlave:
 
     def get_state(self):
         """Snapshot the FMU state and the adapter's own (filter, last inputs, FK warm start)."""
-        from hil.fmu_slave import FmuState
+        from hil.fmi.slave import FmuState
 
         inner = self.slave.get_state()
         return FmuState((inner, self._snapshot()), inner.time_s, self)
@@ -646,7 +646,7 @@ def open_role_slave(path: str | Path, role: str, mapping: Mapping[str, Any] | No
     -------
     FmuSlave or RoleSlave
     """
-    from hil.fmu_slave import FmuSlave
+    from hil.fmi.slave import FmuSlave
 
     r = role_for(role, variant)
     params = dict(parameters or {})

@@ -6,7 +6,7 @@ Data flow of :func:`evaluate`::
                       │ PlatformSetpoint (pose, rate, accel)
                       ▼
                 ideal kinematic platform: follows the setpoints exactly; head motion from
-                hil.kinematics.head_motion(cfg, pose, rate, accel), legs from inverse_kinematics
+                hil.platform.kinematics.head_motion(cfg, pose, rate, accel), legs from inverse_kinematics
                       │ platform f, ω at the head            vehicle f, ω at the head
                       ▼                                            ▼
                  perception (nonlinear, dead zones)          perception
@@ -51,7 +51,7 @@ from scipy.signal import correlate
 
 from hil.cueing.base import DOF_NAMES, CueingAlgorithm
 from hil.errors import CueingError
-from hil.manoeuvres import Manoeuvre
+from hil.scenario.manoeuvres import Manoeuvre
 from hil.perception import VestibularParams, perceive
 
 __all__ = ["CHANNELS", "Evaluation", "evaluate", "felt_signals", "channel_metrics", "compute_metrics"]
@@ -151,7 +151,7 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
     vehicle_omega, platform_omega : (n, 3) angular velocity at the head, rad/s
     poses : (n, 6) platform pose, m and rad; ``rates``/``accels`` (n, 6) its derivatives
         (numerical derivatives of ``poses`` when omitted)
-    platform_cfg : hil.kinematics.PlatformConfig or None
+    platform_cfg : hil.platform.kinematics.PlatformConfig or None
         Limits for workspace use and violations (omitted: those metrics are skipped).
     legs_m : (n, 6) leg lengths (computed from ``poses`` by inverse kinematics when omitted)
     felt : precomputed :func:`felt_signals` output (else computed here)
@@ -200,7 +200,7 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
     if platform_cfg is not None:
         cfg = platform_cfg
         if legs_m is None:
-            from hil.kinematics import inverse_kinematics
+            from hil.platform.kinematics import inverse_kinematics
             legs_m = inverse_kinematics(cfg, poses)
         legs = np.asarray(legs_m, float)
         pos_use = _peak_fraction(poses, cfg.pos_min, cfg.pos_max)
@@ -242,9 +242,9 @@ def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any
         motion over ``preview_s`` (default: the algorithm's ``horizon_s`` if it has one, else 0).
     manoeuvre : Manoeuvre
         Sampled at ``algorithm.dt_s`` or an integer fraction of it (then decimated).
-    platform_cfg : hil.kinematics.PlatformConfig
+    platform_cfg : hil.platform.kinematics.PlatformConfig
     """
-    from hil.kinematics import head_motion, inverse_kinematics
+    from hil.platform.kinematics import head_motion, inverse_kinematics
 
     dt = float(algorithm.dt_s)
     dtm = manoeuvre.dt_s

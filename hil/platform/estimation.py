@@ -6,7 +6,7 @@ differentiating a 1 kHz signal quantised at 10 µm gives accelerations of ±10 m
 state-variable filter ``ω³/(s+ω)³`` (:func:`svf_matrices`) is used instead: its states are the
 filtered signal and its first two derivatives, discretised exactly for a linearly interpolated
 input. Its cost is a delay of about ``3/ω`` and attenuation above the bandwidth. The mapping of
-poorer FMUs (:mod:`hil.mapping`, 50 Hz on exact poses) and the leg-feedback estimate of a remote
+poorer FMUs (:mod:`hil.fmi.mapping`, 50 Hz on exact poses) and the leg-feedback estimate of a remote
 platform (:class:`LegFeedbackPlatform`, 25 Hz: 19 ms of delay and about 0.01 m/s² of acceleration
 noise from the feedback's 10 µm leg resolution) share it.
 """
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 from hil.errors import KinematicsError
-from hil.kinematics import PlatformConfig, forward_kinematics, head_motion
+from hil.platform.kinematics import PlatformConfig, forward_kinematics, head_motion
 
 
 def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,7 +100,7 @@ class LegFeedbackPlatform:
     """The platform state the bench needs, estimated from measured leg lengths.
 
     Forward kinematics (warm-started from the last pose) gives the pose; a
-    :class:`PoseDifferentiator` gives its rate and acceleration; :func:`hil.kinematics.head_motion`
+    :class:`PoseDifferentiator` gives its rate and acceleration; :func:`hil.platform.kinematics.head_motion`
     the specific force and angular velocity at the driver's head.
     """
 

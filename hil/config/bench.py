@@ -65,7 +65,7 @@ class VehicleParams:
     fmi_version: Literal[2, 3] = 2
     #: FMU parameter overrides, name -> value.
     parameters: dict[str, Any] = field(default_factory=dict)
-    #: Role signal -> FMU variable for a third-party FMU (see hil.mapping); empty: our own names.
+    #: Role signal -> FMU variable for a third-party FMU (see hil.fmi.mapping); empty: our own names.
     mapping: dict[str, Any] = field(default_factory=dict)
 
 
@@ -80,7 +80,7 @@ class PlatformParams:
     #: Geometry and limits file (relative paths are relative to the repository root).
     geometry: str = "configs/platform/moog_6dof2000e.toml"
     parameters: dict[str, Any] = field(default_factory=dict)
-    #: Role signal -> FMU variable for a third-party FMU (see hil.mapping); empty: our own names.
+    #: Role signal -> FMU variable for a third-party FMU (see hil.fmi.mapping); empty: our own names.
     mapping: dict[str, Any] = field(default_factory=dict)
     #: What the platform FMU takes: six leg-length setpoints ("legs") or a 6-DOF pose ("pose").
     variant: Literal["legs", "pose"] = "legs"
@@ -130,7 +130,7 @@ class BenchConfig:
     platform: PlatformParams = field(default_factory=PlatformParams)
     cueing: CueingParams = field(default_factory=CueingParams)
     link: LinkParams = field(default_factory=LinkParams)
-    #: ``[node]``: platform-node parameters (hil.platform_node.NodeParams).
+    #: ``[node]``: platform-node parameters (hil.node.node.NodeParams).
     node: dict[str, Any] = field(default_factory=dict)
     #: ``[faults]``: fault injection (empty: none).
     faults: dict[str, Any] = field(default_factory=dict)

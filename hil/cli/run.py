@@ -18,8 +18,8 @@ def main_run(argv: list[str]) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
     args = parser.parse_args(argv)
 
-    from hil.bench import run_bench
-    from hil.bench_config import load_bench_config
+    from hil.bench.bench import run_bench
+    from hil.config.bench import load_bench_config
 
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime else [])
     cfg = load_bench_config(args.config, sets)
@@ -49,7 +49,7 @@ def main_report(argv: list[str]) -> int:
     parser.add_argument("run_dir")
     args = parser.parse_args(argv)
     from hil.errors import ConfigError
-    from hil.report import write_report
+    from hil.analysis.report import write_report
 
     run_dir = Path(args.run_dir)
     if not (run_dir / "trace.csv").is_file():
@@ -62,7 +62,7 @@ def main_scenarios(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="hil scenarios", description="List the shipped scenarios.")
     parser.add_argument("--json", action="store_true", help="print as JSON")
     args = parser.parse_args(argv)
-    from hil.scenarios import list_scenarios
+    from hil.scenario.scenarios import list_scenarios
 
     rows = list_scenarios()
     if args.json:

@@ -1,8 +1,8 @@
 """Role contracts: the signals a "vehicle" or a "platform" FMU must (or may) provide.
 
-Declared once here; the bench reads FMUs through these names (``hil.bench``), ``hil check-fmu``
+Declared once here; the bench reads FMUs through these names (``hil.bench.bench``), ``hil check-fmu``
 checks an FMU against them, and a config's ``mapping`` table renames a third-party FMU's
-variables onto them (``hil.mapping``). Our own FMUs (``fmus/vehicle``, ``fmus/stewart_platform``)
+variables onto them (``hil.fmi.mapping``). Our own FMUs (``fmus/vehicle``, ``fmus/stewart_platform``)
 use exactly these names and units.
 
 Each signal is one of
@@ -10,7 +10,7 @@ Each signal is one of
 ``required``
     The FMU must provide it (after mapping); without it the FMU cannot fill the role.
 ``derivable``
-    Used by the bench, but computed by :mod:`hil.mapping` when the FMU lacks it (for a platform:
+    Used by the bench, but computed by :mod:`hil.fmi.mapping` when the FMU lacks it (for a platform:
     leg lengths by inverse kinematics of the pose; pose rates, leg velocities and accelerations
     and the driver-head motion from the pose trajectory; for a vehicle: speed from the velocity).
 ``optional``

@@ -49,7 +49,7 @@ import numpy as np
 from hil.errors import ConfigError, HilError
 
 #: The DBC shipped in the package.
-DBC_PATH = Path(__file__).resolve().parent / "data" / "hil.dbc"
+DBC_PATH = Path(__file__).resolve().parent.parent / "data" / "hil.dbc"
 
 #: Mode requests of the ``Command`` frame (DBC value table of ``Request``).
 REQUESTS = ("none", "engage", "park", "estop", "reset")

@@ -33,18 +33,18 @@ import numpy as np
 
 import hil
 from hil import cueing as _cueing
-from hil.bench_config import BenchConfig, resolve_path
-from hil.cueing.base import VehicleMotion
+from hil.config.bench import BenchConfig, resolve_path
+from hil.motion import VehicleMotion
 from hil.errors import ConfigError, FmuError, FmuStepError, HilError
-from hil.faults import QP_FAULT_STATUS, FaultInjector, FaultsParams
-from hil.kinematics import PlatformConfig, inverse_kinematics, leg_jacobian, load_platform
-from hil.master import AsFastAsPossible, Execution, FunctionBlock, Observer, RealTime
+from hil.bench.faults import QP_FAULT_STATUS, FaultInjector, FaultsParams
+from hil.platform.kinematics import PlatformConfig, inverse_kinematics, leg_jacobian, load_platform
+from hil.cosim.master import AsFastAsPossible, Execution, FunctionBlock, Observer, RealTime
 from hil.perception import Perception, VestibularParams
-from hil.recording import TraceRecorder, read_trace
+from hil.analysis.recording import TraceRecorder, read_trace
 
 G_MPS2 = 9.81
 AXES = "xyz"
-#: Vehicle FMU outputs the bench reads (role names, hil.roles.VEHICLE).
+#: Vehicle FMU outputs the bench reads (role names, hil.signals.VEHICLE).
 VEHICLE_OUTPUTS = (
     "head_specific_force_x_mps2", "head_specific_force_y_mps2", "head_specific_force_z_mps2",
     "head_angular_velocity_x_radps", "head_angular_velocity_y_radps", "head_angular_velocity_z_radps",
@@ -197,7 +197,7 @@ class Bench:
     SAFE_STOP_TIMEOUT_S = 5.0
 
     def __init__(self, cfg: BenchConfig, *, progress: bool = False):
-        from hil.scenarios import load_scenario
+        from hil.scenario.scenarios import load_scenario
 
         self.cfg = cfg
         self.progress = progress
@@ -267,7 +267,7 @@ class Bench:
             self.state.veh = [float(x) for x in self._veh_out.get()]
         neutral = np.asarray(self.platform_cfg.neutral_leg_len_m, float)
         if self.remote:
-            from hil.estimation import LegFeedbackPlatform
+            from hil.platform.estimation import LegFeedbackPlatform
             self.feedback_platform = LegFeedbackPlatform(self.platform_cfg, self.dt_s)
             self._fill_platform(self.feedback_platform.update(neutral), neutral)
             self.remote_status: dict[str, Any] = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
@@ -289,8 +289,8 @@ class Bench:
         self._legs_to = neutral.tolist()
 
     def _open_link(self) -> None:
-        from hil.link import CanLink, LinkCodec, LinkSender
-        from hil.platform_node import NodeParams, PlatformNode
+        from hil.can.link import CanLink, LinkCodec, LinkSender
+        from hil.node.node import NodeParams, PlatformNode
         from hil.config import from_dict
 
         cfg = self.cfg
@@ -734,7 +734,7 @@ class Bench:
                         "config_file": cfg.source})
         (run_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=False) + "\n")
         try:
-            from hil.report import write_report
+            from hil.analysis.report import write_report
             write_report(run_dir)
         except Exception as exc:  # noqa: BLE001 - a report problem must not lose the run's data
             summary.setdefault("warnings", []).append(f"report not written: {exc}")
@@ -742,7 +742,7 @@ class Bench:
         return summary
 
     def _summary(self, run_dir: Path, result) -> dict[str, Any]:
-        from hil.evaluation import compute_metrics
+        from hil.analysis.evaluation import compute_metrics
 
         cfg = self.cfg
         summary: dict[str, Any] = {"status": result.status, "reason": result.reason,
@@ -854,7 +854,7 @@ def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
     """The .fmu of the ``vehicle`` or ``platform`` role: built on demand for "builtin", else the path."""
     spec = getattr(cfg, which)
     if spec.fmu == "builtin":
-        from hil.fmus import ensure_fmu
+        from hil.fmi.build import ensure_fmu
         return ensure_fmu({"vehicle": "vehicle", "platform": "stewart_platform"}[which], spec.fmi_version)
     path = resolve_path(spec.fmu, config_dir)
     if not path.is_file():
@@ -863,8 +863,8 @@ def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
 
 
 def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_mps: float = 0.0):
-    """The vehicle FMU of ``cfg`` by role names (hil.mapping: our FMU as is, a third-party one mapped)."""
-    from hil.mapping import open_role_slave
+    """The vehicle FMU of ``cfg`` by role names (hil.fmi.mapping: our FMU as is, a third-party one mapped)."""
+    from hil.fmi.mapping import open_role_slave
 
     return open_role_slave(fmu_file(cfg, "vehicle", config_dir), "vehicle", cfg.vehicle.mapping,
                            parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
@@ -873,7 +873,7 @@ def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_
 
 def open_platform_slave(cfg: BenchConfig, platform_cfg: PlatformConfig, config_dir: Path | None):
     """The platform FMU by role names, its geometry parameters from the geometry file; (slave, path)."""
-    from hil.mapping import open_role_slave
+    from hil.fmi.mapping import open_role_slave
 
     path = fmu_file(cfg, "platform", config_dir)
     slave = open_role_slave(path, "platform", cfg.platform.mapping, parameters=cfg.platform.parameters,

@@ -1,6 +1,6 @@
 """``hil check-fmu FILE --role vehicle|platform [--config CONFIG] [--variant legs|pose]``.
 
-Says whether an FMU can fill a role (:mod:`hil.roles`) and, if not, exactly what is wrong, one
+Says whether an FMU can fill a role (:mod:`hil.signals`) and, if not, exactly what is wrong, one
 line per problem naming the variable:
 
 1. ``fmpy.validation.validate_fmu`` (model description schema and consistency);
@@ -94,8 +94,8 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     import fmpy
     from fmpy.validation import validate_fmu
 
-    from hil.mapping import bind_role, declared_units, open_role_slave, parse_mapping
-    from hil.roles import role_for
+    from hil.fmi.mapping import bind_role, declared_units, open_role_slave, parse_mapping
+    from hil.signals import role_for
 
     path = Path(path)
     if not path.is_file():
@@ -140,7 +140,7 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
         return problems
     # smoke co-simulation
     if r.name == "platform" and platform_cfg is None:
-        from hil.kinematics import load_platform
+        from hil.platform.kinematics import load_platform
         platform_cfg = load_platform()
     try:
         defaults = platform_cfg.fmu_parameters() if r.name == "platform" else {}
@@ -198,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     file = None
     try:
         if args.config is not None:
-            from hil.bench_config import load_bench_config, resolve_path
-            from hil.kinematics import load_platform
+            from hil.config.bench import load_bench_config, resolve_path
+            from hil.platform.kinematics import load_platform
 
             cfg = load_bench_config(args.config)
             spec = getattr(cfg, args.role)

@@ -1,6 +1,6 @@
 """``hil platform-node``: the platform node and the platform FMU as a process of their own.
 
-The same :class:`hil.platform_node.PlatformNode` that the bench runs in-process (SIL), here
+The same :class:`hil.node.node.PlatformNode` that the bench runs in-process (SIL), here
 behind a python-can bus of any interface, driving the platform FMU, so the bench can drive an
 emulated platform over a real bus exactly as it would real hardware::
 
@@ -41,7 +41,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
 
-    from hil.bench_config import load_bench_config
+    from hil.config.bench import load_bench_config
 
     cfg = load_bench_config(args.config, args.sets)
     node = NodeProcess(cfg, args.interface, args.channel, realtime=args.realtime)
@@ -71,12 +71,12 @@ class NodeProcess:
     """Node + platform FMU on a bus (see the module docstring)."""
 
     def __init__(self, cfg, interface: str, channel: str, *, realtime: bool = False):
-        from hil.bench import PLATFORM_INPUTS, LEG_SLICE, PLATFORM_OUTPUTS, open_platform_slave
-        from hil.bench_config import resolve_path
+        from hil.bench.bench import PLATFORM_INPUTS, LEG_SLICE, PLATFORM_OUTPUTS, open_platform_slave
+        from hil.config.bench import resolve_path
         from hil.config import from_dict
-        from hil.kinematics import load_platform
-        from hil.link import CanLink, LinkCodec
-        from hil.platform_node import NodeParams, PlatformNode
+        from hil.platform.kinematics import load_platform
+        from hil.can.link import CanLink, LinkCodec
+        from hil.node.node import NodeParams, PlatformNode
 
         self.cfg = cfg
         config_dir = None if cfg.source == "<defaults>" else __import__("pathlib").Path(cfg.source).parent

@@ -16,16 +16,16 @@ from hil.errors import HilError
 
 #: sub-command -> (help, "module:function"); the function takes the argv tail and returns an exit code.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("run the bench on a config (default: the built-in configs/default.toml)", "hil.bench_cli:main_run"),
-    "report": ("(re)write report.html and plots of a run folder", "hil.bench_cli:main_report"),
-    "scenarios": ("list the shipped scenarios", "hil.bench_cli:main_scenarios"),
-    "fmus": ("build the FMUs: hil fmus build [--fmi 2|3|both] [--force] [--out DIR]", "hil.cli:main_fmus"),
+    "run": ("run the bench on a config (default: the built-in configs/default.toml)", "hil.cli.run:main_run"),
+    "report": ("(re)write report.html and plots of a run folder", "hil.cli.run:main_report"),
+    "scenarios": ("list the shipped scenarios", "hil.cli.run:main_scenarios"),
+    "fmus": ("build the FMUs: hil fmus build [--fmi 2|3|both] [--force] [--out DIR]", "hil.cli.main:main_fmus"),
     "regress": ("compare a trace with a golden trace: hil regress TRACE GOLDEN [--tolerances FILE]",
-                "hil.regress:main"),
+                "hil.analysis.regress:main"),
     "check-fmu": ("check that an FMU can fill a role: hil check-fmu FILE --role vehicle|platform",
-                  "hil.check_fmu:main"),
+                  "hil.fmi.check:main"),
     "platform-node": ("run the platform node (and platform FMU) as its own process on a CAN bus",
-                      "hil.node_cli:main"),
+                      "hil.cli.node:main"),
 }
 
 
@@ -42,7 +42,7 @@ def main_fmus(argv: list[str]) -> int:
     if argv[0] != "build":
         print(f"hil fmus: unknown action {argv[0]!r}; the only action is 'build'", file=sys.stderr)
         return 2
-    from hil.fmus import main_build
+    from hil.fmi.build import main_build
     return main_build(argv[1:])
 
 

@@ -10,7 +10,7 @@ One TOML file per scenario in ``configs/scenarios/`` (``load_scenario("slalom")`
     [path]                        # kind = "path": geometry + speed profile
     shape = "double_lane_change"  # "double_lane_change" | "slalom" | "country_road"
     ...
-    [driver]                      # hil.driver.DriverParams overrides
+    [driver]                      # hil.scenario.driver.DriverParams overrides
     [open_loop.steering_wheel_angle_rad]   # kind = "open_loop": one SignalSpec per input
     [telemetry]                   # kind = "telemetry": csv = "data/telemetry_example.csv"
 
@@ -43,8 +43,8 @@ import numpy as np
 
 from hil import REPO_ROOT
 from hil.config import check_range, from_dict, load_toml, near_miss
-from hil.cueing.base import VehicleMotion
-from hil.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile, speed_limited_profile
+from hil.motion import VehicleMotion
+from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile, speed_limited_profile
 from hil.errors import ConfigError
 
 SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
@@ -444,7 +444,7 @@ class NullDriver:
 
 
 class PathDriver:
-    """:class:`hil.driver.PathFollowingDriver` behind the scenario driver interface (dict out)."""
+    """:class:`hil.scenario.driver.PathFollowingDriver` behind the scenario driver interface (dict out)."""
 
     def __init__(self, driver: PathFollowingDriver):
         self.driver = driver
@@ -612,7 +612,7 @@ def example_telemetry_text() -> str:
     """The CSV text of :func:`synthesize_example_telemetry` (what the shipped file contains)."""
     header, rows = synthesize_example_telemetry()
     lines = ["# Synthetic head motion: kinematic bicycle through slalom.toml, see",
-             "# hil.scenarios.synthesize_example_telemetry. Frame E, SI units, x fwd, y right, z down.",
+             "# hil.scenario.scenarios.synthesize_example_telemetry. Frame E, SI units, x fwd, y right, z down.",
              ",".join(header)]
     lines += [",".join(f"{v:.6g}" for v in row) for row in rows]
     return "\n".join(lines) + "\n"

@@ -1,6 +1,6 @@
 """Fault injection: link, FMU and cueing faults, reproducible from a seed (DESIGN.md §3.5, §5).
 
-The injector is a master :class:`~hil.master.Manipulator` plus a few queries the bench asks at
+The injector is a master :class:`~hil.cosim.master.Manipulator` plus a few queries the bench asks at
 fixed points of a tick; it never touches the bench itself. Where the bench calls it::
 
     before_tick(tick, t_s)                  start of every tick (as Manipulator.before_step)
@@ -33,7 +33,7 @@ frames pass. Random link faults act only inside ``[random_from_s, random_until_s
 
 Expected rejections: the injector runs a model receiver on the frames that really reach the bus
 (those returned by ``tx_frames`` whose ``bus_error`` call was False) with the platform node's
-documented checks (``hil.platform_node``: CRC, repeated counter, counter step above
+documented checks (``hil.node.node``: CRC, repeated counter, counter step above
 ``counter_max_delta``, length, id, request value). Its per-reason counts are what a correct node
 must report in ``platform_node.frames_rejected``. All bench -> node frames must pass through
 ``tx_frames``; a frame sent past it is unknown to the model receiver.
@@ -51,9 +51,9 @@ import numpy as np
 
 from hil.config import from_dict, to_dict
 from hil.errors import ConfigError
-from hil.link import REQUESTS, LinkCodec
-from hil.master import Manipulator
-from hil.platform_node import REJECT_REASONS
+from hil.can.link import REQUESTS, LinkCodec
+from hil.cosim.master import Manipulator
+from hil.node.node import REJECT_REASONS
 
 __all__ = ["Burst", "LinkFaults", "VehicleFaults", "PlatformFaults", "CueingFaults", "FaultsParams",
            "FaultInjector", "KINDS", "QP_FAULT_STATUS", "FMU_FAULTS", "CUEING_FAULTS"]
@@ -692,7 +692,7 @@ class FaultInjector(Manipulator):
         return dict(self._counts)
 
     def expected_rejections_by_reason(self) -> dict[str, int]:
-        """Frames a correct node rejects, per reason of ``hil.platform_node.REJECT_REASONS``."""
+        """Frames a correct node rejects, per reason of ``hil.node.node.REJECT_REASONS``."""
         self._commit()
         return dict(self._rejected)
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from hil.config import check_range
 from hil.errors import ConfigError
-from hil.link import FAULTS, REQUESTS, STATES, LinkCodec
+from hil.can.link import FAULTS, REQUESTS, STATES, LinkCodec
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -82,7 +82,7 @@ class LegLimits:
     @classmethod
     def from_platform(cls, cfg) -> "LegLimits":
         """From anything with ``len_min_m, len_max_m, vel_max_mps, acc_max_mps2, neutral_leg_len_m``
-        (e.g. ``hil.kinematics.load_platform()``)."""
+        (e.g. ``hil.platform.kinematics.load_platform()``)."""
         return cls(float(cfg.len_min_m), float(cfg.len_max_m), float(cfg.vel_max_mps),
                    float(cfg.acc_max_mps2), tuple(float(x) for x in np.broadcast_to(cfg.neutral_leg_len_m, (6,))))
 
@@ -319,7 +319,7 @@ class PlatformNode:
     Parameters
     ----------
     limits : LegLimits or a platform config
-        Leg limits (a ``hil.kinematics.PlatformConfig`` is converted with ``LegLimits.from_platform``).
+        Leg limits (a ``hil.platform.kinematics.PlatformConfig`` is converted with ``LegLimits.from_platform``).
     params : NodeParams
     codec : LinkCodec, optional
         Frame codec (default: the packaged DBC around ``limits.neutral_leg_len_m``).

@@ -97,7 +97,7 @@ import numpy as np
 
 from hil.config import load_toml, near_miss
 from hil.errors import ConfigError, HilError
-from hil.recording import read_trace
+from hil.analysis.recording import read_trace
 
 __all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "RegressError", "Trace",
            "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances", "load_trace", "config_of",
@@ -331,7 +331,7 @@ class RegressionResult:
 
     def to_junit_xml(self, path: str | os.PathLike) -> Path:
         """Write a JUnit XML report: one testcase per signal (ignored ones skipped)."""
-        suite = ET.Element("testsuite", name="hil.regress", tests=str(len(self.compared) + len(self.ignored)),
+        suite = ET.Element("testsuite", name="hil.analysis.regress", tests=str(len(self.compared) + len(self.ignored)),
                            failures=str(len(self.failures)), errors="0", skipped=str(len(self.ignored)))
         ET.SubElement(ET.SubElement(suite, "properties"), "property", name="golden", value=self.golden)
         fails = {f.name: f for f in self.failures}
@@ -365,7 +365,7 @@ def config_of(trace_path: str | os.PathLike) -> Path | None:
 def config_diff(a: str | os.PathLike, b: str | os.PathLike, limit: int = 6) -> list[str]:
     """Keys where two bench configs differ after defaults are filled in, as ``key: a vs b``
     (at most ``limit``; ``run.runs_dir`` is not a difference). Unreadable configs give []."""
-    from hil.bench_config import load_bench_config
+    from hil.config.bench import load_bench_config
 
     def flat(d: dict, prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}

@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 from scipy.signal import cont2discrete
 
-from hil.cueing.base import VehicleMotion
+from hil.motion import VehicleMotion
 from hil.errors import ConfigError
 
 __all__ = ["Manoeuvre", "NAMES", "manoeuvre", "all_manoeuvres", "from_profiles", "load_motion_csv"]

@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from hil.errors import HilError
-from hil.master import Observer
+from hil.cosim.master import Observer
 
 __all__ = ["TraceError", "TraceExistsError", "TraceRecorder", "read_trace", "units_path"]
 

@@ -1,0 +1,1 @@
+"""After (or beside) the loop: traces, metrics, reports and trace regression."""

@@ -1,0 +1,1 @@
+"""Co-simulation: the master (integer ticks, multi-rate blocks, observers, manipulators, clocks)."""

@@ -1,0 +1,1 @@
+"""The motion platform as physics: Stewart geometry and kinematics, leg limits, pose estimation."""
