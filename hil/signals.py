@@ -18,18 +18,66 @@ Each signal is one of
 
 The platform role has two variants: ``"legs"`` (six leg-length setpoints in, as our FMU) and
 ``"pose"`` (a 6-DOF pose setpoint in; the bench's leg setpoints are turned into a pose by forward
-kinematics). Only the pose is a mandatory platform output (DESIGN.md §3.2, "Role contracts").
+kinematics). Only the pose is a mandatory platform output (``docs/swap-fmu.md``).
+
+This module is the **signal registry**: the one place where a signal's name, unit and position are
+declared. The named groups (:data:`POSE`, :data:`POSE_RATE`, :data:`LEG_LEN`, ...) and the
+:class:`Layout` vectors built from them (:data:`VEHICLE_IN`, :data:`VEHICLE_OUT`,
+:data:`PLATFORM_IN`, :data:`PLATFORM_OUT`) give every index and slice the bench, the mapping
+adapter, the trace and the summary use; nobody else writes a numeric slice.
+
+>>> PLATFORM_OUT.slice(LEG_LEN)
+slice(12, 18, None)
+>>> VEHICLE_OUT.index["speed_mps"]
+11
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Iterable, Literal, Sequence
 
 __all__ = ["Signal", "Role", "VEHICLE", "PLATFORM", "PLATFORM_POSE", "ROLES", "POSE_SETPOINTS",
-           "role_for"]
+           "role_for", "Layout", "AXES", "POSE", "POSE_RATE", "POSE_ACC", "LEG_LEN", "LEG_VEL", "LEG_ACC",
+           "LEG_SETPOINT", "HEAD_F", "HEAD_OMEGA", "HEAD", "VEHICLE_IN", "VEHICLE_OUT", "PLATFORM_IN",
+           "PLATFORM_OUT", "PLATFORM_INT_OUT", "NODE_STATES", "unit_of"]
 
 Need = Literal["required", "derivable", "optional"]
+
+#: Axis letters of 3-vectors, x forward, y right, z down (``docs/conventions.md``).
+AXES = ("x", "y", "z")
+#: Platform pose from neutral (frame S in inertial axes), role names; m and rad.
+POSE = ("pos_x_m", "pos_y_m", "pos_z_m", "roll_rad", "pitch_rad", "yaw_rad")
+#: Pose rates (translational velocity, Euler-angle rates), m/s and rad/s.
+POSE_RATE = ("vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps", "yaw_rate_radps")
+#: Pose accelerations, m/s^2 and rad/s^2 (optional platform outputs).
+POSE_ACC = ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "roll_acc_radps2", "pitch_acc_radps2", "yaw_acc_radps2")
+LEG_LEN = tuple(f"leg{i}_len_m" for i in range(1, 7))
+LEG_VEL = tuple(f"leg{i}_vel_mps" for i in range(1, 7))
+LEG_ACC = tuple(f"leg{i}_acc_mps2" for i in range(1, 7))
+LEG_SETPOINT = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
+#: Motion at the driver's head: specific force f = a - g (m/s^2) and angular velocity (rad/s).
+HEAD_F = tuple(f"head_specific_force_{a}_mps2" for a in AXES)
+HEAD_OMEGA = tuple(f"head_angular_velocity_{a}_radps" for a in AXES)
+HEAD = HEAD_F + HEAD_OMEGA
+#: States of the platform node, in the order of the DBC value table of ``PlatformStatus.State``
+#: (the trace's ``node_state`` column is the index into this tuple).
+NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
+
+_SUFFIX_UNITS = (("_radps2", "rad/s2"), ("_mps2", "m/s2"), ("_radps", "rad/s"), ("_mps", "m/s"),
+                 ("_rad", "rad"), ("_ms", "ms"), ("_m", "m"), ("_N", "N"), ("_s", "s"))
+
+
+def unit_of(name: str) -> str:
+    """The SI unit a signal name's suffix declares (``"1"`` without a unit suffix).
+
+    >>> unit_of("accel_x_mps2"), unit_of("leg1_len_m"), unit_of("throttle")
+    ('m/s2', 'm', '1')
+    """
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return unit
+    return "1"
 
 
 @dataclass(frozen=True)
@@ -198,3 +246,62 @@ def role_for(name: str, variant: str = "legs") -> Role:
             return PLATFORM_POSE
         raise ValueError(f"unknown platform variant {variant!r}; expected 'legs' or 'pose'")
     raise ValueError(f"unknown role {name!r}; expected 'vehicle' or 'platform'")
+
+
+class Layout:
+    """An ordered vector of named signals: positions, slices and units from one list of names.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Signal names in vector order (unique).
+    units : sequence of str, optional
+        Their units (default: from the role contracts, else from the name suffix).
+    """
+
+    def __init__(self, names: Sequence[str], units: Sequence[str] | None = None):
+        self.names = tuple(names)
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"Layout: duplicate names in {self.names}")
+        self.index = {n: k for k, n in enumerate(self.names)}
+        self.units = tuple(units) if units is not None else tuple(_unit(n) for n in self.names)
+        if len(self.units) != len(self.names):
+            raise ValueError("Layout: one unit per name")
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def slice(self, group: Iterable[str]) -> slice:
+        """The slice of a contiguous group of names, in order (ValueError otherwise).
+
+        >>> Layout(("a_m", "b_m", "c_m")).slice(("b_m", "c_m"))
+        slice(1, 3, None)
+        """
+        group = tuple(group)
+        start = self.index[group[0]]
+        if self.names[start:start + len(group)] != group:
+            raise ValueError(f"Layout: {group} is not a contiguous run of {self.names}")
+        return slice(start, start + len(group))
+
+    def indices(self, group: Iterable[str]) -> list[int]:
+        """Positions of ``group`` (any order)."""
+        return [self.index[n] for n in group]
+
+
+def _unit(name: str) -> str:
+    for role in (VEHICLE, PLATFORM, PLATFORM_POSE):
+        if name in role:
+            return role.signal(name).unit
+    return unit_of(name)
+
+
+#: Vehicle role inputs, in the order the bench writes them.
+VEHICLE_IN = Layout(VEHICLE.names("input"))
+#: Vehicle role outputs the bench reads, in role order.
+VEHICLE_OUT = Layout(VEHICLE.names("output"))
+#: Platform (legs variant) inputs.
+PLATFORM_IN = Layout(LEG_SETPOINT)
+#: Platform Real outputs the bench reads: pose, rates, legs (length, velocity, acceleration), head.
+PLATFORM_OUT = Layout(POSE + POSE_RATE + LEG_LEN + LEG_VEL + LEG_ACC + HEAD)
+#: Platform Integer outputs the bench reads.
+PLATFORM_INT_OUT = Layout(("limit_flags",))

@@ -84,17 +84,17 @@ def test_every_logged_frame_decodes_with_the_dbc(runs):
     assert n > 2 * 2000          # two setpoint frames per ms over 2 s
 
 
-def test_two_identical_runs_give_identical_traces(runs, tmp_path):
-    cfg = load_bench_config(None, SHORT + ['cueing.algorithm="washout"'])
+@pytest.mark.parametrize("algorithm", ["washout", "mpc"])
+def test_two_identical_runs_give_byte_identical_traces(runs, tmp_path, algorithm):
+    """The trace holds no wall-clock value: two identical runs write the same bytes. The cueing
+    solve times are in timing.csv, one row per cueing step."""
+    cfg = load_bench_config(None, SHORT + [f'cueing.algorithm="{algorithm}"'])
     run_dir, _ = run_bench(cfg, tmp_path / "again")
-    a = (runs["washout"][0] / "trace.csv").read_bytes()
-    b = (run_dir / "trace.csv").read_bytes()
-    # The solve-time column is wall-clock time: compare every other column byte for byte.
-    def strip(text: bytes) -> list[list[str]]:
-        rows = [r.split(",") for r in text.decode().splitlines()]
-        k = rows[0].index("cueing_solve_ms")
-        return [r[:k] + r[k + 1:] for r in rows]
-    assert strip(a) == strip(b)
+    assert (runs[algorithm][0] / "trace.csv").read_bytes() == (run_dir / "trace.csv").read_bytes()
+    assert (runs[algorithm][0] / "trace.units.json").read_bytes() == (run_dir / "trace.units.json").read_bytes()
+    timing = (run_dir / "timing.csv").read_text().splitlines()
+    assert timing[0] == "time_s,cueing_solve_ms" and len(timing) == 1 + int(round(2.0 / 0.01))
+    assert all(float(r.split(",")[1]) > 0 for r in timing[1:])
 
 
 def test_an_existing_run_folder_is_never_overwritten(runs):

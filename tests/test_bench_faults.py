@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 
 import hil.analysis.report
-from hil.bench.bench import NODE_STATES, run_bench
+from hil.bench.bench import run_bench
+from hil.signals import NODE_STATES
 from hil.config.bench import load_bench_config
 from hil.bench.faults import KINDS
 from hil.platform.kinematics import load_platform

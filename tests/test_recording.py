@@ -150,28 +150,49 @@ def test_read_trace_errors_name_the_file_and_line(tmp_path):
     assert data.shape == (0, 2) and units == ["s", "m"]
 
 
-def test_row_callable_writes_the_same_file_as_the_getters(tmp_path):
-    """``row`` (all values in one call) gives the byte-identical trace; numpy scalars as floats."""
+def test_group_signals_write_the_same_file_as_single_getters(tmp_path):
+    """A group getter (one call per row for several columns) gives the byte-identical trace;
+    numpy scalars are recorded as floats."""
     s = {"x": 1.0, "v": np.float64(0.25)}
 
     def step(k, t, h):
         s["x"], s["v"] = s["x"] * 0.999 + 1e-3 * k, np.float64(s["v"] * 1.001)
 
     files = []
-    for use_row in (False, True):
-        path = tmp_path / f"trace-{use_row}.csv"
-        rec = TraceRecorder(path, [("x_m", "m", lambda: s["x"]), ("v_mps", "m/s", lambda: s["v"])],
-                            period_ticks=3, row=(lambda: [s["x"], s["v"]]) if use_row else None)
+    for grouped in (False, True):
+        path = tmp_path / f"trace-{grouped}.csv"
+        sig = ([(("x_m", "v_mps"), ("m", "m/s"), lambda: [s["x"], s["v"]])] if grouped else
+               [("x_m", "m", lambda: s["x"]), ("v_mps", "m/s", lambda: s["v"])])
+        rec = TraceRecorder(path, sig, period_ticks=3, flush_every=4, capacity=2)   # grows, flushes often
         s.update(x=1.0, v=np.float64(0.25))
         assert Execution(0.001, [FunctionBlock("f", 1, step)], observers=[rec]).run(50).status == "completed"
         files.append(path.read_bytes())
     assert files[0] == files[1]
+    names, units, data = read_trace(tmp_path / "trace-True.csv")
+    assert names == ["time_s", "x_m", "v_mps"] and units == ["s", "m", "m/s"] and data.shape == (17, 3)
 
 
-def test_row_callable_that_disagrees_with_the_getters_fails_the_run(tmp_path):
-    rec = TraceRecorder(tmp_path / "trace.csv", [("x_m", "m", lambda: 1.0), ("v_mps", "m/s", lambda: 2.0)],
-                        row=lambda: [1.0, 2.5])
-    res = Execution(0.001, [FunctionBlock("f", 1, lambda k, t, h: None)], observers=[rec]).run(5)
-    assert res.status == "failed" and "row() disagrees" in res.reason and "v_mps" in res.reason
-    with pytest.raises(TraceError):
-        TraceRecorder(tmp_path / "t2.csv", [("x", "m", float)], row=3)
+def test_derived_columns_are_filled_per_chunk_before_writing(tmp_path):
+    """``derive`` sees each chunk once, in order, and what it writes is what the file holds."""
+    chunks = []
+
+    def derive(block, a, b):
+        chunks.append((a, b))
+        block[a:b, 2] = 2.0 * block[a:b, 1]          # a column computed from a recorded one
+
+    cur = {"k": 0.0}
+    rec = TraceRecorder(tmp_path / "trace.csv", [("k", "1", lambda: cur["k"]), ("twice_k", "1", lambda: 0.0)],
+                        flush_every=4, derive=derive)
+    ex = Execution(0.001, [FunctionBlock("f", 1, lambda k, t, h: cur.update(k=float(k)))], observers=[rec])
+    assert ex.run(10).status == "completed"
+    _, _, data = read_trace(tmp_path / "trace.csv")
+    assert chunks == [(0, 4), (4, 8), (8, 11)]
+    np.testing.assert_array_equal(data[:, 2], 2.0 * data[:, 1])
+    np.testing.assert_array_equal(rec.data, data)
+
+
+def test_bad_group_definitions(tmp_path):
+    with pytest.raises(TraceError, match="2 names but 1 units"):
+        TraceRecorder(tmp_path / "t.csv", [(("a", "b"), ("m",), lambda: [0.0, 0.0])])
+    with pytest.raises(TraceError, match="capacity"):
+        TraceRecorder(tmp_path / "t.csv", [("a", "m", float)], capacity=0)

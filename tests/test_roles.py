@@ -44,12 +44,14 @@ def fmus(tmp_path_factory):
 # ---- roles -----------------------------------------------------------------------------------
 
 def test_roles_cover_what_the_bench_reads():
-    from hil.bench.bench import PLATFORM_INPUTS, PLATFORM_INT_OUTPUTS, PLATFORM_OUTPUTS, VEHICLE_INPUTS, VEHICLE_OUTPUTS
-    assert VEHICLE.names("input") == list(VEHICLE_INPUTS)
-    assert set(VEHICLE_OUTPUTS) <= set(VEHICLE.names("output"))
-    assert PLATFORM.names("input") == list(PLATFORM_INPUTS)
+    from hil.signals import PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, VEHICLE_IN, VEHICLE_OUT
+    assert VEHICLE.names("input") == list(VEHICLE_IN.names)
+    assert set(VEHICLE_OUT.names) <= set(VEHICLE.names("output"))
+    assert PLATFORM.names("input") == list(PLATFORM_IN.names)
     for r in (PLATFORM, PLATFORM_POSE):
-        assert set(PLATFORM_OUTPUTS) | set(PLATFORM_INT_OUTPUTS) <= set(r.names("output"))
+        assert set(PLATFORM_OUT.names) | set(PLATFORM_INT_OUT.names) <= set(r.names("output"))
+        for lay in (PLATFORM_OUT, PLATFORM_INT_OUT):       # the registry's units are the role's units
+            assert all(r.signal(n).unit == u for n, u in zip(lay.names, lay.units))
         assert r.names("output", required_only=True) == ["pos_x_m", "pos_y_m", "pos_z_m", "roll_rad",
                                                          "pitch_rad", "yaw_rad"]
     assert len(PLATFORM_POSE.inputs) == 6 and role_for("platform", "pose") is PLATFORM_POSE

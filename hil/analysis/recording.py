@@ -14,8 +14,9 @@ the sidecar with ``json.load``. Non-finite values are written as ``nan``/``inf``
 
 Rows are recorded at ``t0 + m*period_ticks*dt`` (the observer sees ``t_{k+1}`` after tick ``k`` and
 records when ``k+1`` is a multiple of ``period_ticks``), plus the initial row at the run's start
-time. The file is flushed every ``flush_every`` rows and at the end of the run, whatever ended it,
-so an interrupted or failed run leaves a readable trace up to its last completed step.
+time. Rows go into a preallocated numpy block in the loop and to the file every ``flush_every``
+rows and at the end of the run, whatever ended it, so an interrupted or failed run leaves a
+readable trace up to its last completed step.
 """
 
 from __future__ import annotations
@@ -55,73 +56,98 @@ def _check_name(name: Any, what: str) -> str:
 
 
 class TraceRecorder(Observer):
-    """Observer that records signals to a CSV trace with a units sidecar.
+    """Observer that records signals into a preallocated numpy block and writes it as a CSV trace.
+
+    Each recorded row is copied into the next row of one float64 block (one slice assignment per
+    signal group, no formatting in the loop); completed rows go to the CSV every ``flush_every``
+    rows and at the end of the run, whatever ended it.
 
     Parameters
     ----------
     path : str or PathLike
         The CSV file to write (its folder must exist).
-    signals : sequence of (name, unit, getter)
-        ``getter() -> float`` is called at each recorded step; ``unit`` is a non-empty string
-        (``"1"`` for dimensionless). Names are unique and not ``time_s``.
+    signals : sequence of (name, unit, getter) or (names, units, getter)
+        A single signal: ``getter() -> float``. A group: ``names`` and ``units`` sequences of the
+        same length and ``getter() -> sequence of float`` of that length (one call per row for
+        the whole group, e.g. a state vector or a slice of one). Units are non-empty strings
+        (``"1"`` if dimensionless); names are unique and not ``time_s``.
     period_ticks : int
         Record every ``period_ticks`` base steps (1 = every tick).
     overwrite : bool
         Replace existing files; otherwise an existing trace raises :class:`TraceExistsError`.
     flush_every : int
-        Flush to disk every this many rows (and always at the end of a run).
+        Write completed rows to the file every this many rows (and always at the end of a run).
     record_initial : bool
         Record a row at the start time of the first run.
-    row : callable, optional
-        ``row() -> sequence of float``: every signal's value at once, in the order of ``signals``
-        (one call per row instead of one getter call per signal). The first row of each run is
-        checked against the getters (same ``repr`` per value, else :class:`TraceError`); later rows
-        use ``row`` alone.
+    capacity : int
+        Rows to preallocate (the block doubles when a run records more).
+    derive : callable, optional
+        ``derive(block, start, stop)``: fills columns of rows ``start:stop`` of the block in
+        place just before they are written (for signals computed from recorded ones, such as
+        the felt signals of the bench: a vectorised pass per chunk, not per tick). Its columns
+        are recorded as 0.0 by the getters in the loop.
+
+    Attributes
+    ----------
+    names, units : list of str
+        Column names and units, ``time_s`` first.
+    rows : int
+        Rows recorded.
     """
 
-    def __init__(self, path: str | os.PathLike, signals: Sequence[tuple[str, str, Callable[[], float]]],
-                 period_ticks: int = 1, *, overwrite: bool = False, flush_every: int = 100,
-                 record_initial: bool = True, row: Callable[[], Sequence[float]] | None = None):
+    def __init__(self, path: str | os.PathLike, signals: Sequence[tuple], period_ticks: int = 1, *,
+                 overwrite: bool = False, flush_every: int = 1000, record_initial: bool = True,
+                 capacity: int = 1024, derive: Callable[[np.ndarray, int, int], None] | None = None):
         self.path = Path(path)
         self.units_path = units_path(self.path)
-        if isinstance(period_ticks, bool) or not isinstance(period_ticks, int) or period_ticks < 1:
-            raise TraceError(f"{self.path}: period_ticks: expected an integer >= 1, found {period_ticks!r}")
-        if isinstance(flush_every, bool) or not isinstance(flush_every, int) or flush_every < 1:
-            raise TraceError(f"{self.path}: flush_every: expected an integer >= 1, found {flush_every!r}")
-        names, units, getters = ["time_s"], ["s"], []
+        for key, v, lo in (("period_ticks", period_ticks, 1), ("flush_every", flush_every, 1),
+                           ("capacity", capacity, 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise TraceError(f"{self.path}: {key}: expected an integer >= {lo}, found {v!r}")
+        names, units = ["time_s"], ["s"]
+        segments: list[tuple[int, int, Callable, bool]] = []
         for i, sig in enumerate(signals):
             try:
                 name, unit, getter = sig
             except (TypeError, ValueError):
                 raise TraceError(f"{self.path}: signal {i}: expected (name, unit, getter), found {sig!r}") from None
-            name = _check_name(name, f"{self.path}: signal {i}")
-            if name in names:
-                raise TraceError(f"{self.path}: signal {i}: duplicate name {name!r}")
-            if not isinstance(unit, str) or not unit.strip():
-                raise TraceError(f"{self.path}: signal {name!r}: expected a unit string ('1' if "
-                                 f"dimensionless), found {unit!r}")
+            group = not isinstance(name, str)
+            gnames = list(name) if group else [name]
+            gunits = list(unit) if group and not isinstance(unit, str) else [unit] * len(gnames)
+            if len(gunits) != len(gnames):
+                raise TraceError(f"{self.path}: signal group {i}: {len(gnames)} names but {len(gunits)} units")
+            for nm, un in zip(gnames, gunits):
+                nm = _check_name(nm, f"{self.path}: signal {i}")
+                if nm in names:
+                    raise TraceError(f"{self.path}: signal {i}: duplicate name {nm!r}")
+                if not isinstance(un, str) or not un.strip():
+                    raise TraceError(f"{self.path}: signal {nm!r}: expected a unit string ('1' if "
+                                     f"dimensionless), found {un!r}")
+                names.append(nm)
+                units.append(un)
             if not callable(getter):
-                raise TraceError(f"{self.path}: signal {name!r}: getter is not callable: {getter!r}")
-            names.append(name)
-            units.append(unit)
-            getters.append(getter)
+                raise TraceError(f"{self.path}: signal {gnames[0]!r}: getter is not callable: {getter!r}")
+            segments.append((len(names) - len(gnames), len(names), getter, group))
         self.names = names
         self.units = units
-        self._getters = getters
+        self._segments = segments
         self.period_ticks = period_ticks
         self.overwrite = overwrite
         self.flush_every = flush_every
         self.record_initial = record_initial
-        if row is not None and not callable(row):
-            raise TraceError(f"{self.path}: row: expected a callable, found {row!r}")
-        self._row = row
-        self._row_checked = False
+        self._derive = derive
+        self._block = np.zeros((capacity, len(names)))
         self.rows = 0
+        self._written = 0
         self._fh = None
         self._opened = False
-        self._unflushed = 0
         if not overwrite:
             self._refuse_existing()
+
+    @property
+    def data(self) -> np.ndarray:
+        """The recorded rows, (rows, columns) (derived columns filled up to the last write)."""
+        return self._block[:self.rows]
 
     def _refuse_existing(self) -> None:
         for p in (self.path, self.units_path):
@@ -145,33 +171,35 @@ class TraceRecorder(Observer):
         self._fh.write(",".join(self.names) + "\n")
         self._opened = True
 
-    def _values(self) -> list[str]:
-        row = self._row
-        if row is None:
-            return [repr(float(g())) for g in self._getters]
-        values = [repr(float(v)) for v in row()]
-        if not self._row_checked:
-            ref = [repr(float(g())) for g in self._getters]
-            if values != ref:
-                bad = next((n, a, b) for n, a, b in zip(self.names[1:], values, ref) if a != b) \
-                    if len(values) == len(ref) else (f"{len(values)} values", "", f"{len(ref)} signals")
-                raise TraceError(f"{self.path}: row() disagrees with the getters: {bad[0]}: {bad[1]} != {bad[2]}")
-            self._row_checked = True
-        return values
+    def _record(self, t_s: float) -> None:
+        k = self.rows
+        if k == self._block.shape[0]:
+            self._block = np.concatenate([self._block, np.zeros_like(self._block)])
+        row = self._block[k]
+        row[0] = t_s
+        for a, b, get, group in self._segments:
+            if group:
+                row[a:b] = get()
+            else:
+                row[a] = get()
+        self.rows = k + 1
+        if self.rows - self._written >= self.flush_every:
+            self.write()
 
-    def _write_row(self, t_s: float) -> None:
-        values = self._values()
-        self._fh.write(repr(float(t_s)) + "," + ",".join(values) + "\n")
-        self.rows += 1
-        self._unflushed += 1
-        if self._unflushed >= self.flush_every:
-            self._fh.flush()
-            self._unflushed = 0
+    def write(self) -> None:
+        """Write every recorded row not yet in the file (derived columns first)."""
+        a, b = self._written, self.rows
+        if self._fh is None or b <= a:
+            return
+        if self._derive is not None:
+            self._derive(self._block, a, b)
+        self._fh.write("".join(",".join(map(repr, r)) + "\n" for r in self._block[a:b].tolist()))
+        self._fh.flush()
+        self._written = b
 
     # -- observer interface
     def run_started(self, tick: int, t_s: float) -> None:
         """Open the files on the first run (append on later runs) and record the initial row."""
-        self._row_checked = False
         if self._fh is None:
             first = not self._opened
             if first:
@@ -179,22 +207,23 @@ class TraceRecorder(Observer):
             else:
                 self._fh = open(self.path, "a", encoding="ascii", newline="\n")
             if first and self.record_initial and tick % self.period_ticks == 0:
-                self._write_row(t_s)
+                self._record(t_s)
 
     def step_complete(self, tick: int, t_s: float) -> None:
         if (tick + 1) % self.period_ticks == 0:
-            self._write_row(t_s)
+            self._record(t_s)
 
     def run_finished(self, status: str, reason: str) -> None:
-        """Flush and close the file (a later run appends)."""
+        """Write the rest and close the file (a later run appends)."""
         self.close()
 
     def close(self) -> None:
         if self._fh is not None:
-            self._fh.flush()
-            self._fh.close()
-            self._fh = None
-            self._unflushed = 0
+            try:
+                self.write()
+            finally:
+                self._fh.close()
+                self._fh = None
 
 
 def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarray]:

@@ -468,6 +468,11 @@ class FaultInjector(Manipulator):
 
     before_step = before_tick
 
+    @property
+    def tick(self) -> int:
+        """The current tick (the last one :meth:`before_tick` started)."""
+        return self._tick
+
     # -- link -----------------------------------------------------------------------------------
 
     def tx_frames(self, tick: int, frames: Sequence[can.Message]) -> list[can.Message]:

@@ -71,7 +71,8 @@ class NodeProcess:
     """Node + platform FMU on a bus (see the module docstring)."""
 
     def __init__(self, cfg, interface: str, channel: str, *, realtime: bool = False):
-        from hil.bench.bench import PLATFORM_INPUTS, LEG_SLICE, PLATFORM_OUTPUTS, open_platform_slave
+        from hil.bench.builder import open_platform_slave
+        from hil.signals import LEG_LEN, PLATFORM_IN, PLATFORM_OUT
         from hil.config.bench import resolve_path
         from hil.config import from_dict
         from hil.platform.kinematics import load_platform
@@ -89,10 +90,10 @@ class NodeProcess:
                                  LinkCodec(self.platform_cfg.neutral_leg_len_m), auto_status=realtime)
         self.codec = self.node.codec
         self.slave, self.fmu_path = open_platform_slave(cfg, self.platform_cfg, config_dir)
-        self._in = self.slave.inputs(list(PLATFORM_INPUTS))
-        self._out = self.slave.outputs(list(PLATFORM_OUTPUTS))
-        self._legs = LEG_SLICE
-        self.legs_actual = np.asarray(self._out.get(), float)[LEG_SLICE]
+        self._in = self.slave.inputs(list(PLATFORM_IN.names))
+        self._out = self.slave.outputs(list(PLATFORM_OUT.names))
+        self._legs = PLATFORM_OUT.slice(LEG_LEN)
+        self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
         self.link = CanLink(interface, channel, cfg.link.bitrate)
         self.tick = 0
 

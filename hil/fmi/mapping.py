@@ -40,7 +40,8 @@ import numpy as np
 from hil.platform.estimation import svf_matrices
 
 from hil.errors import ConfigError, FmuError, KinematicsError
-from hil.signals import POSE_SETPOINTS, Role, Signal, role_for
+from hil.signals import (HEAD, LEG_ACC, LEG_LEN, LEG_SETPOINT, LEG_VEL, POSE, POSE_ACC, POSE_RATE,
+                         POSE_SETPOINTS, Role, Signal, role_for)
 
 __all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
            "open_role_slave", "STANDARD_GRAVITY_MPS2"]
@@ -315,15 +316,6 @@ def _raise_first(problems: list[tuple[str, Exception]]) -> None:
 
 # ---- the adapter --------------------------------------------------------------------------------
 
-_POSE = ("pos_x_m", "pos_y_m", "pos_z_m", "roll_rad", "pitch_rad", "yaw_rad")
-_RATE = ("vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps", "yaw_rate_radps")
-_ACC = ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "roll_acc_radps2", "pitch_acc_radps2", "yaw_acc_radps2")
-_LEGS = tuple(f"leg{i}_len_m" for i in range(1, 7))
-_LEGV = tuple(f"leg{i}_vel_mps" for i in range(1, 7))
-_LEGA = tuple(f"leg{i}_acc_mps2" for i in range(1, 7))
-_HEAD = tuple(f"head_specific_force_{a}_mps2" for a in "xyz") + tuple(f"head_angular_velocity_{a}_radps"
-                                                                     for a in "xyz")
-_LEG_SP = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
 FLAG_FK = 8
 
 
@@ -405,7 +397,7 @@ class RoleSlave:
         _raise_first(problems)
         self.units = {s.name: s.unit for s in self.role.signals}
         if self.role.name == "platform":
-            self.units.update({n: "m" for n in _LEG_SP})
+            self.units.update({n: "m" for n in LEG_SETPOINT})
             if platform_cfg is None:
                 from hil.platform.kinematics import load_platform
                 platform_cfg = load_platform()
@@ -498,10 +490,10 @@ class RoleSlave:
         from hil.platform.kinematics import head_motion, inverse_kinematics
 
         b, cfg, vals = self.bindings, self.platform_cfg, self._values
-        pose = vals[self._col(_POSE)]
-        if not all(n in b for n in _LEGS):
-            self._fill(_LEGS, inverse_kinematics(cfg, pose))
-        legs = vals[self._col(_LEGS)]
+        pose = vals[self._col(POSE)]
+        if not all(n in b for n in LEG_LEN):
+            self._fill(LEG_LEN, inverse_kinematics(cfg, pose))
+        legs = vals[self._col(LEG_LEN)]
         u = np.concatenate([pose, legs])
         if self._q is None:
             self._q = np.vstack([u, np.zeros(12), np.zeros(12), u])   # row 3: the last input
@@ -514,13 +506,13 @@ class RoleSlave:
             q[:3] = Ad @ q[:3] + np.outer(B0, q[3]) + np.outer(B1, u)
             q[3] = u
         q = self._q
-        self._fill(_RATE, q[1, :6])
-        self._fill(_ACC, q[2, :6])
-        self._fill(_LEGV, q[1, 6:])
-        self._fill(_LEGA, q[2, 6:])
-        if not all(n in b for n in _HEAD):
-            f, w = head_motion(cfg, pose, vals[self._col(_RATE)], vals[self._col(_ACC)], cfg.gravity_mps2)
-            self._fill(_HEAD, np.concatenate([f, w]))
+        self._fill(POSE_RATE, q[1, :6])
+        self._fill(POSE_ACC, q[2, :6])
+        self._fill(LEG_VEL, q[1, 6:])
+        self._fill(LEG_ACC, q[2, 6:])
+        if not all(n in b for n in HEAD):
+            f, w = head_motion(cfg, pose, vals[self._col(POSE_RATE)], vals[self._col(POSE_ACC)], cfg.gravity_mps2)
+            self._fill(HEAD, np.concatenate([f, w]))
         if "limit_flags" not in b:
             vals[self._index["limit_flags"]] = self._flags
         self._flags = 0
@@ -536,8 +528,8 @@ class RoleSlave:
     def inputs(self, names: Sequence[str]) -> _RoleInputPort:
         """A port setting role inputs (SI); the platform takes leg setpoints in either variant."""
         names = [names] if isinstance(names, str) else list(names)
-        if self.role.name == "platform" and names and all(n in _LEG_SP for n in names):
-            return _RoleInputPort(self, names, "legs", np.array([_LEG_SP.index(n) for n in names], dtype=int))
+        if self.role.name == "platform" and names and all(n in LEG_SETPOINT for n in names):
+            return _RoleInputPort(self, names, "legs", np.array([LEG_SETPOINT.index(n) for n in names], dtype=int))
         for n in names:
             if n not in self._in_names:
                 raise FmuError(f"{self.describe()}: {n!r} is not an input of the {self.role.name} role"

@@ -361,6 +361,10 @@ class TelemetrySpec:
     csv: str = ""
 
 
+_HEAD_COLUMNS = ("specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2",
+                 "angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps")
+
+
 class Telemetry:
     """Recorded vehicle motion at the driver's head, linearly interpolated in time.
 
@@ -425,6 +429,12 @@ class Telemetry:
         if not all(c in self.columns for c in names):
             return np.full(n, np.nan)
         return np.array([np.interp(t_s, self.time_s, self.columns[c]) for c in names])
+
+    def samples(self, t_s: np.ndarray) -> np.ndarray:
+        """Head specific force and angular velocity at scenario times ``t_s`` (n,), as (n, 6):
+        the same interpolation as :meth:`motion_at`, once for a whole time grid."""
+        t = self.time_s[0] + np.asarray(t_s, float)
+        return np.column_stack([np.interp(t, self.time_s, self.columns[c]) for c in _HEAD_COLUMNS])
 
     def motion_at(self, t_s: float) -> VehicleMotion:
         """Motion at scenario time ``t_s`` (0 = first sample), held beyond the ends."""

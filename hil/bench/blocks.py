@@ -1,0 +1,338 @@
+"""The bench's blocks: one job each, stepped by the master in data-flow order.
+
+Each block reads and writes :class:`~hil.bench.state.BenchState` fields it owns (see there) and has
+one verb, ``do_step(tick, t_s, dt_block_s)``. None of them knows about fault injection: the
+injector wraps the FMU slaves, the cueing algorithm and the link (:mod:`hil.bench.manipulators`),
+and a wrapped part raises what the real part would.
+
+Within one 1 ms tick (``[p]`` = period)::
+
+    driver [cueing]      scenario driver model -> steering, throttle, brake
+    vehicle [1]          vehicle FMU           -> motion at the driver's head (frame E)
+    telemetry [1]        (replaces driver and vehicle) the recorded head motion
+    cueing [cueing]      MPC / washout         -> platform pose setpoint (end of the period)
+    link_tx [1]          pose (interpolated over the cueing period) -> inverse kinematics
+                         -> six leg lengths -> two DBC frames (counter + CRC) on the CAN bus
+    node [1]             platform node: drains the bus, checks frames, watchdog, clamps and
+                         rate-limits -> leg commands; status frames back on the bus
+    platform [1]         platform FMU          -> pose, legs, motion at the driver's head (frame D)
+    remote_platform [1]  (replaces node and platform) status and leg feedback from the bus
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState, vehicle_motion
+from hil.bench.supervisor import SafetySupervisor
+from hil.errors import FmuStepError
+from hil.platform.kinematics import inverse_kinematics, leg_jacobian
+from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
+                         POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
+
+_LEGS = PLATFORM_OUT.slice(LEG_LEN)
+_POSE = PLATFORM_OUT.slice(POSE)
+_RATE = PLATFORM_OUT.slice(POSE_RATE)
+_LEG_VEL = PLATFORM_OUT.slice(LEG_VEL)
+_LEG_ACC = PLATFORM_OUT.slice(LEG_ACC)
+
+
+class CueingOverrun(Exception):
+    """The cueing step missed its deadline: no new setpoint this period."""
+
+
+class CueingFallback(Exception):
+    """The cueing step has no result and no fallback of its own; ``status`` says why."""
+
+    def __init__(self, status: str):
+        super().__init__(status)
+        self.status = status
+
+
+def _all_finite(values: list) -> bool:
+    total = sum(values)                     # finite sum <=> all finite (an overflow is re-checked)
+    return -math.inf < total < math.inf or all(map(math.isfinite, values))
+
+
+class DriverBlock:
+    """The scenario's driver model: vehicle outputs in, clamped pedal and steering commands out."""
+
+    def __init__(self, state: BenchState, driver, supervisor: SafetySupervisor):
+        self.state, self.driver, self.supervisor = state, driver, supervisor
+        self._names = VEHICLE_OUT.names
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        cmd = self.driver.step(t_s, dict(zip(self._names, s.veh)))
+        s.veh_in = [float(cmd["steering_wheel_angle_rad"]), float(min(1.0, max(0.0, cmd["throttle"]))),
+                    float(min(1.0, max(0.0, cmd["brake"])))]
+
+
+class TelemetryBlock:
+    """Recorded head motion instead of driver and vehicle: one precomputed row per tick.
+
+    Parameters
+    ----------
+    samples : (n_ticks + 1, 6) array
+        Head specific force and angular velocity at ``t = k dt`` (the scenario's telemetry
+        resampled once onto the tick grid, :meth:`hil.scenario.scenarios.Telemetry.samples`).
+    motions : callable
+        ``motions(t_s) -> VehicleMotion`` for the cueing periods (the full sample, with Euler
+        angles and velocities).
+    """
+
+    def __init__(self, state: BenchState, samples: np.ndarray, motion_at, cue_ticks: int):
+        self.state = state
+        self._rows = samples.tolist()
+        self._last = len(self._rows) - 1
+        self.motion_at = motion_at
+        self.cue_ticks = cue_ticks
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        row = self._rows[min(tick + 1, self._last)]
+        s.veh[VEH_F] = row[0:3]
+        s.veh[VEH_OMEGA] = row[3:6]
+        if tick % self.cue_ticks == 0:        # the motion this tick's cueing step reads
+            s.motion = self.motion_at(t_s + h)
+
+
+class VehicleBlock:
+    """The vehicle FMU: inputs set, one step (Discard policy of the supervisor), outputs read."""
+
+    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor):
+        self.state, self.slave, self.supervisor = state, slave, supervisor
+        self._in = slave.inputs(list(VEHICLE_IN.names))
+        self._out = slave.outputs(list(VEHICLE_OUT.names))
+        state.veh = [float(x) for x in self._out.get()]
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        sup = self.supervisor
+        if sup.stopping:
+            return
+        s = self.state
+        try:
+            self._in.set(s.veh_in)
+            sup.step_fmu(self.slave, "vehicle", t_s, h)
+            out = self._out.get()
+            if not _all_finite(out):
+                bad = [n for n, v in zip(VEHICLE_OUT.names, out) if not math.isfinite(v)]
+                raise FmuStepError(f"vehicle: non-finite outputs at t = {t_s + h!r} s: {', '.join(bad[:4])}")
+            s.veh = out
+        except FmuStepError as exc:
+            sup.begin_safe_stop(tick, t_s, f"vehicle FMU failed: {exc}")
+
+
+class CueingBlock:
+    """The cueing algorithm once per cueing period: vehicle motion in, the next pose target out.
+
+    The pose of the end of the period is turned into leg lengths once (inverse kinematics); the
+    link interpolates poses and legs over the period, so the legs see a smooth 1 kHz stream (one
+    cueing period of delay). A failing step never moves the platform: the stream holds its last
+    target; ten failures in a row start the safe stop.
+    """
+
+    MAX_CONSECUTIVE_FAILURES = 10
+
+    def __init__(self, state: BenchState, algorithm, platform_cfg, supervisor: SafetySupervisor,
+                 period_s: float, preview=None, telemetry: bool = False):
+        self.state, self.algorithm, self.platform_cfg = state, algorithm, platform_cfg
+        self.supervisor, self.period_s, self.preview, self.telemetry = supervisor, period_s, preview, telemetry
+        self.solve_ms: list[float] = []
+        self.solve_times_s: list[float] = []
+        self.statuses: dict[str, int] = {}
+        self.deadline_misses = 0
+        self.exceptions = 0
+        self.ik_clamped = 0
+        self._consecutive = 0
+
+    def _count(self, status: str) -> None:
+        self.statuses[status] = self.statuses.get(status, 0) + 1
+
+    def _hold(self, tick: int, status: str) -> None:
+        self.state.sp_status = status
+        self._count(status)
+        self.state.hold(tick)
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        if self.supervisor.stopping:
+            return
+        s = self.state
+        motion = s.motion if self.telemetry else vehicle_motion(s.veh)
+        try:
+            preview = self.preview(t_s) if self.preview is not None else None
+            sp = self.algorithm.step(motion, preview)
+            pose = np.asarray(sp.pose, float)
+            if pose.shape != (6,) or not all(map(math.isfinite, pose.tolist())):
+                raise ValueError(f"non-finite setpoint {pose!r}")
+        except CueingOverrun:
+            self.deadline_misses += 1
+            self._hold(tick, "overrun")
+            return
+        except CueingFallback as fb:
+            self._hold(tick, fb.status)
+            return
+        except Exception as exc:  # noqa: BLE001 - a failing cueing step must never move the platform
+            self.exceptions += 1
+            self._consecutive += 1
+            self._hold(tick, "fallback:exception")
+            if self._consecutive >= self.MAX_CONSECUTIVE_FAILURES:
+                self.supervisor.begin_safe_stop(tick, t_s, f"cueing failed {self._consecutive} times in a row "
+                                                           f"(last: {exc})")
+            return
+        self._consecutive = 0
+        if sp.solve_time_s > self.period_s:
+            self.deadline_misses += 1                # counted; the (late) setpoint is still used
+        s.sp_status = sp.status
+        s.solve_ms = sp.solve_time_s * 1e3
+        self.solve_ms.append(s.solve_ms)
+        self.solve_times_s.append(t_s)
+        self._count(sp.status)
+        s.sp_from = list(s.pose_cmd)
+        s.sp_to = pose.tolist()
+        s.sp_tick = tick
+        legs = inverse_kinematics(self.platform_cfg, pose).tolist()
+        lo, hi = self.platform_cfg.len_min_m, self.platform_cfg.len_max_m
+        if min(legs) < lo or max(legs) > hi:
+            self.ik_clamped += 1                     # the node clamps too; counted here
+            legs = [min(max(x, lo), hi) for x in legs]
+        s.legs_from = list(s.legs_sp)
+        s.legs_to = legs
+
+
+class LinkTxBlock:
+    """Interpolates the setpoint stream and sends it (and queued commands) as DBC frames."""
+
+    def __init__(self, state: BenchState, sender, link, cue_ticks: int, link_ticks: int, remote: bool):
+        self.state, self.sender, self.link = state, sender, link
+        self.cue_ticks, self.link_ticks, self.remote = cue_ticks, link_ticks, remote
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
+        s.pose_cmd = [x + alpha * (y - x) for x, y in zip(s.sp_from, s.sp_to)]
+        s.legs_sp = legs = [x + alpha * (y - x) for x, y in zip(s.legs_from, s.legs_to)]
+        frames = []
+        if tick == 0:
+            frames.append(self.sender.command_frame("engage"))
+        while s.commands:
+            frames.append(self.sender.command_frame(s.commands.pop(0)))
+        if tick % self.link_ticks == 0:
+            frames.extend(self.sender.setpoint_frames(tick, legs))
+            if self.remote:
+                s.legs_cmd = legs               # what was sent is all the bench knows
+        self.link.send_all(frames, t_s)
+
+
+class NodeBlock:
+    """The platform node in this process: drains its bus, checks, limits, answers."""
+
+    def __init__(self, state: BenchState, node, node_link, bench_link, supervisor: SafetySupervisor):
+        self.state, self.node, self.node_link, self.bench_link = state, node, node_link, bench_link
+        self.supervisor = supervisor
+        self.status_frames = 0
+        self._states = NODE_STATES
+        state.node_state = NODE_STATES.index(node.state)
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        node = self.node
+        node.advance(tick, self.node_link.drain(t_s), legs_actual_m=s.plat[_LEGS])
+        s.legs_cmd = node.p
+        out = node.outbox()
+        if out:
+            self.node_link.send_all(out, t_s)
+        self.status_frames += len(self.bench_link.drain(t_s))
+        s.node_state = self._states.index(node.state)
+        if self.supervisor.stopping:
+            self.supervisor.watch(t_s, node.state)
+
+
+class PlatformBlock:
+    """The platform FMU: leg commands in, one step, pose/legs/head motion and limit flags out."""
+
+    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor):
+        self.state, self.slave, self.supervisor = state, slave, supervisor
+        self._in = slave.inputs(list(PLATFORM_IN.names))
+        self._out = slave.outputs(list(PLATFORM_OUT.names))
+        self._int = slave.outputs(list(PLATFORM_INT_OUT.names))
+        state.plat = [float(x) for x in self._out.get()]
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        s = self.state
+        self._in.set(s.legs_cmd)
+        self.supervisor.step_fmu(self.slave, "platform", t_s, h)   # Error: the run ends at once
+        out = self._out.get()
+        if not _all_finite(out):
+            raise FmuStepError(f"platform: non-finite outputs at t = {t_s + h!r} s")
+        s.plat = out
+        s.limit_flags = int(self._int.get()[0])
+
+
+class RemotePlatformBlock:
+    """The platform on the far side of the bus: status and leg feedback frames in, estimates out.
+
+    Lock-step (not real time): at every setpoint tick it waits for that tick's feedback.
+    """
+
+    FAULT_NAMES = ("Crc", "Counter", "Watchdog", "Limit", "Estop")
+
+    def __init__(self, state: BenchState, link, codec, feedback_platform, platform_cfg, supervisor,
+                 link_ticks: int, lockstep: bool, timeout_s: float):
+        self.state, self.link, self.codec, self.fb = state, link, codec, feedback_platform
+        self.platform_cfg, self.supervisor = platform_cfg, supervisor
+        self.link_ticks, self.lockstep, self.timeout_s = link_ticks, lockstep, timeout_s
+        self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
+        self.rejected = 0
+        self._half: list = [None, None]
+        neutral = np.asarray(platform_cfg.neutral_leg_len_m, float)
+        self.fill(feedback_platform.update(neutral), neutral)
+
+    def fill(self, est: dict, legs) -> None:
+        """The platform signals from a leg-feedback estimate."""
+        p = self.state.plat
+        p[_POSE] = est["pose"].tolist()
+        p[_RATE] = est["rate"].tolist()
+        p[_LEGS] = list(legs)
+        jac = leg_jacobian(self.platform_cfg, est["pose"])
+        p[_LEG_VEL] = (jac @ est["rate"]).tolist()
+        p[_LEG_ACC] = (jac @ est["accel"]).tolist()          # J̇·ṗ neglected: an estimate, documented
+        p[PLAT_F] = est["f_head"].tolist()
+        p[PLAT_OMEGA] = est["omega_head"].tolist()
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        codec = self.codec
+        if self.lockstep and tick % self.link_ticks == 0:
+            frames = self.link.recv_until(codec.feedback_ids[1], self.timeout_s, t_s)
+        else:
+            frames = self.link.drain(t_s)
+        for msg in frames:
+            fid = msg.arbitration_id
+            if fid in codec.feedback_ids and len(msg.data) == 8:
+                half, legs, counter, ok = codec.unpack_legs(msg)
+                if not ok:
+                    self.rejected += 1
+                    continue
+                self._half[half] = (counter, legs)
+                a, b = self._half
+                if a is not None and b is not None and a[0] == b[0]:
+                    measured = np.array(a[1] + b[1])
+                    self.fill(self.fb.update(measured), measured.tolist())
+                    self._half = [None, None]
+            elif fid == codec.status_id:
+                d = codec.decode(msg)
+                if d is None or not d.ok:
+                    self.rejected += 1
+                    continue
+                v = d.values
+                state = str(v["State"])
+                faults = [n for n in self.FAULT_NAMES if int(v[f"Fault_{n}"])]
+                self.status = {"final_state": state, "active_faults": faults,
+                               "frames_rejected": {"crc": int(v["RejectedCrc"]), "counter": int(v["RejectedCounter"]),
+                                                   "other": int(v["RejectedOther"])}}
+                if state in NODE_STATES:
+                    self.state.node_state = NODE_STATES.index(state)
+        self.supervisor.watch(t_s, self.status["final_state"])
+

@@ -1,0 +1,215 @@
+"""The builder: a :class:`~hil.config.bench.BenchConfig` in, the bench's parts and graph out.
+
+:func:`build` opens everything a run needs, in this order, so that a bad config or FMU fails
+before any run folder exists: scenario and platform geometry, the cueing algorithm (its preview
+needs checked against the scenario), the FMUs (by role, :mod:`hil.fmi.mapping`), the CAN link and
+the platform node, and the fault injector with its wrappers (:mod:`hil.bench.manipulators`).
+:func:`graph` then wires the blocks (:mod:`hil.bench.blocks`) in data-flow order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from hil import cueing as _cueing
+from hil.bench import blocks as B
+from hil.bench.faults import FaultInjector, FaultsParams
+from hil.bench.manipulators import FaultyCueing, FaultyLink, FaultySlave
+from hil.bench.state import BenchState
+from hil.bench.supervisor import SafetySupervisor
+from hil.config import from_dict
+from hil.config.bench import BenchConfig, resolve_path
+from hil.errors import ConfigError, FmuError
+from hil.platform.kinematics import PlatformConfig, load_platform
+
+
+def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
+    """The .fmu of the ``vehicle`` or ``platform`` role: built on demand for "builtin", else the path."""
+    spec = getattr(cfg, which)
+    if spec.fmu == "builtin":
+        from hil.fmi.build import ensure_fmu
+        return ensure_fmu({"vehicle": "vehicle", "platform": "stewart_platform"}[which], spec.fmi_version)
+    path = resolve_path(spec.fmu, config_dir)
+    if not path.is_file():
+        raise FmuError(f"{cfg.source}: {which}.fmu: FMU file not found: {path}")
+    return path
+
+
+def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_mps: float = 0.0):
+    """The vehicle FMU of ``cfg`` by role names (hil.fmi.mapping: our FMU as is, a third-party one mapped)."""
+    from hil.fmi.mapping import open_role_slave
+
+    return open_role_slave(fmu_file(cfg, "vehicle", config_dir), "vehicle", cfg.vehicle.mapping,
+                           parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
+                           default_parameters={"initial_speed_mps": float(initial_speed_mps)})
+
+
+def open_platform_slave(cfg: BenchConfig, platform_cfg: PlatformConfig, config_dir: Path | None):
+    """The platform FMU by role names, its geometry parameters from the geometry file; (slave, path)."""
+    from hil.fmi.mapping import open_role_slave
+
+    path = fmu_file(cfg, "platform", config_dir)
+    slave = open_role_slave(path, "platform", cfg.platform.mapping, parameters=cfg.platform.parameters,
+                            instance_name="platform", variant=cfg.platform.variant, platform_cfg=platform_cfg,
+                            file=cfg.source, default_parameters=platform_cfg.fmu_parameters())
+    return slave, path
+
+
+@dataclass
+class Parts:
+    """Everything one run owns (opened by :func:`build`, closed by :meth:`close`)."""
+
+    cfg: BenchConfig
+    scenario: Any
+    platform_cfg: PlatformConfig
+    dt_s: float
+    n_ticks: int
+    cue_ticks: int
+    rec_ticks: int
+    link_ticks: int
+    telemetry: bool
+    remote: bool
+    state: BenchState
+    supervisor: SafetySupervisor
+    algorithm: Any
+    codec: Any
+    sender: Any
+    node: Any
+    link: Any                          # the bench's endpoint (wrapped by FaultyLink under faults)
+    node_link: Any = None
+    vehicle: Any = None
+    platform: Any = None
+    injector: FaultInjector | None = None
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def bench_link(self):
+        """The bench's own CanLink (not the fault wrapper): stats, log, drain."""
+        return self.link.link if isinstance(self.link, FaultyLink) else self.link
+
+    def close(self) -> None:
+        while self.closers:
+            fn = self.closers.pop()
+            try:
+                fn()
+            except Exception:  # noqa: BLE001 - closing must never hide the run's own outcome
+                pass
+
+
+def build(cfg: BenchConfig) -> Parts:
+    """Open every part of the bench described by ``cfg`` (module docstring)."""
+    from hil.can.link import CanLink, LinkCodec, LinkSender
+    from hil.node.node import NodeParams, PlatformNode
+    from hil.scenario.scenarios import load_scenario
+
+    config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
+    scenario = load_scenario(cfg.run.scenario if Path(cfg.run.scenario).suffix != ".toml"
+                             else resolve_path(cfg.run.scenario, config_dir))
+    platform_cfg = load_platform(resolve_path(cfg.platform.geometry, config_dir))
+    duration_s = cfg.run.duration_s or scenario.duration_s
+    if duration_s <= 0:
+        raise ConfigError(f"run.duration_s: the scenario {scenario.name!r} has no duration; "
+                          "set run.duration_s > 0", file=cfg.source)
+    dt = cfg.run.dt_s
+    telemetry = scenario.kind == "telemetry"
+    remote = cfg.platform.fmu == "remote"
+    algorithm = _cueing.create(cfg.cueing.algorithm,
+                               getattr(cfg.cueing, cfg.cueing.algorithm, None)
+                               if cfg.cueing.algorithm in ("mpc", "washout") else {},
+                               platform_cfg, cfg.cueing.period_s, file=cfg.source)
+    if getattr(algorithm, "needs_preview", False) and not telemetry:
+        raise ConfigError("cueing.mpc.reference = 'oracle' needs the true future motion, which only a "
+                          "telemetry scenario has; use 'hold', 'bicycle_hold' or 'bicycle_ramp'",
+                          file=cfg.source, key="cueing.mpc.reference")
+    state = BenchState()
+    state.neutral_legs(platform_cfg.neutral_leg_len_m)
+    link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
+    codec = LinkCodec(platform_cfg.neutral_leg_len_m)
+    parts = Parts(cfg=cfg, scenario=scenario, platform_cfg=platform_cfg, dt_s=dt,
+                  n_ticks=int(round(duration_s / dt)), cue_ticks=int(round(cfg.cueing.period_s / dt)),
+                  rec_ticks=int(round(cfg.run.record_period_s / dt)), link_ticks=link_ticks,
+                  telemetry=telemetry, remote=remote, state=state,
+                  supervisor=SafetySupervisor(state, snapshots=cfg.run.fmu_snapshots), algorithm=algorithm,
+                  codec=codec, sender=LinkSender(codec, base_dt_s=dt, setpoint_rate_hz=cfg.link.setpoint_rate_hz),
+                  node=None, link=None)
+    try:
+        if not telemetry:
+            parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps)
+            parts.closers.append(parts.vehicle.close)
+        if not remote:
+            parts.platform, _ = open_platform_slave(cfg, platform_cfg, config_dir)
+            parts.closers.append(parts.platform.close)
+        channel = cfg.link.channel
+        if cfg.link.interface == "virtual" and not remote:
+            # A private in-process channel per run, so parallel benches never cross-talk.
+            # (It must not end in digits: python-can's BLF writer reads trailing digits as a
+            # 16-bit channel number.)
+            channel = f"{channel}-{id(parts):x}-sil"
+        node_params = from_dict(NodeParams, {"dt_s": dt, "setpoint_period_s": link_ticks * dt, **cfg.node},
+                                key="node", file=cfg.source)
+        parts.node = PlatformNode(platform_cfg, node_params, codec)
+        parts.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
+        parts.closers.append(parts.link.close)
+        if not remote:
+            parts.node_link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
+            parts.closers.append(parts.node_link.close)
+        fp = FaultsParams.from_table(cfg.faults, cfg.source)
+        if fp.enabled:
+            inj = parts.injector = FaultInjector(fp, dt, codec=codec,
+                                                 counter_max_delta=parts.node.params.counter_max_delta)
+            parts.link = FaultyLink(parts.link, inj)
+            parts.algorithm = FaultyCueing(algorithm, inj)
+            if parts.vehicle is not None:
+                parts.vehicle = FaultySlave(parts.vehicle, "vehicle", inj)
+            if parts.platform is not None:
+                parts.platform = FaultySlave(parts.platform, "platform", inj)
+    except BaseException:
+        parts.close()
+        raise
+    return parts
+
+
+def graph(parts: Parts) -> list:
+    """The blocks of one run, in data-flow order, as the master's blocks (``name``, period, step)."""
+    from hil.cosim.master import FunctionBlock
+
+    p, s, sup = parts, parts.state, parts.supervisor
+    out = []
+    if p.telemetry:
+        times = np.concatenate([[0.0], np.arange(p.n_ticks) * p.dt_s + p.dt_s])
+        samples = p.scenario.telemetry.samples(times)
+        tele = B.TelemetryBlock(s, samples, p.scenario.motion_at, p.cue_ticks)
+        s.veh[B.VEH_F] = samples[0, 0:3].tolist()
+        s.veh[B.VEH_OMEGA] = samples[0, 3:6].tolist()
+        s.motion = p.scenario.motion_at(0.0)
+        out.append(FunctionBlock("telemetry", 1, tele.do_step))
+    else:
+        out.append(FunctionBlock("driver", p.cue_ticks, B.DriverBlock(s, p.scenario.make_driver(), sup).do_step))
+        out.append(FunctionBlock("vehicle", 1, B.VehicleBlock(s, p.vehicle, sup).do_step))
+    preview = None
+    if getattr(p.algorithm, "needs_preview", False):
+        n, period = int(getattr(p.algorithm, "preview_steps", 300)), p.cfg.cueing.period_s
+        step_s = p.cue_ticks * p.dt_s
+        preview = lambda t_s: p.scenario.preview(t_s + step_s, n, period)  # noqa: E731
+    cue = B.CueingBlock(s, p.algorithm, p.platform_cfg, sup, p.cfg.cueing.period_s, preview, p.telemetry)
+    out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
+    out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
+                                                         p.remote).do_step))
+    if p.remote:
+        from hil.platform.estimation import LegFeedbackPlatform
+        remote = B.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, p.dt_s),
+                                       p.platform_cfg, sup, p.link_ticks, not p.cfg.run.realtime,
+                                       p.cfg.link.remote_timeout_s)
+        out.append(FunctionBlock("remote_platform", 1, remote.do_step))
+        p.remote_block = remote
+    else:
+        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup)
+        out.append(FunctionBlock("node", 1, node.do_step))
+        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup).do_step))
+        p.node_block = node
+    p.cueing_block = cue
+    return out

@@ -1,0 +1,115 @@
+"""The bench's shared state: every signal of the current tick, one object, one owner per field.
+
+The vectors are laid out by the signal registry (:mod:`hil.signals`): ``veh`` in the order of
+:data:`~hil.signals.VEHICLE_OUT`, ``plat`` in the order of :data:`~hil.signals.PLATFORM_OUT`.
+The 1 kHz blocks keep them as plain lists of float: numpy costs about 1 µs per operation on 3- to
+36-element vectors, several times the arithmetic itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hil.motion import VehicleMotion
+from hil.signals import HEAD_F, HEAD_OMEGA, PLATFORM_OUT, VEHICLE_IN, VEHICLE_OUT
+
+#: Slices of the head motion in the vehicle and platform vectors (registry-generated).
+VEH_F = VEHICLE_OUT.slice(HEAD_F)
+VEH_OMEGA = VEHICLE_OUT.slice(HEAD_OMEGA)
+PLAT_F = PLATFORM_OUT.slice(HEAD_F)
+PLAT_OMEGA = PLATFORM_OUT.slice(HEAD_OMEGA)
+
+
+def _zeros(n: int) -> list[float]:
+    return [0.0] * n
+
+
+@dataclass
+class BenchState:
+    """Every signal of the current tick (each field written by the block that owns it).
+
+    Attributes
+    ----------
+    veh_in : list of float
+        Vehicle inputs (:data:`~hil.signals.VEHICLE_IN`), written by the driver.
+    veh : list of float
+        Vehicle outputs (:data:`~hil.signals.VEHICLE_OUT`), written by the vehicle FMU block or
+        the telemetry replay (head motion only).
+    motion : VehicleMotion
+        Telemetry replay only: the recorded motion of this cueing period.
+    sp_from, sp_to : list of float
+        The pose setpoint stream interpolates from ``sp_from`` (at tick ``sp_tick``) to ``sp_to``
+        over one cueing period (m, rad, order :data:`~hil.motion.DOF_NAMES`).
+    legs_from, legs_to : list of float
+        The same for the leg lengths of those poses, m.
+    pose_cmd, legs_sp : list of float
+        This tick's interpolated pose and leg setpoints (what the link sends).
+    legs_cmd : list of float
+        Leg commands the platform receives from the node (m).
+    plat : list of float
+        Platform outputs (:data:`~hil.signals.PLATFORM_OUT`).
+    limit_flags : int
+        Platform limit bitmask.
+    node_state : int
+        Index of the node's state in :data:`~hil.signals.NODE_STATES`.
+    sp_status : str
+        Status of the last cueing step (``"ok"``, ``"fallback:..."``, ``"overrun"``...).
+    solve_ms : float
+        Wall time of the last cueing step, ms (timing only: never in the trace).
+    commands : list of str
+        Node commands (``"park"``, ``"estop"``...) the link sends at its next tick.
+    """
+
+    veh_in: list = field(default_factory=lambda: _zeros(len(VEHICLE_IN)))
+    veh: list = field(default_factory=lambda: _zeros(len(VEHICLE_OUT)))
+    motion: VehicleMotion = field(default_factory=VehicleMotion.at_rest)
+    sp_from: list = field(default_factory=lambda: _zeros(6))
+    sp_to: list = field(default_factory=lambda: _zeros(6))
+    sp_tick: int = 0
+    legs_from: list = field(default_factory=lambda: _zeros(6))
+    legs_to: list = field(default_factory=lambda: _zeros(6))
+    pose_cmd: list = field(default_factory=lambda: _zeros(6))
+    legs_sp: list = field(default_factory=lambda: _zeros(6))
+    legs_cmd: list = field(default_factory=lambda: _zeros(6))
+    plat: list = field(default_factory=lambda: _zeros(len(PLATFORM_OUT)))
+    limit_flags: int = 0
+    node_state: int = 0
+    sp_status: str = "ok"
+    solve_ms: float = 0.0
+    commands: list = field(default_factory=list)
+
+    def neutral_legs(self, legs_m) -> None:
+        """Start every leg vector at ``legs_m`` (the neutral leg lengths)."""
+        legs = [float(x) for x in legs_m]
+        self.legs_sp, self.legs_cmd, self.legs_from, self.legs_to = list(legs), list(legs), list(legs), list(legs)
+
+    def hold(self, tick: int) -> None:
+        """No new setpoint: the stream goes on to the last target and stays there."""
+        self.sp_from = list(self.pose_cmd)
+        self.sp_tick = tick
+        self.legs_from = list(self.legs_sp)
+
+    def freeze(self, tick: int) -> None:
+        """Stop the stream where it is now (safe stop: the pose held until the node parks)."""
+        self.sp_from = list(self.pose_cmd)
+        self.sp_to = list(self.pose_cmd)
+        self.sp_tick = tick
+        self.legs_from = list(self.legs_sp)
+        self.legs_to = list(self.legs_sp)
+
+
+def vehicle_motion(veh: list) -> VehicleMotion:
+    """The :class:`VehicleMotion` of a vehicle output vector (:data:`~hil.signals.VEHICLE_OUT`)."""
+    return VehicleMotion(np.array(veh[VEH_F], float), np.array(veh[VEH_OMEGA], float),
+                         euler_rad=np.array(veh[_EULER], float), velocity_mps=np.array(veh[_VEL], float),
+                         road_wheel_angle_rad=float(veh[_RWA]),
+                         slip_ratio=np.array([veh[_SLIP_F], veh[_SLIP_R]], float),
+                         tyre_force_x_N=np.array([veh[_FX_F], veh[_FX_R]], float))
+
+
+_EULER = VEHICLE_OUT.slice(("roll_rad", "pitch_rad", "yaw_rad"))
+_VEL = VEHICLE_OUT.slice(("vel_x_mps", "vel_y_mps"))
+_RWA, _SLIP_F, _SLIP_R, _FX_F, _FX_R = VEHICLE_OUT.indices(
+    ("road_wheel_angle_rad", "slip_ratio_front", "slip_ratio_rear", "tyre_force_x_front_N", "tyre_force_x_rear_N"))

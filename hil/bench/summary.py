@@ -1,0 +1,128 @@
+"""The summary writer: ``summary.json`` and ``timing.csv`` of a run, from what the parts counted.
+
+``summary.json`` (every key documented in the README's "What a run writes"): status and reason,
+sim/wall time and real-time factor, ``metrics`` (:func:`hil.analysis.evaluation.compute_metrics`
+on the recorded trace), ``cueing`` (solve times, status counts, deadline misses), ``link`` (CAN
+counters, bus load), ``platform_node``, ``fmu_retries``, ``safe_stop``, ``faults``, ``master``
+(block costs, clock), ``realtime`` (deadline misses and jitter in real-time mode), ``limits``,
+the scenario, config hash and versions.
+
+``timing.csv``: one row per cueing step, ``time_s`` and ``cueing_solve_ms`` (wall clock; not in
+the trace, which stays byte-identical between identical runs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform as _platform
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import hil
+from hil.errors import HilError
+from hil.signals import AXES
+
+_VERSION_PACKAGES = ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools")
+
+
+def versions() -> dict[str, str]:
+    """Versions of hil, Python and the packages a run depends on."""
+    import importlib.metadata as md
+    out = {"hil": hil.__version__, "python": _platform.python_version()}
+    for pkg in _VERSION_PACKAGES:
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = "missing"
+    return out
+
+
+def json_safe(obj: Any) -> Any:
+    """Plain JSON values (NaN/inf -> None; numpy scalars/arrays -> Python)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def toml_safe(d: Any) -> Any:
+    """TOML has no null: drop None values."""
+    if isinstance(d, dict):
+        return {k: toml_safe(v) for k, v in d.items() if v is not None}
+    if isinstance(d, (list, tuple)):
+        return [toml_safe(v) for v in d]
+    return d
+
+
+def write_json(path: Path, summary: dict) -> None:
+    path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+
+
+def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> None:
+    """``timing.csv``: the wall time of every cueing step."""
+    with open(path, "w", encoding="ascii", newline="\n") as fh:
+        fh.write("time_s,cueing_solve_ms\n")
+        fh.write("".join(f"{t!r},{v!r}\n" for t, v in zip(times_s, solve_ms)))
+
+
+def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],
+                  statuses: dict[str, int]) -> dict[str, Any]:
+    """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`)."""
+    from hil.analysis.evaluation import compute_metrics
+    from hil.bench.trace import POSE_TRACE
+    from hil.signals import LEG_LEN, POSE_RATE
+
+    if data.shape[0] < 3:
+        return {}
+    col = {n: data[:, k] for k, n in enumerate(names)}
+
+    def stack(fmt: str, keys=AXES) -> np.ndarray:
+        return np.column_stack([col[fmt.format(a)] for a in keys])
+
+    felt = {"vehicle_f": stack("felt_vehicle_f_{}_mps2"), "vehicle_omega": stack("felt_vehicle_omega_{}_radps"),
+            "platform_f": stack("felt_platform_f_{}_mps2"), "platform_omega": stack("felt_platform_omega_{}_radps")}
+    status_list = [status for status, n in statuses.items() for _ in range(n)]
+    try:
+        return compute_metrics(
+            col["time_s"], stack("vehicle_f_{}_mps2"), stack("vehicle_omega_{}_radps"),
+            stack("platform_f_{}_mps2"), stack("platform_omega_{}_radps"),
+            stack("platform_{}", POSE_TRACE), rates=stack("platform_{}", POSE_RATE),
+            platform_cfg=platform_cfg, legs_m=np.column_stack([col[n] for n in LEG_LEN]),
+            solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt)
+    except HilError as exc:
+        return {"error": str(exc)}
+
+
+def solve_summary(solve_ms: list[float]) -> dict[str, float]:
+    solve = np.asarray(solve_ms) if solve_ms else np.zeros(1)
+    return {"p50": float(np.percentile(solve, 50)), "p99": float(np.percentile(solve, 99)), "max": float(solve.max())}
+
+
+def link_summary(cfg, bench_link: dict, node_link: dict, node: dict) -> dict[str, Any]:
+    """The ``link`` entry: both endpoints' counters (bench setpoints/commands + node status/feedback)."""
+    return {"interface": cfg.link.interface, "bitrate": cfg.link.bitrate,
+            "setpoint_rate_hz": cfg.link.setpoint_rate_hz,
+            "frames_sent": bench_link["frames_sent"] + node_link["frames_sent"],
+            "frames_received": bench_link["frames_received"] + node_link["frames_received"],
+            "frames_rejected": node["frames_rejected_total"],
+            "send_errors": bench_link["send_errors"] + node_link["send_errors"],
+            # the bench endpoint counts every frame on the bus once (sent or received)
+            "bus_load": bench_link["bus_load"],
+            "bench": bench_link, "node": node_link}
+
+
+def realtime_summary(master: dict) -> dict[str, Any]:
+    clock = master["clock"]
+    return {"deadline_misses": clock["overruns"], "policy": clock["policy"],
+            "jitter_p50_us": clock["jitter_p50_us"], "jitter_p99_us": clock["jitter_p99_us"],
+            "jitter_max_us": clock["jitter_max_us"]}
