@@ -95,3 +95,31 @@ def test_an_existing_run_folder_is_refused_and_left_alone(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "not empty" in err
     assert (out / "trace.csv").read_text() == "time_s\n0.0\n"
+
+
+def test_a_run_that_fails_before_any_metric_prints_lines_not_a_traceback(tmp_path, capsys):
+    """A vehicle FMU that fails in its first step: the run ends parked with no metric; the CLI
+    prints its summary lines (n/a where a number is missing) and exits 1."""
+    rc = main(["run", "--out", str(tmp_path / "r"), "--set", "run.duration_s=0.002",
+               "--set", "faults.vehicle.error_at_s=0.0"])
+    out, err = capsys.readouterr()
+    assert rc == 1, err
+    assert "Traceback" not in out + err
+    assert "status: failed" in out and "vehicle FMU failed" in out
+
+
+def test_an_internal_error_is_one_line(monkeypatch, capsys):
+    """An unexpected exception in a command is one line naming it, exit 3 (HIL_DEBUG=1 re-raises)."""
+    import hil.cli.run as run_cli
+
+    def boom(argv):
+        raise TypeError("unsupported format string passed to NoneType.__format__")
+
+    monkeypatch.setattr(run_cli, "main_run", boom)
+    monkeypatch.delenv("HIL_DEBUG", raising=False)
+    assert main(["run"]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error: TypeError" in err
+    monkeypatch.setenv("HIL_DEBUG", "1")
+    with pytest.raises(TypeError):
+        main(["run"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import Callable, Sequence
 
@@ -75,6 +76,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"hil {name}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:                  # a file or device the command needed
+        print(f"hil {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - one line, never a traceback (HIL_DEBUG=1 shows it)
+        if os.environ.get("HIL_DEBUG"):
+            raise
+        print(f"hil {name}: internal error: {type(exc).__name__}: {exc} (set HIL_DEBUG=1 for the "
+              "traceback, and please report it)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -24,24 +24,39 @@ def main_run(argv: list[str]) -> int:
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime else [])
     cfg = load_bench_config(args.config, sets)
     run_dir, summary = run_bench(cfg, args.out, progress=not args.no_progress and sys.stderr.isatty())
-    m = summary.get("metrics", {}) or {}
-    print(f"run folder: {run_dir}")
-    print(f"status: {summary['status']} ({summary.get('reason', '')})")
-    print(f"simulated {summary.get('sim_time_s', 0):.2f} s in {summary.get('wall_time_s', 0):.2f} s "
-          f"(real-time factor {summary.get('realtime_factor', 0):.1f}x)")
-    if "realtime" in summary:
-        rt = summary["realtime"]
-        print(f"real time: {rt['deadline_misses']} deadline misses (policy {rt['policy']}), "
-              f"jitter p50 {rt['jitter_p50_us']:.0f} us, p99 {rt['jitter_p99_us']:.0f} us")
-    if m and "mean_nrms_error" in m:
-        cue = summary["cueing"]
-        link = summary["link"]
-        print(f"cueing: {cue['algorithm']}  mean NRMS error {m['mean_nrms_error']:.3f}  "
-              f"limit violations {m['limit_violations']}  solve p99 {cue['solve_ms']['p99']:.2f} ms")
-        print(f"CAN: {link['frames_sent']} frames sent, {link['frames_rejected']} rejected, "
-              f"bus load {100 * link['bus_load']:.1f} %  node: {summary['platform_node']['final_state']}")
-    print(f"report: {run_dir / 'report.html'}")
+    print_run(run_dir, summary)
     return 0 if summary["status"] == "completed" else 1
+
+
+def _num(value, fmt: str, missing: str = "n/a") -> str:
+    """``value`` formatted, or ``missing`` when it is absent or not a number (a run that failed early)."""
+    return format(value, fmt) if isinstance(value, (int, float)) and not isinstance(value, bool) else missing
+
+
+def print_run(run_dir: Path, summary: dict) -> None:
+    """The run's lines on stdout: every field may be missing (a run that failed before any metric)."""
+    m = summary.get("metrics") or {}
+    print(f"run folder: {run_dir}")
+    print(f"status: {summary.get('status', 'unknown')} ({summary.get('reason', '')})")
+    print(f"simulated {_num(summary.get('sim_time_s'), '.2f')} s in {_num(summary.get('wall_time_s'), '.2f')} s "
+          f"(real-time factor {_num(summary.get('realtime_factor'), '.1f')}x)")
+    rt = summary.get("realtime")
+    if rt:
+        print(f"real time: {rt.get('deadline_misses')} deadline misses (policy {rt.get('policy')}), "
+              f"jitter p50 {_num(rt.get('jitter_p50_us'), '.0f')} us, p99 {_num(rt.get('jitter_p99_us'), '.0f')} us")
+    cue, link = summary.get("cueing") or {}, summary.get("link") or {}
+    if m and "error" not in m:
+        print(f"cueing: {cue.get('algorithm', '?')}  mean NRMS error {_num(m.get('mean_nrms_error'), '.3f')}  "
+              f"limit violations {m.get('limit_violations', 'n/a')}  "
+              f"solve p99 {_num((cue.get('solve_ms') or {}).get('p99'), '.2f')} ms")
+    elif m.get("error"):
+        print(f"metrics: not computed ({m['error']})")
+    if link:
+        print(f"CAN: {link.get('frames_sent', 0)} frames sent, {link.get('frames_rejected', 0)} rejected, "
+              f"bus load {_num(100 * link['bus_load'] if isinstance(link.get('bus_load'), (int, float)) else None, '.1f')} %"
+              f"  node: {(summary.get('platform_node') or {}).get('final_state', 'unknown')}")
+    if (run_dir / "report.html").exists():
+        print(f"report: {run_dir / 'report.html'}")
 
 
 def main_report(argv: list[str]) -> int:
