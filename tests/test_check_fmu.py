@@ -9,15 +9,13 @@ import pytest
 
 import hil
 from hil.fmi.check import check_fmu, main
-from hil.fmi.build import build, ensure_fmu
+from hil.fmi.build import ensure_fmu
 
-MODELS = hil.REPO_ROOT / "tests" / "fmu_models"
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmus")
-    return {m: build(MODELS / m, out, 2) for m in ("thirdparty_platform", "broken_platform")}
+def fmus(test_fmus):
+    return test_fmus
 
 
 def _errors(problems):

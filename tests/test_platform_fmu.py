@@ -37,8 +37,8 @@ SETPOINTS = [f"leg{i}_len_setpoint_m" for i in range(1, 7)]
 
 
 @pytest.fixture(scope="module")
-def fmu_file() -> Path:
-    return ensure_fmu("stewart_platform")
+def fmu_file(platform_fmu) -> Path:
+    return platform_fmu
 
 
 @pytest.fixture(scope="module")

@@ -14,13 +14,12 @@ import hil
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError, FmuError
-from hil.fmi.build import build, ensure_fmu
+from hil.fmi.build import ensure_fmu
 from hil.platform.kinematics import forward_kinematics, head_motion, inverse_kinematics, load_platform
 from hil.fmi.mapping import open_role_slave, svf_matrices, unit_conversion
 from hil.analysis.recording import read_trace
 from hil.signals import PLATFORM, PLATFORM_POSE, VEHICLE, role_for
 
-MODELS = hil.REPO_ROOT / "tests" / "fmu_models"
 #: The mapping that makes tests/fmu_models/thirdparty_platform fill the platform role.
 THIRDPARTY_MAPPING = {
     **{f"leg{i}_len_setpoint_m": {"variable": f"act{i}_stroke_mm", "offset": 1.2} for i in range(1, 7)},
@@ -36,9 +35,8 @@ POSE_MAPPING = {
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmus")
-    return {m: build(MODELS / m, out, 2) for m in ("thirdparty_platform", "pose_platform", "broken_platform")}
+def fmus(test_fmus):
+    return test_fmus
 
 
 # ---- roles -----------------------------------------------------------------------------------

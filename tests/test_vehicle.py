@@ -28,8 +28,8 @@ VARIABLES_TOML = hil.REPO_ROOT / "fmus" / "vehicle" / "variables.toml"
 
 
 @pytest.fixture(scope="module")
-def fmu():
-    return ensure_fmu("vehicle")
+def fmu(vehicle_fmu):
+    return vehicle_fmu
 
 
 @pytest.fixture(scope="module")
