@@ -1,12 +1,18 @@
-"""Vestibular perception model: semicircular canals and otoliths (seed §2.4, §2.6).
+"""Vestibular perception model: semicircular canals and otoliths.
 
-Two forms of the same model (DESIGN.md §3.3):
+Source: Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*,
+Chalmers, 2009, §2.4 and §2.6 (Tables 2.1/2.2, eqs. 2.23–2.26, 2.38, 2.47, 2.50); the equations,
+parameters and the choices below are in ``docs/models.md`` ("Vestibular perception").
+
+Two forms of the same model:
 
 * **linear** state-space matrices (pure functions, continuous time) for the MPC plant:
-  :func:`canal_state_space` (seed eq. 2.38), :func:`otolith_state_space` (eq. 2.47),
+  :func:`canal_state_space` (thesis eq. 2.38), :func:`otolith_state_space` (eq. 2.47),
   :func:`vestibular_state_space` (block diagonal) and :func:`tilt_input_matrix` (eq. 2.50);
-* the **nonlinear** evaluation form with dead zones (seed Fig. 2.7/2.8, eqs. 2.23–2.26):
-  the stateful :class:`Perception` and the whole-series :func:`perceive`.
+* the **nonlinear** evaluation form with dead zones (thesis Fig. 2.7/2.8, eqs. 2.23–2.26):
+  :func:`perceive`, one vectorised pass over a block of recorded head-motion samples, with an
+  optional carried :class:`PerceptionState` (from :func:`steady_state`) so that a caller can run
+  it block by block (a live view, a streaming observer) and get the result of one pass.
 
 Transfer functions per axis (s in 1/s, times in s)::
 
@@ -20,43 +26,51 @@ Transfer functions per axis (s in 1/s, times in s)::
 Inputs are the angular velocity ω (rad/s) and the specific force f = a − g (m/s², z down, at
 rest (0, 0, −g)) at the head. The otolith model of the nonlinear form acts on the deviation of
 f from the 1-g rest value (0, 0, −g), exactly as the linear form does through H, whose constant
-−g in z is dropped (seed eq. 2.50): at rest the felt specific force is (0, 0, 0).
+−g in z is dropped (eq. 2.50): at rest the felt specific force is (0, 0, 0).
 
-**Dead-zone form (a choice; the seed only says felt signals below threshold are zero).** Each
+**Discretisation.** Block-A of both organs and the canal Block-B are discretised exactly for a
+zero-order-hold input (ZOH) and run as linear filters over the series
+(``scipy.signal.lfilter``); the otolith Block-B is the backward difference of eq. 2.26,
+``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``. No block feeds back, so the dead zone is applied
+element-wise between two filter passes. Without an explicit state the series starts at the
+steady state of its first sample's specific force with zero angular velocity.
+
+**Dead-zone form (a choice; the thesis only says felt signals below threshold are zero).** Each
 axis uses a *shifted* (soft-threshold) dead zone on the Block-A output y:
 ``dz(y) = sign(y)·max(|y| − threshold, 0)``. It is continuous, so the otolith's Block-B (a
 backward-difference derivative, gain τa/dt ≈ 1320 at 100 Hz) cannot turn the jump of an
 unshifted dead zone into a spike of hundreds of m/s²; the price is that a supra-threshold
-signal is felt smaller by the threshold. As in the seed, the thresholds of Tables 2.1/2.2 act
+signal is felt smaller by the threshold. As in the thesis, the thresholds of Tables 2.1/2.2 act
 on the Block-A outputs: the canal Block-A has unit gain between 1/TL and 1/TS, so its threshold
-is in felt rad/s; the otolith Block-A is that of eq. 2.25 (input-matrix entry K·τa/(τl τs),
-DC gain K·τa) followed by eq. 2.26, ``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``, so a sustained
-specific-force change is felt once it exceeds threshold/(K·τa) ≈ 0.03 m/s², and a 0.5 Hz one
-once it exceeds ≈ 1.2 m/s² (an unshifted split with Block-A = K/(...) would feel no lateral
-force at 0.5 Hz below 16 m/s²).
+is in felt rad/s; the otolith Block-A is that of eq. 2.25 (DC gain K·τa) followed by eq. 2.26,
+so a sustained specific-force change is felt once it exceeds threshold/(K·τa) ≈ 0.03 m/s², and
+a 0.5 Hz one once its amplitude exceeds ≈ 1.2 m/s² (an unshifted split with Block-A = K/(...)
+would feel no lateral force at 0.5 Hz below 16 m/s²).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import block_diag
-from scipy.signal import cont2discrete
+from scipy.signal import cont2discrete, lfilter, lfilter_zi
 
 from hil.config import check_range
 from hil.errors import CueingError
 
 __all__ = ["VestibularParams", "canal_state_space", "otolith_state_space",
-           "vestibular_state_space", "tilt_input_matrix", "dead_zone", "Perception", "perceive"]
+           "vestibular_state_space", "tilt_input_matrix", "dead_zone", "PerceptionState", "steady_state",
+           "perceive"]
 
 StateSpace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
 class VestibularParams:
-    """Vestibular model coefficients: seed Table 2.1 (canals) and Table 2.2 (otoliths).
+    """Vestibular model coefficients: thesis Table 2.1 (canals) and Table 2.2 (otoliths).
 
     Per-axis tuples are ordered (x, y, z) = (roll, pitch, yaw) for the canals and
     (surge, sway, heave) for the otoliths.
@@ -111,7 +125,7 @@ class VestibularParams:
 # Linear form (continuous time), for the MPC.
 
 def canal_state_space(tl_s: float, ts_s: float, ta_s: float) -> StateSpace:
-    """One semicircular canal, seed eq. 2.38 (observer canonical form).
+    """One semicircular canal, thesis eq. 2.38 (observer canonical form).
 
     ``TL·TA·s² / ((TA s+1)(TL s+1)(TS s+1)) = (1/TS)s² / (s³ + a2 s² + a1 s + a0)`` with
     a2 = 1/TA + 1/TL + 1/TS, a1 = 1/(TL TS) + 1/(TL TA) + 1/(TS TA), a0 = 1/(TL TS TA).
@@ -131,7 +145,7 @@ def canal_state_space(tl_s: float, ts_s: float, ta_s: float) -> StateSpace:
 
 
 def otolith_state_space(k: float, tau_l_s: float, tau_s_s: float, tau_a_s: float) -> StateSpace:
-    """One otolith, seed eq. 2.47 (observer canonical form).
+    """One otolith, thesis eq. 2.47 (observer canonical form).
 
     ``K(τa s+1) / ((τl s+1)(τs s+1)) = (b1 s + b0) / (s² + a1 s + a0)`` with
     b1 = K τa/(τl τs), b0 = K/(τl τs), a1 = 1/τl + 1/τs, a0 = 1/(τl τs).
@@ -149,7 +163,7 @@ def otolith_state_space(k: float, tau_l_s: float, tau_s_s: float, tau_a_s: float
 
 
 def vestibular_state_space(params: VestibularParams = VestibularParams()) -> StateSpace:
-    """The whole linear vestibular model, block diagonal (seed eqs. 2.39–2.48).
+    """The whole linear vestibular model, block diagonal (thesis eqs. 2.39–2.48).
 
     States: 3 per canal (x, y, z), then 2 per otolith (x, y, z): 15 in all.
 
@@ -167,7 +181,7 @@ def vestibular_state_space(params: VestibularParams = VestibularParams()) -> Sta
 
 
 def tilt_input_matrix(g_mps2: float = 9.81) -> np.ndarray:
-    """Small-angle specific force from Euler angles and acceleration, seed eq. 2.50.
+    """Small-angle specific force from Euler angles and acceleration, thesis eq. 2.50.
 
     ``f ≈ H·[φ θ ψ a_x a_y a_z]``: f_x = a_x + g θ, f_y = a_y − g φ, f_z = a_z (the constant
     −g of f_z dropped). Signs from eq. 2.28 (pitch up gives f_x = +g sin θ, roll right gives
@@ -183,197 +197,164 @@ def tilt_input_matrix(g_mps2: float = 9.81) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Nonlinear form (discrete time), for evaluation.
+# Nonlinear form (discrete time), for evaluation: one vectorised pass over a block of samples.
 
 def dead_zone(y: np.ndarray, threshold: np.ndarray) -> np.ndarray:
-    """Shifted dead zone per element: ``sign(y)·max(|y| − threshold, 0)`` (see module doc)."""
+    """Shifted dead zone per element: ``sign(y)·max(|y| − threshold, 0)`` (see module doc).
+
+    Parameters
+    ----------
+    y : array
+        Block-A output (rad/s for a canal, m/s² for an otolith).
+    threshold : array broadcastable to ``y``
+        Perception threshold, same unit as ``y``, >= 0.
+    """
     return np.sign(y) * np.maximum(np.abs(y) - threshold, 0.0)
 
 
-def _finite_inputs(f_mps2, omega_radps):
-    """``(f, w, f as list, w as list)`` of one perception sample; CueingError unless both are
-    finite (3,) vectors. A finite sum <=> all finite (an overflow to inf is re-checked exactly):
-    ~4 µs cheaper than ``np.all(np.isfinite(...))`` on 3-vectors."""
-    f = np.asarray(f_mps2, float)
-    w = np.asarray(omega_radps, float)
-    if f.shape != (3,) or w.shape != (3,):
-        raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                          f"found {f!r} and {w!r}")
-    fl, wl = f.tolist(), w.tolist()
-    total = fl[0] + fl[1] + fl[2] + wl[0] + wl[1] + wl[2]
-    if not -math.inf < total < math.inf and not all(map(math.isfinite, fl + wl)):
-        raise CueingError(f"Perception.step: expected finite (3,) f_mps2 and omega_radps, "
-                          f"found {f!r} and {w!r}")
-    return f, w, fl, wl
+@dataclass(frozen=True)
+class _Filters:
+    """ZOH-exact discrete transfer functions ``(b, a)`` in z⁻¹ of the nonlinear blocks at one
+    ``dt_s`` (``scipy.signal.lfilter`` coefficient convention)."""
+
+    canal_a: tuple[tuple[np.ndarray, np.ndarray], ...]    # per axis: TL s/((TL s+1)(TS s+1))
+    canal_b: tuple[np.ndarray, np.ndarray]                # TA s/(TA s+1)
+    otolith_a: tuple[np.ndarray, np.ndarray]              # K τa/((τl s+1)(τs s+1)), eq. 2.25
 
 
-def _dz(y: float, threshold: float) -> float:
-    """:func:`dead_zone` of one float, with numpy's semantics: ``sign(±0.0) = +0.0``, NaN kept."""
-    m = abs(y) - threshold
-    if not m > 0.0:
-        if m != m:
-            return m
-        m = 0.0
-    if y > 0.0:
-        return m
-    if y < 0.0:
-        return -1.0 * m
-    return y if y != y else 0.0 * m
+def _zoh_tf(num: list[float], den: list[float], dt_s: float, proper: bool) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation of ``num(s)/den(s)``; ``proper=False`` marks a strictly proper
+    transfer function, whose discrete numerator has no z⁰ term (set to exactly 0)."""
+    b, a, _ = cont2discrete((num, den), dt_s, method="zoh")
+    b = np.array(b, float).ravel()
+    a = np.array(a, float).ravel()
+    if not proper:
+        b[0] = 0.0
+    b.setflags(write=False)
+    a.setflags(write=False)
+    return b, a
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float) -> StateSpace:
-    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), dt_s, method="zoh")
-    return Ad, Bd, Cd, Dd
+@functools.lru_cache(maxsize=16)
+def _filters(params: VestibularParams, dt_s: float) -> _Filters:
+    ts = params.ts_s
+    canal_a = tuple(_zoh_tf([tl, 0.0], [tl * ts, tl + ts, 1.0], dt_s, proper=False) for tl in params.tl_s)
+    canal_b = _zoh_tf([params.ta_s, 0.0], [params.ta_s, 1.0], dt_s, proper=True)
+    tl, tsh = params.tau_l_s, params.tau_s_s
+    otolith_a = _zoh_tf([params.k * params.tau_a_s], [tl * tsh, tl + tsh, 1.0], dt_s, proper=False)
+    return _Filters(canal_a, canal_b, otolith_a)
 
 
-class Perception:
-    """Nonlinear vestibular model for evaluation, stepped at ``dt_s``.
+def _check_period(dt_s: float) -> float:
+    if not (isinstance(dt_s, (int, float)) and not isinstance(dt_s, bool) and math.isfinite(dt_s)
+            and 0 < dt_s <= 0.1):
+        raise CueingError(f"perception dt_s: expected a period in (0, 0.1] s, found {dt_s!r}")
+    return float(dt_s)
 
-    Block-A and the canal Block-B are discretised exactly (ZOH); the otolith Block-B
-    ``s + 1/τa`` uses the backward difference of seed eq. 2.26,
-    ``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``. Deterministic.
+
+def _zone(y: np.ndarray, threshold: np.ndarray, on: bool) -> np.ndarray:
+    return dead_zone(y, threshold) if on else y
+
+
+@dataclass
+class PerceptionState:
+    """Filter state carried by :func:`perceive` from one block of samples to the next.
+
+    Make one with :func:`steady_state`; :func:`perceive` advances it in place. The arrays are
+    the internal states of the discrete filters (``scipy.signal.lfilter`` convention, unit of
+    the filter's output); treat them as opaque.
+
+    Attributes
+    ----------
+    dt_s : float
+        Sample period the state belongs to, s.
+    params : VestibularParams
+    dead_zone : bool
+        Whether the state belongs to the nonlinear (True) or the linear (False) model.
+    canal_a : (3, 2)
+        Canal Block-A filter state per axis x, y, z.
+    canal_b : (1, 3)
+        Canal Block-B filter state.
+    otolith_a : (2, 3)
+        Otolith Block-A filter state.
+    otolith_d : (3,)
+        Otolith dead-zone output of the previous sample, m/s² (Block-B's backward difference).
+    """
+
+    dt_s: float
+    params: VestibularParams
+    dead_zone: bool
+    canal_a: np.ndarray
+    canal_b: np.ndarray
+    otolith_a: np.ndarray
+    otolith_d: np.ndarray
+
+
+def steady_state(f_mps2: np.ndarray | None, dt_s: float, params: VestibularParams = VestibularParams(),
+                 dead_zone: bool = True) -> PerceptionState:
+    """The state at rest under a constant specific force and zero angular velocity.
 
     Parameters
     ----------
-    params : VestibularParams
+    f_mps2 : (3,) or None
+        Constant specific force at the head, m/s²; None is the 1-g rest (0, 0, −g).
     dt_s : float
-        Sample period, s.
+        Sample period, s, in (0, 0.1].
+    params : VestibularParams
     dead_zone : bool
-        False gives the linear model (same discretisation, no thresholds).
+        False for the linear model (no thresholds).
+
+    Returns
+    -------
+    PerceptionState
+        Fed a constant ``f_mps2`` and ω = 0 from this state, :func:`perceive` returns a constant
+        felt specific force (K times the deviation from rest, less the shifted threshold) and
+        zero felt angular velocity.
     """
-
-    def __init__(self, params: VestibularParams = VestibularParams(), dt_s: float = 0.01,
-                 *, dead_zone: bool = True):
-        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 0 < dt_s <= 0.1):
-            raise CueingError(f"Perception dt_s: expected a period in (0, 0.1] s, found {dt_s!r}")
-        self.params = params
-        self.dt_s = float(dt_s)
-        self.use_dead_zone = bool(dead_zone)
-        self._th_omega = np.asarray(params.thresholds_radps, float)
-        self._th_f = np.asarray(params.thresholds_mps2, float)
-        self._f_rest = np.array([0.0, 0.0, -params.g_mps2])
-        # Canal Block-A per axis: TL s/((TL s+1)(TS s+1)) = (1/TS) s / (s² + a1 s + a0).
-        self._canal_a = []
-        for tl in params.tl_s:
-            ts = params.ts_s
-            A = np.array([[-(1 / tl + 1 / ts), 1.0], [-1 / (tl * ts), 0.0]])
-            B = np.array([[1 / ts], [0.0]])
-            self._canal_a.append(_zoh(A, B, np.array([[1.0, 0.0]]), np.zeros((1, 1)), dt_s))
-        # Canal Block-B: TA s/(TA s+1) = 1 − (1/TA)/(s + 1/TA).
-        ta = params.ta_s
-        self._canal_b = _zoh(np.array([[-1 / ta]]), np.array([[1 / ta]]), np.array([[-1.0]]),
-                             np.array([[1.0]]), dt_s)
-        # Otolith Block-A (eq. 2.25): K τa/((τl s+1)(τs s+1)) = (K τa/(τl τs)) / (s² + a1 s + a0).
-        p = 1 / (params.tau_l_s * params.tau_s_s)
-        A = np.array([[-(1 / params.tau_l_s + 1 / params.tau_s_s), 1.0], [-p, 0.0]])
-        b0 = params.k * params.tau_a_s * p
-        self._oto_a = _zoh(A, np.array([[0.0], [b0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)), dt_s)
-        # Stack per-axis discrete matrices for vectorised stepping.
-        self._ca_A = np.stack([m[0] for m in self._canal_a])          # (3, 2, 2)
-        self._ca_B = np.stack([m[1][:, 0] for m in self._canal_a])    # (3, 2)
-        self._ca_C = np.stack([m[2][0] for m in self._canal_a])       # (3, 2)
-        # The same coefficients as plain floats for the per-sample scalar path of step()
-        self._l_ca_A = self._ca_A.tolist()
-        self._l_ca_B = self._ca_B.tolist()
-        self._l_ca_C = self._ca_C.tolist()
-        Ab, Bb, Cb, Db = self._canal_b
-        self._l_canal_b = (float(Ab[0, 0]), float(Bb[0, 0]), float(Cb[0, 0]), float(Db[0, 0]))
-        self._l_th_omega = self._th_omega.tolist()
-        self._l_th_f = self._th_f.tolist()
-        self.reset()
-
-    def reset(self, f_mps2: np.ndarray | None = None) -> None:
-        """Clear all states: the steady state for a constant specific force ``f_mps2``
-        (default the 1-g rest (0, 0, −g)) and zero angular velocity."""
-        self._xc = np.zeros((3, 2))      # canal Block-A states
-        self._xcb = np.zeros(3)          # canal Block-B states
-        self._xo = np.zeros((3, 2))      # otolith Block-A states
-        dev = np.zeros(3) if f_mps2 is None else np.asarray(f_mps2, float) - self._f_rest
-        if not np.all(np.isfinite(dev)) or dev.shape != (3,):
-            raise CueingError(f"Perception.reset f_mps2: expected 3 finite values, found {f_mps2!r}")
-        # Steady state of the otolith Block-A for constant input u: x = (I − A)^-1 B u.
-        Ad, Bd = self._oto_a[0], self._oto_a[1]
-        xss = np.linalg.solve(np.eye(2) - Ad, Bd[:, 0])
-        self._xo = np.outer(dev, xss)
-        d = self._zone(self._xo[:, 0], self._th_f)
-        self._d_prev = d
-
-    def _zone(self, y: np.ndarray, th: np.ndarray) -> np.ndarray:
-        return dead_zone(y, th) if self.use_dead_zone else y
-
-    def step(self, f_mps2: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One sample: specific force (3,) m/s² and angular velocity (3,) rad/s at the head in,
-        felt specific force (3,) m/s² (deviation from the 1-g rest) and felt angular velocity
-        (3,) rad/s out. The output at sample k depends on inputs up to k − 1 (ZOH, no
-        feedthrough in Block-A).
-
-        The dead-zone model runs its 3-element arithmetic on plain floats, operation for
-        operation what :meth:`_step_numpy` (the linear model's path) does with numpy — including
-        einsum's sum from +0.0 — and keeps numpy (BLAS) for the otolith state update, whose
-        matrix product plain floats would not reproduce bit for bit; ``tests/test_perception.py``
-        checks the two paths agree exactly."""
-        if not self.use_dead_zone:
-            return self._step_numpy(f_mps2, omega_radps)
-        f, w, fl, wl = _finite_inputs(f_mps2, omega_radps)
-        # Canals.
-        A, B, C = self._l_ca_A, self._l_ca_B, self._l_ca_C
-        ab, bb, cb, db = self._l_canal_b
-        th = self._l_th_omega
-        xc, xcb = self._xc.tolist(), self._xcb.tolist()
-        felt_w, new_xcb, new_xc = [], [], []
-        for i in range(3):
-            x0, x1 = xc[i]
-            c = C[i]
-            u = _dz(0.0 + c[0] * x0 + c[1] * x1, th[i])        # einsum "ij,ij->i"
-            felt_w.append(cb * xcb[i] + db * u)
-            new_xcb.append(ab * xcb[i] + bb * u)
-            a0, a1 = A[i]
-            bi, wi = B[i], wl[i]
-            new_xc.append([(0.0 + a0[0] * x0 + a0[1] * x1) + bi[0] * wi,      # einsum "ijk,ik->ij"
-                           (0.0 + a1[0] * x0 + a1[1] * x1) + bi[1] * wi])
-        self._xcb = np.array(new_xcb)
-        self._xc = np.array(new_xc)
-        # Otoliths.
-        Ao, Bo = self._oto_a[0], self._oto_a[1]
-        th = self._l_th_f
-        y = self._xo[:, 0].tolist()
-        d = [_dz(y[0], th[0]), _dz(y[1], th[1]), _dz(y[2], th[2])]
-        dp = self._d_prev.tolist()
-        dt, tau_a = self.dt_s, self.params.tau_a_s
-        felt_f = np.array([(d[i] - dp[i]) / dt + d[i] / tau_a for i in range(3)])
-        self._d_prev = np.array(d)
-        self._xo = self._xo @ Ao.T + np.outer(f - self._f_rest, Bo[:, 0])
-        return felt_f, np.array(felt_w)
-
-    def _step_numpy(self, f_mps2: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`step` on numpy arrays throughout (the linear model's path, and the reference)."""
-        f, w, _, _ = _finite_inputs(f_mps2, omega_radps)
-        # Canals.
-        ya = np.einsum("ij,ij->i", self._ca_C, self._xc)
-        u_b = self._zone(ya, self._th_omega)
-        Ab, Bb, Cb, Db = self._canal_b
-        felt_w = Cb[0, 0] * self._xcb + Db[0, 0] * u_b
-        self._xcb = Ab[0, 0] * self._xcb + Bb[0, 0] * u_b
-        self._xc = np.einsum("ijk,ik->ij", self._ca_A, self._xc) + self._ca_B * w[:, None]
-        # Otoliths.
-        Ao, Bo = self._oto_a[0], self._oto_a[1]
-        d = self._zone(self._xo[:, 0], self._th_f)
-        felt_f = (d - self._d_prev) / self.dt_s + d / self.params.tau_a_s
-        self._d_prev = d
-        self._xo = self._xo @ Ao.T + np.outer(f - self._f_rest, Bo[:, 0])
-        return felt_f, felt_w
+    dt_s = _check_period(dt_s)
+    dev = np.zeros(3) if f_mps2 is None else np.asarray(f_mps2, float) - (0.0, 0.0, -params.g_mps2)
+    if dev.shape != (3,) or not np.all(np.isfinite(dev)):
+        raise CueingError(f"perception steady_state f_mps2: expected 3 finite values (m/s^2), "
+                          f"found {f_mps2!r}")
+    filt = _filters(params, dt_s)
+    b, a = filt.otolith_a
+    zi = np.outer(lfilter_zi(b, a), dev)
+    # Block-A output in that state (K·τa·dev): with no z⁰ term it is the first filter state,
+    # so the first backward difference of a constant input is exactly 0.
+    y_ss = zi[0].copy()
+    return PerceptionState(
+        dt_s=dt_s, params=params, dead_zone=bool(dead_zone),
+        canal_a=np.zeros((3, 2)), canal_b=np.zeros((1, 3)), otolith_a=zi,
+        otolith_d=_zone(y_ss, np.asarray(params.thresholds_mps2, float), bool(dead_zone)))
 
 
 def perceive(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,
-             params: VestibularParams = VestibularParams(), dead_zone: bool = True
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Run :class:`Perception` over a whole series, starting at the steady state of the
-    first sample's specific force.
+             params: VestibularParams = VestibularParams(), dead_zone: bool = True,
+             state: PerceptionState | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Felt specific force and angular velocity of a block of head-motion samples.
+
+    Per axis: Block-A (ZOH-exact discrete filter) -> shifted :func:`dead_zone` -> Block-B
+    (canal: ZOH-exact ``TA s/(TA s+1)``; otolith: the backward difference of thesis eq. 2.26,
+    ``f̂_k = (d_k − d_{k−1})/dt + d_k/τa``). No feedback, so each block is one vectorised
+    filter pass over the series. The output at sample k depends on inputs up to k − 1 (no
+    feedthrough in Block-A).
 
     Parameters
     ----------
-    f_mps2, omega_radps : (n, 3)
-        Specific force (m/s²) and angular velocity (rad/s) at the head.
+    f_mps2 : (n, 3)
+        Specific force at the head, m/s² (z down; (0, 0, −g) at rest).
+    omega_radps : (n, 3)
+        Angular velocity at the head, rad/s.
+    dt_s : float
+        Sample period, s, in (0, 0.1].
+    params : VestibularParams
+    dead_zone : bool
+        False gives the linear model (same discretisation, no thresholds).
+    state : PerceptionState, optional
+        Start from this state and advance it in place to the end of the block, so that calling
+        ``perceive`` block by block with one state gives the result of one pass over the whole
+        series. None starts at :func:`steady_state` of the first sample's specific force (and
+        zero angular velocity) and keeps no state.
 
     Returns
     -------
@@ -381,7 +362,14 @@ def perceive(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,
         Felt specific force, m/s² (deviation from the 1-g rest).
     felt_omega : (n, 3)
         Felt angular velocity, rad/s.
+
+    Raises
+    ------
+    CueingError
+        Inputs not (n, 3), a non-finite row, a bad period, or a state made for another period,
+        parameter set or model form.
     """
+    dt_s = _check_period(dt_s)
     f = np.asarray(f_mps2, float)
     w = np.asarray(omega_radps, float)
     if f.ndim != 2 or f.shape[1] != 3 or w.shape != f.shape:
@@ -391,12 +379,29 @@ def perceive(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,
         bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
         if bad.size:
             raise CueingError(f"perceive: {name} row {bad[0]} is not finite: {arr[bad[0]]!r}")
-    model = Perception(params, dt_s, dead_zone=dead_zone)
-    n = f.shape[0]
-    felt_f = np.empty((n, 3))
-    felt_w = np.empty((n, 3))
-    if n:
-        model.reset(f[0])
-    for k in range(n):
-        felt_f[k], felt_w[k] = model.step(f[k], w[k])
+    use_zone = bool(dead_zone)
+    if state is None:
+        if f.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        state = steady_state(f[0], dt_s, params, use_zone)
+    elif (state.dt_s, state.params, state.dead_zone) != (dt_s, params, use_zone):
+        raise CueingError(f"perceive state: expected one made for dt_s={dt_s} s, dead_zone={use_zone} "
+                          f"and these params, found dt_s={state.dt_s} s, dead_zone={state.dead_zone}"
+                          f"{'' if state.params == params else ' and other params'}")
+    filt = _filters(params, dt_s)
+    # Canals: Block-A per axis (TL differs), dead zone, Block-B on all three axes at once.
+    th_w = np.asarray(params.thresholds_radps, float)
+    y_w = np.empty_like(w)
+    for i, (b, a) in enumerate(filt.canal_a):
+        y_w[:, i], state.canal_a[i] = lfilter(b, a, w[:, i], zi=state.canal_a[i])
+    b, a = filt.canal_b
+    felt_w, state.canal_b = lfilter(b, a, _zone(y_w, th_w, use_zone), axis=0, zi=state.canal_b)
+    # Otoliths: Block-A on the deviation from the 1-g rest, dead zone, backward difference.
+    b, a = filt.otolith_a
+    y_f, state.otolith_a = lfilter(b, a, f - (0.0, 0.0, -params.g_mps2), axis=0, zi=state.otolith_a)
+    d = _zone(y_f, np.asarray(params.thresholds_mps2, float), use_zone)
+    d_prev = np.vstack([state.otolith_d[None, :], d[:-1]])
+    felt_f = (d - d_prev) / dt_s + d / params.tau_a_s
+    if d.shape[0]:
+        state.otolith_d = d[-1].copy()
     return felt_f, felt_w
