@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -222,13 +223,14 @@ class _Filters:
     otolith_a: tuple[np.ndarray, np.ndarray]              # K τa/((τl s+1)(τs s+1)), eq. 2.25
 
 
-def _zoh_tf(num: list[float], den: list[float], dt_s: float, proper: bool) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretisation of ``num(s)/den(s)``; ``proper=False`` marks a strictly proper
-    transfer function, whose discrete numerator has no z⁰ term (set to exactly 0)."""
+def _zoh_tf(num: list[float], den: list[float], dt_s: float,
+            strictly_proper: bool) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation of ``num(s)/den(s)`` as ``(b, a)`` in z⁻¹. A strictly proper transfer
+    function has no feedthrough: its z⁰ numerator coefficient, zero up to rounding, is set to 0."""
     b, a, _ = cont2discrete((num, den), dt_s, method="zoh")
     b = np.array(b, float).ravel()
     a = np.array(a, float).ravel()
-    if not proper:
+    if strictly_proper:
         b[0] = 0.0
     b.setflags(write=False)
     a.setflags(write=False)
@@ -238,15 +240,17 @@ def _zoh_tf(num: list[float], den: list[float], dt_s: float, proper: bool) -> tu
 @functools.lru_cache(maxsize=16)
 def _filters(params: VestibularParams, dt_s: float) -> _Filters:
     ts = params.ts_s
-    canal_a = tuple(_zoh_tf([tl, 0.0], [tl * ts, tl + ts, 1.0], dt_s, proper=False) for tl in params.tl_s)
-    canal_b = _zoh_tf([params.ta_s, 0.0], [params.ta_s, 1.0], dt_s, proper=True)
+    canal_a = tuple(_zoh_tf([tl, 0.0], [tl * ts, tl + ts, 1.0], dt_s, strictly_proper=True)
+                    for tl in params.tl_s)
+    canal_b = _zoh_tf([params.ta_s, 0.0], [params.ta_s, 1.0], dt_s, strictly_proper=False)
     tl, tsh = params.tau_l_s, params.tau_s_s
-    otolith_a = _zoh_tf([params.k * params.tau_a_s], [tl * tsh, tl + tsh, 1.0], dt_s, proper=False)
+    otolith_a = _zoh_tf([params.k * params.tau_a_s], [tl * tsh, tl + tsh, 1.0], dt_s,
+                        strictly_proper=True)
     return _Filters(canal_a, canal_b, otolith_a)
 
 
 def _check_period(dt_s: float) -> float:
-    if not (isinstance(dt_s, (int, float)) and not isinstance(dt_s, bool) and math.isfinite(dt_s)
+    if not (isinstance(dt_s, numbers.Real) and not isinstance(dt_s, bool) and math.isfinite(dt_s)
             and 0 < dt_s <= 0.1):
         raise CueingError(f"perception dt_s: expected a period in (0, 0.1] s, found {dt_s!r}")
     return float(dt_s)
