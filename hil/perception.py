@@ -410,25 +410,3 @@ def perceive(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,
         state.otolith_d = d[-1].copy()
     return felt_f, felt_w
 
-
-class perceive_chunks:  # noqa: N801 - used like a function that returns a running pass
-    """A pass of :func:`perceive` over a series that arrives in chunks (state carried between them).
-
-    ``run = perceive_chunks(f0_mps2, dt_s)`` starts at the steady state of the specific force
-    ``f0_mps2``; each ``run.step(f, omega)`` with (n, 3) blocks returns the felt (n, 3) blocks, the
-    same numbers as one pass over the concatenated series.
-    """
-
-    def __init__(self, f0_mps2, dt_s: float, params: VestibularParams = VestibularParams(),
-                 dead_zone: bool = True):
-        self._model = Perception(params, dt_s, dead_zone=dead_zone)
-        self._model.reset(np.asarray(f0_mps2, float))
-
-    def step(self, f_mps2: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        f = np.asarray(f_mps2, float)
-        w = np.asarray(omega_radps, float)
-        n = f.shape[0]
-        felt_f, felt_w = np.empty((n, 3)), np.empty((n, 3))
-        for k, (fk, wk) in enumerate(zip(f.tolist(), w.tolist())):
-            felt_f[k], felt_w[k] = self._model.step(fk, wk)
-        return felt_f, felt_w

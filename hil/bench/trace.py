@@ -34,7 +34,7 @@ import numpy as np
 
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.cosim.master import Observer
-from hil.perception import VestibularParams, perceive_chunks
+from hil.perception import VestibularParams, perceive, steady_state
 from hil.signals import (AXES, HEAD, LEG_ACC, LEG_LEN, LEG_VEL, PLATFORM_OUT, POSE, POSE_RATE, VEHICLE_IN,
                          VEHICLE_OUT, unit_of)
 
@@ -119,12 +119,12 @@ class HeadSamples(Observer):
         a = self._done
         if stop <= a:
             return
-        if self._runs is None:
-            self._runs = (perceive_chunks(self.head[0, 0:3], self.dt_s, self.params),
-                          perceive_chunks(self.head[0, 6:9], self.dt_s, self.params))
+        if self._runs is None:                       # steady state of sample 0's specific force
+            self._runs = (steady_state(self.head[0, 0:3], self.dt_s, self.params),
+                          steady_state(self.head[0, 6:9], self.dt_s, self.params))
         h, f = self.head[a:stop], self.felt[a:stop]
-        f[:, 0:3], f[:, 6:9] = self._runs[0].step(h[:, 0:3], h[:, 3:6])
-        f[:, 3:6], f[:, 9:12] = self._runs[1].step(h[:, 6:9], h[:, 9:12])
+        f[:, 0:3], f[:, 6:9] = perceive(h[:, 0:3], h[:, 3:6], self.dt_s, self.params, state=self._runs[0])
+        f[:, 3:6], f[:, 9:12] = perceive(h[:, 6:9], h[:, 9:12], self.dt_s, self.params, state=self._runs[1])
         self._done = stop
 
 
