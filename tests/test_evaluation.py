@@ -158,3 +158,95 @@ def test_load_motion_csv_reads_and_errors(tmp_path):
         load_motion_csv(tmp_path / "missing.csv")
     with pytest.raises(ConfigError, match="unknown manoeuvre 'brakin'.*did you mean 'braking'"):
         manoeuvre("brakin")
+
+
+# ---------------------------------------------------------------------------------------------
+# The score (docs/metrics.md): linear felt signals, error / max(vehicle RMS, threshold), false cues
+
+from hil.analysis.evaluation import DEFAULT_SCORE_WEIGHTS, linear_felt_signals, score_metrics
+from hil.perception import VestibularParams, perceive
+
+TH = list(VestibularParams().thresholds_mps2) + list(VestibularParams().thresholds_radps)
+
+
+def test_linear_felt_signals_match_the_perception_models_linear_form():
+    """python-control transfer functions vs hil.perception's state-space form without dead zones
+    (two independent discretisations of the same tables: agree within a few % of the peak)."""
+    m = manoeuvre("lane_change")
+    lin = linear_felt_signals(m.f_mps2, m.omega_radps, m.f_mps2, m.omega_radps, DT)
+    ref_f, ref_w = perceive(m.f_mps2, m.omega_radps, DT, dead_zone=False)
+    for got, ref in ((lin["vehicle_f"], ref_f), (lin["vehicle_omega"], ref_w)):
+        for j in range(3):
+            peak = np.max(np.abs(ref[:, j]))
+            if peak > 1e-6:
+                assert np.max(np.abs(got[:, j] - ref[:, j])) < 0.05 * peak
+
+
+def test_linear_felt_dc_gain_and_rest():
+    """A sustained specific-force change is felt as K times it (Table 2.2, K = 0.4); rest is 0;
+    a constant angular velocity from the start is felt as 0 (canals are high-pass)."""
+    n = 8000                                       # 80 s: the slow pole (5.33 s) has settled
+    f = np.tile([0.0, 1.0, -9.81], (n, 1))
+    f[:100, 1] = 0.0                               # step of 1 m/s^2 at t = 1 s
+    w = np.tile([0.0, 0.0, 0.2], (n, 1))           # constant yaw rate from the start
+    lin = linear_felt_signals(f, w, np.tile([0.0, 0.0, -9.81], (n, 1)), np.zeros((n, 3)), DT)
+    assert lin["vehicle_f"][-1, 1] == pytest.approx(0.4, rel=1e-3)
+    assert np.max(np.abs(lin["vehicle_f"][:100])) < 1e-12
+    assert np.max(np.abs(lin["vehicle_omega"][:, 2])) < 1e-9
+    assert np.max(np.abs(lin["platform_f"])) < 1e-12
+
+
+def test_score_of_no_motion_is_one_on_excited_channels_and_identity_is_zero():
+    m = manoeuvre("lane_change")
+    n = len(m)
+    rest = np.tile([0.0, 0.0, -9.81], (n, 1))
+    still = compute_metrics(m.t_s, m.f_mps2, m.omega_radps, rest, np.zeros((n, 3)), np.zeros((n, 6)))
+    lin = linear_felt_signals(m.f_mps2, m.omega_radps, rest, np.zeros((n, 3)), DT)
+    veh = np.hstack([lin["vehicle_f"], lin["vehicle_omega"]])
+    for j, name in enumerate(CHANNELS):
+        rms_v = float(np.sqrt(np.mean(veh[:, j] ** 2)))
+        assert still["score_channels"][name] == pytest.approx(rms_v / max(rms_v, TH[j]))
+    assert still["score_channels"]["felt_f_y"] == pytest.approx(1.0)      # excited: exactly 1
+    assert still["score"] == pytest.approx(np.mean(list(still["score_channels"].values())))
+    assert still["false_cue_s"]["total"] == 0.0     # no motion: never a false cue
+    same = compute_metrics(m.t_s, m.f_mps2, m.omega_radps, m.f_mps2, m.omega_radps, np.zeros((n, 6)))
+    assert same["score"] == 0.0 and same["false_cue_s"]["total"] == 0.0
+
+
+def test_score_normalises_a_barely_excited_channel_by_its_threshold():
+    """A vehicle channel far below threshold: the error is divided by the threshold, not by the
+    channel's own tiny RMS (which would make a small error look huge)."""
+    n = 500
+    veh = np.zeros((n, 6))
+    veh[:, 3] = 0.01 * TH[3]                       # roll rate at 1 % of its threshold
+    plat = veh.copy()
+    plat[:, 3] += 0.5 * TH[3]                      # error of half a threshold
+    out = score_metrics(veh, plat, DT, TH, weights={"felt_omega_x": 1.0})
+    assert out["score_channels"]["felt_omega_x"] == pytest.approx(0.5)
+    assert out["score"] == pytest.approx(0.5)      # only that channel weighs
+    assert out["score_weights"]["felt_f_x"] == 0.0
+
+
+def test_false_cue_seconds_per_channel_and_total():
+    n = 400
+    veh, plat = np.zeros((n, 6)), np.zeros((n, 6))
+    plat[0:50, 1] = 2 * TH[1]                      # 0.5 s above threshold, vehicle feels nothing
+    veh[100:200, 5], plat[100:130, 5] = 2 * TH[5], -2 * TH[5]   # 0.3 s opposite sign
+    plat[130:200, 5] = 2 * TH[5]                   # same sign: not a false cue
+    plat[300:400, 0] = 0.5 * TH[0]                 # below threshold: not a false cue
+    out = score_metrics(veh, plat, DT, TH)
+    fc = out["false_cue_s"]
+    assert fc["felt_f_y"] == pytest.approx(0.5) and fc["felt_omega_z"] == pytest.approx(0.3)
+    assert fc["felt_f_x"] == 0.0
+    assert fc["total"] == pytest.approx(0.8)
+    assert out["false_cue_s_by_kind"]["above_threshold"]["felt_f_y"] == pytest.approx(0.5)
+    assert out["false_cue_s_by_kind"]["opposite_sign"]["felt_omega_z"] == pytest.approx(0.3)
+
+
+def test_score_weights_bad_input_names_the_channel():
+    z = np.zeros((10, 6))
+    with pytest.raises(Exception, match="felt_f_q.*did you mean"):
+        score_metrics(z, z, DT, TH, weights={"felt_f_q": 1.0})
+    with pytest.raises(Exception, match="felt_f_x: expected a finite weight >= 0, found -1"):
+        score_metrics(z, z, DT, TH, weights={"felt_f_x": -1})
+    assert set(DEFAULT_SCORE_WEIGHTS) == set(CHANNELS)

@@ -1,4 +1,4 @@
-"""Offline evaluation of a cueing algorithm, and the motion-cueing metrics (DESIGN.md §3.8).
+"""Offline evaluation of a cueing algorithm, and the motion-cueing metrics (``docs/metrics.md``).
 
 Data flow of :func:`evaluate`::
 
@@ -37,6 +37,19 @@ Metric definitions (all plain JSON-able values; ``None`` where undefined):
 * ``limit_violations``: samples with any DOF position, velocity, acceleration or leg length
   outside its limit by more than ``tol`` (1e-6 in SI units); ``limit_violations_by_kind``.
 * ``solve_ms``: p50/p99/max of ``PlatformSetpoint.solve_time_s`` in ms; ``status_counts``.
+
+The headline **score** (``docs/metrics.md``) is computed on *linear* felt signals
+(:func:`linear_felt_signals`: python-control transfer functions of the same vestibular tables,
+no dead zones):
+
+* ``score_channels``: per channel ``RMS(felt platform − felt vehicle) / max(RMS(felt vehicle),
+  threshold)``; ``score``: their weighted mean (:data:`DEFAULT_SCORE_WEIGHTS`, or the
+  ``score_weights`` argument);
+* ``false_cue_s``: ``{"total": s, <channel>: s}``, seconds in which the platform's linear felt
+  signal is above the channel's threshold while the vehicle's is not, plus seconds in which
+  both are above threshold with opposite signs; ``total`` is the sum over the channels
+  (channel-seconds). ``false_cue_s_by_kind`` splits them into ``above_threshold`` and
+  ``opposite_sign`` per channel.
 """
 
 from __future__ import annotations
@@ -50,16 +63,21 @@ import numpy as np
 from scipy.signal import correlate
 
 from hil.cueing.base import DOF_NAMES, CueingAlgorithm
+from hil.config import near_miss
 from hil.errors import CueingError
 from hil.scenario.manoeuvres import Manoeuvre
 from hil.perception import VestibularParams, perceive
 
-__all__ = ["CHANNELS", "Evaluation", "evaluate", "felt_signals", "channel_metrics", "compute_metrics"]
+__all__ = ["CHANNELS", "DEFAULT_SCORE_WEIGHTS", "Evaluation", "evaluate", "felt_signals",
+           "linear_felt_signals", "channel_metrics", "score_metrics", "compute_metrics"]
 
 #: Felt channel names, in the order of the columns [felt f (3), felt ω (3)].
 CHANNELS = ("felt_f_x", "felt_f_y", "felt_f_z", "felt_omega_x", "felt_omega_y", "felt_omega_z")
 NEGLIGIBLE_FRACTION = 0.05
 PERCEPTIBLE_FRACTION = 0.1
+#: Default weight of each felt channel in the score (equal: every channel counts the same; the
+#: normalisation by max(vehicle RMS, threshold) already keeps unexcited channels from dominating).
+DEFAULT_SCORE_WEIGHTS: dict[str, float] = {name: 1.0 for name in CHANNELS}
 
 
 @dataclass
@@ -94,6 +112,105 @@ def felt_signals(vehicle_f: np.ndarray, vehicle_omega: np.ndarray, platform_f: n
     vf, vw = perceive(vehicle_f, vehicle_omega, dt_s, params)
     pf, pw = perceive(platform_f, platform_omega, dt_s, params)
     return {"vehicle_f": vf, "vehicle_omega": vw, "platform_f": pf, "platform_omega": pw}
+
+
+def _vestibular_transfer_functions(params: VestibularParams) -> list:
+    """The six linear channels as python-control transfer functions, order of :data:`CHANNELS`.
+
+    Otolith (Table 2.2): ``K(τa s+1) / ((τl s+1)(τs s+1))`` on the specific-force deviation from
+    1 g; canal (Table 2.1): ``TL·TA·s² / ((TA s+1)(TL s+1)(TS s+1))`` on the angular velocity
+    (Augusto & Loureiro, 2009, §2.4 and §2.6). Built from the tables here, independently of the
+    state-space matrices of :mod:`hil.perception`.
+    """
+    import control
+
+    s = control.tf("s")
+    p = params
+    oto = p.k * (p.tau_a_s * s + 1) / ((p.tau_l_s * s + 1) * (p.tau_s_s * s + 1))
+    canals = [tl * p.ta_s * s ** 2 / ((p.ta_s * s + 1) * (tl * s + 1) * (p.ts_s * s + 1)) for tl in p.tl_s]
+    return [oto, oto, oto, *canals]
+
+
+def linear_felt_signals(vehicle_f: np.ndarray, vehicle_omega: np.ndarray, platform_f: np.ndarray,
+                        platform_omega: np.ndarray, dt_s: float,
+                        params: VestibularParams = VestibularParams()) -> dict[str, np.ndarray]:
+    """Felt signals of vehicle and platform through the *linear* vestibular model (no dead zones).
+
+    Each channel is a python-control transfer function (see :func:`_vestibular_transfer_functions`),
+    discretised with a zero-order hold at ``dt_s`` and started at the steady state of the first
+    sample (a signal constant from the start is felt constant: ``K·f_dev`` for the otoliths, 0 for
+    the canals).
+
+    Parameters
+    ----------
+    vehicle_f, platform_f : (n, 3) specific force at the head, m/s² (rest (0, 0, −g))
+    vehicle_omega, platform_omega : (n, 3) angular velocity at the head, rad/s
+    dt_s : sample period, s
+
+    Returns
+    -------
+    dict of (n, 3) arrays ``vehicle_f``, ``vehicle_omega``, ``platform_f``, ``platform_omega``:
+    felt specific force (deviation from 1 g), m/s², and felt angular velocity, rad/s.
+    """
+    import control
+
+    rest = np.array([0.0, 0.0, -params.g_mps2])
+    systems = [control.sample_system(control.tf2ss(tf), dt_s, method="zoh")
+               for tf in _vestibular_transfer_functions(params)]
+    out = {}
+    for who, f, w in (("vehicle", vehicle_f, vehicle_omega), ("platform", platform_f, platform_omega)):
+        u = np.hstack([np.asarray(f, float) - rest, np.asarray(w, float)])
+        y = np.empty_like(u)
+        for j, sysd in enumerate(systems):
+            A, B = np.asarray(sysd.A), np.asarray(sysd.B)
+            x0 = np.linalg.solve(np.eye(A.shape[0]) - A, B[:, 0] * u[0, j])
+            resp = control.forced_response(sysd, U=u[:, j], X0=x0)
+            y[:, j] = np.asarray(resp.outputs).reshape(-1)
+        out[f"{who}_f"], out[f"{who}_omega"] = y[:, :3], y[:, 3:]
+    return out
+
+
+def score_metrics(veh_felt: np.ndarray, plat_felt: np.ndarray, dt_s: float,
+                  thresholds: Sequence[float],
+                  weights: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """The score and the false-cue seconds from linear felt signals (module docstring).
+
+    Parameters
+    ----------
+    veh_felt, plat_felt : (n, 6) linear felt signals [f (3) m/s², ω (3) rad/s], order of :data:`CHANNELS`
+    dt_s : sample period, s
+    thresholds : 6 perception thresholds (m/s², rad/s), same order
+    weights : channel -> weight (missing channels: weight 0; default :data:`DEFAULT_SCORE_WEIGHTS`)
+
+    Returns
+    -------
+    dict with ``score``, ``score_channels``, ``score_weights``, ``false_cue_s``,
+    ``false_cue_s_by_kind``.
+    """
+    weights = dict(DEFAULT_SCORE_WEIGHTS if weights is None else weights)
+    unknown = [k for k in weights if k not in CHANNELS]
+    if unknown:
+        raise CueingError(f"score weights: unknown channel {unknown[0]!r}"
+                          f"{near_miss(unknown[0], CHANNELS)}; channels: {', '.join(CHANNELS)}")
+    for k, v in weights.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise CueingError(f"score weights: {k}: expected a finite weight >= 0, found {v!r}")
+    total_w = sum(float(weights.get(c, 0.0)) for c in CHANNELS)
+    if not total_w > 0:
+        raise CueingError(f"score weights: expected at least one weight > 0, found {weights}")
+    per, fc, above_s, opp_s = {}, {}, {}, {}
+    for j, name in enumerate(CHANNELS):
+        v, p, th = veh_felt[:, j], plat_felt[:, j], float(thresholds[j])
+        per[name] = _rms(p - v) / max(_rms(v), th)
+        pv, pp = np.abs(v) > th, np.abs(p) > th
+        above_s[name] = float(np.sum(pp & ~pv)) * dt_s
+        opp_s[name] = float(np.sum(pp & pv & (np.sign(v) != np.sign(p)))) * dt_s
+        fc[name] = above_s[name] + opp_s[name]
+    score = sum(float(weights.get(c, 0.0)) * per[c] for c in CHANNELS) / total_w
+    return {"score": float(score), "score_channels": per,
+            "score_weights": {c: float(weights.get(c, 0.0)) for c in CHANNELS},
+            "false_cue_s": {"total": float(sum(fc.values())), **fc},
+            "false_cue_s_by_kind": {"above_threshold": above_s, "opposite_sign": opp_s}}
 
 
 def _rms(x: np.ndarray) -> float:
@@ -141,7 +258,8 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
                     statuses: Sequence[str] | None = None,
                     felt: Mapping[str, np.ndarray] | None = None,
                     tilt_rate_threshold_radps: float = math.radians(3.0),
-                    max_lag_s: float = 1.0, tol: float = 1e-6) -> dict[str, Any]:
+                    max_lag_s: float = 1.0, tol: float = 1e-6,
+                    score_weights: Mapping[str, float] | None = None) -> dict[str, Any]:
     """The metrics of the module docstring from arrays (shared by :func:`evaluate` and the bench).
 
     Parameters
@@ -154,7 +272,11 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
     platform_cfg : hil.platform.kinematics.PlatformConfig or None
         Limits for workspace use and violations (omitted: those metrics are skipped).
     legs_m : (n, 6) leg lengths (computed from ``poses`` by inverse kinematics when omitted)
-    felt : precomputed :func:`felt_signals` output (else computed here)
+    felt : precomputed :func:`felt_signals` output (else computed here); the nonlinear felt
+        signals of the diagnostics. The score always uses :func:`linear_felt_signals` of the
+        head motion given here.
+    score_weights : channel -> weight of the score (default :data:`DEFAULT_SCORE_WEIGHTS`;
+        the bench passes ``[metrics] score_weights`` of its config)
     """
     t = np.asarray(t_s, float)
     n = len(t)
@@ -192,6 +314,10 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
         above, opposite = above + a, opposite + o
     defined = [c["nrms_error"] for c in metrics["channels"].values() if c["nrms_error"] is not None]
     metrics["mean_nrms_error"] = float(np.mean(defined)) if defined else None
+    lin = linear_felt_signals(vehicle_f, vehicle_omega, platform_f, platform_omega, dt, params)
+    metrics.update(score_metrics(np.hstack([lin["vehicle_f"], lin["vehicle_omega"]]),
+                                 np.hstack([lin["platform_f"], lin["platform_omega"]]),
+                                 dt, thresholds, score_weights))
     vw = np.asarray(vehicle_omega, float)
     tilt = int(np.sum(np.any((np.abs(rates[:, 3:5]) > tilt_rate_threshold_radps)
                              & (np.abs(vw[:, 0:2]) <= tilt_rate_threshold_radps), axis=1)))
@@ -231,8 +357,8 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
 
 
 def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any,
-             params: VestibularParams = VestibularParams(), *, preview_s: float | None = None
-             ) -> Evaluation:
+             params: VestibularParams = VestibularParams(), *, preview_s: float | None = None,
+             score_weights: Mapping[str, float] | None = None) -> Evaluation:
     """Run ``algorithm`` over ``manoeuvre`` on an ideal kinematic platform and compute metrics.
 
     Parameters
@@ -243,6 +369,7 @@ def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any
     manoeuvre : Manoeuvre
         Sampled at ``algorithm.dt_s`` or an integer fraction of it (then decimated).
     platform_cfg : hil.platform.kinematics.PlatformConfig
+    score_weights : channel -> weight of the score (see :func:`compute_metrics`)
     """
     from hil.platform.kinematics import head_motion, inverse_kinematics
 
@@ -274,6 +401,7 @@ def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any
     felt = felt_signals(vf, vw, pf, pw, dt, params)
     metrics = compute_metrics(t, vf, vw, pf, pw, poses, rates=rates, accels=accels,
                               platform_cfg=platform_cfg, legs_m=legs, params=params,
-                              solve_time_s=solve, statuses=statuses, felt=felt)
+                              solve_time_s=solve, statuses=statuses, felt=felt,
+                              score_weights=score_weights)
     return Evaluation(getattr(algorithm, "name", type(algorithm).__name__), manoeuvre.name, t, vf, vw,
                       pf, pw, poses, rates, accels, legs, felt, statuses, solve, metrics)
