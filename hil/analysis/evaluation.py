@@ -64,6 +64,7 @@ from scipy.signal import correlate
 
 from hil.cueing.base import DOF_NAMES, CueingAlgorithm
 from hil.config import near_miss
+from hil.config.bench import FELT_CHANNELS
 from hil.errors import CueingError
 from hil.scenario.manoeuvres import Manoeuvre
 from hil.perception import VestibularParams, perceive
@@ -72,7 +73,7 @@ __all__ = ["CHANNELS", "DEFAULT_SCORE_WEIGHTS", "Evaluation", "evaluate", "felt_
            "linear_felt_signals", "channel_metrics", "score_metrics", "compute_metrics"]
 
 #: Felt channel names, in the order of the columns [felt f (3), felt ω (3)].
-CHANNELS = ("felt_f_x", "felt_f_y", "felt_f_z", "felt_omega_x", "felt_omega_y", "felt_omega_z")
+CHANNELS = FELT_CHANNELS
 NEGLIGIBLE_FRACTION = 0.05
 PERCEPTIBLE_FRACTION = 0.1
 #: Default weight of each felt channel in the score (equal: every channel counts the same; the

@@ -364,6 +364,12 @@ def write_report(run_dir: str | Path) -> Path:
     head = [(k, summary[k]) for k in ("scenario", "cueing", "config_hash", "sim_time_s", "wall_time_s",
                                       "realtime_factor", "node_state") if k in summary]
     parts.append(_kv_table("Run", head))
+    if "score" in metrics:
+        rows = [("score (weighted mean, lower is better; docs/metrics.md)", metrics["score"])]
+        rows += [(f"score {c}", v) for c, v in (metrics.get("score_channels") or {}).items()]
+        parts.append(_kv_table("Score", rows))
+    if isinstance(metrics.get("false_cue_s"), Mapping):
+        parts.append(_kv_table("False cues (s)", list(metrics["false_cue_s"].items())))
     parts.append(_channel_table(metrics.get("channels", {})))
     for key, title in (("limit_violations", "Limit violations (must be 0)"), ("false_cues", "False cues"),
                        ("workspace_use", "Workspace use (fraction of each limit)"),

@@ -13,6 +13,8 @@ def main_run(argv: list[str]) -> int:
     parser.add_argument("config", nargs="?", help="bench config TOML (default: the built-in configs/default.toml)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key with a TOML value, e.g. --set cueing.algorithm=washout")
+    parser.add_argument("--params", metavar="FILE",
+                        help="TOML fragment merged over the config (e.g. what `hil tune` writes); --set still wins")
     parser.add_argument("--out", help="run folder to create (must not exist or be empty); default runs/<stamp>")
     parser.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -22,7 +24,7 @@ def main_run(argv: list[str]) -> int:
     from hil.config.bench import load_bench_config
 
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime else [])
-    cfg = load_bench_config(args.config, sets)
+    cfg = load_bench_config(args.config, sets, params=args.params)
     run_dir, summary = run_bench(cfg, args.out, progress=not args.no_progress and sys.stderr.isatty())
     m = summary.get("metrics", {}) or {}
     print(f"run folder: {run_dir}")
@@ -36,7 +38,10 @@ def main_run(argv: list[str]) -> int:
     if m and "mean_nrms_error" in m:
         cue = summary["cueing"]
         link = summary["link"]
-        print(f"cueing: {cue['algorithm']}  mean NRMS error {m['mean_nrms_error']:.3f}  "
+        score = f"score {m['score']:.3f}  " if isinstance(m.get("score"), (int, float)) else ""
+        fc = (m.get("false_cue_s") or {}).get("total")
+        false_cues = f"false cues {fc:.2f} s  " if isinstance(fc, (int, float)) else ""
+        print(f"cueing: {cue['algorithm']}  {score}{false_cues}mean NRMS error {m['mean_nrms_error']:.3f}  "
               f"limit violations {m['limit_violations']}  solve p99 {cue['solve_ms']['p99']:.2f} ms")
         print(f"CAN: {link['frames_sent']} frames sent, {link['frames_rejected']} rejected, "
               f"bus load {100 * link['bus_load']:.1f} %  node: {summary['platform_node']['final_state']}")

@@ -121,6 +121,29 @@ class LinkParams:
         check_range("setpoint_rate_hz", self.setpoint_rate_hz, 1.0, 10_000.0, unit="Hz")
 
 
+#: Felt channel names (the score's channels; hil.analysis.evaluation.CHANNELS is this tuple).
+FELT_CHANNELS = ("felt_f_x", "felt_f_y", "felt_f_z", "felt_omega_x", "felt_omega_y", "felt_omega_z")
+
+
+@dataclass(frozen=True)
+class MetricsParams:
+    """``[metrics]``: how a run is scored (``docs/metrics.md``)."""
+
+    #: Felt channel -> weight of the score's weighted mean (felt_f_x ... felt_omega_z); channels
+    #: left out weigh 0. Empty: every channel weighs 1 (hil.analysis.evaluation.DEFAULT_SCORE_WEIGHTS).
+    score_weights: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, w in self.score_weights.items():
+            if name not in FELT_CHANNELS:
+                raise ValueError(f"score_weights: unknown channel {name!r}{near_miss(name, FELT_CHANNELS)}; "
+                                 f"channels: {', '.join(FELT_CHANNELS)}")
+            if not (isinstance(w, (int, float)) and not isinstance(w, bool) and w >= 0):
+                raise ValueError(f"score_weights.{name}: expected a number >= 0, found {w!r}")
+        if self.score_weights and not sum(self.score_weights.values()) > 0:
+            raise ValueError("score_weights: expected at least one weight > 0")
+
+
 @dataclass(frozen=True)
 class BenchConfig:
     """The whole bench configuration."""
@@ -130,6 +153,7 @@ class BenchConfig:
     platform: PlatformParams = field(default_factory=PlatformParams)
     cueing: CueingParams = field(default_factory=CueingParams)
     link: LinkParams = field(default_factory=LinkParams)
+    metrics: MetricsParams = field(default_factory=MetricsParams)
     #: ``[node]``: platform-node parameters (hil.node.node.NodeParams).
     node: dict[str, Any] = field(default_factory=dict)
     #: ``[faults]``: fault injection (empty: none).
@@ -188,21 +212,60 @@ def apply_sets(data: dict[str, Any], sets: list[str]) -> dict[str, Any]:
     return data
 
 
-def load_bench_config(path: str | Path | None = None, sets: list[str] | None = None) -> BenchConfig:
-    """Read a bench config (``None``: the built-in default), apply ``--set`` overrides, validate."""
+def merge_tables(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` merged in, table by table (a value of ``over`` replaces the one in
+    ``base``; nested tables merge recursively)."""
+    out = copy.deepcopy(dict(base))
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_params_fragment(path: str | Path) -> dict[str, Any]:
+    """Read a ``--params`` TOML fragment (e.g. what ``hil tune`` writes: ``[cueing.mpc]`` keys).
+
+    Only the config's tables may appear; ``[cueing]``, ``[metrics]`` and ``[node]`` are the usual
+    ones. A missing file, bad TOML or unknown table is a :class:`ConfigError` naming the file.
+    """
+    path = Path(path)
+    data = load_toml(path)
+    for key, value in data.items():
+        if key not in _TABLES:
+            raise ConfigError(f"unknown table{near_miss(key, _TABLES)}; known tables: {', '.join(sorted(_TABLES))}",
+                              file=str(path), key=key)
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"expected a table, found {value!r}", file=str(path), key=key)
+    return data
+
+
+_TABLES = {"run", "vehicle", "platform", "cueing", "link", "metrics", "node", "faults"}
+
+
+def load_bench_config(path: str | Path | None = None, sets: list[str] | None = None,
+                      params: str | Path | Mapping[str, Any] | None = None) -> BenchConfig:
+    """Read a bench config (``None``: the built-in default), merge a ``--params`` fragment (a
+    TOML file or a mapping, see :func:`load_params_fragment`), apply ``--set`` overrides (in that
+    order: file < params < sets), validate."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     data = load_toml(path)
+    if isinstance(params, (str, Path)):
+        path = Path(f"{path} (with --params {params})")
+    if params is not None:
+        data = merge_tables(data, params if isinstance(params, Mapping) else load_params_fragment(params))
     data = apply_sets(data, sets or [])
-    known = {"run", "vehicle", "platform", "cueing", "link", "node", "faults"}
+    known = _TABLES
     for key, value in data.items():
         if key not in known:
             raise ConfigError(f"unknown table{near_miss(key, known)}; known tables: {', '.join(sorted(known))}",
                               file=str(path), key=key)
         if not isinstance(value, Mapping):
             raise ConfigError(f"expected a table, found {value!r}", file=str(path), key=key)
-    tables = {k: from_dict({"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
-                            "cueing": CueingParams, "link": LinkParams}[k], v, key=k, file=str(path))
-              if k in ("run", "vehicle", "platform", "cueing", "link") else dict(v)
+    typed = {"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
+             "cueing": CueingParams, "link": LinkParams, "metrics": MetricsParams}
+    tables = {k: from_dict(typed[k], v, key=k, file=str(path)) if k in typed else dict(v)
               for k, v in data.items()}
     return BenchConfig(**tables, source=str(path))
 
