@@ -26,6 +26,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
                   "hil.fmi.check:main"),
     "platform-node": ("run the platform node (and platform FMU) as its own process on a CAN bus",
                       "hil.cli.node:main"),
+    "suite": ("run a scenario suite x algorithms on Dask workers: hil suite [SUITE] [--offline] [--workers N]",
+              "hil.cli.suite:main_suite"),
+    "tune": ("tune an algorithm's parameters on a suite with Optuna: hil tune ALGO --out TUNED.toml",
+             "hil.cli.suite:main_tune"),
 }
 
 
