@@ -1,0 +1,269 @@
+"""``hil tune``: Optuna search of a cueing algorithm's parameters on a suite's training scenarios.
+
+* Search ranges: ``configs/tuning/<algo>.toml`` (format in that file's header): each ``[[param]]``
+  is a float in [low, high] (optionally log) or a categorical ``choices``; vector keys set the
+  elements in ``index`` (others keep the algorithm's defaults, read from ``params_class``).
+* Objective: the mean **score** (``docs/metrics.md``) over the suite's ``train`` scenarios; a
+  trial with a failed case or any limit violation is penalised (score + 1 per failed case or
+  violating scenario), so the tuner never prefers a configuration that breaks the platform limits.
+* Trials run in batches of one per worker with Optuna's ask-and-tell interface; every scenario of
+  every trial in a batch is one Dask task (:func:`hil.study.suite.run_case`).
+* The study lives in an Optuna storage (default an SQLite file next to ``--out``); running the same
+  command again loads it and runs only the trials still missing from ``--trials`` (complete
+  trials count; trials of an interrupted batch stay RUNNING in the storage and are not counted).
+* At the end the untuned defaults and the best trial are scored on train **and** held-out, and the
+  best parameters are written as a TOML fragment ``[cueing.<algo>]`` that ``hil run --params`` and
+  ``hil suite --params`` accept.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from hil import REPO_ROOT
+from hil.config import load_toml, near_miss
+from hil.errors import ConfigError
+
+__all__ = ["SearchParam", "load_ranges", "suggest", "tune", "write_tuned"]
+
+TUNING_DIR = REPO_ROOT / "configs" / "tuning"
+
+
+@dataclass(frozen=True)
+class SearchParam:
+    key: str
+    index: tuple[int, ...] | None
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    choices: tuple | None = None
+
+    @property
+    def name(self) -> str:
+        return self.key if self.index is None else f"{self.key}[{','.join(map(str, self.index))}]"
+
+
+def load_ranges(algorithm: str, path: str | Path | None = None) -> tuple[dict[str, Any], list[SearchParam]]:
+    """(defaults of the algorithm's parameter table, search params) from a range file; every key
+    must be a field of ``params_class`` and every range well-formed (errors name file and key)."""
+    path = Path(path) if path else TUNING_DIR / f"{algorithm}.toml"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in TUNING_DIR.glob("*.toml"))
+        raise ConfigError(f"no search ranges for {algorithm!r}{near_miss(algorithm, shipped)}; shipped: "
+                          f"{', '.join(shipped)}", file=str(path))
+    data = load_toml(path)
+    target = data.get("params_class", "")
+    module, _, attr = str(target).partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+        defaults = asdict(cls())
+    except (ImportError, AttributeError, ValueError, TypeError) as exc:
+        raise ConfigError(f"params_class: expected 'module:DataclassName', found {target!r} ({exc})",
+                          file=str(path), key="params_class") from None
+    params = []
+    for i, entry in enumerate(data.get("param", [])):
+        where = f"param[{i}]"
+        key = entry.get("key")
+        if key not in defaults:
+            raise ConfigError(f"key {key!r}{near_miss(str(key), defaults)} is not a parameter of {attr}",
+                              file=str(path), key=f"{where}.key")
+        base = defaults[key]
+        index = entry.get("index")
+        if index is not None:
+            if not isinstance(base, (list, tuple)) or any(not (0 <= j < len(base)) for j in index):
+                raise ConfigError(f"index {index} does not fit {key} = {base!r}", file=str(path), key=f"{where}.index")
+            index = tuple(int(j) for j in index)
+        if "choices" in entry:
+            params.append(SearchParam(key, index, choices=tuple(_freeze(c) for c in entry["choices"])))
+            continue
+        lo, hi = entry.get("low"), entry.get("high")
+        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo < hi):
+            raise ConfigError(f"expected numbers low < high, found low={lo!r}, high={hi!r}", file=str(path), key=where)
+        if entry.get("log") and lo <= 0:
+            raise ConfigError(f"log = true needs low > 0, found {lo}", file=str(path), key=f"{where}.low")
+        params.append(SearchParam(key, index, float(lo), float(hi), bool(entry.get("log", False))))
+    if not params:
+        raise ConfigError("no [[param]] entries", file=str(path))
+    return defaults, params
+
+
+def _freeze(x):
+    return tuple(_freeze(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
+def _thaw(x):
+    return [_thaw(v) for v in x] if isinstance(x, (list, tuple)) else x
+
+
+def suggest(trial: Any, defaults: Mapping[str, Any], space: Sequence[SearchParam]) -> dict[str, Any]:
+    """The parameter table of one Optuna trial (only the tuned keys, vectors complete)."""
+    table: dict[str, Any] = {}
+    for sp in space:
+        if sp.choices is not None:
+            labels = [json.dumps(_thaw(c)) for c in sp.choices]
+            value = json.loads(trial.suggest_categorical(sp.name, labels))
+        else:
+            value = trial.suggest_float(sp.name, sp.low, sp.high, log=sp.log)
+        if sp.index is None:
+            table[sp.key] = value
+        else:
+            vec = list(table.get(sp.key, _thaw(defaults[sp.key])))
+            for j in sp.index:
+                vec[j] = value
+            table[sp.key] = vec
+    return table
+
+
+def table_from_params(params: Mapping[str, Any], defaults: Mapping[str, Any],
+                      space: Sequence[SearchParam]) -> dict[str, Any]:
+    """:func:`suggest`'s table from a finished trial's ``params`` dict."""
+    class _Fixed:
+        def suggest_categorical(self, name, labels):
+            return params[name]
+
+        def suggest_float(self, name, lo, hi, log=False):
+            return params[name]
+    return suggest(_Fixed(), defaults, space)
+
+
+def write_tuned(path: Path, algorithm: str, table: Mapping[str, Any], header: str) -> None:
+    """Write ``[cueing.<algorithm>]`` with ``table`` as a TOML fragment (for ``--params``)."""
+    import tomli_w
+
+    text = tomli_w.dumps({"cueing": {algorithm: {k: _thaw(v) for k, v in table.items()}}})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
+
+
+def _penalised(rows: Sequence[Mapping[str, Any]]) -> tuple[float, dict[str, Any]]:
+    scores, bad = [], 0
+    for r in rows:
+        if r.get("error") or not isinstance(r.get("score"), (int, float)):
+            bad += 1
+            continue
+        scores.append(float(r["score"]))
+        if r.get("limit_violations"):
+            bad += 1
+    mean = sum(scores) / len(scores) if scores else 10.0
+    return mean + bad, {"mean_score": mean if scores else None, "penalties": bad}
+
+
+def _score_split(client, suite, algorithm, table, mode, out_dir, progress, label) -> dict[str, Any]:
+    """Mean score per split of one parameter table (all scenarios of the suite)."""
+    from hil.study.cluster import as_completed_with_progress
+    from hil.study.suite import make_cases, run_case, summarise
+
+    frag = [{"cueing": {algorithm: _thaw(table)}}] if table else []
+    cases = make_cases(suite, [algorithm], params=frag, mode=mode, out_dir=out_dir)
+    futures = [client.submit(run_case, c, pure=False) for c in cases]
+    rows = [f.result() for f in as_completed_with_progress(futures, label, progress)]
+    res = summarise(rows, suite, [algorithm])
+    s = res["summary"][algorithm]
+    return {"train": s["train"], "heldout": s["heldout"], "failed": s["failed"],
+            "limit_violations": s["limit_violations"],
+            "scenarios": {n: e[algorithm].get("score") for n, e in res["scenarios"].items()}}
+
+
+def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None = None, trials: int = 20,
+         workers: int | None = None, scheduler: str | None = None, storage: str | None = None,
+         sampler: str = "tpe", seed: int = 0, offline: bool = True, out: Path, progress: bool = True,
+         validate_bench: bool = False, client: Any = None) -> dict[str, Any]:
+    """Run (or resume) the study and write the best parameters to ``out``; returns a report dict:
+    ``study``, ``storage``, ``complete_trials``, ``new_trials``, ``best_params``, ``best_value``,
+    ``scores`` = {mode: {"defaults": {...}, "tuned": {...}}} with train/heldout means."""
+    import optuna
+
+    from hil.study.cluster import dask_client, n_workers
+    from hil.study.suite import contextlib_nullable, load_suite, make_cases, run_case, _prebuild_fmus
+
+    if not (isinstance(trials, int) and trials >= 1):
+        raise ConfigError(f"--trials: expected an integer >= 1, found {trials!r}")
+    st = load_suite(suite)
+    defaults, space = load_ranges(algorithm, ranges)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    storage = storage or f"sqlite:///{out.with_suffix('.db').resolve()}"
+    study_name = f"hil-{algorithm}-{st.name}-{'offline' if offline else 'bench'}"
+    samp = (optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False) if sampler == "cmaes"
+            else optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        study = optuna.create_study(study_name=study_name, storage=storage, sampler=samp,
+                                    direction="minimize", load_if_exists=True)
+    except Exception as exc:  # noqa: BLE001 - any storage error is the user's URL
+        raise ConfigError(f"cannot open the Optuna storage {storage!r}: {exc}", key="--storage") from None
+    mode = "offline" if offline else "bench"
+    if not offline or validate_bench:
+        _prebuild_fmus(st, ())
+    work = out.parent / f"{out.stem}_runs"
+    t0 = time.perf_counter()
+    new = 0
+    with contextlib_nullable(client) if client is not None else dask_client(workers, scheduler) as cl:
+        nw = max(n_workers(cl), 1)
+        train = st.names("train")
+
+        def complete() -> int:
+            return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.get_trials(deepcopy=False))
+        if complete() == 0:
+            study.enqueue_trial({sp.name: _default_value(sp, defaults) for sp in space}, skip_if_exists=True)
+        while complete() < trials:
+            batch = [study.ask() for _ in range(min(nw, trials - complete()))]
+            jobs = []
+            for tr in batch:
+                table = suggest(tr, defaults, space)
+                cases = make_cases(st, [algorithm], params=[{"cueing": {algorithm: table}}], mode=mode,
+                                   out_dir=work / f"trial{tr.number:04d}", scenarios=train)
+                jobs.append((tr, [cl.submit(run_case, c, pure=False) for c in cases]))
+            for tr, futs in jobs:
+                rows = [f.result() for f in futs]
+                value, info = _penalised(rows)
+                for k, v in info.items():
+                    tr.set_user_attr(k, v)
+                study.tell(tr, value)
+                new += 1
+                if progress:
+                    best = study.best_value
+                    print(f"tune {algorithm}: trial {tr.number} objective {value:.4f} "
+                          f"(best {best:.4f}; {complete()}/{trials} complete)", flush=True)
+        best = study.best_trial
+        best_table = table_from_params(best.params, defaults, space)
+        scores = {mode: {"defaults": _score_split(cl, st, algorithm, {}, mode, work / "defaults", progress,
+                                                  f"score defaults ({mode})"),
+                         "tuned": _score_split(cl, st, algorithm, best_table, mode, work / "best", progress,
+                                               f"score best trial ({mode})")}}
+        if offline and validate_bench:
+            scores["bench"] = {"defaults": _score_split(cl, st, algorithm, {}, "bench", work / "bench_defaults",
+                                                        progress, "score defaults (bench)"),
+                               "tuned": _score_split(cl, st, algorithm, best_table, "bench", work / "bench_best",
+                                                     progress, "score best trial (bench)")}
+    header = (f"hil tune {algorithm}: best of {complete()} trials (study {study_name}, {storage}), "
+              f"objective {best.value:.4f} = mean train score{' + penalties' if best.user_attrs.get('penalties') else ''}\n"
+              + "\n".join(f"{m}: defaults train {_f(s['defaults']['train'])} heldout {_f(s['defaults']['heldout'])};"
+                          f" tuned train {_f(s['tuned']['train'])} heldout {_f(s['tuned']['heldout'])}"
+                          for m, s in scores.items()))
+    write_tuned(out, algorithm, best_table, header)
+    return {"algorithm": algorithm, "study": study_name, "storage": storage, "suite": st.file, "mode": mode,
+            "complete_trials": complete(), "new_trials": new, "workers": nw, "wall_s": time.perf_counter() - t0,
+            "best_value": best.value, "best_trial": best.number, "best_params": best_table, "scores": scores}
+
+
+def _default_value(sp: SearchParam, defaults: Mapping[str, Any]):
+    """The default's value of a search param (the first trial evaluates the untuned defaults,
+    clipped into the range)."""
+    base = defaults[sp.key]
+    v = base if sp.index is None else base[sp.index[0]]
+    if sp.choices is not None:
+        label = json.dumps(_thaw(v))
+        labels = [json.dumps(_thaw(c)) for c in sp.choices]
+        return label if label in labels else labels[0]
+    return min(max(float(v), sp.low), sp.high)
+
+
+def _f(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
