@@ -1,0 +1,105 @@
+"""hil suite: suite files, a two-scenario suite on a LocalCluster of 2 workers, failed rows."""
+
+import json
+
+import pytest
+
+from hil.errors import ConfigError
+from hil.study.suite import SPLITS, load_suite, run_suite, summarise
+
+pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as cl:
+        yield cl
+
+
+def test_standard_suite_covers_the_issue_and_holds_out_other_kinds():
+    s = load_suite("standard")
+    assert len(s.scenarios) >= 12
+    held = s.names("heldout")
+    assert len(held) >= 4 and set(s.names("train")).isdisjoint(held)
+    for needed in ("urban_stop_and_go", "roundabout", "highway_merge", "emergency_brake", "rough_road",
+                   "country_road", "double_lane_change", "slalom", "step_steer", "urban_telemetry"):
+        assert needed in s.names()
+    assert {split for _, _, split in s.scenarios} == set(SPLITS)
+
+
+def test_bad_suite_files_name_file_and_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[scenarios]\nslalom = "training"\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.*scenarios.slalom.*\"train\" or \"heldout\", found 'training'"):
+        load_suite(bad)
+    bad.write_text('[scenarios]\nslalomm = "train"\n')
+    with pytest.raises(ConfigError, match=r"scenarios.slalomm.*did you mean 'slalom'"):
+        load_suite(bad)
+
+
+def test_two_scenario_suite_on_two_workers_full_bench_with_one_failing_row(client, tmp_path):
+    """Full bench (FMUs, CAN, node) on a LocalCluster: each row has its own run folder and the
+    numbers of its summary.json; a case that fails (a --params value the washout rejects) is
+    one failed row and the other rows stand."""
+    suite_file = tmp_path / "two.toml"
+    suite_file.write_text('[scenarios]\nstep_steer = "train"\nemergency_brake = "heldout"\n')
+    suite = load_suite(suite_file)
+    bad = tmp_path / "bad_params.toml"
+    bad.write_text("[cueing.washout]\ntilt_angle_limit_rad = 5.0\n")   # outside 0..0.6 rad
+    out = tmp_path / "suite"
+    res = run_suite(suite, ["mpc", "washout"], out, params_files=[bad], client=client, progress=False,
+                    sets=["run.duration_s=3.0"])
+    assert res["workers"] == 2 and res["mode"] == "bench"
+    on_disk = json.loads((out / "suite.json").read_text())
+    assert set(on_disk["scenarios"]) == {"step_steer", "emergency_brake"}
+    assert on_disk["scenarios"]["emergency_brake"]["split"] == "heldout"
+    for name in ("step_steer", "emergency_brake"):
+        mpc = on_disk["scenarios"][name]["mpc"]
+        assert mpc["error"] is None and mpc["limit_violations"] == 0
+        summary = json.loads((out / f"{name}__mpc" / "summary.json").read_text())
+        assert mpc["score"] == pytest.approx(summary["metrics"]["score"])
+        assert mpc["false_cue_s"] == pytest.approx(summary["metrics"]["false_cue_s"]["total"])
+        assert 0.0 < mpc["score"] < 2.0
+        wo = on_disk["scenarios"][name]["washout"]
+        assert wo["score"] is None and "tilt_angle_limit_rad" in wo["error"]
+    assert on_disk["summary"]["mpc"]["train"] == pytest.approx(on_disk["scenarios"]["step_steer"]["mpc"]["score"])
+    assert on_disk["summary"]["washout"]["failed"] == 2 and on_disk["summary"]["washout"]["train"] is None
+    page = (out / "index.html").read_text()
+    assert "<svg" in page and "step_steer__mpc/report.html" in page and "failed" in page
+
+
+def test_offline_suite_scores_telemetry_like_the_kinematic_evaluation(client, tmp_path):
+    """--offline: the same score as hil.analysis.evaluation.evaluate on the telemetry."""
+    import numpy as np
+
+    import hil.cueing
+    from hil.analysis.evaluation import evaluate
+    from hil.platform.kinematics import load_platform
+    from hil.scenario.manoeuvres import Manoeuvre
+    from hil.study.suite import vehicle_motion
+
+    suite_file = tmp_path / "tel.toml"
+    suite_file.write_text('[scenarios]\nrough_road = "heldout"\n')
+    suite = load_suite(suite_file)
+    res = run_suite(suite, ["washout"], tmp_path / "out", offline=True, client=client, progress=False)
+    got = res["scenarios"]["rough_road"]["washout"]["score"]
+    mo = vehicle_motion(suite.scenarios[0][1])
+    n = len(mo["t_s"])
+    cfg = load_platform()
+    ev = evaluate(hil.cueing.create("washout", {}, cfg, 0.01),
+                  Manoeuvre("r", mo["t_s"], mo["f_mps2"], mo["omega_radps"], np.full((n, 3), np.nan),
+                            np.full((n, 2), np.nan)), cfg)
+    assert got == pytest.approx(ev.metrics["score"])
+    assert res["summary"]["washout"]["heldout"] == pytest.approx(got)
+
+
+def test_summarise_leaves_failed_rows_out_of_the_means():
+    suite = load_suite("standard")
+    rows = [{"scenario": "slalom", "algorithm": "mpc", "score": 0.4, "limit_violations": 0, "error": None},
+            {"scenario": "step_steer", "algorithm": "mpc", "score": 0.6, "limit_violations": 0, "error": None},
+            {"scenario": "roundabout", "algorithm": "mpc", "score": None, "error": "boom"}]
+    s = summarise(rows, suite, ["mpc"])["summary"]["mpc"]
+    assert s["train"] == pytest.approx(0.5) and s["heldout"] is None and s["failed"] == 1
