@@ -1,0 +1,69 @@
+"""hil tune: search ranges, trial tables, resume from the SQLite study, TUNED files that
+`hil run --params` accepts."""
+
+import tomllib
+
+import pytest
+
+from hil.config.bench import load_bench_config
+from hil.errors import ConfigError
+from hil.study.tune import load_ranges, suggest, tune
+
+pytest.importorskip("optuna")
+pytest.importorskip("distributed")
+
+
+@pytest.mark.parametrize("algo", ["mpc", "washout"])
+def test_shipped_ranges_load_and_every_trial_table_builds_the_algorithm(algo):
+    import optuna
+
+    import hil.cueing
+    from hil.platform.kinematics import load_platform
+
+    defaults, space = load_ranges(algo)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    for _ in range(3):
+        table = suggest(study.ask(), defaults, space)
+        hil.cueing.create(algo, table, load_platform(), 0.01)     # the algorithm accepts every sample
+        for key, value in table.items():
+            if isinstance(defaults[key], (list, tuple)) and key != "grid":
+                assert len(value) == len(defaults[key])
+    keys = {sp.key for sp in space}
+    if algo == "mpc":
+        assert {"q_force", "q_rate", "s_acc", "r_acc", "w_pos", "tilt_rate_max_radps", "grid"} <= keys
+    else:
+        assert {"trans_hp_omega_radps", "force_scale", "tilt_rate_limit_radps", "tilt_angle_limit_rad"} <= keys
+    tilt = [sp for sp in space if sp.key in ("tilt_rate_max_radps", "tilt_rate_limit_radps")][0]
+    assert tilt.high <= 0.0524 + 1e-9           # within the 3 deg/s roll-canal threshold
+
+
+def test_bad_ranges_name_file_and_key(tmp_path):
+    f = tmp_path / "r.toml"
+    f.write_text('params_class = "hil.cueing.washout:WashoutParams"\n[[param]]\nkey = "tilt_scal"\nlow = 0.1\nhigh = 1.0\n')
+    with pytest.raises(ConfigError, match=r"r.toml.*param\[0\].key.*did you mean 'tilt_scale'"):
+        load_ranges("washout", f)
+    f.write_text('params_class = "hil.cueing.washout:WashoutParams"\n[[param]]\nkey = "tilt_scale"\nlow = 1.0\nhigh = 0.5\n')
+    with pytest.raises(ConfigError, match="low < high"):
+        load_ranges("washout", f)
+
+
+def test_tune_resumes_from_sqlite_and_writes_a_params_file(tmp_path):
+    from distributed import Client, LocalCluster
+
+    suite = tmp_path / "one.toml"
+    suite.write_text('[scenarios]\nrough_road = "train"\nurban_telemetry = "heldout"\n')
+    out = tmp_path / "tuned.toml"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as cl:
+        first = tune("washout", suite=str(suite), trials=2, out=out, client=cl, progress=False)
+        assert first["complete_trials"] == 2 and first["new_trials"] == 2
+        again = tune("washout", suite=str(suite), trials=3, out=out, client=cl, progress=False)
+    assert again["complete_trials"] == 3 and again["new_trials"] == 1      # resumed, not restarted
+    assert again["storage"].startswith("sqlite:///") and (tmp_path / "tuned.db").is_file()
+    s = again["scores"]["offline"]
+    assert s["tuned"]["train"] <= s["defaults"]["train"] + 1e-12          # trial 0 is the defaults
+    assert s["tuned"]["heldout"] is not None and s["defaults"]["heldout"] is not None
+    data = tomllib.loads(out.read_text())
+    assert set(data) == {"cueing"} and set(data["cueing"]) == {"washout"}
+    cfg = load_bench_config(None, ["cueing.algorithm=washout"], params=out)
+    assert cfg.cueing.washout == data["cueing"]["washout"]
