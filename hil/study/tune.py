@@ -190,14 +190,17 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
     out.parent.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{out.with_suffix('.db').resolve()}"
     study_name = f"hil-{algorithm}-{st.name}-{'offline' if offline else 'bench'}"
-    samp = (optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False) if sampler == "cmaes"
-            else optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True))
+    def make_sampler(s: int):
+        return (optuna.samplers.CmaEsSampler(seed=s, warn_independent_sampling=False) if sampler == "cmaes"
+                else optuna.samplers.TPESampler(seed=s, multivariate=True, constant_liar=True))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
-        study = optuna.create_study(study_name=study_name, storage=storage, sampler=samp,
+        study = optuna.create_study(study_name=study_name, storage=storage, sampler=make_sampler(seed),
                                     direction="minimize", load_if_exists=True)
     except Exception as exc:  # noqa: BLE001 - any storage error is the user's URL
         raise ConfigError(f"cannot open the Optuna storage {storage!r}: {exc}", key="--storage") from None
+    if study.trials:     # resumed: a fresh seed, or the random start-up trials would repeat
+        study.sampler = make_sampler(seed + len(study.trials))
     mode = "offline" if offline else "bench"
     if not offline or validate_bench:
         _prebuild_fmus(st, ())
