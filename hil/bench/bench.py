@@ -170,7 +170,7 @@ class Bench:
                                    "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                                    "realtime_factor": result.realtime_factor}
         summary["metrics"] = S.trace_metrics(recorder.names, recorder.data, p.platform_cfg, cue.solve_ms,
-                                             cue.statuses)
+                                             cue.statuses, score_weights=cfg.metrics.score_weights or None)
         summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
                              "steps": len(cue.solve_ms), "solve_ms": S.solve_summary(cue.solve_ms),
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,

@@ -76,7 +76,7 @@ def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> Non
 
 
 def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],
-                  statuses: dict[str, int]) -> dict[str, Any]:
+                  statuses: dict[str, int], score_weights: dict[str, float] | None = None) -> dict[str, Any]:
     """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`)."""
     from hil.analysis.evaluation import compute_metrics
     from hil.bench.trace import POSE_TRACE
@@ -98,7 +98,8 @@ def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: li
             stack("platform_f_{}_mps2"), stack("platform_omega_{}_radps"),
             stack("platform_{}", POSE_TRACE), rates=stack("platform_{}", POSE_RATE),
             platform_cfg=platform_cfg, legs_m=np.column_stack([col[n] for n in LEG_LEN]),
-            solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt)
+            solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt,
+            score_weights=score_weights)
     except HilError as exc:
         return {"error": str(exc)}
 

@@ -13,6 +13,8 @@ def main_run(argv: list[str]) -> int:
     parser.add_argument("config", nargs="?", help="bench config TOML (default: the built-in configs/default.toml)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key with a TOML value, e.g. --set cueing.algorithm=washout")
+    parser.add_argument("--params", metavar="FILE",
+                        help="TOML fragment merged over the config (e.g. what `hil tune` writes); --set still wins")
     parser.add_argument("--out", help="run folder to create (must not exist or be empty); default runs/<stamp>")
     parser.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -22,7 +24,7 @@ def main_run(argv: list[str]) -> int:
     from hil.config.bench import load_bench_config
 
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime else [])
-    cfg = load_bench_config(args.config, sets)
+    cfg = load_bench_config(args.config, sets, params=args.params)
     run_dir, summary = run_bench(cfg, args.out, progress=not args.no_progress and sys.stderr.isatty())
     print_run(run_dir, summary)
     return 0 if summary["status"] == "completed" else 1
@@ -46,7 +48,9 @@ def print_run(run_dir: Path, summary: dict) -> None:
               f"jitter p50 {_num(rt.get('jitter_p50_us'), '.0f')} us, p99 {_num(rt.get('jitter_p99_us'), '.0f')} us")
     cue, link = summary.get("cueing") or {}, summary.get("link") or {}
     if m and "error" not in m:
-        print(f"cueing: {cue.get('algorithm', '?')}  mean NRMS error {_num(m.get('mean_nrms_error'), '.3f')}  "
+        fc = (m.get("false_cue_s") or {}).get("total")
+        print(f"cueing: {cue.get('algorithm', '?')}  score {_num(m.get('score'), '.3f')}  "
+              f"false cues {_num(fc, '.2f')} s  mean NRMS error {_num(m.get('mean_nrms_error'), '.3f')}  "
               f"limit violations {m.get('limit_violations', 'n/a')}  "
               f"solve p99 {_num((cue.get('solve_ms') or {}).get('p99'), '.2f')} ms")
     elif m.get("error"):
