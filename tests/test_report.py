@@ -97,3 +97,25 @@ def test_report_with_header_only_trace(tmp_path):
 def test_report_without_trace_names_the_file(tmp_path):
     with pytest.raises(ReportError, match="trace.csv"):
         write_report(tmp_path)
+
+
+def test_report_puts_plots_first_and_tables_in_collapsible_sections(tmp_path):
+    _write(tmp_path, _synthetic_trace())
+    (tmp_path / "summary.json").write_text(json.dumps(SUMMARY))
+    text = write_report(tmp_path).read_text()
+    body = text[text.index("<body>"):]
+    imgs = [m.start() for m in re.finditer(r"<img src='report/([^']+)'", body)]
+    order = re.findall(r"<img src='report/([^']+)\.png'", body)
+    # felt signals first, then the platform DOF and legs, then the solve times
+    assert order[:6] == [f"felt_f_{a}" for a in "xyz"] + [f"felt_omega_{a}" for a in "xyz"]
+    assert order.index("platform_dof") < order.index("leg_lengths") < order.index("solve_time") \
+        < order.index("driver")
+    tables = [m.start() for m in re.finditer(r"<table>", body)]
+    assert tables and imgs and max(imgs) < min(tables)          # every plot above every table
+    # every table sits inside a <details> section with a <summary> title, closed by default
+    sections = re.findall(r"<details class='tables'( open)?><summary>([^<]+)</summary>\n<table>", body)
+    assert len(sections) == len(tables)
+    assert not any(opened for opened, _ in sections)
+    titles = [t for _, t in sections]
+    assert "Per-channel metrics (felt signals)" in titles and "CAN link" in titles
+    assert body.count("<details") == body.count("</details>")

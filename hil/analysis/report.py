@@ -6,6 +6,12 @@ also works) and ``run_dir/summary.json``, writes ``run_dir/report/*.png`` and
 ``run_dir/report.html`` (relative image links, no scripts, opens from disk). Missing columns are
 listed in the report, never an error; an interrupted (even one-row) trace still gives a report.
 
+Page order: the status line, then the plots (felt signals vehicle vs platform, platform DOF
+against limits, leg lengths against stroke, the solve-time histogram, the head signals before
+perception, the driver inputs), then every table (run, per-channel metrics, limit violations,
+false cues, workspace use, solve time, CAN link, other values) each in a collapsible
+``<details>`` section, closed by default.
+
 Trace column names the bench records (SI, axes x forward, y right, z down)
 -------------------------------------------------------------------------
 =====================================================  ==========================================
@@ -278,7 +284,13 @@ def _kv_table(title: str, items: list[tuple[str, Any]]) -> str:
     if not items:
         return ""
     rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in items)
-    return f"<h2>{html.escape(title)}</h2>\n<table>{rows}</table>\n"
+    return _section(title, f"<table>{rows}</table>")
+
+
+def _section(title: str, body: str, open_: bool = False) -> str:
+    """A collapsible section (``<details>``) with ``title`` as its heading."""
+    return (f"<details class='tables'{' open' if open_ else ''}><summary>{html.escape(title)}</summary>\n"
+            f"{body}\n</details>\n")
 
 
 def _channel_table(channels: Mapping[str, Any]) -> str:
@@ -294,13 +306,14 @@ def _channel_table(channels: Mapping[str, Any]) -> str:
         m = m if isinstance(m, Mapping) else {"value": m}
         body += f"<tr><td>{html.escape(str(name))}</td>" + "".join(
             f"<td>{_fmt(m.get(k, ''))}</td>" for k in keys) + "</tr>"
-    return f"<h2>Per-channel metrics (felt signals)</h2>\n<table><tr><th>channel</th>{head}</tr>{body}</table>\n"
+    return _section("Per-channel metrics (felt signals)", f"<table><tr><th>channel</th>{head}</tr>{body}</table>")
 
 
 _CSS = ("body{font-family:sans-serif;max-width:980px;margin:1em auto;color:#222}"
         "table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #bbb;padding:2px 8px;"
         "font-size:13px;text-align:left}th{background:#eee}img{max-width:100%;border:1px solid #ddd}"
-        ".bad{color:#b00;font-weight:bold}.ok{color:#070;font-weight:bold}")
+        ".bad{color:#b00;font-weight:bold}.ok{color:#070;font-weight:bold}"
+        "details.tables{margin:.4em 0}details.tables>summary{font-size:1.2em;font-weight:bold;cursor:pointer}")
 
 
 def write_report(run_dir: str | Path) -> Path:
@@ -323,15 +336,20 @@ def write_report(run_dir: str | Path) -> Path:
     missing: list[str] = []
     limits = _limits(summary)
 
-    for group in (FELT_PLOTS, HEAD_PLOTS):
+    # Plots in the order a reader wants them: felt signals, platform DOF and legs, solve times,
+    # then the head signals before perception and the driver inputs.
+    def pairs(group, report_missing: bool) -> None:
+        nonlocal missing
         for stem, title, vcol, pcol, unit in group:
             veh, plat = cols.get(vcol), cols.get(pcol)
-            if group is FELT_PLOTS:
+            if report_missing:
                 missing += [c for c in (vcol, pcol) if c not in cols]
             if veh is None and plat is None:
                 continue
             _pair_plot(img_dir / f"{stem}.png", t, title, veh, plat, unit)
             images.append((f"report/{stem}.png", title))
+
+    pairs(FELT_PLOTS, True)
     dof_cols = [p + d for p in ("platform_", "setpoint_") for d in DOF_COLUMNS]
     missing += [c for c in dof_cols[:6] if c not in cols]
     if any(c in cols for c in dof_cols):
@@ -347,6 +365,7 @@ def write_report(run_dir: str | Path) -> Path:
         images.append(("report/solve_time.png", "Cueing solve-time histogram"))
     else:
         missing.append("cueing_solve_ms")
+    pairs(HEAD_PLOTS, False)
     if any(c in cols for c in DRIVER_COLUMNS):
         _driver_plot(img_dir / "driver.png", t, cols)
         images.append(("report/driver.png", "Driver inputs"))
@@ -361,6 +380,11 @@ def write_report(run_dir: str | Path) -> Path:
              + (f" — {html.escape(str(summary['reason']))}" if summary.get("reason") else "") + "</p>",
              f"<p>Trace: {data.shape[0]} rows, {len(names)} columns, t = "
              + (f"{t[0]:.3f} … {t[-1]:.3f} s" if t.size else "(no rows)") + "</p>"]
+    for src, title in images:
+        parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
+    if missing:
+        parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
+    parts.append("<h2>Tables</h2>")
     head = [(k, summary[k]) for k in ("scenario", "cueing", "config_hash", "sim_time_s", "wall_time_s",
                                       "realtime_factor", "node_state") if k in summary]
     parts.append(_kv_table("Run", head))
@@ -383,10 +407,6 @@ def write_report(run_dir: str | Path) -> Path:
     parts.append(_kv_table("Other summary values", _flatten(rest) + _flatten(rest_metrics, "metrics")))
     if not summary:
         parts.append("<p class='bad'>summary.json missing: no metrics.</p>")
-    for src, title in images:
-        parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
-    if missing:
-        parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
     parts.append("</body></html>\n")
     out = run_dir / "report.html"
     out.write_text("\n".join(p for p in parts if p))
