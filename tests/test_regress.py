@@ -321,3 +321,175 @@ def test_bad_tolerance_file_exit_2(tmp_path, capsys):
     f.write_text("[signals.x]\natol = 'big'\n")
     assert main([str(REF), str(REF), "--tolerances", str(f)]) == 2
     assert "signals.x.atol" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------- MDF4 traces
+def test_mf4_trace_has_every_signal_and_unit_and_passes_against_its_csv(tmp_path, runs):
+    import asammdf
+    from hil.analysis.mdf import read_trace_mf4, write_trace_mf4
+    from hil.analysis.recording import read_trace
+
+    names, units, data = read_trace(runs[0])
+    meta = {"config_hash": "0123abcd", "versions": {"hil": "0.1.0", "asammdf": asammdf.__version__}}
+    mf4 = write_trace_mf4(tmp_path / "trace.mf4", names, units, data, meta)
+    mdf = asammdf.MDF(mf4)               # a plain asammdf user sees every signal with its unit
+    try:
+        for n, u, k in zip(names[1:], units[1:], range(1, len(names))):
+            sig = mdf.get(n)
+            assert sig.unit == u
+            np.testing.assert_array_equal(sig.samples, data[:, k])
+            np.testing.assert_array_equal(sig.timestamps, data[:, 0])
+        assert "0123abcd" in mdf.header.comment
+    finally:
+        mdf.close()
+    back = read_trace_mf4(mf4, with_metadata=True)
+    assert back.names == names and back.units == units and back.written_by_hil
+    assert np.array_equal(back.data, data)                              # float64: bit-identical
+    assert back.metadata == meta
+    # hil regress reads .mf4 on either side, against the CSV of the same run and the rerun
+    for a, b in ((mf4, runs[0]), (runs[0], mf4), (mf4, runs[1])):
+        p = cli(a, b, "--tolerances", TOLERANCES)
+        assert p.returncode == 0, p.stdout + p.stderr
+    from hil.analysis.recording import TraceError
+    with pytest.raises(TraceError, match="exists already"):
+        write_trace_mf4(mf4, names, units, data)
+
+
+def test_mf4_shift_fails_and_bad_file_exit_2(tmp_path, golden_trace):
+    from hil.analysis.mdf import write_trace_mf4
+
+    tr = golden_trace
+    shifted = tr.data.copy()
+    shifted[1:, 1:] = tr.data[:-1, 1:]
+    mf4 = write_trace_mf4(tmp_path / "shift.mf4", tr.names, tr.units, shifted)
+    res = compare_traces(mf4, REF, TOLERANCES)
+    assert SMOOTH in [f.name for f in res.failures]
+    junk = tmp_path / "junk.mf4"
+    junk.write_bytes(b"not an MDF file at all" * 10)
+    p = cli(junk, REF)
+    assert p.returncode == 2 and "junk.mf4" in p.stderr and "MDF" in p.stderr
+    from hil.analysis.recording import TraceError
+    with pytest.raises(TraceError, match="first column 'time_s'"):
+        write_trace_mf4(tmp_path / "x.mf4", ["t", "y_m"], ["s", "m"], np.zeros((2, 2)))
+
+
+# ---------------------------------------------------------------------------------- foreign traces
+#: The signals another simulator would export: a subset of the golden's, a few hundred columns less.
+FOREIGN = ("platform_x_m", "platform_pitch_rad", "platform_roll_rad", "leg1_len_m", "felt_vehicle_f_x_mps2",
+           "felt_platform_f_x_mps2", "speed_mps")
+
+
+def write_fmusim_csv(path: Path, tr: Trace, data: np.ndarray, cols=FOREIGN) -> Path:
+    """As the Reference FMUs' fmusim (and fmpy's write_csv) write results: a quoted header whose
+    first column is "time", %.16g numbers, no units anywhere."""
+    k = [tr.names.index(c) for c in cols]
+    lines = [",".join(f'"{n}"' for n in ("time", *cols))]
+    lines += [",".join(f"{v:.16g}" for v in row) for row in data[:, [0, *k]]]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def write_dymola_csv(path: Path, tr: Trace, data: np.ndarray) -> Path:
+    """As Dymola's 'Export result as CSV': quoted "Time" first, Modelica names with dots (no unit
+    suffix), the pitch angle in degrees, %.10E numbers, CRLF line ends, and an event row written
+    twice (before and after) at the same time."""
+    kx, kr, kp = (tr.names.index(n) for n in ("platform_x_m", "platform_roll_rad", "platform_pitch_rad"))
+    head = '"Time","platform.body.r_0[1]","platform.body.roll","platform.body.pitch"'
+    rows = [[r[0], r[kx], r[kr], np.degrees(r[kp])] for r in data]
+    rows.insert(40, list(rows[39]))                 # the event: time 39 again
+    lines = [head] + [",".join(f"{v:.10E}" for v in row) for row in rows]
+    path.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    return path
+
+
+def test_fmusim_csv_without_sidecar_passes_and_catches_shift_and_offset(tmp_path, golden_trace):
+    tr = golden_trace
+    same = write_fmusim_csv(tmp_path / "fmusim.csv", tr, tr.data)
+    assert not same.with_name("fmusim.units.json").exists()
+    p = cli(same, REF, "--tube")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert p.stdout.startswith("PASS") and f"{len(FOREIGN)} signals" in p.stdout
+    assert "not compared" in p.stdout                 # the golden's other signals, listed
+    # a one-step shift and a 1 % offset of one signal are flagged, naming the signal
+    shifted = tr.data.copy()
+    shifted[1:, 1:] = tr.data[:-1, 1:]
+    p = cli(write_fmusim_csv(tmp_path / "shift.csv", tr, shifted), REF, "--tube")
+    assert p.returncode == 1 and SMOOTH in p.stdout
+    k = tr.names.index(SMOOTH)
+    off = tr.data.copy()
+    off[:, k] *= 1.01
+    res = compare_traces(write_fmusim_csv(tmp_path / "off.csv", tr, off), REF, mode="tube")
+    assert [f.name for f in res.failures] == [SMOOTH]
+    assert res.failures[0].worst_deviation == pytest.approx(0.01 * np.abs(tr.data[:, k]).max(), rel=1e-6)
+
+
+def test_dymola_csv_with_map_and_units_conversion(tmp_path, golden_trace):
+    tr = golden_trace
+    path = write_dymola_csv(tmp_path / "dymola.csv", tr, tr.data)
+    mapping = tmp_path / "map.toml"
+    mapping.write_text('platform_x_m = "platform.body.r_0[1]"\n'
+                       'platform_pitch_rad = "platform.body.pitch"\n'
+                       'platform_roll_rad = {variable = "platform.body.roll", unit = "rad"}\n')
+    units = tmp_path / "units.toml"
+    units.write_text('"platform.body.r_0[1]" = "m"\n"platform.body.pitch" = "deg"\n')
+    p = cli(path, REF, "--tube", "--map", mapping, "--units", units)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "3 signals" in p.stdout and "Time" in p.stdout and "dropped" in p.stdout
+    # the degrees really were converted: a file claiming radians fails on the roll only
+    units.write_text('"platform.body.r_0[1]" = "m"\n"platform.body.pitch" = "rad"\n')
+    res = compare_traces(path, REF, mode="tube", units=units, mapping=mapping)
+    assert [f.name for f in res.failures] == ["platform_pitch_rad"]
+    # an explicit scale in the map does the same job as the unit
+    res = compare_traces(path, REF, mode="tube", mapping={
+        "platform_pitch_rad": {"variable": "platform.body.pitch", "scale": np.pi / 180},
+        "platform_x_m": {"variable": "platform.body.r_0[1]", "unit": "m"}})
+    assert res.passed and res.compared == ["platform_x_m", "platform_pitch_rad"]
+    # 1 % offset in the Dymola file's x, in grid-independent tube mode
+    off = tr.data.copy()
+    off[:, tr.names.index("platform_x_m")] += 0.01 * np.ptp(tr.data[:, tr.names.index("platform_x_m")])
+    res = compare_traces(write_dymola_csv(tmp_path / "off.csv", tr, off), REF, mode="tube",
+                         units={"platform.body.pitch": "deg", "platform.body.r_0[1]": "m"}, mapping=mapping)
+    assert [f.name for f in res.failures] == ["platform_x_m"]
+
+
+@pytest.mark.parametrize("time_name", ["time", "t", "Time"])
+def test_time_column_names_and_position(tmp_path, time_name):
+    t = np.arange(101) * 0.01
+    y = np.sin(2 * np.pi * t)
+    ref = Trace(["time_s", "roll_rad"], ["s", "rad"], np.column_stack([t, y]))
+    path = tmp_path / "f.csv"
+    path.write_text(f"roll_rad,{time_name}\n" + "".join(f"{b:.17g},{a:.17g}\n" for a, b in zip(t, y)))
+    res = compare_traces(path, ref, mode="tube")
+    assert res.passed and res.compared == ["roll_rad"] and res.n_samples == 101
+    # on a finer, shifted grid (another tool's step) the tube still holds
+    t2 = np.arange(0, 1.0 + 1e-9, 0.004)
+    path.write_text("time,roll_rad\n" + "".join(f"{a:.17g},{b:.17g}\n" for a, b in zip(t2, np.sin(2 * np.pi * t2))))
+    assert compare_traces(path, ref, mode="tube").passed
+
+
+def test_foreign_csv_errors_name_file_and_column(tmp_path, golden_trace):
+    tr = golden_trace
+    no_time = tmp_path / "nt.csv"
+    no_time.write_text("clock,platform_x_m\n0,0\n")
+    p = cli(no_time, REF, "--tube")
+    assert p.returncode == 2 and "nt.csv" in p.stderr and "no time column" in p.stderr and "Time" in p.stderr
+    unitless = tmp_path / "ul.csv"
+    unitless.write_text("time,platform.x\n" + "".join(f"{r[0]:.17g},{r[1]:.17g}\n" for r in tr.data[:, [0, tr.names.index("platform_x_m")]]))
+    p = cli(unitless, REF, "--tube", "--map", _toml(tmp_path, 'platform_x_m = "platform.x"\n'))
+    assert p.returncode == 2 and "'platform.x' has no unit" in p.stderr and "--units" in p.stderr
+    p = cli(unitless, REF, "--tube", "--map", _toml(tmp_path, 'platform_x_m = "platform.y"\n'))
+    assert p.returncode == 2 and "map.platform_x_m" in p.stderr and "no column 'platform.y'" in p.stderr \
+        and "platform.x" in p.stderr                     # the near miss
+    p = cli(unitless, REF, "--tube", "--map", _toml(tmp_path, 'platform_xx_m = "platform.x"\n'))
+    assert p.returncode == 2 and "map.platform_xx_m" in p.stderr and "platform_x_m" in p.stderr
+    p = cli(unitless, REF, "--tube", "--map", _toml(tmp_path, 'platform_x_m = {variable = "platform.x", '
+                                                               'unit = "deg"}\n'))
+    assert p.returncode == 2 and "'deg'" in p.stderr and "'m'" in p.stderr and "different dimensions" in p.stderr
+    p = cli(unitless, REF, "--tube")
+    assert p.returncode == 2 and "no column of the golden" in p.stderr and "--map" in p.stderr
+
+
+def _toml(tmp_path: Path, text: str) -> Path:
+    f = tmp_path / "m.toml"
+    f.write_text(text)
+    return f

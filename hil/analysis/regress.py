@@ -1,5 +1,23 @@
 """Regression testing of co-simulation traces against golden traces (``hil regress``).
 
+Files, on either side (:func:`load_trace`):
+
+* a CSV with its ``.units.json`` sidecar (:mod:`hil.analysis.recording`) or a run folder;
+* an ASAM MDF4 file ``.mf4`` (:mod:`hil.analysis.mdf`; ours or another tool's, units from the file);
+* a **foreign CSV** without sidecar, as fmusim, fmpy, Dymola or pandas write them
+  (:func:`read_foreign_csv`): the time column is the one named ``time_s``, ``time``, ``Time`` or
+  ``t``; units come from ``--units FILE`` (TOML ``column = "unit"``), else from the column
+  name's suffix (:data:`SUFFIX_UNITS`: ``_m``, ``_rad``, ``_mps2``, ...). ``--map FILE``
+  renames and converts the columns of the trace under test onto the golden's with the FMU
+  role-mapping format and unit conversion of :mod:`hil.fmi.mapping`::
+
+      platform_x_m = "platform.body.r_0[1]"                      # same unit, renamed
+      platform_pitch_rad = {variable = "pitch", unit = "deg"}    # converted from degrees
+      platform_z_m = {variable = "heave_up_mm", scale = -0.001}  # value = scale * x + offset
+
+  A foreign trace is compared on the golden signals it has (the others are listed in a note);
+  its columns the golden lacks are dropped (listed too). Use ``--tube`` for another tool's grid.
+
 Two comparisons, chosen by ``mode``:
 
 ``"grid"`` (default; same-machine reruns on the same time base)
@@ -91,7 +109,7 @@ import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, Sequence
+from typing import Any, Literal, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -99,10 +117,10 @@ from hil.config import load_toml, near_miss
 from hil.errors import ConfigError, HilError
 from hil.analysis.recording import read_trace
 
-__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "RegressError", "Trace",
-           "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances", "load_trace", "config_of",
-           "config_diff",
-           "compare_traces", "main"]
+__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "SUFFIX_UNITS", "TIME_COLUMNS",
+           "RegressError", "Trace", "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances",
+           "load_trace", "load_units_file", "load_mapping", "read_foreign_csv", "unit_from_name",
+           "conform_trace", "config_of", "config_diff", "compare_traces", "main"]
 
 #: unit -> (atol, rtol); see the module docstring for the reasoning.
 UNIT_TOLERANCES: dict[str, tuple[float, float]] = {
@@ -126,26 +144,255 @@ class RegressError(HilError):
 
 
 class Trace(NamedTuple):
-    """A trace in memory: ``names[0] == "time_s"``, ``data`` shape (n_rows, len(names))."""
+    """A trace in memory: ``names[0] == "time_s"``, ``data`` shape (n_rows, len(names)).
+
+    ``foreign``: not written by hil (a CSV without units sidecar, an MDF file from another
+    tool); its units may be unknown (``""``) and its columns are conformed to the golden's
+    (:func:`conform_trace`). ``notes``: what reading or conforming it did.
+    """
 
     names: list[str]
     units: list[str]
     data: np.ndarray
     source: str = "<memory>"
+    foreign: bool = False
+    notes: tuple[str, ...] = ()
 
 
-def load_trace(trace: "str | os.PathLike | Trace") -> Trace:
-    """A :class:`Trace` from a CSV path, a run folder (its ``trace.csv``) or a Trace (returned as is)."""
+#: Column-name suffix -> unit: the naming convention of this bench (``accel_x_mps2``), used for
+#: the units of a CSV without sidecar. Longest suffix wins.
+SUFFIX_UNITS: dict[str, str] = {
+    "_s": "s", "_ms": "ms", "_m": "m", "_mm": "mm", "_km": "km", "_rad": "rad", "_deg": "deg",
+    "_mps": "m/s", "_kmph": "km/h", "_mps2": "m/s2", "_radps": "rad/s", "_degps": "deg/s",
+    "_radps2": "rad/s2", "_N": "N", "_Nm": "N.m", "_kg": "kg", "_Hz": "Hz", "_rpm": "rpm",
+}
+#: Names recognised as the time column of a foreign CSV (seconds), in order of preference.
+TIME_COLUMNS = ("time_s", "time", "Time", "t")
+
+
+def unit_from_name(name: str) -> str:
+    """The unit a column name's suffix implies (:data:`SUFFIX_UNITS`), or ``""`` if none."""
+    best = ""
+    for suffix, unit in SUFFIX_UNITS.items():
+        if name.endswith(suffix) and len(name) > len(suffix) and len(suffix) > len(best):
+            best = suffix
+    return SUFFIX_UNITS.get(best, "")
+
+
+def load_units_file(path: "str | os.PathLike | Mapping[str, str] | None") -> dict[str, str]:
+    """Read a ``--units`` TOML file: ``column = "unit"`` lines (a mapping is returned as a dict)."""
+    if path is None:
+        return {}
+    if isinstance(path, Mapping):
+        return dict(path)
+    data = load_toml(path)
+    for k, v in data.items():
+        if not isinstance(v, str):
+            raise ConfigError(f"expected a unit string (\"m\", \"deg/s\", \"1\"), found {v!r}",
+                              file=str(path), key=k)
+    return dict(data)
+
+
+def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = None) -> Trace:
+    """Read a CSV written by another tool (fmusim, Dymola, fmpy, pandas): no units sidecar.
+
+    One header row of names (quoted or not); the time column is the one named ``time_s``,
+    ``time``, ``Time`` or ``t`` (s), in any position; it becomes ``time_s``, first. Units come
+    from ``units`` (name -> unit) else from the name's suffix (:func:`unit_from_name`), else
+    stay unknown (``""``). Rows repeating the previous time (the value before and after an
+    event, as Dymola writes them) keep the last row. Empty fields read as nan.
+
+    Raises
+    ------
+    RegressError
+        No time column, a short row or a non-numeric field (file, line and column named).
+    """
+    import csv
+
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(f.strip() for f in r)]
+    except FileNotFoundError:
+        raise RegressError(f"{path}: trace file not found") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise RegressError(f"{path}: cannot read the CSV: {exc}") from None
+    if not rows:
+        raise RegressError(f"{path}: empty file, expected a header row of column names")
+    header = [h.strip() for h in rows[0]]
+    tcol = next((header.index(n) for n in TIME_COLUMNS if n in header), None)
+    if tcol is None:
+        raise RegressError(f"{path}: no time column: expected one named {', '.join(TIME_COLUMNS)}; "
+                           f"found columns {', '.join(header[:8])}{' ...' if len(header) > 8 else ''}")
+    data = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise RegressError(f"{path}: line {i + 2}: expected {len(header)} fields, found {len(row)}")
+        for j, f in enumerate(row):
+            f = f.strip()
+            try:
+                data[i, j] = float(f) if f else math.nan
+            except ValueError:
+                raise RegressError(f"{path}: line {i + 2}, column {header[j]!r}: expected a number, "
+                                   f"found {f!r}") from None
+    order = [tcol] + [j for j in range(len(header)) if j != tcol]
+    names = ["time_s"] + [header[j] for j in order[1:]]
+    data = data[:, order]
+    units = dict(units or {})
+    unit_list = ["s"] + [units.get(n, unit_from_name(n)) for n in names[1:]]
+    notes: list[str] = []
+    t = data[:, 0]
+    if t.size > 1:
+        dup = np.flatnonzero(np.diff(t) == 0)
+        if dup.size:
+            data = np.delete(data, dup, axis=0)
+            notes.append(f"{path}: {dup.size} rows repeating the previous time (events) dropped; "
+                         f"the last row at each time is kept")
+    if header[tcol] != "time_s":
+        notes.append(f"{path}: time column {header[tcol]!r} (s)")
+    return Trace(names, unit_list, data, str(path), True, tuple(notes))
+
+
+def load_trace(trace: "str | os.PathLike | Trace", units: "Mapping[str, str] | None" = None) -> Trace:
+    """A :class:`Trace` from a path, a run folder or a Trace (returned as is).
+
+    A path ending in ``.mf4``/``.mdf`` is read with :func:`hil.analysis.mdf.read_trace_mf4`; a CSV
+    with its ``.units.json`` sidecar with :func:`hil.analysis.recording.read_trace`; a CSV without
+    sidecar with :func:`read_foreign_csv` (``units``: name -> unit for its columns). A run folder
+    means its ``trace.csv``, else its ``trace.mf4``.
+    """
     if isinstance(trace, Trace):
         return trace
+    from hil.analysis.mdf import is_mf4, read_trace_mf4
+    from hil.analysis.recording import units_path
+
     path = Path(trace)
     if path.is_dir():
-        path = path / "trace.csv"
+        path = path / "trace.csv" if (path / "trace.csv").is_file() or not (path / "trace.mf4").is_file() \
+            else path / "trace.mf4"
     try:
-        names, units, data = read_trace(path)
+        if is_mf4(path):
+            m = read_trace_mf4(path, with_metadata=True)
+            return Trace(m.names, m.units, m.data, str(path), not m.written_by_hil, tuple(m.notes))
+        if path.is_file() and not units_path(path).is_file():
+            return read_foreign_csv(path, units)
+        names, unit_list, data = read_trace(path)
     except HilError as exc:
         raise RegressError(str(exc)) from None
-    return Trace(names, units, data, str(path))
+    return Trace(names, unit_list, data, str(path))
+
+
+def load_mapping(path: "str | os.PathLike | Mapping[str, Any] | None") -> tuple[dict[str, Any], str | None]:
+    """Read a ``--map`` TOML file (``our_name = "their_column"`` or ``{variable, scale, offset,
+    unit}``, as an FMU role mapping); returns ``(table, file)``."""
+    if path is None:
+        return {}, None
+    if isinstance(path, Mapping):
+        return dict(path), None
+    return dict(load_toml(path)), str(path)
+
+
+def conform_trace(foreign: Trace, golden: Trace, mapping: "Mapping[str, Any] | None" = None,
+                  mapping_file: str | None = None) -> Trace:
+    """Rename and convert a trace's columns onto the golden's names and units.
+
+    Parameters
+    ----------
+    foreign : Trace
+        The trace to conform (typically another tool's).
+    golden : Trace
+        Gives the target names and units.
+    mapping : mapping, optional
+        ``golden_name -> "column"`` or ``{variable = "column", scale, offset, unit}``, parsed by
+        :func:`hil.fmi.mapping.parse_mapping` (the FMU role mapping):
+        ``value = scale * column + offset``; without ``scale`` the factor comes from the column's
+        unit (``unit``, else the trace's) by :func:`hil.fmi.mapping.unit_conversion`.
+    mapping_file : str, optional
+        For messages.
+
+    Columns of a foreign trace that share a golden name but not its unit are converted the same
+    way. Columns of a foreign trace the golden lacks are dropped (a note lists them); a
+    column of unknown unit compared with a dimensionless (``"1"``) golden signal is taken as
+    dimensionless.
+
+    Raises
+    ------
+    ConfigError
+        The mapping names an unknown golden signal (near miss given) or a missing column, or
+        units do not convert (file, key, both units named).
+    RegressError
+        A compared column has no unit (no suffix, not in ``--units``) against a dimensional
+        golden signal.
+    """
+    from hil.config import near_miss as _near
+    from hil.fmi.mapping import parse_mapping, unit_conversion
+    from hil.signals import Role, Signal
+
+    gunits = dict(zip(golden.names, golden.units))
+    role = Role("golden trace", tuple(Signal(n, "output", u, "") for n, u in gunits.items() if n != "time_s"))
+    entries = parse_mapping(mapping or {}, role, file=mapping_file, key="map")
+    col = {n: k for k, n in enumerate(foreign.names)}
+    funits = dict(zip(foreign.names, foreign.units))
+    names, units, cols, notes = ["time_s"], ["s"], [foreign.data[:, 0]], list(foreign.notes)
+    used: set[str] = set()
+
+    def convert(target: str, column: str, unit: str, scale: float | None, offset: float | None,
+                key: str) -> np.ndarray:
+        x = foreign.data[:, col[column]]
+        gu = gunits[target]
+        if scale is None:
+            if not unit:
+                if gu in ("1", ""):
+                    scale, off0 = 1.0, 0.0
+                else:
+                    raise RegressError(f"{foreign.source}: column {column!r} has no unit (no unit suffix such "
+                                       f"as _m, _rad, _mps2; not in --units) and the golden's {target} is in "
+                                       f"{gu!r}: give it in a --units file or as unit/scale in --map")
+            else:
+                try:
+                    scale, off0 = unit_conversion(unit, gu, signal=target)
+                except ConfigError as exc:
+                    raise ConfigError(f"{exc} (column {column!r} of {foreign.source})", file=mapping_file,
+                                      key=key) from None
+        else:
+            off0 = 0.0
+        if (scale, off0, offset) != (1.0, 0.0, None) and unit != gu:
+            notes.append(f"{foreign.source}: {column} [{unit or '?'}] -> {target} [{gu}]: "
+                         f"value = {scale:.8g} * x + {off0 + (offset or 0.0):.8g}")
+        return scale * x + off0 + (offset or 0.0)
+
+    for target, e in entries.items():
+        if e.variable not in col:
+            raise ConfigError(f"no column {e.variable!r} in {foreign.source}"
+                              f"{_near(e.variable, foreign.names)}", file=mapping_file, key=f"map.{target}")
+        cols.append(convert(target, e.variable, e.unit or funits[e.variable], e.scale, e.offset, f"map.{target}"))
+        names.append(target)
+        units.append(gunits[target])
+        used.add(e.variable)
+    dropped = []
+    for n in foreign.names[1:]:
+        if n in used or n in entries:
+            continue
+        if n not in gunits:
+            if foreign.foreign:
+                dropped.append(n)
+                continue
+            names.append(n)
+            units.append(funits[n])
+            cols.append(foreign.data[:, col[n]])
+            continue
+        u = funits[n]
+        if u == gunits[n] or not foreign.foreign:
+            cols.append(foreign.data[:, col[n]])
+            units.append(u)
+        else:
+            cols.append(convert(n, n, u, None, None, n))
+            units.append(gunits[n])
+        names.append(n)
+    if dropped:
+        notes.append(f"{foreign.source}: {len(dropped)} columns not in the golden, not compared: "
+                     f"{', '.join(dropped[:8])}{' ...' if len(dropped) > 8 else ''}")
+    return Trace(names, units, np.column_stack(cols), foreign.source, foreign.foreign, tuple(notes))
 
 
 # ----------------------------------------------------------------------------------------- tolerances
@@ -317,7 +564,7 @@ class RegressionResult:
                 f"{len(self.compared)} signals, {self.n_samples} samples compared, "
                 f"{len(self.failures)} failing" + (f"; ignored: {', '.join(self.ignored)}" if self.ignored else ""))
         if self.passed:
-            return head
+            return "\n".join([head, *(f"note: {n}" for n in self.notes)])
         cols = ("signal", "unit", "worst dev", "tolerance", "index", "t [s]", "value", "golden", "failing",
                 "first t [s]")
         rows = [(f.name, f.unit, f"{f.worst_deviation:.4g}",
@@ -395,6 +642,24 @@ def _config_notes(test: Trace, ref: Trace) -> list[str]:
     return [f"configs differ ({ca} vs {cb}): " + "; ".join(diff)] if diff else []
 
 
+def _restrict(ref: Trace, foreign: Trace) -> Trace:
+    """The golden's columns a foreign trace has (another tool exports a subset); a note lists
+    the others. Nothing in common is an error."""
+    have = set(foreign.names)
+    keep = [k for k, n in enumerate(ref.names) if n in have]
+    absent = [n for n in ref.names if n not in have]
+    if len(keep) < 2:
+        raise RegressError(f"{foreign.source} has no column of the golden {ref.source} (columns "
+                           f"{', '.join(foreign.names[1:6])}{' ...' if len(foreign.names) > 6 else ''}; golden "
+                           f"{', '.join(ref.names[1:6])} ...): rename them with --map FILE")
+    if not absent:
+        return ref
+    note = (f"{len(absent)} golden signals not in {foreign.source}, not compared: {', '.join(absent[:8])}"
+            f"{' ...' if len(absent) > 8 else ''}")
+    return Trace([ref.names[k] for k in keep], [ref.units[k] for k in keep], ref.data[:, keep], ref.source,
+                 ref.foreign, (*ref.notes, note))
+
+
 def _abs_dev(y: np.ndarray, r: np.ndarray) -> np.ndarray:
     """|y - r| with equal non-finite values (both nan, same inf) counted as 0 and others as inf."""
     with np.errstate(invalid="ignore"):
@@ -418,7 +683,8 @@ def _check_compatible(test: Trace, ref: Trace, tol: Tolerances) -> list[str]:
     if missing or extra:
         parts = []
         if missing:
-            parts.append(f"missing from {test.source}: {', '.join(missing)}")
+            parts.append(f"missing from {test.source}: {', '.join(missing)}"
+                         + (" (rename its columns with --map FILE)" if test.foreign else ""))
         if extra:
             parts.append(f"not in the golden {ref.source}: {', '.join(extra)}")
         raise RegressError("different signals (a golden from another config?): " + "; ".join(parts))
@@ -486,17 +752,27 @@ def _envelope(tr: np.ndarray, r: np.ndarray, t: np.ndarray, dt: float,
 
 def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLike | Trace",
                    tolerances: "Tolerances | str | os.PathLike | None" = None,
-                   mode: Literal["grid", "tube"] = "grid") -> RegressionResult:
+                   mode: Literal["grid", "tube"] = "grid", *,
+                   units: "str | os.PathLike | Mapping[str, str] | None" = None,
+                   mapping: "str | os.PathLike | Mapping[str, Any] | None" = None) -> RegressionResult:
     """Compare a trace with a golden trace.
 
     Parameters
     ----------
     trace, golden : path, run folder or Trace
-        The trace under test and the reference (CSV with a ``.units.json`` sidecar).
+        The trace under test and the reference: CSV with a ``.units.json`` sidecar, ``.mf4``
+        (either side, :func:`load_trace`), or a foreign CSV without sidecar
+        (:func:`read_foreign_csv`), conformed to the other side's names and units
+        (:func:`conform_trace`).
     tolerances : Tolerances, path of a tolerance TOML, or None (the unit table)
     mode : {"grid", "tube"}
         ``"grid"``: same time base, ``|y - y_ref| <= atol + rtol*|y_ref|`` per sample.
         ``"tube"``: each test sample inside the golden's ±dt × ±dy tube (module docstring).
+    units : path of a TOML file or mapping, optional
+        ``column = "unit"`` for the columns of a CSV without sidecar (``--units``).
+    mapping : path of a TOML file or mapping, optional
+        Renames (and converts) the columns of the trace under test onto the golden's
+        (``--map``; format of :func:`conform_trace`).
 
     Returns
     -------
@@ -512,7 +788,15 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
     if mode not in ("grid", "tube"):
         raise RegressError(f"mode: expected 'grid' or 'tube', found {mode!r}")
     tol = tolerances if isinstance(tolerances, Tolerances) else load_tolerances(tolerances)
-    test, ref = load_trace(trace), load_trace(golden)
+    unit_map = load_units_file(units)
+    table, map_file = load_mapping(mapping)
+    test, ref = load_trace(trace, unit_map), load_trace(golden, unit_map)
+    if ref.foreign:
+        ref = conform_trace(ref, test if not test.foreign else ref)
+    if test.foreign or table:
+        test = conform_trace(test, ref, table, map_file)
+    if test.foreign:
+        ref = _restrict(ref, test)
     try:
         names = _check_compatible(test, ref, tol)
         if mode == "grid":
@@ -563,7 +847,7 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
             if f is not None:
                 failures.append(f)
     ignored = [n for n in ref.names[1:] if tol.is_ignored(n)]
-    notes = _config_notes(test, ref) if failures else []
+    notes = list(dict.fromkeys([*test.notes, *ref.notes, *(_config_notes(test, ref) if failures else [])]))
     return RegressionResult(mode, test.source, ref.source, names, ignored, failures, int(tt.size), notes)
 
 
@@ -572,8 +856,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``hil regress TRACE GOLDEN``: exit 0 pass, 1 differences, 2 error."""
     parser = argparse.ArgumentParser(
         prog="hil regress", description="Compare a trace with a golden trace (exit 0 pass, 1 differences, 2 error).")
-    parser.add_argument("trace", help="trace CSV (or a run folder) under test")
-    parser.add_argument("golden", help="golden trace CSV (with its .units.json sidecar)")
+    parser.add_argument("trace", help="trace under test: CSV (with or without units sidecar), .mf4, or a run folder")
+    parser.add_argument("golden", help="golden trace: CSV (with or without units sidecar) or .mf4")
     parser.add_argument("--tolerances", metavar="FILE", help="tolerance TOML ([signals.NAME], [units.U], "
                         "[ignore], [discrete], [tube])")
     parser.add_argument("--atol", type=float, help="absolute tolerance for every continuous signal")
@@ -585,12 +869,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "the golden's sample period)")
     parser.add_argument("--tube-rel", type=float, metavar="F", help="tube half-height relative to each signal's "
                         f"range (default {TUBE_REL})")
+    parser.add_argument("--units", metavar="FILE", help="TOML 'column = \"unit\"' for a CSV without units "
+                        "sidecar (default: the column-name suffix, _m, _rad, _mps2, ...)")
+    parser.add_argument("--map", metavar="FILE", dest="mapping", help="TOML 'our_name = \"their_column\"' or "
+                        "{variable, scale, offset, unit}: renames and converts the columns of TRACE")
     parser.add_argument("--junit", metavar="PATH", help="also write a JUnit XML report")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         tol = load_tolerances(args.tolerances).with_overrides(
             atol=args.atol, rtol=args.rtol, ignore=args.ignore, tube_dt_s=args.tube_dt, tube_rel=args.tube_rel)
-        result = compare_traces(args.trace, args.golden, tol, mode="tube" if args.tube else "grid")
+        result = compare_traces(args.trace, args.golden, tol, mode="tube" if args.tube else "grid",
+                                units=args.units, mapping=args.mapping)
         if args.junit:
             result.to_junit_xml(args.junit)
     except HilError as exc:
