@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run the bench on a config (default: the built-in configs/default.toml)", "hil.cli.run:main_run"),
     "report": ("(re)write report.html and plots of a run folder", "hil.cli.run:main_report"),
     "scenarios": ("list the shipped scenarios", "hil.cli.run:main_scenarios"),
+    "view": ("open the console page on a finished run: hil view RUN_DIR [--port 8050]", "hil.cli.view:main_view"),
     "fmus": ("build the FMUs: hil fmus build [--fmi 2|3|both] [--force] [--out DIR]", "hil.cli.main:main_fmus"),
     "regress": ("compare a trace with a golden trace: hil regress TRACE GOLDEN [--tolerances FILE]",
                 "hil.analysis.regress:main"),
