@@ -33,7 +33,7 @@ column                                                 meaning
 ``setpoint_{x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad}``  pose commanded by the cueing algorithm
 ``leg{1..6}_len_m``                                    leg lengths (platform FMU / feedback)
 ``leg{1..6}_len_cmd_m``                                leg lengths sent over CAN
-``cueing_solve_ms``                                    cueing step wall time (MPC solve), ms
+``cueing_solve_ms`` (``timing.csv``)                  cueing step wall time (MPC solve), ms
 ``steering_wheel_angle_rad``, ``throttle``, ``brake``  driver inputs to the vehicle FMU
 ``speed_mps``                                          vehicle speed
 =====================================================  ==========================================
@@ -85,6 +85,19 @@ class ReportError(HilError):
 
 
 # ----------------------------------------------------------------------------------------- input
+
+def _solve_times(run_dir: Path, cols: dict) -> np.ndarray | None:
+    """The cueing solve times, ms: ``timing.csv`` of the run (a trace of an older run may carry
+    them as its ``cueing_solve_ms`` column); None if neither has them."""
+    timing = run_dir / "timing.csv"
+    if timing.is_file():
+        try:
+            data = np.loadtxt(timing, delimiter=",", skiprows=1, ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise ReportError(f"{timing}: cannot read the cueing timings: {exc}") from None
+        return data[:, 1] if data.size else np.zeros(0)
+    return cols.get("cueing_solve_ms")
+
 
 def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     try:
@@ -360,8 +373,9 @@ def write_report(run_dir: str | Path) -> Path:
         _leg_plot(img_dir / "leg_lengths.png", t, cols, limits)
         images.append(("report/leg_lengths.png", "Leg lengths against stroke"))
     solve_stats: dict[str, float] = {}
-    if "cueing_solve_ms" in cols:
-        solve_stats = _solve_plot(img_dir / "solve_time.png", cols["cueing_solve_ms"])
+    solve = _solve_times(run_dir, cols)
+    if solve is not None:
+        solve_stats = _solve_plot(img_dir / "solve_time.png", solve)
         images.append(("report/solve_time.png", "Cueing solve-time histogram"))
     else:
         missing.append("cueing_solve_ms")
