@@ -3,7 +3,7 @@
 Where a vehicle's motion becomes a platform setpoint::
 
     scenario -> vehicle FMU -> hil.cueing (MPC / washout) -> hil.platform.kinematics (inverse)
-             -> hil.can.link (CAN frames) -> hil.node.node -> platform FMU
+             -> hil.can (CAN frames) -> hil.node -> platform FMU
 
 See ``docs/conventions.md`` for units, axes, frames and signs.
 """

@@ -14,7 +14,7 @@ import pytest
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
-from hil.can.link import LinkCodec
+from hil.can import LinkCodec
 from hil.analysis.recording import read_trace
 
 SHORT = ["run.duration_s=2.0"]

@@ -27,7 +27,7 @@ from hil.bench.bench import NODE_STATES, run_bench
 from hil.config.bench import load_bench_config
 from hil.bench.faults import KINDS
 from hil.platform.kinematics import load_platform
-from hil.node.node import REJECT_REASONS, NodeParams
+from hil.node import REJECT_REASONS, NodeParams
 from hil.analysis.recording import read_trace
 
 REPO = Path(__file__).resolve().parents[1]

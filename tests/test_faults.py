@@ -18,8 +18,8 @@ from hil import REPO_ROOT
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
 from hil.bench.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
-from hil.can.link import LinkCodec, LinkSender
-from hil.node.node import LegLimits, NodeParams, PlatformNode
+from hil.can import LinkCodec, LinkSender
+from hil.node import LegLimits, NodeParams, PlatformNode
 
 DT = 0.001
 CODEC = LinkCodec(1.2)

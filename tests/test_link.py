@@ -1,4 +1,4 @@
-"""hil.can.link: CRC, DBC encode/decode, the sender's counters, the python-can wrapper and bus load."""
+"""hil.can: CRC, DBC encode/decode, the sender's counters, the python-can wrapper and bus load."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.errors import ConfigError
-from hil.can.link import (CRC8_TABLE, FAULTS, REQUESTS, STATES, CanLink, CompiledFrame, LinkCodec, LinkEncodeError,
-                      LinkSender, crc8_sae_j1850, e2e_crc, frame_bits)
+from hil.can import (CRC8_TABLE, FAULTS, REQUESTS, STATES, CanLink, LinkCodec, LinkEncodeError, LinkFrame, LinkSender,
+                     crc8_sae_j1850, e2e_crc, frame_bits)
 
 NEUTRAL = (1.2, 1.21, 1.19, 1.2, 1.205, 1.195)
 CODEC = LinkCodec(NEUTRAL)
@@ -88,94 +88,85 @@ def test_setpoint_round_trip_within_half_a_step(offsets, counter):
             assert abs(dec.values[name] - (legs[i] - NEUTRAL[i])) <= 0.5e-5 + 1e-12
 
 
-@settings(max_examples=100, deadline=None, derandomize=True)
-@given(legs_strategy, st.integers(0, 15))
-def test_fast_path_is_byte_identical_to_cantools(offsets, counter):
-    legs = [n + o for n, o in zip(NEUTRAL, offsets)]
+def _cantools_leg_frame(m, legs, counter):
+    """The oracle: cantools' strict encode of a leg message's offsets, sealed with the E2E CRC, or
+    "error" where cantools refuses the values."""
+    half = 0 if m.name.endswith("123") else 1
+    values = {"CRC": 0, "Counter": counter & 0x0F}
+    for j, s in enumerate(m.signals[2:]):
+        values[s.name] = legs[3 * half + j] - NEUTRAL[3 * half + j]
     try:
-        frames = CODEC.encode_setpoint(legs, counter) + CODEC.encode_feedback(legs, counter)
-    except LinkEncodeError:
-        return
-    for f in frames:
-        m = CODEC.by_id[f.arbitration_id]
-        half = 0 if m.name.endswith("123") else 1
-        values = {"CRC": 0, "Counter": counter}
-        for j, s in enumerate(m.signals[2:]):
-            values[s.name] = legs[3 * half + j] - NEUTRAL[3 * half + j]
         ref = bytearray(m.encode(values, strict=True))
-        ref[0] = e2e_crc(CODEC.data_id[m.frame_id], bytes(ref))
-        assert bytes(f.data) == bytes(ref)
-
-
-REFERENCE = LinkCodec(NEUTRAL, fast=False)      # everything through cantools
-
-
-def test_compiled_frames_are_the_non_leg_messages():
-    assert set(CODEC._compiled) == {"Command", "PlatformStatus"}
-    assert REFERENCE._compiled == {}
-    for m in CODEC.db.messages:              # the leg frames (scale 1e-5) do not qualify
-        assert (CompiledFrame.compile(m) is None) == (m.name in CODEC.SETPOINT + CODEC.FEEDBACK)
-
-
-def _encoded(codec, fn, *args):
-    try:
-        return bytes(fn(codec)(*args).data)
-    except LinkEncodeError:
+    except Exception:  # noqa: BLE001 - cantools' EncodeError (range) or ValueError (NaN)
         return "error"
+    ref[0] = e2e_crc(CODEC.data_id[m.frame_id], bytes(ref))
+    return bytes(ref)
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(st.one_of(st.floats(-0.34, 0.34, allow_nan=False), st.just(math.nan),
+                          st.sampled_from([-0.32768, 0.32767, -0.3276805, 0.3276705])), min_size=6, max_size=6),
+       st.integers(0, 40))
+def test_leg_frames_are_what_cantools_encodes_from_the_dbc_or_both_refuse(offsets, counter):
+    """The codec's leg frames against cantools (the independent oracle): the same bytes for every
+    value cantools accepts, LinkEncodeError for every value it refuses (range edges and NaN)."""
+    legs = [n + o for n, o in zip(NEUTRAL, offsets)]
+    for enc, names in (("encode_setpoint", CODEC.SETPOINT), ("encode_feedback", CODEC.FEEDBACK)):
+        refs = [_cantools_leg_frame(CODEC.by_name[n], legs, counter) for n in names]
+        try:
+            frames = getattr(CODEC, enc)(legs, counter)
+        except LinkEncodeError:
+            assert "error" in refs
+            continue
+        assert [bytes(f.data) for f in frames] == refs
+        assert [f.arbitration_id for f in frames] == [CODEC.by_name[n].frame_id for n in names]
+        for f in frames:
+            assert (f.dlc, f.is_extended_id, f.is_remote_frame, f.is_fd) == (8, False, False, False)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.binary(min_size=8, max_size=8), st.sampled_from(LinkCodec.SETPOINT + LinkCodec.FEEDBACK))
+def test_leg_decode_is_what_cantools_decodes(data, name):
+    """Any 8 bytes: the leg lengths are neutral + cantools' physical offsets, the counter its raw
+    value, and the CRC verdict the bitwise CRC's."""
+    m = CODEC.by_name[name]
+    msg = can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+    half, lengths, counter, crc_ok = CODEC.unpack_legs(msg)
+    values = m.decode(data, decode_choices=False)
+    assert half == (0 if name.endswith("123") else 1)
+    assert counter == values["Counter"]
+    want = [NEUTRAL[3 * half + j] + values[s.name] for j, s in enumerate(m.signals[2:])]
+    assert list(lengths) == pytest.approx(want, abs=1e-12)
+    assert CODEC.leg_lengths(m.frame_id, data) == (half, lengths)
+    seeded = crc8_bitwise(bytes([CODEC.data_id[m.frame_id] & 0xFF, CODEC.data_id[m.frame_id] >> 8]) + data[1:])
+    assert crc_ok == (data[0] == seeded)
+
+
+def test_a_dbc_with_another_leg_layout_is_refused_naming_the_message(tmp_path):
+    from hil.can import DBC_PATH
+
+    text = DBC_PATH.read_text()
+    bad = tmp_path / "bad.dbc"
+    bad.write_text(text.replace("Leg4Offset : 16|16@1-", "Leg4Offset : 16|16@0-", 1))
+    assert bad.read_text() != text
+    with pytest.raises(ConfigError, match="LegSetpoint456") as exc:
+        LinkCodec(NEUTRAL, bad)
+    assert "bad.dbc" in str(exc.value)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.sampled_from(STATES), st.sets(st.sampled_from(FAULTS)), st.integers(0, 2000), st.integers(0, 2000),
        st.integers(0, 2000), st.integers(0, 2000), st.booleans(), st.integers(0, 40))
-def test_compiled_status_is_byte_identical_to_cantools(state, faults, crc_n, cnt_n, other_n, clamped, warn, counter):
-    args = (state, faults, crc_n, cnt_n, other_n, clamped, warn, counter)
-    fast = CODEC.encode_status(*args)
-    ref = REFERENCE.encode_status(*args)
-    assert bytes(fast.data) == bytes(ref.data) and fast.arbitration_id == ref.arbitration_id
-    assert CODEC.crc_ok(fast.arbitration_id, bytes(fast.data))
-
-
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(st.one_of(st.integers(-3, 300), st.floats(-2.0, 8.0), st.just(math.nan),
-                 st.sampled_from(REQUESTS + ("x",))),
-       st.integers(0, 40))
-def test_compiled_command_is_byte_identical_to_cantools_or_both_raise(request, counter):
-    fast = _encoded(CODEC, lambda c: c._encode_frame, "Command", {"Request": request}, counter)
-    ref = _encoded(REFERENCE, lambda c: c._encode_frame, "Command", {"Request": request}, counter)
-    assert fast == ref
-
-
-@settings(max_examples=300, deadline=None, derandomize=True)
-@given(st.dictionaries(st.sampled_from([s.name for s in CODEC.by_name["PlatformStatus"].signals[2:]]),
-                       st.one_of(st.integers(-2, 300), st.floats(-1.0, 300.0), st.booleans()), min_size=11),
-       st.integers(0, 15))
-def test_compiled_frame_checks_values_as_cantools_strict_does(values, counter):
-    """Any values, in or out of range, as numbers or bools: same bytes, or both raise."""
-    fast = _encoded(CODEC, lambda c: c._encode_frame, "PlatformStatus", values, counter)
-    ref = _encoded(REFERENCE, lambda c: c._encode_frame, "PlatformStatus", values, counter)
-    assert fast == ref
-
-
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(legs_strategy, st.integers(0, 40))
-def test_fast_legs_equal_the_cantools_reference_codec(offsets, counter):
-    """Encode (bytes, CRC, counter) and decode (lengths, counter, CRC verdict) of the leg frames."""
-    legs = [n + o for n, o in zip(NEUTRAL, offsets)]
-    for enc in ("encode_setpoint", "encode_feedback"):
-        fast = _encoded(CODEC, lambda c: (lambda *a: getattr(c, enc)(*a)[0]), legs, counter)
-        ref = _encoded(REFERENCE, lambda c: (lambda *a: getattr(c, enc)(*a)[0]), legs, counter)
-        assert fast == ref
-        if fast == "error":
-            continue
-        for f, g in zip(getattr(CODEC, enc)(legs, counter), getattr(REFERENCE, enc)(legs, counter)):
-            assert bytes(f.data) == bytes(g.data)
-            assert CODEC.unpack_legs(f) == REFERENCE.unpack_legs(f)
-            assert CODEC.leg_lengths(f.arbitration_id, f.data) == REFERENCE.leg_lengths(f.arbitration_id, f.data)
-            bad = bytearray(f.data)
-            bad[3] ^= 0x10
-            bad_msg = can.Message(arbitration_id=f.arbitration_id, data=bad, is_extended_id=False)
-            assert CODEC.unpack_legs(bad_msg) == REFERENCE.unpack_legs(bad_msg)
-            assert CODEC.unpack_legs(bad_msg)[3] is False
+def test_status_round_trips_through_cantools_decode(state, faults, crc_n, cnt_n, other_n, clamped, warn, counter):
+    msg = CODEC.encode_status(state, faults, crc_n, cnt_n, other_n, clamped, warn, counter)
+    values = CODEC.by_id[msg.arbitration_id].decode(bytes(msg.data), decode_choices=True)
+    assert str(values["State"]) == state and values["Counter"] == counter % 16
+    assert {f for f in FAULTS if values["Fault_" + f.capitalize()]} == set(faults)
+    assert (values["RejectedCrc"], values["RejectedCounter"], values["RejectedOther"], values["ClampedSetpoints"]) == \
+        (crc_n % 256, cnt_n % 256, other_n % 256, clamped % 256)
+    assert values["Warn_Clamped"] == int(warn)
+    assert msg.data[0] == crc8_bitwise(bytes([CODEC.data_id[msg.arbitration_id] & 0xFF,
+                                              CODEC.data_id[msg.arbitration_id] >> 8]) + bytes(msg.data[1:]))
 
 
 def test_strict_encoding_raises():
@@ -331,51 +322,39 @@ def test_canlink_log_decodes_with_the_dbc(tmp_path, suffix):
     assert logged[-1].timestamp == pytest.approx(0.049, abs=1e-6)
 
 
-@pytest.mark.parametrize("max_container_size", [None, 1000])
-def test_fast_blf_logging_writes_the_same_file_as_python_can(tmp_path, max_container_size):
-    """The packed BLF path and BLFWriter.on_message_received give byte-identical files (containers
-    flushed mid-run included), for sent and received, standard, extended and remote frames."""
-    from hil.can.link import _fast_blf_logger
+def test_link_frame_deep_copy_is_a_message_with_its_own_data():
+    """What python-can's virtual bus hands each receiver: equal to can.Message's own deep copy,
+    field by field, and independent of the sent frame."""
+    import copy
 
-    frames = []
-    for k in range(300):
-        frames.append(can.Message(timestamp=0.001 * k, arbitration_id=0x110 + k % 3, data=bytes([k % 256] * 8),
-                                  is_extended_id=False, is_rx=bool(k % 2), channel=None if k % 5 else "hil-ab-sil"))
-    frames.append(can.Message(timestamp=0.5, arbitration_id=0x1ABCDE, data=b"\x01\x02", is_extended_id=True,
-                              channel="can1"))
-    frames.append(can.Message(timestamp=0.6, arbitration_id=0x120, is_remote_frame=True, dlc=8, is_extended_id=False))
-    frames.append(can.Message(timestamp=0.7, arbitration_id=0x120, is_error_frame=True, is_extended_id=False))
-    paths = []
-    for fast in (True, False):
-        path = tmp_path / f"log-{fast}.blf"
-        kwargs = {} if max_container_size is None else {"max_container_size": max_container_size}
-        writer = can.BLFWriter(str(path), **kwargs)
-        log = _fast_blf_logger(writer) if fast else writer.on_message_received
-        assert log is not None
-        for m in frames:
-            log(m)
-        writer.stop()
-        paths.append(path)
-    assert paths[0].read_bytes() == paths[1].read_bytes()
-    assert _fast_blf_logger(can.Logger(str(tmp_path / "x.asc"))) is None
+    for kwargs in ({"channel": "hil-ab-sil"}, {"channel": None, "is_rx": False}, {"channel": ("a", 1)},
+                   {"is_extended_id": True, "arbitration_id": 0x1ABCDE}, {"is_remote_frame": True, "data": None},
+                   {"is_fd": True, "bitrate_switch": True, "data": bytes(range(12))}):
+        args = {"timestamp": 1.25, "arbitration_id": 0x110, "is_extended_id": False, "data": bytes(range(8)), **kwargs}
+        frame = LinkFrame(**args)
+        dup = copy.deepcopy(frame)
+        ref = copy.deepcopy(can.Message(**args))
+        assert type(dup) is LinkFrame and dup is not frame and dup.data is not frame.data
+        for field in ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
+                      "channel", "dlc", "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator"):
+            assert getattr(dup, field) == getattr(ref, field), field
+        dup.data[0:1] = b"\xff"
+        assert bytes(frame.data[:1]) != b"\xff" or args["data"] is None
 
 
-def test_fast_virtual_bus_interoperates_with_python_can_virtual_bus():
-    import can
-    from hil.can.link import FastVirtualBus
-
-    fast = FastVirtualBus(channel="interop-x", preserve_timestamps=True)
-    plain = can.Bus(interface="virtual", channel="interop-x", preserve_timestamps=True)
+def test_canlink_interoperates_with_a_plain_python_can_virtual_bus():
+    ch = _channel()
+    plain = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
     try:
-        sent = can.Message(arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False, timestamp=1.5)
-        fast.send(sent)
-        got = plain.recv(timeout=1.0)
-        assert got is not None and got is not sent
-        assert got.arbitration_id == 0x110 and bytes(got.data) == bytes(range(8)) and got.timestamp == 1.5
-        plain.send(can.Message(arbitration_id=0x200, data=b"\x01" * 8, is_extended_id=False))
-        back = fast.recv(timeout=0)
-        assert back is not None and back.arbitration_id == 0x200 and back.is_rx
-        assert fast.recv(timeout=0) is None
+        with CanLink(channel=ch) as link:
+            sent = CODEC.encode_setpoint(NEUTRAL, 3)[0]
+            assert link.send(sent, t_s=1.5)
+            got = plain.recv(timeout=1.0)
+            assert got is not None and got is not sent and got.is_rx
+            assert got.arbitration_id == 0x110 and bytes(got.data) == bytes(sent.data) and got.timestamp == 1.5
+            plain.send(can.Message(arbitration_id=0x200, data=b"\x01" * 8, is_extended_id=False))
+            back = link.drain()
+            assert [m.arbitration_id for m in back] == [0x200] and back[0].is_rx
+            assert link.drain() == []
     finally:
-        fast.shutdown()
         plain.shutdown()

@@ -14,8 +14,8 @@ from hypothesis import given, settings, strategies as st
 
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
-from hil.can.link import LinkCodec, LinkSender
-from hil.node.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
+from hil.can import LinkCodec, LinkSender
+from hil.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
 LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)

@@ -17,8 +17,8 @@ import pytest
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.platform.kinematics import load_platform
-from hil.can.link import CanLink, LinkCodec
-from hil.node.node import NodeParams, PlatformNode
+from hil.can import CanLink, LinkCodec
+from hil.node import NodeParams, PlatformNode
 from hil.analysis.recording import read_trace
 
 CHANNEL = "hil-remote-test-bus"

@@ -289,8 +289,8 @@ class Bench:
         self._legs_to = neutral.tolist()
 
     def _open_link(self) -> None:
-        from hil.can.link import CanLink, LinkCodec, LinkSender
-        from hil.node.node import NodeParams, PlatformNode
+        from hil.can import CanLink, LinkCodec, LinkSender
+        from hil.node import NodeParams, PlatformNode
         from hil.config import from_dict
 
         cfg = self.cfg

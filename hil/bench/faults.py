@@ -51,9 +51,9 @@ import numpy as np
 
 from hil.config import from_dict, to_dict
 from hil.errors import ConfigError
-from hil.can.link import REQUESTS, LinkCodec
+from hil.can import REQUESTS, LinkCodec
 from hil.cosim.master import Manipulator
-from hil.node.node import REJECT_REASONS
+from hil.node import REJECT_REASONS
 
 __all__ = ["Burst", "LinkFaults", "VehicleFaults", "PlatformFaults", "CueingFaults", "FaultsParams",
            "FaultInjector", "KINDS", "QP_FAULT_STATUS", "FMU_FAULTS", "CUEING_FAULTS"]

@@ -75,8 +75,8 @@ class NodeProcess:
         from hil.config.bench import resolve_path
         from hil.config import from_dict
         from hil.platform.kinematics import load_platform
-        from hil.can.link import CanLink, LinkCodec
-        from hil.node.node import NodeParams, PlatformNode
+        from hil.can import CanLink, LinkCodec
+        from hil.node import NodeParams, PlatformNode
 
         self.cfg = cfg
         config_dir = None if cfg.source == "<defaults>" else __import__("pathlib").Path(cfg.source).parent

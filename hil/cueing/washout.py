@@ -309,7 +309,7 @@ class WashoutCueing:
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree.
         """
-        from hil.node.node import limit_step
+        from hil.platform.limits import limit_step
 
         if self._ik is not None and not self._legs_ok(pose[None, :])[0]:
             pose = self._scale_into_legs(pose)

@@ -38,10 +38,12 @@ from typing import Iterable, Sequence
 
 import can
 import numpy as np
+from numba import njit
 
 from hil.config import check_range
 from hil.errors import ConfigError
-from hil.can.link import FAULTS, REQUESTS, STATES, LinkCodec
+from hil.can import FAULTS, REQUESTS, STATES, LinkCodec
+from hil.platform.limits import limit_legs, limit_legs_into, limit_step, safe_speed
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -189,124 +191,46 @@ class NodeStatus:
 
 
 # ---------------------------------------------------------------------------------------------
-# The limiter (pure functions)
+# The setpoint trajectory
 # ---------------------------------------------------------------------------------------------
 
-def safe_speed(dist_m: float, acc_mps2: float, dt_s: float) -> float:
-    """Largest speed towards a wall ``dist_m`` away from which the discrete system still stops.
+@njit(cache=True, nogil=True)
+def segment_target(k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, seg_from, seg_to,
+                   pos_out, vel_out) -> None:
+    """The setpoint trajectory at tick ``k``, written into ``pos_out`` (m) and ``vel_out`` (m/s).
 
-    Moving at ``v`` this tick and braking by ``a·dt`` per tick afterwards travels
-    ``T(v) = (k+1)·v·dt − a·dt²·k(k+1)/2`` with ``k = ceil(v/(a·dt)) − 1`` (convex, piecewise linear);
-    this returns ``T⁻¹(dist)``. Every ``v`` with ``T(v) <= dist`` keeps ``v − a·dt`` admissible at the
-    next tick, which is what makes the stroke unreachable-past for any input.
+    First-order hold from ``seg_from`` to ``seg_to`` (arrays (6,), m) over ``n`` ticks starting at
+    tick ``seg_k0``; when no new setpoint has come, the same segment extrapolated for up to
+    ``extrap_ticks`` ticks, then held at the extrapolated end with zero velocity. The outputs may
+    not alias the inputs.
     """
-    if dist_m <= 0.0:
-        return 0.0
-    h = acc_mps2 * dt_s * dt_s
-    m = 0.5 * (math.sqrt(1.0 + 8.0 * dist_m / h) - 1.0)
-    k = max(math.ceil(m) - 1, 0)
-    return (dist_m + 0.5 * h * k * (k + 1)) / ((k + 1) * dt_s)
-
-
-def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_prev: float,
-               lo: float, hi: float, vel_max: float, acc_max: float, ramp_vel: float, ramp_acc: float,
-               dt: float) -> float:
-    """One tick of one leg: the new commanded position, m.
-
-    Parameters
-    ----------
-    p, v : float
-        Commanded position (m) and velocity (m/s) of the previous tick.
-    target, target_vel, target_vel_prev : float
-        Target position at this tick (m, inside [lo, hi]), its velocity now and at the previous
-        tick (m/s).
-    lo, hi : float
-        Stroke the leg may never leave, m.
-    vel_max, acc_max : float
-        Hard limits, m/s and m/s²: they bound the result whatever the other arguments are.
-    ramp_vel, ramp_acc : float
-        Limits of the leg's motion *relative to the target* (the engage/park ramp; the hard ones
-        when engaged); honoured when the hard box allows.
-    dt : float
-        Tick, s.
-
-    Notes
-    -----
-    Hard box: ``v' ∈ [v − a·dt, v + a·dt] ∩ [−v_max, v_max] ∩ [−s(p − lo), s(hi − p)]`` with
-    ``s = safe_speed``; it is never empty when the previous step was taken from it, so the leg
-    stays in the stroke for any target. Tracking: the correction ``w = v' − target_vel`` is the
-    time-optimal discrete approach ``sign(e)·s_ramp(|e|)`` to the error ``e`` in the target's frame,
-    bounded by ``ramp_vel`` and by ``ramp_acc·dt`` per tick; within limits the leg follows the target
-    exactly (deadbeat).
-
-    (:func:`limit_legs` holds the arithmetic, for all legs at once; this is its one-leg form.)
-    """
-    return limit_legs((p,), (v,), (target,), (target_vel,), (target_vel_prev,), lo, hi, vel_max, acc_max,
-                      ramp_vel, ramp_acc, dt)[0][0]
-
-
-def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], target_vel: Sequence[float],
-               target_vel_prev: Sequence[float], lo: float, hi: float, vel_max: float, acc_max: float,
-               ramp_vel: float, ramp_acc: float | Sequence[float], dt: float) -> tuple[list[float], list[float]]:
-    """:func:`limit_step` for every leg at once (``ramp_acc`` a float or one per leg), with the
-    per-call constants hoisted out of the leg loop (see :func:`limit_step` for the method).
-
-    Returns the new positions and their finite-difference velocities ``(p_new - p) / dt``."""
-    eps = 1e-12
-    adt = acc_max * dt
-    free = vel_max * (vel_max + adt) / (2.0 * acc_max) + vel_max * dt    # safe_speed >= vel_max beyond
-    per_leg = not isinstance(ramp_acc, (int, float))
-    rdt = ramp_acc * dt if not per_leg else 0.0
-    ra = ramp_acc
-    out = []
-    vel = []
-    for i in range(len(p)):
-        pi = p[i]
-        vi = v[i]
-        s_lo = vi - adt
-        if s_lo < -vel_max:
-            s_lo = -vel_max
-        d = pi - lo - eps
-        if d < free:
-            b = -safe_speed(d, acc_max, dt)
-            if b > s_lo:
-                s_lo = b
-        s_hi = vi + adt
-        if s_hi > vel_max:
-            s_hi = vel_max
-        d = hi - pi - eps
-        if d < free:
-            b = safe_speed(d, acc_max, dt)
-            if b < s_hi:
-                s_hi = b
-        tv = target_vel[i]
-        if not -vel_max <= tv <= vel_max:
-            tv = math.copysign(vel_max, tv)
-        tvp = target_vel_prev[i]
-        if not -vel_max <= tvp <= vel_max:
-            tvp = math.copysign(vel_max, tvp)
-        e = target[i] - tv * dt - pi
-        ae = e if e >= 0.0 else -e
-        if per_leg:
-            ra = ramp_acc[i]
-            rdt = ra * dt
-        w = ae / dt if ae <= rdt * dt else safe_speed(ae, ra, dt)
-        if e < 0.0:
-            w = -w
-        w_prev = vi - tvp
-        w_lo = w_prev - rdt if w_prev - rdt > -ramp_vel else -ramp_vel
-        w_hi = w_prev + rdt if w_prev + rdt < ramp_vel else ramp_vel
-        if w_lo <= w_hi:
-            w = w_lo if w < w_lo else (w_hi if w > w_hi else w)
-        else:
-            w = w_prev - rdt if w_prev > 0.0 else w_prev + rdt
-        vn = tv + w
-        vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
-        pn = pi + vn * dt
-        pn = lo if pn < lo else (hi if pn > hi else pn)
-        out.append(pn)
-        vel.append((pn - pi) / dt)
-    return out, vel
+    j = k - seg_k0 + 1
+    if j <= 0:
+        for i in range(6):
+            pos_out[i] = seg_from[i]
+            vel_out[i] = 0.0
+        return
+    span = n * dt_s
+    if j < n:
+        f = j / n
+        for i in range(6):
+            x = seg_from[i]
+            y = seg_to[i]
+            pos_out[i] = x + (y - x) * f
+            vel_out[i] = (y - x) / span
+        return
+    e = j - n
+    if e == 0 or extrap_ticks == 0:
+        for i in range(6):
+            pos_out[i] = seg_to[i]
+            vel_out[i] = (seg_to[i] - seg_from[i]) / span if e == 0 else 0.0
+        return
+    f = min(e, extrap_ticks) / n
+    for i in range(6):
+        x = seg_from[i]
+        y = seg_to[i]
+        pos_out[i] = y + (y - x) * f
+        vel_out[i] = (y - x) / span if e <= extrap_ticks else 0.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -350,16 +274,26 @@ class PlatformNode:
         self._setpoint_half = {fid: h for h, fid in enumerate(c.setpoint_ids)}
         self._own_ids = frozenset((c.status_id,) + c.feedback_ids)
         self.state = "off"
+        #: Commanded leg lengths of the last tick (a list of 6 floats, m, replaced every tick).
         self.p = list(self.park_m)
-        self.v = [0.0] * 6
-        self._tvel_prev = [0.0] * 6
+        self._park = np.array(self.park_m, dtype=np.float64)
+        self._p = self._park.copy()                 # commanded legs, m
+        self._v = np.zeros(6)                       # their velocity, m/s
+        self._p_next = np.empty(6)
+        self._v_next = np.empty(6)
+        self._tgt = np.empty(6)                     # this tick's target, m, and its velocity, m/s
+        self._tvel = np.zeros(6)
+        self._tvel_prev = np.zeros(6)
+        self._zeros = np.zeros(6)
+        self._ramp_acc = np.empty(6)
+        self._scratch = np.empty(6)
         self._source = "park"
         self._tick: int | None = None
         self._last_counter: dict[int, int] = {}
         self._bad_run: dict[int, tuple[str, int]] = {}
         self._pending: list[tuple[int, tuple] | None] = [None, None]
-        self._seg_from = list(self.park_m)
-        self._seg_to = list(self.park_m)
+        self._seg_from = self._park.copy()
+        self._seg_to = self._park.copy()
         self._seg_k0 = 0
         self._last_valid_tick: int | None = None
         self._engage_tick = 0
@@ -510,8 +444,11 @@ class PlatformNode:
             self._clamped_since_status = True
             if self.params.latch_limit_fault:
                 self._latch("limit", tick)
-        self._seg_from = self._target_pos(tick - 1)
-        self._seg_to = clamped
+        seg_from = np.empty(6)
+        segment_target(tick - 1, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, self._seg_from,
+                       self._seg_to, seg_from, self._scratch)
+        self._seg_from = seg_from
+        self._seg_to = np.array(clamped, dtype=np.float64)
         self._seg_k0 = tick
         self._last_valid_tick = tick
 
@@ -552,49 +489,27 @@ class PlatformNode:
                 self._latch("watchdog", tick)
 
     def _target_pos(self, k: int) -> list[float]:
-        """The position part of :meth:`_target` (the same values, without the velocities)."""
-        n = self.sp_ticks
-        j = k - self._seg_k0 + 1
-        a, b = self._seg_from, self._seg_to
-        if j <= 0:
-            return list(a)
-        if j < n:
-            f = j / n
-            return [x + (y - x) * f for x, y in zip(a, b)]
-        e = min(j - n, self.extrap_ticks)
-        if e == 0:
-            return list(b)
-        f = e / n
-        return [y + (y - x) * f for x, y in zip(a, b)]
+        """The setpoint trajectory's position at tick ``k``, m (see :func:`segment_target`)."""
+        return self._target(k)[0]
 
     def _target(self, k: int) -> tuple[list[float], list[float]]:
-        """Setpoint trajectory at tick ``k``: first-order hold over one setpoint period, then (no
-        new setpoint yet) the same segment extrapolated for up to ``extrap_ticks`` ticks, then
-        held at the extrapolated end with zero velocity."""
-        n = self.sp_ticks
-        j = k - self._seg_k0 + 1
-        a, b = self._seg_from, self._seg_to
-        if j <= 0:
-            return list(a), [0.0] * 6
-        if j < n:
-            f = j / n
-            return [x + (y - x) * f for x, y in zip(a, b)], [(y - x) / (n * self.dt) for x, y in zip(a, b)]
-        e = j - n
-        if e == 0 or self.extrap_ticks == 0:
-            return list(b), ([(y - x) / (n * self.dt) for x, y in zip(a, b)] if e == 0 else [0.0] * 6)
-        f = min(e, self.extrap_ticks) / n
-        pos = [y + (y - x) * f for x, y in zip(a, b)]
-        if e <= self.extrap_ticks:
-            return pos, [(y - x) / (n * self.dt) for x, y in zip(a, b)]
-        return pos, [0.0] * 6
+        """Setpoint trajectory at tick ``k``: positions (m) and velocities (m/s), see
+        :func:`segment_target`."""
+        pos, vel = np.empty(6), np.empty(6)
+        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt,
+                       np.asarray(self._seg_from, dtype=np.float64), np.asarray(self._seg_to, dtype=np.float64),
+                       pos, vel)
+        return pos.tolist(), vel.tolist()
 
     def _move(self, k: int) -> None:
         st = self.state
         vmax, amax = self._vmax, self._amax
         rv, ra = self._ramp
+        tgt, tvel = self._tgt, self._tvel
         if st == "engaged" or (st == "engaging" and self._fresh(k)):
             source = "setpoint"
-            target, tvel = self._target(k)
+            segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, self._seg_from,
+                           self._seg_to, tgt, tvel)
             if st == "engaged":
                 rv, ra = vmax, amax
                 if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
@@ -603,34 +518,38 @@ class PlatformNode:
                     source, ra = "stale", self._brake
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source = "hold"
-            target, tvel = list(self.p), [0.0] * 6
+            tgt[:] = self._p
+            tvel[:] = 0.0
         else:                                  # parked, parking, fault: to the park pose
             source = "park"
-            target, tvel = self.park_m, [0.0] * 6
+            tgt[:] = self._park
+            tvel[:] = 0.0
         # the target's velocity history counts only while its source is unchanged
         tvp = self._tvel_prev if source == self._source else tvel
         self._source = source
-        dt, lo, hi = self.dt, self.lo, self.hi
-        p_old = self.p
+        ramp_acc = self._ramp_acc
         if source == "park":
             # A leg still faster than the park ramp (a fault while moving) first slows down at
             # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp.
             brake = self._brake
-            zeros = (0.0,) * 6
-            p_new, v_new = limit_legs(p_old, self.v, target, zeros, zeros, lo, hi, vmax, amax, rv,
-                                      [brake if abs(x) > rv + 1e-9 else ra for x in self.v], dt)
+            ramp_acc[:] = [brake if abs(x) > rv + 1e-9 else ra for x in self._v.tolist()]
+            tvp = self._zeros
         else:
-            p_new, v_new = limit_legs(p_old, self.v, target, tvel, tvp, lo, hi, vmax, amax, rv, ra, dt)
-        self._tvel_prev = tvel
-        self.v = v_new                       # (p_new - p_old) / dt
-        self.p = p_new
-        tol = self.params.engage_tol_m
-        if st == "engaging" and self._fresh(k):
-            if all(abs(x - t) <= tol for x, t in zip(p_new, target)) and \
-                    all(abs(v - tv) <= ra * dt + 1e-9 for v, tv in zip(self.v, tvel)):
+            ramp_acc[:] = ra
+        p_new, v_new = self._p_next, self._v_next
+        limit_legs_into(self._p, self._v, tgt, tvel, tvp, self.lo, self.hi, vmax, amax, rv, ramp_acc, self.dt,
+                        p_new, v_new)
+        self._tvel_prev[:] = tvel
+        self._p_next, self._p = self._p, p_new
+        self._v_next, self._v = self._v, v_new
+        self.p = p = p_new.tolist()
+        if st == "engaging" and source == "setpoint":
+            tol = self.params.engage_tol_m
+            if all(abs(x - t) <= tol for x, t in zip(p, tgt.tolist())) and \
+                    all(abs(v - tv) <= ra * self.dt + 1e-9 for v, tv in zip(v_new.tolist(), tvel.tolist())):
                 self.state = "engaged"
         elif st == "parking":
-            if all(abs(x - t) <= 1e-7 for x, t in zip(p_new, target)) and all(abs(v) <= 1e-6 for v in self.v):
+            if all(abs(x - t) <= 1e-7 for x, t in zip(p, tgt.tolist())) and all(abs(v) <= 1e-6 for v in v_new.tolist()):
                 self.state = "parked"
 
     # -- sending ----------------------------------------------------------------------------------

@@ -1,0 +1,33 @@
+"""CAN logs: python-can's writers, chosen by file suffix (``.blf``, ``.asc``, ``.csv``, ``.log``, ...).
+
+A :class:`CanLink` hands every frame it sends or receives to the writer's public
+``on_message_received`` (``is_rx`` False for sent frames); :func:`open_log` opens the writer and
+names the file in the error when it cannot.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+
+from hil.errors import ConfigError
+
+__all__ = ["open_log"]
+
+
+def open_log(log_path: str | Path) -> can.Listener:
+    """A python-can writer for ``log_path`` (format from the suffix), ready for frames.
+
+    Raises
+    ------
+    ConfigError
+        The suffix names no python-can writer, or the file cannot be created.
+    """
+    try:
+        return can.Logger(str(log_path))
+    except ValueError as exc:
+        raise ConfigError(f"no python-can writer for the suffix {Path(log_path).suffix!r}: {exc}",
+                          file=str(log_path)) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot open the CAN log: {exc}", file=str(log_path)) from None
