@@ -18,7 +18,6 @@ messages). A step is never retried here: the caller decides (roll back with ``se
 from __future__ import annotations
 
 import copy
-import ctypes
 import difflib
 import math
 import shutil
@@ -62,22 +61,19 @@ class FmuState:
 
 # ------------------------------------------------------------------------------------- FMU ports
 
-#: A C function returning int, without argtypes: called with ready-made ctypes arguments only.
-_RAW_PROTO = ctypes.CFUNCTYPE(ctypes.c_int)
-
-
 class _Group:
     """One FMI type's value references and ctypes buffers within a port.
 
-    ``call(*args)`` is the get/set function with its whole argument tuple prebuilt (instance
-    pointer, value references, ``size_t`` counts, buffer): ctypes then converts nothing, which
-    halves the cost of the call (~0.4 µs instead of ~0.8 µs through fmpy's ``argtypes``).
+    ``call(*args)`` is fmpy's typed FMI function of the slave (``FMU2Slave.fmi2GetReal``,
+    ``FMU3Slave.fmi3SetFloat64``, ...) and ``args`` its whole argument tuple, built once: instance,
+    the value-reference array, the count(s) and the value buffer. fmpy checks the arguments against
+    the C prototype and raises ``FMICallException`` for a status above Warning.
     """
 
-    __slots__ = ("fn", "fname", "vrs", "buf", "pos", "n", "conv", "fmi3", "call", "args")
+    __slots__ = ("fname", "vrs", "buf", "pos", "n", "conv", "fmi3", "call", "args")
 
     def __init__(self, fn, fname, vr_type, val_type, vrs, pos, conv, fmi3, component):
-        self.fn = fn          # the raw ctypes function: returns the FMI status
+        self.call = fn
         self.fname = fname
         self.n = len(vrs)
         self.vrs = (vr_type * self.n)(*vrs)
@@ -85,10 +81,7 @@ class _Group:
         self.pos = pos
         self.conv = conv
         self.fmi3 = fmi3
-        self.call = _RAW_PROTO(ctypes.cast(fn, ctypes.c_void_p).value)
-        n = ctypes.c_size_t(self.n)
-        handle = component if isinstance(component, int) or component is None else component.value
-        self.args = (ctypes.c_void_p(handle), self.vrs, n, self.buf) + ((n,) if fmi3 else ())
+        self.args = (component, self.vrs, self.n, self.buf) + ((self.n,) if fmi3 else ())
 
 
 class InputPort:
@@ -120,15 +113,16 @@ class InputPort:
         if self._slave._component is None:
             self._slave._closed_error()
         g = self._single
-        if g is not None:
-            g.buf[:] = values
-            if g.call(*g.args) > 1:
-                self._slave._call_failed(g.fname)
-            return
-        for g in self._groups:
-            g.buf[:] = [g.conv(values[p]) for p in g.pos]
-            if g.call(*g.args) > 1:
-                self._slave._call_failed(g.fname)
+        try:
+            if g is not None:
+                g.buf[:] = values
+                g.call(*g.args)
+                return
+            for g in self._groups:
+                g.buf[:] = [g.conv(values[p]) for p in g.pos]
+                g.call(*g.args)
+        except self._slave._FMICallException:
+            self._slave._call_failed(g.fname)
 
     __call__ = set
 
@@ -155,23 +149,23 @@ class OutputPort:
         if self._slave._component is None:
             self._slave._closed_error()
         g = self._single
-        if g is not None:
-            if g.call(*g.args) > 1:
-                self._slave._call_failed(g.fname)
-            out = g.buf[:]
-        elif len(self._groups) == 1:        # one integer/boolean group: already in order
-            g = self._groups[0]
-            if g.call(*g.args) > 1:
-                self._slave._call_failed(g.fname)
-            out = [float(v) for v in g.buf]
-        else:
-            out = [0.0] * self._n
-            for g in self._groups:
-                if g.call(*g.args) > 1:
-                    self._slave._call_failed(g.fname)
-                vals = g.buf[:]
-                for p, v in zip(g.pos, vals):
-                    out[p] = float(v)
+        try:
+            if g is not None:
+                g.call(*g.args)
+                out = g.buf[:]
+            elif len(self._groups) == 1:        # one integer/boolean group: already in order
+                g = self._groups[0]
+                g.call(*g.args)
+                out = [float(v) for v in g.buf]
+            else:
+                out = [0.0] * self._n
+                for g in self._groups:
+                    g.call(*g.args)
+                    vals = g.buf[:]
+                    for p, v in zip(g.pos, vals):
+                        out[p] = float(v)
+        except self._slave._FMICallException:
+            self._slave._call_failed(g.fname)
         s = sum(out)
         if not -_INF < s < _INF:
             _nonfinite(self._slave.describe(), self.names, out, "output", self._slave.time_s)
@@ -332,12 +326,12 @@ class FmuSlave:
         except Exception as exc:  # noqa: BLE001
             raise FmuError(f"{self.path}: cannot instantiate {ident!r}: {exc}{self._messages(0)}") from None
         self._component = fmu.component
-        self._bind_raw()
+        self._bind()
         self._phase = "ok"
 
-    def _bind_raw(self) -> None:
-        """Bind the raw ctypes functions (fmpy's wrappers cost ~1 µs more per call)."""
-        fns = self._fmu._functions
+    def _bind(self) -> None:
+        """The FMI functions of this version: fmpy's typed methods named after the C API."""
+        fmu = self._fmu
         if self.fmi_version == "2.0":
             from fmpy import fmi2
 
@@ -345,7 +339,7 @@ class FmuSlave:
                            "Integer": ("fmi2GetInteger", "fmi2SetInteger", fmi2.fmi2Integer, int),
                            "Boolean": ("fmi2GetBoolean", "fmi2SetBoolean", fmi2.fmi2Boolean, int)}
             self._vr_t = fmi2.fmi2ValueReference
-            self._raw_step = fns["fmi2DoStep"]
+            self._fmi_step = fmu.fmi2DoStep
         else:
             from ctypes import c_bool, c_double
             from fmpy import fmi3
@@ -354,7 +348,7 @@ class FmuSlave:
                            "Int32": ("fmi3GetInt32", "fmi3SetInt32", fmi3.fmi3Int32, int),
                            "Boolean": ("fmi3GetBoolean", "fmi3SetBoolean", fmi3.fmi3Boolean, bool)}
             self._vr_t = fmi3.fmi3ValueReference
-            self._raw_step = fns["fmi3DoStep"]
+            self._fmi_step = fmu.fmi3DoStep
             self._flags3 = [c_bool(), c_bool(), c_bool(), c_double()]
             self._flag_refs3 = [byref(x) for x in self._flags3]
         self._no_rollback = not self.can_get_set_state
@@ -383,7 +377,7 @@ class FmuSlave:
             except KeyError:
                 raise FmuError(f"{self.path}: variable {names[pos[0]]!r} has unsupported type {tname}") from None
             fname = set_name if setter else get_name
-            groups.append(_Group(self._fmu._functions[fname], fname, self._vr_t, val_t, vrs, pos, conv, fmi3,
+            groups.append(_Group(getattr(self._fmu, fname), fname, self._vr_t, val_t, vrs, pos, conv, fmi3,
                                  self._component))
         return groups
 
@@ -395,10 +389,7 @@ class FmuSlave:
                 names = list(self._parameters)
                 for g in self._groups(names, setter=True):
                     g.buf[:] = [g.conv(self._parameters[names[p]]) for p in g.pos]
-                    args = (self._component, g.vrs, g.n, g.buf) + ((g.n,) if g.fmi3 else ())
-                    status = g.fn(*args)
-                    if status > 1:
-                        raise self._FMICallException(g.fname, status)
+                    g.call(*g.args)
             if self.fmi_version == "2.0":
                 fmu.setupExperiment(startTime=self.start_time_s)
                 fmu.enterInitializationMode()
@@ -460,15 +451,19 @@ class FmuSlave:
         if self._phase != "ok":
             raise FmuError(f"{self.describe()}: cannot step: the FMU is {self._phase}")
         mark = self._mark_step = self._n_logged
-        if self.fmi_version == "2.0":
-            status = self._raw_step(self._component, t_s, h_s, self._no_rollback)
-        else:
-            f = self._flag_refs3
-            status = self._raw_step(self._component, t_s, h_s, self._no_rollback, f[0], f[1], f[2], f[3])
-            if status <= 1 and self._flags3[1].value:
-                self._phase = "terminated by the FMU"
-                raise FmuStepError(f"{self.describe()}: the FMU asked to terminate the simulation "
-                                   f"in the step from t = {t_s!r} s{self._messages(mark)}")
+        try:
+            if self.fmi_version == "2.0":
+                self._fmi_step(self._component, t_s, h_s, self._no_rollback)
+            else:
+                f = self._flag_refs3
+                self._fmi_step(self._component, t_s, h_s, self._no_rollback, f[0], f[1], f[2], f[3])
+            status = 0
+        except self._FMICallException as exc:
+            status = exc.status
+        if status <= 1 and self.fmi_version != "2.0" and self._flags3[1].value:
+            self._phase = "terminated by the FMU"
+            raise FmuStepError(f"{self.describe()}: the FMU asked to terminate the simulation "
+                               f"in the step from t = {t_s!r} s{self._messages(mark)}")
         if status > 1:
             label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
             if status == 2:
