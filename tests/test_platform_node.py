@@ -1,4 +1,4 @@
-"""hil.node.node: frame checks, state machine, watchdog, e-stop, and the never-past-the-limits core."""
+"""hil.node: frame checks, state machine, watchdog, e-stop, and the never-past-the-limits core."""
 
 from __future__ import annotations
 
@@ -121,18 +121,53 @@ _leg_state = st.tuples(st.floats(0.9, 1.5), st.floats(-0.8, 0.8), st.floats(0.9,
 
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.lists(_leg_state, min_size=6, max_size=6), st.sampled_from([(0.1, 0.5), (0.6, 12.0), (0.6, 3.0)]),
-       st.booleans(), st.lists(st.sampled_from([0.5, 3.0, 12.0]), min_size=6, max_size=6))
-def test_limit_legs_equals_limit_step_per_leg_exactly(legs, ramp, per_leg, ramp_accs):
-    """The node's six-leg limiter is limit_step operation for operation (bit-identical)."""
-    p, v, target, tv, tvp = (list(x) for x in zip(*legs))
-    rv, ra = ramp
+       st.lists(st.sampled_from([0.5, 3.0, 12.0]), min_size=6, max_size=6))
+def test_limit_legs_never_leaves_the_hard_box_from_an_admissible_state(legs, ramp, ramp_accs):
+    """Six legs at once, each from a state the limiter itself could have produced, any target:
+    the stroke, the speed limit, the acceleration limit and the braking distance all hold for
+    200 ticks, and the returned velocities are the position differences."""
     lo, hi = 0.995, 1.405
-    acc = ramp_accs if per_leg else ra
-    got, got_v = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, acc, DT)
-    want = [limit_step(p[i], v[i], target[i], tv[i], tvp[i], lo, hi, 0.6, 12.0, rv,
-                       ramp_accs[i] if per_leg else ra, DT) for i in range(6)]
-    assert got == want
-    assert got_v == [(b - a) / DT for a, b in zip(p, want)]
+    p = [min(max(x[0], lo), hi) for x in legs]
+    v = [max(-0.6, min(0.6, x[1])) for x in legs]
+    # admissible: the last tick's speed stops before the ends from the position before it
+    p = [min(max(pi, lo + braking_travel(max(-vi, 0.0), 12.0, DT) - vi * DT * (vi < 0)),
+             hi - braking_travel(max(vi, 0.0), 12.0, DT) + vi * DT * (vi > 0)) for pi, vi in zip(p, v)]
+    target = [min(max(x[2], lo), hi) for x in legs]
+    tv = [x[3] for x in legs]
+    tvp = [x[4] for x in legs]
+    rv, _ = ramp
+    for _ in range(200):
+        p_new, v_new = limit_legs(p, v, target, tv, tvp, lo, hi, 0.6, 12.0, rv, ramp_accs, DT)
+        for i in range(6):
+            assert lo <= p_new[i] <= hi
+            assert v_new[i] == (p_new[i] - p[i]) / DT
+            assert abs(v_new[i]) <= 0.6 + TOL_V and abs(v_new[i] - v[i]) / DT <= 12.0 + TOL_A
+            # this tick's speed still stops before either end from where the tick began
+            assert braking_travel(max(v_new[i], 0.0), 12.0, DT) <= hi - p[i] + 1e-9
+            assert braking_travel(max(-v_new[i], 0.0), 12.0, DT) <= p[i] - lo + 1e-9
+        p, v, tvp = p_new, v_new, tv
+
+
+def test_limit_step_brakes_time_optimally_to_a_wall():
+    """Heading for the stroke end at full speed with a target beyond it: the leg brakes at the full
+    deceleration only when it must, stops inside the stroke less than one braking step short of
+    the end, and brakes for no more ticks than the analytic minimum ceil(v / (a dt)) (+1)."""
+    lo, hi, vmax, amax = 1.0, 1.4, 0.6, 12.0
+    p, v = 1.2, vmax
+    ticks_at_full = 0
+    vs = []
+    for _ in range(400):
+        p_new = limit_step(p, v, hi, 0.0, 0.0, lo, hi, vmax, amax, vmax, amax, DT)
+        v_new = (p_new - p) / DT
+        vs.append(v_new)
+        p, v = p_new, v_new
+        if v == 0.0:
+            break
+        ticks_at_full += abs(v - vmax) < 1e-12
+    assert lo <= p <= hi and hi - p < amax * DT * DT + 1e-9        # stops within one tick's braking step
+    decel = [k for k in range(1, len(vs)) if vs[k] < vs[k - 1] - 1e-12]
+    assert len(decel) <= math.ceil(vmax / (amax * DT)) + 1
+    assert all((vs[k - 1] - vs[k]) / DT <= amax + TOL_A for k in decel)
 
 
 def test_power_up_parks_at_the_park_pose_and_needs_an_engage():
