@@ -1,6 +1,6 @@
 """hil.bench.faults: the [faults] schema and every injector function, on synthetic frames.
 
-Frames come from hil.can.link (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
+Frames come from hil.can (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
 hil.node.node.PlatformNode, so "a correct receiver rejects it" is checked against the node.
 """
 
@@ -18,8 +18,8 @@ from hil import REPO_ROOT
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
 from hil.bench.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
-from hil.can.link import LinkCodec, LinkSender
-from hil.node.node import LegLimits, NodeParams, PlatformNode
+from hil.can import LinkCodec, LinkSender
+from hil.node import LegLimits, NodeParams, PlatformNode
 
 DT = 0.001
 CODEC = LinkCodec(1.2)

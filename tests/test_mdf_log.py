@@ -4,7 +4,7 @@ import can
 import numpy as np
 import pytest
 
-from hil.can.link import LinkCodec, LinkSender
+from hil.can import LinkCodec, LinkSender
 from hil.can.mdf_log import CanLogError, MdfCanLog, decode_can_mf4
 
 

@@ -102,8 +102,8 @@ class Parts:
 
 def build(cfg: BenchConfig) -> Parts:
     """Open every part of the bench described by ``cfg`` (module docstring)."""
-    from hil.can.link import CanLink, LinkCodec, LinkSender
-    from hil.node.node import NodeParams, PlatformNode
+    from hil.can import CanLink, LinkCodec, LinkSender
+    from hil.node import NodeParams, PlatformNode
     from hil.scenario.scenarios import load_scenario
 
     config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
