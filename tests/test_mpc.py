@@ -62,8 +62,12 @@ def test_plant_frequency_response_equals_perception_transfer_functions(w):
     np.testing.assert_allclose(got, _tf_oto(s, vp) * G / s, rtol=1e-9)
     got = _freq(p.a, p.b, p.c, s, M.U_TILT.start, 4)
     np.testing.assert_allclose(got, -_tf_oto(s, vp) * G / s, rtol=1e-9)
-    # sub-threshold tilt rates are not rotation cues; no cross-coupling between axes
-    assert abs(_freq(p.a, p.b, p.c, s, M.U_TILT.start, 0)) == 0.0
+    # the canal feels the total rate: a tilt rate is felt exactly as a rotation cue of that rate
+    for axis in range(2):
+        got = _freq(p.a, p.b, p.c, s, M.U_TILT.start + axis, axis)
+        np.testing.assert_allclose(got, _tf_canal(s, vp.tl_s[axis], vp.ts_s, vp.ta_s), rtol=1e-9)
+    # no cross-coupling between axes
+    assert abs(_freq(p.a, p.b, p.c, s, M.U_TILT.start, 1)) == 0.0
     assert abs(_freq(p.a, p.b, p.c, s, 0, 4)) < 1e-12
 
 

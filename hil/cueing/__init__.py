@@ -16,12 +16,14 @@ from hil.cueing.base import DOF_NAMES, CueingAlgorithm, PlatformSetpoint, Vehicl
 from hil.errors import ConfigError
 
 __all__ = ["DOF_NAMES", "CueingAlgorithm", "PlatformSetpoint", "VehicleMotion",
-           "register", "create", "available"]
+           "register", "create", "available", "check_preview", "scenario_preview"]
 
 #: name -> "module:factory"; the factory is called as factory(params, platform, dt_s).
 _REGISTRY: dict[str, str | Callable[..., CueingAlgorithm]] = {
     "washout": "hil.cueing.washout:create",
     "mpc": "hil.cueing.mpc:create",
+    "optimal_washout": "hil.cueing.optimal_washout:create",
+    "adaptive_washout": "hil.cueing.adaptive_washout:create",
 }
 
 
@@ -55,3 +57,55 @@ def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = N
     respect, ``dt_s`` the cueing period.
     """
     return _resolve(name)(params or {}, platform, dt_s, file=file)
+
+
+def _offers(source: Any) -> tuple[dict[str, bool], str, str | None]:
+    """What a scenario (:class:`hil.scenario.scenarios.Scenario`) or an offline manoeuvre
+    (:class:`hil.scenario.manoeuvres.Manoeuvre`) offers in advance, its description, its file."""
+    offers = getattr(source, "offers", None)
+    if offers is not None:
+        return dict(offers), f"scenario {source.name!r} ({source.kind})", getattr(source, "file", None)
+    if hasattr(source, "f_mps2") and hasattr(source, "omega_radps"):           # a Manoeuvre
+        return ({"future_motion": True, "road": False,
+                 "vehicle_state": getattr(source, "road_wheel_angle_rad", None) is not None},
+                f"manoeuvre {source.name!r}", None)
+    raise TypeError(f"check_preview: expected a Scenario or a Manoeuvre, found {type(source).__name__}")
+
+
+def check_preview(algorithm: CueingAlgorithm, source: Any) -> None:
+    """Raise :class:`ConfigError` before a run when ``algorithm`` cannot work on ``source``.
+
+    ``algorithm.preview_needs`` (absent: nothing) says what its reference needs: ``"motion"``
+    (the true future head motion: telemetry, offline manoeuvres), ``"road"`` (a road look-ahead:
+    path scenarios) or ``"vehicle_state"`` (speed and road-wheel angle in every sample). A method
+    the source cannot serve is an error naming the key and the methods that would work, never a
+    silent fallback.
+    """
+    from hil.cueing import references as R
+
+    method = getattr(getattr(algorithm, "params", None), "reference", None)
+    if method is None or getattr(algorithm, "preview_needs", None) is None:
+        return
+    offers, what, file = _offers(source)
+    R.check_method(method, what=what, file=file, key=f"cueing.{algorithm.name}.reference", **offers)
+
+
+def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,
+                     s_m: float | None = None, speed_mps: float | None = None) -> list | None:
+    """The ``preview`` argument of ``algorithm.step`` for the cueing period starting at ``t_s``.
+
+    ``"motion"``: the scenario's true future (``scenario.preview``, telemetry); ``"road"``: the
+    road look-ahead from the vehicle's current arc length ``s_m`` on the path (the path driver's
+    ``s_m``) and forward speed ``speed_mps`` (``scenario.road_preview``); otherwise None. Call
+    :func:`check_preview` once before the run.
+    """
+    need = getattr(algorithm, "preview_needs", None)
+    n = int(getattr(algorithm, "preview_steps", 0))
+    dt = float(algorithm.dt_s)
+    if need == "motion":
+        return scenario.preview(t_s, n, dt)
+    if need == "road":
+        if s_m is None or speed_mps is None:
+            raise ValueError("scenario_preview: the road look-ahead needs s_m and speed_mps")
+        return scenario.road_preview(s_m, speed_mps, n, dt)
+    return None

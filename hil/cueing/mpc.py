@@ -94,9 +94,9 @@ class MpcParams:
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (seed §2.2).
-    reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle"] = "hold"
+    reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
-    q_rate: Vec3 = (3000.0, 3000.0, 20.0)
+    q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
     q_force: Vec3 = (1.0, 1.0, 1.0)
     #: Input weights: translational acceleration 1/(m/s^2)^2, rotation rate and tilt rate 1/(rad/s)^2.
@@ -110,14 +110,23 @@ class MpcParams:
     #: Wash-back weights: position 1/m^2, velocity 1/(m/s)^2, rotation-cue angle 1/rad^2, tilt 1/rad^2.
     w_pos: Vec3 = (2.0, 2.0, 2.0)
     w_vel: Vec3 = (0.5, 0.5, 0.5)
-    w_ang: Vec3 = (2.0, 2.0, 2.0)
+    w_ang: Vec3 = (2.0, 2.0, 0.2)
     w_tilt: tuple[float, float] = (0.0, 0.0)
     #: Soft-limit slack weights (L1 per unit, L2 per unit squared).
     slack_l1: float = 1e3
     slack_l2: float = 1e5
-    #: Tilt-coordination rate limit, rad/s: 2.3 deg/s, below the ~3 deg/s tilt-rate threshold with margin
-    #: (a reversing tilt rate then stays sub-threshold in the roll canal, 3.0 deg/s).
-    tilt_rate_max_radps: float = math.radians(2.3)
+    #: Hard limit of the tilt-coordination rate input, rad/s. What the driver feels is bounded by
+    #: ``felt_rate_max_radps`` (on tilt plus rotation cue); this only caps the tilt actuation.
+    tilt_rate_max_radps: float = math.radians(5.0)
+    #: Felt-rotation limit per axis (roll, pitch, yaw), rad/s: wherever the vehicle's felt rate on
+    #: an axis (its reference, linear vestibular model) is below that axis' canal threshold
+    #: (3.0, 3.6, 2.6 deg/s), the platform's total Euler rate there (rotation cue + tilt) stays
+    #: within this bound, so nothing is felt that the vehicle does not give (0.9 x the thresholds,
+    #: and roll and pitch below the 3 deg/s tilt-rate threshold of the evaluation).
+    felt_rate_max_radps: Vec3 = (math.radians(2.7), math.radians(2.7), math.radians(2.3))
+    #: Where the vehicle feels no rotation, track the last plan's own (bounded) felt rate instead
+    #: of zero: the dead zone of perception in the linear cost (:meth:`MpcCueing._dead_zone_reference`).
+    dead_zone_reference: bool = True
     #: Soft limits on position, velocity and angles sit this fraction inside the envelope.
     envelope_margin: float = 0.05
     #: Hard limits on translational and angular accelerations sit this fraction inside the
@@ -161,6 +170,8 @@ class MpcParams:
         check_range("slack_l1", self.slack_l1, 0.0)
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
+        for i, v in enumerate(self.felt_rate_max_radps):
+            check_range(f"felt_rate_max_radps[{i}]", v, 0.0, 1.0, lo_open=True, unit="rad/s")
         check_range("envelope_margin", self.envelope_margin, 0.0, 0.5, hi_open=True)
         check_range("accel_margin", self.accel_margin, 0.0, 0.5, hi_open=True)
         check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
@@ -374,11 +385,34 @@ class MpcCueing:
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
+        # felt-rotation bounds: which of (roll, pitch, yaw) each group's rate rows are, thresholds,
+        # and how far the rates can fall by the end of each stage at the angular-acceleration limit
+        self._group_rate_axes = [np.flatnonzero(np.any(M.rate_matrix()[:, g.inputs] != 0.0, axis=1))
+                                 for g in self.groups]
+        self._canal_thr = np.asarray(params.vestibular.thresholds_radps, float)
+        self._felt_max = np.asarray(params.felt_rate_max_radps, float)
+        self._c_rate = self.plant.c[:3]
+        self._reach_drop = np.cumsum(self.h_s)[:, None] * lim.rate_step[None, :]
         self.status_counts: Counter[str] = Counter()
         self.fallback_kinds: Counter[str] = Counter()
         self.solver_counts: Counter[str] = Counter()
         self._injected_status = None
         self.reset()
+
+    @property
+    def preview_needs(self) -> str | None:
+        """What the reference method needs from the scenario (:data:`hil.cueing.references.NEEDS`)."""
+        return R.NEEDS[self.params.reference]
+
+    @property
+    def needs_preview(self) -> bool:
+        """True when :meth:`step` needs a ``preview`` (``"oracle"``, ``"road"``)."""
+        return self.preview_needs in ("motion", "road")
+
+    @property
+    def preview_steps(self) -> int:
+        """Preview samples the reference uses (one per cueing period over the horizon)."""
+        return int(round(self.horizon_s / self.dt_s)) + 1
 
     @property
     def n_var(self) -> int:
@@ -432,6 +466,10 @@ class MpcCueing:
                                       preview=preview, previous=self._previous)
             y_ref = self.ref_model.outputs(inputs)
         row_bounds = self._group_row_budgets()
+        rate_lo, rate_hi = self._felt_rate_bounds(y_ref)
+        self.last_rate_bound_radps = rate_hi[0]
+        if p.dead_zone_reference:
+            y_ref = self._dead_zone_reference(y_ref)
         n = len(self.h_s)
         plan = np.empty((n, M.NU))
         xplan = np.empty((n + 1, M.NX))
@@ -440,7 +478,9 @@ class MpcCueing:
         for gi, sub in enumerate(self.subproblems):
             g = sub.group
             lo_g, hi_g = row_bounds[gi]
-            data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g)
+            r_ax = self._group_rate_axes[gi]
+            data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g,
+                    rate_lo[:, r_ax], rate_hi[:, r_ax])
             sub.clear()
             sub.last_data = data
             t_qp = time.perf_counter()
@@ -494,6 +534,45 @@ class MpcCueing:
         return setpoint
 
     # ------------------------------------------------------------------------------------------
+    def _dead_zone_reference(self, y_ref: np.ndarray) -> np.ndarray:
+        """``y_ref`` with the felt rates the vehicle does not feel replaced by the platform's own.
+
+        The linear tracking cost would penalise any felt platform rate where the vehicle feels
+        none, though a rate below the canal threshold is not perceived (the dead zone of the
+        perception model, seed §2.5, that the linear plant lacks); it would then forbid the tilt
+        coordination that the felt-rate bound already keeps imperceptible. Where the vehicle's
+        felt rate is below the threshold, the reference becomes the felt rate the last accepted
+        plan predicts for that node, clipped to ``felt_rate_max_radps``: sub-threshold felt
+        rates near the last plan cost (almost) nothing, as in the dead zone, and anything beyond
+        is still pulled back. Without a plan the reference is unchanged."""
+        if self._xplan is None:
+            return y_ref
+        w = self._interp.get(self._plan_age)
+        if w is None:
+            w = _interp_matrix(self._node_t, self._node_t[1:] + self._plan_age * self.dt_s)
+            self._interp[self._plan_age] = w
+        plat = (w @ self._xplan) @ self._c_rate.T                      # (N, 3) felt platform rates
+        quiet = np.abs(y_ref[:, :3]) < self._canal_thr
+        out = y_ref.copy()
+        out[:, :3] = np.where(quiet, np.clip(plat, -self._felt_max, self._felt_max), y_ref[:, :3])
+        return out
+
+    def _felt_rate_bounds(self, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (N, 3) of the platform's total Euler rates (roll, pitch, yaw) per stage, rad/s.
+
+        On an axis where the vehicle's felt rate at the stage's end node (``y_ref``, linear
+        vestibular model) is below the canal threshold, the total rate is bounded by
+        ``felt_rate_max_radps``; elsewhere by the rate limit only (the tracking cost decides).
+        A bound is never tighter than the angular-acceleration limit can reach from the current
+        rate (``|w_prev| - a_max t``), so the QP stays feasible after the vehicle's rotation ends.
+        """
+        felt = np.abs(y_ref[:, :3]) >= self._canal_thr
+        w_prev = np.abs(_RATE_T @ self.u_prev)
+        reach = np.maximum(w_prev[None, :] - self._reach_drop, 0.0) + 1e-6
+        hi = np.where(felt, self._lim.rate_max, np.maximum(self._felt_max, reach))
+        hi = np.minimum(hi, self._lim.rate_max)
+        return -hi, hi
+
     def _leg_budgets(self) -> tuple[np.ndarray, np.ndarray]:
         """Each group's leg-stroke budget at nodes 1..N: (lower, upper), each (groups, N, 6), m.
 
@@ -715,6 +794,7 @@ class _Limits:
     leg_lo: np.ndarray          # (6,) usable (soft) leg-length change from neutral, m
     leg_hi: np.ndarray
     rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
+    rate_max: np.ndarray        # (3,) total Euler-rate limit, rad/s
 
 
 def _limits(p: MpcParams, platform, file, key) -> _Limits:
@@ -735,6 +815,10 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
         if not (acc_min[i] < 0.0 < acc_max[i]):
             raise ConfigError(f"acceleration limits of DOF {i} must bracket 0, found [{acc_min[i]}, {acc_max[i]}]",
                               file=src, key="envelope.acc_min/acc_max")
+    for i in range(3):
+        if not p.felt_rate_max_radps[i] < vel_max[3 + i]:
+            raise ConfigError(f"expected < the rate limit {vel_max[3 + i]:.4g} rad/s of DOF {3 + i}, found "
+                              f"{p.felt_rate_max_radps[i]}", file=file, key=f"{key}.felt_rate_max_radps")
     tilt = p.tilt_rate_max_radps
     if not tilt < min(vel_max[3], vel_max[4]):
         raise ConfigError(f"expected < the roll/pitch rate limits {vel_max[3]:.4g}, {vel_max[4]:.4g} rad/s, "
@@ -767,7 +851,8 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
     return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
                    box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
-                   leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step)
+                   leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,
+                   rate_max=vel_max[3:] - _HARD_INSET)
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
@@ -794,5 +879,6 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
                      slack_l1=weights.slack_l1, slack_l2=weights.slack_l2)
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
-                    soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t, rate_step_max=lim.rate_step[r_rows])
+                    soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
+                    rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows])
     return Q.build_qp(stages, h_s, c, gw, gl), legs

@@ -7,11 +7,12 @@ the platform, extended by tilt-coordination and constraint-monitoring states::
     input  u = [ a_x, a_y, a_z (3) | w_roll_r, w_pitch_r, w_yaw (3) | w_roll_t, w_pitch_t (2) ]
     output y = [ felt angular rate (3) | felt specific force (3) ]
 
-* ``x_scc``: one 3-state canal model per axis (seed eq. 2.38) driven by the rotation-cue rates
-  (Euler rates = angular rates, eq. 2.35). The tilt-coordination rates are left out on purpose:
-  they are hard-limited below the tilt-rate perception threshold (~3 deg/s), so the driver does
-  not perceive them as rotation (seed §2.5, the dead zone of Fig. 2.7 the linear model lacks);
-  including them would make the optimiser pay for a rotation nobody feels.
+* ``x_scc``: one 3-state canal model per axis (seed eq. 2.38) driven by the platform's *total*
+  angular rate, rotation cue plus tilt-coordination rate (Euler rates = angular rates, eq. 2.35):
+  the canal feels their sum. A sub-threshold tilt rate alone is not felt (the dead zone the linear
+  model lacks), but added to a rotation cue it is; the MPC bounds the total rate below the canal
+  threshold wherever the vehicle feels no rotation (:mod:`hil.cueing.mpc`), and the tracking cost
+  weighs it wherever the vehicle does.
 * ``x_oto``: one 2-state otolith model per axis (eq. 2.47) driven by the linearised specific force
   f = H [phi theta psi a]^T (eq. 2.50), i.e. f_x = a_x + g theta, f_y = a_y - g phi, f_z = a_z (the
   constant -g of f_z is dropped: references are deviations from f = (0, 0, -g)).
@@ -185,7 +186,7 @@ def plant_matrices(canals: Sequence[Matrices], otoliths: Sequence[Matrices],
     a = np.zeros((NX, NX))
     b = np.zeros((NX, NU))
     a[SCC, SCC] = a_s
-    b[SCC, U_ROT] = b_s                         # canals: rotation cue only (tilt is sub-threshold)
+    b[SCC, :] = b_s @ t                         # canals: total rate, rotation cue + tilt
     a[OTO, OTO] = a_o
     a[OTO, ANG] = b_o @ h[:, :3]                # gravity tilt through the total Euler angles
     b[OTO, U_ACC] = b_o @ h[:, 3:]              # translational acceleration

@@ -21,9 +21,11 @@ soft box limits ``lo - s <= E_s x_k <= hi + s`` on the group's positions, veloci
 angles (one slack each), and soft leg-stroke rows ``leg_lo,k - s <= J_g x_k <= leg_hi,k + s`` (the
 group's part of the linearised leg lengths, one slack shared by the legs) whose bounds are
 the group's stroke budget, set every step (:func:`qp_vectors`); angular-acceleration limits on
-the change of the total Euler rates between stages. Bounds: hard input limits, hard position,
+the change of the total Euler rates between stages, and felt-rotation rows ``rate_lo,k <= T u_k <=
+rate_hi,k`` on the total Euler rates of every stage, set every step (the MPC bounds them below
+the canal threshold where the vehicle feels no rotation). Bounds: hard input limits, hard position,
 velocity and angle limits at node 1, slacks >= 0. Only ``c`` (references, previous input), ``b``
-(initial state) and ``h_l``/``h_u`` (previous rates, leg budgets) change from step to step.
+(initial state) and ``h_l``/``h_u`` (previous rates, leg budgets, felt-rate bounds) change from step to step.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ class QpLimits:
     leg_hi: np.ndarray
     rate_t: np.ndarray          # (nr, nu) total Euler rates of the group's inputs
     rate_step_max: np.ndarray   # (nr,) angular acceleration limit, rad/s^2
+    rate_abs_max: np.ndarray | None = None  # (nr,) default bound of the felt-rate rows |T u_k|, rad/s
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class Qp:
     rate_step0: np.ndarray       # (nr,) allowed change in the first stage, rad/s
     leg_rows_hi: np.ndarray      # (N, m) rows of G whose h_u is the upper leg budget at node k+1
     leg_rows_lo: np.ndarray      # (N, m) rows of G whose h_l is the lower leg budget
+    felt_rows: np.ndarray        # (N, nr) rows of G bounding the total Euler rates T u_k of stage k
     q: np.ndarray                # (ny,) tracking weights (for the constant of the cost)
     r: np.ndarray                # (nu,) input-change weights
 
@@ -161,7 +165,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     slack_map[np.arange(nb), np.arange(nb)] = 1.0
     slack_map[nb:, nb] = 1.0
     nrow = nb + n_leg
-    n_g = n * 2 * nrow + n * nr
+    n_g = n * 2 * nrow + 2 * n * nr
     G = sp.lil_matrix((n_g, nvar))
     h_l = np.full(n_g, -np.inf)
     h_u = np.full(n_g, np.inf)
@@ -193,6 +197,17 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
             h_l[row:row + nr] = -step * h_s[k]
             h_u[row:row + nr] = step * h_s[k]
         row += nr
+    felt_rows = np.zeros((n, nr), dtype=int)
+    rate_abs = (np.full(nr, np.inf) if limits.rate_abs_max is None
+                else np.asarray(limits.rate_abs_max, float))
+    for k in range(n):
+        if nr == 0:
+            break
+        G[row:row + nr, iu(k):iu(k) + nu] = t
+        h_l[row:row + nr] = -rate_abs
+        h_u[row:row + nr] = rate_abs
+        felt_rows[k] = np.arange(row, row + nr)
+        row += nr
     assert row == n_g
 
     # --- variable bounds ---
@@ -208,12 +223,13 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     return Qp(P=sp.csc_matrix(P), A=sp.csc_matrix(Aeq), G=sp.csc_matrix(G), x_l=x_l, x_u=x_u,
               c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, nx=nx, nu=nu, n_slack=ns, h_s=h_s,
               cq_blocks=cq, r0=2.0 * r, rate_t=t, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
-              leg_rows_hi=leg_hi_rows, leg_rows_lo=leg_lo_rows,
+              leg_rows_hi=leg_hi_rows, leg_rows_lo=leg_lo_rows, felt_rows=felt_rows,
               q=np.asarray(weights.q, float), r=r)
 
 
 def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray,
-               leg_lo: np.ndarray | None = None, leg_hi: np.ndarray | None = None
+               leg_lo: np.ndarray | None = None, leg_hi: np.ndarray | None = None,
+               rate_lo: np.ndarray | None = None, rate_hi: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-step vectors ``(c, b, h_l, h_u)``.
 
@@ -224,6 +240,8 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
     u_prev : (nu,) input applied in the previous period.
     leg_lo, leg_hi : (N, m) the budget of the group's m leg rows at nodes 1..N, m (default: the
         constant budgets of the limits).
+    rate_lo, rate_hi : (N, nr) bounds of the total Euler rates of each stage, rad/s (default: the
+        limits' ``rate_abs_max``).
     """
     n, nx = qp.n_stages, qp.nx
     c = qp.c_const.copy()
@@ -243,6 +261,10 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
         h_u[qp.leg_rows_hi] = leg_hi
     if leg_lo is not None:
         h_l[qp.leg_rows_lo] = leg_lo
+    if rate_hi is not None and qp.felt_rows.size:
+        h_u[qp.felt_rows] = rate_hi
+    if rate_lo is not None and qp.felt_rows.size:
+        h_l[qp.felt_rows] = rate_lo
     return c, b, h_l, h_u
 
 

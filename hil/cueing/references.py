@@ -11,8 +11,18 @@ Two steps (seed §2.2 a–c):
      channels (roll/pitch rate, f_z), which it cannot predict, are held;
    * ``"bicycle_ramp"`` (method 3): as method 2 with the inputs extrapolated at their current rate
      (backward difference over one cueing period);
-   * ``"oracle"``: the true future motions (``preview[i]`` is ``i + 1`` periods ahead), for
-     offline upper bounds; beyond the preview the last sample is held.
+   * ``"oracle"``: the true future motions (``preview[i]`` is ``i + 1`` periods ahead), wherever
+     the future is known (telemetry replay, offline manoeuvres); beyond the preview the last
+     sample is held;
+   * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
+     speed profile, :func:`hil.scenario.scenarios.Scenario.road_preview`) in the same form as
+     ``"oracle"``'s preview, blended from the measured motion into the prediction over
+     :data:`ROAD_BLEND_S` (the prediction ignores the vehicle's own dynamics).
+
+   The bicycle predictions are blended back towards the held motion over the horizon (weight
+   ``exp(-t / BICYCLE_BLEND_S)``): a linear extrapolation seconds ahead is worse than holding.
+   A method that needs a preview or signals a scenario cannot give is an error before the run
+   (:func:`check_method`, :func:`hil.cueing.check_preview`), never a silent fallback.
 
 2. :class:`ReferenceModel` filters them through the linear vestibular model of the vehicle driver
    (same model as the plant's, :func:`hil.cueing.mpc_model.reference_matrices`), starting from the
@@ -21,6 +31,7 @@ Two steps (seed §2.2 a–c):
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -29,7 +40,15 @@ from hil.cueing.base import VehicleMotion
 from hil.cueing import mpc_model as M
 from hil.errors import CueingError
 
-METHODS = ("hold", "bicycle_hold", "bicycle_ramp", "oracle")
+METHODS = ("hold", "bicycle_hold", "bicycle_ramp", "oracle", "road")
+#: What each method needs: "motion" (the true future head motion), "road" (the road look-ahead),
+#: "vehicle_state" (forward speed and road-wheel angle in every motion sample), or nothing.
+NEEDS = {"hold": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle_state",
+         "oracle": "motion", "road": "road"}
+#: Time constant of the blend from the measured motion into the road prediction, s.
+ROAD_BLEND_S = 0.3
+#: Time constant of the blend of the bicycle predictions back towards the held motion, s.
+BICYCLE_BLEND_S = 0.4
 
 
 def vestibular_input(motion: VehicleMotion, g_mps2: float) -> np.ndarray:
@@ -72,9 +91,11 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     u0 = vestibular_input(motion, g_mps2)
     if method == "hold":
         return np.tile(u0, (n, 1))
-    if method == "oracle":
+    if method in ("oracle", "road"):
         if preview is None:
-            raise CueingError("reference 'oracle' needs the preview of future vehicle motion")
+            raise CueingError(f"reference {method!r} needs a preview ("
+                              f"{'the true future vehicle motion' if method == 'oracle' else 'the road look-ahead'}"
+                              "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
         out = np.empty((n, 6))
         last = u0
@@ -85,6 +106,9 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
             samples.append(last)
         for k, s in enumerate(starts):
             out[k] = samples[min(s, len(samples) - 1)]
+        if method == "road":            # from the measured motion into the prediction
+            w = np.exp(-starts * dt_s / ROAD_BLEND_S)[:, None]
+            out = w * (u0 - out[0]) + out
         return out
     if method in ("bicycle_hold", "bicycle_ramp"):
         return _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle)
@@ -105,8 +129,11 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
     on; it is added to the measured head signals, so stage 0 equals the held motion and the model's
     simplifications (CoG instead of head, no roll) do not bias the reference. The longitudinal
     specific force is held (slip ratios held: the model's f_x is constant) and the channels the
-    model cannot predict (roll and pitch rate, f_z) are held. Without the needed signals (velocity,
-    road-wheel angle; e.g. telemetry) or below :data:`BICYCLE_MIN_SPEED_MPS` the inputs are held.
+    model cannot predict (roll and pitch rate, f_z) are held. The predicted changes are weighted
+    by ``exp(-t / BICYCLE_BLEND_S)`` (blend back to hold). A motion sample without the needed
+    signals (velocity, road-wheel angle) is a :class:`CueingError` (:func:`check_method` rejects
+    such scenarios before a run); below :data:`BICYCLE_MIN_SPEED_MPS` the inputs are held (the
+    model's 1/v_x terms).
     """
     from scipy.linalg import expm
 
@@ -117,7 +144,11 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
     held = np.tile(u0, (n, 1))
     v = np.asarray(motion.velocity_mps, float)
     delta = float(motion.road_wheel_angle_rad)
-    if v.shape != (2,) or not (np.all(np.isfinite(v)) and np.isfinite(delta)) or v[0] < BICYCLE_MIN_SPEED_MPS:
+    if v.shape != (2,) or not (np.all(np.isfinite(v)) and np.isfinite(delta)):
+        raise CueingError(f"reference {method!r} needs the forward/lateral velocity and the road-wheel "
+                          f"angle in every vehicle-motion sample, found velocity {v.tolist()} and "
+                          f"road-wheel angle {delta}")
+    if v[0] < BICYCLE_MIN_SPEED_MPS:
         return held
     params = bicycle if bicycle is not None else _default_bicycle()
     a, b, c, d = bike.lateral_state_space(params, float(v[0]))
@@ -134,11 +165,14 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
         return y[0], y[1]
     ay0, r0 = outputs(z)
     out = held.copy()
+    t_k = 0.0
     cache: dict[float, np.ndarray] = {}
     for k in range(n):
         ay, r = outputs(z)
-        out[k, 2] = u0[2] + (r - r0)          # yaw rate
-        out[k, 4] = u0[4] + (ay - ay0)        # lateral specific force
+        w = math.exp(-t_k / BICYCLE_BLEND_S)  # back towards hold over the horizon
+        out[k, 2] = u0[2] + w * (r - r0)          # yaw rate
+        out[k, 4] = u0[4] + w * (ay - ay0)        # lateral specific force
+        t_k += float(h_s[k])
         key = round(float(h_s[k]), 12)
         phi = cache.get(key)
         if phi is None:
@@ -148,6 +182,27 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
 
 
 _BICYCLE_DEFAULT = None
+
+
+def check_method(method: str, *, future_motion: bool, road: bool, vehicle_state: bool,
+                 what: str = "this scenario", key: str = "cueing.mpc.reference",
+                 file: str | None = None) -> None:
+    """Raise a :class:`hil.errors.ConfigError` unless ``method`` can work with what a scenario
+    offers: its true future motion (``future_motion``), a road look-ahead (``road``), the
+    vehicle's speed and road-wheel angle in every motion sample (``vehicle_state``)."""
+    from hil.errors import ConfigError
+
+    if method not in NEEDS:
+        raise ConfigError(f"expected one of {', '.join(METHODS)}, found {method!r}", key=key, file=file)
+    need = NEEDS[method]
+    have = {"motion": future_motion, "road": road, "vehicle_state": vehicle_state, None: True}
+    if not have[need]:
+        offers = [m for m in METHODS if have[NEEDS[m]]]
+        why = {"motion": "the true future vehicle motion (telemetry replay, offline manoeuvres)",
+               "road": "a road look-ahead (path-following scenarios)",
+               "vehicle_state": "the forward speed and road-wheel angle in every motion sample"}[need]
+        raise ConfigError(f"reference {method!r} needs {why}, which {what} does not give; "
+                          f"expected one of {', '.join(offers)}", key=key, file=file)
 
 
 def _default_bicycle():

@@ -61,6 +61,8 @@ class Manoeuvre:
     omega_radps: np.ndarray
     euler_rad: np.ndarray
     velocity_mps: np.ndarray
+    #: (n,) road-wheel angle, rad (None: unknown; the bicycle references then cannot run).
+    road_wheel_angle_rad: np.ndarray | None = None
 
     @property
     def dt_s(self) -> float:
@@ -71,9 +73,10 @@ class Manoeuvre:
 
     def motion(self, k: int) -> VehicleMotion:
         """Sample ``k`` as a :class:`VehicleMotion`."""
+        delta = float("nan") if self.road_wheel_angle_rad is None else float(self.road_wheel_angle_rad[k])
         return VehicleMotion(self.f_mps2[k].copy(), self.omega_radps[k].copy(),
                              euler_rad=self.euler_rad[k].copy(),
-                             velocity_mps=self.velocity_mps[k].copy())
+                             velocity_mps=self.velocity_mps[k].copy(), road_wheel_angle_rad=delta)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -137,8 +140,13 @@ def from_profiles(name: str, t_s: np.ndarray, accel_x_mps2: np.ndarray, yaw_rate
     p = dphi - r * sth
     q = dtheta * cphi + r * sphi * cth
     rb = -dtheta * sphi + r * cphi * cth
+    # road-wheel angle of the steady-state linear bicycle (delta = L/R + K a_y, R = v / r) of the
+    # vehicle FMU's defaults: what the driver would steer for this yaw rate
+    from hil.scenario.bicycle import BicycleParams, understeer_gradient
+    bike = BicycleParams.from_vehicle_fmu_defaults()
+    delta = np.where(v > 0.0, bike.wheelbase_m * r / np.maximum(v, 1e-9), 0.0) + understeer_gradient(bike) * ay
     return Manoeuvre(name, np.asarray(t_s, float), f, np.stack([p, q, rb], axis=1),
-                     np.stack([phi, theta, psi], axis=1), np.stack([v, np.zeros(n)], axis=1))
+                     np.stack([phi, theta, psi], axis=1), np.stack([v, np.zeros(n)], axis=1), delta)
 
 
 def _time(duration_s: float, dt_s: float) -> np.ndarray:

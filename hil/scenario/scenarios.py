@@ -522,6 +522,31 @@ class Scenario:
         """Telemetry only: the true future, motions at t_s + (k + 1) dt_s for k = 0..n-1."""
         return [self.motion_at(t_s + (k + 1) * dt_s) for k in range(n)]
 
+    @property
+    def offers(self) -> dict[str, bool]:
+        """What this scenario can give a cueing algorithm before it happens: ``future_motion``
+        (the true future head motion: telemetry), ``road`` (a road look-ahead: path scenarios),
+        ``vehicle_state`` (speed and road-wheel angle in every motion sample: the vehicle FMU)."""
+        return {"future_motion": self.kind == "telemetry", "road": self.kind == "path",
+                "vehicle_state": self.kind in ("path", "open_loop")}
+
+    def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float) -> list[VehicleMotion]:
+        """Path scenarios only: the head motion the road ahead implies at t + (k + 1) dt_s,
+        k = 0..n-1, from the vehicle's current arc length ``s_m`` and speed (a point mass at the
+        planned speed, :func:`hil.scenario.lookahead.road_preview`); never the vehicle model's future."""
+        from hil.scenario import lookahead
+
+        if self.path is None or self.profile is None:
+            raise ConfigError(f"scenario {self.name!r} is {self.kind!r}: only path scenarios have a road "
+                              "look-ahead", file=self.file)
+        cache = self.__dict__.setdefault("_curvature", {})
+        ld = max(self.spec.driver.lookahead_min_m, self.spec.driver.lookahead_time_s * max(speed_mps, 0.0))
+        key = round(ld, 0)
+        if key not in cache:
+            cache[key] = lookahead.path_curvature(self.path, key)
+        return lookahead.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s,
+                                      driver=self.spec.driver, curvature=cache[key])
+
 
 def scenario_path(path_or_name: str | FsPath) -> FsPath:
     """A scenario name (file stem in configs/scenarios/) or a path to a TOML file."""

@@ -1,0 +1,68 @@
+"""The MPC's felt rotation: the canal model feels rotation cue plus tilt rate, and wherever the
+vehicle feels no rotation the platform's total rate stays below the threshold (checked on the
+exact, nonlinear perception model of :mod:`hil.perception`, independent of the MPC's linear plant)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.analysis.evaluation import evaluate
+from hil.cueing.mpc import create
+from hil.platform.kinematics import load_platform
+from hil.scenario.manoeuvres import from_profiles, manoeuvre
+
+SMALL_GRID = ((10, 0.01), (5, 0.05), (6, 0.2))      # 1.55 s, fast for tests
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def platform():
+    return load_platform()
+
+
+def _cornering(dt_s: float = DT):
+    """Sustained cornering: 3 s straight, a 5 s left turn at 0.3 rad/s with lateral
+    acceleration ~4 m/s^2 (roll towards the outside), 2 s straight."""
+    t = np.arange(0.0, 10.0, dt_s)
+    on = np.clip((t - 1.0) / 1.0, 0, 1) - np.clip((t - 6.0) / 1.0, 0, 1)
+    return from_profiles("cornering", t, accel_x_mps2=np.zeros_like(t), yaw_rate_radps=0.3 * on,
+                         v0_mps=13.0)
+
+
+def test_felt_roll_rate_never_exceeds_the_vehicles_or_the_threshold(platform):
+    man = _cornering()
+    thr = math.radians(3.0)
+    ev_new = evaluate(create({"grid": SMALL_GRID}, platform, DT), man, platform)
+    felt_p = ev_new.felt["platform_omega"][:, 0]
+    felt_v = ev_new.felt["vehicle_omega"][:, 0]
+    excess = np.abs(felt_p) - np.maximum(np.abs(felt_v), thr)
+    assert excess.max() <= math.radians(0.5)
+    assert ev_new.metrics["limit_violations"] == 0
+    # and against the previous plant (canals blind to the tilt rate, no felt-rate bound): fewer
+    # false cues on the rotation channels
+    ev_old = evaluate(create({"grid": SMALL_GRID, "felt_rate_max_radps": [0.5, 0.5, 0.5],
+                              "dead_zone_reference": False, "tilt_rate_max_radps": math.radians(2.3),
+                              "q_rate": [3000.0, 3000.0, 20.0]}, platform, DT), man, platform)
+
+    def rot_false(ev):
+        fc = ev.metrics["false_cues"]["per_channel"]
+        return sum(fc[c]["above_threshold"] + fc[c]["opposite_sign"] for c in ("felt_omega_x", "felt_omega_y"))
+    assert rot_false(ev_new) <= rot_false(ev_old)
+
+
+def test_total_rate_below_the_bound_where_the_vehicle_feels_no_rotation(platform):
+    """Sustained braking: after the pitch onset the vehicle feels no rotation, so the pitch tilt
+    that renders the braking force keeps the total pitch rate under the felt-rate bound."""
+    mpc = create({"grid": SMALL_GRID}, platform, DT)
+    man = manoeuvre("braking", DT)
+    bound = np.asarray(mpc.params.felt_rate_max_radps)
+    tilt, quiet = 0.0, 0
+    for k in range(len(man)):
+        sp = mpc.step(man.motion(k))
+        used = mpc.last_rate_bound_radps
+        assert np.all(np.abs(sp.rate[3:]) <= used + 1e-6)
+        quiet += bool(used[1] <= bound[1] + 2e-6)
+        tilt = min(tilt, mpc.x[16])
+    assert quiet > 0.5 * len(man)             # the bound was the felt-rate bound most of the time
+    assert tilt < -math.radians(2.0)          # tilt coordination is still used (nose down)
