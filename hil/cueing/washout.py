@@ -252,7 +252,26 @@ class WashoutCueing:
         y = (Cd @ self._xt + Dd @ u_f)[self._trans_rows]
         self._xt = Ad @ self._xt + Bd @ u_f
         pos_xyz, vel_xyz, acc_xyz = y[0:3], y[3:6], y[6:9]
-        # Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained deviation.
+        new_tilt, tilt_rate, tilt_acc = self._tilt_step(f)
+        # Rotational channel.
+        Ad, Bd, Cd, Dd = self._rot
+        y = (Cd @ self._xr + Dd @ u_w)[self._rot_rows]
+        self._xr = Ad @ self._xr + Bd @ u_w
+        ang, rate = y[0:3], y[3:6]
+        rot_acc = (rate - self._rot_rate_prev) / self.dt_s
+        self._rot_rate_prev = rate
+        pose = np.concatenate([pos_xyz, ang + np.r_[new_tilt, 0.0]])
+        pose_rate = np.concatenate([vel_xyz, rate + np.r_[tilt_rate, 0.0]])
+        pose_acc = np.concatenate([acc_xyz, rot_acc + np.r_[tilt_acc, 0.0]])
+        pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
+        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
+            status = "clipped"
+        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+
+    def _tilt_step(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained deviation of
+        the specific force ``f`` (3,): new (roll, pitch) tilt, its rate and acceleration."""
+        p = self.params
         Ad, Bd, Cd, Dd = self._tilt
         dev_xy = p.tilt_scale * (f - self._f_rest)[:2]
         f_lp = Cd @ self._xl + Dd @ dev_xy
@@ -270,20 +289,7 @@ class WashoutCueing:
         tilt_acc = (tilt_rate - self._tilt_rate_prev) / dt
         new_tilt = self._tilt_rp + tilt_rate * dt
         self._tilt_rp, self._tilt_rate_prev = new_tilt, tilt_rate
-        # Rotational channel.
-        Ad, Bd, Cd, Dd = self._rot
-        y = (Cd @ self._xr + Dd @ u_w)[self._rot_rows]
-        self._xr = Ad @ self._xr + Bd @ u_w
-        ang, rate = y[0:3], y[3:6]
-        rot_acc = (rate - self._rot_rate_prev) / self.dt_s
-        self._rot_rate_prev = rate
-        pose = np.concatenate([pos_xyz, ang + np.r_[new_tilt, 0.0]])
-        pose_rate = np.concatenate([vel_xyz, rate + np.r_[tilt_rate, 0.0]])
-        pose_acc = np.concatenate([acc_xyz, rot_acc + np.r_[tilt_acc, 0.0]])
-        pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
-        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
-            status = "clipped"
-        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+        return new_tilt, tilt_rate, tilt_acc
 
     def _scale_into_legs(self, pose: np.ndarray) -> np.ndarray:
         """The largest fraction of ``pose`` whose legs are inside the stroke (neutral always is)."""

@@ -1,0 +1,232 @@
+"""Optimal washout (Sivan/Telban type): washout filters from an LQ problem on the vestibular model.
+
+Per channel (longitudinal: surge + pitch; lateral: sway + roll; heave; yaw) the filters are the
+closed loop of an infinite-horizon LQ regulator computed once with
+:func:`scipy.linalg.solve_continuous_are` (Augusto & Loureiro, *Motion Cueing in the Chalmers
+Driving Simulator: an MPC approach*, Chalmers, 2009, §2.1 on the optimal and adaptive
+alternatives to the classical washout; Telban & Cardullo's formulation)::
+
+    state  x = [ x_e (vestibular error states) | x_d (platform position, velocity, angle) | x_n ]
+    input  u = [ a (platform acceleration, m/s^2) | w (platform angular rate, rad/s) ]
+
+* ``x_e``: the linear vestibular model (:mod:`hil.perception`: otolith, canal) driven by the
+  *difference* of platform and vehicle inputs, so its output ``e`` is felt platform minus felt
+  vehicle. On the platform the otolith feels ``a + g theta`` (surge, pitch) or ``a - g phi``
+  (sway, roll): tilt coordination is part of the optimum, not a separate channel.
+* ``x_d``: platform position/velocity (``p' = v``, ``v' = a``) and angle (``theta' = w``).
+* ``x_n``: the vehicle inputs as first-order coloured noise ``x_n' = -w_noise x_n + white``
+  (the LQ design's model of what the vehicle does; at run time ``x_n`` is the measured input).
+
+Cost ``J = int e'Qe + x_d' W x_d + u'Ru dt``, ``u = -K x``: the optimal washout filter from vehicle
+input to platform motion is this closed loop with ``x_n`` the measured vehicle input. The output
+goes through the classical washout's envelope limiter (:class:`hil.cueing.washout.WashoutCueing`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import scipy.linalg
+
+from hil.config import check_range, from_dict
+from hil.cueing.base import PlatformSetpoint, VehicleMotion
+from hil.cueing.washout import WashoutCueing, WashoutParams
+from hil.errors import CueingError
+from hil.perception import VestibularParams, canal_state_space, otolith_state_space
+
+__all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "create"]
+
+Vec4 = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class OptimalWashoutParams:
+    """``[cueing.optimal_washout]``; 4-tuples are per channel (longitudinal, lateral, heave, yaw)."""
+
+    #: Weight on the felt specific-force error, 1/(m/s^2)^2 (longitudinal, lateral, heave; yaw unused).
+    q_force: Vec4 = (1.0, 1.0, 1.0, 0.0)
+    #: Weight on the felt angular-rate error, 1/(rad/s)^2 (pitch, roll, -, yaw).
+    q_rate: Vec4 = (1000.0, 1000.0, 0.0, 300.0)
+    #: Weights on platform position 1/m^2, velocity 1/(m/s)^2 and angle 1/rad^2.
+    w_pos: Vec4 = (4.0, 4.0, 10.0, 0.0)
+    w_vel: Vec4 = (1.0, 1.0, 2.0, 0.0)
+    w_ang: Vec4 = (0.5, 0.5, 0.0, 2.0)
+    #: Input weights: acceleration 1/(m/s^2)^2, angular rate 1/(rad/s)^2.
+    r_acc: Vec4 = (0.05, 0.05, 0.05, 0.0)
+    r_rate: Vec4 = (1.0, 1.0, 0.0, 1.0)
+    #: Break frequency of the vehicle-input noise model, rad/s.
+    noise_omega_radps: float = 0.5
+    #: Vestibular model of the design.
+    vestibular: VestibularParams = VestibularParams()
+
+    def __post_init__(self) -> None:
+        for name in ("q_force", "q_rate", "w_pos", "w_vel", "w_ang", "r_acc", "r_rate"):
+            vals = getattr(self, name)
+            if len(vals) != 4:
+                raise ValueError(f"{name}: expected 4 values (longitudinal, lateral, heave, yaw), found {len(vals)}")
+            for i, v in enumerate(vals):
+                check_range(f"{name}[{i}]", v, 0.0)
+        check_range("noise_omega_radps", self.noise_omega_radps, 0.0, 100.0, lo_open=True, unit="rad/s")
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One channel's LQ design: ``x' = A x + B u``, cost ``x'Qx + u'Ru``, gain ``K``, Riccati ``P``.
+
+    ``dofs``: platform DOFs of ``[acc DOF, angle DOF]`` (-1: none); ``vehicle``: indices into
+    the vehicle input ``[f_x, f_y, f_z + g, w_x, w_y, w_z]`` of the channel's ``x_n``; slices of
+    the state: ``xe``, ``xd`` (pos, vel, angle as present), ``xn``.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    k: np.ndarray
+    p: np.ndarray
+    dofs: tuple[int, int]
+    vehicle: tuple[int, ...]
+    xe: slice
+    xd: slice
+    xn: slice
+
+
+def channel_lq(which: int, params: OptimalWashoutParams) -> Channel:
+    """The LQ design of channel ``which`` (0 longitudinal, 1 lateral, 2 heave, 3 yaw)."""
+    vp = params.vestibular
+    g = vp.g_mps2
+    has_acc = which in (0, 1, 2)
+    has_rot = which in (0, 1, 3)
+    rot_axis = {0: 1, 1: 0, 3: 2}.get(which, -1)         # pitch, roll, yaw
+    tilt = {0: g, 1: -g}.get(which, 0.0)                  # f_x = a + g theta, f_y = a - g phi
+    blocks_a, blocks_b, blocks_c = [], [], []
+    if has_acc:
+        a_o, b_o, c_o, _ = otolith_state_space(vp.k, vp.tau_l_s, vp.tau_s_s, vp.tau_a_s)
+        blocks_a.append(a_o); blocks_b.append(("oto", b_o)); blocks_c.append(c_o)
+    if has_rot:
+        a_c, b_c, c_c, _ = canal_state_space(vp.tl_s[rot_axis], vp.ts_s, vp.ta_s)
+        blocks_a.append(a_c); blocks_b.append(("scc", b_c)); blocks_c.append(c_c)
+    a_e = scipy.linalg.block_diag(*blocks_a)
+    c_e = scipy.linalg.block_diag(*blocks_c)
+    ne = a_e.shape[0]
+    nd = (2 if has_acc else 0) + (1 if has_rot else 0)
+    nu = int(has_acc) + int(has_rot)
+    nn = nu
+    nx = ne + nd + nn
+    xe, xd, xn = slice(0, ne), slice(ne, ne + nd), slice(ne + nd, nx)
+    a = np.zeros((nx, nx))
+    b = np.zeros((nx, nu))
+    a[xe, xe] = a_e
+    row = 0
+    iu = 0
+    i_pos = ne if has_acc else -1
+    i_ang = ne + (2 if has_acc else 0) if has_rot else -1
+    for kind, b_blk in blocks_b:
+        n_blk = b_blk.shape[0]
+        rows = slice(row, row + n_blk)
+        col = 0 if kind == "oto" else (1 if has_acc else 0)        # input and noise column
+        b[rows, col] = b_blk[:, 0]                                   # platform input
+        a[rows, ne + nd + col] = -b_blk[:, 0]                        # minus the vehicle input
+        if kind == "oto" and has_rot and tilt != 0.0:
+            a[rows, i_ang] = tilt * b_blk[:, 0]                      # gravity through the tilt angle
+        row += n_blk
+    if has_acc:
+        a[i_pos, i_pos + 1] = 1.0
+        b[i_pos + 1, 0] = 1.0
+    if has_rot:
+        b[i_ang, nu - 1] = 1.0
+    a[xn, xn] = -params.noise_omega_radps * np.eye(nn)
+    qe = np.diag(([params.q_force[which]] if has_acc else []) + ([params.q_rate[which]] if has_rot else []))
+    q = np.zeros((nx, nx))
+    q[xe, xe] = c_e.T @ qe @ c_e
+    wd = ([params.w_pos[which], params.w_vel[which]] if has_acc else []) + ([params.w_ang[which]] if has_rot else [])
+    q[xd, xd] = np.diag(wd)
+    r = np.diag(([params.r_acc[which]] if has_acc else []) + ([params.r_rate[which]] if has_rot else []))
+    if np.any(np.diag(r) <= 0.0):
+        raise ValueError(f"channel {which}: input weights must be > 0, found {np.diag(r).tolist()}")
+    p = scipy.linalg.solve_continuous_are(a, b, q, r)
+    k = np.linalg.solve(r, b.T @ p)
+    vehicle = tuple(([{0: 0, 1: 1, 2: 2}[which]] if has_acc else []) + ([3 + rot_axis] if has_rot else []))
+    dofs = ({0: 0, 1: 1, 2: 2}[which] if has_acc else -1, 3 + rot_axis if has_rot else -1)
+    return Channel(a, b, q, r, k, p, dofs, vehicle, xe, xd, xn)
+
+
+class OptimalWashoutCueing(WashoutCueing):
+    """Optimal washout; see the module docstring. Built by :func:`create`."""
+
+    name = "optimal_washout"
+
+    def __init__(self, params: OptimalWashoutParams, platform: Any, dt_s: float = 0.01):
+        super().__init__(WashoutParams(g_mps2=params.vestibular.g_mps2), platform, dt_s)
+        self.opt_params = params
+        self.channels = [channel_lq(i, params) for i in range(4)]
+        self._disc = []
+        for ch in self.channels:
+            # closed loop with x_n replaced by the measured input: x' = (A - B K) x, x_n held
+            # over the period (ZOH of the [x_e | x_d] part with x_n as an input)
+            acl = ch.a - ch.b @ ch.k
+            keep = np.r_[np.arange(ch.xe.start, ch.xe.stop), np.arange(ch.xd.start, ch.xd.stop)]
+            nin = np.arange(ch.xn.start, ch.xn.stop)
+            aa, bb = acl[np.ix_(keep, keep)], acl[np.ix_(keep, nin)]
+            n, m = len(keep), len(nin)
+            aug = np.zeros((n + m, n + m))
+            aug[:n, :n], aug[:n, n:] = aa, bb
+            e = scipy.linalg.expm(aug * dt_s)
+            self._disc.append((keep, e[:n, :n], e[:n, n:]))
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "channels"):
+            self._x = [np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels]
+            self._rate_prev = np.zeros(6)
+
+    def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
+        """One cueing period (``preview`` is ignored: the optimal washout is causal)."""
+        t0 = time.perf_counter()
+        f = np.asarray(motion.specific_force_mps2, float)
+        w = np.asarray(motion.angular_velocity_radps, float)
+        if f.shape != (3,) or w.shape != (3,):
+            raise CueingError(f"optimal_washout: expected specific_force_mps2 and angular_velocity_radps "
+                              f"of shape (3,), found {f.shape} and {w.shape}")
+        status = "ok"
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+            f, w, status = self._last_f, self._last_w, "fallback:nan"
+        else:
+            self._last_f, self._last_w = f.copy(), w.copy()
+        u_veh = np.concatenate([f - self._f_rest, w])
+        pose, rate, acc = np.zeros(6), np.zeros(6), np.zeros(6)
+        for ch, (keep, ad, bd), i in zip(self.channels, self._disc, range(4)):
+            xn = u_veh[list(ch.vehicle)]
+            x_full = np.zeros(ch.a.shape[0])
+            x_full[keep] = self._x[i]
+            x_full[ch.xn] = xn
+            u = -ch.k @ x_full
+            self._x[i] = ad @ self._x[i] + bd @ xn
+            xd = self._x[i][ch.xd]                 # keep = [x_e | x_d]: the same positions
+            j = 0
+            if ch.dofs[0] >= 0:
+                d = ch.dofs[0]
+                pose[d], rate[d], acc[d] = xd[0], xd[1], u[0]
+                j = 2
+            if ch.dofs[1] >= 0:
+                d = ch.dofs[1]
+                pose[d], rate[d] = xd[j], u[-1]
+        acc[3:] = (rate[3:] - self._rate_prev[3:]) / self.dt_s
+        self._rate_prev = rate.copy()
+        pose_c, rate_c, acc_c = self._clip(pose, rate, acc)
+        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
+            status = "clipped"
+        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+
+
+def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,
+           file: str | None = None) -> OptimalWashoutCueing:
+    """Factory registered as ``"optimal_washout"``: ``params`` is ``[cueing.optimal_washout]``."""
+    p = params if isinstance(params, OptimalWashoutParams) else from_dict(
+        OptimalWashoutParams, params or {}, key="cueing.optimal_washout", file=file)
+    return OptimalWashoutCueing(p, platform, dt_s)
