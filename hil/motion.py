@@ -20,7 +20,7 @@ class VehicleMotion:
     """Vehicle motion at the driver's head (frame E), one sample.
 
     The first two fields are what a cueing algorithm must render; the rest feed the
-    reference predictors (seed §2.2) and are NaN when the source (e.g. telemetry replay)
+    reference predictors (Augusto & Loureiro 2009, §2.2) and are NaN when the source (e.g. telemetry replay)
     does not provide them.
     """
 

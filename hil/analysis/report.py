@@ -19,7 +19,7 @@ column                                                 meaning
 =====================================================  ==========================================
 ``time_s``                                             simulation time (first column)
 ``felt_vehicle_f_{x,y,z}_mps2``                        felt specific force, vehicle (frame E),
-                                                       nonlinear perception model (seed Figs.
+                                                       nonlinear perception model (thesis Figs.
                                                        3.13-3.15)
 ``felt_platform_f_{x,y,z}_mps2``                       same, platform driver (frame D)
 ``felt_vehicle_omega_{x,y,z}_radps``                   felt angular velocity, vehicle (Figs.
@@ -29,7 +29,7 @@ column                                                 meaning
                                                        perception (optional)
 ``vehicle_omega_{x,y,z}_radps``, ``platform_omega_..`` angular velocity at the head (optional)
 ``platform_{x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad}``  platform pose (platform FMU / feedback),
-                                                       relative to neutral (seed App. A)
+                                                       relative to neutral (thesis App. A)
 ``setpoint_{x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad}``  pose commanded by the cueing algorithm
 ``leg{1..6}_len_m``                                    leg lengths (platform FMU / feedback)
 ``leg{1..6}_len_cmd_m``                                leg lengths sent over CAN

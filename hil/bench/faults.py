@@ -1,4 +1,4 @@
-"""Fault injection: link, FMU and cueing faults, reproducible from a seed (DESIGN.md §3.5, §5).
+"""Fault injection: link, FMU and cueing faults, reproducible from a seed (``docs/faults.md``).
 
 The injector is a master :class:`~hil.cosim.master.Manipulator` plus a few queries the bench asks at
 fixed points of a tick; it never touches the bench itself. Where the bench calls it::

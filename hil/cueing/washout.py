@@ -1,4 +1,4 @@
-"""Classical washout motion cueing (seed §2.1; Reid & Nahon structure; DESIGN.md §3.4).
+"""Classical washout motion cueing (Augusto & Loureiro 2009, §2.1; Reid & Nahon structure; ``docs/models.md``).
 
 Data flow per cueing period (all filters per axis, discretised exactly with ZOH)::
 
@@ -13,7 +13,7 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
   3rd-order high-pass with double integration gives position ``s/((s²+2ζωn s+ωn²)(s+ωb))``,
   which has zero DC gain: a sustained acceleration washes the platform back to neutral.
 * The tilt channel renders the sustained part by gravity: pitch θ > 0 gives f_x = +g sin θ and
-  roll φ > 0 gives f_y = −g cos θ sin φ (seed eq. 2.28). Its rate is limited (default 3 °/s,
+  roll φ > 0 gives f_y = −g cos θ sin φ (thesis eq. 2.28). Its rate is limited (default 3 °/s,
   below the tilt-rate perception threshold, Groen & Bles) so tilting is not felt as rotation.
 * The rotational channel's angle ``s/(s²+2ζr ωr s+ωr²)·ω`` also has zero DC gain.
 * Angular accelerations are backward differences of the rates (the 2nd-order rotational
@@ -25,13 +25,13 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
 * NaN or infinite input: the last valid motion is held, status ``"fallback:nan"``.
 * Lever-arm terms (head 1 m above the joint plane) are not compensated.
 
-Default filter values (see REFERENCES.md "Perception and cueing parameters"): the Reid–Nahon
+Default filter values (sources in ``docs/references.md``): the Reid–Nahon
 structure with ζ = 0.707 as in the open-source implementation, but stiffer, since its
 ωn = 1.25 rad/s and ωb = 0.125 rad/s drive a 0.24 m surge envelope far out on any braking (the
 CVS-tuned filters are stiffer still): input scaled by 0.5 and saturated at 2.5 m/s² (2 in
 heave), ωn = 3.5 rad/s, ωb = 0.5 rad/s. On the manoeuvres of :mod:`hil.scenario.manoeuvres` the peak use
 of any DOF position limit is then ≤ 0.71, of velocity ≤ 0.87, with no clipping. Tilt low-pass
-ωt 1.25 rad/s (REFERENCES.md), ζt 1.0, rate limit 3 °/s, acceleration limit 10 °/s², angle
+ωt 1.25 rad/s (``docs/references.md``), ζt 1.0, rate limit 3 °/s, acceleration limit 10 °/s², angle
 limit 15°. Rotational high-pass 2nd order ωr 1.0 rad/s, ζr 1.0 (the quoted 5 rad/s passes
 almost no vehicle roll or yaw rate), gain 0.5.
 """

@@ -14,7 +14,7 @@ an acceleration) against the role unit. Role signals not in the table use the sa
 
 :func:`open_role_slave` returns a slave with :class:`~hil.fmi.slave.FmuSlave`'s interface in role
 names and SI units: the FmuSlave itself when the FMU already fills the role as is (our FMUs), else
-a :class:`RoleSlave` that converts, and derives what a poorer platform FMU lacks (DESIGN.md §3.2):
+a :class:`RoleSlave` that converts, and derives what a poorer platform FMU lacks (``docs/swap-fmu.md``):
 
 * leg lengths by inverse kinematics of the pose;
 * pose rates, leg velocities and accelerations, pose accelerations from a third-order

@@ -1,6 +1,6 @@
 """Stewart-platform kinematics: pose <-> leg lengths, leg Jacobian, motion at the driver's head.
 
-Frames and signs (DESIGN.md §2, seed §2.3):
+Frames and signs (``docs/conventions.md``; Augusto & Loureiro 2009, §2.3):
 
 - **Base frame = inertial frame I**: origin at the centre of the base joint plane, x forward,
   y right, z down.
@@ -8,7 +8,7 @@ Frames and signs (DESIGN.md §2, seed §2.3):
   parallel to I and its origin is at ``(0, 0, -neutral_height_m)`` in I (above the base).
 - **Pose** ``(x, y, z, roll, pitch, yaw)`` (order :data:`hil.cueing.base.DOF_NAMES`): the
   displacement of S's origin from its neutral position, in I axes, m (z down, so heave *up* is
-  ``z < 0``), and the Euler angles (φ, θ, ψ) of S relative to I, rad. As in the seed (eq. 2.15),
+  ``z < 0``), and the Euler angles (φ, θ, ψ) of S relative to I, rad. As in the thesis (eq. 2.15),
   ``L = Rx(φ) Ry(θ) Rz(ψ)`` maps I vectors into S coordinates; the S -> I rotation returned by
   :func:`rotation_matrix` is ``L.T``.
 - **Joints**: base joint i at ``r_b (cos α_i, sin α_i, 0)`` in I; platform joint i at
@@ -19,8 +19,8 @@ Frames and signs (DESIGN.md §2, seed §2.3):
   (above the platform joint plane).
 - **Specific force** ``f = a - g`` with ``g_I = (0, 0, +g)``: at rest ``f = (0, 0, -g)``; a
   static pitch θ gives ``f_x = +g sin θ``, a static roll φ gives ``f_y = -g cos θ sin φ``
-  (seed eq. 2.28).
-- **Body angular velocity** ``ω = E(φ, θ) η̇`` with ``η = (φ, θ, ψ)`` (seed eq. 2.20–2.22)::
+  (thesis eq. 2.28).
+- **Body angular velocity** ``ω = E(φ, θ) η̇`` with ``η = (φ, θ, ψ)`` (thesis eq. 2.20–2.22)::
 
       E = [[1,      0,       -sin θ       ],
            [0,  cos φ,  sin φ cos θ],
@@ -275,7 +275,7 @@ def load_platform(path: str | Path | None = None) -> PlatformConfig:
 # ---- rotations ------------------------------------------------------------------------------
 
 def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """S -> I rotation ``R = L.T`` with ``L = Rx(φ) Ry(θ) Rz(ψ)`` (seed eq. 2.15–2.18).
+    """S -> I rotation ``R = L.T`` with ``L = Rx(φ) Ry(θ) Rz(ψ)`` (thesis eq. 2.15–2.18).
 
     Parameters
     ----------
@@ -291,7 +291,7 @@ def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def _L(phi, th, psi) -> np.ndarray:
-    """I -> S rotation L (seed eq. 2.18), shape ``phi.shape + (3, 3)``."""
+    """I -> S rotation L (thesis eq. 2.18), shape ``phi.shape + (3, 3)``."""
     if np.ndim(phi) == 0 and np.ndim(th) == 0 and np.ndim(psi) == 0:   # fast path: one pose
         cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
         cp, sp = math.cos(psi), math.sin(psi)
@@ -307,7 +307,7 @@ def _L(phi, th, psi) -> np.ndarray:
 
 
 def euler_rate_matrix(roll, pitch) -> np.ndarray:
-    """``E`` with body angular velocity ``ω_S = E η̇`` (seed eq. 2.20–2.22).
+    """``E`` with body angular velocity ``ω_S = E η̇`` (thesis eq. 2.20–2.22).
 
     Parameters
     ----------
@@ -398,7 +398,7 @@ def _leg_lengths_one(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
     return np.sqrt((v * v).sum(axis=0))
 
 
-#: The nine entries of R (roll phi, pitch theta, yaw psi; R = L^T of seed eq. 2.18) as linear
+#: The nine entries of R (roll phi, pitch theta, yaw psi; R = L^T of thesis eq. 2.18) as linear
 #: combinations of the 27 monomials [1, c_phi, s_phi] x [1, c_theta, s_theta] x [1, c_psi, s_psi]:
 #: (R entry a b, monomial (i, j, k), coefficient).
 _R_MONOMIALS = ((0, 0, 0, 1, 1, 1.0), (0, 1, 2, 2, 1, 1.0), (0, 1, 1, 0, 2, -1.0), (0, 2, 1, 2, 1, 1.0),

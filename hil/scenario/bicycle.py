@@ -1,8 +1,8 @@
-"""Linear single-track ("bicycle") model of seed §2.2.3, eq. 2.8–2.11: the MPC's reference predictor.
+"""Linear single-track ("bicycle") model of Augusto & Loureiro 2009, §2.2.3, eq. 2.8–2.11: the MPC's reference predictor.
 
 Axes as everywhere in hil: x forward, y right, z down; a positive road-wheel angle δ steers right
 and gives a positive yaw rate r (turning right) and a positive lateral acceleration. Small angles,
-linear tyres (seed eq. 2.9, 2.10), per axle (the seed's factor 2 for two tyres per axle is folded
+linear tyres (thesis eq. 2.9, 2.10), per axle (the thesis's factor 2 for two tyres per axle is folded
 into the axle stiffnesses here)::
 
     α_f = δ - (v_y + l_f r) / v_x          α_r = -(v_y - l_r r) / v_x
@@ -13,8 +13,8 @@ into the axle stiffnesses here)::
     I_z dr/dt           = l_f F_yf - l_r F_yr                              (eq. 2.11c)
 
 The body accelerations at the CoG are ``a_x = dv_x/dt - v_y r`` and ``a_y = dv_y/dt + v_x r``;
-inertial position and heading follow seed eq. 2.2. States: ``(v_x, v_y, r, ψ, X, Y)``; inputs
-``u = (δ, s_f, s_r)`` (seed eq. 2.8).
+inertial position and heading follow thesis eq. 2.2. States: ``(v_x, v_y, r, ψ, X, Y)``; inputs
+``u = (δ, s_f, s_r)`` (thesis eq. 2.8).
 
 The stiffnesses are derived from the vehicle FMU's magic-formula tyres
 (:func:`params_from_vehicle`): the slope of ``D sin(C atan(B x - E(B x - atan B x)))`` at zero slip
@@ -229,7 +229,7 @@ def derivatives(params: BicycleParams, state, u) -> tuple[np.ndarray, float, flo
 
 @dataclass(frozen=True)
 class BicycleState:
-    """A state of the bicycle model (seed eq. 2.3): body velocities at the CoG, yaw, position."""
+    """A state of the bicycle model (thesis eq. 2.3): body velocities at the CoG, yaw, position."""
 
     vx_mps: float
     vy_mps: float = 0.0

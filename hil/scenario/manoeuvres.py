@@ -3,13 +3,13 @@
 Each manoeuvre is built from a longitudinal acceleration a_x(t) and a yaw rate r(t) of a
 point-mass vehicle, plus body roll and pitch as second-order sprung-mass modes driven by the
 lateral and longitudinal accelerations (roll outwards in a turn, nose up under traction, nose
-down under braking). Physics, in the seed's axes (x forward, y right, z down):
+down under braking). Physics, in the thesis's axes (x forward, y right, z down):
 
 * speed v' = a_x, lateral (centripetal) acceleration a_y = v·r, heading ψ' = r;
 * roll φ → −k_roll·a_y and pitch θ → k_pitch·a_x through ω_n = 2π·1.5 rad/s, ζ = 0.5 modes;
-* specific force at the head f = Rx(φ)·Ry(θ)·((a_x, a_y, 0) − (0, 0, g)) (seed eq. 2.28), so at
+* specific force at the head f = Rx(φ)·Ry(θ)·((a_x, a_y, 0) − (0, 0, g)) (thesis eq. 2.28), so at
   rest f = (0, 0, −g) and pitching up by θ adds +g·sin θ to f_x;
-* body angular velocity from the Euler rates (seed eq. 2.20):
+* body angular velocity from the Euler rates (thesis eq. 2.20):
   p = φ' − ψ' sin θ, q = θ' cos φ + ψ' sin φ cos θ, r_b = −θ' sin φ + ψ' cos φ cos θ.
 
 Lever-arm terms (head above the roll axis) are neglected; they are below 0.1 m/s² here.
