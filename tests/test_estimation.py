@@ -45,7 +45,7 @@ def test_leg_feedback_platform_at_rest_and_under_a_static_tilt():
         out = est.update(legs)
     assert np.allclose(out["pose"], pose, atol=1e-9)
     f_ref, w_ref = head_motion(cfg, pose, np.zeros(6), np.zeros(6))
-    assert np.allclose(out["f_head"], f_ref, atol=1e-6)      # seed eq. 2.28: f_x = g sin θ
+    assert np.allclose(out["f_head"], f_ref, atol=1e-6)      # thesis eq. 2.28: f_x = g sin θ
     assert out["f_head"][0] == pytest.approx(9.81 * math.sin(math.radians(5.0)), abs=1e-6)
     assert np.allclose(out["omega_head"], w_ref, atol=1e-9)
 

@@ -1,5 +1,5 @@
 """hil.platform.kinematics: identities (IK then FK), Jacobian vs finite differences, head-motion physics
-(seed eq. 2.28), the data-sheet envelope against the leg stroke, and bad-input errors."""
+(thesis eq. 2.28), the data-sheet envelope against the leg stroke, and bad-input errors."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def _pose_in_envelope(frac: float = 0.5):
 # ---- geometry -------------------------------------------------------------------------------
 
 def test_neutral_legs_are_1_200_m():
-    """DESIGN §3.2: every neutral leg is 1.200 m (sqrt(1 + 1.36 - 1.2 cos 40°) = 1.2003 m)."""
+    """docs/models.md §2: every neutral leg is 1.200 m (sqrt(1 + 1.36 - 1.2 cos 40°) = 1.2003 m)."""
     expected = math.sqrt(1.0 + 1.0 + 0.36 - 2 * 0.6 * math.cos(math.radians(40.0)))
     np.testing.assert_allclose(CFG.neutral_leg_len_m, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(inverse_kinematics(CFG, np.zeros(6)), CFG.neutral_leg_len_m, atol=1e-15)
@@ -48,7 +48,7 @@ def test_config_converts_degrees_to_si():
 
 
 def test_single_dof_data_sheet_excursions_fit_the_stroke():
-    """Each single-DOF envelope extreme needs legs 1.03–1.39 m (DESIGN §3.2), inside 0.99–1.41 m."""
+    """Each single-DOF envelope extreme needs legs 1.03–1.39 m (docs/models.md §2), inside 0.99–1.41 m."""
     lengths = []
     for i in range(6):
         for extreme in (CFG.pos_min[i], CFG.pos_max[i]):
@@ -61,7 +61,7 @@ def test_single_dof_data_sheet_excursions_fit_the_stroke():
 
 
 def test_combined_excursion_hits_leg_limits_first():
-    """All six DOF at their envelope maxima together is outside the stroke (DESIGN §3.2)."""
+    """All six DOF at their envelope maxima together is outside the stroke (docs/models.md §2)."""
     pose = CFG.pos_max.copy()
     assert not in_workspace(CFG, pose)
     with pytest.raises(KinematicsError, match=r"leg \d would be .* m [<>] len_m.._m"):
@@ -90,7 +90,7 @@ def test_rotation_matrix_convention():
     assert right[2] == pytest.approx(math.sin(0.1))
     yawed = rotation_matrix(0.0, 0.0, 0.1) @ [1.0, 0.0, 0.0]   # yaw right: nose towards +y
     assert yawed[1] == pytest.approx(math.sin(0.1))
-    # L = Rx Ry Rz, composed from the elementary rotations (seed eq. 2.15–2.17)
+    # L = Rx Ry Rz, composed from the elementary rotations (thesis eq. 2.15–2.17)
     def rx(a): return np.array([[1, 0, 0], [0, math.cos(a), math.sin(a)], [0, -math.sin(a), math.cos(a)]])
     def ry(a): return np.array([[math.cos(a), 0, -math.sin(a)], [0, 1, 0], [math.sin(a), 0, math.cos(a)]])
     def rz(a): return np.array([[math.cos(a), math.sin(a), 0], [-math.sin(a), math.cos(a), 0], [0, 0, 1]])

@@ -47,7 +47,7 @@ def test_unknown_method_is_named():
 
 def test_reference_outputs_equal_analytic_step_responses():
     """Held inputs from rest: felt outputs at the node times equal the step responses of the
-    canal and otolith transfer functions (seed eq. 2.30, 2.42) computed independently."""
+    canal and otolith transfer functions (thesis eq. 2.30, 2.42) computed independently."""
     vp = VestibularParams()
     plant = M.build_plant(vp)
     ref = R.ReferenceModel(plant, H, 0.01)
@@ -81,7 +81,7 @@ def test_motion_is_finite():
     assert not R.motion_is_finite(_motion([np.nan, 0, -G], [0, 0, 0]))
 
 
-# ---- seed methods 2 and 3: the linear bicycle model -------------------------------------------
+# ---- thesis methods 2 and 3: the linear bicycle model -------------------------------------------
 
 from hil.scenario.bicycle import BicycleParams, steady_state_yaw_rate_gain  # noqa: E402
 

@@ -224,7 +224,7 @@ def test_mapped_platform_gives_our_trace(bench_runs, which):
     for c in POSE_COLS + LEG_COLS:                      # same dynamics: pose and legs agree closely
         assert np.max(np.abs(other[c] - ours[c])) < 1e-6, c
     # Head motion derived from the pose trajectory (50 Hz filter, 9.5 ms lag): the error must stay
-    # well below the vestibular thresholds (otoliths 0.17 m/s², canals 2.6 °/s; DESIGN.md §3.3).
+    # well below the vestibular thresholds (otoliths 0.17 m/s², canals 2.6 °/s; docs/models.md §3).
     for c, thr in zip(HEAD_COLS, [0.17] * 3 + [math.radians(2.6)] * 3):
         err = other[c] - ours[c]
         assert np.sqrt(np.mean(err ** 2)) < 0.25 * thr, c

@@ -26,7 +26,7 @@ the median real-time factor is reported (its breakdown too); the JSON keeps ever
 under ``runs``. Shared VMs change speed by tens of percent from one second to the next: one run
 alone can land anywhere in that range, the median of a few taken in turns is what to compare.
 
-Target (DESIGN.md §4): the MPC bench at least 5x faster than real time on one core (BLAS is kept
+Target (README.md, "Performance"): the MPC bench at least 5x faster than real time on one core (BLAS is kept
 to one thread during a run, see ``hil.bench.bench.Bench.run``).
 """
 

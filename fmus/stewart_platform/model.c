@@ -99,7 +99,7 @@ static bool solve6(const double A_in[6][6], const double b_in[6], double x[6])
 
 /* ---- kinematics (hil/kinematics.py) ------------------------------------------------------- */
 
-/* L = Rx(phi) Ry(theta) Rz(psi): I -> S (seed eq. 2.18). R = L^T maps S into I. */
+/* L = Rx(phi) Ry(theta) Rz(psi): I -> S (thesis eq. 2.18). R = L^T maps S into I. */
 static void rot_L(double phi, double th, double psi, double L[3][3])
 {
     double cf = cos(phi), sf = sin(phi), ct = cos(th), st = sin(th), cp = cos(psi), sp = sin(psi);
@@ -108,7 +108,7 @@ static void rot_L(double phi, double th, double psi, double L[3][3])
     L[2][0] = cf * st * cp + sf * sp; L[2][1] = cf * st * sp - sf * cp; L[2][2] = cf * ct;
 }
 
-/* omega_S = E(phi, theta) * euler_rates (seed eq. 2.20-2.22) */
+/* omega_S = E(phi, theta) * euler_rates (thesis eq. 2.20-2.22) */
 static void euler_E(double phi, double th, double E[3][3])
 {
     double cf = cos(phi), sf = sin(phi), ct = cos(th), st = sin(th);

@@ -2,7 +2,7 @@
  *
  * Axes: x forward, y right, z down. Frames: I inertial; C chassis (road plane, heading psi);
  * E sprung mass = driver's body axes (C rotated by the suspension roll phi and pitch theta).
- * Rotation matrices are coordinate transforms as in the seed (eq. 2.15): v_E = Rx(phi) Ry(theta) v_C,
+ * Rotation matrices are coordinate transforms as in the thesis (eq. 2.15): v_E = Rx(phi) Ry(theta) v_C,
  * R_CI = Rx(bank) Ry(grade) Rz(psi).
  */
 #include <math.h>
