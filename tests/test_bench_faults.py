@@ -2,7 +2,8 @@
 
 Each test injects one fault through the ``[faults]`` table (``--set`` values, as ``hil run``) into a
 short bench run and checks the documented outcome twice: on ``summary.json`` (status, reason,
-``faults.injected``, ``faults.expected_rejections`` against ``platform_node.frames_rejected``, node
+``faults.injected``, the rejections the independent model receiver of tests/fault_model.py expects
+from the run's CAN log against ``platform_node.frames_rejected``, node
 state and faults, link send errors, cueing statuses, FMU retries, safe stop) and on the trace
 (legs inside the stroke and the leg limits at every sample, the ``node_state`` transitions, the
 park pose and the bounded park ramp after a latched fault, the held setpoint after a cueing fault).
@@ -31,6 +32,11 @@ from hil.platform.kinematics import load_platform
 from hil.node import REJECT_REASONS, NodeParams
 from hil.analysis.recording import read_trace
 
+from fault_model import bench_frames_of_log, expected_rejections
+
+#: Slow tier (end-to-end bench runs, one per fault): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 PLATFORM = load_platform()
 NODE = NodeParams()
@@ -55,6 +61,7 @@ class Run:
     dir: Path
     s: dict[str, Any]
     col: dict[str, np.ndarray]
+    _expected: dict[str, int] | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -75,6 +82,12 @@ class Run:
 
     def injected(self) -> dict[str, int]:
         return self.s["faults"]["injected"]
+
+    def expected_rejections(self) -> dict[str, int]:
+        """What a correct node rejects of the frames the bench put on the bus (its CAN log)."""
+        if self._expected is None:
+            self._expected = expected_rejections(bench_frames_of_log(self.dir / "can.blf"))
+        return self._expected
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -137,11 +150,11 @@ def assert_only(r: Run, **expected: int | None) -> dict[str, int]:
 
 def assert_rejections_as_expected(r: Run, **counts: int) -> dict[str, int]:
     """The node rejected, per reason, what the injector's model receiver expected (and ``counts``)."""
-    exp = r.s["faults"]["expected_rejections"]
+    exp = r.expected_rejections()
     got = r.s["platform_node"]["frames_rejected"]
     assert set(exp) == set(got) == set(REJECT_REASONS)
     assert got == exp, f"node rejected {got}, the model receiver expected {exp}"
-    assert r.s["faults"]["expected_rejections_total"] == r.s["platform_node"]["frames_rejected_total"]
+    assert sum(exp.values()) == r.s["platform_node"]["frames_rejected_total"]
     for reason in REJECT_REASONS:
         want = counts.get(reason, 0)
         assert got[reason] == want, f"{reason}: rejected {got[reason]}, expected {want}"
@@ -266,7 +279,7 @@ def test_drop_probability_is_absorbed(bench):
     r = bench("faults.link.drop_probability=0.01", f"faults.link.random_from_s={RANDOM_FROM_S}")
     inj = assert_only(r, drop=None)["drop"]
     assert _within_binomial(inj, _random_frames(), 0.01), inj
-    exp = r.s["faults"]["expected_rejections"]
+    exp = r.expected_rejections()
     assert_rejections_as_expected(r, sequence=exp["sequence"])
     assert exp["sequence"] < inj            # only a gap of > 2 counter steps costs a rejection
     assert_stays_engaged(r)
@@ -332,7 +345,7 @@ def test_reorder_with_previous_pair_rejects_the_late_pair(bench):
     r = bench("faults.link.reorder_probability=0.02", f"faults.link.random_from_s={RANDOM_FROM_S}",
               'faults.link.reorder_mode="with_previous_pair"')
     inj = assert_only(r, reorder=None)["reorder"]
-    seq = r.s["faults"]["expected_rejections"]["sequence"]
+    seq = r.expected_rejections()["sequence"]
     # one per id for the late pair; a pair reordered right after another costs one more per id
     assert seq >= 2 * inj, (seq, inj)
     assert_rejections_as_expected(r, sequence=seq)
@@ -356,7 +369,7 @@ def test_long_stuck_counter_latches_counter_and_parks(bench):
     r = bench(f"faults.link.stuck_counter_start_s={T_S}", "faults.link.stuck_counter_duration_s=0.05",
               duration_s=2.8)
     assert_only(r, stuck_counter=FRAMES_PER_TICK * 49)
-    exp = r.s["faults"]["expected_rejections"]
+    exp = r.expected_rejections()
     assert_rejections_as_expected(r, repeated=FRAMES_PER_TICK * 49, sequence=exp["sequence"])
     t_latch = T_S + NODE.e2e_error_limit * DT_S
     assert_latched_and_parked(r, "counter", t_latch, T_S, 2.8)
@@ -383,7 +396,7 @@ def test_bus_errors_are_counted_and_lose_the_frame(bench):
     assert _within_binomial(inj - 5 * FRAMES_PER_TICK, _random_frames(), 0.01, sigmas=6.0), inj
     # every frame the bench put out was either sent or failed: 2 per tick plus the engage command
     assert link["bench"]["frames_sent"] + inj == int(round(2.0 / DT_S)) * FRAMES_PER_TICK + 1
-    exp = r.s["faults"]["expected_rejections"]
+    exp = r.expected_rejections()
     assert exp["sequence"] >= FRAMES_PER_TICK    # the burst's 5-step counter gap
     assert_rejections_as_expected(r, sequence=exp["sequence"])
     assert_stays_engaged(r)

@@ -1,6 +1,7 @@
 """hil.bench.faults: the [faults] schema and every injector function, on synthetic frames.
 
-Frames come from hil.can (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
+Expected rejections come from the independent model receiver of tests/fault_model.py, run on the
+frames that really reached the bus. Frames come from hil.can (LinkCodec.encode_setpoint via LinkSender); the receiver side is the real
 hil.node.node.PlatformNode, so "a correct receiver rejects it" is checked against the node.
 """
 
@@ -20,6 +21,8 @@ from hil.errors import ConfigError
 from hil.bench.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
 from hil.can import LinkCodec, LinkSender
 from hil.node import LegLimits, NodeParams, PlatformNode
+
+from fault_model import expected_rejections, flatten
 
 DT = 0.001
 CODEC = LinkCodec(1.2)
@@ -73,7 +76,7 @@ def test_defaults_inject_nothing():
     assert all(inj.fmu_fault(n, k) is None for n in ("vehicle", "platform") for k in range(200))
     assert all(inj.cueing_fault(k) is None for k in range(0, 200, 10))
     assert inj.counts() == {k: 0 for k in KINDS}
-    assert inj.expected_rejections() == 0
+    assert sum(expected_rejections(flatten(sent), CODEC).values()) == 0
 
 
 def test_full_table_parses():
@@ -156,8 +159,8 @@ def test_drop_burst_is_exact_and_the_node_counts_the_resync():
     assert inj.counts()["drop_burst"] == 2 * 51
     # 50 pairs lost: the counter jumps by 51 = 3 (mod 16) > counter_max_delta -> one "sequence" per id;
     # one pair lost: a step of 2 is still accepted
-    assert inj.expected_rejections_by_reason()["sequence"] == 2
-    assert node.status().frames_rejected == inj.expected_rejections_by_reason()
+    assert expected_rejections(flatten(sent), CODEC)["sequence"] == 2
+    assert node.status().frames_rejected == expected_rejections(flatten(sent), CODEC)
 
 
 def test_silence_drops_everything_after_t_even_held_frames():
@@ -184,14 +187,14 @@ def test_delay_keeps_order_and_releases_after_n_ticks():
     assert [key(m) for m in sent[200]] == [key(m) for k in range(193, 201) for m in ticks[k]]
     assert [key(m) for f in sent for m in f] == [key(m) for f in ticks for m in f]
     assert inj.counts()["delay"] == 200
-    assert inj.expected_rejections() == 0
+    assert sum(expected_rejections(flatten(sent), CODEC).values()) == 0
 
 
 def test_a_delay_beyond_the_watchdog_trips_it():
     ticks = stream(200, engage=True)
     node = PlatformNode(LegLimits(), NodeParams(), CODEC)
     inj = FaultInjector(link(delay_ms=30, delay_start_s=0.1), DT)
-    run(inj, ticks, node)
+    sent = run(inj, ticks, node)
     assert node.state == "fault" and node.status().active_faults == ("watchdog",)
     assert node.status().fault_log[0][1] == pytest.approx(0.1 + NodeParams().watchdog_s, abs=2 * DT)
 
@@ -207,8 +210,8 @@ def test_duplicates_are_identical_copies_the_node_rejects_as_repeated():
         assert [key(m) for m in sent[k]] == [key(m) for m in ticks[k] for _ in range(2)]
         assert sent[k][0] is not sent[k][1]
     assert inj.counts()["duplicate"] == 2 * 290
-    assert inj.expected_rejections_by_reason()["repeated"] == 2 * 290
-    assert node.status().frames_rejected == inj.expected_rejections_by_reason()
+    assert expected_rejections(flatten(sent), CODEC)["repeated"] == 2 * 290
+    assert node.status().frames_rejected == expected_rejections(flatten(sent), CODEC)
     assert node.state != "fault" and not node.status().active_faults   # duplicates never starve the node
 
 
@@ -220,7 +223,7 @@ def test_reorder_within_pair_swaps_and_is_harmless():
     for k in range(10, 200):
         assert [key(m) for m in sent[k]] == [key(m) for m in reversed(ticks[k])]
     assert inj.counts()["reorder"] == 190
-    assert inj.expected_rejections() == 0 and sum(node.status().frames_rejected.values()) == 0
+    assert sum(expected_rejections(flatten(sent), CODEC).values()) == 0 and sum(node.status().frames_rejected.values()) == 0
     assert node.state != "fault" and node.status().setpoints_received == 200
 
 
@@ -237,8 +240,8 @@ def test_reorder_with_previous_pair_sends_a_pair_after_its_successor():
     swapped = [k for k in range(59) if [key(m) for m in sent[k + 1]] == [key(m) for m in ticks[k + 1] + ticks[k]]]
     assert len(swapped) == n and all(not sent[k] for k in swapped)
     # the late pair's counter is 15 steps "ahead": at least one "sequence" rejection per id and swap
-    assert inj.expected_rejections_by_reason()["sequence"] >= 2 * n
-    assert node.status().frames_rejected == inj.expected_rejections_by_reason()
+    assert expected_rejections(flatten(sent), CODEC)["sequence"] >= 2 * n
+    assert node.status().frames_rejected == expected_rejections(flatten(sent), CODEC)
 
 
 def test_one_swap_with_the_previous_pair_costs_one_sequence_rejection_per_id():
@@ -249,8 +252,8 @@ def test_one_swap_with_the_previous_pair_costs_one_sequence_rejection_per_id():
     sent = run(inj, ticks, node)
     assert sent[20] == [] and [key(m) for m in sent[21]] == [key(m) for m in ticks[21] + ticks[20]]
     assert inj.counts()["reorder"] == 1
-    assert inj.expected_rejections_by_reason() == {**{r: 0 for r in node.rejected}, "sequence": 2}
-    assert node.status().frames_rejected == inj.expected_rejections_by_reason()
+    assert expected_rejections(flatten(sent), CODEC) == {**{r: 0 for r in node.rejected}, "sequence": 2}
+    assert node.status().frames_rejected == expected_rejections(flatten(sent), CODEC)
 
 
 # --------------------------------------------------------------------------------------- corrupt
@@ -272,7 +275,7 @@ def test_every_corrupted_frame_fails_the_crc_with_one_to_three_flipped_bits():
     positions = np.bincount([i for f in flips for i in range(64) if f >> i & 1], minlength=64)
     assert positions.min() > 0                                                # every bit can flip
     assert inj.counts()["corrupt"] == 3000
-    assert inj.expected_rejections_by_reason()["crc"] == 3000
+    assert expected_rejections(flatten(sent), CODEC)["crc"] == 3000
 
 
 def test_crc8_hamming_distance_is_three_so_the_injector_avoids_undetectable_patterns():
@@ -305,8 +308,8 @@ def test_corruption_against_the_node():
     ticks = stream(2000, engage=True)
     inj = FaultInjector(link(corrupt_probability=0.05, random_from_s=0.05), DT, seed=11)
     node = PlatformNode(LegLimits(), NodeParams(), CODEC)
-    run(inj, ticks, node)
-    exp = inj.expected_rejections_by_reason()
+    sent = run(inj, ticks, node)
+    exp = expected_rejections(flatten(sent), CODEC)
     assert exp["crc"] == inj.counts()["corrupt"] > 150
     assert node.status().frames_rejected == exp
     assert node.state != "fault" and not node.status().active_faults
@@ -331,7 +334,7 @@ def test_stuck_counter_keeps_a_valid_crc_and_a_constant_counter(n, start):
     # per id: n-1 repeats; after the window the counter jumps by n (mod 16)
     jump = n % 16
     tail = {"repeated": 1 if jump == 0 else 0, "sequence": 1 if jump > NodeParams().counter_max_delta else 0}
-    exp = inj.expected_rejections_by_reason()
+    exp = expected_rejections(flatten(sent), CODEC)
     assert exp["repeated"] == 2 * (n - 1 + tail["repeated"]) and exp["sequence"] == 2 * tail["sequence"]
     assert exp["crc"] == 0
     assert node.status().frames_rejected == exp
@@ -358,10 +361,10 @@ def test_lost_sends_count_for_the_model_receiver():
     ticks = stream(200, engage=True)
     inj = FaultInjector(link(bus_error_bursts=[Burst(0.05, 0.004)]), DT)
     node = PlatformNode(LegLimits(), NodeParams(), CODEC)
-    run(inj, ticks, node)
+    sent = run(inj, ticks, node)
     # 4 pairs lost on the bus: a counter step of 5 -> one "sequence" per id, exactly as for drops
-    assert inj.expected_rejections_by_reason()["sequence"] == 2
-    assert node.status().frames_rejected == inj.expected_rejections_by_reason()
+    assert expected_rejections(flatten(sent), CODEC)["sequence"] == 2
+    assert node.status().frames_rejected == expected_rejections(flatten(sent), CODEC)
 
 
 # ----------------------------------------------------------------------------------- determinism
@@ -373,11 +376,13 @@ ALL_RANDOM = dict(drop_probability=0.05, duplicate_probability=0.05, corrupt_pro
 def _trace(seed: int, every: int = 1):
     ticks = stream(1000)
     inj = FaultInjector(link(**ALL_RANDOM), DT, seed=seed)
-    out = []
+    out, sent = [], []
     for k in range(0, 1000, every):
         inj.before_tick(k, k * DT)
-        out.append([(key(m), inj.bus_error(k)) for m in inj.tx_frames(k, ticks[k])])
-    return out, inj.counts(), inj.expected_rejections_by_reason()
+        row = [(m, inj.bus_error(k)) for m in inj.tx_frames(k, ticks[k])]
+        out.append([(key(m), err) for m, err in row])
+        sent.append([m for m, err in row if not err])
+    return out, inj.counts(), expected_rejections(flatten(sent), CODEC)
 
 
 def test_same_seed_same_faults_different_seed_different_faults():
@@ -458,13 +463,14 @@ def test_shipped_fault_config_node_absorbs_faults_then_parks_after_silence():
     limits = LegLimits()
     node_params = NodeParams()
     node = PlatformNode(limits, node_params, CODEC)
-    inj = FaultInjector(p, DT, codec=CODEC, counter_max_delta=node_params.counter_max_delta)
+    inj = FaultInjector(p, DT, codec=CODEC)
     snd = LinkSender(CODEC)
-    states, legs = [], []
+    states, legs, sent = [], [], []
     for k in range(10_000):                                        # the scenario's 10 s
         inj.before_tick(k, k * DT)
         frames = ([snd.command_frame("engage")] if k == 0 else []) + snd.setpoint_frames(k, legs_at(k))
         out = [m for m in inj.tx_frames(k, frames) if not inj.bus_error(k)]
+        sent.append(out)
         legs.append(node.step(k, out))
         node.outbox()
         states.append(node.state)
@@ -476,7 +482,7 @@ def test_shipped_fault_config_node_absorbs_faults_then_parks_after_silence():
     assert set(states[2500:7000]) == {"engaged"}
     status = node.status()
     assert status.fault_log == (("watchdog", pytest.approx(7.0 + node_params.watchdog_s, abs=DT)),)
-    assert status.frames_rejected == inj.expected_rejections_by_reason()
+    assert status.frames_rejected == expected_rejections(flatten(sent), CODEC)
     assert np.allclose(legs[-1], limits.neutral_leg_len_m, atol=1e-9)      # at the park pose
     assert np.all(legs >= limits.len_min_m) and np.all(legs <= limits.len_max_m)
     vel = np.diff(legs, axis=0) / DT

@@ -17,6 +17,9 @@ from hil.config.bench import load_bench_config
 from hil.analysis.recording import read_trace
 from hil.analysis.regress import compare_traces, load_tolerances
 
+#: Slow tier (reruns every golden config on the full bench): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 GOLDEN = Path(__file__).resolve().parent / "golden"
 TOLERANCES = GOLDEN / "tolerances.toml"
 CONFIGS = sorted(p for p in GOLDEN.glob("*.toml") if p.name != TOLERANCES.name)

@@ -17,6 +17,9 @@ from hil.live.page import LivePage, hexapod_points, stroke_use
 from hil.live.snapshot import CommandInbox, LiveError, LiveSnapshot
 from hil.platform.kinematics import inverse_kinematics, load_platform
 
+#: Slow tier (headless Chromium against the live console): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden" / "double_lane_change_mpc"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

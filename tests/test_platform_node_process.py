@@ -20,6 +20,9 @@ from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.analysis.recording import read_trace
 
+#: Slow tier (the platform node as a separate process): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("can_remote")
 
 SETS = ["run.duration_s=1.0", 'cueing.algorithm="washout"']

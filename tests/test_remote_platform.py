@@ -21,6 +21,9 @@ from hil.can import CanLink, LinkCodec
 from hil.node import NodeParams, PlatformNode
 from hil.analysis.recording import read_trace
 
+#: Slow tier (the platform node as a separate process over python-can-remote): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 CHANNEL = "hil-remote-test-bus"
 
 

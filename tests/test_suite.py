@@ -7,6 +7,9 @@ import pytest
 from hil.errors import ConfigError
 from hil.study.suite import SPLITS, load_suite, run_suite, summarise
 
+#: Slow tier (a suite on a Dask LocalCluster of two workers): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("distributed")
 
 

@@ -9,6 +9,9 @@ from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
 from hil.study.tune import load_ranges, suggest, tune
 
+#: Slow tier (tuning trials on the bench): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("optuna")
 pytest.importorskip("distributed")
 

@@ -159,8 +159,7 @@ def build(cfg: BenchConfig) -> Parts:
             parts.closers.append(parts.node_link.close)
         fp = FaultsParams.from_table(cfg.faults, cfg.source)
         if fp.enabled:
-            inj = parts.injector = FaultInjector(fp, dt, codec=codec,
-                                                 counter_max_delta=parts.node.params.counter_max_delta)
+            inj = parts.injector = FaultInjector(fp, dt, codec=codec)
             parts.link = FaultyLink(parts.link, inj)
             parts.algorithm = FaultyCueing(algorithm, inj)
             if parts.vehicle is not None:

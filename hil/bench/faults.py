@@ -1,7 +1,9 @@
 """Fault injection: link, FMU and cueing faults, reproducible from a seed (``docs/faults.md``).
 
-The injector is a master :class:`~hil.cosim.master.Manipulator` plus a few queries the bench asks at
-fixed points of a tick; it never touches the bench itself. Where the bench calls it::
+The injector is a master :class:`~hil.cosim.master.Manipulator`: at the start of every tick it
+draws that tick's faults. It never touches the bench: the wrappers of
+:mod:`hil.bench.manipulators` stand in for the link, the FMU slaves and the cueing algorithm and
+ask it, at these points of a tick::
 
     before_tick(tick, t_s)                  start of every tick (as Manipulator.before_step)
     fmu_fault("vehicle", tick)              before the vehicle FMU step   -> None | error | discard | nan
@@ -11,7 +13,7 @@ fixed points of a tick; it never touches the bench itself. Where the bench calls
     for m in frames:                        one call per frame, in order:
         if bus_error(tick): count a send error (frame lost)  else: send m
     fmu_fault("platform", tick)             before the platform FMU step
-    counts(), expected_rejections()         at the end, for summary.json (see :meth:`summary`)
+    counts()                                at the end, for summary.json (see :meth:`summary`)
 
 Link pipeline of :meth:`FaultInjector.tx_frames` (per frame of the tick, in order)::
 
@@ -31,12 +33,9 @@ fixed block of uniforms per tick (in blocks of :data:`BLOCK_TICKS` ticks, in tic
 frames pass. Random link faults act only inside ``[random_from_s, random_until_s)``. Time is
 ``tick * dt_s``; a fault "at t" fires at the first call whose tick starts at or after ``t``.
 
-Expected rejections: the injector runs a model receiver on the frames that really reach the bus
-(those returned by ``tx_frames`` whose ``bus_error`` call was False) with the platform node's
-documented checks (``hil.node.node``: CRC, repeated counter, counter step above
-``counter_max_delta``, length, id, request value). Its per-reason counts are what a correct node
-must report in ``platform_node.frames_rejected``. All bench -> node frames must pass through
-``tx_frames``; a frame sent past it is unknown to the model receiver.
+What a correct node must reject of the frames that reach the bus is not predicted here: the tests
+run an independent model receiver (``tests/fault_model.py``) on the frames of the run's CAN log and
+compare it with the node's ``platform_node.frames_rejected``.
 """
 
 from __future__ import annotations
@@ -51,9 +50,8 @@ import numpy as np
 
 from hil.config import from_dict, to_dict
 from hil.errors import ConfigError
-from hil.can import REQUESTS, LinkCodec
+from hil.can import LinkCodec
 from hil.cosim.master import Manipulator
-from hil.node import REJECT_REASONS
 
 __all__ = ["Burst", "LinkFaults", "VehicleFaults", "PlatformFaults", "CueingFaults", "FaultsParams",
            "FaultInjector", "KINDS", "QP_FAULT_STATUS", "FMU_FAULTS", "CUEING_FAULTS"]
@@ -364,13 +362,10 @@ class FaultInjector(Manipulator):
         Seed of the random draws (default ``params.seed``).
     codec : LinkCodec, optional
         For frame ids and the E2E CRC (default: the packaged DBC).
-    counter_max_delta : int
-        The node's largest accepted counter step (``NodeParams.counter_max_delta``), for the
-        model receiver behind :meth:`expected_rejections`.
     """
 
     def __init__(self, params: FaultsParams | None = None, dt_s: float = 0.001, seed: int | None = None, *,
-                 codec: LinkCodec | None = None, counter_max_delta: int = 2):
+                 codec: LinkCodec | None = None):
         self.params = p = params or FaultsParams()
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ConfigError(f"expected dt_s > 0 s, found {dt_s!r}", key="run.dt_s")
@@ -378,7 +373,6 @@ class FaultInjector(Manipulator):
         self.seed = p.seed if seed is None else int(seed)
         self._rng = np.random.default_rng(self.seed)
         self.codec = codec or LinkCodec()
-        self.counter_max_delta = int(counter_max_delta)
         L = p.link
         self._link_on = L.active
         tk = self.tick_at
@@ -403,8 +397,6 @@ class FaultInjector(Manipulator):
         self._reorder_prev = L.reorder_mode == "with_previous_pair"
         c = self.codec
         self._sp_ids = tuple(c.setpoint_ids)
-        self._rx_ids = frozenset(c.setpoint_ids + (c.command_id,))
-        self._own_ids = frozenset((c.status_id,) + tuple(c.feedback_ids))
         self._fmu_events = {"vehicle": [(tk(t), k) for t, k in p.vehicle.events()],
                             "platform": [(tk(t), k) for t, k in p.platform.events()]}
         self._fmu_next = {"vehicle": 0, "platform": 0}
@@ -424,12 +416,6 @@ class FaultInjector(Manipulator):
         self._held: list[tuple[int, can.Message]] = []      # delay queue (release tick, frame), FIFO
         self._reorder_held: list[can.Message] = []
         self._stuck: dict[int, int] = {}
-        # model receiver
-        self._pending: list[can.Message] = []
-        self._pending_i = 0
-        self._lost: set[int] = set()
-        self._rx_last: dict[int, int] = {}
-        self._rejected = {r: 0 for r in REJECT_REASONS}
 
     # -- time ---------------------------------------------------------------------------------
 
@@ -448,7 +434,6 @@ class FaultInjector(Manipulator):
             return
         if tick < self._tick:
             raise ValueError(f"FaultInjector: tick must not decrease, got {tick} after {self._tick}")
-        self._commit()
         self._tick = tick
         self._bus_k = 0
         self._row = None
@@ -483,7 +468,6 @@ class FaultInjector(Manipulator):
         not modified (faulted frames are new ``can.Message`` objects).
         """
         self._advance(int(tick))
-        self._commit()
         if not self._link_on:
             return list(frames)
         k = self._tick
@@ -533,7 +517,6 @@ class FaultInjector(Manipulator):
             else:                                       # the window is over: release all, in order
                 out = [f for _, f in self._held] + out
                 self._held.clear()
-        self._pending = out
         return out
 
     def bus_error(self, tick: int) -> bool:
@@ -543,8 +526,6 @@ class FaultInjector(Manipulator):
         the frame is lost.
         """
         self._advance(int(tick))
-        idx = self._pending_i
-        self._pending_i += 1
         if not self._bus_on:
             return False
         k = self._tick
@@ -555,7 +536,6 @@ class FaultInjector(Manipulator):
             fail = self._row[_COL_BUS + j % BUS_SLOTS] < self._p_bus
         if fail:
             self._counts["bus_error"] += 1
-            self._lost.add(idx)
         return fail
 
     def _stick(self, m: can.Message) -> can.Message:
@@ -601,51 +581,6 @@ class FaultInjector(Manipulator):
         a, b = pos
         out[a], out[b] = out[b], out[a]
         return out
-
-    # -- model receiver ---------------------------------------------------------------------------
-
-    def _commit(self) -> None:
-        if self._pending:
-            lost = self._lost
-            for i, m in enumerate(self._pending):
-                if i not in lost:
-                    self._receive(m)
-        self._pending = []
-        self._pending_i = 0
-        self._lost = set()
-
-    def _receive(self, m: can.Message) -> None:
-        rej = self._rejected
-        if m.is_error_frame or m.is_remote_frame or m.is_extended_id or m.is_fd:
-            rej["format"] += 1
-            return
-        fid = m.arbitration_id
-        if fid in self._own_ids:
-            return
-        if fid not in self._rx_ids:
-            rej["unknown_id"] += 1
-            return
-        data = bytes(m.data)
-        if len(data) != 8:
-            rej["length"] += 1
-            return
-        if data[0] != self.codec.crc(fid, data):
-            rej["crc"] += 1
-            return
-        counter = data[1] & 0x0F
-        last = self._rx_last.get(fid)
-        if last is not None:
-            d = (counter - last) & 0x0F
-            if d == 0:
-                rej["repeated"] += 1
-                return
-            if d > self.counter_max_delta:
-                self._rx_last[fid] = counter
-                rej["sequence"] += 1
-                return
-        self._rx_last[fid] = counter
-        if fid == self.codec.command_id and data[2] >= len(REQUESTS):
-            rej["value"] += 1
 
     # -- FMU and cueing faults ----------------------------------------------------------------
 
@@ -696,20 +631,9 @@ class FaultInjector(Manipulator):
         """Injected faults per kind (:data:`KINDS`; link kinds count frames, others events)."""
         return dict(self._counts)
 
-    def expected_rejections_by_reason(self) -> dict[str, int]:
-        """Frames a correct node rejects, per reason of ``hil.node.node.REJECT_REASONS``."""
-        self._commit()
-        return dict(self._rejected)
-
-    def expected_rejections(self) -> int:
-        """Total frames a correct node must reject (corrupted, repeated, stale counters...)."""
-        return sum(self.expected_rejections_by_reason().values())
-
     def summary(self) -> dict[str, Any]:
-        """The ``faults`` entry of summary.json: injected counts and expected rejections."""
-        by_reason = self.expected_rejections_by_reason()
-        return {"seed": self.seed, "injected": self.counts(), "expected_rejections": by_reason,
-                "expected_rejections_total": sum(by_reason.values())}
+        """The ``faults`` entry of summary.json: the seed and the injected counts per kind."""
+        return {"seed": self.seed, "injected": self.counts()}
 
 
 def _copy(m: can.Message, data: bytes | bytearray | None = None) -> can.Message:
