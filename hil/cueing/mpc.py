@@ -795,6 +795,8 @@ class _Limits:
     leg_hi: np.ndarray
     rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
     rate_max: np.ndarray        # (3,) total Euler-rate limit, rad/s
+    node_lo: np.ndarray         # (26,) hard state bounds at nodes 2..N (the Euler angles)
+    node_hi: np.ndarray
 
 
 def _limits(p: MpcParams, platform, file, key) -> _Limits:
@@ -849,10 +851,13 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
     node1_lo[M.VEL], node1_hi[M.VEL] = -vel_max[:3] + _HARD_INSET, vel_max[:3] - _HARD_INSET
     node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + _HARD_INSET, pos_max[3:] - _HARD_INSET
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
+    node_lo = np.full(M.NX, -np.inf)
+    node_hi = np.full(M.NX, np.inf)
+    node_lo[M.ANG], node_hi[M.ANG] = node1_lo[M.ANG], node1_hi[M.ANG]
     return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
                    box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
                    leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,
-                   rate_max=vel_max[3:] - _HARD_INSET)
+                   rate_max=vel_max[3:] - _HARD_INSET, node_lo=node_lo, node_hi=node_hi)
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
@@ -880,5 +885,6 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
-                    rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows])
+                    rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
+                    node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs])
     return Q.build_qp(stages, h_s, c, gw, gl), legs

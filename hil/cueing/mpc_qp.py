@@ -24,7 +24,8 @@ the group's stroke budget, set every step (:func:`qp_vectors`); angular-accelera
 the change of the total Euler rates between stages, and felt-rotation rows ``rate_lo,k <= T u_k <=
 rate_hi,k`` on the total Euler rates of every stage, set every step (the MPC bounds them below
 the canal threshold where the vehicle feels no rotation). Bounds: hard input limits, hard position,
-velocity and angle limits at node 1, slacks >= 0. Only ``c`` (references, previous input), ``b``
+velocity and angle limits at node 1, hard angle limits at every later node (a plan that tracks a
+large rotation drives into the soft angle limits otherwise, from where it cannot stop), slacks >= 0. Only ``c`` (references, previous input), ``b``
 (initial state) and ``h_l``/``h_u`` (previous rates, leg budgets, felt-rate bounds) change from step to step.
 """
 
@@ -53,6 +54,8 @@ class QpLimits:
     rate_t: np.ndarray          # (nr, nu) total Euler rates of the group's inputs
     rate_step_max: np.ndarray   # (nr,) angular acceleration limit, rad/s^2
     rate_abs_max: np.ndarray | None = None  # (nr,) default bound of the felt-rate rows |T u_k|, rad/s
+    node_lo: np.ndarray | None = None       # (nx,) hard state bounds at nodes 2..N (None: free)
+    node_hi: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -215,6 +218,11 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     x_u = np.full(nvar, np.inf)
     x_l[ix(1):ix(1) + nx] = limits.node1_lo
     x_u[ix(1):ix(1) + nx] = limits.node1_hi
+    for k in range(2, n + 1):
+        if limits.node_lo is not None:
+            x_l[ix(k):ix(k) + nx] = limits.node_lo
+        if limits.node_hi is not None:
+            x_u[ix(k):ix(k) + nx] = limits.node_hi
     for k in range(n):
         x_l[iu(k):iu(k) + nu] = limits.u_lo
         x_u[iu(k):iu(k) + nu] = limits.u_hi
