@@ -1,5 +1,7 @@
 """Reference predictors of the MPC: hold, oracle, and the vehicle-driver vestibular filter."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -102,7 +104,7 @@ def _cornering(vx=20.0, delta=0.02, r=None, fy=None):
 
 def test_bicycle_hold_converges_to_the_steady_state_cornering_of_the_linear_model():
     p = BicycleParams.from_vehicle_fmu_defaults()
-    out = predict_inputs("bicycle_hold", _cornering(), GRID, 0.01, 9.81)
+    out = predict_inputs("bicycle_hold", _cornering(), GRID, 0.01, 9.81, bicycle_blend_s=math.inf)
     gain = steady_state_yaw_rate_gain(p, 20.0)
     assert out[-1, 2] == pytest.approx(0.02 * gain, rel=1e-6)          # r -> δ v/(L + K v²)
     assert out[-1, 4] == pytest.approx(20.0 * 0.02 * gain, rel=1e-6)   # a_y -> v r
@@ -113,21 +115,22 @@ def test_bicycle_hold_converges_to_the_steady_state_cornering_of_the_linear_mode
 
 def test_bicycle_ramp_extrapolates_the_steering_rate():
     now, before = _cornering(delta=0.02), _cornering(delta=0.019)
-    hold = predict_inputs("bicycle_hold", now, GRID, 0.01, 9.81)
-    ramp = predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, previous=before)
+    hold = predict_inputs("bicycle_hold", now, GRID, 0.01, 9.81, bicycle_blend_s=math.inf)
+    ramp = predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, previous=before, bicycle_blend_s=math.inf)
     assert np.all(np.diff(ramp[:, 2]) > 0)                    # 0.1 rad/s more steer every second
     assert ramp[-1, 2] > 5 * hold[-1, 2]
     # without a previous sample the ramp has no rate: it is the held prediction
-    assert np.allclose(predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81), hold)
+    assert np.allclose(predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, bicycle_blend_s=math.inf), hold)
 
 
-def test_bicycle_methods_hold_without_vehicle_states_or_at_standstill():
+def test_bicycle_methods_hold_at_standstill_and_refuse_without_vehicle_states():
     tel = VehicleMotion(np.array([0.5, 1.0, -9.81]), np.array([0.0, 0.0, 0.1]))   # telemetry: no v, δ
     slow = _cornering(vx=0.5)
-    for m in (tel, slow):
-        for method in ("bicycle_hold", "bicycle_ramp"):
-            assert np.allclose(predict_inputs(method, m, GRID, 0.01, 9.81),
-                               predict_inputs("hold", m, GRID, 0.01, 9.81))
+    for method in ("bicycle_hold", "bicycle_ramp"):
+        assert np.allclose(predict_inputs(method, slow, GRID, 0.01, 9.81),
+                           predict_inputs("hold", slow, GRID, 0.01, 9.81))
+        with pytest.raises(CueingError, match="road-wheel angle"):
+            predict_inputs(method, tel, GRID, 0.01, 9.81)
 
 
 def test_stacked_outputs_equal_stage_by_stage_simulation():
@@ -147,3 +150,83 @@ def test_stacked_outputs_equal_stage_by_stage_simulation():
     # one input held over every stage (the "hold" references): the same outputs
     np.testing.assert_allclose(ref.outputs_held(inputs[0]), ref.outputs(np.tile(inputs[0], (len(h), 1))),
                                rtol=1e-12, atol=1e-14)
+
+
+# --- preview requirements: clear errors before a run, never a silent fallback ------------------
+def test_check_preview_rejects_what_a_scenario_cannot_give():
+    import hil.cueing
+    from hil.errors import ConfigError
+    from hil.platform.kinematics import load_platform
+    from hil.scenario.scenarios import load_scenario
+
+    cfg = load_platform()
+    path = load_scenario("double_lane_change")
+    tele = load_scenario("telemetry_replay")
+    algo = {r: hil.cueing.create("mpc", {"reference": r, "grid": [[3, 0.01], [2, 0.05]]}, cfg, 0.01)
+            for r in ("hold", "oracle", "road", "bicycle_hold")}
+    hil.cueing.check_preview(algo["hold"], path)
+    hil.cueing.check_preview(algo["road"], path)
+    hil.cueing.check_preview(algo["oracle"], tele)
+    hil.cueing.check_preview(algo["bicycle_hold"], path)
+    with pytest.raises(ConfigError, match=r"cueing\.mpc\.reference.*oracle.*hold, bicycle_hold, bicycle_ramp, road"):
+        hil.cueing.check_preview(algo["oracle"], path)
+    with pytest.raises(ConfigError, match="road look-ahead"):
+        hil.cueing.check_preview(algo["road"], tele)
+    with pytest.raises(ConfigError, match="road-wheel angle"):
+        hil.cueing.check_preview(algo["bicycle_hold"], tele)
+    # washouts need nothing
+    hil.cueing.check_preview(hil.cueing.create("washout", {}, cfg, 0.01), tele)
+
+
+def test_scenario_preview_gives_the_true_future_or_the_road_ahead():
+    import hil.cueing
+    from hil.platform.kinematics import load_platform
+    from hil.scenario.scenarios import load_scenario
+
+    cfg = load_platform()
+    tele = load_scenario("telemetry_replay")
+    oracle = hil.cueing.create("mpc", {"reference": "oracle", "grid": [[3, 0.01], [2, 0.05]]}, cfg, 0.01)
+    prev = hil.cueing.scenario_preview(oracle, tele, 2.0)
+    assert len(prev) == oracle.preview_steps
+    np.testing.assert_allclose(prev[4].specific_force_mps2, tele.motion_at(2.05).specific_force_mps2)
+    sp = oracle.step(tele.motion_at(2.0), prev)
+    assert sp.status == "ok"
+    path = load_scenario("double_lane_change")
+    road = hil.cueing.create("mpc", {"reference": "road", "grid": [[3, 0.01], [2, 0.05]]}, cfg, 0.01)
+    ahead = hil.cueing.scenario_preview(road, path, 0.0, s_m=0.0, speed_mps=path.initial_speed_mps)
+    assert len(ahead) == road.preview_steps
+    assert road.step(ahead[0], ahead).status == "ok"
+
+
+def test_road_preview_is_the_point_mass_on_a_circle():
+    """Independent check: on a circle of radius R at constant planned speed v the road look-ahead
+    gives yaw rate v/R and lateral specific force v^2/R (right turn positive)."""
+    from hil.scenario.driver import Path, SpeedProfile
+    from hil.scenario.lookahead import road_preview
+
+    r_m, v = 50.0, 12.0
+    th = np.linspace(0.0, 1.5 * np.pi, 2000)
+    # clockwise seen from above in (x north, y east): a right turn
+    path = Path(r_m * np.sin(th), r_m * (1.0 - np.cos(th)))
+    out = road_preview(path, SpeedProfile.constant(v), 20.0, v, 100, 0.01)
+    assert out[50].angular_velocity_radps[2] == pytest.approx(v / r_m, rel=0.02)
+    assert out[50].specific_force_mps2[1] == pytest.approx(v * v / r_m, rel=0.02)
+    assert out[50].specific_force_mps2[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_bicycle_methods_need_the_road_wheel_angle_and_stay_near_hold():
+    from hil.cueing.base import VehicleMotion
+    from hil.errors import CueingError
+
+    h = np.array([0.01] * 3 + [0.36] * 6)
+    m = VehicleMotion(np.array([0.0, 1.0, -9.81]), np.array([0.0, 0.0, 0.1]))
+    with pytest.raises(CueingError, match="road-wheel angle"):
+        R.predict_inputs("bicycle_hold", m, h, 0.01, 9.81)
+    m2 = VehicleMotion(np.array([0.0, 1.0, -9.81]), np.array([0.0, 0.0, 0.1]),
+                       velocity_mps=np.array([15.0, 0.0]), road_wheel_angle_rad=0.05)
+    held = R.predict_inputs("hold", m2, h, 0.01, 9.81)
+    ramp = R.predict_inputs("bicycle_ramp", m2, h, 0.01, 9.81, previous=VehicleMotion(
+        m2.specific_force_mps2, m2.angular_velocity_radps, velocity_mps=m2.velocity_mps,
+        road_wheel_angle_rad=0.0))
+    # blended back towards hold: by the end of the horizon the prediction is the held motion again
+    assert np.abs(ramp[-1] - held[-1]).max() < 0.05 * np.abs(ramp - held).max() + 1e-12

@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                 "hil.analysis.regress:main"),
     "check-fmu": ("check that an FMU can fill a role: hil check-fmu FILE --role vehicle|platform",
                   "hil.fmi.check:main"),
+    "bound": ("the offline optimum of a drive and each algorithm's gap to it: hil bound SCENARIO",
+              "hil.cli.bound:main"),
     "platform-node": ("run the platform node (and platform FMU) as its own process on a CAN bus",
                       "hil.cli.node:main"),
 }

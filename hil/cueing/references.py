@@ -49,6 +49,8 @@ NEEDS = {"hold": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle
 ROAD_BLEND_S = 0.3
 #: Time constant of the blend of the bicycle predictions back towards the held motion, s.
 BICYCLE_BLEND_S = 0.4
+#: ``"bicycle_ramp"`` extrapolates the steering rate over this long at most, then holds the angle, s.
+BICYCLE_RAMP_MAX_S = 0.5
 
 
 def vestibular_input(motion: VehicleMotion, g_mps2: float) -> np.ndarray:
@@ -75,7 +77,8 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
 
 def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: float, g_mps2: float, *,
                    preview: Sequence[VehicleMotion] | None = None,
-                   previous: VehicleMotion | None = None, bicycle=None) -> np.ndarray:
+                   previous: VehicleMotion | None = None, bicycle=None,
+                   bicycle_blend_s: float = BICYCLE_BLEND_S) -> np.ndarray:
     """Vehicle vestibular inputs held over each stage, (N, 6) (see the module docstring).
 
     Parameters
@@ -86,6 +89,8 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     preview : future motions at the cueing period (``"oracle"`` only; required there).
     previous : the motion one period ago (``"bicycle_ramp"``; None: no extrapolation).
     bicycle : :class:`hil.scenario.bicycle.BicycleParams` for the bicycle methods.
+    bicycle_blend_s : time constant of the bicycle predictions' blend back to hold, s
+        (``math.inf``: the unblended linear model).
     """
     n = len(h_s)
     u0 = vestibular_input(motion, g_mps2)
@@ -111,7 +116,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
             out = w * (u0 - out[0]) + out
         return out
     if method in ("bicycle_hold", "bicycle_ramp"):
-        return _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle)
+        return _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle, bicycle_blend_s)
     raise CueingError(f"reference: expected one of {', '.join(METHODS)}, found {method!r}")
 
 
@@ -119,7 +124,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
 BICYCLE_MIN_SPEED_MPS = 2.0
 
 
-def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.ndarray:
+def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle, blend_s=BICYCLE_BLEND_S) -> np.ndarray:
     """Seed methods 2 and 3 with the linear bicycle model at the current forward speed.
 
     The lateral/yaw model (:func:`hil.scenario.bicycle.lateral_state_space`, states v_y and r, input the
@@ -130,7 +135,8 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
     simplifications (CoG instead of head, no roll) do not bias the reference. The longitudinal
     specific force is held (slip ratios held: the model's f_x is constant) and the channels the
     model cannot predict (roll and pitch rate, f_z) are held. The predicted changes are weighted
-    by ``exp(-t / BICYCLE_BLEND_S)`` (blend back to hold). A motion sample without the needed
+    by ``exp(-t / BICYCLE_BLEND_S)`` (blend back to hold) and the steering rate of
+    ``"bicycle_ramp"`` is extrapolated over :data:`BICYCLE_RAMP_MAX_S` at most. A motion sample without the needed
     signals (velocity, road-wheel angle) is a :class:`CueingError` (:func:`check_method` rejects
     such scenarios before a run); below :data:`BICYCLE_MIN_SPEED_MPS` the inputs are held (the
     model's 1/v_x terms).
@@ -169,10 +175,12 @@ def _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle) -> np.
     cache: dict[float, np.ndarray] = {}
     for k in range(n):
         ay, r = outputs(z)
-        w = math.exp(-t_k / BICYCLE_BLEND_S)  # back towards hold over the horizon
+        w = math.exp(-t_k / blend_s)          # back towards hold over the horizon
         out[k, 2] = u0[2] + w * (r - r0)          # yaw rate
         out[k, 4] = u0[4] + w * (ay - ay0)        # lateral specific force
         t_k += float(h_s[k])
+        if t_k >= BICYCLE_RAMP_MAX_S:
+            z[3] = 0.0                        # the steering rate is extrapolated this long only
         key = round(float(h_s[k]), 12)
         phi = cache.get(key)
         if phi is None:
