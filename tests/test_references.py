@@ -117,8 +117,8 @@ def test_bicycle_ramp_extrapolates_the_steering_rate():
     now, before = _cornering(delta=0.02), _cornering(delta=0.019)
     hold = predict_inputs("bicycle_hold", now, GRID, 0.01, 9.81, bicycle_blend_s=math.inf)
     ramp = predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, previous=before, bicycle_blend_s=math.inf)
-    assert np.all(np.diff(ramp[:, 2]) > 0)                    # 0.1 rad/s more steer every second
-    assert ramp[-1, 2] > 5 * hold[-1, 2]
+    assert np.all(np.diff(ramp[:20, 2]) > 0)                  # 0.1 rad/s more steer every second...
+    assert ramp[-1, 2] > 2 * hold[-1, 2]                      # ...for R.BICYCLE_RAMP_MAX_S: 0.07 rad in all
     # without a previous sample the ramp has no rate: it is the held prediction
     assert np.allclose(predict_inputs("bicycle_ramp", now, GRID, 0.01, 9.81, bicycle_blend_s=math.inf), hold)
 
