@@ -52,20 +52,26 @@ def main(argv: list[str] | None = None) -> int:
                     help="OSQP eps_abs = eps_rel (ADMM needs far tighter settings than PIQP's "
                          "1e-6 to reach the same objective; the relative difference is reported)")
     ap.add_argument("--json", dest="json_path")
+    ap.add_argument("--grid", default=None,
+                    help="horizon grid COUNTxSTAGE_S,... (default: the MPC's default, >= 3 s)")
+    ap.add_argument("--no-piqp-only", action="store_true", help="skip the hot_start = false run")
     args = ap.parse_args(argv)
 
     threadpool_limits(limits=1, user_api="blas")
+    extra = {}
+    if args.grid:
+        extra["grid"] = [[int(c), float(h)] for c, _, h in (part.partition("x") for part in args.grid.split(","))]
     man = manoeuvres.manoeuvre(args.manoeuvre, 0.01)
     n = len(man.t_s) if args.steps <= 0 else min(args.steps, len(man.t_s))
     motions = [VehicleMotion(man.f_mps2[k], man.omega_radps[k]) for k in range(n)]
     # PIQP alone first (its timings), then the default MPC with the hot start (its QPs kept)
-    piqp_only = create({"hot_start": False}, None, 0.01)
+    piqp_only = create({"hot_start": False, **extra}, None, 0.01)
     piqp_step_s, piqp_qp_s = [], []
     for m in motions:
         spt = piqp_only.step(m)
         piqp_step_s.append(spt.solve_time_s)
         piqp_qp_s.append(piqp_only.last_qp_time_s)
-    mpc = create({}, None, 0.01)
+    mpc = create(dict(extra), None, 0.01)
     step_s, qp_s, vectors, constants = [], [], [], []
     for m in motions:
         spt = mpc.step(m)
@@ -73,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         qp_s.append(mpc.last_qp_time_s)
     qp_ms, step_ms = np.array(qp_s) * 1e3, np.array(step_s) * 1e3
     # the QP vectors of the same run, recomputed (outside the timing) for the cross-check
-    check = create({}, None, 0.01)
+    check = create(dict(extra), None, 0.01)
     for m in motions:
         check.step(m)
         vectors.append([sub.last_vectors for sub in check.subproblems])

@@ -1,4 +1,4 @@
-"""MPC motion cueing on PIQP (DESIGN.md §3.4, seed §2.7): vehicle motion in, platform setpoint out.
+"""MPC motion cueing on PIQP (Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*, Chalmers, 2009, §2.7): vehicle motion in, platform setpoint out.
 
 Data flow of one :meth:`MpcCueing.step` (every ``dt_s``)::
 
@@ -88,12 +88,13 @@ class MpcParams:
     """
 
     #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
-    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 4 x 360 ms
-    #: = 2.02 s in 12 stages: fine where the first moves are decided, coarse for the wash-back.
-    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (4, 0.36))
+    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms
+    #: = 3.08 s in 13 stages: fine where the first moves are decided, coarse for the wash-back and
+    #: the preview of the next seconds (``"road"``, ``"oracle"``).
+    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (5, 0.5))
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
-    #: Reference method (seed §2.2).
+    #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
     reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
@@ -539,7 +540,7 @@ class MpcCueing:
 
         The linear tracking cost would penalise any felt platform rate where the vehicle feels
         none, though a rate below the canal threshold is not perceived (the dead zone of the
-        perception model, seed §2.5, that the linear plant lacks); it would then forbid the tilt
+        perception model, Augusto & Loureiro 2009, §2.5, that the linear plant lacks); it would then forbid the tilt
         coordination that the felt-rate bound already keeps imperceptible. Where the vehicle's
         felt rate is below the threshold, the reference becomes the felt rate the last accepted
         plan predicts for that node, clipped to ``felt_rate_max_radps``: sub-threshold felt

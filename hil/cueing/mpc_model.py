@@ -1,13 +1,13 @@
 """Plant and reference models of the MPC cueing algorithm (pure functions returning matrices).
 
-The plant (DESIGN.md §3.4, seed §2.4.3, §2.6) is the *linear* vestibular model of the driver on
+The plant (Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*, Chalmers, 2009, §2.4.3, §2.6) is the *linear* vestibular model of the driver on
 the platform, extended by tilt-coordination and constraint-monitoring states::
 
     state  x = [ x_scc (9) | x_oto (6) | phi_t, theta_t (2) | p (3) | v (3) | phi, theta, psi (3) ]
     input  u = [ a_x, a_y, a_z (3) | w_roll_r, w_pitch_r, w_yaw (3) | w_roll_t, w_pitch_t (2) ]
     output y = [ felt angular rate (3) | felt specific force (3) ]
 
-* ``x_scc``: one 3-state canal model per axis (seed eq. 2.38) driven by the platform's *total*
+* ``x_scc``: one 3-state canal model per axis (Augusto & Loureiro 2009, eq. 2.38) driven by the platform's *total*
   angular rate, rotation cue plus tilt-coordination rate (Euler rates = angular rates, eq. 2.35):
   the canal feels their sum. A sub-threshold tilt rate alone is not felt (the dead zone the linear
   model lacks), but added to a rotation cue it is; the MPC bounds the total rate below the canal
@@ -17,7 +17,7 @@ the platform, extended by tilt-coordination and constraint-monitoring states::
   f = H [phi theta psi a]^T (eq. 2.50), i.e. f_x = a_x + g theta, f_y = a_y - g phi, f_z = a_z (the
   constant -g of f_z is dropped: references are deviations from f = (0, 0, -g)).
 * ``phi_t, theta_t``: tilt-coordination angles, the integral of the tilt rates (the "three extra
-  states" of seed §2.6.2 that make Euler-angle *rates* inputs are here the total angles below).
+  states" of Augusto & Loureiro 2009, §2.6.2 that make Euler-angle *rates* inputs are here the total angles below).
 * ``p, v``: platform position and velocity (inertial axes), the integrals of ``a``.
 * ``phi, theta, psi``: total platform Euler angles, the integral of rotation + tilt rates.
 
@@ -171,8 +171,8 @@ def plant_matrices(canals: Sequence[Matrices], otoliths: Sequence[Matrices],
 
     Parameters
     ----------
-    canals, otoliths : three ``(A, B, C, D)`` each, per axis x, y, z (seed eq. 2.38 and 2.47).
-    tilt_h : (3, 6) matrix H of seed eq. 2.50, f = H @ [phi, theta, psi, a_x, a_y, a_z] in m/s^2.
+    canals, otoliths : three ``(A, B, C, D)`` each, per axis x, y, z (Augusto & Loureiro 2009, eq. 2.38 and 2.47).
+    tilt_h : (3, 6) matrix H of Augusto & Loureiro 2009, eq. 2.50, f = H @ [phi, theta, psi, a_x, a_y, a_z] in m/s^2.
 
     Returns
     -------

@@ -1,12 +1,12 @@
-"""Reference predictors of the MPC (seed §2.2): the vehicle's felt motion over the horizon.
+"""Reference predictors of the MPC (Augusto & Loureiro 2009, §2.2): the vehicle's felt motion over the horizon.
 
-Two steps (seed §2.2 a–c):
+Two steps (Augusto & Loureiro 2009, §2.2 a–c):
 
 1. :func:`predict_inputs` predicts the vehicle's vestibular inputs ``[w (3) rad/s | f + (0, 0, g)
    (3) m/s^2]`` held over each stage of the (non-uniform) horizon grid, by one of four methods:
 
-   * ``"hold"`` (seed method 1, default): the current angular velocity and specific force held;
-   * ``"bicycle_hold"`` (method 2): the linear bicycle model (seed eq. 2.11, :mod:`hil.scenario.bicycle`)
+   * ``"hold"`` (Augusto & Loureiro 2009, method 1; default): the current angular velocity and specific force held;
+   * ``"bicycle_hold"`` (method 2): the linear bicycle model (Augusto & Loureiro 2009, eq. 2.11, :mod:`hil.scenario.bicycle`)
      simulated with its current inputs held; it predicts f_x, f_y and the yaw rate, the other
      channels (roll/pitch rate, f_z), which it cannot predict, are held;
    * ``"bicycle_ramp"`` (method 3): as method 2 with the inputs extrapolated at their current rate

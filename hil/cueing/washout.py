@@ -1,4 +1,4 @@
-"""Classical washout motion cueing (seed §2.1; Reid & Nahon structure; DESIGN.md §3.4).
+"""Classical washout motion cueing (Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*, Chalmers, 2009, §2.1; Reid & Nahon structure).
 
 Data flow per cueing period (all filters per axis, discretised exactly with ZOH)::
 
@@ -13,7 +13,7 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
   3rd-order high-pass with double integration gives position ``s/((s²+2ζωn s+ωn²)(s+ωb))``,
   which has zero DC gain: a sustained acceleration washes the platform back to neutral.
 * The tilt channel renders the sustained part by gravity: pitch θ > 0 gives f_x = +g sin θ and
-  roll φ > 0 gives f_y = −g cos θ sin φ (seed eq. 2.28). Its rate is limited (default 3 °/s,
+  roll φ > 0 gives f_y = −g cos θ sin φ (Augusto & Loureiro 2009, eq. 2.28). Its rate is limited (default 3 °/s,
   below the tilt-rate perception threshold, Groen & Bles) so tilting is not felt as rotation.
 * The rotational channel's angle ``s/(s²+2ζr ωr s+ωr²)·ω`` also has zero DC gain.
 * Angular accelerations are backward differences of the rates (the 2nd-order rotational
