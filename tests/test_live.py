@@ -244,3 +244,43 @@ def test_other_host_needs_the_token(browser):
         assert page.evaluate(f"() => {_model('hexapod_legs')}") is None
         _wait_doc(page, f"http://127.0.0.1:{server.port}/?token={server.token}")
         page.close()
+
+
+def test_hil_run_live_on_the_double_lane_change_and_park_from_the_page(browser, tmp_path):
+    """The real bench with --live (paced in real time): the page shows the hexapod and a moving
+    plot; Park on the page goes as a Command frame over the bus, the node parks, and the summary
+    lists the operator command."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--live", "--port", "0", "--no-progress",
+                             "--set", "run.duration_s=120", "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        line = ""
+        for _ in range(200):                        # set-up (FMUs, MPC) prints the URL first
+            line = proc.stdout.readline()
+            if "live console at" in line or not line:
+                break
+        assert "live console at http://127.0.0.1:" in line, line
+        url = line.split(" at ", 1)[1].strip()
+        page = browser.new_page(viewport={"width": 1250, "height": 720})
+        _wait_doc(page, url)
+        page.wait_for_function(f"() => {_model('felt_f_x')}.data.t.length > 0", timeout=30000)
+        t_a = page.evaluate(f"() => {_model('felt_f_x')}.data.t.slice(-1)[0]")
+        page.wait_for_function(f"() => {_model('felt_f_x')}.data.t.slice(-1)[0] > {t_a} + 0.3", timeout=30000)
+        png = page.screenshot(path=str(_shot_dir(tmp_path) / "hil_run_live.png"))
+        assert _painted(png, _box(page, "hexapod")) > 2000
+        assert _painted(png, _box(page, "felt_f_x")) > 500
+        page.get_by_role("button", name="Park").click()
+        page.close()
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [c["command"] for c in summary["operator_commands"]] == ["park"], rest
+    assert summary["platform_node"]["final_state"] == "parked"
+    # the run ended on the operator's park, well before its 120 s
+    assert summary["status"] == "completed" and "operator park" in summary["reason"], summary["reason"]
+    assert summary["sim_time_s"] < 100
+    assert summary["metrics"]["limit_violations"] == 0

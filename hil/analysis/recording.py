@@ -145,6 +145,11 @@ class TraceRecorder(Observer):
             self._refuse_existing()
 
     @property
+    def written(self) -> int:
+        """Rows written to the file so far (their derived columns are filled)."""
+        return self._written
+
+    @property
     def data(self) -> np.ndarray:
         """The recorded rows, (rows, columns) (derived columns filled up to the last write)."""
         return self._block[:self.rows]

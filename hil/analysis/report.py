@@ -100,6 +100,14 @@ def _solve_times(run_dir: Path, cols: dict) -> np.ndarray | None:
 
 
 def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
+    mf4 = path.with_suffix(".mf4")
+    if not path.exists() and mf4.exists():       # [run] trace_format = "mf4"
+        from hil.analysis.mdf import read_trace_mf4
+        try:
+            names, _units, data = read_trace_mf4(mf4)
+        except HilError as exc:
+            raise ReportError(str(exc)) from None
+        return list(names), data
     try:
         from hil.analysis.recording import read_trace
     except ImportError:  # pragma: no cover - recording is part of hil
@@ -332,13 +340,13 @@ _CSS = ("body{font-family:sans-serif;max-width:980px;margin:1em auto;color:#222}
 def write_report(run_dir: str | Path) -> Path:
     """Write ``run_dir/report.html`` and ``run_dir/report/*.png``; returns the HTML path.
 
-    Raises :class:`ReportError` when ``run_dir/trace.csv`` is missing or unreadable (a missing
-    ``summary.json`` is reported on the page, not raised).
+    Raises :class:`ReportError` when the trace (``run_dir/trace.csv``, else ``trace.mf4``) is
+    missing or unreadable (a missing ``summary.json`` is reported on the page, not raised).
     """
     run_dir = Path(run_dir)
     trace = run_dir / "trace.csv"
-    if not trace.exists():
-        raise ReportError(f"{trace}: no trace in the run folder")
+    if not trace.exists() and not trace.with_suffix(".mf4").exists():
+        raise ReportError(f"{trace}: no trace in the run folder (no trace.csv or trace.mf4)")
     names, data = _read_trace(trace)
     summary = _read_summary(run_dir / "summary.json")
     cols = {n: data[:, i] for i, n in enumerate(names)}

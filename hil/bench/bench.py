@@ -25,6 +25,7 @@ from hil.analysis.recording import TraceRecorder
 from hil.bench import summary as S
 from hil.bench.builder import Parts, build, graph
 from hil.bench.builder import fmu_file, open_platform_slave, open_vehicle_slave  # noqa: F401 (public)
+from hil.bench.live import LIVE_FLUSH_ROWS, LiveObserver
 from hil.bench.trace import HeadSamples, felt_deriver, trace_signals
 from hil.config.bench import BenchConfig
 from hil.cosim.master import AsFastAsPossible, Execution, Observer, RealTime
@@ -93,6 +94,9 @@ class Bench:
     def __init__(self, cfg: BenchConfig, *, progress: bool = False):
         self.cfg = cfg
         self.progress = progress
+        #: ``(snapshot, inbox)`` of a live console (``hil run --live``), set before :meth:`run`.
+        self.live: tuple | None = None
+        self._live_observer = None
         self.parts: Parts = build(cfg)       # config and FMU errors surface here, before any folder
         self.scenario = self.parts.scenario
         self.execution: Execution | None = None
@@ -132,9 +136,13 @@ class Bench:
             head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
             recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks,
                                      capacity=p.n_ticks // p.rec_ticks + 2,
-                                     derive=felt_deriver(names, head, p.rec_ticks))
+                                     derive=felt_deriver(names, head, p.rec_ticks),
+                                     **({"flush_every": LIVE_FLUSH_ROWS} if self.live else {}))
             ex.add_observer(head)              # before the recorder: it reads the samples
             ex.add_observer(recorder)
+            if self.live:
+                self._live_observer = LiveObserver(p, recorder, *self.live)
+                ex.add_observer(self._live_observer)
             if self.progress:
                 ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
             result = ex.run(p.n_ticks)
@@ -146,6 +154,8 @@ class Bench:
             if recorder is not None:
                 recorder.close()
             p.close()
+        if recorder is not None and cfg.run.trace_format != "csv":
+            self._write_mf4(run_dir, recorder)
         if result is not None:
             summary = self._summary(run_dir, result, recorder)
         else:
@@ -161,6 +171,20 @@ class Bench:
             summary.setdefault("warnings", []).append(f"report not written: {exc}")
             S.write_json(run_dir / "summary.json", summary)
         return summary
+
+    def _write_mf4(self, run_dir: Path, recorder: TraceRecorder) -> None:
+        """``trace.mf4`` from the recorded block (``trace_format`` mf4 or both); for mf4 alone the
+        CSV written during the run (the crash-safe copy) is removed once the MDF4 file exists."""
+        from hil.analysis.mdf import write_trace_mf4
+
+        cfg = self.cfg
+        write_trace_mf4(run_dir / "trace.mf4", recorder.names, recorder.units, recorder.data,
+                        metadata={"config_hash": cfg.digest(), "scenario": self.scenario.name,
+                                  "algorithm": cfg.cueing.algorithm, "config_file": cfg.source,
+                                  "versions": S.versions()})
+        if cfg.run.trace_format == "mf4":
+            recorder.path.unlink()
+            recorder.units_path.unlink()
 
     def _summary(self, run_dir: Path, result, recorder: TraceRecorder) -> dict[str, Any]:
         cfg, p = self.cfg, self.parts
@@ -198,12 +222,21 @@ class Bench:
             summary["safe_stop"] = dict(p.supervisor.safe_stop)
         if p.injector is not None:
             summary["faults"] = p.injector.summary()
+        if self._live_observer is not None:
+            summary["operator_commands"] = list(self._live_observer.commands)
         summary["master"] = result.summary()
         if cfg.run.realtime:
             summary["realtime"] = S.realtime_summary(summary["master"])
         summary["limits"] = {"pos_min": p.platform_cfg.pos_min, "pos_max": p.platform_cfg.pos_max,
                              "len_min_m": p.platform_cfg.len_min_m, "len_max_m": p.platform_cfg.len_max_m}
         return summary
+
+    def trace_columns(self) -> tuple[list[str], list[str]]:
+        """The trace's column names and units (``time_s`` first), known before the run."""
+        signals = trace_signals(self.parts.state, telemetry=self.parts.telemetry)
+        names = ["time_s"] + [n for names, _u, _g in signals for n in names]
+        units = ["s"] + [u for _n, units, _g in signals for u in units]
+        return names, units
 
     def close(self) -> None:
         self.parts.close()

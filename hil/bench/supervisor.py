@@ -93,13 +93,29 @@ class SafetySupervisor:
         self.state.freeze(tick)
         self.state.commands.append("park")
 
+    def operator_stop(self, command: str, tick: int, t_s: float) -> None:
+        """An operator's Park or E-stop (the live console): the same stop, commanded by a person.
+
+        The setpoint stream freezes, the command goes to the node as its ``Command`` frame, and the
+        run ends (``completed``) once the node reports ``parked`` (after an E-stop: ``fault``, the
+        node's latched e-stop state, or ``parked``)."""
+        if self.safe_stop is not None:
+            self.state.commands.append(command)     # e.g. an E-stop during a park: sent all the same
+            return
+        self.safe_stop = {"tick": tick, "t_s": t_s, "reason": f"operator {command} from the live console",
+                          "operator": command}
+        self.state.freeze(tick)
+        self.state.commands.append(command)
+
     def watch(self, t_s: float, node_state: str) -> None:
         """During a safe stop: end the run once parked, or after the timeout."""
         stop = self.safe_stop
         if stop is None or self.request_stop is None:
             return
-        if node_state == "parked":
-            self.request_stop(f"{stop['reason']}; platform parked at t = {t_s:.3f} s", failed=True)
+        operator = stop.get("operator")
+        if node_state == "parked" or (operator == "estop" and node_state == "fault"):
+            self.request_stop(f"{stop['reason']}; platform {node_state} at t = {t_s:.3f} s",
+                              failed=operator is None)
         elif t_s - stop["t_s"] > self.SAFE_STOP_TIMEOUT_S:
             self.request_stop(f"{stop['reason']}; the platform did NOT report parked within "
                               f"{self.SAFE_STOP_TIMEOUT_S} s (node state {node_state})", failed=True)

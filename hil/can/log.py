@@ -19,11 +19,17 @@ __all__ = ["open_log"]
 def open_log(log_path: str | Path) -> can.Listener:
     """A python-can writer for ``log_path`` (format from the suffix), ready for frames.
 
+    ``.mf4`` is written by :class:`hil.can.mdf_log.MdfCanLog` (an ASAM MDF4 bus-logging file that
+    asammdf's ``extract_bus_logging`` decodes with the DBC); every other suffix by ``can.Logger``.
+
     Raises
     ------
     ConfigError
         The suffix names no python-can writer, or the file cannot be created.
     """
+    if Path(log_path).suffix.lower() == ".mf4":
+        from hil.can.mdf_log import MdfCanLog     # asammdf's bus-logging layout, sim-time stamps
+        return MdfCanLog(log_path)
     try:
         return can.Logger(str(log_path))
     except ValueError as exc:

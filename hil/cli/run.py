@@ -18,16 +18,57 @@ def main_run(argv: list[str]) -> int:
     parser.add_argument("--out", help="run folder to create (must not exist or be empty); default runs/<stamp>")
     parser.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
+    parser.add_argument("--live", action="store_true",
+                        help="serve the live console (3-D hexapod, legs, felt signals, status, Park and E-stop) "
+                             "while the run goes on; implies --realtime")
+    parser.add_argument("--port", type=int, default=8050, help="--live: TCP port (default 8050; 0 = any free port)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="--live: listen address (default 127.0.0.1 only; any other needs the printed one-time token)")
     args = parser.parse_args(argv)
 
     from hil.bench.bench import run_bench
     from hil.config.bench import load_bench_config
 
-    sets = list(args.sets) + (["run.realtime=true"] if args.realtime else [])
+    live = args.live
+    sets = list(args.sets) + (["run.realtime=true"] if args.realtime or live else [])
     cfg = load_bench_config(args.config, sets, params=args.params)
-    run_dir, summary = run_bench(cfg, args.out, progress=not args.no_progress and sys.stderr.isatty())
+    progress = not args.no_progress and sys.stderr.isatty()
+    if live:
+        run_dir, summary = _run_live(cfg, args.out, args.host, args.port, progress)
+    else:
+        run_dir, summary = run_bench(cfg, args.out, progress=progress)
     print_run(run_dir, summary)
     return 0 if summary["status"] == "completed" else 1
+
+
+def _run_live(cfg, out, host: str, port: int, progress: bool):
+    """The run with the live console served beside it (the page reads a snapshot in its own thread)."""
+    from hil.bench.bench import Bench, new_run_dir
+    from hil.live.page import LivePage
+    from hil.live.server import LiveServer
+    from hil.live.snapshot import CommandInbox, LiveSnapshot
+
+    bench = Bench(cfg, progress=progress)
+    try:
+        run_dir = new_run_dir(cfg, out)
+        names, units = bench.trace_columns()
+        snapshot, inbox = LiveSnapshot(names, 2048, units), CommandInbox()
+        platform_cfg = bench.parts.platform_cfg
+        title = f"hil run --live: {bench.scenario.name}, {cfg.cueing.algorithm}"
+        server = LiveServer(lambda: LivePage(platform_cfg, snapshot=snapshot, inbox=inbox, title=title),
+                            host=host, port=port).start()
+    except BaseException:
+        bench.close()
+        raise
+    print(f"hil run: live console at {server.url}", flush=True)
+    if server.token:
+        print(f"hil run: one-time token {server.token} (required from other machines)", flush=True)
+    bench.live = (snapshot, inbox)
+    try:
+        summary = bench.run(run_dir)
+    finally:
+        server.stop()
+    return run_dir, summary
 
 
 def _num(value, fmt: str, missing: str = "n/a") -> str:

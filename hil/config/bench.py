@@ -46,6 +46,9 @@ class RunParams:
     #: Snapshot each FMU's state before every step so that a real ``Discard`` can be rolled back
     #: and retried (costs a get/free of the FMU state per step; injected discards always work).
     fmu_snapshots: bool = False
+    #: Trace file format of the run folder: ``trace.csv`` (+ units sidecar), ``trace.mf4``
+    #: (ASAM MDF4: every signal with its unit, the config hash and versions in the header), or both.
+    trace_format: Literal["csv", "mf4", "both"] = "csv"
 
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
@@ -111,8 +114,9 @@ class LinkParams:
     bitrate: int = 1_000_000
     #: Setpoint frame rate (two frames per setpoint), Hz; a divisor of 1/run.dt_s.
     setpoint_rate_hz: float = 1000.0
-    #: CAN log format of the run folder.
-    log_format: Literal["blf", "asc"] = "blf"
+    #: CAN log format of the run folder: Vector BLF or ASC (python-can writers), or an ASAM MDF4
+    #: bus-logging file (``can.mf4``, CAN_DataFrame channel group with the DBC attached).
+    log_format: Literal["blf", "asc", "mf4"] = "blf"
     #: ``platform.fmu = "remote"``, lock-stepped: longest wait for the node's feedback, s (wall time).
     remote_timeout_s: float = 5.0
 
