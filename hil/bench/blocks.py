@@ -227,11 +227,18 @@ class LinkTxBlock:
 
 
 class NodeBlock:
-    """The platform node in this process: drains its bus, checks, limits, answers."""
+    """The platform node in this process: drains its bus, checks, limits, answers.
 
-    def __init__(self, state: BenchState, node, node_link, bench_link, supervisor: SafetySupervisor):
+    The bench's endpoint reads the node's answers (status and leg feedback) in the tick the node
+    sends them. On the run's private virtual channel nothing else can put a frame in its queue,
+    so it is read only then; on any other interface (a real bus, other senders) every tick.
+    """
+
+    def __init__(self, state: BenchState, node, node_link, bench_link, supervisor: SafetySupervisor,
+                 *, private_bus: bool = False):
         self.state, self.node, self.node_link, self.bench_link = state, node, node_link, bench_link
         self.supervisor = supervisor
+        self.private_bus = private_bus
         self.status_frames = 0
         self._states = NODE_STATES
         state.node_state = NODE_STATES.index(node.state)
@@ -244,17 +251,23 @@ class NodeBlock:
         out = node.outbox()
         if out:
             self.node_link.send_all(out, t_s)
-        self.status_frames += len(self.bench_link.drain(t_s))
+        if out or not self.private_bus:
+            self.status_frames += len(self.bench_link.drain(t_s))
         s.node_state = self._states.index(node.state)
         if self.supervisor.stopping:
             self.supervisor.watch(t_s, node.state)
 
 
 class PlatformBlock:
-    """The platform FMU: leg commands in, one step, pose/legs/head motion and limit flags out."""
+    """The platform FMU: leg commands in, one step, pose/legs/head motion and limit flags out.
 
-    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor):
+    The limit flags (an Integer output, one more FMU call) are only recorded, so they are read at
+    the record ticks (``flags_ticks``), where the trace samples them.
+    """
+
+    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor, flags_ticks: int = 1):
         self.state, self.slave, self.supervisor = state, slave, supervisor
+        self.flags_ticks = flags_ticks
         self._in = slave.inputs(list(PLATFORM_IN.names))
         self._out = slave.outputs(list(PLATFORM_OUT.names))
         self._int = slave.outputs(list(PLATFORM_INT_OUT.names))
@@ -268,7 +281,8 @@ class PlatformBlock:
         if not _all_finite(out):
             raise FmuStepError(f"platform: non-finite outputs at t = {t_s + h!r} s")
         s.plat = out
-        s.limit_flags = int(self._int.get()[0])
+        if (tick + 1) % self.flags_ticks == 0:
+            s.limit_flags = int(self._int.get()[0])
 
 
 class RemotePlatformBlock:

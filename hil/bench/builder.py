@@ -206,9 +206,9 @@ def graph(parts: Parts) -> list:
         out.append(FunctionBlock("remote_platform", 1, remote.do_step))
         p.remote_block = remote
     else:
-        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup)
+        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup, private_bus=p.cfg.link.interface == "virtual")
         out.append(FunctionBlock("node", 1, node.do_step))
-        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup).do_step))
+        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup, p.rec_ticks).do_step))
         p.node_block = node
     p.cueing_block = cue
     return out
