@@ -284,3 +284,28 @@ def test_hil_run_live_on_the_double_lane_change_and_park_from_the_page(browser, 
     assert summary["status"] == "completed" and "operator park" in summary["reason"], summary["reason"]
     assert summary["sim_time_s"] < 100
     assert summary["metrics"]["limit_violations"] == 0
+
+
+def test_felt_snapshot_computes_the_traces_felt_signals_on_the_readers_side(tmp_path):
+    """Rows recorded without their felt columns (as the loop hands them over), read back in
+    several reads: the felt columns equal those of the bench's own trace."""
+    from hil.analysis.recording import read_trace
+    from hil.bench.bench import run_bench
+    from hil.config.bench import load_bench_config
+    from hil.live.snapshot import FeltSnapshot
+
+    run_dir, _ = run_bench(load_bench_config(None, ["run.duration_s=1.5", 'cueing.algorithm="washout"']),
+                           tmp_path / "run")
+    names, units, data = read_trace(run_dir / "trace.csv")
+    felt = [k for k, n in enumerate(names) if n.startswith("felt_")]
+    assert len(felt) == 12 and np.abs(data[:, felt]).max() > 0.01
+    snap = FeltSnapshot(names, 64, units, 0.01)
+    got = []
+    for k, row in enumerate(data):
+        blank = row.copy()
+        blank[felt] = 0.0
+        snap.record(blank)
+        if k % 17 == 16 or k == len(data) - 1:        # the page reads now and then
+            got.append(snap.read(17 if k % 17 == 16 else (k % 17) + 1))
+    got = np.vstack(got)
+    np.testing.assert_allclose(got[:, felt], data[:, felt], rtol=0, atol=1e-12)

@@ -25,7 +25,7 @@ from hil.analysis.recording import TraceRecorder
 from hil.bench import summary as S
 from hil.bench.builder import Parts, build, graph
 from hil.bench.builder import fmu_file, open_platform_slave, open_vehicle_slave  # noqa: F401 (public)
-from hil.bench.live import LIVE_FLUSH_ROWS, LiveObserver
+from hil.bench.live import LiveObserver
 from hil.bench.trace import HeadSamples, felt_deriver, trace_signals
 from hil.config.bench import BenchConfig
 from hil.cosim.master import AsFastAsPossible, Execution, Observer, RealTime
@@ -136,8 +136,7 @@ class Bench:
             head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
             recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks,
                                      capacity=p.n_ticks // p.rec_ticks + 2,
-                                     derive=felt_deriver(names, head, p.rec_ticks),
-                                     **({"flush_every": LIVE_FLUSH_ROWS} if self.live else {}))
+                                     derive=felt_deriver(names, head, p.rec_ticks))
             ex.add_observer(head)              # before the recorder: it reads the samples
             ex.add_observer(recorder)
             if self.live:

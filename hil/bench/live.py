@@ -2,9 +2,8 @@
 
 Per tick the observer costs one comparison and one inbox check; it then
 
-* hands the console's snapshot (:class:`hil.live.snapshot.LiveSnapshot`) every trace row once the
-  recorder has written it (the felt columns are filled then; in live mode the recorder writes
-  every 10 rows, so the page lags the loop by at most 0.1 s of sim time);
+* hands the console's snapshot (:class:`hil.live.snapshot.FeltSnapshot`) every trace row as it is
+  recorded (a row copy; the snapshot's reader, the page's thread, computes the felt signals);
 * updates the status the page shows (node state and faults, CAN counters, real-time factor,
   deadline misses) ten times per simulated second;
 * hands operator requests (Park, E-stop) from the page's inbox to the safety supervisor
@@ -16,14 +15,16 @@ Per tick the observer costs one comparison and one inbox check; it then
 
 from __future__ import annotations
 
+import sys
 import time
 
 from hil.analysis.recording import TraceRecorder
 from hil.cosim.master import Observer
 from hil.signals import NODE_STATES
 
-#: Trace rows between two writes of the recorder in live mode.
-LIVE_FLUSH_ROWS = 10
+#: While a live console runs beside the loop, the interpreter asks a thread holding the GIL to
+#: release it after this long (default 5 ms): the page's thread cannot hold the loop up for more.
+LIVE_SWITCH_INTERVAL_S = 0.0002
 
 
 class LiveObserver(Observer):
@@ -35,14 +36,15 @@ class LiveObserver(Observer):
         self.commands: list[dict] = []
         self._sent = 0
         self._wall0 = time.perf_counter()
+        self._switch = None
 
     def _push(self) -> None:
         rec = self.recorder
-        n = rec.written
+        n = rec.rows
         if n > self._sent:
-            record = self.snapshot.record
-            for row in rec.data[self._sent:n]:
-                record(row)
+            data, record = rec.data, self.snapshot.record
+            for k in range(self._sent, n):
+                record(data[k])
             self._sent = n
 
     def _status(self, t_s: float) -> None:
@@ -60,9 +62,12 @@ class LiveObserver(Observer):
 
     def run_started(self, tick: int, t_s: float) -> None:
         self._wall0 = time.perf_counter()
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(LIVE_SWITCH_INTERVAL_S)
+        self._push()
 
     def step_complete(self, tick: int, t_s: float) -> None:
-        if self.recorder.written > self._sent:
+        if self.recorder.rows > self._sent:
             self._push()
         if self.inbox:
             for cmd in self.inbox.drain():
@@ -72,6 +77,8 @@ class LiveObserver(Observer):
             self._status(t_s)
 
     def run_finished(self, status: str, reason: str) -> None:
+        if self._switch is not None:
+            sys.setswitchinterval(self._switch)
         self._push()
         self.snapshot.set_status(run_status=status, reason=reason)
         self.snapshot.finished = True

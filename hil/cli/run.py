@@ -46,13 +46,13 @@ def _run_live(cfg, out, host: str, port: int, progress: bool):
     from hil.bench.bench import Bench, new_run_dir
     from hil.live.page import LivePage
     from hil.live.server import LiveServer
-    from hil.live.snapshot import CommandInbox, LiveSnapshot
+    from hil.live.snapshot import CommandInbox, FeltSnapshot
 
     bench = Bench(cfg, progress=progress)
     try:
         run_dir = new_run_dir(cfg, out)
         names, units = bench.trace_columns()
-        snapshot, inbox = LiveSnapshot(names, 2048, units), CommandInbox()
+        snapshot, inbox = FeltSnapshot(names, 2048, units, cfg.run.record_period_s), CommandInbox()
         platform_cfg = bench.parts.platform_cfg
         title = f"hil run --live: {bench.scenario.name}, {cfg.cueing.algorithm}"
         server = LiveServer(lambda: LivePage(platform_cfg, snapshot=snapshot, inbox=inbox, title=title),

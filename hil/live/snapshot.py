@@ -25,7 +25,7 @@ import numpy as np
 
 from hil.errors import HilError
 
-__all__ = ["LiveSnapshot", "CommandInbox", "OPERATOR_COMMANDS"]
+__all__ = ["LiveSnapshot", "FeltSnapshot", "CommandInbox", "OPERATOR_COMMANDS"]
 
 log = logging.getLogger("hil.live")
 
@@ -131,3 +131,78 @@ class CommandInbox:
 
     def __len__(self) -> int:
         return len(self._queue)
+
+
+class FeltSnapshot(LiveSnapshot):
+    """A :class:`LiveSnapshot` whose felt-signal columns are computed on the reader's side.
+
+    The loop records its trace rows as they are recorded, with the felt columns not yet filled
+    (the bench computes them per chunk, off the loop); :meth:`read` (the page's thread) runs the
+    nonlinear perception model (:func:`hil.perception.perceive`, its state carried from read to
+    read) over the rows recorded since the last read and fills those columns, so the loop pays
+    nothing for them. Rows are perceived at the record period; the perception models start at
+    the steady state of the first row's specific force. If the reader falls more than
+    ``capacity`` rows behind, it goes on from the oldest row still kept.
+
+    Parameters
+    ----------
+    names, capacity, units
+        As :class:`LiveSnapshot`; ``names`` must contain the trace's head-motion and felt columns
+        (``vehicle_f_x_mps2``..., ``felt_vehicle_f_x_mps2``...).
+    dt_s : float
+        Record period, s.
+    """
+
+    _WHO = ("vehicle", "platform")
+
+    def __init__(self, names: Sequence[str], capacity: int, units: Sequence[str] | None, dt_s: float):
+        super().__init__(names, capacity, units)
+        axes = ("x", "y", "z")
+        try:
+            self._head = {w: ([self.index[f"{w}_f_{a}_mps2"] for a in axes],
+                              [self.index[f"{w}_omega_{a}_radps"] for a in axes]) for w in self._WHO}
+            self._felt = {w: ([self.index[f"felt_{w}_f_{a}_mps2"] for a in axes],
+                              [self.index[f"felt_{w}_omega_{a}_radps"] for a in axes]) for w in self._WHO}
+        except KeyError as exc:
+            raise LiveError(f"FeltSnapshot: the trace has no column {exc.args[0]!r}") from None
+        self.dt_s = float(dt_s)
+        self._felt_block = np.zeros((capacity, len(self.names)))
+        self._done = 0
+        self._state: dict | None = None
+        import threading
+        self._lock = threading.Lock()           # readers only (the page's sessions); never the loop
+
+    def _perceive_new(self, n: int) -> None:
+        from hil.perception import perceive, steady_state
+
+        start = max(self._done, n - self.capacity + 1)
+        if n <= start:
+            return
+        idx = np.arange(start, n) % self.capacity
+        rows = self._block[idx]
+        if self._state is None:
+            self._state = {w: steady_state(rows[0, self._head[w][0]], self.dt_s) for w in self._WHO}
+        for w in self._WHO:
+            fi, wi = self._head[w]
+            ff, fw = perceive(rows[:, fi], rows[:, wi], self.dt_s, state=self._state[w])
+            if start == 0:                      # the run's initial row is felt as 0
+                ff[0] = fw[0] = 0.0
+            ffo, fwo = self._felt[w]
+            self._felt_block[np.ix_(idx, ffo)] = ff
+            self._felt_block[np.ix_(idx, fwo)] = fw
+        self._done = n
+
+    def read(self, max_rows: int | None = None) -> np.ndarray:
+        with self._lock:
+            n = self.count
+            self._perceive_new(n)
+            k = min(n, self.capacity, max_rows or self.capacity)
+            if k == 0:
+                return np.empty((0, len(self.names)))
+            idx = np.arange(n - k, n) % self.capacity
+            rows = self._block[idx]
+            lost = max(0, self.count - self.capacity - (n - k) + 1)   # overwritten during the copy
+            rows, idx = rows[lost:], idx[lost:]
+            cols = [c for w in self._WHO for c in self._felt[w][0] + self._felt[w][1]]
+            rows[:, cols] = self._felt_block[np.ix_(idx, cols)]
+            return rows
