@@ -17,6 +17,9 @@ cueing period, with
   the weighted *sum of RMS ratios*, i.e. the score itself, not a sum of squares. On rotation
   channels the error counts only where the vehicle feels rotation (elsewhere the felt-rate bound
   keeps the platform below threshold, where perception's dead zone makes it invisible);
+* the nonlinear part of the platform's head motion (lever arm of the head above the joint plane,
+  cos/sin of the tilt) by successive linearisation: each pass shifts the references by what the
+  exact head motion of the previous pass's trajectory adds to the linear plant's felt signals;
 * no wash-back or input-change weights beyond a 1e-6 regularisation: nothing is traded for a
   future that is not there.
 
@@ -157,7 +160,47 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     err_rms = np.ones(6) * norm_y
     statuses = []
     z = None
-    for _ in range(max(1, reweight_passes)):
+    pose_cols = np.r_[M.POS, M.ANG]
+    from hil.platform.kinematics import inverse_kinematics
+
+    def legs_ok(zz) -> bool:
+        poses = zz[:nxs].reshape(N + 1, nx)[1:, pose_cols]
+        legs = inverse_kinematics(platform, poses)
+        return bool(np.all(legs >= platform.len_min_m - 1e-6) and np.all(legs <= platform.len_max_m + 1e-6))
+
+    def correct_legs(zz) -> None:
+        """Shift the linearised leg rows by the exact legs' residual at the solution's poses."""
+        poses = zz[:nxs].reshape(N + 1, nx)[1:, pose_cols]
+        resid = inverse_kinematics(platform, poses) - lim.l0 - poses @ lim.leg_j.T       # (N, 6)
+        h_l[:6 * N] = (lim.leg_lo[None, :] - resid).ravel()
+        h_u[:6 * N] = (lim.leg_hi[None, :] - resid).ravel()
+
+    from hil.platform.kinematics import head_motion
+
+    def exact_correction(zz) -> np.ndarray:
+        """Felt-signal correction (N, 6) from the exact head motion of the solution: its specific
+        force and angular velocity (:func:`hil.platform.kinematics.head_motion`: lever arm,
+        cos/sin of the tilt) minus the linear plant's, through the linear vestibular model."""
+        xx = zz[:nxs].reshape(N + 1, nx)
+        uu = zz[nxs:].reshape(N, nu)
+        w_t = uu @ t.T
+        pose = xx[1:, pose_cols]
+        rate = np.hstack([xx[1:, M.VEL], w_t])
+        acc = np.hstack([uu[:, M.U_ACC], np.diff(np.vstack([np.zeros(3), w_t]), axis=0) / dt_s])
+        f_ex, w_ex = head_motion(platform, pose, rate, acc, plant.g_mps2)
+        ang = xx[1:, M.ANG]
+        f_lin = np.column_stack([uu[:, 0] + plant.g_mps2 * ang[:, 1], uu[:, 1] - plant.g_mps2 * ang[:, 0],
+                                 uu[:, 2] - plant.g_mps2])
+        d_f = np.vstack([np.zeros(3), f_ex - f_lin]) - np.array([0.0, 0.0, plant.g_mps2])
+        d_w = np.vstack([np.zeros(3), w_ex - w_t])
+        # sample k + 1 of the platform is driven over [k, k+1] by the inputs of stage k
+        return _reference(plant, np.vstack([d_f[1:], d_f[-1:]]), np.vstack([d_w[1:], d_w[-1:]]), dt_s)[1:]
+
+    y_lin = y_flat.copy()
+    passes = max(1, reweight_passes)
+    i_pass = 0
+    while True:
+        i_pass += 1
         qc = wc_y / (norm_y * np.maximum(err_rms, 1e-3 * norm_y))          # IRLS weights
         qd = (mask * qc[None, :]).ravel() / N
         q = sp.diags(qd)
@@ -179,9 +222,13 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
         z = np.array(solver.result.x)
         err = (sel @ z[:nxs] - y_flat).reshape(N, 6) * mask
         err_rms = np.sqrt(np.mean(err ** 2, axis=0))
+        ok = legs_ok(z)
+        if i_pass >= passes and (ok or i_pass >= passes + 4):
+            break
+        correct_legs(z)
+        y_flat = y_lin - exact_correction(z).ravel()
     xs = z[:nxs].reshape(N + 1, nx)
     us = z[nxs:].reshape(N, nu)
-    pose_cols = np.r_[M.POS, M.ANG]
     setpoints = []
     w_prev = np.zeros(3)
     for k in range(N):
