@@ -117,17 +117,17 @@ def test_a_wrong_guess_is_never_accepted(platform):
     check when no active-set step is allowed; allowing steps, what it returns is the optimum."""
     mpc = create({"grid": SMALL_GRID, "hot_start": False}, platform, 0.01)
     _drive(mpc, 60)
-    sub = mpc.subproblems[0]                  # longitudinal: braking at the tilt-rate limit
+    sub = mpc.subproblems[0]                  # longitudinal: braking at the felt-rate bound
     qp = sub.qp
     hot = ActiveSetQp(qp, max_changes=0)
     hot.learn(sub.solver.result)
     assert np.count_nonzero(hot.act) > 0
-    x0, y, u, lo, hi = sub.last_data
+    x0, y, u, lo, hi, r_lo, r_hi = sub.last_data
     hot.act[:] = 0
-    assert hot.solve(x0, y, u, lo, hi) is None and hot.stats.misses == 1
+    assert hot.solve(x0, y, u, lo, hi, r_lo, r_hi) is None and hot.stats.misses == 1
     hot.max_changes = 20
     hot.act[:] = 0
-    z = hot.solve(x0, y, u, lo, hi)
+    z = hot.solve(x0, y, u, lo, hi, r_lo, r_hi)
     if z is not None:
         _assert_optimal(qp, sub.last_vectors, z, _tight_piqp(qp, sub.last_vectors), "longitudinal")
 
