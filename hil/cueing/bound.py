@@ -211,11 +211,13 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
         solver = piqp.SparseSolver()
         solver.settings.eps_abs = 1e-7
         solver.settings.eps_rel = 1e-8
-        solver.settings.max_iter = 200
+        solver.settings.max_iter = 400
         solver.settings.verbose = False
         solver.setup(P, c, A, b, G, h_l, h_u, x_l, x_u)
         status = solver.solve()
         statuses.append(_status_name(status))
+        if status != piqp.PIQP_SOLVED and z is not None and legs_ok(z):
+            break                         # a correction pass failed: keep the last solved pass
         if status != piqp.PIQP_SOLVED:
             raise CueingError(f"bound QP not solved: PIQP status {_status_name(status)} "
                               f"({n_var} variables, {N} stages)")
