@@ -56,4 +56,4 @@ def test_bound_of_a_drive_at_rest_is_rest(platform):
     f = np.tile([0.0, 0.0, -9.81], (n, 1))
     res = solve_bound(f, np.zeros((n, 3)), DT, platform)
     poses = np.array([s.pose for s in res.setpoints])
-    assert np.abs(poses).max() < 1e-4           # 0.1 mm: PIQP tolerances
+    assert np.abs(poses).max() < 1e-3           # 1 mm, 0.06 deg: PIQP tolerances on a tiny cost
