@@ -82,15 +82,14 @@ def _regen_tool():
 
 
 def test_regen_tool_reports_what_changed(tmp_path):
-    """tools/regen_golden.py: "new" for a missing golden, "unchanged" for an identical trace (the
-    wall-clock column aside), and per changed signal its worst deviation and whether it fails."""
+    """tools/regen_golden.py: "new" for a missing golden, "unchanged" for an identical trace, and
+    per changed signal its worst deviation and whether it fails."""
     tool = _regen_tool()
     src = GOLDEN / "accel_brake_washout.csv"
     names, units, data = read_trace(src)
     assert tool.describe_change(src, tmp_path / "missing.csv") == (True, ["new"])
-    k_solve, k_pitch = names.index("cueing_solve_ms"), names.index("platform_pitch_rad")
+    k_pitch = names.index("platform_pitch_rad")
     data = data.copy()
-    data[:, k_solve] += 1.0
     new = tmp_path / "trace.csv"
     new.write_text("\n".join([",".join(names)] + [",".join(map(repr, map(float, r))) for r in data]) + "\n")
     (tmp_path / "trace.units.json").write_text(json.dumps(dict(zip(names, units))))

@@ -79,10 +79,10 @@ def modified(tmp_path: Path, tr: Trace, name: str, data: np.ndarray, names=None)
 def test_rerun_passes(runs):
     p = cli(runs[1], runs[0], "--tolerances", TOLERANCES)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert p.stdout.startswith("PASS") and "ignored: cueing_solve_ms" in p.stdout
-    # the wall-clock column really differs between the runs: it is ignored, not equal
-    res = compare_traces(runs[1], runs[0], Tolerances(signals={"cueing_solve_ms": (0.0, 0.0)}))
-    assert [f.name for f in res.failures] == ["cueing_solve_ms"]
+    assert p.stdout.startswith("PASS") and "ignored" not in p.stdout
+    # the trace holds no wall-clock value: two identical runs agree exactly, signal by signal
+    res = compare_traces(runs[1], runs[0], Tolerances(signals={"*": (0.0, 0.0)}))
+    assert res.passed and not res.failures
 
 
 def test_one_step_shift_fails(tmp_path, golden_trace):
@@ -187,7 +187,7 @@ def test_junit_xml_counts_failures(tmp_path, golden_trace):
     failed = sorted(c.get("name") for c in cases if c.find("failure") is not None)
     assert failed == sorted([SMOOTH, "leg2_len_m"])
     assert int(suite.get("tests")) == len(cases) == len(tr.names) - 1
-    assert [c.get("name") for c in cases if c.find("skipped") is not None] == ["cueing_solve_ms"]
+    assert [c.get("name") for c in cases if c.find("skipped") is not None] == []
 
 
 def test_discrete_signals_compare_exactly(tmp_path, golden_trace):
