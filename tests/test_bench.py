@@ -197,3 +197,30 @@ def test_realtime_run_paces_to_the_wall_clock_and_reports_deadline_misses(tmp_pa
     rt = s["realtime"]
     assert rt["policy"] == "continue" and rt["deadline_misses"] >= 0
     assert set(rt) >= {"jitter_p50_us", "jitter_p99_us", "jitter_max_us"}
+
+
+@pytest.mark.parametrize("sets", [['cueing.mpc.reference="road"'],
+                                  ['run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"']],
+                         ids=["road-on-a-path", "oracle-on-telemetry"])
+def test_preview_references_run_in_the_bench(tmp_path, sets):
+    """The MPC's preview references get the scenario's look-ahead in the bench: the road ahead on
+    a path scenario, the recorded future on a telemetry replay."""
+    cfg = load_bench_config(None, ["run.duration_s=1.0", *sets])
+    _, s = run_bench(cfg, tmp_path / "run")
+    assert s["status"] == "completed" and s["metrics"]["limit_violations"] == 0
+    assert s["cueing"]["status_counts"].get("ok", 0) > 0
+
+
+def test_a_reference_the_scenario_cannot_serve_fails_before_the_run(tmp_path):
+    cfg = load_bench_config(None, ['cueing.mpc.reference="oracle"'])       # a path scenario
+    with pytest.raises(ConfigError, match="cueing.mpc.reference.*oracle.*road"):
+        run_bench(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("algorithm", ["optimal_washout", "adaptive_washout"])
+def test_every_algorithm_runs_in_the_bench(tmp_path, algorithm):
+    cfg = load_bench_config(None, ["run.duration_s=1.0", f'cueing.algorithm="{algorithm}"'])
+    _, s = run_bench(cfg, tmp_path / "run")
+    assert s["status"] == "completed" and s["cueing"]["algorithm"] == algorithm
+    assert s["metrics"]["limit_violations"] == 0

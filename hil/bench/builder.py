@@ -25,6 +25,7 @@ from hil.config import from_dict
 from hil.config.bench import BenchConfig, resolve_path
 from hil.errors import ConfigError, FmuError
 from hil.platform.kinematics import PlatformConfig, load_platform
+from hil.signals import VEHICLE_OUT
 
 
 def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
@@ -117,14 +118,9 @@ def build(cfg: BenchConfig) -> Parts:
     dt = cfg.run.dt_s
     telemetry = scenario.kind == "telemetry"
     remote = cfg.platform.fmu == "remote"
-    algorithm = _cueing.create(cfg.cueing.algorithm,
-                               getattr(cfg.cueing, cfg.cueing.algorithm, None)
-                               if cfg.cueing.algorithm in ("mpc", "washout") else {},
+    algorithm = _cueing.create(cfg.cueing.algorithm, getattr(cfg.cueing, cfg.cueing.algorithm, None) or {},
                                platform_cfg, cfg.cueing.period_s, file=cfg.source)
-    if getattr(algorithm, "needs_preview", False) and not telemetry:
-        raise ConfigError("cueing.mpc.reference = 'oracle' needs the true future motion, which only a "
-                          "telemetry scenario has; use 'hold', 'bicycle_hold' or 'bicycle_ramp'",
-                          file=cfg.source, key="cueing.mpc.reference")
+    _cueing.check_preview(algorithm, scenario)      # a reference the scenario cannot serve: an error now
     state = BenchState()
     state.neutral_legs(platform_cfg.neutral_leg_len_m)
     link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
@@ -178,6 +174,7 @@ def graph(parts: Parts) -> list:
 
     p, s, sup = parts, parts.state, parts.supervisor
     out = []
+    driver_block = None
     if p.telemetry:
         times = np.concatenate([[0.0], np.arange(p.n_ticks) * p.dt_s + p.dt_s])
         samples = p.scenario.telemetry.samples(times)
@@ -187,13 +184,24 @@ def graph(parts: Parts) -> list:
         s.motion = p.scenario.motion_at(0.0)
         out.append(FunctionBlock("telemetry", 1, tele.do_step))
     else:
-        out.append(FunctionBlock("driver", p.cue_ticks, B.DriverBlock(s, p.scenario.make_driver(), sup).do_step))
+        driver_block = B.DriverBlock(s, p.scenario.make_driver(), sup)
+        out.append(FunctionBlock("driver", p.cue_ticks, driver_block.do_step))
         out.append(FunctionBlock("vehicle", 1, B.VehicleBlock(s, p.vehicle, sup).do_step))
     preview = None
-    if getattr(p.algorithm, "needs_preview", False):
-        n, period = int(getattr(p.algorithm, "preview_steps", 300)), p.cfg.cueing.period_s
-        step_s = p.cue_ticks * p.dt_s
-        preview = lambda t_s: p.scenario.preview(t_s + step_s, n, period)  # noqa: E731
+    need = getattr(p.algorithm, "preview_needs", None)
+    if need in ("motion", "road"):
+        ahead_s = p.cue_ticks * p.dt_s
+        drv = getattr(driver_block, "driver", None)
+        path_driver = getattr(drv, "driver", None)         # PathDriver -> its PathFollowingDriver
+        i_vx = VEHICLE_OUT.index["vel_x_mps"]
+
+        def look_ahead(t_s: float):
+            """The look-ahead of this cueing period: the scenario's, never the vehicle model's future."""
+            if need == "road":
+                return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s,
+                                                s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]))
+            return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s)
+        preview = look_ahead
     cue = B.CueingBlock(s, p.algorithm, p.platform_cfg, sup, p.cfg.cueing.period_s, preview, p.telemetry)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
     out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,

@@ -99,6 +99,8 @@ class CueingParams:
     #: Reference method for the MPC's horizon (passed to the MPC as its ``reference``).
     mpc: dict[str, Any] = field(default_factory=dict)
     washout: dict[str, Any] = field(default_factory=dict)
+    optimal_washout: dict[str, Any] = field(default_factory=dict)
+    adaptive_washout: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 0.001, 0.1, unit="s")
