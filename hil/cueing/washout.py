@@ -197,6 +197,7 @@ class WashoutCueing:
         self.dt_s = float(dt_s)
         p = params
         self._pos_min, self._pos_max, self._vel_max, self._acc_min, self._acc_max = _envelope(platform)
+        self._dof_limits = None
         self._trans = _zoh_blocks([translational_filter(w, p.trans_hp_zeta, p.trans_hp_break_radps)
                                    for w in p.trans_hp_omega_radps], dt_s)
         self._tilt = _zoh_blocks([tilt_filter(p.tilt_lp_omega_radps, p.tilt_lp_zeta)] * 2, dt_s)
@@ -245,8 +246,8 @@ class WashoutCueing:
             f, w, status = self._last_f, self._last_w, "fallback:nan"
         else:
             self._last_f, self._last_w = f.copy(), w.copy()
-        u_f = np.clip(self._f_scale * (f - self._f_rest), -self._f_lim, self._f_lim)
-        u_w = np.clip(self._w_scale * w, -self._w_lim, self._w_lim)
+        u_f = _clip(self._f_scale * (f - self._f_rest), -self._f_lim, self._f_lim)
+        u_w = _clip(self._w_scale * w, -self._w_lim, self._w_lim)
         # Translational channel.
         Ad, Bd, Cd, Dd = self._trans
         y = (Cd @ self._xt + Dd @ u_f)[self._trans_rows]
@@ -260,9 +261,9 @@ class WashoutCueing:
         ang, rate = y[0:3], y[3:6]
         rot_acc = (rate - self._rot_rate_prev) / self.dt_s
         self._rot_rate_prev = rate
-        pose = np.concatenate([pos_xyz, ang + np.r_[new_tilt, 0.0]])
-        pose_rate = np.concatenate([vel_xyz, rate + np.r_[tilt_rate, 0.0]])
-        pose_acc = np.concatenate([acc_xyz, rot_acc + np.r_[tilt_acc, 0.0]])
+        pose = _with_tilt(pos_xyz, ang, new_tilt)
+        pose_rate = _with_tilt(vel_xyz, rate, tilt_rate)
+        pose_acc = _with_tilt(acc_xyz, rot_acc, tilt_acc)
         pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
         if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
             status = "clipped"
@@ -276,16 +277,16 @@ class WashoutCueing:
         dev_xy = p.tilt_scale * (f - self._f_rest)[:2]
         f_lp = Cd @ self._xl + Dd @ dev_xy
         self._xl = Ad @ self._xl + Bd @ dev_xy
-        s = np.clip(f_lp / p.g_mps2, -1.0, 1.0)
+        s = _clip(f_lp / p.g_mps2, -1.0, 1.0)
         target = np.array([-math.asin(s[1]), math.asin(s[0])])          # roll, pitch
-        target = np.clip(target, -p.tilt_angle_limit_rad, p.tilt_angle_limit_rad)
+        target = _clip(target, -p.tilt_angle_limit_rad, p.tilt_angle_limit_rad)
         # Rate- and acceleration-limited tracking of the target (time-optimal braking curve).
         dt, a_lim = self.dt_s, p.tilt_accel_limit_radps2
         err = target - self._tilt_rp
         want = np.sign(err) * np.minimum.reduce([np.full(2, p.tilt_rate_limit_radps),
                                                  np.sqrt(2.0 * a_lim * np.abs(err)), np.abs(err) / dt])
-        tilt_rate = self._tilt_rate_prev + np.clip(want - self._tilt_rate_prev, -a_lim * dt, a_lim * dt)
-        tilt_rate = np.clip(tilt_rate, -p.tilt_rate_limit_radps, p.tilt_rate_limit_radps)
+        tilt_rate = self._tilt_rate_prev + _clip(want - self._tilt_rate_prev, -a_lim * dt, a_lim * dt)
+        tilt_rate = _clip(tilt_rate, -p.tilt_rate_limit_radps, p.tilt_rate_limit_radps)
         tilt_acc = (tilt_rate - self._tilt_rate_prev) / dt
         new_tilt = self._tilt_rp + tilt_rate * dt
         self._tilt_rp, self._tilt_rate_prev = new_tilt, tilt_rate
@@ -317,27 +318,50 @@ class WashoutCueing:
         """
         from hil.platform.limits import limit_step
 
-        if self._ik is not None and not self._legs_ok(pose[None, :])[0]:
+        if self._ik is not None and not self._pose_ok(pose):
             pose = self._scale_into_legs(pose)
-        m, dt = self.LIMIT_MARGIN, self.dt_s
-        out = np.empty(6)
-        for i in range(6):
-            a = m * min(-self._acc_min[i], self._acc_max[i])
-            v = m * self._vel_max[i]
-            out[i] = limit_step(self._lim_p[i], self._lim_v[i], float(pose[i]), float(rate[i]),
-                                float(self._lim_tv[i]), m * self._pos_min[i], m * self._pos_max[i], v, a, v, a, dt)
-        if self._ik is not None and not self._legs_ok(out[None, :])[0]:
+        dt = self.dt_s
+        lim = self._dof_limits
+        if lim is None:                 # per DOF, planned to LIMIT_MARGIN of the envelope (constants)
+            m = self.LIMIT_MARGIN
+            lim = self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]),
+                                       m * float(self._vel_max[i]),
+                                       m * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
+        lp, lv, ltv = self._lim_p.tolist(), self._lim_v.tolist(), self._lim_tv.tolist()
+        out = np.array([limit_step(lp[i], lv[i], x, r, ltv[i], lo, hi, v, a, v, a, dt)
+                        for i, (x, r, (lo, hi, v, a)) in enumerate(zip(pose.tolist(), np.asarray(rate, float).tolist(),
+                                                                       lim))])
+        if self._ik is not None and not self._pose_ok(out):
             # The limited path cut a corner the legs cannot reach: pull it towards neutral (rare;
             # the rate and acceleration below then come from the pulled pose, clipped to the limits).
             out = self._scale_into_legs(out)
-        rate_out = np.clip((out - self._lim_p) / dt, -self._vel_max, self._vel_max)
-        acc_out = np.clip((rate_out - self._lim_v) / dt, self._acc_min, self._acc_max)
+        rate_out = _clip((out - self._lim_p) / dt, -self._vel_max, self._vel_max)
+        acc_out = _clip((rate_out - self._lim_v) / dt, self._acc_min, self._acc_max)
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, np.asarray(rate, float).copy()
         return out, rate_out, acc_out
+
+    def _pose_ok(self, pose: np.ndarray) -> bool:
+        """Every leg of one pose inside the stroke (the one-pose inverse kinematics)."""
+        legs = self._ik(self.platform, pose).tolist()
+        return min(legs) >= self.platform.len_min_m and max(legs) <= self.platform.len_max_m
 
     def _legs_ok(self, poses: np.ndarray) -> np.ndarray:
         legs = self._ik(self.platform, poses)
         return np.all((legs >= self.platform.len_min_m) & (legs <= self.platform.len_max_m), axis=-1)
+
+
+def _clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """``np.clip`` of a small array, as two ufunc calls (the same values, without its dispatch)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _with_tilt(xyz: np.ndarray, rot: np.ndarray, tilt: np.ndarray) -> np.ndarray:
+    """The 6-DOF vector (x, y, z, roll + tilt roll, pitch + tilt pitch, yaw)."""
+    out = np.empty(6)
+    out[0:3] = xyz
+    out[3:5] = rot[0:2] + tilt
+    out[5] = rot[2] + 0.0                    # as rot + (tilt, 0): a -0.0 yaw becomes +0.0 there too
+    return out
 
 
 def create(params: Mapping[str, Any] | None, platform: Any, dt_s: float = 0.01, *,
