@@ -17,6 +17,9 @@ from hil.errors import ConfigError
 from hil.can import LinkCodec
 from hil.analysis.recording import read_trace
 
+#: Slow tier (end-to-end bench runs): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 SHORT = ["run.duration_s=2.0"]
 
 

@@ -16,6 +16,9 @@ from hil.scenario.manoeuvres import Manoeuvre, manoeuvre
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import cueing_score as S  # noqa: E402
 
+#: Slow tier (whole-drive QPs): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 DT = 0.01
 SMALL_GRID = ((10, 0.01), (5, 0.05), (6, 0.2))
 

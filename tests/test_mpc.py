@@ -100,6 +100,7 @@ motions = st.lists(st.tuples(st.floats(-12, 12), st.floats(-12, 12), st.floats(-
                              st.integers(1, 40)), min_size=1, max_size=4)
 
 
+@pytest.mark.slow   # many MPC steps
 @settings(max_examples=30, deadline=None, derandomize=True)
 @given(motions)
 def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
@@ -122,6 +123,7 @@ def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
             w_prev = spt.rate[3:]
 
 
+@pytest.mark.slow   # many MPC steps
 @pytest.mark.parametrize("hot_start", [False, True])
 def test_qp_solution_matches_osqp(platform, hot_start):
     """Every axis group's QP, solved again by OSQP (ADMM, an independent method): same optimum,
@@ -168,6 +170,7 @@ def test_plant_separates_into_axis_groups_and_their_discretisation_is_exact():
         M.check_separable(coupled, p.b, p.c, groups)
 
 
+@pytest.mark.slow   # many MPC steps
 def test_leg_budgets_add_up_to_the_usable_stroke(platform):
     mpc = create({"grid": SMALL_GRID}, platform, 0.01)
     share = 0.0
@@ -205,6 +208,7 @@ def _run(mpc, n=150):
     return np.array(out)
 
 
+@pytest.mark.slow   # many MPC steps
 def test_two_runs_identical(platform):
     a = _run(create({"grid": SMALL_GRID}, platform, 0.01))
     b = _run(create({"grid": SMALL_GRID}, platform, 0.01))

@@ -132,6 +132,7 @@ def test_a_wrong_guess_is_never_accepted(platform):
         _assert_optimal(qp, sub.last_vectors, z, _tight_piqp(qp, sub.last_vectors), "longitudinal")
 
 
+@pytest.mark.slow   # many QPs
 def test_learned_active_set_solves_the_same_qp_at_once(platform):
     """PIQP's duals name the active set: re-solving the same QP from it takes at most a step or
     two (PIQP's tolerance can leave a weakly active constraint misclassified)."""
@@ -146,6 +147,7 @@ def test_learned_active_set_solves_the_same_qp_at_once(platform):
         _assert_optimal(sub.qp, sub.last_vectors, z, _tight_piqp(sub.qp, sub.last_vectors), sub.group.name)
 
 
+@pytest.mark.slow   # many QPs
 def test_mpc_with_hot_start_drives_as_the_piqp_only_mpc(platform):
     """Same setpoints (to PIQP's tolerance) on a lane change, nearly every QP solved hot, and
     identical results when repeated (deterministic, cache included)."""
@@ -167,6 +169,7 @@ def test_mpc_with_hot_start_drives_as_the_piqp_only_mpc(platform):
     assert np.array_equal(runs["hot"], runs["hot2"])
 
 
+@pytest.mark.slow   # many QPs
 def test_base_set_elimination_gives_the_same_solutions_as_the_full_schur_complement(platform):
     """The reduced path (slack bounds eliminated beforehand) and the full Schur complement of the
     same active sets give the same optimum, with and without slacks at work (a hard push into the

@@ -12,6 +12,9 @@ from hil.cueing.mpc import create
 from hil.platform.kinematics import load_platform
 from hil.scenario.manoeuvres import from_profiles, manoeuvre
 
+#: Slow tier (MPC drives on the exact perception model): ``pytest -m "not slow"`` skips it; .ci/run runs it.
+pytestmark = pytest.mark.slow
+
 SMALL_GRID = ((10, 0.01), (5, 0.05), (6, 0.2))      # 1.55 s, fast for tests
 DT = 0.01
 

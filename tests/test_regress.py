@@ -76,6 +76,7 @@ def modified(tmp_path: Path, tr: Trace, name: str, data: np.ndarray, names=None)
                        [dict(zip(tr.names, tr.units))[n] for n in names], data)
 
 
+@pytest.mark.slow   # bench runs
 def test_rerun_passes(runs):
     p = cli(runs[1], runs[0], "--tolerances", TOLERANCES)
     assert p.returncode == 0, p.stdout + p.stderr
@@ -146,6 +147,7 @@ def test_missing_signal_exit_2_names_it(tmp_path, golden_trace):
     assert main([str(path), str(REF), "--ignore", "leg3_len_m"]) == 0
 
 
+@pytest.mark.slow   # bench runs
 def test_golden_from_another_config_exit_2(runs):
     # same scenario recorded at 50 Hz: the sample period differs
     p = cli(runs[0], GOLDEN / "telemetry_replay_washout.csv")
@@ -324,6 +326,7 @@ def test_bad_tolerance_file_exit_2(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------- MDF4 traces
+@pytest.mark.slow   # bench runs
 def test_mf4_trace_has_every_signal_and_unit_and_passes_against_its_csv(tmp_path, runs):
     import asammdf
     from hil.analysis.mdf import read_trace_mf4, write_trace_mf4

@@ -215,6 +215,7 @@ LEG_COLS = [f"leg{i}_len_m" for i in range(1, 7)]
 HEAD_COLS = [f"platform_f_{a}_mps2" for a in "xyz"] + [f"platform_omega_{a}_radps" for a in "xyz"]
 
 
+@pytest.mark.slow   # bench runs
 @pytest.mark.parametrize("which", ["thirdparty", "pose"])
 def test_mapped_platform_gives_our_trace(bench_runs, which):
     ours, s0 = bench_runs["ours"]
@@ -231,6 +232,7 @@ def test_mapped_platform_gives_our_trace(bench_runs, which):
     assert s1["metrics"]["limit_violations"] == 0
 
 
+@pytest.mark.slow   # bench runs
 def test_fmi2_and_fmi3_platform_traces_match(bench_runs):
     a, _ = bench_runs["ours"]
     b, s = bench_runs["fmi3"]
