@@ -9,7 +9,7 @@ the offline optimum (:mod:`hil.cueing.bound`).
     python tools/compare_cueing.py [--manoeuvres accel_step,braking,...] [--algorithms mpc,washout,bound]
                                    [--mpc-grid "3x0.01,3x0.05,2x0.2,7x0.36"] [--json PATH] [--dt 0.01]
 
-Prints a table (manoeuvre × algorithm: the issue's score (``tools/cueing_score.py``), false-cue
+Prints a table (manoeuvre × algorithm: the run score (``hil.analysis.evaluation``, ``docs/metrics.md``), false-cue
 seconds, mean NRMS error, per-channel NRMS, limit violations, solve p99) and with ``--json`` writes
 ``{"manoeuvres": {NAME: {ALGO: {"score", "false_cue_s", "mean_nrms_error", "limit_violations", ...}}}}``.
 """
@@ -29,8 +29,6 @@ from hil.platform.kinematics import load_platform
 from hil.scenario.manoeuvres import NAMES, manoeuvre
 
 DEFAULT_MANOEUVRES = ("accel_step", "accel_ramp", "braking", "sine_steer", "lane_change")
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import cueing_score as S  # noqa: E402
 
 
 def _grid(text: str | None):
@@ -94,8 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             wall = time.perf_counter() - t0
             m = ev.metrics
             m["wall_time_s"] = wall
-            m["score"] = S.score(ev.felt)
-            m["false_cue_s"] = S.false_cue_s(ev.felt, args.dt)
+            m["false_cue_s"] = (m.get("false_cue_s") or {}).get("total")   # the run score's, total
             results[mname][aname] = m
             p99 = m.get("solve_ms", {}).get("p99", float("nan")) if aname != "bound" else float("nan")
             print(f"{mname:<13} {aname:<18} {m['score']:6.3f} {m['false_cue_s']:5.2f} {_fmt(m['mean_nrms_error'])} "

@@ -5,18 +5,16 @@ is measured against): the MPC's linear plant (:mod:`hil.cueing.mpc_model`: vesti
 driver on the platform, tilt coordination, pose and velocity states) over the *whole* drive at the
 cueing period, with
 
-* the same hard limits as the MPC's first move, at every node: DOF position, velocity and
-  acceleration limits (acceleration and angular-acceleration shrunk by ``accel_margin``), total
-  Euler-rate limits, linearised leg lengths within the stroke less ``leg_margin_soft_m``, and the
-  MPC's felt-rotation bound (total Euler rate within ``felt_rate_max_radps`` where the vehicle's
-  felt rate is below the canal threshold);
-* the run score's weights as the cost: per felt channel ``c`` the squared error of the linear
-  felt signals weighted by ``w_c / (N_c RMS_c)``, with ``N_c = max(RMS(felt vehicle), threshold)``
-  (the nonlinear perception of the vehicle, known in advance) and ``RMS_c`` the channel's error
-  RMS of the previous solve: iteratively reweighted least squares, whose fixed point minimises
-  the weighted *sum of RMS ratios*, i.e. the score itself, not a sum of squares. On rotation
-  channels the error counts only where the vehicle feels rotation (elsewhere the felt-rate bound
-  keeps the platform below threshold, where perception's dead zone makes it invisible);
+* the platform's hard limits as the MPC's first move has them, at every node: DOF position,
+  velocity and acceleration limits (acceleration and angular-acceleration shrunk by
+  ``accel_margin``), total Euler-rate limits, linearised leg lengths within the stroke less
+  ``leg_margin_soft_m`` (no cueing design choice such as the MPC's felt-rotation bound: a bound
+  for every algorithm must only know the platform);
+* the run score (``docs/metrics.md``) as the cost: per felt channel ``c`` the squared error of the
+  linear felt signals weighted by ``w_c / (N_c RMS_c)``, with ``N_c = max(RMS(linear felt
+  vehicle), threshold)`` and ``RMS_c`` the channel's error RMS of the previous solve: iteratively
+  reweighted least squares, whose fixed point minimises the weighted *sum of RMS ratios*, i.e.
+  the score itself, not a sum of squares;
 * the nonlinear part of the platform's head motion (lever arm of the head above the joint plane,
   cos/sin of the tilt) by successive linearisation: each pass shifts the references by what the
   exact head motion of the previous pass's trajectory adds to the linear plant's felt signals;
@@ -105,8 +103,8 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     N = n - 1
     nx, nu = M.NX, M.NU
     a_d, b_d = M.discretise(plant.a, plant.b, dt_s)
-    # --- score normalisation from the nonlinear felt vehicle signals --------------------------
-    felt_f, felt_w = perceive(f, w, dt_s, vp)
+    # --- score normalisation from the linear felt vehicle signals (as the run score) -----------
+    felt_f, felt_w = perceive(f, w, dt_s, vp, dead_zone=False)
     felt = np.hstack([felt_f, felt_w])
     thr = np.concatenate([vp.thresholds_mps2, vp.thresholds_radps])
     norm = np.maximum(np.sqrt(np.mean(felt ** 2, axis=0)), thr)
@@ -114,9 +112,7 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     # output order of the plant: [w_x w_y w_z | f_x f_y f_z]; the score's: [f | w]
     out_of_score = np.r_[3, 4, 5, 0, 1, 2]
     norm_y, wc_y = norm[out_of_score], wc[out_of_score]
-    quiet = np.abs(y_ref[:, :3]) < np.asarray(vp.thresholds_radps)       # (N, 3)
-    mask = np.ones((N, 6))
-    mask[:, :3] = ~quiet
+    mask = np.ones((N, 6))                  # every sample counts, as in the run score
     # --- equalities -------------------------------------------------------------------------------
     nxs = (N + 1) * nx
     n_var = nxs + N * nu
@@ -140,7 +136,7 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     G = sp.vstack([g_leg, g_rate, g_acc]).tocsc()
     leg_lo = np.tile(lim.leg_lo, N)
     leg_hi = np.tile(lim.leg_hi, N)
-    rate_hi = np.where(quiet, np.asarray(p.felt_rate_max_radps), lim.rate_max[None, :]).ravel()
+    rate_hi = np.tile(lim.rate_max, N)      # the platform's limits only (no cueing design choice)
     acc_hi = np.tile(lim.rate_step * dt_s, N)
     h_l = np.concatenate([leg_lo, -rate_hi, -acc_hi])
     h_u = np.concatenate([leg_hi, rate_hi, acc_hi])
