@@ -106,3 +106,18 @@ def test_summarise_leaves_failed_rows_out_of_the_means():
             {"scenario": "roundabout", "algorithm": "mpc", "score": None, "error": "boom"}]
     s = summarise(rows, suite, ["mpc"])["summary"]["mpc"]
     assert s["train"] == pytest.approx(0.5) and s["heldout"] is None and s["failed"] == 1
+
+
+def test_the_bound_column_is_below_every_algorithm(tmp_path):
+    """``--algorithms ...,bound``: the offline optimum of each scenario's vehicle motion, scored
+    like the algorithms; no algorithm beats it, and the gap to it is in the summary."""
+    from hil.study.suite import load_suite, run_suite
+
+    suite = load_suite("standard")
+    res = run_suite(suite, ["washout", "mpc", "bound"], tmp_path / "s", offline=True,
+                    scenarios=["telemetry_replay"], workers=1, progress=False)
+    row = res["scenarios"]["telemetry_replay"]
+    assert row["bound"]["status"] == "completed" and row["bound"]["limit_violations"] == 0
+    for algo in ("washout", "mpc"):
+        assert row[algo]["score"] >= row["bound"]["score"]
+        assert res["summary"][algo]["gap_to_bound_train"] >= 0.0

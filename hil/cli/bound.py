@@ -1,9 +1,9 @@
 """``hil bound SCENARIO``: the offline optimum of a drive, and each algorithm's gap to it.
 
 ``SCENARIO`` is an offline manoeuvre name (``hil.scenario.manoeuvres``: accel_step, lane_change, ...),
-a motion CSV (:func:`hil.scenario.manoeuvres.load_motion_csv`) or a telemetry scenario (name or
-TOML file): a drive whose vehicle motion is known before it happens. Path-following and open-loop
-scenarios are an error: their vehicle motion exists only once the vehicle model has run.
+a motion CSV (:func:`hil.scenario.manoeuvres.load_motion_csv`), a telemetry scenario, or a driven
+scenario (path-following or open-loop), whose vehicle motion comes from one bench run of it
+(:func:`hil.study.suite.vehicle_motion`, cached: the vehicle model does not see the platform).
 
 The bound (:func:`hil.cueing.bound.solve_bound`) and every algorithm of ``--algorithms`` run on
 the ideal platform of :func:`hil.analysis.evaluation.evaluate` and are scored alike; ``--json``
@@ -34,9 +34,14 @@ def load_drive(name: str, dt_s: float):
 
     sc = load_scenario(name)
     if sc.kind != "telemetry":
-        raise ConfigError(f"hil bound needs a drive whose vehicle motion is known in advance (a manoeuvre, "
-                          f"a motion CSV or a telemetry scenario); scenario {sc.name!r} is {sc.kind!r}, its "
-                          f"motion exists only after the vehicle model ran", file=sc.file, key="kind")
+        # a driven scenario: its vehicle motion from one bench run (cached; the vehicle model does
+        # not see the platform, so the motion is the same for every cueing algorithm)
+        from hil.scenario.scenarios import scenario_path
+        from hil.study.suite import vehicle_motion
+
+        mo = vehicle_motion(str(scenario_path(name)))
+        nan = np.full((len(mo["t_s"]), 3), np.nan)
+        return manoeuvres.Manoeuvre(sc.name, mo["t_s"], mo["f_mps2"], mo["omega_radps"], nan, nan[:, :2])
     n = int(math.floor(sc.duration_s / dt_s + 1e-9)) + 1
     t = np.arange(n) * dt_s
     ms = [sc.motion_at(float(tk)) for tk in t]

@@ -171,6 +171,9 @@ def run_case(case: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"scenario": case["scenario"], "algorithm": case["algorithm"], "run_dir": None,
                            "status": "failed", "error": None}
     try:
+        if case["algorithm"] == BOUND:
+            row.update(_bound(case))
+            return row
         cfg = _case_config(case)
         if case.get("mode", "bench") == "offline":
             row.update(_offline(cfg, case))
@@ -198,6 +201,41 @@ def run_case(case: Mapping[str, Any]) -> dict[str, Any]:
     return row
 
 
+#: The pseudo-algorithm of the offline optimum (``--algorithms mpc,washout,bound``).
+BOUND = "bound"
+#: Drives longer than this get no bound row (the whole-drive QP grows with the drive), s.
+BOUND_MAX_S = 120.0
+
+
+def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
+    """The offline optimum of the scenario's vehicle motion (:func:`hil.cueing.bound.solve_bound`),
+    scored by the same offline evaluation as every algorithm (``docs/metrics.md``)."""
+    from hil.analysis.evaluation import evaluate
+    from hil.cueing.bound import BoundPlayback, solve_bound
+    from hil.platform.kinematics import load_platform
+    from hil.scenario.manoeuvres import Manoeuvre
+
+    t0 = time.perf_counter()
+    mo = case["motion"]
+    n = len(mo["t_s"])
+    dt = float(mo["t_s"][1] - mo["t_s"][0])
+    row: dict[str, Any] = {"status": "failed", "error": None, "mode": BOUND}
+    if mo["t_s"][-1] - mo["t_s"][0] > BOUND_MAX_S:
+        row.update(status="skipped", error=f"no bound: the drive is longer than {BOUND_MAX_S:g} s")
+    else:
+        try:
+            man = Manoeuvre(case["scenario"], np.asarray(mo["t_s"]), np.asarray(mo["f_mps2"]),
+                            np.asarray(mo["omega_radps"]), np.full((n, 3), np.nan), np.full((n, 2), np.nan))
+            platform = load_platform()
+            res = solve_bound(man.f_mps2, man.omega_radps, dt, platform)
+            row.update(_row_from_metrics(evaluate(BoundPlayback(res, dt), man, platform).metrics))
+            row["status"] = "completed"
+        except Exception as exc:  # noqa: BLE001 - one row
+            row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
 def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
     import hil.cueing
     from hil.analysis.evaluation import evaluate
@@ -211,8 +249,7 @@ def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
                     np.asarray(mo["omega_radps"]), np.full((n, 3), np.nan), np.full((n, 2), np.nan))
     platform = load_platform(resolve_path(cfg.platform.geometry))
     name = cfg.cueing.algorithm
-    algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) if name in ("mpc", "washout") else {},
-                             platform, cfg.cueing.period_s)
+    algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) or {}, platform, cfg.cueing.period_s)
     ev = evaluate(algo, man, platform, score_weights=cfg.metrics.score_weights or None)
     return _row_from_metrics(ev.metrics)
 
@@ -292,7 +329,7 @@ def make_cases(suite: Suite, algorithms: Sequence[str], *, params: Sequence[Mapp
         for algo in algorithms:
             case = {"scenario": name, "scenario_file": file, "split": split, "algorithm": algo,
                     "config": suite.config, "params": list(params), "sets": list(sets), "mode": mode}
-            if mode == "offline":
+            if mode == "offline" or algo == BOUND:
                 if name not in motions:
                     motions[name] = vehicle_motion(file, suite.config)
                 case["motion"] = motions[name]
@@ -321,7 +358,9 @@ def summarise(rows: Sequence[Mapping[str, Any]], suite: Suite, algorithms: Seque
                 if e["split"] != split or algo not in e:
                     continue
                 r = e[algo]
-                if r.get("error") or not isinstance(r.get("score"), (int, float)):
+                if r.get("status") == "skipped":
+                    out["skipped"] = out.get("skipped", 0) + 1
+                elif r.get("error") or not isinstance(r.get("score"), (int, float)):
                     out["failed"] += 1
                 else:
                     vals.append(float(r["score"]))
@@ -329,6 +368,18 @@ def summarise(rows: Sequence[Mapping[str, Any]], suite: Suite, algorithms: Seque
             out[split] = float(np.mean(vals)) if vals else None
             out[f"n_{split}"] = len(vals)
         summary[algo] = out
+    if BOUND in algorithms:                # each algorithm's gap to the bound, on the scenarios with both
+        for algo in algorithms:
+            if algo == BOUND:
+                continue
+            for split in SPLITS:
+                pairs = [(e[algo]["score"], e[BOUND]["score"]) for e in scen.values()
+                         if e["split"] == split and isinstance((e.get(algo) or {}).get("score"), (int, float))
+                         and isinstance((e.get(BOUND) or {}).get("score"), (int, float))]
+                gap = None
+                if pairs:
+                    gap = float(np.mean([a for a, _ in pairs]) / np.mean([b for _, b in pairs]) - 1.0)
+                summary[algo][f"gap_to_bound_{split}"] = gap
     order = [n for n, _, _ in suite.scenarios if n in scen]
     return {"scenarios": {n: scen[n] for n in order}, "summary": summary}
 
@@ -450,10 +501,19 @@ def format_table(result: Mapping[str, Any]) -> str:
             v = result["summary"][a][split]
             cells.append(f"{('-' if v is None else f'{v:.3f}'):>14} {'':>8} {'':>5}")
         lines.append(f"{'mean ' + split:<{w}} {'':<7} " + " ".join(cells))
+    if BOUND in algos:
+        for split in SPLITS:
+            cells = []
+            for a in algos:
+                g = result["summary"][a].get(f"gap_to_bound_{split}")
+                cells.append(f"{('' if g is None else f'{100 * g:+.0f} %'):>14} {'':>8} {'':>5}")
+            lines.append(f"{'gap to bound ' + split:<{w}} {'':<7} " + " ".join(cells))
     for name, e in result["scenarios"].items():
         for a in algos:
             r = e.get(a, {})
-            if r.get("error"):
+            if r.get("status") == "skipped":
+                lines.append(f"skipped {name} x {a}: {r['error']}")
+            elif r.get("error"):
                 lines.append(f"FAILED {name} x {a}: {r['error']}")
     return "\n".join(lines)
 
