@@ -168,10 +168,7 @@ class AdaptiveWashoutCueing(WashoutCueing):
         ang_acc = (pose_rate[3:] - self._rate_prev[3:]) / dt
         self._rate_prev = pose_rate.copy()
         pose_acc = np.concatenate([acc, ang_acc])
-        pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
-        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
-            status = "clipped"
-        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+        return self._setpoint(pose, pose_rate, pose_acc, status, t0)
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

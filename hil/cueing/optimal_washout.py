@@ -24,7 +24,6 @@ goes through the classical washout's envelope limiter (:class:`hil.cueing.washou
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
@@ -122,7 +121,6 @@ def channel_lq(which: int, params: OptimalWashoutParams) -> Channel:
     b = np.zeros((nx, nu))
     a[xe, xe] = a_e
     row = 0
-    iu = 0
     i_pos = ne if has_acc else -1
     i_ang = ne + (2 if has_acc else 0) if has_rot else -1
     for kind, b_blk in blocks_b:
@@ -218,10 +216,7 @@ class OptimalWashoutCueing(WashoutCueing):
                 pose[d], rate[d] = xd[j], u[-1]
         acc[3:] = (rate[3:] - self._rate_prev[3:]) / self.dt_s
         self._rate_prev = rate.copy()
-        pose_c, rate_c, acc_c = self._clip(pose, rate, acc)
-        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
-            status = "clipped"
-        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+        return self._setpoint(pose, rate, acc, status, t0)
 
 
 def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

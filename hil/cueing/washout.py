@@ -235,7 +235,6 @@ class WashoutCueing:
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal)."""
         t0 = time.perf_counter()
-        p = self.params
         f = np.asarray(motion.specific_force_mps2, float)
         w = np.asarray(motion.angular_velocity_radps, float)
         status = "ok"
@@ -264,7 +263,12 @@ class WashoutCueing:
         pose = _with_tilt(pos_xyz, ang, new_tilt)
         pose_rate = _with_tilt(vel_xyz, rate, tilt_rate)
         pose_acc = _with_tilt(acc_xyz, rot_acc, tilt_acc)
-        pose_c, rate_c, acc_c = self._clip(pose, pose_rate, pose_acc)
+        return self._setpoint(pose, pose_rate, pose_acc, status, t0)
+
+    def _setpoint(self, pose, rate, acc, status: str, t0: float) -> PlatformSetpoint:
+        """The step's setpoint: the filter output brought into the envelope (:meth:`_clip`),
+        ``"clipped"`` when that moved it, with the step's wall time since ``t0``."""
+        pose_c, rate_c, acc_c = self._clip(pose, rate, acc)
         if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
             status = "clipped"
         return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
