@@ -31,7 +31,6 @@ import numpy as np
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.washout import WashoutCueing, WashoutParams
-from hil.errors import CueingError
 
 __all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "create"]
 
@@ -128,16 +127,7 @@ class AdaptiveWashoutCueing(WashoutCueing):
         """One cueing period (``preview`` is ignored: the adaptive washout is causal)."""
         t0 = time.perf_counter()
         p, dt = self.ad_params, self.dt_s
-        f = np.asarray(motion.specific_force_mps2, float)
-        w = np.asarray(motion.angular_velocity_radps, float)
-        if f.shape != (3,) or w.shape != (3,):
-            raise CueingError(f"adaptive_washout: expected specific_force_mps2 and angular_velocity_radps "
-                              f"of shape (3,), found {f.shape} and {w.shape}")
-        status = "ok"
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
-            f, w, status = self._last_f, self._last_w, "fallback:nan"
-        else:
-            self._last_f, self._last_w = f.copy(), w.copy()
+        f, w, status = self._motion_in(motion)
         u = f - self._f_rest
         tilt, tilt_rate, tilt_acc = self._tilt_step(f)
         tilt_force = np.array([p.g_mps2 * tilt[1], -p.g_mps2 * tilt[0], 0.0])

@@ -34,7 +34,6 @@ import scipy.linalg
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.washout import WashoutCueing, WashoutParams
-from hil.errors import CueingError
 from hil.perception import VestibularParams, canal_state_space, otolith_state_space
 
 __all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "create"]
@@ -186,16 +185,7 @@ class OptimalWashoutCueing(WashoutCueing):
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: the optimal washout is causal)."""
         t0 = time.perf_counter()
-        f = np.asarray(motion.specific_force_mps2, float)
-        w = np.asarray(motion.angular_velocity_radps, float)
-        if f.shape != (3,) or w.shape != (3,):
-            raise CueingError(f"optimal_washout: expected specific_force_mps2 and angular_velocity_radps "
-                              f"of shape (3,), found {f.shape} and {w.shape}")
-        status = "ok"
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
-            f, w, status = self._last_f, self._last_w, "fallback:nan"
-        else:
-            self._last_f, self._last_w = f.copy(), w.copy()
+        f, w, status = self._motion_in(motion)
         u_veh = np.concatenate([f - self._f_rest, w])
         pose, rate, acc = np.zeros(6), np.zeros(6), np.zeros(6)
         for ch, (keep, ad, bd), i in zip(self.channels, self._disc, range(4)):

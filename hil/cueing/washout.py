@@ -235,16 +235,7 @@ class WashoutCueing:
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal)."""
         t0 = time.perf_counter()
-        f = np.asarray(motion.specific_force_mps2, float)
-        w = np.asarray(motion.angular_velocity_radps, float)
-        status = "ok"
-        if f.shape != (3,) or w.shape != (3,):
-            raise CueingError(f"washout: expected specific_force_mps2 and angular_velocity_radps of "
-                              f"shape (3,), found {f.shape} and {w.shape}")
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
-            f, w, status = self._last_f, self._last_w, "fallback:nan"
-        else:
-            self._last_f, self._last_w = f.copy(), w.copy()
+        f, w, status = self._motion_in(motion)
         u_f = _clip(self._f_scale * (f - self._f_rest), -self._f_lim, self._f_lim)
         u_w = _clip(self._w_scale * w, -self._w_lim, self._w_lim)
         # Translational channel.
@@ -264,6 +255,19 @@ class WashoutCueing:
         pose_rate = _with_tilt(vel_xyz, rate, tilt_rate)
         pose_acc = _with_tilt(acc_xyz, rot_acc, tilt_acc)
         return self._setpoint(pose, pose_rate, pose_acc, status, t0)
+
+    def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
+        """The step's specific force and angular velocity, checked: a non-finite sample is replaced
+        by the last finite one (status ``"fallback:nan"``), a wrong shape is a CueingError."""
+        f = np.asarray(motion.specific_force_mps2, float)
+        w = np.asarray(motion.angular_velocity_radps, float)
+        if f.shape != (3,) or w.shape != (3,):
+            raise CueingError(f"{self.name}: expected specific_force_mps2 and angular_velocity_radps of "
+                              f"shape (3,), found {f.shape} and {w.shape}")
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+            return self._last_f, self._last_w, "fallback:nan"
+        self._last_f, self._last_w = f.copy(), w.copy()
+        return f, w, "ok"
 
     def _setpoint(self, pose, rate, acc, status: str, t0: float) -> PlatformSetpoint:
         """The step's setpoint: the filter output brought into the envelope (:meth:`_clip`),
