@@ -445,5 +445,8 @@ class ActiveSetQp:
         if not d.min() > 1e-7 * d.max():
             return None
         if n <= 32:
-            return np.linalg.inv(s_a)
+            try:
+                return np.linalg.inv(s_a)
+            except np.linalg.LinAlgError:   # LU met an exact zero pivot: take the Cholesky factor's
+                pass
         return scipy.linalg.cho_solve((chol, True), np.eye(n), check_finite=False)
