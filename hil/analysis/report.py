@@ -92,10 +92,11 @@ def _solve_times(run_dir: Path, cols: dict) -> np.ndarray | None:
     timing = run_dir / "timing.csv"
     if timing.is_file():
         try:
-            data = np.loadtxt(timing, delimiter=",", skiprows=1, ndmin=2)
+            rows = timing.read_text().splitlines()[1:]
+            data = np.array([[float(x) for x in r.split(",")] for r in rows if r.strip()]).reshape(-1, 2)
         except (OSError, ValueError) as exc:
             raise ReportError(f"{timing}: cannot read the cueing timings: {exc}") from None
-        return data[:, 1] if data.size else np.zeros(0)
+        return data[:, 1]
     return cols.get("cueing_solve_ms")
 
 
