@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """What the live console costs the bench loop, measured on the bench itself.
 
-    python tools/bench_live_cost.py [--repeat 5] [--duration 5] [--algorithm washout] [--no-browser] [--json F]
+    python tools/bench_live_cost.py [--repeat 5] [--duration 5] [--algorithm washout] [--no-browser]
+                                    [--realtime] [--json F]
 
 Runs the bench as fast as possible (so every microsecond of the loop shows) in three variants, in
 turns, ``--repeat`` times each:
@@ -13,7 +14,9 @@ turns, ``--repeat`` times each:
 
 Reports the medians of the master's per-tick cost outside the blocks (observers and master,
 where the live observer runs) and of the whole tick, and their differences to ``plain``: the
-observer's own cost per tick, and the page's total cost per tick.
+observer's own cost per tick, and the page's total cost per tick. With ``--realtime`` the runs are
+paced to the wall clock (as ``hil run --live`` runs) and the deadline misses and tick jitter of each
+variant are reported instead: what a connected page does to a real-time loop.
 """
 
 from __future__ import annotations
@@ -24,7 +27,6 @@ import shutil
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -63,8 +65,10 @@ def one_run(cfg, variant: str, browser) -> dict:
                 server.stop()
     m = s["master"]
     ticks = max(m["ticks"], 1)
+    c = m["clock"]
     return {"us_per_tick": 1e6 * m["wall_time_s"] / ticks, "master_us_per_tick": m["overhead_us_per_tick"],
-            "status": s["status"]}
+            "deadline_misses": c["overruns"], "jitter_p99_us": c["jitter_p99_us"] or 0.0,
+            "jitter_max_us": c["jitter_max_us"] or 0.0, "status": s["status"]}
 
 
 def main(argv=None) -> int:
@@ -73,9 +77,11 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--algorithm", default="washout")
     ap.add_argument("--no-browser", action="store_true", help="skip the 'page' variant")
+    ap.add_argument("--realtime", action="store_true", help="pace the runs to the wall clock")
     ap.add_argument("--json", help="write the numbers here")
     args = ap.parse_args(argv)
-    cfg = load_bench_config(None, [f"run.duration_s={args.duration}", f'cueing.algorithm="{args.algorithm}"'])
+    cfg = load_bench_config(None, [f"run.duration_s={args.duration}", f'cueing.algorithm="{args.algorithm}"',
+                                   f"run.realtime={'true' if args.realtime else 'false'}"])
     variants = ["plain", "observer"]
     browser = pw = None
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -94,14 +100,15 @@ def main(argv=None) -> int:
                 r = one_run(cfg, v, browser)
                 runs[v].append(r)
                 print(f"  run {i + 1}/{args.repeat} {v:<8} {r['us_per_tick']:7.1f} us/tick, "
-                      f"master+observers {r['master_us_per_tick']:5.1f} us/tick", flush=True)
+                      f"master+observers {r['master_us_per_tick']:5.1f} us/tick, deadline misses "
+                      f"{r['deadline_misses']}, jitter p99 {r['jitter_p99_us']:.0f} us", flush=True)
     finally:
         if browser is not None:
             browser.close()
         if pw is not None:
             pw.stop()
-    med = {v: {k: statistics.median(r[k] for r in rs) for k in ("us_per_tick", "master_us_per_tick")}
-           for v, rs in runs.items()}
+    keys = ("us_per_tick", "master_us_per_tick", "deadline_misses", "jitter_p99_us", "jitter_max_us")
+    med = {v: {k: statistics.median(r[k] for r in rs) for k in keys} for v, rs in runs.items()}
     out = {"algorithm": args.algorithm, "duration_s": args.duration, "repeat": args.repeat, "median": med,
            "observer_cost_us_per_tick": med["observer"]["master_us_per_tick"] - med["plain"]["master_us_per_tick"],
            "runs": runs}
@@ -109,9 +116,13 @@ def main(argv=None) -> int:
         out["page_cost_us_per_tick"] = med["page"]["us_per_tick"] - med["plain"]["us_per_tick"]
     print(f"live observer: {out['observer_cost_us_per_tick']:+.2f} us per tick (master+observers, median "
           f"{med['observer']['master_us_per_tick']:.2f} vs {med['plain']['master_us_per_tick']:.2f})")
-    if "page" in med:
+    if "page" in med and not args.realtime:
         print(f"live page connected: {out['page_cost_us_per_tick']:+.2f} us per tick of the whole loop "
               f"(median {med['page']['us_per_tick']:.1f} vs {med['plain']['us_per_tick']:.1f})")
+    if args.realtime:
+        for v in med:
+            print(f"real time, {v:<8}: deadline misses {med[v]['deadline_misses']:.0f}, jitter p99 "
+                  f"{med[v]['jitter_p99_us']:.0f} us, max {med[v]['jitter_max_us']:.0f} us (medians)")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return 0
