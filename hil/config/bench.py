@@ -96,9 +96,24 @@ class CueingParams:
     #: Reference method for the MPC's horizon (passed to the MPC as its ``reference``).
     mpc: dict[str, Any] = field(default_factory=dict)
     washout: dict[str, Any] = field(default_factory=dict)
+    #: Where the algorithm runs: "inline" (in the 1 kHz loop's thread), "worker" (its own OS
+    #: process, on its own core where there are two) or "auto" (worker in real time, inline as
+    #: fast as possible; docs/realtime.md).
+    process: Literal["auto", "inline", "worker"] = "auto"
+    #: The plan computed from the motion of tick k is applied from tick k + plan_delay_periods *
+    #: (period ticks); -1 = auto: one period with a worker (its time to compute), none inline.
+    plan_delay_periods: int = -1
+    #: Real time: consecutive cueing periods whose plan was late before the bench commands park.
+    max_late_plans: int = 5
+    #: Longest wait for the worker's plan (as fast as possible) or its start-up, s (wall time);
+    #: longer ends the run in a safe park (a hung worker).
+    worker_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 0.001, 0.1, unit="s")
+        check_range("plan_delay_periods", self.plan_delay_periods, -1, 10)
+        check_range("max_late_plans", self.max_late_plans, 1, 10_000)
+        check_range("worker_timeout_s", self.worker_timeout_s, 0.01, 600.0, unit="s")
 
 
 @dataclass(frozen=True)

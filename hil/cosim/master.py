@@ -215,20 +215,34 @@ class ClockStats:
         Ticks that started later than deadline + slack.
     overrun_ticks : list of int
         The first 100 overrun ticks.
-    jitter_p50_us, jitter_p99_us, jitter_max_us : float
+    overrun_causes : dict of str to int
+        Why each overrun tick started late (they add up to ``overruns``): ``"os_wakeup"`` (the
+        loop was waiting in time and the OS woke it late), ``"loop_work"`` (the previous tick's
+        own work took longer than one period; ``overrun_blocks`` says whose), ``"catch_up"`` (still
+        behind after an earlier late tick, ``"continue"`` policy).
+    overrun_blocks : dict of str to int
+        For the ``"loop_work"`` overruns: the costliest block of the tick that ran over
+        (``"cueing"`` is a cueing step late in the loop's own thread).
+    jitter_p50_us, jitter_p99_us, jitter_p999_us, jitter_max_us : float
         Lateness of tick starts behind their deadlines, µs (NaN when not paced).
     wait_s : float
         Time spent sleeping/spinning to deadlines, s.
+    process : dict
+        The real-time treatment the OS granted the loop (:meth:`hil.cosim.realtime.Grant.to_dict`).
     """
 
     kind: str = "as_fast_as_possible"
     policy: str = ""
     overruns: int = 0
     overrun_ticks: list[int] = field(default_factory=list)
+    overrun_causes: dict[str, int] = field(default_factory=dict)
+    overrun_blocks: dict[str, int] = field(default_factory=dict)
     jitter_p50_us: float = math.nan
     jitter_p99_us: float = math.nan
+    jitter_p999_us: float = math.nan
     jitter_max_us: float = math.nan
     wait_s: float = 0.0
+    process: dict = field(default_factory=dict)
 
 
 class Clock(Protocol):
@@ -238,7 +252,9 @@ class Clock(Protocol):
 
     def start(self, tick: int, dt_s: float) -> None: ...
 
-    def wait(self, tick: int) -> None: ...
+    def wait(self, tick: int) -> bool | None:
+        """Pace tick ``tick``; True when it starts late because the previous tick ran over."""
+        ...
 
     def finish(self) -> ClockStats: ...
 
@@ -263,7 +279,14 @@ class RealTime:
 
     Before each tick the clock sleeps until ``spin_s`` before the deadline, then spins on
     ``time.perf_counter`` (sleep alone is 6-11 µs late on average; sleep-then-spin ≈ 0).
-    A tick that starts more than ``slack_s`` after its deadline is an *overrun*.
+    A tick that starts more than ``slack_s`` after its deadline is an *overrun*; its cause is
+    counted (:attr:`ClockStats.overrun_causes`).
+
+    Garbage collection: with ``gc_off`` the clock collects once, then ``gc.freeze()`` moves every
+    object made during set-up into the permanent generation, and ``gc.disable()`` keeps the
+    collector from running during the run (a full collection of a bench is milliseconds). The
+    loop makes almost no reference cycles (plain lists of floats, reused), so memory stays flat;
+    ``finish`` unfreezes and re-enables the collector as it was.
 
     Parameters
     ----------
@@ -277,12 +300,22 @@ class RealTime:
         Spin for the last ``spin_s`` before a deadline, s (default 0.2 ms).
     gc_off : bool
         ``gc.freeze()`` + ``gc.disable()`` during the run (restored after).
+    cpu : int, optional
+        Pin the loop's process to this core during the run (:func:`hil.cosim.realtime.claim`).
+    fifo_priority : int, optional
+        Ask for SCHED_FIFO at this priority during the run (None: the normal policy).
+    lock_memory : bool
+        ``mlockall`` during the run.
+    on_start : callable, optional
+        ``on_start(anchor_s)`` once the first deadline is fixed (``time.perf_counter`` seconds):
+        what times frames against the run's wall clock (the CAN log) starts from here.
     """
 
     paced = True
 
     def __init__(self, slack_s: float = 0.0005, overrun: str = "continue", spin_s: float = 0.0002,
-                 gc_off: bool = True):
+                 gc_off: bool = True, *, cpu: int | None = None, fifo_priority: int | None = None,
+                 lock_memory: bool = False, on_start: Callable[[float], Any] | None = None):
         if overrun not in ("continue", "skip", "stop"):
             raise ConfigError(f"expected 'continue', 'skip' or 'stop', found {overrun!r}", key="overrun")
         if not (slack_s >= 0.0 and math.isfinite(slack_s)):
@@ -293,7 +326,10 @@ class RealTime:
         self.overrun = overrun
         self.spin_s = spin_s
         self.gc_off = gc_off
+        self.cpu, self.fifo_priority, self.lock_memory = cpu, fifo_priority, lock_memory
+        self.on_start = on_start
         self._gc_was_enabled = True
+        self._grant = None
 
     def start(self, tick: int, dt_s: float) -> None:
         self._dt = dt_s
@@ -301,7 +337,11 @@ class RealTime:
         self._late_ns: list[int] = []
         self._overruns = 0
         self._overrun_ticks: list[int] = []
+        self._causes = {"os_wakeup": 0, "loop_work": 0, "catch_up": 0}
         self._wait_ns = 0
+        if self.cpu is not None or self.fifo_priority is not None or self.lock_memory:
+            from hil.cosim.realtime import claim
+            self._grant = claim(self.cpu, self.fifo_priority, self.lock_memory, who="1 kHz loop")
         if self.gc_off:
             self._gc_was_enabled = gc.isenabled()
             gc.collect()
@@ -310,13 +350,16 @@ class RealTime:
         #: The start tick's deadline, ``time.perf_counter_ns`` (the master's wall time starts here).
         self.anchor_ns = time.perf_counter_ns()
         self._anchor = self.anchor_ns * 1e-9
+        self._work_from = self._anchor             # when the previous tick's work began
+        if self.on_start is not None:
+            self.on_start(self._anchor)
 
-    def wait(self, tick: int) -> None:
+    def wait(self, tick: int) -> bool:
+        """Sleep-then-spin to the deadline of ``tick``; True for a ``"loop_work"`` overrun."""
         pc = time.perf_counter
         deadline = self._anchor + (tick - self._anchor_tick) * self._dt
-        now = pc()
+        now = t_enter = pc()
         if now < deadline:
-            t_enter = now
             remaining = deadline - now
             if remaining > self.spin_s:
                 time.sleep(remaining - self.spin_s)
@@ -327,29 +370,46 @@ class RealTime:
             self._wait_ns += int((now - t_enter) * 1e9)
         late = now - deadline
         self._late_ns.append(int(late * 1e9))
+        work_from, self._work_from = self._work_from, now
+        over_budget = False
         if late > self.slack_s:
             self._overruns += 1
             if len(self._overrun_ticks) < 100:
                 self._overrun_ticks.append(tick)
+            if t_enter < deadline:
+                self._causes["os_wakeup"] += 1
+            elif t_enter - work_from > self._dt:
+                self._causes["loop_work"] += 1
+                over_budget = True
+            else:
+                self._causes["catch_up"] += 1
             if self.overrun == "skip":
                 self._anchor = now
                 self._anchor_tick = tick
             elif self.overrun == "stop":
                 raise RealTimeOverrun(f"real-time overrun at tick {tick}: started {late * 1e3:.3f} ms "
                                       f"after its deadline (slack {self.slack_s * 1e3:.3f} ms)")
+        return over_budget
 
     def finish(self) -> ClockStats:
         if self.gc_off:
             gc.unfreeze()
             if self._gc_was_enabled:
                 gc.enable()
+        process: dict = {}
+        if self._grant is not None:
+            process = self._grant.to_dict()
+            self._grant.restore()
+            self._grant = None
         stats = ClockStats(kind="real_time", policy=self.overrun, overruns=self._overruns,
-                           overrun_ticks=list(self._overrun_ticks), wait_s=self._wait_ns * 1e-9)
+                           overrun_ticks=list(self._overrun_ticks), overrun_causes=dict(self._causes),
+                           wait_s=self._wait_ns * 1e-9, process=process)
         if self._late_ns:
             import numpy as np
             late_us = np.asarray(self._late_ns, dtype=float) * 1e-3
             stats.jitter_p50_us = float(np.percentile(late_us, 50))
             stats.jitter_p99_us = float(np.percentile(late_us, 99))
+            stats.jitter_p999_us = float(np.percentile(late_us, 99.9))
             stats.jitter_max_us = float(late_us.max())
         return stats
 
@@ -427,9 +487,10 @@ class RunResult:
             "wall_time_s": self.wall_time_s, "realtime_factor": self.realtime_factor,
             "overhead_us_per_tick": self.overhead_us_per_tick,
             "clock": {"kind": c.kind, "policy": c.policy, "overruns": c.overruns,
-                      "overrun_ticks": c.overrun_ticks, "jitter_p50_us": c.jitter_p50_us,
-                      "jitter_p99_us": c.jitter_p99_us, "jitter_max_us": c.jitter_max_us,
-                      "wait_s": c.wait_s},
+                      "overrun_ticks": c.overrun_ticks, "overrun_causes": dict(c.overrun_causes),
+                      "overrun_blocks": dict(c.overrun_blocks), "jitter_p50_us": c.jitter_p50_us,
+                      "jitter_p99_us": c.jitter_p99_us, "jitter_p999_us": c.jitter_p999_us,
+                      "jitter_max_us": c.jitter_max_us, "wait_s": c.wait_s, "process": dict(c.process)},
             "block_costs": {n: {"total_s": b.total_s, "calls": b.calls, "mean_us": b.mean_us}
                             for n, b in self.block_costs.items()},
         }
@@ -584,6 +645,7 @@ class Execution:
         nb = len(self.blocks)
         tot = [0] * nb
         cnt = [0] * nb
+        blame = [0] * (nb + 1)          # loop-work overruns by the costliest block (last: none ran)
         manips = [m.before_step for m in self.manipulators]
         steps = [o.step_complete for o in self.observers]
         clock = self.clock
@@ -617,11 +679,14 @@ class Execution:
             anchor = getattr(clock, "anchor_ns", None) if paced else None
             if anchor is not None and anchor < wall0:
                 wall0 = anchor
+            worst_ns, worst_i = 0, nb
             for k in range(start, end):
                 t = t0 + k * dt
                 if paced:
                     phase = "clock"
-                    wait(k)
+                    if wait(k):
+                        blame[worst_i] += 1
+                    worst_ns, worst_i = 0, nb
                 phase = "manipulator"
                 for m in manips:
                     m(k, t)
@@ -629,8 +694,11 @@ class Execution:
                 for entry in (table[k % hyper] if hyper else self._entries_at(k)):
                     a = pc()
                     entry[0](k, t, entry[2])
-                    tot[entry[1]] += pc() - a
+                    d = pc() - a
+                    tot[entry[1]] += d
                     cnt[entry[1]] += 1
+                    if d > worst_ns:
+                        worst_ns, worst_i = d, entry[1]
                 phase = "observer"
                 t_next = t0 + (k + 1) * dt
                 for s in steps:
@@ -661,6 +729,8 @@ class Execution:
             except Exception as exc:  # noqa: BLE001
                 if status == "completed":
                     status, reason, exc_kept = "failed", f"clock finish: {exc}", exc
+        names = [b.name for b in self.blocks] + ["other"]
+        stats.overrun_blocks = {names[i]: n for i, n in enumerate(blame) if n}
         for o in started:
             try:
                 o.run_finished(status, reason)
