@@ -88,11 +88,14 @@ class Bench:
     cfg : BenchConfig
     progress : bool
         Show a progress line on stderr.
+    observers : sequence of Observer, optional
+        Extra observers of the run (after the recorder): live views, tests.
     """
 
-    def __init__(self, cfg: BenchConfig, *, progress: bool = False):
+    def __init__(self, cfg: BenchConfig, *, progress: bool = False, observers=()):
         self.cfg = cfg
         self.progress = progress
+        self.observers = list(observers)
         self.parts: Parts = build(cfg)       # config and FMU errors surface here, before any folder
         self.scenario = self.parts.scenario
         self.execution: Execution | None = None
@@ -118,8 +121,7 @@ class Bench:
         wall0 = time.perf_counter()
         try:
             p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}")
-            ex = Execution(p.dt_s, clock=(RealTime(overrun=cfg.run.overrun_policy) if cfg.run.realtime
-                                          else AsFastAsPossible()))
+            ex = Execution(p.dt_s, clock=self._clock())
             self.execution = ex
             p.supervisor.request_stop = ex.request_stop
             if p.injector is not None:
@@ -137,6 +139,8 @@ class Bench:
             ex.add_observer(recorder)
             if self.progress:
                 ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
+            for o in self.observers:
+                ex.add_observer(o)
             result = ex.run(p.n_ticks)
         except KeyboardInterrupt:
             summary = {"status": "interrupted", "reason": "interrupted (Ctrl-C) while setting up"}
@@ -162,6 +166,17 @@ class Bench:
             S.write_json(run_dir / "summary.json", summary)
         return summary
 
+    def _clock(self):
+        """As fast as possible, or real time: the loop on its core (the cueing worker on the
+        other), SCHED_FIFO and locked memory when granted, frames logged at their wall time."""
+        cfg, p = self.cfg, self.parts
+        if not cfg.run.realtime:
+            return AsFastAsPossible()
+        link = p.bench_link
+        prio = cfg.run.realtime_priority
+        return RealTime(overrun=cfg.run.overrun_policy, cpu=p.cores[0], fifo_priority=prio if prio > 0 else None,
+                        lock_memory=cfg.run.lock_memory, on_start=link.use_wall_clock)
+
     def _summary(self, run_dir: Path, result, recorder: TraceRecorder) -> dict[str, Any]:
         cfg, p = self.cfg, self.parts
         cue = p.cueing_block
@@ -174,8 +189,9 @@ class Bench:
         summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
                              "steps": len(cue.solve_ms), "solve_ms": S.solve_summary(cue.solve_ms),
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,
-                             "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions}
-        counts = getattr(p.algorithm, "solver_counts", None)
+                             "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions,
+                             **S.plan_summary(p.cueing_source, cue, p.plan_delay_ticks, p.dt_s)}
+        counts = p.cueing_source.stats().get("solver_counts")
         if counts is not None:             # MPC: group QPs solved by the hot start and by PIQP
             summary["cueing"]["qp_solves"] = {k: int(v) for k, v in sorted(counts.items())}
         elapsed = max(result.sim_time_s, p.dt_s)
@@ -200,7 +216,7 @@ class Bench:
             summary["faults"] = p.injector.summary()
         summary["master"] = result.summary()
         if cfg.run.realtime:
-            summary["realtime"] = S.realtime_summary(summary["master"])
+            summary["realtime"] = S.realtime_summary(summary["master"], summary["cueing"])
         summary["limits"] = {"pos_min": p.platform_cfg.pos_min, "pos_max": p.platform_cfg.pos_max,
                              "len_min_m": p.platform_cfg.len_min_m, "len_max_m": p.platform_cfg.len_max_m}
         return summary

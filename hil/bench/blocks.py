@@ -28,7 +28,7 @@ import numpy as np
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.errors import FmuStepError
-from hil.platform.kinematics import inverse_kinematics, leg_jacobian
+from hil.platform.kinematics import leg_jacobian
 from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
                          POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
 
@@ -41,6 +41,10 @@ _LEG_ACC = PLATFORM_OUT.slice(LEG_ACC)
 
 class CueingOverrun(Exception):
     """The cueing step missed its deadline: no new setpoint this period."""
+
+
+class CueingWorkerFailure(RuntimeError):
+    """The cueing worker process died or stopped answering (:mod:`hil.bench.cueing_process`)."""
 
 
 class CueingFallback(Exception):
@@ -126,27 +130,41 @@ class VehicleBlock:
 
 
 class CueingBlock:
-    """The cueing algorithm once per cueing period: vehicle motion in, the next pose target out.
+    """The cueing once per cueing period: vehicle motion out to the plan source, the due plan in.
 
-    The pose of the end of the period is turned into leg lengths once (inverse kinematics); the
-    link interpolates poses and legs over the period, so the legs see a smooth 1 kHz stream (one
-    cueing period of delay). A failing step never moves the platform: the stream holds its last
-    target; ten failures in a row start the safe stop.
+    At tick ``k`` the block applies the plan requested ``delay_ticks`` earlier (its
+    ``valid_from_tick`` is ``k``), then requests the plan of tick ``k`` from the source
+    (:mod:`hil.bench.cueing_process`: in this thread, or a worker process); with no delay the plan
+    just requested is applied at once. A plan's pose (and its legs, inverse kinematics done by
+    the plan's maker) is the target at the end of the period; the link interpolates poses and legs
+    towards it over the period, so the legs see a smooth 1 kHz stream.
+
+    A failing step never moves the platform: the stream holds its last target; ten failures in a
+    row start the safe stop. In real time (``wait=False``) a plan not in at its tick is *late*:
+    counted, the stream holds, and ``max_late_plans`` late periods in a row start the safe stop; a
+    worker that died (or, as fast as possible, did not answer within its timeout) starts it at
+    once, with the reason in ``summary.json``.
     """
 
     MAX_CONSECUTIVE_FAILURES = 10
 
-    def __init__(self, state: BenchState, algorithm, platform_cfg, supervisor: SafetySupervisor,
-                 period_s: float, preview=None, telemetry: bool = False):
-        self.state, self.algorithm, self.platform_cfg = state, algorithm, platform_cfg
+    def __init__(self, state: BenchState, source, supervisor: SafetySupervisor, period_s: float,
+                 preview=None, telemetry: bool = False, *, delay_ticks: int = 0, wait: bool = True,
+                 max_late_plans: int = 5):
+        self.state, self.source = state, source
         self.supervisor, self.period_s, self.preview, self.telemetry = supervisor, period_s, preview, telemetry
+        self.delay_ticks, self.wait, self.max_late_plans = int(delay_ticks), bool(wait), int(max_late_plans)
         self.solve_ms: list[float] = []
         self.solve_times_s: list[float] = []
         self.statuses: dict[str, int] = {}
         self.deadline_misses = 0
         self.exceptions = 0
         self.ik_clamped = 0
+        self.late_plans = 0
+        self.max_late_in_row = 0
+        self.worker_failure: str | None = None
         self._consecutive = 0
+        self._late_in_row = 0
 
     def _count(self, status: str) -> None:
         self.statuses[status] = self.statuses.get(status, 0) + 1
@@ -156,50 +174,73 @@ class CueingBlock:
         self._count(status)
         self.state.hold(tick)
 
+    def _stop(self, tick: int, t_s: float, reason: str) -> None:
+        self.supervisor.begin_safe_stop(tick, t_s, reason)
+
     def do_step(self, tick: int, t_s: float, h: float) -> None:
         if self.supervisor.stopping:
             return
-        s = self.state
-        motion = s.motion if self.telemetry else vehicle_motion(s.veh)
         try:
+            if self.delay_ticks and tick >= self.delay_ticks:
+                self._apply_due(tick, t_s)
+                if self.supervisor.stopping:
+                    return
+            s = self.state
+            motion = s.motion if self.telemetry else vehicle_motion(s.veh)
             preview = self.preview(t_s) if self.preview is not None else None
-            sp = self.algorithm.step(motion, preview)
-            pose = np.asarray(sp.pose, float)
-            if pose.shape != (6,) or not all(map(math.isfinite, pose.tolist())):
-                raise ValueError(f"non-finite setpoint {pose!r}")
-        except CueingOverrun:
+            self.source.request(tick, tick + self.delay_ticks, t_s, motion, preview)
+            if not self.delay_ticks:
+                self._apply_due(tick, t_s)
+        except CueingWorkerFailure as exc:    # the worker died or hung: park
+            self.worker_failure = str(exc)
+            self._stop(tick, t_s, str(exc))
+
+    def _apply_due(self, tick: int, t_s: float) -> None:
+        plan = self.source.take(tick - self.delay_ticks, wait=self.wait)
+        if plan is None:                      # real time: not in yet; the loop goes on
+            self.late_plans += 1
+            self._late_in_row += 1
+            self.max_late_in_row = max(self.max_late_in_row, self._late_in_row)
+            self._hold(tick, "late")
+            if self._late_in_row >= self.max_late_plans:
+                self._stop(tick, t_s, f"cueing: {self._late_in_row} plans late in a row (the last one due "
+                                      f"at t = {t_s:.3f} s); cueing.max_late_plans = {self.max_late_plans}")
+            return
+        self._late_in_row = 0
+        self.apply(tick, t_s, plan)
+
+    def apply(self, tick: int, t_s: float, plan) -> None:
+        """Take ``plan`` as the stream's target from ``tick`` (or hold, for a failed step)."""
+        s = self.state
+        if plan.kind == "overrun":
             self.deadline_misses += 1
             self._hold(tick, "overrun")
             return
-        except CueingFallback as fb:
-            self._hold(tick, fb.status)
+        if plan.kind == "fallback":
+            self._hold(tick, plan.status)
             return
-        except Exception as exc:  # noqa: BLE001 - a failing cueing step must never move the platform
+        if plan.kind == "exception":
             self.exceptions += 1
             self._consecutive += 1
             self._hold(tick, "fallback:exception")
             if self._consecutive >= self.MAX_CONSECUTIVE_FAILURES:
-                self.supervisor.begin_safe_stop(tick, t_s, f"cueing failed {self._consecutive} times in a row "
-                                                           f"(last: {exc})")
+                self._stop(tick, t_s, f"cueing failed {self._consecutive} times in a row (last: {plan.message})")
             return
         self._consecutive = 0
-        if sp.solve_time_s > self.period_s:
+        if plan.solve_time_s > self.period_s:
             self.deadline_misses += 1                # counted; the (late) setpoint is still used
-        s.sp_status = sp.status
-        s.solve_ms = sp.solve_time_s * 1e3
+        s.sp_status = plan.status
+        s.solve_ms = plan.solve_time_s * 1e3
         self.solve_ms.append(s.solve_ms)
-        self.solve_times_s.append(t_s)
-        self._count(sp.status)
+        self.solve_times_s.append(plan.t_s)
+        self._count(plan.status)
         s.sp_from = list(s.pose_cmd)
-        s.sp_to = pose.tolist()
+        s.sp_to = list(plan.pose)
         s.sp_tick = tick
-        legs = inverse_kinematics(self.platform_cfg, pose).tolist()
-        lo, hi = self.platform_cfg.len_min_m, self.platform_cfg.len_max_m
-        if min(legs) < lo or max(legs) > hi:
+        if plan.ik_clamped:
             self.ik_clamped += 1                     # the node clamps too; counted here
-            legs = [min(max(x, lo), hi) for x in legs]
         s.legs_from = list(s.legs_sp)
-        s.legs_to = legs
+        s.legs_to = list(plan.legs_m)
 
 
 class LinkTxBlock:

@@ -84,6 +84,12 @@ class Parts:
     vehicle: Any = None
     platform: Any = None
     injector: FaultInjector | None = None
+    #: Where the cueing runs and makes its plans (:mod:`hil.bench.cueing_process`).
+    cueing_source: Any = None
+    #: The plan of tick k is applied from tick k + plan_delay_ticks.
+    plan_delay_ticks: int = 0
+    #: Real time: (loop core, worker core), None where not pinned.
+    cores: tuple = (None, None)
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     @property
@@ -98,6 +104,49 @@ class Parts:
                 fn()
             except Exception:  # noqa: BLE001 - closing must never hide the run's own outcome
                 pass
+
+
+def cueing_process(cfg: BenchConfig) -> tuple[str, int]:
+    """(``"inline"`` or ``"worker"``, plan delay in cueing periods) of ``cfg``, "auto" resolved.
+
+    ``process = "auto"``: the worker in real time (the loop never waits for the MPC), inline as
+    fast as possible (the same trace as ever, and no second process to start for a short run);
+    ``plan_delay_periods = -1``: one period with a worker (its time to compute), none inline.
+    """
+    process = cfg.cueing.process
+    if process == "auto":
+        process = "worker" if cfg.run.realtime else "inline"
+    delay = cfg.cueing.plan_delay_periods
+    if delay < 0:
+        delay = 1 if process == "worker" else 0
+    if process == "worker" and cfg.run.realtime and delay == 0:
+        raise ConfigError("cueing.plan_delay_periods: expected >= 1 with cueing.process = 'worker' in real "
+                          "time (the plan must be due after the worker had time to compute it), found 0",
+                          file=cfg.source, key="cueing.plan_delay_periods")
+    return process, delay
+
+
+def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
+    """The plan source of ``parts`` (inline, or the worker process started and ready)."""
+    from hil.bench.cueing_process import InlineCueing, WorkerCueing, WorkerSpec
+    from hil.cosim.realtime import split_cores
+
+    cfg = parts.cfg
+    process, delay = cueing_process(cfg)
+    parts.plan_delay_ticks = delay * parts.cue_ticks
+    if process == "inline":
+        parts.cueing_source = InlineCueing(parts.algorithm, parts.platform_cfg)
+        return
+    rt = cfg.run.realtime
+    parts.cores = split_cores() if rt else (None, None)
+    prio = cfg.run.realtime_priority
+    spec = WorkerSpec(cfg.cueing.algorithm, dict(getattr(cfg.cueing, cfg.cueing.algorithm, None) or {})
+                      if cfg.cueing.algorithm in ("mpc", "washout") else {},
+                      parts.platform_cfg, cfg.cueing.period_s, file=cfg.source, cpu=parts.cores[1],
+                      fifo_priority=(max(1, prio - 1) if rt and prio > 0 else None),
+                      lock_memory=rt and cfg.run.lock_memory)
+    parts.cueing_source = WorkerCueing(spec, local_algorithm, timeout_s=cfg.cueing.worker_timeout_s, wrap=wrap)
+    parts.closers.append(parts.cueing_source.close)
 
 
 def build(cfg: BenchConfig) -> Parts:
@@ -167,6 +216,9 @@ def build(cfg: BenchConfig) -> Parts:
                 parts.vehicle = FaultySlave(parts.vehicle, "vehicle", inj)
             if parts.platform is not None:
                 parts.platform = FaultySlave(parts.platform, "platform", inj)
+        injector = parts.injector
+        _open_cueing_source(parts, algorithm,
+                            (lambda remote: FaultyCueing(remote, injector)) if injector is not None else None)
     except BaseException:
         parts.close()
         raise
@@ -195,7 +247,9 @@ def graph(parts: Parts) -> list:
         n, period = int(getattr(p.algorithm, "preview_steps", 300)), p.cfg.cueing.period_s
         step_s = p.cue_ticks * p.dt_s
         preview = lambda t_s: p.scenario.preview(t_s + step_s, n, period)  # noqa: E731
-    cue = B.CueingBlock(s, p.algorithm, p.platform_cfg, sup, p.cfg.cueing.period_s, preview, p.telemetry)
+    cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
+                        delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
+                        max_late_plans=p.cfg.cueing.max_late_plans)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
     out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))

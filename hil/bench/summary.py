@@ -122,8 +122,26 @@ def link_summary(cfg, bench_link: dict, node_link: dict, node: dict) -> dict[str
             "bench": bench_link, "node": node_link}
 
 
-def realtime_summary(master: dict) -> dict[str, Any]:
+def plan_summary(source, cue, delay_ticks: int, dt_s: float) -> dict[str, Any]:
+    """The plan keys of the ``cueing`` entry: where the cueing ran, the plan delay, late plans."""
+    out = {"process": source.process, "plan_delay_s": delay_ticks * dt_s, "late_plans": cue.late_plans,
+           "late_plans_max_in_row": cue.max_late_in_row}
+    if cue.worker_failure is not None:
+        out["worker_failure"] = cue.worker_failure
+    info = getattr(source, "process_info", None)
+    if info is not None:
+        out["worker"] = {"pid": source.pid, **info}
+    return out
+
+
+def realtime_summary(master: dict, cueing: dict | None = None) -> dict[str, Any]:
+    """The ``realtime`` entry: deadline misses and their causes, tick jitter, late plans, and the
+    real-time treatment the OS granted (``process``: the loop's; ``cueing.worker``: the worker's)."""
     clock = master["clock"]
+    cueing = cueing or {}
     return {"deadline_misses": clock["overruns"], "policy": clock["policy"],
+            "overrun_causes": clock.get("overrun_causes", {}), "overrun_blocks": clock.get("overrun_blocks", {}),
+            "late_plans": cueing.get("late_plans", 0), "cueing_process": cueing.get("process"),
             "jitter_p50_us": clock["jitter_p50_us"], "jitter_p99_us": clock["jitter_p99_us"],
-            "jitter_max_us": clock["jitter_max_us"]}
+            "jitter_p999_us": clock.get("jitter_p999_us"), "jitter_max_us": clock["jitter_max_us"],
+            "process": clock.get("process", {})}

@@ -106,7 +106,8 @@ class CanLink:
     -----
     The virtual bus copies every frame into each receiver's queue (unbounded by default), so call
     :meth:`drain` every tick. On the virtual bus, timestamps are preserved, so frames carry the
-    sender's sim time.
+    sender's sim time; after :meth:`use_wall_clock` (a real-time run) every frame sent or received
+    is stamped with the wall time it actually went or came, as a bus logger would record it.
     """
 
     def __init__(self, interface: str = "virtual", channel: str = "hil", bitrate: int = 1_000_000,
@@ -138,8 +139,14 @@ class CanLink:
         self.log_path = None
         self._wire: dict[tuple[int, bool, bool, bool], tuple[float, int]] = {}
         self._closed = False
+        self._wall_origin: float | None = None
         if log_path is not None:
             self.start_log(log_path)
+
+    def use_wall_clock(self, origin_s: float | None) -> None:
+        """Stamp frames with ``time.perf_counter() - origin_s`` (s since the run's start, monotonic)
+        instead of the sim time passed to :meth:`send` / :meth:`drain`; None: back to sim time."""
+        self._wall_origin = origin_s
 
     def start_log(self, log_path: str | Path) -> None:
         """Log every frame sent or received from now on (python-can writer chosen by suffix)."""
@@ -174,7 +181,9 @@ class CanLink:
 
     def send(self, msg: can.Message, t_s: float | None = None) -> bool:
         """Send one frame (timestamped ``t_s`` if given); a ``can.CanError`` is counted, not raised."""
-        if t_s is not None:
+        if self._wall_origin is not None:
+            msg.timestamp = time.perf_counter() - self._wall_origin
+        elif t_s is not None:
             msg.timestamp = t_s
         if self.fd and not msg.is_fd:
             msg.is_fd = True
@@ -216,7 +225,9 @@ class CanLink:
 
     def accept_frame(self, msg: can.Message, t_s: float | None = None) -> bool:
         """Log and count a received frame; True if it is a data frame with an accepted id."""
-        if t_s is not None:
+        if self._wall_origin is not None:
+            msg.timestamp = time.perf_counter() - self._wall_origin
+        elif t_s is not None:
             msg.timestamp = t_s
         if self._log is not None:
             self._log(msg)

@@ -41,6 +41,11 @@ class RunParams:
     realtime: bool = False
     #: What to do when a real-time tick misses its deadline.
     overrun_policy: Literal["continue", "skip", "stop"] = "continue"
+    #: Real time: SCHED_FIFO priority asked for the loop (the cueing worker one below); 0 = the
+    #: normal policy. Refused without the privilege: printed once, the run goes on.
+    realtime_priority: int = 50
+    #: Real time: ``mlockall`` the loop's and the worker's memory during the run.
+    lock_memory: bool = True
     #: Folder under which each run gets its own folder (``--out`` overrides the whole path).
     runs_dir: str = "runs"
     #: Snapshot each FMU's state before every step so that a real ``Discard`` can be rolled back
@@ -50,6 +55,7 @@ class RunParams:
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
         check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
+        check_range("realtime_priority", self.realtime_priority, 0, 99)
         check_range("record_period_s", self.record_period_s, self.dt_s, 1.0, unit="s")
         _check_multiple("record_period_s", self.record_period_s, self.dt_s)
         check_range("perception_period_s", self.perception_period_s, self.dt_s, 0.05, unit="s")
