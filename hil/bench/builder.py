@@ -149,6 +149,31 @@ def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
     parts.closers.append(parts.cueing_source.close)
 
 
+def warm_up(parts: "Parts", ticks: int = 40) -> None:
+    """Run a scratch copy of the platform node through an engage and a few setpoints before a
+    real-time run starts: its numba code is compiled (or loaded from numba's cache) on first
+    call, ~0.1 s inside tick 0 otherwise, a hundred deadlines at once. The run's own node, sender
+    and link are not touched."""
+    from hil.can import LinkSender
+    from hil.node import PlatformNode
+    from hil.platform.limits import limit_legs, limit_step, safe_speed
+
+    cfg = parts.cfg
+    node = PlatformNode(parts.platform_cfg, parts.node.params, parts.codec)
+    sender = LinkSender(parts.codec, base_dt_s=parts.dt_s, setpoint_rate_hz=cfg.link.setpoint_rate_hz)
+    legs = [float(x) for x in parts.platform_cfg.neutral_leg_len_m]
+    for tick in range(ticks):
+        frames = [sender.command_frame("engage")] if tick == 0 else []
+        if tick % parts.link_ticks == 0:
+            frames.extend(sender.setpoint_frames(tick, legs))
+        node.advance(tick, frames, legs_actual_m=legs)
+        node.outbox()
+    z = [0.0] * 6
+    limit_legs(z, z, z, z, z, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.001)
+    limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.001)
+    safe_speed(1.0, 1.0, 0.001)
+
+
 def build(cfg: BenchConfig) -> Parts:
     """Open every part of the bench described by ``cfg`` (module docstring)."""
     from hil.can import CanLink, LinkCodec, LinkSender
@@ -216,6 +241,8 @@ def build(cfg: BenchConfig) -> Parts:
                 parts.vehicle = FaultySlave(parts.vehicle, "vehicle", inj)
             if parts.platform is not None:
                 parts.platform = FaultySlave(parts.platform, "platform", inj)
+        if cfg.run.realtime:
+            warm_up(parts)
         injector = parts.injector
         _open_cueing_source(parts, algorithm,
                             (lambda remote: FaultyCueing(remote, injector)) if injector is not None else None)
