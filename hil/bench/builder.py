@@ -131,20 +131,24 @@ def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
     from hil.bench.cueing_process import InlineCueing, WorkerCueing, WorkerSpec
     from hil.cosim.realtime import split_cores
 
+    from hil.bench.cueing_process import warm_up as warm_up_cueing
+
     cfg = parts.cfg
     process, delay = cueing_process(cfg)
     parts.plan_delay_ticks = delay * parts.cue_ticks
+    rt = cfg.run.realtime
+    params = (dict(getattr(cfg.cueing, cfg.cueing.algorithm, None) or {})
+              if cfg.cueing.algorithm in ("mpc", "washout") else {})
     if process == "inline":
+        if rt:
+            warm_up_cueing(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source)
         parts.cueing_source = InlineCueing(parts.algorithm, parts.platform_cfg)
         return
-    rt = cfg.run.realtime
     parts.cores = split_cores() if rt else (None, None)
     prio = cfg.run.realtime_priority
-    spec = WorkerSpec(cfg.cueing.algorithm, dict(getattr(cfg.cueing, cfg.cueing.algorithm, None) or {})
-                      if cfg.cueing.algorithm in ("mpc", "washout") else {},
-                      parts.platform_cfg, cfg.cueing.period_s, file=cfg.source, cpu=parts.cores[1],
-                      fifo_priority=(max(1, prio - 1) if rt and prio > 0 else None),
-                      lock_memory=rt and cfg.run.lock_memory)
+    spec = WorkerSpec(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source,
+                      cpu=parts.cores[1], fifo_priority=(max(1, prio - 1) if rt and prio > 0 else None),
+                      lock_memory=rt and cfg.run.lock_memory, warm_up=rt)
     parts.cueing_source = WorkerCueing(spec, local_algorithm, timeout_s=cfg.cueing.worker_timeout_s, wrap=wrap)
     parts.closers.append(parts.cueing_source.close)
 

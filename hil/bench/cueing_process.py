@@ -118,6 +118,23 @@ def compute_plan(algorithm, platform_cfg, motion, preview=None) -> Plan | None:
                 solve_time_s=float(sp.solve_time_s))
 
 
+def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20, file: str | None = None) -> None:
+    """Step a scratch instance of the algorithm (built like the run's, then dropped) so that its
+    first-call costs (lazy imports, compiled code loaded, caches) are paid before a real-time run
+    starts: a washout's first step takes ~0.7 s, an MPC's first few 2-15 ms, dozens of late
+    plans at once otherwise. The run's own instance is not touched."""
+    from hil import cueing
+    from hil.motion import VehicleMotion
+
+    scratch = cueing.create(name, params, platform_cfg, period_s, file=file)
+    rest = VehicleMotion.at_rest()
+    for k in range(steps):
+        a = 0.5 * math.sin(0.3 * k)
+        motion = VehicleMotion(np.array([a, 0.5 * a, rest.specific_force_mps2[2]]), np.array([0.0, 0.0, 0.1 * a]),
+                               euler_rad=np.zeros(3), velocity_mps=np.array([10.0, 0.0]))
+        compute_plan(scratch, platform_cfg, motion, None)
+
+
 class WorkerDied(CueingWorkerFailure):
     """The cueing worker process is gone (its exit code in the message)."""
 
@@ -164,6 +181,8 @@ class WorkerSpec:
     cpu: int | None = None
     fifo_priority: int | None = None
     lock_memory: bool = False
+    #: Real time: :func:`warm_up` before reporting ready.
+    warm_up: bool = False
 
 
 def _worker_main(conn, spec: WorkerSpec) -> None:  # pragma: no cover - runs in the child process
@@ -180,6 +199,8 @@ def _worker_main(conn, spec: WorkerSpec) -> None:  # pragma: no cover - runs in 
     # products round as they do in the bench's process), stepped as the bench steps it.
     try:
         algorithm = cueing.create(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
+        if spec.warm_up:
+            warm_up(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
     except Exception as exc:  # noqa: BLE001 - reported to the bench, which ends the run
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return

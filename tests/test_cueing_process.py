@@ -1,0 +1,192 @@
+"""Cueing off the critical path (hil.bench.cueing_process): plans from a worker process.
+
+What a user depends on: as fast as possible the worker gives the very trace of in-process
+cueing at the same plan delay; in real time a late plan is counted and the loop goes on; a worker
+that dies or hangs ends the run in a safe park with the reason in summary.json; Ctrl-C of a
+real-time run leaves a readable trace, CAN log and summary, and no worker behind. No timing is
+asserted: the mechanisms are driven (a killed or stopped worker, a source with no plan).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+
+from hil.analysis.recording import read_trace
+from hil.bench.bench import Bench, run_bench
+from hil.bench.blocks import CueingBlock
+from hil.bench.builder import cueing_process
+from hil.bench.cueing_process import Plan
+from hil.bench.state import BenchState
+from hil.bench.supervisor import SafetySupervisor
+from hil.config.bench import load_bench_config
+from hil.cosim.master import Observer
+from hil.errors import ConfigError
+
+
+def _cfg(*sets):
+    return load_bench_config(None, ["run.duration_s=1.0", *sets])
+
+
+@pytest.mark.parametrize("algorithm", ["mpc", "washout"])
+def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm):
+    traces = {}
+    for process in ("inline", "worker", "worker"):
+        d = tmp_path / f"{process}-{len(traces)}"
+        _, s = run_bench(_cfg(f'cueing.algorithm="{algorithm}"', f'cueing.process="{process}"',
+                              "cueing.plan_delay_periods=1"), d)
+        assert s["status"] == "completed", s["reason"]
+        assert s["cueing"]["process"] == process and s["cueing"]["plan_delay_s"] == pytest.approx(0.01)
+        assert s["cueing"]["late_plans"] == 0           # as fast as possible the loop waits
+        traces[d.name] = (d / "trace.csv").read_bytes()
+    first, *others = traces.values()
+    assert all(t == first for t in others)
+    names, _, data = read_trace(tmp_path / "inline-0" / "trace.csv")
+    assert np.ptp(data[:, names.index("leg1_len_m")]) > 1e-4       # the platform moved
+
+
+def test_the_plan_delay_shifts_the_setpoint_stream_by_whole_periods(tmp_path):
+    """Delay 1: the setpoint of tick k is the no-delay setpoint of tick k - 10 (same algorithm)."""
+    _, s0 = run_bench(_cfg('cueing.algorithm="washout"', "run.record_period_s=0.001"), tmp_path / "d0")
+    _, s1 = run_bench(_cfg('cueing.algorithm="washout"', 'cueing.process="inline"', "cueing.plan_delay_periods=1",
+                           "run.record_period_s=0.001"), tmp_path / "d1")
+    assert s0["cueing"]["plan_delay_s"] == 0.0 and s1["cueing"]["plan_delay_s"] == pytest.approx(0.01)
+    n0, _, a = read_trace(tmp_path / "d0" / "trace.csv")
+    n1, _, b = read_trace(tmp_path / "d1" / "trace.csv")
+    # Open loop (telemetry-free, but the washout only sees the vehicle, which the platform does not
+    # feed back), so the stream is the same stream 10 ticks later.
+    col = n0.index("setpoint_x_m")
+    assert np.ptp(a[:, col]) > 1e-4
+    np.testing.assert_array_equal(b[10:, col], a[:-10, col])
+
+
+def test_process_auto_is_the_worker_in_real_time_and_inline_as_fast_as_possible():
+    assert cueing_process(_cfg()) == ("inline", 0)
+    assert cueing_process(_cfg("run.realtime=true")) == ("worker", 1)
+    assert cueing_process(_cfg('cueing.process="worker"')) == ("worker", 1)
+    with pytest.raises(ConfigError, match="plan_delay_periods"):
+        cueing_process(_cfg("run.realtime=true", "cueing.plan_delay_periods=0"))
+
+
+class _NoPlans:
+    """A plan source whose plans never arrive (a worker that stopped answering, in real time)."""
+
+    process = "fake"
+
+    def __init__(self):
+        self.requests = []
+
+    def request(self, tick, valid_from_tick, t_s, motion, preview=None):
+        self.requests.append(tick)
+
+    def take(self, request_tick, *, wait):
+        assert wait is False
+        return None
+
+
+def test_a_late_plan_is_counted_the_stream_holds_and_enough_of_them_park():
+    state = BenchState()
+    sup = SafetySupervisor(state)
+    src = _NoPlans()
+    block = CueingBlock(state, src, sup, 0.01, delay_ticks=10, wait=False, max_late_plans=3)
+    state.sp_to = [0.1, 0, 0, 0, 0, 0]
+    for k in range(0, 60, 10):
+        block.do_step(k, k * 0.001, 0.01)
+        if k == 20:                            # two periods late: counted, held, still running
+            assert block.late_plans == 2 and not sup.stopping
+            assert state.sp_status == "late" and state.sp_tick == 20
+    assert block.late_plans == 3 and src.requests == [0, 10, 20]   # the loop kept asking
+    assert sup.stopping and "3 plans late in a row" in sup.safe_stop["reason"]
+    assert state.commands == ["park"]
+
+
+def test_a_plan_that_comes_in_time_resets_the_late_count():
+    state = BenchState()
+    sup = SafetySupervisor(state)
+
+    class Sometimes(_NoPlans):
+        def take(self, request_tick, *, wait):
+            return None if request_tick % 20 else Plan(request_tick, request_tick + 10, pose=[0.01] + [0.0] * 5,
+                                                       legs_m=[1.0] * 6)
+
+    block = CueingBlock(state, Sometimes(), sup, 0.01, delay_ticks=10, wait=False, max_late_plans=2)
+    for k in range(0, 200, 10):
+        block.do_step(k, k * 0.001, 0.01)
+    assert block.late_plans == 9 and block.max_late_in_row == 1 and not sup.stopping
+    assert state.sp_to[0] == 0.01
+
+
+class _SignalWorker(Observer):
+    """Sends ``sig`` to the bench's cueing worker at ``tick``."""
+
+    def __init__(self, bench, tick, sig):
+        self.bench, self.tick, self.sig = bench, tick, sig
+
+    def step_complete(self, tick, t_s):
+        if tick == self.tick:
+            os.kill(self.bench.parts.cueing_source.pid, self.sig)
+
+
+@pytest.mark.parametrize("sig, realtime, expect", [
+    (signal.SIGKILL, False, "died"),
+    (signal.SIGSTOP, False, "did not answer"),
+    (signal.SIGSTOP, True, "40 plans late in a row"),
+])
+def test_a_worker_that_dies_or_hangs_ends_in_a_safe_park_with_the_reason(tmp_path, sig, realtime, expect):
+    cfg = load_bench_config(None, ["run.duration_s=4.0", 'cueing.algorithm="washout"', 'cueing.process="worker"',
+                                   "cueing.worker_timeout_s=0.5", "cueing.max_late_plans=40",
+                                   f"run.realtime={str(realtime).lower()}",
+                                   "run.lock_memory=false", "run.realtime_priority=0"])
+    bench = Bench(cfg)
+    bench.observers.append(_SignalWorker(bench, 500, sig))
+    pid = bench.parts.cueing_source.pid
+    try:
+        (tmp_path / "run").mkdir()
+        s = bench.run(tmp_path / "run")
+    finally:
+        bench.close()
+    assert s["status"] == "failed"
+    assert expect in s["reason"] and "platform parked" in s["reason"], s["reason"]
+    assert expect in s["safe_stop"]["reason"] and s["safe_stop"]["t_s"] >= 0.5
+    assert s["platform_node"]["final_state"] == "parked" and s["metrics"]["limit_violations"] == 0
+    on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert on_disk["reason"] == s["reason"]
+    names, _, data = read_trace(tmp_path / "run" / "trace.csv")
+    assert data.shape[0] > 50
+    with pytest.raises(ProcessLookupError):       # the hung worker was killed, the dead one reaped
+        os.kill(pid, 0)
+
+
+def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--realtime", "--set", "run.duration_s=60",
+                             "--set", "run.lock_memory=false", "--out", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out / "trace.csv").exists():
+        time.sleep(0.2)
+    time.sleep(3.0)                                   # a few seconds of real time
+    os.killpg(proc.pid, signal.SIGINT)                # as the terminal does: the whole process group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and "interrupt" in summary["reason"].lower()
+    assert summary["cueing"]["process"] == "worker"
+    assert set(summary["realtime"]) >= {"deadline_misses", "late_plans", "overrun_causes", "jitter_p999_us"}
+    names, _, data = read_trace(out / "trace.csv")
+    assert 10 < data.shape[0] and np.all(np.isfinite(data[:, 0]))
+    with can.BLFReader(str(out / "can.blf")) as reader:
+        stamps = np.array([m.timestamp for m in reader])
+    assert stamps.size > 1000 and np.all(np.diff(stamps) >= 0)
+    # Wall-clock stamps (s since the run's start), not the 1 ms sim-time grid.
+    assert np.mean(np.abs(stamps * 1e3 - np.round(stamps * 1e3)) > 1e-6) > 0.5
+    with pytest.raises(ProcessLookupError):
+        os.kill(summary["cueing"]["worker"]["pid"], 0)
