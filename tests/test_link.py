@@ -358,3 +358,25 @@ def test_canlink_interoperates_with_a_plain_python_can_virtual_bus():
             assert link.drain() == []
     finally:
         plain.shutdown()
+
+
+def test_wall_clock_stamps_replace_sim_time_once_asked_for():
+    import time as _time
+
+    import can as _can
+
+    from hil.can import CanLink as _Link
+
+    with _Link("virtual", "hil-wall-clock-test") as a, _Link("virtual", "hil-wall-clock-test") as b:
+        msg = _can.Message(arbitration_id=0x10, data=bytes(8), is_extended_id=False)
+        a.send(msg, 123.0)
+        assert msg.timestamp == 123.0                 # sim time by default
+        origin = _time.perf_counter()
+        a.use_wall_clock(origin)
+        b.use_wall_clock(origin)
+        msg2 = _can.Message(arbitration_id=0x11, data=bytes(8), is_extended_id=False)
+        a.send(msg2, 123.0)
+        assert 0.0 <= msg2.timestamp <= _time.perf_counter() - origin
+        got = b.drain(456.0)
+        assert [m.arbitration_id for m in got] == [0x10, 0x11]
+        assert all(0.0 <= m.timestamp <= _time.perf_counter() - origin for m in got)

@@ -285,3 +285,38 @@ def test_real_time_stop_policy_fails_before_the_late_tick():
 
 def test_as_fast_as_possible_is_the_default():
     assert isinstance(Execution().clock, AsFastAsPossible)
+
+
+def test_realtime_overruns_are_counted_by_cause_and_blamed_on_the_block_that_ran_over():
+    import time as _time
+
+    def slow(k, t, h):
+        if k == 20:
+            _time.sleep(0.004)                   # four periods of work in one tick
+
+    ex = Execution(0.001, [FunctionBlock("fast", 1, lambda k, t, h: None), FunctionBlock("slow", 1, slow)],
+                   clock=RealTime(slack_s=0.0005))
+    r = ex.run(60)
+    c = r.clock
+    assert r.ok and c.overruns >= 1
+    assert 21 in c.overrun_ticks                 # the tick after the long one started late ...
+    assert c.overrun_causes["loop_work"] >= 1 and c.overrun_blocks.get("slow", 0) >= 1   # ... because of it
+    assert sum(c.overrun_causes.values()) == c.overruns
+    assert c.jitter_p50_us <= c.jitter_p99_us <= c.jitter_p999_us <= c.jitter_max_us
+    s = r.summary()["clock"]
+    assert set(s) >= {"overrun_causes", "overrun_blocks", "jitter_p999_us", "process"}
+
+
+def test_realtime_on_start_gets_the_first_deadline_and_process_setup_is_restored():
+    import os
+
+    seen = []
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    cpu = min(before) if before else None
+    ex = Execution(0.001, [FunctionBlock("b", 1, lambda k, t, h: None)],
+                   clock=RealTime(cpu=cpu, on_start=seen.append))
+    r = ex.run(5)
+    assert r.ok and len(seen) == 1 and seen[0] == ex.clock.anchor_ns * 1e-9
+    if before:
+        assert r.clock.process["applied"].get("cpu") == cpu
+        assert os.sched_getaffinity(0) == before       # restored after the run
