@@ -120,7 +120,7 @@ class Bench:
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
         try:
-            p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}")
+            p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}", realtime=cfg.run.realtime)
             ex = Execution(p.dt_s, clock=self._clock())
             self.execution = ex
             p.supervisor.request_stop = ex.request_stop
@@ -132,8 +132,12 @@ class Bench:
             names = ["time_s"] + [n for names, _u, _g in signals for n in names]
             perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
             head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
-            recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks,
-                                     capacity=p.n_ticks // p.rec_ticks + 2,
+            # Real time: the whole trace stays in its preallocated block and goes to the file when
+            # the run ends, however it ends (a 1000-row chunk is ~40 ms of formatting and felt
+            # signals inside one tick; even 10 rows take over a millisecond).
+            capacity = p.n_ticks // p.rec_ticks + 2
+            recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks, capacity=capacity,
+                                     flush_every=capacity + 1 if cfg.run.realtime else 1000,
                                      derive=felt_deriver(names, head, p.rec_ticks))
             ex.add_observer(head)              # before the recorder: it reads the samples
             ex.add_observer(recorder)

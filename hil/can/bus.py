@@ -148,11 +148,12 @@ class CanLink:
         instead of the sim time passed to :meth:`send` / :meth:`drain`; None: back to sim time."""
         self._wall_origin = origin_s
 
-    def start_log(self, log_path: str | Path) -> None:
-        """Log every frame sent or received from now on (python-can writer chosen by suffix)."""
+    def start_log(self, log_path: str | Path, *, realtime: bool = False) -> None:
+        """Log every frame sent or received from now on (python-can writer chosen by suffix;
+        ``realtime``: one that never does milliseconds of work in a call, :func:`open_log`)."""
         if self._writer is not None:
             self._writer.stop()
-        self._writer = open_log(log_path)
+        self._writer = open_log(log_path, realtime=realtime)
         self._log = self._writer.on_message_received
         self.log_path = Path(log_path)
 

@@ -16,16 +16,24 @@ from hil.errors import ConfigError
 __all__ = ["open_log"]
 
 
-def open_log(log_path: str | Path) -> can.Listener:
+def open_log(log_path: str | Path, *, realtime: bool = False) -> can.Listener:
     """A python-can writer for ``log_path`` (format from the suffix), ready for frames.
+
+    ``realtime``: a BLF log is written uncompressed in 16 KiB containers (python-can's
+    ``BLFWriter(compression_level=0, max_container_size=...)``): its default zlib-compresses a
+    128 KiB container in the caller's thread every ~1.2 s of a 1 kHz link, milliseconds inside one
+    tick. The file is about 3x larger; any BLF reader reads it.
 
     Raises
     ------
     ConfigError
         The suffix names no python-can writer, or the file cannot be created.
     """
+    kwargs = {}
+    if realtime and Path(log_path).suffix.lower() == ".blf":
+        kwargs = {"compression_level": 0, "max_container_size": 16 * 1024}
     try:
-        return can.Logger(str(log_path))
+        return can.Logger(str(log_path), **kwargs)
     except ValueError as exc:
         raise ConfigError(f"no python-can writer for the suffix {Path(log_path).suffix!r}: {exc}",
                           file=str(log_path)) from None

@@ -222,7 +222,8 @@ class ClockStats:
         behind after an earlier late tick, ``"continue"`` policy).
     overrun_blocks : dict of str to int
         For the ``"loop_work"`` overruns: the costliest block of the tick that ran over
-        (``"cueing"`` is a cueing step late in the loop's own thread).
+        (``"cueing"`` is a cueing step late in the loop's own thread; ``"observers"``: the
+        observers together, e.g. the trace recorder writing a chunk).
     jitter_p50_us, jitter_p99_us, jitter_p999_us, jitter_max_us : float
         Lateness of tick starts behind their deadlines, µs (NaN when not paced).
     wait_s : float
@@ -645,7 +646,7 @@ class Execution:
         nb = len(self.blocks)
         tot = [0] * nb
         cnt = [0] * nb
-        blame = [0] * (nb + 1)          # loop-work overruns by the costliest block (last: none ran)
+        blame = [0] * (nb + 1)          # loop-work overruns by the costliest block (last: the observers)
         manips = [m.before_step for m in self.manipulators]
         steps = [o.step_complete for o in self.observers]
         clock = self.clock
@@ -701,8 +702,11 @@ class Execution:
                         worst_ns, worst_i = d, entry[1]
                 phase = "observer"
                 t_next = t0 + (k + 1) * dt
+                a = pc()
                 for s in steps:
                     s(k, t_next)
+                if pc() - a > worst_ns:
+                    worst_i = nb
                 done = k + 1
                 if self._stop_reason is not None:
                     break
@@ -729,7 +733,7 @@ class Execution:
             except Exception as exc:  # noqa: BLE001
                 if status == "completed":
                     status, reason, exc_kept = "failed", f"clock finish: {exc}", exc
-        names = [b.name for b in self.blocks] + ["other"]
+        names = [b.name for b in self.blocks] + ["observers"]
         stats.overrun_blocks = {names[i]: n for i, n in enumerate(blame) if n}
         for o in started:
             try:
