@@ -19,7 +19,11 @@ master's per-block accounting:
     recording_and_master        trace recorder and the master's own loop
 
 ``--algorithms washout`` (or ``mpc``) runs only the named ones (the slow MPC run can be skipped while
-working on the rest of the loop); the JSON then holds only those keys.
+working on the rest of the loop); the JSON then holds only those keys. ``ALGO@worker`` runs the
+algorithm in its own process (``cueing.process = "worker"``, its plans one period ahead), so
+the loop only hands it the motion and takes the plan: ``--algorithms mpc,mpc@worker,washout``
+compares the in-process MPC bench, the MPC beside the loop and the washout bench in one run;
+``cueing`` is then the loop's side of it (request, plan, any wait for a late plan).
 
 Each algorithm runs ``--repeat`` times (default 3), the algorithms taking turns, and the run with
 the median real-time factor is reported (its breakdown too); the JSON keeps every run's factor
@@ -49,14 +53,17 @@ GROUPS = {"fmu_vehicle": ("vehicle",), "fmu_platform": ("platform",), "cueing": 
           "driver": ("driver", "telemetry")}
 
 
-def measure(algorithm: str, scenario: str | None, duration_s: float | None, out: Path) -> dict:
+def measure(entry: str, scenario: str | None, duration_s: float | None, out: Path) -> dict:
+    algorithm, _, process = entry.partition("@")
     sets = [f'cueing.algorithm="{algorithm}"']
+    if process:
+        sets.append(f'cueing.process="{process}"')
     if scenario:
         sets.append(f'run.scenario="{scenario}"')
     if duration_s:
         sets.append(f"run.duration_s={duration_s}")
     cfg = load_bench_config(None, sets)
-    _, summary = run_bench(cfg, out / algorithm)
+    _, summary = run_bench(cfg, out / entry.replace("@", "-"))
     master = summary["master"]
     ticks = max(master["ticks"], 1)
     costs = master["block_costs"]
@@ -113,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     for algo, r in results.items():
         if r["status"] != "completed":
             print(f"{algo}: {r['reason']}")
-    print(f"(cpu count {os.cpu_count()}; single-threaded loop)")
+    print(f"(cpu count {os.cpu_count()}; single-threaded loop; load average {os.getloadavg()[0]:.2f})")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0
