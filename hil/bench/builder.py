@@ -237,8 +237,7 @@ def build(cfg: BenchConfig) -> Parts:
             parts.closers.append(parts.node_link.close)
         fp = FaultsParams.from_table(cfg.faults, cfg.source)
         if fp.enabled:
-            inj = parts.injector = FaultInjector(fp, dt, codec=codec,
-                                                 counter_max_delta=parts.node.params.counter_max_delta)
+            inj = parts.injector = FaultInjector(fp, dt, codec=codec)
             parts.link = FaultyLink(parts.link, inj)
             parts.algorithm = FaultyCueing(algorithm, inj)
             if parts.vehicle is not None:
@@ -292,9 +291,9 @@ def graph(parts: Parts) -> list:
         out.append(FunctionBlock("remote_platform", 1, remote.do_step))
         p.remote_block = remote
     else:
-        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup)
+        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup, private_bus=p.cfg.link.interface == "virtual")
         out.append(FunctionBlock("node", 1, node.do_step))
-        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup).do_step))
+        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup, p.rec_ticks).do_step))
         p.node_block = node
     p.cueing_block = cue
     return out

@@ -19,6 +19,9 @@ __all__ = ["open_log"]
 def open_log(log_path: str | Path, *, realtime: bool = False) -> can.Listener:
     """A python-can writer for ``log_path`` (format from the suffix), ready for frames.
 
+    ``.mf4`` is written by :class:`hil.can.mdf_log.MdfCanLog` (an ASAM MDF4 bus-logging file that
+    asammdf's ``extract_bus_logging`` decodes with the DBC); every other suffix by ``can.Logger``.
+
     ``realtime``: a BLF log is written uncompressed in 16 KiB containers (python-can's
     ``BLFWriter(compression_level=0, max_container_size=...)``): its default zlib-compresses a
     128 KiB container in the caller's thread every ~1.2 s of a 1 kHz link, milliseconds inside one
@@ -29,6 +32,9 @@ def open_log(log_path: str | Path, *, realtime: bool = False) -> can.Listener:
     ConfigError
         The suffix names no python-can writer, or the file cannot be created.
     """
+    if Path(log_path).suffix.lower() == ".mf4":
+        from hil.can.mdf_log import MdfCanLog     # asammdf's bus-logging layout, sim-time stamps
+        return MdfCanLog(log_path)
     kwargs = {}
     if realtime and Path(log_path).suffix.lower() == ".blf":
         kwargs = {"compression_level": 0, "max_container_size": 16 * 1024}

@@ -1,4 +1,4 @@
-"""MPC motion cueing on PIQP (``docs/models.md``; Augusto & Loureiro 2009, §2.7): vehicle motion in, platform setpoint out.
+"""MPC motion cueing on PIQP (Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*, Chalmers, 2009, §2.7): vehicle motion in, platform setpoint out.
 
 Data flow of one :meth:`MpcCueing.step` (every ``dt_s``)::
 
@@ -88,12 +88,13 @@ class MpcParams:
     """
 
     #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
-    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 4 x 360 ms
-    #: = 2.02 s in 12 stages: fine where the first moves are decided, coarse for the wash-back.
-    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (4, 0.36))
+    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms
+    #: = 3.08 s in 13 stages: fine where the first moves are decided, coarse for the wash-back and
+    #: the preview of the next seconds (``"road"``, ``"oracle"``).
+    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (5, 0.5))
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
-    #: Reference method (Augusto & Loureiro 2009, §2.2).
+    #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
     reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
@@ -795,6 +796,8 @@ class _Limits:
     leg_hi: np.ndarray
     rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
     rate_max: np.ndarray        # (3,) total Euler-rate limit, rad/s
+    node_lo: np.ndarray         # (26,) hard state bounds at nodes 2..N (the Euler angles)
+    node_hi: np.ndarray
 
 
 def _limits(p: MpcParams, platform, file, key) -> _Limits:
@@ -849,10 +852,13 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
     node1_lo[M.VEL], node1_hi[M.VEL] = -vel_max[:3] + _HARD_INSET, vel_max[:3] - _HARD_INSET
     node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + _HARD_INSET, pos_max[3:] - _HARD_INSET
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
+    node_lo = np.full(M.NX, -np.inf)
+    node_hi = np.full(M.NX, np.inf)
+    node_lo[M.ANG], node_hi[M.ANG] = node1_lo[M.ANG], node1_hi[M.ANG]
     return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
                    box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
                    leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,
-                   rate_max=vel_max[3:] - _HARD_INSET)
+                   rate_max=vel_max[3:] - _HARD_INSET, node_lo=node_lo, node_hi=node_hi)
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
@@ -880,5 +886,6 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
-                    rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows])
+                    rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
+                    node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs])
     return Q.build_qp(stages, h_s, c, gw, gl), legs

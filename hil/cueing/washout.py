@@ -1,4 +1,4 @@
-"""Classical washout motion cueing (Augusto & Loureiro 2009, §2.1; Reid & Nahon structure; ``docs/models.md``).
+"""Classical washout motion cueing (Augusto & Loureiro, *Motion Cueing in the Chalmers Driving Simulator: an MPC approach*, Chalmers, 2009, §2.1; Reid & Nahon structure).
 
 Data flow per cueing period (all filters per axis, discretised exactly with ZOH)::
 
@@ -13,7 +13,7 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
   3rd-order high-pass with double integration gives position ``s/((s²+2ζωn s+ωn²)(s+ωb))``,
   which has zero DC gain: a sustained acceleration washes the platform back to neutral.
 * The tilt channel renders the sustained part by gravity: pitch θ > 0 gives f_x = +g sin θ and
-  roll φ > 0 gives f_y = −g cos θ sin φ (thesis eq. 2.28). Its rate is limited (default 3 °/s,
+  roll φ > 0 gives f_y = −g cos θ sin φ (Augusto & Loureiro 2009, eq. 2.28). Its rate is limited (default 3 °/s,
   below the tilt-rate perception threshold, Groen & Bles) so tilting is not felt as rotation.
 * The rotational channel's angle ``s/(s²+2ζr ωr s+ωr²)·ω`` also has zero DC gain.
 * Angular accelerations are backward differences of the rates (the 2nd-order rotational
@@ -31,7 +31,7 @@ structure with ζ = 0.707 as in the open-source implementation, but stiffer, sin
 CVS-tuned filters are stiffer still): input scaled by 0.5 and saturated at 2.5 m/s² (2 in
 heave), ωn = 3.5 rad/s, ωb = 0.5 rad/s. On the manoeuvres of :mod:`hil.scenario.manoeuvres` the peak use
 of any DOF position limit is then ≤ 0.71, of velocity ≤ 0.87, with no clipping. Tilt low-pass
-ωt 1.25 rad/s (``docs/references.md``), ζt 1.0, rate limit 3 °/s, acceleration limit 10 °/s², angle
+ωt 1.25 rad/s (Reid & Nahon, ``docs/references.md``), ζt 1.0, rate limit 3 °/s, acceleration limit 10 °/s², angle
 limit 15°. Rotational high-pass 2nd order ωr 1.0 rad/s, ζr 1.0 (the quoted 5 rad/s passes
 almost no vehicle roll or yaw rate), gain 0.5.
 """
@@ -310,7 +310,7 @@ class WashoutCueing:
 
         The legs are checked first: an unreachable target is scaled towards neutral (which is always
         reachable). Then every DOF goes through the platform node's time-optimal limiter
-        (:func:`hil.node.node.limit_step`) with the DOF position, velocity and acceleration
+        (:func:`hil.platform.limits.limit_step`) with the DOF position, velocity and acceleration
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree.
