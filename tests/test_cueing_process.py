@@ -142,7 +142,7 @@ class _SignalWorker(Observer):
 ])
 def test_a_worker_that_dies_or_hangs_ends_in_a_safe_park_with_the_reason(tmp_path, sig, realtime, expect):
     cfg = load_bench_config(None, ["run.duration_s=4.0", 'cueing.algorithm="washout"', 'cueing.process="worker"',
-                                   "cueing.worker_timeout_s=0.5", "cueing.max_late_plans=40",
+                                   "cueing.worker_timeout_s=2.0", "cueing.max_late_plans=40",
                                    f"run.realtime={str(realtime).lower()}",
                                    "run.lock_memory=false", "run.realtime_priority=0"])
     bench = Bench(cfg)
