@@ -87,7 +87,7 @@ class _NoPlans:
     def request(self, tick, valid_from_tick, t_s, motion, preview=None):
         self.requests.append(tick)
 
-    def take(self, request_tick, *, wait):
+    def take(self, request_tick, *, wait, until_s=None):
         assert wait is False
         return None
 
@@ -113,7 +113,7 @@ def test_a_plan_that_comes_in_time_resets_the_late_count():
     sup = SafetySupervisor(state)
 
     class Sometimes(_NoPlans):
-        def take(self, request_tick, *, wait):
+        def take(self, request_tick, *, wait, until_s=None):
             return None if request_tick % 20 else Plan(request_tick, request_tick + 10, pose=[0.01] + [0.0] * 5,
                                                        legs_m=[1.0] * 6)
 
@@ -190,3 +190,26 @@ def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp
     assert np.mean(np.abs(stamps * 1e3 - np.round(stamps * 1e3)) > 1e-6) > 0.5
     with pytest.raises(ProcessLookupError):
         os.kill(summary["cueing"]["worker"]["pid"], 0)
+
+
+def test_a_plan_not_yet_due_on_the_wall_clock_is_waited_for_and_stamped():
+    """A loop catching up reaches the due tick early: the plan is awaited until its wall-clock
+    due time (here far ahead), then comes with its request and validity ticks."""
+    from hil import cueing
+    from hil.bench.cueing_process import WorkerCueing, WorkerSpec
+    from hil.motion import VehicleMotion
+    from hil.platform.kinematics import load_platform
+    from hil.config.bench import resolve_path
+
+    cfg = _cfg('cueing.algorithm="washout"')
+    pc = load_platform(resolve_path(cfg.platform.geometry, None))
+    src = WorkerCueing(WorkerSpec("washout", {}, pc, 0.01), cueing.create("washout", {}, pc, 0.01))
+    try:
+        src.request(40, 50, 0.04, VehicleMotion.at_rest())
+        plan = src.take(40, wait=False, until_s=time.perf_counter() + 60.0)
+        assert plan is not None and plan.kind == "ok"
+        assert (plan.request_tick, plan.valid_from_tick, plan.t_s) == (40, 50, 0.04)
+        assert len(plan.legs_m) == 6 and all(pc.len_min_m <= x <= pc.len_max_m for x in plan.legs_m)
+    finally:
+        src.close()
+    assert not src.proc.is_alive()

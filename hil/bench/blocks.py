@@ -22,6 +22,7 @@ Within one 1 ms tick (``[p]`` = period)::
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -140,7 +141,9 @@ class CueingBlock:
     towards it over the period, so the legs see a smooth 1 kHz stream.
 
     A failing step never moves the platform: the stream holds its last target; ten failures in a
-    row start the safe stop. In real time (``wait=False``) a plan not in at its tick is *late*:
+    row start the safe stop. In real time (``wait=False``) a plan not in at its tick, and not in
+    by the wall-clock end of its period either (a loop catching up runs ticks faster than the
+    clock), is *late*:
     counted, the stream holds, and ``max_late_plans`` late periods in a row start the safe stop; a
     worker that died (or, as fast as possible, did not answer within its timeout) starts it at
     once, with the reason in ``summary.json``.
@@ -150,10 +153,11 @@ class CueingBlock:
 
     def __init__(self, state: BenchState, source, supervisor: SafetySupervisor, period_s: float,
                  preview=None, telemetry: bool = False, *, delay_ticks: int = 0, wait: bool = True,
-                 max_late_plans: int = 5):
+                 max_late_plans: int = 5, dt_s: float = 0.001):
         self.state, self.source = state, source
         self.supervisor, self.period_s, self.preview, self.telemetry = supervisor, period_s, preview, telemetry
         self.delay_ticks, self.wait, self.max_late_plans = int(delay_ticks), bool(wait), int(max_late_plans)
+        self.dt_s = dt_s
         self.solve_ms: list[float] = []
         self.solve_times_s: list[float] = []
         self.statuses: dict[str, int] = {}
@@ -165,6 +169,7 @@ class CueingBlock:
         self.worker_failure: str | None = None
         self._consecutive = 0
         self._late_in_row = 0
+        self._asked_at_s: dict[int, float] = {}       # request tick -> wall time (real time)
 
     def _count(self, status: str) -> None:
         self.statuses[status] = self.statuses.get(status, 0) + 1
@@ -188,6 +193,8 @@ class CueingBlock:
             s = self.state
             motion = s.motion if self.telemetry else vehicle_motion(s.veh)
             preview = self.preview(t_s) if self.preview is not None else None
+            if not self.wait:
+                self._asked_at_s[tick] = time.perf_counter()
             self.source.request(tick, tick + self.delay_ticks, t_s, motion, preview)
             if not self.delay_ticks:
                 self._apply_due(tick, t_s)
@@ -196,7 +203,11 @@ class CueingBlock:
             self._stop(tick, t_s, str(exc))
 
     def _apply_due(self, tick: int, t_s: float) -> None:
-        plan = self.source.take(tick - self.delay_ticks, wait=self.wait)
+        asked = self._asked_at_s.pop(tick - self.delay_ticks, None)
+        if asked is None:
+            plan = self.source.take(tick - self.delay_ticks, wait=self.wait)
+        else:                                 # the plan is late only once its period has passed
+            plan = self.source.take(tick - self.delay_ticks, wait=False, until_s=asked + self.delay_ticks * self.dt_s)
         if plan is None:                      # real time: not in yet; the loop goes on
             self.late_plans += 1
             self._late_in_row += 1

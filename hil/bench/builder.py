@@ -279,7 +279,7 @@ def graph(parts: Parts) -> list:
         preview = lambda t_s: p.scenario.preview(t_s + step_s, n, period)  # noqa: E731
     cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
-                        max_late_plans=p.cfg.cueing.max_late_plans)
+                        max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
     out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))

@@ -157,7 +157,7 @@ class InlineCueing:
         plan.request_tick, plan.valid_from_tick, plan.t_s = tick, valid_from_tick, t_s
         self._plans[tick] = plan
 
-    def take(self, request_tick: int, *, wait: bool) -> Plan | None:
+    def take(self, request_tick: int, *, wait: bool, until_s: float | None = None) -> Plan | None:
         """The plan of ``request_tick`` (always there: it was computed at the request)."""
         return self._plans.pop(request_tick, None)
 
@@ -344,8 +344,13 @@ class WorkerCueing:
         plan.request_tick, plan.valid_from_tick, plan.t_s = tick, valid, t_s
         return plan
 
-    def take(self, request_tick: int, *, wait: bool) -> Plan | None:
+    def take(self, request_tick: int, *, wait: bool, until_s: float | None = None) -> Plan | None:
         """The plan of ``request_tick``: None if not in yet (``wait=False``); older plans dropped.
+
+        ``until_s`` (``wait=False``, ``time.perf_counter`` s): the plan's own wall-clock due time.
+        A loop that reaches the due tick before it (catching up after a late tick runs ticks back
+        to back) waits for the plan until then, no longer: the worker had less than its period,
+        the plan is not late yet.
 
         Raises
         ------
@@ -359,9 +364,22 @@ class WorkerCueing:
             raise self._dead() from None
         if request_tick not in self._plans:
             if not wait:
-                if not self.proc.is_alive():
-                    raise self._dead()
-                return None
+                if until_s is not None:
+                    while request_tick not in self._plans:
+                        left = until_s - time.perf_counter()
+                        if left <= 0 or not mp_wait([conn, self.proc.sentinel], left):
+                            break
+                        if conn.poll():
+                            try:
+                                self._store(conn.recv())
+                            except (EOFError, OSError):
+                                raise self._dead() from None
+                        elif not self.proc.is_alive():
+                            raise self._dead()
+                if request_tick not in self._plans:
+                    if not self.proc.is_alive():
+                        raise self._dead()
+                    return None
             deadline = time.monotonic() + self.timeout_s
             while request_tick not in self._plans:
                 self._store(self._recv(max(deadline - time.monotonic(), 0.0), f"plan of tick {request_tick}"))
