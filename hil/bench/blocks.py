@@ -191,7 +191,7 @@ class CueingBlock:
                 if self.supervisor.stopping:
                     return
             s = self.state
-            motion = s.motion if self.telemetry else vehicle_motion(s.veh)
+            motion = s.motion if self.telemetry else list(s.veh)     # the source makes the VehicleMotion
             preview = self.preview(t_s) if self.preview is not None else None
             if not self.wait:
                 self._asked_at_s[tick] = time.perf_counter()

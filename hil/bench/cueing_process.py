@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from hil.bench.blocks import CueingFallback, CueingOverrun, CueingWorkerFailure
+from hil.bench.state import vehicle_motion
 from hil.platform.kinematics import inverse_kinematics
 
 __all__ = ["Plan", "compute_plan", "WorkerDied", "WorkerHung", "InlineCueing", "WorkerCueing",
@@ -90,14 +91,22 @@ class Plan:
     t_s: float = 0.0
 
 
-def compute_plan(algorithm, platform_cfg, motion, preview=None) -> Plan | None:
+def as_motion(motion):
+    """A :class:`~hil.motion.VehicleMotion` from what the cueing block hands over: the motion
+    itself (telemetry) or the vehicle's output vector (:data:`~hil.signals.VEHICLE_OUT`, plain
+    floats: the cheap thing to send through a pipe)."""
+    return vehicle_motion(motion) if isinstance(motion, list) else motion
+
+
+def compute_plan(algorithm, platform_cfg, motion, preview=None, *, convert: bool = True) -> Plan | None:
     """One cueing step of ``algorithm`` as a :class:`Plan` (ticks left 0 for the caller to stamp).
 
-    A failure of the step is a plan too (``kind`` says which); None when the algorithm is a
-    :class:`RemoteAlgorithm` that passed the request on to its worker.
+    ``motion`` as :func:`as_motion` takes it (``convert=False``: handed to the algorithm as is,
+    for a :class:`RemoteAlgorithm` that sends it on). A failure of the step is a plan too
+    (``kind`` says which); None when the algorithm passed the request on to its worker.
     """
     try:
-        sp = algorithm.step(motion, preview)
+        sp = algorithm.step(as_motion(motion) if convert else motion, preview)
         if sp is PENDING:
             return None
         pose = np.asarray(sp.pose, float)
@@ -332,7 +341,7 @@ class WorkerCueing:
         """Send the request of ``tick`` (an injected failure is a plan at once, made here)."""
         self.remote.seq = tick
         try:
-            plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview)
+            plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview, convert=False)
         except (BrokenPipeError, OSError):
             raise self._dead() from None
         if plan is not None:
@@ -357,8 +366,8 @@ class WorkerCueing:
         WorkerDied, WorkerHung
         """
         conn = self.conn
-        try:
-            while conn.poll():
+        try:                                  # (one poll when the plan is the next message: each
+            while request_tick not in self._plans and conn.poll():   # syscall is ~30 µs on a VM)
                 self._store(conn.recv())
         except (EOFError, OSError):
             raise self._dead() from None
