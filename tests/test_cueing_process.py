@@ -213,3 +213,21 @@ def test_a_plan_not_yet_due_on_the_wall_clock_is_waited_for_and_stamped():
     finally:
         src.close()
     assert not src.proc.is_alive()
+
+
+def test_injected_cueing_faults_hit_the_same_requests_inline_and_in_the_worker(tmp_path):
+    """The fault wrapper stands in front of the worker as in front of the algorithm: an exception
+    and an overrun at once, the MPC's QP statuses carried to the worker with the request."""
+    faults = ["faults.cueing.exception_at_s=0.3", "faults.cueing.overrun_at_s=0.5",
+              "faults.cueing.qp_infeasible_at_s=0.7", "faults.cueing.qp_status_at_s=0.9"]
+    out = {}
+    for process in ("inline", "worker"):
+        _, s = run_bench(_cfg(*faults, f'cueing.process="{process}"', "cueing.plan_delay_periods=1"),
+                         tmp_path / process)
+        assert s["status"] == "completed", s["reason"]
+        out[process] = s
+    a, b = out["inline"]["cueing"], out["worker"]["cueing"]
+    assert a["exceptions"] == b["exceptions"] == 1 and a["deadline_misses"] >= 1
+    assert a["status_counts"] == b["status_counts"] and len(a["status_counts"]) >= 3
+    assert a["qp_solves"] == b["qp_solves"]
+    assert (tmp_path / "inline" / "trace.csv").read_bytes() == (tmp_path / "worker" / "trace.csv").read_bytes()

@@ -353,6 +353,17 @@ class WorkerCueing:
         plan.request_tick, plan.valid_from_tick, plan.t_s = tick, valid, t_s
         return plan
 
+    def collect(self) -> None:
+        """Move the plans that arrived into the store, without waiting (real time: called half a
+        period before a plan is due, so the due tick itself does not pay the pipe's syscalls,
+        ~30-60 µs each on a VM)."""
+        conn = self.conn
+        try:
+            if conn.poll():
+                self._store(conn.recv())
+        except (EOFError, OSError):
+            pass                              # the due tick's take() reports the dead worker
+
     def take(self, request_tick: int, *, wait: bool, until_s: float | None = None) -> Plan | None:
         """The plan of ``request_tick``: None if not in yet (``wait=False``); older plans dropped.
 
