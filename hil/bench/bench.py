@@ -89,11 +89,14 @@ class Bench:
     cfg : BenchConfig
     progress : bool
         Show a progress line on stderr.
+    observers : sequence of Observer, optional
+        Extra observers of the run (after the recorder): live views, tests.
     """
 
-    def __init__(self, cfg: BenchConfig, *, progress: bool = False):
+    def __init__(self, cfg: BenchConfig, *, progress: bool = False, observers=()):
         self.cfg = cfg
         self.progress = progress
+        self.observers = list(observers)
         #: ``(snapshot, inbox)`` of a live console (``hil run --live``), set before :meth:`run`.
         self.live: tuple | None = None
         self._live_observer = None
@@ -121,9 +124,8 @@ class Bench:
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
         try:
-            p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}")
-            ex = Execution(p.dt_s, clock=(RealTime(overrun=cfg.run.overrun_policy) if cfg.run.realtime
-                                          else AsFastAsPossible()))
+            p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}", realtime=cfg.run.realtime)
+            ex = Execution(p.dt_s, clock=self._clock())
             self.execution = ex
             p.supervisor.request_stop = ex.request_stop
             if p.injector is not None:
@@ -134,9 +136,13 @@ class Bench:
             names = ["time_s"] + [n for names, _u, _g in signals for n in names]
             perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
             head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
-            recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks,
-                                     capacity=p.n_ticks // p.rec_ticks + 2,
-                                     derive=felt_deriver(names, head, p.rec_ticks))
+            # Real time: the whole trace stays in its preallocated block and goes to the file when
+            # the run ends, however it ends (a 1000-row chunk is ~40 ms of formatting and felt
+            # signals inside one tick). A live console computes its felt signals on its own side.
+            capacity = p.n_ticks // p.rec_ticks + 2
+            flush = {"flush_every": capacity + 1} if cfg.run.realtime else {}
+            recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks, capacity=capacity,
+                                     derive=felt_deriver(names, head, p.rec_ticks), **flush)
             ex.add_observer(head)              # before the recorder: it reads the samples
             ex.add_observer(recorder)
             if self.live:
@@ -144,6 +150,8 @@ class Bench:
                 ex.add_observer(self._live_observer)
             if self.progress:
                 ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
+            for o in self.observers:
+                ex.add_observer(o)
             result = ex.run(p.n_ticks)
         except KeyboardInterrupt:
             summary = {"status": "interrupted", "reason": "interrupted (Ctrl-C) while setting up"}
@@ -171,6 +179,17 @@ class Bench:
             S.write_json(run_dir / "summary.json", summary)
         return summary
 
+    def _clock(self):
+        """As fast as possible, or real time: the loop on its core (the cueing worker on the
+        other), SCHED_FIFO and locked memory when granted, frames logged at their wall time."""
+        cfg, p = self.cfg, self.parts
+        if not cfg.run.realtime:
+            return AsFastAsPossible()
+        link = p.bench_link
+        prio = cfg.run.realtime_priority
+        return RealTime(overrun=cfg.run.overrun_policy, cpu=p.cores[0], fifo_priority=prio if prio > 0 else None,
+                        lock_memory=cfg.run.lock_memory, on_start=link.use_wall_clock)
+
     def _write_mf4(self, run_dir: Path, recorder: TraceRecorder) -> None:
         """``trace.mf4`` from the recorded block (``trace_format`` mf4 or both); for mf4 alone the
         CSV written during the run (the crash-safe copy) is removed once the MDF4 file exists."""
@@ -197,8 +216,9 @@ class Bench:
         summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
                              "steps": len(cue.solve_ms), "solve_ms": S.solve_summary(cue.solve_ms),
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,
-                             "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions}
-        counts = getattr(p.algorithm, "solver_counts", None)
+                             "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions,
+                             **S.plan_summary(p.cueing_source, cue, p.plan_delay_ticks, p.dt_s)}
+        counts = p.cueing_source.stats().get("solver_counts")
         if counts is not None:             # MPC: group QPs solved by the hot start and by PIQP
             summary["cueing"]["qp_solves"] = {k: int(v) for k, v in sorted(counts.items())}
         elapsed = max(result.sim_time_s, p.dt_s)
@@ -225,7 +245,7 @@ class Bench:
             summary["operator_commands"] = list(self._live_observer.commands)
         summary["master"] = result.summary()
         if cfg.run.realtime:
-            summary["realtime"] = S.realtime_summary(summary["master"])
+            summary["realtime"] = S.realtime_summary(summary["master"], summary["cueing"])
         summary["limits"] = {"pos_min": p.platform_cfg.pos_min, "pos_max": p.platform_cfg.pos_max,
                              "len_min_m": p.platform_cfg.len_min_m, "len_max_m": p.platform_cfg.len_max_m}
         return summary

@@ -85,6 +85,12 @@ class Parts:
     vehicle: Any = None
     platform: Any = None
     injector: FaultInjector | None = None
+    #: Where the cueing runs and makes its plans (:mod:`hil.bench.cueing_process`).
+    cueing_source: Any = None
+    #: The plan of tick k is applied from tick k + plan_delay_ticks.
+    plan_delay_ticks: int = 0
+    #: Real time: (loop core, worker core), None where not pinned.
+    cores: tuple = (None, None)
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     @property
@@ -99,6 +105,76 @@ class Parts:
                 fn()
             except Exception:  # noqa: BLE001 - closing must never hide the run's own outcome
                 pass
+
+
+def cueing_process(cfg: BenchConfig) -> tuple[str, int]:
+    """(``"inline"`` or ``"worker"``, plan delay in cueing periods) of ``cfg``, "auto" resolved.
+
+    ``process = "auto"``: the worker in real time (the loop never waits for the MPC), inline as
+    fast as possible (the same trace as ever, and no second process to start for a short run);
+    ``plan_delay_periods = -1``: one period with a worker (its time to compute), none inline.
+    """
+    process = cfg.cueing.process
+    if process == "auto":
+        process = "worker" if cfg.run.realtime else "inline"
+    delay = cfg.cueing.plan_delay_periods
+    if delay < 0:
+        delay = 1 if process == "worker" else 0
+    if process == "worker" and cfg.run.realtime and delay == 0:
+        raise ConfigError("cueing.plan_delay_periods: expected >= 1 with cueing.process = 'worker' in real "
+                          "time (the plan must be due after the worker had time to compute it), found 0",
+                          file=cfg.source, key="cueing.plan_delay_periods")
+    return process, delay
+
+
+def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
+    """The plan source of ``parts`` (inline, or the worker process started and ready)."""
+    from hil.bench.cueing_process import InlineCueing, WorkerCueing, WorkerSpec
+    from hil.bench.cueing_process import warm_up as warm_up_cueing
+    from hil.cosim.realtime import split_cores
+
+    cfg = parts.cfg
+    process, delay = cueing_process(cfg)
+    parts.plan_delay_ticks = delay * parts.cue_ticks
+    rt = cfg.run.realtime
+    params = dict(getattr(cfg.cueing, cfg.cueing.algorithm, None) or {})
+    if process == "inline":
+        if rt:
+            warm_up_cueing(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source)
+        parts.cueing_source = InlineCueing(parts.algorithm, parts.platform_cfg)
+        return
+    parts.cores = split_cores() if rt else (None, None)
+    prio = cfg.run.realtime_priority
+    spec = WorkerSpec(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source,
+                      cpu=parts.cores[1], fifo_priority=(max(1, prio - 1) if rt and prio > 0 else None),
+                      lock_memory=rt and cfg.run.lock_memory, warm_up=rt)
+    parts.cueing_source = WorkerCueing(spec, local_algorithm, timeout_s=cfg.cueing.worker_timeout_s, wrap=wrap)
+    parts.closers.append(parts.cueing_source.close)
+
+
+def warm_up(parts: "Parts", ticks: int = 40) -> None:
+    """Run a scratch copy of the platform node through an engage and a few setpoints before a
+    real-time run starts: its numba code is compiled (or loaded from numba's cache) on first
+    call, ~0.1 s inside tick 0 otherwise, a hundred deadlines at once. The run's own node, sender
+    and link are not touched."""
+    from hil.can import LinkSender
+    from hil.node import PlatformNode
+    from hil.platform.limits import limit_legs, limit_step, safe_speed
+
+    cfg = parts.cfg
+    node = PlatformNode(parts.platform_cfg, parts.node.params, parts.codec)
+    sender = LinkSender(parts.codec, base_dt_s=parts.dt_s, setpoint_rate_hz=cfg.link.setpoint_rate_hz)
+    legs = [float(x) for x in parts.platform_cfg.neutral_leg_len_m]
+    for tick in range(ticks):
+        frames = [sender.command_frame("engage")] if tick == 0 else []
+        if tick % parts.link_ticks == 0:
+            frames.extend(sender.setpoint_frames(tick, legs))
+        node.advance(tick, frames, legs_actual_m=legs)
+        node.outbox()
+    z = [0.0] * 6
+    limit_legs(z, z, z, z, z, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.001)
+    limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.001)
+    safe_speed(1.0, 1.0, 0.001)
 
 
 def build(cfg: BenchConfig) -> Parts:
@@ -162,6 +238,11 @@ def build(cfg: BenchConfig) -> Parts:
                 parts.vehicle = FaultySlave(parts.vehicle, "vehicle", inj)
             if parts.platform is not None:
                 parts.platform = FaultySlave(parts.platform, "platform", inj)
+        if cfg.run.realtime:
+            warm_up(parts)
+        injector = parts.injector
+        _open_cueing_source(parts, algorithm,
+                            (lambda remote: FaultyCueing(remote, injector)) if injector is not None else None)
     except BaseException:
         parts.close()
         raise
@@ -202,8 +283,15 @@ def graph(parts: Parts) -> list:
                                                 s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]))
             return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s)
         preview = look_ahead
-    cue = B.CueingBlock(s, p.algorithm, p.platform_cfg, sup, p.cfg.cueing.period_s, preview, p.telemetry)
+    cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
+                        delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
+                        max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
+    if p.cfg.run.realtime and p.cue_ticks >= 2 and hasattr(p.cueing_source, "collect"):
+        # Half a period before each plan is due, take it off the pipe (a light tick pays the
+        # syscalls, not the cueing tick, which also runs the driver); trace-neutral.
+        out.append(FunctionBlock("cueing_rx", p.cue_ticks, lambda k, t, h: p.cueing_source.collect(),
+                                 offset_ticks=p.cue_ticks // 2))
     out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))
     if p.remote:

@@ -41,6 +41,11 @@ class RunParams:
     realtime: bool = False
     #: What to do when a real-time tick misses its deadline.
     overrun_policy: Literal["continue", "skip", "stop"] = "continue"
+    #: Real time: SCHED_FIFO priority asked for the loop (the cueing worker one below); 0 = the
+    #: normal policy. Refused without the privilege: printed once, the run goes on.
+    realtime_priority: int = 50
+    #: Real time: ``mlockall`` the loop's and the worker's memory during the run.
+    lock_memory: bool = True
     #: Folder under which each run gets its own folder (``--out`` overrides the whole path).
     runs_dir: str = "runs"
     #: Snapshot each FMU's state before every step so that a real ``Discard`` can be rolled back
@@ -53,6 +58,7 @@ class RunParams:
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
         check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
+        check_range("realtime_priority", self.realtime_priority, 0, 99)
         check_range("record_period_s", self.record_period_s, self.dt_s, 1.0, unit="s")
         _check_multiple("record_period_s", self.record_period_s, self.dt_s)
         check_range("perception_period_s", self.perception_period_s, self.dt_s, 0.05, unit="s")
@@ -101,9 +107,24 @@ class CueingParams:
     washout: dict[str, Any] = field(default_factory=dict)
     optimal_washout: dict[str, Any] = field(default_factory=dict)
     adaptive_washout: dict[str, Any] = field(default_factory=dict)
+    #: Where the algorithm runs: "inline" (in the 1 kHz loop's thread), "worker" (its own OS
+    #: process, on its own core where there are two) or "auto" (worker in real time, inline as
+    #: fast as possible; docs/realtime.md).
+    process: Literal["auto", "inline", "worker"] = "auto"
+    #: The plan computed from the motion of tick k is applied from tick k + plan_delay_periods *
+    #: (period ticks); -1 = auto: one period with a worker (its time to compute), none inline.
+    plan_delay_periods: int = -1
+    #: Real time: consecutive cueing periods whose plan was late before the bench commands park.
+    max_late_plans: int = 5
+    #: Longest wait for the worker's plan (as fast as possible) or its start-up, s (wall time);
+    #: longer ends the run in a safe park (a hung worker).
+    worker_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 0.001, 0.1, unit="s")
+        check_range("plan_delay_periods", self.plan_delay_periods, -1, 10)
+        check_range("max_late_plans", self.max_late_plans, 1, 10_000)
+        check_range("worker_timeout_s", self.worker_timeout_s, 0.01, 600.0, unit="s")
 
 
 @dataclass(frozen=True)
