@@ -85,8 +85,11 @@ def print_run(run_dir: Path, summary: dict) -> None:
           f"(real-time factor {_num(summary.get('realtime_factor'), '.1f')}x)")
     rt = summary.get("realtime")
     if rt:
-        print(f"real time: {rt.get('deadline_misses')} deadline misses (policy {rt.get('policy')}), "
-              f"jitter p50 {_num(rt.get('jitter_p50_us'), '.0f')} us, p99 {_num(rt.get('jitter_p99_us'), '.0f')} us")
+        causes = ", ".join(f"{k} {v}" for k, v in (rt.get("overrun_causes") or {}).items() if v)
+        print(f"real time: {rt.get('deadline_misses')} deadline misses (policy {rt.get('policy')}"
+              + (f"; {causes}" if causes else "") + f"), late plans {rt.get('late_plans', 0)}, "
+              f"jitter p50 {_num(rt.get('jitter_p50_us'), '.0f')} us, p99 {_num(rt.get('jitter_p99_us'), '.0f')} us, "
+              f"p99.9 {_num(rt.get('jitter_p999_us'), '.0f')} us, max {_num(rt.get('jitter_max_us'), '.0f')} us")
     cue, link = summary.get("cueing") or {}, summary.get("link") or {}
     if m and "error" not in m:
         fc = (m.get("false_cue_s") or {}).get("total")
