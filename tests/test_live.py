@@ -156,7 +156,7 @@ def run_dir(tmp_path):
 
 
 def test_hil_view_serves_a_finished_run_with_a_time_slider(browser, run_dir, tmp_path):
-    from hil.live.server import free_port
+    from hil.loopback import free_port
 
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "hil", "view", str(run_dir), "--no-browser", "--port", str(port),

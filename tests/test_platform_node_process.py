@@ -8,10 +8,8 @@ give the in-process trace within the leg-feedback resolution (10 µm).
 from __future__ import annotations
 
 import select
-import socket
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -19,6 +17,7 @@ import pytest
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.analysis.recording import read_trace
+from hil.loopback import free_port, wait_port
 
 #: Slow tier (the platform node as a separate process): ``pytest -m "not slow"`` skips it; .ci/run runs it.
 pytestmark = pytest.mark.slow
@@ -28,30 +27,16 @@ pytest.importorskip("can_remote")
 SETS = ["run.duration_s=1.0", 'cueing.algorithm="washout"']
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.1)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
 @pytest.fixture
 def loopback_bus():
-    port = _free_port()
+    port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
                                f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        _wait_port(port)
+        wait_port(port)
         yield f"ws://127.0.0.1:{port}"
     finally:
         server.terminate()

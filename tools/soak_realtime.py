@@ -31,11 +31,9 @@ import json
 import math
 import os
 import select
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 import tomllib
 from pathlib import Path
 
@@ -44,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from hil.bench.bench import run_bench  # noqa: E402
 from hil.config.bench import load_bench_config  # noqa: E402
+from hil.loopback import free_port, wait_port
 
 LAP_S = 195.0
 
@@ -68,20 +67,6 @@ def soak_scenario(minutes: float, folder: Path) -> Path:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.1)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
 def result(summary: dict, run_dir: Path, load: list[float]) -> dict:
@@ -109,12 +94,12 @@ def soak(mode: str, minutes: float, algorithm: str, out: Path, extra_sets: list[
     load0 = os.getloadavg()[0]
     try:
         if mode == "remote":
-            port = _free_port()
+            port = free_port()
             channel = f"ws://127.0.0.1:{port}"
             procs.append(subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual",
                                            "--channel", f"hil-soak-{port}", "--host", "127.0.0.1", "--port",
                                            str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            _wait_port(port)
+            wait_port(port)
             node = subprocess.Popen([sys.executable, "-m", "hil", "platform-node", "--interface", "remote",
                                      "--channel", channel, "--realtime", "--max-idle-s", "30"],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)

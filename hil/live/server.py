@@ -15,17 +15,13 @@ import threading
 from typing import Callable
 
 from hil.live.snapshot import LiveError
+from hil.loopback import free_port
 
 __all__ = ["LiveServer", "LOOPBACK", "free_port"]
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port free on ``host`` right now (for tests and ``--port 0``)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 class LiveServer:
