@@ -192,3 +192,18 @@ def test_base_set_elimination_gives_the_same_solutions_as_the_full_schur_complem
                 np.testing.assert_allclose(z_r, z_f, atol=1e-8)
                 seen_free_slack |= bool(np.any(z_r[reduced.n_x + reduced.n_u:] > 1e-6))
     assert seen_free_slack
+
+
+def test_schur_inverse_falls_back_to_the_cholesky_factor(monkeypatch):
+    """An LU inverse that meets an exact zero pivot (it raised out of the MPC on two suite drives)
+    is replaced by the inverse from the Cholesky factor, never an exception."""
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(6, 6))
+    s_a = m @ m.T + 6 * np.eye(6)
+    ref = np.linalg.inv(s_a)
+
+    def singular(_a, *args, **kwargs):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(np.linalg, "inv", singular)
+    np.testing.assert_allclose(ActiveSetQp._chol_inv(s_a), ref, rtol=1e-10, atol=1e-12)
