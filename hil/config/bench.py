@@ -259,16 +259,21 @@ def load_params_fragment(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     data = load_toml(path)
+    _check_tables(data, path)
+    return data
+
+
+_TABLES = {"run", "vehicle", "platform", "cueing", "link", "metrics", "node", "faults"}
+
+
+def _check_tables(data: Mapping[str, Any], path: Path) -> None:
+    """Every top-level key of ``data`` is one of the config's tables, and a table."""
     for key, value in data.items():
         if key not in _TABLES:
             raise ConfigError(f"unknown table{near_miss(key, _TABLES)}; known tables: {', '.join(sorted(_TABLES))}",
                               file=str(path), key=key)
         if not isinstance(value, Mapping):
             raise ConfigError(f"expected a table, found {value!r}", file=str(path), key=key)
-    return data
-
-
-_TABLES = {"run", "vehicle", "platform", "cueing", "link", "metrics", "node", "faults"}
 
 
 def load_bench_config(path: str | Path | None = None, sets: list[str] | None = None,
@@ -283,13 +288,7 @@ def load_bench_config(path: str | Path | None = None, sets: list[str] | None = N
     if params is not None:
         data = merge_tables(data, params if isinstance(params, Mapping) else load_params_fragment(params))
     data = apply_sets(data, sets or [])
-    known = _TABLES
-    for key, value in data.items():
-        if key not in known:
-            raise ConfigError(f"unknown table{near_miss(key, known)}; known tables: {', '.join(sorted(known))}",
-                              file=str(path), key=key)
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"expected a table, found {value!r}", file=str(path), key=key)
+    _check_tables(data, path)
     typed = {"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
              "cueing": CueingParams, "link": LinkParams, "metrics": MetricsParams}
     tables = {k: from_dict(typed[k], v, key=k, file=str(path)) if k in typed else dict(v)
