@@ -105,11 +105,17 @@ class TelemetryBlock:
 
 
 class VehicleBlock:
-    """The vehicle FMU: inputs set, one step (Discard policy of the supervisor), outputs read."""
+    """The vehicle FMU: inputs set, one step (Discard policy of the supervisor), outputs read.
+
+    The driver replaces its command list once per driver period; in the ticks between, the FMU
+    still holds those inputs (FMI: an input keeps its value until it is set again), so they are
+    set only when the list is a new one.
+    """
 
     def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor):
         self.state, self.slave, self.supervisor = state, slave, supervisor
         self._in = slave.inputs(list(VEHICLE_IN.names))
+        self._set_in: list | None = None      # the command list last set (by identity)
         self._out = slave.outputs(list(VEHICLE_OUT.names))
         state.veh = [float(x) for x in self._out.get()]
 
@@ -119,7 +125,10 @@ class VehicleBlock:
             return
         s = self.state
         try:
-            self._in.set(s.veh_in)
+            veh_in = s.veh_in
+            if veh_in is not self._set_in:
+                self._in.set(veh_in)
+                self._set_in = veh_in
             sup.step_fmu(self.slave, "vehicle", t_s, h)
             out = self._out.get()
             if not _all_finite(out):
@@ -266,13 +275,14 @@ class LinkTxBlock:
         alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
         s.pose_cmd = [x + alpha * (y - x) for x, y in zip(s.sp_from, s.sp_to)]
         s.legs_sp = legs = [x + alpha * (y - x) for x, y in zip(s.legs_from, s.legs_to)]
-        frames = []
-        if tick == 0:
-            frames.append(self.sender.command_frame("engage"))
-        while s.commands:
-            frames.append(self.sender.command_frame(s.commands.pop(0)))
+        if tick == 0 or s.commands:             # commands first (engage at the first tick)
+            frames = [self.sender.command_frame("engage")] if tick == 0 else []
+            while s.commands:
+                frames.append(self.sender.command_frame(s.commands.pop(0)))
+        else:
+            frames = []
         if tick % self.link_ticks == 0:
-            frames.extend(self.sender.setpoint_frames(tick, legs))
+            frames += self.sender.setpoint_frames(tick, legs)
             if self.remote:
                 s.legs_cmd = legs               # what was sent is all the bench knows
         self.link.send_all(frames, t_s)

@@ -203,7 +203,11 @@ class CanLink:
 
     def send_all(self, msgs: Iterable[can.Message], t_s: float | None = None) -> int:
         """Send frames in order; the number sent."""
-        return sum(self.send(m, t_s) for m in msgs)
+        n = 0
+        send = self.send
+        for m in msgs:
+            n += send(m, t_s)
+        return n
 
     def drain(self, t_s: float | None = None) -> list[can.Message]:
         """All frames pending now (``recv(timeout=0)`` until empty), accepted ones returned.
