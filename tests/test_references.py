@@ -26,6 +26,21 @@ def test_hold_repeats_current_motion_with_gravity_removed():
     np.testing.assert_allclose(u, np.tile([0.1, 0.2, 0.3, 1.0, -2.0, 0.0], (30, 1)), atol=1e-15)
 
 
+def test_decay_is_the_stage_mean_of_an_exponential_return_to_rest():
+    u0 = np.array([0.1, 0.2, 0.3, 1.0, -2.0, 0.0])
+    u = R.predict_inputs("decay", _motion([1.0, -2.0, -G], [0.1, 0.2, 0.3]), H, 0.01, G, decay_s=0.5)
+    t0 = np.concatenate([[0.0], np.cumsum(H)[:-1]])
+    for k in (0, 12, 29):                      # stage mean by quadrature, independent of the formula
+        s = np.linspace(t0[k], t0[k] + H[k], 2001)
+        np.testing.assert_allclose(u[k], u0 * np.trapezoid(np.exp(-s / 0.5), s) / H[k], rtol=1e-6)
+    assert np.all(np.diff(u[:, 3]) < 0) and u[-1, 3] < 1.0 * math.exp(-t0[-1] / 0.5) + 1e-12
+    # a long time constant tends to hold
+    np.testing.assert_allclose(R.predict_inputs("decay", _motion([1.0, -2.0, -G], [0.1, 0.2, 0.3]), H, 0.01, G,
+                                                decay_s=1e6), np.tile(u0, (30, 1)), rtol=1e-5)
+    with pytest.raises(CueingError, match="decay_s"):
+        R.predict_inputs("decay", _motion([1.0, -2.0, -G], [0, 0, 0]), H, 0.01, G, decay_s=0.0)
+
+
 def test_oracle_samples_preview_at_stage_starts():
     preview = [_motion([float(i + 1), 0, -G], [0, 0, 0]) for i in range(400)]
     u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
@@ -168,7 +183,7 @@ def test_check_preview_rejects_what_a_scenario_cannot_give():
     hil.cueing.check_preview(algo["road"], path)
     hil.cueing.check_preview(algo["oracle"], tele)
     hil.cueing.check_preview(algo["bicycle_hold"], path)
-    with pytest.raises(ConfigError, match=r"cueing\.mpc\.reference.*oracle.*hold, bicycle_hold, bicycle_ramp, road"):
+    with pytest.raises(ConfigError, match=r"cueing\.mpc\.reference.*oracle.*hold, decay, bicycle_hold, bicycle_ramp, road"):
         hil.cueing.check_preview(algo["oracle"], path)
     with pytest.raises(ConfigError, match="road look-ahead"):
         hil.cueing.check_preview(algo["road"], tele)

@@ -36,6 +36,9 @@ Metric definitions (all plain JSON-able values; ``None`` where undefined):
   ``velocity_use`` and ``acceleration_use`` the same for the DOF rate and acceleration limits.
 * ``limit_violations``: samples with any DOF position, velocity, acceleration or leg length
   outside its limit by more than ``tol`` (1e-6 in SI units); ``limit_violations_by_kind``.
+  Velocity and acceleration are checked twice: the given rates and accelerations, and the pose
+  path's own first and second differences (mean velocity over a period, mean acceleration over
+  two), so an algorithm whose pose jumps while it reports limited rates is caught.
 * ``solve_ms``: p50/p99/max of ``PlatformSetpoint.solve_time_s`` in ms; ``status_counts``.
 
 The headline **score** (``docs/metrics.md``) is computed on *linear* felt signals
@@ -340,10 +343,19 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
                                     "leg_stroke": float(np.max(stroke))}
         metrics["velocity_use"] = {d: float(u) for d, u in zip(DOF_NAMES, vel_use)}
         metrics["acceleration_use"] = {d: float(u) for d, u in zip(DOF_NAMES, acc_use)}
+        # The pose path itself must respect the rate limits too: its mean velocity over a sample
+        # period (first difference) and its kernel-weighted mean acceleration over two periods
+        # (second difference) lie within the limits whenever the true velocity and acceleration
+        # do; a pose that jumps (a rate reported as limited while the pose moves faster) fails.
+        path_vel = np.zeros_like(poses)
+        path_vel[1:] = np.diff(poses, axis=0) / dt
+        path_acc = np.zeros_like(poses)
+        path_acc[1:-1] = np.diff(poses, 2, axis=0) / (dt * dt)
         kinds = {
             "position": np.any((poses < cfg.pos_min - tol) | (poses > cfg.pos_max + tol), axis=1),
-            "velocity": np.any(np.abs(rates) > cfg.vel_max + tol, axis=1),
-            "acceleration": np.any((accels < cfg.acc_min - tol) | (accels > cfg.acc_max + tol), axis=1),
+            "velocity": np.any((np.abs(rates) > cfg.vel_max + tol) | (np.abs(path_vel) > cfg.vel_max + tol), axis=1),
+            "acceleration": np.any((accels < cfg.acc_min - tol) | (accels > cfg.acc_max + tol)
+                                   | (path_acc < cfg.acc_min - tol) | (path_acc > cfg.acc_max + tol), axis=1),
             "leg_length": np.any((legs < cfg.len_min_m - tol) | (legs > cfg.len_max_m + tol), axis=1),
         }
         metrics["limit_violations"] = int(np.sum(np.any(np.stack(list(kinds.values())), axis=0)))

@@ -95,7 +95,12 @@ class MpcParams:
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
-    reference: Literal["hold", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
+    reference: Literal["hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
+    #: Time constants of the ``"decay"`` reference, s: the vehicle's current specific force
+    #: (x, y, z, relative to rest) and angular velocity (roll, pitch, yaw) are expected to return
+    #: to rest as exp(-t / tau) over the horizon.
+    decay_force_s: Vec3 = (R.DECAY_S, R.DECAY_S, R.DECAY_S)
+    decay_rate_s: Vec3 = (R.DECAY_S, R.DECAY_S, R.DECAY_S)
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
@@ -170,6 +175,9 @@ class MpcParams:
                 check_range(f"{name}[{i}]", v, 0.0)
         check_range("slack_l1", self.slack_l1, 0.0)
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
+        for name in ("decay_force_s", "decay_rate_s"):
+            for i, v in enumerate(getattr(self, name)):
+                check_range(f"{name}[{i}]", v, 0.0, 1e3, lo_open=True, unit="s")
         check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
         for i, v in enumerate(self.felt_rate_max_radps):
             check_range(f"felt_rate_max_radps[{i}]", v, 0.0, 1.0, lo_open=True, unit="rad/s")
@@ -464,7 +472,7 @@ class MpcCueing:
             y_ref = self.ref_model.outputs_held(R.vestibular_input(motion, self.g_mps2))
         else:
             inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
-                                      preview=preview, previous=self._previous)
+                                      preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s)
             y_ref = self.ref_model.outputs(inputs)
         row_bounds = self._group_row_budgets()
         rate_lo, rate_hi = self._felt_rate_bounds(y_ref)

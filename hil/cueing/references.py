@@ -6,6 +6,12 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
    (3) m/s^2]`` held over each stage of the (non-uniform) horizon grid, by one of four methods:
 
    * ``"hold"`` (Augusto & Loureiro 2009, method 1; default): the current angular velocity and specific force held;
+   * ``"decay"``: the expected future of a mean-reverting input: the current inputs (specific
+     force relative to rest, angular velocity) decay to rest as ``exp(-t / decay_s)``, each stage
+     holding the mean over its span. This is the conditional mean of the first-order coloured
+     noise the LQ-optimal washout designs for (:mod:`hil.cueing.optimal_washout`): a driver's
+     accelerations and turns last seconds, not the whole horizon, so holding them for 3 s
+     over-commits the workspace to a cue that is about to end;
    * ``"bicycle_hold"`` (method 2): the linear bicycle model (Augusto & Loureiro 2009, eq. 2.11, :mod:`hil.scenario.bicycle`)
      simulated with its current inputs held; it predicts f_x, f_y and the yaw rate, the other
      channels (roll/pitch rate, f_z), which it cannot predict, are held;
@@ -40,11 +46,14 @@ from hil.cueing.base import VehicleMotion
 from hil.cueing import mpc_model as M
 from hil.errors import CueingError
 
-METHODS = ("hold", "bicycle_hold", "bicycle_ramp", "oracle", "road")
+METHODS = ("hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road")
 #: What each method needs: "motion" (the true future head motion), "road" (the road look-ahead),
 #: "vehicle_state" (forward speed and road-wheel angle in every motion sample), or nothing.
-NEEDS = {"hold": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle_state",
+NEEDS = {"hold": None, "decay": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle_state",
          "oracle": "motion", "road": "road"}
+#: Default time constant of the ``"decay"`` prediction, s (the optimal washout's noise model:
+#: 0.5 rad/s).
+DECAY_S = 2.0
 #: Time constant of the blend from the measured motion into the road prediction, s.
 ROAD_BLEND_S = 0.3
 #: Time constant of the blend of the bicycle predictions back towards the held motion, s.
@@ -78,7 +87,7 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
 def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: float, g_mps2: float, *,
                    preview: Sequence[VehicleMotion] | None = None,
                    previous: VehicleMotion | None = None, bicycle=None,
-                   bicycle_blend_s: float = BICYCLE_BLEND_S) -> np.ndarray:
+                   bicycle_blend_s: float = BICYCLE_BLEND_S, decay_s: float = DECAY_S) -> np.ndarray:
     """Vehicle vestibular inputs held over each stage, (N, 6) (see the module docstring).
 
     Parameters
@@ -91,11 +100,16 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     bicycle : :class:`hil.scenario.bicycle.BicycleParams` for the bicycle methods.
     bicycle_blend_s : time constant of the bicycle predictions' blend back to hold, s
         (``math.inf``: the unblended linear model).
+    decay_s : time constant of ``"decay"``, s: one for every input, or six in the order of the
+        inputs ``[w_x, w_y, w_z, f_x, f_y, f_z]``.
     """
     n = len(h_s)
     u0 = vestibular_input(motion, g_mps2)
     if method == "hold":
         return np.tile(u0, (n, 1))
+    if method == "decay":
+        tau = np.broadcast_to(np.asarray(decay_s, float), (6,))
+        return np.stack([decay_weights(h_s, t) for t in tau], axis=1) * u0
     if method in ("oracle", "road"):
         if preview is None:
             raise CueingError(f"reference {method!r} needs a preview ("
@@ -118,6 +132,16 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     if method in ("bicycle_hold", "bicycle_ramp"):
         return _bicycle_inputs(method, motion, previous, h_s, dt_s, g_mps2, bicycle, bicycle_blend_s)
     raise CueingError(f"reference: expected one of {', '.join(METHODS)}, found {method!r}")
+
+
+def decay_weights(h_s: np.ndarray, decay_s: float) -> np.ndarray:
+    """Mean of ``exp(-t / decay_s)`` over each stage ``[t_k, t_k + h_k]`` of the grid (N,):
+    ``decay_s / h_k (exp(-t_k / decay_s) - exp(-(t_k + h_k) / decay_s))``."""
+    h = np.asarray(h_s, float)
+    if not decay_s > 0:
+        raise CueingError(f"reference 'decay': expected decay_s > 0 s, found {decay_s!r}")
+    t0 = np.concatenate([[0.0], np.cumsum(h)[:-1]])
+    return decay_s / h * (np.exp(-t0 / decay_s) - np.exp(-(t0 + h) / decay_s))
 
 
 #: Below this forward speed the linear bicycle model (1/v_x terms) is not used: held inputs instead.
