@@ -89,7 +89,16 @@ class AdaptiveWashoutCueing(WashoutCueing):
     name = "adaptive_washout"
 
     def __init__(self, params: AdaptiveWashoutParams, platform: Any, dt_s: float = 0.01):
-        self.ad_params = params
+        self.ad_params = p = params
+        # Per-step constants (the same expressions the update used to evaluate every period).
+        self._om = np.asarray(p.trans_omega_radps)
+        self._d, self._e = 2.0 * p.trans_zeta * self._om, self._om * self._om
+        self._c = np.asarray(p.rot_omega_radps)
+        self._w_vel_a, self._w_pos_a, self._w_ang_a = np.asarray(p.w_vel), np.asarray(p.w_pos), np.asarray(p.w_ang)
+        self._g0 = np.concatenate([p.trans_gain0, p.rot_gain0])
+        self._rate = np.concatenate([np.full(3, p.trans_adapt_rate), np.full(3, p.rot_adapt_rate)])
+        self._leak = np.concatenate([np.full(3, p.trans_leak_per_s), np.full(3, p.rot_leak_per_s)])
+        self._gmax = np.concatenate([np.full(3, p.trans_gain_max), np.full(3, p.rot_gain_max)])
         super().__init__(WashoutParams(tilt_lp_omega_radps=params.tilt_lp_omega_radps,
                                        tilt_rate_limit_radps=params.tilt_rate_limit_radps,
                                        g_mps2=params.g_mps2), platform, dt_s)
@@ -104,23 +113,21 @@ class AdaptiveWashoutCueing(WashoutCueing):
         self._sd = np.zeros(3)
         self._beta = np.zeros(3)      # rotational angle and its sensitivity
         self._sigma = np.zeros(3)
-        self._rate_prev = np.zeros(6)
         self.last_gradient = np.zeros(6)
 
     def cost_gradient(self, u: np.ndarray, w: np.ndarray, tilt_force: np.ndarray) -> np.ndarray:
         """dJ/dp (6,) at the current state for vehicle inputs ``u`` (3,), ``w`` (3,) and the
         tilt's part of the platform's specific force ``tilt_force`` (3,) (module docstring)."""
         p = self.ad_params
-        om = np.asarray(p.trans_omega_radps)
-        d, e = 2.0 * p.trans_zeta * om, om * om
+        d, e = self._d, self._e
         acc = self.gains[:3] * u - d * self._v - e * self._x
         dacc = u - d * self._sd - e * self._s
-        g_t = -p.delta_force * (u - acc - tilt_force) * dacc + np.asarray(p.w_vel) * self._v * self._sd \
-            + np.asarray(p.w_pos) * self._x * self._s
-        c = np.asarray(p.rot_omega_radps)
+        g_t = -p.delta_force * (u - acc - tilt_force) * dacc + self._w_vel_a * self._v * self._sd \
+            + self._w_pos_a * self._x * self._s
+        c = self._c
         wp = self.gains[3:] * w - c * self._beta
         dwp = w - c * self._sigma
-        g_r = -p.delta_rate * (w - wp) * dwp + np.asarray(p.w_ang) * self._beta * self._sigma
+        g_r = -p.delta_rate * (w - wp) * dwp + self._w_ang_a * self._beta * self._sigma
         return np.concatenate([g_t, g_r])
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
@@ -129,19 +136,15 @@ class AdaptiveWashoutCueing(WashoutCueing):
         p, dt = self.ad_params, self.dt_s
         f, w, status = self._motion_in(motion)
         u = f - self._f_rest
-        tilt, tilt_rate, tilt_acc = self._tilt_step(f)
-        tilt_force = np.array([p.g_mps2 * tilt[1], -p.g_mps2 * tilt[0], 0.0])
+        (t_roll, t_pitch), (r_roll, r_pitch) = self._tilt_step(u)
+        tilt_force = np.array([p.g_mps2 * t_pitch, -p.g_mps2 * t_roll, 0.0])
         grad = self.cost_gradient(u, w, tilt_force)
         self.last_gradient = grad
         # steepest descent on the gains, with the leak back to the initial gains
-        g0 = np.concatenate([p.trans_gain0, p.rot_gain0])
-        rate = np.concatenate([np.full(3, p.trans_adapt_rate), np.full(3, p.rot_adapt_rate)])
-        leak = np.concatenate([np.full(3, p.trans_leak_per_s), np.full(3, p.rot_leak_per_s)])
-        gmax = np.concatenate([np.full(3, p.trans_gain_max), np.full(3, p.rot_gain_max)])
-        self.gains = np.clip(self.gains + dt * (-rate * grad - leak * (self.gains - g0)), 0.0, gmax)
+        self.gains = np.clip(self.gains + dt * (-self._rate * grad - self._leak * (self.gains - self._g0)),
+                             0.0, self._gmax)
         # translational washout and its sensitivity (semi-implicit Euler)
-        om = np.asarray(p.trans_omega_radps)
-        d, e = 2.0 * p.trans_zeta * om, om * om
+        d, e = self._d, self._e
         acc = self.gains[:3] * u - d * self._v - e * self._x
         self._v = self._v + dt * acc
         self._x = self._x + dt * self._v
@@ -149,16 +152,15 @@ class AdaptiveWashoutCueing(WashoutCueing):
         self._sd = self._sd + dt * sacc
         self._s = self._s + dt * self._sd
         # rotational washout and its sensitivity
-        c = np.asarray(p.rot_omega_radps)
+        c = self._c
         wp = self.gains[3:] * w - c * self._beta
         self._beta = self._beta + dt * wp
         self._sigma = self._sigma + dt * (w - c * self._sigma)
-        pose = np.concatenate([self._x, self._beta + np.r_[tilt, 0.0]])
-        pose_rate = np.concatenate([self._v, wp + np.r_[tilt_rate, 0.0]])
-        ang_acc = (pose_rate[3:] - self._rate_prev[3:]) / dt
-        self._rate_prev = pose_rate.copy()
-        pose_acc = np.concatenate([acc, ang_acc])
-        return self._setpoint(pose, pose_rate, pose_acc, status, t0)
+        # the rotation cue plus tilt, as floats (yaw + 0.0 as in the array form beta + (tilt, 0))
+        (b_r, b_p, b_y), (w_r, w_p, w_y) = self._beta.tolist(), wp.tolist()
+        pose = self._x.tolist() + [b_r + t_roll, b_p + t_pitch, b_y + 0.0]
+        rate = self._v.tolist() + [w_r + r_roll, w_p + r_pitch, w_y + 0.0]
+        return self._setpoint(pose, rate, status, t0)
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

@@ -173,40 +173,37 @@ class OptimalWashoutCueing(WashoutCueing):
             aug = np.zeros((n + m, n + m))
             aug[:n, :n], aug[:n, n:] = aa, bb
             e = scipy.linalg.expm(aug * dt_s)
-            self._disc.append((keep, e[:n, :n], e[:n, n:]))
+            # per step: the vehicle inputs of the channel (an index array) and -K (negated once)
+            self._disc.append((keep, e[:n, :n], e[:n, n:], np.array(ch.vehicle), -ch.k))
         self.reset()
 
     def reset(self) -> None:
         super().reset()
         if hasattr(self, "channels"):
             self._x = [np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels]
-            self._rate_prev = np.zeros(6)
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: the optimal washout is causal)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
         u_veh = np.concatenate([f - self._f_rest, w])
-        pose, rate, acc = np.zeros(6), np.zeros(6), np.zeros(6)
-        for ch, (keep, ad, bd), i in zip(self.channels, self._disc, range(4)):
-            xn = u_veh[list(ch.vehicle)]
-            x_full = np.zeros(ch.a.shape[0])
-            x_full[keep] = self._x[i]
-            x_full[ch.xn] = xn
-            u = -ch.k @ x_full
+        pose, rate = [0.0] * 6, [0.0] * 6
+        for ch, (keep, ad, bd, vehicle, neg_k), i in zip(self.channels, self._disc, range(4)):
+            xn = u_veh[vehicle]
+            if ch.dofs[1] >= 0:                    # the angle DOF's rate is the input u = -K x
+                x_full = np.zeros(ch.a.shape[0])
+                x_full[keep] = self._x[i]
+                x_full[ch.xn] = xn
+                u_rate = (neg_k @ x_full)[-1]
             self._x[i] = ad @ self._x[i] + bd @ xn
-            xd = self._x[i][ch.xd]                 # keep = [x_e | x_d]: the same positions
+            xd = self._x[i][ch.xd].tolist()        # keep = [x_e | x_d]: the same positions
             j = 0
             if ch.dofs[0] >= 0:
-                d = ch.dofs[0]
-                pose[d], rate[d], acc[d] = xd[0], xd[1], u[0]
+                pose[ch.dofs[0]], rate[ch.dofs[0]] = xd[0], xd[1]
                 j = 2
             if ch.dofs[1] >= 0:
-                d = ch.dofs[1]
-                pose[d], rate[d] = xd[j], u[-1]
-        acc[3:] = (rate[3:] - self._rate_prev[3:]) / self.dt_s
-        self._rate_prev = rate.copy()
-        return self._setpoint(pose, rate, acc, status, t0)
+                pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], float(u_rate)
+        return self._setpoint(pose, rate, status, t0)
 
 
 def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

@@ -16,12 +16,11 @@ Data flow per cueing period (all filters per axis, discretised exactly with ZOH)
   roll φ > 0 gives f_y = −g cos θ sin φ (Augusto & Loureiro 2009, eq. 2.28). Its rate is limited (default 3 °/s,
   below the tilt-rate perception threshold, Groen & Bles) so tilting is not felt as rotation.
 * The rotational channel's angle ``s/(s²+2ζr ωr s+ωr²)·ω`` also has zero DC gain.
-* Angular accelerations are backward differences of the rates (the 2nd-order rotational
-  high-pass has no proper acceleration output).
-* Output: pose, rate and acceleration are limited as one consistent trajectory into the DOF envelope of the
+* Output: the filters' pose and rate are limited as one consistent trajectory into the DOF envelope of the
   :class:`hil.platform.kinematics.PlatformConfig`; a pose whose legs leave their stroke is pulled towards
-  neutral (bisection on a common scale factor) until they fit. Status "ok" or "clipped".
-  Filter states are not modified by clipping.
+  neutral (bisection on a common scale factor) until they fit. The setpoint's rate and acceleration
+  are the backward differences of the limited poses (so the filters' own accelerations are not
+  needed). Status "ok" or "clipped". Filter states are not modified by clipping.
 * NaN or infinite input: the last valid motion is held, status ``"fallback:nan"``.
 * Lever-arm terms (head 1 m above the joint plane) are not compensated.
 
@@ -50,6 +49,8 @@ from scipy.signal import cont2discrete
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import CueingError
+from hil.platform.kinematics import inverse_kinematics, load_platform
+from hil.platform.limits import limit_step
 
 __all__ = ["WashoutParams", "WashoutCueing", "create", "translational_filter", "tilt_filter",
            "rotational_filter"]
@@ -182,7 +183,16 @@ def _envelope(platform: Any):
 
 
 class WashoutCueing:
-    """Classical washout; see the module docstring. Built by :func:`create`."""
+    """Classical washout; see the module docstring. Built by :func:`create`.
+
+    The step runs at 100 Hz on vectors of 2 to 9 entries, where a numpy call costs more than its
+    arithmetic: the state-space products stay numpy matrix products (the same BLAS calls as ever,
+    so the same rounding), everything elementwise after them (tilt coordination, the pose assembly,
+    the output limiter) is done on Python floats. Those are the same IEEE double operations,
+    one by one, so the results are bit for bit those of the array form; where a numpy function has a
+    tie or NaN rule of its own (``np.minimum``/``np.maximum`` return the second operand on ties,
+    ``np.sign(-0.0)`` is ``+0.0``) the scalar helpers below follow it.
+    """
 
     name = "washout"
 
@@ -190,71 +200,75 @@ class WashoutCueing:
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 0 < dt_s <= 0.1):
             raise CueingError(f"washout dt_s: expected a period in (0, 0.1] s, found {dt_s!r}")
         if platform is None:
-            from hil.platform.kinematics import load_platform
             platform = load_platform()
         self.params = params
         self.platform = platform
         self.dt_s = float(dt_s)
         p = params
         self._pos_min, self._pos_max, self._vel_max, self._acc_min, self._acc_max = _envelope(platform)
-        self._dof_limits = None
+        # Output limiter constants, per DOF (lists of floats: the limiter works on Python floats).
+        m = self.LIMIT_MARGIN           # planned to LIMIT_MARGIN of the envelope
+        self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), m * float(self._vel_max[i]),
+                             m * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
+        self._vel_hi = self._vel_max.tolist()
+        self._vel_lo = (-self._vel_max).tolist()
+        self._acc_lo, self._acc_hi = self._acc_min.tolist(), self._acc_max.tolist()
         self._trans = _zoh_blocks([translational_filter(w, p.trans_hp_zeta, p.trans_hp_break_radps)
                                    for w in p.trans_hp_omega_radps], dt_s)
         self._tilt = _zoh_blocks([tilt_filter(p.tilt_lp_omega_radps, p.tilt_lp_zeta)] * 2, dt_s)
         self._rot = _zoh_blocks([rotational_filter(w, p.rot_hp_zeta) for w in p.rot_hp_omega_radps], dt_s)
-        # Output rows of the stacked systems, reordered to (pos xyz, vel xyz, acc xyz) etc.
-        self._trans_rows = np.array([3 * i + j for j in range(3) for i in range(3)])
-        self._rot_rows = np.array([2 * i + j for j in range(2) for i in range(3)])
         self._f_rest = np.array([0.0, 0.0, -p.g_mps2])
-        self._f_scale = np.asarray(p.force_scale)
-        self._f_lim = np.asarray(p.force_limit_mps2)
-        self._w_scale = np.asarray(p.omega_scale)
-        self._w_lim = np.asarray(p.omega_limit_radps)
-        self._ik = None
-        if hasattr(platform, "len_min_m"):
-            try:
-                from hil.platform.kinematics import inverse_kinematics
-                self._ik = inverse_kinematics
-            except ImportError:  # pragma: no cover - kinematics is part of hil
-                self._ik = None
+        self._f_scale = np.asarray(p.force_scale, float)
+        self._f_lim = np.asarray(p.force_limit_mps2, float)
+        self._f_lo = -self._f_lim
+        self._w_scale = np.asarray(p.omega_scale, float)
+        self._w_lim = np.asarray(p.omega_limit_radps, float)
+        self._w_lo = -self._w_lim
+        self._ik = inverse_kinematics if hasattr(platform, "len_min_m") else None
         self.reset()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Pay the first-call costs now rather than in the first step of a run: the numba limiter
+        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s)
+        and the inverse kinematics of one pose and of many (used by :meth:`_scale_into_legs`)."""
+        limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt_s)
+        if self._ik is not None:
+            self._pose_ok([0.0] * 6)
+            self._legs_ok(np.zeros((2, 6)))
 
     def reset(self) -> None:
         self._xt = np.zeros(self._trans[0].shape[0])
         self._xl = np.zeros(self._tilt[0].shape[0])
         self._xr = np.zeros(self._rot[0].shape[0])
-        self._tilt_rp = np.zeros(2)            # tilt roll, pitch, rad
-        self._tilt_rate_prev = np.zeros(2)
-        self._rot_rate_prev = np.zeros(3)
+        self._tilt_rp = (0.0, 0.0)             # tilt roll, pitch, rad
+        self._tilt_rate_prev = (0.0, 0.0)
         self._last_f = self._f_rest.copy()
         self._last_w = np.zeros(3)
-        self._lim_p = np.zeros(6)              # output limiter: pose, rate, target rate
-        self._lim_v = np.zeros(6)
-        self._lim_tv = np.zeros(6)
+        self._lim_p = [0.0] * 6                # output limiter: pose, rate, target rate
+        self._lim_v = [0.0] * 6
+        self._lim_tv = [0.0] * 6
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        u_f = _clip(self._f_scale * (f - self._f_rest), -self._f_lim, self._f_lim)
-        u_w = _clip(self._w_scale * w, -self._w_lim, self._w_lim)
-        # Translational channel.
+        dev = f - self._f_rest
+        u_f = np.minimum(np.maximum(self._f_scale * dev, self._f_lo), self._f_lim)
+        u_w = np.minimum(np.maximum(self._w_scale * w, self._w_lo), self._w_lim)
+        # Translational channel: outputs per axis i at 3i + (0 position, 1 velocity, 2 acceleration).
         Ad, Bd, Cd, Dd = self._trans
-        y = (Cd @ self._xt + Dd @ u_f)[self._trans_rows]
+        y = (Cd @ self._xt + Dd @ u_f).tolist()
         self._xt = Ad @ self._xt + Bd @ u_f
-        pos_xyz, vel_xyz, acc_xyz = y[0:3], y[3:6], y[6:9]
-        new_tilt, tilt_rate, tilt_acc = self._tilt_step(f)
-        # Rotational channel.
+        (tr, tp), (vr, vp) = self._tilt_step(dev)
+        # Rotational channel: outputs per axis i at 2i + (0 angle, 1 rate).
         Ad, Bd, Cd, Dd = self._rot
-        y = (Cd @ self._xr + Dd @ u_w)[self._rot_rows]
+        z = (Cd @ self._xr + Dd @ u_w).tolist()
         self._xr = Ad @ self._xr + Bd @ u_w
-        ang, rate = y[0:3], y[3:6]
-        rot_acc = (rate - self._rot_rate_prev) / self.dt_s
-        self._rot_rate_prev = rate
-        pose = _with_tilt(pos_xyz, ang, new_tilt)
-        pose_rate = _with_tilt(vel_xyz, rate, tilt_rate)
-        pose_acc = _with_tilt(acc_xyz, rot_acc, tilt_acc)
-        return self._setpoint(pose, pose_rate, pose_acc, status, t0)
+        # Rotation cue plus tilt (yaw + 0.0 as in the array form rot + (tilt, 0): -0.0 becomes +0.0).
+        pose = [y[0], y[3], y[6], z[0] + tr, z[2] + tp, z[4] + 0.0]
+        rate = [y[1], y[4], y[7], z[1] + vr, z[3] + vp, z[5] + 0.0]
+        return self._setpoint(pose, rate, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
         """The step's specific force and angular velocity, checked: a non-finite sample is replaced
@@ -264,58 +278,67 @@ class WashoutCueing:
         if f.shape != (3,) or w.shape != (3,):
             raise CueingError(f"{self.name}: expected specific_force_mps2 and angular_velocity_radps of "
                               f"shape (3,), found {f.shape} and {w.shape}")
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+        if not (np.isfinite(f).all() and np.isfinite(w).all()):
             return self._last_f, self._last_w, "fallback:nan"
         self._last_f, self._last_w = f.copy(), w.copy()
         return f, w, "ok"
 
-    def _setpoint(self, pose, rate, acc, status: str, t0: float) -> PlatformSetpoint:
-        """The step's setpoint: the filter output brought into the envelope (:meth:`_clip`),
-        ``"clipped"`` when that moved it, with the step's wall time since ``t0``."""
-        pose_c, rate_c, acc_c = self._clip(pose, rate, acc)
-        if status == "ok" and np.max(np.abs(pose_c - pose)) > 1e-9:
+    def _setpoint(self, pose, rate, status: str, t0: float) -> PlatformSetpoint:
+        """The step's setpoint from the filter's ``pose`` and ``rate`` (6 floats each, lists or
+        arrays): brought into the envelope (:meth:`_clip`, which also makes the acceleration),
+        ``"clipped"`` when that moved the pose, with the step's wall time since ``t0``."""
+        pose = pose.tolist() if isinstance(pose, np.ndarray) else list(pose)
+        rate = rate.tolist() if isinstance(rate, np.ndarray) else list(rate)
+        pose_c, rate_c, acc_c = self._clip(pose, rate)
+        if status == "ok" and _moved(pose_c, pose, 1e-9):
             status = "clipped"
-        return PlatformSetpoint(pose_c, rate_c, acc_c, status, time.perf_counter() - t0)
+        return PlatformSetpoint(np.array(pose_c), np.array(rate_c), np.array(acc_c), status,
+                                time.perf_counter() - t0)
 
-    def _tilt_step(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained deviation of
-        the specific force ``f`` (3,): new (roll, pitch) tilt, its rate and acceleration."""
+    def _tilt_step(self, dev: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained part of ``dev``
+        (3,), the specific force's deviation from the 1-g rest: the new (roll, pitch) tilt and its
+        rate, rad and rad/s."""
         p = self.params
         Ad, Bd, Cd, Dd = self._tilt
-        dev_xy = p.tilt_scale * (f - self._f_rest)[:2]
-        f_lp = Cd @ self._xl + Dd @ dev_xy
+        dev_xy = p.tilt_scale * dev[:2]
+        fx, fy = (Cd @ self._xl + Dd @ dev_xy).tolist()
         self._xl = Ad @ self._xl + Bd @ dev_xy
-        s = _clip(f_lp / p.g_mps2, -1.0, 1.0)
-        target = np.array([-math.asin(s[1]), math.asin(s[0])])          # roll, pitch
-        target = _clip(target, -p.tilt_angle_limit_rad, p.tilt_angle_limit_rad)
+        g, ang_lim = p.g_mps2, p.tilt_angle_limit_rad
+        targets = (_clip1(-math.asin(_clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),      # roll
+                   _clip1(math.asin(_clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))        # pitch
         # Rate- and acceleration-limited tracking of the target (time-optimal braking curve).
-        dt, a_lim = self.dt_s, p.tilt_accel_limit_radps2
-        err = target - self._tilt_rp
-        want = np.sign(err) * np.minimum.reduce([np.full(2, p.tilt_rate_limit_radps),
-                                                 np.sqrt(2.0 * a_lim * np.abs(err)), np.abs(err) / dt])
-        tilt_rate = self._tilt_rate_prev + _clip(want - self._tilt_rate_prev, -a_lim * dt, a_lim * dt)
-        tilt_rate = _clip(tilt_rate, -p.tilt_rate_limit_radps, p.tilt_rate_limit_radps)
-        tilt_acc = (tilt_rate - self._tilt_rate_prev) / dt
-        new_tilt = self._tilt_rp + tilt_rate * dt
-        self._tilt_rp, self._tilt_rate_prev = new_tilt, tilt_rate
-        return new_tilt, tilt_rate, tilt_acc
+        dt, a_lim, r_lim = self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps
+        da = a_lim * dt
+        tilt, rates = [], []
+        for target, prev_ang, prev_rate in zip(targets, self._tilt_rp, self._tilt_rate_prev):
+            err = target - prev_ang
+            mag = _min2(_min2(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
+            want = _sign(err) * mag
+            rate = _clip1(prev_rate + _clip1(want - prev_rate, -a_lim * dt, da), -r_lim, r_lim)
+            tilt.append(prev_ang + rate * dt)
+            rates.append(rate)
+        self._tilt_rp, self._tilt_rate_prev = tuple(tilt), tuple(rates)
+        return self._tilt_rp, self._tilt_rate_prev
 
-    def _scale_into_legs(self, pose: np.ndarray) -> np.ndarray:
+    def _scale_into_legs(self, pose: list[float]) -> list[float]:
         """The largest fraction of ``pose`` whose legs are inside the stroke (neutral always is)."""
+        pose = np.array(pose)
         lo, hi = 0.0, 1.0
         for _ in range(3):
             scales = np.linspace(lo, hi, 17)
             ok = self._legs_ok(scales[:, None] * pose)
             i = int(np.flatnonzero(ok)[-1])
             lo, hi = scales[i], scales[min(i + 1, 16)]
-        return lo * pose
+        return (lo * pose).tolist()
 
     #: The output limiter plans to this fraction of the DOF envelope, leaving the platform's servo
     #: room to follow without crossing the data-sheet limits.
     LIMIT_MARGIN = 0.98
 
-    def _clip(self, pose, rate, acc):
-        """Bring the filter output into the envelope as a consistent trajectory.
+    def _clip(self, pose: list[float], rate: list[float]) -> tuple[list[float], list[float], list[float]]:
+        """Bring the filter output (``pose``, ``rate``: 6 floats) into the envelope as a consistent
+        trajectory: the limited pose, its rate and its acceleration.
 
         The legs are checked first: an unreachable target is scaled towards neutral (which is always
         reachable). Then every DOF goes through the platform node's time-optimal limiter
@@ -324,31 +347,22 @@ class WashoutCueing:
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree.
         """
-        from hil.platform.limits import limit_step
-
         if self._ik is not None and not self._pose_ok(pose):
             pose = self._scale_into_legs(pose)
         dt = self.dt_s
-        lim = self._dof_limits
-        if lim is None:                 # per DOF, planned to LIMIT_MARGIN of the envelope (constants)
-            m = self.LIMIT_MARGIN
-            lim = self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]),
-                                       m * float(self._vel_max[i]),
-                                       m * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
-        lp, lv, ltv = self._lim_p.tolist(), self._lim_v.tolist(), self._lim_tv.tolist()
-        out = np.array([limit_step(lp[i], lv[i], x, r, ltv[i], lo, hi, v, a, v, a, dt)
-                        for i, (x, r, (lo, hi, v, a)) in enumerate(zip(pose.tolist(), np.asarray(rate, float).tolist(),
-                                                                       lim))])
+        out = [limit_step(lp, lv, x, r, ltv, lo, hi, v, a, v, a, dt)
+               for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
+                                                            self._dof_limits)]
         if self._ik is not None and not self._pose_ok(out):
             # The limited path cut a corner the legs cannot reach: pull it towards neutral (rare;
             # the rate and acceleration below then come from the pulled pose, clipped to the limits).
             out = self._scale_into_legs(out)
-        rate_out = _clip((out - self._lim_p) / dt, -self._vel_max, self._vel_max)
-        acc_out = _clip((rate_out - self._lim_v) / dt, self._acc_min, self._acc_max)
-        self._lim_p, self._lim_v, self._lim_tv = out, rate_out, np.asarray(rate, float).copy()
+        rate_out = [_clip1((x - x0) / dt, lo, hi) for x, x0, lo, hi in zip(out, self._lim_p, self._vel_lo, self._vel_hi)]
+        acc_out = [_clip1((v - v0) / dt, lo, hi) for v, v0, lo, hi in zip(rate_out, self._lim_v, self._acc_lo, self._acc_hi)]
+        self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
 
-    def _pose_ok(self, pose: np.ndarray) -> bool:
+    def _pose_ok(self, pose) -> bool:
         """Every leg of one pose inside the stroke (the one-pose inverse kinematics)."""
         legs = self._ik(self.platform, pose).tolist()
         return min(legs) >= self.platform.len_min_m and max(legs) <= self.platform.len_max_m
@@ -358,18 +372,30 @@ class WashoutCueing:
         return np.all((legs >= self.platform.len_min_m) & (legs <= self.platform.len_max_m), axis=-1)
 
 
-def _clip(x: np.ndarray, lo, hi) -> np.ndarray:
-    """``np.clip`` of a small array, as two ufunc calls (the same values, without its dispatch)."""
-    return np.minimum(np.maximum(x, lo), hi)
+# Scalar forms of the numpy functions the step used on small arrays, with numpy's rules for ties
+# (the second operand) and NaN (propagated), so that they give the same bits.
+
+def _clip1(x: float, lo: float, hi: float) -> float:
+    """``np.minimum(np.maximum(x, lo), hi)`` of one float (``lo``, ``hi`` not NaN)."""
+    x = lo if x <= lo else x
+    return hi if x >= hi else x
 
 
-def _with_tilt(xyz: np.ndarray, rot: np.ndarray, tilt: np.ndarray) -> np.ndarray:
-    """The 6-DOF vector (x, y, z, roll + tilt roll, pitch + tilt pitch, yaw)."""
-    out = np.empty(6)
-    out[0:3] = xyz
-    out[3:5] = rot[0:2] + tilt
-    out[5] = rot[2] + 0.0                    # as rot + (tilt, 0): a -0.0 yaw becomes +0.0 there too
-    return out
+def _min2(x: float, y: float) -> float:
+    """``np.minimum(x, y)`` of two floats."""
+    return x if x < y or x != x else y
+
+
+def _sign(x: float) -> float:
+    """``np.sign(x)`` of one float (+0.0 for either zero, NaN for NaN)."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
+
+
+def _moved(a: list[float], b: list[float], tol: float) -> bool:
+    """``np.max(np.abs(a - b)) > tol``: some entry moved by more than ``tol`` (False if a
+    difference is NaN, as np.max then is NaN)."""
+    d = [abs(x - y) for x, y in zip(a, b)]
+    return max(d) > tol and all(v == v for v in d)
 
 
 def create(params: Mapping[str, Any] | None, platform: Any, dt_s: float = 0.01, *,
