@@ -207,9 +207,9 @@ class WashoutCueing:
         p = params
         self._pos_min, self._pos_max, self._vel_max, self._acc_min, self._acc_max = _envelope(platform)
         # Output limiter constants, per DOF (lists of floats: the limiter works on Python floats).
-        m = self.LIMIT_MARGIN           # planned to LIMIT_MARGIN of the envelope
+        m, ma = self.LIMIT_MARGIN, self.ACCEL_MARGIN       # planned inside the envelope
         self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), m * float(self._vel_max[i]),
-                             m * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
+                             ma * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
         self._vel_hi = self._vel_max.tolist()
         self._vel_lo = (-self._vel_max).tolist()
         self._acc_lo, self._acc_hi = self._acc_min.tolist(), self._acc_max.tolist()
@@ -321,55 +321,71 @@ class WashoutCueing:
         self._tilt_rp, self._tilt_rate_prev = tuple(tilt), tuple(rates)
         return self._tilt_rp, self._tilt_rate_prev
 
-    def _scale_into_legs(self, pose: list[float]) -> list[float]:
-        """The largest fraction of ``pose`` whose legs are inside the stroke (neutral always is)."""
+    def _scale_into_legs(self, pose: list[float], margin_m: float = 0.0,
+                         base: list[float] | None = None) -> list[float]:
+        """The point ``base + s (pose - base)`` with the largest ``s`` in [0, 1] (to 1/4096) whose
+        legs are inside the stroke less ``margin_m`` at each end; ``base`` (default neutral) must
+        be inside it."""
         pose = np.array(pose)
+        b = np.zeros(6) if base is None else np.array(base)
         lo, hi = 0.0, 1.0
         for _ in range(3):
             scales = np.linspace(lo, hi, 17)
-            ok = self._legs_ok(scales[:, None] * pose)
+            ok = self._legs_ok(b + scales[:, None] * (pose - b), margin_m)
             i = int(np.flatnonzero(ok)[-1])
             lo, hi = scales[i], scales[min(i + 1, 16)]
-        return (lo * pose).tolist()
+        return (b + lo * (pose - b)).tolist()
 
-    #: The output limiter plans to this fraction of the DOF envelope, leaving the platform's servo
-    #: room to follow without crossing the data-sheet limits.
+    #: The output limiter plans positions and velocities to this fraction of the DOF envelope,
+    #: leaving the platform's servo room to follow without crossing the data-sheet limits ...
     LIMIT_MARGIN = 0.98
+    #: ... and accelerations to this fraction: the leg servos lag a change of the commanded
+    #: acceleration and briefly overshoot it (the MPC's ``accel_margin``, 5 % seen on the FMU).
+    ACCEL_MARGIN = 0.9
+    #: An unreachable target is scaled into the stroke less this margin at each end, m: the limited
+    #: path lags the target and does not move along a straight line, and at the DOF velocity limit
+    #: it needs about v^2 / (2 a) = 2 cm to brake (the MPC's ``leg_margin_soft_m``).
+    LEG_MARGIN_M = 0.02
 
     def _clip(self, pose: list[float], rate: list[float]) -> tuple[list[float], list[float], list[float]]:
         """Bring the filter output (``pose``, ``rate``: 6 floats) into the envelope as a consistent
         trajectory: the limited pose, its rate and its acceleration.
 
-        The legs are checked first: an unreachable target is scaled towards neutral (which is always
-        reachable). Then every DOF goes through the platform node's time-optimal limiter
+        The legs are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
+        towards neutral (which is always inside). Then every DOF goes through the platform node's time-optimal limiter
         (:func:`hil.platform.limits.limit_step`) with the DOF position, velocity and acceleration
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
-        acceleration are the differences of the limited poses, so the three always agree.
+        acceleration are the differences of the limited poses, so the three always agree. Should
+        the limited path still leave the stroke, the step from the last pose is shortened to stay in
+        it (never a jump of the pose towards neutral, which no rate limit would bound).
         """
-        if self._ik is not None and not self._pose_ok(pose):
-            pose = self._scale_into_legs(pose)
+        margin = self.LEG_MARGIN_M
+        if self._ik is not None and not self._pose_ok(pose, margin):
+            pose = self._scale_into_legs(pose, margin)
         dt = self.dt_s
         out = [limit_step(lp, lv, x, r, ltv, lo, hi, v, a, v, a, dt)
                for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
                                                             self._dof_limits)]
         if self._ik is not None and not self._pose_ok(out):
-            # The limited path cut a corner the legs cannot reach: pull it towards neutral (rare;
-            # the rate and acceleration below then come from the pulled pose, clipped to the limits).
-            out = self._scale_into_legs(out)
+            # The limited path cut a corner the legs cannot reach (rare, the margin is for this):
+            # take the part of this step that stays in the stroke; the last pose always is.
+            out = self._scale_into_legs(out, 0.0, self._lim_p)
         rate_out = [_clip1((x - x0) / dt, lo, hi) for x, x0, lo, hi in zip(out, self._lim_p, self._vel_lo, self._vel_hi)]
         acc_out = [_clip1((v - v0) / dt, lo, hi) for v, v0, lo, hi in zip(rate_out, self._lim_v, self._acc_lo, self._acc_hi)]
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
 
-    def _pose_ok(self, pose) -> bool:
-        """Every leg of one pose inside the stroke (the one-pose inverse kinematics)."""
+    def _pose_ok(self, pose, margin_m: float = 0.0) -> bool:
+        """Every leg of one pose inside the stroke less ``margin_m`` at each end (the one-pose
+        inverse kinematics)."""
         legs = self._ik(self.platform, pose).tolist()
-        return min(legs) >= self.platform.len_min_m and max(legs) <= self.platform.len_max_m
+        return min(legs) >= self.platform.len_min_m + margin_m and max(legs) <= self.platform.len_max_m - margin_m
 
-    def _legs_ok(self, poses: np.ndarray) -> np.ndarray:
+    def _legs_ok(self, poses: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
         legs = self._ik(self.platform, poses)
-        return np.all((legs >= self.platform.len_min_m) & (legs <= self.platform.len_max_m), axis=-1)
+        return np.all((legs >= self.platform.len_min_m + margin_m) & (legs <= self.platform.len_max_m - margin_m),
+                      axis=-1)
 
 
 # Scalar forms of the numpy functions the step used on small arrays, with numpy's rules for ties
