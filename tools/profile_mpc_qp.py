@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil import manoeuvres  # noqa: E402
+from hil.scenario import manoeuvres  # noqa: E402
 from hil.cueing.base import VehicleMotion  # noqa: E402
 from hil.cueing.mpc import create  # noqa: E402
 
