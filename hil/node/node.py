@@ -38,12 +38,13 @@ from typing import Iterable, Sequence
 
 import can
 import numpy as np
-from numba import njit
 
 from hil.config import check_range
 from hil.errors import ConfigError
 from hil.can import FAULTS, REQUESTS, STATES, LinkCodec
-from hil.platform.limits import limit_legs, limit_legs_into, limit_step, safe_speed
+from hil.can.frame import data_frame
+from hil.platform import limits as _lim
+from hil.platform.limits import limit_legs, limit_step, safe_speed, segment_target, start_segment, track_segment
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -191,49 +192,6 @@ class NodeStatus:
 
 
 # ---------------------------------------------------------------------------------------------
-# The setpoint trajectory
-# ---------------------------------------------------------------------------------------------
-
-@njit(cache=True, nogil=True)
-def segment_target(k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, seg_from, seg_to,
-                   pos_out, vel_out) -> None:
-    """The setpoint trajectory at tick ``k``, written into ``pos_out`` (m) and ``vel_out`` (m/s).
-
-    First-order hold from ``seg_from`` to ``seg_to`` (arrays (6,), m) over ``n`` ticks starting at
-    tick ``seg_k0``; when no new setpoint has come, the same segment extrapolated for up to
-    ``extrap_ticks`` ticks, then held at the extrapolated end with zero velocity. The outputs may
-    not alias the inputs.
-    """
-    j = k - seg_k0 + 1
-    if j <= 0:
-        for i in range(6):
-            pos_out[i] = seg_from[i]
-            vel_out[i] = 0.0
-        return
-    span = n * dt_s
-    if j < n:
-        f = j / n
-        for i in range(6):
-            x = seg_from[i]
-            y = seg_to[i]
-            pos_out[i] = x + (y - x) * f
-            vel_out[i] = (y - x) / span
-        return
-    e = j - n
-    if e == 0 or extrap_ticks == 0:
-        for i in range(6):
-            pos_out[i] = seg_to[i]
-            vel_out[i] = (seg_to[i] - seg_from[i]) / span if e == 0 else 0.0
-        return
-    f = min(e, extrap_ticks) / n
-    for i in range(6):
-        x = seg_from[i]
-        y = seg_to[i]
-        pos_out[i] = y + (y - x) * f
-        vel_out[i] = (y - x) / span if e <= extrap_ticks else 0.0
-
-
-# ---------------------------------------------------------------------------------------------
 # The node
 # ---------------------------------------------------------------------------------------------
 
@@ -276,24 +234,17 @@ class PlatformNode:
         self.state = "off"
         #: Commanded leg lengths of the last tick (a list of 6 floats, m, replaced every tick).
         self.p = list(self.park_m)
-        self._park = np.array(self.park_m, dtype=np.float64)
-        self._p = self._park.copy()                 # commanded legs, m
-        self._v = np.zeros(6)                       # their velocity, m/s
-        self._p_next = np.empty(6)
-        self._v_next = np.empty(6)
-        self._tgt = np.empty(6)                     # this tick's target, m, and its velocity, m/s
-        self._tvel = np.zeros(6)
-        self._tvel_prev = np.zeros(6)
-        self._zeros = np.zeros(6)
-        self._ramp_acc = np.empty(6)
-        self._scratch = np.empty(6)
+        #: The legs' motion state (commanded legs, target, setpoint segment, ...): the rows
+        #: ``ROW_*`` of :func:`hil.platform.limits.tracker_state`, changed in place each tick.
+        self._legs = _lim.tracker_state(self.park_m)
+        self._p_row = self._legs[_lim.ROW_P]            # commanded legs, m (a view)
+        self._seg_from = self._legs[_lim.ROW_SEG_FROM]  # the setpoint segment, m (views)
+        self._seg_to = self._legs[_lim.ROW_SEG_TO]
         self._source = "park"
         self._tick: int | None = None
         self._last_counter: dict[int, int] = {}
         self._bad_run: dict[int, tuple[str, int]] = {}
         self._pending: list[tuple[int, tuple] | None] = [None, None]
-        self._seg_from = self._park.copy()
-        self._seg_to = self._park.copy()
         self._seg_k0 = 0
         self._last_valid_tick: int | None = None
         self._engage_tick = 0
@@ -306,9 +257,15 @@ class PlatformNode:
         self._outbox: list[can.Message] = []
         # per-tick constants (limits and params are frozen)
         self._counter_max_delta = par.counter_max_delta
-        self._vmax, self._amax = lim.vel_max_mps, lim.acc_max_mps2
-        self._ramp = (min(par.ramp_vel_mps, lim.vel_max_mps), min(par.ramp_acc_mps2, lim.acc_max_mps2))
-        self._brake = min(par.brake_acc_mps2, lim.acc_max_mps2)
+        # (floats: each numba call of a tick then has the argument types of the warm-up)
+        self._vmax, self._amax = float(lim.vel_max_mps), float(lim.acc_max_mps2)
+        self._ramp = (float(min(par.ramp_vel_mps, lim.vel_max_mps)), float(min(par.ramp_acc_mps2, lim.acc_max_mps2)))
+        self._brake = float(min(par.brake_acc_mps2, lim.acc_max_mps2))
+        self._engage_tol = float(par.engage_tol_m)
+        self._status_key: tuple | None = None       # PlatformStatus values of _status_data
+        self._status_data = b""
+        self._check_status_layout()
+        self._warm_up()
 
     # -- public ---------------------------------------------------------------------------------
 
@@ -400,12 +357,15 @@ class PlatformNode:
         codec = self.codec
         if half is None and fid != codec.command_id:
             return self._reject("unknown_id")
-        data = bytes(msg.data)
+        data = msg.data
         if len(data) != 8:
             return self._reject("length", fid)
-        if data[0] != codec.crc(fid, data):
+        if half is None:
+            crc_ok, counter = data[0] == codec.crc(fid, data), data[1] & 0x0F
+        else:                                         # one call: CRC check, counter and legs
+            _, legs, counter, crc_ok = codec.unpack_legs(msg)
+        if not crc_ok:
             return self._reject("crc", fid)
-        counter = data[1] & 0x0F
         last = self._last_counter.get(fid)
         if last is not None:
             d = (counter - last) & 0x0F
@@ -425,7 +385,6 @@ class PlatformNode:
         if half is None:
             self._command(REQUESTS[data[2]], tick)
         else:
-            _, legs = codec.leg_lengths(fid, data)        # CRC checked above
             self._pending[half] = (counter, legs)
             a, b = self._pending
             if a is not None and b is not None and a[0] == b[0]:
@@ -433,22 +392,15 @@ class PlatformNode:
                 self._new_setpoint(a[1] + b[1], tick)
 
     def _new_setpoint(self, legs: tuple, tick: int) -> None:
+        """A valid setpoint pair ``legs`` (6 floats decoded from the frames, m) at ``tick``: the
+        next segment, from the trajectory's position now to ``legs`` clamped into the stroke."""
         self.setpoints += 1
-        lo, hi = self.lo, self.hi
-        clamped = []
-        for x in legs:                       # min(max(x, lo), hi), NaN included, without the calls
-            m = lo if lo > x else x
-            clamped.append(hi if hi < m else m)
-        if clamped != list(legs):
+        if start_segment(self._legs, tick, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, legs,
+                         self.lo, self.hi):
             self.clamped += 1
             self._clamped_since_status = True
             if self.params.latch_limit_fault:
                 self._latch("limit", tick)
-        seg_from = np.empty(6)
-        segment_target(tick - 1, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, self._seg_from,
-                       self._seg_to, seg_from, self._scratch)
-        self._seg_from = seg_from
-        self._seg_to = np.array(clamped, dtype=np.float64)
         self._seg_k0 = tick
         self._last_valid_tick = tick
 
@@ -496,20 +448,18 @@ class PlatformNode:
         """Setpoint trajectory at tick ``k``: positions (m) and velocities (m/s), see
         :func:`segment_target`."""
         pos, vel = np.empty(6), np.empty(6)
-        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt,
-                       np.asarray(self._seg_from, dtype=np.float64), np.asarray(self._seg_to, dtype=np.float64),
+        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, self._seg_from, self._seg_to,
                        pos, vel)
         return pos.tolist(), vel.tolist()
 
     def _move(self, k: int) -> None:
+        """One tick of the legs: pick the target (setpoint trajectory, hold or park pose) and its
+        ramp limits by state, then one :func:`track_segment` call (target + limiter)."""
         st = self.state
         vmax, amax = self._vmax, self._amax
         rv, ra = self._ramp
-        tgt, tvel = self._tgt, self._tvel
         if st == "engaged" or (st == "engaging" and self._fresh(k)):
-            source = "setpoint"
-            segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt, self._seg_from,
-                           self._seg_to, tgt, tvel)
+            source, kind = "setpoint", _lim.TARGET_SEGMENT
             if st == "engaged":
                 rv, ra = vmax, amax
                 if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
@@ -517,40 +467,37 @@ class PlatformNode:
                     # the target's velocity drop is not applied at once)
                     source, ra = "stale", self._brake
         elif st == "engaging":                 # waiting for a first setpoint: hold
-            source = "hold"
-            tgt[:] = self._p
-            tvel[:] = 0.0
+            source, kind = "hold", _lim.TARGET_HOLD
         else:                                  # parked, parking, fault: to the park pose
-            source = "park"
-            tgt[:] = self._park
-            tvel[:] = 0.0
-        # the target's velocity history counts only while its source is unchanged
-        tvp = self._tvel_prev if source == self._source else tvel
-        self._source = source
-        ramp_acc = self._ramp_acc
-        if source == "park":
-            # A leg still faster than the park ramp (a fault while moving) first slows down at
-            # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp.
-            brake = self._brake
-            ramp_acc[:] = [brake if abs(x) > rv + 1e-9 else ra for x in self._v.tolist()]
-            tvp = self._zeros
+            # (a leg still faster than the park ramp, a fault while moving, first slows down at
+            # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp)
+            source, kind = "park", _lim.TARGET_PARK
+        # caught up: engaging is engaged within engage_tol_m of the trajectory, parking parked at rest
+        if st == "parking":
+            tol_p, tol_v = 1e-7, 1e-6
         else:
-            ramp_acc[:] = ra
-        p_new, v_new = self._p_next, self._v_next
-        limit_legs_into(self._p, self._v, tgt, tvel, tvp, self.lo, self.hi, vmax, amax, rv, ramp_acc, self.dt,
-                        p_new, v_new)
-        self._tvel_prev[:] = tvel
-        self._p_next, self._p = self._p, p_new
-        self._v_next, self._v = self._v, v_new
-        self.p = p = p_new.tolist()
-        if st == "engaging" and source == "setpoint":
-            tol = self.params.engage_tol_m
-            if all(abs(x - t) <= tol for x, t in zip(p, tgt.tolist())) and \
-                    all(abs(v - tv) <= ra * self.dt + 1e-9 for v, tv in zip(v_new.tolist(), tvel.tolist())):
+            tol_p, tol_v = self._engage_tol, ra * self.dt + 1e-9
+        # the target's velocity history counts only while its source is unchanged
+        caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
+                                  self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
+                                  tol_p, tol_v)
+        self._source = source
+        self.p = self._p_row.tolist()
+        if caught_up:
+            if st == "engaging" and source == "setpoint":
                 self.state = "engaged"
-        elif st == "parking":
-            if all(abs(x - t) <= 1e-7 for x, t in zip(p, tgt.tolist())) and all(abs(v) <= 1e-6 for v in v_new.tolist()):
+            elif st == "parking":
                 self.state = "parked"
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) this node's numba calls now, with the argument types
+        of the ticks, on a scratch state: otherwise the first tick of a run pays for it (~0.1-0.3 s)."""
+        scratch = self._legs.copy()
+        legs = tuple(float(x) for x in self.park_m)
+        start_segment(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, legs, self.lo, self.hi)
+        for kind in (_lim.TARGET_SEGMENT, _lim.TARGET_HOLD, _lim.TARGET_PARK):
+            track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
+                          self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6)
 
     # -- sending ----------------------------------------------------------------------------------
 
@@ -567,9 +514,9 @@ class PlatformNode:
         c = self.codec
         r = self.rejected
         other = r["length"] + r["unknown_id"] + r["format"] + r["value"]
-        self._outbox.append(c.encode_status(self.state, self.active_faults, r["crc"], r["repeated"] + r["sequence"],
-                                            other, self.clamped, self._clamped_since_status,
-                                            self._next(c.status_id)))
+        values = (self.state, frozenset(self.active_faults), r["crc"], r["repeated"] + r["sequence"], other,
+                  self.clamped, self._clamped_since_status)
+        self._outbox.append(self._status_frame(values, self._next(c.status_id)))
         self._clamped_since_status = False
         if legs_actual_m is None:
             legs = self.p
@@ -578,3 +525,34 @@ class PlatformNode:
         n = c.neutral_leg_len_m
         legs = [n[i] + min(max(legs[i] - n[i], -0.32768), 0.32767) for i in range(6)]   # DBC range
         self._outbox.extend(c.encode_feedback(legs, self._next(c.feedback_ids[0])))
+
+    def _status_frame(self, values: tuple, counter: int) -> can.Message:
+        """The PlatformStatus frame of ``values`` (the arguments of :meth:`LinkCodec.encode_status`
+        before the counter) with the alive ``counter`` (0..15).
+
+        Encoded by the codec (cantools, strict range check) whenever ``values`` differ from those
+        of the last frame; otherwise (a status that did not change, most of the time) that frame's
+        bytes with ``counter`` in byte 1 bits 0-3 and the E2E CRC of byte 0 recomputed, the layout
+        of every frame of the DBC (:mod:`hil.can.e2e`; :meth:`_check_status_layout` checks it
+        against the codec). Every value is range-checked by the encoder before it is first sent.
+        """
+        c = self.codec
+        if values != self._status_key:
+            frame = c.encode_status(*values, counter)
+            self._status_key, self._status_data = values, bytes(frame.data)
+            return frame
+        data = bytearray(self._status_data)
+        data[1] = (data[1] & 0xF0) | counter
+        data[0] = c.crc(c.status_id, data)
+        return data_frame(c.status_id, data)
+
+    def _check_status_layout(self) -> None:
+        """Refuse a DBC whose PlatformStatus does not carry the alive counter in byte 1 bits 0-3
+        (then :meth:`_status_frame` could not re-stamp a frame with a new counter)."""
+        values = ("off", frozenset(), 0, 0, 0, 0, False)
+        self._status_frame(values, 0)
+        restamped = bytes(self._status_frame(values, 15).data)
+        self._status_key = None
+        if restamped != bytes(self.codec.encode_status(*values, 15).data):
+            raise ConfigError("PlatformStatus: expected the CRC in byte 0 and the alive counter in byte 1 "
+                              "bits 0-3 (E2E layout of the link)", key="node")

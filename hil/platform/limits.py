@@ -17,6 +17,13 @@ the target exactly (deadbeat). The platform node runs it per leg at 1 kHz (the s
 The arithmetic is compiled once with numba (``cache=True``: the machine code is kept next to this
 file after the first run). :func:`limit_step` is the one-axis form; :func:`limit_legs_into` applies
 the same function to every axis of arrays, :func:`limit_legs` is its list form.
+
+The platform node's whole per-tick leg motion is here too, so one compiled call does it:
+:func:`segment_target` (the setpoint trajectory), :func:`start_segment` (a new setpoint) and
+:func:`track_segment` (target + :func:`limit_legs_into` for one tick) work on one tracker state
+array whose rows are named by :data:`ROW_P` ... (all in this file because numba's cache checks
+only the file of the function it caches: a cached caller in another file would keep a stale
+copy of the limiter after an edit here).
 """
 
 from __future__ import annotations
@@ -27,7 +34,8 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-__all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M"]
+__all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
+           "start_segment", "track_segment", "tracker_state", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK"]
 
 #: Distance kept from the stroke ends in the braking test, m (rounding guard).
 FREE_EPS_M = 1e-12
@@ -201,3 +209,134 @@ def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], 
     limit_legs_into(*arrays, float(lo), float(hi), float(vel_max), float(acc_max), float(ramp_vel), ra,
                     float(dt), p_out, v_out)
     return p_out.tolist(), v_out.tolist()
+
+
+# ---------------------------------------------------------------------------------------------
+# The platform node's leg motion: setpoint trajectory + limiter, one compiled call per tick
+# ---------------------------------------------------------------------------------------------
+
+#: Rows of a tracker state array (:func:`tracker_state`), one column per axis: commanded positions
+#: (m) and velocities (m/s); this tick's target (m) and its velocity (m/s); the target velocity of
+#: the previous tick; the setpoint segment's start and end (m); the park pose (m); then work rows
+#: (per-axis ramp acceleration and the limiter's outputs).
+ROW_P, ROW_V, ROW_TGT, ROW_TVEL, ROW_TVEL_PREV, ROW_SEG_FROM, ROW_SEG_TO, ROW_PARK, ROW_RAMP_ACC, \
+    ROW_P_OUT, ROW_V_OUT = range(11)
+TRACKER_ROWS = 11
+
+#: What :func:`track_segment` steers to: the setpoint trajectory, the axes' own positions (hold),
+#: or the park pose.
+TARGET_SEGMENT, TARGET_HOLD, TARGET_PARK = 0, 1, 2
+
+
+def tracker_state(park_m: Sequence[float]) -> np.ndarray:
+    """A tracker state array at rest at ``park_m`` (n,), m: positions, segment ends and the park
+    row at ``park_m``, velocities zero."""
+    park = np.asarray(park_m, dtype=np.float64)
+    state = np.zeros((TRACKER_ROWS, park.shape[0]))
+    for row in (ROW_P, ROW_TGT, ROW_SEG_FROM, ROW_SEG_TO, ROW_PARK):
+        state[row] = park
+    return state
+
+
+@njit(cache=True, nogil=True)
+def segment_target(k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, seg_from, seg_to,
+                   pos_out, vel_out) -> None:
+    """The setpoint trajectory at tick ``k``, written into ``pos_out`` (m) and ``vel_out`` (m/s).
+
+    First-order hold from ``seg_from`` to ``seg_to`` (arrays (6,), m) over ``n`` ticks starting at
+    tick ``seg_k0``; when no new setpoint has come, the same segment extrapolated for up to
+    ``extrap_ticks`` ticks, then held at the extrapolated end with zero velocity. The outputs may
+    not alias the inputs.
+    """
+    j = k - seg_k0 + 1
+    if j <= 0:
+        for i in range(6):
+            pos_out[i] = seg_from[i]
+            vel_out[i] = 0.0
+        return
+    span = n * dt_s
+    if j < n:
+        f = j / n
+        for i in range(6):
+            x = seg_from[i]
+            y = seg_to[i]
+            pos_out[i] = x + (y - x) * f
+            vel_out[i] = (y - x) / span
+        return
+    e = j - n
+    if e == 0 or extrap_ticks == 0:
+        for i in range(6):
+            pos_out[i] = seg_to[i]
+            vel_out[i] = (seg_to[i] - seg_from[i]) / span if e == 0 else 0.0
+        return
+    f = min(e, extrap_ticks) / n
+    for i in range(6):
+        x = seg_from[i]
+        y = seg_to[i]
+        pos_out[i] = y + (y - x) * f
+        vel_out[i] = (y - x) / span if e <= extrap_ticks else 0.0
+
+
+@njit(cache=True, nogil=True)
+def start_segment(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, legs, lo: float,
+                  hi: float) -> bool:
+    """A new setpoint ``legs`` (a tuple of finite floats, m) at tick ``k``: the segment now runs from
+    where the trajectory was at ``k - 1`` (:func:`segment_target` of the old segment starting at
+    ``seg_k0``) to ``legs`` clamped into ``[lo, hi]``; True if a leg was clamped.
+
+    Writes rows ``ROW_SEG_FROM`` and ``ROW_SEG_TO`` of ``state`` (the output rows are scratch)."""
+    pos, vel = state[ROW_P_OUT], state[ROW_V_OUT]
+    segment_target(k - 1, seg_k0, n, extrap_ticks, dt_s, state[ROW_SEG_FROM], state[ROW_SEG_TO], pos, vel)
+    state[ROW_SEG_FROM, :] = pos
+    clamped = False
+    for i in range(len(legs)):
+        x = legs[i]
+        m = lo if lo > x else x             # min(max(x, lo), hi)
+        c = hi if hi < m else m
+        if c != x:
+            clamped = True
+        state[ROW_SEG_TO, i] = c
+    return clamped
+
+
+@njit(cache=True, nogil=True)
+def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: int, extrap_ticks: int,
+                  dt: float, lo: float, hi: float, vel_max: float, acc_max: float, ramp_vel: float,
+                  ramp_acc: float, brake_acc: float, tol_p: float, tol_v: float) -> bool:
+    """One tick of every axis of a tracker ``state`` (rows ``ROW_*``) towards a target of ``kind``.
+
+    ``TARGET_SEGMENT``: the setpoint trajectory at tick ``k`` (:func:`segment_target` with
+    ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own positions; ``TARGET_PARK``: the
+    park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
+    ``ramp_acc``. Hold and park targets stand still. The target velocity history (the previous
+    tick's target velocity) counts only if ``same_source`` (the target came from the same source
+    last tick) and the target is not the park pose. The positions and velocities are advanced by
+    :func:`limit_legs_into`, the target velocity is kept for the next tick.
+
+    Returns True if every axis is within ``tol_p`` of its target and ``tol_v`` of its velocity
+    (the caller's "caught up" / "at the park pose" test).
+    """
+    tgt, tvel = state[ROW_TGT], state[ROW_TVEL]
+    p, v = state[ROW_P], state[ROW_V]
+    ra = state[ROW_RAMP_ACC]
+    if kind == TARGET_SEGMENT:
+        segment_target(k, seg_k0, n, extrap_ticks, dt, state[ROW_SEG_FROM], state[ROW_SEG_TO], tgt, tvel)
+    else:
+        tgt[:] = p if kind == TARGET_HOLD else state[ROW_PARK]
+        tvel[:] = 0.0
+    tvp = state[ROW_TVEL_PREV] if same_source and kind != TARGET_PARK else tvel
+    if kind == TARGET_PARK:
+        for i in range(ra.shape[0]):
+            ra[i] = brake_acc if abs(v[i]) > ramp_vel + 1e-9 else ramp_acc
+    else:
+        ra[:] = ramp_acc
+    p_out, v_out = state[ROW_P_OUT], state[ROW_V_OUT]
+    limit_legs_into(p, v, tgt, tvel, tvp, lo, hi, vel_max, acc_max, ramp_vel, ra, dt, p_out, v_out)
+    state[ROW_TVEL_PREV, :] = tvel
+    p[:] = p_out
+    v[:] = v_out
+    caught_up = True
+    for i in range(p.shape[0]):
+        if not (abs(p[i] - tgt[i]) <= tol_p and abs(v[i] - tvel[i]) <= tol_v):
+            caught_up = False
+    return caught_up
