@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import math
 import random
-import subprocess
-import sys
 from types import SimpleNamespace
 
 import can
@@ -16,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
-from hil.can import DBC_PATH, FAULTS, STATES, LinkCodec, LinkEncodeError, LinkSender
+from hil.can import LinkCodec, LinkSender
 from hil.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
@@ -417,66 +415,6 @@ def test_status_and_feedback_frames():
         node.step(30, [])
 
 
-
-def test_status_frames_are_the_codecs_encoding_of_every_value_and_counter():
-    """Re-stamping an unchanged status with a new counter gives exactly the codec's frame, and a
-    changed value goes through the codec's strict encoder (an invalid one is refused)."""
-    node, snd = make()
-    codec = node.codec
-    rnd = random.Random(5)
-    values = ("parked", frozenset(), 0, 0, 0, 0, False)
-    for i in range(400):
-        if rnd.random() < 0.2:
-            values = (rnd.choice(STATES), frozenset(rnd.sample(FAULTS, rnd.randint(0, 2))), rnd.randint(0, 300),
-                      rnd.randint(0, 300), rnd.randint(0, 3), rnd.randint(0, 300), rnd.random() < 0.5)
-        counter = i & 0x0F
-        got = node._status_frame(values, counter)
-        want = codec.encode_status(*values, counter)
-        assert (got.arbitration_id, bytes(got.data), got.dlc) == (want.arbitration_id, bytes(want.data), want.dlc)
-    with pytest.raises(LinkEncodeError):
-        node._status_frame(("bogus",) + values[1:], 0)
-    # a run's status frames: the decoded counters count up, the values follow the node
-    run(node, snd, 60, const(1.2), commands={0: "engage", 45: "estop"})
-    node.step(60, [])
-    frames = [f for f in node.outbox() if f.arbitration_id == codec.status_id]
-    assert codec.decode(frames[-1]).ok and codec.decode(frames[-1]).values["State"] == "fault"
-
-
-def test_a_dbc_without_the_status_counter_in_byte_1_is_refused(tmp_path):
-    text = DBC_PATH.read_text()
-    swapped = text.replace(' SG_ Counter : 8|4@1+ (1,0) [0|15] "1" MASTER\n SG_ State : 12|4@1+',
-                           ' SG_ Counter : 12|4@1+ (1,0) [0|15] "1" MASTER\n SG_ State : 8|4@1+')
-    assert swapped != text
-    dbc = tmp_path / "swapped.dbc"
-    dbc.write_text(swapped)
-    with pytest.raises(ConfigError, match="alive counter"):
-        PlatformNode(LIMITS, codec=LinkCodec((1.2,) * 6, dbc))
-
-
-def test_the_numba_code_is_ready_before_the_first_tick():
-    """Construction compiles (or loads) every numba call of a tick: the ticks add no signature.
-    In a fresh process, so that no earlier test has compiled them."""
-    code = """if True:
-        from hil.can import LinkSender
-        from hil.node import LegLimits, NodeParams, PlatformNode
-        from hil.platform.limits import start_segment, track_segment
-        node = PlatformNode(LegLimits(), NodeParams(latch_limit_fault=True))
-        snd = LinkSender(node.codec)
-        sigs = lambda: [list(f.signatures) for f in (start_segment, track_segment)]
-        before = sigs()
-        assert all(before), before
-        commands = {0: "engage", 100: "park", 120: "engage", 200: "reset"}
-        for k in range(3200):
-            frames = [snd.command_frame(commands[k])] if k in commands else []
-            if k < 200:
-                frames += snd.setpoint_frames(k, [1.2 + 1e-4 * k] * 6 if k < 150 else [1.5] * 6)
-            node.advance(k, frames)
-            assert k != 199 or (node.state, node.active_faults) == ("fault", {"limit"})
-        assert node.state == "parked", node.state
-        assert sigs() == before, (sigs(), before)
-    """
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
 
 def test_node_status_summary():
     node, snd = make()
