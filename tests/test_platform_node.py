@@ -415,6 +415,7 @@ def test_status_and_feedback_frames():
         node.step(30, [])
 
 
+
 def test_node_status_summary():
     node, snd = make()
     run(node, snd, 100, None, commands={0: "engage"})
@@ -450,7 +451,7 @@ def test_limits_from_the_platform_file():
 def test_target_position_equals_the_trajectory_position():
     """The node's position-only target (used for each new segment) is the full target's position."""
     node = PlatformNode(LIMITS, NodeParams(setpoint_period_s=0.005))
-    node._seg_from, node._seg_to, node._seg_k0 = [1.1, 1.2, 1.3, 1.0, 1.25, 1.4], [1.3, 1.0, 1.2, 1.1, 1.2, 1.0], 40
+    node._seg_from[:], node._seg_to[:], node._seg_k0 = [1.1, 1.2, 1.3, 1.0, 1.25, 1.4], [1.3, 1.0, 1.2, 1.1, 1.2, 1.0], 40
     for k in range(30, 60):
         assert node._target_pos(k) == node._target(k)[0]
 
@@ -483,6 +484,6 @@ def test_a_lost_setpoint_is_bridged_by_extrapolation():
 
 def test_target_position_is_the_position_of_the_target_trajectory():
     node, snd = make(NodeParams(setpoint_period_s=0.004, watchdog_s=0.02, extrapolate_s=0.006))
-    node._seg_from, node._seg_to, node._seg_k0 = [1.1] * 6, [1.3] * 6, 100
+    node._seg_from[:], node._seg_to[:], node._seg_k0 = [1.1] * 6, [1.3] * 6, 100
     for k in range(95, 120):
         assert node._target_pos(k) == node._target(k)[0]
