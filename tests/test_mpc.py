@@ -149,7 +149,10 @@ def test_qp_solution_matches_osqp(platform, hot_start):
         f_p, f_o = Q.objective(qp, z_piqp, c) + k0, Q.objective(qp, z_osqp, c) + k0
         assert f_o > 0.0, sub.group.name
         assert abs(f_p - f_o) <= 1e-4 * abs(f_o), sub.group.name
-        np.testing.assert_allclose(Q.input_plan(qp, z_piqp)[0], Q.input_plan(qp, z_osqp)[0], atol=1e-4)
+        # the first move to 1e-3 (0.2 % of it here): with the leg slack's exact-penalty weight
+        # (slack_leg_l1) active, the optimum is flat along the leg rows and both solvers stop
+        # within their tolerances at slightly different points of equal cost
+        np.testing.assert_allclose(Q.input_plan(qp, z_piqp)[0], Q.input_plan(qp, z_osqp)[0], atol=1e-3)
         np.testing.assert_allclose(z_piqp[:qp.iu(0)], z_osqp[:qp.iu(0)], atol=1e-4)
 
 

@@ -86,7 +86,7 @@ def test_condensed_qp_has_the_same_objective_and_constraints(platform):
         rows = hot._c @ w
         z_rows = np.concatenate([qp.G @ z, z[hot._rows1], w])
         np.testing.assert_allclose(rows - lo, z_rows - np.concatenate([h_l, qp.x_l[hot._rows1], qp.x_l[hot.n_x:]]),
-                                   atol=1e-9)
+                                   atol=1e-8)          # rounding of the long condensed products
         np.testing.assert_allclose(qp.A @ z, b, atol=1e-9)
 
 

@@ -245,3 +245,16 @@ def test_bicycle_methods_need_the_road_wheel_angle_and_stay_near_hold():
         road_wheel_angle_rad=0.0))
     # blended back towards hold: by the end of the horizon the prediction is the held motion again
     assert np.abs(ramp[-1] - held[-1]).max() < 0.05 * np.abs(ramp - held).max() + 1e-12
+
+
+def test_decay_reference_in_the_mpc_equals_the_stage_by_stage_prediction():
+    """The MPC's one-product form of ``"decay"`` gives the outputs of the (N, 6) decayed inputs."""
+    from hil.cueing.mpc import create
+    algo = create({"reference": "decay", "decay_force_s": [0.5, 0.8, 0.1], "decay_rate_s": [0.6, 0.7, 0.9]},
+                  None, 0.01)
+    m = _motion([1.5, -0.7, -G + 0.3], [0.05, -0.02, 0.2])
+    for _ in range(5):
+        algo.ref_model.advance(R.vestibular_input(m, G))
+    u = R.predict_inputs("decay", m, algo.h_s, 0.01, G, decay_s=(0.6, 0.7, 0.9, 0.5, 0.8, 0.1))
+    np.testing.assert_allclose(algo.ref_model.outputs_held(R.vestibular_input(m, G), algo._decay_gamma),
+                               algo.ref_model.outputs(u), rtol=1e-12, atol=1e-14)

@@ -2,9 +2,11 @@
 `hil run --params` accepts."""
 
 import tomllib
+from pathlib import Path
 
 import pytest
 
+from hil import REPO_ROOT as REPO
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError
 from hil.study.tune import load_ranges, suggest, tune
@@ -61,6 +63,11 @@ def test_tune_resumes_from_sqlite_and_writes_a_params_file(tmp_path):
         first = tune("washout", suite=str(suite), trials=2, out=out, client=cl, progress=False)
         assert first["complete_trials"] == 2 and first["new_trials"] == 2
         again = tune("washout", suite=str(suite), trials=3, out=out, client=cl, progress=False)
+        # the same study with other ranges is refused, naming the storage, before any trial
+        ranges = tmp_path / "other.toml"
+        ranges.write_text(Path(REPO, "configs/tuning/washout.toml").read_text().replace("high = 1.0", "high = 1.5", 1))
+        with pytest.raises(ConfigError, match=r"other search ranges.*--storage"):
+            tune("washout", suite=str(suite), trials=4, out=out, client=cl, progress=False, ranges=str(ranges))
     assert again["complete_trials"] == 3 and again["new_trials"] == 1      # resumed, not restarted
     assert again["storage"].startswith("sqlite:///") and (tmp_path / "tuned.db").is_file()
     s = again["scores"]["offline"]

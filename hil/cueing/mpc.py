@@ -95,12 +95,19 @@ class MpcParams:
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
-    reference: Literal["hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "hold"
-    #: Time constants of the ``"decay"`` reference, s: the vehicle's current specific force
-    #: (x, y, z, relative to rest) and angular velocity (roll, pitch, yaw) are expected to return
-    #: to rest as exp(-t / tau) over the horizon.
-    decay_force_s: Vec3 = (R.DECAY_S, R.DECAY_S, R.DECAY_S)
-    decay_rate_s: Vec3 = (R.DECAY_S, R.DECAY_S, R.DECAY_S)
+    #: Default ``"decay"``: a driver's accelerations and turns last about a second, not the whole
+    #: 3 s horizon that ``"hold"`` assumes (standard suite, offline: mean score 0.48 -> 0.39 on
+    #: the train drives, 0.49 -> 0.41 held out).
+    reference: Literal["hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "decay"
+    #: Time constants of the ``"decay"`` reference, s: what is new in the vehicle's specific force
+    #: (x, y, z, relative to rest) and angular velocity (roll, pitch, yaw) is expected to return
+    #: as exp(-t / tau) to the part that has lasted (below). Road-induced heave is short-lived.
+    decay_force_s: Vec3 = (0.7, 0.7, 0.1)
+    decay_rate_s: Vec3 = (0.7, 0.7, 0.7)
+    #: ``"decay"``: the part of the inputs that has lasted is their first-order low-pass with this
+    #: time constant, s, and is held over the horizon: a transient is expected to end, an input
+    #: that has lasted seconds (a long braking, a long bend) to go on, as ``"hold"`` expects.
+    decay_level_s: float = 10.0
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
@@ -121,6 +128,12 @@ class MpcParams:
     #: Soft-limit slack weights (L1 per unit, L2 per unit squared).
     slack_l1: float = 1e3
     slack_l2: float = 1e5
+    #: L1 weight of the soft leg-stroke limits' slack, per m. An L1 weight is an exact penalty:
+    #: above the limit's Lagrange multiplier the soft limit holds whenever it can. At ``slack_l1``
+    #: (1e3) a 1 rad/s pitch-rate reference (far beyond the platform) bought its way through the
+    #: 2 cm leg margin, and the platform left the stroke before the braking fallback could stop;
+    #: at 1e5 the margin holds (``tests/test_mpc.py``) and the suite's scores are unchanged.
+    slack_leg_l1: float = 1e5
     #: Hard limit of the tilt-coordination rate input, rad/s. What the driver feels is bounded by
     #: ``felt_rate_max_radps`` (on tilt plus rotation cue); this only caps the tilt actuation.
     tilt_rate_max_radps: float = math.radians(5.0)
@@ -175,6 +188,8 @@ class MpcParams:
                 check_range(f"{name}[{i}]", v, 0.0)
         check_range("slack_l1", self.slack_l1, 0.0)
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
+        check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
+        check_range("decay_level_s", self.decay_level_s, 0.0, 1e3, lo_open=True, unit="s")
         for name in ("decay_force_s", "decay_rate_s"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0, 1e3, lo_open=True, unit="s")
@@ -394,6 +409,10 @@ class MpcCueing:
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
+        #: ``"decay"``: the reference's input response for the decaying inputs, built once
+        self._decay_gamma = (self.ref_model.scaled_gamma(R.decay_input_weights(
+            self.h_s, params.decay_rate_s + params.decay_force_s)) if params.reference == "decay" else None)
+        self._level_gain = -math.expm1(-self.dt_s / params.decay_level_s)    # exact first-order step
         # felt-rotation bounds: which of (roll, pitch, yaw) each group's rate rows are, thresholds,
         # and how far the rates can fall by the end of each stage at the angular-acceleration limit
         self._group_rate_axes = [np.flatnonzero(np.any(M.rate_matrix()[:, g.inputs] != 0.0, axis=1))
@@ -444,6 +463,7 @@ class MpcCueing:
         self.x = np.zeros(M.NX)
         self.u_prev = np.zeros(M.NU)
         self.ref_model.reset()
+        self._level = np.zeros(6)                     # "decay": the lasting part of the inputs
         self._last_valid: VehicleMotion | None = None
         self._previous: VehicleMotion | None = None
         self._plan: np.ndarray | None = None          # (N, 8) inputs of the last accepted plan
@@ -468,8 +488,12 @@ class MpcCueing:
             reasons.append("nan")
             motion = self._last_valid if self._last_valid is not None else VehicleMotion.at_rest(self.g_mps2)
         p = self.params
-        if p.reference == "hold":              # the default: one product, no (N, 6) inputs
+        if p.reference == "hold":              # one product, no (N, 6) inputs
             y_ref = self.ref_model.outputs_held(R.vestibular_input(motion, self.g_mps2))
+        elif p.reference == "decay":           # the lasting part held, the rest decaying
+            u0 = R.vestibular_input(motion, self.g_mps2)
+            level = self._level = self._level + self._level_gain * (u0 - self._level)
+            y_ref = self.ref_model.outputs_held(level) + (self._decay_gamma @ (u0 - level)).reshape(-1, M.NY)
         else:
             inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                       preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s)
@@ -704,16 +728,26 @@ class MpcCueing:
         v_target = np.clip(-0.5 * x[M.POS], -0.05, 0.05)
         u[M.U_ACC] = np.clip((v_target - x[M.VEL]) / dt, self._u_lo[M.U_ACC], self._u_hi[M.U_ACC])
         tilt_max = self.params.tilt_rate_max_radps
-        u[M.U_TILT] = np.clip(-0.5 * x[M.TILT], -tilt_max, tilt_max)
+        tilt_want = np.clip(-0.5 * x[M.TILT], -tilt_max, tilt_max)
         rot_angle = x[M.ANG].copy()
         rot_angle[:2] -= x[M.TILT]
         w_prev = M.total_rates(self.u_prev)
         w_target = np.clip(-0.5 * rot_angle, -math.radians(2.0), math.radians(2.0))
-        w_target[:2] += u[M.U_TILT]
+        w_target[:2] += tilt_want
+        # the total Euler rates: within the angular-acceleration window of the last ones and the
+        # rate limits (rotation cue + tilt bounds), which the last rates were inside
+        rot_lo, rot_hi = self._u_lo[M.U_ROT], self._u_hi[M.U_ROT]
+        w_max = rot_hi.copy()
+        w_max[:2] += tilt_max
         w = w_prev + np.clip(w_target - w_prev, -self._rate_step, self._rate_step)
+        w = np.clip(w, -w_max, w_max)
+        # split them into tilt and rotation cue, each inside its bounds, so that their sum (what
+        # the acceleration limit sees) is exactly w
+        tilt = np.clip(tilt_want, np.maximum(w[:2] - rot_hi[:2], -tilt_max), np.minimum(w[:2] - rot_lo[:2], tilt_max))
+        u[M.U_TILT] = tilt
         rot = w.copy()
-        rot[:2] -= u[M.U_TILT]
-        u[M.U_ROT] = np.clip(rot, self._u_lo[M.U_ROT], self._u_hi[M.U_ROT])
+        rot[:2] -= tilt
+        u[M.U_ROT] = np.clip(rot, rot_lo, rot_hi)
         return u
 
 
@@ -784,7 +818,7 @@ def _weights(p: MpcParams) -> Q.QpWeights:
     return Q.QpWeights(q=np.concatenate([p.q_rate, p.q_force]), w_e=w_e, w=w,
                        s=np.concatenate([p.s_acc, p.s_rot, p.s_tilt]),
                        r=np.concatenate([p.r_acc, p.r_rot, p.r_tilt]),
-                       slack_l1=p.slack_l1, slack_l2=p.slack_l2)
+                       slack_l1=p.slack_l1, slack_l2=p.slack_l2, slack_leg_l1=p.slack_leg_l1)
 
 
 @dataclass(frozen=True)
@@ -890,7 +924,8 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     legs = LegRows.of(leg_e[:, xs])
     lo0, hi0 = legs.bounds(np.tile(lim.leg_lo / n_groups, (1, 1)), np.tile(lim.leg_hi / n_groups, (1, 1)))
     gw = Q.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
-                     slack_l1=weights.slack_l1, slack_l2=weights.slack_l2)
+                     slack_l1=weights.slack_l1, slack_l2=weights.slack_l2,
+                     slack_leg_l1=weights.slack_leg_l1)
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,

@@ -67,6 +67,7 @@ class QpWeights:
     r: np.ndarray               # (nu,) input-change weights
     slack_l1: float
     slack_l2: float
+    slack_leg_l1: float | None = None     # the leg slack's L1 weight (None: slack_l1)
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,8 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     for k in range(1, n + 1):
         P[is_(k):is_(k) + ns, is_(k):is_(k) + ns] = 2.0 * weights.slack_l2 * np.eye(ns)
         c[is_(k):is_(k) + ns] = weights.slack_l1
+        if weights.slack_leg_l1 is not None:                   # the shared leg slack is the last
+            c[is_(k) + ns - 1] = weights.slack_leg_l1
 
     # --- equalities: x_0 = x_init, x_{k+1} - A_k x_k - B_k u_k = 0 ---
     Aeq = sp.lil_matrix(((n + 1) * nx, nvar))

@@ -108,8 +108,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     if method == "hold":
         return np.tile(u0, (n, 1))
     if method == "decay":
-        tau = np.broadcast_to(np.asarray(decay_s, float), (6,))
-        return np.stack([decay_weights(h_s, t) for t in tau], axis=1) * u0
+        return decay_input_weights(h_s, decay_s) * u0
     if method in ("oracle", "road"):
         if preview is None:
             raise CueingError(f"reference {method!r} needs a preview ("
@@ -142,6 +141,13 @@ def decay_weights(h_s: np.ndarray, decay_s: float) -> np.ndarray:
         raise CueingError(f"reference 'decay': expected decay_s > 0 s, found {decay_s!r}")
     t0 = np.concatenate([[0.0], np.cumsum(h)[:-1]])
     return decay_s / h * (np.exp(-t0 / decay_s) - np.exp(-(t0 + h) / decay_s))
+
+
+def decay_input_weights(h_s: np.ndarray, decay_s) -> np.ndarray:
+    """(N, 6) stage weights of ``"decay"``: :func:`decay_weights` per input (``decay_s`` one time
+    constant, or six in input order ``[w_x, w_y, w_z, f_x, f_y, f_z]``)."""
+    tau = np.broadcast_to(np.asarray(decay_s, float), (6,))
+    return np.stack([decay_weights(h_s, t) for t in tau], axis=1)
 
 
 #: Below this forward speed the linear bicycle model (1/v_x terms) is not used: held inputs instead.
@@ -290,10 +296,21 @@ class ReferenceModel:
         a, b = self._step
         self.x = a @ self.x + b @ u
 
-    def outputs_held(self, u: np.ndarray) -> np.ndarray:
+    def outputs_held(self, u: np.ndarray, gamma: np.ndarray | None = None) -> np.ndarray:
         """:meth:`outputs` for one input ``u`` (6,) held over every stage (the ``"hold"``
-        references) without building the (N, 6) inputs."""
-        return (self._phi @ self.x + self._gamma_held @ u).reshape(len(self._stages), M.NY)
+        references) without building the (N, 6) inputs; with ``gamma`` from :meth:`scaled_gamma`,
+        for the inputs ``weights * u`` (the ``"decay"`` references)."""
+        g = self._gamma_held if gamma is None else gamma
+        return (self._phi @ self.x + g @ u).reshape(len(self._stages), M.NY)
+
+    def scaled_gamma(self, weights: np.ndarray) -> np.ndarray:
+        """The map from ``u`` (6,) to the stacked outputs' input response for the stage inputs
+        ``weights * u`` (``weights`` (N, 6)): Gamma with each stage's columns scaled, summed."""
+        n = len(self._stages)
+        w = np.asarray(weights, float)
+        if w.shape != (n, M.NU_REF):
+            raise CueingError(f"scaled_gamma: expected weights of shape ({n}, {M.NU_REF}), found {w.shape}")
+        return (self._gamma.reshape(n * M.NY, n, M.NU_REF) * w[None]).sum(axis=1)
 
     def outputs(self, inputs: np.ndarray) -> np.ndarray:
         """Felt outputs (N, 6) at the ends of the N stages for inputs (N, 6) held per stage."""

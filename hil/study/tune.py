@@ -199,6 +199,17 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
                                     direction="minimize", load_if_exists=True)
     except Exception as exc:  # noqa: BLE001 - any storage error is the user's URL
         raise ConfigError(f"cannot open the Optuna storage {storage!r}: {exc}", key="--storage") from None
+    # The search space and the defaults are part of the study: resuming one that was made with
+    # other ranges or defaults would mix objectives (Optuna itself fails on changed choices).
+    fingerprint = json.dumps({"space": [asdict(sp) for sp in space],
+                              "defaults": {sp.key: defaults[sp.key] for sp in space}}, sort_keys=True, default=str)
+    stored = study.user_attrs.get("search_space")
+    if study.trials and stored is not None and stored != fingerprint:
+        raise ConfigError(f"the study {study_name!r} in {storage} was made with other search ranges or "
+                          "defaults than the current ones; give a new --storage (or --out) to start afresh",
+                          key="--storage")
+    if stored is None:
+        study.set_user_attr("search_space", fingerprint)
     if study.trials:     # resumed: a fresh seed, or the random start-up trials would repeat
         study.sampler = make_sampler(seed + len(study.trials))
     mode = "offline" if offline else "bench"
