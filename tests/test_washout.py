@@ -18,6 +18,14 @@ G = 9.81
 DT = 0.01
 
 
+#: The literature-style parameters the tuned defaults replaced (docs/models.md): full tilt
+#: coordination of the sustained specific force, the structure these tests check.
+CLASSIC = {"force_scale": [0.5, 0.5, 0.5], "omega_scale": [0.5, 0.5, 0.5], "trans_hp_omega_radps": [3.5, 3.5, 3.5],
+           "trans_hp_break_radps": 0.5, "tilt_lp_omega_radps": 1.25, "tilt_scale": 1.0,
+           "tilt_rate_limit_radps": math.radians(3.0), "tilt_angle_limit_rad": math.radians(15.0),
+           "rot_hp_omega_radps": [1.0, 1.0, 1.0]}
+
+
 def _algo(params=None):
     return hil.cueing.create("washout", params or {}, CFG, DT)
 
@@ -49,7 +57,7 @@ def test_rest_gives_neutral_and_gravity_is_removed():
 
 
 def test_sustained_acceleration_is_rendered_by_tilt_and_surge_returns():
-    algo = _algo()
+    algo = _algo(CLASSIC)
     fx = 1.0                                   # asin(1/9.81) = 5.9 deg, inside the 15 deg limit
     poses, rates, accels = [], [], []
     for k in range(6000):
@@ -60,14 +68,19 @@ def test_sustained_acceleration_is_rendered_by_tilt_and_surge_returns():
     assert abs(poses[-1][0]) < 1e-3                       # surge back at neutral
     assert poses[-1][4] == pytest.approx(math.asin(fx / G), rel=0.01)
     # Beyond the tilt limit the pitch saturates at it.
-    algo = _algo()
+    algo = _algo(CLASSIC)
     for _ in range(3000):
         sp = algo.step(_motion([4.0, 0.0, -G]))
-    assert sp.pose[4] == pytest.approx(WashoutParams().tilt_angle_limit_rad, rel=1e-6)
+    assert sp.pose[4] == pytest.approx(CLASSIC["tilt_angle_limit_rad"], rel=1e-6)
+    # The tuned defaults tilt a tilt_scale fraction of it, within their own angle limit.
+    algo, p = _algo(), WashoutParams()
+    for k in range(6000):
+        sp = algo.step(_motion([fx if k >= 100 else 0.0, 0.0, -G]))
+    assert sp.pose[4] == pytest.approx(min(math.asin(p.tilt_scale * fx / G), p.tilt_angle_limit_rad), rel=0.01)
 
 
 def test_lateral_tilt_sign():
-    algo = _algo()
+    algo = _algo(CLASSIC)
     for _ in range(3000):
         sp = algo.step(_motion([0.0, 1.0, -G]))
     f_head, _ = head_motion(CFG, sp.pose, sp.rate, sp.accel)

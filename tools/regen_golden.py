@@ -62,7 +62,7 @@ def new_config(name: str, sets: list[str], golden_dir: Path = GOLDEN_DIR) -> Pat
         raise ConfigError("exists already; edit it or choose another name", file=str(path))
     data = apply_sets({"run": {"record_period_s": 0.02}}, sets)
     text = (f"# Golden trace config {name} (written by tools/regen_golden.py --new). Every key not\n"
-            f"# given takes its default (hil/bench_config.py); only tools/regen_golden.py rewrites {name}.csv.\n\n"
+            f"# given takes its code default (hil/config/bench.py and the algorithm modules, not configs/default.toml); only tools/regen_golden.py rewrites {name}.csv.\n\n"
             + tomli_w.dumps(data))
     path.write_text(text)
     try:

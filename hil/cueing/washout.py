@@ -61,36 +61,41 @@ Vec3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class WashoutParams:
     """Classical washout parameters (``[cueing.washout]``); per-axis tuples are (x, y, z) or
-    (roll, pitch, yaw)."""
+    (roll, pitch, yaw).
+
+    The defaults are the best of 32 trials of ``hil tune washout`` on the standard suite's train
+    drives (full bench, mean score: train 0.607 -> 0.432, held out 0.536 -> 0.422 against the
+    literature-style values they replace, which ``docs/models.md`` lists; 0 limit violations).
+    """
 
     #: Gain on the specific-force deviation from 1 g, per axis.
-    force_scale: Vec3 = (0.5, 0.5, 0.5)
+    force_scale: Vec3 = (0.292, 0.292, 0.586)
     #: Saturation of the scaled specific-force deviation, m/s².
     force_limit_mps2: Vec3 = (2.5, 2.5, 2.0)
     #: Gain on the angular velocity, per axis.
-    omega_scale: Vec3 = (0.5, 0.5, 0.5)
+    omega_scale: Vec3 = (0.953, 0.953, 0.953)
     #: Saturation of the scaled angular velocity, rad/s.
     omega_limit_radps: Vec3 = (0.3, 0.3, 0.3)
     #: Translational 2nd-order high-pass natural frequency, rad/s.
-    trans_hp_omega_radps: Vec3 = (3.5, 3.5, 3.5)
+    trans_hp_omega_radps: Vec3 = (1.27, 1.27, 0.683)
     #: Translational 2nd-order high-pass damping.
     trans_hp_zeta: float = 0.707
     #: Translational 1st-order high-pass break frequency, rad/s.
-    trans_hp_break_radps: float = 0.5
+    trans_hp_break_radps: float = 0.164
     #: Tilt-coordination 2nd-order low-pass natural frequency, rad/s.
-    tilt_lp_omega_radps: float = 1.25
+    tilt_lp_omega_radps: float = 3.46
     #: Tilt-coordination low-pass damping.
     tilt_lp_zeta: float = 1.0
     #: Tilt gain on the (unscaled) sustained specific force.
-    tilt_scale: float = 1.0
-    #: Tilt rate limit, rad/s (3 °/s).
-    tilt_rate_limit_radps: float = math.radians(3.0)
+    tilt_scale: float = 0.386
+    #: Tilt rate limit, rad/s (1.44 °/s).
+    tilt_rate_limit_radps: float = 0.0251
     #: Tilt acceleration limit, rad/s² (10 °/s²), so the rate limiter's corners stay smooth.
     tilt_accel_limit_radps2: float = math.radians(10.0)
-    #: Tilt angle limit, rad (15°).
-    tilt_angle_limit_rad: float = math.radians(15.0)
+    #: Tilt angle limit, rad (5.5°).
+    tilt_angle_limit_rad: float = 0.0962
     #: Rotational 2nd-order high-pass natural frequency, rad/s.
-    rot_hp_omega_radps: Vec3 = (1.0, 1.0, 1.0)
+    rot_hp_omega_radps: Vec3 = (0.214, 0.214, 0.214)
     #: Rotational high-pass damping.
     rot_hp_zeta: float = 1.0
     #: Gravity, m/s².
@@ -268,7 +273,19 @@ class WashoutCueing:
         # Rotation cue plus tilt (yaw + 0.0 as in the array form rot + (tilt, 0): -0.0 becomes +0.0).
         pose = [y[0], y[3], y[6], z[0] + tr, z[2] + tp, z[4] + 0.0]
         rate = [y[1], y[4], y[7], z[1] + vr, z[3] + vp, z[5] + 0.0]
-        return self._setpoint(pose, rate, status, t0)
+        sp = self._setpoint(pose, rate, status, t0)
+        self._follow_attitude(pose, sp.pose)
+        return sp
+
+    def _follow_attitude(self, target: list[float], out: np.ndarray) -> None:
+        """Let the tilt coordination continue from the roll and pitch the envelope limiter let the
+        platform reach: where the limiter held the attitude back (the legs, a step shortened), a
+        tilt state left ahead of it would be caught up at the DOF rate limit, a rotation the driver
+        feels; from the reached attitude the tilt moves on at its own rate limit."""
+        dr, dp = float(out[3]) - target[3], float(out[4]) - target[4]
+        if dr or dp:
+            tr, tp = self._tilt_rp
+            self._tilt_rp = (tr + dr, tp + dp)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
         """The step's specific force and angular velocity, checked: a non-finite sample is replaced
@@ -352,7 +369,7 @@ class WashoutCueing:
         trajectory: the limited pose, its rate and its acceleration.
 
         The legs are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
-        towards neutral (which is always inside). Then every DOF goes through the platform node's time-optimal limiter
+        towards the tilt-coordination pose (or neutral, which is always inside). Then every DOF goes through the platform node's time-optimal limiter
         (:func:`hil.platform.limits.limit_step`) with the DOF position, velocity and acceleration
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
@@ -362,7 +379,10 @@ class WashoutCueing:
         """
         margin = self.LEG_MARGIN_M
         if self._ik is not None and not self._pose_ok(pose, margin):
-            pose = self._scale_into_legs(pose, margin)
+            # towards the tilt-coordination pose (neutral but for the tilt), so that the tilt keeps
+            # its rate limit below the perception threshold; towards neutral if even that is out
+            tilt = [0.0, 0.0, 0.0, self._tilt_rp[0], self._tilt_rp[1], 0.0]
+            pose = self._scale_into_legs(pose, margin, tilt if self._pose_ok(tilt, margin) else None)
         dt = self.dt_s
         out = [limit_step(lp, lv, x, r, ltv, lo, hi, v, a, v, a, dt)
                for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
