@@ -65,9 +65,7 @@ def test_limit_violations_and_workspace_use():
                           solve_time_s=[0.001] * n, statuses=["ok"] * (n - 1) + ["clipped"])
     assert met["workspace_use"]["x"] == pytest.approx(0.5)
     assert met["workspace_use"]["y"] == pytest.approx(1.01)
-    assert met["limit_violations_by_kind"]["position"] == 1
-    # the poses jump between samples while the rates say 0: the pose path's own differences count
-    assert met["limit_violations_by_kind"]["velocity"] == 4 and met["limit_violations"] == 5
+    assert met["limit_violations"] == 1 and met["limit_violations_by_kind"]["position"] == 1
     assert met["solve_ms"]["p99"] == pytest.approx(1.0)
     assert met["status_counts"] == {"ok": n - 1, "clipped": 1}
 
@@ -85,15 +83,17 @@ def test_limit_check_catches_a_pose_path_faster_than_its_reported_rates():
     poses, rates, accels = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
     poses[:, 1], rates[:, 1], accels[:, 1] = y, v, np.where(t < tt[-1], a, 0.0)
     args = (t, rest, np.zeros((n, 3)), rest, np.zeros((n, 3)))
-    ok = compute_metrics(*args, poses, rates=rates, accels=accels, platform_cfg=CFG)
+    ok = compute_metrics(*args, poses, rates=rates, accels=accels, platform_cfg=CFG, check_path=True)
     assert ok["limit_violations"] == 0
     fast = poses.copy()
     fast[:, 1] *= 1.2
-    bad = compute_metrics(*args, fast, rates=rates, accels=accels, platform_cfg=CFG)
+    bad = compute_metrics(*args, fast, rates=rates, accels=accels, platform_cfg=CFG, check_path=True)
     assert bad["limit_violations_by_kind"]["velocity"] > 0
     jump = poses.copy()
     jump[30:, 1] += 0.004                                  # 4 mm in one period: 0.4 m/s extra
-    bad = compute_metrics(*args, jump, rates=rates, accels=accels, platform_cfg=CFG)
+    bad = compute_metrics(*args, jump, rates=rates, accels=accels, platform_cfg=CFG, check_path=True)
+    # without the path check (the bench: measured rates) only the given rates count
+    assert compute_metrics(*args, jump, rates=rates, accels=accels, platform_cfg=CFG)["limit_violations"] == 0
     assert bad["limit_violations_by_kind"]["acceleration"] > 0
 
 

@@ -36,9 +36,10 @@ Metric definitions (all plain JSON-able values; ``None`` where undefined):
   ``velocity_use`` and ``acceleration_use`` the same for the DOF rate and acceleration limits.
 * ``limit_violations``: samples with any DOF position, velocity, acceleration or leg length
   outside its limit by more than ``tol`` (1e-6 in SI units); ``limit_violations_by_kind``.
-  Velocity and acceleration are checked twice: the given rates and accelerations, and the pose
-  path's own first and second differences (mean velocity over a period, mean acceleration over
-  two), so an algorithm whose pose jumps while it reports limited rates is caught.
+  In the offline :func:`evaluate` velocity and acceleration are checked twice: the algorithm's
+  rates and accelerations, and the pose path's own first and second differences (mean velocity
+  over a period, mean acceleration over two), so an algorithm whose pose jumps while it reports
+  limited rates is caught (on the bench the platform FMU measures them).
 * ``solve_ms``: p50/p99/max of ``PlatformSetpoint.solve_time_s`` in ms; ``status_counts``.
 
 The headline **score** (``docs/metrics.md``) is computed on *linear* felt signals
@@ -263,7 +264,8 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
                     felt: Mapping[str, np.ndarray] | None = None,
                     tilt_rate_threshold_radps: float = math.radians(3.0),
                     max_lag_s: float = 1.0, tol: float = 1e-6,
-                    score_weights: Mapping[str, float] | None = None) -> dict[str, Any]:
+                    score_weights: Mapping[str, float] | None = None,
+                    check_path: bool = False) -> dict[str, Any]:
     """The metrics of the module docstring from arrays (shared by :func:`evaluate` and the bench).
 
     Parameters
@@ -281,6 +283,9 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
         head motion given here.
     score_weights : channel -> weight of the score (default :data:`DEFAULT_SCORE_WEIGHTS`;
         the bench passes ``[metrics] score_weights`` of its config)
+    check_path : also check the pose path's own differences against the rate and acceleration
+        limits (:func:`evaluate`: the rates are the algorithm's claims; on the bench they are the
+        platform's measured ones)
     """
     t = np.asarray(t_s, float)
     n = len(t)
@@ -348,9 +353,10 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
         # (second difference) lie within the limits whenever the true velocity and acceleration
         # do; a pose that jumps (a rate reported as limited while the pose moves faster) fails.
         path_vel = np.zeros_like(poses)
-        path_vel[1:] = np.diff(poses, axis=0) / dt
         path_acc = np.zeros_like(poses)
-        path_acc[1:-1] = np.diff(poses, 2, axis=0) / (dt * dt)
+        if check_path:
+            path_vel[1:] = np.diff(poses, axis=0) / dt
+            path_acc[1:-1] = np.diff(poses, 2, axis=0) / (dt * dt)
         kinds = {
             "position": np.any((poses < cfg.pos_min - tol) | (poses > cfg.pos_max + tol), axis=1),
             "velocity": np.any((np.abs(rates) > cfg.vel_max + tol) | (np.abs(path_vel) > cfg.vel_max + tol), axis=1),
@@ -415,6 +421,6 @@ def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any
     metrics = compute_metrics(t, vf, vw, pf, pw, poses, rates=rates, accels=accels,
                               platform_cfg=platform_cfg, legs_m=legs, params=params,
                               solve_time_s=solve, statuses=statuses, felt=felt,
-                              score_weights=score_weights)
+                              score_weights=score_weights, check_path=True)
     return Evaluation(getattr(algorithm, "name", type(algorithm).__name__), manoeuvre.name, t, vf, vw,
                       pf, pw, poses, rates, accels, legs, felt, statuses, solve, metrics)
