@@ -160,9 +160,7 @@ class AdaptiveWashoutCueing(WashoutCueing):
         (b_r, b_p, b_y), (w_r, w_p, w_y) = self._beta.tolist(), wp.tolist()
         pose = self._x.tolist() + [b_r + t_roll, b_p + t_pitch, b_y + 0.0]
         rate = self._v.tolist() + [w_r + r_roll, w_p + r_pitch, w_y + 0.0]
-        sp = self._setpoint(pose, rate, status, t0)
-        self._follow_attitude(pose, sp.pose)
-        return sp
+        return self._setpoint(pose, rate, status, t0)
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

@@ -273,19 +273,7 @@ class WashoutCueing:
         # Rotation cue plus tilt (yaw + 0.0 as in the array form rot + (tilt, 0): -0.0 becomes +0.0).
         pose = [y[0], y[3], y[6], z[0] + tr, z[2] + tp, z[4] + 0.0]
         rate = [y[1], y[4], y[7], z[1] + vr, z[3] + vp, z[5] + 0.0]
-        sp = self._setpoint(pose, rate, status, t0)
-        self._follow_attitude(pose, sp.pose)
-        return sp
-
-    def _follow_attitude(self, target: list[float], out: np.ndarray) -> None:
-        """Let the tilt coordination continue from the roll and pitch the envelope limiter let the
-        platform reach: where the limiter held the attitude back (the legs, a step shortened), a
-        tilt state left ahead of it would be caught up at the DOF rate limit, a rotation the driver
-        feels; from the reached attitude the tilt moves on at its own rate limit."""
-        dr, dp = float(out[3]) - target[3], float(out[4]) - target[4]
-        if dr or dp:
-            tr, tp = self._tilt_rp
-            self._tilt_rp = (tr + dr, tp + dp)
+        return self._setpoint(pose, rate, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
         """The step's specific force and angular velocity, checked: a non-finite sample is replaced
@@ -390,7 +378,12 @@ class WashoutCueing:
         if self._ik is not None and not self._pose_ok(out):
             # The limited path cut a corner the legs cannot reach (rare, the margin is for this):
             # take the part of this step that stays in the stroke; the last pose always is.
-            out = self._scale_into_legs(out, 0.0, self._lim_p)
+            short = self._scale_into_legs(out, 0.0, self._lim_p)
+            # the tilt state moves back with the attitude, or the limiter would catch the rest
+            # of this step up next period at the DOF rate limit: a rotation the driver feels
+            tr, tp = self._tilt_rp
+            self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
+            out = short
         rate_out = [_clip1((x - x0) / dt, lo, hi) for x, x0, lo, hi in zip(out, self._lim_p, self._vel_lo, self._vel_hi)]
         acc_out = [_clip1((v - v0) / dt, lo, hi) for v, v0, lo, hi in zip(rate_out, self._lim_v, self._acc_lo, self._acc_hi)]
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
