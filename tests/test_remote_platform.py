@@ -96,3 +96,16 @@ def test_remote_platform_status_and_fault_states_are_recorded(tmp_path, estop_ti
         assert speed.max() <= 0.1 + 2e-3
         off = np.abs(legs - np.asarray(cfg_p.neutral_leg_len_m)).max(axis=1)
         assert off[-1] < off[k] or off[-1] < 1e-4
+
+
+def test_realtime_run_with_a_silent_remote_node_fails_before_any_tick(tmp_path):
+    """Real time with the node on the far side: the bench first makes one round trip (a no-op
+    Command, the node's next status) so the link's first-frame costs fall before the clock; a
+    node that never answers is a named error and the run has no ticks."""
+    cfg = load_bench_config(None, ['platform.fmu="remote"', 'link.channel="hil-silent-node"', "run.realtime=true",
+                                   "run.duration_s=0.2", "link.remote_timeout_s=0.3", 'cueing.algorithm="washout"'])
+    run_dir, summary = run_bench(cfg, tmp_path / "run")
+    assert summary["status"] == "failed"
+    assert "platform node running on this bus" in summary["reason"]
+    assert summary["sim_time_s"] == 0.0
+    assert (run_dir / "summary.json").is_file()

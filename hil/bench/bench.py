@@ -115,6 +115,16 @@ class Bench:
         with threadpool_limits(limits=1, user_api="blas"):
             return self._run(Path(run_dir))
 
+    def _warm_remote_link(self) -> None:
+        """A real-time run with the platform node on the far side of a bus: one round trip before
+        the clock starts (a no-op ``Command``, then the node's next status frame), so that the
+        link's first-frame costs (~40 ms on python-can-remote's websocket, measured) fall before
+        the run and not into its first ticks, where they tripped the node's 20 ms watchdog. A node
+        that does not answer is the run's error, named, before any tick."""
+        p = self.parts
+        p.bench_link.send(p.sender.command_frame("none"), 0.0)
+        p.bench_link.recv_until(p.codec.status_id, self.cfg.link.remote_timeout_s, 0.0)
+
     def _run(self, run_dir: Path) -> dict[str, Any]:
         import tomli_w
 
@@ -152,6 +162,8 @@ class Bench:
                 ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
             for o in self.observers:
                 ex.add_observer(o)
+            if p.remote and cfg.run.realtime:
+                self._warm_remote_link()
             result = ex.run(p.n_ticks)
         except KeyboardInterrupt:
             summary = {"status": "interrupted", "reason": "interrupted (Ctrl-C) while setting up"}
