@@ -254,7 +254,10 @@ def test_decay_reference_in_the_mpc_equals_the_stage_by_stage_prediction():
                   None, 0.01)
     m = _motion([1.5, -0.7, -G + 0.3], [0.05, -0.02, 0.2])
     for _ in range(5):
-        algo.ref_model.advance(R.vestibular_input(m, G))
-    u = R.predict_inputs("decay", m, algo.h_s, 0.01, G, decay_s=(0.6, 0.7, 0.9, 0.5, 0.8, 0.1))
-    np.testing.assert_allclose(algo.ref_model.outputs_held(R.vestibular_input(m, G), algo._decay_gamma),
-                               algo.ref_model.outputs(u), rtol=1e-12, atol=1e-14)
+        algo.step(m)
+    level = algo._level                             # the lasting part, after this step's update
+    u = R.predict_inputs("decay", m, algo.h_s, 0.01, G, decay_s=(0.6, 0.7, 0.9, 0.5, 0.8, 0.1), level=level)
+    u0 = R.vestibular_input(m, G)
+    one_product = (algo.ref_model.outputs_held(level)
+                   + (algo._decay_gamma @ (u0 - level)).reshape(-1, 6))
+    np.testing.assert_allclose(one_product, algo.ref_model.outputs(u), rtol=1e-12, atol=1e-14)

@@ -6,8 +6,9 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
    (3) m/s^2]`` held over each stage of the (non-uniform) horizon grid, by one of four methods:
 
    * ``"hold"`` (Augusto & Loureiro 2009, method 1; default): the current angular velocity and specific force held;
-   * ``"decay"``: the expected future of a mean-reverting input: the current inputs (specific
-     force relative to rest, angular velocity) decay to rest as ``exp(-t / decay_s)``, each stage
+   * ``"decay"``: the expected future of a mean-reverting input: what is new in the current inputs
+     (specific force relative to rest, angular velocity) decays as ``exp(-t / decay_s)`` to their
+     lasting part ``level`` (the MPC keeps it as a slow low-pass; rest if not given), each stage
      holding the mean over its span. This is the conditional mean of the first-order coloured
      noise the LQ-optimal washout designs for (:mod:`hil.cueing.optimal_washout`): a driver's
      accelerations and turns last seconds, not the whole horizon, so holding them for 3 s
@@ -51,9 +52,9 @@ METHODS = ("hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road")
 #: "vehicle_state" (forward speed and road-wheel angle in every motion sample), or nothing.
 NEEDS = {"hold": None, "decay": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle_state",
          "oracle": "motion", "road": "road"}
-#: Default time constant of the ``"decay"`` prediction, s (the optimal washout's noise model:
-#: 0.5 rad/s).
-DECAY_S = 2.0
+#: Default time constant of the ``"decay"`` prediction, s (the MPC's default for the horizontal
+#: specific force and the rates).
+DECAY_S = 0.7
 #: Time constant of the blend from the measured motion into the road prediction, s.
 ROAD_BLEND_S = 0.3
 #: Time constant of the blend of the bicycle predictions back towards the held motion, s.
@@ -87,7 +88,8 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
 def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: float, g_mps2: float, *,
                    preview: Sequence[VehicleMotion] | None = None,
                    previous: VehicleMotion | None = None, bicycle=None,
-                   bicycle_blend_s: float = BICYCLE_BLEND_S, decay_s: float = DECAY_S) -> np.ndarray:
+                   bicycle_blend_s: float = BICYCLE_BLEND_S, decay_s: float = DECAY_S,
+                   level: np.ndarray | None = None) -> np.ndarray:
     """Vehicle vestibular inputs held over each stage, (N, 6) (see the module docstring).
 
     Parameters
@@ -102,13 +104,15 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
         (``math.inf``: the unblended linear model).
     decay_s : time constant of ``"decay"``, s: one for every input, or six in the order of the
         inputs ``[w_x, w_y, w_z, f_x, f_y, f_z]``.
+    level : ``"decay"``: the inputs' lasting part (6,), what the new part decays to (None: rest).
     """
     n = len(h_s)
     u0 = vestibular_input(motion, g_mps2)
     if method == "hold":
         return np.tile(u0, (n, 1))
     if method == "decay":
-        return decay_input_weights(h_s, decay_s) * u0
+        base = np.zeros(6) if level is None else np.asarray(level, float)
+        return base + decay_input_weights(h_s, decay_s) * (u0 - base)
     if method in ("oracle", "road"):
         if preview is None:
             raise CueingError(f"reference {method!r} needs a preview ("
