@@ -41,7 +41,7 @@ def _grid(text: str | None):
     return out
 
 
-def _make(spec: str, cfg, dt: float, grid):
+def _make(spec: str, cfg, dt: float, grid, source=None):
     name, _, ref = spec.partition(":")
     params = {}
     if name == "mpc":
@@ -49,7 +49,7 @@ def _make(spec: str, cfg, dt: float, grid):
             params["reference"] = ref
         if grid:
             params["grid"] = grid
-    return hil.cueing.create(name, params, cfg, dt)
+    return hil.cueing.create(name, params, cfg, dt, source=source)
 SHORT = {"felt_f_x": "f_x", "felt_f_y": "f_y", "felt_f_z": "f_z",
          "felt_omega_x": "w_x", "felt_omega_y": "w_y", "felt_omega_z": "w_z"}
 
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                 res = solve_bound(man.f_mps2, man.omega_radps, args.dt, cfg)
                 algo = BoundPlayback(res, args.dt)
             else:
-                algo = _make(aname, cfg, args.dt, grid)
+                algo = _make(aname, cfg, args.dt, grid, source=man)
                 hil.cueing.check_preview(algo, man)
             ev = evaluate(algo, man, cfg)
             wall = time.perf_counter() - t0

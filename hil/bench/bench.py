@@ -230,6 +230,9 @@ class Bench:
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,
                              "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions,
                              **S.plan_summary(p.cueing_source, cue, p.plan_delay_ticks, p.dt_s)}
+        reference = getattr(getattr(p.algorithm, "params", None), "reference", None)
+        if reference is not None:          # the method that ran ("preview" resolved for the scenario)
+            summary["cueing"]["reference"] = reference
         counts = p.cueing_source.stats().get("solver_counts")
         if counts is not None:             # MPC: group QPs solved by the hot start and by PIQP
             summary["cueing"]["qp_solves"] = {k: int(v) for k, v in sorted(counts.items())}

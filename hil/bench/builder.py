@@ -87,6 +87,10 @@ class Parts:
     injector: FaultInjector | None = None
     #: Where the cueing runs and makes its plans (:mod:`hil.bench.cueing_process`).
     cueing_source: Any = None
+    #: Open-loop scenario with an ``oracle`` reference: the vehicle model's run ahead (:mod:`hil.bench.foresight`).
+    future: Any = None
+    #: The cueing algorithm's parameter table, ``reference = "preview"`` resolved for the scenario.
+    cueing_params: dict = field(default_factory=dict)
     #: The plan of tick k is applied from tick k + plan_delay_ticks.
     plan_delay_ticks: int = 0
     #: Real time: (loop core, worker core), None where not pinned.
@@ -137,7 +141,7 @@ def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
     process, delay = cueing_process(cfg)
     parts.plan_delay_ticks = delay * parts.cue_ticks
     rt = cfg.run.realtime
-    params = dict(getattr(cfg.cueing, cfg.cueing.algorithm, None) or {})
+    params = dict(parts.cueing_params)
     if process == "inline":
         if rt:
             warm_up_cueing(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source)
@@ -194,8 +198,10 @@ def build(cfg: BenchConfig) -> Parts:
     dt = cfg.run.dt_s
     telemetry = scenario.kind == "telemetry"
     remote = cfg.platform.fmu == "remote"
-    algorithm = _cueing.create(cfg.cueing.algorithm, getattr(cfg.cueing, cfg.cueing.algorithm, None) or {},
-                               platform_cfg, cfg.cueing.period_s, file=cfg.source)
+    cueing_params = _cueing.resolve_params(cfg.cueing.algorithm, getattr(cfg.cueing, cfg.cueing.algorithm, None),
+                                           scenario, file=cfg.source)      # reference = "preview" resolved
+    algorithm = _cueing.create(cfg.cueing.algorithm, cueing_params, platform_cfg, cfg.cueing.period_s,
+                               file=cfg.source)
     _cueing.check_preview(algorithm, scenario)      # a reference the scenario cannot serve: an error now
     state = BenchState()
     state.neutral_legs(platform_cfg.neutral_leg_len_m)
@@ -206,12 +212,18 @@ def build(cfg: BenchConfig) -> Parts:
                   rec_ticks=int(round(cfg.run.record_period_s / dt)), link_ticks=link_ticks,
                   telemetry=telemetry, remote=remote, state=state,
                   supervisor=SafetySupervisor(state, snapshots=cfg.run.fmu_snapshots), algorithm=algorithm,
+                  cueing_params=cueing_params,
                   codec=codec, sender=LinkSender(codec, base_dt_s=dt, setpoint_rate_hz=cfg.link.setpoint_rate_hz),
                   node=None, link=None)
     try:
         if not telemetry:
             parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps)
             parts.closers.append(parts.vehicle.close)
+            if scenario.kind == "open_loop" and getattr(algorithm, "preview_needs", None) == "motion":
+                from hil.bench.foresight import open_loop_future
+                parts.future = open_loop_future(
+                    scenario, lambda: open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps),
+                    parts.n_ticks, dt, parts.cue_ticks, snapshots=cfg.run.fmu_snapshots)
         if not remote:
             parts.platform, _ = open_platform_slave(cfg, platform_cfg, config_dir)
             parts.closers.append(parts.platform.close)
@@ -271,7 +283,9 @@ def graph(parts: Parts) -> list:
     preview = None
     need = getattr(p.algorithm, "preview_needs", None)
     if need in ("motion", "road"):
-        ahead_s = p.cue_ticks * p.dt_s
+        # The cueing step of tick k reads the motion at t + dt (after that tick's vehicle step or
+        # telemetry row); preview[i] is what the step i + 1 periods later reads.
+        ahead_s = p.dt_s
         drv = getattr(driver_block, "driver", None)
         path_driver = getattr(drv, "driver", None)         # PathDriver -> its PathFollowingDriver
         i_vx = VEHICLE_OUT.index["vel_x_mps"]
@@ -281,6 +295,8 @@ def graph(parts: Parts) -> list:
             if need == "road":
                 return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s,
                                                 s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]))
+            if p.future is not None:          # open loop: the vehicle model run ahead on its inputs
+                return p.future.preview(t_s, int(p.algorithm.preview_steps))
             return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s)
         preview = look_ahead
     cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,

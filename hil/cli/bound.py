@@ -54,7 +54,8 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="hil bound", description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
     ap.add_argument("--algorithms", default="mpc,washout,optimal_washout,adaptive_washout",
-                    help="comma-separated algorithms to score against the bound ('' for none)")
+                    help="comma-separated algorithms to score against the bound; mpc:METHOD is the MPC with that "
+                         "reference (e.g. mpc:preview, the true future here) ('' for none)")
     ap.add_argument("--dt", type=float, default=0.01, help="cueing period, s")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -79,7 +80,8 @@ def main(argv: list[str]) -> int:
     print(f"{args.scenario}: bound {label} {key(bound):.4f} ({res.n_var} variables, {res.solve_time_s:.1f} s), "
           f"limit violations {bound['limit_violations']}")
     for name in [a.strip() for a in args.algorithms.split(",") if a.strip()]:
-        algo = hil.cueing.create(name, {}, cfg, args.dt)
+        algo_name, _, ref = name.partition(":")          # "mpc:preview": the MPC with that reference
+        algo = hil.cueing.create(algo_name, {"reference": ref} if ref else {}, cfg, args.dt, source=man)
         hil.cueing.check_preview(algo, man)
         m = evaluate(algo, man, cfg).metrics
         out["algorithms"][name] = m

@@ -16,7 +16,7 @@ from hil.cueing.base import DOF_NAMES, CueingAlgorithm, PlatformSetpoint, Vehicl
 from hil.errors import ConfigError
 
 __all__ = ["DOF_NAMES", "CueingAlgorithm", "PlatformSetpoint", "VehicleMotion",
-           "register", "create", "available", "check_preview", "scenario_preview"]
+           "register", "create", "available", "check_preview", "scenario_preview", "resolve_params", "PREVIEW"]
 
 #: name -> "module:factory"; the factory is called as factory(params, platform, dt_s).
 _REGISTRY: dict[str, str | Callable[..., CueingAlgorithm]] = {
@@ -48,15 +48,51 @@ def _resolve(name: str) -> Callable[..., CueingAlgorithm]:
     return factory
 
 
+#: ``reference = "preview"``: the look-ahead the scenario itself offers, resolved before the
+#: algorithm is built (:func:`resolve_params`): ``oracle`` where the future motion is known
+#: (telemetry, open-loop scenarios, offline manoeuvres), ``road`` on path-following scenarios.
+PREVIEW = "preview"
+
+
+def resolve_params(name: str, params: Mapping[str, Any] | None, source: Any,
+                   file: str | None = None) -> dict[str, Any]:
+    """``params`` of algorithm ``name`` with ``reference = "preview"`` resolved for ``source`` (a
+    :class:`~hil.scenario.scenarios.Scenario` or a :class:`~hil.scenario.manoeuvres.Manoeuvre`).
+
+    The mapping is fixed and reported (the run's ``summary.json`` shows the algorithm's
+    parameters): the true future where the source has one, else the road ahead. A source with
+    neither is a :class:`ConfigError` naming the key; no other method is ever put in its place.
+    """
+    out = dict(params or {})
+    if out.get("reference") != PREVIEW:
+        return out
+    offers, what, sfile = _offers(source)
+    if offers.get("future_motion"):
+        out["reference"] = "oracle"
+    elif offers.get("road"):
+        out["reference"] = "road"
+    else:
+        raise ConfigError(f"reference 'preview' needs a look-ahead (the future motion or the road ahead), "
+                          f"which {what} does not give", key=f"cueing.{name}.reference", file=file or sfile)
+    return out
+
+
 def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = None,
-           dt_s: float = 0.01, *, file: str | None = None) -> CueingAlgorithm:
+           dt_s: float = 0.01, *, file: str | None = None, source: Any = None) -> CueingAlgorithm:
     """Build the algorithm registered as ``name``.
 
     ``params`` is the algorithm's parameter table (``[cueing.<name>]`` in a config; unknown keys
     are errors), ``platform`` the :class:`hil.platform.kinematics.PlatformConfig` whose limits it must
-    respect, ``dt_s`` the cueing period.
+    respect, ``dt_s`` the cueing period. ``source`` (a scenario or manoeuvre) resolves
+    ``reference = "preview"`` (:func:`resolve_params`); without one that value is an error.
     """
-    return _resolve(name)(params or {}, platform, dt_s, file=file)
+    params = params or {}
+    if params.get("reference") == PREVIEW:
+        if source is None:
+            raise ConfigError("reference 'preview' is resolved against the scenario it runs on, and none "
+                              "was given (hil.cueing.resolve_params)", key=f"cueing.{name}.reference", file=file)
+        params = resolve_params(name, params, source, file=file)
+    return _resolve(name)(params, platform, dt_s, file=file)
 
 
 def _offers(source: Any) -> tuple[dict[str, bool], str, str | None]:

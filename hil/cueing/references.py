@@ -19,12 +19,19 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
    * ``"bicycle_ramp"`` (method 3): as method 2 with the inputs extrapolated at their current rate
      (backward difference over one cueing period);
    * ``"oracle"``: the true future motions (``preview[i]`` is ``i + 1`` periods ahead), wherever
-     the future is known (telemetry replay, offline manoeuvres); beyond the preview the last
-     sample is held;
+     the future is known: telemetry replay (the file), open-loop scenarios (the vehicle model run
+     ahead on the scheduled inputs, :mod:`hil.bench.foresight`), offline manoeuvres; beyond the
+     preview the last sample is held;
    * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
      speed profile, :func:`hil.scenario.scenarios.Scenario.road_preview`) in the same form as
      ``"oracle"``'s preview, blended from the measured motion into the prediction over
      :data:`ROAD_BLEND_S` (the prediction ignores the vehicle's own dynamics).
+
+   ``reference = "preview"`` in a config is not a method of its own: it is resolved before the
+   algorithm is built to the look-ahead the scenario offers (``oracle`` where the future motion
+   is known, else ``road``; :func:`hil.cueing.resolve_params`), and the method that ran is in
+   the run's ``summary.json`` (``cueing.reference``). One setting thus gives every drive of a
+   suite its preview (``hil suite --algorithms mpc:preview``).
 
    The bicycle predictions are blended back towards the held motion over the horizon (weight
    ``exp(-t / BICYCLE_BLEND_S)``): a linear extrapolation seconds ahead is worse than holding.
@@ -120,14 +127,15 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
                               "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
         out = np.empty((n, 6))
-        last = u0
-        samples = [u0]
-        for m in preview:
-            if motion_is_finite(m):
-                last = vestibular_input(m, g_mps2)
-            samples.append(last)
+        # Stage k holds sample starts[k]: preview[starts[k] - 1] (0: the current motion), or the
+        # last finite sample before it; beyond the preview the last one. Only the stage starts
+        # are read (13 of ~300 samples).
+        n_prev = len(preview)
         for k, s in enumerate(starts):
-            out[k] = samples[min(s, len(samples) - 1)]
+            i = min(int(s), n_prev) - 1
+            while i >= 0 and not motion_is_finite(preview[i]):
+                i -= 1
+            out[k] = u0 if i < 0 else vestibular_input(preview[i], g_mps2)
         if method == "road":            # from the measured motion into the prediction
             w = np.exp(-starts * dt_s / ROAD_BLEND_S)[:, None]
             out = w * (u0 - out[0]) + out
@@ -240,7 +248,7 @@ def check_method(method: str, *, future_motion: bool, road: bool, vehicle_state:
     have = {"motion": future_motion, "road": road, "vehicle_state": vehicle_state, None: True}
     if not have[need]:
         offers = [m for m in METHODS if have[NEEDS[m]]]
-        why = {"motion": "the true future vehicle motion (telemetry replay, offline manoeuvres)",
+        why = {"motion": "the true future vehicle motion (telemetry replay, open-loop scenarios, offline manoeuvres)",
                "road": "a road look-ahead (path-following scenarios)",
                "vehicle_state": "the forward speed and road-wheel angle in every motion sample"}[need]
         raise ConfigError(f"reference {method!r} needs {why}, which {what} does not give; "

@@ -535,9 +535,12 @@ class Scenario:
     @property
     def offers(self) -> dict[str, bool]:
         """What this scenario can give a cueing algorithm before it happens: ``future_motion``
-        (the true future head motion: telemetry), ``road`` (a road look-ahead: path scenarios),
-        ``vehicle_state`` (speed and road-wheel angle in every motion sample: the vehicle FMU)."""
-        return {"future_motion": self.kind == "telemetry", "road": self.kind == "path",
+        (the true future head motion: telemetry from its file; open loop, whose inputs are fixed
+        in advance and whose vehicle does not depend on the platform, from the vehicle model run
+        ahead on them by the bench, :mod:`hil.bench.foresight`), ``road`` (a road look-ahead:
+        path scenarios), ``vehicle_state`` (speed and road-wheel angle in every motion sample:
+        the vehicle FMU)."""
+        return {"future_motion": self.kind in ("telemetry", "open_loop"), "road": self.kind == "path",
                 "vehicle_state": self.kind in ("path", "open_loop")}
 
     def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float) -> list[VehicleMotion]:

@@ -138,9 +138,25 @@ def _case_config(case: Mapping[str, Any]):
     params: dict[str, Any] = {}
     for frag in case.get("params", ()):
         params = merge_tables(params, frag)
-    sets = [f"run.scenario={json.dumps(case['scenario_file'])}",
-            f"cueing.algorithm={json.dumps(case['algorithm'])}"] + list(case.get("sets", ()))
+    name, ref = split_variant(case["algorithm"])
+    sets = [f"run.scenario={json.dumps(case['scenario_file'])}", f"cueing.algorithm={json.dumps(name)}"]
+    sets += list(case.get("sets", ()))
+    if ref:                                  # after --set: the variant is what the column says
+        sets.append(f"cueing.{name}.reference={json.dumps(ref)}")
     return load_bench_config(case.get("config"), sets, params=params)
+
+
+def split_variant(algorithm: str) -> tuple[str, str | None]:
+    """``"mpc:preview"`` -> ``("mpc", "preview")``: an algorithm column with its own reference
+    method (``[cueing.<name>] reference``; ``preview`` is each scenario's own look-ahead,
+    :func:`hil.cueing.resolve_params`); a plain name -> ``(name, None)``."""
+    name, _, ref = algorithm.partition(":")
+    return name, (ref or None)
+
+
+def case_dir_name(scenario: str, algorithm: str) -> str:
+    """The run folder of a case: ``<scenario>__<algorithm>`` (a variant's ``:`` becomes ``-``)."""
+    return f"{scenario}__{algorithm.replace(':', '-')}"
 
 
 def _row_from_metrics(m: Mapping[str, Any]) -> dict[str, Any]:
@@ -249,7 +265,8 @@ def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
                     np.asarray(mo["omega_radps"]), np.full((n, 3), np.nan), np.full((n, 2), np.nan))
     platform = load_platform(resolve_path(cfg.platform.geometry))
     name = cfg.cueing.algorithm
-    algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) or {}, platform, cfg.cueing.period_s)
+    algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) or {}, platform, cfg.cueing.period_s,
+                             source=man)       # offline, "preview" is the true future (oracle)
     ev = evaluate(algo, man, platform, score_weights=cfg.metrics.score_weights or None)
     return _row_from_metrics(ev.metrics)
 
@@ -335,7 +352,7 @@ def make_cases(suite: Suite, algorithms: Sequence[str], *, params: Sequence[Mapp
                 case["motion"] = motions[name]
             else:
                 case["ship_back"] = ship_back
-                case["run_dir"] = None if ship_back else str(Path(out_dir) / f"{name}__{algo}")
+                case["run_dir"] = None if ship_back else str(Path(out_dir) / case_dir_name(name, algo))
             cases.append(case)
     return cases
 
@@ -424,7 +441,7 @@ def run_suite(suite: Suite, algorithms: Sequence[str], out_dir: str | Path, *,
                        "error": f"worker lost: {type(exc).__name__}: {exc}", "run_dir": None}
             blob = row.pop("zip", None)
             if blob is not None:
-                dest = out / f"{case['scenario']}__{case['algorithm']}"
+                dest = out / case_dir_name(case["scenario"], case["algorithm"])
                 with zipfile.ZipFile(io.BytesIO(blob)) as zf:
                     zf.extractall(dest)
                 row["run_dir"] = str(dest)

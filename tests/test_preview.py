@@ -1,0 +1,87 @@
+"""The preview the bench hands a cueing algorithm: the scenario's own look-ahead, aligned in time.
+
+* ``oracle`` on an open-loop scenario: the vehicle model run ahead on the scheduled inputs
+  (:mod:`hil.bench.foresight`); on telemetry: the file. Either way ``preview[i]`` at a cueing
+  period must be exactly the motion the cueing reads ``i + 1`` periods later.
+* ``reference = "preview"``: resolved per scenario (oracle where the future is known, road on
+  path scenarios), reported in ``summary.json``; an error where neither exists.
+"""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+import hil.cueing
+from hil.bench.bench import run_bench
+from hil.config.bench import load_bench_config
+from hil.cueing.base import PlatformSetpoint
+from hil.errors import ConfigError
+
+pytestmark = pytest.mark.slow
+
+SEEN: list[tuple[np.ndarray, list[np.ndarray] | None]] = []
+
+
+class PreviewSpy:
+    """A cueing algorithm that asks for the true future and records what it gets (neutral pose out)."""
+
+    name = "preview_spy"
+    preview_needs = "motion"
+    preview_steps = 7
+
+    def __init__(self, dt_s: float):
+        self.dt_s = dt_s
+        self.params = types.SimpleNamespace(reference="oracle")
+
+    def reset(self) -> None:
+        SEEN.clear()
+
+    def step(self, motion, preview=None):
+        vec = lambda m: np.r_[m.specific_force_mps2, m.angular_velocity_radps]  # noqa: E731
+        SEEN.append((vec(motion), None if preview is None else [vec(m) for m in preview]))
+        return PlatformSetpoint.neutral()
+
+
+hil.cueing.register("preview_spy", lambda params, platform, dt_s, file=None: PreviewSpy(dt_s))
+
+
+@pytest.mark.parametrize("scenario", ["step_steer", "telemetry_replay"])
+def test_oracle_preview_is_the_motion_the_cueing_reads_later(tmp_path, scenario):
+    """preview[i] handed at period j == the motion handed at period j + 1 + i (bit for bit on the
+    open-loop scenario, whose future is the vehicle model run ahead; to interpolation on telemetry)."""
+    SEEN.clear()
+    cfg = load_bench_config(None, [f'run.scenario="{scenario}"', "run.duration_s=1.5",
+                                   'cueing.algorithm="preview_spy"'])
+    _, s = run_bench(cfg, tmp_path / "run")
+    assert s["status"] == "completed", s.get("reason")
+    motions = [m for m, _ in SEEN]
+    n = len(motions)
+    assert n >= 140
+    checked = 0
+    for j, (_, preview) in enumerate(SEEN):
+        assert preview is not None and len(preview) == PreviewSpy.preview_steps
+        for i, future in enumerate(preview):
+            if j + 1 + i < n:
+                np.testing.assert_allclose(future, motions[j + 1 + i], rtol=0, atol=1e-12)
+                checked += 1
+    assert checked > 100 * PreviewSpy.preview_steps
+    # the future is not the present: the vehicle does move over the manoeuvre
+    assert max(np.abs(motions[-1] - motions[0])) > 0.1
+
+
+@pytest.mark.parametrize("scenario, method", [("step_steer", "oracle"), ("double_lane_change", "road"),
+                                              ("telemetry_replay", "oracle")])
+def test_reference_preview_resolves_to_the_scenarios_own_look_ahead(tmp_path, scenario, method):
+    cfg = load_bench_config(None, [f'run.scenario="{scenario}"', "run.duration_s=0.5",
+                                   'cueing.mpc.reference="preview"'])
+    _, s = run_bench(cfg, tmp_path / "run")
+    assert s["status"] == "completed" and s["cueing"]["reference"] == method
+    assert s["cueing"]["status_counts"].get("ok", 0) > 0
+
+
+def test_reference_preview_without_a_scenario_is_a_clear_error():
+    with pytest.raises(ConfigError, match="cueing.mpc.reference.*preview.*resolved against the scenario"):
+        hil.cueing.create("mpc", {"reference": "preview"})
