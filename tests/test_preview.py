@@ -85,3 +85,29 @@ def test_reference_preview_resolves_to_the_scenarios_own_look_ahead(tmp_path, sc
 def test_reference_preview_without_a_scenario_is_a_clear_error():
     with pytest.raises(ConfigError, match="cueing.mpc.reference.*preview.*resolved against the scenario"):
         hil.cueing.create("mpc", {"reference": "preview"})
+
+
+@pytest.mark.parametrize("scenario", ["double_lane_change", "step_steer"])
+def test_offline_vehicle_motion_is_the_bench_runs_bit_for_bit(tmp_path, scenario):
+    """The offline suite's vehicle motion (driver + vehicle FMU alone, hil.bench.foresight.run_vehicle)
+    equals the vehicle columns of a full bench run's trace: the platform never acts on the vehicle."""
+    from hil.analysis.recording import read_trace
+    from hil.scenario.scenarios import scenario_path
+    from hil.study.suite import vehicle_motion
+
+    config = tmp_path / "short.toml"
+    config.write_text("[run]\nduration_s = 3.0\n")
+    got = vehicle_motion(str(scenario_path(scenario)), str(config), cache_dir=tmp_path / "cache")
+    cfg = load_bench_config(config, [f'run.scenario="{scenario}"', 'cueing.algorithm="washout"',
+                                     "run.record_period_s=0.01"])
+    run_dir, s = run_bench(cfg, tmp_path / "run")
+    assert s["status"] == "completed"
+    names, _, data = read_trace(run_dir / "trace.csv")
+    col = {n: data[:, k] for k, n in enumerate(names)}
+    want_f = np.column_stack([col[f"vehicle_f_{a}_mps2"] for a in "xyz"])
+    want_w = np.column_stack([col[f"vehicle_omega_{a}_radps"] for a in "xyz"])
+    assert got["f_mps2"].shape == want_f.shape == (301, 3)
+    np.testing.assert_array_equal(got["f_mps2"], want_f)
+    np.testing.assert_array_equal(got["omega_radps"], want_w)
+    np.testing.assert_array_equal(got["t_s"], col["time_s"] - col["time_s"][0])
+    assert np.abs(want_f[:, :2]).max() > 0.1 and np.ptp(want_w[:, 2]) > 0.0   # the vehicle moved

@@ -8,6 +8,9 @@ future head motion is known before the run, as a lab that replays a scripted man
 step size and Discard policy) on a scratch state, so the motion it records at each cueing
 period is the motion the run's cueing block will read at that period, bit for bit.
 
+The same run (:func:`run_vehicle`, open-loop and path scenarios) gives the offline suite its
+vehicle motion (:func:`hil.study.suite.vehicle_motion`) without a full bench run.
+
 It is what the MPC's ``oracle`` reference gets on an open-loop scenario in the bench
 (:mod:`hil.cueing.references`). Path-following scenarios get the road look-ahead instead
 (``road``): their driver closes the loop, and the bench never hands the cueing the vehicle
@@ -16,14 +19,14 @@ model's future there.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 from hil.bench import blocks as B
 from hil.bench.state import BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
 
-__all__ = ["OpenLoopFuture", "open_loop_future"]
+__all__ = ["OpenLoopFuture", "open_loop_future", "run_vehicle"]
 
 
 class OpenLoopFuture:
@@ -47,37 +50,53 @@ class OpenLoopFuture:
         return [self.motions[min(j + 1 + i, last)] for i in range(n)]
 
 
-def open_loop_future(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,
-                     snapshots: bool = False) -> OpenLoopFuture:
-    """Run the vehicle of ``scenario`` (open loop) ahead for ``n_ticks`` ticks of ``dt_s``.
+def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,
+                record: Callable[[int, list], None], snapshots: bool = False) -> float | None:
+    """Run the driver and vehicle of ``scenario`` alone for ``n_ticks`` ticks of ``dt_s``.
 
-    ``open_vehicle()`` opens a fresh vehicle slave exactly as the run opens its own (closed here).
-    The blocks tick in the bench's order (driver every ``cue_ticks``, then the vehicle), and the
-    motion is recorded where the cueing block reads it: after the vehicle step of each cueing tick.
+    ``open_vehicle()`` opens a fresh vehicle slave exactly as a run opens its own (closed here).
+    The blocks tick in the bench's order (driver every ``cue_ticks``, then the vehicle) with the
+    bench's Discard policy, and ``record(tick, vehicle_outputs)`` is called after each tick's
+    vehicle step (``tick = -1``: the initial outputs). Valid wherever the vehicle does not depend
+    on the platform: open-loop scenarios and path-following drivers (the driver closes the loop
+    on the vehicle only). Returns the time the vehicle model failed at (the run ends there), or
+    None.
     """
-    if scenario.kind != "open_loop":
-        raise ValueError(f"open_loop_future: scenario {scenario.name!r} is {scenario.kind!r}, not open_loop")
+    if scenario.kind == "telemetry":
+        raise ValueError(f"run_vehicle: scenario {scenario.name!r} is a telemetry replay: it has no vehicle model")
     state = BenchState()
     supervisor = SafetySupervisor(state, snapshots=snapshots)
     slave = open_vehicle()
     try:
         driver = B.DriverBlock(state, scenario.make_driver(), supervisor)
         vehicle = B.VehicleBlock(state, slave, supervisor)
-        motions: list[VehicleMotion] = []
-        stopped = None
+        record(-1, state.veh)
         for tick in range(n_ticks):
             t_s = tick * dt_s
-            cue = tick % cue_ticks == 0
-            if cue:
+            if tick % cue_ticks == 0:
                 driver.do_step(tick, t_s, dt_s)
             vehicle.do_step(tick, t_s, dt_s)
             if supervisor.stopping:
-                stopped = t_s
-                break
-            if cue:
-                motions.append(vehicle_motion(state.veh))
-        if not motions:
-            motions.append(vehicle_motion(state.veh))
+                return t_s
+            record(tick, state.veh)
     finally:
         slave.close()
+    return None
+
+
+def open_loop_future(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,
+                     snapshots: bool = False) -> OpenLoopFuture:
+    """The future of an open-loop ``scenario`` over ``n_ticks`` (:func:`run_vehicle`), recorded
+    where the cueing block reads it: after the vehicle step of each cueing tick."""
+    if scenario.kind != "open_loop":
+        raise ValueError(f"open_loop_future: scenario {scenario.name!r} is {scenario.kind!r}, not open_loop")
+    motions: list[VehicleMotion] = []
+
+    def record(tick: int, veh: list) -> None:
+        if tick >= 0 and tick % cue_ticks == 0:
+            motions.append(vehicle_motion(veh))
+
+    stopped = run_vehicle(scenario, open_vehicle, n_ticks, dt_s, cue_ticks, record, snapshots)
+    if not motions:
+        raise ValueError(f"open_loop_future: the vehicle model of {scenario.name!r} failed in its first tick")
     return OpenLoopFuture(motions, cue_ticks * dt_s, stopped)

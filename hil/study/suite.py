@@ -14,9 +14,9 @@ Each case is one :func:`run_case` call: the config with ``run.scenario`` and
 * full bench (default): :func:`hil.bench.bench.run_bench` into ``<suite dir>/<scenario>__<algo>``
   (FMUs, CAN, platform node); the row's numbers are the run's ``summary.json`` metrics;
 * offline: :func:`hil.analysis.evaluation.evaluate` on an ideal kinematic platform over the
-  vehicle's head motion (the telemetry itself, or for FMU scenarios the vehicle motion of one
-  bench run per scenario, cached under ``build/suite_motion/``; the vehicle does not depend on
-  the cueing, so one run serves every algorithm and trial).
+  vehicle's head motion (the telemetry itself, or for FMU scenarios the driver and vehicle FMU
+  run alone once per scenario, cached under ``build/suite_motion/``; the vehicle does not depend
+  on the cueing or the platform, so one run serves every algorithm and trial).
 
 Cases run as Dask tasks (:mod:`hil.study.cluster`). On a remote scheduler (``ship_back``) a
 worker runs in a temporary folder and returns the run folder zipped; the client unpacks it into
@@ -285,9 +285,9 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     """Head motion of the vehicle in a scenario, sampled at the cueing period: ``t_s`` (n,),
     ``f_mps2`` (n, 3), ``omega_radps`` (n, 3).
 
-    Telemetry scenarios: the CSV interpolated at the period. FMU scenarios: the trace of one
-    full-bench run with the washout (cached by scenario file and vehicle/run config; the vehicle's
-    motion does not depend on the cueing)."""
+    Telemetry scenarios: the CSV interpolated at the period. FMU scenarios: the driver and the
+    vehicle FMU run alone as the bench runs them (:func:`hil.bench.foresight.run_vehicle`; cached
+    by scenario file and vehicle/run config; the vehicle's motion does not depend on the cueing)."""
     from hil.config.bench import load_bench_config
     from hil.scenario.scenarios import load_scenario
 
@@ -304,21 +304,30 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     if cache.is_file():
         with np.load(cache) as z:
             return {k: z[k] for k in ("t_s", "f_mps2", "omega_radps")}
-    from hil.analysis.recording import read_trace
-    from hil.bench.bench import run_bench
+    from hil.bench.builder import open_vehicle_slave
+    from hil.bench.foresight import run_vehicle
+    from hil.signals import HEAD_F, HEAD_OMEGA, VEHICLE_OUT
 
-    cfg = load_bench_config(config, [f"run.scenario={json.dumps(scenario_file)}", "cueing.algorithm=\"washout\"",
-                                     f"run.record_period_s={dt}"])
-    with tempfile.TemporaryDirectory(prefix="hil-motion-") as tmp:
-        run_dir, summary = run_bench(cfg, Path(tmp) / "run")
-        if summary.get("status") != "completed":
-            raise ConfigError(f"vehicle motion of {scenario_file}: bench run {summary.get('status')}: "
-                              f"{summary.get('reason')}")
-        names, _, data = read_trace(Path(run_dir) / "trace.csv")
-    col = {n: data[:, k] for k, n in enumerate(names)}
-    out = {"t_s": col["time_s"] - col["time_s"][0],
-           "f_mps2": np.column_stack([col[f"vehicle_f_{a}_mps2"] for a in "xyz"]),
-           "omega_radps": np.column_stack([col[f"vehicle_omega_{a}_radps"] for a in "xyz"])}
+    # The driver and the vehicle FMU alone, as the bench steps them (the platform does not act
+    # on the vehicle): the same samples as the vehicle columns of a bench run's trace, bit for bit
+    # (tested), at a tenth of the cost.
+    config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
+    dt_tick = cfg.run.dt_s
+    cue = int(round(dt / dt_tick))
+    i_f = [VEHICLE_OUT.index[n] for n in HEAD_F]
+    i_w = [VEHICLE_OUT.index[n] for n in HEAD_OMEGA]
+    rows: list[list[float]] = []
+
+    def record(tick: int, veh: list) -> None:
+        if tick < 0 or (tick + 1) % cue == 0:
+            rows.append([veh[i] for i in i_f + i_w])
+
+    failed = run_vehicle(sc, lambda: open_vehicle_slave(cfg, config_dir, sc.initial_speed_mps),
+                         int(round(duration / dt_tick)), dt_tick, cue, record, snapshots=cfg.run.fmu_snapshots)
+    if failed is not None:
+        raise ConfigError(f"vehicle motion of {scenario_file}: the vehicle FMU failed at t = {failed:.3f} s")
+    data = np.array(rows)
+    out = {"t_s": np.arange(len(rows)) * dt, "f_mps2": data[:, 0:3], "omega_radps": data[:, 3:6]}
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp_file = cache.with_suffix(f".{time.time_ns()}.tmp.npz")
     np.savez(tmp_file, **out)
