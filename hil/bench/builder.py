@@ -87,7 +87,7 @@ class Parts:
     injector: FaultInjector | None = None
     #: Where the cueing runs and makes its plans (:mod:`hil.bench.cueing_process`).
     cueing_source: Any = None
-    #: Open-loop scenario with an ``oracle`` reference: the vehicle model's run ahead (:mod:`hil.bench.foresight`).
+    #: ``oracle`` reference: the future known before the run (:mod:`hil.bench.foresight`).
     future: Any = None
     #: The cueing algorithm's parameter table, ``reference = "preview"`` resolved for the scenario.
     cueing_params: dict = field(default_factory=dict)
@@ -219,8 +219,11 @@ def build(cfg: BenchConfig) -> Parts:
         if not telemetry:
             parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps)
             parts.closers.append(parts.vehicle.close)
-            if scenario.kind == "open_loop" and getattr(algorithm, "preview_needs", None) == "motion":
-                from hil.bench.foresight import open_loop_future
+        if getattr(algorithm, "preview_needs", None) == "motion":     # oracle: the future, known now
+            from hil.bench.foresight import open_loop_future, telemetry_future
+            if telemetry:
+                parts.future = telemetry_future(scenario, parts.n_ticks, dt, parts.cue_ticks)
+            else:
                 parts.future = open_loop_future(
                     scenario, lambda: open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps),
                     parts.n_ticks, dt, parts.cue_ticks, snapshots=cfg.run.fmu_snapshots)
@@ -283,21 +286,18 @@ def graph(parts: Parts) -> list:
     preview = None
     need = getattr(p.algorithm, "preview_needs", None)
     if need in ("motion", "road"):
-        # The cueing step of tick k reads the motion at t + dt (after that tick's vehicle step or
-        # telemetry row); preview[i] is what the step i + 1 periods later reads.
-        ahead_s = p.dt_s
+        # preview[i] is the motion the cueing step i + 1 periods later reads (tested)
         drv = getattr(driver_block, "driver", None)
         path_driver = getattr(drv, "driver", None)         # PathDriver -> its PathFollowingDriver
         i_vx = VEHICLE_OUT.index["vel_x_mps"]
+        n_preview = int(p.algorithm.preview_steps)
 
         def look_ahead(t_s: float):
             """The look-ahead of this cueing period: the scenario's, never the vehicle model's future."""
             if need == "road":
-                return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s,
+                return _cueing.scenario_preview(p.algorithm, p.scenario, t_s,
                                                 s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]))
-            if p.future is not None:          # open loop: the vehicle model run ahead on its inputs
-                return p.future.preview(t_s, int(p.algorithm.preview_steps))
-            return _cueing.scenario_preview(p.algorithm, p.scenario, t_s + ahead_s)
+            return p.future.preview(t_s, n_preview)      # telemetry, or open loop run ahead
         preview = look_ahead
     cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,

@@ -26,11 +26,13 @@ from hil.bench.state import BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
 
-__all__ = ["OpenLoopFuture", "open_loop_future", "run_vehicle"]
+__all__ = ["KnownFuture", "open_loop_future", "telemetry_future", "run_vehicle"]
 
 
-class OpenLoopFuture:
-    """The recorded future: ``motions[j]`` is what the cueing step of period ``j`` reads.
+class KnownFuture:
+    """The future known before the run: ``motions[j]`` is what the cueing step of period ``j``
+    reads (an open-loop scenario's vehicle run ahead, :func:`open_loop_future`; a telemetry
+    replay's file sampled once, :func:`telemetry_future`).
 
     :meth:`preview` is the ``preview`` of the MPC's ``oracle`` reference at a period: the motions
     of the next ``n`` periods (beyond the run's end the last one is held, as for telemetry).
@@ -38,7 +40,7 @@ class OpenLoopFuture:
 
     def __init__(self, motions: Sequence[VehicleMotion], period_s: float, stopped_at_s: float | None = None):
         if not motions:
-            raise ValueError("OpenLoopFuture: no motion recorded")
+            raise ValueError("KnownFuture: no motion recorded")
         self.motions = list(motions)
         self.period_s = float(period_s)
         #: Where the vehicle model failed in the run ahead (its future ends there), else None.
@@ -46,8 +48,10 @@ class OpenLoopFuture:
 
     def preview(self, t_s: float, n: int) -> list[VehicleMotion]:
         j = int(round(t_s / self.period_s))
-        last = len(self.motions) - 1
-        return [self.motions[min(j + 1 + i, last)] for i in range(n)]
+        out = self.motions[j + 1:j + 1 + n]
+        if len(out) < n:
+            out.extend([self.motions[-1]] * (n - len(out)))
+        return out
 
 
 def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,
@@ -85,7 +89,7 @@ def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: in
 
 
 def open_loop_future(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,
-                     snapshots: bool = False) -> OpenLoopFuture:
+                     snapshots: bool = False) -> KnownFuture:
     """The future of an open-loop ``scenario`` over ``n_ticks`` (:func:`run_vehicle`), recorded
     where the cueing block reads it: after the vehicle step of each cueing tick."""
     if scenario.kind != "open_loop":
@@ -99,4 +103,13 @@ def open_loop_future(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_tick
     stopped = run_vehicle(scenario, open_vehicle, n_ticks, dt_s, cue_ticks, record, snapshots)
     if not motions:
         raise ValueError(f"open_loop_future: the vehicle model of {scenario.name!r} failed in its first tick")
-    return OpenLoopFuture(motions, cue_ticks * dt_s, stopped)
+    return KnownFuture(motions, cue_ticks * dt_s, stopped)
+
+
+def telemetry_future(scenario, n_ticks: int, dt_s: float, cue_ticks: int) -> KnownFuture:
+    """A telemetry replay's future: the motion each cueing step reads (the file at ``t + dt``,
+    :class:`hil.bench.blocks.TelemetryBlock`), sampled once before the run instead of ~300
+    interpolations per cueing period."""
+    n_periods = (n_ticks - 1) // cue_ticks + 1
+    return KnownFuture([scenario.motion_at(j * cue_ticks * dt_s + dt_s) for j in range(n_periods)],
+                       cue_ticks * dt_s)
