@@ -111,3 +111,28 @@ def test_offline_vehicle_motion_is_the_bench_runs_bit_for_bit(tmp_path, scenario
     np.testing.assert_array_equal(got["omega_radps"], want_w)
     np.testing.assert_array_equal(got["t_s"], col["time_s"] - col["time_s"][0])
     assert np.abs(want_f[:, :2]).max() > 0.1 and np.ptp(want_w[:, 2]) > 0.0   # the vehicle moved
+
+
+def test_bicycle_references_run_offline_on_a_driven_scenario(tmp_path):
+    """The offline motion of an FMU scenario carries the vehicle state (speed, road-wheel angle),
+    so the bicycle references run offline as they do in the bench; a telemetry drive without it
+    is a clear error before the run."""
+    from hil.analysis.evaluation import evaluate
+    from hil.platform.kinematics import load_platform
+    from hil.scenario.scenarios import scenario_path
+    from hil.study.suite import motion_manoeuvre, vehicle_motion
+
+    config = tmp_path / "short.toml"
+    config.write_text("[run]\nduration_s = 3.0\n")
+    mo = vehicle_motion(str(scenario_path("step_steer")), str(config), cache_dir=tmp_path / "cache")
+    man = motion_manoeuvre("step_steer", mo)
+    assert np.all(np.isfinite(man.road_wheel_angle_rad)) and np.ptp(man.road_wheel_angle_rad) > 0.01
+    platform = load_platform()
+    algo = hil.cueing.create("mpc", {"reference": "bicycle_hold"}, platform, 0.01, source=man)
+    hil.cueing.check_preview(algo, man)
+    ev = evaluate(algo, man, platform)
+    assert ev.metrics["limit_violations"] == 0 and set(ev.statuses) == {"ok"}
+    tele = vehicle_motion(str(scenario_path("telemetry_replay")), str(config), cache_dir=tmp_path / "cache")
+    algo = hil.cueing.create("mpc", {"reference": "bicycle_hold"}, platform, 0.01)
+    with pytest.raises(ConfigError, match="cueing.mpc.reference.*bicycle_hold.*road-wheel"):
+        hil.cueing.check_preview(algo, motion_manoeuvre("telemetry_replay", tele))

@@ -34,14 +34,12 @@ def load_drive(name: str, dt_s: float):
 
     sc = load_scenario(name)
     if sc.kind != "telemetry":
-        # a driven scenario: its vehicle motion from one bench run (cached; the vehicle model does
+        # a driven scenario: the driver and vehicle FMU run alone (cached; the vehicle model does
         # not see the platform, so the motion is the same for every cueing algorithm)
         from hil.scenario.scenarios import scenario_path
-        from hil.study.suite import vehicle_motion
+        from hil.study.suite import motion_manoeuvre, vehicle_motion
 
-        mo = vehicle_motion(str(scenario_path(name)))
-        nan = np.full((len(mo["t_s"]), 3), np.nan)
-        return manoeuvres.Manoeuvre(sc.name, mo["t_s"], mo["f_mps2"], mo["omega_radps"], nan, nan[:, :2])
+        return motion_manoeuvre(sc.name, vehicle_motion(str(scenario_path(name))))
     n = int(math.floor(sc.duration_s / dt_s + 1e-9)) + 1
     t = np.arange(n) * dt_s
     ms = [sc.motion_at(float(tk)) for tk in t]

@@ -108,6 +108,10 @@ class MpcParams:
     #: time constant, s, and is held over the horizon: a transient is expected to end, an input
     #: that has lasted seconds (a long braking, a long bend) to go on, as ``"hold"`` expects.
     decay_level_s: float = 10.0
+    #: ``"bicycle_hold"`` / ``"bicycle_ramp"``: the bicycle model's prediction is blended back to
+    #: the held motion with weight exp(-t / bicycle_blend_s), s (a linear model seconds ahead is
+    #: worse than holding).
+    bicycle_blend_s: float = R.BICYCLE_BLEND_S
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
@@ -190,6 +194,7 @@ class MpcParams:
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
         check_range("decay_level_s", self.decay_level_s, 0.0, 1e3, lo_open=True, unit="s")
+        check_range("bicycle_blend_s", self.bicycle_blend_s, 0.0, 1e3, lo_open=True, unit="s")
         for name in ("decay_force_s", "decay_rate_s"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0, 1e3, lo_open=True, unit="s")
@@ -496,7 +501,8 @@ class MpcCueing:
             y_ref = self.ref_model.outputs_held(level) + (self._decay_gamma @ (u0 - level)).reshape(-1, M.NY)
         else:
             inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
-                                      preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s)
+                                      preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s,
+                                      bicycle_blend_s=p.bicycle_blend_s)
             y_ref = self.ref_model.outputs(inputs)
         row_bounds = self._group_row_budgets()
         rate_lo, rate_hi = self._felt_rate_bounds(y_ref)

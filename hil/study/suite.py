@@ -229,7 +229,6 @@ def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
     from hil.analysis.evaluation import evaluate
     from hil.cueing.bound import BoundPlayback, solve_bound
     from hil.platform.kinematics import load_platform
-    from hil.scenario.manoeuvres import Manoeuvre
 
     t0 = time.perf_counter()
     mo = case["motion"]
@@ -240,8 +239,7 @@ def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
         row.update(status="skipped", error=f"no bound: the drive is longer than {BOUND_MAX_S:g} s")
     else:
         try:
-            man = Manoeuvre(case["scenario"], np.asarray(mo["t_s"]), np.asarray(mo["f_mps2"]),
-                            np.asarray(mo["omega_radps"]), np.full((n, 3), np.nan), np.full((n, 2), np.nan))
+            man = motion_manoeuvre(case["scenario"], mo)
             platform = load_platform()
             res = solve_bound(man.f_mps2, man.omega_radps, dt, platform)
             row.update(_row_from_metrics(evaluate(BoundPlayback(res, dt), man, platform).metrics))
@@ -257,16 +255,14 @@ def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
     from hil.analysis.evaluation import evaluate
     from hil.config.bench import resolve_path
     from hil.platform.kinematics import load_platform
-    from hil.scenario.manoeuvres import Manoeuvre
 
     mo = case["motion"]
-    n = len(mo["t_s"])
-    man = Manoeuvre(case["scenario"], np.asarray(mo["t_s"]), np.asarray(mo["f_mps2"]),
-                    np.asarray(mo["omega_radps"]), np.full((n, 3), np.nan), np.full((n, 2), np.nan))
+    man = motion_manoeuvre(case["scenario"], mo)
     platform = load_platform(resolve_path(cfg.platform.geometry))
     name = cfg.cueing.algorithm
     algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) or {}, platform, cfg.cueing.period_s,
                              source=man)       # offline, "preview" is the true future (oracle)
+    hil.cueing.check_preview(algo, man)          # a reference the drive cannot serve: an error now
     ev = evaluate(algo, man, platform, score_weights=cfg.metrics.score_weights or None)
     return _row_from_metrics(ev.metrics)
 
@@ -274,8 +270,27 @@ def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------
 # vehicle motion for offline cases
 
+def motion_manoeuvre(name: str, mo: Mapping[str, np.ndarray]):
+    """The :class:`~hil.scenario.manoeuvres.Manoeuvre` of a :func:`vehicle_motion` dict (the
+    vehicle state, where recorded, lets the bicycle references run offline; NaN/None otherwise)."""
+    from hil.scenario.manoeuvres import Manoeuvre
+
+    n = len(mo["t_s"])
+    return Manoeuvre(name, np.asarray(mo["t_s"]), np.asarray(mo["f_mps2"]), np.asarray(mo["omega_radps"]),
+                     np.asarray(mo["euler_rad"]) if "euler_rad" in mo else np.full((n, 3), np.nan),
+                     np.asarray(mo["velocity_mps"]) if "velocity_mps" in mo else np.full((n, 2), np.nan),
+                     np.asarray(mo["road_wheel_angle_rad"]) if "road_wheel_angle_rad" in mo else None)
+
+
+#: Version of the cached motion's format (part of the cache key).
+MOTION_FORMAT = 2
+#: What an FMU scenario's cached motion holds besides ``t_s``, ``f_mps2`` and ``omega_radps``.
+VEHICLE_STATE_KEYS = ("euler_rad", "velocity_mps", "road_wheel_angle_rad")
+
+
 def _motion_key(scenario_file: str, cfg) -> str:
     h = hashlib.sha256(Path(scenario_file).read_bytes())
+    h.update(f"format {MOTION_FORMAT}".encode())
     h.update(json.dumps({"vehicle": cfg.to_dict()["vehicle"], "run": cfg.to_dict()["run"],
                          "period": cfg.cueing.period_s}, sort_keys=True).encode())
     return h.hexdigest()[:16]
@@ -285,6 +300,8 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     """Head motion of the vehicle in a scenario, sampled at the cueing period: ``t_s`` (n,),
     ``f_mps2`` (n, 3), ``omega_radps`` (n, 3).
 
+    FMU scenarios also hold the vehicle state at the same samples (:data:`VEHICLE_STATE_KEYS`:
+    Euler angles (3), body velocity (2), road-wheel angle), which the bicycle references need.
     Telemetry scenarios: the CSV interpolated at the period. FMU scenarios: the driver and the
     vehicle FMU run alone as the bench runs them (:func:`hil.bench.foresight.run_vehicle`; cached
     by scenario file and vehicle/run config; the vehicle's motion does not depend on the cueing)."""
@@ -303,7 +320,7 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     cache = Path(cache_dir) / f"{Path(scenario_file).stem}-{_motion_key(scenario_file, cfg)}.npz"
     if cache.is_file():
         with np.load(cache) as z:
-            return {k: z[k] for k in ("t_s", "f_mps2", "omega_radps")}
+            return {k: z[k] for k in ("t_s", "f_mps2", "omega_radps", *VEHICLE_STATE_KEYS)}
     from hil.bench.builder import open_vehicle_slave
     from hil.bench.foresight import run_vehicle
     from hil.signals import HEAD_F, HEAD_OMEGA, VEHICLE_OUT
@@ -314,20 +331,21 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
     dt_tick = cfg.run.dt_s
     cue = int(round(dt / dt_tick))
-    i_f = [VEHICLE_OUT.index[n] for n in HEAD_F]
-    i_w = [VEHICLE_OUT.index[n] for n in HEAD_OMEGA]
+    cols = [VEHICLE_OUT.index[n] for n in (*HEAD_F, *HEAD_OMEGA, "roll_rad", "pitch_rad", "yaw_rad",
+                                           "vel_x_mps", "vel_y_mps", "road_wheel_angle_rad")]
     rows: list[list[float]] = []
 
     def record(tick: int, veh: list) -> None:
         if tick < 0 or (tick + 1) % cue == 0:
-            rows.append([veh[i] for i in i_f + i_w])
+            rows.append([veh[i] for i in cols])
 
     failed = run_vehicle(sc, lambda: open_vehicle_slave(cfg, config_dir, sc.initial_speed_mps),
                          int(round(duration / dt_tick)), dt_tick, cue, record, snapshots=cfg.run.fmu_snapshots)
     if failed is not None:
         raise ConfigError(f"vehicle motion of {scenario_file}: the vehicle FMU failed at t = {failed:.3f} s")
     data = np.array(rows)
-    out = {"t_s": np.arange(len(rows)) * dt, "f_mps2": data[:, 0:3], "omega_radps": data[:, 3:6]}
+    out = {"t_s": np.arange(len(rows)) * dt, "f_mps2": data[:, 0:3], "omega_radps": data[:, 3:6],
+           "euler_rad": data[:, 6:9], "velocity_mps": data[:, 9:11], "road_wheel_angle_rad": data[:, 11]}
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp_file = cache.with_suffix(f".{time.time_ns()}.tmp.npz")
     np.savez(tmp_file, **out)
