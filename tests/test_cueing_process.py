@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import can
 import numpy as np
@@ -24,7 +25,7 @@ from hil.analysis.recording import read_trace
 from hil.bench.bench import Bench, run_bench
 from hil.bench.blocks import CueingBlock
 from hil.bench.builder import cueing_process
-from hil.bench.cueing_process import Plan
+from hil.bench.cueing_process import Plan, WorkerDied
 from hil.bench.state import BenchState
 from hil.bench.supervisor import SafetySupervisor
 from hil.config.bench import load_bench_config
@@ -36,13 +37,18 @@ def _cfg(*sets):
     return load_bench_config(None, ["run.duration_s=1.0", *sets])
 
 
-@pytest.mark.parametrize("algorithm", ["mpc", "washout"])
-def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm):
+@pytest.mark.parametrize("algorithm, sets", [
+    ("mpc", ()),
+    ("washout", ()),
+    # A VehicleMotion (telemetry) and a preview of them through the shared block.
+    ("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"')),
+], ids=["mpc", "washout", "mpc-telemetry-oracle-preview"])
+def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm, sets):
     traces = {}
     for process in ("inline", "worker", "worker"):
         d = tmp_path / f"{process}-{len(traces)}"
         _, s = run_bench(_cfg(f'cueing.algorithm="{algorithm}"', f'cueing.process="{process}"',
-                              "cueing.plan_delay_periods=1"), d)
+                              "cueing.plan_delay_periods=1", *sets), d)
         assert s["status"] == "completed", s["reason"]
         assert s["cueing"]["process"] == process and s["cueing"]["plan_delay_s"] == pytest.approx(0.01)
         assert s["cueing"]["late_plans"] == 0           # as fast as possible the loop waits
@@ -231,3 +237,104 @@ def test_injected_cueing_faults_hit_the_same_requests_inline_and_in_the_worker(t
     assert a["status_counts"] == b["status_counts"] and len(a["status_counts"]) >= 3
     assert a["qp_solves"] == b["qp_solves"]
     assert (tmp_path / "inline" / "trace.csv").read_bytes() == (tmp_path / "worker" / "trace.csv").read_bytes()
+
+
+# -- the shared-memory transport ----------------------------------------------------------------
+
+SHM_DIR = Path("/dev/shm")
+
+
+def _segments() -> set[str]:
+    """The shared-memory blocks multiprocessing made (``psm_*``), by name."""
+    return {p.name for p in SHM_DIR.glob("psm_*")} if SHM_DIR.is_dir() else set()
+
+
+def _worker(algorithm="washout", spec_algorithm=None, **kw):
+    from hil import cueing
+    from hil.bench.cueing_process import WorkerCueing, WorkerSpec
+    from hil.config.bench import resolve_path
+    from hil.platform.kinematics import load_platform
+
+    pc = load_platform(resolve_path(_cfg().platform.geometry, None))
+    return pc, WorkerCueing(WorkerSpec(spec_algorithm or algorithm, {}, pc, 0.01), cueing.create(algorithm, {}, pc, 0.01),
+                            **kw)
+
+
+def _vehicle_vector(ax=0.0):
+    from hil.signals import VEHICLE_OUT
+
+    v = [0.0] * len(VEHICLE_OUT.names)
+    v[VEHICLE_OUT.index["head_specific_force_x_mps2"]] = ax
+    v[VEHICLE_OUT.index["head_specific_force_z_mps2"]] = -9.81
+    return v
+
+
+def test_a_motion_crosses_the_shared_block_bit_for_bit():
+    from hil.bench.plan_block import MOTION_WORDS, motion_from_words, motion_words
+    from hil.motion import VehicleMotion
+
+    m = VehicleMotion(np.array([0.1, -0.0, -9.81]), np.array([1e-310, 3.0, -2.5]), euler_rad=np.array([np.nan, 0.2, 1.0]),
+                      velocity_mps=np.array([10.0 / 3.0, 0.0]), road_wheel_angle_rad=0.1 + 0.2)
+    words = motion_words(m)
+    assert words.shape == (MOTION_WORDS,) and words.dtype == np.float64
+    back = motion_from_words(words.tolist())
+    for name in m.__dataclass_fields__:
+        a, b = np.asarray(getattr(m, name)), np.asarray(getattr(back, name))
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+
+
+def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failure():
+    before = _segments()
+    _, src = _worker()
+    try:
+        assert src.shm.name not in _segments()           # unlinked at the start-up answer, still mapped
+        src.request(0, 10, 0.0, _vehicle_vector(0.5))
+        assert src.take(0, wait=True).kind == "ok"
+        os.kill(src.pid, signal.SIGKILL)                  # the worker dies: the loop says so, nothing leaks
+        src.request(10, 20, 0.01, _vehicle_vector(0.5))
+        with pytest.raises(WorkerDied, match="died"):
+            src.take(10, wait=True)
+    finally:
+        src.close()
+    with pytest.raises(RuntimeError, match="could not build"):   # the worker fails before its answer
+        _worker(spec_algorithm="no-such-algorithm")
+    assert _segments() == before
+
+
+def test_a_failed_step_in_the_worker_comes_back_as_the_inline_plan_with_its_message():
+    from hil import cueing
+    from hil.bench.cueing_process import InlineCueing
+
+    pc, src = _worker()
+    inline = InlineCueing(cueing.create("washout", {}, pc, 0.01), pc)
+    nan = [float("nan")] * len(_vehicle_vector())
+    short = [0.0, 0.0, -9.81]                         # not a vehicle output vector: the step raises
+    try:
+        for k, motion in enumerate([_vehicle_vector(0.3), nan, short]):
+            src.request(10 * k, 10 * k + 10, 0.01 * k, motion)
+            inline.request(10 * k, 10 * k + 10, 0.01 * k, motion)
+            a, b = inline.take(10 * k, wait=True), src.take(10 * k, wait=True)
+            assert (a.kind, a.status, a.message, a.pose, a.legs_m) == (b.kind, b.status, b.message, b.pose, b.legs_m)
+        assert b.kind == "exception" and b.status == "fallback:exception" and b.message
+    finally:
+        src.close()
+
+
+def test_a_stalled_worker_skips_the_requests_overwritten_meanwhile_and_answers_the_next():
+    """Real time: the loop goes on asking while the worker is stopped, more requests than the
+    block has slots; the worker, going on, answers what is still there and then the new one."""
+    _, src = _worker()
+    try:
+        os.kill(src.pid, signal.SIGSTOP)
+        for k in range(2 * src.layout.slots + 3):
+            if k:
+                assert src.take(10 * (k - 1), wait=False) is None       # late
+            src.request(10 * k, 10 * k + 10, 0.01 * k, _vehicle_vector(0.2))
+        os.kill(src.pid, signal.SIGCONT)
+        src.request(1000, 1010, 1.0, _vehicle_vector(0.2))
+        plan = src.take(1000, wait=True)
+        assert plan.kind == "ok" and (plan.request_tick, plan.valid_from_tick, plan.t_s) == (1000, 1010, 1.0)
+        assert len(src._meta) == 0
+    finally:
+        src.close()
+    assert not src.proc.is_alive()

@@ -287,11 +287,6 @@ def graph(parts: Parts) -> list:
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
                         max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
-    if p.cfg.run.realtime and p.cue_ticks >= 2 and hasattr(p.cueing_source, "collect"):
-        # Half a period before each plan is due, take it off the pipe (a light tick pays the
-        # syscalls, not the cueing tick, which also runs the driver); trace-neutral.
-        out.append(FunctionBlock("cueing_rx", p.cue_ticks, lambda k, t, h: p.cueing_source.collect(),
-                                 offset_ticks=p.cue_ticks // 2))
     out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))
     if p.remote:

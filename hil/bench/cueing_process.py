@@ -1,4 +1,4 @@
-"""Cueing off the critical path: the algorithm in its own OS process, plans back through a pipe.
+"""Cueing off the critical path: the algorithm in its own OS process, requests and plans in shared memory.
 
 The 1 kHz loop hands the cueing, once per cueing period, the vehicle motion of tick ``k``; what
 comes back is a :class:`Plan`, time-stamped with the tick it was requested at and the tick it is
@@ -17,24 +17,48 @@ Two plan sources, one plan maker (:func:`compute_plan`):
 :class:`WorkerCueing`
     a ``multiprocessing`` ``spawn`` process (on its own core, SCHED_FIFO when granted,
     :mod:`hil.cosim.realtime`) builds the same algorithm from the same config and answers each
-    request over a ``multiprocessing.Pipe``. ``take(k, wait=True)`` (as fast as possible) blocks
-    until the plan of request ``k`` is in, up to ``timeout_s``; ``wait=False`` (real time) never
-    blocks: a plan not in by its tick is *late*, and the loop goes on with the last one.
+    request. ``take(k, wait=True)`` (as fast as possible) blocks until the plan of request ``k``
+    is in, up to ``timeout_s``; ``wait=False`` (real time) never blocks: a plan not in by its
+    tick is *late*, and the loop goes on with the last one.
 
-Both sources see the same inputs in the same order and the plan maker is the same code, so with
-the same delay the trace of a run is byte-identical whichever source made the plans (tested). The
-fault injector's cueing faults wrap the algorithm the source calls (:class:`RemoteAlgorithm` for
-the worker), so an injected failure happens at the same request in both.
+The worker's transport costs the loop a few stores and one ``write`` of one byte per period, and
+reading a plan costs it no system call (through a pipe, each request and plan had cost a pickle
+and a send, a poll and two receives):
+
+* requests and plans lie in one ``multiprocessing.shared_memory`` block
+  (:mod:`hil.bench.plan_block`: its layout, its sequence words written last and read twice);
+* after writing request ``n`` the loop writes one byte into the worker's wake-up pipe: the worker
+  sleeps on that pipe (it never spins on the loop's core) and exits when it reads end-of-file
+  (the bench closed it, or is gone);
+* the worker writes plan ``n`` into its slot; the loop reads it there at the due tick. A loop
+  that has to wait for a plan (as fast as possible; in real time a loop catching up before the
+  plan's wall-clock due time) sleeps on a second pipe, into which the worker writes one byte after
+  each plan (non-blocking: a full pipe already wakes the loop);
+* the rare rest travels over a ``multiprocessing.Pipe`` connection: the start-up answer, a plan's
+  status other than ``"ok"`` and an exception's message (sent before the plan's sequence word is
+  written, so they are there when the loop sees the plan), the counters at close, stop (counted in
+  the block, so any wake-up makes the worker read them).
+
+The block's name is unlinked as soon as the worker has mapped it (its start-up answer), so
+nothing stays in ``/dev/shm`` however the run ends; :meth:`WorkerCueing.close` unlinks it on the
+paths that end before that (a worker that failed to start, an interrupt during the start-up).
+
+Both sources see the same inputs in the same order (the block carries every float exactly) and
+the plan maker is the same code, so with the same delay the trace of a run is byte-identical
+whichever source made the plans (tested). The fault injector's cueing faults wrap the algorithm
+the source calls (:class:`RemoteAlgorithm` for the worker), so an injected failure happens at the
+same request in both.
 
 The worker ignores SIGINT (a Ctrl-C at the terminal reaches the whole process group; the bench
-ends the worker itself after writing its folder) and exits when its pipe closes, so it never
-outlives the bench.
+ends the worker itself after writing its folder) and exits when its wake-up pipe closes, so it
+never outlives the bench.
 """
 
 from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait as mp_wait
@@ -43,8 +67,10 @@ from typing import Any
 import numpy as np
 
 from hil.bench.blocks import CueingFallback, CueingOverrun, CueingWorkerFailure
+from hil.bench.plan_block import MOTION_WORDS, SKIPPED, BlockLayout, PlanBlock
 from hil.bench.state import vehicle_motion
 from hil.platform.kinematics import inverse_kinematics
+from hil.signals import VEHICLE_OUT
 
 __all__ = ["Plan", "compute_plan", "WorkerDied", "WorkerHung", "InlineCueing", "WorkerCueing",
            "RemoteAlgorithm", "WorkerSpec"]
@@ -94,7 +120,7 @@ class Plan:
 def as_motion(motion):
     """A :class:`~hil.motion.VehicleMotion` from what the cueing block hands over: the motion
     itself (telemetry) or the vehicle's output vector (:data:`~hil.signals.VEHICLE_OUT`, plain
-    floats: the cheap thing to send through a pipe)."""
+    floats: the cheap thing to put in shared memory)."""
     return vehicle_motion(motion) if isinstance(motion, list) else motion
 
 
@@ -112,6 +138,8 @@ def compute_plan(algorithm, platform_cfg, motion, preview=None, *, convert: bool
         pose = np.asarray(sp.pose, float)
         if pose.shape != (6,) or not all(map(math.isfinite, pose.tolist())):
             raise ValueError(f"non-finite setpoint {pose!r}")
+    except CueingWorkerFailure:
+        raise                                   # the worker is gone: not a failed step (the block parks)
     except CueingOverrun:
         return Plan(kind="overrun", status="overrun")
     except CueingFallback as fb:
@@ -194,9 +222,64 @@ class WorkerSpec:
     warm_up: bool = False
 
 
-def _worker_main(conn, spec: WorkerSpec) -> None:  # pragma: no cover - runs in the child process
+#: The byte of a wake-up (any byte: the block's sequence words and control count say what is new).
+_WAKE = b"\0"
+
+
+class _Server:  # pragma: no cover - runs in the child process
+    """The worker's side: sleep on the wake-up pipe; on each wake-up read the control messages
+    the block announces, then answer the requests in order, one plan each."""
+
+    def __init__(self, conn, wake, plan_wake, block: PlanBlock, algorithm, platform_cfg):
+        self.conn, self.block, self.algorithm, self.platform_cfg = conn, block, algorithm, platform_cfg
+        self.wake_fd, self.plan_fd = wake.fileno(), plan_wake.fileno()
+        os.set_blocking(self.plan_fd, False)
+        self.next = 0                   # the number of the next request to answer
+        self.controls = 0               # control messages read
+
+    def serve(self) -> None:
+        block = self.block
+        while True:
+            try:
+                if not os.read(self.wake_fd, 4096):
+                    return                           # end of file: the bench closed its end or is gone
+                if block.controls != self.controls and not self._read_control():
+                    return
+                while (request := block.get_request(self.next)) is not None:
+                    n, self.next = self.next, self.next + 1
+                    if request is not SKIPPED:       # (skipped: the loop had given up on it)
+                        self._answer(n, *request)
+            except (EOFError, OSError):              # the bench is gone
+                return
+
+    def _read_control(self) -> bool:
+        while self.controls < self.block.controls:
+            msg = self.conn.recv()
+            self.controls += 1
+            if msg[0] != "stats":
+                return False                         # stop
+            counts = getattr(self.algorithm, "solver_counts", None)
+            self.conn.send(("stats", {"solver_counts": dict(counts)} if counts is not None else {}))
+        return True
+
+    def _answer(self, n: int, motion, preview, inject) -> None:
+        if inject is not None:
+            self.algorithm.inject_solver_status(inject)
+        plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview)
+        text = plan.status != "ok" or bool(plan.message)
+        if text:                                     # on the connection before the plan is visible
+            self.conn.send(("text", n, plan.status, plan.message))
+        self.block.put_plan(n, plan.kind, plan.ik_clamped, plan.solve_time_s, text, plan.pose, plan.legs_m)
+        try:
+            os.write(self.plan_fd, _WAKE)
+        except BlockingIOError:
+            pass                                     # full: the loop has wake-ups enough waiting
+
+
+def _worker_main(conn, wake, plan_wake, shm_name: str, layout: BlockLayout, spec: WorkerSpec) -> None:  # pragma: no cover
     import gc
     import signal
+    from multiprocessing import shared_memory
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the bench ends the worker, not the terminal
     from threadpoolctl import threadpool_limits
@@ -204,40 +287,34 @@ def _worker_main(conn, spec: WorkerSpec) -> None:  # pragma: no cover - runs in 
     from hil import cueing
     from hil.cosim.realtime import claim
 
-    # Built as the bench builds it (before the run's one-BLAS-thread limit: the set-up's matrix
-    # products round as they do in the bench's process), stepped as the bench steps it.
+    shm = shared_memory.SharedMemory(shm_name)
+    block = PlanBlock(layout, shm.buf)
     try:
-        algorithm = cueing.create(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
-        if spec.warm_up:
-            warm_up(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
-    except Exception as exc:  # noqa: BLE001 - reported to the bench, which ends the run
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        return
-    grant = claim(spec.cpu, spec.fifo_priority, spec.lock_memory, who="cueing worker")
-    try:
-        with threadpool_limits(limits=1, user_api="blas"):
-            gc.collect()
-            gc.freeze()
-            conn.send(("ready", grant.to_dict()))
-            while True:
-                try:
-                    msg = conn.recv()
-                except (EOFError, OSError):
-                    return
-                what = msg[0]
-                if what == "step":
-                    _, seq, motion, preview, inject = msg
-                    if inject is not None:
-                        algorithm.inject_solver_status(inject)
-                    plan = compute_plan(algorithm, spec.platform_cfg, motion, preview)
-                    conn.send(("plan", seq, plan))
-                elif what == "stats":
-                    counts = getattr(algorithm, "solver_counts", None)
-                    conn.send(("stats", {"solver_counts": dict(counts)} if counts is not None else {}))
-                else:
-                    return
+        # Built as the bench builds it (before the run's one-BLAS-thread limit: the set-up's matrix
+        # products round as they do in the bench's process), stepped as the bench steps it.
+        try:
+            algorithm = cueing.create(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
+            if spec.warm_up:
+                warm_up(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
+        except Exception as exc:  # noqa: BLE001 - reported to the bench, which ends the run
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            return
+        grant = claim(spec.cpu, spec.fifo_priority, spec.lock_memory, who="cueing worker")
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                server = _Server(conn, wake, plan_wake, block, algorithm, spec.platform_cfg)
+                gc.collect()
+                gc.freeze()
+                conn.send(("ready", grant.to_dict()))
+                server.serve()
+        finally:
+            grant.restore()
     finally:
-        grant.restore()
+        block.release()
+        try:
+            shm.close()
+        except BufferError:
+            pass                                     # a view held by a traceback: unmapped at exit
 
 
 class RemoteAlgorithm:
@@ -249,9 +326,8 @@ class RemoteAlgorithm:
     algorithm's (built from the same config: ``needs_preview``, ``preview_steps``, ``name``).
     """
 
-    def __init__(self, local, conn):
-        self.local, self.conn = local, conn
-        self.seq = 0
+    def __init__(self, local, send):
+        self.local, self.send = local, send
         self._inject = None
         if hasattr(local, "inject_solver_status"):
             self.inject_solver_status = self._set_inject
@@ -261,11 +337,11 @@ class RemoteAlgorithm:
 
     def step(self, motion, preview=None):
         inject, self._inject = self._inject, None
-        self.conn.send(("step", self.seq, motion, preview, inject))
+        self.send(motion, preview, inject)
         return PENDING
 
     def __getattr__(self, name: str) -> Any:
-        if name in ("local", "conn"):
+        if name in ("local", "send", "_inject"):
             raise AttributeError(name)
         return getattr(self.local, name)
 
@@ -277,7 +353,8 @@ class WorkerCueing:
     ----------
     spec : WorkerSpec
     local_algorithm : CueingAlgorithm
-        The same algorithm built in the bench's process (checked config, attributes).
+        The same algorithm built in the bench's process (checked config, attributes, the size of
+        its preview).
     timeout_s : float
         Longest wait for the start-up and, with ``wait=True``, for a plan, s (wall time).
     wrap : callable, optional
@@ -285,28 +362,51 @@ class WorkerCueing:
     """
 
     process = "worker"
+    #: Request and plan slots: more than the requests in flight (``plan_delay_periods`` <= 10, + 1).
+    SLOTS = 16
 
     def __init__(self, spec: WorkerSpec, local_algorithm, timeout_s: float = 10.0, wrap=None,
                  start_timeout_s: float = 120.0):
+        from multiprocessing import shared_memory
+
         self.spec, self.timeout_s = spec, float(timeout_s)
         self.platform_cfg = spec.platform_cfg
-        ctx = mp.get_context("spawn")
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, spec), name="hil-cueing-worker", daemon=True)
-        self.proc.start()
-        child.close()
-        self.remote = RemoteAlgorithm(local_algorithm, self.conn)
-        self.algorithm = wrap(self.remote) if wrap is not None else self.remote
-        self._plans: dict[int, Plan] = {}
-        self._meta: dict[int, tuple[int, float]] = {}
-        self._closed = False
         self.process_info: dict = {}
         self._final_stats: dict | None = None
+        self._closed = self._ready = self._unlinked = False
+        self.proc = self.conn = self._wake = self._plan_wake = None
+        self._meta: dict[int, tuple[int | None, int, float]] = {}   # request tick -> (request number, valid, t_s)
+        self._local: dict[int, Plan] = {}            # request tick -> plan made here (an injected failure)
+        self._texts: dict[int, tuple[str, str]] = {}  # request number -> (status, message)
+        self._next = 0                               # the number of the next request
+        self._sent: int | None = None
+        preview = 0
+        if getattr(local_algorithm, "preview_needs", None) in ("motion", "road"):
+            preview = int(getattr(local_algorithm, "preview_steps", 0))
+        self.layout = BlockLayout(self.SLOTS, max(len(VEHICLE_OUT.names), MOTION_WORDS), preview)
+        self.shm = shared_memory.SharedMemory(create=True, size=self.layout.size)
+        self.block = PlanBlock(self.layout, self.shm.buf)
         try:
+            ctx = mp.get_context("spawn")
+            self.conn, child = ctx.Pipe(duplex=True)
+            wake_r, self._wake = ctx.Pipe(duplex=False)
+            self._plan_wake, plan_w = ctx.Pipe(duplex=False)
+            self.proc = ctx.Process(target=_worker_main, args=(child, wake_r, plan_w, self.shm.name, self.layout, spec),
+                                    name="hil-cueing-worker", daemon=True)
+            self.proc.start()
+            for end in (child, wake_r, plan_w):
+                end.close()
+            self._wake_fd, self._plan_fd = self._wake.fileno(), self._plan_wake.fileno()
+            os.set_blocking(self._wake_fd, False)     # a loop never blocks on a wake-up
+            os.set_blocking(self._plan_fd, False)
+            self.remote = RemoteAlgorithm(local_algorithm, self._send)
+            self.algorithm = wrap(self.remote) if wrap is not None else self.remote
             msg = self._recv(max(start_timeout_s, self.timeout_s), "start")
             if msg[0] == "error":
                 raise RuntimeError(f"cueing worker could not build {spec.algorithm!r}: {msg[1]}")
             self.process_info = msg[1]
+            self._ready = True
+            self._unlink()                           # both sides have it mapped: the name is not needed
         except BaseException:
             self.close()
             raise
@@ -332,37 +432,90 @@ class WorkerCueing:
                          f"{timeout_s:g} s ({what})")
 
     def _store(self, msg) -> None:
-        if msg[0] == "plan":
-            self._plans[msg[1]] = msg[2]
+        if msg[0] == "text":
+            self._texts[msg[1]] = (msg[2], msg[3])
         elif msg[0] == "stats":
             self._final_stats = msg[1]
 
+    def _wake_up(self) -> None:
+        try:
+            os.write(self._wake_fd, _WAKE)
+        except BlockingIOError:
+            pass                                     # full: the worker has wake-ups enough waiting
+        except OSError:
+            raise self._dead() from None             # EPIPE: the worker is gone
+
+    def _control(self, msg) -> None:
+        """``msg`` on the connection, announced in the block and by a wake-up."""
+        self.conn.send(msg)
+        self.block.announce_control()
+        self._wake_up()
+
+    def _send(self, motion, preview, inject) -> None:
+        """Request ``self._next`` into its slot, and wake the worker."""
+        n = self._next
+        if self._meta and n - self._oldest_in_flight() >= self.layout.slots:
+            raise CueingWorkerFailure(f"cueing worker: more than {self.layout.slots} requests in flight "
+                                      f"(plan_delay_periods must stay below {self.layout.slots - 1})")
+        self.block.put_request(n, motion, preview, inject)
+        self._next = n + 1
+        self._sent = n
+        self._wake_up()
+
+    def _oldest_in_flight(self) -> int:
+        return min((n for n, _, _ in self._meta.values() if n is not None), default=self._next)
+
     def request(self, tick: int, valid_from_tick: int, t_s: float, motion, preview=None) -> None:
         """Send the request of ``tick`` (an injected failure is a plan at once, made here)."""
-        self.remote.seq = tick
-        try:
-            plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview, convert=False)
-        except (BrokenPipeError, OSError):
-            raise self._dead() from None
+        self._sent = None
+        plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview, convert=False)
         if plan is not None:
-            self._plans[tick] = plan
-        self._meta[tick] = (valid_from_tick, t_s)
+            self._local[tick] = plan
+        self._meta[tick] = (self._sent, valid_from_tick, t_s)
 
-    def _stamp(self, tick: int, plan: Plan) -> Plan:
-        valid, t_s = self._meta.pop(tick, (tick, 0.0))
-        plan.request_tick, plan.valid_from_tick, plan.t_s = tick, valid, t_s
-        return plan
+    def _read(self, n: int) -> Plan | None:
+        """Plan ``n`` from the block, or None if it is not (completely) there."""
+        got = self.block.get_plan(n)
+        if got is None:
+            return None
+        kind, ik_clamped, solve_time_s, text, pose, legs_m = got
+        status, message = self._text(n) if text else ("ok", "")
+        if kind != "ok":
+            return Plan(kind=kind, status=status, message=message)
+        return Plan(kind=kind, status=status, pose=pose, legs_m=legs_m, ik_clamped=ik_clamped,
+                    solve_time_s=solve_time_s, message=message)
 
-    def collect(self) -> None:
-        """Move the plans that arrived into the store, without waiting (real time: called half a
-        period before a plan is due, so the due tick itself does not pay the pipe's syscalls,
-        ~30-60 µs each on a VM)."""
-        conn = self.conn
-        try:
-            if conn.poll():
-                self._store(conn.recv())
-        except (EOFError, OSError):
-            pass                              # the due tick's take() reports the dead worker
+    def _text(self, n: int) -> tuple[str, str]:
+        """Plan ``n``'s status and message (on the connection before the plan was written)."""
+        while n not in self._texts:
+            self._store(self._recv(self.timeout_s, f"status of plan {n}"))
+        for old in [k for k in self._texts if k < n]:
+            del self._texts[old]
+        return self._texts.pop(n)
+
+    def _await(self, n: int, until: float, clock) -> Plan | None:
+        """Plan ``n``, waited for until ``clock() >= until``; None then.
+
+        Raises WorkerDied when the worker exits first."""
+        fds = [self._plan_wake, self.proc.sentinel]
+        while True:
+            try:                                     # old wake-ups out, then look: no wake-up is lost
+                eof = os.read(self._plan_fd, 65536) == b""
+            except BlockingIOError:
+                eof = False
+            plan = self._read(n)
+            if plan is not None:
+                return plan
+            if eof:
+                raise self._dead()
+            left = until - clock()
+            if left <= 0:
+                return None
+            if self.proc.sentinel in mp_wait(fds, left):
+                plan = self._read(n)
+                if plan is not None:
+                    return plan
+                raise self._dead()
 
     def take(self, request_tick: int, *, wait: bool, until_s: float | None = None) -> Plan | None:
         """The plan of ``request_tick``: None if not in yet (``wait=False``); older plans dropped.
@@ -376,62 +529,77 @@ class WorkerCueing:
         ------
         WorkerDied, WorkerHung
         """
-        conn = self.conn
-        try:                                  # (one poll when the plan is the next message: each
-            while request_tick not in self._plans and conn.poll():   # syscall is ~30 µs on a VM)
-                self._store(conn.recv())
-        except (EOFError, OSError):
-            raise self._dead() from None
-        if request_tick not in self._plans:
-            if not wait:
+        meta = self._meta
+        if next(iter(meta), request_tick) < request_tick:
+            for old in [t for t in meta if t < request_tick]:
+                del meta[old]
+                self._local.pop(old, None)
+        entry = meta.get(request_tick)
+        if entry is None:
+            return None
+        n, valid, t_s = entry
+        plan = self._local.pop(request_tick, None)
+        if plan is None:
+            plan = self._read(n)
+        if plan is None:
+            if wait:
+                plan = self._await(n, time.monotonic() + self.timeout_s, time.monotonic)
+                if plan is None:
+                    raise WorkerHung(f"cueing worker process (pid {self.proc.pid}) did not answer within "
+                                     f"{self.timeout_s:g} s (plan of tick {request_tick})")
+            else:
                 if until_s is not None:
-                    while request_tick not in self._plans:
-                        left = until_s - time.perf_counter()
-                        if left <= 0 or not mp_wait([conn, self.proc.sentinel], left):
-                            break
-                        if conn.poll():
-                            try:
-                                self._store(conn.recv())
-                            except (EOFError, OSError):
-                                raise self._dead() from None
-                        elif not self.proc.is_alive():
-                            raise self._dead()
-                if request_tick not in self._plans:
+                    plan = self._await(n, until_s, time.perf_counter)
+                if plan is None:
                     if not self.proc.is_alive():
                         raise self._dead()
                     return None
-            deadline = time.monotonic() + self.timeout_s
-            while request_tick not in self._plans:
-                self._store(self._recv(max(deadline - time.monotonic(), 0.0), f"plan of tick {request_tick}"))
-        for old in [s for s in self._plans if s < request_tick]:
-            del self._plans[old]
-            self._meta.pop(old, None)
-        return self._stamp(request_tick, self._plans.pop(request_tick))
+        del meta[request_tick]
+        plan.request_tick, plan.valid_from_tick, plan.t_s = request_tick, valid, t_s
+        return plan
 
     def stats(self) -> dict[str, Any]:
         """The algorithm's counters from the worker (asked for once, at :meth:`close` at the latest)."""
-        if self._final_stats is None and not self._closed and self.proc.is_alive():
+        if self._final_stats is None and self._ready and not self._closed and self.proc.is_alive():
             try:
-                self.conn.send(("stats",))
+                self._control(("stats",))
                 deadline = time.monotonic() + min(self.timeout_s, 5.0)
                 while self._final_stats is None:
                     self._store(self._recv(max(deadline - time.monotonic(), 0.0), "stats"))
-            except (WorkerDied, WorkerHung, OSError):
+            except (CueingWorkerFailure, OSError):
                 self._final_stats = {}
         return dict(self._final_stats or {})
 
+    def _unlink(self) -> None:
+        if not self._unlinked:
+            self._unlinked = True
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
     def close(self) -> None:
-        """Ask the worker to stop, then terminate or kill it (idempotent)."""
+        """Ask the worker to stop, then terminate or kill it; unmap and unlink the block (idempotent)."""
         if self._closed:
             return
-        self.stats()
+        if self.proc is not None:
+            self.stats()
         self._closed = True
+        if self.proc is not None and self.proc.pid is not None:
+            try:
+                self._control(("stop",))
+            except (CueingWorkerFailure, OSError, ValueError):
+                pass
+            self.proc.join(2.0)
+            if self.proc.is_alive():
+                self.proc.kill()                     # a hung (or stopped) worker: SIGKILL works on both
+                self.proc.join(5.0)
+        for end in (self.conn, self._wake, self._plan_wake):
+            if end is not None:
+                end.close()
+        self.block.release()
         try:
-            self.conn.send(("stop",))
-        except (OSError, ValueError):
-            pass
-        self.proc.join(2.0)
-        if self.proc.is_alive():
-            self.proc.kill()                 # a hung (or stopped) worker: SIGKILL works on both
-            self.proc.join(5.0)
-        self.conn.close()
+            self.shm.close()
+        except BufferError:
+            pass                                     # a view still held somewhere: unmapped at exit
+        self._unlink()                               # (after the worker is gone: it cannot map it any more)

@@ -1,0 +1,199 @@
+"""The shared-memory block between the bench's loop and its cueing worker (:mod:`hil.bench.cueing_process`).
+
+One :class:`multiprocessing.shared_memory.SharedMemory` block of float64 words, laid out by a
+:class:`BlockLayout` and read and written through a :class:`PlanBlock` (both sides of every slot
+here, so the layout has one definition):
+
+* word 0 counts the control messages the loop has sent on the connection (the worker reads them
+  when the count moved, on any wake-up);
+* ``slots`` request slots: sequence word, motion kind (0: the vehicle output vector
+  :data:`~hil.signals.VEHICLE_OUT`, 1: a :class:`~hil.motion.VehicleMotion`), motion words,
+  preview samples (-1: no preview), bytes of an injected solver status; then the motion (room for
+  ``motion_words``) and the preview (:data:`MOTION_WORDS` per sample);
+* ``slots`` plan slots: sequence word, kind (index in :data:`KINDS`), IK clamped, solve time (s),
+  text (the status is not ``"ok"`` or there is a message: both came on the connection), pose (6),
+  legs (6);
+* ``slots`` byte fields for an injected solver status (a ``piqp.PIQP_*`` name).
+
+Request ``n`` and its plan use slot ``n % slots``; ``slots`` must exceed the requests in flight.
+
+Sequence protocol (one writer and one reader per slot): the writer sets the slot's sequence word
+to 0, writes the words, then sets it to ``n + 1``; the reader takes the slot only if the word read
+before the words and again after them is ``n + 1``. CPython makes each store as the code says, and
+x86-64 keeps stores (and loads) in program order, so a reader that sees ``n + 1`` sees the words
+written before it, and a slot being rewritten under it shows 0 or a later number.
+
+Every float crosses as the float64 it is, so the worker steps on bit for bit the inputs the
+loop's inline cueing would (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from hil.motion import VehicleMotion
+
+__all__ = ["MOTION_FIELDS", "MOTION_WORDS", "KINDS", "motion_words", "motion_from_words", "BlockLayout", "PlanBlock",
+           "SKIPPED"]
+
+_REST = VehicleMotion.at_rest()
+#: The fields of a :class:`~hil.motion.VehicleMotion` as they lie in the block: (name, words,
+#: scalar), in the dataclass's order.
+MOTION_FIELDS = tuple((f.name, int(np.size(getattr(_REST, f.name))), isinstance(getattr(_REST, f.name), float))
+                      for f in fields(VehicleMotion))
+#: Words of one motion sample (16).
+MOTION_WORDS = sum(n for _, n, _ in MOTION_FIELDS)
+#: A plan's kinds (:class:`hil.bench.cueing_process.Plan`), by their code in the block.
+KINDS = ("ok", "overrun", "fallback", "exception")
+_KIND_CODE = {k: float(i) for i, k in enumerate(KINDS)}
+
+_REQ_HEAD = 5
+_PLAN_WORDS = 17
+_INJECT_BYTES = 128
+_ZEROS6 = (0.0,) * 6
+#: :meth:`PlanBlock.get_request` of a request overwritten by a later one before the worker read it.
+SKIPPED = "skipped"
+
+
+def motion_words(motion: VehicleMotion) -> np.ndarray:
+    """``motion`` as :data:`MOTION_WORDS` float64 words (fields in :data:`MOTION_FIELDS` order)."""
+    words = np.concatenate([np.ravel(np.asarray(getattr(motion, name), float)) for name, _, _ in MOTION_FIELDS])
+    if words.size != MOTION_WORDS:
+        raise ValueError(f"a VehicleMotion has {MOTION_WORDS} words, found {words.size} "
+                         f"({', '.join(f'{n}: {np.size(getattr(motion, n))}' for n, _, _ in MOTION_FIELDS)})")
+    return words
+
+
+def motion_from_words(words) -> VehicleMotion:
+    """The :class:`~hil.motion.VehicleMotion` of :func:`motion_words` (float64 arrays, bit for bit)."""
+    kw, i = {}, 0
+    for name, n, scalar in MOTION_FIELDS:
+        kw[name] = float(words[i]) if scalar else np.array(words[i:i + n], float)
+        i += n
+    return VehicleMotion(**kw)
+
+
+@dataclass(frozen=True)
+class BlockLayout:
+    """The block's size: ``slots`` of each kind, room for ``motion_words`` motion words and
+    ``preview_samples`` preview samples per request (picklable: the worker gets it at spawn)."""
+
+    slots: int
+    motion_words: int
+    preview_samples: int
+
+    @property
+    def request_words(self) -> int:
+        return _REQ_HEAD + self.motion_words + self.preview_samples * MOTION_WORDS
+
+    @property
+    def size(self) -> int:
+        """Bytes of the block."""
+        return 8 * (1 + self.slots * (self.request_words + _PLAN_WORDS)) + self.slots * _INJECT_BYTES
+
+
+class PlanBlock:
+    """Both sides' access to a block laid out by ``layout`` over ``buf`` (a ``SharedMemory.buf``).
+
+    :meth:`release` drops the views (before the ``SharedMemory`` is closed)."""
+
+    def __init__(self, layout: BlockLayout, buf):
+        self.layout = layout
+        s, rw = layout.slots, layout.request_words
+        self._control = np.ndarray((1,), np.float64, buffer=buf)
+        self._requests = np.ndarray((s, rw), np.float64, buffer=buf, offset=8)
+        self._plans = np.ndarray((s, _PLAN_WORDS), np.float64, buffer=buf, offset=8 * (1 + s * rw))
+        self._inject = np.ndarray((s, _INJECT_BYTES), np.uint8, buffer=buf, offset=8 * (1 + s * (rw + _PLAN_WORDS)))
+
+    def release(self) -> None:
+        self._control = self._requests = self._plans = self._inject = None
+
+    # -- the control count (loop: writes, worker: reads) -----------------------------------------
+
+    def announce_control(self) -> None:
+        """One more control message is on the connection (call after sending it)."""
+        self._control[0] += 1.0
+
+    @property
+    def controls(self) -> int:
+        return int(self._control[0])
+
+    # -- requests (loop: writes, worker: reads) ---------------------------------------------------
+
+    def put_request(self, n: int, motion, preview=None, inject: str | None = None) -> None:
+        """Request ``n``: ``motion`` (the vehicle output vector as a list, or a VehicleMotion),
+        ``preview`` (a sequence of VehicleMotion, or None), ``inject`` (a solver status name)."""
+        layout = self.layout
+        slot = n % layout.slots
+        row = self._requests[slot]
+        row[0] = 0.0
+        if isinstance(motion, list):
+            kind, words = 0.0, motion
+        else:
+            kind, words = 1.0, motion_words(motion)
+        m = len(words)
+        if m > layout.motion_words:
+            raise ValueError(f"cueing worker: a motion of {m} words, room for {layout.motion_words}")
+        n_preview = -1
+        if preview is not None:
+            n_preview = len(preview)
+            if n_preview > layout.preview_samples:
+                raise ValueError(f"cueing worker: a preview of {n_preview} samples, room for {layout.preview_samples}")
+            if n_preview:
+                a = _REQ_HEAD + layout.motion_words
+                row[a:a + n_preview * MOTION_WORDS] = np.concatenate([motion_words(p) for p in preview])
+        n_inject = 0
+        if inject is not None:
+            raw = str(inject).encode()
+            n_inject = len(raw)
+            if n_inject > _INJECT_BYTES:
+                raise ValueError(f"cueing worker: an injected status of {n_inject} bytes, room for {_INJECT_BYTES}")
+            self._inject[slot, :n_inject] = np.frombuffer(raw, np.uint8)
+        row[1:_REQ_HEAD] = (kind, m, n_preview, n_inject)
+        row[_REQ_HEAD:_REQ_HEAD + m] = words
+        row[0] = n + 1
+
+    def get_request(self, n: int):
+        """Request ``n`` as ``(motion, preview, inject)``; None if not written yet (or being
+        written: its wake-up follows), :data:`SKIPPED` if a later request took its slot."""
+        requests = self._requests
+        slot = n % self.layout.slots
+        seq = requests[slot, 0]
+        if seq < n + 1:
+            return None
+        if seq > n + 1:
+            return SKIPPED
+        words = requests[slot].tolist()
+        kind, m, n_preview, n_inject = (int(x) for x in words[1:_REQ_HEAD])
+        a = _REQ_HEAD
+        motion = words[a:a + m] if kind == 0 else motion_from_words(words[a:a + m])
+        b = a + self.layout.motion_words
+        preview = None if n_preview < 0 else [motion_from_words(words[b + i * MOTION_WORDS:b + (i + 1) * MOTION_WORDS])
+                                              for i in range(n_preview)]
+        inject = self._inject[slot, :n_inject].tobytes().decode() if n_inject else None
+        if requests[slot, 0] != n + 1:
+            return SKIPPED                           # rewritten while read
+        return motion, preview, inject
+
+    # -- plans (worker: writes, loop: reads) ------------------------------------------------------
+
+    def put_plan(self, n: int, kind: str, ik_clamped: bool, solve_time_s: float, text: bool, pose, legs_m) -> None:
+        """Plan ``n``; empty ``pose``/``legs_m`` (a failed step) as zeros."""
+        out = self._plans[n % self.layout.slots]
+        out[0] = 0.0
+        out[1:] = [_KIND_CODE[kind], float(ik_clamped), solve_time_s, float(text), *(pose or _ZEROS6),
+                   *(legs_m or _ZEROS6)]
+        out[0] = n + 1
+
+    def get_plan(self, n: int):
+        """Plan ``n`` as ``(kind, ik_clamped, solve_time_s, text, pose, legs_m)``, or None if it is
+        not (completely) there."""
+        row = self._plans[n % self.layout.slots]
+        if row[0] != n + 1:
+            return None
+        w = row.tolist()
+        if row[0] != n + 1:
+            return None                              # rewritten while read
+        return KINDS[int(w[1])], bool(w[2]), w[3], bool(w[4]), w[5:11], w[11:17]
