@@ -244,9 +244,20 @@ def test_injected_cueing_faults_hit_the_same_requests_inline_and_in_the_worker(t
 SHM_DIR = Path("/dev/shm")
 
 
-def _segments() -> set[str]:
-    """The shared-memory blocks multiprocessing made (``psm_*``), by name."""
-    return {p.name for p in SHM_DIR.glob("psm_*")} if SHM_DIR.is_dir() else set()
+@pytest.fixture
+def made_blocks(monkeypatch):
+    """The names of the shared-memory blocks the bench's side makes during the test."""
+    from multiprocessing import shared_memory
+
+    names, real = [], shared_memory.SharedMemory
+
+    class Recorded(real):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            names.append(self.name)
+
+    monkeypatch.setattr(shared_memory, "SharedMemory", Recorded)
+    return names
 
 
 def _worker(algorithm="washout", spec_algorithm=None, **kw):
@@ -283,12 +294,12 @@ def test_a_motion_crosses_the_shared_block_bit_for_bit():
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
 
 
-def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failure():
-    before = _segments()
+@pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm to look into")
+def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failure(made_blocks):
     _, src = _worker()
     try:
-        assert src.shm.name not in _segments()           # unlinked at the start-up answer, still mapped
-        src.request(0, 10, 0.0, _vehicle_vector(0.5))
+        assert made_blocks and not (SHM_DIR / made_blocks[0]).exists()    # unlinked at the start-up answer
+        src.request(0, 10, 0.0, _vehicle_vector(0.5))                      # (still mapped on both sides)
         assert src.take(0, wait=True).kind == "ok"
         os.kill(src.pid, signal.SIGKILL)                  # the worker dies: the loop says so, nothing leaks
         src.request(10, 20, 0.01, _vehicle_vector(0.5))
@@ -298,7 +309,7 @@ def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failur
         src.close()
     with pytest.raises(RuntimeError, match="could not build"):   # the worker fails before its answer
         _worker(spec_algorithm="no-such-algorithm")
-    assert _segments() == before
+    assert len(made_blocks) == 2 and not any((SHM_DIR / name).exists() for name in made_blocks)
 
 
 def test_a_failed_step_in_the_worker_comes_back_as_the_inline_plan_with_its_message():
