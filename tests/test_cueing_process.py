@@ -349,3 +349,19 @@ def test_a_stalled_worker_skips_the_requests_overwritten_meanwhile_and_answers_t
     finally:
         src.close()
     assert not src.proc.is_alive()
+
+
+def test_worker_needs_ordered_stores(monkeypatch):
+    """On a machine without x86-64's store order the lock-free plans are unsafe: "auto" runs the
+    cueing inline there, an explicit "worker" is a clear error naming the key."""
+    import hil.bench.plan_block
+    from hil.bench.builder import cueing_process
+    from hil.config.bench import load_bench_config
+    from hil.errors import ConfigError
+
+    monkeypatch.setattr(hil.bench.plan_block, "ORDERED_STORES", False)
+    assert cueing_process(load_bench_config(None, ["run.realtime=true"]))[0] == "inline"
+    with pytest.raises(ConfigError, match="cueing.process.*x86-64"):
+        cueing_process(load_bench_config(None, ['cueing.process="worker"']))
+    monkeypatch.setattr(hil.bench.plan_block, "ORDERED_STORES", True)
+    assert cueing_process(load_bench_config(None, ["run.realtime=true"]))[0] == "worker"

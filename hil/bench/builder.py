@@ -9,6 +9,7 @@ the platform node, and the fault injector with its wrappers (:mod:`hil.bench.man
 
 from __future__ import annotations
 
+import platform as host_platform
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -118,9 +119,15 @@ def cueing_process(cfg: BenchConfig) -> tuple[str, int]:
     fast as possible (the same trace as ever, and no second process to start for a short run);
     ``plan_delay_periods = -1``: one period with a worker (its time to compute), none inline.
     """
+    from hil.bench.plan_block import ORDERED_STORES
+
     process = cfg.cueing.process
     if process == "auto":
-        process = "worker" if cfg.run.realtime else "inline"
+        process = "worker" if cfg.run.realtime and ORDERED_STORES else "inline"
+    if process == "worker" and not ORDERED_STORES:
+        raise ConfigError(f"cueing.process: the worker's shared-memory plans need a machine that keeps "
+                          f"stores in order (x86-64), this is {host_platform.machine()!r}; expected \"inline\" "
+                          f"or \"auto\", found \"worker\"", file=cfg.source, key="cueing.process")
     delay = cfg.cueing.plan_delay_periods
     if delay < 0:
         delay = 1 if process == "worker" else 0

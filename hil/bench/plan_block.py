@@ -29,13 +29,19 @@ loop's inline cueing would (tested).
 
 from __future__ import annotations
 
+import platform
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from hil.motion import VehicleMotion
 
-__all__ = ["MOTION_FIELDS", "MOTION_WORDS", "KINDS", "motion_words", "motion_from_words", "BlockLayout", "PlanBlock",
+#: The lock-free slot protocol relies on x86-64's store and load order (module docstring); on
+#: other machines the bench runs the cueing inline (``cueing.process = "auto"``) and refuses
+#: ``"worker"`` with a clear error (:func:`hil.bench.builder.cueing_process`).
+ORDERED_STORES = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
+
+__all__ = ["ORDERED_STORES", "MOTION_FIELDS", "MOTION_WORDS", "KINDS", "motion_words", "motion_from_words", "BlockLayout", "PlanBlock",
            "SKIPPED"]
 
 _REST = VehicleMotion.at_rest()
