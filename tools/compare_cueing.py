@@ -42,7 +42,9 @@ def _grid(text: str | None):
 
 
 def _make(spec: str, cfg, dt: float, grid, source=None):
-    name, _, ref = spec.partition(":")
+    from hil.study.suite import split_variant
+
+    name, ref = split_variant(spec)
     params = {}
     if name == "mpc":
         if ref:

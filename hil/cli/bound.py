@@ -59,6 +59,7 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
 
     import hil.cueing
+    from hil.study.suite import split_variant
     from hil.analysis.evaluation import evaluate
     from hil.cueing.bound import BoundPlayback, solve_bound
     from hil.platform.kinematics import load_platform
@@ -78,7 +79,7 @@ def main(argv: list[str]) -> int:
     print(f"{args.scenario}: bound {label} {key(bound):.4f} ({res.n_var} variables, {res.solve_time_s:.1f} s), "
           f"limit violations {bound['limit_violations']}")
     for name in [a.strip() for a in args.algorithms.split(",") if a.strip()]:
-        algo_name, _, ref = name.partition(":")          # "mpc:preview": the MPC with that reference
+        algo_name, ref = split_variant(name)             # "mpc:preview": the MPC with that reference
         algo = hil.cueing.create(algo_name, {"reference": ref} if ref else {}, cfg, args.dt, source=man)
         hil.cueing.check_preview(algo, man)
         m = evaluate(algo, man, cfg).metrics
