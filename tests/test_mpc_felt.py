@@ -69,3 +69,39 @@ def test_total_rate_below_the_bound_where_the_vehicle_feels_no_rotation(platform
         tilt = min(tilt, mpc.x[16])
     assert quiet > 0.5 * len(man)             # the bound was the felt-rate bound most of the time
     assert tilt < -math.radians(2.0)          # tilt coordination is still used (nose down)
+
+
+def _sub_threshold_yaw(dt_s: float = DT):
+    """The vehicle yaws to and fro at 2 deg/s (under the 2.6 deg/s canal threshold) at rest: the
+    score counts the felt error of such motion against the threshold, the dead zone hides it."""
+    from hil.scenario.manoeuvres import Manoeuvre
+    t = np.arange(0.0, 8.0, dt_s)
+    n = len(t)
+    w = np.zeros((n, 3))
+    w[:, 2] = math.radians(2.0) * np.sin(2 * math.pi * 0.4 * t)
+    f = np.tile([0.0, 0.0, -9.81], (n, 1))
+    return Manoeuvre("sub_threshold_yaw", t, f, w, np.full((n, 3), np.nan), np.full((n, 2), np.nan))
+
+
+def test_dead_zone_share_pulls_sub_threshold_rotation_towards_the_vehicle(platform):
+    man = _sub_threshold_yaw()
+
+    def yaw_error(**kw):
+        ev = evaluate(create({"grid": SMALL_GRID, **kw}, platform, DT), man, platform)
+        assert ev.metrics["limit_violations"] == 0
+        return ev.metrics["score_channels"]["felt_omega_z"], ev
+    free, _ = yaw_error(dead_zone_share=1.0)        # a sub-threshold plan costs nothing: no cue
+    blended, ev = yaw_error(dead_zone_share=0.9)
+    off, _ = yaw_error(dead_zone_reference=False)
+    assert free > 0.3                 # once planned, sub-threshold yaw (and its error) stays
+    assert blended < 0.3 * free       # the blend tracks the vehicle's yaw (0.52 -> 0.08 here)
+    assert off <= blended + 1e-9
+    # the felt yaw rate still never passes the bound where the vehicle feels no rotation
+    assert np.max(np.abs(ev.felt["platform_omega"][:, 2])) <= math.radians(2.6)
+
+
+def test_dead_zone_share_zero_is_the_vehicle_reference(platform):
+    man = manoeuvre("braking", DT)
+    a = evaluate(create({"grid": SMALL_GRID, "dead_zone_share": 0.0}, platform, DT), man, platform)
+    b = evaluate(create({"grid": SMALL_GRID, "dead_zone_reference": False}, platform, DT), man, platform)
+    np.testing.assert_array_equal(a.poses, b.poses)

@@ -41,12 +41,39 @@ def test_decay_is_the_stage_mean_of_an_exponential_return_to_rest():
         R.predict_inputs("decay", _motion([1.0, -2.0, -G], [0, 0, 0]), H, 0.01, G, decay_s=0.0)
 
 
-def test_oracle_samples_preview_at_stage_starts():
-    preview = [_motion([float(i + 1), 0, -G], [0, 0, 0]) for i in range(400)]
+def test_oracle_holds_the_mean_of_each_stage_s_samples():
+    preview = [_motion([float(i + 1), 0, -G], [0, 0, 0.01 * (i + 1)]) for i in range(400)]
     u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
-    starts = np.concatenate([[0], np.cumsum(np.rint(H / 0.01))[:-1]])
-    # preview[i] is i+1 periods ahead and has f_x = i+1: stage k starts `starts[k]` periods ahead
-    np.testing.assert_allclose(u[:, 3], starts)
+    # sample j (0: now, j >= 1: preview[j - 1], j periods ahead) has f_x = j; stage k covers
+    # samples starts[k] .. starts[k] + ticks[k] - 1, added up one by one here
+    ticks = np.rint(H / 0.01).astype(int)
+    starts = np.concatenate([[0], np.cumsum(ticks)[:-1]])
+    expect = [sum(range(s, s + t)) / t for s, t in zip(starts, ticks)]
+    np.testing.assert_allclose(u[:, 3], expect)
+    np.testing.assert_allclose(u[:, 2], 0.01 * np.asarray(expect))
+    np.testing.assert_allclose(u[:, 5], 0.0, atol=1e-12)
+    assert u[0, 3] == 0.0                        # the first stage is the current period alone
+
+
+def test_oracle_stage_mean_removes_what_the_stage_cannot_hold():
+    """A 10 Hz heave under a 0.2 s stage averages out (two whole periods), where one sample per
+    stage would have handed the MPC whatever phase the stage happened to start at."""
+    preview = [_motion([0.0, 0.0, -G + math.sin(2 * math.pi * 10 * 0.01 * (i + 1) + 0.3)], [0, 0, 0])
+               for i in range(400)]
+    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
+    assert np.max(np.abs(u[20:, 5])) < 1e-9                 # the 0.2 s stages
+    # a 0.05 s stage is half a period: it keeps the mean of its 5 samples of the half-wave (at
+    # most (1 + 2 sin 54 deg + 2 sin 18 deg) / 5 = 0.647 of the amplitude), never a full peak
+    half = (1 + 2 * math.sin(math.radians(54)) + 2 * math.sin(math.radians(18))) / 5
+    assert 0.5 < np.max(np.abs(u[10:20, 5])) <= half + 1e-12
+
+
+def test_oracle_replaces_a_non_finite_sample_by_the_last_finite_one():
+    preview = [_motion([1.0, 0, -G], [0, 0, 0]), _motion([np.nan, 0, -G], [0, 0, 0]),
+               _motion([3.0, 0, -G], [0, 0, 0])]
+    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
+    np.testing.assert_allclose(u[:4, 3], [0.0, 1.0, 1.0, 3.0])
+    assert np.isfinite(u).all()
 
 
 def test_oracle_holds_last_sample_beyond_preview_and_needs_preview():

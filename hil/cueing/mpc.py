@@ -147,9 +147,18 @@ class MpcParams:
     #: within this bound, so nothing is felt that the vehicle does not give (0.9 x the thresholds,
     #: and roll and pitch below the 3 deg/s tilt-rate threshold of the evaluation).
     felt_rate_max_radps: Vec3 = (math.radians(2.7), math.radians(2.7), math.radians(2.3))
-    #: Where the vehicle feels no rotation, track the last plan's own (bounded) felt rate instead
-    #: of zero: the dead zone of perception in the linear cost (:meth:`MpcCueing._dead_zone_reference`).
+    #: Where the vehicle feels no rotation, track a blend of the last plan's own (bounded) felt
+    #: rate and the vehicle's: the dead zone of perception in the linear cost
+    #: (:meth:`MpcCueing._dead_zone_reference`).
     dead_zone_reference: bool = True
+    #: Share of the plan's own felt rate in that blend (the rest is the vehicle's felt rate):
+    #: 1 makes sub-threshold platform rotation free (a plan's drift is never pulled back), 0
+    #: is ``dead_zone_reference = false``. Standard suite, offline (``decay`` / ``preview``),
+    #: mean score train, held-out, false-cue s: 1.0: 0.393, 0.429, 115 / 0.330, 0.386, 137;
+    #: 0.9: 0.360, 0.388, 107 / 0.304, 0.348, 114; 0.8: 0.348, 0.381, 146 / 0.299, 0.344,
+    #: 131. 0.9 is better on every figure than 1.0; below it the score gains little and the
+    #: false cues grow.
+    dead_zone_share: float = 0.9
     #: Soft limits on position, velocity and angles sit this fraction inside the envelope.
     envelope_margin: float = 0.05
     #: Hard limits on translational and angular accelerations sit this fraction inside the
@@ -198,6 +207,7 @@ class MpcParams:
         for name in ("decay_force_s", "decay_rate_s"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0, 1e3, lo_open=True, unit="s")
+        check_range("dead_zone_share", self.dead_zone_share, 0.0, 1.0)
         check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
         for i, v in enumerate(self.felt_rate_max_radps):
             check_range(f"felt_rate_max_radps[{i}]", v, 0.0, 1.0, lo_open=True, unit="rad/s")
@@ -574,16 +584,21 @@ class MpcCueing:
 
     # ------------------------------------------------------------------------------------------
     def _dead_zone_reference(self, y_ref: np.ndarray) -> np.ndarray:
-        """``y_ref`` with the felt rates the vehicle does not feel replaced by the platform's own.
+        """``y_ref`` with the felt rates the vehicle does not feel moved towards the platform's own.
 
         The linear tracking cost would penalise any felt platform rate where the vehicle feels
         none, though a rate below the canal threshold is not perceived (the dead zone of the
-        perception model, Augusto & Loureiro 2009, §2.5, that the linear plant lacks); it would then forbid the tilt
-        coordination that the felt-rate bound already keeps imperceptible. Where the vehicle's
-        felt rate is below the threshold, the reference becomes the felt rate the last accepted
-        plan predicts for that node, clipped to ``felt_rate_max_radps``: sub-threshold felt
-        rates near the last plan cost (almost) nothing, as in the dead zone, and anything beyond
-        is still pulled back. Without a plan the reference is unchanged."""
+        perception model, Augusto & Loureiro 2009, §2.5, that the linear plant lacks); it would
+        then forbid the tilt coordination that the felt-rate bound already keeps imperceptible.
+        Where the vehicle's felt rate is below the threshold, the reference becomes
+        ``share * plan + (1 - share) * vehicle``: ``plan`` the felt rate the last accepted plan
+        predicts for that node, clipped to ``felt_rate_max_radps``, ``share`` is
+        ``dead_zone_share``. Sub-threshold felt rates near the last plan cost little, as in the
+        dead zone, anything beyond is still pulled back, and the remaining pull towards the
+        vehicle's own (sub-threshold) rate keeps a plan from drifting: at ``share = 1`` a
+        sub-threshold rotation, once planned, cost nothing for ever after, and the run score,
+        which counts every felt error against the threshold, paid for it. Without a plan the
+        reference is unchanged."""
         if self._xplan is None:
             return y_ref
         w = self._interp.get(self._plan_age)
@@ -593,7 +608,9 @@ class MpcCueing:
         plat = (w @ self._xplan) @ self._c_rate.T                      # (N, 3) felt platform rates
         quiet = np.abs(y_ref[:, :3]) < self._canal_thr
         out = y_ref.copy()
-        out[:, :3] = np.where(quiet, np.clip(plat, -self._felt_max, self._felt_max), y_ref[:, :3])
+        a = self.params.dead_zone_share
+        own = np.clip(plat, -self._felt_max, self._felt_max)
+        out[:, :3] = np.where(quiet, a * own + (1.0 - a) * y_ref[:, :3], y_ref[:, :3])
         return out
 
     def _felt_rate_bounds(self, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

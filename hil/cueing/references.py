@@ -20,8 +20,9 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
      (backward difference over one cueing period);
    * ``"oracle"``: the true future motions (``preview[i]`` is ``i + 1`` periods ahead), wherever
      the future is known: telemetry replay (the file), open-loop scenarios (the vehicle model run
-     ahead on the scheduled inputs, :mod:`hil.bench.foresight`), offline manoeuvres; beyond the
-     preview the last sample is held;
+     ahead on the scheduled inputs, :mod:`hil.bench.foresight`), offline manoeuvres; each stage
+     holds the mean of the samples it covers (:func:`stage_means`), beyond the preview the last
+     sample is held;
    * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
      speed profile, :func:`hil.scenario.scenarios.Scenario.road_preview`) in the same form as
      ``"oracle"``'s preview, blended from the measured motion into the prediction over
@@ -92,6 +93,38 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(ticks)[:-1]])
 
 
+def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.ndarray, ticks: np.ndarray,
+                g_mps2: float) -> np.ndarray:
+    """The vestibular inputs (N, 6) held over each stage: the mean of the motion samples the stage
+    covers (``"oracle"``, ``"road"``).
+
+    Sample 0 is the current motion (``u0``), sample ``j >= 1`` is ``preview[j - 1]``; stage ``k``
+    covers samples ``starts[k] .. starts[k] + ticks[k] - 1``, so its held input is the one a
+    zero-order hold over the stage should carry. Taking one sample per stage instead aliased
+    whatever moves faster than the stage (road-induced heave under a 0.5 s stage), and the MPC
+    chased the aliased samples with a heave chatter of 2.4 m/s^2 RMS on a 0.8 m/s^2 road input.
+    A non-finite sample is replaced by the last finite one before it; beyond the preview the last
+    sample is held.
+    """
+    need = int(starts[-1] + ticks[-1])                  # samples 0 .. need - 1
+    m = min(len(preview), need - 1)
+    seq = np.empty((need, 6))
+    seq[0] = u0
+    if m > 0:
+        part = preview[:m]
+        seq[1:m + 1, :3] = np.array([x.angular_velocity_radps for x in part], float)
+        seq[1:m + 1, 3:] = np.array([x.specific_force_mps2 for x in part], float)
+        seq[1:m + 1, 5] += g_mps2
+        bad = ~np.isfinite(seq[1:m + 1]).all(axis=1)
+        if bad.any():
+            for j in np.flatnonzero(bad) + 1:
+                seq[j] = seq[j - 1]
+    seq[m + 1:] = seq[m]
+    cs = np.vstack([np.zeros(6), np.cumsum(seq, axis=0)])
+    lo, hi = np.asarray(starts, int), np.asarray(starts, int) + np.asarray(ticks, int)
+    return (cs[hi] - cs[lo]) / (hi - lo)[:, None]
+
+
 def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: float, g_mps2: float, *,
                    preview: Sequence[VehicleMotion] | None = None,
                    previous: VehicleMotion | None = None, bicycle=None,
@@ -126,16 +159,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
                               f"{'the true future vehicle motion' if method == 'oracle' else 'the road look-ahead'}"
                               "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
-        out = np.empty((n, 6))
-        # Stage k holds sample starts[k]: preview[starts[k] - 1] (0: the current motion), or the
-        # last finite sample before it; beyond the preview the last one. Only the stage starts
-        # are read (13 of ~300 samples).
-        n_prev = len(preview)
-        for k, s in enumerate(starts):
-            i = min(int(s), n_prev) - 1
-            while i >= 0 and not motion_is_finite(preview[i]):
-                i -= 1
-            out[k] = u0 if i < 0 else vestibular_input(preview[i], g_mps2)
+        out = stage_means(u0, preview, starts, np.rint(np.asarray(h_s) / dt_s).astype(int), g_mps2)
         if method == "road":            # from the measured motion into the prediction
             w = np.exp(-starts * dt_s / ROAD_BLEND_S)[:, None]
             out = w * (u0 - out[0]) + out
