@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from hil.config.bench import load_bench_config
 from hil.platform.estimation import LegFeedbackPlatform, PoseDifferentiator
 from hil.platform.kinematics import head_motion, inverse_kinematics, load_platform
 
@@ -55,3 +56,38 @@ def test_bad_filter_settings_are_refused():
         PoseDifferentiator(0.01, 100.0)
     with pytest.raises(ValueError):
         PoseDifferentiator(0.0)
+
+
+def test_leg_feedback_at_a_slower_period_gives_the_true_rate_and_acceleration():
+    """A remote platform reports every 10 ms in real time: sampled at that period (and told so),
+    the estimate recovers the pose's rate and acceleration, not 10x and 100x of them."""
+    cfg = load_platform()
+    dt = 0.01
+    est = LegFeedbackPlatform(cfg, dt, bandwidth_hz=5.0)
+    a, w = 0.05, 2 * math.pi * 0.5
+    t = np.arange(0, 6, dt)
+    out = [est.update(inverse_kinematics(cfg, np.r_[0.0, 0.0, a * math.sin(w * tt), 0.0, 0.0, 0.0])) for tt in t]
+    v = np.array([o["rate"][2] for o in out])
+    acc = np.array([o["accel"][2] for o in out])
+    delay = 3 / (2 * math.pi * 5.0)
+    tail = t > 3
+    assert np.max(np.abs(v[tail] - a * w * np.cos(w * (t[tail] - delay)))) < 0.03 * a * w
+    assert np.max(np.abs(acc[tail] + a * w * w * np.sin(w * (t[tail] - delay)))) < 0.06 * a * w * w
+    assert est.fk_failures == 0
+
+
+def test_the_remote_platform_estimator_samples_at_the_feedback_period():
+    from hil.bench.builder import build, graph
+
+    for realtime, period in ((False, 0.001), (True, 0.01)):
+        cfg = load_bench_config(None, ['platform.fmu="remote"', f"run.realtime={str(realtime).lower()}",
+                                       'run.scenario="step_steer"', "run.duration_s=0.1",
+                                       "node.status_period_s=0.01"])
+        parts = build(cfg)
+        try:
+            graph(parts)
+            assert parts.remote_block.fb.dt_s == pytest.approx(period)
+            assert parts.remote_block.fb.diff.dt_s == pytest.approx(period)
+        finally:
+            for close in reversed(parts.closers):
+                close()

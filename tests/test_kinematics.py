@@ -291,3 +291,14 @@ def test_leg_length_fast_paths_equal_the_generic_leg_vectors():
     for i in range(7):
         v1, _ = _legs(cfg, poses[1, i])
         np.testing.assert_allclose(inverse_kinematics(cfg, poses[1, i]), np.sqrt(np.sum(v1 * v1, axis=-1)), rtol=1e-14)
+
+
+def test_forward_kinematics_can_return_the_jacobian_at_the_pose():
+    pose = np.array([0.05, -0.03, 0.04, 0.05, -0.04, 0.08])
+    legs = inverse_kinematics(CFG, pose)
+    # J at the last iterate: one Newton step of <~1e-4 from the pose (from neutral, from 1e-4 off),
+    # or at the pose itself (no step)
+    for start, atol in ((None, 1e-5), (pose + 1e-4, 1e-5), (pose, 1e-12)):
+        back, jac = forward_kinematics(CFG, legs, start, tol=1e-9, jacobian=True)
+        np.testing.assert_allclose(back, pose, atol=1e-8)
+        np.testing.assert_allclose(jac, leg_jacobian(CFG, pose), atol=atol)

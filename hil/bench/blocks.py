@@ -29,7 +29,6 @@ import numpy as np
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.bench.supervisor import SafetySupervisor
 from hil.errors import FmuStepError
-from hil.platform.kinematics import leg_jacobian
 from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
                          POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
 
@@ -372,7 +371,7 @@ class RemotePlatformBlock:
         p[_POSE] = est["pose"].tolist()
         p[_RATE] = est["rate"].tolist()
         p[_LEGS] = list(legs)
-        jac = leg_jacobian(self.platform_cfg, est["pose"])
+        jac = est["jacobian"]
         p[_LEG_VEL] = (jac @ est["rate"]).tolist()
         p[_LEG_ACC] = (jac @ est["accel"]).tolist()          # J̇·ṗ neglected: an estimate, documented
         p[PLAT_F] = est["f_head"].tolist()

@@ -271,6 +271,17 @@ def build(cfg: BenchConfig) -> Parts:
     return parts
 
 
+def feedback_period_s(realtime: bool, setpoint_period_s: float, status_period_s: float) -> float:
+    """The period of a remote platform's leg feedback, s: the sample period of its estimator.
+
+    Lock-stepped, the node answers every setpoint pair (``setpoint_period_s``); in real time it
+    reports on its own clock every ``node.status_period_s``. The estimator's filters are
+    discretised for this period: a wrong one scales the estimated rates by the ratio and the
+    accelerations by its square.
+    """
+    return float(status_period_s if realtime else setpoint_period_s)
+
+
 def graph(parts: Parts) -> list:
     """The blocks of one run, in data-flow order, as the master's blocks (``name``, period, step)."""
     from hil.cosim.master import FunctionBlock
@@ -314,7 +325,8 @@ def graph(parts: Parts) -> list:
                                                          p.remote).do_step))
     if p.remote:
         from hil.platform.estimation import LegFeedbackPlatform
-        remote = B.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, p.dt_s),
+        period_s = feedback_period_s(p.cfg.run.realtime, p.link_ticks * p.dt_s, p.node.params.status_period_s)
+        remote = B.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, period_s),
                                        p.platform_cfg, sup, p.link_ticks, not p.cfg.run.realtime,
                                        p.cfg.link.remote_timeout_s)
         out.append(FunctionBlock("remote_platform", 1, remote.do_step))

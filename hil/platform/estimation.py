@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 from hil.errors import KinematicsError
-from hil.platform.kinematics import PlatformConfig, forward_kinematics, head_motion
+from hil.platform.kinematics import PlatformConfig, forward_kinematics, head_motion, leg_jacobian
 
 
 def svf_matrices(bandwidth_hz: float, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -99,23 +99,49 @@ class PoseDifferentiator:
 class LegFeedbackPlatform:
     """The platform state the bench needs, estimated from measured leg lengths.
 
-    Forward kinematics (warm-started from the last pose) gives the pose; a
-    :class:`PoseDifferentiator` gives its rate and acceleration; :func:`hil.platform.kinematics.head_motion`
-    the specific force and angular velocity at the driver's head.
+    Forward kinematics gives the pose to 1e-9 m of leg length (10⁴ times finer than the
+    feedback's 10 µm resolution), warm-started from the last two poses extrapolated over one sample:
+    one Newton step where the last pose alone needs two or three, and the bench's remote loop pays
+    for every one. A :class:`PoseDifferentiator` gives its rate and acceleration;
+    :func:`hil.platform.kinematics.head_motion` the specific force and angular velocity at the
+    driver's head.
+
+    Parameters
+    ----------
+    cfg : PlatformConfig
+    dt_s : float
+        The period of the leg samples, s (a remote platform's feedback period, see
+        :func:`hil.bench.builder.feedback_period_s`).
+    bandwidth_hz : float
+        The differentiator's bandwidth, Hz.
     """
 
     def __init__(self, cfg: PlatformConfig, dt_s: float, bandwidth_hz: float = 25.0):
         self.cfg = cfg
+        self.dt_s = float(dt_s)
         self.diff = PoseDifferentiator(dt_s, bandwidth_hz)
         self.pose = np.zeros(6)
+        self._last = None              # the pose one sample earlier (None: no motion known yet)
+        self.jacobian = leg_jacobian(cfg, self.pose)
         self.fk_failures = 0
 
     def update(self, legs_m: np.ndarray) -> dict[str, np.ndarray]:
-        """Legs (6,) in; dict with ``pose``, ``rate``, ``accel`` (6,), ``f_head`` and ``omega_head`` (3,)."""
+        """Legs (6,) in; dict with ``pose``, ``rate``, ``accel`` (6,), ``f_head`` and ``omega_head`` (3,)
+        and ``jacobian``, the leg Jacobian (6, 6) at the pose (to the last Newton step, see
+        :func:`hil.platform.kinematics.forward_kinematics`)."""
+        last = self.pose
+        start = last if self._last is None else 2.0 * last - self._last
         try:
-            self.pose = forward_kinematics(self.cfg, legs_m, self.pose, tol=1e-10, max_iter=20)
+            self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, start, tol=1e-9, max_iter=20,
+                                                          jacobian=True)
         except KinematicsError:
-            self.fk_failures += 1        # hold the last pose; counted in the summary
+            try:                         # the extrapolated start failed: from the last pose itself
+                self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, last, tol=1e-9, max_iter=20,
+                                                              jacobian=True)
+            except KinematicsError:
+                self.fk_failures += 1    # hold the last pose; counted in the summary
+        self._last = last
         p, v, a = self.diff.update(self.pose)
         f, w = head_motion(self.cfg, p, v, a)
-        return {"pose": self.pose.copy(), "rate": v, "accel": a, "f_head": f, "omega_head": w}
+        return {"pose": self.pose.copy(), "rate": v, "accel": a, "f_head": f, "omega_head": w,
+                "jacobian": self.jacobian}

@@ -339,6 +339,19 @@ def _euler_rate_matrix_dot_times_rate(eta, eta_dot) -> np.ndarray:
                      -cf * dphi * dth - (sf * ct * dphi + cf * st * dth) * dpsi], -1)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (length 3), broadcasting the others: :func:`numpy.cross`'s
+    argument handling costs ~10 µs a call on the small arrays of one pose, three times the
+    arithmetic; the bench's remote-platform estimate calls it every feedback sample."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 # ---- inverse kinematics and Jacobian ----------------------------------------------------------
 
 def _legs(cfg: PlatformConfig, pose: np.ndarray):
@@ -500,10 +513,10 @@ def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
     v, R = _legs(cfg, p)
     u = v / np.linalg.norm(v, axis=-1, keepdims=True)
     if p.ndim == 1:                                                     # fast path: one pose
-        c = np.cross(cfg.platform_joints_m, u @ R)
+        c = _cross(cfg.platform_joints_m, u @ R)
         return np.concatenate([u, c @ euler_rate_matrix(float(p[3]), float(p[4]))], axis=-1)
     u_S = np.einsum("...kj,...ik->...ij", R, u)            # R^T u_i
-    c = np.cross(cfg.platform_joints_m, u_S)                # p_i x R^T u_i  (S coordinates)
+    c = _cross(cfg.platform_joints_m, u_S)                # p_i x R^T u_i  (S coordinates)
     E = euler_rate_matrix(p[..., 3], p[..., 4])
     return np.concatenate([u, np.einsum("...ik,...kj->...ij", c, E)], axis=-1)
 
@@ -511,7 +524,7 @@ def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
 # ---- forward kinematics ---------------------------------------------------------------------
 
 def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12,
-                       max_iter: int = 50) -> np.ndarray:
+                       max_iter: int = 50, *, jacobian: bool = False):
     """Pose from six leg lengths by Newton–Raphson with the analytic Jacobian.
 
     Parameters
@@ -524,11 +537,17 @@ def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12
         Convergence when every leg-length residual is ``<= tol`` m.
     max_iter : int
         Newton iterations before giving up.
+    jacobian : bool
+        Also return the leg Jacobian of the last Newton iterate, one Newton step from the returned
+        pose (a step whose result met ``tol``: at most ~1e-4 in pose for ``tol`` = 1e-9, ~1e-5 for
+        a warm start tracking a moving platform; ``J`` changes by about as much, relatively), or
+        at the pose itself when ``pose0`` needed no step: for a caller that needs ``J`` near the
+        pose too (leg velocities from pose rates) without one more evaluation.
 
     Returns
     -------
     ndarray (6,)
-        Pose (x, y, z, roll, pitch, yaw), m and rad.
+        Pose (x, y, z, roll, pitch, yaw), m and rad; ``(pose, J (6, 6))`` with ``jacobian``.
 
     Raises
     ------
@@ -540,17 +559,22 @@ def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12
         raise KinematicsError(f"legs: expected shape (6,), found {lg.shape}")
     if not np.all(np.isfinite(lg)):
         raise KinematicsError(f"legs are not finite: {lg.tolist()}")
-    for i, ln in enumerate(lg, 1):
-        if not cfg.len_min_m <= ln <= cfg.len_max_m:
-            raise KinematicsError(f"leg {i} length {ln:.6f} m is outside the stroke "
-                                  f"[{cfg.len_min_m}, {cfg.len_max_m}] m")
+    if lg.min() < cfg.len_min_m or lg.max() > cfg.len_max_m:
+        for i, ln in enumerate(lg, 1):
+            if not cfg.len_min_m <= ln <= cfg.len_max_m:
+                raise KinematicsError(f"leg {i} length {ln:.6f} m is outside the stroke "
+                                      f"[{cfg.len_min_m}, {cfg.len_max_m}] m")
     p = np.zeros(6) if pose0 is None else np.array(pose0, dtype=float).reshape(6)
+    jac = None
     for _ in range(max_iter + 1):
-        r = inverse_kinematics(cfg, p) - lg
-        if np.max(np.abs(r)) <= tol:
-            return p
+        r = _leg_lengths_one(cfg, p) - lg
+        if np.abs(r).max() <= tol:
+            if not jacobian:
+                return p
+            return p, (leg_jacobian(cfg, p) if jac is None else jac)
+        jac = leg_jacobian(cfg, p)
         try:
-            dp = np.linalg.solve(leg_jacobian(cfg, p), r)
+            dp = np.linalg.solve(jac, r)
         except np.linalg.LinAlgError:
             raise KinematicsError(f"forward kinematics: singular leg Jacobian at pose {_fmt(p)}") from None
         step = np.max(np.abs(dp))
@@ -593,8 +617,12 @@ def head_motion(cfg: PlatformConfig, pose, pose_rate, pose_accel,
     E = euler_rate_matrix(p[..., 3], p[..., 4])
     w = np.einsum("...ij,...j->...i", E, dp[..., 3:])
     wdot = np.einsum("...ij,...j->...i", E, ddp[..., 3:]) + _euler_rate_matrix_dot_times_rate(p[..., 3:], dp[..., 3:])
-    r = np.broadcast_to(np.array([0.0, 0.0, -cfg.head_height_m]), w.shape)
-    acc = (np.einsum("...ij,...j->...i", L, ddp[..., :3]) + np.cross(wdot, r)
-           + np.cross(w, np.cross(w, r)))
+    # ω̇ × r + ω × (ω × r) with r = (0, 0, -h), written out: h (-ω̇_y - ω_x ω_z, ω̇_x - ω_y ω_z, ω_x² + ω_y²)
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    lever = np.empty(w.shape)
+    lever[..., 0] = -wdot[..., 1] - wx * wz
+    lever[..., 1] = wdot[..., 0] - wy * wz
+    lever[..., 2] = wx * wx + wy * wy
+    acc = np.einsum("...ij,...j->...i", L, ddp[..., :3]) + cfg.head_height_m * lever
     g_S = g_mps2 * L[..., :, 2]
     return acc - g_S, w
