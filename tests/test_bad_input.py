@@ -56,6 +56,7 @@ CASES = [
     ("unknown table", lambda f: ["--set", "cuing.algorithm=mpc"], ["cuing", "did you mean 'cueing'"]),
     ("wrong type", lambda f: ["--set", "link.bitrate=fast"], ["link.bitrate", "expected an integer", "fast"]),
     ("out of range", lambda f: ["--set", "run.dt_s=0.5"], ["run.dt_s", "expected <= 0.01", "0.5"]),
+    ("spin longer than a tick", lambda f: ["--set", "run.spin_s=0.002"], ["run.spin_s", "expected <= 0.001", "0.002"]),
     ("not a multiple", lambda f: ["--set", "link.setpoint_rate_hz=300"], ["setpoint_rate_hz", "whole"]),
     ("bad node key", lambda f: ["--set", "node.watchdog=0.1"], ["node.watchdog", "did you mean 'watchdog_s'"]),
     ("bad MPC weight", lambda f: ["--set", "cueing.mpc.no_such_weight=1"], ["cueing.mpc.no_such_weight"]),

@@ -304,7 +304,23 @@ def test_realtime_overruns_are_counted_by_cause_and_blamed_on_the_block_that_ran
     assert sum(c.overrun_causes.values()) == c.overruns
     assert c.jitter_p50_us <= c.jitter_p99_us <= c.jitter_p999_us <= c.jitter_max_us
     s = r.summary()["clock"]
-    assert set(s) >= {"overrun_causes", "overrun_blocks", "jitter_p999_us", "process"}
+    assert set(s) >= {"overrun_causes", "overrun_blocks", "jitter_p999_us", "process", "steal_s"}
+    assert all(v >= 0 for v in s["steal_s"].values())
+
+
+def test_vm_steal_time_is_read_from_the_steal_column_of_proc_stat(tmp_path):
+    import os
+
+    from hil.cosim.realtime import cpu_steal_s
+
+    stat = tmp_path / "stat"
+    stat.write_text("cpu  100 0 50 9000 10 0 5 300 0 0\ncpu0 60 0 20 4500 5 0 3 120 0 0\n"
+                    "cpu1 40 0 30 4500 5 0 2 180 0 0\nintr 12345\n")
+    hz = os.sysconf("SC_CLK_TCK")
+    assert cpu_steal_s(None, str(stat)) == 300 / hz
+    assert cpu_steal_s(1, str(stat)) == 180 / hz
+    assert cpu_steal_s(7, str(stat)) is None                     # no such core
+    assert cpu_steal_s(0, str(tmp_path / "missing")) is None     # no /proc/stat (not Linux)
 
 
 def test_realtime_on_start_gets_the_first_deadline_and_process_setup_is_restored():

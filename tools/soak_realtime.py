@@ -18,7 +18,7 @@ or real hardware" documents; the bench runs with ``platform.fmu = "remote"``.
 The JSON (one mode: this object; both: ``{"in_process": ..., "remote_node": ...}``)::
 
     {"ticks", "deadline_misses", "jitter_us": {"p50", "p99", "p999", "max"}, "late_plans",
-     "platform_node": {"final_state", "faults"}, "overrun_causes", "status", "reason",
+     "platform_node": {"final_state", "faults"}, "overrun_causes", "vm_steal_s", "status", "reason",
      "load_avg_1min": [before, after], "run_dir"}
 
 The run folders are kept under ``--out`` (default: a temporary folder, deleted).
@@ -79,6 +79,7 @@ def result(summary: dict, run_dir: Path, load: list[float]) -> dict:
             "late_plans": rt.get("late_plans"),
             "platform_node": {"final_state": node.get("final_state"), "faults": node.get("faults", [])},
             "overrun_causes": rt.get("overrun_causes"), "overrun_blocks": rt.get("overrun_blocks"),
+            "vm_steal_s": rt.get("vm_steal_s"),
             "process": {"loop": rt.get("process"), "cueing": (summary.get("cueing") or {}).get("worker")},
             "status": summary.get("status"), "reason": summary.get("reason"),
             "solve_ms": (summary.get("cueing") or {}).get("solve_ms"),
@@ -145,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
               f"({r['overrun_causes']}), jitter p50/p99/p99.9/max {fmt(j['p50'])}/{fmt(j['p99'])}/"
               f"{fmt(j['p999'])}/{fmt(j['max'])} us, {r['late_plans']} late plans, node "
               f"{r['platform_node']['final_state']} faults {r['platform_node']['faults']}, "
-              f"load {r['load_avg_1min'][0]:.2f} -> {r['load_avg_1min'][1]:.2f}")
+              f"load {r['load_avg_1min'][0]:.2f} -> {r['load_avg_1min'][1]:.2f}, VM steal (s) {r['vm_steal_s']}")
     if args.json:
         doc = results[modes[0]] if len(modes) == 1 else {"in_process": results["local"],
                                                          "remote_node": results["remote"]}

@@ -199,7 +199,8 @@ class Bench:
             return AsFastAsPossible()
         link = p.bench_link
         prio = cfg.run.realtime_priority
-        return RealTime(overrun=cfg.run.overrun_policy, cpu=p.cores[0], fifo_priority=prio if prio > 0 else None,
+        return RealTime(overrun=cfg.run.overrun_policy, spin_s=cfg.run.spin_s, cpu=p.cores[0],
+                        fifo_priority=prio if prio > 0 else None,
                         lock_memory=cfg.run.lock_memory, on_start=link.use_wall_clock)
 
     def _write_mf4(self, run_dir: Path, recorder: TraceRecorder) -> None:

@@ -144,4 +144,4 @@ def realtime_summary(master: dict, cueing: dict | None = None) -> dict[str, Any]
             "late_plans": cueing.get("late_plans", 0), "cueing_process": cueing.get("process"),
             "jitter_p50_us": clock["jitter_p50_us"], "jitter_p99_us": clock["jitter_p99_us"],
             "jitter_p999_us": clock.get("jitter_p999_us"), "jitter_max_us": clock["jitter_max_us"],
-            "process": clock.get("process", {})}
+            "process": clock.get("process", {}), "vm_steal_s": clock.get("steal_s", {})}

@@ -89,7 +89,9 @@ def print_run(run_dir: Path, summary: dict) -> None:
         print(f"real time: {rt.get('deadline_misses')} deadline misses (policy {rt.get('policy')}"
               + (f"; {causes}" if causes else "") + f"), late plans {rt.get('late_plans', 0)}, "
               f"jitter p50 {_num(rt.get('jitter_p50_us'), '.0f')} us, p99 {_num(rt.get('jitter_p99_us'), '.0f')} us, "
-              f"p99.9 {_num(rt.get('jitter_p999_us'), '.0f')} us, max {_num(rt.get('jitter_max_us'), '.0f')} us")
+              f"p99.9 {_num(rt.get('jitter_p999_us'), '.0f')} us, max {_num(rt.get('jitter_max_us'), '.0f')} us"
+              + (f", VM steal {1e3 * rt['vm_steal_s']['all']:.0f} ms" if (rt.get("vm_steal_s") or {}).get("all")
+                 is not None else ""))
     cue, link = summary.get("cueing") or {}, summary.get("link") or {}
     if m and "error" not in m:
         fc = (m.get("false_cue_s") or {}).get("total")

@@ -46,6 +46,10 @@ class RunParams:
     realtime_priority: int = 50
     #: Real time: ``mlockall`` the loop's and the worker's memory during the run.
     lock_memory: bool = True
+    #: Real time: the loop sleeps until this long before each tick's deadline, then spins to it, s
+    #: (``docs/realtime.md``: a longer spin tolerates later OS wake-ups; at least 5 % of each
+    #: period must stay asleep, or the kernel's SCHED_FIFO throttling stalls the loop 50 ms a second).
+    spin_s: float = 0.0002
     #: Folder under which each run gets its own folder (``--out`` overrides the whole path).
     runs_dir: str = "runs"
     #: Snapshot each FMU's state before every step so that a real ``Discard`` can be rolled back
@@ -59,6 +63,7 @@ class RunParams:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
         check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
         check_range("realtime_priority", self.realtime_priority, 0, 99)
+        check_range("spin_s", self.spin_s, 0.0, self.dt_s, unit="s")
         check_range("record_period_s", self.record_period_s, self.dt_s, 1.0, unit="s")
         _check_multiple("record_period_s", self.record_period_s, self.dt_s)
         check_range("perception_period_s", self.perception_period_s, self.dt_s, 0.05, unit="s")

@@ -230,6 +230,10 @@ class ClockStats:
         Time spent sleeping/spinning to deadlines, s.
     process : dict
         The real-time treatment the OS granted the loop (:meth:`hil.cosim.realtime.Grant.to_dict`).
+    steal_s : dict
+        Time the hypervisor took from the virtual CPUs during the run, s (``/proc/stat``'s steal,
+        :func:`hil.cosim.realtime.cpu_steal_s`): ``"loop_cpu"`` from the loop's core (when it is
+        pinned), ``"all"`` from all cores together; empty where the OS does not report it.
     """
 
     kind: str = "as_fast_as_possible"
@@ -244,6 +248,7 @@ class ClockStats:
     jitter_max_us: float = math.nan
     wait_s: float = 0.0
     process: dict = field(default_factory=dict)
+    steal_s: dict = field(default_factory=dict)
 
 
 class Clock(Protocol):
@@ -343,6 +348,8 @@ class RealTime:
         if self.cpu is not None or self.fifo_priority is not None or self.lock_memory:
             from hil.cosim.realtime import claim
             self._grant = claim(self.cpu, self.fifo_priority, self.lock_memory, who="1 kHz loop")
+        from hil.cosim.realtime import cpu_steal_s
+        self._steal0 = {"loop_cpu": cpu_steal_s(self.cpu) if self.cpu is not None else None, "all": cpu_steal_s()}
         if self.gc_off:
             self._gc_was_enabled = gc.isenabled()
             gc.collect()
@@ -402,9 +409,15 @@ class RealTime:
             process = self._grant.to_dict()
             self._grant.restore()
             self._grant = None
+        from hil.cosim.realtime import cpu_steal_s
+        steal = {}
+        for key, before in self._steal0.items():
+            after = cpu_steal_s(self.cpu) if key == "loop_cpu" else cpu_steal_s()
+            if before is not None and after is not None:
+                steal[key] = after - before
         stats = ClockStats(kind="real_time", policy=self.overrun, overruns=self._overruns,
                            overrun_ticks=list(self._overrun_ticks), overrun_causes=dict(self._causes),
-                           wait_s=self._wait_ns * 1e-9, process=process)
+                           wait_s=self._wait_ns * 1e-9, process=process, steal_s=steal)
         if self._late_ns:
             import numpy as np
             late_us = np.asarray(self._late_ns, dtype=float) * 1e-3
@@ -491,7 +504,8 @@ class RunResult:
                       "overrun_ticks": c.overrun_ticks, "overrun_causes": dict(c.overrun_causes),
                       "overrun_blocks": dict(c.overrun_blocks), "jitter_p50_us": c.jitter_p50_us,
                       "jitter_p99_us": c.jitter_p99_us, "jitter_p999_us": c.jitter_p999_us,
-                      "jitter_max_us": c.jitter_max_us, "wait_s": c.wait_s, "process": dict(c.process)},
+                      "jitter_max_us": c.jitter_max_us, "wait_s": c.wait_s, "process": dict(c.process),
+                      "steal_s": dict(c.steal_s)},
             "block_costs": {n: {"total_s": b.total_s, "calls": b.calls, "mean_us": b.mean_us}
                             for n, b in self.block_costs.items()},
         }

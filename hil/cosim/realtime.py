@@ -32,7 +32,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Grant", "claim", "split_cores"]
+__all__ = ["Grant", "claim", "cpu_steal_s", "split_cores"]
 
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
@@ -44,6 +44,25 @@ def _say_once(message: str) -> None:
     if message not in _PRINTED:
         _PRINTED.add(message)
         print(f"hil real time: {message}", file=sys.stderr, flush=True)
+
+
+def cpu_steal_s(cpu: int | None = None, stat_path: str = "/proc/stat") -> float | None:
+    """Time the hypervisor has taken from ``cpu`` (None: all cores together) since boot, s.
+
+    The ``steal`` column of ``/proc/stat`` (Linux, in ``USER_HZ`` ticks): time a virtual CPU
+    was ready to run but the host ran something else. The difference over a run says how much
+    of it the VM did not get, whatever the loop did. None where ``/proc/stat`` has no such row.
+    """
+    name = "cpu" if cpu is None else f"cpu{int(cpu)}"
+    try:
+        with open(stat_path, encoding="ascii") as fh:
+            for line in fh:
+                fields = line.split()
+                if fields and fields[0] == name and len(fields) > 8:
+                    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return None
+    return None
 
 
 def split_cores() -> tuple[int | None, int | None]:
