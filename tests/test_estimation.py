@@ -91,3 +91,45 @@ def test_the_remote_platform_estimator_samples_at_the_feedback_period():
         finally:
             for close in reversed(parts.closers):
                 close()
+
+
+def test_real_time_remote_platform_splits_each_estimate_over_two_ticks():
+    """In real time the remote platform block locates a feedback sample's pose in the tick it
+    arrives and publishes rate, acceleration and head motion in the next tick: the values of one
+    whole update of the same sample, one tick later."""
+    from hil.bench.blocks import RemotePlatformBlock
+    from hil.bench.state import PLAT_F, PLAT_OMEGA, BenchState
+    from hil.bench.supervisor import SafetySupervisor
+    from hil.can import LinkCodec
+    from hil.signals import LEG_LEN, PLATFORM_OUT, POSE, POSE_RATE
+
+    cfg = load_platform()
+    codec = LinkCodec(cfg.neutral_leg_len_m)
+
+    class Link:
+        frames: list = []
+
+        def drain(self, t_s=None):
+            out, self.frames = self.frames, []
+            return out
+
+    link, state = Link(), BenchState()
+    block = RemotePlatformBlock(state, link, codec, LegFeedbackPlatform(cfg, 0.01), cfg, SafetySupervisor(state),
+                                10, False, 1.0)
+    ref = LegFeedbackPlatform(cfg, 0.01)
+    ref.update(np.asarray(cfg.neutral_leg_len_m, float))          # the block's own first sample
+    pose_i, rate_i = PLATFORM_OUT.slice(POSE), PLATFORM_OUT.slice(POSE_RATE)
+    for k in range(1, 6):
+        pose = np.array([0.0, 0.0, 0.01 * k, 0.0, 0.002 * k, 0.0])
+        link.frames = codec.encode_feedback(inverse_kinematics(cfg, pose), k)
+        before = list(state.plat)
+        block.do_step(10 * k, 0.01 * k, 0.001)
+        assert state.plat == before                     # located only: nothing published yet
+        block.do_step(10 * k + 1, 0.01 * k + 0.001, 0.001)
+        legs = np.array(state.plat[PLATFORM_OUT.slice(LEG_LEN)])
+        want = ref.update(legs)
+        np.testing.assert_array_equal(state.plat[pose_i], want["pose"])
+        np.testing.assert_array_equal(state.plat[rate_i], want["rate"])
+        np.testing.assert_array_equal(state.plat[PLAT_F], want["f_head"])
+        np.testing.assert_array_equal(state.plat[PLAT_OMEGA], want["omega_head"])
+        assert np.max(np.abs(want["pose"] - pose)) < 1e-4          # 10 µm legs

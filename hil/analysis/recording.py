@@ -144,6 +144,13 @@ class TraceRecorder(Observer):
         if not overwrite:
             self._refuse_existing()
 
+    def commit_memory(self) -> None:
+        """Write every page of the preallocated block now, so no first write into a fresh page
+        falls inside a tick: numpy asks for transparent huge pages for large arrays, and the
+        kernel zeroes a 2 MiB page at the first write into it, over 1 ms inside the tick that
+        does it (every ~35 s of a 75-column trace at 100 Hz; a real-time run calls this)."""
+        self._block.fill(0.0)
+
     @property
     def written(self) -> int:
         """Rows written to the file so far (their derived columns are filled)."""

@@ -153,6 +153,9 @@ class Bench:
             flush = {"flush_every": capacity + 1} if cfg.run.realtime else {}
             recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks, capacity=capacity,
                                      derive=felt_deriver(names, head, p.rec_ticks), **flush)
+            if cfg.run.realtime:               # no page faults inside the ticks
+                head.commit_memory()
+                recorder.commit_memory()
             ex.add_observer(head)              # before the recorder: it reads the samples
             ex.add_observer(recorder)
             if self.live:

@@ -349,7 +349,11 @@ class PlatformBlock:
 class RemotePlatformBlock:
     """The platform on the far side of the bus: status and leg feedback frames in, estimates out.
 
-    Lock-step (not real time): at every setpoint tick it waits for that tick's feedback.
+    Lock-step (not real time): at every setpoint tick it waits for that tick's feedback, and the
+    estimate of a feedback sample is made in the tick it arrives. In real time the estimate is
+    split over two ticks (:meth:`LegFeedbackPlatform.locate` in the tick the sample arrives,
+    :meth:`~LegFeedbackPlatform.estimate` in the next): half of its ~0.3-0.6 ms each, so the tick
+    holds its budget, and the platform signals are one tick (1 ms) later than the sample.
     """
 
     FAULT_NAMES = ("Crc", "Counter", "Watchdog", "Limit", "Estop")
@@ -362,6 +366,7 @@ class RemotePlatformBlock:
         self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
         self.rejected = 0
         self._half: list = [None, None]
+        self._located = None            # real time: legs whose pose is located, estimate next tick
         neutral = np.asarray(platform_cfg.neutral_leg_len_m, float)
         self.fill(feedback_platform.update(neutral), neutral)
 
@@ -383,6 +388,9 @@ class RemotePlatformBlock:
             frames = self.link.recv_until(codec.feedback_ids[1], self.timeout_s, t_s)
         else:
             frames = self.link.drain(t_s)
+        if self._located is not None:
+            self.fill(self.fb.estimate(), self._located)
+            self._located = None
         for msg in frames:
             fid = msg.arbitration_id
             if fid in codec.feedback_ids and len(msg.data) == 8:
@@ -394,8 +402,14 @@ class RemotePlatformBlock:
                 a, b = self._half
                 if a is not None and b is not None and a[0] == b[0]:
                     measured = np.array(a[1] + b[1])
-                    self.fill(self.fb.update(measured), measured.tolist())
                     self._half = [None, None]
+                    if self.lockstep:
+                        self.fill(self.fb.update(measured), measured.tolist())
+                        continue
+                    if self._located is not None:      # two samples in one tick: the first in full
+                        self.fill(self.fb.estimate(), self._located)
+                    self.fb.locate(measured)
+                    self._located = measured.tolist()
             elif fid == codec.status_id:
                 d = codec.decode(msg)
                 if d is None or not d.ok:

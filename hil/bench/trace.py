@@ -96,6 +96,12 @@ class HeadSamples(Observer):
         self._h = slice(VEH_F.start, VEH_OMEGA.stop)
         self._p = slice(PLAT_F.start, PLAT_OMEGA.stop)
 
+    def commit_memory(self) -> None:
+        """Write every page of the sample blocks now (see
+        :meth:`hil.analysis.recording.TraceRecorder.commit_memory`)."""
+        self.head.fill(0.0)
+        self.felt.fill(0.0)
+
     def _sample(self) -> None:
         if self.n == self.head.shape[0]:
             self.head = np.concatenate([self.head, np.zeros_like(self.head)])

@@ -96,11 +96,16 @@ class PoseDifferentiator:
         return self.q[0].copy(), self.q[1].copy(), self.q[2].copy()
 
 
+#: Leg-length tolerance of the estimator's forward kinematics, m: a thousandth of the feedback's
+#: 10 µm resolution, so the pose is as exact as the legs; one Newton step from the extrapolated
+#: start meets it almost always (1e-9 needed a second step on 20-40 % of the samples).
+FK_TOL_M = 1e-8
+
+
 class LegFeedbackPlatform:
     """The platform state the bench needs, estimated from measured leg lengths.
 
-    Forward kinematics gives the pose to 1e-9 m of leg length (10⁴ times finer than the
-    feedback's 10 µm resolution), warm-started from the last two poses extrapolated over one sample:
+    Forward kinematics gives the pose to :data:`FK_TOL_M` of leg length, warm-started from the last two poses extrapolated over one sample:
     one Newton step where the last pose alone needs two or three, and the bench's remote loop pays
     for every one. A :class:`PoseDifferentiator` gives its rate and acceleration;
     :func:`hil.platform.kinematics.head_motion` the specific force and angular velocity at the
@@ -128,19 +133,29 @@ class LegFeedbackPlatform:
     def update(self, legs_m: np.ndarray) -> dict[str, np.ndarray]:
         """Legs (6,) in; dict with ``pose``, ``rate``, ``accel`` (6,), ``f_head`` and ``omega_head`` (3,)
         and ``jacobian``, the leg Jacobian (6, 6) at the pose (to the last Newton step, see
-        :func:`hil.platform.kinematics.forward_kinematics`)."""
+        :func:`hil.platform.kinematics.forward_kinematics`): :meth:`locate` then :meth:`estimate`."""
+        self.locate(legs_m)
+        return self.estimate()
+
+    def locate(self, legs_m: np.ndarray) -> None:
+        """The first half of :meth:`update`: the pose of the legs (forward kinematics). A real-time
+        loop may run the second half, :meth:`estimate`, in its next tick (half the work each)."""
         last = self.pose
         start = last if self._last is None else 2.0 * last - self._last
         try:
-            self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, start, tol=1e-9, max_iter=20,
+            self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, start, tol=FK_TOL_M, max_iter=20,
                                                           jacobian=True)
         except KinematicsError:
             try:                         # the extrapolated start failed: from the last pose itself
-                self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, last, tol=1e-9, max_iter=20,
+                self.pose, self.jacobian = forward_kinematics(self.cfg, legs_m, last, tol=FK_TOL_M, max_iter=20,
                                                               jacobian=True)
             except KinematicsError:
                 self.fk_failures += 1    # hold the last pose; counted in the summary
         self._last = last
+
+    def estimate(self) -> dict[str, np.ndarray]:
+        """The second half of :meth:`update`: rate, acceleration and head motion of the pose
+        :meth:`locate` found (once per located sample)."""
         p, v, a = self.diff.update(self.pose)
         f, w = head_motion(self.cfg, p, v, a)
         return {"pose": self.pose.copy(), "rate": v, "accel": a, "f_head": f, "omega_head": w,
