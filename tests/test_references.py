@@ -288,3 +288,36 @@ def test_decay_reference_in_the_mpc_equals_the_stage_by_stage_prediction():
     one_product = (algo.ref_model.outputs_held(level)
                    + (algo._decay_gamma @ (u0 - level)).reshape(-1, 6))
     np.testing.assert_allclose(one_product, algo.ref_model.outputs(u), rtol=1e-12, atol=1e-14)
+
+
+def test_road_preview_brakes_for_a_stop_line_ahead_waits_and_drives_off():
+    """The road ahead includes its stops: the look-ahead brakes the point mass at the driver's
+    stop deceleration to stand at the line, holds it for the dwell and drives off on the launch
+    ramp, with the driver's own speed plan (copied: the driver's state is left as it was)."""
+    import copy
+
+    from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
+    from hil.scenario.lookahead import road_preview
+
+    params = DriverParams()
+    path = Path(np.linspace(0.0, 400.0, 401), np.zeros(401))
+    profile = SpeedProfile((0.0,), (10.0,), stops=((60.0, 1.0),))
+    driver = PathFollowingDriver(path, profile, params, initial_speed_mps=10.0)
+    before = copy.copy(driver.speed_plan.__dict__)
+    dt = 0.01
+    out = road_preview(path, profile, 30.0, 10.0, 800, dt, driver=params, plan=driver.speed_plan, t_s=0.0)
+    assert driver.speed_plan.__dict__ == before
+    fx = np.array([m.specific_force_mps2[0] for m in out])
+    v = np.array([m.velocity_mps[0] for m in out])
+    s = 30.0 + np.cumsum(v) * dt
+    stand = np.flatnonzero(v == 0.0)
+    assert stand.size > 0
+    k0 = stand[0]
+    assert 55.0 < s[k0] <= 60.5                                  # stands at the line
+    assert fx[:k0].min() == pytest.approx(-params.stop_decel_mps2, abs=0.6)
+    drive_off = k0 + np.flatnonzero(v[k0:] > 0.0)[0]
+    assert (drive_off - k0) * dt == pytest.approx(1.0, abs=0.05)   # the dwell
+    assert fx[drive_off + 20] == pytest.approx(params.launch_accel_mps2, abs=0.3)
+    # without the stop (the former constant-speed look-ahead) nothing of this is predicted
+    free = road_preview(path, SpeedProfile((0.0,), (10.0,)), 30.0, 10.0, 800, dt, driver=params)
+    assert max(abs(m.specific_force_mps2[0]) for m in free) < 1e-9

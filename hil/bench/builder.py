@@ -314,7 +314,8 @@ def graph(parts: Parts) -> list:
             """The look-ahead of this cueing period: the scenario's, never the vehicle model's future."""
             if need == "road":
                 return _cueing.scenario_preview(p.algorithm, p.scenario, t_s,
-                                                s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]))
+                                                s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]),
+                                                driver=path_driver)
             return p.future.preview(t_s, n_preview)      # telemetry, or open loop run ahead
         preview = look_ahead
     cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,

@@ -127,12 +127,13 @@ def check_preview(algorithm: CueingAlgorithm, source: Any) -> None:
 
 
 def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,
-                     s_m: float | None = None, speed_mps: float | None = None) -> list | None:
+                     s_m: float | None = None, speed_mps: float | None = None, driver: Any = None) -> list | None:
     """The ``preview`` argument of ``algorithm.step`` for the cueing period starting at ``t_s``.
 
     ``"motion"``: the scenario's true future (``scenario.preview``, telemetry); ``"road"``: the
     road look-ahead from the vehicle's current arc length ``s_m`` on the path (the path driver's
-    ``s_m``) and forward speed ``speed_mps`` (``scenario.road_preview``); otherwise None. Call
+    ``s_m``) and forward speed ``speed_mps``, with the path driver's speed plan (``driver``,
+    ``scenario.road_preview``); otherwise None. Call
     :func:`check_preview` once before the run.
     """
     need = getattr(algorithm, "preview_needs", None)
@@ -143,5 +144,5 @@ def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,
     if need == "road":
         if s_m is None or speed_mps is None:
             raise ValueError("scenario_preview: the road look-ahead needs s_m and speed_mps")
-        return scenario.road_preview(s_m, speed_mps, n, dt)
+        return scenario.road_preview(s_m, speed_mps, n, dt, t_s=t_s, driver=driver)
     return None

@@ -270,6 +270,54 @@ def _rate_limit(target: float, current: float, rate: float, dt: float) -> float:
     return current + min(max(target - current, -step), step)
 
 
+class SpeedPlan:
+    """The driver's speed reference along the path (:meth:`reference`), with the state it keeps.
+
+    The profile's speed, capped on approach to the next stop so the vehicle brakes to stand
+    still at its line at ``stop_decel_mps2`` (``v = sqrt(2 a gap)``); standing there for the
+    stop's dwell; then driving off on a time ramp at ``launch_accel_mps2`` (as from the initial
+    speed at the start). Its state is which stop is next, since when the vehicle stands and the
+    ramp's start: a copy (:func:`copy.copy`) advanced on predicted speeds predicts the reference
+    ahead (:func:`hil.scenario.lookahead.road_preview`) without touching the driver's own.
+    """
+
+    def __init__(self, profile: SpeedProfile, params: DriverParams, initial_speed_mps: float = 0.0):
+        self.profile, self.params = profile, params
+        self.stop_index = 0
+        self.stopped_since: float | None = None
+        self.launch_t, self.launch_v = 0.0, float(initial_speed_mps)
+
+    def reference(self, t: float, s: float, v: float) -> tuple[float, float]:
+        """(v_ref m/s, a_ref m/s^2) at time ``t`` and arc length ``s`` for the speed ``v``."""
+        p = self.params
+        v_prof = self.profile.at(s)
+        # feed-forward acceleration along the profile: a = v dv/ds
+        ds = max(v, 1.0) * 0.1
+        a_ref = v_prof * (self.profile.at(s + ds) - v_prof) / ds
+        v_ramp = self.launch_v + p.launch_accel_mps2 * (t - self.launch_t)
+        if v_ramp < v_prof:
+            v_prof, a_ref = v_ramp, p.launch_accel_mps2
+        stops = self.profile.stops
+        if self.stop_index < len(stops):
+            s_stop, dwell = stops[self.stop_index]
+            if self.stopped_since is not None:
+                if t - self.stopped_since >= dwell:
+                    self.stop_index += 1
+                    self.stopped_since = None
+                    self.launch_t, self.launch_v = t, 0.0
+                    return 0.0, p.launch_accel_mps2
+                return 0.0, 0.0
+            a_dec = p.stop_decel_mps2
+            gap = s_stop - s
+            v_stop = math.sqrt(2.0 * a_dec * max(gap, 0.0))
+            if v_stop < v_prof:
+                v_prof, a_ref = v_stop, -a_dec
+            if v < p.stopped_speed_mps and gap < 5.0:
+                self.stopped_since = t
+                return 0.0, 0.0
+        return v_prof, a_ref
+
+
 class PathFollowingDriver:
     """Closed-loop driver: follows ``path`` at the speeds of ``profile``.
 
@@ -301,45 +349,18 @@ class PathFollowingDriver:
         self._throttle = 0.0
         self._brake = 0.0
         self._integral = 0.0
-        self._stop_index = 0
-        self._stopped_since: float | None = None
-        self._launch_t = 0.0
-        self._launch_v = self.initial_speed_mps
+        #: The speed reference and its state (stops, launch ramp): :class:`SpeedPlan`.
+        self.speed_plan = SpeedPlan(self.profile, self.params, self.initial_speed_mps)
         self._s_rear: float | None = None
         self.s_m = 0.0
         self.lateral_error_m = 0.0
         self.speed_ref_mps = 0.0
 
-    # -- speed reference ---------------------------------------------------------------------
-    def _speed_reference(self, t: float, s: float, v: float) -> tuple[float, float]:
-        """(v_ref, a_ref) at time t and arc length s."""
-        p = self.params
-        v_prof = self.profile.at(s)
-        # feed-forward acceleration along the profile: a = v dv/ds
-        ds = max(v, 1.0) * 0.1
-        a_ref = v_prof * (self.profile.at(s + ds) - v_prof) / ds
-        v_ramp = self._launch_v + p.launch_accel_mps2 * (t - self._launch_t)
-        if v_ramp < v_prof:
-            v_prof, a_ref = v_ramp, p.launch_accel_mps2
-        stops = self.profile.stops
-        if self._stop_index < len(stops):
-            s_stop, dwell = stops[self._stop_index]
-            if self._stopped_since is not None:
-                if t - self._stopped_since >= dwell:
-                    self._stop_index += 1
-                    self._stopped_since = None
-                    self._launch_t, self._launch_v = t, 0.0
-                    return 0.0, p.launch_accel_mps2
-                return 0.0, 0.0
-            a_dec = p.stop_decel_mps2
-            gap = s_stop - s
-            v_stop = math.sqrt(2.0 * a_dec * max(gap, 0.0))
-            if v_stop < v_prof:
-                v_prof, a_ref = v_stop, -a_dec
-            if v < p.stopped_speed_mps and gap < 5.0:
-                self._stopped_since = t
-                return 0.0, 0.0
-        return v_prof, a_ref
+    @property
+    def speed_integral_mps2(self) -> float:
+        """The speed controller's integral term now, m/s^2 (what its demand carries beyond the
+        reference's feed-forward and the proportional part)."""
+        return self._integral
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, t_s: float, state: Mapping[str, float]) -> tuple[float, float, float]:
@@ -391,7 +412,7 @@ class PathFollowingDriver:
         self._sw = _rate_limit(sw_target, self._sw, p.steering_wheel_rate_max_radps, dt)
 
         # longitudinal: PI on speed with acceleration and resistance feed-forward
-        v_ref, a_ref = self._speed_reference(t_s, self.s_m, v)
+        v_ref, a_ref = self.speed_plan.reference(t_s, self.s_m, v)
         self.speed_ref_mps = v_ref
         err = v_ref - v
         if v_ref <= 0.0 and v < max(p.stopped_speed_mps, 0.5):

@@ -5,9 +5,12 @@ curvature and the planned speed profile. :func:`road_preview` turns them into a 
 vehicle motion over the next seconds, a point mass on the path at the planned speed, without the
 vehicle model (its future is not known to anyone but the simulation):
 
-* arc length and speed advance as ``s' = v``, ``v' = a_x`` with ``a_x = (v_plan(s + v tau) - v) /
-  tau`` clipped to the driver's acceleration and braking limits (``tau`` = ``SPEED_TAU_S``: the
-  driver's speed loop reaches the profile in about that time);
+* arc length and speed advance as ``s' = v``, ``v' = a_x`` with the driver's own speed law on the
+  point mass: the reference of its :class:`~hil.scenario.driver.SpeedPlan` (the profile, braking
+  to each stop line, the dwell there, the drive-off ramp), ``a_x = a_ref + K_p (v_ref - v) + I``
+  (``I`` the driver's integral term now, held) clipped to its throttle and brake accelerations,
+  with the plan's state copied from the driver (which stop is next, how long it has stood): a
+  junction stop ahead is a braking the prediction knows;
 * the yaw rate is ``r = v kappa(s)`` and the lateral specific force ``f_y = v^2 kappa(s)``
   (right turns positive, axes x forward, y right, z down), with ``kappa`` the path curvature
   ``d heading / d s`` smoothed over the pure-pursuit look-ahead of the driver (its preview point
@@ -19,11 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.motion import VehicleMotion
-from hil.scenario.driver import DriverParams, Path, SpeedProfile
+import copy
 
-#: Time the driver's speed loop takes to reach the planned speed, s.
-SPEED_TAU_S = 1.0
+from hil.motion import VehicleMotion
+from hil.scenario.driver import DriverParams, Path, SpeedPlan, SpeedProfile
 
 
 def path_curvature(path: Path, smooth_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +46,8 @@ def path_curvature(path: Path, smooth_m: float = 0.0) -> tuple[np.ndarray, np.nd
 
 def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float, n: int, dt_s: float,
                  *, driver: DriverParams | None = None, g_mps2: float = 9.81,
-                 curvature: tuple[np.ndarray, np.ndarray] | None = None) -> list[VehicleMotion]:
+                 curvature: tuple[np.ndarray, np.ndarray] | None = None, t_s: float = 0.0,
+                 plan: SpeedPlan | None = None, integral_mps2: float = 0.0) -> list[VehicleMotion]:
     """Predicted head motion at ``t + (k + 1) dt_s``, k = 0..n-1 (see the module docstring).
 
     Parameters
@@ -53,18 +56,27 @@ def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float
     s_m : the vehicle's current arc length on the path, m (e.g. the driver's projection).
     speed_mps : its current forward speed, m/s.
     n, dt_s : number of samples and their spacing, s.
-    driver : the driver's parameters (acceleration limits, look-ahead); defaults if None.
+    driver : the driver's parameters (speed law, acceleration limits, look-ahead); defaults if None.
     curvature : precomputed :func:`path_curvature` (else computed here).
+    t_s : the time now, s (the plan's dwell and drive-off ramp run on it).
+    plan : the driver's :class:`~hil.scenario.driver.SpeedPlan` now (copied, never changed);
+        None: a fresh plan from ``speed_mps`` (first stop of the profile next, no ramp).
+    integral_mps2 : the driver's speed-controller integral now, m/s^2 (held over the preview).
     """
     p = driver or DriverParams()
     if curvature is None:
         curvature = path_curvature(path, max(p.lookahead_min_m, p.lookahead_time_s * speed_mps))
     s_k, kappa = curvature
     s, v = float(s_m), max(float(speed_mps), 0.0)
+    plan = SpeedPlan(profile, p, v) if plan is None else copy.copy(plan)
+    a_max = p.throttle_accel_mps2 - p.resistance_c0_mps2          # full throttle less the resistance
     out = []
-    for _ in range(n):
-        target = profile.at(s + v * SPEED_TAU_S)
-        ax = min(max((target - v) / SPEED_TAU_S, -p.brake_decel_mps2), p.throttle_accel_mps2)
+    for k in range(n):
+        v_ref, a_ref = plan.reference(t_s + k * dt_s, s, v)
+        if v_ref <= 0.0 and v < max(p.stopped_speed_mps, 0.5):
+            ax = -v / dt_s                                  # stands (hold brake)
+        else:
+            ax = min(max(a_ref + p.speed_kp_per_s * (v_ref - v) + integral_mps2, -p.brake_decel_mps2), a_max)
         v_new = max(v + ax * dt_s, 0.0)
         ax = (v_new - v) / dt_s
         s += 0.5 * (v + v_new) * dt_s

@@ -543,10 +543,13 @@ class Scenario:
         return {"future_motion": self.kind in ("telemetry", "open_loop"), "road": self.kind == "path",
                 "vehicle_state": self.kind in ("path", "open_loop")}
 
-    def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float) -> list[VehicleMotion]:
+    def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float, *, t_s: float = 0.0,
+                     driver=None) -> list[VehicleMotion]:
         """Path scenarios only: the head motion the road ahead implies at t + (k + 1) dt_s,
-        k = 0..n-1, from the vehicle's current arc length ``s_m`` and speed (a point mass at the
-        planned speed, :func:`hil.scenario.lookahead.road_preview`); never the vehicle model's future."""
+        k = 0..n-1, from the vehicle's current arc length ``s_m`` and speed (a point mass under
+        the driver's speed law, :func:`hil.scenario.lookahead.road_preview`); never the vehicle
+        model's future. ``driver``: the run's :class:`~hil.scenario.driver.PathFollowingDriver`,
+        whose speed plan (the next stop, the dwell, the drive-off ramp) and integral carry on."""
         from hil.scenario import lookahead
 
         if self.path is None or self.profile is None:
@@ -557,8 +560,10 @@ class Scenario:
         key = round(ld, 0)
         if key not in cache:
             cache[key] = lookahead.path_curvature(self.path, key)
+        plan, integral = (None, 0.0) if driver is None else (driver.speed_plan, driver.speed_integral_mps2)
         return lookahead.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s,
-                                      driver=self.spec.driver, curvature=cache[key])
+                                      driver=self.spec.driver, curvature=cache[key], t_s=t_s, plan=plan,
+                                      integral_mps2=integral)
 
 
 def scenario_path(path_or_name: str | FsPath) -> FsPath:
