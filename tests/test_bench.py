@@ -170,9 +170,12 @@ def test_ctrl_c_leaves_a_readable_trace_and_a_summary_saying_why(tmp_path):
     import time
 
     out = tmp_path / "run"
+    # (Ctrl-C as in a terminal: SIGINT at its default, even where this test runs with it ignored,
+    # as under a background shell job)
     proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--set", 'cueing.algorithm="washout"',
                              "--set", 'run.scenario="country_road"', "--out", str(out), "--no-progress"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / "trace.csv").exists():
         time.sleep(0.2)

@@ -175,7 +175,9 @@ def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--realtime", "--set", "run.duration_s=60",
                              "--set", "run.lock_memory=false", "--out", str(out), "--no-progress"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # SIGINT at its default, as in a terminal, even under a background job
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / "trace.csv").exists():
         time.sleep(0.2)
