@@ -46,7 +46,9 @@ def _assert_optimal(qp, vectors, z, z_ref, name):
     assert np.all(z >= qp.x_l - 1e-8) and np.all(z <= qp.x_u + 1e-8), name
     f, f_ref = Q.objective(qp, z, c), Q.objective(qp, z_ref, c)
     assert abs(f - f_ref) <= 1e-8 * max(1.0, abs(f_ref)), (name, f, f_ref)
-    np.testing.assert_allclose(Q.input_plan(qp, z)[0], Q.input_plan(qp, z_ref)[0], atol=1e-4)
+    # the input weights (1e-3) make the cost only weakly convex in the inputs: an objective equal
+    # to 1e-8 relative bounds the first move to ~1e-3 (m/s^2, rad/s), far below any threshold
+    np.testing.assert_allclose(Q.input_plan(qp, z)[0], Q.input_plan(qp, z_ref)[0], atol=1e-3)
 
 
 def test_step_vectors_are_the_condensed_qp_vectors(platform):

@@ -185,6 +185,13 @@ class MpcParams:
     hot_start: bool = True
     #: Active-set changes the hot start may try per group and step before handing over to PIQP.
     hot_start_max_changes: int = 5
+    #: The head's lever arm above the platform's centre of rotation in the plant
+    #: (:func:`hil.cueing.mpc_model.lever_arm_terms`, ``geometry.head_height_m``): the felt force
+    #: of an angular acceleration at the head, which the MPC then cancels with translation
+    #: where it is not wanted. Off, the plant feels rotation cues at the joint plane and the
+    #: head gets their lever-arm force unplanned (rough road, 1 m lever: felt f_x error 0.38 of
+    #: the threshold, see docs/models.md).
+    lever_arm: bool = True
     #: Vestibular model of the plant and the references.
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 
@@ -363,7 +370,8 @@ class MpcCueing:
         self.horizon_s = float(self.h_s.sum())
         self._node_t = np.concatenate([[0.0], np.cumsum(self.h_s)])
         self._interp: dict[int, np.ndarray] = {}
-        self.plant = M.build_plant(params.vestibular)
+        self.plant = M.build_plant(params.vestibular,
+                                   head_height_m=platform.head_height_m if params.lever_arm else 0.0)
         self.g_mps2 = params.vestibular.g_mps2
         lim = _limits(params, platform, file, key)
         self._lim = lim
@@ -373,7 +381,7 @@ class MpcCueing:
         disc = params.discretisation
         self._a_dt, self._b_dt = M.discretise(self.plant.a, self.plant.b, self.dt_s, disc)
         self.groups = M.axis_groups()
-        M.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups)
+        M.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups, self.plant.d)
         weights = _weights(params)
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
@@ -931,6 +939,7 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
+    d = plant.d[np.ix_(ys, us)]
     cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     stages = []
     for hk in h_s:
@@ -954,4 +963,4 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
                     rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
                     node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs])
-    return Q.build_qp(stages, h_s, c, gw, gl), legs
+    return Q.build_qp(stages, h_s, c, gw, gl, d_out=d), legs

@@ -16,6 +16,10 @@ the platform, extended by tilt-coordination and constraint-monitoring states::
 * ``x_oto``: one 2-state otolith model per axis (eq. 2.47) driven by the linearised specific force
   f = H [phi theta psi a]^T (eq. 2.50), i.e. f_x = a_x + g theta, f_y = a_y - g phi, f_z = a_z (the
   constant -g of f_z is dropped: references are deviations from f = (0, 0, -g)).
+* the head's lever arm: the head sits ``head_height_m`` above the centre of rotation, so the
+  platform's angular acceleration is a felt specific force at the head (``f_x -= h w'_pitch``,
+  ``f_y += h w'_roll``); with it the otolith states are renamed and the outputs gain a direct
+  feedthrough ``D`` of the rate inputs (:func:`lever_arm_terms`), ``y = C x + D u``.
 * ``phi_t, theta_t``: tilt-coordination angles, the integral of the tilt rates (the "three extra
   states" of Augusto & Loureiro 2009, §2.6.2 that make Euler-angle *rates* inputs are here the total angles below).
 * ``p, v``: platform position and velocity (inertial axes), the integrals of ``a``.
@@ -33,7 +37,7 @@ verifies it on the matrices); on a Stewart platform only the leg strokes couple 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -93,8 +97,9 @@ def axis_groups() -> list[AxisGroup]:
     return [long_, lat, heave_yaw]
 
 
-def check_separable(a: np.ndarray, b: np.ndarray, c: np.ndarray, groups: Sequence[AxisGroup]) -> None:
-    """Raise ValueError unless ``(a, b, c)`` is block-diagonal in ``groups`` (and they cover it)."""
+def check_separable(a: np.ndarray, b: np.ndarray, c: np.ndarray, groups: Sequence[AxisGroup],
+                    d: np.ndarray | None = None) -> None:
+    """Raise ValueError unless ``(a, b, c, d)`` is block-diagonal in ``groups`` (and they cover it)."""
     for name, dim, parts in (("states", a.shape[0], [g.states for g in groups]),
                              ("inputs", b.shape[1], [g.inputs for g in groups]),
                              ("outputs", c.shape[0], [g.outputs for g in groups])):
@@ -108,6 +113,8 @@ def check_separable(a: np.ndarray, b: np.ndarray, c: np.ndarray, groups: Sequenc
         couplings = (("A", a[np.ix_(g.states, xs)]), ("A", a[np.ix_(xs, g.states)]),
                      ("B", b[np.ix_(g.states, us)]), ("B", b[np.ix_(xs, g.inputs)]),
                      ("C", c[np.ix_(g.outputs, xs)]), ("C", c[np.ix_(ys, g.states)]))
+        if d is not None:
+            couplings += (("D", d[np.ix_(g.outputs, us)]), ("D", d[np.ix_(ys, g.inputs)]))
         for mat, block in couplings:
             if np.any(block != 0.0):
                 raise ValueError(f"the plant is not separable: {mat} couples the {g.name} group to another")
@@ -200,6 +207,43 @@ def plant_matrices(canals: Sequence[Matrices], otoliths: Sequence[Matrices],
     return a, b, c
 
 
+def lever_arm_terms(otoliths: Sequence[Matrices], head_height_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """What the head's height above the platform's centre of rotation adds to the plant.
+
+    The driver's head sits ``head_height_m`` above the joint-plane centre the platform rotates
+    about, so an angular acceleration of the platform is an acceleration of the head:
+    ``a_head = a + w' x r`` with ``r = (0, 0, -h)``, linearised ``f_x += -h w'_pitch``,
+    ``f_y += +h w'_roll`` (``hil.platform.kinematics.head_motion`` without the centripetal
+    terms, which are quadratic in the rates). A rotation cue of 0.5 rad/s^2 is 0.5 m/s^2 at a
+    1 m lever, three times the otolith threshold.
+
+    The otolith input would then hold the *derivative* of an input (the total Euler rate
+    ``w = T u``). With ``L`` the (3, 3) map ``w' -> f`` and the otolith state renamed to
+    ``x~ = x_oto - B_o L w`` the model stays in state-space form without it::
+
+        x~' = A_o x~ + B_o f(a, angles) + A_o B_o L T u,   y_f = C_o x~ + C_o B_o L T u
+
+    which is exact for any rate history; at a step of the rates the true otolith state jumps by
+    ``B_o L dw`` and the renamed one does not. The output gains a direct feedthrough of the
+    input (``D``): the felt force at a node depends on the rates of the stage ending there.
+
+    Returns
+    -------
+    b_extra : (26, 8) added to the plant's ``B``; d : (6, 8) the plant's ``D``.
+    """
+    a_o = scipy.linalg.block_diag(*[np.asarray(m[0], float) for m in otoliths])
+    b_o = scipy.linalg.block_diag(*[np.asarray(m[1], float).reshape(-1, 1) for m in otoliths])
+    c_o = scipy.linalg.block_diag(*[np.asarray(m[2], float).reshape(1, -1) for m in otoliths])
+    h = float(head_height_m)
+    lever = np.array([[0.0, -h, 0.0], [h, 0.0, 0.0], [0.0, 0.0, 0.0]])   # f = lever @ w'
+    t = rate_matrix()
+    b_extra = np.zeros((NX, NU))
+    b_extra[OTO, :] = a_o @ b_o @ lever @ t
+    d = np.zeros((NY, NU))
+    d[3:, :] = c_o @ b_o @ lever @ t
+    return b_extra, d
+
+
 def reference_matrices(canals: Sequence[Matrices], otoliths: Sequence[Matrices]
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Continuous vestibular model of the vehicle driver: A (15, 15), B (15, 6), C (6, 15).
@@ -236,7 +280,8 @@ def discretise(a: np.ndarray, b: np.ndarray, h_s: float, method: str = "zoh"
 
 @dataclass(frozen=True)
 class Plant:
-    """Continuous plant and reference models (see :func:`plant_matrices`)."""
+    """Continuous plant and reference models (see :func:`plant_matrices`); ``d`` the plant's
+    direct feedthrough (:func:`lever_arm_terms`; zero without a lever arm)."""
 
     a: np.ndarray
     b: np.ndarray
@@ -245,6 +290,8 @@ class Plant:
     b_ref: np.ndarray
     c_ref: np.ndarray
     g_mps2: float
+    d: np.ndarray = field(default_factory=lambda: np.zeros((NY, NU)))
+    head_height_m: float = 0.0
 
 
 def per_axis_models(vp) -> tuple[list[Matrices], list[Matrices]]:
@@ -257,8 +304,10 @@ def per_axis_models(vp) -> tuple[list[Matrices], list[Matrices]]:
     return canals, otoliths
 
 
-def build_plant(vestibular_params=None) -> Plant:
-    """Plant and reference models from :class:`hil.perception.VestibularParams` (default values)."""
+def build_plant(vestibular_params=None, head_height_m: float = 0.0) -> Plant:
+    """Plant and reference models from :class:`hil.perception.VestibularParams` (default values);
+    ``head_height_m`` > 0 adds the head's lever arm above the centre of rotation
+    (:func:`lever_arm_terms`)."""
     from hil import perception
 
     vp = vestibular_params if vestibular_params is not None else perception.VestibularParams()
@@ -266,4 +315,7 @@ def build_plant(vestibular_params=None) -> Plant:
     h = perception.tilt_input_matrix(vp.g_mps2)
     a, b, c = plant_matrices(canals, otoliths, h)
     ar, br, cr = reference_matrices(canals, otoliths)
-    return Plant(a, b, c, ar, br, cr, vp.g_mps2)
+    if head_height_m == 0.0:
+        return Plant(a, b, c, ar, br, cr, vp.g_mps2)
+    b_extra, d = lever_arm_terms(otoliths, head_height_m)
+    return Plant(a, b + b_extra, c, ar, br, cr, vp.g_mps2, d=d, head_height_m=float(head_height_m))

@@ -12,7 +12,7 @@ and the cost of a solve grows linearly with N. In PIQP form::
 
 Cost (stage length h_k, first stage h_0, node k ends stage k-1, weights scaled by duration)::
 
-    sum_k (h_{k-1}/h_0) [ |C x_k - y_ref,k|^2_Q + |E_w x_k|^2_W ]          tracking + wash-back
+    sum_k (h_{k-1}/h_0) [ |C x_k + D u_{k-1} - y_ref,k|^2_Q + |E_w x_k|^2_W ]   tracking + wash-back
   + sum_k (h_k/h_0) |u_k|^2_S + (h_0/h_k) |u_k - u_{k-1}|^2_R            (u_{-1} = applied input)
   + sum_k w1 1's_k + w2 |s_k|^2                                          soft-limit slacks
 
@@ -89,6 +89,7 @@ class Qp:
     h_s: np.ndarray              # (N,) stage lengths
     # pieces to assemble the per-step vectors
     cq_blocks: np.ndarray        # (N, nx, ny): c_x,k = cq_blocks[k-1] @ y_ref,k
+    dq_blocks: np.ndarray | None  # (N, nu, ny): c_u,k-1 = dq_blocks[k-1] @ y_ref,k (None: D = 0)
     r0: np.ndarray               # (nu,) 2R for the u_{-1} term
     rate_t: np.ndarray           # (nr, nu)
     rate_rows0: slice            # rows of G holding the first angular-rate-change constraint
@@ -114,8 +115,10 @@ class Qp:
 
 
 def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out: np.ndarray,
-             weights: QpWeights, limits: QpLimits) -> Qp:
-    """Assemble the QP for the discretised stages ``[(A_k, B_k)]`` with lengths ``h_s`` (N,)."""
+             weights: QpWeights, limits: QpLimits, d_out: np.ndarray | None = None) -> Qp:
+    """Assemble the QP for the discretised stages ``[(A_k, B_k)]`` with lengths ``h_s`` (N,);
+    ``d_out`` (ny, nu) the outputs' direct feedthrough of the input of the stage ending at a node
+    (None or zero: ``y = C x``)."""
     n = len(stages)
     nx, nu = stages[0][1].shape
     ny = c_out.shape[0]
@@ -135,10 +138,19 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     q = np.diag(weights.q)
     hxx = c_out.T @ q @ c_out + weights.w_e.T @ np.diag(weights.w) @ weights.w_e
     cq = np.zeros((n, nx, ny))
+    has_d = d_out is not None and np.any(d_out != 0.0)
+    dq = np.zeros((n, nu, ny)) if has_d else None
     for k in range(1, n + 1):
         wk = h_s[k - 1] / h_s[0]
         P[ix(k):ix(k) + nx, ix(k):ix(k) + nx] = 2.0 * wk * hxx
         cq[k - 1] = -2.0 * wk * c_out.T @ q
+        if has_d:                                             # y_k = C x_k + D u_{k-1}
+            j = iu(k - 1)
+            cross = 2.0 * wk * c_out.T @ q @ d_out
+            P[ix(k):ix(k) + nx, j:j + nu] = cross
+            P[j:j + nu, ix(k):ix(k) + nx] = cross.T
+            P[j:j + nu, j:j + nu] = P[j:j + nu, j:j + nu] + 2.0 * wk * d_out.T @ q @ d_out
+            dq[k - 1] = -2.0 * wk * d_out.T @ q
     r = np.asarray(weights.r, float)
     for k in range(n):
         blk = 2.0 * (h_s[k] / h_s[0]) * np.diag(weights.s)
@@ -233,7 +245,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
 
     return Qp(P=sp.csc_matrix(P), A=sp.csc_matrix(Aeq), G=sp.csc_matrix(G), x_l=x_l, x_u=x_u,
               c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, nx=nx, nu=nu, n_slack=ns, h_s=h_s,
-              cq_blocks=cq, r0=2.0 * r, rate_t=t, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
+              cq_blocks=cq, dq_blocks=dq, r0=2.0 * r, rate_t=t, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
               leg_rows_hi=leg_hi_rows, leg_rows_lo=leg_lo_rows, felt_rows=felt_rows,
               q=np.asarray(weights.q, float), r=r)
 
@@ -259,6 +271,8 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
     cx = np.einsum("kij,kj->ki", qp.cq_blocks, y_ref)
     c[nx:(n + 1) * nx] += cx.ravel()
     iu0 = qp.iu(0)
+    if qp.dq_blocks is not None:
+        c[iu0:iu0 + n * qp.nu] += np.einsum("kij,kj->ki", qp.dq_blocks, y_ref).ravel()
     c[iu0:iu0 + qp.nu] -= qp.r0 * u_prev
     b = np.zeros((n + 1) * nx)
     b[:nx] = x_init
