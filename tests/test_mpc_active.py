@@ -124,12 +124,12 @@ def test_a_wrong_guess_is_never_accepted(platform):
     hot = ActiveSetQp(qp, max_changes=0)
     hot.learn(sub.solver.result)
     assert np.count_nonzero(hot.act) > 0
-    x0, y, u, lo, hi, r_lo, r_hi = sub.last_data
+    data = sub.last_data
     hot.act[:] = 0
-    assert hot.solve(x0, y, u, lo, hi, r_lo, r_hi) is None and hot.stats.misses == 1
+    assert hot.solve(*data) is None and hot.stats.misses == 1
     hot.max_changes = 20
     hot.act[:] = 0
-    z = hot.solve(x0, y, u, lo, hi, r_lo, r_hi)
+    z = hot.solve(*data)
     if z is not None:
         _assert_optimal(qp, sub.last_vectors, z, _tight_piqp(qp, sub.last_vectors), "longitudinal")
 

@@ -105,3 +105,39 @@ def test_dead_zone_share_zero_is_the_vehicle_reference(platform):
     a = evaluate(create({"grid": SMALL_GRID, "dead_zone_share": 0.0}, platform, DT), man, platform)
     b = evaluate(create({"grid": SMALL_GRID, "dead_zone_reference": False}, platform, DT), man, platform)
     np.testing.assert_array_equal(a.poses, b.poses)
+
+
+def _s_curve(dt_s: float = DT):
+    """A left bend at 0.2 rad/s for 4 s straight into a right bend (14 m/s): the roll tilt of the
+    first bend must reverse, and a tilt reversal at the sub-threshold rate limit is *felt* above
+    threshold (the canal is a high-pass: a rate step from -2.7 to +2.7 deg/s is felt near 5)."""
+    t = np.arange(0.0, 14.0, dt_s)
+    ramp = lambda a, b: np.clip((t - a) / 0.8, 0, 1) - np.clip((t - b) / 0.8, 0, 1)   # noqa: E731
+    yaw = 0.2 * ramp(1.0, 5.0) - 0.2 * ramp(5.8, 9.8)
+    return from_profiles("s_curve", t, accel_x_mps2=np.zeros_like(t), yaw_rate_radps=yaw, v0_mps=14.0)
+
+
+def test_felt_rate_bound_holds_through_a_tilt_reversal(platform):
+    """Where the vehicle's felt roll or yaw rate (linear canal model, the score's) is below the
+    threshold, the platform's felt rate stays below it too with ``felt_bound``; without it the
+    tilt reversal and the yaw wash-back are felt (false cues)."""
+    from hil.analysis.evaluation import linear_felt_signals
+
+    man = _s_curve()
+    thr = {0: math.radians(3.0), 2: math.radians(2.6)}
+    false_s = {}
+    for bound in (True, False):
+        ev = evaluate(create({"grid": SMALL_GRID, "felt_bound": bound, "reference": "oracle"}, platform, DT),
+                      man, platform)
+        assert ev.metrics["limit_violations"] == 0
+        lin = linear_felt_signals(ev.vehicle_f_mps2, ev.vehicle_omega_radps, ev.platform_f_mps2,
+                                  ev.platform_omega_radps, DT)
+        false_s[bound] = 0.0
+        for ax, th in thr.items():
+            v, p = lin["vehicle_omega"][:, ax], lin["platform_omega"][:, ax]
+            quiet = np.abs(v) < th
+            false_s[bound] += float(np.sum(quiet & (np.abs(p) > th))) * DT
+            if bound:
+                assert np.abs(p[quiet]).max() <= th, ax
+    assert false_s[True] == 0.0
+    assert false_s[False] > 1.0

@@ -147,6 +147,12 @@ class MpcParams:
     #: within this bound, so nothing is felt that the vehicle does not give (0.9 x the thresholds,
     #: and roll and pitch below the 3 deg/s tilt-rate threshold of the evaluation).
     felt_rate_max_radps: Vec3 = (math.radians(2.7), math.radians(2.7), math.radians(2.3))
+    #: Wherever the vehicle feels no rotation on an axis, the platform's *felt* rate there (the
+    #: linear canal output, which lags and overshoots the rate: a tilt reversal from -2.7 to
+    #: +2.7 deg/s is felt at 3.3 deg/s) is softly bounded by ``felt_rate_max_radps`` too, with
+    #: the L1 slack weight ``slack_felt_l1`` per rad/s and node.
+    felt_bound: bool = True
+    slack_felt_l1: float = 1e4
     #: Where the vehicle feels no rotation, track a blend of the last plan's own (bounded) felt
     #: rate and the vehicle's: the dead zone of perception in the linear cost
     #: (:meth:`MpcCueing._dead_zone_reference`).
@@ -209,6 +215,7 @@ class MpcParams:
         check_range("slack_l1", self.slack_l1, 0.0)
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
+        check_range("slack_felt_l1", self.slack_felt_l1, 0.0)
         check_range("decay_level_s", self.decay_level_s, 0.0, 1e3, lo_open=True, unit="s")
         check_range("bicycle_blend_s", self.bicycle_blend_s, 0.0, 1e3, lo_open=True, unit="s")
         for name in ("decay_force_s", "decay_rate_s"):
@@ -303,7 +310,7 @@ class Subproblem:
     qp: Q.Qp
     solver: "piqp.SparseSolver"
     hot: "ActiveSetQp | None" = None         # active-set hot start (None: PIQP only)
-    last_data: tuple | None = None           # (x_init, y_ref, u_prev, leg_lo, leg_hi) of the last QP
+    last_data: tuple | None = None           # the arguments of qp_vectors after qp (x_init .. felt_hi) of the last QP
     last_z: np.ndarray | None = None         # solution (None if not solved)
     last_status: object = None
     last_solver: str | None = None           # "hot" or "piqp": who solved the last QP
@@ -385,7 +392,8 @@ class MpcCueing:
         weights = _weights(params)
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
-            qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups))
+            qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups),
+                                     felt_bound=params.felt_bound)
             solver = new_solver(params)
             c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
@@ -525,6 +533,7 @@ class MpcCueing:
         row_bounds = self._group_row_budgets()
         rate_lo, rate_hi = self._felt_rate_bounds(y_ref)
         self.last_rate_bound_radps = rate_hi[0]
+        felt_hi = np.where(np.abs(y_ref[:, :3]) >= self._canal_thr, self._lim.rate_max, self._felt_max)
         if p.dead_zone_reference:
             y_ref = self._dead_zone_reference(y_ref)
         n = len(self.h_s)
@@ -537,7 +546,7 @@ class MpcCueing:
             lo_g, hi_g = row_bounds[gi]
             r_ax = self._group_rate_axes[gi]
             data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g,
-                    rate_lo[:, r_ax], rate_hi[:, r_ax])
+                    rate_lo[:, r_ax], rate_hi[:, r_ax], -felt_hi[:, r_ax], felt_hi[:, r_ax])
             sub.clear()
             sub.last_data = data
             t_qp = time.perf_counter()
@@ -849,7 +858,8 @@ def _weights(p: MpcParams) -> Q.QpWeights:
     return Q.QpWeights(q=np.concatenate([p.q_rate, p.q_force]), w_e=w_e, w=w,
                        s=np.concatenate([p.s_acc, p.s_rot, p.s_tilt]),
                        r=np.concatenate([p.r_acc, p.r_rot, p.r_tilt]),
-                       slack_l1=p.slack_l1, slack_l2=p.slack_l2, slack_leg_l1=p.slack_leg_l1)
+                       slack_l1=p.slack_l1, slack_l2=p.slack_l2, slack_leg_l1=p.slack_leg_l1,
+                       slack_felt_l1=p.slack_felt_l1)
 
 
 @dataclass(frozen=True)
@@ -935,7 +945,7 @@ def _limits(p: MpcParams, platform, file, key) -> _Limits:
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
-              lim: _Limits, n_groups: int) -> tuple[Q.Qp, LegRows]:
+              lim: _Limits, n_groups: int, felt_bound: bool = True) -> tuple[Q.Qp, LegRows]:
     """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
@@ -950,6 +960,9 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     w_rows, w_e = M.restrict_rows(weights.w_e, g, "wash-back")
     b_rows, box_e = M.restrict_rows(lim.box_e, g, "soft limit")
     r_rows, rate_t = M.restrict_rows(M.rate_matrix(), g, "angular-rate", columns="inputs")
+    f_rows, felt_e = M.restrict_rows(plant.c[:3], g, "felt-rate")
+    if not np.array_equal(f_rows, r_rows):
+        raise ValueError(f"{g.name}: felt-rate rows {f_rows} are not the rate rows {r_rows}")
     leg_e = np.zeros((6, M.NX))
     leg_e[:, M.POS] = lim.leg_j[:, :3]
     leg_e[:, M.ANG] = lim.leg_j[:, 3:]
@@ -957,10 +970,11 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     lo0, hi0 = legs.bounds(np.tile(lim.leg_lo / n_groups, (1, 1)), np.tile(lim.leg_hi / n_groups, (1, 1)))
     gw = Q.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
                      slack_l1=weights.slack_l1, slack_l2=weights.slack_l2,
-                     slack_leg_l1=weights.slack_leg_l1)
+                     slack_leg_l1=weights.slack_leg_l1, slack_felt_l1=weights.slack_felt_l1)
     gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
                     rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
-                    node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs])
+                    node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs],
+                    felt_e=felt_e if felt_bound else None, felt_abs_max=lim.rate_max[r_rows])
     return Q.build_qp(stages, h_s, c, gw, gl, d_out=d), legs

@@ -164,12 +164,14 @@ class ActiveSetQp:
         n, ny = qp.n_stages, qp.cq_blocks.shape[2]
         m = qp.leg_rows_hi.shape[1]
         nr = qp.felt_rows.shape[1]
-        sizes = (self.nx, n * ny, qp.nu, n * m, n * m, n * nr, n * nr)
+        nf = qp.felt_x_hi.shape[1]
+        sizes = (self.nx, n * ny, qp.nu, n * m, n * m, n * nr, n * nr, n * nf, n * nf)
 
         def evaluate(v):
-            x0, y, u, lo, hi, r_lo, r_hi = np.split(v, np.cumsum(sizes)[:-1])
+            x0, y, u, lo, hi, r_lo, r_hi, f_lo, f_hi = np.split(v, np.cumsum(sizes)[:-1])
             c, b, h_l, h_u = Q.qp_vectors(qp, x0, y.reshape(n, ny), u, lo.reshape(n, m), hi.reshape(n, m),
-                                          r_lo.reshape(n, nr), r_hi.reshape(n, nr))
+                                          r_lo.reshape(n, nr), r_hi.reshape(n, nr),
+                                          f_lo.reshape(n, nf), f_hi.reshape(n, nf))
             return self.condensed(c, b[:self.nx], h_l, h_u)
 
         dim = sum(sizes)
@@ -257,15 +259,21 @@ class ActiveSetQp:
         self._b_mask = np.zeros(self.n_rows, bool)
         self._b_mask[base] = True
 
-    def _data(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None) -> np.ndarray:
+    def _data(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None,
+              felt_lo=None, felt_hi=None) -> np.ndarray:
         qp = self.qp
         if rate_hi is None:
             rate_hi = qp.h_u_const[qp.felt_rows]
         if rate_lo is None:
             rate_lo = qp.h_l_const[qp.felt_rows]
+        if felt_hi is None:
+            felt_hi = qp.h_u_const[qp.felt_x_hi]
+        if felt_lo is None:
+            felt_lo = qp.h_l_const[qp.felt_x_lo]
         return np.concatenate([x_init, np.asarray(y_ref).reshape(-1), u_prev, np.asarray(leg_lo).reshape(-1),
                                np.asarray(leg_hi).reshape(-1), np.asarray(rate_lo).reshape(-1),
-                               np.asarray(rate_hi).reshape(-1)])
+                               np.asarray(rate_hi).reshape(-1), np.asarray(felt_lo).reshape(-1),
+                               np.asarray(felt_hi).reshape(-1)])
 
     def _bounds(self, v: np.ndarray) -> np.ndarray:
         """The row bounds ``[lo | hi]`` (2 n_rows,) of a step's data vector ``v``."""
@@ -274,10 +282,10 @@ class ActiveSetQp:
         hb[u_rows] += v[u_cols]
         return hb
 
-    def vectors(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def vectors(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None,
+                felt_lo=None, felt_hi=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(grad, lo, hi)`` of a step's data (same arguments as :func:`qp_vectors`)."""
-        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi)
+        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo, felt_hi)
         w_free = self._f_w0 + self._f_w @ v[self._f_cols]
         hb = self._bounds(v)
         return -(self.p_c @ w_free), hb[:self.n_rows], hb[self.n_rows:]
@@ -301,14 +309,15 @@ class ActiveSetQp:
         act[dn > thr] = -1
         self.act, self.have_guess = act, True
 
-    def solve(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None) -> np.ndarray | None:
+    def solve(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None,
+              felt_lo=None, felt_hi=None) -> np.ndarray | None:
         """The QP's optimum ``z`` for a step's data (as :func:`qp_vectors`) if the hot start
         verifies one, else None (the guess is kept; call :meth:`learn` after PIQP)."""
         self.last_changes = 0
         if not self.have_guess:
             self.stats.misses += 1
             return None
-        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi)
+        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo, felt_hi)
         return self._solve(v[self._f_cols], None, self._bounds(v), x_init)
 
     def solve_condensed(self, grad, lo, hi, x_init) -> np.ndarray | None:

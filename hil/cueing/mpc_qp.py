@@ -23,7 +23,9 @@ group's part of the linearised leg lengths, one slack shared by the legs) whose 
 the group's stroke budget, set every step (:func:`qp_vectors`); angular-acceleration limits on
 the change of the total Euler rates between stages, and felt-rotation rows ``rate_lo,k <= T u_k <=
 rate_hi,k`` on the total Euler rates of every stage, set every step (the MPC bounds them below
-the canal threshold where the vehicle feels no rotation). Bounds: hard input limits, hard position,
+the canal threshold where the vehicle feels no rotation), and soft felt-rate rows ``felt_lo,k - s <=
+C_w x_k <= felt_hi,k + s`` on the group's felt angular rate (its canal output; one more slack per
+node, weight ``slack_felt_l1``), set every step too. Bounds: hard input limits, hard position,
 velocity and angle limits at node 1, hard angle limits at every later node (a plan that tracks a
 large rotation drives into the soft angle limits otherwise, from where it cannot stop), slacks >= 0. Only ``c`` (references, previous input), ``b``
 (initial state) and ``h_l``/``h_u`` (previous rates, leg budgets, felt-rate bounds) change from step to step.
@@ -56,6 +58,8 @@ class QpLimits:
     rate_abs_max: np.ndarray | None = None  # (nr,) default bound of the felt-rate rows |T u_k|, rad/s
     node_lo: np.ndarray | None = None       # (nx,) hard state bounds at nodes 2..N (None: free)
     node_hi: np.ndarray | None = None
+    felt_e: np.ndarray | None = None        # (nf, nx) felt angular rates (canal outputs) C_w x, soft-bounded
+    felt_abs_max: np.ndarray | None = None  # (nf,) their default bound (set per step), rad/s
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class QpWeights:
     slack_l1: float
     slack_l2: float
     slack_leg_l1: float | None = None     # the leg slack's L1 weight (None: slack_l1)
+    slack_felt_l1: float | None = None    # the felt-rate slack's L1 weight (None: slack_l1)
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,8 @@ class Qp:
     leg_rows_hi: np.ndarray      # (N, m) rows of G whose h_u is the upper leg budget at node k+1
     leg_rows_lo: np.ndarray      # (N, m) rows of G whose h_l is the lower leg budget
     felt_rows: np.ndarray        # (N, nr) rows of G bounding the total Euler rates T u_k of stage k
+    felt_x_hi: np.ndarray        # (N, nf) rows of G whose h_u bounds the felt rates C_w x_k at node k+1
+    felt_x_lo: np.ndarray        # (N, nf) rows whose h_l does
     q: np.ndarray                # (ny,) tracking weights (for the constant of the cost)
     r: np.ndarray                # (nu,) input-change weights
 
@@ -124,7 +131,8 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     ny = c_out.shape[0]
     nb = limits.soft_e.shape[0]
     n_leg = limits.leg_e.shape[0]
-    ns = nb + 1                                                # box slacks + one shared leg slack
+    nf = 0 if limits.felt_e is None else limits.felt_e.shape[0]
+    ns = nb + 1 + (nf > 0)                     # box slacks + one shared leg slack (+ one felt-rate slack)
     nr = limits.rate_t.shape[0]
     h_s = np.asarray(h_s, float)
     nvar = (n + 1) * nx + n * (nu + ns)
@@ -165,8 +173,10 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     for k in range(1, n + 1):
         P[is_(k):is_(k) + ns, is_(k):is_(k) + ns] = 2.0 * weights.slack_l2 * np.eye(ns)
         c[is_(k):is_(k) + ns] = weights.slack_l1
-        if weights.slack_leg_l1 is not None:                   # the shared leg slack is the last
-            c[is_(k) + ns - 1] = weights.slack_leg_l1
+        if weights.slack_leg_l1 is not None:                   # the shared leg slack follows the box's
+            c[is_(k) + nb] = weights.slack_leg_l1
+        if nf and weights.slack_felt_l1 is not None:          # the felt-rate slack is the last
+            c[is_(k) + ns - 1] = weights.slack_felt_l1
 
     # --- equalities: x_0 = x_init, x_{k+1} - A_k x_k - B_k u_k = 0 ---
     Aeq = sp.lil_matrix(((n + 1) * nx, nvar))
@@ -183,7 +193,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     slack_map[np.arange(nb), np.arange(nb)] = 1.0
     slack_map[nb:, nb] = 1.0
     nrow = nb + n_leg
-    n_g = n * 2 * nrow + 2 * n * nr
+    n_g = n * 2 * nrow + 2 * n * nr + 2 * n * nf
     G = sp.lil_matrix((n_g, nvar))
     h_l = np.full(n_g, -np.inf)
     h_u = np.full(n_g, np.inf)
@@ -226,6 +236,22 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
         h_u[row:row + nr] = rate_abs
         felt_rows[k] = np.arange(row, row + nr)
         row += nr
+    # soft felt-rate rows: lo - s <= C_w x_k <= hi + s, one slack per node shared by the group's axes
+    felt_x_hi = np.zeros((n, nf), dtype=int)
+    felt_x_lo = np.zeros((n, nf), dtype=int)
+    felt_abs = (np.full(nf, 10.0) if limits.felt_abs_max is None else np.asarray(limits.felt_abs_max, float))
+    for k in range(1, n + 1):
+        if nf == 0:
+            break
+        for sign, rows_out in ((-1.0, felt_x_hi), (1.0, felt_x_lo)):
+            G[row:row + nf, ix(k):ix(k) + nx] = limits.felt_e
+            G[row:row + nf, is_(k) + ns - 1] = sign
+            if sign < 0:
+                h_u[row:row + nf] = felt_abs
+            else:
+                h_l[row:row + nf] = -felt_abs
+            rows_out[k - 1] = np.arange(row, row + nf)
+            row += nf
     assert row == n_g
 
     # --- variable bounds ---
@@ -247,12 +273,14 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
               c_const=c, h_l_const=h_l, h_u_const=h_u, n_stages=n, nx=nx, nu=nu, n_slack=ns, h_s=h_s,
               cq_blocks=cq, dq_blocks=dq, r0=2.0 * r, rate_t=t, rate_rows0=rate_rows0, rate_step0=step * h_s[0],
               leg_rows_hi=leg_hi_rows, leg_rows_lo=leg_lo_rows, felt_rows=felt_rows,
+              felt_x_hi=felt_x_hi, felt_x_lo=felt_x_lo,
               q=np.asarray(weights.q, float), r=r)
 
 
 def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray,
                leg_lo: np.ndarray | None = None, leg_hi: np.ndarray | None = None,
-               rate_lo: np.ndarray | None = None, rate_hi: np.ndarray | None = None
+               rate_lo: np.ndarray | None = None, rate_hi: np.ndarray | None = None,
+               felt_lo: np.ndarray | None = None, felt_hi: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-step vectors ``(c, b, h_l, h_u)``.
 
@@ -265,6 +293,8 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
         constant budgets of the limits).
     rate_lo, rate_hi : (N, nr) bounds of the total Euler rates of each stage, rad/s (default: the
         limits' ``rate_abs_max``).
+    felt_lo, felt_hi : (N, nf) soft bounds of the felt angular rates at nodes 1..N, rad/s
+        (default: the limits' ``felt_abs_max``).
     """
     n, nx = qp.n_stages, qp.nx
     c = qp.c_const.copy()
@@ -290,6 +320,10 @@ def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray
         h_u[qp.felt_rows] = rate_hi
     if rate_lo is not None and qp.felt_rows.size:
         h_l[qp.felt_rows] = rate_lo
+    if felt_hi is not None and qp.felt_x_hi.size:
+        h_u[qp.felt_x_hi] = felt_hi
+    if felt_lo is not None and qp.felt_x_lo.size:
+        h_l[qp.felt_x_lo] = felt_lo
     return c, b, h_l, h_u
 
 
