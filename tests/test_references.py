@@ -76,10 +76,19 @@ def test_oracle_replaces_a_non_finite_sample_by_the_last_finite_one():
     assert np.isfinite(u).all()
 
 
-def test_oracle_holds_last_sample_beyond_preview_and_needs_preview():
-    preview = [_motion([5.0, 0, -G], [0, 0, 0])] * 3
-    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview)
-    assert u[0, 3] == 0.0 and np.all(u[3:, 3] == 5.0)
+def test_oracle_decays_to_rest_beyond_preview_and_needs_preview():
+    """Beyond the known future the last sample decays to rest as exp(-t / decay_s), per input."""
+    preview = [_motion([5.0, 0, -G], [0, 0.1, 0])] * 3
+    u = R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G, preview=preview, decay_s=0.7)
+    assert u[0, 3] == 0.0 and np.all(u[1:3, 3] == 5.0)           # stages within the preview
+    starts = R.stage_start_ticks(H, 0.01)
+    ticks = np.rint(H / 0.01).astype(int)
+    for k in range(3, len(H)):                                  # stage means of the decaying tail
+        j = np.arange(starts[k], starts[k] + ticks[k])
+        expect = np.mean(np.where(j <= 3, 1.0, np.exp(-(j - 3) * 0.01 / 0.7)))
+        assert u[k, 3] == pytest.approx(5.0 * expect, rel=1e-12)
+        assert u[k, 1] == pytest.approx(0.1 * expect, rel=1e-12)
+    assert u[-1, 3] < 0.5                                       # rest, seconds later
     with pytest.raises(CueingError, match="preview"):
         R.predict_inputs("oracle", _motion([0.0, 0, -G], [0, 0, 0]), H, 0.01, G)
 

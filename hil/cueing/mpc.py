@@ -79,6 +79,19 @@ _STATUS_NAMES = {getattr(piqp, n): n for n in dir(piqp) if n.startswith("PIQP_")
 Vec3 = tuple[float, float, float]
 
 
+#: Default horizon of the references that predict (``"decay"``, ``"hold"``, the bicycle methods):
+#: 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms = 3.08 s in 13 stages.
+GRID: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (5, 0.5))
+#: Default horizon of the references with a preview of the future (``"oracle"``, ``"road"``):
+#: 3 x 10 ms + 3 x 50 ms + 3 x 200 ms + 2 x 500 ms + 3 x 1 s = 4.78 s in 14 stages. A known
+#: future is worth planning further for: a tilt held through a long bend needs seconds to
+#: return at sub-threshold rates, and over 3.08 s the MPC saw the next bend too late (standard
+#: suite offline with preview, train / held out / false-cue s: 3.08 s 0.302 / 0.337 / 94, this
+#: grid 0.290 / 0.326 / 88). A predicted future is not: ``"decay"`` over 4.78 s made 130 s of
+#: false cues against 104 s over 3.08 s.
+PREVIEW_GRID: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (3, 0.2), (2, 0.5), (3, 1.0))
+
+
 @dataclass(frozen=True)
 class MpcParams:
     """Parameters of the MPC cueing algorithm (``[cueing.mpc]``), SI units.
@@ -89,9 +102,11 @@ class MpcParams:
 
     #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
     #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms
-    #: = 3.08 s in 13 stages: fine where the first moves are decided, coarse for the wash-back and
-    #: the preview of the next seconds (``"road"``, ``"oracle"``).
-    grid: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (5, 0.5))
+    #: = 3.08 s in 13 stages (:data:`GRID`): fine where the first moves are decided, coarse for
+    #: the wash-back. Unset, it depends on the reference: the references with a preview of the
+    #: future (``"oracle"``, ``"road"``) plan over :data:`PREVIEW_GRID` (4.78 s), the others
+    #: over :data:`GRID`; set, it is used with every reference.
+    grid: tuple[tuple[int, float], ...] | None = None
     #: Discretisation of every stage: exact zero-order hold or forward Euler.
     discretisation: Literal["zoh", "euler"] = "zoh"
     #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
@@ -202,12 +217,13 @@ class MpcParams:
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 
     def __post_init__(self) -> None:
-        if len(self.grid) == 0:
-            raise ValueError("grid: expected at least one (count, stage length) pair, found none")
-        for i, (count, h) in enumerate(self.grid):
-            if count <= 0:
-                raise ValueError(f"grid[{i}]: expected a stage count > 0, found {count}")
-            check_range(f"grid[{i}] stage length", h, 0.0, 10.0, lo_open=True, unit="s")
+        if self.grid is not None:
+            if len(self.grid) == 0:
+                raise ValueError("grid: expected at least one (count, stage length) pair, found none")
+            for i, (count, h) in enumerate(self.grid):
+                if count <= 0:
+                    raise ValueError(f"grid[{i}]: expected a stage count > 0, found {count}")
+                check_range(f"grid[{i}] stage length", h, 0.0, 10.0, lo_open=True, unit="s")
         for name in ("q_rate", "q_force", "s_acc", "s_rot", "s_tilt", "r_acc", "r_rot", "r_tilt",
                      "w_pos", "w_vel", "w_ang", "w_tilt"):
             for i, v in enumerate(getattr(self, name)):
@@ -235,9 +251,17 @@ class MpcParams:
         if not 0 <= self.hot_start_max_changes <= 100:
             raise ValueError(f"hot_start_max_changes: expected 0..100, found {self.hot_start_max_changes}")
 
+    @property
+    def horizon_grid(self) -> tuple[tuple[int, float], ...]:
+        """The grid the MPC plans on: ``grid`` if set, else :data:`PREVIEW_GRID` for the
+        references with a preview (``"oracle"``, ``"road"``) and :data:`GRID` for the others."""
+        if self.grid is not None:
+            return tuple(tuple(g) for g in self.grid)
+        return PREVIEW_GRID if self.reference in ("oracle", "road") else GRID
+
     def stage_lengths(self) -> np.ndarray:
-        """(N,) stage lengths, s."""
-        return np.concatenate([np.full(c, h) for c, h in self.grid])
+        """(N,) stage lengths of :attr:`horizon_grid`, s."""
+        return np.concatenate([np.full(c, h) for c, h in self.horizon_grid])
 
     @staticmethod
     def from_dict(data: Mapping | None, *, key: str = "cueing.mpc", file: str | None = None) -> "MpcParams":

@@ -22,7 +22,7 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
      the future is known: telemetry replay (the file), open-loop scenarios (the vehicle model run
      ahead on the scheduled inputs, :mod:`hil.bench.foresight`), offline manoeuvres; each stage
      holds the mean of the samples it covers (:func:`stage_means`), beyond the preview the last
-     sample is held;
+     sample decays to rest with the ``decay`` time constants;
    * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
      speed profile, :func:`hil.scenario.scenarios.Scenario.road_preview`) in the same form as
      ``"oracle"``'s preview, blended from the measured motion into the prediction over
@@ -94,7 +94,7 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
 
 
 def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.ndarray, ticks: np.ndarray,
-                g_mps2: float) -> np.ndarray:
+                g_mps2: float, decay_s=DECAY_S, dt_s: float | None = None) -> np.ndarray:
     """The vestibular inputs (N, 6) held over each stage: the mean of the motion samples the stage
     covers (``"oracle"``, ``"road"``).
 
@@ -103,8 +103,13 @@ def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.nda
     zero-order hold over the stage should carry. Taking one sample per stage instead aliased
     whatever moves faster than the stage (road-induced heave under a 0.5 s stage), and the MPC
     chased the aliased samples with a heave chatter of 2.4 m/s^2 RMS on a 0.8 m/s^2 road input.
-    A non-finite sample is replaced by the last finite one before it; beyond the preview the last
-    sample is held.
+    A non-finite sample is replaced by the last finite one before it. Beyond the preview (the end
+    of a telemetry file, of a drive) nothing is known: the last sample decays to rest as
+    ``exp(-t / decay_s)`` (``decay_s`` one time constant or six in input order, ``dt_s`` the
+    sample period; ``dt_s = None`` holds it instead). Holding it planned for the last sample's
+    transient (a road bump's pitch rate) to last the whole rest of the horizon: on the rough
+    road, whose file ends in a bump, that was a false surge cue of 0.3 m/s^2 felt in its last
+    two seconds with a 4.8 s horizon.
     """
     need = int(starts[-1] + ticks[-1])                  # samples 0 .. need - 1
     m = min(len(preview), need - 1)
@@ -120,6 +125,9 @@ def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.nda
             for j in np.flatnonzero(bad) + 1:
                 seq[j] = seq[j - 1]
     seq[m + 1:] = seq[m]
+    if dt_s is not None and need > m + 1:
+        tau = np.broadcast_to(np.asarray(decay_s, float), (6,))
+        seq[m + 1:] *= np.exp(-np.arange(1, need - m)[:, None] * dt_s / tau[None, :])
     cs = np.vstack([np.zeros(6), np.cumsum(seq, axis=0)])
     lo, hi = np.asarray(starts, int), np.asarray(starts, int) + np.asarray(ticks, int)
     return (cs[hi] - cs[lo]) / (hi - lo)[:, None]
@@ -159,7 +167,8 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
                               f"{'the true future vehicle motion' if method == 'oracle' else 'the road look-ahead'}"
                               "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
-        out = stage_means(u0, preview, starts, np.rint(np.asarray(h_s) / dt_s).astype(int), g_mps2)
+        out = stage_means(u0, preview, starts, np.rint(np.asarray(h_s) / dt_s).astype(int), g_mps2,
+                          decay_s, dt_s)
         if method == "road":            # from the measured motion into the prediction
             w = np.exp(-starts * dt_s / ROAD_BLEND_S)[:, None]
             out = w * (u0 - out[0]) + out
