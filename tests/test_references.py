@@ -330,3 +330,25 @@ def test_road_preview_brakes_for_a_stop_line_ahead_waits_and_drives_off():
     # without the stop (the former constant-speed look-ahead) nothing of this is predicted
     free = road_preview(path, SpeedProfile((0.0,), (10.0,)), 30.0, 10.0, 800, dt, driver=params)
     assert max(abs(m.specific_force_mps2[0]) for m in free) < 1e-9
+
+
+def test_road_lags_the_point_mass_by_the_vehicles_lateral_time_constant():
+    """The road reference's yaw rate and lateral force follow the look-ahead through a first-order
+    lag from the measured motion, with the bicycle model's time constant at the current speed
+    (its slower mode, -1/Re(lambda), computed here from the state matrix)."""
+    from hil.scenario import bicycle as B
+
+    v = 20.0
+    a = B.lateral_state_space(B.BicycleParams(), v)[0]
+    tau = -1.0 / np.max(np.linalg.eigvals(a).real)
+    assert R.road_lateral_lag_s(None, v) == pytest.approx(tau, rel=1e-12)
+    assert 0.05 < tau < 0.3
+    h = np.full(40, 0.01)                         # one sample per stage
+    ahead = [VehicleMotion(np.array([0.0, 3.0, -G]), np.array([0.0, 0.0, 0.15]),
+                           velocity_mps=np.array([v, 0.0]))] * 60
+    now = _motion([0.0, 0.0, -G], [0.0, 0.0, 0.0])
+    u = R.predict_inputs("road", now, h, 0.01, G, preview=ahead)
+    t = np.arange(40) * 0.01
+    np.testing.assert_allclose(u[:, 4], 3.0 * (1.0 - np.exp(-t / tau)), atol=1e-9)
+    np.testing.assert_allclose(u[:, 2], 0.15 * (1.0 - np.exp(-t / tau)), atol=1e-9)
+    assert u[0, 4] == 0.0                         # starts at the measured motion

@@ -26,7 +26,8 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
    * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
      speed profile, :func:`hil.scenario.scenarios.Scenario.road_preview`) in the same form as
      ``"oracle"``'s preview, blended from the measured motion into the prediction over
-     :data:`ROAD_BLEND_S` (the prediction ignores the vehicle's own dynamics).
+     :data:`ROAD_BLEND_S`, its yaw rate and lateral force lagged by the vehicle's lateral
+     response (:func:`road_lateral_lag_s`).
 
    ``reference = "preview"`` in a config is not a method of its own: it is resolved before the
    algorithm is built to the look-ahead the scenario offers (``oracle`` where the future motion
@@ -65,6 +66,34 @@ NEEDS = {"hold": None, "decay": None, "bicycle_hold": "vehicle_state", "bicycle_
 DECAY_S = 0.7
 #: Time constant of the blend from the measured motion into the road prediction, s.
 ROAD_BLEND_S = 0.3
+#: The inputs the road reference lags by the vehicle's lateral response: yaw rate and f_y.
+LATERAL_INPUTS = (2, 4)
+
+
+def road_lateral_lag_s(bicycle=None, speed_mps: float = 0.0) -> float:
+    """Time constant of the vehicle's lateral response at ``speed_mps``, s: ``-1 / Re(lambda)``
+    of the linear bicycle model's slower mode (:func:`hil.scenario.bicycle.lateral_state_space`;
+    default :class:`~hil.scenario.bicycle.BicycleParams`, the bench vehicle's). The road
+    look-ahead is a point mass on the path: its yaw rate ``v kappa`` and lateral force ``v^2
+    kappa`` follow the curvature at once, the vehicle's lag behind the steering by this much
+    (0.06 s at 10 m/s, 0.13 s at 20 m/s, 0.19 s at 30 m/s); without it the road reference led
+    the vehicle by 0.1-0.15 s on the lane change and the slalom. Below the bicycle model's
+    speed range, :data:`BICYCLE_MIN_SPEED_MPS`, its value there."""
+    from hil.scenario import bicycle as B
+
+    params = bicycle if bicycle is not None else B.BicycleParams()
+    v = max(float(speed_mps), BICYCLE_MIN_SPEED_MPS)
+    key = (params, round(v, 1))
+    cached = _LAG_CACHE.get(key)
+    if cached is None:
+        a = B.lateral_state_space(params, round(v, 1))[0]
+        cached = _LAG_CACHE[key] = float(-1.0 / np.max(np.linalg.eigvals(a).real))
+        if len(_LAG_CACHE) > 4096:
+            _LAG_CACHE.clear()
+    return cached
+
+
+_LAG_CACHE: dict = {}
 #: Time constant of the blend of the bicycle predictions back towards the held motion, s.
 BICYCLE_BLEND_S = 0.4
 #: ``"bicycle_ramp"`` extrapolates the steering rate over this long at most, then holds the angle, s.
@@ -94,7 +123,8 @@ def stage_start_ticks(h_s: np.ndarray, dt_s: float) -> np.ndarray:
 
 
 def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.ndarray, ticks: np.ndarray,
-                g_mps2: float, decay_s=DECAY_S, dt_s: float | None = None) -> np.ndarray:
+                g_mps2: float, decay_s=DECAY_S, dt_s: float | None = None,
+                lateral_lag_s: float | None = None) -> np.ndarray:
     """The vestibular inputs (N, 6) held over each stage: the mean of the motion samples the stage
     covers (``"oracle"``, ``"road"``).
 
@@ -109,7 +139,9 @@ def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.nda
     sample period; ``dt_s = None`` holds it instead). Holding it planned for the last sample's
     transient (a road bump's pitch rate) to last the whole rest of the horizon: on the rough
     road, whose file ends in a bump, that was a false surge cue of 0.3 m/s^2 felt in its last
-    two seconds with a 4.8 s horizon.
+    two seconds with a 4.8 s horizon. ``lateral_lag_s`` (``"road"``): the yaw rate and lateral
+    force samples pass through a first-order lag of that time constant started at ``u0``
+    (:func:`road_lateral_lag_s`).
     """
     need = int(starts[-1] + ticks[-1])                  # samples 0 .. need - 1
     m = min(len(preview), need - 1)
@@ -128,6 +160,12 @@ def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.nda
     if dt_s is not None and need > m + 1:
         tau = np.broadcast_to(np.asarray(decay_s, float), (6,))
         seq[m + 1:] *= np.exp(-np.arange(1, need - m)[:, None] * dt_s / tau[None, :])
+    if lateral_lag_s is not None and dt_s is not None and need > 1:
+        from scipy.signal import lfilter
+
+        keep = math.exp(-dt_s / lateral_lag_s)
+        for j in LATERAL_INPUTS:
+            seq[1:, j] = lfilter([1.0 - keep], [1.0, -keep], seq[1:, j], zi=[keep * seq[0, j]])[0]
     cs = np.vstack([np.zeros(6), np.cumsum(seq, axis=0)])
     lo, hi = np.asarray(starts, int), np.asarray(starts, int) + np.asarray(ticks, int)
     return (cs[hi] - cs[lo]) / (hi - lo)[:, None]
@@ -167,8 +205,12 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
                               f"{'the true future vehicle motion' if method == 'oracle' else 'the road look-ahead'}"
                               "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
+        lag = None
+        if method == "road":
+            v = preview[0].velocity_mps if len(preview) else None
+            lag = road_lateral_lag_s(bicycle, float(v[0]) if v is not None and np.isfinite(v[0]) else 0.0)
         out = stage_means(u0, preview, starts, np.rint(np.asarray(h_s) / dt_s).astype(int), g_mps2,
-                          decay_s, dt_s)
+                          decay_s, dt_s, lag)
         if method == "road":            # from the measured motion into the prediction
             w = np.exp(-starts * dt_s / ROAD_BLEND_S)[:, None]
             out = w * (u0 - out[0]) + out
