@@ -62,12 +62,16 @@ def test_oracle_preview_is_the_motion_the_cueing_reads_later(tmp_path, scenario)
     assert n >= 140
     checked = 0
     for j, (_, preview) in enumerate(SEEN):
-        assert preview is not None and len(preview) == PreviewSpy.preview_steps
+        assert preview is not None and len(preview) <= PreviewSpy.preview_steps
+        if j + PreviewSpy.preview_steps < n - 1:
+            assert len(preview) == PreviewSpy.preview_steps
         for i, future in enumerate(preview):
             if j + 1 + i < n:
                 np.testing.assert_allclose(future, motions[j + 1 + i], rtol=0, atol=1e-12)
                 checked += 1
     assert checked > 100 * PreviewSpy.preview_steps
+    # nothing beyond the run's known future is invented (no last sample held in its place)
+    assert len(SEEN[-1][1]) < PreviewSpy.preview_steps
     # the future is not the present: the vehicle does move over the manoeuvre
     assert max(np.abs(motions[-1] - motions[0])) > 0.1
 

@@ -221,3 +221,17 @@ def test_dlc_with_the_vehicle_fmu_stays_within_the_cones():
                 m = (cx >= g.x_start_m) & (cx <= g.x_end_m)
                 assert np.all(cy[m] > g.y_left_m) and np.all(cy[m] < g.y_right_m), g
     assert np.max(np.abs(e)) < 0.3 and np.all(np.abs(v - sc.initial_speed_mps) < 0.5)
+
+
+def test_telemetry_preview_ends_with_the_file():
+    """The true future of a replay is what its file holds: the preview stops at the last sample
+    instead of holding it (what comes after is the cueing's own expectation)."""
+    from hil.scenario.scenarios import load_scenario
+
+    sc = load_scenario("telemetry_replay")
+    end = sc.telemetry.duration_s
+    assert len(sc.preview(0.0, 50, 0.01)) == 50
+    near = sc.preview(end - 0.105, 50, 0.01)
+    assert len(near) == 10
+    assert near[-1].specific_force_mps2 == pytest.approx(sc.motion_at(end - 0.005).specific_force_mps2)
+    assert sc.preview(end, 50, 0.01) == []

@@ -35,7 +35,8 @@ class KnownFuture:
     replay's file sampled once, :func:`telemetry_future`).
 
     :meth:`preview` is the ``preview`` of the MPC's ``oracle`` reference at a period: the motions
-    of the next ``n`` periods (beyond the run's end the last one is held, as for telemetry).
+    of the next ``n`` periods, as far as they are known: none beyond the run's end (the list is
+    then shorter; the cueing decides what it expects after the end, as it does offline).
     """
 
     def __init__(self, motions: Sequence[VehicleMotion], period_s: float, stopped_at_s: float | None = None):
@@ -48,10 +49,7 @@ class KnownFuture:
 
     def preview(self, t_s: float, n: int) -> list[VehicleMotion]:
         j = int(round(t_s / self.period_s))
-        out = self.motions[j + 1:j + 1 + n]
-        if len(out) < n:
-            out.extend([self.motions[-1]] * (n - len(out)))
-        return out
+        return self.motions[j + 1:j + 1 + n]          # as far as the run ahead reached
 
 
 def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,

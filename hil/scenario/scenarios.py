@@ -529,8 +529,15 @@ class Scenario:
         return self.telemetry.motion_at(t_s)
 
     def preview(self, t_s: float, n: int, dt_s: float) -> list[VehicleMotion]:
-        """Telemetry only: the true future, motions at t_s + (k + 1) dt_s for k = 0..n-1."""
-        return [self.motion_at(t_s + (k + 1) * dt_s) for k in range(n)]
+        """Telemetry only: the true future, motions at t_s + (k + 1) dt_s for k = 0..n-1, as far
+        as the file knows it: none beyond its last sample (the list is then shorter than ``n``;
+        the cueing decides what it expects after the end, :func:`hil.cueing.references.stage_means`)."""
+        if self.telemetry is None:
+            raise ConfigError(f"scenario {self.name!r} is {self.kind!r}, not telemetry: its motion comes "
+                              "from the vehicle FMU", file=self.file)
+        end = self.telemetry.duration_s + 1e-9 * max(1.0, dt_s)
+        known = max(0, min(n, int(math.floor((end - t_s) / dt_s + 1e-9))))
+        return [self.motion_at(t_s + (k + 1) * dt_s) for k in range(known)]
 
     @property
     def offers(self) -> dict[str, bool]:
