@@ -68,6 +68,8 @@ DECAY_S = 0.7
 ROAD_BLEND_S = 0.3
 #: The inputs the road reference lags by the vehicle's lateral response: yaw rate and f_y.
 LATERAL_INPUTS = (2, 4)
+#: :func:`road_lateral_lag_s` per (bicycle parameters, speed to 0.1 m/s).
+_LAG_CACHE: dict = {}
 
 
 def road_lateral_lag_s(bicycle=None, speed_mps: float = 0.0) -> float:
@@ -93,7 +95,6 @@ def road_lateral_lag_s(bicycle=None, speed_mps: float = 0.0) -> float:
     return cached
 
 
-_LAG_CACHE: dict = {}
 #: Time constant of the blend of the bicycle predictions back towards the held motion, s.
 BICYCLE_BLEND_S = 0.4
 #: ``"bicycle_ramp"`` extrapolates the steering rate over this long at most, then holds the angle, s.
