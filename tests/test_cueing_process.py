@@ -296,6 +296,28 @@ def test_a_motion_crosses_the_shared_block_bit_for_bit():
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
 
 
+def test_a_preview_with_its_words_crosses_the_block_as_the_plain_list_does():
+    """A :class:`PreviewWords` (the known future's samples converted once) is written into the
+    request exactly as the list of motions it holds: the worker reads the same preview, bit for bit."""
+    from hil.bench.plan_block import BlockLayout, PlanBlock, PreviewWords, motion_words
+    from hil.motion import VehicleMotion
+
+    rng = np.random.default_rng(3)
+    ahead = [VehicleMotion(rng.normal(size=3), rng.normal(size=3), velocity_mps=rng.normal(size=2))
+             for _ in range(7)]
+    layout = BlockLayout(4, len(_vehicle_vector()), 8)
+    got = []
+    for preview in (ahead, PreviewWords(ahead, np.stack([motion_words(m) for m in ahead]))):
+        block = PlanBlock(layout, bytearray(layout.size))
+        block.put_request(0, _vehicle_vector(1.0), preview)
+        got.append(block.get_request(0)[1])
+    for a, b in zip(*got):
+        assert motion_words(a).tobytes() == motion_words(b).tobytes()
+    assert len(got[0]) == len(got[1]) == 7
+    with pytest.raises(ValueError, match="shape"):
+        PreviewWords(ahead, np.zeros((6, 16)))
+
+
 @pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm to look into")
 def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failure(made_blocks):
     _, src = _worker()

@@ -21,7 +21,10 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
+import numpy as np
+
 from hil.bench import blocks as B
+from hil.bench.plan_block import PreviewWords, motion_words
 from hil.bench.state import BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
@@ -43,13 +46,14 @@ class KnownFuture:
         if not motions:
             raise ValueError("KnownFuture: no motion recorded")
         self.motions = list(motions)
+        self.words = np.stack([motion_words(m) for m in self.motions])     # once, not per period
         self.period_s = float(period_s)
         #: Where the vehicle model failed in the run ahead (its future ends there), else None.
         self.stopped_at_s = stopped_at_s
 
     def preview(self, t_s: float, n: int) -> list[VehicleMotion]:
         j = int(round(t_s / self.period_s))
-        return self.motions[j + 1:j + 1 + n]          # as far as the run ahead reached
+        return PreviewWords(self.motions[j + 1:j + 1 + n], self.words[j + 1:j + 1 + n])   # as far as known
 
 
 def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,

@@ -72,6 +72,22 @@ def motion_words(motion: VehicleMotion) -> np.ndarray:
     return words
 
 
+class PreviewWords(list):
+    """A preview (a list of :class:`~hil.motion.VehicleMotion`, usable wherever the list is)
+    that also holds its samples as ``words`` ((n, :data:`MOTION_WORDS`) float64, the rows of
+    :func:`motion_words`), so :meth:`PlanBlock.put_request` copies them in one step instead of
+    converting every sample in the loop's tick (479 samples: 3.4 ms)."""
+
+    __slots__ = ("words",)
+
+    def __init__(self, motions, words: np.ndarray):
+        super().__init__(motions)
+        if words.shape != (len(self), MOTION_WORDS):
+            raise ValueError(f"PreviewWords: expected words of shape ({len(self)}, {MOTION_WORDS}), "
+                             f"found {words.shape}")
+        self.words = words
+
+
 def motion_from_words(words) -> VehicleMotion:
     """The :class:`~hil.motion.VehicleMotion` of :func:`motion_words` (float64 arrays, bit for bit)."""
     kw, i = {}, 0
@@ -149,7 +165,10 @@ class PlanBlock:
                 raise ValueError(f"cueing worker: a preview of {n_preview} samples, room for {layout.preview_samples}")
             if n_preview:
                 a = _REQ_HEAD + layout.motion_words
-                row[a:a + n_preview * MOTION_WORDS] = np.concatenate([motion_words(p) for p in preview])
+                ahead = getattr(preview, "words", None)
+                if ahead is None:
+                    ahead = np.concatenate([motion_words(p) for p in preview])
+                row[a:a + n_preview * MOTION_WORDS] = np.ravel(ahead)
         n_inject = 0
         if inject is not None:
             raw = str(inject).encode()
