@@ -299,7 +299,8 @@ def test_a_motion_crosses_the_shared_block_bit_for_bit():
 def test_a_preview_with_its_words_crosses_the_block_as_the_plain_list_does():
     """A :class:`PreviewWords` (the known future's samples converted once) is written into the
     request exactly as the list of motions it holds: the worker reads the same preview, bit for bit."""
-    from hil.bench.plan_block import BlockLayout, PlanBlock, PreviewWords, motion_words
+    from hil.bench.plan_block import BlockLayout, PlanBlock
+    from hil.motion import PreviewWords, motion_words
     from hil.motion import VehicleMotion
 
     rng = np.random.default_rng(3)
@@ -307,15 +308,19 @@ def test_a_preview_with_its_words_crosses_the_block_as_the_plain_list_does():
              for _ in range(7)]
     layout = BlockLayout(4, len(_vehicle_vector()), 8)
     got = []
-    for preview in (ahead, PreviewWords(ahead, np.stack([motion_words(m) for m in ahead]))):
+    words = np.stack([motion_words(m) for m in ahead])
+    for preview in (ahead, PreviewWords(words, ahead), PreviewWords(words)):
         block = PlanBlock(layout, bytearray(layout.size))
         block.put_request(0, _vehicle_vector(1.0), preview)
         got.append(block.get_request(0)[1])
-    for a, b in zip(*got):
+    assert len(got[0]) == len(got[1]) == len(got[2]) == 7
+    for other in got[1:]:
+        for a, b in zip(got[0], other):
+            assert motion_words(a).tobytes() == motion_words(b).tobytes()
+    for a, b in zip(ahead, got[0]):                  # and what the worker reads is what was sent
         assert motion_words(a).tobytes() == motion_words(b).tobytes()
-    assert len(got[0]) == len(got[1]) == 7
     with pytest.raises(ValueError, match="shape"):
-        PreviewWords(ahead, np.zeros((6, 16)))
+        PreviewWords(np.zeros((6, 16)), ahead)
 
 
 @pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm to look into")

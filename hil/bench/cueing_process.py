@@ -165,11 +165,14 @@ def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20
 
     scratch = cueing.create(name, params, platform_cfg, period_s, file=file)
     rest = VehicleMotion.at_rest()
+    # a reference with a preview (oracle, road) is warmed with one: without, its step raises
+    # before it reaches the solver, and the run's first plans paid for it (late, and parked)
+    n_ahead = int(getattr(scratch, "preview_steps", 0)) if getattr(scratch, "needs_preview", False) else 0
     for k in range(steps):
         a = 0.5 * math.sin(0.3 * k)
         motion = VehicleMotion(np.array([a, 0.5 * a, rest.specific_force_mps2[2]]), np.array([0.0, 0.0, 0.1 * a]),
                                euler_rad=np.zeros(3), velocity_mps=np.array([10.0, 0.0]))
-        compute_plan(scratch, platform_cfg, motion, None)
+        compute_plan(scratch, platform_cfg, motion, [motion] * n_ahead if n_ahead else None)
 
 
 class WorkerDied(CueingWorkerFailure):

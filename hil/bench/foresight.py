@@ -24,10 +24,10 @@ from typing import Callable, Sequence
 import numpy as np
 
 from hil.bench import blocks as B
-from hil.bench.plan_block import PreviewWords, motion_words
 from hil.bench.state import BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
+from hil.motion import PreviewWords, motion_words
 
 __all__ = ["KnownFuture", "open_loop_future", "telemetry_future", "run_vehicle"]
 
@@ -53,7 +53,7 @@ class KnownFuture:
 
     def preview(self, t_s: float, n: int) -> list[VehicleMotion]:
         j = int(round(t_s / self.period_s))
-        return PreviewWords(self.motions[j + 1:j + 1 + n], self.words[j + 1:j + 1 + n])   # as far as known
+        return PreviewWords(self.words[j + 1:j + 1 + n], self.motions[j + 1:j + 1 + n])   # as far as known
 
 
 def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: int,

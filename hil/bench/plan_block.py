@@ -34,7 +34,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from hil.motion import VehicleMotion
+from hil.motion import (MOTION_FIELDS, MOTION_WORDS, PreviewWords, VehicleMotion, motion_from_words,  # noqa: F401
+                        motion_words, preview_words)
 
 #: The lock-free slot protocol relies on x86-64's store and load order (module docstring); on
 #: other machines the bench runs the cueing inline (``cueing.process = "auto"``) and refuses
@@ -44,13 +45,6 @@ ORDERED_STORES = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686
 __all__ = ["ORDERED_STORES", "MOTION_FIELDS", "MOTION_WORDS", "KINDS", "motion_words", "motion_from_words", "BlockLayout", "PlanBlock",
            "SKIPPED"]
 
-_REST = VehicleMotion.at_rest()
-#: The fields of a :class:`~hil.motion.VehicleMotion` as they lie in the block: (name, words,
-#: scalar), in the dataclass's order.
-MOTION_FIELDS = tuple((f.name, int(np.size(getattr(_REST, f.name))), isinstance(getattr(_REST, f.name), float))
-                      for f in fields(VehicleMotion))
-#: Words of one motion sample (16).
-MOTION_WORDS = sum(n for _, n, _ in MOTION_FIELDS)
 #: A plan's kinds (:class:`hil.bench.cueing_process.Plan`), by their code in the block.
 KINDS = ("ok", "overrun", "fallback", "exception")
 _KIND_CODE = {k: float(i) for i, k in enumerate(KINDS)}
@@ -61,40 +55,6 @@ _INJECT_BYTES = 128
 _ZEROS6 = (0.0,) * 6
 #: :meth:`PlanBlock.get_request` of a request overwritten by a later one before the worker read it.
 SKIPPED = "skipped"
-
-
-def motion_words(motion: VehicleMotion) -> np.ndarray:
-    """``motion`` as :data:`MOTION_WORDS` float64 words (fields in :data:`MOTION_FIELDS` order)."""
-    words = np.concatenate([np.ravel(np.asarray(getattr(motion, name), float)) for name, _, _ in MOTION_FIELDS])
-    if words.size != MOTION_WORDS:
-        raise ValueError(f"a VehicleMotion has {MOTION_WORDS} words, found {words.size} "
-                         f"({', '.join(f'{n}: {np.size(getattr(motion, n))}' for n, _, _ in MOTION_FIELDS)})")
-    return words
-
-
-class PreviewWords(list):
-    """A preview (a list of :class:`~hil.motion.VehicleMotion`, usable wherever the list is)
-    that also holds its samples as ``words`` ((n, :data:`MOTION_WORDS`) float64, the rows of
-    :func:`motion_words`), so :meth:`PlanBlock.put_request` copies them in one step instead of
-    converting every sample in the loop's tick (479 samples: 3.4 ms)."""
-
-    __slots__ = ("words",)
-
-    def __init__(self, motions, words: np.ndarray):
-        super().__init__(motions)
-        if words.shape != (len(self), MOTION_WORDS):
-            raise ValueError(f"PreviewWords: expected words of shape ({len(self)}, {MOTION_WORDS}), "
-                             f"found {words.shape}")
-        self.words = words
-
-
-def motion_from_words(words) -> VehicleMotion:
-    """The :class:`~hil.motion.VehicleMotion` of :func:`motion_words` (float64 arrays, bit for bit)."""
-    kw, i = {}, 0
-    for name, n, scalar in MOTION_FIELDS:
-        kw[name] = float(words[i]) if scalar else np.array(words[i:i + n], float)
-        i += n
-    return VehicleMotion(**kw)
 
 
 @dataclass(frozen=True)
@@ -165,10 +125,7 @@ class PlanBlock:
                 raise ValueError(f"cueing worker: a preview of {n_preview} samples, room for {layout.preview_samples}")
             if n_preview:
                 a = _REQ_HEAD + layout.motion_words
-                ahead = getattr(preview, "words", None)
-                if ahead is None:
-                    ahead = np.concatenate([motion_words(p) for p in preview])
-                row[a:a + n_preview * MOTION_WORDS] = np.ravel(ahead)
+                row[a:a + n_preview * MOTION_WORDS] = np.ravel(preview_words(preview))
         n_inject = 0
         if inject is not None:
             raw = str(inject).encode()
@@ -190,13 +147,14 @@ class PlanBlock:
             return None
         if seq > n + 1:
             return SKIPPED
-        words = requests[slot].tolist()
+        row = requests[slot]
+        words = row[:_REQ_HEAD + self.layout.motion_words].tolist()
         kind, m, n_preview, n_inject = (int(x) for x in words[1:_REQ_HEAD])
         a = _REQ_HEAD
         motion = words[a:a + m] if kind == 0 else motion_from_words(words[a:a + m])
         b = a + self.layout.motion_words
-        preview = None if n_preview < 0 else [motion_from_words(words[b + i * MOTION_WORDS:b + (i + 1) * MOTION_WORDS])
-                                              for i in range(n_preview)]
+        preview = None if n_preview < 0 else PreviewWords(                  # its motions built on access
+            row[b:b + n_preview * MOTION_WORDS].reshape(n_preview, MOTION_WORDS).copy())
         inject = self._inject[slot, :n_inject].tobytes().decode() if n_inject else None
         if requests[slot, 0] != n + 1:
             return SKIPPED                           # rewritten while read

@@ -53,6 +53,7 @@ from typing import Sequence
 import numpy as np
 
 from hil.cueing.base import VehicleMotion
+from hil.motion import WORDS_F, WORDS_OMEGA, preview_words
 from hil.cueing import mpc_model as M
 from hil.errors import CueingError
 
@@ -149,9 +150,9 @@ def stage_means(u0: np.ndarray, preview: Sequence[VehicleMotion], starts: np.nda
     seq = np.empty((need, 6))
     seq[0] = u0
     if m > 0:
-        part = preview[:m]
-        seq[1:m + 1, :3] = np.array([x.angular_velocity_radps for x in part], float)
-        seq[1:m + 1, 3:] = np.array([x.specific_force_mps2 for x in part], float)
+        words = preview_words(preview)[:m]
+        seq[1:m + 1, :3] = words[:, WORDS_OMEGA]
+        seq[1:m + 1, 3:] = words[:, WORDS_F]
         seq[1:m + 1, 5] += g_mps2
         bad = ~np.isfinite(seq[1:m + 1]).all(axis=1)
         if bad.any():

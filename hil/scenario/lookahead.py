@@ -24,7 +24,7 @@ import numpy as np
 
 import copy
 
-from hil.motion import VehicleMotion
+from hil.motion import MOTION_WORDS, WORDS_F, WORDS_OMEGA, WORDS_VELOCITY, PreviewWords, motion_columns
 from hil.scenario.driver import DriverParams, Path, SpeedPlan, SpeedProfile
 
 
@@ -47,7 +47,7 @@ def path_curvature(path: Path, smooth_m: float = 0.0) -> tuple[np.ndarray, np.nd
 def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float, n: int, dt_s: float,
                  *, driver: DriverParams | None = None, g_mps2: float = 9.81,
                  curvature: tuple[np.ndarray, np.ndarray] | None = None, t_s: float = 0.0,
-                 plan: SpeedPlan | None = None, integral_mps2: float = 0.0) -> list[VehicleMotion]:
+                 plan: SpeedPlan | None = None, integral_mps2: float = 0.0) -> PreviewWords:
     """Predicted head motion at ``t + (k + 1) dt_s``, k = 0..n-1 (see the module docstring).
 
     Parameters
@@ -70,18 +70,28 @@ def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float
     s, v = float(s_m), max(float(speed_mps), 0.0)
     plan = SpeedPlan(profile, p, v) if plan is None else copy.copy(plan)
     a_max = p.throttle_accel_mps2 - p.resistance_c0_mps2          # full throttle less the resistance
-    out = []
-    for k in range(n):
-        v_ref, a_ref = plan.reference(t_s + k * dt_s, s, v)
-        if v_ref <= 0.0 and v < max(p.stopped_speed_mps, 0.5):
+    stand_v = max(p.stopped_speed_mps, 0.5)
+    kp, brake, reference = p.speed_kp_per_s, -p.brake_decel_mps2, plan.reference
+    axs, vs, ss = [0.0] * n, [0.0] * n, [0.0] * n
+    for k in range(n):                    # the speed law is sequential (the plan's stops); the rest is not
+        v_ref, a_ref = reference(t_s + k * dt_s, s, v)
+        if v_ref <= 0.0 and v < stand_v:
             ax = -v / dt_s                                  # stands (hold brake)
         else:
-            ax = min(max(a_ref + p.speed_kp_per_s * (v_ref - v) + integral_mps2, -p.brake_decel_mps2), a_max)
+            ax = min(max(a_ref + kp * (v_ref - v) + integral_mps2, brake), a_max)
         v_new = max(v + ax * dt_s, 0.0)
-        ax = (v_new - v) / dt_s
+        axs[k] = (v_new - v) / dt_s
         s += 0.5 * (v + v_new) * dt_s
-        v = v_new
-        k = float(np.interp(s, s_k, kappa))
-        out.append(VehicleMotion(np.array([ax, v * v * k, -g_mps2]), np.array([0.0, 0.0, v * k]),
-                                 velocity_mps=np.array([v, 0.0])))
-    return out
+        v = vs[k] = v_new
+        ss[k] = s
+    v_arr = np.asarray(vs)
+    kap = np.interp(np.asarray(ss), s_k, kappa)
+    words = np.zeros((n, MOTION_WORDS))
+    words[:, WORDS_F.start] = axs
+    words[:, WORDS_F.start + 1] = v_arr * v_arr * kap
+    words[:, WORDS_F.start + 2] = -g_mps2
+    words[:, WORDS_OMEGA.start + 2] = v_arr * kap
+    for name in ("euler_rad", "road_wheel_angle_rad", "slip_ratio", "tyre_force_x_N"):
+        words[:, motion_columns(name)] = np.nan             # not predicted (VehicleMotion's defaults)
+    words[:, WORDS_VELOCITY.start] = v_arr                  # (v, 0)
+    return PreviewWords(words)
