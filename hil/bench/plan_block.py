@@ -30,11 +30,11 @@ loop's inline cueing would (tested).
 from __future__ import annotations
 
 import platform
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from hil.motion import (MOTION_FIELDS, MOTION_WORDS, PreviewWords, VehicleMotion, motion_from_words,  # noqa: F401
+from hil.motion import (MOTION_FIELDS, MOTION_WORDS, PreviewWords, motion_from_words,  # noqa: F401 (re-exported)
                         motion_words, preview_words)
 
 #: The lock-free slot protocol relies on x86-64's store and load order (module docstring); on
