@@ -42,7 +42,9 @@ def _cfg(*sets):
     ("washout", ()),
     # A VehicleMotion (telemetry) and a preview of them through the shared block.
     ("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"')),
-], ids=["mpc", "washout", "mpc-telemetry-oracle-preview"])
+    # The road look-ahead's state through the block, expanded in the worker.
+    ("mpc", ('cueing.mpc.reference="road"',)),
+], ids=["mpc", "washout", "mpc-telemetry-oracle-preview", "mpc-road-state"])
 def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm, sets):
     traces = {}
     for process in ("inline", "worker", "worker"):

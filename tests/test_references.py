@@ -332,6 +332,46 @@ def test_road_preview_brakes_for_a_stop_line_ahead_waits_and_drives_off():
     assert max(abs(m.specific_force_mps2[0]) for m in free) < 1e-9
 
 
+def test_the_road_state_carries_everything_the_look_ahead_reads_across_a_process_boundary():
+    """What a cueing worker gets instead of the road's samples (eight floats: the driver's arc
+    length, speed, integral and speed-plan state, pickled look-ahead at spawn, the state through
+    the shared block) expands to the look-ahead made from the driver itself, bit for bit:
+    approaching a stop, standing at it, driving off after it."""
+    import pickle
+
+    from hil.bench.plan_block import BlockLayout, PlanBlock
+    from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
+    from hil.scenario.lookahead import RoadLookAhead, RoadState, path_curvature, road_preview
+
+    params = DriverParams()
+    x = np.linspace(0.0, 400.0, 401)
+    path = Path(x, 5.0 * np.sin(x / 40.0))                     # curved: the curvature matters too
+    profile = SpeedProfile((0.0, 200.0), (10.0, 14.0), stops=((60.0, 1.0), (300.0, 2.0)))
+    road = pickle.loads(pickle.dumps(RoadLookAhead(path, profile, params)))
+    layout = BlockLayout(2, 4, 1)
+    block = PlanBlock(layout, bytearray(layout.size))
+    cases = [(30.0, 10.0, 0.4, 0, None, 0.0, 10.0, 3.0),        # approaching the first stop
+             (59.6, 0.0, 0.0, 0, 5.5, 0.0, 10.0, 6.0),          # standing at it since 5.5 s
+             (75.0, 6.0, -0.2, 1, None, 6.5, 0.0, 8.0)]         # driving off after it
+    for n, (s_m, v, integral, stop, since, launch_t, launch_v, t) in enumerate(cases):
+        driver = PathFollowingDriver(path, profile, params, initial_speed_mps=10.0)
+        driver.s_m, driver._integral = s_m, integral
+        plan = driver.speed_plan
+        plan.stop_index, plan.stopped_since, plan.launch_t, plan.launch_v = stop, since, launch_t, launch_v
+        state = RoadState.of(driver, v, t)
+        block.put_request(n, [0.0] * 4, state)
+        crossed = block.get_request(n)[1]
+        assert isinstance(crossed, RoadState) and np.array(crossed).tobytes() == np.array(state).tobytes()
+        got = road.preview(crossed, 300, 0.01).words
+        ld = round(max(params.lookahead_min_m, params.lookahead_time_s * v), 0)
+        want = road_preview(path, profile, s_m, v, 300, 0.01, driver=params, plan=plan, t_s=t,
+                            integral_mps2=integral, curvature=path_curvature(path, ld)).words
+        assert got.tobytes() == want.tobytes()
+        assert np.ptp(want[:, 0]) > 0.1 or n == 1              # the speed law acts (it stands in case 1)
+    with pytest.raises(ValueError, match="8 words"):
+        RoadState((1.0, 2.0))
+
+
 def test_road_lags_the_point_mass_by_the_vehicles_lateral_time_constant():
     """The road reference's yaw rate and lateral force follow the look-ahead through a first-order
     lag from the measured motion, with the bicycle model's time constant at the current speed

@@ -26,6 +26,7 @@ from hil.config import from_dict
 from hil.config.bench import BenchConfig, resolve_path
 from hil.errors import ConfigError, FmuError
 from hil.platform.kinematics import PlatformConfig, load_platform
+from hil.scenario.lookahead import RoadState
 from hil.signals import VEHICLE_OUT
 
 
@@ -149,16 +150,18 @@ def _open_cueing_source(parts: Parts, local_algorithm, wrap) -> None:
     parts.plan_delay_ticks = delay * parts.cue_ticks
     rt = cfg.run.realtime
     params = dict(parts.cueing_params)
+    road = parts.scenario.look_ahead if getattr(local_algorithm, "preview_needs", None) == "road" else None
     if process == "inline":
         if rt:
-            warm_up_cueing(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source)
-        parts.cueing_source = InlineCueing(parts.algorithm, parts.platform_cfg)
+            warm_up_cueing(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source,
+                           look_ahead=road)
+        parts.cueing_source = InlineCueing(parts.algorithm, parts.platform_cfg, road)
         return
     parts.cores = split_cores() if rt else (None, None)
     prio = cfg.run.realtime_priority
     spec = WorkerSpec(cfg.cueing.algorithm, params, parts.platform_cfg, cfg.cueing.period_s, file=cfg.source,
                       cpu=parts.cores[1], fifo_priority=(max(1, prio - 1) if rt and prio > 0 else None),
-                      lock_memory=rt and cfg.run.lock_memory, warm_up=rt)
+                      lock_memory=rt and cfg.run.lock_memory, warm_up=rt, look_ahead=road)
     parts.cueing_source = WorkerCueing(spec, local_algorithm, timeout_s=cfg.cueing.worker_timeout_s, wrap=wrap)
     parts.closers.append(parts.cueing_source.close)
 
@@ -311,11 +314,11 @@ def graph(parts: Parts) -> list:
         n_preview = int(p.algorithm.preview_steps)
 
         def look_ahead(t_s: float):
-            """The look-ahead of this cueing period: the scenario's, never the vehicle model's future."""
+            """The look-ahead of this cueing period: the scenario's, never the vehicle model's future.
+            The road's is its state (eight floats), expanded where the plan is made: in a worker,
+            the 1 kHz loop does not pay for it."""
             if need == "road":
-                return _cueing.scenario_preview(p.algorithm, p.scenario, t_s,
-                                                s_m=path_driver.s_m, speed_mps=float(s.veh[i_vx]),
-                                                driver=path_driver)
+                return RoadState.of(path_driver, float(s.veh[i_vx]), t_s)
             return p.future.preview(t_s, n_preview)      # telemetry, or open loop run ahead
         preview = look_ahead
     cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,

@@ -70,9 +70,10 @@ from hil.bench.blocks import CueingFallback, CueingOverrun, CueingWorkerFailure
 from hil.bench.plan_block import MOTION_WORDS, SKIPPED, BlockLayout, PlanBlock
 from hil.bench.state import vehicle_motion
 from hil.platform.kinematics import inverse_kinematics
+from hil.scenario.lookahead import RoadState
 from hil.signals import VEHICLE_OUT
 
-__all__ = ["Plan", "compute_plan", "WorkerDied", "WorkerHung", "InlineCueing", "WorkerCueing",
+__all__ = ["Plan", "compute_plan", "RoadExpander", "WorkerDied", "WorkerHung", "InlineCueing", "WorkerCueing",
            "RemoteAlgorithm", "WorkerSpec"]
 
 #: What :meth:`RemoteAlgorithm.step` returns: the request went to the worker, its plan comes later.
@@ -155,7 +156,24 @@ def compute_plan(algorithm, platform_cfg, motion, preview=None, *, convert: bool
                 solve_time_s=float(sp.solve_time_s))
 
 
-def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20, file: str | None = None) -> None:
+class RoadExpander:
+    """Turns the :class:`~hil.scenario.lookahead.RoadState` a path scenario's loop hands over into
+    the ``road`` reference's preview (``look_ahead.preview``, the algorithm's ``preview_steps``
+    samples ``dt_s`` apart), where the plan is made: in the loop's thread inline, in the worker
+    otherwise. Any other preview passes as it is."""
+
+    def __init__(self, look_ahead, algorithm):
+        self.look_ahead = look_ahead
+        self.n, self.dt_s = int(getattr(algorithm, "preview_steps", 0)), float(algorithm.dt_s)
+
+    def __call__(self, preview):
+        if self.look_ahead is not None and isinstance(preview, RoadState):
+            return self.look_ahead.preview(preview, self.n, self.dt_s)
+        return preview
+
+
+def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20, file: str | None = None,
+            look_ahead=None) -> None:
     """Step a scratch instance of the algorithm (built like the run's, then dropped) so that its
     first-call costs (lazy imports, compiled code loaded, caches) are paid before a real-time run
     starts: a washout's first step takes ~0.7 s, an MPC's first few 2-15 ms, dozens of late
@@ -164,6 +182,8 @@ def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20
     from hil.motion import VehicleMotion
 
     scratch = cueing.create(name, params, platform_cfg, period_s, file=file)
+    if look_ahead is not None:          # the road look-ahead's first call (its curvature), paid now
+        RoadExpander(look_ahead, scratch)(RoadState((0.0, 0.0, 10.0, 0.0, 0.0, math.nan, 0.0, 10.0)))
     rest = VehicleMotion.at_rest()
     # a reference with a preview (oracle, road) is warmed with one: without, its step raises
     # before it reaches the solver, and the run's first plans paid for it (late, and parked)
@@ -188,12 +208,13 @@ class InlineCueing:
 
     process = "inline"
 
-    def __init__(self, algorithm, platform_cfg):
+    def __init__(self, algorithm, platform_cfg, look_ahead=None):
         self.algorithm, self.platform_cfg = algorithm, platform_cfg
+        self.expand = RoadExpander(look_ahead, algorithm)
         self._plans: dict[int, Plan] = {}
 
     def request(self, tick: int, valid_from_tick: int, t_s: float, motion, preview=None) -> None:
-        plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview)
+        plan = compute_plan(self.algorithm, self.platform_cfg, motion, self.expand(preview))
         plan.request_tick, plan.valid_from_tick, plan.t_s = tick, valid_from_tick, t_s
         self._plans[tick] = plan
 
@@ -223,6 +244,9 @@ class WorkerSpec:
     lock_memory: bool = False
     #: Real time: :func:`warm_up` before reporting ready.
     warm_up: bool = False
+    #: A path scenario's road ahead (:class:`~hil.scenario.lookahead.RoadLookAhead`): the worker
+    #: expands the loop's :class:`~hil.scenario.lookahead.RoadState` into the ``road`` preview.
+    look_ahead: Any = None
 
 
 #: The byte of a wake-up (any byte: the block's sequence words and control count say what is new).
@@ -233,8 +257,9 @@ class _Server:  # pragma: no cover - runs in the child process
     """The worker's side: sleep on the wake-up pipe; on each wake-up read the control messages
     the block announces, then answer the requests in order, one plan each."""
 
-    def __init__(self, conn, wake, plan_wake, block: PlanBlock, algorithm, platform_cfg):
+    def __init__(self, conn, wake, plan_wake, block: PlanBlock, algorithm, platform_cfg, look_ahead=None):
         self.conn, self.block, self.algorithm, self.platform_cfg = conn, block, algorithm, platform_cfg
+        self.expand = RoadExpander(look_ahead, algorithm)
         self.wake_fd, self.plan_fd = wake.fileno(), plan_wake.fileno()
         os.set_blocking(self.plan_fd, False)
         self.next = 0                   # the number of the next request to answer
@@ -268,7 +293,7 @@ class _Server:  # pragma: no cover - runs in the child process
     def _answer(self, n: int, motion, preview, inject) -> None:
         if inject is not None:
             self.algorithm.inject_solver_status(inject)
-        plan = compute_plan(self.algorithm, self.platform_cfg, motion, preview)
+        plan = compute_plan(self.algorithm, self.platform_cfg, motion, self.expand(preview))
         text = plan.status != "ok" or bool(plan.message)
         if text:                                     # on the connection before the plan is visible
             self.conn.send(("text", n, plan.status, plan.message))
@@ -298,14 +323,15 @@ def _worker_main(conn, wake, plan_wake, shm_name: str, layout: BlockLayout, spec
         try:
             algorithm = cueing.create(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
             if spec.warm_up:
-                warm_up(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file)
+                warm_up(spec.algorithm, spec.params, spec.platform_cfg, spec.period_s, file=spec.file,
+                        look_ahead=spec.look_ahead)
         except Exception as exc:  # noqa: BLE001 - reported to the bench, which ends the run
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
             return
         grant = claim(spec.cpu, spec.fifo_priority, spec.lock_memory, who="cueing worker")
         try:
             with threadpool_limits(limits=1, user_api="blas"):
-                server = _Server(conn, wake, plan_wake, block, algorithm, spec.platform_cfg)
+                server = _Server(conn, wake, plan_wake, block, algorithm, spec.platform_cfg, spec.look_ahead)
                 gc.collect()
                 gc.freeze()
                 conn.send(("ready", grant.to_dict()))
@@ -383,9 +409,12 @@ class WorkerCueing:
         self._texts: dict[int, tuple[str, str]] = {}  # request number -> (status, message)
         self._next = 0                               # the number of the next request
         self._sent: int | None = None
-        preview = 0
-        if getattr(local_algorithm, "preview_needs", None) in ("motion", "road"):
+        preview = 0                                  # samples of a preview (a road state: one sample's room)
+        need = getattr(local_algorithm, "preview_needs", None)
+        if need == "motion" or (need == "road" and spec.look_ahead is None):
             preview = int(getattr(local_algorithm, "preview_steps", 0))
+        elif need == "road":
+            preview = 1
         self.layout = BlockLayout(self.SLOTS, max(len(VEHICLE_OUT.names), MOTION_WORDS), preview)
         self.shm = shared_memory.SharedMemory(create=True, size=self.layout.size)
         self.block = PlanBlock(self.layout, self.shm.buf)

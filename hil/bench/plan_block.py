@@ -8,7 +8,8 @@ here, so the layout has one definition):
   when the count moved, on any wake-up);
 * ``slots`` request slots: sequence word, motion kind (0: the vehicle output vector
   :data:`~hil.signals.VEHICLE_OUT`, 1: a :class:`~hil.motion.VehicleMotion`), motion words,
-  preview samples (-1: no preview), bytes of an injected solver status; then the motion (room for
+  preview samples (-1: no preview, -2: a :class:`~hil.scenario.lookahead.RoadState` in the
+  preview's first words), bytes of an injected solver status; then the motion (room for
   ``motion_words``) and the preview (:data:`MOTION_WORDS` per sample);
 * ``slots`` plan slots: sequence word, kind (index in :data:`KINDS`), IK clamped, solve time (s),
   text (the status is not ``"ok"`` or there is a message: both came on the connection), pose (6),
@@ -36,6 +37,9 @@ import numpy as np
 
 from hil.motion import (MOTION_FIELDS, MOTION_WORDS, PreviewWords, motion_from_words,  # noqa: F401 (re-exported)
                         motion_words, preview_words)
+from hil.scenario.lookahead import ROAD_STATE_WORDS, RoadState
+
+assert ROAD_STATE_WORDS <= MOTION_WORDS                  # a road state fits a preview sample's room
 
 #: The lock-free slot protocol relies on x86-64's store and load order (module docstring); on
 #: other machines the bench runs the cueing inline (``cueing.process = "auto"``) and refuses
@@ -106,7 +110,7 @@ class PlanBlock:
 
     def put_request(self, n: int, motion, preview=None, inject: str | None = None) -> None:
         """Request ``n``: ``motion`` (the vehicle output vector as a list, or a VehicleMotion),
-        ``preview`` (a sequence of VehicleMotion, or None), ``inject`` (a solver status name)."""
+        ``preview`` (a sequence of VehicleMotion, a RoadState, or None), ``inject`` (a solver status name)."""
         layout = self.layout
         slot = n % layout.slots
         row = self._requests[slot]
@@ -119,7 +123,13 @@ class PlanBlock:
         if m > layout.motion_words:
             raise ValueError(f"cueing worker: a motion of {m} words, room for {layout.motion_words}")
         n_preview = -1
-        if preview is not None:
+        if isinstance(preview, RoadState):
+            if layout.preview_samples < 1:
+                raise ValueError("cueing worker: a road state, no room for a preview")
+            a = _REQ_HEAD + layout.motion_words
+            row[a:a + ROAD_STATE_WORDS] = preview
+            n_preview = -2
+        elif preview is not None:
             n_preview = len(preview)
             if n_preview > layout.preview_samples:
                 raise ValueError(f"cueing worker: a preview of {n_preview} samples, room for {layout.preview_samples}")
@@ -153,8 +163,11 @@ class PlanBlock:
         a = _REQ_HEAD
         motion = words[a:a + m] if kind == 0 else motion_from_words(words[a:a + m])
         b = a + self.layout.motion_words
-        preview = None if n_preview < 0 else PreviewWords(                  # its motions built on access
-            row[b:b + n_preview * MOTION_WORDS].reshape(n_preview, MOTION_WORDS).copy())
+        if n_preview == -2:
+            preview = RoadState(row[b:b + ROAD_STATE_WORDS].tolist())
+        else:
+            preview = None if n_preview < 0 else PreviewWords(                  # its motions built on access
+                row[b:b + n_preview * MOTION_WORDS].reshape(n_preview, MOTION_WORDS).copy())
         inject = self._inject[slot, :n_inject].tobytes().decode() if n_inject else None
         if requests[slot, 0] != n + 1:
             return SKIPPED                           # rewritten while read

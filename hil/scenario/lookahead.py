@@ -20,9 +20,10 @@ vehicle model (its future is not known to anyone but the simulation):
 
 from __future__ import annotations
 
-import numpy as np
-
 import copy
+import math
+
+import numpy as np
 
 from hil.motion import MOTION_WORDS, WORDS_F, WORDS_OMEGA, WORDS_VELOCITY, PreviewWords, motion_columns
 from hil.scenario.driver import DriverParams, Path, SpeedPlan, SpeedProfile
@@ -95,3 +96,77 @@ def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float
         words[:, motion_columns(name)] = np.nan             # not predicted (VehicleMotion's defaults)
     words[:, WORDS_VELOCITY.start] = v_arr                  # (v, 0)
     return PreviewWords(words)
+
+
+#: The words of a :class:`RoadState` (what crosses to a cueing worker instead of the samples).
+ROAD_STATE_WORDS = 8
+
+
+class RoadState(tuple):
+    """What the road look-ahead needs from the run at one cueing period, as eight floats.
+
+    ``(t_s, s_m, speed_mps, integral_mps2, stop_index, stopped_since_s, launch_t_s,
+    launch_v_mps)``: the time, the vehicle's arc length and forward speed, the driver's speed
+    integral and its :class:`~hil.scenario.driver.SpeedPlan`'s state (``stopped_since_s`` NaN: not
+    standing). The loop hands this to its cueing (a few stores, ``tuple(words)`` on the other
+    side); :meth:`RoadLookAhead.preview` expands it into the samples where the cueing runs, so a
+    cueing worker pays the look-ahead, not the 1 kHz loop."""
+
+    __slots__ = ()
+
+    def __new__(cls, words):
+        words = tuple(float(w) for w in words)
+        if len(words) != ROAD_STATE_WORDS:
+            raise ValueError(f"RoadState: expected {ROAD_STATE_WORDS} words, found {len(words)}")
+        return super().__new__(cls, words)
+
+    @classmethod
+    def of(cls, driver, speed_mps: float, t_s: float) -> "RoadState":
+        """The state of ``driver`` (a :class:`~hil.scenario.driver.PathFollowingDriver`) now."""
+        plan = driver.speed_plan
+        since = math.nan if plan.stopped_since is None else plan.stopped_since
+        return cls((t_s, driver.s_m, speed_mps, driver.speed_integral_mps2, plan.stop_index, since,
+                    plan.launch_t, plan.launch_v))
+
+    def speed_plan(self, profile: SpeedProfile, params: DriverParams) -> SpeedPlan:
+        """A :class:`~hil.scenario.driver.SpeedPlan` in this state (a fresh object)."""
+        plan = SpeedPlan(profile, params)
+        plan.stop_index = int(self[4])
+        plan.stopped_since = None if math.isnan(self[5]) else self[5]
+        plan.launch_t, plan.launch_v = self[6], self[7]
+        return plan
+
+
+class RoadLookAhead:
+    """A path scenario's road ahead: its path, speed profile and driver (all picklable, so a cueing
+    worker gets its own copy at spawn), with the smoothed curvatures it has used (one per
+    look-ahead length, rounded to 1 m).
+
+    :meth:`preview` is :func:`road_preview` from a :class:`RoadState`."""
+
+    def __init__(self, path: Path, profile: SpeedProfile, driver: DriverParams | None = None,
+                 g_mps2: float = 9.81):
+        self.path, self.profile, self.driver, self.g_mps2 = path, profile, driver or DriverParams(), g_mps2
+        self._curvature: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def curvature(self, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+        """The path's curvature smoothed over the driver's look-ahead at ``speed_mps`` (cached)."""
+        p = self.driver
+        key = round(max(p.lookahead_min_m, p.lookahead_time_s * max(speed_mps, 0.0)), 0)
+        got = self._curvature.get(key)
+        if got is None:
+            got = self._curvature[key] = path_curvature(self.path, key)
+        return got
+
+    def preview(self, state: RoadState, n: int, dt_s: float) -> PreviewWords:
+        """The predicted head motion at ``t + (k + 1) dt_s``, k = 0..n-1, from ``state``."""
+        t_s, s_m, speed = state[0], state[1], state[2]
+        return road_preview(self.path, self.profile, s_m, speed, n, dt_s, driver=self.driver,
+                            g_mps2=self.g_mps2, curvature=self.curvature(speed), t_s=t_s,
+                            plan=state.speed_plan(self.profile, self.driver), integral_mps2=state[3])
+
+    def __getstate__(self):
+        return {"path": self.path, "profile": self.profile, "driver": self.driver, "g_mps2": self.g_mps2}
+
+    def __setstate__(self, state):
+        self.__init__(state["path"], state["profile"], state["driver"], state["g_mps2"])

@@ -550,6 +550,20 @@ class Scenario:
         return {"future_motion": self.kind in ("telemetry", "open_loop"), "road": self.kind == "path",
                 "vehicle_state": self.kind in ("path", "open_loop")}
 
+    @property
+    def look_ahead(self):
+        """Path scenarios only: the road ahead (:class:`hil.scenario.lookahead.RoadLookAhead`:
+        path, speed profile, driver; picklable), one object per scenario."""
+        from hil.scenario import lookahead
+
+        if self.path is None or self.profile is None:
+            raise ConfigError(f"scenario {self.name!r} is {self.kind!r}: only path scenarios have a road "
+                              "look-ahead", file=self.file)
+        got = self.__dict__.get("_look_ahead")
+        if got is None:
+            got = self.__dict__["_look_ahead"] = lookahead.RoadLookAhead(self.path, self.profile, self.spec.driver)
+        return got
+
     def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float, *, t_s: float = 0.0,
                      driver=None) -> list[VehicleMotion]:
         """Path scenarios only: the head motion the road ahead implies at t + (k + 1) dt_s,
@@ -559,18 +573,12 @@ class Scenario:
         whose speed plan (the next stop, the dwell, the drive-off ramp) and integral carry on."""
         from hil.scenario import lookahead
 
-        if self.path is None or self.profile is None:
-            raise ConfigError(f"scenario {self.name!r} is {self.kind!r}: only path scenarios have a road "
-                              "look-ahead", file=self.file)
-        cache = self.__dict__.setdefault("_curvature", {})
-        ld = max(self.spec.driver.lookahead_min_m, self.spec.driver.lookahead_time_s * max(speed_mps, 0.0))
-        key = round(ld, 0)
-        if key not in cache:
-            cache[key] = lookahead.path_curvature(self.path, key)
-        plan, integral = (None, 0.0) if driver is None else (driver.speed_plan, driver.speed_integral_mps2)
-        return lookahead.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s,
-                                      driver=self.spec.driver, curvature=cache[key], t_s=t_s, plan=plan,
-                                      integral_mps2=integral)
+        road = self.look_ahead
+        if driver is not None:
+            state = lookahead.RoadState.of(driver, speed_mps, t_s)
+            return road.preview(lookahead.RoadState((t_s, s_m, *state[2:])), n, dt_s)
+        return lookahead.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s, driver=road.driver,
+                                      curvature=road.curvature(speed_mps), t_s=t_s)
 
 
 def scenario_path(path_or_name: str | FsPath) -> FsPath:
