@@ -7,7 +7,6 @@ import zipfile
 
 import pytest
 
-import hil
 from hil.fmi.check import check_fmu, main
 from hil.fmi.build import ensure_fmu
 

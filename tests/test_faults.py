@@ -194,7 +194,7 @@ def test_a_delay_beyond_the_watchdog_trips_it():
     ticks = stream(200, engage=True)
     node = PlatformNode(LegLimits(), NodeParams(), CODEC)
     inj = FaultInjector(link(delay_ms=30, delay_start_s=0.1), DT)
-    sent = run(inj, ticks, node)
+    run(inj, ticks, node)
     assert node.state == "fault" and node.status().active_faults == ("watchdog",)
     assert node.status().fault_log[0][1] == pytest.approx(0.1 + NodeParams().watchdog_s, abs=2 * DT)
 

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from hil.cueing import mpc_model as M
 from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
-from hil.cueing.mpc import MpcCueing, MpcParams, create, setpoint_violation
+from hil.cueing.mpc import MpcParams, create, setpoint_violation
 from hil.errors import ConfigError
 from hil.platform.kinematics import inverse_kinematics, load_platform
 from hil.perception import VestibularParams

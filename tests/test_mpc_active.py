@@ -109,7 +109,6 @@ def test_accepted_solutions_are_the_optimum(platform):
             hits += 1
             active += int(np.count_nonzero(sub.hot.act[:sub.hot.n_rows - sub.hot.n_w - sub.hot.n_u]))
             z_ref = _tight_piqp(sub.qp, sub.last_vectors)
-            c = sub.last_vectors[0]
             _assert_optimal(sub.qp, sub.last_vectors, sub.last_z, z_ref, sub.group.name)
     assert hits >= 30 and active > 0          # the check saw hot solutions with active rows
 

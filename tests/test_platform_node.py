@@ -400,7 +400,7 @@ def test_wild_valid_setpoints_while_engaged_stay_inside_limits(jumps):
 
 def test_status_and_feedback_frames():
     node, snd = make()
-    legs = run(node, snd, 30, const(1.2), commands={0: "engage", 25: "estop"})
+    run(node, snd, 30, const(1.2), commands={0: "engage", 25: "estop"})
     node.step(30, [], legs_actual_m=[1.21] * 6)
     frames = node.outbox()
     assert [f.arbitration_id for f in frames] == [0x200, 0x210, 0x211]

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-import hil
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.errors import ConfigError, FmuError

@@ -1,7 +1,6 @@
 """Scenarios: shipped files load, ISO 3888-1 geometry, slalom, country road, schedules, telemetry."""
 
 import math
-from pathlib import Path as FsPath
 
 import numpy as np
 import pytest

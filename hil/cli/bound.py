@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.errors import ConfigError
 
 
 def load_drive(name: str, dt_s: float):

@@ -41,7 +41,7 @@ from hil.platform.estimation import svf_matrices
 
 from hil.errors import ConfigError, FmuError, KinematicsError
 from hil.signals import (HEAD, LEG_ACC, LEG_LEN, LEG_SETPOINT, LEG_VEL, POSE, POSE_ACC, POSE_RATE,
-                         POSE_SETPOINTS, Role, Signal, role_for)
+                         Role, Signal, role_for)
 
 __all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
            "open_role_slave", "STANDARD_GRAVITY_MPS2"]

@@ -33,7 +33,7 @@ and never less braking than the full limits.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import can
@@ -41,10 +41,10 @@ import numpy as np
 
 from hil.config import check_range
 from hil.errors import ConfigError
-from hil.can import FAULTS, REQUESTS, STATES, LinkCodec
+from hil.can import REQUESTS, LinkCodec
 from hil.can.frame import data_frame
 from hil.platform import limits as _lim
-from hil.platform.limits import limit_legs, limit_step, safe_speed, segment_target, start_segment, track_segment
+from hil.platform.limits import segment_target, start_segment, track_segment
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")

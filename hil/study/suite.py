@@ -41,7 +41,6 @@ import html
 import io
 import json
 import math
-import shutil
 import tempfile
 import time
 import traceback
@@ -232,7 +231,6 @@ def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     mo = case["motion"]
-    n = len(mo["t_s"])
     dt = float(mo["t_s"][1] - mo["t_s"][0])
     row: dict[str, Any] = {"status": "failed", "error": None, "mode": BOUND}
     if mo["t_s"][-1] - mo["t_s"][0] > BOUND_MAX_S:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
