@@ -41,7 +41,8 @@ import scipy.sparse as sp
 
 from hil.cueing import mpc_model as M
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.mpc import MpcParams, _limits, setpoint_violation
+from hil.cueing.mpc import setpoint_violation
+from hil.cueing.mpc_params import MpcParams, platform_limits
 from hil.errors import CueingError
 from hil.perception import perceive
 
@@ -98,7 +99,7 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
                           f"found {f.shape} and {w.shape}")
     t0 = time.perf_counter()
     plant = M.build_plant(vp)
-    lim = _limits(p, platform, None, "cueing.mpc")
+    lim = platform_limits(p, platform, None, "cueing.mpc")
     y_ref = _reference(plant, f, w, dt_s)[1:]                 # nodes 1..N
     N = n - 1
     nx, nu = M.NX, M.NU

@@ -52,220 +52,27 @@ import time
 import warnings
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Literal, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import piqp
 
-from hil.config import check_range, from_dict
 from hil.cueing import mpc_model as M
 from hil.cueing import mpc_qp as Q
 from hil.cueing.mpc_active import ActiveSetQp
+from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
 from hil.platform.kinematics import inverse_kinematics
-from hil.perception import VestibularParams
 
 __all__ = ["MpcParams", "MpcCueing", "create", "new_solver", "setpoint_violation", "LIMIT_TOL"]
 
 #: Tolerance of the limit check (SI units of each limit).
 LIMIT_TOL = 1e-7
-#: Hard node-1 limits are this far inside the envelope, so solver tolerances cannot cross it.
-_HARD_INSET = 1e-4
 
 _STATUS_NAMES = {getattr(piqp, n): n for n in dir(piqp) if n.startswith("PIQP_")}
 
-Vec3 = tuple[float, float, float]
-
-
-#: Default horizon of the references that predict (``"decay"``, ``"hold"``, the bicycle methods):
-#: 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms = 3.08 s in 13 stages.
-GRID: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (2, 0.2), (5, 0.5))
-#: Default horizon of the references with a preview of the future (``"oracle"``, ``"road"``):
-#: 3 x 10 ms + 3 x 50 ms + 3 x 200 ms + 2 x 500 ms + 3 x 1 s = 4.78 s in 14 stages. A known
-#: future is worth planning further for: a tilt held through a long bend needs seconds to
-#: return at sub-threshold rates, and over 3.08 s the MPC saw the next bend too late (standard
-#: suite offline with preview, train / held out / false-cue s: 3.08 s 0.302 / 0.337 / 94, this
-#: grid 0.290 / 0.326 / 88). A predicted future is not: ``"decay"`` over 4.78 s made 130 s of
-#: false cues against 104 s over 3.08 s.
-PREVIEW_GRID: tuple[tuple[int, float], ...] = ((3, 0.01), (3, 0.05), (3, 0.2), (2, 0.5), (3, 1.0))
-
-
-@dataclass(frozen=True)
-class MpcParams:
-    """Parameters of the MPC cueing algorithm (``[cueing.mpc]``), SI units.
-
-    Weights are per unit of the signal squared, time-weighted by stage length (see
-    :mod:`hil.cueing.mpc_qp`). Order of 3-tuples: x, y, z or roll, pitch, yaw.
-    """
-
-    #: Horizon grid as (number of stages, stage length s); the first stage must be ``dt_s`` long
-    #: and every stage a multiple of it. Default 3 x 10 ms + 3 x 50 ms + 2 x 200 ms + 5 x 500 ms
-    #: = 3.08 s in 13 stages (:data:`GRID`): fine where the first moves are decided, coarse for
-    #: the wash-back. Unset, it depends on the reference: the references with a preview of the
-    #: future (``"oracle"``, ``"road"``) plan over :data:`PREVIEW_GRID` (4.78 s), the others
-    #: over :data:`GRID`; set, it is used with every reference.
-    grid: tuple[tuple[int, float], ...] | None = None
-    #: Discretisation of every stage: exact zero-order hold or forward Euler.
-    discretisation: Literal["zoh", "euler"] = "zoh"
-    #: Reference method (Augusto & Loureiro 2009, §2.2; ``"road"``: :mod:`hil.cueing.references`).
-    #: Default ``"decay"``: a driver's accelerations and turns last about a second, not the whole
-    #: 3 s horizon that ``"hold"`` assumes (standard suite, offline: mean score 0.48 -> 0.39 on
-    #: the train drives, 0.49 -> 0.41 held out).
-    reference: Literal["hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road"] = "decay"
-    #: Time constants of the ``"decay"`` reference, s: what is new in the vehicle's specific force
-    #: (x, y, z, relative to rest) and angular velocity (roll, pitch, yaw) is expected to return
-    #: as exp(-t / tau) to the part that has lasted (below). Road-induced heave is short-lived.
-    decay_force_s: Vec3 = (0.7, 0.7, 0.1)
-    decay_rate_s: Vec3 = (0.7, 0.7, 0.7)
-    #: ``"decay"``: the part of the inputs that has lasted is their first-order low-pass with this
-    #: time constant, s, and is held over the horizon: a transient is expected to end, an input
-    #: that has lasted seconds (a long braking, a long bend) to go on, as ``"hold"`` expects.
-    decay_level_s: float = 10.0
-    #: ``"bicycle_hold"`` / ``"bicycle_ramp"``: the bicycle model's prediction is blended back to
-    #: the held motion with weight exp(-t / bicycle_blend_s), s (a linear model seconds ahead is
-    #: worse than holding).
-    bicycle_blend_s: float = R.BICYCLE_BLEND_S
-    #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
-    q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
-    #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
-    q_force: Vec3 = (1.0, 1.0, 1.0)
-    #: Input weights: translational acceleration 1/(m/s^2)^2, rotation rate and tilt rate 1/(rad/s)^2.
-    s_acc: Vec3 = (1e-3, 1e-3, 1e-3)
-    s_rot: Vec3 = (1e-3, 1e-3, 1e-3)
-    s_tilt: tuple[float, float] = (1e-3, 1e-3)
-    #: Input-change weights (same units per change).
-    r_acc: Vec3 = (1e-3, 1e-3, 1e-3)
-    r_rot: Vec3 = (1e-2, 1e-2, 1e-2)
-    r_tilt: tuple[float, float] = (30.0, 30.0)
-    #: Wash-back weights: position 1/m^2, velocity 1/(m/s)^2, rotation-cue angle 1/rad^2, tilt 1/rad^2.
-    w_pos: Vec3 = (2.0, 2.0, 2.0)
-    w_vel: Vec3 = (0.5, 0.5, 0.5)
-    w_ang: Vec3 = (2.0, 2.0, 0.2)
-    w_tilt: tuple[float, float] = (0.0, 0.0)
-    #: Soft-limit slack weights (L1 per unit, L2 per unit squared).
-    slack_l1: float = 1e3
-    slack_l2: float = 1e5
-    #: L1 weight of the soft leg-stroke limits' slack, per m. An L1 weight is an exact penalty:
-    #: above the limit's Lagrange multiplier the soft limit holds whenever it can. At ``slack_l1``
-    #: (1e3) a 1 rad/s pitch-rate reference (far beyond the platform) bought its way through the
-    #: 2 cm leg margin, and the platform left the stroke before the braking fallback could stop;
-    #: at 1e5 the margin holds (``tests/test_mpc.py``) and the suite's scores are unchanged.
-    slack_leg_l1: float = 1e5
-    #: Hard limit of the tilt-coordination rate input, rad/s. What the driver feels is bounded by
-    #: ``felt_rate_max_radps`` (on tilt plus rotation cue); this only caps the tilt actuation.
-    tilt_rate_max_radps: float = math.radians(5.0)
-    #: Felt-rotation limit per axis (roll, pitch, yaw), rad/s: wherever the vehicle's felt rate on
-    #: an axis (its reference, linear vestibular model) is below that axis' canal threshold
-    #: (3.0, 3.6, 2.6 deg/s), the platform's total Euler rate there (rotation cue + tilt) stays
-    #: within this bound, so nothing is felt that the vehicle does not give (0.9 x the thresholds,
-    #: and roll and pitch below the 3 deg/s tilt-rate threshold of the evaluation).
-    felt_rate_max_radps: Vec3 = (math.radians(2.7), math.radians(2.7), math.radians(2.3))
-    #: Wherever the vehicle feels no rotation on an axis, the platform's *felt* rate there (the
-    #: linear canal output, which lags and overshoots the rate: a tilt reversal from -2.7 to
-    #: +2.7 deg/s is felt at 3.3 deg/s) is softly bounded by ``felt_rate_max_radps`` too, with
-    #: the L1 slack weight ``slack_felt_l1`` per rad/s and node.
-    felt_bound: bool = True
-    slack_felt_l1: float = 1e4
-    #: Where the vehicle feels no rotation, track a blend of the last plan's own (bounded) felt
-    #: rate and the vehicle's: the dead zone of perception in the linear cost
-    #: (:meth:`MpcCueing._dead_zone_reference`).
-    dead_zone_reference: bool = True
-    #: Share of the plan's own felt rate in that blend (the rest is the vehicle's felt rate):
-    #: 1 makes sub-threshold platform rotation free (a plan's drift is never pulled back), 0
-    #: is ``dead_zone_reference = false``. Standard suite, offline (``decay`` / ``preview``),
-    #: mean score train, held-out, false-cue s: 1.0: 0.393, 0.429, 115 / 0.330, 0.386, 137;
-    #: 0.9: 0.360, 0.388, 107 / 0.304, 0.348, 114; 0.8: 0.348, 0.381, 146 / 0.299, 0.344,
-    #: 131. 0.9 is better on every figure than 1.0; below it the score gains little and the
-    #: false cues grow.
-    dead_zone_share: float = 0.9
-    #: Soft limits on position, velocity and angles sit this fraction inside the envelope.
-    envelope_margin: float = 0.05
-    #: Hard limits on translational and angular accelerations sit this fraction inside the
-    #: envelope: the leg servos lag a commanded acceleration step and briefly overshoot it
-    #: (seen as 5 % on the platform FMU in a sway reversal at the full limit).
-    accel_margin: float = 0.1
-    #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
-    #: linearisation error (the first move is checked on the exact leg lengths).
-    leg_margin_soft_m: float = 0.02
-    #: PIQP settings. ``kkt_solver``: PIQP's KKT factorisation (``sparse_ldlt_cond`` condenses
-    #: equalities and inequalities into one LDL of the size of z: ~10 % faster here than
-    #: ``sparse_ldlt``). ``check_duality_gap``: PIQP's extra stop test on the duality gap; off, a
-    #: solve stops on the primal/dual residuals (eps_abs, eps_rel) two iterations earlier with the
-    #: objective within ~1e-7 relative (``tools/bench_mpc.py`` reports the difference to OSQP).
-    eps_abs: float = 1e-6
-    eps_rel: float = 1e-7
-    max_iter: int = 100
-    kkt_solver: Literal["sparse_ldlt", "sparse_ldlt_eq_cond", "sparse_ldlt_ineq_cond",
-                        "sparse_ldlt_cond"] = "sparse_ldlt_cond"
-    check_duality_gap: bool = False
-    #: Active-set hot start (:mod:`hil.cueing.mpc_active`): each group QP is first solved on the
-    #: last step's active set and the result accepted only if it passes the QP's optimality
-    #: conditions (then it is the exact optimum); otherwise PIQP solves it, as with ``false``.
-    hot_start: bool = True
-    #: Active-set changes the hot start may try per group and step before handing over to PIQP.
-    hot_start_max_changes: int = 5
-    #: The head's lever arm above the platform's centre of rotation in the plant
-    #: (:func:`hil.cueing.mpc_model.lever_arm_terms`, ``geometry.head_height_m``): the felt force
-    #: of an angular acceleration at the head, which the MPC then cancels with translation
-    #: where it is not wanted. Off, the plant feels rotation cues at the joint plane and the
-    #: head gets their lever-arm force unplanned (rough road, 1 m lever: felt f_x error 0.38 of
-    #: the threshold, see docs/models.md).
-    lever_arm: bool = True
-    #: Vestibular model of the plant and the references.
-    vestibular: VestibularParams = field(default_factory=VestibularParams)
-
-    def __post_init__(self) -> None:
-        if self.grid is not None:
-            if len(self.grid) == 0:
-                raise ValueError("grid: expected at least one (count, stage length) pair, found none")
-            for i, (count, h) in enumerate(self.grid):
-                if count <= 0:
-                    raise ValueError(f"grid[{i}]: expected a stage count > 0, found {count}")
-                check_range(f"grid[{i}] stage length", h, 0.0, 10.0, lo_open=True, unit="s")
-        for name in ("q_rate", "q_force", "s_acc", "s_rot", "s_tilt", "r_acc", "r_rot", "r_tilt",
-                     "w_pos", "w_vel", "w_ang", "w_tilt"):
-            for i, v in enumerate(getattr(self, name)):
-                check_range(f"{name}[{i}]", v, 0.0)
-        check_range("slack_l1", self.slack_l1, 0.0)
-        check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
-        check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
-        check_range("slack_felt_l1", self.slack_felt_l1, 0.0)
-        check_range("decay_level_s", self.decay_level_s, 0.0, 1e3, lo_open=True, unit="s")
-        check_range("bicycle_blend_s", self.bicycle_blend_s, 0.0, 1e3, lo_open=True, unit="s")
-        for name in ("decay_force_s", "decay_rate_s"):
-            for i, v in enumerate(getattr(self, name)):
-                check_range(f"{name}[{i}]", v, 0.0, 1e3, lo_open=True, unit="s")
-        check_range("dead_zone_share", self.dead_zone_share, 0.0, 1.0)
-        check_range("tilt_rate_max_radps", self.tilt_rate_max_radps, 0.0, 1.0, lo_open=True, unit="rad/s")
-        for i, v in enumerate(self.felt_rate_max_radps):
-            check_range(f"felt_rate_max_radps[{i}]", v, 0.0, 1.0, lo_open=True, unit="rad/s")
-        check_range("envelope_margin", self.envelope_margin, 0.0, 0.5, hi_open=True)
-        check_range("accel_margin", self.accel_margin, 0.0, 0.5, hi_open=True)
-        check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
-        check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
-        check_range("eps_rel", self.eps_rel, 0.0, 1.0)
-        if self.max_iter < 1:
-            raise ValueError(f"max_iter: expected >= 1, found {self.max_iter}")
-        if not 0 <= self.hot_start_max_changes <= 100:
-            raise ValueError(f"hot_start_max_changes: expected 0..100, found {self.hot_start_max_changes}")
-
-    @property
-    def horizon_grid(self) -> tuple[tuple[int, float], ...]:
-        """The grid the MPC plans on: ``grid`` if set, else :data:`PREVIEW_GRID` for the
-        references with a preview (``"oracle"``, ``"road"``) and :data:`GRID` for the others."""
-        if self.grid is not None:
-            return tuple(tuple(g) for g in self.grid)
-        return PREVIEW_GRID if self.reference in ("oracle", "road") else GRID
-
-    def stage_lengths(self) -> np.ndarray:
-        """(N,) stage lengths of :attr:`horizon_grid`, s."""
-        return np.concatenate([np.full(c, h) for c, h in self.horizon_grid])
-
-    @staticmethod
-    def from_dict(data: Mapping | None, *, key: str = "cueing.mpc", file: str | None = None) -> "MpcParams":
-        return from_dict(MpcParams, data, key=key, file=file)
 
 
 def create(params: Mapping | MpcParams | None, platform=None, dt_s: float = 0.01, *,
@@ -384,7 +191,7 @@ class MpcCueing:
 
     def __init__(self, params: MpcParams, platform, dt_s: float = 0.01, *, file: str | None = None):
         key = "cueing.mpc"
-        check_range_cfg = _cfg_checker(file, key)
+        check_range_cfg = cfg_checker(file, key)
         check_range_cfg("dt_s", dt_s, 1e-4, 1.0)
         self.params = params
         self.platform = platform
@@ -404,7 +211,7 @@ class MpcCueing:
         self.plant = M.build_plant(params.vestibular,
                                    head_height_m=platform.head_height_m if params.lever_arm else 0.0)
         self.g_mps2 = params.vestibular.g_mps2
-        lim = _limits(params, platform, file, key)
+        lim = platform_limits(params, platform, file, key)
         self._lim = lim
         self._u_lo, self._u_hi = lim.u_lo, lim.u_hi
         self._rate_step = lim.rate_step * self.dt_s
@@ -413,7 +220,7 @@ class MpcCueing:
         self._a_dt, self._b_dt = M.discretise(self.plant.a, self.plant.b, self.dt_s, disc)
         self.groups = M.axis_groups()
         M.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups, self.plant.d)
-        weights = _weights(params)
+        weights = qp_weights(params)
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
             qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups),
@@ -860,116 +667,10 @@ def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarr
     return None
 
 
-# ----------------------------------------------------------------------------------------------
-def _cfg_checker(file, key):
-    def check(name, value, lo=None, hi=None):
-        try:
-            check_range(name, value, lo, hi)
-        except ValueError as exc:
-            raise ConfigError(str(exc), file=file, key=key) from None
-    return check
-
-
-def _weights(p: MpcParams) -> Q.QpWeights:
-    w_e = np.zeros((11, M.NX))
-    w_e[0:3, M.POS] = np.eye(3)
-    w_e[3:6, M.VEL] = np.eye(3)
-    w_e[6:9, M.ANG] = np.eye(3)
-    w_e[6, M.TILT.start] = -1.0          # rotation-cue part of roll = roll - roll tilt
-    w_e[7, M.TILT.start + 1] = -1.0
-    w_e[9:11, M.TILT] = np.eye(2)
-    w = np.concatenate([p.w_pos, p.w_vel, p.w_ang, p.w_tilt])
-    return Q.QpWeights(q=np.concatenate([p.q_rate, p.q_force]), w_e=w_e, w=w,
-                       s=np.concatenate([p.s_acc, p.s_rot, p.s_tilt]),
-                       r=np.concatenate([p.r_acc, p.r_rot, p.r_tilt]),
-                       slack_l1=p.slack_l1, slack_l2=p.slack_l2, slack_leg_l1=p.slack_leg_l1,
-                       slack_felt_l1=p.slack_felt_l1)
-
-
-@dataclass(frozen=True)
-class _Limits:
-    """The platform envelope as the MPC sees it, on the full plant (split per group later)."""
-
-    u_lo: np.ndarray            # (8,) hard input bounds
-    u_hi: np.ndarray
-    node1_lo: np.ndarray        # (26,) hard state bounds at node 1
-    node1_hi: np.ndarray
-    box_e: np.ndarray           # (9, 26) soft position, velocity and angle rows
-    box_lo: np.ndarray
-    box_hi: np.ndarray
-    leg_j: np.ndarray           # (6, 6) leg Jacobian at neutral, legs x pose
-    l0: np.ndarray              # (6,) neutral leg lengths, m
-    leg_lo: np.ndarray          # (6,) usable (soft) leg-length change from neutral, m
-    leg_hi: np.ndarray
-    rate_step: np.ndarray       # (3,) angular acceleration limit, rad/s^2
-    rate_max: np.ndarray        # (3,) total Euler-rate limit, rad/s
-    node_lo: np.ndarray         # (26,) hard state bounds at nodes 2..N (the Euler angles)
-    node_hi: np.ndarray
-
-
-def _limits(p: MpcParams, platform, file, key) -> _Limits:
-    """QP limits from the platform envelope; raise ConfigError when neutral would be infeasible."""
-    from hil.platform.kinematics import inverse_kinematics, leg_jacobian
-
-    pos_min, pos_max = np.asarray(platform.pos_min, float), np.asarray(platform.pos_max, float)
-    vel_max = np.asarray(platform.vel_max, float)
-    acc_min, acc_max = np.asarray(platform.acc_min, float), np.asarray(platform.acc_max, float)
-    src = getattr(platform, "source", None) or file
-    for i in range(6):
-        if not (pos_min[i] + _HARD_INSET < 0.0 < pos_max[i] - _HARD_INSET):
-            raise ConfigError(f"neutral pose is outside the envelope in DOF {i}: [{pos_min[i]}, {pos_max[i]}]",
-                              file=src, key="envelope.pos_min/pos_max")
-        if not vel_max[i] > 0.0:
-            raise ConfigError(f"velocity limit of DOF {i} must be > 0, found {vel_max[i]}", file=src,
-                              key="envelope.vel_max")
-        if not (acc_min[i] < 0.0 < acc_max[i]):
-            raise ConfigError(f"acceleration limits of DOF {i} must bracket 0, found [{acc_min[i]}, {acc_max[i]}]",
-                              file=src, key="envelope.acc_min/acc_max")
-    for i in range(3):
-        if not p.felt_rate_max_radps[i] < vel_max[3 + i]:
-            raise ConfigError(f"expected < the rate limit {vel_max[3 + i]:.4g} rad/s of DOF {3 + i}, found "
-                              f"{p.felt_rate_max_radps[i]}", file=file, key=f"{key}.felt_rate_max_radps")
-    tilt = p.tilt_rate_max_radps
-    if not tilt < min(vel_max[3], vel_max[4]):
-        raise ConfigError(f"expected < the roll/pitch rate limits {vel_max[3]:.4g}, {vel_max[4]:.4g} rad/s, "
-                          f"found {tilt}", file=file, key=f"{key}.tilt_rate_max_radps")
-    acc_keep = 1.0 - p.accel_margin
-    u_lo = np.concatenate([acc_min[:3] * acc_keep, -(vel_max[3:5] - tilt), [-vel_max[5]], [-tilt, -tilt]])
-    u_hi = -u_lo
-    u_hi[:3] = acc_max[:3] * acc_keep
-    neutral = np.zeros(6)
-    l0 = inverse_kinematics(platform, neutral)
-    j = leg_jacobian(platform, neutral)
-    for name, m in (("leg_margin_soft_m", p.leg_margin_soft_m),):
-        if not (np.all(platform.len_min_m + m < l0) and np.all(l0 < platform.len_max_m - m)):
-            raise ConfigError(f"neutral legs {l0.min():.4f}..{l0.max():.4f} m are not inside the stroke "
-                              f"[{platform.len_min_m}, {platform.len_max_m}] m shrunk by {m} m",
-                              file=file, key=f"{key}.{name}")
-    shrink = 1.0 - p.envelope_margin
-    box_e = np.zeros((9, M.NX))
-    box_e[0:3, M.POS] = np.eye(3)
-    box_e[3:6, M.VEL] = np.eye(3)
-    box_e[6:9, M.ANG] = np.eye(3)
-    box_lo = np.concatenate([pos_min[:3] * shrink, -vel_max[:3] * shrink, pos_min[3:] * shrink])
-    box_hi = np.concatenate([pos_max[:3] * shrink, vel_max[:3] * shrink, pos_max[3:] * shrink])
-    ms = p.leg_margin_soft_m
-    node1_lo = np.full(M.NX, -np.inf)
-    node1_hi = np.full(M.NX, np.inf)
-    node1_lo[M.POS], node1_hi[M.POS] = pos_min[:3] + _HARD_INSET, pos_max[:3] - _HARD_INSET
-    node1_lo[M.VEL], node1_hi[M.VEL] = -vel_max[:3] + _HARD_INSET, vel_max[:3] - _HARD_INSET
-    node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + _HARD_INSET, pos_max[3:] - _HARD_INSET
-    rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
-    node_lo = np.full(M.NX, -np.inf)
-    node_hi = np.full(M.NX, np.inf)
-    node_lo[M.ANG], node_hi[M.ANG] = node1_lo[M.ANG], node1_hi[M.ANG]
-    return _Limits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
-                   box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
-                   leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,
-                   rate_max=vel_max[3:] - _HARD_INSET, node_lo=node_lo, node_hi=node_hi)
 
 
 def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
-              lim: _Limits, n_groups: int, felt_bound: bool = True) -> tuple[Q.Qp, LegRows]:
+              lim: PlatformLimits, n_groups: int, felt_bound: bool = True) -> tuple[Q.Qp, LegRows]:
     """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
