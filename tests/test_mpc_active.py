@@ -11,6 +11,7 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, new_solver
 from hil.cueing.mpc_active import ActiveSetQp
+from hil.cueing.mpc_factor import factor_rows, spd_inverse
 from hil.platform.kinematics import load_platform
 
 G = 9.81
@@ -36,19 +37,21 @@ def _tight_piqp(qp, vectors):
     return np.array(s.result.x)
 
 
-def _assert_optimal(qp, vectors, z, z_ref, name):
+def _assert_optimal(qp, vectors, z, z_ref, name, tol=1e-8):
     """``z`` satisfies the QP's constraints and its objective is the reference optimum's (the
-    cost is flat in some directions: equal objectives, not equal states, are what optimality means)."""
+    cost is flat in some directions: equal objectives, not equal states, are what optimality means),
+    both to ``tol`` (absolute on the rows, relative on the objective)."""
     c, b, h_l, h_u = vectors
     np.testing.assert_allclose(qp.A @ z, b, atol=1e-9)
     gz = qp.G @ z
-    assert np.all(gz >= h_l - 1e-8) and np.all(gz <= h_u + 1e-8), name
-    assert np.all(z >= qp.x_l - 1e-8) and np.all(z <= qp.x_u + 1e-8), name
+    assert np.all(gz >= h_l - tol) and np.all(gz <= h_u + tol), name
+    assert np.all(z >= qp.x_l - tol) and np.all(z <= qp.x_u + tol), name
     f, f_ref = Q.objective(qp, z, c), Q.objective(qp, z_ref, c)
-    assert abs(f - f_ref) <= 1e-8 * max(1.0, abs(f_ref)), (name, f, f_ref)
+    assert abs(f - f_ref) <= tol * max(1.0, abs(f_ref)), (name, f, f_ref)
     # the input weights (1e-3) make the cost only weakly convex in the inputs: an objective equal
     # to 1e-8 relative bounds the first move to ~1e-3 (m/s^2, rad/s), far below any threshold
-    np.testing.assert_allclose(Q.input_plan(qp, z)[0], Q.input_plan(qp, z_ref)[0], atol=1e-3)
+    # (the bound grows with the square root of the objective's tolerance)
+    np.testing.assert_allclose(Q.input_plan(qp, z)[0], Q.input_plan(qp, z_ref)[0], atol=1e-3 * np.sqrt(tol / 1e-8))
 
 
 def test_step_vectors_are_the_condensed_qp_vectors(platform):
@@ -171,40 +174,90 @@ def test_mpc_with_hot_start_drives_as_the_piqp_only_mpc(platform):
 
 
 @pytest.mark.slow   # many QPs
-def test_base_set_elimination_gives_the_same_solutions_as_the_full_schur_complement(platform):
-    """The reduced path (slack bounds eliminated beforehand) and the full Schur complement of the
-    same active sets give the same optimum, with and without slacks at work (a hard push into the
-    soft limits frees some of them)."""
+def test_base_set_elimination_gives_the_optimum_with_and_without_free_slacks(platform):
+    """The base-set paths (every slack at its bound: the reduced Schur complement; some slacks
+    free: the QP of the free variables with the others fixed) give the optimum of a tight PIQP
+    solve, with and without slacks at work (a hard push into the soft limits frees some of them),
+    and are never less accurate than the full Schur complement of the same active sets. The push
+    holds inputs at their limits with slacks at 1e5 weight in the same solve, so the condensed
+    range-space form's rounding reaches ~1e-6 here (m/s^2 on a limit of 5.3 m/s^2; the hard node-1
+    limits sit 1e-4 inside the envelope): the tolerance of this check."""
     mpc = create({"grid": SMALL_GRID, "hot_start": False}, platform, 0.01)
-    seen_free_slack = False
+    seen_free_slack = seen_full = False
     for k in range(90):
         f = (6.0, -5.5, -G - 4.0 * (k < 40))
         mpc.step(VehicleMotion(np.array(f), np.array([0.4, -0.3, 0.8])))
         if k % 10:
             continue
         for sub in mpc.subproblems:
-            reduced, full = ActiveSetQp(sub.qp), ActiveSetQp(sub.qp)
+            based, full = ActiveSetQp(sub.qp), ActiveSetQp(sub.qp)
             full._base = None
-            for hot in (reduced, full):
+            for hot in (based, full):
                 hot.learn(sub.solver.result)
-            z_r, z_f = reduced.solve(*sub.last_data), full.solve(*sub.last_data)
-            assert (z_r is None) == (z_f is None), sub.group.name
-            if z_r is not None:
-                np.testing.assert_allclose(z_r, z_f, atol=1e-8)
-                seen_free_slack |= bool(np.any(z_r[reduced.n_x + reduced.n_u:] > 1e-6))
-    assert seen_free_slack
+            z_b, z_f = based.solve(*sub.last_data), full.solve(*sub.last_data)
+            if z_b is None:
+                continue
+            z_ref = _tight_piqp(sub.qp, sub.last_vectors)
+            _assert_optimal(sub.qp, sub.last_vectors, z_b, z_ref, sub.group.name, tol=1e-6)
+            seen_free_slack |= bool(np.any(z_b[based.n_x + based.n_u:] > 1e-6))
+            if z_f is not None:
+                seen_full = True
+                c = sub.last_vectors[0]
+                f_b, f_f, f_ref = (Q.objective(sub.qp, z, c) for z in (z_b, z_f, z_ref))
+                assert abs(f_b - f_ref) <= abs(f_f - f_ref) + 1e-8 * max(1.0, abs(f_ref)), sub.group.name
+    assert seen_free_slack and seen_full
 
 
-def test_schur_inverse_falls_back_to_the_cholesky_factor(monkeypatch):
-    """An LU inverse that meets an exact zero pivot (it raised out of the MPC on two suite drives)
-    is replaced by the inverse from the Cholesky factor, never an exception."""
+def test_free_slacks_are_solved_on_the_free_variables(platform):
+    """An active set that frees some slacks (the others at their bound 0) is solved as the QP of
+    the inputs and the free slacks: its solution satisfies the QP's KKT conditions (optimum of a
+    tight PIQP solve) and its fixed slacks are exactly 0."""
+    mpc = create({"grid": SMALL_GRID, "hot_start": False}, platform, 0.01)
+    for _ in range(25):
+        mpc.step(VehicleMotion(np.array([6.0, -5.5, -G - 4.0]), np.array([0.4, -0.3, 0.8])))
+    checked = 0
+    for sub in mpc.subproblems:
+        hot = ActiveSetQp(sub.qp)
+        hot.learn(sub.solver.result)
+        z = hot.solve(*sub.last_data)
+        if z is None:
+            continue
+        e = hot._entry(hot.act)
+        if not e.fixed:
+            continue
+        checked += 1
+        assert np.all(z[hot.n_x + e.k_var] == 0.0)
+        assert np.any(z[hot.n_x + e.f_var[e.f_var >= hot.n_u]] > 1e-6)     # a free slack at work
+        _assert_optimal(sub.qp, sub.last_vectors, z, _tight_piqp(sub.qp, sub.last_vectors), sub.group.name)
+    assert checked >= 1
+
+
+def test_compiled_spd_inverse_against_lapack_and_its_rejections():
+    """The compiled inverse of a new active set's Schur complement equals LAPACK's for symmetric
+    positive definite matrices (small and ~70 rows, ill-conditioned too), and rejects what the
+    hot start must not factorise: an indefinite matrix, dependent rows (singular), and a nearly
+    dependent set below the pivot ratio."""
     rng = np.random.default_rng(3)
-    m = rng.normal(size=(6, 6))
-    s_a = m @ m.T + 6 * np.eye(6)
-    ref = np.linalg.inv(s_a)
-
-    def singular(_a, *args, **kwargs):
-        raise np.linalg.LinAlgError("Singular matrix")
-
-    monkeypatch.setattr(np.linalg, "inv", singular)
-    np.testing.assert_allclose(ActiveSetQp._chol_inv(s_a), ref, rtol=1e-10, atol=1e-12)
+    for n in (1, 6, 33, 70):
+        m = rng.normal(size=(n, n))
+        s_a = m @ m.T + n * np.eye(n)
+        out = np.empty((n, n))
+        assert spd_inverse(s_a, out)
+        np.testing.assert_allclose(out, np.linalg.inv(s_a), rtol=1e-10, atol=1e-12)
+    q, _ = np.linalg.qr(rng.normal(size=(8, 8)))
+    s_ill = q @ np.diag(np.logspace(0, -10, 8)) @ q.T             # condition 1e10, still accepted
+    out = np.empty((8, 8))
+    assert spd_inverse(s_ill, out)
+    np.testing.assert_allclose(out @ s_ill, np.eye(8), atol=1e-5)
+    v = rng.normal(size=(4, 2))
+    for bad in (np.diag([1.0, -1.0, 2.0]), v @ v.T, np.diag([1.0, 1e-15])):
+        assert not spd_inverse(bad, np.empty(bad.shape))
+    # the gathers: rows of a Schur complement and the columns the solves read
+    m = rng.normal(size=(9, 9))
+    s_full = m @ m.T + 9 * np.eye(9)
+    pc_t, extra = rng.normal(size=(5, 9)), rng.normal(size=(3, 9))
+    rows = np.array([7, 2, 4])
+    ok, inv, pc, sc, ex = factor_rows(s_full, pc_t, extra, rows)
+    assert ok
+    np.testing.assert_allclose(inv, np.linalg.inv(s_full[np.ix_(rows, rows)]), rtol=1e-10)
+    assert np.array_equal(pc, pc_t[:, rows]) and np.array_equal(sc, s_full[:, rows]) and np.array_equal(ex, extra[:, rows])

@@ -10,10 +10,14 @@ point that passes them is the optimum, however the guess was made. So each perio
 1. guess = the active set of the last solve (this module's, or PIQP's duals via :meth:`learn`);
 2. solve the equality-constrained QP of the guess in range-space form: with the Hessian's inverse
    ``P^-1`` (computed once) and the Schur complement ``S_A = C_A P^-1 C_A'`` of the active rows
-   (Cholesky, cached per active set), ``lam = -S_A^-1 (h_A + C_A P^-1 g)`` and
-   ``w = -P^-1 (g + C_A' lam)``, stationary by construction. The slacks' bounds (``s >= 0``),
-   active at nearly every optimum, are a base set eliminated once at set-up: an active set that
-   contains them factorises only its other rows (a handful, not ~60);
+   (inverted in one compiled call, :mod:`hil.cueing.mpc_factor`, and cached per active set),
+   ``lam = -S_A^-1 (h_A + C_A P^-1 g)`` and ``w = -P^-1 (g + C_A' lam)``, stationary by
+   construction. The slacks' bounds (``s >= 0``), active at nearly every optimum, are a base set
+   eliminated once at set-up: an active set that contains them factorises only its other rows (a
+   handful, not ~60). One that frees a few slacks
+   (a soft limit at work) fixes the others at 0 and solves the QP of the free variables (inputs
+   and free slacks, :class:`_Fixed`): a Schur complement of its other rows on a Hessian of ~30
+   variables, not one of ~70 rows;
 3. check that the active rows hold with equality, every other row and bound holds, and every
    multiplier has the right sign; when a check fails, take one primal-dual active-set step
    (every violated row joins the set, every wrong-signed multiplier leaves it) and go to 2, at
@@ -37,9 +41,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from hil.cueing import mpc_qp as Q
+from hil.cueing.mpc_factor import factor_rows, fixed_maps
 
 
 def _index(idx: np.ndarray) -> np.ndarray | slice:
@@ -87,6 +91,35 @@ class _Entry:
     act_r: np.ndarray | None = None     # (reduced) act[:n_r], h_idx[:n_r], sgn[:n_r]
     h_idx_r: np.ndarray | None = None
     sgn_r: np.ndarray | None = None
+    fixed = False                # (class attribute, not a field) not a _Fixed entry
+
+
+@dataclass(frozen=True)
+class _Fixed:
+    """An active set that holds the slacks' bounds ``K`` (a part of the base set) and rows ``R``.
+
+    ``K`` fixes its slacks at 0, so the optimum is that of the free variables ``F`` (the inputs
+    and the free slacks): ``w_F = -P_FF^-1 (g_F + C_RF' lam_R)`` with ``lam_R = S_R^-1 (C_RF w0 -
+    h_R)``, ``w0 = -P_FF^-1 g_F``, ``S_R = C_RF P_FF^-1 C_RF'``; the fixed slacks' multipliers
+    follow from stationarity, ``lam_K = -(P_KF w_F + g_K + C_RK' lam_R)``. Every quantity the
+    checks read (``w``, ``C w``, the multipliers) comes from these, so the checks verify the KKT
+    conditions of the QP itself."""
+
+    act: np.ndarray              # (n_a,) active rows of C: R, then K
+    sgn: np.ndarray              # (n_a,) +1 upper, -1 lower
+    h_idx: np.ndarray            # (n_a,) where each active row's bound is in [lo | hi]
+    n_r: int
+    f_var: np.ndarray            # free variables F
+    k_var: np.ndarray            # variables fixed at 0 (the slacks of K)
+    p_inv: np.ndarray            # P_FF^-1
+    c_f: np.ndarray              # (n_rows, n_F) C[:, F]
+    c_rf: np.ndarray             # (n_r, n_F) C_RF
+    m: np.ndarray                # (n_F, n_r) P_FF^-1 C_RF'
+    s_inv: np.ndarray            # (n_r, n_r) S_R^-1
+    p_kf: np.ndarray             # (n_K, n_F) P_KF
+    c_rk_t: np.ndarray           # (n_K, n_r) C_RK'
+    reduced = False
+    fixed = True
 
 
 class ActiveSetQp:
@@ -144,7 +177,12 @@ class ActiveSetQp:
         self.have_guess = False
         self.stats = HotStats()
         self.last_changes = 0
+        self._no_rows = np.zeros((0, self.n_rows))
         self._probe()
+        # compiled (or loaded from numba's cache) at set-up, not in the first step meeting a new set
+        factor_rows(self._s_full, self._pc_full_t, self._no_rows, np.zeros(1, np.int64))
+        one = np.zeros(1, np.int64)
+        fixed_maps(self.p_c, self._c, one, one, one)
 
     # -- the step's vectors ------------------------------------------------------------------------
     def condensed(self, c: np.ndarray, x_init: np.ndarray, h_l: np.ndarray, h_u: np.ndarray
@@ -220,6 +258,7 @@ class ActiveSetQp:
         d_cols = np.setdiff1d(np.flatnonzero(count > 0), u_cols)
         self._hb = (base, _index(d_cols), np.ascontiguousarray(jac[:, d_cols]), u_rows, _index(u_cols))
         self._f_cols = _index(cols_g)
+        self._g0, self._g_map = g0, np.ascontiguousarray(j_g[:, cols_g])     # the gradient itself
         self._f_all0 = np.concatenate([w0, self._f_cw0])
         self._f_all = np.vstack([w_map, self._f_cw])
         del self._maps                                  # what the fast path does not need
@@ -327,12 +366,13 @@ class ActiveSetQp:
             self.stats.misses += 1
             return None
         w_free = -(self._p_inv @ grad)
-        return self._solve(None, (w_free, self._c @ w_free), np.concatenate([lo, hi]), x_init)
+        return self._solve(None, (w_free, self._c @ w_free), np.concatenate([lo, hi]), x_init, grad)
 
-    def _solve(self, vg, free, h_cat, x_init) -> np.ndarray | None:
+    def _solve(self, vg, free, h_cat, x_init, grad=None) -> np.ndarray | None:
         """The active-set loop. ``vg``: the data the gradient depends on (then the unconstrained
         and base-set optima come from the compact maps, each only when needed), or ``free`` =
-        (unconstrained optimum ``w_free``, its rows ``C w_free``); ``h_cat`` = ``[lo | hi]``."""
+        (unconstrained optimum ``w_free``, its rows ``C w_free``) and ``grad``; ``h_cat`` =
+        ``[lo | hi]``."""
         n_w, n_rows = self.n_w, self.n_rows
         lo, hi = h_cat[:n_rows], h_cat[n_rows:]
         act = self.act
@@ -343,7 +383,13 @@ class ActiveSetQp:
             if e is None:
                 break
             slack = 0.0
-            if e.reduced:
+            if e.fixed:
+                if grad is None:
+                    grad = self._g0 + self._g_map @ vg
+                w_f, cw, lam, worst_d, slack = self._fixed_solve(e, grad, h_cat)
+                w = np.zeros(n_w)
+                w[e.f_var] = w_f
+            elif e.reduced:
                 if based is None:
                     if vg is not None:
                         b_all = self._b_all0 + self._b_all @ vg
@@ -404,7 +450,23 @@ class ActiveSetQp:
         self.stats.misses += 1
         return None
 
-    def _entry(self, act: np.ndarray) -> _Entry | None:
+    @staticmethod
+    def _fixed_solve(e: _Fixed, grad, h_cat):
+        """(w_F, C w, lam, worst multiplier sign, worst active-row residual) of a fixed entry."""
+        w_f = -(e.p_inv @ grad[e.f_var])
+        g_k = grad[e.k_var]
+        if e.n_r:
+            h_r = h_cat[e.h_idx[:e.n_r]]
+            lam_r = e.s_inv @ (e.c_rf @ w_f - h_r)
+            w_f = w_f - e.m @ lam_r
+            lam_k = -(e.p_kf @ w_f + g_k + e.c_rk_t @ lam_r)
+            cw = e.c_f @ w_f
+            worst_d = min(float((lam_r * e.sgn[:e.n_r]).min()), -float(lam_k.max(initial=-np.inf)))
+            return w_f, cw, np.concatenate([lam_r, lam_k]), worst_d, float(np.abs(cw[e.act[:e.n_r]] - h_r).max())
+        lam_k = -(e.p_kf @ w_f + g_k)
+        return w_f, e.c_f @ w_f, lam_k, -float(lam_k.max(initial=-np.inf)), 0.0
+
+    def _entry(self, act: np.ndarray) -> _Entry | _Fixed | None:
         """The maps of an active set (cached), or None if its rows are (near-)dependent."""
         key = act.tobytes()
         try:
@@ -414,48 +476,52 @@ class ActiveSetQp:
         self.stats.factorisations += 1
         entry = None
         base = self._base
-        if base is not None and np.all(act[base] == -1):
+        a_b = act[base] if base is not None else None
+        if a_b is not None and np.all(a_b <= 0) and not np.all(a_b == -1):
+            entry = self._fixed_entry(act, a_b)
+            if entry is None:                       # dependent rows on F: the full complement decides
+                entry = self._full_entry(act)
+        elif a_b is not None and np.all(a_b == -1):
             rows = np.flatnonzero((act != 0) & ~self._b_mask)
-            inv = self._chol_inv(self._b_s[np.ix_(rows, rows)]) if len(rows) else np.zeros((0, 0))
-            if inv is not None:
+            ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
+            if ok:
                 idx = np.concatenate([rows, base])
                 sgn = act[idx].astype(float)
                 h_idx = np.where(sgn > 0, idx + self.n_rows, idx)
-                entry = _Entry(idx, sgn, h_idx, inv, np.ascontiguousarray(self._b_pc_t[:, rows]),
-                               np.ascontiguousarray(self._b_s[:, rows]), True, len(rows),
-                               np.ascontiguousarray(self._b_sbb_inv_s_bx[:, rows]),
-                               idx[:len(rows)].copy(), h_idx[:len(rows)].copy(), sgn[:len(rows)].copy())
+                n_r = len(rows)
+                entry = _Entry(idx, sgn, h_idx, inv, pc, sc, True, n_r, q, idx[:n_r].copy(), h_idx[:n_r].copy(),
+                               sgn[:n_r].copy())
         else:
-            idx = np.flatnonzero(act)
-            sgn = act[idx].astype(float)
-            inv = self._chol_inv(self._s_full[np.ix_(idx, idx)]) if len(idx) <= self.n_w else None
-            if inv is not None:
-                entry = _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv,
-                               np.ascontiguousarray(self._pc_full_t[:, idx]),
-                               np.ascontiguousarray(self._s_full[:, idx]))
+            entry = self._full_entry(act)
         if len(self._cache) >= self.cache_size:
             self._cache.clear()
         self._cache[key] = entry
         return entry
 
-    @staticmethod
-    def _chol_inv(s_a: np.ndarray) -> np.ndarray | None:
-        """Inverse of a Schur complement, None unless Cholesky finds it clearly positive definite
-        (i.e. the active rows are independent). Small ones (the usual reduced sets) by LAPACK's
-        inverse, which has the least call overhead; large ones from the Cholesky factor."""
-        n = s_a.shape[0]
-        if n == 0:
-            return np.zeros((0, 0))
-        try:
-            chol = np.linalg.cholesky(s_a)
-        except np.linalg.LinAlgError:
+    def _full_entry(self, act: np.ndarray) -> _Entry | None:
+        """The entry of ``act`` from the Schur complement of all its rows (None: dependent rows)."""
+        idx = np.flatnonzero(act)
+        if len(idx) > self.n_w:
             return None
-        d = np.diag(chol)
-        if not d.min() > 1e-7 * d.max():
+        ok, inv, pc, sc, _ = factor_rows(self._s_full, self._pc_full_t, self._no_rows, idx)
+        if not ok:
             return None
-        if n <= 32:
-            try:
-                return np.linalg.inv(s_a)
-            except np.linalg.LinAlgError:   # LU met an exact zero pivot: take the Cholesky factor's
-                pass
-        return scipy.linalg.cho_solve((chol, True), np.eye(n), check_finite=False)
+        sgn = act[idx].astype(float)
+        return _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv, pc, sc)
+
+    def _fixed_entry(self, act: np.ndarray, a_b: np.ndarray) -> _Fixed | None:
+        """The :class:`_Fixed` entry of ``act`` (the base rows with ``a_b == -1`` fix their slacks),
+        None if ``P_FF`` or ``S_R`` is not clearly positive definite."""
+        base = self._base
+        first = self.n_rows - self.n_w                      # the bound row of variable j is first + j
+        k_rows = base[a_b == -1]
+        k_var = k_rows - first
+        f_var = np.concatenate([np.arange(self.n_u), base[a_b == 0] - first])
+        rows = np.flatnonzero((act != 0) & ~self._b_mask)
+        ok, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t = fixed_maps(self.p_c, self._c, f_var, k_var, rows)
+        if not ok:
+            return None
+        idx = np.concatenate([rows, k_rows])
+        sgn = act[idx].astype(float)
+        return _Fixed(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), len(rows), f_var, k_var, p_inv,
+                      c_f, c_rf, m, s_inv, p_kf, c_rk_t)

@@ -1,0 +1,135 @@
+"""The factorisation of a new active set of the MPC's hot start, compiled.
+
+When the hot start (:mod:`hil.cueing.mpc_active`) meets an active set it has not factorised, it
+gathers the Schur complement of the set's rows, inverts it through its Cholesky factor and copies
+the columns the solves read. Each of these is a handful of small-matrix numpy calls whose call
+overhead, not their arithmetic, is the cost (~0.3-0.8 ms per set on a 2-core VM, the tail of the
+QP's solve times); here they are one compiled call. The inverse of a symmetric positive definite
+``S`` is Gauss-Jordan elimination without pivoting (stable for such matrices; its inner loops are
+contiguous row updates the compiler vectorises). Its pivots are the squared diagonal of the
+Cholesky factor ``S = L L'``, so ``S`` is rejected (the rows are dependent, or ``S`` is not
+positive definite) exactly when a pivot is not positive or the smallest diagonal of ``L`` is below
+``1e-7`` (:data:`PIVOT_RATIO`) times the largest.
+
+Both functions are in this file because numba's cache (``cache=True``) checks only the file of
+the function it caches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["spd_inverse", "factor_rows", "fixed_maps", "PIVOT_RATIO"]
+
+#: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
+PIVOT_RATIO = 1e-7
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def spd_inverse(a: np.ndarray, out: np.ndarray) -> bool:
+    """Write the inverse of the symmetric ``a`` (n, n) into ``out``; False (``out`` undefined)
+    unless ``a`` is clearly positive definite (module docstring)."""
+    n = a.shape[0]
+    for i in range(n):
+        for k in range(n):
+            out[i, k] = a[i, k]
+    p_max = 0.0
+    p_min = np.inf
+    for j in range(n):
+        p = out[j, j]                          # = L_jj^2 of the Cholesky factor
+        if not p > 0.0:
+            return False
+        p_max = max(p_max, p)
+        p_min = min(p_min, p)
+        inv_p = 1.0 / p
+        out[j, j] = 1.0
+        for k in range(n):
+            out[j, k] *= inv_p
+        for i in range(n):
+            if i != j:
+                f = out[i, j]
+                if f != 0.0:
+                    out[i, j] = 0.0
+                    for k in range(n):
+                        out[i, k] -= f * out[j, k]
+    return n == 0 or p_min > PIVOT_RATIO * PIVOT_RATIO * p_max
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def factor_rows(s: np.ndarray, pc_t: np.ndarray, extra: np.ndarray, rows: np.ndarray):
+    """The maps of the active rows ``rows`` of a Schur complement ``s`` (n_rows, n_rows):
+    ``(ok, s[rows, rows]^-1, pc_t[:, rows], s[:, rows], extra[:, rows])``, each C-contiguous;
+    ``ok`` is False when :func:`spd_inverse` rejects ``s[rows, rows]``."""
+    n = rows.shape[0]
+    sub = np.empty((n, n))
+    for a in range(n):
+        ra = rows[a]
+        for b in range(n):
+            sub[a, b] = s[ra, rows[b]]
+    inv = np.empty((n, n))
+    pc = np.empty((pc_t.shape[0], n))
+    sc = np.empty((s.shape[0], n))
+    ex = np.empty((extra.shape[0], n))
+    if not spd_inverse(sub, inv):
+        return False, inv, pc, sc, ex
+    for i in range(pc_t.shape[0]):
+        for a in range(n):
+            pc[i, a] = pc_t[i, rows[a]]
+    for i in range(s.shape[0]):
+        for a in range(n):
+            sc[i, a] = s[i, rows[a]]
+    for i in range(extra.shape[0]):
+        for a in range(n):
+            ex[i, a] = extra[i, rows[a]]
+    return True, inv, pc, sc, ex
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def fixed_maps(p: np.ndarray, c: np.ndarray, f_var: np.ndarray, k_var: np.ndarray, rows: np.ndarray):
+    """The maps of an active set that fixes the variables ``k_var`` at 0 and holds the rows
+    ``rows`` of ``c`` (n_rows, n_w), on the QP of the free variables ``f_var`` with Hessian
+    ``p[F, F]``: ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, P_KF, C_RK')`` with
+    ``S_R = C_RF P_FF^-1 C_RF'``, each C-contiguous; ``ok`` is False when :func:`spd_inverse`
+    rejects ``P_FF`` or ``S_R``."""
+    n_f, n_k, n_r = f_var.shape[0], k_var.shape[0], rows.shape[0]
+    p_ff = np.empty((n_f, n_f))
+    for a in range(n_f):
+        for b in range(n_f):
+            p_ff[a, b] = p[f_var[a], f_var[b]]
+    p_inv = np.empty((n_f, n_f))
+    c_f = np.empty((c.shape[0], n_f))
+    c_rf = np.empty((n_r, n_f))
+    m = np.empty((n_f, n_r))
+    s_inv = np.empty((n_r, n_r))
+    p_kf = np.empty((n_k, n_f))
+    c_rk_t = np.empty((n_k, n_r))
+    if not spd_inverse(p_ff, p_inv):
+        return False, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
+    for i in range(c.shape[0]):
+        for a in range(n_f):
+            c_f[i, a] = c[i, f_var[a]]
+    for r in range(n_r):
+        for a in range(n_f):
+            c_rf[r, a] = c[rows[r], f_var[a]]
+    for a in range(n_f):                       # m = P_FF^-1 C_RF'
+        for r in range(n_r):
+            t = 0.0
+            for b in range(n_f):
+                t += p_inv[a, b] * c_rf[r, b]
+            m[a, r] = t
+    s_r = np.empty((n_r, n_r))
+    for r in range(n_r):                       # S_R = C_RF m
+        for q in range(n_r):
+            t = 0.0
+            for a in range(n_f):
+                t += c_rf[r, a] * m[a, q]
+            s_r[r, q] = t
+    if not spd_inverse(s_r, s_inv):
+        return False, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
+    for k in range(n_k):
+        for a in range(n_f):
+            p_kf[k, a] = p[k_var[k], f_var[a]]
+        for r in range(n_r):
+            c_rk_t[k, r] = c[rows[r], k_var[k]]
+    return True, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
