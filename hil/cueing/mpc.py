@@ -60,6 +60,7 @@ import piqp
 from hil.cueing import mpc_model as M
 from hil.cueing import mpc_qp as Q
 from hil.cueing.mpc_active import ActiveSetQp
+from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, leg_row_bounds
 from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
@@ -288,6 +289,12 @@ class MpcCueing:
         self.solver_counts: Counter[str] = Counter()
         self._injected_status = None
         self.reset()
+        # the compiled bounds (hil.cueing.mpc_bounds), loaded from numba's cache (or compiled)
+        # now rather than in the first step of a run
+        y0 = np.zeros((len(self.h_s), M.NY))
+        self._group_row_budgets()
+        self._felt_rate_bounds(y0)
+        dead_zone_rates(y0, y0[:, :3].copy(), self._canal_thr, self._felt_max, 0.5, np.empty_like(y0))
 
     @property
     def preview_needs(self) -> str | None:
@@ -362,9 +369,8 @@ class MpcCueing:
                                       bicycle_blend_s=p.bicycle_blend_s)
             y_ref = self.ref_model.outputs(inputs)
         row_bounds = self._group_row_budgets()
-        rate_lo, rate_hi = self._felt_rate_bounds(y_ref)
+        rate_lo, rate_hi, felt_hi = self._felt_rate_bounds(y_ref)
         self.last_rate_bound_radps = rate_hi[0]
-        felt_hi = np.where(np.abs(y_ref[:, :3]) >= self._canal_thr, self._lim.rate_max, self._felt_max)
         if p.dead_zone_reference:
             y_ref = self._dead_zone_reference(y_ref)
         n = len(self.h_s)
@@ -454,28 +460,26 @@ class MpcCueing:
             w = _interp_matrix(self._node_t, self._node_t[1:] + self._plan_age * self.dt_s)
             self._interp[self._plan_age] = w
         plat = (w @ self._xplan) @ self._c_rate.T                      # (N, 3) felt platform rates
-        quiet = np.abs(y_ref[:, :3]) < self._canal_thr
-        out = y_ref.copy()
-        a = self.params.dead_zone_share
-        own = np.clip(plat, -self._felt_max, self._felt_max)
-        out[:, :3] = np.where(quiet, a * own + (1.0 - a) * y_ref[:, :3], y_ref[:, :3])
+        out = np.empty_like(y_ref)
+        dead_zone_rates(y_ref, plat, self._canal_thr, self._felt_max, self.params.dead_zone_share, out)
         return out
 
-    def _felt_rate_bounds(self, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds (N, 3) of the platform's total Euler rates (roll, pitch, yaw) per stage, rad/s.
+    def _felt_rate_bounds(self, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounds (N, 3) of the platform's total Euler rates (roll, pitch, yaw) per stage, rad/s,
+        (lower, upper), and the upper bound of the felt rotation (the lower is its negative).
 
         On an axis where the vehicle's felt rate at the stage's end node (``y_ref``, linear
-        vestibular model) is below the canal threshold, the total rate is bounded by
-        ``felt_rate_max_radps``; elsewhere by the rate limit only (the tracking cost decides).
-        A bound is never tighter than the angular-acceleration limit can reach from the current
-        rate (``|w_prev| - a_max t``), so the QP stays feasible after the vehicle's rotation ends.
+        vestibular model) is below the canal threshold, the total rate and the felt rotation are
+        bounded by ``felt_rate_max_radps``; elsewhere by the rate limit only (the tracking cost
+        decides). A total-rate bound is never tighter than the angular-acceleration limit can
+        reach from the current rate (``|w_prev| - a_max t``), so the QP stays feasible after the
+        vehicle's rotation ends (:func:`hil.cueing.mpc_bounds.felt_bounds`).
         """
-        felt = np.abs(y_ref[:, :3]) >= self._canal_thr
-        w_prev = np.abs(_RATE_T @ self.u_prev)
-        reach = np.maximum(w_prev[None, :] - self._reach_drop, 0.0) + 1e-6
-        hi = np.where(felt, self._lim.rate_max, np.maximum(self._felt_max, reach))
-        hi = np.minimum(hi, self._lim.rate_max)
-        return -hi, hi
+        n = y_ref.shape[0]
+        hi, felt_hi = np.empty((n, 3)), np.empty((n, 3))
+        felt_bounds(y_ref, self._canal_thr, self._felt_max, self._lim.rate_max, np.abs(_RATE_T @ self.u_prev),
+                    self._reach_drop, hi, felt_hi)
+        return -hi, hi, felt_hi
 
     def _leg_budgets(self) -> tuple[np.ndarray, np.ndarray]:
         """Each group's leg-stroke budget at nodes 1..N: (lower, upper), each (groups, N, 6), m.
@@ -526,11 +530,10 @@ class MpcCueing:
         pose = self._predicted_pose()
         legs = inverse_kinematics(self.platform, pose)
         self._last_pose_legs = (pose, legs)
-        free = np.concatenate([self._len_hi_soft - legs, legs - self._len_lo_soft], axis=1)
-        free *= 1.0 / len(self.subproblems)
         rowpart = pose @ self._row_j                       # (N, groups * m)
-        hi = rowpart + free[:, self._row_cols_hi].min(axis=2)
-        lo = rowpart - free[:, self._row_cols_lo].min(axis=2)
+        lo, hi = np.empty_like(rowpart), np.empty_like(rowpart)
+        leg_row_bounds(rowpart, legs, self._len_hi_soft, self._len_lo_soft, 1.0 / len(self.subproblems),
+                       self._row_cols_hi, self._row_cols_lo, lo, hi)
         return [(lo[:, sl], hi[:, sl]) for sl in self._leg_row_slices]
 
     def _row_budgets(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from hil import REPO_ROOT
 from hil.config import check_range, load_toml
@@ -379,80 +380,46 @@ def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
     Parameters
     ----------
     cfg : PlatformConfig
-    pose : array_like (6,) or (n, 6)
+    pose : array_like (6,) or (..., 6)
         (x, y, z, roll, pitch, yaw), m and rad, relative to neutral.
 
     Returns
     -------
-    ndarray (6,) or (n, 6)
-        Leg lengths, m.
+    ndarray (6,) or (..., 6)
+        Leg lengths, m (:func:`_leg_lengths_into`, compiled: one pose costs ~2 µs, 13 poses ~2 µs;
+        the loop's cueing calls it every period).
     """
     p = _pose_array(pose)
-    if p.ndim == 1:
-        return _leg_lengths_one(cfg, p)
-    if p.ndim == 2:
-        return _leg_lengths_many(cfg, p)
-    v, _ = _legs(cfg, p)
-    return np.sqrt(np.sum(v * v, axis=-1))
+    flat = p.reshape(-1, 6)
+    if not (flat.flags.c_contiguous and flat.flags.writeable):
+        flat = np.array(flat, dtype=float, order="C")      # one argument type for the compiled code
+    out = np.empty(flat.shape)
+    _leg_lengths_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
+    return out.reshape(p.shape)
 
 
-def _leg_lengths_one(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
-    """:func:`inverse_kinematics` of one pose: the leg vectors ``R p_j + o - b_j`` as columns
-    (same arithmetic as :func:`_legs`, fewer temporaries; the loop calls this every period)."""
-    cf, sf = math.cos(p[3]), math.sin(p[3])
-    ct, st = math.cos(p[4]), math.sin(p[4])
-    cp, sp = math.cos(p[5]), math.sin(p[5])
-    r = np.array([[ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
-                  [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
-                  [-st, sf * ct, cf * ct]])
-    v = r @ cfg.platform_joints_m.T
-    v += (p[:3] - (0.0, 0.0, cfg.neutral_height_m))[:, None]
-    v -= cfg.base_joints_m.T
-    return np.sqrt((v * v).sum(axis=0))
-
-
-#: The nine entries of R (roll phi, pitch theta, yaw psi; R = L^T of thesis eq. 2.18) as linear
-#: combinations of the 27 monomials [1, c_phi, s_phi] x [1, c_theta, s_theta] x [1, c_psi, s_psi]:
-#: (R entry a b, monomial (i, j, k), coefficient).
-_R_MONOMIALS = ((0, 0, 0, 1, 1, 1.0), (0, 1, 2, 2, 1, 1.0), (0, 1, 1, 0, 2, -1.0), (0, 2, 1, 2, 1, 1.0),
-                (0, 2, 2, 0, 2, 1.0), (1, 0, 0, 1, 2, 1.0), (1, 1, 2, 2, 2, 1.0), (1, 1, 1, 0, 1, 1.0),
-                (1, 2, 1, 2, 2, 1.0), (1, 2, 2, 0, 1, -1.0), (2, 0, 0, 2, 0, -1.0), (2, 1, 2, 1, 0, 1.0),
-                (2, 2, 1, 1, 0, 1.0))
-_MANY_CACHE: dict[int, tuple] = {}
-
-
-def _many_maps(cfg: PlatformConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(27, 18) map from the trig monomials of a pose to its rotated platform joints ``R p_j``
-    (rows a, columns j), and the (3, 6) offset ``-b_j - (0, 0, neutral height)``; cached per cfg."""
-    hit = _MANY_CACHE.get(id(cfg))
-    if hit is not None and hit[0] is cfg:
-        return hit[1], hit[2]
-    m = np.zeros((27, 3, 3))
-    for a, b, i, j, k, coef in _R_MONOMIALS:
-        m[i * 9 + j * 3 + k, a, b] += coef
-    m2 = np.einsum("mab,jb->maj", m, cfg.platform_joints_m).reshape(27, 18)
-    off = -cfg.base_joints_m.T - np.array([[0.0], [0.0], [cfg.neutral_height_m]])
-    if len(_MANY_CACHE) > 64:
-        _MANY_CACHE.clear()
-    _MANY_CACHE[id(cfg)] = (cfg, m2, off)
-    return m2, off
-
-
-def _leg_lengths_many(cfg: PlatformConfig, p: np.ndarray) -> np.ndarray:
-    """:func:`inverse_kinematics` of ``n`` poses (n, 6) -> (n, 6): the rotated joints ``R p_j`` of
-    all poses as one product of their trig monomials with a constant matrix (the MPC calls this
-    every period for its predicted poses; same values as :func:`_legs` to round-off)."""
-    n = p.shape[0]
-    m2, off = _many_maps(cfg)
-    cs = np.empty((n, 3, 3))
-    cs[:, :, 0] = 1.0
-    cs[:, :, 1] = np.cos(p[:, 3:6])
-    cs[:, :, 2] = np.sin(p[:, 3:6])
-    t = (cs[:, 0, :, None] * cs[:, 1, None, :]).reshape(n, 9, 1) * cs[:, 2, None, :]
-    v = (t.reshape(n, 27) @ m2).reshape(n, 3, 6)
-    v += p[:, :3, None]
-    v += off
-    return np.sqrt(np.einsum("nij,nij->nj", v, v))
+@njit(cache=True, nogil=True)
+def _leg_lengths_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+                      poses: np.ndarray, out: np.ndarray) -> None:
+    """``out[n, i] = |o + R p_i - b_i|`` for the poses ``poses`` (n, 6): ``R = L.T`` with
+    ``L = Rx(φ) Ry(θ) Rz(ψ)`` (as :func:`rotation_matrix`), ``o = (x, y, z - neutral_height_m)``,
+    ``p_i`` the platform joints (6, 3) in S, ``b_i`` the base joints (6, 3) in I. The one
+    implementation of the leg lengths (numba, ``cache=True``: loaded from the on-disk cache next
+    to this file after the first run)."""
+    for n in range(poses.shape[0]):
+        cf, sf = math.cos(poses[n, 3]), math.sin(poses[n, 3])
+        ct, st = math.cos(poses[n, 4]), math.sin(poses[n, 4])
+        cp, sp = math.cos(poses[n, 5]), math.sin(poses[n, 5])
+        r00, r01, r02 = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
+        r10, r11, r12 = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
+        r20, r21, r22 = -st, sf * ct, cf * ct
+        ox, oy, oz = poses[n, 0], poses[n, 1], poses[n, 2] - neutral_height_m
+        for i in range(6):
+            x, y, z = platform_joints[i, 0], platform_joints[i, 1], platform_joints[i, 2]
+            vx = r00 * x + r01 * y + r02 * z + ox - base_joints[i, 0]
+            vy = r10 * x + r11 * y + r12 * z + oy - base_joints[i, 1]
+            vz = r20 * x + r21 * y + r22 * z + oz - base_joints[i, 2]
+            out[n, i] = math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
 def inverse_kinematics_checked(cfg: PlatformConfig, pose) -> np.ndarray:
@@ -567,7 +534,7 @@ def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12
     p = np.zeros(6) if pose0 is None else np.array(pose0, dtype=float).reshape(6)
     jac = None
     for _ in range(max_iter + 1):
-        r = _leg_lengths_one(cfg, p) - lg
+        r = inverse_kinematics(cfg, p) - lg
         if np.abs(r).max() <= tol:
             if not jacobian:
                 return p

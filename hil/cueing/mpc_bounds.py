@@ -1,0 +1,84 @@
+"""The per-period bounds of the MPC's group QPs, compiled.
+
+Every cueing period the MPC (:mod:`hil.cueing.mpc`) turns the predicted poses and the reference
+into the bounds of its QP rows: each leg row's stroke budget (:func:`leg_row_bounds`), the bound
+of the platform's total Euler rates and of the felt rotation per stage (:func:`felt_bounds`), and
+the dead-zone reference of the felt rates (:func:`dead_zone_rates`). Written with numpy these were
+some forty calls on (13, 3) to (13, 12) arrays, ~0.1 ms a period of call overhead for microseconds
+of arithmetic; here each is one compiled loop doing the same element-wise operations in the same
+order (no ``fastmath``: the same bits as the numpy form).
+
+The functions are in this file because numba's cache (``cache=True``) checks only the file of
+the function it caches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["leg_row_bounds", "felt_bounds", "dead_zone_rates"]
+
+
+@njit(cache=True, nogil=True)
+def leg_row_bounds(rowpart: np.ndarray, legs: np.ndarray, len_hi_soft: np.ndarray, len_lo_soft: np.ndarray,
+                   inv_groups: float, cols_hi: np.ndarray, cols_lo: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray) -> None:
+    """Leg-row bounds of all groups at the nodes (N, R), written into ``lo`` and ``hi``.
+
+    ``rowpart`` (N, R): each row's own part of the length change (pose @ row Jacobian); ``legs``
+    (N, 6) the exact leg lengths of the predicted poses. The free shares are ``free[i] =
+    (len_hi_soft[i] - legs[i]) * inv_groups`` and ``free[6 + i] = (legs[i] - len_lo_soft[i]) *
+    inv_groups``; row ``r``'s upper bound is ``rowpart + min_k free[cols_hi[r, k]]``, its lower
+    bound ``rowpart - min_k free[cols_lo[r, k]]``."""
+    free = np.empty(12)
+    for n in range(rowpart.shape[0]):
+        for i in range(6):
+            free[i] = (len_hi_soft[i] - legs[n, i]) * inv_groups
+            free[6 + i] = (legs[n, i] - len_lo_soft[i]) * inv_groups
+        for r in range(rowpart.shape[1]):
+            m_hi = free[cols_hi[r, 0]]
+            m_lo = free[cols_lo[r, 0]]
+            for k in range(1, cols_hi.shape[1]):
+                m_hi = min(m_hi, free[cols_hi[r, k]])
+                m_lo = min(m_lo, free[cols_lo[r, k]])
+            hi[n, r] = rowpart[n, r] + m_hi
+            lo[n, r] = rowpart[n, r] - m_lo
+
+
+@njit(cache=True, nogil=True)
+def felt_bounds(y_ref: np.ndarray, canal_thr: np.ndarray, felt_max: np.ndarray, rate_max: np.ndarray,
+                w_prev: np.ndarray, reach_drop: np.ndarray, rate_hi: np.ndarray, felt_hi: np.ndarray) -> None:
+    """Upper bounds (N, 3) of the total Euler rates (``rate_hi``) and of the felt rotation
+    (``felt_hi``) per stage; the lower bounds are their negatives.
+
+    On an axis where the vehicle's felt rate ``|y_ref[n, a]|`` (the first three columns) is at or
+    above the canal threshold, both are the rate limit. Elsewhere the felt rotation is bounded by
+    ``felt_max`` and the total rate by ``felt_max`` too, but never tighter than the rate can fall
+    from ``|w_prev|`` at the angular-acceleration limit (``reach_drop``, (N, 3)) plus 1e-6; the
+    total-rate bound never exceeds the rate limit."""
+    for n in range(y_ref.shape[0]):
+        for a in range(3):
+            if abs(y_ref[n, a]) >= canal_thr[a]:
+                rate_hi[n, a] = rate_max[a]
+                felt_hi[n, a] = rate_max[a]
+            else:
+                reach = max(w_prev[a] - reach_drop[n, a], 0.0) + 1e-6
+                rate_hi[n, a] = min(max(felt_max[a], reach), rate_max[a])
+                felt_hi[n, a] = felt_max[a]
+
+
+@njit(cache=True, nogil=True)
+def dead_zone_rates(y_ref: np.ndarray, plat: np.ndarray, canal_thr: np.ndarray, felt_max: np.ndarray,
+                    share: float, out: np.ndarray) -> None:
+    """The dead-zone reference's felt rates: ``out`` = ``y_ref`` with each felt rate (columns
+    0..2) below the canal threshold replaced by ``share * clip(plat, +-felt_max) + (1 - share) *
+    y_ref`` (``plat`` (N, 3): the felt rates the last plan predicts)."""
+    for n in range(y_ref.shape[0]):
+        for j in range(y_ref.shape[1]):
+            out[n, j] = y_ref[n, j]
+        for a in range(3):
+            y = y_ref[n, a]
+            if abs(y) < canal_thr[a]:
+                own = min(max(plat[n, a], -felt_max[a]), felt_max[a])
+                out[n, a] = share * own + (1.0 - share) * y
