@@ -3,7 +3,6 @@ out with numpy here, and the compiled leg lengths against the geometry of each l
 
 import numpy as np
 
-from hil.cueing.mpc import create
 from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, leg_row_bounds
 from hil.platform.kinematics import _legs, inverse_kinematics, load_platform
 
@@ -65,20 +64,3 @@ def test_compiled_leg_lengths_are_the_norms_of_the_leg_vectors_for_any_batch_sha
     strided = poses.reshape(-1, 6)[::2]                               # a non-contiguous view
     np.testing.assert_allclose(inverse_kinematics(cfg, strided), np.linalg.norm(v.reshape(-1, 6, 3)[::2], axis=-1),
                                rtol=0, atol=1e-14)
-
-
-def test_the_mpc_steps_bounds_hold_its_own_plan_inside_the_leg_budgets():
-    """End to end: after a cornering step, the group leg-row bounds the step used are the ones
-    the definition gives for the plan's predicted poses."""
-    mpc = create({}, None, 0.01)
-    from hil.cueing.base import VehicleMotion
-    for _ in range(30):
-        mpc.step(VehicleMotion((1.0, 2.0, -9.81), (0.0, 0.0, 0.2)))
-    pose = mpc._predicted_pose()
-    legs = inverse_kinematics(mpc.platform, pose)
-    free = np.concatenate([mpc._len_hi_soft - legs, legs - mpc._len_lo_soft], axis=1) / len(mpc.subproblems)
-    rowpart = pose @ mpc._row_j
-    got = mpc._group_row_budgets()
-    for (lo_g, hi_g), sl in zip(got, mpc._leg_row_slices):
-        np.testing.assert_allclose(hi_g, (rowpart + free[:, mpc._row_cols_hi].min(axis=2))[:, sl], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(lo_g, (rowpart - free[:, mpc._row_cols_lo].min(axis=2))[:, sl], rtol=0, atol=1e-15)

@@ -142,7 +142,7 @@ class Subproblem:
     qp: Q.Qp
     solver: "piqp.SparseSolver"
     hot: "ActiveSetQp | None" = None         # active-set hot start (None: PIQP only)
-    last_data: tuple | None = None           # the arguments of qp_vectors after qp (x_init .. felt_hi) of the last QP
+    last_v: np.ndarray | None = None         # the last QP's data: qp_vectors' arguments after qp, concatenated
     last_z: np.ndarray | None = None         # solution (None if not solved)
     last_status: object = None
     last_solver: str | None = None           # "hot" or "piqp": who solved the last QP
@@ -151,23 +151,29 @@ class Subproblem:
     _vectors: tuple | None = field(default=None, repr=False)
 
     @property
+    def last_data(self) -> tuple | None:
+        """The arguments of :func:`hil.cueing.mpc_qp.qp_vectors` after ``qp`` (``x_init`` ..
+        ``felt_hi``) of the last QP."""
+        return None if self.last_v is None else Q.split_data(self.qp, self.last_v)
+
+    @property
     def last_vectors(self) -> tuple | None:
         """``(c, b, h_l, h_u)`` of the last QP (:func:`hil.cueing.mpc_qp.qp_vectors`)."""
-        if self._vectors is None and self.last_data is not None:
+        if self._vectors is None and self.last_v is not None:
             self._vectors = Q.qp_vectors(self.qp, *self.last_data)
         return self._vectors
 
     @property
     def last_y_ref(self) -> np.ndarray | None:
-        return None if self.last_data is None else self.last_data[1]
+        return None if self.last_v is None else self.last_data[1]
 
     @property
     def last_u_prev(self) -> np.ndarray | None:
-        return None if self.last_data is None else self.last_data[2]
+        return None if self.last_v is None else self.last_data[2]
 
     def clear(self) -> None:
         """Forget the last QP."""
-        self.last_data, self._vectors, self.last_z, self.last_status, self.last_solver = None, None, None, None, None
+        self.last_v, self._vectors, self.last_z, self.last_status, self.last_solver = None, None, None, None, None
 
     def cost_constant(self) -> float:
         """The constant of the last QP's cost left out of ``c`` (full cost = objective + this >= 0)."""
@@ -280,6 +286,7 @@ class MpcCueing:
         # and how far the rates can fall by the end of each stage at the angular-acceleration limit
         self._group_rate_axes = [np.flatnonzero(np.any(M.rate_matrix()[:, g.inputs] != 0.0, axis=1))
                                  for g in self.groups]
+        self._data_index = [self._group_data_index(gi) for gi in range(len(self.subproblems))]
         self._canal_thr = np.asarray(params.vestibular.thresholds_radps, float)
         self._felt_max = np.asarray(params.felt_rate_max_radps, float)
         self._c_rate = self.plant.c[:3]
@@ -295,6 +302,37 @@ class MpcCueing:
         self._group_row_budgets()
         self._felt_rate_bounds(y0)
         dead_zone_rates(y0, y0[:, :3].copy(), self._canal_thr, self._felt_max, 0.5, np.empty_like(y0))
+
+    def _group_data_index(self, gi: int) -> np.ndarray:
+        """Where group ``gi``'s data vector (:func:`hil.cueing.mpc_qp.split_data`) is in the
+        step's concatenation ``[x, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo,
+        felt_hi]`` (the arrays of all groups, each flattened row-major)."""
+        g, n = self.subproblems[gi].group, len(self.h_s)
+        n_legs = self._row_j.shape[1]
+        sl, r_ax = self._leg_row_slices[gi], self._group_rate_axes[gi]
+        k = np.arange(n)[:, None]
+        parts, at = [], 0
+
+        def block(width: int, cols) -> None:          # columns ``cols`` of an (n, width) array at ``at``
+            parts.append((at + k * width + np.asarray(cols)[None, :]).ravel())
+
+        parts.append(np.asarray(g.states))
+        at = M.NX
+        block(M.NY, g.outputs)
+        at += n * M.NY
+        parts.append(at + np.asarray(g.inputs))
+        at += M.NU
+        for _ in range(2):                            # leg_lo, leg_hi
+            block(n_legs, np.arange(sl.start, sl.stop))
+            at += n * n_legs
+        for _ in range(4):                            # rate_lo, rate_hi, felt_lo, felt_hi
+            block(3, r_ax)
+            at += n * 3
+        idx = np.concatenate(parts).astype(np.intp)
+        if len(idx) != sum(Q.data_sizes(self.subproblems[gi].qp)):
+            raise AssertionError(f"{g.name}: the data index has {len(idx)} entries, the QP takes "
+                                 f"{sum(Q.data_sizes(self.subproblems[gi].qp))}")
+        return idx
 
     @property
     def preview_needs(self) -> str | None:
@@ -368,11 +406,14 @@ class MpcCueing:
                                       preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s,
                                       bicycle_blend_s=p.bicycle_blend_s)
             y_ref = self.ref_model.outputs(inputs)
-        row_bounds = self._group_row_budgets()
+        leg_lo, leg_hi = self._leg_row_bounds()
         rate_lo, rate_hi, felt_hi = self._felt_rate_bounds(y_ref)
         self.last_rate_bound_radps = rate_hi[0]
         if p.dead_zone_reference:
             y_ref = self._dead_zone_reference(y_ref)
+        # every group's data at once (the layout of _data_index): one concatenation, one take each
+        data = np.concatenate((self.x, y_ref.ravel(), self.u_prev, leg_lo.ravel(), leg_hi.ravel(), rate_lo.ravel(),
+                               rate_hi.ravel(), -felt_hi.ravel(), felt_hi.ravel()))
         n = len(self.h_s)
         plan = np.empty((n, M.NU))
         xplan = np.empty((n + 1, M.NX))
@@ -380,16 +421,12 @@ class MpcCueing:
         self.last_qp_time_s = 0.0
         for gi, sub in enumerate(self.subproblems):
             g = sub.group
-            lo_g, hi_g = row_bounds[gi]
-            r_ax = self._group_rate_axes[gi]
-            data = (self.x[g.states], y_ref[:, g.outputs], self.u_prev[g.inputs], lo_g, hi_g,
-                    rate_lo[:, r_ax], rate_hi[:, r_ax], -felt_hi[:, r_ax], felt_hi[:, r_ax])
             sub.clear()
-            sub.last_data = data
             t_qp = time.perf_counter()
+            v = sub.last_v = data.take(self._data_index[gi])
             z = None
             if sub.hot is not None and self._injected_status is None:
-                z = sub.hot.solve(*data)
+                z = sub.hot.solve_vector(v)
             if z is not None:
                 st, sub.last_solver = piqp.PIQP_SOLVED, "hot"
             else:
@@ -520,7 +557,13 @@ class MpcCueing:
         return w @ self._xplan[:, _POSE_COLS]
 
     def _group_row_budgets(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``_row_budgets(*_leg_budgets())`` in fewer operations (the form the step uses).
+        """Each group's leg-row bounds (N, m_g): :meth:`_leg_row_bounds` split by group."""
+        lo, hi = self._leg_row_bounds()
+        return [(lo[:, sl], hi[:, sl]) for sl in self._leg_row_slices]
+
+    def _leg_row_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``_row_budgets(*_leg_budgets())`` in fewer operations (the form the step uses), all
+        groups side by side (N, groups * m_max) (group ``g``'s rows are ``_leg_row_slices[g]``).
 
         A row of a group is a leg ``i`` (sign +1) or its mirror (sign -1) with the same part
         ``rowpart`` of the length change; its upper bound is ``rowpart`` plus the smallest free
@@ -534,7 +577,7 @@ class MpcCueing:
         lo, hi = np.empty_like(rowpart), np.empty_like(rowpart)
         leg_row_bounds(rowpart, legs, self._len_hi_soft, self._len_lo_soft, 1.0 / len(self.subproblems),
                        self._row_cols_hi, self._row_cols_lo, lo, hi)
-        return [(lo[:, sl], hi[:, sl]) for sl in self._leg_row_slices]
+        return lo, hi
 
     def _row_budgets(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per-leg budgets (groups, N, 6) -> each group's leg-row bounds (N, m_g), as

@@ -43,7 +43,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.cueing import mpc_qp as Q
-from hil.cueing.mpc_factor import factor_rows, fixed_maps
+from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps
+
+
+#: :func:`active_solve`'s base-set arguments for an entry without a base set.
+_NO_BASE = np.zeros(0)
+_NO_Q = np.zeros((0, 0))
 
 
 def _index(idx: np.ndarray) -> np.ndarray | slice:
@@ -183,6 +188,9 @@ class ActiveSetQp:
         factor_rows(self._s_full, self._pc_full_t, self._no_rows, np.zeros(1, np.int64))
         one = np.zeros(1, np.int64)
         fixed_maps(self.p_c, self._c, one, one, one)
+        none = np.zeros(0, np.int64)
+        active_solve(np.zeros(n_w), np.zeros(self.n_rows), _NO_BASE, np.zeros(2 * self.n_rows), np.zeros((0, 0)),
+                     np.zeros((n_w, 0)), np.zeros((self.n_rows, 0)), _NO_Q, none, none, np.zeros(0))
 
     # -- the step's vectors ------------------------------------------------------------------------
     def condensed(self, c: np.ndarray, x_init: np.ndarray, h_l: np.ndarray, h_u: np.ndarray
@@ -199,20 +207,12 @@ class ActiveSetQp:
     def _probe(self) -> None:
         """The affine map from the step's data to ``(grad, lo, hi)``, by probing ``qp_vectors``."""
         qp = self.qp
-        n, ny = qp.n_stages, qp.cq_blocks.shape[2]
-        m = qp.leg_rows_hi.shape[1]
-        nr = qp.felt_rows.shape[1]
-        nf = qp.felt_x_hi.shape[1]
-        sizes = (self.nx, n * ny, qp.nu, n * m, n * m, n * nr, n * nr, n * nf, n * nf)
 
         def evaluate(v):
-            x0, y, u, lo, hi, r_lo, r_hi, f_lo, f_hi = np.split(v, np.cumsum(sizes)[:-1])
-            c, b, h_l, h_u = Q.qp_vectors(qp, x0, y.reshape(n, ny), u, lo.reshape(n, m), hi.reshape(n, m),
-                                          r_lo.reshape(n, nr), r_hi.reshape(n, nr),
-                                          f_lo.reshape(n, nf), f_hi.reshape(n, nf))
+            c, b, h_l, h_u = Q.qp_vectors(qp, *Q.split_data(qp, v))
             return self.condensed(c, b[:self.nx], h_l, h_u)
 
-        dim = sum(sizes)
+        dim = sum(Q.data_sizes(qp))
         base = evaluate(np.zeros(dim))
         cols = [[], [], []]
         for i in range(dim):
@@ -352,12 +352,17 @@ class ActiveSetQp:
               felt_lo=None, felt_hi=None) -> np.ndarray | None:
         """The QP's optimum ``z`` for a step's data (as :func:`qp_vectors`) if the hot start
         verifies one, else None (the guess is kept; call :meth:`learn` after PIQP)."""
+        return self.solve_vector(self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo,
+                                            felt_hi))
+
+    def solve_vector(self, v: np.ndarray) -> np.ndarray | None:
+        """:meth:`solve` for the step's data as one vector ``v`` (the arguments of
+        :func:`qp_vectors` after ``qp``, concatenated: :func:`hil.cueing.mpc_qp.split_data`)."""
         self.last_changes = 0
         if not self.have_guess:
             self.stats.misses += 1
             return None
-        v = self._data(x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo, felt_hi)
-        return self._solve(v[self._f_cols], None, self._bounds(v), x_init)
+        return self._solve(v[self._f_cols], None, self._bounds(v), v[:self.nx])
 
     def solve_condensed(self, grad, lo, hi, x_init) -> np.ndarray | None:
         """:meth:`solve` for the condensed vectors (:meth:`condensed` or :meth:`vectors`)."""
@@ -401,32 +406,17 @@ class ActiveSetQp:
                         based = (w_f - self._pc_full_t[:, self._base] @ t,
                                  cw_f - self._s_full[:, self._base] @ t, t)
                 w_b, cw_b, t_b = based
-                if e.n_r:
-                    lam_r = e.s_inv @ (cw_b[e.act_r] - h_cat[e.h_idx_r])
-                    w = w_b - e.pc_t @ lam_r
-                    cw = cw_b - e.s_cols @ lam_r           # = C w (C P~ C_R' = S~[:, R])
-                    lam_b = t_b - e.q @ lam_r
-                    worst_d = min(float((lam_r * e.sgn_r).min()), -float(lam_b.max()))
-                    slack = float(np.abs(cw[e.act_r] - h_cat[e.h_idx_r]).max())
-                else:
-                    w, cw, lam_r, lam_b = w_b, cw_b, None, t_b
-                    worst_d = -float(t_b.max())            # base rows are lower bounds: lam <= 0
+                w, cw, lam_r, lam_b, worst_d, slack, worst_hi, worst_lo = active_solve(
+                    w_b, cw_b, t_b, h_cat, e.s_inv, e.pc_t, e.s_cols, e.q, e.act_r, e.h_idx_r, e.sgn_r)
             else:
                 if free is None:
                     f_all = self._f_all0 + self._f_all @ vg
                     free = (f_all[:n_w], f_all[n_w:])
                 w_f, cw_f = free
-                if e.act.size:
-                    lam = e.s_inv @ (cw_f[e.act] - h_cat[e.h_idx])   # = -S^-1 (h_A + C_A P^-1 grad)
-                    w = w_f - e.pc_t @ lam
-                    cw = cw_f - e.s_cols @ lam             # = C w (C P^-1 C_A' = S[:, A])
-                    worst_d = float((lam * e.sgn).min())
-                    slack = float(np.abs(cw[e.act] - h_cat[e.h_idx]).max())
-                else:
-                    lam, w, cw, worst_d = np.zeros(0), w_f, cw_f, 0.0
-            v_hi = cw - hi
-            v_lo = lo - cw
-            worst_hi, worst_lo = float(v_hi.max()), float(v_lo.max())
+                w, cw, lam, _, worst_d, slack, worst_hi, worst_lo = active_solve(
+                    w_f, cw_f, _NO_BASE, h_cat, e.s_inv, e.pc_t, e.s_cols, _NO_Q, e.act, e.h_idx, e.sgn)
+            if e.fixed:
+                worst_hi, worst_lo = float((cw - hi).max()), float((lo - cw).max())
             if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
                 self.act = act
                 self.stats.hits += 1
@@ -442,10 +432,10 @@ class ActiveSetQp:
             # the bound it crosses, every wrong-signed multiplier's row inactive (active rows sit
             # at their bound, so they are never among the violated ones)
             if e.reduced:
-                lam = lam_b if lam_r is None else np.concatenate([lam_r, lam_b])
+                lam = np.concatenate([lam_r, lam_b])
             act = act.copy()
-            act[v_hi > tol_p] = 1
-            act[v_lo > tol_p] = -1
+            act[cw - hi > tol_p] = 1
+            act[lo - cw > tol_p] = -1
             act[e.act[lam * e.sgn < -tol_d]] = 0
         self.stats.misses += 1
         return None

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["spd_inverse", "factor_rows", "fixed_maps", "PIVOT_RATIO"]
+__all__ = ["spd_inverse", "factor_rows", "fixed_maps", "active_solve", "PIVOT_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
 PIVOT_RATIO = 1e-7
@@ -133,3 +133,68 @@ def fixed_maps(p: np.ndarray, c: np.ndarray, f_var: np.ndarray, k_var: np.ndarra
         for r in range(n_r):
             c_rk_t[k, r] = c[rows[r], k_var[k]]
     return True, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
+
+
+@njit(cache=True, nogil=True)
+def _sticky_max(worst: float, v: float) -> float:
+    """``max(worst, v)`` where a NaN, once met, stays (so it fails every later check)."""
+    if v > worst or v != v:
+        return v
+    return worst
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def active_solve(w0: np.ndarray, cw0: np.ndarray, t_b: np.ndarray, h_cat: np.ndarray, s_inv: np.ndarray,
+                 pc_t: np.ndarray, s_cols: np.ndarray, q: np.ndarray, act: np.ndarray, h_idx: np.ndarray,
+                 sgn: np.ndarray):
+    """One evaluation of an active set in range-space form, with what the KKT check reads.
+
+    ``w0`` (n_w,), ``cw0`` (n_rows,): the optimum its rows are solved against (unconstrained, or
+    the base set's) and its rows ``C w0``; ``t_b`` (n_B,): the base rows' multipliers there
+    (empty without a base set); ``h_cat`` = ``[lo | hi]``; the entry's ``S^-1`` (n, n), ``P^-1
+    C_A'`` (n_w, n), ``S[:, A]`` (n_rows, n), ``q`` (n_B, n) and its rows ``act`` with their bound
+    positions ``h_idx`` and signs ``sgn``. Returns ``(w, C w, lam, lam_b, worst multiplier sign,
+    worst active-row residual, worst upper violation, worst lower violation)`` with ``lam = S^-1
+    (C_A w0 - h_A)``, ``w = w0 - P^-1 C_A' lam``, ``lam_b = t_b - q lam``; a NaN anywhere makes the
+    worst values NaN (the check then fails)."""
+    n = act.shape[0]
+    n_w, n_rows, n_b = w0.shape[0], cw0.shape[0], t_b.shape[0]
+    r = np.empty(n)
+    for a in range(n):
+        r[a] = cw0[act[a]] - h_cat[h_idx[a]]
+    lam = np.empty(n)
+    for a in range(n):
+        t = 0.0
+        for b in range(n):
+            t += s_inv[a, b] * r[b]
+        lam[a] = t
+    w = np.empty(n_w)
+    for i in range(n_w):
+        t = 0.0
+        for a in range(n):
+            t += pc_t[i, a] * lam[a]
+        w[i] = w0[i] - t
+    cw = np.empty(n_rows)
+    worst_hi = -np.inf
+    worst_lo = -np.inf
+    for i in range(n_rows):
+        t = 0.0
+        for a in range(n):
+            t += s_cols[i, a] * lam[a]
+        c = cw0[i] - t
+        cw[i] = c
+        worst_hi = _sticky_max(worst_hi, c - h_cat[n_rows + i])
+        worst_lo = _sticky_max(worst_lo, h_cat[i] - c)
+    lam_b = np.empty(n_b)
+    neg_d = -np.inf                                   # -(worst multiplier sign)
+    for j in range(n_b):
+        t = 0.0
+        for a in range(n):
+            t += q[j, a] * lam[a]
+        lam_b[j] = t_b[j] - t
+        neg_d = _sticky_max(neg_d, lam_b[j])           # base rows are lower bounds: lam_b <= 0
+    slack = 0.0
+    for a in range(n):
+        neg_d = _sticky_max(neg_d, -(lam[a] * sgn[a]))
+        slack = _sticky_max(slack, abs(cw[act[a]] - h_cat[h_idx[a]]))
+    return w, cw, lam, lam_b, -neg_d, slack, worst_hi, worst_lo

@@ -277,6 +277,23 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
               q=np.asarray(weights.q, float), r=r)
 
 
+def data_sizes(qp: Qp) -> tuple[int, ...]:
+    """Lengths of the parts of a step's data vector (:func:`split_data`): the arguments of
+    :func:`qp_vectors` after ``qp``, each flattened row-major, in their order."""
+    n = qp.n_stages
+    ny, m = qp.cq_blocks.shape[2], qp.leg_rows_hi.shape[1]
+    nr, nf = qp.felt_rows.shape[1], qp.felt_x_hi.shape[1]
+    return (qp.nx, n * ny, qp.nu, n * m, n * m, n * nr, n * nr, n * nf, n * nf)
+
+
+def split_data(qp: Qp, v: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arguments of :func:`qp_vectors` after ``qp`` (``x_init, y_ref, u_prev, leg_lo, leg_hi,
+    rate_lo, rate_hi, felt_lo, felt_hi``) from their concatenation ``v`` (views of it)."""
+    n = qp.n_stages
+    parts = np.split(np.asarray(v, float), np.cumsum(data_sizes(qp))[:-1])
+    return tuple(a if k in (0, 2) else a.reshape(n, a.size // n) for k, a in enumerate(parts))
+
+
 def qp_vectors(qp: Qp, x_init: np.ndarray, y_ref: np.ndarray, u_prev: np.ndarray,
                leg_lo: np.ndarray | None = None, leg_hi: np.ndarray | None = None,
                rate_lo: np.ndarray | None = None, rate_hi: np.ndarray | None = None,
