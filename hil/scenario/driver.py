@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 from hil.config import check_range
 from hil.errors import ConfigError
@@ -149,6 +150,7 @@ class Path:
         self._dx = x[1:] - x[:-1]
         self._dy = y[1:] - y[:-1]
         self._seg2 = self._dx * self._dx + self._dy * self._dy
+        self.project(float(x[0]), float(y[0]))      # the compiled search loaded now, not in a run
 
     def _segment(self, s_m: float) -> int:
         """``clip(searchsorted(s_m, s, side="right") - 1, 0, n - 2)``: the segment containing ``s``."""
@@ -188,26 +190,42 @@ class Path:
             # A hint beyond either end still searches the end segment (never an empty window).
             lo = min(lo, s.size - 2)
             hi = max(hi, lo + 1)
-        x0, y0 = self.x_m[lo:hi], self.y_m[lo:hi]
-        dx, dy, seg2 = self._dx[lo:hi], self._dy[lo:hi], self._seg2[lo:hi]
-        u_raw = ((x_m - x0) * dx + (y_m - y0) * dy) / seg2
-        # allow extrapolation only on the very first and last segment: clip to [0, 1], except
-        # [-inf, 1] for the first segment of the path and [0, inf] for its last one
-        u = np.clip(u_raw, 0.0, 1.0)
-        first, last = lo == 0, hi == s.size - 1
-        if first and last and u.size == 1:
-            u[0] = u_raw[0]
+        return _nearest_on_segments(self.x_m, self.y_m, self._dx, self._dy, self._seg2, self.s_m, lo, hi,
+                                    float(x_m), float(y_m))
+
+
+@njit(cache=True, nogil=True)
+def _nearest_on_segments(x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray, seg2: np.ndarray,
+                         s: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> tuple[float, float]:
+    """:meth:`Path.project` on the segments ``lo .. hi - 1`` (compiled: the driver projects twice
+    per step, ~0.1 ms of numpy calls on a window of a densely sampled road).
+
+    Each segment's nearest point has the parameter ``u = ((p - a) . d) / |d|^2`` clipped to [0, 1],
+    except towards the outside on the path's first segment (``u <= 1`` only) and its last one
+    (``u >= 0`` only), or not at all on a one-segment path; the nearest of these (the first on a
+    tie) gives ``(s, signed lateral offset)``, > 0 to the right of the path."""
+    n_pts = s.shape[0]
+    first, last = lo == 0, hi == n_pts - 1
+    k, best_d2, best_u, best_px, best_py = lo, np.inf, 0.0, 0.0, 0.0
+    for j in range(lo, hi):
+        u_raw = ((x_m - x[j]) * dx[j] + (y_m - y[j]) * dy[j]) / seg2[j]
+        u = min(max(u_raw, 0.0), 1.0)
+        if first and last and hi - lo == 1:
+            u = u_raw
         else:
-            if first:
-                u[0] = min(u_raw[0], 1.0)
-            if last:
-                u[-1] = max(u_raw[-1], 0.0)
-        px, py = x0 + u * dx, y0 + u * dy
-        d2 = (x_m - px) ** 2 + (y_m - py) ** 2
-        k = int(np.argmin(d2))
-        s_k = float(s[lo + k] + u[k] * math.sqrt(seg2[k]))
-        cross = dx[k] * (y_m - py[k]) - dy[k] * (x_m - px[k])
-        return s_k, math.copysign(math.sqrt(d2[k]), cross) if cross != 0.0 else 0.0
+            if first and j == lo:
+                u = min(u_raw, 1.0)
+            if last and j == hi - 1:
+                u = max(u_raw, 0.0)
+        px = x[j] + u * dx[j]
+        py = y[j] + u * dy[j]
+        ex, ey = x_m - px, y_m - py
+        d2 = ex * ex + ey * ey
+        if d2 < best_d2:
+            k, best_d2, best_u, best_px, best_py = j, d2, u, px, py
+    s_k = s[k] + best_u * math.sqrt(seg2[k])
+    cross = dx[k] * (y_m - best_py) - dy[k] * (x_m - best_px)
+    return s_k, (math.copysign(math.sqrt(best_d2), cross) if cross != 0.0 else 0.0)
 
 
 @dataclass(frozen=True)
