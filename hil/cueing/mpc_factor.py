@@ -1,4 +1,5 @@
-"""The factorisation of a new active set of the MPC's hot start, compiled.
+"""The MPC hot start's arithmetic on small matrices, compiled: factorising a new active set, and
+evaluating one.
 
 When the hot start (:mod:`hil.cueing.mpc_active`) meets an active set it has not factorised, it
 gathers the Schur complement of the set's rows, inverts it through its Cholesky factor and copies
@@ -11,7 +12,11 @@ Cholesky factor ``S = L L'``, so ``S`` is rejected (the rows are dependent, or `
 positive definite) exactly when a pivot is not positive or the smallest diagonal of ``L`` is below
 ``1e-7`` (:data:`PIVOT_RATIO`) times the largest.
 
-Both functions are in this file because numba's cache (``cache=True``) checks only the file of
+Every period, each group's QP is then evaluated on its cached set: the multipliers, the solution,
+its rows and the worst violation of each KKT condition (:func:`active_solve`), one compiled call
+where numpy took some twenty (QP p50 0.17 -> 0.11 ms per period, 2026-12-22).
+
+The functions are in this file because numba's cache (``cache=True``) checks only the file of
 the function it caches.
 """
 
