@@ -174,6 +174,28 @@ def test_plant_separates_into_axis_groups_and_their_discretisation_is_exact():
 
 
 @pytest.mark.slow   # many MPC steps
+def test_each_group_qp_gets_its_own_part_of_the_steps_data(platform):
+    """The step builds every group's data from one concatenation (an index per group): each
+    group's QP sees its own states, inputs, reference outputs, leg rows and rate axes."""
+    mpc = create({"grid": SMALL_GRID}, platform, 0.01)
+    for k in range(40):
+        x0, u0 = mpc.x.copy(), mpc.u_prev.copy()
+        budgets = mpc._group_row_budgets()                 # from the plan the step starts from
+        mpc.step(VehicleMotion(np.array([3.0, -4.0, -G - 2.0 * (k < 20)]), np.array([0.3, -0.1, 0.5])))
+        rate_axes = [np.flatnonzero(np.any(M.rate_matrix()[:, s.group.inputs] != 0.0, axis=1))
+                     for s in mpc.subproblems]
+        for sub, (lo_g, hi_g), r_ax in zip(mpc.subproblems, budgets, rate_axes):
+            g = sub.group
+            x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo, rate_hi, felt_lo, felt_hi = sub.last_data
+            assert np.array_equal(x_init, x0[g.states]) and np.array_equal(u_prev, u0[g.inputs])
+            assert np.array_equal(leg_lo, lo_g) and np.array_equal(leg_hi, hi_g)
+            assert y_ref.shape == (len(mpc.h_s), len(g.outputs))
+            assert rate_hi.shape == felt_hi.shape == (len(mpc.h_s), len(r_ax))
+            assert np.array_equal(rate_lo, -rate_hi) and np.array_equal(felt_lo, -felt_hi)
+            assert np.all(rate_hi <= mpc._lim.rate_max[r_ax]) and np.all(felt_hi > 0.0)
+            assert np.array_equal(Q.qp_vectors(sub.qp, *sub.last_data)[0], sub.last_vectors[0])
+
+
 def test_leg_budgets_add_up_to_the_usable_stroke(platform):
     mpc = create({"grid": SMALL_GRID}, platform, 0.01)
     share = 0.0
