@@ -325,9 +325,10 @@ class MpcCueing:
         for _ in range(2):                            # leg_lo, leg_hi
             block(n_legs, np.arange(sl.start, sl.stop))
             at += n * n_legs
-        for _ in range(4):                            # rate_lo, rate_hi, felt_lo, felt_hi
-            block(3, r_ax)
-            at += n * 3
+        qp = self.subproblems[gi].qp
+        for width in (qp.felt_rows.shape[1],) * 2 + (qp.felt_x_hi.shape[1],) * 2:
+            block(3, r_ax[:width])                    # rate_lo, rate_hi, felt_lo, felt_hi (none: the
+            at += n * 3                               # group has no such rows)
         idx = np.concatenate(parts).astype(np.intp)
         if len(idx) != sum(Q.data_sizes(self.subproblems[gi].qp)):
             raise AssertionError(f"{g.name}: the data index has {len(idx)} entries, the QP takes "

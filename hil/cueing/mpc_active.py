@@ -106,7 +106,8 @@ class _Fixed:
     ``K`` fixes its slacks at 0, so the optimum is that of the free variables ``F`` (the inputs
     and the free slacks): ``w_F = -P_FF^-1 (g_F + C_RF' lam_R)`` with ``lam_R = S_R^-1 (C_RF w0 -
     h_R)``, ``w0 = -P_FF^-1 g_F``, ``S_R = C_RF P_FF^-1 C_RF'``; the fixed slacks' multipliers
-    follow from stationarity, ``lam_K = -(P_KF w_F + g_K + C_RK' lam_R)``. Every quantity the
+    follow from stationarity, ``lam_K = -(g_K + C_RK' lam_R)`` (``P_KF = 0``: the Hessian couples
+    no slack with another variable, checked when the hot start is built). Every quantity the
     checks read (``w``, ``C w``, the multipliers) comes from these, so the checks verify the KKT
     conditions of the QP itself."""
 
@@ -121,7 +122,6 @@ class _Fixed:
     c_rf: np.ndarray             # (n_r, n_F) C_RF
     m: np.ndarray                # (n_F, n_r) P_FF^-1 C_RF'
     s_inv: np.ndarray            # (n_r, n_r) S_R^-1
-    p_kf: np.ndarray             # (n_K, n_F) P_KF
     c_rk_t: np.ndarray           # (n_K, n_r) C_RK'
     reduced = False
     fixed = True
@@ -186,8 +186,16 @@ class ActiveSetQp:
         self._probe()
         # compiled (or loaded from numba's cache) at set-up, not in the first step meeting a new set
         factor_rows(self._s_full, self._pc_full_t, self._no_rows, np.zeros(1, np.int64))
-        one = np.zeros(1, np.int64)
-        fixed_maps(self.p_c, self._c, one, one, one)
+        # the Hessian is block diagonal: the inputs' block, and a diagonal for the slacks (the
+        # free-slack solves rely on it: _fixed_entry)
+        n_u = n * nu
+        off = self.p_c[n_u:].copy()
+        off[:, n_u:] -= np.diag(np.diag(self.p_c[n_u:, n_u:]))
+        if np.any(off != 0.0):
+            raise ValueError("ActiveSetQp: expected a Hessian that couples no slack with another variable")
+        self._p_uu_inv = np.linalg.inv(self.p_c[:n_u, :n_u])
+        self._slack_diag = np.ascontiguousarray(np.diag(self.p_c[n_u:, n_u:]))
+        fixed_maps(self._p_uu_inv, self._slack_diag, self._c, np.arange(min(n_u + 1, n_w)), np.zeros(1, np.int64))
         none = np.zeros(0, np.int64)
         active_solve(np.zeros(n_w), np.zeros(self.n_rows), _NO_BASE, np.zeros(2 * self.n_rows), np.zeros((0, 0)),
                      np.zeros((n_w, 0)), np.zeros((self.n_rows, 0)), _NO_Q, none, none, np.zeros(0))
@@ -449,11 +457,11 @@ class ActiveSetQp:
             h_r = h_cat[e.h_idx[:e.n_r]]
             lam_r = e.s_inv @ (e.c_rf @ w_f - h_r)
             w_f = w_f - e.m @ lam_r
-            lam_k = -(e.p_kf @ w_f + g_k + e.c_rk_t @ lam_r)
+            lam_k = -(g_k + e.c_rk_t @ lam_r)
             cw = e.c_f @ w_f
             worst_d = min(float((lam_r * e.sgn[:e.n_r]).min()), -float(lam_k.max(initial=-np.inf)))
             return w_f, cw, np.concatenate([lam_r, lam_k]), worst_d, float(np.abs(cw[e.act[:e.n_r]] - h_r).max())
-        lam_k = -(e.p_kf @ w_f + g_k)
+        lam_k = -g_k
         return w_f, e.c_f @ w_f, lam_k, -float(lam_k.max(initial=-np.inf)), 0.0
 
     def _entry(self, act: np.ndarray) -> _Entry | _Fixed | None:
@@ -501,17 +509,18 @@ class ActiveSetQp:
 
     def _fixed_entry(self, act: np.ndarray, a_b: np.ndarray) -> _Fixed | None:
         """The :class:`_Fixed` entry of ``act`` (the base rows with ``a_b == -1`` fix their slacks),
-        None if ``P_FF`` or ``S_R`` is not clearly positive definite."""
+        None if ``S_R`` is not clearly positive definite."""
         base = self._base
         first = self.n_rows - self.n_w                      # the bound row of variable j is first + j
         k_rows = base[a_b == -1]
         k_var = k_rows - first
         f_var = np.concatenate([np.arange(self.n_u), base[a_b == 0] - first])
         rows = np.flatnonzero((act != 0) & ~self._b_mask)
-        ok, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t = fixed_maps(self.p_c, self._c, f_var, k_var, rows)
+        ok, p_inv, c_f, c_rf, m, s_inv = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var, rows)
         if not ok:
             return None
+        c_rk_t = np.ascontiguousarray(self._c[np.ix_(rows, k_var)].T)
         idx = np.concatenate([rows, k_rows])
         sgn = act[idx].astype(float)
         return _Fixed(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), len(rows), f_var, k_var, p_inv,
-                      c_f, c_rf, m, s_inv, p_kf, c_rk_t)
+                      c_f, c_rf, m, s_inv, c_rk_t)

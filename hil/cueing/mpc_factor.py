@@ -91,38 +91,41 @@ def factor_rows(s: np.ndarray, pc_t: np.ndarray, extra: np.ndarray, rows: np.nda
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def fixed_maps(p: np.ndarray, c: np.ndarray, f_var: np.ndarray, k_var: np.ndarray, rows: np.ndarray):
-    """The maps of an active set that fixes the variables ``k_var`` at 0 and holds the rows
-    ``rows`` of ``c`` (n_rows, n_w), on the QP of the free variables ``f_var`` with Hessian
-    ``p[F, F]``: ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, P_KF, C_RK')`` with
-    ``S_R = C_RF P_FF^-1 C_RF'``, each C-contiguous; ``ok`` is False when :func:`spd_inverse`
-    rejects ``P_FF`` or ``S_R``."""
-    n_f, n_k, n_r = f_var.shape[0], k_var.shape[0], rows.shape[0]
-    p_ff = np.empty((n_f, n_f))
-    for a in range(n_f):
-        for b in range(n_f):
-            p_ff[a, b] = p[f_var[a], f_var[b]]
-    p_inv = np.empty((n_f, n_f))
+def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_var: np.ndarray, rows: np.ndarray):
+    """The maps of an active set that fixes some slacks at 0 and holds the rows ``rows`` of ``c``
+    (n_rows, n_w), on the QP of the free variables ``F = f_var``: the ``n_u`` inputs first (``f_var[:n_u]
+    = 0 .. n_u - 1``), then the free slacks. The condensed Hessian is block diagonal, the inputs'
+    block ``P_uu`` (its inverse ``p_uu_inv``, computed once) and the slacks' diagonal
+    ``slack_diag`` (no term couples a slack with an input or another slack), so ``P_FF^-1`` is
+    ``P_uu^-1`` beside ``1 / slack_diag`` of the free slacks, and ``P_KF = 0``.
+
+    Returns ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1)`` with ``S_R = C_RF P_FF^-1
+    C_RF'``, each C-contiguous; ``ok`` is False when :func:`spd_inverse` rejects ``S_R``."""
+    n_u, n_f, n_r = p_uu_inv.shape[0], f_var.shape[0], rows.shape[0]
+    p_inv = np.zeros((n_f, n_f))
+    for a in range(n_u):
+        for b in range(n_u):
+            p_inv[a, b] = p_uu_inv[a, b]
+    for a in range(n_u, n_f):
+        p_inv[a, a] = 1.0 / slack_diag[f_var[a] - n_u]
     c_f = np.empty((c.shape[0], n_f))
-    c_rf = np.empty((n_r, n_f))
-    m = np.empty((n_f, n_r))
-    s_inv = np.empty((n_r, n_r))
-    p_kf = np.empty((n_k, n_f))
-    c_rk_t = np.empty((n_k, n_r))
-    if not spd_inverse(p_ff, p_inv):
-        return False, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
     for i in range(c.shape[0]):
         for a in range(n_f):
             c_f[i, a] = c[i, f_var[a]]
+    c_rf = np.empty((n_r, n_f))
     for r in range(n_r):
         for a in range(n_f):
             c_rf[r, a] = c[rows[r], f_var[a]]
-    for a in range(n_f):                       # m = P_FF^-1 C_RF'
+    m = np.empty((n_f, n_r))                   # m = P_FF^-1 C_RF'
+    for a in range(n_u):
         for r in range(n_r):
             t = 0.0
-            for b in range(n_f):
-                t += p_inv[a, b] * c_rf[r, b]
+            for b in range(n_u):
+                t += p_uu_inv[a, b] * c_rf[r, b]
             m[a, r] = t
+    for a in range(n_u, n_f):
+        for r in range(n_r):
+            m[a, r] = p_inv[a, a] * c_rf[r, a]
     s_r = np.empty((n_r, n_r))
     for r in range(n_r):                       # S_R = C_RF m
         for q in range(n_r):
@@ -130,14 +133,9 @@ def fixed_maps(p: np.ndarray, c: np.ndarray, f_var: np.ndarray, k_var: np.ndarra
             for a in range(n_f):
                 t += c_rf[r, a] * m[a, q]
             s_r[r, q] = t
-    if not spd_inverse(s_r, s_inv):
-        return False, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
-    for k in range(n_k):
-        for a in range(n_f):
-            p_kf[k, a] = p[k_var[k], f_var[a]]
-        for r in range(n_r):
-            c_rk_t[k, r] = c[rows[r], k_var[k]]
-    return True, p_inv, c_f, c_rf, m, s_inv, p_kf, c_rk_t
+    s_inv = np.empty((n_r, n_r))
+    ok = spd_inverse(s_r, s_inv)
+    return ok, p_inv, c_f, c_rf, m, s_inv
 
 
 @njit(cache=True, nogil=True)
