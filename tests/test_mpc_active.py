@@ -11,7 +11,7 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, new_solver
 from hil.cueing.mpc_active import ActiveSetQp
-from hil.cueing.mpc_factor import factor_rows, spd_inverse
+from hil.cueing.mpc_factor import factor_rows, fixed_maps, independent_rows, spd_inverse
 from hil.platform.kinematics import load_platform
 
 G = 9.81
@@ -261,3 +261,66 @@ def test_compiled_spd_inverse_against_lapack_and_its_rejections():
     assert ok
     np.testing.assert_allclose(inv, np.linalg.inv(s_full[np.ix_(rows, rows)]), rtol=1e-10)
     assert np.array_equal(pc, pc_t[:, rows]) and np.array_equal(sc, s_full[:, rows]) and np.array_equal(ex, extra[:, rows])
+
+
+def test_independent_rows_keep_a_basis_and_leave_out_the_dependent_ones():
+    """Of rows with duplicates and combinations among them (a degenerate vertex), the kept ones
+    are the first independent rows in their order: as many as the rank, full rank, and every row
+    left out is a combination of the kept ones; an independent set is kept whole."""
+    rng = np.random.default_rng(5)
+    n_w = 12
+    base = rng.normal(size=(6, n_w))
+    c = np.vstack([base[0], base[1], base[0], base[2], base[1] - 2.0 * base[2], base[3], -base[3], base[4]])
+    m = rng.normal(size=(n_w, n_w))
+    p_inv = np.linalg.inv(m @ m.T + n_w * np.eye(n_w))
+    s_full = c @ p_inv @ c.T
+    rows = np.arange(len(c))
+    kept = independent_rows(s_full, rows)
+    assert list(kept) == [0, 1, 3, 5, 7]
+    assert np.linalg.matrix_rank(c) == len(kept) == np.linalg.matrix_rank(c[kept])
+    assert spd_inverse(s_full[np.ix_(kept, kept)], np.empty((len(kept), len(kept))))
+    indep = np.array([7, 3, 0])
+    assert list(independent_rows(s_full, indep)) == [7, 3, 0]
+
+
+def test_fixed_maps_of_dependent_rows_are_the_maps_of_their_independent_rows():
+    """A free-variable active set with a duplicated row: the maps are those of the set without
+    the duplicate, and ``kept`` names the rows they belong to."""
+    rng = np.random.default_rng(6)
+    n_u, n_s = 5, 3
+    m = rng.normal(size=(n_u, n_u))
+    p_uu_inv = np.linalg.inv(m @ m.T + n_u * np.eye(n_u))
+    slack_diag = rng.uniform(1.0, 3.0, n_s)
+    c = rng.normal(size=(7, n_u + n_s))
+    c[4] = c[1]                                # row 4 repeats row 1
+    f_var = np.array([0, 1, 2, 3, 4, 6])
+    ok, p_inv, c_f, c_rf, mm, s_inv, kept = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2, 4]))
+    assert ok and list(kept) == [0, 1]
+    ok2, p_inv2, c_f2, c_rf2, mm2, s_inv2, kept2 = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2]))
+    assert ok2 and list(kept2) == [0, 1]
+    for a, b in ((p_inv, p_inv2), (c_f, c_f2), (c_rf, c_rf2), (mm, mm2), (s_inv, s_inv2)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+def test_a_degenerate_vertex_is_solved_hot_and_is_the_optimum(platform):
+    """Over a lane change the yaw and lateral groups meet degenerate vertices (dependent active
+    rows: a rate input at its bound whose total-rate row is the same row). Each one the hot start
+    accepts, with the dependent rows left out of its factorisation, is the optimum of a tight
+    PIQP solve; before such sets were handed to PIQP."""
+    man = manoeuvres.manoeuvre("lane_change", 0.01)
+    mpc = create({}, platform, 0.01)
+    checked = 0
+    for k in range(420):
+        mpc.step(VehicleMotion(man.f_mps2[k], man.omega_radps[k]))
+        for sub in mpc.subproblems:
+            hot = sub.hot
+            if sub.last_solver != "hot" or hot is None:
+                continue
+            e = hot._entry(hot.act)                       # the accepted set (cached)
+            if len(e.act) == np.count_nonzero(hot.act):
+                continue
+            checked += 1
+            _assert_optimal(sub.qp, sub.last_vectors, sub.last_z, _tight_piqp(sub.qp, sub.last_vectors),
+                            sub.group.name)
+    assert checked >= 10
+    assert sum(s.hot.stats.degenerate for s in mpc.subproblems) >= checked

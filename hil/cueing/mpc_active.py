@@ -24,6 +24,14 @@ point that passes them is the optimum, however the guess was made. So each perio
    most ``max_changes`` times;
 4. no verified optimum: the caller solves the QP with PIQP and hands its duals to :meth:`learn`.
 
+A guess whose rows are linearly dependent (a degenerate vertex: the yaw-rate input at its bound,
+whose total-rate row is the same row; a rate step between two rates at their bounds) has no
+unique multipliers and no invertible ``S_A``. Its independent rows
+(:func:`hil.cueing.mpc_factor.independent_rows`) are factorised instead and the rows left out are
+checked as inactive ones: at a consistent degenerate vertex they hold with equality and the
+multipliers of the others satisfy the KKT conditions, so the check passes; otherwise it fails as
+for any wrong guess. Such sets had been ~3/4 of the hand-overs to PIQP on the mixed drive.
+
 It works in the condensed variables ``w = [u_0 .. u_{N-1} | s_1 .. s_N]`` (inputs and slacks; the
 states follow from ``x = T x_0 + Gamma u``). Constraints on ``w``: the rows of ``G``, the finite
 node-1 state bounds and the bounds of ``w`` itself, all as rows ``lo <= C w <= hi``.
@@ -43,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.cueing import mpc_qp as Q
-from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps
+from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps, independent_rows
 
 
 #: :func:`active_solve`'s base-set arguments for an entry without a base set.
@@ -62,12 +70,14 @@ def _index(idx: np.ndarray) -> np.ndarray | slice:
 @dataclass
 class HotStats:
     """How the hot start fared: ``hits`` verified optima (after ``changes`` active-set steps in
-    all), ``misses`` handed to PIQP, ``factorisations`` Schur complements factorised (cache misses)."""
+    all), ``misses`` handed to PIQP, ``factorisations`` Schur complements factorised (cache misses),
+    ``degenerate`` of them with dependent rows left out."""
 
     hits: int = 0
     misses: int = 0
     changes: int = 0
     factorisations: int = 0
+    degenerate: int = 0
 
     @property
     def hit_rate(self) -> float:
@@ -186,6 +196,7 @@ class ActiveSetQp:
         self._probe()
         # compiled (or loaded from numba's cache) at set-up, not in the first step meeting a new set
         factor_rows(self._s_full, self._pc_full_t, self._no_rows, np.zeros(1, np.int64))
+        independent_rows(self._s_full, np.zeros(1, np.int64))
         # the Hessian is block diagonal: the inputs' block, and a diagonal for the slacks (the
         # free-slack solves rely on it: _fixed_entry)
         n_u = n * nu
@@ -391,6 +402,7 @@ class ActiveSetQp:
         act = self.act
         tol_p, tol_d = self.TOL_PRIMAL, self.TOL_DUAL
         based = None                                       # (w~, C w~, t) of the base set
+        tried = set()                                      # sets met in this solve (a cycle ends it)
         for change in range(self.max_changes + 1):
             e = self._entry(act)
             if e is None:
@@ -441,10 +453,13 @@ class ActiveSetQp:
             # at their bound, so they are never among the violated ones)
             if e.reduced:
                 lam = np.concatenate([lam_r, lam_b])
+            tried.add(act.tobytes())
             act = act.copy()
             act[cw - hi > tol_p] = 1
             act[lo - cw > tol_p] = -1
             act[e.act[lam * e.sgn < -tol_d]] = 0
+            if act.tobytes() in tried:
+                break                                      # the steps cycle: no optimum this way
         self.stats.misses += 1
         return None
 
@@ -465,7 +480,10 @@ class ActiveSetQp:
         return w_f, e.c_f @ w_f, lam_k, -float(lam_k.max(initial=-np.inf)), 0.0
 
     def _entry(self, act: np.ndarray) -> _Entry | _Fixed | None:
-        """The maps of an active set (cached), or None if its rows are (near-)dependent."""
+        """The maps of an active set (cached), or None if they cannot be factorised. Rows that
+        depend on the others (a degenerate vertex) are left out of the maps: the entry's ``act``
+        then lists fewer rows than ``act``, and the KKT check treats the ones left out as
+        inactive rows (they must hold; their multipliers are 0)."""
         key = act.tobytes()
         try:
             return self._cache[key]
@@ -482,6 +500,10 @@ class ActiveSetQp:
         elif a_b is not None and np.all(a_b == -1):
             rows = np.flatnonzero((act != 0) & ~self._b_mask)
             ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
+            if not ok:                              # a degenerate vertex: leave the dependent rows out
+                rows = independent_rows(self._b_s, rows)
+                ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
+                self.stats.degenerate += ok
             if ok:
                 idx = np.concatenate([rows, base])
                 sgn = act[idx].astype(float)
@@ -497,28 +519,36 @@ class ActiveSetQp:
         return entry
 
     def _full_entry(self, act: np.ndarray) -> _Entry | None:
-        """The entry of ``act`` from the Schur complement of all its rows (None: dependent rows)."""
+        """The entry of ``act`` from the Schur complement of all its rows; of its independent rows
+        (:func:`independent_rows`) when they are dependent (None: even those are rejected)."""
         idx = np.flatnonzero(act)
-        if len(idx) > self.n_w:
-            return None
-        ok, inv, pc, sc, _ = factor_rows(self._s_full, self._pc_full_t, self._no_rows, idx)
-        if not ok:
-            return None
+        ok = len(idx) <= self.n_w
+        if ok:
+            ok, inv, pc, sc, _ = factor_rows(self._s_full, self._pc_full_t, self._no_rows, idx)
+        if not ok:                                  # a degenerate vertex: leave the dependent rows out
+            idx = independent_rows(self._s_full, idx)
+            ok, inv, pc, sc, _ = factor_rows(self._s_full, self._pc_full_t, self._no_rows, idx)
+            if not ok:
+                return None
+            self.stats.degenerate += 1
         sgn = act[idx].astype(float)
         return _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv, pc, sc)
 
     def _fixed_entry(self, act: np.ndarray, a_b: np.ndarray) -> _Fixed | None:
         """The :class:`_Fixed` entry of ``act`` (the base rows with ``a_b == -1`` fix their slacks),
-        None if ``S_R`` is not clearly positive definite."""
+        None if ``S_R`` of its independent rows is not clearly positive definite."""
         base = self._base
         first = self.n_rows - self.n_w                      # the bound row of variable j is first + j
         k_rows = base[a_b == -1]
         k_var = k_rows - first
         f_var = np.concatenate([np.arange(self.n_u), base[a_b == 0] - first])
         rows = np.flatnonzero((act != 0) & ~self._b_mask)
-        ok, p_inv, c_f, c_rf, m, s_inv = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var, rows)
+        ok, p_inv, c_f, c_rf, m, s_inv, kept = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var, rows)
         if not ok:
             return None
+        if len(kept) < len(rows):                   # a degenerate vertex: dependent rows left out
+            rows = rows[kept]
+            self.stats.degenerate += 1
         c_rk_t = np.ascontiguousarray(self._c[np.ix_(rows, k_var)].T)
         idx = np.concatenate([rows, k_rows])
         sgn = act[idx].astype(float)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["spd_inverse", "factor_rows", "fixed_maps", "active_solve", "PIVOT_RATIO"]
+__all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "PIVOT_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
 PIVOT_RATIO = 1e-7
@@ -59,6 +59,51 @@ def spd_inverse(a: np.ndarray, out: np.ndarray) -> bool:
                     for k in range(n):
                         out[i, k] -= f * out[j, k]
     return n == 0 or p_min > PIVOT_RATIO * PIVOT_RATIO * p_max
+
+
+@njit(cache=True, nogil=True)
+def independent_rows(s: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The rows of ``rows`` (in their order) that are independent of the ones kept before them,
+    in the metric of the Schur complement ``s`` (n_rows, n_rows) symmetric positive semidefinite.
+
+    A greedy Cholesky factorisation of ``s[rows, rows]``: row ``a`` is kept when its pivot (the
+    part of ``s[a, a]`` the kept rows do not explain) exceeds ``PIVOT_RATIO**2`` times the largest
+    diagonal of ``s[rows, rows]``, else left out. The kept rows' pivots are those of the Cholesky
+    factor of their own Schur complement, and the largest of them is at most that diagonal, so
+    :func:`spd_inverse` accepts the kept set (to round-off). Dependent active rows are the
+    degenerate vertices of the QP (a yaw-rate input at its bound whose total-rate row is the same
+    row, a rate step between two bounded rates): the rows left out hold at the solution whenever
+    the kept ones do and their bounds are consistent, and the hot start's KKT check verifies that.
+    """
+    n = rows.shape[0]
+    d_max = 0.0
+    for a in range(n):
+        d_max = max(d_max, s[rows[a], rows[a]])
+    thr = PIVOT_RATIO * PIVOT_RATIO * d_max
+    fac = np.zeros((n, n))                     # the Cholesky factor of the kept rows, row by row
+    kept = np.empty(n, np.int64)
+    n_k = 0
+    col = np.empty(n)
+    for a in range(n):
+        ra = rows[a]
+        for b in range(n_k):                   # forward substitution: L col = s[kept, ra]
+            t = s[rows[kept[b]], ra]
+            for c in range(b):
+                t -= fac[b, c] * col[c]
+            col[b] = t / fac[b, b]
+        p = s[ra, ra]
+        for b in range(n_k):
+            p -= col[b] * col[b]
+        if p > thr:
+            for b in range(n_k):
+                fac[n_k, b] = col[b]
+            fac[n_k, n_k] = np.sqrt(p)
+            kept[n_k] = a
+            n_k += 1
+    out = np.empty(n_k, rows.dtype)
+    for b in range(n_k):
+        out[b] = rows[kept[b]]
+    return out
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -99,8 +144,10 @@ def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_va
     ``slack_diag`` (no term couples a slack with an input or another slack), so ``P_FF^-1`` is
     ``P_uu^-1`` beside ``1 / slack_diag`` of the free slacks, and ``P_KF = 0``.
 
-    Returns ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1)`` with ``S_R = C_RF P_FF^-1
-    C_RF'``, each C-contiguous; ``ok`` is False when :func:`spd_inverse` rejects ``S_R``."""
+    Returns ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, kept)`` with ``S_R = C_RF
+    P_FF^-1 C_RF'``, each C-contiguous. When ``S_R`` is singular (dependent rows, a degenerate
+    vertex) the maps are those of the rows ``rows[kept]`` that :func:`independent_rows` keeps
+    (else ``kept`` is every index); ``ok`` is False when :func:`spd_inverse` rejects even those."""
     n_u, n_f, n_r = p_uu_inv.shape[0], f_var.shape[0], rows.shape[0]
     p_inv = np.zeros((n_f, n_f))
     for a in range(n_u):
@@ -134,8 +181,25 @@ def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_va
                 t += c_rf[r, a] * m[a, q]
             s_r[r, q] = t
     s_inv = np.empty((n_r, n_r))
+    kept = np.arange(n_r)
     ok = spd_inverse(s_r, s_inv)
-    return ok, p_inv, c_f, c_rf, m, s_inv
+    if not ok:                                 # dependent rows on F: keep the independent ones
+        kept = independent_rows(s_r, kept)
+        n_k = kept.shape[0]
+        sub = np.empty((n_k, n_k))
+        for r in range(n_k):
+            for q in range(n_k):
+                sub[r, q] = s_r[kept[r], kept[q]]
+        s_inv = np.empty((n_k, n_k))
+        ok = spd_inverse(sub, s_inv)
+        c_k = np.empty((n_k, n_f))
+        m_k = np.empty((n_f, n_k))
+        for r in range(n_k):
+            for a in range(n_f):
+                c_k[r, a] = c_rf[kept[r], a]
+                m_k[a, r] = m[a, kept[r]]
+        c_rf, m = c_k, m_k
+    return ok, p_inv, c_f, c_rf, m, s_inv, kept
 
 
 @njit(cache=True, nogil=True)
