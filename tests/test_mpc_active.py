@@ -11,7 +11,7 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, new_solver
 from hil.cueing.mpc_active import ActiveSetQp
-from hil.cueing.mpc_factor import factor_rows, fixed_maps, independent_rows, spd_inverse
+from hil.cueing.mpc_factor import factor_rows, fixed_maps, fixed_solve, independent_rows, spd_inverse
 from hil.platform.kinematics import load_platform
 
 G = 9.81
@@ -293,13 +293,62 @@ def test_fixed_maps_of_dependent_rows_are_the_maps_of_their_independent_rows():
     slack_diag = rng.uniform(1.0, 3.0, n_s)
     c = rng.normal(size=(7, n_u + n_s))
     c[4] = c[1]                                # row 4 repeats row 1
-    f_var = np.array([0, 1, 2, 3, 4, 6])
-    ok, p_inv, c_f, c_rf, mm, s_inv, kept = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2, 4]))
+    f_var, k_var = np.array([0, 1, 2, 3, 4, 6]), np.array([5, 7])
+    ok, *maps, kept = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2, 4]), k_var)
     assert ok and list(kept) == [0, 1]
-    ok2, p_inv2, c_f2, c_rf2, mm2, s_inv2, kept2 = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2]))
+    ok2, *maps2, kept2 = fixed_maps(p_uu_inv, slack_diag, c, f_var, np.array([1, 2]), k_var)
     assert ok2 and list(kept2) == [0, 1]
-    for a, b in ((p_inv, p_inv2), (c_f, c_f2), (c_rf, c_rf2), (mm, mm2), (s_inv, s_inv2)):
+    for a, b in zip(maps, maps2):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    # the maps themselves: P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, C_RK'
+    p_ff_inv = np.zeros((6, 6))
+    p_ff_inv[:5, :5] = p_uu_inv
+    p_ff_inv[5, 5] = 1.0 / slack_diag[1]
+    c_rf = c[np.ix_([1, 2], f_var)]
+    expected = (p_ff_inv, c[:, f_var], c_rf, p_ff_inv @ c_rf.T, np.linalg.inv(c_rf @ p_ff_inv @ c_rf.T),
+                c[np.ix_([1, 2], k_var)].T)
+    for a, b in zip(maps2, expected):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-13)
+
+
+def test_compiled_fixed_solve_is_the_kkt_point_of_the_free_variables_and_nan_fails_it():
+    """The free-variable solve: stationary on the free variables, the active rows at their
+    bounds, the fixed variables' multipliers from stationarity; a NaN in the data makes every
+    worst value NaN, so the hot start's check fails."""
+    rng = np.random.default_rng(8)
+    n_u, n_s, n_rows = 4, 3, 9
+    m = rng.normal(size=(n_u, n_u))
+    p_c = np.zeros((n_u + n_s, n_u + n_s))
+    p_c[:n_u, :n_u] = m @ m.T + n_u * np.eye(n_u)
+    slack_diag = rng.uniform(1.0, 2.0, n_s)
+    p_c[n_u:, n_u:] = np.diag(slack_diag)
+    c = rng.normal(size=(n_rows, n_u + n_s))
+    f_var, k_var, rows = np.array([0, 1, 2, 3, 5]), np.array([4, 6]), np.array([2, 7])
+    ok, p_inv, c_f, c_rf, mm, s_inv, c_rk_t, kept = fixed_maps(np.linalg.inv(p_c[:n_u, :n_u]), slack_diag, c, f_var,
+                                                               rows, k_var)
+    assert ok
+    grad, lo, hi = rng.normal(size=n_u + n_s), -np.ones(n_rows), np.ones(n_rows)
+    h_cat = np.concatenate([lo, hi])
+    act, sgn = rows, np.array([1.0, -1.0])                  # row 2 at its upper bound, row 7 at its lower
+    h_idx = np.array([2 + n_rows, 7])
+    w_f, cw, lam, worst_d, slack, worst_hi, worst_lo = fixed_solve(grad, h_cat, p_inv, f_var, k_var, 2, act, h_idx, sgn,
+                                                                   s_inv, c_rf, mm, c_rk_t, c_f)
+    w = np.zeros(n_u + n_s)
+    w[f_var] = w_f
+    lam_rows = np.zeros(n_rows)
+    lam_rows[rows] = lam[:2]
+    # stationarity of the whole QP: P w + g + C' lam_rows + (bound multipliers on K) = 0
+    resid = p_c @ w + grad + c.T @ lam_rows
+    np.testing.assert_allclose(resid[f_var], 0.0, atol=1e-12)
+    np.testing.assert_allclose(resid[k_var] + lam[2:], 0.0, atol=1e-12)    # and the bound rows of K
+    np.testing.assert_allclose(cw, c @ w, atol=1e-12)
+    np.testing.assert_allclose(cw[rows], [hi[2], lo[7]], atol=1e-12)
+    assert slack < 1e-12
+    assert worst_d == pytest.approx(min(lam[0], -lam[1], -lam[2], -lam[3]))
+    assert worst_hi == pytest.approx(max(cw - hi)) and worst_lo == pytest.approx(max(lo - cw))
+    grad[0] = np.nan
+    out = fixed_solve(grad, h_cat, p_inv, f_var, k_var, 2, act, h_idx, sgn, s_inv, c_rf, mm, c_rk_t, c_f)
+    assert all(np.isnan(v) for v in out[3:])
 
 
 def test_a_degenerate_vertex_is_solved_hot_and_is_the_optimum(platform):

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.cueing import mpc_qp as Q
-from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps, independent_rows
+from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps, fixed_solve, independent_rows
 
 
 #: :func:`active_solve`'s base-set arguments for an entry without a base set.
@@ -200,14 +200,17 @@ class ActiveSetQp:
         # the Hessian is block diagonal: the inputs' block, and a diagonal for the slacks (the
         # free-slack solves rely on it: _fixed_entry)
         n_u = n * nu
+        none = np.zeros(0, np.int64)
         off = self.p_c[n_u:].copy()
         off[:, n_u:] -= np.diag(np.diag(self.p_c[n_u:, n_u:]))
         if np.any(off != 0.0):
             raise ValueError("ActiveSetQp: expected a Hessian that couples no slack with another variable")
         self._p_uu_inv = np.linalg.inv(self.p_c[:n_u, :n_u])
         self._slack_diag = np.ascontiguousarray(np.diag(self.p_c[n_u:, n_u:]))
-        fixed_maps(self._p_uu_inv, self._slack_diag, self._c, np.arange(min(n_u + 1, n_w)), np.zeros(1, np.int64))
-        none = np.zeros(0, np.int64)
+        f_var = np.arange(min(n_u + 1, n_w))
+        maps = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var, np.zeros(1, np.int64), none)
+        fixed_solve(np.zeros(n_w), np.zeros(2 * self.n_rows), maps[1], f_var, none, 1, np.zeros(1, np.int64),
+                    np.zeros(1, np.int64), np.ones(1), maps[5], maps[3], maps[4], maps[6], maps[2])
         active_solve(np.zeros(n_w), np.zeros(self.n_rows), _NO_BASE, np.zeros(2 * self.n_rows), np.zeros((0, 0)),
                      np.zeros((n_w, 0)), np.zeros((self.n_rows, 0)), _NO_Q, none, none, np.zeros(0))
 
@@ -411,7 +414,9 @@ class ActiveSetQp:
             if e.fixed:
                 if grad is None:
                     grad = self._g0 + self._g_map @ vg
-                w_f, cw, lam, worst_d, slack = self._fixed_solve(e, grad, h_cat)
+                w_f, cw, lam, worst_d, slack, worst_hi, worst_lo = fixed_solve(
+                    grad, h_cat, e.p_inv, e.f_var, e.k_var, e.n_r, e.act, e.h_idx, e.sgn, e.s_inv, e.c_rf, e.m,
+                    e.c_rk_t, e.c_f)
                 w = np.zeros(n_w)
                 w[e.f_var] = w_f
             elif e.reduced:
@@ -435,8 +440,6 @@ class ActiveSetQp:
                 w_f, cw_f = free
                 w, cw, lam, _, worst_d, slack, worst_hi, worst_lo = active_solve(
                     w_f, cw_f, _NO_BASE, h_cat, e.s_inv, e.pc_t, e.s_cols, _NO_Q, e.act, e.h_idx, e.sgn)
-            if e.fixed:
-                worst_hi, worst_lo = float((cw - hi).max()), float((lo - cw).max())
             if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
                 self.act = act
                 self.stats.hits += 1
@@ -462,22 +465,6 @@ class ActiveSetQp:
                 break                                      # the steps cycle: no optimum this way
         self.stats.misses += 1
         return None
-
-    @staticmethod
-    def _fixed_solve(e: _Fixed, grad, h_cat):
-        """(w_F, C w, lam, worst multiplier sign, worst active-row residual) of a fixed entry."""
-        w_f = -(e.p_inv @ grad[e.f_var])
-        g_k = grad[e.k_var]
-        if e.n_r:
-            h_r = h_cat[e.h_idx[:e.n_r]]
-            lam_r = e.s_inv @ (e.c_rf @ w_f - h_r)
-            w_f = w_f - e.m @ lam_r
-            lam_k = -(g_k + e.c_rk_t @ lam_r)
-            cw = e.c_f @ w_f
-            worst_d = min(float((lam_r * e.sgn[:e.n_r]).min()), -float(lam_k.max(initial=-np.inf)))
-            return w_f, cw, np.concatenate([lam_r, lam_k]), worst_d, float(np.abs(cw[e.act[:e.n_r]] - h_r).max())
-        lam_k = -g_k
-        return w_f, e.c_f @ w_f, lam_k, -float(lam_k.max(initial=-np.inf)), 0.0
 
     def _entry(self, act: np.ndarray) -> _Entry | _Fixed | None:
         """The maps of an active set (cached), or None if they cannot be factorised. Rows that
@@ -543,13 +530,13 @@ class ActiveSetQp:
         k_var = k_rows - first
         f_var = np.concatenate([np.arange(self.n_u), base[a_b == 0] - first])
         rows = np.flatnonzero((act != 0) & ~self._b_mask)
-        ok, p_inv, c_f, c_rf, m, s_inv, kept = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var, rows)
+        ok, p_inv, c_f, c_rf, m, s_inv, c_rk_t, kept = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var,
+                                                                 rows, k_var)
         if not ok:
             return None
         if len(kept) < len(rows):                   # a degenerate vertex: dependent rows left out
             rows = rows[kept]
             self.stats.degenerate += 1
-        c_rk_t = np.ascontiguousarray(self._c[np.ix_(rows, k_var)].T)
         idx = np.concatenate([rows, k_rows])
         sgn = act[idx].astype(float)
         return _Fixed(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), len(rows), f_var, k_var, p_inv,

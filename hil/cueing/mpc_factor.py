@@ -25,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "PIVOT_RATIO"]
+__all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "fixed_solve",
+           "PIVOT_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
 PIVOT_RATIO = 1e-7
@@ -136,7 +137,8 @@ def factor_rows(s: np.ndarray, pc_t: np.ndarray, extra: np.ndarray, rows: np.nda
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_var: np.ndarray, rows: np.ndarray):
+def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_var: np.ndarray, rows: np.ndarray,
+               k_var: np.ndarray):
     """The maps of an active set that fixes some slacks at 0 and holds the rows ``rows`` of ``c``
     (n_rows, n_w), on the QP of the free variables ``F = f_var``: the ``n_u`` inputs first (``f_var[:n_u]
     = 0 .. n_u - 1``), then the free slacks. The condensed Hessian is block diagonal, the inputs'
@@ -144,8 +146,8 @@ def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_va
     ``slack_diag`` (no term couples a slack with an input or another slack), so ``P_FF^-1`` is
     ``P_uu^-1`` beside ``1 / slack_diag`` of the free slacks, and ``P_KF = 0``.
 
-    Returns ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, kept)`` with ``S_R = C_RF
-    P_FF^-1 C_RF'``, each C-contiguous. When ``S_R`` is singular (dependent rows, a degenerate
+    Returns ``(ok, P_FF^-1, C[:, F], C_RF, P_FF^-1 C_RF', S_R^-1, C_RK', kept)`` with ``S_R =
+    C_RF P_FF^-1 C_RF'`` and ``K = k_var`` the fixed variables, each C-contiguous. When ``S_R`` is singular (dependent rows, a degenerate
     vertex) the maps are those of the rows ``rows[kept]`` that :func:`independent_rows` keeps
     (else ``kept`` is every index); ``ok`` is False when :func:`spd_inverse` rejects even those."""
     n_u, n_f, n_r = p_uu_inv.shape[0], f_var.shape[0], rows.shape[0]
@@ -199,7 +201,12 @@ def fixed_maps(p_uu_inv: np.ndarray, slack_diag: np.ndarray, c: np.ndarray, f_va
                 c_k[r, a] = c_rf[kept[r], a]
                 m_k[a, r] = m[a, kept[r]]
         c_rf, m = c_k, m_k
-    return ok, p_inv, c_f, c_rf, m, s_inv, kept
+    n_k = kept.shape[0]
+    c_rk_t = np.empty((k_var.shape[0], n_k))
+    for j in range(k_var.shape[0]):
+        for r in range(n_k):
+            c_rk_t[j, r] = c[rows[kept[r]], k_var[j]]
+    return ok, p_inv, c_f, c_rf, m, s_inv, c_rk_t, kept
 
 
 @njit(cache=True, nogil=True)
@@ -265,3 +272,66 @@ def active_solve(w0: np.ndarray, cw0: np.ndarray, t_b: np.ndarray, h_cat: np.nda
         neg_d = _sticky_max(neg_d, -(lam[a] * sgn[a]))
         slack = _sticky_max(slack, abs(cw[act[a]] - h_cat[h_idx[a]]))
     return w, cw, lam, lam_b, -neg_d, slack, worst_hi, worst_lo
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def fixed_solve(grad: np.ndarray, h_cat: np.ndarray, p_inv: np.ndarray, f_var: np.ndarray, k_var: np.ndarray,
+                n_r: int, act: np.ndarray, h_idx: np.ndarray, sgn: np.ndarray, s_inv: np.ndarray, c_rf: np.ndarray,
+                m: np.ndarray, c_rk_t: np.ndarray, c_f: np.ndarray):
+    """One evaluation of a free-variable active set (the maps of :func:`fixed_maps`), with what
+    the KKT check reads: the rows ``act[:n_r]`` (bounds at ``h_idx``, signs ``sgn``) on the free
+    variables ``f_var``, the variables ``k_var`` fixed at 0 (their bound rows ``act[n_r:]``, lower).
+
+    ``w_F = -P_FF^-1 g_F`` moved by ``lam_R = S_R^-1 (C_RF w_F - h_R)`` to ``w_F - m lam_R``; the
+    fixed variables' multipliers ``lam_K = -(g_K + C_RK' lam_R)`` (stationarity, ``P_KF = 0``).
+    Returns ``(w_F, C w, [lam_R | lam_K], worst multiplier sign, worst active-row residual, worst
+    upper violation, worst lower violation)``; a NaN anywhere makes the worst values NaN."""
+    n_f, n_k, n_rows = f_var.shape[0], k_var.shape[0], c_f.shape[0]
+    w = np.empty(n_f)
+    for a in range(n_f):
+        t = 0.0
+        for b in range(n_f):
+            t += p_inv[a, b] * grad[f_var[b]]
+        w[a] = -t
+    h_r = np.empty(n_r)
+    r = np.empty(n_r)
+    for i in range(n_r):
+        h_r[i] = h_cat[h_idx[i]]
+        t = 0.0
+        for a in range(n_f):
+            t += c_rf[i, a] * w[a]
+        r[i] = t - h_r[i]
+    lam = np.empty(n_r + n_k)
+    for i in range(n_r):
+        t = 0.0
+        for j in range(n_r):
+            t += s_inv[i, j] * r[j]
+        lam[i] = t
+    for a in range(n_f):
+        t = 0.0
+        for i in range(n_r):
+            t += m[a, i] * lam[i]
+        w[a] -= t
+    neg_d = -np.inf                                   # -(worst multiplier sign)
+    for i in range(n_r):
+        neg_d = _sticky_max(neg_d, -(lam[i] * sgn[i]))
+    for j in range(n_k):
+        t = grad[k_var[j]]
+        for i in range(n_r):
+            t += c_rk_t[j, i] * lam[i]
+        lam[n_r + j] = -t
+        neg_d = _sticky_max(neg_d, -t)                 # fixed at their lower bound: lam_K <= 0
+    cw = np.empty(n_rows)
+    worst_hi = -np.inf
+    worst_lo = -np.inf
+    for i in range(n_rows):
+        t = 0.0
+        for a in range(n_f):
+            t += c_f[i, a] * w[a]
+        cw[i] = t
+        worst_hi = _sticky_max(worst_hi, t - h_cat[n_rows + i])
+        worst_lo = _sticky_max(worst_lo, h_cat[i] - t)
+    slack = 0.0
+    for i in range(n_r):
+        slack = _sticky_max(slack, abs(cw[act[i]] - h_r[i]))
+    return w, cw, lam, -neg_d, slack, worst_hi, worst_lo
