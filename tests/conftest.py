@@ -1,7 +1,8 @@
 """Shared fixtures: the FMUs every test module needs, built once per test session.
 
-``pytest -m "not slow"`` is the fast tier (well under a minute); the default run (``.ci/run``)
-runs everything, the end-to-end bench runs marked ``slow`` included.
+``pytest -m "not slow"`` is the fast tier (under a minute); the default run (``.ci/run``) runs
+everything, the end-to-end tests marked ``slow`` included (bench runs, worker and CLI processes,
+C compiler runs, long drives).
 """
 
 from __future__ import annotations
@@ -11,18 +12,24 @@ from pathlib import Path
 import pytest
 
 import hil
-from hil.fmi.build import build, ensure_fmu
+from hil.fmi.build import ensure_fmu
 
 #: Source folders of the test-only FMUs (a third-party-style platform, a pose-setpoint platform,
 #: a platform that breaks on purpose, an oscillator with an analytic solution).
 TEST_MODELS = hil.REPO_ROOT / "tests" / "fmu_models"
 
 
+#: Where the test-only FMUs are kept between sessions (rebuilt when a source is newer, as
+#: :func:`hil.fmi.build.ensure_fmu` does for ours; ``build/`` is not in the repository).
+TEST_FMU_DIR = hil.REPO_ROOT / "build" / "test_fmus"
+
+
 @pytest.fixture(scope="session")
-def test_fmus(tmp_path_factory) -> dict[str, Path]:
-    """The test-only platform FMUs (FMI 2), built once: name -> .fmu path."""
-    out = tmp_path_factory.mktemp("test_fmus")
-    return {m: build(TEST_MODELS / m, out, 2) for m in ("thirdparty_platform", "pose_platform", "broken_platform")}
+def test_fmus() -> dict[str, Path]:
+    """The test-only platform FMUs (FMI 2), built when missing or stale: name -> .fmu path.
+    Tests read them and never change them."""
+    return {m: ensure_fmu(TEST_MODELS / m, 2, TEST_FMU_DIR)
+            for m in ("thirdparty_platform", "pose_platform", "broken_platform")}
 
 
 @pytest.fixture(scope="session")

@@ -98,6 +98,7 @@ def test_an_existing_run_folder_is_refused_and_left_alone(tmp_path, capsys):
     assert (out / "trace.csv").read_text() == "time_s\n0.0\n"
 
 
+@pytest.mark.slow   # CLI processes and a bench run
 def test_a_run_that_fails_before_any_metric_prints_lines_not_a_traceback(tmp_path, capsys):
     """A vehicle FMU that fails in its first step: the run ends parked with no metric; the CLI
     prints its summary lines (n/a where a number is missing) and exits 1."""

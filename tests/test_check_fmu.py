@@ -31,6 +31,7 @@ def test_our_fmus_pass(model, role, version, capsys):
     assert "OK" in capsys.readouterr().out
 
 
+@pytest.mark.slow   # builds broken FMUs with the C compiler
 def test_broken_fmu_names_each_problem(fmus, capsys):
     assert main([str(fmus["broken_platform"]), "--role", "platform"]) == 1
     out = capsys.readouterr().out

@@ -34,16 +34,16 @@ from hil.errors import ConfigError
 
 
 def _cfg(*sets):
-    return load_bench_config(None, ["run.duration_s=1.0", *sets])
+    return load_bench_config(None, ["run.duration_s=1.0", "run.report=false", *sets])
 
 
 @pytest.mark.parametrize("algorithm, sets", [
-    ("mpc", ()),
-    ("washout", ()),
+    pytest.param("mpc", (), marks=pytest.mark.slow),
+    ("washout", ()),                          # the fast tier's end-to-end check of the worker
     # A VehicleMotion (telemetry) and a preview of them through the shared block.
-    ("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"')),
+    pytest.param("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"'), marks=pytest.mark.slow),
     # The road look-ahead's state through the block, expanded in the worker.
-    ("mpc", ('cueing.mpc.reference="road"',)),
+    pytest.param("mpc", ('cueing.mpc.reference="road"',), marks=pytest.mark.slow),
 ], ids=["mpc", "washout", "mpc-telemetry-oracle-preview", "mpc-road-state"])
 def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm, sets):
     traces = {}
@@ -144,13 +144,13 @@ class _SignalWorker(Observer):
 
 
 @pytest.mark.parametrize("sig, realtime, expect", [
-    (signal.SIGKILL, False, "died"),
-    (signal.SIGSTOP, False, "did not answer"),
-    (signal.SIGSTOP, True, "40 plans late in a row"),
+    pytest.param(signal.SIGKILL, False, "died", marks=pytest.mark.slow),        # a worker process
+    pytest.param(signal.SIGSTOP, False, "did not answer", marks=pytest.mark.slow),     # waits out the timeout
+    pytest.param(signal.SIGSTOP, True, "40 plans late in a row", marks=pytest.mark.slow),
 ])
 def test_a_worker_that_dies_or_hangs_ends_in_a_safe_park_with_the_reason(tmp_path, sig, realtime, expect):
-    cfg = load_bench_config(None, ["run.duration_s=4.0", 'cueing.algorithm="washout"', 'cueing.process="worker"',
-                                   "cueing.worker_timeout_s=2.0", "cueing.max_late_plans=40",
+    cfg = load_bench_config(None, ["run.duration_s=4.0", "run.report=false", 'cueing.algorithm="washout"',
+                                   'cueing.process="worker"', "cueing.worker_timeout_s=2.0", "cueing.max_late_plans=40",
                                    f"run.realtime={str(realtime).lower()}",
                                    "run.lock_memory=false", "run.realtime_priority=0"])
     bench = Bench(cfg)
@@ -173,6 +173,7 @@ def test_a_worker_that_dies_or_hangs_ends_in_a_safe_park_with_the_reason(tmp_pat
         os.kill(pid, 0)
 
 
+@pytest.mark.slow   # seconds of real time in a subprocess
 def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "--realtime", "--set", "run.duration_s=60",
@@ -202,6 +203,7 @@ def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp
         os.kill(summary["cueing"]["worker"]["pid"], 0)
 
 
+@pytest.mark.slow   # a worker process
 def test_a_plan_not_yet_due_on_the_wall_clock_is_waited_for_and_stamped():
     """A loop catching up reaches the due tick early: the plan is awaited until its wall-clock
     due time (here far ahead), then comes with its request and validity ticks."""
@@ -225,6 +227,7 @@ def test_a_plan_not_yet_due_on_the_wall_clock_is_waited_for_and_stamped():
     assert not src.proc.is_alive()
 
 
+@pytest.mark.slow   # a worker process and two bench runs
 def test_injected_cueing_faults_hit_the_same_requests_inline_and_in_the_worker(tmp_path):
     """The fault wrapper stands in front of the worker as in front of the algorithm: an exception
     and an overrun at once, the MPC's QP statuses carried to the worker with the request."""
@@ -325,6 +328,7 @@ def test_a_preview_with_its_words_crosses_the_block_as_the_plain_list_does():
         PreviewWords(np.zeros((6, 16)), ahead)
 
 
+@pytest.mark.slow   # worker processes
 @pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm to look into")
 def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failure(made_blocks):
     _, src = _worker()
@@ -362,6 +366,7 @@ def test_a_failed_step_in_the_worker_comes_back_as_the_inline_plan_with_its_mess
         src.close()
 
 
+@pytest.mark.slow   # a worker process
 def test_a_stalled_worker_skips_the_requests_overwritten_meanwhile_and_answers_the_next():
     """Real time: the loop goes on asking while the worker is stopped, more requests than the
     block has slots; the worker, going on, answers what is still there and then the new one."""

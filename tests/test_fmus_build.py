@@ -209,6 +209,7 @@ def test_non_finite_output_is_an_error_naming_it(built, version, tmp_path):
     s.fmu.freeInstance()
 
 
+@pytest.mark.slow   # C compiler runs
 @pytest.mark.parametrize("version", VERSIONS)
 def test_source_fmu_rebuilds_with_fmpy(built, version, tmp_path, monkeypatch):
     from fmpy.build import build_platform_binary
@@ -224,6 +225,7 @@ def test_source_fmu_rebuilds_with_fmpy(built, version, tmp_path, monkeypatch):
     np.testing.assert_array_equal(rebuilt["position_m"], original["position_m"])
 
 
+@pytest.mark.slow   # C compiler runs
 def test_ensure_fmu_rebuilds_only_when_stale(tmp_path):
     model = tmp_path / "oscillator"
     shutil.copytree(OSC, model)
@@ -327,6 +329,7 @@ def test_missing_compiler_and_compile_error_are_build_errors(tmp_path, monkeypat
         fmus.build(OSC, tmp_path / "out")
 
 
+@pytest.mark.slow   # C compiler runs in parallel processes
 def test_parallel_ensure_fmu_builds_once(tmp_path, monkeypatch):
     import threading
 

@@ -69,6 +69,7 @@ def test_plant_felt_force_of_a_rotation_matches_the_head_kinematics(platform, ax
     assert np.abs(y0 - felt).max() > 0.3 * peak
 
 
+@pytest.mark.slow   # two 6 s MPC drives
 def test_lever_arm_keeps_the_mpc_from_feeling_its_own_pitch_cue(platform):
     """Pitch from the road (1.2 Hz, 4 deg/s at the head, no surge): with the lever arm in its plant
     the MPC cancels the surge force its pitch cue makes at the head, and the felt f_x error falls."""

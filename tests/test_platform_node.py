@@ -359,6 +359,7 @@ tick_frames = st.lists(st.one_of(random_frame.map(lambda m: [m]), wild_setpoint,
     lambda groups: [m for g in groups for m in g])
 
 
+@pytest.mark.slow   # 60 node runs of up to 1000 ticks
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.lists(tick_frames, min_size=50, max_size=300), st.booleans())
 def test_no_input_drives_the_legs_past_their_limits(ticks, engage_first):

@@ -358,6 +358,7 @@ def test_mf4_trace_has_every_signal_and_unit_and_passes_against_its_csv(tmp_path
         write_trace_mf4(mf4, names, units, data)
 
 
+@pytest.mark.slow   # CLI processes
 def test_mf4_shift_fails_and_bad_file_exit_2(tmp_path, golden_trace):
     from hil.analysis.mdf import write_trace_mf4
 
@@ -405,6 +406,7 @@ def write_dymola_csv(path: Path, tr: Trace, data: np.ndarray) -> Path:
     return path
 
 
+@pytest.mark.slow   # CLI processes
 def test_fmusim_csv_without_sidecar_passes_and_catches_shift_and_offset(tmp_path, golden_trace):
     tr = golden_trace
     same = write_fmusim_csv(tmp_path / "fmusim.csv", tr, tr.data)
@@ -426,6 +428,7 @@ def test_fmusim_csv_without_sidecar_passes_and_catches_shift_and_offset(tmp_path
     assert res.failures[0].worst_deviation == pytest.approx(0.01 * np.abs(tr.data[:, k]).max(), rel=1e-6)
 
 
+@pytest.mark.slow   # CLI processes
 def test_dymola_csv_with_map_and_units_conversion(tmp_path, golden_trace):
     tr = golden_trace
     path = write_dymola_csv(tmp_path / "dymola.csv", tr, tr.data)
@@ -470,6 +473,7 @@ def test_time_column_names_and_position(tmp_path, time_name):
     assert compare_traces(path, ref, mode="tube").passed
 
 
+@pytest.mark.slow   # six CLI processes
 def test_foreign_csv_errors_name_file_and_column(tmp_path, golden_trace):
     tr = golden_trace
     no_time = tmp_path / "nt.csv"

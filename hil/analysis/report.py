@@ -183,8 +183,19 @@ def _figure(nrows: int = 1, height: float = 3.0):
     return plt, fig, axes[:, 0]
 
 
+#: Fixed margins of every plot, inches: room for a title, the y tick labels and label, the x tick
+#: labels and label, and between stacked axes (their inner x tick labels are hidden). A layout
+#: engine (``tight_layout``) measured every text of a figure twice and was half the report's time.
+_MARGIN_IN = {"top": 0.4, "bottom": 0.55, "left": 0.95, "right": 0.2, "gap": 0.12}
+
+
 def _save(plt, fig, out: Path) -> None:
-    fig.tight_layout()
+    w, h = fig.get_size_inches()
+    m = _MARGIN_IN
+    n = len(fig.axes)
+    ax_h = (h - m["top"] - m["bottom"] - m["gap"] * (n - 1)) / n
+    fig.subplots_adjust(left=m["left"] / w, right=1.0 - m["right"] / w, top=1.0 - m["top"] / h,
+                        bottom=m["bottom"] / h, hspace=m["gap"] / ax_h)
     fig.savefig(out, dpi=80)
     plt.close(fig)
 

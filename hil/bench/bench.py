@@ -186,6 +186,8 @@ class Bench:
         summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": S.versions(),
                         "config_file": cfg.source})
         S.write_json(run_dir / "summary.json", summary)
+        if not cfg.run.report:                 # [run] report = false: `hil report RUN_DIR` later
+            return summary
         try:
             from hil.analysis.report import write_report
             write_report(run_dir)

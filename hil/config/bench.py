@@ -58,6 +58,10 @@ class RunParams:
     #: Trace file format of the run folder: ``trace.csv`` (+ units sidecar), ``trace.mf4``
     #: (ASAM MDF4: every signal with its unit, the config hash and versions in the header), or both.
     trace_format: Literal["csv", "mf4", "both"] = "csv"
+    #: Write ``report.html`` and its plots into the run folder after the run (about 2 s of
+    #: matplotlib a run); false skips them (batch runs, tests), ``hil report RUN_DIR`` writes them
+    #: later from the trace.
+    report: bool = True
 
     def __post_init__(self) -> None:
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")

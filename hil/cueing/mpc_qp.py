@@ -141,7 +141,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     is_ = lambda k: (n + 1) * nx + n * nu + (k - 1) * ns       # noqa: E731
 
     # --- cost ---
-    P = sp.lil_matrix((nvar, nvar))
+    P = np.zeros((nvar, nvar))             # assembled dense (a few hundred variables), stored as CSC
     c = np.zeros(nvar)
     q = np.diag(weights.q)
     hxx = c_out.T @ q @ c_out + weights.w_e.T @ np.diag(weights.w) @ weights.w_e
@@ -179,7 +179,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
             c[is_(k) + ns - 1] = weights.slack_felt_l1
 
     # --- equalities: x_0 = x_init, x_{k+1} - A_k x_k - B_k u_k = 0 ---
-    Aeq = sp.lil_matrix(((n + 1) * nx, nvar))
+    Aeq = np.zeros(((n + 1) * nx, nvar))
     Aeq[0:nx, ix(0):ix(0) + nx] = np.eye(nx)
     for k, (ak, bk) in enumerate(stages):
         rows = slice((k + 1) * nx, (k + 2) * nx)
@@ -194,7 +194,7 @@ def build_qp(stages: list[tuple[np.ndarray, np.ndarray]], h_s: np.ndarray, c_out
     slack_map[nb:, nb] = 1.0
     nrow = nb + n_leg
     n_g = n * 2 * nrow + 2 * n * nr + 2 * n * nf
-    G = sp.lil_matrix((n_g, nvar))
+    G = np.zeros((n_g, nvar))
     h_l = np.full(n_g, -np.inf)
     h_u = np.full(n_g, np.inf)
     leg_hi_rows = np.zeros((n, n_leg), dtype=int)
