@@ -55,6 +55,7 @@ def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(
         assert s["cueing"]["process"] == process and s["cueing"]["plan_delay_s"] == pytest.approx(0.01)
         assert s["cueing"]["late_plans"] == 0           # as fast as possible the loop waits
         traces[d.name] = (d / "trace.csv").read_bytes()
+        assert not (d / "report.html").exists() and not (d / "report").exists()     # [run] report = false
     first, *others = traces.values()
     assert all(t == first for t in others)
     names, _, data = read_trace(tmp_path / "inline-0" / "trace.csv")

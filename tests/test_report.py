@@ -119,3 +119,21 @@ def test_report_puts_plots_first_and_tables_in_collapsible_sections(tmp_path):
     titles = [t for _, t in sections]
     assert "Per-channel metrics (felt signals)" in titles and "CAN link" in titles
     assert body.count("<details") == body.count("</details>")
+
+
+@pytest.mark.slow   # a bench run and a report
+def test_a_run_without_its_report_gets_it_from_hil_report(tmp_path, capsys):
+    """``[run] report = false`` leaves the report out of the run folder; ``hil report RUN_DIR``
+    writes it from the trace and the summary afterwards."""
+    from hil.bench.bench import run_bench
+    from hil.cli.main import main
+    from hil.config.bench import load_bench_config
+
+    run_dir, summary = run_bench(load_bench_config(None, ["run.duration_s=0.5", 'cueing.algorithm="washout"',
+                                                          "run.report=false"]), tmp_path / "run")
+    assert summary["status"] == "completed"
+    assert (run_dir / "trace.csv").is_file() and not (run_dir / "report.html").exists()
+    assert main(["report", str(run_dir)]) == 0
+    assert str(run_dir / "report.html") in capsys.readouterr().out
+    page = (run_dir / "report.html").read_text()
+    assert "Felt specific force x" in page and (run_dir / "report" / "felt_f_x.png").is_file()
