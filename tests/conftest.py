@@ -25,6 +25,12 @@ TEST_FMU_DIR = hil.REPO_ROOT / "build" / "test_fmus"
 
 
 @pytest.fixture(scope="session")
+def test_fmu_dir() -> Path:
+    """:data:`TEST_FMU_DIR`, for a module that keeps its own test FMUs there."""
+    return TEST_FMU_DIR
+
+
+@pytest.fixture(scope="session")
 def test_fmus() -> dict[str, Path]:
     """The test-only platform FMUs (FMI 2), built when missing or stale: name -> .fmu path.
     Tests read them and never change them."""

@@ -39,7 +39,7 @@ def _cfg(*sets):
 
 @pytest.mark.parametrize("algorithm, sets", [
     pytest.param("mpc", (), marks=pytest.mark.slow),
-    ("washout", ()),                          # the fast tier's end-to-end check of the worker
+    pytest.param("washout", (), marks=pytest.mark.slow),
     # A VehicleMotion (telemetry) and a preview of them through the shared block.
     pytest.param("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"'), marks=pytest.mark.slow),
     # The road look-ahead's state through the block, expanded in the worker.

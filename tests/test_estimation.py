@@ -81,7 +81,7 @@ def test_the_remote_platform_estimator_samples_at_the_feedback_period():
 
     for realtime, period in ((False, 0.001), (True, 0.01)):
         cfg = load_bench_config(None, ['platform.fmu="remote"', f"run.realtime={str(realtime).lower()}",
-                                       'cueing.algorithm="washout"',
+                                       'cueing.algorithm="washout"', 'cueing.process="inline"',
                                        'run.scenario="step_steer"', "run.duration_s=0.1",
                                        "node.status_period_s=0.01"])
         parts = build(cfg)

@@ -104,20 +104,19 @@ Status model_update_outputs(ModelInstance *comp) { outputs(comp); return OK; }
 
 
 @pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
-def probe_fmu(request, tmp_path_factory) -> Path:
+def probe_fmu(request, test_fmu_dir) -> Path:
     fmus = pytest.importorskip("hil.fmi.build", reason="hil.fmi.build (FMU builder) not available yet")
     import hil
 
     framework = getattr(fmus, "FRAMEWORK_DIR", hil.REPO_ROOT / "fmus" / "framework")
     if not (framework / f"fmi{request.param}.c").exists():
         pytest.skip(f"the FMU framework has no FMI {request.param} binding yet")
-    root = tmp_path_factory.mktemp(f"probe{request.param}")
-    model = root / "probe"
-    model.mkdir()
-    (model / "variables.toml").write_text(_VARIABLES)
-    (model / "config.h").write_text(_CONFIG_H)
-    (model / "model.c").write_text(_MODEL_C)
-    return Path(fmus.build(model, root / "out", request.param))
+    model = test_fmu_dir / "probe_model"
+    model.mkdir(parents=True, exist_ok=True)
+    for name, text in (("variables.toml", _VARIABLES), ("config.h", _CONFIG_H), ("model.c", _MODEL_C)):
+        if not (model / name).is_file() or (model / name).read_text() != text:   # unchanged: no rebuild
+            (model / name).write_text(text)
+    return Path(fmus.ensure_fmu(model, request.param, test_fmu_dir))
 
 
 def test_fmu_slave_integrates_and_reports_types_units(probe_fmu):

@@ -29,9 +29,10 @@ M_KG, K_NPM, C_NSPM, X0_M, V0_MPS = 1.0, 39.47841760435743, 0.4, 0.1, 0.0
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> dict[int, Path]:
-    out = tmp_path_factory.mktemp("fmus")
-    return {v: fmus.build(OSC, out, fmi_version=v) for v in VERSIONS}
+def built(test_fmu_dir) -> dict[int, Path]:
+    """The oscillator FMUs, built when missing or older than a source (the rebuild tests build
+    their own copies)."""
+    return {v: fmus.ensure_fmu(OSC, v, test_fmu_dir) for v in VERSIONS}
 
 
 def analytic_x(t: np.ndarray, force_n: float, m=M_KG, k=K_NPM, c=C_NSPM, x0=X0_M, v0=V0_MPS) -> np.ndarray:

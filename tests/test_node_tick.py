@@ -119,6 +119,7 @@ def test_a_dbc_without_the_status_counter_in_byte_1_is_refused(tmp_path):
         PlatformNode(LIMITS, codec=LinkCodec((1.2,) * 6, dbc))
 
 
+@pytest.mark.slow   # a fresh Python process
 def test_the_numba_code_is_ready_before_the_first_tick():
     """Construction compiles (or loads) every numba call of a tick: the ticks add no signature.
     In a fresh process, so that no earlier test has compiled them."""
