@@ -218,6 +218,25 @@ def _sticky_max(worst: float, v: float) -> float:
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _rows_checked(base: np.ndarray, sign: float, m: np.ndarray, x: np.ndarray, h_cat: np.ndarray):
+    """The rows ``C w = base + sign m x`` (n_rows,) and their worst violations of ``h_cat = [lo |
+    hi]``: ``(C w, max(C w - hi), max(lo - C w))``, NaN-sticky."""
+    n_rows, n = m.shape
+    cw = np.empty(n_rows)
+    worst_hi = -np.inf
+    worst_lo = -np.inf
+    for i in range(n_rows):
+        t = 0.0
+        for a in range(n):
+            t += m[i, a] * x[a]
+        c = base[i] + sign * t
+        cw[i] = c
+        worst_hi = _sticky_max(worst_hi, c - h_cat[n_rows + i])
+        worst_lo = _sticky_max(worst_lo, h_cat[i] - c)
+    return cw, worst_hi, worst_lo
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def active_solve(w0: np.ndarray, cw0: np.ndarray, t_b: np.ndarray, h_cat: np.ndarray, s_inv: np.ndarray,
                  pc_t: np.ndarray, s_cols: np.ndarray, q: np.ndarray, act: np.ndarray, h_idx: np.ndarray,
                  sgn: np.ndarray):
@@ -232,7 +251,7 @@ def active_solve(w0: np.ndarray, cw0: np.ndarray, t_b: np.ndarray, h_cat: np.nda
     (C_A w0 - h_A)``, ``w = w0 - P^-1 C_A' lam``, ``lam_b = t_b - q lam``; a NaN anywhere makes the
     worst values NaN (the check then fails)."""
     n = act.shape[0]
-    n_w, n_rows, n_b = w0.shape[0], cw0.shape[0], t_b.shape[0]
+    n_w, n_b = w0.shape[0], t_b.shape[0]
     r = np.empty(n)
     for a in range(n):
         r[a] = cw0[act[a]] - h_cat[h_idx[a]]
@@ -248,17 +267,7 @@ def active_solve(w0: np.ndarray, cw0: np.ndarray, t_b: np.ndarray, h_cat: np.nda
         for a in range(n):
             t += pc_t[i, a] * lam[a]
         w[i] = w0[i] - t
-    cw = np.empty(n_rows)
-    worst_hi = -np.inf
-    worst_lo = -np.inf
-    for i in range(n_rows):
-        t = 0.0
-        for a in range(n):
-            t += s_cols[i, a] * lam[a]
-        c = cw0[i] - t
-        cw[i] = c
-        worst_hi = _sticky_max(worst_hi, c - h_cat[n_rows + i])
-        worst_lo = _sticky_max(worst_lo, h_cat[i] - c)
+    cw, worst_hi, worst_lo = _rows_checked(cw0, -1.0, s_cols, lam, h_cat)
     lam_b = np.empty(n_b)
     neg_d = -np.inf                                   # -(worst multiplier sign)
     for j in range(n_b):
@@ -321,16 +330,7 @@ def fixed_solve(grad: np.ndarray, h_cat: np.ndarray, p_inv: np.ndarray, f_var: n
             t += c_rk_t[j, i] * lam[i]
         lam[n_r + j] = -t
         neg_d = _sticky_max(neg_d, -t)                 # fixed at their lower bound: lam_K <= 0
-    cw = np.empty(n_rows)
-    worst_hi = -np.inf
-    worst_lo = -np.inf
-    for i in range(n_rows):
-        t = 0.0
-        for a in range(n_f):
-            t += c_f[i, a] * w[a]
-        cw[i] = t
-        worst_hi = _sticky_max(worst_hi, t - h_cat[n_rows + i])
-        worst_lo = _sticky_max(worst_lo, h_cat[i] - t)
+    cw, worst_hi, worst_lo = _rows_checked(np.zeros(n_rows), 1.0, c_f, w, h_cat)
     slack = 0.0
     for i in range(n_r):
         slack = _sticky_max(slack, abs(cw[act[i]] - h_r[i]))
