@@ -143,6 +143,27 @@ def test_telemetry_replay_interpolates_and_previews():
         load_scenario("slalom").motion_at(0.0)
 
 
+def test_telemetry_motion_table_is_motion_at_bit_for_bit(tmp_path):
+    """The bench samples a telemetry's motions for all cueing periods at set-up: every row is the
+    motion one call of ``motion_at`` gives at that time, bit for bit, beyond the file's ends too
+    (held); columns the file lacks are NaN in both."""
+    tel = load_scenario("telemetry_replay").telemetry
+    times = np.concatenate([np.arange(0, 2200, 10) * 0.001 + 0.001, [-1.0, tel.duration_s + 5.0]])
+    table = tel.motion_table(times)
+    for i, t_s in enumerate(times):
+        m = tel.motion_at(float(t_s))
+        for row, field in zip(table, (m.specific_force_mps2, m.angular_velocity_radps, m.euler_rad, m.velocity_mps)):
+            assert np.array_equal(row[i], np.asarray(field, float))
+    bare = tmp_path / "bare.csv"                 # only the head signals: no Euler angles, no velocity
+    cols = ("time_s", "specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2",
+            "angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps")
+    bare.write_text(",".join(cols) + "\n0,0,0,-9.81,0,0,0\n1,1,0,-9.81,0,0,0.1\n")
+    part = Telemetry(bare)
+    f, _, euler, vel = part.motion_table(np.array([0.5]))
+    assert np.array_equal(f[0], [0.5, 0.0, -9.81]) and np.isnan(euler).all() and np.isnan(vel).all()
+    assert np.isnan(part.motion_at(0.5).euler_rad).all() and np.isnan(part.motion_at(0.5).velocity_mps).all()
+
+
 def test_shipped_telemetry_is_what_the_documented_generator_writes():
     assert EXAMPLE_TELEMETRY.read_text() == example_telemetry_text()
     assert EXAMPLE_TELEMETRY.stat().st_size < 100_000

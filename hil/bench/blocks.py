@@ -28,6 +28,7 @@ import numpy as np
 
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.bench.supervisor import SafetySupervisor
+from hil.cueing.base import VehicleMotion
 from hil.errors import FmuStepError
 from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
                          POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
@@ -82,16 +83,18 @@ class TelemetryBlock:
     samples : (n_ticks + 1, 6) array
         Head specific force and angular velocity at ``t = k dt`` (the scenario's telemetry
         resampled once onto the tick grid, :meth:`hil.scenario.scenarios.Telemetry.samples`).
-    motions : callable
-        ``motions(t_s) -> VehicleMotion`` for the cueing periods (the full sample, with Euler
-        angles and velocities).
+    motions : tuple of arrays
+        The full sample (with Euler angles and velocities) at the end of each cueing period's
+        first tick, ``t = k dt + dt`` for ``k`` = 0, ``cue_ticks``, ...
+        (:meth:`hil.scenario.scenarios.Telemetry.motion_table`): the motion that tick's cueing
+        step reads.
     """
 
-    def __init__(self, state: BenchState, samples: np.ndarray, motion_at, cue_ticks: int):
+    def __init__(self, state: BenchState, samples: np.ndarray, motions, cue_ticks: int):
         self.state = state
         self._rows = samples.tolist()
         self._last = len(self._rows) - 1
-        self.motion_at = motion_at
+        self._f, self._w, self._euler, self._vel = motions
         self.cue_ticks = cue_ticks
 
     def do_step(self, tick: int, t_s: float, h: float) -> None:
@@ -100,7 +103,8 @@ class TelemetryBlock:
         s.veh[VEH_F] = row[0:3]
         s.veh[VEH_OMEGA] = row[3:6]
         if tick % self.cue_ticks == 0:        # the motion this tick's cueing step reads
-            s.motion = self.motion_at(t_s + h)
+            i = tick // self.cue_ticks
+            s.motion = VehicleMotion(self._f[i], self._w[i], euler_rad=self._euler[i], velocity_mps=self._vel[i])
 
 
 class VehicleBlock:

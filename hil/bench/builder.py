@@ -295,7 +295,8 @@ def graph(parts: Parts) -> list:
     if p.telemetry:
         times = np.concatenate([[0.0], np.arange(p.n_ticks) * p.dt_s + p.dt_s])
         samples = p.scenario.telemetry.samples(times)
-        tele = B.TelemetryBlock(s, samples, p.scenario.motion_at, p.cue_ticks)
+        cue_times = np.arange(0, p.n_ticks, p.cue_ticks) * p.dt_s + p.dt_s     # t_s + h of each cueing tick
+        tele = B.TelemetryBlock(s, samples, p.scenario.telemetry.motion_table(cue_times), p.cue_ticks)
         s.veh[B.VEH_F] = samples[0, 0:3].tolist()
         s.veh[B.VEH_OMEGA] = samples[0, 3:6].tolist()
         s.motion = p.scenario.motion_at(0.0)

@@ -363,6 +363,10 @@ class TelemetrySpec:
 
 _HEAD_COLUMNS = ("specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2",
                  "angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps")
+#: The columns of a :class:`VehicleMotion`'s fields: specific force, angular velocity, Euler
+#: angles, velocity (the last two optional in a file: NaN when missing).
+_MOTION_COLUMNS = (_HEAD_COLUMNS[:3], _HEAD_COLUMNS[3:], ("roll_rad", "pitch_rad", "yaw_rad"),
+                   ("vel_x_mps", "vel_y_mps"))
 
 
 class Telemetry:
@@ -439,11 +443,22 @@ class Telemetry:
     def motion_at(self, t_s: float) -> VehicleMotion:
         """Motion at scenario time ``t_s`` (0 = first sample), held beyond the ends."""
         t = self.time_s[0] + t_s
-        return VehicleMotion(
-            self._col(("specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2"), t, 3),
-            self._col(("angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps"), t, 3),
-            euler_rad=self._col(("roll_rad", "pitch_rad", "yaw_rad"), t, 3),
-            velocity_mps=self._col(("vel_x_mps", "vel_y_mps"), t, 2))
+        return VehicleMotion(*(self._col(names, t, len(names)) for names in _MOTION_COLUMNS[:2]),
+                             euler_rad=self._col(_MOTION_COLUMNS[2], t, 3),
+                             velocity_mps=self._col(_MOTION_COLUMNS[3], t, 2))
+
+    def motion_table(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`motion_at` for a whole time grid ``t_s`` (n,) at once, the same interpolation
+        (bit for bit): specific force, angular velocity, Euler angles (each (n, 3)) and velocity
+        (n, 2); the row ``i`` of each is a ``VehicleMotion``'s field at ``t_s[i]``."""
+        t = self.time_s[0] + np.asarray(t_s, float)
+        out = []
+        for names in _MOTION_COLUMNS:
+            if all(c in self.columns for c in names):
+                out.append(np.column_stack([np.interp(t, self.time_s, self.columns[c]) for c in names]))
+            else:
+                out.append(np.full((t.size, len(names)), np.nan))
+        return tuple(out)
 
 
 class NullDriver:
