@@ -231,7 +231,8 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
             for tr in batch:
                 table = suggest(tr, defaults, space)
                 cases = make_cases(st, [algorithm], params=[{"cueing": {algorithm: table}}], mode=mode,
-                                   out_dir=work / f"trial{tr.number:04d}", scenarios=train)
+                                   out_dir=work / f"trial{tr.number:04d}", scenarios=train,
+                                   sets=["run.report=false"])          # a trial's run: its score, no report
                 jobs.append((tr, [cl.submit(run_case, c, pure=False) for c in cases]))
             for tr, futs in jobs:
                 rows = [f.result() for f in futs]
