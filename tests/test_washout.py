@@ -142,3 +142,25 @@ def test_params_errors_name_the_key():
         _algo({"tilt_rate_limt_radps": 0.1})
     with pytest.raises(ConfigError, match="trans_hp_zeta"):
         _algo({"trans_hp_zeta": -1.0})
+
+
+def test_stepped_channels_are_the_published_filters_on_a_small_drive():
+    """The compiled period (scaling, the three filters, the pose assembly) against an independent
+    simulation: python-control's step response of the continuous filters, discretised with ZOH
+    at the cueing period, on the same scaled input. A small surge pulse and a small yaw-rate pulse
+    stay inside every limit, so the setpoint's x and yaw are the filters' outputs themselves."""
+    p = WashoutParams()
+    algo = _algo()
+    n = 400
+    t = np.arange(n) * DT
+    ax = 0.6 * np.sin(np.pi * np.clip(t / 1.5, 0, 1)) ** 2          # m/s^2, a 1.5 s pulse
+    wz = 0.05 * np.sin(np.pi * np.clip((t - 0.5) / 1.0, 0, 1)) ** 2 * (t >= 0.5)   # rad/s
+    poses = np.array([algo.step(_motion((ax[k], 0.0, -G), (0.0, 0.0, wz[k]))).pose for k in range(n)])
+    trans = control.c2d(control.ss(*translational_filter(p.trans_hp_omega_radps[0], p.trans_hp_zeta,
+                                                         p.trans_hp_break_radps)), DT, "zoh")
+    rot = control.c2d(control.ss(*rotational_filter(p.rot_hp_omega_radps[2], p.rot_hp_zeta)), DT, "zoh")
+    x_ref = control.forced_response(trans, t, p.force_scale[0] * ax).outputs[0]
+    yaw_ref = control.forced_response(rot, t, p.omega_scale[2] * wz).outputs[0]
+    assert np.max(np.abs(x_ref)) > 0.01 and np.max(np.abs(yaw_ref)) > 1e-3         # the channels moved
+    np.testing.assert_allclose(poses[:, 0], x_ref, atol=1e-12)
+    np.testing.assert_allclose(poses[:, 5], yaw_ref, atol=1e-12)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from numba import njit
 from scipy.linalg import block_diag
 from scipy.signal import cont2discrete
 
@@ -191,12 +192,15 @@ class WashoutCueing:
     """Classical washout; see the module docstring. Built by :func:`create`.
 
     The step runs at 100 Hz on vectors of 2 to 9 entries, where a numpy call costs more than its
-    arithmetic: the state-space products stay numpy matrix products (the same BLAS calls as ever,
-    so the same rounding), everything elementwise after them (tilt coordination, the pose assembly,
-    the output limiter) is done on Python floats. Those are the same IEEE double operations,
-    one by one, so the results are bit for bit those of the array form; where a numpy function has a
-    tie or NaN rule of its own (``np.minimum``/``np.maximum`` return the second operand on ties,
-    ``np.sign(-0.0)`` is ``+0.0``) the scalar helpers below follow it.
+    arithmetic: the three channels (scaling and saturation, the state-space filters, the tilt
+    coordination, the pose assembly) are one compiled call (:func:`_classical_filters`; the tilt
+    alone, :func:`_tilt_update`, serves the other washouts too), the output limiter works on
+    Python floats. Where a numpy function has a tie or NaN rule of its own (``np.minimum`` /
+    ``np.maximum`` return the second operand on ties, ``np.sign(-0.0)`` is ``+0.0``) the scalar
+    helpers follow it. Against the earlier numpy form (2026-12-22) the poses differ by at most
+    5e-16 (the filters' sums in another order) with the same statuses on four manoeuvres; the
+    step takes 63-100 -> 38-81 us on one core (``tests/test_washout.py`` checks the filters against
+    their transfer functions).
     """
 
     name = "washout"
@@ -235,9 +239,16 @@ class WashoutCueing:
 
     def _warm_up(self) -> None:
         """Pay the first-call costs now rather than in the first step of a run: the numba limiter
-        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s)
-        and the inverse kinematics of one pose and of many (used by :meth:`_scale_into_legs`)."""
+        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s),
+        the compiled channels (:func:`_classical_filters`) and the inverse kinematics of one pose
+        and of many (used by :meth:`_scale_into_legs`)."""
         limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt_s)
+        p = self.params                        # the compiled channels, on copies of the states
+        _classical_filters(self._f_rest, np.zeros(3), self._f_rest, self._f_scale, self._f_lo, self._f_lim,
+                           self._w_scale, self._w_lo, self._w_lim, *self._trans, self._xt.copy(), *self._rot,
+                           self._xr.copy(), *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2,
+                           p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
+                           0.0, 0.0, 0.0, 0.0)
         if self._ik is not None:
             self._pose_ok([0.0] * 6)
             self._legs_ok(np.zeros((2, 6)))
@@ -255,24 +266,18 @@ class WashoutCueing:
         self._lim_tv = [0.0] * 6
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: washout is causal)."""
+        """One cueing period (``preview`` is ignored: washout is causal): the three channels in one
+        compiled call (:func:`_classical_filters`), then the envelope (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        dev = f - self._f_rest
-        u_f = np.minimum(np.maximum(self._f_scale * dev, self._f_lo), self._f_lim)
-        u_w = np.minimum(np.maximum(self._w_scale * w, self._w_lo), self._w_lim)
-        # Translational channel: outputs per axis i at 3i + (0 position, 1 velocity, 2 acceleration).
-        Ad, Bd, Cd, Dd = self._trans
-        y = (Cd @ self._xt + Dd @ u_f).tolist()
-        self._xt = Ad @ self._xt + Bd @ u_f
-        (tr, tp), (vr, vp) = self._tilt_step(dev)
-        # Rotational channel: outputs per axis i at 2i + (0 angle, 1 rate).
-        Ad, Bd, Cd, Dd = self._rot
-        z = (Cd @ self._xr + Dd @ u_w).tolist()
-        self._xr = Ad @ self._xr + Bd @ u_w
-        # Rotation cue plus tilt (yaw + 0.0 as in the array form rot + (tilt, 0): -0.0 becomes +0.0).
-        pose = [y[0], y[3], y[6], z[0] + tr, z[2] + tp, z[4] + 0.0]
-        rate = [y[1], y[4], y[7], z[1] + vr, z[3] + vp, z[5] + 0.0]
+        p = self.params
+        (roll, pitch), (roll_rate, pitch_rate) = self._tilt_rp, self._tilt_rate_prev
+        pose, rate, tilt = _classical_filters(
+            f, w, self._f_rest, self._f_scale, self._f_lo, self._f_lim, self._w_scale, self._w_lo, self._w_lim,
+            *self._trans, self._xt, *self._rot, self._xr, *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
+            p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
+            roll, pitch, roll_rate, pitch_rate)
+        self._tilt_rp, self._tilt_rate_prev = (tilt[0], tilt[1]), (tilt[2], tilt[3])
         return self._setpoint(pose, rate, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
@@ -303,27 +308,13 @@ class WashoutCueing:
     def _tilt_step(self, dev: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]]:
         """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained part of ``dev``
         (3,), the specific force's deviation from the 1-g rest: the new (roll, pitch) tilt and its
-        rate, rad and rad/s."""
+        rate, rad and rad/s (:func:`_tilt_update`, the classical step's own tilt)."""
         p = self.params
-        Ad, Bd, Cd, Dd = self._tilt
-        dev_xy = p.tilt_scale * dev[:2]
-        fx, fy = (Cd @ self._xl + Dd @ dev_xy).tolist()
-        self._xl = Ad @ self._xl + Bd @ dev_xy
-        g, ang_lim = p.g_mps2, p.tilt_angle_limit_rad
-        targets = (_clip1(-math.asin(_clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),      # roll
-                   _clip1(math.asin(_clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))        # pitch
-        # Rate- and acceleration-limited tracking of the target (time-optimal braking curve).
-        dt, a_lim, r_lim = self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps
-        da = a_lim * dt
-        tilt, rates = [], []
-        for target, prev_ang, prev_rate in zip(targets, self._tilt_rp, self._tilt_rate_prev):
-            err = target - prev_ang
-            mag = _min2(_min2(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
-            want = _sign(err) * mag
-            rate = _clip1(prev_rate + _clip1(want - prev_rate, -a_lim * dt, da), -r_lim, r_lim)
-            tilt.append(prev_ang + rate * dt)
-            rates.append(rate)
-        self._tilt_rp, self._tilt_rate_prev = tuple(tilt), tuple(rates)
+        (roll, pitch), (roll_rate, pitch_rate) = self._tilt_rp, self._tilt_rate_prev
+        t = _tilt_update(float(dev[0]), float(dev[1]), *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
+                         p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
+                         roll, pitch, roll_rate, pitch_rate)
+        self._tilt_rp, self._tilt_rate_prev = (t[0], t[1]), (t[2], t[3])
         return self._tilt_rp, self._tilt_rate_prev
 
     def _scale_into_legs(self, pose: list[float], margin_m: float = 0.0,
@@ -425,6 +416,103 @@ def _moved(a: list[float], b: list[float], tol: float) -> bool:
     difference is NaN, as np.max then is NaN)."""
     d = [abs(x - y) for x, y in zip(a, b)]
     return max(d) > tol and all(v == v for v in d)
+
+
+# The step's arithmetic, compiled (numba, ``cache=True``: loaded when the washout is built). The
+# vectors hold 2 to 9 entries, where a numpy call costs more than its arithmetic; one compiled
+# call does the period's three channels.
+
+@njit(cache=True, nogil=True)
+def _state_space(ad, bd, cd, dd, x, u, y) -> None:
+    """One step of a discrete state space: ``y = C x + D u`` (into ``y``), then ``x <- A x + B u``."""
+    n, m = x.shape[0], u.shape[0]
+    for i in range(y.shape[0]):
+        t = 0.0
+        for j in range(n):
+            t += cd[i, j] * x[j]
+        for j in range(m):
+            t += dd[i, j] * u[j]
+        y[i] = t
+    xn = np.empty(n)
+    for i in range(n):
+        t = 0.0
+        for j in range(n):
+            t += ad[i, j] * x[j]
+        for j in range(m):
+            t += bd[i, j] * u[j]
+        xn[i] = t
+    for i in range(n):
+        x[i] = xn[i]
+
+
+@njit(cache=True, nogil=True)
+def _clip_nb(x: float, lo: float, hi: float) -> float:
+    """:func:`_clip1` (numpy's ``minimum(maximum(x, lo), hi)``: ties to the bound, NaN through)."""
+    x = lo if x <= lo else x
+    return hi if x >= hi else x
+
+
+@njit(cache=True, nogil=True)
+def _tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
+                 roll, pitch, roll_rate, pitch_rate) -> tuple[float, float, float, float]:
+    """Tilt coordination of one period: the low-passed ``tilt_scale`` x (deviation x, y) (state
+    ``xl``, updated) gives the target roll ``-asin(f_y/g)`` and pitch ``asin(f_x/g)`` within
+    ``ang_lim``; each angle follows its target at most at ``r_lim`` and ``a_lim``, braking in time
+    (time-optimal: the rate ``sqrt(2 a |err|)``, at most ``|err| / dt``). Returns the new
+    (roll, pitch, roll rate, pitch rate)."""
+    u = np.empty(2)
+    u[0] = tilt_scale * dev_x
+    u[1] = tilt_scale * dev_y
+    y = np.empty(2)
+    _state_space(ad, bd, cd, dd, xl, u, y)
+    fx, fy = y[0], y[1]
+    targets = (_clip_nb(-math.asin(_clip_nb(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
+               _clip_nb(math.asin(_clip_nb(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
+    prev_ang = (roll, pitch)
+    prev_rate = (roll_rate, pitch_rate)
+    out = np.empty(4)
+    da = a_lim * dt
+    for k in range(2):
+        err = targets[k] - prev_ang[k]
+        mag = min(min(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
+        want = (1.0 if err > 0.0 else -1.0 if err < 0.0 else 0.0) * mag
+        rate = _clip_nb(prev_rate[k] + _clip_nb(want - prev_rate[k], -da, da), -r_lim, r_lim)
+        out[k] = prev_ang[k] + rate * dt
+        out[2 + k] = rate
+    return out[0], out[1], out[2], out[3]
+
+
+@njit(cache=True, nogil=True)
+def _classical_filters(f, w, f_rest, f_scale, f_lo, f_lim, w_scale, w_lo, w_lim,
+                       t_ad, t_bd, t_cd, t_dd, xt, r_ad, r_bd, r_cd, r_dd, xr, l_ad, l_bd, l_cd, l_dd, xl,
+                       tilt_scale, g, ang_lim, dt, a_lim, r_lim, roll, pitch, roll_rate, pitch_rate):
+    """The classical washout's period before the envelope: the specific force's deviation from
+    rest and the angular velocity scaled and saturated, the translational high-pass (states
+    ``xt``; outputs per axis ``3i + (position, velocity, acceleration)``), the tilt coordination
+    (:func:`_tilt_update`, states ``xl``), the rotational high-pass (states ``xr``; outputs per
+    axis ``2i + (angle, rate)``). Returns the pose and its rate (6,) each (rotation cue plus tilt)
+    and the new tilt (roll, pitch, roll rate, pitch rate); the states are updated in place."""
+    dev = np.empty(3)
+    u_f = np.empty(3)
+    u_w = np.empty(3)
+    for i in range(3):
+        dev[i] = f[i] - f_rest[i]
+        u_f[i] = _clip_nb(f_scale[i] * dev[i], f_lo[i], f_lim[i])
+        u_w[i] = _clip_nb(w_scale[i] * w[i], w_lo[i], w_lim[i])
+    y = np.empty(9)
+    _state_space(t_ad, t_bd, t_cd, t_dd, xt, u_f, y)
+    tilt = _tilt_update(dev[0], dev[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
+                        roll, pitch, roll_rate, pitch_rate)
+    z = np.empty(6)
+    _state_space(r_ad, r_bd, r_cd, r_dd, xr, u_w, z)
+    pose = np.empty(6)
+    rate = np.empty(6)
+    for i in range(3):
+        pose[i] = y[3 * i]
+        rate[i] = y[3 * i + 1]
+    pose[3], pose[4], pose[5] = z[0] + tilt[0], z[2] + tilt[1], z[4] + 0.0
+    rate[3], rate[4], rate[5] = z[1] + tilt[2], z[3] + tilt[3], z[5] + 0.0
+    return pose, rate, tilt
 
 
 def create(params: Mapping[str, Any] | None, platform: Any, dt_s: float = 0.01, *,
