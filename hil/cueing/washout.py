@@ -423,26 +423,24 @@ def _moved(a: list[float], b: list[float], tol: float) -> bool:
 # call does the period's three channels.
 
 @njit(cache=True, nogil=True)
+def _affine(m1, x, m2, u, out) -> None:
+    """``out = m1 x + m2 u`` (one running sum per row)."""
+    for i in range(out.shape[0]):
+        t = 0.0
+        for j in range(x.shape[0]):
+            t += m1[i, j] * x[j]
+        for j in range(u.shape[0]):
+            t += m2[i, j] * u[j]
+        out[i] = t
+
+
+@njit(cache=True, nogil=True)
 def _state_space(ad, bd, cd, dd, x, u, y) -> None:
     """One step of a discrete state space: ``y = C x + D u`` (into ``y``), then ``x <- A x + B u``."""
-    n, m = x.shape[0], u.shape[0]
-    for i in range(y.shape[0]):
-        t = 0.0
-        for j in range(n):
-            t += cd[i, j] * x[j]
-        for j in range(m):
-            t += dd[i, j] * u[j]
-        y[i] = t
-    xn = np.empty(n)
-    for i in range(n):
-        t = 0.0
-        for j in range(n):
-            t += ad[i, j] * x[j]
-        for j in range(m):
-            t += bd[i, j] * u[j]
-        xn[i] = t
-    for i in range(n):
-        x[i] = xn[i]
+    _affine(cd, x, dd, u, y)
+    xn = np.empty(x.shape[0])
+    _affine(ad, x, bd, u, xn)
+    x[:] = xn
 
 
 @njit(cache=True, nogil=True)
