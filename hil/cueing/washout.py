@@ -199,7 +199,7 @@ class WashoutCueing:
     ``np.maximum`` return the second operand on ties, ``np.sign(-0.0)`` is ``+0.0``) the scalar
     helpers follow it. Against the earlier numpy form (2026-12-22) the poses differ by at most
     5e-16 (the filters' sums in another order) with the same statuses on four manoeuvres; the
-    step takes 63-100 -> 38-81 us on one core (``tests/test_washout.py`` checks the filters against
+    step takes 63-100 -> 38-90 us on one core (``tests/test_washout.py`` checks the filters against
     their transfer functions).
     """
 
@@ -219,9 +219,8 @@ class WashoutCueing:
         m, ma = self.LIMIT_MARGIN, self.ACCEL_MARGIN       # planned inside the envelope
         self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), m * float(self._vel_max[i]),
                              ma * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
-        self._vel_hi = self._vel_max.tolist()
-        self._vel_lo = (-self._vel_max).tolist()
-        self._acc_lo, self._acc_hi = self._acc_min.tolist(), self._acc_max.tolist()
+        self._vel_lim = np.vstack([-self._vel_max, self._vel_max])      # (lo, hi) per DOF
+        self._acc_lim = np.vstack([self._acc_min, self._acc_max])
         self._trans = _zoh_blocks([translational_filter(w, p.trans_hp_zeta, p.trans_hp_break_radps)
                                    for w in p.trans_hp_omega_radps], dt_s)
         self._tilt = _zoh_blocks([tilt_filter(p.tilt_lp_omega_radps, p.tilt_lp_zeta)] * 2, dt_s)
@@ -375,8 +374,9 @@ class WashoutCueing:
             tr, tp = self._tilt_rp
             self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
             out = short
-        rate_out = [_clip1((x - x0) / dt, lo, hi) for x, x0, lo, hi in zip(out, self._lim_p, self._vel_lo, self._vel_hi)]
-        acc_out = [_clip1((v - v0) / dt, lo, hi) for v, v0, lo, hi in zip(rate_out, self._lim_v, self._acc_lo, self._acc_hi)]
+        rate_out, acc_out = _rate_and_acc(np.array(out), np.array(self._lim_p), np.array(self._lim_v), self._vel_lim,
+                                          self._acc_lim, dt)
+        rate_out, acc_out = rate_out.tolist(), acc_out.tolist()
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
 
@@ -392,20 +392,24 @@ class WashoutCueing:
                       axis=-1)
 
 
-# Scalar forms of the numpy functions the step used on small arrays, with numpy's rules for ties
-# (the second operand) and NaN (propagated), so that they give the same bits.
+# Scalar forms of numpy functions, with numpy's rules for ties (the second operand) and NaN
+# (propagated); compiled, so that the compiled channels below and the limiter's Python use them
+# alike.
 
+@njit(cache=True, nogil=True)
 def _clip1(x: float, lo: float, hi: float) -> float:
     """``np.minimum(np.maximum(x, lo), hi)`` of one float (``lo``, ``hi`` not NaN)."""
     x = lo if x <= lo else x
     return hi if x >= hi else x
 
 
+@njit(cache=True, nogil=True)
 def _min2(x: float, y: float) -> float:
     """``np.minimum(x, y)`` of two floats."""
     return x if x < y or x != x else y
 
 
+@njit(cache=True, nogil=True)
 def _sign(x: float) -> float:
     """``np.sign(x)`` of one float (+0.0 for either zero, NaN for NaN)."""
     return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
@@ -444,10 +448,15 @@ def _state_space(ad, bd, cd, dd, x, u, y) -> None:
 
 
 @njit(cache=True, nogil=True)
-def _clip_nb(x: float, lo: float, hi: float) -> float:
-    """:func:`_clip1` (numpy's ``minimum(maximum(x, lo), hi)``: ties to the bound, NaN through)."""
-    x = lo if x <= lo else x
-    return hi if x >= hi else x
+def _rate_and_acc(pose, pose_prev, rate_prev, vel_lim, acc_lim, dt):
+    """The limited pose's rate and acceleration (6,) each: backward differences over ``dt``,
+    within ``vel_lim`` and ``acc_lim`` ((lo, hi) rows, per DOF)."""
+    rate = np.empty(6)
+    acc = np.empty(6)
+    for i in range(6):
+        rate[i] = _clip1((pose[i] - pose_prev[i]) / dt, vel_lim[0, i], vel_lim[1, i])
+        acc[i] = _clip1((rate[i] - rate_prev[i]) / dt, acc_lim[0, i], acc_lim[1, i])
+    return rate, acc
 
 
 @njit(cache=True, nogil=True)
@@ -464,17 +473,17 @@ def _tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a
     y = np.empty(2)
     _state_space(ad, bd, cd, dd, xl, u, y)
     fx, fy = y[0], y[1]
-    targets = (_clip_nb(-math.asin(_clip_nb(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
-               _clip_nb(math.asin(_clip_nb(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
+    targets = (_clip1(-math.asin(_clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
+               _clip1(math.asin(_clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
     prev_ang = (roll, pitch)
     prev_rate = (roll_rate, pitch_rate)
     out = np.empty(4)
     da = a_lim * dt
     for k in range(2):
         err = targets[k] - prev_ang[k]
-        mag = min(min(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
-        want = (1.0 if err > 0.0 else -1.0 if err < 0.0 else 0.0) * mag
-        rate = _clip_nb(prev_rate[k] + _clip_nb(want - prev_rate[k], -da, da), -r_lim, r_lim)
+        mag = _min2(_min2(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
+        want = _sign(err) * mag
+        rate = _clip1(prev_rate[k] + _clip1(want - prev_rate[k], -da, da), -r_lim, r_lim)
         out[k] = prev_ang[k] + rate * dt
         out[2 + k] = rate
     return out[0], out[1], out[2], out[3]
@@ -495,8 +504,8 @@ def _classical_filters(f, w, f_rest, f_scale, f_lo, f_lim, w_scale, w_lo, w_lim,
     u_w = np.empty(3)
     for i in range(3):
         dev[i] = f[i] - f_rest[i]
-        u_f[i] = _clip_nb(f_scale[i] * dev[i], f_lo[i], f_lim[i])
-        u_w[i] = _clip_nb(w_scale[i] * w[i], w_lo[i], w_lim[i])
+        u_f[i] = _clip1(f_scale[i] * dev[i], f_lo[i], f_lim[i])
+        u_w[i] = _clip1(w_scale[i] * w[i], w_lo[i], w_lim[i])
     y = np.empty(9)
     _state_space(t_ad, t_bd, t_cd, t_dd, xt, u_f, y)
     tilt = _tilt_update(dev[0], dev[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
