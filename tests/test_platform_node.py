@@ -190,6 +190,41 @@ def test_engage_ramps_to_the_setpoint_with_ramp_limits_then_tracks():
     assert 1195 <= first - 5 <= 1210
 
 
+@pytest.mark.parametrize("amplitude_m, freq_hz", [(0.1, 0.8), (0.04, 2.0), (0.025, 3.0)])
+def test_engage_onto_a_moving_trajectory_joins_it_without_overshoot(amplitude_m, freq_hz):
+    """Engaging while the setpoints already move (a drive that starts in motion): the legs join
+    the trajectory and stay on it, however fast it accelerates within the leg limits.
+
+    The trajectory is what a bench sends: 100 Hz poses, linearly interpolated to 1 kHz setpoints,
+    so the leg velocity steps at every 10 ms boundary by more than ``acc_max·dt`` allows; the hard
+    box makes the legs lag each step. That lag must be shed at the hard limits, not carried on as
+    momentum at the engage ramp's 0.5 m/s² (which ran a leg 8 cm past a stopping trajectory)."""
+    node, snd = make()
+    # 100 Hz samples of legs from the park pose (neutral) on, already moving at the first one,
+    # within the leg limits (A·ω ≤ 0.6 m/s, A·ω² ≤ 12 m/s²)
+    w = 2 * np.pi * freq_hz
+    assert amplitude_m * w < LIMITS.vel_max_mps and amplitude_m * w ** 2 < LIMITS.acc_max_mps2
+    share = np.array([1.0, -1.0, 0.5, -0.5, 0.8, -0.3])
+    samples = [1.2 + amplitude_m * share * np.sin(w * (i * 0.01)) for i in range(301)]
+
+    def setpoint(k):
+        i, j = divmod(k, 10)
+        return list(samples[i] + (samples[i + 1] - samples[i]) * (j + 1) / 10)
+
+    legs = run(node, snd, 3000, setpoint, commands={0: "engage"})
+    target = np.array([setpoint(k) for k in range(3000)])
+    check_motion(np.vstack([np.full((1, 6), 1.2), legs]), node)     # from rest at the park pose
+    err = np.abs(legs - target).max(axis=1)
+    # a leg at rest falls behind a trajectory that already moves at v0 by v0²/(2·acc_max) while it
+    # speeds up (10 mm at 0.5 m/s); no more than that, plus the 100 Hz velocity steps' lag
+    v0 = amplitude_m * w
+    lag_m = v0 ** 2 / (2 * LIMITS.acc_max_mps2) + 2e-3
+    assert err.max() < lag_m, f"legs left the trajectory by {err.max() * 1e3:.1f} mm (> {lag_m * 1e3:.1f} mm)"
+    assert node.state == "engaged"
+    engaged_from = next(k for k in range(3000) if err[k:].max() < 1e-3)
+    assert engaged_from < 600, f"still more than 1 mm off the trajectory at {engaged_from} ms"
+
+
 def test_park_command_ramps_back_and_parks():
     node, snd = make()
     legs = run(node, snd, 4000, const(1.25), commands={0: "engage", 2000: "park"})

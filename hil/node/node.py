@@ -27,7 +27,9 @@ is ``value``. A setpoint is the pair LegSetpoint123 + LegSetpoint456 with equal 
 ``|v| <= vel_max``, ``|Δv| <= acc_max·dt`` and the exact discrete braking distance to both stroke
 ends, so no input sequence can push a leg past its stroke or limits (:func:`limit_step`). Engaging,
 parking and fault ramps use the slower ``ramp_vel_mps``/``ramp_acc_mps2`` where the state allows,
-and never less braking than the full limits.
+and never less braking than the full limits. Engaging onto a moving trajectory, what the hard
+limits made the legs lag of the trajectory's own motion is shed at ``acc_max``, not at the ramp's
+acceleration (docs/models.md §7).
 """
 
 from __future__ import annotations
@@ -458,14 +460,20 @@ class PlatformNode:
         st = self.state
         vmax, amax = self._vmax, self._amax
         rv, ra = self._ramp
+        shrink = 0.0
         if st == "engaged" or (st == "engaging" and self._fresh(k)):
             source, kind = "setpoint", _lim.TARGET_SEGMENT
+            # engaging onto a moving trajectory: the legs approach it at the ramp limits, but what
+            # the hard limits made them lag of its own motion is shed at the hard acceleration
+            # (at the ramp's it would be carried on: a leg 0.3 m/s behind a stopping target ran
+            # 8 cm past it, see hil.platform.limits.limit_step)
+            shrink = amax
             if st == "engaged":
                 rv, ra = vmax, amax
                 if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
                     # stale: come to rest gently, from the legs' own velocity (a new source, so
                     # the target's velocity drop is not applied at once)
-                    source, ra = "stale", self._brake
+                    source, ra, shrink = "stale", self._brake, 0.0
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source, kind = "hold", _lim.TARGET_HOLD
         else:                                  # parked, parking, fault: to the park pose
@@ -480,7 +488,7 @@ class PlatformNode:
         # the target's velocity history counts only while its source is unchanged
         caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
                                   self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
-                                  tol_p, tol_v)
+                                  tol_p, tol_v, shrink)
         self._source = source
         self.p = self._p_row.tolist()
         if caught_up:
@@ -497,7 +505,7 @@ class PlatformNode:
         start_segment(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, legs, self.lo, self.hi)
         for kind in (_lim.TARGET_SEGMENT, _lim.TARGET_HOLD, _lim.TARGET_PARK):
             track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
-                          self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6)
+                          self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6, self._amax)
 
     # -- sending ----------------------------------------------------------------------------------
 

@@ -76,8 +76,9 @@ def safe_speed(dist_m: float, acc_mps2: float, dt_s: float) -> float:
 
 @njit(cache=True, nogil=True)
 def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
-          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, dt: float) -> float:
-    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed."""
+          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
+    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`)."""
     eps = FREE_EPS_M
     s_lo = vi - adt
     if s_lo < -vel_max:
@@ -95,23 +96,39 @@ def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float,
         b = safe_speed(d, acc_max, dt)
         if b < s_hi:
             s_hi = b
+    sdt = shrink * dt if shrink > ra else ra * dt
     if not -vel_max <= tv <= vel_max:
         tv = math.copysign(vel_max, tv)
+        sdt = ra * dt           # a target faster than the axis (a jump) is no motion to follow
     if not -vel_max <= tvp <= vel_max:
         tvp = math.copysign(vel_max, tvp)
+        sdt = ra * dt
     e = target - tv * dt - pi
     ae = e if e >= 0.0 else -e
     rdt = ra * dt
     w = ae / dt if ae <= rdt * dt else safe_speed(ae, ra, dt)
     if e < 0.0:
         w = -w
+    # the correction grows (and reverses) by at most ra·dt per tick and shrinks towards zero by
+    # up to shrink·dt: a correction the hard box forced on the axis (the target accelerated
+    # faster than acc_max allows) is not carried on as momentum at the gentle ramp acceleration
     w_prev = vi - tvp
-    w_lo = w_prev - rdt if w_prev - rdt > -ramp_vel else -ramp_vel
-    w_hi = w_prev + rdt if w_prev + rdt < ramp_vel else ramp_vel
+    if w_prev >= 0.0:
+        lower = w_prev - rdt
+        if sdt > rdt:
+            lower = max(w_prev - sdt, min(0.0, lower))
+        upper = w_prev + rdt
+    else:
+        upper = w_prev + rdt
+        if sdt > rdt:
+            upper = min(w_prev + sdt, max(0.0, upper))
+        lower = w_prev - rdt
+    w_lo = lower if lower > -ramp_vel else -ramp_vel
+    w_hi = upper if upper < ramp_vel else ramp_vel
     if w_lo <= w_hi:
         w = w_lo if w < w_lo else (w_hi if w > w_hi else w)
     else:
-        w = w_prev - rdt if w_prev > 0.0 else w_prev + rdt
+        w = lower if w_prev > 0.0 else upper
     vn = tv + w
     vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
     pn = pi + vn * dt
@@ -126,7 +143,8 @@ def _free_m(vel_max: float, acc_max: float, dt: float) -> float:
 
 @njit(cache=True, nogil=True)
 def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_prev: float, lo: float,
-               hi: float, vel_max: float, acc_max: float, ramp_vel: float, ramp_acc: float, dt: float) -> float:
+               hi: float, vel_max: float, acc_max: float, ramp_vel: float, ramp_acc: float, dt: float,
+               shrink_acc: float = 0.0) -> float:
     """One tick of one axis: the new commanded position, m.
 
     Parameters
@@ -145,6 +163,13 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
         tracking); honoured when the hard box allows.
     dt : float
         Tick, s.
+    shrink_acc : float
+        Acceleration at which a correction larger than the ramp allows shrinks towards zero, m/s²
+        (default, or anything below ``ramp_acc``: ``ramp_acc``). A correction grows only at
+        ``ramp_acc``; but when the target accelerates faster than ``acc_max`` allows, the hard box
+        forces one on the axis (it lags the target's velocity), and shrinking that at a gentle
+        ramp acceleration would carry it on as momentum: the axis would overshoot the target by
+        ``w²/(2·ramp_acc)`` (8 cm for a leg 0.3 m/s behind a stopping target at 0.5 m/s²).
 
     Returns
     -------
@@ -156,15 +181,16 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
     Hard box: ``v' ∈ [v − a·dt, v + a·dt] ∩ [−v_max, v_max] ∩ [−s(p − lo), s(hi − p)]`` with
     ``s = safe_speed``. Tracking: the correction ``w = v' − target_vel`` is the time-optimal
     discrete approach ``sign(e)·s_ramp(|e|)`` to the error ``e`` in the target's frame, bounded by
-    ``ramp_vel`` and by ``ramp_acc·dt`` per tick.
+    ``ramp_vel`` and by ``ramp_acc·dt`` per tick as it grows (``shrink_acc·dt`` as it shrinks).
     """
     return _step(p, v, target, target_vel, target_vel_prev, lo, hi, vel_max, acc_max, acc_max * dt,
-                 _free_m(vel_max, acc_max, dt), ramp_vel, ramp_acc, dt)
+                 _free_m(vel_max, acc_max, dt), ramp_vel, ramp_acc, shrink_acc, dt)
 
 
 @njit(cache=True, nogil=True)
 def limit_legs_into(p, v, target, target_vel, target_vel_prev, lo: float, hi: float, vel_max: float,
-                    acc_max: float, ramp_vel: float, ramp_acc, dt: float, p_out, v_out) -> None:
+                    acc_max: float, ramp_vel: float, ramp_acc, dt: float, p_out, v_out,
+                    shrink_acc: float = 0.0) -> None:
     """:func:`limit_step` for every axis of float64 arrays, written into ``p_out`` and ``v_out``.
 
     Parameters
@@ -176,12 +202,14 @@ def limit_legs_into(p, v, target, target_vel, target_vel_prev, lo: float, hi: fl
     p_out, v_out : ndarray (n,)
         Receive the new positions (m) and their finite-difference velocities ``(p_out − p)/dt``
         (m/s); they may not alias the inputs.
+    shrink_acc : float
+        As in :func:`limit_step`, for every axis.
     """
     adt = acc_max * dt
     free = _free_m(vel_max, acc_max, dt)
     for i in range(p.shape[0]):
         pn = _step(p[i], v[i], target[i], target_vel[i], target_vel_prev[i], lo, hi, vel_max, acc_max, adt,
-                   free, ramp_vel, ramp_acc[i], dt)
+                   free, ramp_vel, ramp_acc[i], shrink_acc, dt)
         p_out[i] = pn
         v_out[i] = (pn - p[i]) / dt
 
@@ -302,7 +330,7 @@ def start_segment(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: f
 @njit(cache=True, nogil=True)
 def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: int, extrap_ticks: int,
                   dt: float, lo: float, hi: float, vel_max: float, acc_max: float, ramp_vel: float,
-                  ramp_acc: float, brake_acc: float, tol_p: float, tol_v: float) -> bool:
+                  ramp_acc: float, brake_acc: float, tol_p: float, tol_v: float, shrink_acc: float = 0.0) -> bool:
     """One tick of every axis of a tracker ``state`` (rows ``ROW_*``) towards a target of ``kind``.
 
     ``TARGET_SEGMENT``: the setpoint trajectory at tick ``k`` (:func:`segment_target` with
@@ -311,7 +339,8 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     ``ramp_acc``. Hold and park targets stand still. The target velocity history (the previous
     tick's target velocity) counts only if ``same_source`` (the target came from the same source
     last tick) and the target is not the park pose. The positions and velocities are advanced by
-    :func:`limit_legs_into`, the target velocity is kept for the next tick.
+    :func:`limit_legs_into` (with ``shrink_acc``, see :func:`limit_step`), the target velocity is
+    kept for the next tick.
 
     Returns True if every axis is within ``tol_p`` of its target and ``tol_v`` of its velocity
     (the caller's "caught up" / "at the park pose" test).
@@ -331,7 +360,7 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     else:
         ra[:] = ramp_acc
     p_out, v_out = state[ROW_P_OUT], state[ROW_V_OUT]
-    limit_legs_into(p, v, tgt, tvel, tvp, lo, hi, vel_max, acc_max, ramp_vel, ra, dt, p_out, v_out)
+    limit_legs_into(p, v, tgt, tvel, tvp, lo, hi, vel_max, acc_max, ramp_vel, ra, dt, p_out, v_out, shrink_acc)
     state[ROW_TVEL_PREV, :] = tvel
     p[:] = p_out
     v[:] = v_out
