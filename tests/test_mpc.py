@@ -16,7 +16,7 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, setpoint_violation
 from hil.errors import ConfigError
-from hil.platform.kinematics import inverse_kinematics, load_platform
+from hil.platform.kinematics import inverse_kinematics, leg_jacobian, load_platform
 from hil.perception import VestibularParams
 
 G = 9.81
@@ -108,15 +108,20 @@ def test_every_setpoint_stays_inside_every_limit(small_mpc, platform, segments):
     mpc = small_mpc
     mpc.reset()
     w_prev = np.zeros(3)
+    legs_prev = inverse_kinematics(platform, np.zeros(6))
+    vel_planned = np.asarray(platform.vel_max) * (1.0 - mpc.params.vel_margin)
     for fx, fy, fz, p, q, r, n in segments:
         for _ in range(n):
             spt = mpc.step(VehicleMotion(np.array([fx, fy, fz]), np.array([p, q, r])))
-            assert setpoint_violation(platform, spt, mpc.u_prev[M.U_TILT],
-                                      mpc.params.tilt_rate_max_radps, TOL) is None
+            assert setpoint_violation(platform, spt, mpc.u_prev[M.U_TILT], mpc.params.tilt_rate_max_radps, TOL,
+                                      legs_prev=legs_prev, dt_s=0.01) is None
             legs = inverse_kinematics(platform, spt.pose)
             assert np.all(legs >= platform.len_min_m - TOL) and np.all(legs <= platform.len_max_m + TOL)
+            # the legs' rate over the period: what the node sees of two consecutive setpoints
+            assert np.all(np.abs(legs - legs_prev) <= platform.vel_max_mps * 0.01 + TOL)
+            legs_prev = legs
             assert np.all(spt.pose >= platform.pos_min - TOL) and np.all(spt.pose <= platform.pos_max + TOL)
-            assert np.all(np.abs(spt.rate) <= platform.vel_max + TOL)
+            assert np.all(np.abs(spt.rate) <= vel_planned + 1e-6)       # vel_margin inside the envelope
             assert np.all(spt.accel >= platform.acc_min - TOL) and np.all(spt.accel <= platform.acc_max + TOL)
             assert np.all(np.abs(mpc.u_prev[M.U_TILT]) <= mpc.params.tilt_rate_max_radps + TOL)
             np.testing.assert_allclose((spt.rate[3:] - w_prev) / 0.01, spt.accel[3:], atol=1e-9)
@@ -348,3 +353,17 @@ def test_mirror_legs_share_one_exact_row_per_group(platform):
     # an asymmetric geometry keeps six rows
     j = rng.normal(size=(6, 2))
     assert len(LegRows.of(j).members) == 6
+
+
+def test_setpoint_violation_names_a_leg_faster_than_its_limit(platform):
+    """With the legs of the pose one period before, a first move whose DOF rates are each inside
+    their limits but whose legs outrun the leg velocity limit is named ``leg_rate``."""
+    from hil.cueing.base import PlatformSetpoint
+    dt = 0.01
+    legs0 = inverse_kinematics(platform, np.zeros(6))
+    rate = 0.95 * np.asarray(platform.vel_max) * np.sign(leg_jacobian(platform, np.zeros(6))[0])
+    sp = PlatformSetpoint(rate * dt, rate, np.zeros(6))
+    assert setpoint_violation(platform, sp, np.zeros(2), 0.1) is None          # no previous legs
+    assert setpoint_violation(platform, sp, np.zeros(2), 0.1, legs_prev=legs0, dt_s=dt) == "leg_rate"
+    slow = PlatformSetpoint(0.3 * rate * dt, 0.3 * rate, np.zeros(6))
+    assert setpoint_violation(platform, slow, np.zeros(2), 0.1, legs_prev=legs0, dt_s=dt) is None

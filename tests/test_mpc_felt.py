@@ -44,7 +44,7 @@ def test_felt_roll_rate_never_exceeds_the_vehicles_or_the_threshold(platform):
     assert ev_new.metrics["limit_violations"] == 0
     # and against the previous plant (canals blind to the tilt rate, no felt-rate bound): fewer
     # false cues on the rotation channels
-    ev_old = evaluate(create({"grid": SMALL_GRID, "felt_rate_max_radps": [0.5, 0.5, 0.5],
+    ev_old = evaluate(create({"grid": SMALL_GRID, "felt_rate_max_radps": [0.45, 0.45, 0.45],
                               "dead_zone_reference": False, "tilt_rate_max_radps": math.radians(2.3),
                               "q_rate": [3000.0, 3000.0, 20.0]}, platform, DT), man, platform)
 

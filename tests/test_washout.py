@@ -9,9 +9,9 @@ from hypothesis import given, settings, strategies as st
 
 import hil.cueing
 from hil.cueing.base import VehicleMotion
-from hil.cueing.washout import WashoutParams, rotational_filter, translational_filter
+from hil.cueing.washout import WashoutCueing, WashoutParams, rotational_filter, translational_filter
 from hil.errors import ConfigError
-from hil.platform.kinematics import head_motion, inverse_kinematics, load_platform
+from hil.platform.kinematics import head_motion, inverse_kinematics, leg_jacobian, load_platform
 
 CFG = load_platform()
 G = 9.81
@@ -122,6 +122,7 @@ def test_setpoints_inside_envelope_for_any_input(segments):
             legs = inverse_kinematics(CFG, sp.pose)
             assert np.all(legs >= CFG.len_min_m) and np.all(legs <= CFG.len_max_m)
             assert sp.status in ("ok", "clipped", "fallback:nan")
+            assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_MARGIN * np.asarray(CFG.vel_max) + 1e-9)
             assert np.all(np.isfinite(sp.pose))
 
 
@@ -164,3 +165,32 @@ def test_stepped_channels_are_the_published_filters_on_a_small_drive():
     assert np.max(np.abs(x_ref)) > 0.01 and np.max(np.abs(yaw_ref)) > 1e-3         # the channels moved
     np.testing.assert_allclose(poses[:, 0], x_ref, atol=1e-12)
     np.testing.assert_allclose(poses[:, 5], yaw_ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["washout", "optimal_washout", "adaptive_washout"])
+def test_legs_keep_their_rate_limit_where_the_dof_rates_add_up(name):
+    """DOF rates each inside their limits add up to more than a leg can do (leg 1 at neutral:
+    1.15 m/s at 95 % of every DOF rate limit, from the leg Jacobian); driven to all of them at
+    once, with the signs of that leg's Jacobian row, the washout family's output still moves no
+    leg faster than ``LEG_RATE_MARGIN`` of its limit over a period and keeps the node's stroke
+    margin: the node would clip that leg (or that setpoint) and the platform leave the path."""
+    jac = leg_jacobian(CFG, np.zeros(6))
+    assert np.max(np.abs(jac) @ (0.95 * np.asarray(CFG.vel_max))) > CFG.vel_max_mps     # the premise
+    sign = np.sign(jac[0])
+    algo = hil.cueing.create(name, {}, CFG, DT)
+    cap = WashoutCueing.LEG_RATE_MARGIN * CFG.vel_max_mps
+    margin = WashoutCueing.NODE_MARGIN_M
+    legs_prev = inverse_kinematics(CFG, np.zeros(6))
+    fastest = 0.0
+    for k in range(600):                  # every channel reversing together, 1 Hz
+        s = 1.0 if (k // 50) % 2 == 0 else -1.0
+        f = [8.0 * s * sign[0], 8.0 * s * sign[1], -G + 4.0 * s * sign[2]]
+        sp = algo.step(_motion(f, 1.2 * s * sign[3:]))
+        legs = inverse_kinematics(CFG, sp.pose)
+        rate = np.max(np.abs(legs - legs_prev)) / DT
+        assert rate <= cap * (1 + 1e-6), f"step {k}: a leg at {rate:.6f} m/s"
+        assert np.all(legs >= CFG.len_min_m + margin - 1e-12) and np.all(legs <= CFG.len_max_m - margin + 1e-12)
+        assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_MARGIN * np.asarray(CFG.vel_max) + 1e-9)
+        fastest = max(fastest, rate)
+        legs_prev = legs
+    assert fastest > 0.99 * cap                                     # the limit was reached

@@ -11,7 +11,12 @@
   roll and pitch as second-order modes (1.2 Hz, ζ = 0.7, 4°/g roll, 1.7°/g pitch; the bench's
   own manoeuvres use 1.5 Hz, ζ = 0.5, 5°/g, 2°/g) and a class A random road for heave.
 
-Neither uses hil: they are independent of the vehicle FMU, the bench's bicycle model and
+* ``stress_random.csv`` (20 s): **band-limited random** accelerations and rates far beyond what a
+  platform renders (RMS 2.5 / 3.0 m/s² surge / sway, 0.6 m/s² heave, 14° /s yaw rate; sums of
+  cosines with fixed random phases, seed 7401), already in motion at the first sample: a
+  stress drive for the limits (``configs/suites/stress.toml``), not a realistic one.
+
+None of them uses hil: they are independent of the vehicle FMU, the bench's bicycle model and
 ``hil.scenario.manoeuvres``. Axes as in hil (x forward, y right, z down; specific force
 f = a − g, at rest (0, 0, −g)); small angles: f_x = a_x + g θ, f_y = a_y − g φ, f_z = −g − a_up.
 Deterministic (fixed seeds): rerunning rewrites the same files.
@@ -165,6 +170,29 @@ def urban() -> np.ndarray:
     return out
 
 
+def band_noise(t: np.ndarray, rms: float, f_lo_hz: float, f_hi_hz: float, rng) -> np.ndarray:
+    """A sum of 40 equal cosines between ``f_lo_hz`` and ``f_hi_hz`` with random phases, scaled to
+    ``rms``."""
+    freqs = np.linspace(f_lo_hz, f_hi_hz, 40)
+    phases = rng.uniform(0.0, 2.0 * math.pi, len(freqs))
+    x = np.cos(2.0 * math.pi * freqs[None, :] * t[:, None] + phases[None, :]).sum(axis=1)
+    return rms * x / np.sqrt(np.mean(x ** 2))
+
+
+def stress_random() -> np.ndarray:
+    t = np.arange(0.0, 20.0 + DT / 2, DT)
+    rng = np.random.default_rng(7401)
+    ax, ay = band_noise(t, 2.5, 0.05, 0.8, rng), band_noise(t, 3.0, 0.05, 0.6, rng)
+    a_up = band_noise(t, 0.6, 0.5, 3.0, rng)
+    p, q = band_noise(t, 0.05, 0.2, 1.5, rng), band_noise(t, 0.04, 0.2, 1.5, rng)
+    r = band_noise(t, 0.25, 0.05, 0.4, rng)
+    phi, theta, psi = (np.concatenate([[0.0], np.cumsum(w[:-1]) * DT]) for w in (p, q, r))
+    v = np.maximum(15.0 + np.concatenate([[0.0], np.cumsum(ax[:-1]) * DT]), 1.0)
+    return np.column_stack([t, ax + G * np.sin(theta), ay - G * np.cos(theta) * np.sin(phi),
+                            -G * np.cos(theta) * np.cos(phi) - a_up, p, q, r, phi, theta, psi, v,
+                            np.zeros_like(t)])
+
+
 def write(path: Path, rows: np.ndarray, comment: str) -> None:
     every = int(round(1.0 / (RATE_HZ * DT)))
     rows = rows[::every]
@@ -184,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
           "Frame E, SI units, x fwd, y right, z down.")
     write(args.out / "urban_telemetry.csv", urban(),
           "Point mass: stop and go, 90-degree junction, roundabout, highway merge (tools/make_suite_telemetry.py).\n"
+          "Frame E, SI units, x fwd, y right, z down.")
+    write(args.out / "stress_random.csv", stress_random(),
+          "Band-limited random motion beyond any platform, in motion from t = 0 (tools/make_suite_telemetry.py).\n"
           "Frame E, SI units, x fwd, y right, z down.")
     return 0
 

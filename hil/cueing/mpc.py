@@ -277,6 +277,7 @@ class MpcCueing:
         self._box_hi = np.concatenate([np.asarray(pf.pos_max) + tol, np.asarray(pf.vel_max) + tol,
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
+        self._leg_step_tol = (pf.vel_max_mps + tol) * self.dt_s      # the legs' rate limit over a period
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         #: ``"decay"``: the reference's input response for the decaying inputs, built once
         self._decay_gamma = (self.ref_model.scaled_gamma(R.decay_input_weights(
@@ -605,11 +606,14 @@ class MpcCueing:
         sp = self._setpoint_of(u, x_next)
         self._checked = (u, x_next, sp)
         v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
+        legs_now = inverse_kinematics(self.platform, self.x[_POSE_COLS])
         if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
             legs = inverse_kinematics(self.platform, sp.pose)
-            if legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol:
+            if (legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol
+                    and np.abs(legs - legs_now).max() <= self._leg_step_tol):
                 return None
-        return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps)
+        return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps,
+                                  legs_prev=legs_now, dt_s=self.dt_s)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
         checked = self._checked
@@ -696,8 +700,10 @@ def new_solver(params: MpcParams) -> "piqp.SparseSolver":
 
 
 def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarray,
-                       tilt_rate_max_radps: float, tol: float = LIMIT_TOL) -> str | None:
-    """Name of the first platform limit ``sp`` violates (pose, rate, accel, tilt rate, legs) or None."""
+                       tilt_rate_max_radps: float, tol: float = LIMIT_TOL, *,
+                       legs_prev: np.ndarray | None = None, dt_s: float = 0.0) -> str | None:
+    """Name of the first platform limit ``sp`` violates (pose, rate, accel, tilt rate, legs, and
+    with ``legs_prev``, the legs of the pose ``dt_s`` before, the legs' rate) or None."""
     if not (np.all(np.isfinite(sp.pose)) and np.all(np.isfinite(sp.rate)) and np.all(np.isfinite(sp.accel))):
         return "nonfinite"
     if np.any(sp.pose < platform.pos_min - tol) or np.any(sp.pose > platform.pos_max + tol):
@@ -711,6 +717,8 @@ def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarr
     legs = inverse_kinematics(platform, sp.pose)
     if np.any(legs < platform.len_min_m - tol) or np.any(legs > platform.len_max_m + tol):
         return "legs"
+    if legs_prev is not None and np.any(np.abs(legs - legs_prev) > (platform.vel_max_mps + tol) * dt_s):
+        return "leg_rate"
     return None
 
 

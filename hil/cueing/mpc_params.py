@@ -133,6 +133,12 @@ class MpcParams:
     #: envelope: the leg servos lag a commanded acceleration step and briefly overshoot it
     #: (seen as 5 % on the platform FMU in a sway reversal at the full limit).
     accel_margin: float = 0.1
+    #: Hard limits on translational velocities and Euler rates sit this fraction inside the
+    #: envelope: the setpoints reach the node at 100 Hz, linearly interpolated, so the legs'
+    #: velocity steps every 10 ms and the node's limiter catches each step up a little faster
+    #: than the trajectory moves (a platform commanded at its 40 deg/s yaw-rate limit, as the
+    #: MPC started a drive already in motion, reached 41.6 deg/s on the platform FMU).
+    vel_margin: float = 0.05
     #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
     #: linearisation error (the first move is checked on the exact leg lengths).
     leg_margin_soft_m: float = 0.02
@@ -190,6 +196,7 @@ class MpcParams:
             check_range(f"felt_rate_max_radps[{i}]", v, 0.0, 1.0, lo_open=True, unit="rad/s")
         check_range("envelope_margin", self.envelope_margin, 0.0, 0.5, hi_open=True)
         check_range("accel_margin", self.accel_margin, 0.0, 0.5, hi_open=True)
+        check_range("vel_margin", self.vel_margin, 0.0, 0.5, hi_open=True)
         check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
         check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
@@ -279,16 +286,18 @@ def platform_limits(p: MpcParams, platform, file, key) -> PlatformLimits:
         if not (acc_min[i] < 0.0 < acc_max[i]):
             raise ConfigError(f"acceleration limits of DOF {i} must bracket 0, found [{acc_min[i]}, {acc_max[i]}]",
                               file=src, key="envelope.acc_min/acc_max")
+    vel_hard = vel_max * (1.0 - p.vel_margin)          # the planned velocity and rate limits
     for i in range(3):
-        if not p.felt_rate_max_radps[i] < vel_max[3 + i]:
-            raise ConfigError(f"expected < the rate limit {vel_max[3 + i]:.4g} rad/s of DOF {3 + i}, found "
-                              f"{p.felt_rate_max_radps[i]}", file=file, key=f"{key}.felt_rate_max_radps")
+        if not p.felt_rate_max_radps[i] < vel_hard[3 + i]:
+            raise ConfigError(f"expected < the rate limit {vel_max[3 + i]:.4g} rad/s of DOF {3 + i} less "
+                              f"vel_margin, found {p.felt_rate_max_radps[i]}", file=file,
+                              key=f"{key}.felt_rate_max_radps")
     tilt = p.tilt_rate_max_radps
-    if not tilt < min(vel_max[3], vel_max[4]):
-        raise ConfigError(f"expected < the roll/pitch rate limits {vel_max[3]:.4g}, {vel_max[4]:.4g} rad/s, "
-                          f"found {tilt}", file=file, key=f"{key}.tilt_rate_max_radps")
+    if not tilt < min(vel_hard[3], vel_hard[4]):
+        raise ConfigError(f"expected < the roll/pitch rate limits {vel_max[3]:.4g}, {vel_max[4]:.4g} rad/s less "
+                          f"vel_margin, found {tilt}", file=file, key=f"{key}.tilt_rate_max_radps")
     acc_keep = 1.0 - p.accel_margin
-    u_lo = np.concatenate([acc_min[:3] * acc_keep, -(vel_max[3:5] - tilt), [-vel_max[5]], [-tilt, -tilt]])
+    u_lo = np.concatenate([acc_min[:3] * acc_keep, -(vel_hard[3:5] - tilt), [-vel_hard[5]], [-tilt, -tilt]])
     u_hi = -u_lo
     u_hi[:3] = acc_max[:3] * acc_keep
     neutral = np.zeros(6)
@@ -310,7 +319,7 @@ def platform_limits(p: MpcParams, platform, file, key) -> PlatformLimits:
     node1_lo = np.full(M.NX, -np.inf)
     node1_hi = np.full(M.NX, np.inf)
     node1_lo[M.POS], node1_hi[M.POS] = pos_min[:3] + HARD_INSET, pos_max[:3] - HARD_INSET
-    node1_lo[M.VEL], node1_hi[M.VEL] = -vel_max[:3] + HARD_INSET, vel_max[:3] - HARD_INSET
+    node1_lo[M.VEL], node1_hi[M.VEL] = -vel_hard[:3] + HARD_INSET, vel_hard[:3] - HARD_INSET
     node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + HARD_INSET, pos_max[3:] - HARD_INSET
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
     node_lo = np.full(M.NX, -np.inf)
@@ -319,4 +328,4 @@ def platform_limits(p: MpcParams, platform, file, key) -> PlatformLimits:
     return PlatformLimits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
                    box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
                    leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,
-                   rate_max=vel_max[3:] - HARD_INSET, node_lo=node_lo, node_hi=node_hi)
+                   rate_max=vel_hard[3:] - HARD_INSET, node_lo=node_lo, node_hi=node_hi)

@@ -216,8 +216,8 @@ class WashoutCueing:
         p = params
         self._pos_min, self._pos_max, self._vel_max, self._acc_min, self._acc_max = _envelope(platform)
         # Output limiter constants, per DOF (lists of floats: the limiter works on Python floats).
-        m, ma = self.LIMIT_MARGIN, self.ACCEL_MARGIN       # planned inside the envelope
-        self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), m * float(self._vel_max[i]),
+        m, mv, ma = self.LIMIT_MARGIN, self.VEL_MARGIN, self.ACCEL_MARGIN       # planned inside the envelope
+        self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), mv * float(self._vel_max[i]),
                              ma * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
         self._vel_lim = np.vstack([-self._vel_max, self._vel_max])      # (lo, hi) per DOF
         self._acc_lim = np.vstack([self._acc_min, self._acc_max])
@@ -331,9 +331,14 @@ class WashoutCueing:
             lo, hi = scales[i], scales[min(i + 1, 16)]
         return (b + lo * (pose - b)).tolist()
 
-    #: The output limiter plans positions and velocities to this fraction of the DOF envelope,
-    #: leaving the platform's servo room to follow without crossing the data-sheet limits ...
+    #: The output limiter plans positions to this fraction of the DOF envelope, leaving the
+    #: platform's servo room to follow without crossing the data-sheet limits ...
     LIMIT_MARGIN = 0.98
+    #: ... velocities to this fraction: the setpoints reach the node at 100 Hz, linearly
+    #: interpolated, so the legs' velocity steps every 10 ms and the node's limiter catches each
+    #: step up a little faster than the trajectory moves (4 % over a commanded rate on the FMU;
+    #: the MPC's ``vel_margin``) ...
+    VEL_MARGIN = 0.95
     #: ... and accelerations to this fraction: the leg servos lag a change of the commanded
     #: acceleration and briefly overshoot it (the MPC's ``accel_margin``, 5 % seen on the FMU).
     ACCEL_MARGIN = 0.9
@@ -341,6 +346,17 @@ class WashoutCueing:
     #: path lags the target and does not move along a straight line, and at the DOF velocity limit
     #: it needs about v^2 / (2 a) = 2 cm to brake (the MPC's ``leg_margin_soft_m``).
     LEG_MARGIN_M = 0.02
+    #: The limited path itself stays this far inside the stroke at each end, m: the platform node
+    #: clamps every setpoint 5 mm inside it (``[node] stroke_margin_m``; a clamped setpoint is a
+    #: step of the legs off the planned path), and the link carries legs to 10 µm.
+    NODE_MARGIN_M = 0.0051
+    #: The legs' rate over a period (the bench sends the legs of consecutive setpoints linearly
+    #: interpolated, so this is the rate the node sees) is kept within this fraction of the leg
+    #: velocity limit: DOF rates each inside their limits can add up to more in one leg, and the
+    #: node then clips that leg while the others go on; the platform leaves the commanded path and
+    #: its DOF velocity overshoots its limit as the clipped leg catches up (0.55 m/s against
+    #: 0.5 m/s in sway on fast S-bends).
+    LEG_RATE_MARGIN = 0.98
 
     def _clip(self, pose: list[float], rate: list[float]) -> tuple[list[float], list[float], list[float]]:
         """Bring the filter output (``pose``, ``rate``: 6 floats) into the envelope as a consistent
@@ -365,10 +381,12 @@ class WashoutCueing:
         out = [limit_step(lp, lv, x, r, ltv, lo, hi, v, a, v, a, dt)
                for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
                                                             self._dof_limits)]
-        if self._ik is not None and not self._pose_ok(out):
+        if self._ik is not None:
+            out = self._within_leg_rate(out)
+        if self._ik is not None and not self._pose_ok(out, self.NODE_MARGIN_M):
             # The limited path cut a corner the legs cannot reach (rare, the margin is for this):
             # take the part of this step that stays in the stroke; the last pose always is.
-            short = self._scale_into_legs(out, 0.0, self._lim_p)
+            short = self._scale_into_legs(out, self.NODE_MARGIN_M, self._lim_p)
             # the tilt state moves back with the attitude, or the limiter would catch the rest
             # of this step up next period at the DOF rate limit: a rotation the driver feels
             tr, tp = self._tilt_rp
@@ -379,6 +397,25 @@ class WashoutCueing:
         rate_out, acc_out = rate_out.tolist(), acc_out.tolist()
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
+
+    def _within_leg_rate(self, out: list[float]) -> list[float]:
+        """The limited pose ``out``, its step from the last one shortened (all DOFs alike, so the
+        path keeps its direction) until no leg moves faster than :attr:`LEG_RATE_MARGIN` of the
+        leg velocity limit over the period; the tilt state moves back with the attitude, as in
+        :meth:`_clip`'s stroke check."""
+        cap = self.LEG_RATE_MARGIN * self.platform.vel_max_mps * self.dt_s
+        last = self._lim_p
+        legs_last = self._ik(self.platform, last)
+        for _ in range(3):             # the legs are nearly linear over one step: 1-2 passes
+            step = float(np.max(np.abs(self._ik(self.platform, out) - legs_last)))
+            if step <= cap:
+                return out
+            s = cap / step * (1.0 - 1e-9)
+            short = [a + s * (b - a) for a, b in zip(last, out)]
+            tr, tp = self._tilt_rp
+            self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
+            out = short
+        return out
 
     def _pose_ok(self, pose, margin_m: float = 0.0) -> bool:
         """Every leg of one pose inside the stroke less ``margin_m`` at each end (the one-pose
