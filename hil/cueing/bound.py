@@ -6,8 +6,9 @@ driver on the platform, tilt coordination, pose and velocity states) over the *w
 cueing period, with
 
 * the platform's hard limits as the MPC's first move has them, at every node: DOF position,
-  velocity and acceleration limits (acceleration and angular-acceleration shrunk by
-  ``accel_margin``), total Euler-rate limits, linearised leg lengths within the stroke less
+  velocity and acceleration limits (velocities and Euler rates shrunk by ``vel_margin``,
+  accelerations and angular accelerations by ``accel_margin``: what the platform can follow
+  without overshooting its data sheet), total Euler-rate limits, linearised leg lengths within the stroke less
   ``leg_margin_soft_m`` (no cueing design choice such as the MPC's felt-rotation bound: a bound
   for every algorithm must only know the platform);
 * the run score (``docs/metrics.md``) as the cost: per felt channel ``c`` the squared error of the
