@@ -263,6 +263,8 @@ class WashoutCueing:
         self._lim_p = [0.0] * 6                # output limiter: pose, rate, target rate
         self._lim_v = [0.0] * 6
         self._lim_tv = [0.0] * 6
+        #: the legs of ``_lim_p`` (the output limiter's last pose), m
+        self._lim_legs = self._ik(self.platform, np.zeros(6)) if self._ik is not None else None
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal): the three channels in one
@@ -382,40 +384,44 @@ class WashoutCueing:
                for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
                                                             self._dof_limits)]
         if self._ik is not None:
-            out = self._within_leg_rate(out)
-        if self._ik is not None and not self._pose_ok(out, self.NODE_MARGIN_M):
-            # The limited path cut a corner the legs cannot reach (rare, the margin is for this):
-            # take the part of this step that stays in the stroke; the last pose always is.
-            short = self._scale_into_legs(out, self.NODE_MARGIN_M, self._lim_p)
-            # the tilt state moves back with the attitude, or the limiter would catch the rest
-            # of this step up next period at the DOF rate limit: a rotation the driver feels
-            tr, tp = self._tilt_rp
-            self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
-            out = short
+            out, legs = self._within_leg_rate(out)
+            m = self.NODE_MARGIN_M
+            if not (legs.min() >= self.platform.len_min_m + m and legs.max() <= self.platform.len_max_m - m):
+                # The limited path cut a corner the legs cannot reach (rare, the margin is for
+                # this): take the part of this step that stays in the stroke; the last pose is.
+                short = self._scale_into_legs(out, m, self._lim_p)
+                # the tilt state moves back with the attitude, or the limiter would catch the rest
+                # of this step up next period at the DOF rate limit: a rotation the driver feels
+                tr, tp = self._tilt_rp
+                self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
+                out = short
+                legs = self._ik(self.platform, out)
+            self._lim_legs = legs
         rate_out, acc_out = _rate_and_acc(np.array(out), np.array(self._lim_p), np.array(self._lim_v), self._vel_lim,
                                           self._acc_lim, dt)
         rate_out, acc_out = rate_out.tolist(), acc_out.tolist()
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
 
-    def _within_leg_rate(self, out: list[float]) -> list[float]:
+    def _within_leg_rate(self, out: list[float]) -> tuple[list[float], np.ndarray]:
         """The limited pose ``out``, its step from the last one shortened (all DOFs alike, so the
         path keeps its direction) until no leg moves faster than :attr:`LEG_RATE_MARGIN` of the
-        leg velocity limit over the period; the tilt state moves back with the attitude, as in
-        :meth:`_clip`'s stroke check."""
+        leg velocity limit over the period, and its legs (6,), m; the tilt state moves back with
+        the attitude, as in :meth:`_clip`'s stroke check."""
         cap = self.LEG_RATE_MARGIN * self.platform.vel_max_mps * self.dt_s
-        last = self._lim_p
-        legs_last = self._ik(self.platform, last)
+        last, legs_last = self._lim_p, self._lim_legs
+        legs = self._ik(self.platform, out)
         for _ in range(3):             # the legs are nearly linear over one step: 1-2 passes
-            step = float(np.max(np.abs(self._ik(self.platform, out) - legs_last)))
+            step = float(np.max(np.abs(legs - legs_last)))
             if step <= cap:
-                return out
+                break
             s = cap / step * (1.0 - 1e-9)
             short = [a + s * (b - a) for a, b in zip(last, out)]
             tr, tp = self._tilt_rp
             self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
             out = short
-        return out
+            legs = self._ik(self.platform, out)
+        return out, legs
 
     def _pose_ok(self, pose, margin_m: float = 0.0) -> bool:
         """Every leg of one pose inside the stroke less ``margin_m`` at each end (the one-pose
