@@ -370,8 +370,10 @@ class WashoutCueing:
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree. Should
-        the limited path still leave the stroke, the step from the last pose is shortened to stay in
-        it (never a jump of the pose towards neutral, which no rate limit would bound).
+        the limited step move a leg faster than :attr:`LEG_RATE_MARGIN` of its limit, or the
+        limited path come nearer than :attr:`NODE_MARGIN_M` to a stroke end, the step from the last
+        pose is shortened (never a jump of the pose towards neutral, which no rate limit would
+        bound).
         """
         margin = self.LEG_MARGIN_M
         if self._ik is not None and not self._pose_ok(pose, margin):

@@ -6,7 +6,8 @@ over ``dt``). Each tick the limiter picks the new velocity ``v'`` and steps ``p'
 
     hard box   v' ∈ [v − a·dt, v + a·dt] ∩ [−v_max, v_max] ∩ [−s(p − lo), s(hi − p)]
     tracking   v' = target_vel + w,  w = sign(e)·s_ramp(|e|)  clipped to ±ramp_vel and ±ramp_acc·dt
-               around the previous correction, e the position error in the target's frame
+               around the previous correction (shrinking by up to shrink_acc·dt), e the
+               position error in the target's frame
 
 where ``s(d)`` (:func:`safe_speed`) is the largest speed from which braking by ``a·dt`` per tick
 still stops within ``d``. The box is never empty once the previous step was taken from it, so no
