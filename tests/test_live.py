@@ -271,8 +271,10 @@ def test_hil_run_live_on_the_double_lane_change_and_park_from_the_page(browser, 
         assert _painted(png, _box(page, "hexapod")) > 2000
         assert _painted(png, _box(page, "felt_f_x")) > 500
         page.get_by_role("button", name="Park").click()
-        page.close()
+        # the page stays open until the run has ended: closed at once, a loaded machine could
+        # drop the click's websocket message with it
         rest, _ = proc.communicate(timeout=120)
+        page.close()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -283,7 +285,7 @@ def test_hil_run_live_on_the_double_lane_change_and_park_from_the_page(browser, 
     # the run ended on the operator's park, well before its 120 s
     assert summary["status"] == "completed" and "operator park" in summary["reason"], summary["reason"]
     assert summary["sim_time_s"] < 100
-    assert summary["metrics"]["limit_violations"] == 0
+    assert summary["metrics"]["limit_violations"] == 0, (summary["metrics"]["limit_violations_by_kind"], str(out), rest[-2000:])
 
 
 def test_felt_snapshot_computes_the_traces_felt_signals_on_the_readers_side(tmp_path):

@@ -370,6 +370,7 @@ class MpcCueing:
     def reset(self) -> None:
         """Neutral pose, all states zero, no plan; counters kept (use a new object to clear them)."""
         self.x = np.zeros(M.NX)
+        self._legs_x = inverse_kinematics(self.platform, self.x[_POSE_COLS])   # the legs of x's pose
         self.u_prev = np.zeros(M.NU)
         self.ref_model.reset()
         self._level = np.zeros(6)                     # "decay": the lasting part of the inputs
@@ -378,7 +379,7 @@ class MpcCueing:
         self._plan: np.ndarray | None = None          # (N, 8) inputs of the last accepted plan
         self._xplan: np.ndarray | None = None         # (N+1, 26) its states at the nodes
         self._plan_age = 0                            # periods since that plan was computed
-        self._checked = None                          # (u, next state, setpoint) of the last check
+        self._checked = None                          # (u, next state, setpoint, its legs) of the last check
         self.last_qp_time_s = 0.0
         self.last_status = None
         for sub in self.subproblems:
@@ -604,26 +605,27 @@ class MpcCueing:
         """Name of the first limit the input ``u`` would violate at the next node, or None."""
         x_next = self._next_state(u)
         sp = self._setpoint_of(u, x_next)
-        self._checked = (u, x_next, sp)
+        legs = inverse_kinematics(self.platform, sp.pose)
+        self._checked = (u, x_next, sp, legs)
         v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
-        legs_now = inverse_kinematics(self.platform, self.x[_POSE_COLS])
         if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
-            legs = inverse_kinematics(self.platform, sp.pose)
             if (legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol
-                    and np.abs(legs - legs_now).max() <= self._leg_step_tol):
+                    and np.abs(legs - self._legs_x).max() <= self._leg_step_tol):
                 return None
         return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps,
-                                  legs_prev=legs_now, dt_s=self.dt_s)
+                                  legs_prev=self._legs_x, dt_s=self.dt_s)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
         checked = self._checked
         if checked is not None and checked[0] is u:          # computed by _check for this u
-            _, x_next, sp = checked
+            _, x_next, sp, legs = checked
         else:
             x_next = self._next_state(u)
             sp = self._setpoint_of(u, x_next)
+            legs = inverse_kinematics(self.platform, sp.pose)
         self._checked = None
         self.x = x_next
+        self._legs_x = legs
         self.u_prev = u.copy()
         self._plan_age += 1
         return sp
