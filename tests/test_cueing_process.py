@@ -101,7 +101,7 @@ class _NoPlans:
         return None
 
 
-def test_a_late_plan_is_counted_the_stream_holds_and_enough_of_them_park():
+def test_a_late_plan_is_counted_the_stream_coasts_and_enough_of_them_park():
     state = BenchState()
     sup = SafetySupervisor(state)
     src = _NoPlans()
@@ -109,12 +109,50 @@ def test_a_late_plan_is_counted_the_stream_holds_and_enough_of_them_park():
     state.sp_to = [0.1, 0, 0, 0, 0, 0]
     for k in range(0, 60, 10):
         block.do_step(k, k * 0.001, 0.01)
-        if k == 20:                            # two periods late: counted, held, still running
+        if k == 20:                            # two periods late: counted, coasting, still running
             assert block.late_plans == 2 and not sup.stopping
             assert state.sp_status == "late" and state.sp_tick == 20
     assert block.late_plans == 3 and src.requests == [0, 10, 20]   # the loop kept asking
     assert sup.stopping and "3 plans late in a row" in sup.safe_stop["reason"]
     assert state.commands == ["park"]
+
+
+def test_a_late_plan_coasts_the_stream_on_its_last_segment():
+    """A late period continues the stream at its last segment's velocity, from where it is, for
+    poses and legs alike (the plan it waits for continues the same motion)."""
+    state = BenchState()
+    state.sp_from, state.sp_to = [0.10, 0.0, 0.0, 0.0, 0.0, 0.01], [0.12, 0.0, 0.0, 0.0, 0.0, 0.0]
+    state.legs_from, state.legs_to = [1.20] * 6, [1.21] * 6
+    state.pose_cmd, state.legs_sp = list(state.sp_to), list(state.legs_to)     # the segment is done
+    state.coast(40)
+    np.testing.assert_allclose(state.sp_from, [0.12, 0, 0, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(state.sp_to, [0.14, 0, 0, 0, 0, -0.01], atol=1e-15)
+    np.testing.assert_allclose(state.legs_to, [1.22] * 6, atol=1e-15)
+    assert state.sp_tick == 40
+
+
+@pytest.mark.slow   # three bench runs
+@pytest.mark.parametrize("late_periods", [1, 2, 4])
+def test_late_plans_in_the_fastest_part_of_the_lane_change_stay_inside_the_limits(monkeypatch, tmp_path,
+                                                                                  late_periods):
+    """Plans that miss their period where the platform moves fastest (sway at 95 % of its rate
+    limit): the stream coasts and the platform stays inside every limit. When the stream held
+    instead, one late plan here made 1-4 limit violations (the next plan covered two periods'
+    motion in one)."""
+    import hil.bench.cueing_process as cp
+
+    take = cp.InlineCueing.take
+    first = 5500
+
+    def late(self, request_tick, *, wait, until_s=None):
+        plan = take(self, request_tick, wait=wait, until_s=until_s)
+        return None if first <= request_tick < first + 10 * late_periods else plan
+
+    monkeypatch.setattr(cp.InlineCueing, "take", late)
+    _, s = run_bench(load_bench_config(None, ["run.report=false"]), tmp_path / "run")
+    assert s["status"] == "completed"
+    assert s["cueing"]["late_plans"] == late_periods
+    assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
 
 
 def test_a_plan_that_comes_in_time_resets_the_late_count():

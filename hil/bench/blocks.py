@@ -156,7 +156,9 @@ class CueingBlock:
     row start the safe stop. In real time (``wait=False``) a plan not in at its tick, and not in
     by the wall-clock end of its period either (a loop catching up runs ticks faster than the
     clock), is *late*:
-    counted, the stream holds, and ``max_late_plans`` late periods in a row start the safe stop; a
+    counted, the stream coasts on its last segment's velocity (:meth:`BenchState.coast`: the plan
+    it waits for continues the same motion), and ``max_late_plans`` late periods in a row start
+    the safe stop; a
     worker that died (or, as fast as possible, did not answer within its timeout) starts it at
     once, with the reason in ``summary.json``.
     """
@@ -224,7 +226,9 @@ class CueingBlock:
             self.late_plans += 1
             self._late_in_row += 1
             self.max_late_in_row = max(self.max_late_in_row, self._late_in_row)
-            self._hold(tick, "late")
+            self.state.sp_status = "late"     # one period more on the last segment's velocity
+            self._count("late")
+            self.state.coast(tick)
             if self._late_in_row >= self.max_late_plans:
                 self._stop(tick, t_s, f"cueing: {self._late_in_row} plans late in a row (the last one due "
                                       f"at t = {t_s:.3f} s); cueing.max_late_plans = {self.max_late_plans}")

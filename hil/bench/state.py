@@ -91,6 +91,18 @@ class BenchState:
         self.sp_tick = tick
         self.legs_from = list(self.legs_sp)
 
+    def coast(self, tick: int) -> None:
+        """No new setpoint in time (a late plan): the stream goes on for one more period at the
+        velocity of its last segment, as the cueing's own trajectory does, and the next plan
+        continues from there. Holding instead stopped the stream at once, and the next plan
+        covered two periods' motion in one: twice the velocity and a step in acceleration, which
+        took the platform past its limits (one late plan on the lane change, 1-4 violations)."""
+        self.sp_to = [c + (b - a) for a, b, c in zip(self.sp_from, self.sp_to, self.pose_cmd)]
+        self.legs_to = [c + (b - a) for a, b, c in zip(self.legs_from, self.legs_to, self.legs_sp)]
+        self.sp_from = list(self.pose_cmd)
+        self.legs_from = list(self.legs_sp)
+        self.sp_tick = tick
+
     def freeze(self, tick: int) -> None:
         """Stop the stream where it is now (safe stop: the pose held until the node parks)."""
         self.sp_from = list(self.pose_cmd)
