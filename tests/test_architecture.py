@@ -121,3 +121,14 @@ def test_no_private_internals_of_libraries():
     hits = [f"{p.relative_to(HIL.parent)}:{i + 1}: {needle}" for p in _modules()
             for i, line in enumerate(p.read_text().splitlines()) for needle in PRIVATE if needle in line]
     assert not hits, "private attributes in use:\n" + "\n".join(hits)
+
+
+def test_every_module_over_500_lines_says_why_in_the_architecture_doc():
+    """docs/architecture.md lists each module of hil/ over 500 lines with the reason it is one."""
+    doc = (HIL.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    table = doc.split("## Modules over 500 lines", 1)[1].split("\n## ", 1)[0]
+    long = sorted(str(p.relative_to(HIL.parent)) for p in HIL.rglob("*.py")
+                  if len(p.read_text(encoding="utf-8").splitlines()) > 500)
+    assert long, "no module over 500 lines: drop the doc's table"
+    missing = [m for m in long if f"`{m}`" not in table]
+    assert not missing, f"docs/architecture.md, 'Modules over 500 lines': add {missing}"
