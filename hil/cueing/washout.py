@@ -391,12 +391,7 @@ class WashoutCueing:
             if not (legs.min() >= self.platform.len_min_m + m and legs.max() <= self.platform.len_max_m - m):
                 # The limited path cut a corner the legs cannot reach (rare, the margin is for
                 # this): take the part of this step that stays in the stroke; the last pose is.
-                short = self._scale_into_legs(out, m, self._lim_p)
-                # the tilt state moves back with the attitude, or the limiter would catch the rest
-                # of this step up next period at the DOF rate limit: a rotation the driver feels
-                tr, tp = self._tilt_rp
-                self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
-                out = short
+                out = self._shortened(out, self._scale_into_legs(out, m, self._lim_p))
                 legs = self._ik(self.platform, out)
             self._lim_legs = legs
         rate_out, acc_out = _rate_and_acc(np.array(out), np.array(self._lim_p), np.array(self._lim_v), self._vel_lim,
@@ -405,11 +400,18 @@ class WashoutCueing:
         self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
         return out, rate_out, acc_out
 
+    def _shortened(self, out: list[float], short: list[float]) -> list[float]:
+        """``short``, the part of this step from the last pose to ``out`` that is taken; the tilt
+        state moves back with the attitude, or the limiter would catch the rest of the step up
+        next period at the DOF rate limit: a rotation the driver feels."""
+        tr, tp = self._tilt_rp
+        self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
+        return short
+
     def _within_leg_rate(self, out: list[float]) -> tuple[list[float], np.ndarray]:
         """The limited pose ``out``, its step from the last one shortened (all DOFs alike, so the
         path keeps its direction) until no leg moves faster than :attr:`LEG_RATE_MARGIN` of the
-        leg velocity limit over the period, and its legs (6,), m; the tilt state moves back with
-        the attitude, as in :meth:`_clip`'s stroke check."""
+        leg velocity limit over the period, and its legs (6,), m (:meth:`_shortened`)."""
         cap = self.LEG_RATE_MARGIN * self.platform.vel_max_mps * self.dt_s
         last, legs_last = self._lim_p, self._lim_legs
         legs = self._ik(self.platform, out)
@@ -419,9 +421,7 @@ class WashoutCueing:
                 break
             s = cap / step * (1.0 - 1e-9)
             short = [a + s * (b - a) for a, b in zip(last, out)]
-            tr, tp = self._tilt_rp
-            self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
-            out = short
+            out = self._shortened(out, short)
             legs = self._ik(self.platform, out)
         return out, legs
 
