@@ -467,49 +467,60 @@ def test_platform_discard_retry_succeeds(bench):
 # Cueing faults
 # ---------------------------------------------------------------------------------------------
 
-def assert_setpoint_held_one_period(r: Run, t_s: float) -> None:
-    """The pose setpoint stands still for the faulted period and moves before and after it."""
+#: Fault runs whose setpoint stream is checked tick by tick.
+EVERY_TICK = "run.record_period_s=0.001"
+
+
+def assert_setpoint_comes_to_rest_in_one_period(r: Run, t_s: float) -> None:
+    """Over the faulted period the pose setpoint stream comes to rest on the last target (its
+    velocity falls linearly to zero, no step), and it moves before and after it (a run with
+    :data:`EVERY_TICK`)."""
     t = r.t
+    assert np.diff(t[:3]) == pytest.approx(DT_S), "expected a trace of every tick"
     k = int(np.searchsorted(t, t_s - 1e-9))          # the row at t_s: end of the period before
+    per = int(round(CUE_S / DT_S))
     sp = np.column_stack([r.col[f"setpoint_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad",
                                                            "yaw_rad")])
-    assert np.array_equal(sp[k], sp[k + 1]), "the setpoint moved during the faulted period"
-    assert not np.array_equal(sp[k - 1], sp[k]) and not np.array_equal(sp[k + 1], sp[k + 2]), \
-        "the setpoint does not move around the fault: the hold test is vacuous"
+    step = np.linalg.norm(np.diff(sp, axis=0), axis=1)        # step[j]: from row j to row j + 1
+    before, held, after = step[k - per:k], step[k:k + per], step[k + per:k + 2 * per]
+    assert before.min() > 0 and after.max() > 0, "the setpoint does not move around the fault: the test is vacuous"
+    assert np.all(np.diff(held) <= 1e-12), f"the stream did not slow down steadily: {held}"
+    assert held[0] <= before[-1] + 1e-12 and held[-1] <= 0.1 * held[0], \
+        f"the stream did not come to rest in the faulted period: {held}"
 
 
-def test_cueing_exception_holds_the_last_setpoint(bench):
-    r = bench(f"faults.cueing.exception_at_s={T_S}")
+def test_cueing_exception_brings_the_stream_to_rest_on_the_last_target(bench):
+    r = bench(f"faults.cueing.exception_at_s={T_S}", EVERY_TICK)
     assert_only(r, cueing_exception=1)
     cue = r.s["cueing"]
     assert cue["status_counts"].get("fallback:exception") == 1 and cue["exceptions"] == 1
     assert sum(cue["status_counts"].values()) == int(round(2.0 / CUE_S))
     assert cue["steps"] == int(round(2.0 / CUE_S)) - 1
-    assert_setpoint_held_one_period(r, T_S)
+    assert_setpoint_comes_to_rest_in_one_period(r, T_S)
     assert_stays_engaged(r)
     assert_safe(r)
 
 
-def test_cueing_overrun_counts_a_deadline_miss_and_holds(bench):
-    r = bench(f"faults.cueing.overrun_at_s={T_S}")
+def test_cueing_overrun_counts_a_deadline_miss_and_brings_the_stream_to_rest(bench):
+    r = bench(f"faults.cueing.overrun_at_s={T_S}", EVERY_TICK)
     assert_only(r, cueing_overrun=1)
     cue = r.s["cueing"]
     assert cue["status_counts"].get("overrun") == 1
     assert cue["deadline_misses"] >= 1          # the injected one (+ any real one on a busy machine)
     assert cue["steps"] == int(round(2.0 / CUE_S)) - 1
-    assert_setpoint_held_one_period(r, T_S)
+    assert_setpoint_comes_to_rest_in_one_period(r, T_S)
     assert_stays_engaged(r)
     assert_safe(r)
 
 
 @pytest.mark.parametrize("kind", ["qp_infeasible", "qp_status"])
-def test_qp_fault_with_washout_holds_the_last_setpoint(bench, kind):
-    r = bench(f"faults.cueing.{kind}_at_s={T_S}")
+def test_qp_fault_with_washout_brings_the_stream_to_rest(bench, kind):
+    r = bench(f"faults.cueing.{kind}_at_s={T_S}", EVERY_TICK)
     assert_only(r, **{f"cueing_{kind}": 1})
     cue = r.s["cueing"]
     assert cue["status_counts"].get(f"fallback:{kind}") == 1, cue["status_counts"]
     assert cue["steps"] == int(round(2.0 / CUE_S)) - 1
-    assert_setpoint_held_one_period(r, T_S)
+    assert_setpoint_comes_to_rest_in_one_period(r, T_S)
     assert_stays_engaged(r)
     assert_safe(r)
 

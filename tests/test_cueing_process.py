@@ -118,17 +118,25 @@ def test_a_late_plan_is_counted_the_stream_coasts_and_enough_of_them_park():
 
 
 def test_a_late_plan_coasts_the_stream_on_its_last_segment():
-    """A late period continues the stream at its last segment's velocity, from where it is, for
-    poses and legs alike (the plan it waits for continues the same motion)."""
+    """A late period continues the stream at its last segment's end velocity, for poses and legs
+    alike (the plan it waits for continues the same motion): no step in velocity, none in
+    position, and the next plan's segment starts where the coasting one ends."""
     state = BenchState()
-    state.sp_from, state.sp_to = [0.10, 0.0, 0.0, 0.0, 0.0, 0.01], [0.12, 0.0, 0.0, 0.0, 0.0, 0.0]
-    state.legs_from, state.legs_to = [1.20] * 6, [1.21] * 6
-    state.pose_cmd, state.legs_sp = list(state.sp_to), list(state.legs_to)     # the segment is done
-    state.coast(40)
-    np.testing.assert_allclose(state.sp_from, [0.12, 0, 0, 0, 0, 0], atol=1e-15)
+    state.target(0, [0.10, 0.0, 0.0, 0.0, 0.0, 0.01], [1.20] * 6)
+    state.target(10, [0.12, 0.0, 0.0, 0.0, 0.0, 0.0], [1.21] * 6)
+    state.sample(1.0)                                   # the segment is done
+    end, v_end = state.pose_cmd[0], state.sp_to[0] - state.sp_from[0]     # per period
+    state.coast(20)
+    assert state.sp_tick == 20
     np.testing.assert_allclose(state.sp_to, [0.14, 0, 0, 0, 0, -0.01], atol=1e-15)
     np.testing.assert_allclose(state.legs_to, [1.22] * 6, atol=1e-15)
-    assert state.sp_tick == 40
+    xs, legs = [], []
+    for k in range(1, 11):
+        state.sample(k / 10)
+        xs.append(state.pose_cmd[0])
+        legs.append(state.legs_sp[0])
+    np.testing.assert_allclose(np.diff([end] + xs), v_end / 10, atol=1e-15)       # constant velocity
+    np.testing.assert_allclose(np.diff([1.205] + legs), 0.001, atol=1e-15)
 
 
 @pytest.mark.slow   # three bench runs

@@ -195,7 +195,8 @@ def test_engage_onto_a_moving_trajectory_joins_it_without_overshoot(amplitude_m,
     """Engaging while the setpoints already move (a drive that starts in motion): the legs join
     the trajectory and stay on it, however fast it accelerates within the leg limits.
 
-    The trajectory is what a bench sends: 100 Hz poses, linearly interpolated to 1 kHz setpoints,
+    The trajectory is what a master that interpolates linearly sends (the bench's own stream has
+    no velocity steps, tests/test_stream.py): 100 Hz poses, linearly interpolated to 1 kHz setpoints,
     so the leg velocity steps at every 10 ms boundary by more than ``acc_max·dt`` allows; the hard
     box makes the legs lag each step. That lag must be shed at the hard limits, not carried on as
     momentum at the engage ramp's 0.5 m/s² (which ran a leg 8 cm past a stopping trajectory)."""

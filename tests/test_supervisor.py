@@ -78,6 +78,8 @@ def test_safe_stop_freezes_the_stream_parks_and_ends_when_parked():
     sup.begin_safe_stop(100, 0.1, "vehicle FMU failed: boom")
     sup.begin_safe_stop(101, 0.101, "again")                 # once only
     assert state.commands == ["park"] and state.sp_to == [0.1] * 6 and state.legs_to == [1.25] * 6
+    state.sample(0.5)                                        # the stream stays where it was
+    assert state.pose_cmd == [0.1] * 6 and state.legs_sp == [1.25] * 6
     sup.watch(0.5, "parking")
     assert stops == []
     sup.watch(0.6, "parked")

@@ -11,7 +11,7 @@ Within one 1 ms tick (``[p]`` = period)::
     vehicle [1]          vehicle FMU           -> motion at the driver's head (frame E)
     telemetry [1]        (replaces driver and vehicle) the recorded head motion
     cueing [cueing]      MPC / washout         -> platform pose setpoint (end of the period)
-    link_tx [1]          pose (interpolated over the cueing period) -> inverse kinematics
+    link_tx [1]          pose (B-spline of the cueing targets) -> inverse kinematics
                          -> six leg lengths -> two DBC frames (counter + CRC) on the CAN bus
     node [1]             platform node: drains the bus, checks frames, watchdog, clamps and
                          rate-limits -> leg commands; status frames back on the bus
@@ -149,8 +149,9 @@ class CueingBlock:
     ``valid_from_tick`` is ``k``), then requests the plan of tick ``k`` from the source
     (:mod:`hil.bench.cueing_process`: in this thread, or a worker process); with no delay the plan
     just requested is applied at once. A plan's pose (and its legs, inverse kinematics done by
-    the plan's maker) is the target at the end of the period; the link interpolates poses and legs
-    towards it over the period, so the legs see a smooth 1 kHz stream.
+    the plan's maker) is the target at the end of the period, the newest control point of the
+    stream the link samples at every tick (:meth:`BenchState.sample`: a quadratic B-spline, so
+    the legs see a 1 kHz stream whose velocity never steps).
 
     A failing step never moves the platform: the stream holds its last target; ten failures in a
     row start the safe stop. In real time (``wait=False``) a plan not in at its tick, and not in
@@ -261,17 +262,13 @@ class CueingBlock:
         self.solve_ms.append(s.solve_ms)
         self.solve_times_s.append(plan.t_s)
         self._count(plan.status)
-        s.sp_from = list(s.pose_cmd)
-        s.sp_to = list(plan.pose)
-        s.sp_tick = tick
         if plan.ik_clamped:
             self.ik_clamped += 1                     # the node clamps too; counted here
-        s.legs_from = list(s.legs_sp)
-        s.legs_to = list(plan.legs_m)
+        s.target(tick, plan.pose, plan.legs_m)
 
 
 class LinkTxBlock:
-    """Interpolates the setpoint stream and sends it (and queued commands) as DBC frames."""
+    """Samples the setpoint stream (:meth:`BenchState.sample`) and sends it (and queued commands) as DBC frames."""
 
     def __init__(self, state: BenchState, sender, link, cue_ticks: int, link_ticks: int, remote: bool):
         self.state, self.sender, self.link = state, sender, link
@@ -279,9 +276,8 @@ class LinkTxBlock:
 
     def do_step(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
-        alpha = min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks)
-        s.pose_cmd = [x + alpha * (y - x) for x, y in zip(s.sp_from, s.sp_to)]
-        s.legs_sp = legs = [x + alpha * (y - x) for x, y in zip(s.legs_from, s.legs_to)]
+        s.sample(min(1.0, (tick - s.sp_tick + 1) / self.cue_ticks))
+        legs = s.legs_sp
         if tick == 0 or s.commands:             # commands first (engage at the first tick)
             frames = [self.sender.command_frame("engage")] if tick == 0 else []
             while s.commands:

@@ -4,8 +4,8 @@ The 1 kHz loop hands the cueing, once per cueing period, the vehicle motion of t
 comes back is a :class:`Plan`, time-stamped with the tick it was requested at and the tick it is
 valid from, ``k + delay`` (``delay`` = ``[cueing] plan_delay_periods`` whole periods). A plan is
 one period ahead: the platform pose (and its six leg lengths, inverse kinematics done by the
-plan's maker) at the end of the period; the link block samples it at every tick, interpolating
-from the pose commanded when the plan took over (:class:`hil.bench.blocks.LinkTxBlock`). The MPC's
+plan's maker) at the end of the period; the link block samples the stream through the plans'
+targets at every tick (a quadratic B-spline, :meth:`hil.bench.state.BenchState.sample`). The MPC's
 own predicted trajectory is not exposed: one period ahead sampled at 1 kHz is what the loop got
 before the split, so the in-process and the worker bench are the same bench.
 

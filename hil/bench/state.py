@@ -39,11 +39,13 @@ class BenchState:
         the telemetry replay (head motion only).
     motion : VehicleMotion
         Telemetry replay only: the recorded motion of this cueing period.
-    sp_from, sp_to : list of float
-        The pose setpoint stream interpolates from ``sp_from`` (at tick ``sp_tick``) to ``sp_to``
-        over one cueing period (m, rad, order :data:`~hil.motion.DOF_NAMES`).
-    legs_from, legs_to : list of float
-        The same for the leg lengths of those poses, m.
+    sp_prev, sp_from, sp_to : list of float
+        The last three targets of the pose setpoint stream (m, rad, order
+        :data:`~hil.motion.DOF_NAMES`), ``sp_to`` the newest, taken at tick ``sp_tick``: the
+        control points of the stream's segment over the cueing period from ``sp_tick``
+        (:meth:`sample`).
+    legs_prev, legs_from, legs_to : list of float
+        The same for the leg lengths of those poses, m (the stream the link sends).
     pose_cmd, legs_sp : list of float
         This tick's interpolated pose and leg setpoints (what the link sends).
     legs_cmd : list of float
@@ -65,9 +67,11 @@ class BenchState:
     veh_in: list = field(default_factory=lambda: _zeros(len(VEHICLE_IN)))
     veh: list = field(default_factory=lambda: _zeros(len(VEHICLE_OUT)))
     motion: VehicleMotion = field(default_factory=VehicleMotion.at_rest)
+    sp_prev: list = field(default_factory=lambda: _zeros(6))
     sp_from: list = field(default_factory=lambda: _zeros(6))
     sp_to: list = field(default_factory=lambda: _zeros(6))
     sp_tick: int = 0
+    legs_prev: list = field(default_factory=lambda: _zeros(6))
     legs_from: list = field(default_factory=lambda: _zeros(6))
     legs_to: list = field(default_factory=lambda: _zeros(6))
     pose_cmd: list = field(default_factory=lambda: _zeros(6))
@@ -83,33 +87,55 @@ class BenchState:
     def neutral_legs(self, legs_m) -> None:
         """Start every leg vector at ``legs_m`` (the neutral leg lengths)."""
         legs = [float(x) for x in legs_m]
-        self.legs_sp, self.legs_cmd, self.legs_from, self.legs_to = list(legs), list(legs), list(legs), list(legs)
+        self.legs_sp, self.legs_cmd = list(legs), list(legs)
+        self.legs_prev, self.legs_from, self.legs_to = list(legs), list(legs), list(legs)
+
+    def target(self, tick: int, pose, legs) -> None:
+        """A new target of the stream from ``tick``: the pose (6,) and its legs (6,) at the end of
+        the cueing period, the newest control point of :meth:`sample`."""
+        self.sp_prev, self.sp_from, self.sp_to = self.sp_from, self.sp_to, list(pose)
+        self.legs_prev, self.legs_from, self.legs_to = self.legs_from, self.legs_to, list(legs)
+        self.sp_tick = tick
+
+    def sample(self, u: float) -> None:
+        """This tick's ``pose_cmd`` and ``legs_sp`` at the fraction ``u`` in (0, 1] of the cueing
+        period from ``sp_tick``.
+
+        The stream is the uniform quadratic B-spline of the targets: over the period from
+        ``sp_tick`` it runs from the midpoint of ``sp_prev`` and ``sp_from`` to the midpoint of
+        ``sp_from`` and ``sp_to``, with the velocity going linearly from ``(sp_from − sp_prev)/T``
+        to ``(sp_to − sp_from)/T`` and the acceleration the targets' second difference over T²,
+        constant over the period. So the stream's position, velocity and acceleration stay
+        within the hull of the targets' (each leg inside the stroke, no faster and no harder than
+        the targets' differences), and the velocity never steps: the legs follow it without the
+        node's acceleration limit cutting the corners of a linearly interpolated stream (whose
+        velocity steps every period, 90 m/s² for one 1 ms tick at 0.09 m/s per step). The price is
+        half a period (5 ms at 100 Hz) of lag behind linear interpolation.
+        """
+        w0 = 0.5 * (1.0 - u) * (1.0 - u)
+        w2 = 0.5 * u * u
+        w1 = 1.0 - w0 - w2
+        self.pose_cmd = [w0 * a + w1 * b + w2 * c for a, b, c in zip(self.sp_prev, self.sp_from, self.sp_to)]
+        self.legs_sp = [w0 * a + w1 * b + w2 * c for a, b, c in zip(self.legs_prev, self.legs_from, self.legs_to)]
 
     def hold(self, tick: int) -> None:
         """No new setpoint: the stream goes on to the last target and stays there."""
-        self.sp_from = list(self.pose_cmd)
-        self.sp_tick = tick
-        self.legs_from = list(self.legs_sp)
+        self.target(tick, self.sp_to, self.legs_to)
 
     def coast(self, tick: int) -> None:
         """No new setpoint in time (a late plan): the stream goes on for one more period at the
-        velocity of its last segment, as the cueing's own trajectory does, and the next plan
-        continues from there. Holding instead stopped the stream at once, and the next plan
-        covered two periods' motion in one: twice the velocity and a step in acceleration, which
-        took the platform past its limits (one late plan on the lane change, 1-4 violations)."""
-        self.sp_to = [c + (b - a) for a, b, c in zip(self.sp_from, self.sp_to, self.pose_cmd)]
-        self.legs_to = [c + (b - a) for a, b, c in zip(self.legs_from, self.legs_to, self.legs_sp)]
-        self.sp_from = list(self.pose_cmd)
-        self.legs_from = list(self.legs_sp)
-        self.sp_tick = tick
+        velocity of its last segment's end, as the cueing's own trajectory does, and the next
+        plan continues from there. Holding instead stopped the stream, and the next plan covered
+        two periods' motion in one: twice the velocity and a step in acceleration, which took the
+        platform past its limits (one late plan on the lane change, 1-4 violations)."""
+        self.target(tick, [2.0 * b - a for a, b in zip(self.sp_from, self.sp_to)],
+                    [2.0 * b - a for a, b in zip(self.legs_from, self.legs_to)])
 
     def freeze(self, tick: int) -> None:
         """Stop the stream where it is now (safe stop: the pose held until the node parks)."""
-        self.sp_from = list(self.pose_cmd)
-        self.sp_to = list(self.pose_cmd)
+        self.sp_prev, self.sp_from, self.sp_to = list(self.pose_cmd), list(self.pose_cmd), list(self.pose_cmd)
+        self.legs_prev, self.legs_from, self.legs_to = list(self.legs_sp), list(self.legs_sp), list(self.legs_sp)
         self.sp_tick = tick
-        self.legs_from = list(self.legs_sp)
-        self.legs_to = list(self.legs_sp)
 
 
 def vehicle_motion(veh: list) -> VehicleMotion:

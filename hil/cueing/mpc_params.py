@@ -134,10 +134,12 @@ class MpcParams:
     #: (seen as 5 % on the platform FMU in a sway reversal at the full limit).
     accel_margin: float = 0.1
     #: Hard limits on translational velocities and Euler rates sit this fraction inside the
-    #: envelope: the setpoints reach the node at 100 Hz, linearly interpolated, so the legs'
-    #: velocity steps every 10 ms and the node's limiter catches each step up a little faster
-    #: than the trajectory moves (a platform commanded at its 40 deg/s yaw-rate limit, as the
-    #: MPC started a drive already in motion, reached 41.6 deg/s on the platform FMU).
+    #: envelope: with the setpoints linearly interpolated between the 100 Hz targets (the stream
+    #: before the B-spline of docs/models.md §5a), the legs' velocity stepped every 10 ms and the
+    #: node's limiter caught each step up a little faster than the trajectory moved (a platform
+    #: commanded at its 40 deg/s yaw-rate limit, as the MPC started a drive already in motion,
+    #: reached 41.6 deg/s on the platform FMU). The B-spline stream's velocity is continuous;
+    #: the margin is kept until it is re-measured on it.
     vel_margin: float = 0.05
     #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
     #: linearisation error (the first move is checked on the exact leg lengths).

@@ -336,10 +336,10 @@ class WashoutCueing:
     #: The output limiter plans positions to this fraction of the DOF envelope, leaving the
     #: platform's servo room to follow without crossing the data-sheet limits ...
     LIMIT_MARGIN = 0.98
-    #: ... velocities to this fraction: the setpoints reach the node at 100 Hz, linearly
-    #: interpolated, so the legs' velocity steps every 10 ms and the node's limiter catches each
-    #: step up a little faster than the trajectory moves (4 % over a commanded rate on the FMU;
-    #: the MPC's ``vel_margin``) ...
+    #: ... velocities to this fraction: with a linearly interpolated setpoint stream the legs'
+    #: velocity stepped every 10 ms and the node's limiter caught each step up a little faster
+    #: than the trajectory moved (4 % over a commanded rate on the FMU; the MPC's
+    #: ``vel_margin``, kept as it is until re-measured on the B-spline stream) ...
     VEL_MARGIN = 0.95
     #: ... and accelerations to this fraction: the leg servos lag a change of the commanded
     #: acceleration and briefly overshoot it (the MPC's ``accel_margin``, 5 % seen on the FMU).
@@ -352,8 +352,9 @@ class WashoutCueing:
     #: clamps every setpoint 5 mm inside it (``[node] stroke_margin_m``; a clamped setpoint is a
     #: step of the legs off the planned path), and the link carries legs to 10 µm.
     NODE_MARGIN_M = 0.0051
-    #: The legs' rate over a period (the bench sends the legs of consecutive setpoints linearly
-    #: interpolated, so this is the rate the node sees) is kept within this fraction of the leg
+    #: The legs' rate over a period (the bench's setpoint stream between targets is a B-spline
+    #: whose velocity at any tick lies between two consecutive periods' rates, so the largest of
+    #: these is the fastest the node sees) is kept within this fraction of the leg
     #: velocity limit: DOF rates each inside their limits can add up to more in one leg, and the
     #: node then clips that leg while the others go on; the platform leaves the commanded path and
     #: its DOF velocity overshoots its limit as the clipped leg catches up (0.55 m/s against
