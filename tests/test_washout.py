@@ -194,3 +194,44 @@ def test_legs_keep_their_rate_limit_where_the_dof_rates_add_up(name):
         fastest = max(fastest, rate)
         legs_prev = legs
     assert fastest > 0.99 * cap                                     # the limit was reached
+
+
+def _small_platform(tmp_path):
+    """The shipped platform with a shorter stroke (1.05-1.35 m, 0.3 m) and slower legs (0.4 m/s,
+    8 m/s²): one the shipped tuning was never made for."""
+    from hil.platform.kinematics import DEFAULT_PLATFORM
+    text = DEFAULT_PLATFORM.read_text()
+    for old, new in (("len_min_m = 0.99", "len_min_m = 1.05"), ("len_max_m = 1.41", "len_max_m = 1.35"),
+                     ("vel_max_mps = 0.6", "vel_max_mps = 0.4"), ("acc_max_mps2 = 12.0", "acc_max_mps2 = 8.0")):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "small.toml"
+    path.write_text(text)
+    return load_platform(path)
+
+
+@pytest.mark.parametrize("name, freq_hz", [
+    pytest.param(name, f, marks=() if (name, f) == ("washout", 0.4) else pytest.mark.slow)
+    for name in ("washout", "optimal_washout", "adaptive_washout") for f in (0.3, 0.4, 0.5)])
+def test_the_path_brakes_for_the_stroke_ends_inside_its_acceleration_limits(tmp_path, name, freq_hz):
+    """Slow S-bends far beyond a short-stroke platform (7 m/s² of lateral force, 0.5 rad/s of yaw
+    rate, with surge, heave, roll and pitch): the limited path reaches the stroke ends again and
+    again. It must brake for them in time: every DOF's acceleration (second difference of the
+    setpoints) inside its envelope, the legs inside the stroke less the node's margin and no leg
+    faster than its rate margin. Cut at the wall instead (before the leg guard), the path stopped
+    dead: up to 5.5 times the acceleration limits on these drives."""
+    cfg = _small_platform(tmp_path)
+    algo = hil.cueing.create(name, {}, cfg, DT)
+    poses = []
+    for k in range(int(20.0 / DT)):
+        s, c = np.sin(2 * np.pi * freq_hz * k * DT), np.cos(2 * np.pi * freq_hz * k * DT)
+        poses.append(algo.step(_motion([2.0 * c, 7.0 * s, -G + 2.0 * c], [0.1 * s, 0.05 * c, 0.5 * s])).pose)
+    poses = np.array(poses)
+    legs = inverse_kinematics(cfg, poses)
+    room = np.minimum(legs - cfg.len_min_m, cfg.len_max_m - legs)
+    assert room.min() < 0.02, "the drive never came near a stroke end: the test is vacuous"
+    assert room.min() >= WashoutCueing.NODE_MARGIN_M - 1e-9
+    acc = np.diff(poses, 2, axis=0) / DT ** 2
+    over = np.maximum(acc / cfg.acc_max, acc / cfg.acc_min).max()
+    assert over <= 1.0, f"a DOF acceleration at {over:.2f} of its limit"
+    assert np.max(np.abs(np.diff(legs, axis=0))) / DT <= WashoutCueing.LEG_RATE_MARGIN * cfg.vel_max_mps * (1 + 1e-9)

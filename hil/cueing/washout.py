@@ -49,6 +49,7 @@ from scipy.signal import cont2discrete
 
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
+from hil.cueing.leg_guard import LegGuard
 from hil.errors import CueingError
 from hil.platform.kinematics import inverse_kinematics, load_platform
 from hil.platform.limits import limit_step
@@ -233,6 +234,8 @@ class WashoutCueing:
         self._w_lim = np.asarray(p.omega_limit_radps, float)
         self._w_lo = -self._w_lim
         self._ik = inverse_kinematics if hasattr(platform, "len_min_m") else None
+        self._guard = (LegGuard(platform, self._dof_limits, self.dt_s, self.LEG_RATE_MARGIN, self.NODE_MARGIN_M,
+                                self.BRAKE_SHARE) if self._ik is not None else None)
         self.reset()
         self._warm_up()
 
@@ -360,6 +363,10 @@ class WashoutCueing:
     #: its DOF velocity overshoots its limit as the clipped leg catches up (0.55 m/s against
     #: 0.5 m/s in sway on fast S-bends).
     LEG_RATE_MARGIN = 0.98
+    #: A leg heading for a stroke end is slowed so that this share of its best braking (every DOF
+    #: at its planned acceleration in the leg's favour) stops it in time: the rest is for the
+    #: DOFs the path still moves towards that end (:class:`hil.cueing.leg_guard.LegGuard`).
+    BRAKE_SHARE = 0.5
 
     def _clip(self, pose: list[float], rate: list[float]) -> tuple[list[float], list[float], list[float]]:
         """Bring the filter output (``pose``, ``rate``: 6 floats) into the envelope as a consistent
@@ -410,21 +417,12 @@ class WashoutCueing:
         return short
 
     def _within_leg_rate(self, out: list[float]) -> tuple[list[float], np.ndarray]:
-        """The limited pose ``out``, its step from the last one shortened (all DOFs alike, so the
-        path keeps its direction) until no leg moves faster than :attr:`LEG_RATE_MARGIN` of the
-        leg velocity limit over the period, and its legs (6,), m (:meth:`_shortened`)."""
-        cap = self.LEG_RATE_MARGIN * self.platform.vel_max_mps * self.dt_s
-        last, legs_last = self._lim_p, self._lim_legs
-        legs = self._ik(self.platform, out)
-        for _ in range(3):             # the legs are nearly linear over one step: 1-2 passes
-            step = float(np.max(np.abs(legs - legs_last)))
-            if step <= cap:
-                break
-            s = cap / step * (1.0 - 1e-9)
-            short = [a + s * (b - a) for a, b in zip(last, out)]
-            out = self._shortened(out, short)
-            legs = self._ik(self.platform, out)
-        return out, legs
+        """The limited pose ``out`` made safe for the legs (:class:`hil.cueing.leg_guard.LegGuard`:
+        no leg faster than :attr:`LEG_RATE_MARGIN` of its limit, none towards a stroke end less
+        :attr:`NODE_MARGIN_M` faster than it can stop from), and its legs (6,), m
+        (:meth:`_shortened`)."""
+        pose, legs = self._guard.step(self._lim_p, self._lim_v, self._lim_legs, out)
+        return (out if pose is out else self._shortened(out, pose)), legs
 
     def _pose_ok(self, pose, margin_m: float = 0.0) -> bool:
         """Every leg of one pose inside the stroke less ``margin_m`` at each end (the one-pose

@@ -1,0 +1,133 @@
+"""The washout family's leg guard: the step of a DOF-limited path made safe for the legs.
+
+The washout's output limiter (:func:`hil.platform.limits.limit_step`) limits every DOF on its own:
+position, velocity and acceleration, with braking distance to the DOF's limits. It knows nothing
+of the legs, and two things go wrong there:
+
+* DOF rates each inside their limits add up to more than one leg can do (1.15 m/s in one leg at
+  neutral on the shipped platform, against 0.6 m/s). The node clips that leg while the others go
+  on; the platform leaves the commanded path and its DOF velocity overshoots.
+* a path can reach a stroke end faster than it can stop. Cut there in one period it stops dead:
+  a DOF acceleration of several times its limit (2.1 times in sway on fast S-bends on a platform
+  of 0.3 m stroke).
+
+:meth:`LegGuard.step` leaves a step alone that moves no leg faster than ``rate_margin`` of the leg
+velocity limit over the period and none towards a stroke end (less ``wall_margin_m``) faster than
+it can stop from (:func:`hil.platform.limits.safe_speed`, at ``brake_share`` of the leg's best
+braking ``Σ_i |J_ji| a_i``, at most its own acceleration limit: the rest is for the DOFs the path
+still moves towards that end). Otherwise it solves, with PIQP's dense interface, the step nearest
+the limiter's (each DOF weighted by its acceleration limit) inside the same DOF box the limiter
+keeps (planned accelerations from the last step's rates, planned velocities, braking to the DOF
+limits) and the legs' constraints linearised at the last pose (one period's step: the error is
+of the order of micrometres). Every DOF then stays inside its planned acceleration while the legs
+brake in time. Where no such step exists (the path already too fast for its stroke), the step
+that brakes every DOF as hard as it may is taken, and the stroke check of the caller is what is
+left (:meth:`hil.cueing.washout.WashoutCueing._clip`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+import piqp
+
+from hil.platform.kinematics import inverse_kinematics, leg_jacobian
+from hil.platform.limits import safe_speed
+
+
+class LegGuard:
+    """The leg constraints of one platform on the steps of a DOF-limited path.
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        Geometry, stroke and leg limits.
+    dof_limits : sequence of 6 (lo, hi, vel, acc)
+        The planned DOF limits the path keeps (m, rad, per second and per second squared).
+    dt_s : float
+        The path's period, s.
+    rate_margin : float
+        Share of the leg velocity limit a leg may move at over a period.
+    wall_margin_m : float
+        Distance from each stroke end the legs stay at, m.
+    brake_share : float
+        Share of a leg's best braking it must be able to stop with.
+    """
+
+    #: DOFs the guard may only slow down (roll, pitch: the tilt coordination's rate limit).
+    SLOW_ONLY = [3, 4]
+    #: Room left for the linearisation error of the legs over one step, m.
+    LINEAR_SLACK_M = 1e-4
+
+    def __init__(self, platform: Any, dof_limits: Sequence[tuple[float, float, float, float]], dt_s: float,
+                 rate_margin: float, wall_margin_m: float, brake_share: float):
+        self.platform = platform
+        self.dt_s = float(dt_s)
+        self.dof_limits = [tuple(float(v) for v in lim) for lim in dof_limits]
+        self.cap_m = rate_margin * platform.vel_max_mps * self.dt_s
+        # the linearised legs may end a few micrometres past the planned wall: plan it this much
+        # further in, so that the exact legs keep ``wall_margin_m``
+        self.lo_wall_m = platform.len_min_m + wall_margin_m + self.LINEAR_SLACK_M
+        self.hi_wall_m = platform.len_max_m - wall_margin_m - self.LINEAR_SLACK_M
+        self.brake_share = float(brake_share)
+        self._acc = np.array([lim[3] for lim in self.dof_limits])
+        self._brake_acc = self._acc.copy()        # what each DOF can brake a leg with
+        self._brake_acc[self.SLOW_ONLY] = 0.0
+        w = 1.0 / (self._acc * self.dt_s * self.dt_s) ** 2     # a DOF's step in units of its acc limit
+        self._p2 = 2.0 * np.diag(w)
+        self._w = w
+        self.solves = 0                    # how often the QP was needed (diagnostics)
+
+    def step(self, last: list[float], rate_last: list[float], legs_last: np.ndarray,
+             out: list[float]) -> tuple[list[float], np.ndarray]:
+        """The step from ``last`` (pose, its rate ``rate_last`` and legs ``legs_last``) towards
+        ``out`` (the limiter's pose) that keeps the legs' constraints: the pose and its legs."""
+        jac = leg_jacobian(self.platform, np.asarray(last, float))
+        up, down = self._leg_bounds(jac, legs_last)
+        legs = inverse_kinematics(self.platform, out)
+        dl = legs - legs_last
+        if np.all(dl <= up) and np.all(-dl <= down):
+            return out, legs
+        dt, tiny = self.dt_s, 1e-12
+        lo, hi = np.empty(6), np.empty(6)
+        for i, (p, v, (p_lo, p_hi, v_max, a)) in enumerate(zip(last, rate_last, self.dof_limits)):
+            lo[i] = max(v * dt - a * dt * dt, -v_max * dt, -safe_speed(p - p_lo, a, dt) * dt)
+            hi[i] = min(v * dt + a * dt * dt, v_max * dt, safe_speed(p_hi - p, a, dt) * dt)
+        d = np.array(out) - np.array(last)
+        # roll and pitch may be slowed, never sped up or reversed against the limiter's step: the
+        # tilt's rate stays below the perception threshold the limiter planned it at
+        t = self.SLOW_ONLY
+        lo[t], hi[t] = np.maximum(lo[t], np.minimum(d[t], 0.0)), np.minimum(hi[t], np.maximum(d[t], 0.0))
+        lo, hi = np.minimum(lo, d), np.maximum(hi, d)       # the limiter's own step is in its box
+        solver = piqp.DenseSolver()
+        solver.settings.verbose = False
+        solver.setup(self._p2, -2.0 * self._w * d, None, None, jac, -down, up, lo - tiny, hi + tiny)
+        self.solves += 1
+        if solver.solve() == piqp.PIQP_SOLVED:
+            x = np.clip(np.asarray(solver.result.x), lo, hi)
+        else:                              # brake every DOF as hard as it may, towards rest
+            x = np.array([v * dt - math.copysign(min(abs(v) * dt, a * dt * dt), v)
+                          for v, (_, _, _, a) in zip(rate_last, self.dof_limits)])
+            x = np.clip(x, lo, hi)
+        pose = (np.array(last) + x).tolist()
+        legs = inverse_kinematics(self.platform, pose)
+        for _ in range(2):            # the linearised rate a hair over the cap: shorten by that hair
+            fastest = float(np.max(np.abs(legs - legs_last)))
+            if fastest <= self.cap_m:
+                break
+            x = x * (self.cap_m / fastest * (1.0 - 1e-9))
+            pose = (np.array(last) + x).tolist()
+            legs = inverse_kinematics(self.platform, pose)
+        return pose, legs
+
+    def _leg_bounds(self, jac: np.ndarray, legs_last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """How far each leg may move out (``up``) and in (``down``) this period, m (≥ 0)."""
+        dt = self.dt_s
+        a_b = np.minimum(self.brake_share * (np.abs(jac) @ self._brake_acc), self.platform.acc_max_mps2)
+        up = np.array([min(self.cap_m, safe_speed(self.hi_wall_m - float(l), float(a), dt) * dt)
+                       for l, a in zip(legs_last, a_b)])
+        down = np.array([min(self.cap_m, safe_speed(float(l) - self.lo_wall_m, float(a), dt) * dt)
+                         for l, a in zip(legs_last, a_b)])
+        return up, down
