@@ -342,7 +342,9 @@ class WashoutCueing:
     #: ... velocities to this fraction: with a linearly interpolated setpoint stream the legs'
     #: velocity stepped every 10 ms and the node's limiter caught each step up a little faster
     #: than the trajectory moved (4 % over a commanded rate on the FMU; the MPC's
-    #: ``vel_margin``, kept as it is until re-measured on the B-spline stream) ...
+    #: ``vel_margin``). Re-measured on the B-spline stream (2026-12-22): planned at 100 %, the
+    #: stress suite's S-bends and slalom give the washouts 1-3 samples each over a velocity or
+    #: acceleration limit: the servo still overshoots a path at its limit ...
     VEL_MARGIN = 0.95
     #: ... and accelerations to this fraction: the leg servos lag a change of the commanded
     #: acceleration and briefly overshoot it (the MPC's ``accel_margin``, 5 % seen on the FMU).
