@@ -34,7 +34,7 @@ import numpy as np
 import piqp
 
 from hil.platform.kinematics import inverse_kinematics, leg_jacobian
-from hil.platform.limits import safe_speed
+from hil.platform.limits import free_distance_m, safe_speed
 
 
 class LegGuard:
@@ -75,6 +75,10 @@ class LegGuard:
         self._acc = np.array([lim[3] for lim in self.dof_limits])
         self._brake_acc = self._acc.copy()        # what each DOF can brake a leg with
         self._brake_acc[self.SLOW_ONLY] = 0.0
+        # a leg's braking is at least brake_share times the weakest translation's (its unit vector's
+        # components add up to at least 1): beyond this distance from a wall the cap binds first
+        a_lo = min(self.brake_share * float(np.min(self._acc[:3])), platform.acc_max_mps2)
+        self._free_m = free_distance_m(self.cap_m / self.dt_s, a_lo, self.dt_s)
         w = 1.0 / (self._acc * self.dt_s * self.dt_s) ** 2     # a DOF's step in units of its acc limit
         self._p2 = 2.0 * np.diag(w)
         self._w = w
@@ -84,10 +88,13 @@ class LegGuard:
              out: list[float]) -> tuple[list[float], np.ndarray]:
         """The step from ``last`` (pose, its rate ``rate_last`` and legs ``legs_last``) towards
         ``out`` (the limiter's pose) that keeps the legs' constraints: the pose and its legs."""
-        jac = leg_jacobian(self.platform, np.asarray(last, float))
-        up, down = self._leg_bounds(jac, legs_last)
         legs = inverse_kinematics(self.platform, out)
         dl = legs - legs_last
+        if (np.max(np.abs(dl)) <= self.cap_m and np.min(legs_last) >= self.lo_wall_m + self._free_m
+                and np.max(legs_last) <= self.hi_wall_m - self._free_m):
+            return out, legs              # no leg near enough a stroke end for its braking to bind
+        jac = leg_jacobian(self.platform, np.asarray(last, float))
+        up, down = self._leg_bounds(jac, legs_last)
         if np.all(dl <= up) and np.all(-dl <= down):
             return out, legs
         dt, tiny = self.dt_s, 1e-12

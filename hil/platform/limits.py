@@ -137,7 +137,7 @@ def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float,
 
 
 @njit(cache=True, nogil=True)
-def _free_m(vel_max: float, acc_max: float, dt: float) -> float:
+def free_distance_m(vel_max: float, acc_max: float, dt: float) -> float:
     """Distance beyond which ``safe_speed(d) >= vel_max`` (the wall test can be skipped), m."""
     return vel_max * (vel_max + acc_max * dt) / (2.0 * acc_max) + vel_max * dt
 
@@ -185,7 +185,7 @@ def limit_step(p: float, v: float, target: float, target_vel: float, target_vel_
     ``ramp_vel`` and by ``ramp_acc·dt`` per tick as it grows (``shrink_acc·dt`` as it shrinks).
     """
     return _step(p, v, target, target_vel, target_vel_prev, lo, hi, vel_max, acc_max, acc_max * dt,
-                 _free_m(vel_max, acc_max, dt), ramp_vel, ramp_acc, shrink_acc, dt)
+                 free_distance_m(vel_max, acc_max, dt), ramp_vel, ramp_acc, shrink_acc, dt)
 
 
 @njit(cache=True, nogil=True)
@@ -207,7 +207,7 @@ def limit_legs_into(p, v, target, target_vel, target_vel_prev, lo: float, hi: fl
         As in :func:`limit_step`, for every axis.
     """
     adt = acc_max * dt
-    free = _free_m(vel_max, acc_max, dt)
+    free = free_distance_m(vel_max, acc_max, dt)
     for i in range(p.shape[0]):
         pn = _step(p[i], v[i], target[i], target_vel[i], target_vel_prev[i], lo, hi, vel_max, acc_max, adt,
                    free, ramp_vel, ramp_acc[i], shrink_acc, dt)
