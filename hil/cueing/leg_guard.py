@@ -32,6 +32,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import piqp
+from numba import njit
 
 from hil.platform.kinematics import inverse_kinematics, leg_jacobian
 from hil.platform.limits import free_distance_m, safe_speed
@@ -76,13 +77,24 @@ class LegGuard:
         self._brake_acc = self._acc.copy()        # what each DOF can brake a leg with
         self._brake_acc[self.SLOW_ONLY] = 0.0
         # a leg's braking is at least brake_share times the weakest translation's (its unit vector's
-        # components add up to at least 1): beyond this distance from a wall the cap binds first
-        a_lo = min(self.brake_share * float(np.min(self._acc[:3])), platform.acc_max_mps2)
-        self._free_m = free_distance_m(self.cap_m / self.dt_s, a_lo, self.dt_s)
+        # components add up to at least 1)
+        self._a_lo = min(self.brake_share * float(np.min(self._acc[:3])), platform.acc_max_mps2)
         w = 1.0 / (self._acc * self.dt_s * self.dt_s) ** 2     # a DOF's step in units of its acc limit
         self._p2 = 2.0 * np.diag(w)
         self._w = w
         self.solves = 0                    # how often the QP was needed (diagnostics)
+
+    def warm_up(self) -> None:
+        """Pay the first-call costs now rather than in a run: the compiled checks (loaded from
+        their on-disk cache or compiled) and PIQP's dense solver on a QP of this shape."""
+        legs = inverse_kinematics(self.platform, np.zeros(6))
+        _stops_anyway(legs, legs, self.cap_m, self.lo_wall_m, self.hi_wall_m, self._a_lo, self.dt_s)
+        jac = leg_jacobian(self.platform, np.zeros(6))
+        self._leg_bounds(jac, legs)
+        solver = piqp.DenseSolver()
+        solver.settings.verbose = False
+        solver.setup(self._p2, np.zeros(6), None, None, jac, -np.ones(6), np.ones(6), -np.ones(6), np.ones(6))
+        solver.solve()
 
     def step(self, last: list[float], rate_last: list[float], legs_last: np.ndarray,
              out: list[float]) -> tuple[list[float], np.ndarray]:
@@ -90,9 +102,8 @@ class LegGuard:
         ``out`` (the limiter's pose) that keeps the legs' constraints: the pose and its legs."""
         legs = inverse_kinematics(self.platform, out)
         dl = legs - legs_last
-        if (np.max(np.abs(dl)) <= self.cap_m and np.min(legs_last) >= self.lo_wall_m + self._free_m
-                and np.max(legs_last) <= self.hi_wall_m - self._free_m):
-            return out, legs              # no leg near enough a stroke end for its braking to bind
+        if _stops_anyway(legs, legs_last, self.cap_m, self.lo_wall_m, self.hi_wall_m, self._a_lo, self.dt_s):
+            return out, legs
         jac = leg_jacobian(self.platform, np.asarray(last, float))
         up, down = self._leg_bounds(jac, legs_last)
         if np.all(dl <= up) and np.all(-dl <= down):
@@ -131,10 +142,35 @@ class LegGuard:
 
     def _leg_bounds(self, jac: np.ndarray, legs_last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """How far each leg may move out (``up``) and in (``down``) this period, m (≥ 0)."""
-        dt = self.dt_s
-        a_b = np.minimum(self.brake_share * (np.abs(jac) @ self._brake_acc), self.platform.acc_max_mps2)
-        up = np.array([min(self.cap_m, safe_speed(self.hi_wall_m - float(l), float(a), dt) * dt)
-                       for l, a in zip(legs_last, a_b)])
-        down = np.array([min(self.cap_m, safe_speed(float(l) - self.lo_wall_m, float(a), dt) * dt)
-                         for l, a in zip(legs_last, a_b)])
+        up, down = np.empty(6), np.empty(6)
+        _leg_bounds_into(np.ascontiguousarray(jac), np.asarray(legs_last, float), self._brake_acc, self.brake_share,
+                         self.platform.acc_max_mps2, self.cap_m, self.lo_wall_m, self.hi_wall_m, self.dt_s, up, down)
         return up, down
+
+
+@njit(cache=True, nogil=True)
+def _stops_anyway(legs, legs_last, cap, lo_wall, hi_wall, a_lo, dt) -> bool:
+    """Whether every leg's step is within ``cap`` and stops before its wall even at ``a_lo``, the
+    least braking any leg has (then the Jacobian's bounds hold too: ``safe_speed`` grows with the
+    braking)."""
+    for j in range(6):
+        d = legs[j] - legs_last[j]
+        if abs(d) > cap:
+            return False
+        room = hi_wall - legs_last[j] if d > 0.0 else legs_last[j] - lo_wall
+        if room < free_distance_m(abs(d) / dt, a_lo, dt):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _leg_bounds_into(jac, legs_last, brake_acc, share, acc_leg, cap, lo_wall, hi_wall, dt, up, down) -> None:
+    """``up``/``down`` of :meth:`LegGuard._leg_bounds`: the cap, and the distance a leg at
+    ``share`` of its best braking ``Σ_i |J_ji| a_i`` (at most ``acc_leg``) still stops from."""
+    for j in range(6):
+        a_b = 0.0
+        for i in range(6):
+            a_b += abs(jac[j, i]) * brake_acc[i]
+        a_b = min(share * a_b, acc_leg)
+        up[j] = min(cap, safe_speed(hi_wall - legs_last[j], a_b, dt) * dt)
+        down[j] = min(cap, safe_speed(legs_last[j] - lo_wall, a_b, dt) * dt)

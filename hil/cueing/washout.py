@@ -241,10 +241,13 @@ class WashoutCueing:
 
     def _warm_up(self) -> None:
         """Pay the first-call costs now rather than in the first step of a run: the numba limiter
-        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s),
-        the compiled channels (:func:`_classical_filters`) and the inverse kinematics of one pose
-        and of many (used by :meth:`_scale_into_legs`)."""
+        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s)
+        and the path's rate and acceleration (:func:`_rate_and_acc`: 4-5 ms in the first step
+        when it was left out), the compiled channels (:func:`_classical_filters`), the inverse kinematics of one pose
+        and of many (used by :meth:`_scale_into_legs`) and the leg guard's
+        (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
         limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt_s)
+        _rate_and_acc(np.zeros(6), np.zeros(6), np.zeros(6), self._vel_lim, self._acc_lim, self.dt_s)
         p = self.params                        # the compiled channels, on copies of the states
         _classical_filters(self._f_rest, np.zeros(3), self._f_rest, self._f_scale, self._f_lo, self._f_lim,
                            self._w_scale, self._w_lo, self._w_lim, *self._trans, self._xt.copy(), *self._rot,
@@ -254,6 +257,7 @@ class WashoutCueing:
         if self._ik is not None:
             self._pose_ok([0.0] * 6)
             self._legs_ok(np.zeros((2, 6)))
+            self._guard.warm_up()
 
     def reset(self) -> None:
         self._xt = np.zeros(self._trans[0].shape[0])
