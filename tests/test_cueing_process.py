@@ -62,6 +62,7 @@ def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(
     assert np.ptp(data[:, names.index("leg1_len_m")]) > 1e-4       # the platform moved
 
 
+@pytest.mark.slow   # two bench runs
 def test_the_plan_delay_shifts_the_setpoint_stream_by_whole_periods(tmp_path):
     """Delay 1: the setpoint of tick k is the no-delay setpoint of tick k - 10 (same algorithm)."""
     _, s0 = run_bench(_cfg('cueing.algorithm="washout"', "run.record_period_s=0.001"), tmp_path / "d0")
@@ -394,6 +395,7 @@ def test_the_shared_block_is_unlinked_once_the_worker_has_it_and_on_every_failur
     assert len(made_blocks) == 2 and not any((SHM_DIR / name).exists() for name in made_blocks)
 
 
+@pytest.mark.slow   # a worker process
 def test_a_failed_step_in_the_worker_comes_back_as_the_inline_plan_with_its_message():
     from hil import cueing
     from hil.bench.cueing_process import InlineCueing
