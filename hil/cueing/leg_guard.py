@@ -14,12 +14,13 @@ of the legs, and two things go wrong there:
 :meth:`LegGuard.step` leaves a step alone that moves no leg faster than ``rate_margin`` of the leg
 velocity limit over the period and none towards a stroke end (less ``wall_margin_m``) faster than
 it can stop from (:func:`hil.platform.limits.safe_speed`, at ``brake_share`` of the leg's best
-braking ``Σ_i |J_ji| a_i``, at most its own acceleration limit: the rest is for the DOFs the path
-still moves towards that end). Otherwise it solves, with PIQP's dense interface, the step nearest
-the limiter's (each DOF weighted by its acceleration limit) inside the same DOF box the limiter
-keeps (planned accelerations from the last step's rates, planned velocities, braking to the DOF
-limits) and the legs' constraints linearised at the last pose (one period's step: the error is
-of the order of micrometres). Every DOF then stays inside its planned acceleration while the legs
+braking ``Σ_i |J_ji| a_i`` over x, y, z and yaw, at most its own acceleration limit: the rest is
+for the DOFs the path still moves towards that end). Otherwise it solves, with PIQP's dense
+interface, the step nearest the limiter's (each DOF's difference in units of its planned
+acceleration over the period) inside the same DOF box the limiter keeps (planned accelerations
+from the last step's rates, planned velocities, braking to the DOF limits), with roll and pitch
+only slowed (:attr:`LegGuard.SLOW_ONLY`), and the legs' constraints linearised at the last pose
+(one period's step: the error is of the order of micrometres, :attr:`LegGuard.LINEAR_SLACK_M`). Every DOF then stays inside its planned acceleration while the legs
 brake in time. Where no such step exists (the path already too fast for its stroke), the step
 that brakes every DOF as hard as it may is taken, and the stroke check of the caller is what is
 left (:meth:`hil.cueing.washout.WashoutCueing._clip`).

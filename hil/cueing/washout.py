@@ -243,9 +243,10 @@ class WashoutCueing:
         """Pay the first-call costs now rather than in the first step of a run: the numba limiter
         (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s)
         and the path's rate and acceleration (:func:`_rate_and_acc`: 4-5 ms in the first step
-        when it was left out), the compiled channels (:func:`_classical_filters`), the inverse kinematics of one pose
-        and of many (used by :meth:`_scale_into_legs`) and the leg guard's
-        (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
+        when it was left out), the compiled channels (:func:`_classical_filters`; the tilt alone,
+        :func:`_tilt_update`, for the other washouts: 11 ms in the adaptive one's first step),
+        the inverse kinematics of one pose and of many (used by :meth:`_scale_into_legs`) and the
+        leg guard's (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
         limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt_s)
         _rate_and_acc(np.zeros(6), np.zeros(6), np.zeros(6), self._vel_lim, self._acc_lim, self.dt_s)
         p = self.params                        # the compiled channels, on copies of the states
@@ -254,6 +255,8 @@ class WashoutCueing:
                            self._xr.copy(), *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2,
                            p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
                            0.0, 0.0, 0.0, 0.0)
+        _tilt_update(0.0, 0.0, *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2, p.tilt_angle_limit_rad,
+                     self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps, 0.0, 0.0, 0.0, 0.0)
         if self._ik is not None:
             self._pose_ok([0.0] * 6)
             self._legs_ok(np.zeros((2, 6)))
