@@ -196,31 +196,40 @@ def test_legs_keep_their_rate_limit_where_the_dof_rates_add_up(name):
     assert fastest > 0.99 * cap                                     # the limit was reached
 
 
-def _small_platform(tmp_path):
-    """The shipped platform with a shorter stroke (1.05-1.35 m, 0.3 m) and slower legs (0.4 m/s,
-    8 m/s²): one the shipped tuning was never made for."""
+#: Platforms the shipped tuning was never made for: the shipped one with a shorter stroke
+#: (1.05-1.35 m, 0.3 m) and slower legs (0.4 m/s, 8 m/s²), and one with a narrower top (platform
+#: joints on a 0.45 m circle) and a stroke of 1.0-1.3 m.
+PLATFORM_VARIANTS = {
+    "short_stroke": (("len_min_m = 0.99", "len_min_m = 1.05"), ("len_max_m = 1.41", "len_max_m = 1.35"),
+                     ("vel_max_mps = 0.6", "vel_max_mps = 0.4"), ("acc_max_mps2 = 12.0", "acc_max_mps2 = 8.0")),
+    "narrow": (("platform_radius_m = 0.6", "platform_radius_m = 0.45"), ("len_min_m = 0.99", "len_min_m = 1.0"),
+               ("len_max_m = 1.41", "len_max_m = 1.3")),
+}
+
+
+def _platform_variant(tmp_path, variant):
     from hil.platform.kinematics import DEFAULT_PLATFORM
     text = DEFAULT_PLATFORM.read_text()
-    for old, new in (("len_min_m = 0.99", "len_min_m = 1.05"), ("len_max_m = 1.41", "len_max_m = 1.35"),
-                     ("vel_max_mps = 0.6", "vel_max_mps = 0.4"), ("acc_max_mps2 = 12.0", "acc_max_mps2 = 8.0")):
+    for old, new in PLATFORM_VARIANTS[variant]:
         assert old in text
         text = text.replace(old, new)
-    path = tmp_path / "small.toml"
+    path = tmp_path / f"{variant}.toml"
     path.write_text(text)
     return load_platform(path)
 
 
-@pytest.mark.parametrize("name, freq_hz", [
-    pytest.param(name, f, marks=() if (name, f) == ("washout", 0.4) else pytest.mark.slow)
-    for name in ("washout", "optimal_washout", "adaptive_washout") for f in (0.3, 0.4, 0.5)])
-def test_the_path_brakes_for_the_stroke_ends_inside_its_acceleration_limits(tmp_path, name, freq_hz):
-    """Slow S-bends far beyond a short-stroke platform (7 m/s² of lateral force, 0.5 rad/s of yaw
-    rate, with surge, heave, roll and pitch): the limited path reaches the stroke ends again and
-    again. It must brake for them in time: every DOF's acceleration (second difference of the
-    setpoints) inside its envelope, the legs inside the stroke less the node's margin and no leg
-    faster than its rate margin. Cut at the wall instead (before the leg guard), the path stopped
-    dead: up to 5.5 times the acceleration limits on these drives."""
-    cfg = _small_platform(tmp_path)
+@pytest.mark.parametrize("variant, name, freq_hz", [
+    pytest.param(v, name, f, marks=() if (v, name, f) == ("short_stroke", "washout", 0.4) else pytest.mark.slow)
+    for v in PLATFORM_VARIANTS for name in ("washout", "optimal_washout", "adaptive_washout")
+    for f in ((0.3, 0.4, 0.5) if v == "short_stroke" else (0.3, 0.5))])
+def test_the_path_brakes_for_the_stroke_ends_inside_its_acceleration_limits(tmp_path, variant, name, freq_hz):
+    """Slow S-bends far beyond the platform (7 m/s² of lateral force, 0.5 rad/s of yaw rate, with
+    surge, heave, roll and pitch): the limited path reaches the stroke ends again and again. It
+    must brake for them in time: every DOF's acceleration (second difference of the setpoints)
+    inside its envelope, the legs inside the stroke less the node's margin and no leg faster than
+    its rate margin. Cut at the wall instead (before the leg guard), the path stopped dead: up to
+    7.5 times the acceleration limits on these drives."""
+    cfg = _platform_variant(tmp_path, variant)
     algo = hil.cueing.create(name, {}, cfg, DT)
     poses = []
     for k in range(int(20.0 / DT)):

@@ -20,7 +20,8 @@ interface, the step nearest the limiter's (each DOF's difference in units of its
 acceleration over the period) inside the same DOF box the limiter keeps (planned accelerations
 from the last step's rates, planned velocities, braking to the DOF limits), with roll and pitch
 only slowed (:attr:`LegGuard.SLOW_ONLY`), and the legs' constraints linearised at the last pose
-(one period's step: the error is of the order of micrometres, :attr:`LegGuard.LINEAR_SLACK_M`). Every DOF then stays inside its planned acceleration while the legs
+with their second-order part at the limiter's step (then at each solution, up to three
+passes; what is left, :attr:`LegGuard.LINEAR_SLACK_M`). Every DOF then stays inside its planned acceleration while the legs
 brake in time. Where no such step exists (the path already too fast for its stroke), the step
 that brakes every DOF as hard as it may is taken, and the stroke check of the caller is what is
 left (:meth:`hil.cueing.washout.WashoutCueing._clip`).
@@ -120,13 +121,22 @@ class LegGuard:
         t = self.SLOW_ONLY
         lo[t], hi[t] = np.maximum(lo[t], np.minimum(d[t], 0.0)), np.minimum(hi[t], np.maximum(d[t], 0.0))
         lo, hi = np.minimum(lo, d), np.maximum(hi, d)       # the limiter's own step is in its box
-        solver = piqp.DenseSolver()
-        solver.settings.verbose = False
-        solver.setup(self._p2, -2.0 * self._w * d, None, None, jac, -down, up, lo - tiny, hi + tiny)
-        self.solves += 1
-        if solver.solve() == piqp.PIQP_SOLVED:
+        e = dl - jac @ d                   # the legs' second-order part, at the limiter's step
+        x = None
+        for _ in range(3):                 # linearised again at each solution (a few µm per pass)
+            solver = piqp.DenseSolver()
+            solver.settings.verbose = False
+            solver.setup(self._p2, -2.0 * self._w * d, None, None, jac, -down - e, up - e, lo - tiny, hi + tiny)
+            self.solves += 1
+            if solver.solve() != piqp.PIQP_SOLVED:
+                x = None
+                break
             x = np.clip(np.asarray(solver.result.x), lo, hi)
-        else:                              # brake every DOF as hard as it may, towards rest
+            dlx = inverse_kinematics(self.platform, (np.array(last) + x).tolist()) - legs_last
+            if np.all(dlx <= up + 1e-9) and np.all(-dlx <= down + 1e-9):
+                break
+            e = dlx - jac @ x
+        if x is None:                      # brake every DOF as hard as it may, towards rest
             x = np.array([v * dt - math.copysign(min(abs(v) * dt, a * dt * dt), v)
                           for v, (_, _, _, a) in zip(rate_last, self.dof_limits)])
             x = np.clip(x, lo, hi)
