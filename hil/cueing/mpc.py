@@ -236,6 +236,9 @@ class MpcCueing:
             c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
+            # the first solve's one-off costs (~3 ms a group) here rather than in a run's first
+            # period; PIQP has no warm start, so the run's solves do not depend on this one
+            solver.solve()
             hot = None
             if params.hot_start:
                 try:
