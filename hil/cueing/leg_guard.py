@@ -37,7 +37,7 @@ import piqp
 from numba import njit
 
 from hil.platform.kinematics import inverse_kinematics, leg_jacobian
-from hil.platform.limits import free_distance_m, safe_speed
+from hil.platform.limits import free_distance_m, hard_box, safe_speed
 
 
 class LegGuard:
@@ -76,6 +76,7 @@ class LegGuard:
         self.hi_wall_m = platform.len_max_m - wall_margin_m - self.LINEAR_SLACK_M
         self.brake_share = float(brake_share)
         self._acc = np.array([lim[3] for lim in self.dof_limits])
+        self._free = [free_distance_m(lim[2], lim[3], self.dt_s) for lim in self.dof_limits]
         self._brake_acc = self._acc.copy()        # what each DOF can brake a leg with
         self._brake_acc[self.SLOW_ONLY] = 0.0
         # a leg's braking is at least brake_share times the weakest translation's (its unit vector's
@@ -111,10 +112,10 @@ class LegGuard:
         if np.all(dl <= up) and np.all(-dl <= down):
             return out, legs
         dt, tiny = self.dt_s, 1e-12
-        lo, hi = np.empty(6), np.empty(6)
-        for i, (p, v, (p_lo, p_hi, v_max, a)) in enumerate(zip(last, rate_last, self.dof_limits)):
-            lo[i] = max(v * dt - a * dt * dt, -v_max * dt, -safe_speed(p - p_lo, a, dt) * dt)
-            hi[i] = min(v * dt + a * dt * dt, v_max * dt, safe_speed(p_hi - p, a, dt) * dt)
+        lo, hi = np.empty(6), np.empty(6)           # the limiter's own box, as steps
+        for i, (p, v, (p_lo, p_hi, v_max, a), free) in enumerate(zip(last, rate_last, self.dof_limits, self._free)):
+            v_lo, v_hi = hard_box(p, v, p_lo, p_hi, v_max, a, a * dt, free, dt)
+            lo[i], hi[i] = v_lo * dt, v_hi * dt
         d = np.array(out) - np.array(last)
         # roll and pitch may be slowed, never sped up or reversed against the limiter's step: the
         # tilt's rate stays below the perception threshold the limiter planned it at

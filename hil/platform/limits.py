@@ -76,27 +76,38 @@ def safe_speed(dist_m: float, acc_mps2: float, dt_s: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
-          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
-    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
-    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`)."""
+def hard_box(p: float, v: float, lo: float, hi: float, vel_max: float, acc_max: float, adt: float, free: float,
+             dt: float) -> tuple[float, float]:
+    """The velocities an axis at ``p`` moving at ``v`` may take this tick, m/s: ``[v − a·dt, v +
+    a·dt] ∩ [−v_max, v_max] ∩ [−s(p − lo), s(hi − p)]`` with ``s`` = :func:`safe_speed` (tested
+    only nearer a limit than ``free`` = :func:`free_distance_m`); ``adt`` = ``acc_max·dt``. The
+    box of :func:`limit_step`, whatever its target; the washout's leg guard keeps its DOFs in it."""
     eps = FREE_EPS_M
-    s_lo = vi - adt
+    s_lo = v - adt
     if s_lo < -vel_max:
         s_lo = -vel_max
-    d = pi - lo - eps
+    d = p - lo - eps
     if d < free:
         b = -safe_speed(d, acc_max, dt)
         if b > s_lo:
             s_lo = b
-    s_hi = vi + adt
+    s_hi = v + adt
     if s_hi > vel_max:
         s_hi = vel_max
-    d = hi - pi - eps
+    d = hi - p - eps
     if d < free:
         b = safe_speed(d, acc_max, dt)
         if b < s_hi:
             s_hi = b
+    return s_lo, s_hi
+
+
+@njit(cache=True, nogil=True)
+def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
+          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
+    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`)."""
+    s_lo, s_hi = hard_box(pi, vi, lo, hi, vel_max, acc_max, adt, free, dt)
     sdt = shrink * dt if shrink > ra else ra * dt
     if not -vel_max <= tv <= vel_max:
         tv = math.copysign(vel_max, tv)
