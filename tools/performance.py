@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""The performance tables: measure the MPC's QP, the bench's speed and real time, rewrite the docs.
+
+    python tools/performance.py --update docs/performance.md --update README.md
+                                [--only mpc-qp,bench,realtime,soak] [--realtime-s 60] [--soak-minutes 10]
+
+Each measurement is one existing benchmark, run here in one window of the machine, and becomes one
+generated section (``tools/doc_tables.py``) in every ``--update`` file that holds it:
+
+``perf-mpc-qp``    ``tools/bench_mpc.py``: QP solve p50/p99/max, the hot start's share, PIQP alone,
+                   OSQP against PIQP on the identical QPs
+``perf-bench``     ``tools/bench_run.py``: as fast as possible, × real time and µs per 1 ms tick by
+                   block, for the washout, the MPC in-process and the MPC in its worker process
+``perf-realtime``  ``hil run --realtime`` on the country road, and the **machine's floor** in the
+                   same window: ``tools/bare_loop.c`` (the bench's clock with an empty tick, pinned
+                   and at SCHED_FIFO as the loop is) for as long right before and right after
+``perf-soak``      ``tools/soak_realtime.py --mode both`` (only with ``--soak-minutes``), with the
+                   bare loop's floor for as long before it
+
+Ratios and the floor are what to read: this machine's speed moves by tens of percent between
+runs, so every table says where and when it was measured, and a deadline miss is the loop's only
+where the bare loop had none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from doc_tables import provenance, table, update_files  # noqa: E402
+
+#: The generated sections this command writes (tools/doc_tables.py).
+SECTIONS = ("perf-mpc-qp", "perf-bench", "perf-realtime", "perf-soak")
+
+PARTS = ("mpc-qp", "bench", "realtime", "soak")
+
+
+def _run_json(cmd: list[str], out: Path) -> dict:
+    print("$", " ".join(cmd), flush=True)
+    subprocess.run(cmd, cwd=ROOT, check=True)
+    return json.loads(out.read_text())
+
+
+def bare_loop(seconds: float, cpu: int | None, prio: int, build: Path) -> dict:
+    """Build ``tools/bare_loop.c`` (once) and run it for ``seconds``; its JSON line."""
+    exe = build / "bare_loop"
+    src = ROOT / "tools" / "bare_loop.c"
+    if not exe.exists() or exe.stat().st_mtime < src.stat().st_mtime:
+        build.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(src)], check=True)
+    args = [str(exe), repr(seconds), str(-1 if cpu is None else cpu), str(prio)]
+    print("$", " ".join(args), flush=True)
+    return json.loads(subprocess.run(args, check=True, capture_output=True, text=True).stdout)
+
+
+def mpc_qp(tmp: Path) -> str:
+    cmd = [sys.executable, "tools/bench_mpc.py", "--steps", "3000", "--osqp-samples", "20",
+           "--json", str(tmp / "mpc.json")]
+    r = _run_json(cmd, tmp / "mpc.json")
+    s, p = r["solve_ms"], r["piqp_only_solve_ms"]
+    qp = r["qp_solves"]
+    rows = [("QP solve per step, all groups, p50 / p99 / max (ms)", f"{s['p50']:.2f} / {s['p99']:.2f} / {s['max']:.2f}"),
+            ("whole MPC step p50 / p99 (ms)", f"{r['step_ms']['p50']:.2f} / {r['step_ms']['p99']:.2f}"),
+            ("group QPs solved by the hot start / by PIQP", f"{qp.get('hot', 0)} / {qp.get('piqp', 0)} "
+                                                            f"({r['hot_start_hit_rate'] * 100:.2f} % hot)"),
+            ("PIQP alone (`hot_start = false`): QP p50 / p99 (ms)", f"{p['p50']:.2f} / {p['p99']:.2f}"),
+            ("OSQP time / PIQP time on the identical QPs", f"{r['osqp_time_ratio']:.1f}×"),
+            ("largest relative objective difference, OSQP against PIQP", f"{r['objective_rel_diff']:.1e}"),
+            ("horizon, stages, variables", f"{r['horizon_s']:.2f} s, {r['stages']}, {r['variables']}")]
+    return "\n\n".join([table(("MPC on the mixed drive (3000 steps of 10 ms)", "value"), rows),
+                        provenance("python tools/bench_mpc.py --steps 3000 --osqp-samples 20")])
+
+
+def bench(tmp: Path) -> str:
+    algos = "washout,mpc,mpc@worker"
+    cmd = [sys.executable, "tools/bench_run.py", "--repeat", "3", "--algorithms", algos,
+           "--json", str(tmp / "bench.json")]
+    r = _run_json(cmd, tmp / "bench.json")
+    names = list(r)
+    keys = list(next(iter(r.values()))["breakdown"])
+    rows = [("× real time (median of 3, in turns)", *(f"{r[a]['realtime_factor']:.1f}×" for a in names)),
+            ("µs per 1 ms tick", *(f"{r[a]['us_per_tick']:.0f}" for a in names))]
+    rows += [(f"&nbsp;&nbsp;{k}", *(f"{r[a]['breakdown'][k]:.1f}" for a in names)) for k in keys]
+    rows.append(("cueing step p99 (ms)", *(f"{r[a]['solve_ms']['p99']:.2f}" for a in names)))
+    rows.append(("runs, × real time", *(", ".join(f"{x:.1f}" for x in r[a]["runs"]) for a in names)))
+    ratio = r["mpc@worker"]["realtime_factor"] / r["washout"]["realtime_factor"] if "mpc@worker" in r else None
+    extra = (f"The MPC in its worker runs at {ratio:.2f}× the washout bench's speed." if ratio else "")
+    return "\n\n".join([table(("double lane change, as fast as possible", *names), rows),
+                        provenance(f"python tools/bench_run.py --repeat 3 --algorithms {algos}", extra)])
+
+
+def _rt_cells(rt: dict) -> tuple:
+    causes = rt.get("overrun_causes") or {}
+    return (rt["deadline_misses"], " / ".join(str(causes.get(c, 0)) for c in ("os_wakeup", "loop_work", "catch_up")),
+            f"{rt['jitter_p50_us']:.1f} / {rt['jitter_p99_us']:.1f} / {rt['jitter_p999_us']:.0f} / "
+            f"{rt['jitter_max_us']:.0f}")
+
+
+def _floor_cells(f: dict) -> tuple:
+    j = f["jitter_us"]
+    return (f["deadline_misses"], f"{f['os_wakeup']} / – / {f['catch_up']}",
+            f"{j['p50']:.1f} / {j['p99']:.1f} / {j['p999']:.0f} / {j['max']:.0f}")
+
+
+def realtime(tmp: Path, seconds: float, prio: int) -> str:
+    from hil.bench.bench import run_bench
+    from hil.config.bench import load_bench_config
+    build = ROOT / "build" / "tools"
+    cfg = load_bench_config(None, ['run.scenario="country_road"', f"run.duration_s={seconds!r}",
+                                   "run.realtime=true", "run.report=false"])
+    before = bare_loop(seconds, None, prio, build)
+    _, summary = run_bench(cfg, tmp / "realtime")
+    rt = summary["realtime"]
+    cpu = ((rt.get("process") or {}).get("applied") or {}).get("cpu")
+    after = bare_loop(seconds, cpu, prio, build)
+    node = summary.get("platform_node") or {}
+    head = ("", "deadline misses (start > 0.5 ms late)", "causes: OS wake-up / loop work / catch-up",
+            "tick lateness p50 / p99 / p99.9 / max, µs")
+    rows = [("bare loop, before (the machine's floor)", *_floor_cells(before)),
+            (f"bench, MPC, country road {seconds:.0f} s", *_rt_cells(rt)),
+            ("bare loop, after", *_floor_cells(after))]
+    extra = (f"Bench: status {summary['status']}, late plans {rt.get('late_plans')}, node "
+             f"{node.get('final_state')}, VM steal {rt.get('vm_steal_s')}, granted {rt.get('process')}.")
+    return "\n\n".join([table(head, rows),
+                        provenance(f"hil run --realtime --set run.scenario=country_road --set run.duration_s={seconds:.0f}"
+                                   f"` between two `tools/bare_loop.c` runs of {seconds:.0f} s, via "
+                                   f"`python tools/performance.py --only realtime", extra)])
+
+
+def soak(tmp: Path, minutes: float, prio: int) -> str:
+    floor = bare_loop(minutes * 60.0, None, prio, ROOT / "build" / "tools")
+    cmd = [sys.executable, "tools/soak_realtime.py", "--minutes", repr(minutes), "--mode", "both",
+           "--json", str(tmp / "soak.json")]
+    r = _run_json(cmd, tmp / "soak.json")
+    head = ("", "deadline misses", "causes: OS wake-up / loop work / catch-up",
+            "tick lateness p50 / p99 / p99.9 / max, µs", "late plans", "node at the end")
+    rows = [(f"bare loop, {minutes:g} min (the machine's floor)", *_floor_cells(floor), "–", "–")]
+    for key, label in (("in_process", "node in-process"), ("remote_node", "node as a process (python-can-remote)")):
+        s = r[key]
+        j = s["jitter_us"]
+        causes = s.get("overrun_causes") or {}
+        node = s["platform_node"]
+        rows.append((f"bench, MPC, {label}", s["deadline_misses"],
+                     " / ".join(str(causes.get(c, 0)) for c in ("os_wakeup", "loop_work", "catch_up")),
+                     f"{j['p50']:.1f} / {j['p99']:.1f} / {j['p999']:.0f} / {j['max']:.0f}", s["late_plans"],
+                     f"{node['final_state']}" + (f", faults {[f['name'] for f in node['faults']]}" if node["faults"] else "")))
+    return "\n\n".join([table(head, rows),
+                        provenance(f"python tools/soak_realtime.py --minutes {minutes:g} --mode both` after a "
+                                   f"bare loop of as long, via `python tools/performance.py --only soak "
+                                   f"--soak-minutes {minutes:g}")])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--update", action="append", default=[], metavar="FILE")
+    ap.add_argument("--only", default="mpc-qp,bench,realtime", help=f"comma-separated of {', '.join(PARTS)}")
+    ap.add_argument("--realtime-s", type=float, default=60.0, help="real-time run and each bare loop, s")
+    ap.add_argument("--soak-minutes", type=float, default=10.0, help="minutes per soak mode (with --only soak)")
+    ap.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority of the bare loop (the loop's)")
+    args = ap.parse_args(argv)
+    parts = [p.strip() for p in args.only.split(",") if p.strip()]
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        ap.error(f"--only: expected some of {', '.join(PARTS)}, found {bad[0]!r}")
+    sections: dict[str, str] = {}
+    with tempfile.TemporaryDirectory(prefix="hil-perf-") as t:
+        tmp = Path(t)
+        if "mpc-qp" in parts:
+            sections["perf-mpc-qp"] = mpc_qp(tmp)
+        if "bench" in parts:
+            sections["perf-bench"] = bench(tmp)
+        if "realtime" in parts:
+            sections["perf-realtime"] = realtime(tmp, args.realtime_s, args.priority)
+        if "soak" in parts:
+            sections["perf-soak"] = soak(tmp, args.soak_minutes, args.priority)
+    for text in sections.values():
+        print(text, end="\n\n")
+    update_files(args.update, sections)
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    raise SystemExit(main())

@@ -1,0 +1,137 @@
+#!/usr/bin/env python3
+"""The cueing results: run the suites on the full bench and rewrite the tables in the docs.
+
+    python tools/results.py --update docs/results.md --update README.md [--workers 2]
+                            [--standard-json F] [--stress-json F] [--keep DIR]
+
+Runs ``hil suite`` (``configs/suites/standard.toml``) with every algorithm, the MPC with each
+drive's own preview and the offline bound, and ``hil suite configs/suites/stress.toml`` with every
+algorithm, all on the full bench (FMUs, CAN, node), then rewrites these generated sections
+(``tools/doc_tables.py``) in every ``--update`` file that holds them:
+
+``cueing-standard``   mean score per algorithm, train and held-out, gap to the bound, false cues, violations
+``cueing-per-drive``  the score of every drive and algorithm
+``cueing-stress``     the stress suite: violations per drive, mean score, false cues
+
+``--standard-json`` / ``--stress-json`` take the numbers from an earlier ``hil suite --json`` file
+instead of running that suite (the table then says so). The run folders go to a temporary folder
+unless ``--keep DIR``. Nothing here is typed by hand: to change a number, rerun this command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from doc_tables import provenance, table, update_files  # noqa: E402
+
+#: The generated sections this command writes (tools/doc_tables.py).
+SECTIONS = ("cueing-standard", "cueing-per-drive", "cueing-stress")
+
+STANDARD_ALGOS = ("mpc", "mpc:preview", "washout", "optimal_washout", "adaptive_washout", "bound")
+STRESS_ALGOS = ("mpc", "mpc:preview", "washout", "optimal_washout", "adaptive_washout")
+LABEL = {"mpc": "mpc (`decay` reference)", "mpc:preview": "mpc:preview (each drive's known future)",
+         "washout": "washout (classical, tuned)", "optimal_washout": "optimal_washout",
+         "adaptive_washout": "adaptive_washout", "bound": "bound (offline optimum)"}
+
+
+def _f(x, digits: int = 3) -> str | None:
+    return None if not isinstance(x, (int, float)) else f"{x:.{digits}f}"
+
+
+def _pct(x) -> str | None:
+    return None if not isinstance(x, (int, float)) else f"{x * 100:+.0f} %"
+
+
+def run_suite_json(name: str, algorithms, workers: int, out: Path) -> dict:
+    from hil.study.suite import load_suite, run_suite
+    return run_suite(load_suite(name), list(algorithms), out, workers=workers, progress=True)
+
+
+def _rows(result: dict, algo: str):
+    return [(n, e.get("split"), e.get(algo) or {}) for n, e in result["scenarios"].items()]
+
+
+def standard_tables(result: dict, command: str) -> dict[str, str]:
+    algos = [a for a in result["algorithms"]]
+    summ = result["summary"]
+    rows = []
+    for a in algos:
+        s = summ[a]
+        fc = sum(float(r.get("false_cue_s") or 0.0) for _n, _s, r in _rows(result, a))
+        gap = (None if a == "bound" else
+               f"{_pct(s.get('gap_to_bound_train')) or '–'} / {_pct(s.get('gap_to_bound_heldout')) or '–'}")
+        rows.append((LABEL.get(a, a), _f(s.get("train")), _f(s.get("heldout")), gap, f"{fc:.0f}",
+                     s.get("limit_violations"), s.get("failed")))
+    n_train = sum(1 for e in result["scenarios"].values() if e.get("split") == "train")
+    n_held = sum(1 for e in result["scenarios"].values() if e.get("split") == "heldout")
+    head = ("algorithm", f"train ({n_train} drives)", f"held-out ({n_held} drives)",
+            "gap to the bound, train / held-out", "false-cue s (all drives)", "limit violations", "failed")
+    note = ("Score (`docs/metrics.md`): lower is better, no motion scores 1 on every excited channel. "
+            "The gap to the bound is taken on the drives that have a bound (the bound is offline: an ideal "
+            "platform, the same score; drives up to `BOUND_MAX_S`).")
+    summary = "\n\n".join([table(head, rows), note, provenance(command, f"Suite wall time {result['wall_s']:.0f} s.")])
+    per_head = ("drive", "split") + tuple(algos)
+    per_rows = [(n, e.get("split"), *(_f((e.get(a) or {}).get("score")) for a in algos))
+                for n, e in result["scenarios"].items()]
+    per = "\n\n".join([table(per_head, per_rows), provenance(command)])
+    return {"cueing-standard": summary, "cueing-per-drive": per}
+
+
+def stress_tables(result: dict, command: str) -> dict[str, str]:
+    algos = list(result["algorithms"])
+    names = list(result["scenarios"])
+    rows = []
+    for a in algos:
+        viol = " / ".join(str((result["scenarios"][n].get(a) or {}).get("limit_violations", "–")) for n in names)
+        fc = sum(float((result["scenarios"][n].get(a) or {}).get("false_cue_s") or 0.0) for n in names)
+        rows.append((LABEL.get(a, a), viol, _f(result["summary"][a].get("heldout")), f"{fc:.0f}",
+                     result["summary"][a].get("failed")))
+    head = ("algorithm", "limit violations (" + " / ".join(names) + ")", "mean score", "false-cue s", "failed")
+    return {"cueing-stress": "\n\n".join([table(head, rows), provenance(command)])}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--update", action="append", default=[], metavar="FILE",
+                    help="a Markdown file whose generated sections to rewrite (repeatable)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--standard-json", help="take the standard suite's numbers from this suite.json")
+    ap.add_argument("--stress-json", help="take the stress suite's numbers from this suite.json")
+    ap.add_argument("--skip-stress", action="store_true", help="leave the stress table as it is")
+    ap.add_argument("--keep", help="keep the suite folders here (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    sections: dict[str, str] = {}
+    with tempfile.TemporaryDirectory(prefix="hil-results-") as tmp:
+        base = Path(args.keep) if args.keep else Path(tmp)
+        cmd = f"python tools/results.py --workers {args.workers}"
+        if args.standard_json:
+            std = json.loads(Path(args.standard_json).read_text())
+            std_cmd = f"hil suite --algorithms {','.join(std['algorithms'])}` read by `{cmd} --standard-json"
+        else:
+            std = run_suite_json("standard", STANDARD_ALGOS, args.workers, base / "standard")
+            std_cmd = cmd
+        sections.update(standard_tables(std, std_cmd))
+        if not args.skip_stress:
+            if args.stress_json:
+                st = json.loads(Path(args.stress_json).read_text())
+                st_cmd = f"hil suite configs/suites/stress.toml` read by `{cmd} --stress-json"
+            else:
+                st = run_suite_json("stress", STRESS_ALGOS, args.workers, base / "stress")
+                st_cmd = cmd
+            sections.update(stress_tables(st, st_cmd))
+    for text in sections.values():
+        print(text, end="\n\n")
+    update_files(args.update, sections)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
