@@ -74,7 +74,8 @@ def standard_tables(result: dict, command: str) -> dict[str, str]:
     n_held = sum(1 for e in result["scenarios"].values() if e.get("split") == "heldout")
     head = ("algorithm", f"train ({n_train} drives)", f"held-out ({n_held} drives)",
             "gap to the bound, train / held-out", "false-cue s (all drives)", "limit violations", "failed")
-    note = ("Score (`docs/metrics.md`): lower is better, no motion scores 1 on every excited channel. "
+    where = "the full bench (FMUs, CAN, node)" if result.get("mode") == "bench" else "an ideal kinematic platform (offline)"
+    note = (f"On {where}. Score (`docs/metrics.md`): lower is better, no motion scores 1 on every excited channel. "
             "The gap to the bound is taken on the drives that have a bound (the bound is offline: an ideal "
             "platform, the same score; drives up to `BOUND_MAX_S`).")
     summary = "\n\n".join([table(head, rows), note, provenance(command, f"Suite wall time {result['wall_s']:.0f} s.")])
