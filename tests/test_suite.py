@@ -121,3 +121,35 @@ def test_the_bound_column_is_below_every_algorithm(tmp_path):
     for algo in ("washout", "mpc"):
         assert row[algo]["score"] >= row["bound"]["score"]
         assert res["summary"][algo]["gap_to_bound_train"] >= 0.0
+
+
+def test_the_bound_row_is_on_the_case_own_platform_and_weights(tmp_path):
+    """The bound row uses the case's platform file and score weights, as the algorithms' rows do:
+    a platform with half the stroke and a score of the lateral channels only give the bound that
+    solve_bound gives for that platform and those weights, not the default one."""
+    import numpy as np
+
+    from hil import REPO_ROOT
+    from hil.analysis.evaluation import CHANNELS, evaluate
+    from hil.cueing.bound import BoundPlayback, solve_bound
+    from hil.platform.kinematics import load_platform
+    from hil.study.suite import make_cases, motion_manoeuvre, run_case
+
+    src = (REPO_ROOT / "configs" / "platform" / "moog_6dof2000e.toml").read_text()
+    geo = tmp_path / "short_stroke.toml"
+    geo.write_text(src.replace("len_min_m = 0.99", "len_min_m = 1.095").replace("len_max_m = 1.41", "len_max_m = 1.305"))
+    assert geo.read_text() != src
+    weights = {"felt_f_y": 1.0, "felt_omega_x": 1.0}
+    sets = [f'platform.geometry="{geo}"', "metrics.score_weights={felt_f_y = 1.0, felt_omega_x = 1.0}"]
+    suite = load_suite("standard")
+    case, = make_cases(suite, ["bound"], scenarios=["telemetry_replay"], sets=sets)
+    row = run_case(case)
+    assert row["status"] == "completed", row
+    man = motion_manoeuvre("telemetry_replay", case["motion"])
+    dt = float(case["motion"]["t_s"][1] - case["motion"]["t_s"][0])
+    platform = load_platform(geo)
+    res = solve_bound(man.f_mps2, man.omega_radps, dt, platform, weights=[weights.get(c, 0.0) for c in CHANNELS])
+    expected = evaluate(BoundPlayback(res, dt), man, platform, score_weights=weights).metrics["score"]
+    assert row["score"] == pytest.approx(expected, rel=1e-9)
+    default_case, = make_cases(suite, ["bound"], scenarios=["telemetry_replay"])
+    assert not np.isclose(run_case(default_case)["score"], row["score"], rtol=1e-3)

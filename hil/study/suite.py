@@ -224,9 +224,14 @@ BOUND_MAX_S = 120.0
 
 def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
     """The offline optimum of the scenario's vehicle motion (:func:`hil.cueing.bound.solve_bound`),
-    scored by the same offline evaluation as every algorithm (``docs/metrics.md``)."""
-    from hil.analysis.evaluation import evaluate
+    scored by the same offline evaluation as every algorithm (``docs/metrics.md``), on the case's
+    own terms: the platform file (``[platform] geometry``), the score weights (``[metrics]
+    score_weights``) and the MPC's plant and margins (``[cueing.mpc]``) of the case's config, with
+    its ``--params`` and ``--set``, so the gap to the bound compares like with like."""
+    from hil.analysis.evaluation import CHANNELS, DEFAULT_SCORE_WEIGHTS, evaluate
+    from hil.config.bench import resolve_path
     from hil.cueing.bound import BoundPlayback, solve_bound
+    from hil.cueing.mpc_params import MpcParams
     from hil.platform.kinematics import load_platform
 
     t0 = time.perf_counter()
@@ -237,10 +242,16 @@ def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
         row.update(status="skipped", error=f"no bound: the drive is longer than {BOUND_MAX_S:g} s")
     else:
         try:
+            cfg = _case_config({**case, "algorithm": "mpc"})
             man = motion_manoeuvre(case["scenario"], mo)
-            platform = load_platform()
-            res = solve_bound(man.f_mps2, man.omega_radps, dt, platform)
-            row.update(_row_from_metrics(evaluate(BoundPlayback(res, dt), man, platform).metrics))
+            platform = load_platform(resolve_path(cfg.platform.geometry))
+            score_weights = cfg.metrics.score_weights or DEFAULT_SCORE_WEIGHTS
+            # the bound has no reference method: the drive's whole future is its own
+            params = MpcParams.from_dict({k: v for k, v in (cfg.cueing.mpc or {}).items() if k != "reference"})
+            res = solve_bound(man.f_mps2, man.omega_radps, dt, platform, params,
+                              weights=[float(score_weights.get(c, 0.0)) for c in CHANNELS])
+            row.update(_row_from_metrics(evaluate(BoundPlayback(res, dt), man, platform,
+                                                  score_weights=score_weights).metrics))
             row["status"] = "completed"
         except Exception as exc:  # noqa: BLE001 - one row
             row["error"] = f"{type(exc).__name__}: {exc}"
