@@ -39,19 +39,17 @@ class FakePlatform(threading.Thread):
         self.tick = 0
 
     def run(self) -> None:
-        pending = []
         while not self.stop.is_set():
             msg = self.link.bus.recv(timeout=0.05)
             if msg is None:
                 continue
-            pending.append(msg)
-            if msg.arbitration_id != self.codec.setpoint_ids[1]:
+            # lock-step as `hil platform-node`: one tick per valid setpoint pair the node accepts
+            if not self.node.receive(self.tick, [msg]):
                 continue
             if self.estop_tick is not None and self.tick == self.estop_tick:
                 # the operator's e-stop reaches the node as the next command on the bus
-                pending.append(self.codec.encode_command("estop", 1))
-            legs = self.node.step(self.tick, pending)
-            pending = []
+                self.node.receive(self.tick, [self.codec.encode_command("estop", 1)])
+            legs = self.node.step(self.tick)
             self.node.emit_status(legs)
             self.link.send_all(self.node.outbox())
             self.tick += 1

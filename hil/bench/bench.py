@@ -246,7 +246,7 @@ class Bench:
         link = p.bench_link.stats.to_dict(elapsed)
         if p.remote:
             rb = p.remote_block
-            # What the remote node reported in its last PlatformStatus (its counters are 8-bit).
+            # What the remote node reported in its PlatformStatus frames (counts accumulated mod 256).
             node = {**rb.status, "source": "PlatformStatus frames",
                     "frames_rejected_total": sum(rb.status["frames_rejected"].values()),
                     "faults": [{"name": f.lower(), "t_s": None} for f in rb.status.get("active_faults", [])],

@@ -358,6 +358,11 @@ class RemotePlatformBlock:
     split over two ticks (:meth:`LegFeedbackPlatform.locate` in the tick the sample arrives,
     :meth:`~LegFeedbackPlatform.estimate` in the next): half of its ~0.3-0.6 ms each, so the tick
     holds its budget, and the platform signals are one tick (1 ms) later than the sample.
+
+    ``status`` holds the node's state and faults from its last PlatformStatus frame and the
+    node's totals of rejected frames and clamped setpoints: the frames carry each count mod 256,
+    accumulated here by :class:`hil.can.codec.CounterTotals` (exact while fewer than 256 events
+    happen between two status frames the bench receives).
     """
 
     FAULT_NAMES = ("Crc", "Counter", "Watchdog", "Limit", "Estop")
@@ -367,8 +372,9 @@ class RemotePlatformBlock:
         self.state, self.link, self.codec, self.fb = state, link, codec, feedback_platform
         self.platform_cfg, self.supervisor = platform_cfg, supervisor
         self.link_ticks, self.lockstep, self.timeout_s = link_ticks, lockstep, timeout_s
-        self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
+        self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}, "setpoints_clamped": 0}
         self.rejected = 0
+        self._counts = codec.status_totals()    # the status frames' 8-bit counters, accumulated
         self._half: list = [None, None]
         self._located = None            # real time: legs whose pose is located, estimate next tick
         neutral = np.asarray(platform_cfg.neutral_leg_len_m, float)
@@ -422,9 +428,11 @@ class RemotePlatformBlock:
                 v = d.values
                 state = str(v["State"])
                 faults = [n for n in self.FAULT_NAMES if int(v[f"Fault_{n}"])]
+                n = self._counts.update(v)          # totals, not the frame's values mod 256
                 self.status = {"final_state": state, "active_faults": faults,
-                               "frames_rejected": {"crc": int(v["RejectedCrc"]), "counter": int(v["RejectedCounter"]),
-                                                   "other": int(v["RejectedOther"])}}
+                               "frames_rejected": {"crc": n["RejectedCrc"], "counter": n["RejectedCounter"],
+                                                   "other": n["RejectedOther"]},
+                               "setpoints_clamped": n["ClampedSetpoints"]}
                 if state in NODE_STATES:
                     self.state.node_state = NODE_STATES.index(state)
         self.supervisor.watch(t_s, self.status["final_state"])

@@ -27,6 +27,8 @@ Link pipeline of :meth:`FaultInjector.tx_frames` (per frame of the tick, in orde
     -> duplicate (an identical copy right after) -> reorder (the two setpoint frames swap, or this
        pair goes out after the next pair) -> delay (held ``delay_ms``, released in order; what is
        still held when the delay window ends is released at once, ahead of that tick's frames)
+    -> forge (another sender on the bus: one forged frame, at a random place between the tick's
+       frames; garbage that fails the E2E check, or a frame with a valid E2E CRC)
 
 Randomness is a pure function of ``(seed, tick)``: one ``numpy`` Generator, seeded once, draws a
 fixed block of uniforms per tick (in blocks of :data:`BLOCK_TICKS` ticks, in tick order), whatever
@@ -58,7 +60,7 @@ __all__ = ["Burst", "LinkFaults", "VehicleFaults", "PlatformFaults", "CueingFaul
 
 #: Every injected-fault kind that :meth:`FaultInjector.counts` reports (all present, 0 if unused).
 KINDS = ("drop", "drop_burst", "delay", "duplicate", "reorder", "corrupt", "stuck_counter", "silence",
-         "bus_error", "vehicle_error", "vehicle_discard", "vehicle_nan", "platform_error",
+         "bus_error", "forge", "vehicle_error", "vehicle_discard", "vehicle_nan", "platform_error",
          "platform_discard", "platform_nan", "cueing_exception", "cueing_overrun",
          "cueing_qp_infeasible", "cueing_qp_status")
 FMU_FAULTS = ("error", "discard", "nan")
@@ -76,6 +78,9 @@ _COL_REORDER = 0
 _COL_SLOT = 1
 _COL_BUS = _COL_SLOT + SLOTS * _PER_SLOT
 _COLS = _COL_BUS + BUS_SLOTS
+#: Uniforms per tick of the forger (its own generator): probability, place, id, other id, length,
+#: counter, 8 data bytes.
+_FORGE_COLS = 14
 #: Ticks of uniforms drawn at once (a pure function of the seed: blocks are drawn in tick order).
 BLOCK_TICKS = 1000
 _NEVER = sys.maxsize
@@ -164,6 +169,17 @@ class LinkFaults:
         Each send fails as a python-can ``CanError`` would (the frame is lost).
     bus_error_bursts : tuple of Burst
         Every send inside a burst fails.
+    forge_probability : float
+        Per tick (inside the random window), one forged frame from another sender goes onto the bus
+        at a random place between the bench's frames of that tick.
+    forge_ids : tuple of int
+        Identifiers of the forged frames (11-bit); empty: each forged frame is on one of the two
+        setpoint ids, the command id or a random other 11-bit id, a quarter of the time each.
+    forge_crc : "wrong" or "valid"
+        ``"wrong"``: random length 0..8 and random bytes; an 8-byte frame on an id of the DBC never
+        carries its E2E CRC (garbage the node must reject). ``"valid"``: 8 random bytes with a
+        random alive counter, sealed with the id's E2E CRC (a forgery the CRC cannot catch; the
+        node's counter, value and motion limits must).
     """
 
     _key: ClassVar[str] = "faults.link"
@@ -184,13 +200,22 @@ class LinkFaults:
     silence_from_s: float | None = None
     bus_error_probability: float = 0.0
     bus_error_bursts: tuple[Burst, ...] = ()
+    forge_probability: float = 0.0
+    forge_ids: tuple[int, ...] = ()
+    forge_crc: Literal["wrong", "valid"] = "wrong"
 
     def __post_init__(self) -> None:
         k = self._key
         object.__setattr__(self, "drop_bursts", tuple(self.drop_bursts))
+        object.__setattr__(self, "forge_ids", tuple(self.forge_ids))
+        for i, fid in enumerate(self.forge_ids):
+            if isinstance(fid, bool) or not isinstance(fid, int) or not 0 <= fid <= 0x7FF:
+                _bad(f"{k}.forge_ids[{i}]", f"expected an 11-bit CAN identifier 0..2047, found {fid!r}")
+        if self.forge_crc not in ("wrong", "valid"):
+            _bad(f"{k}.forge_crc", f"expected 'wrong' or 'valid', found {self.forge_crc!r}")
         object.__setattr__(self, "bus_error_bursts", tuple(self.bus_error_bursts))
         for name in ("drop_probability", "duplicate_probability", "reorder_probability",
-                     "corrupt_probability", "bus_error_probability"):
+                     "corrupt_probability", "bus_error_probability", "forge_probability"):
             _prob(f"{k}.{name}", getattr(self, name))
         for name in ("random_from_s", "random_until_s", "delay_start_s", "stuck_counter_start_s",
                      "silence_from_s"):
@@ -215,7 +240,7 @@ class LinkFaults:
         return bool(self.drop_probability or self.drop_bursts or self.delay_ms or self.duplicate_probability
                     or self.reorder_probability or self.corrupt_probability or self.bus_error_probability
                     or self.bus_error_bursts or self.stuck_counter_start_s is not None
-                    or self.silence_from_s is not None)
+                    or self.silence_from_s is not None or self.forge_probability)
 
 
 @dataclass(frozen=True)
@@ -397,6 +422,15 @@ class FaultInjector(Manipulator):
         self._reorder_prev = L.reorder_mode == "with_previous_pair"
         c = self.codec
         self._sp_ids = tuple(c.setpoint_ids)
+        # the forger: its own generator, so the other faults' draws do not depend on it
+        self._p_forge = L.forge_probability
+        self._forge_ids = L.forge_ids
+        self._forge_valid = L.forge_crc == "valid"
+        self._forge_rng = np.random.default_rng([self.seed, 1])
+        self._forge_block: list[list[float]] = []
+        self._forge_block_start = 0
+        self._forge_next = 0
+        self._forge_row: list[float] | None = None
         self._fmu_events = {"vehicle": [(tk(t), k) for t, k in p.vehicle.events()],
                             "platform": [(tk(t), k) for t, k in p.platform.events()]}
         self._fmu_next = {"vehicle": 0, "platform": 0}
@@ -444,6 +478,15 @@ class FaultInjector(Manipulator):
                 self._block_next += BLOCK_TICKS
             if self._rand_from <= tick < self._rand_until:
                 self._row = self._block[tick - self._block_start]
+        self._forge_row = None
+        if self._p_forge:
+            while tick >= self._forge_next:
+                self._forge_block_start = self._forge_next
+                self._forge_block = self._forge_rng.random((BLOCK_TICKS, _FORGE_COLS)).tolist()
+                self._forge_next += BLOCK_TICKS
+            row = self._forge_block[tick - self._forge_block_start]
+            if self._rand_from <= tick < self._rand_until and row[0] < self._p_forge:
+                self._forge_row = row
 
     # -- the Manipulator ------------------------------------------------------------------------
 
@@ -517,6 +560,10 @@ class FaultInjector(Manipulator):
             else:                                       # the window is over: release all, in order
                 out = [f for _, f in self._held] + out
                 self._held.clear()
+        if self._forge_row is not None:
+            u = self._forge_row
+            out.insert(int(u[1] * (len(out) + 1)), self._forged(u))
+            n["forge"] += 1
         return out
 
     def bus_error(self, tick: int) -> bool:
@@ -537,6 +584,26 @@ class FaultInjector(Manipulator):
         if fail:
             self._counts["bus_error"] += 1
         return fail
+
+    def _forged(self, u: Sequence[float]) -> can.Message:
+        """The forged frame of the uniforms ``u`` (a row of the forger's draws)."""
+        c = self.codec
+        if self._forge_ids:
+            fid = self._forge_ids[min(int(u[2] * len(self._forge_ids)), len(self._forge_ids) - 1)]
+        else:
+            known = (*c.setpoint_ids, c.command_id)
+            j = int(u[2] * 4)
+            fid = known[j] if j < 3 else int(u[3] * 0x800)
+        data = bytearray(int(x * 256) for x in u[6:14])
+        if self._forge_valid:
+            data[1] = (data[1] & 0xF0) | int(u[5] * 16)
+            if fid in c.data_id:
+                data[0] = c.crc(fid, data)
+        else:
+            del data[int(u[4] * 9):]                    # length 0..8
+            if fid in c.data_id and c.crc_ok(fid, data):
+                data[0] ^= 0xFF                         # never the E2E CRC: garbage
+        return can.Message(arbitration_id=fid, is_extended_id=False, data=bytes(data), dlc=len(data))
 
     def _stick(self, m: can.Message) -> can.Message:
         fid = m.arbitration_id

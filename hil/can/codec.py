@@ -29,7 +29,8 @@ from hil.can.frame import LinkFrame, data_frame
 from hil.errors import ConfigError, HilError
 from hil.signals import NODE_STATES
 
-__all__ = ["DBC_PATH", "REQUESTS", "STATES", "FAULTS", "LinkEncodeError", "Decoded", "LinkCodec"]
+__all__ = ["DBC_PATH", "REQUESTS", "STATES", "FAULTS", "STATUS_COUNTERS", "LinkEncodeError", "Decoded", "LinkCodec",
+           "CounterTotals"]
 
 #: The DBC shipped in the package.
 DBC_PATH = Path(__file__).resolve().parent.parent / "data" / "hil.dbc"
@@ -42,6 +43,9 @@ STATES = NODE_STATES          # the DBC value table of PlatformStatus.State (hil
 FAULTS = ("crc", "counter", "watchdog", "limit", "estop")
 _FAULT_SET = frozenset(FAULTS)
 _FAULT_SIGNALS = tuple((f, "Fault_" + f.capitalize()) for f in FAULTS)
+
+#: The event counters of ``PlatformStatus`` (DBC signals, each the low bits of the node's count).
+STATUS_COUNTERS = ("RejectedCrc", "RejectedCounter", "RejectedOther", "ClampedSetpoints")
 
 #: CRC, counter byte, three int16 leg offsets (checked against the DBC at load).
 _LEG_LAYOUT = struct.Struct("<BBhhh")
@@ -65,6 +69,45 @@ class Decoded(NamedTuple):
     def ok(self) -> bool:
         """Length and CRC are right (the counter check is the receiver's, it is stateful)."""
         return self.crc_ok and self.length_ok
+
+
+class CounterTotals:
+    """A receiver's totals of a sender's wrapping event counters.
+
+    A sender counts events (rejected frames, clamped setpoints) without bound but sends each count
+    as its low ``width`` bits (a DBC signal of ``width`` bits: the count mod ``2**width``). The
+    receiver adds, per received frame, the difference to the previous received value mod
+    ``2**width``; the first frame's value counts as it is::
+
+        total = v_0 + sum_i ((v_i - v_{i-1}) mod 2**width)
+
+    This equals the sender's true count as long as fewer than ``2**width`` events happen before
+    the first received frame and between any two received frames (lost frames only lengthen the
+    interval). For the 8-bit counters of ``PlatformStatus``: fewer than 256 events per interval.
+    A classic CAN frame is at least 47 bits, so a bus at <= 1 Mbit/s carries at most 212 frames in
+    the node's default 10 ms status period: on such a bus the bound holds unless status frames are
+    lost (or ``node.status_period_s`` is longer than ~12 ms on a saturated bus).
+
+    Parameters
+    ----------
+    widths : mapping of str to int
+        Bits of each counter, by name.
+    """
+
+    def __init__(self, widths):
+        self._mod = {name: 1 << int(w) for name, w in widths.items()}
+        self._last: dict[str, int] | None = None
+        #: The accumulated totals, by counter name.
+        self.totals = {name: 0 for name in self._mod}
+
+    def update(self, values) -> dict[str, int]:
+        """Account one received frame's counter ``values`` (name -> value); the totals."""
+        raw = {name: int(values[name]) % mod for name, mod in self._mod.items()}
+        last = self._last
+        for name, mod in self._mod.items():
+            self.totals[name] += raw[name] if last is None else (raw[name] - last[name]) % mod
+        self._last = raw
+        return self.totals
 
 
 class _LegFrame(NamedTuple):
@@ -152,6 +195,12 @@ class LinkCodec:
         return _LegFrame(msg.frame_id, self._seed[msg.frame_id], float(legs[0].scale),
                          float(legs[0].minimum) - tol, float(legs[0].maximum) + tol,
                          tuple(s.name for s in legs), half)
+
+    def status_totals(self) -> CounterTotals:
+        """A new accumulator of the ``PlatformStatus`` counters (:data:`STATUS_COUNTERS`, widths
+        from the DBC) for a receiver of status frames."""
+        msg = self.by_name["PlatformStatus"]
+        return CounterTotals({name: msg.get_signal_by_name(name).length for name in STATUS_COUNTERS})
 
     # -- E2E ----------------------------------------------------------------------------------
 
@@ -253,7 +302,8 @@ class LinkCodec:
 
     def encode_status(self, state: str, faults: Iterable[str], rejected_crc: int, rejected_counter: int,
                       rejected_other: int, clamped: int, warn_clamped: bool, counter: int) -> LinkFrame:
-        """A ``PlatformStatus`` frame; counts are sent as their low 8 bits (mod 256)."""
+        """A ``PlatformStatus`` frame; counts are sent as their low 8 bits (mod 256): a receiver
+        accumulates them with :class:`CounterTotals` (:meth:`status_totals`)."""
         if state not in STATES:
             raise LinkEncodeError(f"PlatformStatus.State: expected one of {', '.join(STATES)}, found {state!r}")
         faults = set(faults)

@@ -7,9 +7,14 @@ emulated platform over a real bus exactly as it would real hardware::
     hil platform-node --interface socketcan --channel vcan0            # lock-stepped (default)
     hil platform-node --interface remote --channel ws://127.0.0.1:54701 --realtime
 
-Lock-step (default): the node advances one setpoint period of simulated time per setpoint pair it
-receives (LegSetpoint123 + LegSetpoint456), steps the platform FMU over it, then answers with a
-PlatformStatus and the LegFeedback pair carrying the legs measured after the step. The bench
+Lock-step (default): the node advances one setpoint period of simulated time per valid setpoint
+pair it accepts (LegSetpoint123 + LegSetpoint456 with equal counters, both through the node's E2E
+and counter checks), steps the platform FMU over it, then answers with a PlatformStatus and the
+LegFeedback pair carrying the legs measured after the step. A frame the node rejects (garbage on a
+setpoint id, a wrong CRC, a duplicate or stale counter) is counted and never advances anything, so
+the node's ticks stay the bench's. (So a setpoint pair the link loses on the way cannot be
+answered: the lock-stepped bench waits ``link.remote_timeout_s`` for its feedback and fails with
+that reason; link faults that lose or corrupt setpoint frames need ``--realtime``.) The bench
 (``[platform] fmu = "remote"``) waits for that feedback before its next tick, so an
 as-fast-as-possible run over a bus is deterministic and gives the in-process trace (to the
 feedback's 10 µm resolution). ``--realtime``: the node ticks on the wall clock at 1 kHz as a
@@ -97,9 +102,10 @@ class NodeProcess:
         self.link = CanLink(interface, channel, cfg.link.bitrate)
         self.tick = 0
 
-    def _advance(self, frames) -> None:
-        for j in range(self.link_ticks):
-            legs_cmd = self.node.step(self.tick, frames if j == 0 else (), legs_actual_m=self.legs_actual)
+    def _advance(self) -> None:
+        """One setpoint period of the node and the platform FMU (the frames are received already)."""
+        for _ in range(self.link_ticks):
+            legs_cmd = self.node.step(self.tick, (), legs_actual_m=self.legs_actual)
             self._in.set(legs_cmd)
             self.slave.do_step(self.tick * self.dt_s, self.dt_s)
             self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
@@ -108,7 +114,6 @@ class NodeProcess:
     def serve(self, max_idle_s: float, stop: dict) -> str:
         """Serve until idle, stopped or the bench sent nothing for ``max_idle_s``; the reason."""
         last = time.monotonic()
-        second_half = self.codec.setpoint_ids[1]
         if self.realtime:
             t0 = time.perf_counter()
             while not stop["flag"]:
@@ -127,7 +132,6 @@ class NodeProcess:
                 if delay > 0:
                     time.sleep(delay)
             return "stopped"
-        pending: list = []
         while not stop["flag"]:
             msg = self.link.bus.recv(timeout=0.2)
             if msg is None:
@@ -135,15 +139,20 @@ class NodeProcess:
                     return f"idle for {max_idle_s} s"
                 continue
             last = time.monotonic()
-            if not self.link.accept_frame(msg):
-                continue
-            pending.append(msg)
-            if msg.arbitration_id == second_half:
-                self._advance(pending)
-                pending = []
-                self.node.emit_status(self.legs_actual)
-                self.link.send_all(self.node.outbox())
+            if self.link.accept_frame(msg):
+                self.lockstep_frame(msg)
         return "stopped"
+
+    def lockstep_frame(self, msg) -> bool:
+        """Lock-step: the node receives ``msg`` at its current tick; if that completed a valid
+        setpoint pair, one setpoint period of node and platform FMU, then the answer (status and
+        leg feedback) on the bus. True if it advanced."""
+        if not self.node.receive(self.tick, (msg,)):
+            return False
+        self._advance()
+        self.node.emit_status(self.legs_actual)
+        self.link.send_all(self.node.outbox())
+        return True
 
     def close(self) -> None:
         try:

@@ -303,13 +303,8 @@ class PlatformNode:
                                            and not all(map(math.isfinite, legs_actual_m))):
                 raise ValueError(f"PlatformNode.step: legs_actual_m: expected 6 finite lengths in m, "
                                  f"found {legs_actual_m}")
-        if self._tick is None:
-            self.state = "parked"            # power-up
-            first = tick
-        elif tick <= self._tick:
-            raise ValueError(f"PlatformNode.step: tick must increase, got {tick} after {self._tick}")
-        else:
-            first = self._tick + 1
+        self._check_tick(tick, "step")
+        first = tick if self._tick is None else self._tick + 1
         for msg in frames:
             self._receive(msg, tick)
         self._supervise(tick)
@@ -318,6 +313,29 @@ class PlatformNode:
         self._tick = tick
         if self.auto_status and tick % self.status_ticks == 0:
             self.emit_status(legs_actual_m)
+
+    def receive(self, tick: int, frames: Iterable[can.Message]) -> int:
+        """Handle ``frames`` as received at ``tick`` without moving: the number of valid setpoint
+        pairs they completed.
+
+        ``receive(k, frames)`` then ``advance(k)`` is ``advance(k, frames)``. A lock-stepped node
+        process uses it to advance only on the bench's valid setpoint pairs: a rejected frame
+        (garbage, a forged frame with a wrong CRC or counter) never moves the node's clock.
+        ``tick`` is the tick the next :meth:`advance` moves to (after the last one advanced).
+        """
+        tick = int(tick)
+        self._check_tick(tick, "receive")
+        n = self.setpoints
+        for msg in frames:
+            self._receive(msg, tick)
+        return self.setpoints - n
+
+    def _check_tick(self, tick: int, name: str) -> None:
+        if self._tick is None:
+            if self.state == "off":
+                self.state = "parked"        # power-up
+        elif tick <= self._tick:
+            raise ValueError(f"PlatformNode.{name}: tick must increase, got {tick} after {self._tick}")
 
     def outbox(self) -> list[can.Message]:
         """The status and feedback frames produced since the last call (then emptied)."""
