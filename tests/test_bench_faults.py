@@ -579,3 +579,29 @@ def test_shipped_fault_config_as_shipped_with_the_mpc(bench):
     r = bench(base=(), duration_s=None, config=SHIPPED)
     assert r.s["cueing"]["algorithm"] == "mpc"
     _check_shipped(r)
+
+
+# ---------------------------------------------------------------------------------------------
+# Forged frames from another sender on the bus (faults.link.forge_*)
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("crc", ["wrong", "valid"])
+def test_forged_frames_on_every_id_break_no_limit_and_are_counted_exactly(bench, crc):
+    """Garbage (any id, any length) or CRC-valid forgeries (setpoint and command ids, random
+    counters and values) between the bench's frames, about one every 3 ms from 0.5 s: no limit
+    is broken, and the node's rejections per reason (over 255 of them) are the model receiver's
+    on the frames of the CAN log. A CRC-valid forged command may park or e-stop the platform."""
+    ids = "[]" if crc == "wrong" else "[256, 272, 273]"      # command, setpoint ids
+    r = bench("faults.link.forge_probability=0.3", f"faults.link.forge_crc=\"{crc}\"",
+              f"faults.link.forge_ids={ids}", f"faults.link.random_from_s={RANDOM_FROM_S}")
+    assert r.s["status"] == "completed", r.s["reason"]
+    inj = assert_only(r, forge=None)
+    assert inj["forge"] > 255
+    assert_safe(r)
+    got = r.s["platform_node"]["frames_rejected"]
+    assert got == r.expected_rejections()
+    assert r.s["platform_node"]["frames_rejected_total"] > 255
+    if crc == "wrong":                    # garbage only: the bench's own stream goes on, engaged
+        assert_stays_engaged(r)
+        assert r.s["platform_node"]["frames_rejected_total"] + r.s["platform_node"]["frames_ignored"] \
+            == inj["forge"]

@@ -7,6 +7,7 @@ give the in-process trace within the leg-feedback resolution (10 µm).
 
 from __future__ import annotations
 
+import re
 import select
 import subprocess
 import sys
@@ -79,3 +80,49 @@ def test_node_process_serves_the_bench_like_the_in_process_node(loopback_bus, tm
     assert np.max(np.abs(a[:, f] - b[:, f])) <= 0.5
     setpoints = [col[f"setpoint_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
     assert np.array_equal(a[:, setpoints], b[:, setpoints])
+
+
+def _serve_one_run(bus: str, cfg, run_dir):
+    """A fresh ``hil platform-node`` on ``bus`` serves one bench run: (summary, node's stderr)."""
+    node = subprocess.Popen([sys.executable, "-m", "hil", "platform-node", "--interface", "remote",
+                             "--channel", bus, "--max-idle-s", "30"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready, _, _ = select.select([node.stderr], [], [], 60.0)
+        first = node.stderr.readline() if ready else ""
+        assert "hil platform-node:" in first, (first, node.poll())
+        run_dir, summary = run_bench(cfg, run_dir)
+    finally:
+        node.terminate()
+        _, err = node.communicate(timeout=20)
+    return run_dir, summary, err
+
+
+def test_garbage_on_the_second_setpoint_id_neither_steps_the_node_process_nor_hides_in_wrapped_counts(
+        loopback_bus, tmp_path):
+    """The issue's two reproductions over a bus that crosses processes, lock-stepped: garbage
+    frames on LegSetpoint456 (random lengths, never a valid CRC) between the bench's frames.
+    The node process ticks exactly as often as the bench (it stepped on every frame of that id,
+    9465 ticks against 8000), its platform's legs are bit for bit those of the run without the
+    garbage, and the summary's rejection total, read from the 8-bit counters of the status
+    frames, is the node's own total (it said 55 for 3127)."""
+    remote = SETS + ['platform.fmu="remote"', 'link.interface="remote"', f'link.channel="{loopback_bus}"',
+                     "run.report=false"]
+    clean_dir, clean, _ = _serve_one_run(loopback_bus, load_bench_config(None, remote), tmp_path / "clean")
+    garbage = remote + ["faults.link.forge_probability=0.6", "faults.link.forge_ids=[273]"]
+    dirty_dir, dirty, err = _serve_one_run(loopback_bus, load_bench_config(None, garbage), tmp_path / "dirty")
+    assert clean["status"] == dirty["status"] == "completed", (clean["reason"], dirty["reason"])
+    forged = dirty["faults"]["injected"]["forge"]
+    assert forged > 255
+    node = dirty["platform_node"]
+    rejected = node["frames_rejected"]
+    assert node["frames_rejected_total"] == forged == rejected["crc"] + rejected["other"]
+    # the node process's own account, printed when it stops
+    ticks, total = re.search(r"; (\d+) ticks, state \w+, rejected (\d+)", err).groups()
+    assert int(ticks) == round(dirty["sim_time_s"] / 0.001) == 1000
+    assert int(total) == node["frames_rejected_total"]
+    names, _, a = read_trace(clean_dir / "trace.csv")
+    _, _, b = read_trace(dirty_dir / "trace.csv")
+    legs = [names.index(f"leg{i}_len_m") for i in range(1, 7)]
+    assert np.ptp(a[:, legs]) > 1e-3
+    assert np.array_equal(a[:, legs], b[:, legs])
