@@ -304,3 +304,30 @@ def test_forge_keys_are_checked(table, message):
 
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         FaultsParams.from_table(table)
+
+
+
+@pytest.mark.parametrize("table, keys", [
+    ({"corrupt_probability": 0.01}, ["corrupt_probability"]),
+    ({"drop_bursts": [{"start_s": 0.5, "duration_s": 0.01}], "delay_ms": 2}, ["drop_bursts", "delay_ms"]),
+    ({"stuck_counter_start_s": 0.5, "silence_from_s": 1.0, "bus_error_probability": 0.1, "drop_probability": 0.1},
+     ["drop_probability", "stuck_counter_start_s", "silence_from_s", "bus_error_probability"]),
+    ({"reorder_probability": 0.1, "reorder_mode": "with_previous_pair"}, ["reorder_probability"]),
+    ({"reorder_probability": 0.1, "duplicate_probability": 0.1, "forge_probability": 0.5}, []),
+])
+def test_the_link_faults_that_lose_or_hold_setpoint_frames(table, keys):
+    assert FaultsParams.from_table({"link": table}).link.setpoint_losing_keys() == keys
+
+
+def test_a_link_fault_that_loses_setpoints_is_refused_for_a_lockstepped_remote_node(vehicle_fmu):
+    """The lock-stepped node advances only on valid setpoint pairs: a fault that loses, holds or
+    corrupts them would stall the run, so the config is refused, naming the key (within-pair
+    reordering, duplicates and forged frames lock-step fine; in real time the node has its own clock)."""
+    from hil.bench.builder import build
+    from hil.config.bench import load_bench_config
+    from hil.errors import ConfigError
+
+    sets = ['platform.fmu="remote"', 'cueing.algorithm="washout"', "faults.link.corrupt_probability=0.01"]
+    with pytest.raises(ConfigError, match="faults.link.corrupt_probability: .* lock-stepped .* "
+                                          "expected run.realtime = true, found false"):
+        build(load_bench_config(None, sets))

@@ -255,6 +255,13 @@ def build(cfg: BenchConfig) -> Parts:
             parts.node_link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
             parts.closers.append(parts.node_link.close)
         fp = FaultsParams.from_table(cfg.faults, cfg.source)
+        if remote and not cfg.run.realtime and fp.link.setpoint_losing_keys():
+            # the lock-stepped node advances only on valid setpoint pairs (hil platform-node):
+            # a pair lost or corrupted on the way would stall the run until link.remote_timeout_s
+            raise ConfigError("a link fault that loses, holds back or corrupts setpoint frames cannot "
+                              "be lock-stepped with a remote platform node (it advances on valid "
+                              "setpoint pairs only); expected run.realtime = true, found false",
+                              file=cfg.source, key=f"faults.link.{fp.link.setpoint_losing_keys()[0]}")
         if fp.enabled:
             inj = parts.injector = FaultInjector(fp, dt, codec=codec)
             parts.link = FaultyLink(parts.link, inj)

@@ -234,6 +234,17 @@ class LinkFaults:
         _check_bursts(f"{k}.drop_bursts", self.drop_bursts)
         _check_bursts(f"{k}.bus_error_bursts", self.bus_error_bursts)
 
+    def setpoint_losing_keys(self) -> list[str]:
+        """The configured keys whose faults lose, hold back or corrupt bench frames (drop, delay,
+        reorder with the previous pair, corrupt, stuck counter, silence, bus error): a node that
+        is lock-stepped to the bench's valid setpoint pairs cannot answer such a period."""
+        keys = [name for name in ("drop_probability", "drop_bursts", "delay_ms", "corrupt_probability",
+                                  "stuck_counter_start_s", "silence_from_s", "bus_error_probability",
+                                  "bus_error_bursts") if getattr(self, name) not in (0, 0.0, (), None)]
+        if self.reorder_probability and self.reorder_mode == "with_previous_pair":
+            keys.append("reorder_probability")
+        return keys
+
     @property
     def active(self) -> bool:
         """Any link fault configured."""
