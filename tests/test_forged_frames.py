@@ -331,3 +331,21 @@ def test_a_link_fault_that_loses_setpoints_is_refused_for_a_lockstepped_remote_n
     with pytest.raises(ConfigError, match="faults.link.corrupt_probability: .* lock-stepped .* "
                                           "expected run.realtime = true, found false"):
         build(load_bench_config(None, sets))
+
+
+def test_receive_then_advance_is_advance_with_the_frames():
+    """What the lock-stepped node process does (receive a frame at a time, then move) is what the
+    in-process node does with the tick's frames in one step: same legs, same counts, same state."""
+    rng = np.random.default_rng(11)
+    a = PlatformNode(PLATFORM, NodeParams(), CODEC)
+    b = PlatformNode(PLATFORM, NodeParams(), CODEC)
+    for k, frames in enumerate(bench_stream(300)):
+        if k % 4 == 1:
+            frames = [garbage(SP_IDS[k % 2], rng)] + frames + [frames[-1]]
+        legs_a = a.step(k, frames)
+        pairs = sum(b.receive(k, [m]) for m in frames)
+        assert pairs == 1
+        legs_b = b.step(k)
+        assert np.array_equal(legs_a, legs_b)
+        assert [bytes(m.data) for m in a.outbox()] == [bytes(m.data) for m in b.outbox()]
+    assert a.status() == b.status() and a.state == b.state != "fault"

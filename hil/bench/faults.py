@@ -180,6 +180,8 @@ class LinkFaults:
         carries its E2E CRC (garbage the node must reject). ``"valid"``: 8 random bytes with a
         random alive counter, sealed with the id's E2E CRC (a forgery the CRC cannot catch; the
         node's counter, value and motion limits must).
+        Forged frames go out through the bench's endpoint (its CAN log, frame counts and bus load
+        include them; a bus error can lose one like any frame).
     """
 
     _key: ClassVar[str] = "faults.link"
