@@ -12,9 +12,10 @@ pair it accepts (LegSetpoint123 + LegSetpoint456 with equal counters, both throu
 and counter checks), steps the platform FMU over it, then answers with a PlatformStatus and the
 LegFeedback pair carrying the legs measured after the step. A frame the node rejects (garbage on a
 setpoint id, a wrong CRC, a duplicate or stale counter) is counted and never advances anything, so
-the node's ticks stay the bench's. (So a setpoint pair the link loses on the way cannot be
-answered: the lock-stepped bench waits ``link.remote_timeout_s`` for its feedback and fails with
-that reason; link faults that lose or corrupt setpoint frames need ``--realtime``.) The bench
+the node's ticks stay the bench's. (So a setpoint pair the link loses, holds back or corrupts
+cannot be answered: the lock-stepped bench waits ``link.remote_timeout_s`` for its feedback and
+fails with that reason. The bench refuses such injected link faults with a lock-stepped remote
+node before the run, ``docs/faults.md``; they need real time on both sides.) The bench
 (``[platform] fmu = "remote"``) waits for that feedback before its next tick, so an
 as-fast-as-possible run over a bus is deterministic and gives the in-process trace (to the
 feedback's 10 µm resolution). ``--realtime``: the node ticks on the wall clock at 1 kHz as a
