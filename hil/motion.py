@@ -12,6 +12,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from hil.constants import G_MPS2
+
 #: Order of the six pose degrees of freedom everywhere in hil.
 DOF_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -25,7 +27,7 @@ class VehicleMotion:
     does not provide them.
     """
 
-    #: Specific force f = a - g at the head, frame E, m/s^2 (at rest: (0, 0, -9.81)).
+    #: Specific force f = a - g at the head, frame E, m/s^2 (at rest: (0, 0, -G_MPS2)).
     specific_force_mps2: np.ndarray
     #: Angular velocity (p, q, r) of frame E, rad/s.
     angular_velocity_radps: np.ndarray
@@ -41,7 +43,7 @@ class VehicleMotion:
     tyre_force_x_N: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
 
     @staticmethod
-    def at_rest(g_mps2: float = 9.81) -> "VehicleMotion":
+    def at_rest(g_mps2: float = G_MPS2) -> "VehicleMotion":
         return VehicleMotion(np.array([0.0, 0.0, -g_mps2]), np.zeros(3),
                              euler_rad=np.zeros(3), velocity_mps=np.zeros(2))
 

@@ -60,6 +60,7 @@ from scipy.linalg import block_diag
 from scipy.signal import cont2discrete, lfilter, lfilter_zi
 
 from hil.config import check_range
+from hil.constants import G_MPS2
 from hil.errors import CueingError
 
 __all__ = ["VestibularParams", "canal_state_space", "otolith_state_space",
@@ -96,7 +97,7 @@ class VestibularParams:
     #: Otolith thresholds per axis, m/s² (Table 2.2).
     thresholds_mps2: tuple[float, float, float] = (0.17, 0.17, 0.28)
     #: Gravity, m/s² (the otolith input is f − (0, 0, −g)).
-    g_mps2: float = 9.81
+    g_mps2: float = G_MPS2
 
     def __post_init__(self) -> None:
         for name in ("tl_s", "thresholds_radps", "thresholds_mps2"):
@@ -181,7 +182,7 @@ def vestibular_state_space(params: VestibularParams = VestibularParams()) -> Sta
     return A, B, C, np.zeros((6, 6))
 
 
-def tilt_input_matrix(g_mps2: float = 9.81) -> np.ndarray:
+def tilt_input_matrix(g_mps2: float = G_MPS2) -> np.ndarray:
     """Small-angle specific force from Euler angles and acceleration, thesis eq. 2.50.
 
     ``f ≈ H·[φ θ ψ a_x a_y a_z]``: f_x = a_x + g θ, f_y = a_y − g φ, f_z = a_z (the constant

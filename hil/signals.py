@@ -37,6 +37,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, Literal, Sequence
 
+from hil.units import unit_from_name
+
 __all__ = ["Signal", "Role", "VEHICLE", "PLATFORM", "PLATFORM_POSE", "ROLES", "POSE_SETPOINTS",
            "role_for", "Layout", "AXES", "POSE", "POSE_RATE", "POSE_ACC", "LEG_LEN", "LEG_VEL", "LEG_ACC",
            "LEG_SETPOINT", "HEAD_F", "HEAD_OMEGA", "HEAD", "VEHICLE_IN", "VEHICLE_OUT", "PLATFORM_IN",
@@ -64,20 +66,17 @@ HEAD = HEAD_F + HEAD_OMEGA
 #: (the trace's ``node_state`` column is the index into this tuple).
 NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
 
-_SUFFIX_UNITS = (("_radps2", "rad/s2"), ("_mps2", "m/s2"), ("_radps", "rad/s"), ("_mps", "m/s"),
-                 ("_rad", "rad"), ("_ms", "ms"), ("_m", "m"), ("_N", "N"), ("_s", "s"))
-
 
 def unit_of(name: str) -> str:
-    """The SI unit a signal name's suffix declares (``"1"`` without a unit suffix).
+    """The unit a signal name's suffix declares (:data:`hil.units.SUFFIX_UNITS`), ``"1"`` without one.
+
+    A registry name without a unit suffix is dimensionless by the naming convention (pedals,
+    slip ratios, flags).
 
     >>> unit_of("accel_x_mps2"), unit_of("leg1_len_m"), unit_of("throttle")
     ('m/s2', 'm', '1')
     """
-    for suffix, unit in _SUFFIX_UNITS:
-        if name.endswith(suffix):
-            return unit
-    return "1"
+    return unit_from_name(name) or "1"
 
 
 @dataclass(frozen=True)

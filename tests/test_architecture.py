@@ -22,7 +22,8 @@ LAYERS = {
     # the package root (REPO_ROOT, __version__) and the packaged data
     "__init__": -1, "data": -1,
     # foundation: no hil imports but each other
-    "errors": 0, "config": 0, "signals": 0, "motion": 0, "loopback": 0,
+    "constants": 0, "units": 0, "errors": 0, "config": 0, "signals": 0, "trace_schema": 0, "motion": 0,
+    "loopback": 0,
     # models and transports (pure physics, the master, the bus)
     "perception": 1, "platform": 1, "scenario": 1, "cosim": 1, "can": 1,
     # what consumes them
@@ -37,7 +38,11 @@ LAYERS = {
 
 #: Same-layer imports that are allowed (importer -> importees).
 ALLOWED_PEERS = {
+    "units": {"constants"},
     "config": {"errors"},
+    "signals": {"units"},
+    "trace_schema": {"signals", "units"},
+    "motion": {"constants"},
     "__main__": {"cli"},
 }
 

@@ -15,6 +15,7 @@ from hil.config.bench import load_bench_config
 from hil.errors import ConfigError, FmuError
 from hil.fmi.build import ensure_fmu
 from hil.platform.kinematics import forward_kinematics, head_motion, inverse_kinematics, load_platform
+from hil.constants import G_MPS2
 from hil.fmi.mapping import open_role_slave, svf_matrices, unit_conversion
 from hil.analysis.recording import read_trace
 from hil.signals import PLATFORM, PLATFORM_POSE, VEHICLE, role_for
@@ -60,7 +61,7 @@ def test_roles_cover_what_the_bench_reads():
 
 @pytest.mark.parametrize("fmu_unit, role_unit, scale", [
     ("mm", "m", 1e-3), ("deg", "rad", math.pi / 180), ("deg/s", "rad/s", math.pi / 180),
-    ("g", "m/s2", 9.80665), ("mm/s", "m/s", 1e-3), ("km/h", "m/s", 1 / 3.6), ("m", "m", 1.0),
+    ("g", "m/s2", G_MPS2), ("mm/s", "m/s", 1e-3), ("km/h", "m/s", 1 / 3.6), ("m", "m", 1.0),
     ("°", "rad", math.pi / 180), ("1/s", "rad/s", 1.0)])
 def test_unit_conversion_factors(fmu_unit, role_unit, scale):
     s, o = unit_conversion(fmu_unit, role_unit)

@@ -7,7 +7,7 @@ Files, on either side (:func:`load_trace`):
 * a **foreign CSV** without sidecar, as fmusim, fmpy, Dymola or pandas write them
   (:func:`read_foreign_csv`): the time column is the one named ``time_s``, ``time``, ``Time`` or
   ``t``; units come from ``--units FILE`` (TOML ``column = "unit"``), else from the column
-  name's suffix (:data:`SUFFIX_UNITS`: ``_m``, ``_rad``, ``_mps2``, ...). ``--map FILE``
+  name's suffix (:data:`hil.units.SUFFIX_UNITS`: ``_m``, ``_rad``, ``_mps2``, ...). ``--map FILE``
   renames and converts the columns of the trace under test onto the golden's with the FMU
   role-mapping format and unit conversion of :mod:`hil.fmi.mapping`::
 
@@ -116,10 +116,11 @@ import numpy as np
 from hil.config import load_toml, near_miss
 from hil.errors import ConfigError, HilError
 from hil.analysis.recording import read_trace
+from hil.units import unit_from_name
 
-__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "SUFFIX_UNITS", "TIME_COLUMNS",
+__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "TIME_COLUMNS",
            "RegressError", "Trace", "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances",
-           "load_trace", "load_units_file", "load_mapping", "read_foreign_csv", "unit_from_name",
+           "load_trace", "load_units_file", "load_mapping", "read_foreign_csv",
            "conform_trace", "config_of", "config_diff", "compare_traces", "main"]
 
 #: unit -> (atol, rtol); see the module docstring for the reasoning.
@@ -159,24 +160,8 @@ class Trace(NamedTuple):
     notes: tuple[str, ...] = ()
 
 
-#: Column-name suffix -> unit: the naming convention of this bench (``accel_x_mps2``), used for
-#: the units of a CSV without sidecar. Longest suffix wins.
-SUFFIX_UNITS: dict[str, str] = {
-    "_s": "s", "_ms": "ms", "_m": "m", "_mm": "mm", "_km": "km", "_rad": "rad", "_deg": "deg",
-    "_mps": "m/s", "_kmph": "km/h", "_mps2": "m/s2", "_radps": "rad/s", "_degps": "deg/s",
-    "_radps2": "rad/s2", "_N": "N", "_Nm": "N.m", "_kg": "kg", "_Hz": "Hz", "_rpm": "rpm",
-}
 #: Names recognised as the time column of a foreign CSV (seconds), in order of preference.
 TIME_COLUMNS = ("time_s", "time", "Time", "t")
-
-
-def unit_from_name(name: str) -> str:
-    """The unit a column name's suffix implies (:data:`SUFFIX_UNITS`), or ``""`` if none."""
-    best = ""
-    for suffix, unit in SUFFIX_UNITS.items():
-        if name.endswith(suffix) and len(name) > len(suffix) and len(suffix) > len(best):
-            best = suffix
-    return SUFFIX_UNITS.get(best, "")
 
 
 def load_units_file(path: "str | os.PathLike | Mapping[str, str] | None") -> dict[str, str]:

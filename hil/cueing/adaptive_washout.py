@@ -29,6 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hil.config import check_range, from_dict
+from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.washout import WashoutCueing, WashoutParams
 
@@ -66,7 +67,7 @@ class AdaptiveWashoutParams:
     #: The tilt-coordination channel (classical washout's).
     tilt_lp_omega_radps: float = 1.25
     tilt_rate_limit_radps: float = 0.0436
-    g_mps2: float = 9.81
+    g_mps2: float = G_MPS2
 
     def __post_init__(self) -> None:
         for name in ("trans_omega_radps", "rot_omega_radps"):

@@ -48,6 +48,7 @@ from scipy.linalg import block_diag
 from scipy.signal import cont2discrete
 
 from hil.config import check_range, from_dict
+from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.leg_guard import LegGuard
 from hil.errors import CueingError
@@ -101,7 +102,7 @@ class WashoutParams:
     #: Rotational high-pass damping.
     rot_hp_zeta: float = 1.0
     #: Gravity, m/s².
-    g_mps2: float = 9.81
+    g_mps2: float = G_MPS2
 
     def __post_init__(self) -> None:
         for name in ("force_scale", "omega_scale"):

@@ -38,8 +38,9 @@ from xml.etree import ElementTree as ET
 import hil
 from hil.config import load_toml, near_miss
 from hil.errors import BuildError, ConfigError
+from hil.units import unit_base
 
-__all__ = ["Variable", "ModelSpec", "load_model_spec", "unit_base", "variables_header",
+__all__ = ["Variable", "ModelSpec", "load_model_spec", "variables_header",
            "model_description", "write_source_fmu", "compile_binary", "build", "build_all",
            "ensure_fmu", "fmu_dir", "fmu_path", "model_dirs", "main_build"]
 
@@ -286,60 +287,6 @@ def load_model_spec(model_dir: str | Path) -> ModelSpec:
     variables = tuple(_parse_variable(i, raw, file, seen) for i, raw in enumerate(raw_vars))
     _check_config_h(model_dir, name, token, file)
     return ModelSpec(name, description, token, t0, step, stop, variables, file)
-
-
-# ---- units -------------------------------------------------------------------------------------
-
-_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-# atom -> (factor to SI, exponents of _BASE)
-_ATOMS: dict[str, tuple[float, dict[str, int]]] = {
-    "m": (1.0, {"m": 1}), "mm": (1e-3, {"m": 1}), "cm": (1e-2, {"m": 1}), "km": (1e3, {"m": 1}),
-    "s": (1.0, {"s": 1}), "ms": (1e-3, {"s": 1}), "min": (60.0, {"s": 1}), "h": (3600.0, {"s": 1}),
-    "kg": (1.0, {"kg": 1}), "g": (1e-3, {"kg": 1}), "t": (1e3, {"kg": 1}),
-    "rad": (1.0, {"rad": 1}), "deg": (math.pi / 180.0, {"rad": 1}),
-    "rev": (2.0 * math.pi, {"rad": 1}), "rpm": (2.0 * math.pi / 60.0, {"rad": 1, "s": -1}),
-    "N": (1.0, {"kg": 1, "m": 1, "s": -2}), "kN": (1e3, {"kg": 1, "m": 1, "s": -2}),
-    "Hz": (1.0, {"s": -1}), "J": (1.0, {"kg": 1, "m": 2, "s": -2}),
-    "W": (1.0, {"kg": 1, "m": 2, "s": -3}), "kW": (1e3, {"kg": 1, "m": 2, "s": -3}),
-    "Pa": (1.0, {"kg": 1, "m": -1, "s": -2}), "bar": (1e5, {"kg": 1, "m": -1, "s": -2}),
-    "A": (1.0, {"A": 1}), "V": (1.0, {"kg": 1, "m": 2, "s": -3, "A": -1}), "K": (1.0, {"K": 1}),
-    "mol": (1.0, {"mol": 1}), "cd": (1.0, {"cd": 1}),
-}
-_TERM = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
-
-
-def unit_base(unit: str) -> tuple[float, dict[str, int]]:
-    """SI factor and base-unit exponents of a Modelica-style unit string.
-
-    Grammar: products with ``.``, one or more ``/``, integer exponents appended
-    (``"m/s2"``, ``"kg.m2"``, ``"N.s/m"``, ``"1/s"``, ``"1"``).
-
-    >>> unit_base("N.m")
-    (1.0, {'kg': 1, 'm': 2, 's': -2})
-
-    Raises
-    ------
-    ValueError
-        For an unknown atom or a malformed string (the message lists the known atoms).
-    """
-    factor, exps = 1.0, {b: 0 for b in _BASE}
-    parts = unit.split("/")
-    for k, part in enumerate(parts):
-        sign = 1 if k == 0 else -1
-        if part == "1" and (k == 0 or len(parts) == 1):
-            continue
-        for term in part.split("."):
-            m = _TERM.match(term)
-            if not m or m.group(1) not in _ATOMS:
-                raise ValueError(f"unknown unit {unit!r} (term {term!r}); write products with '.', "
-                                 f"quotients with '/', exponents as digits (m/s2, kg.m2, N.s/m) "
-                                 f"from: 1, {', '.join(_ATOMS)}")
-            power = sign * int(m.group(2) or 1)
-            f, e = _ATOMS[m.group(1)]
-            factor *= f ** power
-            for b, n in e.items():
-                exps[b] += n * power
-    return factor, {b: n for b, n in exps.items() if n}
 
 
 # ---- generated C -------------------------------------------------------------------------------

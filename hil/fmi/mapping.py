@@ -9,8 +9,8 @@ A config's ``[vehicle.mapping]`` / ``[platform.mapping]`` table maps role signal
 
 ``value_SI = scale * value_fmu + offset`` (``offset`` in the role's SI unit). Without ``scale``
 the factor comes from the FMU variable's unit (its ``<BaseUnit factor offset>`` in the model
-description when declared, else :func:`hil.fmi.build.unit_base`'s table, plus ``g`` = 9.80665 m/s² for
-an acceleration) against the role unit. Role signals not in the table use the same name in the FMU.
+description when declared, else the unit grammar of :mod:`hil.units`, where ``g`` against an
+acceleration is the bench's gravity :data:`hil.constants.G_MPS2`) against the role unit. Role signals not in the table use the same name in the FMU.
 
 :func:`open_role_slave` returns a slave with :class:`~hil.fmi.slave.FmuSlave`'s interface in role
 names and SI units: the FmuSlave itself when the FMU already fills the role as is (our FMUs), else
@@ -39,16 +39,14 @@ import numpy as np
 
 from hil.platform.estimation import svf_matrices
 
+from hil import units
 from hil.errors import ConfigError, FmuError, KinematicsError
 from hil.signals import (HEAD, LEG_ACC, LEG_LEN, LEG_SETPOINT, LEG_VEL, POSE, POSE_ACC, POSE_RATE,
                          Role, Signal, role_for)
 
 __all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
-           "open_role_slave", "STANDARD_GRAVITY_MPS2"]
+           "open_role_slave"]
 
-STANDARD_GRAVITY_MPS2 = 9.80665
-_ALIASES = {"°": "deg", "degree": "deg", "degrees": "deg", "sec": "s", "°/s": "deg/s", "rad/sec": "rad/s",
-            "meter": "m", "metre": "m", "-": "1", "": "1", "m/s^2": "m/s2", "rad/s^2": "rad/s2"}
 _REAL_TYPES = ("Real", "Float64", "Float32", "Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
                "Int64", "UInt64", "Enumeration")
 _INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
@@ -57,31 +55,13 @@ _INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", 
 
 # ---- units --------------------------------------------------------------------------------------
 
-def _si(unit: str, declared: Mapping[str, tuple[float, float, dict]] | None = None
-        ) -> tuple[float, float, dict[str, int]]:
-    """(factor, offset, base exponents) of a unit: SI value = factor * value + offset."""
-    from hil.fmi.build import unit_base
-
-    if declared and unit in declared:
-        return declared[unit]
-    u = _ALIASES.get(unit.strip(), unit.strip())
-    try:
-        f, e = unit_base(u)
-        return f, 0.0, e
-    except ValueError:
-        pass
-    if u in ("degC", "°C", "Celsius"):
-        return 1.0, 273.15, {"K": 1}
-    raise ValueError(f"unknown unit {unit!r}")
-
-
 def declared_units(model_description) -> dict[str, tuple[float, float, dict[str, int]]]:
     """Unit name -> (factor, offset, exponents) from a model description's ``<UnitDefinitions>``."""
     out = {}
     for u in getattr(model_description, "unitDefinitions", None) or []:
         b = u.baseUnit
         if u.name and b is not None:
-            exps = {k: int(getattr(b, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad") if getattr(b, k)}
+            exps = {k: int(getattr(b, k)) for k in units.BASE if getattr(b, k)}
             out[u.name] = (float(b.factor), float(b.offset), exps)
     return out
 
@@ -94,7 +74,7 @@ def unit_conversion(fmu_unit: str, role_unit: str, signal: str = "?",
     ----------
     fmu_unit, role_unit : str
         Unit strings (``"mm"``, ``"deg/s"``, ``"m/s2"``; ``"g"`` against an acceleration means
-        standard gravity).
+        :data:`hil.constants.G_MPS2`), converted by :func:`hil.units.conversion`.
     signal : str
         Role signal name, for messages.
     declared : dict, optional
@@ -106,24 +86,19 @@ def unit_conversion(fmu_unit: str, role_unit: str, signal: str = "?",
         The units are unknown or of different dimensions (naming the signal and both units).
     """
     try:
-        rf, ro, re_ = _si(role_unit)
-    except ValueError as exc:
+        units.parse(role_unit)
+    except units.UnitError as exc:
         raise ConfigError(f"role signal {signal!r}: {exc}") from None
     try:
-        ff, fo, fe = _si(fmu_unit, declared)
-    except ValueError:
+        units.parse(fmu_unit, declared)
+    except units.UnitError:
         raise ConfigError(f"role signal {signal!r}: cannot convert the FMU's unit {fmu_unit!r} to {role_unit!r}: "
                           f"unknown unit (give scale/offset in the mapping)") from None
-    if fmu_unit.strip() in ("g", "gn", "g_n") and re_ == {"m": 1, "s": -2}:
-        ff, fo, fe = STANDARD_GRAVITY_MPS2, 0.0, {"m": 1, "s": -2}
-    same = fe == re_
-    if not same:  # angles declared dimensionless (1/s for rad/s) are accepted
-        strip = lambda e: {k: v for k, v in e.items() if k != "rad"}  # noqa: E731
-        same = strip(fe) == strip(re_) and ("rad" not in fe or "rad" not in re_)
-    if not same:
+    try:
+        return units.conversion(fmu_unit, role_unit, declared)
+    except units.UnitError:
         raise ConfigError(f"role signal {signal!r}: cannot convert the FMU's unit {fmu_unit!r} to the role "
-                          f"unit {role_unit!r} (different dimensions)")
-    return ff / rf, (fo - ro) / rf
+                          f"unit {role_unit!r} (different dimensions)") from None
 
 
 # ---- mapping table ------------------------------------------------------------------------------

@@ -42,12 +42,11 @@ from numba import njit
 
 from hil import REPO_ROOT
 from hil.config import check_range, load_toml
+from hil.constants import G_MPS2
 from hil.errors import ConfigError, KinematicsError
 
 #: The default platform file (Moog 6DOF2000E-class hexapod).
 DEFAULT_PLATFORM = REPO_ROOT / "configs" / "platform" / "moog_6dof2000e.toml"
-#: Standard gravity used by the platform FMU and :func:`head_motion`, m/s^2.
-GRAVITY_MPS2 = 9.81
 
 _DOF = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -114,7 +113,7 @@ class PlatformConfig:
     acc_min: np.ndarray
     acc_max: np.ndarray
     neutral_leg_len_m: np.ndarray
-    gravity_mps2: float = GRAVITY_MPS2
+    gravity_mps2: float = G_MPS2
     source: str = "<memory>"
 
     @property
@@ -555,7 +554,7 @@ def forward_kinematics(cfg: PlatformConfig, legs, pose0=None, tol: float = 1e-12
 # ---- motion at the driver's head -------------------------------------------------------------
 
 def head_motion(cfg: PlatformConfig, pose, pose_rate, pose_accel,
-                g_mps2: float = GRAVITY_MPS2) -> tuple[np.ndarray, np.ndarray]:
+                g_mps2: float = G_MPS2) -> tuple[np.ndarray, np.ndarray]:
     """Specific force and angular velocity at the driver's head, frame D, from a pose trajectory.
 
     ``ω = E η̇``, ``ω̇ = E η̈ + Ė η̇`` (S = D coordinates); head offset ``r = (0, 0, -head_height_m)``

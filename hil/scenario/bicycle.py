@@ -36,6 +36,7 @@ from typing import Mapping
 import numpy as np
 
 from hil.config import check_range
+from hil.constants import G_MPS2
 from hil.errors import ConfigError
 
 #: Start values of the vehicle FMU's parameters that the linear model depends on (a test checks
@@ -51,7 +52,7 @@ VEHICLE_FMU_DEFAULTS: dict[str, float] = {
     "tyre_lateral_C": 1.3,
     "tyre_longitudinal_B": 12.0,
     "tyre_longitudinal_C": 1.65,
-    "gravity_mps2": 9.81,
+    "gravity_mps2": G_MPS2,
 }
 
 #: Speeds below this are clamped in the slip-angle denominators (the model is singular at v_x = 0).

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from hil.constants import G_MPS2
 from hil.motion import MOTION_WORDS, WORDS_F, WORDS_OMEGA, WORDS_VELOCITY, PreviewWords, motion_columns
 from hil.scenario.driver import DriverParams, Path, SpeedPlan, SpeedProfile
 
@@ -46,7 +47,7 @@ def path_curvature(path: Path, smooth_m: float = 0.0) -> tuple[np.ndarray, np.nd
 
 
 def road_preview(path: Path, profile: SpeedProfile, s_m: float, speed_mps: float, n: int, dt_s: float,
-                 *, driver: DriverParams | None = None, g_mps2: float = 9.81,
+                 *, driver: DriverParams | None = None, g_mps2: float = G_MPS2,
                  curvature: tuple[np.ndarray, np.ndarray] | None = None, t_s: float = 0.0,
                  plan: SpeedPlan | None = None, integral_mps2: float = 0.0) -> PreviewWords:
     """Predicted head motion at ``t + (k + 1) dt_s``, k = 0..n-1 (see the module docstring).
@@ -145,7 +146,7 @@ class RoadLookAhead:
     :meth:`preview` is :func:`road_preview` from a :class:`RoadState`."""
 
     def __init__(self, path: Path, profile: SpeedProfile, driver: DriverParams | None = None,
-                 g_mps2: float = 9.81):
+                 g_mps2: float = G_MPS2):
         self.path, self.profile, self.driver, self.g_mps2 = path, profile, driver or DriverParams(), g_mps2
         self._curvature: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 

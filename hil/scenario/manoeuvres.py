@@ -27,12 +27,12 @@ from typing import Callable
 import numpy as np
 from scipy.signal import cont2discrete
 
+from hil.constants import G_MPS2
 from hil.motion import VehicleMotion
 from hil.errors import ConfigError
 
 __all__ = ["Manoeuvre", "NAMES", "manoeuvre", "all_manoeuvres", "from_profiles", "load_motion_csv"]
 
-G_MPS2 = 9.81
 #: Roll gradient, rad per m/s² of lateral acceleration (≈ 5°/g, a mid-size SUV).
 K_ROLL_RAD_PER_MPS2 = math.radians(5.0) / G_MPS2
 #: Pitch gradient, rad per m/s² of longitudinal acceleration (≈ 2°/g).

@@ -43,12 +43,12 @@ import numpy as np
 
 from hil import REPO_ROOT
 from hil.config import check_range, from_dict, load_toml, near_miss
+from hil.constants import G_MPS2
 from hil.motion import VehicleMotion
 from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile, speed_limited_profile
 from hil.errors import ConfigError
 
 SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
-G_MPS2 = 9.81
 INPUT_NAMES = ("steering_wheel_angle_rad", "throttle", "brake")
 
 
