@@ -41,7 +41,7 @@ ALLOWED_PEERS = {
     "units": {"constants"},
     "config": {"errors"},
     "signals": {"units"},
-    "trace_schema": {"signals", "units"},
+    "trace_schema": {"signals"},
     "motion": {"constants"},
     "__main__": {"cli"},
 }

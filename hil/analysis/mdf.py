@@ -32,6 +32,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from hil.analysis.recording import TraceError
+from hil.trace_schema import TIME, unit
 
 __all__ = ["MdfTrace", "write_trace_mf4", "read_trace_mf4", "read_mf4_metadata", "is_mf4"]
 
@@ -125,14 +126,14 @@ def write_trace_mf4(path: str | os.PathLike, names: Sequence[str], units: Sequen
     if data.ndim != 2 or data.shape[1] != len(names) or len(units) != len(names):
         raise TraceError(f"{path}: expected data of shape (n, {len(names)}) and {len(names)} units for the "
                          f"{len(names)} names, found data {data.shape} and {len(units)} units")
-    if not names or names[0] != "time_s":
-        raise TraceError(f"{path}: expected the first column 'time_s', found {names[:1]!r}")
+    if not names or names[0] != TIME:
+        raise TraceError(f"{path}: expected the first column {TIME!r}, found {names[:1]!r}")
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise TraceError(f"{path}: duplicate column name {dup!r}")
     t = data[:, 0]
     if t.size > 1 and (not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0)):
-        raise TraceError(f"{path}: time_s is not finite and strictly increasing")
+        raise TraceError(f"{path}: {TIME} is not finite and strictly increasing")
     if path.exists() and not overwrite:
         raise TraceError(f"{path}: exists already; choose another run folder or pass overwrite=True")
     mdf = MDF(version="4.10")
@@ -213,7 +214,7 @@ def read_trace_mf4(path: str | os.PathLike, *, with_metadata: bool = False):
         raise TraceError(f"{path}: no numeric channels in the MDF file")
     base = max(groups, key=lambda g: g[0].timestamps.size)
     t = np.asarray(base[0].timestamps, dtype=np.float64)
-    names, units, cols = ["time_s"], ["s"], [t]
+    names, units, cols = [TIME], [unit(TIME)], [t]
     for group in [base] + [g for g in groups if g is not base]:
         same = group[0].timestamps.size == t.size and np.array_equal(group[0].timestamps, t)
         for sig in group:

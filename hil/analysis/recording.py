@@ -30,6 +30,7 @@ import numpy as np
 
 from hil.errors import HilError
 from hil.cosim.master import Observer
+from hil.trace_schema import TIME, unit as column_unit
 
 __all__ = ["TraceError", "TraceExistsError", "TraceRecorder", "read_trace", "units_path"]
 
@@ -104,7 +105,7 @@ class TraceRecorder(Observer):
                            ("capacity", capacity, 1)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise TraceError(f"{self.path}: {key}: expected an integer >= {lo}, found {v!r}")
-        names, units = ["time_s"], ["s"]
+        names, units = [TIME], [column_unit(TIME)]
         segments: list[tuple[int, int, Callable, bool]] = []
         for i, sig in enumerate(signals):
             try:
@@ -275,10 +276,10 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
     if lines and lines[-1] == "":
         lines.pop()
     if not lines:
-        raise TraceError(f"{path}: empty file, expected a header row starting with 'time_s'")
+        raise TraceError(f"{path}: empty file, expected a header row starting with {TIME!r}")
     names = lines[0].split(",")
-    if names[0] != "time_s":
-        raise TraceError(f"{path}: line 1: expected the first column 'time_s', found {names[0]!r}")
+    if names[0] != TIME:
+        raise TraceError(f"{path}: line 1: expected the first column {TIME!r}, found {names[0]!r}")
     if list(unit_map) != names:
         raise TraceError(f"{path}: header columns {names} do not match the sidecar {upath.name} "
                          f"columns {list(unit_map)}")

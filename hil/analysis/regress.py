@@ -116,6 +116,7 @@ import numpy as np
 from hil.config import load_toml, near_miss
 from hil.errors import ConfigError, HilError
 from hil.analysis.recording import read_trace
+from hil.trace_schema import LIMIT_FLAGS, NODE_STATE, TIME
 from hil.units import unit_from_name
 
 __all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "TIME_COLUMNS",
@@ -133,7 +134,7 @@ FALLBACK_TOLERANCE = (1e-6, 1e-6)
 #: Signals never compared by default (wall-clock time).
 DEFAULT_IGNORE = ("cueing_solve_ms",)
 #: Signals always compared exactly (besides integer-valued unit-"1" signals).
-DEFAULT_DISCRETE = ("node_state", "platform_limit_flags")
+DEFAULT_DISCRETE = (NODE_STATE, LIMIT_FLAGS)
 #: Tube half-height relative to the golden signal's range (csv-compare's default 0.002).
 TUBE_REL = 0.002
 #: Grid mode: largest accepted difference of the time columns, s.
@@ -161,7 +162,7 @@ class Trace(NamedTuple):
 
 
 #: Names recognised as the time column of a foreign CSV (seconds), in order of preference.
-TIME_COLUMNS = ("time_s", "time", "Time", "t")
+TIME_COLUMNS = (TIME, "time", "Time", "t")
 
 
 def load_units_file(path: "str | os.PathLike | Mapping[str, str] | None") -> dict[str, str]:
@@ -221,7 +222,7 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
                 raise RegressError(f"{path}: line {i + 2}, column {header[j]!r}: expected a number, "
                                    f"found {f!r}") from None
     order = [tcol] + [j for j in range(len(header)) if j != tcol]
-    names = ["time_s"] + [header[j] for j in order[1:]]
+    names = [TIME] + [header[j] for j in order[1:]]
     data = data[:, order]
     units = dict(units or {})
     unit_list = ["s"] + [units.get(n, unit_from_name(n)) for n in names[1:]]
@@ -233,7 +234,7 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
             data = np.delete(data, dup, axis=0)
             notes.append(f"{path}: {dup.size} rows repeating the previous time (events) dropped; "
                          f"the last row at each time is kept")
-    if header[tcol] != "time_s":
+    if header[tcol] != TIME:
         notes.append(f"{path}: time column {header[tcol]!r} (s)")
     return Trace(names, unit_list, data, str(path), True, tuple(notes))
 
@@ -314,11 +315,11 @@ def conform_trace(foreign: Trace, golden: Trace, mapping: "Mapping[str, Any] | N
     from hil.signals import Role, Signal
 
     gunits = dict(zip(golden.names, golden.units))
-    role = Role("golden trace", tuple(Signal(n, "output", u, "") for n, u in gunits.items() if n != "time_s"))
+    role = Role("golden trace", tuple(Signal(n, "output", u, "") for n, u in gunits.items() if n != TIME))
     entries = parse_mapping(mapping or {}, role, file=mapping_file, key="map")
     col = {n: k for k, n in enumerate(foreign.names)}
     funits = dict(zip(foreign.names, foreign.units))
-    names, units, cols, notes = ["time_s"], ["s"], [foreign.data[:, 0]], list(foreign.notes)
+    names, units, cols, notes = [TIME], ["s"], [foreign.data[:, 0]], list(foreign.notes)
     used: set[str] = set()
 
     def convert(target: str, column: str, unit: str, scale: float | None, offset: float | None,
@@ -683,7 +684,7 @@ def _check_compatible(test: Trace, ref: Trace, tol: Tolerances) -> list[str]:
         if t.size == 0:
             raise RegressError(f"{tr.source}: no samples")
         if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-            raise RegressError(f"{tr.source}: time_s is not finite and strictly increasing")
+            raise RegressError(f"{tr.source}: {TIME} is not finite and strictly increasing")
     return [n for n in ref.names[1:] if not tol.is_ignored(n)]
 
 

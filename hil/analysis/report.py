@@ -60,24 +60,23 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hil import trace_schema as ts
 from hil.errors import HilError
+from hil.signals import AXES, LEG_LEN
 
-AXES = ("x", "y", "z")
-DOF_COLUMNS = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+
+def _plots(pairs, force_title: str, rate_title: str) -> tuple:
+    """(file stem, title, vehicle column, platform column, unit label) of each channel of ``pairs``."""
+    return tuple((stem, f"{force_title if k < 3 else rate_title} {AXES[k % 3]}", v, p, "m/s²" if k < 3 else "deg/s")
+                 for k, (stem, v, p) in enumerate(pairs))
+
+
 #: Felt-signal plots: (file stem, title, vehicle column, platform column, unit label).
-FELT_PLOTS = tuple(
-    [(f"felt_f_{a}", f"Felt specific force {a}", f"felt_vehicle_f_{a}_mps2", f"felt_platform_f_{a}_mps2", "m/s²")
-     for a in AXES]
-    + [(f"felt_omega_{a}", f"Felt angular velocity {a}", f"felt_vehicle_omega_{a}_radps",
-        f"felt_platform_omega_{a}_radps", "deg/s") for a in AXES])
-HEAD_PLOTS = tuple(
-    [(f"head_f_{a}", f"Specific force at the head {a}", f"vehicle_f_{a}_mps2", f"platform_f_{a}_mps2", "m/s²")
-     for a in AXES]
-    + [(f"head_omega_{a}", f"Angular velocity at the head {a}", f"vehicle_omega_{a}_radps",
-        f"platform_omega_{a}_radps", "deg/s") for a in AXES])
-LEG_COLUMNS = tuple(f"leg{i}_len_m" for i in range(1, 7))
-LEG_CMD_COLUMNS = tuple(f"leg{i}_len_cmd_m" for i in range(1, 7))
-DRIVER_COLUMNS = ("steering_wheel_angle_rad", "throttle", "brake", "speed_mps")
+FELT_PLOTS = _plots(ts.FELT_PAIRS, "Felt specific force", "Felt angular velocity")
+HEAD_PLOTS = _plots(ts.HEAD_PAIRS, "Specific force at the head", "Angular velocity at the head")
+LEG_COLUMNS = LEG_LEN
+LEG_CMD_COLUMNS = ts.LEG_CMD
+DRIVER_COLUMNS = ts.DRIVER + ts.VEHICLE_STATE[:1]
 
 
 class ReportError(HilError):
@@ -125,10 +124,10 @@ def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     except OSError as exc:
         raise ReportError(f"{path}: cannot read the trace: {exc}") from None
     if not lines:
-        raise ReportError(f"{path}: empty trace, expected a header row starting with 'time_s'")
+        raise ReportError(f"{path}: empty trace, expected a header row starting with {ts.TIME!r}")
     names = [n.strip() for n in lines[0].split(",")]
-    if names[0] != "time_s":
-        raise ReportError(f"{path}: line 1: expected the first column 'time_s', found {names[0]!r}")
+    if names[0] != ts.TIME:
+        raise ReportError(f"{path}: line 1: expected the first column {ts.TIME!r}, found {names[0]!r}")
     rows = []
     for i, ln in enumerate(lines[1:], start=2):
         fields = ln.split(",")
@@ -222,14 +221,14 @@ def _pair_plot(out: Path, t: np.ndarray, title: str, veh: np.ndarray | None, pla
 def _dof_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: Mapping[str, Any]) -> list[str]:
     plt, fig, axes = _figure(6, 1.7)
     drawn = []
-    for i, (ax, dof) in enumerate(zip(axes, DOF_COLUMNS)):
+    for i, (ax, dof) in enumerate(zip(axes, ts.DOF)):
         is_angle = dof.endswith("_rad")
         conv = np.degrees if is_angle else (lambda v: v)
-        for prefix, style in (("platform_", dict(color="tab:blue", lw=1.1, label="platform")),
-                              ("setpoint_", dict(color="tab:orange", lw=0.9, ls="--", label="setpoint"))):
-            if prefix + dof in cols:
-                ax.plot(t, conv(cols[prefix + dof]), **style)
-                drawn.append(prefix + dof)
+        for col, style in ((ts.PLATFORM_POSE[i], dict(color="tab:blue", lw=1.1, label="platform")),
+                           (ts.SETPOINT[i], dict(color="tab:orange", lw=0.9, ls="--", label="setpoint"))):
+            if col in cols:
+                ax.plot(t, conv(cols[col]), **style)
+                drawn.append(col)
         if "pos_min" in limits:
             for v in (limits["pos_min"][i], limits["pos_max"][i]):
                 ax.axhline(conv(float(v)), color="tab:red", lw=0.8, ls=":")
@@ -362,7 +361,7 @@ def write_report(run_dir: str | Path) -> Path:
     names, data = _read_trace(trace)
     summary = _read_summary(run_dir / "summary.json")
     cols = {n: data[:, i] for i, n in enumerate(names)}
-    t = cols["time_s"]
+    t = cols[ts.TIME]
     img_dir = run_dir / "report"
     img_dir.mkdir(parents=True, exist_ok=True)
     images: list[tuple[str, str]] = []
@@ -383,7 +382,7 @@ def write_report(run_dir: str | Path) -> Path:
             images.append((f"report/{stem}.png", title))
 
     pairs(FELT_PLOTS, True)
-    dof_cols = [p + d for p in ("platform_", "setpoint_") for d in DOF_COLUMNS]
+    dof_cols = ts.PLATFORM_POSE + ts.SETPOINT
     missing += [c for c in dof_cols[:6] if c not in cols]
     if any(c in cols for c in dof_cols):
         _dof_plot(img_dir / "platform_dof.png", t, cols, limits)

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hil import trace_schema as ts
 from hil.analysis.recording import TraceRecorder
 from hil.bench import summary as S
 from hil.bench.builder import Parts, build, graph
@@ -143,7 +144,7 @@ class Bench:
             for block in graph(p):
                 ex.add_block(block)
             signals = trace_signals(p.state, telemetry=p.telemetry)
-            names = ["time_s"] + [n for names, _u, _g in signals for n in names]
+            names = [ts.TIME] + [n for names, _u, _g in signals for n in names]
             perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
             head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
             # Real time: the whole trace stays in its preallocated block and goes to the file when
@@ -274,8 +275,8 @@ class Bench:
     def trace_columns(self) -> tuple[list[str], list[str]]:
         """The trace's column names and units (``time_s`` first), known before the run."""
         signals = trace_signals(self.parts.state, telemetry=self.parts.telemetry)
-        names = ["time_s"] + [n for names, _u, _g in signals for n in names]
-        units = ["s"] + [u for _n, units, _g in signals for u in units]
+        names = [ts.TIME] + [n for names, _u, _g in signals for n in names]
+        units = [ts.unit(ts.TIME)] + [u for _n, units, _g in signals for u in units]
         return names, units
 
     def close(self) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 
 import hil
 from hil.errors import HilError
-from hil.signals import AXES
+from hil.signals import LEG_LEN
 
 _VERSION_PACKAGES = ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools")
 
@@ -78,26 +78,25 @@ def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> Non
 def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],
                   statuses: dict[str, int], score_weights: dict[str, float] | None = None) -> dict[str, Any]:
     """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`)."""
+    from hil import trace_schema as ts
     from hil.analysis.evaluation import compute_metrics
-    from hil.bench.trace import POSE_TRACE
-    from hil.signals import LEG_LEN, POSE_RATE
 
     if data.shape[0] < 3:
         return {}
     col = {n: data[:, k] for k, n in enumerate(names)}
 
-    def stack(fmt: str, keys=AXES) -> np.ndarray:
-        return np.column_stack([col[fmt.format(a)] for a in keys])
+    def stack(group) -> np.ndarray:
+        return np.column_stack([col[n] for n in group])
 
-    felt = {"vehicle_f": stack("felt_vehicle_f_{}_mps2"), "vehicle_omega": stack("felt_vehicle_omega_{}_radps"),
-            "platform_f": stack("felt_platform_f_{}_mps2"), "platform_omega": stack("felt_platform_omega_{}_radps")}
+    felt = {"vehicle_f": stack(ts.FELT_VEHICLE[:3]), "vehicle_omega": stack(ts.FELT_VEHICLE[3:]),
+            "platform_f": stack(ts.FELT_PLATFORM[:3]), "platform_omega": stack(ts.FELT_PLATFORM[3:])}
     status_list = [status for status, n in statuses.items() for _ in range(n)]
     try:
         return compute_metrics(
-            col["time_s"], stack("vehicle_f_{}_mps2"), stack("vehicle_omega_{}_radps"),
-            stack("platform_f_{}_mps2"), stack("platform_omega_{}_radps"),
-            stack("platform_{}", POSE_TRACE), rates=stack("platform_{}", POSE_RATE),
-            platform_cfg=platform_cfg, legs_m=np.column_stack([col[n] for n in LEG_LEN]),
+            col[ts.TIME], stack(ts.VEHICLE_HEAD[:3]), stack(ts.VEHICLE_HEAD[3:]),
+            stack(ts.PLATFORM_HEAD[:3]), stack(ts.PLATFORM_HEAD[3:]),
+            stack(ts.PLATFORM_POSE), rates=stack(ts.PLATFORM_RATE),
+            platform_cfg=platform_cfg, legs_m=stack(LEG_LEN),
             solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt,
             score_weights=score_weights)
     except HilError as exc:

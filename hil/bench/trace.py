@@ -1,20 +1,8 @@
-"""The bench's trace: its columns generated from the signal registry, its felt signals per chunk.
+"""The bench's trace: the getters of its columns over the bench state, its felt signals per chunk.
 
-Columns (``trace.csv``, units in ``trace.units.json``), in this order, each group named from the
-registry (:mod:`hil.signals`) by one rule::
-
-    time_s
-    steering_wheel_angle_rad, throttle, brake, speed_mps,   vehicle inputs and state (not for a
-    vehicle_pos_x_m, vehicle_pos_y_m                         telemetry replay)
-    vehicle_f_{x,y,z}_mps2, vehicle_omega_{x,y,z}_radps      vehicle head motion (frame E)
-    setpoint_{x_m,...,yaw_rad}                               pose setpoint sent (interpolated)
-    platform_{x_m,...,yaw_rad}, platform_{vel_x_mps,...}     platform pose and rates
-    leg{i}_len_cmd_m                                         leg commands of the node
-    leg{i}_len_m, leg{i}_vel_mps, leg{i}_acc_mps2            platform legs
-    platform_f_{x,y,z}_mps2, platform_omega_{x,y,z}_radps    platform head motion (frame D)
-    felt_{vehicle,platform}_f_{x,y,z}_mps2,                  felt signals (nonlinear vestibular
-    felt_{vehicle,platform}_omega_{x,y,z}_radps              model, :func:`hil.perception.perceive`)
-    platform_limit_flags, node_state                         discrete (index into NODE_STATES)
+The columns, their order, names and units are the trace schema (:mod:`hil.trace_schema`); this
+module adds what needs the bench's state: which value of :class:`~hil.bench.state.BenchState`
+fills each group (:func:`trace_signals`), and the felt signals.
 
 Wall-clock timings (the cueing step's solve time) are not in the trace, so two identical runs give
 byte-identical traces; they go to ``timing.csv`` and ``summary.json``.
@@ -32,23 +20,11 @@ from typing import Callable
 
 import numpy as np
 
+from hil import trace_schema as ts
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.cosim.master import Observer
 from hil.perception import VestibularParams, perceive, steady_state
-from hil.signals import (AXES, HEAD, LEG_ACC, LEG_LEN, LEG_VEL, PLATFORM_OUT, POSE, POSE_RATE, VEHICLE_IN,
-                         VEHICLE_OUT, unit_of)
-
-#: Trace names of the pose DOF (``platform_x_m``, ``setpoint_roll_rad``...): the role name without ``pos_``.
-POSE_TRACE = tuple(n.replace("pos_", "") for n in POSE)
-FELT = tuple(f"felt_{who}_{q}_{a}_{u}" for who, q, u in (("vehicle", "f", "mps2"), ("platform", "f", "mps2"),
-                                                         ("vehicle", "omega", "radps"),
-                                                         ("platform", "omega", "radps"))
-             for a in AXES)
-
-
-def _head(prefix: str) -> tuple[str, ...]:
-    return tuple(f"{prefix}_f_{a}_mps2" for a in AXES) + tuple(f"{prefix}_omega_{a}_radps" for a in AXES)
-
+from hil.signals import HEAD, LEG_ACC, LEG_LEN, LEG_VEL, PLATFORM_OUT, POSE, POSE_RATE, VEHICLE_OUT
 
 Signal = tuple[tuple[str, ...], tuple[str, ...], Callable[[], object]]
 
@@ -56,24 +32,24 @@ Signal = tuple[tuple[str, ...], tuple[str, ...], Callable[[], object]]
 def trace_signals(state: BenchState, *, telemetry: bool) -> list[Signal]:
     """The recorder's signal groups ``(names, units, getter)`` over ``state``, in trace order."""
     s = state
-    groups: list[tuple[tuple[str, ...], Callable[[], object]]] = []
-    if not telemetry:
-        iv = VEHICLE_OUT.indices(("speed_mps", "pos_x_m", "pos_y_m"))
-        groups.append((VEHICLE_IN.names, lambda: s.veh_in))
-        groups.append((("speed_mps", "vehicle_pos_x_m", "vehicle_pos_y_m"), lambda: [s.veh[i] for i in iv]))
+    iv = VEHICLE_OUT.indices(ts.VEHICLE_STATE_SOURCES)
     head = slice(VEH_F.start, VEH_OMEGA.stop)
-    groups.append((_head("vehicle"), lambda: s.veh[head]))
-    groups.append((tuple(f"setpoint_{n}" for n in POSE_TRACE), lambda: s.pose_cmd))
     pose_rates = PLATFORM_OUT.slice(POSE + POSE_RATE)
-    groups.append((tuple(f"platform_{n}" for n in POSE_TRACE + POSE_RATE), lambda: s.plat[pose_rates]))
-    groups.append((tuple(n.replace("_len_m", "_len_cmd_m") for n in LEG_LEN), lambda: s.legs_cmd))
     legs_head = PLATFORM_OUT.slice(LEG_LEN + LEG_VEL + LEG_ACC + HEAD)
-    groups.append((LEG_LEN + LEG_VEL + LEG_ACC + _head("platform"), lambda: s.plat[legs_head]))
-    zeros = [0.0] * len(FELT)
-    groups.append((FELT, lambda: zeros))             # filled per chunk by felt_deriver
-    groups.append((("platform_limit_flags", "node_state"), lambda: (s.limit_flags, s.node_state)))
-    return [(names, tuple("1" if n in ("platform_limit_flags", "node_state") else unit_of(n) for n in names), get)
-            for names, get in groups]
+    zeros = [0.0] * len(ts.FELT)
+    getters: dict[str, Callable[[], object]] = {
+        "driver": lambda: s.veh_in,
+        "vehicle_state": lambda: [s.veh[i] for i in iv],
+        "vehicle_head": lambda: s.veh[head],
+        "setpoint": lambda: s.pose_cmd,
+        "platform_pose": lambda: s.plat[pose_rates],
+        "leg_cmd": lambda: s.legs_cmd,
+        "platform_legs_head": lambda: s.plat[legs_head],
+        "felt": lambda: zeros,                       # filled per chunk by felt_deriver
+        "discrete": lambda: (s.limit_flags, s.node_state),
+    }
+    return [(names, ts.units(names), getters[g]) for g, names in ts.GROUPS
+            if g != "time" and not (telemetry and g in ts.TELEMETRY_ABSENT)]
 
 
 class HeadSamples(Observer):
@@ -89,7 +65,7 @@ class HeadSamples(Observer):
                  params: VestibularParams = VestibularParams()):
         self.state, self.period_ticks, self.dt_s, self.params = state, period_ticks, dt_s, params
         self.head = np.zeros((capacity, 12))         # vehicle f, omega; platform f, omega
-        self.felt = np.zeros((capacity, 12))         # order of FELT
+        self.felt = np.zeros((capacity, 12))         # order of trace_schema.FELT
         self.n = 0
         self._done = 1                               # felt computed for samples < _done (row 0: 0)
         self._runs = None
@@ -142,7 +118,7 @@ def felt_deriver(names: list[str], head: HeadSamples, record_ticks: int):
     display would show them).
     """
     col = {n: k for k, n in enumerate(names)}
-    felt = [col[n] for n in FELT]
+    felt = [col[n] for n in ts.FELT]
 
     def derive(block: np.ndarray, a: int, b: int) -> None:
         idx = (np.arange(a, b) * record_ticks) // head.period_ticks

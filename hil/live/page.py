@@ -29,18 +29,19 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hil import trace_schema as ts
 from hil.platform.kinematics import PlatformConfig, inverse_kinematics, rotation_matrix
+from hil.signals import LEG_LEN, NODE_STATES
 
 __all__ = ["hexapod_points", "project", "stroke_use", "LivePage", "make_document"]
 
-POSE = ("platform_x_m", "platform_y_m", "platform_z_m", "platform_roll_rad", "platform_pitch_rad",
-        "platform_yaw_rad")
-LEGS = tuple(f"leg{i}_len_m" for i in range(1, 7))
-FELT = (("felt_f_x", "Felt specific force x (m/s²)", "felt_vehicle_f_x_mps2", "felt_platform_f_x_mps2", 1.0),
-        ("felt_f_y", "Felt specific force y (m/s²)", "felt_vehicle_f_y_mps2", "felt_platform_f_y_mps2", 1.0),
-        ("felt_omega_z", "Felt yaw rate (deg/s)", "felt_vehicle_omega_z_radps", "felt_platform_omega_z_radps",
-         180.0 / math.pi))
-NODE_STATES = ("off", "parked", "engaging", "engaged", "parking", "fault")
+POSE = ts.PLATFORM_POSE
+LEGS = LEG_LEN
+_FELT = {channel: (v, p) for channel, v, p in ts.FELT_PAIRS}
+#: Felt plots: (channel, title, vehicle column, platform column, display scale).
+FELT = (("felt_f_x", "Felt specific force x (m/s²)", *_FELT["felt_f_x"], 1.0),
+        ("felt_f_y", "Felt specific force y (m/s²)", *_FELT["felt_f_y"], 1.0),
+        ("felt_omega_z", "Felt yaw rate (deg/s)", *_FELT["felt_omega_z"], 180.0 / math.pi))
 #: Oblique view: azimuth from +x towards +y and elevation above the horizon, rad.
 VIEW_AZIMUTH_RAD = math.radians(35.0)
 VIEW_ELEVATION_RAD = math.radians(20.0)
@@ -150,11 +151,11 @@ class LivePage:
         items: list[tuple[str, Any]] = []
         if row is not None:
             items.append(("t", f"{row[0]:.2f} s"))
-            if "node_state" in self.col and "node_state" not in status:
-                k = int(row[self.col["node_state"]])
+            if ts.NODE_STATE in self.col and "node_state" not in status:
+                k = int(row[self.col[ts.NODE_STATE]])
                 items.append(("node state", NODE_STATES[k] if 0 <= k < len(NODE_STATES) else k))
-            if "platform_limit_flags" in self.col:
-                items.append(("limit flags", int(row[self.col["platform_limit_flags"]])))
+            if ts.LIMIT_FLAGS in self.col:
+                items.append(("limit flags", int(row[self.col[ts.LIMIT_FLAGS]])))
         items += [(k.replace("_", " "), v) for k, v in status.items()]
         cells = "".join(f"<tr><td>{html.escape(str(k))}</td><td><b>{html.escape(_fmt(v))}</b></td></tr>"
                         for k, v in items)

@@ -23,6 +23,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from hil import trace_schema as ts
 from hil.errors import HilError
 
 __all__ = ["LiveSnapshot", "FeltSnapshot", "CommandInbox", "OPERATOR_COMMANDS"]
@@ -52,8 +53,8 @@ class LiveSnapshot:
 
     def __init__(self, names: Sequence[str], capacity: int = 2048, units: Sequence[str] | None = None):
         names = list(names)
-        if not names or names[0] != "time_s":
-            raise LiveError(f"names: expected the first column 'time_s', found {names[:1]!r}")
+        if not names or names[0] != ts.TIME:
+            raise LiveError(f"names: expected the first column {ts.TIME!r}, found {names[:1]!r}")
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 2:
             raise LiveError(f"capacity: expected an integer >= 2, found {capacity!r}")
         self.names = names
@@ -157,12 +158,11 @@ class FeltSnapshot(LiveSnapshot):
 
     def __init__(self, names: Sequence[str], capacity: int, units: Sequence[str] | None, dt_s: float):
         super().__init__(names, capacity, units)
-        axes = ("x", "y", "z")
         try:
-            self._head = {w: ([self.index[f"{w}_f_{a}_mps2"] for a in axes],
-                              [self.index[f"{w}_omega_{a}_radps"] for a in axes]) for w in self._WHO}
-            self._felt = {w: ([self.index[f"felt_{w}_f_{a}_mps2"] for a in axes],
-                              [self.index[f"felt_{w}_omega_{a}_radps"] for a in axes]) for w in self._WHO}
+            self._head = {w: ([self.index[n] for n in ts.head_columns(w)[:3]],
+                              [self.index[n] for n in ts.head_columns(w)[3:]]) for w in self._WHO}
+            self._felt = {w: ([self.index[n] for n in ts.felt_columns(w)[:3]],
+                              [self.index[n] for n in ts.felt_columns(w)[3:]]) for w in self._WHO}
         except KeyError as exc:
             raise LiveError(f"FeltSnapshot: the trace has no column {exc.args[0]!r}") from None
         self.dt_s = float(dt_s)
