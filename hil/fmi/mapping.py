@@ -10,7 +10,8 @@ A config's ``[vehicle.mapping]`` / ``[platform.mapping]`` table maps role signal
 ``value_SI = scale * value_fmu + offset`` (``offset`` in the role's SI unit). Without ``scale``
 the factor comes from the FMU variable's unit (its ``<BaseUnit factor offset>`` in the model
 description when declared, else the unit grammar of :mod:`hil.units`, where ``g`` against an
-acceleration is the bench's gravity :data:`hil.constants.G_MPS2`) against the role unit. Role signals not in the table use the same name in the FMU.
+acceleration is the bench's gravity :data:`hil.constants.G_MPS2`) against the role unit. Role
+signals not in the table use the same name in the FMU.
 
 :func:`open_role_slave` returns a slave with :class:`~hil.fmi.slave.FmuSlave`'s interface in role
 names and SI units: the FmuSlave itself when the FMU already fills the role as is (our FMUs), else
