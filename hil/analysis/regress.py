@@ -7,7 +7,7 @@ Files, on either side (:func:`load_trace`):
 * a **foreign CSV** without sidecar, as fmusim, fmpy, Dymola or pandas write them
   (:func:`read_foreign_csv`): the time column is the one named ``time_s``, ``time``, ``Time`` or
   ``t``; units come from ``--units FILE`` (TOML ``column = "unit"``), else from the column
-  name's suffix (:data:`SUFFIX_UNITS`: ``_m``, ``_rad``, ``_mps2``, ...). ``--map FILE``
+  name's suffix (:data:`hil.units.SUFFIX_UNITS`: ``_m``, ``_rad``, ``_mps2``, ...). ``--map FILE``
   renames and converts the columns of the trace under test onto the golden's with the FMU
   role-mapping format and unit conversion of :mod:`hil.fmi.mapping`::
 
@@ -116,10 +116,12 @@ import numpy as np
 from hil.config import load_toml, near_miss
 from hil.errors import ConfigError, HilError
 from hil.analysis.recording import read_trace
+from hil.trace_schema import LIMIT_FLAGS, NODE_STATE, TIME
+from hil.units import unit_from_name
 
-__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "SUFFIX_UNITS", "TIME_COLUMNS",
+__all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "TIME_COLUMNS",
            "RegressError", "Trace", "Tolerances", "SignalFailure", "RegressionResult", "load_tolerances",
-           "load_trace", "load_units_file", "load_mapping", "read_foreign_csv", "unit_from_name",
+           "load_trace", "load_units_file", "load_mapping", "read_foreign_csv",
            "conform_trace", "config_of", "config_diff", "compare_traces", "main"]
 
 #: unit -> (atol, rtol); see the module docstring for the reasoning.
@@ -132,7 +134,7 @@ FALLBACK_TOLERANCE = (1e-6, 1e-6)
 #: Signals never compared by default (wall-clock time).
 DEFAULT_IGNORE = ("cueing_solve_ms",)
 #: Signals always compared exactly (besides integer-valued unit-"1" signals).
-DEFAULT_DISCRETE = ("node_state", "platform_limit_flags")
+DEFAULT_DISCRETE = (NODE_STATE, LIMIT_FLAGS)
 #: Tube half-height relative to the golden signal's range (csv-compare's default 0.002).
 TUBE_REL = 0.002
 #: Grid mode: largest accepted difference of the time columns, s.
@@ -159,24 +161,8 @@ class Trace(NamedTuple):
     notes: tuple[str, ...] = ()
 
 
-#: Column-name suffix -> unit: the naming convention of this bench (``accel_x_mps2``), used for
-#: the units of a CSV without sidecar. Longest suffix wins.
-SUFFIX_UNITS: dict[str, str] = {
-    "_s": "s", "_ms": "ms", "_m": "m", "_mm": "mm", "_km": "km", "_rad": "rad", "_deg": "deg",
-    "_mps": "m/s", "_kmph": "km/h", "_mps2": "m/s2", "_radps": "rad/s", "_degps": "deg/s",
-    "_radps2": "rad/s2", "_N": "N", "_Nm": "N.m", "_kg": "kg", "_Hz": "Hz", "_rpm": "rpm",
-}
 #: Names recognised as the time column of a foreign CSV (seconds), in order of preference.
-TIME_COLUMNS = ("time_s", "time", "Time", "t")
-
-
-def unit_from_name(name: str) -> str:
-    """The unit a column name's suffix implies (:data:`SUFFIX_UNITS`), or ``""`` if none."""
-    best = ""
-    for suffix, unit in SUFFIX_UNITS.items():
-        if name.endswith(suffix) and len(name) > len(suffix) and len(suffix) > len(best):
-            best = suffix
-    return SUFFIX_UNITS.get(best, "")
+TIME_COLUMNS = (TIME, "time", "Time", "t")
 
 
 def load_units_file(path: "str | os.PathLike | Mapping[str, str] | None") -> dict[str, str]:
@@ -236,7 +222,7 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
                 raise RegressError(f"{path}: line {i + 2}, column {header[j]!r}: expected a number, "
                                    f"found {f!r}") from None
     order = [tcol] + [j for j in range(len(header)) if j != tcol]
-    names = ["time_s"] + [header[j] for j in order[1:]]
+    names = [TIME] + [header[j] for j in order[1:]]
     data = data[:, order]
     units = dict(units or {})
     unit_list = ["s"] + [units.get(n, unit_from_name(n)) for n in names[1:]]
@@ -248,7 +234,7 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
             data = np.delete(data, dup, axis=0)
             notes.append(f"{path}: {dup.size} rows repeating the previous time (events) dropped; "
                          f"the last row at each time is kept")
-    if header[tcol] != "time_s":
+    if header[tcol] != TIME:
         notes.append(f"{path}: time column {header[tcol]!r} (s)")
     return Trace(names, unit_list, data, str(path), True, tuple(notes))
 
@@ -329,11 +315,11 @@ def conform_trace(foreign: Trace, golden: Trace, mapping: "Mapping[str, Any] | N
     from hil.signals import Role, Signal
 
     gunits = dict(zip(golden.names, golden.units))
-    role = Role("golden trace", tuple(Signal(n, "output", u, "") for n, u in gunits.items() if n != "time_s"))
+    role = Role("golden trace", tuple(Signal(n, "output", u, "") for n, u in gunits.items() if n != TIME))
     entries = parse_mapping(mapping or {}, role, file=mapping_file, key="map")
     col = {n: k for k, n in enumerate(foreign.names)}
     funits = dict(zip(foreign.names, foreign.units))
-    names, units, cols, notes = ["time_s"], ["s"], [foreign.data[:, 0]], list(foreign.notes)
+    names, units, cols, notes = [TIME], ["s"], [foreign.data[:, 0]], list(foreign.notes)
     used: set[str] = set()
 
     def convert(target: str, column: str, unit: str, scale: float | None, offset: float | None,
@@ -698,7 +684,7 @@ def _check_compatible(test: Trace, ref: Trace, tol: Tolerances) -> list[str]:
         if t.size == 0:
             raise RegressError(f"{tr.source}: no samples")
         if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-            raise RegressError(f"{tr.source}: time_s is not finite and strictly increasing")
+            raise RegressError(f"{tr.source}: {TIME} is not finite and strictly increasing")
     return [n for n in ref.names[1:] if not tol.is_ignored(n)]
 
 
