@@ -21,6 +21,15 @@
 #define SP_FLAG_VELOCITY 2
 #define SP_FLAG_ACCELERATION 4
 #define SP_FLAG_FK 8
+#define SP_FLAG_TORQUE 16   /* rigid_body: a drive's torque at its peak limit */
+#define SP_FLAG_SPEED 32    /* rigid_body: a velocity command clamped to the motor speed limit */
+
+/* model parameter */
+#define SP_MODEL_KINEMATIC 0
+#define SP_MODEL_RIGID_BODY 1
+/* rigid_body: largest internal step of the drives (sampled, torque held) and of the RK4
+ * integration of the rigid body, s: 4 kHz, so 1 ms and 10 ms steps both run at 0.25 ms. */
+#define SP_DYN_DT_MAX_S 0.00025
 
 typedef struct {
     /* geometry derived from the parameters at initialisation */
@@ -37,6 +46,23 @@ typedef struct {
     int flags;                /* limit_flags of the last step */
     int fk_iterations;        /* max Newton iterations in a sub-step of the last step */
     int held;                 /* 1 while forward kinematics fails and the pose is held */
+
+    /* ---- rigid_body model (readme.md "Rigid-body model") ---- */
+    double omega_S[3];        /* body angular velocity, S axes, rad/s (state; pose and */
+                              /* pose_rate[0..2] hold the rest of the state) */
+    double nudot[6];          /* (o'', omega_S') at the output instant */
+    double inertia_S[3][3];   /* payload inertia about the CoM, S axes */
+    double com_S[3];          /* payload centre of mass in S */
+    double screw_radpm;       /* motor angle per leg length, 2 pi N / p, rad/m */
+    double axial_mass_kg;     /* reflected rotor inertia + leg moving mass, kg */
+    double tuning_mass_kg;    /* the velocity loops' design mass per leg, kg */
+    double sp_prev_m[6];      /* clamped setpoint at the last communication point */
+    double vel_int_m[6];      /* velocity-loop integrator, m */
+    double torque_Nm[6];      /* motor torque (current-loop state), held over a sub-step */
+    double thermal[6];        /* I2t thermal load, 1 */
+    double force_N[6];        /* leg force on the platform at the output instant */
+    double power_W[6];        /* electrical power at the output instant */
+    int saturated[6];         /* torque at the peak limit during the last step */
 } Internal;
 
 #endif /* STEWART_PLATFORM_CONFIG_H */

@@ -262,6 +262,402 @@ static void servo_substep(ModelInstance *comp, double dt)
     }
 }
 
+/* ---- rigid-body model (readme.md "Rigid-body model") ----------------------------------------
+ *
+ * State: pose (o, eta) in x->pose, the velocity o' of S's origin (I axes) in x->pose_rate[0..2]
+ * and the body angular velocity omega (S axes) in x->omega_S. Generalised velocity
+ * nu = (o', omega); leg rates l' = J nu with J's row i = [u_i^T, (p_i x L u_i)^T], so the legs'
+ * forces f on the platform give the wrench J^T f about S's origin (force in I, moment in S). */
+
+/* Cholesky solve of the symmetric positive-definite A x = b (6x6); false if not positive definite. */
+static bool chol_solve6(const double A[6][6], const double b[6], double x[6])
+{
+    double Lc[6][6] = {{0}}, y[6];
+    for (int j = 0; j < 6; ++j) {
+        double s = A[j][j];
+        for (int k = 0; k < j; ++k) s -= Lc[j][k] * Lc[j][k];
+        if (!(s > 0.0)) return false;
+        Lc[j][j] = sqrt(s);
+        for (int i = j + 1; i < 6; ++i) {
+            double t = A[i][j];
+            for (int k = 0; k < j; ++k) t -= Lc[i][k] * Lc[j][k];
+            Lc[i][j] = t / Lc[j][j];
+        }
+    }
+    for (int i = 0; i < 6; ++i) {
+        double s = b[i];
+        for (int k = 0; k < i; ++k) s -= Lc[i][k] * y[k];
+        y[i] = s / Lc[i][i];
+    }
+    for (int i = 5; i >= 0; --i) {
+        double s = y[i];
+        for (int k = i + 1; k < 6; ++k) s -= Lc[k][i] * x[k];
+        x[i] = s / Lc[i][i];
+    }
+    return true;
+}
+
+/* What one evaluation of the equations of motion gives besides the state derivative. */
+typedef struct {
+    double len[6], ldot[6], lddot[6];   /* leg lengths, rates, accelerations */
+    double force[6];                    /* leg forces on the platform along u_i, N */
+    double nudot[6];                    /* (o'', omega') */
+    double u_z[6];                      /* vertical component of each leg's unit vector */
+} DynAux;
+
+/* Equations of motion at state s = (pose[6], o'[3], omega_S[3]) with the drive forces Fd
+ * (motor torque times 2 pi N / p, along each leg) held: ds = d s / dt. With the axial mass m_a
+ * (reflected rotor inertia + leg mass) each leg pushes the platform with
+ *     f_i = Fd_i - F_fric(l'_i) + m_l g u_z,i - m_a l''_i,    l''_i = J_i nu' + c_i,
+ * and the body obeys M_b nu' + b - G = J^T f (Newton-Euler about S's origin with the centre of
+ * mass at c in S), so (M_b + m_a J^T J) nu' = J^T (Fd - F_fric + m_l g u_z - m_a c) + G - b. */
+static bool dyn_eval(const ModelInstance *comp, const double s[12], const double Fd[6], double ds[12],
+                     DynAux *aux)
+{
+    const Internal *x = &comp->d.x;
+    const Variables *p = &comp->d.v;
+    const double m = p->payload_mass_kg, g = p->gravity_mps2, ma = x->axial_mass_kg;
+    const double ml = p->leg_moving_mass_kg, Fc = p->coulomb_friction_N;
+    const double bv = p->viscous_friction_Nspm, vs = p->friction_velocity_mps;
+    const double *c = x->com_S, *w = &s[9];
+    double L[3][3], o[3] = {s[0], s[1], s[2] - p->neutral_height_m}, J[6][6], M[6][6], rhs[6];
+    double Fleg[6], cterm[6], wxc[3], wwc[3], Iw[3], wIw[3], cwwc[3], gS[3], A[3][3], cx[3][3];
+    double ct, cf, sf, tt;
+    rot_L(s[3], s[4], s[5], L);
+    for (int i = 0; i < 6; ++i) {
+        const double *pi = x->plat_m[i];
+        double Rp[3], v[3], len, u[3], uS[3], jr[3], wxp[3], wwp[3], vp[3], vpS[3], ldot, fr;
+        mul_t(L, pi, Rp);
+        for (int k = 0; k < 3; ++k) v[k] = o[k] + Rp[k] - x->base_m[i][k];
+        len = sqrt(dot(v, v));
+        for (int k = 0; k < 3; ++k) u[k] = v[k] / len;
+        mul(L, u, uS);
+        cross(pi, uS, jr);
+        for (int k = 0; k < 3; ++k) { J[i][k] = u[k]; J[i][3 + k] = jr[k]; }
+        cross(w, pi, wxp);
+        cross(w, wxp, wwp);
+        mul_t(L, wxp, vpS);
+        for (int k = 0; k < 3; ++k) vp[k] = s[6 + k] + vpS[k];
+        ldot = dot(u, vp);
+        cterm[i] = (dot(vp, vp) - ldot * ldot) / len + dot(uS, wwp);
+        fr = Fc * tanh(ldot / vs) + bv * ldot;
+        Fleg[i] = Fd[i] - fr + ml * g * u[2];
+        aux->len[i] = len;
+        aux->ldot[i] = ldot;
+        aux->u_z[i] = u[2];
+    }
+    /* body mass matrix about S's origin: [[m 1, -m R [c]x], [m [c]x L, I - m [c]x [c]x]] */
+    cx[0][0] = 0.0;   cx[0][1] = -c[2]; cx[0][2] = c[1];
+    cx[1][0] = c[2];  cx[1][1] = 0.0;   cx[1][2] = -c[0];
+    cx[2][0] = -c[1]; cx[2][1] = c[0];  cx[2][2] = 0.0;
+    for (int r = 0; r < 3; ++r)
+        for (int k = 0; k < 3; ++k)
+            A[r][k] = -m * (L[0][r] * cx[0][k] + L[1][r] * cx[1][k] + L[2][r] * cx[2][k]);  /* -m R [c]x */
+    for (int r = 0; r < 3; ++r) {
+        for (int k = 0; k < 3; ++k) {
+            double cc = cx[r][0] * cx[0][k] + cx[r][1] * cx[1][k] + cx[r][2] * cx[2][k];
+            M[r][k] = r == k ? m : 0.0;
+            M[r][3 + k] = A[r][k];
+            M[3 + r][k] = A[k][r];
+            M[3 + r][3 + k] = x->inertia_S[r][k] - m * cc;
+        }
+    }
+    for (int r = 0; r < 6; ++r) {
+        for (int k = r; k < 6; ++k) {
+            double t = 0.0;
+            for (int i = 0; i < 6; ++i) t += J[i][r] * J[i][k];
+            M[r][k] += ma * t;
+            if (k != r) M[k][r] = M[r][k];
+        }
+    }
+    /* bias and gravity: b = [m R (w x (w x c)); w x I w + m c x (w x (w x c))], G = [m g_I; c x m L g_I] */
+    cross(w, c, wxc);
+    cross(w, wxc, wwc);
+    mul(x->inertia_S, w, Iw);
+    cross(w, Iw, wIw);
+    cross(c, wwc, cwwc);
+    for (int k = 0; k < 3; ++k) gS[k] = m * g * L[k][2];
+    {
+        double Rwwc[3], cg[3];
+        mul_t(L, wwc, Rwwc);
+        cross(c, gS, cg);
+        for (int r = 0; r < 6; ++r) {
+            double t = 0.0;
+            for (int i = 0; i < 6; ++i) t += J[i][r] * (Fleg[i] - ma * cterm[i]);
+            rhs[r] = t;
+        }
+        for (int k = 0; k < 3; ++k) {
+            rhs[k] += (k == 2 ? m * g : 0.0) - m * Rwwc[k];
+            rhs[3 + k] += cg[k] - wIw[k] - m * cwwc[k];
+        }
+    }
+    if (!chol_solve6(M, rhs, aux->nudot)) return false;
+    for (int i = 0; i < 6; ++i) {
+        double jn = 0.0;
+        for (int k = 0; k < 6; ++k) jn += J[i][k] * aux->nudot[k];
+        aux->lddot[i] = jn + cterm[i];
+        aux->force[i] = Fleg[i] - ma * aux->lddot[i];
+    }
+    /* eta' = E^-1 omega */
+    cf = cos(s[3]); sf = sin(s[3]); ct = cos(s[4]);
+    if (!(fabs(ct) > 1e-6)) return false;
+    tt = (sf * w[1] + cf * w[2]) / ct;
+    for (int k = 0; k < 3; ++k) ds[k] = s[6 + k];
+    ds[3] = w[0] + sin(s[4]) * tt;
+    ds[4] = cf * w[1] - sf * w[2];
+    ds[5] = tt;
+    for (int k = 0; k < 6; ++k) ds[6 + k] = aux->nudot[k];
+    return true;
+}
+
+/* Leg lengths and rates at state s (what the drives' encoders measure). */
+static void leg_rates(const ModelInstance *comp, const double s[12], double len[6], double ldot[6])
+{
+    const Internal *x = &comp->d.x;
+    double L[3][3], o[3] = {s[0], s[1], s[2] - comp->d.v.neutral_height_m};
+    rot_L(s[3], s[4], s[5], L);
+    for (int i = 0; i < 6; ++i) {
+        double Rp[3], v[3], wxp[3], vpS[3], vp[3];
+        mul_t(L, x->plat_m[i], Rp);
+        for (int k = 0; k < 3; ++k) v[k] = o[k] + Rp[k] - x->base_m[i][k];
+        len[i] = sqrt(dot(v, v));
+        cross(&s[9], x->plat_m[i], wxp);
+        mul_t(L, wxp, vpS);
+        for (int k = 0; k < 3; ++k) vp[k] = s[6 + k] + vpS[k];
+        ldot[i] = dot(v, vp) / len[i];
+    }
+}
+
+static void dyn_pack(const Internal *x, double s[12])
+{
+    memcpy(s, x->pose, 6 * sizeof(double));
+    memcpy(&s[6], x->pose_rate, 3 * sizeof(double));
+    memcpy(&s[9], x->omega_S, 3 * sizeof(double));
+}
+
+/* Outputs of the rigid body from the state and one evaluation at it: pose rates (Euler rates),
+ * pose accelerations eta'' = E^-1 (omega' - E' eta'), leg lengths, rates, accelerations, forces. */
+static void dyn_store(Internal *x, const double s[12], const double ds[12], const DynAux *aux)
+{
+    double edr[3], rhs[3];
+    memcpy(x->pose, s, 6 * sizeof(double));
+    memcpy(x->pose_rate, ds, 6 * sizeof(double));
+    memcpy(x->omega_S, &s[9], 3 * sizeof(double));
+    memcpy(x->nudot, aux->nudot, sizeof x->nudot);
+    for (int k = 0; k < 3; ++k) x->pose_acc[k] = aux->nudot[k];
+    euler_Edot_rate(x->pose, x->pose_rate, edr);
+    for (int k = 0; k < 3; ++k) rhs[k] = aux->nudot[3 + k] - edr[k];
+    /* E is upper-triangular after the first row: solve rows 2-3 for (theta'', psi''), then row 1 */
+    {
+        double cf = cos(s[3]), sf = sin(s[3]), ct = cos(s[4]);
+        double psi2 = (sf * rhs[1] + cf * rhs[2]) / ct;
+        x->pose_acc[4] = cf * rhs[1] - sf * rhs[2];
+        x->pose_acc[5] = psi2;
+        x->pose_acc[3] = rhs[0] + sin(s[4]) * psi2;
+    }
+    for (int i = 0; i < 6; ++i) {
+        x->len_m[i] = aux->len[i];
+        x->vel_mps[i] = aux->ldot[i];
+        x->acc_mps2[i] = aux->lddot[i];
+        x->force_N[i] = aux->force[i];
+    }
+}
+
+/* Electrical power of each drive at the output instant: P = tau w_m / eta motoring, tau w_m eta
+ * regenerating. */
+static void dyn_power(ModelInstance *comp)
+{
+    Internal *x = &comp->d.x;
+    const double eta = comp->d.v.drive_efficiency;
+    for (int i = 0; i < 6; ++i) {
+        double pm = x->torque_Nm[i] * x->screw_radpm * x->vel_mps[i];
+        x->power_W[i] = pm >= 0.0 ? pm / eta : pm * eta;
+    }
+}
+
+/* One sample of the six cascade drives (position P with velocity feed-forward -> velocity PI
+ * with conditional-integration anti-windup -> torque limit -> first-order current loop),
+ * measured at the start of the sub-step; the new torque is held over it. ref and vffs: the
+ * interpolated position reference and the setpoint's velocity. */
+static void drive_sample(ModelInstance *comp, const double ref[6], const double vffs[6], double dt)
+{
+    Internal *x = &comp->d.x;
+    const Variables *p = &comp->d.v;
+    const double kp = 2.0 * PI * p->position_loop_bandwidth_hz;
+    const double wv = 2.0 * PI * p->velocity_loop_bandwidth_hz;
+    const double wi = 2.0 * PI * p->velocity_loop_integral_hz;
+    const double vmax = p->motor_speed_max_radps / x->screw_radpm;
+    const double tpk = p->motor_torque_peak_Nm;
+    const double ac = 1.0 - exp(-2.0 * PI * p->current_loop_bandwidth_hz * dt);
+    const double at = 1.0 - exp(-dt / p->thermal_time_constant_s);
+    for (int i = 0; i < 6; ++i) {
+        double vcmd, e, tcmd, F;
+        if (p->torque_off) {
+            x->vel_int_m[i] = 0.0;
+            x->torque_Nm[i] = 0.0;
+        } else {
+            vcmd = vffs[i] + kp * (ref[i] - x->len_m[i]);
+            if (vcmd > vmax) { vcmd = vmax; x->flags |= SP_FLAG_SPEED; }
+            if (vcmd < -vmax) { vcmd = -vmax; x->flags |= SP_FLAG_SPEED; }
+            e = vcmd - x->vel_mps[i];
+            F = x->tuning_mass_kg * wv * (e + wi * x->vel_int_m[i]);
+            tcmd = F / x->screw_radpm;
+            if (tcmd > tpk || tcmd < -tpk) {
+                tcmd = tcmd > 0.0 ? tpk : -tpk;
+                x->saturated[i] = 1;
+                x->flags |= SP_FLAG_TORQUE;
+                /* anti-windup: integrate only what drives the torque back from its limit */
+                if (e * tcmd < 0.0) x->vel_int_m[i] += e * dt;
+            } else {
+                x->vel_int_m[i] += e * dt;
+            }
+            x->torque_Nm[i] += (tcmd - x->torque_Nm[i]) * ac;
+        }
+        {
+            double in = x->torque_Nm[i] / p->motor_torque_cont_Nm;
+            x->thermal[i] += (in * in - x->thermal[i]) * at;
+        }
+    }
+}
+
+static Status rigid_fail(ModelInstance *comp, const char *what)
+{
+    logError(comp, "rigid_body: %s at t = %.6f s (pose x %g, y %g, z %g m, roll %g, pitch %g, yaw %g rad)",
+             what, comp->d.time_s, comp->d.x.pose[0], comp->d.x.pose[1], comp->d.x.pose[2],
+             comp->d.x.pose[3], comp->d.x.pose[4], comp->d.x.pose[5]);
+    return Error;
+}
+
+static Status rigid_step(ModelInstance *comp, double h_s)
+{
+    Internal *x = &comp->d.x;
+    const Variables *p = &comp->d.v;
+    int n = (int)ceil(h_s / SP_DYN_DT_MAX_S - 1e-9);
+    double dt, sp[6], vffs[6], s[12], ds[12], Fd[6];
+    DynAux aux;
+    if (n < 1) n = 1;
+    dt = h_s / n;
+    x->flags = 0;
+    x->fk_iterations = 0;
+    for (int i = 0; i < 6; ++i) {
+        double v = *setpoint(&comp->d.v, i);
+        x->saturated[i] = 0;
+        if (v > p->leg_len_max_m) { v = p->leg_len_max_m; x->flags |= SP_FLAG_STROKE; }
+        if (v < p->leg_len_min_m) { v = p->leg_len_min_m; x->flags |= SP_FLAG_STROKE; }
+        sp[i] = v;
+        vffs[i] = (v - x->sp_prev_m[i]) / h_s;
+    }
+    dyn_pack(x, s);
+    for (int k = 0; k < n; ++k) {
+        double ref[6], k1[12], k2[12], k3[12], k4[12], t[12];
+        for (int i = 0; i < 6; ++i) ref[i] = x->sp_prev_m[i] + (sp[i] - x->sp_prev_m[i]) * (k + 1) / n;
+        drive_sample(comp, ref, vffs, dt);
+        for (int i = 0; i < 6; ++i) Fd[i] = x->torque_Nm[i] * x->screw_radpm;
+        /* classical RK4 with the drive forces held */
+        if (!dyn_eval(comp, s, Fd, k1, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
+        for (int j = 0; j < 12; ++j) t[j] = s[j] + 0.5 * dt * k1[j];
+        if (!dyn_eval(comp, t, Fd, k2, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
+        for (int j = 0; j < 12; ++j) t[j] = s[j] + 0.5 * dt * k2[j];
+        if (!dyn_eval(comp, t, Fd, k3, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
+        for (int j = 0; j < 12; ++j) t[j] = s[j] + dt * k3[j];
+        if (!dyn_eval(comp, t, Fd, k4, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
+        for (int j = 0; j < 12; ++j) s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        /* the drives measure the new leg lengths and rates */
+        if (k + 1 < n) leg_rates(comp, s, x->len_m, x->vel_mps);
+        for (int j = 0; j < 12; ++j) {
+            if (!isfinite(s[j])) return rigid_fail(comp, "state not finite");
+        }
+    }
+    if (!dyn_eval(comp, s, Fd, ds, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
+    dyn_store(x, s, ds, &aux);
+    for (int i = 0; i < 6; ++i) {
+        x->sp_prev_m[i] = sp[i];
+        if (x->len_m[i] > p->leg_len_max_m || x->len_m[i] < p->leg_len_min_m) x->flags |= SP_FLAG_STROKE;
+    }
+    dyn_power(comp);
+    return OK;
+}
+
+/* Initial state of the rigid body: neutral, at rest, in static equilibrium: the legs carry
+ * J^T f = -G and the drives' integrators and torques hold that (a settled engage). */
+static Status rigid_initialize(ModelInstance *comp)
+{
+    Internal *x = &comp->d.x;
+    Variables *p = &comp->d.v;
+    const double G_r = 2.0 * PI * p->gear_ratio / p->ballscrew_pitch_m;
+    const double wv = 2.0 * PI * p->velocity_loop_bandwidth_hz;
+    const double wi = 2.0 * PI * p->velocity_loop_integral_hz;
+    const double h0 = p->neutral_height_m;
+    double s[12] = {0}, ds[12], zero[6] = {0}, Fd[6], JT[6][6], rhs[6], fstat[6];
+    double v[6][3], len[6], L[3][3], l0 = 0.0;
+    DynAux aux;
+    const double I[6] = {p->payload_inertia_xx_kgm2, p->payload_inertia_yy_kgm2,
+                         p->payload_inertia_zz_kgm2, p->payload_inertia_xy_kgm2,
+                         p->payload_inertia_xz_kgm2, p->payload_inertia_yz_kgm2};
+    double m2, m3;
+    x->inertia_S[0][0] = I[0]; x->inertia_S[1][1] = I[1]; x->inertia_S[2][2] = I[2];
+    x->inertia_S[0][1] = x->inertia_S[1][0] = I[3];
+    x->inertia_S[0][2] = x->inertia_S[2][0] = I[4];
+    x->inertia_S[1][2] = x->inertia_S[2][1] = I[5];
+    m2 = I[0] * I[1] - I[3] * I[3];
+    m3 = I[0] * (I[1] * I[2] - I[5] * I[5]) - I[3] * (I[3] * I[2] - I[5] * I[4])
+         + I[4] * (I[3] * I[5] - I[1] * I[4]);
+    if (!(I[0] > 0.0 && m2 > 0.0 && m3 > 0.0)) {
+        logError(comp, "parameters payload_inertia_*_kgm2: the inertia tensor [[%g, %g, %g], [%g, %g, %g], "
+                 "[%g, %g, %g]] kg.m2 is not positive definite", I[0], I[3], I[4], I[3], I[1], I[5],
+                 I[4], I[5], I[2]);
+        return Error;
+    }
+    x->com_S[0] = p->payload_com_x_m; x->com_S[1] = p->payload_com_y_m; x->com_S[2] = p->payload_com_z_m;
+    x->screw_radpm = G_r;
+    x->axial_mass_kg = p->rotor_inertia_kgm2 * G_r * G_r + p->leg_moving_mass_kg;
+    legs_at(comp, s, v, len, L);
+    for (int i = 0; i < 6; ++i) l0 += len[i] / 6.0;
+    /* a heave of the body moves every leg by h0/l0 of it: a leg's share of a mass m is m (l0/h0)^2 / 6 */
+    x->tuning_mass_kg = x->axial_mass_kg + p->tuning_payload_mass_kg * (l0 / h0) * (l0 / h0) / 6.0;
+    /* statics: J^T f = -G with G = [m g_I; c x (m g_I)] at neutral (L = 1) */
+    if (!dyn_eval(comp, s, zero, ds, &aux)) {
+        logError(comp, "rigid_body: the mass matrix at neutral is not positive definite (check payload_mass_kg, "
+                 "payload_inertia_*_kgm2, rotor_inertia_kgm2)");
+        return Error;
+    }
+    for (int i = 0; i < 6; ++i) {
+        double Rp[3] = {x->plat_m[i][0], x->plat_m[i][1], x->plat_m[i][2]}, u[3], jr[3];
+        for (int k = 0; k < 3; ++k) u[k] = v[i][k] / len[i];
+        cross(Rp, u, jr);
+        for (int k = 0; k < 3; ++k) { JT[k][i] = u[k]; JT[3 + k][i] = jr[k]; }
+    }
+    {
+        const double m = p->payload_mass_kg, g = p->gravity_mps2, *c = x->com_S;
+        double gI[3] = {0.0, 0.0, m * g}, cg[3];
+        cross(c, gI, cg);
+        for (int k = 0; k < 3; ++k) { rhs[k] = -gI[k]; rhs[3 + k] = -cg[k]; }
+    }
+    if (!solve6(JT, rhs, fstat)) {
+        logError(comp, "rigid_body: the leg Jacobian at neutral is singular");
+        return Error;
+    }
+    for (int i = 0; i < 6; ++i) {
+        double Fdi = fstat[i] - p->leg_moving_mass_kg * p->gravity_mps2 * aux.u_z[i];
+        double tau = Fdi / G_r;
+        if (!(fabs(tau) <= p->motor_torque_peak_Nm)) {
+            logError(comp, "rigid_body: the drives cannot hold the payload at neutral: leg %d needs %.1f N "
+                     "(motor torque %.2f N.m) > motor_torque_peak_Nm = %g N.m (check payload_mass_kg, "
+                     "payload_com_*_m, ballscrew_pitch_m, gear_ratio)", i + 1, Fdi, tau,
+                     p->motor_torque_peak_Nm);
+            return Error;
+        }
+        Fd[i] = Fdi;
+        x->torque_Nm[i] = tau;
+        x->vel_int_m[i] = Fdi / (x->tuning_mass_kg * wv * wi);
+        x->sp_prev_m[i] = fmin(fmax(*setpoint(p, i), p->leg_len_min_m), p->leg_len_max_m);
+    }
+    if (!dyn_eval(comp, s, Fd, ds, &aux)) return Error;
+    dyn_store(x, s, ds, &aux);
+    dyn_power(comp);
+    return OK;
+}
+
 /* ---- outputs -------------------------------------------------------------------------------- */
 
 static void write_outputs(ModelInstance *comp)
@@ -309,6 +705,27 @@ static void write_outputs(ModelInstance *comp)
     v->head_angular_velocity_z_radps = w[2];
     v->limit_flags = x->flags;
     v->fk_iterations = x->fk_iterations;
+    {
+        double *force[6] = {&v->leg1_force_N, &v->leg2_force_N, &v->leg3_force_N,
+                            &v->leg4_force_N, &v->leg5_force_N, &v->leg6_force_N};
+        double *torque[6] = {&v->motor1_torque_Nm, &v->motor2_torque_Nm, &v->motor3_torque_Nm,
+                             &v->motor4_torque_Nm, &v->motor5_torque_Nm, &v->motor6_torque_Nm};
+        double *power[6] = {&v->leg1_power_W, &v->leg2_power_W, &v->leg3_power_W,
+                            &v->leg4_power_W, &v->leg5_power_W, &v->leg6_power_W};
+        double *thermal[6] = {&v->leg1_thermal_load, &v->leg2_thermal_load, &v->leg3_thermal_load,
+                              &v->leg4_thermal_load, &v->leg5_thermal_load, &v->leg6_thermal_load};
+        bool *sat[6] = {&v->leg1_saturated, &v->leg2_saturated, &v->leg3_saturated,
+                        &v->leg4_saturated, &v->leg5_saturated, &v->leg6_saturated};
+        v->power_total_W = 0.0;
+        for (int i = 0; i < 6; ++i) {
+            *force[i] = x->force_N[i];
+            *torque[i] = x->torque_Nm[i];
+            *power[i] = x->power_W[i];
+            *thermal[i] = x->thermal[i];
+            *sat[i] = x->saturated[i] != 0;
+            v->power_total_W += x->power_W[i];
+        }
+    }
 }
 
 /* ---- the three model functions ------------------------------------------------------------ */
@@ -352,6 +769,36 @@ Status model_initialize(ModelInstance *comp)
         ok &= check(comp, bn[i], a[i], -2.0 * PI, 2.0 * PI, false, "rad");
         ok &= check(comp, pn[i], b[i], -2.0 * PI, 2.0 * PI, false, "rad");
     }
+    ok &= check(comp, "payload_mass_kg", p->payload_mass_kg, 0.0, 1e5, true, "kg");
+    ok &= check(comp, "payload_com_x_m", p->payload_com_x_m, -10.0, 10.0, false, "m");
+    ok &= check(comp, "payload_com_y_m", p->payload_com_y_m, -10.0, 10.0, false, "m");
+    ok &= check(comp, "payload_com_z_m", p->payload_com_z_m, -10.0, 10.0, false, "m");
+    ok &= check(comp, "payload_inertia_xx_kgm2", p->payload_inertia_xx_kgm2, 0.0, 1e6, true, "kg.m2");
+    ok &= check(comp, "payload_inertia_yy_kgm2", p->payload_inertia_yy_kgm2, 0.0, 1e6, true, "kg.m2");
+    ok &= check(comp, "payload_inertia_zz_kgm2", p->payload_inertia_zz_kgm2, 0.0, 1e6, true, "kg.m2");
+    ok &= check(comp, "payload_inertia_xy_kgm2", p->payload_inertia_xy_kgm2, -1e6, 1e6, false, "kg.m2");
+    ok &= check(comp, "payload_inertia_xz_kgm2", p->payload_inertia_xz_kgm2, -1e6, 1e6, false, "kg.m2");
+    ok &= check(comp, "payload_inertia_yz_kgm2", p->payload_inertia_yz_kgm2, -1e6, 1e6, false, "kg.m2");
+    ok &= check(comp, "leg_moving_mass_kg", p->leg_moving_mass_kg, 0.0, 1e4, false, "kg");
+    ok &= check(comp, "ballscrew_pitch_m", p->ballscrew_pitch_m, 0.0, 1.0, true, "m");
+    ok &= check(comp, "gear_ratio", p->gear_ratio, 0.0, 1000.0, true, "1");
+    ok &= check(comp, "rotor_inertia_kgm2", p->rotor_inertia_kgm2, 0.0, 10.0, false, "kg.m2");
+    ok &= check(comp, "viscous_friction_Nspm", p->viscous_friction_Nspm, 0.0, 1e7, false, "N.s/m");
+    ok &= check(comp, "coulomb_friction_N", p->coulomb_friction_N, 0.0, 1e6, false, "N");
+    ok &= check(comp, "friction_velocity_mps", p->friction_velocity_mps, 0.0, 1.0, true, "m/s");
+    ok &= check(comp, "motor_torque_cont_Nm", p->motor_torque_cont_Nm, 0.0, 1e5, true, "N.m");
+    ok &= check(comp, "motor_torque_peak_Nm", p->motor_torque_peak_Nm, p->motor_torque_cont_Nm, 1e5, false, "N.m");
+    ok &= check(comp, "motor_speed_max_radps", p->motor_speed_max_radps, 0.0, 1e5, true, "rad/s");
+    ok &= check(comp, "drive_efficiency", p->drive_efficiency, 0.0, 1.0, true, "1");
+    /* the drives sample at 4 kHz: a velocity loop up to 250 Hz (w dt <= 0.4) stays well damped */
+    ok &= check(comp, "velocity_loop_bandwidth_hz", p->velocity_loop_bandwidth_hz, 0.0, 250.0, true, "Hz");
+    ok &= check(comp, "position_loop_bandwidth_hz", p->position_loop_bandwidth_hz, 0.0,
+                p->velocity_loop_bandwidth_hz, true, "Hz");
+    ok &= check(comp, "velocity_loop_integral_hz", p->velocity_loop_integral_hz, 0.0,
+                p->velocity_loop_bandwidth_hz, true, "Hz");
+    ok &= check(comp, "current_loop_bandwidth_hz", p->current_loop_bandwidth_hz, 0.0, 1e5, true, "Hz");
+    ok &= check(comp, "tuning_payload_mass_kg", p->tuning_payload_mass_kg, 0.0, 1e5, false, "kg");
+    ok &= check(comp, "thermal_time_constant_s", p->thermal_time_constant_s, 0.0, 1e6, true, "s");
     if (!ok) return Error;
 
     memset(x, 0, sizeof *x);
@@ -377,6 +824,7 @@ Status model_initialize(ModelInstance *comp)
                  "base_joint_angle_*_rad and platform_joint_angle_*_rad parameters");
         return Error;
     }
+    if (p->model == SP_MODEL_RIGID_BODY && rigid_initialize(comp) != OK) return Error;
     write_outputs(comp);
     return OK;
 }
@@ -393,6 +841,11 @@ Status model_do_step(ModelInstance *comp, double h_s)
             logError(comp, "input %s is not finite (%g)", setpoint_name(i), *setpoint(&comp->d.v, i));
             return Error;
         }
+    }
+    if (comp->d.v.model == SP_MODEL_RIGID_BODY) {
+        Status s = rigid_step(comp, h_s);
+        write_outputs(comp);
+        return s;
     }
     x->flags = 0;
     x->fk_iterations = 0;
