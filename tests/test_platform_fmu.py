@@ -69,7 +69,10 @@ class Platform:
             self.fmu.setupExperiment(startTime=0.0)
             self.fmu.enterInitializationMode()
             for name, value in (parameters or {}).items():
-                self.fmu.setReal([self.vr[name]], [value])
+                if name in self.ints:
+                    self.fmu.setInteger([self.vr[name]], [int(value)])
+                else:
+                    self.fmu.setReal([self.vr[name]], [value])
             self.fmu.exitInitializationMode()
         except Exception:
             self.fmu.freeInstance()

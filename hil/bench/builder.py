@@ -200,7 +200,8 @@ def build(cfg: BenchConfig) -> Parts:
     config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
     scenario = load_scenario(cfg.run.scenario if Path(cfg.run.scenario).suffix != ".toml"
                              else resolve_path(cfg.run.scenario, config_dir))
-    platform_cfg = load_platform(resolve_path(cfg.platform.geometry, config_dir))
+    platform_cfg = load_platform(resolve_path(cfg.platform.geometry, config_dir), model=cfg.platform.model,
+                                 payload=resolve_path(cfg.platform.payload, config_dir) if cfg.platform.payload else None)
     duration_s = cfg.run.duration_s or scenario.duration_s
     if duration_s <= 0:
         raise ConfigError(f"run.duration_s: the scenario {scenario.name!r} has no duration; "

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -43,6 +44,9 @@ from numba import njit
 from hil import REPO_ROOT
 from hil.config import check_range, load_toml
 from hil.errors import ConfigError, KinematicsError
+
+if TYPE_CHECKING:
+    from hil.platform.dynamics import ActuatorConfig, PayloadConfig
 
 #: The default platform file (Moog 6DOF2000E-class hexapod).
 DEFAULT_PLATFORM = REPO_ROOT / "configs" / "platform" / "moog_6dof2000e.toml"
@@ -92,6 +96,13 @@ class PlatformConfig:
         Gravity used for the head's specific force, m/s^2.
     source : str
         File the configuration came from (for messages).
+    model : {"kinematic", "rigid_body"}
+        The platform FMU's model (its ``model`` parameter, :data:`hil.platform.dynamics.MODELS`).
+    payload : PayloadConfig or None
+        The moving body (``[payload]`` of the file, or the payload file given to
+        :func:`load_platform`); None when the file has no ``[payload]``.
+    actuator : ActuatorConfig or None
+        The electric cylinders and their drives (``[actuator]``); None when the file has none.
     """
 
     base_joints_m: np.ndarray
@@ -116,6 +127,9 @@ class PlatformConfig:
     neutral_leg_len_m: np.ndarray
     gravity_mps2: float = GRAVITY_MPS2
     source: str = "<memory>"
+    model: str = "kinematic"
+    payload: PayloadConfig | None = None
+    actuator: ActuatorConfig | None = None
 
     @property
     def stroke_m(self) -> float:
@@ -131,8 +145,12 @@ class PlatformConfig:
             ``base_radius_m``, ``platform_radius_m``, ``base_joint_angle_{1..6}_rad``,
             ``platform_joint_angle_{1..6}_rad``, ``neutral_height_m``, ``head_height_m``,
             ``leg_len_min_m``, ``leg_len_max_m``, ``leg_vel_max_mps``, ``leg_acc_max_mps2``,
-            ``servo_bandwidth_hz``, ``servo_damping``, ``gravity_mps2``.
+            ``servo_bandwidth_hz``, ``servo_damping``, ``gravity_mps2``, ``model`` (0 kinematic,
+            1 rigid_body) and, when the file has them, the ``payload_*`` and actuator parameters of
+            the rigid-body model (:mod:`hil.platform.dynamics`).
         """
+        from hil.platform.dynamics import MODELS
+
         p: dict[str, float] = {"base_radius_m": self.base_radius_m,
                                "platform_radius_m": self.platform_radius_m}
         for i, a in enumerate(self.base_joint_angles_rad, 1):
@@ -144,7 +162,13 @@ class PlatformConfig:
                  leg_vel_max_mps=self.vel_max_mps, leg_acc_max_mps2=self.acc_max_mps2,
                  servo_bandwidth_hz=self.servo_bandwidth_hz, servo_damping=self.servo_damping,
                  gravity_mps2=self.gravity_mps2)
-        return {k: float(v) for k, v in p.items()}
+        if self.payload is not None:
+            p.update(self.payload.fmu_parameters())
+        if self.actuator is not None:
+            p.update(self.actuator.fmu_parameters())
+        out: dict[str, float] = {k: float(v) for k, v in p.items()}
+        out["model"] = MODELS[self.model]
+        return out
 
 
 # ---- loading --------------------------------------------------------------------------------
@@ -156,6 +180,8 @@ _SCHEMA = {
              "servo_damping"),
     "envelope": ("pos_min", "pos_max", "vel_max", "acc_min", "acc_max"),
 }
+#: Optional tables of the rigid-body model, read by :mod:`hil.platform.dynamics`.
+_OPTIONAL = ("payload", "actuator")
 _ARRAYS = {"base_joint_angles_deg", "platform_joint_angles_deg", "pos_min", "pos_max", "vel_max",
            "acc_min", "acc_max"}
 
@@ -163,10 +189,11 @@ _ARRAYS = {"base_joint_angles_deg", "platform_joint_angles_deg", "pos_min", "pos
 def _read_tables(data: dict, file: str) -> dict[str, dict[str, object]]:
     from hil.config import near_miss
 
+    known = (*_SCHEMA, *_OPTIONAL)
     for table in data:
-        if table not in _SCHEMA:
-            raise ConfigError(f"unknown table{near_miss(table, _SCHEMA)}; known tables: "
-                              f"{', '.join(_SCHEMA)}", file=file, key=table)
+        if table not in known:
+            raise ConfigError(f"unknown table{near_miss(table, known)}; known tables: "
+                              f"{', '.join(known)}", file=file, key=table)
     out: dict[str, dict[str, object]] = {}
     for table, keys in _SCHEMA.items():
         tab = data.get(table)
@@ -207,21 +234,34 @@ def _check(file: str, key: str, value: float, lo=None, hi=None, *, lo_open=False
         raise ConfigError(str(exc).split(": ", 1)[1], file=file, key=key) from None
 
 
-def load_platform(path: str | Path | None = None) -> PlatformConfig:
+def load_platform(path: str | Path | None = None, *, model: str = "kinematic",
+                  payload: str | Path | None = None) -> PlatformConfig:
     """Read a platform file (default :data:`DEFAULT_PLATFORM`) into a :class:`PlatformConfig`.
 
-    Angles in the file are in degrees; the result is SI (m, rad).
+    Angles in the file are in degrees; the result is SI (m, rad). The optional ``[payload]`` and
+    ``[actuator]`` tables (the rigid-body model's data, :mod:`hil.platform.dynamics`) are read when
+    present; ``payload`` names a payload file whose ``[payload]`` replaces the platform file's.
+    ``model`` is the bench's ``[platform] model``: ``"rigid_body"`` needs both tables and a
+    payload the actuators can hold at neutral within their continuous force.
 
     Raises
     ------
     ConfigError
         Naming the file and the key for a missing/unknown key, a wrong count of angles, a
         non-positive radius or limit, ``len_min_m >= len_max_m``, an envelope that excludes
-        neutral, or a geometry whose neutral legs lie outside the stroke or are singular.
+        neutral, or a geometry whose neutral legs lie outside the stroke or are singular; a bad
+        payload (mass <= 0, inertia not symmetric or not positive definite), a bad actuator
+        value, or (``model = "rigid_body"``) a payload the actuators cannot hold at neutral.
     """
+    from hil.platform import dynamics
+
     path = Path(path) if path is not None else DEFAULT_PLATFORM
     file = str(path)
-    t = _read_tables(load_toml(path), file)
+    if model not in dynamics.MODELS:
+        raise ConfigError(f"expected one of {', '.join(map(repr, dynamics.MODELS))}, found {model!r}",
+                          key="platform.model")
+    data = load_toml(path)
+    t = _read_tables(data, file)
     g, legs, env = t["geometry"], t["legs"], t["envelope"]
     for k in ("base_radius_m", "platform_radius_m", "neutral_height_m"):
         _check(file, f"geometry.{k}", g[k], 0.0, lo_open=True, unit="m")
@@ -244,6 +284,15 @@ def load_platform(path: str | Path | None = None) -> PlatformConfig:
             raise ConfigError(f"{dof}: expected acc_min < 0 < acc_max, found "
                               f"[{env['acc_min'][i]}, {env['acc_max'][i]}]", file=file,
                               key=f"envelope.acc_min[{i}]")
+    pay = dynamics.read_payload(data["payload"], file) if "payload" in data else None
+    if payload is not None:
+        pfile = str(payload)
+        pdata = load_toml(payload)
+        for table in pdata:
+            if table != "payload":
+                raise ConfigError("unknown table; a payload file has only [payload]", file=pfile, key=table)
+        pay = dynamics.read_payload(pdata.get("payload"), pfile)
+    act = dynamics.read_actuator(data["actuator"], file) if "actuator" in data else None
     rot = np.array([1.0, 1.0, 1.0, math.pi / 180, math.pi / 180, math.pi / 180])
     alpha = np.radians(g["base_joint_angles_deg"])
     beta = np.radians(g["platform_joint_angles_deg"])
@@ -265,11 +314,18 @@ def load_platform(path: str | Path | None = None) -> PlatformConfig:
         servo_damping=legs["servo_damping"],
         pos_min=_frozen(env["pos_min"] * rot), pos_max=_frozen(env["pos_max"] * rot),
         vel_max=_frozen(env["vel_max"] * rot), acc_min=_frozen(env["acc_min"] * rot),
-        acc_max=_frozen(env["acc_max"] * rot), neutral_leg_len_m=_frozen(neutral), source=file)
+        acc_max=_frozen(env["acc_max"] * rot), neutral_leg_len_m=_frozen(neutral), source=file,
+        model=model, payload=pay, actuator=act)
     cond = np.linalg.cond(leg_jacobian(cfg, np.zeros(6)))
     if not cond < 1e8:
         raise ConfigError(f"geometry is singular at neutral (leg Jacobian condition number {cond:.3g}); "
                           "check the joint angles", file=file, key="geometry")
+    if model == "rigid_body":
+        for table, value in (("payload", pay), ("actuator", act)):
+            if value is None:
+                raise ConfigError(f'missing table: [platform] model = "rigid_body" needs [{table}]', file=file,
+                                  key=table)
+        dynamics.check_holds(cfg, pay, act)
     return cfg
 
 

@@ -1,0 +1,268 @@
+"""Platform dynamics data: the payload (one rigid body) and the electric cylinders, and statics.
+
+The platform FMU's rigid-body model (``fmus/stewart_platform``, ``model = 1``; equations in
+``docs/models.md`` "Platform dynamics") needs the moving body's mass, centre of mass and inertia
+and each leg's actuator data. They live in the platform file next to the geometry
+(``[payload]``, ``[actuator]`` in ``configs/platform/moog_6dof2000e.toml``); a payload file
+(``configs/platform/payload_*.toml``, one ``[payload]`` table) can replace the ``[payload]``.
+This module reads and checks those tables and holds the pure functions the Python side needs
+before a run: the static leg forces by virtual work, ``J^T f = -G``.
+
+Conventions (``docs/conventions.md``): frames I (base, z down) and S (platform); the centre of
+mass ``com_m`` is in S (z down, so a centre of mass above the joint plane has ``com_m[2] < 0``);
+the inertia tensor is about the centre of mass in S axes (tensor elements: ``I[0][1] = -∫xy dm``).
+A leg force is positive when the leg pushes the platform away from the base (compression).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hil.errors import ConfigError
+
+if TYPE_CHECKING:
+    from hil.platform.kinematics import PlatformConfig
+
+#: Platform model names of ``[platform] model`` -> the FMU's ``model`` parameter.
+MODELS = {"kinematic": 0, "rigid_body": 1}
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _number(v: object, file: str, key: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"expected a finite number, found {v!r}", file=file, key=key)
+    return float(v)
+
+
+def _known(tab: dict, keys, file: str, table: str) -> None:
+    from hil.config import near_miss
+
+    for k in tab:
+        if k not in keys:
+            raise ConfigError(f"unknown key{near_miss(k, keys)}; known keys: {', '.join(keys)}",
+                              file=file, key=f"{table}.{k}")
+    for k in keys:
+        if k not in tab:
+            raise ConfigError("missing key", file=file, key=f"{table}.{k}")
+
+
+@dataclass(frozen=True, eq=False)
+class PayloadConfig:
+    """The moving platform and its payload as one rigid body (SI units).
+
+    Attributes
+    ----------
+    mass_kg : float
+        Mass of the moving platform + payload.
+    com_m : ndarray (3,)
+        Centre of mass in S (platform frame, z down), m.
+    inertia_kgm2 : ndarray (3, 3)
+        Inertia tensor about the centre of mass, S axes, kg m^2 (symmetric, positive definite).
+    source : str
+        File the payload came from (for messages).
+    """
+
+    mass_kg: float
+    com_m: np.ndarray
+    inertia_kgm2: np.ndarray
+    source: str = "<memory>"
+
+    def fmu_parameters(self) -> dict[str, float]:
+        """The platform FMU's ``payload_*`` parameters."""
+        c, inertia = self.com_m, self.inertia_kgm2
+        return {"payload_mass_kg": self.mass_kg, "payload_com_x_m": float(c[0]),
+                "payload_com_y_m": float(c[1]), "payload_com_z_m": float(c[2]),
+                "payload_inertia_xx_kgm2": float(inertia[0, 0]), "payload_inertia_yy_kgm2": float(inertia[1, 1]),
+                "payload_inertia_zz_kgm2": float(inertia[2, 2]), "payload_inertia_xy_kgm2": float(inertia[0, 1]),
+                "payload_inertia_xz_kgm2": float(inertia[0, 2]), "payload_inertia_yz_kgm2": float(inertia[1, 2])}
+
+
+#: ``[actuator]`` keys (file unit in the name; ``motor_speed_max_rpm`` is converted to rad/s).
+ACTUATOR_KEYS = ("ballscrew_pitch_m", "gear_ratio", "rotor_inertia_kgm2", "leg_moving_mass_kg",
+                 "viscous_friction_Nspm", "coulomb_friction_N", "friction_velocity_mps",
+                 "motor_torque_peak_Nm", "motor_torque_cont_Nm", "motor_speed_max_rpm", "drive_efficiency",
+                 "position_loop_bandwidth_hz", "velocity_loop_bandwidth_hz", "velocity_loop_integral_hz",
+                 "current_loop_bandwidth_hz", "tuning_payload_mass_kg", "thermal_time_constant_s")
+
+
+@dataclass(frozen=True)
+class ActuatorConfig:
+    """One electric cylinder (servo motor -> gear -> ballscrew) and its cascade drive.
+
+    Every leg has the same actuator. Field names carry their unit; ``docs/models.md`` "Platform
+    dynamics" has the equations, ``docs/references.md`` the source of each default.
+    """
+
+    ballscrew_pitch_m: float
+    gear_ratio: float
+    rotor_inertia_kgm2: float
+    leg_moving_mass_kg: float
+    viscous_friction_Nspm: float
+    coulomb_friction_N: float
+    friction_velocity_mps: float
+    motor_torque_peak_Nm: float
+    motor_torque_cont_Nm: float
+    motor_speed_max_rpm: float
+    drive_efficiency: float
+    position_loop_bandwidth_hz: float
+    velocity_loop_bandwidth_hz: float
+    velocity_loop_integral_hz: float
+    current_loop_bandwidth_hz: float
+    tuning_payload_mass_kg: float
+    thermal_time_constant_s: float
+
+    @property
+    def screw_radpm(self) -> float:
+        """Motor angle per leg length ``2 π N / p``, rad/m."""
+        return 2.0 * math.pi * self.gear_ratio / self.ballscrew_pitch_m
+
+    @property
+    def reflected_mass_kg(self) -> float:
+        """Rotor inertia reflected to the leg, ``J_m (2 π N / p)^2``, kg."""
+        return self.rotor_inertia_kgm2 * self.screw_radpm ** 2
+
+    @property
+    def force_cont_N(self) -> float:
+        """Continuous leg force of the motor, ``τ_cont 2 π N / p``, N."""
+        return self.motor_torque_cont_Nm * self.screw_radpm
+
+    @property
+    def force_peak_N(self) -> float:
+        """Peak leg force (the drive's torque limit), ``τ_peak 2 π N / p``, N."""
+        return self.motor_torque_peak_Nm * self.screw_radpm
+
+    @property
+    def leg_speed_max_mps(self) -> float:
+        """Leg speed at the motor speed limit, m/s."""
+        return self.motor_speed_max_rpm * 2.0 * math.pi / 60.0 / self.screw_radpm
+
+    def fmu_parameters(self) -> dict[str, float]:
+        """The platform FMU's actuator parameters (``motor_speed_max_radps`` in rad/s)."""
+        p = {k: float(getattr(self, k)) for k in ACTUATOR_KEYS if k != "motor_speed_max_rpm"}
+        p["motor_speed_max_radps"] = self.motor_speed_max_rpm * 2.0 * math.pi / 60.0
+        return p
+
+
+def read_payload(tab: Any, file: str) -> PayloadConfig:
+    """A ``[payload]`` table (``mass_kg``, ``com_m`` = [x, y, z], ``inertia_kgm2`` = 3x3) -> PayloadConfig.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the key: a missing or unknown key, a mass <= 0, an inertia that is not
+        a symmetric 3x3 matrix, not positive definite, or not a rigid body's (a principal moment
+        larger than the sum of the other two).
+    """
+    if not isinstance(tab, dict):
+        raise ConfigError("missing table" if tab is None else f"expected a table, found {tab!r}",
+                          file=file, key="payload")
+    _known(tab, ("mass_kg", "com_m", "inertia_kgm2"), file, "payload")
+    mass = _number(tab["mass_kg"], file, "payload.mass_kg")
+    if not mass > 0.0:
+        raise ConfigError(f"expected a mass > 0 kg, found {mass} kg", file=file, key="payload.mass_kg")
+    com = tab["com_m"]
+    if not isinstance(com, list) or len(com) != 3:
+        raise ConfigError(f"expected [x, y, z] in m (platform frame, z down), found {com!r}", file=file,
+                          key="payload.com_m")
+    com_m = np.array([_number(v, file, f"payload.com_m[{i}]") for i, v in enumerate(com)])
+    rows = tab["inertia_kgm2"]
+    if not (isinstance(rows, list) and len(rows) == 3 and all(isinstance(r, list) and len(r) == 3 for r in rows)):
+        raise ConfigError(f"expected a 3x3 array [[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]] in kg m^2, "
+                          f"found {rows!r}", file=file, key="payload.inertia_kgm2")
+    inertia = np.array([[_number(v, file, f"payload.inertia_kgm2[{r}][{c}]") for c, v in enumerate(row)]
+                        for r, row in enumerate(rows)])
+    scale = float(np.max(np.abs(inertia))) or 1.0
+    asym = float(np.max(np.abs(inertia - inertia.T)))
+    if asym > 1e-9 * scale:
+        r, c = np.unravel_index(int(np.argmax(np.abs(inertia - inertia.T))), (3, 3))
+        raise ConfigError(f"expected a symmetric inertia tensor, found [{r}][{c}] = {inertia[r, c]} but "
+                          f"[{c}][{r}] = {inertia[c, r]} kg m^2", file=file, key="payload.inertia_kgm2")
+    eig = np.linalg.eigvalsh(inertia)
+    if not eig[0] > 0.0:
+        raise ConfigError(f"expected a positive-definite inertia tensor, found principal moments "
+                          f"{', '.join(f'{e:.6g}' for e in eig)} kg m^2", file=file, key="payload.inertia_kgm2")
+    if eig[2] > (eig[0] + eig[1]) * (1.0 + 1e-9):
+        raise ConfigError(f"not a rigid body's inertia: principal moment {eig[2]:.6g} > {eig[0]:.6g} + "
+                          f"{eig[1]:.6g} kg m^2 (the triangle inequality)", file=file, key="payload.inertia_kgm2")
+    return PayloadConfig(mass_kg=mass, com_m=_frozen(com_m), inertia_kgm2=_frozen(inertia), source=file)
+
+
+def read_actuator(tab: Any, file: str) -> ActuatorConfig:
+    """An ``[actuator]`` table -> ActuatorConfig (ConfigError naming file and key when a value is out of range)."""
+    if not isinstance(tab, dict):
+        raise ConfigError("missing table" if tab is None else f"expected a table, found {tab!r}",
+                          file=file, key="actuator")
+    _known(tab, ACTUATOR_KEYS, file, "actuator")
+    v = {k: _number(tab[k], file, f"actuator.{k}") for k in ACTUATOR_KEYS}
+
+    def need(key: str, ok: bool, expected: str) -> None:
+        if not ok:
+            raise ConfigError(f"expected {expected}, found {v[key]}", file=file, key=f"actuator.{key}")
+
+    for k in ("ballscrew_pitch_m", "gear_ratio", "friction_velocity_mps", "motor_torque_cont_Nm",
+              "motor_speed_max_rpm", "position_loop_bandwidth_hz", "velocity_loop_bandwidth_hz",
+              "velocity_loop_integral_hz", "current_loop_bandwidth_hz", "thermal_time_constant_s"):
+        need(k, v[k] > 0.0, "> 0")
+    for k in ("rotor_inertia_kgm2", "leg_moving_mass_kg", "viscous_friction_Nspm", "coulomb_friction_N",
+              "tuning_payload_mass_kg"):
+        need(k, v[k] >= 0.0, ">= 0")
+    need("motor_torque_peak_Nm", v["motor_torque_peak_Nm"] >= v["motor_torque_cont_Nm"],
+         f">= motor_torque_cont_Nm = {v['motor_torque_cont_Nm']} N m")
+    need("drive_efficiency", 0.0 < v["drive_efficiency"] <= 1.0, "0 < efficiency <= 1")
+    need("velocity_loop_bandwidth_hz", v["velocity_loop_bandwidth_hz"] <= 250.0,
+         "<= 250 Hz (the drives sample at 4 kHz)")
+    need("position_loop_bandwidth_hz", v["position_loop_bandwidth_hz"] < v["velocity_loop_bandwidth_hz"],
+         f"< velocity_loop_bandwidth_hz = {v['velocity_loop_bandwidth_hz']} Hz (a cascade)")
+    need("velocity_loop_integral_hz", v["velocity_loop_integral_hz"] < v["velocity_loop_bandwidth_hz"],
+         f"< velocity_loop_bandwidth_hz = {v['velocity_loop_bandwidth_hz']} Hz")
+    return ActuatorConfig(**v)
+
+
+def static_leg_forces(cfg: PlatformConfig, payload: PayloadConfig, pose=None) -> np.ndarray:
+    """Leg forces holding ``payload`` at rest at ``pose`` (default neutral), N (compression positive).
+
+    Virtual work: the legs' wrench about S's origin ``J^T f`` (rows of J ``[u_i, (p_i x L u_i)]``,
+    force in I, moment in S) balances gravity ``G = [m g_I; c x (m L g_I)]``: ``J^T f = -G``.
+    """
+    from hil.platform.kinematics import rotation_matrix
+
+    pose = np.zeros(6) if pose is None else np.asarray(pose, dtype=float)
+    R = rotation_matrix(*pose[3:])
+    o = pose[:3] - [0.0, 0.0, cfg.neutral_height_m]
+    v = o + cfg.platform_joints_m @ R.T - cfg.base_joints_m
+    u = v / np.linalg.norm(v, axis=1)[:, None]
+    uS = u @ R                                    # L u_i = R^T u_i
+    J = np.hstack([u, np.cross(cfg.platform_joints_m, uS)])
+    g_I = np.array([0.0, 0.0, payload.mass_kg * cfg.gravity_mps2])
+    G = np.concatenate([g_I, np.cross(payload.com_m, R.T @ g_I)])
+    return np.linalg.solve(J.T, -G)
+
+
+def static_drive_forces(cfg: PlatformConfig, payload: PayloadConfig, actuator: ActuatorConfig) -> np.ndarray:
+    """Each motor's force along its leg at neutral, at rest: the leg force plus the weight of the
+    leg's moving mass along the leg, N."""
+    f = static_leg_forces(cfg, payload)
+    v = cfg.platform_joints_m - [0.0, 0.0, cfg.neutral_height_m] - cfg.base_joints_m
+    u_z = v[:, 2] / np.linalg.norm(v, axis=1)
+    return f - actuator.leg_moving_mass_kg * cfg.gravity_mps2 * u_z
+
+
+def check_holds(cfg: PlatformConfig, payload: PayloadConfig, actuator: ActuatorConfig) -> None:
+    """ConfigError (naming the payload's file and ``payload.mass_kg``) when a motor would need more
+    than its continuous force to hold ``payload`` at neutral."""
+    fd = static_drive_forces(cfg, payload, actuator)
+    i = int(np.argmax(np.abs(fd)))
+    if abs(fd[i]) > actuator.force_cont_N:
+        raise ConfigError(
+            f"the actuators cannot hold this payload at neutral: leg {i + 1} needs {abs(fd[i]):.0f} N, above the "
+            f"continuous {actuator.force_cont_N:.0f} N (actuator.motor_torque_cont_Nm x 2 pi gear_ratio / "
+            f"ballscrew_pitch_m in {cfg.source})", file=payload.source, key="payload.mass_kg")
