@@ -477,9 +477,12 @@ static void dyn_power(ModelInstance *comp)
 
 /* One sample of the six cascade drives (position P with velocity feed-forward -> velocity PI
  * with conditional-integration anti-windup -> torque limit -> first-order current loop),
- * measured at the start of the sub-step; the new torque is held over it. ref and vffs: the
+ * measured at the start of the sub-step, the torque command held over it. The current loop's
+ * response to that held command is exact: tau_mean is its mean over the sub-step (what the
+ * rigid body integrates: the same impulse), x->torque_Nm its value at the end. ref and vffs: the
  * interpolated position reference and the setpoint's velocity. */
-static void drive_sample(ModelInstance *comp, const double ref[6], const double vffs[6], double dt)
+static void drive_sample(ModelInstance *comp, const double ref[6], const double vffs[6], double dt,
+                         double tau_mean[6])
 {
     Internal *x = &comp->d.x;
     const Variables *p = &comp->d.v;
@@ -488,13 +491,14 @@ static void drive_sample(ModelInstance *comp, const double ref[6], const double 
     const double wi = 2.0 * PI * p->velocity_loop_integral_hz;
     const double vmax = p->motor_speed_max_radps / x->screw_radpm;
     const double tpk = p->motor_torque_peak_Nm;
-    const double ac = 1.0 - exp(-2.0 * PI * p->current_loop_bandwidth_hz * dt);
+    const double a = 2.0 * PI * p->current_loop_bandwidth_hz * dt, ac = 1.0 - exp(-a), am = ac / a;
     const double at = 1.0 - exp(-dt / p->thermal_time_constant_s);
     for (int i = 0; i < 6; ++i) {
         double vcmd, e, tcmd, F;
         if (p->torque_off) {
             x->vel_int_m[i] = 0.0;
             x->torque_Nm[i] = 0.0;
+            tau_mean[i] = 0.0;
         } else {
             vcmd = vffs[i] + kp * (ref[i] - x->len_m[i]);
             if (vcmd > vmax) { vcmd = vmax; x->flags |= SP_FLAG_SPEED; }
@@ -511,6 +515,7 @@ static void drive_sample(ModelInstance *comp, const double ref[6], const double 
             } else {
                 x->vel_int_m[i] += e * dt;
             }
+            tau_mean[i] = tcmd + (x->torque_Nm[i] - tcmd) * am;
             x->torque_Nm[i] += (tcmd - x->torque_Nm[i]) * ac;
         }
         {
@@ -549,10 +554,10 @@ static Status rigid_step(ModelInstance *comp, double h_s)
     }
     dyn_pack(x, s);
     for (int k = 0; k < n; ++k) {
-        double ref[6], k1[12], k2[12], k3[12], k4[12], t[12];
-        for (int i = 0; i < 6; ++i) ref[i] = x->sp_prev_m[i] + (sp[i] - x->sp_prev_m[i]) * (k + 1) / n;
-        drive_sample(comp, ref, vffs, dt);
-        for (int i = 0; i < 6; ++i) Fd[i] = x->torque_Nm[i] * x->screw_radpm;
+        double ref[6], tau[6], k1[12], k2[12], k3[12], k4[12], t[12];
+        for (int i = 0; i < 6; ++i) ref[i] = x->sp_prev_m[i] + (sp[i] - x->sp_prev_m[i]) * k / n;
+        drive_sample(comp, ref, vffs, dt, tau);
+        for (int i = 0; i < 6; ++i) Fd[i] = tau[i] * x->screw_radpm;
         /* classical RK4 with the drive forces held */
         if (!dyn_eval(comp, s, Fd, k1, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
         for (int j = 0; j < 12; ++j) t[j] = s[j] + 0.5 * dt * k1[j];
@@ -568,6 +573,8 @@ static Status rigid_step(ModelInstance *comp, double h_s)
             if (!isfinite(s[j])) return rigid_fail(comp, "state not finite");
         }
     }
+    /* the output instant: the state at the end of the step with the torque there */
+    for (int i = 0; i < 6; ++i) Fd[i] = x->torque_Nm[i] * x->screw_radpm;
     if (!dyn_eval(comp, s, Fd, ds, &aux)) return rigid_fail(comp, "mass matrix not positive definite or pitch at +-90 deg");
     dyn_store(x, s, ds, &aux);
     for (int i = 0; i < 6; ++i) {

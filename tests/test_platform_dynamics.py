@@ -1,0 +1,473 @@
+"""The platform FMU's rigid-body model (``model = 1``) against independent references.
+
+* statics by virtual work, solved here with numerical derivatives of our own leg lengths and of the
+  centre of mass's height (not with the FMU's or hil.platform.dynamics' Jacobian);
+* dynamics against MuJoCo's inverse dynamics of a free body (``mj_inverse``): the wrench the legs
+  must apply for the FMU's own pose trajectory, mapped to leg forces with a Jacobian built here;
+* the power balance and the conservation of energy with the drives off (safe torque off);
+* a leg drive's small-step response against its closed-loop transfer function (python-control);
+* the config checks of ``[payload]`` and ``[actuator]`` (one-line errors naming file and key).
+
+The FMU is driven through fmpy's FMU2Slave, built as ``tests/conftest.py`` builds it.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil import REPO_ROOT
+from hil.errors import ConfigError
+from hil.platform.kinematics import (DEFAULT_PLATFORM, euler_rate_matrix, inverse_kinematics, load_platform,
+                                     rotation_matrix)
+from hostile import examples
+
+mujoco = pytest.importorskip("mujoco", reason="the MuJoCo oracle needs the test extra (pip install -e .[test])")
+
+CFG = load_platform(model="rigid_body")
+PAY, ACT = CFG.payload, CFG.actuator
+G = CFG.gravity_mps2
+H = 0.001
+POSE = ["pos_x_m", "pos_y_m", "pos_z_m", "roll_rad", "pitch_rad", "yaw_rad"]
+RATE = ["vel_x_mps", "vel_y_mps", "vel_z_mps", "roll_rate_radps", "pitch_rate_radps", "yaw_rate_radps"]
+ACC = ["acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "roll_acc_radps2", "pitch_acc_radps2", "yaw_acc_radps2"]
+OMEGA = [f"head_angular_velocity_{a}_radps" for a in "xyz"]
+LEN = [f"leg{i}_len_m" for i in range(1, 7)]
+VEL = [f"leg{i}_vel_mps" for i in range(1, 7)]
+FORCE = [f"leg{i}_force_N" for i in range(1, 7)]
+TORQUE = [f"motor{i}_torque_Nm" for i in range(1, 7)]
+SAT = [f"leg{i}_saturated" for i in range(1, 7)]
+SETPOINTS = [f"leg{i}_len_setpoint_m" for i in range(1, 7)]
+RECORD = POSE + RATE + ACC + OMEGA + LEN + VEL + FORCE
+
+
+@pytest.fixture(scope="module")
+def unzipped(platform_fmu):
+    d = extract(str(platform_fmu), tempfile.mkdtemp(prefix="hil_spd_"))
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+class Rig:
+    """One FMU instance of the rigid-body model: parameters at instantiation, 1 ms integer ticks."""
+
+    def __init__(self, unzipped: str, log: list[str] | None = None, **parameters):
+        md = read_model_description(unzipped)
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        types = {v.name: v.type for v in md.modelVariables}
+        self.log = [] if log is None else log
+        self._cb = fmi2CallbackFunctions()
+        self._cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: self.log.append(msg.decode()))
+        self._cb.allocateMemory = defaultCallbacks.allocateMemory
+        self._cb.freeMemory = defaultCallbacks.freeMemory
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName="spd")
+        self.fmu.instantiate(callbacks=self._cb)
+        self.tick = 0
+        try:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+            for name, value in {"model": 1, **parameters}.items():
+                if types[name] in ("Integer", "Int32"):
+                    self.fmu.setInteger([self.vr[name]], [int(value)])
+                elif types[name] == "Boolean":
+                    self.fmu.setBoolean([self.vr[name]], [bool(value)])
+                else:
+                    self.fmu.setReal([self.vr[name]], [float(value)])
+            self.fmu.exitInitializationMode()
+        except Exception:
+            self.fmu.freeInstance()
+            raise
+        self._rec = [self.vr[n] for n in RECORD]
+
+    def get(self, names) -> np.ndarray:
+        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
+
+    def flags(self, names) -> list[bool]:
+        return list(self.fmu.getBoolean([self.vr[n] for n in names]))
+
+    def set_bool(self, name: str, value: bool) -> None:
+        self.fmu.setBoolean([self.vr[name]], [value])
+
+    def run(self, legs: np.ndarray) -> dict[str, np.ndarray]:
+        """Step once per row of ``legs`` (setpoints, m); the recorded outputs after each step."""
+        out = np.empty((len(legs), len(RECORD)))
+        sp = [self.vr[n] for n in SETPOINTS]
+        for k, row in enumerate(legs):
+            self.fmu.setReal(sp, [float(v) for v in row])
+            self.fmu.doStep(self.tick * H, H)
+            self.tick += 1
+            out[k] = self.fmu.getReal(self._rec)
+        return {n: out[:, j] for j, n in enumerate(RECORD)}
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _payload_parameters(mass_kg, com_m, inertia) -> dict[str, float]:
+    return {"payload_mass_kg": mass_kg, "payload_com_x_m": com_m[0], "payload_com_y_m": com_m[1],
+            "payload_com_z_m": com_m[2], "payload_inertia_xx_kgm2": inertia[0][0],
+            "payload_inertia_yy_kgm2": inertia[1][1], "payload_inertia_zz_kgm2": inertia[2][2],
+            "payload_inertia_xy_kgm2": inertia[0][1], "payload_inertia_xz_kgm2": inertia[0][2],
+            "payload_inertia_yz_kgm2": inertia[1][2]}
+
+
+# ---- independent geometry (from the documented joint layout, not from the FMU) ----------------
+
+def _joints():
+    """Base joints (I) and platform joints (S) from the platform file's radii and angles."""
+    a, b = CFG.base_joint_angles_rad, CFG.platform_joint_angles_rad
+    base = CFG.base_radius_m * np.column_stack([np.cos(a), np.sin(a), np.zeros(6)])
+    plat = CFG.platform_radius_m * np.column_stack([np.cos(b), np.sin(b), np.zeros(6)])
+    return base, plat
+
+
+BASE, PLAT = _joints()
+H0 = CFG.neutral_height_m
+L0 = float(np.linalg.norm(PLAT[0] - [0, 0, H0] - BASE[0]))
+
+
+def _R(roll, pitch, yaw):
+    """S -> I rotation: the transpose of L = Rx(roll) Ry(pitch) Rz(yaw) (docs/conventions.md)."""
+    cx, sx, cy, sy, cz, sz = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    rx = np.array([[1, 0, 0], [0, cx, sx], [0, -sx, cx]])
+    ry = np.array([[cy, 0, -sy], [0, 1, 0], [sy, 0, cy]])
+    rz = np.array([[cz, sz, 0], [-sz, cz, 0], [0, 0, 1]])
+    return (rx @ ry @ rz).T
+
+
+def _legs(pose) -> np.ndarray:
+    o = np.asarray(pose[:3]) - [0, 0, H0]
+    return np.linalg.norm(o + PLAT @ _R(*pose[3:]).T - BASE, axis=1)
+
+
+def _jacobian_twist(pose) -> np.ndarray:
+    """Rows [u_i, p_i x (R^T u_i)]: leg rates from (velocity of S's origin in I, angular velocity in S)."""
+    R = _R(*pose[3:])
+    v = np.asarray(pose[:3]) - [0, 0, H0] + PLAT @ R.T - BASE
+    u = v / np.linalg.norm(v, axis=1)[:, None]
+    return np.hstack([u, np.cross(PLAT, u @ R)])
+
+
+def _virtual_work_forces(mass, com, pose=np.zeros(6), g=G) -> np.ndarray:
+    """Static leg forces by virtual work in pose coordinates: sum f_i dl_i = dV, V = -m g z_com,
+    with central differences of our own leg lengths and centre-of-mass height."""
+    eps = 1e-6
+    Jn, dV = np.empty((6, 6)), np.empty(6)
+    for k in range(6):
+        dp = np.zeros(6)
+        dp[k] = eps
+        Jn[:, k] = (_legs(pose + dp) - _legs(pose - dp)) / (2 * eps)
+        zc = [(np.asarray(q[:3]) - [0, 0, H0] + _R(*q[3:]) @ com)[2] for q in (pose + dp, pose - dp)]
+        dV[k] = -mass * g * (zc[0] - zc[1]) / (2 * eps)
+    return np.linalg.solve(Jn.T, dV)
+
+
+# ---- statics ----------------------------------------------------------------------------------
+
+def test_neutral_centred_payload_each_leg_carries_mgL_over_6h(unzipped):
+    """1.962 N per kg per leg on the default geometry (L = 1.2003 m, h = 1.0 m)."""
+    assert G * L0 / (6 * H0) == pytest.approx(1.9625, abs=5e-4)
+    rig = Rig(unzipped)
+    try:
+        expected = PAY.mass_kg * G * L0 / (6 * H0)
+        np.testing.assert_allclose(rig.get(FORCE), expected, rtol=1e-12)
+        rec = rig.run(np.tile(CFG.neutral_leg_len_m, (500, 1)))      # the drives hold it
+        np.testing.assert_allclose(np.column_stack([rec[n] for n in FORCE]), expected, rtol=1e-9)
+        np.testing.assert_allclose(np.column_stack([rec[n] for n in POSE]), 0.0, atol=1e-12)
+    finally:
+        rig.close()
+
+
+@settings(max_examples=examples(4, 25), deadline=None)
+@given(mass=st.floats(100.0, 1500.0), cx=st.floats(-0.3, 0.3), cy=st.floats(-0.3, 0.3),
+       cz=st.floats(-0.8, 0.0), heave=st.floats(-0.12, 0.12))
+def test_pure_heave_sum_of_leg_forces_is_mgL_over_h_for_any_centre_of_mass(unzipped, mass, cx, cy, cz, heave):
+    """At rest at a pure-heave pose every leg has the vertical component h/L: sum f = m g L / h."""
+    rig = Rig(unzipped, **_payload_parameters(mass, (cx, cy, cz), [[200, 0, 0], [0, 300, 0], [0, 0, 350]]))
+    try:
+        legs = _legs(np.array([0, 0, heave, 0, 0, 0]))
+        rec = rig.run(np.tile(legs, (3000, 1)))
+        f = np.array([rec[n][-1] for n in FORCE])
+        z = rec["pos_z_m"][-1]
+        h = H0 - z                                     # z down: heave up is z < 0
+        L = float(np.mean([rec[n][-1] for n in LEN]))
+        assert abs(z - heave) < 1e-6
+        assert f.sum() == pytest.approx(mass * G * L / h, rel=1e-6)
+    finally:
+        rig.close()
+
+
+def test_off_centre_payload_matches_virtual_work_statics(unzipped):
+    heavy = load_platform(model="rigid_body", payload=REPO_ROOT / "configs/platform/payload_heavy_offcentre.toml")
+    p = heavy.payload
+    expected = _virtual_work_forces(p.mass_kg, p.com_m)
+    assert np.ptp(expected) > 3000.0                  # off-centre: the legs share the load unevenly
+    rig = Rig(unzipped, **p.fmu_parameters())
+    try:
+        np.testing.assert_allclose(rig.get(FORCE), expected, rtol=1e-7)
+        rec = rig.run(np.tile(CFG.neutral_leg_len_m, (500, 1)))
+        np.testing.assert_allclose([rec[n][-1] for n in FORCE], expected, rtol=1e-7)
+    finally:
+        rig.close()
+    # and the validation's statics (hil.platform.dynamics) at a tilted pose
+    from hil.platform.dynamics import static_leg_forces
+
+    pose = np.array([0.05, -0.03, -0.04, 0.06, -0.08, 0.1])
+    np.testing.assert_allclose(static_leg_forces(heavy, p, pose), _virtual_work_forces(p.mass_kg, p.com_m, pose),
+                               rtol=1e-7)
+
+
+# ---- dynamics against MuJoCo ------------------------------------------------------------------
+
+def _mujoco_body(mass, com, inertia, g=G):
+    xml = f"""<mujoco><option gravity="0 0 {g}"/>
+      <worldbody><body name="platform"><freejoint/>
+        <inertial pos="{com[0]} {com[1]} {com[2]}" mass="{mass}"
+                  fullinertia="{inertia[0][0]} {inertia[1][1]} {inertia[2][2]} {inertia[0][1]} {inertia[0][2]} {inertia[1][2]}"/>
+      </body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    return model, mujoco.MjData(model)
+
+
+def _mujoco_wrenches(rec, mass, com, inertia, g=G):
+    """MuJoCo's inverse dynamics of the free body along the FMU's trajectory: the wrench about S's
+    origin (force in I, moment in S) and the twist (velocity of S's origin in I, angular velocity in S)."""
+    model, data = _mujoco_body(mass, com, inertia, g)
+    n = len(rec["pos_x_m"])
+    W, V = np.empty((n, 6)), np.empty((n, 6))
+    eps = 1e-6
+    for k in range(n):
+        pose = np.array([rec[c][k] for c in POSE])
+        rate = np.array([rec[c][k] for c in RATE])
+        acc = np.array([rec[c][k] for c in ACC])
+        eta, deta = pose[3:], rate[3:]
+        E = euler_rate_matrix(eta[0], eta[1])
+        dE = np.zeros((3, 3))
+        for j in range(3):
+            d = np.zeros(3)
+            d[j] = eps
+            dE += (euler_rate_matrix(*(eta + d)[:2]) - euler_rate_matrix(*(eta - d)[:2])) / (2 * eps) * deta[j]
+        omega = E @ deta
+        domega = E @ acc[3:] + dE @ deta
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, _R(*eta).flatten())
+        data.qpos[:] = [pose[0], pose[1], pose[2] - H0, *quat]
+        data.qvel[:] = [*rate[:3], *omega]
+        data.qacc[:] = [*acc[:3], *domega]
+        mujoco.mj_inverse(model, data)
+        W[k] = data.qfrc_inverse
+        V[k] = data.qvel
+    return W, V
+
+
+def _sines(seconds: float) -> np.ndarray:
+    """Leg setpoints for sines in every DOF (0.3-1.1 Hz, within the envelope)."""
+    t = np.arange(1, int(round(seconds / H)) + 1) * H
+    amp = np.array([0.08, 0.07, 0.05, math.radians(6), math.radians(7), math.radians(8)])
+    freq = np.array([0.5, 0.7, 1.1, 0.9, 0.6, 0.3])
+    ramp = (0.5 - 0.5 * np.cos(np.pi * np.minimum(t / 1.0, 1.0)))[:, None]   # a smooth start
+    poses = ramp * amp * np.sin(2 * np.pi * freq * t[:, None])
+    return np.array([inverse_kinematics(CFG, p) for p in poses])
+
+
+def _trace_setpoints() -> np.ndarray:
+    """The leg commands of a recorded bench run (golden double lane change, MPC), at 1 kHz."""
+    import csv
+
+    with open(REPO_ROOT / "tests/golden/double_lane_change_mpc.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["time_s"]) for r in rows])
+    tk = np.arange(1, int(t[-1] / H) + 1) * H
+    return np.column_stack([np.interp(tk, t, [float(r[f"leg{i}_len_cmd_m"]) for r in rows]) for i in range(1, 7)])
+
+
+@pytest.mark.parametrize("trajectory", ["sines", "bench_trace"])
+@pytest.mark.parametrize("payload", ["default", "payload_heavy_offcentre.toml"])
+def test_leg_forces_match_mujoco_inverse_dynamics(unzipped, trajectory, payload):
+    """The FMU's leg forces on the platform equal J^-T of MuJoCo's free-body inverse dynamics
+    (within 1 % RMS) along the FMU's own motion, and sum f_i l'_i equals wrench . twist."""
+    pc = CFG if payload == "default" else load_platform(model="rigid_body", payload=REPO_ROOT / "configs/platform" / payload)
+    p = pc.payload
+    legs = _sines(4.0) if trajectory == "sines" else _trace_setpoints()
+    rig = Rig(unzipped, **p.fmu_parameters())
+    try:
+        rec = rig.run(legs)
+    finally:
+        rig.close()
+    W, V = _mujoco_wrenches(rec, p.mass_kg, p.com_m, p.inertia_kgm2)
+    f_fmu = np.column_stack([rec[n] for n in FORCE])
+    f_ref = np.array([np.linalg.solve(_jacobian_twist([rec[c][k] for c in POSE]).T, W[k]) for k in range(len(W))])
+    dyn = f_ref - f_ref.mean(axis=0)                   # the part of the forces that the motion makes
+    assert np.sqrt(np.mean(dyn ** 2)) > 20.0           # the trajectory excites the dynamics
+    err = np.sqrt(np.mean((f_fmu - f_ref) ** 2)) / np.sqrt(np.mean(f_ref ** 2))
+    assert err < 1e-6          # the issue asks for 1 % RMS; the two implementations agree to round-off
+    power_legs = np.sum(f_fmu * np.column_stack([rec[n] for n in VEL]), axis=1)
+    power_body = np.sum(W * V, axis=1)
+    scale = np.sum(np.abs(f_fmu) * np.abs(np.column_stack([rec[n] for n in VEL])), axis=1) + 1e-9
+    assert np.max(np.abs(power_legs - power_body) / scale.max()) < 1e-6
+
+
+def test_energy_is_conserved_with_the_drives_off_and_no_friction(unzipped):
+    """Safe torque off while moving, friction off, no gravity: the body and the actuators' axial
+    inertia coast; their kinetic energy (MuJoCo's for the body) stays constant over 10 s."""
+    rig = Rig(unzipped, viscous_friction_Nspm=0.0, coulomb_friction_N=0.0, gravity_mps2=0.0)
+    try:
+        t = np.arange(1, 1001) * H
+        poses = np.column_stack([0.002 * np.sin(2 * np.pi * 0.5 * t), 0.0015 * np.sin(2 * np.pi * 0.4 * t),
+                                 -0.002 * np.sin(2 * np.pi * 0.3 * t), 0.003 * np.sin(2 * np.pi * 0.6 * t),
+                                 0.0025 * np.sin(2 * np.pi * 0.45 * t), 0.003 * np.sin(2 * np.pi * 0.35 * t)])
+        rig.run(np.array([inverse_kinematics(CFG, p) for p in poses]))
+        rig.set_bool("torque_off", True)
+        rec = rig.run(np.tile(CFG.neutral_leg_len_m, (10_000, 1)))
+        assert np.all(rig.get(TORQUE) == 0.0)
+    finally:
+        rig.close()
+    model, data = _mujoco_body(PAY.mass_kg, PAY.com_m, PAY.inertia_kgm2, 0.0)
+    model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
+    m_axial = ACT.reflected_mass_kg + ACT.leg_moving_mass_kg
+    energy = []
+    for k in range(0, 10_000, 250):
+        eta = [rec[c][k] for c in POSE[3:]]
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, _R(*eta).flatten())
+        data.qpos[:] = [rec["pos_x_m"][k], rec["pos_y_m"][k], rec["pos_z_m"][k] - H0, *quat]
+        data.qvel[:] = [rec["vel_x_mps"][k], rec["vel_y_mps"][k], rec["vel_z_mps"][k], *[rec[c][k] for c in OMEGA]]
+        mujoco.mj_forward(model, data)
+        energy.append(data.energy[1] + 0.5 * m_axial * sum(rec[n][k] ** 2 for n in VEL))
+    energy = np.array(energy)
+    assert energy[0] > 1e-3                            # it does move
+    assert np.ptp(energy) / energy[0] < 1e-6
+
+
+# ---- the leg drive against its transfer function ----------------------------------------------
+
+def test_leg_drive_small_step_matches_its_closed_loop_transfer_function(unzipped):
+    """A 0.05 mm step on leg 1 with a negligible payload (the legs decouple), no friction, no
+    gravity: the FMU's leg length follows T = L/(1+L), L = P K_v (s + K_p), with
+    P = 1/(m_a s^2), K_v = m_v w_v (1 + w_i/s) w_c/(s + w_c) (docs/models.md "Cascade drive")."""
+    step = 5e-5
+    rig = Rig(unzipped, viscous_friction_Nspm=0.0, coulomb_friction_N=0.0, gravity_mps2=0.0,
+              **_payload_parameters(1e-3, (0.0, 0.0, 0.0), [[1e-6, 0, 0], [0, 1e-6, 0], [0, 0, 1e-6]]))
+    try:
+        legs = np.tile(CFG.neutral_leg_len_m, (300, 1))
+        legs[:, 0] += step
+        n = len(legs)
+        lens, sat = np.empty(n), False
+        for k in range(n):
+            rec = rig.run(legs[k:k + 1])
+            lens[k] = rec["leg1_len_m"][0]
+            sat |= any(rig.flags(SAT))
+    finally:
+        rig.close()
+    assert not sat                                     # the linear regime the transfer function describes
+    m_a = ACT.reflected_mass_kg + ACT.leg_moving_mass_kg
+    m_v = m_a + ACT.tuning_payload_mass_kg * (L0 / H0) ** 2 / 6
+    wv, wi = 2 * np.pi * ACT.velocity_loop_bandwidth_hz, 2 * np.pi * ACT.velocity_loop_integral_hz
+    wc, kp = 2 * np.pi * ACT.current_loop_bandwidth_hz, 2 * np.pi * ACT.position_loop_bandwidth_hz
+    s = control.tf("s")
+    loop = (1 / (m_a * s ** 2)) * m_v * wv * (1 + wi / s) * (wc / (s + wc)) * (s + kp)
+    closed = control.feedback(loop, 1)
+    t = np.linspace(0.0, n * H, 20 * n + 1)
+    ref = step * np.clip(t / H, 0.0, 1.0)              # the drive interpolates the new setpoint over one step
+    resp = control.forced_response(closed, T=t, U=ref).outputs
+    expected = np.interp(np.arange(1, n + 1) * H, t, resp)
+    actual = lens - CFG.neutral_leg_len_m[0]
+    assert np.max(np.abs(actual - expected)) < 0.03 * step
+    assert actual.max() > 1.02 * step                  # the loop overshoots as its transfer function says
+    assert abs(actual[-1] - step) < 0.01 * step
+
+
+def test_a_heavier_payload_degrades_the_tracking(unzipped):
+    """The drives keep the tuning for the default payload: with the heavy payload the legs lag
+    their setpoints more (and with the light one less)."""
+    legs = _sines(3.0)
+    errors = {}
+    for name in ("payload_light.toml", None, "payload_heavy_offcentre.toml"):
+        pc = CFG if name is None else load_platform(model="rigid_body", payload=REPO_ROOT / "configs/platform" / name)
+        rig = Rig(unzipped, **pc.payload.fmu_parameters())
+        try:
+            rec = rig.run(legs)
+        finally:
+            rig.close()
+        errors[name] = np.sqrt(np.mean((np.column_stack([rec[n] for n in LEN]) - legs) ** 2))
+    assert errors["payload_light.toml"] < errors[None] < errors["payload_heavy_offcentre.toml"]
+
+
+def test_torque_saturates_and_recovers_without_windup(unzipped):
+    """A 10 mm heave step: the drives saturate at the peak torque, flag it, and then settle on
+    the setpoint without the overshoot of a wound-up integrator."""
+    rig = Rig(unzipped)
+    try:
+        legs = np.tile(_legs(np.array([0, 0, -0.01, 0, 0, 0])), (1500, 1))
+        rec1 = rig.run(legs[:5])
+        saturated = any(rig.flags(SAT))
+        torque = rig.get(TORQUE)
+        rec = rig.run(legs[5:])
+    finally:
+        rig.close()
+    assert saturated and np.max(np.abs(torque)) == pytest.approx(ACT.motor_torque_peak_Nm, rel=0.05)
+    z = np.concatenate([rec1["pos_z_m"], rec["pos_z_m"]])
+    assert abs(z[-1] + 0.01) < 1e-5
+    assert z.min() > -0.01 - 0.003                     # overshoot below 30 %
+
+
+# ---- configuration ----------------------------------------------------------------------------
+
+def _payload_file(tmp_path: Path, mass="600.0", com="[0.0, 0.0, -0.45]",
+                  inertia="[[162.5, 0.0, 0.0], [0.0, 250.0, 0.0], [0.0, 0.0, 312.5]]") -> Path:
+    f = tmp_path / "payload.toml"
+    f.write_text(f"[payload]\nmass_kg = {mass}\ncom_m = {com}\ninertia_kgm2 = {inertia}\n")
+    return f
+
+
+@pytest.mark.parametrize("kwargs, key, words", [
+    ({"mass": "-5.0"}, "payload.mass_kg", "expected a mass > 0 kg, found -5.0"),
+    ({"inertia": "[[100.0, 5.0, 0.0], [0.0, 100.0, 0.0], [0.0, 0.0, 100.0]]"}, "payload.inertia_kgm2", "symmetric"),
+    ({"inertia": "[[100.0, 0.0, 0.0], [0.0, -100.0, 0.0], [0.0, 0.0, 100.0]]"}, "payload.inertia_kgm2",
+     "positive-definite"),
+    ({"inertia": "[[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 100.0]]"}, "payload.inertia_kgm2", "triangle"),
+    ({"mass": "8000.0"}, "payload.mass_kg", "cannot hold this payload at neutral"),
+    ({"mass": "2500.0", "com": "[0.5, 0.0, -0.5]"}, "payload.mass_kg", "cannot hold this payload at neutral"),
+])
+def test_bad_payload_is_a_one_line_error_naming_file_and_key(tmp_path, kwargs, key, words):
+    f = _payload_file(tmp_path, **kwargs)
+    with pytest.raises(ConfigError) as exc:
+        load_platform(model="rigid_body", payload=f)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(f"{f}: {key}: ") and words in msg
+
+
+def test_kinematic_model_skips_the_hold_check_and_stays_the_default(tmp_path):
+    f = _payload_file(tmp_path, mass="8000.0")
+    cfg = load_platform(payload=f)                      # kinematic: no actuators to hold it
+    assert cfg.model == "kinematic" and cfg.fmu_parameters()["model"] == 0
+    assert cfg.fmu_parameters()["payload_mass_kg"] == 8000.0
+    from hil.config.bench import PlatformParams
+
+    assert PlatformParams().model == "kinematic"
+
+
+def test_bad_actuator_value_names_the_key(tmp_path):
+    text = DEFAULT_PLATFORM.read_text().replace("motor_torque_peak_Nm = 37.8", "motor_torque_peak_Nm = 5.0")
+    (tmp_path / "p.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"p\.toml: actuator\.motor_torque_peak_Nm: expected >= motor_torque_cont_Nm"):
+        load_platform(tmp_path / "p.toml")
+
+
+def test_fmu_refuses_a_payload_its_drives_cannot_hold(unzipped):
+    log: list[str] = []
+    with pytest.raises(Exception):
+        Rig(unzipped, log=log, payload_mass_kg=20000.0)
+    assert any("cannot hold the payload at neutral: leg" in m and "motor_torque_peak_Nm" in m for m in log)
