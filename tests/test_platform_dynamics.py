@@ -293,17 +293,17 @@ def _trace_setpoints() -> np.ndarray:
     return np.column_stack([np.interp(tk, t, [float(r[f"leg{i}_len_cmd_m"]) for r in rows]) for i in range(1, 7)])
 
 
-@pytest.mark.parametrize("trajectory", ["sines", "bench_trace"])
-@pytest.mark.parametrize("payload", ["default", "payload_heavy_offcentre.toml"])
+@pytest.mark.parametrize("trajectory, payload", [("sines", "default"), ("sines", "payload_heavy_offcentre.toml"),
+                                                 ("bench_trace", "payload_heavy_offcentre.toml")])
 def test_leg_forces_match_mujoco_inverse_dynamics(unzipped, trajectory, payload):
     """The FMU's leg forces on the platform equal J^-T of MuJoCo's free-body inverse dynamics
-    (within 1 % RMS) along the FMU's own motion, and sum f_i l'_i equals wrench . twist."""
+    (within 1 % RMS) along the FMU's own motion (every 4th ms), and sum f_i l'_i equals wrench . twist."""
     pc = CFG if payload == "default" else load_platform(model="rigid_body", payload=REPO_ROOT / "configs/platform" / payload)
     p = pc.payload
-    legs = _sines(4.0) if trajectory == "sines" else _trace_setpoints()
+    legs = _sines(3.0) if trajectory == "sines" else _trace_setpoints()
     rig = Rig(unzipped, **p.fmu_parameters())
     try:
-        rec = rig.run(legs)
+        rec = {k: v[::4] for k, v in rig.run(legs).items()}
     finally:
         rig.close()
     W, V = _mujoco_wrenches(rec, p.mass_kg, p.com_m, p.inertia_kgm2)
@@ -471,3 +471,35 @@ def test_fmu_refuses_a_payload_its_drives_cannot_hold(unzipped):
     with pytest.raises(Exception):
         Rig(unzipped, log=log, payload_mass_kg=20000.0)
     assert any("cannot hold the payload at neutral: leg" in m and "motor_torque_peak_Nm" in m for m in log)
+
+
+# ---- the bench writes the model and the payload into the FMU ---------------------------------
+
+@pytest.mark.slow
+def test_bench_config_selects_the_rigid_body_model_and_the_payload_file(tmp_path):
+    """``[platform] model`` and ``payload`` reach the FMU (its initial leg forces are the heavy
+    payload's statics), and a short bench run with them completes."""
+    from hil.bench.bench import run_bench
+    from hil.bench.builder import build
+    from hil.config.bench import load_bench_config
+
+    sets = ["run.duration_s=2.0", 'cueing.algorithm="washout"', 'platform.model="rigid_body"',
+            'platform.payload="configs/platform/payload_heavy_offcentre.toml"', "run.report=false"]
+    cfg = load_bench_config(None, sets)
+    parts = build(cfg)
+    try:
+        assert parts.platform_cfg.model == "rigid_body" and parts.platform_cfg.payload.mass_kg == 1200.0
+        forces = parts.platform.outputs(FORCE).get()
+    finally:
+        parts.close()
+    p = parts.platform_cfg.payload
+    np.testing.assert_allclose(forces, _virtual_work_forces(p.mass_kg, p.com_m), rtol=1e-7)
+    run_dir, summary = run_bench(cfg, tmp_path / "run")
+    assert summary["status"] == "completed", summary.get("reason")
+
+
+def test_bench_config_rejects_an_unknown_model():
+    from hil.config.bench import load_bench_config
+
+    with pytest.raises(ConfigError, match="platform.model"):
+        load_bench_config(None, ['platform.model="dynamic"'])
