@@ -274,7 +274,9 @@ def test_fmu_parameters_from_file():
     assert p["base_joint_angle_3_rad"] == pytest.approx(math.radians(110.0), abs=1e-15)
     assert p["platform_joint_angle_6_rad"] == pytest.approx(math.radians(290.0), abs=1e-15)
     assert (p["leg_len_min_m"], p["leg_len_max_m"], p["leg_vel_max_mps"], p["leg_acc_max_mps2"]) == (0.99, 1.41, 0.6, 12.0)
-    assert len(p) == 23 and all(isinstance(v, float) for v in p.values())
+    # 23 of the kinematic model, the model switch (Int32), 10 of the payload, 17 of the actuators
+    assert p["model"] == 0 and isinstance(p.pop("model"), int)
+    assert len(p) == 23 + 10 + 17 and all(isinstance(v, float) for v in p.values())
 
 
 def test_leg_length_fast_paths_equal_the_generic_leg_vectors():

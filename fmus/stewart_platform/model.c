@@ -527,8 +527,8 @@ static void drive_sample(ModelInstance *comp, const double ref[6], const double 
 
 static Status rigid_fail(ModelInstance *comp, const char *what)
 {
-    logError(comp, "rigid_body: %s at t = %.6f s (pose x %g, y %g, z %g m, roll %g, pitch %g, yaw %g rad)",
-             what, comp->d.time_s, comp->d.x.pose[0], comp->d.x.pose[1], comp->d.x.pose[2],
+    logError(comp, "rigid_body: %s (pose x %g, y %g, z %g m, roll %g, pitch %g, yaw %g rad)",
+             what, comp->d.x.pose[0], comp->d.x.pose[1], comp->d.x.pose[2],
              comp->d.x.pose[3], comp->d.x.pose[4], comp->d.x.pose[5]);
     return Error;
 }

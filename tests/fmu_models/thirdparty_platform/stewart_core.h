@@ -91,6 +91,67 @@ typedef struct {
     double head_angular_velocity_z_radps;
     int32_t limit_flags;
     int32_t fk_iterations;
+    /* the rigid-body model (model = 1) */
+    int32_t model;
+    double payload_mass_kg;
+    double payload_com_x_m;
+    double payload_com_y_m;
+    double payload_com_z_m;
+    double payload_inertia_xx_kgm2;
+    double payload_inertia_yy_kgm2;
+    double payload_inertia_zz_kgm2;
+    double payload_inertia_xy_kgm2;
+    double payload_inertia_xz_kgm2;
+    double payload_inertia_yz_kgm2;
+    double leg_moving_mass_kg;
+    double ballscrew_pitch_m;
+    double gear_ratio;
+    double rotor_inertia_kgm2;
+    double viscous_friction_Nspm;
+    double coulomb_friction_N;
+    double friction_velocity_mps;
+    double motor_torque_peak_Nm;
+    double motor_torque_cont_Nm;
+    double motor_speed_max_radps;
+    double drive_efficiency;
+    double position_loop_bandwidth_hz;
+    double velocity_loop_bandwidth_hz;
+    double velocity_loop_integral_hz;
+    double current_loop_bandwidth_hz;
+    double tuning_payload_mass_kg;
+    double thermal_time_constant_s;
+    bool torque_off;
+    double leg1_force_N;
+    double leg2_force_N;
+    double leg3_force_N;
+    double leg4_force_N;
+    double leg5_force_N;
+    double leg6_force_N;
+    double motor1_torque_Nm;
+    double motor2_torque_Nm;
+    double motor3_torque_Nm;
+    double motor4_torque_Nm;
+    double motor5_torque_Nm;
+    double motor6_torque_Nm;
+    double leg1_power_W;
+    double leg2_power_W;
+    double leg3_power_W;
+    double leg4_power_W;
+    double leg5_power_W;
+    double leg6_power_W;
+    double power_total_W;
+    double leg1_thermal_load;
+    double leg2_thermal_load;
+    double leg3_thermal_load;
+    double leg4_thermal_load;
+    double leg5_thermal_load;
+    double leg6_thermal_load;
+    bool leg1_saturated;
+    bool leg2_saturated;
+    bool leg3_saturated;
+    bool leg4_saturated;
+    bool leg5_saturated;
+    bool leg6_saturated;
 } CoreVariables;
 
 typedef struct {
@@ -103,7 +164,7 @@ typedef struct {
     void *outer;   /* the ModelInstance, for log messages (set before every call) */
 } CoreInstance;
 
-/* The default (Moog 6DOF2000E-class) geometry and servo: this "third-party" FMU fixes them inside
+/* The default (Moog 6DOF2000E-class) geometry, servo and rigid-body data: this "third-party" FMU fixes them inside
  * (start values of fmus/stewart_platform/variables.toml, configs/platform/moog_6dof2000e.toml). */
 static inline void core_defaults(CoreVariables *v)
 {
@@ -130,6 +191,36 @@ static inline void core_defaults(CoreVariables *v)
     v->servo_bandwidth_hz = 12.0;
     v->servo_damping = 0.9;
     v->gravity_mps2 = 9.81;
+    /* the kinematic model; the rigid-body model's data as in fmus/stewart_platform/variables.toml */
+    v->model = 0;
+    v->payload_mass_kg = 600.0;
+    v->payload_com_x_m = 0.0;
+    v->payload_com_y_m = 0.0;
+    v->payload_com_z_m = -0.45;
+    v->payload_inertia_xx_kgm2 = 162.5;
+    v->payload_inertia_yy_kgm2 = 250.0;
+    v->payload_inertia_zz_kgm2 = 312.5;
+    v->payload_inertia_xy_kgm2 = 0.0;
+    v->payload_inertia_xz_kgm2 = 0.0;
+    v->payload_inertia_yz_kgm2 = 0.0;
+    v->leg_moving_mass_kg = 10.0;
+    v->ballscrew_pitch_m = 0.01;
+    v->gear_ratio = 1.0;
+    v->rotor_inertia_kgm2 = 0.0015;
+    v->viscous_friction_Nspm = 400.0;
+    v->coulomb_friction_N = 200.0;
+    v->friction_velocity_mps = 0.005;
+    v->motor_torque_peak_Nm = 37.8;
+    v->motor_torque_cont_Nm = 12.6;
+    v->motor_speed_max_radps = 523.5987755982989;
+    v->drive_efficiency = 0.9;
+    v->position_loop_bandwidth_hz = 10.0;
+    v->velocity_loop_bandwidth_hz = 40.0;
+    v->velocity_loop_integral_hz = 10.0;
+    v->current_loop_bandwidth_hz = 1000.0;
+    v->tuning_payload_mass_kg = 600.0;
+    v->thermal_time_constant_s = 300.0;
+    v->torque_off = false;
 }
 
 #endif /* STEWART_CORE_H */
