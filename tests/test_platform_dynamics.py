@@ -337,7 +337,7 @@ def test_energy_is_conserved_with_the_drives_off_and_no_friction(unzipped):
     model, data = _mujoco_body(PAY.mass_kg, PAY.com_m, PAY.inertia_kgm2, 0.0)
     model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     m_axial = ACT.reflected_mass_kg + ACT.leg_moving_mass_kg
-    energy = []
+    energy, body = [], []
     for k in range(0, 10_000, 250):
         eta = [rec[c][k] for c in POSE[3:]]
         quat = np.empty(4)
@@ -345,10 +345,12 @@ def test_energy_is_conserved_with_the_drives_off_and_no_friction(unzipped):
         data.qpos[:] = [rec["pos_x_m"][k], rec["pos_y_m"][k], rec["pos_z_m"][k] - H0, *quat]
         data.qvel[:] = [rec["vel_x_mps"][k], rec["vel_y_mps"][k], rec["vel_z_mps"][k], *[rec[c][k] for c in OMEGA]]
         mujoco.mj_forward(model, data)
+        body.append(data.energy[1])
         energy.append(data.energy[1] + 0.5 * m_axial * sum(rec[n][k] ** 2 for n in VEL))
     energy = np.array(energy)
     assert energy[0] > 1e-3                            # it does move
-    assert np.ptp(energy) / energy[0] < 1e-6
+    assert np.ptp(body) / energy[0] > 1e-3             # the body and the actuators exchange energy
+    assert np.ptp(energy) / energy[0] < 1e-9
 
 
 # ---- the leg drive against its transfer function ----------------------------------------------
