@@ -505,3 +505,49 @@ def test_bench_config_rejects_an_unknown_model():
 
     with pytest.raises(ConfigError, match="platform.model"):
         load_bench_config(None, ['platform.model="dynamic"'])
+
+
+def test_actuator_outputs_follow_the_cylinder_equations(unzipped):
+    """Along a motion, at every output instant: the motor's force G_r tau drives the axial mass
+    m_a = J_m (2 pi N / p)^2 + m_l, the friction and the leg's weight component and pushes the
+    platform with the leg force; the electrical power is tau G_r l' / eta motoring, * eta
+    regenerating; held at neutral the I2t load rises as (tau / tau_cont)^2 (1 - exp(-t / T))."""
+    G_r = 2 * np.pi * ACT.gear_ratio / ACT.ballscrew_pitch_m
+    m_a = ACT.rotor_inertia_kgm2 * G_r ** 2 + ACT.leg_moving_mass_kg
+    POWER = [f"leg{i}_power_W" for i in range(1, 7)]
+    LACC = [f"leg{i}_acc_mps2" for i in range(1, 7)]
+    rig = Rig(unzipped)
+    try:
+        hold = rig.run(np.tile(CFG.neutral_leg_len_m, (1000, 1)))
+        thermal = rig.get([f"leg{i}_thermal_load" for i in range(1, 7)])
+        tau0 = rig.get(TORQUE)
+        legs = _sines(1.5)
+        tau, power, lacc, total = [], [], [], []
+        rec = {n: [] for n in RECORD}
+        for row in legs:
+            r = rig.run(row[None, :])
+            for n in RECORD:
+                rec[n].append(r[n][0])
+            tau.append(rig.get(TORQUE))
+            power.append(rig.get(POWER))
+            lacc.append(rig.get(LACC))
+            total.append(rig.get(["power_total_W"])[0])
+    finally:
+        rig.close()
+    np.testing.assert_allclose(thermal, (tau0 / ACT.motor_torque_cont_Nm) ** 2 * (1 - np.exp(-1.0 / ACT.thermal_time_constant_s)),
+                               rtol=1e-9)
+    assert np.all(np.column_stack([hold[n] for n in FORCE]) > 0)
+    tau, power, lacc = np.array(tau), np.array(power), np.array(lacc)
+    rec = {n: np.array(v) for n, v in rec.items()}
+    vel = np.column_stack([rec[n] for n in VEL])
+    f = np.column_stack([rec[n] for n in FORCE])
+    u_z = np.array([_jacobian_twist([rec[c][k] for c in POSE])[:, 2] for k in range(len(legs))])
+    friction = ACT.coulomb_friction_N * np.tanh(vel / ACT.friction_velocity_mps) + ACT.viscous_friction_Nspm * vel
+    expected_f = G_r * tau - friction + ACT.leg_moving_mass_kg * G * u_z - m_a * lacc
+    np.testing.assert_allclose(f, expected_f, rtol=0, atol=1e-6 * np.abs(G_r * tau).max())
+    assert np.abs(m_a * lacc).max() > 500.0            # the reflected inertia is a large part of it
+    pm = tau * G_r * vel
+    np.testing.assert_allclose(power, np.where(pm >= 0, pm / ACT.drive_efficiency, pm * ACT.drive_efficiency),
+                               rtol=1e-12, atol=1e-9)
+    assert (power < 0).any() and (power > 0).any()     # motoring and regenerating
+    np.testing.assert_allclose(total, power.sum(axis=1), rtol=1e-12, atol=1e-9)
