@@ -103,6 +103,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+from array import array
 import math
 import os
 import sys
@@ -114,6 +115,7 @@ from typing import Any, Literal, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from hil.config import load_toml, near_miss
+from hil.config.files import csv_fields, iter_lines
 from hil.errors import ConfigError, HilError
 from hil.analysis.recording import read_trace
 
@@ -200,41 +202,48 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
     ``time``, ``Time`` or ``t`` (s), in any position; it becomes ``time_s``, first. Units come
     from ``units`` (name -> unit) else from the name's suffix (:func:`unit_from_name`), else
     stay unknown (``""``). Rows repeating the previous time (the value before and after an
-    event, as Dymola writes them) keep the last row. Empty fields read as nan.
+    event, as Dymola writes them) keep the last row. Empty fields read as nan. The file is read
+    one bounded line at a time (:mod:`hil.config.files`: at most ``MAX_CSV_BYTES``, a line at most
+    ``MAX_LINE_BYTES``, UTF-8 with a BOM dropped), one record a line.
 
     Raises
     ------
     RegressError
-        No time column, a short row or a non-numeric field (file, line and column named).
+        No time column, a short row or a non-numeric field (file, line and column named); a file
+        too large, a line too long or bytes that are not UTF-8 (the limit or the byte offset named).
     """
-    import csv
-
     path = Path(path)
+    header: list[str] = []
+    tcol = None
+    values = array("d")
+    n_rows = 0
     try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh) if r and any(f.strip() for f in r)]
-    except FileNotFoundError:
-        raise RegressError(f"{path}: trace file not found") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise RegressError(f"{path}: cannot read the CSV: {exc}") from None
-    if not rows:
+        for lineno, text in iter_lines(path, what="CSV trace"):
+            row = csv_fields(text, lineno, path)
+            if not any(f.strip() for f in row):
+                continue
+            if not header:
+                header = [h.strip() for h in row]
+                tcol = next((header.index(n) for n in TIME_COLUMNS if n in header), None)
+                if tcol is None:
+                    raise RegressError(f"{path}: no time column: expected one named {', '.join(TIME_COLUMNS)}; "
+                                       f"found columns {', '.join(header[:8])}{' ...' if len(header) > 8 else ''}")
+                continue
+            if len(row) != len(header):
+                raise RegressError(f"{path}: line {lineno}: expected {len(header)} fields, found {len(row)}")
+            for j, f in enumerate(row):
+                f = f.strip()
+                try:
+                    values.append(float(f) if f else math.nan)
+                except ValueError:
+                    raise RegressError(f"{path}: line {lineno}, column {header[j]!r}: expected a number, "
+                                       f"found {f!r}") from None
+            n_rows += 1
+    except ConfigError as exc:
+        raise RegressError(str(exc)) from None
+    if not header:
         raise RegressError(f"{path}: empty file, expected a header row of column names")
-    header = [h.strip() for h in rows[0]]
-    tcol = next((header.index(n) for n in TIME_COLUMNS if n in header), None)
-    if tcol is None:
-        raise RegressError(f"{path}: no time column: expected one named {', '.join(TIME_COLUMNS)}; "
-                           f"found columns {', '.join(header[:8])}{' ...' if len(header) > 8 else ''}")
-    data = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:]):
-        if len(row) != len(header):
-            raise RegressError(f"{path}: line {i + 2}: expected {len(header)} fields, found {len(row)}")
-        for j, f in enumerate(row):
-            f = f.strip()
-            try:
-                data[i, j] = float(f) if f else math.nan
-            except ValueError:
-                raise RegressError(f"{path}: line {i + 2}, column {header[j]!r}: expected a number, "
-                                   f"found {f!r}") from None
+    data = np.frombuffer(values, dtype=np.float64).reshape(n_rows, len(header)).copy()
     order = [tcol] + [j for j in range(len(header)) if j != tcol]
     names = ["time_s"] + [header[j] for j in order[1:]]
     data = data[:, order]

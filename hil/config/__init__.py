@@ -17,29 +17,21 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import tomllib
 import types
 import typing
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
+from hil.config.files import read_toml
 from hil.errors import ConfigError
 
 T = TypeVar("T")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a missing or malformed file is a :class:`ConfigError` naming it."""
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("file not found", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"malformed TOML: {exc}", file=str(path)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc}", file=str(path)) from None
+    """Read a TOML file (:func:`hil.config.files.read_toml`: bounded, UTF-8); a missing, oversized,
+    undecodable or malformed file is a :class:`ConfigError` naming it."""
+    return read_toml(path)
 
 
 def near_miss(word: str, choices: typing.Iterable[str]) -> str:

@@ -18,7 +18,6 @@ Time is ``t_s = k·dt_s``. :func:`manoeuvre` builds one by name, :data:`NAMES` l
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Callable
 import numpy as np
 from scipy.signal import cont2discrete
 
+from hil.config.files import csv_fields, iter_lines
 from hil.motion import VehicleMotion
 from hil.errors import ConfigError
 
@@ -237,13 +237,8 @@ def load_motion_csv(path: str | Path) -> Manoeuvre:
     increasing. Every problem is a :class:`ConfigError` naming the file and the column or row.
     """
     path = Path(path)
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise ConfigError("telemetry file not found", file=str(path)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read telemetry: {exc}", file=str(path)) from None
+    # bounded, UTF-8, BOM dropped (hil.config.files); row i is line i + 1
+    rows = [csv_fields(text, n, path) for n, text in iter_lines(path, what="telemetry CSV")]
     if not rows:
         raise ConfigError("empty telemetry file, expected a header row", file=str(path))
     header = [h.strip() for h in rows[0]]

@@ -33,8 +33,8 @@ into the gates (see :func:`gate_centre_line`).
 
 from __future__ import annotations
 
-import csv
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Literal, Mapping
@@ -43,6 +43,7 @@ import numpy as np
 
 from hil import REPO_ROOT
 from hil.config import check_range, from_dict, load_toml, near_miss
+from hil.config.files import csv_fields, iter_lines
 from hil.motion import VehicleMotion
 from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile, speed_limited_profile
 from hil.errors import ConfigError
@@ -376,34 +377,33 @@ class Telemetry:
     :data:`TELEMETRY_OPTIONAL`; other columns are ignored), one row per sample, strictly
     increasing ``time_s``. Lines starting with ``#`` are comments. Any missing column, unparsable
     or non-finite value is a :class:`ConfigError` naming the file, the column and the row
-    (1-based line number in the file).
+    (1-based line number in the file). The file is read one bounded line at a time
+    (:func:`hil.config.files.iter_lines`: at most ``MAX_CSV_BYTES``, a line at most
+    ``MAX_LINE_BYTES``, UTF-8 with a BOM dropped) into one array of floats.
     """
 
     def __init__(self, path: str | FsPath):
         self.file = str(path)
-        try:
-            with open(path, newline="") as fh:
-                lines = [(i + 1, ln) for i, ln in enumerate(fh) if ln.strip() and not ln.lstrip().startswith("#")]
-        except OSError as exc:
-            raise ConfigError(f"cannot read telemetry: {exc}", file=self.file) from None
-        if not lines:
-            raise ConfigError("telemetry CSV is empty", file=self.file)
-        header_line, header = lines[0][0], next(csv.reader([lines[0][1]]))
-        header = [h.strip() for h in header]
-        missing = [c for c in TELEMETRY_REQUIRED if c not in header]
-        if missing:
-            hints = "".join(f"; '{m}'{near_miss(m, header)}" for m in missing)
-            raise ConfigError(f"line {header_line}: missing column(s) {', '.join(missing)}{hints}; found "
-                              f"{', '.join(header)}", file=self.file)
-        cols = [c for c in TELEMETRY_REQUIRED + TELEMETRY_OPTIONAL if c in header]
-        idx = [header.index(c) for c in cols]
-        rows = []
-        for lineno, text in lines[1:]:
-            cells = next(csv.reader([text]))
+        header_line, header, cols, idx = 0, [], [], []
+        values = array("d")
+        lines = []          # the line number of each row
+        for lineno, text in iter_lines(path, what="telemetry CSV"):
+            if not text.strip() or text.lstrip().startswith("#"):
+                continue
+            cells = csv_fields(text, lineno, path)
+            if not header_line:
+                header_line, header = lineno, [h.strip() for h in cells]
+                missing = [c for c in TELEMETRY_REQUIRED if c not in header]
+                if missing:
+                    hints = "".join(f"; '{m}'{near_miss(m, header)}" for m in missing)
+                    raise ConfigError(f"line {header_line}: missing column(s) {', '.join(missing)}{hints}; found "
+                                      f"{', '.join(header)}", file=self.file)
+                cols = [c for c in TELEMETRY_REQUIRED + TELEMETRY_OPTIONAL if c in header]
+                idx = [header.index(c) for c in cols]
+                continue
             if len(cells) != len(header):
                 raise ConfigError(f"row at line {lineno}: expected {len(header)} values, found {len(cells)}",
                                   file=self.file)
-            row = []
             for c, j in zip(cols, idx):
                 try:
                     val = float(cells[j])
@@ -412,16 +412,18 @@ class Telemetry:
                 if not math.isfinite(val):
                     raise ConfigError(f"column {c}, row at line {lineno}: expected a finite number, "
                                       f"found {cells[j].strip()!r}", file=self.file)
-                row.append(val)
-            rows.append(row)
-        if len(rows) < 2:
+                values.append(val)
+            lines.append(lineno)
+        if not header_line:
+            raise ConfigError("telemetry CSV is empty", file=self.file)
+        if len(lines) < 2:
             raise ConfigError("telemetry needs at least 2 samples", file=self.file)
-        data = np.array(rows)
-        self.columns = {c: data[:, k] for k, c in enumerate(cols)}
+        data = np.frombuffer(values, dtype=np.float64).reshape(len(lines), len(cols))
+        self.columns = {c: data[:, k].copy() for k, c in enumerate(cols)}
         t = self.columns["time_s"]
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if bad.size:
-            raise ConfigError(f"column time_s, row at line {lines[bad[0] + 2][0]}: time must increase strictly, "
+            raise ConfigError(f"column time_s, row at line {lines[bad[0] + 1]}: time must increase strictly, "
                               f"found {t[bad[0]]} then {t[bad[0] + 1]}", file=self.file)
         self.time_s = t
 
