@@ -25,6 +25,7 @@ class ConfigError(HilError, ValueError):
     def __init__(self, message: str, *, file: str | None = None, key: str | None = None):
         self.file = file
         self.key = key
+        self.detail = message
         where = ""
         if file and key:
             where = f"{file}: {key}: "
@@ -33,6 +34,13 @@ class ConfigError(HilError, ValueError):
         elif key:
             where = f"{key}: "
         super().__init__(where + message)
+
+    def in_file(self, file: str | None) -> "ConfigError":
+        """This error, located in ``file`` if it names no file yet (a part that checks a key of a
+        config it did not read, such as the platform node, leaves the file to its caller)."""
+        if self.file or not file:
+            return self
+        return ConfigError(self.detail, file=file, key=self.key)
 
 
 class FmuError(HilError):

@@ -60,7 +60,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hil.errors import HilError
+from hil.config.files import MAX_CSV_BYTES, read_text
+from hil.errors import ConfigError, HilError
 
 AXES = ("x", "y", "z")
 DOF_COLUMNS = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
@@ -92,9 +93,9 @@ def _solve_times(run_dir: Path, cols: dict) -> np.ndarray | None:
     timing = run_dir / "timing.csv"
     if timing.is_file():
         try:
-            rows = timing.read_text().splitlines()[1:]
+            rows = read_text(timing, what="timing CSV", max_bytes=MAX_CSV_BYTES).splitlines()[1:]
             data = np.array([[float(x) for x in r.split(",")] for r in rows if r.strip()]).reshape(-1, 2)
-        except (OSError, ValueError) as exc:
+        except (ConfigError, ValueError) as exc:
             raise ReportError(f"{timing}: cannot read the cueing timings: {exc}") from None
         return data[:, 1]
     return cols.get("cueing_solve_ms")
@@ -121,9 +122,9 @@ def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
         except HilError as exc:
             raise ReportError(str(exc)) from None
     try:
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    except OSError as exc:
-        raise ReportError(f"{path}: cannot read the trace: {exc}") from None
+        lines = [ln for ln in read_text(path, what="CSV trace", max_bytes=MAX_CSV_BYTES).splitlines() if ln.strip()]
+    except ConfigError as exc:
+        raise ReportError(str(exc)) from None
     if not lines:
         raise ReportError(f"{path}: empty trace, expected a header row starting with 'time_s'")
     names = [n.strip() for n in lines[0].split(",")]
@@ -145,8 +146,8 @@ def _read_summary(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(read_text(path, what="JSON file"))
+    except (ConfigError, json.JSONDecodeError, RecursionError) as exc:
         return {"summary_error": f"{path.name}: {exc}"}
     return data if isinstance(data, dict) else {"summary_error": f"{path.name}: not a JSON object"}
 

@@ -192,7 +192,19 @@ def warm_up(parts: "Parts", ticks: int = 40) -> None:
 
 
 def build(cfg: BenchConfig) -> Parts:
-    """Open every part of the bench described by ``cfg`` (module docstring)."""
+    """Open every part of the bench described by ``cfg`` (module docstring).
+
+    A :class:`ConfigError` of a part that checks a config key without knowing the config's file
+    (the cueing registry's ``cueing.algorithm``, the node's ``node.park_offset_m``) is given the
+    config's file here, so every config error names the file and the key path.
+    """
+    try:
+        return _build(cfg)
+    except ConfigError as exc:
+        raise exc.in_file(cfg.source if cfg.source != "<defaults>" else None) from None
+
+
+def _build(cfg: BenchConfig) -> Parts:
     from hil.can import CanLink, LinkCodec, LinkSender
     from hil.node import NodeParams, PlatformNode
     from hil.scenario.scenarios import load_scenario

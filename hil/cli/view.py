@@ -7,6 +7,7 @@ import json
 import time
 from pathlib import Path
 
+from hil.config.files import read_text
 from hil.errors import ConfigError
 
 
@@ -30,8 +31,8 @@ def view_page_factory(run_dir: str | Path):
     summary = {}
     if (run_dir / "summary.json").is_file():
         try:
-            summary = json.loads((run_dir / "summary.json").read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            summary = json.loads(read_text(run_dir / "summary.json", what="JSON file"))
+        except (json.JSONDecodeError, RecursionError) as exc:
             raise ConfigError(f"{run_dir / 'summary.json'}: cannot read: {exc}") from None
     geometry = ((summary.get("config") or {}).get("platform") or {}).get("geometry")
     cfg = load_platform(geometry if geometry and Path(geometry).is_file() else None)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
+import sys
 import types
 import typing
 from pathlib import Path
@@ -26,6 +26,9 @@ from hil.config.files import read_toml
 from hil.errors import ConfigError
 
 T = TypeVar("T")
+
+#: The largest finite float: a number beyond it (an integer of 309 digits and more) is not finite.
+_MAX_FLOAT = sys.float_info.max
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -99,10 +102,9 @@ def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"expected a number, found {value!r}", file=file, key=key)
-        value = float(value)
-        if not math.isfinite(value):
+        if not abs(value) <= _MAX_FLOAT:       # NaN, inf, and an integer too large for a float
             raise ConfigError(f"expected a finite number, found {value!r}", file=file, key=key)
-        return value
+        return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
@@ -163,7 +165,7 @@ def check_range(name: str, value: float, lo: float | None = None, hi: float | No
                 *, lo_open: bool = False, hi_open: bool = False, unit: str = "") -> None:
     """Raise ``ValueError`` naming ``name`` when ``value`` is outside [lo, hi] (for ``__post_init__``)."""
     u = f" {unit}" if unit else ""
-    if not math.isfinite(value):
+    if not abs(value) <= _MAX_FLOAT:           # NaN, inf, and an integer too large for a float
         raise ValueError(f"{name}: expected a finite number, found {value!r}")
     if lo is not None and (value < lo or (lo_open and value == lo)):
         raise ValueError(f"{name}: expected {'>' if lo_open else '>='} {lo}{u}, found {value}{u}")

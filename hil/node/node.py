@@ -92,6 +92,11 @@ class LegLimits:
                    float(cfg.acc_max_mps2), tuple(float(x) for x in np.broadcast_to(cfg.neutral_leg_len_m, (6,))))
 
 
+#: Longest accepted ``node.watchdog_s``, s (see :class:`NodeParams`): legs braking from 0.6 m/s
+#: at a few m/s^2 stop within ~0.2 s; a silent bench noticed after a second at most.
+WATCHDOG_MAX_S = 1.0
+
+
 @dataclass(frozen=True)
 class NodeParams:
     """Parameters of the platform node (TOML table ``[node]``, via :func:`hil.config.from_dict`).
@@ -103,7 +108,11 @@ class NodeParams:
     setpoint_period_s : float
         Expected setpoint period, s (first-order hold length; a whole number of ticks).
     watchdog_s : float
-        No valid setpoint pair for this long while engaging/engaged latches ``watchdog``, s.
+        No valid setpoint pair for this long while engaging/engaged latches ``watchdog``, s: at
+        least one setpoint period and at most :data:`WATCHDOG_MAX_S`. The watchdog is what parks
+        the platform when the bench goes silent (a dead process, a cut cable); it must fire within
+        a few setpoint periods, long before legs braking from their top speed could run through the
+        stroke, so a watchdog of seconds (or 1e9 s: none) is refused, not accepted.
     park_offset_m : float
         Park pose: every leg at neutral + this, m (0: neutral; negative: a low park position).
     ramp_vel_mps, ramp_acc_mps2 : float
@@ -152,21 +161,25 @@ class NodeParams:
     extrapolate_s: float = 0.003
 
     def __post_init__(self):
-        check_range("dt_s", self.dt_s, 0.0, lo_open=True, unit="s")
+        # Every key bounded to what a motion platform's controller can mean (a magnitude of 1e12,
+        # a negative rate or a tick of hours is a typo, never a setting).
+        check_range("dt_s", self.dt_s, 0.0, 0.01, lo_open=True, unit="s")
         for name in ("setpoint_period_s", "status_period_s"):
+            check_range(name, getattr(self, name), 0.0, 1.0, lo_open=True, unit="s")
             ticks = getattr(self, name) / self.dt_s
             if ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
                 raise ValueError(f"{name}: expected a whole number of dt_s = {self.dt_s} s ticks, "
                                  f"found {getattr(self, name)} s")
-        check_range("watchdog_s", self.watchdog_s, self.setpoint_period_s, unit="s")
-        check_range("park_offset_m", self.park_offset_m, unit="m")
-        check_range("ramp_vel_mps", self.ramp_vel_mps, 0.0, lo_open=True, unit="m/s")
-        check_range("ramp_acc_mps2", self.ramp_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
+        check_range("watchdog_s", self.watchdog_s, self.setpoint_period_s, max(WATCHDOG_MAX_S, self.setpoint_period_s),
+                    unit="s")
+        check_range("park_offset_m", self.park_offset_m, -1.0, 1.0, unit="m")
+        check_range("ramp_vel_mps", self.ramp_vel_mps, 0.0, 10.0, lo_open=True, unit="m/s")
+        check_range("ramp_acc_mps2", self.ramp_acc_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("counter_max_delta", self.counter_max_delta, 1, 15)
-        check_range("stroke_margin_m", self.stroke_margin_m, 0.0, unit="m")
-        check_range("e2e_error_limit", self.e2e_error_limit, 0)
-        check_range("engage_tol_m", self.engage_tol_m, 0.0, lo_open=True, unit="m")
-        check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
+        check_range("stroke_margin_m", self.stroke_margin_m, 0.0, 1.0, unit="m")
+        check_range("e2e_error_limit", self.e2e_error_limit, 0, 100_000)
+        check_range("engage_tol_m", self.engage_tol_m, 0.0, 0.1, lo_open=True, unit="m")
+        check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("extrapolate_s", self.extrapolate_s, 0.0, self.watchdog_s, unit="s")
 
 

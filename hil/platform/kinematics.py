@@ -194,9 +194,18 @@ def _read_tables(data: dict, file: str) -> dict[str, dict[str, object]]:
     return out
 
 
+#: Largest magnitude of any number in a platform file: no length (m), speed (m/s, deg/s),
+#: acceleration (m/s^2, deg/s^2), angle (deg) or bandwidth (Hz) of a motion platform comes near it;
+#: a larger value is a typo or a hostile file, not a platform.
+_MAX_MAGNITUDE = 1e6
+
+
 def _number(v: object, file: str, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(f"expected a finite number, found {v!r}", file=file, key=key)
+    if not abs(v) <= _MAX_MAGNITUDE:        # NaN and inf too; a huge integer is never converted
+        raise ConfigError(f"expected a finite number of magnitude <= {_MAX_MAGNITUDE:g}, found {v!r}",
+                          file=file, key=key)
     return float(v)
 
 
@@ -223,8 +232,8 @@ def load_platform(path: str | Path | None = None) -> PlatformConfig:
     file = str(path)
     t = _read_tables(load_toml(path), file)
     g, legs, env = t["geometry"], t["legs"], t["envelope"]
-    for k in ("base_radius_m", "platform_radius_m", "neutral_height_m"):
-        _check(file, f"geometry.{k}", g[k], 0.0, lo_open=True, unit="m")
+    for k in ("base_radius_m", "platform_radius_m", "neutral_height_m"):   # a simulator, not a crane
+        _check(file, f"geometry.{k}", g[k], 0.0, 20.0, lo_open=True, unit="m")
     _check(file, "geometry.head_height_m", g["head_height_m"], -10.0, 10.0, unit="m")
     for k, unit in (("len_min_m", "m"), ("vel_max_mps", "m/s"), ("acc_max_mps2", "m/s^2"),
                     ("servo_bandwidth_hz", "Hz"), ("servo_damping", "")):
