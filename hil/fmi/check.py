@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -95,17 +94,11 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     from fmpy.validation import validate_fmu
 
     from hil.fmi.mapping import bind_role, declared_units, open_role_slave, parse_mapping
+    from hil.fmi.slave import read_model_description
     from hil.signals import role_for
 
     path = Path(path)
-    if not path.is_file():
-        raise FmuError(f"{path}: FMU file not found")
-    if not zipfile.is_zipfile(path):
-        raise FmuError(f"{path}: not an FMU (not a zip archive)")
-    try:
-        md = fmpy.read_model_description(str(path), validate=False)
-    except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions
-        raise FmuError(f"{path}: not a readable FMU: {exc}") from None
+    md = read_model_description(path)      # missing, not a zip, malformed model description: FmuError
     r = role_for(role, variant)
     entries = parse_mapping(mapping, r, file=file)
     problems: list[Problem] = []

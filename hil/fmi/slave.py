@@ -30,7 +30,93 @@ from typing import Any, Callable, Mapping, Sequence
 
 from hil.errors import FmuError, FmuStepError
 
-__all__ = ["FmuSlave", "MockSlave", "InputPort", "OutputPort", "FmuState"]
+__all__ = ["FmuSlave", "MockSlave", "InputPort", "OutputPort", "FmuState", "read_model_description"]
+
+#: Largest modelDescription.xml read, bytes (64 MiB; a model with 100 000 variables is ~30 MB).
+MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024 * 1024
+_FMI2_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+
+
+def _check_model_description(path: Path) -> None:
+    """The structure of an FMU's archive and model description that fmpy's reader assumes, checked
+    first so a malformed file is a one-line :class:`FmuError` naming what was expected and found
+    (fmpy reports a missing attribute as ``KeyError`` or ``list index out of range``)."""
+    import zipfile
+    import zlib
+    from xml.etree import ElementTree as ET
+
+    def bad(msg: str) -> FmuError:
+        return FmuError(f"{path}: not a readable FMU: {msg}")
+
+    if not zipfile.is_zipfile(path):
+        raise bad(f"expected a zip archive (an .fmu), found {path.stat().st_size} bytes that are not one")
+    try:
+        with zipfile.ZipFile(path) as z:
+            try:
+                info = z.getinfo("modelDescription.xml")
+            except KeyError:
+                names = z.namelist()
+                raise bad(f"expected modelDescription.xml at the top of the archive, found "
+                          f"{', '.join(names[:5]) or 'an empty archive'}{' ...' if len(names) > 5 else ''}") from None
+            if info.file_size > MAX_MODEL_DESCRIPTION_BYTES:
+                raise bad(f"modelDescription.xml: expected at most {MAX_MODEL_DESCRIPTION_BYTES} bytes, "
+                          f"found {info.file_size}")
+            data = z.read(info)
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, ValueError) as exc:
+        raise bad(f"a damaged zip archive ({exc})") from None
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as exc:
+        raise bad(f"modelDescription.xml: expected well-formed XML, found {exc}") from None
+    except RecursionError:
+        raise bad("modelDescription.xml: expected well-formed XML, found elements nested too deeply") from None
+    version = root.get("fmiVersion")
+    if root.tag != "fmiModelDescription" or not version:
+        raise bad(f"modelDescription.xml: expected a root element <fmiModelDescription fmiVersion=...>, "
+                  f"found <{root.tag}{' fmiVersion=%r' % version if version else ''}>")
+    variables = root.find("ModelVariables")
+    if variables is None:
+        raise bad("modelDescription.xml: expected a <ModelVariables> element, found none")
+    fmi2 = version.startswith("2")
+    items = variables.findall("ScalarVariable") if fmi2 else list(variables)
+    for i, v in enumerate(items, 1):
+        what = f"modelDescription.xml: variable #{i} <{v.tag}{' name=%r' % v.get('name') if v.get('name') else ''}>"
+        for attr in ("name", "valueReference"):
+            if not v.get(attr):
+                raise bad(f"{what}: expected a {attr!r} attribute, found none")
+        if not v.get("valueReference", "").strip().isdigit():
+            raise bad(f"{what}: expected an unsigned integer valueReference, found {v.get('valueReference')!r}")
+        if fmi2 and not any(c.tag in _FMI2_TYPES for c in v):
+            raise bad(f"{what}: expected one of <{'>, <'.join(_FMI2_TYPES)}> inside, found "
+                      f"{', '.join('<%s>' % c.tag for c in v) or 'nothing'}")
+    if fmi2:
+        for u in root.iterfind("ModelStructure/*/Unknown"):
+            idx = u.get("index", "")
+            if not (idx.strip().isdigit() and 1 <= int(idx) <= len(items)):
+                raise bad(f"modelDescription.xml: ModelStructure <Unknown index={idx!r}>: expected the "
+                          f"index of a ScalarVariable, 1..{len(items)}")
+
+
+def read_model_description(path: str | Path):
+    """fmpy's model description of the FMU at ``path``, after :func:`_check_model_description`.
+
+    Raises
+    ------
+    FmuError
+        The file is missing, not a zip, has no or a malformed ``modelDescription.xml`` (the message
+        names the file, what was expected and what was found), or fmpy cannot read it.
+    """
+    import fmpy
+
+    path = Path(path)
+    if not path.is_file():
+        raise FmuError(f"{path}: FMU file not found")
+    _check_model_description(path)
+    try:
+        return fmpy.read_model_description(str(path), validate=False)
+    except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions
+        raise FmuError(f"{path}: not a readable FMU: fmpy cannot read its modelDescription.xml "
+                       f"({type(exc).__name__}: {exc})") from None
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 _INF = math.inf
@@ -222,12 +308,7 @@ class FmuSlave:
         self.log: deque[tuple[str, str, str]] = deque(maxlen=200)
         self._n_logged = 0
         self._mark_step = 0
-        if not self.path.is_file():
-            raise FmuError(f"{self.path}: FMU file not found")
-        try:
-            md = fmpy.read_model_description(str(self.path), validate=False)
-        except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions
-            raise FmuError(f"{self.path}: not a readable FMU: {exc}") from None
+        md = read_model_description(self.path)
         self.model_description = md
         self.fmi_version = md.fmiVersion
         if md.fmiVersion not in ("2.0", "3.0"):
