@@ -2,6 +2,7 @@
 
     HilError                      base; the CLI prints it on one line and exits 2
      +-- ConfigError              a config/geometry/scenario file or key is wrong
+     +-- OutputError              an output file or folder cannot be written (disk full, no permission)
      +-- FmuError                 an FMU is missing, unusable or does not fill its role
      |    +-- FmuStepError        an FMU returned Discard/Error or non-finite outputs during a run
      +-- BuildError               an FMU could not be built (compiler, cmake, sources)
@@ -41,6 +42,18 @@ class ConfigError(HilError, ValueError):
         if self.file or not file:
             return self
         return ConfigError(self.detail, file=file, key=self.key)
+
+
+class OutputError(HilError):
+    """An output (a run folder, a report, a tuned-parameter file) cannot be written.
+
+    The message names the path and the operating system's reason (``No space left on device``,
+    ``Permission denied``); an ``OSError`` of a write often carries no file name of its own.
+    """
+
+    def __init__(self, path: object, exc: OSError, what: str = "file"):
+        self.path = str(path)
+        super().__init__(f"{path}: cannot write the {what}: {exc.strerror or exc}")
 
 
 class FmuError(HilError):

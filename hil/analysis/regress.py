@@ -116,7 +116,7 @@ import numpy as np
 
 from hil.config import load_toml, near_miss
 from hil.config.files import csv_fields, iter_lines
-from hil.errors import ConfigError, HilError
+from hil.errors import ConfigError, HilError, OutputError
 from hil.analysis.recording import read_trace
 
 __all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "SUFFIX_UNITS", "TIME_COLUMNS",
@@ -603,7 +603,10 @@ class RegressionResult:
         for name in self.ignored:
             ET.SubElement(ET.SubElement(suite, "testcase", classname=cls, name=name), "skipped", message="ignored")
         path = Path(path)
-        ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
+        try:
+            ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
+        except OSError as exc:
+            raise OutputError(path, exc, "JUnit report") from None
         return path
 
 

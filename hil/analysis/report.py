@@ -60,7 +60,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hil.config.files import MAX_CSV_BYTES, read_text
+from hil.config.files import MAX_CSV_BYTES, read_text, write_text
 from hil.errors import ConfigError, HilError
 
 AXES = ("x", "y", "z")
@@ -450,5 +450,5 @@ def write_report(run_dir: str | Path) -> Path:
         parts.append("<p class='bad'>summary.json missing: no metrics.</p>")
     parts.append("</body></html>\n")
     out = run_dir / "report.html"
-    out.write_text("\n".join(p for p in parts if p))
+    write_text(out, "\n".join(p for p in parts if p), what="report")
     return out

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.config.files import write_text
 
 
 def load_drive(name: str, dt_s: float):
@@ -89,5 +90,5 @@ def main(argv: list[str]) -> int:
               f"violations {m['limit_violations']}{flag}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2, default=float))
+        write_text(args.json, json.dumps(out, indent=2, default=float), what="JSON report")
     return 0

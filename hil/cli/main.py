@@ -37,6 +37,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def os_error_line(exc: OSError) -> str:
+    """An ``OSError`` on one line, naming the path(s) first when it has them."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is None:
+        return reason
+    return f"{exc.filename}{f' -> {exc.filename2}' if exc.filename2 else ''}: {reason}"
+
+
 def _load(target: str) -> Callable[[list[str]], int]:
     module, _, attr = target.partition(":")
     return getattr(importlib.import_module(module), attr)
@@ -84,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hil {name}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:                  # a file or device the command needed
-        print(f"hil {name}: error: {exc}", file=sys.stderr)
+        print(f"hil {name}: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - one line, never a traceback (HIL_DEBUG=1 shows it)
         if os.environ.get("HIL_DEBUG"):

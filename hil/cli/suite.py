@@ -7,6 +7,8 @@ import json
 import time
 from pathlib import Path
 
+from hil.config.files import write_text
+
 
 def _split_list(text: str) -> list[str]:
     return [a.strip() for a in text.split(",") if a.strip()]
@@ -48,7 +50,7 @@ def main_suite(argv: list[str]) -> int:
     print(f"overview: {out / 'index.html'}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text((out / "suite.json").read_text())
+        write_text(args.json, (out / "suite.json").read_text(encoding="utf-8"), what="JSON report")
     failed = sum(v["failed"] for v in result["summary"].values())
     return 1 if failed else 0
 
@@ -90,7 +92,7 @@ def main_tune(argv: list[str]) -> int:
                   f"{'  failed ' + str(r['failed']) if r['failed'] else ''}")
     print(f"best parameters: {args.out}")
     if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        write_text(args.json, json.dumps(report, indent=2) + "\n", what="JSON report")
     return 0
 
 

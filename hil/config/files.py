@@ -30,10 +30,10 @@ import tomllib
 from pathlib import Path
 from typing import Any, Iterator
 
-from hil.errors import ConfigError
+from hil.errors import ConfigError, OutputError
 
 __all__ = ["MAX_TOML_BYTES", "MAX_CSV_BYTES", "MAX_LINE_BYTES", "read_text", "read_toml", "iter_lines",
-           "csv_fields"]
+           "csv_fields", "write_text"]
 
 #: Largest TOML file read, bytes (16 MiB): the shipped configs, scenarios and suites are a few kB;
 #: a larger one is not a hand-written parameter file.
@@ -152,3 +152,15 @@ def csv_fields(text: str, lineno: int, path: str | os.PathLike) -> list[str]:
         return next(csv.reader([text], strict=True), [])
     except csv.Error as exc:
         raise ConfigError(f"line {lineno}: malformed CSV: {exc}", file=str(path)) from None
+
+
+def write_text(path: str | os.PathLike, text: str, *, what: str = "file") -> Path:
+    """Write ``text`` (UTF-8) to ``path``; an ``OSError`` (disk full, no permission, no such folder)
+    is an :class:`OutputError` naming the path, which the write's own error often does not."""
+    path = Path(path)
+    try:
+        with path.open("w", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise OutputError(path, exc, what) from None
+    return path

@@ -27,6 +27,7 @@ from typing import Any, Mapping, Sequence
 
 from hil import REPO_ROOT
 from hil.config import load_toml, near_miss
+from hil.config.files import write_text
 from hil.errors import ConfigError
 
 __all__ = ["SearchParam", "load_ranges", "suggest", "tune", "write_tuned"]
@@ -137,7 +138,7 @@ def write_tuned(path: Path, algorithm: str, table: Mapping[str, Any], header: st
 
     text = tomli_w.dumps({"cueing": {algorithm: {k: _thaw(v) for k, v in table.items()}}})
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
+    write_text(path, "".join(f"# {line}\n" for line in header.splitlines()) + text, what="tuned parameters")
 
 
 def _penalised(rows: Sequence[Mapping[str, Any]]) -> tuple[float, dict[str, Any]]:
