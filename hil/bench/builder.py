@@ -220,15 +220,20 @@ def _build(cfg: BenchConfig) -> Parts:
     dt = cfg.run.dt_s
     telemetry = scenario.kind == "telemetry"
     remote = cfg.platform.fmu == "remote"
-    cueing_params = _cueing.resolve_params(cfg.cueing.algorithm, getattr(cfg.cueing, cfg.cueing.algorithm, None),
+    link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
+    codec = LinkCodec(platform_cfg.neutral_leg_len_m)
+    # the node's keys checked (and its park pose against the stroke) before any FMU is opened
+    node_params = from_dict(NodeParams, {"dt_s": dt, "setpoint_period_s": link_ticks * dt, **cfg.node},
+                            key="node", file=cfg.source)
+    node = PlatformNode(platform_cfg, node_params, codec)
+    table = getattr(cfg.cueing, cfg.cueing.algorithm, None) if cfg.cueing.algorithm.isidentifier() else None
+    cueing_params = _cueing.resolve_params(cfg.cueing.algorithm, table if isinstance(table, dict) else None,
                                            scenario, file=cfg.source)      # reference = "preview" resolved
     algorithm = _cueing.create(cfg.cueing.algorithm, cueing_params, platform_cfg, cfg.cueing.period_s,
                                file=cfg.source)
     _cueing.check_preview(algorithm, scenario)      # a reference the scenario cannot serve: an error now
     state = BenchState()
     state.neutral_legs(platform_cfg.neutral_leg_len_m)
-    link_ticks = int(round(1.0 / (cfg.link.setpoint_rate_hz * dt)))
-    codec = LinkCodec(platform_cfg.neutral_leg_len_m)
     parts = Parts(cfg=cfg, scenario=scenario, platform_cfg=platform_cfg, dt_s=dt,
                   n_ticks=int(round(duration_s / dt)), cue_ticks=int(round(cfg.cueing.period_s / dt)),
                   rec_ticks=int(round(cfg.run.record_period_s / dt)), link_ticks=link_ticks,
@@ -258,9 +263,7 @@ def _build(cfg: BenchConfig) -> Parts:
             # (It must not end in digits: python-can's BLF writer reads trailing digits as a
             # 16-bit channel number.)
             channel = f"{channel}-{id(parts):x}-sil"
-        node_params = from_dict(NodeParams, {"dt_s": dt, "setpoint_period_s": link_ticks * dt, **cfg.node},
-                                key="node", file=cfg.source)
-        parts.node = PlatformNode(platform_cfg, node_params, codec)
+        parts.node = node
         parts.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
         parts.closers.append(parts.link.close)
         if not remote:

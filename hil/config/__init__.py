@@ -145,7 +145,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, key: str = "", fi
         # check_range messages start with the field name: make it part of the key path.
         msg = str(exc)
         head, sep, rest = msg.partition(": ")
-        if sep and head.split("[")[0] in fields:
+        if sep and head.split("[")[0].split(".")[0] in fields:
             raise ConfigError(rest, file=file, key=f"{key}.{head}" if key else head) from None
         raise ConfigError(msg, file=file, key=key or None) from None
 

@@ -155,6 +155,7 @@ class LinkParams:
     def __post_init__(self) -> None:
         check_range("bitrate", self.bitrate, 10_000, 8_000_000, unit="bit/s")
         check_range("setpoint_rate_hz", self.setpoint_rate_hz, 1.0, 10_000.0, unit="Hz")
+        check_range("remote_timeout_s", self.remote_timeout_s, 0.01, 600.0, unit="s")
 
 
 #: Felt channel names (the score's channels; hil.analysis.evaluation.CHANNELS is this tuple).
@@ -174,8 +175,8 @@ class MetricsParams:
             if name not in FELT_CHANNELS:
                 raise ValueError(f"score_weights: unknown channel {name!r}{near_miss(name, FELT_CHANNELS)}; "
                                  f"channels: {', '.join(FELT_CHANNELS)}")
-            if not (isinstance(w, (int, float)) and not isinstance(w, bool) and w >= 0):
-                raise ValueError(f"score_weights.{name}: expected a number >= 0, found {w!r}")
+            if not (isinstance(w, (int, float)) and not isinstance(w, bool) and 0 <= w <= 1e6):
+                raise ValueError(f"score_weights.{name}: expected a number in [0, 1e6], found {w!r}")
         if self.score_weights and not sum(self.score_weights.values()) > 0:
             raise ValueError("score_weights: expected at least one weight > 0")
 

@@ -127,7 +127,7 @@ def iter_lines(path: str | os.PathLike, *, what: str = "CSV file", max_bytes: in
         offset, lineno = 0, 0
         while True:
             try:
-                raw = fh.readline(max_line_bytes + 1)
+                raw = fh.readline(max_line_bytes + 2)         # the longest line and its "\r\n"
             except OSError as exc:
                 raise ConfigError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
             if not raw:
@@ -137,13 +137,13 @@ def iter_lines(path: str | os.PathLike, *, what: str = "CSV file", max_bytes: in
             offset += len(raw)
             if offset > max_bytes:
                 raise _size_error(path, what, max_bytes, "more while reading")
-            if not raw.endswith(b"\n") and len(raw) > max_line_bytes:
+            raw = raw.removesuffix(b"\n").removesuffix(b"\r")
+            if len(raw) > max_line_bytes:
                 raise ConfigError(f"line {lineno}: line too long: expected at most {max_line_bytes} bytes "
                                   f"a line, found more", file=str(path))
             if lineno == 1 and raw.startswith(_BOM):
                 raw, start = raw[len(_BOM):], start + len(_BOM)
-            text = _decode(raw, path, offset=start, line=lineno, what=what)
-            yield lineno, text.rstrip("\n").removesuffix("\r")
+            yield lineno, _decode(raw, path, offset=start, line=lineno, what=what)
 
 
 def csv_fields(text: str, lineno: int, path: str | os.PathLike) -> list[str]:
