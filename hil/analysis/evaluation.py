@@ -67,7 +67,7 @@ import numpy as np
 from scipy.signal import correlate
 
 from hil.cueing.base import DOF_NAMES, CueingAlgorithm
-from hil.config import near_miss
+from hil.config import is_finite_number, near_miss
 from hil.config.bench import FELT_CHANNELS
 from hil.errors import CueingError
 from hil.scenario.manoeuvres import Manoeuvre
@@ -198,7 +198,7 @@ def score_metrics(veh_felt: np.ndarray, plat_felt: np.ndarray, dt_s: float,
         raise CueingError(f"score weights: unknown channel {unknown[0]!r}"
                           f"{near_miss(unknown[0], CHANNELS)}; channels: {', '.join(CHANNELS)}")
     for k, v in weights.items():
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+        if not (is_finite_number(v) and v >= 0):
             raise CueingError(f"score weights: {k}: expected a finite weight >= 0, found {v!r}")
     total_w = sum(float(weights.get(c, 0.0)) for c in CHANNELS)
     if not total_w > 0:

@@ -114,7 +114,7 @@ from typing import Any, Literal, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from hil.config import load_toml, near_miss
+from hil.config import is_finite_number, load_toml, near_miss
 from hil.config.files import csv_fields, iter_lines
 from hil.errors import ConfigError, HilError, OutputError
 from hil.analysis.recording import read_trace
@@ -472,7 +472,7 @@ class Tolerances:
 def _check_nonneg(v: Any, key: str, file: str | None) -> None:
     if v is None:
         return
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+    if not is_finite_number(v) or v < 0:
         raise ConfigError(f"expected a finite number >= 0, found {v!r}", file=file, key=key)
 
 

@@ -48,7 +48,7 @@ from typing import Any, ClassVar, Literal, Mapping, Sequence
 import can
 import numpy as np
 
-from hil.config import from_dict, to_dict
+from hil.config import from_dict, is_finite_number, to_dict
 from hil.errors import ConfigError
 from hil.can import LinkCodec
 from hil.cosim.master import Manipulator
@@ -95,12 +95,12 @@ def _prob(key: str, v: float) -> None:
 
 
 def _time(key: str, v: float | None) -> None:
-    if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+    if v is not None and not (is_finite_number(v) and v >= 0.0):
         _bad(key, f"expected a time >= 0 s, found {v!r}")
 
 
 def _dur(key: str, v: float | None) -> None:
-    if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+    if v is not None and not (is_finite_number(v) and v > 0.0):
         _bad(key, f"expected a duration > 0 s, found {v!r}")
 
 
@@ -197,7 +197,7 @@ class LinkFaults:
             _time(f"{k}.{name}", getattr(self, name))
         _dur(f"{k}.delay_duration_s", self.delay_duration_s)
         _dur(f"{k}.stuck_counter_duration_s", self.stuck_counter_duration_s)
-        if not (isinstance(self.delay_ms, (int, float)) and math.isfinite(self.delay_ms) and self.delay_ms >= 0):
+        if not (is_finite_number(self.delay_ms) and self.delay_ms >= 0):
             _bad(f"{k}.delay_ms", f"expected a delay >= 0 ms, found {self.delay_ms!r}")
         if self.random_until_s is not None and self.random_until_s <= self.random_from_s:
             _bad(f"{k}.random_until_s", f"expected a time after random_from_s = {self.random_from_s} s, "

@@ -37,6 +37,12 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     return read_toml(path)
 
 
+def is_finite_number(value: Any) -> bool:
+    """True for an int or float (not a bool) that is finite as a float: NaN, inf and an integer
+    too large for a float (``math.isfinite`` raises ``OverflowError`` on one) are not."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and abs(value) <= _MAX_FLOAT
+
+
 def near_miss(word: str, choices: typing.Iterable[str]) -> str:
     """`` (did you mean 'x'?)`` for the closest choice, or an empty string."""
     best = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)

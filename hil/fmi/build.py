@@ -36,7 +36,7 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 import hil
-from hil.config import load_toml, near_miss
+from hil.config import is_finite_number, load_toml, near_miss
 from hil.errors import BuildError, ConfigError
 
 __all__ = ["Variable", "ModelSpec", "load_model_spec", "unit_base", "variables_header",
@@ -131,7 +131,7 @@ def _check_keys(table: dict, known: Sequence[str], file: str, key: str) -> None:
 
 
 def _number(value: Any, file: str, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise ConfigError(f"expected a finite number, found {value!r}", file=file, key=key)
     return float(value)
 

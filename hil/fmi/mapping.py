@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -139,7 +140,8 @@ class MapEntry:
 
 
 def _finite(v: Any, key: str, file: str | None) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    # abs(v) <= max float: NaN, inf and an integer too large for a float (OverflowError) fail here
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= sys.float_info.max:
         raise ConfigError(f"expected a finite number, found {v!r}", file=file, key=key)
     return float(v)
 
