@@ -12,6 +12,25 @@
 
 from __future__ import annotations
 
+import unicodedata
+
+
+def one_line(text: object) -> str:
+    """``text`` as one printable line: every control character or line break in it (a hostile
+    file's header echoed in a message may hold ``\\r``, ``\\x0b`` or ``\\u2028``) written as its
+    escape, the rest kept (``°``, ``µ``). The CLI prints every error through this.
+
+    >>> one_line("a\\rb\\u2028c: 5 °C")
+    'a\\\\rb\\\\u2028c: 5 °C'
+    """
+    out = []
+    for ch in str(text):
+        if ch == "\t" or (unicodedata.category(ch)[0] != "C" and ch not in "\u2028\u2029\x85"):
+            out.append(ch)
+        else:
+            out.append(repr(ch)[1:-1])
+    return "".join(out)
+
 
 class HilError(Exception):
     """Base class of every error hil raises on purpose."""

@@ -140,6 +140,10 @@ def _folder() -> Path:
     return d
 
 
+#: A message that begins with a path (``hil run: error: /some/file.toml: ...``).
+_FILE_FIRST = re.compile(r"^hil [\w-]+: (error: )?(/|\S+\.(toml|csv|fmu): )")
+
+
 def _check(kind: str, content: bytes, *, must_fail: bool = False) -> tuple[int | str, str]:
     """Write ``content`` as a file of ``kind``, run the CLI on it, assert the guarantee."""
     _, name, argv = KINDS[kind]
@@ -155,7 +159,8 @@ def _check(kind: str, content: bytes, *, must_fail: bool = False) -> tuple[int |
     lines = [ln for ln in err.splitlines() if ln.strip()]
     if code == 2 and (lines or kind != "fmu"):     # check-fmu reports an unusable FMU's problems on stdout
         assert len(lines) == 1, err
-        assert name in lines[0] or "g.csv" in lines[0], lines[0]
+        # the file itself, or a file it names (a mutated path: "/work/x/ onfigs/platform/...: file not found")
+        assert name in lines[0] or "g.csv" in lines[0] or _FILE_FIRST.search(lines[0]), lines[0]
     if must_fail:
         assert code == 2, (code, out, err)
     return code, err

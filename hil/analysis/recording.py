@@ -267,7 +267,7 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
         unit_map = json.loads(upath.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise TraceError(f"{upath}: units sidecar not found (expected next to {path.name})") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise TraceError(f"{upath}: cannot read the units sidecar: {exc}") from None
     if not isinstance(unit_map, dict):
         raise TraceError(f"{upath}: expected a JSON object name -> unit, found {type(unit_map).__name__}")

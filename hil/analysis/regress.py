@@ -116,7 +116,7 @@ import numpy as np
 
 from hil.config import is_finite_number, load_toml, near_miss
 from hil.config.files import csv_fields, iter_lines
-from hil.errors import ConfigError, HilError, OutputError
+from hil.errors import ConfigError, HilError, OutputError, one_line
 from hil.analysis.recording import read_trace
 
 __all__ = ["UNIT_TOLERANCES", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL", "SUFFIX_UNITS", "TIME_COLUMNS",
@@ -894,11 +894,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 units=args.units, mapping=args.mapping)
         if args.junit:
             result.to_junit_xml(args.junit)
-    except HilError as exc:
-        print(f"hil regress: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"hil regress: error: {exc}", file=sys.stderr)
+    except (HilError, OSError) as exc:
+        print(f"hil regress: error: {one_line(exc)}", file=sys.stderr)
         return 2
     print(result.table())
     return 0 if result.passed else 1

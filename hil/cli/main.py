@@ -13,7 +13,7 @@ import os
 import sys
 from typing import Callable, Sequence
 
-from hil.errors import HilError
+from hil.errors import HilError, one_line
 
 #: sub-command -> (help, "module:function"); the function takes the argv tail and returns an exit code.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -86,18 +86,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(_load(COMMANDS[name][1])(rest) or 0)
     except HilError as exc:
-        print(f"hil {name}: error: {exc}", file=sys.stderr)
+        print(f"hil {name}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"hil {name}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:                  # a file or device the command needed
-        print(f"hil {name}: error: {os_error_line(exc)}", file=sys.stderr)
+        print(f"hil {name}: error: {one_line(os_error_line(exc))}", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - one line, never a traceback (HIL_DEBUG=1 shows it)
         if os.environ.get("HIL_DEBUG"):
             raise
-        print(f"hil {name}: internal error: {type(exc).__name__}: {exc} (set HIL_DEBUG=1 for the "
+        print(f"hil {name}: internal error: {type(exc).__name__}: {one_line(exc)} (set HIL_DEBUG=1 for the "
               "traceback, and please report it)", file=sys.stderr)
         return 3
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from hil.errors import ConfigError, FmuError, HilError
+from hil.errors import ConfigError, FmuError, HilError, one_line
 
 __all__ = ["Problem", "check_fmu", "main"]
 
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         problems = check_fmu(args.file, args.role, mapping, variant, parameters=parameters,
                              platform_cfg=platform_cfg, file=file)
     except (FmuError, ConfigError) as exc:
-        print(f"hil check-fmu: {exc}", file=sys.stderr)
+        print(f"hil check-fmu: {one_line(exc)}", file=sys.stderr)
         return 2
     errors = [p for p in problems if p.severity == "error"]
     for p in problems:

@@ -66,7 +66,7 @@ def _check_model_description(path: Path) -> None:
         raise bad(f"a damaged zip archive ({exc})") from None
     try:
         root = ET.fromstring(data)
-    except ET.ParseError as exc:
+    except (ET.ParseError, LookupError, ValueError) as exc:     # LookupError: an unknown encoding
         raise bad(f"modelDescription.xml: expected well-formed XML, found {exc}") from None
     except RecursionError:
         raise bad("modelDescription.xml: expected well-formed XML, found elements nested too deeply") from None
