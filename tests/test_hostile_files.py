@@ -362,3 +362,15 @@ def test_an_os_error_line_names_the_path():
     assert os_error_line(OSError(28, "No space left on device")) == "No space left on device"
     assert os_error_line(OSError(18, "Invalid cross-device link", "/a", None, "/b")) == \
         "/a -> /b: Invalid cross-device link"
+
+
+@pytest.mark.parametrize("line, key", [("entry_m = 1e12", "path.entry_m"), ("cone_count = 1e12", "path.cone_count"),
+                                       ("target_speed_mps = 1e12", "path.target_speed_mps")])
+def test_a_path_scenario_too_large_to_sample_is_refused(stopped, tmp_path, line, key):
+    """A road of 1e12 m would be sampled into 1e12 points (memory exhausted, or hours): refused."""
+    text = (CONFIGS / "scenarios" / "slalom.toml").read_text()
+    sc = tmp_path / "big.toml"
+    name = line.split(" = ")[0]
+    sc.write_text(re.sub(rf"^{name} = .*$", line, text, flags=re.M))
+    code, out, err = cli(["run", "--set", f'run.scenario="{sc}"', "--out", str(tmp_path / "run"), *RUN])
+    assert code == 2 and err.count("\n") == 1 and f"{sc}: {key}: expected <=" in err, err

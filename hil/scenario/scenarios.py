@@ -213,6 +213,10 @@ def gate_centre_line(gates: list[Gate], exit_m: float, lead_out_m: float = 4.0, 
     return x, y
 
 
+#: Longest road of a path scenario, m (a 10 h run at 28 m/s; the path is sampled every metre).
+MAX_ROAD_M = 1_000_000.0
+
+
 @dataclass(frozen=True)
 class PathSpec:
     """``[path]``: geometry and speed profile of a path-following scenario.
@@ -244,12 +248,21 @@ class PathSpec:
     stops: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("target_speed_mps", "lateral_accel_max_mps2", "accel_max_mps2", "decel_max_mps2",
-                     "vehicle_width_m", "cone_spacing_m"):
-            check_range(name, getattr(self, name), 0.0, lo_open=True)
-        check_range("entry_m", self.entry_m, 0.0)
-        check_range("exit_m", self.exit_m, 0.0)
-        check_range("cone_count", self.cone_count, 1)
+        # Upper bounds: a road car's speed and accelerations, and a road the sampled path (points
+        # every 0.25 to 1 m) can hold; a length of 1e12 m would be 1e12 points, not a scenario.
+        for name, hi in (("target_speed_mps", 100.0), ("lateral_accel_max_mps2", 30.0), ("accel_max_mps2", 30.0),
+                         ("decel_max_mps2", 30.0), ("vehicle_width_m", 5.0), ("cone_spacing_m", 1000.0)):
+            check_range(name, getattr(self, name), 0.0, hi, lo_open=True)
+        check_range("entry_m", self.entry_m, 0.0, MAX_ROAD_M, unit="m")
+        check_range("exit_m", self.exit_m, 0.0, MAX_ROAD_M, unit="m")
+        check_range("cone_count", self.cone_count, 1, 1000)
+        check_range("amplitude_m", self.amplitude_m, -50.0, 50.0, unit="m")
+        check_range("transition_m", self.transition_m, 0.0, 10_000.0, unit="m")
+        if sum(length for length, _ in self.segments) > MAX_ROAD_M:
+            raise ValueError(f"segments: expected a road of at most {MAX_ROAD_M:g} m, found "
+                             f"{sum(length for length, _ in self.segments):g} m")
+        for i, (s_m, dwell_s) in enumerate(self.stops):
+            check_range(f"stops[{i}]", dwell_s, 0.0, 3600.0, unit="s")
         if self.shape == "country_road" and not self.segments:
             raise ValueError("segments: a country_road needs at least one [length_m, radius_m] segment")
         for i, (length, radius) in enumerate(self.segments):
