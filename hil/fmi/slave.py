@@ -21,6 +21,7 @@ import copy
 import difflib
 import math
 import shutil
+import sys
 import tempfile
 import weakref
 from collections import deque
@@ -358,10 +359,10 @@ class FmuSlave:
                 raise FmuError(f"{self.path}: parameter {name!r} is constant and cannot be set")
             if isinstance(value, bool) != (v.type == "Boolean") or not isinstance(value, (int, float)):
                 raise FmuError(f"{self.path}: parameter {name!r} is {v.type}, found {value!r}")
-            if v.type in ("Integer", "Int32") and not float(value).is_integer():
-                raise FmuError(f"{self.path}: parameter {name!r} is {v.type}, found {value!r}")
-            if v.type in ("Real", "Float64", "Integer", "Int32") and not math.isfinite(float(value)):
+            if not abs(value) <= sys.float_info.max:     # NaN, inf, an integer too large for a float
                 raise FmuError(f"{self.path}: parameter {name!r} must be finite, found {value!r}")
+            if v.type in ("Integer", "Int32") and not (float(value).is_integer() and -2**31 <= value < 2**31):
+                raise FmuError(f"{self.path}: parameter {name!r} is {v.type} (32 bits), found {value!r}")
             if v.type not in ("Real", "Float64", "Integer", "Int32", "Boolean"):
                 raise FmuError(f"{self.path}: parameter {name!r} has unsupported type {v.type}")
 
