@@ -374,3 +374,16 @@ def test_a_path_scenario_too_large_to_sample_is_refused(stopped, tmp_path, line,
     sc.write_text(re.sub(rf"^{name} = .*$", line, text, flags=re.M))
     code, out, err = cli(["run", "--set", f'run.scenario="{sc}"', "--out", str(tmp_path / "run"), *RUN])
     assert code == 2 and err.count("\n") == 1 and f"{sc}: {key}: expected <=" in err, err
+
+
+@pytest.mark.parametrize("target", ["os:getcwd", "antigravity:x", "hil.config.bench:DEFAULT_CONFIG", ":"])
+def test_a_tuning_file_names_only_hil_parameter_classes(stopped, tmp_path, target):
+    """``params_class`` is imported: a file naming any other module would run that module's code."""
+    f = tmp_path / "ranges.toml"
+    f.write_text(f'params_class = "{target}"\n[[param]]\nkey = "x"\nlow = 0\nhigh = 1\n')
+    d = _folder()
+    try:
+        code, out, err = cli(KINDS["tuning ranges"][2](f, d))
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    assert code == 2 and err.count("\n") == 1 and f"{f}: params_class: expected" in err, err

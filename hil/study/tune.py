@@ -21,12 +21,12 @@ from __future__ import annotations
 import importlib
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from hil import REPO_ROOT
-from hil.config import load_toml, near_miss
+from hil.config import is_finite_number, load_toml, near_miss
 from hil.config.files import write_text
 from hil.errors import ConfigError
 
@@ -60,31 +60,46 @@ def load_ranges(algorithm: str, path: str | Path | None = None) -> tuple[dict[st
     data = load_toml(path)
     target = data.get("params_class", "")
     module, _, attr = str(target).partition(":")
+    if not (module == "hil" or module.startswith("hil.")) or not attr.isidentifier():
+        # only hil's own parameter classes: importing any module a file names would run its code
+        raise ConfigError(f"expected 'hil.<module>:DataclassName', found {target!r}", file=str(path),
+                          key="params_class")
     try:
         cls = getattr(importlib.import_module(module), attr)
+        if not (isinstance(cls, type) and is_dataclass(cls)):
+            raise TypeError(f"{attr} is not a dataclass")
         defaults = asdict(cls())
     except (ImportError, AttributeError, ValueError, TypeError) as exc:
-        raise ConfigError(f"params_class: expected 'module:DataclassName', found {target!r} ({exc})",
+        raise ConfigError(f"expected 'module:DataclassName', found {target!r} ({exc})",
                           file=str(path), key="params_class") from None
     params = []
-    for i, entry in enumerate(data.get("param", [])):
+    entries = data.get("param", [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise ConfigError("expected [[param]] tables", file=str(path), key="param")
+    for i, entry in enumerate(entries):
         where = f"param[{i}]"
         key = entry.get("key")
-        if key not in defaults:
+        if not isinstance(key, str) or key not in defaults:
             raise ConfigError(f"key {key!r}{near_miss(str(key), defaults)} is not a parameter of {attr}",
                               file=str(path), key=f"{where}.key")
         base = defaults[key]
         index = entry.get("index")
         if index is not None:
-            if not isinstance(base, (list, tuple)) or any(not (0 <= j < len(base)) for j in index):
-                raise ConfigError(f"index {index} does not fit {key} = {base!r}", file=str(path), key=f"{where}.index")
-            index = tuple(int(j) for j in index)
+            if (not isinstance(base, (list, tuple)) or not isinstance(index, list)
+                    or any(isinstance(j, bool) or not isinstance(j, int) or not 0 <= j < len(base) for j in index)):
+                raise ConfigError(f"index {index!r} does not fit {key} = {base!r}", file=str(path),
+                                  key=f"{where}.index")
+            index = tuple(index)
         if "choices" in entry:
+            if not isinstance(entry["choices"], list) or not entry["choices"]:
+                raise ConfigError(f"expected a non-empty array of choices, found {entry['choices']!r}",
+                                  file=str(path), key=f"{where}.choices")
             params.append(SearchParam(key, index, choices=tuple(_freeze(c) for c in entry["choices"])))
             continue
         lo, hi = entry.get("low"), entry.get("high")
-        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo < hi):
-            raise ConfigError(f"expected numbers low < high, found low={lo!r}, high={hi!r}", file=str(path), key=where)
+        if not (is_finite_number(lo) and is_finite_number(hi) and lo < hi):
+            raise ConfigError(f"expected finite numbers low < high, found low={lo!r}, high={hi!r}",
+                              file=str(path), key=where)
         if entry.get("log") and lo <= 0:
             raise ConfigError(f"log = true needs low > 0, found {lo}", file=str(path), key=f"{where}.low")
         params.append(SearchParam(key, index, float(lo), float(hi), bool(entry.get("log", False))))
