@@ -90,7 +90,6 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     ConfigError
         A malformed mapping.
     """
-    import fmpy
     from fmpy.validation import validate_fmu
 
     from hil.fmi.mapping import bind_role, declared_units, open_role_slave, parse_mapping
