@@ -243,7 +243,7 @@ def read_foreign_csv(path: str | os.PathLike, units: Mapping[str, str] | None = 
         raise RegressError(str(exc)) from None
     if not header:
         raise RegressError(f"{path}: empty file, expected a header row of column names")
-    data = np.frombuffer(values, dtype=np.float64).reshape(n_rows, len(header)).copy()
+    data = np.frombuffer(values, dtype=np.float64).reshape(n_rows, len(header))
     order = [tcol] + [j for j in range(len(header)) if j != tcol]
     names = ["time_s"] + [header[j] for j in order[1:]]
     data = data[:, order]

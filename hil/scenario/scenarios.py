@@ -432,7 +432,7 @@ class Telemetry:
         if len(lines) < 2:
             raise ConfigError("telemetry needs at least 2 samples", file=self.file)
         data = np.frombuffer(values, dtype=np.float64).reshape(len(lines), len(cols))
-        self.columns = {c: data[:, k].copy() for k, c in enumerate(cols)}
+        self.columns = {c: data[:, k] for k, c in enumerate(cols)}
         t = self.columns["time_s"]
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if bad.size:
