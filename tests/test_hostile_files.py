@@ -387,3 +387,8 @@ def test_a_tuning_file_names_only_hil_parameter_classes(stopped, tmp_path, targe
     finally:
         shutil.rmtree(d, ignore_errors=True)
     assert code == 2 and err.count("\n") == 1 and f"{f}: params_class: expected" in err, err
+
+
+def test_a_folder_given_as_a_config_is_one_line(stopped, tmp_path):
+    code, out, err = cli(["run", str(tmp_path), "--out", str(tmp_path / "run")])
+    assert code == 2 and err == f"hil run: error: {tmp_path}: expected a TOML file, found a folder\n"

@@ -59,7 +59,7 @@ def _open_checked(path: Path, what: str, max_bytes: int):
     try:
         size = path.stat().st_size
         if path.is_dir():
-            raise ConfigError(f"expected a {what} file, found a folder", file=str(path))
+            raise ConfigError(f"expected a {what}, found a folder", file=str(path))
         if size > max_bytes:
             raise _size_error(path, what, max_bytes, f"{size} bytes")
         return path.open("rb")
