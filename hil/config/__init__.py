@@ -16,30 +16,31 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
-import tomllib
+import sys
 import types
 import typing
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
+from hil.config.files import read_toml
 from hil.errors import ConfigError
 
 T = TypeVar("T")
 
+#: The largest finite float: a number beyond it (an integer of 309 digits and more) is not finite.
+_MAX_FLOAT = sys.float_info.max
+
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a missing or malformed file is a :class:`ConfigError` naming it."""
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("file not found", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"malformed TOML: {exc}", file=str(path)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc}", file=str(path)) from None
+    """Read a TOML file (:func:`hil.config.files.read_toml`: bounded, UTF-8); a missing, oversized,
+    undecodable or malformed file is a :class:`ConfigError` naming it."""
+    return read_toml(path)
+
+
+def is_finite_number(value: Any) -> bool:
+    """True for an int or float (not a bool) that is finite as a float: NaN, inf and an integer
+    too large for a float (``math.isfinite`` raises ``OverflowError`` on one) are not."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and abs(value) <= _MAX_FLOAT
 
 
 def near_miss(word: str, choices: typing.Iterable[str]) -> str:
@@ -107,10 +108,9 @@ def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"expected a number, found {value!r}", file=file, key=key)
-        value = float(value)
-        if not math.isfinite(value):
+        if not abs(value) <= _MAX_FLOAT:       # NaN, inf, and an integer too large for a float
             raise ConfigError(f"expected a finite number, found {value!r}", file=file, key=key)
-        return value
+        return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
@@ -151,7 +151,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, key: str = "", fi
         # check_range messages start with the field name: make it part of the key path.
         msg = str(exc)
         head, sep, rest = msg.partition(": ")
-        if sep and head.split("[")[0] in fields:
+        if sep and head.split("[")[0].split(".")[0] in fields:
             raise ConfigError(rest, file=file, key=f"{key}.{head}" if key else head) from None
         raise ConfigError(msg, file=file, key=key or None) from None
 
@@ -171,7 +171,7 @@ def check_range(name: str, value: float, lo: float | None = None, hi: float | No
                 *, lo_open: bool = False, hi_open: bool = False, unit: str = "") -> None:
     """Raise ``ValueError`` naming ``name`` when ``value`` is outside [lo, hi] (for ``__post_init__``)."""
     u = f" {unit}" if unit else ""
-    if not math.isfinite(value):
+    if not abs(value) <= _MAX_FLOAT:           # NaN, inf, and an integer too large for a float
         raise ValueError(f"{name}: expected a finite number, found {value!r}")
     if lo is not None and (value < lo or (lo_open and value == lo)):
         raise ValueError(f"{name}: expected {'>' if lo_open else '>='} {lo}{u}, found {value}{u}")

@@ -18,12 +18,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from hil.errors import ConfigError, FmuError, HilError
+from hil.errors import ConfigError, FmuError, HilError, one_line
 
 __all__ = ["Problem", "check_fmu", "main"]
 
@@ -91,21 +90,14 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     ConfigError
         A malformed mapping.
     """
-    import fmpy
     from fmpy.validation import validate_fmu
 
     from hil.fmi.mapping import bind_role, declared_units, open_role_slave, parse_mapping
+    from hil.fmi.slave import read_model_description
     from hil.signals import role_for
 
     path = Path(path)
-    if not path.is_file():
-        raise FmuError(f"{path}: FMU file not found")
-    if not zipfile.is_zipfile(path):
-        raise FmuError(f"{path}: not an FMU (not a zip archive)")
-    try:
-        md = fmpy.read_model_description(str(path), validate=False)
-    except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions
-        raise FmuError(f"{path}: not a readable FMU: {exc}") from None
+    md = read_model_description(path)      # missing, not a zip, malformed model description: FmuError
     r = role_for(role, variant)
     entries = parse_mapping(mapping, r, file=file)
     problems: list[Problem] = []
@@ -210,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         problems = check_fmu(args.file, args.role, mapping, variant, parameters=parameters,
                              platform_cfg=platform_cfg, file=file)
     except (FmuError, ConfigError) as exc:
-        print(f"hil check-fmu: {exc}", file=sys.stderr)
+        print(f"hil check-fmu: {one_line(exc)}", file=sys.stderr)
         return 2
     errors = [p for p in problems if p.severity == "error"]
     for p in problems:

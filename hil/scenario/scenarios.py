@@ -33,8 +33,8 @@ into the gates (see :func:`gate_centre_line`).
 
 from __future__ import annotations
 
-import csv
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Literal, Mapping
@@ -43,6 +43,7 @@ import numpy as np
 
 from hil import REPO_ROOT
 from hil.config import check_range, from_dict, load_toml, near_miss
+from hil.config.files import csv_fields, iter_lines
 from hil.constants import G_MPS2
 from hil.motion import VehicleMotion
 from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile, speed_limited_profile
@@ -212,6 +213,10 @@ def gate_centre_line(gates: list[Gate], exit_m: float, lead_out_m: float = 4.0, 
     return x, y
 
 
+#: Longest road of a path scenario, m (a 10 h run at 28 m/s; the path is sampled every metre).
+MAX_ROAD_M = 1_000_000.0
+
+
 @dataclass(frozen=True)
 class PathSpec:
     """``[path]``: geometry and speed profile of a path-following scenario.
@@ -243,12 +248,21 @@ class PathSpec:
     stops: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("target_speed_mps", "lateral_accel_max_mps2", "accel_max_mps2", "decel_max_mps2",
-                     "vehicle_width_m", "cone_spacing_m"):
-            check_range(name, getattr(self, name), 0.0, lo_open=True)
-        check_range("entry_m", self.entry_m, 0.0)
-        check_range("exit_m", self.exit_m, 0.0)
-        check_range("cone_count", self.cone_count, 1)
+        # Upper bounds: a road car's speed and accelerations, and a road the sampled path (points
+        # every 0.25 to 1 m) can hold; a length of 1e12 m would be 1e12 points, not a scenario.
+        for name, hi in (("target_speed_mps", 100.0), ("lateral_accel_max_mps2", 30.0), ("accel_max_mps2", 30.0),
+                         ("decel_max_mps2", 30.0), ("vehicle_width_m", 5.0), ("cone_spacing_m", 1000.0)):
+            check_range(name, getattr(self, name), 0.0, hi, lo_open=True)
+        check_range("entry_m", self.entry_m, 0.0, MAX_ROAD_M, unit="m")
+        check_range("exit_m", self.exit_m, 0.0, MAX_ROAD_M, unit="m")
+        check_range("cone_count", self.cone_count, 1, 1000)
+        check_range("amplitude_m", self.amplitude_m, -50.0, 50.0, unit="m")
+        check_range("transition_m", self.transition_m, 0.0, 10_000.0, unit="m")
+        if sum(length for length, _ in self.segments) > MAX_ROAD_M:
+            raise ValueError(f"segments: expected a road of at most {MAX_ROAD_M:g} m, found "
+                             f"{sum(length for length, _ in self.segments):g} m")
+        for i, (s_m, dwell_s) in enumerate(self.stops):
+            check_range(f"stops[{i}]", dwell_s, 0.0, 3600.0, unit="s")
         if self.shape == "country_road" and not self.segments:
             raise ValueError("segments: a country_road needs at least one [length_m, radius_m] segment")
         for i, (length, radius) in enumerate(self.segments):
@@ -376,34 +390,33 @@ class Telemetry:
     :data:`TELEMETRY_OPTIONAL`; other columns are ignored), one row per sample, strictly
     increasing ``time_s``. Lines starting with ``#`` are comments. Any missing column, unparsable
     or non-finite value is a :class:`ConfigError` naming the file, the column and the row
-    (1-based line number in the file).
+    (1-based line number in the file). The file is read one bounded line at a time
+    (:func:`hil.config.files.iter_lines`: at most ``MAX_CSV_BYTES``, a line at most
+    ``MAX_LINE_BYTES``, UTF-8 with a BOM dropped) into one array of floats.
     """
 
     def __init__(self, path: str | FsPath):
         self.file = str(path)
-        try:
-            with open(path, newline="") as fh:
-                lines = [(i + 1, ln) for i, ln in enumerate(fh) if ln.strip() and not ln.lstrip().startswith("#")]
-        except OSError as exc:
-            raise ConfigError(f"cannot read telemetry: {exc}", file=self.file) from None
-        if not lines:
-            raise ConfigError("telemetry CSV is empty", file=self.file)
-        header_line, header = lines[0][0], next(csv.reader([lines[0][1]]))
-        header = [h.strip() for h in header]
-        missing = [c for c in TELEMETRY_REQUIRED if c not in header]
-        if missing:
-            hints = "".join(f"; '{m}'{near_miss(m, header)}" for m in missing)
-            raise ConfigError(f"line {header_line}: missing column(s) {', '.join(missing)}{hints}; found "
-                              f"{', '.join(header)}", file=self.file)
-        cols = [c for c in TELEMETRY_REQUIRED + TELEMETRY_OPTIONAL if c in header]
-        idx = [header.index(c) for c in cols]
-        rows = []
-        for lineno, text in lines[1:]:
-            cells = next(csv.reader([text]))
+        header_line, header, cols, idx = 0, [], [], []
+        values = array("d")
+        lines = []          # the line number of each row
+        for lineno, text in iter_lines(path, what="telemetry CSV"):
+            if not text.strip() or text.lstrip().startswith("#"):
+                continue
+            cells = csv_fields(text, lineno, path)
+            if not header_line:
+                header_line, header = lineno, [h.strip() for h in cells]
+                missing = [c for c in TELEMETRY_REQUIRED if c not in header]
+                if missing:
+                    hints = "".join(f"; '{m}'{near_miss(m, header)}" for m in missing)
+                    raise ConfigError(f"line {header_line}: missing column(s) {', '.join(missing)}{hints}; found "
+                                      f"{', '.join(header)}", file=self.file)
+                cols = [c for c in TELEMETRY_REQUIRED + TELEMETRY_OPTIONAL if c in header]
+                idx = [header.index(c) for c in cols]
+                continue
             if len(cells) != len(header):
                 raise ConfigError(f"row at line {lineno}: expected {len(header)} values, found {len(cells)}",
                                   file=self.file)
-            row = []
             for c, j in zip(cols, idx):
                 try:
                     val = float(cells[j])
@@ -412,16 +425,18 @@ class Telemetry:
                 if not math.isfinite(val):
                     raise ConfigError(f"column {c}, row at line {lineno}: expected a finite number, "
                                       f"found {cells[j].strip()!r}", file=self.file)
-                row.append(val)
-            rows.append(row)
-        if len(rows) < 2:
+                values.append(val)
+            lines.append(lineno)
+        if not header_line:
+            raise ConfigError("telemetry CSV is empty", file=self.file)
+        if len(lines) < 2:
             raise ConfigError("telemetry needs at least 2 samples", file=self.file)
-        data = np.array(rows)
+        data = np.frombuffer(values, dtype=np.float64).reshape(len(lines), len(cols))
         self.columns = {c: data[:, k] for k, c in enumerate(cols)}
         t = self.columns["time_s"]
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if bad.size:
-            raise ConfigError(f"column time_s, row at line {lines[bad[0] + 2][0]}: time must increase strictly, "
+            raise ConfigError(f"column time_s, row at line {lines[bad[0] + 1]}: time must increase strictly, "
                               f"found {t[bad[0]]} then {t[bad[0] + 1]}", file=self.file)
         self.time_s = t
 
