@@ -14,6 +14,7 @@ job each), :mod:`~hil.bench.supervisor` (FMU retry, safe stop), :mod:`~hil.bench
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -28,20 +29,65 @@ from hil.bench.builder import fmu_file, open_platform_slave, open_vehicle_slave 
 from hil.bench.live import LiveObserver
 from hil.bench.trace import HeadSamples, felt_deriver, trace_signals
 from hil.config.bench import BenchConfig
+from hil.cosim import interrupts
 from hil.cosim.master import AsFastAsPossible, Execution, Observer, RealTime
 from hil.errors import ConfigError, HilError
 
-__all__ = ["Bench", "run_bench", "new_run_dir", "fmu_file", "open_platform_slave", "open_vehicle_slave"]
+__all__ = ["Bench", "run_bench", "new_run_dir", "release_run_dir", "fmu_file", "open_platform_slave", "open_vehicle_slave"]
+
+
+#: The claim of a run folder: created with O_CREAT | O_EXCL before anything is written into it.
+CLAIM_FILE = ".hil-run.lock"
+
+
+def _claim(path: Path) -> None:
+    """Claim the folder ``path`` (it exists) for one run, atomically, or raise :class:`ConfigError`.
+
+    The claim is :data:`CLAIM_FILE`, created with ``O_CREAT | O_EXCL``: of two runs, whichever
+    made the folder, exactly one creates it. Then the folder must hold nothing else (a folder
+    with files of its own is refused, and the claim removed again)."""
+    try:
+        fd = os.open(path / CLAIM_FILE, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        raise ConfigError(f"{path}: the output folder is claimed by another run ({CLAIM_FILE}); nothing was "
+                          "overwritten (choose another --out)") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot claim the output folder: {exc.strerror}") from None
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"{os.getpid()}\n")
+    if any(e.name != CLAIM_FILE for e in os.scandir(path)):
+        release_run_dir(path)
+        raise ConfigError(f"{path}: the output folder exists and is not empty; nothing was overwritten "
+                          "(choose another --out)")
+
+
+def release_run_dir(path: str | Path) -> None:
+    """Remove the claim of a run folder (:func:`new_run_dir`) once its run has written everything."""
+    try:
+        os.unlink(Path(path) / CLAIM_FILE)
+    except FileNotFoundError:
+        pass
 
 
 def new_run_dir(cfg: BenchConfig, out: str | Path | None) -> Path:
-    """The run folder: ``out`` (must not exist or be empty), or a fresh one under ``run.runs_dir``."""
+    """The run folder, claimed for this run before anything is written into it.
+
+    ``out``: created if it does not exist (its parents too), or an existing empty folder; claimed
+    with :data:`CLAIM_FILE` (:func:`_claim`), so two runs given the same ``out`` at once never
+    share it: the second gets a :class:`ConfigError` naming the folder. Without ``out``, a new
+    folder ``<stamp>-<scenario>-<algorithm>[-N]`` under ``run.runs_dir``: ``os.mkdir`` of a name
+    that does not exist is atomic, so two runs in the same second get ``...`` and ``...-1``.
+    :meth:`Bench.run` removes the claim when the run's outputs are written."""
     if out is not None:
         path = Path(out)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            raise ConfigError(f"{path}: the output folder exists and is not empty; nothing was overwritten "
+        if path.exists() and not path.is_dir():
+            raise ConfigError(f"{path}: the output folder exists and is not a folder; nothing was overwritten "
                               "(choose another --out)")
-        path.mkdir(parents=True, exist_ok=True)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot create the output folder: {exc.strerror}") from None
+        _claim(path)
         return path
     base = Path(cfg.run.runs_dir)
     stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{Path(cfg.run.scenario).stem}-{cfg.cueing.algorithm}"
@@ -49,9 +95,10 @@ def new_run_dir(cfg: BenchConfig, out: str | Path | None) -> Path:
         path = base / (stem if i == 0 else f"{stem}-{i}")
         try:
             path.mkdir(parents=True)
-            return path
         except FileExistsError:
             continue
+        _claim(path)
+        return path
     raise ConfigError(f"{base}: cannot create a new run folder")  # pragma: no cover
 
 
@@ -112,8 +159,11 @@ class Bench:
         latency."""
         from threadpoolctl import threadpool_limits
 
-        with threadpool_limits(limits=1, user_api="blas"):
-            return self._run(Path(run_dir))
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return self._run(Path(run_dir))
+        finally:
+            release_run_dir(run_dir)          # the claim of new_run_dir, if it made one
 
     def _warm_remote_link(self) -> None:
         """A real-time run with the platform node on the far side of a bus: one round trip before
@@ -125,7 +175,23 @@ class Bench:
         p.bench_link.send(p.sender.command_frame("none"), 0.0)
         p.bench_link.recv_until(p.codec.status_id, self.cfg.link.remote_timeout_s, 0.0)
 
+    def _park_remote(self) -> None:
+        """A remote platform after a run that did not complete (interrupted, failed): a ``park``
+        command on the bus, so a live node parks now instead of on its watchdog once the setpoints
+        stop (in the CAN log like every frame; a send that fails is counted by the link)."""
+        p = self.parts
+        try:
+            p.bench_link.send(p.sender.command_frame("park"))
+        except Exception:  # noqa: BLE001 - a broken bus (its error is the run's reason) must not lose the outputs
+            pass
+
     def _run(self, run_dir: Path) -> dict[str, Any]:
+        """The run and its outputs; a stop signal (:mod:`hil.cosim.interrupts`) raises during the
+        set-up, ends the loop after its current tick, and never breaks the writing of the outputs."""
+        with interrupts.deferred():
+            return self._run_outputs(run_dir)
+
+    def _run_outputs(self, run_dir: Path) -> dict[str, Any]:
         import tomli_w
 
         cfg, p = self.cfg, self.parts
@@ -134,47 +200,19 @@ class Bench:
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
         try:
-            p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}", realtime=cfg.run.realtime)
-            ex = Execution(p.dt_s, clock=self._clock())
-            self.execution = ex
-            p.supervisor.request_stop = ex.request_stop
-            if p.injector is not None:
-                ex.add_manipulator(p.injector)
-            for block in graph(p):
-                ex.add_block(block)
-            signals = trace_signals(p.state, telemetry=p.telemetry)
-            names = ["time_s"] + [n for names, _u, _g in signals for n in names]
-            perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
-            head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
-            # Real time: the whole trace stays in its preallocated block and goes to the file when
-            # the run ends, however it ends (a 1000-row chunk is ~40 ms of formatting and felt
-            # signals inside one tick). A live console computes its felt signals on its own side.
-            capacity = p.n_ticks // p.rec_ticks + 2
-            flush = {"flush_every": capacity + 1} if cfg.run.realtime else {}
-            recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks, capacity=capacity,
-                                     derive=felt_deriver(names, head, p.rec_ticks), **flush)
-            if cfg.run.realtime:               # no page faults inside the ticks
-                head.commit_memory()
-                recorder.commit_memory()
-            ex.add_observer(head)              # before the recorder: it reads the samples
-            ex.add_observer(recorder)
-            if self.live:
-                self._live_observer = LiveObserver(p, recorder, *self.live)
-                ex.add_observer(self._live_observer)
-            if self.progress:
-                ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
-            for o in self.observers:
-                ex.add_observer(o)
-            if p.remote and cfg.run.realtime:
-                self._warm_remote_link()
-            result = ex.run(p.n_ticks)
-        except KeyboardInterrupt:
-            summary = {"status": "interrupted", "reason": "interrupted (Ctrl-C) while setting up"}
+            with interrupts.raising():
+                ex, recorder = self._setup(run_dir)
+            with interrupts.stopping(ex.interrupt):
+                result = ex.run(p.n_ticks)
+        except KeyboardInterrupt as exc:
+            summary = {"status": "interrupted", "reason": f"interrupted by {interrupts.describe(exc)} while setting up"}
         except HilError as exc:
             summary = {"status": "failed", "reason": str(exc)}
         finally:
             if recorder is not None:
                 recorder.close()
+            if p.remote and (result is None or result.status != "completed"):
+                self._park_remote()
             p.close()
         if recorder is not None and cfg.run.trace_format != "csv":
             self._write_mf4(run_dir, recorder)
@@ -195,6 +233,45 @@ class Bench:
             summary.setdefault("warnings", []).append(f"report not written: {exc}")
             S.write_json(run_dir / "summary.json", summary)
         return summary
+
+    def _setup(self, run_dir: Path) -> tuple[Execution, TraceRecorder]:
+        """The execution of the run (clock, blocks, observers) and its trace recorder; the CAN log
+        started, the remote link warmed."""
+        cfg, p = self.cfg, self.parts
+        p.bench_link.start_log(run_dir / f"can.{cfg.link.log_format}", realtime=cfg.run.realtime)
+        ex = Execution(p.dt_s, clock=self._clock())
+        self.execution = ex
+        p.supervisor.request_stop = ex.request_stop
+        if p.injector is not None:
+            ex.add_manipulator(p.injector)
+        for block in graph(p):
+            ex.add_block(block)
+        signals = trace_signals(p.state, telemetry=p.telemetry)
+        names = ["time_s"] + [n for names, _u, _g in signals for n in names]
+        perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
+        head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
+        # Real time: the whole trace stays in its preallocated block and goes to the file when
+        # the run ends, however it ends (a 1000-row chunk is ~40 ms of formatting and felt
+        # signals inside one tick). A live console computes its felt signals on its own side.
+        capacity = p.n_ticks // p.rec_ticks + 2
+        flush = {"flush_every": capacity + 1} if cfg.run.realtime else {}
+        recorder = TraceRecorder(run_dir / "trace.csv", signals, p.rec_ticks, capacity=capacity,
+                                 derive=felt_deriver(names, head, p.rec_ticks), **flush)
+        if cfg.run.realtime:               # no page faults inside the ticks
+            head.commit_memory()
+            recorder.commit_memory()
+        ex.add_observer(head)              # before the recorder: it reads the samples
+        ex.add_observer(recorder)
+        if self.live:
+            self._live_observer = LiveObserver(p, recorder, *self.live)
+            ex.add_observer(self._live_observer)
+        if self.progress:
+            ex.add_observer(_Progress(p.cueing_block.solve_ms, p.n_ticks * p.dt_s))
+        for o in self.observers:
+            ex.add_observer(o)
+        if p.remote and cfg.run.realtime:
+            self._warm_remote_link()
+        return ex, recorder
 
     def _clock(self):
         """As fast as possible, or real time: the loop on its core (the cueing worker on the
@@ -246,8 +323,9 @@ class Bench:
         link = p.bench_link.stats.to_dict(elapsed)
         if p.remote:
             rb = p.remote_block
-            # What the remote node reported in its last PlatformStatus (its counters are 8-bit).
-            node = {**rb.status, "source": "PlatformStatus frames",
+            # What the remote node reported in its last PlatformStatus (its counters are 8-bit),
+            # and when: a lost node's state is "unknown", the state last heard beside it.
+            node = {**rb.node_summary(),
                     "frames_rejected_total": sum(rb.status["frames_rejected"].values()),
                     "faults": [{"name": f.lower(), "t_s": None} for f in rb.status.get("active_faults", [])],
                     "feedback_frames_rejected": rb.rejected, "fk_failures": rb.fb.fk_failures}

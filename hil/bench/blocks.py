@@ -29,7 +29,7 @@ import numpy as np
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
-from hil.errors import FmuStepError
+from hil.errors import FmuStepError, HilError
 from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
                          POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
 
@@ -358,17 +358,39 @@ class RemotePlatformBlock:
     split over two ticks (:meth:`LegFeedbackPlatform.locate` in the tick the sample arrives,
     :meth:`~LegFeedbackPlatform.estimate` in the next): half of its ~0.3-0.6 ms each, so the tick
     holds its budget, and the platform signals are one tick (1 ms) later than the sample.
+
+    **Silence.** The block keeps the time of the last valid PlatformStatus and of the last
+    complete LegFeedback pair (:attr:`heard_status_t_s`, :attr:`heard_feedback_t_s`; the run's
+    start counts as heard: a real-time run makes one round trip before its first tick). In real
+    time, when either has not come for longer than ``silence_timeout_s`` (``link.feedback_timeout_s``)
+    of wall time (``clock``: a loop catching up after a stall runs many ticks in a moment, and
+    the frames of that moment are not due yet), and in
+    lock-step when the feedback of a setpoint tick has not come within ``timeout_s`` (wall time),
+    the node is *lost*: the block sends ``park`` and ``estop`` (a node that is alive but whose
+    answers are lost parks on them, and on its own watchdog once the setpoints stop) and ends the
+    run ``failed`` (:meth:`SafetySupervisor.feedback_lost`), naming the frames that stopped and
+    when. The platform signals hold the last estimate; :attr:`lost` says since when they are
+    not the platform's.
     """
 
     FAULT_NAMES = ("Crc", "Counter", "Watchdog", "Limit", "Estop")
 
     def __init__(self, state: BenchState, link, codec, feedback_platform, platform_cfg, supervisor,
-                 link_ticks: int, lockstep: bool, timeout_s: float):
+                 link_ticks: int, lockstep: bool, timeout_s: float, *, sender=None,
+                 silence_timeout_s: float = 0.05, clock=time.perf_counter):
         self.state, self.link, self.codec, self.fb = state, link, codec, feedback_platform
         self.platform_cfg, self.supervisor = platform_cfg, supervisor
         self.link_ticks, self.lockstep, self.timeout_s = link_ticks, lockstep, timeout_s
+        self.sender, self.silence_timeout_s, self.clock = sender, float(silence_timeout_s), clock
+        self._heard_wall: list[float] | None = None    # wall time of the last status, feedback
         self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
         self.rejected = 0
+        #: Sim time of the tick that read the last valid PlatformStatus / LegFeedback pair, s.
+        self.heard_status_t_s = 0.0
+        self.heard_feedback_t_s = 0.0
+        self.status_heard = False                # any valid PlatformStatus at all in this run
+        #: None, or ``{"t_s", "reason", "commands_sent"}`` once the node is lost.
+        self.lost: dict | None = None
         self._half: list = [None, None]
         self._located = None            # real time: legs whose pose is located, estimate next tick
         neutral = np.asarray(platform_cfg.neutral_leg_len_m, float)
@@ -386,10 +408,51 @@ class RemotePlatformBlock:
         p[PLAT_F] = est["f_head"].tolist()
         p[PLAT_OMEGA] = est["omega_head"].tolist()
 
+    def _lose(self, t_s: float, what: str) -> None:
+        """The node is lost (class docstring): park and e-stop on the bus, the run ends failed."""
+        sent = []
+        if self.sender is not None:
+            for request in ("park", "estop"):
+                if self.link.send(self.sender.command_frame(request), t_s):
+                    sent.append(request)
+        heard = (f"last valid PlatformStatus at t = {self.heard_status_t_s:.3f} s (state "
+                 f"{self.status['final_state']}), last LegFeedback pair at t = {self.heard_feedback_t_s:.3f} s"
+                 if self.status_heard else "no valid PlatformStatus heard in this run")
+        reason = (f"remote platform lost at t = {t_s:.3f} s: {what}; {heard}; "
+                  + (f"{' and '.join(sent)} sent" if sent else "no park command could be sent"))
+        self.lost = {"t_s": t_s, "reason": reason, "commands_sent": sent}
+        self.supervisor.feedback_lost(t_s, reason)
+
+    def _silent(self, status: bool, feedback: bool) -> str | None:
+        """What has been silent for longer than the timeout (real time), or None; ``status`` and
+        ``feedback``: heard in this tick."""
+        now = self.clock()
+        heard = self._heard_wall
+        if heard is None:
+            heard = self._heard_wall = [now, now]
+        if status:
+            heard[0] = now
+        if feedback:
+            heard[1] = now
+        timeout = self.silence_timeout_s
+        if now - heard[0] <= timeout and now - heard[1] <= timeout:
+            return None
+        late = [(name, t) for name, t, w in (("PlatformStatus", self.heard_status_t_s, heard[0]),
+                                             ("LegFeedback pair", self.heard_feedback_t_s, heard[1]))
+                if now - w > timeout]
+        return (" and ".join(f"no {name} since t = {t:.3f} s" for name, t in late)
+                + f" (longer than link.feedback_timeout_s = {timeout:g} s)")
+
     def do_step(self, tick: int, t_s: float, h: float) -> None:
+        if self.lost is not None:
+            return                                 # the run ends with this tick
         codec = self.codec
         if self.lockstep and tick % self.link_ticks == 0:
-            frames = self.link.recv_until(codec.feedback_ids[1], self.timeout_s, t_s)
+            try:
+                frames = self.link.recv_until(codec.feedback_ids[1], self.timeout_s, t_s)
+            except HilError as exc:               # the lock-stepped node did not answer
+                self._lose(t_s, f"{exc} (link.remote_timeout_s)")
+                return
         else:
             frames = self.link.drain(t_s)
         if self._located is not None:
@@ -407,6 +470,7 @@ class RemotePlatformBlock:
                 if a is not None and b is not None and a[0] == b[0]:
                     measured = np.array(a[1] + b[1])
                     self._half = [None, None]
+                    self.heard_feedback_t_s = t_s
                     if self.lockstep:
                         self.fill(self.fb.update(measured), measured.tolist())
                         continue
@@ -420,6 +484,7 @@ class RemotePlatformBlock:
                     self.rejected += 1
                     continue
                 v = d.values
+                self.heard_status_t_s, self.status_heard = t_s, True
                 state = str(v["State"])
                 faults = [n for n in self.FAULT_NAMES if int(v[f"Fault_{n}"])]
                 self.status = {"final_state": state, "active_faults": faults,
@@ -427,5 +492,24 @@ class RemotePlatformBlock:
                                                    "other": int(v["RejectedOther"])}}
                 if state in NODE_STATES:
                     self.state.node_state = NODE_STATES.index(state)
+        if not self.lockstep:
+            silent = self._silent(self.heard_status_t_s == t_s, self.heard_feedback_t_s == t_s)
+            if silent is not None:
+                self._lose(t_s, silent)
+                return
         self.supervisor.watch(t_s, self.status["final_state"])
+
+    def node_summary(self) -> dict:
+        """The ``platform_node`` entry of the summary: only what the bench heard, and when.
+
+        ``final_state`` is the state of the last PlatformStatus while the node was heard; once
+        it is lost, ``"unknown"``, with the state last heard in ``last_heard_state``."""
+        out = {**self.status, "source": "PlatformStatus frames",
+               "last_status_t_s": self.heard_status_t_s if self.status_heard else None,
+               "last_feedback_t_s": self.heard_feedback_t_s}
+        if self.lost is not None:
+            out["last_heard_state"] = out["final_state"]
+            out["final_state"] = "unknown"
+            out["lost"] = dict(self.lost)
+        return out
 

@@ -249,6 +249,8 @@ def build(cfg: BenchConfig) -> Parts:
         node_params = from_dict(NodeParams, {"dt_s": dt, "setpoint_period_s": link_ticks * dt, **cfg.node},
                                 key="node", file=cfg.source)
         parts.node = PlatformNode(platform_cfg, node_params, codec)
+        if remote:
+            feedback_timeout_s(cfg, node_params.status_period_s)     # refused now, before any folder
         parts.link = CanLink(cfg.link.interface, channel, cfg.link.bitrate)
         parts.closers.append(parts.link.close)
         if not remote:
@@ -283,6 +285,27 @@ def feedback_period_s(realtime: bool, setpoint_period_s: float, status_period_s:
     accelerations by its square.
     """
     return float(status_period_s if realtime else setpoint_period_s)
+
+
+#: ``link.feedback_timeout_s = 0``: this many of the node's status periods.
+FEEDBACK_TIMEOUT_PERIODS = 5
+
+
+def feedback_timeout_s(cfg: BenchConfig, status_period_s: float) -> float:
+    """The longest silence of a real-time remote platform's feedback before the run fails, s.
+
+    ``link.feedback_timeout_s``, or for 0 :data:`FEEDBACK_TIMEOUT_PERIODS` status periods of the
+    node (``node.status_period_s``: it sends a PlatformStatus and a LegFeedback pair once a
+    period, so a healthy node is never silent for more than about one). A timeout shorter than
+    one status period would end every run, and is refused."""
+    t = float(cfg.link.feedback_timeout_s)
+    if t == 0.0:
+        return FEEDBACK_TIMEOUT_PERIODS * float(status_period_s)
+    if t < status_period_s:
+        raise ConfigError(f"expected 0 (auto: {FEEDBACK_TIMEOUT_PERIODS} status periods) "
+                          f"or >= node.status_period_s = {status_period_s} s (the node reports once a period), "
+                          f"found {t} s", file=cfg.source, key="link.feedback_timeout_s")
+    return t
 
 
 def graph(parts: Parts) -> list:
@@ -333,7 +356,8 @@ def graph(parts: Parts) -> list:
         period_s = feedback_period_s(p.cfg.run.realtime, p.link_ticks * p.dt_s, p.node.params.status_period_s)
         remote = B.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, period_s),
                                        p.platform_cfg, sup, p.link_ticks, not p.cfg.run.realtime,
-                                       p.cfg.link.remote_timeout_s)
+                                       p.cfg.link.remote_timeout_s, sender=p.sender,
+                                       silence_timeout_s=feedback_timeout_s(p.cfg, p.node.params.status_period_s))
         out.append(FunctionBlock("remote_platform", 1, remote.do_step))
         p.remote_block = remote
     else:

@@ -49,9 +49,11 @@ whichever source made the plans (tested). The fault injector's cueing faults wra
 the source calls (:class:`RemoteAlgorithm` for the worker), so an injected failure happens at the
 same request in both.
 
-The worker ignores SIGINT (a Ctrl-C at the terminal reaches the whole process group; the bench
-ends the worker itself after writing its folder) and exits when its wake-up pipe closes, so it
-never outlives the bench.
+The worker ignores SIGINT and SIGHUP (a Ctrl-C at the terminal, or the terminal closing, reaches
+the whole process group; the bench ends the worker itself after writing its folder) and exits when
+its wake-up pipe closes, so it never outlives the bench. A SIGTERM ends the worker (the bench, if it
+goes on, sees a dead worker and parks; a SIGTERM to the bench ends the run as Ctrl-C does,
+:mod:`hil.cosim.interrupts`).
 """
 
 from __future__ import annotations
@@ -310,6 +312,8 @@ def _worker_main(conn, wake, plan_wake, shm_name: str, layout: BlockLayout, spec
     from multiprocessing import shared_memory
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the bench ends the worker, not the terminal
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)  # (a closed terminal: the whole group gets it)
     from threadpoolctl import threadpool_limits
 
     from hil import cueing

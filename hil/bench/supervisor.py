@@ -50,6 +50,8 @@ class SafetySupervisor:
         self.snapshots = bool(snapshots)
         self.fmu_retries: dict[str, int] = {"vehicle": 0, "platform": 0}
         self.safe_stop: dict[str, Any] | None = None
+        #: ``{"t_s", "reason"}`` once the remote platform's feedback was lost (:meth:`feedback_lost`).
+        self.feedback_lost_at: dict[str, Any] | None = None
         #: ``request_stop(reason, failed=True)`` of the running execution (set by the bench).
         self.request_stop: Callable[..., None] | None = None
 
@@ -106,6 +108,15 @@ class SafetySupervisor:
                           "operator": command}
         self.state.freeze(tick)
         self.state.commands.append(command)
+
+    def feedback_lost(self, t_s: float, reason: str) -> None:
+        """The platform on the far side of the bus fell silent (:class:`~hil.bench.blocks.RemotePlatformBlock`
+        sent park and e-stop): the run ends ``failed`` after this tick with ``reason``. No safe
+        stop waits for ``parked``: nothing more will be heard from the platform."""
+        if self.feedback_lost_at is None:
+            self.feedback_lost_at = {"t_s": t_s, "reason": reason}
+        if self.request_stop is not None:
+            self.request_stop(reason, failed=True)
 
     def watch(self, t_s: float, node_state: str) -> None:
         """During a safe stop: end the run once parked, or after the timeout."""

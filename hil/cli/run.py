@@ -28,27 +28,49 @@ def main_run(argv: list[str]) -> int:
 
     from hil.bench.bench import run_bench
     from hil.config.bench import load_bench_config
+    from hil.cosim import interrupts
 
+    interrupts.install()            # SIGINT, SIGTERM, SIGHUP: the run ends interrupted, outputs written
     live = args.live
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime or live else [])
-    cfg = load_bench_config(args.config, sets, params=args.params)
-    progress = not args.no_progress and sys.stderr.isatty()
-    if live:
-        run_dir, summary = _run_live(cfg, args.out, args.host, args.port, progress)
-    else:
-        run_dir, summary = run_bench(cfg, args.out, progress=progress)
+    try:
+        cfg = load_bench_config(args.config, sets, params=args.params)
+        progress = not args.no_progress and sys.stderr.isatty()
+        if live:
+            run_dir, summary = _run_live(cfg, args.out, args.host, args.port, progress)
+        else:
+            run_dir, summary = run_bench(cfg, args.out, progress=progress)
+    except interrupts.StopSignal as exc:    # before the run folder was claimed: nothing written
+        print(f"hil run: interrupted by {exc} before the run started; no run folder was written",
+              file=sys.stderr, flush=True)
+        return 128 + exc.signum
     print_run(run_dir, summary)
-    return 0 if summary["status"] == "completed" else 1
+    return run_exit_code(summary, interrupts.received())
+
+
+def run_exit_code(summary: dict, signum: int | None) -> int:
+    """The exit code of ``hil run``: 0 completed; ``128 + N`` interrupted by signal N (the shell's
+    convention: 130 Ctrl-C, 129 SIGHUP, 143 SIGTERM; the run folder is complete all the same);
+    1 failed."""
+    import signal
+
+    status = summary.get("status")
+    if status == "completed":
+        return 0
+    if status == "interrupted":
+        return 128 + int(signum if signum is not None else signal.SIGINT)
+    return 1
 
 
 def _run_live(cfg, out, host: str, port: int, progress: bool):
     """The run with the live console served beside it (the page reads a snapshot in its own thread)."""
-    from hil.bench.bench import Bench, new_run_dir
+    from hil.bench.bench import Bench, new_run_dir, release_run_dir
     from hil.live.page import LivePage
     from hil.live.server import LiveServer
     from hil.live.snapshot import CommandInbox, FeltSnapshot
 
     bench = Bench(cfg, progress=progress)
+    run_dir = None
     try:
         run_dir = new_run_dir(cfg, out)
         names, units = bench.trace_columns()
@@ -59,6 +81,8 @@ def _run_live(cfg, out, host: str, port: int, progress: bool):
                             host=host, port=port).start()
     except BaseException:
         bench.close()
+        if run_dir is not None:
+            release_run_dir(run_dir)
         raise
     print(f"hil run: live console at {server.url}", flush=True)
     if server.token:

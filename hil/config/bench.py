@@ -151,10 +151,15 @@ class LinkParams:
     log_format: Literal["blf", "asc", "mf4"] = "blf"
     #: ``platform.fmu = "remote"``, lock-stepped: longest wait for the node's feedback, s (wall time).
     remote_timeout_s: float = 5.0
+    #: ``platform.fmu = "remote"`` in real time: the run ends ``failed`` (park and e-stop sent)
+    #: when no valid PlatformStatus, or no LegFeedback pair, has come for longer than this, s;
+    #: 0 = five of the node's status periods (``node.status_period_s``, 50 ms by default).
+    feedback_timeout_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_range("bitrate", self.bitrate, 10_000, 8_000_000, unit="bit/s")
         check_range("setpoint_rate_hz", self.setpoint_rate_hz, 1.0, 10_000.0, unit="Hz")
+        check_range("feedback_timeout_s", self.feedback_timeout_s, 0.0, 60.0, unit="s")
 
 
 #: Felt channel names (the score's channels; hil.analysis.evaluation.CHANNELS is this tuple).

@@ -22,7 +22,9 @@ Ending a run. ``run()`` returns a :class:`RunResult` and never raises for a run-
 
 * every tick done -> ``"completed"``; a block called :meth:`Execution.request_stop` -> ``"completed"``
   (or ``"failed"`` with ``failed=True``) with the block's reason, after the current tick finished;
-* ``KeyboardInterrupt`` (Ctrl-C, or raised by a block) -> ``"interrupted"``;
+* :meth:`Execution.interrupt` (a stop signal, :mod:`hil.cosim.interrupts`) -> ``"interrupted"`` after
+  the current tick finished; ``KeyboardInterrupt`` (Ctrl-C without :func:`~hil.cosim.interrupts.install`,
+  a second stop signal, or raised by a block) -> ``"interrupted"`` at once;
 * any other exception from a block, manipulator, observer or the clock -> ``"failed"``, with the
   exception's message in ``reason`` and the exception itself in ``RunResult.exception``.
 
@@ -47,6 +49,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Literal, Protocol, Sequence, runtime_checkable
 
+from hil.cosim.interrupts import deferred, describe
 from hil.errors import ConfigError, HilError
 
 __all__ = [
@@ -560,6 +563,7 @@ class Execution:
         self.tick = 0
         self._stop_reason: str | None = None
         self._stop_failed = False
+        self._stop_interrupted = False
         for b in blocks:
             self.add_block(b)
 
@@ -608,6 +612,13 @@ class Execution:
             self._stop_reason = str(reason)
             self._stop_failed = bool(failed)
 
+    def interrupt(self, reason: str) -> None:
+        """End the run after the current tick as ``"interrupted"`` with ``reason`` (a stop signal:
+        the run ends where a tick ends, so every completed tick is observed; first request wins)."""
+        if self._stop_reason is None:
+            self._stop_reason = str(reason)
+            self._stop_interrupted = True
+
     @property
     def stop_requested(self) -> bool:
         return self._stop_reason is not None
@@ -654,6 +665,7 @@ class Execution:
 
         self._stop_reason = None
         self._stop_failed = False
+        self._stop_interrupted = False
         start = self.tick
         end = start + n_ticks
         table, hyper = self._schedule()
@@ -725,7 +737,7 @@ class Execution:
                 if self._stop_reason is not None:
                     break
         except KeyboardInterrupt as exc:
-            status, reason, exc_kept = "interrupted", f"KeyboardInterrupt at tick {k}", exc
+            status, reason, exc_kept = "interrupted", f"interrupted by {describe(exc)} at tick {k}", exc
         except Exception as exc:  # noqa: BLE001 - a run reports, it does not raise
             status, exc_kept = "failed", exc
             where = phase
@@ -735,11 +747,21 @@ class Execution:
                 where = f"block '{self.blocks[i].name}'"
             reason = f"{where} at tick {k} (t = {t0 + k * dt!r} s): {type(exc).__name__}: {exc}"
         wall1 = pc()
+        with deferred():                # a stop signal now must not break the observers' flush
+            return self._finish(status, reason, exc_kept, start, done, clock, clock_started, started, blame,
+                                tot, cnt, wall0, wall1)
+
+    def _finish(self, status, reason, exc_kept, start, done, clock, clock_started, started, blame, tot, cnt,
+                wall0, wall1) -> RunResult:
+        t0, dt = self.t0_s, self.dt_s
         self.tick = done
         if status == "completed" and self._stop_reason is not None:
             reason = self._stop_reason
             if self._stop_failed:
                 status = "failed"
+            elif self._stop_interrupted:
+                status = "interrupted"
+                reason = f"{reason} after tick {done - 1} (t = {t0 + done * dt:.3f} s)"
         stats = ClockStats()
         if clock_started:
             try:
