@@ -16,8 +16,15 @@ feedback's 10 µm resolution). ``--realtime``: the node ticks on the wall clock 
 real motion controller does, processing whatever frames arrived, reporting every
 ``node.status_period_s``.
 
-The process ends after ``--max-idle-s`` without any frame (default 10 s), on SIGTERM or Ctrl-C.
-A bench that stops sending trips the node's watchdog first (real-time mode): it parks.
+The process ends after ``--max-idle-s`` without any frame (default 10 s), or on a stop signal
+(SIGTERM, SIGHUP, Ctrl-C). A bench that stops sending trips the node's watchdog first (real-time
+mode): it parks. A stop signal parks the platform before the process ends
+(:meth:`NodeProcess.park`): the bench's frames are no longer taken, the node gets a ``park``
+command (as from a panel beside it), and it goes on ticking (on the wall clock in real time) and
+reporting, so a bench that still listens hears ``parking`` and ``parked``, until the legs rest at
+the park pose or ``--park-timeout-s`` has passed; then the bus is closed and the process exits with
+``128 + N`` for signal N (143 SIGTERM, 129 SIGHUP, 130 Ctrl-C). A second signal during the park ends
+the process at once.
 """
 
 from __future__ import annotations
@@ -38,33 +45,41 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--realtime", action="store_true", help="tick on the wall clock instead of lock-step")
     parser.add_argument("--max-idle-s", type=float, default=10.0, help="end after this long without frames")
+    parser.add_argument("--park-timeout-s", type=float, default=30.0,
+                        help="on a stop signal: longest time to park the platform before the process ends")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
 
     from hil.config.bench import load_bench_config
+    from hil.cosim.interrupts import STOP_SIGNALS, signal_name
 
     cfg = load_bench_config(args.config, args.sets)
     node = NodeProcess(cfg, args.interface, args.channel, realtime=args.realtime)
-    stop = {"flag": False}
+    stop: dict = {"flag": False, "signum": None}
 
     def _term(signum, frame):  # noqa: ARG001
-        stop["flag"] = True
-    signal.signal(signal.SIGTERM, _term)
+        if stop["flag"]:
+            raise KeyboardInterrupt           # a second signal: out at once
+        stop["flag"], stop["signum"] = True, signum
+    for s in STOP_SIGNALS:
+        signal.signal(s, _term)
     if not args.quiet:
         print(f"hil platform-node: {args.interface} {args.channel} "
               f"({'real time' if args.realtime else 'lock-step'}), platform FMU {node.fmu_path.name}",
               file=sys.stderr, flush=True)
     try:
         reason = node.serve(args.max_idle_s, stop)
+        if stop["signum"] is not None:
+            reason = f"{signal_name(stop['signum'])}; {node.park(args.park_timeout_s)}"
     except KeyboardInterrupt:
-        reason = "interrupted"
+        reason = f"{signal_name(stop['signum'] or signal.SIGINT)}; interrupted again, not parked"
     finally:
         node.close()
     if not args.quiet:
         st = node.node.status().to_dict()
         print(f"hil platform-node: stopped ({reason}); {node.tick} ticks, state {st['final_state']}, "
               f"rejected {st['frames_rejected_total']}", file=sys.stderr, flush=True)
-    return 0
+    return 128 + int(stop["signum"]) if stop["signum"] is not None else 0
 
 
 class NodeProcess:
@@ -96,6 +111,52 @@ class NodeProcess:
         self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
         self.link = CanLink(interface, channel, cfg.link.bitrate)
         self.tick = 0
+        self._command_counter: int | None = None     # of the last Command frame received
+
+    def _note(self, frames) -> None:
+        """Keep the alive counter of the last Command frame (the node's own park follows it)."""
+        cid = self.codec.command_id
+        for msg in frames:
+            if msg.arbitration_id == cid:
+                d = self.codec.decode(msg)
+                if d is not None and d.ok:
+                    self._command_counter = d.counter
+
+    def park(self, timeout_s: float = 30.0) -> str:
+        """Park the platform before the process ends (module docstring); what happened.
+
+        The ``park`` command goes through the node's frame checks like any other (its alive
+        counter follows the last Command received); should the node not take it, its watchdog
+        latches as soon as no setpoint comes, and a fault ramps to the park pose too. Ticks go on
+        without the bench's frames, one status period of reports at the end."""
+        counter = 0 if self._command_counter is None else (self._command_counter + 1) & 0x0F
+        frames = [self.codec.encode_command("park", counter)]
+        node, park = self.node, self.node.park_m
+        t0, tick0 = time.perf_counter(), self.tick
+        max_ticks = int(round(timeout_s / self.dt_s))
+        status_ticks = max(1, int(round(node.params.status_period_s / self.dt_s)))
+        at_rest = 0
+        while self.tick - tick0 < max_ticks:
+            before = node.p
+            legs_cmd = node.step(self.tick, frames, legs_actual_m=self.legs_actual)
+            frames = ()
+            self._in.set(legs_cmd)
+            self.slave.do_step(self.tick * self.dt_s, self.dt_s)
+            self.legs_actual = np.asarray(self._out.get(), float)[self._legs]
+            if not self.realtime and self.tick % status_ticks == 0:
+                node.emit_status(self.legs_actual)
+            self.link.send_all(node.outbox())
+            self.tick += 1
+            resting = node.p == before and max(abs(a - b) for a, b in zip(node.p, park)) < 1e-6
+            done = node.state == "parked" or (node.state == "fault" and resting)
+            at_rest = at_rest + 1 if done else 0
+            if at_rest > status_ticks:            # one status period of reports at rest
+                return f"parked after {(self.tick - tick0) * self.dt_s:.3f} s (state {node.state})"
+            if self.realtime:
+                delay = t0 + (self.tick - tick0) * self.dt_s - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+        return f"NOT parked within {timeout_s} s (state {node.state})"
 
     def _advance(self, frames) -> None:
         for j in range(self.link_ticks):
@@ -115,6 +176,7 @@ class NodeProcess:
                 frames = self.link.drain()
                 if frames:
                     last = time.monotonic()
+                    self._note(frames)
                 elif time.monotonic() - last > max_idle_s:
                     return f"idle for {max_idle_s} s"
                 legs_cmd = self.node.step(self.tick, frames, legs_actual_m=self.legs_actual)
@@ -138,6 +200,7 @@ class NodeProcess:
             if not self.link.accept_frame(msg):
                 continue
             pending.append(msg)
+            self._note((msg,))
             if msg.arbitration_id == second_half:
                 self._advance(pending)
                 pending = []

@@ -93,12 +93,14 @@ def _handle(signum: int, frame) -> None:  # noqa: ARG001 - the signal module's s
 
 
 def install(signals: tuple[int, ...] = STOP_SIGNALS) -> bool:
-    """Handle ``signals`` as the module docstring says (main thread only; False elsewhere)."""
+    """Handle ``signals`` as the module docstring says (main thread only; False elsewhere); no
+    signal received yet."""
     if threading.current_thread() is not threading.main_thread():
         return False
     for s in signals:
         signal.signal(s, _handle)
     _S.installed = True
+    _S.received, _S.pending = [], None
     return True
 
 

@@ -1,0 +1,216 @@
+"""A run's life cycle with real processes (slow tier): stop signals on ``hil run``, a remote node
+killed or stopped mid-run, two runs given the same ``--out``.
+
+Every wait polls for a file or a marker; no assertion is on a wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+
+from hil.analysis.recording import read_trace
+from hil.bench.bench import CLAIM_FILE, Bench, new_run_dir
+from hil.can import LinkCodec
+from hil.config.bench import load_bench_config
+from hil.cosim.master import FunctionObserver
+from hil.loopback import free_port, wait_port
+from hil.platform.kinematics import load_platform
+from hil.signals import NODE_STATES
+
+pytestmark = pytest.mark.slow
+
+HIL = [sys.executable, "-m", "hil"]
+
+
+def _wait_for(predicate, what: str, proc=None, timeout_s: float = 180.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the process ended before {what}: {proc.communicate()}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no {what} within {timeout_s} s")
+        time.sleep(0.05)
+
+
+def _size(path) -> int:
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return 0
+
+
+def _can_log(path) -> list[can.Message]:
+    with can.BLFReader(str(path)) as reader:
+        return list(reader)
+
+
+# -------------------------------------------------------------------------- SIGTERM, SIGHUP
+
+@pytest.mark.parametrize("realtime", [False, True], ids=["as_fast_as_possible", "realtime"])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_stop_signal_ends_hil_run_as_ctrl_c_does(tmp_path, signum, realtime):
+    """``hil run`` stopped by SIGTERM or SIGHUP: exit 128 + N, summary ``interrupted`` naming the
+    signal, the trace up to the last completed step and ending where the CAN log ends, timing.csv,
+    no claim left, no cueing worker left."""
+    out = tmp_path / "run"
+    cmd = HIL + ["run", "--set", "run.duration_s=120", "--set", 'cueing.algorithm="washout"',
+                 "--set", "run.report=false", "--out", str(out), "--no-progress"]
+    if realtime:       # (late plans on a busy machine must not end the run before the signal)
+        cmd += ["--realtime", "--set", "run.lock_memory=false", "--set", "cueing.max_late_plans=10000"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        # running: as fast as possible the trace's first 1000 rows are on disk; in real time the
+        # trace stays in memory, and the CAN log's first containers are
+        marker = out / ("can.blf" if realtime else "trace.csv")
+        _wait_for(lambda: _size(marker) > 64_000, f"{marker.name} of a running run", proc)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert summary["reason"].startswith(f"interrupted by {name} after tick ")
+    names, _, data = read_trace(out / "trace.csv")
+    assert data.shape[0] > 10 and np.all(np.isfinite(data))
+    t_end = data[-1, 0]
+    assert 0.0 < summary["sim_time_s"] - t_end < 0.0105                # the last completed step
+    frames = _can_log(out / "can.blf")
+    can_end = frames[-1].timestamp
+    if realtime:                       # frames at their wall time since the start: the loop's pace
+        assert abs(can_end - t_end) < 0.25
+    else:                              # frames at their sim time
+        assert t_end <= can_end <= summary["sim_time_s"]
+    timing = (out / "timing.csv").read_text().splitlines()
+    assert timing[0] == "time_s,cueing_solve_ms" and len(timing) > 10
+    assert float(timing[-1].split(",")[0]) <= summary["sim_time_s"]
+    assert not (out / CLAIM_FILE).exists()
+    if realtime:
+        assert summary["cueing"]["process"] == "worker"
+        with pytest.raises(ProcessLookupError):
+            os.kill(summary["cueing"]["worker"]["pid"], 0)
+
+
+# ----------------------------------------------------------------------- two runs, one --out
+
+def test_two_runs_started_together_on_one_out_folder_one_wins_the_other_exits_2(tmp_path):
+    out = tmp_path / "shared"
+    procs = [subprocess.Popen(HIL + ["run", "--set", f"run.duration_s={d}", "--set", 'cueing.algorithm="washout"',
+                                     "--set", "run.report=false", "--out", str(out), "--no-progress"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for d in (0.5, 0.6)]
+    results = [p.communicate(timeout=300) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], results
+    winner = 0 if procs[0].returncode == 0 else 1
+    err = results[1 - winner][1].strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0] and "claimed by another run" in err[0], err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sim_time_s"] == pytest.approx((0.5, 0.6)[winner])          # the winner's own files
+    assert f"duration_s = {(0.5, 0.6)[winner]}" in (out / "config.toml").read_text()
+    assert not (out / CLAIM_FILE).exists()
+
+
+# --------------------------------------------------------------------- the remote node process
+
+pytest.importorskip("can_remote")
+
+
+@pytest.fixture
+def loopback_bus():
+    port = free_port()
+    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
+                               f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_port(port)
+        yield f"ws://127.0.0.1:{port}"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def _start_node(bus: str) -> subprocess.Popen:
+    node = subprocess.Popen(HIL + ["platform-node", "--interface", "remote", "--channel", bus, "--realtime",
+                                   "--max-idle-s", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ready, _, _ = select.select([node.stderr], [], [], 120.0)
+    first = node.stderr.readline() if ready else ""
+    assert "hil platform-node:" in first, (first, node.poll())
+    return node
+
+
+def _remote_run(bus: str, tmp_path, at_tick: int, act):
+    """An 8 s real-time run against the node on ``bus``; ``act()`` at ``at_tick`` (from the loop)."""
+    cfg = load_bench_config(None, ["run.duration_s=8", 'cueing.algorithm="washout"', 'platform.fmu="remote"',
+                                   'link.interface="remote"', f'link.channel="{bus}"', "run.realtime=true",
+                                   "run.lock_memory=false", "run.report=false", "cueing.max_late_plans=10000"])
+    done = []
+
+    def step(tick, t_s):
+        if tick == at_tick and not done:
+            done.append(t_s)
+            act()
+
+    bench = Bench(cfg, observers=[FunctionObserver(step)])
+    run_dir = new_run_dir(cfg, tmp_path / "run")
+    return run_dir, bench.run(run_dir)
+
+
+def _check_lost(run_dir, summary, t_act: float) -> dict:
+    """A run that lost its node: failed, named, ended soon after, outputs kept; the summary's node."""
+    assert summary["status"] == "failed", summary["reason"]
+    assert "remote platform lost" in summary["reason"] and "no PlatformStatus since t = " in summary["reason"]
+    assert summary["sim_time_s"] < 7.0                                 # not the whole 8 s
+    node = summary["platform_node"]
+    assert node["final_state"] == "unknown" and node["lost"]["reason"] == summary["reason"]
+    assert node["last_status_t_s"] <= node["lost"]["t_s"] <= summary["sim_time_s"]
+    names, _, data = read_trace(run_dir / "trace.csv")
+    assert data[-1, 0] == pytest.approx(summary["sim_time_s"], abs=0.0105)
+    # the trace's node state is the state last heard
+    assert NODE_STATES[int(data[-1, names.index("node_state")])] == node["last_heard_state"]
+    codec = LinkCodec(load_platform().neutral_leg_len_m)
+    commands = [codec.decode(m).values["Request"] for m in _can_log(run_dir / "can.blf")
+                if m.arbitration_id == codec.command_id and not m.is_rx]
+    assert commands[-3:] == ["park", "estop", "park"]                   # the block's, then the run's end
+    return node
+
+
+def test_a_realtime_bench_whose_node_process_is_killed_ends_failed_and_keeps_its_outputs(loopback_bus, tmp_path):
+    node = _start_node(loopback_bus)
+    try:
+        run_dir, summary = _remote_run(loopback_bus, tmp_path, 1500, node.kill)
+    finally:
+        node.kill()
+        node.communicate(timeout=20)
+    info = _check_lost(run_dir, summary, 1.5)
+    assert info["last_heard_state"] != "unknown"
+    assert 1.0 < info["last_status_t_s"] < summary["sim_time_s"]
+    assert (run_dir / "summary.json").is_file() and (run_dir / "timing.csv").is_file()
+
+
+def test_a_node_process_stopped_by_sigterm_parks_before_it_exits(loopback_bus, tmp_path):
+    """SIGTERM to ``hil platform-node`` mid-run: it parks (the bench hears ``parked``), exits 143;
+    the bench then finds it silent and ends failed with ``parked`` as the state last heard."""
+    node = _start_node(loopback_bus)
+    try:
+        run_dir, summary = _remote_run(loopback_bus, tmp_path, 1000, lambda: node.send_signal(signal.SIGTERM))
+        _, err = node.communicate(timeout=60)
+    finally:
+        if node.poll() is None:
+            node.kill()
+    assert node.returncode == 128 + signal.SIGTERM, err
+    assert "stopped (SIGTERM; parked after" in err and "state parked" in err, err
+    info = _check_lost(run_dir, summary, 1.0)
+    assert info["last_heard_state"] == "parked"
