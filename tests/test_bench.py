@@ -182,7 +182,7 @@ def test_ctrl_c_leaves_a_readable_trace_and_a_summary_saying_why(tmp_path):
     time.sleep(3.0)                       # let it record a few hundred rows
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=120)
-    assert proc.returncode == 1
+    assert proc.returncode == 130                    # 128 + SIGINT: interrupted, the folder complete
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     assert "interrupt" in summary["reason"].lower()

@@ -235,7 +235,7 @@ def test_ctrl_c_of_a_realtime_run_leaves_trace_can_log_summary_and_no_worker(tmp
     time.sleep(3.0)                                   # a few seconds of real time
     os.killpg(proc.pid, signal.SIGINT)                # as the terminal does: the whole process group
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
+    assert proc.returncode == 130, err               # 128 + SIGINT: interrupted, the folder complete
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and "interrupt" in summary["reason"].lower()
     assert summary["cueing"]["process"] == "worker"
