@@ -44,7 +44,8 @@ def main_run(argv: list[str]) -> int:
         print(f"hil run: interrupted by {exc} before the run started; no run folder was written",
               file=sys.stderr, flush=True)
         return 128 + exc.signum
-    print_run(run_dir, summary)
+    with interrupts.deferred():          # the run is written: a signal now is only recorded
+        print_run(run_dir, summary)
     return run_exit_code(summary, interrupts.received())
 
 

@@ -748,49 +748,43 @@ class Execution:
             reason = f"{where} at tick {k} (t = {t0 + k * dt!r} s): {type(exc).__name__}: {exc}"
         wall1 = pc()
         with deferred():                # a stop signal now must not break the observers' flush
-            return self._finish(status, reason, exc_kept, start, done, clock, clock_started, started, blame,
-                                tot, cnt, wall0, wall1)
-
-    def _finish(self, status, reason, exc_kept, start, done, clock, clock_started, started, blame, tot, cnt,
-                wall0, wall1) -> RunResult:
-        t0, dt = self.t0_s, self.dt_s
-        self.tick = done
-        if status == "completed" and self._stop_reason is not None:
-            reason = self._stop_reason
-            if self._stop_failed:
-                status = "failed"
-            elif self._stop_interrupted:
-                status = "interrupted"
-                reason = f"{reason} after tick {done - 1} (t = {t0 + done * dt:.3f} s)"
-        stats = ClockStats()
-        if clock_started:
-            try:
-                stats = clock.finish()
-            except Exception as exc:  # noqa: BLE001
-                if status == "completed":
-                    status, reason, exc_kept = "failed", f"clock finish: {exc}", exc
-        names = [b.name for b in self.blocks] + ["observers"]
-        stats.overrun_blocks = {names[i]: n for i, n in enumerate(blame) if n}
-        for o in started:
-            try:
-                o.run_finished(status, reason)
-            except Exception as exc:  # noqa: BLE001 - the other observers still get to flush
-                if status == "completed":
-                    status, exc_kept = "failed", exc
-                    reason = f"observer run_finished: {type(exc).__name__}: {exc}"
-        ticks = done - start
-        wall_ns = wall1 - wall0
-        block_ns = sum(tot)
-        overhead = ((wall_ns - block_ns - stats.wait_s * 1e9) / ticks * 1e-3) if ticks else math.nan
-        sim = ticks * dt
-        wall_s = wall_ns * 1e-9
-        return RunResult(
-            status=status, reason=reason, ticks=ticks, start_tick=start, end_tick=done,
-            sim_time_s=sim, t_end_s=t0 + done * dt, wall_time_s=wall_s,
-            realtime_factor=sim / wall_s if wall_s > 0 else math.inf,
-            clock=stats,
-            block_costs={b.name: BlockCost(tot[i] * 1e-9, cnt[i]) for i, b in enumerate(self.blocks)},
-            overhead_us_per_tick=overhead, exception=exc_kept)
+            self.tick = done
+            if status == "completed" and self._stop_reason is not None:
+                reason = self._stop_reason
+                if self._stop_failed:
+                    status = "failed"
+                elif self._stop_interrupted:
+                    status = "interrupted"
+                    reason = f"{reason} after tick {done - 1} (t = {t0 + done * dt:.3f} s)"
+            stats = ClockStats()
+            if clock_started:
+                try:
+                    stats = clock.finish()
+                except Exception as exc:  # noqa: BLE001
+                    if status == "completed":
+                        status, reason, exc_kept = "failed", f"clock finish: {exc}", exc
+            names = [b.name for b in self.blocks] + ["observers"]
+            stats.overrun_blocks = {names[i]: n for i, n in enumerate(blame) if n}
+            for o in started:
+                try:
+                    o.run_finished(status, reason)
+                except Exception as exc:  # noqa: BLE001 - the other observers still get to flush
+                    if status == "completed":
+                        status, exc_kept = "failed", exc
+                        reason = f"observer run_finished: {type(exc).__name__}: {exc}"
+            ticks = done - start
+            wall_ns = wall1 - wall0
+            block_ns = sum(tot)
+            overhead = ((wall_ns - block_ns - stats.wait_s * 1e9) / ticks * 1e-3) if ticks else math.nan
+            sim = ticks * dt
+            wall_s = wall_ns * 1e-9
+            return RunResult(
+                status=status, reason=reason, ticks=ticks, start_tick=start, end_tick=done,
+                sim_time_s=sim, t_end_s=t0 + done * dt, wall_time_s=wall_s,
+                realtime_factor=sim / wall_s if wall_s > 0 else math.inf,
+                clock=stats,
+                block_costs={b.name: BlockCost(tot[i] * 1e-9, cnt[i]) for i, b in enumerate(self.blocks)},
+                overhead_us_per_tick=overhead, exception=exc_kept)
 
     def _entries_at(self, k: int) -> list[tuple[Callable, int, float]]:
         dt = self.dt_s
