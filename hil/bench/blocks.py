@@ -421,7 +421,7 @@ class RemotePlatformBlock:
         reason = (f"remote platform lost at t = {t_s:.3f} s: {what}; {heard}; "
                   + (f"{' and '.join(sent)} sent" if sent else "no park command could be sent"))
         self.lost = {"t_s": t_s, "reason": reason, "commands_sent": sent}
-        self.supervisor.feedback_lost(t_s, reason)
+        self.supervisor.feedback_lost(reason)
 
     def _silent(self, status: bool, feedback: bool) -> str | None:
         """What has been silent for longer than the timeout (real time), or None; ``status`` and

@@ -11,6 +11,9 @@ Two jobs, both independent of what the blocks compute:
   :meth:`watch` ends the run once the node reports ``parked``, or after
   :attr:`SAFE_STOP_TIMEOUT_S` with the node's state in the reason.
 
+A platform on the far side of the bus that falls silent (:meth:`feedback_lost`) ends the run
+``failed`` at once: nothing it could report would be heard.
+
 >>> from hil.bench.state import BenchState
 >>> sup = SafetySupervisor(BenchState())
 >>> sup.begin_safe_stop(5, 0.005, "vehicle FMU failed")
@@ -50,8 +53,6 @@ class SafetySupervisor:
         self.snapshots = bool(snapshots)
         self.fmu_retries: dict[str, int] = {"vehicle": 0, "platform": 0}
         self.safe_stop: dict[str, Any] | None = None
-        #: ``{"t_s", "reason"}`` once the remote platform's feedback was lost (:meth:`feedback_lost`).
-        self.feedback_lost_at: dict[str, Any] | None = None
         #: ``request_stop(reason, failed=True)`` of the running execution (set by the bench).
         self.request_stop: Callable[..., None] | None = None
 
@@ -109,12 +110,10 @@ class SafetySupervisor:
         self.state.freeze(tick)
         self.state.commands.append(command)
 
-    def feedback_lost(self, t_s: float, reason: str) -> None:
+    def feedback_lost(self, reason: str) -> None:
         """The platform on the far side of the bus fell silent (:class:`~hil.bench.blocks.RemotePlatformBlock`
         sent park and e-stop): the run ends ``failed`` after this tick with ``reason``. No safe
         stop waits for ``parked``: nothing more will be heard from the platform."""
-        if self.feedback_lost_at is None:
-            self.feedback_lost_at = {"t_s": t_s, "reason": reason}
         if self.request_stop is not None:
             self.request_stop(reason, failed=True)
 

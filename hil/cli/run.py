@@ -9,7 +9,10 @@ from pathlib import Path
 
 
 def main_run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="hil run", description="Run the bench on a config.")
+    parser = argparse.ArgumentParser(
+        prog="hil run", description="Run the bench on a config.",
+        epilog="Exit status: 0 completed, 1 failed, 2 bad input (one line on stderr), 128+N interrupted by "
+               "signal N (130 Ctrl-C, 129 SIGHUP, 143 SIGTERM; the run folder is complete all the same).")
     parser.add_argument("config", nargs="?", help="bench config TOML (default: the built-in configs/default.toml)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key with a TOML value, e.g. --set cueing.algorithm=washout")
