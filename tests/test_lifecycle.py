@@ -128,7 +128,46 @@ def test_a_lockstepped_node_that_does_not_answer_ends_the_run_failed_with_park_a
     assert failed and "no frame 0x201 within 5.0 s" in reason and "link.remote_timeout_s" in reason
     assert "no valid PlatformStatus heard" in reason
     assert [codec.decode(m).values["Request"] for m in link.sent] == ["park", "estop"]
-    assert block.node_summary()["final_state"] == "unknown"
+    summary = block.node_summary()
+    assert summary["final_state"] == "unknown" and summary["last_status_t_s"] is None
+
+
+def test_the_node_process_parks_the_platform_before_it_ends():
+    """``hil platform-node`` on a stop signal (:meth:`NodeProcess.park`): the engaged platform,
+    legs 5 cm out, ramps back to the park pose and reports ``parked`` before the bus closes."""
+    import threading
+
+    import numpy as np
+
+    from hil.can import CanLink
+    from hil.cli.node import NodeProcess
+
+    cfg = load_bench_config(None, [])
+    proc = NodeProcess(cfg, "virtual", "hil-park-test", realtime=False)
+    bench = CanLink("virtual", "hil-park-test")
+    try:
+        sender = LinkSender(proc.codec, base_dt_s=DT, setpoint_rate_hz=cfg.link.setpoint_rate_hz)
+        legs = [x + 0.05 for x in proc.node.park_m]
+        frames = [sender.command_frame("engage")]
+        for tick in range(1500):
+            frames += sender.setpoint_frames(tick, legs)
+        served = []
+        server = threading.Thread(target=lambda: served.append(proc.serve(0.3, {"flag": False})))
+        server.start()
+        bench.send_all(frames)
+        server.join(timeout=60)
+        assert served == ["idle for 0.3 s"] and proc.node.state == "engaged"
+        assert np.allclose(proc.legs_actual, legs, atol=1e-3)
+        bench.drain()
+        said = proc.park(30.0)
+        assert said.startswith("parked after") and proc.node.state == "parked"
+        assert np.allclose(proc.legs_actual, proc.node.park_m, atol=1e-4)
+        states = [proc.codec.decode(m).values["State"] for m in bench.drain()
+                  if m.arbitration_id == proc.codec.status_id]
+        assert states[0] == "parking" and states[-1] == "parked"
+    finally:
+        bench.close()
+        proc.close()
 
 
 def test_feedback_timeout_is_a_validated_key_with_a_default_from_the_status_period():

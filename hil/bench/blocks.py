@@ -350,6 +350,11 @@ class PlatformBlock:
             s.limit_flags = int(self._int.get()[0])
 
 
+def _when(t_s: float | None) -> str:
+    """``"t = 1.490 s"``, or for None (nothing heard) ``"the run's start (none heard)"``."""
+    return "the run's start (none heard)" if t_s is None else f"t = {t_s:.3f} s"
+
+
 class RemotePlatformBlock:
     """The platform on the far side of the bus: status and leg feedback frames in, estimates out.
 
@@ -360,8 +365,9 @@ class RemotePlatformBlock:
     holds its budget, and the platform signals are one tick (1 ms) later than the sample.
 
     **Silence.** The block keeps the time of the last valid PlatformStatus and of the last
-    complete LegFeedback pair (:attr:`heard_status_t_s`, :attr:`heard_feedback_t_s`; the run's
-    start counts as heard: a real-time run makes one round trip before its first tick). In real
+    complete LegFeedback pair (:attr:`heard_status_t_s`, :attr:`heard_feedback_t_s`, None until
+    heard; the silence is counted from the run's start: a real-time run makes one round trip
+    before its first tick). In real
     time, when either has not come for longer than ``silence_timeout_s`` (``link.feedback_timeout_s``)
     of wall time (``clock``: a loop catching up after a stall runs many ticks in a moment, and
     the frames of that moment are not due yet), and in
@@ -385,10 +391,10 @@ class RemotePlatformBlock:
         self._heard_wall: list[float] | None = None    # wall time of the last status, feedback
         self.status = {"final_state": "unknown", "faults": [], "frames_rejected": {}}
         self.rejected = 0
-        #: Sim time of the tick that read the last valid PlatformStatus / LegFeedback pair, s.
-        self.heard_status_t_s = 0.0
-        self.heard_feedback_t_s = 0.0
-        self.status_heard = False                # any valid PlatformStatus at all in this run
+        #: Sim time of the tick that read the last valid PlatformStatus / LegFeedback pair, s
+        #: (None: none in this run).
+        self.heard_status_t_s: float | None = None
+        self.heard_feedback_t_s: float | None = None
         #: None, or ``{"t_s", "reason", "commands_sent"}`` once the node is lost.
         self.lost: dict | None = None
         self._half: list = [None, None]
@@ -416,8 +422,8 @@ class RemotePlatformBlock:
                 if self.link.send(self.sender.command_frame(request), t_s):
                     sent.append(request)
         heard = (f"last valid PlatformStatus at t = {self.heard_status_t_s:.3f} s (state "
-                 f"{self.status['final_state']}), last LegFeedback pair at t = {self.heard_feedback_t_s:.3f} s"
-                 if self.status_heard else "no valid PlatformStatus heard in this run")
+                 f"{self.status['final_state']}), last LegFeedback pair at {_when(self.heard_feedback_t_s)}"
+                 if self.heard_status_t_s is not None else "no valid PlatformStatus heard in this run")
         reason = (f"remote platform lost at t = {t_s:.3f} s: {what}; {heard}; "
                   + (f"{' and '.join(sent)} sent" if sent else "no park command could be sent"))
         self.lost = {"t_s": t_s, "reason": reason, "commands_sent": sent}
@@ -440,7 +446,7 @@ class RemotePlatformBlock:
         late = [(name, t) for name, t, w in (("PlatformStatus", self.heard_status_t_s, heard[0]),
                                              ("LegFeedback pair", self.heard_feedback_t_s, heard[1]))
                 if now - w > timeout]
-        return (" and ".join(f"no {name} since t = {t:.3f} s" for name, t in late)
+        return (" and ".join(f"no {name} since {_when(t)}" for name, t in late)
                 + f" (longer than link.feedback_timeout_s = {timeout:g} s)")
 
     def do_step(self, tick: int, t_s: float, h: float) -> None:
@@ -484,7 +490,7 @@ class RemotePlatformBlock:
                     self.rejected += 1
                     continue
                 v = d.values
-                self.heard_status_t_s, self.status_heard = t_s, True
+                self.heard_status_t_s = t_s
                 state = str(v["State"])
                 faults = [n for n in self.FAULT_NAMES if int(v[f"Fault_{n}"])]
                 self.status = {"final_state": state, "active_faults": faults,
@@ -504,8 +510,7 @@ class RemotePlatformBlock:
 
         ``final_state`` is the state of the last PlatformStatus while the node was heard; once
         it is lost, ``"unknown"``, with the state last heard in ``last_heard_state``."""
-        out = {**self.status, "source": "PlatformStatus frames",
-               "last_status_t_s": self.heard_status_t_s if self.status_heard else None,
+        out = {**self.status, "source": "PlatformStatus frames", "last_status_t_s": self.heard_status_t_s,
                "last_feedback_t_s": self.heard_feedback_t_s}
         if self.lost is not None:
             out["last_heard_state"] = out["final_state"]
