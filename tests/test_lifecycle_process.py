@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import select
 import signal
 import subprocess
@@ -152,10 +153,15 @@ def _start_node(bus: str) -> subprocess.Popen:
 
 
 def _remote_run(bus: str, tmp_path, at_tick: int, act):
-    """An 8 s real-time run against the node on ``bus``; ``act()`` at ``at_tick`` (from the loop)."""
+    """An 8 s real-time run against the node on ``bus``; ``act()`` at ``at_tick`` (from the loop).
+
+    The feedback timeout is 1 s, not the default 50 ms: on a shared machine the websocket bus
+    stalls for longer now and then (the node's own 20 ms watchdog trips then too), and this test
+    is about a node that is gone, not about a slow bus."""
     cfg = load_bench_config(None, ["run.duration_s=8", 'cueing.algorithm="washout"', 'platform.fmu="remote"',
                                    'link.interface="remote"', f'link.channel="{bus}"', "run.realtime=true",
-                                   "run.lock_memory=false", "run.report=false", "cueing.max_late_plans=10000"])
+                                   "run.lock_memory=false", "run.report=false", "cueing.max_late_plans=10000",
+                                   "link.feedback_timeout_s=1.0"])
     done = []
 
     def step(tick, t_s):
@@ -169,11 +175,15 @@ def _remote_run(bus: str, tmp_path, at_tick: int, act):
 
 
 def _check_lost(run_dir, summary, t_act: float) -> dict:
-    """A run that lost its node: failed, named, ended soon after, outputs kept; the summary's node."""
+    """A run that lost its node after ``t_act``: failed, named, ended before the 8 s, outputs
+    kept; the summary's node entry."""
     assert summary["status"] == "failed", summary["reason"]
-    assert "remote platform lost" in summary["reason"] and "no PlatformStatus since t = " in summary["reason"]
-    assert summary["sim_time_s"] < 7.0                                 # not the whole 8 s
+    # (whichever stream stopped first is named; a kill between the frames of one report: one)
+    assert re.match(r"remote platform lost at t = \S+ s: no (PlatformStatus|LegFeedback pair) since t = ",
+                    summary["reason"]), summary["reason"]
+    assert "longer than link.feedback_timeout_s = 1 s" in summary["reason"]
     node = summary["platform_node"]
+    assert t_act < node["lost"]["t_s"] < 7.0 and summary["sim_time_s"] < 7.5
     assert node["final_state"] == "unknown" and node["lost"]["reason"] == summary["reason"]
     assert node["last_status_t_s"] <= node["lost"]["t_s"] <= summary["sim_time_s"]
     names, _, data = read_trace(run_dir / "trace.csv")
@@ -211,6 +221,16 @@ def test_a_node_process_stopped_by_sigterm_parks_before_it_exits(loopback_bus, t
         if node.poll() is None:
             node.kill()
     assert node.returncode == 128 + signal.SIGTERM, err
-    assert "stopped (SIGTERM; parked after" in err and "state parked" in err, err
+    assert "stopped (SIGTERM; parked after" in err, err
     info = _check_lost(run_dir, summary, 1.0)
-    assert info["last_heard_state"] == "parked"
+    # parked: the legs the node reported last are at the park pose (state parked, or fault where
+    # the busy machine's bus had tripped the node's watchdog before: it parks the same way)
+    assert info["last_heard_state"] in ("parked", "fault")
+    codec = LinkCodec(load_platform().neutral_leg_len_m)
+    last = {}
+    for m in _can_log(run_dir / "can.blf"):
+        if m.arbitration_id in codec.feedback_ids and m.is_rx:
+            half, legs, _counter, ok = codec.unpack_legs(m)
+            if ok:
+                last[half] = legs
+    assert np.allclose(last[0] + last[1], load_platform().neutral_leg_len_m, atol=1e-4)
