@@ -247,7 +247,8 @@ def test_an_out_folder_is_claimed_once(tmp_path):
     cfg = load_bench_config(None, [])
     out = tmp_path / "run"
     assert new_run_dir(cfg, out) == out and (out / CLAIM_FILE).is_file()
-    with pytest.raises(ConfigError, match=f"{out}: the output folder is claimed by another run"):
+    with pytest.raises(ConfigError, match=rf"{out}: the output folder is claimed by another run "
+                                          rf"\({CLAIM_FILE}, pid {os.getpid()}\)"):
         new_run_dir(cfg, out)
     release_run_dir(out)
     assert list(out.iterdir()) == []

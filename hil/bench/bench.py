@@ -49,8 +49,12 @@ def _claim(path: Path) -> None:
     try:
         fd = os.open(path / CLAIM_FILE, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
-        raise ConfigError(f"{path}: the output folder is claimed by another run ({CLAIM_FILE}); nothing was "
-                          "overwritten (choose another --out)") from None
+        try:
+            owner = f", pid {int((path / CLAIM_FILE).read_text())}"
+        except (OSError, ValueError):
+            owner = ""                             # (being written this moment, or not ours)
+        raise ConfigError(f"{path}: the output folder is claimed by another run ({CLAIM_FILE}{owner}); nothing "
+                          "was overwritten (choose another --out)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot claim the output folder: {exc.strerror}") from None
     with os.fdopen(fd, "w") as fh:

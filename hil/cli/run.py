@@ -104,6 +104,14 @@ def _num(value, fmt: str, missing: str = "n/a") -> str:
     return format(value, fmt) if isinstance(value, (int, float)) and not isinstance(value, bool) else missing
 
 
+def _node_state(node: dict) -> str:
+    """The node's final state, or for a remote node that was lost the state last heard and when."""
+    state = node.get("final_state", "unknown")
+    if node.get("last_heard_state") is not None:
+        state += f" (lost; last heard {node['last_heard_state']} at t = {_num(node.get('last_status_t_s'), '.3f')} s)"
+    return state
+
+
 def print_run(run_dir: Path, summary: dict) -> None:
     """The run's lines on stdout: every field may be missing (a run that failed before any metric)."""
     m = summary.get("metrics") or {}
@@ -132,7 +140,7 @@ def print_run(run_dir: Path, summary: dict) -> None:
     if link:
         print(f"CAN: {link.get('frames_sent', 0)} frames sent, {link.get('frames_rejected', 0)} rejected, "
               f"bus load {_num(100 * link['bus_load'] if isinstance(link.get('bus_load'), (int, float)) else None, '.1f')} %"
-              f"  node: {(summary.get('platform_node') or {}).get('final_state', 'unknown')}")
+              f"  node: {_node_state(summary.get('platform_node') or {})}")
     if (run_dir / "report.html").exists():
         print(f"report: {run_dir / 'report.html'}")
 
