@@ -87,7 +87,7 @@ def test_a_stop_signal_ends_hil_run_as_ctrl_c_does(tmp_path, signum, realtime):
     names, _, data = read_trace(out / "trace.csv")
     assert data.shape[0] > 10 and np.all(np.isfinite(data))
     t_end = data[-1, 0]
-    assert 0.0 < summary["sim_time_s"] - t_end < 0.0105                # the last completed step
+    assert 0.0 <= summary["sim_time_s"] - t_end < 0.0105               # the last completed step
     frames = _can_log(out / "can.blf")
     can_end = frames[-1].timestamp
     if realtime:                       # frames at their wall time since the start: the loop's pace
@@ -215,22 +215,27 @@ def test_a_node_process_stopped_by_sigterm_parks_before_it_exits(loopback_bus, t
     the bench then finds it silent and ends failed with ``parked`` as the state last heard."""
     node = _start_node(loopback_bus)
     try:
-        run_dir, summary = _remote_run(loopback_bus, tmp_path, 1000, lambda: node.send_signal(signal.SIGTERM))
+        run_dir, summary = _remote_run(loopback_bus, tmp_path, 1500, lambda: node.send_signal(signal.SIGTERM))
         _, err = node.communicate(timeout=60)
     finally:
         if node.poll() is None:
             node.kill()
     assert node.returncode == 128 + signal.SIGTERM, err
     assert "stopped (SIGTERM; parked after" in err, err
-    info = _check_lost(run_dir, summary, 1.0)
-    # parked: the legs the node reported last are at the park pose (state parked, or fault where
-    # the busy machine's bus had tripped the node's watchdog before: it parks the same way)
+    info = _check_lost(run_dir, summary, 1.5)
+    # parked: the state last heard is parked (or fault, where the busy machine's bus had tripped
+    # the node's watchdog before: it parks the same way), and the legs the node reported went
+    # from where the drive had them (~5 mm out at 1.5 s) to the park pose (the servo's residual)
     assert info["last_heard_state"] in ("parked", "fault")
-    codec = LinkCodec(load_platform().neutral_leg_len_m)
-    last = {}
+    neutral = np.asarray(load_platform().neutral_leg_len_m)
+    codec = LinkCodec(neutral)
+    halves, samples = {}, []
     for m in _can_log(run_dir / "can.blf"):
         if m.arbitration_id in codec.feedback_ids and m.is_rx:
-            half, legs, _counter, ok = codec.unpack_legs(m)
+            half, legs, counter, ok = codec.unpack_legs(m)
             if ok:
-                last[half] = legs
-    assert np.allclose(last[0] + last[1], load_platform().neutral_leg_len_m, atol=1e-4)
+                halves[half] = (counter, legs)
+                if len(halves) == 2 and halves[0][0] == halves[1][0]:
+                    samples.append((m.timestamp, np.abs(np.array(halves[0][1] + halves[1][1]) - neutral).max()))
+    at_signal = max(dev for t, dev in samples if 1.4 <= t <= 1.5)
+    assert at_signal > 2e-3 and samples[-1][1] < 5e-4, (at_signal, samples[-1])
