@@ -187,12 +187,10 @@ def test_feedback_timeout_is_a_validated_key_with_a_default_from_the_status_peri
 def stop_signals():
     """The command line's handlers for this test, the previous ones back after it."""
     before = {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS}
-    interrupts.install()
-    try:
+    with interrupts.handled() as ok:
+        assert ok
         yield
-    finally:
-        for s, h in before.items():
-            signal.signal(s, h)
+    assert {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS} == before
 
 
 @pytest.mark.parametrize("signum", interrupts.STOP_SIGNALS)

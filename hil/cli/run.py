@@ -29,11 +29,17 @@ def main_run(argv: list[str]) -> int:
                         help="--live: listen address (default 127.0.0.1 only; any other needs the printed one-time token)")
     args = parser.parse_args(argv)
 
+    from hil.cosim import interrupts
+
+    with interrupts.handled():      # SIGINT, SIGTERM, SIGHUP: the run ends interrupted, outputs written
+        return _main_run(args)
+
+
+def _main_run(args) -> int:
     from hil.bench.bench import run_bench
     from hil.config.bench import load_bench_config
     from hil.cosim import interrupts
 
-    interrupts.install()            # SIGINT, SIGTERM, SIGHUP: the run ends interrupted, outputs written
     live = args.live
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime or live else [])
     try:

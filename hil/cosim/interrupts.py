@@ -1,7 +1,8 @@
 """Stop signals: SIGINT (Ctrl-C), SIGTERM and SIGHUP end a run the same way.
 
-A process that runs a bench (``hil run``) calls :func:`install` once, in its main thread; from then
-on each of the three signals is handled by what the process is doing when it arrives:
+A process that runs a bench (``hil run``) calls :func:`install` once, in its main thread (or runs
+inside :func:`handled`); from then on each of the three signals is handled by what the process is
+doing when it arrives:
 
 * **the loop runs** (inside :func:`stopping`, given the execution's
   :meth:`~hil.cosim.master.Execution.interrupt`): the first signal asks the execution to end after
@@ -31,7 +32,7 @@ import threading
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
-__all__ = ["STOP_SIGNALS", "StopSignal", "signal_name", "describe", "install", "received", "raising",
+__all__ = ["STOP_SIGNALS", "StopSignal", "signal_name", "describe", "install", "handled", "received", "raising",
            "stopping", "deferred"]
 
 #: The signals that end a run: Ctrl-C, a service manager's stop, a closed terminal.
@@ -102,6 +103,21 @@ def install(signals: tuple[int, ...] = STOP_SIGNALS) -> bool:
     _S.installed = True
     _S.received, _S.pending = [], None
     return True
+
+
+@contextmanager
+def handled(signals: tuple[int, ...] = STOP_SIGNALS) -> Iterator[bool]:
+    """:func:`install` for the section, the previous handlers back after it (a command called in
+    a process that goes on, such as a test); yields whether the handlers were installed."""
+    before = {s: signal.getsignal(s) for s in signals}
+    ok = install(signals)
+    try:
+        yield ok
+    finally:
+        if ok:
+            for s, h in before.items():
+                signal.signal(s, h)
+            _S.installed = False
 
 
 def received() -> int | None:
