@@ -92,8 +92,8 @@ def test_a_stop_signal_ends_hil_run_as_ctrl_c_does(tmp_path, signum, realtime):
     can_end = frames[-1].timestamp
     if realtime:                       # frames at their wall time since the start: the loop's pace
         assert abs(can_end - t_end) < 0.25
-    else:                              # frames at their sim time
-        assert t_end <= can_end <= summary["sim_time_s"]
+    else:                              # frames at the sim time of their tick's start (a row: the time reached)
+        assert t_end - 0.001 - 1e-9 <= can_end <= summary["sim_time_s"]
     timing = (out / "timing.csv").read_text().splitlines()
     assert timing[0] == "time_s,cueing_solve_ms" and len(timing) > 10
     assert float(timing[-1].split(",")[0]) <= summary["sim_time_s"]
