@@ -118,7 +118,7 @@ def test_garbage_on_the_second_setpoint_id_neither_steps_the_node_process_nor_hi
     rejected = node["frames_rejected"]
     assert node["frames_rejected_total"] == forged == rejected["crc"] + rejected["other"]
     # the node process's own account, printed when it stops
-    ticks, total = re.search(r"; (\d+) ticks, state \w+, rejected (\d+)", err).groups()
+    ticks, total = re.search(r"; (\d+) ticks served, \d+ parking, state \w+, rejected (\d+)", err).groups()
     assert int(ticks) == round(dirty["sim_time_s"] / 0.001) == 1000
     assert int(total) == node["frames_rejected_total"]
     names, _, a = read_trace(clean_dir / "trace.csv")

@@ -11,6 +11,9 @@ Two jobs, both independent of what the blocks compute:
   :meth:`watch` ends the run once the node reports ``parked``, or after
   :attr:`SAFE_STOP_TIMEOUT_S` with the node's state in the reason.
 
+A platform on the far side of the bus that falls silent (:meth:`feedback_lost`) ends the run
+``failed`` at once: nothing it could report would be heard.
+
 >>> from hil.bench.state import BenchState
 >>> sup = SafetySupervisor(BenchState())
 >>> sup.begin_safe_stop(5, 0.005, "vehicle FMU failed")
@@ -106,6 +109,13 @@ class SafetySupervisor:
                           "operator": command}
         self.state.freeze(tick)
         self.state.commands.append(command)
+
+    def feedback_lost(self, reason: str) -> None:
+        """The platform on the far side of the bus fell silent (:class:`~hil.bench.blocks.RemotePlatformBlock`
+        sent park and e-stop): the run ends ``failed`` after this tick with ``reason``. No safe
+        stop waits for ``parked``: nothing more will be heard from the platform."""
+        if self.request_stop is not None:
+            self.request_stop(reason, failed=True)
 
     def watch(self, t_s: float, node_state: str) -> None:
         """During a safe stop: end the run once parked, or after the timeout."""

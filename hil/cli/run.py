@@ -9,7 +9,10 @@ from pathlib import Path
 
 
 def main_run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="hil run", description="Run the bench on a config.")
+    parser = argparse.ArgumentParser(
+        prog="hil run", description="Run the bench on a config.",
+        epilog="Exit status: 0 completed, 1 failed, 2 bad input (one line on stderr), 128+N interrupted by "
+               "signal N (130 Ctrl-C, 129 SIGHUP, 143 SIGTERM; the run folder is complete all the same).")
     parser.add_argument("config", nargs="?", help="bench config TOML (default: the built-in configs/default.toml)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key with a TOML value, e.g. --set cueing.algorithm=washout")
@@ -26,29 +29,58 @@ def main_run(argv: list[str]) -> int:
                         help="--live: listen address (default 127.0.0.1 only; any other needs the printed one-time token)")
     args = parser.parse_args(argv)
 
+    from hil.cosim import interrupts
+
+    with interrupts.handled():      # SIGINT, SIGTERM, SIGHUP: the run ends interrupted, outputs written
+        return _main_run(args)
+
+
+def _main_run(args) -> int:
     from hil.bench.bench import run_bench
     from hil.config.bench import load_bench_config
+    from hil.cosim import interrupts
 
     live = args.live
     sets = list(args.sets) + (["run.realtime=true"] if args.realtime or live else [])
-    cfg = load_bench_config(args.config, sets, params=args.params)
-    progress = not args.no_progress and sys.stderr.isatty()
-    if live:
-        run_dir, summary = _run_live(cfg, args.out, args.host, args.port, progress)
-    else:
-        run_dir, summary = run_bench(cfg, args.out, progress=progress)
-    print_run(run_dir, summary)
-    return 0 if summary["status"] == "completed" else 1
+    try:
+        cfg = load_bench_config(args.config, sets, params=args.params)
+        progress = not args.no_progress and sys.stderr.isatty()
+        if live:
+            run_dir, summary = _run_live(cfg, args.out, args.host, args.port, progress)
+        else:
+            run_dir, summary = run_bench(cfg, args.out, progress=progress)
+    except interrupts.StopSignal as exc:    # before the run folder was claimed: nothing written
+        print(f"hil run: interrupted by {exc} before the run started; no run folder was written",
+              file=sys.stderr, flush=True)
+        return 128 + exc.signum
+    with interrupts.deferred():          # the run is written: a signal now is only recorded
+        print_run(run_dir, summary)
+    return run_exit_code(summary, interrupts.received())
+
+
+def run_exit_code(summary: dict, signum: int | None) -> int:
+    """The exit code of ``hil run``: 0 completed; ``128 + N`` interrupted by signal N (the shell's
+    convention: 130 Ctrl-C, 129 SIGHUP, 143 SIGTERM; the run folder is complete all the same);
+    1 failed."""
+    import signal
+
+    status = summary.get("status")
+    if status == "completed":
+        return 0
+    if status == "interrupted":
+        return 128 + int(signum if signum is not None else signal.SIGINT)
+    return 1
 
 
 def _run_live(cfg, out, host: str, port: int, progress: bool):
     """The run with the live console served beside it (the page reads a snapshot in its own thread)."""
-    from hil.bench.bench import Bench, new_run_dir
+    from hil.bench.bench import Bench, new_run_dir, release_run_dir
     from hil.live.page import LivePage
     from hil.live.server import LiveServer
     from hil.live.snapshot import CommandInbox, FeltSnapshot
 
     bench = Bench(cfg, progress=progress)
+    run_dir = None
     try:
         run_dir = new_run_dir(cfg, out)
         names, units = bench.trace_columns()
@@ -59,6 +91,8 @@ def _run_live(cfg, out, host: str, port: int, progress: bool):
                             host=host, port=port).start()
     except BaseException:
         bench.close()
+        if run_dir is not None:
+            release_run_dir(run_dir)
         raise
     print(f"hil run: live console at {server.url}", flush=True)
     if server.token:
@@ -74,6 +108,14 @@ def _run_live(cfg, out, host: str, port: int, progress: bool):
 def _num(value, fmt: str, missing: str = "n/a") -> str:
     """``value`` formatted, or ``missing`` when it is absent or not a number (a run that failed early)."""
     return format(value, fmt) if isinstance(value, (int, float)) and not isinstance(value, bool) else missing
+
+
+def _node_state(node: dict) -> str:
+    """The node's final state, or for a remote node that was lost the state last heard and when."""
+    state = node.get("final_state", "unknown")
+    if node.get("last_heard_state") is not None:
+        state += f" (lost; last heard {node['last_heard_state']} at t = {_num(node.get('last_status_t_s'), '.3f')} s)"
+    return state
 
 
 def print_run(run_dir: Path, summary: dict) -> None:
@@ -104,7 +146,7 @@ def print_run(run_dir: Path, summary: dict) -> None:
     if link:
         print(f"CAN: {link.get('frames_sent', 0)} frames sent, {link.get('frames_rejected', 0)} rejected, "
               f"bus load {_num(100 * link['bus_load'] if isinstance(link.get('bus_load'), (int, float)) else None, '.1f')} %"
-              f"  node: {(summary.get('platform_node') or {}).get('final_state', 'unknown')}")
+              f"  node: {_node_state(summary.get('platform_node') or {})}")
     if (run_dir / "report.html").exists():
         print(f"report: {run_dir / 'report.html'}")
 
