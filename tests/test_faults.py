@@ -7,6 +7,8 @@ hil.node.node.PlatformNode, so "a correct receiver rejects it" is checked agains
 
 from __future__ import annotations
 
+import dataclasses
+
 import itertools
 import math
 
@@ -21,11 +23,14 @@ from hil.errors import ConfigError
 from hil.bench.faults import KINDS, Burst, FaultInjector, FaultsParams, LinkFaults
 from hil.can import LinkCodec, LinkSender
 from hil.node import LegLimits, NodeParams, PlatformNode
+from hil.platform.kinematics import load_platform
 
 from fault_model import expected_rejections, flatten
 
 DT = 0.001
 CODEC = LinkCodec(1.2)
+#: The platform file's [legs] limits, with round neutral legs (1.2 m) for readable expectations.
+LIMITS = dataclasses.replace(LegLimits.from_platform(load_platform()), neutral_leg_len_m=(1.2,) * 6)
 SP_IDS = CODEC.setpoint_ids
 
 
@@ -152,7 +157,7 @@ def test_drop_probability_matches_the_expected_rate():
 def test_drop_burst_is_exact_and_the_node_counts_the_resync():
     ticks = stream(400, engage=True)
     inj = FaultInjector(link(drop_bursts=[Burst(0.1, 0.05), Burst(0.3, 0.001)]), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     empty = [k for k, f in enumerate(sent) if not f]
     assert empty == list(range(100, 150)) + [300]
@@ -192,7 +197,7 @@ def test_delay_keeps_order_and_releases_after_n_ticks():
 
 def test_a_delay_beyond_the_watchdog_trips_it():
     ticks = stream(200, engage=True)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     inj = FaultInjector(link(delay_ms=30, delay_start_s=0.1), DT)
     run(inj, ticks, node)
     assert node.state == "fault" and node.status().active_faults == ("watchdog",)
@@ -204,7 +209,7 @@ def test_a_delay_beyond_the_watchdog_trips_it():
 def test_duplicates_are_identical_copies_the_node_rejects_as_repeated():
     ticks = stream(300, engage=True)
     inj = FaultInjector(link(duplicate_probability=1.0, random_from_s=0.01), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     for k in range(10, 300):
         assert [key(m) for m in sent[k]] == [key(m) for m in ticks[k] for _ in range(2)]
@@ -218,7 +223,7 @@ def test_duplicates_are_identical_copies_the_node_rejects_as_repeated():
 def test_reorder_within_pair_swaps_and_is_harmless():
     ticks = stream(200, engage=True)
     inj = FaultInjector(link(reorder_probability=1.0, random_from_s=0.01), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     for k in range(10, 200):
         assert [key(m) for m in sent[k]] == [key(m) for m in reversed(ticks[k])]
@@ -231,7 +236,7 @@ def test_reorder_with_previous_pair_sends_a_pair_after_its_successor():
     ticks = stream(60)
     inj = FaultInjector(link(reorder_probability=0.3, reorder_mode="with_previous_pair", random_until_s=0.059),
                         DT, seed=2)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     assert [key(m) for f in sent for m in f] != [key(m) for f in ticks for m in f]
     assert sorted(key(m) for f in sent for m in f) == sorted(key(m) for f in ticks for m in f)
@@ -248,7 +253,7 @@ def test_one_swap_with_the_previous_pair_costs_one_sequence_rejection_per_id():
     ticks = stream(60)
     inj = FaultInjector(link(reorder_probability=1.0, reorder_mode="with_previous_pair", random_from_s=0.02,
                              random_until_s=0.021), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     assert sent[20] == [] and [key(m) for m in sent[21]] == [key(m) for m in ticks[21] + ticks[20]]
     assert inj.counts()["reorder"] == 1
@@ -307,7 +312,7 @@ def test_crc8_hamming_distance_is_three_so_the_injector_avoids_undetectable_patt
 def test_corruption_against_the_node():
     ticks = stream(2000, engage=True)
     inj = FaultInjector(link(corrupt_probability=0.05, random_from_s=0.05), DT, seed=11)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     exp = expected_rejections(flatten(sent), CODEC)
     assert exp["crc"] == inj.counts()["corrupt"] > 150
@@ -322,7 +327,7 @@ def test_corruption_against_the_node():
 def test_stuck_counter_keeps_a_valid_crc_and_a_constant_counter(n, start):
     ticks = stream(120, engage=True)
     inj = FaultInjector(link(stuck_counter_start_s=(20 + start) * DT, stuck_counter_duration_s=n * DT), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     window = range(20 + start, 20 + start + n)
     for fid in SP_IDS:
@@ -360,7 +365,7 @@ def test_bus_error_bursts_and_rate():
 def test_lost_sends_count_for_the_model_receiver():
     ticks = stream(200, engage=True)
     inj = FaultInjector(link(bus_error_bursts=[Burst(0.05, 0.004)]), DT)
-    node = PlatformNode(LegLimits(), NodeParams(), CODEC)
+    node = PlatformNode(LIMITS, NodeParams(), CODEC)
     sent = run(inj, ticks, node)
     # 4 pairs lost on the bus: a counter step of 5 -> one "sequence" per id, exactly as for drops
     assert expected_rejections(flatten(sent), CODEC)["sequence"] == 2
@@ -460,7 +465,7 @@ def test_shipped_fault_config_node_absorbs_faults_then_parks_after_silence():
     lf = p.link
     assert lf.corrupt_probability == 0.01 and lf.drop_bursts and lf.duplicate_probability > 0
     assert lf.stuck_counter_start_s is not None and lf.silence_from_s == 7.0
-    limits = LegLimits()
+    limits = LIMITS
     node_params = NodeParams()
     node = PlatformNode(limits, node_params, CODEC)
     inj = FaultInjector(p, DT, codec=CODEC)

@@ -3,6 +3,8 @@ construction, and the PlatformStatus frame re-stamped with a new counter while u
 
 from __future__ import annotations
 
+import dataclasses
+
 import random
 import subprocess
 import sys
@@ -12,10 +14,12 @@ import pytest
 
 from hil.can import DBC_PATH, FAULTS, STATES, LinkCodec, LinkEncodeError, LinkSender
 from hil.errors import ConfigError
+from hil.platform.kinematics import load_platform
 from hil.node import LegLimits, NodeParams, PlatformNode, limit_legs
 from hil.platform import limits as lim
 
-LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
+#: The platform file's [legs] limits, with round neutral legs (1.2 m) for readable expectations.
+LIMITS = dataclasses.replace(LegLimits.from_platform(load_platform()), neutral_leg_len_m=(1.2,) * 6)
 DT = 1e-3
 
 
@@ -126,8 +130,9 @@ def test_the_numba_code_is_ready_before_the_first_tick():
     code = """if True:
         from hil.can import LinkSender
         from hil.node import LegLimits, NodeParams, PlatformNode
+        from hil.platform.kinematics import load_platform
         from hil.platform.limits import start_segment, track_segment
-        node = PlatformNode(LegLimits(), NodeParams(latch_limit_fault=True))
+        node = PlatformNode(LegLimits.from_platform(load_platform()), NodeParams(latch_limit_fault=True))
         snd = LinkSender(node.codec)
         sigs = lambda: [list(f.signatures) for f in (start_segment, track_segment)]
         before = sigs()

@@ -145,6 +145,22 @@ def test_parameter_start_values_equal_the_platform_file(fmu_file):
     np.testing.assert_allclose(setpoint_starts, CFG.neutral_leg_len_m, rtol=0, atol=1e-15)
 
 
+def test_variables_toml_start_values_equal_the_platform_file():
+    """The FMU's source, fmus/stewart_platform/variables.toml: every parameter's start value is the
+    platform file's (PlatformConfig.fmu_parameters()) and the leg setpoints start at the neutral legs,
+    so an FMU run with its own defaults is the shipped platform (no build needed to see a drift)."""
+    from hil import REPO_ROOT
+    from hil.fmi.build import load_model_spec
+    spec = load_model_spec(REPO_ROOT / "fmus" / "stewart_platform")
+    starts = {v.name: v.start for v in spec.variables if v.causality == "parameter"}
+    expected = CFG.fmu_parameters()
+    assert set(starts) == set(expected)
+    drift = {n: (starts[n], v) for n, v in expected.items() if starts[n] != pytest.approx(v, rel=1e-15, abs=1e-15)}
+    assert not drift, f"variables.toml start != platform file (start, file): {drift}"
+    setpoints = {v.name: v.start for v in spec.variables if v.name in SETPOINTS}
+    np.testing.assert_allclose([setpoints[n] for n in SETPOINTS], CFG.neutral_leg_len_m, rtol=0, atol=1e-15)
+
+
 def test_simulate_10_s_at_rest_stays_neutral(fmu_file):
     r = simulate_fmu(str(fmu_file), stop_time=10.0, step_size=0.001, output_interval=0.01)
     assert r["time"][-1] == pytest.approx(10.0)

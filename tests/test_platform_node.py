@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import random
-from types import SimpleNamespace
 
 import can
 import numpy as np
@@ -15,10 +16,12 @@ from hypothesis import given, settings, strategies as st
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
 from hil.can import LinkCodec, LinkSender
+from hil.platform.kinematics import load_platform
 from hil.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 from hil import REPO_ROOT
 
-LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
+#: The platform file's [legs] limits, with round neutral legs (1.2 m) for readable expectations.
+LIMITS = dataclasses.replace(LegLimits.from_platform(load_platform()), neutral_leg_len_m=(1.2,) * 6)
 DT = 1e-3
 TOL_P, TOL_V, TOL_A = 1e-12, 1e-9, 1e-6
 
@@ -476,13 +479,24 @@ def test_params_from_toml_mapping_and_bad_values():
         PlatformNode(LIMITS, NodeParams(park_offset_m=-0.3))
 
 
-def test_limits_from_the_platform_file():
-    legs = load_toml(REPO_ROOT / "configs/platform/moog_6dof2000e.toml")["legs"]
-    cfg = SimpleNamespace(neutral_leg_len_m=np.full(6, 1.2), **{k: legs[k] for k in
-                          ("len_min_m", "len_max_m", "vel_max_mps", "acc_max_mps2")})
+@pytest.mark.parametrize("edit", [None, ("len_max_m = 1.41", "len_max_m = 1.38")])
+def test_limits_from_the_platform_file(tmp_path, edit):
+    """The node's leg limits are the platform file's [legs] table and neutral legs, for the
+    shipped file and for an edited copy (no constant of the node stands in for the file)."""
+    from hil.platform.kinematics import DEFAULT_PLATFORM, inverse_kinematics
+    path = DEFAULT_PLATFORM
+    if edit:
+        path = tmp_path / "p.toml"
+        path.write_text(DEFAULT_PLATFORM.read_text().replace(*edit))
+    legs = load_toml(path)["legs"]
+    cfg = load_platform(path)
     node = PlatformNode(cfg)
-    assert node.limits == LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
-    assert (node.lo, node.hi) == pytest.approx((0.995, 1.405))
+    assert (node.limits.len_min_m, node.limits.len_max_m, node.limits.vel_max_mps,
+            node.limits.acc_max_mps2) == tuple(legs[k] for k in ("len_min_m", "len_max_m", "vel_max_mps",
+                                                                 "acc_max_mps2"))
+    assert node.limits.neutral_leg_len_m == tuple(inverse_kinematics(cfg, np.zeros(6)))
+    margin = NodeParams().stroke_margin_m
+    assert (node.lo, node.hi) == pytest.approx((legs["len_min_m"] + margin, legs["len_max_m"] - margin))
 
 
 def test_target_position_equals_the_trajectory_position():

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from hil.bench.state import BenchState
 from hil.can import LinkSender
+from hil.platform.kinematics import load_platform
 from hil.node import LegLimits, NodeParams, PlatformNode
 
 T_TICKS = 10                      # ticks per cueing period
 DT = 1e-3
-LIMITS = LegLimits(0.99, 1.41, 0.6, 12.0, (1.2,) * 6)
+#: The platform file's [legs] limits, with round neutral legs (1.2 m) for readable expectations.
+LIMITS = dataclasses.replace(LegLimits.from_platform(load_platform()), neutral_leg_len_m=(1.2,) * 6)
 
 
 def stream(targets: np.ndarray) -> np.ndarray:

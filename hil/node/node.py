@@ -56,6 +56,10 @@ REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format
 class LegLimits:
     """Leg stroke and rate limits, SI.
 
+    No defaults: the one source of these numbers is the platform file's ``[legs]`` table (and
+    its geometry for the neutral lengths); build them with :meth:`from_platform` from
+    ``hil.platform.kinematics.load_platform(...)``, as the bench builder and ``hil node`` do.
+
     Attributes
     ----------
     len_min_m, len_max_m : float
@@ -68,11 +72,11 @@ class LegLimits:
         Leg lengths at the neutral pose, m.
     """
 
-    len_min_m: float = 0.99
-    len_max_m: float = 1.41
-    vel_max_mps: float = 0.6
-    acc_max_mps2: float = 12.0
-    neutral_leg_len_m: tuple[float, ...] = (1.2,) * 6
+    len_min_m: float
+    len_max_m: float
+    vel_max_mps: float
+    acc_max_mps2: float
+    neutral_leg_len_m: tuple[float, ...]
 
     def __post_init__(self):
         check_range("len_min_m", self.len_min_m, 0.0, lo_open=True, unit="m")
