@@ -76,4 +76,4 @@ def test_tune_resumes_from_sqlite_and_writes_a_params_file(tmp_path):
     data = tomllib.loads(out.read_text())
     assert set(data) == {"cueing"} and set(data["cueing"]) == {"washout"}
     cfg = load_bench_config(None, ["cueing.algorithm=washout"], params=out)
-    assert cfg.cueing.washout == data["cueing"]["washout"]
+    assert cfg.cueing.table("washout") == data["cueing"]["washout"]

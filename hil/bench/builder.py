@@ -208,7 +208,7 @@ def build(cfg: BenchConfig) -> Parts:
     dt = cfg.run.dt_s
     telemetry = scenario.kind == "telemetry"
     remote = cfg.platform.fmu == "remote"
-    cueing_params = _cueing.resolve_params(cfg.cueing.algorithm, getattr(cfg.cueing, cfg.cueing.algorithm, None),
+    cueing_params = _cueing.resolve_params(cfg.cueing.algorithm, cfg.cueing.table(cfg.cueing.algorithm),
                                            scenario, file=cfg.source)      # reference = "preview" resolved
     algorithm = _cueing.create(cfg.cueing.algorithm, cueing_params, platform_cfg, cfg.cueing.period_s,
                                file=cfg.source)

@@ -11,7 +11,7 @@ import copy
 import hashlib
 import json
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
@@ -104,18 +104,40 @@ class PlatformParams:
     variant: Literal["legs", "pose"] = "legs"
 
 
+#: The cueing algorithms, declared once: name -> factory, a ``"module:attribute"`` string or a callable
+#: ``factory(params, platform, dt_s, *, file)``. This dict *is* the registry of :mod:`hil.cueing`
+#: (``hil.cueing.register`` adds to it, ``hil.cueing.create`` builds from it) and the list of the
+#: config's ``[cueing.<name>]`` tables. It is declared here, in layer 0, because the schema needs the
+#: names and ``hil.config`` may not import ``hil.cueing`` (layer 2): the factories are named as data
+#: and imported only by ``hil.cueing`` when an algorithm is built. Each table is validated by its
+#: algorithm's own parameter class when the algorithm is built (errors name ``cueing.<name>.<key>``
+#: and the file); here the schema checks the algorithm name and that each table is a table.
+CUEING_ALGORITHMS: dict[str, Any] = {
+    "washout": "hil.cueing.washout:create",
+    "mpc": "hil.cueing.mpc:create",
+    "optimal_washout": "hil.cueing.optimal_washout:create",
+    "adaptive_washout": "hil.cueing.adaptive_washout:create",
+}
+
+
+def unknown_algorithm(name: str) -> str:
+    """The error text for an algorithm name not in :data:`CUEING_ALGORITHMS` (with the near miss)."""
+    return (f"unknown cueing algorithm {name!r}{near_miss(name, CUEING_ALGORITHMS)}; "
+            f"available: {', '.join(sorted(CUEING_ALGORITHMS))}")
+
+
 @dataclass(frozen=True)
 class CueingParams:
-    """``[cueing]``: which algorithm, its period, and each algorithm's own table."""
+    """``[cueing]``: which algorithm, its period, and each algorithm's own table.
+
+    The algorithm tables (``[cueing.mpc]``, ``[cueing.washout]``, ...) are one per registered
+    algorithm (:data:`CUEING_ALGORITHMS`), kept in :attr:`tables` and read with :meth:`table`;
+    :meth:`from_table` reads the TOML table, where they sit beside the scalar keys.
+    """
 
     algorithm: str = "mpc"
     #: Cueing period, s (100 Hz by default; a multiple of run.dt_s).
     period_s: float = 0.01
-    #: Reference method for the MPC's horizon (passed to the MPC as its ``reference``).
-    mpc: dict[str, Any] = field(default_factory=dict)
-    washout: dict[str, Any] = field(default_factory=dict)
-    optimal_washout: dict[str, Any] = field(default_factory=dict)
-    adaptive_washout: dict[str, Any] = field(default_factory=dict)
     #: Where the algorithm runs: "inline" (in the 1 kHz loop's thread), "worker" (its own OS
     #: process, on its own core where there are two) or "auto" (worker in real time, inline as
     #: fast as possible; docs/realtime.md).
@@ -128,12 +150,52 @@ class CueingParams:
     #: Longest wait for the worker's plan (as fast as possible) or its start-up, s (wall time);
     #: longer ends the run in a safe park (a hung worker).
     worker_timeout_s: float = 10.0
+    #: ``[cueing.<name>]`` of every registered algorithm, name -> its parameter table (empty: the
+    #: algorithm's defaults). Not a TOML key: the tables are ``cueing``'s sub-tables.
+    tables: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_range("period_s", self.period_s, 0.001, 0.1, unit="s")
         check_range("plan_delay_periods", self.plan_delay_periods, -1, 10)
         check_range("max_late_plans", self.max_late_plans, 1, 10_000)
         check_range("worker_timeout_s", self.worker_timeout_s, 0.01, 600.0, unit="s")
+        if self.algorithm not in CUEING_ALGORITHMS:
+            raise ValueError(f"algorithm: {unknown_algorithm(self.algorithm)}")
+        for name in self.tables:
+            if name not in CUEING_ALGORITHMS:
+                raise ValueError(f"{name}: {unknown_algorithm(name)}")
+        object.__setattr__(self, "tables", {name: dict(self.tables.get(name, {})) for name in CUEING_ALGORITHMS})
+
+    def table(self, name: str) -> dict[str, Any]:
+        """``[cueing.<name>]`` (empty when the file has none)."""
+        return dict(self.tables.get(name, {}))
+
+    @classmethod
+    def from_table(cls, data: Mapping[str, Any] | None, *, key: str = "cueing",
+                   file: str | None = None) -> "CueingParams":
+        """Read the ``[cueing]`` TOML table: its scalar keys and one sub-table per registered
+        algorithm. An unknown key names ``cueing.<key>`` and the file, with the near miss among the
+        scalar keys and the algorithm names."""
+        scalars = [f.name for f in fields(cls) if f.name != "tables"]
+        known = sorted([*scalars, *CUEING_ALGORITHMS])
+        flat, tables = {}, {}
+        for name, value in (data or {}).items():
+            if name in CUEING_ALGORITHMS:
+                if not isinstance(value, Mapping):
+                    raise ConfigError(f"expected a table (the parameters of algorithm {name!r}), found {value!r}",
+                                      file=file, key=f"{key}.{name}")
+                tables[name] = dict(value)
+            elif name in scalars:
+                flat[name] = value
+            else:
+                raise ConfigError(f"unknown key{near_miss(name, known)}; known keys: {', '.join(known)}",
+                                  file=file, key=f"{key}.{name}")
+        return from_dict(cls, {**flat, "tables": tables}, key=key, file=file)
+
+    def to_table(self) -> dict[str, Any]:
+        """The TOML shape :meth:`from_table` reads (the algorithm tables beside the scalar keys)."""
+        d = {f.name: to_dict(getattr(self, f.name)) for f in fields(self) if f.name != "tables"}
+        return {**d, **to_dict(self.tables)}
 
 
 @dataclass(frozen=True)
@@ -207,6 +269,7 @@ class BenchConfig:
     def to_dict(self) -> dict[str, Any]:
         d = to_dict(self)
         d.pop("source", None)
+        d["cueing"] = self.cueing.to_table()
         return d
 
     def digest(self) -> str:
@@ -299,8 +362,9 @@ def load_bench_config(path: str | Path | None = None, sets: list[str] | None = N
     data = apply_sets(data, sets or [])
     _check_tables(data, path)
     typed = {"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
-             "cueing": CueingParams, "link": LinkParams, "metrics": MetricsParams}
-    tables = {k: from_dict(typed[k], v, key=k, file=str(path)) if k in typed else dict(v)
+             "link": LinkParams, "metrics": MetricsParams}
+    tables = {k: (CueingParams.from_table(v, key=k, file=str(path)) if k == "cueing" else
+                  from_dict(typed[k], v, key=k, file=str(path)) if k in typed else dict(v))
               for k, v in data.items()}
     return BenchConfig(**tables, source=str(path))
 

@@ -11,24 +11,25 @@ from __future__ import annotations
 import importlib
 from typing import Any, Callable, Mapping
 
-from hil.config import near_miss
+from hil.config.bench import CUEING_ALGORITHMS, unknown_algorithm
 from hil.cueing.base import DOF_NAMES, CueingAlgorithm, PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
 
 __all__ = ["DOF_NAMES", "CueingAlgorithm", "PlatformSetpoint", "VehicleMotion",
            "register", "create", "available", "check_preview", "scenario_preview", "resolve_params", "PREVIEW"]
 
-#: name -> "module:factory"; the factory is called as factory(params, platform, dt_s).
-_REGISTRY: dict[str, str | Callable[..., CueingAlgorithm]] = {
-    "washout": "hil.cueing.washout:create",
-    "mpc": "hil.cueing.mpc:create",
-    "optimal_washout": "hil.cueing.optimal_washout:create",
-    "adaptive_washout": "hil.cueing.adaptive_washout:create",
-}
+#: name -> "module:factory" or a callable; the factory is called as factory(params, platform, dt_s,
+#: file=...). The one registry, declared in layer 0 (:data:`hil.config.bench.CUEING_ALGORITHMS`) so
+#: that the config schema's ``[cueing.<name>]`` tables are its names.
+_REGISTRY: dict[str, str | Callable[..., CueingAlgorithm]] = CUEING_ALGORITHMS
 
 
 def register(name: str, factory: str | Callable[..., CueingAlgorithm]) -> None:
-    """Register a cueing algorithm factory ``factory(params: Mapping, platform, dt_s)``."""
+    """Register a cueing algorithm factory ``factory(params: Mapping, platform, dt_s, *, file)``;
+    from then on the bench config accepts ``cueing.algorithm = name`` and a ``[cueing.<name>]``
+    table (its parameters, handed to the factory)."""
+    if not name.isidentifier():
+        raise ValueError(f"register: an algorithm name is a TOML bare key and identifier, found {name!r}")
     _REGISTRY[name] = factory
 
 
@@ -40,8 +41,7 @@ def _resolve(name: str) -> Callable[..., CueingAlgorithm]:
     try:
         factory = _REGISTRY[name]
     except KeyError:
-        raise ConfigError(f"unknown cueing algorithm {name!r}{near_miss(name, _REGISTRY)}; "
-                          f"available: {', '.join(available())}", key="cueing.algorithm") from None
+        raise ConfigError(unknown_algorithm(name), key="cueing.algorithm") from None
     if isinstance(factory, str):
         module, _, attr = factory.partition(":")
         factory = getattr(importlib.import_module(module), attr)

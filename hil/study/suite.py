@@ -258,7 +258,7 @@ def _offline(cfg, case: Mapping[str, Any]) -> dict[str, Any]:
     man = motion_manoeuvre(case["scenario"], mo)
     platform = load_platform(resolve_path(cfg.platform.geometry))
     name = cfg.cueing.algorithm
-    algo = hil.cueing.create(name, getattr(cfg.cueing, name, None) or {}, platform, cfg.cueing.period_s,
+    algo = hil.cueing.create(name, cfg.cueing.table(name), platform, cfg.cueing.period_s,
                              source=man)       # offline, "preview" is the true future (oracle)
     hil.cueing.check_preview(algo, man)          # a reference the drive cannot serve: an error now
     ev = evaluate(algo, man, platform, score_weights=cfg.metrics.score_weights or None)
