@@ -349,6 +349,33 @@ def test_a_motion_crosses_the_shared_block_bit_for_bit():
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
 
 
+def test_plans_and_requests_in_neighbouring_slots_read_back_exactly():
+    """Every field of a plan and a request slot comes back as written, and writing slot 1 leaves
+    slot 0 as it was (a field wider or narrower than its room would spill into the next slot or
+    the next region); a full block's regions do not overlap (the last slot's words end at size)."""
+    from hil.bench.plan_block import KINDS, BlockLayout, PlanBlock
+
+    layout = BlockLayout(2, len(_vehicle_vector()), 3)
+    buf = bytearray(layout.size)
+    block = PlanBlock(layout, buf)
+    plans = {0: ("fallback", True, 0.25, True, [0.1 * i for i in range(1, 7)], [1.0 + 0.01 * i for i in range(6)]),
+             1: ("exception", False, 1.5e-3, False, [-0.2 * i for i in range(1, 7)], [1.3 - 0.02 * i for i in range(6)])}
+    block.put_plan(0, *plans[0])
+    block.put_request(0, _vehicle_vector(1.0), None, "PIQP_MAX_ITER_REACHED")
+    block.put_plan(1, *plans[1])
+    block.put_request(1, _vehicle_vector(2.0), None, None)
+    for n, plan in plans.items():
+        assert block.get_plan(n) == plan
+    motion0, preview0, inject0 = block.get_request(0)
+    assert motion0 == _vehicle_vector(1.0) and preview0 is None and inject0 == "PIQP_MAX_ITER_REACHED"
+    assert block.get_request(1) == (_vehicle_vector(2.0), None, None)
+    assert set(KINDS) >= {plans[0][0], plans[1][0]}
+    block.put_plan(3, *plans[0])                     # slot 1 again: plan 1 is gone, plan 0 stays
+    assert block.get_plan(1) is None and block.get_plan(3) == plans[0] and block.get_plan(0) == plans[0]
+    block.announce_control()
+    assert block.controls == 1 and block.get_plan(0) == plans[0] and block.get_request(0)[2] == "PIQP_MAX_ITER_REACHED"
+
+
 def test_a_preview_with_its_words_crosses_the_block_as_the_plain_list_does():
     """A :class:`PreviewWords` (the known future's samples converted once) is written into the
     request exactly as the list of motions it holds: the worker reads the same preview, bit for bit."""

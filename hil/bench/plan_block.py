@@ -6,14 +6,13 @@ here, so the layout has one definition):
 
 * word 0 counts the control messages the loop has sent on the connection (the worker reads them
   when the count moved, on any wake-up);
-* ``slots`` request slots: sequence word, motion kind (0: the vehicle output vector
-  :data:`~hil.signals.VEHICLE_OUT`, 1: a :class:`~hil.motion.VehicleMotion`), motion words,
-  preview samples (-1: no preview, -2: a :class:`~hil.scenario.lookahead.RoadState` in the
-  preview's first words), bytes of an injected solver status; then the motion (room for
-  ``motion_words``) and the preview (:data:`MOTION_WORDS` per sample);
-* ``slots`` plan slots: sequence word, kind (index in :data:`KINDS`), IK clamped, solve time (s),
-  text (the status is not ``"ok"`` or there is a message: both came on the connection), pose (6),
-  legs (6);
+* ``slots`` request slots: the head :data:`REQUEST_HEAD` (sequence word, motion kind, motion
+  words, preview samples, injected-status bytes), then the motion (room for ``motion_words``:
+  the vehicle output vector :data:`~hil.signals.VEHICLE_OUT` or a :class:`~hil.motion.VehicleMotion`)
+  and the preview (:data:`MOTION_WORDS` per sample, or a
+  :class:`~hil.scenario.lookahead.RoadState` in its first words);
+* ``slots`` plan slots laid out by :data:`PLAN_FIELDS` (sequence word, kind, IK clamped, solve
+  time, text flag, pose, legs);
 * ``slots`` byte fields for an injected solver status (a ``piqp.PIQP_*`` name).
 
 Request ``n`` and its plan use slot ``n % slots``; ``slots`` must exceed the requests in flight.
@@ -47,14 +46,36 @@ assert ROAD_STATE_WORDS <= MOTION_WORDS                  # a road state fits a p
 ORDERED_STORES = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
 
 __all__ = ["ORDERED_STORES", "MOTION_FIELDS", "MOTION_WORDS", "KINDS", "motion_words", "motion_from_words", "BlockLayout", "PlanBlock",
-           "SKIPPED"]
+           "SKIPPED", "PLAN_FIELDS", "REQUEST_HEAD"]
 
 #: A plan's kinds (:class:`hil.bench.cueing_process.Plan`), by their code in the block.
 KINDS = ("ok", "overrun", "fallback", "exception")
 _KIND_CODE = {k: float(i) for i, k in enumerate(KINDS)}
 
-_REQ_HEAD = 5
-_PLAN_WORDS = 17
+
+
+def _fields(*widths: tuple[str, int]) -> tuple[dict[str, slice], int]:
+    """Consecutive named fields of a slot (name, words) -> each one's slice, and the slot's words."""
+    out, a = {}, 0
+    for name, n in widths:
+        out[name] = slice(a, a + n)
+        a += n
+    return out, a
+
+
+#: A request slot's head, word by word, the one definition of its layout (the motion's
+#: ``motion_words`` and the preview's room follow it): the sequence word, the motion kind (0: the
+#: vehicle output vector, 1: a VehicleMotion), the motion's words, the preview samples (-1: none,
+#: -2: a RoadState) and the injected status's bytes.
+REQUEST_HEAD, _REQ_HEAD = _fields(("seq", 1), ("kind", 1), ("motion_words", 1), ("preview_samples", 1),
+                                  ("inject_bytes", 1))
+_REQ_SEQ = REQUEST_HEAD["seq"].start
+#: A plan slot, word by word, the one definition of its layout: the sequence word, the kind (index
+#: in :data:`KINDS`), IK clamped, solve time (s), text (the status and message came on the
+#: connection), the pose (6) and the legs (6). :meth:`PlanBlock.put_plan` and
+#: :meth:`PlanBlock.get_plan` write and read through these slices.
+PLAN_FIELDS, _PLAN_WORDS = _fields(("seq", 1), ("kind", 1), ("ik_clamped", 1), ("solve_time_s", 1),
+                                   ("text", 1), ("pose", 6), ("legs_m", 6))
 _INJECT_BYTES = 128
 _ZEROS6 = (0.0,) * 6
 #: :meth:`PlanBlock.get_request` of a request overwritten by a later one before the worker read it.
@@ -114,7 +135,7 @@ class PlanBlock:
         layout = self.layout
         slot = n % layout.slots
         row = self._requests[slot]
-        row[0] = 0.0
+        row[_REQ_SEQ] = 0.0
         if isinstance(motion, list):
             kind, words = 0.0, motion
         else:
@@ -143,23 +164,27 @@ class PlanBlock:
             if n_inject > _INJECT_BYTES:
                 raise ValueError(f"cueing worker: an injected status of {n_inject} bytes, room for {_INJECT_BYTES}")
             self._inject[slot, :n_inject] = np.frombuffer(raw, np.uint8)
-        row[1:_REQ_HEAD] = (kind, m, n_preview, n_inject)
+        head = REQUEST_HEAD
+        row[head["kind"]], row[head["motion_words"]] = kind, m
+        row[head["preview_samples"]], row[head["inject_bytes"]] = n_preview, n_inject
         row[_REQ_HEAD:_REQ_HEAD + m] = words
-        row[0] = n + 1
+        row[_REQ_SEQ] = n + 1
 
     def get_request(self, n: int):
         """Request ``n`` as ``(motion, preview, inject)``; None if not written yet (or being
         written: its wake-up follows), :data:`SKIPPED` if a later request took its slot."""
         requests = self._requests
         slot = n % self.layout.slots
-        seq = requests[slot, 0]
+        seq = requests[slot, _REQ_SEQ]
         if seq < n + 1:
             return None
         if seq > n + 1:
             return SKIPPED
         row = requests[slot]
         words = row[:_REQ_HEAD + self.layout.motion_words].tolist()
-        kind, m, n_preview, n_inject = (int(x) for x in words[1:_REQ_HEAD])
+        head = REQUEST_HEAD
+        kind, m, n_preview, n_inject = (int(words[head[f].start]) for f in
+                                        ("kind", "motion_words", "preview_samples", "inject_bytes"))
         a = _REQ_HEAD
         motion = words[a:a + m] if kind == 0 else motion_from_words(words[a:a + m])
         b = a + self.layout.motion_words
@@ -169,7 +194,7 @@ class PlanBlock:
             preview = None if n_preview < 0 else PreviewWords(                  # its motions built on access
                 row[b:b + n_preview * MOTION_WORDS].reshape(n_preview, MOTION_WORDS).copy())
         inject = self._inject[slot, :n_inject].tobytes().decode() if n_inject else None
-        if requests[slot, 0] != n + 1:
+        if requests[slot, _REQ_SEQ] != n + 1:
             return SKIPPED                           # rewritten while read
         return motion, preview, inject
 
@@ -177,19 +202,23 @@ class PlanBlock:
 
     def put_plan(self, n: int, kind: str, ik_clamped: bool, solve_time_s: float, text: bool, pose, legs_m) -> None:
         """Plan ``n``; empty ``pose``/``legs_m`` (a failed step) as zeros."""
-        out = self._plans[n % self.layout.slots]
-        out[0] = 0.0
-        out[1:] = [_KIND_CODE[kind], float(ik_clamped), solve_time_s, float(text), *(pose or _ZEROS6),
-                   *(legs_m or _ZEROS6)]
-        out[0] = n + 1
+        out, f = self._plans[n % self.layout.slots], PLAN_FIELDS
+        out[f["seq"]] = 0.0
+        out[f["kind"]], out[f["ik_clamped"]] = _KIND_CODE[kind], float(ik_clamped)
+        out[f["solve_time_s"]], out[f["text"]] = solve_time_s, float(text)
+        out[f["pose"]] = pose or _ZEROS6
+        out[f["legs_m"]] = legs_m or _ZEROS6
+        out[f["seq"]] = n + 1
 
     def get_plan(self, n: int):
         """Plan ``n`` as ``(kind, ik_clamped, solve_time_s, text, pose, legs_m)``, or None if it is
         not (completely) there."""
-        row = self._plans[n % self.layout.slots]
-        if row[0] != n + 1:
+        row, f = self._plans[n % self.layout.slots], PLAN_FIELDS
+        seq = f["seq"].start
+        if row[seq] != n + 1:
             return None
         w = row.tolist()
-        if row[0] != n + 1:
+        if row[seq] != n + 1:
             return None                              # rewritten while read
-        return KINDS[int(w[1])], bool(w[2]), w[3], bool(w[4]), w[5:11], w[11:17]
+        return (KINDS[int(w[f["kind"].start])], bool(w[f["ik_clamped"].start]), w[f["solve_time_s"].start],
+                bool(w[f["text"].start]), w[f["pose"]], w[f["legs_m"]])
