@@ -3,7 +3,8 @@
 Vocabulary (libcosim's): an :class:`Execution` owns a run; *blocks* do the work (FMU slaves,
 cueing, CAN link, ...); :class:`Observer` objects only watch (recording, progress, live stats);
 :class:`Manipulator` objects change inputs at the start of a tick (scenarios, fault injection);
-a *clock* paces the ticks (:class:`AsFastAsPossible` or :class:`RealTime`).
+a *clock* paces the ticks (:class:`AsFastAsPossible`, or :class:`~hil.cosim.realtime.RealTime`
+in `hil/cosim/realtime.py` with the rest of a real-time run's OS side).
 
 Time. The base step is ``dt_s`` (default 1 ms). Tick ``k`` covers ``[t_k, t_{k+1})`` with
 ``t_k = t0_s + k*dt_s`` (never ``t += dt``). Within tick ``k``::
@@ -41,13 +42,13 @@ call in ``RunResult.block_costs``); the master's own per-tick overhead is
 
 from __future__ import annotations
 
-import gc
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Literal, Protocol, Sequence, runtime_checkable
 
-from hil.errors import ConfigError, HilError
+from hil.cosim.realtime import ClockStats, RealTime, RealTimeOverrun  # noqa: F401 (the clocks, re-exported)
+from hil.errors import ConfigError
 
 __all__ = [
     "Block", "FunctionBlock", "SlaveBlock", "Observer", "FunctionObserver", "Manipulator",
@@ -197,60 +198,6 @@ class FunctionManipulator(Manipulator):
 
 # ----------------------------------------------------------------------------------------- clocks
 
-class RealTimeOverrun(HilError):
-    """A tick started later than its deadline plus slack under the ``"stop"`` overrun policy."""
-
-
-@dataclass
-class ClockStats:
-    """Pacing statistics of one run.
-
-    Attributes
-    ----------
-    kind : str
-        ``"as_fast_as_possible"`` or ``"real_time"``.
-    policy : str
-        Overrun policy (``""`` for as-fast-as-possible).
-    overruns : int
-        Ticks that started later than deadline + slack.
-    overrun_ticks : list of int
-        The first 100 overrun ticks.
-    overrun_causes : dict of str to int
-        Why each overrun tick started late (they add up to ``overruns``): ``"os_wakeup"`` (the
-        loop was waiting in time and the OS woke it late), ``"loop_work"`` (the previous tick's
-        own work took longer than one period; ``overrun_blocks`` says whose), ``"catch_up"`` (still
-        behind after an earlier late tick, ``"continue"`` policy).
-    overrun_blocks : dict of str to int
-        For the ``"loop_work"`` overruns: the costliest block of the tick that ran over
-        (``"cueing"`` is a cueing step late in the loop's own thread; ``"observers"``: the
-        observers together, e.g. the trace recorder writing a chunk).
-    jitter_p50_us, jitter_p99_us, jitter_p999_us, jitter_max_us : float
-        Lateness of tick starts behind their deadlines, µs (NaN when not paced).
-    wait_s : float
-        Time spent sleeping/spinning to deadlines, s.
-    process : dict
-        The real-time treatment the OS granted the loop (:meth:`hil.cosim.realtime.Grant.to_dict`).
-    steal_s : dict
-        Time the hypervisor took from the virtual CPUs during the run, s (``/proc/stat``'s steal,
-        :func:`hil.cosim.realtime.cpu_steal_s`): ``"loop_cpu"`` from the loop's core (when it is
-        pinned), ``"all"`` from all cores together; empty where the OS does not report it.
-    """
-
-    kind: str = "as_fast_as_possible"
-    policy: str = ""
-    overruns: int = 0
-    overrun_ticks: list[int] = field(default_factory=list)
-    overrun_causes: dict[str, int] = field(default_factory=dict)
-    overrun_blocks: dict[str, int] = field(default_factory=dict)
-    jitter_p50_us: float = math.nan
-    jitter_p99_us: float = math.nan
-    jitter_p999_us: float = math.nan
-    jitter_max_us: float = math.nan
-    wait_s: float = 0.0
-    process: dict = field(default_factory=dict)
-    steal_s: dict = field(default_factory=dict)
-
-
 class Clock(Protocol):
     """Paces ticks. ``paced`` False lets the master skip ``wait`` entirely."""
 
@@ -278,154 +225,6 @@ class AsFastAsPossible:
 
     def finish(self) -> ClockStats:
         return ClockStats()
-
-
-class RealTime:
-    """Real-time pacing to absolute deadlines ``t_start + (tick - tick_start)*dt_s``.
-
-    Before each tick the clock sleeps until ``spin_s`` before the deadline, then spins on
-    ``time.perf_counter`` (sleep alone is 6-11 µs late on average; sleep-then-spin ≈ 0).
-    A tick that starts more than ``slack_s`` after its deadline is an *overrun*; its cause is
-    counted (:attr:`ClockStats.overrun_causes`).
-
-    Garbage collection: with ``gc_off`` the clock collects once, then ``gc.freeze()`` moves every
-    object made during set-up into the permanent generation, and ``gc.disable()`` keeps the
-    collector from running during the run (a full collection of a bench is milliseconds). The
-    loop makes almost no reference cycles (plain lists of floats, reused), so memory stays flat;
-    ``finish`` unfreezes and re-enables the collector as it was.
-
-    Parameters
-    ----------
-    slack_s : float
-        Lateness tolerated before a tick counts as an overrun, s (default 0.5 ms).
-    overrun : {"continue", "skip", "stop"}
-        ``"continue"``: keep the schedule; the following ticks run back to back until caught up.
-        ``"skip"``: drop the lost time, re-anchoring the schedule at the late tick.
-        ``"stop"``: end the run as ``"failed"`` (:class:`RealTimeOverrun`) before the late tick.
-    spin_s : float
-        Spin for the last ``spin_s`` before a deadline, s (default 0.2 ms).
-    gc_off : bool
-        ``gc.freeze()`` + ``gc.disable()`` during the run (restored after).
-    cpu : int, optional
-        Pin the loop's process to this core during the run (:func:`hil.cosim.realtime.claim`).
-    fifo_priority : int, optional
-        Ask for SCHED_FIFO at this priority during the run (None: the normal policy).
-    lock_memory : bool
-        ``mlockall`` during the run.
-    on_start : callable, optional
-        ``on_start(anchor_s)`` once the first deadline is fixed (``time.perf_counter`` seconds):
-        what times frames against the run's wall clock (the CAN log) starts from here.
-    """
-
-    paced = True
-
-    def __init__(self, slack_s: float = 0.0005, overrun: str = "continue", spin_s: float = 0.0002,
-                 gc_off: bool = True, *, cpu: int | None = None, fifo_priority: int | None = None,
-                 lock_memory: bool = False, on_start: Callable[[float], Any] | None = None):
-        if overrun not in ("continue", "skip", "stop"):
-            raise ConfigError(f"expected 'continue', 'skip' or 'stop', found {overrun!r}", key="overrun")
-        if not (slack_s >= 0.0 and math.isfinite(slack_s)):
-            raise ConfigError(f"expected a finite value >= 0 s, found {slack_s!r}", key="slack_s")
-        if not (spin_s >= 0.0 and math.isfinite(spin_s)):
-            raise ConfigError(f"expected a finite value >= 0 s, found {spin_s!r}", key="spin_s")
-        self.slack_s = slack_s
-        self.overrun = overrun
-        self.spin_s = spin_s
-        self.gc_off = gc_off
-        self.cpu, self.fifo_priority, self.lock_memory = cpu, fifo_priority, lock_memory
-        self.on_start = on_start
-        self._gc_was_enabled = True
-        self._grant = None
-
-    def start(self, tick: int, dt_s: float) -> None:
-        self._dt = dt_s
-        self._anchor_tick = tick
-        self._late_ns: list[int] = []
-        self._overruns = 0
-        self._overrun_ticks: list[int] = []
-        self._causes = {"os_wakeup": 0, "loop_work": 0, "catch_up": 0}
-        self._wait_ns = 0
-        if self.cpu is not None or self.fifo_priority is not None or self.lock_memory:
-            from hil.cosim.realtime import claim
-            self._grant = claim(self.cpu, self.fifo_priority, self.lock_memory, who="1 kHz loop")
-        from hil.cosim.realtime import cpu_steal_s
-        self._steal0 = {"loop_cpu": cpu_steal_s(self.cpu) if self.cpu is not None else None, "all": cpu_steal_s()}
-        if self.gc_off:
-            self._gc_was_enabled = gc.isenabled()
-            gc.collect()
-            gc.freeze()
-            gc.disable()
-        #: The start tick's deadline, ``time.perf_counter_ns`` (the master's wall time starts here).
-        self.anchor_ns = time.perf_counter_ns()
-        self._anchor = self.anchor_ns * 1e-9
-        self._work_from = self._anchor             # when the previous tick's work began
-        if self.on_start is not None:
-            self.on_start(self._anchor)
-
-    def wait(self, tick: int) -> bool:
-        """Sleep-then-spin to the deadline of ``tick``; True for a ``"loop_work"`` overrun."""
-        pc = time.perf_counter
-        deadline = self._anchor + (tick - self._anchor_tick) * self._dt
-        now = t_enter = pc()
-        if now < deadline:
-            remaining = deadline - now
-            if remaining > self.spin_s:
-                time.sleep(remaining - self.spin_s)
-            while True:
-                now = pc()
-                if now >= deadline:
-                    break
-            self._wait_ns += int((now - t_enter) * 1e9)
-        late = now - deadline
-        self._late_ns.append(int(late * 1e9))
-        work_from, self._work_from = self._work_from, now
-        over_budget = False
-        if late > self.slack_s:
-            self._overruns += 1
-            if len(self._overrun_ticks) < 100:
-                self._overrun_ticks.append(tick)
-            if t_enter < deadline:
-                self._causes["os_wakeup"] += 1
-            elif t_enter - work_from > self._dt:
-                self._causes["loop_work"] += 1
-                over_budget = True
-            else:
-                self._causes["catch_up"] += 1
-            if self.overrun == "skip":
-                self._anchor = now
-                self._anchor_tick = tick
-            elif self.overrun == "stop":
-                raise RealTimeOverrun(f"real-time overrun at tick {tick}: started {late * 1e3:.3f} ms "
-                                      f"after its deadline (slack {self.slack_s * 1e3:.3f} ms)")
-        return over_budget
-
-    def finish(self) -> ClockStats:
-        if self.gc_off:
-            gc.unfreeze()
-            if self._gc_was_enabled:
-                gc.enable()
-        process: dict = {}
-        if self._grant is not None:
-            process = self._grant.to_dict()
-            self._grant.restore()
-            self._grant = None
-        from hil.cosim.realtime import cpu_steal_s
-        steal = {}
-        for key, before in self._steal0.items():
-            after = cpu_steal_s(self.cpu) if key == "loop_cpu" else cpu_steal_s()
-            if before is not None and after is not None:
-                steal[key] = after - before
-        stats = ClockStats(kind="real_time", policy=self.overrun, overruns=self._overruns,
-                           overrun_ticks=list(self._overrun_ticks), overrun_causes=dict(self._causes),
-                           wait_s=self._wait_ns * 1e-9, process=process, steal_s=steal)
-        if self._late_ns:
-            import numpy as np
-            late_us = np.asarray(self._late_ns, dtype=float) * 1e-3
-            stats.jitter_p50_us = float(np.percentile(late_us, 50))
-            stats.jitter_p99_us = float(np.percentile(late_us, 99))
-            stats.jitter_p999_us = float(np.percentile(late_us, 99.9))
-            stats.jitter_max_us = float(late_us.max())
-        return stats
 
 
 # ---------------------------------------------------------------------------------------- results
