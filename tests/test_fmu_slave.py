@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from hil.errors import FmuError, FmuStepError
-from hil.fmi.slave import FmuSlave, MockSlave
+from hil.fmi.slave import FmuSlave
+from mock_slave import MockSlave
 from hil.cosim.master import Execution, FunctionBlock, SlaveBlock
 from hil.analysis.recording import TraceRecorder, read_trace
 

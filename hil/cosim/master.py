@@ -119,7 +119,7 @@ class FunctionBlock:
 
 
 class SlaveBlock:
-    """A block that steps a co-simulation slave (:class:`hil.fmi.slave.FmuSlave` or ``MockSlave``).
+    """A block that steps a co-simulation slave (:class:`hil.fmi.slave.FmuSlave`, or anything with its interface).
 
     Each run calls ``before(tick, t_s)`` (set inputs), ``slave.do_step(t_s, dt_block_s)`` and
     ``after(tick, t_s + dt_block_s)`` (read outputs); ``before``/``after`` are optional.
