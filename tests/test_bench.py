@@ -230,3 +230,30 @@ def test_every_algorithm_runs_in_the_bench(tmp_path, algorithm):
     _, s = run_bench(cfg, tmp_path / "run")
     assert s["status"] == "completed" and s["cueing"]["algorithm"] == algorithm
     assert s["metrics"]["limit_violations"] == 0
+
+
+def test_closing_the_parts_logs_a_failing_closer_and_runs_the_others(caplog):
+    """Parts.close never raises (it must not hide the run's outcome) but names what failed to
+    close on the hil.bench logger, and the closers after it still run (last opened first)."""
+    import dataclasses
+
+    from hil.bench.builder import Parts
+
+    parts = Parts(**{f.name: None for f in dataclasses.fields(Parts) if f.default is dataclasses.MISSING
+                     and f.default_factory is dataclasses.MISSING})
+    closed = []
+
+    class Link:
+        def __repr__(self):
+            return "the CAN link 'hil'"
+
+        def close(self):
+            raise OSError("bus gone")
+
+    parts.closers += [lambda: closed.append("vehicle"), Link().close, lambda: closed.append("cueing")]
+    with caplog.at_level("WARNING", logger="hil.bench"):
+        parts.close()
+    assert closed == ["cueing", "vehicle"] and parts.closers == []
+    [rec] = [r for r in caplog.records if r.name == "hil.bench"]
+    assert "the CAN link 'hil'" in rec.getMessage() and "Link.close" in rec.getMessage()
+    assert isinstance(rec.exc_info[1], OSError)

@@ -162,6 +162,33 @@ def test_fmu_error_carries_the_logged_message_and_close_is_idempotent(probe_fmu)
     s.close()
 
 
+def test_a_failing_fmi_call_in_close_is_logged_and_the_instance_still_freed(probe_fmu, monkeypatch, caplog):
+    """close() never raises, but it says what failed: the FMU file, the instance and the FMI call,
+    on the hil.fmi logger; freeInstance still runs after a failing terminate."""
+    from fmpy import fmi2, fmi3
+
+    freed = []
+    s = FmuSlave(probe_fmu, "probe_instance")
+    cls = fmi2.FMU2Slave if s.fmi_version.startswith("2") else fmi3.FMU3Slave
+    free_instance = cls.freeInstance
+
+    def broken_terminate(self):
+        raise RuntimeError("terminate blew up")
+
+    def counted_free(self):
+        freed.append(True)
+        return free_instance(self)
+
+    monkeypatch.setattr(cls, "terminate", broken_terminate)
+    monkeypatch.setattr(cls, "freeInstance", counted_free)
+    with caplog.at_level("WARNING", logger="hil.fmi"):
+        s.close()
+    [rec] = [r for r in caplog.records if r.name == "hil.fmi"]
+    assert "probe" in rec.getMessage() and "probe_instance" in rec.getMessage() and "terminate" in rec.getMessage()
+    assert rec.exc_info and "terminate blew up" in str(rec.exc_info[1])
+    assert freed == [True]
+
+
 def test_fmu_reset_returns_to_start_with_the_same_parameters(probe_fmu):
     with FmuSlave(probe_fmu, "p", {"gain": -3.0}) as s:
         u, y = s.inputs(["u"]), s.outputs(["y"])

@@ -9,6 +9,7 @@ the platform node, and the fault injector with its wrappers (:mod:`hil.bench.man
 
 from __future__ import annotations
 
+import logging
 import platform as host_platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,8 @@ from hil.errors import ConfigError, FmuError
 from hil.platform.kinematics import PlatformConfig, load_platform
 from hil.scenario.lookahead import RoadState
 from hil.signals import VEHICLE_OUT
+
+_log = logging.getLogger("hil.bench")
 
 
 def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
@@ -105,12 +108,17 @@ class Parts:
         return self.link.link if isinstance(self.link, FaultyLink) else self.link
 
     def close(self) -> None:
+        """Run every closer, last opened first. A closer that raises does not stop the others
+        and does not raise (closing must never hide the run's own outcome): it is logged on the
+        ``hil.bench`` logger (warning, with the traceback) naming what it closes."""
         while self.closers:
             fn = self.closers.pop()
             try:
                 fn()
-            except Exception:  # noqa: BLE001 - closing must never hide the run's own outcome
-                pass
+            except Exception:  # noqa: BLE001 - logged; the other closers still run
+                owner = getattr(fn, "__self__", None)
+                what = f"{owner!r} ({getattr(fn, '__qualname__', fn)!s})" if owner is not None else repr(fn)
+                _log.warning("closing the run's parts: %s failed", what, exc_info=True)
 
 
 def cueing_process(cfg: BenchConfig) -> tuple[str, int]:

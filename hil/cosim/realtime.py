@@ -122,14 +122,14 @@ class Grant:
         if self._policy is not None:
             try:
                 os.sched_setscheduler(0, self._policy[0], os.sched_param(self._policy[1]))
-            except (AttributeError, OSError):  # pragma: no cover - it was allowed a moment ago
-                pass
+            except (AttributeError, OSError) as exc:  # pragma: no cover - it was allowed a moment ago
+                _say_once(f"real time: could not restore the scheduling policy {self._policy}: {exc}")
             self._policy = None
         if self._affinity is not None:
             try:
                 os.sched_setaffinity(0, self._affinity)
-            except (AttributeError, OSError):  # pragma: no cover
-                pass
+            except (AttributeError, OSError) as exc:  # pragma: no cover
+                _say_once(f"real time: could not restore the CPU affinity {sorted(self._affinity)}: {exc}")
             self._affinity = None
 
     def to_dict(self) -> dict[str, Any]:

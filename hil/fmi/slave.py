@@ -19,6 +19,7 @@ messages). A step is never retried here: the caller decides (roll back with ``se
 from __future__ import annotations
 
 import difflib
+import logging
 import math
 import shutil
 import tempfile
@@ -31,6 +32,8 @@ from typing import Any, Mapping, Sequence
 from hil.errors import FmuError, FmuStepError
 
 __all__ = ["FmuSlave", "InputPort", "OutputPort", "FmuState"]
+
+_log = logging.getLogger("hil.fmi")
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 _INF = math.inf
@@ -541,36 +544,36 @@ class FmuSlave:
         self._initialize()
 
     def close(self) -> None:
-        """terminate + freeInstance, remove the extracted files; idempotent."""
+        """terminate + freeInstance, remove the extracted files; idempotent.
+
+        Closing goes on past a failing FMI call (the instance is still freed, the files still
+        removed) and never raises, so it cannot hide the run's own outcome; each failure is logged
+        on the ``hil.fmi`` logger (warning, with the traceback) naming the FMU, the instance and
+        the call."""
         if self._closed:
             return
         self._closed = True
         fmu = self._fmu
         if fmu is not None and getattr(fmu, "component", None):
-            for st in list(self._states):
-                try:
-                    self.free_state(st) if self._phase != "fatal" else None
-                except Exception:  # noqa: BLE001
-                    pass
-            try:
-                if getattr(self, "_phase", "") == "ok":
-                    fmu.terminate()
-            except Exception:  # noqa: BLE001 - still free the instance
-                pass
-            try:
-                fmu.freeInstance()
-            except Exception:  # noqa: BLE001
-                pass
+            if self._phase != "fatal":
+                for st in list(self._states):
+                    self._close_call("free an FMU state", self.free_state, st)
+            if getattr(self, "_phase", "") == "ok":
+                self._close_call("terminate", fmu.terminate)
+            self._close_call("freeInstance", fmu.freeInstance)
         elif fmu is not None:
-            try:
-                fmu.freeLibrary()
-            except Exception:  # noqa: BLE001
-                pass
+            self._close_call("freeLibrary", fmu.freeLibrary)
         self._fmu = None
         self._component = None
         self._states.clear()
         if hasattr(self, "_finalizer"):
             self._finalizer()
+
+    def _close_call(self, what: str, fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001 - logged; closing goes on
+            _log.warning("%s: closing, %s failed", self.describe(), what, exc_info=True)
 
     def __enter__(self) -> "FmuSlave":
         return self
