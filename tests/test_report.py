@@ -137,3 +137,23 @@ def test_a_run_without_its_report_gets_it_from_hil_report(tmp_path, capsys):
     assert str(run_dir / "report.html") in capsys.readouterr().out
     page = (run_dir / "report.html").read_text()
     assert "Felt specific force x" in page and (run_dir / "report" / "felt_f_x.png").is_file()
+
+
+@pytest.mark.parametrize("summary, says", [
+    ({**SUMMARY, "limits": {"pos_min": [-0.2] * 6, "pos_max": [0.2] * 6, "len_min_m": 1.0, "len_max_m": 1.4}},
+     "the run's summary.json (limits)"),
+    ({**SUMMARY, "config": {"platform": {"geometry": "configs/platform/moog_6dof2000e.toml"}}},
+     "moog_6dof2000e.toml (summary.json config.platform.geometry)"),
+    ({**SUMMARY, "config": {"platform": {"geometry": "configs/platform/no_such_platform.toml"}}},
+     "none drawn: the run's platform geometry cannot be read"),
+    (SUMMARY, "none drawn: summary.json has neither limits nor config.platform.geometry"),
+])
+def test_the_report_says_where_its_limits_come_from_and_never_uses_another_platform(tmp_path, summary, says):
+    """The limits on the plots are the run's own (summary limits, else its geometry file); a run
+    that names none, or a file that is gone, gets no limits and the page says so: the default
+    platform is never put in their place."""
+    import html
+    _write(tmp_path, _synthetic_trace())
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    text = write_report(tmp_path).read_text()
+    assert "Limits on the plots: " in text and html.escape(says) in text

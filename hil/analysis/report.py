@@ -40,8 +40,8 @@ column                                                 meaning
 
 Limits drawn on the DOF and leg plots come from ``summary.json["limits"]`` when present
 (``{"pos_min": [6], "pos_max": [6], "len_min_m": .., "len_max_m": ..}``, SI), else from the
-platform geometry file named in ``summary.json["config"]["platform"]["geometry"]``, else from
-``configs/platform/moog_6dof2000e.toml``.
+platform geometry file named in ``summary.json["config"]["platform"]["geometry"]``; with neither
+(or an unreadable file) none are drawn. The page says which (never another platform's limits).
 
 ``summary.json`` keys shown (all optional): ``status``, ``reason``, ``scenario``, ``cueing``,
 ``config_hash``, ``versions``; ``metrics.channels`` = {channel: {rms, nrms, correlation,
@@ -151,26 +151,30 @@ def _read_summary(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {"summary_error": f"{path.name}: not a JSON object"}
 
 
-def _limits(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """pos_min/pos_max (6,) and len_min_m/len_max_m, or {} when nothing can be found."""
+def _limits(summary: Mapping[str, Any]) -> tuple[dict[str, Any], str]:
+    """The limits drawn on the DOF and leg plots and where they came from (shown on the page).
+
+    ``summary.json["limits"]`` (what the run itself used), else the geometry file the run's
+    config names (``config.platform.geometry``, relative to the repository). No other platform
+    is ever put in their place: without either, or when that file cannot be read, no limits are
+    drawn and the page says why."""
     lim = summary.get("limits")
     if isinstance(lim, Mapping) and "pos_min" in lim:
-        return dict(lim)
+        return dict(lim), "the run's summary.json (limits)"
+    geo = ((summary.get("config") or {}).get("platform") or {}).get("geometry")
+    if not geo:
+        return {}, "none drawn: summary.json has neither limits nor config.platform.geometry"
+    from hil import REPO_ROOT
+    from hil.errors import ConfigError
+    from hil.platform.kinematics import load_platform
+    path = Path(geo) if Path(geo).is_absolute() else REPO_ROOT / geo
     try:
-        from hil import REPO_ROOT
-        from hil.platform.kinematics import load_platform
-        geo = (summary.get("config") or {}).get("platform", {}).get("geometry")
-        path = None
-        if geo:
-            path = Path(geo) if Path(geo).is_absolute() else REPO_ROOT / geo
-            if not path.exists():
-                path = None
         cfg = load_platform(path)
-        return {"pos_min": list(cfg.pos_min), "pos_max": list(cfg.pos_max),
-                "len_min_m": cfg.len_min_m, "len_max_m": cfg.len_max_m,
-                "neutral_leg_len_m": list(cfg.neutral_leg_len_m)}
-    except Exception:  # noqa: BLE001 - limits are decoration; the report must still be written
-        return {}
+    except ConfigError as exc:
+        return {}, f"none drawn: the run's platform geometry cannot be read ({exc})"
+    return ({"pos_min": list(cfg.pos_min), "pos_max": list(cfg.pos_max), "len_min_m": cfg.len_min_m,
+             "len_max_m": cfg.len_max_m, "neutral_leg_len_m": list(cfg.neutral_leg_len_m)},
+            f"{path} (summary.json config.platform.geometry)")
 
 
 # ----------------------------------------------------------------------------------------- plots
@@ -367,7 +371,7 @@ def write_report(run_dir: str | Path) -> Path:
     img_dir.mkdir(parents=True, exist_ok=True)
     images: list[tuple[str, str]] = []
     missing: list[str] = []
-    limits = _limits(summary)
+    limits, limits_source = _limits(summary)
 
     # Plots in the order a reader wants them: felt signals, platform DOF and legs, solve times,
     # then the head signals before perception and the driver inputs.
@@ -416,6 +420,7 @@ def write_report(run_dir: str | Path) -> Path:
              + (f"{t[0]:.3f} … {t[-1]:.3f} s" if t.size else "(no rows)") + "</p>"]
     for src, title in images:
         parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
+    parts.append(f"<p>Limits on the plots: {html.escape(limits_source)}</p>")
     if missing:
         parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
     parts.append("<h2>Tables</h2>")
