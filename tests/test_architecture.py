@@ -132,3 +132,30 @@ def test_every_module_over_500_lines_says_why_in_the_architecture_doc():
     assert long, "no module over 500 lines: drop the doc's table"
     missing = [m for m in long if f"`{m}`" not in table]
     assert not missing, f"docs/architecture.md, 'Modules over 500 lines': add {missing}"
+
+
+#: The community's own short names for third-party modules, the only short aliases allowed.
+CONVENTIONAL_ALIASES = {"np": "numpy", "plt": "matplotlib.pyplot", "sp": "scipy.sparse", "st": "hypothesis.strategies",
+                        "ET": "xml.etree.ElementTree", "mp": "multiprocessing", "pd": "pandas"}
+
+
+def _short_aliases(path: Path) -> list[str]:
+    """``import x as A`` / ``from x import y as _a``: an alias of a module of three letters or fewer
+    (a leading underscore not counted) that is not one of :data:`CONVENTIONAL_ALIASES`."""
+    bad = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            for a in node.names:
+                full = a.name if isinstance(node, ast.Import) else f"{node.module}.{a.name}"
+                if a.asname and len(a.asname.lstrip("_")) <= 3 and CONVENTIONAL_ALIASES.get(a.asname) != full \
+                        and not (isinstance(node, ast.ImportFrom) and node.module == "__future__"):
+                    bad.append(f"{path}:{node.lineno}: {full} as {a.asname}")
+    return bad
+
+
+def test_no_short_module_aliases_in_hil_and_tools():
+    """Modules are imported under clear names (``mpc_model``, ``blocks``), not ``M`` or ``_lim``."""
+    tools = HIL.parent / "tools"
+    files = [*_modules(), *sorted(tools.rglob("*.py"))]
+    bad = [b for f in files for b in _short_aliases(f)]
+    assert not bad, "short module aliases:\n" + "\n".join(bad)

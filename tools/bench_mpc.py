@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 from hil.scenario import manoeuvres
-from hil.cueing import mpc_qp as Q
+from hil.cueing import mpc_qp
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import create, new_solver
 
@@ -126,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                 ok = False
                 continue
             k0 = constants[i][g]   # full cost = objective + constant (>= 0): the ratio is meaningful
-            f_p += Q.objective(qp, z_p, c) + k0
-            f_o += Q.objective(qp, res.x, c) + k0
+            f_p += mpc_qp.objective(qp, z_p, c) + k0
+            f_o += mpc_qp.objective(qp, res.x, c) + k0
         piqp_t.append(t_p)
         if not ok:
             continue

@@ -17,7 +17,7 @@ number always says where and when it was measured.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
+import datetime
 import os
 import platform
 import re
@@ -51,7 +51,7 @@ def machine() -> str:
 
 def stamp() -> str:
     """Today's date (UTC), for the line under a table."""
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d")
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")
 
 
 def table(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from hil.analysis.recording import TraceRecorder
-from hil.bench import summary as S
+from hil.bench import summary as run_summary
 from hil.bench.builder import Parts, build, graph
 from hil.bench.builder import fmu_file, open_platform_slave, open_vehicle_slave  # noqa: F401 (public)
 from hil.bench.live import LiveObserver
@@ -129,7 +129,7 @@ class Bench:
         import tomli_w
 
         cfg, p = self.cfg, self.parts
-        (run_dir / "config.toml").write_text(tomli_w.dumps(S.toml_safe(cfg.to_dict())))
+        (run_dir / "config.toml").write_text(tomli_w.dumps(run_summary.toml_safe(cfg.to_dict())))
         result, recorder = None, None
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
@@ -183,9 +183,9 @@ class Bench:
         else:
             summary = {**summary, "sim_time_s": 0.0, "wall_time_s": time.perf_counter() - wall0,
                        "realtime_factor": 0.0}
-        summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": S.versions(),
+        summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": run_summary.versions(),
                         "config_file": cfg.source})
-        S.write_json(run_dir / "summary.json", summary)
+        run_summary.write_json(run_dir / "summary.json", summary)
         if not cfg.run.report:                 # [run] report = false: `hil report RUN_DIR` later
             return summary
         try:
@@ -193,7 +193,7 @@ class Bench:
             write_report(run_dir)
         except Exception as exc:  # noqa: BLE001 - a report problem must not lose the run's data
             summary.setdefault("warnings", []).append(f"report not written: {exc}")
-            S.write_json(run_dir / "summary.json", summary)
+            run_summary.write_json(run_dir / "summary.json", summary)
         return summary
 
     def _clock(self):
@@ -217,7 +217,7 @@ class Bench:
         write_trace_mf4(run_dir / "trace.mf4", recorder.names, recorder.units, recorder.data,
                         metadata={"config_hash": cfg.digest(), "scenario": self.scenario.name,
                                   "algorithm": cfg.cueing.algorithm, "config_file": cfg.source,
-                                  "versions": S.versions()})
+                                  "versions": run_summary.versions()})
         if cfg.run.trace_format == "mf4":
             recorder.path.unlink()
             recorder.units_path.unlink()
@@ -225,17 +225,17 @@ class Bench:
     def _summary(self, run_dir: Path, result, recorder: TraceRecorder) -> dict[str, Any]:
         cfg, p = self.cfg, self.parts
         cue = p.cueing_block
-        S.write_timing(run_dir / "timing.csv", cue.solve_times_s, cue.solve_ms)
+        run_summary.write_timing(run_dir / "timing.csv", cue.solve_times_s, cue.solve_ms)
         summary: dict[str, Any] = {"status": result.status, "reason": result.reason,
                                    "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                                    "realtime_factor": result.realtime_factor}
-        summary["metrics"] = S.trace_metrics(recorder.names, recorder.data, p.platform_cfg, cue.solve_ms,
+        summary["metrics"] = run_summary.trace_metrics(recorder.names, recorder.data, p.platform_cfg, cue.solve_ms,
                                              cue.statuses, score_weights=cfg.metrics.score_weights or None)
         summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
-                             "steps": len(cue.solve_ms), "solve_ms": S.solve_summary(cue.solve_ms),
+                             "steps": len(cue.solve_ms), "solve_ms": run_summary.solve_summary(cue.solve_ms),
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,
                              "deadline_misses": cue.deadline_misses, "exceptions": cue.exceptions,
-                             **S.plan_summary(p.cueing_source, cue, p.plan_delay_ticks, p.dt_s)}
+                             **run_summary.plan_summary(p.cueing_source, cue, p.plan_delay_ticks, p.dt_s)}
         reference = getattr(getattr(p.algorithm, "params", None), "reference", None)
         if reference is not None:          # the method that ran ("preview" resolved for the scenario)
             summary["cueing"]["reference"] = reference
@@ -255,7 +255,7 @@ class Bench:
         else:
             node = p.node.status().to_dict()
             nlink = p.node_link.stats.to_dict(elapsed)
-        summary["link"] = S.link_summary(cfg, link, nlink, node)
+        summary["link"] = run_summary.link_summary(cfg, link, nlink, node)
         summary["platform_node"] = node
         summary["fmu_retries"] = dict(p.supervisor.fmu_retries)
         if p.supervisor.safe_stop is not None:
@@ -266,7 +266,7 @@ class Bench:
             summary["operator_commands"] = list(self._live_observer.commands)
         summary["master"] = result.summary()
         if cfg.run.realtime:
-            summary["realtime"] = S.realtime_summary(summary["master"], summary["cueing"])
+            summary["realtime"] = run_summary.realtime_summary(summary["master"], summary["cueing"])
         summary["limits"] = {"pos_min": p.platform_cfg.pos_min, "pos_max": p.platform_cfg.pos_max,
                              "len_min_m": p.platform_cfg.len_min_m, "len_max_m": p.platform_cfg.len_max_m}
         return summary

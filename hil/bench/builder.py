@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hil import cueing as _cueing
-from hil.bench import blocks as B
+from hil.bench import blocks
 from hil.bench.faults import FaultInjector, FaultsParams
 from hil.bench.manipulators import FaultyCueing, FaultyLink, FaultySlave
 from hil.bench.state import BenchState
@@ -304,15 +304,15 @@ def graph(parts: Parts) -> list:
         times = np.concatenate([[0.0], np.arange(p.n_ticks) * p.dt_s + p.dt_s])
         samples = p.scenario.telemetry.samples(times)
         cue_times = np.arange(0, p.n_ticks, p.cue_ticks) * p.dt_s + p.dt_s     # t_s + h of each cueing tick
-        tele = B.TelemetryBlock(s, samples, p.scenario.telemetry.motion_table(cue_times), p.cue_ticks)
-        s.veh[B.VEH_F] = samples[0, 0:3].tolist()
-        s.veh[B.VEH_OMEGA] = samples[0, 3:6].tolist()
+        tele = blocks.TelemetryBlock(s, samples, p.scenario.telemetry.motion_table(cue_times), p.cue_ticks)
+        s.veh[blocks.VEH_F] = samples[0, 0:3].tolist()
+        s.veh[blocks.VEH_OMEGA] = samples[0, 3:6].tolist()
         s.motion = p.scenario.motion_at(0.0)
         out.append(FunctionBlock("telemetry", 1, tele.do_step))
     else:
-        driver_block = B.DriverBlock(s, p.scenario.make_driver(), sup)
+        driver_block = blocks.DriverBlock(s, p.scenario.make_driver(), sup)
         out.append(FunctionBlock("driver", p.cue_ticks, driver_block.do_step))
-        out.append(FunctionBlock("vehicle", 1, B.VehicleBlock(s, p.vehicle, sup).do_step))
+        out.append(FunctionBlock("vehicle", 1, blocks.VehicleBlock(s, p.vehicle, sup).do_step))
     preview = None
     need = getattr(p.algorithm, "preview_needs", None)
     if need in ("motion", "road"):
@@ -330,24 +330,24 @@ def graph(parts: Parts) -> list:
                 return RoadState.of(path_driver, float(s.veh[i_vx]), t_s)
             return p.future.preview(t_s, n_preview)      # telemetry, or open loop run ahead
         preview = look_ahead
-    cue = B.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
+    cue = blocks.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
                         max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
-    out.append(FunctionBlock("link_tx", 1, B.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
+    out.append(FunctionBlock("link_tx", 1, blocks.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))
     if p.remote:
         from hil.platform.estimation import LegFeedbackPlatform
         period_s = feedback_period_s(p.cfg.run.realtime, p.link_ticks * p.dt_s, p.node.params.status_period_s)
-        remote = B.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, period_s),
+        remote = blocks.RemotePlatformBlock(s, p.bench_link, p.codec, LegFeedbackPlatform(p.platform_cfg, period_s),
                                        p.platform_cfg, sup, p.link_ticks, not p.cfg.run.realtime,
                                        p.cfg.link.remote_timeout_s)
         out.append(FunctionBlock("remote_platform", 1, remote.do_step))
         p.remote_block = remote
     else:
-        node = B.NodeBlock(s, p.node, p.node_link, p.bench_link, sup, private_bus=p.cfg.link.interface == "virtual")
+        node = blocks.NodeBlock(s, p.node, p.node_link, p.bench_link, sup, private_bus=p.cfg.link.interface == "virtual")
         out.append(FunctionBlock("node", 1, node.do_step))
-        out.append(FunctionBlock("platform", 1, B.PlatformBlock(s, p.platform, sup, p.rec_ticks).do_step))
+        out.append(FunctionBlock("platform", 1, blocks.PlatformBlock(s, p.platform, sup, p.rec_ticks).do_step))
         p.node_block = node
     p.cueing_block = cue
     return out

@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from hil.bench import blocks as B
+from hil.bench import blocks
 from hil.bench.state import BenchState, vehicle_motion
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
@@ -74,8 +74,8 @@ def run_vehicle(scenario, open_vehicle, n_ticks: int, dt_s: float, cue_ticks: in
     supervisor = SafetySupervisor(state, snapshots=snapshots)
     slave = open_vehicle()
     try:
-        driver = B.DriverBlock(state, scenario.make_driver(), supervisor)
-        vehicle = B.VehicleBlock(state, slave, supervisor)
+        driver = blocks.DriverBlock(state, scenario.make_driver(), supervisor)
+        vehicle = blocks.VehicleBlock(state, slave, supervisor)
         record(-1, state.veh)
         for tick in range(n_ticks):
             t_s = tick * dt_s

@@ -30,12 +30,12 @@ _VERSION_PACKAGES = ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools")
 
 def versions() -> dict[str, str]:
     """Versions of hil, Python and the packages a run depends on."""
-    import importlib.metadata as md
+    from importlib import metadata
     out = {"hil": hil.__version__, "python": _platform.python_version()}
     for pkg in _VERSION_PACKAGES:
         try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:  # pragma: no cover
             out[pkg] = "missing"
     return out
 

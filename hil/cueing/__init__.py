@@ -117,13 +117,13 @@ def check_preview(algorithm: CueingAlgorithm, source: Any) -> None:
     the source cannot serve is an error naming the key and the methods that would work, never a
     silent fallback.
     """
-    from hil.cueing import references as R
+    from hil.cueing import references
 
     method = getattr(getattr(algorithm, "params", None), "reference", None)
     if method is None or getattr(algorithm, "preview_needs", None) is None:
         return
     offers, what, file = _offers(source)
-    R.check_method(method, what=what, file=file, key=f"cueing.{algorithm.name}.reference", **offers)
+    references.check_method(method, what=what, file=file, key=f"cueing.{algorithm.name}.reference", **offers)
 
 
 def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,

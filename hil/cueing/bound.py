@@ -40,7 +40,7 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from hil.cueing import mpc_model as M
+from hil.cueing import mpc_model
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.mpc import setpoint_violation
 from hil.cueing.mpc_params import MpcParams, platform_limits
@@ -65,12 +65,12 @@ class BoundResult:
     info: dict = field(default_factory=dict)
 
 
-def _reference(plant: M.Plant, f: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+def _reference(plant: mpc_model.Plant, f: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     """Linear felt vehicle signals (n, 6) at samples 0..n-1 (input sample k held over [k, k+1])."""
-    a, b = M.discretise(plant.a_ref, plant.b_ref, dt)
+    a, b = mpc_model.discretise(plant.a_ref, plant.b_ref, dt)
     u = np.hstack([w, f + np.array([0.0, 0.0, plant.g_mps2])])
-    x = np.zeros(M.NX_REF)
-    y = np.zeros((len(f), M.NY))
+    x = np.zeros(mpc_model.NX_REF)
+    y = np.zeros((len(f), mpc_model.NY))
     for k in range(len(f) - 1):
         x = a @ x + b @ u[k]
         y[k + 1] = plant.c_ref @ x
@@ -99,12 +99,12 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
         raise CueingError(f"solve_bound: expected (n, 3) specific force and angular velocity with n >= 2, "
                           f"found {f.shape} and {w.shape}")
     t0 = time.perf_counter()
-    plant = M.build_plant(vp)
+    plant = mpc_model.build_plant(vp)
     lim = platform_limits(p, platform, None, "cueing.mpc")
     y_ref = _reference(plant, f, w, dt_s)[1:]                 # nodes 1..N
     N = n - 1
-    nx, nu = M.NX, M.NU
-    a_d, b_d = M.discretise(plant.a, plant.b, dt_s)
+    nx, nu = mpc_model.NX, mpc_model.NU
+    a_d, b_d = mpc_model.discretise(plant.a, plant.b, dt_s)
     # --- score normalisation from the linear felt vehicle signals (as the run score) -----------
     felt_f, felt_w = perceive(f, w, dt_s, vp, dead_zone=False)
     felt = np.hstack([felt_f, felt_w])
@@ -128,10 +128,10 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     b = np.zeros(nx + N * nx)
     # --- inequalities: legs, total rates, angular acceleration --------------------------------
     leg_e = np.zeros((6, nx))
-    leg_e[:, M.POS] = lim.leg_j[:, :3]
-    leg_e[:, M.ANG] = lim.leg_j[:, 3:]
+    leg_e[:, mpc_model.POS] = lim.leg_j[:, :3]
+    leg_e[:, mpc_model.ANG] = lim.leg_j[:, 3:]
     g_leg = sp.hstack([sp.kron(sp.eye(N, N + 1, k=1), sp.csc_matrix(leg_e)), sp.csc_matrix((6 * N, N * nu))])
-    t = M.rate_matrix()
+    t = mpc_model.rate_matrix()
     g_rate = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(eye_n, sp.csc_matrix(t))])
     diff = sp.eye(N, format="csc") - sp.eye(N, k=-1, format="csc")
     g_acc = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(diff, sp.csc_matrix(t))])
@@ -158,7 +158,7 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     err_rms = np.ones(6) * norm_y
     statuses = []
     z = None
-    pose_cols = np.r_[M.POS, M.ANG]
+    pose_cols = np.r_[mpc_model.POS, mpc_model.ANG]
     from hil.platform.kinematics import inverse_kinematics
 
     def legs_ok(zz) -> bool:
@@ -183,10 +183,10 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
         uu = zz[nxs:].reshape(N, nu)
         w_t = uu @ t.T
         pose = xx[1:, pose_cols]
-        rate = np.hstack([xx[1:, M.VEL], w_t])
-        acc = np.hstack([uu[:, M.U_ACC], np.diff(np.vstack([np.zeros(3), w_t]), axis=0) / dt_s])
+        rate = np.hstack([xx[1:, mpc_model.VEL], w_t])
+        acc = np.hstack([uu[:, mpc_model.U_ACC], np.diff(np.vstack([np.zeros(3), w_t]), axis=0) / dt_s])
         f_ex, w_ex = head_motion(platform, pose, rate, acc, plant.g_mps2)
-        ang = xx[1:, M.ANG]
+        ang = xx[1:, mpc_model.ANG]
         f_lin = np.column_stack([uu[:, 0] + plant.g_mps2 * ang[:, 1], uu[:, 1] - plant.g_mps2 * ang[:, 0],
                                  uu[:, 2] - plant.g_mps2])
         d_f = np.vstack([np.zeros(3), f_ex - f_lin]) - np.array([0.0, 0.0, plant.g_mps2])
@@ -233,13 +233,13 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     w_prev = np.zeros(3)
     for k in range(N):
         wk = t @ us[k]
-        rate = np.concatenate([xs[k + 1, M.VEL], wk])
-        accel = np.concatenate([us[k, M.U_ACC], (wk - w_prev) / dt_s])
+        rate = np.concatenate([xs[k + 1, mpc_model.VEL], wk])
+        accel = np.concatenate([us[k, mpc_model.U_ACC], (wk - w_prev) / dt_s])
         w_prev = wk
         sp_k = PlatformSetpoint(np.clip(xs[k + 1, pose_cols], platform.pos_min, platform.pos_max), rate, accel)
         sp_k.status = "ok"
         setpoints.append(sp_k)
-        bad = setpoint_violation(platform, sp_k, us[k, M.U_TILT], math.inf, tol=1e-6)
+        bad = setpoint_violation(platform, sp_k, us[k, mpc_model.U_TILT], math.inf, tol=1e-6)
         if bad is not None:
             raise CueingError(f"bound: setpoint {k + 1} violates the {bad} limit (linearised legs too far "
                               f"from the exact ones? raise leg_margin_soft_m)")

@@ -57,12 +57,12 @@ from typing import Mapping, Sequence
 import numpy as np
 import piqp
 
-from hil.cueing import mpc_model as M
-from hil.cueing import mpc_qp as Q
+from hil.cueing import mpc_model
+from hil.cueing import mpc_qp
 from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, leg_row_bounds
 from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
-from hil.cueing import references as R
+from hil.cueing import references
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
 from hil.platform.kinematics import inverse_kinematics
@@ -138,8 +138,8 @@ class Subproblem:
     """The QP of one axis group, its PIQP solver, its hot start and what its last solve saw
     and returned."""
 
-    group: M.AxisGroup
-    qp: Q.Qp
+    group: mpc_model.AxisGroup
+    qp: mpc_qp.Qp
     solver: "piqp.SparseSolver"
     hot: "ActiveSetQp | None" = None         # active-set hot start (None: PIQP only)
     last_v: np.ndarray | None = None         # the last QP's data: qp_vectors' arguments after qp, concatenated
@@ -154,13 +154,13 @@ class Subproblem:
     def last_data(self) -> tuple | None:
         """The arguments of :func:`hil.cueing.mpc_qp.qp_vectors` after ``qp`` (``x_init`` ..
         ``felt_hi``) of the last QP."""
-        return None if self.last_v is None else Q.split_data(self.qp, self.last_v)
+        return None if self.last_v is None else mpc_qp.split_data(self.qp, self.last_v)
 
     @property
     def last_vectors(self) -> tuple | None:
         """``(c, b, h_l, h_u)`` of the last QP (:func:`hil.cueing.mpc_qp.qp_vectors`)."""
         if self._vectors is None and self.last_v is not None:
-            self._vectors = Q.qp_vectors(self.qp, *self.last_data)
+            self._vectors = mpc_qp.qp_vectors(self.qp, *self.last_data)
         return self._vectors
 
     @property
@@ -179,7 +179,7 @@ class Subproblem:
         """The constant of the last QP's cost left out of ``c`` (full cost = objective + this >= 0)."""
         if self.last_y_ref is None:
             return 0.0
-        return Q.objective_constant(self.qp, self.last_y_ref, self.last_u_prev)
+        return mpc_qp.objective_constant(self.qp, self.last_y_ref, self.last_u_prev)
 
 
 class MpcCueing:
@@ -215,7 +215,7 @@ class MpcCueing:
         self.horizon_s = float(self.h_s.sum())
         self._node_t = np.concatenate([[0.0], np.cumsum(self.h_s)])
         self._interp: dict[int, np.ndarray] = {}
-        self.plant = M.build_plant(params.vestibular,
+        self.plant = mpc_model.build_plant(params.vestibular,
                                    head_height_m=platform.head_height_m if params.lever_arm else 0.0)
         self.g_mps2 = params.vestibular.g_mps2
         lim = platform_limits(params, platform, file, key)
@@ -224,16 +224,16 @@ class MpcCueing:
         self._rate_step = lim.rate_step * self.dt_s
         self._leg_j = lim.leg_j
         disc = params.discretisation
-        self._a_dt, self._b_dt = M.discretise(self.plant.a, self.plant.b, self.dt_s, disc)
-        self.groups = M.axis_groups()
-        M.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups, self.plant.d)
+        self._a_dt, self._b_dt = mpc_model.discretise(self.plant.a, self.plant.b, self.dt_s, disc)
+        self.groups = mpc_model.axis_groups()
+        mpc_model.check_separable(self.plant.a, self.plant.b, self.plant.c, self.groups, self.plant.d)
         weights = qp_weights(params)
         self.subproblems: list[Subproblem] = []
         for g in self.groups:
             qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups),
                                      felt_bound=params.felt_bound)
             solver = new_solver(params)
-            c, b, h_l, h_u = Q.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
+            c, b, h_l, h_u = mpc_qp.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
             # the first solve's one-off costs (~3 ms a group) here rather than in a run's first
@@ -281,14 +281,14 @@ class MpcCueing:
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
         self._leg_step_tol = (pf.vel_max_mps + tol) * self.dt_s      # the legs' rate limit over a period
-        self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
+        self.ref_model = references.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         #: ``"decay"``: the reference's input response for the decaying inputs, built once
-        self._decay_gamma = (self.ref_model.scaled_gamma(R.decay_input_weights(
+        self._decay_gamma = (self.ref_model.scaled_gamma(references.decay_input_weights(
             self.h_s, params.decay_rate_s + params.decay_force_s)) if params.reference == "decay" else None)
         self._level_gain = -math.expm1(-self.dt_s / params.decay_level_s)    # exact first-order step
         # felt-rotation bounds: which of (roll, pitch, yaw) each group's rate rows are, thresholds,
         # and how far the rates can fall by the end of each stage at the angular-acceleration limit
-        self._group_rate_axes = [np.flatnonzero(np.any(M.rate_matrix()[:, g.inputs] != 0.0, axis=1))
+        self._group_rate_axes = [np.flatnonzero(np.any(mpc_model.rate_matrix()[:, g.inputs] != 0.0, axis=1))
                                  for g in self.groups]
         self._data_index = [self._group_data_index(gi) for gi in range(len(self.subproblems))]
         self._canal_thr = np.asarray(params.vestibular.thresholds_radps, float)
@@ -302,7 +302,7 @@ class MpcCueing:
         self.reset()
         # the compiled bounds (hil.cueing.mpc_bounds), loaded from numba's cache (or compiled)
         # now rather than in the first step of a run
-        y0 = np.zeros((len(self.h_s), M.NY))
+        y0 = np.zeros((len(self.h_s), mpc_model.NY))
         self._group_row_budgets()
         self._felt_rate_bounds(y0)
         dead_zone_rates(y0, y0[:, :3].copy(), self._canal_thr, self._felt_max, 0.5, np.empty_like(y0))
@@ -321,11 +321,11 @@ class MpcCueing:
             parts.append((at + k * width + np.asarray(cols)[None, :]).ravel())
 
         parts.append(np.asarray(g.states))
-        at = M.NX
-        block(M.NY, g.outputs)
-        at += n * M.NY
+        at = mpc_model.NX
+        block(mpc_model.NY, g.outputs)
+        at += n * mpc_model.NY
         parts.append(at + np.asarray(g.inputs))
-        at += M.NU
+        at += mpc_model.NU
         for _ in range(2):                            # leg_lo, leg_hi
             block(n_legs, np.arange(sl.start, sl.stop))
             at += n * n_legs
@@ -334,7 +334,7 @@ class MpcCueing:
             block(3, r_ax[:width])                    # rate_lo, rate_hi, felt_lo, felt_hi (none: the
             at += n * 3                               # group has no such rows)
         idx = np.concatenate(parts).astype(np.intp)
-        if len(idx) != sum(Q.data_sizes(self.subproblems[gi].qp)):
+        if len(idx) != sum(mpc_qp.data_sizes(self.subproblems[gi].qp)):
             raise AssertionError(f"{g.name}: the data index has {len(idx)} entries, the QP takes "
                                  f"{sum(Q.data_sizes(self.subproblems[gi].qp))}")
         return idx
@@ -342,7 +342,7 @@ class MpcCueing:
     @property
     def preview_needs(self) -> str | None:
         """What the reference method needs from the scenario (:data:`hil.cueing.references.NEEDS`)."""
-        return R.NEEDS[self.params.reference]
+        return references.NEEDS[self.params.reference]
 
     @property
     def needs_preview(self) -> bool:
@@ -372,9 +372,9 @@ class MpcCueing:
     # ------------------------------------------------------------------------------------------
     def reset(self) -> None:
         """Neutral pose, all states zero, no plan; counters kept (use a new object to clear them)."""
-        self.x = np.zeros(M.NX)
+        self.x = np.zeros(mpc_model.NX)
         self._legs_x = inverse_kinematics(self.platform, self.x[_POSE_COLS])   # the legs of x's pose
-        self.u_prev = np.zeros(M.NU)
+        self.u_prev = np.zeros(mpc_model.NU)
         self.ref_model.reset()
         self._level = np.zeros(6)                     # "decay": the lasting part of the inputs
         self._last_valid: VehicleMotion | None = None
@@ -395,20 +395,20 @@ class MpcCueing:
         """One cueing period (see the module docstring); returns the setpoint for ``t + dt_s``."""
         t_start = time.perf_counter()
         reasons: list[str] = []
-        if R.motion_is_finite(motion):
+        if references.motion_is_finite(motion):
             self._last_valid = motion
         else:
             reasons.append("nan")
             motion = self._last_valid if self._last_valid is not None else VehicleMotion.at_rest(self.g_mps2)
         p = self.params
         if p.reference == "hold":              # one product, no (N, 6) inputs
-            y_ref = self.ref_model.outputs_held(R.vestibular_input(motion, self.g_mps2))
+            y_ref = self.ref_model.outputs_held(references.vestibular_input(motion, self.g_mps2))
         elif p.reference == "decay":           # the lasting part held, the rest decaying
-            u0 = R.vestibular_input(motion, self.g_mps2)
+            u0 = references.vestibular_input(motion, self.g_mps2)
             level = self._level = self._level + self._level_gain * (u0 - self._level)
-            y_ref = self.ref_model.outputs_held(level) + (self._decay_gamma @ (u0 - level)).reshape(-1, M.NY)
+            y_ref = self.ref_model.outputs_held(level) + (self._decay_gamma @ (u0 - level)).reshape(-1, mpc_model.NY)
         else:
-            inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
+            inputs = references.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                       preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s,
                                       bicycle_blend_s=p.bicycle_blend_s)
             y_ref = self.ref_model.outputs(inputs)
@@ -421,8 +421,8 @@ class MpcCueing:
         data = np.concatenate((self.x, y_ref.ravel(), self.u_prev, leg_lo.ravel(), leg_hi.ravel(), rate_lo.ravel(),
                                rate_hi.ravel(), -felt_hi.ravel(), felt_hi.ravel()))
         n = len(self.h_s)
-        plan = np.empty((n, M.NU))
-        xplan = np.empty((n + 1, M.NX))
+        plan = np.empty((n, mpc_model.NU))
+        xplan = np.empty((n + 1, mpc_model.NX))
         status = piqp.PIQP_SOLVED
         self.last_qp_time_s = 0.0
         for gi, sub in enumerate(self.subproblems):
@@ -455,8 +455,8 @@ class MpcCueing:
                     rest.clear()
                 break
             sub.last_z = z
-            plan[:, g.inputs] = Q.input_plan(sub.qp, z)
-            xplan[:, g.states] = Q.state_plan(sub.qp, z)
+            plan[:, g.inputs] = mpc_qp.input_plan(sub.qp, z)
+            xplan[:, g.states] = mpc_qp.state_plan(sub.qp, z)
         self.last_status = status
         u = None
         if status == piqp.PIQP_SOLVED:
@@ -472,7 +472,7 @@ class MpcCueing:
         if u is None:
             u = self._fallback()
         setpoint = self._apply(u)
-        self.ref_model.advance(R.vestibular_input(motion, self.g_mps2))
+        self.ref_model.advance(references.vestibular_input(motion, self.g_mps2))
         self._previous = motion
         setpoint.status = "ok" if not reasons else "fallback:" + ",".join(reasons)
         self.status_counts[setpoint.status] += 1
@@ -600,8 +600,8 @@ class MpcCueing:
 
     def _setpoint_of(self, u: np.ndarray, x_next: np.ndarray) -> PlatformSetpoint:
         w = _RATE_T @ u                                   # total Euler rates (M.total_rates)
-        rate = np.concatenate([x_next[M.VEL], w])
-        accel = np.concatenate([u[M.U_ACC], (w - _RATE_T @ self.u_prev) / self.dt_s])
+        rate = np.concatenate([x_next[mpc_model.VEL], w])
+        accel = np.concatenate([u[mpc_model.U_ACC], (w - _RATE_T @ self.u_prev) / self.dt_s])
         return PlatformSetpoint(x_next[_POSE_COLS], rate, accel)
 
     def _check(self, u: np.ndarray) -> str | None:
@@ -610,12 +610,12 @@ class MpcCueing:
         sp = self._setpoint_of(u, x_next)
         legs = inverse_kinematics(self.platform, sp.pose)
         self._checked = (u, x_next, sp, legs)
-        v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
+        v = np.concatenate((sp.pose, sp.rate, sp.accel, u[mpc_model.U_TILT]))
         if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
             if (legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol
                     and np.abs(legs - self._legs_x).max() <= self._leg_step_tol):
                 return None
-        return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps,
+        return setpoint_violation(self.platform, sp, u[mpc_model.U_TILT], self.params.tilt_rate_max_radps,
                                   legs_prev=self._legs_x, dt_s=self.dt_s)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
@@ -636,7 +636,7 @@ class MpcCueing:
     def _fallback(self) -> np.ndarray:
         """The tail of the last accepted plan if it passes the limit check, else braking."""
         if self._plan is not None:
-            starts = R.stage_start_ticks(self.h_s, self.dt_s)
+            starts = references.stage_start_ticks(self.h_s, self.dt_s)
             if self._plan_age <= starts[-1] + round(self.h_s[-1] / self.dt_s) - 1:
                 j = int(np.searchsorted(starts, self._plan_age, side="right") - 1)
                 u = np.clip(self._plan[j], self._u_lo, self._u_hi)
@@ -651,19 +651,19 @@ class MpcCueing:
         the Euler rates towards a slow return to neutral within the rate and angular-acceleration
         limits, tilt back at most at the tilt-rate limit."""
         x, dt = self.x, self.dt_s
-        u = np.zeros(M.NU)
-        v_target = np.clip(-0.5 * x[M.POS], -0.05, 0.05)
-        u[M.U_ACC] = np.clip((v_target - x[M.VEL]) / dt, self._u_lo[M.U_ACC], self._u_hi[M.U_ACC])
+        u = np.zeros(mpc_model.NU)
+        v_target = np.clip(-0.5 * x[mpc_model.POS], -0.05, 0.05)
+        u[mpc_model.U_ACC] = np.clip((v_target - x[mpc_model.VEL]) / dt, self._u_lo[mpc_model.U_ACC], self._u_hi[mpc_model.U_ACC])
         tilt_max = self.params.tilt_rate_max_radps
-        tilt_want = np.clip(-0.5 * x[M.TILT], -tilt_max, tilt_max)
-        rot_angle = x[M.ANG].copy()
-        rot_angle[:2] -= x[M.TILT]
-        w_prev = M.total_rates(self.u_prev)
+        tilt_want = np.clip(-0.5 * x[mpc_model.TILT], -tilt_max, tilt_max)
+        rot_angle = x[mpc_model.ANG].copy()
+        rot_angle[:2] -= x[mpc_model.TILT]
+        w_prev = mpc_model.total_rates(self.u_prev)
         w_target = np.clip(-0.5 * rot_angle, -math.radians(2.0), math.radians(2.0))
         w_target[:2] += tilt_want
         # the total Euler rates: within the angular-acceleration window of the last ones and the
         # rate limits (rotation cue + tilt bounds), which the last rates were inside
-        rot_lo, rot_hi = self._u_lo[M.U_ROT], self._u_hi[M.U_ROT]
+        rot_lo, rot_hi = self._u_lo[mpc_model.U_ROT], self._u_hi[mpc_model.U_ROT]
         w_max = rot_hi.copy()
         w_max[:2] += tilt_max
         w = w_prev + np.clip(w_target - w_prev, -self._rate_step, self._rate_step)
@@ -671,17 +671,17 @@ class MpcCueing:
         # split them into tilt and rotation cue, each inside its bounds, so that their sum (what
         # the acceleration limit sees) is exactly w
         tilt = np.clip(tilt_want, np.maximum(w[:2] - rot_hi[:2], -tilt_max), np.minimum(w[:2] - rot_lo[:2], tilt_max))
-        u[M.U_TILT] = tilt
+        u[mpc_model.U_TILT] = tilt
         rot = w.copy()
         rot[:2] -= tilt
-        u[M.U_ROT] = np.clip(rot, rot_lo, rot_hi)
+        u[mpc_model.U_ROT] = np.clip(rot, rot_lo, rot_hi)
         return u
 
 
 #: Columns of the plant state holding the platform pose (x y z roll pitch yaw).
-_POSE_COLS = np.r_[M.POS, M.ANG]
+_POSE_COLS = np.r_[mpc_model.POS, mpc_model.ANG]
 #: Total Euler-angle rates of an input vector: _RATE_T @ u (rotation + tilt rates, rad/s).
-_RATE_T = M.rate_matrix()
+_RATE_T = mpc_model.rate_matrix()
 
 
 def _interp_matrix(t_nodes: np.ndarray, t_query: np.ndarray) -> np.ndarray:
@@ -729,8 +729,8 @@ def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarr
 
 
 
-def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weights: Q.QpWeights,
-              lim: PlatformLimits, n_groups: int, felt_bound: bool = True) -> tuple[Q.Qp, LegRows]:
+def _group_qp(g: mpc_model.AxisGroup, plant: mpc_model.Plant, h_s: np.ndarray, disc: str, weights: mpc_qp.QpWeights,
+              lim: PlatformLimits, n_groups: int, felt_bound: bool = True) -> tuple[mpc_qp.Qp, LegRows]:
     """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
@@ -740,26 +740,26 @@ def _group_qp(g: M.AxisGroup, plant: M.Plant, h_s: np.ndarray, disc: str, weight
     for hk in h_s:
         kk = round(float(hk), 12)
         if kk not in cache:
-            cache[kk] = M.discretise(a, b, float(hk), disc)
+            cache[kk] = mpc_model.discretise(a, b, float(hk), disc)
         stages.append(cache[kk])
-    w_rows, w_e = M.restrict_rows(weights.w_e, g, "wash-back")
-    b_rows, box_e = M.restrict_rows(lim.box_e, g, "soft limit")
-    r_rows, rate_t = M.restrict_rows(M.rate_matrix(), g, "angular-rate", columns="inputs")
-    f_rows, felt_e = M.restrict_rows(plant.c[:3], g, "felt-rate")
+    w_rows, w_e = mpc_model.restrict_rows(weights.w_e, g, "wash-back")
+    b_rows, box_e = mpc_model.restrict_rows(lim.box_e, g, "soft limit")
+    r_rows, rate_t = mpc_model.restrict_rows(mpc_model.rate_matrix(), g, "angular-rate", columns="inputs")
+    f_rows, felt_e = mpc_model.restrict_rows(plant.c[:3], g, "felt-rate")
     if not np.array_equal(f_rows, r_rows):
         raise ValueError(f"{g.name}: felt-rate rows {f_rows} are not the rate rows {r_rows}")
-    leg_e = np.zeros((6, M.NX))
-    leg_e[:, M.POS] = lim.leg_j[:, :3]
-    leg_e[:, M.ANG] = lim.leg_j[:, 3:]
+    leg_e = np.zeros((6, mpc_model.NX))
+    leg_e[:, mpc_model.POS] = lim.leg_j[:, :3]
+    leg_e[:, mpc_model.ANG] = lim.leg_j[:, 3:]
     legs = LegRows.of(leg_e[:, xs])
     lo0, hi0 = legs.bounds(np.tile(lim.leg_lo / n_groups, (1, 1)), np.tile(lim.leg_hi / n_groups, (1, 1)))
-    gw = Q.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
+    gw = mpc_qp.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
                      slack_l1=weights.slack_l1, slack_l2=weights.slack_l2,
                      slack_leg_l1=weights.slack_leg_l1, slack_felt_l1=weights.slack_felt_l1)
-    gl = Q.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
+    gl = mpc_qp.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
                     node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
                     soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
                     rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
                     node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs],
                     felt_e=felt_e if felt_bound else None, felt_abs_max=lim.rate_max[r_rows])
-    return Q.build_qp(stages, h_s, c, gw, gl, d_out=d), legs
+    return mpc_qp.build_qp(stages, h_s, c, gw, gl, d_out=d), legs

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.cueing import mpc_qp as Q
+from hil.cueing import mpc_qp
 from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps, fixed_solve, independent_rows
 
 
@@ -147,7 +147,7 @@ class ActiveSetQp:
     TOL_PRIMAL = 1e-9
     TOL_DUAL = 1e-9
 
-    def __init__(self, qp: Q.Qp, *, max_changes: int = 5, cache_size: int = 512):
+    def __init__(self, qp: mpc_qp.Qp, *, max_changes: int = 5, cache_size: int = 512):
         n, nx, nu = qp.n_stages, qp.nx, qp.nu
         n_x = (n + 1) * nx
         a = qp.A.toarray()
@@ -231,10 +231,10 @@ class ActiveSetQp:
         qp = self.qp
 
         def evaluate(v):
-            c, b, h_l, h_u = Q.qp_vectors(qp, *Q.split_data(qp, v))
+            c, b, h_l, h_u = mpc_qp.qp_vectors(qp, *mpc_qp.split_data(qp, v))
             return self.condensed(c, b[:self.nx], h_l, h_u)
 
-        dim = sum(Q.data_sizes(qp))
+        dim = sum(mpc_qp.data_sizes(qp))
         base = evaluate(np.zeros(dim))
         cols = [[], [], []]
         for i in range(dim):

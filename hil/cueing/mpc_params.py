@@ -11,9 +11,9 @@ from typing import Literal, Mapping
 import numpy as np
 
 from hil.config import check_range, from_dict
-from hil.cueing import mpc_model as M
-from hil.cueing import mpc_qp as Q
-from hil.cueing import references as R
+from hil.cueing import mpc_model
+from hil.cueing import mpc_qp
+from hil.cueing import references
 from hil.errors import ConfigError
 from hil.perception import VestibularParams
 
@@ -73,7 +73,7 @@ class MpcParams:
     #: ``"bicycle_hold"`` / ``"bicycle_ramp"``: the bicycle model's prediction is blended back to
     #: the held motion with weight exp(-t / bicycle_blend_s), s (a linear model seconds ahead is
     #: worse than holding).
-    bicycle_blend_s: float = R.BICYCLE_BLEND_S
+    bicycle_blend_s: float = references.BICYCLE_BLEND_S
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
@@ -234,16 +234,16 @@ def cfg_checker(file, key):
     return check
 
 
-def qp_weights(p: MpcParams) -> Q.QpWeights:
-    w_e = np.zeros((11, M.NX))
-    w_e[0:3, M.POS] = np.eye(3)
-    w_e[3:6, M.VEL] = np.eye(3)
-    w_e[6:9, M.ANG] = np.eye(3)
-    w_e[6, M.TILT.start] = -1.0          # rotation-cue part of roll = roll - roll tilt
-    w_e[7, M.TILT.start + 1] = -1.0
-    w_e[9:11, M.TILT] = np.eye(2)
+def qp_weights(p: MpcParams) -> mpc_qp.QpWeights:
+    w_e = np.zeros((11, mpc_model.NX))
+    w_e[0:3, mpc_model.POS] = np.eye(3)
+    w_e[3:6, mpc_model.VEL] = np.eye(3)
+    w_e[6:9, mpc_model.ANG] = np.eye(3)
+    w_e[6, mpc_model.TILT.start] = -1.0          # rotation-cue part of roll = roll - roll tilt
+    w_e[7, mpc_model.TILT.start + 1] = -1.0
+    w_e[9:11, mpc_model.TILT] = np.eye(2)
     w = np.concatenate([p.w_pos, p.w_vel, p.w_ang, p.w_tilt])
-    return Q.QpWeights(q=np.concatenate([p.q_rate, p.q_force]), w_e=w_e, w=w,
+    return mpc_qp.QpWeights(q=np.concatenate([p.q_rate, p.q_force]), w_e=w_e, w=w,
                        s=np.concatenate([p.s_acc, p.s_rot, p.s_tilt]),
                        r=np.concatenate([p.r_acc, p.r_rot, p.r_tilt]),
                        slack_l1=p.slack_l1, slack_l2=p.slack_l2, slack_leg_l1=p.slack_leg_l1,
@@ -312,22 +312,22 @@ def platform_limits(p: MpcParams, platform, file, key) -> PlatformLimits:
                               f"[{platform.len_min_m}, {platform.len_max_m}] m shrunk by {m} m",
                               file=file, key=f"{key}.{name}")
     shrink = 1.0 - p.envelope_margin
-    box_e = np.zeros((9, M.NX))
-    box_e[0:3, M.POS] = np.eye(3)
-    box_e[3:6, M.VEL] = np.eye(3)
-    box_e[6:9, M.ANG] = np.eye(3)
+    box_e = np.zeros((9, mpc_model.NX))
+    box_e[0:3, mpc_model.POS] = np.eye(3)
+    box_e[3:6, mpc_model.VEL] = np.eye(3)
+    box_e[6:9, mpc_model.ANG] = np.eye(3)
     box_lo = np.concatenate([pos_min[:3] * shrink, -vel_max[:3] * shrink, pos_min[3:] * shrink])
     box_hi = np.concatenate([pos_max[:3] * shrink, vel_max[:3] * shrink, pos_max[3:] * shrink])
     ms = p.leg_margin_soft_m
-    node1_lo = np.full(M.NX, -np.inf)
-    node1_hi = np.full(M.NX, np.inf)
-    node1_lo[M.POS], node1_hi[M.POS] = pos_min[:3] + HARD_INSET, pos_max[:3] - HARD_INSET
-    node1_lo[M.VEL], node1_hi[M.VEL] = -vel_hard[:3] + HARD_INSET, vel_hard[:3] - HARD_INSET
-    node1_lo[M.ANG], node1_hi[M.ANG] = pos_min[3:] + HARD_INSET, pos_max[3:] - HARD_INSET
+    node1_lo = np.full(mpc_model.NX, -np.inf)
+    node1_hi = np.full(mpc_model.NX, np.inf)
+    node1_lo[mpc_model.POS], node1_hi[mpc_model.POS] = pos_min[:3] + HARD_INSET, pos_max[:3] - HARD_INSET
+    node1_lo[mpc_model.VEL], node1_hi[mpc_model.VEL] = -vel_hard[:3] + HARD_INSET, vel_hard[:3] - HARD_INSET
+    node1_lo[mpc_model.ANG], node1_hi[mpc_model.ANG] = pos_min[3:] + HARD_INSET, pos_max[3:] - HARD_INSET
     rate_step = acc_keep * np.minimum(-acc_min[3:], acc_max[3:])
-    node_lo = np.full(M.NX, -np.inf)
-    node_hi = np.full(M.NX, np.inf)
-    node_lo[M.ANG], node_hi[M.ANG] = node1_lo[M.ANG], node1_hi[M.ANG]
+    node_lo = np.full(mpc_model.NX, -np.inf)
+    node_hi = np.full(mpc_model.NX, np.inf)
+    node_lo[mpc_model.ANG], node_hi[mpc_model.ANG] = node1_lo[mpc_model.ANG], node1_hi[mpc_model.ANG]
     return PlatformLimits(u_lo=u_lo, u_hi=u_hi, node1_lo=node1_lo, node1_hi=node1_hi, box_e=box_e,
                    box_lo=box_lo, box_hi=box_hi, leg_j=j, l0=l0, leg_lo=platform.len_min_m + ms - l0,
                    leg_hi=platform.len_max_m - ms - l0, rate_step=rate_step,

@@ -54,7 +54,7 @@ import numpy as np
 
 from hil.cueing.base import VehicleMotion
 from hil.motion import WORDS_F, WORDS_OMEGA, preview_words
-from hil.cueing import mpc_model as M
+from hil.cueing import mpc_model
 from hil.errors import CueingError
 
 METHODS = ("hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road")
@@ -82,14 +82,14 @@ def road_lateral_lag_s(bicycle=None, speed_mps: float = 0.0) -> float:
     (0.06 s at 10 m/s, 0.13 s at 20 m/s, 0.19 s at 30 m/s); without it the road reference led
     the vehicle by 0.1-0.15 s on the lane change and the slalom. Below the bicycle model's
     speed range, :data:`BICYCLE_MIN_SPEED_MPS`, its value there."""
-    from hil.scenario import bicycle as B
+    from hil.scenario import bicycle as bicycle_model
 
-    params = bicycle if bicycle is not None else B.BicycleParams()
+    params = bicycle if bicycle is not None else bicycle_model.BicycleParams()
     v = max(float(speed_mps), BICYCLE_MIN_SPEED_MPS)
     key = (params, round(v, 1))
     cached = _LAG_CACHE.get(key)
     if cached is None:
-        a = B.lateral_state_space(params, round(v, 1))[0]
+        a = bicycle_model.lateral_state_space(params, round(v, 1))[0]
         cached = _LAG_CACHE[key] = float(-1.0 / np.max(np.linalg.eigvals(a).real))
         if len(_LAG_CACHE) > 4096:
             _LAG_CACHE.clear()
@@ -351,18 +351,18 @@ class ReferenceModel:
     method : ``"zoh"`` or ``"euler"``.
     """
 
-    def __init__(self, plant: M.Plant, h_s: np.ndarray, dt_s: float, method: str = "zoh"):
+    def __init__(self, plant: mpc_model.Plant, h_s: np.ndarray, dt_s: float, method: str = "zoh"):
         self._c = plant.c_ref
-        self._step = M.discretise(plant.a_ref, plant.b_ref, dt_s, method)
+        self._step = mpc_model.discretise(plant.a_ref, plant.b_ref, dt_s, method)
         cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._stages = []
         for h in h_s:
             key = round(float(h), 12)
             if key not in cache:
-                cache[key] = M.discretise(plant.a_ref, plant.b_ref, float(h), method)
+                cache[key] = mpc_model.discretise(plant.a_ref, plant.b_ref, float(h), method)
             self._stages.append(cache[key])
         # the outputs are linear in the state and the held inputs: y = Phi x + Gamma u, stacked
-        n, nx, nu, ny = len(self._stages), M.NX_REF, M.NU_REF, M.NY
+        n, nx, nu, ny = len(self._stages), mpc_model.NX_REF, mpc_model.NU_REF, mpc_model.NY
         self._phi = np.zeros((n * ny, nx))
         self._gamma = np.zeros((n * ny, n * nu))
         a_pow = np.eye(nx)                       # A_{k-1} ... A_0
@@ -375,10 +375,10 @@ class ReferenceModel:
             self._gamma[k * ny:(k + 1) * ny] = self._c @ effect
         # one input held over the whole horizon ("hold" references): Gamma summed over the stages
         self._gamma_held = self._gamma.reshape(n * ny, n, nu).sum(axis=1)
-        self.x = np.zeros(M.NX_REF)
+        self.x = np.zeros(mpc_model.NX_REF)
 
     def reset(self) -> None:
-        self.x = np.zeros(M.NX_REF)
+        self.x = np.zeros(mpc_model.NX_REF)
 
     def advance(self, u: np.ndarray) -> None:
         """Step the state one cueing period with the vehicle input ``u`` (6,)."""
@@ -390,18 +390,18 @@ class ReferenceModel:
         references) without building the (N, 6) inputs; with ``gamma`` from :meth:`scaled_gamma`,
         for the inputs ``weights * u`` (the ``"decay"`` references)."""
         g = self._gamma_held if gamma is None else gamma
-        return (self._phi @ self.x + g @ u).reshape(len(self._stages), M.NY)
+        return (self._phi @ self.x + g @ u).reshape(len(self._stages), mpc_model.NY)
 
     def scaled_gamma(self, weights: np.ndarray) -> np.ndarray:
         """The map from ``u`` (6,) to the stacked outputs' input response for the stage inputs
         ``weights * u`` (``weights`` (N, 6)): Gamma with each stage's columns scaled, summed."""
         n = len(self._stages)
         w = np.asarray(weights, float)
-        if w.shape != (n, M.NU_REF):
+        if w.shape != (n, mpc_model.NU_REF):
             raise CueingError(f"scaled_gamma: expected weights of shape ({n}, {M.NU_REF}), found {w.shape}")
-        return (self._gamma.reshape(n * M.NY, n, M.NU_REF) * w[None]).sum(axis=1)
+        return (self._gamma.reshape(n * mpc_model.NY, n, mpc_model.NU_REF) * w[None]).sum(axis=1)
 
     def outputs(self, inputs: np.ndarray) -> np.ndarray:
         """Felt outputs (N, 6) at the ends of the N stages for inputs (N, 6) held per stage."""
         y = self._phi @ self.x + self._gamma @ np.ravel(inputs)
-        return y.reshape(len(self._stages), M.NY)
+        return y.reshape(len(self._stages), mpc_model.NY)

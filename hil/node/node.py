@@ -45,7 +45,7 @@ from hil.config import check_range
 from hil.errors import ConfigError
 from hil.can import REQUESTS, LinkCodec
 from hil.can.frame import data_frame
-from hil.platform import limits as _lim
+from hil.platform import limits as limiter
 from hil.platform.limits import segment_target, start_segment, track_segment
 
 #: Reasons a received frame is rejected.
@@ -242,10 +242,10 @@ class PlatformNode:
         self.p = list(self.park_m)
         #: The legs' motion state (commanded legs, target, setpoint segment, ...): the rows
         #: ``ROW_*`` of :func:`hil.platform.limits.tracker_state`, changed in place each tick.
-        self._legs = _lim.tracker_state(self.park_m)
-        self._p_row = self._legs[_lim.ROW_P]            # commanded legs, m (a view)
-        self._seg_from = self._legs[_lim.ROW_SEG_FROM]  # the setpoint segment, m (views)
-        self._seg_to = self._legs[_lim.ROW_SEG_TO]
+        self._legs = limiter.tracker_state(self.park_m)
+        self._p_row = self._legs[limiter.ROW_P]            # commanded legs, m (a view)
+        self._seg_from = self._legs[limiter.ROW_SEG_FROM]  # the setpoint segment, m (views)
+        self._seg_to = self._legs[limiter.ROW_SEG_TO]
         self._source = "park"
         self._tick: int | None = None
         self._last_counter: dict[int, int] = {}
@@ -466,7 +466,7 @@ class PlatformNode:
         rv, ra = self._ramp
         shrink = 0.0
         if st == "engaged" or (st == "engaging" and self._fresh(k)):
-            source, kind = "setpoint", _lim.TARGET_SEGMENT
+            source, kind = "setpoint", limiter.TARGET_SEGMENT
             # engaging onto a moving trajectory: the legs approach it at the ramp limits, but what
             # the hard limits made them lag of its own motion is shed at the hard acceleration
             # (at the ramp's it would be carried on: a leg 0.3 m/s behind a stopping target ran
@@ -479,11 +479,11 @@ class PlatformNode:
                     # the target's velocity drop is not applied at once)
                     source, ra, shrink = "stale", self._brake, 0.0
         elif st == "engaging":                 # waiting for a first setpoint: hold
-            source, kind = "hold", _lim.TARGET_HOLD
+            source, kind = "hold", limiter.TARGET_HOLD
         else:                                  # parked, parking, fault: to the park pose
             # (a leg still faster than the park ramp, a fault while moving, first slows down at
             # brake_acc: firm, but inside the DOF acceleration envelope; then the gentle ramp)
-            source, kind = "park", _lim.TARGET_PARK
+            source, kind = "park", limiter.TARGET_PARK
         # caught up: engaging is engaged within engage_tol_m of the trajectory, parking parked at rest
         if st == "parking":
             tol_p, tol_v = 1e-7, 1e-6
@@ -507,7 +507,7 @@ class PlatformNode:
         scratch = self._legs.copy()
         legs = tuple(float(x) for x in self.park_m)
         start_segment(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, legs, self.lo, self.hi)
-        for kind in (_lim.TARGET_SEGMENT, _lim.TARGET_HOLD, _lim.TARGET_PARK):
+        for kind in (limiter.TARGET_SEGMENT, limiter.TARGET_HOLD, limiter.TARGET_PARK):
             track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
                           self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6, self._amax)
 
