@@ -42,8 +42,8 @@ ALLOWED_PEERS = {
 }
 
 
-def _unit(path: Path) -> str:
-    rel = path.relative_to(HIL)
+def _unit(path: Path, root: Path = HIL) -> str:
+    rel = path.relative_to(root)
     return rel.parts[0].removesuffix(".py")
 
 
@@ -62,8 +62,8 @@ def _imports(path: Path) -> list[tuple[int, str]]:
     return out
 
 
-def _modules() -> list[Path]:
-    return sorted(p for p in HIL.rglob("*.py") if "__pycache__" not in p.parts)
+def _modules(root: Path = HIL) -> list[Path]:
+    return sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
 
 
 def test_every_unit_has_a_layer():
@@ -71,10 +71,11 @@ def test_every_unit_has_a_layer():
     assert units <= set(LAYERS), f"units without a layer in LAYERS: {sorted(units - set(LAYERS))}"
 
 
-def _violations() -> list[str]:
+def _violations(root: Path = HIL) -> list[str]:
+    """Import-rule violations of the package at ``root`` (``hil/`` or a copy of its layout)."""
     bad = []
-    for path in _modules():
-        me = _unit(path)
+    for path in _modules(root):
+        me = _unit(path, root)
         for line, target in _imports(path):
             parts = target.split(".")
             other = parts[1] if len(parts) > 1 else "__init__"
@@ -82,7 +83,7 @@ def _violations() -> list[str]:
                 other = "__init__"
             if other == me or LAYERS[other] < LAYERS[me] or other in ALLOWED_PEERS.get(me, set()):
                 continue
-            bad.append(f"{path.relative_to(HIL.parent)}:{line}: {me} (layer {LAYERS[me]}) imports {target} "
+            bad.append(f"{path.relative_to(root.parent)}:{line}: {me} (layer {LAYERS[me]}) imports {target} "
                        f"(layer {LAYERS[other]})")
     return bad
 
@@ -92,15 +93,16 @@ def test_layers_import_downwards_only():
     assert not bad, "import rule violations (docs/architecture.md):\n" + "\n".join(bad)
 
 
-def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
-    """The rule test itself: an upward import (cueing -> bench) inside a function is caught."""
-    fake = HIL / "cueing" / "_architecture_probe.py"
-    fake.write_text("def f():\n    from hil.bench.bench import run_bench\n    return run_bench\n")
-    try:
-        bad = _violations()
-    finally:
-        fake.unlink()
-    assert any("_architecture_probe.py:2" in b and "imports hil.bench.bench" in b for b in bad)
+def test_the_checker_sees_an_upward_import(tmp_path):
+    """The rule test itself, on a package laid out as hil/ in a temporary folder (nothing is
+    written into the package): an upward import (cueing -> bench) inside a function is caught,
+    a downward one (cueing -> platform) is not."""
+    root = tmp_path / "hil"
+    (root / "cueing").mkdir(parents=True)
+    (root / "cueing" / "probe.py").write_text("from hil.platform import limits\n\n\n"
+                                              "def f():\n    from hil.bench.bench import run_bench\n    return run_bench\n")
+    bad = _violations(root)
+    assert len(bad) == 1 and "hil/cueing/probe.py:5" in bad[0] and "imports hil.bench.bench" in bad[0], bad
 
 
 @pytest.mark.parametrize("needle", ["DESIGN.md", "seed §"])

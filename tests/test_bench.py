@@ -201,8 +201,10 @@ def test_realtime_run_paces_to_the_wall_clock_and_reports_deadline_misses(tmp_pa
     assert s["status"] == "completed"
     assert wall >= 0.5                                  # never faster than the wall clock
     rt = s["realtime"]
-    assert rt["policy"] == "continue" and rt["deadline_misses"] >= 0
-    assert set(rt) >= {"jitter_p50_us", "jitter_p99_us", "jitter_max_us"}
+    assert rt["policy"] == "continue"
+    assert set(rt["overrun_causes"]) == {"os_wakeup", "loop_work", "catch_up"}
+    assert rt["deadline_misses"] == sum(rt["overrun_causes"].values())   # every miss has its cause
+    assert 0.0 <= rt["jitter_p50_us"] <= rt["jitter_p99_us"] <= rt["jitter_max_us"]   # late, never early
 
 
 @pytest.mark.parametrize("sets", [['cueing.mpc.reference="road"'],

@@ -137,7 +137,8 @@ def test_evaluate_washout_on_braking_stays_inside_limits():
     m = ev.metrics
     assert m["limit_violations"] == 0
     assert 0 < m["workspace_use"]["x"] < 1 and 0 < m["workspace_use"]["pitch"] < 1
-    assert m["channels"]["felt_f_x"]["nrms_error"] is not None
+    fx = m["channels"]["felt_f_x"]                 # the braking is cued: better than a platform at rest
+    assert 0.0 < fx["nrms_error"] < 1.0 and fx["correlation"] > 0.0   # (at rest: nrms 1, no correlation)
     assert set(m["channels"]) == set(CHANNELS)
     assert sum(m["status_counts"].values()) == len(ev.t_s) - 1
 

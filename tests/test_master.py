@@ -305,7 +305,15 @@ def test_realtime_overruns_are_counted_by_cause_and_blamed_on_the_block_that_ran
     assert c.jitter_p50_us <= c.jitter_p99_us <= c.jitter_p999_us <= c.jitter_max_us
     s = r.summary()["clock"]
     assert set(s) >= {"overrun_causes", "overrun_blocks", "jitter_p999_us", "process", "steal_s"}
-    assert all(v >= 0 for v in s["steal_s"].values())
+    # the hypervisor's steal over the run: a share of the run's wall time on each core, no more
+    # (/proc/stat counts in clock ticks: one tick of rounding per core at each end)
+    import os
+    hz, cores = os.sysconf("SC_CLK_TCK"), os.cpu_count()
+    assert set(s["steal_s"]) <= {"all"}                  # no pinned core: no loop_cpu entry
+    if os.path.exists("/proc/stat"):
+        assert "all" in s["steal_s"]
+    for v in s["steal_s"].values():
+        assert 0.0 <= v <= r.wall_time_s * cores + 2.0 * cores / hz
 
 
 def test_vm_steal_time_is_read_from_the_steal_column_of_proc_stat(tmp_path):

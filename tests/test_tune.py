@@ -1,6 +1,7 @@
 """hil tune: search ranges, trial tables, resume from the SQLite study, TUNED files that
 `hil run --params` accepts."""
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -72,7 +73,7 @@ def test_tune_resumes_from_sqlite_and_writes_a_params_file(tmp_path):
     assert again["storage"].startswith("sqlite:///") and (tmp_path / "tuned.db").is_file()
     s = again["scores"]["offline"]
     assert s["tuned"]["train"] <= s["defaults"]["train"] + 1e-12          # trial 0 is the defaults
-    assert s["tuned"]["heldout"] is not None and s["defaults"]["heldout"] is not None
+    assert all(math.isfinite(x) and x > 0.0 for x in (s["tuned"]["heldout"], s["defaults"]["heldout"]))
     data = tomllib.loads(out.read_text())
     assert set(data) == {"cueing"} and set(data["cueing"]) == {"washout"}
     cfg = load_bench_config(None, ["cueing.algorithm=washout"], params=out)
