@@ -345,3 +345,64 @@ def test_ports_of_a_closed_slave_raise_instead_of_calling_the_fmu(probe_fmu):
     for call in (lambda: u.set([0.5]), y.get, mixed.get):
         with pytest.raises(FmuError, match="closed"):
             call()
+
+
+# ------------------------------------------------------------------- the fmpy API the slave uses
+# hil.fmi.slave calls fmpy's typed FMI functions with positional argument tuples built once
+# (instance, value references, count(s), buffer) and fmpy's classes by keyword: a changed fmpy
+# must fail here, naming what changed, rather than deep inside a run. pyproject.toml pins fmpy
+# to the range this was checked on.
+
+_RAW_CALLS = {
+    "FMU2Slave": {**{f"fmi2{v}{t}": ["c", "vr", "nvr", "value"] for v in ("Get", "Set")
+                     for t in ("Real", "Integer", "Boolean")},
+                  "fmi2DoStep": ["c", "currentCommunicationPoint", "communicationStepSize",
+                                 "noSetFMUStatePriorToCurrentPoint"]},
+    "FMU3Slave": {**{f"fmi3{v}{t}": ["instance", "valueReferences", "nValueReferences", "values", "nValues"]
+                     for v in ("Get", "Set") for t in ("Float64", "Int32", "Boolean")},
+                  "fmi3DoStep": ["instance", "currentCommunicationPoint", "communicationStepSize",
+                                 "noSetFMUStatePriorToCurrentPoint", "eventHandlingNeeded", "terminateSimulation",
+                                 "earlyReturn", "lastSuccessfulTime"]},
+}
+_METHODS = {
+    "FMU2Slave": {"instantiate": ["callbacks", "loggingOn"], "setupExperiment": ["startTime"],
+                  "enterInitializationMode": [], "exitInitializationMode": [], "getRealStatus": ["kind"],
+                  "getFMUstate": [], "setFMUstate": ["state"], "freeFMUstate": ["state"], "reset": [],
+                  "terminate": [], "freeInstance": []},
+    "FMU3Slave": {"instantiate": ["loggingOn", "logMessage"], "enterInitializationMode": ["startTime"],
+                  "exitInitializationMode": [], "getFMUState": [], "setFMUState": ["state"],
+                  "freeFMUState": ["state"], "reset": [], "terminate": [], "freeInstance": []},
+}
+
+
+def test_the_fmpy_functions_the_slave_calls_have_the_expected_signatures():
+    import inspect
+
+    import fmpy
+    from fmpy import fmi1, fmi2, fmi3, logging as fmpy_logging
+
+    classes = {"FMU2Slave": fmi2.FMU2Slave, "FMU3Slave": fmi3.FMU3Slave}
+    changed = []
+    for cls_name, calls in _RAW_CALLS.items():        # positional: the exact parameter list
+        for name, params in calls.items():
+            fn = getattr(classes[cls_name], name, None)
+            got = None if fn is None else list(inspect.signature(fn).parameters)[1:]
+            if got != params:
+                changed.append(f"{cls_name}.{name}{tuple(params)} is now {got}")
+    for cls_name, methods in _METHODS.items():        # by keyword: the keywords used exist
+        for name, keywords in methods.items():
+            fn = getattr(classes[cls_name], name, None)
+            got = set() if fn is None else set(inspect.signature(fn).parameters)
+            if fn is None or not set(keywords) <= got:
+                changed.append(f"{cls_name}.{name}: expected keywords {keywords}, found {sorted(got)}")
+    for mod, names in ((fmpy, ("read_model_description", "extract", "calloc", "free")),
+                       (fmi2, ("fmi2Real", "fmi2Integer", "fmi2Boolean", "fmi2ValueReference", "fmi2CallbackFunctions",
+                               "fmi2CallbackLoggerTYPE", "fmi2CallbackAllocateMemoryTYPE", "fmi2CallbackFreeMemoryTYPE")),
+                       (fmi3, ("fmi3Float64", "fmi3Int32", "fmi3Boolean", "fmi3ValueReference")),
+                       (fmi1, ("FMICallException",)), (fmpy_logging, ("addLoggerProxy",))):
+        changed += [f"{mod.__name__}.{n} is gone" for n in names if not hasattr(mod, n)]
+    assert fmi2.fmi2LastSuccessfulTime == 2                       # the FMI 2 status kind's value
+    assert {"filename", "validate"} <= set(inspect.signature(fmpy.read_model_description).parameters)
+    assert {"filename", "unzipdir"} <= set(inspect.signature(fmpy.extract).parameters)
+    assert [f for f, _ in fmi2.fmi2CallbackFunctions._fields_][:3] == ["logger", "allocateMemory", "freeMemory"]
+    assert not changed, f"fmpy {fmpy.__version__} changed the API hil.fmi.slave uses:\n" + "\n".join(changed)
