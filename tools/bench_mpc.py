@@ -8,9 +8,11 @@ QPs each solved; then the same run with ``hot_start = false`` (PIQP alone) for c
 re-solves a sample of the identical steps' QPs with a fresh PIQP
 and with OSQP at matching accuracy (``--osqp-eps``, polishing on; checked by the objective
 difference) and reports ``osqp_time_ratio`` = median OSQP time / median PIQP time per step on
-those QPs, and the largest relative difference of the full objectives (with the cost constant;
-QPs whose cost is ~0, at rest, skipped). Timings are wall clock on a possibly shared machine:
-compare ratios.
+those QPs, the largest difference of the full objectives (with the cost constant) relative to
+the step's cost or 1, whichever is larger (at rest the cost is ~0), and each solver's largest
+KKT residuals (:func:`kkt_residuals`: primal and dual feasibility, stationarity,
+complementarity), which say which of two disagreeing solutions is the optimum. Timings are wall
+clock on a possibly shared machine: compare ratios.
 
 Usage::
 
@@ -36,6 +38,38 @@ from hil.scenario import manoeuvres
 from hil.cueing import mpc_qp
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import create, new_solver
+
+
+def kkt_residuals(qp, c, b, h_l, h_u, x, lam) -> dict[str, float]:
+    """The KKT residuals of a solution ``x`` with multipliers ``lam`` of the QP
+    ``min 1/2 x'Px + c'x  s.t.  Ax = b, h_l <= Gx <= h_u, x_l <= x <= x_u``, its constraints
+    stacked as ``lo <= [A; G; I] x <= hi`` with one multiplier per row (> 0: the upper bound
+    pushes, < 0: the lower): primal feasibility (largest bound violation), dual feasibility
+    (largest multiplier on an infinite bound), stationarity (``|Px + c + [A; G; I]' lam|_inf``) and
+    complementarity (largest multiplier times its distance to the bound it pushes on)."""
+    rows = sp.vstack([qp.A, qp.G, sp.eye(qp.n_var)]).tocsr()
+    lo, hi = np.concatenate([b, h_l, qp.x_l]), np.concatenate([b, h_u, qp.x_u])
+    ax = rows @ x
+    up, down = np.maximum(lam, 0.0), np.maximum(-lam, 0.0)
+    fin_hi, fin_lo = np.isfinite(hi), np.isfinite(lo)
+    return {"primal": float(np.max(np.maximum(0.0, np.maximum(lo - ax, ax - hi)))),
+            "dual": float(max(np.max(up[~fin_hi], initial=0.0), np.max(down[~fin_lo], initial=0.0))),
+            "stationarity": float(np.max(np.abs(qp.P @ x + c + rows.T @ lam))),
+            "complementarity": float(max(np.max(up[fin_hi] * (hi[fin_hi] - ax[fin_hi]), initial=0.0),
+                                         np.max(down[fin_lo] * (ax[fin_lo] - lo[fin_lo]), initial=0.0)))}
+
+
+def piqp_multipliers(result) -> np.ndarray:
+    """PIQP's multipliers in :func:`kkt_residuals`' row order and sign (``y``; ``z_u - z_l``;
+    ``z_bu - z_bl``)."""
+    r = result
+    return np.concatenate([np.asarray(r.y), np.asarray(r.z_u) - np.asarray(r.z_l),
+                           np.asarray(r.z_bu) - np.asarray(r.z_bl)])
+
+
+def _worst(acc: dict[str, float], new: dict[str, float]) -> None:
+    for k, v in new.items():
+        acc[k] = max(acc.get(k, 0.0), v)
 
 
 def _pct(a_ms: np.ndarray) -> dict[str, float]:
@@ -90,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     idx = [i for i in np.linspace(0, n - 1, min(args.osqp_samples, n)).astype(int)
            if all(v is not None for v in vectors[i])]
     piqp_t, osqp_t, rel, absd = [], [], [], []
+    kkt_piqp: dict[str, float] = {}
+    kkt_osqp: dict[str, float] = {}
     n_osqp_unsolved = 0
     solvers = []
     for g, sub in enumerate(mpc.subproblems):
@@ -125,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                 n_osqp_unsolved += 1
                 ok = False
                 continue
+            _worst(kkt_piqp, kkt_residuals(qp, c, b, h_l, h_u, z_p, piqp_multipliers(ps.result)))
+            _worst(kkt_osqp, kkt_residuals(qp, c, b, h_l, h_u, res.x, np.asarray(res.y)))
             k0 = constants[i][g]   # full cost = objective + constant (>= 0): the ratio is meaningful
             f_p += mpc_qp.objective(qp, z_p, c) + k0
             f_o += mpc_qp.objective(qp, res.x, c) + k0
@@ -133,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         osqp_t.append(t_o)
         absd.append(abs(f_p - f_o))
-        if f_o > 1e-6:                 # at rest the cost is ~0 and a ratio means nothing
-            rel.append(abs(f_p - f_o) / f_o)
+        # relative to the step's cost, or to 1 where the cost is below 1 (at rest, ~0: a ratio
+        # to it would magnify solver noise; the absolute difference is what matters there)
+        rel.append(abs(f_p - f_o) / max(f_o, 1.0))
     ratio = float(np.median(osqp_t) / np.median(piqp_t))
     counts = dict(mpc.solver_counts)
     out = {
@@ -147,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         "osqp_time_ratio": ratio,
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
         "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
+        "kkt_max": {"piqp": kkt_piqp, "osqp": kkt_osqp},
         "manoeuvre": args.manoeuvre, "steps": n, "stages": len(mpc.h_s),
         "horizon_s": float(mpc.horizon_s), "variables": int(mpc.n_var),
         "groups": {sub.group.name: int(sub.qp.n_var) for sub in mpc.subproblems},
@@ -166,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"OSQP/PIQP time ratio {ratio:.1f} (OSQP p50 {out['osqp_ms_p50']:.2f} ms, PIQP "
           f"{out['piqp_resolve_ms_p50']:.2f} ms, {len(idx)} QPs), objective rel diff "
           f"{out['objective_rel_diff']:.2e}")
+    for name, k in out["kkt_max"].items():
+        print(f"{name} KKT residuals (max over the QPs): " + ", ".join(f"{key} {v:.1e}" for key, v in k.items()))
     print(f"statuses {dict(mpc.status_counts)}")
     if args.json_path:
         with open(args.json_path, "w") as fh:

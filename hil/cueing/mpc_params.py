@@ -147,15 +147,18 @@ class MpcParams:
     leg_margin_soft_m: float = 0.02
     #: PIQP settings. ``kkt_solver``: PIQP's KKT factorisation (``sparse_ldlt_cond`` condenses
     #: equalities and inequalities into one LDL of the size of z: ~10 % faster here than
-    #: ``sparse_ldlt``). ``check_duality_gap``: PIQP's extra stop test on the duality gap; off, a
-    #: solve stops on the primal/dual residuals (eps_abs, eps_rel) two iterations earlier with the
-    #: objective within ~1e-7 relative (``tools/bench_mpc.py`` reports the difference to OSQP).
+    #: ``sparse_ldlt``). ``check_duality_gap``: PIQP's stop test on the duality gap, on. Off, a
+    #: solve stopped on the primal/dual residuals alone about three iterations earlier, short of
+    #: complementarity (up to 0.1 on the mixed drive's QPs, where OSQP's solutions meet every KKT
+    #: condition to 1e-5), so its plans' objective was up to 2.5 % above the optimum (700x on a
+    #: step at rest); on, it agrees with OSQP to 1e-5 relative at the same solve time
+    #: (``tools/bench_mpc.py`` reports both solvers' KKT residuals and the difference).
     eps_abs: float = 1e-6
     eps_rel: float = 1e-7
     max_iter: int = 100
     kkt_solver: Literal["sparse_ldlt", "sparse_ldlt_eq_cond", "sparse_ldlt_ineq_cond",
                         "sparse_ldlt_cond"] = "sparse_ldlt_cond"
-    check_duality_gap: bool = False
+    check_duality_gap: bool = True
     #: Active-set hot start (:mod:`hil.cueing.mpc_active`): each group QP is first solved on the
     #: last step's active set and the result accepted only if it passes the QP's optimality
     #: conditions (then it is the exact optimum); otherwise PIQP solves it, as with ``false``.
