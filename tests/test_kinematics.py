@@ -277,20 +277,21 @@ def test_fmu_parameters_from_file():
     assert len(p) == 23 and all(isinstance(v, float) for v in p.values())
 
 
-def test_leg_length_fast_paths_equal_the_generic_leg_vectors():
-    """inverse_kinematics' one-pose and many-pose paths agree with the leg vectors of _legs
-    (the form the Jacobian and forward kinematics use) for any pose, including a 3-D batch."""
-    from hil.platform.kinematics import _legs
+def test_leg_lengths_equal_an_independent_geometry_for_any_batch_shape():
+    """inverse_kinematics' one-pose and many-pose paths against the legs written from the
+    platform file with scipy's rotation (_reference_leg_lengths), a 3-D batch included; and the
+    neutral pose's legs against the closed form sqrt(h0^2 + |p_i - b_i|^2)."""
     cfg = load_platform()
     rng = np.random.default_rng(11)
     poses = rng.normal(scale=[0.1, 0.1, 0.05, 0.3, 0.3, 0.5], size=(2, 7, 6))
-    v, _ = _legs(cfg, poses)
-    want = np.sqrt(np.sum(v * v, axis=-1))
-    np.testing.assert_allclose(inverse_kinematics(cfg, poses), want, rtol=1e-14)
-    np.testing.assert_allclose(inverse_kinematics(cfg, poses[0]), want[0], rtol=1e-14)
+    want = _reference_leg_lengths(poses)
+    np.testing.assert_allclose(inverse_kinematics(cfg, poses), want, rtol=1e-13)
+    np.testing.assert_allclose(inverse_kinematics(cfg, poses[0]), want[0], rtol=1e-13)
     for i in range(7):
-        v1, _ = _legs(cfg, poses[1, i])
-        np.testing.assert_allclose(inverse_kinematics(cfg, poses[1, i]), np.sqrt(np.sum(v1 * v1, axis=-1)), rtol=1e-14)
+        np.testing.assert_allclose(inverse_kinematics(cfg, poses[1, i]), want[1, i], rtol=1e-13)
+    # neutral: leg 1 joins base joint -10 deg (r 1.0) to platform joint -50 deg (r 0.6), 1.0 m up
+    chord2 = 1.0 ** 2 + 0.6 ** 2 - 2 * 1.0 * 0.6 * math.cos(math.radians(40.0))
+    np.testing.assert_allclose(inverse_kinematics(cfg, np.zeros(6)), math.sqrt(1.0 + chord2), rtol=1e-15)
 
 
 def test_forward_kinematics_can_return_the_jacobian_at_the_pose():
@@ -302,3 +303,28 @@ def test_forward_kinematics_can_return_the_jacobian_at_the_pose():
         back, jac = forward_kinematics(CFG, legs, start, tol=1e-9, jacobian=True)
         np.testing.assert_allclose(back, pose, atol=1e-8)
         np.testing.assert_allclose(jac, leg_jacobian(CFG, pose), atol=atol)
+
+
+def _reference_leg_lengths(pose):
+    """Leg lengths written from the platform file alone, independent of hil.platform.kinematics:
+    joints on their circles at the file's angles (z down, the platform plane neutral_height_m
+    above the base), the platform rotated by scipy's intrinsic z-y'-x'' (yaw, pitch, roll) Euler
+    rotation, leg i = |position + R p_i - b_i|."""
+    from scipy.spatial.transform import Rotation
+
+    from hil import REPO_ROOT
+    from hil.config import load_toml
+    geo = load_toml(REPO_ROOT / "configs" / "platform" / "moog_6dof2000e.toml")["geometry"]
+
+    def circle(r, deg):
+        a = np.radians(deg)
+        return np.stack([r * np.cos(a), r * np.sin(a), np.zeros(6)], axis=1)
+
+    base = circle(geo["base_radius_m"], geo["base_joint_angles_deg"])
+    top = circle(geo["platform_radius_m"], geo["platform_joint_angles_deg"])
+    pose = np.asarray(pose, float)
+    flat = pose.reshape(-1, 6)
+    rot = Rotation.from_euler("ZYX", flat[:, [5, 4, 3]]).as_matrix()             # (n, 3, 3)
+    centre = flat[:, :3] - np.array([0.0, 0.0, geo["neutral_height_m"]])
+    legs = centre[:, None, :] + np.einsum("nij,kj->nki", rot, top) - base[None]
+    return np.linalg.norm(legs, axis=-1).reshape(pose.shape[:-1] + (6,))
