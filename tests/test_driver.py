@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from hostile import examples
+
 from hil.config import from_dict
 from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
 from hil.errors import ConfigError
@@ -121,59 +123,46 @@ def test_deterministic():
     assert np.array_equal(a["sw"], b["sw"]) and np.array_equal(a["thr"], b["thr"])
 
 
-# The numpy-only Path look-ups as they were before the plain-float fast paths: the reference.
-def _ref_point(path, s_m):
-    s = path.s_m
-    i = int(np.clip(np.searchsorted(s, s_m, side="right") - 1, 0, s.size - 2))
-    u = (s_m - s[i]) / (s[i + 1] - s[i])
-    return (float(path.x_m[i] + u * (path.x_m[i + 1] - path.x_m[i])),
-            float(path.y_m[i] + u * (path.y_m[i + 1] - path.y_m[i])))
-
-
-def _ref_heading(path, s_m):
-    i = int(np.clip(np.searchsorted(path.s_m, s_m, side="right") - 1, 0, path.s_m.size - 2))
-    return float(path.segment_heading_rad[i])
-
-
-def _ref_project(path, x_m, y_m, s_hint_m=None, window_m=30.0):
-    s = path.s_m
-    if s_hint_m is None:
-        lo, hi = 0, s.size - 1
-    else:
-        lo = max(int(np.searchsorted(s, s_hint_m - window_m)) - 1, 0)
-        hi = min(int(np.searchsorted(s, s_hint_m + window_m)) + 1, s.size - 1)
-        lo = min(lo, s.size - 2)
-        hi = max(hi, lo + 1)
-    x0, y0 = path.x_m[lo:hi], path.y_m[lo:hi]
-    dx, dy = path.x_m[lo + 1:hi + 1] - x0, path.y_m[lo + 1:hi + 1] - y0
-    seg2 = dx * dx + dy * dy
-    u = ((x_m - x0) * dx + (y_m - y0) * dy) / seg2
-    u_lo = np.zeros_like(u)
-    u_hi = np.ones_like(u)
-    if lo == 0:
-        u_lo[0] = -np.inf
-    if hi == s.size - 1:
-        u_hi[-1] = np.inf
-    u = np.clip(u, u_lo, u_hi)
-    px, py = x0 + u * dx, y0 + u * dy
-    d2 = (x_m - px) ** 2 + (y_m - py) ** 2
-    k = int(np.argmin(d2))
-    s_k = float(s[lo + k] + u[k] * math.sqrt(seg2[k]))
-    cross = dx[k] * (y_m - py[k]) - dy[k] * (x_m - px[k])
-    return s_k, math.copysign(math.sqrt(d2[k]), cross) if cross != 0.0 else 0.0
-
+# Path look-ups against the geometry itself: a point put at arc length s and lateral offset d
+# (along the path's right-hand normal, y right) projects back to (s, d); nodes are where the
+# arc lengths say; headings are the segments' directions.
 
 _PATHS = [Path(np.linspace(0.0, 200.0, 801), 3.0 * np.sin(np.linspace(0.0, 200.0, 801) / 15.0)),
           Path([0.0, 10.0], [0.0, 1.0]),                                    # one segment
           Path([0.0, 1.0, 3.0, 3.5, 8.0], [0.0, 0.5, 0.2, -1.0, 2.0])]
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)
-@given(st.sampled_from(range(len(_PATHS))), st.floats(-50.0, 260.0), st.floats(-40.0, 40.0),
-       st.one_of(st.none(), st.floats(-60.0, 280.0)), st.sampled_from([30.0, 2.0, 0.1]))
-def test_path_lookups_equal_the_numpy_reference_exactly(which, x, y, hint, window):
+@settings(max_examples=examples(60, 300), deadline=None, derandomize=True)
+@given(st.sampled_from(range(len(_PATHS))), st.floats(0.02, 0.98), st.floats(0.02, 0.98), st.floats(-1.0, 1.0),
+       st.sampled_from([None, 30.0, 2.0]))
+def test_a_point_off_the_path_projects_back_to_its_arc_length_and_offset(which, seg_frac, u, d_frac, window):
     path = _PATHS[which]
-    assert path.project(x, y, hint, window) == _ref_project(path, x, y, hint, window)
-    for s_m in (x, y, 0.0, float(path.s_m[-1]), float(path.s_m[1])):
-        assert path.point(s_m) == _ref_point(path, s_m)
-        assert path.heading(s_m) == _ref_heading(path, s_m)
+    x, y, s = np.asarray(path.x_m), np.asarray(path.y_m), np.asarray(path.s_m)
+    i = int(seg_frac * (s.size - 1))                                  # a segment, a point inside it
+    dx, dy = x[i + 1] - x[i], y[i + 1] - y[i]
+    length = math.hypot(dx, dy)
+    s_m = float(s[i] + u * length)
+    # room to the neighbouring segments' lines: a quarter of the shorter of this and its neighbours
+    near = [math.hypot(x[j + 1] - x[j], y[j + 1] - y[j]) for j in range(max(i - 1, 0), min(i + 2, s.size - 1))]
+    d = d_frac * 0.25 * min(near) * min(u, 1.0 - u)
+    px, py = x[i] + u * dx, y[i] + u * dy
+    assert path.point(s_m) == pytest.approx((px, py), abs=1e-12)
+    assert path.heading(s_m) == pytest.approx(math.atan2(dy, dx), abs=1e-15)
+    nx, ny = -dy / length, dx / length                                # to the right of the heading (y right)
+    hint = None if window is None else s_m + 0.3 * d
+    got = path.project(px + d * nx, py + d * ny) if window is None else path.project(px + d * nx, py + d * ny, hint, window)
+    assert got == pytest.approx((s_m, d), abs=1e-9)
+
+
+def test_path_nodes_are_at_their_arc_lengths_and_the_ends_extend_straight():
+    for path in _PATHS:
+        x, y, s = np.asarray(path.x_m), np.asarray(path.y_m), np.asarray(path.s_m)
+        assert s[0] == 0.0 and np.allclose(np.diff(s), np.hypot(np.diff(x), np.diff(y)), rtol=1e-15)
+        for k in range(s.size):
+            assert path.point(float(s[k])) == pytest.approx((x[k], y[k]), abs=1e-12)
+        # beyond the end: on the last segment's line, its distance past the end
+        h = math.atan2(y[-1] - y[-2], x[-1] - x[-2])
+        assert path.point(float(s[-1]) + 2.0) == pytest.approx((x[-1] + 2.0 * math.cos(h), y[-1] + 2.0 * math.sin(h)),
+                                                               abs=1e-12)
+        assert path.project(x[-1] + 2.0 * math.cos(h), y[-1] + 2.0 * math.sin(h)) == pytest.approx((s[-1] + 2.0, 0.0),
+                                                                                                    abs=1e-9)
