@@ -99,12 +99,13 @@ def main(argv: list[str] | None = None) -> int:
     n = len(man.t_s) if args.steps <= 0 else min(args.steps, len(man.t_s))
     motions = [VehicleMotion(man.f_mps2[k], man.omega_radps[k]) for k in range(n)]
     # PIQP alone first (its timings), then the default MPC with the hot start (its QPs kept)
-    piqp_only = create({"hot_start": False, **extra}, None, 0.01)
     piqp_step_s, piqp_qp_s = [], []
-    for m in motions:
-        spt = piqp_only.step(m)
-        piqp_step_s.append(spt.solve_time_s)
-        piqp_qp_s.append(piqp_only.last_qp_time_s)
+    if not args.no_piqp_only:
+        piqp_only = create({"hot_start": False, **extra}, None, 0.01)
+        for m in motions:
+            spt = piqp_only.step(m)
+            piqp_step_s.append(spt.solve_time_s)
+            piqp_qp_s.append(piqp_only.last_qp_time_s)
     mpc = create(dict(extra), None, 0.01)
     step_s, qp_s, vectors, constants = [], [], [], []
     for m in motions:
@@ -181,8 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         "step_ms": _pct(step_ms),
         "qp_solves": counts,
         "hot_start_hit_rate": counts.get("hot", 0) / max(1, sum(counts.values())),
-        "piqp_only_solve_ms": _pct(np.array(piqp_qp_s) * 1e3),
-        "piqp_only_step_ms": _pct(np.array(piqp_step_s) * 1e3),
+        "piqp_only_solve_ms": _pct(np.array(piqp_qp_s) * 1e3) if piqp_qp_s else {},
+        "piqp_only_step_ms": _pct(np.array(piqp_step_s) * 1e3) if piqp_step_s else {},
         "osqp_time_ratio": ratio,
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
         "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
@@ -201,8 +202,9 @@ def main(argv: list[str] | None = None) -> int:
           + f"   (group QPs: {counts.get('hot', 0)} hot start, {counts.get('piqp', 0)} PIQP; "
           f"hit rate {out['hot_start_hit_rate']:.3f})")
     print("step ms        p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["step_ms"]))
-    print("PIQP alone: QP solve ms p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["piqp_only_solve_ms"])
-          + "; step ms p50 {p50:.2f}  p99 {p99:.2f}".format(**out["piqp_only_step_ms"]))
+    if piqp_qp_s:
+        print("PIQP alone: QP solve ms p50 {p50:.2f}  p99 {p99:.2f}  max {max:.2f}".format(**out["piqp_only_solve_ms"])
+              + "; step ms p50 {p50:.2f}  p99 {p99:.2f}".format(**out["piqp_only_step_ms"]))
     print(f"OSQP/PIQP time ratio {ratio:.1f} (OSQP p50 {out['osqp_ms_p50']:.2f} ms, PIQP "
           f"{out['piqp_resolve_ms_p50']:.2f} ms, {len(idx)} QPs), objective rel diff "
           f"{out['objective_rel_diff']:.2e}")
