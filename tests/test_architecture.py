@@ -47,8 +47,8 @@ ALLOWED_PEERS = {
 }
 
 
-def _unit(path: Path) -> str:
-    rel = path.relative_to(HIL)
+def _unit(path: Path, root: Path = HIL) -> str:
+    rel = path.relative_to(root)
     return rel.parts[0].removesuffix(".py")
 
 
@@ -67,8 +67,8 @@ def _imports(path: Path) -> list[tuple[int, str]]:
     return out
 
 
-def _modules() -> list[Path]:
-    return sorted(p for p in HIL.rglob("*.py") if "__pycache__" not in p.parts)
+def _modules(root: Path = HIL) -> list[Path]:
+    return sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
 
 
 def test_every_unit_has_a_layer():
@@ -76,10 +76,11 @@ def test_every_unit_has_a_layer():
     assert units <= set(LAYERS), f"units without a layer in LAYERS: {sorted(units - set(LAYERS))}"
 
 
-def _violations() -> list[str]:
+def _violations(root: Path = HIL) -> list[str]:
+    """Import-rule violations of the package at ``root`` (``hil/`` or a copy of its layout)."""
     bad = []
-    for path in _modules():
-        me = _unit(path)
+    for path in _modules(root):
+        me = _unit(path, root)
         for line, target in _imports(path):
             parts = target.split(".")
             other = parts[1] if len(parts) > 1 else "__init__"
@@ -87,7 +88,7 @@ def _violations() -> list[str]:
                 other = "__init__"
             if other == me or LAYERS[other] < LAYERS[me] or other in ALLOWED_PEERS.get(me, set()):
                 continue
-            bad.append(f"{path.relative_to(HIL.parent)}:{line}: {me} (layer {LAYERS[me]}) imports {target} "
+            bad.append(f"{path.relative_to(root.parent)}:{line}: {me} (layer {LAYERS[me]}) imports {target} "
                        f"(layer {LAYERS[other]})")
     return bad
 
@@ -97,15 +98,16 @@ def test_layers_import_downwards_only():
     assert not bad, "import rule violations (docs/architecture.md):\n" + "\n".join(bad)
 
 
-def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
-    """The rule test itself: an upward import (cueing -> bench) inside a function is caught."""
-    fake = HIL / "cueing" / "_architecture_probe.py"
-    fake.write_text("def f():\n    from hil.bench.bench import run_bench\n    return run_bench\n")
-    try:
-        bad = _violations()
-    finally:
-        fake.unlink()
-    assert any("_architecture_probe.py:2" in b and "imports hil.bench.bench" in b for b in bad)
+def test_the_checker_sees_an_upward_import(tmp_path):
+    """The rule test itself, on a package laid out as hil/ in a temporary folder (nothing is
+    written into the package): an upward import (cueing -> bench) inside a function is caught,
+    a downward one (cueing -> platform) is not."""
+    root = tmp_path / "hil"
+    (root / "cueing").mkdir(parents=True)
+    (root / "cueing" / "probe.py").write_text("from hil.platform import limits\n\n\n"
+                                              "def f():\n    from hil.bench.bench import run_bench\n    return run_bench\n")
+    bad = _violations(root)
+    assert len(bad) == 1 and "hil/cueing/probe.py:5" in bad[0] and "imports hil.bench.bench" in bad[0], bad
 
 
 @pytest.mark.parametrize("needle", ["DESIGN.md", "seed §"])
@@ -137,3 +139,30 @@ def test_every_module_over_500_lines_says_why_in_the_architecture_doc():
     assert long, "no module over 500 lines: drop the doc's table"
     missing = [m for m in long if f"`{m}`" not in table]
     assert not missing, f"docs/architecture.md, 'Modules over 500 lines': add {missing}"
+
+
+#: The community's own short names for third-party modules, the only short aliases allowed.
+CONVENTIONAL_ALIASES = {"np": "numpy", "plt": "matplotlib.pyplot", "sp": "scipy.sparse", "st": "hypothesis.strategies",
+                        "ET": "xml.etree.ElementTree", "mp": "multiprocessing", "pd": "pandas"}
+
+
+def _short_aliases(path: Path) -> list[str]:
+    """``import x as A`` / ``from x import y as _a``: an alias of a module of three letters or fewer
+    (a leading underscore not counted) that is not one of :data:`CONVENTIONAL_ALIASES`."""
+    bad = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            for a in node.names:
+                full = a.name if isinstance(node, ast.Import) else f"{node.module}.{a.name}"
+                if a.asname and len(a.asname.lstrip("_")) <= 3 and CONVENTIONAL_ALIASES.get(a.asname) != full \
+                        and not (isinstance(node, ast.ImportFrom) and node.module == "__future__"):
+                    bad.append(f"{path}:{node.lineno}: {full} as {a.asname}")
+    return bad
+
+
+def test_no_short_module_aliases_in_hil_and_tools():
+    """Modules are imported under clear names (``mpc_model``, ``blocks``), not ``M`` or ``_lim``."""
+    tools = HIL.parent / "tools"
+    files = [*_modules(), *sorted(tools.rglob("*.py"))]
+    bad = [b for f in files for b in _short_aliases(f)]
+    assert not bad, "short module aliases:\n" + "\n".join(bad)

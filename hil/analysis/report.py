@@ -40,8 +40,8 @@ column                                                 meaning
 
 Limits drawn on the DOF and leg plots come from ``summary.json["limits"]`` when present
 (``{"pos_min": [6], "pos_max": [6], "len_min_m": .., "len_max_m": ..}``, SI), else from the
-platform geometry file named in ``summary.json["config"]["platform"]["geometry"]``, else from
-``configs/platform/moog_6dof2000e.toml``.
+platform geometry file named in ``summary.json["config"]["platform"]["geometry"]``; with neither
+(or an unreadable file) none are drawn. The page says which (never another platform's limits).
 
 ``summary.json`` keys shown (all optional): ``status``, ``reason``, ``scenario``, ``cueing``,
 ``config_hash``, ``versions``; ``metrics.channels`` = {channel: {rms, nrms, correlation,
@@ -61,7 +61,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hil.config.files import MAX_CSV_BYTES, read_text, write_text
-from hil import trace_schema as ts
+from hil import trace_schema
 from hil.errors import ConfigError, HilError
 from hil.signals import AXES, LEG_LEN
 
@@ -73,11 +73,11 @@ def _plots(pairs, force_title: str, rate_title: str) -> tuple:
 
 
 #: Felt-signal plots: (file stem, title, vehicle column, platform column, unit label).
-FELT_PLOTS = _plots(ts.FELT_PAIRS, "Felt specific force", "Felt angular velocity")
-HEAD_PLOTS = _plots(ts.HEAD_PAIRS, "Specific force at the head", "Angular velocity at the head")
+FELT_PLOTS = _plots(trace_schema.FELT_PAIRS, "Felt specific force", "Felt angular velocity")
+HEAD_PLOTS = _plots(trace_schema.HEAD_PAIRS, "Specific force at the head", "Angular velocity at the head")
 LEG_COLUMNS = LEG_LEN
-LEG_CMD_COLUMNS = ts.LEG_CMD
-DRIVER_COLUMNS = ts.DRIVER + ts.VEHICLE_STATE[:1]
+LEG_CMD_COLUMNS = trace_schema.LEG_CMD
+DRIVER_COLUMNS = trace_schema.DRIVER + trace_schema.VEHICLE_STATE[:1]
 
 
 class ReportError(HilError):
@@ -125,10 +125,10 @@ def _read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     except ConfigError as exc:
         raise ReportError(str(exc)) from None
     if not lines:
-        raise ReportError(f"{path}: empty trace, expected a header row starting with {ts.TIME!r}")
+        raise ReportError(f"{path}: empty trace, expected a header row starting with {trace_schema.TIME!r}")
     names = [n.strip() for n in lines[0].split(",")]
-    if names[0] != ts.TIME:
-        raise ReportError(f"{path}: line 1: expected the first column {ts.TIME!r}, found {names[0]!r}")
+    if names[0] != trace_schema.TIME:
+        raise ReportError(f"{path}: line 1: expected the first column {trace_schema.TIME!r}, found {names[0]!r}")
     rows = []
     for i, ln in enumerate(lines[1:], start=2):
         fields = ln.split(",")
@@ -151,26 +151,30 @@ def _read_summary(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {"summary_error": f"{path.name}: not a JSON object"}
 
 
-def _limits(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """pos_min/pos_max (6,) and len_min_m/len_max_m, or {} when nothing can be found."""
+def _limits(summary: Mapping[str, Any]) -> tuple[dict[str, Any], str]:
+    """The limits drawn on the DOF and leg plots and where they came from (shown on the page).
+
+    ``summary.json["limits"]`` (what the run itself used), else the geometry file the run's
+    config names (``config.platform.geometry``, relative to the repository). No other platform
+    is ever put in their place: without either, or when that file cannot be read, no limits are
+    drawn and the page says why."""
     lim = summary.get("limits")
     if isinstance(lim, Mapping) and "pos_min" in lim:
-        return dict(lim)
+        return dict(lim), "the run's summary.json (limits)"
+    geo = ((summary.get("config") or {}).get("platform") or {}).get("geometry")
+    if not geo:
+        return {}, "none drawn: summary.json has neither limits nor config.platform.geometry"
+    from hil import REPO_ROOT
+    from hil.errors import ConfigError
+    from hil.platform.kinematics import load_platform
+    path = Path(geo) if Path(geo).is_absolute() else REPO_ROOT / geo
     try:
-        from hil import REPO_ROOT
-        from hil.platform.kinematics import load_platform
-        geo = (summary.get("config") or {}).get("platform", {}).get("geometry")
-        path = None
-        if geo:
-            path = Path(geo) if Path(geo).is_absolute() else REPO_ROOT / geo
-            if not path.exists():
-                path = None
         cfg = load_platform(path)
-        return {"pos_min": list(cfg.pos_min), "pos_max": list(cfg.pos_max),
-                "len_min_m": cfg.len_min_m, "len_max_m": cfg.len_max_m,
-                "neutral_leg_len_m": list(cfg.neutral_leg_len_m)}
-    except Exception:  # noqa: BLE001 - limits are decoration; the report must still be written
-        return {}
+    except ConfigError as exc:
+        return {}, f"none drawn: the run's platform geometry cannot be read ({exc})"
+    return ({"pos_min": list(cfg.pos_min), "pos_max": list(cfg.pos_max), "len_min_m": cfg.len_min_m,
+             "len_max_m": cfg.len_max_m, "neutral_leg_len_m": list(cfg.neutral_leg_len_m)},
+            f"{path} (summary.json config.platform.geometry)")
 
 
 # ----------------------------------------------------------------------------------------- plots
@@ -222,11 +226,11 @@ def _pair_plot(out: Path, t: np.ndarray, title: str, veh: np.ndarray | None, pla
 def _dof_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: Mapping[str, Any]) -> list[str]:
     plt, fig, axes = _figure(6, 1.7)
     drawn = []
-    for i, (ax, dof) in enumerate(zip(axes, ts.DOF)):
+    for i, (ax, dof) in enumerate(zip(axes, trace_schema.DOF)):
         is_angle = dof.endswith("_rad")
         conv = np.degrees if is_angle else (lambda v: v)
-        for col, style in ((ts.PLATFORM_POSE[i], dict(color="tab:blue", lw=1.1, label="platform")),
-                           (ts.SETPOINT[i], dict(color="tab:orange", lw=0.9, ls="--", label="setpoint"))):
+        for col, style in ((trace_schema.PLATFORM_POSE[i], dict(color="tab:blue", lw=1.1, label="platform")),
+                           (trace_schema.SETPOINT[i], dict(color="tab:orange", lw=0.9, ls="--", label="setpoint"))):
             if col in cols:
                 ax.plot(t, conv(cols[col]), **style)
                 drawn.append(col)
@@ -362,12 +366,12 @@ def write_report(run_dir: str | Path) -> Path:
     names, data = _read_trace(trace)
     summary = _read_summary(run_dir / "summary.json")
     cols = {n: data[:, i] for i, n in enumerate(names)}
-    t = cols[ts.TIME]
+    t = cols[trace_schema.TIME]
     img_dir = run_dir / "report"
     img_dir.mkdir(parents=True, exist_ok=True)
     images: list[tuple[str, str]] = []
     missing: list[str] = []
-    limits = _limits(summary)
+    limits, limits_source = _limits(summary)
 
     # Plots in the order a reader wants them: felt signals, platform DOF and legs, solve times,
     # then the head signals before perception and the driver inputs.
@@ -383,7 +387,7 @@ def write_report(run_dir: str | Path) -> Path:
             images.append((f"report/{stem}.png", title))
 
     pairs(FELT_PLOTS, True)
-    dof_cols = ts.PLATFORM_POSE + ts.SETPOINT
+    dof_cols = trace_schema.PLATFORM_POSE + trace_schema.SETPOINT
     missing += [c for c in dof_cols[:6] if c not in cols]
     if any(c in cols for c in dof_cols):
         _dof_plot(img_dir / "platform_dof.png", t, cols, limits)
@@ -416,6 +420,7 @@ def write_report(run_dir: str | Path) -> Path:
              + (f"{t[0]:.3f} … {t[-1]:.3f} s" if t.size else "(no rows)") + "</p>"]
     for src, title in images:
         parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
+    parts.append(f"<p>Limits on the plots: {html.escape(limits_source)}</p>")
     if missing:
         parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
     parts.append("<h2>Tables</h2>")

@@ -30,12 +30,12 @@ _VERSION_PACKAGES = ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools")
 
 def versions() -> dict[str, str]:
     """Versions of hil, Python and the packages a run depends on."""
-    import importlib.metadata as md
+    from importlib import metadata
     out = {"hil": hil.__version__, "python": _platform.python_version()}
     for pkg in _VERSION_PACKAGES:
         try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:  # pragma: no cover
             out[pkg] = "missing"
     return out
 
@@ -78,7 +78,7 @@ def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> Non
 def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],
                   statuses: dict[str, int], score_weights: dict[str, float] | None = None) -> dict[str, Any]:
     """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`)."""
-    from hil import trace_schema as ts
+    from hil import trace_schema
     from hil.analysis.evaluation import compute_metrics
 
     if data.shape[0] < 3:
@@ -88,14 +88,14 @@ def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: li
     def stack(group) -> np.ndarray:
         return np.column_stack([col[n] for n in group])
 
-    felt = {"vehicle_f": stack(ts.FELT_VEHICLE[:3]), "vehicle_omega": stack(ts.FELT_VEHICLE[3:]),
-            "platform_f": stack(ts.FELT_PLATFORM[:3]), "platform_omega": stack(ts.FELT_PLATFORM[3:])}
+    felt = {"vehicle_f": stack(trace_schema.FELT_VEHICLE[:3]), "vehicle_omega": stack(trace_schema.FELT_VEHICLE[3:]),
+            "platform_f": stack(trace_schema.FELT_PLATFORM[:3]), "platform_omega": stack(trace_schema.FELT_PLATFORM[3:])}
     status_list = [status for status, n in statuses.items() for _ in range(n)]
     try:
         return compute_metrics(
-            col[ts.TIME], stack(ts.VEHICLE_HEAD[:3]), stack(ts.VEHICLE_HEAD[3:]),
-            stack(ts.PLATFORM_HEAD[:3]), stack(ts.PLATFORM_HEAD[3:]),
-            stack(ts.PLATFORM_POSE), rates=stack(ts.PLATFORM_RATE),
+            col[trace_schema.TIME], stack(trace_schema.VEHICLE_HEAD[:3]), stack(trace_schema.VEHICLE_HEAD[3:]),
+            stack(trace_schema.PLATFORM_HEAD[:3]), stack(trace_schema.PLATFORM_HEAD[3:]),
+            stack(trace_schema.PLATFORM_POSE), rates=stack(trace_schema.PLATFORM_RATE),
             platform_cfg=platform_cfg, legs_m=stack(LEG_LEN),
             solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt,
             score_weights=score_weights)

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from hil import trace_schema as ts
+from hil import trace_schema
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.cosim.master import Observer
 from hil.perception import VestibularParams, perceive, steady_state
@@ -32,11 +32,11 @@ Signal = tuple[tuple[str, ...], tuple[str, ...], Callable[[], object]]
 def trace_signals(state: BenchState, *, telemetry: bool) -> list[Signal]:
     """The recorder's signal groups ``(names, units, getter)`` over ``state``, in trace order."""
     s = state
-    iv = VEHICLE_OUT.indices(ts.VEHICLE_STATE_SOURCES)
+    iv = VEHICLE_OUT.indices(trace_schema.VEHICLE_STATE_SOURCES)
     head = slice(VEH_F.start, VEH_OMEGA.stop)
     pose_rates = PLATFORM_OUT.slice(POSE + POSE_RATE)
     legs_head = PLATFORM_OUT.slice(LEG_LEN + LEG_VEL + LEG_ACC + HEAD)
-    zeros = [0.0] * len(ts.FELT)
+    zeros = [0.0] * len(trace_schema.FELT)
     getters: dict[str, Callable[[], object]] = {
         "driver": lambda: s.veh_in,
         "vehicle_state": lambda: [s.veh[i] for i in iv],
@@ -48,8 +48,8 @@ def trace_signals(state: BenchState, *, telemetry: bool) -> list[Signal]:
         "felt": lambda: zeros,                       # filled per chunk by felt_deriver
         "discrete": lambda: (s.limit_flags, s.node_state),
     }
-    return [(names, ts.units(names), getters[g]) for g, names in ts.GROUPS
-            if g != "time" and not (telemetry and g in ts.TELEMETRY_ABSENT)]
+    return [(names, trace_schema.units(names), getters[g]) for g, names in trace_schema.GROUPS
+            if g != "time" and not (telemetry and g in trace_schema.TELEMETRY_ABSENT)]
 
 
 class HeadSamples(Observer):
@@ -118,7 +118,7 @@ def felt_deriver(names: list[str], head: HeadSamples, record_ticks: int):
     display would show them).
     """
     col = {n: k for k, n in enumerate(names)}
-    felt = [col[n] for n in ts.FELT]
+    felt = [col[n] for n in trace_schema.FELT]
 
     def derive(block: np.ndarray, a: int, b: int) -> None:
         idx = (np.arange(a, b) * record_ticks) // head.period_ticks

@@ -29,15 +29,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hil import trace_schema as ts
+from hil import trace_schema
 from hil.platform.kinematics import PlatformConfig, inverse_kinematics, rotation_matrix
 from hil.signals import LEG_LEN, NODE_STATES
 
 __all__ = ["hexapod_points", "project", "stroke_use", "LivePage", "make_document"]
 
-POSE = ts.PLATFORM_POSE
+POSE = trace_schema.PLATFORM_POSE
 LEGS = LEG_LEN
-_FELT = {channel: (v, p) for channel, v, p in ts.FELT_PAIRS}
+_FELT = {channel: (v, p) for channel, v, p in trace_schema.FELT_PAIRS}
 #: Felt plots: (channel, title, vehicle column, platform column, display scale).
 FELT = (("felt_f_x", "Felt specific force x (m/s²)", *_FELT["felt_f_x"], 1.0),
         ("felt_f_y", "Felt specific force y (m/s²)", *_FELT["felt_f_y"], 1.0),
@@ -151,11 +151,11 @@ class LivePage:
         items: list[tuple[str, Any]] = []
         if row is not None:
             items.append(("t", f"{row[0]:.2f} s"))
-            if ts.NODE_STATE in self.col and "node_state" not in status:
-                k = int(row[self.col[ts.NODE_STATE]])
+            if trace_schema.NODE_STATE in self.col and "node_state" not in status:
+                k = int(row[self.col[trace_schema.NODE_STATE]])
                 items.append(("node state", NODE_STATES[k] if 0 <= k < len(NODE_STATES) else k))
-            if ts.LIMIT_FLAGS in self.col:
-                items.append(("limit flags", int(row[self.col[ts.LIMIT_FLAGS]])))
+            if trace_schema.LIMIT_FLAGS in self.col:
+                items.append(("limit flags", int(row[self.col[trace_schema.LIMIT_FLAGS]])))
         items += [(k.replace("_", " "), v) for k, v in status.items()]
         cells = "".join(f"<tr><td>{html.escape(str(k))}</td><td><b>{html.escape(_fmt(v))}</b></td></tr>"
                         for k, v in items)

@@ -23,7 +23,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from hil import trace_schema as ts
+from hil import trace_schema
 from hil.errors import HilError
 
 __all__ = ["LiveSnapshot", "FeltSnapshot", "CommandInbox", "OPERATOR_COMMANDS"]
@@ -53,8 +53,8 @@ class LiveSnapshot:
 
     def __init__(self, names: Sequence[str], capacity: int = 2048, units: Sequence[str] | None = None):
         names = list(names)
-        if not names or names[0] != ts.TIME:
-            raise LiveError(f"names: expected the first column {ts.TIME!r}, found {names[:1]!r}")
+        if not names or names[0] != trace_schema.TIME:
+            raise LiveError(f"names: expected the first column {trace_schema.TIME!r}, found {names[:1]!r}")
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 2:
             raise LiveError(f"capacity: expected an integer >= 2, found {capacity!r}")
         self.names = names
@@ -159,10 +159,10 @@ class FeltSnapshot(LiveSnapshot):
     def __init__(self, names: Sequence[str], capacity: int, units: Sequence[str] | None, dt_s: float):
         super().__init__(names, capacity, units)
         try:
-            self._head = {w: ([self.index[n] for n in ts.head_columns(w)[:3]],
-                              [self.index[n] for n in ts.head_columns(w)[3:]]) for w in self._WHO}
-            self._felt = {w: ([self.index[n] for n in ts.felt_columns(w)[:3]],
-                              [self.index[n] for n in ts.felt_columns(w)[3:]]) for w in self._WHO}
+            self._head = {w: ([self.index[n] for n in trace_schema.head_columns(w)[:3]],
+                              [self.index[n] for n in trace_schema.head_columns(w)[3:]]) for w in self._WHO}
+            self._felt = {w: ([self.index[n] for n in trace_schema.felt_columns(w)[:3]],
+                              [self.index[n] for n in trace_schema.felt_columns(w)[3:]]) for w in self._WHO}
         except KeyError as exc:
             raise LiveError(f"FeltSnapshot: the trace has no column {exc.args[0]!r}") from None
         self.dt_s = float(dt_s)
