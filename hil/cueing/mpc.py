@@ -218,6 +218,7 @@ class MpcCueing:
         self.plant = M.build_plant(params.vestibular,
                                    head_height_m=platform.head_height_m if params.lever_arm else 0.0)
         self.g_mps2 = params.vestibular.g_mps2
+        self._input_lim = params.input_limits()
         lim = platform_limits(params, platform, file, key)
         self._lim = lim
         self._u_lo, self._u_hi = lim.u_lo, lim.u_hi
@@ -280,6 +281,12 @@ class MpcCueing:
         self._box_hi = np.concatenate([np.asarray(pf.pos_max) + tol, np.asarray(pf.vel_max) + tol,
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
         self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
+        # the braking the fallback has (:meth:`_stoppable`): per DOF (x y z roll pitch yaw) the
+        # deceleration towards the upper and the lower limit, and the limits themselves
+        self._stop_acc_hi = np.concatenate([-self._u_lo[M.U_ACC], lim.rate_step])
+        self._stop_acc_lo = np.concatenate([self._u_hi[M.U_ACC], lim.rate_step])
+        self._stop_lo = np.asarray(pf.pos_min, float) + tol
+        self._stop_hi = np.asarray(pf.pos_max, float) - tol
         self._leg_step_tol = (pf.vel_max_mps + tol) * self.dt_s      # the legs' rate limit over a period
         self.ref_model = R.ReferenceModel(self.plant, self.h_s, self.dt_s, disc)
         #: ``"decay"``: the reference's input response for the decaying inputs, built once
@@ -401,17 +408,18 @@ class MpcCueing:
             reasons.append("nan")
             motion = self._last_valid if self._last_valid is not None else VehicleMotion.at_rest(self.g_mps2)
         p = self.params
+        u_veh = self._vestibular_input(motion)
         if p.reference == "hold":              # one product, no (N, 6) inputs
-            y_ref = self.ref_model.outputs_held(R.vestibular_input(motion, self.g_mps2))
+            y_ref = self.ref_model.outputs_held(u_veh)
         elif p.reference == "decay":           # the lasting part held, the rest decaying
-            u0 = R.vestibular_input(motion, self.g_mps2)
+            u0 = u_veh
             level = self._level = self._level + self._level_gain * (u0 - self._level)
             y_ref = self.ref_model.outputs_held(level) + (self._decay_gamma @ (u0 - level)).reshape(-1, M.NY)
         else:
             inputs = R.predict_inputs(p.reference, motion, self.h_s, self.dt_s, self.g_mps2,
                                       preview=preview, previous=self._previous, decay_s=p.decay_rate_s + p.decay_force_s,
                                       bicycle_blend_s=p.bicycle_blend_s)
-            y_ref = self.ref_model.outputs(inputs)
+            y_ref = self.ref_model.outputs(np.clip(inputs, -self._input_lim, self._input_lim))
         leg_lo, leg_hi = self._leg_row_bounds()
         rate_lo, rate_hi, felt_hi = self._felt_rate_bounds(y_ref)
         self.last_rate_bound_radps = rate_hi[0]
@@ -472,12 +480,18 @@ class MpcCueing:
         if u is None:
             u = self._fallback()
         setpoint = self._apply(u)
-        self.ref_model.advance(R.vestibular_input(motion, self.g_mps2))
+        self.ref_model.advance(u_veh)
         self._previous = motion
         setpoint.status = "ok" if not reasons else "fallback:" + ",".join(reasons)
         self.status_counts[setpoint.status] += 1
         setpoint.solve_time_s = time.perf_counter() - t_start
         return setpoint
+
+    def _vestibular_input(self, motion: VehicleMotion) -> np.ndarray:
+        """The vehicle's vestibular input ``[w, f + (0, 0, g)]`` (6,) saturated at
+        ``input_omega_limit_radps`` / ``input_force_limit_mps2`` (:meth:`MpcParams.input_limits`)."""
+        u = R.vestibular_input(motion, self.g_mps2)
+        return np.minimum(np.maximum(u, -self._input_lim), self._input_lim)
 
     # ------------------------------------------------------------------------------------------
     def _dead_zone_reference(self, y_ref: np.ndarray) -> np.ndarray:
@@ -611,12 +625,29 @@ class MpcCueing:
         legs = inverse_kinematics(self.platform, sp.pose)
         self._checked = (u, x_next, sp, legs)
         v = np.concatenate((sp.pose, sp.rate, sp.accel, u[M.U_TILT]))
+        if not self._stoppable(sp.pose, sp.rate).all():
+            return "stop"
         if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
             if (legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol
                     and np.abs(legs - self._legs_x).max() <= self._leg_step_tol):
                 return None
         return setpoint_violation(self.platform, sp, u[M.U_TILT], self.params.tilt_rate_max_radps,
                                   legs_prev=self._legs_x, dt_s=self.dt_s)
+
+    def _stoppable(self, pose: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """Per DOF (6,), whether the braking fallback can still stop the pose ``pose`` moving at
+        ``rate`` inside the envelope: ``pose + rate·|rate| / (2 a) <= pos_max`` moving up (and
+        the mirror image moving down), ``a`` the fallback's deceleration (the input bounds in
+        translation, the angular-acceleration limit on the Euler rates).
+
+        The stop point of full braking never moves out: in translation the plant integrates
+        the input exactly (zero-order hold), so the stop point stays where it is; on the
+        Euler angles the rate steps by ``a·dt`` per period, which stops ``a·dt²/2`` short of it.
+        :meth:`_check` refuses every move after which a DOF is not stoppable, so from every
+        accepted state the braking of :meth:`_brake` keeps the pose inside the envelope."""
+        up = rate > 0.0
+        stop = rate * np.abs(rate) * 0.5 / np.where(up, self._stop_acc_hi, self._stop_acc_lo)
+        return (pose + stop <= self._stop_hi) & (pose + stop >= self._stop_lo)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
         checked = self._checked
@@ -644,7 +675,9 @@ class MpcCueing:
                     self.fallback_kinds["tail"] += 1
                     return u
         self.fallback_kinds["brake"] += 1
-        return self._brake()
+        u = self._brake()
+        self._check(u)            # the brake's setpoint, for _apply (stoppable by construction)
+        return u
 
     def _brake(self) -> np.ndarray:
         """Braking/wash-back input: stop translational motion at the acceleration limits, drive
@@ -654,6 +687,12 @@ class MpcCueing:
         u = np.zeros(M.NU)
         v_target = np.clip(-0.5 * x[M.POS], -0.05, 0.05)
         u[M.U_ACC] = np.clip((v_target - x[M.VEL]) / dt, self._u_lo[M.U_ACC], self._u_hi[M.U_ACC])
+        # a DOF this would leave unable to stop inside the envelope brakes at its limit instead
+        # (which, from the stoppable state every accepted move left, keeps it stoppable)
+        x_next = self._next_state(u)
+        keep = self._stoppable(x_next[_POSE_COLS], np.concatenate([x_next[M.VEL], np.zeros(3)]))[:3]
+        full = np.where(x[M.VEL] > 0.0, self._u_lo[M.U_ACC], self._u_hi[M.U_ACC])
+        u[M.U_ACC] = np.where(keep, u[M.U_ACC], full)
         tilt_max = self.params.tilt_rate_max_radps
         tilt_want = np.clip(-0.5 * x[M.TILT], -tilt_max, tilt_max)
         rot_angle = x[M.ANG].copy()
@@ -668,6 +707,9 @@ class MpcCueing:
         w_max[:2] += tilt_max
         w = w_prev + np.clip(w_target - w_prev, -self._rate_step, self._rate_step)
         w = np.clip(w, -w_max, w_max)
+        # an Euler angle this rate would leave unable to stop inside the envelope: full braking
+        keep = self._stoppable(np.concatenate([np.zeros(3), x[M.ANG] + w * dt]), np.concatenate([np.zeros(3), w]))[3:]
+        w = np.where(keep, w, w_prev - np.sign(w_prev) * np.minimum(np.abs(w_prev), self._rate_step))
         # split them into tilt and rotation cue, each inside its bounds, so that their sum (what
         # the acceleration limit sees) is exactly w
         tilt = np.clip(tilt_want, np.maximum(w[:2] - rot_hi[:2], -tilt_max), np.minimum(w[:2] - rot_lo[:2], tilt_max))

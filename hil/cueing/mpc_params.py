@@ -74,6 +74,14 @@ class MpcParams:
     #: the held motion with weight exp(-t / bicycle_blend_s), s (a linear model seconds ahead is
     #: worse than holding).
     bicycle_blend_s: float = R.BICYCLE_BLEND_S
+    #: Saturation of the vehicle's vestibular inputs before they enter the reference, per axis:
+    #: angular velocity (roll, pitch, yaw), rad/s, and specific force less its value at rest
+    #: (x, y, z: ``f + (0, 0, g)``), m/s^2. A road vehicle's head motion stays well inside
+    #: (3 g, 5 rad/s); a telemetry spike of 1e3 m/s^2 and more made the felt references so
+    #: large against the platform's centimetres that PIQP declared the (slacked, always
+    #: feasible) QPs primal infeasible, as a lab's MCA saturates its input for the same reason.
+    input_omega_limit_radps: Vec3 = (5.0, 5.0, 5.0)
+    input_force_limit_mps2: Vec3 = (30.0, 30.0, 30.0)
     #: Tracking weights on felt angular rate error, 1/(rad/s)^2.
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
@@ -184,6 +192,10 @@ class MpcParams:
                      "w_pos", "w_vel", "w_ang", "w_tilt"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0)
+        for i, v in enumerate(self.input_omega_limit_radps):
+            check_range(f"input_omega_limit_radps[{i}]", v, 0.0, 100.0, lo_open=True, unit="rad/s")
+        for i, v in enumerate(self.input_force_limit_mps2):
+            check_range(f"input_force_limit_mps2[{i}]", v, 0.0, 1000.0, lo_open=True, unit="m/s^2")
         check_range("slack_l1", self.slack_l1, 0.0)
         check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
         check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
@@ -215,6 +227,10 @@ class MpcParams:
         if self.grid is not None:
             return tuple(tuple(g) for g in self.grid)
         return PREVIEW_GRID if self.reference in ("oracle", "road") else GRID
+
+    def input_limits(self) -> np.ndarray:
+        """(6,) saturation of the vestibular inputs ``[w_x, w_y, w_z, f_x, f_y, f_z + g]``."""
+        return np.concatenate([self.input_omega_limit_radps, self.input_force_limit_mps2]).astype(float)
 
     def stage_lengths(self) -> np.ndarray:
         """(N,) stage lengths of :attr:`horizon_grid`, s."""
