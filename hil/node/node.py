@@ -46,7 +46,14 @@ from hil.errors import ConfigError
 from hil.can import REQUESTS, LinkCodec
 from hil.can.frame import data_frame
 from hil.platform import limits as _lim
-from hil.platform.limits import segment_target, start_segment, track_segment
+from hil.platform.kinematics import forward_kinematics, inverse_kinematics, leg_jacobian
+from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, leg_box_into, legs_brake_ok,
+                                 segment_target, start_segment, track_segment)
+
+#: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
+#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): a few of the
+#: link's leg quanta (10 µm), far inside the guard's position margin.
+DOF_TUBE = np.array([5e-5, 5e-5, 5e-5, 1e-4, 1e-4, 1e-4])
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -150,6 +157,12 @@ class NodeParams:
     #: extrapolating the last segment for up to 3 ms, as motion controllers do: stopping the target
     #: for one tick and catching up the next jerks the platform past its acceleration envelope.
     extrapolate_s: float = 0.003
+    #: The DOF guard (a node built on a platform config: geometry and DOF envelope) keeps the
+    #: pose of the commanded legs this fraction inside the DOF position limits ...
+    dof_margin: float = 0.005
+    #: ... and this fraction inside the DOF velocity and acceleration limits: the leg servos
+    #: follow a path at its limits with a small overshoot (0.15 % of a step at damping 0.9).
+    dof_rate_margin: float = 0.01
 
     def __post_init__(self):
         check_range("dt_s", self.dt_s, 0.0, lo_open=True, unit="s")
@@ -168,6 +181,8 @@ class NodeParams:
         check_range("engage_tol_m", self.engage_tol_m, 0.0, lo_open=True, unit="m")
         check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, lo_open=True, unit="m/s^2")
         check_range("extrapolate_s", self.extrapolate_s, 0.0, self.watchdog_s, unit="s")
+        check_range("dof_margin", self.dof_margin, 0.0, 0.5, hi_open=True)
+        check_range("dof_rate_margin", self.dof_rate_margin, 0.0, 0.5, hi_open=True)
 
 
 @dataclass
@@ -264,6 +279,7 @@ class PlatformNode:
         self._ramp = (float(min(par.ramp_vel_mps, lim.vel_max_mps)), float(min(par.ramp_acc_mps2, lim.acc_max_mps2)))
         self._brake = float(min(par.brake_acc_mps2, lim.acc_max_mps2))
         self._engage_tol = float(par.engage_tol_m)
+        self._setup_dof_guard(None if isinstance(limits, LegLimits) else limits)
         self._status_key: tuple | None = None       # PlatformStatus values of _status_data
         self._status_data = b""
         self._check_status_layout()
@@ -486,16 +502,125 @@ class PlatformNode:
         else:
             tol_p, tol_v = self._engage_tol, ra * self.dt + 1e-9
         # the target's velocity history counts only while its source is unchanged
+        if self._dof is not None:
+            p_prev, v_prev = self._p_row.copy(), self._legs[_lim.ROW_V].copy()
         caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
                                   self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
                                   tol_p, tol_v, shrink)
         self._source = source
+        if self._dof is not None and not self._guard_dofs(p_prev, v_prev):
+            caught_up = False           # the guard moved the legs off the tracker's target
         self.p = self._p_row.tolist()
         if caught_up:
             if st == "engaging" and source == "setpoint":
                 self.state = "engaged"
             elif st == "parking":
                 self.state = "parked"
+
+    def _setup_dof_guard(self, platform) -> None:
+        """The DOF guard's limits and state for a node built on a platform config (``platform``:
+        geometry and DOF envelope); None (legs only) for bare :class:`LegLimits`."""
+        self._dof = None
+        if platform is None or not hasattr(platform, "pos_min"):
+            return
+        par = self.params
+        keep, rate_keep = 1.0 - par.dof_margin, 1.0 - par.dof_rate_margin
+        lo, hi = np.asarray(platform.pos_min, float) * keep, np.asarray(platform.pos_max, float) * keep
+        pose = forward_kinematics(platform, self.park_m)
+        if np.any(pose < lo) or np.any(pose > hi):
+            raise ConfigError(f"park pose {np.round(pose, 4).tolist()} (m, rad) is outside the DOF envelope "
+                              f"less dof_margin {par.dof_margin}", key="node.park_offset_m")
+        self._dof = (platform, lo, hi, np.asarray(platform.vel_max, float) * rate_keep,
+                     np.asarray(platform.acc_min, float) * rate_keep, np.asarray(platform.acc_max, float) * rate_keep)
+        self._pose = pose                    # pose of the commanded legs, m and rad
+        self._pose_v = np.zeros(6)           # its rate over the last tick
+        self._ref, self._ref_v = pose.copy(), np.zeros(6)      # the guard's reference and its rate
+        self._ref_out, self._pose_new = np.empty(6), np.empty(6)
+        self._guarding = False
+        self._jacobian_at(pose)
+        self._pose_out = np.empty(6)
+        self._legs_out = np.empty(6)
+        self._rate_out = np.empty(6)
+        # the least braking the guard plans any leg with: every leg's unit vector has components
+        # adding up to at least 1, so the DOFs give it at least the weakest translation's
+        self._leg_brake = min(_lim.GUARD_BRAKE_SHARE * float(np.min(np.minimum(-self._dof[4][:3], self._dof[5][:3]))),
+                              self._amax)
+        self.dof_guarded = 0                 # ticks on which the guard changed the legs
+
+    def _jacobian_at(self, pose: np.ndarray) -> None:
+        """The leg Jacobian at ``pose`` and its inverse, kept for :meth:`_pose_of`."""
+        self._jac = leg_jacobian(self._dof[0], pose)
+        self._jac_inv = np.linalg.inv(self._jac)
+        self._jac_pose = pose.copy()
+
+    def _pose_of(self, legs: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """The pose of ``legs`` by Newton steps of the forward kinematics from ``start`` (a pose
+        within a tick's motion of it) until every leg's residual is <= 1e-13 m (at most 4 steps).
+        The Jacobian is the one kept from within 1e-3 (m, rad) of ``start``: each step then
+        shrinks the error by a factor of about 1e-3, and the Jacobian, the expensive part, is
+        evaluated only as the platform moves."""
+        if np.max(np.abs(start - self._jac_pose)) > 1e-3:
+            self._jacobian_at(start)
+        cfg, pose = self._dof[0], start
+        for _ in range(4):
+            r = inverse_kinematics(cfg, pose) - legs
+            if np.max(np.abs(r)) <= 1e-13:
+                break
+            pose = pose - self._jac_inv @ r
+        return pose
+
+    def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray) -> bool:
+        """The DOF guard after the leg limiter; True if it left this tick's legs as they are.
+
+        The guard keeps a *reference*: a pose trajectory inside the DOF hard box
+        (:func:`hil.platform.limits.dof_box_into`: position, velocity and acceleration limits
+        less the margins, braking distance to the position limits), which follows the pose of
+        the commanded legs wherever that box allows. The legs pass unchanged while their pose
+        stays within :data:`DOF_TUBE` of the reference and no leg heads for a stroke end faster
+        than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`): the
+        link quantises the legs (10 µm), so at 1 kHz the commanded legs jitter by a few metres
+        per second squared, which the servos filter out, and the reference absorbs. Otherwise the
+        guard takes over until the legs' pose can follow the reference exactly again: the
+        reference steps at the rate nearest the legs' inside both the DOF box and the legs' own
+        (:func:`hil.platform.limits.guard_rates_into`), its legs, clipped into the legs' hard
+        box from ``p_prev`` moving at ``v_prev`` (the legs' limits are never given up for the
+        DOFs'), become the commanded legs."""
+        cfg, lo, hi, vmax, amin, amax = self._dof
+        dt = self.dt
+        legs = self._p_row
+        ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
+        pred = self._pose + self._pose_v * dt
+        pose = self._pose_new
+        verdict = guard_pass(self._pose, self._pose_v, pred, inverse_kinematics(cfg, pred), legs, self._jac_inv, ref,
+                             ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo, self.hi, self._leg_brake,
+                             dt, self._guarding, pose, nxt)
+        if verdict & 4:
+            self._jacobian_at(pose)
+        if verdict & 2:
+            self._guarding = False
+        passes = not verdict & 1
+        if not passes:
+            self._guarding = True
+            self.dof_guarded += 1
+            cfg = self._dof[0]
+            self._jacobian_at(ref)
+            jac = self._jac
+            # the legs' second-order part over this tick, at the reference's clipped step
+            rate = (nxt - ref) / dt
+            offset = (inverse_kinematics(cfg, nxt) - p_prev) / dt - jac @ rate
+            guard_rates_into(ref, ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
+                             self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
+            nxt[:] = ref + self._rate_out * dt
+            leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax, dt,
+                         self._legs_out)
+            legs[:] = self._legs_out
+            self._legs[_lim.ROW_V] = (self._legs_out - p_prev) / dt
+            pose = self._pose_of(legs, nxt)
+        self._ref_v = (nxt - ref) / dt
+        self._ref, self._ref_out = nxt, ref          # (the arrays swap roles: no allocation)
+        self._pose_v = (pose - self._pose) / dt
+        self._pose, self._pose_new = pose, self._pose
+        return passes
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) this node's numba calls now, with the argument types
@@ -506,6 +631,21 @@ class PlatformNode:
         for kind in (_lim.TARGET_SEGMENT, _lim.TARGET_HOLD, _lim.TARGET_PARK):
             track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
                           self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6, self._amax)
+        if self._dof is not None:
+            _, lo, hi, vmax, amin, amax = self._dof
+            out = np.empty(6)
+            dof_box_into(self._pose, self._pose_v, self._pose, lo, hi, vmax, amin, amax, self.dt, out)
+            legs_brake_ok(scratch[_lim.ROW_P], scratch[_lim.ROW_P], self.lo, self.hi, self._leg_brake, self.dt)
+            legs = scratch[_lim.ROW_P]
+            guard_pass(self._pose, self._pose_v, self._pose, legs, legs, self._jac_inv, self._ref, self._ref_v, lo,
+                       hi, vmax, amin, amax, DOF_TUBE, legs, self.lo, self.hi, self._leg_brake, self.dt, False,
+                       out, np.empty(6))
+            leg_box_into(scratch[_lim.ROW_P], scratch[_lim.ROW_V], scratch[_lim.ROW_P], self.lo, self.hi,
+                         self._vmax, self._amax, self.dt, out)
+            jac = leg_jacobian(self._dof[0], self._pose)
+            guard_rates_into(self._pose, self._pose_v, self._pose_v, jac, np.linalg.inv(jac), np.zeros(6), lo, hi,
+                             vmax, amin, amax, scratch[_lim.ROW_P], scratch[_lim.ROW_V], self.lo, self.hi, self._vmax,
+                             self._amax, self.dt, 50, out)
 
     # -- sending ----------------------------------------------------------------------------------
 

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
-           "start_segment", "track_segment", "tracker_state", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK"]
+           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK"]
 
 #: Distance kept from the stroke ends in the braking test, m (rounding guard).
 FREE_EPS_M = 1e-12
@@ -381,3 +381,208 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
         if not (abs(p[i] - tgt[i]) <= tol_p and abs(v[i] - tvel[i]) <= tol_v):
             caught_up = False
     return caught_up
+
+
+# ---------------------------------------------------------------------------------------------
+# The platform node's DOF guard: the pose of the commanded legs inside the DOF envelope
+# ---------------------------------------------------------------------------------------------
+
+#: Share of the braking the DOF limits can give a leg (``Σ_i |J_ji|·a_i``) that the DOF guard
+#: plans a leg's approach to its stroke ends with: the rest is for the DOFs' own limits and for
+#: the other legs, so that both boxes keep a common point near the walls.
+GUARD_BRAKE_SHARE = 0.5
+
+
+@njit(cache=True, nogil=True)
+def legs_brake_ok(legs, legs_new, lo: float, hi: float, acc: float, dt: float) -> bool:
+    """Whether every leg's step ``legs -> legs_new`` (6,) moves towards a stroke end no faster
+    than :func:`safe_speed` at ``acc`` (the DOF guard's leg braking, at least this) allows."""
+    for j in range(legs.shape[0]):
+        w = (legs_new[j] - legs[j]) / dt
+        if w > 0.0 and w > safe_speed(hi - legs[j] - FREE_EPS_M, acc, dt):
+            return False
+        if w < 0.0 and -w > safe_speed(legs[j] - lo - FREE_EPS_M, acc, dt):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def dof_box_into(pose, vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt: float, out) -> bool:
+    """The pose step ``pose -> pose_new`` (arrays (6,)) clipped, per DOF, into the DOF hard box;
+    written into ``out``; True if no DOF needed clipping.
+
+    Per DOF, with ``vel`` the pose rate of the last step: the new rate ``(out − pose)/dt`` lies in
+    ``[vel + acc_min·dt, vel + acc_max·dt] ∩ [−vel_max, vel_max] ∩ [−s_up(pose − lo), s_dn(hi −
+    pose)]``, ``s`` = :func:`safe_speed` at the braking acceleration towards that limit
+    (``−acc_min`` moving up, ``acc_max`` moving down: the data sheet's heave is asymmetric). As
+    in :func:`hard_box`, the box is never empty once the previous step was taken from it, so no
+    sequence of steps leaves ``[lo, hi]``, ``vel_max`` or ``[acc_min, acc_max]``.
+    """
+    inside = True
+    eps = FREE_EPS_M
+    for i in range(pose.shape[0]):
+        v = vel[i]
+        s_lo = v + acc_min[i] * dt
+        s_hi = v + acc_max[i] * dt
+        if s_lo < -vel_max[i]:
+            s_lo = -vel_max[i]
+        if s_hi > vel_max[i]:
+            s_hi = vel_max[i]
+        b = safe_speed(hi[i] - pose[i] - eps, -acc_min[i], dt)
+        if b < s_hi:
+            s_hi = b
+        b = -safe_speed(pose[i] - lo[i] - eps, acc_max[i], dt)
+        if b > s_lo:
+            s_lo = b
+        if s_hi < s_lo:             # rounding only (the box is not empty): brake
+            s_hi = s_lo
+        w = (pose_new[i] - pose[i]) / dt
+        if w < s_lo:
+            out[i] = pose[i] + s_lo * dt
+            inside = False
+        elif w > s_hi:
+            out[i] = pose[i] + s_hi * dt
+            inside = False
+        else:
+            out[i] = pose_new[i]
+    return inside
+
+
+@njit(cache=True, nogil=True)
+def leg_box_into(p, v, legs, lo: float, hi: float, vel_max: float, acc_max: float, dt: float, out) -> bool:
+    """The legs ``legs`` (6,) clipped, per leg from ``p`` moving at ``v``, into :func:`hard_box`'s
+    velocity box (stroke ``[lo, hi]``, ``vel_max``, ``acc_max``); written into ``out``; True if no
+    leg needed clipping."""
+    adt = acc_max * dt
+    free = free_distance_m(vel_max, acc_max, dt)
+    inside = True
+    for i in range(p.shape[0]):
+        s_lo, s_hi = hard_box(p[i], v[i], lo, hi, vel_max, acc_max, adt, free, dt)
+        w = (legs[i] - p[i]) / dt
+        if w < s_lo:
+            out[i] = p[i] + s_lo * dt
+            inside = False
+        elif w > s_hi:
+            out[i] = p[i] + s_hi * dt
+            inside = False
+        else:
+            out[i] = legs[i]
+    return inside
+
+
+@njit(cache=True, nogil=True)
+def guard_rates_into(pose, vel, rate, jac, jac_inv, leg_rate_offset, lo, hi, vel_max, acc_min, acc_max,
+                     legs, legs_vel, leg_lo: float, leg_hi: float, leg_vel_max: float, leg_acc_max: float,
+                     dt: float, iterations: int, out) -> bool:
+    """The pose rate nearest ``rate`` (6,) inside both the DOF hard box (:func:`dof_box_into`'s,
+    from ``pose`` moving at ``vel``) and the legs' hard box (:func:`hard_box` of each leg from
+    ``legs`` moving at ``legs_vel``), written into ``out``; True if one was found.
+
+    The legs' rates are linearised: ``jac @ w + leg_rate_offset`` (``jac`` the leg Jacobian at
+    ``pose``, ``jac_inv`` its inverse, the offset the legs' second-order part over the tick, m/s).
+    Alternating projections onto the two boxes (each convex in the rates): the DOFs clipped into
+    theirs, then the pose rate moved by ``jac_inv`` of what the legs' clip into theirs takes off,
+    up to ``iterations`` times; the last projection is the DOFs'. False (and ``out`` the last
+    iterate) if the legs are still outside theirs by more than 1e-12 m/s.
+    """
+    n = pose.shape[0]
+    s_lo = np.empty(n)
+    s_hi = np.empty(n)
+    eps = FREE_EPS_M
+    for i in range(n):
+        v = vel[i]
+        a = v + acc_min[i] * dt
+        b = v + acc_max[i] * dt
+        if a < -vel_max[i]:
+            a = -vel_max[i]
+        if b > vel_max[i]:
+            b = vel_max[i]
+        c = safe_speed(hi[i] - pose[i] - eps, -acc_min[i], dt)
+        if c < b:
+            b = c
+        c = -safe_speed(pose[i] - lo[i] - eps, acc_max[i], dt)
+        if c > a:
+            a = c
+        if b < a:
+            b = a
+        s_lo[i] = a
+        s_hi[i] = b
+    t_lo = np.empty(n)
+    t_hi = np.empty(n)
+    adt = leg_acc_max * dt
+    for j in range(n):
+        # a leg brakes to its stroke ends at a share of what the DOFs can give it
+        a_b = 0.0
+        for i in range(n):
+            a_b += abs(jac[j, i]) * min(-acc_min[i], acc_max[i])
+        a_b = min(GUARD_BRAKE_SHARE * a_b, leg_acc_max)
+        t_lo[j], t_hi[j] = hard_box(legs[j], legs_vel[j], leg_lo, leg_hi, leg_vel_max, a_b, adt,
+                                    free_distance_m(leg_vel_max, a_b, dt), dt)
+    w = np.empty(n)
+    for i in range(n):
+        w[i] = min(max(rate[i], s_lo[i]), s_hi[i])
+    d = np.empty(n)
+    for _ in range(iterations):
+        worst = 0.0
+        for j in range(n):
+            l = leg_rate_offset[j]
+            for i in range(n):
+                l += jac[j, i] * w[i]
+            c = min(max(l, t_lo[j]), t_hi[j])
+            d[j] = c - l
+            if abs(d[j]) > worst:
+                worst = abs(d[j])
+        if worst <= 1e-12:
+            break
+        for i in range(n):
+            x = w[i]
+            for j in range(n):
+                x += jac_inv[i, j] * d[j]
+            w[i] = min(max(x, s_lo[i]), s_hi[i])
+    found = True
+    for j in range(n):
+        l = leg_rate_offset[j]
+        for i in range(n):
+            l += jac[j, i] * w[i]
+        if l < t_lo[j] - 1e-12 or l > t_hi[j] + 1e-12:
+            found = False
+    for i in range(n):
+        out[i] = w[i]
+    return found
+
+
+@njit(cache=True, nogil=True)
+def guard_pass(pose, pose_vel, pred, legs_at_pred, legs_new, jac_inv, ref, ref_vel, lo, hi, vel_max, acc_min,
+               acc_max, tube, legs_prev, leg_lo: float, leg_hi: float, leg_brake: float, dt: float, guarding: bool,
+               pose_out, ref_out) -> int:
+    """The DOF guard's test of one tick (the node's :meth:`~hil.node.node.PlatformNode._guard_dofs`).
+
+    ``pose_out`` receives the pose of ``legs_new`` by one Newton step from ``pred`` (whose legs
+    are ``legs_at_pred``) with ``jac_inv``, the inverse leg Jacobian near it; ``ref_out`` the
+    reference ``ref`` (moving at ``ref_vel``) stepped towards that pose inside the DOF hard box
+    (:func:`dof_box_into`). Returns 0 if the legs pass (not ``guarding``, the pose within ``tube``
+    of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act, plus 2
+    if the pose could follow the reference exactly (the guard may hand back), plus 4 if the pose
+    is more than 1e-3 (m, rad) from ``pose`` (the caller's Jacobian is due for renewal).
+    """
+    n = pose.shape[0]
+    far = False
+    for i in range(n):
+        x = pred[i]
+        for j in range(n):
+            x -= jac_inv[i, j] * (legs_at_pred[j] - legs_new[j])
+        pose_out[i] = x
+        if abs(x - pose[i]) > 1e-3:
+            far = True
+    exact = dof_box_into(ref, ref_vel, pose_out, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
+    if guarding and exact:
+        guarding = False
+    act = guarding
+    if not act:
+        for i in range(n):
+            if abs(pose_out[i] - ref_out[i]) > tube[i]:
+                act = True
+                break
+    if not act and not legs_brake_ok(legs_prev, legs_new, leg_lo, leg_hi, leg_brake, dt):
+        act = True
+    return (1 if act else 0) + (2 if exact else 0) + (4 if far else 0)
