@@ -546,6 +546,7 @@ class PlatformNode:
         self._leg_brake = min(_lim.GUARD_BRAKE_SHARE * float(np.min(np.minimum(-self._dof[4][:3], self._dof[5][:3]))),
                               self._amax)
         self.dof_guarded = 0                 # ticks on which the guard changed the legs
+        self.dof_leg_clipped = 0             # ... and the legs could not follow its reference
 
     def _jacobian_at(self, pose: np.ndarray) -> None:
         """The leg Jacobian at ``pose`` and its inverse, kept for :meth:`_pose_of`."""
@@ -611,11 +612,19 @@ class PlatformNode:
             guard_rates_into(ref, ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
                              self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
             nxt[:] = ref + self._rate_out * dt
-            leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax, dt,
-                         self._legs_out)
-            legs[:] = self._legs_out
+            if leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax,
+                            dt, self._legs_out):
+                legs[:] = self._legs_out
+                pose = self._pose_of(legs, nxt)
+            else:
+                # the legs could not follow the reference: it restarts from where they are
+                legs[:] = self._legs_out
+                pose = self._pose_of(legs, nxt)
+                nxt[:] = pose
+                ref_v = self._pose_v                 # (the rate below is then the legs' own)
+                ref = self._pose.copy()
+                self.dof_leg_clipped += 1
             self._legs[_lim.ROW_V] = (self._legs_out - p_prev) / dt
-            pose = self._pose_of(legs, nxt)
         self._ref_v = (nxt - ref) / dt
         self._ref, self._ref_out = nxt, ref          # (the arrays swap roles: no allocation)
         self._pose_v = (pose - self._pose) / dt
