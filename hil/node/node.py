@@ -30,6 +30,14 @@ parking and fault ramps use the slower ``ramp_vel_mps``/``ramp_acc_mps2`` where 
 and never less braking than the full limits. Engaging onto a moving trajectory, what the hard
 limits made the legs lag of the trajectory's own motion is shed at ``acc_max``, not at the ramp's
 acceleration (docs/models.md §7).
+
+**DOF guard** (a node built on a platform config; bare :class:`LegLimits` guard the legs only):
+behind the leg limiter, the pose of the commanded legs is kept inside the DOF envelope (position
+box less ``dof_margin``, velocity and acceleration limits less ``dof_rate_margin``, braking
+distance to the position limits) by a reference trajectory inside that box which the legs pass
+through unchanged while their pose stays within :data:`DOF_TUBE` of it (the link's leg quanta);
+otherwise the reference's legs, inside the legs' own limits, are commanded
+(:meth:`PlatformNode._guard_dofs`). The legs' limits are never given up for the DOFs'.
 """
 
 from __future__ import annotations
@@ -51,9 +59,11 @@ from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, leg
                                  segment_target, start_segment, track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
-#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): a few of the
-#: link's leg quanta (10 µm), far inside the guard's position margin.
-DOF_TUBE = np.array([5e-5, 5e-5, 5e-5, 1e-4, 1e-4, 1e-4])
+#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): the link's
+#: leg quanta (10 µm) and the reference's lag behind a path inside the envelope whose legs the
+#: leg tracker takes through its own, harder, limits (up to 52 µm in surge on the accel-brake
+#: washout golden); far inside the guard's position margin.
+DOF_TUBE = np.array([6e-5, 6e-5, 6e-5, 1.2e-4, 1.2e-4, 1.2e-4])
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -302,7 +312,8 @@ class PlatformNode:
         Returns
         -------
         legs_cmd_m : ndarray (6,)
-            Commanded leg lengths, m, always inside the clamped stroke and rate limits.
+            Commanded leg lengths, m, always inside the clamped stroke and rate limits (and,
+            built on a platform config, with their pose inside the DOF envelope).
         """
         self.advance(tick, frames, legs_actual_m)
         return np.array(self.p)
@@ -591,10 +602,12 @@ class PlatformNode:
         legs = self._p_row
         ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
         pred = self._pose + self._pose_v * dt
+        if np.max(np.abs(pred - self._jac_pose)) > 1e-3:
+            self._jacobian_at(pred)
         pose = self._pose_new
-        verdict = guard_pass(self._pose, self._pose_v, pred, inverse_kinematics(cfg, pred), legs, self._jac_inv, ref,
-                             ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo, self.hi, self._leg_brake,
-                             dt, self._guarding, pose, nxt)
+        verdict = guard_pass(self._pose, self._pose_v, pred, inverse_kinematics(cfg, pred), legs, self._jac_inv,
+                             self._jac_pose, ref, ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo,
+                             self.hi, self._leg_brake, dt, self._guarding, pose, nxt)
         if verdict & 4:
             self._jacobian_at(pose)
         if verdict & 2:
@@ -646,9 +659,9 @@ class PlatformNode:
             dof_box_into(self._pose, self._pose_v, self._pose, lo, hi, vmax, amin, amax, self.dt, out)
             legs_brake_ok(scratch[_lim.ROW_P], scratch[_lim.ROW_P], self.lo, self.hi, self._leg_brake, self.dt)
             legs = scratch[_lim.ROW_P]
-            guard_pass(self._pose, self._pose_v, self._pose, legs, legs, self._jac_inv, self._ref, self._ref_v, lo,
-                       hi, vmax, amin, amax, DOF_TUBE, legs, self.lo, self.hi, self._leg_brake, self.dt, False,
-                       out, np.empty(6))
+            guard_pass(self._pose, self._pose_v, self._pose, legs, legs, self._jac_inv, self._jac_pose, self._ref,
+                       self._ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, legs, self.lo, self.hi, self._leg_brake,
+                       self.dt, False, out, np.empty(6))
             leg_box_into(scratch[_lim.ROW_P], scratch[_lim.ROW_V], scratch[_lim.ROW_P], self.lo, self.hi,
                          self._vmax, self._amax, self.dt, out)
             jac = leg_jacobian(self._dof[0], self._pose)

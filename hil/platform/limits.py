@@ -552,18 +552,19 @@ def guard_rates_into(pose, vel, rate, jac, jac_inv, leg_rate_offset, lo, hi, vel
 
 
 @njit(cache=True, nogil=True)
-def guard_pass(pose, pose_vel, pred, legs_at_pred, legs_new, jac_inv, ref, ref_vel, lo, hi, vel_max, acc_min,
+def guard_pass(pose, pose_vel, pred, legs_at_pred, legs_new, jac_inv, jac_pose, ref, ref_vel, lo, hi, vel_max, acc_min,
                acc_max, tube, legs_prev, leg_lo: float, leg_hi: float, leg_brake: float, dt: float, guarding: bool,
                pose_out, ref_out) -> int:
     """The DOF guard's test of one tick (the node's :meth:`~hil.node.node.PlatformNode._guard_dofs`).
 
     ``pose_out`` receives the pose of ``legs_new`` by one Newton step from ``pred`` (whose legs
-    are ``legs_at_pred``) with ``jac_inv``, the inverse leg Jacobian near it; ``ref_out`` the
+    are ``legs_at_pred``) with ``jac_inv``, the inverse leg Jacobian at ``jac_pose``; ``ref_out`` the
     reference ``ref`` (moving at ``ref_vel``) stepped towards that pose inside the DOF hard box
     (:func:`dof_box_into`). Returns 0 if the legs pass (not ``guarding``, the pose within ``tube``
     of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act, plus 2
     if the pose could follow the reference exactly (the guard may hand back), plus 4 if the pose
-    is more than 1e-3 (m, rad) from ``pose`` (the caller's Jacobian is due for renewal).
+    is more than 1e-3 (m, rad) from ``jac_pose`` (the caller's Jacobian is due for renewal; one
+    Newton step with it leaves an error of about 1e-3 of the prediction's).
     """
     n = pose.shape[0]
     far = False
@@ -572,7 +573,7 @@ def guard_pass(pose, pose_vel, pred, legs_at_pred, legs_new, jac_inv, ref, ref_v
         for j in range(n):
             x -= jac_inv[i, j] * (legs_at_pred[j] - legs_new[j])
         pose_out[i] = x
-        if abs(x - pose[i]) > 1e-3:
+        if abs(x - jac_pose[i]) > 1e-3:
             far = True
     exact = dof_box_into(ref, ref_vel, pose_out, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
     if guarding and exact:
