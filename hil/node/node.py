@@ -546,7 +546,7 @@ class PlatformNode:
         self._pose = pose                    # pose of the commanded legs, m and rad
         self._pose_v = np.zeros(6)           # its rate over the last tick
         self._ref, self._ref_v = pose.copy(), np.zeros(6)      # the guard's reference and its rate
-        self._ref_out, self._pose_new = np.empty(6), np.empty(6)
+        self._ref_out = np.empty(6)
         self._guarding = False
         self._jacobian_at(pose)
         self._pose_out = np.empty(6)
@@ -573,7 +573,7 @@ class PlatformNode:
         evaluated only as the platform moves."""
         if np.max(np.abs(start - self._jac_pose)) > 1e-3:
             self._jacobian_at(start)
-        cfg, pose = self._dof[0], start
+        cfg, pose = self._dof[0], start.copy()
         for _ in range(4):
             r = inverse_kinematics(cfg, pose) - legs
             if np.max(np.abs(r)) <= 1e-13:
@@ -601,15 +601,9 @@ class PlatformNode:
         dt = self.dt
         legs = self._p_row
         ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
-        pred = self._pose + self._pose_v * dt
-        if np.max(np.abs(pred - self._jac_pose)) > 1e-3:
-            self._jacobian_at(pred)
-        pose = self._pose_new
-        verdict = guard_pass(self._pose, self._pose_v, pred, inverse_kinematics(cfg, pred), legs, self._jac_inv,
-                             self._jac_pose, ref, ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo,
-                             self.hi, self._leg_brake, dt, self._guarding, pose, nxt)
-        if verdict & 4:
-            self._jacobian_at(pose)
+        pose = self._pose_of(legs, self._pose + self._pose_v * dt)
+        verdict = guard_pass(pose, legs, ref, ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo, self.hi,
+                             self._leg_brake, dt, self._guarding, nxt)
         if verdict & 2:
             self._guarding = False
         passes = not verdict & 1
@@ -641,7 +635,7 @@ class PlatformNode:
         self._ref_v = (nxt - ref) / dt
         self._ref, self._ref_out = nxt, ref          # (the arrays swap roles: no allocation)
         self._pose_v = (pose - self._pose) / dt
-        self._pose, self._pose_new = pose, self._pose
+        self._pose = pose
         return passes
 
     def _warm_up(self) -> None:
@@ -659,9 +653,8 @@ class PlatformNode:
             dof_box_into(self._pose, self._pose_v, self._pose, lo, hi, vmax, amin, amax, self.dt, out)
             legs_brake_ok(scratch[_lim.ROW_P], scratch[_lim.ROW_P], self.lo, self.hi, self._leg_brake, self.dt)
             legs = scratch[_lim.ROW_P]
-            guard_pass(self._pose, self._pose_v, self._pose, legs, legs, self._jac_inv, self._jac_pose, self._ref,
-                       self._ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, legs, self.lo, self.hi, self._leg_brake,
-                       self.dt, False, out, np.empty(6))
+            guard_pass(self._pose, legs, self._ref, self._ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, legs, self.lo,
+                       self.hi, self._leg_brake, self.dt, False, out)
             leg_box_into(scratch[_lim.ROW_P], scratch[_lim.ROW_V], scratch[_lim.ROW_P], self.lo, self.hi,
                          self._vmax, self._amax, self.dt, out)
             jac = leg_jacobian(self._dof[0], self._pose)

@@ -552,38 +552,26 @@ def guard_rates_into(pose, vel, rate, jac, jac_inv, leg_rate_offset, lo, hi, vel
 
 
 @njit(cache=True, nogil=True)
-def guard_pass(pose, pose_vel, pred, legs_at_pred, legs_new, jac_inv, jac_pose, ref, ref_vel, lo, hi, vel_max, acc_min,
-               acc_max, tube, legs_prev, leg_lo: float, leg_hi: float, leg_brake: float, dt: float, guarding: bool,
-               pose_out, ref_out) -> int:
+def guard_pass(pose_new, legs_new, ref, ref_vel, lo, hi, vel_max, acc_min, acc_max, tube, legs_prev, leg_lo: float,
+               leg_hi: float, leg_brake: float, dt: float, guarding: bool, ref_out) -> int:
     """The DOF guard's test of one tick (the node's :meth:`~hil.node.node.PlatformNode._guard_dofs`).
 
-    ``pose_out`` receives the pose of ``legs_new`` by one Newton step from ``pred`` (whose legs
-    are ``legs_at_pred``) with ``jac_inv``, the inverse leg Jacobian at ``jac_pose``; ``ref_out`` the
-    reference ``ref`` (moving at ``ref_vel``) stepped towards that pose inside the DOF hard box
+    ``ref_out`` receives the reference ``ref`` (moving at ``ref_vel``) stepped towards
+    ``pose_new`` (the pose of the legs ``legs_new``) inside the DOF hard box
     (:func:`dof_box_into`). Returns 0 if the legs pass (not ``guarding``, the pose within ``tube``
     of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act, plus 2
-    if the pose could follow the reference exactly (the guard may hand back), plus 4 if the pose
-    is more than 1e-3 (m, rad) from ``jac_pose`` (the caller's Jacobian is due for renewal; one
-    Newton step with it leaves an error of about 1e-3 of the prediction's).
+    if the pose could follow the reference exactly (the guard may hand back).
     """
-    n = pose.shape[0]
-    far = False
-    for i in range(n):
-        x = pred[i]
-        for j in range(n):
-            x -= jac_inv[i, j] * (legs_at_pred[j] - legs_new[j])
-        pose_out[i] = x
-        if abs(x - jac_pose[i]) > 1e-3:
-            far = True
-    exact = dof_box_into(ref, ref_vel, pose_out, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
+    n = pose_new.shape[0]
+    exact = dof_box_into(ref, ref_vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
     if guarding and exact:
         guarding = False
     act = guarding
     if not act:
         for i in range(n):
-            if abs(pose_out[i] - ref_out[i]) > tube[i]:
+            if abs(pose_new[i] - ref_out[i]) > tube[i]:
                 act = True
                 break
     if not act and not legs_brake_ok(legs_prev, legs_new, leg_lo, leg_hi, leg_brake, dt):
         act = True
-    return (1 if act else 0) + (2 if exact else 0) + (4 if far else 0)
+    return (1 if act else 0) + (2 if exact else 0)
