@@ -246,7 +246,7 @@ def test_bench_hostile_telemetry_fast_example(tmp_path, algorithm):
 
 
 @pytest.mark.slow
-@settings(max_examples=examples(2, 4), deadline=None, derandomize=True,
+@settings(max_examples=examples(2, 12), deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(spec=st.lists(channel, min_size=6, max_size=6), algorithm=st.sampled_from(ALGORITHMS))
 def test_bench_hostile_telemetry_property(tmp_path_factory, spec, algorithm):
