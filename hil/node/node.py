@@ -549,7 +549,6 @@ class PlatformNode:
         self._ref_out = np.empty(6)
         self._guarding = False
         self._jacobian_at(pose)
-        self._pose_out = np.empty(6)
         self._legs_out = np.empty(6)
         self._rate_out = np.empty(6)
         # the least braking the guard plans any leg with: every leg's unit vector has components
@@ -610,7 +609,6 @@ class PlatformNode:
         if not passes:
             self._guarding = True
             self.dof_guarded += 1
-            cfg = self._dof[0]
             self._jacobian_at(ref)
             jac = self._jac
             # the legs' second-order part over this tick, at the reference's clipped step
@@ -628,8 +626,7 @@ class PlatformNode:
                 legs[:] = self._legs_out
                 pose = self._pose_of(legs, nxt)
                 nxt[:] = pose
-                ref_v = self._pose_v                 # (the rate below is then the legs' own)
-                ref = self._pose.copy()
+                ref = self._pose.copy()              # (the rate below is then the legs' own)
                 self.dof_leg_clipped += 1
             self._legs[_lim.ROW_V] = (self._legs_out - p_prev) / dt
         self._ref_v = (nxt - ref) / dt
