@@ -77,6 +77,222 @@ def _reference(plant: M.Plant, f: np.ndarray, w: np.ndarray, dt: float) -> np.nd
     return y
 
 
+#: Columns of the plant state holding the platform pose (x y z roll pitch yaw).
+POSE_COLS = np.r_[M.POS, M.ANG]
+
+
+def score_normalisation(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, vp) -> np.ndarray:
+    """``N_c = max(RMS(linear felt vehicle), threshold)`` per score channel [f (3) | w (3)] of a
+    whole drive (``docs/metrics.md``), the normalisation of the run score and of the bound's cost."""
+    felt_f, felt_w = perceive(f_mps2, omega_radps, dt_s, vp, dead_zone=False)
+    felt = np.hstack([felt_f, felt_w])
+    thr = np.concatenate([vp.thresholds_mps2, vp.thresholds_radps])
+    return np.maximum(np.sqrt(np.mean(felt ** 2, axis=0)), thr)
+
+
+#: The plant's output order [w_x w_y w_z | f_x f_y f_z] from the score's [f | w].
+OUT_OF_SCORE = np.r_[3, 4, 5, 0, 1, 2]
+
+
+class BoundQp:
+    """The bound's QP over ``n_stages`` cueing periods from a given plant state: one
+    implementation for the whole drive (:func:`solve_bound`) and for a window of it
+    (:class:`hil.cueing.receding_bound.RecedingBound`).
+
+    Variables ``z = [x_0 .. x_N (26 each) | u_0 .. u_{N-1} (8 each)]``; equalities ``x_0`` = the
+    given state and the plant's zero-order-hold dynamics at ``dt_s``; at every node the DOF
+    position and velocity limits (variable bounds), the linearised leg lengths within the soft
+    stroke (corrected by the exact legs' residual at a linearisation trajectory), the total Euler
+    rates and their change per stage within the angular-acceleration limit (the first stage's
+    change from the given previous rates). Cost ``sum_k (C x_k - y_k)' Q_k (C x_k - y_k) + eps
+    |z|^2`` with ``Q`` diagonal per node and output (:meth:`solve`'s ``qd``).
+
+    ``terminal_rest``: the plan must end at rest (translational velocities and total Euler rates
+    of the last stage zero). A window that ends before the drive needs it: the next window adds
+    one stage, and a plan that ends at rest can always be continued (hold still), so the receding
+    QPs stay feasible under hard limits; a window that reaches the drive's end (the whole-drive
+    bound) has nothing after it and no such constraint.
+    """
+
+    def __init__(self, plant: M.Plant, lim, n_stages: int, dt_s: float, *, terminal_rest: bool = False,
+                 eps: float = 1e-7):
+        N = int(n_stages)
+        if N < 1:
+            raise CueingError(f"BoundQp: expected at least one stage, found {N}")
+        nx, nu = M.NX, M.NU
+        self.n_stages, self.dt_s, self.eps, self.lim = N, float(dt_s), float(eps), lim
+        self.terminal_rest = bool(terminal_rest)
+        self.a_d, self.b_d = M.discretise(plant.a, plant.b, dt_s)
+        self.nxs = nxs = (N + 1) * nx
+        self.n_var = n_var = nxs + N * nu
+        # --- equalities ---------------------------------------------------------------------------
+        eye_n = sp.eye(N, format="csc")
+        shift = sp.eye(N, N + 1, k=1, format="csc") - 0.0
+        lower = sp.eye(N, N + 1, k=0, format="csc")
+        a_dyn = sp.hstack([sp.kron(shift, sp.eye(nx)) - sp.kron(lower, sp.csc_matrix(self.a_d)),
+                           -sp.kron(eye_n, sp.csc_matrix(self.b_d))])
+        a_init = sp.hstack([sp.eye(nx, n_var - 0, format="csc")])
+        rows = [a_init, a_dyn]
+        t = self.rate_t = M.rate_matrix()
+        if self.terminal_rest:
+            vel = sp.csc_matrix((np.ones(3), (np.arange(3), N * nx + np.arange(M.VEL.start, M.VEL.stop))),
+                                shape=(3, n_var))
+            rate = sp.hstack([sp.csc_matrix((3, nxs + (N - 1) * nu)), sp.csc_matrix(t)])
+            rows += [vel, rate]
+        self.A = sp.vstack(rows).tocsc()
+        self.b = np.zeros(self.A.shape[0])
+        # --- inequalities: legs, total rates, angular acceleration ----------------------------
+        leg_e = np.zeros((6, nx))
+        leg_e[:, M.POS] = lim.leg_j[:, :3]
+        leg_e[:, M.ANG] = lim.leg_j[:, 3:]
+        g_leg = sp.hstack([sp.kron(sp.eye(N, N + 1, k=1), sp.csc_matrix(leg_e)), sp.csc_matrix((6 * N, N * nu))])
+        g_rate = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(eye_n, sp.csc_matrix(t))])
+        diff = sp.eye(N, format="csc") - sp.eye(N, k=-1, format="csc")
+        g_acc = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(diff, sp.csc_matrix(t))])
+        self.G = sp.vstack([g_leg, g_rate, g_acc]).tocsc()
+        rate_hi = np.tile(lim.rate_max, N)      # the platform's limits only (no cueing design choice)
+        acc_hi = np.tile(lim.rate_step * dt_s, N)
+        self._h_l = np.concatenate([np.tile(lim.leg_lo, N), -rate_hi, -acc_hi])
+        self._h_u = np.concatenate([np.tile(lim.leg_hi, N), rate_hi, acc_hi])
+        # --- variable bounds --------------------------------------------------------------------
+        self.x_l = np.full(n_var, -np.inf)
+        self.x_u = np.full(n_var, np.inf)
+        xs_lo = np.where(np.isfinite(lim.node1_lo), lim.node1_lo, -np.inf)
+        xs_hi = np.where(np.isfinite(lim.node1_hi), lim.node1_hi, np.inf)
+        self.x_l[nx:nxs] = np.tile(xs_lo, N)
+        self.x_u[nx:nxs] = np.tile(xs_hi, N)
+        self.x_l[nxs:] = np.tile(lim.u_lo, N)
+        self.x_u[nxs:] = np.tile(lim.u_hi, N)
+        # --- C x_k at nodes 1..N --------------------------------------------------------------
+        self.sel = sp.kron(sp.eye(N, N + 1, k=1), sp.csc_matrix(plant.c))       # (6N, nxs)
+        self._solver = None
+        self._qd = None
+
+    def h_bounds(self, leg_resid: np.ndarray | None = None, w_prev: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Inequality bounds: the leg rows shifted by the exact legs' residual ``leg_resid`` (N, 6)
+        (``l(p) - l0 - J0 p`` at a linearisation trajectory; None: zero), the first stage's
+        angular-acceleration rows by the previous total Euler rates ``w_prev`` (3,) (None: rest)."""
+        N, lim = self.n_stages, self.lim
+        h_l, h_u = self._h_l.copy(), self._h_u.copy()
+        if leg_resid is not None:
+            h_l[:6 * N] = (lim.leg_lo[None, :] - leg_resid).ravel()
+            h_u[:6 * N] = (lim.leg_hi[None, :] - leg_resid).ravel()
+        if w_prev is not None:
+            i0 = 9 * N
+            h_l[i0:i0 + 3] += w_prev
+            h_u[i0:i0 + 3] += w_prev
+        return h_l, h_u
+
+    def solve(self, qd: np.ndarray, y_flat: np.ndarray, *, x0: np.ndarray | None = None,
+              w_prev: np.ndarray | None = None, leg_resid: np.ndarray | None = None):
+        """Solve for the node weights ``qd`` (6N,) and references ``y_flat`` (6N,) (plant output
+        order, nodes 1..N) from the state ``x0`` (None: rest) and the previous total Euler rates
+        ``w_prev``; returns ``(PIQP status, z or None)``. The same ``qd`` as the last call
+        reuses the solver (only the vectors change)."""
+        nxs, N, nu, eps = self.nxs, self.n_stages, M.NU, self.eps
+        c = np.concatenate([-2.0 * (self.sel.T @ (qd * y_flat)), np.zeros(N * nu)])
+        b = self.b.copy()
+        if x0 is not None:
+            b[:M.NX] = x0
+        h_l, h_u = self.h_bounds(leg_resid, w_prev)
+        if self._solver is not None and self._qd is not None and np.array_equal(qd, self._qd):
+            solver = self._solver
+            solver.update(c=c, b=b, h_l=h_l, h_u=h_u)
+        else:
+            q = sp.diags(qd)
+            p_x = 2.0 * (self.sel.T @ q @ self.sel)
+            P = sp.block_diag([p_x, sp.eye(N * nu) * (2.0 * eps)]).tocsc()
+            P = P + sp.diags(np.r_[np.full(nxs, 2.0 * eps), np.zeros(N * nu)])
+            solver = piqp.SparseSolver()
+            solver.settings.eps_abs = 1e-7
+            solver.settings.eps_rel = 1e-8
+            solver.settings.max_iter = 400
+            solver.settings.verbose = False
+            solver.setup(P, c, self.A, b, self.G, h_l, h_u, self.x_l, self.x_u)
+            self._solver, self._qd = solver, np.array(qd, copy=True)
+        status = solver.solve()
+        if status != piqp.PIQP_SOLVED:
+            return status, None
+        return status, np.array(solver.result.x)
+
+    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(states (N + 1, 26), inputs (N, 8))`` of a solution."""
+        return z[:self.nxs].reshape(self.n_stages + 1, M.NX), z[self.nxs:].reshape(self.n_stages, M.NU)
+
+
+def leg_residual(platform, lim, poses: np.ndarray) -> np.ndarray:
+    """``l(p) - l0 - J0 p`` (n, 6): the exact legs' difference from the linearised ones at ``poses``."""
+    from hil.platform.kinematics import inverse_kinematics
+
+    return inverse_kinematics(platform, poses) - lim.l0 - poses @ lim.leg_j.T
+
+
+def head_error(platform, plant: M.Plant, states: np.ndarray, inputs: np.ndarray, w_prev: np.ndarray,
+               dt_s: float) -> np.ndarray:
+    """What the exact head motion adds to the linear plant's, per stage (n, 6) as inputs of the
+    reference model ``[w | f]``: :func:`hil.platform.kinematics.head_motion` (lever arm, cos/sin of
+    the tilt) at the poses ``states`` (n, 26) of nodes 1..n, with the stage inputs ``inputs``
+    (n, 8) and ``w_prev`` (3,), the total Euler rates before the first stage, minus the linear
+    plant's specific force and angular velocity."""
+    from hil.platform.kinematics import head_motion
+
+    t = M.rate_matrix()
+    w_t = inputs @ t.T
+    pose = states[:, POSE_COLS]
+    rate = np.hstack([states[:, M.VEL], w_t])
+    acc = np.hstack([inputs[:, M.U_ACC], np.diff(np.vstack([w_prev, w_t]), axis=0) / dt_s])
+    f_ex, w_ex = head_motion(platform, pose, rate, acc, plant.g_mps2)
+    ang = states[:, M.ANG]
+    f_lin = np.column_stack([inputs[:, 0] + plant.g_mps2 * ang[:, 1], inputs[:, 1] - plant.g_mps2 * ang[:, 0],
+                             inputs[:, 2] - plant.g_mps2])
+    return np.hstack([w_ex - w_t, f_ex - f_lin])
+
+
+def propagate_reference(plant: M.Plant, dt_s: float, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    """Outputs (n, 6) of the linear vestibular reference model at nodes 1..n from the state ``x0``
+    (15,), ``inputs`` (n, 6) ``[w | f]`` held over each period (no gravity offset: deviations)."""
+    a, b = M.discretise(plant.a_ref, plant.b_ref, dt_s)
+    x = np.asarray(x0, float)
+    y = np.empty((len(inputs), M.NY))
+    for k in range(len(inputs)):
+        x = a @ x + b @ inputs[k]
+        y[k] = plant.c_ref @ x
+    return y
+
+
+def plan_setpoints(platform, states: np.ndarray, inputs: np.ndarray, w_prev: np.ndarray,
+                   dt_s: float) -> list[PlatformSetpoint]:
+    """The setpoints of a plan: node ``k + 1``'s pose (clipped to the DOF limits against solver
+    tolerance) and velocity, stage ``k``'s total Euler rates, accelerations and the angular
+    accelerations (the rates' change over a period, from ``w_prev`` (3,) before the first stage).
+    Raises :class:`CueingError` if one leaves a limit (:func:`hil.cueing.mpc.setpoint_violation`)."""
+    t = M.rate_matrix()
+    out = []
+    w_last = np.asarray(w_prev, float)
+    for k in range(len(inputs)):
+        wk = t @ inputs[k]
+        rate = np.concatenate([states[k, M.VEL], wk])
+        accel = np.concatenate([inputs[k, M.U_ACC], (wk - w_last) / dt_s])
+        w_last = wk
+        sp_k = PlatformSetpoint(np.clip(states[k, POSE_COLS], platform.pos_min, platform.pos_max), rate, accel)
+        sp_k.status = "ok"
+        bad = setpoint_violation(platform, sp_k, inputs[k, M.U_TILT], math.inf, tol=1e-6)
+        if bad is not None:
+            raise CueingError(f"bound: setpoint {k + 1} violates the {bad} limit (linearised legs too far "
+                              f"from the exact ones? raise leg_margin_soft_m)")
+        out.append(sp_k)
+    return out
+
+
+def legs_inside(platform, poses: np.ndarray, tol: float = 1e-6) -> bool:
+    """True when the exact leg lengths at ``poses`` (n, 6) are inside the stroke."""
+    from hil.platform.kinematics import inverse_kinematics
+
+    legs = inverse_kinematics(platform, poses)
+    return bool(np.all(legs >= platform.len_min_m - tol) and np.all(legs <= platform.len_max_m + tol))
+
+
 def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platform,
                 params: MpcParams | None = None, *, weights: Sequence[float] | None = None,
                 reweight_passes: int = 4, eps: float = 1e-7) -> BoundResult:
@@ -103,148 +319,51 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
     lim = platform_limits(p, platform, None, "cueing.mpc")
     y_ref = _reference(plant, f, w, dt_s)[1:]                 # nodes 1..N
     N = n - 1
-    nx, nu = M.NX, M.NU
-    a_d, b_d = M.discretise(plant.a, plant.b, dt_s)
+    qp = BoundQp(plant, lim, N, dt_s, eps=eps)
     # --- score normalisation from the linear felt vehicle signals (as the run score) -----------
-    felt_f, felt_w = perceive(f, w, dt_s, vp, dead_zone=False)
-    felt = np.hstack([felt_f, felt_w])
-    thr = np.concatenate([vp.thresholds_mps2, vp.thresholds_radps])
-    norm = np.maximum(np.sqrt(np.mean(felt ** 2, axis=0)), thr)
+    norm = score_normalisation(f, w, dt_s, vp)
     wc = np.ones(6) if weights is None else np.asarray(weights, float)
-    # output order of the plant: [w_x w_y w_z | f_x f_y f_z]; the score's: [f | w]
-    out_of_score = np.r_[3, 4, 5, 0, 1, 2]
-    norm_y, wc_y = norm[out_of_score], wc[out_of_score]
-    mask = np.ones((N, 6))                  # every sample counts, as in the run score
-    # --- equalities -------------------------------------------------------------------------------
-    nxs = (N + 1) * nx
-    n_var = nxs + N * nu
-    eye_n = sp.eye(N, format="csc")
-    shift = sp.eye(N, N + 1, k=1, format="csc") - 0.0
-    lower = sp.eye(N, N + 1, k=0, format="csc")
-    a_dyn = sp.hstack([sp.kron(shift, sp.eye(nx)) - sp.kron(lower, sp.csc_matrix(a_d)),
-                       -sp.kron(eye_n, sp.csc_matrix(b_d))])
-    a_init = sp.hstack([sp.eye(nx, n_var - 0, format="csc")])
-    A = sp.vstack([a_init, a_dyn]).tocsc()
-    b = np.zeros(nx + N * nx)
-    # --- inequalities: legs, total rates, angular acceleration --------------------------------
-    leg_e = np.zeros((6, nx))
-    leg_e[:, M.POS] = lim.leg_j[:, :3]
-    leg_e[:, M.ANG] = lim.leg_j[:, 3:]
-    g_leg = sp.hstack([sp.kron(sp.eye(N, N + 1, k=1), sp.csc_matrix(leg_e)), sp.csc_matrix((6 * N, N * nu))])
-    t = M.rate_matrix()
-    g_rate = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(eye_n, sp.csc_matrix(t))])
-    diff = sp.eye(N, format="csc") - sp.eye(N, k=-1, format="csc")
-    g_acc = sp.hstack([sp.csc_matrix((3 * N, nxs)), sp.kron(diff, sp.csc_matrix(t))])
-    G = sp.vstack([g_leg, g_rate, g_acc]).tocsc()
-    leg_lo = np.tile(lim.leg_lo, N)
-    leg_hi = np.tile(lim.leg_hi, N)
-    rate_hi = np.tile(lim.rate_max, N)      # the platform's limits only (no cueing design choice)
-    acc_hi = np.tile(lim.rate_step * dt_s, N)
-    h_l = np.concatenate([leg_lo, -rate_hi, -acc_hi])
-    h_u = np.concatenate([leg_hi, rate_hi, acc_hi])
-    # --- variable bounds ------------------------------------------------------------------------
-    x_l = np.full(n_var, -np.inf)
-    x_u = np.full(n_var, np.inf)
-    xs_lo = np.where(np.isfinite(lim.node1_lo), lim.node1_lo, -np.inf)
-    xs_hi = np.where(np.isfinite(lim.node1_hi), lim.node1_hi, np.inf)
-    x_l[nx:nxs] = np.tile(xs_lo, N)
-    x_u[nx:nxs] = np.tile(xs_hi, N)
-    x_l[nxs:] = np.tile(lim.u_lo, N)
-    x_u[nxs:] = np.tile(lim.u_hi, N)
+    norm_y, wc_y = norm[OUT_OF_SCORE], wc[OUT_OF_SCORE]
     # --- cost: sum_k (C x_k - y_k)' Q (C x_k - y_k) + eps |u|^2, reweighted ------------------------
-    c_out = sp.csc_matrix(plant.c)
-    sel = sp.kron(sp.eye(N, N + 1, k=1), c_out)                    # (6N, nxs): C x_k, k = 1..N
     y_flat = y_ref.ravel()
+    y_lin = y_flat.copy()
     err_rms = np.ones(6) * norm_y
     statuses = []
     z = None
-    pose_cols = np.r_[M.POS, M.ANG]
-    from hil.platform.kinematics import inverse_kinematics
-
-    def legs_ok(zz) -> bool:
-        poses = zz[:nxs].reshape(N + 1, nx)[1:, pose_cols]
-        legs = inverse_kinematics(platform, poses)
-        return bool(np.all(legs >= platform.len_min_m - 1e-6) and np.all(legs <= platform.len_max_m + 1e-6))
-
-    def correct_legs(zz) -> None:
-        """Shift the linearised leg rows by the exact legs' residual at the solution's poses."""
-        poses = zz[:nxs].reshape(N + 1, nx)[1:, pose_cols]
-        resid = inverse_kinematics(platform, poses) - lim.l0 - poses @ lim.leg_j.T       # (N, 6)
-        h_l[:6 * N] = (lim.leg_lo[None, :] - resid).ravel()
-        h_u[:6 * N] = (lim.leg_hi[None, :] - resid).ravel()
-
-    from hil.platform.kinematics import head_motion
-
-    def exact_correction(zz) -> np.ndarray:
-        """Felt-signal correction (N, 6) from the exact head motion of the solution: its specific
-        force and angular velocity (:func:`hil.platform.kinematics.head_motion`: lever arm,
-        cos/sin of the tilt) minus the linear plant's, through the linear vestibular model."""
-        xx = zz[:nxs].reshape(N + 1, nx)
-        uu = zz[nxs:].reshape(N, nu)
-        w_t = uu @ t.T
-        pose = xx[1:, pose_cols]
-        rate = np.hstack([xx[1:, M.VEL], w_t])
-        acc = np.hstack([uu[:, M.U_ACC], np.diff(np.vstack([np.zeros(3), w_t]), axis=0) / dt_s])
-        f_ex, w_ex = head_motion(platform, pose, rate, acc, plant.g_mps2)
-        ang = xx[1:, M.ANG]
-        f_lin = np.column_stack([uu[:, 0] + plant.g_mps2 * ang[:, 1], uu[:, 1] - plant.g_mps2 * ang[:, 0],
-                                 uu[:, 2] - plant.g_mps2])
-        d_f = np.vstack([np.zeros(3), f_ex - f_lin]) - np.array([0.0, 0.0, plant.g_mps2])
-        d_w = np.vstack([np.zeros(3), w_ex - w_t])
-        # sample k + 1 of the platform is driven over [k, k+1] by the inputs of stage k
-        return _reference(plant, np.vstack([d_f[1:], d_f[-1:]]), np.vstack([d_w[1:], d_w[-1:]]), dt_s)[1:]
-
-    y_lin = y_flat.copy()
+    resid = None
     passes = max(1, reweight_passes)
     i_pass = 0
     while True:
         i_pass += 1
-        qc = wc_y / (norm_y * np.maximum(err_rms, 1e-3 * norm_y))          # IRLS weights
-        qd = (mask * qc[None, :]).ravel() / N
-        q = sp.diags(qd)
-        p_x = 2.0 * (sel.T @ q @ sel)
-        P = sp.block_diag([p_x, sp.eye(N * nu) * (2.0 * eps)]).tocsc()
-        P = P + sp.diags(np.r_[np.full(nxs, 2.0 * eps), np.zeros(N * nu)])
-        c = np.concatenate([-2.0 * (sel.T @ (qd * y_flat)), np.zeros(N * nu)])
-        solver = piqp.SparseSolver()
-        solver.settings.eps_abs = 1e-7
-        solver.settings.eps_rel = 1e-8
-        solver.settings.max_iter = 400
-        solver.settings.verbose = False
-        solver.setup(P, c, A, b, G, h_l, h_u, x_l, x_u)
-        status = solver.solve()
+        qc = channel_costs(wc_y, norm_y, err_rms)
+        qd = np.tile(qc, N) / N             # every sample counts, as in the run score
+        status, z_new = qp.solve(qd, y_flat, leg_resid=resid)
         statuses.append(_status_name(status))
-        if status != piqp.PIQP_SOLVED and z is not None and legs_ok(z):
+        if z_new is None and z is not None and legs_inside(platform, qp.split(z)[0][1:, POSE_COLS]):
             break                         # a correction pass failed: keep the last solved pass
-        if status != piqp.PIQP_SOLVED:
+        if z_new is None:
             raise CueingError(f"bound QP not solved: PIQP status {_status_name(status)} "
-                              f"({n_var} variables, {N} stages)")
-        z = np.array(solver.result.x)
-        err = (sel @ z[:nxs] - y_flat).reshape(N, 6) * mask
+                              f"({qp.n_var} variables, {N} stages)")
+        z = z_new
+        xs, us = qp.split(z)
+        err = (qp.sel @ z[:qp.nxs] - y_flat).reshape(N, 6)
         err_rms = np.sqrt(np.mean(err ** 2, axis=0))
-        ok = legs_ok(z)
+        ok = legs_inside(platform, xs[1:, POSE_COLS])
         if i_pass >= passes and (ok or i_pass >= passes + 4):
             break
-        correct_legs(z)
-        y_flat = y_lin - exact_correction(z).ravel()
-    xs = z[:nxs].reshape(N + 1, nx)
-    us = z[nxs:].reshape(N, nu)
-    setpoints = []
-    w_prev = np.zeros(3)
-    for k in range(N):
-        wk = t @ us[k]
-        rate = np.concatenate([xs[k + 1, M.VEL], wk])
-        accel = np.concatenate([us[k, M.U_ACC], (wk - w_prev) / dt_s])
-        w_prev = wk
-        sp_k = PlatformSetpoint(np.clip(xs[k + 1, pose_cols], platform.pos_min, platform.pos_max), rate, accel)
-        sp_k.status = "ok"
-        setpoints.append(sp_k)
-        bad = setpoint_violation(platform, sp_k, us[k, M.U_TILT], math.inf, tol=1e-6)
-        if bad is not None:
-            raise CueingError(f"bound: setpoint {k + 1} violates the {bad} limit (linearised legs too far "
-                              f"from the exact ones? raise leg_margin_soft_m)")
-    return BoundResult(setpoints, us, xs, statuses, time.perf_counter() - t0, qc, n_var,
+        resid = leg_residual(platform, lim, xs[1:, POSE_COLS])
+        y_flat = y_lin - propagate_reference(plant, dt_s, np.zeros(M.NX_REF),
+                                             head_error(platform, plant, xs[1:], us, np.zeros(3), dt_s)).ravel()
+    xs, us = qp.split(z)
+    setpoints = plan_setpoints(platform, xs[1:], us, np.zeros(3), dt_s)
+    return BoundResult(setpoints, us, xs, statuses, time.perf_counter() - t0, qc, qp.n_var,
                        {"err_rms_linear": err_rms.tolist(), "norm": norm.tolist()})
+
+
+def channel_costs(wc_y: np.ndarray, norm_y: np.ndarray, err_rms_y: np.ndarray) -> np.ndarray:
+    """IRLS weights per output (plant order): ``w_c / (N_c RMS_c)`` (``RMS_c`` floored at 1e-3
+    ``N_c``), whose fixed point minimises the weighted sum of RMS ratios, the run score."""
+    return wc_y / (norm_y * np.maximum(err_rms_y, 1e-3 * norm_y))
 
 
 def _status_name(status) -> str:
