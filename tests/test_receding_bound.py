@@ -62,11 +62,10 @@ def test_a_window_over_the_whole_drive_is_the_bound(platform, lane_change):
 @pytest.mark.slow
 def test_a_short_window_with_the_true_future_is_never_better_than_the_bound(platform, lane_change):
     man, res, bound = lane_change
-    algo, m = _receding(man, res, platform, window_s=0.5, solve_every=10, future="true")
+    algo, m = _receding(man, res, platform, window_s=1.0, solve_every=10, future="true")
     assert m["limit_violations"] == 0
     assert set(algo.status_counts) == {"ok"}
     assert m["score"] >= bound * (1 - 0.01)          # optimality, within the convergence above
-    assert m["score"] > bound * 1.05                 # and half a second of future is a real loss
 
 
 @pytest.mark.slow

@@ -2,7 +2,8 @@
 """Where the MPC loses to the bound: the gap split into horizon, prediction and formulation.
 
     python tools/gap.py [--suite standard] [--drives a,b,...] [--workers 2] [--solve-every 10]
-                        [--json FILE] [--update docs/results.md]
+                        [--check-drive NAME --check-every 5] [--no-oracle-rung]
+                        [--json FILE] [--from-json FILE] [--update docs/results.md]
 
 Offline (an ideal kinematic platform, as ``hil suite --offline``), for every drive of the suite
 that has a bound (up to ``BOUND_MAX_S``), on the case's own platform, score weights and MPC
@@ -22,6 +23,12 @@ For each MPC the gap ``mpc - bound`` is split into **horizon** (``rb:true - boun
 MPC's cost, its leg budgets and linearisation, its grid), in score and in % of the gap; per drive
 and as train / held-out means. Writes the generated section ``cueing-gap`` (``tools/doc_tables.py``)
 into every ``--update`` file; ``--json`` keeps the numbers (and is read back with ``--from-json``).
+
+``--check-drive`` solves the receding rungs of one drive again every ``--check-every`` periods,
+to show what solving every ``--solve-every`` periods (the plan applied in between) costs.
+``--no-oracle-rung``: offline the preview MPC's future is the true one, and the receding QP with
+the ``oracle`` prediction is the true-future rung (``tests/test_receding_bound.py``), so this
+leaves that rung out and uses the true-future rung in its place (the table says so).
 """
 
 from __future__ import annotations
@@ -52,11 +59,8 @@ LADDERS = (("mpc", "rb:true@decay", "rb:decay"), ("mpc:preview", "rb:true@previe
 
 def _case(suite, name: str):
     """(motion, manoeuvre, platform, score weights, MPC params, split) of a drive of the suite."""
-    import numpy as np  # noqa: F401
-
     from hil.analysis.evaluation import DEFAULT_SCORE_WEIGHTS
     from hil.config.bench import load_bench_config, resolve_path
-    from hil.cueing.mpc_params import MpcParams
     from hil.platform.kinematics import load_platform
     from hil.study.suite import motion_manoeuvre, vehicle_motion
 
@@ -86,9 +90,16 @@ def bound_task(suite_name: str, name: str) -> dict:
             "duration_s": float(man.t_s[-1] - man.t_s[0])}
 
 
-def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_every: int) -> dict:
-    """One receding rung of a drive (:data:`RUNGS`)."""
-    from hil.analysis.evaluation import evaluate
+def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_every: int,
+                  reweight: int = 0) -> dict:
+    """One receding rung of a drive (:data:`RUNGS`), from the bound's channel weights, then
+    ``reweight`` times again with the weights of the score's IRLS at this rung's own error RMS
+    (``w_c / (N_c RMS_c)``, ``RMS_c / N_c`` the run's ``score_channels``): the bound's weights are
+    tuned to the bound's errors, and a rung with larger errors is scored best by weights at its own."""
+    import numpy as np
+
+    from hil.analysis.evaluation import CHANNELS, evaluate
+    from hil.cueing.bound import OUT_OF_SCORE, channel_costs as irls_costs, score_normalisation
     from hil.cueing.mpc_params import MpcParams
     from hil.cueing.receding_bound import RecedingBound
     from hil.study.suite import load_suite
@@ -98,13 +109,21 @@ def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_ev
     future, ref = RUNGS[rung]
     params = MpcParams.from_dict({**mpc, "reference": ref})
     window = float(params.stage_lengths().sum())
-    algo = RecedingBound(man.f_mps2, man.omega_radps, platform, dt, channel_costs,
-                         MpcParams.from_dict(mpc), window_s=round(window / dt) * dt, future=future,
-                         solve_every=solve_every)
-    m = evaluate(algo, man, platform, score_weights=weights).metrics
-    return {"drive": name, "rung": rung, "score": m["score"], "limit_violations": m["limit_violations"],
-            "window_s": window, "solves": algo.solves, "fallbacks": sum(v for k, v in algo.status_counts.items()
-                                                                         if k != "ok"),
+    base = MpcParams.from_dict(mpc)
+    norm = score_normalisation(man.f_mps2, man.omega_radps, dt, base.vestibular)[OUT_OF_SCORE]
+    wc = np.array([float(weights.get(c, 0.0)) for c in CHANNELS])[OUT_OF_SCORE]
+    costs = np.asarray(channel_costs, float)
+    scores = []
+    for _ in range(1 + max(0, reweight)):
+        algo = RecedingBound(man.f_mps2, man.omega_radps, platform, dt, costs, base,
+                             window_s=round(window / dt) * dt, future=future, solve_every=solve_every)
+        m = evaluate(algo, man, platform, score_weights=weights).metrics
+        scores.append(m["score"])
+        ratio = np.array([m["score_channels"][c] for c in CHANNELS])[OUT_OF_SCORE]
+        costs = irls_costs(wc, norm, ratio * norm)
+    return {"drive": name, "rung": rung, "score": m["score"], "scores_by_pass": scores,
+            "limit_violations": m["limit_violations"], "window_s": window, "solve_every": solve_every,
+            "solves": algo.solves, "fallbacks": sum(v for k, v in algo.status_counts.items() if k != "ok"),
             "wall_s": time.perf_counter() - t0}
 
 
@@ -122,13 +141,16 @@ def mpc_task(suite_name: str, name: str, algorithm: str) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def run(suite_name: str, drives, workers: int, solve_every: int) -> dict:
+def run(suite_name: str, drives, workers: int, solve_every: int, *, oracle_rung: bool = True,
+        check_drive: str | None = None, check_every: int = 5, reweight: int = 0) -> dict:
     """Every rung of every drive; returns ``{"drives": {name: {"split", rung: row}}, ...}``."""
     from hil.study.suite import BOUND_MAX_S, load_suite, vehicle_motion
 
     suite = load_suite(suite_name)
     names = drives or suite.names()
     unknown = [n for n in names if n not in suite.names()]
+    if check_drive is not None and check_drive not in names:
+        unknown.append(check_drive)
     if unknown:
         raise SystemExit(f"gap.py: drive {unknown[0]!r} is not in suite {suite.file}; it has {', '.join(suite.names())}")
     split = {n: s for n, _f, s in suite.scenarios}
@@ -140,6 +162,9 @@ def run(suite_name: str, drives, workers: int, solve_every: int) -> dict:
         else:
             print(f"{n}: no bound (longer than {BOUND_MAX_S:g} s), left out", flush=True)
     out = {n: {"split": split[n]} for n in keep}
+    rungs = [r for r in RUNGS if oracle_rung or r != "rb:preview"]
+    check: dict = {}
+    checks: list = []
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as ex:
         futs = [ex.submit(bound_task, suite_name, n) for n in keep]
@@ -149,13 +174,22 @@ def run(suite_name: str, drives, workers: int, solve_every: int) -> dict:
             row = f.result()
             out[row["drive"]]["bound"] = row
             print(f"{row['drive']}: bound {row['score']:.3f} ({row['wall_s']:.0f} s)", flush=True)
-            rb += [ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], solve_every)
-                   for r in RUNGS]
+            rb += [ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], solve_every, reweight)
+                   for r in rungs]
+            if row["drive"] == check_drive:
+                checks = [ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], check_every, reweight)
+                          for r in rungs if r != "rb:preview"]
+                rb += checks
         for f in futs[len(keep):] + rb:
             row = f.result()
-            out[row["drive"]][row["rung"]] = row
-            print(f"{row['drive']}: {row['rung']} {row['score']:.3f} ({row['wall_s']:.0f} s)", flush=True)
+            if f in checks:
+                check[row["rung"]] = row
+            else:
+                out[row["drive"]][row["rung"]] = row
+            print(f"{row['drive']}: {row['rung']} every {row.get('solve_every')} {row['score']:.3f} "
+                  f"({row['wall_s']:.0f} s)", flush=True)
     return {"suite": suite.file, "drives": out, "solve_every": solve_every, "workers": workers,
+            "oracle_rung": oracle_rung, "reweight": reweight, "check": {"drive": check_drive, "solve_every": check_every, "rungs": check},
             "wall_s": time.perf_counter() - t0}
 
 
@@ -164,6 +198,8 @@ def _f(x) -> str | None:
 
 
 def _split_gap(d: dict, mpc: str, true_r: str, pred_r: str) -> dict | None:
+    if pred_r == "rb:preview" and pred_r not in d:       # --no-oracle-rung: the oracle is the true future
+        pred_r = true_r
     try:
         b, t, p, m = (d[k]["score"] for k in ("bound", true_r, pred_r, mpc))
     except KeyError:
@@ -201,13 +237,27 @@ def tables(result: dict, command: str) -> str:
                          pct(mean["prediction"], mean["gap"]), pct(mean["formulation"], mean["gap"])))
     viol = sum(int(r.get("limit_violations") or 0) for d in drives.values() for k, r in d.items() if k != "split")
     fallbacks = sum(int(r.get("fallbacks") or 0) for d in drives.values() for k, r in d.items() if k != "split")
-    walls = {k: sum(d[k]["wall_s"] for d in drives.values() if k in d) for k in ("bound", *RUNGS, "mpc", "mpc:preview")}
+    walls = {k: sum(d[k]["wall_s"] for d in drives.values() if k in d) for k in ("bound", *RUNGS, "mpc", "mpc:preview")
+             if any(k in d for d in drives.values())}
     dur = sum(d["bound"]["duration_s"] for d in drives.values() if "bound" in d)
     runtime = ", ".join(f"{k} {v / max(dur, 1e-9):.2f}" for k, v in walls.items())
     note = (f"Offline: an ideal kinematic platform, so the MPC's scores differ from the full-bench ones "
             f"above. Drives: {', '.join(drives)} ({dur:.0f} s in all). Receding rungs solve every "
             f"{result['solve_every']} periods. Limit violations over every row: {viol}; receding QPs "
             f"that fell back to the last plan: {fallbacks}. Wall time per drive second (s/s, one worker): {runtime}.")
+    if result.get("reweight"):
+        note += (f" Each receding rung ran {1 + result['reweight']} times: first with the bound's final channel "
+                 f"weights, then reweighted at its own error RMS (the score's IRLS); the table shows the last.")
+    if not result.get("oracle_rung", True):
+        note += (" The preview MPC's predicted rung is its true-future rung: offline its preview is the "
+                 "drive's true future (`oracle`), and the receding QP with the `oracle` prediction is the "
+                 "true-future rung (`tests/test_receding_bound.py`), so it was not solved twice.")
+    chk = result.get("check") or {}
+    if chk.get("rungs"):
+        d = drives[chk["drive"]]
+        parts = [f"{r} {_f(d[r]['score'])} → {_f(row['score'])}" for r, row in chk["rungs"].items() if r in d]
+        note += (f" Solving every {chk['solve_every']} periods instead of {result['solve_every']} on "
+                 f"{chk['drive']}: {', '.join(parts)}.")
     return "\n\n".join([table(head, rows), note,
                         provenance(command, f"Wall time {result['wall_s']:.0f} s on {result['workers']} workers.")])
 
@@ -218,6 +268,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drives", help="comma-separated drives of the suite (default: every drive with a bound)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--solve-every", type=int, default=10, help="periods between the receding QPs (default 10)")
+    ap.add_argument("--check-drive", help="solve this drive's receding rungs again every --check-every periods")
+    ap.add_argument("--check-every", type=int, default=5)
+    ap.add_argument("--no-oracle-rung", action="store_true",
+                    help="use the true-future rung for the preview MPC's oracle rung (identical offline)")
+    ap.add_argument("--reweight", type=int, default=0,
+                    help="IRLS passes of each receding rung at its own error RMS after the bound's weights (default 0)")
     ap.add_argument("--json", help="write the numbers to this file")
     ap.add_argument("--from-json", help="make the table from an earlier --json file instead of running")
     ap.add_argument("--update", action="append", default=[], metavar="FILE",
@@ -232,7 +288,14 @@ def main(argv: list[str] | None = None) -> int:
         if drives:
             cmd += f" --drives {','.join(drives)}"
         os.environ.setdefault("OMP_NUM_THREADS", "1")
-        result = run(args.suite, drives, args.workers, args.solve_every)
+        if args.check_drive:
+            cmd += f" --check-drive {args.check_drive} --check-every {args.check_every}"
+        if args.no_oracle_rung:
+            cmd += " --no-oracle-rung"
+        if args.reweight:
+            cmd += f" --reweight {args.reweight}"
+        result = run(args.suite, drives, args.workers, args.solve_every, oracle_rung=not args.no_oracle_rung,
+                     check_drive=args.check_drive, check_every=args.check_every, reweight=args.reweight)
         result["command"] = cmd
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=1) + "\n")

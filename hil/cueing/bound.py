@@ -22,7 +22,10 @@ cueing period, with
 * no wash-back or input-change weights beyond a 1e-6 regularisation: nothing is traded for a
   future that is not there.
 
-Solved with PIQP's sparse interface (:class:`piqp.SparseSolver`). :class:`BoundPlayback` replays
+The QP over a number of stages from a given state is :class:`BoundQp`, one implementation for
+the whole drive here and for a window of it in :class:`hil.cueing.receding_bound.RecedingBound`
+(the rungs between the bound and the MPC, ``tools/gap.py``). Solved with PIQP's sparse interface
+(:class:`piqp.SparseSolver`). :class:`BoundPlayback` replays
 the solution as a cueing algorithm, so the bound goes through exactly the evaluation path of every
 algorithm (ideal platform, nonlinear perception, the same score); its score is the bound for
 that drive. The exact leg lengths of the result are checked (:func:`solve_bound` raises if a
@@ -47,7 +50,8 @@ from hil.cueing.mpc_params import MpcParams, platform_limits
 from hil.errors import CueingError
 from hil.perception import perceive
 
-__all__ = ["BoundResult", "BoundPlayback", "solve_bound"]
+__all__ = ["BoundResult", "BoundPlayback", "BoundQp", "solve_bound", "score_normalisation", "channel_costs",
+           "head_error", "leg_residual", "propagate_reference", "plan_setpoints", "status_name"]
 
 
 @dataclass
@@ -338,11 +342,11 @@ def solve_bound(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float, platfo
         qc = channel_costs(wc_y, norm_y, err_rms)
         qd = np.tile(qc, N) / N             # every sample counts, as in the run score
         status, z_new = qp.solve(qd, y_flat, leg_resid=resid)
-        statuses.append(_status_name(status))
+        statuses.append(status_name(status))
         if z_new is None and z is not None and legs_inside(platform, qp.split(z)[0][1:, POSE_COLS]):
             break                         # a correction pass failed: keep the last solved pass
         if z_new is None:
-            raise CueingError(f"bound QP not solved: PIQP status {_status_name(status)} "
+            raise CueingError(f"bound QP not solved: PIQP status {status_name(status)} "
                               f"({qp.n_var} variables, {N} stages)")
         z = z_new
         xs, us = qp.split(z)
@@ -366,7 +370,7 @@ def channel_costs(wc_y: np.ndarray, norm_y: np.ndarray, err_rms_y: np.ndarray) -
     return wc_y / (norm_y * np.maximum(err_rms_y, 1e-3 * norm_y))
 
 
-def _status_name(status) -> str:
+def status_name(status) -> str:
     for name in dir(piqp):
         if name.startswith("PIQP_") and getattr(piqp, name) == status:
             return name

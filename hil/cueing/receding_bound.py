@@ -44,13 +44,12 @@ from collections import Counter
 from typing import Sequence
 
 import numpy as np
-import piqp
 
 from hil.cueing import mpc_model as M
 from hil.cueing import references as R
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.bound import (POSE_COLS, BoundQp, _reference, _status_name, head_error, leg_residual,
-                              propagate_reference)
+from hil.cueing.bound import (POSE_COLS, BoundQp, head_error, leg_residual, propagate_reference,
+                              status_name)
 from hil.cueing.mpc import setpoint_violation
 from hil.cueing.mpc_params import MpcParams, platform_limits
 from hil.errors import CueingError
@@ -116,7 +115,10 @@ class RecedingBound:
         self.qc = np.asarray(channel_costs, float)
         if self.qc.shape != (M.NY,) or not np.all(np.isfinite(self.qc)) or np.any(self.qc < 0):
             raise CueingError(f"receding bound: channel_costs: expected 6 finite weights >= 0, found {channel_costs!r}")
-        self._y_true = _reference(self.plant, f, w, self.dt_s)         # samples 0..n-1
+        # the drive's own felt signals at samples 1..n-1 (the bound's reference), sample 0 at rest
+        u_veh = np.hstack([w, f + np.array([0.0, 0.0, self.g_mps2])])[:-1]
+        self._y_true = np.vstack([np.zeros((1, M.NY)),
+                                  propagate_reference(self.plant, self.dt_s, np.zeros(M.NX_REF), u_veh)])
         self._a_d, self._b_d = M.discretise(self.plant.a, self.plant.b, self.dt_s)
         self._ref_step = M.discretise(self.plant.a_ref, self.plant.b_ref, self.dt_s)
         self._qps: dict[tuple[int, bool], BoundQp] = {}
@@ -200,7 +202,7 @@ class RecedingBound:
             self.solves += 1
             self.solve_time_s += time.perf_counter() - t0
             if z is None:
-                return "solver-" + _status_name(status).removeprefix("PIQP_").lower()
+                return "solver-" + status_name(status).removeprefix("PIQP_").lower()
             xs, us = qp.split(z)
             plan = (xs[1:], us)
             if i_pass + 1 >= passes and self._move(us[0])[1] is None:
