@@ -92,10 +92,11 @@ def bound_task(suite_name: str, name: str) -> dict:
 
 def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_every: int,
                   reweight: int = 0) -> dict:
-    """One receding rung of a drive (:data:`RUNGS`), from the bound's channel weights, then
-    ``reweight`` times again with the weights of the score's IRLS at this rung's own error RMS
-    (``w_c / (N_c RMS_c)``, ``RMS_c / N_c`` the run's ``score_channels``): the bound's weights are
-    tuned to the bound's errors, and a rung with larger errors is scored best by weights at its own."""
+    """One receding rung of a drive (:data:`RUNGS`) with the bound's channel weights (its
+    ``score``), then ``reweight`` times again with the weights of the score's IRLS at this rung's
+    own error RMS (``w_c / (N_c RMS_c)``, ``RMS_c / N_c`` the run's ``score_channels``;
+    ``scores_by_pass``): the bound's weights are tuned to the bound's errors, and the
+    reweighted passes show how much a rung with larger errors depends on that."""
     import numpy as np
 
     from hil.analysis.evaluation import CHANNELS, evaluate
@@ -121,7 +122,7 @@ def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_ev
         scores.append(m["score"])
         ratio = np.array([m["score_channels"][c] for c in CHANNELS])[OUT_OF_SCORE]
         costs = irls_costs(wc, norm, ratio * norm)
-    return {"drive": name, "rung": rung, "score": m["score"], "scores_by_pass": scores,
+    return {"drive": name, "rung": rung, "score": scores[0], "scores_by_pass": scores,
             "limit_violations": m["limit_violations"], "window_s": window, "solve_every": solve_every,
             "solves": algo.solves, "fallbacks": sum(v for k, v in algo.status_counts.items() if k != "ok"),
             "wall_s": time.perf_counter() - t0}
@@ -209,7 +210,13 @@ def _split_gap(d: dict, mpc: str, true_r: str, pred_r: str) -> dict | None:
 
 
 def tables(result: dict, command: str) -> str:
-    """The ``cueing-gap`` section: per drive and train / held-out means, for each MPC."""
+    """The ``cueing-gap`` section: per drive and train / held-out means, for each MPC; a receding
+    rung's score is its first pass (the bound's channel weights)."""
+    result = json.loads(json.dumps(result))
+    for row in [r for d in result["drives"].values() for k, r in d.items() if k != "split"] + list(
+            ((result.get("check") or {}).get("rungs") or {}).values()):
+        if row.get("scores_by_pass"):
+            row["score"] = row["scores_by_pass"][0]
     drives = result["drives"]
     head = ("drive", "split", "MPC", "bound", "receding, true future", "receding, predicted",
             "MPC score", "horizon", "prediction", "formulation")
@@ -246,8 +253,17 @@ def tables(result: dict, command: str) -> str:
             f"{result['solve_every']} periods. Limit violations over every row: {viol}; receding QPs "
             f"that fell back to the last plan: {fallbacks}. Wall time per drive second (s/s, one worker): {runtime}.")
     if result.get("reweight"):
-        note += (f" Each receding rung ran {1 + result['reweight']} times: first with the bound's final channel "
-                 f"weights, then reweighted at its own error RMS (the score's IRLS); the table shows the last.")
+        means = []
+        for r in RUNGS:
+            for split in ("train", "heldout"):
+                rows_r = [d[r] for d in drives.values() if d["split"] == split and r in d and d[r].get("scores_by_pass")]
+                if rows_r:
+                    first = sum(x["scores_by_pass"][0] for x in rows_r) / len(rows_r)
+                    last = sum(x["scores_by_pass"][-1] for x in rows_r) / len(rows_r)
+                    means.append(f"{r} {split} {first:.3f} → {last:.3f}")
+        note += (f" The receding rungs above use the bound's final channel weights; reweighted "
+                 f"{result['reweight']} time(s) at each rung's own error RMS (the score's IRLS, `--reweight`) "
+                 f"their means go: {', '.join(means)}.")
     if not result.get("oracle_rung", True):
         note += (" The preview MPC's predicted rung is its true-future rung: offline its preview is the "
                  "drive's true future (`oracle`), and the receding QP with the `oracle` prediction is the "
