@@ -251,7 +251,8 @@ def tables(result: dict, command: str) -> str:
     note = (f"Offline: an ideal kinematic platform, so the MPC's scores differ from the full-bench ones "
             f"above. Drives: {', '.join(drives)} ({dur:.0f} s in all). Receding rungs solve every "
             f"{result['solve_every']} periods. Limit violations over every row: {viol}; receding QPs "
-            f"that fell back to the last plan: {fallbacks}. Wall time per drive second (s/s, one worker): {runtime}.")
+            f"that fell back to the last plan: {fallbacks}. Wall time per drive second (s/s, one worker"
+            f"{', every reweighting pass' if result.get('reweight') else ''}): {runtime}.")
     if result.get("reweight"):
         means = []
         for r in RUNGS:
