@@ -367,6 +367,18 @@ def _initial(v: Variable) -> str | None:
     return "exact" if v.start is not None else "calculated"
 
 
+
+def _variable_attrs(v) -> dict[str, str]:
+    """The attributes a variable's element has in both FMI versions' model descriptions: name,
+    value reference, causality, variability, and description and initial where they are set."""
+    attrs = {"name": v.name, "valueReference": str(v.vr), "causality": v.causality,
+             "variability": v.variability}
+    if v.description:
+        attrs["description"] = v.description
+    if (init := _initial(v)) is not None:
+        attrs["initial"] = init
+    return attrs
+
 def _common_sections(root: ET.Element, spec: ModelSpec) -> ET.Element:
     """Unit definitions, log categories and default experiment (FMI 2 and 3 alike); returns the
     (empty) ModelVariables element that follows them."""
@@ -435,12 +447,7 @@ def _model_description_fmi2(spec: ModelSpec, c_files: Sequence[str]) -> str:
     index = {}
     for k, v in enumerate(spec.variables):
         index[v.name] = k + 2  # 1-based, time is 1
-        attrs = {"name": v.name, "valueReference": str(v.vr), "causality": v.causality,
-                 "variability": v.variability}
-        if v.description:
-            attrs["description"] = v.description
-        if (init := _initial(v)) is not None:
-            attrs["initial"] = init
+        attrs = _variable_attrs(v)
         sv = ET.SubElement(mv, "ScalarVariable", attrs)
         ET.SubElement(sv, {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[v.type], _value_attrs(v))
     ms = ET.SubElement(root, "ModelStructure")
@@ -472,12 +479,7 @@ def _model_description_fmi3(spec: ModelSpec) -> str:
     ET.SubElement(mv, "Float64", name="time", valueReference="0", causality="independent",
                   variability="continuous", unit="s", description="Simulation time")
     for v in spec.variables:
-        attrs = {"name": v.name, "valueReference": str(v.vr), "causality": v.causality,
-                 "variability": v.variability}
-        if v.description:
-            attrs["description"] = v.description
-        if (init := _initial(v)) is not None:
-            attrs["initial"] = init
+        attrs = _variable_attrs(v)
         attrs.update(_value_attrs(v))
         ET.SubElement(mv, v.type, attrs)
     ms = ET.SubElement(root, "ModelStructure")

@@ -174,14 +174,9 @@ class _Group:
         self.args = (component, self.vrs, self.n, self.buf) + ((self.n,) if fmi3 else ())
 
 
-class InputPort:
-    """Writes a fixed list of input variables in one vectorised call per FMI type.
-
-    Attributes
-    ----------
-    names : list of str
-    units : list of str
-    """
+class _Port:
+    """A fixed list of variables of a slave and their value groups, one per FMI type (the part
+    :class:`InputPort` and :class:`OutputPort` share)."""
 
     def __init__(self, slave: "FmuSlave", names: list[str], groups: list[_Group]):
         self.names = names
@@ -190,6 +185,16 @@ class InputPort:
         self._groups = groups
         self._single = groups[0] if len(groups) == 1 and groups[0].conv is float else None
         self._n = len(names)
+
+
+class InputPort(_Port):
+    """Writes a fixed list of input variables in one vectorised call per FMI type.
+
+    Attributes
+    ----------
+    names : list of str
+    units : list of str
+    """
 
     def set(self, values: Sequence[float]) -> None:
         """Set the inputs, in the order of :attr:`names`; non-finite values raise FmuStepError."""
@@ -217,16 +222,8 @@ class InputPort:
     __call__ = set
 
 
-class OutputPort:
+class OutputPort(_Port):
     """Reads a fixed list of variables in one vectorised call per FMI type (NaN-checked)."""
-
-    def __init__(self, slave: "FmuSlave", names: list[str], groups: list[_Group]):
-        self.names = names
-        self.units = [slave.units.get(n, "") for n in names]
-        self._slave = slave
-        self._groups = groups
-        self._single = groups[0] if len(groups) == 1 and groups[0].conv is float else None
-        self._n = len(names)
 
     def get(self) -> list[float]:
         """Current values, in the order of :attr:`names` (booleans and integers as float).
