@@ -211,7 +211,7 @@ def test_realtime_run_paces_to_the_wall_clock_and_reports_deadline_misses(tmp_pa
                                   ['run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"']],
                          ids=["road-on-a-path", "oracle-on-telemetry"])
 def test_preview_references_run_in_the_bench(tmp_path, sets):
-    """The MPC's preview references get the scenario's look-ahead in the bench: the road ahead on
+    """The MPC's preview references get the scenario's preview in the bench: the road ahead on
     a path scenario, the recorded future on a telemetry replay."""
     cfg = load_bench_config(None, ["run.duration_s=1.0", *sets])
     _, s = run_bench(cfg, tmp_path / "run")

@@ -42,7 +42,7 @@ def _cfg(*sets):
     pytest.param("washout", (), marks=pytest.mark.slow),
     # A VehicleMotion (telemetry) and a preview of them through the shared block.
     pytest.param("mpc", ('run.scenario="telemetry_replay"', 'cueing.mpc.reference="oracle"'), marks=pytest.mark.slow),
-    # The road look-ahead's state through the block, expanded in the worker.
+    # The road preview's state through the block, expanded in the worker.
     pytest.param("mpc", ('cueing.mpc.reference="road"',), marks=pytest.mark.slow),
 ], ids=["mpc", "washout", "mpc-telemetry-oracle-preview", "mpc-road-state"])
 def test_worker_trace_is_byte_identical_to_inline_cueing_at_the_same_plan_delay(tmp_path, algorithm, sets):

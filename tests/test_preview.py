@@ -1,7 +1,7 @@
-"""The preview the bench hands a cueing algorithm: the scenario's own look-ahead, aligned in time.
+"""The preview the bench hands a cueing algorithm: the scenario's own preview, aligned in time.
 
 * ``oracle`` on an open-loop scenario: the vehicle model run ahead on the scheduled inputs
-  (:mod:`hil.bench.foresight`); on telemetry: the file. Either way ``preview[i]`` at a cueing
+  (:mod:`hil.bench.preview`); on telemetry: the file. Either way ``preview[i]`` at a cueing
   period must be exactly the motion the cueing reads ``i + 1`` periods later.
 * ``reference = "preview"``: resolved per scenario (oracle where the future is known, road on
   path scenarios), reported in ``summary.json``; an error where neither exists.
@@ -93,7 +93,7 @@ def test_reference_preview_without_a_scenario_is_a_clear_error():
 
 @pytest.mark.parametrize("scenario", ["double_lane_change", "step_steer"])
 def test_offline_vehicle_motion_is_the_bench_runs_bit_for_bit(tmp_path, scenario):
-    """The offline suite's vehicle motion (driver + vehicle FMU alone, hil.bench.foresight.run_vehicle)
+    """The offline suite's vehicle motion (driver + vehicle FMU alone, hil.bench.preview.run_vehicle)
     equals the vehicle columns of a full bench run's trace: the platform never acts on the vehicle."""
     from hil.analysis.recording import read_trace
     from hil.scenario.scenarios import scenario_path

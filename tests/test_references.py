@@ -221,7 +221,7 @@ def test_check_preview_rejects_what_a_scenario_cannot_give():
     hil.cueing.check_preview(algo["bicycle_hold"], path)
     with pytest.raises(ConfigError, match=r"cueing\.mpc\.reference.*oracle.*hold, decay, bicycle_hold, bicycle_ramp, road"):
         hil.cueing.check_preview(algo["oracle"], path)
-    with pytest.raises(ConfigError, match="road look-ahead"):
+    with pytest.raises(ConfigError, match="road preview"):
         hil.cueing.check_preview(algo["road"], tele)
     with pytest.raises(ConfigError, match="road-wheel angle"):
         hil.cueing.check_preview(algo["bicycle_hold"], tele)
@@ -250,10 +250,10 @@ def test_scenario_preview_gives_the_true_future_or_the_road_ahead():
 
 
 def test_road_preview_is_the_point_mass_on_a_circle():
-    """Independent check: on a circle of radius R at constant planned speed v the road look-ahead
+    """Independent check: on a circle of radius R at constant planned speed v the road preview
     gives yaw rate v/R and lateral specific force v^2/R (right turn positive)."""
     from hil.scenario.driver import Path, SpeedProfile
-    from hil.scenario.lookahead import road_preview
+    from hil.scenario.road_preview import road_preview
 
     r_m, v = 50.0, 12.0
     th = np.linspace(0.0, 1.5 * np.pi, 2000)
@@ -300,13 +300,13 @@ def test_decay_reference_in_the_mpc_equals_the_stage_by_stage_prediction():
 
 
 def test_road_preview_brakes_for_a_stop_line_ahead_waits_and_drives_off():
-    """The road ahead includes its stops: the look-ahead brakes the point mass at the driver's
+    """The road ahead includes its stops: the road preview brakes the point mass at the driver's
     stop deceleration to stand at the line, holds it for the dwell and drives off on the launch
     ramp, with the driver's own speed plan (copied: the driver's state is left as it was)."""
     import copy
 
     from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
-    from hil.scenario.lookahead import road_preview
+    from hil.scenario.road_preview import road_preview
 
     params = DriverParams()
     path = Path(np.linspace(0.0, 400.0, 401), np.zeros(401))
@@ -327,27 +327,27 @@ def test_road_preview_brakes_for_a_stop_line_ahead_waits_and_drives_off():
     drive_off = k0 + np.flatnonzero(v[k0:] > 0.0)[0]
     assert (drive_off - k0) * dt == pytest.approx(1.0, abs=0.05)   # the dwell
     assert fx[drive_off + 20] == pytest.approx(params.launch_accel_mps2, abs=0.3)
-    # without the stop (the former constant-speed look-ahead) nothing of this is predicted
+    # without the stop (the former constant-speed road preview) nothing of this is predicted
     free = road_preview(path, SpeedProfile((0.0,), (10.0,)), 30.0, 10.0, 800, dt, driver=params)
     assert max(abs(m.specific_force_mps2[0]) for m in free) < 1e-9
 
 
 def test_the_road_state_carries_everything_the_look_ahead_reads_across_a_process_boundary():
     """What a cueing worker gets instead of the road's samples (eight floats: the driver's arc
-    length, speed, integral and speed-plan state, pickled look-ahead at spawn, the state through
-    the shared block) expands to the look-ahead made from the driver itself, bit for bit:
+    length, speed, integral and speed-plan state, pickled road preview at spawn, the state through
+    the shared block) expands to the road preview made from the driver itself, bit for bit:
     approaching a stop, standing at it, driving off after it."""
     import pickle
 
     from hil.bench.plan_block import BlockLayout, PlanBlock
     from hil.scenario.driver import DriverParams, Path, PathFollowingDriver, SpeedProfile
-    from hil.scenario.lookahead import RoadLookAhead, RoadState, path_curvature, road_preview
+    from hil.scenario.road_preview import RoadPreview, RoadState, path_curvature, road_preview
 
     params = DriverParams()
     x = np.linspace(0.0, 400.0, 401)
     path = Path(x, 5.0 * np.sin(x / 40.0))                     # curved: the curvature matters too
     profile = SpeedProfile((0.0, 200.0), (10.0, 14.0), stops=((60.0, 1.0), (300.0, 2.0)))
-    road = pickle.loads(pickle.dumps(RoadLookAhead(path, profile, params)))
+    road = pickle.loads(pickle.dumps(RoadPreview(path, profile, params)))
     layout = BlockLayout(2, 4, 1)
     block = PlanBlock(layout, bytearray(layout.size))
     cases = [(30.0, 10.0, 0.4, 0, None, 0.0, 10.0, 3.0),        # approaching the first stop
@@ -373,7 +373,7 @@ def test_the_road_state_carries_everything_the_look_ahead_reads_across_a_process
 
 
 def test_road_lags_the_point_mass_by_the_vehicles_lateral_time_constant():
-    """The road reference's yaw rate and lateral force follow the look-ahead through a first-order
+    """The road reference's yaw rate and lateral force follow the road preview through a first-order
     lag from the measured motion, with the bicycle model's time constant at the current speed
     (its slower mode, -1/Re(lambda), computed here from the state matrix)."""
     from hil.scenario import bicycle as B

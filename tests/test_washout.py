@@ -122,7 +122,7 @@ def test_setpoints_inside_envelope_for_any_input(segments):
             legs = inverse_kinematics(CFG, sp.pose)
             assert np.all(legs >= CFG.len_min_m) and np.all(legs <= CFG.len_max_m)
             assert sp.status in ("ok", "clipped", "fallback:nan")
-            assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_MARGIN * np.asarray(CFG.vel_max) + 1e-9)
+            assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_SHARE * np.asarray(CFG.vel_max) + 1e-9)
             assert np.all(np.isfinite(sp.pose))
 
 
@@ -172,13 +172,13 @@ def test_legs_keep_their_rate_limit_where_the_dof_rates_add_up(name):
     """DOF rates each inside their limits add up to more than a leg can do (leg 1 at neutral:
     1.15 m/s at 95 % of every DOF rate limit, from the leg Jacobian); driven to all of them at
     once, with the signs of that leg's Jacobian row, the washout family's output still moves no
-    leg faster than ``LEG_RATE_MARGIN`` of its limit over a period and keeps the node's stroke
+    leg faster than ``LEG_RATE_SHARE`` of its limit over a period and keeps the node's stroke
     margin: the node would clip that leg (or that setpoint) and the platform leave the path."""
     jac = leg_jacobian(CFG, np.zeros(6))
     assert np.max(np.abs(jac) @ (0.95 * np.asarray(CFG.vel_max))) > CFG.vel_max_mps     # the premise
     sign = np.sign(jac[0])
     algo = hil.cueing.create(name, {}, CFG, DT)
-    cap = WashoutCueing.LEG_RATE_MARGIN * CFG.vel_max_mps
+    cap = WashoutCueing.LEG_RATE_SHARE * CFG.vel_max_mps
     margin = WashoutCueing.NODE_MARGIN_M
     legs_prev = inverse_kinematics(CFG, np.zeros(6))
     fastest = 0.0
@@ -190,7 +190,7 @@ def test_legs_keep_their_rate_limit_where_the_dof_rates_add_up(name):
         rate = np.max(np.abs(legs - legs_prev)) / DT
         assert rate <= cap * (1 + 1e-6), f"step {k}: a leg at {rate:.6f} m/s"
         assert np.all(legs >= CFG.len_min_m + margin - 1e-12) and np.all(legs <= CFG.len_max_m - margin + 1e-12)
-        assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_MARGIN * np.asarray(CFG.vel_max) + 1e-9)
+        assert np.all(np.abs(sp.rate) <= WashoutCueing.VEL_SHARE * np.asarray(CFG.vel_max) + 1e-9)
         fastest = max(fastest, rate)
         legs_prev = legs
     assert fastest > 0.99 * cap                                     # the limit was reached
@@ -243,4 +243,4 @@ def test_the_path_brakes_for_the_stroke_ends_inside_its_acceleration_limits(tmp_
     acc = np.diff(poses, 2, axis=0) / DT ** 2
     over = np.maximum(acc / cfg.acc_max, acc / cfg.acc_min).max()
     assert over <= 1.0, f"a DOF acceleration at {over:.2f} of its limit"
-    assert np.max(np.abs(np.diff(legs, axis=0))) / DT <= WashoutCueing.LEG_RATE_MARGIN * cfg.vel_max_mps * (1 + 1e-9)
+    assert np.max(np.abs(np.diff(legs, axis=0))) / DT <= WashoutCueing.LEG_RATE_SHARE * cfg.vel_max_mps * (1 + 1e-9)

@@ -27,7 +27,7 @@ from hil.config import from_dict
 from hil.config.bench import BenchConfig, resolve_path
 from hil.errors import ConfigError, FmuError
 from hil.platform.kinematics import PlatformConfig, load_platform
-from hil.scenario.lookahead import RoadState
+from hil.scenario.road_preview import RoadState
 from hil.signals import VEHICLE_OUT
 
 _log = logging.getLogger("hil.bench")
@@ -92,7 +92,7 @@ class Parts:
     injector: FaultInjector | None = None
     #: Where the cueing runs and makes its plans (:mod:`hil.bench.cueing_process`).
     cueing_source: Any = None
-    #: ``oracle`` reference: the future known before the run (:mod:`hil.bench.foresight`).
+    #: ``oracle`` reference: the future known before the run (:mod:`hil.bench.preview`).
     future: Any = None
     #: The cueing algorithm's parameter table, ``reference = "preview"`` resolved for the scenario.
     cueing_params: dict = field(default_factory=dict)
@@ -255,7 +255,7 @@ def _build(cfg: BenchConfig) -> Parts:
             parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps)
             parts.closers.append(parts.vehicle.close)
         if getattr(algorithm, "preview_needs", None) == "motion":     # oracle: the future, known now
-            from hil.bench.foresight import open_loop_future, telemetry_future
+            from hil.bench.preview import open_loop_future, telemetry_future
             if telemetry:
                 parts.future = telemetry_future(scenario, parts.n_ticks, dt, parts.cue_ticks)
             else:
@@ -368,7 +368,7 @@ def graph(parts: Parts) -> list:
         n_preview = int(p.algorithm.preview_steps)
 
         def look_ahead(t_s: float):
-            """The look-ahead of this cueing period: the scenario's, never the vehicle model's future.
+            """The preview of this cueing period: the scenario's, never the vehicle model's future.
             The road's is its state (eight floats), expanded where the plan is made: in a worker,
             the 1 kHz loop does not pay for it."""
             if need == "road":

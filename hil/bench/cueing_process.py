@@ -72,7 +72,7 @@ from hil.bench.blocks import CueingFallback, CueingOverrun, CueingWorkerFailure
 from hil.bench.plan_block import MOTION_WORDS, SKIPPED, BlockLayout, PlanBlock
 from hil.bench.state import vehicle_motion
 from hil.platform.kinematics import inverse_kinematics
-from hil.scenario.lookahead import RoadState
+from hil.scenario.road_preview import RoadState
 from hil.signals import VEHICLE_OUT
 
 __all__ = ["Plan", "compute_plan", "RoadExpander", "WorkerDied", "WorkerHung", "InlineCueing", "WorkerCueing",
@@ -159,7 +159,7 @@ def compute_plan(algorithm, platform_cfg, motion, preview=None, *, convert: bool
 
 
 class RoadExpander:
-    """Turns the :class:`~hil.scenario.lookahead.RoadState` a path scenario's loop hands over into
+    """Turns the :class:`~hil.scenario.road_preview.RoadState` a path scenario's loop hands over into
     the ``road`` reference's preview (``look_ahead.preview``, the algorithm's ``preview_steps``
     samples ``dt_s`` apart), where the plan is made: in the loop's thread inline, in the worker
     otherwise. Any other preview passes as it is."""
@@ -184,7 +184,7 @@ def warm_up(name: str, params, platform_cfg, period_s: float, *, steps: int = 20
     from hil.motion import VehicleMotion
 
     scratch = cueing.create(name, params, platform_cfg, period_s, file=file)
-    if look_ahead is not None:          # the road look-ahead's first call (its curvature), paid now
+    if look_ahead is not None:          # the road preview's first call (its curvature), paid now
         RoadExpander(look_ahead, scratch)(RoadState((0.0, 0.0, 10.0, 0.0, 0.0, math.nan, 0.0, 10.0)))
     rest = VehicleMotion.at_rest()
     # a reference with a preview (oracle, road) is warmed with one: without, its step raises
@@ -246,8 +246,8 @@ class WorkerSpec:
     lock_memory: bool = False
     #: Real time: :func:`warm_up` before reporting ready.
     warm_up: bool = False
-    #: A path scenario's road ahead (:class:`~hil.scenario.lookahead.RoadLookAhead`): the worker
-    #: expands the loop's :class:`~hil.scenario.lookahead.RoadState` into the ``road`` preview.
+    #: A path scenario's road ahead (:class:`~hil.scenario.road_preview.RoadPreview`): the worker
+    #: expands the loop's :class:`~hil.scenario.road_preview.RoadState` into the ``road`` preview.
     look_ahead: Any = None
 
 

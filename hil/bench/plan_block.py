@@ -10,7 +10,7 @@ here, so the layout has one definition):
   words, preview samples, injected-status bytes), then the motion (room for ``motion_words``:
   the vehicle output vector :data:`~hil.signals.VEHICLE_OUT` or a :class:`~hil.motion.VehicleMotion`)
   and the preview (:data:`MOTION_WORDS` per sample, or a
-  :class:`~hil.scenario.lookahead.RoadState` in its first words);
+  :class:`~hil.scenario.road_preview.RoadState` in its first words);
 * ``slots`` plan slots laid out by :data:`PLAN_FIELDS` (sequence word, kind, IK clamped, solve
   time, text flag, pose, legs);
 * ``slots`` byte fields for an injected solver status (a ``piqp.PIQP_*`` name).
@@ -36,7 +36,7 @@ import numpy as np
 
 from hil.motion import (MOTION_FIELDS, MOTION_WORDS, PreviewWords, motion_from_words,  # noqa: F401 (re-exported)
                         motion_words, preview_words)
-from hil.scenario.lookahead import ROAD_STATE_WORDS, RoadState
+from hil.scenario.road_preview import ROAD_STATE_WORDS, RoadState
 
 assert ROAD_STATE_WORDS <= MOTION_WORDS                  # a road state fits a preview sample's room
 

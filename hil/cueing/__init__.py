@@ -48,7 +48,7 @@ def _resolve(name: str) -> Callable[..., CueingAlgorithm]:
     return factory
 
 
-#: ``reference = "preview"``: the look-ahead the scenario itself offers, resolved before the
+#: ``reference = "preview"``: the preview the scenario itself offers, resolved before the
 #: algorithm is built (:func:`resolve_params`): ``oracle`` where the future motion is known
 #: (telemetry, open-loop scenarios, offline manoeuvres), ``road`` on path-following scenarios.
 PREVIEW = "preview"
@@ -72,7 +72,7 @@ def resolve_params(name: str, params: Mapping[str, Any] | None, source: Any,
     elif offers.get("road"):
         out["reference"] = "road"
     else:
-        raise ConfigError(f"reference 'preview' needs a look-ahead (the future motion or the road ahead), "
+        raise ConfigError(f"reference 'preview' needs a preview (the future motion or the road ahead), "
                           f"which {what} does not give", key=f"cueing.{name}.reference", file=file or sfile)
     return out
 
@@ -112,7 +112,7 @@ def check_preview(algorithm: CueingAlgorithm, source: Any) -> None:
     """Raise :class:`ConfigError` before a run when ``algorithm`` cannot work on ``source``.
 
     ``algorithm.preview_needs`` (absent: nothing) says what its reference needs: ``"motion"``
-    (the true future head motion: telemetry, offline manoeuvres), ``"road"`` (a road look-ahead:
+    (the true future head motion: telemetry, offline manoeuvres), ``"road"`` (a road preview:
     path scenarios) or ``"vehicle_state"`` (speed and road-wheel angle in every sample). A method
     the source cannot serve is an error naming the key and the methods that would work, never a
     silent fallback.
@@ -131,7 +131,7 @@ def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,
     """The ``preview`` argument of ``algorithm.step`` for the cueing period starting at ``t_s``.
 
     ``"motion"``: the scenario's true future (``scenario.preview``, telemetry); ``"road"``: the
-    road look-ahead from the vehicle's current arc length ``s_m`` on the path (the path driver's
+    road preview from the vehicle's current arc length ``s_m`` on the path (the path driver's
     ``s_m``) and forward speed ``speed_mps``, with the path driver's speed plan (``driver``,
     ``scenario.road_preview``); otherwise None. Call
     :func:`check_preview` once before the run.
@@ -143,6 +143,6 @@ def scenario_preview(algorithm: CueingAlgorithm, scenario: Any, t_s: float, *,
         return scenario.preview(t_s, n, dt)
     if need == "road":
         if s_m is None or speed_mps is None:
-            raise ValueError("scenario_preview: the road look-ahead needs s_m and speed_mps")
+            raise ValueError("scenario_preview: the road preview needs s_m and speed_mps")
         return scenario.road_preview(s_m, speed_mps, n, dt, t_s=t_s, driver=driver)
     return None

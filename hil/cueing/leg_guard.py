@@ -11,7 +11,7 @@ of the legs, and two things go wrong there:
   a DOF acceleration of several times its limit (2.1 times in sway on fast S-bends on a platform
   of 0.3 m stroke).
 
-:meth:`LegGuard.step` leaves a step alone that moves no leg faster than ``rate_margin`` of the leg
+:meth:`LegGuard.step` leaves a step alone that moves no leg faster than ``rate_share`` of the leg
 velocity limit over the period and none towards a stroke end (less ``wall_margin_m``) faster than
 it can stop from (:func:`hil.platform.limits.safe_speed`, at ``brake_share`` of the leg's best
 braking ``Σ_i |J_ji| a_i`` over x, y, z and yaw, at most its own acceleration limit: the rest is
@@ -51,7 +51,7 @@ class LegGuard:
         The planned DOF limits the path keeps (m, rad, per second and per second squared).
     dt_s : float
         The path's period, s.
-    rate_margin : float
+    rate_share : float
         Share of the leg velocity limit a leg may move at over a period.
     wall_margin_m : float
         Distance from each stroke end the legs stay at, m.
@@ -65,11 +65,11 @@ class LegGuard:
     LINEAR_SLACK_M = 1e-4
 
     def __init__(self, platform: Any, dof_limits: Sequence[tuple[float, float, float, float]], dt_s: float,
-                 rate_margin: float, wall_margin_m: float, brake_share: float):
+                 rate_share: float, wall_margin_m: float, brake_share: float):
         self.platform = platform
         self.dt_s = float(dt_s)
         self.dof_limits = [tuple(float(v) for v in lim) for lim in dof_limits]
-        self.cap_m = rate_margin * platform.vel_max_mps * self.dt_s
+        self.cap_m = rate_share * platform.vel_max_mps * self.dt_s
         # the linearised legs may end a few micrometres past the planned wall: plan it this much
         # further in, so that the exact legs keep ``wall_margin_m``
         self.lo_wall_m = platform.len_min_m + wall_margin_m + self.LINEAR_SLACK_M

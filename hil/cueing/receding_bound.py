@@ -12,7 +12,7 @@ What differs from the bound is only what a window must differ by:
   longer, is always feasible under the hard limits;
 * the **future** in the window: ``future = "true"`` is the drive's own felt vehicle signal (the
   bound's reference, sliced); a reference method of the MPC (:data:`hil.cueing.references.METHODS`
-  less ``"road"``, which needs the bench's road look-ahead) predicts the vehicle inputs over the
+  less ``"road"``, which needs the bench's road preview) predicts the vehicle inputs over the
   window from the current motion (:func:`hil.cueing.references.predict_inputs` on a grid of
   one-period stages, the ``"decay"`` level filtered as the MPC filters it), and the reference
   model (:func:`hil.cueing.bound.propagate_reference`), kept on the past vehicle motion as the

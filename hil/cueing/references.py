@@ -20,7 +20,7 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
      (backward difference over one cueing period);
    * ``"oracle"``: the true future motions (``preview[i]`` is ``i + 1`` periods ahead), wherever
      the future is known: telemetry replay (the file), open-loop scenarios (the vehicle model run
-     ahead on the scheduled inputs, :mod:`hil.bench.foresight`), offline manoeuvres; each stage
+     ahead on the scheduled inputs, :mod:`hil.bench.preview`), offline manoeuvres; each stage
      holds the mean of the samples it covers (:func:`stage_means`), beyond the preview the last
      sample decays to rest with the ``decay`` time constants;
    * ``"road"``: the head motion predicted from the road ahead (the path's curvature and the
@@ -30,7 +30,7 @@ Two steps (Augusto & Loureiro 2009, §2.2 a–c):
      response (:func:`road_lateral_lag_s`).
 
    ``reference = "preview"`` in a config is not a method of its own: it is resolved before the
-   algorithm is built to the look-ahead the scenario offers (``oracle`` where the future motion
+   algorithm is built to the preview the scenario offers (``oracle`` where the future motion
    is known, else ``road``; :func:`hil.cueing.resolve_params`), and the method that ran is in
    the run's ``summary.json`` (``cueing.reference``). One setting thus gives every drive of a
    suite its preview (``hil suite --algorithms mpc:preview``).
@@ -58,7 +58,7 @@ from hil.cueing import mpc_model
 from hil.errors import CueingError
 
 METHODS = ("hold", "decay", "bicycle_hold", "bicycle_ramp", "oracle", "road")
-#: What each method needs: "motion" (the true future head motion), "road" (the road look-ahead),
+#: What each method needs: "motion" (the true future head motion), "road" (the road preview),
 #: "vehicle_state" (forward speed and road-wheel angle in every motion sample), or nothing.
 NEEDS = {"hold": None, "decay": None, "bicycle_hold": "vehicle_state", "bicycle_ramp": "vehicle_state",
          "oracle": "motion", "road": "road"}
@@ -77,7 +77,7 @@ def road_lateral_lag_s(bicycle=None, speed_mps: float = 0.0) -> float:
     """Time constant of the vehicle's lateral response at ``speed_mps``, s: ``-1 / Re(lambda)``
     of the linear bicycle model's slower mode (:func:`hil.scenario.bicycle.lateral_state_space`;
     default :class:`~hil.scenario.bicycle.BicycleParams`, the bench vehicle's). The road
-    look-ahead is a point mass on the path: its yaw rate ``v kappa`` and lateral force ``v^2
+    preview is a point mass on the path: its yaw rate ``v kappa`` and lateral force ``v^2
     kappa`` follow the curvature at once, the vehicle's lag behind the steering by this much
     (0.06 s at 10 m/s, 0.13 s at 20 m/s, 0.19 s at 30 m/s); without it the road reference led
     the vehicle by 0.1-0.15 s on the lane change and the slalom. Below the bicycle model's
@@ -204,7 +204,7 @@ def predict_inputs(method: str, motion: VehicleMotion, h_s: np.ndarray, dt_s: fl
     if method in ("oracle", "road"):
         if preview is None:
             raise CueingError(f"reference {method!r} needs a preview ("
-                              f"{'the true future vehicle motion' if method == 'oracle' else 'the road look-ahead'}"
+                              f"{'the true future vehicle motion' if method == 'oracle' else 'the road preview'}"
                               "), and none was given: check the scenario with hil.cueing.check_preview")
         starts = stage_start_ticks(h_s, dt_s)
         lag = None
@@ -315,7 +315,7 @@ def check_method(method: str, *, future_motion: bool, road: bool, vehicle_state:
                  what: str = "this scenario", key: str = "cueing.mpc.reference",
                  file: str | None = None) -> None:
     """Raise a :class:`hil.errors.ConfigError` unless ``method`` can work with what a scenario
-    offers: its true future motion (``future_motion``), a road look-ahead (``road``), the
+    offers: its true future motion (``future_motion``), a road preview (``road``), the
     vehicle's speed and road-wheel angle in every motion sample (``vehicle_state``)."""
     from hil.errors import ConfigError
 
@@ -326,7 +326,7 @@ def check_method(method: str, *, future_motion: bool, road: bool, vehicle_state:
     if not have[need]:
         offers = [m for m in METHODS if have[NEEDS[m]]]
         why = {"motion": "the true future vehicle motion (telemetry replay, open-loop scenarios, offline manoeuvres)",
-               "road": "a road look-ahead (path-following scenarios)",
+               "road": "a road preview (path-following scenarios)",
                "vehicle_state": "the forward speed and road-wheel angle in every motion sample"}[need]
         raise ConfigError(f"reference {method!r} needs {why}, which {what} does not give; "
                           f"expected one of {', '.join(offers)}", key=key, file=file)

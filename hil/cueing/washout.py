@@ -218,7 +218,7 @@ class WashoutCueing:
         p = params
         self._pos_min, self._pos_max, self._vel_max, self._acc_min, self._acc_max = _envelope(platform)
         # Output limiter constants, per DOF (lists of floats: the limiter works on Python floats).
-        m, mv, ma = self.LIMIT_MARGIN, self.VEL_MARGIN, self.ACCEL_MARGIN       # planned inside the envelope
+        m, mv, ma = self.LIMIT_SHARE, self.VEL_SHARE, self.ACCEL_SHARE       # planned inside the envelope
         self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), mv * float(self._vel_max[i]),
                              ma * float(min(-self._acc_min[i], self._acc_max[i]))) for i in range(6)]
         self._vel_lim = np.vstack([-self._vel_max, self._vel_max])      # (lo, hi) per DOF
@@ -235,7 +235,7 @@ class WashoutCueing:
         self._w_lim = np.asarray(p.omega_limit_radps, float)
         self._w_lo = -self._w_lim
         self._ik = inverse_kinematics if hasattr(platform, "len_min_m") else None
-        self._guard = (LegGuard(platform, self._dof_limits, self.dt_s, self.LEG_RATE_MARGIN, self.NODE_MARGIN_M,
+        self._guard = (LegGuard(platform, self._dof_limits, self.dt_s, self.LEG_RATE_SHARE, self.NODE_MARGIN_M,
                                 self.BRAKE_SHARE) if self._ik is not None else None)
         self.reset()
         self._warm_up()
@@ -346,17 +346,17 @@ class WashoutCueing:
 
     #: The output limiter plans positions to this fraction of the DOF envelope, leaving the
     #: platform's servo room to follow without crossing the data-sheet limits ...
-    LIMIT_MARGIN = 0.98
+    LIMIT_SHARE = 0.98
     #: ... velocities to this fraction: with a linearly interpolated setpoint stream the legs'
     #: velocity stepped every 10 ms and the node's limiter caught each step up a little faster
     #: than the trajectory moved (4 % over a commanded rate on the FMU; the MPC's
-    #: ``vel_margin``). Re-measured on the B-spline stream (2026-12-22): planned at 100 %, the
+    #: ``vel_margin``). On the B-spline stream, planned at 100 %, the
     #: stress suite's S-bends and slalom give the washouts 1-3 samples each over a velocity or
     #: acceleration limit: the servo still overshoots a path at its limit ...
-    VEL_MARGIN = 0.95
+    VEL_SHARE = 0.95
     #: ... and accelerations to this fraction: the leg servos lag a change of the commanded
     #: acceleration and briefly overshoot it (the MPC's ``accel_margin``, 5 % seen on the FMU).
-    ACCEL_MARGIN = 0.9
+    ACCEL_SHARE = 0.9
     #: An unreachable target is scaled into the stroke less this margin at each end, m: the limited
     #: path lags the target and does not move along a straight line, and at the DOF velocity limit
     #: it needs about v^2 / (2 a) = 2 cm to brake (the MPC's ``leg_margin_soft_m``).
@@ -372,7 +372,7 @@ class WashoutCueing:
     #: node then clips that leg while the others go on; the platform leaves the commanded path and
     #: its DOF velocity overshoots its limit as the clipped leg catches up (0.55 m/s against
     #: 0.5 m/s in sway on fast S-bends).
-    LEG_RATE_MARGIN = 0.98
+    LEG_RATE_SHARE = 0.98
     #: A leg heading for a stroke end is slowed so that this share of its best braking (every DOF
     #: at its planned acceleration in the leg's favour) stops it in time: the rest is for the
     #: DOFs the path still moves towards that end (:class:`hil.cueing.leg_guard.LegGuard`).
@@ -388,7 +388,7 @@ class WashoutCueing:
         limits: the output pose changes by at most the velocity limit per second and its velocity by
         at most the acceleration limit, with braking distance to the position limits; its rate and
         acceleration are the differences of the limited poses, so the three always agree. Should
-        the limited step move a leg faster than :attr:`LEG_RATE_MARGIN` of its limit, or the
+        the limited step move a leg faster than :attr:`LEG_RATE_SHARE` of its limit, or the
         limited path come nearer than :attr:`NODE_MARGIN_M` to a stroke end, the step from the last
         pose is shortened (never a jump of the pose towards neutral, which no rate limit would
         bound).
@@ -428,7 +428,7 @@ class WashoutCueing:
 
     def _within_leg_rate(self, out: list[float]) -> tuple[list[float], np.ndarray]:
         """The limited pose ``out`` made safe for the legs (:class:`hil.cueing.leg_guard.LegGuard`:
-        no leg faster than :attr:`LEG_RATE_MARGIN` of its limit, none towards a stroke end less
+        no leg faster than :attr:`LEG_RATE_SHARE` of its limit, none towards a stroke end less
         :attr:`NODE_MARGIN_M` faster than it can stop from), and its legs (6,), m
         (:meth:`_shortened`)."""
         pose, legs = self._guard.step(self._lim_p, self._lim_v, self._lim_legs, out)

@@ -296,7 +296,7 @@ class SpeedPlan:
     stop's dwell; then driving off on a time ramp at ``launch_accel_mps2`` (as from the initial
     speed at the start). Its state is which stop is next, since when the vehicle stands and the
     ramp's start: a copy (:func:`copy.copy`) advanced on predicted speeds predicts the reference
-    ahead (:func:`hil.scenario.lookahead.road_preview`) without touching the driver's own.
+    ahead (:func:`hil.scenario.road_preview.road_preview`) without touching the driver's own.
     """
 
     def __init__(self, profile: SpeedProfile, params: DriverParams, initial_speed_mps: float = 0.0):

@@ -574,7 +574,7 @@ class Scenario:
         """What this scenario can give a cueing algorithm before it happens: ``future_motion``
         (the true future head motion: telemetry from its file; open loop, whose inputs are fixed
         in advance and whose vehicle does not depend on the platform, from the vehicle model run
-        ahead on them by the bench, :mod:`hil.bench.foresight`), ``road`` (a road look-ahead:
+        ahead on them by the bench, :mod:`hil.bench.preview`), ``road`` (a road preview:
         path scenarios), ``vehicle_state`` (speed and road-wheel angle in every motion sample:
         the vehicle FMU)."""
         return {"future_motion": self.kind in ("telemetry", "open_loop"), "road": self.kind == "path",
@@ -582,32 +582,32 @@ class Scenario:
 
     @property
     def look_ahead(self):
-        """Path scenarios only: the road ahead (:class:`hil.scenario.lookahead.RoadLookAhead`:
+        """Path scenarios only: the road ahead (:class:`hil.scenario.road_preview.RoadPreview`:
         path, speed profile, driver; picklable), one object per scenario."""
-        from hil.scenario import lookahead
+        from hil.scenario import road_preview
 
         if self.path is None or self.profile is None:
             raise ConfigError(f"scenario {self.name!r} is {self.kind!r}: only path scenarios have a road "
-                              "look-ahead", file=self.file)
-        got = self.__dict__.get("_look_ahead")
+                              "preview", file=self.file)
+        got = self.__dict__.get("_road_preview")
         if got is None:
-            got = self.__dict__["_look_ahead"] = lookahead.RoadLookAhead(self.path, self.profile, self.spec.driver)
+            got = self.__dict__["_road_preview"] = road_preview.RoadPreview(self.path, self.profile, self.spec.driver)
         return got
 
     def road_preview(self, s_m: float, speed_mps: float, n: int, dt_s: float, *, t_s: float = 0.0,
                      driver=None) -> list[VehicleMotion]:
         """Path scenarios only: the head motion the road ahead implies at t + (k + 1) dt_s,
         k = 0..n-1, from the vehicle's current arc length ``s_m`` and speed (a point mass under
-        the driver's speed law, :func:`hil.scenario.lookahead.road_preview`); never the vehicle
+        the driver's speed law, :func:`hil.scenario.road_preview.road_preview`); never the vehicle
         model's future. ``driver``: the run's :class:`~hil.scenario.driver.PathFollowingDriver`,
         whose speed plan (the next stop, the dwell, the drive-off ramp) and integral carry on."""
-        from hil.scenario import lookahead
+        from hil.scenario import road_preview
 
         road = self.look_ahead
         if driver is not None:
-            state = lookahead.RoadState.of(driver, speed_mps, t_s)
-            return road.preview(lookahead.RoadState((t_s, s_m, *state[2:])), n, dt_s)
-        return lookahead.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s, driver=road.driver,
+            state = road_preview.RoadState.of(driver, speed_mps, t_s)
+            return road.preview(road_preview.RoadState((t_s, s_m, *state[2:])), n, dt_s)
+        return road_preview.road_preview(self.path, self.profile, s_m, speed_mps, n, dt_s, driver=road.driver,
                                       curvature=road.curvature(speed_mps), t_s=t_s)
 
 

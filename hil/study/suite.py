@@ -147,7 +147,7 @@ def _case_config(case: Mapping[str, Any]):
 
 def split_variant(algorithm: str) -> tuple[str, str | None]:
     """``"mpc:preview"`` -> ``("mpc", "preview")``: an algorithm column with its own reference
-    method (``[cueing.<name>] reference``; ``preview`` is each scenario's own look-ahead,
+    method (``[cueing.<name>] reference``; ``preview`` is each scenario's own preview,
     :func:`hil.cueing.resolve_params`); a plain name -> ``(name, None)``."""
     name, _, ref = algorithm.partition(":")
     return name, (ref or None)
@@ -312,7 +312,7 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
     FMU scenarios also hold the vehicle state at the same samples (:data:`VEHICLE_STATE_KEYS`:
     Euler angles (3), body velocity (2), road-wheel angle), which the bicycle references need.
     Telemetry scenarios: the CSV interpolated at the period. FMU scenarios: the driver and the
-    vehicle FMU run alone as the bench runs them (:func:`hil.bench.foresight.run_vehicle`; cached
+    vehicle FMU run alone as the bench runs them (:func:`hil.bench.preview.run_vehicle`; cached
     by scenario file and vehicle/run config; the vehicle's motion does not depend on the cueing)."""
     from hil.config.bench import load_bench_config
     from hil.scenario.scenarios import load_scenario
@@ -331,7 +331,7 @@ def vehicle_motion(scenario_file: str, config: str | None = None, cache_dir: Pat
         with np.load(cache) as z:
             return {k: z[k] for k in ("t_s", "f_mps2", "omega_radps", *VEHICLE_STATE_KEYS)}
     from hil.bench.builder import open_vehicle_slave
-    from hil.bench.foresight import run_vehicle
+    from hil.bench.preview import run_vehicle
     from hil.signals import HEAD_F, HEAD_OMEGA, VEHICLE_OUT
 
     # The driver and the vehicle FMU alone, as the bench steps them (the platform does not act

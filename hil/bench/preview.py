@@ -12,7 +12,7 @@ The same run (:func:`run_vehicle`, open-loop and path scenarios) gives the offli
 vehicle motion (:func:`hil.study.suite.vehicle_motion`) without a full bench run.
 
 It is what the MPC's ``oracle`` reference gets on an open-loop scenario in the bench
-(:mod:`hil.cueing.references`). Path-following scenarios get the road look-ahead instead
+(:mod:`hil.cueing.references`). Path-following scenarios get the road preview instead
 (``road``): their driver closes the loop, and the bench never hands the cueing the vehicle
 model's future there.
 """

@@ -1,4 +1,4 @@
-"""Road look-ahead of a path-following scenario: the head motion the road ahead implies.
+"""road preview of a path-following scenario: the head motion the road ahead implies.
 
 What a driver (or a lab's cueing computer) knows in advance on a path scenario is the road: its
 curvature and the planned speed profile. :func:`road_preview` turns them into a predicted
@@ -104,14 +104,14 @@ ROAD_STATE_WORDS = 8
 
 
 class RoadState(tuple):
-    """What the road look-ahead needs from the run at one cueing period, as eight floats.
+    """What the road preview needs from the run at one cueing period, as eight floats.
 
     ``(t_s, s_m, speed_mps, integral_mps2, stop_index, stopped_since_s, launch_t_s,
     launch_v_mps)``: the time, the vehicle's arc length and forward speed, the driver's speed
     integral and its :class:`~hil.scenario.driver.SpeedPlan`'s state (``stopped_since_s`` NaN: not
     standing). The loop hands this to its cueing (a few stores, ``tuple(words)`` on the other
-    side); :meth:`RoadLookAhead.preview` expands it into the samples where the cueing runs, so a
-    cueing worker pays the look-ahead, not the 1 kHz loop."""
+    side); :meth:`RoadPreview.preview` expands it into the samples where the cueing runs, so a
+    cueing worker pays the road preview, not the 1 kHz loop."""
 
     __slots__ = ()
 
@@ -138,7 +138,7 @@ class RoadState(tuple):
         return plan
 
 
-class RoadLookAhead:
+class RoadPreview:
     """A path scenario's road ahead: its path, speed profile and driver (all picklable, so a cueing
     worker gets its own copy at spawn), with the smoothed curvatures it has used (one per
     look-ahead length, rounded to 1 m).
