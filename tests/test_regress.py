@@ -13,7 +13,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hil.errors import ConfigError
-from hil.analysis.regress import (RegressError, Tolerances, Trace, compare_traces, load_tolerances, main)
+from hil.analysis.regress import RegressError, Tolerances, Trace, compare_traces, load_tolerances
+from hil.cli.regress import main
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden"

@@ -25,7 +25,7 @@ HIL = Path(hil.__file__).resolve().parent
 GOLDEN = hil.REPO_ROOT / "tests" / "golden"
 
 #: The modules that read or write trace columns and must take their names from the schema.
-READERS = ["analysis/report.py", "analysis/regress.py", "analysis/recording.py", "analysis/mdf.py",
+READERS = ["analysis/report.py", "analysis/regress.py", "analysis/foreign.py", "analysis/tolerances.py", "analysis/recording.py", "analysis/mdf.py",
            "analysis/evaluation.py", "live/page.py", "live/snapshot.py", "bench/trace.py", "bench/summary.py",
            "bench/bench.py", "bench/live.py"]
 #: (module, literal) that spell a schema name for another fact, with the reason.

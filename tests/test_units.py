@@ -75,8 +75,8 @@ def test_every_registry_signal_unit_is_its_name_suffix_unit(sig):
 
 def test_units_is_the_only_unit_table():
     """build, mapping, the registry and regression use hil.units' functions, not copies."""
-    from hil.analysis import regress
+    from hil.analysis import foreign
     from hil.fmi import build, mapping
 
-    assert build.unit_base is units.unit_base and regress.unit_from_name is units.unit_from_name
+    assert build.unit_base is units.unit_base and foreign.unit_from_name is units.unit_from_name
     assert signals.unit_from_name is units.unit_from_name and mapping.units is units

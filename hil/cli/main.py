@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "view": ("open the console page on a finished run: hil view RUN_DIR [--port 8050]", "hil.cli.view:main_view"),
     "fmus": ("build the FMUs: hil fmus build [--fmi 2|3|both] [--force] [--out DIR]", "hil.cli.main:main_fmus"),
     "regress": ("compare a trace with a golden trace: hil regress TRACE GOLDEN [--tolerances FILE]",
-                "hil.analysis.regress:main"),
+                "hil.cli.regress:main"),
     "check-fmu": ("check that an FMU can fill a role: hil check-fmu FILE --role vehicle|platform",
                   "hil.fmi.check:main"),
     "bound": ("the offline optimum of a drive and each algorithm's gap to it: hil bound SCENARIO",
