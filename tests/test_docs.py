@@ -97,3 +97,16 @@ def test_a_section_is_rewritten_and_the_rest_kept():
     assert new == ("intro\n<!-- table:a-b -->\n| x |\n|---|\n| 1 |\n<!-- /table:a-b -->\nmiddle\n"
                    "<!-- table:c -->\nkeep\n<!-- /table:c -->\nend\n")
     assert doc_tables.replace_sections(new, {"a-b": "| x |\n|---|\n| 1 |"})[0] == new
+
+
+def test_no_history_in_code_comments():
+    """Code says what it does and why; dates and commit hashes belong in git."""
+    bad = []
+    for path in [*(ROOT / "hil").rglob("*.py"), *(ROOT / "tools").glob("*.py"), *(ROOT / "fmus").rglob("*.[ch]")]:
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if re.search(r"\b20\d\d-[01]\d-[0-3]\d\b", line):
+                bad.append(f"{path.relative_to(ROOT)}:{n}: a date: {line.strip()[:80]}")
+            for word in re.findall(r"(?<![\w{-])[0-9a-f]{7,12}(?![\w}-])", line):
+                if re.search(r"\d", word) and re.search(r"[a-f]", word) and not line.lstrip().startswith("0x"):
+                    bad.append(f"{path.relative_to(ROOT)}:{n}: a commit hash? {word}")
+    assert not bad, "\n".join(bad)

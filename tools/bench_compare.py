@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Compare the bench's speed with an older commit: both trees measured in one run, in turns.
 
-    python tools/bench_compare.py [--old f9f089c] [--repeat N] [--duration S]
+    python tools/bench_compare.py --old REV [--repeat N] [--duration S]
                                   [--algorithms washout,mpc] [--json PATH] [--keep DIR]
 
 Exports the old commit with ``git archive`` into a temporary folder (its FMUs are built there on
@@ -76,7 +76,7 @@ def median_run(runs: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--old", default="f9f089c", help="the commit to compare with (default f9f089c)")
+    ap.add_argument("--old", required=True, metavar="REV", help="the commit (or any git revision) to compare with")
     ap.add_argument("--repeat", type=int, default=5, help="runs per tree and algorithm, in turns (default 5)")
     ap.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
     ap.add_argument("--algorithms", default="washout,mpc", help="comma-separated (default washout,mpc)")

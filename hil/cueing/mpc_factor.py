@@ -14,8 +14,7 @@ positive definite) exactly when a pivot is not positive or the smallest diagonal
 
 Every period, each group's QP is then evaluated on its cached set: the multipliers, the solution,
 its rows and the worst violation of each KKT condition (:func:`active_solve`; for a set that frees
-slacks, :func:`fixed_solve`), one compiled call where numpy took some twenty (QP p50 0.17 -> 0.11
-ms per period, 2026-12-22). A set whose rows are dependent (a degenerate vertex) is factorised on
+slacks, :func:`fixed_solve`), one compiled call where numpy took some twenty. A set whose rows are dependent (a degenerate vertex) is factorised on
 the rows :func:`independent_rows` keeps.
 
 The functions are in this file because numba's cache (``cache=True``) checks only the file of

@@ -146,9 +146,9 @@ class MpcParams:
     #: before the B-spline of docs/models.md §5a), the legs' velocity stepped every 10 ms and the
     #: node's limiter caught each step up a little faster than the trajectory moved (a platform
     #: commanded at its 40 deg/s yaw-rate limit, as the MPC started a drive already in motion,
-    #: reached 41.6 deg/s on the platform FMU). Re-measured on the B-spline stream (2026-12-22):
-    #: with 0 the stress suite has no violation and the same scores to the third decimal (the
-    #: velocity limits seldom bind in the MPC's plans); kept as margin for the leg servos.
+    #: reached 41.6 deg/s on the platform FMU). On the B-spline stream a margin of 0 gives the
+    #: stress suite no violation and the same scores to the third decimal (the velocity limits
+    #: seldom bind in the MPC's plans); the margin is kept for the leg servos.
     vel_margin: float = 0.05
     #: Margin of the (soft) linearised leg-length limits inside the stroke, m; it also covers the
     #: linearisation error (the first move is checked on the exact leg lengths).

@@ -199,10 +199,8 @@ class WashoutCueing:
     alone, :func:`_tilt_update`, serves the other washouts too), the output limiter works on
     Python floats. Where a numpy function has a tie or NaN rule of its own (``np.minimum`` /
     ``np.maximum`` return the second operand on ties, ``np.sign(-0.0)`` is ``+0.0``) the scalar
-    helpers follow it. Against the earlier numpy form (2026-12-22) the poses differ by at most
-    5e-16 (the filters' sums in another order) with the same statuses on four manoeuvres; the
-    step takes 63-100 -> 38-90 us on one core (``tests/test_washout.py`` checks the filters against
-    their transfer functions).
+    helpers follow it (``tests/test_washout.py`` checks the filters against their transfer
+    functions).
     """
 
     name = "washout"
