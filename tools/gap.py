@@ -69,7 +69,7 @@ def _case(suite, name: str):
     cfg = load_bench_config(suite.config, [f"run.scenario={json.dumps(file)}", 'cueing.algorithm="mpc"'])
     platform = load_platform(resolve_path(cfg.platform.geometry))
     weights = cfg.metrics.score_weights or DEFAULT_SCORE_WEIGHTS
-    mpc = {k: v for k, v in (cfg.cueing.mpc or {}).items() if k != "reference"}
+    mpc = {k: v for k, v in (cfg.cueing.table("mpc") or {}).items() if k != "reference"}
     return mo, motion_manoeuvre(name, mo), platform, weights, mpc, split, cfg.cueing.period_s
 
 

@@ -247,7 +247,7 @@ def _bound(case: Mapping[str, Any]) -> dict[str, Any]:
             platform = load_platform(resolve_path(cfg.platform.geometry))
             score_weights = cfg.metrics.score_weights or DEFAULT_SCORE_WEIGHTS
             # the bound has no reference method: the drive's whole future is its own
-            params = MpcParams.from_dict({k: v for k, v in (cfg.cueing.mpc or {}).items() if k != "reference"})
+            params = MpcParams.from_dict({k: v for k, v in (cfg.cueing.table("mpc") or {}).items() if k != "reference"})
             res = solve_bound(man.f_mps2, man.omega_radps, dt, platform, params,
                               weights=[float(score_weights.get(c, 0.0)) for c in CHANNELS])
             row.update(_row_from_metrics(evaluate(BoundPlayback(res, dt), man, platform,
