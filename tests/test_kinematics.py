@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from hil.errors import ConfigError, KinematicsError
 from hil.platform.kinematics import (DEFAULT_PLATFORM, euler_rate_matrix, forward_kinematics, head_motion,
+                                    leg_jacobian_inverse_into, newton_pose_into,
                             in_workspace, inverse_kinematics, inverse_kinematics_checked,
                             leg_jacobian, load_platform, rotation_matrix)
 
@@ -305,6 +306,45 @@ def test_forward_kinematics_can_return_the_jacobian_at_the_pose():
         back, jac = forward_kinematics(CFG, legs, start, tol=1e-9, jacobian=True)
         np.testing.assert_allclose(back, pose, atol=1e-8)
         np.testing.assert_allclose(jac, leg_jacobian(CFG, pose), atol=atol)
+
+
+def test_leg_jacobian_equals_finite_differences_of_an_independent_geometry_for_any_batch_shape():
+    """leg_jacobian (one compiled implementation) for a 3-D batch of poses and pose by pose:
+    the same bits either way, and within 1e-8 of central differences of the scipy-rotation leg
+    lengths (_reference_leg_lengths), independent of hil.platform.kinematics."""
+    rng = np.random.default_rng(5)
+    poses = rng.normal(scale=[0.1, 0.1, 0.05, 0.2, 0.2, 0.3], size=(2, 4, 6))
+    jac = leg_jacobian(CFG, poses)
+    assert jac.shape == (2, 4, 6, 6)
+    h = 1e-6
+    for idx in np.ndindex(2, 4):
+        pose = poses[idx]
+        np.testing.assert_array_equal(leg_jacobian(CFG, pose), jac[idx])
+        fd = np.column_stack([(_reference_leg_lengths(pose + h * e) - _reference_leg_lengths(pose - h * e)) / (2 * h)
+                              for e in np.eye(6)])
+        np.testing.assert_allclose(jac[idx], fd, rtol=0, atol=1e-8)
+
+
+def test_newton_pose_into_recovers_the_pose_of_legs_with_a_kept_jacobian():
+    """The node's forward kinematics: from a start 1e-4 off, with the inverse Jacobian taken at
+    the start (leg_jacobian_inverse_into), Newton steps reach the pose whose (independent) legs
+    were given to a leg residual of 1e-13 m; too few steps from further off report False."""
+    pose = np.array([0.05, -0.03, 0.04, 0.05, -0.04, 0.08])
+    legs = _reference_leg_lengths(pose)
+    start = pose + 1e-4 * np.array([1.0, -1.0, 0.5, -0.5, 1.0, -1.0])
+    jac, jac_inv, jac_pose = np.empty((1, 6, 6)), np.empty((6, 6)), np.empty(6)
+    leg_jacobian_inverse_into(CFG.platform_joints_m, CFG.base_joints_m, CFG.neutral_height_m, start, jac, jac_inv,
+                              jac_pose)
+    np.testing.assert_array_equal(jac[0], leg_jacobian(CFG, start))
+    np.testing.assert_allclose(jac_inv @ jac[0], np.eye(6), atol=1e-12)
+    np.testing.assert_array_equal(jac_pose, start)
+    out = np.empty(6)
+    assert newton_pose_into(CFG.platform_joints_m, CFG.base_joints_m, CFG.neutral_height_m, legs, start, jac_inv,
+                            1e-13, 4, np.empty((2, 6)), out)
+    assert np.max(np.abs(inverse_kinematics(CFG, out) - legs)) <= 1e-13
+    np.testing.assert_allclose(out, pose, rtol=0, atol=1e-12)
+    assert not newton_pose_into(CFG.platform_joints_m, CFG.base_joints_m, CFG.neutral_height_m, legs, pose + 0.05,
+                                jac_inv, 1e-13, 2, np.empty((2, 6)), out)
 
 
 def _reference_leg_lengths(pose):

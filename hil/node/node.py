@@ -54,8 +54,9 @@ from hil.errors import ConfigError
 from hil.can import REQUESTS, LinkCodec
 from hil.can.frame import data_frame
 from hil.platform import limits as limiter
-from hil.platform.kinematics import forward_kinematics, inverse_kinematics, leg_jacobian
-from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, leg_box_into, legs_brake_ok,
+from hil.platform.kinematics import (forward_kinematics, inverse_kinematics, leg_jacobian_inverse_into,
+                                     newton_pose_into)
+from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, guard_tick, leg_box_into, legs_brake_ok,
                                  segment_target, start_segment, track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
@@ -578,12 +579,19 @@ class PlatformNode:
                               f"less dof_margin {par.dof_margin}", key="node.park_offset_m")
         self._dof = (platform, lo, hi, np.asarray(platform.vel_max, float) * rate_keep,
                      np.asarray(platform.acc_min, float) * rate_keep, np.asarray(platform.acc_max, float) * rate_keep)
+        # the guard's state, arrays changed in place each tick (by guard_tick, compiled)
         self._pose = pose                    # pose of the commanded legs, m and rad
         self._pose_v = np.zeros(6)           # its rate over the last tick
         self._ref, self._ref_v = pose.copy(), np.zeros(6)      # the guard's reference and its rate
-        self._ref_out = np.empty(6)
+        self._ref_out = np.empty(6)          # the reference's next step
+        self._pose_new = np.empty(6)         # the pose of this tick's legs
         self._guarding = False
+        self._jac3 = np.empty((1, 6, 6))     # the kept leg Jacobian (one pose of leg_jacobian's)
+        self._jac = self._jac3[0]
+        self._jac_inv = np.empty((6, 6))
+        self._jac_pose = np.empty(6)         # where it was taken
         self._jacobian_at(pose)
+        self._scratch = np.empty((3, 6))
         self._legs_out = np.empty(6)
         self._rate_out = np.empty(6)
         # the least braking the guard plans any leg with: every leg's unit vector has components
@@ -594,25 +602,22 @@ class PlatformNode:
         self.dof_leg_clipped = 0             # ... and the legs could not follow its reference
 
     def _jacobian_at(self, pose: np.ndarray) -> None:
-        """The leg Jacobian at ``pose`` and its inverse, kept for :meth:`_pose_of`."""
-        self._jac = leg_jacobian(self._dof[0], pose)
-        self._jac_inv = np.linalg.inv(self._jac)
-        self._jac_pose = pose.copy()
+        """The leg Jacobian at ``pose`` and its inverse, kept for :meth:`_pose_of` and :func:`guard_tick`."""
+        cfg = self._dof[0]
+        leg_jacobian_inverse_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, pose, self._jac3,
+                                  self._jac_inv, self._jac_pose)
 
     def _pose_of(self, legs: np.ndarray, start: np.ndarray) -> np.ndarray:
         """The pose of ``legs`` by Newton steps of the forward kinematics from ``start`` (a pose
-        within a tick's motion of it) until every leg's residual is <= 1e-13 m (at most 4 steps).
-        The Jacobian is the one kept from within 1e-3 (m, rad) of ``start``: each step then
-        shrinks the error by a factor of about 1e-3, and the Jacobian, the expensive part, is
-        evaluated only as the platform moves."""
-        if np.max(np.abs(start - self._jac_pose)) > 1e-3:
+        within a tick's motion of it; :func:`~hil.platform.kinematics.newton_pose_into`, to a
+        residual of :data:`~hil.platform.limits.POSE_TOL_M` in at most
+        :data:`~hil.platform.limits.POSE_MAX_STEPS` steps), with the Jacobian kept from within
+        :data:`~hil.platform.limits.JACOBIAN_REUSE` of ``start`` (as :func:`guard_tick`)."""
+        if np.max(np.abs(start - self._jac_pose)) > limiter.JACOBIAN_REUSE:
             self._jacobian_at(start)
-        cfg, pose = self._dof[0], start.copy()
-        for _ in range(4):
-            r = inverse_kinematics(cfg, pose) - legs
-            if np.max(np.abs(r)) <= 1e-13:
-                break
-            pose = pose - self._jac_inv @ r
+        cfg, pose = self._dof[0], np.empty(6)
+        newton_pose_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, start, self._jac_inv,
+                         limiter.POSE_TOL_M, limiter.POSE_MAX_STEPS, self._scratch[1:3], pose)
         return pose
 
     def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray) -> bool:
@@ -634,41 +639,42 @@ class PlatformNode:
         cfg, lo, hi, vmax, amin, amax = self._dof
         dt = self.dt
         legs = self._p_row
-        ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
-        pose = self._pose_of(legs, self._pose + self._pose_v * dt)
-        verdict = guard_pass(pose, legs, ref, ref_v, lo, hi, vmax, amin, amax, DOF_TUBE, p_prev, self.lo, self.hi,
-                             self._leg_brake, dt, self._guarding, nxt)
+        ref, nxt = self._ref, self._ref_out
+        verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._pose,
+                             self._pose_v, ref, self._ref_v, self._jac3, self._jac_inv, self._jac_pose, lo, hi, vmax,
+                             amin, amax, DOF_TUBE, self.lo, self.hi, self._leg_brake, dt, self._guarding,
+                             self._scratch, self._pose_new, nxt)
         if verdict & 2:
             self._guarding = False
-        passes = not verdict & 1
-        if not passes:
-            self._guarding = True
-            self.dof_guarded += 1
-            self._jacobian_at(ref)
-            jac = self._jac
-            # the legs' second-order part over this tick, at the reference's clipped step
-            rate = (nxt - ref) / dt
-            offset = (inverse_kinematics(cfg, nxt) - p_prev) / dt - jac @ rate
-            guard_rates_into(ref, ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
-                             self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
-            nxt[:] = ref + self._rate_out * dt
-            if leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax,
-                            dt, self._legs_out):
-                legs[:] = self._legs_out
-                pose = self._pose_of(legs, nxt)
-            else:
-                # the legs could not follow the reference: it restarts from where they are
-                legs[:] = self._legs_out
-                pose = self._pose_of(legs, nxt)
-                nxt[:] = pose
-                ref = self._pose.copy()              # (the rate below is then the legs' own)
-                self.dof_leg_clipped += 1
-            self._legs[limiter.ROW_V] = (self._legs_out - p_prev) / dt
-        self._ref_v = (nxt - ref) / dt
-        self._ref, self._ref_out = nxt, ref          # (the arrays swap roles: no allocation)
-        self._pose_v = (pose - self._pose) / dt
-        self._pose = pose
-        return passes
+        if not verdict & 1:
+            return True                 # (guard_tick moved the reference and the pose on)
+        self._guarding = True
+        self.dof_guarded += 1
+        self._jacobian_at(ref)
+        jac = self._jac
+        # the legs' second-order part over this tick, at the reference's clipped step
+        rate = (nxt - ref) / dt
+        offset = (inverse_kinematics(cfg, nxt) - p_prev) / dt - jac @ rate
+        guard_rates_into(ref, self._ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
+                         self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
+        nxt[:] = ref + self._rate_out * dt
+        if leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax,
+                        dt, self._legs_out):
+            legs[:] = self._legs_out
+            pose = self._pose_of(legs, nxt)
+        else:
+            # the legs could not follow the reference: it restarts from where they are
+            legs[:] = self._legs_out
+            pose = self._pose_of(legs, nxt)
+            nxt[:] = pose
+            ref = self._pose.copy()              # (the rate below is then the legs' own)
+            self.dof_leg_clipped += 1
+        self._legs[limiter.ROW_V] = (self._legs_out - p_prev) / dt
+        self._ref_v[:] = (nxt - ref) / dt
+        self._ref[:] = nxt
+        self._pose_v[:] = (pose - self._pose) / dt
+        self._pose[:] = pose
+        return False
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) this node's numba calls now, with the argument types
@@ -689,10 +695,16 @@ class PlatformNode:
                        self.hi, self._leg_brake, self.dt, False, out)
             leg_box_into(scratch[limiter.ROW_P], scratch[limiter.ROW_V], scratch[limiter.ROW_P], self.lo, self.hi,
                          self._vmax, self._amax, self.dt, out)
-            jac = leg_jacobian(self._dof[0], self._pose)
-            guard_rates_into(self._pose, self._pose_v, self._pose_v, jac, np.linalg.inv(jac), np.zeros(6), lo, hi,
+            guard_rates_into(self._pose, self._pose_v, self._pose_v, self._jac, self._jac_inv, np.zeros(6), lo, hi,
                              vmax, amin, amax, scratch[limiter.ROW_P], scratch[limiter.ROW_V], self.lo, self.hi, self._vmax,
                              self._amax, self.dt, 50, out)
+            cfg = self._dof[0]
+            pose, pose_v, ref, ref_v = self._pose.copy(), self._pose_v.copy(), self._ref.copy(), self._ref_v.copy()
+            jac3, jac_inv, jac_pose = self._jac3.copy(), self._jac_inv.copy(), self._jac_pose.copy()
+            guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, legs, pose, pose_v, ref,
+                       ref_v, jac3, jac_inv, jac_pose, lo, hi, vmax, amin, amax, DOF_TUBE, self.lo, self.hi,
+                       self._leg_brake, self.dt, False, np.empty((3, 6)), np.empty(6), out)
+            self._pose_of(legs, self._pose)
 
     # -- sending ----------------------------------------------------------------------------------
 

@@ -404,32 +404,7 @@ def _euler_rate_matrix_dot_times_rate(eta, eta_dot) -> np.ndarray:
                      -cf * dphi * dth - (sf * ct * dphi + cf * st * dth) * dpsi], -1)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` over the last axis (length 3), broadcasting the others: :func:`numpy.cross`'s
-    argument handling costs ~10 µs a call on the small arrays of one pose, three times the
-    arithmetic; the bench's remote-platform estimate calls it every feedback sample."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
-
-
 # ---- inverse kinematics and Jacobian ----------------------------------------------------------
-
-def _legs(cfg: PlatformConfig, pose: np.ndarray):
-    """Leg vectors ``v`` (..., 6, 3) in I, rotation R (..., 3, 3)."""
-    if pose.ndim == 1:                                                  # fast path: one pose
-        R = _L(float(pose[3]), float(pose[4]), float(pose[5])).T
-        o = pose[:3] - (0.0, 0.0, cfg.neutral_height_m)
-        return (cfg.platform_joints_m @ R.T) + (o - cfg.base_joints_m), R
-    R = rotation_matrix(pose[..., 3], pose[..., 4], pose[..., 5])
-    o = pose[..., :3] - np.array([0.0, 0.0, cfg.neutral_height_m])
-    v = o[..., None, :] + np.einsum("...jk,ik->...ij", R, cfg.platform_joints_m) - cfg.base_joints_m
-    return v, R
-
 
 def _pose_array(pose, name: str = "pose") -> np.ndarray:
     p = np.asarray(pose, dtype=float)
@@ -538,18 +513,91 @@ def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
     Returns
     -------
     ndarray (6, 6) or (n, 6, 6)
-        m/m and m/rad.
+        m/m and m/rad (:func:`_leg_jacobian_into`, compiled, for one pose and for many).
     """
     p = _pose_array(pose)
-    v, R = _legs(cfg, p)
-    u = v / np.linalg.norm(v, axis=-1, keepdims=True)
-    if p.ndim == 1:                                                     # fast path: one pose
-        c = _cross(cfg.platform_joints_m, u @ R)
-        return np.concatenate([u, c @ euler_rate_matrix(float(p[3]), float(p[4]))], axis=-1)
-    u_S = np.einsum("...kj,...ik->...ij", R, u)            # R^T u_i
-    c = _cross(cfg.platform_joints_m, u_S)                # p_i x R^T u_i  (S coordinates)
-    E = euler_rate_matrix(p[..., 3], p[..., 4])
-    return np.concatenate([u, np.einsum("...ik,...kj->...ij", c, E)], axis=-1)
+    flat = p.reshape(-1, 6)
+    if not (flat.flags.c_contiguous and flat.flags.writeable):
+        flat = np.array(flat, dtype=float, order="C")      # one argument type for the compiled code
+    out = np.empty((flat.shape[0], 6, 6))
+    _leg_jacobian_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
+    return out.reshape(p.shape[:-1] + (6, 6))
+
+
+@njit(cache=True, nogil=True)
+def _leg_jacobian_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+                       poses: np.ndarray, out: np.ndarray) -> None:
+    """``out[n]`` = the leg Jacobian (6, 6) at ``poses[n]`` (:func:`leg_jacobian`): with
+    ``L = Rx(φ) Ry(θ) Rz(ψ)`` (:func:`rotation_matrix` is ``L.T``), the leg vector
+    ``v_i = L.T p_i + o - b_i`` (``o = (x, y, z - neutral_height_m)``), ``u_i = v_i / |v_i|``, row i
+    is ``[u_i, (p_i × L u_i)ᵀ E(φ, θ)]`` (:func:`euler_rate_matrix`). The one implementation of the
+    Jacobian (numba, ``cache=True``, as :func:`_leg_lengths_into`)."""
+    for n in range(poses.shape[0]):
+        cf, sf = math.cos(poses[n, 3]), math.sin(poses[n, 3])
+        ct, st = math.cos(poses[n, 4]), math.sin(poses[n, 4])
+        cp, sp = math.cos(poses[n, 5]), math.sin(poses[n, 5])
+        l00, l01, l02 = ct * cp, ct * sp, -st
+        l10, l11, l12 = sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct
+        l20, l21, l22 = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+        ox, oy, oz = poses[n, 0], poses[n, 1], poses[n, 2] - neutral_height_m
+        for i in range(6):
+            x, y, z = platform_joints[i, 0], platform_joints[i, 1], platform_joints[i, 2]
+            vx = x * l00 + y * l10 + z * l20 + (ox - base_joints[i, 0])
+            vy = x * l01 + y * l11 + z * l21 + (oy - base_joints[i, 1])
+            vz = x * l02 + y * l12 + z * l22 + (oz - base_joints[i, 2])
+            norm = math.sqrt(vx * vx + vy * vy + vz * vz)
+            ux, uy, uz = vx / norm, vy / norm, vz / norm
+            wx = l00 * ux + l01 * uy + l02 * uz                # L u_i = Rᵀ u_i, in S
+            wy = l10 * ux + l11 * uy + l12 * uz
+            wz = l20 * ux + l21 * uy + l22 * uz
+            c0, c1, c2 = y * wz - z * wy, z * wx - x * wz, x * wy - y * wx
+            out[n, i, 0], out[n, i, 1], out[n, i, 2] = ux, uy, uz
+            out[n, i, 3] = c0
+            out[n, i, 4] = c1 * cf - c2 * sf
+            out[n, i, 5] = -c0 * st + c1 * (sf * ct) + c2 * (cf * ct)
+
+
+@njit(cache=True, nogil=True)
+def leg_jacobian_inverse_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+                              pose: np.ndarray, jac: np.ndarray, jac_inv: np.ndarray, jac_pose: np.ndarray) -> None:
+    """The leg Jacobian at ``pose`` (6,) into ``jac`` (1, 6, 6) (:func:`_leg_jacobian_into`), its
+    inverse into ``jac_inv`` (6, 6), ``pose`` into ``jac_pose``: the Jacobian kept by a caller
+    stepping :func:`newton_pose_into` along a moving platform."""
+    for j in range(6):
+        jac_pose[j] = pose[j]
+    _leg_jacobian_into(platform_joints, base_joints, neutral_height_m, jac_pose.reshape(1, 6), jac)
+    jac_inv[:, :] = np.linalg.inv(jac[0])
+
+
+@njit(cache=True, nogil=True)
+def newton_pose_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+                     legs: np.ndarray, start: np.ndarray, jac_inv: np.ndarray, tol_m: float, max_iter: int,
+                     scratch: np.ndarray, out: np.ndarray) -> bool:
+    """Forward kinematics by Newton steps with a fixed inverse Jacobian: from ``start``,
+    ``out = out - jac_inv @ (legs(out) - legs)`` (:func:`_leg_lengths_into`) until every leg's
+    residual is ``<= tol_m`` or after ``max_iter`` steps; True if it converged. ``jac_inv`` is the
+    inverse of :func:`leg_jacobian` at a pose near ``start`` (each step shrinks the error by about
+    the distance between the two, relatively). ``scratch`` (2, 6) holds the pose and its legs as
+    the 1-pose arrays :func:`_leg_lengths_into` takes; no allocation."""
+    pose, lens = scratch[0:1], scratch[1:2]
+    for j in range(6):
+        out[j] = start[j]
+    for _ in range(max_iter):
+        for j in range(6):
+            pose[0, j] = out[j]
+        _leg_lengths_into(platform_joints, base_joints, neutral_height_m, pose, lens)
+        worst = 0.0
+        for i in range(6):
+            lens[0, i] -= legs[i]
+            worst = max(worst, abs(lens[0, i]))
+        if worst <= tol_m:
+            return True
+        for j in range(6):
+            acc = 0.0
+            for i in range(6):
+                acc += jac_inv[j, i] * lens[0, i]
+            out[j] -= acc
+    return False
 
 
 # ---- forward kinematics ---------------------------------------------------------------------

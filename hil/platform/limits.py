@@ -35,6 +35,8 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
+from hil.platform.kinematics import leg_jacobian_inverse_into, newton_pose_into
+
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
            "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK"]
 
@@ -575,3 +577,50 @@ def guard_pass(pose_new, legs_new, ref, ref_vel, lo, hi, vel_max, acc_min, acc_m
     if not act and not legs_brake_ok(legs_prev, legs_new, leg_lo, leg_hi, leg_brake, dt):
         act = True
     return (1 if act else 0) + (2 if exact else 0)
+
+
+#: The DOF guard's forward kinematics (:func:`guard_tick`): Newton steps until every leg's
+#: residual is <= this, m ...
+POSE_TOL_M = 1e-13
+#: ... in at most this many steps ...
+POSE_MAX_STEPS = 4
+#: ... with the Jacobian kept from within this distance (m, rad, per DOF) of the start: each step
+#: then shrinks the error by a factor of about 1e-3, and the Jacobian is evaluated only as the
+#: platform moves.
+JACOBIAN_REUSE = 1e-3
+
+
+@njit(cache=True, nogil=True)
+def guard_tick(platform_joints, base_joints, neutral_height_m: float, legs, legs_prev, pose, pose_vel, ref,
+               ref_vel, jac, jac_inv, jac_pose, lo, hi, vel_max, acc_min, acc_max, tube, leg_lo: float,
+               leg_hi: float, leg_brake: float, dt: float, guarding: bool, scratch, pose_new, ref_out) -> int:
+    """One tick of the node's DOF guard up to its verdict (:meth:`~hil.node.node.PlatformNode._guard_dofs`).
+
+    ``pose_new`` receives the pose of ``legs`` (:func:`~hil.platform.kinematics.newton_pose_into`
+    from ``pose + pose_vel * dt``, with the kept Jacobian ``jac``/``jac_inv`` taken at
+    ``jac_pose``, renewed there first if the start is more than :data:`JACOBIAN_REUSE` from it),
+    ``ref_out`` the reference stepped towards it; the verdict is :func:`guard_pass`'s. If the legs
+    pass (verdict bit 1 clear), the guard's state moves on in place: ``ref_vel = (ref_out - ref) / dt``,
+    ``ref = ref_out``, ``pose_vel = (pose_new - pose) / dt``, ``pose = pose_new``; otherwise it is
+    left for the caller. ``scratch`` (3, 6): working rows; no allocation unless the Jacobian is
+    renewed.
+    """
+    start = scratch[0]
+    far = False
+    for j in range(6):
+        start[j] = pose[j] + pose_vel[j] * dt
+        if abs(start[j] - jac_pose[j]) > JACOBIAN_REUSE:
+            far = True
+    if far:
+        leg_jacobian_inverse_into(platform_joints, base_joints, neutral_height_m, start, jac, jac_inv, jac_pose)
+    newton_pose_into(platform_joints, base_joints, neutral_height_m, legs, start, jac_inv, POSE_TOL_M,
+                     POSE_MAX_STEPS, scratch[1:3], pose_new)
+    verdict = guard_pass(pose_new, legs, ref, ref_vel, lo, hi, vel_max, acc_min, acc_max, tube, legs_prev, leg_lo,
+                         leg_hi, leg_brake, dt, guarding, ref_out)
+    if not verdict & 1:
+        for j in range(6):
+            ref_vel[j] = (ref_out[j] - ref[j]) / dt
+            ref[j] = ref_out[j]
+            pose_vel[j] = (pose_new[j] - pose[j]) / dt
+            pose[j] = pose_new[j]
+    return verdict
