@@ -550,7 +550,8 @@ class PlatformNode:
             tol_p, tol_v = self._engage_tol, ra * self.dt + 1e-9
         # the target's velocity history counts only while its source is unchanged
         if self._dof is not None:
-            p_prev, v_prev = self._p_row.copy(), self._legs[limiter.ROW_V].copy()
+            self._prev[:] = self._legs[limiter.ROW_P:limiter.ROW_V + 1]     # the legs before this tick
+            p_prev, v_prev = self._prev
         caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
                                   self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
                                   tol_p, tol_v, shrink)
@@ -577,14 +578,23 @@ class PlatformNode:
         if np.any(pose < lo) or np.any(pose > hi):
             raise ConfigError(f"park pose {np.round(pose, 4).tolist()} (m, rad) is outside the DOF envelope "
                               f"less dof_margin {par.dof_margin}", key="node.park_offset_m")
-        self._dof = (platform, lo, hi, np.asarray(platform.vel_max, float) * rate_keep,
-                     np.asarray(platform.acc_min, float) * rate_keep, np.asarray(platform.acc_max, float) * rate_keep)
-        # the guard's state, arrays changed in place each tick (by guard_tick, compiled)
-        self._pose = pose                    # pose of the commanded legs, m and rad
-        self._pose_v = np.zeros(6)           # its rate over the last tick
-        self._ref, self._ref_v = pose.copy(), np.zeros(6)      # the guard's reference and its rate
-        self._ref_out = np.empty(6)          # the reference's next step
-        self._pose_new = np.empty(6)         # the pose of this tick's legs
+        # the guard's limits and state (rows BOX_* and G_* of hil.platform.limits), the state
+        # changed in place each tick (guard_tick, compiled)
+        self._guard_box = np.stack([lo, hi, np.asarray(platform.vel_max, float) * rate_keep,
+                                    np.asarray(platform.acc_min, float) * rate_keep,
+                                    np.asarray(platform.acc_max, float) * rate_keep, DOF_TUBE])
+        box = self._guard_box
+        self._dof = (platform, box[limiter.BOX_LO], box[limiter.BOX_HI], box[limiter.BOX_VEL_MAX],
+                     box[limiter.BOX_ACC_MIN], box[limiter.BOX_ACC_MAX])
+        self._guard = np.zeros((6, 6))
+        g = self._guard
+        self._pose = g[limiter.G_POSE]              # pose of the commanded legs, m and rad
+        self._pose_v = g[limiter.G_POSE_VEL]        # its rate over the last tick
+        self._ref, self._ref_v = g[limiter.G_REF], g[limiter.G_REF_VEL]     # the guard's reference and its rate
+        self._pose_new = g[limiter.G_POSE_NEW]      # the pose of this tick's legs
+        self._ref_out = g[limiter.G_REF_OUT]        # the reference's next step
+        self._pose[:] = pose
+        self._ref[:] = pose
         self._guarding = False
         self._jac3 = np.empty((1, 6, 6))     # the kept leg Jacobian (one pose of leg_jacobian's)
         self._jac = self._jac3[0]
@@ -592,6 +602,7 @@ class PlatformNode:
         self._jac_pose = np.empty(6)         # where it was taken
         self._jacobian_at(pose)
         self._scratch = np.empty((3, 6))
+        self._prev = np.empty((2, 6))        # the legs' position and velocity before a tick (_move)
         self._legs_out = np.empty(6)
         self._rate_out = np.empty(6)
         # the least braking the guard plans any leg with: every leg's unit vector has components
@@ -640,10 +651,9 @@ class PlatformNode:
         dt = self.dt
         legs = self._p_row
         ref, nxt = self._ref, self._ref_out
-        verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._pose,
-                             self._pose_v, ref, self._ref_v, self._jac3, self._jac_inv, self._jac_pose, lo, hi, vmax,
-                             amin, amax, DOF_TUBE, self.lo, self.hi, self._leg_brake, dt, self._guarding,
-                             self._scratch, self._pose_new, nxt)
+        verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._guard,
+                             self._guard_box, self._jac3, self._jac_inv, self._jac_pose, self.lo, self.hi,
+                             self._leg_brake, dt, self._guarding, self._scratch)
         if verdict & 2:
             self._guarding = False
         if not verdict & 1:
@@ -699,11 +709,10 @@ class PlatformNode:
                              vmax, amin, amax, scratch[limiter.ROW_P], scratch[limiter.ROW_V], self.lo, self.hi, self._vmax,
                              self._amax, self.dt, 50, out)
             cfg = self._dof[0]
-            pose, pose_v, ref, ref_v = self._pose.copy(), self._pose_v.copy(), self._ref.copy(), self._ref_v.copy()
             jac3, jac_inv, jac_pose = self._jac3.copy(), self._jac_inv.copy(), self._jac_pose.copy()
-            guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, legs, pose, pose_v, ref,
-                       ref_v, jac3, jac_inv, jac_pose, lo, hi, vmax, amin, amax, DOF_TUBE, self.lo, self.hi,
-                       self._leg_brake, self.dt, False, np.empty((3, 6)), np.empty(6), out)
+            guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, legs, self._guard.copy(),
+                       self._guard_box, jac3, jac_inv, jac_pose, self.lo, self.hi, self._leg_brake, self.dt, False,
+                       np.empty((3, 6)))
             self._pose_of(legs, self._pose)
 
     # -- sending ----------------------------------------------------------------------------------

@@ -590,21 +590,32 @@ POSE_MAX_STEPS = 4
 JACOBIAN_REUSE = 1e-3
 
 
+#: Rows of the DOF guard's limits (:func:`guard_tick`'s ``box``, (6, 6), per DOF): the position
+#: box, velocity and acceleration limits of :func:`dof_box_into` and the tube of :func:`guard_pass`.
+BOX_LO, BOX_HI, BOX_VEL_MAX, BOX_ACC_MIN, BOX_ACC_MAX, BOX_TUBE = range(6)
+#: Rows of the DOF guard's state (:func:`guard_tick`'s ``state``, (6, 6), per DOF): the pose of the
+#: commanded legs and its rate over the last tick, the reference and its rate, and this tick's
+#: pose of the legs and step of the reference.
+G_POSE, G_POSE_VEL, G_REF, G_REF_VEL, G_POSE_NEW, G_REF_OUT = range(6)
+
+
 @njit(cache=True, nogil=True)
-def guard_tick(platform_joints, base_joints, neutral_height_m: float, legs, legs_prev, pose, pose_vel, ref,
-               ref_vel, jac, jac_inv, jac_pose, lo, hi, vel_max, acc_min, acc_max, tube, leg_lo: float,
-               leg_hi: float, leg_brake: float, dt: float, guarding: bool, scratch, pose_new, ref_out) -> int:
+def guard_tick(platform_joints, base_joints, neutral_height_m: float, legs, legs_prev, state, box, jac, jac_inv,
+               jac_pose, leg_lo: float, leg_hi: float, leg_brake: float, dt: float, guarding: bool, scratch) -> int:
     """One tick of the node's DOF guard up to its verdict (:meth:`~hil.node.node.PlatformNode._guard_dofs`).
 
-    ``pose_new`` receives the pose of ``legs`` (:func:`~hil.platform.kinematics.newton_pose_into`
-    from ``pose + pose_vel * dt``, with the kept Jacobian ``jac``/``jac_inv`` taken at
-    ``jac_pose``, renewed there first if the start is more than :data:`JACOBIAN_REUSE` from it),
-    ``ref_out`` the reference stepped towards it; the verdict is :func:`guard_pass`'s. If the legs
-    pass (verdict bit 1 clear), the guard's state moves on in place: ``ref_vel = (ref_out - ref) / dt``,
-    ``ref = ref_out``, ``pose_vel = (pose_new - pose) / dt``, ``pose = pose_new``; otherwise it is
-    left for the caller. ``scratch`` (3, 6): working rows; no allocation unless the Jacobian is
-    renewed.
+    With the rows ``G_*`` of ``state`` and ``BOX_*`` of ``box``: ``state[G_POSE_NEW]`` receives
+    the pose of ``legs`` (:func:`~hil.platform.kinematics.newton_pose_into` from
+    ``pose + pose_vel * dt``, with the kept Jacobian ``jac`` (1, 6, 6) and its inverse ``jac_inv``
+    taken at ``jac_pose``, renewed there first if the start is more than :data:`JACOBIAN_REUSE`
+    from it), ``state[G_REF_OUT]`` the reference stepped towards it; the verdict is
+    :func:`guard_pass`'s (from ``legs_prev``). If the legs pass (verdict bit 1 clear), the state
+    moves on in place: ``ref_vel = (ref_out - ref) / dt``, ``ref = ref_out``,
+    ``pose_vel = (pose_new - pose) / dt``, ``pose = pose_new``; otherwise it is left for the
+    caller. ``scratch`` (3, 6): working rows; no allocation unless the Jacobian is renewed.
     """
+    pose, pose_vel, ref, ref_vel = state[G_POSE], state[G_POSE_VEL], state[G_REF], state[G_REF_VEL]
+    pose_new, ref_out = state[G_POSE_NEW], state[G_REF_OUT]
     start = scratch[0]
     far = False
     for j in range(6):
@@ -615,8 +626,8 @@ def guard_tick(platform_joints, base_joints, neutral_height_m: float, legs, legs
         leg_jacobian_inverse_into(platform_joints, base_joints, neutral_height_m, start, jac, jac_inv, jac_pose)
     newton_pose_into(platform_joints, base_joints, neutral_height_m, legs, start, jac_inv, POSE_TOL_M,
                      POSE_MAX_STEPS, scratch[1:3], pose_new)
-    verdict = guard_pass(pose_new, legs, ref, ref_vel, lo, hi, vel_max, acc_min, acc_max, tube, legs_prev, leg_lo,
-                         leg_hi, leg_brake, dt, guarding, ref_out)
+    verdict = guard_pass(pose_new, legs, ref, ref_vel, box[BOX_LO], box[BOX_HI], box[BOX_VEL_MAX], box[BOX_ACC_MIN],
+                         box[BOX_ACC_MAX], box[BOX_TUBE], legs_prev, leg_lo, leg_hi, leg_brake, dt, guarding, ref_out)
     if not verdict & 1:
         for j in range(6):
             ref_vel[j] = (ref_out[j] - ref[j]) / dt
