@@ -42,7 +42,8 @@ from hil.units import unit_from_name
 __all__ = ["Signal", "Role", "VEHICLE", "PLATFORM", "PLATFORM_POSE", "ROLES", "POSE_SETPOINTS",
            "role_for", "Layout", "AXES", "POSE", "POSE_RATE", "POSE_ACC", "LEG_LEN", "LEG_VEL", "LEG_ACC",
            "LEG_SETPOINT", "HEAD_F", "HEAD_OMEGA", "HEAD", "VEHICLE_IN", "VEHICLE_OUT", "PLATFORM_IN",
-           "PLATFORM_OUT", "PLATFORM_INT_OUT", "NODE_STATES", "unit_of"]
+           "PLATFORM_OUT", "PLATFORM_INT_OUT", "NODE_STATES", "unit_of", "LEG_FORCE", "MOTOR_TORQUE", "LEG_POWER",
+           "POWER_TOTAL", "THERMAL_LOAD", "SATURATED", "ACTUATOR", "PLATFORM_ACT_OUT", "PLATFORM_SAT_OUT"]
 
 Need = Literal["required", "derivable", "optional"]
 
@@ -58,6 +59,18 @@ LEG_LEN = tuple(f"leg{i}_len_m" for i in range(1, 7))
 LEG_VEL = tuple(f"leg{i}_vel_mps" for i in range(1, 7))
 LEG_ACC = tuple(f"leg{i}_acc_mps2" for i in range(1, 7))
 LEG_SETPOINT = tuple(f"leg{i}_len_setpoint_m" for i in range(1, 7))
+#: Actuator outputs of a platform that models its drives (optional; our FMU's ``rigid_body`` model):
+#: leg forces (N, compression positive), motor torques (N m), electrical power per drive and in
+#: total (W, motoring positive, regenerating negative), I²t thermal load (fraction of the
+#: continuous rating) and a per-leg flag "drive at its peak torque" (0/1).
+LEG_FORCE = tuple(f"leg{i}_force_N" for i in range(1, 7))
+MOTOR_TORQUE = tuple(f"motor{i}_torque_Nm" for i in range(1, 7))
+LEG_POWER = tuple(f"leg{i}_power_W" for i in range(1, 7))
+POWER_TOTAL = ("power_total_W",)
+THERMAL_LOAD = tuple(f"leg{i}_thermal_load" for i in range(1, 7))
+SATURATED = tuple(f"leg{i}_saturated" for i in range(1, 7))
+#: The Real actuator outputs, in the order the bench reads them.
+ACTUATOR = LEG_FORCE + MOTOR_TORQUE + LEG_POWER + POWER_TOTAL + THERMAL_LOAD
 #: Motion at the driver's head: specific force f = a - g (m/s^2) and angular velocity (rad/s).
 HEAD_F = tuple(f"head_specific_force_{a}_mps2" for a in AXES)
 HEAD_OMEGA = tuple(f"head_angular_velocity_{a}_radps" for a in AXES)
@@ -218,6 +231,19 @@ _PLATFORM_OUTPUTS = [
                    ("yaw_acc_radps2", "rad/s2"))],
     Signal("limit_flags", "output", "1", "bitmask: 1 stroke, 2 velocity, 4 acceleration, 8 FK failure "
            "(0 if absent)", "optional", "Integer"),
+    # The drives (a platform FMU that models them): recorded only when the FMU offers the leg
+    # forces (hil.bench.builder.actuators_absent); the others are 0 when absent.
+    *[Signal(n, "output", "N", f"leg {i} force on the platform along the leg, compression positive",
+             "optional") for i, n in enumerate(LEG_FORCE, 1)],
+    *[Signal(n, "output", "N.m", f"motor {i} torque, extending positive", "optional")
+      for i, n in enumerate(MOTOR_TORQUE, 1)],
+    *[Signal(n, "output", "W", f"electrical power of drive {i}, motoring positive", "optional")
+      for i, n in enumerate(LEG_POWER, 1)],
+    Signal("power_total_W", "output", "W", "electrical power of the six drives, motoring positive", "optional"),
+    *[Signal(n, "output", "1", f"I2t thermal load of drive {i} (1 = the continuous rating)", "optional")
+      for i, n in enumerate(THERMAL_LOAD, 1)],
+    *[Signal(n, "output", "1", f"drive {i} at its peak torque during the last step (0/1)", "optional",
+             "Integer") for i, n in enumerate(SATURATED, 1)],
 ]
 
 #: Platform role, variant "legs": six leg-length setpoints in (our stewart_platform FMU).
@@ -304,3 +330,6 @@ PLATFORM_IN = Layout(LEG_SETPOINT)
 PLATFORM_OUT = Layout(POSE + POSE_RATE + LEG_LEN + LEG_VEL + LEG_ACC + HEAD)
 #: Platform Integer outputs the bench reads.
 PLATFORM_INT_OUT = Layout(("limit_flags",))
+#: Platform actuator outputs the bench reads when the platform offers them (Real, then the flags).
+PLATFORM_ACT_OUT = Layout(ACTUATOR)
+PLATFORM_SAT_OUT = Layout(SATURATED)

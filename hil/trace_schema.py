@@ -22,6 +22,12 @@ Columns, in trace order, group by group (:data:`GROUPS`)::
     felt_{vehicle,platform}_omega_{x,y,z}_radps
     platform_limit_flags, node_state                         DISCRETE (node_state: index into
                                                              :data:`hil.signals.NODE_STATES`)
+    leg{i}_force_N, motor{i}_torque_Nm, leg{i}_power_W,      ACTUATORS (the registry's names; only
+    power_total_W, leg{i}_thermal_load, leg{i}_saturated     when the platform reports its drives)
+
+The ``actuators`` group (:data:`OPTIONAL_GROUPS`) is in a trace only when the platform reports
+leg forces: a platform FMU that offers them and computes them (our FMU's ``rigid_body`` model;
+its ``kinematic`` model outputs 0 and is not recorded). :func:`columns` takes ``actuators``.
 
 Units (``trace.units.json``): ``"1"`` for the discrete columns, else the unit the name's suffix
 declares (:func:`hil.signals.unit_of`).
@@ -34,11 +40,14 @@ declares (:func:`hil.signals.unit_of`).
 
 from __future__ import annotations
 
-from hil.signals import AXES, LEG_ACC, LEG_LEN, LEG_VEL, POSE, POSE_RATE, VEHICLE_IN, unit_of
+from hil.signals import (ACTUATOR, AXES, LEG_ACC, LEG_FORCE, LEG_LEN, LEG_POWER, LEG_VEL, MOTOR_TORQUE, POSE,
+                         POSE_RATE, POWER_TOTAL, SATURATED, THERMAL_LOAD, VEHICLE_IN, unit_of)
 
 __all__ = ["TIME", "DRIVER", "VEHICLE_STATE", "VEHICLE_STATE_SOURCES", "DOF", "VEHICLE_HEAD", "PLATFORM_HEAD",
            "SETPOINT", "PLATFORM_POSE", "PLATFORM_RATE", "LEG_CMD", "LEGS", "FELT_VEHICLE", "FELT_PLATFORM", "FELT",
            "FELT_PAIRS", "HEAD_PAIRS", "LIMIT_FLAGS", "NODE_STATE", "DISCRETE", "GROUPS", "TELEMETRY_ABSENT",
+           "ACTUATORS", "LEG_FORCE", "MOTOR_TORQUE", "LEG_POWER", "POWER_TOTAL", "THERMAL_LOAD", "SATURATED",
+           "OPTIONAL_GROUPS", "has_actuators",
            "head_columns", "felt_columns", "columns", "unit", "units"]
 
 #: The time column, s (always first).
@@ -87,6 +96,9 @@ HEAD_PAIRS = tuple((f"head_{q}_{a}", v, p) for (q, a), v, p in
 LIMIT_FLAGS = "platform_limit_flags"
 NODE_STATE = "node_state"
 DISCRETE = (LIMIT_FLAGS, NODE_STATE)
+#: The platform's drives (registry names): leg forces, motor torques, powers, I²t loads, then the
+#: per-leg saturation flags (0/1, unit "1").
+ACTUATORS = ACTUATOR + SATURATED
 
 #: The trace's groups in column order: (group, columns).
 GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -100,19 +112,29 @@ GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("platform_legs_head", LEGS + PLATFORM_HEAD),
     ("felt", FELT),
     ("discrete", DISCRETE),
+    ("actuators", ACTUATORS),
 )
+#: Groups in a trace only when the run has them: ``actuators`` when the platform reports its drives.
+OPTIONAL_GROUPS = ("actuators",)
 #: Groups a telemetry replay does not record (it has no vehicle model).
 TELEMETRY_ABSENT = ("driver", "vehicle_state")
 
 
-def columns(*, telemetry: bool = False) -> tuple[str, ...]:
-    """Every column of a trace, in order (``telemetry``: a telemetry replay's trace)."""
-    return tuple(n for g, names in GROUPS if not (telemetry and g in TELEMETRY_ABSENT) for n in names)
+def columns(*, telemetry: bool = False, actuators: bool = False) -> tuple[str, ...]:
+    """Every column of a trace, in order (``telemetry``: a telemetry replay's trace; ``actuators``:
+    the platform reports its drives)."""
+    return tuple(n for g, names in GROUPS if not (telemetry and g in TELEMETRY_ABSENT)
+                 and (actuators or g not in OPTIONAL_GROUPS) for n in names)
+
+
+def has_actuators(names) -> bool:
+    """Whether a trace with the columns ``names`` records the platform's drives."""
+    return all(n in names for n in ACTUATORS)
 
 
 def unit(name: str) -> str:
-    """The unit of a trace column: ``"1"`` for :data:`DISCRETE`, else its name suffix's."""
-    return "1" if name in DISCRETE else unit_of(name)
+    """The unit of a trace column: ``"1"`` for :data:`DISCRETE` and :data:`SATURATED`, else its name suffix's."""
+    return "1" if name in DISCRETE or name in SATURATED else unit_of(name)
 
 
 def units(names) -> tuple[str, ...]:

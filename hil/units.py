@@ -87,7 +87,7 @@ SUFFIX_UNITS: dict[str, str] = {
     "_s": "s", "_ms": "ms", "_m": "m", "_mm": "mm", "_km": "km", "_rad": "rad", "_deg": "deg",
     "_mps": "m/s", "_kmph": "km/h", "_mps2": "m/s2", "_radps": "rad/s", "_degps": "deg/s",
     "_radps2": "rad/s2", "_N": "N", "_Nm": "N.m", "_kg": "kg", "_kgm2": "kg.m2", "_hz": "Hz", "_Hz": "Hz",
-    "_rpm": "rpm",
+    "_rpm": "rpm", "_W": "W", "_J": "J",
 }
 
 _TERM = re.compile(r"^([A-Za-z]+)(-?\d+)?$")

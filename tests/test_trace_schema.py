@@ -33,6 +33,7 @@ OTHER_FACTS = {
     ("analysis/report.py", "node_state"): "a key of summary.json (the node's final state), not the column",
     ("live/page.py", "node_state"): "a key of the live status (LiveSnapshot.status / summary.json), not the column",
     ("bench/summary.py", "time_s"): "the header of timing.csv (wall time per cueing step), not the trace",
+    ("analysis/evaluation.py", "leg{}"): "the per-leg keys of summary.json's metrics.actuators, not columns",
 }
 
 
@@ -42,30 +43,36 @@ def _golden_traces() -> list[Path]:
 
 @pytest.mark.parametrize("golden", _golden_traces(), ids=lambda p: p.stem)
 def test_every_golden_header_and_units_are_the_schema(golden):
-    telemetry = "telemetry" in (golden.with_suffix(".toml")).read_text(encoding="utf-8")
+    config = golden.with_suffix(".toml").read_text(encoding="utf-8")
+    telemetry = "telemetry" in config
+    actuators = "rigid_body" in config          # only a rigid-body platform reports its drives
     header = tuple(golden.read_text(encoding="utf-8").split("\n", 1)[0].split(","))
-    assert header == ts.columns(telemetry=telemetry)
+    assert header == ts.columns(telemetry=telemetry, actuators=actuators)
     units = json.loads(golden.with_name(golden.stem + ".units.json").read_text(encoding="utf-8"))
     assert tuple(units) == header and tuple(units.values()) == ts.units(header)
 
 
+@pytest.mark.parametrize("actuators", [False, True])
 @pytest.mark.parametrize("telemetry", [False, True])
-def test_the_recorder_signals_are_the_schema(telemetry):
+def test_the_recorder_signals_are_the_schema(telemetry, actuators):
     """What the bench hands the trace recorder: the schema's columns after time, its units, one value each."""
     state = BenchState()
-    groups = trace_signals(state, telemetry=telemetry)
+    groups = trace_signals(state, telemetry=telemetry, actuators=actuators)
     names = tuple(n for g in groups for n in g[0])
-    assert (ts.TIME,) + names == ts.columns(telemetry=telemetry)
+    assert (ts.TIME,) + names == ts.columns(telemetry=telemetry, actuators=actuators)
+    assert ts.has_actuators(names) == actuators
     for group_names, group_units, get in groups:
         assert group_units == ts.units(group_names)
         assert len(list(get())) == len(group_names)
 
 
 def test_schema_names_are_unique_and_carry_their_unit():
-    cols = ts.columns()
+    cols = ts.columns(actuators=True)
     assert len(set(cols)) == len(cols)
-    assert set(ts.columns(telemetry=True)) < set(cols)
-    assert all(ts.unit(n) != "1" for n in cols if n not in ts.DISCRETE + ts.DRIVER[1:])
+    assert set(ts.columns(telemetry=True)) < set(ts.columns()) < set(cols)
+    dimensionless = ts.DISCRETE + ts.DRIVER[1:] + ts.THERMAL_LOAD + ts.SATURATED
+    assert all(ts.unit(n) != "1" for n in cols if n not in dimensionless)
+    assert {ts.unit(n) for n in ts.LEG_FORCE + ts.MOTOR_TORQUE + ts.LEG_POWER} == {"N", "N.m", "W"}
     assert ts.unit(ts.TIME) == "s"
 
 
@@ -124,7 +131,7 @@ def _column_literals(source: str, columns: tuple[str, ...]) -> list[tuple[int, s
 @pytest.mark.parametrize("module", READERS)
 def test_no_column_name_is_spelled_outside_the_schema(module):
     path = HIL / module
-    hits = [(line, w) for line, w in _column_literals(path.read_text(encoding="utf-8"), ts.columns())
+    hits = [(line, w) for line, w in _column_literals(path.read_text(encoding="utf-8"), ts.columns(actuators=True))
             if (module, w) not in OTHER_FACTS]
     assert not hits, f"hil/{module} spells trace columns (take them from hil.trace_schema): {hits}"
 

@@ -74,7 +74,7 @@ from hil.scenario.manoeuvres import Manoeuvre
 from hil.perception import VestibularParams, perceive
 
 __all__ = ["CHANNELS", "DEFAULT_SCORE_WEIGHTS", "Evaluation", "evaluate", "felt_signals",
-           "linear_felt_signals", "channel_metrics", "score_metrics", "compute_metrics"]
+           "linear_felt_signals", "channel_metrics", "score_metrics", "compute_metrics", "actuator_metrics"]
 
 #: Felt channel names, in the order of the columns [felt f (3), felt ω (3)].
 CHANNELS = FELT_CHANNELS
@@ -373,6 +373,66 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
     if statuses is not None:
         metrics["status_counts"] = dict(Counter(statuses))
     return metrics
+
+
+def actuator_metrics(t_s: np.ndarray, forces_N: np.ndarray, total_power_W: np.ndarray,
+                     thermal_load: np.ndarray, saturated: np.ndarray,
+                     force_limit_N: float | None) -> dict[str, Any]:
+    """The ``actuators`` metrics of a run whose platform reports its drives (``docs/metrics.md``).
+
+    Parameters
+    ----------
+    t_s : (n,) uniform time of the samples, s
+    forces_N : (n, 6) leg forces, N
+    total_power_W : (n,) electrical power of the six drives, W (motoring positive)
+    thermal_load : (n, 6) I²t load per drive (1 = the continuous rating)
+    saturated : (n, 6) 1 where the drive was at its peak torque
+    force_limit_N : the peak leg force (:attr:`hil.platform.dynamics.ActuatorConfig.force_peak_N`),
+        or None when the platform file has no ``[actuator]`` data (the force use is then None)
+
+    Returns
+    -------
+    dict
+        ``force_limit_N``; ``peak_force_N`` and ``peak_force_use`` (max |f_i| / limit) per leg
+        (``leg1`` ... ``leg6``) and ``overall``; ``saturated_s``: samples with any leg saturated
+        times the sample period; ``energy_J``: ``motoring`` = ∫ max(P, 0) dt, ``regenerating`` =
+        ∫ max(−P, 0) dt (both ≥ 0) and ``net`` = motoring − regenerating = ∫ P dt, each by the
+        trapezoid rule over the samples; ``peak_power_W``; ``peak_thermal_load`` per leg and
+        ``overall``.
+    """
+    t = np.asarray(t_s, float)
+    f = np.abs(np.asarray(forces_N, float))
+    p = np.asarray(total_power_W, float)
+    heat = np.asarray(thermal_load, float)
+    sat = np.asarray(saturated, float) > 0.5
+    n = len(t)
+    for name, a, shape in (("forces_N", f, (n, 6)), ("total_power_W", p, (n,)),
+                           ("thermal_load", heat, (n, 6)), ("saturated", sat, (n, 6))):
+        if a.shape != shape:
+            raise CueingError(f"actuator_metrics: {name} must have shape {shape}, found {a.shape}")
+    if n < 2:
+        raise CueingError(f"actuator_metrics: expected at least 2 samples, found {n}")
+    dt = float(t[1] - t[0])
+    legs = [f"leg{i}" for i in range(1, 7)]
+    peak = f.max(axis=0)
+    out: dict[str, Any] = {"force_limit_N": force_limit_N,
+                           "peak_force_N": {**dict(zip(legs, peak.tolist())), "overall": float(peak.max())}}
+    if force_limit_N is not None and force_limit_N > 0:
+        use = peak / force_limit_N
+        out["peak_force_use"] = {**dict(zip(legs, use.tolist())), "overall": float(use.max())}
+    else:
+        out["peak_force_use"] = None
+    out["saturated_s"] = float(np.count_nonzero(sat.any(axis=1)) * dt)
+
+    def trapezoid(y: np.ndarray) -> float:
+        return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+    motoring, regenerating = trapezoid(np.maximum(p, 0.0)), trapezoid(np.maximum(-p, 0.0))
+    out["energy_J"] = {"motoring": motoring, "regenerating": regenerating, "net": motoring - regenerating}
+    out["peak_power_W"] = float(p.max())
+    hp = heat.max(axis=0)
+    out["peak_thermal_load"] = {**dict(zip(legs, hp.tolist())), "overall": float(hp.max())}
+    return out
 
 
 def evaluate(algorithm: CueingAlgorithm, manoeuvre: Manoeuvre, platform_cfg: Any,

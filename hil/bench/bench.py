@@ -251,7 +251,7 @@ class Bench:
             ex.add_manipulator(p.injector)
         for block in graph(p):
             ex.add_block(block)
-        signals = trace_signals(p.state, telemetry=p.telemetry)
+        signals = trace_signals(p.state, telemetry=p.telemetry, actuators=p.actuators_absent is None)
         names = [trace_schema.TIME] + [n for names, _u, _g in signals for n in names]
         perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
         head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
@@ -312,7 +312,8 @@ class Bench:
                                    "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                                    "realtime_factor": result.realtime_factor}
         summary["metrics"] = run_summary.trace_metrics(recorder.names, recorder.data, p.platform_cfg, cue.solve_ms,
-                                             cue.statuses, score_weights=cfg.metrics.score_weights or None)
+                                             cue.statuses, score_weights=cfg.metrics.score_weights or None,
+                                             actuators_absent=p.actuators_absent)
         summary["cueing"] = {"algorithm": cfg.cueing.algorithm, "period_s": cfg.cueing.period_s,
                              "steps": len(cue.solve_ms), "solve_ms": run_summary.solve_summary(cue.solve_ms),
                              "status_counts": dict(cue.statuses), "setpoints_outside_stroke": cue.ik_clamped,
@@ -356,7 +357,8 @@ class Bench:
 
     def trace_columns(self) -> tuple[list[str], list[str]]:
         """The trace's column names and units (``time_s`` first), known before the run."""
-        signals = trace_signals(self.parts.state, telemetry=self.parts.telemetry)
+        signals = trace_signals(self.parts.state, telemetry=self.parts.telemetry,
+                                actuators=self.parts.actuators_absent is None)
         names = [trace_schema.TIME] + [n for names, _u, _g in signals for n in names]
         units = [trace_schema.unit(trace_schema.TIME)] + [u for _n, units, _g in signals for u in units]
         return names, units

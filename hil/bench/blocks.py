@@ -30,7 +30,8 @@ from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.bench.supervisor import SafetySupervisor
 from hil.cueing.base import VehicleMotion
 from hil.errors import FmuStepError, HilError
-from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_IN, PLATFORM_INT_OUT, PLATFORM_OUT, POSE,
+from hil.signals import (LEG_ACC, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_ACT_OUT, PLATFORM_IN, PLATFORM_INT_OUT,
+                         PLATFORM_OUT, PLATFORM_SAT_OUT, POSE,
                          POSE_RATE, VEHICLE_IN, VEHICLE_OUT)
 
 _LEGS = PLATFORM_OUT.slice(LEG_LEN)
@@ -327,16 +328,26 @@ class PlatformBlock:
     """The platform FMU: leg commands in, one step, pose/legs/head motion and limit flags out.
 
     The limit flags (an Integer output, one more FMU call) are only recorded, so they are read at
-    the record ticks (``flags_ticks``), where the trace samples them.
+    the record ticks (``flags_ticks``), where the trace samples them; so are the drives' outputs
+    (``actuators``: the platform reports them, :func:`hil.bench.builder.actuators_absent`) into
+    ``state.act``.
     """
 
-    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor, flags_ticks: int = 1):
+    def __init__(self, state: BenchState, slave, supervisor: SafetySupervisor, flags_ticks: int = 1,
+                 actuators: bool = False):
         self.state, self.slave, self.supervisor = state, slave, supervisor
         self.flags_ticks = flags_ticks
         self._in = slave.inputs(list(PLATFORM_IN.names))
         self._out = slave.outputs(list(PLATFORM_OUT.names))
         self._int = slave.outputs(list(PLATFORM_INT_OUT.names))
+        self._act = slave.outputs(list(PLATFORM_ACT_OUT.names)) if actuators else None
+        self._sat = slave.outputs(list(PLATFORM_SAT_OUT.names)) if actuators else None
         state.plat = [float(x) for x in self._out.get()]
+        if actuators:
+            self._read_actuators()
+
+    def _read_actuators(self) -> None:
+        self.state.act = [float(x) for x in self._act.get()] + [float(int(x)) for x in self._sat.get()]
 
     def do_step(self, tick: int, t_s: float, h: float) -> None:
         s = self.state
@@ -348,6 +359,8 @@ class PlatformBlock:
         s.plat = out
         if (tick + 1) % self.flags_ticks == 0:
             s.limit_flags = int(self._int.get()[0])
+            if self._act is not None:
+                self._read_actuators()
 
 
 def _when(t_s: float | None) -> str:

@@ -96,6 +96,8 @@ class Parts:
     future: Any = None
     #: The cueing algorithm's parameter table, ``reference = "preview"`` resolved for the scenario.
     cueing_params: dict = field(default_factory=dict)
+    #: None when the platform reports its drives (the trace's ``actuators`` group), else why not.
+    actuators_absent: str | None = "remote platform: the node's frames carry no leg forces"
     #: The plan of tick k is applied from tick k + plan_delay_ticks.
     plan_delay_ticks: int = 0
     #: Real time: (loop core, worker core), None where not pinned.
@@ -212,6 +214,28 @@ def build(cfg: BenchConfig) -> Parts:
         raise exc.in_file(cfg.source if cfg.source != "<defaults>" else None) from None
 
 
+def actuators_absent(slave, cfg: BenchConfig, platform_cfg: PlatformConfig) -> str | None:
+    """None when the platform FMU reports its drives (it offers the six leg forces and computes
+    them), else the reason the run has no actuator data.
+
+    An FMU with a ``model`` parameter (ours) computes forces only in its ``rigid_body`` model
+    (:data:`hil.platform.dynamics.MODELS`); its ``kinematic`` model outputs 0, which is not a
+    force. Actuator outputs other than the forces that the FMU lacks are 0 in the trace.
+    """
+    from hil.fmi.mapping import offered_outputs
+    from hil.platform.dynamics import MODELS
+    from hil.signals import LEG_FORCE
+
+    if len(offered_outputs(slave, LEG_FORCE)) < len(LEG_FORCE):
+        return "the platform FMU offers no leg forces (leg1_force_N ... leg6_force_N)"
+    var = getattr(slave, "slave", slave).variables.get("model")      # a RoleSlave's FMU, or the FmuSlave
+    if var is not None and var.causality == "parameter":
+        model = (cfg.platform.parameters or {}).get("model", MODELS[platform_cfg.model])
+        if model == MODELS["kinematic"]:
+            return 'platform model "kinematic": the FMU computes no leg forces (it outputs 0)'
+    return None
+
+
 def _build(cfg: BenchConfig) -> Parts:
     from hil.can import CanLink, LinkCodec, LinkSender
     from hil.node import NodeParams, PlatformNode
@@ -265,6 +289,7 @@ def _build(cfg: BenchConfig) -> Parts:
         if not remote:
             parts.platform, _ = open_platform_slave(cfg, platform_cfg, config_dir)
             parts.closers.append(parts.platform.close)
+            parts.actuators_absent = actuators_absent(parts.platform, cfg, platform_cfg)
         channel = cfg.link.channel
         if cfg.link.interface == "virtual" and not remote:
             # A private in-process channel per run, so parallel benches never cross-talk.
@@ -393,7 +418,8 @@ def graph(parts: Parts) -> list:
     else:
         node = blocks.NodeBlock(s, p.node, p.node_link, p.bench_link, sup, private_bus=p.cfg.link.interface == "virtual")
         out.append(FunctionBlock("node", 1, node.do_step))
-        out.append(FunctionBlock("platform", 1, blocks.PlatformBlock(s, p.platform, sup, p.rec_ticks).do_step))
+        out.append(FunctionBlock("platform", 1, blocks.PlatformBlock(s, p.platform, sup, p.rec_ticks,
+                                                                       actuators=p.actuators_absent is None).do_step))
         p.node_block = node
     p.cueing_block = cue
     return out

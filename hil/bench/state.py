@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.motion import VehicleMotion
-from hil.signals import HEAD_F, HEAD_OMEGA, PLATFORM_OUT, VEHICLE_IN, VEHICLE_OUT
+from hil.signals import HEAD_F, HEAD_OMEGA, PLATFORM_ACT_OUT, PLATFORM_OUT, PLATFORM_SAT_OUT, VEHICLE_IN, VEHICLE_OUT
 
 #: Slices of the head motion in the vehicle and platform vectors (registry-generated).
 VEH_F = VEHICLE_OUT.slice(HEAD_F)
@@ -54,6 +54,9 @@ class BenchState:
         Platform outputs (:data:`~hil.signals.PLATFORM_OUT`).
     limit_flags : int
         Platform limit bitmask.
+    act : list of float
+        The platform's drives (:data:`~hil.signals.PLATFORM_ACT_OUT`) then their saturation flags
+        (:data:`~hil.signals.PLATFORM_SAT_OUT`); 0 unless the platform reports them.
     node_state : int
         Index of the node's state in :data:`~hil.signals.NODE_STATES`.
     sp_status : str
@@ -79,6 +82,7 @@ class BenchState:
     legs_cmd: list = field(default_factory=lambda: _zeros(6))
     plat: list = field(default_factory=lambda: _zeros(len(PLATFORM_OUT)))
     limit_flags: int = 0
+    act: list = field(default_factory=lambda: _zeros(len(PLATFORM_ACT_OUT) + len(PLATFORM_SAT_OUT)))
     node_state: int = 0
     sp_status: str = "ok"
     solve_ms: float = 0.0

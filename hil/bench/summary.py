@@ -76,10 +76,17 @@ def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> Non
 
 
 def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],
-                  statuses: dict[str, int], score_weights: dict[str, float] | None = None) -> dict[str, Any]:
-    """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`)."""
+                  statuses: dict[str, int], score_weights: dict[str, float] | None = None,
+                  actuators_absent: str | None = None) -> dict[str, Any]:
+    """The ``metrics`` entry from the recorded trace columns (see :mod:`hil.bench.trace`).
+
+    ``metrics.actuators``: :func:`hil.analysis.evaluation.actuator_metrics` when the trace has the
+    platform's drives (the force limit from the platform file's ``[actuator]``,
+    :attr:`~hil.platform.dynamics.ActuatorConfig.force_peak_N`), else ``{"absent": reason}``
+    (``actuators_absent``, the bench's reason).
+    """
     from hil import trace_schema
-    from hil.analysis.evaluation import compute_metrics
+    from hil.analysis.evaluation import actuator_metrics, compute_metrics
 
     if data.shape[0] < 3:
         return {}
@@ -92,13 +99,22 @@ def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: li
             "platform_f": stack(trace_schema.FELT_PLATFORM[:3]), "platform_omega": stack(trace_schema.FELT_PLATFORM[3:])}
     status_list = [status for status, n in statuses.items() for _ in range(n)]
     try:
-        return compute_metrics(
+        metrics = compute_metrics(
             col[trace_schema.TIME], stack(trace_schema.VEHICLE_HEAD[:3]), stack(trace_schema.VEHICLE_HEAD[3:]),
             stack(trace_schema.PLATFORM_HEAD[:3]), stack(trace_schema.PLATFORM_HEAD[3:]),
             stack(trace_schema.PLATFORM_POSE), rates=stack(trace_schema.PLATFORM_RATE),
             platform_cfg=platform_cfg, legs_m=stack(LEG_LEN),
             solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt,
             score_weights=score_weights)
+        if trace_schema.has_actuators(names):
+            actuator = getattr(platform_cfg, "actuator", None)
+            metrics["actuators"] = actuator_metrics(
+                col[trace_schema.TIME], stack(trace_schema.LEG_FORCE), col[trace_schema.POWER_TOTAL[0]],
+                stack(trace_schema.THERMAL_LOAD), stack(trace_schema.SATURATED),
+                actuator.force_peak_N if actuator is not None else None)
+        else:
+            metrics["actuators"] = {"absent": actuators_absent or "the trace has no actuator columns"}
+        return metrics
     except HilError as exc:
         return {"error": str(exc)}
 

@@ -29,8 +29,9 @@ from hil.signals import HEAD, LEG_ACC, LEG_LEN, LEG_VEL, PLATFORM_OUT, POSE, POS
 Signal = tuple[tuple[str, ...], tuple[str, ...], Callable[[], object]]
 
 
-def trace_signals(state: BenchState, *, telemetry: bool) -> list[Signal]:
-    """The recorder's signal groups ``(names, units, getter)`` over ``state``, in trace order."""
+def trace_signals(state: BenchState, *, telemetry: bool, actuators: bool = False) -> list[Signal]:
+    """The recorder's signal groups ``(names, units, getter)`` over ``state``, in trace order
+    (``actuators``: the platform reports its drives, :data:`hil.trace_schema.OPTIONAL_GROUPS`)."""
     s = state
     iv = VEHICLE_OUT.indices(trace_schema.VEHICLE_STATE_SOURCES)
     head = slice(VEH_F.start, VEH_OMEGA.stop)
@@ -47,9 +48,11 @@ def trace_signals(state: BenchState, *, telemetry: bool) -> list[Signal]:
         "platform_legs_head": lambda: s.plat[legs_head],
         "felt": lambda: zeros,                       # filled per chunk by felt_deriver
         "discrete": lambda: (s.limit_flags, s.node_state),
+        "actuators": lambda: s.act,
     }
     return [(names, trace_schema.units(names), getters[g]) for g, names in trace_schema.GROUPS
-            if g != "time" and not (telemetry and g in trace_schema.TELEMETRY_ABSENT)]
+            if g != "time" and not (telemetry and g in trace_schema.TELEMETRY_ABSENT)
+            and (actuators or g not in trace_schema.OPTIONAL_GROUPS)]
 
 
 class HeadSamples(Observer):

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from hil.errors import ConfigError, FmuError, HilError, one_line
+from hil.signals import ACTUATOR, LEG_FORCE, SATURATED
 
 __all__ = ["Problem", "check_fmu", "main"]
 
@@ -124,8 +125,19 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     bindings, bind_problems = bind_role(r, entries, variables, declared_units(md), str(path.name), file)
     for name, exc in bind_problems:
         problems.append(Problem("error", str(exc), name))
+    failed = {n for n, _ in bind_problems}
+    drives = set(ACTUATOR + SATURATED) if r.name == "platform" else set()
+    if drives and not drives & (set(bindings) | failed):
+        problems.append(Problem("note", f"actuators ({LEG_FORCE[0]} ... {SATURATED[-1]}): not in the FMU; "
+                                        "a run reports them absent (metrics.actuators.absent)", LEG_FORCE[0]))
+    elif drives and all(n in bindings for n in LEG_FORCE):
+        problems.append(Problem("note", f"actuators: the FMU offers leg forces ({LEG_FORCE[0]} ...); a run "
+                                        "records its drives and their metrics (metrics.actuators) when "
+                                        "it computes them (our FMU: [platform] model = \"rigid_body\")", LEG_FORCE[0]))
     for s in r.outputs:
-        if s.name not in bindings and not any(n == s.name for n, _ in bind_problems):
+        if s.name in drives and not drives & (set(bindings) | failed):
+            continue
+        if s.name not in bindings and s.name not in failed:
             how = "derived" if s.need == "derivable" else "not used (0)" if s.need == "optional" else "missing"
             problems.append(Problem("note", f"{s.name} ({s.unit}): not in the FMU, {how}", s.name))
     if any(p.severity == "error" for p in problems):

@@ -47,7 +47,7 @@ from hil.signals import (HEAD, LEG_ACC, LEG_LEN, LEG_SETPOINT, LEG_VEL, POSE, PO
                          Role, Signal, role_for)
 
 __all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
-           "open_role_slave"]
+           "open_role_slave", "offered_outputs"]
 
 _REAL_TYPES = ("Real", "Float64", "Float32", "Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
                "Int64", "UInt64", "Enumeration")
@@ -586,6 +586,18 @@ def fills_role_natively(variables: Mapping[str, Any], role: Role) -> bool:
         elif v.type not in ("Real", "Float64") or (_var_unit(v) or "1") != s.unit:
             return False
     return True
+
+
+def offered_outputs(slave, names: Sequence[str]) -> list[str]:
+    """The role outputs among ``names`` that the FMU itself provides (mapped or under their own
+    name), not the derived ones or the neutral values of absent optional signals.
+
+    ``slave`` is what :func:`open_role_slave` returned: a :class:`RoleSlave` provides its bound
+    signals, an FmuSlave (an FMU that fills the role natively) its output variables.
+    """
+    if isinstance(slave, RoleSlave):
+        return [n for n in names if n in slave.bindings]
+    return [n for n in names if n in slave.variables and slave.variables[n].causality in ("output", "local")]
 
 
 def open_role_slave(path: str | Path, role: str, mapping: Mapping[str, Any] | None = None,
