@@ -265,6 +265,28 @@ def _leg_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: 
     _save(plt, fig, out)
 
 
+def _actuator_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], force_limit_N: float | None) -> None:
+    """Leg forces against the peak force (±, red dotted) and the drives' total electrical power."""
+    plt, fig, (ax, axp) = _figure(2, 3.4)
+    colours = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:cyan")
+    for i, c in enumerate(colours):
+        ax.plot(t, cols[trace_schema.LEG_FORCE[i]] / 1e3, color=c, lw=1.0, label=f"leg {i + 1}")
+    if force_limit_N:
+        for v in (-force_limit_N, force_limit_N):
+            ax.axhline(v / 1e3, color="tab:red", lw=0.8, ls=":")
+    ax.set_title("Leg forces (compression positive) against the peak force (red dotted)")
+    ax.set_ylabel("kN")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    axp.plot(t, cols[trace_schema.POWER_TOTAL[0]], color="k", lw=1.0)
+    axp.axhline(0.0, color="0.5", lw=0.6)
+    axp.set_title("Electrical power of the six drives (motoring positive, regenerating negative)")
+    axp.set_ylabel("W")
+    axp.set_xlabel("time (s)")
+    axp.grid(True, alpha=0.3)
+    _save(plt, fig, out)
+
+
 def _solve_plot(out: Path, solve_ms: np.ndarray) -> dict[str, float]:
     v = solve_ms[np.isfinite(solve_ms)]
     stats = {"n": int(v.size)}
@@ -396,6 +418,14 @@ def write_report(run_dir: str | Path) -> Path:
     if any(c in cols for c in LEG_COLUMNS + LEG_CMD_COLUMNS):
         _leg_plot(img_dir / "leg_lengths.png", t, cols, limits)
         images.append(("report/leg_lengths.png", "Leg lengths against stroke"))
+    metrics = summary.get("metrics") if isinstance(summary.get("metrics"), Mapping) else {}
+    actuators = metrics.get("actuators") if isinstance(metrics.get("actuators"), Mapping) else {}
+    actuators_absent = None
+    if trace_schema.has_actuators(names):
+        _actuator_plot(img_dir / "actuators.png", t, cols, actuators.get("force_limit_N"))
+        images.append(("report/actuators.png", "Leg forces against their limit, drive power"))
+    else:
+        actuators_absent = str(actuators.get("absent") or "the trace has no actuator columns")
     solve_stats: dict[str, float] = {}
     solve = _solve_times(run_dir, cols)
     if solve is not None:
@@ -410,7 +440,6 @@ def write_report(run_dir: str | Path) -> Path:
 
     status = str(summary.get("status", "unknown"))
     css_class = "ok" if status == "completed" else "bad"
-    metrics = summary.get("metrics") if isinstance(summary.get("metrics"), Mapping) else {}
     parts = [f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>hil run {html.escape(run_dir.name)}"
              f"</title><style>{_CSS}</style></head><body>",
              f"<h1>hil run: {html.escape(run_dir.name)}</h1>",
@@ -420,6 +449,8 @@ def write_report(run_dir: str | Path) -> Path:
              + (f"{t[0]:.3f} … {t[-1]:.3f} s" if t.size else "(no rows)") + "</p>"]
     for src, title in images:
         parts.append(f"<h2>{html.escape(title)}</h2>\n<img src='{src}' alt='{html.escape(title)}'>")
+    if actuators_absent is not None:
+        parts.append(f"<h2>Leg forces</h2>\n<p>Absent: {html.escape(actuators_absent)}</p>")
     parts.append(f"<p>Limits on the plots: {html.escape(limits_source)}</p>")
     if missing:
         parts.append("<h2>Missing trace columns</h2><p>" + ", ".join(html.escape(c) for c in missing) + "</p>")
@@ -436,6 +467,7 @@ def write_report(run_dir: str | Path) -> Path:
     parts.append(_channel_table(metrics.get("channels", {})))
     for key, title in (("limit_violations", "Limit violations (must be 0)"), ("false_cues", "False cues"),
                        ("workspace_use", "Workspace use (fraction of each limit)"),
+                       ("actuators", "Actuators (docs/metrics.md)"),
                        ("solve_time_ms", "Solve time (ms)")):
         if key in metrics:
             v = metrics[key]
@@ -448,7 +480,8 @@ def write_report(run_dir: str | Path) -> Path:
              "wall_time_s", "realtime_factor", "node_state"}
     rest = {k: v for k, v in summary.items() if k not in shown}
     rest_metrics = {k: v for k, v in metrics.items()
-                    if k not in ("channels", "limit_violations", "false_cues", "workspace_use", "solve_time_ms")}
+                    if k not in ("channels", "limit_violations", "false_cues", "workspace_use", "actuators",
+                                 "solve_time_ms")}
     parts.append(_kv_table("Other summary values", _flatten(rest) + _flatten(rest_metrics, "metrics")))
     if not summary:
         parts.append("<p class='bad'>summary.json missing: no metrics.</p>")

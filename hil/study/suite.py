@@ -158,11 +158,20 @@ def case_dir_name(scenario: str, algorithm: str) -> str:
     return f"{scenario}__{algorithm.replace(':', '-')}"
 
 
+def _peak_force_use(m: Mapping[str, Any]) -> float | None:
+    """The run's overall peak leg-force use (``metrics.actuators``), None when the platform
+    reported no forces (kinematic model, offline evaluation) or the platform file no force limit."""
+    act = m.get("actuators")
+    use = act.get("peak_force_use") if isinstance(act, Mapping) else None
+    return use.get("overall") if isinstance(use, Mapping) else None
+
+
 def _row_from_metrics(m: Mapping[str, Any]) -> dict[str, Any]:
     fc = m.get("false_cue_s") or {}
     return {"score": m.get("score"), "mean_nrms_error": m.get("mean_nrms_error"),
             "false_cue_s": fc.get("total") if isinstance(fc, Mapping) else None,
-            "limit_violations": m.get("limit_violations"), "score_channels": m.get("score_channels")}
+            "limit_violations": m.get("limit_violations"), "score_channels": m.get("score_channels"),
+            "peak_force_use": _peak_force_use(m)}
 
 
 def _zip_dir(folder: Path) -> bytes:
@@ -401,10 +410,12 @@ def summarise(rows: Sequence[Mapping[str, Any]], suite: Suite, algorithms: Seque
     for r in rows:
         entry = scen.setdefault(r["scenario"], {"split": split_of.get(r["scenario"], "train")})
         entry[r["algorithm"]] = {k: r.get(k) for k in ("score", "mean_nrms_error", "false_cue_s", "limit_violations",
-                                                       "run_dir", "status", "error", "wall_s", "score_channels")}
+                                                       "run_dir", "status", "error", "wall_s", "score_channels",
+                                                       "peak_force_use")}
     summary = {}
     for algo in algorithms:
-        out: dict[str, Any] = {"failed": 0, "limit_violations": 0}
+        # peak_force_use: the largest over the algorithm's runs that report forces (None: none did)
+        out: dict[str, Any] = {"failed": 0, "limit_violations": 0, "peak_force_use": None}
         for split in SPLITS:
             vals = []
             for name, e in scen.items():
@@ -418,6 +429,8 @@ def summarise(rows: Sequence[Mapping[str, Any]], suite: Suite, algorithms: Seque
                 else:
                     vals.append(float(r["score"]))
                     out["limit_violations"] += int(r.get("limit_violations") or 0)
+                    if isinstance(r.get("peak_force_use"), (int, float)):
+                        out["peak_force_use"] = max(out["peak_force_use"] or 0.0, float(r["peak_force_use"]))
             out[split] = float(np.mean(vals)) if vals else None
             out[f"n_{split}"] = len(vals)
         summary[algo] = out
@@ -532,34 +545,43 @@ def _json_safe(x: Any) -> Any:
 # reporting
 
 def format_table(result: Mapping[str, Any]) -> str:
-    """The CLI table: score, false-cue seconds, limit violations per scenario and algorithm, and
-    the train / held-out means."""
+    """The CLI table: score, false-cue seconds, limit violations and peak leg-force use (``-``:
+    the platform reported no forces) per scenario and algorithm, the train / held-out means and
+    each algorithm's largest force use."""
     algos = result["algorithms"]
     w = max([len(n) for n in result["scenarios"]] + [12])
-    head = f"{'scenario':<{w}} {'split':<7} " + " ".join(f"{a + ' score':>14} {'false s':>8} {'viol':>5}" for a in algos)
+
+    def use(v) -> str:
+        return f"{'-' if not isinstance(v, (int, float)) else f'{v:.2f}':>5}"
+
+    head = f"{'scenario':<{w}} {'split':<7} " + " ".join(f"{a + ' score':>14} {'false s':>8} {'viol':>5} {'force':>5}"
+                                                         for a in algos)
     lines = [head, "-" * len(head)]
     for name, e in result["scenarios"].items():
         cells = []
         for a in algos:
             r = e.get(a, {})
             if r.get("error") or r.get("score") is None:
-                cells.append(f"{'FAILED':>14} {'':>8} {'':>5}")
+                cells.append(f"{'FAILED':>14} {'':>8} {'':>5} {'':>5}")
             else:
-                cells.append(f"{r['score']:14.3f} {r['false_cue_s']:8.2f} {r['limit_violations']:5d}")
+                cells.append(f"{r['score']:14.3f} {r['false_cue_s']:8.2f} {r['limit_violations']:5d} "
+                             f"{use(r.get('peak_force_use'))}")
         lines.append(f"{name:<{w}} {e['split']:<7} " + " ".join(cells))
     lines.append("-" * len(head))
     for split in SPLITS:
         cells = []
         for a in algos:
             v = result["summary"][a][split]
-            cells.append(f"{('-' if v is None else f'{v:.3f}'):>14} {'':>8} {'':>5}")
+            cells.append(f"{('-' if v is None else f'{v:.3f}'):>14} {'':>8} {'':>5} {'':>5}")
         lines.append(f"{'mean ' + split:<{w}} {'':<7} " + " ".join(cells))
+    lines.append(f"{'peak force use':<{w}} {'':<7} " + " ".join(
+        f"{'':>14} {'':>8} {'':>5} {use(result['summary'][a].get('peak_force_use'))}" for a in algos))
     if BOUND in algos:
         for split in SPLITS:
             cells = []
             for a in algos:
                 g = result["summary"][a].get(f"gap_to_bound_{split}")
-                cells.append(f"{('' if g is None else f'{100 * g:+.0f} %'):>14} {'':>8} {'':>5}")
+                cells.append(f"{('' if g is None else f'{100 * g:+.0f} %'):>14} {'':>8} {'':>5} {'':>5}")
             lines.append(f"{'gap to bound ' + split:<{w}} {'':<7} " + " ".join(cells))
     for name, e in result["scenarios"].items():
         for a in algos:
