@@ -220,3 +220,37 @@ def test_a_kinematic_run_has_no_actuator_columns_and_says_why(tmp_path):
     header = (run_dir / "trace.csv").read_text().split("\n", 1)[0].split(",")
     assert tuple(header) == ts.columns() and not set(header) & set(ts.ACTUATORS)
     assert "kinematic" in summary["metrics"]["actuators"]["absent"]
+
+
+def test_our_platform_fmu_still_fills_the_role_natively(platform_fmu):
+    """The actuator signals carry our FMU's names, units and types: no adapter between the bench
+    and our FMU (the adapter converts and derives on every step)."""
+    from hil.fmi.mapping import open_role_slave
+    from hil.fmi.slave import FmuSlave
+
+    slave = open_role_slave(platform_fmu, "platform")
+    try:
+        assert isinstance(slave, FmuSlave)
+    finally:
+        slave.close()
+
+
+def test_the_bench_says_why_a_platform_reports_no_actuators(platform_fmu, test_fmus):
+    from test_roles import THIRDPARTY_MAPPING
+
+    from hil.bench.builder import actuators_absent
+    from hil.config.bench import load_bench_config
+    from hil.fmi.mapping import open_role_slave
+    from hil.platform.kinematics import load_platform
+
+    cfg = load_bench_config(None, [])
+    kinematic, rigid = load_platform(), load_platform(model="rigid_body")
+    ours = open_role_slave(platform_fmu, "platform")
+    vendor = open_role_slave(test_fmus["thirdparty_platform"], "platform", THIRDPARTY_MAPPING)
+    try:
+        assert actuators_absent(ours, cfg, rigid) is None
+        assert "kinematic" in actuators_absent(ours, cfg, kinematic)
+        assert "offers no leg forces" in actuators_absent(vendor, cfg, rigid)
+    finally:
+        ours.close()
+        vendor.close()
