@@ -198,19 +198,27 @@ def test_bad_group_definitions(tmp_path):
         TraceRecorder(tmp_path / "t.csv", [("a", "m", float)], capacity=0)
 
 
-@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/statm"), reason="needs Linux /proc")
+@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/smaps"), reason="needs Linux /proc")
 def test_commit_memory_makes_the_preallocated_block_resident_before_the_run(tmp_path):
     """A real-time run must not take a page fault (a 2 MiB huge-page zeroing) inside a tick:
-    after commit_memory the block's memory is resident, before any row is recorded."""
-    import os
+    after commit_memory the block's own mapping is resident, before any row is recorded (its
+    resident size read from /proc/self/smaps, whatever else the process holds)."""
 
-    def resident_bytes() -> int:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    def resident_of(address: int, size: int) -> int:
+        """Resident bytes of the mappings that overlap [address, address + size)."""
+        rss, inside = 0, False
+        with open("/proc/self/smaps") as fh:
+            for line in fh:
+                head = line.split()[0]
+                if "-" in head and not head.endswith(":"):
+                    lo, hi = (int(x, 16) for x in head.split("-"))
+                    inside = lo < address + size and address < hi
+                elif inside and head == "Rss:":
+                    rss += int(line.split()[1]) * 1024
+        return rss
 
     rec = TraceRecorder(tmp_path / "t.csv", [("x", "m", lambda: 0.0)], capacity=4_000_000)   # 64 MB
     size = rec._block.nbytes
-    before = resident_bytes()
     rec.commit_memory()
-    assert resident_bytes() - before > 0.9 * size
+    assert resident_of(rec._block.ctypes.data, size) > 0.9 * size
     assert rec.rows == 0 and not rec._block.any()
