@@ -117,7 +117,9 @@ def test_two_runs_started_together_on_one_out_folder_one_wins_the_other_exits_2(
     assert codes == [0, 2], results
     winner = 0 if procs[0].returncode == 0 else 1
     err = results[1 - winner][1].strip().splitlines()
-    assert len(err) == 1 and str(out) in err[0] and "claimed by another run" in err[0], err
+    # the loser finds the winner's claim, or (started late on a busy machine) the winner's files
+    assert len(err) == 1 and str(out) in err[0], err
+    assert "claimed by another run" in err[0] or "exists and is not empty" in err[0], err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["sim_time_s"] == pytest.approx((0.5, 0.6)[winner])          # the winner's own files
     assert f"duration_s = {(0.5, 0.6)[winner]}" in (out / "config.toml").read_text()
