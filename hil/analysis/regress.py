@@ -154,7 +154,8 @@ def config_of(trace_path: str | os.PathLike) -> Path | None:
 
 def config_diff(a: str | os.PathLike, b: str | os.PathLike, limit: int = 6) -> list[str]:
     """Keys where two bench configs differ after defaults are filled in, as ``key: a vs b``
-    (at most ``limit``; ``run.runs_dir`` is not a difference). Unreadable configs give []."""
+    (at most ``limit``; ``run.runs_dir`` is not a difference). Configs that cannot be read give one
+    line saying why, so a hint is never dropped in silence."""
     from hil.config.bench import load_bench_config
 
     def flat(d: dict, prefix: str = "") -> dict[str, Any]:
@@ -168,8 +169,8 @@ def config_diff(a: str | os.PathLike, b: str | os.PathLike, limit: int = 6) -> l
 
     try:
         fa, fb = (flat(load_bench_config(x).to_dict()) for x in (a, b))
-    except (HilError, OSError):
-        return []
+    except (HilError, OSError) as exc:
+        return [f"(not compared: {type(exc).__name__}: {exc})"]
     keys = [k for k in sorted(set(fa) | set(fb)) if k != "run.runs_dir" and fa.get(k) != fb.get(k)]
     lines = [f"{k}: {fa.get(k, '(unset)')!r} vs {fb.get(k, '(unset)')!r}" for k in keys[:limit]]
     if len(keys) > limit:
