@@ -409,6 +409,29 @@ def legs_brake_ok(legs, legs_new, lo: float, hi: float, acc: float, dt: float) -
 
 
 @njit(cache=True, nogil=True)
+def dof_rate_box(pose: float, vel: float, lo: float, hi: float, vel_max: float, acc_min: float, acc_max: float,
+                 dt: float) -> tuple[float, float]:
+    """The rates ``(s_lo, s_hi)`` one DOF at ``pose`` moving at ``vel`` may take over the next
+    step: within ``vel_max``, within ``[acc_min, acc_max]`` of ``vel``, and slow enough to brake
+    before ``lo`` and ``hi`` (:func:`safe_speed`); never empty (rounding brakes)."""
+    s_lo = vel + acc_min * dt
+    s_hi = vel + acc_max * dt
+    if s_lo < -vel_max:
+        s_lo = -vel_max
+    if s_hi > vel_max:
+        s_hi = vel_max
+    b = safe_speed(hi - pose - FREE_EPS_M, -acc_min, dt)
+    if b < s_hi:
+        s_hi = b
+    b = -safe_speed(pose - lo - FREE_EPS_M, acc_max, dt)
+    if b > s_lo:
+        s_lo = b
+    if s_hi < s_lo:             # rounding only (the box is not empty): brake
+        s_hi = s_lo
+    return s_lo, s_hi
+
+
+@njit(cache=True, nogil=True)
 def dof_box_into(pose, vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt: float, out) -> bool:
     """The pose step ``pose -> pose_new`` (arrays (6,)) clipped, per DOF, into the DOF hard box;
     written into ``out``; True if no DOF needed clipping.
@@ -421,23 +444,8 @@ def dof_box_into(pose, vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt: flo
     sequence of steps leaves ``[lo, hi]``, ``vel_max`` or ``[acc_min, acc_max]``.
     """
     inside = True
-    eps = FREE_EPS_M
     for i in range(pose.shape[0]):
-        v = vel[i]
-        s_lo = v + acc_min[i] * dt
-        s_hi = v + acc_max[i] * dt
-        if s_lo < -vel_max[i]:
-            s_lo = -vel_max[i]
-        if s_hi > vel_max[i]:
-            s_hi = vel_max[i]
-        b = safe_speed(hi[i] - pose[i] - eps, -acc_min[i], dt)
-        if b < s_hi:
-            s_hi = b
-        b = -safe_speed(pose[i] - lo[i] - eps, acc_max[i], dt)
-        if b > s_lo:
-            s_lo = b
-        if s_hi < s_lo:             # rounding only (the box is not empty): brake
-            s_hi = s_lo
+        s_lo, s_hi = dof_rate_box(pose[i], vel[i], lo[i], hi[i], vel_max[i], acc_min[i], acc_max[i], dt)
         w = (pose_new[i] - pose[i]) / dt
         if w < s_lo:
             out[i] = pose[i] + s_lo * dt
@@ -490,25 +498,8 @@ def guard_rates_into(pose, vel, rate, jac, jac_inv, leg_rate_offset, lo, hi, vel
     n = pose.shape[0]
     s_lo = np.empty(n)
     s_hi = np.empty(n)
-    eps = FREE_EPS_M
     for i in range(n):
-        v = vel[i]
-        a = v + acc_min[i] * dt
-        b = v + acc_max[i] * dt
-        if a < -vel_max[i]:
-            a = -vel_max[i]
-        if b > vel_max[i]:
-            b = vel_max[i]
-        c = safe_speed(hi[i] - pose[i] - eps, -acc_min[i], dt)
-        if c < b:
-            b = c
-        c = -safe_speed(pose[i] - lo[i] - eps, acc_max[i], dt)
-        if c > a:
-            a = c
-        if b < a:
-            b = a
-        s_lo[i] = a
-        s_hi[i] = b
+        s_lo[i], s_hi[i] = dof_rate_box(pose[i], vel[i], lo[i], hi[i], vel_max[i], acc_min[i], acc_max[i], dt)
     t_lo = np.empty(n)
     t_hi = np.empty(n)
     adt = leg_acc_max * dt
