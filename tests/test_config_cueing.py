@@ -61,3 +61,20 @@ def test_unknown_names_are_errors_with_file_key_and_near_miss(sets, key, words):
     assert key in msg and "default.toml" in msg, msg
     for w in words:
         assert w in msg, msg
+
+
+def test_a_config_written_beside_a_registered_algorithm_reads_without_it(monkeypatch, tmp_path):
+    """An algorithm registered in one process (a plugin, a test's spy) does not leak an empty
+    ``[cueing.<name>]`` table into the configs it writes: another process, without it, reads them."""
+    import tomli_w
+
+    plain = load_bench_config(None, []).to_dict()
+    monkeypatch.setitem(CUEING_ALGORITHMS, "probe_algo", lambda params, platform, dt_s, file=None: dict(params))
+    written = load_bench_config(None, []).to_dict()
+    assert written == plain and "probe_algo" not in written["cueing"]
+    path = tmp_path / "config.toml"
+    path.write_text(tomli_w.dumps(written))
+    monkeypatch.delitem(CUEING_ALGORITHMS, "probe_algo")
+    assert load_bench_config(path).to_dict() == plain
+    chosen = load_bench_config(None, ['cueing.algorithm="washout"']).to_dict()
+    assert set(chosen["cueing"]) >= {"washout", "mpc", "optimal_washout", "adaptive_washout"}

@@ -125,6 +125,10 @@ CUEING_ALGORITHMS: dict[str, Any] = {
     "optimal_washout": "hil.cueing.optimal_washout:create",
     "adaptive_washout": "hil.cueing.adaptive_washout:create",
 }
+#: The algorithms every installation has: their tables are always written (an algorithm registered
+#: at run time writes its table only when it is set or chosen, so a config.toml stays readable by
+#: a process that does not register it).
+BUILTIN_ALGORITHMS = tuple(CUEING_ALGORITHMS)
 
 
 def unknown_algorithm(name: str) -> str:
@@ -202,7 +206,8 @@ class CueingParams:
     def to_table(self) -> dict[str, Any]:
         """The TOML shape :meth:`from_table` reads (the algorithm tables beside the scalar keys)."""
         d = {f.name: to_dict(getattr(self, f.name)) for f in fields(self) if f.name != "tables"}
-        return {**d, **to_dict(self.tables)}
+        tables = {k: v for k, v in self.tables.items() if v or k in BUILTIN_ALGORITHMS or k == self.algorithm}
+        return {**d, **to_dict(tables)}
 
 
 @dataclass(frozen=True)
