@@ -48,3 +48,24 @@ def vehicle_fmu() -> Path:
 def platform_fmu() -> Path:
     """Our Stewart-platform FMU (FMI 2), built on demand."""
     return ensure_fmu("stewart_platform")
+
+
+@pytest.fixture
+def loopback_bus():
+    """A python-can-remote websocket bus on 127.0.0.1 (a virtual bus behind it) for the tests that
+    put the platform node in a process of its own; the test module skips without can_remote."""
+    import subprocess
+    import sys
+
+    from hil.loopback import free_port, wait_port
+
+    port = free_port()
+    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
+                               f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_port(port)
+        yield f"ws://127.0.0.1:{port}"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

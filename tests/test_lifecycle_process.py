@@ -24,7 +24,6 @@ from hil.bench.bench import CLAIM_FILE, Bench, new_run_dir
 from hil.can import LinkCodec
 from hil.config.bench import load_bench_config
 from hil.cosim.master import FunctionObserver
-from hil.loopback import free_port, wait_port
 from hil.platform.kinematics import load_platform
 from hil.signals import NODE_STATES
 
@@ -131,18 +130,6 @@ def test_two_runs_started_together_on_one_out_folder_one_wins_the_other_exits_2(
 pytest.importorskip("can_remote")
 
 
-@pytest.fixture
-def loopback_bus():
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
-                               f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        wait_port(port)
-        yield f"ws://127.0.0.1:{port}"
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
 
 
 def _start_node(bus: str) -> subprocess.Popen:

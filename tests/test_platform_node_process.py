@@ -18,7 +18,6 @@ import pytest
 from hil.bench.bench import run_bench
 from hil.config.bench import load_bench_config
 from hil.analysis.recording import read_trace
-from hil.loopback import free_port, wait_port
 
 #: Slow tier (the platform node as a separate process): ``pytest -m "not slow"`` skips it; .ci/run runs it.
 pytestmark = pytest.mark.slow
@@ -30,18 +29,6 @@ SETS = ["run.duration_s=1.0", 'cueing.algorithm="washout"']
 
 
 
-@pytest.fixture
-def loopback_bus():
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface", "virtual", "--channel",
-                               f"hil-{port}", "--host", "127.0.0.1", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        wait_port(port)
-        yield f"ws://127.0.0.1:{port}"
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
 
 
 def test_node_process_serves_the_bench_like_the_in_process_node(loopback_bus, tmp_path):

@@ -91,7 +91,7 @@ class AdaptiveWashoutCueing(WashoutCueing):
 
     def __init__(self, params: AdaptiveWashoutParams, platform: Any, dt_s: float = 0.01):
         self.ad_params = p = params
-        # Per-step constants (the same expressions the update used to evaluate every period).
+        # Per-step constants, evaluated once here rather than in every period's update.
         self._om = np.asarray(p.trans_omega_radps)
         self._d, self._e = 2.0 * p.trans_zeta * self._om, self._om * self._om
         self._c = np.asarray(p.rot_omega_radps)
