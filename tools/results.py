@@ -6,13 +6,14 @@
 
 Runs ``hil suite`` (``configs/suites/standard.toml``) with every algorithm, the MPC with each
 drive's own preview and the offline bound, and ``hil suite configs/suites/stress.toml`` with every
-algorithm, all on the full bench (FMUs, CAN, node), then rewrites these generated sections
+algorithm, both also under the stress suite's ``[variants]`` (the heavy off-centre payload; one
+definition, in ``configs/suites/stress.toml``), all on the full bench (FMUs, CAN, node), then rewrites these generated sections
 (``tools/doc_tables.py``) in every ``--update`` file that holds them:
 
 ``cueing-standard``   mean score per algorithm, train and held-out, gap to the bound, false cues, violations
 ``cueing-per-drive``  the score of every drive and algorithm
 ``cueing-stress``     the stress suite: violations per drive, mean score, false cues, peak force use
-``cueing-payload``    what the stress suite's heavy off-centre payload variant costs each algorithm
+``cueing-payload``    what the heavy off-centre payload costs each algorithm, on both suites
 
 ``--standard-json`` / ``--stress-json`` take the numbers from an earlier ``hil suite --json`` file
 instead of running that suite (the table then says so). The run folders go to a temporary folder
@@ -52,8 +53,15 @@ def _pct(x, digits: int = 0) -> str | None:
 
 
 def run_suite_json(name: str, algorithms, workers: int, out: Path) -> dict:
+    """Run the suite ``name`` with the stress suite's variants (the standard suite has none of
+    its own: the payload variant is defined once, for both)."""
+    from dataclasses import replace
+
     from hil.study.suite import load_suite, run_suite
-    return run_suite(load_suite(name), list(algorithms), out, workers=workers, progress=True)
+    suite = load_suite(name)
+    if not suite.variants:
+        suite = replace(suite, variants=load_suite("stress").variants)
+    return run_suite(suite, list(algorithms), out, workers=workers, progress=True)
 
 
 def _rows(result: dict, algo: str):
@@ -61,7 +69,7 @@ def _rows(result: dict, algo: str):
 
 
 def standard_tables(result: dict, command: str) -> dict[str, str]:
-    algos = [a for a in result["algorithms"]]
+    algos = [a for a in result["algorithms"] if "@" not in a]
     summ = result["summary"]
     rows = []
     for a in algos:
@@ -105,26 +113,39 @@ def stress_tables(result: dict, command: str) -> dict[str, str]:
     head = ("algorithm", "limit violations (" + " / ".join(names) + ")", "mean score", "false-cue s",
             "peak force use", "failed")
     out = {"cueing-stress": "\n\n".join([table(head, rows), provenance(command)])}
-    variants = result.get("variants") or {}
-    prow = []
-    for v in variants:
-        for a in (c for c in algos if "@" not in c):
+    return out
+
+
+def payload_rows(result: dict, suite: str) -> list[tuple]:
+    """The ``cueing-payload`` rows of one suite: each algorithm against itself under each variant
+    (held-out mean score, violations, peak force use and saturated time of the two)."""
+    summ = result["summary"]
+    rows = []
+    for v in result.get("variants") or {}:
+        for a in (c for c in result["algorithms"] if "@" not in c and f"{c}@{v}" in summ):
             base, var = summ.get(a) or {}, summ.get(f"{a}@{v}") or {}
             b, h = base.get("heldout"), var.get("heldout")
             cost = _pct(h / b - 1.0, 1) if isinstance(b, (int, float)) and isinstance(h, (int, float)) and b else None
-            prow.append((LABEL.get(a, a), v, _f(b), _f(h), cost,
+            rows.append((suite, LABEL.get(a, a), v, _f(b), _f(h), cost,
                          f"{base.get('limit_violations')} / {var.get('limit_violations')}",
                          f"{_f(base.get('peak_force_use'), 2)} / {_f(var.get('peak_force_use'), 2)}",
                          f"{_f(base.get('saturated_s'), 2)} / {_f(var.get('saturated_s'), 2)}"))
-    if prow:
-        phead = ("algorithm", "variant", "mean score, default payload", "mean score, variant", "score cost",
-                 "limit violations (default / variant)", "peak force use", "saturated s")
-        note = ("Every stress drive run twice: with the platform file's default payload and with the suite's "
-                "variant (`[variants]` in `configs/suites/stress.toml`). Score: lower is better, so a positive "
-                "cost is a worse score. Peak force use: the largest leg force over the peak force of the drives; "
-                "saturated s: the longest time any drive spent at its torque limit in one run.")
-        out["cueing-payload"] = "\n\n".join([table(phead, prow), note, provenance(command)])
-    return out
+    return rows
+
+
+def payload_table(suites: list[tuple[str, dict]], command: str) -> dict[str, str]:
+    """The ``cueing-payload`` section from ``(suite label, suite.json)`` pairs (none with variants: none)."""
+    rows = [r for label, result in suites for r in payload_rows(result, label)]
+    if not rows:
+        return {}
+    head = ("suite", "algorithm", "variant", "held-out score, default payload", "held-out score, variant",
+            "score cost", "limit violations (default / variant)", "peak force use", "saturated s")
+    note = ("Every drive of each suite run twice: with the platform file's default payload and with the variant "
+            "(`[variants]` in `configs/suites/stress.toml`, applied to both suites). Score: lower is better, so a "
+            "positive cost is a worse score. Limit violations: over all the suite's drives. Peak force use: the "
+            "largest leg force over the peak force of the drives; saturated s: the longest time any drive spent "
+            "at its torque limit in one run.")
+    return {"cueing-payload": "\n\n".join([table(head, rows), note, provenance(command)])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
                 st = run_suite_json("stress", STRESS_ALGOS, args.workers, base / "stress")
                 st_cmd = cmd
             sections.update(stress_tables(st, st_cmd))
+            sections.update(payload_table([("standard", std), ("stress", st)], cmd))
     for text in sections.values():
         print(text, end="\n\n")
     update_files(args.update, sections)
