@@ -25,6 +25,14 @@ the loop only hands it the motion and takes the plan: ``--algorithms mpc,mpc@wor
 compares the in-process MPC bench, the MPC beside the loop and the washout bench in one run;
 ``cueing`` is then the loop's side of it (request, plan, any wait for a late plan).
 
+``floor`` (in ``--algorithms``) is the library floor of that tick: the bench's own FMUs, built
+from the default configuration, stepped with the bench's reads and writes (vehicle inputs and
+outputs; platform legs in, pose, legs and head motion out, leg forces), and the link's frames
+(the two setpoint frames a tick, the five status, feedback and force frames every status period,
+pre-encoded) through python-can's virtual bus and into a BLF log, with nothing else: no cueing,
+node, driver, perception or recording. A Python bench built on fmpy and python-can cannot tick
+faster than this on the machine; its row ``library calls`` is the whole tick.
+
 Each algorithm runs ``--repeat`` times (default 3), the algorithms taking turns, and the run with
 the median real-time factor is reported (its breakdown too); the JSON keeps every run's factor
 under ``runs``. Shared VMs change speed by tens of percent from one second to the next: one run
@@ -53,6 +61,10 @@ GROUPS = {"fmu_vehicle": ("vehicle",), "fmu_platform": ("platform",), "cueing": 
           "driver": ("driver", "telemetry")}
 
 
+#: The ``--algorithms`` entry of the library floor (:func:`measure_floor`).
+FLOOR = "floor"
+
+
 def measure(entry: str, scenario: str | None, duration_s: float | None, out: Path) -> dict:
     algorithm, _, process = entry.partition("@")
     sets = [f'cueing.algorithm="{algorithm}"']
@@ -79,6 +91,85 @@ def measure(entry: str, scenario: str | None, duration_s: float | None, out: Pat
             "limit_violations": summary["metrics"].get("limit_violations")}
 
 
+def measure_floor(duration_s: float | None, out: Path) -> dict:
+    """The library floor (module docstring): the default bench's FMUs and link frames, nothing else."""
+    import time
+
+    import can
+
+    from hil.bench.builder import build
+    from hil.signals import LEG_FORCE, PLATFORM_IN, PLATFORM_OUT, VEHICLE_IN, VEHICLE_OUT
+
+    cfg = load_bench_config(None, ['cueing.algorithm="washout"'] + ([f"run.duration_s={duration_s}"] if duration_s else []))
+    parts = build(cfg)
+    try:
+        dt = parts.dt_s
+        n = parts.n_ticks
+        veh_in, veh_out = parts.vehicle.inputs(list(VEHICLE_IN.names)), parts.vehicle.outputs(list(VEHICLE_OUT.names))
+        plat = parts.platform
+        plat_in, plat_out = plat.inputs(list(PLATFORM_IN.names)), plat.outputs(list(PLATFORM_OUT.names))
+        plat_force = plat.outputs(list(LEG_FORCE))
+        u = [0.0] * len(VEHICLE_IN.names)      # (the FMUs cost the same per step at rest)
+        legs = [float(x) for x in parts.node.park_m]
+        setpoints = parts.sender.setpoint_frames(0, legs)
+        parts.node.advance(0, [], legs_actual_m=legs, legs_force_N=[0.0] * 6)
+        parts.node.emit_status(legs)
+        status = parts.node.outbox()
+        status_ticks = parts.node.status_ticks
+        channel = f"hil-floor-{os.getpid()}"
+        bench_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        node_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        log = can.BLFWriter(out / "floor.blf")
+        try:
+            clock = time.perf_counter
+            cost = dict.fromkeys(("fmu_vehicle", "can_tx", "node", "fmu_platform"), 0.0)
+            t0 = clock()
+            for k in range(n):
+                t = k * dt
+                a = clock()
+                veh_in.set(u)
+                parts.vehicle.do_step(t, dt)
+                veh_out.get()
+                b = clock()
+                for m in setpoints:
+                    bench_bus.send(m, 0)
+                    log.on_message_received(m)
+                c = clock()
+                while node_bus.recv(0) is not None:
+                    pass
+                if k % status_ticks == 0:
+                    for m in status:
+                        node_bus.send(m, 0)
+                    while True:
+                        m = bench_bus.recv(0)
+                        if m is None:
+                            break
+                        log.on_message_received(m)
+                d = clock()
+                plat_in.set(legs)
+                plat.do_step(t, dt)
+                plat_out.get()
+                plat_force.get()
+                e = clock()
+                cost["fmu_vehicle"] += b - a
+                cost["can_tx"] += c - b
+                cost["node"] += d - c
+                cost["fmu_platform"] += e - d
+            wall = time.perf_counter() - t0
+        finally:
+            log.stop()
+            bench_bus.shutdown()
+            node_bus.shutdown()
+    finally:
+        parts.close()
+    per_tick = wall / n * 1e6
+    breakdown = {g: cost.get(g, 0.0) / n * 1e6 for g in GROUPS}      # can_tx: the bench's sends; node: the node's side
+    breakdown["recording_and_master"] = per_tick - sum(breakdown.values())     # the loop and the clock reads
+    return {"realtime_factor": n * dt / wall, "sim_time_s": n * dt, "wall_time_s": wall, "status": "completed",
+            "reason": None, "us_per_tick": per_tick, "solve_ms": {"p99": 0.0}, "breakdown": breakdown,
+            "mean_nrms_error": None, "limit_violations": None}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", help="scenario (default: the default config's double lane change)")
@@ -98,7 +189,12 @@ def main(argv: list[str] | None = None) -> int:
         runs: dict[str, list[dict]] = {algo: [] for algo in algorithms}
         for i in range(args.repeat):
             for algo in algorithms:
-                runs[algo].append(measure(algo, args.scenario, args.duration, Path(tmp) / str(i)))
+                where = Path(tmp) / str(i)
+                if algo == FLOOR:
+                    where.mkdir(parents=True, exist_ok=True)
+                    runs[algo].append(measure_floor(args.duration, where))
+                else:
+                    runs[algo].append(measure(algo, args.scenario, args.duration, where))
     results = {}
     for algo, rs in runs.items():
         ordered = sorted(rs, key=lambda r: r["realtime_factor"])

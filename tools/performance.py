@@ -13,7 +13,9 @@ generated section (``tools/doc_tables.py``) in every ``--update`` file that hold
 ``perf-mpc-qp``    ``tools/bench_mpc.py``: QP solve p50/p99/max, the hot start's share, PIQP alone,
                    OSQP against PIQP on the identical QPs
 ``perf-bench``     ``tools/bench_run.py``: as fast as possible, × real time and µs per 1 ms tick by
-                   block, for the washout, the MPC in-process and the MPC in its worker process
+                   block, for the washout, the MPC in-process and the MPC in its worker process,
+                   beside the **library floor** in turns (the same FMUs and link frames through
+                   fmpy and python-can with nothing else: what a Python bench cannot go below)
 ``perf-realtime``  ``hil run --realtime`` on the country road, and the **machine's floor** in the
                    same window: ``tools/bare_loop.c`` (the bench's clock with an empty tick, pinned
                    and at SCHED_FIFO as the loop is) for as long right before and right after
@@ -96,7 +98,7 @@ def mpc_qp(tmp: Path) -> str:
 
 
 def bench(tmp: Path) -> str:
-    algos = "washout,mpc,mpc@worker"
+    algos = "floor,washout,mpc,mpc@worker"
     cmd = [sys.executable, "tools/bench_run.py", "--repeat", "3", "--algorithms", algos,
            "--json", str(tmp / "bench.json")]
     r = _run_json(cmd, tmp / "bench.json")
@@ -109,6 +111,12 @@ def bench(tmp: Path) -> str:
     rows.append(("runs, × real time", *(", ".join(f"{x:.1f}" for x in r[a]["runs"]) for a in names)))
     ratio = r["mpc@worker"]["realtime_factor"] / r["washout"]["realtime_factor"] if "mpc@worker" in r else None
     extra = (f"The MPC in its worker runs at {ratio:.2f}× the washout bench's speed." if ratio else "")
+    if "floor" in r:
+        f, w = r["floor"], r["washout"]
+        extra += (f" `floor`: the library floor, the same FMUs and link frames with nothing else (no cueing, node, "
+                  f"driver or recording; `tools/bench_run.py`): {f['us_per_tick']:.0f} µs a tick, "
+                  f"{f['realtime_factor']:.1f}× real time; the washout bench's own work is the other "
+                  f"{w['us_per_tick'] - f['us_per_tick']:.0f} µs a tick.")
     return "\n\n".join([table(("double lane change, as fast as possible", *names), rows),
                         provenance(f"python tools/bench_run.py --repeat 3 --algorithms {algos}", extra)])
 
