@@ -12,8 +12,8 @@ generated section (``tools/doc_tables.py``) in every ``--update`` file that hold
                    kinematic, in turns
 ``perf-mpc-qp``    ``tools/bench_mpc.py``: QP solve p50/p99/max, the hot start's share, PIQP alone,
                    OSQP against PIQP on the identical QPs
-``perf-bench``     ``tools/bench_run.py``: as fast as possible, × real time and µs per 1 ms tick by
-                   block, for the washout, the MPC in-process and the MPC in its worker process,
+``perf-bench``     ``tools/bench_run.py``: as fast as possible, × real time and µs per 1 ms tick
+                   (``perf-bench-blocks``: by block), for the washout, the MPC in-process and the MPC in its worker process,
                    beside the **library floor** in turns (the same FMUs and link frames through
                    fmpy and python-can with nothing else: what a Python bench cannot go below)
 ``perf-realtime``  ``hil run --realtime`` on the country road, and the **machine's floor** in the
@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from doc_tables import provenance, table, update_files  # noqa: E402
 
 #: The generated sections this command writes (tools/doc_tables.py).
-SECTIONS = ("perf-platform-fmu", "perf-mpc-qp", "perf-bench", "perf-realtime", "perf-soak")
+SECTIONS = ("perf-platform-fmu", "perf-mpc-qp", "perf-bench", "perf-bench-blocks", "perf-realtime", "perf-soak")
 
 PARTS = ("platform-fmu", "mpc-qp", "bench", "realtime", "soak")
 
@@ -97,15 +97,19 @@ def mpc_qp(tmp: Path) -> str:
                         provenance("python tools/bench_mpc.py --steps 3000 --osqp-samples 20")])
 
 
-def bench(tmp: Path) -> str:
+def bench(tmp: Path) -> dict[str, str]:
+    """``perf-bench`` (× real time and µs a tick against the library floor, for the README) and
+    ``perf-bench-blocks`` (the same runs by block)."""
     algos = "floor,washout,mpc,mpc@worker"
     cmd = [sys.executable, "tools/bench_run.py", "--repeat", "3", "--algorithms", algos,
            "--json", str(tmp / "bench.json")]
     r = _run_json(cmd, tmp / "bench.json")
     names = list(r)
     keys = list(next(iter(r.values()))["breakdown"])
-    rows = [("× real time (median of 3, in turns)", *(f"{r[a]['realtime_factor']:.1f}×" for a in names)),
-            ("µs per 1 ms tick", *(f"{r[a]['us_per_tick']:.0f}" for a in names))]
+    head = ("double lane change, as fast as possible", *names)
+    speed = [("× real time (median of 3, in turns)", *(f"{r[a]['realtime_factor']:.1f}×" for a in names)),
+             ("µs per 1 ms tick", *(f"{r[a]['us_per_tick']:.0f}" for a in names))]
+    rows = list(speed)
     rows += [(f"&nbsp;&nbsp;{k}", *(f"{r[a]['breakdown'][k]:.1f}" for a in names)) for k in keys]
     rows.append(("cueing step p99 (ms)", *(f"{r[a]['solve_ms']['p99']:.2f}" for a in names)))
     rows.append(("runs, × real time", *(", ".join(f"{x:.1f}" for x in r[a]["runs"]) for a in names)))
@@ -113,12 +117,13 @@ def bench(tmp: Path) -> str:
     extra = (f"The MPC in its worker runs at {ratio:.2f}× the washout bench's speed." if ratio else "")
     if "floor" in r:
         f, w = r["floor"], r["washout"]
-        extra += (f" `floor`: the library floor, the same FMUs and link frames with nothing else (no cueing, node, "
-                  f"driver or recording; `tools/bench_run.py`): {f['us_per_tick']:.0f} µs a tick, "
-                  f"{f['realtime_factor']:.1f}× real time; the washout bench's own work is the other "
-                  f"{w['us_per_tick'] - f['us_per_tick']:.0f} µs a tick.")
-    return "\n\n".join([table(("double lane change, as fast as possible", *names), rows),
-                        provenance(f"python tools/bench_run.py --repeat 3 --algorithms {algos}", extra)])
+        extra += (f" `floor`: the library floor, the same FMUs and link frames through fmpy and python-can with "
+                  f"nothing else (no cueing, node, driver or recording; `tools/bench_run.py`): "
+                  f"{f['us_per_tick']:.0f} µs a tick, {f['realtime_factor']:.1f}× real time; the washout bench's "
+                  f"own work is the other {w['us_per_tick'] - f['us_per_tick']:.0f} µs a tick.")
+    where = provenance(f"python tools/bench_run.py --repeat 3 --algorithms {algos}", extra)
+    return {"perf-bench": "\n\n".join([table(head, speed), where]),
+            "perf-bench-blocks": "\n\n".join([table(head, rows), where])}
 
 
 def _rt_cells(rt: dict) -> tuple:
@@ -202,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         if "mpc-qp" in parts:
             sections["perf-mpc-qp"] = mpc_qp(tmp)
         if "bench" in parts:
-            sections["perf-bench"] = bench(tmp)
+            sections.update(bench(tmp))
         if "realtime" in parts:
             sections["perf-realtime"] = realtime(tmp, args.realtime_s, args.priority)
         if "soak" in parts:
