@@ -131,10 +131,10 @@ def test_the_numba_code_is_ready_before_the_first_tick():
         from hil.can import LinkSender
         from hil.node import LegLimits, NodeParams, PlatformNode
         from hil.platform.kinematics import load_platform
-        from hil.platform.limits import start_segment, track_segment
+        from hil.platform.limits import limit_step, start_segment, track_segment
         node = PlatformNode(LegLimits.from_platform(load_platform()), NodeParams(latch_limit_fault=True))
         snd = LinkSender(node.codec)
-        sigs = lambda: [list(f.signatures) for f in (start_segment, track_segment)]
+        sigs = lambda: [list(f.signatures) for f in (start_segment, track_segment, limit_step)]
         before = sigs()
         assert all(before), before
         commands = {0: "engage", 100: "park", 120: "engage", 200: "reset"}

@@ -333,7 +333,7 @@ def test_estop_latches_reset_then_explicit_engage():
     legs2 = run(node, snd, 2000, const(1.3), commands={2000: "reset"}, start=2000)
     assert node.state == "parked" and node.status().active_faults == ()
     assert np.allclose(legs2[-1], 1.2, atol=1e-9)                 # no re-engage on its own
-    legs3 = run(node, snd, 2000, const(1.3), commands={4000: "engage"}, start=4000)
+    legs3 = run(node, snd, 2100, const(1.3), commands={4000: "engage"}, start=4000)   # the 2 s engage ramp
     assert node.state == "engaged" and np.allclose(legs3[-1], 1.3, atol=1e-9)
     check_motion(np.vstack([legs, legs2, legs3]), node)
     assert [f for f, _ in node.status().fault_log] == ["estop"]

@@ -13,6 +13,16 @@ States (``PlatformStatus.State``)::
     any --estop / watchdog / E2E error limit / limit / overforce / i2t--> fault (latched, ramps to park)
     fault --reset--> parking/parked   (then an explicit engage is needed)
 
+**Engage ramp** (:meth:`PlatformNode._engage_ramp_target`): every engage after the first one since
+power-up (so after an operator park, or an E-stop or any fault and a reset) blends the legs from
+where they are (the park pose, once parked) into the setpoint trajectory over ``engage_ramp_s``:
+the target is ``from + σ(t)·(trajectory(t) − from)``, σ the quintic smoothstep
+:func:`engage_blend` of ``t / engage_ramp_s`` run through the limiter (:func:`limit_step` on σ)
+so that the blend's own leg velocity and acceleration stay inside ``ramp_vel_mps`` and the
+ramp's acceleration (``ramp_acc_mps2``, the park's force bound); then the node is engaged on the
+trajectory itself. The first engage after power-up joins the trajectory as it always did (the
+bench engages at its first tick, the trajectory at rest at neutral).
+
 **Frame checks** (each rejection is counted by reason, see :data:`REJECT_REASONS`): error, remote,
 extended-id or FD frames (``format``); ids the node does not receive (``unknown_id``); not 8 bytes
 (``length``); E2E CRC wrong (``crc``); alive counter: with ``d = (counter - last accepted) mod 16``
@@ -71,7 +81,7 @@ from hil.platform import limits as limiter
 from hil.platform.kinematics import (forward_kinematics, inverse_kinematics, leg_jacobian_inverse_into,
                                      newton_pose_into)
 from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, guard_tick, leg_box_into, legs_brake_ok,
-                                 segment_target, start_segment, track_segment)
+                                 limit_step, segment_target, start_segment, track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
 #: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): the link's
@@ -82,6 +92,25 @@ DOF_TUBE = np.array([6e-5, 6e-5, 6e-5, 1.2e-4, 1.2e-4, 1.2e-4])
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
+
+#: Peaks of the engage blend's derivatives (:func:`engage_blend`): ``max ds/du = 15/8`` (at
+#: u = 1/2) and ``max |d²s/du²| = 10/√3 ≈ 5.77`` (at u = 1/2 ∓ √3/6). A blend of amplitude ``A``
+#: (m) over ``T`` (s) adds at most ``15/8·A/T`` to a leg's velocity and ``10/√3·A/T²`` to its
+#: acceleration (the C1 smoothstep 3u² − 2u³: 3/2·A/T and 6·A/T², with acceleration steps at
+#: both ends).
+ENGAGE_BLEND_PEAK_RATE = 15.0 / 8.0
+ENGAGE_BLEND_PEAK_ACC = 10.0 / math.sqrt(3.0)
+
+
+def engage_blend(u: float) -> float:
+    """The engage ramp's blend ``s(u) = 10u³ − 15u⁴ + 6u⁵`` for ``u`` clipped into [0, 1].
+
+    The quintic smoothstep: s(0) = 0, s(1) = 1, and its first and second derivatives vanish at
+    both ends (C2), so the legs leave the park pose and join the trajectory without a step of
+    velocity or acceleration; its derivatives' peaks are :data:`ENGAGE_BLEND_PEAK_RATE` and
+    :data:`ENGAGE_BLEND_PEAK_ACC`."""
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
 @dataclass(frozen=True)
@@ -178,6 +207,11 @@ class NodeParams:
         A setpoint outside the stroke latches ``limit`` (otherwise it is only clamped and counted).
     engage_tol_m : float
         Engaging becomes engaged when every leg is within this of the setpoint trajectory, m.
+    engage_ramp_s : float
+        Duration of the engage ramp of every engage after the first since power-up (after a park,
+        or a fault and a reset), s, in [1, 5]: the legs blend from where they are into the
+        setpoint trajectory (module docstring); longer when the blend's own leg velocity or
+        acceleration would exceed the ramp limits.
     status_period_s : float
         Period of the PlatformStatus and LegFeedback frames, s.
     force_limit_N : float or None
@@ -231,6 +265,11 @@ class NodeParams:
     thermal_time_constant_s: float | None = None
     i2t_limit: float = 1.0
     park_force_fraction: float = 0.8
+    #: 2 s: the blend of a leg offset A from park then adds at most 0.94·A m/s and 1.44·A m/s² to
+    #: the legs (:data:`ENGAGE_BLEND_PEAK_RATE`, :data:`ENGAGE_BLEND_PEAK_ACC`), inside the
+    #: default ramp limits (0.1 m/s, 0.5 m/s²) for offsets up to 0.107 m, more than a cueing's
+    #: usual excursion of a leg from neutral; at 1 s that is 0.053 m, the rest is ramp-limited.
+    engage_ramp_s: float = 2.0
 
     def __post_init__(self):
         # Every key bounded to what a motion platform's controller can mean (a magnitude of 1e12,
@@ -251,6 +290,7 @@ class NodeParams:
         check_range("stroke_margin_m", self.stroke_margin_m, 0.0, 1.0, unit="m")
         check_range("e2e_error_limit", self.e2e_error_limit, 0, 100_000)
         check_range("engage_tol_m", self.engage_tol_m, 0.0, 0.1, lo_open=True, unit="m")
+        check_range("engage_ramp_s", self.engage_ramp_s, 1.0, 5.0, unit="s")
         check_range("brake_acc_mps2", self.brake_acc_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("extrapolate_s", self.extrapolate_s, 0.0, self.watchdog_s, unit="s")
         check_range("dof_margin", self.dof_margin, 0.0, 0.5, hi_open=True)
@@ -370,6 +410,9 @@ class NodeStatus:
     #: The force supervision (:meth:`ForceSupervisor.to_dict` with the fault counts and the park's
     #: acceleration bound), or ``{"absent": reason}`` when the platform reported no forces.
     forces: dict | None = None
+    #: The engage ramps run to their end (:meth:`PlatformNode._engage_ramp_target`): start ``t_s``,
+    #: ``duration_s`` and whether the ramp limits lengthened it (``limited``).
+    engage_ramps: tuple[dict, ...] = ()
 
     def to_dict(self) -> dict:
         out = {"final_state": self.state, "active_faults": list(self.active_faults),
@@ -380,7 +423,23 @@ class NodeStatus:
                "setpoints_clamped": self.setpoints_clamped, "commands_refused": self.commands_refused}
         if self.forces is not None:
             out["forces"] = dict(self.forces)
+        out["engage_ramps"] = [dict(r) for r in self.engage_ramps]
         return out
+
+
+@dataclass
+class _EngageRamp:
+    """The state of one engage ramp (:meth:`PlatformNode._engage_ramp_target`): its first tick,
+    the legs there (m), the blend σ and its rate (1/s), the last target (m), and whether the ramp
+    limits lengthened it."""
+
+    k0: int | None = None
+    from_m: np.ndarray | None = None
+    prev_m: np.ndarray | None = None
+    sigma: float = 0.0
+    rate: float = 0.0
+    limited: bool = False
+    done: bool = False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -458,6 +517,7 @@ class PlatformNode:
         self._engage_tol = float(par.engage_tol_m)
         self._setup_forces(None if isinstance(limits, LegLimits) else limits)
         self._setup_dof_guard(None if isinstance(limits, LegLimits) else limits)
+        self._setup_engage_ramp()
         self._status_key: tuple | None = None       # PlatformStatus values of _status_data
         self._status_data = b""
         self._check_status_layout()
@@ -562,7 +622,8 @@ class PlatformNode:
                       "overforce_faults": sum(n == "overforce" for n, _ in self.fault_log),
                       "i2t_faults": sum(n == "i2t" for n, _ in self.fault_log)}
         return NodeStatus(self.state, tuple(sorted(self.active_faults)), tuple(self.fault_log), self.accepted,
-                          dict(self.rejected), self.ignored, self.setpoints, self.clamped, self.refused, forces)
+                          dict(self.rejected), self.ignored, self.setpoints, self.clamped, self.refused, forces,
+                          tuple(dict(r) for r in self.engage_ramps))
 
     @property
     def ramp_acc_mps2(self) -> float:
@@ -661,6 +722,7 @@ class PlatformNode:
             if st in ("parked", "parking"):
                 self.state = "engaging"
                 self._engage_tick = tick
+                self._begin_engage_ramp()
             elif st == "fault":
                 self.refused += 1
         elif request == "park":
@@ -721,6 +783,11 @@ class PlatformNode:
                     # stale: come to rest gently, from the legs' own velocity (a new source, so
                     # the target's velocity drop is not applied at once)
                     source, ra, shrink = "stale", self._brake, 0.0
+            elif self._ramp_run is not None and not self._ramp_run.done:
+                # the engage ramp: the blend into the trajectory (it ends on the trajectory itself,
+                # at its velocity: the same source from there on)
+                kind = limiter.TARGET_GIVEN
+                self._engage_ramp_target(k)
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source, kind = "hold", limiter.TARGET_HOLD
         else:                                  # parked, parking, fault: to the park pose
@@ -744,10 +811,69 @@ class PlatformNode:
             caught_up = False           # the guard moved the legs off the tracker's target
         self.p = self._p_row.tolist()
         if caught_up:
-            if st == "engaging" and source == "setpoint":
+            if st == "engaging" and kind == limiter.TARGET_SEGMENT:
                 self.state = "engaged"
             elif st == "parking":
                 self.state = "parked"
+
+    # -- the engage ramp ----------------------------------------------------------------------------
+
+    def _setup_engage_ramp(self) -> None:
+        """The engage ramp's constants and state (module docstring, :meth:`_engage_ramp_target`)."""
+        self._ramp_ticks = max(1, int(round(self.params.engage_ramp_s / self.dt)))
+        self._engages = 0                       # engage commands obeyed since power-up
+        self._ramp_run: _EngageRamp | None = None
+        #: The engage ramps run to their end (``NodeStatus.engage_ramps``).
+        self.engage_ramps: list[dict] = []
+
+    def _begin_engage_ramp(self) -> None:
+        """An engage obeyed: every one after the first since power-up ramps (the ramp's clock
+        starts at the first tick with fresh setpoints, where it takes the legs' position)."""
+        self._ramp_run = _EngageRamp() if self._engages else None
+        self._engages += 1
+
+    def _engage_ramp_target(self, k: int) -> None:
+        """Write tick ``k``'s engage-ramp target into the tracker's ``ROW_TGT`` / ``ROW_TVEL``.
+
+        The target is ``from + σ·(trajectory(k) − from)``, ``from`` the legs at the ramp's first
+        tick ``k0``, and σ the blend :func:`engage_blend` of ``u = (k − k0 + 1) / N`` (N ticks of
+        ``engage_ramp_s``) taken through :func:`limit_step` on the interval [0, 1] with the
+        speed and acceleration limits ``ramp_vel / A`` and ``ramp_acc / A``, ``A`` the largest
+        leg offset ``|trajectory(k) − from|``: while the blend's own leg motion
+        (``σ'·A``, ``σ''·A``; peaks :data:`ENGAGE_BLEND_PEAK_RATE`·A/T and
+        :data:`ENGAGE_BLEND_PEAK_ACC`·A/T²) is inside the node's ramp limits
+        (:attr:`ramp_acc_mps2` includes the park's force bound) σ is the blend exactly, otherwise
+        the limiter clips it and the ramp takes longer, ending at σ = 1 at rest. The target's
+        velocity is its difference over the tick; the leg limiter and the DOF guard then act as
+        on any target. The ramp ends on the tick σ reaches 1: from then on the target is the
+        trajectory itself and the node is engaged once the legs are within ``engage_tol_m``."""
+        r, legs, dt = self._ramp_run, self._legs, self.dt
+        tgt, tvel = legs[limiter.ROW_TGT], legs[limiter.ROW_TVEL]
+        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, dt, self._seg_from, self._seg_to,
+                       tgt, tvel)
+        if r.k0 is None:
+            r.k0 = k
+            r.from_m = self._p_row.copy()
+            r.prev_m = r.from_m.copy()
+        n, j = self._ramp_ticks, k - r.k0 + 1
+        s, s1, s2 = engage_blend(j / n), engage_blend((j - 1) / n), engage_blend((j - 2) / n)
+        span = tgt - r.from_m
+        amp = max(float(np.max(np.abs(span))), 1e-9)
+        vb, ab = self._ramp[0] / amp, self._ramp[1] / amp
+        sigma = limit_step(r.sigma, r.rate, s, (s - s1) / dt, (s1 - s2) / dt, 0.0, 1.0, vb, ab, vb, ab, dt, ab)
+        if abs(sigma - s) > 1e-9:
+            r.limited = True
+        done = j >= n and sigma >= 1.0 - 1e-12
+        if done:
+            sigma = 1.0
+        r.rate, r.sigma = (sigma - r.sigma) / dt, sigma
+        pos = r.from_m + sigma * span
+        tvel[:] = (pos - r.prev_m) / dt
+        tgt[:] = pos
+        r.prev_m = pos
+        if done:
+            r.done = True
+            self.engage_ramps.append({"t_s": r.k0 * dt, "duration_s": j * dt, "limited": r.limited})
 
     def _setup_forces(self, platform) -> None:
         """The force supervision's limits (``[node]`` keys, else the platform's ``[actuator]``)
@@ -930,6 +1056,7 @@ class PlatformNode:
                        self._guard_box, jac3, jac_inv, jac_pose, self.lo, self.hi, self._leg_brake, self.dt, False,
                        np.empty((3, 6)))
             self._pose_of(legs, self._pose)
+        limit_step(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt, 1.0)
 
     # -- sending ----------------------------------------------------------------------------------
 

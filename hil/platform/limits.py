@@ -38,7 +38,8 @@ from numba import njit
 from hil.platform.kinematics import leg_jacobian_inverse_into, newton_pose_into
 
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
-           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK"]
+           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
+           "TARGET_GIVEN"]
 
 #: Distance kept from the stroke ends in the braking test, m (rounding guard).
 FREE_EPS_M = 1e-12
@@ -266,8 +267,9 @@ ROW_P, ROW_V, ROW_TGT, ROW_TVEL, ROW_TVEL_PREV, ROW_SEG_FROM, ROW_SEG_TO, ROW_PA
 TRACKER_ROWS = 11
 
 #: What :func:`track_segment` steers to: the setpoint trajectory, the axes' own positions (hold),
-#: or the park pose.
-TARGET_SEGMENT, TARGET_HOLD, TARGET_PARK = 0, 1, 2
+#: the park pose, or the target the caller wrote into rows ``ROW_TGT`` and ``ROW_TVEL`` (given:
+#: the platform node's engage ramp).
+TARGET_SEGMENT, TARGET_HOLD, TARGET_PARK, TARGET_GIVEN = 0, 1, 2, 3
 
 
 def tracker_state(park_m: Sequence[float]) -> np.ndarray:
@@ -350,7 +352,8 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     ``TARGET_SEGMENT``: the setpoint trajectory at tick ``k`` (:func:`segment_target` with
     ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own positions; ``TARGET_PARK``: the
     park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
-    ``ramp_acc``. Hold and park targets stand still. The target velocity history (the previous
+    ``ramp_acc``; ``TARGET_GIVEN``: rows ``ROW_TGT`` (m) and ``ROW_TVEL`` (m/s) as the caller
+    wrote them. Hold and park targets stand still. The target velocity history (the previous
     tick's target velocity) counts only if ``same_source`` (the target came from the same source
     last tick) and the target is not the park pose. The positions and velocities are advanced by
     :func:`limit_legs_into` (with ``shrink_acc``, see :func:`limit_step`), the target velocity is
@@ -364,7 +367,7 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     ra = state[ROW_RAMP_ACC]
     if kind == TARGET_SEGMENT:
         segment_target(k, seg_k0, n, extrap_ticks, dt, state[ROW_SEG_FROM], state[ROW_SEG_TO], tgt, tvel)
-    else:
+    elif kind != TARGET_GIVEN:
         tgt[:] = p if kind == TARGET_HOLD else state[ROW_PARK]
         tvel[:] = 0.0
     tvp = state[ROW_TVEL_PREV] if same_source and kind != TARGET_PARK else tvel
