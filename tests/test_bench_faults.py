@@ -605,3 +605,45 @@ def test_forged_frames_on_every_id_break_no_limit_and_are_counted_exactly(bench,
         assert_stays_engaged(r)
         assert r.s["platform_node"]["frames_rejected_total"] + r.s["platform_node"]["frames_ignored"] \
             == inj["forge"]
+
+
+# ---------------------------------------------------------------------------------------------
+# The operator's commands (faults.operator): E-stop, reset, engage again through the engage ramp
+# ---------------------------------------------------------------------------------------------
+
+def test_operator_estop_reset_engage_resumes_through_the_engage_ramp(bench):
+    """An E-stop while driving, a reset, an engage: the bench keeps cueing and streaming, the node
+    parks, then blends the legs from the park pose into the moving setpoints over
+    ``node.engage_ramp_s`` (3 s here: the [node] key reaches the node; the washout holds the legs
+    up to 13 cm from park then, which 3 s blend inside the ramp's 0.1 m/s) and is engaged again."""
+    from hil.node.node import engage_blend
+    from hil.platform.kinematics import inverse_kinematics
+
+    ramp_s, T0 = 3.0, 2.8
+    r = bench("faults.operator.estop_at_s=1.5", "faults.operator.reset_at_s=2.3",
+              "faults.operator.engage_at_s=2.8", f"node.engage_ramp_s={ramp_s}", duration_s=6.3)
+    assert r.s["status"] == "completed", r.s["reason"]
+    assert_only(r, operator_estop=1, operator_reset=1, operator_engage=1)
+    assert_safe(r)
+    node = r.s["platform_node"]
+    assert [f["name"] for f in node["faults"]] == ["estop"] and node["active_faults"] == []
+    assert node["final_state"] == "engaged"
+    assert node["engage_ramps"] == [{"t_s": pytest.approx(T0), "duration_s": pytest.approx(ramp_s),
+                                     "limited": False}]
+    names = r.state_names()
+    after = [n for n in names[names.index("engaged"):] if n != "parking"]     # (parking: under a row at park)
+    assert after == ["engaged", "fault", "parked", "engaging", "engaged"], r.states()
+    t_engaged = next(t for n, t in r.states()[::-1] if n == "engaged")
+    assert T0 + ramp_s <= t_engaged <= T0 + ramp_s + REC_S + 1e-9
+    # the ramp: park + s(t)·(legs of the setpoint − park), to the link's quanta and a tick of time
+    t = r.t
+    ramp = (t >= T0) & (t < T0 + ramp_s)
+    sp = np.column_stack([r.col[f"setpoint_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad",
+                                                            "yaw_rad")])
+    traj = np.array([inverse_kinematics(PLATFORM, p) for p in sp[ramp]])
+    s = np.array([engage_blend((x - T0) / ramp_s) for x in t[ramp]])[:, None]
+    cmd = r.legs("len_cmd")[ramp]
+    assert np.abs(cmd - (PARK_M + s * (traj - PARK_M))).max() < 5e-5
+    assert np.abs(traj - PARK_M).max() > 5e-3             # the setpoints were away from park: not vacuous
+    np.testing.assert_allclose(r.legs("len_cmd")[t >= T0 + ramp_s + REC_S][0],
+                               inverse_kinematics(PLATFORM, sp[t >= T0 + ramp_s + REC_S][0]), atol=5e-5)

@@ -498,3 +498,26 @@ def test_shipped_fault_config_node_absorbs_faults_then_parks_after_silence():
     slow = np.flatnonzero(np.all(np.abs(vel[7000:]) <= node_params.ramp_vel_mps + 1e-9, axis=1))
     first = 7000 + int(slow[0])
     assert first < 7100 and np.abs(vel[first:]).max() <= node_params.ramp_vel_mps + 1e-9
+
+
+def test_operator_commands_are_due_once_each_at_their_tick_in_request_order():
+    from hil.bench.faults import OperatorCommands
+
+    p = FaultsParams.from_table({"operator": {"estop_at_s": 1.0, "reset_at_s": [2.0, 1.0], "engage_at_s": 2.0005}})
+    assert p.enabled and isinstance(p.operator, OperatorCommands)
+    inj = FaultInjector(p, 0.001)
+    assert inj.operator_scheduled
+    due = {k: inj.operator_requests(k) for k in range(0, 2100, 1)}
+    assert {k: v for k, v in due.items() if v} == {1000: ["estop", "reset"], 2000: ["reset"], 2001: ["engage"]}
+    c = inj.counts()
+    assert (c["operator_estop"], c["operator_reset"], c["operator_engage"], c["operator_park"]) == (1, 2, 1, 0)
+    assert not FaultInjector(FaultsParams(), 0.001).operator_scheduled
+
+
+@pytest.mark.parametrize("table, key", [({"estop_at_s": -1.0}, "faults.operator.estop_at_s"),
+                                        ({"engage_at_s": [1.0, float("nan")]}, "faults.operator.engage_at_s"),
+                                        ({"estop_at": 1.0}, "faults.operator.estop_at")])
+def test_bad_operator_commands_are_refused_naming_the_key(table, key):
+    with pytest.raises(ConfigError) as err:
+        FaultsParams.from_table({"operator": table}, "run.toml")
+    assert key in str(err.value) and "run.toml" in str(err.value)

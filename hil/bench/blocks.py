@@ -268,6 +268,20 @@ class CueingBlock:
         s.target(tick, plan.pose, plan.legs_m)
 
 
+class OperatorBlock:
+    """Queues the operator's scheduled commands (``[faults.operator]``, :meth:`FaultInjector.operator_requests`)
+    for the link block, which sends them as ``Command`` frames ahead of the tick's setpoints. The
+    stream and the cueing go on: a ``reset`` and an ``engage`` after an ``estop`` re-engage."""
+
+    def __init__(self, state: BenchState, injector):
+        self.state, self.injector = state, injector
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        due = self.injector.operator_requests(tick)
+        if due:
+            self.state.commands.extend(due)
+
+
 class LinkTxBlock:
     """Samples the setpoint stream (:meth:`BenchState.sample`) and sends it (and queued commands) as DBC frames."""
 

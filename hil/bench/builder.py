@@ -423,6 +423,8 @@ def graph(parts: Parts) -> list:
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
                         max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
+    if p.injector is not None and p.injector.operator_scheduled:
+        out.append(FunctionBlock("operator", 1, blocks.OperatorBlock(s, p.injector).do_step))
     out.append(FunctionBlock("link_tx", 1, blocks.LinkTxBlock(s, p.sender, p.link, p.cue_ticks, p.link_ticks,
                                                          p.remote).do_step))
     if p.remote:

@@ -14,6 +14,7 @@ ask it, at these points of a tick::
         if bus_error(tick): count a send error (frame lost)  else: send m
     fmu_fault("platform", tick)             before the platform FMU step
     force_offset_N(tick)                    the platform's reported leg forces, read after its step
+    operator_requests(tick)                 before the link's step: the operator's commands due
     counts()                                at the end, for summary.json (see :meth:`summary`)
 
 Link pipeline of :meth:`FaultInjector.tx_frames` (per frame of the tick, in order)::
@@ -57,15 +58,19 @@ from hil.can import LinkCodec
 from hil.cosim.master import Manipulator
 
 __all__ = ["Burst", "LinkFaults", "VehicleFaults", "PlatformFaults", "CueingFaults", "FaultsParams",
-           "FaultInjector", "KINDS", "QP_FAULT_STATUS", "FMU_FAULTS", "CUEING_FAULTS"]
+           "FaultInjector", "KINDS", "QP_FAULT_STATUS", "FMU_FAULTS", "CUEING_FAULTS",
+           "OperatorCommands", "OPERATOR_REQUESTS"]
 
 #: Every injected-fault kind that :meth:`FaultInjector.counts` reports (all present, 0 if unused).
 KINDS = ("drop", "drop_burst", "delay", "duplicate", "reorder", "corrupt", "stuck_counter", "silence",
          "bus_error", "forge", "vehicle_error", "vehicle_discard", "vehicle_nan", "platform_error",
          "platform_discard", "platform_nan", "platform_force", "cueing_exception", "cueing_overrun",
-         "cueing_qp_infeasible", "cueing_qp_status")
+         "cueing_qp_infeasible", "cueing_qp_status", "operator_engage", "operator_park", "operator_estop",
+         "operator_reset")
 FMU_FAULTS = ("error", "discard", "nan")
 CUEING_FAULTS = ("exception", "overrun", "qp_infeasible", "qp_status")
+#: The node commands an operator can schedule (``[faults.operator]``), in the DBC's ``Request`` names.
+OPERATOR_REQUESTS = ("engage", "park", "estop", "reset")
 #: The PIQP status a QP fault stands for (the MPC's non-solved path; names of ``piqp.PIQP_*``).
 QP_FAULT_STATUS = {"qp_infeasible": "PIQP_PRIMAL_INFEASIBLE", "qp_status": "PIQP_MAX_ITER_REACHED"}
 
@@ -376,6 +381,40 @@ class CueingFaults:
 
 
 @dataclass(frozen=True)
+class OperatorCommands:
+    """``[faults.operator]``: an operator's node commands at given times (a time or times, s).
+
+    Each is sent once, as the DBC's ``Command`` frame, at the first tick at or after its time,
+    ahead of that tick's setpoints (several at one time: in the order engage, park, estop,
+    reset). Unlike the live console's Park and E-stop they do not end the run: the bench keeps
+    cueing and streaming, so an ``estop`` then ``reset`` then ``engage`` re-engages the platform
+    (through the node's engage ramp, ``node.engage_ramp_s``).
+
+    Attributes
+    ----------
+    engage_at_s, park_at_s, estop_at_s, reset_at_s : float or tuple of float
+    """
+
+    _key: ClassVar[str] = "faults.operator"
+
+    engage_at_s: float | tuple[float, ...] = ()
+    park_at_s: float | tuple[float, ...] = ()
+    estop_at_s: float | tuple[float, ...] = ()
+    reset_at_s: float | tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        for kind in OPERATOR_REQUESTS:
+            name = f"{kind}_at_s"
+            object.__setattr__(self, name, _times(getattr(self, name)))
+            for i, t in enumerate(getattr(self, name)):
+                _time(f"{self._key}.{name}" + (f"[{i}]" if len(getattr(self, name)) > 1 else ""), t)
+
+    def events(self) -> list[tuple[float, int, str]]:
+        """``(t_s, order, request)`` of every scheduled command, sorted by time, then request order."""
+        return sorted((t, i, kind) for i, kind in enumerate(OPERATOR_REQUESTS) for t in getattr(self, f"{kind}_at_s"))
+
+
+@dataclass(frozen=True)
 class FaultsParams:
     """The ``[faults]`` table (everything off by default). Build it with :meth:`from_table`.
 
@@ -383,8 +422,8 @@ class FaultsParams:
     ----------
     seed : int
         Seed of the injector's random draws (>= 0).
-    link, vehicle, platform, cueing : sub-tables, see :class:`LinkFaults`, :class:`FmuFaults`,
-        :class:`CueingFaults`.
+    link, vehicle, platform, cueing, operator : sub-tables, see :class:`LinkFaults`,
+        :class:`FmuFaults`, :class:`CueingFaults`, :class:`OperatorCommands`.
     """
 
     seed: int = 0
@@ -392,6 +431,7 @@ class FaultsParams:
     vehicle: VehicleFaults = field(default_factory=VehicleFaults)
     platform: PlatformFaults = field(default_factory=PlatformFaults)
     cueing: CueingFaults = field(default_factory=CueingFaults)
+    operator: OperatorCommands = field(default_factory=OperatorCommands)
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -419,7 +459,7 @@ class FaultsParams:
     def enabled(self) -> bool:
         """Any fault configured."""
         return bool(self.link.active or self.vehicle.events() or self.platform.events() or self.cueing.events()
-                    or self.platform.force_active)
+                    or self.platform.force_active or self.operator.events())
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
@@ -496,6 +536,8 @@ class FaultInjector(Manipulator):
         self.force_offset_legs = tuple(leg - 1 for leg in p.platform.force_offset_legs)
         self._cue_events = [(tk(t), k) for t, k in p.cueing.events()]
         self._cue_next = 0
+        self._operator_events = [(tk(t), kind) for t, _, kind in p.operator.events()]
+        self._operator_next = 0
         self._counts = {k: 0 for k in KINDS}
         self._force_tick = -1
         # per-tick state
@@ -760,6 +802,23 @@ class FaultInjector(Manipulator):
         kind = ev[i][1]
         self._counts[f"cueing_{kind}"] += 1
         return kind
+
+    @property
+    def operator_scheduled(self) -> bool:
+        """Operator commands are scheduled (``[faults.operator]``)."""
+        return bool(self._operator_events)
+
+    def operator_requests(self, tick: int) -> list[str]:
+        """The operator's commands due at ``tick`` (each once, at the first call at or after its
+        time, in :class:`OperatorCommands` order); counted as ``operator_<request>``."""
+        ev, i = self._operator_events, self._operator_next
+        out = []
+        while i < len(ev) and ev[i][0] <= tick:
+            out.append(ev[i][1])
+            self._counts[f"operator_{ev[i][1]}"] += 1
+            i += 1
+        self._operator_next = i
+        return out
 
     # -- reporting ------------------------------------------------------------------------------
 
