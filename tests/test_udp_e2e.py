@@ -47,10 +47,10 @@ class StartWithRun(Observer):
             self.procs = [start() for start in self.starters]
 
 
-def live_bench(tmp_path: Path, duration_s: float, udp: str = "") -> tuple[Bench, StartWithRun]:
+def live_bench(tmp_path: Path, duration_s: float, udp: str = "", sets: tuple[str, ...] = ()) -> tuple[Bench, StartWithRun]:
     sc = tmp_path / "live.toml"
     sc.write_text(f'kind = "udp"\nduration_s = {duration_s}\n[udp]\nport = 0\n{udp}')
-    cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", *CUEING])
+    cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", *CUEING, *sets])
     starter = StartWithRun()
     return Bench(cfg, observers=[starter]), starter
 
@@ -226,3 +226,25 @@ def test_beamng_motionsim_stream_drives_the_bench(tmp_path):
     fy = tele.samples(3.0 + np.arange(0, 2.0, 0.005))[:, 1]
     # the slalom's lateral specific force comes through (the ramp and the playout delay aside)
     assert np.abs(veh[:, 1]).max() == pytest.approx(np.abs(fy).max(), rel=0.15)
+
+
+def test_an_operator_estop_reset_and_engage_resume_a_live_run_through_the_engage_ramp(tmp_path):
+    """E-stop, reset and engage (``[faults.operator]``) while the stream drives: the live run goes
+    on, the node parks and then ramps back into the live cueing over ``node.engage_ramp_s``."""
+    sets = ("faults.operator.estop_at_s=2.0", "faults.operator.reset_at_s=2.6", "faults.operator.engage_at_s=3.0",
+            "node.engage_ramp_s=1.0")
+    bench, starter = live_bench(tmp_path, 5.0, sets=sets)
+    port = bench.parts.udp_receiver.port
+    starter.starters.append(lambda: sender(port, "--start", "3.0", "--duration", "4.5"))
+    run = tmp_path / "resume"
+    run.mkdir()
+    summary = bench.run(run)
+    finish(starter.procs[0])
+    assert summary["status"] == "completed", summary["reason"]
+    node = summary["platform_node"]
+    assert [f["name"] for f in node["faults"]] == ["estop"] and node["final_state"] == "engaged"
+    ramps = node["engage_ramps"]
+    assert len(ramps) == 1 and ramps[0]["t_s"] == pytest.approx(3.0) and ramps[0]["duration_s"] >= 1.0
+    assert summary["faults"]["injected"]["operator_engage"] == 1
+    assert summary["metrics"]["limit_violations"] == 0
+    assert summary["udp"]["stream"]["parks"] == 0
