@@ -185,3 +185,43 @@ def test_report_plots_motion_sickness_of_car_and_platform(tmp_path):
     _write(other, _synthetic_trace())
     write_report(other)
     assert not (other / "report" / "sickness.png").exists()
+
+
+UDP = {"format": "hil", "address": "127.0.0.1", "port": 4444, "recording": "udp_recording.csv",
+       "receiver": {"datagrams": 1210, "decoded": 1203, "truncated": 2, "oversized": 0, "bad_magic": 1,
+                    "bad_version": 0, "bad_crc": 3, "malformed": 0, "foreign_sender": 1, "read_capped_ticks": 0,
+                    "discarded_before_start": 0, "kernel_drops": 0},
+       "stream": {"accepted": 1180, "lost": 57, "duplicate": 4, "reordered": 11, "stale_stamp": 0,
+                  "implausible_nonfinite": 5, "implausible_range": 2, "implausible_spike": 1, "paused_packets": 40,
+                  "pauses": 1, "stops": 1, "resumes": 1, "held_periods": 30, "decay_periods": 120, "parks": 0,
+                  "resyncs": 0, "new_counter": 7}}
+
+
+def test_a_live_runs_report_has_the_udp_counters_and_no_other_run_has_the_section(tmp_path):
+    live, plain = tmp_path / "live", tmp_path / "plain"
+    for d, summary in ((live, {**SUMMARY, "udp": UDP}), (plain, SUMMARY)):
+        d.mkdir()
+        _write(d, _synthetic_trace(n=50))
+        (d / "summary.json").write_text(json.dumps(summary))
+    text = write_report(live).read_text()
+    body = text[text.index("<summary>Live UDP source"):]
+    body = body[:body.index("</details>")]
+    rows = dict(re.findall(r"<tr><td>([^<]+)</td><td>(.*?)</td></tr>", body))
+    assert rows["source"] == "format hil, 127.0.0.1:4444, recording udp_recording.csv"
+    assert rows["received"] == "datagrams 1210, decoded 1203, accepted 1180"
+    assert rows["dropped: CRC"] == "bad_crc <b>3</b>"
+    assert rows["dropped: foreign sender"] == "foreign_sender <b>1</b>"
+    assert rows["dropped: order"] == "duplicate <b>4</b>, reordered <b>11</b>, stale_stamp 0"
+    assert rows["dropped: implausible"] == \
+        "implausible_nonfinite <b>5</b>, implausible_range <b>2</b>, implausible_spike <b>1</b>"
+    assert rows["gaps"].startswith("lost 57, held_periods 30, decay_periods 120")
+    assert rows["pauses"] == "pauses 1, paused_packets 40" and rows["stops and parks"] == "stops 1, resumes 1, parks 0"
+    assert rows["kernel and reads"] == "kernel_drops 0, read_capped_ticks 0"
+    assert rows["other"] == "stream.new_counter 7"               # a counter the report does not know yet
+    # every counter of the summary is in the section, once
+    items = [re.sub(r"</?b>", "", x).split(" ")[0].removeprefix("stream.")
+             for g, cells in rows.items() if g != "source" for x in cells.split(", ")]
+    assert sorted(items) == sorted([*UDP["receiver"], *UDP["stream"]])
+    assert "udp.receiver" not in text                             # not repeated under "Other summary values"
+    plain_text = write_report(plain).read_text()
+    assert "Live UDP source" not in plain_text and "datagrams" not in plain_text

@@ -369,6 +369,49 @@ def _channel_table(channels: Mapping[str, Any]) -> str:
     return _section("Per-channel metrics (felt signals)", f"<table><tr><th>channel</th>{head}</tr>{body}</table>")
 
 
+#: The live UDP source's counters (``summary.json`` ``udp``, docs/live-source.md) in the report's
+#: groups: (group, where, counters). A counter the summary has beyond these is listed under
+#: "other", so none is hidden.
+UDP_GROUPS = (
+    ("received", "receiver", ("datagrams", "decoded")),
+    ("received", "stream", ("accepted",)),
+    ("dropped: malformed", "receiver", ("truncated", "oversized", "bad_magic", "bad_version", "malformed")),
+    ("dropped: CRC", "receiver", ("bad_crc",)),
+    ("dropped: foreign sender", "receiver", ("foreign_sender",)),
+    ("dropped: before the run", "receiver", ("discarded_before_start",)),
+    ("dropped: order", "stream", ("duplicate", "reordered", "stale_stamp")),
+    ("dropped: implausible", "stream", ("implausible_nonfinite", "implausible_range", "implausible_spike")),
+    ("gaps", "stream", ("lost", "held_periods", "decay_periods", "resyncs")),
+    ("pauses", "stream", ("pauses", "paused_packets")),
+    ("stops and parks", "stream", ("stops", "resumes", "parks")),
+    ("kernel and reads", "receiver", ("kernel_drops", "read_capped_ticks")),
+)
+
+
+def _udp_table(udp: Mapping[str, Any]) -> str:
+    """The live source's section: where it listened and every counter of ``summary.json`` ``udp``
+    by group (:data:`UDP_GROUPS`), nonzero drops in bold. Only a live run's summary has ``udp``."""
+    tables = {w: udp.get(w) if isinstance(udp.get(w), Mapping) else {} for w in ("receiver", "stream")}
+    listed: set[tuple[str, str]] = set()
+    rows: dict[str, list[str]] = {}
+    for group, where, names in UDP_GROUPS:
+        cells = rows.setdefault(group, [])
+        for n in names:
+            if n in tables[where]:
+                listed.add((where, n))
+                v = tables[where][n]
+                bad = group.startswith("dropped") and isinstance(v, (int, float)) and v > 0
+                cells.append(f"{html.escape(n)} <b>{_fmt(v)}</b>" if bad else f"{html.escape(n)} {_fmt(v)}")
+    rows["other"] = [f"{html.escape(w)}.{html.escape(str(n))} {_fmt(v)}" for w, t in tables.items()
+                     for n, v in t.items() if (w, n) not in listed]
+    where = (f"format {_fmt(udp.get('format', '?'))}, {_fmt(udp.get('address', '?'))}:{_fmt(udp.get('port', '?'))}"
+             + (f", recording {_fmt(udp['recording'])}" if udp.get("recording") else ""))
+    body = "".join(f"<tr><td>{html.escape(g)}</td><td>{', '.join(c)}</td></tr>" for g, c in rows.items() if c)
+    return _section("Live UDP source (docs/live-source.md)",
+                    f"<table><tr><th>events</th><th>counts</th></tr><tr><td>source</td><td>{where}</td></tr>"
+                    f"{body}</table>")
+
+
 _CSS = ("body{font-family:sans-serif;max-width:980px;margin:1em auto;color:#222}"
         "table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #bbb;padding:2px 8px;"
         "font-size:13px;text-align:left}th{background:#eee}img{max-width:100%;border:1px solid #ddd}"
@@ -482,10 +525,12 @@ def write_report(run_dir: str | Path) -> Path:
         parts.append(_kv_table("Solve time from the trace (ms)", list(solve_stats.items())))
     if isinstance(summary.get("can"), Mapping):
         parts.append(_kv_table("CAN link", _flatten(summary["can"])))
+    if isinstance(summary.get("udp"), Mapping):
+        parts.append(_udp_table(summary["udp"]))
     if isinstance(summary.get("sickness"), Mapping):
         parts.append(_kv_table("Motion sickness (SVC model; MISC is an estimate, docs/metrics.md)", _flatten(summary["sickness"])))
     shown = {"status", "reason", "metrics", "sickness", "can", "scenario", "cueing", "config_hash", "sim_time_s",
-             "wall_time_s", "realtime_factor", "node_state"}
+             "wall_time_s", "realtime_factor", "node_state", "udp"}
     rest = {k: v for k, v in summary.items() if k not in shown}
     rest_metrics = {k: v for k, v in metrics.items()
                     if k not in ("channels", "limit_violations", "false_cues", "workspace_use", "actuators",
