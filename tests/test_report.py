@@ -214,7 +214,7 @@ def test_a_live_runs_report_has_the_udp_counters_and_no_other_run_has_the_sectio
     assert rows["dropped: order"] == "duplicate <b>4</b>, reordered <b>11</b>, stale_stamp 0"
     assert rows["dropped: implausible"] == \
         "implausible_nonfinite <b>5</b>, implausible_range <b>2</b>, implausible_spike <b>1</b>"
-    assert rows["gaps"].startswith("lost 57, held_periods 30, decay_periods 120")
+    assert rows["gaps"].startswith("lost <b>57</b>, held_periods 30, decay_periods 120")
     assert rows["pauses"] == "pauses 1, paused_packets 40" and rows["stops and parks"] == "stops 1, resumes 1, parks 0"
     assert rows["kernel and reads"] == "kernel_drops 0, read_capped_ticks 0"
     assert rows["other"] == "stream.new_counter 7"               # a counter the report does not know yet

@@ -390,7 +390,8 @@ UDP_GROUPS = (
 
 def _udp_table(udp: Mapping[str, Any]) -> str:
     """The live source's section: where it listened and every counter of ``summary.json`` ``udp``
-    by group (:data:`UDP_GROUPS`), nonzero drops in bold. Only a live run's summary has ``udp``."""
+    by group (:data:`UDP_GROUPS`), nonzero drops and losses in bold. Only a live run's summary has
+    ``udp``."""
     tables = {w: udp.get(w) if isinstance(udp.get(w), Mapping) else {} for w in ("receiver", "stream")}
     listed: set[tuple[str, str]] = set()
     rows: dict[str, list[str]] = {}
@@ -400,7 +401,8 @@ def _udp_table(udp: Mapping[str, Any]) -> str:
             if n in tables[where]:
                 listed.add((where, n))
                 v = tables[where][n]
-                bad = group.startswith("dropped") and isinstance(v, (int, float)) and v > 0
+                bad = ((group.startswith("dropped") or n in ("lost", "kernel_drops"))
+                       and isinstance(v, (int, float)) and v > 0)
                 cells.append(f"{html.escape(n)} <b>{_fmt(v)}</b>" if bad else f"{html.escape(n)} {_fmt(v)}")
     rows["other"] = [f"{html.escape(w)}.{html.escape(str(n))} {_fmt(v)}" for w, t in tables.items()
                      for n, v in t.items() if (w, n) not in listed]
