@@ -142,7 +142,10 @@ def test_a_gap_brings_the_platform_to_neutral_and_the_stream_resumes(tmp_path):
 
 
 def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path):
-    bench, starter = live_bench(tmp_path, 8.0, "max_packets_per_tick = 32\n")
+    """100 000 random and mutated packets (12 500 a second, beside a good stream) during a run:
+    zero exceptions and violations, every bad packet counted (or, if the kernel's buffer
+    overflowed, dropped there and counted as kernel drops)."""
+    bench, starter = live_bench(tmp_path, 11.0, "max_packets_per_tick = 32\n")
     port = bench.parts.udp_receiver.port
     flood = textwrap.dedent(f"""
         import json, random, socket, time
@@ -152,7 +155,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
         good = DECODERS["hil"].encode(LiveSample(1, 0.5, False, (0.0, 0.0, -9.81, 0.0, 0.0, 0.0)))
         n = 0
         t0 = time.perf_counter()
-        for i in range(20000):
+        for i in range(100_000):
             kind = i % 4
             if kind == 0:
                 b = bytes(rng.getrandbits(8) for _ in range(rng.randrange(0, 200)))
@@ -164,7 +167,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
                 b = good + bytes(rng.randrange(1, 40))
             s.sendto(b, ("127.0.0.1", {port}))
             n += 1
-            due = t0 + n / 6000.0
+            due = t0 + n / 12500.0
             while time.perf_counter() < due:
                 time.sleep(0.0005)
         print(json.dumps({{"sent": n}}))
@@ -188,6 +191,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
         assert counted_bad == bad and rx["decoded"] == sent["sent"]
     assert summary["metrics"]["limit_violations"] == 0
     assert st["implausible_nonfinite"] == st["implausible_range"] == 0
+    assert bad == 100_000 and summary["sim_time_s"] == pytest.approx(11.0)
 
 
 def test_a_long_silence_parks_the_platform_and_ends_the_run(tmp_path):
