@@ -184,3 +184,16 @@ def test_the_first_engage_after_power_up_joins_as_before():
 def test_engage_ramp_s_outside_1_to_5_s_is_refused_naming_the_key(value):
     with pytest.raises(ConfigError, match=r"node\.engage_ramp_s"):
         from_dict(NodeParams, {"engage_ramp_s": value}, key="node")
+
+
+def test_an_engage_during_a_park_joins_the_ramp_at_the_ramp_acceleration():
+    """Engaging while the legs still move towards park: the ramp starts where they are, and their
+    motion is turned round at the ramp's acceleration (plus the blend's own), never the hard 12 m/s²."""
+    node = PlatformNode(LIMITS, NodeParams())
+    legs = drive(node, 4000, lambda k: np.full(6, 1.3), {0: "engage", 1000: "park", 1300: "engage"}, 1)
+    v, a = accelerations(legs)
+    assert np.abs(v[1298]).max() > 0.04                     # parking at the engage, not yet at rest
+    blend_acc = ENGAGE_BLEND_PEAK_ACC * np.abs(1.3 - legs[1299]).max() / 2.0 ** 2
+    assert np.abs(a[1290:]).max() <= node.ramp_acc_mps2 + blend_acc + 1e-6
+    assert node.state == "engaged" and np.abs(legs[-1] - 1.3).max() < 1e-9
+    assert [r["t_s"] for r in node.status().engage_ramps] == [pytest.approx(1.3)]

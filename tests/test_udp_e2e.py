@@ -47,7 +47,8 @@ class StartWithRun(Observer):
             self.procs = [start() for start in self.starters]
 
 
-def live_bench(tmp_path: Path, duration_s: float, udp: str = "", sets: tuple[str, ...] = ()) -> tuple[Bench, StartWithRun]:
+def live_bench(tmp_path: Path, duration_s: float, udp: str = "",
+               sets: tuple[str, ...] = ()) -> tuple[Bench, StartWithRun]:
     sc = tmp_path / "live.toml"
     sc.write_text(f'kind = "udp"\nduration_s = {duration_s}\n[udp]\nport = 0\n{udp}')
     cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", *CUEING, *sets])

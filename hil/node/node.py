@@ -411,7 +411,7 @@ class NodeStatus:
     #: acceleration bound), or ``{"absent": reason}`` when the platform reported no forces.
     forces: dict | None = None
     #: The engage ramps run to their end (:meth:`PlatformNode._engage_ramp_target`): start ``t_s``,
-    #: ``duration_s`` and whether the ramp limits lengthened it (``limited``).
+    #: ``duration_s`` and whether the ramp limits clipped the blend (``limited``: then it may take longer).
     engage_ramps: tuple[dict, ...] = ()
 
     def to_dict(self) -> dict:
@@ -431,7 +431,7 @@ class NodeStatus:
 class _EngageRamp:
     """The state of one engage ramp (:meth:`PlatformNode._engage_ramp_target`): its first tick,
     the legs there (m), the blend σ and its rate (1/s), the last target (m), and whether the ramp
-    limits lengthened it."""
+    limits clipped the blend."""
 
     k0: int | None = None
     from_m: np.ndarray | None = None
@@ -785,8 +785,11 @@ class PlatformNode:
                     source, ra, shrink = "stale", self._brake, 0.0
             elif self._ramp_run is not None and not self._ramp_run.done:
                 # the engage ramp: the blend into the trajectory (it ends on the trajectory itself,
-                # at its velocity: the same source from there on)
-                kind = limiter.TARGET_GIVEN
+                # at its velocity: the same source from there on). It starts where the legs are, at
+                # rest, and moves at the ramp's rates plus σ times the trajectory's own motion: a
+                # leg still moving (an engage during a park) joins it at the ramp's acceleration,
+                # not the hard one
+                kind, shrink = limiter.TARGET_GIVEN, 0.0
                 self._engage_ramp_target(k)
         elif st == "engaging":                 # waiting for a first setpoint: hold
             source, kind = "hold", limiter.TARGET_HOLD
