@@ -577,7 +577,9 @@ def _payload_file(tmp_path: Path, mass="600.0", com="[0.0, 0.0, -0.45]",
 
 
 @pytest.mark.parametrize("kwargs, key, words", [
-    ({"mass": "-5.0"}, "payload.mass_kg", "expected a mass > 0 kg, found -5.0"),
+    ({"mass": "-5.0"}, "payload.mass_kg", "expected a mass in (0, 100000] kg, found -5.0"),
+    ({"mass": "1e308"}, "payload.mass_kg", "expected a mass in (0, 100000] kg, found 1e+308"),
+    ({"com": "[0.0, 0.0, -1e308]"}, "payload.com_m[2]", "expected a coordinate in [-10, 10] m, found -1e+308"),
     ({"inertia": "[[100.0, 5.0, 0.0], [0.0, 100.0, 0.0], [0.0, 0.0, 100.0]]"}, "payload.inertia_kgm2", "symmetric"),
     ({"inertia": "[[100.0, 0.0, 0.0], [0.0, -100.0, 0.0], [0.0, 0.0, 100.0]]"}, "payload.inertia_kgm2",
      "positive-definite"),

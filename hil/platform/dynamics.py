@@ -161,13 +161,23 @@ class ActuatorConfig:
         return p
 
 
+#: Largest accepted ``payload.mass_kg``: 100 t, far beyond any motion platform's payload (the
+#: actuators' hold check refuses what they cannot carry); larger numbers (1e308) overflow the
+#: force map to inf before that check could say so.
+PAYLOAD_MASS_MAX_KG = 1e5
+#: Largest accepted ``|payload.com_m|`` component, m: a centre of mass 10 m from the platform
+#: frame is no payload's (1e308 overflows the force map the same way).
+PAYLOAD_COM_MAX_M = 10.0
+
+
 def read_payload(tab: Any, file: str) -> PayloadConfig:
     """A ``[payload]`` table (``mass_kg``, ``com_m`` = [x, y, z], ``inertia_kgm2`` = 3x3) -> PayloadConfig.
 
     Raises
     ------
     ConfigError
-        Naming the file and the key: a missing or unknown key, a mass <= 0, an inertia that is not
+        Naming the file and the key: a missing or unknown key, a mass outside (0,
+        :data:`PAYLOAD_MASS_MAX_KG`], a centre of mass beyond :data:`PAYLOAD_COM_MAX_M`, an inertia that is not
         a symmetric 3x3 matrix, not positive definite, or not a rigid body's (a principal moment
         larger than the sum of the other two).
     """
@@ -176,13 +186,18 @@ def read_payload(tab: Any, file: str) -> PayloadConfig:
                           file=file, key="payload")
     _known(tab, ("mass_kg", "com_m", "inertia_kgm2"), file, "payload")
     mass = _number(tab["mass_kg"], file, "payload.mass_kg")
-    if not mass > 0.0:
-        raise ConfigError(f"expected a mass > 0 kg, found {mass} kg", file=file, key="payload.mass_kg")
+    if not 0.0 < mass <= PAYLOAD_MASS_MAX_KG:
+        raise ConfigError(f"expected a mass in (0, {PAYLOAD_MASS_MAX_KG:g}] kg, found {mass} kg", file=file,
+                          key="payload.mass_kg")
     com = tab["com_m"]
     if not isinstance(com, list) or len(com) != 3:
         raise ConfigError(f"expected [x, y, z] in m (platform frame, z down), found {com!r}", file=file,
                           key="payload.com_m")
     com_m = np.array([_number(v, file, f"payload.com_m[{i}]") for i, v in enumerate(com)])
+    for i, c in enumerate(com_m):
+        if not abs(c) <= PAYLOAD_COM_MAX_M:
+            raise ConfigError(f"expected a coordinate in [-{PAYLOAD_COM_MAX_M:g}, {PAYLOAD_COM_MAX_M:g}] m, found {c} m",
+                              file=file, key=f"payload.com_m[{i}]")
     rows = tab["inertia_kgm2"]
     if not (isinstance(rows, list) and len(rows) == 3 and all(isinstance(r, list) and len(r) == 3 for r in rows)):
         raise ConfigError(f"expected a 3x3 array [[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]] in kg m^2, "
