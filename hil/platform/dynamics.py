@@ -161,13 +161,8 @@ class ActuatorConfig:
         return p
 
 
-#: Largest accepted ``payload.mass_kg``: 100 t, far beyond any motion platform's payload (the
-#: actuators' hold check refuses what they cannot carry); larger numbers (1e308) overflow the
-#: force map to inf before that check could say so.
-PAYLOAD_MASS_MAX_KG = 1e5
-#: Largest accepted ``|payload.com_m|`` component, m: a centre of mass 10 m from the platform
-#: frame is no payload's (1e308 overflows the force map the same way).
-PAYLOAD_COM_MAX_M = 10.0
+#: Largest ``payload.mass_kg`` (kg) and ``|com_m|`` (m) accepted: no payload's; 1e308 overflows the force map.
+PAYLOAD_MASS_MAX_KG, PAYLOAD_COM_MAX_M = 1e5, 10.0
 
 
 def read_payload(tab: Any, file: str) -> PayloadConfig:
@@ -176,8 +171,8 @@ def read_payload(tab: Any, file: str) -> PayloadConfig:
     Raises
     ------
     ConfigError
-        Naming the file and the key: a missing or unknown key, a mass outside (0,
-        :data:`PAYLOAD_MASS_MAX_KG`], a centre of mass beyond :data:`PAYLOAD_COM_MAX_M`, an inertia that is not
+        Naming the file and the key: a missing or unknown key, a mass or a centre of mass out of
+        range (:data:`PAYLOAD_MASS_MAX_KG`, :data:`PAYLOAD_COM_MAX_M`), an inertia that is not
         a symmetric 3x3 matrix, not positive definite, or not a rigid body's (a principal moment
         larger than the sum of the other two).
     """
@@ -196,8 +191,8 @@ def read_payload(tab: Any, file: str) -> PayloadConfig:
     com_m = np.array([_number(v, file, f"payload.com_m[{i}]") for i, v in enumerate(com)])
     for i, c in enumerate(com_m):
         if not abs(c) <= PAYLOAD_COM_MAX_M:
-            raise ConfigError(f"expected a coordinate in [-{PAYLOAD_COM_MAX_M:g}, {PAYLOAD_COM_MAX_M:g}] m, found {c} m",
-                              file=file, key=f"payload.com_m[{i}]")
+            raise ConfigError(f"expected a coordinate in [-{PAYLOAD_COM_MAX_M:g}, {PAYLOAD_COM_MAX_M:g}] m, "
+                              f"found {c} m", file=file, key=f"payload.com_m[{i}]")
     rows = tab["inertia_kgm2"]
     if not (isinstance(rows, list) and len(rows) == 3 and all(isinstance(r, list) and len(r) == 3 for r in rows)):
         raise ConfigError(f"expected a 3x3 array [[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]] in kg m^2, "
