@@ -290,3 +290,41 @@ def test_a_sender_that_restarts_its_count_or_clock_is_followed():
         got = s.cue_input(t + PERIOD)
     assert got == pytest.approx(signal(100.2 + 0.01 * 199 + PERIOD - 0.03), abs=1e-9)
     assert s.counters["resyncs"] == 2
+
+
+def test_a_stopped_stream_blends_the_platform_to_neutral_smoothly_and_back():
+    """neutral_weight: 1 while the stream runs; once stopped (stop_s after the last packet) a
+    quintic smoothstep to 0 over neutral_ramp_s (at rest at both ends: its first and second
+    differences vanish there, and its peak rate is 15/8 per ramp time); the next stream turns it
+    back to 1 over resume_ramp_s; one blend counted per stop; 1 before any stream."""
+    spec = UdpSpec(port=0, stop_s=1.0, neutral_ramp_s=0.8, resume_ramp_s=0.5)
+    s = LiveStream(spec, PERIOD)
+    w = {}
+    t, k = 0.0, 0
+    while t < 6.0 - 1e-12:
+        if not 2.0 <= t < 4.0 and t >= 0.5:              # packets from 0.5 s, none from 2 s to 4 s
+            s.offer(sample(k, t), t)
+            k += 1
+        s.cue_input(t + PERIOD)
+        w[round(t + PERIOD, 6)] = s.neutral_weight(t + PERIOD)
+        t = round(t + PERIOD, 9)
+    times = sorted(w)
+    ws = np.array([w[x] for x in times])
+    assert ws[np.array(times) < 0.5].min() == 1.0       # before the first packet: nothing to blend
+    assert all(v == 1.0 for x, v in w.items() if x <= 2.99)     # the stream runs, then is held
+    stop = max(x for x, v in w.items() if v == 1.0 and x < 3.5)     # the period the stop was noticed
+    assert stop == pytest.approx(2.0 - PERIOD + 1.0, abs=2 * PERIOD)  # stop_s after the last packet
+    ramp = ws[(np.array(times) >= stop) & (np.array(times) <= stop + 0.8 + 1e-9)]
+    assert all(b <= a for a, b in zip(ramp, ramp[1:]))          # monotone to 0
+    assert w[round(stop + 0.8, 6)] == pytest.approx(0.0, abs=1e-9)
+    assert all(v < 1e-9 for x, v in w.items() if stop + 0.8 <= x < 4.0)
+    rate = np.diff(ramp) / PERIOD
+    assert np.abs(rate).max() == pytest.approx(15 / 8 / 0.8, rel=0.01)     # the quintic's peak rate
+    assert abs(rate[0]) < 0.01 and abs(rate[-1]) < 0.01                    # no step in rate at its ends
+    assert w[5.0] == 1.0 and 0.0 < w[4.2] < 1.0                  # back over resume_ramp_s
+    assert s.counters["neutral_blends"] == 1 and s.counters["stops"] == 1
+
+
+def test_neutral_ramp_s_is_range_checked():
+    with pytest.raises(ValueError, match="neutral_ramp_s"):
+        UdpSpec(port=0, neutral_ramp_s=0.0)

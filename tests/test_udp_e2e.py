@@ -23,7 +23,7 @@ from hil.config.bench import load_bench_config
 from hil.constants import G_MPS2
 from hil.cosim.master import Observer
 from hil.errors import ConfigError
-from hil.trace_schema import SETPOINT, VEHICLE_HEAD
+from hil.trace_schema import PLATFORM_POSE, SETPOINT, VEHICLE_HEAD
 
 pytestmark = pytest.mark.slow
 
@@ -109,37 +109,55 @@ def test_lossy_stream_counters_match_the_sender_and_the_recording_replays(tmp_pa
     t_live, live_cols = columns(live, VEHICLE_HEAD + SETPOINT)
     t_rep, rep_cols = columns(replay_dir, VEHICLE_HEAD + SETPOINT)
     assert np.array_equal(t_live, t_rep)
-    assert np.array_equal(live_cols, rep_cols)
+    n_in = len(VEHICLE_HEAD)
+    assert np.array_equal(live_cols[:, :n_in], rep_cols[:, :n_in])     # the cueing input: all of it
+    # the setpoints: until the sender's end stopped the stream and the live run blended the
+    # platform to neutral (a live-source action the recorded input does not hold)
+    blends = summary["udp"]["neutral_blends_at_s"]
+    assert len(blends) == st["neutral_blends"] == 1 and blends[0] > 2.5
+    ran = t_live < blends[0]
+    assert np.array_equal(live_cols[ran, n_in:], rep_cols[ran, n_in:])
 
 
 def test_a_gap_brings_the_platform_to_neutral_and_the_stream_resumes(tmp_path):
-    bench, starter = live_bench(tmp_path, 11.0, "stop_s = 1.0\ndecay_tau_s = 0.3\nresume_ramp_s = 0.5\n")
+    """The issue's 2 s gap, default [udp] timing: the input comes to rest, the stream stops after
+    stop_s and the platform blends to neutral over neutral_ramp_s (1.8 s after the last packet,
+    whatever the cueing's washout would take); the stream's return drives the platform again."""
+    bench, starter = live_bench(tmp_path, 9.0, "resume_ramp_s = 0.5\n")
     port = bench.parts.udp_receiver.port
-    # the slalom of the example file from its start at 3 s; nothing from 1.5 s to 5 s of the stream
-    starter.starters.append(lambda: sender(port, "--start", "3.0", "--gap", "1.5:3.5", "--duration", "7.0"))
+    # the slalom of the example file from its start at 3 s; nothing from 1.5 s to 3.5 s of the stream
+    starter.starters.append(lambda: sender(port, "--start", "3.0", "--gap", "1.5:2.0", "--duration", "6.0"))
     run = tmp_path / "gap"
     run.mkdir()
     summary = bench.run(run)
     finish(starter.procs[0])
     assert summary["status"] == "completed", summary["reason"]
     st = summary["udp"]["stream"]
-    assert st["stops"] >= 1 and st["resumes"] == 1 and st["parks"] == 0
+    # (the gap and the sender's end: each a stop, each blended to neutral)
+    assert st["stops"] >= 1 and st["neutral_blends"] == st["stops"] and st["resumes"] == 1 and st["parks"] == 0
     assert summary["metrics"]["limit_violations"] == 0
     t, veh = columns(run, VEHICLE_HEAD)
     _, sp = columns(run, SETPOINT)
+    _, pose = columns(run, PLATFORM_POSE)
     rest = np.array([0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0])
     off = np.abs(veh - rest).max(axis=1)
-    # the sender starts after the bench (its own start-up): find the gap in the input itself
+    # the sender starts after the bench (its own start-up): find the stream in the input itself
     moving = off > 0.05
     assert moving.any()
     first = t[np.argmax(moving)]
-    in_gap = (t > first + 3.3) & (t < first + 4.6)            # 1.8 s into the gap and later
-    assert off[in_gap].max() < 0.05                            # input at rest
-    # the washout brings the platform back: in the gap's last 0.6 s, within 30 % of the peak
-    end_of_gap = (t > first + 4.0) & (t < first + 4.6)
-    assert np.abs(sp[end_of_gap]).max() < 0.3 * np.abs(sp).max()
-    after = t > first + 5.5
+    before = t < first + 1.4
+    assert np.abs(sp[before]).max() > 0.02                     # the slalom moved the platform
+    # the 2 s gap leaves 0.2 s at neutral (stop_s + neutral_ramp_s = 1.8 s after the last packet):
+    # the setpoint exactly neutral for at least 0.1 s of it, and the platform there
+    at_neutral = (t > first) & (t < first + 4.0) & (np.abs(sp).max(axis=1) == 0.0)
+    dt = t[1] - t[0]
+    assert at_neutral.sum() * dt >= 0.1, f"{at_neutral.sum() * dt:.3f} s at neutral in the gap"
+    # the platform there, once its drives have caught up (reference filter and servo lag, ~0.05 s)
+    settled = at_neutral & (t > t[np.argmax(at_neutral)] + 0.05)
+    assert settled.any() and np.abs(pose[settled]).max() < 5e-4      # m, rad
+    after = t > first + 4.5
     assert (off[after] > 0.05).any()                           # the stream's return drives again
+    assert np.abs(sp[after]).max() > 0.01                      # ... and the platform moves again
 
 
 def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path):

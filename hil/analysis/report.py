@@ -383,7 +383,7 @@ UDP_GROUPS = (
     ("dropped: implausible", "stream", ("implausible_nonfinite", "implausible_range", "implausible_spike")),
     ("gaps", "stream", ("lost", "held_periods", "decay_periods", "resyncs")),
     ("pauses", "stream", ("pauses", "paused_packets")),
-    ("stops and parks", "stream", ("stops", "resumes", "parks")),
+    ("stops and parks", "stream", ("stops", "neutral_blends", "resumes", "parks")),
     ("kernel and reads", "receiver", ("kernel_drops", "read_capped_ticks")),
 )
 

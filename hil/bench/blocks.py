@@ -169,8 +169,11 @@ class CueingBlock:
 
     def __init__(self, state: BenchState, source, supervisor: SafetySupervisor, period_s: float,
                  preview=None, telemetry: bool = False, *, delay_ticks: int = 0, wait: bool = True,
-                 max_late_plans: int = 5, dt_s: float = 0.001):
+                 max_late_plans: int = 5, dt_s: float = 0.001, shaper=None):
         self.state, self.source = state, source
+        #: (pose, legs) -> (pose, legs) applied to every plan before it becomes the target (the
+        #: live source's neutral blend, :meth:`hil.bench.udp_source.UdpSourceBlock.shape`), or None
+        self.shaper = shaper
         self.supervisor, self.period_s, self.preview, self.telemetry = supervisor, period_s, preview, telemetry
         self.delay_ticks, self.wait, self.max_late_plans = int(delay_ticks), bool(wait), int(max_late_plans)
         self.dt_s = dt_s
@@ -265,7 +268,10 @@ class CueingBlock:
         self._count(plan.status)
         if plan.ik_clamped:
             self.ik_clamped += 1                     # the node clamps too; counted here
-        s.target(tick, plan.pose, plan.legs_m)
+        if self.shaper is None:
+            s.target(tick, plan.pose, plan.legs_m)
+        else:
+            s.target(tick, *self.shaper(plan.pose, plan.legs_m))
 
 
 class OperatorBlock:

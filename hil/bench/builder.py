@@ -387,7 +387,11 @@ def graph(parts: Parts) -> list:
     driver_block = None
     if p.udp_stream is not None:
         from hil.bench.udp_source import UdpSourceBlock
-        p.udp_block = UdpSourceBlock(s, p.udp_receiver, p.udp_stream, sup, p.cue_ticks, p.n_ticks, p.dt_s)
+        from hil.platform.kinematics import inverse_kinematics
+
+        platform_cfg = p.platform_cfg
+        p.udp_block = UdpSourceBlock(s, p.udp_receiver, p.udp_stream, sup, p.cue_ticks, p.n_ticks, p.dt_s,
+                                     inverse_kinematics=lambda pose: inverse_kinematics(platform_cfg, pose))
         out.append(FunctionBlock("udp", 1, p.udp_block.do_step))
     elif p.telemetry:
         times = np.concatenate([[0.0], np.arange(p.n_ticks) * p.dt_s + p.dt_s])
@@ -421,7 +425,8 @@ def graph(parts: Parts) -> list:
         preview = look_ahead
     cue = blocks.CueingBlock(s, p.cueing_source, sup, p.cfg.cueing.period_s, preview, p.telemetry,
                         delay_ticks=p.plan_delay_ticks, wait=not p.cfg.run.realtime,
-                        max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s)
+                        max_late_plans=p.cfg.cueing.max_late_plans, dt_s=p.dt_s,
+                        shaper=None if p.udp_block is None else p.udp_block.shape)
     out.append(FunctionBlock("cueing", p.cue_ticks, cue.do_step))
     if p.injector is not None and p.injector.operator_scheduled:
         out.append(FunctionBlock("operator", 1, blocks.OperatorBlock(s, p.injector).do_step))

@@ -3,8 +3,10 @@
 Every 1 ms tick the block reads at most ``max_packets_per_tick`` datagrams (non-blocking, so a
 flood never holds the loop; the first tick drops what arrived before the run, a stale backlog) and hands the decoded samples to the stream; every cueing period it
 sets the head motion the cueing step reads (:meth:`hil.scenario.live_udp.LiveStream.cue_input`)
-and holds it over the period. A silence longer than ``park_after_s`` begins the supervisor's
-safe stop (the platform parks, the run ends).
+and holds it over the period. A stopped stream blends the platform to neutral: the cueing's
+plans are set to :meth:`LiveStream.neutral_weight` of their pose (:meth:`UdpSourceBlock.shape`,
+which the cueing block applies to every plan), their legs by inverse kinematics. A silence
+longer than ``park_after_s`` begins the supervisor's safe stop (the platform parks, the run ends).
 
 The head motion of every tick is recorded on the same tick grid a telemetry replay resamples
 onto (``t = 0`` and ``k dt + dt``), so :meth:`UdpSourceBlock.write_recording` writes a telemetry
@@ -31,8 +33,12 @@ class UdpSourceBlock:
     """Receiver and stream of a live run as the bench's vehicle side (module docstring)."""
 
     def __init__(self, state: BenchState, receiver: UdpReceiver, stream: LiveStream, supervisor: SafetySupervisor,
-                 cue_ticks: int, n_ticks: int, dt_s: float):
+                 cue_ticks: int, n_ticks: int, dt_s: float, inverse_kinematics=None):
         self.state, self.receiver, self.stream, self.supervisor = state, receiver, stream, supervisor
+        #: pose (6,) -> legs (6,) of the platform, for the neutral blend (None: no blend)
+        self.inverse_kinematics = inverse_kinematics
+        #: The neutral blend's weight of this cueing period (:meth:`LiveStream.neutral_weight`).
+        self.weight = 1.0
         self.cue_ticks = cue_ticks
         self.limit = stream.spec.max_packets_per_tick
         #: The tick grid of a telemetry replay (hil.bench.builder.graph) and the input on it.
@@ -64,6 +70,7 @@ class UdpSourceBlock:
             s.veh[VEH_F] = self._row[0:3]
             s.veh[VEH_OMEGA] = self._row[3:6]
             s.motion = self._motion(row)
+            self.weight = stream.neutral_weight(t_s + h)
             if stream.should_park(t_s + h) and not self.supervisor.stopping:
                 self.supervisor.begin_safe_stop(tick, t_s, f"udp stream silent for more than "
                                                            f"{stream.spec.park_after_s} s: parked")
@@ -71,12 +78,22 @@ class UdpSourceBlock:
             self.rows[tick + 1] = self._row
             self.n_rows = tick + 2
 
+    def shape(self, pose, legs):
+        """A plan's pose and legs as the platform is set to them: unchanged at weight 1, else the
+        weight's share of the pose (neutral is the zero pose) and its legs."""
+        w = self.weight
+        if w >= 1.0 or self.inverse_kinematics is None:
+            return pose, legs
+        pose = np.asarray(pose, dtype=float) * w
+        return pose, self.inverse_kinematics(pose)
+
     def summary(self) -> dict:
         """The receiver's and the stream's counters and settings (``summary.json``'s ``udp``)."""
         sp = self.stream.spec
         return {"format": sp.format, "address": self.receiver.address, "port": self.receiver.port,
                 "receiver": {**self.receiver.counters, "kernel_drops": self.receiver.kernel_drops()},
                 "stream": dict(self.stream.counters),
+                "neutral_blends_at_s": list(self.stream.neutral_blend_times_s),
                 "recording": RECORDING}
 
     def write_recording(self, run_dir, scenario_name: str):

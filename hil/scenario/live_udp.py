@@ -29,7 +29,14 @@ Three parts, each testable alone:
     washes the platform out to neutral. After ``stop_s`` of silence the stream is *stopped*
     (a later packet starts a new stream: new time base, new sequence), after ``park_after_s``
     :meth:`LiveStream.should_park` says so once (the bench parks the platform; before the
-    first packet of a run the platform waits at neutral).
+    first packet of a run the platform waits at neutral);
+  - **to neutral**: once a stream has stopped, :meth:`LiveStream.neutral_weight` goes from 1 to
+    0 over ``neutral_ramp_s`` (a quintic smoothstep: no step in the blend's velocity or
+    acceleration), and the bench sets the platform to that share of the cueing's pose
+    (:class:`hil.bench.udp_source.UdpSourceBlock`): the platform is at neutral
+    ``stop_s + neutral_ramp_s`` after the last packet whatever the cueing's own washout takes
+    (a classical washout returns over seconds), and the next stream's first sample turns it back
+    to 1 over ``resume_ramp_s``, as the input's gain.
 
 Every event is a counter of :attr:`LiveStream.counters` (``summary.json``'s ``udp`` table).
 """
@@ -98,6 +105,8 @@ class UdpSpec:
     resume_ramp_s: float = 1.0
     #: Silence after which the stream counts as stopped (the next packet starts a new one), s.
     stop_s: float = 1.0
+    #: Time over which a stopped stream's platform blends to neutral (``LiveStream.neutral_weight``), s.
+    neutral_ramp_s: float = 0.8
     #: Silence after which the platform is parked (the run ends), s.
     park_after_s: float = 10.0
     #: Datagrams read at most per 1 ms tick.
@@ -134,6 +143,7 @@ class UdpSpec:
         check_range("decay_tau_s", self.decay_tau_s, 0.01, 10.0, unit="s")
         check_range("resume_ramp_s", self.resume_ramp_s, 0.01, 10.0, unit="s")
         check_range("stop_s", self.stop_s, 0.05, 60.0, unit="s")
+        check_range("neutral_ramp_s", self.neutral_ramp_s, 0.05, 10.0, unit="s")
         check_range("park_after_s", self.park_after_s, self.stop_s, 3600.0, unit="s")
         check_range("max_packets_per_tick", self.max_packets_per_tick, 1, 1024)
         check_range("max_specific_force_mps2", self.max_specific_force_mps2, 1.0, 1000.0, unit="m/s2")
@@ -252,8 +262,12 @@ class LiveStream:
             "accepted": 0, "lost": 0, "duplicate": 0, "reordered": 0, "stale_stamp": 0,
             "implausible_nonfinite": 0, "implausible_range": 0, "implausible_spike": 0,
             "paused_packets": 0, "pauses": 0, "stops": 0, "resumes": 0, "held_periods": 0,
-            "decay_periods": 0, "parks": 0, "resyncs": 0}
+            "decay_periods": 0, "parks": 0, "resyncs": 0, "neutral_blends": 0}
         self.gain = 0.0
+        #: The neutral blend (:meth:`neutral_weight`): from, to, start time (s), length (s).
+        self._blend = (1.0, 1.0, 0.0, 1.0)
+        #: Bench times at which a blend to neutral began, s.
+        self.neutral_blend_times_s: list[float] = []
         self.paused = False
         self.stopped = True              # no stream yet: the first packet starts one
         self._parked = False
@@ -439,6 +453,23 @@ class LiveStream:
         g = self.gain
         self.last_input = tuple(r + g * (v - r) for r, v in zip(REST, x))
         return self.last_input
+
+    def neutral_weight(self, t_s: float) -> float:
+        """The share of the cueing's pose the platform is set to at bench time ``t_s`` (1: all of
+        it, 0: neutral; module docstring): towards 0 over ``neutral_ramp_s`` once a stream has
+        stopped, back towards 1 over ``resume_ramp_s`` once a new one runs, each a quintic
+        smoothstep from the weight where it turned (``t_s`` non-decreasing; call it after
+        :meth:`cue_input`, which notices a stop)."""
+        w_from, w_to, t0, length = self._blend
+        u = min(max((t_s - t0) / length, 0.0), 1.0)
+        w = w_from + (w_to - w_from) * u * u * u * (10.0 + u * (6.0 * u - 15.0))
+        to = 0.0 if self.stopped and self._ever_started else 1.0
+        if to != w_to:
+            if to == 0.0:
+                self.counters["neutral_blends"] += 1
+                self.neutral_blend_times_s.append(float(t_s))
+            self._blend = (w, to, t_s, self.spec.neutral_ramp_s if to == 0.0 else self.spec.resume_ramp_s)
+        return w
 
     def should_park(self, t_s: float) -> bool:
         """True once per silence longer than ``park_after_s`` after a stream (the platform is
