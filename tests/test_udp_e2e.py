@@ -23,7 +23,7 @@ from hil.config.bench import load_bench_config
 from hil.constants import G_MPS2
 from hil.cosim.master import Observer
 from hil.errors import ConfigError
-from hil.trace_schema import SETPOINT, VEHICLE_HEAD
+from hil.trace_schema import PLATFORM_POSE, SETPOINT, VEHICLE_HEAD
 
 pytestmark = pytest.mark.slow
 
@@ -47,10 +47,11 @@ class StartWithRun(Observer):
             self.procs = [start() for start in self.starters]
 
 
-def live_bench(tmp_path: Path, duration_s: float, udp: str = "") -> tuple[Bench, StartWithRun]:
+def live_bench(tmp_path: Path, duration_s: float, udp: str = "",
+               sets: tuple[str, ...] = ()) -> tuple[Bench, StartWithRun]:
     sc = tmp_path / "live.toml"
     sc.write_text(f'kind = "udp"\nduration_s = {duration_s}\n[udp]\nport = 0\n{udp}')
-    cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", *CUEING])
+    cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", *CUEING, *sets])
     starter = StartWithRun()
     return Bench(cfg, observers=[starter]), starter
 
@@ -108,41 +109,62 @@ def test_lossy_stream_counters_match_the_sender_and_the_recording_replays(tmp_pa
     t_live, live_cols = columns(live, VEHICLE_HEAD + SETPOINT)
     t_rep, rep_cols = columns(replay_dir, VEHICLE_HEAD + SETPOINT)
     assert np.array_equal(t_live, t_rep)
-    assert np.array_equal(live_cols, rep_cols)
+    n_in = len(VEHICLE_HEAD)
+    assert np.array_equal(live_cols[:, :n_in], rep_cols[:, :n_in])     # the cueing input: all of it
+    # the setpoints: until the sender's end stopped the stream and the live run blended the
+    # platform to neutral (a live-source action the recorded input does not hold)
+    blends = summary["udp"]["neutral_blends_at_s"]
+    assert len(blends) == st["neutral_blends"] == 1 and blends[0] > 2.5
+    ran = t_live < blends[0]
+    assert np.array_equal(live_cols[ran, n_in:], rep_cols[ran, n_in:])
 
 
 def test_a_gap_brings_the_platform_to_neutral_and_the_stream_resumes(tmp_path):
-    bench, starter = live_bench(tmp_path, 11.0, "stop_s = 1.0\ndecay_tau_s = 0.3\nresume_ramp_s = 0.5\n")
+    """The issue's 2 s gap, default [udp] timing: the input comes to rest, the stream stops after
+    stop_s and the platform blends to neutral over neutral_ramp_s (1.8 s after the last packet,
+    whatever the cueing's washout would take); the stream's return drives the platform again."""
+    bench, starter = live_bench(tmp_path, 9.0, "resume_ramp_s = 0.5\n")
     port = bench.parts.udp_receiver.port
-    # the slalom of the example file from its start at 3 s; nothing from 1.5 s to 5 s of the stream
-    starter.starters.append(lambda: sender(port, "--start", "3.0", "--gap", "1.5:3.5", "--duration", "7.0"))
+    # the slalom of the example file from its start at 3 s; nothing from 1.5 s to 3.5 s of the stream
+    starter.starters.append(lambda: sender(port, "--start", "3.0", "--gap", "1.5:2.0", "--duration", "6.0"))
     run = tmp_path / "gap"
     run.mkdir()
     summary = bench.run(run)
     finish(starter.procs[0])
     assert summary["status"] == "completed", summary["reason"]
     st = summary["udp"]["stream"]
-    assert st["stops"] >= 1 and st["resumes"] == 1 and st["parks"] == 0
+    # (the gap and the sender's end: each a stop, each blended to neutral)
+    assert st["stops"] >= 1 and st["neutral_blends"] == st["stops"] and st["resumes"] == 1 and st["parks"] == 0
     assert summary["metrics"]["limit_violations"] == 0
     t, veh = columns(run, VEHICLE_HEAD)
     _, sp = columns(run, SETPOINT)
+    _, pose = columns(run, PLATFORM_POSE)
     rest = np.array([0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0])
     off = np.abs(veh - rest).max(axis=1)
-    # the sender starts after the bench (its own start-up): find the gap in the input itself
+    # the sender starts after the bench (its own start-up): find the stream in the input itself
     moving = off > 0.05
     assert moving.any()
     first = t[np.argmax(moving)]
-    in_gap = (t > first + 3.3) & (t < first + 4.6)            # 1.8 s into the gap and later
-    assert off[in_gap].max() < 0.05                            # input at rest
-    # the washout brings the platform back: in the gap's last 0.6 s, within 30 % of the peak
-    end_of_gap = (t > first + 4.0) & (t < first + 4.6)
-    assert np.abs(sp[end_of_gap]).max() < 0.3 * np.abs(sp).max()
-    after = t > first + 5.5
+    before = t < first + 1.4
+    assert np.abs(sp[before]).max() > 0.02                     # the slalom moved the platform
+    # the 2 s gap leaves 0.2 s at neutral (stop_s + neutral_ramp_s = 1.8 s after the last packet):
+    # the setpoint exactly neutral for at least 0.1 s of it, and the platform there
+    at_neutral = (t > first) & (t < first + 4.0) & (np.abs(sp).max(axis=1) == 0.0)
+    dt = t[1] - t[0]
+    assert at_neutral.sum() * dt >= 0.1, f"{at_neutral.sum() * dt:.3f} s at neutral in the gap"
+    # the platform there, once its drives have caught up (reference filter and servo lag, ~0.05 s)
+    settled = at_neutral & (t > t[np.argmax(at_neutral)] + 0.05)
+    assert settled.any() and np.abs(pose[settled]).max() < 5e-4      # m, rad
+    after = t > first + 4.5
     assert (off[after] > 0.05).any()                           # the stream's return drives again
+    assert np.abs(sp[after]).max() > 0.01                      # ... and the platform moves again
 
 
 def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path):
-    bench, starter = live_bench(tmp_path, 8.0, "max_packets_per_tick = 32\n")
+    """100 000 random and mutated packets (12 500 a second, beside a good stream) during a run:
+    zero exceptions and violations, every bad packet counted (or, if the kernel's buffer
+    overflowed, dropped there and counted as kernel drops)."""
+    bench, starter = live_bench(tmp_path, 11.0, "max_packets_per_tick = 32\n")
     port = bench.parts.udp_receiver.port
     flood = textwrap.dedent(f"""
         import json, random, socket, time
@@ -152,7 +174,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
         good = DECODERS["hil"].encode(LiveSample(1, 0.5, False, (0.0, 0.0, -9.81, 0.0, 0.0, 0.0)))
         n = 0
         t0 = time.perf_counter()
-        for i in range(20000):
+        for i in range(100_000):
             kind = i % 4
             if kind == 0:
                 b = bytes(rng.getrandbits(8) for _ in range(rng.randrange(0, 200)))
@@ -164,7 +186,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
                 b = good + bytes(rng.randrange(1, 40))
             s.sendto(b, ("127.0.0.1", {port}))
             n += 1
-            due = t0 + n / 6000.0
+            due = t0 + n / 12500.0
             while time.perf_counter() < due:
                 time.sleep(0.0005)
         print(json.dumps({{"sent": n}}))
@@ -188,6 +210,7 @@ def test_a_flood_of_bad_packets_is_counted_and_never_reaches_the_cueing(tmp_path
         assert counted_bad == bad and rx["decoded"] == sent["sent"]
     assert summary["metrics"]["limit_violations"] == 0
     assert st["implausible_nonfinite"] == st["implausible_range"] == 0
+    assert bad == 100_000 and summary["sim_time_s"] == pytest.approx(11.0)
 
 
 def test_a_long_silence_parks_the_platform_and_ends_the_run(tmp_path):
@@ -226,3 +249,25 @@ def test_beamng_motionsim_stream_drives_the_bench(tmp_path):
     fy = tele.samples(3.0 + np.arange(0, 2.0, 0.005))[:, 1]
     # the slalom's lateral specific force comes through (the ramp and the playout delay aside)
     assert np.abs(veh[:, 1]).max() == pytest.approx(np.abs(fy).max(), rel=0.15)
+
+
+def test_an_operator_estop_reset_and_engage_resume_a_live_run_through_the_engage_ramp(tmp_path):
+    """E-stop, reset and engage (``[faults.operator]``) while the stream drives: the live run goes
+    on, the node parks and then ramps back into the live cueing over ``node.engage_ramp_s``."""
+    sets = ("faults.operator.estop_at_s=2.0", "faults.operator.reset_at_s=2.6", "faults.operator.engage_at_s=3.0",
+            "node.engage_ramp_s=1.0")
+    bench, starter = live_bench(tmp_path, 5.0, sets=sets)
+    port = bench.parts.udp_receiver.port
+    starter.starters.append(lambda: sender(port, "--start", "3.0", "--duration", "4.5"))
+    run = tmp_path / "resume"
+    run.mkdir()
+    summary = bench.run(run)
+    finish(starter.procs[0])
+    assert summary["status"] == "completed", summary["reason"]
+    node = summary["platform_node"]
+    assert [f["name"] for f in node["faults"]] == ["estop"] and node["final_state"] == "engaged"
+    ramps = node["engage_ramps"]
+    assert len(ramps) == 1 and ramps[0]["t_s"] == pytest.approx(3.0) and ramps[0]["duration_s"] >= 1.0
+    assert summary["faults"]["injected"]["operator_engage"] == 1
+    assert summary["metrics"]["limit_violations"] == 0
+    assert summary["udp"]["stream"]["parks"] == 0

@@ -169,8 +169,11 @@ class CueingBlock:
 
     def __init__(self, state: BenchState, source, supervisor: SafetySupervisor, period_s: float,
                  preview=None, telemetry: bool = False, *, delay_ticks: int = 0, wait: bool = True,
-                 max_late_plans: int = 5, dt_s: float = 0.001):
+                 max_late_plans: int = 5, dt_s: float = 0.001, shaper=None):
         self.state, self.source = state, source
+        #: (pose, legs) -> (pose, legs) applied to every plan before it becomes the target (the
+        #: live source's neutral blend, :meth:`hil.bench.udp_source.UdpSourceBlock.shape`), or None
+        self.shaper = shaper
         self.supervisor, self.period_s, self.preview, self.telemetry = supervisor, period_s, preview, telemetry
         self.delay_ticks, self.wait, self.max_late_plans = int(delay_ticks), bool(wait), int(max_late_plans)
         self.dt_s = dt_s
@@ -265,7 +268,24 @@ class CueingBlock:
         self._count(plan.status)
         if plan.ik_clamped:
             self.ik_clamped += 1                     # the node clamps too; counted here
-        s.target(tick, plan.pose, plan.legs_m)
+        if self.shaper is None:
+            s.target(tick, plan.pose, plan.legs_m)
+        else:
+            s.target(tick, *self.shaper(plan.pose, plan.legs_m))
+
+
+class OperatorBlock:
+    """Queues the operator's scheduled commands (``[faults.operator]``, :meth:`FaultInjector.operator_requests`)
+    for the link block, which sends them as ``Command`` frames ahead of the tick's setpoints. The
+    stream and the cueing go on: a ``reset`` and an ``engage`` after an ``estop`` re-engage."""
+
+    def __init__(self, state: BenchState, injector):
+        self.state, self.injector = state, injector
+
+    def do_step(self, tick: int, t_s: float, h: float) -> None:
+        due = self.injector.operator_requests(tick)
+        if due:
+            self.state.commands.extend(due)
 
 
 class LinkTxBlock:
