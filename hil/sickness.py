@@ -80,7 +80,12 @@ from hil.errors import CueingError
 
 __all__ = ["SicknessParams", "VerticalParams", "SicknessResult", "SvcState", "svc_sickness", "vertical_sickness",
            "msi_from_conflict", "misc_estimate", "sickness_summary", "params_from_dict", "warm_up",
-           "MISC_PER_MSI_PCT"]
+           "svc_advance", "svc_rest_state", "svc_linear_model", "MISC_PER_MSI_PCT", "SVC_STATE_NAMES"]
+
+#: The 6-DOF model's 18 states in their order (3 each: x, y, z): the canal's low-pass state x_ω,
+#: the sensed vertical v_s, the internal canal's state x̂_ω, the expected vertical v̂_s, the
+#: gravity estimate ĝ and the integral part z of the acceleration estimate.
+SVC_STATE_NAMES = ("x_w", "v_s", "x_w_hat", "v_s_hat", "g_hat", "z")
 
 #: Longest RK4 step of the 6-DOF model, s: a coarser series is integrated in substeps of at most
 #: this (its input interpolated linearly), so the result does not depend on the trace rate.
@@ -316,6 +321,94 @@ class SvcState:
         x = np.zeros(18)
         x[3:6] = x[9:12] = x[12:15] = f0
         return cls(_check_period(dt_s), params, x, np.zeros(6), np.zeros(2))
+
+
+def svc_rest_state(f0_mps2=(0.0, 0.0, -G_MPS2)) -> np.ndarray:
+    """The 18 states (:data:`SVC_STATE_NAMES`) adapted to a constant specific force ``f0_mps2``
+    with no rotation (no conflict): the equilibrium :func:`svc_linear_model` linearises about."""
+    x = np.zeros(18)
+    x[3:6] = x[9:12] = x[12:15] = np.asarray(f0_mps2, float)
+    return x
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(3, 3) matrix of ``a -> v × a``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def svc_linear_model(params: SicknessParams = SicknessParams(), f0_mps2=(0.0, 0.0, -G_MPS2)
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 6-DOF model (module docstring) linearised about its rest state adapted to ``f0_mps2``
+    (:func:`svc_rest_state`; default upright at rest): ``δx' = A δx + B [δf, ω]``, ``Δv = C δx``.
+
+    The deviations from rest are ``δx = x − x_rest`` (18 states, :data:`SVC_STATE_NAMES`) and
+    ``δf = f − f0``, ω (rad/s). At rest ``v_s = v̂_s = ĝ = f0`` and ω̂ = 0, so the two products
+    of the model are to first order ``v_s × v̂_s ≈ (δv_s − δv̂_s) × f0`` and
+    ``−ω̂ × ĝ ≈ f0 × ω̂``; every other equation is linear already. The rest state is an
+    equilibrium (no affine term); the neglected terms are quadratic in the deviations (the
+    tilt of ĝ and of the verticals times ω̂ or the conflict), so the linear conflict's relative
+    error grows with the tilt of the subjective vertical away from ``f0`` (a few percent per
+    degree; ``tests/test_sickness.py`` checks it against the nonlinear model).
+
+    Returns
+    -------
+    A : (18, 18), B : (18, 6) (columns δf then ω), C : (3, 18) (the conflict vector Δv, m/s²)
+    """
+    p = params
+    f0 = np.asarray(f0_mps2, float)
+    i3 = np.eye(3)
+    xw, vs, xwh, vh, gh, zz = (slice(3 * i, 3 * i + 3) for i in range(6))
+    ka, kw, kwc, kvc, kac = p.k_a, p.k_omega, p.k_omega_c_per_s, p.k_v_c_per_s, p.k_a_c_per_s
+    td, ta, tau = p.tau_d_s, p.tau_a_s, p.tau_lp_s
+    # the algebraic parts as rows on [x (18) | f (3) | w (3)]
+    e = np.zeros((3, 24))                        # Δf = (f − ĝ − z) / (1 + K_a)
+    e[:, 18:21] = i3 / (1 + ka)
+    e[:, gh] = e[:, zz] = -i3 / (1 + ka)
+    fh = ka * e                                  # f̂ = ĝ + K_a Δf + z
+    fh[:, gh] += i3
+    fh[:, zz] += i3
+    cross = np.zeros((3, 24))                    # v_s × v̂_s ≈ (δv_s − δv̂_s) × f0 = −f0 × (δv_s − δv̂_s)
+    cross[:, vs] = -_skew(f0)
+    cross[:, vh] = _skew(f0)
+    wh = kwc / G_MPS2 ** 2 * cross               # ω̂ = (K_ω (ω − x_ω + x̂_ω) + K_ωc X / g²) / (1 + K_ω)
+    wh[:, 21:24] += kw * i3
+    wh[:, xw] -= kw * i3
+    wh[:, xwh] += kw * i3
+    wh /= 1 + kw
+    d = np.zeros((18, 24))
+    d[xw, 21:24] = i3 / td
+    d[xw, xw] -= i3 / td
+    d[vs, 18:21] = i3 / tau
+    d[vs, vs] -= i3 / tau
+    d[xwh] = wh / td
+    d[xwh, xwh] -= i3 / td
+    d[vh] = fh / tau
+    d[vh, vh] -= i3 / tau
+    d[gh] = _skew(f0) @ wh                       # dĝ/dt = −ω̂ × ĝ ≈ f0 × ω̂
+    d[zz] = kac * e
+    d[zz, vs] += kvc * i3
+    d[zz, vh] -= kvc * i3
+    d[zz, zz] -= i3 / ta
+    c = np.zeros((3, 18))
+    c[:, vs] = i3
+    c[:, vh] = -i3
+    return d[:, :18], d[:, 18:], c
+
+
+def svc_advance(state: SvcState, f_mps2: np.ndarray, omega_radps: np.ndarray) -> np.ndarray:
+    """Advance ``state`` (in place) by one sample of head motion (``f_mps2``, ``omega_radps``,
+    (3,) each) and return the conflict vector Δv (3,) at it: :func:`svc_sickness` for one sample
+    without the MSI and the checks of a series (for a caller that feeds the model every period,
+    the MPC's sickness term). The inputs must be finite (not checked)."""
+    p = state.params
+    k = np.array([p.k_a, p.k_omega, p.k_omega_c_per_s, p.k_v_c_per_s, p.k_a_c_per_s, p.tau_d_s,
+                  p.tau_a_s, p.tau_lp_s, 1.0 / G_MPS2 ** 2])
+    substeps = max(1, math.ceil(state.dt_s / MAX_STEP_S - 1e-9))
+    f = np.asarray(f_mps2, float).reshape(1, 3)
+    w = np.asarray(omega_radps, float).reshape(1, 3)
+    dv = _svc_conflict(f, w, state.dt_s, substeps, k, state.x, state.prev, state.started)
+    state.started = True
+    return dv[0]
 
 
 def svc_sickness(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,

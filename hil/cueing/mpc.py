@@ -70,6 +70,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import piqp
+import scipy.linalg
 
 from hil.cueing import mpc_model
 from hil.cueing import mpc_qp
@@ -77,6 +78,7 @@ from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, force_row_bounds, leg_row_bounds
 from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
 from hil.cueing import references
+from hil import sickness
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.errors import ConfigError
 from hil.platform.dynamics import force_map
@@ -305,13 +307,24 @@ class MpcCueing:
         self._force = ForceRows.of(platform, params.force_share, self.groups)
         self._force_stage: dict[int, np.ndarray] = {}     # plan age -> the last plan's stage of each stage
         self._no_acc = np.zeros((len(self.h_s), 6))
+        #: the sickness term (None: off, ``sickness_weight`` = 0): the SVC conflict in the plant's
+        #: variables, and the nonlinear SVC model's state on the platform's head motion
+        self.svc: mpc_model.SvcTerm | None = None
+        if params.sickness_weight > 0.0:
+            self.svc = mpc_model.svc_term(self.plant, self.groups)
+            mpc_model.check_svc_separable(self.plant, self.svc, self.groups)
+            self._svc_rest = sickness.svc_rest_state((0.0, 0.0, -self.g_mps2))[self.svc.states]
+        from hil import perception
+        self._svc_h_ang = perception.tilt_input_matrix(self.g_mps2)[:, :3]
+        self._svc_lever = mpc_model.lever_matrix(self.plant.head_height_m)
         self.subproblems: list[Subproblem] = []
         for gi, g in enumerate(self.groups):
+            svc_g = None if self.svc is None else (self.svc, gi, params.sickness_weight)
             qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups),
                                      felt_bound=params.felt_bound,
-                                     force=None if self._force is None else self._force.qp_rows(gi))
+                                     force=None if self._force is None else self._force.qp_rows(gi), svc=svc_g)
             solver = new_solver(params)
-            c, b, h_l, h_u = mpc_qp.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
+            c, b, h_l, h_u = mpc_qp.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), qp.cq_blocks.shape[2])),
                                           np.zeros(qp.nu))
             solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
             # the first solve's one-off costs (~3 ms a group) here rather than in a run's first
@@ -410,6 +423,9 @@ class MpcCueing:
         at = mpc_model.NX
         block(mpc_model.NY, g.outputs)
         at += n * mpc_model.NY
+        svc_parts = None
+        if self.svc is not None:                       # [x_g | s~_g] and [y_ref,g | 0] (the conflict's)
+            svc_parts = (len(parts) - 1, len(self.svc.group_states[gi]), len(self.svc.group_axes[gi]))
         parts.append(at + np.asarray(g.inputs))
         at += mpc_model.NU
         for _ in range(2):                            # leg_lo, leg_hi
@@ -424,6 +440,12 @@ class MpcCueing:
             for _ in range(2):
                 block(self._force.n_rows, np.arange(fsl.start, fsl.stop))
                 at += n * self._force.n_rows
+        if svc_parts is not None:                     # after every other part: s~ (all groups), zeros
+            i_x, ns_g, na_g = svc_parts
+            parts[0] = np.concatenate([parts[0], at + self.svc.group_states[gi]])
+            zero = at + len(self.svc.states)          # one zero entry, read for every conflict reference
+            y = parts[i_x].reshape(n, -1)
+            parts[i_x] = np.hstack([y, np.full((n, na_g), zero)]).ravel()
         idx = np.concatenate(parts).astype(np.intp)
         if len(idx) != sum(mpc_qp.data_sizes(self.subproblems[gi].qp)):
             raise AssertionError(f"{g.name}: the data index has {len(idx)} entries, the QP takes "
@@ -477,6 +499,11 @@ class MpcCueing:
         self._checked = None                          # (u, next state, setpoint, its legs) of the last check
         self.last_qp_time_s = 0.0
         self.last_status = None
+        self.svc_state: sickness.SvcState | None = None
+        if self.svc is not None:                      # the SVC model adapted to rest, its first sample fed
+            rest = np.array([0.0, 0.0, -self.g_mps2])
+            self.svc_state = sickness.SvcState.start(rest, self.dt_s)
+            sickness.svc_advance(self.svc_state, rest, np.zeros(3))
         for sub in self.subproblems:
             sub.clear()
             if sub.hot is not None:
@@ -516,6 +543,8 @@ class MpcCueing:
         if self._force is not None:
             force_lo, force_hi = self._force_row_bounds()
             parts += [force_lo.ravel(), force_hi.ravel()]
+        if self.svc is not None:
+            parts += [self._svc_initial(), _ZERO]
         data = np.concatenate(parts)
         n = len(self.h_s)
         plan = np.empty((n, mpc_model.NU))
@@ -553,7 +582,7 @@ class MpcCueing:
                 break
             sub.last_z = z
             plan[:, g.inputs] = mpc_qp.input_plan(sub.qp, z)
-            xplan[:, g.states] = mpc_qp.state_plan(sub.qp, z)
+            xplan[:, g.states] = mpc_qp.state_plan(sub.qp, z)[:, :len(g.states)]
         self.last_status = status
         u = None
         if status == piqp.PIQP_SOLVED:
@@ -735,6 +764,39 @@ class MpcCueing:
     def _next_state(self, u: np.ndarray) -> np.ndarray:
         return self._a_dt @ self.x + self._b_dt @ u
 
+    def _head_motion(self, u: np.ndarray, x_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The head's specific force and angular velocity (3,) each at the end of the period in
+        which ``u`` is applied (from the plant state ``x_next``), as the plant sees them: the
+        otolith input ``(0, 0, -g) + H [angles, a] + L w'`` (``w'`` the change of the total
+        Euler rates over the period) and the total Euler rates (:class:`mpc_model.SvcTerm`)."""
+        w = _RATE_T @ u
+        f = self._svc_h_ang @ x_next[mpc_model.ANG] + u[mpc_model.U_ACC]
+        f += self._svc_lever @ (w - _RATE_T @ self.u_prev) / self.dt_s
+        f[2] -= self.g_mps2
+        return f, w
+
+    def _svc_initial(self) -> np.ndarray:
+        """The sickness term's initial state: the nonlinear SVC model's state less its rest state
+        (the deviation the linear model starts from), on the states the conflict depends on,
+        renamed for the applied input's lever-arm term (:class:`mpc_model.SvcTerm`)."""
+        dev = self.svc_state.x[self.svc.states] - self._svc_rest
+        return dev - self.svc.rename @ self.u_prev
+
+    def predicted_conflict(self) -> np.ndarray | None:
+        """(N, 3) the SVC conflict vector (m/s^2) the last solved QPs predict at nodes 1..N, from
+        their states and inputs (``c_s s~_k + d_s u_{k-1}``); None without the sickness term or a
+        solved step."""
+        if self.svc is None or any(sub.last_z is None for sub in self.subproblems):
+            return None
+        out = np.zeros((len(self.h_s), 3))
+        for gi, sub in enumerate(self.subproblems):
+            g, term = sub.group, self.svc
+            xs = mpc_qp.state_plan(sub.qp, sub.last_z)[1:, len(g.states):]
+            us = mpc_qp.input_plan(sub.qp, sub.last_z)
+            ax, st = term.group_axes[gi], term.group_states[gi]
+            out[:, ax] = xs @ term.c_s[np.ix_(ax, st)].T + us @ term.d_s[np.ix_(ax, g.inputs)].T
+        return out
+
     def _setpoint_of(self, u: np.ndarray, x_next: np.ndarray) -> PlatformSetpoint:
         w = _RATE_T @ u                                   # total Euler rates (mpc_model.total_rates)
         rate = np.concatenate([x_next[mpc_model.VEL], w])
@@ -781,6 +843,9 @@ class MpcCueing:
             sp = self._setpoint_of(u, x_next)
             legs = inverse_kinematics(self.platform, sp.pose)
         self._checked = None
+        if self.svc_state is not None:
+            f, w = self._head_motion(u, x_next)
+            sickness.svc_advance(self.svc_state, f, w)
         self.x = x_next
         self._legs_x = legs
         self.u_prev = u.copy()
@@ -843,6 +908,8 @@ class MpcCueing:
         return u
 
 
+#: The sickness term's zero references (the data vector's last entry, read for every one).
+_ZERO = np.zeros(1)
 #: Columns of the plant state holding the platform pose (x y z roll pitch yaw).
 _POSE_COLS = np.r_[mpc_model.POS, mpc_model.ANG]
 #: Total Euler-angle rates of an input vector: _RATE_T @ u (rotation + tilt rates, rad/s).
@@ -896,13 +963,26 @@ def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarr
 
 def _group_qp(g: mpc_model.AxisGroup, plant: mpc_model.Plant, h_s: np.ndarray, disc: str, weights: mpc_qp.QpWeights,
               lim: PlatformLimits, n_groups: int, felt_bound: bool = True,
-              force: tuple[np.ndarray, np.ndarray, float] | None = None) -> tuple[mpc_qp.Qp, LegRows]:
+              force: tuple[np.ndarray, np.ndarray, float] | None = None,
+              svc: tuple[mpc_model.SvcTerm, int, float] | None = None) -> tuple[mpc_qp.Qp, LegRows]:
     """The QP of axis group ``g``: its block of the plant, weights and limits; its leg rows.
     ``force``: the group's force rows ``(on the inputs, on their change per second, default bound)``
-    (:meth:`ForceRows.qp_rows`; None: no force rows)."""
+    (:meth:`ForceRows.qp_rows`; None: no force rows). ``svc``: ``(term, group index, weight)`` of
+    the sickness term: the group's SVC states are appended to its states (after the plant's, free,
+    in no limit) and its conflict axes to its outputs, tracked to zero with ``weight``."""
     xs, us, ys = g.states, g.inputs, g.outputs
     a, b, c = plant.a[np.ix_(xs, xs)], plant.b[np.ix_(xs, us)], plant.c[np.ix_(ys, xs)]
     d = plant.d[np.ix_(ys, us)]
+    nx_p = len(xs)
+    if svc is not None:
+        term, gi, weight = svc
+        st, ax = term.group_states[gi], term.group_axes[gi]
+        a = np.block([[a, np.zeros((nx_p, len(st)))], [term.a_sx[np.ix_(st, xs)], term.a_ss[np.ix_(st, st)]]])
+        b = np.vstack([b, term.b_s[np.ix_(st, us)]])
+        c = scipy.linalg.block_diag(c, term.c_s[np.ix_(ax, st)])
+        d = np.vstack([d, term.d_s[np.ix_(ax, us)]])
+    pad = lambda m: np.hstack([m, np.zeros((m.shape[0], a.shape[0] - nx_p))])       # noqa: E731
+    free = lambda v, fill: np.concatenate([v, np.full(a.shape[0] - nx_p, fill)])    # noqa: E731
     cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     stages = []
     for hk in h_s:
@@ -921,16 +1001,17 @@ def _group_qp(g: mpc_model.AxisGroup, plant: mpc_model.Plant, h_s: np.ndarray, d
     leg_e[:, mpc_model.ANG] = lim.leg_j[:, 3:]
     legs = LegRows.of(leg_e[:, xs])
     lo0, hi0 = legs.bounds(np.tile(lim.leg_lo / n_groups, (1, 1)), np.tile(lim.leg_hi / n_groups, (1, 1)))
-    gw = mpc_qp.QpWeights(q=weights.q[ys], w_e=w_e, w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
+    q = weights.q[ys] if svc is None else np.concatenate([weights.q[ys], np.full(len(svc[0].group_axes[svc[1]]), svc[2])])
+    gw = mpc_qp.QpWeights(q=q, w_e=pad(w_e), w=weights.w[w_rows], s=weights.s[us], r=weights.r[us],
                      slack_l1=weights.slack_l1, slack_l2=weights.slack_l2,
                      slack_leg_l1=weights.slack_leg_l1, slack_felt_l1=weights.slack_felt_l1,
                      slack_force_l1=weights.slack_force_l1)
-    gl = mpc_qp.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=lim.node1_lo[xs],
-                    node1_hi=lim.node1_hi[xs], soft_e=box_e, soft_lo=lim.box_lo[b_rows],
-                    soft_hi=lim.box_hi[b_rows], leg_e=legs.rows, leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
+    gl = mpc_qp.QpLimits(u_lo=lim.u_lo[us], u_hi=lim.u_hi[us], node1_lo=free(lim.node1_lo[xs], -np.inf),
+                    node1_hi=free(lim.node1_hi[xs], np.inf), soft_e=pad(box_e), soft_lo=lim.box_lo[b_rows],
+                    soft_hi=lim.box_hi[b_rows], leg_e=pad(legs.rows), leg_lo=lo0[0], leg_hi=hi0[0], rate_t=rate_t,
                     rate_step_max=lim.rate_step[r_rows], rate_abs_max=lim.rate_max[r_rows],
-                    node_lo=lim.node_lo[xs], node_hi=lim.node_hi[xs],
-                    felt_e=felt_e if felt_bound else None, felt_abs_max=lim.rate_max[r_rows],
+                    node_lo=free(lim.node_lo[xs], -np.inf), node_hi=free(lim.node_hi[xs], np.inf),
+                    felt_e=pad(felt_e) if felt_bound else None, felt_abs_max=lim.rate_max[r_rows],
                     force_acc=None if force is None else force[0], force_rate=None if force is None else force[1],
                     force_abs_max=1.0 if force is None else force[2])
     return mpc_qp.build_qp(stages, h_s, c, gw, gl, d_out=d), legs

@@ -234,14 +234,97 @@ def lever_arm_terms(otoliths: Sequence[Matrices], head_height_m: float) -> tuple
     a_o = scipy.linalg.block_diag(*[np.asarray(m[0], float) for m in otoliths])
     b_o = scipy.linalg.block_diag(*[np.asarray(m[1], float).reshape(-1, 1) for m in otoliths])
     c_o = scipy.linalg.block_diag(*[np.asarray(m[2], float).reshape(1, -1) for m in otoliths])
-    h = float(head_height_m)
-    lever = np.array([[0.0, -h, 0.0], [h, 0.0, 0.0], [0.0, 0.0, 0.0]])   # f = lever @ w'
+    lever = lever_matrix(head_height_m)                                    # f = lever @ w'
     t = rate_matrix()
     b_extra = np.zeros((NX, NU))
     b_extra[OTO, :] = a_o @ b_o @ lever @ t
     d = np.zeros((NY, NU))
     d[3:, :] = c_o @ b_o @ lever @ t
     return b_extra, d
+
+
+def lever_matrix(head_height_m: float) -> np.ndarray:
+    """(3, 3) map ``L`` of the platform's angular acceleration to the specific force it adds at a
+    head ``head_height_m`` above the centre of rotation, linearised: ``f = L w'``
+    (:func:`lever_arm_terms`)."""
+    h = float(head_height_m)
+    return np.array([[0.0, -h, 0.0], [h, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class SvcTerm:
+    """The subjective-vertical conflict of the driver on the platform in the plant's variables:
+    the 6-DOF SVC model of :mod:`hil.sickness` linearised about rest (upright, adapted, no
+    conflict: :func:`hil.sickness.svc_linear_model`), driven by the plant's head motion.
+
+    The plant's head specific force (deviation from rest) is the otolith input
+    ``f = H [phi theta psi a] + L w'`` and its angular velocity the total Euler rate ``w = T u``
+    (small angles, as the plant). With the SVC states ``s`` (only those the conflict depends on,
+    ``states`` of the 18) and ``B_f`` their input matrix of ``f``, the lever-arm term is renamed
+    away as in :func:`lever_arm_terms` (``s~ = s - B_f L T u``)::
+
+        s~' = a_ss s~ + a_sx x + b_s u,   conflict = c_s s~ + d_s u
+
+    ``rename`` (ns, 8) is ``B_f L T``: the renamed state of a model state ``s`` after the input
+    ``u`` is ``s - rename @ u``. ``group_states[g]`` (indices into the kept states) and
+    ``group_axes[g]`` (conflict axes x y z) belong to axis group ``g``
+    (:func:`axis_groups`; :func:`check_separable` verifies it on the augmented matrices).
+    """
+
+    states: np.ndarray
+    a_ss: np.ndarray
+    a_sx: np.ndarray
+    b_s: np.ndarray
+    c_s: np.ndarray
+    d_s: np.ndarray
+    rename: np.ndarray
+    group_states: tuple[np.ndarray, ...]
+    group_axes: tuple[np.ndarray, ...]
+
+
+def svc_term(plant: "Plant", groups: Sequence[AxisGroup], sickness_params=None) -> SvcTerm:
+    """:class:`SvcTerm` of ``plant`` (its tilt matrix from ``plant.g_mps2``, its lever arm
+    ``plant.head_height_m``) for the SVC parameters ``sickness_params`` (default IN1)."""
+    from hil import perception, sickness
+
+    sp = sickness_params if sickness_params is not None else sickness.SicknessParams()
+    a18, b18, c18 = sickness.svc_linear_model(sp, (0.0, 0.0, -plant.g_mps2))
+    # the states the conflict depends on: those C reads, and those that feed them (through A)
+    keep = np.any(c18 != 0.0, axis=0)
+    while True:
+        more = keep | np.any(a18[keep] != 0.0, axis=0)
+        if np.array_equal(more, keep):
+            break
+        keep = more
+    states = np.flatnonzero(keep)
+    a_ss, b_f, b_w, c_s = (a18[np.ix_(states, states)], b18[states, :3], b18[states, 3:], c18[:, states])
+    h = perception.tilt_input_matrix(plant.g_mps2)
+    t = rate_matrix()
+    a_sx = np.zeros((len(states), NX))
+    a_sx[:, ANG] = b_f @ h[:, :3]
+    b_s = b_f @ h[:, 3:] @ np.eye(3, NU) + b_w @ t      # U_ACC is u[0:3]
+    rename = b_f @ lever_matrix(plant.head_height_m) @ t
+    b_s = b_s + a_ss @ rename
+    d_s = c_s @ rename
+    # translational blocks (v_s, v̂_s, ĝ, z) of axis j go with DOF j, the canal blocks with DOF 3 + j
+    block, axis = states // 3, states % 3
+    dof = np.where(np.isin(block, (0, 2)), 3 + axis, axis)
+    g_states = tuple(np.flatnonzero(np.isin(dof, g.dofs)) for g in groups)
+    g_axes = tuple(np.array([j for j in range(3) if j in g.dofs], dtype=int) for g in groups)
+    return SvcTerm(states, a_ss, a_sx, b_s, c_s, d_s, rename, g_states, g_axes)
+
+
+def check_svc_separable(plant: "Plant", term: SvcTerm, groups: Sequence[AxisGroup]) -> None:
+    """Raise ValueError unless the plant augmented with ``term`` (states ``[x | s~]``, outputs
+    ``[y | conflict]``) separates into ``groups`` extended by their SVC states and axes."""
+    ns = len(term.states)
+    a = np.block([[plant.a, np.zeros((NX, ns))], [term.a_sx, term.a_ss]])
+    b = np.vstack([plant.b, term.b_s])
+    c = scipy.linalg.block_diag(plant.c, term.c_s)
+    d = np.vstack([plant.d, term.d_s])
+    aug = [AxisGroup(g.name, g.dofs, np.concatenate([g.states, NX + term.group_states[i]]), g.inputs,
+                     np.concatenate([g.outputs, NY + term.group_axes[i]])) for i, g in enumerate(groups)]
+    check_separable(a, b, c, aug, d)
 
 
 def reference_matrices(canals: Sequence[Matrices], otoliths: Sequence[Matrices]

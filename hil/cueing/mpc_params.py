@@ -190,6 +190,15 @@ class MpcParams:
     #: head gets their lever-arm force unplanned (rough road, 1 m lever: felt f_x error 0.38 of
     #: the threshold, see docs/models.md).
     lever_arm: bool = True
+    #: Weight of the motion-sickness term, 1/(m/s^2)^2 per unit of stage time as the tracking
+    #: weights (0: off, the QPs as without it). On, each group's QP also penalises
+    #: ``sickness_weight * |conflict|^2`` at every node: the subjective-vertical conflict of the
+    #: driver on the platform (the 6-DOF SVC model of :mod:`hil.sickness`, IN1 parameters),
+    #: linearised about rest and started every period from the nonlinear model's state on the
+    #: platform's head motion (:class:`hil.cueing.mpc_model.SvcTerm`, ``docs/metrics.md``
+    #: "The MPC's sickness term"). As in the sickness-aware MPC of Kotian, Happee & Shyrokau
+    #: (2025): the conflict competes with the felt-force tracking (``q_force``, same units).
+    sickness_weight: float = 0.0
     #: Vestibular model of the plant and the references.
     vestibular: VestibularParams = field(default_factory=VestibularParams)
 
@@ -227,6 +236,7 @@ class MpcParams:
         check_range("vel_margin", self.vel_margin, 0.0, 0.5, hi_open=True)
         check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
         check_range("force_share", self.force_share, 0.0, 1.0, lo_open=True)
+        check_range("sickness_weight", self.sickness_weight, 0.0, 1e6, unit="1/(m/s^2)^2")
         check_range("slack_force_l1", self.slack_force_l1, 0.0)
         check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
