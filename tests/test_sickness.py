@@ -234,3 +234,73 @@ def test_block_by_block_equals_one_pass():
     np.testing.assert_allclose(np.concatenate(parts), whole.msi_pct, rtol=1e-12, atol=1e-15)
     with pytest.raises(CueingError, match="sickness state"):
         svc_sickness(f[:5], w[:5], 0.02, state=state)
+
+
+def test_linear_model_is_the_jacobian_of_the_nonlinear_one():
+    """svc_linear_model against central differences of the 6-DOF model's right-hand side at rest
+    (upright and tilted by 0.2 rad: the rest state of any constant specific force)."""
+    from hil.sickness import _svc_rhs, svc_linear_model, svc_rest_state
+
+    p = SicknessParams()
+    k = np.array([p.k_a, p.k_omega, p.k_omega_c_per_s, p.k_v_c_per_s, p.k_a_c_per_s, p.tau_d_s, p.tau_a_s,
+                  p.tau_lp_s, 1.0 / G_MPS2 ** 2])
+
+    def rhs(x, f, w):
+        dx = np.zeros(18)
+        _svc_rhs(x, f, w, k, np.zeros(3), dx)
+        return dx
+
+    for f0 in (np.array([0.0, 0.0, -G_MPS2]), G_MPS2 * np.array([math.sin(0.2), 0.0, -math.cos(0.2)])):
+        a, b, c = svc_linear_model(p, f0)
+        x0, w0, h = svc_rest_state(f0), np.zeros(3), 1e-5
+        assert np.abs(rhs(x0, f0, w0)).max() == 0.0                  # an equilibrium
+        for i in range(18):
+            e = np.zeros(18)
+            e[i] = h
+            assert np.abs((rhs(x0 + e, f0, w0) - rhs(x0 - e, f0, w0)) / (2 * h) - a[:, i]).max() < 1e-7
+        for i in range(6):
+            e = np.zeros(6)
+            e[i] = h
+            fd = (rhs(x0, f0 + e[:3], w0 + e[3:]) - rhs(x0, f0 - e[:3], w0 - e[3:])) / (2 * h)
+            assert np.abs(fd - b[:, i]).max() < 1e-7
+        assert np.array_equal(c @ x0, np.zeros(3))
+
+
+def test_linear_conflict_is_the_nonlinear_one_to_second_order():
+    """Feed a mixed motion (surge, sway and heave, roll and pitch tilt of gravity, yaw rate) of
+    amplitude eps to the nonlinear model (svc_advance sample by sample) and to the linear model
+    (scipy's lsim, whose input is linear between samples as the RK4 loop's). The terms the
+    linearisation drops are the verticals' tilt from upright times the conflict, so the
+    difference is at most the largest tilt of the specific force (rad) times the peak conflict;
+    and halving eps quarters it (3..5x: the error of a linearisation is second order)."""
+    from scipy.signal import lsim
+
+    from hil.sickness import SvcState, svc_advance, svc_linear_model
+
+    dt = 0.01
+    t = np.arange(0.0, 20.0, dt)
+    a, b, c = svc_linear_model()
+
+    def motion(eps):
+        roll, pitch = eps * np.sin(2 * math.pi * 0.2 * t), eps * np.sin(2 * math.pi * 0.13 * t + 1.0)
+        f = np.column_stack([G_MPS2 * np.sin(pitch) + 20 * eps * np.sin(2 * math.pi * 0.3 * t),
+                             -G_MPS2 * np.sin(roll) + 15 * eps * np.cos(2 * math.pi * 0.25 * t) - 15 * eps,
+                             -G_MPS2 * np.cos(roll) * np.cos(pitch) + 10 * eps * np.sin(2 * math.pi * 0.5 * t)])
+        w = np.column_stack([np.gradient(roll, dt), np.gradient(pitch, dt), 10 * eps * np.sin(2 * math.pi * 0.1 * t)])
+        return f, w
+
+    def diff(eps):
+        f, w = motion(eps)
+        state = SvcState.start(np.array([0.0, 0.0, -G_MPS2]), dt)
+        svc_advance(state, np.array([0.0, 0.0, -G_MPS2]), np.zeros(3))     # at rest before the motion
+        nl = np.array([svc_advance(state, fi, wi) for fi, wi in zip(f, w)])
+        u = np.vstack([np.zeros(6), np.hstack([f - (0.0, 0.0, -G_MPS2), w])])
+        _, lin, _ = lsim((a, b, c, np.zeros((3, 6))), u, np.arange(len(u)) * dt)
+        tilt = np.max(np.arctan2(np.hypot(f[:, 0], f[:, 1]), -f[:, 2]))
+        return np.abs(nl - lin[1:]).max(), np.abs(lin).max(), tilt
+
+    e1, peak, tilt = diff(0.02)
+    e2, _, _ = diff(0.01)
+    assert peak > 0.1
+    assert e1 < tilt * peak
+    assert 3.0 < e1 / e2 < 5.0

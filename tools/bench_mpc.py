@@ -18,6 +18,10 @@ Usage::
 
     python tools/bench_mpc.py [--manoeuvre NAME] [--steps N] [--osqp-samples K] [--json PATH]
                               [--platform-model kinematic|rigid_body [--payload FILE]]
+                              [--sickness-weight W]
+
+``--sickness-weight`` sets ``[cueing.mpc] sickness_weight`` (the sickness term's QPs: more states
+per group, the same structure).
 
 ``--platform-model`` (default: the bench's, ``[platform] model``, the rigid body) is the platform the
 MPC plans for: with its actuator model (``rigid_body``) the group QPs have the force rows
@@ -94,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", default=None,
                     help="horizon grid COUNTxSTAGE_S,... (default: the MPC's default, >= 3 s)")
     ap.add_argument("--no-piqp-only", action="store_true", help="skip the hot_start = false run")
+    ap.add_argument("--sickness-weight", type=float, default=0.0,
+                    help="[cueing.mpc] sickness_weight (default 0: the sickness term off)")
     from hil.config.bench import PlatformParams
     ap.add_argument("--platform-model", choices=("kinematic", "rigid_body"), default=PlatformParams().model,
                     help="the platform the MPC plans for (default: the bench's; rigid_body: with the actuator-force rows)")
@@ -101,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.osqp_samples < 1:
         ap.error(f"--osqp-samples: expected >= 1, found {args.osqp_samples}")
+    if not (np.isfinite(args.sickness_weight) and args.sickness_weight >= 0.0):
+        ap.error(f"--sickness-weight: expected a finite number >= 0, found {args.sickness_weight}")
     from hil.platform.kinematics import load_platform
 
     platform = load_platform(model=args.platform_model, payload=args.payload)
@@ -109,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     extra = {}
     if args.grid:
         extra["grid"] = [[int(c), float(h)] for c, _, h in (part.partition("x") for part in args.grid.split(","))]
+    if args.sickness_weight:
+        extra["sickness_weight"] = args.sickness_weight
     man = manoeuvres.manoeuvre(args.manoeuvre, 0.01)
     n = len(man.t_s) if args.steps <= 0 else min(args.steps, len(man.t_s))
     motions = [VehicleMotion(man.f_mps2[k], man.omega_radps[k]) for k in range(n)]
@@ -202,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         "objective_rel_diff": float(np.max(rel)) if rel else float("nan"),
         "objective_abs_diff_max": float(np.max(absd)) if absd else float("nan"),
         "kkt_max": {"piqp": kkt_piqp, "osqp": kkt_osqp},
-        "manoeuvre": args.manoeuvre, "steps": n, "stages": len(mpc.h_s),
+        "manoeuvre": args.manoeuvre, "steps": n, "sickness_weight": args.sickness_weight, "stages": len(mpc.h_s),
         "horizon_s": float(mpc.horizon_s), "variables": int(mpc.n_var),
         "groups": {sub.group.name: int(sub.qp.n_var) for sub in mpc.subproblems},
         "status_counts": dict(mpc.status_counts), "osqp_samples": len(idx),
