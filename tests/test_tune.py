@@ -78,3 +78,51 @@ def test_tune_resumes_from_sqlite_and_writes_a_params_file(tmp_path):
     assert set(data) == {"cueing"} and set(data["cueing"]) == {"washout"}
     cfg = load_bench_config(None, ["cueing.algorithm=washout"], params=out)
     assert cfg.cueing.table("washout") == data["cueing"]["washout"]
+
+
+def _dominates(a, b) -> bool:
+    return all(x <= y for x, y in zip(a, b)) and any(x < y for x, y in zip(a, b))
+
+
+def test_score_and_sickness_study_writes_a_non_dominated_front(tmp_path):
+    """A tiny two-objective study of the MPC (4 trials on an 8 s drive): the front in
+    ``<out>_pareto/`` has one TOML per point that the bench config loads and that builds the MPC
+    (with the tuned sickness weight), no point dominates another, no complete trial of the study
+    dominates a point, front.csv has a row per point and the defaults', and the plot exists."""
+    import csv
+
+    import optuna
+    from distributed import Client, LocalCluster
+
+    import hil.cueing
+    from hil.platform.kinematics import load_platform
+
+    suite = tmp_path / "one.toml"
+    suite.write_text('[scenarios]\nstep_steer = "train"\nemergency_brake = "heldout"\n')
+    out = tmp_path / "tuned.toml"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as cl:
+        rep = tune("mpc", suite=str(suite), trials=4, out=out, client=cl, progress=False,
+                   objectives="score,sickness", seed=3)
+    front = rep["front"]
+    folder = Path(rep["front_dir"])
+    assert folder == tmp_path / "tuned_pareto" and rep["complete_trials"] == 4 and front
+    assert sorted(p.name for p in folder.glob("trial*.toml")) == sorted(Path(p["file"]).name for p in front)
+    for p in front:
+        cfg = load_bench_config(None, ["cueing.algorithm=mpc"], params=p["file"])
+        table = cfg.cueing.table("mpc")
+        assert table["sickness_weight"] == p["params"]["sickness_weight"] > 0.0
+        hil.cueing.create("mpc", table, load_platform(), 0.01)
+        assert all(math.isfinite(v) for v in p["values"])
+    for a in front:
+        assert not any(_dominates(b["values"], a["values"]) for b in front if b is not a)
+    study = optuna.load_study(study_name=rep["study"], storage=rep["storage"])
+    done = [t.values for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(done) == 4
+    for a in front:
+        assert not any(_dominates(v, a["values"]) for v in done)
+    rows = list(csv.DictReader((folder / "front.csv").open()))
+    assert [r["trial"] for r in rows] == [str(p["trial"]) for p in front] + ["defaults"]
+    assert (folder / "front.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    best = tomllib.loads(out.read_text())["cueing"]["mpc"]           # --out: the lowest-score point
+    assert best == tomllib.loads(Path(front[0]["file"]).read_text())["cueing"]["mpc"]

@@ -65,7 +65,12 @@ def main_tune(argv: list[str]) -> int:
     _add_cluster_args(p)
     p.add_argument("--storage", default=None,
                    help="Optuna storage URL (default sqlite:///<out>.db next to --out); a study resumes from it")
-    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    p.add_argument("--sampler", choices=("tpe", "cmaes", "nsga2"), default="tpe",
+                   help="Optuna sampler (default tpe; with --objectives score,sickness: tpe or nsga2)")
+    p.add_argument("--objectives", default="score", metavar="LIST",
+                   help="score (default: the mean train score) or score,sickness (a two-objective study, "
+                        "the second the mean train platform MSI; the Pareto front goes to <out>_pareto/: "
+                        "one TOML per point, front.csv, front.png)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bench", action="store_true",
                    help="evaluate trials on the full bench (default: offline kinematic evaluation; the best "
@@ -76,12 +81,13 @@ def main_tune(argv: list[str]) -> int:
     p.add_argument("--json", default=None, metavar="F", help="write the scores as JSON here")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from hil.study.tune import tune
+    from hil.study.tune import parse_objectives, tune
 
+    objectives = parse_objectives(args.objectives)          # a bad list fails before any work
     report = tune(args.algorithm, suite=args.suite, ranges=args.ranges, trials=args.trials, workers=args.workers,
                   scheduler=args.scheduler, storage=args.storage, sampler=args.sampler, seed=args.seed,
                   offline=not args.bench, out=Path(args.out), progress=not args.no_progress,
-                  validate_bench=args.validate_bench)
+                  validate_bench=args.validate_bench, objectives=objectives)
     print(f"study {report['study']} in {report['storage']}: {report['complete_trials']} complete trials "
           f"({report['new_trials']} new)")
     for mode, block in report["scores"].items():
@@ -90,6 +96,9 @@ def main_tune(argv: list[str]) -> int:
             r = block[who]
             print(f"[{mode}] {who:<8} {_f(r['train']):>8} {_f(r['heldout']):>8}  limit violations {r['limit_violations']}"
                   f"{'  failed ' + str(r['failed']) if r['failed'] else ''}")
+    if report.get("front") is not None:
+        print(f"Pareto front: {len(report['front'])} points in {report['front_dir']} (front.csv, front.png, "
+              "one TOML per point); lowest train score:")
     print(f"best parameters: {args.out}")
     if args.json:
         write_text(args.json, json.dumps(report, indent=2) + "\n", what="JSON report")
