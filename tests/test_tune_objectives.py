@@ -44,3 +44,38 @@ def test_cli_refuses_bad_objectives_in_one_line_with_exit_2(tmp_path, capsys, ar
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "t.toml").exists() and not (tmp_path / "t.db").exists()
+
+
+def test_pareto_tool_rewrites_its_section_from_a_tune_report(tmp_path):
+    """tools/pareto.py --json: the front's rows (lowest train score first, as the report lists
+    them) and the defaults' row go into the sickness-pareto section, the text around it stays; a
+    single-objective report is refused."""
+    import json
+    import sys
+
+    from hil import REPO_ROOT
+    sys.path.insert(0, str(REPO_ROOT / "tools"))
+    import pareto
+
+    def point(trial, weight, train):
+        return {"trial": trial, "values": [train, 0.001], "params": {"sickness_weight": weight},
+                "scores": {"train": train, "heldout": train + 0.01, "msi_pct_train": 0.001 / weight,
+                           "msi_pct_heldout": 0.002 / weight, "limit_violations": 0}}
+    report = {"objectives": ["score", "sickness"], "mode": "offline", "suite": "configs/suites/standard.toml",
+              "complete_trials": 12, "front": [point(3, 0.5, 0.30), point(7, 20.0, 0.33)],
+              "scores": {"offline": {"defaults": {"train": 0.31, "heldout": 0.33, "msi_pct_train": 0.004,
+                                                  "msi_pct_heldout": 0.005, "limit_violations": 0}}}}
+    rep = tmp_path / "tune.json"
+    rep.write_text(json.dumps(report))
+    doc = tmp_path / "r.md"
+    doc.write_text("before\n<!-- table:sickness-pareto -->\nold\n<!-- /table:sickness-pareto -->\nafter\n")
+    assert pareto.main(["--json", str(rep), "--update", str(doc)]) == 0
+    text = doc.read_text()
+    assert text.startswith("before\n") and text.endswith("after\n") and "old" not in text
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| trial")]
+    assert [r.split(" | ")[0] for r in rows] == ["| 3", "| 7", "| defaults"]
+    assert "| 0.5 | 0.300 | 0.310 | 0.002 | 0.004 | 0 |" in rows[0]
+    report["objectives"] = ["score"]
+    rep.write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        pareto.main(["--json", str(rep)])

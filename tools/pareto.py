@@ -2,7 +2,8 @@
 """The score-and-sickness Pareto front of the MPC: run the two-objective study and rewrite its table.
 
     python tools/pareto.py --update docs/results.md [--suite standard] [--trials 64] [--workers 2]
-                           [--seed 0] [--out DIR] [--image docs/img/sickness-pareto.png] [--json F]
+                           [--seed 0] [--out DIR] [--image docs/img/sickness-pareto.png]
+                           [--json F | --save-json F]
 
 Runs ``hil tune mpc --objectives score,sickness`` (offline, :func:`hil.study.tune.tune`) on the
 suite, which re-scores every point of the front and the defaults on train and held-out, then
@@ -50,16 +51,21 @@ def pareto_section(report: dict, command: str, note: str = "") -> str:
     for p in report["front"]:
         s = p["scores"]
         rows.append((p["trial"], _g(p["params"].get("sickness_weight")), _f(s["train"]), _f(s["heldout"]),
-                     _f(s.get("msi_pct_train"), 4), _f(s.get("msi_pct_heldout"), 4), s.get("limit_violations")))
+                     _g(s.get("msi_pct_train")), _g(s.get("msi_pct_heldout")), s.get("limit_violations")))
     d = report["scores"][mode]["defaults"]
-    rows.append(("defaults", "0 (off)", _f(d["train"]), _f(d["heldout"]), _f(d.get("msi_pct_train"), 4),
-                 _f(d.get("msi_pct_heldout"), 4), d.get("limit_violations")))
+    rows.append(("defaults", "0 (off)", _f(d["train"]), _f(d["heldout"]), _g(d.get("msi_pct_train")),
+                 _g(d.get("msi_pct_heldout")), d.get("limit_violations")))
     head = ("trial", "`sickness_weight`", "train score", "held-out score", "train MSI %", "held-out MSI %",
             "violations")
     text = (f"Pareto front of `hil tune mpc --objectives score,sickness` ({mode}, suite `{Path(report['suite']).stem}`, "
             f"{report['complete_trials']} trials, lowest train score first; the front is non-dominated on the "
             "train objectives, the held-out columns are the points re-scored on the held-out drives). Score: "
-            "lower is better; MSI: the platform's at the end of each drive, mean over the split.\n\n")
+            "lower is better; MSI: the platform's at the end of each drive, mean over the split (it builds up "
+            "over minutes: on drives of seconds it is small in absolute terms, and compares the points).")
+    if Path(report["suite"]).stem != "standard":
+        text += (f" The `{Path(report['suite']).stem}` suite: a check of this command, not a result; the "
+                 "result is `python tools/pareto.py --suite standard`.")
+    text += "\n\n"
     return text + table(head, rows) + "\n\n" + provenance(command, note)
 
 
@@ -75,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, metavar="DIR", help="keep the study and the Pareto TOMLs here")
     ap.add_argument("--image", default=None, metavar="PNG", help="copy the front's plot here")
     ap.add_argument("--json", default=None, metavar="F", help="read an earlier `hil tune ... --json F` report")
+    ap.add_argument("--save-json", default=None, metavar="F", help="write the study's report here (for --json)")
     args = ap.parse_args(argv)
     if args.trials < 1:
         ap.error(f"--trials: expected >= 1, found {args.trials}")
@@ -98,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.image:
             shutil.copyfile(Path(report["front_dir"]) / "front.png", args.image)
             print(f"{args.image}: the front's plot")
+        if args.save_json:
+            Path(args.save_json).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         if tmp is not None:
             tmp.cleanup()
     section = pareto_section(report, command, note)
