@@ -48,6 +48,14 @@ surge overloads: :func:`hil.cueing.mpc_bounds.force_row_bounds`). So the rows bo
 forces linearised at the current pose, exactly for the last plan's accelerations and to first
 order around them. Without an actuator model the QPs have no force rows.
 
+**Sickness term** (``sickness_weight`` > 0; off by default): each group's QP also penalises the
+subjective-vertical conflict of the driver on the platform, the 6-DOF SVC model of
+:mod:`hil.sickness` linearised about rest (:class:`hil.cueing.mpc_model.SvcTerm`): its states
+are appended to the group's, its conflict axis to the group's outputs with reference 0, so the
+QP's matrices stay fixed (PIQP's set-up and the hot start's factorisations as without it). Every
+period the nonlinear model is advanced on the applied setpoint's head motion; its state (less
+rest) starts the prediction (``docs/metrics.md`` "The MPC's sickness term").
+
 The platform is assumed to follow the setpoints: the plant state advances with the applied input.
 
 Fallback (documented contract, never a setpoint outside a limit): when PIQP does not return
@@ -78,8 +86,8 @@ from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, force_row_bounds, leg_row_bounds
 from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
 from hil.cueing import references
-from hil import sickness
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
+from hil import perception, sickness
 from hil.errors import ConfigError
 from hil.platform.dynamics import force_map
 from hil.platform.kinematics import inverse_kinematics
@@ -314,9 +322,8 @@ class MpcCueing:
             self.svc = mpc_model.svc_term(self.plant, self.groups)
             mpc_model.check_svc_separable(self.plant, self.svc, self.groups)
             self._svc_rest = sickness.svc_rest_state((0.0, 0.0, -self.g_mps2))[self.svc.states]
-        from hil import perception
-        self._svc_h_ang = perception.tilt_input_matrix(self.g_mps2)[:, :3]
-        self._svc_lever = mpc_model.lever_matrix(self.plant.head_height_m)
+            self._svc_h_ang = perception.tilt_input_matrix(self.g_mps2)[:, :3]
+            self._svc_lever = mpc_model.lever_matrix(self.plant.head_height_m)
         self.subproblems: list[Subproblem] = []
         for gi, g in enumerate(self.groups):
             svc_g = None if self.svc is None else (self.svc, gi, params.sickness_weight)
@@ -423,9 +430,7 @@ class MpcCueing:
         at = mpc_model.NX
         block(mpc_model.NY, g.outputs)
         at += n * mpc_model.NY
-        svc_parts = None
-        if self.svc is not None:                       # [x_g | s~_g] and [y_ref,g | 0] (the conflict's)
-            svc_parts = (len(parts) - 1, len(self.svc.group_states[gi]), len(self.svc.group_axes[gi]))
+        i_y = len(parts) - 1                           # the y_ref block (the sickness term extends it)
         parts.append(at + np.asarray(g.inputs))
         at += mpc_model.NU
         for _ in range(2):                            # leg_lo, leg_hi
@@ -440,12 +445,11 @@ class MpcCueing:
             for _ in range(2):
                 block(self._force.n_rows, np.arange(fsl.start, fsl.stop))
                 at += n * self._force.n_rows
-        if svc_parts is not None:                     # after every other part: s~ (all groups), zeros
-            i_x, ns_g, na_g = svc_parts
-            parts[0] = np.concatenate([parts[0], at + self.svc.group_states[gi]])
-            zero = at + len(self.svc.states)          # one zero entry, read for every conflict reference
-            y = parts[i_x].reshape(n, -1)
-            parts[i_x] = np.hstack([y, np.full((n, na_g), zero)]).ravel()
+        if self.svc is not None:                      # [x_g | s~_g] and [y_ref,g | 0]: s~ of all groups and
+            parts[0] = np.concatenate([parts[0], at + self.svc.group_states[gi]])   # one zero follow the rest
+            zero = at + len(self.svc.states)          # the zero entry, read for every conflict reference
+            y = parts[i_y].reshape(n, -1)
+            parts[i_y] = np.hstack([y, np.full((n, len(self.svc.group_axes[gi])), zero)]).ravel()
         idx = np.concatenate(parts).astype(np.intp)
         if len(idx) != sum(mpc_qp.data_sizes(self.subproblems[gi].qp)):
             raise AssertionError(f"{g.name}: the data index has {len(idx)} entries, the QP takes "
