@@ -123,17 +123,20 @@ def test_sickness_weight_trades_tracking_for_less_platform_sickness(platform):
     """A lane change at sickness weights 0, 3, 10, 30: the platform's MSI (the nonlinear model on
     the platform's exact head motion, lever arm and all) and its mean squared conflict fall with
     every step of the weight, and the felt-motion tracking error (the run's score) rises: the
-    trade the term makes. No limit is violated."""
+    trade the term makes (the mean normalised RMS error of the felt signals rises too). No limit
+    is violated."""
     man = manoeuvre("lane_change")
     rows = [_platform_msi_and_error(platform, man, w) for w in (0.0, 3.0, 10.0, 30.0)]
     msi = [r[0] for r in rows]
     dose = [r[1] for r in rows]
     score = [r[2]["score"] for r in rows]
+    nrms = [r[2]["mean_nrms_error"] for r in rows]
     assert all(r[2]["limit_violations"] == 0 for r in rows)
     assert msi[0] > 0.0
     assert all(b < a for a, b in zip(msi, msi[1:])), msi
     assert all(b < a for a, b in zip(dose, dose[1:])), dose
     assert all(b > a for a, b in zip(score, score[1:])), score
+    assert all(b > a for a, b in zip(nrms, nrms[1:])), nrms
     assert dose[-1] < 0.3 * dose[0]                  # the term does what it is for
 
 

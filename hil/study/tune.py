@@ -299,7 +299,9 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
         raise ConfigError(f"cannot open the Optuna storage {storage!r}: {exc}", key="--storage") from None
     # The search space and the defaults are part of the study: resuming one that was made with
     # other ranges or defaults would mix objectives (Optuna itself fails on changed choices).
-    fingerprint = json.dumps({"space": [asdict(sp) for sp in space],
+    # (``only_with`` enters only where set, so a study made before the key existed still resumes)
+    fingerprint = json.dumps({"space": [{k: v for k, v in asdict(sp).items() if k != "only_with" or v is not None}
+                                        for sp in space],
                               "defaults": {sp.key: defaults[sp.key] for sp in space}}, sort_keys=True, default=str)
     stored = study.user_attrs.get("search_space")
     if study.trials and stored is not None and stored != fingerprint:
