@@ -79,3 +79,36 @@ def test_pareto_tool_rewrites_its_section_from_a_tune_report(tmp_path):
     rep.write_text(json.dumps(report))
     with pytest.raises(SystemExit):
         pareto.main(["--json", str(rep)])
+
+
+def test_pareto_bench_rows_compare_with_the_default_mpc_and_the_washout(tmp_path):
+    """tools/pareto.py --bench-weights: a row's changes are against the default MPC's held-out
+    score and the washout's held-out MSI of the baseline suite; bad weights and a baseline that is
+    not a full-bench suite with both algorithms are refused."""
+    import json
+    import sys
+
+    from hil import REPO_ROOT
+    sys.path.insert(0, str(REPO_ROOT / "tools"))
+    import pareto
+
+    base = {"mode": "bench", "summary": {"mpc": {"train": 0.36, "heldout": 0.40, "msi_pct_train": 0.003,
+                                                 "msi_pct_heldout": 0.009, "limit_violations": 0, "failed": 0},
+                                         "washout": {"train": 0.41, "heldout": 0.41, "msi_pct_train": 0.002,
+                                                     "msi_pct_heldout": 0.006, "limit_violations": 0, "failed": 0}},
+            "scenarios": {"a": {"mpc": {"false_cue_s": 2.0}, "washout": {"false_cue_s": 3.5}},
+                          "b": {"mpc": {"false_cue_s": 1.0}, "washout": {"false_cue_s": 0.5}}}}
+    run = {"mode": "bench", "summary": {"mpc": {"train": 0.37, "heldout": 0.42, "msi_pct_train": 0.001,
+                                                "msi_pct_heldout": 0.003, "limit_violations": 0, "failed": 0}},
+           "scenarios": {"a": {"mpc": {"false_cue_s": 1.0}}, "b": {"mpc": {"false_cue_s": 1.0}}}}
+    mpc, wo = base["summary"]["mpc"], base["summary"]["washout"]
+    row = pareto._bench_row("w", run, "mpc", mpc, wo)
+    assert row[2:4] == ("0.420", "+5 %") and row[5:7] == ("0.003", "-50 %") and row[8] == "2"
+    assert pareto._bench_row("wo", base, "washout", mpc, wo)[6] == "+0 %"
+    for bad in ("0", "-1", "x", ""):
+        with pytest.raises(SystemExit):
+            pareto.main(["--bench-weights", bad])
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps({**base, "mode": "offline"}))
+    with pytest.raises(SystemExit):
+        pareto.bench_section([1.0], 1, str(f), tmp_path / "out")
