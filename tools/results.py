@@ -177,7 +177,9 @@ def main(argv: list[str] | None = None) -> int:
                 st = run_suite_json("stress", STRESS_ALGOS, args.workers, base / "stress")
                 st_cmd = cmd
             sections.update(stress_tables(st, st_cmd))
-            sections.update(payload_table([("standard", std), ("stress", st)], cmd))
+            read = [f"--{k}-json" for k, v in (("standard", args.standard_json), ("stress", args.stress_json)) if v]
+            payload_cmd = f"hil suite` (standard, stress) read by `{cmd} {' '.join(read)}" if read else cmd
+            sections.update(payload_table([("standard", std), ("stress", st)], payload_cmd))
     for text in sections.values():
         print(text, end="\n\n")
     update_files(args.update, sections)
