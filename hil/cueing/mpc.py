@@ -65,7 +65,7 @@ import math
 import time
 import warnings
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -260,7 +260,8 @@ class MpcCueing:
 
     Attributes
     ----------
-    subproblems : one :class:`Subproblem` per axis group (QP, solver, last vectors and solution).
+    subproblems : one :class:`Subproblem` per axis group (QP, solver, last vectors and solution);
+        with ``score_force_weights`` the one of the group's two that it solves now.
     status_counts : Counter of setpoint statuses (``"ok"``, ``"fallback:<reason>"``).
     fallback_kinds : Counter of fallbacks used (``"tail"``, ``"brake"``).
     solver_counts : Counter of group QPs solved by the hot start (``"hot"``) and by PIQP (``"piqp"``).
@@ -306,24 +307,16 @@ class MpcCueing:
         self._force_stage: dict[int, np.ndarray] = {}     # plan age -> the last plan's stage of each stage
         self._no_acc = np.zeros((len(self.h_s), 6))
         self.subproblems: list[Subproblem] = []
+        #: ``score_force_weights``: per group (its QP with ``q_force``, with ``q_force_unexcited``)
+        self._weight_variants: list[tuple[Subproblem, Subproblem]] | None = None
         for gi, g in enumerate(self.groups):
-            qp, leg_rows = _group_qp(g, self.plant, self.h_s, disc, weights, lim, len(self.groups),
-                                     felt_bound=params.felt_bound,
-                                     force=None if self._force is None else self._force.qp_rows(gi))
-            solver = new_solver(params)
-            c, b, h_l, h_u = mpc_qp.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
-                                          np.zeros(qp.nu))
-            solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
-            # the first solve's one-off costs (~3 ms a group) here rather than in a run's first
-            # period; PIQP has no warm start, so the run's solves do not depend on this one
-            solver.solve()
-            hot = None
-            if params.hot_start:
-                try:
-                    hot = ActiveSetQp(qp, max_changes=params.hot_start_max_changes)
-                except ValueError as exc:          # ill-conditioned weights: PIQP alone, as documented
-                    warnings.warn(f"MPC {g.name} group: no hot start ({exc})", RuntimeWarning, stacklevel=2)
-            self.subproblems.append(Subproblem(g, qp, solver, hot=hot, leg_rows=leg_rows))
+            self.subproblems.append(self._subproblem(gi, weights))
+        if params.score_force_weights:
+            unexcited = qp_weights(replace(params, q_force=params.q_force_unexcited))
+            self._weight_variants = [(sub, self._subproblem(gi, unexcited)) for gi, sub in enumerate(self.subproblems)]
+            # each group's force channel (plant outputs [w (3) | f (3)])
+            self._group_force_axis = np.array([int(g.outputs[g.outputs >= 3][0]) - 3 for g in self.groups])
+            self._excited_ms = (params.excited_ratio * np.asarray(params.vestibular.thresholds_mps2, float)) ** 2
         # all groups' leg rows at once: row r of group g is bounded by the columns _leg_cols[g*m + r]
         # of the groups' [lo | -hi] side by side (padding repeats a member: max/min are idempotent)
         m_max = max(len(sub.leg_rows.rows) for sub in self.subproblems)
@@ -392,6 +385,42 @@ class MpcCueing:
             self._force_row_bounds()
         self._felt_rate_bounds(y0)
         dead_zone_rates(y0, y0[:, :3].copy(), self._canal_thr, self._felt_max, 0.5, np.empty_like(y0))
+
+    def _subproblem(self, gi: int, weights: mpc_qp.QpWeights) -> Subproblem:
+        """Group ``gi``'s QP with ``weights``, its PIQP solver (set up and solved once) and its hot start."""
+        g, params = self.groups[gi], self.params
+        qp, leg_rows = _group_qp(g, self.plant, self.h_s, params.discretisation, weights, self._lim, len(self.groups),
+                                 felt_bound=params.felt_bound,
+                                 force=None if self._force is None else self._force.qp_rows(gi))
+        solver = new_solver(params)
+        c, b, h_l, h_u = mpc_qp.qp_vectors(qp, np.zeros(qp.nx), np.zeros((len(self.h_s), len(g.outputs))),
+                                      np.zeros(qp.nu))
+        solver.setup(qp.P, c, qp.A, b, qp.G, h_l, h_u, qp.x_l, qp.x_u)
+        # the first solve's one-off costs (~3 ms a group) here rather than in a run's first
+        # period; PIQP has no warm start, so the run's solves do not depend on this one
+        solver.solve()
+        hot = None
+        if params.hot_start:
+            try:
+                hot = ActiveSetQp(qp, max_changes=params.hot_start_max_changes)
+            except ValueError as exc:          # ill-conditioned weights: PIQP alone, as documented
+                warnings.warn(f"MPC {g.name} group: no hot start ({exc})", RuntimeWarning, stacklevel=2)
+        return Subproblem(g, qp, solver, hot=hot, leg_rows=leg_rows)
+
+    def _select_force_weights(self, y_ref: np.ndarray) -> None:
+        """``score_force_weights``: each group's QP for its force channel's estimated excitation.
+
+        The mean square of the linear felt vehicle force over ``[0, t + horizon]``: the past
+        periods' (the reference's first node, accumulated) and the horizon's (``y_ref`` at the
+        nodes, each over its stage); a channel below ``excited_ratio`` x its threshold takes the
+        group's QP with ``q_force_unexcited``."""
+        f_sq = y_ref[:, 3:] ** 2
+        self._force_sq_past += self.dt_s * f_sq[0]
+        ms = (self._force_sq_past + self.h_s @ f_sq) / (self._k_steps * self.dt_s + self.horizon_s)
+        self._k_steps += 1
+        excited = ms >= self._excited_ms
+        for gi, pair in enumerate(self._weight_variants):
+            self.subproblems[gi] = pair[0] if excited[self._group_force_axis[gi]] else pair[1]
 
     def _group_data_index(self, gi: int) -> np.ndarray:
         """Where group ``gi``'s data vector (:func:`hil.cueing.mpc_qp.split_data`) is in the
@@ -477,7 +506,12 @@ class MpcCueing:
         self._checked = None                          # (u, next state, setpoint, its legs) of the last check
         self.last_qp_time_s = 0.0
         self.last_status = None
-        for sub in self.subproblems:
+        self._force_sq_past = np.zeros(3)             # score_force_weights: sum of dt f^2 so far
+        self._k_steps = 0
+        variants = self._weight_variants
+        if variants is not None:                      # no force channel excited before the drive
+            self.subproblems[:] = [pair[1] for pair in variants]
+        for sub in (self.subproblems if variants is None else [s for pair in variants for s in pair]):
             sub.clear()
             if sub.hot is not None:
                 sub.hot.reset()
@@ -508,6 +542,8 @@ class MpcCueing:
         leg_lo, leg_hi = self._leg_row_bounds()
         rate_lo, rate_hi, felt_hi = self._felt_rate_bounds(y_ref)
         self.last_rate_bound_radps = rate_hi[0]
+        if self._weight_variants is not None:
+            self._select_force_weights(y_ref)
         if p.dead_zone_reference:
             y_ref = self._dead_zone_reference(y_ref)
         # every group's data at once (the layout of _data_index): one concatenation, one take each

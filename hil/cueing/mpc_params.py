@@ -86,6 +86,18 @@ class MpcParams:
     q_rate: Vec3 = (3000.0, 3000.0, 3000.0)
     #: Tracking weights on felt specific force error, 1/(m/s^2)^2.
     q_force: Vec3 = (1.0, 1.0, 1.0)
+    #: The score's normalisation in the cost, per force channel (x, y, z): the run score divides
+    #: each channel's error RMS by ``max(RMS(felt vehicle), threshold)``, so a channel the drive
+    #: does not excite weighs ``(N / threshold)^2`` more than one excited at ``N``. On, the MPC
+    #: estimates each felt force's RMS as the drive goes on (the linear felt vehicle force of the
+    #: past periods and of the reference over the horizon, as one mean square over
+    #: ``[0, t + horizon]``) and weights a channel whose estimate is below ``excited_ratio`` x its
+    #: threshold with ``q_force_unexcited`` instead of ``q_force`` (each axis group has one force
+    #: channel, so each group has a QP per weight, built once). ``docs/results.md``, "The preview
+    #: MPC's formulation, term by term".
+    score_force_weights: bool = False
+    q_force_unexcited: Vec3 = (291.0, 291.0, 107.0)
+    excited_ratio: float = 1.5
     #: Input weights: translational acceleration 1/(m/s^2)^2, rotation rate and tilt rate 1/(rad/s)^2.
     s_acc: Vec3 = (1e-3, 1e-3, 1e-3)
     s_rot: Vec3 = (1e-3, 1e-3, 1e-3)
@@ -201,7 +213,8 @@ class MpcParams:
                 if count <= 0:
                     raise ValueError(f"grid[{i}]: expected a stage count > 0, found {count}")
                 check_range(f"grid[{i}] stage length", h, 0.0, 10.0, lo_open=True, unit="s")
-        for name in ("q_rate", "q_force", "s_acc", "s_rot", "s_tilt", "r_acc", "r_rot", "r_tilt",
+        check_range("excited_ratio", self.excited_ratio, 0.0, 1e3, lo_open=True)
+        for name in ("q_rate", "q_force", "q_force_unexcited", "s_acc", "s_rot", "s_tilt", "r_acc", "r_rot", "r_tilt",
                      "w_pos", "w_vel", "w_ang", "w_tilt"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0)
