@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hil.cueing.base import VehicleMotion
-from hil.cueing.mpc import create
+from hil.cueing.mpc import MpcParams, create
 from hil.errors import ConfigError
 from hil.platform.kinematics import load_platform
 
@@ -46,12 +46,20 @@ def test_only_the_channel_the_vehicle_excites_gets_the_light_force_weight(platfo
     assert _force_weights(mpc) == [100.0, 200.0, 300.0]
 
 
-def test_off_by_default_the_fixed_weights(platform):
+def test_the_decay_reference_keeps_the_fixed_weights_by_default(platform):
     mpc = create({"grid": SMALL_GRID, "hot_start": False, "q_force": [1.0, 2.0, 3.0]}, platform, 0.01)
     turn = VehicleMotion(np.array([0.0, 3.0, -G]), np.zeros(3))
     for _ in range(5):
         mpc.step(turn)
     assert _force_weights(mpc) == [1.0, 2.0, 3.0]
+
+
+@pytest.mark.parametrize("params, on", [({"reference": "oracle"}, True), ({"reference": "road"}, True),
+                                        ({"reference": "decay"}, False), ({"reference": "hold"}, False),
+                                        ({"reference": "oracle", "score_force_weights": False}, False),
+                                        ({"reference": "decay", "score_force_weights": True}, True)])
+def test_unset_it_follows_the_reference_as_the_grid_does(params, on):
+    assert MpcParams.from_dict(params).uses_score_force_weights is on
 
 
 @pytest.mark.parametrize("params, key", [({"excited_ratio": 0.0}, "excited_ratio"),

@@ -311,7 +311,7 @@ class MpcCueing:
         self._weight_variants: list[tuple[Subproblem, Subproblem]] | None = None
         for gi, g in enumerate(self.groups):
             self.subproblems.append(self._subproblem(gi, weights))
-        if params.score_force_weights:
+        if params.uses_score_force_weights:
             unexcited = qp_weights(replace(params, q_force=params.q_force_unexcited))
             self._weight_variants = [(sub, self._subproblem(gi, unexcited)) for gi, sub in enumerate(self.subproblems)]
             # each group's force channel (plant outputs [w (3) | f (3)])

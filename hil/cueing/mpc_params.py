@@ -93,9 +93,13 @@ class MpcParams:
     #: past periods and of the reference over the horizon, as one mean square over
     #: ``[0, t + horizon]``) and weights a channel whose estimate is below ``excited_ratio`` x its
     #: threshold with ``q_force_unexcited`` instead of ``q_force`` (each axis group has one force
-    #: channel, so each group has a QP per weight, built once). ``docs/results.md``, "The preview
-    #: MPC's formulation, term by term".
-    score_force_weights: bool = False
+    #: channel, so each group has a QP per weight, built once). Unset, it follows the reference,
+    #: as the grid does: on for the references with a preview (``"oracle"``, ``"road"``), off
+    #: for the others. Standard suite offline (13 drives), mean score train / held out /
+    #: false-cue s: preview (``oracle``) off 0.290 / 0.326 / 88, on 0.281 / 0.319 / 83;
+    #: ``decay`` off 0.356 / 0.380 / 104, on 0.349 / 0.381 / 103 (not better held out).
+    #: ``docs/results.md``, "The preview MPC's formulation, term by term".
+    score_force_weights: bool | None = None
     q_force_unexcited: Vec3 = (291.0, 291.0, 107.0)
     excited_ratio: float = 1.5
     #: Input weights: translational acceleration 1/(m/s^2)^2, rotation rate and tilt rate 1/(rad/s)^2.
@@ -255,6 +259,14 @@ class MpcParams:
         if self.grid is not None:
             return tuple(tuple(g) for g in self.grid)
         return PREVIEW_GRID if self.reference in ("oracle", "road") else GRID
+
+    @property
+    def uses_score_force_weights(self) -> bool:
+        """Whether the MPC weights its force channels by their estimated excitation:
+        ``score_force_weights`` if set, else on for the references with a preview."""
+        if self.score_force_weights is not None:
+            return bool(self.score_force_weights)
+        return self.reference in ("oracle", "road")
 
     def input_limits(self) -> np.ndarray:
         """(6,) saturation of the vestibular inputs ``[w_x, w_y, w_z, f_x, f_y, f_z + g]``."""
