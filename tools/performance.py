@@ -19,6 +19,12 @@ generated section (``tools/doc_tables.py``) in every ``--update`` file that hold
 ``perf-realtime``  ``hil run --realtime`` on the country road, and the **machine's floor** in the
                    same window: ``tools/bare_loop.c`` (the bench's clock with an empty tick, pinned
                    and at SCHED_FIFO as the loop is) for as long right before and right after
+``perf-live-udp``  the live UDP source: ``hil send-telemetry`` (the urban telemetry drive, the
+                   bench's own packet format, 100 Hz) into ``hil run --realtime`` with a ``udp``
+                   scenario for ``--realtime-s``, between two bare loops; then the run's recording
+                   replayed as fast as possible (the same cueing process and plan delay) and
+                   compared with the live trace by ``hil regress``'s grid comparison and the
+                   goldens' tolerances, up to the stream's end
 ``perf-soak``      ``tools/soak_realtime.py --mode both`` (only with ``--soak-minutes``), with the
                    bare loop's floor for as long before it
 
@@ -44,9 +50,10 @@ sys.path.insert(0, str(ROOT / "tools"))
 from doc_tables import provenance, table, update_files  # noqa: E402
 
 #: The generated sections this command writes (tools/doc_tables.py).
-SECTIONS = ("perf-platform-fmu", "perf-mpc-qp", "perf-bench", "perf-bench-blocks", "perf-realtime", "perf-soak")
+SECTIONS = ("perf-platform-fmu", "perf-mpc-qp", "perf-bench", "perf-bench-blocks", "perf-realtime", "perf-live-udp",
+            "perf-soak")
 
-PARTS = ("platform-fmu", "mpc-qp", "bench", "realtime", "soak")
+PARTS = ("platform-fmu", "mpc-qp", "bench", "realtime", "live-udp", "soak")
 
 
 def _run_json(cmd: list[str], out: Path) -> dict:
@@ -164,6 +171,81 @@ def realtime(tmp: Path, seconds: float, prio: int) -> str:
                                    f"`python tools/performance.py --only realtime", extra)])
 
 
+def live_udp(tmp: Path, seconds: float, prio: int) -> str:
+    """``perf-live-udp`` (module docstring)."""
+    from hil.analysis.foreign import load_trace
+    from hil.analysis.regress import compare_traces
+    from hil.bench.bench import Bench, run_bench
+    from hil.config.bench import load_bench_config
+    from hil.cosim.master import Observer
+
+    drive = ROOT / "configs" / "scenarios" / "data" / "urban_telemetry.csv"
+
+    class SendAfterFirstTick(Observer):
+        """The sender starts once the loop ticks (the source drops what arrived before it)."""
+
+        def __init__(self):
+            self.proc = None
+            self.port = None
+
+        def step_complete(self, tick: int, t_s: float) -> None:
+            if tick >= 1 and self.proc is None:
+                cmd = [sys.executable, "-m", "hil", "send-telemetry", str(drive), "--format", "hil", "--rate", "100",
+                       "--port", str(self.port), "--duration", repr(seconds)]
+                self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
+                                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+    sc = tmp / "live.toml"
+    sc.write_text(f'kind = "udp"\nduration_s = {seconds + 2.0!r}\n[udp]\nport = 0\n')
+    cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", "run.report=false"])
+    build = ROOT / "build" / "tools"
+    before = bare_loop(seconds, None, prio, build)
+    sender = SendAfterFirstTick()
+    bench = Bench(cfg, observers=[sender])
+    sender.port = bench.parts.udp_receiver.port
+    live = tmp / "live"
+    live.mkdir()
+    summary = bench.run(live)
+    out, _ = sender.proc.communicate(timeout=120)
+    sent = json.loads(out.strip().splitlines()[-1])
+    rt = summary["realtime"]
+    cpu = ((rt.get("process") or {}).get("applied") or {}).get("cpu")
+    after = bare_loop(seconds, cpu, prio, build)
+    # the recording replayed as fast as possible with the live run's cueing process (its plan delay)
+    rec = live / "udp_recording.csv"
+    duration = rec.read_text().split("duration_s = ", 1)[1].split(".\n", 1)[0]
+    rsc = tmp / "replay.toml"
+    rsc.write_text(f'kind = "telemetry"\nduration_s = {duration}\n[telemetry]\ncsv = "{rec}"\n')
+    process = (summary.get("cueing") or {}).get("process") or "worker"
+    replay_dir, _ = run_bench(load_bench_config(None, [f"run.scenario='{rsc}'", "run.report=false",
+                                                       f"cueing.process='{process}'"]), tmp / "replay")
+    blends = summary["udp"].get("neutral_blends_at_s") or []
+    end = blends[0] if blends else float("inf")          # the stream's end: the live run then blends to neutral
+    a, b = load_trace(live / "trace.csv"), load_trace(replay_dir / "trace.csv")
+    n = min(len(a.data), len(b.data))
+    keep = a.data[:n, 0] < end
+    res = compare_traces(a._replace(data=a.data[:n][keep]), b._replace(data=b.data[:n][keep]),
+                         ROOT / "tests" / "golden" / "tolerances.toml")
+    st, rx = summary["udp"]["stream"], summary["udp"]["receiver"]
+    head = ("", "deadline misses (start > 0.5 ms late)", "causes: OS wake-up / loop work / catch-up",
+            "tick lateness p50 / p99 / p99.9 / max, µs")
+    rows = [("bare loop, before (the machine's floor)", *_floor_cells(before)),
+            (f"bench, udp source, urban telemetry {seconds:.0f} s", *_rt_cells(rt)),
+            ("bare loop, after", *_floor_cells(after))]
+    replay = (f"the recording replayed (`cueing.process = \"{process}\"`) against the live trace up to the stream's "
+              f"end ({keep.sum()} samples, {len(res.compared)} signals, `tests/golden/tolerances.toml`): "
+              + ("PASS" if res.passed else "FAIL: " + ", ".join(f"{f.name} {f.worst_deviation:.3g} {f.unit} > "
+                                                                 f"{f.tolerance:.3g}" for f in res.failures[:4])))
+    extra = (f"Bench: status {summary['status']}, cueing {summary.get('cueing', {}).get('algorithm')}, late plans "
+             f"{rt.get('late_plans')}, limit violations {summary['metrics'].get('limit_violations')}; sender: "
+             f"{sent.get('sent')} packets; received {rx.get('datagrams')}, accepted {st.get('accepted')}, lost "
+             f"{st.get('lost')}, kernel drops {rx.get('kernel_drops')}; {replay}.")
+    return "\n\n".join([table(head, rows),
+                        provenance(f"hil send-telemetry configs/scenarios/data/urban_telemetry.csv --duration {seconds:.0f}` "
+                                   f"into `hil run --realtime` (a `udp` scenario) between two `tools/bare_loop.c` runs "
+                                   f"of {seconds:.0f} s, via `python tools/performance.py --only live-udp", extra)])
+
+
 def soak(tmp: Path, minutes: float, prio: int) -> str:
     floor = bare_loop(minutes * 60.0, None, prio, ROOT / "build" / "tools")
     cmd = [sys.executable, "tools/soak_realtime.py", "--minutes", repr(minutes), "--mode", "both",
@@ -210,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
             sections.update(bench(tmp))
         if "realtime" in parts:
             sections["perf-realtime"] = realtime(tmp, args.realtime_s, args.priority)
+        if "live-udp" in parts:
+            sections["perf-live-udp"] = live_udp(tmp, args.realtime_s, args.priority)
         if "soak" in parts:
             sections["perf-soak"] = soak(tmp, args.soak_minutes, args.priority)
     for text in sections.values():
