@@ -708,3 +708,18 @@ def test_an_integer_beyond_a_float_is_a_one_line_error_naming_the_key(tmp_path):
         load_platform(f, model="rigid_body")
     msg = str(exc.value)
     assert "\n" not in msg and msg.startswith(f"{f}: actuator.gear_ratio: expected a finite number")
+
+
+@pytest.mark.parametrize("key", sorted(__import__("hil.platform.dynamics", fromlist=["ACTUATOR_MAX"]).ACTUATOR_MAX))
+def test_an_actuator_value_beyond_the_fmus_range_names_its_key(tmp_path, key):
+    """Each [actuator] key at 1e308 (what the hostile-file property tries) is refused naming that
+    key, before a derived quantity overflows (a rotor inertia of 1e308 named node.park_force_fraction)."""
+    import re
+
+    text = re.sub(rf"(?m)^{key} = \S+", f"{key} = 1e308", DEFAULT_PLATFORM.read_text())
+    assert f"{key} = 1e308" in text
+    (tmp_path / "p.toml").write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_platform(tmp_path / "p.toml", model="rigid_body")
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(f"{tmp_path / 'p.toml'}: actuator.{key}: ") and "1e+308" in msg

@@ -100,6 +100,16 @@ ACTUATOR_KEYS = ("ballscrew_pitch_m", "gear_ratio", "rotor_inertia_kgm2", "leg_m
                  "current_loop_bandwidth_hz", "acceleration_feedforward", "reference_filter_hz", "tuning_payload_mass_kg",
                  "thermal_time_constant_s")
 
+#: The largest value of each ``[actuator]`` key: the platform FMU's own parameter checks
+#: (``fmus/stewart_platform/model.c``; the speed there in rad/s, 1e5 rad/s ~ 9.5e5 rpm), so a file
+#: the FMU would refuse at instantiation (or whose derived forces overflow: a rotor inertia of
+#: 1e308 made the reflected mass infinite) is refused here, naming its key.
+ACTUATOR_MAX = {"ballscrew_pitch_m": 1.0, "gear_ratio": 1000.0, "rotor_inertia_kgm2": 10.0, "leg_moving_mass_kg": 1e4,
+                "viscous_friction_Nspm": 1e7, "coulomb_friction_N": 1e6, "friction_velocity_mps": 1.0,
+                "motor_torque_peak_Nm": 1e5, "motor_torque_cont_Nm": 1e5, "motor_speed_max_rpm": 1e5 * 60.0 / (2 * math.pi),
+                "current_loop_bandwidth_hz": 1e5, "reference_filter_hz": 1e4, "tuning_payload_mass_kg": 1e5,
+                "thermal_time_constant_s": 1e6}
+
 
 @dataclass(frozen=True)
 class ActuatorConfig:
@@ -235,6 +245,8 @@ def read_actuator(tab: Any, file: str) -> ActuatorConfig:
     for k in ("rotor_inertia_kgm2", "leg_moving_mass_kg", "viscous_friction_Nspm", "coulomb_friction_N",
               "tuning_payload_mass_kg"):
         need(k, v[k] >= 0.0, ">= 0")
+    for k, hi in ACTUATOR_MAX.items():
+        need(k, v[k] <= hi, f"<= {hi:g}")
     need("motor_torque_peak_Nm", v["motor_torque_peak_Nm"] >= v["motor_torque_cont_Nm"],
          f">= motor_torque_cont_Nm = {v['motor_torque_cont_Nm']} N m")
     need("drive_efficiency", 0.0 < v["drive_efficiency"] <= 1.0, "0 < efficiency <= 1")
