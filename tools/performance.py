@@ -177,36 +177,25 @@ def live_udp(tmp: Path, seconds: float, prio: int) -> str:
     from hil.analysis.regress import compare_traces
     from hil.bench.bench import Bench, run_bench
     from hil.config.bench import load_bench_config
-    from hil.cosim.master import Observer
 
     drive = ROOT / "configs" / "scenarios" / "data" / "urban_telemetry.csv"
-
-    class SendAfterFirstTick(Observer):
-        """The sender starts once the loop ticks (the source drops what arrived before it)."""
-
-        def __init__(self):
-            self.proc = None
-            self.port = None
-
-        def step_complete(self, tick: int, t_s: float) -> None:
-            if tick >= 1 and self.proc is None:
-                cmd = [sys.executable, "-m", "hil", "send-telemetry", str(drive), "--format", "hil", "--rate", "100",
-                       "--port", str(self.port), "--duration", repr(seconds)]
-                self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
-                                             env={**os.environ, "PYTHONPATH": str(ROOT)})
 
     sc = tmp / "live.toml"
     sc.write_text(f'kind = "udp"\nduration_s = {seconds + 2.0!r}\n[udp]\nport = 0\n')
     cfg = load_bench_config(None, [f"run.scenario='{sc}'", "run.realtime=true", "run.report=false"])
     build = ROOT / "build" / "tools"
     before = bare_loop(seconds, None, prio, build)
-    sender = SendAfterFirstTick()
-    bench = Bench(cfg, observers=[sender])
-    sender.port = bench.parts.udp_receiver.port
+    bench = Bench(cfg)
+    # the sender starts from here, before the loop (a process started from inside the loop stalls
+    # its tick by the fork): its first packets come while its interpreter starts, ~1 s into the
+    # run; what it sent before the loop's first tick is dropped as stale (discarded_before_start)
+    cmd = [sys.executable, "-m", "hil", "send-telemetry", str(drive), "--format", "hil", "--rate", "100",
+           "--port", str(bench.parts.udp_receiver.port), "--duration", repr(seconds)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     live = tmp / "live"
     live.mkdir()
     summary = bench.run(live)
-    out, _ = sender.proc.communicate(timeout=120)
+    out, _ = proc.communicate(timeout=120)
     sent = json.loads(out.strip().splitlines()[-1])
     rt = summary["realtime"]
     cpu = ((rt.get("process") or {}).get("applied") or {}).get("cpu")
