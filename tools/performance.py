@@ -140,6 +140,14 @@ def _rt_cells(rt: dict) -> tuple:
             f"{rt['jitter_max_us']:.0f}")
 
 
+def _between_bare_loops(before: dict, label: str, rt: dict, after: dict) -> str:
+    """The table of a real-time run (``label``, its ``summary["realtime"]``) between two bare loops."""
+    head = ("", "deadline misses (start > 0.5 ms late)", "causes: OS wake-up / loop work / catch-up",
+            "tick lateness p50 / p99 / p99.9 / max, µs")
+    return table(head, [("bare loop, before (the machine's floor)", *_floor_cells(before)), (label, *_rt_cells(rt)),
+                        ("bare loop, after", *_floor_cells(after))])
+
+
 def _floor_cells(f: dict) -> tuple:
     j = f["jitter_us"]
     return (f["deadline_misses"], f"{f['os_wakeup']} / – / {f['catch_up']}",
@@ -158,14 +166,9 @@ def realtime(tmp: Path, seconds: float, prio: int) -> str:
     cpu = ((rt.get("process") or {}).get("applied") or {}).get("cpu")
     after = bare_loop(seconds, cpu, prio, build)
     node = summary.get("platform_node") or {}
-    head = ("", "deadline misses (start > 0.5 ms late)", "causes: OS wake-up / loop work / catch-up",
-            "tick lateness p50 / p99 / p99.9 / max, µs")
-    rows = [("bare loop, before (the machine's floor)", *_floor_cells(before)),
-            (f"bench, MPC, country road {seconds:.0f} s", *_rt_cells(rt)),
-            ("bare loop, after", *_floor_cells(after))]
     extra = (f"Bench: status {summary['status']}, late plans {rt.get('late_plans')}, node "
              f"{node.get('final_state')}, VM steal {rt.get('vm_steal_s')}, granted {rt.get('process')}.")
-    return "\n\n".join([table(head, rows),
+    return "\n\n".join([_between_bare_loops(before, f"bench, MPC, country road {seconds:.0f} s", rt, after),
                         provenance(f"hil run --realtime --set run.scenario=country_road --set run.duration_s={seconds:.0f}"
                                    f"` between two `tools/bare_loop.c` runs of {seconds:.0f} s, via "
                                    f"`python tools/performance.py --only realtime", extra)])
@@ -216,11 +219,6 @@ def live_udp(tmp: Path, seconds: float, prio: int) -> str:
     res = compare_traces(a._replace(data=a.data[:n][keep]), b._replace(data=b.data[:n][keep]),
                          ROOT / "tests" / "golden" / "tolerances.toml")
     st, rx = summary["udp"]["stream"], summary["udp"]["receiver"]
-    head = ("", "deadline misses (start > 0.5 ms late)", "causes: OS wake-up / loop work / catch-up",
-            "tick lateness p50 / p99 / p99.9 / max, µs")
-    rows = [("bare loop, before (the machine's floor)", *_floor_cells(before)),
-            (f"bench, udp source, urban telemetry {seconds:.0f} s", *_rt_cells(rt)),
-            ("bare loop, after", *_floor_cells(after))]
     replay = (f"the recording replayed (`cueing.process = \"{process}\"`) against the live trace up to the stream's "
               f"end ({keep.sum()} samples, {len(res.compared)} signals, `tests/golden/tolerances.toml`): "
               + ("PASS" if res.passed else "FAIL: " + ", ".join(f"{f.name} {f.worst_deviation:.3g} {f.unit} > "
@@ -229,7 +227,7 @@ def live_udp(tmp: Path, seconds: float, prio: int) -> str:
              f"{rt.get('late_plans')}, limit violations {summary['metrics'].get('limit_violations')}; sender: "
              f"{sent.get('sent')} packets; received {rx.get('datagrams')}, accepted {st.get('accepted')}, lost "
              f"{st.get('lost')}, kernel drops {rx.get('kernel_drops')}; {replay}.")
-    return "\n\n".join([table(head, rows),
+    return "\n\n".join([_between_bare_loops(before, f"bench, udp source, urban telemetry {seconds:.0f} s", rt, after),
                         provenance(f"hil send-telemetry configs/scenarios/data/urban_telemetry.csv --duration {seconds:.0f}` "
                                    f"into `hil run --realtime` (a `udp` scenario) between two `tools/bare_loop.c` runs "
                                    f"of {seconds:.0f} s, via `python tools/performance.py --only live-udp", extra)])
