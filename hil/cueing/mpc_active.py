@@ -51,12 +51,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.cueing import mpc_qp
-from hil.cueing.mpc_factor import active_solve, factor_rows, fixed_maps, fixed_solve, independent_rows
+from hil.cueing.mpc_factor import (ENTRY_FIXED, ENTRY_REDUCED, active_solve, active_split, active_step, factor_rows,
+                                   fixed_maps, fixed_solve, independent_rows, signed_rows)
 
 
 #: :func:`active_solve`'s base-set arguments for an entry without a base set.
 _NO_BASE = np.zeros(0)
 _NO_Q = np.zeros((0, 0))
+_NO_ROWS = np.zeros(0, np.int64)
 
 
 def _index(idx: np.ndarray) -> np.ndarray | slice:
@@ -85,7 +87,7 @@ class HotStats:
         return self.hits / n if n else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class _Entry:
     """One active set ``A`` (rows of ``C``) in range-space form: with ``S_A = C_A P^-1 C_A'``,
     ``lam = -S_A^-1 (h_A + C_A P^-1 grad)`` and ``w = -P^-1 grad - (P^-1 C_A') lam``.
@@ -109,7 +111,7 @@ class _Entry:
     fixed = False                # (class attribute, not a field) not a _Fixed entry
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class _Fixed:
     """An active set that holds the slacks' bounds ``K`` (a part of the base set) and rows ``R``.
 
@@ -197,6 +199,10 @@ class ActiveSetQp:
         # compiled (or loaded from numba's cache) at set-up, not in the first step meeting a new set
         factor_rows(self._s_full, self._pc_full_t, self._no_rows, np.zeros(1, np.int64))
         independent_rows(self._s_full, np.zeros(1, np.int64))
+        signed_rows(self.act, _NO_ROWS, _NO_ROWS, self.n_rows)
+        active_split(self.act, self._base_rows, self.n_rows - self.n_w, self.n_u)
+        rows0 = np.zeros(self.n_rows)
+        active_step(self.act, rows0, rows0, rows0, _NO_ROWS, np.zeros(0), np.zeros(0), 1e-9, 1e-9)
         # the Hessian is block diagonal: the inputs' block, and a diagonal for the slacks (the
         # free-slack solves rely on it: _fixed_entry)
         n_u = n * nu
@@ -299,6 +305,7 @@ class ActiveSetQp:
         fixed_bound = (not np.any(jac[base] != 0.0) and not np.any(np.isin(u_rows, base))
                        and np.all(lo0[base] == 0.0) and n_s > 0)
         self._base = base if fixed_bound else None
+        self._base_rows = np.ascontiguousarray(base if fixed_bound else np.zeros(0), np.int64)
         if self._base is None:
             return
         s_bb = self._s_full[np.ix_(base, base)]
@@ -317,8 +324,6 @@ class ActiveSetQp:
         self._b_s = self._s_full - s_xb @ s_bb_inv @ s_xb.T              # C P~ C'
         self._b_pc_t = self._pc_full_t - pc_b @ s_bb_inv @ s_xb.T         # P~ C'
         self._b_sbb_inv_s_bx = s_bb_inv @ s_xb.T                          # (n_B, n_rows)
-        self._b_mask = np.zeros(self.n_rows, bool)
-        self._b_mask[base] = True
 
     def _data(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None,
               felt_lo=None, felt_hi=None, force_lo=None, force_hi=None) -> np.ndarray:
@@ -463,10 +468,7 @@ class ActiveSetQp:
             if e.reduced:
                 lam = np.concatenate([lam_r, lam_b])
             tried.add(act.tobytes())
-            act = act.copy()
-            act[cw - hi > tol_p] = 1
-            act[lo - cw > tol_p] = -1
-            act[e.act[lam * e.sgn < -tol_d]] = 0
+            act = active_step(act, cw, lo, hi, e.act, lam, e.sgn, tol_p, tol_d)
             if act.tobytes() in tried:
                 break                                      # the steps cycle: no optimum this way
         self.stats.misses += 1
@@ -484,26 +486,21 @@ class ActiveSetQp:
             pass
         self.stats.factorisations += 1
         entry = None
-        base = self._base
-        a_b = act[base] if base is not None else None
-        if a_b is not None and np.all(a_b <= 0) and not np.all(a_b == -1):
-            entry = self._fixed_entry(act, a_b)
+        kind, rows, k_rows, f_var = active_split(act, self._base_rows, self.n_rows - self.n_w, self.n_u)
+        if kind == ENTRY_FIXED:
+            entry = self._fixed_entry(act, rows, k_rows, f_var)
             if entry is None:                       # dependent rows on F: the full complement decides
                 entry = self._full_entry(act)
-        elif a_b is not None and np.all(a_b == -1):
-            rows = np.flatnonzero((act != 0) & ~self._b_mask)
+        elif kind == ENTRY_REDUCED:
             ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
             if not ok:                              # a degenerate vertex: leave the dependent rows out
                 rows = independent_rows(self._b_s, rows)
                 ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
                 self.stats.degenerate += ok
             if ok:
-                idx = np.concatenate([rows, base])
-                sgn = act[idx].astype(float)
-                h_idx = np.where(sgn > 0, idx + self.n_rows, idx)
                 n_r = len(rows)
-                entry = _Entry(idx, sgn, h_idx, inv, pc, sc, True, n_r, q, idx[:n_r].copy(), h_idx[:n_r].copy(),
-                               sgn[:n_r].copy())
+                idx, sgn, h_idx = signed_rows(act, rows, k_rows, self.n_rows)      # (k_rows: all of B)
+                entry = _Entry(idx, sgn, h_idx, inv, pc, sc, True, n_r, q, rows, h_idx[:n_r].copy(), sgn[:n_r].copy())
         else:
             entry = self._full_entry(act)
         if len(self._cache) >= self.cache_size:
@@ -524,18 +521,15 @@ class ActiveSetQp:
             if not ok:
                 return None
             self.stats.degenerate += 1
-        sgn = act[idx].astype(float)
-        return _Entry(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), inv, pc, sc)
+        idx, sgn, h_idx = signed_rows(act, idx, _NO_ROWS, self.n_rows)
+        return _Entry(idx, sgn, h_idx, inv, pc, sc)
 
-    def _fixed_entry(self, act: np.ndarray, a_b: np.ndarray) -> _Fixed | None:
-        """The :class:`_Fixed` entry of ``act`` (the base rows with ``a_b == -1`` fix their slacks),
-        None if ``S_R`` of its independent rows is not clearly positive definite."""
-        base = self._base
-        first = self.n_rows - self.n_w                      # the bound row of variable j is first + j
-        k_rows = base[a_b == -1]
-        k_var = k_rows - first
-        f_var = np.concatenate([np.arange(self.n_u), base[a_b == 0] - first])
-        rows = np.flatnonzero((act != 0) & ~self._b_mask)
+    def _fixed_entry(self, act: np.ndarray, rows: np.ndarray, k_rows: np.ndarray, f_var: np.ndarray
+                     ) -> _Fixed | None:
+        """The :class:`_Fixed` entry of ``act`` (:func:`active_split`: its rows outside the base
+        set, the base rows ``k_rows`` that fix their slacks, the free variables ``f_var``), None
+        if ``S_R`` of its independent rows is not clearly positive definite."""
+        k_var = k_rows - (self.n_rows - self.n_w)        # the bound row of variable j is first + j
         ok, p_inv, c_f, c_rf, m, s_inv, c_rk_t, kept = fixed_maps(self._p_uu_inv, self._slack_diag, self._c, f_var,
                                                                  rows, k_var)
         if not ok:
@@ -543,7 +537,5 @@ class ActiveSetQp:
         if len(kept) < len(rows):                   # a degenerate vertex: dependent rows left out
             rows = rows[kept]
             self.stats.degenerate += 1
-        idx = np.concatenate([rows, k_rows])
-        sgn = act[idx].astype(float)
-        return _Fixed(idx, sgn, np.where(sgn > 0, idx + self.n_rows, idx), len(rows), f_var, k_var, p_inv,
-                      c_f, c_rf, m, s_inv, c_rk_t)
+        idx, sgn, h_idx = signed_rows(act, rows, k_rows, self.n_rows)
+        return _Fixed(idx, sgn, h_idx, len(rows), f_var, k_var, p_inv, c_f, c_rf, m, s_inv, c_rk_t)

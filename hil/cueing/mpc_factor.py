@@ -5,7 +5,10 @@ When the hot start (:mod:`hil.cueing.mpc_active`) meets an active set it has not
 gathers the Schur complement of the set's rows, inverts it through its Cholesky factor and copies
 the columns the solves read. Each of these is a handful of small-matrix numpy calls whose call
 overhead, not their arithmetic, is the cost (~0.3-0.8 ms per set on a 2-core VM, the tail of the
-QP's solve times); here they are one compiled call. The inverse of a symmetric positive definite
+QP's solve times); here they are one compiled call. So are the steps around it that numpy made
+a dozen calls each: sorting a set's rows into the base set, the fixed slacks and the free
+variables (:func:`active_split`), the sides and bound indices of its rows (:func:`signed_rows`),
+and the primal-dual active-set step to the next guess (:func:`active_step`). The inverse of a symmetric positive definite
 ``S`` is Gauss-Jordan elimination without pivoting (stable for such matrices; its inner loops are
 contiguous row updates the compiler vectorises). Its pivots are the squared diagonal of the
 Cholesky factor ``S = L L'``, so ``S`` is rejected (the rows are dependent, or ``S`` is not
@@ -27,10 +30,114 @@ import numpy as np
 from numba import njit
 
 __all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "fixed_solve",
-           "PIVOT_RATIO"]
+           "active_split", "signed_rows", "active_step", "ENTRY_FULL", "ENTRY_REDUCED", "ENTRY_FIXED", "PIVOT_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
 PIVOT_RATIO = 1e-7
+
+
+#: The kinds of an active set (:func:`active_split`): factorised on all its rows, on its rows
+#: beside the base set, or on the free variables of a set that frees some slacks.
+ENTRY_FULL, ENTRY_REDUCED, ENTRY_FIXED = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def active_split(act: np.ndarray, base: np.ndarray, first: int, n_u: int):
+    """How an active set ``act`` (n_rows,) of int8 (+1 upper, -1 lower, 0 inactive) is factorised,
+    and its index sets: ``(kind, rows, k_rows, f_var)``.
+
+    ``base`` holds the bound rows of the slacks (the base set B; empty: no base set) and ``first``
+    the row of the first variable's bound (the bound row of variable ``j`` is ``first + j``);
+    ``n_u`` inputs come before the slacks. ``rows`` are the active rows outside B, ``k_rows`` the
+    base rows at their lower bound (slacks fixed at 0) and ``f_var`` the free variables (the
+    inputs, then the slacks whose rows are inactive). ``kind`` is :data:`ENTRY_REDUCED` when every
+    base row is at its lower bound, :data:`ENTRY_FIXED` when some are inactive and none at its
+    upper bound, else (no base set, or a slack at an upper bound) :data:`ENTRY_FULL`."""
+    n_rows, n_b = act.shape[0], base.shape[0]
+    in_base = np.zeros(n_rows, np.bool_)
+    n_low = 0
+    n_free = 0
+    up = False
+    for j in range(n_b):
+        r = base[j]
+        in_base[r] = True
+        a = act[r]
+        if a > 0:
+            up = True
+        elif a < 0:
+            n_low += 1
+        else:
+            n_free += 1
+    n_rest = 0
+    for r in range(n_rows):
+        if act[r] != 0 and not in_base[r]:
+            n_rest += 1
+    rows = np.empty(n_rest, np.int64)
+    i = 0
+    for r in range(n_rows):
+        if act[r] != 0 and not in_base[r]:
+            rows[i] = r
+            i += 1
+    k_rows = np.empty(n_low, np.int64)
+    f_var = np.empty(n_u + n_free, np.int64)
+    for j in range(n_u):
+        f_var[j] = j
+    i_k, i_f = 0, n_u
+    for j in range(n_b):
+        a = act[base[j]]
+        if a < 0:
+            k_rows[i_k] = base[j]
+            i_k += 1
+        elif a == 0:
+            f_var[i_f] = base[j] - first
+            i_f += 1
+    if n_b == 0 or up:
+        kind = ENTRY_FULL
+    elif n_free == 0:
+        kind = ENTRY_REDUCED
+    else:
+        kind = ENTRY_FIXED
+    return kind, rows, k_rows, f_var
+
+
+@njit(cache=True, nogil=True)
+def signed_rows(act: np.ndarray, head: np.ndarray, tail: np.ndarray, n_rows: int):
+    """The rows ``idx = [head | tail]`` of an active set ``act``, their sides ``sgn`` (+1.0 upper,
+    -1.0 lower) and where each row's bound is in ``[lo | hi]`` (``h_idx``: ``idx + n_rows`` for an
+    upper bound)."""
+    n_h, n = head.shape[0], head.shape[0] + tail.shape[0]
+    idx = np.empty(n, np.int64)
+    sgn = np.empty(n)
+    h_idx = np.empty(n, np.int64)
+    for a in range(n):
+        r = head[a] if a < n_h else tail[a - n_h]
+        idx[a] = r
+        if act[r] > 0:
+            sgn[a] = 1.0
+            h_idx[a] = r + n_rows
+        else:
+            sgn[a] = -1.0
+            h_idx[a] = r
+    return idx, sgn, h_idx
+
+
+@njit(cache=True, nogil=True)
+def active_step(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndarray, e_act: np.ndarray,
+                lam: np.ndarray, e_sgn: np.ndarray, tol_p: float, tol_d: float) -> np.ndarray:
+    """One primal-dual active-set step from ``act``, as a new array: every row of ``cw`` above
+    ``hi`` (below ``lo``) by more than ``tol_p`` becomes active at that bound, then every active
+    row ``e_act[a]`` whose multiplier ``lam[a]`` has the wrong sign (``lam[a] * e_sgn[a] <
+    -tol_d``) inactive."""
+    out = act.copy()
+    for r in range(cw.shape[0]):
+        if cw[r] - hi[r] > tol_p:
+            out[r] = 1
+        if lo[r] - cw[r] > tol_p:
+            out[r] = -1
+    for a in range(e_act.shape[0]):
+        if lam[a] * e_sgn[a] < -tol_d:
+            out[e_act[a]] = 0
+    return out
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
