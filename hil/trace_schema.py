@@ -22,12 +22,16 @@ Columns, in trace order, group by group (:data:`GROUPS`)::
     felt_{vehicle,platform}_omega_{x,y,z}_radps
     platform_limit_flags, node_state                         DISCRETE (node_state: index into
                                                              :data:`hil.signals.NODE_STATES`)
-    leg{i}_force_N, motor{i}_torque_Nm, leg{i}_power_W,      ACTUATORS (the registry's names; only
-    power_total_W, leg{i}_thermal_load, leg{i}_saturated     when the platform reports its drives)
+    leg{i}_force_N                                           LEG_FORCE   ┐ ACTUATORS (the registry's
+    motor{i}_torque_Nm, leg{i}_power_W, power_total_W,       DRIVES      ┘ names; only when the
+    leg{i}_thermal_load, leg{i}_saturated                                    platform reports them)
 
-The ``actuators`` group (:data:`OPTIONAL_GROUPS`) is in a trace only when the platform reports
-leg forces: a platform FMU that offers them and computes them (our FMU's ``rigid_body`` model;
-its ``kinematic`` model outputs 0 and is not recorded). :func:`columns` takes ``actuators``.
+The optional groups (:data:`OPTIONAL_GROUPS`) are in a trace only when the run has them. A
+platform FMU that offers leg forces and computes them (our FMU's ``rigid_body`` model; its
+``kinematic`` model outputs 0 and is not recorded) gives both, the *actuators*
+(:func:`columns` takes ``actuators``). A remote platform (``platform.fmu = "remote"``) on a DBC
+with the LegForce frames gives the leg forces alone (``leg_forces``): those it sends with its
+status, sample-and-hold from the tick the bench hears a pair, NaN before the first.
 
 Units (``trace.units.json``): ``"1"`` for the discrete columns, else the unit the name's suffix
 declares (:func:`hil.signals.unit_of`).
@@ -47,7 +51,7 @@ __all__ = ["TIME", "DRIVER", "VEHICLE_STATE", "VEHICLE_STATE_SOURCES", "DOF", "V
            "SETPOINT", "PLATFORM_POSE", "PLATFORM_RATE", "LEG_CMD", "LEGS", "FELT_VEHICLE", "FELT_PLATFORM", "FELT",
            "FELT_PAIRS", "HEAD_PAIRS", "LIMIT_FLAGS", "NODE_STATE", "DISCRETE", "GROUPS", "TELEMETRY_ABSENT",
            "ACTUATORS", "LEG_FORCE", "MOTOR_TORQUE", "LEG_POWER", "POWER_TOTAL", "THERMAL_LOAD", "SATURATED",
-           "OPTIONAL_GROUPS", "has_actuators",
+           "DRIVES", "OPTIONAL_GROUPS", "has_actuators", "has_leg_forces",
            "head_columns", "felt_columns", "columns", "unit", "units"]
 
 #: The time column, s (always first).
@@ -99,6 +103,9 @@ DISCRETE = (LIMIT_FLAGS, NODE_STATE)
 #: The platform's drives (registry names): leg forces, motor torques, powers, I²t loads, then the
 #: per-leg saturation flags (0/1, unit "1").
 ACTUATORS = ACTUATOR + SATURATED
+#: The drives' columns after the leg forces (a trace has them when the platform FMU reports its
+#: drives; a remote platform's trace has the leg forces alone, as heard in its LegForce frames).
+DRIVES = ACTUATORS[len(LEG_FORCE):]
 
 #: The trace's groups in column order: (group, columns).
 GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -112,24 +119,35 @@ GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("platform_legs_head", LEGS + PLATFORM_HEAD),
     ("felt", FELT),
     ("discrete", DISCRETE),
-    ("actuators", ACTUATORS),
+    ("leg_force", LEG_FORCE),
+    ("drives", DRIVES),
 )
-#: Groups in a trace only when the run has them: ``actuators`` when the platform reports its drives.
-OPTIONAL_GROUPS = ("actuators",)
+#: Groups in a trace only when the run has them: ``leg_force`` when the platform reports its leg
+#: forces (its FMU, or a remote platform's LegForce frames), ``drives`` when its FMU reports its
+#: drives (with the leg forces: the ``actuators`` of :func:`columns`).
+OPTIONAL_GROUPS = ("leg_force", "drives")
 #: Groups a telemetry replay does not record (it has no vehicle model).
 TELEMETRY_ABSENT = ("driver", "vehicle_state")
 
 
-def columns(*, telemetry: bool = False, actuators: bool = False) -> tuple[str, ...]:
+def columns(*, telemetry: bool = False, actuators: bool = False, leg_forces: bool | None = None) -> tuple[str, ...]:
     """Every column of a trace, in order (``telemetry``: a telemetry replay's trace; ``actuators``:
-    the platform reports its drives)."""
+    the platform reports its drives, leg forces included; ``leg_forces`` (default: ``actuators``):
+    the leg forces alone, a remote platform's)."""
+    have = {"leg_force": actuators if leg_forces is None else (leg_forces or actuators), "drives": actuators}
     return tuple(n for g, names in GROUPS if not (telemetry and g in TELEMETRY_ABSENT)
-                 and (actuators or g not in OPTIONAL_GROUPS) for n in names)
+                 and have.get(g, True) for n in names)
 
 
 def has_actuators(names) -> bool:
     """Whether a trace with the columns ``names`` records the platform's drives."""
     return all(n in names for n in ACTUATORS)
+
+
+def has_leg_forces(names) -> bool:
+    """Whether a trace with the columns ``names`` records the platform's leg forces (with its
+    drives, or alone: a remote platform's, heard in its LegForce frames)."""
+    return all(n in names for n in LEG_FORCE)
 
 
 def unit(name: str) -> str:

@@ -69,8 +69,8 @@ def test_the_actuator_signals_are_optional_role_signals():
     assert PLATFORM.signal("power_total_W").unit == "W"
 
 
-def _trace(actuators: bool, n=50):
-    names = list(ts.columns(actuators=actuators))
+def _trace(actuators: bool, n=50, leg_forces: bool = False):
+    names = list(ts.columns(actuators=actuators, leg_forces=leg_forces))
     data = np.zeros((n, len(names)))
     data[:, 0] = np.arange(n) * 0.01
     return names, data
@@ -96,21 +96,49 @@ def test_summary_force_use_is_the_traces_max_force_over_the_peak_force():
     assert m["peak_force_use"]["leg2"] == pytest.approx(3000.0 / pc.actuator.force_peak_N)
 
 
-@pytest.mark.slow   # two reports of ~15 matplotlib figures
+def test_a_remote_platforms_heard_leg_forces_give_the_force_metrics_alone():
+    """A trace with the leg forces alone (a remote platform's, NaN until the first LegForce pair
+    is heard): the force metrics on the rows with forces, the drives' metrics None with the
+    bench's reason; no pair heard at all: absent."""
+    from hil.platform.kinematics import load_platform
+
+    pc = load_platform(model="rigid_body")
+    names, data = _trace(False, leg_forces=True)
+    assert ts.has_leg_forces(names) and not ts.has_actuators(names)
+    assert names[-6:] == list(ts.LEG_FORCE) and not set(ts.DRIVES) & set(names)
+    col = {n: k for k, n in enumerate(names)}
+    forces = np.array([col[n] for n in ts.LEG_FORCE])
+    data[:, forces] = 2000.0
+    data[:5, forces] = np.nan                           # before the first pair
+    data[10, col["leg4_force_N"]] = -5000.0
+    reason = "remote platform: no drives"
+    m = trace_metrics(names, data, pc, [], {}, actuators_absent=reason)["actuators"]
+    assert m["source"] == "LegForce frames" and m["drives_absent"] == reason
+    assert m["peak_force_N"]["leg4"] == 5000.0 and m["peak_force_N"]["leg1"] == 2000.0
+    assert m["peak_force_use"]["overall"] == pytest.approx(5000.0 / pc.actuator.force_peak_N)
+    assert m["energy_J"] is None and m["peak_thermal_load"] is None and m["saturated_s"] is None
+    data[:, forces] = np.nan
+    m = trace_metrics(names, data, pc, [], {}, actuators_absent=reason)["actuators"]
+    assert "no LegForce pair heard" in m["absent"]
+
+
+@pytest.mark.slow   # three reports of ~15 matplotlib figures
 def test_the_report_plots_forces_or_says_they_are_absent(tmp_path):
     from hil.analysis.report import write_report
 
-    for actuators in (True, False):
-        run = tmp_path / f"run_{actuators}"
+    for kind in ("actuators", "leg_forces", "none"):
+        run = tmp_path / f"run_{kind}"
         run.mkdir()
-        names, data = _trace(actuators)
+        names, data = _trace(kind == "actuators", leg_forces=kind == "leg_forces")
         np.savetxt(run / "trace.csv", data, delimiter=",", header=",".join(names), comments="")
         reason = "the platform FMU offers no leg forces"
-        act = {"force_limit_N": 1000.0} if actuators else {"absent": reason}
+        act = {"force_limit_N": 1000.0} if kind != "none" else {"absent": reason}
         (run / "summary.json").write_text(json.dumps({"status": "completed", "metrics": {"actuators": act}}))
         page = write_report(run).read_text()
-        assert ((run / "report" / "actuators.png").exists(), "report/actuators.png" in page) == (actuators,) * 2
-        assert (f"Absent: {reason}" in page) == (not actuators)
+        plotted = kind != "none"
+        assert ((run / "report" / "actuators.png").exists(), "report/actuators.png" in page) == (plotted,) * 2
+        assert (f"Absent: {reason}" in page) == (not plotted)
+        assert ("heard in the LegForce frames" in page) == (kind == "leg_forces")
 
 
 def test_suite_rows_and_summary_carry_the_peak_force_use():

@@ -342,8 +342,8 @@ def test_a_remote_rigid_body_node_sends_its_forces_and_faults_to_the_bench(tmp_p
     server = threading.Thread(target=proc.serve, args=(30.0, stop), daemon=True)
     server.start()
     try:
-        _, s = run_bench(load_bench_config(None, common + ['platform.fmu="remote"', "run.duration_s=0.5"]),
-                         tmp_path / "remote")
+        run_dir, s = run_bench(load_bench_config(None, common + ['platform.fmu="remote"', "run.duration_s=0.5"]),
+                               tmp_path / "remote")
     finally:
         stop["flag"] = True
         server.join(10.0)
@@ -352,6 +352,22 @@ def test_a_remote_rigid_body_node_sends_its_forces_and_faults_to_the_bench(tmp_p
     assert heard["pairs"] >= 400 and heard["frames_rejected"] == 0
     assert max(heard["peak_force_N"].values()) > 4000.0          # the heavy payload's static forces
     assert s["platform_node"]["faults"] == [{"name": "i2t", "t_s": None}]      # from the Fault_I2t bit
+    # the trace records the heard forces (sample-and-hold, NaN before the first pair), the
+    # summary their metrics; the drives' columns and metrics are absent across the bus
+    from hil import trace_schema as ts
+
+    header, x = _trace(run_dir)
+    assert ts.has_leg_forces(header) and not set(ts.DRIVES) & set(header)
+    forces = x[:, [header.index(n) for n in ts.LEG_FORCE]]
+    heard_rows = np.all(np.isfinite(forces), axis=1)
+    first = int(np.argmax(heard_rows))
+    assert heard_rows[first:].all() and first <= 2          # from the first status period on
+    assert np.all(np.abs(forces[heard_rows]) <= max(heard["peak_force_N"].values()))
+    assert np.all(forces[heard_rows] == np.round(forces[heard_rows]))      # the frames' 1 N steps
+    act = s["metrics"]["actuators"]
+    assert act["source"] == "LegForce frames" and act["energy_J"] is None and "remote" in act["drives_absent"]
+    assert act["peak_force_N"]["overall"] == pytest.approx(np.max(np.abs(forces[heard_rows])))
+    assert act["peak_force_N"]["overall"] > 4000.0
     (name, t_s), = proc.node.fault_log
     assert name == "i2t" and 0.08 < t_s < 0.25
 

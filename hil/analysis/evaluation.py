@@ -375,18 +375,19 @@ def compute_metrics(t_s: np.ndarray, vehicle_f: np.ndarray, vehicle_omega: np.nd
     return metrics
 
 
-def actuator_metrics(t_s: np.ndarray, forces_N: np.ndarray, total_power_W: np.ndarray,
-                     thermal_load: np.ndarray, saturated: np.ndarray,
+def actuator_metrics(t_s: np.ndarray, forces_N: np.ndarray, total_power_W: np.ndarray | None,
+                     thermal_load: np.ndarray | None, saturated: np.ndarray | None,
                      force_limit_N: float | None) -> dict[str, Any]:
     """The ``actuators`` metrics of a run whose platform reports its drives (``docs/metrics.md``).
 
     Parameters
     ----------
-    t_s : (n,) uniform time of the samples, s
+    t_s : (n,) time of the samples, s (uniform where the drives' signals are given)
     forces_N : (n, 6) leg forces, N
-    total_power_W : (n,) electrical power of the six drives, W (motoring positive)
-    thermal_load : (n, 6) I²t load per drive (1 = the continuous rating)
-    saturated : (n, 6) 1 where the drive was at its peak torque
+    total_power_W : (n,) electrical power of the six drives, W (motoring positive); None: not
+        reported (a remote platform's leg forces alone), its metrics None
+    thermal_load : (n, 6) I²t load per drive (1 = the continuous rating), or None
+    saturated : (n, 6) 1 where the drive was at its peak torque, or None
     force_limit_N : the peak leg force (:attr:`hil.platform.dynamics.ActuatorConfig.force_peak_N`),
         or None when the platform file has no ``[actuator]`` data (the force use is then None)
 
@@ -398,16 +399,23 @@ def actuator_metrics(t_s: np.ndarray, forces_N: np.ndarray, total_power_W: np.nd
         times the sample period; ``energy_J``: ``motoring`` = ∫ max(P, 0) dt, ``regenerating`` =
         ∫ max(−P, 0) dt (both ≥ 0) and ``net`` = motoring − regenerating = ∫ P dt, each by the
         trapezoid rule over the samples; ``peak_power_W``; ``peak_thermal_load`` per leg and
-        ``overall``.
+        ``overall`` (each None when its signal is not given).
     """
     t = np.asarray(t_s, float)
     f = np.abs(np.asarray(forces_N, float))
-    p = np.asarray(total_power_W, float)
-    heat = np.asarray(thermal_load, float)
-    sat = np.asarray(saturated, float) > 0.5
     n = len(t)
-    for name, a, shape in (("forces_N", f, (n, 6)), ("total_power_W", p, (n,)),
-                           ("thermal_load", heat, (n, 6)), ("saturated", sat, (n, 6))):
+    given = [("forces_N", f, (n, 6))]
+    p = heat = sat = None
+    if total_power_W is not None:
+        p = np.asarray(total_power_W, float)
+        given.append(("total_power_W", p, (n,)))
+    if thermal_load is not None:
+        heat = np.asarray(thermal_load, float)
+        given.append(("thermal_load", heat, (n, 6)))
+    if saturated is not None:
+        sat = np.asarray(saturated, float) > 0.5
+        given.append(("saturated", sat, (n, 6)))
+    for name, a, shape in given:
         if a.shape != shape:
             raise CueingError(f"actuator_metrics: {name} must have shape {shape}, found {a.shape}")
     if n < 2:
@@ -422,16 +430,22 @@ def actuator_metrics(t_s: np.ndarray, forces_N: np.ndarray, total_power_W: np.nd
         out["peak_force_use"] = {**dict(zip(legs, use.tolist())), "overall": float(use.max())}
     else:
         out["peak_force_use"] = None
-    out["saturated_s"] = float(np.count_nonzero(sat.any(axis=1)) * dt)
+    out["saturated_s"] = None if sat is None else float(np.count_nonzero(sat.any(axis=1)) * dt)
 
     def trapezoid(y: np.ndarray) -> float:
         return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
-    motoring, regenerating = trapezoid(np.maximum(p, 0.0)), trapezoid(np.maximum(-p, 0.0))
-    out["energy_J"] = {"motoring": motoring, "regenerating": regenerating, "net": motoring - regenerating}
-    out["peak_power_W"] = float(p.max())
-    hp = heat.max(axis=0)
-    out["peak_thermal_load"] = {**dict(zip(legs, hp.tolist())), "overall": float(hp.max())}
+    if p is None:
+        out["energy_J"] = out["peak_power_W"] = None
+    else:
+        motoring, regenerating = trapezoid(np.maximum(p, 0.0)), trapezoid(np.maximum(-p, 0.0))
+        out["energy_J"] = {"motoring": motoring, "regenerating": regenerating, "net": motoring - regenerating}
+        out["peak_power_W"] = float(p.max())
+    if heat is None:
+        out["peak_thermal_load"] = None
+    else:
+        hp = heat.max(axis=0)
+        out["peak_thermal_load"] = {**dict(zip(legs, hp.tolist())), "overall": float(hp.max())}
     return out
 
 

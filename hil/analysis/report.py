@@ -267,8 +267,11 @@ def _leg_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], limits: 
 
 
 def _actuator_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], force_limit_N: float | None) -> None:
-    """Leg forces against the peak force (±, red dotted) and the drives' total electrical power."""
-    plt, fig, (ax, axp) = _figure(2, 3.4)
+    """Leg forces against the peak force (±, red dotted) and, when the trace has it, the drives'
+    total electrical power (a remote platform's trace has the leg forces alone)."""
+    power = trace_schema.POWER_TOTAL[0] in cols
+    plt, fig, axes = _figure(2 if power else 1, 3.4)
+    ax = axes[0]
     colours = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:cyan")
     for i, c in enumerate(colours):
         ax.plot(t, cols[trace_schema.LEG_FORCE[i]] / 1e3, color=c, lw=1.0, label=f"leg {i + 1}")
@@ -279,6 +282,11 @@ def _actuator_plot(out: Path, t: np.ndarray, cols: Mapping[str, np.ndarray], for
     ax.set_ylabel("kN")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=7, ncol=3)
+    if not power:
+        ax.set_xlabel("time (s)")
+        _save(plt, fig, out)
+        return
+    axp = axes[1]
     axp.plot(t, cols[trace_schema.POWER_TOTAL[0]], color="k", lw=1.0)
     axp.axhline(0.0, color="0.5", lw=0.6)
     axp.set_title("Electrical power of the six drives (motoring positive, regenerating negative)")
@@ -475,6 +483,9 @@ def write_report(run_dir: str | Path) -> Path:
     if trace_schema.has_actuators(names):
         _actuator_plot(img_dir / "actuators.png", t, cols, actuators.get("force_limit_N"))
         images.append(("report/actuators.png", "Leg forces against their limit, drive power"))
+    elif trace_schema.has_leg_forces(names):      # a remote platform's, heard in its LegForce frames
+        _actuator_plot(img_dir / "actuators.png", t, cols, actuators.get("force_limit_N"))
+        images.append(("report/actuators.png", "Leg forces against their limit (heard in the LegForce frames)"))
     else:
         actuators_absent = str(actuators.get("absent") or "the trace has no actuator columns")
     solve_stats: dict[str, float] = {}

@@ -251,7 +251,8 @@ class Bench:
             ex.add_manipulator(p.injector)
         for block in graph(p):
             ex.add_block(block)
-        signals = trace_signals(p.state, telemetry=p.telemetry, actuators=p.actuators_absent is None)
+        signals = trace_signals(p.state, telemetry=p.telemetry, actuators=p.actuators_absent is None,
+                                leg_forces=p.remote_leg_forces)
         names = [trace_schema.TIME] + [n for names, _u, _g in signals for n in names]
         perc_ticks = int(round(cfg.run.perception_period_s / p.dt_s))
         head = HeadSamples(p.state, perc_ticks, cfg.run.perception_period_s, p.n_ticks // perc_ticks + 2)
@@ -365,7 +366,7 @@ class Bench:
     def trace_columns(self) -> tuple[list[str], list[str]]:
         """The trace's column names and units (``time_s`` first), known before the run."""
         signals = trace_signals(self.parts.state, telemetry=self.parts.telemetry,
-                                actuators=self.parts.actuators_absent is None)
+                                actuators=self.parts.actuators_absent is None, leg_forces=self.parts.remote_leg_forces)
         names = [trace_schema.TIME] + [n for names, _u, _g in signals for n in names]
         units = [trace_schema.unit(trace_schema.TIME)] + [u for _n, units, _g in signals for u in units]
         return names, units

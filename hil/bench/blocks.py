@@ -579,6 +579,8 @@ class RemotePlatformBlock:
             fid = msg.arbitration_id
             if fid in force_ids:
                 self.heard.take_one(msg, t_s)
+                if self.heard.last_t_s == t_s:      # a pair completed: the trace's leg forces
+                    self.state.force = self.heard.last_N
             elif fid in codec.feedback_ids and len(msg.data) == 8:
                 half, legs, counter, ok = codec.unpack_legs(msg)
                 if not ok:

@@ -10,6 +10,7 @@ the platform node, and the fault injector with its wrappers (:mod:`hil.bench.man
 from __future__ import annotations
 
 import logging
+import math
 import platform as host_platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,9 +97,13 @@ class Parts:
     future: Any = None
     #: The cueing algorithm's parameter table, ``reference = "preview"`` resolved for the scenario.
     cueing_params: dict = field(default_factory=dict)
-    #: None when the platform reports its drives (the trace's ``actuators`` group), else why not.
-    actuators_absent: str | None = ("remote platform: the bench records no drives across the bus (the leg forces "
-                                    "it hears in the LegForce frames are in link.leg_force)")
+    #: None when the platform reports its drives (the trace's ``leg_force`` and ``drives`` groups),
+    #: else why not.
+    actuators_absent: str | None = ("remote platform: the bench records no drives across the bus, only the leg "
+                                    "forces it hears in the LegForce frames")
+    #: A remote platform on a DBC with the LegForce frames: the trace records the leg forces the
+    #: bench hears (``state.force``, NaN until the first pair), the ``leg_force`` group alone.
+    remote_leg_forces: bool = False
     #: The plan of tick k is applied from tick k + plan_delay_ticks.
     plan_delay_ticks: int = 0
     #: Real time: (loop core, worker core), None where not pinned.
@@ -305,6 +310,9 @@ def _build(cfg: BenchConfig) -> Parts:
             parts.platform, _ = open_platform_slave(cfg, platform_cfg, config_dir)
             parts.closers.append(parts.platform.close)
             parts.actuators_absent = actuators_absent(parts.platform, cfg, platform_cfg)
+        elif codec.force_ids:
+            parts.remote_leg_forces = True
+            state.force = [math.nan] * 6
         channel = cfg.link.channel
         if cfg.link.interface == "virtual" and not remote:
             # A private in-process channel per run, so parallel benches never cross-talk.

@@ -59,7 +59,8 @@ class BenchState:
         (:data:`~hil.signals.PLATFORM_SAT_OUT`); 0 unless the platform reports them.
     force : list of float
         The leg forces the platform reported after its last step (N, every tick; 0 unless the
-        platform reports its drives): the node supervises them.
+        platform reports its drives): the node supervises them. A remote platform's: those of the
+        last LegForce pair the bench heard (NaN before the first; :class:`~hil.bench.blocks.RemotePlatformBlock`).
     node_state : int
         Index of the node's state in :data:`~hil.signals.NODE_STATES`.
     sp_status : str

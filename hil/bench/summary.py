@@ -84,8 +84,10 @@ def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: li
 
     ``metrics.actuators``: :func:`hil.analysis.evaluation.actuator_metrics` when the trace has the
     platform's drives (the force limit from the platform file's ``[actuator]``,
-    :attr:`~hil.platform.dynamics.ActuatorConfig.force_peak_N`), else ``{"absent": reason}``
-    (``actuators_absent``, the bench's reason).
+    :attr:`~hil.platform.dynamics.ActuatorConfig.force_peak_N`); on the rows with leg forces of
+    a trace that has only those (a remote platform's, ``source`` ``"LegForce frames"``), the force
+    metrics alone, the drives' None and ``drives_absent`` the bench's reason; else ``{"absent":
+    reason}`` (``actuators_absent``, the bench's reason).
     """
     from hil import trace_schema
     from hil.analysis.evaluation import actuator_metrics, compute_metrics
@@ -108,12 +110,21 @@ def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: li
             platform_cfg=platform_cfg, legs_m=stack(LEG_LEN),
             solve_time_s=[x / 1e3 for x in solve_ms], statuses=status_list, felt=felt,
             score_weights=score_weights)
+        actuator = getattr(platform_cfg, "actuator", None)
+        limit = actuator.force_peak_N if actuator is not None else None
         if trace_schema.has_actuators(names):
-            actuator = getattr(platform_cfg, "actuator", None)
             metrics["actuators"] = actuator_metrics(
                 col[trace_schema.TIME], stack(trace_schema.LEG_FORCE), col[trace_schema.POWER_TOTAL[0]],
-                stack(trace_schema.THERMAL_LOAD), stack(trace_schema.SATURATED),
-                actuator.force_peak_N if actuator is not None else None)
+                stack(trace_schema.THERMAL_LOAD), stack(trace_schema.SATURATED), limit)
+        elif trace_schema.has_leg_forces(names):      # a remote platform's, heard in its LegForce frames
+            forces = stack(trace_schema.LEG_FORCE)
+            heard = np.all(np.isfinite(forces), axis=1)
+            if np.count_nonzero(heard) < 2:
+                metrics["actuators"] = {"absent": "no LegForce pair heard (the remote platform reports no leg forces)"}
+            else:
+                metrics["actuators"] = {**actuator_metrics(col[trace_schema.TIME][heard], forces[heard], None, None,
+                                                           None, limit),
+                                        "source": "LegForce frames", "drives_absent": actuators_absent}
         else:
             metrics["actuators"] = {"absent": actuators_absent or "the trace has no actuator columns"}
         return metrics

@@ -29,15 +29,19 @@ from hil.signals import HEAD, LEG_ACC, LEG_LEN, LEG_VEL, PLATFORM_OUT, POSE, POS
 Signal = tuple[tuple[str, ...], tuple[str, ...], Callable[[], object]]
 
 
-def trace_signals(state: BenchState, *, telemetry: bool, actuators: bool = False) -> list[Signal]:
+def trace_signals(state: BenchState, *, telemetry: bool, actuators: bool = False,
+                  leg_forces: bool = False) -> list[Signal]:
     """The recorder's signal groups ``(names, units, getter)`` over ``state``, in trace order
-    (``actuators``: the platform reports its drives, :data:`hil.trace_schema.OPTIONAL_GROUPS`)."""
+    (:data:`hil.trace_schema.OPTIONAL_GROUPS`; ``actuators``: the platform FMU reports its drives,
+    ``state.act``; ``leg_forces``: the leg forces alone, ``state.force``: a remote platform's, as
+    heard in its LegForce frames)."""
     s = state
     iv = VEHICLE_OUT.indices(trace_schema.VEHICLE_STATE_SOURCES)
     head = slice(VEH_F.start, VEH_OMEGA.stop)
     pose_rates = PLATFORM_OUT.slice(POSE + POSE_RATE)
     legs_head = PLATFORM_OUT.slice(LEG_LEN + LEG_VEL + LEG_ACC + HEAD)
     zeros = [0.0] * len(trace_schema.FELT)
+    n_force = len(trace_schema.LEG_FORCE)
     getters: dict[str, Callable[[], object]] = {
         "driver": lambda: s.veh_in,
         "vehicle_state": lambda: [s.veh[i] for i in iv],
@@ -48,11 +52,12 @@ def trace_signals(state: BenchState, *, telemetry: bool, actuators: bool = False
         "platform_legs_head": lambda: s.plat[legs_head],
         "felt": lambda: zeros,                       # filled per chunk by felt_deriver
         "discrete": lambda: (s.limit_flags, s.node_state),
-        "actuators": lambda: s.act,
+        "leg_force": (lambda: s.act[:n_force]) if actuators else (lambda: s.force),
+        "drives": lambda: s.act[n_force:],
     }
+    have = {"leg_force": actuators or leg_forces, "drives": actuators}
     return [(names, trace_schema.units(names), getters[g]) for g, names in trace_schema.GROUPS
-            if g != "time" and not (telemetry and g in trace_schema.TELEMETRY_ABSENT)
-            and (actuators or g not in trace_schema.OPTIONAL_GROUPS)]
+            if g != "time" and not (telemetry and g in trace_schema.TELEMETRY_ABSENT) and have.get(g, True)]
 
 
 class HeadSamples(Observer):
