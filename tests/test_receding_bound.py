@@ -106,3 +106,25 @@ def test_bad_arguments_are_named(platform):
         RecedingBound(man.f_mps2, man.omega_radps, platform, DT, w, window_s=0.005)
     with pytest.raises(CueingError, match="channel_costs"):
         RecedingBound(man.f_mps2, man.omega_radps, platform, DT, np.ones(5), window_s=1.0)
+
+
+def test_a_held_plans_move_that_leaves_a_limit_is_planned_again_not_a_failure(platform):
+    """Between two solves the plan's later moves are checked as they come: a held move that would
+    leave a limit (here the plan's next acceleration made far too large) makes the period solve
+    again from the current state, counted in ``resolves``, and the setpoint stays inside every
+    limit; a plan that cannot be replaced is still an error, never a setpoint outside a limit."""
+    from hil.cueing.mpc import setpoint_violation
+
+    man = _short("sine_steer", 3.0, t_start_s=1.9)
+    w = np.array([1.0, 1.0, 1.0, 20.0, 20.0, 20.0])
+    algo = RecedingBound(man.f_mps2, man.omega_radps, platform, DT, w, window_s=0.2, solve_every=10)
+    motions = [man.motion(k) for k in range(len(man))]
+    for k in range(13):
+        algo.step(motions[k])
+    assert algo.solves >= 2 and algo.resolves == 0
+    algo._plan_u[algo._pos, M.U_ACC] = 50.0            # the held move: 50 m/s² in every axis
+    solves = algo.solves
+    sp = algo.step(motions[13])
+    assert algo.resolves == 1 and algo.solves > solves
+    assert setpoint_violation(platform, sp, np.zeros(2), np.inf, tol=1e-6) is None
+    assert np.all(np.abs(sp.accel[:3]) < 50.0)

@@ -124,7 +124,8 @@ def receding_task(suite_name: str, name: str, rung: str, channel_costs, solve_ev
         costs = irls_costs(wc, norm, ratio * norm)
     return {"drive": name, "rung": rung, "score": scores[0], "scores_by_pass": scores,
             "limit_violations": m["limit_violations"], "window_s": window, "solve_every": solve_every,
-            "solves": algo.solves, "fallbacks": sum(v for k, v in algo.status_counts.items() if k != "ok"),
+            "solves": algo.solves, "resolves": algo.resolves,
+            "fallbacks": sum(v for k, v in algo.status_counts.items() if k != "ok"),
             "wall_s": time.perf_counter() - t0}
 
 
@@ -166,23 +167,39 @@ def run(suite_name: str, drives, workers: int, solve_every: int, *, oracle_rung:
     rungs = [r for r in RUNGS if oracle_rung or r != "rb:preview"]
     check: dict = {}
     checks: list = []
+    failed: list = []
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as ex:
         futs = [ex.submit(bound_task, suite_name, n) for n in keep]
-        futs += [ex.submit(mpc_task, suite_name, n, a) for n in keep for a in ("mpc", "mpc:preview")]
+        tasks = {f: (n, "bound") for f, n in zip(futs, keep)}
+        for n in keep:
+            for a in ("mpc", "mpc:preview"):
+                futs.append(ex.submit(mpc_task, suite_name, n, a))
+                tasks[futs[-1]] = (n, a)
         rb = []
         for f in futs[:len(keep)]:
-            row = f.result()
+            row = f.result()          # (a drive without its bound has no gap to split: the run stops)
             out[row["drive"]]["bound"] = row
             print(f"{row['drive']}: bound {row['score']:.3f} ({row['wall_s']:.0f} s)", flush=True)
-            rb += [ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], solve_every, reweight)
-                   for r in rungs]
+            for r in rungs:
+                rb.append(ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], solve_every,
+                                    reweight))
+                tasks[rb[-1]] = (row["drive"], r)
             if row["drive"] == check_drive:
                 checks = [ex.submit(receding_task, suite_name, row["drive"], r, row["channel_costs"], check_every, reweight)
                           for r in rungs if r != "rb:preview"]
+                tasks.update({f: (row["drive"], f"{r} (check)") for f, r in zip(checks, [r for r in rungs
+                                                                                       if r != "rb:preview"])})
                 rb += checks
         for f in futs[len(keep):] + rb:
-            row = f.result()
+            drive, rung = tasks[f]
+            try:
+                row = f.result()
+            except Exception as exc:  # noqa: BLE001 - one rung that fails must not lose the others
+                row = {"drive": drive, "rung": rung, "error": f"{type(exc).__name__}: {exc}"}
+                print(f"{drive}: {rung} FAILED: {row['error']}", flush=True)
+                failed.append(row)
+                continue
             if f in checks:
                 check[row["rung"]] = row
             else:
@@ -191,6 +208,7 @@ def run(suite_name: str, drives, workers: int, solve_every: int, *, oracle_rung:
                   f"({row['wall_s']:.0f} s)", flush=True)
     return {"suite": suite.file, "drives": out, "solve_every": solve_every, "workers": workers,
             "oracle_rung": oracle_rung, "reweight": reweight, "check": {"drive": check_drive, "solve_every": check_every, "rungs": check},
+            "failed": failed,
             "wall_s": time.perf_counter() - t0}
 
 
@@ -244,6 +262,7 @@ def tables(result: dict, command: str) -> str:
                          pct(mean["prediction"], mean["gap"]), pct(mean["formulation"], mean["gap"])))
     viol = sum(int(r.get("limit_violations") or 0) for d in drives.values() for k, r in d.items() if k != "split")
     fallbacks = sum(int(r.get("fallbacks") or 0) for d in drives.values() for k, r in d.items() if k != "split")
+    resolves = sum(int(r.get("resolves") or 0) for d in drives.values() for k, r in d.items() if k != "split")
     walls = {k: sum(d[k]["wall_s"] for d in drives.values() if k in d) for k in ("bound", *RUNGS, "mpc", "mpc:preview")
              if any(k in d for d in drives.values())}
     dur = sum(d["bound"]["duration_s"] for d in drives.values() if "bound" in d)
@@ -251,7 +270,8 @@ def tables(result: dict, command: str) -> str:
     note = (f"Offline: an ideal kinematic platform, so the MPC's scores differ from the full-bench ones "
             f"above. Drives: {', '.join(drives)} ({dur:.0f} s in all). Receding rungs solve every "
             f"{result['solve_every']} periods. Limit violations over every row: {viol}; receding QPs "
-            f"that fell back to the last plan: {fallbacks}. Wall time per drive second (s/s, one worker"
+            f"that fell back to the last plan: {fallbacks}; periods between two solves whose held "
+            f"plan's move left a limit, solved again: {resolves}. Wall time per drive second (s/s, one worker"
             f"{', every reweighting pass' if result.get('reweight') else ''}): {runtime}.")
     if result.get("reweight"):
         means = []
@@ -269,6 +289,9 @@ def tables(result: dict, command: str) -> str:
         note += (" The preview MPC's predicted rung is its true-future rung: offline its preview is the "
                  "drive's true future (`oracle`), and the receding QP with the `oracle` prediction is the "
                  "true-future rung (`tests/test_receding_bound.py`), so it was not solved twice.")
+    if result.get("failed"):
+        note += (" Rungs that failed (their drives are left out of the table and the means): "
+                 + "; ".join(f"{r['drive']} {r['rung']}: {r['error']}" for r in result["failed"]) + ".")
     chk = result.get("check") or {}
     if chk.get("rungs"):
         d = drives[chk["drive"]]

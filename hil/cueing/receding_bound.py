@@ -32,8 +32,10 @@ What differs from the bound is only what a window must differ by:
 Every applied setpoint is checked against the platform's limits
 (:func:`hil.cueing.mpc.setpoint_violation`); a plan whose move fails the check is re-linearised
 about itself and solved again (:data:`RETRY_PASSES` times), a QP that does not solve keeps the
-last plan's next move, and a move that still fails is a :class:`hil.errors.CueingError`, never a
-setpoint outside a limit.
+last plan's next move. Between two solves the plan's later moves are checked as they come: the
+plan's legs are linearised about the plan before it, so a move some periods on can leave the
+exact stroke; such a period solves again from the current state (counted in :attr:`resolves`).
+A move that still fails is a :class:`hil.errors.CueingError`, never a setpoint outside a limit.
 """
 
 from __future__ import annotations
@@ -126,6 +128,9 @@ class RecedingBound:
         self._level_gain = -math.expm1(-self.dt_s / p.decay_level_s)   # the MPC's "decay" level filter
         self.status_counts: Counter[str] = Counter()
         self.solves = 0
+        #: Periods between two scheduled solves whose held plan's move failed the limit check,
+        #: solved again from the current state.
+        self.resolves = 0
         self.solve_time_s = 0.0
         self.reset()
 
@@ -219,21 +224,31 @@ class RecedingBound:
                               np.concatenate([u[mpc_model.U_ACC], (w - self.w_prev) / self.dt_s]))
         return (x_next, sp), setpoint_violation(self.platform, sp, u[mpc_model.U_TILT], math.inf, tol=1e-6)
 
+    def _next_input(self) -> np.ndarray:
+        """The plan's move of this period (zero once a plan that ended at rest has run out)."""
+        if self._plan_u is not None and self._pos < len(self._plan_u):
+            return self._plan_u[self._pos]
+        return np.zeros(mpc_model.NU)
+
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         t_start = time.perf_counter()
         u0 = references.vestibular_input(motion, self.g_mps2)
         self._level = self._level + self._level_gain * (u0 - self._level)
         status = "ok"
         exhausted = self._plan_u is None or self._pos >= len(self._plan_u)
-        if exhausted or self._k % self.solve_every == 0:
+        solved = exhausted or self._k % self.solve_every == 0
+        if solved:
             reason = self._solve(motion, preview)
             if reason is not None:
                 status = "fallback:" + reason
-        if self._plan_u is not None and self._pos < len(self._plan_u):
-            u = self._plan_u[self._pos]
-        else:                                  # a plan that ended at rest: stay there
-            u = np.zeros(mpc_model.NU)
-        (x_next, sp), bad = self._move(u)
+        (x_next, sp), bad = self._move(self._next_input())
+        if bad is not None and not solved:     # the held plan's move left a limit: plan again now
+            self.resolves += 1
+            reason = self._solve(motion, preview)
+            if reason is not None:
+                status = "fallback:" + reason
+            (x_next, sp), bad = self._move(self._next_input())
+        u = self._next_input()
         if bad is not None:
             raise CueingError(f"receding bound: no move inside the limits at period {self._k} "
                               f"({status}; the last plan's move violates the {bad} limit)")
