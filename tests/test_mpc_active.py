@@ -283,6 +283,27 @@ def test_independent_rows_keep_a_basis_and_leave_out_the_dependent_ones():
     assert list(independent_rows(s_full, indep)) == [7, 3, 0]
 
 
+def test_independent_rows_leave_out_a_row_dependent_to_round_off_so_the_kept_set_factorises():
+    """A projected Schur complement carries absolute round-off of 1e-13..1e-12 of its largest entries
+    (1e-10 asymmetry on a 190-diagonal on the bench's double lane change): a row that is a
+    combination of others at a large scale then has a pivot of that noise, a little positive.
+    It is left out (relative to its own diagonal, and to the set's largest), and the kept rows are
+    a set :func:`spd_inverse` accepts; the same set without the noise keeps the same rows."""
+    rng = np.random.default_rng(7)
+    n_w = 10
+    base = rng.normal(size=(4, n_w))
+    c = np.vstack([1e-2 * base[0], base[1], 10.0 * base[2], 10.0 * (base[1] + base[2]), base[3]])
+    m = rng.normal(size=(n_w, n_w))
+    s_full = c @ np.linalg.inv(m @ m.T + n_w * np.eye(n_w)) @ c.T
+    noise = rng.normal(size=s_full.shape) * 1e-13 * np.abs(s_full).max()
+    noisy = s_full + 0.5 * (noise + noise.T)
+    rows = np.arange(len(c))
+    for s in (s_full, noisy):
+        kept = independent_rows(s, rows)
+        assert list(kept) == [0, 1, 2, 4]
+        assert spd_inverse(s[np.ix_(kept, kept)], np.empty((len(kept), len(kept))))
+
+
 def test_fixed_maps_of_dependent_rows_are_the_maps_of_their_independent_rows():
     """A free-variable active set with a duplicated row: the maps are those of the set without
     the duplicate, and ``kept`` names the rows they belong to."""

@@ -30,10 +30,20 @@ import numpy as np
 from numba import njit
 
 __all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "fixed_solve",
-           "active_split", "signed_rows", "active_step", "ENTRY_FULL", "ENTRY_REDUCED", "ENTRY_FIXED", "PIVOT_RATIO"]
+           "active_split", "signed_rows", "active_step", "ENTRY_FULL", "ENTRY_REDUCED", "ENTRY_FIXED", "PIVOT_RATIO",
+           "DEPENDENT_RATIO", "NOISE_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
 PIVOT_RATIO = 1e-7
+#: :func:`independent_rows` leaves a row out as dependent on the rows kept before it when its
+#: pivot (the squared Cholesky diagonal: the part of its own diagonal the kept rows do not
+#: explain) is at most ``DEPENDENT_RATIO**2`` of its own diagonal (its direction within 1e-5 of
+#: theirs) or at most :data:`NOISE_RATIO` of the set's largest diagonal (round-off: the projected
+#: Schur complements are formed with absolute errors of ~1e-12 of their largest entries, so a row
+#: whose true pivot is 0 can come out a little positive, and :func:`spd_inverse`, another order of
+#: the same elimination, then rejected the set it was kept in).
+DEPENDENT_RATIO = 1e-5
+NOISE_RATIO = 1e-12
 
 
 #: The kinds of an active set (:func:`active_split`): factorised on all its rows, on its rows
@@ -176,8 +186,9 @@ def independent_rows(s: np.ndarray, rows: np.ndarray) -> np.ndarray:
     in the metric of the Schur complement ``s`` (n_rows, n_rows) symmetric positive semidefinite.
 
     A greedy Cholesky factorisation of ``s[rows, rows]``: row ``a`` is kept when its pivot (the
-    part of ``s[a, a]`` the kept rows do not explain) exceeds ``PIVOT_RATIO**2`` times the largest
-    diagonal of ``s[rows, rows]``, else left out. The kept rows' pivots are those of the Cholesky
+    part of ``s[a, a]`` the kept rows do not explain) exceeds both ``DEPENDENT_RATIO**2`` times
+    ``s[a, a]`` and :data:`NOISE_RATIO` times the largest diagonal of ``s[rows, rows]``, else left
+    out. The kept rows' pivots are those of the Cholesky
     factor of their own Schur complement, and the largest of them is at most that diagonal, so
     :func:`spd_inverse` accepts the kept set (to round-off). Dependent active rows are the
     degenerate vertices of the QP (a yaw-rate input at its bound whose total-rate row is the same
@@ -188,7 +199,8 @@ def independent_rows(s: np.ndarray, rows: np.ndarray) -> np.ndarray:
     d_max = 0.0
     for a in range(n):
         d_max = max(d_max, s[rows[a], rows[a]])
-    thr = PIVOT_RATIO * PIVOT_RATIO * d_max
+    floor = NOISE_RATIO * d_max
+    rel = DEPENDENT_RATIO * DEPENDENT_RATIO
     fac = np.zeros((n, n))                     # the Cholesky factor of the kept rows, row by row
     kept = np.empty(n, np.int64)
     n_k = 0
@@ -203,7 +215,7 @@ def independent_rows(s: np.ndarray, rows: np.ndarray) -> np.ndarray:
         p = s[ra, ra]
         for b in range(n_k):
             p -= col[b] * col[b]
-        if p > thr:
+        if p > floor and p > rel * s[ra, ra]:
             for b in range(n_k):
                 fac[n_k, b] = col[b]
             fac[n_k, n_k] = np.sqrt(p)
