@@ -11,7 +11,8 @@ from hil.cueing import mpc_qp as Q
 from hil.cueing.base import VehicleMotion
 from hil.cueing.mpc import MpcParams, create, new_solver
 from hil.cueing.mpc_active import ActiveSetQp
-from hil.cueing.mpc_factor import factor_rows, fixed_maps, fixed_solve, independent_rows, spd_inverse
+from hil.cueing.mpc_factor import (factor_rows, fixed_maps, fixed_solve, independent_rows, prefer, preferred_first,
+                                   spd_inverse)
 from hil.platform.kinematics import load_platform
 
 G = 9.81
@@ -304,6 +305,29 @@ def test_independent_rows_leave_out_a_row_dependent_to_round_off_so_the_kept_set
         assert spd_inverse(s[np.ix_(kept, kept)], np.empty((len(kept), len(kept))))
 
 
+def test_a_dependent_row_the_solution_violates_is_kept_first_in_the_next_basis():
+    """Two copies of one constraint row with different bounds (a degenerate vertex: the tighter
+    one left out of the basis as dependent, so the solution sits on the looser bound and crosses
+    the tighter one). The active-set step cannot add it (it is active already); preferred_first
+    names it, and the basis with it first keeps it and leaves the looser copy out."""
+    rng = np.random.default_rng(8)
+    n_w = 6
+    r = rng.normal(size=n_w)
+    c = np.vstack([rng.normal(size=n_w), r, r, rng.normal(size=n_w)])
+    s_full = c @ c.T
+    act = np.array([1, 1, 1, 0], np.int8)
+    kept = independent_rows(s_full, np.flatnonzero(act))
+    assert list(kept) == [0, 1]                         # the copy (row 2) left out
+    cw = np.array([0.0, 1.0, 1.0, 0.0])                 # on row 1's bound 1.0, above row 2's 0.5
+    lo, hi = np.full(4, -5.0), np.array([0.0, 1.0, 0.5, 5.0])
+    first = preferred_first(act, cw, lo, hi, kept, 1e-9)
+    assert list(first) == [2]
+    assert list(preferred_first(act, cw, lo, np.array([0.0, 1.0, 1.0, 5.0]), kept, 1e-9)) == []
+    order = prefer(np.flatnonzero(act), first)
+    assert list(order) == [2, 0, 1]
+    assert list(independent_rows(s_full, order)) == [2, 0]
+
+
 def test_fixed_maps_of_dependent_rows_are_the_maps_of_their_independent_rows():
     """A free-variable active set with a duplicated row: the maps are those of the set without
     the duplicate, and ``kept`` names the rows they belong to."""
@@ -380,20 +404,23 @@ def test_a_degenerate_vertex_is_solved_hot_and_is_the_optimum(platform):
     man = manoeuvres.manoeuvre("lane_change", 0.01)
     mpc = create({}, platform, 0.01)
     checked = 0
+    sets = set()
     for k in range(420):
         mpc.step(VehicleMotion(man.f_mps2[k], man.omega_radps[k]))
         for sub in mpc.subproblems:
             hot = sub.hot
             if sub.last_solver != "hot" or hot is None:
                 continue
-            e = hot._entry(hot.act)                       # the accepted set (cached)
+            e = hot._entry(hot.act, hot._first)           # the accepted set on its basis (cached)
             if len(e.act) == np.count_nonzero(hot.act):
                 continue
             checked += 1
+            sets.add((sub.group.name, hot.act.tobytes(), hot._first.tobytes()))
             _assert_optimal(sub.qp, sub.last_vectors, sub.last_z, _tight_piqp(sub.qp, sub.last_vectors),
                             sub.group.name)
     assert checked >= 10
-    assert sum(s.hot.stats.degenerate for s in mpc.subproblems) >= checked
+    # each accepted degenerate set was factorised on its independent rows (at least once: the cache)
+    assert sum(s.hot.stats.degenerate for s in mpc.subproblems) >= len(sets)
 
 
 @pytest.fixture(scope="module")

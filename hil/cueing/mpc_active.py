@@ -30,7 +30,12 @@ unique multipliers and no invertible ``S_A``. Its independent rows
 (:func:`hil.cueing.mpc_factor.independent_rows`) are factorised instead and the rows left out are
 checked as inactive ones: at a consistent degenerate vertex they hold with equality and the
 multipliers of the others satisfy the KKT conditions, so the check passes; otherwise it fails as
-for any wrong guess. Such sets had been ~3/4 of the hand-overs to PIQP on the mixed drive.
+for any wrong guess. When the solution crosses the bound of a row left out (two dependent rows
+with different bounds: the kept one the looser), the active-set step cannot add it, it is in the
+set already: the next try is the same set on a basis that keeps the crossed rows first
+(:func:`hil.cueing.mpc_factor.preferred_first`, :func:`~hil.cueing.mpc_factor.prefer`), so the
+tighter row holds and the looser one is checked as inactive; a verified optimum keeps that basis
+for the next period's guess. Such sets had been ~3/4 of the hand-overs to PIQP on the mixed drive.
 
 It works in the condensed variables ``w = [u_0 .. u_{N-1} | s_1 .. s_N]`` (inputs and slacks; the
 states follow from ``x = T x_0 + Gamma u``). Constraints on ``w``: the rows of ``G``, the finite
@@ -52,7 +57,7 @@ import numpy as np
 
 from hil.cueing import mpc_qp
 from hil.cueing.mpc_factor import (ENTRY_FIXED, ENTRY_REDUCED, active_solve, active_split, active_step, factor_rows,
-                                   fixed_maps, fixed_solve, independent_rows, signed_rows)
+                                   fixed_maps, fixed_solve, independent_rows, prefer, preferred_first, signed_rows)
 
 
 #: :func:`active_solve`'s base-set arguments for an entry without a base set.
@@ -191,6 +196,7 @@ class ActiveSetQp:
         self.cache_size = int(cache_size)
         self._cache: dict[bytes, _Entry | None] = {}
         self.act = np.zeros(self.n_rows, np.int8)       # +1 upper, -1 lower, 0 inactive
+        self._first = _NO_ROWS                          # rows of act its basis keeps first (_entry)
         self.have_guess = False
         self.stats = HotStats()
         self.last_changes = 0
@@ -203,6 +209,8 @@ class ActiveSetQp:
         active_split(self.act, self._base_rows, self.n_rows - self.n_w, self.n_u)
         rows0 = np.zeros(self.n_rows)
         active_step(self.act, rows0, rows0, rows0, _NO_ROWS, np.zeros(0), np.zeros(0), 1e-9, 1e-9)
+        preferred_first(self.act, rows0, rows0, rows0, _NO_ROWS, 1e-9)
+        prefer(_NO_ROWS, _NO_ROWS)
         # the Hessian is block diagonal: the inputs' block, and a diagonal for the slacks (the
         # free-slack solves rely on it: _fixed_entry)
         n_u = n * nu
@@ -366,6 +374,7 @@ class ActiveSetQp:
     def reset(self) -> None:
         """Forget the guess (the next :meth:`solve` is a miss)."""
         self.act = np.zeros(self.n_rows, np.int8)
+        self._first = _NO_ROWS
         self.have_guess = False
 
     def learn(self, qp_result, rel: float = 1e-6) -> None:
@@ -379,7 +388,7 @@ class ActiveSetQp:
         act = np.zeros(self.n_rows, np.int8)
         act[up > thr] = 1
         act[dn > thr] = -1
-        self.act, self.have_guess = act, True
+        self.act, self._first, self.have_guess = act, _NO_ROWS, True
 
     def solve(self, x_init, y_ref, u_prev, leg_lo, leg_hi, rate_lo=None, rate_hi=None,
               felt_lo=None, felt_hi=None, force_lo=None, force_hi=None) -> np.ndarray | None:
@@ -417,8 +426,9 @@ class ActiveSetQp:
         tol_p, tol_d = self.TOL_PRIMAL, self.TOL_DUAL
         based = None                                       # (w~, C w~, t) of the base set
         tried = set()                                      # sets met in this solve (a cycle ends it)
+        first = self._first                                # rows the set's basis keeps first
         for change in range(self.max_changes + 1):
-            e = self._entry(act)
+            e = self._entry(act, first)
             if e is None:
                 break
             slack = 0.0
@@ -452,7 +462,7 @@ class ActiveSetQp:
                 w, cw, lam, _, worst_d, slack, worst_hi, worst_lo = active_solve(
                     w_f, cw_f, _NO_BASE, h_cat, e.s_inv, e.pc_t, e.s_cols, _NO_Q, e.act, e.h_idx, e.sgn)
             if slack <= tol_p and worst_hi <= tol_p and worst_lo <= tol_p and worst_d >= -tol_d:
-                self.act = act
+                self.act, self._first = act, first
                 self.stats.hits += 1
                 self.stats.changes += change
                 self.last_changes = change
@@ -467,19 +477,24 @@ class ActiveSetQp:
             # at their bound, so they are never among the violated ones)
             if e.reduced:
                 lam = np.concatenate([lam_r, lam_b])
-            tried.add(act.tobytes())
-            act = active_step(act, cw, lo, hi, e.act, lam, e.sgn, tol_p, tol_d)
-            if act.tobytes() in tried:
+            tried.add(act.tobytes() + first.tobytes())
+            new = active_step(act, cw, lo, hi, e.act, lam, e.sgn, tol_p, tol_d)
+            # a violated row already in the set was left out of its basis as dependent: the same
+            # set on a basis that keeps it (and leaves out another row it depends on)
+            first = preferred_first(act, cw, lo, hi, e.act, tol_p) if np.array_equal(new, act) else _NO_ROWS
+            act = new
+            if act.tobytes() + first.tobytes() in tried:
                 break                                      # the steps cycle: no optimum this way
         self.stats.misses += 1
         return None
 
-    def _entry(self, act: np.ndarray) -> _Entry | _Fixed | None:
+    def _entry(self, act: np.ndarray, first: np.ndarray = _NO_ROWS) -> _Entry | _Fixed | None:
         """The maps of an active set (cached), or None if they cannot be factorised. Rows that
         depend on the others (a degenerate vertex) are left out of the maps: the entry's ``act``
         then lists fewer rows than ``act``, and the KKT check treats the ones left out as
-        inactive rows (they must hold; their multipliers are 0)."""
-        key = act.tobytes()
+        inactive rows (they must hold; their multipliers are 0). Which rows are kept follows the
+        rows' order, ``first`` (active rows) ahead of the others (:func:`prefer`)."""
+        key = act.tobytes() + first.tobytes()
         try:
             return self._cache[key]
         except KeyError:
@@ -487,10 +502,12 @@ class ActiveSetQp:
         self.stats.factorisations += 1
         entry = None
         kind, rows, k_rows, f_var = active_split(act, self._base_rows, self.n_rows - self.n_w, self.n_u)
+        if first.size:
+            rows = prefer(rows, first)
         if kind == ENTRY_FIXED:
             entry = self._fixed_entry(act, rows, k_rows, f_var)
             if entry is None:                       # dependent rows on F: the full complement decides
-                entry = self._full_entry(act)
+                entry = self._full_entry(act, first)
         elif kind == ENTRY_REDUCED:
             ok, inv, pc, sc, q = factor_rows(self._b_s, self._b_pc_t, self._b_sbb_inv_s_bx, rows)
             if not ok:                              # a degenerate vertex: leave the dependent rows out
@@ -502,16 +519,19 @@ class ActiveSetQp:
                 idx, sgn, h_idx = signed_rows(act, rows, k_rows, self.n_rows)      # (k_rows: all of B)
                 entry = _Entry(idx, sgn, h_idx, inv, pc, sc, True, n_r, q, rows, h_idx[:n_r].copy(), sgn[:n_r].copy())
         else:
-            entry = self._full_entry(act)
+            entry = self._full_entry(act, first)
         if len(self._cache) >= self.cache_size:
             self._cache.clear()
         self._cache[key] = entry
         return entry
 
-    def _full_entry(self, act: np.ndarray) -> _Entry | None:
+    def _full_entry(self, act: np.ndarray, first: np.ndarray = _NO_ROWS) -> _Entry | None:
         """The entry of ``act`` from the Schur complement of all its rows; of its independent rows
-        (:func:`independent_rows`) when they are dependent (None: even those are rejected)."""
+        (:func:`independent_rows`, ``first`` ahead) when they are dependent (None: even those are
+        rejected)."""
         idx = np.flatnonzero(act)
+        if first.size:
+            idx = prefer(idx, first)
         ok = len(idx) <= self.n_w
         if ok:
             ok, inv, pc, sc, _ = factor_rows(self._s_full, self._pc_full_t, self._no_rows, idx)

@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["spd_inverse", "independent_rows", "factor_rows", "fixed_maps", "active_solve", "fixed_solve",
-           "active_split", "signed_rows", "active_step", "ENTRY_FULL", "ENTRY_REDUCED", "ENTRY_FIXED", "PIVOT_RATIO",
+           "active_split", "signed_rows", "active_step", "preferred_first", "prefer", "ENTRY_FULL", "ENTRY_REDUCED", "ENTRY_FIXED", "PIVOT_RATIO",
            "DEPENDENT_RATIO", "NOISE_RATIO"]
 
 #: Smallest diagonal of the Cholesky factor, relative to its largest, of an accepted matrix.
@@ -147,6 +147,54 @@ def active_step(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     for a in range(e_act.shape[0]):
         if lam[a] * e_sgn[a] < -tol_d:
             out[e_act[a]] = 0
+    return out
+
+
+@njit(cache=True, nogil=True)
+def preferred_first(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndarray, e_act: np.ndarray,
+                    tol_p: float) -> np.ndarray:
+    """The rows of ``act`` that are active yet violated by more than ``tol_p`` (``cw`` outside
+    ``[lo, hi]``) and not among the factorised rows ``e_act``: rows left out of a degenerate set
+    as dependent on the others, whose bound the solution crosses. The active-set step cannot add
+    them (they are in the set already); a basis of the same set that keeps them can hold them."""
+    in_e = np.zeros(act.shape[0], np.bool_)
+    for a in range(e_act.shape[0]):
+        in_e[e_act[a]] = True
+    n = 0
+    for r in range(act.shape[0]):
+        if act[r] != 0 and not in_e[r] and (cw[r] - hi[r] > tol_p or lo[r] - cw[r] > tol_p):
+            n += 1
+    out = np.empty(n, np.int64)
+    i = 0
+    for r in range(act.shape[0]):
+        if act[r] != 0 and not in_e[r] and (cw[r] - hi[r] > tol_p or lo[r] - cw[r] > tol_p):
+            out[i] = r
+            i += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def prefer(rows: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """``rows`` reordered with those in ``first`` at the front (each group in its order), so that
+    :func:`independent_rows` keeps them and leaves out others they depend on."""
+    n_max = 0
+    for a in range(rows.shape[0]):
+        n_max = max(n_max, rows[a])
+    for a in range(first.shape[0]):
+        n_max = max(n_max, first[a])
+    mark = np.zeros(n_max + 1, np.bool_)
+    for a in range(first.shape[0]):
+        mark[first[a]] = True
+    out = np.empty(rows.shape[0], np.int64)
+    i = 0
+    for a in range(rows.shape[0]):
+        if mark[rows[a]]:
+            out[i] = rows[a]
+            i += 1
+    for a in range(rows.shape[0]):
+        if not mark[rows[a]]:
+            out[i] = rows[a]
+            i += 1
     return out
 
 
