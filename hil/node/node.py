@@ -779,6 +779,12 @@ class PlatformNode:
             shrink = amax
             if st == "engaged":
                 rv, ra = vmax, amax
+                if self._guard_lag:
+                    # the DOF guard moved the legs off the trajectory: they return to it with a
+                    # correction that grows and shrinks at brake_acc, not at the hard limit (a
+                    # bang-bang of the legs over a few ticks at each hand-back, which a stiff drive
+                    # follows past the DOF acceleration limits)
+                    ra = shrink = self._brake
                 if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
                     # stale: come to rest gently, from the legs' own velocity (a new source, so
                     # the target's velocity drop is not applied at once)
@@ -810,8 +816,12 @@ class PlatformNode:
                                   self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
                                   tol_p, tol_v, shrink)
         self._source = source
-        if self._dof is not None and not self._guard_dofs(p_prev, v_prev):
-            caught_up = False           # the guard moved the legs off the tracker's target
+        if self._dof is not None:
+            if caught_up or kind != limiter.TARGET_SEGMENT:
+                self._guard_lag = False     # back on the trajectory (or off it for another reason)
+            if not self._guard_dofs(p_prev, v_prev):
+                caught_up = False       # the guard moved the legs off the tracker's target
+                self._guard_lag = kind == limiter.TARGET_SEGMENT
         self.p = self._p_row.tolist()
         if caught_up:
             if st == "engaging" and kind == limiter.TARGET_SEGMENT:
@@ -914,6 +924,7 @@ class PlatformNode:
         """The DOF guard's limits and state for a node built on a platform config (``platform``:
         geometry and DOF envelope); None (legs only) for bare :class:`LegLimits`."""
         self._dof = None
+        self._guard_lag = False
         if platform is None or not hasattr(platform, "pos_min"):
             return
         par = self.params
@@ -941,6 +952,9 @@ class PlatformNode:
         self._pose[:] = pose
         self._ref[:] = pose
         self._guarding = False
+        #: The guard moved the legs off the setpoint trajectory and they are not back on it
+        #: (:meth:`_move`: the correction then grows and shrinks at brake_acc).
+        self._guard_lag = False
         self._jac3 = np.empty((1, 6, 6))     # the kept leg Jacobian (one pose of leg_jacobian's)
         self._jac = self._jac3[0]
         self._jac_inv = np.empty((6, 6))
@@ -998,7 +1012,7 @@ class PlatformNode:
         ref, nxt = self._ref, self._ref_out
         verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._guard,
                              self._guard_box, self._jac3, self._jac_inv, self._jac_pose, self.lo, self.hi,
-                             self._leg_brake, dt, self._guarding, self._scratch)
+                             self._leg_brake, dt, self._guarding or self._guard_lag, self._scratch)
         if verdict & 2:
             self._guarding = False
         if not verdict & 1:
