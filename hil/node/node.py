@@ -80,8 +80,8 @@ from hil.can.frame import data_frame
 from hil.platform import limits as limiter
 from hil.platform.kinematics import (forward_kinematics, inverse_kinematics, leg_jacobian_inverse_into,
                                      newton_pose_into)
-from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, guard_tick, leg_box_into, legs_brake_ok,
-                                 limit_step, segment_target, start_segment, track_segment)
+from hil.platform.limits import (dof_box_into, dof_track_into, guard_pass, guard_rates_into, guard_tick, leg_box_into,
+                                 legs_brake_ok, limit_step, segment_target, start_segment, track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
 #: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): the link's
@@ -779,12 +779,6 @@ class PlatformNode:
             shrink = amax
             if st == "engaged":
                 rv, ra = vmax, amax
-                if self._guard_lag:
-                    # the DOF guard moved the legs off the trajectory: they return to it with a
-                    # correction that grows and shrinks at brake_acc, not at the hard limit (a
-                    # bang-bang of the legs over a few ticks at each hand-back, which a stiff drive
-                    # follows past the DOF acceleration limits)
-                    ra = shrink = self._brake
                 if k - self._seg_k0 + 1 > self.sp_ticks + self.extrap_ticks:
                     # stale: come to rest gently, from the legs' own velocity (a new source, so
                     # the target's velocity drop is not applied at once)
@@ -816,12 +810,9 @@ class PlatformNode:
                                   self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
                                   tol_p, tol_v, shrink)
         self._source = source
-        if self._dof is not None:
-            if caught_up or kind != limiter.TARGET_SEGMENT:
-                self._guard_lag = False     # back on the trajectory (or off it for another reason)
-            if not self._guard_dofs(p_prev, v_prev):
-                caught_up = False       # the guard moved the legs off the tracker's target
-                self._guard_lag = kind == limiter.TARGET_SEGMENT
+        if self._dof is not None and not self._guard_dofs(p_prev, v_prev, source == "setpoint"
+                                                          and kind == limiter.TARGET_SEGMENT):
+            caught_up = False           # the guard moved the legs off the tracker's target
         self.p = self._p_row.tolist()
         if caught_up:
             if st == "engaging" and kind == limiter.TARGET_SEGMENT:
@@ -924,7 +915,6 @@ class PlatformNode:
         """The DOF guard's limits and state for a node built on a platform config (``platform``:
         geometry and DOF envelope); None (legs only) for bare :class:`LegLimits`."""
         self._dof = None
-        self._guard_lag = False
         if platform is None or not hasattr(platform, "pos_min"):
             return
         par = self.params
@@ -952,9 +942,10 @@ class PlatformNode:
         self._pose[:] = pose
         self._ref[:] = pose
         self._guarding = False
-        #: The guard moved the legs off the setpoint trajectory and they are not back on it
-        #: (:meth:`_move`: the correction then grows and shrinks at brake_acc).
-        self._guard_lag = False
+        self._guard_on_stream = False        # the guard's target was the setpoint trajectory's pose
+        self._tgt_pose = np.zeros(6)         # the guard's target pose and its rate (_guard_dofs)
+        self._tgt_v = np.zeros(6)
+        self._rate_des = np.empty(6)
         self._jac3 = np.empty((1, 6, 6))     # the kept leg Jacobian (one pose of leg_jacobian's)
         self._jac = self._jac3[0]
         self._jac_inv = np.empty((6, 6))
@@ -990,7 +981,7 @@ class PlatformNode:
                          limiter.POSE_TOL_M, limiter.POSE_MAX_STEPS, self._scratch[1:3], pose)
         return pose
 
-    def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray) -> bool:
+    def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray, on_stream: bool) -> bool:
         """The DOF guard after the leg limiter; True if it left this tick's legs as they are.
 
         The guard keeps a *reference*: a pose trajectory inside the DOF hard box
@@ -1000,32 +991,63 @@ class PlatformNode:
         stays within :data:`DOF_TUBE` of the reference and no leg heads for a stroke end faster
         than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`): the
         link quantises the legs (10 µm), so at 1 kHz the commanded legs jitter by a few metres
-        per second squared, which the servos filter out, and the reference absorbs. Otherwise the
-        guard takes over until the legs' pose can follow the reference exactly again: the
-        reference steps at the rate nearest the legs' inside both the DOF box and the legs' own
-        (:func:`hil.platform.limits.guard_rates_into`), its legs, clipped into the legs' hard
-        box from ``p_prev`` moving at ``v_prev`` (the legs' limits are never given up for the
-        DOFs'), become the commanded legs."""
+        per second squared, which the servos filter out, and the reference absorbs.
+
+        Otherwise the guard takes over, and keeps the legs until its reference is back on its
+        target: at the takeover the reference continues from the commanded pose at its rate (no
+        step of the legs); each tick it moves towards its target by the leg limiter's tracking
+        law in the DOF box (:func:`hil.platform.limits.dof_track_into`: the target's own motion
+        followed wherever the box allows, the rest returned at a gentle, braking-aware
+        correction); the target is the pose of the setpoint trajectory's legs when the legs
+        track it (``on_stream``; then the DOFs the stream does not move stay still, whatever
+        the leg limiter's per-leg corrections would do), else the pose of this tick's legs. The
+        rate is then moved to the nearest one inside the legs' own box too
+        (:func:`hil.platform.limits.guard_rates_into`), and the reference's legs, clipped into
+        the legs' hard box from ``p_prev`` moving at ``v_prev`` (the legs' limits are never
+        given up for the DOFs'), become the commanded legs. The guard hands back on the tick its
+        reference has caught up with the target; the legs then continue on the trajectory from
+        where they are, with nothing left to correct."""
         cfg, lo, hi, vmax, amin, amax = self._dof
         dt = self.dt
         legs = self._p_row
-        ref, nxt = self._ref, self._ref_out
+        ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
         verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._guard,
                              self._guard_box, self._jac3, self._jac_inv, self._jac_pose, self.lo, self.hi,
-                             self._leg_brake, dt, self._guarding or self._guard_lag, self._scratch)
-        if verdict & 2:
-            self._guarding = False
+                             self._leg_brake, dt, self._guarding, self._scratch)
         if not verdict & 1:
             return True                 # (guard_tick moved the reference and the pose on)
+        tvel = self._legs[limiter.ROW_TVEL]
+        if on_stream and not np.all(np.abs(tvel) <= self._vmax):
+            on_stream = False           # the setpoints jump: no motion to follow (limit_step)
+        history = self._guarding and self._guard_on_stream == on_stream
         self._guarding = True
         self.dof_guarded += 1
         self._jacobian_at(ref)
-        jac = self._jac
-        # the legs' second-order part over this tick, at the reference's clipped step
-        rate = (nxt - ref) / dt
-        offset = (inverse_kinematics(cfg, nxt) - p_prev) / dt - jac @ rate
-        guard_rates_into(ref, self._ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
+        jac, tgt, tgt_v = self._jac, self._tgt_pose, self._tgt_v
+        if on_stream:
+            # the pose of the trajectory's legs, by Newton steps from where it was a tick ago
+            # (at the takeover: from this tick's legs, which were on it)
+            legs_tgt = self._legs[limiter.ROW_TGT]
+            tgt[:] = self._pose_of(legs_tgt, tgt + tgt_v * dt if history else self._pose_new)
+            if np.max(np.abs(inverse_kinematics(cfg, tgt) - legs_tgt)) > 1e-9:
+                on_stream = history = False     # not reached from there: follow the legs instead
+            else:
+                self._jacobian_at(ref)
+                tv = self._jac_inv @ tvel
+        self._guard_on_stream = on_stream
+        if not on_stream:
+            tgt[:] = self._pose_new
+            tv = (self._pose_new - self._pose) / dt
+        rate = self._rate_des
+        caught = dof_track_into(ref, ref_v, tgt, tv, tgt_v if history else tv, lo, hi, vmax, amin, amax, dt,
+                                limiter.GUARD_CAUGHT_UP, rate)
+        tgt_v[:] = tv
+        # the legs' second-order part over this tick, at the reference's step
+        offset = (inverse_kinematics(cfg, ref + rate * dt) - p_prev) / dt - jac @ rate
+        guard_rates_into(ref, ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
                          self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
+        if np.max(np.abs(self._rate_out - rate)) > 1e-12:
+            caught = False
         nxt[:] = ref + self._rate_out * dt
         if leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax,
                         dt, self._legs_out):
@@ -1038,6 +1060,9 @@ class PlatformNode:
             nxt[:] = pose
             ref = self._pose.copy()              # (the rate below is then the legs' own)
             self.dof_leg_clipped += 1
+            caught = False
+        if caught:
+            self._guarding = False      # back on the target: the legs continue from here
         self._legs[limiter.ROW_V] = (self._legs_out - p_prev) / dt
         self._ref_v[:] = (nxt - ref) / dt
         self._ref[:] = nxt
@@ -1073,6 +1098,8 @@ class PlatformNode:
                        self._guard_box, jac3, jac_inv, jac_pose, self.lo, self.hi, self._leg_brake, self.dt, False,
                        np.empty((3, 6)))
             self._pose_of(legs, self._pose)
+            dof_track_into(self._pose, self._pose_v, self._pose, self._pose_v, self._pose_v, lo, hi, vmax, amin, amax,
+                           self.dt, limiter.GUARD_CAUGHT_UP, out)
         limit_step(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt, 1.0)
 
     # -- sending ----------------------------------------------------------------------------------

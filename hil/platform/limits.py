@@ -38,7 +38,8 @@ from numba import njit
 from hil.platform.kinematics import leg_jacobian_inverse_into, newton_pose_into
 
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
-           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
+           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE",
+           "dof_track_into", "GUARD_RAMP_SHARE", "GUARD_CAUGHT_UP", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
            "TARGET_GIVEN"]
 
 #: Distance kept from the stroke ends in the braking test, m (rounding guard).
@@ -106,11 +107,13 @@ def hard_box(p: float, v: float, lo: float, hi: float, vel_max: float, acc_max: 
 
 
 @njit(cache=True, nogil=True)
-def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
-          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
-    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
-    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`)."""
-    s_lo, s_hi = hard_box(pi, vi, lo, hi, vel_max, acc_max, adt, free, dt)
+def _track(pi: float, vi: float, target: float, tv: float, tvp: float, s_lo: float, s_hi: float, lo: float,
+           hi: float, vel_max: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """The tracking law of one tick of one axis inside its velocity box ``[s_lo, s_hi]`` (m/s):
+    the new position. The target's velocity (``tv``, the previous tick's ``tvp``) is followed
+    exactly; the correction ``w`` towards the target is the time-optimal approach at ``ra``,
+    growing by at most ``ra·dt`` per tick and shrinking by up to ``shrink·dt`` (see
+    :func:`limit_step`); the result is clipped into the box and ``[lo, hi]``."""
     sdt = shrink * dt if shrink > ra else ra * dt
     if not -vel_max <= tv <= vel_max:
         tv = math.copysign(vel_max, tv)
@@ -148,6 +151,16 @@ def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float,
     vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
     pn = pi + vn * dt
     return lo if pn < lo else (hi if pn > hi else pn)
+
+
+@njit(cache=True, nogil=True)
+def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
+          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
+    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`).
+    :func:`hard_box`, then :func:`_track` inside it."""
+    s_lo, s_hi = hard_box(pi, vi, lo, hi, vel_max, acc_max, adt, free, dt)
+    return _track(pi, vi, target, tv, tvp, s_lo, s_hi, lo, hi, vel_max, ramp_vel, ra, shrink, dt)
 
 
 @njit(cache=True, nogil=True)
@@ -461,6 +474,44 @@ def dof_box_into(pose, vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt: flo
     return inside
 
 
+#: The DOF guard's reference (:func:`dof_track_into`) corrects what the DOF box took off its
+#: target with at most this share of each DOF's acceleration limit (the correction's growth; it
+#: shrinks at the full limit, the box's own braking): a return to the target gentle enough that
+#: the target's own motion still has the rest of the limit.
+GUARD_RAMP_SHARE = 0.5
+
+#: The DOF guard hands back once its reference is this close to its target on every DOF (m, rad;
+#: :func:`dof_track_into`): a hundredth of the link's leg quantum, so the legs it hands back need
+#: no correction the quantised stream itself would not make.
+GUARD_CAUGHT_UP = 1e-7
+
+
+@njit(cache=True, nogil=True)
+def dof_track_into(ref, ref_vel, target, target_vel, target_vel_prev, lo, hi, vel_max, acc_min, acc_max,
+                   dt: float, tol, out) -> bool:
+    """One tick of the DOF guard's reference towards a target pose: per DOF, :func:`_track` (the
+    leg limiter's tracking law) inside :func:`dof_rate_box` (from ``ref`` moving at ``ref_vel``,
+    arrays (6,)), so the reference follows the target's own motion (``target_vel``, the
+    previous tick's ``target_vel_prev``) exactly wherever the box allows, and returns to it with
+    a correction that grows at :data:`GUARD_RAMP_SHARE` of the DOF's acceleration limit and
+    shrinks at the full limit, braking in time (no overshoot of the target, no bang-bang at the
+    tick rate). ``out`` receives the reference's new rate, m/s and rad/s; True if the new
+    reference is within ``tol`` (m, rad) of ``target`` and its rate within one tick of the
+    correction's acceleration of ``target_vel`` on every DOF (caught up)."""
+    caught = True
+    for i in range(ref.shape[0]):
+        s_lo, s_hi = dof_rate_box(ref[i], ref_vel[i], lo[i], hi[i], vel_max[i], acc_min[i], acc_max[i], dt)
+        a = min(-acc_min[i], acc_max[i])
+        ra = GUARD_RAMP_SHARE * a
+        pn = _track(ref[i], ref_vel[i], target[i], target_vel[i], target_vel_prev[i], s_lo, s_hi, lo[i], hi[i],
+                    vel_max[i], vel_max[i], ra, a, dt)
+        w = (pn - ref[i]) / dt
+        out[i] = w
+        if not (abs(pn - target[i]) <= tol and abs(w - target_vel[i]) <= ra * dt):
+            caught = False
+    return caught
+
+
 @njit(cache=True, nogil=True)
 def leg_box_into(p, v, legs, lo: float, hi: float, vel_max: float, acc_max: float, dt: float, out) -> bool:
     """The legs ``legs`` (6,) clipped, per leg from ``p`` moving at ``v``, into :func:`hard_box`'s
@@ -555,13 +606,12 @@ def guard_pass(pose_new, legs_new, ref, ref_vel, lo, hi, vel_max, acc_min, acc_m
     ``ref_out`` receives the reference ``ref`` (moving at ``ref_vel``) stepped towards
     ``pose_new`` (the pose of the legs ``legs_new``) inside the DOF hard box
     (:func:`dof_box_into`). Returns 0 if the legs pass (not ``guarding``, the pose within ``tube``
-    of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act, plus 2
-    if the pose could follow the reference exactly (the guard may hand back).
+    of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act (it
+    acts on every tick while ``guarding``: it hands back only once its reference is back on
+    its target, :func:`dof_track_into`), plus 2 if the pose could follow the reference exactly.
     """
     n = pose_new.shape[0]
     exact = dof_box_into(ref, ref_vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
-    if guarding and exact:
-        guarding = False
     act = guarding
     if not act:
         for i in range(n):
