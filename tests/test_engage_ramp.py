@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from dequantised import smoothed
 
 from hil import REPO_ROOT
 from hil.can import LinkSender
@@ -84,7 +85,9 @@ def test_resume_after_estop_ramps_from_park_into_the_moving_trajectory(ramp_s):
         legs[k] = node.step(k, frames)
         node.outbox()
         states.append(node.state)
-    traj = first_order_hold(moving, n, period)
+    # the node's trajectory: the first-order hold through its de-quantising FIR, from the ramp's
+    # first tick on (the park before voided the FIR's history)
+    traj = smoothed(first_order_hold(moving, n, period), engage)
     assert states[999] == "engaged" and states[1000] == "fault" and states[engage - 1] == "parked"
     assert np.allclose(legs[engage - 1], PARK, atol=1e-12) and np.allclose(legs[engage - 2], PARK, atol=1e-12)
     # the ramp: the blend of the park pose into the moving trajectory, tick by tick

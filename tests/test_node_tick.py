@@ -45,8 +45,9 @@ def const(x):
 
 @pytest.mark.parametrize("kind", [lim.TARGET_SEGMENT, lim.TARGET_HOLD, lim.TARGET_PARK])
 def test_track_segment_is_segment_target_then_the_limiter(kind):
-    """The fused tick equals its parts: the target of its kind, the velocity history as the node
-    defines it, the per-leg park ramp, then limit_legs; and its caught-up test."""
+    """The fused tick equals its parts: the target of its kind (the setpoint trajectory through the
+    de-quantising FIR), the velocity history as the node defines it, the per-leg park ramp, then
+    limit_legs; and its caught-up test."""
     rnd = np.random.default_rng(kind)
     lo, hi, vmax, amax, rv, ra, brake = 0.995, 1.405, 0.6, 12.0, 0.1, 0.5, 3.0
     for _ in range(300):
@@ -58,21 +59,35 @@ def test_track_segment_is_segment_target_then_the_limiter(kind):
         k, seg_k0, n, extrap = int(rnd.integers(0, 30)), int(rnd.integers(0, 20)), int(rnd.integers(1, 6)), \
             int(rnd.integers(0, 4))
         same = bool(rnd.integers(0, 2))
+        # the de-quantising FIR's history: valid (random past samples) or void (first call)
+        valid = bool(rnd.integers(0, 2))
+        hist = state[lim.ROW_HIST:lim.ROW_HIST + 2 * lim.SMOOTH_TICKS]
+        hist[:] = rnd.uniform(lo, hi, hist.shape)
+        state[lim.ROW_HIST_N] = 2 * lim.SMOOTH_TICKS if valid else 0
         before = state.copy()
         tgt, tvel = np.empty(6), np.zeros(6)
         if kind == lim.TARGET_SEGMENT:
             lim.segment_target(k, seg_k0, n, extrap, DT, before[lim.ROW_SEG_FROM], before[lim.ROW_SEG_TO], tgt, tvel)
+            # the FIR over this sample and the history (or this sample alone, at rest)
+            samples = np.vstack([tgt, before[lim.ROW_HIST:lim.ROW_HIST + 2 * lim.SMOOTH_TICKS - 1]]) if valid \
+                else np.repeat(tgt[None], 2 * lim.SMOOTH_TICKS, axis=0)
+            m = lim.SMOOTH_TICKS
+            w = np.array([m - abs(j - (m - 1)) for j in range(2 * m - 1)]) / m ** 2
+            tgt, tvel = w @ samples[:-1], (w @ samples[:-1] - w @ samples[1:]) / DT
         else:
             tgt[:] = before[lim.ROW_P] if kind == lim.TARGET_HOLD else before[lim.ROW_PARK]
-        tvp = before[lim.ROW_TVEL_PREV] if same and kind != lim.TARGET_PARK else tvel
         ramp = [brake if kind == lim.TARGET_PARK and abs(x) > rv + 1e-9 else ra for x in before[lim.ROW_V]]
-        p_new, v_new = limit_legs(before[lim.ROW_P], before[lim.ROW_V], tgt, tvel, tvp, lo, hi, vmax, amax, rv,
-                                  ramp, DT)
         tol_p, tol_v = float(rnd.choice([1e-7, 1e-2, 1.0])), float(rnd.choice([1e-6, 0.1, 10.0]))
         caught_up = lim.track_segment(state, kind, same, k, seg_k0, n, extrap, DT, lo, hi, vmax, amax, rv, ra,
                                       brake, tol_p, tol_v)
+        np.testing.assert_allclose(state[lim.ROW_TGT], tgt, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(state[lim.ROW_TVEL_PREV], tvel, rtol=0, atol=1e-11)
+        # the limiter on exactly the target the tick computed
+        tgt, tvel = state[lim.ROW_TGT].copy(), state[lim.ROW_TVEL_PREV].copy()
+        tvp = before[lim.ROW_TVEL_PREV] if same and kind != lim.TARGET_PARK else tvel
+        p_new, v_new = limit_legs(before[lim.ROW_P], before[lim.ROW_V], tgt, tvel, tvp, lo, hi, vmax, amax, rv,
+                                  ramp, DT)
         assert state[lim.ROW_P].tolist() == p_new and state[lim.ROW_V].tolist() == v_new
-        assert state[lim.ROW_TGT].tolist() == tgt.tolist() and state[lim.ROW_TVEL_PREV].tolist() == tvel.tolist()
         assert caught_up == (all(abs(x - t) <= tol_p for x, t in zip(p_new, tgt))
                              and all(abs(x - t) <= tol_v for x, t in zip(v_new, tvel)))
 

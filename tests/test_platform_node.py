@@ -12,12 +12,13 @@ import can
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from dequantised import smoothed
 
 from hil.config import from_dict, load_toml
 from hil.errors import ConfigError
 from hil.can import LinkCodec, LinkSender
 from hil.platform.kinematics import load_platform
-from hil.platform.limits import FREE_EPS_M
+from hil.platform.limits import FREE_EPS_M, SMOOTH_TICKS
 from hil.node import LegLimits, NodeParams, PlatformNode, limit_legs, limit_step, safe_speed
 
 #: The platform file's [legs] limits, with round neutral legs (1.2 m) for readable expectations.
@@ -218,7 +219,7 @@ def test_engage_onto_a_moving_trajectory_joins_it_without_overshoot(amplitude_m,
         return list(samples[i] + (samples[i + 1] - samples[i]) * (j + 1) / 10)
 
     legs = run(node, snd, 3000, setpoint, commands={0: "engage"})
-    target = np.array([setpoint(k) for k in range(3000)])
+    target = smoothed(np.array([setpoint(k) for k in range(3000)]))     # the node's de-quantised trajectory
     check_motion(np.vstack([np.full((1, 6), 1.2), legs]), node)     # from rest at the park pose
     err = np.abs(legs - target).max(axis=1)
     # a leg at rest falls behind a trajectory that already moves at v0 by v0²/(2·acc_max) while it
@@ -532,7 +533,8 @@ def test_a_lost_setpoint_is_bridged_by_extrapolation():
     v = np.diff(got, axis=0) / DT
     a = np.diff(v, axis=0) / DT
     assert np.abs(a[500:502]).max() <= NodeParams().brake_acc_mps2 + TOL_A     # the stale tick brakes
-    assert node.state == "engaged" and abs(got[-1][0] - ramp(799)[0]) < 1e-9
+    # (on the ramp, SMOOTH_TICKS - 1 ticks behind it: the de-quantising FIR's delay)
+    assert node.state == "engaged" and abs(got[-1][0] - ramp(799 - (SMOOTH_TICKS - 1))[0]) < 1e-9
 
 
 def test_target_position_is_the_position_of_the_target_trajectory():

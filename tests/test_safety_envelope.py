@@ -248,27 +248,26 @@ def test_bench_hostile_telemetry_fast_example(tmp_path, algorithm):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("model", ["kinematic", "rigid_body"])
 @settings(max_examples=examples(2, 12), deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(spec=st.lists(channel, min_size=6, max_size=6), algorithm=st.sampled_from(ALGORITHMS))
-def test_bench_hostile_telemetry_property(tmp_path_factory, spec, algorithm):
+def test_bench_hostile_telemetry_property(tmp_path_factory, spec, algorithm, model):
     """The cueing and the node keep the platform inside its envelope on any hostile telemetry, on
-    the ideal servo platform. (On the default rigid body the drives also reproduce the node's
-    per-tick corrections of the link's quantised stream: the known case below.)"""
+    the ideal servo platform and on the default rigid body, whose stiff drives follow whatever
+    the node commands through a 15 Hz first-order reference filter (the node de-quantises the
+    link's stream and its DOF guard hands back without a bang-bang: the case below)."""
     folder = tmp_path_factory.mktemp("hostile")
-    s = bench(folder, hostile_signals(spec, 101, TELEMETRY_DT_S), algorithm, model="kinematic")
+    s = bench(folder, hostile_signals(spec, 101, TELEMETRY_DT_S), algorithm, model=model)
     assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known finding (docs/faults.md, Findings): on the rigid body the drives "
-                   "reproduce the node's ~30 Hz per-tick corrections of the link's quantised 1 kHz stream; "
-                   "1 sample 1.9 % over the roll acceleration limit on this input")
 def test_bench_hostile_telemetry_found_example_on_the_rigid_body(tmp_path):
-    """An example the property found on the rigid-body platform: the adaptive washout's roll
-    acceleration 1.9 % over its limit on one sample (the drives follow the node's per-tick leg
-    corrections of the quantised stream through the 15 Hz reference filter; 10 Hz passes it).
-    Strict: it fails as soon as the cause is fixed, and then becomes a plain regression case."""
+    """An example the property found on the rigid-body platform (docs/faults.md, Findings, fixed):
+    the adaptive washout's roll acceleration was 1.9 % over its limit on one sample, the drives
+    following the node's tick-rate corrections of the quantised stream (and the DOF guard's
+    bang-bang hand-back at a roll-velocity reversal) through their 15 Hz reference filter."""
     spec = [("step", 0.0, -1.0, 0.9739759948745732), ("step", 0.0, -1.0, 0.404926747578393),
             ("step", 2.775520766452752, -1.0, 0.0), ("step", 7.030077569169395, -1.0, 1.401298464324817e-45),
             ("ramp", -2.6539550568127463, -1.0, 0.0), ("step", 0.0, -1.0, 0.5027734416548296)]

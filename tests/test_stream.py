@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from dequantised import smoothed
 
 from hil.bench.state import BenchState
 from hil.can import LinkSender
@@ -55,8 +56,9 @@ def test_the_stream_is_the_quadratic_b_spline_of_the_targets():
 
 def test_the_node_follows_the_stream_where_it_cut_the_corners_of_linear_interpolation():
     """A leg swinging at 10 m/s² and 0.53 m/s, inside the node's 12 m/s² and 0.6 m/s box: the node passes the spline stream
-    on to the servo unchanged, while a linearly interpolated one, whose velocity steps by 0.1 m/s
-    at every period boundary, is more than the box allows in one tick and left the path."""
+    on to the servo as its de-quantised target (tests/dequantised.py), while a linearly
+    interpolated one, whose velocity steps by 0.1 m/s at every period boundary, is more than the
+    box allows and left the path."""
     w = 2 * np.pi * 3.0
     amp = 10.0 / w ** 2                                           # 2.8 cm: 0.53 m/s at the most
     share = np.array([1.0, -1.0, 0.5, -0.5, 0.8, -0.3])
@@ -68,16 +70,17 @@ def test_the_node_follows_the_stream_where_it_cut_the_corners_of_linear_interpol
         node = PlatformNode(LIMITS, NodeParams())
         snd = LinkSender(node.codec)
         err = 0.0
-        for k, legs in enumerate(setpoints):
+        # the node's target: the stream through its de-quantising FIR (4 ticks behind it)
+        for k, (legs, target) in enumerate(zip(setpoints, smoothed(setpoints))):
             frames = ([snd.command_frame("engage")] if k == 0 else []) + snd.setpoint_frames(k, list(legs))
             out = node.step(k, frames)
             node.outbox()
             if k > 500:                                            # engaged, at rest, from 0.5 s on
-                err = max(err, float(np.abs(np.asarray(out) - legs).max()))
+                err = max(err, float(np.abs(np.asarray(out) - target).max()))
         assert node.state == "engaged"
         return err
 
-    # 19 µm: the link's 10 µm resolution (its rounding jitter is itself near the box at 10 m/s²),
-    # against 2.4 mm
-    assert follow(stream(targets)) < 3e-5
-    assert follow(linear) > 1e-3
+    # 3.6 µm: within half the link's 10 µm resolution of the node's de-quantised target, against
+    # 60 µm (the node's FIR spreads each 0.1 m/s step over 9 ticks: still 20 m/s², more than the box)
+    assert follow(stream(targets)) < 5e-6
+    assert follow(linear) > 4e-5

@@ -33,7 +33,10 @@ is ``value``. A setpoint is the pair LegSetpoint123 + LegSetpoint456 with equal 
 
 **Motion** (the safety core): every setpoint is clamped into the stroke
 ``[len_min + margin, len_max - margin]``; the commanded legs follow the clamped setpoints
-(first-order hold over one setpoint period) through a per-leg limiter that keeps, at every tick,
+(first-order hold over one setpoint period, de-quantised by a triangular FIR of
+:data:`~hil.platform.limits.SMOOTH_TICKS` (:func:`~hil.platform.limits.smooth_target`: 4 ms of
+delay; the link's 10 µm quanta otherwise step the legs' acceleration by ±10 m/s² at the tick
+rate, which a stiff drive partly follows) through a per-leg limiter that keeps, at every tick,
 ``|v| <= vel_max``, ``|Δv| <= acc_max·dt`` and the exact discrete braking distance to both stroke
 ends, so no input sequence can push a leg past its stroke or limits (:func:`limit_step`). Engaging,
 parking and fault ramps use the slower ``ramp_vel_mps``/``ramp_acc_mps2`` where the state allows,
@@ -45,9 +48,12 @@ acceleration (docs/models.md §7).
 behind the leg limiter, the pose of the commanded legs is kept inside the DOF envelope (position
 box less ``dof_margin``, velocity and acceleration limits less ``dof_rate_margin``, braking
 distance to the position limits) by a reference trajectory inside that box which the legs pass
-through unchanged while their pose stays within :data:`DOF_TUBE` of it (the link's leg quanta);
-otherwise the reference's legs, inside the legs' own limits, are commanded
-(:meth:`PlatformNode._guard_dofs`). The legs' limits are never given up for the DOFs'.
+through unchanged while their pose stays within :data:`DOF_TUBE` of it (rounding); otherwise the
+guard takes over from the commanded pose and its reference tracks the setpoint trajectory's pose
+with the leg limiter's law inside the DOF box (the trajectory's own motion wherever the box
+allows it, the rest returned by a braking-aware correction), its legs, inside the legs' own
+limits, commanded, until it is back on the trajectory (:meth:`PlatformNode._guard_dofs`): no
+step at the takeover, none at the hand-back. The legs' limits are never given up for the DOFs'.
 
 **Force supervision** (a platform that reports its leg forces, ``step(..., legs_force_N=...)``;
 limits from ``[node]`` or, by default, the platform file's ``[actuator]``): a leg force whose
@@ -81,14 +87,16 @@ from hil.platform import limits as limiter
 from hil.platform.kinematics import (forward_kinematics, inverse_kinematics, leg_jacobian_inverse_into,
                                      newton_pose_into)
 from hil.platform.limits import (dof_box_into, dof_track_into, guard_pass, guard_rates_into, guard_tick, leg_box_into,
-                                 legs_brake_ok, limit_step, segment_target, start_segment, track_segment)
+                                 legs_brake_ok, limit_step, segment_target, smooth_target, start_segment,
+                                 track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
-#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): the link's
-#: leg quanta (10 µm) and the reference's lag behind a path inside the envelope whose legs the
-#: leg tracker takes through its own, harder, limits (up to 52 µm in surge on the accel-brake
-#: washout golden); far inside the guard's position margin.
-DOF_TUBE = np.array([6e-5, 6e-5, 6e-5, 1.2e-4, 1.2e-4, 1.2e-4])
+#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): rounding
+#: only (a hundredth of the link's leg quantum). The de-quantised stream
+#: (:func:`~hil.platform.limits.smooth_target`) inside the envelope is inside the DOF box tick
+#: by tick, so the guard takes over exactly where it leaves it, before a pose off the reference
+#: could build up an excess the bench's 10 ms samples see.
+DOF_TUBE = np.full(6, 1e-7)
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -806,9 +814,10 @@ class PlatformNode:
         if self._dof is not None:
             self._prev[:] = self._legs[limiter.ROW_P:limiter.ROW_V + 1]     # the legs before this tick
             p_prev, v_prev = self._prev
-        caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
-                                  self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
-                                  tol_p, tol_v, shrink)
+        # (stale: never, so the de-quantised target's own slowing down is taken at brake_acc too)
+        same = source == self._source != "stale"
+        caught_up = track_segment(self._legs, kind, same, k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt,
+                                  self.lo, self.hi, vmax, amax, rv, ra, self._brake, tol_p, tol_v, shrink)
         self._source = source
         if self._dof is not None and not self._guard_dofs(p_prev, v_prev, source == "setpoint"
                                                           and kind == limiter.TARGET_SEGMENT):
@@ -853,8 +862,7 @@ class PlatformNode:
         trajectory itself and the node is engaged once the legs are within ``engage_tol_m``."""
         r, legs, dt = self._ramp_run, self._legs, self.dt
         tgt, tvel = legs[limiter.ROW_TGT], legs[limiter.ROW_TVEL]
-        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, dt, self._seg_from, self._seg_to,
-                       tgt, tvel)
+        smooth_target(legs, k, self._seg_k0, self.sp_ticks, self.extrap_ticks, dt)
         if r.k0 is None:
             r.k0 = k
             r.from_m = self._p_row.copy()
@@ -989,9 +997,7 @@ class PlatformNode:
         less the margins, braking distance to the position limits), which follows the pose of
         the commanded legs wherever that box allows. The legs pass unchanged while their pose
         stays within :data:`DOF_TUBE` of the reference and no leg heads for a stroke end faster
-        than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`): the
-        link quantises the legs (10 µm), so at 1 kHz the commanded legs jitter by a few metres
-        per second squared, which the servos filter out, and the reference absorbs.
+        than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`).
 
         Otherwise the guard takes over, and keeps the legs until its reference is back on its
         target: at the takeover the reference continues from the commanded pose at its rate (no
@@ -1020,7 +1026,11 @@ class PlatformNode:
         if on_stream and not np.all(np.abs(tvel) <= self._vmax):
             on_stream = False           # the setpoints jump: no motion to follow (limit_step)
         history = self._guarding and self._guard_on_stream == on_stream
-        self._guarding = True
+        if not self._guarding:
+            # a takeover: the reference continues from the commanded pose, at its rate
+            ref[:] = self._pose
+            ref_v[:] = self._pose_v
+            self._guarding = True
         self.dof_guarded += 1
         self._jacobian_at(ref)
         jac, tgt, tgt_v = self._jac, self._tgt_pose, self._tgt_v
@@ -1076,6 +1086,7 @@ class PlatformNode:
         scratch = self._legs.copy()
         legs = tuple(float(x) for x in self.park_m)
         start_segment(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, legs, self.lo, self.hi)
+        smooth_target(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt)
         for kind in (limiter.TARGET_SEGMENT, limiter.TARGET_HOLD, limiter.TARGET_PARK):
             track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
                           self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6, self._amax)

@@ -20,7 +20,8 @@ file after the first run). :func:`limit_step` is the one-axis form; :func:`limit
 the same function to every axis of arrays, :func:`limit_legs` is its list form.
 
 The platform node's whole per-tick leg motion is here too, so one compiled call does it:
-:func:`segment_target` (the setpoint trajectory), :func:`start_segment` (a new setpoint) and
+:func:`segment_target` (the setpoint trajectory), :func:`smooth_target` (its de-quantising
+FIR), :func:`start_segment` (a new setpoint) and
 :func:`track_segment` (target + :func:`limit_legs_into` for one tick) work on one tracker state
 array whose rows are named by :data:`ROW_P` ... (all in this file because numba's cache checks
 only the file of the function it caches: a cached caller in another file would keep a stale
@@ -38,7 +39,7 @@ from numba import njit
 from hil.platform.kinematics import leg_jacobian_inverse_into, newton_pose_into
 
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
-           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE",
+           "smooth_target", "SMOOTH_TICKS", "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE",
            "dof_track_into", "GUARD_RAMP_SHARE", "GUARD_CAUGHT_UP", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
            "TARGET_GIVEN"]
 
@@ -271,13 +272,26 @@ def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], 
 # The platform node's leg motion: setpoint trajectory + limiter, one compiled call per tick
 # ---------------------------------------------------------------------------------------------
 
+#: Half-width of the triangular FIR that de-quantises the setpoint trajectory
+#: (:func:`smooth_target`), ticks: the box of ``M`` ticks convolved with itself, ``2M − 1`` taps
+#: ``(M − |j − (M − 1)|) / M²``, a delay of ``M − 1`` ticks (4 ms at 1 kHz). Linear phase, so a
+#: trajectory of constant velocity passes exactly, delayed; a position error bounded by ``q/2``
+#: on every sample (the link's quantum ``q`` = 10 µm) moves the output's acceleration by at most
+#: ``2q/(M²·dt²)`` (0.8 m/s² at M = 5, 1 kHz: the unfiltered stream's is ``2q/dt²`` = 20 m/s²)
+#: and its tick-to-tick change by at most ``4q/(M²·dt²)`` (1.6 m/s²). A drive's first-order
+#: 15 Hz reference filter passes 9 % of an acceleration step of one tick: 0.07 m/s², well inside
+#: the DOF guard's 1 % rate margin, where the quantised stream's own 10 m/s² steps are not.
+SMOOTH_TICKS = 5
 #: Rows of a tracker state array (:func:`tracker_state`), one column per axis: commanded positions
 #: (m) and velocities (m/s); this tick's target (m) and its velocity (m/s); the target velocity of
 #: the previous tick; the setpoint segment's start and end (m); the park pose (m); then work rows
-#: (per-axis ramp acceleration and the limiter's outputs).
+#: (per-axis ramp acceleration and the limiter's outputs); then the setpoint trajectory of the
+#: last ``2·SMOOTH_TICKS`` ticks, newest first (:func:`smooth_target`; its first column of row
+#: ``ROW_HIST_N``: how many of them are valid).
 ROW_P, ROW_V, ROW_TGT, ROW_TVEL, ROW_TVEL_PREV, ROW_SEG_FROM, ROW_SEG_TO, ROW_PARK, ROW_RAMP_ACC, \
-    ROW_P_OUT, ROW_V_OUT = range(11)
-TRACKER_ROWS = 11
+    ROW_P_OUT, ROW_V_OUT, ROW_HIST_N = range(12)
+ROW_HIST = 12
+TRACKER_ROWS = ROW_HIST + 2 * SMOOTH_TICKS
 
 #: What :func:`track_segment` steers to: the setpoint trajectory, the axes' own positions (hold),
 #: the park pose, or the target the caller wrote into rows ``ROW_TGT`` and ``ROW_TVEL`` (given:
@@ -335,6 +349,48 @@ def segment_target(k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, 
 
 
 @njit(cache=True, nogil=True)
+def smooth_target(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float) -> None:
+    """The de-quantised setpoint trajectory at tick ``k``, written into rows ``ROW_TGT`` (m) and
+    ``ROW_TVEL`` (m/s) of a tracker ``state``.
+
+    The link quantises the setpoints (10 µm), so the trajectory :func:`segment_target` holds
+    them on steps by one quantum more or less from tick to tick; its velocity jumps by ±q/dt
+    (10 mm/s) and its acceleration by ±q/dt² (10 m/s²) at the tick rate, which a stiff drive
+    partly follows. Here it passes the triangular FIR of :data:`SMOOTH_TICKS` (its history in
+    rows ``ROW_HIST`` ..., shifted by one tick per call): the target is the FIR's output, its
+    velocity the output's difference over the tick, so the limiter follows it exactly wherever
+    its limits allow. A history not valid for the last ``2·SMOOTH_TICKS`` ticks (the first
+    call, or after :func:`track_segment` steered elsewhere: row ``ROW_HIST_N``) is filled with
+    this tick's trajectory: the target then starts at rest where the trajectory is.
+    """
+    taps = 2 * SMOOTH_TICKS
+    h0 = ROW_HIST
+    pos, vel = state[ROW_P_OUT], state[ROW_V_OUT]
+    segment_target(k, seg_k0, n, extrap_ticks, dt_s, state[ROW_SEG_FROM], state[ROW_SEG_TO], pos, vel)
+    if state[ROW_HIST_N, 0] < taps:
+        for r in range(taps):
+            state[h0 + r, :] = pos
+        state[ROW_HIST_N, 0] = taps
+    else:
+        for r in range(taps - 1, 0, -1):
+            state[h0 + r, :] = state[h0 + r - 1, :]
+        state[h0, :] = pos
+    m = SMOOTH_TICKS
+    scale = 1.0 / (m * m)
+    tgt, tvel = state[ROW_TGT], state[ROW_TVEL]
+    for i in range(state.shape[1]):
+        y = 0.0
+        y_prev = 0.0
+        for j in range(taps - 1):
+            w = m - abs(j - (m - 1))
+            y += w * state[h0 + j, i]
+            y_prev += w * state[h0 + j + 1, i]
+        y *= scale
+        tgt[i] = y
+        tvel[i] = (y - y_prev * scale) / dt_s
+
+
+@njit(cache=True, nogil=True)
 def start_segment(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, legs, lo: float,
                   hi: float) -> bool:
     """A new setpoint ``legs`` (a tuple of finite floats, m) at tick ``k``: the segment now runs from
@@ -362,8 +418,8 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
                   ramp_acc: float, brake_acc: float, tol_p: float, tol_v: float, shrink_acc: float = 0.0) -> bool:
     """One tick of every axis of a tracker ``state`` (rows ``ROW_*``) towards a target of ``kind``.
 
-    ``TARGET_SEGMENT``: the setpoint trajectory at tick ``k`` (:func:`segment_target` with
-    ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own positions; ``TARGET_PARK``: the
+    ``TARGET_SEGMENT``: the de-quantised setpoint trajectory at tick ``k`` (:func:`smooth_target`
+    of :func:`segment_target` with ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own positions; ``TARGET_PARK``: the
     park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
     ``ramp_acc``; ``TARGET_GIVEN``: rows ``ROW_TGT`` (m) and ``ROW_TVEL`` (m/s) as the caller
     wrote them. Hold and park targets stand still. The target velocity history (the previous
@@ -379,10 +435,11 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     p, v = state[ROW_P], state[ROW_V]
     ra = state[ROW_RAMP_ACC]
     if kind == TARGET_SEGMENT:
-        segment_target(k, seg_k0, n, extrap_ticks, dt, state[ROW_SEG_FROM], state[ROW_SEG_TO], tgt, tvel)
+        smooth_target(state, k, seg_k0, n, extrap_ticks, dt)
     elif kind != TARGET_GIVEN:
         tgt[:] = p if kind == TARGET_HOLD else state[ROW_PARK]
         tvel[:] = 0.0
+        state[ROW_HIST_N, 0] = 0.0      # the trajectory's history is void from here on
     tvp = state[ROW_TVEL_PREV] if same_source and kind != TARGET_PARK else tvel
     if kind == TARGET_PARK:
         for i in range(ra.shape[0]):
