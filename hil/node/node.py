@@ -1032,8 +1032,7 @@ class PlatformNode:
             ref_v[:] = self._pose_v
             self._guarding = True
         self.dof_guarded += 1
-        self._jacobian_at(ref)
-        jac, tgt, tgt_v = self._jac, self._tgt_pose, self._tgt_v
+        tgt, tgt_v = self._tgt_pose, self._tgt_v
         if on_stream:
             # the pose of the trajectory's legs, by Newton steps from where it was a tick ago
             # (at the takeover: from this tick's legs, which were on it)
@@ -1041,11 +1040,12 @@ class PlatformNode:
             tgt[:] = self._pose_of(legs_tgt, tgt + tgt_v * dt if history else self._pose_new)
             if np.max(np.abs(inverse_kinematics(cfg, tgt) - legs_tgt)) > 1e-9:
                 on_stream = history = False     # not reached from there: follow the legs instead
-            else:
-                self._jacobian_at(ref)
-                tv = self._jac_inv @ tvel
         self._guard_on_stream = on_stream
-        if not on_stream:
+        self._jacobian_at(ref)
+        jac = self._jac
+        if on_stream:
+            tv = self._jac_inv @ tvel           # the trajectory's pose rate (linearised at the reference)
+        else:
             tgt[:] = self._pose_new
             tv = (self._pose_new - self._pose) / dt
         rate = self._rate_des
