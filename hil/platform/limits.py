@@ -420,9 +420,9 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
 
     ``TARGET_SEGMENT``: the de-quantised setpoint trajectory at tick ``k`` (:func:`smooth_target`
     of :func:`segment_target` with ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own
-    positions (the trajectory's FIR history is then void); ``TARGET_PARK``: the park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
+    positions; ``TARGET_PARK``: the park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
     ``ramp_acc``; ``TARGET_GIVEN``: rows ``ROW_TGT`` (m) and ``ROW_TVEL`` (m/s) as the caller
-    wrote them. Hold and park targets stand still. The target velocity history (the previous
+    wrote them. Hold and park targets stand still and void the trajectory's FIR history. The target velocity history (the previous
     tick's target velocity) counts only if ``same_source`` (the target came from the same source
     last tick) and the target is not the park pose. The positions and velocities are advanced by
     :func:`limit_legs_into` (with ``shrink_acc``, see :func:`limit_step`), the target velocity is
