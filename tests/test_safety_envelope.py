@@ -273,3 +273,19 @@ def test_bench_hostile_telemetry_found_example_on_the_rigid_body(tmp_path):
             ("ramp", -2.6539550568127463, -1.0, 0.0), ("step", 0.0, -1.0, 0.5027734416548296)]
     s = bench(tmp_path, hostile_signals(spec, 101, TELEMETRY_DT_S), "adaptive_washout")
     assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known finding: near the stroke ends the legs' braking and the DOF box have no "
+                   "common point (guard_rates_into finds none on 42 ticks), the legs brake at their own 12 m/s^2 and "
+                   "the pose leaves its acceleration limits (yaw 1.43x on the rigid body; 1.32x before the "
+                   "quantised-stream fix)")
+def test_bench_hostile_telemetry_found_example_at_the_stroke_ends_on_the_rigid_body(tmp_path):
+    """An example the property found on the rigid-body platform (full mode): the MPC on a yaw-rate
+    step of 1900 rad/s drives two legs into their stroke ends while the DOF guard holds the pose,
+    and the legs' own limits win (as they must). Strict: it fails as soon as the cause is fixed,
+    and then becomes a plain regression case."""
+    spec = [("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0),
+            ("step", 0.9393609283674231, 1.0, 0.0), ("step", 3.282845470005359, -1.0, 0.0)]
+    s = bench(tmp_path, hostile_signals(spec, 101, TELEMETRY_DT_S), "mpc")
+    assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
