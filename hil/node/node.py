@@ -33,7 +33,10 @@ is ``value``. A setpoint is the pair LegSetpoint123 + LegSetpoint456 with equal 
 
 **Motion** (the safety core): every setpoint is clamped into the stroke
 ``[len_min + margin, len_max - margin]``; the commanded legs follow the clamped setpoints
-(first-order hold over one setpoint period) through a per-leg limiter that keeps, at every tick,
+(first-order hold over one setpoint period, de-quantised by a triangular FIR of
+:data:`~hil.platform.limits.SMOOTH_TICKS` (:func:`~hil.platform.limits.smooth_target`: 4 ms of
+delay; the link's 10 µm quanta otherwise step the legs' acceleration by ±10 m/s² at the tick
+rate, which a stiff drive partly follows) through a per-leg limiter that keeps, at every tick,
 ``|v| <= vel_max``, ``|Δv| <= acc_max·dt`` and the exact discrete braking distance to both stroke
 ends, so no input sequence can push a leg past its stroke or limits (:func:`limit_step`). Engaging,
 parking and fault ramps use the slower ``ramp_vel_mps``/``ramp_acc_mps2`` where the state allows,
@@ -45,9 +48,12 @@ acceleration (docs/models.md §7).
 behind the leg limiter, the pose of the commanded legs is kept inside the DOF envelope (position
 box less ``dof_margin``, velocity and acceleration limits less ``dof_rate_margin``, braking
 distance to the position limits) by a reference trajectory inside that box which the legs pass
-through unchanged while their pose stays within :data:`DOF_TUBE` of it (the link's leg quanta);
-otherwise the reference's legs, inside the legs' own limits, are commanded
-(:meth:`PlatformNode._guard_dofs`). The legs' limits are never given up for the DOFs'.
+through unchanged while their pose stays within :data:`DOF_TUBE` of it (rounding); otherwise the
+guard takes over from the commanded pose and its reference tracks the setpoint trajectory's pose
+with the leg limiter's law inside the DOF box (the trajectory's own motion wherever the box
+allows it, the rest returned by a braking-aware correction), its legs, inside the legs' own
+limits, commanded, until it is back on the trajectory (:meth:`PlatformNode._guard_dofs`): no
+step at the takeover, none at the hand-back. The legs' limits are never given up for the DOFs'.
 
 **Force supervision** (a platform that reports its leg forces, ``step(..., legs_force_N=...)``;
 limits from ``[node]`` or, by default, the platform file's ``[actuator]``): a leg force whose
@@ -80,15 +86,17 @@ from hil.can.frame import data_frame
 from hil.platform import limits as limiter
 from hil.platform.kinematics import (forward_kinematics, inverse_kinematics, leg_jacobian_inverse_into,
                                      newton_pose_into)
-from hil.platform.limits import (dof_box_into, guard_pass, guard_rates_into, guard_tick, leg_box_into, legs_brake_ok,
-                                 limit_step, segment_target, start_segment, track_segment)
+from hil.platform.limits import (dof_box_into, dof_track_into, guard_pass, guard_rates_into, guard_tick, leg_box_into,
+                                 legs_brake_ok, limit_step, segment_target, smooth_target, start_segment,
+                                 track_segment)
 
 #: How far (m in x y z, rad in roll pitch yaw) the pose of the commanded legs may be from the DOF
-#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): the link's
-#: leg quanta (10 µm) and the reference's lag behind a path inside the envelope whose legs the
-#: leg tracker takes through its own, harder, limits (up to 52 µm in surge on the accel-brake
-#: washout golden); far inside the guard's position margin.
-DOF_TUBE = np.array([6e-5, 6e-5, 6e-5, 1.2e-4, 1.2e-4, 1.2e-4])
+#: guard's reference before the guard takes over (:meth:`PlatformNode._guard_dofs`): rounding
+#: only (a hundredth of the link's leg quantum). The de-quantised stream
+#: (:func:`~hil.platform.limits.smooth_target`) inside the envelope is inside the DOF box tick
+#: by tick, so the guard takes over exactly where it leaves it, before a pose off the reference
+#: could build up an excess the bench's 10 ms samples see.
+DOF_TUBE = np.full(6, 1e-7)
 
 #: Reasons a received frame is rejected.
 REJECT_REASONS = ("crc", "repeated", "sequence", "length", "unknown_id", "format", "value")
@@ -806,11 +814,13 @@ class PlatformNode:
         if self._dof is not None:
             self._prev[:] = self._legs[limiter.ROW_P:limiter.ROW_V + 1]     # the legs before this tick
             p_prev, v_prev = self._prev
-        caught_up = track_segment(self._legs, kind, source == self._source, k, self._seg_k0, self.sp_ticks,
-                                  self.extrap_ticks, self.dt, self.lo, self.hi, vmax, amax, rv, ra, self._brake,
-                                  tol_p, tol_v, shrink)
+        # (stale: never, so the de-quantised target's own slowing down is taken at brake_acc too)
+        same = source == self._source != "stale"
+        caught_up = track_segment(self._legs, kind, same, k, self._seg_k0, self.sp_ticks, self.extrap_ticks, self.dt,
+                                  self.lo, self.hi, vmax, amax, rv, ra, self._brake, tol_p, tol_v, shrink)
         self._source = source
-        if self._dof is not None and not self._guard_dofs(p_prev, v_prev):
+        if self._dof is not None and not self._guard_dofs(p_prev, v_prev, source == "setpoint"
+                                                          and kind == limiter.TARGET_SEGMENT):
             caught_up = False           # the guard moved the legs off the tracker's target
         self.p = self._p_row.tolist()
         if caught_up:
@@ -852,8 +862,7 @@ class PlatformNode:
         trajectory itself and the node is engaged once the legs are within ``engage_tol_m``."""
         r, legs, dt = self._ramp_run, self._legs, self.dt
         tgt, tvel = legs[limiter.ROW_TGT], legs[limiter.ROW_TVEL]
-        segment_target(k, self._seg_k0, self.sp_ticks, self.extrap_ticks, dt, self._seg_from, self._seg_to,
-                       tgt, tvel)
+        smooth_target(legs, k, self._seg_k0, self.sp_ticks, self.extrap_ticks, dt)
         if r.k0 is None:
             r.k0 = k
             r.from_m = self._p_row.copy()
@@ -941,6 +950,10 @@ class PlatformNode:
         self._pose[:] = pose
         self._ref[:] = pose
         self._guarding = False
+        self._guard_on_stream = False        # the guard's target was the setpoint trajectory's pose
+        self._tgt_pose = np.zeros(6)         # the guard's target pose and its rate (_guard_dofs)
+        self._tgt_v = np.zeros(6)
+        self._rate_des = np.empty(6)
         self._jac3 = np.empty((1, 6, 6))     # the kept leg Jacobian (one pose of leg_jacobian's)
         self._jac = self._jac3[0]
         self._jac_inv = np.empty((6, 6))
@@ -976,7 +989,7 @@ class PlatformNode:
                          limiter.POSE_TOL_M, limiter.POSE_MAX_STEPS, self._scratch[1:3], pose)
         return pose
 
-    def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray) -> bool:
+    def _guard_dofs(self, p_prev: np.ndarray, v_prev: np.ndarray, on_stream: bool) -> bool:
         """The DOF guard after the leg limiter; True if it left this tick's legs as they are.
 
         The guard keeps a *reference*: a pose trajectory inside the DOF hard box
@@ -984,34 +997,67 @@ class PlatformNode:
         less the margins, braking distance to the position limits), which follows the pose of
         the commanded legs wherever that box allows. The legs pass unchanged while their pose
         stays within :data:`DOF_TUBE` of the reference and no leg heads for a stroke end faster
-        than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`): the
-        link quantises the legs (10 µm), so at 1 kHz the commanded legs jitter by a few metres
-        per second squared, which the servos filter out, and the reference absorbs. Otherwise the
-        guard takes over until the legs' pose can follow the reference exactly again: the
-        reference steps at the rate nearest the legs' inside both the DOF box and the legs' own
-        (:func:`hil.platform.limits.guard_rates_into`), its legs, clipped into the legs' hard
-        box from ``p_prev`` moving at ``v_prev`` (the legs' limits are never given up for the
-        DOFs'), become the commanded legs."""
+        than the guard's leg braking stops it (:func:`hil.platform.limits.legs_brake_ok`).
+
+        Otherwise the guard takes over, and keeps the legs until its reference is back on its
+        target: at the takeover the reference continues from the commanded pose at its rate (no
+        step of the legs); each tick it moves towards its target by the leg limiter's tracking
+        law in the DOF box (:func:`hil.platform.limits.dof_track_into`: the target's own motion
+        followed wherever the box allows, the rest returned at a gentle, braking-aware
+        correction); the target is the pose of the setpoint trajectory's legs when the legs
+        track it (``on_stream``; then the DOFs the stream does not move stay still, whatever
+        the leg limiter's per-leg corrections would do), else the pose of this tick's legs. The
+        rate is then moved to the nearest one inside the legs' own box too
+        (:func:`hil.platform.limits.guard_rates_into`), and the reference's legs, clipped into
+        the legs' hard box from ``p_prev`` moving at ``v_prev`` (the legs' limits are never
+        given up for the DOFs'), become the commanded legs. The guard hands back on the tick its
+        reference has caught up with the target; the legs then continue on the trajectory from
+        where they are, with nothing left to correct."""
         cfg, lo, hi, vmax, amin, amax = self._dof
         dt = self.dt
         legs = self._p_row
-        ref, nxt = self._ref, self._ref_out
+        ref, ref_v, nxt = self._ref, self._ref_v, self._ref_out
         verdict = guard_tick(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, legs, p_prev, self._guard,
                              self._guard_box, self._jac3, self._jac_inv, self._jac_pose, self.lo, self.hi,
                              self._leg_brake, dt, self._guarding, self._scratch)
-        if verdict & 2:
-            self._guarding = False
         if not verdict & 1:
             return True                 # (guard_tick moved the reference and the pose on)
-        self._guarding = True
+        tvel = self._legs[limiter.ROW_TVEL]
+        if on_stream and not np.all(np.abs(tvel) <= self._vmax):
+            on_stream = False           # the setpoints jump: no motion to follow (limit_step)
+        history = self._guarding and self._guard_on_stream == on_stream
+        if not self._guarding:
+            # a takeover: the reference continues from the commanded pose, at its rate
+            ref[:] = self._pose
+            ref_v[:] = self._pose_v
+            self._guarding = True
         self.dof_guarded += 1
+        tgt, tgt_v = self._tgt_pose, self._tgt_v
+        if on_stream:
+            # the pose of the trajectory's legs, by Newton steps from where it was a tick ago
+            # (at the takeover: from this tick's legs, which were on it)
+            legs_tgt = self._legs[limiter.ROW_TGT]
+            tgt[:] = self._pose_of(legs_tgt, tgt + tgt_v * dt if history else self._pose_new)
+            if np.max(np.abs(inverse_kinematics(cfg, tgt) - legs_tgt)) > 1e-9:
+                on_stream = history = False     # not reached from there: follow the legs instead
+        self._guard_on_stream = on_stream
         self._jacobian_at(ref)
         jac = self._jac
-        # the legs' second-order part over this tick, at the reference's clipped step
-        rate = (nxt - ref) / dt
-        offset = (inverse_kinematics(cfg, nxt) - p_prev) / dt - jac @ rate
-        guard_rates_into(ref, self._ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
+        if on_stream:
+            tv = self._jac_inv @ tvel           # the trajectory's pose rate (linearised at the reference)
+        else:
+            tgt[:] = self._pose_new
+            tv = (self._pose_new - self._pose) / dt
+        rate = self._rate_des
+        caught = dof_track_into(ref, ref_v, tgt, tv, tgt_v if history else tv, lo, hi, vmax, amin, amax, dt,
+                                limiter.GUARD_CAUGHT_UP, rate)
+        tgt_v[:] = tv
+        # the legs' second-order part over this tick, at the reference's step
+        offset = (inverse_kinematics(cfg, ref + rate * dt) - p_prev) / dt - jac @ rate
+        guard_rates_into(ref, ref_v, rate, jac, self._jac_inv, offset, lo, hi, vmax, amin, amax, p_prev, v_prev,
                          self.lo, self.hi, self._vmax, self._amax, dt, 50, self._rate_out)
+        if np.max(np.abs(self._rate_out - rate)) > 1e-12:
+            caught = False
         nxt[:] = ref + self._rate_out * dt
         if leg_box_into(p_prev, v_prev, inverse_kinematics(cfg, nxt), self.lo, self.hi, self._vmax, self._amax,
                         dt, self._legs_out):
@@ -1024,6 +1070,9 @@ class PlatformNode:
             nxt[:] = pose
             ref = self._pose.copy()              # (the rate below is then the legs' own)
             self.dof_leg_clipped += 1
+            caught = False
+        if caught:
+            self._guarding = False      # back on the target: the legs continue from here
         self._legs[limiter.ROW_V] = (self._legs_out - p_prev) / dt
         self._ref_v[:] = (nxt - ref) / dt
         self._ref[:] = nxt
@@ -1037,6 +1086,7 @@ class PlatformNode:
         scratch = self._legs.copy()
         legs = tuple(float(x) for x in self.park_m)
         start_segment(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, legs, self.lo, self.hi)
+        smooth_target(scratch, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt)
         for kind in (limiter.TARGET_SEGMENT, limiter.TARGET_HOLD, limiter.TARGET_PARK):
             track_segment(scratch, kind, True, 1, 0, self.sp_ticks, self.extrap_ticks, self.dt, self.lo, self.hi,
                           self._vmax, self._amax, *self._ramp, self._brake, 1e-7, 1e-6, self._amax)
@@ -1059,6 +1109,8 @@ class PlatformNode:
                        self._guard_box, jac3, jac_inv, jac_pose, self.lo, self.hi, self._leg_brake, self.dt, False,
                        np.empty((3, 6)))
             self._pose_of(legs, self._pose)
+            dof_track_into(self._pose, self._pose_v, self._pose, self._pose_v, self._pose_v, lo, hi, vmax, amin, amax,
+                           self.dt, limiter.GUARD_CAUGHT_UP, out)
         limit_step(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt, 1.0)
 
     # -- sending ----------------------------------------------------------------------------------

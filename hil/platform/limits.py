@@ -20,7 +20,8 @@ file after the first run). :func:`limit_step` is the one-axis form; :func:`limit
 the same function to every axis of arrays, :func:`limit_legs` is its list form.
 
 The platform node's whole per-tick leg motion is here too, so one compiled call does it:
-:func:`segment_target` (the setpoint trajectory), :func:`start_segment` (a new setpoint) and
+:func:`segment_target` (the setpoint trajectory), :func:`smooth_target` (its de-quantising
+FIR), :func:`start_segment` (a new setpoint) and
 :func:`track_segment` (target + :func:`limit_legs_into` for one tick) work on one tracker state
 array whose rows are named by :data:`ROW_P` ... (all in this file because numba's cache checks
 only the file of the function it caches: a cached caller in another file would keep a stale
@@ -38,7 +39,8 @@ from numba import njit
 from hil.platform.kinematics import leg_jacobian_inverse_into, newton_pose_into
 
 __all__ = ["safe_speed", "limit_step", "limit_legs", "limit_legs_into", "FREE_EPS_M", "segment_target",
-           "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
+           "smooth_target", "SMOOTH_TICKS", "start_segment", "track_segment", "tracker_state", "dof_box_into", "leg_box_into", "guard_rates_into", "legs_brake_ok", "guard_pass", "GUARD_BRAKE_SHARE",
+           "dof_track_into", "GUARD_RAMP_SHARE", "GUARD_CAUGHT_UP", "TARGET_SEGMENT", "TARGET_HOLD", "TARGET_PARK",
            "TARGET_GIVEN"]
 
 #: Distance kept from the stroke ends in the braking test, m (rounding guard).
@@ -106,11 +108,13 @@ def hard_box(p: float, v: float, lo: float, hi: float, vel_max: float, acc_max: 
 
 
 @njit(cache=True, nogil=True)
-def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
-          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
-    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
-    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`)."""
-    s_lo, s_hi = hard_box(pi, vi, lo, hi, vel_max, acc_max, adt, free, dt)
+def _track(pi: float, vi: float, target: float, tv: float, tvp: float, s_lo: float, s_hi: float, lo: float,
+           hi: float, vel_max: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """The tracking law of one tick of one axis inside its velocity box ``[s_lo, s_hi]`` (m/s):
+    the new position. The target's velocity (``tv``, the previous tick's ``tvp``) is followed
+    exactly; the correction ``w`` towards the target is the time-optimal approach at ``ra``,
+    growing by at most ``ra·dt`` per tick and shrinking by up to ``shrink·dt`` (see
+    :func:`limit_step`); the result is clipped into the box and ``[lo, hi]``."""
     sdt = shrink * dt if shrink > ra else ra * dt
     if not -vel_max <= tv <= vel_max:
         tv = math.copysign(vel_max, tv)
@@ -148,6 +152,16 @@ def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float,
     vn = s_lo if vn < s_lo else (s_hi if vn > s_hi else vn)
     pn = pi + vn * dt
     return lo if pn < lo else (hi if pn > hi else pn)
+
+
+@njit(cache=True, nogil=True)
+def _step(pi: float, vi: float, target: float, tv: float, tvp: float, lo: float, hi: float, vel_max: float,
+          acc_max: float, adt: float, free: float, ramp_vel: float, ra: float, shrink: float, dt: float) -> float:
+    """One tick of one axis with the per-call constants ``adt = a·dt`` and ``free`` precomputed;
+    ``shrink``: the acceleration at which a correction shrinks (>= ``ra``, see :func:`limit_step`).
+    :func:`hard_box`, then :func:`_track` inside it."""
+    s_lo, s_hi = hard_box(pi, vi, lo, hi, vel_max, acc_max, adt, free, dt)
+    return _track(pi, vi, target, tv, tvp, s_lo, s_hi, lo, hi, vel_max, ramp_vel, ra, shrink, dt)
 
 
 @njit(cache=True, nogil=True)
@@ -258,13 +272,26 @@ def limit_legs(p: Sequence[float], v: Sequence[float], target: Sequence[float], 
 # The platform node's leg motion: setpoint trajectory + limiter, one compiled call per tick
 # ---------------------------------------------------------------------------------------------
 
+#: Half-width of the triangular FIR that de-quantises the setpoint trajectory
+#: (:func:`smooth_target`), ticks: the box of ``M`` ticks convolved with itself, ``2M − 1`` taps
+#: ``(M − |j − (M − 1)|) / M²``, a delay of ``M − 1`` ticks (4 ms at 1 kHz). Linear phase, so a
+#: trajectory of constant velocity passes exactly, delayed; a position error bounded by ``q/2``
+#: on every sample (the link's quantum ``q`` = 10 µm) moves the output's acceleration by at most
+#: ``2q/(M²·dt²)`` (0.8 m/s² at M = 5, 1 kHz: the unfiltered stream's is ``2q/dt²`` = 20 m/s²)
+#: and its tick-to-tick change by at most ``4q/(M²·dt²)`` (1.6 m/s²). A drive's first-order
+#: 15 Hz reference filter passes 9 % of an acceleration step of one tick: 0.07 m/s², well inside
+#: the DOF guard's 1 % rate margin, where the quantised stream's own 10 m/s² steps are not.
+SMOOTH_TICKS = 5
 #: Rows of a tracker state array (:func:`tracker_state`), one column per axis: commanded positions
 #: (m) and velocities (m/s); this tick's target (m) and its velocity (m/s); the target velocity of
 #: the previous tick; the setpoint segment's start and end (m); the park pose (m); then work rows
-#: (per-axis ramp acceleration and the limiter's outputs).
+#: (per-axis ramp acceleration and the limiter's outputs); then the setpoint trajectory of the
+#: last ``2·SMOOTH_TICKS`` ticks, newest first (:func:`smooth_target`; its first column of row
+#: ``ROW_HIST_N``: how many of them are valid).
 ROW_P, ROW_V, ROW_TGT, ROW_TVEL, ROW_TVEL_PREV, ROW_SEG_FROM, ROW_SEG_TO, ROW_PARK, ROW_RAMP_ACC, \
-    ROW_P_OUT, ROW_V_OUT = range(11)
-TRACKER_ROWS = 11
+    ROW_P_OUT, ROW_V_OUT, ROW_HIST_N = range(12)
+ROW_HIST = 12
+TRACKER_ROWS = ROW_HIST + 2 * SMOOTH_TICKS
 
 #: What :func:`track_segment` steers to: the setpoint trajectory, the axes' own positions (hold),
 #: the park pose, or the target the caller wrote into rows ``ROW_TGT`` and ``ROW_TVEL`` (given:
@@ -322,6 +349,48 @@ def segment_target(k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, 
 
 
 @njit(cache=True, nogil=True)
+def smooth_target(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float) -> None:
+    """The de-quantised setpoint trajectory at tick ``k``, written into rows ``ROW_TGT`` (m) and
+    ``ROW_TVEL`` (m/s) of a tracker ``state``.
+
+    The link quantises the setpoints (10 µm), so the trajectory :func:`segment_target` holds
+    them on steps by one quantum more or less from tick to tick; its velocity jumps by ±q/dt
+    (10 mm/s) and its acceleration by ±q/dt² (10 m/s²) at the tick rate, which a stiff drive
+    partly follows. Here it passes the triangular FIR of :data:`SMOOTH_TICKS` (its history in
+    rows ``ROW_HIST`` ..., shifted by one tick per call): the target is the FIR's output, its
+    velocity the output's difference over the tick, so the limiter follows it exactly wherever
+    its limits allow. A history not valid for the last ``2·SMOOTH_TICKS`` ticks (the first
+    call, or after :func:`track_segment` steered elsewhere: row ``ROW_HIST_N``) is filled with
+    this tick's trajectory: the target then starts at rest where the trajectory is.
+    """
+    taps = 2 * SMOOTH_TICKS
+    h0 = ROW_HIST
+    pos, vel = state[ROW_P_OUT], state[ROW_V_OUT]
+    segment_target(k, seg_k0, n, extrap_ticks, dt_s, state[ROW_SEG_FROM], state[ROW_SEG_TO], pos, vel)
+    if state[ROW_HIST_N, 0] < taps:
+        for r in range(taps):
+            state[h0 + r, :] = pos
+        state[ROW_HIST_N, 0] = taps
+    else:
+        for r in range(taps - 1, 0, -1):
+            state[h0 + r, :] = state[h0 + r - 1, :]
+        state[h0, :] = pos
+    m = SMOOTH_TICKS
+    scale = 1.0 / (m * m)
+    tgt, tvel = state[ROW_TGT], state[ROW_TVEL]
+    for i in range(state.shape[1]):
+        y = 0.0
+        y_prev = 0.0
+        for j in range(taps - 1):
+            w = m - abs(j - (m - 1))
+            y += w * state[h0 + j, i]
+            y_prev += w * state[h0 + j + 1, i]
+        y *= scale
+        tgt[i] = y
+        tvel[i] = (y - y_prev * scale) / dt_s
+
+
+@njit(cache=True, nogil=True)
 def start_segment(state, k: int, seg_k0: int, n: int, extrap_ticks: int, dt_s: float, legs, lo: float,
                   hi: float) -> bool:
     """A new setpoint ``legs`` (a tuple of finite floats, m) at tick ``k``: the segment now runs from
@@ -349,11 +418,11 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
                   ramp_acc: float, brake_acc: float, tol_p: float, tol_v: float, shrink_acc: float = 0.0) -> bool:
     """One tick of every axis of a tracker ``state`` (rows ``ROW_*``) towards a target of ``kind``.
 
-    ``TARGET_SEGMENT``: the setpoint trajectory at tick ``k`` (:func:`segment_target` with
-    ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own positions; ``TARGET_PARK``: the
-    park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
+    ``TARGET_SEGMENT``: the de-quantised setpoint trajectory at tick ``k`` (:func:`smooth_target`
+    of :func:`segment_target` with ``seg_k0, n, extrap_ticks``); ``TARGET_HOLD``: the axes' own
+    positions; ``TARGET_PARK``: the park row, where an axis still faster than ``ramp_vel`` ramps at ``brake_acc`` instead of
     ``ramp_acc``; ``TARGET_GIVEN``: rows ``ROW_TGT`` (m) and ``ROW_TVEL`` (m/s) as the caller
-    wrote them. Hold and park targets stand still. The target velocity history (the previous
+    wrote them. Hold and park targets stand still and void the trajectory's FIR history. The target velocity history (the previous
     tick's target velocity) counts only if ``same_source`` (the target came from the same source
     last tick) and the target is not the park pose. The positions and velocities are advanced by
     :func:`limit_legs_into` (with ``shrink_acc``, see :func:`limit_step`), the target velocity is
@@ -366,10 +435,11 @@ def track_segment(state, kind: int, same_source: bool, k: int, seg_k0: int, n: i
     p, v = state[ROW_P], state[ROW_V]
     ra = state[ROW_RAMP_ACC]
     if kind == TARGET_SEGMENT:
-        segment_target(k, seg_k0, n, extrap_ticks, dt, state[ROW_SEG_FROM], state[ROW_SEG_TO], tgt, tvel)
+        smooth_target(state, k, seg_k0, n, extrap_ticks, dt)
     elif kind != TARGET_GIVEN:
         tgt[:] = p if kind == TARGET_HOLD else state[ROW_PARK]
         tvel[:] = 0.0
+        state[ROW_HIST_N, 0] = 0.0      # the trajectory's history is void from here on
     tvp = state[ROW_TVEL_PREV] if same_source and kind != TARGET_PARK else tvel
     if kind == TARGET_PARK:
         for i in range(ra.shape[0]):
@@ -459,6 +529,44 @@ def dof_box_into(pose, vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt: flo
         else:
             out[i] = pose_new[i]
     return inside
+
+
+#: The DOF guard's reference (:func:`dof_track_into`) corrects what the DOF box took off its
+#: target with at most this share of each DOF's acceleration limit (the correction's growth; it
+#: shrinks at the full limit, the box's own braking): a return to the target gentle enough that
+#: the target's own motion still has the rest of the limit.
+GUARD_RAMP_SHARE = 0.5
+
+#: The DOF guard hands back once its reference is this close to its target on every DOF (m, rad;
+#: :func:`dof_track_into`): a hundredth of the link's leg quantum, so the legs it hands back need
+#: no correction the quantised stream itself would not make.
+GUARD_CAUGHT_UP = 1e-7
+
+
+@njit(cache=True, nogil=True)
+def dof_track_into(ref, ref_vel, target, target_vel, target_vel_prev, lo, hi, vel_max, acc_min, acc_max,
+                   dt: float, tol, out) -> bool:
+    """One tick of the DOF guard's reference towards a target pose: per DOF, :func:`_track` (the
+    leg limiter's tracking law) inside :func:`dof_rate_box` (from ``ref`` moving at ``ref_vel``,
+    arrays (6,)), so the reference follows the target's own motion (``target_vel``, the
+    previous tick's ``target_vel_prev``) exactly wherever the box allows, and returns to it with
+    a correction that grows at :data:`GUARD_RAMP_SHARE` of the DOF's acceleration limit and
+    shrinks at the full limit, braking in time (no overshoot of the target, no bang-bang at the
+    tick rate). ``out`` receives the reference's new rate, m/s and rad/s; True if the new
+    reference is within ``tol`` (m, rad) of ``target`` and its rate within one tick of the
+    correction's acceleration of ``target_vel`` on every DOF (caught up)."""
+    caught = True
+    for i in range(ref.shape[0]):
+        s_lo, s_hi = dof_rate_box(ref[i], ref_vel[i], lo[i], hi[i], vel_max[i], acc_min[i], acc_max[i], dt)
+        a = min(-acc_min[i], acc_max[i])
+        ra = GUARD_RAMP_SHARE * a
+        pn = _track(ref[i], ref_vel[i], target[i], target_vel[i], target_vel_prev[i], s_lo, s_hi, lo[i], hi[i],
+                    vel_max[i], vel_max[i], ra, a, dt)
+        w = (pn - ref[i]) / dt
+        out[i] = w
+        if not (abs(pn - target[i]) <= tol and abs(w - target_vel[i]) <= ra * dt):
+            caught = False
+    return caught
 
 
 @njit(cache=True, nogil=True)
@@ -555,13 +663,12 @@ def guard_pass(pose_new, legs_new, ref, ref_vel, lo, hi, vel_max, acc_min, acc_m
     ``ref_out`` receives the reference ``ref`` (moving at ``ref_vel``) stepped towards
     ``pose_new`` (the pose of the legs ``legs_new``) inside the DOF hard box
     (:func:`dof_box_into`). Returns 0 if the legs pass (not ``guarding``, the pose within ``tube``
-    of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act, plus 2
-    if the pose could follow the reference exactly (the guard may hand back).
+    of ``ref_out`` and :func:`legs_brake_ok` from ``legs_prev``), 1 if the guard must act (it
+    acts on every tick while ``guarding``: it hands back only once its reference is back on
+    its target, :func:`dof_track_into`), plus 2 if the pose could follow the reference exactly.
     """
     n = pose_new.shape[0]
     exact = dof_box_into(ref, ref_vel, pose_new, lo, hi, vel_max, acc_min, acc_max, dt, ref_out)
-    if guarding and exact:
-        guarding = False
     act = guarding
     if not act:
         for i in range(n):
