@@ -421,6 +421,10 @@ class NodeStatus:
     #: The engage ramps run to their end (:meth:`PlatformNode._engage_ramp_target`): start ``t_s``,
     #: ``duration_s`` and whether the ramp limits clipped the blend (``limited``: then it may take longer).
     engage_ramps: tuple[dict, ...] = ()
+    #: The DOF guard (a node built on a platform config; None: legs only): ticks on which it
+    #: changed the commanded legs, and of those the ticks on which the legs' own limits kept them
+    #: off its reference (the legs' stroke and braking win over the DOF envelope).
+    dof_guard: dict | None = None
 
     def to_dict(self) -> dict:
         out = {"final_state": self.state, "active_faults": list(self.active_faults),
@@ -432,6 +436,8 @@ class NodeStatus:
         if self.forces is not None:
             out["forces"] = dict(self.forces)
         out["engage_ramps"] = [dict(r) for r in self.engage_ramps]
+        if self.dof_guard is not None:
+            out["dof_guard"] = dict(self.dof_guard)
         return out
 
 
@@ -629,9 +635,11 @@ class PlatformNode:
             forces = {**self.forces.to_dict(), "park_acc_bound_mps2": self.park_acc_bound_mps2,
                       "overforce_faults": sum(n == "overforce" for n, _ in self.fault_log),
                       "i2t_faults": sum(n == "i2t" for n, _ in self.fault_log)}
+        guard = (None if self._dof is None else
+                 {"guarded_ticks": self.dof_guarded, "leg_limited_ticks": self.dof_leg_clipped})
         return NodeStatus(self.state, tuple(sorted(self.active_faults)), tuple(self.fault_log), self.accepted,
                           dict(self.rejected), self.ignored, self.setpoints, self.clamped, self.refused, forces,
-                          tuple(dict(r) for r in self.engage_ramps))
+                          tuple(dict(r) for r in self.engage_ramps), guard)
 
     @property
     def ramp_acc_mps2(self) -> float:
