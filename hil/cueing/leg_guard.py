@@ -50,8 +50,8 @@ import numpy as np
 import piqp
 from numba import njit
 
-from hil.platform.dynamics import force_map
-from hil.platform.kinematics import inverse_kinematics, leg_jacobian
+from hil.platform.dynamics import force_map, force_map_args, force_map_into
+from hil.platform.kinematics import inverse_kinematics, leg_jacobian, leg_jacobian_into, leg_lengths_into
 from hil.platform.limits import free_distance_m, hard_box, safe_speed
 
 
@@ -133,51 +133,63 @@ class LegGuard:
         #: the force the steps may need, N (None: no actuator model, no force rows)
         self.force_max_N = (float(force_share) * platform.actuator.force_peak_N if has_actuator_model(platform)
                             else None)
+        # the compiled check's arguments (:func:`guard_check`): the geometry, then the model of the
+        # force rows (a placeholder body without an actuator model: the rows are then not made)
+        model = (force_map_args(platform, platform.payload, platform.actuator) if self.force_max_N is not None
+                 else (platform.platform_joints_m, platform.base_joints_m, platform.neutral_height_m, 0.0, 0.0,
+                       np.zeros(3), np.zeros((3, 3)), 0.0, 0.0, 0.0, 1.0, 0.0))
+        pj, bj, nh, g, mass, com, inertia, axial, leg_mass, coulomb, v_s, viscous = model
+        force_scale = 0.0 if self.force_max_N is None else 1.0 / self.force_max_N
+        #: (platform joints, base joints, neutral height, constants, braking accelerations, centre of
+        #: mass, inertia): the leading arguments of :func:`guard_check` for this guard
+        self.check_args = (np.ascontiguousarray(pj, float), np.ascontiguousarray(bj, float), float(nh),
+                           np.array([self.cap_m, self.lo_wall_m, self.hi_wall_m, self._a_lo, self.dt_s,
+                                     self.brake_share, platform.acc_max_mps2, force_scale, g, mass, axial, leg_mass,
+                                     coulomb, v_s, viscous], float),
+                           self._brake_acc.copy(), np.ascontiguousarray(com, float),
+                           np.ascontiguousarray(inertia, float))
 
     def warm_up(self) -> None:
         """Pay the first-call costs now rather than in a run: the compiled checks (loaded from
         their on-disk cache or compiled) and PIQP's dense solver on a QP of this shape."""
-        legs = inverse_kinematics(self.platform, np.zeros(6))
-        _stops_anyway(legs, legs, self.cap_m, self.lo_wall_m, self.hi_wall_m, self._a_lo, self.dt_s)
-        jac = leg_jacobian(self.platform, np.zeros(6))
-        self._leg_bounds(jac, legs)
+        z = np.zeros(6)
+        legs = inverse_kinematics(self.platform, z)
+        work = self.work()
+        guard_check(*self.check_args, z, z, legs, z, *work)
         solver = piqp.DenseSolver()
         solver.settings.verbose = False
-        solver.setup(self._p2, np.zeros(6), None, None, jac, -np.ones(6), np.ones(6), -np.ones(6), np.ones(6))
+        solver.setup(self._p2, z, None, None, leg_jacobian(self.platform, z), -np.ones(6), np.ones(6), -np.ones(6),
+                     np.ones(6))
         solver.solve()
-        if self.force_max_N is not None:
-            self._force_rows([0.0] * 6, [0.0] * 6)
 
-    def _force_rows(self, last: list[float], rate_last: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The motor forces of a step ``d`` from ``last`` at ``rate_last``, in shares of
-        ``force_max_N``: ``c0 + M d`` (the DOF acceleration ``(d / dt - v) / dt`` through
-        :func:`force_map`); returns ``(M, c0, v)``."""
-        fm = force_map(self.platform, last, rate_last)
-        v = np.asarray(rate_last, float)
-        dt, scale = self.dt_s, 1.0 / self.force_max_N
-        m = fm.drive_A * (scale / (dt * dt))
-        c0 = (fm.drive_f0_N - fm.drive_A @ v / dt) * scale
-        return m, c0, v
+    @staticmethod
+    def work() -> tuple[np.ndarray, ...]:
+        """Fresh output arrays of :func:`guard_check`: ``legs`` (6,), ``jac`` (6, 6), ``up``,
+        ``down`` (6,), the force rows ``fm`` (6, 6) and ``fc0`` (6,)."""
+        return np.empty(6), np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((6, 6)), np.empty(6)
 
-    def step(self, last: list[float], rate_last: list[float], legs_last: np.ndarray,
-             out: list[float]) -> tuple[list[float], np.ndarray]:
+    def step(self, last, rate_last, legs_last, out) -> tuple[list[float], np.ndarray]:
         """The step from ``last`` (pose, its rate ``rate_last`` and legs ``legs_last``) towards
-        ``out`` (the limiter's pose) that keeps the legs' constraints: the pose and its legs."""
-        legs = inverse_kinematics(self.platform, out)
+        ``out`` (the limiter's pose) that keeps the legs' constraints: the pose and its legs
+        (``out`` itself when it keeps them). The checks are compiled (:func:`guard_check`), the QP
+        is :meth:`solve`."""
+        last, rate_last, legs_last, out_a = (np.ascontiguousarray(a, float) for a in (last, rate_last, legs_last, out))
+        work = self.work()
+        verdict = guard_check(*self.check_args, last, rate_last, legs_last, out_a, *work)
+        if verdict == KEEP:
+            return out, work[0]
+        return self.solve(verdict == SOLVE_FORCES, last, rate_last, legs_last, out_a, *work)
+
+    def solve(self, forces: bool, last: np.ndarray, rate_last: np.ndarray, legs_last: np.ndarray, out: np.ndarray,
+              legs: np.ndarray, jac: np.ndarray, up: np.ndarray, down: np.ndarray, fm: np.ndarray,
+              fc0: np.ndarray) -> tuple[list[float], np.ndarray]:
+        """The QP of a step :func:`guard_check` did not keep (its verdict ``forces``: with the force
+        rows ``fc0 + fm d``; its outputs ``legs`` of ``out``, ``jac`` at ``last``, the legs' room
+        ``up``, ``down``): the step nearest ``out - last`` that keeps the legs (and the forces),
+        with its legs."""
         dl = legs - legs_last
-        d = np.array(out) - np.array(last)
-        force = None
-        if self.force_max_N is not None:
-            fm, fc0, _ = self._force_rows(last, rate_last)
-            if np.max(np.abs(fc0 + fm @ d)) > 1.0:
-                force = (fm, fc0)          # the forces bind: the QP keeps them
-        if force is None and _stops_anyway(legs, legs_last, self.cap_m, self.lo_wall_m, self.hi_wall_m, self._a_lo,
-                                           self.dt_s):
-            return out, legs
-        jac = leg_jacobian(self.platform, np.asarray(last, float))
-        up, down = self._leg_bounds(jac, legs_last)
-        if force is None and np.all(dl <= up) and np.all(-dl <= down):
-            return out, legs
+        d = out - last
+        force = (fm, fc0) if forces else None
         if force is not None:
             self.force_cuts += 1
         dt, tiny = self.dt_s, 1e-12
@@ -237,12 +249,6 @@ class LegGuard:
             legs = inverse_kinematics(self.platform, pose)
         return pose, legs
 
-    def _leg_bounds(self, jac: np.ndarray, legs_last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """How far each leg may move out (``up``) and in (``down``) this period, m (≥ 0)."""
-        up, down = np.empty(6), np.empty(6)
-        _leg_bounds_into(np.ascontiguousarray(jac), np.asarray(legs_last, float), self._brake_acc, self.brake_share,
-                         self.platform.acc_max_mps2, self.cap_m, self.lo_wall_m, self.hi_wall_m, self.dt_s, up, down)
-        return up, down
 
 
 @njit(cache=True, nogil=True)
@@ -262,7 +268,7 @@ def _stops_anyway(legs, legs_last, cap, lo_wall, hi_wall, a_lo, dt) -> bool:
 
 @njit(cache=True, nogil=True)
 def _leg_bounds_into(jac, legs_last, brake_acc, share, acc_leg, cap, lo_wall, hi_wall, dt, up, down) -> None:
-    """``up``/``down`` of :meth:`LegGuard._leg_bounds`: the cap, and the distance a leg at
+    """How far each leg may move out (``up``) and in (``down``) this period, m (≥ 0): the cap, and the distance a leg at
     ``share`` of its best braking ``Σ_i |J_ji| a_i`` (at most ``acc_leg``) still stops from."""
     for j in range(6):
         a_b = 0.0
@@ -271,3 +277,56 @@ def _leg_bounds_into(jac, legs_last, brake_acc, share, acc_leg, cap, lo_wall, hi
         a_b = min(share * a_b, acc_leg)
         up[j] = min(cap, safe_speed(hi_wall - legs_last[j], a_b, dt) * dt)
         down[j] = min(cap, safe_speed(legs_last[j] - lo_wall, a_b, dt) * dt)
+
+
+#: :func:`guard_check`'s verdicts: the limiter's step keeps the legs (and the forces) ...
+KEEP = 0
+#: ... the QP must make it keep the legs ...
+SOLVE = 1
+#: ... the QP must make it keep the legs and the forces (the force rows bind).
+SOLVE_FORCES = 2
+
+
+@njit(cache=True, nogil=True)
+def guard_check(platform_joints, base_joints, neutral_height_m, c, brake_acc, com_m, inertia_kgm2, last, rate_last,
+                legs_last, out, legs, jac, up, down, fm, fc0) -> int:
+    """The checks of :meth:`LegGuard.step` on the limiter's pose ``out`` from ``last`` (its rate
+    ``rate_last``, legs ``legs_last``): :data:`KEEP`, :data:`SOLVE` or :data:`SOLVE_FORCES`.
+
+    ``c`` holds the guard's constants (:attr:`LegGuard.check_args`: cap, walls, least braking,
+    period, brake share, leg acceleration limit, 1 / the force the steps may need (0: no force
+    rows), then the model of :func:`hil.platform.dynamics.force_map_into`). Writes ``legs`` (of
+    ``out``) and, where they were needed, the force rows in shares of that force ``fc0 + fm d``
+    (the DOF acceleration ``(d / dt - v) / dt`` of a step ``d``, through the inverse dynamics at
+    ``last`` and ``rate_last``), the leg Jacobian ``jac`` at ``last`` and the legs' room this
+    period ``up``, ``down`` (:func:`_leg_bounds_into`). A step is kept when the forces do not bind
+    and either every leg stops before its wall even at the least braking
+    (:func:`_stops_anyway`) or the legs' moves are within their room."""
+    cap, lo_wall, hi_wall, a_lo, dt, share, acc_leg, force_scale = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+    leg_lengths_into(platform_joints, base_joints, neutral_height_m, out.reshape(1, 6), legs.reshape(1, 6))
+    d = out - last
+    force = False
+    if force_scale != 0.0:
+        leg_f0, leg_a, drive_f0 = np.empty(6), np.empty((6, 6)), np.empty(6)
+        force_map_into(platform_joints, base_joints, neutral_height_m, c[8], c[9], com_m, inertia_kgm2, c[10], c[11],
+                       c[12], c[13], c[14], last, rate_last, leg_f0, leg_a, drive_f0, fm)
+        fc0[:] = (drive_f0 - fm @ rate_last / dt) * force_scale
+        fm *= force_scale / (dt * dt)
+        f = fc0 + fm @ d
+        worst, nan = 0.0, False        # np.max(np.abs(f)) > 1: a NaN force is never "> 1"
+        for i in range(6):
+            a = abs(f[i])
+            nan = nan or a != a
+            worst = max(worst, a)
+        force = not nan and worst > 1.0
+    if not force and _stops_anyway(legs, legs_last, cap, lo_wall, hi_wall, a_lo, dt):
+        return KEEP
+    leg_jacobian_into(platform_joints, base_joints, neutral_height_m, last.reshape(1, 6), jac.reshape(1, 6, 6))
+    _leg_bounds_into(jac, legs_last, brake_acc, share, acc_leg, cap, lo_wall, hi_wall, dt, up, down)
+    if force:
+        return SOLVE_FORCES
+    for j in range(6):
+        dl = legs[j] - legs_last[j]
+        if not (dl <= up[j] and -dl <= down[j]):
+            return SOLVE
+    return KEEP

@@ -50,9 +50,9 @@ from scipy.signal import cont2discrete
 from hil.config import check_range, from_dict
 from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.leg_guard import LegGuard, force_acceleration_caps
+from hil.cueing.leg_guard import KEEP, SOLVE_FORCES, LegGuard, force_acceleration_caps, guard_check
 from hil.errors import CueingError
-from hil.platform.kinematics import inverse_kinematics, load_platform
+from hil.platform.kinematics import inverse_kinematics, leg_lengths_into, load_platform
 from hil.platform.limits import limit_step
 
 __all__ = ["WashoutParams", "WashoutCueing", "create", "translational_filter", "tilt_filter",
@@ -244,9 +244,19 @@ class WashoutCueing:
         self._w_scale = np.asarray(p.omega_scale, float)
         self._w_lim = np.asarray(p.omega_limit_radps, float)
         self._w_lo = -self._w_lim
-        self._ik = inverse_kinematics if hasattr(platform, "len_min_m") else None
+        legs = hasattr(platform, "len_min_m")            # a platform with legs, not a bare DOF envelope
         self._guard = (LegGuard(platform, self._dof_limits, self.dt_s, self.LEG_RATE_SHARE, self.NODE_MARGIN_M,
-                                self.BRAKE_SHARE, self.FORCE_SHARE) if self._ik is not None else None)
+                                self.BRAKE_SHARE, self.FORCE_SHARE) if legs else None)
+        # the compiled limiter's constants (:func:`_clip_start`): per DOF (lo, hi, vel, acc); the
+        # period, the margins and the stroke; the leg guard's arguments (placeholders without legs)
+        self._dof_lim = np.array(self._dof_limits, float)
+        self._clip_c = np.array([self.dt_s, self.LEG_MARGIN_M, self.NODE_MARGIN_M,
+                                 platform.len_min_m if legs else 0.0, platform.len_max_m if legs else 0.0,
+                                 1.0 if legs else 0.0], float)
+        self._check_args = (self._guard.check_args if legs else
+                            (np.zeros((6, 3)), np.zeros((6, 3)), 0.0, np.zeros(15), np.zeros(6), np.zeros(3),
+                             np.zeros((3, 3))))
+        self._work = LegGuard.work()        # the guard's outputs, read by its QP in the same step
         self.reset()
         self._warm_up()
 
@@ -268,24 +278,27 @@ class WashoutCueing:
                            0.0, 0.0, 0.0, 0.0)
         _tilt_update(0.0, 0.0, *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2, p.tilt_angle_limit_rad,
                      self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps, 0.0, 0.0, 0.0, 0.0)
-        if self._ik is not None:
-            self._pose_ok([0.0] * 6)
-            self._legs_ok(np.zeros((2, 6)))
+        _clip_start(np.zeros(6), np.zeros(6), self._tilt_rp.copy(), self._state.copy(), self._dof_lim, self._vel_lim,
+                    self._acc_lim, self._clip_c, *self._check_args, np.empty((3, 6)), *LegGuard.work())
+        _clip_finish(np.zeros(6), np.zeros(6), np.zeros(6), True, self._tilt_rp.copy(), self._state.copy(),
+                     self._vel_lim, self._acc_lim, self._clip_c, *self._check_args[:3], np.zeros((3, 6)),
+                     self._state[3].copy())
+        if self._guard is not None:
             self._guard.warm_up()
 
     def reset(self) -> None:
         self._xt = np.zeros(self._trans[0].shape[0])
         self._xl = np.zeros(self._tilt[0].shape[0])
         self._xr = np.zeros(self._rot[0].shape[0])
-        self._tilt_rp = (0.0, 0.0)             # tilt roll, pitch, rad
+        self._tilt_rp = np.zeros(2)            # tilt roll, pitch, rad
         self._tilt_rate_prev = (0.0, 0.0)
         self._last_f = self._f_rest.copy()
         self._last_w = np.zeros(3)
-        self._lim_p = [0.0] * 6                # output limiter: pose, rate, target rate
-        self._lim_v = [0.0] * 6
-        self._lim_tv = [0.0] * 6
-        #: the legs of ``_lim_p`` (the output limiter's last pose), m
-        self._lim_legs = self._ik(self.platform, np.zeros(6)) if self._ik is not None else None
+        #: the output limiter's state, rows: the last pose, its rate, the last target rate, the
+        #: last pose's legs (m; zeros on a platform without legs)
+        self._state = np.zeros((4, 6))
+        if self._guard is not None:
+            self._state[3] = inverse_kinematics(self.platform, np.zeros(6))
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: washout is causal): the three channels in one
@@ -299,7 +312,8 @@ class WashoutCueing:
             *self._trans, self._xt, *self._rot, self._xr, *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
             p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
             roll, pitch, roll_rate, pitch_rate)
-        self._tilt_rp, self._tilt_rate_prev = (tilt[0], tilt[1]), (tilt[2], tilt[3])
+        self._tilt_rp[0], self._tilt_rp[1] = tilt[0], tilt[1]
+        self._tilt_rate_prev = (tilt[2], tilt[3])
         return self._setpoint(pose, rate, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
@@ -319,13 +333,10 @@ class WashoutCueing:
         """The step's setpoint from the filter's ``pose`` and ``rate`` (6 floats each, lists or
         arrays): brought into the envelope (:meth:`_clip`, which also makes the acceleration),
         ``"clipped"`` when that moved the pose, with the step's wall time since ``t0``."""
-        pose = pose.tolist() if isinstance(pose, np.ndarray) else list(pose)
-        rate = rate.tolist() if isinstance(rate, np.ndarray) else list(rate)
-        pose_c, rate_c, acc_c = self._clip(pose, rate)
-        if status == "ok" and _moved(pose_c, pose, 1e-9):
+        res, moved = self._clip(np.ascontiguousarray(pose, float), np.ascontiguousarray(rate, float))
+        if status == "ok" and moved:
             status = "clipped"
-        return PlatformSetpoint(np.array(pose_c), np.array(rate_c), np.array(acc_c), status,
-                                time.perf_counter() - t0)
+        return PlatformSetpoint(res[0], res[1], res[2], status, time.perf_counter() - t0)
 
     def _tilt_step(self, dev: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]]:
         """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained part of ``dev``
@@ -336,23 +347,9 @@ class WashoutCueing:
         t = _tilt_update(float(dev[0]), float(dev[1]), *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
                          p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
                          roll, pitch, roll_rate, pitch_rate)
-        self._tilt_rp, self._tilt_rate_prev = (t[0], t[1]), (t[2], t[3])
-        return self._tilt_rp, self._tilt_rate_prev
-
-    def _scale_into_legs(self, pose: list[float], margin_m: float = 0.0,
-                         base: list[float] | None = None) -> list[float]:
-        """The point ``base + s (pose - base)`` with the largest ``s`` in [0, 1] (to 1/4096) whose
-        legs are inside the stroke less ``margin_m`` at each end; ``base`` (default neutral) must
-        be inside it."""
-        pose = np.array(pose)
-        b = np.zeros(6) if base is None else np.array(base)
-        lo, hi = 0.0, 1.0
-        for _ in range(3):
-            scales = np.linspace(lo, hi, 17)
-            ok = self._legs_ok(b + scales[:, None] * (pose - b), margin_m)
-            i = int(np.flatnonzero(ok)[-1])
-            lo, hi = scales[i], scales[min(i + 1, 16)]
-        return (b + lo * (pose - b)).tolist()
+        self._tilt_rp[0], self._tilt_rp[1] = t[0], t[1]
+        self._tilt_rate_prev = (t[2], t[3])
+        return (t[0], t[1]), self._tilt_rate_prev
 
     #: The output limiter plans positions to this fraction of the DOF envelope, leaving the
     #: platform's servo room to follow without crossing the data-sheet limits ...
@@ -392,9 +389,10 @@ class WashoutCueing:
     #: the drives' feedback while the legs lag (as the MPC's ``force_share``).
     FORCE_SHARE = 0.8
 
-    def _clip(self, pose: list[float], rate: list[float]) -> tuple[list[float], list[float], list[float]]:
-        """Bring the filter output (``pose``, ``rate``: 6 floats) into the envelope as a consistent
-        trajectory: the limited pose, its rate and its acceleration.
+    def _clip(self, pose: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Bring the filter output (``pose``, ``rate``: (6,) each) into the envelope as a consistent
+        trajectory: the limited pose, its rate and its acceleration as the rows of one (3, 6)
+        array, and whether the pose was moved by more than 1e-9 (``"clipped"``).
 
         The legs are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
         towards the tilt-coordination pose (or neutral, which is always inside). Then every DOF goes through the platform node's time-optimal limiter
@@ -406,58 +404,32 @@ class WashoutCueing:
         limited path come nearer than :attr:`NODE_MARGIN_M` to a stroke end, the step from the last
         pose is shortened (never a jump of the pose towards neutral, which no rate limit would
         bound).
+
+        All of it but the leg guard's QP is one compiled call (:func:`_clip_start`, which ends in
+        :func:`_clip_finish` when the guard keeps the step); a step the guard does not keep goes
+        through the QP (:meth:`hil.cueing.leg_guard.LegGuard.solve`) and then
+        :func:`_clip_finish`. The limiter's state (:attr:`_state`: last pose, its rate, the last
+        target rate, the last pose's legs) and the tilt (:attr:`_tilt_rp`) are updated in place.
+
+        Raises
+        ------
+        CueingError
+            When no point between the start of a scaling and the pose it scales fits the legs
+            (a pose that is not finite).
         """
-        margin = self.LEG_MARGIN_M
-        if self._ik is not None and not self._pose_ok(pose, margin):
-            # towards the tilt-coordination pose (neutral but for the tilt), so that the tilt keeps
-            # its rate limit below the perception threshold; towards neutral if even that is out
-            tilt = [0.0, 0.0, 0.0, self._tilt_rp[0], self._tilt_rp[1], 0.0]
-            pose = self._scale_into_legs(pose, margin, tilt if self._pose_ok(tilt, margin) else None)
-        dt = self.dt_s
-        out = [limit_step(lp, lv, x, r, ltv, lo, hi, v, a, v, a, dt)
-               for lp, lv, x, r, ltv, (lo, hi, v, a) in zip(self._lim_p, self._lim_v, pose, rate, self._lim_tv,
-                                                            self._dof_limits)]
-        if self._ik is not None:
-            out, legs = self._within_leg_rate(out)
-            m = self.NODE_MARGIN_M
-            if not (legs.min() >= self.platform.len_min_m + m and legs.max() <= self.platform.len_max_m - m):
-                # The limited path cut a corner the legs cannot reach (rare, the margin is for
-                # this): take the part of this step that stays in the stroke; the last pose is.
-                out = self._shortened(out, self._scale_into_legs(out, m, self._lim_p))
-                legs = self._ik(self.platform, out)
-            self._lim_legs = legs
-        rate_out, acc_out = _rate_and_acc(np.array(out), np.array(self._lim_p), np.array(self._lim_v), self._vel_lim,
-                                          self._acc_lim, dt)
-        rate_out, acc_out = rate_out.tolist(), acc_out.tolist()
-        self._lim_p, self._lim_v, self._lim_tv = out, rate_out, rate
-        return out, rate_out, acc_out
-
-    def _shortened(self, out: list[float], short: list[float]) -> list[float]:
-        """``short``, the part of this step from the last pose to ``out`` that is taken; the tilt
-        state moves back with the attitude, or the limiter would catch the rest of the step up
-        next period at the DOF rate limit: a rotation the driver feels."""
-        tr, tp = self._tilt_rp
-        self._tilt_rp = (tr + (short[3] - out[3]), tp + (short[4] - out[4]))
-        return short
-
-    def _within_leg_rate(self, out: list[float]) -> tuple[list[float], np.ndarray]:
-        """The limited pose ``out`` made safe for the legs (:class:`hil.cueing.leg_guard.LegGuard`:
-        no leg faster than :attr:`LEG_RATE_SHARE` of its limit, none towards a stroke end less
-        :attr:`NODE_MARGIN_M` faster than it can stop from), and its legs (6,), m
-        (:meth:`_shortened`)."""
-        pose, legs = self._guard.step(self._lim_p, self._lim_v, self._lim_legs, out)
-        return (out if pose is out else self._shortened(out, pose)), legs
-
-    def _pose_ok(self, pose, margin_m: float = 0.0) -> bool:
-        """Every leg of one pose inside the stroke less ``margin_m`` at each end (the one-pose
-        inverse kinematics)."""
-        legs = self._ik(self.platform, pose).tolist()
-        return min(legs) >= self.platform.len_min_m + margin_m and max(legs) <= self.platform.len_max_m - margin_m
-
-    def _legs_ok(self, poses: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
-        legs = self._ik(self.platform, poses)
-        return np.all((legs >= self.platform.len_min_m + margin_m) & (legs <= self.platform.len_max_m - margin_m),
-                      axis=-1)
+        res = np.empty((3, 6))
+        work = self._work
+        code = _clip_start(pose, rate, self._tilt_rp, self._state, self._dof_lim, self._vel_lim, self._acc_lim,
+                           self._clip_c, *self._check_args, res, *work)
+        if code >= _QP:
+            st = self._state
+            short, legs = self._guard.solve(code == _QP_FORCES, st[0], st[1], st[3], res[0], *work)
+            code = _clip_finish(pose, rate, np.asarray(short, float), True, self._tilt_rp, st, self._vel_lim,
+                                self._acc_lim, self._clip_c, self._check_args[0], self._check_args[1],
+                                self._check_args[2], res, np.ascontiguousarray(legs, float))
+        if code == _NO_FIT:
+            raise CueingError(f"{self.name}: no step towards the pose {np.round(pose, 6).tolist()} fits the legs")
+        return res, code == _MOVED
 
 
 # Scalar forms of numpy functions, with numpy's rules for ties (the second operand) and NaN
@@ -481,13 +453,6 @@ def _min2(x: float, y: float) -> float:
 def _sign(x: float) -> float:
     """``np.sign(x)`` of one float (+0.0 for either zero, NaN for NaN)."""
     return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
-
-
-def _moved(a: list[float], b: list[float], tol: float) -> bool:
-    """``np.max(np.abs(a - b)) > tol``: some entry moved by more than ``tol`` (False if a
-    difference is NaN, as np.max then is NaN)."""
-    d = [abs(x - y) for x, y in zip(a, b)]
-    return max(d) > tol and all(v == v for v in d)
 
 
 # The step's arithmetic, compiled (numba, ``cache=True``: loaded when the washout is built). The
@@ -525,6 +490,158 @@ def _rate_and_acc(pose, pose_prev, rate_prev, vel_lim, acc_lim, dt):
         rate[i] = _clip1((pose[i] - pose_prev[i]) / dt, vel_lim[0, i], vel_lim[1, i])
         acc[i] = _clip1((rate[i] - rate_prev[i]) / dt, acc_lim[0, i], acc_lim[1, i])
     return rate, acc
+
+
+#: :func:`_clip_start`'s and :func:`_clip_finish`'s results: the setpoint is made, not moved from
+#: the filters' pose by more than 1e-9 ...
+_KEPT = 0
+#: ... made, and moved (``"clipped"``) ...
+_MOVED = 1
+#: ... the leg guard's QP must shorten the step first, without or with the force rows
+#: (:meth:`hil.cueing.leg_guard.LegGuard.solve`, then :func:`_clip_finish`) ...
+_QP, _QP_FORCES = 2, 3
+#: ... no point of a scaling fits the legs (its start does whenever the pose is finite).
+_NO_FIT = -1
+
+
+@njit(cache=True, nogil=True)
+def _legs_fit(platform_joints, base_joints, neutral_height_m, pose, lo, hi) -> bool:
+    """Every leg of one pose in [``lo``, ``hi``]: the shortest >= ``lo`` and the longest <= ``hi``,
+    found as Python's ``min`` and ``max`` find them over the legs (an entry replaces the one so far
+    only when it compares less, or greater)."""
+    legs = np.empty((1, 6))
+    leg_lengths_into(platform_joints, base_joints, neutral_height_m, pose.reshape(1, 6), legs)
+    shortest = longest = legs[0, 0]
+    for i in range(1, 6):
+        x = legs[0, i]
+        if x < shortest:
+            shortest = x
+        if x > longest:
+            longest = x
+    return shortest >= lo and longest <= hi
+
+
+@njit(cache=True, nogil=True)
+def _scale_into_legs(platform_joints, base_joints, neutral_height_m, pose, base, lo, hi, out) -> bool:
+    """``out`` = the point ``base + s (pose - base)`` with the largest ``s`` in [0, 1] (to 1/4096)
+    whose legs are all in [``lo``, ``hi``]: three rounds of 17 evenly spaced ``s`` (as
+    ``np.linspace``: ``k step + s_lo``, the last one ``s_hi``) between the last fitting one and the
+    next. False (``out`` untouched) when none fits (``base`` outside, or a pose not finite)."""
+    diff = pose - base
+    poses = np.empty((17, 6))
+    legs = np.empty((17, 6))
+    scales = np.empty(17)
+    s_lo, s_hi = 0.0, 1.0
+    for _ in range(3):
+        delta = s_hi - s_lo
+        step = delta / 16.0
+        for k in range(16):
+            scales[k] = (k / 16.0 * delta if step == 0.0 else k * step) + s_lo
+        scales[16] = s_hi
+        for k in range(17):
+            for j in range(6):
+                poses[k, j] = base[j] + scales[k] * diff[j]
+        leg_lengths_into(platform_joints, base_joints, neutral_height_m, poses, legs)
+        best = -1
+        for k in range(17):
+            fits = True
+            for i in range(6):
+                if not (legs[k, i] >= lo and legs[k, i] <= hi):
+                    fits = False
+            if fits:
+                best = k
+        if best < 0:
+            return False
+        s_lo, s_hi = scales[best], scales[min(best + 1, 16)]
+    for j in range(6):
+        out[j] = base[j] + s_lo * diff[j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _clip_start(pose, rate, tilt_rp, state, dof_lim, vel_lim, acc_lim, c, platform_joints, base_joints,
+                neutral_height_m, gc, brake_acc, com_m, inertia_kgm2, res, legs, jac, up, down, fm, fc0) -> int:
+    """:meth:`WashoutCueing._clip` up to the leg guard's QP: a ``pose`` whose legs leave the stroke
+    less the leg margin scaled towards the tilt pose ``(0, 0, 0, tilt_rp, 0)`` (towards neutral
+    if that is out too, :func:`_scale_into_legs`), every DOF through the limiter
+    (:func:`hil.platform.limits.limit_step`, limits ``dof_lim`` rows (lo, hi, vel, acc)) into
+    ``res[0]``, then the leg guard's checks (:func:`hil.cueing.leg_guard.guard_check`, arguments
+    ``gc`` to ``fc0``) and, when it keeps the step, :func:`_clip_finish`. ``state``: the
+    limiter's last pose, rate, target rate and legs (rows); ``c``: period, leg margin, node
+    margin, stroke (min, max), 1 for a platform with legs. Returns :data:`_KEPT` or
+    :data:`_MOVED` (done), :data:`_QP` or :data:`_QP_FORCES` (the QP next), :data:`_NO_FIT`."""
+    dt, margin, has_legs = c[0], c[1], c[5] != 0.0
+    lo, hi = c[3] + margin, c[4] - margin
+    target = pose
+    if has_legs and not _legs_fit(platform_joints, base_joints, neutral_height_m, pose, lo, hi):
+        # towards the tilt-coordination pose (neutral but for the tilt), so that the tilt keeps
+        # its rate limit below the perception threshold; towards neutral if even that is out
+        base = np.zeros(6)
+        base[3], base[4] = tilt_rp[0], tilt_rp[1]
+        if not _legs_fit(platform_joints, base_joints, neutral_height_m, base, lo, hi):
+            base[3], base[4] = 0.0, 0.0
+        target = np.empty(6)
+        if not _scale_into_legs(platform_joints, base_joints, neutral_height_m, pose, base, lo, hi, target):
+            return _NO_FIT
+    out = res[0]
+    for i in range(6):
+        p_lo, p_hi, v, a = dof_lim[i, 0], dof_lim[i, 1], dof_lim[i, 2], dof_lim[i, 3]
+        out[i] = limit_step(state[0, i], state[1, i], target[i], rate[i], state[2, i], p_lo, p_hi, v, a, v, a, dt)
+    if has_legs:
+        verdict = guard_check(platform_joints, base_joints, neutral_height_m, gc, brake_acc, com_m, inertia_kgm2,
+                              state[0], state[1], state[3], out, legs, jac, up, down, fm, fc0)
+        if verdict != KEEP:
+            return _QP_FORCES if verdict == SOLVE_FORCES else _QP
+    return _clip_finish(pose, rate, out, False, tilt_rp, state, vel_lim, acc_lim, c, platform_joints, base_joints,
+                        neutral_height_m, res, legs)
+
+
+@njit(cache=True, nogil=True)
+def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim, c, platform_joints, base_joints,
+                 neutral_height_m, res, legs) -> int:
+    """:meth:`WashoutCueing._clip` after the leg guard: ``res[0]`` (the limiter's pose) becomes
+    the guard's ``short`` when it was ``shortened`` (the tilt ``tilt_rp`` moves back with the
+    attitude, or the limiter would catch the rest of the step up next period at the DOF rate
+    limit: a rotation the driver feels); on a platform with legs a pose whose ``legs`` come nearer
+    than the node margin to a stroke end (the limited path cut a corner the legs cannot reach:
+    rare, the margin is for this) is scaled back towards the last pose (which is inside) in the
+    same way. Then its rate and acceleration (:func:`_rate_and_acc`) into ``res[1]``, ``res[2]``,
+    and the limiter's ``state`` moves on (its target rate: ``rate``). Returns :data:`_MOVED` when
+    the pose ends more than 1e-9 from the filters' ``pose`` in some DOF (none NaN), :data:`_KEPT`
+    otherwise, :data:`_NO_FIT` (``state`` not moved) when the scaling found no point."""
+    out = res[0]
+    if shortened:
+        tilt_rp[0] = tilt_rp[0] + (short[3] - out[3])
+        tilt_rp[1] = tilt_rp[1] + (short[4] - out[4])
+        out[:] = short
+    if c[5] != 0.0:
+        m = c[2]
+        lo, hi = c[3] + m, c[4] - m
+        inside = True
+        for i in range(6):
+            if not (legs[i] >= lo and legs[i] <= hi):
+                inside = False
+        if not inside:
+            back = np.empty(6)
+            if not _scale_into_legs(platform_joints, base_joints, neutral_height_m, out, state[0], lo, hi, back):
+                return _NO_FIT
+            tilt_rp[0] = tilt_rp[0] + (back[3] - out[3])
+            tilt_rp[1] = tilt_rp[1] + (back[4] - out[4])
+            out[:] = back
+            leg_lengths_into(platform_joints, base_joints, neutral_height_m, out.reshape(1, 6), legs.reshape(1, 6))
+        state[3] = legs
+    rate_out, acc_out = _rate_and_acc(out, state[0], state[1], vel_lim, acc_lim, c[0])
+    res[1] = rate_out
+    res[2] = acc_out
+    state[0] = out
+    state[1] = rate_out
+    state[2] = rate
+    big, nan = False, False
+    for j in range(6):
+        d = abs(out[j] - pose[j])
+        nan = nan or d != d
+        big = big or d > 1e-9
+    return _MOVED if big and not nan else _KEPT
 
 
 @njit(cache=True, nogil=True)

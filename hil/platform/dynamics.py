@@ -267,11 +267,13 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @njit(cache=True, nogil=True)
-def _force_map_into(platform_joints, base_joints, neutral_height_m, gravity_mps2, mass_kg, com_m, inertia_kgm2,
+def force_map_into(platform_joints, base_joints, neutral_height_m, gravity_mps2, mass_kg, com_m, inertia_kgm2,
                     axial_mass_kg, leg_mass_kg, coulomb_N, friction_velocity_mps, viscous_Nspm, pose, rate,
                     leg_f0, leg_A, drive_f0, drive_A) -> None:
     """The compiled inverse dynamics of :func:`force_map` (the one implementation; the statics
-    are its rest case): writes ``leg_f0`` (6,), ``leg_A`` (6, 6), ``drive_f0``, ``drive_A``.
+    are its rest case): writes ``leg_f0`` (6,), ``leg_A`` (6, 6), ``drive_f0``, ``drive_A``. The
+    arguments before ``pose`` are a platform's model, :func:`force_map_args`; compiled callers
+    (the washout family's leg guard) call it directly.
 
     Legs: ``v_i = R p_i + o - b_i`` (``R = L.T``, ``L = Rx(phi) Ry(theta) Rz(psi)``,
     ``o = (x, y, z - neutral_height_m)``), ``u_i = v_i / l_i``, twist Jacobian row
@@ -382,21 +384,26 @@ class ForceMap:
         return self.leg_f0_N + self.leg_A @ np.asarray(acc, float)
 
 
-def _map(cfg: PlatformConfig, payload: PayloadConfig, actuator: ActuatorConfig | None, pose, rate) -> ForceMap:
-    pose = np.ascontiguousarray(pose, dtype=float)
-    rate = np.ascontiguousarray(rate, dtype=float)
-    if pose.shape != (6,) or rate.shape != (6,):
-        raise ValueError(f"force_map: expected a pose and a rate of shape (6,), found {pose.shape} and {rate.shape}")
-    out = (np.empty(6), np.empty((6, 6)), np.empty(6), np.empty((6, 6)))
+def force_map_args(cfg: PlatformConfig, payload: PayloadConfig, actuator: ActuatorConfig | None) -> tuple:
+    """The model arguments of :func:`force_map_into` (those before ``pose``) for ``cfg`` with
+    ``payload`` and ``actuator`` (None: the body alone, the statics' case)."""
     if actuator is None:                    # the body alone (statics: no cylinders)
         axial, leg_mass, coulomb, v_s, viscous = 0.0, 0.0, 0.0, 1.0, 0.0
     else:
         axial = actuator.reflected_mass_kg + actuator.leg_moving_mass_kg
         leg_mass, coulomb = actuator.leg_moving_mass_kg, actuator.coulomb_friction_N
         v_s, viscous = actuator.friction_velocity_mps, actuator.viscous_friction_Nspm
-    _force_map_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, cfg.gravity_mps2,
-                    payload.mass_kg, payload.com_m, payload.inertia_kgm2, axial, leg_mass, coulomb, v_s, viscous,
-                    pose, rate, *out)
+    return (cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, cfg.gravity_mps2, payload.mass_kg,
+            payload.com_m, payload.inertia_kgm2, axial, leg_mass, coulomb, v_s, viscous)
+
+
+def _map(cfg: PlatformConfig, payload: PayloadConfig, actuator: ActuatorConfig | None, pose, rate) -> ForceMap:
+    pose = np.ascontiguousarray(pose, dtype=float)
+    rate = np.ascontiguousarray(rate, dtype=float)
+    if pose.shape != (6,) or rate.shape != (6,):
+        raise ValueError(f"force_map: expected a pose and a rate of shape (6,), found {pose.shape} and {rate.shape}")
+    out = (np.empty(6), np.empty((6, 6)), np.empty(6), np.empty((6, 6)))
+    force_map_into(*force_map_args(cfg, payload, actuator), pose, rate, *out)
     return ForceMap(leg_f0_N=out[0], leg_A=out[1], drive_f0_N=out[2], drive_A=out[3])
 
 
@@ -412,7 +419,7 @@ def force_map(cfg: PlatformConfig, pose, rate) -> ForceMap:
     ``F_d = f + F_fr(l') - m_l g u_z + m_a l''`` (friction ``F_c tanh(l'/v_s) + b_v l'``, the leg's
     moving mass ``m_l``, axial mass ``m_a`` = reflected rotor inertia + ``m_l``), with the leg
     acceleration ``l'' = J nu' + c``, ``c_i = (|v_p,i|^2 - l'_i^2) / l_i + (L u_i) . (w x (w x p_i))``.
-    Compiled (:func:`_force_map_into`, a few microseconds: the cueing calls it every period).
+    Compiled (:func:`force_map_into`, a few microseconds: the cueing calls it every period).
 
     Raises
     ------

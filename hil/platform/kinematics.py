@@ -425,7 +425,7 @@ def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
     Returns
     -------
     ndarray (6,) or (..., 6)
-        Leg lengths, m (:func:`_leg_lengths_into`, compiled: one pose costs ~2 µs, 13 poses ~2 µs;
+        Leg lengths, m (:func:`leg_lengths_into`, compiled: one pose costs ~2 µs, 13 poses ~2 µs;
         the loop's cueing calls it every period).
     """
     p = _pose_array(pose)
@@ -433,12 +433,12 @@ def inverse_kinematics(cfg: PlatformConfig, pose) -> np.ndarray:
     if not (flat.flags.c_contiguous and flat.flags.writeable):
         flat = np.array(flat, dtype=float, order="C")      # one argument type for the compiled code
     out = np.empty(flat.shape)
-    _leg_lengths_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
+    leg_lengths_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
     return out.reshape(p.shape)
 
 
 @njit(cache=True, nogil=True)
-def _leg_lengths_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+def leg_lengths_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
                       poses: np.ndarray, out: np.ndarray) -> None:
     """``out[n, i] = |o + R p_i - b_i|`` for the poses ``poses`` (n, 6): ``R = L.T`` with
     ``L = Rx(φ) Ry(θ) Rz(ψ)`` (as :func:`rotation_matrix`), ``o = (x, y, z - neutral_height_m)``,
@@ -513,25 +513,25 @@ def leg_jacobian(cfg: PlatformConfig, pose) -> np.ndarray:
     Returns
     -------
     ndarray (6, 6) or (n, 6, 6)
-        m/m and m/rad (:func:`_leg_jacobian_into`, compiled, for one pose and for many).
+        m/m and m/rad (:func:`leg_jacobian_into`, compiled, for one pose and for many).
     """
     p = _pose_array(pose)
     flat = p.reshape(-1, 6)
     if not (flat.flags.c_contiguous and flat.flags.writeable):
         flat = np.array(flat, dtype=float, order="C")      # one argument type for the compiled code
     out = np.empty((flat.shape[0], 6, 6))
-    _leg_jacobian_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
+    leg_jacobian_into(cfg.platform_joints_m, cfg.base_joints_m, cfg.neutral_height_m, flat, out)
     return out.reshape(p.shape[:-1] + (6, 6))
 
 
 @njit(cache=True, nogil=True)
-def _leg_jacobian_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
+def leg_jacobian_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
                        poses: np.ndarray, out: np.ndarray) -> None:
     """``out[n]`` = the leg Jacobian (6, 6) at ``poses[n]`` (:func:`leg_jacobian`): with
     ``L = Rx(φ) Ry(θ) Rz(ψ)`` (:func:`rotation_matrix` is ``L.T``), the leg vector
     ``v_i = L.T p_i + o - b_i`` (``o = (x, y, z - neutral_height_m)``), ``u_i = v_i / |v_i|``, row i
     is ``[u_i, (p_i × L u_i)ᵀ E(φ, θ)]`` (:func:`euler_rate_matrix`). The one implementation of the
-    Jacobian (numba, ``cache=True``, as :func:`_leg_lengths_into`)."""
+    Jacobian (numba, ``cache=True``, as :func:`leg_lengths_into`)."""
     for n in range(poses.shape[0]):
         cf, sf = math.cos(poses[n, 3]), math.sin(poses[n, 3])
         ct, st = math.cos(poses[n, 4]), math.sin(poses[n, 4])
@@ -560,12 +560,12 @@ def _leg_jacobian_into(platform_joints: np.ndarray, base_joints: np.ndarray, neu
 @njit(cache=True, nogil=True)
 def leg_jacobian_inverse_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutral_height_m: float,
                               pose: np.ndarray, jac: np.ndarray, jac_inv: np.ndarray, jac_pose: np.ndarray) -> None:
-    """The leg Jacobian at ``pose`` (6,) into ``jac`` (1, 6, 6) (:func:`_leg_jacobian_into`), its
+    """The leg Jacobian at ``pose`` (6,) into ``jac`` (1, 6, 6) (:func:`leg_jacobian_into`), its
     inverse into ``jac_inv`` (6, 6), ``pose`` into ``jac_pose``: the Jacobian kept by a caller
     stepping :func:`newton_pose_into` along a moving platform."""
     for j in range(6):
         jac_pose[j] = pose[j]
-    _leg_jacobian_into(platform_joints, base_joints, neutral_height_m, jac_pose.reshape(1, 6), jac)
+    leg_jacobian_into(platform_joints, base_joints, neutral_height_m, jac_pose.reshape(1, 6), jac)
     jac_inv[:, :] = np.linalg.inv(jac[0])
 
 
@@ -574,18 +574,18 @@ def newton_pose_into(platform_joints: np.ndarray, base_joints: np.ndarray, neutr
                      legs: np.ndarray, start: np.ndarray, jac_inv: np.ndarray, tol_m: float, max_iter: int,
                      scratch: np.ndarray, out: np.ndarray) -> bool:
     """Forward kinematics by Newton steps with a fixed inverse Jacobian: from ``start``,
-    ``out = out - jac_inv @ (legs(out) - legs)`` (:func:`_leg_lengths_into`) until every leg's
+    ``out = out - jac_inv @ (legs(out) - legs)`` (:func:`leg_lengths_into`) until every leg's
     residual is ``<= tol_m`` or after ``max_iter`` steps; True if it converged. ``jac_inv`` is the
     inverse of :func:`leg_jacobian` at a pose near ``start`` (each step shrinks the error by about
     the distance between the two, relatively). ``scratch`` (2, 6) holds the pose and its legs as
-    the 1-pose arrays :func:`_leg_lengths_into` takes; no allocation."""
+    the 1-pose arrays :func:`leg_lengths_into` takes; no allocation."""
     pose, lens = scratch[0:1], scratch[1:2]
     for j in range(6):
         out[j] = start[j]
     for _ in range(max_iter):
         for j in range(6):
             pose[0, j] = out[j]
-        _leg_lengths_into(platform_joints, base_joints, neutral_height_m, pose, lens)
+        leg_lengths_into(platform_joints, base_joints, neutral_height_m, pose, lens)
         worst = 0.0
         for i in range(6):
             lens[0, i] -= legs[i]
