@@ -27,11 +27,12 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 from hil.config import check_range, from_dict
 from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.washout import WashoutCueing, WashoutParams
+from hil.cueing.washout import WashoutCueing, WashoutParams, _clip1, _tilt_update
 
 __all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "create"]
 
@@ -91,77 +92,114 @@ class AdaptiveWashoutCueing(WashoutCueing):
 
     def __init__(self, params: AdaptiveWashoutParams, platform: Any, dt_s: float = 0.01):
         self.ad_params = p = params
-        # Per-step constants, evaluated once here rather than in every period's update.
-        self._om = np.asarray(p.trans_omega_radps)
-        self._d, self._e = 2.0 * p.trans_zeta * self._om, self._om * self._om
-        self._c = np.asarray(p.rot_omega_radps)
-        self._w_vel_a, self._w_pos_a, self._w_ang_a = np.asarray(p.w_vel), np.asarray(p.w_pos), np.asarray(p.w_ang)
-        self._g0 = np.concatenate([p.trans_gain0, p.rot_gain0])
-        self._rate = np.concatenate([np.full(3, p.trans_adapt_rate), np.full(3, p.rot_adapt_rate)])
-        self._leak = np.concatenate([np.full(3, p.trans_leak_per_s), np.full(3, p.rot_leak_per_s)])
-        self._gmax = np.concatenate([np.full(3, p.trans_gain_max), np.full(3, p.rot_gain_max)])
+        # Per-step constants, evaluated once here rather than in every period's update: rows d, e
+        # (the translational washouts' 2 zeta w, w^2), c (the rotational break frequencies), and
+        # the cost weights w_vel, w_pos, w_ang, per axis; rows p0, adaptation rate, leak and bound
+        # of the gains, per gain.
+        om = np.asarray(p.trans_omega_radps, float)
+        self._axis_c = np.array([2.0 * p.trans_zeta * om, om * om, p.rot_omega_radps, p.w_vel, p.w_pos, p.w_ang], float)
+        self._gain_c = np.array([np.concatenate([p.trans_gain0, p.rot_gain0]),
+                                 np.concatenate([np.full(3, p.trans_adapt_rate), np.full(3, p.rot_adapt_rate)]),
+                                 np.concatenate([np.full(3, p.trans_leak_per_s), np.full(3, p.rot_leak_per_s)]),
+                                 np.concatenate([np.full(3, p.trans_gain_max), np.full(3, p.rot_gain_max)])], float)
         super().__init__(WashoutParams(tilt_lp_omega_radps=params.tilt_lp_omega_radps,
                                        tilt_rate_limit_radps=params.tilt_rate_limit_radps,
                                        g_mps2=params.g_mps2), platform, dt_s)
+        wp = self.params                # the tilt channel's constants (:func:`_adaptive_step`)
+        self._tilt_c = np.array([wp.tilt_scale, wp.g_mps2, wp.tilt_angle_limit_rad, self.dt_s,
+                                 wp.tilt_accel_limit_radps2, wp.tilt_rate_limit_radps], float)
+        self._cost_c = np.array([p.delta_force, p.delta_rate, p.g_mps2, self.dt_s], float)
+        _adaptive_step(self._f_rest, np.zeros(3), self._f_rest, *self._tilt, self._xl.copy(), self._tilt_c,
+                       self._tilt_rp.copy(), self._tilt_rate_prev.copy(), self.gains.copy(), self._states.copy(),
+                       self._axis_c, self._gain_c, self._cost_c, np.empty(6), np.empty(6), np.empty(6))
 
     def reset(self) -> None:
         super().reset()
         p = self.ad_params
         self.gains = np.concatenate([p.trans_gain0, p.rot_gain0]).astype(float)
-        self._x = np.zeros(3)         # translational position, velocity
-        self._v = np.zeros(3)
-        self._s = np.zeros(3)         # sensitivities dx/dp, dx'/dp
-        self._sd = np.zeros(3)
-        self._beta = np.zeros(3)      # rotational angle and its sensitivity
-        self._sigma = np.zeros(3)
+        #: rows: translational position, velocity, their sensitivities dx/dp, dx'/dp, the rotational
+        #: angle and its sensitivity, per axis (updated in place by :func:`_adaptive_step`)
+        self._states = np.zeros((6, 3))
+        self._x, self._v, self._s, self._sd, self._beta, self._sigma = self._states
         self.last_gradient = np.zeros(6)
 
     def cost_gradient(self, u: np.ndarray, w: np.ndarray, tilt_force: np.ndarray) -> np.ndarray:
         """dJ/dp (6,) at the current state for vehicle inputs ``u`` (3,), ``w`` (3,) and the
-        tilt's part of the platform's specific force ``tilt_force`` (3,) (module docstring)."""
-        p = self.ad_params
-        d, e = self._d, self._e
-        acc = self.gains[:3] * u - d * self._v - e * self._x
-        dacc = u - d * self._sd - e * self._s
-        g_t = -p.delta_force * (u - acc - tilt_force) * dacc + self._w_vel_a * self._v * self._sd \
-            + self._w_pos_a * self._x * self._s
-        c = self._c
-        wp = self.gains[3:] * w - c * self._beta
-        dwp = w - c * self._sigma
-        g_r = -p.delta_rate * (w - wp) * dwp + self._w_ang_a * self._beta * self._sigma
-        return np.concatenate([g_t, g_r])
+        tilt's part of the platform's specific force ``tilt_force`` (3,) (module docstring;
+        :func:`_gradient_into`, the step's own)."""
+        grad = np.empty(6)
+        _gradient_into(np.ascontiguousarray(u, float), np.ascontiguousarray(w, float),
+                       np.ascontiguousarray(tilt_force, float), self.gains, self._states, self._axis_c,
+                       self.ad_params.delta_force, self.ad_params.delta_rate, grad)
+        return grad
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: the adaptive washout is causal)."""
+        """One cueing period (``preview`` is ignored: the adaptive washout is causal): the tilt,
+        the gains' descent and the washouts in one compiled call (:func:`_adaptive_step`), then
+        the envelope (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
-        p, dt = self.ad_params, self.dt_s
         f, w, status = self._motion_in(motion)
-        u = f - self._f_rest
-        (t_roll, t_pitch), (r_roll, r_pitch) = self._tilt_step(u)
-        tilt_force = np.array([p.g_mps2 * t_pitch, -p.g_mps2 * t_roll, 0.0])
-        grad = self.cost_gradient(u, w, tilt_force)
+        pose, rate, grad = np.empty(6), np.empty(6), np.empty(6)
+        _adaptive_step(f, w, self._f_rest, *self._tilt, self._xl, self._tilt_c, self._tilt_rp, self._tilt_rate_prev,
+                       self.gains, self._states, self._axis_c, self._gain_c, self._cost_c, grad, pose, rate)
         self.last_gradient = grad
-        # steepest descent on the gains, with the leak back to the initial gains
-        self.gains = np.clip(self.gains + dt * (-self._rate * grad - self._leak * (self.gains - self._g0)),
-                             0.0, self._gmax)
-        # translational washout and its sensitivity (semi-implicit Euler)
-        d, e = self._d, self._e
-        acc = self.gains[:3] * u - d * self._v - e * self._x
-        self._v = self._v + dt * acc
-        self._x = self._x + dt * self._v
-        sacc = u - d * self._sd - e * self._s
-        self._sd = self._sd + dt * sacc
-        self._s = self._s + dt * self._sd
-        # rotational washout and its sensitivity
-        c = self._c
-        wp = self.gains[3:] * w - c * self._beta
-        self._beta = self._beta + dt * wp
-        self._sigma = self._sigma + dt * (w - c * self._sigma)
-        # the rotation cue plus tilt, as floats (yaw + 0.0 as in the array form beta + (tilt, 0))
-        (b_r, b_p, b_y), (w_r, w_p, w_y) = self._beta.tolist(), wp.tolist()
-        pose = self._x.tolist() + [b_r + t_roll, b_p + t_pitch, b_y + 0.0]
-        rate = self._v.tolist() + [w_r + r_roll, w_p + r_pitch, w_y + 0.0]
         return self._setpoint(pose, rate, status, t0)
+
+
+@njit(cache=True, nogil=True)
+def _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_rate, grad) -> None:
+    """dJ/dp (6,) into ``grad`` (:meth:`AdaptiveWashoutCueing.cost_gradient`; ``states`` and
+    ``axis_c`` as :attr:`AdaptiveWashoutCueing._states` and ``_axis_c``)."""
+    x, v, s, sd, beta, sigma = states[0], states[1], states[2], states[3], states[4], states[5]
+    d, e, c, w_vel, w_pos, w_ang = axis_c[0], axis_c[1], axis_c[2], axis_c[3], axis_c[4], axis_c[5]
+    for i in range(3):
+        acc = gains[i] * u[i] - d[i] * v[i] - e[i] * x[i]
+        dacc = u[i] - d[i] * sd[i] - e[i] * s[i]
+        grad[i] = -delta_force * (u[i] - acc - tilt_force[i]) * dacc + w_vel[i] * v[i] * sd[i] + w_pos[i] * x[i] * s[i]
+        wp = gains[3 + i] * w[i] - c[i] * beta[i]
+        dwp = w[i] - c[i] * sigma[i]
+        grad[3 + i] = -delta_rate * (w[i] - wp) * dwp + w_ang[i] * beta[i] * sigma[i]
+
+
+@njit(cache=True, nogil=True)
+def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, tilt_rate, gains, states, axis_c,
+                   gain_c, cost_c, grad, pose, rate) -> None:
+    """One period of the adaptive washout before the envelope (module docstring): the tilt
+    coordination (:func:`hil.cueing.washout._tilt_update`, the classical one; ``tilt_rp``,
+    ``tilt_rate`` and its filter state ``xl`` updated), the gradient (:func:`_gradient_into`,
+    into ``grad``), the gains' steepest descent with the leak (within [0, bound]), then the
+    washouts and their sensitivities (semi-implicit Euler, ``states`` updated). Writes the pose
+    and its rate (6,) each: the washouts' translation, the rotation cue plus the tilt."""
+    delta_force, delta_rate, g, dt = cost_c[0], cost_c[1], cost_c[2], cost_c[3]
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = f[i] - f_rest[i]
+    t_roll, t_pitch, r_roll, r_pitch = _tilt_update(u[0], u[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_c[0], tilt_c[1],
+                                                    tilt_c[2], tilt_c[3], tilt_c[4], tilt_c[5], tilt_rp[0],
+                                                    tilt_rp[1], tilt_rate[0], tilt_rate[1])
+    tilt_rp[0], tilt_rp[1], tilt_rate[0], tilt_rate[1] = t_roll, t_pitch, r_roll, r_pitch
+    tilt_force = np.empty(3)
+    tilt_force[0], tilt_force[1], tilt_force[2] = g * t_pitch, -g * t_roll, 0.0
+    _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_rate, grad)
+    g0, adapt, leak, gmax = gain_c[0], gain_c[1], gain_c[2], gain_c[3]
+    for i in range(6):                 # steepest descent on the gains, with the leak back to p0
+        gains[i] = _clip1(gains[i] + dt * (-adapt[i] * grad[i] - leak[i] * (gains[i] - g0[i])), 0.0, gmax[i])
+    x, v, s, sd, beta, sigma = states[0], states[1], states[2], states[3], states[4], states[5]
+    d, e, c = axis_c[0], axis_c[1], axis_c[2]
+    for i in range(3):
+        acc = gains[i] * u[i] - d[i] * v[i] - e[i] * x[i]        # translational washout, sensitivity
+        v[i] = v[i] + dt * acc
+        x[i] = x[i] + dt * v[i]
+        sacc = u[i] - d[i] * sd[i] - e[i] * s[i]
+        sd[i] = sd[i] + dt * sacc
+        s[i] = s[i] + dt * sd[i]
+        wp = gains[3 + i] * w[i] - c[i] * beta[i]               # rotational washout, sensitivity
+        beta[i] = beta[i] + dt * wp
+        sigma[i] = sigma[i] + dt * (w[i] - c[i] * sigma[i])
+        pose[i], rate[i] = x[i], v[i]
+        rate[3 + i] = wp
+    pose[3], pose[4], pose[5] = beta[0] + t_roll, beta[1] + t_pitch, beta[2] + 0.0
+    rate[3], rate[4], rate[5] = rate[3] + r_roll, rate[4] + r_pitch, rate[5] + 0.0
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

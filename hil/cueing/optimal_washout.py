@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
@@ -173,9 +174,14 @@ class OptimalWashoutCueing(WashoutCueing):
             aug = np.zeros((n + m, n + m))
             aug[:n, :n], aug[:n, n:] = aa, bb
             e = scipy.linalg.expm(aug * dt_s)
-            # per step: the vehicle inputs of the channel (an index array) and -K (negated once)
-            self._disc.append((keep, e[:n, :n], e[:n, n:], np.array(ch.vehicle), -ch.k))
+            # per step (:func:`_channel_step`): the vehicle inputs of the channel (an index array),
+            # the discrete [x_e | x_d] update, -K (negated once; None when the channel has no
+            # angle DOF, whose rate is -K x) and the slice of x_d in the state
+            self._disc.append((np.array(ch.vehicle), np.ascontiguousarray(e[:n, :n]), np.ascontiguousarray(e[:n, n:]),
+                               np.ascontiguousarray(-ch.k), ch.dofs[1] >= 0, ch.xd))
         self.reset()
+        for (vehicle, ad, bd, neg_k, has_rate, _), x in zip(self._disc, self._x):
+            _channel_step(x.copy(), np.zeros(6), vehicle, ad, bd, neg_k, has_rate)
 
     def reset(self) -> None:
         super().reset()
@@ -183,27 +189,43 @@ class OptimalWashoutCueing(WashoutCueing):
             self._x = [np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels]
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: the optimal washout is causal)."""
+        """One cueing period (``preview`` is ignored: the optimal washout is causal): each
+        channel's closed loop one compiled call (:func:`_channel_step`), then the envelope
+        (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
         u_veh = np.concatenate([f - self._f_rest, w])
         pose, rate = [0.0] * 6, [0.0] * 6
-        for ch, (keep, ad, bd, vehicle, neg_k), i in zip(self.channels, self._disc, range(4)):
-            xn = u_veh[vehicle]
-            if ch.dofs[1] >= 0:                    # the angle DOF's rate is the input u = -K x
-                x_full = np.zeros(ch.a.shape[0])
-                x_full[keep] = self._x[i]
-                x_full[ch.xn] = xn
-                u_rate = (neg_k @ x_full)[-1]
-            self._x[i] = ad @ self._x[i] + bd @ xn
-            xd = self._x[i][ch.xd].tolist()        # keep = [x_e | x_d]: the same positions
+        for ch, (vehicle, ad, bd, neg_k, has_rate, xd_slice), x in zip(self.channels, self._disc, self._x):
+            u_rate = _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate)
+            xd = x[xd_slice].tolist()              # keep = [x_e | x_d]: the same positions
             j = 0
             if ch.dofs[0] >= 0:
                 pose[ch.dofs[0]], rate[ch.dofs[0]] = xd[0], xd[1]
                 j = 2
-            if ch.dofs[1] >= 0:
-                pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], float(u_rate)
+            if has_rate:
+                pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], u_rate
         return self._setpoint(pose, rate, status, t0)
+
+
+@njit(cache=True, nogil=True)
+def _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate) -> float:
+    """One period of one channel's closed loop: ``x`` (the [x_e | x_d] state) <- ``ad x + bd x_n``
+    in place, ``x_n = u_veh[vehicle]`` the channel's vehicle inputs held over the period. Returns
+    the angle DOF's rate ``u = -K [x | x_n]`` (its last entry) at the period's start when
+    ``has_rate`` (0.0 otherwise)."""
+    xn = u_veh[vehicle]
+    u_rate = 0.0
+    if has_rate:
+        x_full = np.zeros(x.shape[0] + xn.shape[0])
+        x_full[:x.shape[0]] = x
+        x_full[x.shape[0]:] = xn
+        if neg_k.shape[0] == 1:        # numpy's product of one row is a dot product, not BLAS's gemv:
+            u_rate = np.dot(neg_k[0], x_full)   # summed as that, so the rate is the array form's bit for bit
+        else:
+            u_rate = (neg_k @ x_full)[-1]
+    x[:] = ad @ x + bd @ xn
+    return u_rate
 
 
 def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

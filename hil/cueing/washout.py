@@ -291,7 +291,7 @@ class WashoutCueing:
         self._xl = np.zeros(self._tilt[0].shape[0])
         self._xr = np.zeros(self._rot[0].shape[0])
         self._tilt_rp = np.zeros(2)            # tilt roll, pitch, rad
-        self._tilt_rate_prev = (0.0, 0.0)
+        self._tilt_rate_prev = np.zeros(2)
         self._last_f = self._f_rest.copy()
         self._last_w = np.zeros(3)
         #: the output limiter's state, rows: the last pose, its rate, the last target rate, the
@@ -313,7 +313,7 @@ class WashoutCueing:
             p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
             roll, pitch, roll_rate, pitch_rate)
         self._tilt_rp[0], self._tilt_rp[1] = tilt[0], tilt[1]
-        self._tilt_rate_prev = (tilt[2], tilt[3])
+        self._tilt_rate_prev[0], self._tilt_rate_prev[1] = tilt[2], tilt[3]
         return self._setpoint(pose, rate, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
@@ -324,7 +324,7 @@ class WashoutCueing:
         if f.shape != (3,) or w.shape != (3,):
             raise CueingError(f"{self.name}: expected specific_force_mps2 and angular_velocity_radps of "
                               f"shape (3,), found {f.shape} and {w.shape}")
-        if not (np.isfinite(f).all() and np.isfinite(w).all()):
+        if not all(map(math.isfinite, f.tolist() + w.tolist())):
             return self._last_f, self._last_w, "fallback:nan"
         self._last_f, self._last_w = f.copy(), w.copy()
         return f, w, "ok"
@@ -337,19 +337,6 @@ class WashoutCueing:
         if status == "ok" and moved:
             status = "clipped"
         return PlatformSetpoint(res[0], res[1], res[2], status, time.perf_counter() - t0)
-
-    def _tilt_step(self, dev: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Tilt coordination (x -> pitch, y -> roll) on the unsaturated sustained part of ``dev``
-        (3,), the specific force's deviation from the 1-g rest: the new (roll, pitch) tilt and its
-        rate, rad and rad/s (:func:`_tilt_update`, the classical step's own tilt)."""
-        p = self.params
-        (roll, pitch), (roll_rate, pitch_rate) = self._tilt_rp, self._tilt_rate_prev
-        t = _tilt_update(float(dev[0]), float(dev[1]), *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
-                         p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
-                         roll, pitch, roll_rate, pitch_rate)
-        self._tilt_rp[0], self._tilt_rp[1] = t[0], t[1]
-        self._tilt_rate_prev = (t[2], t[3])
-        return (t[0], t[1]), self._tilt_rate_prev
 
     #: The output limiter plans positions to this fraction of the DOF envelope, leaving the
     #: platform's servo room to follow without crossing the data-sheet limits ...
