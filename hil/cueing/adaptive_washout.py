@@ -32,7 +32,7 @@ from numba import njit
 from hil.config import check_range, from_dict
 from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.washout import WashoutCueing, WashoutParams, _clip1, _tilt_update
+from hil.cueing.washout import WashoutCueing, WashoutParams, clip1, tilt_update
 
 __all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "create"]
 
@@ -165,7 +165,7 @@ def _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_r
 def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, tilt_rate, gains, states, axis_c,
                    gain_c, cost_c, grad, pose, rate) -> None:
     """One period of the adaptive washout before the envelope (module docstring): the tilt
-    coordination (:func:`hil.cueing.washout._tilt_update`, the classical one; ``tilt_rp``,
+    coordination (:func:`hil.cueing.washout.tilt_update`, the classical one; ``tilt_rp``,
     ``tilt_rate`` and its filter state ``xl`` updated), the gradient (:func:`_gradient_into`,
     into ``grad``), the gains' steepest descent with the leak (within [0, bound]), then the
     washouts and their sensitivities (semi-implicit Euler, ``states`` updated). Writes the pose
@@ -174,7 +174,7 @@ def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, ti
     u = np.empty(3)
     for i in range(3):
         u[i] = f[i] - f_rest[i]
-    t_roll, t_pitch, r_roll, r_pitch = _tilt_update(u[0], u[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_c[0], tilt_c[1],
+    t_roll, t_pitch, r_roll, r_pitch = tilt_update(u[0], u[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_c[0], tilt_c[1],
                                                     tilt_c[2], tilt_c[3], tilt_c[4], tilt_c[5], tilt_rp[0],
                                                     tilt_rp[1], tilt_rate[0], tilt_rate[1])
     tilt_rp[0], tilt_rp[1], tilt_rate[0], tilt_rate[1] = t_roll, t_pitch, r_roll, r_pitch
@@ -183,7 +183,7 @@ def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, ti
     _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_rate, grad)
     g0, adapt, leak, gmax = gain_c[0], gain_c[1], gain_c[2], gain_c[3]
     for i in range(6):                 # steepest descent on the gains, with the leak back to p0
-        gains[i] = _clip1(gains[i] + dt * (-adapt[i] * grad[i] - leak[i] * (gains[i] - g0[i])), 0.0, gmax[i])
+        gains[i] = clip1(gains[i] + dt * (-adapt[i] * grad[i] - leak[i] * (gains[i] - g0[i])), 0.0, gmax[i])
     x, v, s, sd, beta, sigma = states[0], states[1], states[2], states[3], states[4], states[5]
     d, e, c = axis_c[0], axis_c[1], axis_c[2]
     for i in range(3):

@@ -196,11 +196,13 @@ class WashoutCueing:
     The step runs at 100 Hz on vectors of 2 to 9 entries, where a numpy call costs more than its
     arithmetic: the three channels (scaling and saturation, the state-space filters, the tilt
     coordination, the pose assembly) are one compiled call (:func:`_classical_filters`; the tilt
-    alone, :func:`_tilt_update`, serves the other washouts too), the output limiter works on
-    Python floats. Where a numpy function has a tie or NaN rule of its own (``np.minimum`` /
-    ``np.maximum`` return the second operand on ties, ``np.sign(-0.0)`` is ``+0.0``) the scalar
-    helpers follow it (``tests/test_washout.py`` checks the filters against their transfer
-    functions).
+    alone, :func:`tilt_update`, serves the adaptive washout too), and so is the output limiter
+    the family shares (:meth:`_clip`: one call, two when the leg guard's QP runs). Where a numpy
+    function has a tie or NaN rule of its own (``np.minimum`` / ``np.maximum`` return the second
+    operand on ties, ``np.sign(-0.0)`` is ``+0.0``, ``np.max`` propagates NaN, Python's ``min``
+    and ``max`` keep the entry so far unless one compares less or greater) the compiled code
+    follows it, so that the setpoints are those of the array form bit for bit
+    (``tests/test_washout.py`` checks the filters against their transfer functions).
     """
 
     name = "washout"
@@ -261,23 +263,16 @@ class WashoutCueing:
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Pay the first-call costs now rather than in the first step of a run: the numba limiter
-        (:func:`hil.platform.limits.limit_step`, loaded from its on-disk cache or compiled, ~0.1 s)
-        and the path's rate and acceleration (:func:`_rate_and_acc`: 4-5 ms in the first step
-        when it was left out), the compiled channels (:func:`_classical_filters`; the tilt alone,
-        :func:`_tilt_update`, for the other washouts: 11 ms in the adaptive one's first step),
-        the inverse kinematics of one pose and of many (used by :meth:`_scale_into_legs`) and the
-        leg guard's (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
-        limit_step(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, self.dt_s)
-        _rate_and_acc(np.zeros(6), np.zeros(6), np.zeros(6), self._vel_lim, self._acc_lim, self.dt_s)
-        p = self.params                        # the compiled channels, on copies of the states
+        """Pay the first-call costs now rather than in the first step of a run (compiled code
+        loaded from its on-disk cache, or compiled): the channels (:func:`_classical_filters`),
+        the output limiter's two calls (:func:`_clip_start`, :func:`_clip_finish`, on copies of
+        the states) and the leg guard's (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
+        p = self.params
         _classical_filters(self._f_rest, np.zeros(3), self._f_rest, self._f_scale, self._f_lo, self._f_lim,
                            self._w_scale, self._w_lo, self._w_lim, *self._trans, self._xt.copy(), *self._rot,
                            self._xr.copy(), *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2,
                            p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
                            0.0, 0.0, 0.0, 0.0)
-        _tilt_update(0.0, 0.0, *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2, p.tilt_angle_limit_rad,
-                     self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps, 0.0, 0.0, 0.0, 0.0)
         _clip_start(np.zeros(6), np.zeros(6), self._tilt_rp.copy(), self._state.copy(), self._dof_lim, self._vel_lim,
                     self._acc_lim, self._clip_c, *self._check_args, np.empty((3, 6)), *LegGuard.work())
         _clip_finish(np.zeros(6), np.zeros(6), np.zeros(6), True, self._tilt_rp.copy(), self._state.copy(),
@@ -424,7 +419,7 @@ class WashoutCueing:
 # alike.
 
 @njit(cache=True, nogil=True)
-def _clip1(x: float, lo: float, hi: float) -> float:
+def clip1(x: float, lo: float, hi: float) -> float:
     """``np.minimum(np.maximum(x, lo), hi)`` of one float (``lo``, ``hi`` not NaN)."""
     x = lo if x <= lo else x
     return hi if x >= hi else x
@@ -474,8 +469,8 @@ def _rate_and_acc(pose, pose_prev, rate_prev, vel_lim, acc_lim, dt):
     rate = np.empty(6)
     acc = np.empty(6)
     for i in range(6):
-        rate[i] = _clip1((pose[i] - pose_prev[i]) / dt, vel_lim[0, i], vel_lim[1, i])
-        acc[i] = _clip1((rate[i] - rate_prev[i]) / dt, acc_lim[0, i], acc_lim[1, i])
+        rate[i] = clip1((pose[i] - pose_prev[i]) / dt, vel_lim[0, i], vel_lim[1, i])
+        acc[i] = clip1((rate[i] - rate_prev[i]) / dt, acc_lim[0, i], acc_lim[1, i])
     return rate, acc
 
 
@@ -632,7 +627,7 @@ def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim,
 
 
 @njit(cache=True, nogil=True)
-def _tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
+def tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
                  roll, pitch, roll_rate, pitch_rate) -> tuple[float, float, float, float]:
     """Tilt coordination of one period: the low-passed ``tilt_scale`` x (deviation x, y) (state
     ``xl``, updated) gives the target roll ``-asin(f_y/g)`` and pitch ``asin(f_x/g)`` within
@@ -645,8 +640,8 @@ def _tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a
     y = np.empty(2)
     _state_space(ad, bd, cd, dd, xl, u, y)
     fx, fy = y[0], y[1]
-    targets = (_clip1(-math.asin(_clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
-               _clip1(math.asin(_clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
+    targets = (clip1(-math.asin(clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
+               clip1(math.asin(clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
     prev_ang = (roll, pitch)
     prev_rate = (roll_rate, pitch_rate)
     out = np.empty(4)
@@ -655,7 +650,7 @@ def _tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a
         err = targets[k] - prev_ang[k]
         mag = _min2(_min2(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
         want = _sign(err) * mag
-        rate = _clip1(prev_rate[k] + _clip1(want - prev_rate[k], -da, da), -r_lim, r_lim)
+        rate = clip1(prev_rate[k] + clip1(want - prev_rate[k], -da, da), -r_lim, r_lim)
         out[k] = prev_ang[k] + rate * dt
         out[2 + k] = rate
     return out[0], out[1], out[2], out[3]
@@ -668,7 +663,7 @@ def _classical_filters(f, w, f_rest, f_scale, f_lo, f_lim, w_scale, w_lo, w_lim,
     """The classical washout's period before the envelope: the specific force's deviation from
     rest and the angular velocity scaled and saturated, the translational high-pass (states
     ``xt``; outputs per axis ``3i + (position, velocity, acceleration)``), the tilt coordination
-    (:func:`_tilt_update`, states ``xl``), the rotational high-pass (states ``xr``; outputs per
+    (:func:`tilt_update`, states ``xl``), the rotational high-pass (states ``xr``; outputs per
     axis ``2i + (angle, rate)``). Returns the pose and its rate (6,) each (rotation cue plus tilt)
     and the new tilt (roll, pitch, roll rate, pitch rate); the states are updated in place."""
     dev = np.empty(3)
@@ -676,11 +671,11 @@ def _classical_filters(f, w, f_rest, f_scale, f_lo, f_lim, w_scale, w_lo, w_lim,
     u_w = np.empty(3)
     for i in range(3):
         dev[i] = f[i] - f_rest[i]
-        u_f[i] = _clip1(f_scale[i] * dev[i], f_lo[i], f_lim[i])
-        u_w[i] = _clip1(w_scale[i] * w[i], w_lo[i], w_lim[i])
+        u_f[i] = clip1(f_scale[i] * dev[i], f_lo[i], f_lim[i])
+        u_w[i] = clip1(w_scale[i] * w[i], w_lo[i], w_lim[i])
     y = np.empty(9)
     _state_space(t_ad, t_bd, t_cd, t_dd, xt, u_f, y)
-    tilt = _tilt_update(dev[0], dev[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
+    tilt = tilt_update(dev[0], dev[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
                         roll, pitch, roll_rate, pitch_rate)
     z = np.empty(6)
     _state_space(r_ad, r_bd, r_cd, r_dd, xr, u_w, z)
