@@ -32,7 +32,7 @@ from numba import njit
 from hil.config import check_range, from_dict
 from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.washout import WashoutCueing, WashoutParams, clip1, tilt_update
+from hil.cueing.washout import WashoutCueing, WashoutParams, clip1, clip_start, tilt_update
 
 __all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "create"]
 
@@ -105,13 +105,11 @@ class AdaptiveWashoutCueing(WashoutCueing):
         super().__init__(WashoutParams(tilt_lp_omega_radps=params.tilt_lp_omega_radps,
                                        tilt_rate_limit_radps=params.tilt_rate_limit_radps,
                                        g_mps2=params.g_mps2), platform, dt_s)
-        wp = self.params                # the tilt channel's constants (:func:`_adaptive_step`)
-        self._tilt_c = np.array([wp.tilt_scale, wp.g_mps2, wp.tilt_angle_limit_rad, self.dt_s,
-                                 wp.tilt_accel_limit_radps2, wp.tilt_rate_limit_radps], float)
         self._cost_c = np.array([p.delta_force, p.delta_rate, p.g_mps2, self.dt_s], float)
         _adaptive_step(self._f_rest, np.zeros(3), self._f_rest, *self._tilt, self._xl.copy(), self._tilt_c,
                        self._tilt_rp.copy(), self._tilt_rate_prev.copy(), self.gains.copy(), self._states.copy(),
-                       self._axis_c, self._gain_c, self._cost_c, np.empty(6), np.empty(6), np.empty(6))
+                       self._axis_c, self._gain_c, self._cost_c, np.empty(6), self._state.copy(), *self._clip_args,
+                       np.zeros((5, 6)), self._work6.copy(), self._work66.copy())
 
     def reset(self) -> None:
         super().reset()
@@ -135,15 +133,16 @@ class AdaptiveWashoutCueing(WashoutCueing):
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: the adaptive washout is causal): the tilt,
-        the gains' descent and the washouts in one compiled call (:func:`_adaptive_step`), then
-        the envelope (:meth:`_setpoint`)."""
+        the gains' descent, the washouts and the output limiter in one compiled call
+        (:func:`_adaptive_step`), then the setpoint (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        pose, rate, grad = np.empty(6), np.empty(6), np.empty(6)
-        _adaptive_step(f, w, self._f_rest, *self._tilt, self._xl, self._tilt_c, self._tilt_rp, self._tilt_rate_prev,
-                       self.gains, self._states, self._axis_c, self._gain_c, self._cost_c, grad, pose, rate)
+        res, grad = np.empty((5, 6)), np.empty(6)
+        code = _adaptive_step(f, w, self._f_rest, *self._tilt, self._xl, self._tilt_c, self._tilt_rp,
+                              self._tilt_rate_prev, self.gains, self._states, self._axis_c, self._gain_c, self._cost_c,
+                              grad, self._state, *self._clip_args, res, self._work6, self._work66)
         self.last_gradient = grad
-        return self._setpoint(pose, rate, status, t0)
+        return self._setpoint(res, code, status, t0)
 
 
 @njit(cache=True, nogil=True)
@@ -162,22 +161,24 @@ def _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_r
 
 
 @njit(cache=True, nogil=True)
-def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, tilt_rate, gains, states, axis_c,
-                   gain_c, cost_c, grad, pose, rate) -> None:
+def _adaptive_step(f, w, f_rest, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate, gains, states, axis_c, gain_c, cost_c,
+                   grad, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m, inertia_kgm2, res,
+                   work6, work66) -> int:
     """One period of the adaptive washout before the envelope (module docstring): the tilt
     coordination (:func:`hil.cueing.washout.tilt_update`, the classical one; ``tilt_rp``,
     ``tilt_rate`` and its filter state ``xl`` updated), the gradient (:func:`_gradient_into`,
     into ``grad``), the gains' steepest descent with the leak (within [0, bound]), then the
-    washouts and their sensitivities (semi-implicit Euler, ``states`` updated). Writes the pose
-    and its rate (6,) each: the washouts' translation, the rotation cue plus the tilt."""
+    washouts and their sensitivities (semi-implicit Euler, ``states`` updated). Their pose and
+    rate (the washouts' translation, the rotation cue plus the tilt) go into ``res[3]``,
+    ``res[4]`` and through the output limiter (:func:`hil.cueing.washout.clip_start`, whose
+    result this is; the arguments from ``state`` on are its)."""
     delta_force, delta_rate, g, dt = cost_c[0], cost_c[1], cost_c[2], cost_c[3]
+    pose, rate = res[3], res[4]
     u = np.empty(3)
     for i in range(3):
         u[i] = f[i] - f_rest[i]
-    t_roll, t_pitch, r_roll, r_pitch = tilt_update(u[0], u[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_c[0], tilt_c[1],
-                                                    tilt_c[2], tilt_c[3], tilt_c[4], tilt_c[5], tilt_rp[0],
-                                                    tilt_rp[1], tilt_rate[0], tilt_rate[1])
-    tilt_rp[0], tilt_rp[1], tilt_rate[0], tilt_rate[1] = t_roll, t_pitch, r_roll, r_pitch
+    tilt_update(u[0], u[1], l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate)
+    t_roll, t_pitch, r_roll, r_pitch = tilt_rp[0], tilt_rp[1], tilt_rate[0], tilt_rate[1]
     tilt_force = np.empty(3)
     tilt_force[0], tilt_force[1], tilt_force[2] = g * t_pitch, -g * t_roll, 0.0
     _gradient_into(u, w, tilt_force, gains, states, axis_c, delta_force, delta_rate, grad)
@@ -185,7 +186,7 @@ def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, ti
     for i in range(6):                 # steepest descent on the gains, with the leak back to p0
         gains[i] = clip1(gains[i] + dt * (-adapt[i] * grad[i] - leak[i] * (gains[i] - g0[i])), 0.0, gmax[i])
     x, v, s, sd, beta, sigma = states[0], states[1], states[2], states[3], states[4], states[5]
-    d, e, c = axis_c[0], axis_c[1], axis_c[2]
+    d, e, brk = axis_c[0], axis_c[1], axis_c[2]
     for i in range(3):
         acc = gains[i] * u[i] - d[i] * v[i] - e[i] * x[i]        # translational washout, sensitivity
         v[i] = v[i] + dt * acc
@@ -193,13 +194,15 @@ def _adaptive_step(f, w, f_rest, l_ad, l_bd, l_cd, l_dd, xl, tilt_c, tilt_rp, ti
         sacc = u[i] - d[i] * sd[i] - e[i] * s[i]
         sd[i] = sd[i] + dt * sacc
         s[i] = s[i] + dt * sd[i]
-        wp = gains[3 + i] * w[i] - c[i] * beta[i]               # rotational washout, sensitivity
+        wp = gains[3 + i] * w[i] - brk[i] * beta[i]             # rotational washout, sensitivity
         beta[i] = beta[i] + dt * wp
-        sigma[i] = sigma[i] + dt * (w[i] - c[i] * sigma[i])
+        sigma[i] = sigma[i] + dt * (w[i] - brk[i] * sigma[i])
         pose[i], rate[i] = x[i], v[i]
         rate[3 + i] = wp
     pose[3], pose[4], pose[5] = beta[0] + t_roll, beta[1] + t_pitch, beta[2] + 0.0
     rate[3], rate[4], rate[5] = rate[3] + r_roll, rate[4] + r_pitch, rate[5] + 0.0
+    return clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m,
+                      inertia_kgm2, res, work6, work66)
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

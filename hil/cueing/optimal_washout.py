@@ -191,7 +191,7 @@ class OptimalWashoutCueing(WashoutCueing):
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
         """One cueing period (``preview`` is ignored: the optimal washout is causal): each
         channel's closed loop one compiled call (:func:`_channel_step`), then the envelope
-        (:meth:`_setpoint`)."""
+        (:meth:`_clip`, :meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
         u_veh = np.concatenate([f - self._f_rest, w])
@@ -205,7 +205,7 @@ class OptimalWashoutCueing(WashoutCueing):
                 j = 2
             if has_rate:
                 pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], u_rate
-        return self._setpoint(pose, rate, status, t0)
+        return self._setpoint(*self._clip(pose, rate), status, t0)
 
 
 @njit(cache=True, nogil=True)

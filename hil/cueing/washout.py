@@ -171,13 +171,14 @@ def rotational_filter(omega_radps: float, zeta: float):
 
 
 def _zoh_blocks(blocks, dt_s: float):
-    """Block-diagonal stack of per-axis filters, discretised with ZOH."""
+    """Block-diagonal stack of per-axis filters, discretised with ZOH: ``([A B], [C D])``, the
+    state update and the output as one matrix each on ``[x; u]`` (:func:`_state_space`)."""
     A = block_diag(*(b[0] for b in blocks))
     B = block_diag(*(b[1] for b in blocks))
     C = block_diag(*(b[2] for b in blocks))
     D = block_diag(*(b[3] for b in blocks))
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), dt_s, method="zoh")
-    return Ad, Bd, Cd, Dd
+    return np.hstack([Ad, Bd]).astype(float), np.hstack([Cd, Dd]).astype(float)
 
 
 def _envelope(platform: Any):
@@ -233,51 +234,50 @@ class WashoutCueing:
             acc = [min(a, float(c)) for a, c in zip(acc, caps)]
         self._dof_limits = [(m * float(self._pos_min[i]), m * float(self._pos_max[i]), mv * float(self._vel_max[i]),
                              acc[i]) for i in range(6)]
-        self._vel_lim = np.vstack([-self._vel_max, self._vel_max])      # (lo, hi) per DOF
-        self._acc_lim = np.vstack([self._acc_min, self._acc_max])
+        #: rows: velocity (lo, hi), acceleration (lo, hi), per DOF
+        self._env = np.vstack([-self._vel_max, self._vel_max, self._acc_min, self._acc_max]).astype(float)
         self._trans = _zoh_blocks([translational_filter(w, p.trans_hp_zeta, p.trans_hp_break_radps)
                                    for w in p.trans_hp_omega_radps], dt_s)
         self._tilt = _zoh_blocks([tilt_filter(p.tilt_lp_omega_radps, p.tilt_lp_zeta)] * 2, dt_s)
         self._rot = _zoh_blocks([rotational_filter(w, p.rot_hp_zeta) for w in p.rot_hp_omega_radps], dt_s)
         self._f_rest = np.array([0.0, 0.0, -p.g_mps2])
-        self._f_scale = np.asarray(p.force_scale, float)
-        self._f_lim = np.asarray(p.force_limit_mps2, float)
-        self._f_lo = -self._f_lim
-        self._w_scale = np.asarray(p.omega_scale, float)
-        self._w_lim = np.asarray(p.omega_limit_radps, float)
-        self._w_lo = -self._w_lim
+        f_lim, w_lim = np.asarray(p.force_limit_mps2, float), np.asarray(p.omega_limit_radps, float)
+        #: rows: the rest specific force, the force gain, its saturation (lo, hi), the angular
+        #: velocity gain, its saturation (lo, hi), per axis
+        self._io = np.array([self._f_rest, p.force_scale, -f_lim, f_lim, p.omega_scale, -w_lim, w_lim], float)
+        #: the tilt coordination: gain, gravity, angle limit, period, acceleration and rate limits
+        self._tilt_c = np.array([p.tilt_scale, p.g_mps2, p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2,
+                                 p.tilt_rate_limit_radps], float)
         legs = hasattr(platform, "len_min_m")            # a platform with legs, not a bare DOF envelope
         self._guard = (LegGuard(platform, self._dof_limits, self.dt_s, self.LEG_RATE_SHARE, self.NODE_MARGIN_M,
                                 self.BRAKE_SHARE, self.FORCE_SHARE) if legs else None)
-        # the compiled limiter's constants (:func:`_clip_start`): per DOF (lo, hi, vel, acc); the
-        # period, the margins and the stroke; the leg guard's arguments (placeholders without legs)
-        self._dof_lim = np.array(self._dof_limits, float)
-        self._clip_c = np.array([self.dt_s, self.LEG_MARGIN_M, self.NODE_MARGIN_M,
-                                 platform.len_min_m if legs else 0.0, platform.len_max_m if legs else 0.0,
-                                 1.0 if legs else 0.0], float)
-        self._check_args = (self._guard.check_args if legs else
-                            (np.zeros((6, 3)), np.zeros((6, 3)), 0.0, np.zeros(15), np.zeros(6), np.zeros(3),
-                             np.zeros((3, 3))))
-        self._work = LegGuard.work()        # the guard's outputs, read by its QP in the same step
+        # the compiled limiter's constants (:func:`clip_start`): per DOF (lo, hi, vel, acc); the
+        # DOF velocity and acceleration limits; the period, the margins, the stroke, whether there
+        # are legs and the neutral height; the geometry and the leg guard's constants
+        # (:attr:`hil.cueing.leg_guard.LegGuard.check_args`; placeholders without legs)
+        pj, bj, nh, gc, brake_acc, com, inertia = (self._guard.check_args if legs else
+                                                   (np.zeros((6, 3)), np.zeros((6, 3)), 0.0, np.zeros(15), np.zeros(6),
+                                                    np.zeros(3), np.zeros((3, 3))))
+        clip_c = np.array([self.dt_s, self.LEG_MARGIN_M, self.NODE_MARGIN_M, platform.len_min_m if legs else 0.0,
+                           platform.len_max_m if legs else 0.0, 1.0 if legs else 0.0, nh], float)
+        self._clip_args = (np.array(self._dof_limits, float), self._env, clip_c, pj, bj, gc, brake_acc, com, inertia)
+        #: the leg guard's outputs (rows legs, up, down, fc0; jac, fm), read by its QP in the same step
+        self._work6, self._work66 = np.empty((4, 6)), np.empty((2, 6, 6))
         self.reset()
         self._warm_up()
 
     def _warm_up(self) -> None:
         """Pay the first-call costs now rather than in the first step of a run (compiled code
-        loaded from its on-disk cache, or compiled): the channels (:func:`_classical_filters`),
-        the output limiter's two calls (:func:`_clip_start`, :func:`_clip_finish`, on copies of
-        the states) and the leg guard's (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
-        p = self.params
-        _classical_filters(self._f_rest, np.zeros(3), self._f_rest, self._f_scale, self._f_lo, self._f_lim,
-                           self._w_scale, self._w_lo, self._w_lim, *self._trans, self._xt.copy(), *self._rot,
-                           self._xr.copy(), *self._tilt, self._xl.copy(), p.tilt_scale, p.g_mps2,
-                           p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
-                           0.0, 0.0, 0.0, 0.0)
-        _clip_start(np.zeros(6), np.zeros(6), self._tilt_rp.copy(), self._state.copy(), self._dof_lim, self._vel_lim,
-                    self._acc_lim, self._clip_c, *self._check_args, np.empty((3, 6)), *LegGuard.work())
-        _clip_finish(np.zeros(6), np.zeros(6), np.zeros(6), True, self._tilt_rp.copy(), self._state.copy(),
-                     self._vel_lim, self._acc_lim, self._clip_c, *self._check_args[:3], np.zeros((3, 6)),
-                     self._state[3].copy())
+        loaded from its on-disk cache, or compiled): the period (:func:`_classical_step`: the
+        channels and the output limiter, on copies of the states), the limiter's end after the
+        QP (:func:`clip_finish`) and the leg guard's (:meth:`hil.cueing.leg_guard.LegGuard.warm_up`)."""
+        res = np.zeros((5, 6))
+        _classical_step(self._f_rest, np.zeros(3), self._io, *self._trans, self._xt.copy(), *self._rot,
+                        self._xr.copy(), *self._tilt, self._xl.copy(), self._tilt_c, self._tilt_rp.copy(),
+                        self._tilt_rate_prev.copy(), self._state.copy(), *self._clip_args, res, self._work6.copy(),
+                        self._work66.copy())
+        clip_finish(res[3], res[4], res[0].copy(), True, self._tilt_rp.copy(), self._state.copy(),
+                    *self._clip_args[1:5], res, self._state[3].copy())
         if self._guard is not None:
             self._guard.warm_up()
 
@@ -296,20 +296,16 @@ class WashoutCueing:
             self._state[3] = inverse_kinematics(self.platform, np.zeros(6))
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: washout is causal): the three channels in one
-        compiled call (:func:`_classical_filters`), then the envelope (:meth:`_setpoint`)."""
+        """One cueing period (``preview`` is ignored: washout is causal): the three channels and the
+        output limiter in one compiled call (:func:`_classical_step`), then the setpoint
+        (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        p = self.params
-        (roll, pitch), (roll_rate, pitch_rate) = self._tilt_rp, self._tilt_rate_prev
-        pose, rate, tilt = _classical_filters(
-            f, w, self._f_rest, self._f_scale, self._f_lo, self._f_lim, self._w_scale, self._w_lo, self._w_lim,
-            *self._trans, self._xt, *self._rot, self._xr, *self._tilt, self._xl, p.tilt_scale, p.g_mps2,
-            p.tilt_angle_limit_rad, self.dt_s, p.tilt_accel_limit_radps2, p.tilt_rate_limit_radps,
-            roll, pitch, roll_rate, pitch_rate)
-        self._tilt_rp[0], self._tilt_rp[1] = tilt[0], tilt[1]
-        self._tilt_rate_prev[0], self._tilt_rate_prev[1] = tilt[2], tilt[3]
-        return self._setpoint(pose, rate, status, t0)
+        res = np.empty((5, 6))
+        code = _classical_step(f, w, self._io, *self._trans, self._xt, *self._rot, self._xr, *self._tilt, self._xl,
+                               self._tilt_c, self._tilt_rp, self._tilt_rate_prev, self._state, *self._clip_args, res,
+                               self._work6, self._work66)
+        return self._setpoint(res, code, status, t0)
 
     def _motion_in(self, motion: VehicleMotion) -> tuple[np.ndarray, np.ndarray, str]:
         """The step's specific force and angular velocity, checked: a non-finite sample is replaced
@@ -324,12 +320,28 @@ class WashoutCueing:
         self._last_f, self._last_w = f.copy(), w.copy()
         return f, w, "ok"
 
-    def _setpoint(self, pose, rate, status: str, t0: float) -> PlatformSetpoint:
-        """The step's setpoint from the filter's ``pose`` and ``rate`` (6 floats each, lists or
-        arrays): brought into the envelope (:meth:`_clip`, which also makes the acceleration),
-        ``"clipped"`` when that moved the pose, with the step's wall time since ``t0``."""
-        res, moved = self._clip(np.ascontiguousarray(pose, float), np.ascontiguousarray(rate, float))
-        if status == "ok" and moved:
+    def _setpoint(self, res: np.ndarray, code: int, status: str, t0: float) -> PlatformSetpoint:
+        """The step's setpoint from the output limiter's start (:meth:`_clip` or a compiled period
+        that ends in :func:`clip_start`: its result ``code``, and ``res`` (5, 6) with the filters'
+        pose and rate in rows 3 and 4): the leg guard's QP and :func:`clip_finish` when
+        ``code`` asks for them, ``"clipped"`` when that moved the pose, with the step's wall time
+        since ``t0``.
+
+        Raises
+        ------
+        CueingError
+            When no point between the start of a scaling and the pose it scales fits the legs
+            (a pose that is not finite).
+        """
+        if code >= _QP:
+            st, w6, w66 = self._state, self._work6, self._work66
+            short, legs = self._guard.solve(code == _QP_FORCES, st[0], st[1], st[3], res[0], w6[0], w66[0], w6[1],
+                                            w6[2], w66[1], w6[3])
+            code = clip_finish(res[3], res[4], np.asarray(short, float), True, self._tilt_rp, st,
+                               *self._clip_args[1:5], res, np.ascontiguousarray(legs, float))
+        if code == _NO_FIT:
+            raise CueingError(f"{self.name}: no step towards the pose {np.round(res[3], 6).tolist()} fits the legs")
+        if status == "ok" and code == _MOVED:
             status = "clipped"
         return PlatformSetpoint(res[0], res[1], res[2], status, time.perf_counter() - t0)
 
@@ -371,10 +383,10 @@ class WashoutCueing:
     #: the drives' feedback while the legs lag (as the MPC's ``force_share``).
     FORCE_SHARE = 0.8
 
-    def _clip(self, pose: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Bring the filter output (``pose``, ``rate``: (6,) each) into the envelope as a consistent
-        trajectory: the limited pose, its rate and its acceleration as the rows of one (3, 6)
-        array, and whether the pose was moved by more than 1e-9 (``"clipped"``).
+    def _clip(self, pose, rate) -> tuple[np.ndarray, int]:
+        """Bring the filter output (``pose``, ``rate``: 6 floats each) into the envelope as a
+        consistent trajectory: ``(res, code)`` for :meth:`_setpoint`, which makes the setpoint
+        (the limited pose, its rate and its acceleration).
 
         The legs are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
         towards the tilt-coordination pose (or neutral, which is always inside). Then every DOF goes through the platform node's time-optimal limiter
@@ -387,31 +399,16 @@ class WashoutCueing:
         pose is shortened (never a jump of the pose towards neutral, which no rate limit would
         bound).
 
-        All of it but the leg guard's QP is one compiled call (:func:`_clip_start`, which ends in
-        :func:`_clip_finish` when the guard keeps the step); a step the guard does not keep goes
-        through the QP (:meth:`hil.cueing.leg_guard.LegGuard.solve`) and then
-        :func:`_clip_finish`. The limiter's state (:attr:`_state`: last pose, its rate, the last
-        target rate, the last pose's legs) and the tilt (:attr:`_tilt_rp`) are updated in place.
-
-        Raises
-        ------
-        CueingError
-            When no point between the start of a scaling and the pose it scales fits the legs
-            (a pose that is not finite).
+        All of it but the leg guard's QP is compiled: :func:`clip_start` here (the classical and
+        the adaptive washout end their own compiled period in it), and after a QP
+        (:meth:`hil.cueing.leg_guard.LegGuard.solve`) :func:`clip_finish` in :meth:`_setpoint`.
+        The limiter's state (:attr:`_state`: last pose, its rate, the last target rate, the last
+        pose's legs) and the tilt (:attr:`_tilt_rp`) are updated in place.
         """
-        res = np.empty((3, 6))
-        work = self._work
-        code = _clip_start(pose, rate, self._tilt_rp, self._state, self._dof_lim, self._vel_lim, self._acc_lim,
-                           self._clip_c, *self._check_args, res, *work)
-        if code >= _QP:
-            st = self._state
-            short, legs = self._guard.solve(code == _QP_FORCES, st[0], st[1], st[3], res[0], *work)
-            code = _clip_finish(pose, rate, np.asarray(short, float), True, self._tilt_rp, st, self._vel_lim,
-                                self._acc_lim, self._clip_c, self._check_args[0], self._check_args[1],
-                                self._check_args[2], res, np.ascontiguousarray(legs, float))
-        if code == _NO_FIT:
-            raise CueingError(f"{self.name}: no step towards the pose {np.round(pose, 6).tolist()} fits the legs")
-        return res, code == _MOVED
+        res = np.empty((5, 6))
+        res[3], res[4] = pose, rate
+        return res, clip_start(res[3], res[4], self._tilt_rp, self._state, *self._clip_args, res, self._work6,
+                               self._work66)
 
 
 # Scalar forms of numpy functions, with numpy's rules for ties (the second operand) and NaN
@@ -442,45 +439,46 @@ def _sign(x: float) -> float:
 # call does the period's three channels.
 
 @njit(cache=True, nogil=True)
-def _affine(m1, x, m2, u, out) -> None:
-    """``out = m1 x + m2 u`` (one running sum per row)."""
-    for i in range(out.shape[0]):
+def _state_space(ab, cd, x, u, y) -> None:
+    """One step of a discrete state space, its matrices as ``[A B]`` and ``[C D]`` on ``[x; u]``:
+    ``y = C x + D u`` (into ``y``), then ``x <- A x + B u`` (one running sum per row, over ``x``
+    then ``u``)."""
+    n = x.shape[0]
+    xu = np.empty(n + u.shape[0])
+    xu[:n] = x
+    xu[n:] = u
+    for i in range(y.shape[0]):
         t = 0.0
-        for j in range(x.shape[0]):
-            t += m1[i, j] * x[j]
-        for j in range(u.shape[0]):
-            t += m2[i, j] * u[j]
-        out[i] = t
+        for j in range(xu.shape[0]):
+            t += cd[i, j] * xu[j]
+        y[i] = t
+    for i in range(n):
+        t = 0.0
+        for j in range(xu.shape[0]):
+            t += ab[i, j] * xu[j]
+        x[i] = t
 
 
 @njit(cache=True, nogil=True)
-def _state_space(ad, bd, cd, dd, x, u, y) -> None:
-    """One step of a discrete state space: ``y = C x + D u`` (into ``y``), then ``x <- A x + B u``."""
-    _affine(cd, x, dd, u, y)
-    xn = np.empty(x.shape[0])
-    _affine(ad, x, bd, u, xn)
-    x[:] = xn
-
-
-@njit(cache=True, nogil=True)
-def _rate_and_acc(pose, pose_prev, rate_prev, vel_lim, acc_lim, dt):
+def _rate_and_acc(pose, pose_prev, rate_prev, env, dt):
     """The limited pose's rate and acceleration (6,) each: backward differences over ``dt``,
-    within ``vel_lim`` and ``acc_lim`` ((lo, hi) rows, per DOF)."""
+    within the velocity and acceleration limits ``env`` (rows: velocity lo, hi, acceleration
+    lo, hi, per DOF)."""
     rate = np.empty(6)
     acc = np.empty(6)
     for i in range(6):
-        rate[i] = clip1((pose[i] - pose_prev[i]) / dt, vel_lim[0, i], vel_lim[1, i])
-        acc[i] = clip1((rate[i] - rate_prev[i]) / dt, acc_lim[0, i], acc_lim[1, i])
+        rate[i] = clip1((pose[i] - pose_prev[i]) / dt, env[0, i], env[1, i])
+        acc[i] = clip1((rate[i] - rate_prev[i]) / dt, env[2, i], env[3, i])
     return rate, acc
 
 
-#: :func:`_clip_start`'s and :func:`_clip_finish`'s results: the setpoint is made, not moved from
+#: :func:`clip_start`'s and :func:`clip_finish`'s results: the setpoint is made, not moved from
 #: the filters' pose by more than 1e-9 ...
 _KEPT = 0
 #: ... made, and moved (``"clipped"``) ...
 _MOVED = 1
 #: ... the leg guard's QP must shorten the step first, without or with the force rows
-#: (:meth:`hil.cueing.leg_guard.LegGuard.solve`, then :func:`_clip_finish`) ...
+#: (:meth:`hil.cueing.leg_guard.LegGuard.solve`, then :func:`clip_finish`) ...
 _QP, _QP_FORCES = 2, 3
 #: ... no point of a scaling fits the legs (its start does whenever the pose is finite).
 _NO_FIT = -1
@@ -541,18 +539,20 @@ def _scale_into_legs(platform_joints, base_joints, neutral_height_m, pose, base,
 
 
 @njit(cache=True, nogil=True)
-def _clip_start(pose, rate, tilt_rp, state, dof_lim, vel_lim, acc_lim, c, platform_joints, base_joints,
-                neutral_height_m, gc, brake_acc, com_m, inertia_kgm2, res, legs, jac, up, down, fm, fc0) -> int:
+def clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m,
+               inertia_kgm2, res, work6, work66) -> int:
     """:meth:`WashoutCueing._clip` up to the leg guard's QP: a ``pose`` whose legs leave the stroke
     less the leg margin scaled towards the tilt pose ``(0, 0, 0, tilt_rp, 0)`` (towards neutral
     if that is out too, :func:`_scale_into_legs`), every DOF through the limiter
     (:func:`hil.platform.limits.limit_step`, limits ``dof_lim`` rows (lo, hi, vel, acc)) into
-    ``res[0]``, then the leg guard's checks (:func:`hil.cueing.leg_guard.guard_check`, arguments
-    ``gc`` to ``fc0``) and, when it keeps the step, :func:`_clip_finish`. ``state``: the
-    limiter's last pose, rate, target rate and legs (rows); ``c``: period, leg margin, node
-    margin, stroke (min, max), 1 for a platform with legs. Returns :data:`_KEPT` or
+    ``res[0]``, then the leg guard's checks (:func:`hil.cueing.leg_guard.guard_check`: its
+    constants ``gc`` to ``inertia_kgm2``, its outputs the rows of ``work6`` (legs, up, down,
+    fc0) and ``work66`` (jac, fm)) and, when it keeps the step, :func:`clip_finish`. ``state``:
+    the limiter's last pose, rate, target rate and legs (rows); ``env``: the DOF velocity and
+    acceleration limits (:func:`_rate_and_acc`); ``c``: period, leg margin, node margin, stroke
+    (min, max), 1 for a platform with legs, neutral height. Returns :data:`_KEPT` or
     :data:`_MOVED` (done), :data:`_QP` or :data:`_QP_FORCES` (the QP next), :data:`_NO_FIT`."""
-    dt, margin, has_legs = c[0], c[1], c[5] != 0.0
+    dt, margin, has_legs, neutral_height_m = c[0], c[1], c[5] != 0.0, c[6]
     lo, hi = c[3] + margin, c[4] - margin
     target = pose
     if has_legs and not _legs_fit(platform_joints, base_joints, neutral_height_m, pose, lo, hi):
@@ -571,16 +571,15 @@ def _clip_start(pose, rate, tilt_rp, state, dof_lim, vel_lim, acc_lim, c, platfo
         out[i] = limit_step(state[0, i], state[1, i], target[i], rate[i], state[2, i], p_lo, p_hi, v, a, v, a, dt)
     if has_legs:
         verdict = guard_check(platform_joints, base_joints, neutral_height_m, gc, brake_acc, com_m, inertia_kgm2,
-                              state[0], state[1], state[3], out, legs, jac, up, down, fm, fc0)
+                              state[0], state[1], state[3], out, work6[0], work66[0], work6[1], work6[2], work66[1],
+                              work6[3])
         if verdict != KEEP:
             return _QP_FORCES if verdict == SOLVE_FORCES else _QP
-    return _clip_finish(pose, rate, out, False, tilt_rp, state, vel_lim, acc_lim, c, platform_joints, base_joints,
-                        neutral_height_m, res, legs)
+    return clip_finish(pose, rate, out, False, tilt_rp, state, env, c, platform_joints, base_joints, res, work6[0])
 
 
 @njit(cache=True, nogil=True)
-def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim, c, platform_joints, base_joints,
-                 neutral_height_m, res, legs) -> int:
+def clip_finish(pose, rate, short, shortened, tilt_rp, state, env, c, platform_joints, base_joints, res, legs) -> int:
     """:meth:`WashoutCueing._clip` after the leg guard: ``res[0]`` (the limiter's pose) becomes
     the guard's ``short`` when it was ``shortened`` (the tilt ``tilt_rp`` moves back with the
     attitude, or the limiter would catch the rest of the step up next period at the DOF rate
@@ -590,8 +589,9 @@ def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim,
     same way. Then its rate and acceleration (:func:`_rate_and_acc`) into ``res[1]``, ``res[2]``,
     and the limiter's ``state`` moves on (its target rate: ``rate``). Returns :data:`_MOVED` when
     the pose ends more than 1e-9 from the filters' ``pose`` in some DOF (none NaN), :data:`_KEPT`
-    otherwise, :data:`_NO_FIT` (``state`` not moved) when the scaling found no point."""
-    out = res[0]
+    otherwise, :data:`_NO_FIT` (``state`` not moved) when the scaling found no point. The
+    arguments as :func:`clip_start`'s."""
+    out, neutral_height_m = res[0], c[6]
     if shortened:
         tilt_rp[0] = tilt_rp[0] + (short[3] - out[3])
         tilt_rp[1] = tilt_rp[1] + (short[4] - out[4])
@@ -612,7 +612,7 @@ def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim,
             out[:] = back
             leg_lengths_into(platform_joints, base_joints, neutral_height_m, out.reshape(1, 6), legs.reshape(1, 6))
         state[3] = legs
-    rate_out, acc_out = _rate_and_acc(out, state[0], state[1], vel_lim, acc_lim, c[0])
+    rate_out, acc_out = _rate_and_acc(out, state[0], state[1], env, c[0])
     res[1] = rate_out
     res[2] = acc_out
     state[0] = out
@@ -627,66 +627,74 @@ def _clip_finish(pose, rate, short, shortened, tilt_rp, state, vel_lim, acc_lim,
 
 
 @njit(cache=True, nogil=True)
-def tilt_update(dev_x, dev_y, ad, bd, cd, dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
-                 roll, pitch, roll_rate, pitch_rate) -> tuple[float, float, float, float]:
-    """Tilt coordination of one period: the low-passed ``tilt_scale`` x (deviation x, y) (state
-    ``xl``, updated) gives the target roll ``-asin(f_y/g)`` and pitch ``asin(f_x/g)`` within
-    ``ang_lim``; each angle follows its target at most at ``r_lim`` and ``a_lim``, braking in time
-    (time-optimal: the rate ``sqrt(2 a |err|)``, at most ``|err| / dt``). Returns the new
-    (roll, pitch, roll rate, pitch rate)."""
+def tilt_update(dev_x, dev_y, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate) -> None:
+    """Tilt coordination of one period: the low-passed gain x (deviation x, y) (state ``xl``,
+    updated; ``tilt_c``: gain, gravity, angle limit, period, acceleration and rate limits) gives
+    the target roll ``-asin(f_y/g)`` and pitch ``asin(f_x/g)`` within the angle limit; each angle
+    follows its target at most at the rate and acceleration limits, braking in time
+    (time-optimal: the rate ``sqrt(2 a |err|)``, at most ``|err| / dt``). The new (roll, pitch)
+    and their rates go into ``tilt_rp`` and ``tilt_rate`` (where the last ones are read)."""
+    tilt_scale, g, ang_lim, dt, a_lim, r_lim = tilt_c[0], tilt_c[1], tilt_c[2], tilt_c[3], tilt_c[4], tilt_c[5]
     u = np.empty(2)
     u[0] = tilt_scale * dev_x
     u[1] = tilt_scale * dev_y
     y = np.empty(2)
-    _state_space(ad, bd, cd, dd, xl, u, y)
+    _state_space(l_ab, l_cd, xl, u, y)
     fx, fy = y[0], y[1]
     targets = (clip1(-math.asin(clip1(fy / g, -1.0, 1.0)), -ang_lim, ang_lim),
                clip1(math.asin(clip1(fx / g, -1.0, 1.0)), -ang_lim, ang_lim))
-    prev_ang = (roll, pitch)
-    prev_rate = (roll_rate, pitch_rate)
-    out = np.empty(4)
+    prev_ang = (tilt_rp[0], tilt_rp[1])
+    prev_rate = (tilt_rate[0], tilt_rate[1])
     da = a_lim * dt
     for k in range(2):
         err = targets[k] - prev_ang[k]
         mag = _min2(_min2(r_lim, math.sqrt(2.0 * a_lim * abs(err))), abs(err) / dt)
         want = _sign(err) * mag
         rate = clip1(prev_rate[k] + clip1(want - prev_rate[k], -da, da), -r_lim, r_lim)
-        out[k] = prev_ang[k] + rate * dt
-        out[2 + k] = rate
-    return out[0], out[1], out[2], out[3]
+        tilt_rp[k] = prev_ang[k] + rate * dt
+        tilt_rate[k] = rate
 
 
 @njit(cache=True, nogil=True)
-def _classical_filters(f, w, f_rest, f_scale, f_lo, f_lim, w_scale, w_lo, w_lim,
-                       t_ad, t_bd, t_cd, t_dd, xt, r_ad, r_bd, r_cd, r_dd, xr, l_ad, l_bd, l_cd, l_dd, xl,
-                       tilt_scale, g, ang_lim, dt, a_lim, r_lim, roll, pitch, roll_rate, pitch_rate):
+def _classical_filters(f, w, io, t_ab, t_cd, xt, r_ab, r_cd, xr, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate, pose,
+                       rate) -> None:
     """The classical washout's period before the envelope: the specific force's deviation from
-    rest and the angular velocity scaled and saturated, the translational high-pass (states
-    ``xt``; outputs per axis ``3i + (position, velocity, acceleration)``), the tilt coordination
-    (:func:`tilt_update`, states ``xl``), the rotational high-pass (states ``xr``; outputs per
-    axis ``2i + (angle, rate)``). Returns the pose and its rate (6,) each (rotation cue plus tilt)
-    and the new tilt (roll, pitch, roll rate, pitch rate); the states are updated in place."""
+    rest and the angular velocity scaled and saturated (``io``: :attr:`WashoutCueing._io`), the
+    translational high-pass (states ``xt``; outputs per axis ``3i + (position, velocity,
+    acceleration)``), the tilt coordination (:func:`tilt_update`, states ``xl``, ``tilt_rp``,
+    ``tilt_rate``), the rotational high-pass (states ``xr``; outputs per axis ``2i + (angle,
+    rate)``). Writes the pose and its rate (6,) each (rotation cue plus tilt); the states are
+    updated in place."""
     dev = np.empty(3)
     u_f = np.empty(3)
     u_w = np.empty(3)
     for i in range(3):
-        dev[i] = f[i] - f_rest[i]
-        u_f[i] = clip1(f_scale[i] * dev[i], f_lo[i], f_lim[i])
-        u_w[i] = clip1(w_scale[i] * w[i], w_lo[i], w_lim[i])
+        dev[i] = f[i] - io[0, i]
+        u_f[i] = clip1(io[1, i] * dev[i], io[2, i], io[3, i])
+        u_w[i] = clip1(io[4, i] * w[i], io[5, i], io[6, i])
     y = np.empty(9)
-    _state_space(t_ad, t_bd, t_cd, t_dd, xt, u_f, y)
-    tilt = tilt_update(dev[0], dev[1], l_ad, l_bd, l_cd, l_dd, xl, tilt_scale, g, ang_lim, dt, a_lim, r_lim,
-                        roll, pitch, roll_rate, pitch_rate)
+    _state_space(t_ab, t_cd, xt, u_f, y)
+    tilt_update(dev[0], dev[1], l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate)
     z = np.empty(6)
-    _state_space(r_ad, r_bd, r_cd, r_dd, xr, u_w, z)
-    pose = np.empty(6)
-    rate = np.empty(6)
+    _state_space(r_ab, r_cd, xr, u_w, z)
     for i in range(3):
         pose[i] = y[3 * i]
         rate[i] = y[3 * i + 1]
-    pose[3], pose[4], pose[5] = z[0] + tilt[0], z[2] + tilt[1], z[4] + 0.0
-    rate[3], rate[4], rate[5] = z[1] + tilt[2], z[3] + tilt[3], z[5] + 0.0
-    return pose, rate, tilt
+    pose[3], pose[4], pose[5] = z[0] + tilt_rp[0], z[2] + tilt_rp[1], z[4] + 0.0
+    rate[3], rate[4], rate[5] = z[1] + tilt_rate[0], z[3] + tilt_rate[1], z[5] + 0.0
+
+
+@njit(cache=True, nogil=True)
+def _classical_step(f, w, io, t_ab, t_cd, xt, r_ab, r_cd, xr, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate, state,
+                    dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m, inertia_kgm2, res, work6,
+                    work66) -> int:
+    """The classical washout's period: the channels (:func:`_classical_filters`, their pose and
+    rate into ``res[3]``, ``res[4]``), then the output limiter (:func:`clip_start`, whose
+    result this is; the arguments from ``state`` on are its)."""
+    _classical_filters(f, w, io, t_ab, t_cd, xt, r_ab, r_cd, xr, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate, res[3],
+                       res[4])
+    return clip_start(res[3], res[4], tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc,
+                      com_m, inertia_kgm2, res, work6, work66)
 
 
 def create(params: Mapping[str, Any] | None, platform: Any, dt_s: float = 0.01, *,
