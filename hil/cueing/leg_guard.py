@@ -24,7 +24,7 @@ with their second-order part at the limiter's step (then at each solution, up to
 passes; what is left, :attr:`LegGuard.LINEAR_SLACK_M`). Every DOF then stays inside its planned acceleration while the legs
 brake in time. Where no such step exists (the path already too fast for its stroke), the step
 that brakes every DOF as hard as it may is taken, and the stroke check of the caller is what is
-left (:meth:`hil.cueing.washout.WashoutCueing._clip`).
+left (:meth:`hil.cueing.washout.WashoutCueing._setpoint`).
 
 On a platform with an actuator model (``[platform] model = "rigid_body"``) the guard keeps the
 actuator forces too: the step's DOF acceleration ``a = (d / dt - v) / dt`` needs the motor forces

@@ -34,7 +34,7 @@ from numba import njit
 
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.washout import WashoutCueing, WashoutParams
+from hil.cueing.washout import WashoutCueing, WashoutParams, clip_start
 from hil.perception import VestibularParams, canal_state_space, otolith_state_space
 
 __all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "create"]
@@ -174,38 +174,33 @@ class OptimalWashoutCueing(WashoutCueing):
             aug = np.zeros((n + m, n + m))
             aug[:n, :n], aug[:n, n:] = aa, bb
             e = scipy.linalg.expm(aug * dt_s)
-            # per step (:func:`_channel_step`): the vehicle inputs of the channel (an index array),
-            # the discrete [x_e | x_d] update, -K (negated once; None when the channel has no
-            # angle DOF, whose rate is -K x) and the slice of x_d in the state
-            self._disc.append((np.array(ch.vehicle), np.ascontiguousarray(e[:n, :n]), np.ascontiguousarray(e[:n, n:]),
-                               np.ascontiguousarray(-ch.k), ch.dofs[1] >= 0, ch.xd))
+            # per step (:func:`_optimal_step`): the vehicle inputs of the channel (an index array),
+            # the discrete [x_e | x_d] update, -K (negated once), whether the channel has an angle
+            # DOF (whose rate is -K x), where x_d starts in the state, the acceleration and the
+            # angle DOF (-1: none)
+            self._disc.append((np.array(ch.vehicle, np.int64), np.ascontiguousarray(e[:n, :n]),
+                               np.ascontiguousarray(e[:n, n:]), np.ascontiguousarray(-ch.k), ch.dofs[1] >= 0,
+                               ch.xd.start, ch.dofs[0], ch.dofs[1]))
+        self._disc = tuple(self._disc)
         self.reset()
-        for (vehicle, ad, bd, neg_k, has_rate, _), x in zip(self._disc, self._x):
-            _channel_step(x.copy(), np.zeros(6), vehicle, ad, bd, neg_k, has_rate)
+        _optimal_step(self._f_rest, np.zeros(3), self._f_rest, self._disc, tuple(x.copy() for x in self._x),
+                      self._tilt_rp.copy(), self._state.copy(), *self._clip_args, np.zeros((5, 6)), self._work6.copy(), self._work66.copy())
 
     def reset(self) -> None:
         super().reset()
         if hasattr(self, "channels"):
-            self._x = [np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels]
+            self._x = tuple(np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels)
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: the optimal washout is causal): each
-        channel's closed loop one compiled call (:func:`_channel_step`), then the envelope
-        (:meth:`_clip`, :meth:`_setpoint`)."""
+        """One cueing period (``preview`` is ignored: the optimal washout is causal): the four
+        channels' closed loops and the output limiter in one compiled call (:func:`_optimal_step`),
+        then the setpoint (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        u_veh = np.concatenate([f - self._f_rest, w])
-        pose, rate = [0.0] * 6, [0.0] * 6
-        for ch, (vehicle, ad, bd, neg_k, has_rate, xd_slice), x in zip(self.channels, self._disc, self._x):
-            u_rate = _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate)
-            xd = x[xd_slice].tolist()              # keep = [x_e | x_d]: the same positions
-            j = 0
-            if ch.dofs[0] >= 0:
-                pose[ch.dofs[0]], rate[ch.dofs[0]] = xd[0], xd[1]
-                j = 2
-            if has_rate:
-                pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], u_rate
-        return self._setpoint(*self._clip(pose, rate), status, t0)
+        res = np.empty((5, 6))
+        code = _optimal_step(f, w, self._f_rest, self._disc, self._x, self._tilt_rp, self._state, *self._clip_args, res,
+                             self._work6, self._work66)
+        return self._setpoint(res, code, status, t0)
 
 
 @njit(cache=True, nogil=True)
@@ -226,6 +221,37 @@ def _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate) -> float:
             u_rate = (neg_k @ x_full)[-1]
     x[:] = ad @ x + bd @ xn
     return u_rate
+
+
+@njit(cache=True, nogil=True)
+def _optimal_step(f, w, f_rest, channels, xs, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc,
+                  com_m, inertia_kgm2, res, work6, work66) -> int:
+    """The optimal washout's period: the vehicle input ``[f - f_rest | w]``, each channel's step
+    (:func:`_channel_step`; ``channels`` as :attr:`OptimalWashoutCueing._disc`, their states
+    ``xs``), the platform pose (the channels' x_d: position and velocity of the acceleration
+    DOF, angle of the angle DOF) and rate (the angle DOF's: ``-K x``) into ``res[3]``,
+    ``res[4]``, then the output limiter (:func:`hil.cueing.washout.clip_start`, whose result
+    this is; the arguments from ``tilt_rp`` on are its: the optimal washout has no tilt channel
+    of its own, the limiter's shortened steps move ``tilt_rp``, the pose its pre-scaling aims at)."""
+    u_veh = np.empty(6)
+    for i in range(3):
+        u_veh[i] = f[i] - f_rest[i]
+        u_veh[3 + i] = w[i]
+    pose, rate = res[3], res[4]
+    pose[:] = 0.0
+    rate[:] = 0.0
+    for k in range(len(channels)):
+        vehicle, ad, bd, neg_k, has_rate, xd, dof_acc, dof_ang = channels[k]
+        x = xs[k]
+        u_rate = _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate)
+        j = xd
+        if dof_acc >= 0:
+            pose[dof_acc], rate[dof_acc] = x[xd], x[xd + 1]
+            j = xd + 2
+        if has_rate:
+            pose[dof_ang], rate[dof_ang] = x[j], u_rate
+    return clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc,
+                      brake_acc, com_m, inertia_kgm2, res, work6, work66)
 
 
 def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

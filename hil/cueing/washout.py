@@ -195,15 +195,16 @@ class WashoutCueing:
     """Classical washout; see the module docstring. Built by :func:`create`.
 
     The step runs at 100 Hz on vectors of 2 to 9 entries, where a numpy call costs more than its
-    arithmetic: the three channels (scaling and saturation, the state-space filters, the tilt
-    coordination, the pose assembly) are one compiled call (:func:`_classical_filters`; the tilt
-    alone, :func:`tilt_update`, serves the adaptive washout too), and so is the output limiter
-    the family shares (:meth:`_clip`: one call, two when the leg guard's QP runs). Where a numpy
-    function has a tie or NaN rule of its own (``np.minimum`` / ``np.maximum`` return the second
-    operand on ties, ``np.sign(-0.0)`` is ``+0.0``, ``np.max`` propagates NaN, Python's ``min``
-    and ``max`` keep the entry so far unless one compares less or greater) the compiled code
-    follows it, so that the setpoints are those of the array form bit for bit
-    (``tests/test_washout.py`` checks the filters against their transfer functions).
+    arithmetic: a period is one compiled call (:func:`_classical_step`): the three channels
+    (:func:`_classical_filters`: scaling and saturation, the state-space filters, the tilt
+    coordination, the pose assembly; the tilt alone, :func:`tilt_update`, serves the adaptive
+    washout too), then the output limiter the family shares (:func:`clip_start`; a second call,
+    :func:`clip_finish`, after the leg guard's QP: :meth:`_setpoint`). Where a numpy function
+    has a tie or NaN rule of its own (``np.minimum`` / ``np.maximum`` return the second operand
+    on ties, ``np.sign(-0.0)`` is ``+0.0``, ``np.max`` propagates NaN, Python's ``min`` and
+    ``max`` keep the entry so far unless one compares less or greater) the compiled code follows
+    it, so that the setpoints are those of the array form bit for bit (``tests/test_washout.py``
+    checks the filters against their transfer functions).
     """
 
     name = "washout"
@@ -321,11 +322,27 @@ class WashoutCueing:
         return f, w, "ok"
 
     def _setpoint(self, res: np.ndarray, code: int, status: str, t0: float) -> PlatformSetpoint:
-        """The step's setpoint from the output limiter's start (:meth:`_clip` or a compiled period
-        that ends in :func:`clip_start`: its result ``code``, and ``res`` (5, 6) with the filters'
-        pose and rate in rows 3 and 4): the leg guard's QP and :func:`clip_finish` when
-        ``code`` asks for them, ``"clipped"`` when that moved the pose, with the step's wall time
-        since ``t0``.
+        """The step's setpoint from the output limiter's start: ``code``, the result of
+        :func:`clip_start` (each washout's compiled period ends in it), and ``res`` (5, 6) with the
+        filters' pose and rate in rows 3 and 4; the leg guard's QP
+        (:meth:`hil.cueing.leg_guard.LegGuard.solve`) and :func:`clip_finish` when ``code`` asks
+        for them, ``"clipped"`` when the limiter moved the pose, with the step's wall time since
+        ``t0``.
+
+        The limiter brings the filters' output into the envelope as a consistent trajectory (the
+        setpoint: the limited pose, its rate and its acceleration, rows 0-2 of ``res``). The legs
+        are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
+        towards the tilt-coordination pose (or neutral, which is always inside). Then every DOF
+        goes through the platform node's time-optimal limiter
+        (:func:`hil.platform.limits.limit_step`) with the DOF position, velocity and acceleration
+        limits: the output pose changes by at most the velocity limit per second and its velocity
+        by at most the acceleration limit, with braking distance to the position limits; its rate
+        and acceleration are the differences of the limited poses, so the three always agree.
+        Should the limited step move a leg faster than :attr:`LEG_RATE_SHARE` of its limit, or
+        the limited path come nearer than :attr:`NODE_MARGIN_M` to a stroke end, the step from
+        the last pose is shortened (never a jump of the pose towards neutral, which no rate limit
+        would bound). The limiter's state (:attr:`_state`: last pose, its rate, the last target
+        rate, the last pose's legs) and the tilt (:attr:`_tilt_rp`) are updated in place.
 
         Raises
         ------
@@ -382,33 +399,6 @@ class WashoutCueing:
     #: share of an actuator's peak force (:class:`hil.cueing.leg_guard.LegGuard`): the rest is for
     #: the drives' feedback while the legs lag (as the MPC's ``force_share``).
     FORCE_SHARE = 0.8
-
-    def _clip(self, pose, rate) -> tuple[np.ndarray, int]:
-        """Bring the filter output (``pose``, ``rate``: 6 floats each) into the envelope as a
-        consistent trajectory: ``(res, code)`` for :meth:`_setpoint`, which makes the setpoint
-        (the limited pose, its rate and its acceleration).
-
-        The legs are checked first: a target outside the stroke less :attr:`LEG_MARGIN_M` is scaled
-        towards the tilt-coordination pose (or neutral, which is always inside). Then every DOF goes through the platform node's time-optimal limiter
-        (:func:`hil.platform.limits.limit_step`) with the DOF position, velocity and acceleration
-        limits: the output pose changes by at most the velocity limit per second and its velocity by
-        at most the acceleration limit, with braking distance to the position limits; its rate and
-        acceleration are the differences of the limited poses, so the three always agree. Should
-        the limited step move a leg faster than :attr:`LEG_RATE_SHARE` of its limit, or the
-        limited path come nearer than :attr:`NODE_MARGIN_M` to a stroke end, the step from the last
-        pose is shortened (never a jump of the pose towards neutral, which no rate limit would
-        bound).
-
-        All of it but the leg guard's QP is compiled: :func:`clip_start` here (the classical and
-        the adaptive washout end their own compiled period in it), and after a QP
-        (:meth:`hil.cueing.leg_guard.LegGuard.solve`) :func:`clip_finish` in :meth:`_setpoint`.
-        The limiter's state (:attr:`_state`: last pose, its rate, the last target rate, the last
-        pose's legs) and the tilt (:attr:`_tilt_rp`) are updated in place.
-        """
-        res = np.empty((5, 6))
-        res[3], res[4] = pose, rate
-        return res, clip_start(res[3], res[4], self._tilt_rp, self._state, *self._clip_args, res, self._work6,
-                               self._work66)
 
 
 # Scalar forms of numpy functions, with numpy's rules for ties (the second operand) and NaN
@@ -541,7 +531,7 @@ def _scale_into_legs(platform_joints, base_joints, neutral_height_m, pose, base,
 @njit(cache=True, nogil=True)
 def clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m,
                inertia_kgm2, res, work6, work66) -> int:
-    """:meth:`WashoutCueing._clip` up to the leg guard's QP: a ``pose`` whose legs leave the stroke
+    """The output limiter (:meth:`WashoutCueing._setpoint`) up to the leg guard's QP: a ``pose`` whose legs leave the stroke
     less the leg margin scaled towards the tilt pose ``(0, 0, 0, tilt_rp, 0)`` (towards neutral
     if that is out too, :func:`_scale_into_legs`), every DOF through the limiter
     (:func:`hil.platform.limits.limit_step`, limits ``dof_lim`` rows (lo, hi, vel, acc)) into
@@ -580,7 +570,7 @@ def clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, bas
 
 @njit(cache=True, nogil=True)
 def clip_finish(pose, rate, short, shortened, tilt_rp, state, env, c, platform_joints, base_joints, res, legs) -> int:
-    """:meth:`WashoutCueing._clip` after the leg guard: ``res[0]`` (the limiter's pose) becomes
+    """The output limiter (:meth:`WashoutCueing._setpoint`) after the leg guard: ``res[0]`` (the limiter's pose) becomes
     the guard's ``short`` when it was ``shortened`` (the tilt ``tilt_rp`` moves back with the
     attitude, or the limiter would catch the rest of the step up next period at the DOF rate
     limit: a rotation the driver feels); on a platform with legs a pose whose ``legs`` come nearer
