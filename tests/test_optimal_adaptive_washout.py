@@ -118,3 +118,21 @@ def test_unknown_key_names_the_table(platform):
     from hil.errors import ConfigError
     with pytest.raises(ConfigError, match="cueing.optimal_washout"):
         hil.cueing.create("optimal_washout", {"q_rat": [1, 1, 1, 1]}, platform, 0.01)
+
+
+def test_adaptive_washout_overflow_fails_the_step_not_the_setpoint(platform):
+    """A finite but absurd input (1e308 m/s^2) overflows the adaptive washout's gradient into a
+    pose that is not a number: no point towards it fits the legs, so the step raises a
+    CueingError naming the algorithm (a NaN pose is never a setpoint), and the bench's plan of
+    that step is a failed one, on which the platform holds."""
+    from hil.bench.cueing_process import compute_plan
+    from hil.cueing.base import VehicleMotion
+    from hil.errors import CueingError
+
+    algo = AdaptiveWashoutCueing(AdaptiveWashoutParams(), platform, 0.01)
+    huge = VehicleMotion(np.array([1e308, -1e308, -9.81]), np.array([1e308, 0.0, 0.0]))
+    assert np.all(np.isfinite(algo.step(huge).pose))
+    with pytest.raises(CueingError, match=r"adaptive_washout: no step towards the pose \[nan, .* fits the legs"):
+        algo.step(huge)
+    plan = compute_plan(algo, platform, huge)
+    assert (plan.kind, plan.status) == ("exception", "fallback:exception")
