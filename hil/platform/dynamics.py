@@ -267,13 +267,50 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @njit(cache=True, nogil=True)
+def _mat3_vec(m, x0, x1, x2, i):
+    """Row ``i`` of the 3x3 ``m`` times (x0, x1, x2)."""
+    return m[i, 0] * x0 + m[i, 1] * x1 + m[i, 2] * x2
+
+
+@njit(cache=True, nogil=True)
+def _solve_into(a, b) -> None:
+    """``b <- a^-1 b`` for a square ``a`` (n, n) and ``b`` (n, k), both overwritten: Gaussian
+    elimination with partial pivoting (the row of the largest magnitude in each column), as
+    LAPACK's ``gesv``."""
+    n = a.shape[0]
+    for col in range(n):
+        piv, best = col, abs(a[col, col])
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > best:
+                piv, best = r, abs(a[r, col])
+        if piv != col:
+            for j in range(n):
+                a[col, j], a[piv, j] = a[piv, j], a[col, j]
+            for j in range(b.shape[1]):
+                b[col, j], b[piv, j] = b[piv, j], b[col, j]
+        for r in range(col + 1, n):
+            f = a[r, col] / a[col, col]
+            for j in range(col + 1, n):
+                a[r, j] -= f * a[col, j]
+            for j in range(b.shape[1]):
+                b[r, j] -= f * b[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(b.shape[1]):
+            t = b[col, j]
+            for k in range(col + 1, n):
+                t -= a[col, k] * b[k, j]
+            b[col, j] = t / a[col, col]
+
+
+@njit(cache=True, nogil=True)
 def force_map_into(platform_joints, base_joints, neutral_height_m, gravity_mps2, mass_kg, com_m, inertia_kgm2,
-                    axial_mass_kg, leg_mass_kg, coulomb_N, friction_velocity_mps, viscous_Nspm, pose, rate,
-                    leg_f0, leg_A, drive_f0, drive_A) -> None:
+                   axial_mass_kg, leg_mass_kg, coulomb_N, friction_velocity_mps, viscous_Nspm, pose, rate,
+                   leg_f0, leg_A, drive_f0, drive_A) -> None:
     """The compiled inverse dynamics of :func:`force_map` (the one implementation; the statics
     are its rest case): writes ``leg_f0`` (6,), ``leg_A`` (6, 6), ``drive_f0``, ``drive_A``. The
     arguments before ``pose`` are a platform's model, :func:`force_map_args`; compiled callers
-    (the washout family's leg guard) call it directly.
+    (the washout family's leg guard) call it directly. Scalar arithmetic on 3- and 6-vectors (no
+    BLAS or LAPACK call: the cueing calls it every period, between the bench's other blocks).
 
     Legs: ``v_i = R p_i + o - b_i`` (``R = L.T``, ``L = Rx(phi) Ry(theta) Rz(psi)``,
     ``o = (x, y, z - neutral_height_m)``), ``u_i = v_i / l_i``, twist Jacobian row
@@ -286,77 +323,95 @@ def force_map_into(platform_joints, base_joints, neutral_height_m, gravity_mps2,
     L[1, 0], L[1, 1], L[1, 2] = sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct
     L[2, 0], L[2, 1], L[2, 2] = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
     R = L.T.copy()
-    E = np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
+    E = np.empty((3, 3))
+    E[0, 0], E[0, 1], E[0, 2] = 1.0, 0.0, -st
+    E[1, 0], E[1, 1], E[1, 2] = 0.0, cf, sf * ct
+    E[2, 0], E[2, 1], E[2, 2] = 0.0, -sf, cf * ct
     dphi, dth, dpsi = rate[3], rate[4], rate[5]
-    edot = np.array([-ct * dth * dpsi,                              # E' eta'
-                     -sf * dphi * dth + (cf * ct * dphi - sf * st * dth) * dpsi,
-                     -cf * dphi * dth - (sf * ct * dphi + cf * st * dth) * dpsi])
-    w = E @ rate[3:].copy()
+    edot = (-ct * dth * dpsi,                                        # E' eta'
+            -sf * dphi * dth + (cf * ct * dphi - sf * st * dth) * dpsi,
+            -cf * dphi * dth - (sf * ct * dphi + cf * st * dth) * dpsi)
+    w0, w1, w2 = _mat3_vec(E, dphi, dth, dpsi, 0), _mat3_vec(E, dphi, dth, dpsi, 1), _mat3_vec(E, dphi, dth, dpsi, 2)
     J = np.empty((6, 6))
-    u = np.empty((6, 3))
     uS = np.empty((6, 3))
     length = np.empty(6)
-    o = np.array([pose[0], pose[1], pose[2] - neutral_height_m])
+    ox, oy, oz = pose[0], pose[1], pose[2] - neutral_height_m
     for i in range(6):
-        p = platform_joints[i]
-        v = R @ p + o - base_joints[i]
-        length[i] = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        u[i] = v / length[i]
-        uS[i] = L @ u[i]
-        c0, c1, c2 = _cross(p[0], p[1], p[2], uS[i, 0], uS[i, 1], uS[i, 2])
-        J[i, 0], J[i, 1], J[i, 2] = u[i, 0], u[i, 1], u[i, 2]
+        p0, p1, p2 = platform_joints[i, 0], platform_joints[i, 1], platform_joints[i, 2]
+        v0 = _mat3_vec(R, p0, p1, p2, 0) + ox - base_joints[i, 0]
+        v1 = _mat3_vec(R, p0, p1, p2, 1) + oy - base_joints[i, 1]
+        v2 = _mat3_vec(R, p0, p1, p2, 2) + oz - base_joints[i, 2]
+        length[i] = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        u0, u1, u2 = v0 / length[i], v1 / length[i], v2 / length[i]
+        for k in range(3):
+            uS[i, k] = _mat3_vec(L, u0, u1, u2, k)
+        c0, c1, c2 = _cross(p0, p1, p2, uS[i, 0], uS[i, 1], uS[i, 2])
+        J[i, 0], J[i, 1], J[i, 2] = u0, u1, u2
         J[i, 3], J[i, 4], J[i, 5] = c0, c1, c2
     # body: M_b nu' + b - G = J^T f, nu' = N a + n0, N = diag(1, E), n0 = (0, E' eta')
     m, c = mass_kg, com_m
-    cx = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+    cx = np.empty((3, 3))
+    cx[0, 0], cx[0, 1], cx[0, 2] = 0.0, -c[2], c[1]
+    cx[1, 0], cx[1, 1], cx[1, 2] = c[2], 0.0, -c[0]
+    cx[2, 0], cx[2, 1], cx[2, 2] = -c[1], c[0], 0.0
     M = np.zeros((6, 6))
     for k in range(3):
         M[k, k] = m
-    M[:3, 3:] = -m * (R @ cx)
-    M[3:, :3] = m * (cx @ L)
-    M[3:, 3:] = inertia_kgm2 - m * (cx @ cx)
-    N = np.zeros((6, 6))
-    for k in range(3):
-        N[k, k] = 1.0
-    N[3:, 3:] = E
-    n0 = np.zeros(6)
-    n0[3:] = edot
-    a0, a1, a2 = _cross(w[0], w[1], w[2], c[0], c[1], c[2])
-    wwc = np.array(_cross(w[0], w[1], w[2], a0, a1, a2))          # w x (w x c)
-    iw = inertia_kgm2 @ w
+    for r in range(3):
+        for k in range(3):
+            rc, cl, cc = 0.0, 0.0, 0.0
+            for j in range(3):
+                rc += R[r, j] * cx[j, k]
+                cl += cx[r, j] * L[j, k]
+                cc += cx[r, j] * cx[j, k]
+            M[r, 3 + k] = -m * rc
+            M[3 + r, k] = m * cl
+            M[3 + r, 3 + k] = inertia_kgm2[r, k] - m * cc
+    a0, a1, a2 = _cross(w0, w1, w2, c[0], c[1], c[2])
+    q0, q1, q2 = _cross(w0, w1, w2, a0, a1, a2)                    # w x (w x c)
+    iw0, iw1, iw2 = (_mat3_vec(inertia_kgm2, w0, w1, w2, 0), _mat3_vec(inertia_kgm2, w0, w1, w2, 1),
+                     _mat3_vec(inertia_kgm2, w0, w1, w2, 2))
     b = np.empty(6)
-    b[:3] = m * (R @ wwc)
-    g0, g1, g2 = _cross(w[0], w[1], w[2], iw[0], iw[1], iw[2])
-    h0, h1, h2 = _cross(c[0], c[1], c[2], wwc[0], wwc[1], wwc[2])
+    for k in range(3):
+        b[k] = m * _mat3_vec(R, q0, q1, q2, k)
+    g0, g1, g2 = _cross(w0, w1, w2, iw0, iw1, iw2)
+    h0, h1, h2 = _cross(c[0], c[1], c[2], q0, q1, q2)
     b[3], b[4], b[5] = g0 + m * h0, g1 + m * h1, g2 + m * h2
-    gS = L @ np.array([0.0, 0.0, m * gravity_mps2])
+    mg = m * gravity_mps2
+    gs0, gs1, gs2 = L[0, 2] * mg, L[1, 2] * mg, L[2, 2] * mg      # L (0, 0, m g)
     G = np.empty(6)
-    G[0], G[1], G[2] = 0.0, 0.0, m * gravity_mps2
-    G[3], G[4], G[5] = _cross(c[0], c[1], c[2], gS[0], gS[1], gS[2])
+    G[0], G[1], G[2] = 0.0, 0.0, mg
+    G[3], G[4], G[5] = _cross(c[0], c[1], c[2], gs0, gs1, gs2)
     rhs = np.empty((6, 7))                            # [M_b N | M_b n0 + b - G], solved by J^T
-    rhs[:, :6] = M @ N
-    rhs[:, 6] = M @ n0 + b - G
-    sol = np.linalg.solve(J.T.copy(), rhs)
-    leg_A[:, :] = sol[:, :6]
-    leg_f0[:] = sol[:, 6]
-    # the cylinders: F_d = f + F_fr(l') - m_l g u_z + m_a l'', l'' = J nu' + c_i
-    nu = np.empty(6)
-    nu[:3] = rate[:3]
-    nu[3:] = w
-    ld = J @ nu
-    jn = J @ N
-    jn0 = J @ n0
-    for i in range(6):
-        p = platform_joints[i]
-        q0, q1, q2 = _cross(w[0], w[1], w[2], p[0], p[1], p[2])            # w x p_i, S
-        vp = rate[:3] + R @ np.array([q0, q1, q2])
-        r0, r1, r2 = _cross(w[0], w[1], w[2], q0, q1, q2)                 # w x (w x p_i)
-        c_leg = ((vp[0] * vp[0] + vp[1] * vp[1] + vp[2] * vp[2] - ld[i] * ld[i]) / length[i]
-                 + uS[i, 0] * r0 + uS[i, 1] * r1 + uS[i, 2] * r2)
-        friction = coulomb_N * math.tanh(ld[i] / friction_velocity_mps) + viscous_Nspm * ld[i]
-        drive_f0[i] = leg_f0[i] + friction - leg_mass_kg * gravity_mps2 * u[i, 2] + axial_mass_kg * (jn0[i] + c_leg)
+    for r in range(6):
+        for k in range(3):
+            rhs[r, k] = M[r, k]
+            rhs[r, 3 + k] = M[r, 3] * E[0, k] + M[r, 4] * E[1, k] + M[r, 5] * E[2, k]
+        rhs[r, 6] = M[r, 3] * edot[0] + M[r, 4] * edot[1] + M[r, 5] * edot[2] + b[r] - G[r]
+    jt = J.T.copy()
+    _solve_into(jt, rhs)
+    for r in range(6):
         for k in range(6):
-            drive_A[i, k] = leg_A[i, k] + axial_mass_kg * jn[i, k]
+            leg_A[r, k] = rhs[r, k]
+        leg_f0[r] = rhs[r, 6]
+    # the cylinders: F_d = f + F_fr(l') - m_l g u_z + m_a l'', l'' = J nu' + c_i
+    for i in range(6):
+        p0, p1, p2 = platform_joints[i, 0], platform_joints[i, 1], platform_joints[i, 2]
+        ld = J[i, 0] * rate[0] + J[i, 1] * rate[1] + J[i, 2] * rate[2] + J[i, 3] * w0 + J[i, 4] * w1 + J[i, 5] * w2
+        jn0 = J[i, 3] * edot[0] + J[i, 4] * edot[1] + J[i, 5] * edot[2]
+        q0, q1, q2 = _cross(w0, w1, w2, p0, p1, p2)                  # w x p_i, S
+        vp0 = rate[0] + _mat3_vec(R, q0, q1, q2, 0)
+        vp1 = rate[1] + _mat3_vec(R, q0, q1, q2, 1)
+        vp2 = rate[2] + _mat3_vec(R, q0, q1, q2, 2)
+        r0, r1, r2 = _cross(w0, w1, w2, q0, q1, q2)                  # w x (w x p_i)
+        c_leg = ((vp0 * vp0 + vp1 * vp1 + vp2 * vp2 - ld * ld) / length[i]
+                 + uS[i, 0] * r0 + uS[i, 1] * r1 + uS[i, 2] * r2)
+        friction = coulomb_N * math.tanh(ld / friction_velocity_mps) + viscous_Nspm * ld
+        drive_f0[i] = leg_f0[i] + friction - leg_mass_kg * gravity_mps2 * J[i, 2] + axial_mass_kg * (jn0 + c_leg)
+        for k in range(3):
+            drive_A[i, k] = leg_A[i, k] + axial_mass_kg * J[i, k]
+            drive_A[i, 3 + k] = leg_A[i, 3 + k] + axial_mass_kg * (J[i, 3] * E[0, k] + J[i, 4] * E[1, k]
+                                                                   + J[i, 5] * E[2, k])
 
 
 @dataclass(frozen=True, eq=False)
