@@ -30,10 +30,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
-from hil.cueing.washout import WashoutCueing, WashoutParams
+from hil.cueing.washout import WashoutCueing, WashoutParams, clip_start
 from hil.perception import VestibularParams, canal_state_space, otolith_state_space
 
 __all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "create"]
@@ -173,37 +174,84 @@ class OptimalWashoutCueing(WashoutCueing):
             aug = np.zeros((n + m, n + m))
             aug[:n, :n], aug[:n, n:] = aa, bb
             e = scipy.linalg.expm(aug * dt_s)
-            # per step: the vehicle inputs of the channel (an index array) and -K (negated once)
-            self._disc.append((keep, e[:n, :n], e[:n, n:], np.array(ch.vehicle), -ch.k))
+            # per step (:func:`_optimal_step`): the vehicle inputs of the channel (an index array),
+            # the discrete [x_e | x_d] update, -K (negated once), whether the channel has an angle
+            # DOF (whose rate is -K x), where x_d starts in the state, the acceleration and the
+            # angle DOF (-1: none)
+            self._disc.append((np.array(ch.vehicle, np.int64), np.ascontiguousarray(e[:n, :n]),
+                               np.ascontiguousarray(e[:n, n:]), np.ascontiguousarray(-ch.k), ch.dofs[1] >= 0,
+                               ch.xd.start, ch.dofs[0], ch.dofs[1]))
+        self._disc = tuple(self._disc)
         self.reset()
+        _optimal_step(self._f_rest, np.zeros(3), self._f_rest, self._disc, tuple(x.copy() for x in self._x),
+                      self._tilt_rp.copy(), self._state.copy(), *self._clip_args, np.zeros((5, 6)), self._work6.copy(), self._work66.copy())
 
     def reset(self) -> None:
         super().reset()
         if hasattr(self, "channels"):
-            self._x = [np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels]
+            self._x = tuple(np.zeros(ch.a.shape[0] - (ch.xn.stop - ch.xn.start)) for ch in self.channels)
 
     def step(self, motion: VehicleMotion, preview: Sequence[VehicleMotion] | None = None) -> PlatformSetpoint:
-        """One cueing period (``preview`` is ignored: the optimal washout is causal)."""
+        """One cueing period (``preview`` is ignored: the optimal washout is causal): the four
+        channels' closed loops and the output limiter in one compiled call (:func:`_optimal_step`),
+        then the setpoint (:meth:`_setpoint`)."""
         t0 = time.perf_counter()
         f, w, status = self._motion_in(motion)
-        u_veh = np.concatenate([f - self._f_rest, w])
-        pose, rate = [0.0] * 6, [0.0] * 6
-        for ch, (keep, ad, bd, vehicle, neg_k), i in zip(self.channels, self._disc, range(4)):
-            xn = u_veh[vehicle]
-            if ch.dofs[1] >= 0:                    # the angle DOF's rate is the input u = -K x
-                x_full = np.zeros(ch.a.shape[0])
-                x_full[keep] = self._x[i]
-                x_full[ch.xn] = xn
-                u_rate = (neg_k @ x_full)[-1]
-            self._x[i] = ad @ self._x[i] + bd @ xn
-            xd = self._x[i][ch.xd].tolist()        # keep = [x_e | x_d]: the same positions
-            j = 0
-            if ch.dofs[0] >= 0:
-                pose[ch.dofs[0]], rate[ch.dofs[0]] = xd[0], xd[1]
-                j = 2
-            if ch.dofs[1] >= 0:
-                pose[ch.dofs[1]], rate[ch.dofs[1]] = xd[j], float(u_rate)
-        return self._setpoint(pose, rate, status, t0)
+        res = np.empty((5, 6))
+        code = _optimal_step(f, w, self._f_rest, self._disc, self._x, self._tilt_rp, self._state, *self._clip_args, res,
+                             self._work6, self._work66)
+        return self._setpoint(res, code, status, t0)
+
+
+@njit(cache=True, nogil=True)
+def _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate) -> float:
+    """One period of one channel's closed loop: ``x`` (the [x_e | x_d] state) <- ``ad x + bd x_n``
+    in place, ``x_n = u_veh[vehicle]`` the channel's vehicle inputs held over the period. Returns
+    the angle DOF's rate ``u = -K [x | x_n]`` (its last entry) at the period's start when
+    ``has_rate`` (0.0 otherwise)."""
+    xn = u_veh[vehicle]
+    u_rate = 0.0
+    if has_rate:
+        x_full = np.zeros(x.shape[0] + xn.shape[0])
+        x_full[:x.shape[0]] = x
+        x_full[x.shape[0]:] = xn
+        if neg_k.shape[0] == 1:        # numpy's product of one row is a dot product, not BLAS's gemv:
+            u_rate = np.dot(neg_k[0], x_full)   # summed as that, so the rate is the array form's bit for bit
+        else:
+            u_rate = (neg_k @ x_full)[-1]
+    x[:] = ad @ x + bd @ xn
+    return u_rate
+
+
+@njit(cache=True, nogil=True)
+def _optimal_step(f, w, f_rest, channels, xs, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc,
+                  com_m, inertia_kgm2, res, work6, work66) -> int:
+    """The optimal washout's period: the vehicle input ``[f - f_rest | w]``, each channel's step
+    (:func:`_channel_step`; ``channels`` as :attr:`OptimalWashoutCueing._disc`, their states
+    ``xs``), the platform pose (the channels' x_d: position and velocity of the acceleration
+    DOF, angle of the angle DOF) and rate (the angle DOF's: ``-K x``) into ``res[3]``,
+    ``res[4]``, then the output limiter (:func:`hil.cueing.washout.clip_start`, whose result
+    this is; the arguments from ``tilt_rp`` on are its: the optimal washout has no tilt channel
+    of its own, the limiter's shortened steps move ``tilt_rp``, the pose its pre-scaling aims at)."""
+    u_veh = np.empty(6)
+    for i in range(3):
+        u_veh[i] = f[i] - f_rest[i]
+        u_veh[3 + i] = w[i]
+    pose, rate = res[3], res[4]
+    pose[:] = 0.0
+    rate[:] = 0.0
+    for k in range(len(channels)):
+        vehicle, ad, bd, neg_k, has_rate, xd, dof_acc, dof_ang = channels[k]
+        x = xs[k]
+        u_rate = _channel_step(x, u_veh, vehicle, ad, bd, neg_k, has_rate)
+        j = xd
+        if dof_acc >= 0:
+            pose[dof_acc], rate[dof_acc] = x[xd], x[xd + 1]
+            j = xd + 2
+        if has_rate:
+            pose[dof_ang], rate[dof_ang] = x[j], u_rate
+    return clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc,
+                      brake_acc, com_m, inertia_kgm2, res, work6, work66)
 
 
 def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: Any, dt_s: float = 0.01, *,
