@@ -59,8 +59,16 @@ def test_node_process_serves_the_bench_like_the_in_process_node(loopback_bus, tm
     assert "lock-step" in first and "stopped" in err
 
     names, _, a = read_trace(local_dir / "trace.csv")
-    names_r, _, b = read_trace(remote_dir / "trace.csv")
-    assert names == names_r and a.shape == b.shape
+    names_r, _, b_all = read_trace(remote_dir / "trace.csv")
+    # the remote bench records the leg forces it hears (NaN: this node's platform sends none,
+    # as the local run records none); every other column is the local run's
+    from hil import trace_schema
+
+    heard = [names_r.index(n) for n in trace_schema.LEG_FORCE if n in names_r]
+    assert [n for n in names_r if n not in trace_schema.LEG_FORCE] == names
+    assert np.all(np.isnan(b_all[:, heard])) and "absent" in remote["metrics"]["actuators"]
+    b = b_all[:, [names_r.index(n) for n in names]]
+    assert a.shape == b.shape
     col = {n: k for k, n in enumerate(names)}
     legs = [col[f"leg{i}_len_m"] for i in range(1, 7)]
     pose = [col[f"platform_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
