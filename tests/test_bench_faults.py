@@ -30,6 +30,7 @@ from hil.config.bench import load_bench_config
 from hil.bench.faults import KINDS
 from hil.platform.kinematics import load_platform
 from hil.node import REJECT_REASONS, NodeParams
+from hil.platform.limits import SMOOTH_TICKS
 from hil.analysis.recording import read_trace
 
 from fault_model import bench_frames_of_log, expected_rejections
@@ -635,15 +636,17 @@ def test_operator_estop_reset_engage_resumes_through_the_engage_ramp(bench):
     assert after == ["engaged", "fault", "parked", "engaging", "engaged"], r.states()
     t_engaged = next(t for n, t in r.states()[::-1] if n == "engaged")
     assert T0 + ramp_s <= t_engaged <= T0 + ramp_s + REC_S + 1e-9
-    # the ramp: park + s(t)·(legs of the setpoint − park), to the link's quanta and a tick of time
+    # the ramp: park + s(t)·(legs of the setpoint − park), to the link's quanta
     t = r.t
     ramp = (t >= T0) & (t < T0 + ramp_s)
     sp = np.column_stack([r.col[f"setpoint_{n}"] for n in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad",
                                                             "yaw_rad")])
-    traj = np.array([inverse_kinematics(PLATFORM, p) for p in sp[ramp]])
+    # (the node's trajectory is the setpoints' through its de-quantising FIR: SMOOTH_TICKS - 1 ticks late)
+    late = t[ramp] - (SMOOTH_TICKS - 1) * NodeParams().dt_s
+    traj = np.array([inverse_kinematics(PLATFORM, [np.interp(x, t, c) for c in sp.T]) for x in late])
     s = np.array([engage_blend((x - T0) / ramp_s) for x in t[ramp]])[:, None]
     cmd = r.legs("len_cmd")[ramp]
-    assert np.abs(cmd - (PARK_M + s * (traj - PARK_M))).max() < 5e-5
+    assert np.abs(cmd - (PARK_M + s * (traj - PARK_M))).max() < 1e-5      # the link's quantum
     assert np.abs(traj - PARK_M).max() > 5e-3             # the setpoints were away from park: not vacuous
     np.testing.assert_allclose(r.legs("len_cmd")[t >= T0 + ramp_s + REC_S][0],
                                inverse_kinematics(PLATFORM, sp[t >= T0 + ramp_s + REC_S][0]), atol=5e-5)

@@ -406,19 +406,33 @@ tick_frames = st.lists(st.one_of(random_frame.map(lambda m: [m]), wild_setpoint,
 @given(st.lists(tick_frames, min_size=50, max_size=300), st.booleans())
 def test_no_input_drives_the_legs_past_their_limits(ticks, engage_first):
     node = PlatformNode(LIMITS, NodeParams(counter_max_delta=15), codec=CODEC)
-    out = []
+    out = [list(node.p)]   # at rest at the power-up pose before tick 0: tick 0 may already engage and move
     if engage_first:       # engaged at neutral first, so the garbage also hits the engaged state
         snd = LinkSender(CODEC)
         for k in range(3):
             out.append(node.step(k, ([snd.command_frame("engage")] if k == 0 else [])
                                  + snd.setpoint_frames(k, [1.2] * 6)))
         assert node.state == "engaged"
-    for k, frames in enumerate(ticks, start=len(out)):
+    for k, frames in enumerate(ticks, start=len(out) - 1):
         out.append(node.step(k, frames))
         node.outbox()
     check_motion(np.array(out), node)
     s = node.status()
     json.dumps(s.to_dict())
+
+
+def test_engage_on_the_first_tick_moves_from_rest_inside_the_limits():
+    """A case the property found: setpoints and an engage in the node's very first tick, then
+    silence. The legs start at rest at the power-up pose, so the motion of tick 0 counts."""
+    msg = lambda fid, data: can.Message(arbitration_id=fid, data=data, is_extended_id=False)
+    node = PlatformNode(LIMITS, NodeParams(counter_max_delta=15), codec=CODEC)
+    out = [list(node.p)]
+    out.append(node.step(0, [msg(0x110, [177, 0, 224, 177, 224, 177, 224, 177]),
+                             msg(0x111, [212, 0, 224, 177, 224, 177, 224, 177]),
+                             msg(0x100, [252, 0, 1, 0, 0, 0, 0, 0])]))
+    out += [node.step(k, []) for k in range(1, 60)]
+    assert np.ptp(np.array(out), axis=0).max() > 1e-4        # it did move
+    check_motion(np.array(out), node)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -427,7 +441,8 @@ def test_no_input_drives_the_legs_past_their_limits(ticks, engage_first):
 def test_wild_valid_setpoints_while_engaged_stay_inside_limits(jumps):
     # valid CRC and counters, targets jumping anywhere (clamped), held 1..30 ticks each
     node, snd = make()
-    out = [node.step(0, [snd.command_frame("engage")] + snd.setpoint_frames(0, [1.2] * 6))]
+    out = [list(node.p)]   # at rest at the power-up pose before tick 0
+    out.append(node.step(0, [snd.command_frame("engage")] + snd.setpoint_frames(0, [1.2] * 6)))
     assert node.state == "engaged"
     k = 1
     for legs, hold in jumps:
