@@ -177,6 +177,21 @@ def test_node_keeps_the_pose_of_any_setpoints_inside_the_dof_envelope(stretches)
     assert found == dict.fromkeys(("position", "velocity", "acceleration", "leg_length"), 0)
 
 
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="known finding (docs/faults.md, Findings): near the stroke ends the legs' "
+                   "braking and the DOF box can have no common point; the legs brake at their own limit on the run's "
+                   "last two ticks and yaw's acceleration at the 10 ms trace period is 1.0014x its limit")
+def test_node_keeps_the_pose_inside_the_dof_envelope_found_example_at_the_stroke_ends():
+    """An example the property above found (in full mode, after the hostile-motion test: Hypothesis
+    draws its floats partly from the constants of the imported modules, so what it tries depends
+    on what is loaded): leg setpoints jumping between 1.0 and 1.5 m; the DOF guard brakes yaw at
+    its limit less 1 % while two legs head for their stroke ends, and on the last two ticks the
+    legs' own braking (12 m/s^2) takes the yaw acceleration to 12.8 rad/s^2 at the tick (the 10 ms
+    trace sample: 1.0014x). Strict: it fails once the cause is fixed."""
+    test_node_keeps_the_pose_of_any_setpoints_inside_the_dof_envelope.hypothesis.inner_test(
+        [([1.0] * 6, 1), ([1.5, 1.0, 1.0, 1.5, 1.5, 1.0], 82), ([1.0] * 6, 130), ([1.5, 1.0, 1.0, 1.0, 1.0, 1.0], 74),
+         ([1.5, 1.0, 1.0, 1.0, 1.0, 1.0], 118), ([1.5, 1.0, 1.0, 1.0, 1.0, 1.5], 35)])
+
+
 def test_node_leaves_motion_inside_the_envelope_untouched():
     # a gentle heave sine (quantised by the link) passes the DOF guard bit for bit: the node's
     # legs are exactly those of a node without the guard
@@ -259,21 +274,7 @@ def test_bench_hostile_telemetry_property(tmp_path_factory, spec, algorithm, mod
     link's stream and its DOF guard hands back without a bang-bang: the case below)."""
     folder = tmp_path_factory.mktemp("hostile")
     s = bench(folder, hostile_signals(spec, 101, TELEMETRY_DT_S), algorithm, model=model)
-    kinds = s["metrics"]["limit_violations_by_kind"]
-    if s["metrics"]["limit_violations"] and stroke_end_finding(s):
-        return          # the known stroke-end finding (docs/faults.md, Findings; pinned by the strict xfail below)
-    assert s["metrics"]["limit_violations"] == 0, kinds
-
-
-def stroke_end_finding(s: dict) -> bool:
-    """Whether a run's violations are the known stroke-end finding's (docs/faults.md, Findings):
-    acceleration samples only, while the node clamped the cueing's setpoints into the stroke and
-    the legs' own limits kept them off the DOF guard's reference (``platform_node.dof_guard``).
-    Every other violation (position, velocity, leg length; acceleration without both) fails."""
-    kinds = s["metrics"]["limit_violations_by_kind"]
-    node = s["platform_node"]
-    return (kinds["acceleration"] == s["metrics"]["limit_violations"] and node["setpoints_clamped"] > 0
-            and node["dof_guard"]["leg_limited_ticks"] > 0)
+    assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
 
 
 @pytest.mark.slow
@@ -290,17 +291,18 @@ def test_bench_hostile_telemetry_found_example_on_the_rigid_body(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known finding: near the stroke ends the legs' braking and the DOF box have no "
-                   "common point (guard_rates_into finds none on 42 ticks), the legs brake at their own 12 m/s^2 and "
-                   "the pose leaves its acceleration limits (yaw 1.43x on the rigid body; 1.32x before the "
-                   "quantised-stream fix; the kinematic servos too)")
-def test_bench_hostile_telemetry_found_example_at_the_stroke_ends_on_the_rigid_body(tmp_path):
-    """An example the property found on the rigid-body platform (full mode): the MPC on a yaw-rate
-    step of 1900 rad/s drives two legs into their stroke ends while the DOF guard holds the pose,
-    and the legs' own limits win (as they must). Strict: it fails as soon as the cause is fixed,
-    and then becomes a plain regression case."""
+@pytest.mark.parametrize("model", ["kinematic", "rigid_body"])
+def test_bench_hostile_telemetry_found_example_at_the_stroke_ends(tmp_path, model):
+    """An example the property found on the rigid-body platform (docs/faults.md, Findings, fixed):
+    the MPC on a yaw-rate step of 1900 rad/s drove two legs to opposite stroke ends, each DOF
+    stoppable inside its own limits but the legs not: its braking carried them 5 mm out, the node
+    clamped 1500 setpoints, its DOF guard held the pose while the legs' own braking kept them off
+    its reference, and yaw took 3 samples over its acceleration limit (1.43x). The MPC now keeps
+    its legs stoppable inside the stroke less the node's clamp, and its setpoints reach the node
+    unclamped."""
     spec = [("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0), ("step", 0.0, -1.0, 0.0),
             ("step", 0.9393609283674231, 1.0, 0.0), ("step", 3.282845470005359, -1.0, 0.0)]
-    s = bench(tmp_path, hostile_signals(spec, 101, TELEMETRY_DT_S), "mpc")
-    assert stroke_end_finding(s) or s["metrics"]["limit_violations"] == 0     # the finding's signature
+    s = bench(tmp_path, hostile_signals(spec, 101, TELEMETRY_DT_S), "mpc", model=model)
     assert s["metrics"]["limit_violations"] == 0, s["metrics"]["limit_violations_by_kind"]
+    assert s["platform_node"]["setpoints_clamped"] == 0
+    assert s["cueing"]["status_counts"].get("fallback:limit-leg_stop", 0) > 0     # the braking that kept them

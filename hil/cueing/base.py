@@ -15,7 +15,12 @@ from typing import Protocol, Sequence, runtime_checkable
 
 from hil.motion import DOF_NAMES, PlatformSetpoint, VehicleMotion
 
-__all__ = ["DOF_NAMES", "PlatformSetpoint", "VehicleMotion", "CueingAlgorithm"]
+__all__ = ["DOF_NAMES", "PlatformSetpoint", "VehicleMotion", "CueingAlgorithm", "NODE_MARGIN_M"]
+
+#: Every algorithm keeps its setpoints' legs this far inside the stroke at each end, m: the
+#: platform node clamps every setpoint 5 mm inside it (``[node] stroke_margin_m``; a clamped
+#: setpoint is a step of the legs off the planned path), and the link carries legs to 10 µm.
+NODE_MARGIN_M = 0.0051
 
 
 @runtime_checkable

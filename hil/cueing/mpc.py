@@ -62,7 +62,9 @@ Fallback (documented contract, never a setpoint outside a limit): when PIQP does
 ``PIQP_SOLVED`` or its first move fails the limit check, the next input of the last accepted plan
 is used if it still passes the check; otherwise a braking/wash-back input (velocity to zero at the
 acceleration limits, Euler rates towards slow wash-back within the rate and angular-acceleration
-limits). The status is ``"fallback:<reason>"``; :attr:`MpcCueing.status_counts` counts every status.
+limits). The check keeps every DOF, and the legs of the pose where full braking stops, inside the
+limits (the legs: the stroke less the node's clamp, :data:`hil.cueing.base.NODE_MARGIN_M`), so the
+brake always has room. The status is ``"fallback:<reason>"``; :attr:`MpcCueing.status_counts` counts every status.
 Any group's non-solved status is a failed step. A NaN vehicle motion is replaced by the last valid
 one (status ``"fallback:nan"``).
 """
@@ -86,7 +88,7 @@ from hil.cueing.mpc_active import ActiveSetQp
 from hil.cueing.mpc_bounds import dead_zone_rates, felt_bounds, force_row_bounds, leg_row_bounds
 from hil.cueing.mpc_params import MpcParams, PlatformLimits, cfg_checker, platform_limits, qp_weights
 from hil.cueing import references
-from hil.cueing.base import PlatformSetpoint, VehicleMotion
+from hil.cueing.base import NODE_MARGIN_M, PlatformSetpoint, VehicleMotion
 from hil import perception, sickness
 from hil.errors import ConfigError
 from hil.platform.dynamics import force_map
@@ -369,7 +371,10 @@ class MpcCueing:
                                        np.asarray(pf.acc_min) - tol, [-tilt - tol] * 2])
         self._box_hi = np.concatenate([np.asarray(pf.pos_max) + tol, np.asarray(pf.vel_max) + tol,
                                        np.asarray(pf.acc_max) + tol, [tilt + tol] * 2])
-        self._leg_min_tol, self._leg_max_tol = pf.len_min_m - tol, pf.len_max_m + tol
+        # the legs' hard limit: the stroke less the node's clamp (NODE_MARGIN_M; a setpoint inside
+        # it is clamped by the node, a step of the legs off the plan)
+        self._leg_min_tol = pf.len_min_m + NODE_MARGIN_M - tol
+        self._leg_max_tol = pf.len_max_m - NODE_MARGIN_M + tol
         # the braking the fallback has (:meth:`_stoppable`): per DOF (x y z roll pitch yaw) the
         # deceleration towards the upper and the lower limit, and the limits themselves
         self._stop_acc_hi = np.concatenate([-self._u_lo[mpc_model.U_ACC], lim.rate_step])
@@ -852,12 +857,33 @@ class MpcCueing:
         v = np.concatenate((sp.pose, sp.rate, sp.accel, u[mpc_model.U_TILT]))
         if not self._stoppable(sp.pose, sp.rate).all():
             return "stop"
+        if not self._legs_stoppable(sp.pose, sp.rate):
+            return "leg_stop"
         if (v >= self._box_lo).all() and (v <= self._box_hi).all():         # fast path
             if (legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol
                     and np.abs(legs - self._legs_x).max() <= self._leg_step_tol):
                 return None
         return setpoint_violation(self.platform, sp, u[mpc_model.U_TILT], self.params.tilt_rate_max_radps,
-                                  legs_prev=self._legs_x, dt_s=self.dt_s)
+                                  legs_prev=self._legs_x, dt_s=self.dt_s, leg_margin_m=NODE_MARGIN_M)
+
+    def _stop_point(self, pose: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """Where full braking of every DOF (:meth:`_stoppable`'s decelerations) stops ``pose``
+        moving at ``rate`` (6,)."""
+        return pose + rate * np.abs(rate) * 0.5 / np.where(rate > 0.0, self._stop_acc_hi, self._stop_acc_lo)
+
+    def _legs_stoppable(self, pose: np.ndarray, rate: np.ndarray) -> bool:
+        """Whether the legs of the pose where full braking of every DOF stops (:meth:`_stop_point`)
+        are inside the stroke less the node's clamp.
+
+        Each DOF's own stop inside the envelope (:meth:`_stoppable`) does not keep the legs inside
+        their stroke: near a corner of the envelope two legs can be at opposite stroke ends and
+        the DOFs' braking carry them out (a yaw-rate step of 1900 rad/s drove the MPC there, 5 mm
+        past both ends). Full braking does not move the translation's stop point (it stops the
+        rotations short of theirs), so from a state that passes this, the braking of
+        :meth:`_brake` stops with the legs inside the stroke at the stop point; in between, the
+        pose stays in the box between where it is and the stop point."""
+        legs = inverse_kinematics(self.platform, self._stop_point(pose, rate))
+        return bool(legs.min() >= self._leg_min_tol and legs.max() <= self._leg_max_tol)
 
     def _stoppable(self, pose: np.ndarray, rate: np.ndarray) -> np.ndarray:
         """Per DOF (6,), whether the braking fallback can still stop the pose ``pose`` moving at
@@ -870,9 +896,8 @@ class MpcCueing:
         Euler angles the rate steps by ``a·dt`` per period, which stops ``a·dt²/2`` short of it.
         :meth:`_check` refuses every move after which a DOF is not stoppable, so from every
         accepted state the braking of :meth:`_brake` keeps the pose inside the envelope."""
-        up = rate > 0.0
-        stop = rate * np.abs(rate) * 0.5 / np.where(up, self._stop_acc_hi, self._stop_acc_lo)
-        return (pose + stop <= self._stop_hi) & (pose + stop >= self._stop_lo)
+        stop = self._stop_point(pose, rate)
+        return (stop <= self._stop_hi) & (stop >= self._stop_lo)
 
     def _apply(self, u: np.ndarray) -> PlatformSetpoint:
         checked = self._checked
@@ -910,7 +935,18 @@ class MpcCueing:
     def _brake(self) -> np.ndarray:
         """Braking/wash-back input: stop translational motion at the acceleration limits, drive
         the Euler rates towards a slow return to neutral within the rate and angular-acceleration
-        limits, tilt back at most at the tilt-rate limit."""
+        limits, tilt back at most at the tilt-rate limit. If that would leave the legs unable to
+        stop inside the stroke (:meth:`_legs_stoppable`), every DOF brakes at its limit."""
+        u = self._brake_input(full=False)
+        sp = self._setpoint_of(u, self._next_state(u))
+        if self._legs_stoppable(sp.pose, sp.rate):
+            return u
+        return self._brake_input(full=True)
+
+    def _brake_input(self, full: bool) -> np.ndarray:
+        """:meth:`_brake`'s input: the gentle wash-back where each DOF stays stoppable, or (``full``)
+        every DOF braking at its limit (the Euler rates towards zero by the angular-acceleration
+        step, tilt and rotation split as the gentle brake does)."""
         x, dt = self.x, self.dt_s
         u = np.zeros(mpc_model.NU)
         v_target = np.clip(-0.5 * x[mpc_model.POS], -0.05, 0.05)
@@ -918,9 +954,12 @@ class MpcCueing:
         # a DOF this would leave unable to stop inside the envelope brakes at its limit instead
         # (which, from the stoppable state every accepted move left, keeps it stoppable)
         x_next = self._next_state(u)
-        keep = self._stoppable(x_next[_POSE_COLS], np.concatenate([x_next[mpc_model.VEL], np.zeros(3)]))[:3]
-        full = np.where(x[mpc_model.VEL] > 0.0, self._u_lo[mpc_model.U_ACC], self._u_hi[mpc_model.U_ACC])
-        u[mpc_model.U_ACC] = np.where(keep, u[mpc_model.U_ACC], full)
+        keep = self._stoppable(x_next[_POSE_COLS], np.concatenate([x_next[mpc_model.VEL], np.zeros(3)]))[:3] & (not full)
+        v = x[mpc_model.VEL]
+        stop = np.where(v > 0.0, self._u_lo[mpc_model.U_ACC], self._u_hi[mpc_model.U_ACC])   # at the limit
+        if full:                    # against the velocity, to rest and not beyond (none at rest)
+            stop = np.where(v == 0.0, 0.0, np.where(np.abs(v) < np.abs(stop) * dt, -v / dt, stop))
+        u[mpc_model.U_ACC] = np.where(keep, u[mpc_model.U_ACC], stop)
         tilt_max = self.params.tilt_rate_max_radps
         tilt_want = np.clip(-0.5 * x[mpc_model.TILT], -tilt_max, tilt_max)
         rot_angle = x[mpc_model.ANG].copy()
@@ -936,7 +975,7 @@ class MpcCueing:
         w = w_prev + np.clip(w_target - w_prev, -self._rate_step, self._rate_step)
         w = np.clip(w, -w_max, w_max)
         # an Euler angle this rate would leave unable to stop inside the envelope: full braking
-        keep = self._stoppable(np.concatenate([np.zeros(3), x[mpc_model.ANG] + w * dt]), np.concatenate([np.zeros(3), w]))[3:]
+        keep = self._stoppable(np.concatenate([np.zeros(3), x[mpc_model.ANG] + w * dt]), np.concatenate([np.zeros(3), w]))[3:] & (not full)
         w = np.where(keep, w, w_prev - np.sign(w_prev) * np.minimum(np.abs(w_prev), self._rate_step))
         # split them into tilt and rotation cue, each inside its bounds, so that their sum (what
         # the acceleration limit sees) is exactly w
@@ -978,9 +1017,11 @@ def new_solver(params: MpcParams) -> "piqp.SparseSolver":
 
 def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarray,
                        tilt_rate_max_radps: float, tol: float = LIMIT_TOL, *,
-                       legs_prev: np.ndarray | None = None, dt_s: float = 0.0) -> str | None:
-    """Name of the first platform limit ``sp`` violates (pose, rate, accel, tilt rate, legs, and
-    with ``legs_prev``, the legs of the pose ``dt_s`` before, the legs' rate) or None."""
+                       legs_prev: np.ndarray | None = None, dt_s: float = 0.0,
+                       leg_margin_m: float = 0.0) -> str | None:
+    """Name of the first platform limit ``sp`` violates (pose, rate, accel, tilt rate, legs
+    inside the stroke less ``leg_margin_m`` at each end, and with ``legs_prev``, the legs of the
+    pose ``dt_s`` before, the legs' rate) or None."""
     if not (np.all(np.isfinite(sp.pose)) and np.all(np.isfinite(sp.rate)) and np.all(np.isfinite(sp.accel))):
         return "nonfinite"
     if np.any(sp.pose < platform.pos_min - tol) or np.any(sp.pose > platform.pos_max + tol):
@@ -992,7 +1033,7 @@ def setpoint_violation(platform, sp: PlatformSetpoint, tilt_rate_radps: np.ndarr
     if np.any(np.abs(tilt_rate_radps) > tilt_rate_max_radps + tol):
         return "tilt_rate"
     legs = inverse_kinematics(platform, sp.pose)
-    if np.any(legs < platform.len_min_m - tol) or np.any(legs > platform.len_max_m + tol):
+    if np.any(legs < platform.len_min_m + leg_margin_m - tol) or np.any(legs > platform.len_max_m - leg_margin_m + tol):
         return "legs"
     if legs_prev is not None and np.any(np.abs(legs - legs_prev) > (platform.vel_max_mps + tol) * dt_s):
         return "leg_rate"

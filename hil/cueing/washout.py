@@ -49,7 +49,7 @@ from scipy.signal import cont2discrete
 
 from hil.config import check_range, from_dict
 from hil.constants import G_MPS2
-from hil.cueing.base import PlatformSetpoint, VehicleMotion
+from hil.cueing.base import NODE_MARGIN_M, PlatformSetpoint, VehicleMotion
 from hil.cueing.leg_guard import KEEP, SOLVE_FORCES, LegGuard, force_acceleration_caps, guard_check
 from hil.errors import CueingError
 from hil.platform.kinematics import inverse_kinematics, leg_lengths_into, load_platform
@@ -379,10 +379,9 @@ class WashoutCueing:
     #: path lags the target and does not move along a straight line, and at the DOF velocity limit
     #: it needs about v^2 / (2 a) = 2 cm to brake (the MPC's ``leg_margin_soft_m``).
     LEG_MARGIN_M = 0.02
-    #: The limited path itself stays this far inside the stroke at each end, m: the platform node
-    #: clamps every setpoint 5 mm inside it (``[node] stroke_margin_m``; a clamped setpoint is a
-    #: step of the legs off the planned path), and the link carries legs to 10 µm.
-    NODE_MARGIN_M = 0.0051
+    #: The limited path itself stays this far inside the stroke at each end, m
+    #: (:data:`hil.cueing.base.NODE_MARGIN_M`: the node's clamp).
+    NODE_MARGIN_M = NODE_MARGIN_M
     #: The legs' rate over a period (the bench's setpoint stream between targets is a B-spline
     #: whose velocity at any tick lies between two consecutive periods' rates, so the largest of
     #: these is the fastest the node sees) is kept within this fraction of the leg
