@@ -16,7 +16,7 @@ from scipy.stats import norm
 from hil.config.bench import load_bench_config
 from hil.constants import G_MPS2
 from hil.errors import ConfigError, CueingError
-from hil.sickness import (SicknessParams, VerticalParams, misc_estimate, sickness_summary, svc_sickness,
+from hil.sickness import (SicknessParams, VerticalParams, misc_estimate, msi_from_conflict, sickness_summary, svc_sickness,
                           vertical_sickness)
 
 TWO_HOURS_S = 7200.0
@@ -184,6 +184,17 @@ def test_summary_and_misc_estimate():
     assert s["added"]["msi_end_pct"] == pytest.approx(-car.msi_pct[-1])
     assert s["car"]["misc_estimate"] == pytest.approx(car.msi_pct[-1] / 10)
     np.testing.assert_array_equal(misc_estimate([-1.0, 50.0, 150.0]), [0.0, 5.0, 10.0])
+
+
+def test_an_overflowing_conflict_saturates_the_hill_function_not_the_run():
+    # hostile telemetry (a yaw-rate step of 1900 rad/s) gives conflicts whose Hill power overflows:
+    # the MSI is then that of a saturated Hill function (1), not NaN for the rest of the run
+    kw = dict(p_pct=85.0, tau_i_s=720.0, b_mps2=0.7, hill_n=2.0)
+    huge = msi_from_conflict(np.full(500, 1e200), 0.01, **kw)
+    big = msi_from_conflict(np.full(500, 1e6), 0.01, **kw)
+    assert np.all(np.isfinite(huge))
+    np.testing.assert_allclose(huge, big, rtol=1e-9)
+    assert msi_from_conflict(np.zeros(10), 0.01, **kw).max() == 0.0
 
 
 def test_bad_input_is_a_clear_error():
