@@ -182,10 +182,10 @@ def msi_from_conflict(conflict_mps2: np.ndarray, dt_s: float, *, p_pct: float, t
     """MSI (%) from the conflict norm: Hill function, then ``P/(τI s + 1)²`` (exact ZOH), from 0
     (or from the filter state ``zi`` (2,), advanced in place: block-by-block use)."""
     c = np.abs(np.asarray(conflict_mps2, float)) / b_mps2
-    with np.errstate(over="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):
         cn = c ** hill_n
-    # (a conflict so large that c**n overflows is the Hill function's saturation, 1, not inf/inf)
-    h = np.where(np.isinf(cn), 1.0, cn / (1.0 + np.where(np.isinf(cn), 0.0, cn)))
+        # (a conflict so large that c**n overflows is the Hill function's saturation, 1, not inf/inf)
+        h = np.where(np.isinf(cn), 1.0, cn / (1.0 + cn))
     b, a = _msi_lag(float(dt_s), float(p_pct), float(tau_i_s))
     if zi is None:
         return lfilter(b, a, h)
