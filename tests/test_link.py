@@ -321,6 +321,28 @@ def test_canlink_log_decodes_with_the_dbc(tmp_path, suffix):
     assert logged[-1].timestamp == pytest.approx(0.049, abs=1e-6)
 
 
+@pytest.mark.parametrize("name, channel_read_back", [("rig-20261224", 0), ("hil-7f3a123456", 0), ("vcan3", 3),
+                                                      ("hil-no-digits", 0)])
+def test_a_blf_log_takes_any_channel_name(tmp_path, name, channel_read_back):
+    """A BLF file numbers channels in 16 bits: a channel name ending in a larger number (a lab's
+    dated rig name, or a test's hex id) used to raise ``struct.error`` on the first received frame
+    and fail the run; it is logged on the default channel, and a name like ``vcan3`` keeps its
+    number. Both directions are in the log."""
+    path = tmp_path / "bus.blf"
+    snd = LinkSender(CODEC)
+    with CanLink(channel=name, log_path=path) as master, CanLink(channel=name) as platform:
+        for k in range(3):
+            master.send_all(snd.setpoint_frames(k, NEUTRAL), t_s=k * 1e-3)
+            platform.drain()
+            platform.send(CODEC.encode_status("engaged", (), 0, 0, 0, 0, False, k), t_s=k * 1e-3)
+            assert len(master.drain(t_s=k * 1e-3)) == 1
+    logged = list(can.LogReader(str(path)))
+    assert len(logged) == 3 * 3
+    received = [m for m in logged if m.is_rx]
+    assert [CODEC.decode(m).name for m in received] == ["PlatformStatus"] * 3
+    assert {m.channel for m in received} == {channel_read_back}
+
+
 def test_link_frame_deep_copy_is_a_message_with_its_own_data():
     """What python-can's virtual bus hands each receiver: equal to can.Message's own deep copy,
     field by field, and independent of the sent frame."""
