@@ -192,6 +192,16 @@ def test_node_keeps_the_pose_inside_the_dof_envelope_found_example_at_the_stroke
          ([1.5, 1.0, 1.0, 1.0, 1.0, 1.0], 118), ([1.5, 1.0, 1.0, 1.0, 1.0, 1.5], 35)])
 
 
+def test_node_keeps_the_pose_inside_the_dof_envelope_second_found_example():
+    """A second input the property found (full mode, with the node's tests collected beside it):
+    legs jumping between 1.0 and 1.5 m on other legs. It passes on the node as it is; a guard
+    braking rule that fixed the example above took this one to 1.014x the acceleration limit
+    (docs/faults.md, Findings), so it stays as a regression example."""
+    test_node_keeps_the_pose_of_any_setpoints_inside_the_dof_envelope.hypothesis.inner_test(
+        [([1.0] * 6, 1), ([1.5, 1.0, 1.0, 1.5, 1.5, 1.0], 82), ([1.5, 1.0, 1.5, 1.0, 1.0, 1.0], 134),
+         ([1.5, 1.5, 1.0, 1.5, 1.5, 1.0], 128), ([1.0] * 6, 115)])
+
+
 def test_node_leaves_motion_inside_the_envelope_untouched():
     # a gentle heave sine (quantised by the link) passes the DOF guard bit for bit: the node's
     # legs are exactly those of a node without the guard
