@@ -340,23 +340,25 @@ class LegForceMonitor:
                 self.take_one(msg, t_s)
         return n
 
-    def take_one(self, msg, t_s: float) -> None:
-        """Account one LegForce frame."""
+    def take_one(self, msg, t_s: float) -> bool:
+        """Account one LegForce frame; True if it completed a pair (then :attr:`last_N` is new)."""
         if len(msg.data) != 8:
             self.rejected += 1
-            return
+            return False
         half, forces, counter, ok = self.codec.unpack_forces(msg)
         if not ok:
             self.rejected += 1
-            return
+            return False
         self._half[half] = (counter, forces)
         a, b = self._half
-        if a is not None and b is not None and a[0] == b[0]:
-            self._half = [None, None]
-            self.pairs += 1
-            self.last_N = list(a[1] + b[1])
-            self.last_t_s = t_s
-            self.peak_N = [max(p, abs(f)) for p, f in zip(self.peak_N, self.last_N)]
+        if a is None or b is None or a[0] != b[0]:
+            return False
+        self._half = [None, None]
+        self.pairs += 1
+        self.last_N = list(a[1] + b[1])
+        self.last_t_s = t_s
+        self.peak_N = [max(p, abs(f)) for p, f in zip(self.peak_N, self.last_N)]
+        return True
 
     def summary(self) -> dict:
         if not self.pairs:
@@ -578,8 +580,7 @@ class RemotePlatformBlock:
         for msg in frames:
             fid = msg.arbitration_id
             if fid in force_ids:
-                self.heard.take_one(msg, t_s)
-                if self.heard.last_t_s == t_s:      # a pair completed: the trace's leg forces
+                if self.heard.take_one(msg, t_s):   # a pair completed: the trace's leg forces
                     self.state.force = self.heard.last_N
             elif fid in codec.feedback_ids and len(msg.data) == 8:
                 half, legs, counter, ok = codec.unpack_legs(msg)
