@@ -131,6 +131,17 @@ def signed_rows(act: np.ndarray, head: np.ndarray, tail: np.ndarray, n_rows: int
     return idx, sgn, h_idx
 
 
+@njit(cache=True, nogil=True, inline="always")
+def violated(cw: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: int, tol_p: float) -> int:
+    """Which bound row ``r`` of ``cw`` crosses by more than ``tol_p``: 1 above ``hi``, -1 below
+    ``lo`` (checked second, as :func:`active_step` sets it), 0 inside."""
+    if lo[r] - cw[r] > tol_p:
+        return -1
+    if cw[r] - hi[r] > tol_p:
+        return 1
+    return 0
+
+
 @njit(cache=True, nogil=True)
 def active_step(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndarray, e_act: np.ndarray,
                 lam: np.ndarray, e_sgn: np.ndarray, tol_p: float, tol_d: float) -> np.ndarray:
@@ -140,10 +151,9 @@ def active_step(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     -tol_d``) inactive."""
     out = act.copy()
     for r in range(cw.shape[0]):
-        if cw[r] - hi[r] > tol_p:
-            out[r] = 1
-        if lo[r] - cw[r] > tol_p:
-            out[r] = -1
+        side = violated(cw, lo, hi, r, tol_p)
+        if side != 0:
+            out[r] = side
     for a in range(e_act.shape[0]):
         if lam[a] * e_sgn[a] < -tol_d:
             out[e_act[a]] = 0
@@ -162,12 +172,12 @@ def preferred_first(act: np.ndarray, cw: np.ndarray, lo: np.ndarray, hi: np.ndar
         in_e[e_act[a]] = True
     n = 0
     for r in range(act.shape[0]):
-        if act[r] != 0 and not in_e[r] and (cw[r] - hi[r] > tol_p or lo[r] - cw[r] > tol_p):
+        if act[r] != 0 and not in_e[r] and violated(cw, lo, hi, r, tol_p) != 0:
             n += 1
     out = np.empty(n, np.int64)
     i = 0
     for r in range(act.shape[0]):
-        if act[r] != 0 and not in_e[r] and (cw[r] - hi[r] > tol_p or lo[r] - cw[r] > tol_p):
+        if act[r] != 0 and not in_e[r] and violated(cw, lo, hi, r, tol_p) != 0:
             out[i] = r
             i += 1
     return out
