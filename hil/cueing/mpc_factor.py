@@ -133,8 +133,8 @@ def signed_rows(act: np.ndarray, head: np.ndarray, tail: np.ndarray, n_rows: int
 
 @njit(cache=True, nogil=True, inline="always")
 def violated(cw: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: int, tol_p: float) -> int:
-    """Which bound row ``r`` of ``cw`` crosses by more than ``tol_p``: 1 above ``hi``, -1 below
-    ``lo`` (checked second, as :func:`active_step` sets it), 0 inside."""
+    """Which bound row ``r`` of ``cw`` crosses by more than ``tol_p``: -1 below ``lo``, 1 above
+    ``hi``, 0 inside (below wins if both, i.e. ``lo > hi``)."""
     if lo[r] - cw[r] > tol_p:
         return -1
     if cw[r] - hi[r] > tol_p:
