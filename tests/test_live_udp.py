@@ -129,6 +129,28 @@ def test_sequence_duplicates_reorders_and_losses_are_counted_and_dropped():
     assert c["accepted"] == 8
 
 
+def test_late_packets_from_before_the_stream_or_a_resync_are_not_negative_losses():
+    # packets older than a stream's first (or a resync's) were never counted lost: late, not found
+    s = LiveStream(UdpSpec(port=0), PERIOD)
+    for i, k in enumerate([100, 99, 98, 97, 101, 103, 102]):
+        s.offer(sample(k), 0.001 * i)
+    c = s.counters
+    assert (c["lost"], c["reordered"], c["accepted"]) == (0, 4, 3)     # 102 filled the gap it opened
+    s = LiveStream(UdpSpec(port=0), PERIOD)
+    for i, k in enumerate(list(range(10)) + [5000, 4999, 4998, 5002]):
+        s.offer(sample(k), 0.001 * i)
+    c = s.counters
+    assert (c["resyncs"], c["reordered"], c["lost"]) == (1, 2, 1)       # 5001 never came
+
+
+def test_a_jump_of_the_senders_clock_is_a_resync():
+    s = LiveStream(UdpSpec(port=0), PERIOD)
+    stamps = [0.0, 0.01, 0.02, 10.02, 10.03, 0.04]          # forward 10 s, then back 10 s
+    for i, t in enumerate(stamps):
+        assert s.offer(sample(i, t), 0.01 * i)
+    assert s.counters["resyncs"] == 2 and s.counters["accepted"] == 6 and s.counters["lost"] == 0
+
+
 def test_sequence_wraps_at_32_bits():
     s = LiveStream(UdpSpec(port=0), PERIOD)
     for i, k in enumerate([2**32 - 2, 2**32 - 1, 0, 1]):

@@ -277,6 +277,7 @@ class LiveStream:
         self._offset = 0.0               # sender time - bench time at the stream's first sample
         self._last_seq: int | None = None
         self._seen = 0                   # bit i: seq last_seq - i arrived
+        self._gaps = 0                   # bit i: seq last_seq - i was skipped and counted lost
         self._far_behind = 0             # packets in a row older than the window
         self._last_head: tuple | None = None
         self._spikes = 0
@@ -315,6 +316,7 @@ class LiveStream:
         if self._t:
             newest = self._t[-1]
             if abs(stamp - newest) > self.spec.stop_s:      # the sender's clock jumped: a new time base
+                c["resyncs"] += 1
                 self._t.clear()
                 self._rows.clear()
                 self._offset = stamp - t_s
@@ -343,7 +345,7 @@ class LiveStream:
         self._rows.clear()
         self._offset = (t_s if sample.stamp_s is None else sample.stamp_s) - t_s
         self._last_seq = sample.seq
-        self._seen = 1
+        self._seen, self._gaps = 1, 0
         self._far_behind = 0
         self._last_head = None
         self._spikes = 0
@@ -361,7 +363,7 @@ class LiveStream:
         c = self.counters
         last = self._last_seq
         if last is None:
-            self._last_seq, self._seen = seq, 1
+            self._last_seq, self._seen, self._gaps = seq, 1, 0
             return "new"
         ahead = (seq - last) % _SEQ_MOD
         if ahead == 0:
@@ -371,7 +373,9 @@ class LiveStream:
             if ahead >= MAX_SEQ_GAP:
                 return self._resync(seq)
             c["lost"] += ahead - 1                    # the ones skipped are lost (for now)
-            self._seen = ((self._seen << ahead) | 1) & ((1 << _SEQ_WINDOW) - 1)
+            window = (1 << _SEQ_WINDOW) - 1
+            self._seen = ((self._seen << ahead) | 1) & window
+            self._gaps = ((self._gaps << ahead) | (((1 << (ahead - 1)) - 1) << 1)) & window
             self._last_seq = seq
             self._far_behind = 0
             return "new"
@@ -381,8 +385,10 @@ class LiveStream:
                 c["duplicate"] += 1
             else:
                 c["reordered"] += 1
-                c["lost"] -= 1                        # it was counted lost when the gap opened
                 self._seen |= 1 << behind
+                if self._gaps >> behind & 1:          # it was counted lost when the gap opened
+                    c["lost"] -= 1
+                    self._gaps &= ~(1 << behind)
             return "drop"
         self._far_behind += 1
         if self._far_behind >= RESYNC_AFTER:
@@ -392,7 +398,7 @@ class LiveStream:
 
     def _resync(self, seq: int) -> str:
         self.counters["resyncs"] += 1
-        self._last_seq, self._seen, self._far_behind = seq, 1, 0
+        self._last_seq, self._seen, self._gaps, self._far_behind = seq, 1, 0, 0
         return "resync"
 
     def _plausible(self, head: tuple) -> bool:
