@@ -305,6 +305,14 @@ def test_numeric_and_named_config_errors_name_the_file_and_the_key(stopped, tmp_
     assert not (tmp_path / "run").exists()
 
 
+def test_a_remote_channel_that_is_not_a_url_is_a_one_line_error(tmp_path):
+    # python-can-remote's connect raised http.client.InvalidURL (no ValueError): an internal error
+    code, out, err = cli(["run", "--set", 'platform.fmu="remote"', "--set", 'link.interface="remote"',
+                          "--set", 'link.channel="not a url"', "--out", str(tmp_path / "run")])
+    assert code == 2 and err.count("\n") == 1, err
+    assert "link.interface" in err and "'not a url'" in err and "InvalidURL" in err, err
+
+
 def test_a_huge_number_in_the_geometry_file_names_the_key(stopped, tmp_path):
     geo = tmp_path / "geo.toml"
     geo.write_bytes(VALID["geometry"].replace(b"acc_max_mps2 = 12.0", b"acc_max_mps2 = " + b"9" * 400))

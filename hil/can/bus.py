@@ -130,9 +130,9 @@ class CanLink:
                 opts.setdefault("data_bitrate", self.data_bitrate)
             try:
                 bus = can.Bus(interface=interface, channel=channel, bitrate=self.bitrate, **opts)
-            except (can.CanError, ValueError, OSError, ImportError) as exc:
-                raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: {exc}",
-                                  key="link.interface") from None
+            except Exception as exc:    # every driver's own errors (a bad URL of the remote interface: InvalidURL)
+                raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: "
+                                  f"{type(exc).__name__}: {exc}", key="link.interface") from None
         self.bus = bus
         self._writer: can.Listener | None = None
         self._log = None
