@@ -228,3 +228,29 @@ def test_a_node_process_stopped_by_sigterm_parks_before_it_exits(loopback_bus, t
                     samples.append((m.timestamp, np.abs(np.array(halves[0][1] + halves[1][1]) - neutral).max()))
     at_signal = max(dev for t, dev in samples if 1.4 <= t <= 1.5)
     assert at_signal > 2e-3 and samples[-1][1] < 5e-4, (at_signal, samples[-1])
+
+
+def test_a_trace_that_cannot_be_written_whole_ends_at_its_last_complete_row(tmp_path):
+    """A full disk, as the operating system's file-size limit makes it (RLIMIT_FSIZE: every write
+    past 100 KiB fails, EFBIG, as ENOSPC does): the run ends ``failed`` naming the trace, the
+    trace file is cut back to its last complete row (readable, as many rows as the reason says),
+    the summary and the CAN log are written, and nothing prints a traceback."""
+    import resource
+
+    limit = 100 * 1024
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+
+    subprocess.run(HIL + ["fmus", "build"], check=True, capture_output=True)      # (unpacked below the limit)
+    out = tmp_path / "run"
+    proc = subprocess.run(HIL + ["run", "--set", "run.duration_s=2", "--set", "run.report=false", "--set",
+                                 'cueing.algorithm="washout"', "--out", str(out)],
+                          capture_output=True, text=True, preexec_fn=small_files, timeout=300)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and f"{out / 'trace.csv'}: cannot write the trace" in summary["reason"]
+    rows = int(re.search(r"its first (\d+) rows", summary["reason"]).group(1))
+    names, _units, data = read_trace(out / "trace.csv")
+    assert data.shape[0] == rows > 10 and (out / "trace.csv").stat().st_size <= limit
+    assert (out / "can.blf").stat().st_size > 0

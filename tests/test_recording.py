@@ -150,6 +150,25 @@ def test_read_trace_errors_name_the_file_and_line(tmp_path):
     assert data.shape == (0, 2) and units == ["s", "m"]
 
 
+def test_read_trace_takes_a_bom_crlf_copy_and_stops_at_the_last_complete_row(tmp_path):
+    res, rec = _oscillator_bench(tmp_path / "t.csv", 50)
+    names, units, data = read_trace(tmp_path / "t.csv")
+    raw = (tmp_path / "t.csv").read_bytes()
+    copy = tmp_path / "c.csv"
+    units_path(copy).write_bytes(units_path(tmp_path / "t.csv").read_bytes())
+    copy.write_bytes(b"\xef\xbb\xbf" + raw.replace(b"\n", b"\r\n"))     # a spreadsheet's save
+    assert np.array_equal(read_trace(copy)[2], data)
+    cut = raw[:raw.rindex(b"\n", 0, len(raw) - 1) + 6]                        # the last row cut mid-number
+    copy.write_bytes(cut)
+    assert np.array_equal(read_trace(copy)[2], data[:-1])
+    copy.write_bytes("time_s,x_m,v_mps\n0.0,1.0,0.0\n0.001,0.5µ,0.0\n".encode())
+    with pytest.raises(TraceError, match=r"line 3, column 'x_m'"):
+        read_trace(copy)
+    copy.write_bytes(b"time_s,x_m,x_m\n")
+    with pytest.raises(TraceError, match=r"in the sidecar only: 'v_mps'; repeated in the header: 'x_m'"):
+        read_trace(copy)
+
+
 def test_group_signals_write_the_same_file_as_single_getters(tmp_path):
     """A group getter (one call per row for several columns) gives the byte-identical trace;
     numpy scalars are recorded as floats."""

@@ -28,7 +28,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from hil.errors import HilError
+from hil.config.files import read_text
+from hil.errors import ConfigError, HilError
 from hil.cosim.master import Observer
 from hil.trace_schema import TIME, unit as column_unit
 
@@ -142,6 +143,10 @@ class TraceRecorder(Observer):
         self._written = 0
         self._fh = None
         self._opened = False
+        #: Bytes of the file up to its last complete row; a write that fails cuts the file back to it.
+        self._complete_bytes = 0
+        #: Why the file could not be written (then it holds the rows up to ``written``), else None.
+        self.write_error: str | None = None
         if not overwrite:
             self._refuse_existing()
 
@@ -172,7 +177,7 @@ class TraceRecorder(Observer):
             self._refuse_existing()
         mode = "w" if self.overwrite else "x"
         try:
-            self._fh = open(self.path, mode, encoding="ascii", newline="\n")
+            self._fh = open(self.path, mode + "b", buffering=0)
             with open(self.units_path, mode, encoding="utf-8") as fu:
                 json.dump(dict(zip(self.names, self.units)), fu, indent=1, ensure_ascii=False)
                 fu.write("\n")
@@ -180,9 +185,35 @@ class TraceRecorder(Observer):
             raise TraceExistsError(f"{self.path}: exists already; choose another run folder or pass "
                                    f"overwrite=True") from None
         except OSError as exc:
-            raise TraceError(f"{self.path}: cannot write the trace: {exc}") from None
-        self._fh.write(",".join(self.names) + "\n")
+            raise TraceError(f"{self.path}: cannot write the trace: {exc.strerror or exc}") from None
         self._opened = True
+        self._put((",".join(self.names) + "\n").encode("ascii"), rows=False)
+
+    def _put(self, data: bytes, rows: bool = True) -> None:
+        """Append whole lines ``data`` (rows, or the header) to the file. A write that fails (disk
+        full, a device gone) cuts the file back to the last line it wrote whole, so the trace stays
+        readable up to there (``written`` counts those rows), and raises :class:`TraceError` naming
+        the file, the reason and how far it reaches (``write_error``)."""
+        fh, view, done = self._fh, memoryview(data), 0
+        try:
+            while done < len(data):
+                done += fh.write(view[done:])
+        except OSError as exc:
+            keep = data.rfind(b"\n", 0, done) + 1
+            try:
+                os.ftruncate(fh.fileno(), self._complete_bytes + keep)
+            except OSError:
+                pass
+            fh.close()
+            self._fh = None
+            if rows:
+                self._written += data.count(b"\n", 0, keep)
+            n = self._written
+            held = (f"it holds its first {n} rows, to t = {self._block[n - 1, 0]:.3f} s" if n else
+                    "it holds no rows")
+            self.write_error = f"{self.path}: cannot write the trace: {exc.strerror or exc}; {held}"
+            raise TraceError(self.write_error) from None
+        self._complete_bytes += len(data)
 
     def _record(self, t_s: float) -> None:
         k = self.rows
@@ -206,8 +237,7 @@ class TraceRecorder(Observer):
             return
         if self._derive is not None:
             self._derive(self._block, a, b)
-        self._fh.write("".join(",".join(map(repr, r)) + "\n" for r in self._block[a:b].tolist()))
-        self._fh.flush()
+        self._put("".join(",".join(map(repr, r)) + "\n" for r in self._block[a:b].tolist()).encode("ascii"))
         self._written = b
 
     # -- observer interface
@@ -217,8 +247,12 @@ class TraceRecorder(Observer):
             first = not self._opened
             if first:
                 self._open()
-            else:
-                self._fh = open(self.path, "a", encoding="ascii", newline="\n")
+            elif self.write_error is None:
+                try:
+                    self._fh = open(self.path, "ab", buffering=0)
+                    self._complete_bytes = os.fstat(self._fh.fileno()).st_size
+                except OSError as exc:
+                    raise TraceError(f"{self.path}: cannot write the trace: {exc.strerror or exc}") from None
             if first and self.record_initial and tick % self.period_ticks == 0:
                 self._record(t_s)
 
@@ -231,16 +265,26 @@ class TraceRecorder(Observer):
         self.close()
 
     def close(self) -> None:
+        """Write the rows not yet in the file and close it. A write that fails here does not raise
+        (the run's outputs still get written): the file ends at its last complete row and
+        ``write_error`` says why."""
         if self._fh is not None:
             try:
                 self.write()
+            except TraceError:
+                return              # (_put closed the file and kept the reason)
             finally:
-                self._fh.close()
-                self._fh = None
+                if self._fh is not None:
+                    self._fh.close()
+                    self._fh = None
 
 
 def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarray]:
-    """Read a trace written by :class:`TraceRecorder`.
+    """Read a trace written by :class:`TraceRecorder` (UTF-8, a leading BOM dropped).
+
+    The recorder ends every row with a newline, so a last line without one is a row it never
+    finished (the process killed, the disk full mid-row): it is left out, and the trace is read up
+    to its last complete row.
 
     Returns
     -------
@@ -259,11 +303,15 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
     path = Path(path)
     upath = units_path(path)
     try:
-        text = path.read_text(encoding="ascii")
+        size = path.stat().st_size
     except FileNotFoundError:
         raise TraceError(f"{path}: trace file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TraceError(f"{path}: cannot read the trace: {exc}") from None
+    except OSError as exc:
+        raise TraceError(f"{path}: cannot read the trace: {exc.strerror or exc}") from None
+    try:
+        text = read_text(path, what="trace", max_bytes=size + (1 << 20))    # (any size; one read)
+    except ConfigError as exc:        # (unreadable, not UTF-8: the byte and line named)
+        raise TraceError(f"{path}: cannot read the trace: {exc.detail}") from None
     try:
         unit_map = json.loads(upath.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -272,17 +320,19 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
         raise TraceError(f"{upath}: cannot read the units sidecar: {exc}") from None
     if not isinstance(unit_map, dict):
         raise TraceError(f"{upath}: expected a JSON object name -> unit, found {type(unit_map).__name__}")
-    lines = text.split("\n")
+    lines = text.replace("\r\n", "\n").split("\n")        # (a copy saved with CRLF line ends reads the same)
     if lines and lines[-1] == "":
         lines.pop()
+    elif len(lines) > 1:
+        lines.pop()                   # a row the writer never finished (a crash, a full disk)
     if not lines:
         raise TraceError(f"{path}: empty file, expected a header row starting with {TIME!r}")
     names = lines[0].split(",")
     if names[0] != TIME:
         raise TraceError(f"{path}: line 1: expected the first column {TIME!r}, found {names[0]!r}")
     if list(unit_map) != names:
-        raise TraceError(f"{path}: header columns {names} do not match the sidecar {upath.name} "
-                         f"columns {list(unit_map)}")
+        raise TraceError(f"{path}: header columns do not match the sidecar {upath.name}: "
+                         f"{_column_difference(names, list(unit_map))}")
     units = [str(unit_map[n]) for n in names]
     n = len(names)
     data = np.empty((len(lines) - 1, n))
@@ -297,6 +347,25 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
             raise TraceError(f"{path}: line {i + 2}, column {names[bad]!r}: expected a number, "
                              f"found {fields[bad]!r}") from None
     return names, units, data
+
+
+def _column_difference(header: list[str], sidecar: list[str]) -> str:
+    """What differs between a trace's header and its sidecar's columns, in a few words."""
+    only_h = [n for n in header if n not in sidecar]
+    only_s = [n for n in sidecar if n not in header]
+    dup = sorted({n for n in header if header.count(n) > 1})
+    parts = []
+    if only_h:
+        parts.append(f"in the header only: {', '.join(map(repr, only_h[:5]))}{' ...' if len(only_h) > 5 else ''}")
+    if only_s:
+        parts.append(f"in the sidecar only: {', '.join(map(repr, only_s[:5]))}{' ...' if len(only_s) > 5 else ''}")
+    if dup:
+        parts.append(f"repeated in the header: {', '.join(map(repr, dup[:5]))}")
+    if not parts:
+        i = next(i for i, (a, b) in enumerate(zip(header, sidecar)) if a != b)
+        parts.append(f"the same columns in another order (column {i + 1}: header {header[i]!r}, sidecar "
+                     f"{sidecar[i]!r})")
+    return "; ".join(parts)
 
 
 def _is_float(s: str) -> bool:

@@ -30,9 +30,10 @@ from hil.bench.builder import fmu_file, open_platform_slave, open_vehicle_slave 
 from hil.bench.live import LiveObserver
 from hil.bench.trace import HeadSamples, felt_deriver, trace_signals
 from hil.config.bench import BenchConfig
+from hil.config.files import write_text
 from hil.cosim import interrupts
 from hil.cosim.master import AsFastAsPossible, Execution, Observer, RealTime
-from hil.errors import ConfigError, HilError
+from hil.errors import ConfigError, HilError, OutputError
 
 __all__ = ["Bench", "run_bench", "new_run_dir", "release_run_dir", "fmu_file", "open_platform_slave", "open_vehicle_slave"]
 
@@ -200,7 +201,7 @@ class Bench:
         import tomli_w
 
         cfg, p = self.cfg, self.parts
-        (run_dir / "config.toml").write_text(tomli_w.dumps(run_summary.toml_safe(cfg.to_dict())))
+        write_text(run_dir / "config.toml", tomli_w.dumps(run_summary.toml_safe(cfg.to_dict())), what="resolved config")
         result, recorder = None, None
         summary: dict[str, Any] = {}
         wall0 = time.perf_counter()
@@ -226,6 +227,12 @@ class Bench:
         else:
             summary = {**summary, "sim_time_s": 0.0, "wall_time_s": time.perf_counter() - wall0,
                        "realtime_factor": 0.0}
+        lost = recorder.write_error if recorder is not None else None
+        if lost is not None and lost not in summary.get("reason", ""):
+            if summary.get("status") == "completed":         # the trace's last rows did not reach the disk
+                summary.update(status="failed", reason=lost)
+            else:
+                summary.setdefault("warnings", []).append(lost)
         summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": run_summary.versions(),
                         "config_file": cfg.source})
         run_summary.write_json(run_dir / "summary.json", summary)
@@ -308,10 +315,16 @@ class Bench:
     def _summary(self, run_dir: Path, result, recorder: TraceRecorder) -> dict[str, Any]:
         cfg, p = self.cfg, self.parts
         cue = p.cueing_block
-        run_summary.write_timing(run_dir / "timing.csv", cue.solve_times_s, cue.solve_ms)
+        try:
+            run_summary.write_timing(run_dir / "timing.csv", cue.solve_times_s, cue.solve_ms)
+            unwritten = []
+        except OutputError as exc:          # (a full disk: the summary, smaller, is still tried)
+            unwritten = [str(exc)]
         summary: dict[str, Any] = {"status": result.status, "reason": result.reason,
                                    "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                                    "realtime_factor": result.realtime_factor}
+        if unwritten:
+            summary["warnings"] = unwritten
         summary["metrics"] = run_summary.trace_metrics(recorder.names, recorder.data, p.platform_cfg, cue.solve_ms,
                                              cue.statuses, score_weights=cfg.metrics.score_weights or None,
                                              actuators_absent=p.actuators_absent)

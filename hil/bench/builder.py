@@ -26,7 +26,7 @@ from hil.bench.state import BenchState
 from hil.bench.supervisor import SafetySupervisor
 from hil.config import from_dict
 from hil.config.bench import BenchConfig, resolve_path
-from hil.errors import ConfigError, FmuError
+from hil.errors import ConfigError, FmuError, HilError
 from hil.platform.kinematics import PlatformConfig, load_platform
 from hil.scenario.road_preview import RoadState
 from hil.signals import VEHICLE_OUT
@@ -128,10 +128,14 @@ class Parts:
             fn = self.closers.pop()
             try:
                 fn()
-            except Exception:  # noqa: BLE001 - logged; the other closers still run
+            except Exception as exc:  # noqa: BLE001 - logged; the other closers still run
                 owner = getattr(fn, "__self__", None)
                 what = f"{owner!r} ({getattr(fn, '__qualname__', fn)!s})" if owner is not None else repr(fn)
-                _log.warning("closing the run's parts: %s failed", what, exc_info=True)
+                if isinstance(exc, (OSError, HilError)):    # a full disk, a device gone: the reason, no traceback
+                    _log.warning("closing the run's parts: %s failed: %s", what,
+                                 exc.strerror or exc if isinstance(exc, OSError) else exc)
+                else:
+                    _log.warning("closing the run's parts: %s failed", what, exc_info=True)
 
 
 def cueing_process(cfg: BenchConfig) -> tuple[str, int]:

@@ -25,6 +25,7 @@ import numpy as np
 
 import hil
 from hil.errors import HilError
+from hil.config.files import write_text
 from hil.signals import LEG_LEN
 
 _VERSION_PACKAGES = ("numpy", "scipy", "fmpy", "piqp", "python-can", "cantools")
@@ -67,14 +68,14 @@ def toml_safe(d: Any) -> Any:
 
 
 def write_json(path: Path, summary: dict) -> None:
-    path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+    """``summary.json``; a write that fails (disk full) is an :class:`~hil.errors.OutputError` naming it."""
+    write_text(path, json.dumps(json_safe(summary), indent=2) + "\n", what="run summary")
 
 
 def write_timing(path: Path, times_s: list[float], solve_ms: list[float]) -> None:
-    """``timing.csv``: the wall time of every cueing step."""
-    with open(path, "w", encoding="ascii", newline="\n") as fh:
-        fh.write("time_s,cueing_solve_ms\n")
-        fh.write("".join(f"{t!r},{v!r}\n" for t, v in zip(times_s, solve_ms)))
+    """``timing.csv``: the wall time of every cueing step (a failed write names the file)."""
+    write_text(path, "time_s,cueing_solve_ms\n" + "".join(f"{t!r},{v!r}\n" for t, v in zip(times_s, solve_ms)),
+               what="timing CSV")
 
 
 def trace_metrics(names: list[str], data: np.ndarray, platform_cfg, solve_ms: list[float],

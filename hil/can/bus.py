@@ -17,7 +17,7 @@ from typing import Iterable
 import can
 
 from hil.can.log import open_log
-from hil.errors import ConfigError, HilError
+from hil.errors import ConfigError, HilError, OutputError
 
 __all__ = ["frame_bits", "fd_frame_time_s", "LinkStats", "CanLink"]
 
@@ -198,8 +198,16 @@ class CanLink:
         self._account(msg)
         if self._log is not None:
             msg.is_rx = False
-            self._log(msg)
+            self._write_log(msg)
         return True
+
+    def _write_log(self, msg: can.Message) -> None:
+        """One frame into the log; a write that fails (disk full) is an :class:`OutputError` naming the log."""
+        try:
+            self._log(msg)
+        except OSError as exc:
+            self._log = None                # (the frames after it are not logged; the run ends on the error)
+            raise OutputError(self.log_path, exc, "CAN log") from None
 
     def send_all(self, msgs: Iterable[can.Message], t_s: float | None = None) -> int:
         """Send frames in order; the number sent."""
@@ -235,7 +243,7 @@ class CanLink:
         elif t_s is not None:
             msg.timestamp = t_s
         if self._log is not None:
-            self._log(msg)
+            self._write_log(msg)
         stats = self.stats
         if msg.is_error_frame or msg.is_remote_frame:
             stats.frames_rejected += 1
@@ -285,7 +293,10 @@ class CanLink:
         self._closed = True
         try:
             if self._writer is not None:
-                self._writer.stop()
+                try:
+                    self._writer.stop()
+                except OSError as exc:
+                    raise OutputError(self.log_path, exc, "CAN log") from None
         finally:
             if self._own_bus:
                 self.bus.shutdown()

@@ -334,7 +334,11 @@ class FmuSlave:
         self._tmpdir = tempfile.mkdtemp(prefix=f"hil-{self.path.stem}-")
         self._finalizer = weakref.finalize(self, shutil.rmtree, self._tmpdir, True)
         try:
-            fmpy.extract(str(self.path), unzipdir=self._tmpdir)
+            try:
+                fmpy.extract(str(self.path), unzipdir=self._tmpdir)
+            except OSError as exc:          # a full disk or a file-size limit where it unpacks
+                raise FmuError(f"{self.path}: cannot unpack the FMU into {self._tmpdir}: "
+                               f"{exc.strerror or exc}") from None
             self._instantiate()
             self._initialize()
         except BaseException:
