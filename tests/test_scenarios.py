@@ -178,6 +178,9 @@ HEADER = ("time_s,specific_force_x_mps2,specific_force_y_mps2,specific_force_z_m
     ("0,0,0,-9.81,0,0,0\n0.1,0,0,-9.81,x,0,0\n", r"column angular_velocity_x_radps, row at line 3.*'x'"),
     ("0,0,0,-9.81,0,0,0\n0,0,0,-9.81,0,0,0\n", r"column time_s, row at line 3: time must increase"),
     ("0,0,0,-9.81,0,0,0\n0.1,0,0,-9.81,0,0\n", r"line 3: expected 7 values, found 6"),
+    ("0,0,0,-9.81,0,0,0\n0.1,1e300,0,-9.81,0,0,0\n", r"column specific_force_x_mps2, row at line 3: expected a "
+                                                     r"magnitude <= 1e\+12, found '1e300'"),
+    ("0,0,0,-9.81,0,0,0\n0.1,1_000,0,-9.81,0,0,0\n", r"column specific_force_x_mps2, row at line 3.*'1_000'"),
 ])
 def test_telemetry_errors_name_file_column_row(tmp_path, body, match):
     f = tmp_path / "tel.csv"
@@ -185,6 +188,13 @@ def test_telemetry_errors_name_file_column_row(tmp_path, body, match):
     with pytest.raises(ConfigError, match=match) as exc:
         Telemetry(f)
     assert "tel.csv" in str(exc.value)
+
+
+def test_telemetry_refuses_a_repeated_column(tmp_path):
+    f = tmp_path / "tel.csv"
+    f.write_text(HEADER + ",specific_force_y_mps2\n0,0,0,-9.81,0,0,0,5\n0.1,0,0,-9.81,0,0,0,5\n")
+    with pytest.raises(ConfigError, match=r"tel.csv: line 1: column\(s\) specific_force_y_mps2 appear more than once"):
+        Telemetry(f)
 
 
 def test_telemetry_missing_column_suggests_near_miss(tmp_path):

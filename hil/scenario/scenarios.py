@@ -369,6 +369,10 @@ def profile_travel_time_s(profile: SpeedProfile, initial_speed_mps: float = 0.0,
 TELEMETRY_REQUIRED = ("time_s", "specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2",
                       "angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps")
 TELEMETRY_OPTIONAL = ("roll_rad", "pitch_rad", "yaw_rad", "vel_x_mps", "vel_y_mps")
+#: The largest magnitude a telemetry value may have (any unit): the bench takes hostile motion up
+#: to here and stays inside the envelope (docs/faults.md); beyond it the run's metrics (squares
+#: of the felt signals) overflow, so a file with such a value is refused, its column and row named.
+TELEMETRY_MAX_ABS = 1e12
 
 
 @dataclass(frozen=True)
@@ -391,8 +395,9 @@ class Telemetry:
 
     CSV: a header row with :data:`TELEMETRY_REQUIRED` columns (any order, plus any of
     :data:`TELEMETRY_OPTIONAL`; other columns are ignored), one row per sample, strictly
-    increasing ``time_s``. Lines starting with ``#`` are comments. Any missing column, unparsable
-    or non-finite value is a :class:`ConfigError` naming the file, the column and the row
+    increasing ``time_s``. Lines starting with ``#`` are comments. Any missing or repeated column,
+    unparsable or non-finite value (Python's ``1_000`` included) or one beyond
+    :data:`TELEMETRY_MAX_ABS` is a :class:`ConfigError` naming the file, the column and the row
     (1-based line number in the file). The file is read one bounded line at a time
     (:func:`hil.config.files.iter_lines`: at most ``MAX_CSV_BYTES``, a line at most
     ``MAX_LINE_BYTES``, UTF-8 with a BOM dropped) into one array of floats.
@@ -414,6 +419,10 @@ class Telemetry:
                     hints = "".join(f"; '{m}'{near_miss(m, header)}" for m in missing)
                     raise ConfigError(f"line {header_line}: missing column(s) {', '.join(missing)}{hints}; found "
                                       f"{', '.join(header)}", file=self.file)
+                dup = sorted({c for c in header if c and header.count(c) > 1})
+                if dup:
+                    raise ConfigError(f"line {header_line}: column(s) {', '.join(dup)} appear more than once; "
+                                      "expected each column once", file=self.file)
                 cols = [c for c in TELEMETRY_REQUIRED + TELEMETRY_OPTIONAL if c in header]
                 idx = [header.index(c) for c in cols]
                 continue
@@ -425,9 +434,12 @@ class Telemetry:
                     val = float(cells[j])
                 except ValueError:
                     val = float("nan")
-                if not math.isfinite(val):
+                if not math.isfinite(val) or "_" in cells[j]:
                     raise ConfigError(f"column {c}, row at line {lineno}: expected a finite number, "
                                       f"found {cells[j].strip()!r}", file=self.file)
+                if abs(val) > TELEMETRY_MAX_ABS:
+                    raise ConfigError(f"column {c}, row at line {lineno}: expected a magnitude <= "
+                                      f"{TELEMETRY_MAX_ABS:g}, found {cells[j].strip()!r}", file=self.file)
                 values.append(val)
             lines.append(lineno)
         if not header_line:
