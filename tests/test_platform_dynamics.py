@@ -190,6 +190,24 @@ def test_neutral_centred_payload_each_leg_carries_mgL_over_6h(unzipped):
         rig.close()
 
 
+def test_the_drives_start_settled_on_a_geometry_of_other_neutral_legs(unzipped):
+    """The setpoint inputs' start values are the default geometry's neutral legs; on a platform
+    whose neutral legs are longer (joint plane 1.1 m apart) the drives must still start settled,
+    at the statics, not see a 10 cm setpoint step at their first step (which pushed the payload
+    at 4x the heave acceleration limit on the bench)."""
+    rig = Rig(unzipped, neutral_height_m=1.1)
+    try:
+        legs = rig.get(LEN)
+        assert np.all(legs > L0 + 0.05)
+        expected = PAY.mass_kg * G * legs / (6 * 1.1)
+        np.testing.assert_allclose(rig.get(FORCE), expected, rtol=1e-12)
+        rec = rig.run(np.tile(legs, (200, 1)))
+        np.testing.assert_allclose(np.column_stack([rec[n] for n in FORCE]), np.tile(expected, (200, 1)), rtol=1e-9)
+        np.testing.assert_allclose(np.column_stack([rec[n] for n in POSE]), 0.0, atol=1e-12)
+    finally:
+        rig.close()
+
+
 @settings(max_examples=examples(4, 25), deadline=None)
 @given(mass=st.floats(100.0, 1500.0), cx=st.floats(-0.3, 0.3), cy=st.floats(-0.3, 0.3),
        cz=st.floats(-0.8, 0.0), heave=st.floats(-0.12, 0.12))

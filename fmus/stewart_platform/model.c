@@ -706,7 +706,7 @@ static Status rigid_initialize(ModelInstance *comp)
         Fd[i] = Fdi;
         x->torque_Nm[i] = tau;
         x->vel_int_m[i] = Fdi / (x->tuning_mass_kg * wv * wi);
-        x->sp_prev_m[i] = fmin(fmax(*setpoint(p, i), p->leg_len_min_m), p->leg_len_max_m);
+        x->sp_prev_m[i] = len[i];          /* settled at neutral, whatever the inputs' start values */
         x->vff_prev_mps[i] = 0.0;
     }
     if (!dyn_eval(comp, s, Fd, ds, &aux)) return Error;
