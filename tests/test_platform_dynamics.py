@@ -631,6 +631,19 @@ def test_bad_actuator_value_names_the_key(tmp_path):
         load_platform(tmp_path / "p.toml")
 
 
+@pytest.mark.parametrize("line, new, key", [
+    ("coulomb_friction_N = 200.0", "coulomb_friction_N = 1e6", "coulomb_friction_N: expected < 0.5 of the peak leg force"),
+    ("viscous_friction_Nspm = 400.0", "viscous_friction_Nspm = 2e4", "viscous_friction_Nspm: expected a viscous friction"),
+])
+def test_a_friction_that_takes_the_drives_force_is_refused(tmp_path, line, new, key):
+    # a Coulomb friction of 1 MN (42x the peak force) ran, the trace's leg forces at 20x their limit
+    text = DEFAULT_PLATFORM.read_text()
+    assert line in text
+    (tmp_path / "p.toml").write_text(text.replace(line, new))
+    with pytest.raises(ConfigError, match=rf"p\.toml: actuator\.{key}"):
+        load_platform(tmp_path / "p.toml")
+
+
 def test_fmu_refuses_a_payload_its_drives_cannot_hold(unzipped):
     log: list[str] = []
     with pytest.raises(Exception):

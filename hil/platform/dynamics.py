@@ -225,6 +225,11 @@ def read_payload(tab: Any, file: str) -> PayloadConfig:
     return PayloadConfig(mass_kg=mass, com_m=_frozen(com_m), inertia_kgm2=_frozen(inertia), source=file)
 
 
+#: The largest share of the peak leg force that the Coulomb friction, or the viscous friction at
+#: the leg's top speed, may take (an electric cylinder's is a few per cent: 200 N of 23.7 kN here).
+FRICTION_MAX_SHARE = 0.5
+
+
 def read_actuator(tab: Any, file: str) -> ActuatorConfig:
     """An ``[actuator]`` table -> ActuatorConfig (ConfigError naming file and key when a value is out of range)."""
     if not isinstance(tab, dict):
@@ -249,6 +254,14 @@ def read_actuator(tab: Any, file: str) -> ActuatorConfig:
         need(k, v[k] <= hi, f"<= {hi:g}")
     need("motor_torque_peak_Nm", v["motor_torque_peak_Nm"] >= v["motor_torque_cont_Nm"],
          f">= motor_torque_cont_Nm = {v['motor_torque_cont_Nm']} N m")
+    peak_N = v["motor_torque_peak_Nm"] * 2.0 * math.pi * v["gear_ratio"] / v["ballscrew_pitch_m"]
+    need("coulomb_friction_N", v["coulomb_friction_N"] < FRICTION_MAX_SHARE * peak_N,
+         f"< {FRICTION_MAX_SHARE:g} of the peak leg force ({FRICTION_MAX_SHARE * peak_N:.0f} N of {peak_N:.0f} N: "
+         "a drive whose friction takes more is not an electric cylinder)")
+    v_max = v["motor_speed_max_rpm"] * 2.0 * math.pi / 60.0 * v["ballscrew_pitch_m"] / (2.0 * math.pi * v["gear_ratio"])
+    need("viscous_friction_Nspm", v["viscous_friction_Nspm"] * v_max < FRICTION_MAX_SHARE * peak_N,
+         f"a viscous friction at the leg's top speed ({v_max:.2f} m/s) < {FRICTION_MAX_SHARE:g} of the peak leg "
+         f"force ({peak_N:.0f} N)")
     need("drive_efficiency", 0.0 < v["drive_efficiency"] <= 1.0, "0 < efficiency <= 1")
     need("acceleration_feedforward", 0.0 <= v["acceleration_feedforward"] <= 1.5,
          "a feed-forward gain 0 <= gain <= 1.5 (1: the design mass exactly)")
