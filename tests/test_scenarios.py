@@ -265,3 +265,28 @@ def test_telemetry_preview_ends_with_the_file():
     assert len(near) == 10
     assert near[-1].specific_force_mps2 == pytest.approx(sc.motion_at(end - 0.005).specific_force_mps2)
     assert sc.preview(end, 50, 0.01) == []
+
+
+@pytest.mark.parametrize("table, match", [
+    ('[open_loop.throttle]\nshape = "constant"\noffset = 5.0\n', r"open_loop\.throttle: expected a schedule within \[0, 1\], found one from 5 to 5"),
+    ('[open_loop.brake]\nshape = "pwl"\ntimes_s = [0.0, 1.0]\nvalues = [0.0, -3.0]\n', r"open_loop\.brake: .* from -3 to 0"),
+    ('[open_loop.steering_wheel_angle_rad]\nshape = "sine"\namplitude = 100.0\n',
+     r"open_loop\.steering_wheel_angle_rad: expected a schedule within \[-12, 12\] rad"),
+])
+def test_an_open_loop_input_outside_its_range_names_the_file_and_key(tmp_path, table, match):
+    # throttle 5 and brake -3 ran (clamped without a word); a 100 rad steering wheel failed in the FMU
+    f = tmp_path / "s.toml"
+    f.write_text('description = "t"\nkind = "open_loop"\nduration_s = 2.0\ninitial_speed_mps = 10.0\n' + table)
+    with pytest.raises(ConfigError, match=match) as exc:
+        load_scenario(f)
+    assert str(f) in str(exc.value)
+
+
+def test_the_steering_range_is_the_vehicle_fmus(vehicle_fmu):
+    from fmpy import read_model_description
+
+    from hil.scenario.scenarios import STEERING_MAX_RAD
+
+    var = next(v for v in read_model_description(str(vehicle_fmu)).modelVariables
+               if v.name == "steering_wheel_angle_rad")
+    assert (float(var.min), float(var.max)) == (-STEERING_MAX_RAD, STEERING_MAX_RAD)

@@ -54,6 +54,8 @@ from hil.errors import ConfigError
 
 SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
 INPUT_NAMES = ("steering_wheel_angle_rad", "throttle", "brake")
+#: The steering-wheel angle range of the vehicle FMU's input (its ``min``/``max``), rad.
+STEERING_MAX_RAD = 12.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -92,6 +94,16 @@ class SignalSpec:
             if any(b <= a for a, b in zip(self.times_s, self.times_s[1:])):
                 raise ValueError("pwl: times_s must be strictly increasing")
 
+    def bounds(self) -> tuple[float, float]:
+        """The smallest and largest value the schedule takes."""
+        if self.shape == "constant":
+            return self.offset, self.offset
+        if self.shape == "pwl":
+            return min(self.values), max(self.values)
+        if self.shape == "step":
+            return min(self.offset, self.offset + self.amplitude), max(self.offset, self.offset + self.amplitude)
+        return self.offset - abs(self.amplitude), self.offset + abs(self.amplitude)
+
     def at(self, t_s: float) -> float:
         if self.shape == "constant":
             return self.offset
@@ -125,6 +137,12 @@ class OpenLoopSpec:
 
     def __post_init__(self) -> None:
         check_range("speed_hold_mps", self.speed_hold_mps, 0.0)
+        for name, (lo, hi), unit in (("steering_wheel_angle_rad", (-STEERING_MAX_RAD, STEERING_MAX_RAD), " rad"),
+                                     ("throttle", (0.0, 1.0), ""), ("brake", (0.0, 1.0), "")):
+            a, b = getattr(self, name).bounds()
+            if not (lo <= a and b <= hi):
+                raise ValueError(f"{name}: expected a schedule within [{lo:g}, {hi:g}]{unit}, found one from "
+                                 f"{a:g} to {b:g}{unit}")
 
 
 class OpenLoopDriver:
@@ -558,7 +576,7 @@ class Scenario:
             base = FsPath(file).parent if file else SCENARIO_DIR
             self.telemetry = Telemetry(base / spec.telemetry.csv)
             if self.duration_s > self.telemetry.duration_s + 1e-9:
-                raise ConfigError(f"duration_s: expected <= the telemetry's {self.telemetry.duration_s} s, "
+                raise ConfigError(f"expected <= the telemetry's {self.telemetry.duration_s} s, "
                                   f"found {self.duration_s} s", file=file, key="duration_s")
 
     def make_driver(self):
