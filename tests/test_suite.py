@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from hil.scenario.scenarios import SCENARIO_DIR
 from hil.errors import ConfigError
 from hil.study.suite import SPLITS, load_suite, run_suite, summarise
 
@@ -40,6 +41,11 @@ def test_bad_suite_files_name_file_and_key(tmp_path):
         load_suite(bad)
     bad.write_text('[scenarios]\nslalomm = "train"\n')
     with pytest.raises(ConfigError, match=r"scenarios.slalomm.*did you mean 'slalom'"):
+        load_suite(bad)
+    # a shipped name and a file of the same name: one row lost its results before
+    (tmp_path / "step_steer.toml").write_text((SCENARIO_DIR / "step_steer.toml").read_text())
+    bad.write_text('[scenarios]\nstep_steer = "train"\n"step_steer.toml" = "heldout"\n')
+    with pytest.raises(ConfigError, match=r"scenarios.step_steer.toml: a second scenario named 'step_steer'"):
         load_suite(bad)
 
 

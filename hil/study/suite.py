@@ -145,7 +145,12 @@ def load_suite(name_or_path: str | Path | None = None) -> Suite:
             load_scenario(sp)
         except ConfigError as exc:
             raise ConfigError(f"scenario does not load: {exc}", file=str(path), key=f"scenarios.{name}") from None
-        rows.append((Path(name).stem, str(sp), split))
+        stem = Path(name).stem
+        same = next((n for n, _p, _s in rows if n == stem), None)
+        if same is not None:
+            raise ConfigError(f"a second scenario named {stem!r} (the cases and their results are keyed by the "
+                              "file's name); rename one of the files", file=str(path), key=f"scenarios.{name}")
+        rows.append((stem, str(sp), split))
     config = data.get("config")
     if config is not None:
         cpath = Path(config) if Path(config).is_absolute() else REPO_ROOT / config
