@@ -307,7 +307,7 @@ def test_tolerance_file_precedence(tmp_path):
 @pytest.mark.parametrize("text, match", [
     ("[signal.x]\natol = 1\n", r"signal: unknown table \(did you mean 'signals'\?\)"),
     ("[signals.x]\natl = 1\n", r"signals\.x\.atl: unknown key \(did you mean 'atol'\?\)"),
-    ("[signals.x]\natol = -1\n", r"signals\.x\.atol: expected a finite number >= 0, found -1"),
+    ("[signals.x]\natol = -1\n", r"signals\.x\.atol: expected a number from 0 to 1000, found -1"),
     ("[ignore]\nsignals = 'x'\n", r"ignore\.signals: expected a list"),
     ("[tube]\ndt = 0.1\n", r"tube\.dt: unknown key \(did you mean 'dt_s'\?\)"),
 ])
@@ -412,19 +412,23 @@ def test_fmusim_csv_without_sidecar_passes_and_catches_shift_and_offset(tmp_path
     tr = golden_trace
     same = write_fmusim_csv(tmp_path / "fmusim.csv", tr, tr.data)
     assert not same.with_name("fmusim.units.json").exists()
+    # the golden's other signals are missing: an error naming them, unless --common says so
     p = cli(same, REF, "--tube")
+    assert p.returncode == 2 and "golden signals missing from" in p.stderr and "steering_wheel_angle_rad" in p.stderr
+    assert "--common" in p.stderr
+    p = cli(same, REF, "--tube", "--common")
     assert p.returncode == 0, p.stdout + p.stderr
     assert p.stdout.startswith("PASS") and f"{len(FOREIGN)} signals" in p.stdout
-    assert "not compared" in p.stdout                 # the golden's other signals, listed
+    assert "not compared (--common)" in p.stdout      # the golden's other signals, listed
     # a one-step shift and a 1 % offset of one signal are flagged, naming the signal
     shifted = tr.data.copy()
     shifted[1:, 1:] = tr.data[:-1, 1:]
-    p = cli(write_fmusim_csv(tmp_path / "shift.csv", tr, shifted), REF, "--tube")
+    p = cli(write_fmusim_csv(tmp_path / "shift.csv", tr, shifted), REF, "--tube", "--common")
     assert p.returncode == 1 and SMOOTH in p.stdout
     k = tr.names.index(SMOOTH)
     off = tr.data.copy()
     off[:, k] *= 1.01
-    res = compare_traces(write_fmusim_csv(tmp_path / "off.csv", tr, off), REF, mode="tube")
+    res = compare_traces(write_fmusim_csv(tmp_path / "off.csv", tr, off), REF, mode="tube", common=True)
     assert [f.name for f in res.failures] == [SMOOTH]
     assert res.failures[0].worst_deviation == pytest.approx(0.01 * np.abs(tr.data[:, k]).max(), rel=1e-6)
 
@@ -439,15 +443,15 @@ def test_dymola_csv_with_map_and_units_conversion(tmp_path, golden_trace):
                        'platform_roll_rad = {variable = "platform.body.roll", unit = "rad"}\n')
     units = tmp_path / "units.toml"
     units.write_text('"platform.body.r_0[1]" = "m"\n"platform.body.pitch" = "deg"\n')
-    p = cli(path, REF, "--tube", "--map", mapping, "--units", units)
+    p = cli(path, REF, "--tube", "--common", "--map", mapping, "--units", units)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "3 signals" in p.stdout and "Time" in p.stdout and "dropped" in p.stdout
     # the degrees really were converted: a file claiming radians fails on the roll only
     units.write_text('"platform.body.r_0[1]" = "m"\n"platform.body.pitch" = "rad"\n')
-    res = compare_traces(path, REF, mode="tube", units=units, mapping=mapping)
+    res = compare_traces(path, REF, mode="tube", units=units, mapping=mapping, common=True)
     assert [f.name for f in res.failures] == ["platform_pitch_rad"]
     # an explicit scale in the map does the same job as the unit
-    res = compare_traces(path, REF, mode="tube", mapping={
+    res = compare_traces(path, REF, mode="tube", common=True, mapping={
         "platform_pitch_rad": {"variable": "platform.body.pitch", "scale": np.pi / 180},
         "platform_x_m": {"variable": "platform.body.r_0[1]", "unit": "m"}})
     assert res.passed and res.compared == ["platform_x_m", "platform_pitch_rad"]
@@ -455,7 +459,8 @@ def test_dymola_csv_with_map_and_units_conversion(tmp_path, golden_trace):
     off = tr.data.copy()
     off[:, tr.names.index("platform_x_m")] += 0.01 * np.ptp(tr.data[:, tr.names.index("platform_x_m")])
     res = compare_traces(write_dymola_csv(tmp_path / "off.csv", tr, off), REF, mode="tube",
-                         units={"platform.body.pitch": "deg", "platform.body.r_0[1]": "m"}, mapping=mapping)
+                         units={"platform.body.pitch": "deg", "platform.body.r_0[1]": "m"}, mapping=mapping,
+                         common=True)
     assert [f.name for f in res.failures] == ["platform_x_m"]
 
 
@@ -501,3 +506,145 @@ def _toml(tmp_path: Path, text: str) -> Path:
     f = tmp_path / "m.toml"
     f.write_text(text)
     return f
+
+
+# ------------------------------------------------------------------- entries that match nothing, magnitudes
+TELEMETRY_GOLDEN = GOLDEN / "telemetry_replay_washout.csv"    # no driver or vehicle-state columns
+TIME_S = "time_s"
+
+
+@pytest.mark.parametrize("text, key, found, near", [
+    ("[signals.platform_xx_m]\natol = 1.0\n", "signals.platform_xx_m", "'platform_xx_m'", "platform_x_m"),
+    ('[signals."nothing_matches_*"]\natol = 1.0\n', "signals.nothing_matches_*", "'nothing_matches_*'", None),
+    ('[ignore]\nsignals = ["platform_xx_m"]\n', "ignore.signals", "'platform_xx_m'", "platform_x_m"),
+    ('[ignore]\nsignals = ["felt_vehcle_*"]\n', "ignore.signals", "'felt_vehcle_*'", None),
+    ('[discrete]\nsignals = ["nosuch"]\n', "discrete.signals", "'nosuch'", None),
+    ('[discrete]\nsignals = ["node_stat"]\n', "discrete.signals", "'node_stat'", "node_state"),
+    ('[units."furlong"]\natol = 1.0\n', "units.furlong", "'furlong'", None),
+    ('[units."m/s^2"]\natol = 1.0\n', "units.m/s^2", "'m/s^2'", "m/s2"),
+    ('[ignore]\nsignals = ["time_s"]\n', "ignore.signals", "'time_s', the time base", None),
+    ('[ignore]\nsignals = ["platform_x_m"]\n[discrete]\nsignals = ["platform_*_m"]\n', "discrete.signals",
+     "'platform_x_m' under both", None),
+])
+def test_a_tolerance_entry_that_matches_nothing_is_an_error_naming_file_key_and_entry(
+        tmp_path, capsys, text, key, found, near):
+    f = tmp_path / "tol.toml"
+    f.write_text(text)
+    tol = load_tolerances(f)                             # well-formed: only the golden can refuse it
+    with pytest.raises(ConfigError) as exc:
+        compare_traces(REF, REF, tol)
+    msg = str(exc.value)
+    assert msg.startswith(f"{f}: {key}: ") and found in msg and "\n" not in msg, msg
+    if near:
+        assert f"(did you mean '{near}'?)" in msg, msg
+    assert main([str(REF), str(REF), "--tolerances", str(f)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_an_ignore_option_that_matches_nothing_is_an_error(capsys):
+    for arg, found in (("nosuch", "'nosuch'"), ("platform_xx_m", "did you mean 'platform_x_m'"),
+                       ("time_s", "the time base")):
+        assert main([str(REF), str(REF), "--ignore", arg]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("hil regress: error: --ignore: ") and found in err and err.count("\n") == 1, err
+    # the command line names this comparison: a column of the trace schema the golden lacks is refused
+    with pytest.raises(ConfigError, match=r"--ignore: .*telemetry_replay_washout\.csv, found 'steering_\*'"):
+        compare_traces(TELEMETRY_GOLDEN, TELEMETRY_GOLDEN, Tolerances().with_overrides(ignore=["steering_*"]))
+
+
+def test_a_shared_tolerance_file_loads_against_every_golden(tmp_path):
+    """A file's entries may name trace-schema columns a golden lacks (a file shared by goldens
+    with and without the driver's, the drives' or the wall clock's columns)."""
+    for golden in sorted(GOLDEN.glob("*.csv")):
+        assert compare_traces(golden, golden, TOLERANCES).passed, golden
+    f = tmp_path / "shared.toml"
+    f.write_text('[signals.steering_wheel_angle_rad]\natol = 1e-3\n[signals."motor*_torque_Nm"]\natol = 1e-3\n'
+                 '[ignore]\nsignals = ["cueing_solve_ms", "throttle"]\n[discrete]\nsignals = ["leg*_saturated"]\n'
+                 '[units."N.m"]\natol = 1e-3\n')
+    res = compare_traces(TELEMETRY_GOLDEN, TELEMETRY_GOLDEN, f)
+    assert res.passed and "throttle" not in res.ignored and "steering_wheel_angle_rad" not in res.compared
+
+
+def test_comparing_no_signal_is_an_error_not_a_pass(tmp_path, golden_trace, capsys):
+    tr = golden_trace
+    data = tr.data.copy()
+    data[50, tr.names.index("platform_x_m")] += 1e-3                 # a real difference
+    path = modified(tmp_path, tr, "diff", data)
+    assert main([str(path), str(REF), "--ignore", "*"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to compare" in err and "--ignore *" in err and err.count("\n") == 1
+    f = tmp_path / "tol.toml"
+    f.write_text('[ignore]\nsignals = ["*_m", "*_rad", "*_mps*", "*_radps", "*_N", "*_Nm", "*_W", "throttle", '
+                 '"brake", "node_state", "platform_limit_flags", "leg*_thermal_load", "leg*_saturated"]\n')
+    with pytest.raises(RegressError, match=rf"nothing to compare: .* \(by \[ignore\] of {f}\)"):
+        compare_traces(path, REF, f)
+    assert main([str(path), str(REF), "--ignore", "leg*"]) == 1      # what is left still compares
+
+
+def test_a_golden_signal_missing_from_a_foreign_trace_is_an_error_unless_ignored_or_common(tmp_path, golden_trace,
+                                                                                           capsys):
+    tr = golden_trace
+    names = ["t" if n == TIME_S else ("X_mm" if n == "platform_x_m" else n) for n in tr.names]
+    other = tmp_path / "other.csv"                       # another tool's CSV: no sidecar, one column renamed
+    other.write_text(",".join(names) + "\n" + "".join(",".join(repr(float(v)) for v in row) + "\n" for row in tr.data))
+    assert main([str(other), str(REF), "--tube"]) == 2
+    err = capsys.readouterr().err
+    assert "1 golden signals missing from" in err and "platform_x_m" in err and "X_mm" in err, err
+    assert main([str(other), str(REF), "--tube", "--ignore", "platform_x_m"]) == 0
+    assert "ignored: platform_x_m" in capsys.readouterr().out
+    xml = tmp_path / "junit.xml"
+    assert main([str(other), str(REF), "--tube", "--common", "--junit", str(xml)]) == 0
+    assert "not compared (--common): platform_x_m" in capsys.readouterr().out
+    skipped = [c for c in ET.parse(xml).getroot().findall("testcase") if c.find("skipped") is not None]
+    assert [(c.get("name"), c.find("skipped").get("message")) for c in skipped] == [
+        ("platform_x_m", "not in the trace (--common)")]
+    # nothing in common: the message lists the trace's own columns
+    one = tmp_path / "one.csv"
+    one.write_text("t,zzz\n0.0,1\n0.03,1\n")
+    with pytest.raises(RegressError, match=r"no column of the golden .*\(columns zzz; golden steering_wheel"):
+        compare_traces(one, REF, mode="tube")
+
+
+
+def test_nonsense_tube_width_and_tolerances_are_refused(tmp_path, golden_trace, capsys):
+    tr = golden_trace
+    data = tr.data.copy()
+    data[1:, 1:] = tr.data[:-1, 1:]                    # one sample late: fails the tube, not a 1e9 s wide one
+    path = modified(tmp_path, tr, "shift", data)
+    assert main([str(path), str(REF), "--tube"]) == 1
+    assert main([str(path), str(REF), "--tube", "--tube-dt", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hil regress: error: --tube-dt: expected a tube half-width of at most 0.3 s") and \
+        "found 1e+09 s" in err, err
+    f = tmp_path / "tol.toml"
+    f.write_text("[tube]\ndt_s = 0.5\n")
+    with pytest.raises(RegressError, match=rf"{f}: tube\.dt_s: expected a tube half-width of at most 0\.3 s"):
+        compare_traces(path, REF, f, mode="tube")
+    compare_traces(path, REF, Tolerances(tube_dt_s=0.3), mode="tube")               # the bound itself
+    t = np.arange(3) * 0.01          # a golden of three samples: one sample period is still accepted
+    short = Trace(["time_s", "y_m"], ["s", "m"], np.column_stack([t, t]))
+    assert compare_traces(short, short, Tolerances(tube_dt_s=0.01), mode="tube").passed
+    for text, key in (("[signals.platform_x_m]\natol = 1e300\n", r"signals\.platform_x_m\.atol"),
+                      ('[units."m"]\nrtol = 2.0\n', r"units\.m\.rtol"), ("[tube]\nrel = 0.5\n", r"tube\.rel")):
+        f.write_text(text)
+        with pytest.raises(ConfigError, match=rf"{f}: {key}: expected a number from 0 to "):
+            load_tolerances(f)
+    assert main([str(path), str(REF), "--atol", "1e300"]) == 2
+    assert "--atol: expected a number from 0 to 1000, found 1e+300" in capsys.readouterr().err
+
+
+def test_a_golden_signal_nan_throughout_is_noted(golden_trace):
+    tr = golden_trace
+    data = tr.data.copy()
+    k = tr.names.index("platform_x_m")
+    data[:, k] = np.nan
+    nan = Trace(tr.names, tr.units, data, "nan.csv")
+    res = compare_traces(nan, nan)
+    assert res.passed and any("NaN throughout" in n and "platform_x_m" in n for n in res.notes), res.notes
+    assert [f.name for f in compare_traces(tr, nan).failures] == ["platform_x_m"]     # a value where NaN was
+    # NaN before a first value (a remote platform's leg forces before the first pair) compares, with no note
+    data = tr.data.copy()
+    data[:5, tr.names.index("leg1_force_N")] = np.nan
+    part = Trace(tr.names, tr.units, data)
+    res = compare_traces(part, part)
+    assert res.passed and not any("NaN" in n for n in res.notes)

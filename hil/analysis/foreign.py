@@ -15,8 +15,11 @@ Files, on either side (:func:`load_trace`):
       platform_pitch_rad = {variable = "pitch", unit = "deg"}    # converted from degrees
       platform_z_m = {variable = "heave_up_mm", scale = -0.001}  # value = scale * x + offset
 
-  A foreign trace is compared on the golden signals it has (the others are listed in a note);
-  its columns the golden lacks are dropped (listed too). Use ``--tube`` for another tool's grid.
+  A golden signal the trace lacks is an error (exit 2, naming it and the trace's columns the
+  golden lacks) unless it is ignored (``--ignore``, ``[ignore]``) or ``--common`` says to compare
+  the golden signals the trace has (another tool exports a subset: a note lists the others, and
+  the JUnit report skips them). The trace's columns the golden lacks are dropped (a note lists
+  them). Use ``--tube`` for another tool's grid.
 
 The comparison is :mod:`hil.analysis.regress`; the tolerances :mod:`hil.analysis.tolerances`.
 """

@@ -34,7 +34,17 @@ Two comparisons, chosen by ``mode``:
     Both are overridable (``tube_dt_s``, ``tube_rel``, or ``[tube] dt_s/rel`` in the file).
     Only the test's samples are checked (as csv-compare): a test trace sampled more finely than
     the golden can leave the tube between golden samples where a signal bends sharply (leg
-    accelerations at 50 Hz), so make the finer trace the golden.
+    accelerations at 50 Hz), so make the finer trace the golden. ``dt`` is at most a tenth of the
+    golden's duration (or one sample period, if longer); a wider tube is an error naming
+    ``--tube-dt`` or ``[tube] dt_s`` (``dt`` of the whole run compares only the signal's range).
+
+A comparison that cannot fail is an error (exit 2), not a pass: every golden signal ignored
+(``--ignore '*'``), a golden signal missing from the trace and not ignored (``common`` /
+``--common`` compares a foreign trace on the signals it has), a tolerance entry or ``--ignore``
+that matches no signal (:meth:`~hil.analysis.tolerances.Tolerances.check_against`). NaN at the
+same sample of both traces counts as equal (a remote platform's leg forces are NaN before its
+first LegForce pair); a golden signal that is NaN throughout is compared only as being NaN, and
+a note names it.
 """
 
 from __future__ import annotations
@@ -50,7 +60,7 @@ import numpy as np
 from hil.errors import HilError, OutputError
 from hil.trace_schema import TIME
 from hil.analysis.foreign import RegressError, Trace, conform_trace, load_mapping, load_trace, load_units_file
-from hil.analysis.tolerances import TIME_ATOL_S, TUBE_REL, Tolerances, load_tolerances
+from hil.analysis.tolerances import MAX_TUBE_DT_FRACTION, TIME_ATOL_S, TUBE_REL, Tolerances, load_tolerances
 
 __all__ = ["SignalFailure", "RegressionResult", "config_of", "config_diff", "compare_traces",
            # the trace readers and the tolerances, for callers of one module
@@ -93,6 +103,8 @@ class RegressionResult:
     n_samples: int
     #: Hints for a failing comparison (e.g. where the two configs differ).
     notes: list[str] = field(default_factory=list)
+    #: Golden signals a foreign trace lacks, not compared (``common``).
+    absent: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -117,9 +129,11 @@ class RegressionResult:
                           *(f"note: {n}" for n in self.notes)])
 
     def to_junit_xml(self, path: str | os.PathLike) -> Path:
-        """Write a JUnit XML report: one testcase per signal (ignored ones skipped)."""
-        suite = ET.Element("testsuite", name="hil.analysis.regress", tests=str(len(self.compared) + len(self.ignored)),
-                           failures=str(len(self.failures)), errors="0", skipped=str(len(self.ignored)))
+        """Write a JUnit XML report: one testcase per signal (ignored ones and, with ``common``,
+        those the trace lacks skipped)."""
+        skipped = len(self.ignored) + len(self.absent)
+        suite = ET.Element("testsuite", name="hil.analysis.regress", tests=str(len(self.compared) + skipped),
+                           failures=str(len(self.failures)), errors="0", skipped=str(skipped))
         ET.SubElement(ET.SubElement(suite, "properties"), "property", name="golden", value=self.golden)
         fails = {f.name: f for f in self.failures}
         cls = f"regress.{Path(self.golden).stem}"
@@ -133,6 +147,9 @@ class RegressionResult:
                 ET.SubElement(case, "failure", message=msg, type=f.kind).text = msg
         for name in self.ignored:
             ET.SubElement(ET.SubElement(suite, "testcase", classname=cls, name=name), "skipped", message="ignored")
+        for name in self.absent:
+            ET.SubElement(ET.SubElement(suite, "testcase", classname=cls, name=name), "skipped",
+                          message="not in the trace (--common)")
         path = Path(path)
         try:
             ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
@@ -186,22 +203,35 @@ def _config_notes(test: Trace, ref: Trace) -> list[str]:
     return [f"configs differ ({ca} vs {cb}): " + "; ".join(diff)] if diff else []
 
 
-def _restrict(ref: Trace, foreign: Trace) -> Trace:
-    """The golden's columns a foreign trace has (another tool exports a subset); a note lists
-    the others. Nothing in common is an error."""
+def _columns(names: list[str], limit: int = 5) -> str:
+    return ", ".join(names[:limit]) + (" ..." if len(names) > limit else "") if names else "none"
+
+
+def _restrict(ref: Trace, foreign: Trace, raw: Trace, mapped: set[str], tol: Tolerances,
+              common: bool) -> tuple[Trace, list[str]]:
+    """The golden's columns a trace has, and the golden signals it lacks (``raw``: the trace as
+    read, ``mapped`` its columns renamed by ``--map``, for messages). Nothing in common is an
+    error; a golden signal the trace lacks is one too, unless ignored, or with ``common`` (another
+    tool exports a subset: a note lists them)."""
     have = set(foreign.names)
     keep = [k for k, n in enumerate(ref.names) if n in have]
-    absent = [n for n in ref.names if n not in have]
+    absent = [n for n in ref.names[1:] if n not in have and not tol.is_ignored(n)]
     if len(keep) < 2:
         raise RegressError(f"{foreign.source} has no column of the golden {ref.source} (columns "
-                           f"{', '.join(foreign.names[1:6])}{' ...' if len(foreign.names) > 6 else ''}; golden "
-                           f"{', '.join(ref.names[1:6])} ...): rename them with --map FILE")
-    if not absent:
-        return ref
-    note = (f"{len(absent)} golden signals not in {foreign.source}, not compared: {', '.join(absent[:8])}"
-            f"{' ...' if len(absent) > 8 else ''}")
-    return Trace([ref.names[k] for k in keep], [ref.units[k] for k in keep], ref.data[:, keep], ref.source,
-                 ref.foreign, (*ref.notes, note))
+                           f"{_columns(raw.names[1:])}; golden {_columns(ref.names[1:])}): rename them with "
+                           f"--map FILE")
+    if absent and not common:
+        extra = [n for n in raw.names[1:] if n not in have and n not in mapped]
+        raise RegressError(f"{len(absent)} golden signals missing from {foreign.source}: {_columns(absent, 8)}"
+                           + (f" (its columns not in the golden: {_columns(extra, 8)})" if extra else "")
+                           + ": rename its columns with --map FILE, ignore them with --ignore NAME, or compare "
+                           "only the signals both have with --common")
+    if len(keep) == len(ref.names):
+        return ref, absent
+    note = (f"{len(absent)} golden signals not in {foreign.source}, not compared (--common): "
+            f"{_columns(absent, 8)}") if absent else None
+    return (Trace([ref.names[k] for k in keep], [ref.units[k] for k in keep], ref.data[:, keep], ref.source,
+                  ref.foreign, (*ref.notes, *([note] if note else []))), absent)
 
 
 def _abs_dev(y: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -220,7 +250,7 @@ def _period(t: np.ndarray) -> float:
 
 
 def _check_compatible(test: Trace, ref: Trace, tol: Tolerances) -> list[str]:
-    """Signals to compare; raises RegressError naming what differs."""
+    """Signals to compare; raises RegressError naming what differs (also: nothing left to compare)."""
     tset, rset = set(test.names), set(ref.names)
     missing = [n for n in ref.names if n not in tset and not tol.is_ignored(n)]
     extra = [n for n in test.names if n not in rset and not tol.is_ignored(n)]
@@ -243,7 +273,13 @@ def _check_compatible(test: Trace, ref: Trace, tol: Tolerances) -> list[str]:
             raise RegressError(f"{tr.source}: no samples")
         if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
             raise RegressError(f"{tr.source}: {TIME} is not finite and strictly increasing")
-    return [n for n in ref.names[1:] if not tol.is_ignored(n)]
+    names = [n for n in ref.names[1:] if not tol.is_ignored(n)]
+    if not names:
+        by = [*(["--ignore " + " ".join(tol.cli_ignore)] if tol.cli_ignore else []),
+              *([f"[ignore] of {tol.source}"] if tol.ignore else [])]
+        raise RegressError(f"nothing to compare: expected at least one signal compared, found every signal of the "
+                           f"golden {ref.source} ({len(ref.names) - 1}) ignored (by {' and '.join(by) or 'default'})")
+    return names
 
 
 def _grid_time_base(test: Trace, ref: Trace) -> None:
@@ -298,7 +334,8 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
                    tolerances: "Tolerances | str | os.PathLike | None" = None,
                    mode: Literal["grid", "tube"] = "grid", *,
                    units: "str | os.PathLike | Mapping[str, str] | None" = None,
-                   mapping: "str | os.PathLike | Mapping[str, Any] | None" = None) -> RegressionResult:
+                   mapping: "str | os.PathLike | Mapping[str, Any] | None" = None,
+                   common: bool = False) -> RegressionResult:
     """Compare a trace with a golden trace.
 
     Parameters
@@ -317,6 +354,10 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
     mapping : path of a TOML file or mapping, optional
         Renames (and converts) the columns of the trace under test onto the golden's
         (``--map``; format of :func:`conform_trace`).
+    common : bool
+        ``--common``: compare a foreign trace on the golden signals it has; the others are
+        listed (a note; skipped in the JUnit report). Without it a golden signal missing from the
+        trace is an error unless ignored.
 
     Returns
     -------
@@ -325,9 +366,13 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
     Raises
     ------
     RegressError
-        A file is unreadable (named), a signal is missing or extra (named), units differ, or
-        (grid) the sample period or time base differs; in tube mode the time spans differ by
-        more than dt.
+        A file is unreadable (named), a signal is missing or extra (named), units differ, every
+        signal is ignored, or (grid) the sample period or time base differs; in tube mode the
+        time spans differ by more than dt, or dt is longer than
+        :data:`~hil.analysis.tolerances.MAX_TUBE_DT_FRACTION` of the golden's duration (and than
+        one of its sample periods).
+    ConfigError
+        A tolerance entry or ``--ignore`` matches no signal (:meth:`Tolerances.check_against`).
     """
     if mode not in ("grid", "tube"):
         raise RegressError(f"mode: expected 'grid' or 'tube', found {mode!r}")
@@ -335,12 +380,17 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
     unit_map = load_units_file(units)
     table, map_file = load_mapping(mapping)
     test, ref = load_trace(trace, unit_map), load_trace(golden, unit_map)
+    raw = test
     if ref.foreign:
         ref = conform_trace(ref, test if not test.foreign else ref)
+    tol.check_against(ref.names, ref.units, ref.source)
     if test.foreign or table:
         test = conform_trace(test, ref, table, map_file)
-    if test.foreign:
-        ref = _restrict(ref, test)
+    absent: list[str] = []
+    golden_names = ref.names
+    if test.foreign or common:
+        mapped = {v if isinstance(v, str) else v.get("variable") for v in table.values() if isinstance(v, (str, dict))}
+        ref, absent = _restrict(ref, test, raw, mapped, tol, common)
     try:
         names = _check_compatible(test, ref, tol)
         if mode == "grid":
@@ -352,7 +402,12 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
     units = dict(zip(ref.names, ref.units))
     tt, tr = test.data[:, 0], ref.data[:, 0]
     failures: list[SignalFailure] = []
+    notes: list[str] = []
     if mode == "grid":
+        all_nan = [n for n in names if np.isnan(ref.data[:, rcol[n]]).all()]
+        if all_nan:
+            notes.append(f"{len(all_nan)} golden signals NaN throughout in {ref.source}, so compared only as "
+                         f"being NaN: {_columns(all_nan, 8)}")
         for name in names:
             y, r = test.data[:, tcol[name]], ref.data[:, rcol[name]]
             if tol.is_discrete(name, units[name], r):
@@ -366,6 +421,11 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
                 failures.append(f)
     else:
         dt = tol.tube_dt_s if tol.tube_dt_s is not None else 0.5 * _period(tr)
+        dt_max = max(MAX_TUBE_DT_FRACTION * float(tr[-1] - tr[0]), _period(tr))
+        if dt > dt_max:
+            raise RegressError(f"{tol.tube_dt_key}: expected a tube half-width of at most {dt_max:.6g} s (a tenth "
+                               f"of the golden's {float(tr[-1] - tr[0]):.6g} s, or one sample period), found "
+                               f"{dt:.6g} s")
         rel = tol.tube_rel if tol.tube_rel is not None else TUBE_REL
         span_tol = dt + TIME_ATOL_S
         if abs(tt[0] - tr[0]) > span_tol or abs(tt[-1] - tr[-1]) > span_tol:
@@ -390,8 +450,8 @@ def compare_traces(trace: "str | os.PathLike | Trace", golden: "str | os.PathLik
                 f = _failure(name, units[name], "tube", dev, np.full_like(dev, dy), tt, y, rt)
             if f is not None:
                 failures.append(f)
-    ignored = [n for n in ref.names[1:] if tol.is_ignored(n)]
-    notes = list(dict.fromkeys([*test.notes, *ref.notes, *(_config_notes(test, ref) if failures else [])]))
-    return RegressionResult(mode, test.source, ref.source, names, ignored, failures, int(tt.size), notes)
+    ignored = [n for n in golden_names[1:] if tol.is_ignored(n)]
+    notes = list(dict.fromkeys([*test.notes, *ref.notes, *notes, *(_config_notes(test, ref) if failures else [])]))
+    return RegressionResult(mode, test.source, ref.source, names, ignored, failures, int(tt.size), notes, absent)
 
 

@@ -47,10 +47,29 @@ Tolerance file (``--tolerances FILE``)::
 Precedence: ``--atol``/``--rtol`` (every continuous signal) > ``[signals]`` > ``[units]`` > the
 unit table. Exit codes of :func:`main`: 0 pass, 1 differences, 2 error (unreadable file, missing
 or extra signal, different units, sample period or time base, bad tolerance file).
+
+Every entry must mean something for the golden it is used with (:meth:`Tolerances.check_against`,
+called by the comparison; a shared file holds entries for columns only some traces have):
+
+* a ``[signals]`` name, an ``[ignore]`` or ``[discrete]`` entry (name or glob) must match a column
+  of the golden or a column of the trace schema (:func:`hil.trace_schema.columns`, the optional
+  actuator columns included; and ``cueing_solve_ms``); an ``--ignore`` on the command line must
+  match a column of the golden; ``time_s`` is the time base, never an entry;
+* a ``[units]`` table must be the unit of a column of the golden, of the trace schema or of the
+  unit table;
+* no signal of the golden may be both under ``[ignore]`` and ``[discrete]``.
+
+Otherwise the comparison stops (exit 2) naming the file and key (or the option) and the entry,
+with a near miss. Magnitudes: ``atol`` at most :data:`MAX_ATOL` (in the signal's unit; no
+quantity of this bench needs a looser absolute tolerance: ignore the signal instead), ``rtol`` at
+most :data:`MAX_RTOL`, ``[tube] rel`` / ``--tube-rel`` at most :data:`MAX_TUBE_REL` (fmpy's 10 %
+band), ``[tube] dt_s`` / ``--tube-dt`` at most a tenth of the golden's duration or one of its
+sample periods, whichever is longer (checked by the tube comparison); all finite and >= 0.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 import os
 from dataclasses import dataclass, field
@@ -60,10 +79,11 @@ import numpy as np
 
 from hil.config import is_finite_number, load_toml, near_miss
 from hil.errors import ConfigError
-from hil.trace_schema import LIMIT_FLAGS, NODE_STATE
+from hil.trace_schema import LIMIT_FLAGS, NODE_STATE, TIME, columns, units as schema_units
 
 __all__ = ["UNIT_TOLERANCES", "FALLBACK_TOLERANCE", "DEFAULT_IGNORE", "DEFAULT_DISCRETE", "TUBE_REL",
-           "TIME_ATOL_S", "Tolerances", "load_tolerances"]
+           "TIME_ATOL_S", "MAX_ATOL", "MAX_RTOL", "MAX_TUBE_REL", "MAX_TUBE_DT_FRACTION", "Tolerances",
+           "load_tolerances"]
 
 #: unit -> (atol, rtol); see the module docstring for the reasoning.
 UNIT_TOLERANCES: dict[str, tuple[float, float]] = {
@@ -80,7 +100,18 @@ DEFAULT_DISCRETE = (NODE_STATE, LIMIT_FLAGS)
 TUBE_REL = 0.002
 #: Grid mode: largest accepted difference of the time columns, s.
 TIME_ATOL_S = 1e-9
-
+#: Largest accepted ``atol`` (in the signal's unit) and ``rtol``.
+MAX_ATOL = 1e3
+MAX_RTOL = 1.0
+#: Largest accepted tube half-height relative to a signal's range (fmpy's validate_signal band).
+MAX_TUBE_REL = 0.1
+#: Largest accepted tube half-width in time, as a fraction of the golden's duration (or one
+#: golden sample period, if that is longer).
+MAX_TUBE_DT_FRACTION = 0.1
+#: Names a tolerance entry may name besides the golden's columns: the trace schema's columns
+#: (the optional ones included) and the wall-clock column older traces had.
+_SCHEMA_NAMES = tuple(n for n in columns(actuators=True) if n != TIME) + DEFAULT_IGNORE
+_SCHEMA_UNITS = tuple(dict.fromkeys([*schema_units(_SCHEMA_NAMES[:-1]), *UNIT_TOLERANCES]))
 
 
 @dataclass(frozen=True)
@@ -101,17 +132,79 @@ class Tolerances:
     atol: float | None = None
     rtol: float | None = None
     source: str = "<defaults>"
+    #: ``--ignore`` entries (the command line's, checked against the golden alone).
+    cli_ignore: tuple[str, ...] = ()
+    #: Where ``tube_dt_s`` came from, for messages (``"--tube-dt"``; None: the file).
+    tube_dt_from: str | None = None
 
     def with_overrides(self, *, atol: float | None = None, rtol: float | None = None,
                        ignore: Sequence[str] = (), tube_dt_s: float | None = None,
                        tube_rel: float | None = None) -> "Tolerances":
         """A copy with command-line overrides applied (``None`` keeps the current value)."""
-        for name, v in (("--atol", atol), ("--rtol", rtol), ("--tube-dt", tube_dt_s), ("--tube-rel", tube_rel)):
-            _check_nonneg(v, name, None)
-        return Tolerances(self.signals, self.units, self.ignore + tuple(ignore), self.discrete,
-                          self.tube_dt_s if tube_dt_s is None else tube_dt_s,
-                          self.tube_rel if tube_rel is None else tube_rel,
-                          self.atol if atol is None else atol, self.rtol if rtol is None else rtol, self.source)
+        for name, v, hi in (("--atol", atol, MAX_ATOL), ("--rtol", rtol, MAX_RTOL), ("--tube-dt", tube_dt_s, None),
+                            ("--tube-rel", tube_rel, MAX_TUBE_REL)):
+            _check_nonneg(v, name, None, hi)
+        return dataclasses.replace(
+            self, cli_ignore=self.cli_ignore + tuple(ignore),
+            tube_dt_s=self.tube_dt_s if tube_dt_s is None else tube_dt_s,
+            tube_dt_from=self.tube_dt_from if tube_dt_s is None else "--tube-dt",
+            tube_rel=self.tube_rel if tube_rel is None else tube_rel,
+            atol=self.atol if atol is None else atol, rtol=self.rtol if rtol is None else rtol)
+
+    def _where(self, key: str) -> dict[str, str | None]:
+        return {"file": None if self.source == "<defaults>" else self.source, "key": key}
+
+    @property
+    def tube_dt_key(self) -> str:
+        """The option or file key that set ``tube_dt_s``, for messages."""
+        if self.tube_dt_from:
+            return self.tube_dt_from
+        return "tube_dt_s" if self.source == "<defaults>" else f"{self.source}: tube.dt_s"
+
+    def check_against(self, names: Sequence[str], units: Sequence[str], golden: str) -> None:
+        """Refuse entries that match nothing: ``names``/``units`` are the golden's columns (time
+        first), ``golden`` its file (module docstring).
+
+        Raises
+        ------
+        ConfigError
+            Naming the file and key (or ``--ignore``), the entry and a near miss.
+        """
+        cols = [n for n in names if n != TIME]
+        known = list(dict.fromkeys([*cols, *_SCHEMA_NAMES]))
+
+        def check(entry: str, key: str, choices: list[str], what: str) -> None:
+            where = {"key": key} if key == "--ignore" else self._where(key)
+            if entry == TIME:
+                raise ConfigError(f"expected a signal, found {TIME!r}, the time base of the comparison: it "
+                                  f"cannot be {what}", **where)
+            if not any(fnmatch.fnmatchcase(n, entry) for n in choices):
+                scope = "" if choices is cols else " or of the trace schema"
+                raise ConfigError(f"expected the name or glob of a column of the golden {golden}{scope}, found "
+                                  f"{entry!r}, which matches none{near_miss(entry, choices)}", **where)
+
+        for entry in self.signals:
+            check(entry, f"signals.{entry}", known, "given a tolerance")
+        for entry in self.ignore:
+            check(entry, "ignore.signals", known, "ignored")
+        for entry in self.discrete:
+            check(entry, "discrete.signals", known, "discrete")
+        for entry in self.cli_ignore:
+            check(entry, "--ignore", cols, "ignored")
+        have = list(dict.fromkeys([*(u for n, u in zip(names, units) if n != TIME), *_SCHEMA_UNITS]))
+        for u in self.units:
+            if u not in have:
+                theirs = ", ".join(sorted({x for x in units[1:] if x}))
+                raise ConfigError(f"expected the unit of a column of the golden {golden} ({theirs}) or of the "
+                                  f"trace schema, found {u!r}, which no signal has{near_miss(u, have)}",
+                                  **self._where(f"units.{u}"))
+        for n in known:
+            ig = next((p for p in self.ignore if fnmatch.fnmatchcase(n, p)), None)
+            dc = next((p for p in self.discrete if fnmatch.fnmatchcase(n, p)), None)
+            if ig is not None and dc is not None:
+                raise ConfigError(f"expected a signal either ignored or compared exactly, found {n!r} under "
+                                  f"both (ignore entry {ig!r}, discrete entry {dc!r})",
+                                  **self._where("discrete.signals"))
 
     def _signal_entry(self, name: str) -> tuple[float | None, float | None] | None:
         if name in self.signals:
@@ -123,7 +216,7 @@ class Tolerances:
 
     def is_ignored(self, name: str) -> bool:
         """Ignored: listed under ``[ignore]``/``--ignore``, or a default ignore not named under ``[signals]``."""
-        if any(fnmatch.fnmatchcase(name, p) for p in self.ignore):
+        if any(fnmatch.fnmatchcase(name, p) for p in self.ignore + self.cli_ignore):
             return True
         return name in DEFAULT_IGNORE and name not in self.signals
 
@@ -147,11 +240,12 @@ class Tolerances:
         return float(atol), float(rtol)
 
 
-def _check_nonneg(v: Any, key: str, file: str | None) -> None:
+def _check_nonneg(v: Any, key: str, file: str | None, hi: float | None = None) -> None:
     if v is None:
         return
-    if not is_finite_number(v) or v < 0:
-        raise ConfigError(f"expected a finite number >= 0, found {v!r}", file=file, key=key)
+    if not is_finite_number(v) or v < 0 or (hi is not None and v > hi):
+        expected = "a finite number >= 0" if hi is None else f"a number from 0 to {hi:g}"
+        raise ConfigError(f"expected {expected}, found {v!r}", file=file, key=key)
 
 
 def _pair(table: Any, key: str, file: str) -> tuple[float | None, float | None]:
@@ -161,8 +255,8 @@ def _pair(table: Any, key: str, file: str) -> tuple[float | None, float | None]:
         if k not in ("atol", "rtol"):
             raise ConfigError(f"unknown key{near_miss(k, ('atol', 'rtol'))}; expected atol and/or rtol",
                               file=file, key=f"{key}.{k}")
-    for k in ("atol", "rtol"):
-        _check_nonneg(table.get(k), f"{key}.{k}", file)
+    for k, hi in (("atol", MAX_ATOL), ("rtol", MAX_RTOL)):
+        _check_nonneg(table.get(k), f"{key}.{k}", file, hi)
     return (None if "atol" not in table else float(table["atol"]),
             None if "rtol" not in table else float(table["rtol"]))
 
@@ -198,7 +292,7 @@ def load_tolerances(path: str | os.PathLike | None) -> Tolerances:
         if k not in ("dt_s", "rel"):
             raise ConfigError(f"unknown key{near_miss(k, ('dt_s', 'rel'))}; expected dt_s and/or rel",
                               file=file, key=f"tube.{k}")
-        _check_nonneg(tube[k], f"tube.{k}", file)
+        _check_nonneg(tube[k], f"tube.{k}", file, MAX_TUBE_REL if k == "rel" else None)
     return Tolerances(signals, units, _names(data.get("ignore", {}), "ignore", file),
                       _names(data.get("discrete", {}), "discrete", file),
                       tube.get("dt_s"), tube.get("rel"), source=file)

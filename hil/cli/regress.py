@@ -1,7 +1,8 @@
 """``hil regress TRACE GOLDEN``: compare a trace with a golden trace (:mod:`hil.analysis.regress`).
 
 Exit codes: 0 pass, 1 differences, 2 error (unreadable file, missing or extra signal, different
-units, sample period or time base, bad tolerance file).
+units, sample period or time base, bad tolerance file, a tolerance entry or ``--ignore`` that
+matches no signal, nothing left to compare).
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--rtol", type=float, help="relative tolerance for every continuous signal")
     parser.add_argument("--ignore", action="append", default=[], metavar="NAME",
                         help="do not compare this signal (a glob pattern works; repeatable)")
+    parser.add_argument("--common", action="store_true", help="compare only the golden signals the trace has "
+                        "(another tool's export; the others are listed, not compared); without it a golden "
+                        "signal missing from the trace is an error unless ignored")
     parser.add_argument("--tube", action="store_true", help="tube comparison (other tool, rate or grid)")
     parser.add_argument("--tube-dt", type=float, metavar="S", help="tube half-width in time, s (default: half "
                         "the golden's sample period)")
@@ -41,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tol = load_tolerances(args.tolerances).with_overrides(
             atol=args.atol, rtol=args.rtol, ignore=args.ignore, tube_dt_s=args.tube_dt, tube_rel=args.tube_rel)
         result = compare_traces(args.trace, args.golden, tol, mode="tube" if args.tube else "grid",
-                                units=args.units, mapping=args.mapping)
+                                units=args.units, mapping=args.mapping, common=args.common)
         if args.junit:
             result.to_junit_xml(args.junit)
     except (HilError, OSError) as exc:
