@@ -252,6 +252,23 @@ def test_an_out_folder_is_claimed_once(tmp_path):
     assert list(out.iterdir()) == []
 
 
+def test_a_folder_left_claimed_by_a_killed_run_says_so(tmp_path):
+    import subprocess
+    import sys
+
+    cfg = load_bench_config(None, [])
+    out = tmp_path / "run"
+    out.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    (out / CLAIM_FILE).write_text(f"{dead}\n")            # what a SIGKILLed run leaves behind
+    (out / "trace.csv").write_text("time_s\n")
+    with pytest.raises(ConfigError, match=rf"{out}: the output folder holds a run that ended without releasing it "
+                                          rf"\({CLAIM_FILE}, pid {dead}, no longer running"):
+        new_run_dir(cfg, out)
+    assert (out / "trace.csv").exists() and (out / CLAIM_FILE).exists()
+
+
 def test_an_existing_empty_folder_is_claimed_and_a_folder_with_files_is_refused(tmp_path):
     cfg = load_bench_config(None, [])
     empty = tmp_path / "empty"

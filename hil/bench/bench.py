@@ -42,6 +42,17 @@ __all__ = ["Bench", "run_bench", "new_run_dir", "release_run_dir", "fmu_file", "
 CLAIM_FILE = ".hil-run.lock"
 
 
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs on this machine (one we may not signal counts as running)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
 def _claim(path: Path) -> None:
     """Claim the folder ``path`` (it exists) for one run, atomically, or raise :class:`ConfigError`.
 
@@ -52,9 +63,14 @@ def _claim(path: Path) -> None:
         fd = os.open(path / CLAIM_FILE, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
         try:
-            owner = f", pid {int((path / CLAIM_FILE).read_text())}"
+            pid = int((path / CLAIM_FILE).read_text())
         except (OSError, ValueError):
-            owner = ""                             # (being written this moment, or not ours)
+            pid = None                             # (being written this moment, or not ours)
+        if pid is not None and not _alive(pid):
+            raise ConfigError(f"{path}: the output folder holds a run that ended without releasing it ({CLAIM_FILE}, "
+                              f"pid {pid}, no longer running: killed?); its files are kept, nothing was "
+                              "overwritten (choose another --out)") from None
+        owner = f", pid {pid}" if pid is not None else ""
         raise ConfigError(f"{path}: the output folder is claimed by another run ({CLAIM_FILE}{owner}); nothing "
                           "was overwritten (choose another --out)") from None
     except OSError as exc:
