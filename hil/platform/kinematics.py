@@ -285,6 +285,14 @@ def load_platform(path: str | Path | None = None, *, model: str = "kinematic",
         if not lo <= 0.0 <= hi or lo == hi:
             raise ConfigError(f"{dof}: expected pos_min <= 0 <= pos_max with pos_min < pos_max, found "
                               f"[{lo}, {hi}]", file=file, key=f"envelope.pos_min[{i}]")
+        # a platform moves less than its legs are long, and its Euler angles stay short of the
+        # pitch singularity (roll and pitch below 90 deg, yaw within a half turn)
+        reach, unit = ((legs["len_max_m"], "m") if i < 3 else (180.0 if i == 5 else 89.0, "deg"))
+        for key, v in (("pos_min", lo), ("pos_max", hi)):
+            if abs(v) > reach:
+                raise ConfigError(f"{dof}: expected |{key}| <= {reach:g} {unit}"
+                                  f"{' (the longest leg)' if i < 3 else ''}, found {v:g} {unit}", file=file,
+                                  key=f"envelope.{key}[{i}]")
         if env["vel_max"][i] <= 0:
             raise ConfigError(f"{dof}: expected > 0, found {env['vel_max'][i]}", file=file,
                               key=f"envelope.vel_max[{i}]")
