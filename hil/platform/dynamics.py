@@ -222,12 +222,24 @@ def read_payload(tab: Any, file: str) -> PayloadConfig:
     if eig[2] > (eig[0] + eig[1]) * (1.0 + 1e-9):
         raise ConfigError(f"not a rigid body's inertia: principal moment {eig[2]:.6g} > {eig[0]:.6g} + "
                           f"{eig[1]:.6g} kg m^2 (the triangle inequality)", file=file, key="payload.inertia_kgm2")
+    gyration = np.sqrt(eig / mass)
+    if not (GYRATION_MIN_M <= gyration[0] and gyration[2] <= GYRATION_MAX_M):
+        raise ConfigError(f"expected radii of gyration sqrt(I / m) in [{GYRATION_MIN_M:g}, {GYRATION_MAX_M:g}] m "
+                          f"(a cockpit's are tenths of a metre), found {gyration[0]:.3g} to {gyration[2]:.3g} m "
+                          f"for {mass:g} kg and principal moments {eig[0]:.6g} to {eig[2]:.6g} kg m^2 (mass or inertia "
+                          "in the wrong unit?)", file=file, key="payload.inertia_kgm2")
     return PayloadConfig(mass_kg=mass, com_m=_frozen(com_m), inertia_kgm2=_frozen(inertia), source=file)
 
 
 #: The largest share of the peak leg force that the Coulomb friction, or the viscous friction at
 #: the leg's top speed, may take (an electric cylinder's is a few per cent: 200 N of 23.7 kN here).
 FRICTION_MAX_SHARE = 0.5
+
+
+#: The payload's radii of gyration ``sqrt(I / m)`` about its principal axes, bounds, m: a body
+#: whose mass and inertia disagree more than this (1e-9 kg with a cockpit's inertia) is a unit slip.
+GYRATION_MIN_M = 0.01
+GYRATION_MAX_M = 10.0
 
 
 def read_actuator(tab: Any, file: str) -> ActuatorConfig:
