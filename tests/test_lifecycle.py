@@ -120,6 +120,48 @@ def test_a_node_that_keeps_reporting_is_never_lost():
     assert block.node_summary()["last_status_t_s"] == pytest.approx(1.99)
 
 
+def test_two_nodes_answering_on_one_bus_end_the_run_failed():
+    """A second node on the bus (started 35 ms later): both answer every status period, and the
+    bench, which cannot tell which platform it follows, ends the run ``failed`` naming the cause,
+    with park and e-stop sent (both nodes hear them)."""
+    cfg, codec, link, now, block, node, stops = _remote_bench(lockstep=False)
+    other = PlatformNode(cfg, NodeParams(), codec, auto_status=True)
+    sender = LinkSender(codec)
+    legs = [float(x) for x in cfg.neutral_leg_len_m]
+    tick = 0
+    while not stops and tick < 2000:
+        now[0] = tick * DT
+        frames = ([sender.command_frame("engage")] if tick in (0, 35) else []) + sender.setpoint_frames(tick, legs)
+        node.advance(tick, frames)
+        link.inbox = node.outbox()
+        if tick >= 35:
+            other.advance(tick, frames)
+            link.inbox += other.outbox()
+        block.do_step(tick, tick * DT, DT)
+        tick += 1
+    (reason, failed), = stops
+    assert failed and "more than one platform node answers on this bus" in reason, reason
+    assert tick * DT < 0.2
+    assert [codec.decode(m).values["Request"] for m in link.sent] == ["park", "estop"]
+
+
+def test_a_node_whose_status_frames_are_sometimes_lost_or_repeated_is_not_two_nodes():
+    cfg, codec, link, now, block, node, stops = _remote_bench(lockstep=False)
+    sender = LinkSender(codec)
+    legs = [float(x) for x in cfg.neutral_leg_len_m]
+    for tick in range(3000):
+        now[0] = tick * DT
+        node.advance(tick, ([sender.command_frame("engage")] if tick == 0 else []) + sender.setpoint_frames(tick, legs))
+        out = node.outbox()
+        if tick % 700 == 0:          # a retransmitted status frame
+            out += [m for m in out if m.arbitration_id == codec.status_id]
+        if tick % 330 < 30:          # three status frames lost in a row
+            out = [m for m in out if m.arbitration_id != codec.status_id]
+        link.inbox = out
+        block.do_step(tick, tick * DT, DT)
+    assert stops == []
+
+
 def test_a_lockstepped_node_that_does_not_answer_ends_the_run_failed_with_park_and_estop_sent():
     cfg, codec, link, now, block, node, stops = _remote_bench(lockstep=True)
     link.fail_recv = "CAN test: no frame 0x201 within 5.0 s (is the platform node running on this bus?)"

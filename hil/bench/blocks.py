@@ -28,6 +28,7 @@ import numpy as np
 
 from hil.bench.state import PLAT_F, PLAT_OMEGA, VEH_F, VEH_OMEGA, BenchState
 from hil.bench.supervisor import SafetySupervisor
+from hil.can.e2e import COUNTER_MODULO
 from hil.cueing.base import VehicleMotion
 from hil.errors import FmuStepError, HilError
 from hil.signals import (LEG_ACC, LEG_FORCE, LEG_LEN, LEG_VEL, NODE_STATES, PLATFORM_ACT_OUT, PLATFORM_IN,
@@ -486,9 +487,20 @@ class RemotePlatformBlock:
     run ``failed`` (:meth:`SafetySupervisor.feedback_lost`), naming the frames that stopped and
     when. The platform signals hold the last estimate; :attr:`lost` says since when they are
     not the platform's.
+
+    **One node.** A node counts its PlatformStatus frames (the 4-bit alive counter, +1 a frame),
+    so from one node the counter moves 1..8 ahead between two frames the bench hears (more would
+    be a silence the timeout ends first). Two nodes answering on one bus interleave their counts,
+    and every second step is then a repeat or a step back. :data:`SEQUENCE_BREAKS` such steps
+    within :data:`SEQUENCE_WINDOW_S` (sim time) end the run the same way: the bench cannot tell
+    which platform it follows (a CAN retransmission may repeat one frame now and then).
     """
 
     FAULT_NAMES = ("Crc", "Counter", "Watchdog", "Limit", "Estop", "Overforce", "I2t")
+    #: Status frames out of sequence (a repeat or a step back) that end the run, ...
+    SEQUENCE_BREAKS = 3
+    #: ... within this long, s.
+    SEQUENCE_WINDOW_S = 1.0
 
     def __init__(self, state: BenchState, link, codec, feedback_platform, platform_cfg, supervisor,
                  link_ticks: int, lockstep: bool, timeout_s: float, *, sender=None,
@@ -511,6 +523,8 @@ class RemotePlatformBlock:
         self.lost: dict | None = None
         self._half: list = [None, None]
         self._located = None            # real time: legs whose pose is located, estimate next tick
+        self._status_counter: int | None = None
+        self._breaks: list[float] = []  # sim times of the status frames out of sequence (recent ones)
         neutral = np.asarray(platform_cfg.neutral_leg_len_m, float)
         self.fill(feedback_platform.update(neutral), neutral)
 
@@ -540,6 +554,18 @@ class RemotePlatformBlock:
                   + (f"{' and '.join(sent)} sent" if sent else "no park command could be sent"))
         self.lost = {"t_s": t_s, "reason": reason, "commands_sent": sent}
         self.supervisor.feedback_lost(reason)
+
+    def _out_of_sequence(self, counter: int, t_s: float) -> bool:
+        """Book one valid status frame's alive counter; True once the frames out of sequence are
+        too many (class docstring, *One node*)."""
+        last, self._status_counter = self._status_counter, counter
+        if last is None or 1 <= (counter - last) % COUNTER_MODULO <= COUNTER_MODULO // 2:
+            return False
+        breaks = self._breaks
+        breaks.append(t_s)
+        while breaks[0] < t_s - self.SEQUENCE_WINDOW_S:
+            del breaks[0]
+        return len(breaks) >= self.SEQUENCE_BREAKS
 
     def _silent(self, status: bool, feedback: bool) -> str | None:
         """What has been silent for longer than the timeout (real time), or None; ``status`` and
@@ -605,6 +631,11 @@ class RemotePlatformBlock:
                 if d is None or not d.ok:
                     self.rejected += 1
                     continue
+                if self._out_of_sequence(d.counter, t_s):
+                    self._lose(t_s, f"PlatformStatus frames out of sequence ({len(self._breaks)} alive counters "
+                                    f"repeated or stepping back within {self.SEQUENCE_WINDOW_S:g} s): more than one "
+                                    "platform node answers on this bus")
+                    return
                 v = d.values
                 self.heard_status_t_s = t_s
                 state = str(v["State"])
