@@ -258,4 +258,15 @@ def test_closing_the_parts_logs_a_failing_closer_and_runs_the_others(caplog):
     assert closed == ["cueing", "vehicle"] and parts.closers == []
     [rec] = [r for r in caplog.records if r.name == "hil.bench"]
     assert "the CAN link 'hil'" in rec.getMessage() and "Link.close" in rec.getMessage()
-    assert isinstance(rec.exc_info[1], OSError)
+    # an OSError (a full disk, a device gone) is its reason on the line, no traceback; others keep theirs
+    assert rec.getMessage().endswith("failed: bus gone") and rec.exc_info is None
+    caplog.clear()
+
+    def broken():
+        raise RuntimeError("a bug")
+
+    parts.closers += [broken]
+    with caplog.at_level("WARNING", logger="hil.bench"):
+        parts.close()
+    [rec] = [r for r in caplog.records if r.name == "hil.bench"]
+    assert isinstance(rec.exc_info[1], RuntimeError)
