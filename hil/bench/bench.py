@@ -154,6 +154,7 @@ class Bench:
         self.live: tuple | None = None
         self._live_observer = None
         self.parts: Parts = build(cfg)       # config and FMU errors surface here, before any folder
+        self.cfg = self.parts.cfg            # each .fmu file's fmi_version resolved to the file's own
         self.scenario = self.parts.scenario
         self.execution: Execution | None = None
 
@@ -233,8 +234,8 @@ class Bench:
                 summary.update(status="failed", reason=lost)
             else:
                 summary.setdefault("warnings", []).append(lost)
-        summary.update({"scenario": self.scenario.name, "config_hash": cfg.digest(), "versions": run_summary.versions(),
-                        "config_file": cfg.source})
+        summary.update({"scenario": self.scenario.name, "fmus": p.fmus, "config_hash": cfg.digest(),
+                        "versions": run_summary.versions(), "config_file": cfg.source})
         run_summary.write_json(run_dir / "summary.json", summary)
         if not cfg.run.report:                 # [run] report = false: `hil report RUN_DIR` later
             return summary

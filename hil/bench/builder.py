@@ -43,26 +43,85 @@ def fmu_file(cfg: BenchConfig, which: str, config_dir: Path | None) -> Path:
     path = resolve_path(spec.fmu, config_dir)
     if not path.is_file():
         raise FmuError(f"{cfg.source}: {which}.fmu: FMU file not found: {path}")
+    file_version = fmu_file_version(path)
+    if f"{which}.fmi_version" in cfg.explicit and spec.fmi_version != file_version:
+        raise ConfigError(f"expected {file_version} (the fmiVersion of {path}: for a .fmu file its own "
+                          f"version decides; the key selects the built-in FMU's), found {spec.fmi_version} "
+                          f"(remove the key or set it to {file_version})", file=cfg.source,
+                          key=f"{which}.fmi_version")
     return path
 
 
-def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_mps: float = 0.0):
-    """The vehicle FMU of ``cfg`` by role names (hil.fmi.mapping: our FMU as is, a third-party one mapped)."""
+def fmu_file_version(path: Path) -> int:
+    """The FMI major version (2 or 3) of the .fmu at ``path``, from its model description.
+
+    Raises
+    ------
+    FmuError
+        The file is not a readable FMI 2.0 or 3.0 FMU (:func:`hil.fmi.slave.read_model_description`).
+    """
+    from hil.fmi.slave import read_model_description
+
+    return int(read_model_description(path).fmiVersion.split(".")[0])
+
+
+def resolved_config(cfg: BenchConfig, fmus: dict[str, Any]) -> BenchConfig:
+    """``cfg`` with each ``<role>.fmi_version`` of a .fmu file set to the version of the FMU the run
+    opened (``fmus``: :func:`fmus_summary`), so the run's ``config.toml`` says what ran."""
+    import dataclasses
+
+    for which in ("vehicle", "platform"):
+        spec, run = getattr(cfg, which), fmus.get(which)
+        version = (run or {}).get("fmi_version")
+        if spec.fmu == "builtin" or version not in ("2.0", "3.0") or int(version[0]) == spec.fmi_version:
+            continue
+        cfg = dataclasses.replace(cfg, **{which: dataclasses.replace(spec, fmi_version=int(version[0]))})
+    return cfg
+
+
+def fmus_summary(cfg: BenchConfig, parts: "Parts") -> dict[str, Any]:
+    """``summary.json`` ``fmus``: per role, the config's ``fmu``, the file run, its FMI version and
+    model name (``None`` for a role without an FMU in this process: a remote platform, a
+    recorded or live vehicle motion)."""
+    out: dict[str, Any] = {}
+    for which in ("vehicle", "platform"):
+        slave = getattr(parts, which)
+        md = getattr(slave, "model_description", None)
+        out[which] = None if slave is None else {
+            "fmu": getattr(cfg, which).fmu, "file": str(getattr(slave, "path", "")),
+            "fmi_version": getattr(slave, "fmi_version", None),
+            "model_name": getattr(md, "modelName", None)}
+    return out
+
+
+def open_vehicle_slave(cfg: BenchConfig, config_dir: Path | None, initial_speed_mps: float = 0.0,
+                       scenario_file: str | None = None):
+    """The vehicle FMU of ``cfg`` by role names (hil.fmi.mapping: our FMU as is, a third-party one mapped).
+
+    ``initial_speed_mps`` (the scenario's, from ``scenario_file``) is the FMU's parameter of that
+    name when it declares one; a ``vehicle.parameters`` entry for it is a ConfigError."""
     from hil.fmi.mapping import open_role_slave
 
     return open_role_slave(fmu_file(cfg, "vehicle", config_dir), "vehicle", cfg.vehicle.mapping,
                            parameters=cfg.vehicle.parameters, instance_name="vehicle", file=cfg.source,
-                           default_parameters={"initial_speed_mps": float(initial_speed_mps)})
+                           default_parameters={"initial_speed_mps": float(initial_speed_mps)},
+                           default_keys={"initial_speed_mps": (scenario_file, "initial_speed_mps") if scenario_file
+                                         else (None, "the scenario's initial_speed_mps")})
 
 
 def open_platform_slave(cfg: BenchConfig, platform_cfg: PlatformConfig, config_dir: Path | None):
-    """The platform FMU by role names, its geometry parameters from the geometry file; (slave, path)."""
+    """The platform FMU by role names, its geometry parameters from the geometry file; (slave, path).
+
+    A ``platform.parameters`` entry for a parameter the bench sets from the platform file is a
+    ConfigError; a platform-file value the FMU refuses names the file and its key."""
     from hil.fmi.mapping import open_role_slave
 
     path = fmu_file(cfg, "platform", config_dir)
+    keys = {n: (f if f is not None or k != "platform.model" else cfg.source, k)
+            for n, (f, k) in platform_cfg.fmu_parameter_keys().items()}
     slave = open_role_slave(path, "platform", cfg.platform.mapping, parameters=cfg.platform.parameters,
                             instance_name="platform", variant=cfg.platform.variant, platform_cfg=platform_cfg,
-                            file=cfg.source, default_parameters=platform_cfg.fmu_parameters())
+                            file=cfg.source, default_parameters=platform_cfg.fmu_parameters(), default_keys=keys)
     return slave, path
 
 
@@ -113,6 +172,8 @@ class Parts:
     udp_stream: Any = None
     #: The live source's block (:mod:`hil.bench.udp_source`), set by :func:`graph`.
     udp_block: Any = None
+    #: ``summary.json`` ``fmus``: the FMU file each role ran and its FMI version (:func:`fmus_summary`).
+    fmus: dict = field(default_factory=dict)
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     @property
@@ -295,7 +356,7 @@ def _build(cfg: BenchConfig) -> Parts:
                   node=None, link=None)
     try:
         if not telemetry:
-            parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps)
+            parts.vehicle = open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps, scenario.file)
             parts.closers.append(parts.vehicle.close)
         if scenario.kind == "udp":
             from hil.scenario.live_udp import LiveStream, UdpReceiver
@@ -308,7 +369,7 @@ def _build(cfg: BenchConfig) -> Parts:
                 parts.future = telemetry_future(scenario, parts.n_ticks, dt, parts.cue_ticks)
             else:
                 parts.future = open_loop_future(
-                    scenario, lambda: open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps),
+                    scenario, lambda: open_vehicle_slave(cfg, config_dir, scenario.initial_speed_mps, scenario.file),
                     parts.n_ticks, dt, parts.cue_ticks, snapshots=cfg.run.fmu_snapshots)
         if not remote:
             parts.platform, _ = open_platform_slave(cfg, platform_cfg, config_dir)
@@ -339,6 +400,8 @@ def _build(cfg: BenchConfig) -> Parts:
                               "be lock-stepped with a remote platform node (it advances on valid "
                               "setpoint pairs only); expected run.realtime = true, found false",
                               file=cfg.source, key=f"faults.link.{fp.link.setpoint_losing_keys()[0]}")
+        parts.fmus = fmus_summary(cfg, parts)
+        parts.cfg = resolved_config(cfg, parts.fmus)
         if fp.enabled:
             inj = parts.injector = FaultInjector(fp, dt, codec=codec)
             parts.link = FaultyLink(parts.link, inj)

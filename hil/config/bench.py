@@ -80,6 +80,9 @@ class VehicleParams:
 
     #: "builtin" (fmus/vehicle, built on demand) or a path to a .fmu.
     fmu: str = "builtin"
+    #: The FMI version of the built-in FMU to build and run. A .fmu file's own fmiVersion decides
+    #: for it: the run resolves this key to it, and refuses it set (in the config or by --set)
+    #: to another version.
     fmi_version: Literal[2, 3] = 2
     #: FMU parameter overrides, name -> value.
     parameters: dict[str, Any] = field(default_factory=dict)
@@ -94,6 +97,7 @@ class PlatformParams:
     #: "builtin" (fmus/stewart_platform), a path to a .fmu, or "remote": no platform FMU in this
     #: process; the platform (``hil platform-node`` or real hardware) answers on the CAN bus.
     fmu: str = "builtin"
+    #: As ``vehicle.fmi_version``: the built-in FMU's version; a .fmu file's own decides for it.
     fmi_version: Literal[2, 3] = 2
     #: Geometry and limits file (relative paths are relative to the repository root).
     geometry: str = "configs/platform/moog_6dof2000e.toml"
@@ -328,6 +332,9 @@ class BenchConfig:
     faults: dict[str, Any] = field(default_factory=dict)
     #: Where the config came from (not a key).
     source: str = field(default="<defaults>", compare=False)
+    #: The dotted keys the user set: in the config file given, a ``--params`` fragment or by
+    #: ``--set`` (not a key; the built-in default file's keys are not among them).
+    explicit: frozenset[str] = field(default=frozenset(), compare=False, repr=False)
 
     def __post_init__(self) -> None:
         try:
@@ -339,6 +346,7 @@ class BenchConfig:
     def to_dict(self) -> dict[str, Any]:
         d = to_dict(self)
         d.pop("source", None)
+        d.pop("explicit", None)
         d["cueing"] = self.cueing.to_table()
         return d
 
@@ -423,12 +431,19 @@ def load_bench_config(path: str | Path | None = None, sets: list[str] | None = N
     """Read a bench config (``None``: the built-in default), merge a ``--params`` fragment (a
     TOML file or a mapping, see :func:`load_params_fragment`), apply ``--set`` overrides (in that
     order: file < params < sets), validate."""
+    given = path is not None
     path = Path(path) if path is not None else DEFAULT_CONFIG
     data = load_toml(path)
+    explicit = set(_dotted_keys(data)) if given else set()
     if isinstance(params, (str, Path)):
         path = Path(f"{path} (with --params {params})")
     if params is not None:
-        data = merge_tables(data, params if isinstance(params, Mapping) else load_params_fragment(params))
+        fragment = params if isinstance(params, Mapping) else load_params_fragment(params)
+        explicit |= set(_dotted_keys(fragment))
+        data = merge_tables(data, fragment)
+    for item in sets or []:
+        keys, value = parse_set(item)
+        explicit |= set(_dotted_keys({".".join(keys): value}))
     data = apply_sets(data, sets or [])
     _check_tables(data, path)
     typed = {"run": RunParams, "vehicle": VehicleParams, "platform": PlatformParams,
@@ -436,7 +451,15 @@ def load_bench_config(path: str | Path | None = None, sets: list[str] | None = N
     tables = {k: (CueingParams.from_table(v, key=k, file=str(path)) if k == "cueing" else
                   from_dict(typed[k], v, key=k, file=str(path)) if k in typed else dict(v))
               for k, v in data.items()}
-    return BenchConfig(**tables, source=str(path))
+    return BenchConfig(**tables, source=str(path), explicit=frozenset(explicit))
+
+
+def _dotted_keys(data: Mapping[str, Any], prefix: str = ""):
+    """Every key of a TOML table tree, dotted (``vehicle.fmi_version``), tables included."""
+    for k, v in data.items():
+        yield f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            yield from _dotted_keys(v, f"{prefix}{k}.")
 
 
 def resolve_path(p: str, relative_to: Path | None = None) -> Path:

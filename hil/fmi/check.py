@@ -6,11 +6,14 @@ line per problem naming the variable:
 1. ``fmpy.validation.validate_fmu`` (model description schema and consistency);
 2. FMI 2.0 or 3.0, a Co-Simulation interface ("Model Exchange only" otherwise);
 3. a binary for this machine (else the platforms it has);
-4. every role signal after the config's mapping: present, causality, type, unit convertible;
+4. every role signal after the config's mapping: present, causality, type, unit convertible,
+   a value of its own (no two role signals on one value reference and type);
 5. a smoke co-simulation: 0.5 s at 1 ms with neutral inputs (platform legs at neutral, pose 0,
    vehicle pedals and steering 0); every role output must stay finite.
 
-Exit 0: the FMU can be used; 1: it cannot; 2: usage error or unreadable file.
+Exit 0: the FMU can be used; 1: it cannot; 2: usage error, unreadable file (an fmiVersion other
+than 2.0/3.0 or a structure of the other version included), or a config error (a ``parameters``
+entry the FMU refuses or the bench sets itself from the platform file or the scenario).
 """
 
 from __future__ import annotations
@@ -89,11 +92,13 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     FmuError
         The file is missing or not a readable FMU.
     ConfigError
-        A malformed mapping.
+        A malformed mapping; a parameter the config sets that the FMU refuses, or that the bench
+        sets itself from the platform file; a platform-file value the FMU refuses.
     """
     from fmpy.validation import validate_fmu
 
-    from hil.fmi.mapping import bind_role, declared_units, open_role_slave, parse_mapping
+    from hil.fmi.mapping import (VEHICLE_BENCH_PARAMETERS, bind_role, check_bench_parameters, declared_units,
+                                 open_role_slave, parse_mapping)
     from hil.fmi.slave import read_model_description
     from hil.signals import role_for
 
@@ -101,6 +106,13 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     md = read_model_description(path)      # missing, not a zip, malformed model description: FmuError
     r = role_for(role, variant)
     entries = parse_mapping(mapping, r, file=file)
+    if r.name == "platform" and platform_cfg is None:
+        from hil.platform.kinematics import load_platform
+        platform_cfg = load_platform()
+    # parameters the bench sets itself: the platform file's, the scenario's initial speed
+    bench_set = (platform_cfg.fmu_parameter_keys() if r.name == "platform" else
+                 {n: (None, src) for n, src in VEHICLE_BENCH_PARAMETERS.items()})
+    check_bench_parameters(r.name, parameters or {}, bench_set, bench_set, file)
     problems: list[Problem] = []
     try:
         for msg in validate_fmu(str(path)):
@@ -147,13 +159,13 @@ def check_fmu(path: str | Path, role: str, mapping: Mapping[str, Any] | None = N
     if any(p.severity == "error" for p in problems):
         return problems
     # smoke co-simulation
-    if r.name == "platform" and platform_cfg is None:
-        from hil.platform.kinematics import load_platform
-        platform_cfg = load_platform()
     try:
         defaults = platform_cfg.fmu_parameters() if r.name == "platform" else {}
+        keys = platform_cfg.fmu_parameter_keys() if r.name == "platform" else {}
         slave = open_role_slave(path, role, mapping, parameters, "check", variant, platform_cfg, file,
-                                default_parameters=defaults)
+                                default_parameters=defaults, default_keys=keys)
+    except ConfigError:
+        raise                   # the config or the platform file: named, exit 2
     except HilError as exc:
         return problems + [Problem("error", f"cannot instantiate and initialise: {exc}")]
     try:

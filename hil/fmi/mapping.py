@@ -46,11 +46,12 @@ from hil.errors import ConfigError, FmuError, KinematicsError
 from hil.signals import (HEAD, LEG_ACC, LEG_LEN, LEG_SETPOINT, LEG_VEL, POSE, POSE_ACC, POSE_RATE,
                          Role, Signal, role_for)
 
-__all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "RoleSlave",
-           "open_role_slave", "offered_outputs"]
+__all__ = ["MapEntry", "Binding", "parse_mapping", "unit_conversion", "bind_role", "shared_references",
+           "RoleSlave", "open_role_slave", "offered_outputs", "check_bench_parameters"]
 
 _REAL_TYPES = ("Real", "Float64", "Float32", "Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
                "Int64", "UInt64", "Enumeration")
+_FLOAT_TYPES = ("Real", "Float64", "Float32")
 _INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
               "Enumeration", "Boolean")
 
@@ -255,11 +256,18 @@ def bind_role(role: Role, entries: Mapping[str, MapEntry], variables: Mapping[st
                 f"{path}: role signal {sig.name!r}: FMU variable {var_name!r} has causality {v.causality!r}, "
                 f"expected {' or '.join(repr(w) for w in want)}")))
             continue
-        ok_types = _INT_TYPES if sig.type == "Integer" else _REAL_TYPES
+        if sig.type == "Integer":
+            ok_types = _INT_TYPES
+        elif entry is not None and (entry.scale is not None or entry.unit is not None):
+            ok_types = _REAL_TYPES          # an integer FMU variable, its conversion given in the mapping
+        else:
+            ok_types = _FLOAT_TYPES
         if v.type not in ok_types:
+            hint = (" (an integer variable fills a real role signal only through a mapping entry with "
+                    "scale or unit)" if sig.type != "Integer" and v.type in _REAL_TYPES else "")
             problems.append((sig.name, FmuError(
                 f"{path}: role signal {sig.name!r}: FMU variable {var_name!r} is {v.type}, expected "
-                f"{'an integer' if sig.type == 'Integer' else 'a real number'} ({sig.unit})")))
+                f"{'an integer' if sig.type == 'Integer' else 'Real'} ({sig.unit}){hint}")))
             continue
         fmu_unit = (entry.unit if entry and entry.unit is not None else _var_unit(v)) or ""
         try:
@@ -277,7 +285,58 @@ def bind_role(role: Role, entries: Mapping[str, MapEntry], variables: Mapping[st
             problems.append((sig.name, ConfigError(f"{path}: FMU variable {var_name!r}: {exc}", file=file)))
             continue
         bindings[sig.name] = Binding(sig, var_name, scale, offset, fmu_unit)
+    problems += shared_references(role, {n: b.variable for n, b in bindings.items()}, variables, entries,
+                                  path, file)
     return bindings, problems
+
+
+def shared_references(role: Role, resolved: Mapping[str, str], variables: Mapping[str, Any],
+                      entries: Mapping[str, MapEntry], path: str = "FMU",
+                      file: str | None = None) -> list[tuple[str, Exception]]:
+    """Distinct role signals that resolve to one FMU value (the same value reference and type).
+
+    One FMU value read as two role outputs feeds one signal into both (a lateral force equal to
+    the longitudinal one); written as two role inputs, the second overwrites the first. Aliases
+    (several FMU variables on one value reference) are fine for one role signal.
+
+    Parameters
+    ----------
+    resolved : dict of role signal -> FMU variable name
+        The signals bound (or, for an FMU that fills the role natively, present under their names).
+    entries : dict
+        :func:`parse_mapping` result: a clash that a mapping entry makes names its key.
+
+    Returns
+    -------
+    list of (role signal name, ConfigError or FmuError)
+        One per clash: a ConfigError naming ``<role>.mapping.<signal>`` and the config file when a
+        mapping entry is involved, else an FmuError naming the FMU (its own variables share a
+        value reference).
+    """
+    first: dict[tuple[str, int], str] = {}
+    problems: list[tuple[str, Exception]] = []
+    for sig in role.signals:
+        var_name = resolved.get(sig.name)
+        v = variables.get(var_name) if var_name is not None else None
+        if v is None:
+            continue
+        ref = (v.type, int(v.valueReference))
+        other = first.setdefault(ref, sig.name)
+        if other == sig.name:
+            continue
+        ov = resolved[other]
+        on = (f"both on FMU variable {var_name!r}" if ov == var_name else
+              f"on FMU variables {ov!r} and {var_name!r}")
+        msg = (f"{path}: role signals {other!r} and {sig.name!r} resolve to the same value: {on}, "
+               f"valueReference {ref[1]} ({ref[0]}); expected a value of its own for each role signal")
+        mapped = [n for n in (other, sig.name) if n in entries]
+        if mapped:
+            also = f" (and {role.name}.mapping.{mapped[0]})" if len(mapped) > 1 else ""
+            problems.append((sig.name, ConfigError(f"{msg}{also}", file=file,
+                                                   key=f"{role.name}.mapping.{mapped[-1]}")))
+        else:
+            problems.append((sig.name, FmuError(msg)))
+    return problems
 
 
 def _raise_first(problems: list[tuple[str, Exception]]) -> None:
@@ -600,10 +659,38 @@ def offered_outputs(slave, names: Sequence[str]) -> list[str]:
     return [n for n in names if n in slave.variables and slave.variables[n].causality in ("output", "local")]
 
 
+#: The vehicle FMU parameters the bench sets itself (from the scenario), name -> where from.
+VEHICLE_BENCH_PARAMETERS = {"initial_speed_mps": "the scenario's initial_speed_mps"}
+
+
+def check_bench_parameters(role: str, parameters: Mapping[str, Any], bench_set: Sequence[str] | Mapping[str, Any],
+                           origins: Mapping[str, tuple[str | None, str]] | None = None,
+                           file: str | None = None) -> None:
+    """Refuse a ``<role>.parameters`` entry for a parameter the bench sets itself (``bench_set``:
+    the platform geometry and limits from the platform file, the vehicle's initial speed from
+    the scenario): the FMU would then differ from what the bench's kinematics and node use.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``<role>.parameters.<name>`` and ``file``, and where the bench takes the value
+        from (``origins``: name -> (file, key)).
+    """
+    for name, value in parameters.items():
+        if name not in bench_set:
+            continue
+        origin = (origins or {}).get(name)
+        src = (f"{origin[1]} in {origin[0]}" if origin[0] else origin[1]) if origin else "its own settings"
+        raise ConfigError(f"expected no entry: the bench sets the FMU parameter {name!r} itself, from {src}, "
+                          f"so that the FMU and the bench agree; found {value!r} (change {src} instead)",
+                          file=file, key=f"{role}.parameters.{name}")
+
+
 def open_role_slave(path: str | Path, role: str, mapping: Mapping[str, Any] | None = None,
                     parameters: Mapping[str, Any] | None = None, instance_name: str | None = None,
                     variant: str = "legs", platform_cfg=None, file: str | None = None, *,
-                    default_parameters: Mapping[str, Any] | None = None, derive_bandwidth_hz: float = 50.0):
+                    default_parameters: Mapping[str, Any] | None = None, derive_bandwidth_hz: float = 50.0,
+                    default_keys: Mapping[str, tuple[str | None, str]] | None = None):
     """Open an FMU for a role: the plain FmuSlave when it fills the role as is, else a RoleSlave.
 
     Parameters
@@ -621,17 +708,35 @@ def open_role_slave(path: str | Path, role: str, mapping: Mapping[str, Any] | No
     file : str, optional
         Config file for messages.
     default_parameters : dict, optional
-        Set only for the names the FMU declares as parameters (our platform geometry, which a
-        third-party FMU usually fixes inside); ``parameters`` win.
+        The parameters the bench sets itself (our platform geometry from the platform file, the
+        vehicle's initial speed from the scenario), set only for the names the FMU declares as
+        parameters (a third-party FMU usually fixes them inside). ``parameters`` may not name
+        one of them: that is a ConfigError naming ``<role>.parameters.<name>`` (the FMU would
+        then differ from the file the bench's kinematics and node use).
+    default_keys : dict of str to (file, key), optional
+        Where each default parameter comes from (``"legs.vel_max_mps"`` of the platform file),
+        for the messages: a value the FMU refuses names that file and key.
 
     Returns
     -------
     FmuSlave or RoleSlave
+
+    Raises
+    ------
+    ConfigError
+        A parameter the bench sets itself; a parameter the FMU refuses (naming the config's
+        ``<role>.parameters.<name>``, or the file and key a default comes from); a malformed
+        mapping, two role signals on one value reference through the mapping.
+    FmuError
+        The FMU is unusable or does not fill the role.
     """
     from hil.fmi.slave import FmuSlave
 
     r = role_for(role, variant)
     params = dict(parameters or {})
+    default_keys = dict(default_keys or {})
+    check_bench_parameters(r.name, params, default_parameters or {}, default_keys, file)
+    keys = {**default_keys, **{n: (file, f"{r.name}.parameters.{n}") for n in params}}
     if default_parameters:
         import fmpy
         try:
@@ -640,9 +745,11 @@ def open_role_slave(path: str | Path, role: str, mapping: Mapping[str, Any] | No
         except Exception:  # noqa: BLE001 - FmuSlave reports an unreadable FMU below
             declared = set()
         params = {**{k: v for k, v in default_parameters.items() if k in declared}, **params}
-    slave = FmuSlave(path, instance_name, params)
+    slave = FmuSlave(path, instance_name, params, parameter_keys=keys)
     try:
         if not mapping and fills_role_natively(slave.variables, r):
+            _raise_first(shared_references(r, {s.name: s.name for s in r.signals}, slave.variables, {},
+                                           str(slave.path), file))
             return slave
         return RoleSlave(slave, r, mapping, platform_cfg, variant, file, derive_bandwidth_hz)
     except BaseException:

@@ -30,7 +30,7 @@ from ctypes import byref
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from hil.errors import FmuError, FmuStepError
+from hil.errors import ConfigError, FmuError, FmuStepError
 
 __all__ = ["FmuSlave", "InputPort", "OutputPort", "FmuState", "read_model_description"]
 
@@ -39,6 +39,9 @@ _log = logging.getLogger("hil.fmi")
 #: Largest modelDescription.xml read, bytes (64 MiB; a model with 100 000 variables is ~30 MB).
 MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024 * 1024
 _FMI2_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+#: The variable elements of an FMI 3 ``<ModelVariables>``.
+_FMI3_TYPES = ("Float64", "Float32", "Int32", "Boolean", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64",
+               "UInt64", "String", "Binary", "Enumeration", "Clock")
 
 
 def _check_model_description(path: Path) -> None:
@@ -78,11 +81,25 @@ def _check_model_description(path: Path) -> None:
     if root.tag != "fmiModelDescription" or not version:
         raise bad(f"modelDescription.xml: expected a root element <fmiModelDescription fmiVersion=...>, "
                   f"found <{root.tag}{' fmiVersion=%r' % version if version else ''}>")
+    if version not in ("2.0", "3.0"):
+        raise FmuError(f"{path}: unsupported FMU: modelDescription.xml: fmiVersion \"{version}\": expected "
+                       f"2.0 or 3.0 (the bench runs FMI 2.0 and FMI 3.0 Co-Simulation FMUs)")
     variables = root.find("ModelVariables")
     if variables is None:
         raise bad("modelDescription.xml: expected a <ModelVariables> element, found none")
-    fmi2 = version.startswith("2")
-    items = variables.findall("ScalarVariable") if fmi2 else list(variables)
+    fmi2 = version == "2.0"
+    items = list(variables)
+    for v in items:
+        if fmi2 and v.tag != "ScalarVariable":
+            fmi3 = " (an FMI 3 variable element)" if v.tag in _FMI3_TYPES else ""
+            raise bad(f"modelDescription.xml: fmiVersion \"2.0\" but <ModelVariables> holds <{v.tag}>{fmi3}: "
+                      f"expected <ScalarVariable> elements (the FMI 2 structure)")
+        if not fmi2 and v.tag not in _FMI3_TYPES:
+            what = ("the structure is FMI 2 (<ScalarVariable>)" if v.tag == "ScalarVariable"
+                    else f"<ModelVariables> holds <{v.tag}>")
+            raise bad(f"modelDescription.xml: fmiVersion \"3.0\" but {what}: expected FMI 3 variable elements "
+                      f"(<{'>, <'.join(_FMI3_TYPES[:4])}>, ...) for fmiVersion \"3.0\", or fmiVersion \"2.0\" "
+                      f"for an FMI 2 model description")
     for i, v in enumerate(items, 1):
         what = f"modelDescription.xml: variable #{i} <{v.tag}{' name=%r' % v.get('name') if v.get('name') else ''}>"
         for attr in ("name", "valueReference"):
@@ -278,6 +295,11 @@ class FmuSlave:
         Start of the experiment, s.
     logging_on : bool, optional
         Ask the FMU for debug logging (errors are always captured).
+    parameter_keys : dict of str to (file, key), optional
+        Where each parameter's value comes from (``"platform.parameters.gain"`` of the bench
+        config, ``"legs.vel_max_mps"`` of the platform file; ``file`` None when unknown). A
+        parameter the FMU refuses, before or at initialisation (its error log names it), is then a
+        :class:`~hil.errors.ConfigError` naming that file and key.
 
     Attributes
     ----------
@@ -296,7 +318,8 @@ class FmuSlave:
 
     def __init__(self, path: str | Path, instance_name: str | None = None,
                  parameters: Mapping[str, float | int | bool] | None = None, *,
-                 start_time_s: float = 0.0, logging_on: bool = False):
+                 start_time_s: float = 0.0, logging_on: bool = False,
+                 parameter_keys: Mapping[str, tuple[str | None, str]] | None = None):
         import fmpy
         from fmpy.fmi1 import FMICallException
 
@@ -329,6 +352,7 @@ class FmuSlave:
         self.time_s = self.start_time_s
         self._logging_on = logging_on
         self._parameters = dict(parameters or {})
+        self._parameter_keys = dict(parameter_keys or {})
         self._check_parameters()
 
         self._tmpdir = tempfile.mkdtemp(prefix=f"hil-{self.path.stem}-")
@@ -353,22 +377,41 @@ class FmuSlave:
         for name, value in self._parameters.items():
             v = self.variables.get(name)
             if v is None:
-                raise FmuError(f"{self.path}: parameter {name!r} is not a variable of the FMU"
-                               + _near(name, [n for n, x in self.variables.items() if x.causality == "parameter"]
-                                       or list(self.variables)))
+                raise self._parameter_error(name, f"parameter {name!r} is not a variable of the FMU"
+                                            + _near(name, [n for n, x in self.variables.items() if x.causality == "parameter"]
+                                                    or list(self.variables)))
             if v.causality != "parameter":
-                raise FmuError(f"{self.path}: {name!r} has causality {v.causality!r}, expected "
-                               f"'parameter' to be set before initialisation")
+                raise self._parameter_error(name, f"{name!r} has causality {v.causality!r}, expected "
+                                                  f"'parameter' to be set before initialisation")
             if v.variability == "constant":
-                raise FmuError(f"{self.path}: parameter {name!r} is constant and cannot be set")
+                raise self._parameter_error(name, f"parameter {name!r} is constant and cannot be set")
             if isinstance(value, bool) != (v.type == "Boolean") or not isinstance(value, (int, float)):
-                raise FmuError(f"{self.path}: parameter {name!r} is {v.type}, found {value!r}")
+                raise self._parameter_error(name, f"parameter {name!r} is {v.type}, found {value!r}")
             if not abs(value) <= sys.float_info.max:     # NaN, inf, an integer too large for a float
-                raise FmuError(f"{self.path}: parameter {name!r} must be finite, found {value!r}")
+                raise self._parameter_error(name, f"parameter {name!r} must be finite, found {value!r}")
             if v.type in ("Integer", "Int32") and not (float(value).is_integer() and -2**31 <= value < 2**31):
-                raise FmuError(f"{self.path}: parameter {name!r} is {v.type} (32 bits), found {value!r}")
+                raise self._parameter_error(name, f"parameter {name!r} is {v.type} (32 bits), found {value!r}")
             if v.type not in ("Real", "Float64", "Integer", "Int32", "Boolean"):
-                raise FmuError(f"{self.path}: parameter {name!r} has unsupported type {v.type}")
+                raise self._parameter_error(name, f"parameter {name!r} has unsupported type {v.type}")
+
+    def _parameter_error(self, name: str, message: str) -> FmuError | ConfigError:
+        """``message`` about parameter ``name``: a ConfigError naming the file and key it comes from
+        when known (``parameter_keys``), else an FmuError naming the FMU."""
+        where = self._parameter_keys.get(name)
+        if where is None:
+            return FmuError(f"{self.path}: {message}")
+        return ConfigError(f"{self.path}: {message}", file=where[0], key=where[1])
+
+    def _refused_parameter(self, mark: int) -> str | None:
+        """The parameter with a known origin that the FMU's error messages since ``mark`` name."""
+        import re
+
+        new = list(self.log)[-(self._n_logged - mark):] if self._n_logged > mark else []
+        text = " ".join(m for status, _, m in new if status in ("Error", "Fatal"))
+        for name in self._parameters:
+            if name in self._parameter_keys and re.search(rf"(?<![\w.]){re.escape(name)}(?![\w])", text):
+                return name
+        return None
 
     def _log2(self, env, instance_name, status, category, message) -> None:
         self._record_log(status, category, message)
@@ -484,8 +527,12 @@ class FmuSlave:
             fmu.exitInitializationMode()
         except self._FMICallException as exc:
             self._phase = "error"
-            raise FmuError(f"{self.path}: initialisation of {self.instance_name!r} failed: "
-                           f"{exc}{self._messages(mark)}") from None
+            msg = f"initialisation of {self.instance_name!r} failed: {exc}{self._messages(mark)}"
+            name = self._refused_parameter(mark)
+            if name is not None:
+                raise self._parameter_error(name, f"the FMU refuses its parameter {name} = "
+                                                  f"{self._parameters[name]!r} ({msg})") from None
+            raise FmuError(f"{self.path}: {msg}") from None
         self.time_s = self.start_time_s
         self._phase = "ok"
 

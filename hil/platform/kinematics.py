@@ -169,6 +169,41 @@ class PlatformConfig:
         out["model"] = MODELS[self.model]
         return out
 
+    def fmu_parameter_keys(self) -> dict[str, tuple[str | None, str]]:
+        """Where each of :meth:`fmu_parameters` comes from: name -> (file, key), e.g.
+        ``leg_vel_max_mps`` -> (this platform file, ``"legs.vel_max_mps"``); ``model`` is the bench
+        config's ``platform.model`` (file None: the caller's config) and ``gravity_mps2`` the
+        bench's constant (file None)."""
+        from hil.platform.dynamics import ACTUATOR_KEYS
+
+        f = self.source
+        keys: dict[str, tuple[str | None, str]] = {"base_radius_m": (f, "geometry.base_radius_m"),
+                                                   "platform_radius_m": (f, "geometry.platform_radius_m")}
+        for i in range(6):
+            keys[f"base_joint_angle_{i + 1}_rad"] = (f, f"geometry.base_joint_angles_deg[{i}]")
+            keys[f"platform_joint_angle_{i + 1}_rad"] = (f, f"geometry.platform_joint_angles_deg[{i}]")
+        keys.update({"neutral_height_m": (f, "geometry.neutral_height_m"),
+                     "head_height_m": (f, "geometry.head_height_m"),
+                     "leg_len_min_m": (f, "legs.len_min_m"), "leg_len_max_m": (f, "legs.len_max_m"),
+                     "leg_vel_max_mps": (f, "legs.vel_max_mps"), "leg_acc_max_mps2": (f, "legs.acc_max_mps2"),
+                     "servo_bandwidth_hz": (f, "legs.servo_bandwidth_hz"),
+                     "servo_damping": (f, "legs.servo_damping"),
+                     "gravity_mps2": (None, "the bench's gravity (hil.constants.G_MPS2)"),
+                     "model": (None, "platform.model")})
+        if self.payload is not None:
+            pf = self.payload.source
+            keys.update({"payload_mass_kg": (pf, "payload.mass_kg")})
+            for i, a in enumerate("xyz"):
+                keys[f"payload_com_{a}_m"] = (pf, f"payload.com_m[{i}]")
+            for a, b in ("xx", "yy", "zz", "xy", "xz", "yz"):
+                i, j = "xyz".index(a), "xyz".index(b)
+                keys[f"payload_inertia_{a}{b}_kgm2"] = (pf, f"payload.inertia_kgm2[{i}][{j}]")
+        if self.actuator is not None:
+            for k in ACTUATOR_KEYS:
+                name = "motor_speed_max_radps" if k == "motor_speed_max_rpm" else k
+                keys[name] = (f, f"actuator.{k}")
+        return keys
+
 
 # ---- loading --------------------------------------------------------------------------------
 
