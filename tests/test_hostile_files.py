@@ -291,6 +291,8 @@ def test_a_byte_order_mark_is_dropped(stopped, kind):
     ("link.remote_timeout_s=-1", ["link.remote_timeout_s", "expected >= 0.01"]),
     ("metrics.score_weights.felt_f_x=inf", ["metrics.score_weights", "felt_f_x"]),
     ("run.dt_s=nan", ["run.dt_s", "finite"]),
+    ("run.scenario=", ["run.scenario", "expected a name or a path, found an empty string"]),   # named '.' before
+    ("platform.geometry=", ["platform.geometry", "expected a path, found an empty string"]),
     ("run.realtime_priority=" + "9" * 400, ["run.realtime_priority", "finite"]),
 ])
 def test_numeric_and_named_config_errors_name_the_file_and_the_key(stopped, tmp_path, setting, words):

@@ -64,6 +64,9 @@ class RunParams:
     report: bool = True
 
     def __post_init__(self) -> None:
+        for key in ("scenario", "runs_dir"):
+            if not getattr(self, key).strip():
+                raise ValueError(f"{key}: expected a name or a path, found an empty string")
         check_range("duration_s", self.duration_s, 0.0, 36000.0, unit="s")
         check_range("dt_s", self.dt_s, 1e-4, 0.01, unit="s")
         check_range("realtime_priority", self.realtime_priority, 0, 99)
@@ -114,6 +117,11 @@ class PlatformParams:
     #: A payload file whose [payload] replaces the geometry file's (e.g.
     #: "configs/platform/payload_heavy_offcentre.toml"); empty: the geometry file's own.
     payload: str = ""
+
+    def __post_init__(self) -> None:
+        for key in ("fmu", "geometry"):
+            if not getattr(self, key).strip():
+                raise ValueError(f"{key}: expected a path{' or builtin' if key == 'fmu' else ''}, found an empty string")
 
 
 #: The cueing algorithms, declared once: name -> factory, a ``"module:attribute"`` string or a callable
