@@ -290,3 +290,13 @@ def test_the_steering_range_is_the_vehicle_fmus(vehicle_fmu):
     var = next(v for v in read_model_description(str(vehicle_fmu)).modelVariables
                if v.name == "steering_wheel_angle_rad")
     assert (float(var.min), float(var.max)) == (-STEERING_MAX_RAD, STEERING_MAX_RAD)
+
+
+def test_the_suites_telemetry_files_are_what_their_generator_writes(tmp_path):
+    import subprocess
+    import sys
+
+    tool = SCENARIO_DIR.parents[1] / "tools" / "make_suite_telemetry.py"
+    subprocess.run([sys.executable, str(tool), "--out", str(tmp_path)], check=True, capture_output=True)
+    for name in ("rough_road", "urban_telemetry", "stress_random", "offroad"):
+        assert (tmp_path / f"{name}.csv").read_bytes() == (SCENARIO_DIR / "data" / f"{name}.csv").read_bytes(), name

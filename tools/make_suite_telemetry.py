@@ -1,4 +1,4 @@
-"""Write the suite's two telemetry drives from vehicle models that are not the bench's own.
+"""Write the suites' telemetry drives from vehicle models that are not the bench's own.
 
     python tools/make_suite_telemetry.py [--out configs/scenarios/data]
 
@@ -11,6 +11,9 @@
   roll and pitch as second-order modes (1.2 Hz, ζ = 0.7, 4°/g roll, 1.7°/g pitch; the bench's
   own manoeuvres use 1.5 Hz, ζ = 0.5, 5°/g, 2°/g) and a class A random road for heave.
 
+* ``offroad.csv`` (30 s): **band-limited random** motion rich in heave, roll and pitch (RMS 2 m/s²
+  heave up to 8 Hz, 20 °/s roll rate), at 100 Hz as written: rough ground for the beyond-the-suite
+  drives (``configs/suites/beyond.toml``).
 * ``stress_random.csv`` (20 s): **band-limited random** accelerations and rates far beyond what a
   platform renders (RMS 2.5 / 3.0 m/s² surge / sway, 0.6 m/s² heave, 14° /s yaw rate; sums of
   cosines with fixed random phases, seed 7401), already in motion at the first sample: a
@@ -193,11 +196,33 @@ def stress_random() -> np.ndarray:
                             np.zeros_like(t)])
 
 
-def write(path: Path, rows: np.ndarray, comment: str) -> None:
-    every = int(round(1.0 / (RATE_HZ * DT)))
+def offroad() -> np.ndarray:
+    """30 s at 100 Hz (already at the written rate): band-limited random motion rich in heave,
+    roll and pitch (RMS 1.5 / 2.0 / 2.0 m/s² surge / sway / heave up to 8 Hz, 20 / 15 / 10 °/s
+    roll / pitch / yaw rate), faded in over 0.5 s, 12 m/s: rough ground off the road. Sums of 40
+    cosines of random frequency and phase (seed 31337), each scaled to its standard deviation."""
+    dt = 1.0 / RATE_HZ
+    t = np.arange(0.0, 30.0, dt)
+    rng = np.random.default_rng(31337)
+
+    def band(rms: float, f0: float, f1: float) -> np.ndarray:
+        f, ph = rng.uniform(f0, f1, 40), rng.uniform(0.0, 2.0 * np.pi, 40)
+        x = np.sum(np.cos(2 * np.pi * f[:, None] * t[None, :] + ph[:, None]), axis=0)
+        return x / np.std(x) * rms
+
+    ramp = np.clip(t / 0.5, 0.0, 1.0)
+    fx, fy, az = band(1.5, 0.05, 2.0) * ramp, band(2.0, 0.1, 3.0) * ramp, band(2.0, 0.8, 8.0) * ramp
+    wx, wy, wz = (band(np.radians(a), lo, hi) * ramp for a, lo, hi in ((20, 0.3, 4.0), (15, 0.3, 4.0), (10, 0.05, 1.0)))
+    roll, pitch, yaw = (np.cumsum(w) * dt for w in (wx, wy, wz))
+    return np.column_stack([t, fx + G * pitch, fy - G * roll, -G - az, wx, wy, wz, roll, pitch, yaw,
+                            np.full_like(t, 12.0), np.zeros_like(t)])
+
+
+def write(path: Path, rows: np.ndarray, comment: str, *, every: int | None = None, fmt: str = ".6g") -> None:
+    every = int(round(1.0 / (RATE_HZ * DT))) if every is None else every
     rows = rows[::every]
     lines = [f"# {line}" for line in comment.splitlines()] + [HEADER]
-    lines += [",".join(f"{x:.6g}" for x in row) for row in rows]
+    lines += [",".join(f"{x:{fmt}}" for x in row) for row in rows]
     path.write_text("\n".join(lines) + "\n")
     print(f"wrote {path} ({rows.shape[0]} rows)")
 
@@ -216,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     write(args.out / "stress_random.csv", stress_random(),
           "Band-limited random motion beyond any platform, in motion from t = 0 (tools/make_suite_telemetry.py).\n"
           "Frame E, SI units, x fwd, y right, z down.")
+    write(args.out / "offroad.csv", offroad(),
+          "Band-limited random motion rich in heave, roll and pitch: rough ground (tools/make_suite_telemetry.py).\n"
+          "Frame E, SI units, x fwd, y right, z down.", every=1, fmt=".6f")
     return 0
 
 

@@ -2,20 +2,23 @@
 """The cueing results: run the suites on the full bench and rewrite the tables in the docs.
 
     python tools/results.py --update docs/results.md --update README.md [--workers 2]
-                            [--standard-json F] [--stress-json F] [--keep DIR]
+                            [--standard-json F] [--stress-json F] [--beyond-json F] [--keep DIR]
 
 Runs ``hil suite`` (``configs/suites/standard.toml``) with every algorithm, the MPC with each
 drive's own preview and the offline bound, and ``hil suite configs/suites/stress.toml`` with every
 algorithm, both also under the stress suite's ``[variants]`` (the heavy off-centre payload; one
-definition, in ``configs/suites/stress.toml``), all on the full bench (FMUs, CAN, node), then rewrites these generated sections
+definition, in ``configs/suites/stress.toml``), and ``hil suite configs/suites/beyond.toml`` (drives
+nobody tuned on, with its own payload variants), all on the full bench (FMUs, CAN, node), then
+rewrites these generated sections
 (``tools/doc_tables.py``) in every ``--update`` file that holds them:
 
 ``cueing-standard``   mean score per algorithm, train and held-out, gap to the bound, false cues, violations
 ``cueing-per-drive``  the score of every drive and algorithm
 ``cueing-stress``     the stress suite: violations per drive, mean score, false cues, peak force use
 ``cueing-payload``    what the heavy off-centre payload costs each algorithm, on both suites
+``cueing-beyond``     the beyond-the-suite drives: score per drive and algorithm, against the washout
 
-``--standard-json`` / ``--stress-json`` take the numbers from an earlier ``hil suite --json`` file
+``--standard-json`` / ``--stress-json`` / ``--beyond-json`` take the numbers from an earlier ``hil suite --json`` file
 instead of running that suite (the table then says so). The run folders go to a temporary folder
 unless ``--keep DIR``. Nothing here is typed by hand: to change a number, rerun this command.
 """
@@ -35,7 +38,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from doc_tables import provenance, table, update_files  # noqa: E402
 
 #: The generated sections this command writes (tools/doc_tables.py).
-SECTIONS = ("cueing-standard", "cueing-per-drive", "cueing-stress", "cueing-payload")
+SECTIONS = ("cueing-standard", "cueing-per-drive", "cueing-stress", "cueing-payload", "cueing-beyond")
 
 STANDARD_ALGOS = ("mpc", "mpc:preview", "washout", "optimal_washout", "adaptive_washout", "bound")
 STRESS_ALGOS = ("mpc", "mpc:preview", "washout", "optimal_washout", "adaptive_washout")
@@ -116,6 +119,31 @@ def stress_tables(result: dict, command: str) -> dict[str, str]:
     return out
 
 
+def beyond_tables(result: dict, command: str) -> dict[str, str]:
+    """``cueing-beyond``: each drive's score per algorithm (the default payload), the mean and its
+    difference to the tuned washout's, and the limit violations and false cues over every payload."""
+    algos = [a for a in result["algorithms"] if "@" not in a]
+    columns = list(result["summary"])
+    names = list(result["scenarios"])
+    cell = {(n, c): result["scenarios"][n].get(c) or {} for n in names for c in columns}
+    rows = [(n, *(_f(cell[n, a].get("score")) for a in algos)) for n in names]
+    mean = {a: result["summary"][a].get("heldout") for a in algos}
+    wo = mean.get("washout")
+    rows.append(("**mean**", *(_f(mean[a]) for a in algos)))
+    rows.append(("against the tuned washout", *((_pct(mean[a] / wo - 1.0) if isinstance(mean[a], (int, float))
+                                                 and isinstance(wo, (int, float)) and wo else None) for a in algos)))
+    variants = list(result.get("variants") or {})
+    rows.append((f"limit violations (default{''.join(f', {v}' for v in variants)} payload)",
+                 *(" / ".join(str(result["summary"].get(c, {}).get("limit_violations", "–"))
+                              for c in [a] + [f"{a}@{v}" for v in variants]) for a in algos)))
+    rows.append(("false-cue s", *(f"{sum(float(cell[n, a].get('false_cue_s') or 0.0) for n in names):.0f}"
+                                  for a in algos)))
+    head = ("drive",) + tuple(LABEL.get(a, a) for a in algos)
+    note = ("On the full bench. Score: lower is better; the mean is over the six drives, and its difference to "
+            "the tuned washout's is negative where an algorithm is better.")
+    return {"cueing-beyond": "\n\n".join([table(head, rows), note, provenance(command)])}
+
+
 def payload_rows(result: dict, suite: str) -> list[tuple]:
     """The ``cueing-payload`` rows of one suite: each algorithm against itself under each variant
     (held-out mean score, violations, peak force use and saturated time of the two)."""
@@ -156,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--standard-json", help="take the standard suite's numbers from this suite.json")
     ap.add_argument("--stress-json", help="take the stress suite's numbers from this suite.json")
     ap.add_argument("--skip-stress", action="store_true", help="leave the stress table as it is")
+    ap.add_argument("--beyond-json", help="take the beyond-the-suite numbers from this suite.json")
+    ap.add_argument("--skip-beyond", action="store_true", help="leave the beyond-the-suite table as it is")
     ap.add_argument("--keep", help="keep the suite folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
     sections: dict[str, str] = {}
@@ -180,6 +210,15 @@ def main(argv: list[str] | None = None) -> int:
             read = [f"--{k}-json" for k, v in (("standard", args.standard_json), ("stress", args.stress_json)) if v]
             payload_cmd = f"hil suite` (standard, stress) read by `{cmd} {' '.join(read)}" if read else cmd
             sections.update(payload_table([("standard", std), ("stress", st)], payload_cmd))
+        if not args.skip_beyond:
+            if args.beyond_json:
+                bey = json.loads(Path(args.beyond_json).read_text())
+                bey_cmd = (f"hil suite configs/suites/beyond.toml --algorithms {','.join(STRESS_ALGOS)}` read by "
+                           f"`{cmd} --beyond-json")
+            else:
+                bey = run_suite_json("beyond", STRESS_ALGOS, args.workers, base / "beyond")
+                bey_cmd = cmd
+            sections.update(beyond_tables(bey, bey_cmd))
     for text in sections.values():
         print(text, end="\n\n")
     update_files(args.update, sections)
