@@ -255,6 +255,7 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
     ("pos_max = [0.259, 0.259, 0.178, 21.0,", "pos_max = [0.259, 0.259, 0.178, 1e5,", "envelope.pos_max[3]",
      "roll: expected |pos_max| <= 89 deg, found 100000 deg"),      # it named node.park_force_fraction
     ("pos_max = [0.259,", "pos_max = [100.0,", "envelope.pos_max[0]", "x: expected |pos_max| <= 1.41 m"),
+    ("head_height_m = 1.0", "head_height_m = -10.0", "geometry.head_height_m", "expected >= 0.0 m"),
     ("[-50.0, 50.0, 70.0, 170.0, 190.0, 290.0]", "[-10.0, 10.0, 110.0, 130.0, 230.0, 250.0]",
      "geometry", "singular at neutral"),   # radial legs: yaw moves no leg to first order
 ])

@@ -637,8 +637,9 @@ def test_bad_actuator_value_names_the_key(tmp_path):
 @pytest.mark.parametrize("line, new, key", [
     ("coulomb_friction_N = 200.0", "coulomb_friction_N = 1e6", "coulomb_friction_N: expected < 0.5 of the peak leg force"),
     ("viscous_friction_Nspm = 400.0", "viscous_friction_Nspm = 2e4", "viscous_friction_Nspm: expected a viscous friction"),
+    ("thermal_time_constant_s = 300.0", "thermal_time_constant_s = 1e-9", "thermal_time_constant_s: expected >= 1 s"),
 ])
-def test_a_friction_that_takes_the_drives_force_is_refused(tmp_path, line, new, key):
+def test_a_friction_or_thermal_constant_a_drive_cannot_have_is_refused(tmp_path, line, new, key):
     # a Coulomb friction of 1 MN (42x the peak force) ran, the trace's leg forces at 20x their limit
     text = DEFAULT_PLATFORM.read_text()
     assert line in text

@@ -262,6 +262,8 @@ def read_actuator(tab: Any, file: str) -> ActuatorConfig:
     for k in ("rotor_inertia_kgm2", "leg_moving_mass_kg", "viscous_friction_Nspm", "coulomb_friction_N",
               "tuning_payload_mass_kg"):
         need(k, v[k] >= 0.0, ">= 0")
+    # a motor winding heats over minutes; a time constant below a second is a unit slip (ms?)
+    need("thermal_time_constant_s", v["thermal_time_constant_s"] >= 1.0, ">= 1 s")
     for k, hi in ACTUATOR_MAX.items():
         need(k, v[k] <= hi, f"<= {hi:g}")
     need("motor_torque_peak_Nm", v["motor_torque_peak_Nm"] >= v["motor_torque_cont_Nm"],

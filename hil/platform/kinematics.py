@@ -308,7 +308,8 @@ def load_platform(path: str | Path | None = None, *, model: str = "kinematic",
     g, legs, env = t["geometry"], t["legs"], t["envelope"]
     for k in ("base_radius_m", "platform_radius_m", "neutral_height_m"):   # a simulator, not a crane
         _check(file, f"geometry.{k}", g[k], 0.0, 20.0, lo_open=True, unit="m")
-    _check(file, "geometry.head_height_m", g["head_height_m"], -10.0, 10.0, unit="m")
+    # the driver's head above the platform joint plane: a seated head is 0.5-1.5 m above its floor
+    _check(file, "geometry.head_height_m", g["head_height_m"], 0.0, 3.0, unit="m")
     for k, unit in (("len_min_m", "m"), ("vel_max_mps", "m/s"), ("acc_max_mps2", "m/s^2"),
                     ("servo_bandwidth_hz", "Hz"), ("servo_damping", "")):
         _check(file, f"legs.{k}", legs[k], 0.0, lo_open=True, unit=unit)
