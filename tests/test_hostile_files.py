@@ -292,11 +292,62 @@ def test_a_byte_order_mark_is_dropped(stopped, kind):
     ("metrics.score_weights.felt_f_x=inf", ["metrics.score_weights", "felt_f_x"]),
     ("run.dt_s=nan", ["run.dt_s", "finite"]),
     ("run.realtime_priority=" + "9" * 400, ["run.realtime_priority", "finite"]),
+    # the MPC's size: more stages than real time allows (1e9 took all memory: tests/test_config_cueing.py)
+    ("cueing.mpc.grid=[[98,0.01],[3,0.5]]", ["cueing.mpc.grid", "at most 100 stages", "found 101"]),
+    ("cueing.mpc.grid=[[3,0.01],[10,5.0]]", ["cueing.mpc.grid", "horizon of at most 30.0 s", "found 50.03 s"]),
+    ("cueing.mpc.max_iter=1e300", ["cueing.mpc.max_iter", "integer in 1..100000", "found 1e+300"]),
+    ("cueing.mpc.max_iter=1e12", ["cueing.mpc.max_iter", "integer in 1..100000", "found 1000000000000"]),
+    ("cueing.mpc.max_iter=" + "9" * 400, ["cueing.mpc.max_iter", "found an integer of 400 digits"]),
+    # weights that make every QP fail
+    ("cueing.mpc.w_pos=[1e300,1,1]", ["cueing.mpc.w_pos[0]", "expected <= 1000000.0", "1e+300"]),
+    ("cueing.mpc.q_force=[1,1,1e300]", ["cueing.mpc.q_force[2]", "expected <= 1000000.0"]),
+    ("cueing.mpc.r_acc=[1e300,1,1]", ["cueing.mpc.r_acc[0]", "expected <= 1000000.0"]),
+    ("cueing.mpc.r_rot=[1e300,1,1]", ["cueing.mpc.r_rot[0]", "expected <= 1000000.0"]),
+    ("cueing.mpc.slack_leg_l1=1e300", ["cueing.mpc.slack_leg_l1", "expected <= 1000000000.0"]),
+    # the tables of algorithms not selected (the MPC is) are checked as if they were
+    ('cueing.washout.force_scale="abc"', ["cueing.washout.force_scale", "expected an array", "'abc'"]),
+    ("cueing.washout.force_scale=[1,1]", ["cueing.washout.force_scale", "expected an array of 3 values, found 2"]),
+    ("cueing.optimal_washout.q_force=[1e300,1e300,1e300,1e300]",
+     ["cueing.optimal_washout.q_force[0]", "expected <= 1000000.0"]),
+    ("cueing.optimal_washout.r_acc=[0,0,0,0]", ["cueing.optimal_washout.r_acc[0]", "expected > 0", "found 0.0"]),
+    ("cueing.optimal_washout.r_rate=[1,1,0,0]", ["cueing.optimal_washout.r_rate[3]", "yaw channel", "expected > 0"]),
+    ("cueing.optimal_washout.w_pos=[4,0,10,0]", ["cueing.optimal_washout.w_pos[1]", "lateral channel", "expected > 0"]),
+    ("cueing.adaptive_washout.g_mps2=0", ["cueing.adaptive_washout.g_mps2", "expected >= 9.0 m/s^2"]),
+    ("cueing.adaptive_washout.trans_gain_max=1e300", ["cueing.adaptive_washout.trans_gain_max", "expected <= 2.0"]),
+    ("cueing.adaptive_washout.trans_adapt_rate=1e300",
+     ["cueing.adaptive_washout.trans_adapt_rate", "expected <= 1000.0"]),
+    ("cueing.adaptive_washout.rot_leak_per_s=1e300", ["cueing.adaptive_washout.rot_leak_per_s", "expected <= 100.0"]),
+    ("cueing.adaptive_washout.rot_gain0=[0.3,0.3,1.5]",
+     ["cueing.adaptive_washout.rot_gain0[2]", "expected <= rot_gain_max = 1.0, found 1.5"]),
 ])
 def test_numeric_and_named_config_errors_name_the_file_and_the_key(stopped, tmp_path, setting, words):
     cfg = tmp_path / "bench.toml"
     cfg.write_bytes(VALID["config"])
     code, out, err = cli(["run", str(cfg), "--set", setting, "--out", str(tmp_path / "run")])
+    lines = err.splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert f"{cfg}: " in lines[0], lines[0]
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("algorithm, settings, words", [
+    ("optimal_washout", ["q_force=[1e300,1e300,1e300,1e300]"], ["cueing.optimal_washout.q_force[0]"]),
+    ("optimal_washout", ["r_acc=[0,0,0,0]", "r_rate=[0,0,0,0]"], ["cueing.optimal_washout.r_acc[0]", "> 0"]),
+    ("optimal_washout", ["w_pos=[0,0,0,0]", "w_vel=[0,0,0,0]", "w_ang=[0,0,0,0]"],
+     ["cueing.optimal_washout.w_pos[0]", "position weight", "> 0"]),
+    ("adaptive_washout", ["g_mps2=0"], ["cueing.adaptive_washout.g_mps2", "expected >= 9.0"]),
+    ("mpc", ["max_iter=1e300"], ["cueing.mpc.max_iter", "1..100000"]),
+])
+def test_a_bad_table_of_the_selected_algorithm_is_a_config_error(stopped, tmp_path, algorithm, settings, words):
+    """Values the algorithm's construction would trip over (a Riccati equation, the inner washout's
+    check, PIQP's settings) are refused by its parameters, naming the key: exit 2, never 3."""
+    cfg = tmp_path / "bench.toml"
+    cfg.write_bytes(VALID["config"])
+    sets = [x for kv in settings for x in ("--set", f"cueing.{algorithm}.{kv}")]
+    code, out, err = cli(["run", str(cfg), "--set", f'cueing.algorithm="{algorithm}"', *sets,
+                          "--out", str(tmp_path / "run")])
     lines = err.splitlines()
     assert code == 2 and len(lines) == 1, err
     assert f"{cfg}: " in lines[0], lines[0]

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from hil import REPO_ROOT
 from hil.errors import ConfigError
 from hil.study.suite import SPLITS, load_suite, run_suite, summarise
 
@@ -187,6 +188,10 @@ def test_suite_variants_are_their_own_columns_with_their_overrides(tmp_path):
     ('[variants]\nheavy = "platform.payload=x"\n', "expected a list of config overrides"),
     ('[variants]\n"heavy load" = ["run.duration_s=3.0"]\n', "expected a variant name"),
     ('[variants]\nheavy = ["platform.payloadd=\\"x\\""]\n', "override does not apply"),
+    # the algorithm tables are checked too, the ones not selected as well: not once per case at run time
+    ('[variants]\nfast = ["cueing.mpc.max_iter=1e300"]\n', "cueing.mpc.max_iter: expected an integer in 1..100000"),
+    ('[variants]\nfast = ["cueing.mpc.grid=[[2000, 0.01]]"]\n', "cueing.mpc.grid: expected at most 100 stages"),
+    ('[variants]\nsoft = [\'cueing.washout.force_scale="abc"\']\n', "cueing.washout.force_scale: expected an array"),
 ])
 def test_bad_suite_variants_name_file_and_key(tmp_path, body, words):
     f = tmp_path / "v.toml"
@@ -194,6 +199,34 @@ def test_bad_suite_variants_name_file_and_key(tmp_path, body, words):
     with pytest.raises(ConfigError) as exc:
         load_suite(f)
     assert str(f) in str(exc.value) and "variants." in str(exc.value) and words in str(exc.value)
+
+
+def test_a_suite_config_with_a_bad_algorithm_table_names_it(tmp_path):
+    bench = tmp_path / "bench.toml"
+    bench.write_text((REPO_ROOT / "configs" / "default.toml").read_text()
+                     + "\n[cueing.adaptive_washout]\ntrans_adapt_rate = 1e300\n")
+    f = tmp_path / "s.toml"
+    f.write_text(f'config = "{bench}"\n[scenarios]\nstep_steer = "train"\n')
+    with pytest.raises(ConfigError) as exc:
+        load_suite(f)
+    msg = str(exc.value)
+    assert msg.startswith(f"{f}: config: config does not load: {bench}: cueing.adaptive_washout.trans_adapt_rate: "
+                          "expected <= 1000.0"), msg
+
+
+def test_a_bad_table_set_for_every_case_fails_before_any_case_runs(tmp_path):
+    """--set (and --params) over every case: the configs of the suite and of each variant with
+    them are checked before the cluster starts, a variant's error naming the variant."""
+    f = tmp_path / "s.toml"
+    f.write_text('[scenarios]\nstep_steer = "train"\n[variants]\nbold = ["cueing.adaptive_washout.trans_gain_max=2.0", '
+                 '"cueing.adaptive_washout.trans_gain0=[1.5, 1.5, 1.5]"]\n')
+    suite = load_suite(f)
+    with pytest.raises(ConfigError, match=r"cueing\.washout\.force_scale: expected an array of 3 values, found 2"):
+        run_suite(suite, ["mpc"], tmp_path / "out", sets=["cueing.washout.force_scale=[1,1]"], workers=1)
+    with pytest.raises(ConfigError, match=r"variants\.bold: variant 'bold' with --set/--params: .*cueing\."
+                                          r"adaptive_washout\.trans_gain0\[0\]: expected <= trans_gain_max = 1\.0"):
+        run_suite(suite, ["mpc"], tmp_path / "out", sets=["cueing.adaptive_washout.trans_gain_max=1.0"], workers=1)
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_stress_suite_runs_the_heavy_off_centre_payload_too():

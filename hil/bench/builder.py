@@ -256,6 +256,8 @@ def _build(cfg: BenchConfig) -> Parts:
     from hil.node import NodeParams, PlatformNode
     from hil.scenario.scenarios import load_scenario
 
+    # every [cueing.<name>] table, the ones not in use too, before anything is opened
+    _cueing.check_tables(cfg.cueing, file=cfg.source)
     config_dir = Path(cfg.source).parent if cfg.source != "<defaults>" else None
     scenario = load_scenario(cfg.run.scenario if Path(cfg.run.scenario).suffix != ".toml"
                              else resolve_path(cfg.run.scenario, config_dir))

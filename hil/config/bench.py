@@ -118,8 +118,10 @@ class PlatformParams:
 #: config's ``[cueing.<name>]`` tables. It is declared here, in layer 0, because the schema needs the
 #: names and ``hil.config`` may not import ``hil.cueing`` (layer 2): the factories are named as data
 #: and imported only by ``hil.cueing`` when an algorithm is built. Each table is validated by its
-#: algorithm's own parameter class when the algorithm is built (errors name ``cueing.<name>.<key>``
-#: and the file); here the schema checks the algorithm name and that each table is a table.
+#: algorithm's own parameter class (errors name ``cueing.<name>.<key>`` and the file): every table
+#: that sets a key, in use or not, by :func:`hil.cueing.check_tables`, which the bench's builder
+#: and the suite loader call on a loaded config before anything runs; here the schema checks the
+#: algorithm name and that each table is a table.
 CUEING_ALGORITHMS: dict[str, Any] = {
     "washout": "hil.cueing.washout:create",
     "mpc": "hil.cueing.mpc:create",

@@ -16,21 +16,31 @@ from hil.cueing.base import DOF_NAMES, CueingAlgorithm, PlatformSetpoint, Vehicl
 from hil.errors import ConfigError
 
 __all__ = ["DOF_NAMES", "CueingAlgorithm", "PlatformSetpoint", "VehicleMotion",
-           "register", "create", "available", "check_preview", "scenario_preview", "resolve_params", "PREVIEW"]
+           "register", "create", "available", "check_params", "check_tables", "check_preview", "scenario_preview",
+           "resolve_params", "PREVIEW"]
 
 #: name -> "module:factory" or a callable; the factory is called as factory(params, platform, dt_s,
 #: file=...). The one registry, declared in layer 0 (:data:`hil.config.bench.CUEING_ALGORITHMS`) so
 #: that the config schema's ``[cueing.<name>]`` tables are its names.
 _REGISTRY: dict[str, str | Callable[..., CueingAlgorithm]] = CUEING_ALGORITHMS
+#: name -> ``check(params, *, file)`` of an algorithm registered with one (:func:`register`); a
+#: factory named as ``"module:attribute"`` is checked by its module's ``check_params`` if it has one.
+_CHECKS: dict[str, Callable[..., None]] = {}
 
 
-def register(name: str, factory: str | Callable[..., CueingAlgorithm]) -> None:
+def register(name: str, factory: str | Callable[..., CueingAlgorithm],
+             check: Callable[..., None] | None = None) -> None:
     """Register a cueing algorithm factory ``factory(params: Mapping, platform, dt_s, *, file)``;
     from then on the bench config accepts ``cueing.algorithm = name`` and a ``[cueing.<name>]``
-    table (its parameters, handed to the factory)."""
+    table (its parameters, handed to the factory). ``check(params, *, file)``, if given, validates
+    that table without building the algorithm (:func:`check_tables`: raise :class:`ConfigError`)."""
     if not name.isidentifier():
         raise ValueError(f"register: an algorithm name is a TOML bare key and identifier, found {name!r}")
     _REGISTRY[name] = factory
+    if check is not None:
+        _CHECKS[name] = check
+    else:
+        _CHECKS.pop(name, None)
 
 
 def available() -> list[str]:
@@ -77,6 +87,46 @@ def resolve_params(name: str, params: Mapping[str, Any] | None, source: Any,
     return out
 
 
+def _checker(name: str) -> Callable[..., None] | None:
+    check = _CHECKS.get(name)
+    if check is None:
+        factory = _REGISTRY.get(name)
+        if factory is None:
+            raise ConfigError(unknown_algorithm(name), key="cueing.algorithm")
+        if isinstance(factory, str):
+            check = getattr(importlib.import_module(factory.partition(":")[0]), "check_params", None)
+    return check
+
+
+def check_params(name: str, params: Mapping[str, Any] | None, *, file: str | None = None) -> None:
+    """Validate ``[cueing.<name>]`` as building the algorithm would, without building it: its keys,
+    types and ranges, and what follows from them alone (the optimal washout's LQ design); the
+    checks against the platform and the cueing period come when it is built (:func:`create`). A
+    :class:`ConfigError` names ``cueing.<name>.<key>`` and ``file``. ``reference = "preview"`` is
+    accepted here: it is resolved against the scenario when the algorithm is built."""
+    check = _checker(name)
+    if check is None:
+        return
+    table = {k: v for k, v in (params or {}).items() if not (k == "reference" and v == PREVIEW)}
+    try:
+        check(table, file=file)
+    except ConfigError:
+        raise
+    except (ValueError, ArithmeticError) as exc:
+        raise ConfigError(f"the parameters cannot be used: {exc}", key=f"cueing.{name}", file=file) from None
+
+
+def check_tables(cueing: Any, *, file: str | None = None) -> None:
+    """Validate every algorithm table of a bench config's ``[cueing]``
+    (:class:`hil.config.bench.CueingParams`): the selected algorithm's and every other table that
+    sets a key (:func:`check_params`), so that a bad value in a table not in use is an error when
+    the config is loaded, as it would be once that algorithm is chosen."""
+    for name in sorted(cueing.tables):
+        table = cueing.table(name)
+        if table or name == cueing.algorithm:
+            check_params(name, table, file=file)
+
+
 def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = None,
            dt_s: float = 0.01, *, file: str | None = None, source: Any = None) -> CueingAlgorithm:
     """Build the algorithm registered as ``name``.
@@ -85,6 +135,9 @@ def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = N
     are errors), ``platform`` the :class:`hil.platform.kinematics.PlatformConfig` whose limits it must
     respect, ``dt_s`` the cueing period. ``source`` (a scenario or manoeuvre) resolves
     ``reference = "preview"`` (:func:`resolve_params`); without one that value is an error.
+    A ``ValueError`` or ``ArithmeticError`` of the algorithm's construction (a design step that
+    the parameters defeat: a Riccati equation, a factorisation) is a :class:`ConfigError` naming
+    ``cueing.<name>`` and ``file``, with the reason.
     """
     params = params or {}
     if params.get("reference") == PREVIEW:
@@ -92,7 +145,14 @@ def create(name: str, params: Mapping[str, Any] | None = None, platform: Any = N
             raise ConfigError("reference 'preview' is resolved against the scenario it runs on, and none "
                               "was given (hil.cueing.resolve_params)", key=f"cueing.{name}.reference", file=file)
         params = resolve_params(name, params, source, file=file)
-    return _resolve(name)(params, platform, dt_s, file=file)
+    factory = _resolve(name)
+    try:
+        return factory(params, platform, dt_s, file=file)
+    except ConfigError:
+        raise
+    except (ValueError, ArithmeticError) as exc:     # the algorithm's design step (LinAlgError is a ValueError)
+        raise ConfigError(f"the parameters cannot be used: {type(exc).__name__}: {exc}", key=f"cueing.{name}",
+                          file=file) from None
 
 
 def _offers(source: Any) -> tuple[dict[str, bool], str, str | None]:

@@ -34,9 +34,21 @@ from hil.constants import G_MPS2
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.washout import WashoutCueing, WashoutParams, clip1, clip_start, tilt_update
 
-__all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "create"]
+__all__ = ["AdaptiveWashoutParams", "AdaptiveWashoutCueing", "check_params", "create"]
 
 Vec3 = tuple[float, float, float]
+
+#: Upper bound of the adapted gains (``*_gain0``, ``*_gain_max``): the classical washout's bound on
+#: its input scales (``force_scale``, ``omega_scale``); the defaults are 0.3-1.
+MAX_GAIN = 2.0
+#: Upper bound of the adaptation rates, 1/s per unit gradient (defaults 0.5, 2): at 1e3 a 100 Hz
+#: step of a gradient of 1 already moves a gain by 10, across its whole range.
+MAX_ADAPT_RATE = 1e3
+#: Upper bound of the leaks back to the initial gains, 1/s (default 0.1): beyond it the leak's
+#: explicit step (``leak * dt``) would overshoot the initial gain every 10 ms period.
+MAX_LEAK_PER_S = 100.0
+#: Upper bound of the cost weights (``delta_*``, ``w_*``; defaults 1-60).
+MAX_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -74,14 +86,25 @@ class AdaptiveWashoutParams:
         for name in ("trans_omega_radps", "rot_omega_radps"):
             for i, v in enumerate(getattr(self, name)):
                 check_range(f"{name}[{i}]", v, 0.0, 50.0, lo_open=True, unit="rad/s")
-        for name in ("trans_gain0", "rot_gain0", "w_vel", "w_pos", "w_ang"):
+        check_range("trans_zeta", self.trans_zeta, 0.1, 3.0)
+        for kind in ("trans", "rot"):
+            gmax = getattr(self, f"{kind}_gain_max")
+            check_range(f"{kind}_gain_max", gmax, 0.0, MAX_GAIN)
+            for i, v in enumerate(getattr(self, f"{kind}_gain0")):
+                check_range(f"{kind}_gain0[{i}]", v, 0.0, MAX_GAIN)
+                if v > gmax:
+                    raise ValueError(f"{kind}_gain0[{i}]: expected <= {kind}_gain_max = {gmax}, found {v}")
+            check_range(f"{kind}_adapt_rate", getattr(self, f"{kind}_adapt_rate"), 0.0, MAX_ADAPT_RATE)
+            check_range(f"{kind}_leak_per_s", getattr(self, f"{kind}_leak_per_s"), 0.0, MAX_LEAK_PER_S, unit="1/s")
+        for name in ("w_vel", "w_pos", "w_ang"):
             for i, v in enumerate(getattr(self, name)):
-                check_range(f"{name}[{i}]", v, 0.0)
-        for name in ("trans_zeta", "trans_gain_max", "delta_force", "trans_adapt_rate", "trans_leak_per_s",
-                     "rot_gain_max", "delta_rate", "rot_adapt_rate", "rot_leak_per_s"):
-            check_range(name, getattr(self, name), 0.0)
+                check_range(f"{name}[{i}]", v, 0.0, MAX_WEIGHT)
+        for name in ("delta_force", "delta_rate"):
+            check_range(name, getattr(self, name), 0.0, MAX_WEIGHT)
+        # the tilt channel is the classical washout's (:class:`WashoutParams`): its ranges
         check_range("tilt_lp_omega_radps", self.tilt_lp_omega_radps, 0.0, 50.0, lo_open=True, unit="rad/s")
         check_range("tilt_rate_limit_radps", self.tilt_rate_limit_radps, 0.0, 1.0, unit="rad/s")
+        check_range("g_mps2", self.g_mps2, 9.0, 10.5, unit="m/s^2")
 
 
 class AdaptiveWashoutCueing(WashoutCueing):
@@ -203,6 +226,12 @@ def _adaptive_step(f, w, f_rest, l_ab, l_cd, xl, tilt_c, tilt_rp, tilt_rate, gai
     rate[3], rate[4], rate[5] = rate[3] + r_roll, rate[4] + r_pitch, rate[5] + 0.0
     return clip_start(pose, rate, tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc, com_m,
                       inertia_kgm2, res, work6, work66)
+
+
+def check_params(params: Mapping[str, Any] | None, *, file: str | None = None) -> None:
+    """Check ``[cueing.adaptive_washout]`` as :func:`create` would, without a platform: a
+    :class:`~hil.errors.ConfigError` naming the key."""
+    from_dict(AdaptiveWashoutParams, params or {}, key="cueing.adaptive_washout", file=file)
 
 
 def create(params: Mapping[str, Any] | AdaptiveWashoutParams | None, platform: Any, dt_s: float = 0.01, *,

@@ -94,13 +94,20 @@ from hil.errors import ConfigError
 from hil.platform.dynamics import force_map
 from hil.platform.kinematics import inverse_kinematics
 
-__all__ = ["MpcParams", "MpcCueing", "create", "new_solver", "setpoint_violation", "LIMIT_TOL"]
+__all__ = ["MpcParams", "MpcCueing", "check_params", "create", "new_solver", "setpoint_violation", "LIMIT_TOL"]
 
 #: Tolerance of the limit check (SI units of each limit).
 LIMIT_TOL = 1e-7
 
 _STATUS_NAMES = {getattr(piqp, n): n for n in dir(piqp) if n.startswith("PIQP_")}
 
+
+
+def check_params(params: Mapping | None, *, file: str | None = None) -> None:
+    """Check ``[cueing.mpc]`` as :func:`create` would without a platform or a period (their
+    checks, the envelope's and the grid's first stage, come when the MPC is built): a
+    :class:`~hil.errors.ConfigError` naming the key."""
+    MpcParams.from_dict(params, file=file)
 
 
 def create(params: Mapping | MpcParams | None, platform=None, dt_s: float = 0.01, *,

@@ -23,6 +23,27 @@ __all__ = ["GRID", "PREVIEW_GRID", "HARD_INSET", "MpcParams", "PlatformLimits", 
 #: Hard node-1 limits are this far inside the envelope, so solver tolerances cannot cross it.
 HARD_INSET = 1e-4
 
+#: Most stages a ``grid`` may have in all. The QPs' size, their set-up (the hot start's
+#: factorisations) and their solves grow with the stage count: 13 stages (the default) build in
+#: seconds and solve in well under a millisecond; 100 stages take ~1 GB and 10-20 s to build, and a
+#: solve may already miss a 10 ms cueing period; 200 took 3.5 GB, 100 s, and 56 ms a solve; 2000
+#: ran out of memory.
+MAX_STAGES = 100
+#: Longest horizon a ``grid`` may span, s (the defaults plan 3.08 and 4.78 s ahead; a tilt returns
+#: at sub-threshold rates within seconds). The preview the references read is this long too.
+MAX_HORIZON_S = 30.0
+#: Upper bound of every tracking, input, input-change and wash-back weight (``q_*``, ``s_*``,
+#: ``r_*``, ``w_*``): about 30 x the largest of the tuning ranges (``configs/tuning/mpc.toml``:
+#: 3e4). Towards it the QPs are so badly scaled that PIQP stops at ``max_iter`` (``q_force`` = 1e5
+#: already fails some solves, ``w_pos`` = 1e300 every one), and the run falls back throughout.
+MAX_WEIGHT = 1e6
+#: Upper bound of the slack weights (``slack_*``; defaults 1e3-1e5): an L1 slack weight is an exact
+#: penalty only above the soft limit's multiplier, and solves stay clean up to 1e12; 1e9 leaves
+#: the margin.
+MAX_SLACK_WEIGHT = 1e9
+#: Most PIQP iterations per solve (``max_iter``; default 100, a solve takes 10-30).
+MAX_ITER = 100_000
+
 Vec3 = tuple[float, float, float]
 
 
@@ -226,19 +247,26 @@ class MpcParams:
                 if count <= 0:
                     raise ValueError(f"grid[{i}]: expected a stage count > 0, found {count}")
                 check_range(f"grid[{i}] stage length", h, 0.0, 10.0, lo_open=True, unit="s")
+            stages = sum(count for count, _ in self.grid)
+            if stages > MAX_STAGES:
+                raise ValueError(f"grid: expected at most {MAX_STAGES} stages in all (what the MPC builds and "
+                                 f"solves in real time), found {_shown(stages)}")
+            horizon = sum(count * h for count, h in self.grid)
+            if horizon > MAX_HORIZON_S:
+                raise ValueError(f"grid: expected a horizon of at most {MAX_HORIZON_S} s, found {horizon:.6g} s")
         check_range("excited_ratio", self.excited_ratio, 0.0, 1e3, lo_open=True)
         for name in ("q_rate", "q_force", "q_force_unexcited", "s_acc", "s_rot", "s_tilt", "r_acc", "r_rot", "r_tilt",
                      "w_pos", "w_vel", "w_ang", "w_tilt"):
             for i, v in enumerate(getattr(self, name)):
-                check_range(f"{name}[{i}]", v, 0.0)
+                check_range(f"{name}[{i}]", v, 0.0, MAX_WEIGHT)
         for i, v in enumerate(self.input_omega_limit_radps):
             check_range(f"input_omega_limit_radps[{i}]", v, 0.0, 100.0, lo_open=True, unit="rad/s")
         for i, v in enumerate(self.input_force_limit_mps2):
             check_range(f"input_force_limit_mps2[{i}]", v, 0.0, 1000.0, lo_open=True, unit="m/s^2")
-        check_range("slack_l1", self.slack_l1, 0.0)
-        check_range("slack_l2", self.slack_l2, 0.0, lo_open=True)
-        check_range("slack_leg_l1", self.slack_leg_l1, 0.0)
-        check_range("slack_felt_l1", self.slack_felt_l1, 0.0)
+        check_range("slack_l1", self.slack_l1, 0.0, MAX_SLACK_WEIGHT)
+        check_range("slack_l2", self.slack_l2, 0.0, MAX_SLACK_WEIGHT, lo_open=True)
+        check_range("slack_leg_l1", self.slack_leg_l1, 0.0, MAX_SLACK_WEIGHT)
+        check_range("slack_felt_l1", self.slack_felt_l1, 0.0, MAX_SLACK_WEIGHT)
         check_range("decay_level_s", self.decay_level_s, 0.0, 1e3, lo_open=True, unit="s")
         check_range("bicycle_blend_s", self.bicycle_blend_s, 0.0, 1e3, lo_open=True, unit="s")
         for name in ("decay_force_s", "decay_rate_s"):
@@ -254,11 +282,11 @@ class MpcParams:
         check_range("leg_margin_soft_m", self.leg_margin_soft_m, 0.0, 0.5, unit="m")
         check_range("force_share", self.force_share, 0.0, 1.0, lo_open=True)
         check_range("sickness_weight", self.sickness_weight, 0.0, 1e6, unit="1/(m/s^2)^2")
-        check_range("slack_force_l1", self.slack_force_l1, 0.0)
+        check_range("slack_force_l1", self.slack_force_l1, 0.0, MAX_SLACK_WEIGHT)
         check_range("eps_abs", self.eps_abs, 0.0, 1.0, lo_open=True)
         check_range("eps_rel", self.eps_rel, 0.0, 1.0)
-        if self.max_iter < 1:
-            raise ValueError(f"max_iter: expected >= 1, found {self.max_iter}")
+        if not 1 <= self.max_iter <= MAX_ITER:
+            raise ValueError(f"max_iter: expected an integer in 1..{MAX_ITER}, found {_shown(self.max_iter)}")
         if not 0 <= self.hot_start_max_changes <= 100:
             raise ValueError(f"hot_start_max_changes: expected 0..100, found {self.hot_start_max_changes}")
 
@@ -286,6 +314,15 @@ class MpcParams:
     @staticmethod
     def from_dict(data: Mapping | None, *, key: str = "cueing.mpc", file: str | None = None) -> "MpcParams":
         return from_dict(MpcParams, data, key=key, file=file)
+
+
+def _shown(n: int) -> str:
+    """An integer as a message shows it: in full up to 15 digits, else as ``1e+300`` (or its
+    number of digits, beyond a float)."""
+    if abs(n) < 10**15:
+        return str(n)
+    digits = len(str(abs(n)))
+    return f"{float(n):.6g}" if digits <= 308 else f"an integer of {digits} digits"
 
 
 def cfg_checker(file, key):

@@ -35,11 +35,20 @@ from numba import njit
 from hil.config import check_range, from_dict
 from hil.cueing.base import PlatformSetpoint, VehicleMotion
 from hil.cueing.washout import WashoutCueing, WashoutParams, clip_start
+from hil.errors import ConfigError
 from hil.perception import VestibularParams, canal_state_space, otolith_state_space
 
-__all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "create"]
+__all__ = ["OptimalWashoutParams", "OptimalWashoutCueing", "Channel", "channel_lq", "design", "check_params",
+           "create"]
 
 Vec4 = tuple[float, float, float, float]
+
+#: The channels, in the order of the 4-tuples.
+CHANNELS = ("longitudinal", "lateral", "heave", "yaw")
+#: Upper bound of every weight (``q_*``, ``w_*``, ``r_*``): 1000 x the largest default (0.05-1000).
+#: The Riccati equation of every channel still solves at 1e12 against the default weights; at
+#: 1e300 it fails ("Reordering failed").
+MAX_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -68,7 +77,18 @@ class OptimalWashoutParams:
             if len(vals) != 4:
                 raise ValueError(f"{name}: expected 4 values (longitudinal, lateral, heave, yaw), found {len(vals)}")
             for i, v in enumerate(vals):
-                check_range(f"{name}[{i}]", v, 0.0)
+                check_range(f"{name}[{i}]", v, 0.0, MAX_WEIGHT)
+        # the LQ design needs a positive weight on every input a channel has (u'Ru > 0), and on
+        # every platform state that nothing felt depends on: the position of the translational
+        # channels and the yaw angle (the otolith feels the tilt, nothing feels the position or
+        # the heading), or no weight pulls it back and the closed loop keeps a pole at 0
+        for name, used, what in (("r_acc", (0, 1, 2), "input weight"), ("r_rate", (0, 1, 3), "input weight"),
+                                 ("w_pos", (0, 1, 2), "position weight, which washes the platform back"),
+                                 ("w_ang", (3,), "angle weight, which washes the platform back")):
+            for i in used:
+                v = getattr(self, name)[i]
+                if not v > 0.0:
+                    raise ValueError(f"{name}[{i}]: expected > 0 (the {CHANNELS[i]} channel's {what}), found {v}")
         check_range("noise_omega_radps", self.noise_omega_radps, 0.0, 100.0, lo_open=True, unit="rad/s")
 
 
@@ -153,15 +173,44 @@ def channel_lq(which: int, params: OptimalWashoutParams) -> Channel:
     return Channel(a, b, q, r, k, p, dofs, vehicle, xe, xd, xn)
 
 
+def design(params: OptimalWashoutParams, *, file: str | None = None,
+           key: str = "cueing.optimal_washout") -> list[Channel]:
+    """The four channels' LQ designs (:func:`channel_lq`). Weights with which a channel has no
+    stabilising design (the Riccati equation fails) are a :class:`ConfigError` naming ``key``, the
+    channel and the reason, as is a closed loop that does not wash out (a pole at or right of 0).
+    :class:`OptimalWashoutParams` refuses the weights known to do that; this is the backstop."""
+    channels = []
+    for i, name in enumerate(CHANNELS):
+        try:
+            ch = channel_lq(i, params)
+        except (ValueError, ArithmeticError) as exc:     # LinAlgError is a ValueError
+            raise ConfigError(f"the {name} channel's weights (q_force, q_rate, w_pos, w_vel, w_ang, r_acc, r_rate "
+                              f"[{i}]) give no LQ design ({type(exc).__name__}: {str(exc).rstrip('.')})",
+                              file=file, key=key) from None
+        poles = np.linalg.eigvals(ch.a - ch.b @ ch.k)
+        if not (np.all(np.isfinite(poles)) and np.max(poles.real) < -1e-9):
+            raise ConfigError(f"the {name} channel's weights (q_force, q_rate, w_pos, w_vel, w_ang, r_acc, r_rate "
+                              f"[{i}]) do not wash the platform out: expected every closed-loop pole < 0 rad/s, "
+                              f"found one at {np.max(poles.real):.3g} rad/s", file=file, key=key)
+        channels.append(ch)
+    return channels
+
+
+def check_params(params: Mapping[str, Any] | None, *, file: str | None = None) -> None:
+    """Check ``[cueing.optimal_washout]`` as :func:`create` would (its keys, ranges and the LQ
+    design, :func:`design`) without a platform: a :class:`ConfigError` naming the key."""
+    design(from_dict(OptimalWashoutParams, params or {}, key="cueing.optimal_washout", file=file), file=file)
+
+
 class OptimalWashoutCueing(WashoutCueing):
     """Optimal washout; see the module docstring. Built by :func:`create`."""
 
     name = "optimal_washout"
 
-    def __init__(self, params: OptimalWashoutParams, platform: Any, dt_s: float = 0.01):
+    def __init__(self, params: OptimalWashoutParams, platform: Any, dt_s: float = 0.01, *, file: str | None = None):
         super().__init__(WashoutParams(g_mps2=params.vestibular.g_mps2), platform, dt_s)
         self.opt_params = params
-        self.channels = [channel_lq(i, params) for i in range(4)]
+        self.channels = design(params, file=file)
         self._disc = []
         for ch in self.channels:
             # closed loop with x_n replaced by the measured input: x' = (A - B K) x, x_n held
@@ -259,4 +308,4 @@ def create(params: Mapping[str, Any] | OptimalWashoutParams | None, platform: An
     """Factory registered as ``"optimal_washout"``: ``params`` is ``[cueing.optimal_washout]``."""
     p = params if isinstance(params, OptimalWashoutParams) else from_dict(
         OptimalWashoutParams, params or {}, key="cueing.optimal_washout", file=file)
-    return OptimalWashoutCueing(p, platform, dt_s)
+    return OptimalWashoutCueing(p, platform, dt_s, file=file)

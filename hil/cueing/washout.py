@@ -55,7 +55,7 @@ from hil.errors import CueingError
 from hil.platform.kinematics import inverse_kinematics, leg_lengths_into, load_platform
 from hil.platform.limits import limit_step
 
-__all__ = ["WashoutParams", "WashoutCueing", "create", "translational_filter", "tilt_filter",
+__all__ = ["WashoutParams", "WashoutCueing", "check_params", "create", "translational_filter", "tilt_filter",
            "rotational_filter"]
 
 Vec3 = tuple[float, float, float]
@@ -684,6 +684,12 @@ def _classical_step(f, w, io, t_ab, t_cd, xt, r_ab, r_cd, xr, l_ab, l_cd, xl, ti
                        res[4])
     return clip_start(res[3], res[4], tilt_rp, state, dof_lim, env, c, platform_joints, base_joints, gc, brake_acc,
                       com_m, inertia_kgm2, res, work6, work66)
+
+
+def check_params(params: Mapping[str, Any] | None, *, file: str | None = None) -> None:
+    """Check ``[cueing.washout]`` as :func:`create` would, without a platform: a
+    :class:`~hil.errors.ConfigError` naming the key."""
+    from_dict(WashoutParams, params or {}, key="cueing.washout", file=file)
 
 
 def create(params: Mapping[str, Any] | None, platform: Any, dt_s: float = 0.01, *,

@@ -152,6 +152,10 @@ def load_suite(name_or_path: str | Path | None = None) -> Suite:
         if not cpath.is_file():
             raise ConfigError(f"config file not found: {cpath}", file=str(path), key="config")
         config = str(cpath)
+    try:                                       # the suite's config, every [cueing.<name>] table too
+        check_config(config)
+    except ConfigError as exc:
+        raise ConfigError(f"config does not load: {exc}", file=str(path), key="config") from None
     variants = []
     vtab = data.get("variants", {})
     if not isinstance(vtab, Mapping):
@@ -166,12 +170,25 @@ def load_suite(name_or_path: str | Path | None = None) -> Suite:
             raise ConfigError(f"expected a list of config overrides \"table.key=value\", found {sets!r}",
                               file=str(path), key=key)
         try:                                   # every override must apply to the suite's config
-            from hil.config.bench import load_bench_config
-            load_bench_config(config, list(sets))
+            check_config(config, sets)
         except ConfigError as exc:
             raise ConfigError(f"override does not apply: {exc}", file=str(path), key=key) from None
         variants.append((vname, tuple(sets)))
     return Suite(path.stem, str(path), str(data.get("description", "")), config, tuple(rows), tuple(variants))
+
+
+def check_config(config: str | None, sets: Sequence[str] = (), params: Sequence[Mapping[str, Any]] = ()) -> None:
+    """Load the bench config ``config`` (None: the default) with ``params`` fragments and ``sets``
+    as a case would, and check every ``[cueing.<name>]`` table in it
+    (:func:`hil.cueing.check_tables`): a :class:`ConfigError` now rather than in every case."""
+    import hil.cueing
+    from hil.config.bench import load_bench_config, merge_tables
+
+    merged: dict[str, Any] = {}
+    for frag in params:
+        merged = merge_tables(merged, frag)
+    cfg = load_bench_config(config, list(sets), params=merged if params else None)
+    hil.cueing.check_tables(cfg.cueing, file=cfg.source)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -564,6 +581,14 @@ def run_suite(suite: Suite, algorithms: Sequence[str], out_dir: str | Path, *,
             raise ConfigError(f"scenario {unknown[0]!r}{near_miss(unknown[0], suite.names())} is not in suite "
                               f"{suite.file}; it has {', '.join(suite.names())}")
     params = load_params(params_files)
+    for vname, vsets in ((None, ()), *suite.variants):      # every case's config loads and checks
+        try:
+            check_config(suite.config, [*vsets, *sets], params)
+        except ConfigError as exc:
+            if vname is None:
+                raise
+            raise ConfigError(f"variant {vname!r} with --set/--params: {exc}", file=suite.file,
+                              key=f"variants.{vname}") from None
     mode = "offline" if offline else "bench"
     if not offline:
         _prebuild_fmus(suite, sets)
