@@ -179,7 +179,7 @@ HEADER = ("time_s,specific_force_x_mps2,specific_force_y_mps2,specific_force_z_m
     ("0,0,0,-9.81,0,0,0\n0,0,0,-9.81,0,0,0\n", r"column time_s, row at line 3: time must increase"),
     ("0,0,0,-9.81,0,0,0\n0.1,0,0,-9.81,0,0\n", r"line 3: expected 7 values, found 6"),
     ("0,0,0,-9.81,0,0,0\n0.1,1e300,0,-9.81,0,0,0\n", r"column specific_force_x_mps2, row at line 3: expected a "
-                                                     r"magnitude <= 1e\+12, found '1e300'"),
+                                                     r"magnitude <= 1e\+15, found '1e300'"),
     ("0,0,0,-9.81,0,0,0\n0.1,1_000,0,-9.81,0,0,0\n", r"column specific_force_x_mps2, row at line 3.*'1_000'"),
 ])
 def test_telemetry_errors_name_file_column_row(tmp_path, body, match):

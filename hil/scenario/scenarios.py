@@ -387,10 +387,11 @@ def profile_travel_time_s(profile: SpeedProfile, initial_speed_mps: float = 0.0,
 TELEMETRY_REQUIRED = ("time_s", "specific_force_x_mps2", "specific_force_y_mps2", "specific_force_z_mps2",
                       "angular_velocity_x_radps", "angular_velocity_y_radps", "angular_velocity_z_radps")
 TELEMETRY_OPTIONAL = ("roll_rad", "pitch_rad", "yaw_rad", "vel_x_mps", "vel_y_mps")
-#: The largest magnitude a telemetry value may have (any unit): the bench takes hostile motion up
-#: to here and stays inside the envelope (docs/faults.md); beyond it the run's metrics (squares
-#: of the felt signals) overflow, so a file with such a value is refused, its column and row named.
-TELEMETRY_MAX_ABS = 1e12
+#: The largest magnitude a telemetry value may have (any unit): the bench takes hostile motion of
+#: any size below it and stays inside the envelope (docs/faults.md: steps and noise of 1e-3 to
+#: 1e12, noise samples a few times that); 1e300 made the run's metrics NaN, so a file with a
+#: value beyond this is refused, its column and row named.
+TELEMETRY_MAX_ABS = 1e15
 
 
 @dataclass(frozen=True)
