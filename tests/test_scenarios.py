@@ -300,3 +300,17 @@ def test_the_suites_telemetry_files_are_what_their_generator_writes(tmp_path):
     subprocess.run([sys.executable, str(tool), "--out", str(tmp_path)], check=True, capture_output=True)
     for name in ("rough_road", "urban_telemetry", "stress_random", "offroad"):
         assert (tmp_path / f"{name}.csv").read_bytes() == (SCENARIO_DIR / "data" / f"{name}.csv").read_bytes(), name
+
+
+@pytest.mark.parametrize("table, match", [
+    ("[driver]\nrear_axle_offset_m = 100.0\n", r"driver\.rear_axle_offset_m: expected <= 2\.85, found 100\.0"),
+    ("[driver]\nsteering_ratio = 1e-300\n", r"driver\.steering_ratio: expected >= 5\.0"),
+    ("[driver]\ndt_s = 1e300\n", r"driver\.dt_s: expected <= 0\.1"),
+    ("[driver]\nlookahead_min_m = 1e300\n", r"driver\.lookahead_min_m: expected <= 200\.0"),
+])
+def test_driver_values_no_car_or_driver_has_are_refused(tmp_path, table, match):
+    # each of these ran to the end before (a rear axle 100 m behind the centre of mass of a 2.85 m car)
+    f = tmp_path / "s.toml"
+    f.write_text((SCENARIO_DIR / "double_lane_change.toml").read_text() + "\n" + table)
+    with pytest.raises(ConfigError, match=match):
+        load_scenario(f)

@@ -97,16 +97,22 @@ class DriverParams:
     dt_s: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("steering_ratio", "wheelbase_m", "lookahead_min_m", "steering_wheel_max_rad",
-                     "steering_wheel_rate_max_radps", "throttle_accel_mps2", "brake_decel_mps2",
-                     "throttle_rate_max_per_s", "brake_rate_max_per_s", "launch_accel_mps2",
-                     "lateral_accel_max_mps2", "stop_decel_mps2",
-                     "dt_s"):
-            check_range(name, getattr(self, name), 0.0, lo_open=True)
-        for name in ("rear_axle_offset_m", "lookahead_time_s", "yaw_rate_gain_s", "speed_kp_per_s",
-                     "speed_ki_per_s2", "speed_integral_max_mps2", "stopped_speed_mps",
-                     "resistance_c0_mps2", "resistance_c2_per_m"):
-            check_range(name, getattr(self, name), 0.0)
+        # upper bounds: what a car and a driver can mean (each several times the default), so that a
+        # unit slip is an error and not a drive that means nothing
+        check_range("steering_ratio", self.steering_ratio, 5.0, 50.0)    # road cars: 12 to 20
+        for name, hi in (("wheelbase_m", 10.0), ("lookahead_min_m", 200.0),
+                         ("steering_wheel_max_rad", 12.0), ("steering_wheel_rate_max_radps", 50.0),
+                         ("throttle_accel_mps2", 20.0), ("brake_decel_mps2", 20.0),
+                         ("throttle_rate_max_per_s", 100.0), ("brake_rate_max_per_s", 100.0),
+                         ("launch_accel_mps2", 20.0), ("lateral_accel_max_mps2", 20.0), ("stop_decel_mps2", 20.0),
+                         ("dt_s", 0.1)):
+            check_range(name, getattr(self, name), 0.0, hi, lo_open=True)
+        for name, hi in (("rear_axle_offset_m", self.wheelbase_m), ("lookahead_time_s", 5.0),
+                         ("yaw_rate_gain_s", 2.0), ("speed_kp_per_s", 50.0), ("speed_ki_per_s2", 50.0),
+                         ("speed_integral_max_mps2", 20.0), ("stopped_speed_mps", 5.0),
+                         ("resistance_c0_mps2", 2.0), ("resistance_c2_per_m", 0.01)):
+            check_range(name, getattr(self, name), 0.0, hi)
+        check_range("understeer_gain_radpmps2", self.understeer_gain_radpmps2, -0.1, 0.1)
         check_range("hold_brake", self.hold_brake, 0.0, 1.0)
 
 

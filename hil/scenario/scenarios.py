@@ -276,6 +276,8 @@ class PathSpec:
             check_range(name, getattr(self, name), 0.0, hi, lo_open=True)
         check_range("entry_m", self.entry_m, 0.0, MAX_ROAD_M, unit="m")
         check_range("exit_m", self.exit_m, 0.0, MAX_ROAD_M, unit="m")
+        # a car (5 m) weaves between the cones: ISO 3888-style slaloms space them 10 to 36 m
+        check_range("cone_spacing_m", self.cone_spacing_m, 5.0, 1000.0, unit="m")
         check_range("cone_count", self.cone_count, 1, 1000)
         check_range("amplitude_m", self.amplitude_m, -50.0, 50.0, unit="m")
         check_range("transition_m", self.transition_m, 0.0, 10_000.0, unit="m")
