@@ -54,3 +54,12 @@ def test_bound_of_a_drive_at_rest_is_rest(platform):
     res = solve_bound(f, np.zeros((n, 3)), DT, platform)
     poses = np.array([s.pose for s in res.setpoints])
     assert np.abs(poses).max() < 1e-3           # 1 mm, 0.06 deg: PIQP tolerances on a tiny cost
+
+
+def test_the_bound_of_a_live_udp_scenario_is_a_one_line_error(capsys):
+    # it ran PIQP on 6000 stages of nothing and reported PIQP_MAX_ITER_REACHED
+    from hil.cli.main import main
+
+    assert main(["bound", "udp_live"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a live UDP scenario has no motion to bound offline" in err, err

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.config.files import write_text
+from hil.errors import ConfigError
 
 
 def load_drive(name: str, dt_s: float):
@@ -33,6 +34,9 @@ def load_drive(name: str, dt_s: float):
     from hil.scenario.scenarios import load_scenario
 
     sc = load_scenario(name)
+    if sc.kind == "udp":
+        raise ConfigError(f"{sc.name}: a live UDP scenario has no motion to bound offline; bound the recording a "
+                          "live run writes (udp_recording.csv, a telemetry file)", key="scenario")
     if sc.kind != "telemetry":
         # a driven scenario: the driver and vehicle FMU run alone (cached; the vehicle model does
         # not see the platform, so the motion is the same for every cueing algorithm)
@@ -66,6 +70,10 @@ def main(argv: list[str]) -> int:
 
     cfg = load_platform()
     man = load_drive(args.scenario, args.dt)
+    from hil.study.suite import BOUND_MAX_S
+    if man.t_s[-1] - man.t_s[0] > BOUND_MAX_S:
+        raise ConfigError(f"{args.scenario}: the drive is {man.t_s[-1] - man.t_s[0]:g} s long; the bound's one QP "
+                          f"over the whole drive is solved for drives up to {BOUND_MAX_S:g} s", key="scenario")
     res = solve_bound(man.f_mps2, man.omega_radps, args.dt, cfg)
     bound = evaluate(BoundPlayback(res, args.dt), man, cfg).metrics
     bound["solve_time_s"] = res.solve_time_s
