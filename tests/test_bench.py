@@ -270,3 +270,14 @@ def test_closing_the_parts_logs_a_failing_closer_and_runs_the_others(caplog):
         parts.close()
     [rec] = [r for r in caplog.records if r.name == "hil.bench"]
     assert isinstance(rec.exc_info[1], RuntimeError)
+
+
+def test_a_bus_load_above_one_is_a_warning_of_the_run(tmp_path):
+    # two 8-byte setpoint frames a millisecond need 270 kbit/s: a 250 kbit/s bus cannot carry them
+    cfg = load_bench_config(None, ["run.duration_s=0.3", "run.report=false", 'cueing.algorithm="washout"',
+                                   "link.bitrate=250000"])
+    _run_dir, summary = run_bench(cfg, tmp_path / "run")
+    assert summary["status"] == "completed" and summary["link"]["bus_load"] > 1.0
+    assert any("a real CAN bus cannot carry them" in w for w in summary["warnings"])
+    cfg = load_bench_config(None, ["run.duration_s=0.3", "run.report=false", 'cueing.algorithm="washout"'])
+    assert "warnings" not in run_bench(cfg, tmp_path / "default")[1]

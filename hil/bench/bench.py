@@ -372,6 +372,11 @@ class Bench:
             node = p.node.status().to_dict()
             nlink = p.node_link.stats.to_dict(elapsed)
         summary["link"] = run_summary.link_summary(cfg, link, nlink, node)
+        if summary["link"]["bus_load"] > 1.0:     # a virtual bus carries it; a real one at link.bitrate cannot
+            summary.setdefault("warnings", []).append(
+                f"link: the frames on the bus took {summary['link']['bus_load']:.0%} of its time at link.bitrate = "
+                f"{cfg.link.bitrate} bit/s: a real CAN bus cannot carry them (more than one node answering, or "
+                "link.setpoint_rate_hz too high for the bit rate)")
         # the leg forces the bench heard in the LegForce frames (absent: the platform reports none)
         summary["link"]["leg_force"] = (p.remote_block if p.remote else p.node_block).heard.summary()
         summary["platform_node"] = node

@@ -167,6 +167,8 @@ def print_run(run_dir: Path, summary: dict) -> None:
               f"{implausible} implausible, kernel drops {rx.get('kernel_drops')}, "
               f"{rx.get('discarded_before_start', 0)} from before the run dropped; stops {st.get('stops', 0)}, "
               f"pauses {st.get('pauses', 0)}, parks {st.get('parks', 0)}; recording {run_dir / udp['recording']}")
+    for w in summary.get("warnings") or []:
+        print(f"warning: {w}")
     if (run_dir / "report.html").exists():
         print(f"report: {run_dir / 'report.html'}")
 
