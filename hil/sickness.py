@@ -456,7 +456,8 @@ def svc_sickness(f_mps2: np.ndarray, omega_radps: np.ndarray, dt_s: float,
     dv = _svc_conflict(np.ascontiguousarray(f), np.ascontiguousarray(w), dt, substeps, k, state.x, state.prev,
                        state.started)
     state.started = True
-    c = np.sqrt(np.sum(dv * dv, axis=1))
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = np.sqrt(np.sum(dv * dv, axis=1))
     msi = msi_from_conflict(c, dt, p_pct=p.p_pct, tau_i_s=p.tau_i_s, b_mps2=p.b_mps2, hill_n=p.hill_n,
                             zi=state.msi_zi)
     return SicknessResult(c, msi, misc_estimate(msi))
@@ -507,9 +508,15 @@ def sickness_summary(car: SicknessResult, platform: SicknessResult) -> dict:
     def one(r: SicknessResult) -> dict:
         if len(r.msi_pct) == 0:
             return {"msi_end_pct": None, "msi_peak_pct": None, "misc_estimate": None, "conflict_peak_mps2": None}
+        if not np.all(np.isfinite(r.msi_pct)):
+            # a head motion far beyond any vehicle's (hostile telemetry of 1e12 m/s^2) overflows the
+            # model's states: no number, and the reason, instead of NaN
+            return {"msi_end_pct": None, "msi_peak_pct": None, "misc_estimate": None, "conflict_peak_mps2": None,
+                    "error": "the head motion overflows the SVC model (its conflict is not finite)"}
         return {"msi_end_pct": float(r.msi_pct[-1]), "msi_peak_pct": float(np.max(r.msi_pct)),
                 "misc_estimate": float(r.misc[-1]), "conflict_peak_mps2": float(np.max(r.conflict_mps2))}
 
     c, p = one(car), one(platform)
-    added = {k: (None if c[k] is None else p[k] - c[k]) for k in ("msi_end_pct", "msi_peak_pct", "misc_estimate")}
+    added = {k: (None if c[k] is None or p[k] is None else p[k] - c[k])
+             for k in ("msi_end_pct", "msi_peak_pct", "misc_estimate")}
     return {"car": c, "platform": p, "added": added}

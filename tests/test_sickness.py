@@ -186,6 +186,21 @@ def test_summary_and_misc_estimate():
     np.testing.assert_array_equal(misc_estimate([-1.0, 50.0, 150.0]), [0.0, 5.0, 10.0])
 
 
+def test_a_head_motion_beyond_the_models_range_is_no_number_and_says_why():
+    # a 1e12 m/s^2 telemetry overflowed the SVC states: the summary read "car nan %"
+    n = 300
+    f = np.tile((0.0, 0.0, -G_MPS2), (n, 1))
+    f[100:, 0] = 1e12
+    w = np.zeros((n, 3))
+    w[150:, 2] = 1e12
+    car = svc_sickness(f, w, 0.01)
+    rest = svc_sickness(np.tile((0.0, 0.0, -G_MPS2), (n, 1)), np.zeros((n, 3)), 0.01)
+    s = sickness_summary(car, rest)
+    assert not np.all(np.isfinite(car.msi_pct))
+    assert s["car"]["msi_end_pct"] is None and "overflows the SVC model" in s["car"]["error"]
+    assert s["added"]["msi_end_pct"] is None and s["platform"]["msi_end_pct"] == 0.0
+
+
 def test_an_overflowing_conflict_saturates_the_hill_function_not_the_run():
     # hostile telemetry (a yaw-rate step of 1900 rad/s) gives conflicts whose Hill power overflows:
     # the MSI is then that of a saturated Hill function (1), not NaN for the rest of the run
