@@ -38,6 +38,7 @@ def test_bad_only_with_names_file_and_key(tmp_path):
 @pytest.mark.parametrize("argv, message", [
     (["--objectives", "score,comfort"], "--objectives: expected objectives among score, sickness, found 'comfort'"),
     (["--objectives", "score,sickness", "--sampler", "cmaes"], "--sampler: expected tpe or nsga2"),
+    (["--workers", "0"], "--workers: expected an integer >= 1, found 0"),     # it left t.db behind
 ])
 def test_cli_refuses_bad_objectives_in_one_line_with_exit_2(tmp_path, capsys, argv, message):
     assert main(["tune", "mpc", *argv, "--out", str(tmp_path / "t.toml")]) == 2
@@ -112,3 +113,12 @@ def test_pareto_bench_rows_compare_with_the_default_mpc_and_the_washout(tmp_path
     f.write_text(json.dumps({**base, "mode": "offline"}))
     with pytest.raises(SystemExit):
         pareto.bench_section([1.0], 1, str(f), tmp_path / "out")
+
+
+def test_cli_refuses_an_out_in_a_folder_that_does_not_exist(tmp_path, capsys):
+    # a mistyped --out made its folders (at the file system's root for /nonexistent/dir/o.toml)
+    out = tmp_path / "no" / "such" / "t.toml"
+    assert main(["tune", "washout", "--trials", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--out" in err and "does not exist" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "no").exists()

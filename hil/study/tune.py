@@ -268,6 +268,10 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
 
     if not (isinstance(trials, int) and trials >= 1):
         raise ConfigError(f"--trials: expected an integer >= 1, found {trials!r}")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):   # before the storage is made
+        raise ConfigError(f"expected an integer >= 1, found {workers!r}", key="--workers")
+    if workers is not None and scheduler is not None:
+        raise ConfigError("--workers and --scheduler exclude each other: an existing cluster has its own workers")
     objectives = parse_objectives(objectives)
     multi = len(objectives) > 1
     if sampler not in ("tpe", "cmaes", "nsga2"):
@@ -278,7 +282,8 @@ def tune(algorithm: str, *, suite: str | None = None, ranges: str | Path | None 
     st = load_suite(suite)
     defaults, space = load_ranges(algorithm, ranges, objectives)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if not out.parent.is_dir():         # (it made /nonexistent/dir at the root for a mistyped --out)
+        raise ConfigError(f"{out.parent}: the folder of --out does not exist", key="--out")
     storage = storage or f"sqlite:///{out.with_suffix('.db').resolve()}"
     study_name = (f"hil-{algorithm}-{st.name}-{'offline' if offline else 'bench'}"
                   + ("-" + "-".join(objectives) if multi else ""))
