@@ -52,33 +52,39 @@ def test_bad_suite_files_name_file_and_key(tmp_path):
 
 def test_two_scenario_suite_on_two_workers_full_bench_with_one_failing_row(client, tmp_path):
     """Full bench (FMUs, CAN, node) on a LocalCluster: each row has its own run folder and the
-    numbers of its summary.json; a case that fails (a --params value the washout rejects) is
-    one failed row and the other rows stand."""
+    numbers of its summary.json; a case that fails (a --params grid the MPC refuses when it is
+    built: its first stage is not the cueing period) is one failed row and the other rows stand.
+    A value out of its range fails the whole suite before it starts (every table is checked)."""
     suite_file = tmp_path / "two.toml"
     suite_file.write_text('[scenarios]\nstep_steer = "train"\nemergency_brake = "heldout"\n')
     suite = load_suite(suite_file)
+    out_of_range = tmp_path / "range.toml"
+    out_of_range.write_text("[cueing.washout]\ntilt_angle_limit_rad = 5.0\n")   # outside 0..0.6 rad
+    with pytest.raises(ConfigError, match="cueing.washout.tilt_angle_limit_rad"):
+        run_suite(suite, ["mpc", "washout"], tmp_path / "refused", params_files=[out_of_range], client=client,
+                  progress=False)
     bad = tmp_path / "bad_params.toml"
-    bad.write_text("[cueing.washout]\ntilt_angle_limit_rad = 5.0\n")   # outside 0..0.6 rad
+    bad.write_text("[cueing.mpc]\ngrid = [[10, 0.02], [5, 0.5]]\n")         # a first stage of 20 ms, not 10
     out = tmp_path / "suite"
-    res = run_suite(suite, ["mpc", "washout"], out, params_files=[bad], client=client, progress=False,
+    res = run_suite(suite, ["washout", "mpc"], out, params_files=[bad], client=client, progress=False,
                     sets=["run.duration_s=3.0"])
     assert res["workers"] == 2 and res["mode"] == "bench"
     on_disk = json.loads((out / "suite.json").read_text())
     assert set(on_disk["scenarios"]) == {"step_steer", "emergency_brake"}
     assert on_disk["scenarios"]["emergency_brake"]["split"] == "heldout"
     for name in ("step_steer", "emergency_brake"):
-        mpc = on_disk["scenarios"][name]["mpc"]
-        assert mpc["error"] is None and mpc["limit_violations"] == 0
-        summary = json.loads((out / f"{name}__mpc" / "summary.json").read_text())
-        assert mpc["score"] == pytest.approx(summary["metrics"]["score"])
-        assert mpc["false_cue_s"] == pytest.approx(summary["metrics"]["false_cue_s"]["total"])
-        assert 0.0 < mpc["score"] < 2.0
         wo = on_disk["scenarios"][name]["washout"]
-        assert wo["score"] is None and "tilt_angle_limit_rad" in wo["error"]
-    assert on_disk["summary"]["mpc"]["train"] == pytest.approx(on_disk["scenarios"]["step_steer"]["mpc"]["score"])
-    assert on_disk["summary"]["washout"]["failed"] == 2 and on_disk["summary"]["washout"]["train"] is None
+        assert wo["error"] is None and wo["limit_violations"] == 0
+        summary = json.loads((out / f"{name}__washout" / "summary.json").read_text())
+        assert wo["score"] == pytest.approx(summary["metrics"]["score"])
+        assert wo["false_cue_s"] == pytest.approx(summary["metrics"]["false_cue_s"]["total"])
+        assert 0.0 < wo["score"] < 2.0
+        mpc = on_disk["scenarios"][name]["mpc"]
+        assert mpc["score"] is None and "cueing.mpc.grid" in mpc["error"]
+    assert on_disk["summary"]["washout"]["train"] == pytest.approx(on_disk["scenarios"]["step_steer"]["washout"]["score"])
+    assert on_disk["summary"]["mpc"]["failed"] == 2 and on_disk["summary"]["mpc"]["train"] is None
     page = (out / "index.html").read_text()
-    assert "<svg" in page and "step_steer__mpc/report.html" in page and "failed" in page
+    assert "<svg" in page and "step_steer__washout/report.html" in page and "failed" in page
 
 
 def test_offline_suite_scores_telemetry_like_the_kinematic_evaluation(client, tmp_path):
