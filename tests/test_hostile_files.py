@@ -278,6 +278,19 @@ def test_a_byte_order_mark_is_dropped(stopped, kind):
     assert code in ("stopped", 0), err
 
 
+def _assert_one_line_config_error(tmp_path, sets: list[str], words: list[str]) -> None:
+    """``hil run`` on a valid config file with ``--set``s: exit 2, one line naming the file and ``words``, no run folder."""
+    cfg = tmp_path / "bench.toml"
+    cfg.write_bytes(VALID["config"])
+    code, out, err = cli(["run", str(cfg), *(x for kv in sets for x in ("--set", kv)), "--out", str(tmp_path / "run")])
+    lines = err.splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert f"{cfg}: " in lines[0], lines[0]
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize("setting, words", [
     ("node.watchdog_s=1e9", ["node.watchdog_s", "expected <= 1.0 s", "1000000000.0"]),
     ("node.watchdog_s=-1", ["node.watchdog_s", "expected >="]),
@@ -323,15 +336,7 @@ def test_a_byte_order_mark_is_dropped(stopped, kind):
      ["cueing.adaptive_washout.rot_gain0[2]", "expected <= rot_gain_max = 1.0, found 1.5"]),
 ])
 def test_numeric_and_named_config_errors_name_the_file_and_the_key(stopped, tmp_path, setting, words):
-    cfg = tmp_path / "bench.toml"
-    cfg.write_bytes(VALID["config"])
-    code, out, err = cli(["run", str(cfg), "--set", setting, "--out", str(tmp_path / "run")])
-    lines = err.splitlines()
-    assert code == 2 and len(lines) == 1, err
-    assert f"{cfg}: " in lines[0], lines[0]
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert not (tmp_path / "run").exists()
+    _assert_one_line_config_error(tmp_path, [setting], words)
 
 
 @pytest.mark.parametrize("algorithm, settings, words", [
@@ -345,17 +350,8 @@ def test_numeric_and_named_config_errors_name_the_file_and_the_key(stopped, tmp_
 def test_a_bad_table_of_the_selected_algorithm_is_a_config_error(stopped, tmp_path, algorithm, settings, words):
     """Values the algorithm's construction would trip over (a Riccati equation, the inner washout's
     check, PIQP's settings) are refused by its parameters, naming the key: exit 2, never 3."""
-    cfg = tmp_path / "bench.toml"
-    cfg.write_bytes(VALID["config"])
-    sets = [x for kv in settings for x in ("--set", f"cueing.{algorithm}.{kv}")]
-    code, out, err = cli(["run", str(cfg), "--set", f'cueing.algorithm="{algorithm}"', *sets,
-                          "--out", str(tmp_path / "run")])
-    lines = err.splitlines()
-    assert code == 2 and len(lines) == 1, err
-    assert f"{cfg}: " in lines[0], lines[0]
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert not (tmp_path / "run").exists()
+    _assert_one_line_config_error(tmp_path, [f'cueing.algorithm="{algorithm}"',
+                                             *(f"cueing.{algorithm}.{kv}" for kv in settings)], words)
 
 
 def test_a_remote_channel_that_is_not_a_url_is_a_one_line_error(tmp_path):

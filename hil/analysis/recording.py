@@ -351,16 +351,11 @@ def read_trace(path: str | os.PathLike) -> tuple[list[str], list[str], np.ndarra
 
 def _column_difference(header: list[str], sidecar: list[str]) -> str:
     """What differs between a trace's header and its sidecar's columns, in a few words."""
-    only_h = [n for n in header if n not in sidecar]
-    only_s = [n for n in sidecar if n not in header]
-    dup = sorted({n for n in header if header.count(n) > 1})
-    parts = []
-    if only_h:
-        parts.append(f"in the header only: {', '.join(map(repr, only_h[:5]))}{' ...' if len(only_h) > 5 else ''}")
-    if only_s:
-        parts.append(f"in the sidecar only: {', '.join(map(repr, only_s[:5]))}{' ...' if len(only_s) > 5 else ''}")
-    if dup:
-        parts.append(f"repeated in the header: {', '.join(map(repr, dup[:5]))}")
+    parts = [f"{what}: {', '.join(map(repr, names[:5]))}{' ...' if len(names) > 5 else ''}"
+             for what, names in (("in the header only", [n for n in header if n not in sidecar]),
+                                 ("in the sidecar only", [n for n in sidecar if n not in header]),
+                                 ("repeated in the header", sorted({n for n in header if header.count(n) > 1})))
+             if names]
     if not parts:
         i = next(i for i, (a, b) in enumerate(zip(header, sidecar)) if a != b)
         parts.append(f"the same columns in another order (column {i + 1}: header {header[i]!r}, sidecar "
